@@ -1,0 +1,4 @@
+//! `zeroscene`: server and CLI.
+fn main() {
+    println!("zeroscene {}", env!("CARGO_PKG_VERSION"));
+}

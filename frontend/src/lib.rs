@@ -1,0 +1,1 @@
+//! ZeroScene browser app.

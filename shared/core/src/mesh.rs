@@ -1,0 +1,270 @@
+//! Triangle meshes with optional UVs and a PBR metallic-roughness material.
+
+use glam::{Vec2, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// An RGBA8 image held in memory (row-major, top row first).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Rgba8Image {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<[u8; 4]>,
+}
+
+impl Rgba8Image {
+    pub fn new(width: u32, height: u32, fill: [u8; 4]) -> Self {
+        Self { width, height, pixels: vec![fill; (width as usize) * (height as usize)] }
+    }
+
+    pub fn get(&self, x: u32, y: u32) -> [u8; 4] {
+        self.pixels[(y as usize) * (self.width as usize) + x as usize]
+    }
+
+    pub fn set(&mut self, x: u32, y: u32, value: [u8; 4]) {
+        let w = self.width as usize;
+        self.pixels[(y as usize) * w + x as usize] = value;
+    }
+
+    /// Bilinear sample at UV (0..1, v down as in glTF: v = 0 is the top row).
+    pub fn sample_bilinear(&self, uv: Vec2) -> [f32; 4] {
+        let x = (uv.x * self.width as f32 - 0.5).clamp(0.0, self.width as f32 - 1.0);
+        let y = (uv.y * self.height as f32 - 0.5).clamp(0.0, self.height as f32 - 1.0);
+        let x0 = x.floor() as u32;
+        let y0 = y.floor() as u32;
+        let x1 = (x0 + 1).min(self.width - 1);
+        let y1 = (y0 + 1).min(self.height - 1);
+        let fx = x - x0 as f32;
+        let fy = y - y0 as f32;
+        let mut out = [0.0; 4];
+        let (a, b, c, d) = (self.get(x0, y0), self.get(x1, y0), self.get(x0, y1), self.get(x1, y1));
+        for k in 0..4 {
+            let top = a[k] as f32 * (1.0 - fx) + b[k] as f32 * fx;
+            let bottom = c[k] as f32 * (1.0 - fx) + d[k] as f32 * fx;
+            out[k] = top * (1.0 - fy) + bottom * fy;
+        }
+        out
+    }
+}
+
+/// glTF 2.0 metallic-roughness material.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PbrMaterial {
+    pub name: String,
+    /// Linear RGBA factor.
+    pub base_color_factor: [f32; 4],
+    pub metallic_factor: f32,
+    pub roughness_factor: f32,
+    /// sRGB base colour texture.
+    pub base_color_texture: Option<Rgba8Image>,
+    /// glTF packing: G = roughness, B = metallic (linear).
+    pub metallic_roughness_texture: Option<Rgba8Image>,
+    /// Tangent-space normal map (linear).
+    pub normal_texture: Option<Rgba8Image>,
+    pub double_sided: bool,
+}
+
+impl Default for PbrMaterial {
+    fn default() -> Self {
+        Self {
+            name: "default".to_owned(),
+            base_color_factor: [0.8, 0.8, 0.8, 1.0],
+            metallic_factor: 0.0,
+            roughness_factor: 0.8,
+            base_color_texture: None,
+            metallic_roughness_texture: None,
+            normal_texture: None,
+            double_sided: false,
+        }
+    }
+}
+
+/// An indexed triangle mesh. Counter-clockwise front faces (glTF convention).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Mesh {
+    pub positions: Vec<Vec3>,
+    /// Per-vertex unit normals; empty means "compute flat/smooth normals when needed".
+    pub normals: Vec<Vec3>,
+    /// Per-vertex UVs (glTF convention, v down); empty when the mesh has none.
+    pub uvs: Vec<Vec2>,
+    /// Optional per-vertex colours (linear RGB 0..1); empty when absent.
+    pub colors: Vec<[f32; 3]>,
+    pub indices: Vec<u32>,
+    pub material: PbrMaterial,
+}
+
+impl Mesh {
+    pub fn triangle_count(&self) -> usize {
+        self.indices.len() / 3
+    }
+
+    pub fn triangle(&self, t: usize) -> [Vec3; 3] {
+        let i = &self.indices[3 * t..3 * t + 3];
+        [self.positions[i[0] as usize], self.positions[i[1] as usize], self.positions[i[2] as usize]]
+    }
+
+    /// Axis-aligned bounds `(min, max)`; `None` for an empty mesh.
+    pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
+        bounds_of(&self.positions)
+    }
+
+    /// Total surface area.
+    pub fn area(&self) -> f32 {
+        (0..self.triangle_count()).map(|t| triangle_area(self.triangle(t))).sum()
+    }
+
+    /// Recomputes smooth per-vertex normals (area-weighted face normals).
+    pub fn compute_normals(&mut self) {
+        let mut normals = vec![Vec3::ZERO; self.positions.len()];
+        for t in 0..self.triangle_count() {
+            let [a, b, c] = self.triangle(t);
+            let n = (b - a).cross(c - a);
+            for k in 0..3 {
+                normals[self.indices[3 * t + k] as usize] += n;
+            }
+        }
+        self.normals = normals.into_iter().map(|n| n.normalize_or(Vec3::Z)).collect();
+    }
+
+    /// Checks the index buffer and attribute lengths.
+    pub fn validate(&self) -> Result<(), MeshError> {
+        if self.indices.len() % 3 != 0 {
+            return Err(MeshError::IndexCountNotMultipleOfThree(self.indices.len()));
+        }
+        let n = self.positions.len();
+        if let Some(&bad) = self.indices.iter().find(|&&i| i as usize >= n) {
+            return Err(MeshError::IndexOutOfRange { index: bad, vertex_count: n });
+        }
+        for (name, len) in [("normals", self.normals.len()), ("uvs", self.uvs.len()), ("colors", self.colors.len())] {
+            if len != 0 && len != n {
+                return Err(MeshError::AttributeLength { attribute: name, len, vertex_count: n });
+            }
+        }
+        if self.positions.iter().any(|p| !p.is_finite()) {
+            return Err(MeshError::NonFinitePosition);
+        }
+        Ok(())
+    }
+
+    /// Applies a similarity to positions and normals.
+    pub fn transformed(&self, t: &crate::pose::Similarity) -> Mesh {
+        let mut out = self.clone();
+        for p in &mut out.positions {
+            *p = t.transform_point(*p);
+        }
+        for n in &mut out.normals {
+            *n = t.transform_normal(*n);
+        }
+        out
+    }
+
+    /// An axis-aligned box centred at the origin with the given half extents, 24 vertices
+    /// (flat normals, per-face UVs).
+    pub fn cuboid(half: Vec3) -> Mesh {
+        let mut m = Mesh::default();
+        let faces: [(Vec3, Vec3, Vec3); 6] = [
+            (Vec3::X, Vec3::Y, Vec3::Z),
+            (-Vec3::X, Vec3::Y, -Vec3::Z),
+            (Vec3::Y, Vec3::Z, Vec3::X),
+            (-Vec3::Y, Vec3::Z, -Vec3::X),
+            (Vec3::Z, Vec3::X, Vec3::Y),
+            (-Vec3::Z, Vec3::X, -Vec3::Y),
+        ];
+        for (n, u, v) in faces {
+            // u x v == n for a CCW face seen from outside.
+            let (u, v) = if u.cross(v).dot(n) > 0.0 { (u, v) } else { (v, u) };
+            let base = m.positions.len() as u32;
+            for (su, sv) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+                m.positions.push((n + su * u + sv * v) * half);
+                m.normals.push(n);
+                m.uvs.push(Vec2::new(0.5 * (su + 1.0), 0.5 * (1.0 - sv)));
+            }
+            m.indices.extend_from_slice(&[base, base + 1, base + 2, base, base + 2, base + 3]);
+        }
+        m
+    }
+
+    /// A UV sphere of the given radius (`segments` around, `rings` from pole to pole).
+    pub fn uv_sphere(radius: f32, segments: u32, rings: u32) -> Mesh {
+        let mut m = Mesh::default();
+        for r in 0..=rings {
+            let v = r as f32 / rings as f32;
+            let theta = v * std::f32::consts::PI;
+            for s in 0..=segments {
+                let u = s as f32 / segments as f32;
+                let phi = u * std::f32::consts::TAU;
+                let n = Vec3::new(theta.sin() * phi.cos(), theta.cos(), -theta.sin() * phi.sin());
+                m.positions.push(n * radius);
+                m.normals.push(n);
+                m.uvs.push(Vec2::new(u, v));
+            }
+        }
+        let row = segments + 1;
+        for r in 0..rings {
+            for s in 0..segments {
+                let a = r * row + s;
+                let b = a + row;
+                m.indices.extend_from_slice(&[a, b, a + 1, a + 1, b, b + 1]);
+            }
+        }
+        m
+    }
+}
+
+pub fn triangle_area([a, b, c]: [Vec3; 3]) -> f32 {
+    0.5 * (b - a).cross(c - a).length()
+}
+
+pub fn bounds_of(points: &[Vec3]) -> Option<(Vec3, Vec3)> {
+    let first = *points.first()?;
+    Some(points.iter().fold((first, first), |(lo, hi), &p| (lo.min(p), hi.max(p))))
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MeshError {
+    #[error("index count {0} is not a multiple of 3")]
+    IndexCountNotMultipleOfThree(usize),
+    #[error("index {index} out of range for {vertex_count} vertices")]
+    IndexOutOfRange { index: u32, vertex_count: usize },
+    #[error("attribute {attribute} has {len} entries for {vertex_count} vertices")]
+    AttributeLength { attribute: &'static str, len: usize, vertex_count: usize },
+    #[error("mesh has a non-finite vertex position")]
+    NonFinitePosition,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cuboid_is_valid_and_outward() {
+        let m = Mesh::cuboid(Vec3::new(1.0, 2.0, 3.0));
+        m.validate().unwrap();
+        for t in 0..m.triangle_count() {
+            let [a, b, c] = m.triangle(t);
+            let n = (b - a).cross(c - a);
+            let centre = (a + b + c) / 3.0;
+            assert!(n.dot(centre) > 0.0, "face {t} points inwards");
+        }
+    }
+
+    #[test]
+    fn cuboid_area() {
+        let m = Mesh::cuboid(Vec3::new(1.0, 2.0, 3.0));
+        // Full extents 2 x 4 x 6: area = 2 (8 + 12 + 24) = 88.
+        assert!((m.area() - 88.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn sphere_is_valid_and_outward() {
+        let m = Mesh::uv_sphere(1.0, 16, 8);
+        m.validate().unwrap();
+        for t in 0..m.triangle_count() {
+            let [a, b, c] = m.triangle(t);
+            let n = (b - a).cross(c - a);
+            if n.length() > 1e-6 {
+                assert!(n.dot(a + b + c) > 0.0, "face {t} points inwards");
+            }
+        }
+        assert!((m.area() - 4.0 * std::f32::consts::PI).abs() < 0.3);
+    }
+}

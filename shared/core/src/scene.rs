@@ -1,0 +1,36 @@
+//! The scene document: every asset with its pose, in the input camera's frame.
+
+use crate::camera::PinholeCamera;
+use crate::mesh::Mesh;
+use crate::pose::Similarity;
+use serde::{Deserialize, Serialize};
+
+/// Foreground object or background plane.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AssetKind {
+    Foreground,
+    Background,
+}
+
+/// One separable asset: a mesh in its own frame and units, and its pose in the camera frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Asset {
+    /// Stable id within the scene (e.g. "object-1", "plane-0").
+    pub id: String,
+    /// Human-readable name, used as the glTF node name.
+    pub name: String,
+    pub kind: AssetKind,
+    /// Instance label in the input label image, when the asset came from one.
+    pub label: Option<u32>,
+    pub mesh: Mesh,
+    /// `camera_from_object`: maps asset-file points (own units) to OpenCV camera-frame metres.
+    pub camera_from_object: Similarity,
+}
+
+/// A whole scene in the OpenCV frame of the input camera (metres).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Scene {
+    pub camera: Option<PinholeCamera>,
+    pub assets: Vec<Asset>,
+}

@@ -1,0 +1,1 @@
+//! wgpu compute and rendering shared by the browser app and native code.
