@@ -1,1 +1,84 @@
-fn main() {}
+//! Build, run and test orchestrator: `cargo xtask <command>`.
+//!
+//! - `setup`            install what is missing (scripts/setup.sh)
+//! - `web [--dev]`      build the browser app into target/web (wasm32 + wasm-bindgen)
+//! - `run [ARGS..]`     build the app and the server (release) and serve http://127.0.0.1:8080
+//! - `test [ARGS..]`    build the app and the server binary, then run every test
+//!
+//! The README's two commands (`./dev.sh run`, `./dev.sh test`) call `scripts/setup.sh` first and
+//! then `run` / `test` here.
+
+mod web;
+
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let Some((cmd, rest)) = args.split_first() else {
+        bail!("usage: cargo xtask <setup|web|run|test> [ARGS..]");
+    };
+    match cmd.as_str() {
+        "setup" => setup(rest),
+        "web" => {
+            let release = !rest.iter().any(|a| a == "--dev");
+            let out = web::build_web(release)?;
+            eprintln!("[xtask] web app built in {}", out.display());
+            Ok(())
+        }
+        "run" => run(rest),
+        "test" => test(rest),
+        other => bail!("unknown xtask command {other:?}; expected setup, web, run or test"),
+    }
+}
+
+/// The workspace root (the parent of this crate's directory).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// Runs a command in the workspace root and fails with its name when it fails.
+pub fn run_checked(cmd: &mut Command) -> Result<()> {
+    let shown = format!("{cmd:?}");
+    eprintln!("[xtask] {shown}");
+    let status = cmd.current_dir(workspace_root()).status().with_context(|| format!("starting {shown}"))?;
+    if !status.success() {
+        bail!("{shown} failed with {status}");
+    }
+    Ok(())
+}
+
+fn cargo() -> Command {
+    Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned()))
+}
+
+fn setup(rest: &[String]) -> Result<()> {
+    run_checked(Command::new("bash").arg(workspace_root().join("scripts/setup.sh")).args(rest))
+}
+
+fn run(rest: &[String]) -> Result<()> {
+    let web_dir = web::build_web(true)?;
+    run_checked(cargo().args(["build", "--release", "-p", "zeroscene"]))?;
+    let bin = workspace_root().join("target/release/zeroscene");
+    let mut serve = Command::new(bin);
+    serve.arg("serve").arg("--static-dir").arg(&web_dir);
+    if !rest.iter().any(|a| a == "--port") {
+        serve.args(["--port", "8080"]);
+    }
+    serve.args(rest);
+    run_checked(&mut serve)
+}
+
+fn test(rest: &[String]) -> Result<()> {
+    let web_dir = web::build_web(true)?;
+    // The end-to-end tests start the real server binary: build it first.
+    run_checked(cargo().args(["build", "-p", "zeroscene"]))?;
+    let root = workspace_root();
+    let mut t = cargo();
+    t.args(["test", "--workspace"])
+        .env("ZEROSCENE_BIN", root.join("target/debug/zeroscene"))
+        .env("ZEROSCENE_WEB_DIR", &web_dir)
+        .args(rest);
+    run_checked(&mut t)
+}
