@@ -1,0 +1,113 @@
+// Lit mesh pipeline: Lambert diffuse + GGX specular (Smith-Schlick visibility, Schlick Fresnel)
+// from one directional light, plus a hemisphere ambient. glTF metallic-roughness inputs.
+// `common.wgsl` is prepended by the shader registry.
+
+@group(0) @binding(0) var<uniform> camera: Camera;
+
+@group(1) @binding(0) var<uniform> material: Material;
+@group(1) @binding(1) var base_color_texture: texture_2d<f32>;
+// glTF packing: G = roughness, B = metallic.
+@group(1) @binding(2) var metallic_roughness_texture: texture_2d<f32>;
+@group(1) @binding(3) var material_sampler: sampler;
+
+// Twin: gpu_types::Vertex (32 bytes).
+struct VertexInput {
+    @location(0) position_in_object: vec3<f32>,
+    @location(1) normal_in_object: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+};
+
+// Twin: gpu_types::InstanceRaw (112 bytes).
+struct InstanceInput {
+    @location(3) world_from_object_0: vec4<f32>,
+    @location(4) world_from_object_1: vec4<f32>,
+    @location(5) world_from_object_2: vec4<f32>,
+    @location(6) world_from_object_3: vec4<f32>,
+    @location(7) normal_from_object_0: vec4<f32>,
+    @location(8) normal_from_object_1: vec4<f32>,
+    @location(9) normal_from_object_2: vec4<f32>,
+};
+
+struct VertexOutput {
+    @builtin(position) clip_position: vec4<f32>,
+    @location(0) position_in_world: vec3<f32>,
+    @location(1) normal_in_world: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+};
+
+@vertex
+fn vs_main(vertex: VertexInput, instance: InstanceInput) -> VertexOutput {
+    let world_from_object = mat4x4<f32>(
+        instance.world_from_object_0,
+        instance.world_from_object_1,
+        instance.world_from_object_2,
+        instance.world_from_object_3,
+    );
+    let normal_from_object = mat3x3<f32>(
+        instance.normal_from_object_0.xyz,
+        instance.normal_from_object_1.xyz,
+        instance.normal_from_object_2.xyz,
+    );
+    let p_in_world = world_from_object * vec4<f32>(vertex.position_in_object, 1.0);
+    var out: VertexOutput;
+    out.clip_position = camera.clip_from_world * p_in_world;
+    out.position_in_world = p_in_world.xyz;
+    out.normal_in_world = normal_from_object * vertex.normal_in_object;
+    out.uv = vertex.uv;
+    return out;
+}
+
+const PI: f32 = 3.14159265358979;
+
+fn srgb_from_linear(c: vec3<f32>) -> vec3<f32> {
+    let lo = c * 12.92;
+    let hi = 1.055 * pow(c, vec3<f32>(1.0 / 2.4)) - 0.055;
+    return select(hi, lo, c <= vec3<f32>(0.0031308));
+}
+
+@fragment
+fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> @location(0) vec4<f32> {
+    // Textures are bound as *Srgb formats where sRGB, so samples are linear.
+    let base_sample = textureSample(base_color_texture, material_sampler, in.uv);
+    let mr_sample = textureSample(metallic_roughness_texture, material_sampler, in.uv);
+    let base = material.base_color_factor * base_sample;
+    let metallic = clamp(material.metallic_factor * mr_sample.b, 0.0, 1.0);
+    let roughness = clamp(material.roughness_factor * mr_sample.g, 0.04, 1.0);
+
+    var n = normalize(in.normal_in_world);
+    if (!front_facing && material.double_sided == 1u) {
+        n = -n;
+    }
+    let v = normalize(camera.position_in_world.xyz - in.position_in_world);
+    let l = normalize(camera.light_direction_in_world.xyz);
+    let h = normalize(v + l);
+    let n_dot_l = max(dot(n, l), 0.0);
+    let n_dot_v = max(dot(n, v), 1e-4);
+    let n_dot_h = max(dot(n, h), 0.0);
+    let v_dot_h = max(dot(v, h), 0.0);
+
+    let f0 = mix(vec3<f32>(0.04), base.rgb, metallic);
+    let fresnel = f0 + (vec3<f32>(1.0) - f0) * pow(1.0 - v_dot_h, 5.0);
+    let alpha = roughness * roughness;
+    let alpha2 = alpha * alpha;
+    let d_denom = n_dot_h * n_dot_h * (alpha2 - 1.0) + 1.0;
+    let distribution = alpha2 / (PI * d_denom * d_denom);
+    let k = (roughness + 1.0) * (roughness + 1.0) / 8.0;
+    let visibility = 1.0 / ((n_dot_l * (1.0 - k) + k) * (n_dot_v * (1.0 - k) + k) * 4.0);
+    let specular = distribution * visibility * fresnel;
+    let diffuse = (vec3<f32>(1.0) - fresnel) * (1.0 - metallic) * base.rgb / PI;
+
+    let radiance = camera.light_color.rgb * camera.light_color.a;
+    let direct = (diffuse + specular) * radiance * n_dot_l;
+    let up = 0.5 * (n.y + 1.0);
+    let ambient_light = mix(
+        camera.ambient_ground.rgb * camera.ambient_ground.a,
+        camera.ambient_sky.rgb * camera.ambient_sky.a,
+        up,
+    );
+    let ambient = ambient_light * base.rgb * (1.0 - 0.5 * metallic);
+    let color = direct + ambient;
+    // The render target is a non-sRGB format on every platform (browser canvases prefer
+    // bgra8unorm), so the shader encodes sRGB itself and output stays identical everywhere.
+    return vec4<f32>(srgb_from_linear(clamp(color, vec3<f32>(0.0), vec3<f32>(1.0))), base.a);
+}

@@ -1,0 +1,106 @@
+//! `#[repr(C)]` twins of every struct uploaded to a shader. Each size is asserted at compile
+//! time and matches the WGSL layout (naga's layouter is checked against these sizes in
+//! `tests/naga_validate.rs`).
+
+use bytemuck::{Pod, Zeroable};
+use glam::{Mat3, Mat4, Vec3};
+
+/// Twin of `Camera` in `shaders/common.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct CameraUniform {
+    pub clip_from_world: [[f32; 4]; 4],
+    pub position_in_world: [f32; 4],
+    /// Unit direction from the surface towards the light.
+    pub light_direction_in_world: [f32; 4],
+    /// RGB colour, intensity in `[3]`.
+    pub light_color: [f32; 4],
+    pub ambient_sky: [f32; 4],
+    pub ambient_ground: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<CameraUniform>() == 144);
+
+/// Twin of `Material` in `shaders/common.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct MaterialUniform {
+    pub base_color_factor: [f32; 4],
+    pub metallic_factor: f32,
+    pub roughness_factor: f32,
+    pub has_base_color_texture: u32,
+    pub double_sided: u32,
+}
+const _: () = assert!(std::mem::size_of::<MaterialUniform>() == 32);
+
+/// Twin of `VertexInput` in `shaders/mesh.wgsl` (vertex buffer, step mode vertex).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Vertex {
+    pub position_in_object: [f32; 3],
+    pub normal_in_object: [f32; 3],
+    pub uv: [f32; 2],
+}
+const _: () = assert!(std::mem::size_of::<Vertex>() == 32);
+
+/// Twin of `InstanceInput` in `shaders/mesh.wgsl` (vertex buffer, step mode instance): the
+/// model matrix and its inverse-transpose (for normals), columns padded to `vec4`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct InstanceRaw {
+    pub world_from_object: [[f32; 4]; 4],
+    pub normal_from_object: [[f32; 4]; 3],
+}
+const _: () = assert!(std::mem::size_of::<InstanceRaw>() == 112);
+
+impl InstanceRaw {
+    /// Packs a model matrix; the normal matrix is the inverse-transpose of its 3x3 part.
+    pub fn new(world_from_object: Mat4) -> Self {
+        let normal = Mat3::from_mat4(world_from_object).inverse().transpose();
+        let col = |v: Vec3| [v.x, v.y, v.z, 0.0];
+        Self {
+            world_from_object: world_from_object.to_cols_array_2d(),
+            normal_from_object: [col(normal.x_axis), col(normal.y_axis), col(normal.z_axis)],
+        }
+    }
+}
+
+impl Vertex {
+    /// The vertex buffer layout (locations 0-2).
+    pub const LAYOUT: wgpu::VertexBufferLayout<'static> = wgpu::VertexBufferLayout {
+        array_stride: std::mem::size_of::<Vertex>() as wgpu::BufferAddress,
+        step_mode: wgpu::VertexStepMode::Vertex,
+        attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2],
+    };
+}
+
+impl InstanceRaw {
+    /// The instance buffer layout (locations 3-9).
+    pub const LAYOUT: wgpu::VertexBufferLayout<'static> = wgpu::VertexBufferLayout {
+        array_stride: std::mem::size_of::<InstanceRaw>() as wgpu::BufferAddress,
+        step_mode: wgpu::VertexStepMode::Instance,
+        attributes: &wgpu::vertex_attr_array![
+            3 => Float32x4, 4 => Float32x4, 5 => Float32x4, 6 => Float32x4,
+            7 => Float32x4, 8 => Float32x4, 9 => Float32x4
+        ],
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_matrix_of_non_uniform_scale_keeps_normals_perpendicular() {
+        let m = Mat4::from_scale(Vec3::new(2.0, 1.0, 0.5));
+        let raw = InstanceRaw::new(m);
+        let n = Mat3::from_cols(
+            Vec3::from_slice(&raw.normal_from_object[0][..3]),
+            Vec3::from_slice(&raw.normal_from_object[1][..3]),
+            Vec3::from_slice(&raw.normal_from_object[2][..3]),
+        );
+        // Plane x + y + z = 0 has normal (1,1,1); tangent (1,-1,0) lies in it.
+        let tangent = m.transform_vector3(Vec3::new(1.0, -1.0, 0.0));
+        let normal = n * Vec3::ONE;
+        assert!(tangent.dot(normal).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,488 @@
+//! The mesh renderer: uploads [`zeroscene_core::mesh::Mesh`]es once, then draws any number of
+//! instances of them (per-instance model matrices) from an [`OrbitCamera`] into a colour
+//! target: a browser canvas's surface texture or an [`crate::offscreen::OffscreenTarget`].
+//!
+//! Invariant: the renderer knows nothing of the viewer (no DOM, no input, no app state); it
+//! is reused unchanged by the scene viewer, the native tests and the headless CLI.
+
+use glam::{Mat4, Vec3};
+use wgpu::util::DeviceExt;
+use zeroscene_core::mesh::{Mesh, MeshError, Rgba8Image};
+
+use crate::camera::OrbitCamera;
+use crate::gpu_types::{CameraUniform, InstanceRaw, MaterialUniform, Vertex};
+use crate::shaders;
+
+/// Depth buffer format.
+pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+
+/// Errors of the renderer.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    #[error("mesh is invalid: {0}")]
+    InvalidMesh(#[from] MeshError),
+    #[error("mesh has no triangles")]
+    EmptyMesh,
+    #[error("unknown mesh id {0}")]
+    UnknownMesh(usize),
+    #[error("texture {name} is {width}x{height} with {pixels} pixels")]
+    BadTexture { name: &'static str, width: u32, height: u32, pixels: usize },
+    #[error("target size {width}x{height} is not drawable")]
+    BadTargetSize { width: u32, height: u32 },
+    #[error("reading the render target back failed: {0}")]
+    ReadBack(String),
+}
+
+/// A directional light plus hemisphere ambient (all colours linear RGB).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lighting {
+    /// Direction from the surface towards the light, world frame (normalised on upload).
+    pub light_direction_in_world: Vec3,
+    pub light_color: Vec3,
+    pub light_intensity: f32,
+    pub ambient_sky: Vec3,
+    pub ambient_ground: Vec3,
+    pub ambient_intensity: f32,
+}
+
+impl Default for Lighting {
+    fn default() -> Self {
+        Self {
+            light_direction_in_world: Vec3::new(0.4, 0.8, 0.6),
+            light_color: Vec3::ONE,
+            light_intensity: 3.0,
+            ambient_sky: Vec3::new(0.6, 0.7, 0.9),
+            ambient_ground: Vec3::new(0.35, 0.3, 0.25),
+            ambient_intensity: 0.35,
+        }
+    }
+}
+
+/// Settings of one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSettings {
+    /// Clear colour as stored in the target (sRGB-encoded 0..1; targets are non-sRGB formats
+    /// and the shader encodes sRGB itself).
+    pub clear_color_srgb: [f64; 4],
+    pub lighting: Lighting,
+}
+
+impl Default for FrameSettings {
+    fn default() -> Self {
+        Self { clear_color_srgb: [0.09, 0.10, 0.13, 1.0], lighting: Lighting::default() }
+    }
+}
+
+/// Handle of an uploaded mesh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct MeshId(pub usize);
+
+/// Instances of one mesh to draw this frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshDraw {
+    pub mesh: MeshId,
+    pub world_from_object: Vec<Mat4>,
+}
+
+struct GpuMesh {
+    vertex_buffer: wgpu::Buffer,
+    index_buffer: wgpu::Buffer,
+    index_count: u32,
+    material_bind_group: wgpu::BindGroup,
+    double_sided: bool,
+}
+
+/// Renders lit meshes with a depth buffer.
+pub struct Renderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    color_format: wgpu::TextureFormat,
+    pipeline_culled: wgpu::RenderPipeline,
+    pipeline_double_sided: wgpu::RenderPipeline,
+    camera_buffer: wgpu::Buffer,
+    camera_bind_group: wgpu::BindGroup,
+    material_layout: wgpu::BindGroupLayout,
+    sampler: wgpu::Sampler,
+    meshes: Vec<GpuMesh>,
+    instance_buffer: wgpu::Buffer,
+    instance_capacity: usize,
+    depth: Option<(wgpu::TextureView, u32, u32)>,
+}
+
+impl std::fmt::Debug for Renderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Renderer").field("color_format", &self.color_format).field("meshes", &self.meshes.len()).finish()
+    }
+}
+
+impl Renderer {
+    /// Creates the pipelines for targets of `color_format` (use a non-sRGB format: the shader
+    /// writes sRGB-encoded values).
+    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, color_format: wgpu::TextureFormat) -> Self {
+        let module = shaders::create_module(device, &shaders::MESH);
+        let camera_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("camera"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<CameraUniform>() as u64),
+                },
+                count: None,
+            }],
+        });
+        let texture_entry = |binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                view_dimension: wgpu::TextureViewDimension::D2,
+                multisampled: false,
+            },
+            count: None,
+        };
+        let material_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("material"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<MaterialUniform>() as u64),
+                    },
+                    count: None,
+                },
+                texture_entry(1),
+                texture_entry(2),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 3,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                    count: None,
+                },
+            ],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("mesh"),
+            bind_group_layouts: &[Some(&camera_layout), Some(&material_layout)],
+            immediate_size: 0,
+        });
+        let make_pipeline = |cull_mode| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("mesh"),
+                layout: Some(&layout),
+                vertex: wgpu::VertexState {
+                    module: &module,
+                    entry_point: Some(shaders::VERTEX_ENTRY),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(Vertex::LAYOUT), Some(InstanceRaw::LAYOUT)],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    front_face: wgpu::FrontFace::Ccw,
+                    cull_mode,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &module,
+                    entry_point: Some(shaders::FRAGMENT_ENTRY),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: color_format,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let pipeline_culled = make_pipeline(Some(wgpu::Face::Back));
+        let pipeline_double_sided = make_pipeline(None);
+        let camera_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("camera"),
+            size: std::mem::size_of::<CameraUniform>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let camera_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("camera"),
+            layout: &camera_layout,
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: camera_buffer.as_entire_binding() }],
+        });
+        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("material"),
+            address_mode_u: wgpu::AddressMode::Repeat,
+            address_mode_v: wgpu::AddressMode::Repeat,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
+        });
+        let instance_capacity = 64;
+        let instance_buffer = Self::create_instance_buffer(device, instance_capacity);
+        Self {
+            device: device.clone(),
+            queue: queue.clone(),
+            color_format,
+            pipeline_culled,
+            pipeline_double_sided,
+            camera_buffer,
+            camera_bind_group,
+            material_layout,
+            sampler,
+            meshes: Vec::new(),
+            instance_buffer,
+            instance_capacity,
+            depth: None,
+        }
+    }
+
+    /// The colour format the pipelines were built for.
+    pub fn color_format(&self) -> wgpu::TextureFormat {
+        self.color_format
+    }
+
+    fn create_instance_buffer(device: &wgpu::Device, capacity: usize) -> wgpu::Buffer {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("instances"),
+            size: (capacity * std::mem::size_of::<InstanceRaw>()) as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    fn create_texture(&self, name: &'static str, image: &Rgba8Image, format: wgpu::TextureFormat) -> Result<wgpu::TextureView, RenderError> {
+        let max = self.device.limits().max_texture_dimension_2d;
+        let expected = (image.width as usize) * (image.height as usize);
+        if image.width == 0 || image.height == 0 || image.width > max || image.height > max || image.pixels.len() != expected {
+            return Err(RenderError::BadTexture { name, width: image.width, height: image.height, pixels: image.pixels.len() });
+        }
+        let size = wgpu::Extent3d { width: image.width, height: image.height, depth_or_array_layers: 1 };
+        let texture = self.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(name),
+            size,
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        self.queue.write_texture(
+            wgpu::TexelCopyTextureInfo { texture: &texture, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
+            bytemuck::cast_slice(&image.pixels),
+            wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * image.width), rows_per_image: Some(image.height) },
+            size,
+        );
+        Ok(texture.create_view(&Default::default()))
+    }
+
+    /// Uploads a mesh (missing normals are computed, missing UVs are zero) and its material.
+    ///
+    /// # Errors
+    /// [`RenderError::InvalidMesh`] / [`RenderError::EmptyMesh`] for a mesh that fails
+    /// [`Mesh::validate`] or has no triangles; [`RenderError::BadTexture`] for a texture whose
+    /// pixel count does not match its size or that exceeds the device limit.
+    pub fn upload_mesh(&mut self, mesh: &Mesh) -> Result<MeshId, RenderError> {
+        mesh.validate()?;
+        if mesh.triangle_count() == 0 {
+            return Err(RenderError::EmptyMesh);
+        }
+        let mut with_normals;
+        let mesh = if mesh.normals.is_empty() {
+            with_normals = mesh.clone();
+            with_normals.compute_normals();
+            &with_normals
+        } else {
+            mesh
+        };
+        let vertices: Vec<Vertex> = (0..mesh.positions.len())
+            .map(|i| Vertex {
+                position_in_object: mesh.positions[i].to_array(),
+                normal_in_object: mesh.normals[i].to_array(),
+                uv: mesh.uvs.get(i).map_or([0.0, 0.0], |uv| uv.to_array()),
+            })
+            .collect();
+        let vertex_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("vertices"),
+            contents: bytemuck::cast_slice(&vertices),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        let index_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("indices"),
+            contents: bytemuck::cast_slice(&mesh.indices),
+            usage: wgpu::BufferUsages::INDEX,
+        });
+        let material = &mesh.material;
+        let white = Rgba8Image::new(1, 1, [255; 4]);
+        let base_color = self.create_texture(
+            "base_color",
+            material.base_color_texture.as_ref().unwrap_or(&white),
+            wgpu::TextureFormat::Rgba8UnormSrgb,
+        )?;
+        let metallic_roughness = self.create_texture(
+            "metallic_roughness",
+            material.metallic_roughness_texture.as_ref().unwrap_or(&white),
+            wgpu::TextureFormat::Rgba8Unorm,
+        )?;
+        let uniform = MaterialUniform {
+            base_color_factor: material.base_color_factor,
+            metallic_factor: material.metallic_factor,
+            roughness_factor: material.roughness_factor,
+            has_base_color_texture: u32::from(material.base_color_texture.is_some()),
+            double_sided: u32::from(material.double_sided),
+        };
+        let material_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("material"),
+            contents: bytemuck::bytes_of(&uniform),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let material_bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("material"),
+            layout: &self.material_layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: material_buffer.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&base_color) },
+                wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&metallic_roughness) },
+                wgpu::BindGroupEntry { binding: 3, resource: wgpu::BindingResource::Sampler(&self.sampler) },
+            ],
+        });
+        self.meshes.push(GpuMesh {
+            vertex_buffer,
+            index_buffer,
+            index_count: mesh.indices.len() as u32,
+            material_bind_group,
+            double_sided: material.double_sided,
+        });
+        Ok(MeshId(self.meshes.len() - 1))
+    }
+
+    /// Number of uploaded meshes.
+    pub fn mesh_count(&self) -> usize {
+        self.meshes.len()
+    }
+
+    /// Drops every uploaded mesh (ids become invalid).
+    pub fn clear_meshes(&mut self) {
+        self.meshes.clear();
+    }
+
+    /// The camera uniform for a target of `width` x `height`.
+    pub fn camera_uniform(camera: &OrbitCamera, lighting: &Lighting, width: u32, height: u32) -> CameraUniform {
+        let aspect = width as f32 / height.max(1) as f32;
+        let l = lighting.light_direction_in_world.normalize_or(Vec3::Y);
+        CameraUniform {
+            clip_from_world: camera.clip_from_world(aspect).to_cols_array_2d(),
+            position_in_world: camera.position_in_world().extend(1.0).to_array(),
+            light_direction_in_world: l.extend(0.0).to_array(),
+            light_color: lighting.light_color.extend(lighting.light_intensity).to_array(),
+            ambient_sky: lighting.ambient_sky.extend(lighting.ambient_intensity).to_array(),
+            ambient_ground: lighting.ambient_ground.extend(lighting.ambient_intensity).to_array(),
+        }
+    }
+
+    /// Draws `draws` into `target` (a view of a `width` x `height` texture of the renderer's
+    /// colour format) and submits the work.
+    ///
+    /// # Errors
+    /// [`RenderError::UnknownMesh`] for an id not returned by [`Renderer::upload_mesh`];
+    /// [`RenderError::BadTargetSize`] for a zero-sized target.
+    pub fn render(
+        &mut self,
+        target: &wgpu::TextureView,
+        width: u32,
+        height: u32,
+        camera: &OrbitCamera,
+        draws: &[MeshDraw],
+        settings: &FrameSettings,
+    ) -> Result<(), RenderError> {
+        if width == 0 || height == 0 {
+            return Err(RenderError::BadTargetSize { width, height });
+        }
+        if let Some(bad) = draws.iter().find(|d| d.mesh.0 >= self.meshes.len()) {
+            return Err(RenderError::UnknownMesh(bad.mesh.0));
+        }
+        let uniform = Self::camera_uniform(camera, &settings.lighting, width, height);
+        self.queue.write_buffer(&self.camera_buffer, 0, bytemuck::bytes_of(&uniform));
+
+        let instances: Vec<InstanceRaw> =
+            draws.iter().flat_map(|d| d.world_from_object.iter().map(|&m| InstanceRaw::new(m))).collect();
+        if instances.len() > self.instance_capacity {
+            self.instance_capacity = instances.len().next_power_of_two();
+            self.instance_buffer = Self::create_instance_buffer(&self.device, self.instance_capacity);
+        }
+        if !instances.is_empty() {
+            self.queue.write_buffer(&self.instance_buffer, 0, bytemuck::cast_slice(&instances));
+        }
+
+        let depth_view = match &self.depth {
+            Some((view, w, h)) if *w == width && *h == height => view.clone(),
+            _ => {
+                let texture = self.device.create_texture(&wgpu::TextureDescriptor {
+                    label: Some("depth"),
+                    size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: DEPTH_FORMAT,
+                    usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+                    view_formats: &[],
+                });
+                let view = texture.create_view(&Default::default());
+                self.depth = Some((view.clone(), width, height));
+                view
+            }
+        };
+
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        {
+            let [r, g, b, a] = settings.clear_color_srgb;
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("mesh"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: target,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a }), store: wgpu::StoreOp::Store },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &depth_view,
+                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_bind_group(0, &self.camera_bind_group, &[]);
+            pass.set_vertex_buffer(1, self.instance_buffer.slice(..));
+            let mut first_instance = 0u32;
+            for draw in draws {
+                let count = draw.world_from_object.len() as u32;
+                let mesh = &self.meshes[draw.mesh.0];
+                if count > 0 {
+                    pass.set_pipeline(if mesh.double_sided { &self.pipeline_double_sided } else { &self.pipeline_culled });
+                    pass.set_bind_group(1, &mesh.material_bind_group, &[]);
+                    pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
+                    pass.set_index_buffer(mesh.index_buffer.slice(..), wgpu::IndexFormat::Uint32);
+                    pass.draw_indexed(0..mesh.index_count, 0, first_instance..first_instance + count);
+                }
+                first_instance += count;
+            }
+        }
+        self.queue.submit([encoder.finish()]);
+        Ok(())
+    }
+}

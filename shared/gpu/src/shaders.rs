@@ -1,0 +1,60 @@
+//! The one registry of WGSL shaders. Every file in `shaders/` is embedded here with
+//! `include_str!`; a test (`tests/naga_validate.rs`) checks that the directory and this registry
+//! list the same files and that every composed shader validates with naga.
+//!
+//! WGSL has no `#include`: a pipeline shader is composed as `common.wgsl` followed by its own
+//! file ([`ShaderEntry::composed`]).
+
+/// One WGSL file of `shaders/`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ShaderEntry {
+    /// File name inside `shaders/`.
+    pub file_name: &'static str,
+    /// The file's text.
+    pub source: &'static str,
+    /// `true` for a pipeline shader (has `vs_main`/`fs_main` and gets `common.wgsl` prepended);
+    /// `false` for the common struct file.
+    pub is_pipeline: bool,
+}
+
+impl ShaderEntry {
+    /// The source handed to the driver: `common.wgsl` + this file for pipelines, the file alone
+    /// otherwise.
+    pub fn composed(&self) -> String {
+        if self.is_pipeline {
+            format!("{}\n{}", COMMON.source, self.source)
+        } else {
+            self.source.to_owned()
+        }
+    }
+}
+
+/// Shared structs (`Camera`, `Material`).
+pub const COMMON: ShaderEntry = ShaderEntry {
+    file_name: "common.wgsl",
+    source: include_str!("../../../shaders/common.wgsl"),
+    is_pipeline: false,
+};
+
+/// The lit mesh pipeline (Lambert + GGX, directional light + hemisphere ambient).
+pub const MESH: ShaderEntry = ShaderEntry {
+    file_name: "mesh.wgsl",
+    source: include_str!("../../../shaders/mesh.wgsl"),
+    is_pipeline: true,
+};
+
+/// Every registered shader.
+pub const ALL: &[ShaderEntry] = &[COMMON, MESH];
+
+/// Vertex entry point used by every pipeline.
+pub const VERTEX_ENTRY: &str = "vs_main";
+/// Fragment entry point used by every pipeline.
+pub const FRAGMENT_ENTRY: &str = "fs_main";
+
+/// Creates the wgpu module for a pipeline shader.
+pub fn create_module(device: &wgpu::Device, entry: &ShaderEntry) -> wgpu::ShaderModule {
+    device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(entry.file_name),
+        source: wgpu::ShaderSource::Wgsl(entry.composed().into()),
+    })
+}
