@@ -19,6 +19,8 @@
 //! ```
 
 pub mod camera;
+pub mod formats;
+pub mod gltf_io;
 pub mod mesh;
 pub mod pose;
 pub mod scene;
