@@ -1,0 +1,78 @@
+// Drives the system Chromium through the DevTools protocol (playwright-core, never a downloaded
+// browser), opens URL, waits in real time until the app reports its state in the DOM, then
+// screenshots the canvas (or the page when the canvas is hidden) to OUT.png and prints one JSON
+// line with what it saw. Used by tests/tests/browser_e2e.rs.
+//
+//   node check_render.mjs URL OUT.png [--gpu=swiftshader|none|blink-off] [--timeout-ms=N]
+//
+// --gpu=swiftshader (default): WebGPU on SwiftShader (TOOLCHAIN.md section 3).
+// --gpu=none: the same headless browser without the WebGPU flags (no adapter is offered).
+// --gpu=blink-off: additionally --disable-blink-features=WebGPU (navigator.gpu is undefined).
+import { chromium } from "playwright-core";
+
+const [url, out, ...rest] = process.argv.slice(2);
+if (!url || !out) {
+  console.error("usage: node check_render.mjs URL OUT.png [--gpu=swiftshader|none|blink-off] [--timeout-ms=N]");
+  process.exit(2);
+}
+const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split("=")));
+const gpu = opt.gpu ?? "swiftshader";
+const timeoutMs = Number(opt["timeout-ms"] ?? 90000);
+const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
+
+// Playwright adds --headless, --no-sandbox (chromiumSandbox false), its own temporary
+// --user-data-dir and --enable-features=CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies;
+// our --enable-features repeats those two so that whichever copy Chromium keeps, all are on.
+const common = ["--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"];
+const webgpu = [
+  "--enable-unsafe-webgpu",
+  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
+  "--use-vulkan=swiftshader",
+  "--use-angle=vulkan",
+  "--use-webgpu-adapter=swiftshader",
+];
+const args = gpu === "swiftshader" ? [...common, ...webgpu] : gpu === "blink-off" ? [...common, "--disable-blink-features=WebGPU"] : common;
+
+const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+const result = { url, gpu, state: null, frames: 0, adapter: null, message: null, navigatorGpu: null, console: [], screenshot: out };
+try {
+  const page = await browser.newPage({ viewport: { width: 800, height: 600 }, deviceScaleFactor: 1 });
+  page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
+  page.on("pageerror", (e) => result.console.push(`pageerror: ${e.message}`));
+  await page.goto(url, { waitUntil: "load", timeout: 60000 });
+  await page.waitForFunction(
+    () => {
+      const b = document.body;
+      const s = b && b.dataset.appState;
+      return s === "no-webgpu" || s === "error" || (s === "ready" && Number(b.dataset.framesRendered ?? 0) >= 1);
+    },
+    null,
+    { timeout: timeoutMs, polling: 100 },
+  );
+  // Let the presented frame reach the compositor before reading pixels.
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  Object.assign(
+    result,
+    await page.evaluate(() => ({
+      state: document.body.dataset.appState,
+      frames: Number(document.body.dataset.framesRendered ?? 0),
+      adapter: document.body.dataset.adapter ?? null,
+      message: document.getElementById("status-message")?.textContent ?? null,
+      navigatorGpu: typeof navigator.gpu,
+    })),
+  );
+  const canvas = page.locator("#viewport");
+  const canvasVisible = (await canvas.count()) > 0 && (await canvas.isVisible());
+  result.canvasVisible = canvasVisible;
+  if (canvasVisible) {
+    await canvas.screenshot({ path: out });
+  } else {
+    await page.screenshot({ path: out });
+  }
+} catch (e) {
+  result.error = String(e && e.message ? e.message : e);
+} finally {
+  await browser.close();
+}
+console.log(JSON.stringify(result));
+process.exit(result.error ? 1 : 0);
