@@ -104,3 +104,39 @@ mod tests {
         assert!(tangent.dot(normal).abs() < 1e-6);
     }
 }
+
+/// Twin of `ConditionView` in `shaders/condition.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct ConditionViewUniform {
+    pub clip_from_object: [[f32; 4]; 4],
+    pub camera_from_object: [[f32; 4]; 4],
+    /// Width, height (pixels), depth-edge threshold (fraction of depth), unused.
+    pub params: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<ConditionViewUniform>() == 144);
+
+/// Twin of `BackprojectView` in `shaders/backproject.wgsl` (storage array element).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct BackprojectViewGpu {
+    pub camera_from_object: [[f32; 4]; 4],
+    /// fx, fy, cx, cy (pixels).
+    pub intrinsics: [f32; 4],
+    /// Camera position in the object frame, weight in `[3]`.
+    pub camera_position_weight: [f32; 4],
+    /// Width, height, near distance, unused.
+    pub size_near: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<BackprojectViewGpu>() == 112);
+
+/// Twin of `BackprojectParams` in `shaders/backproject.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct BackprojectParamsGpu {
+    /// Texture width, height, number of views, unused.
+    pub sizes: [u32; 4],
+    /// cos(maximum angle), depth tolerance (fraction of depth), unused x2.
+    pub thresholds: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<BackprojectParamsGpu>() == 32);

@@ -27,7 +27,9 @@
 //! # #[cfg(target_arch = "wasm32")] fn main() {}
 //! ```
 
+pub mod backproject;
 pub mod camera;
+pub mod condition;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod context;
 pub mod gpu_types;

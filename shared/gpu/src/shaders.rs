@@ -43,8 +43,24 @@ pub const MESH: ShaderEntry = ShaderEntry {
     is_pipeline: true,
 };
 
+/// Geometry-condition maps (paper Sec. 3.3): render pass `vs_main`/`fs_main` (position + depth,
+/// normal, UV per pixel) and compute entry `cs_edges` (depth edges).
+pub const CONDITION: ShaderEntry = ShaderEntry {
+    file_name: "condition.wgsl",
+    source: include_str!("../../../shaders/condition.wgsl"),
+    is_pipeline: true,
+};
+
+/// Texture back-projection (paper Sec. 3.3): UV-atlas render pass `vs_main`/`fs_main` and the
+/// per-texel gather, compute entry `cs_backproject`.
+pub const BACKPROJECT: ShaderEntry = ShaderEntry {
+    file_name: "backproject.wgsl",
+    source: include_str!("../../../shaders/backproject.wgsl"),
+    is_pipeline: true,
+};
+
 /// Every registered shader.
-pub const ALL: &[ShaderEntry] = &[COMMON, MESH];
+pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT];
 
 /// Vertex entry point used by every pipeline.
 pub const VERTEX_ENTRY: &str = "vs_main";
