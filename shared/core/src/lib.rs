@@ -18,13 +18,17 @@
 //! assert!((px.x - 320.0).abs() < 1e-6 && (px.y - 240.0).abs() < 1e-6);
 //! ```
 
-pub mod backproject;
 pub mod camera;
 pub mod formats;
 pub mod gltf_io;
+pub mod depth_prior;
+pub mod image2d;
+pub mod inpaint;
+pub mod instances;
+pub mod planes;
+pub mod relief;
 pub mod mesh;
 pub mod pose;
 pub mod scene;
-pub mod views;
 
 pub use glam;

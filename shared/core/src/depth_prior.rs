@@ -1,0 +1,245 @@
+//! Camera intrinsics helpers and a geometric depth prior for photos that come without depth:
+//! the embedded default of the depth/pointmap role (the paper estimates a pointmap with DUSt3R,
+//! Sec. 3.1; DESIGN.md §4 asks for a documented geometric prior when no model is installed).
+//!
+//! The prior's assumptions (all in [`DepthPriorConfig`]):
+//! - the camera is a pinhole with an assumed vertical field of view unless intrinsics are known
+//!   (EXIF 35 mm-equivalent focal length: [`intrinsics_from_35mm`]);
+//! - the objects stand on one support plane (floor or table) below the camera, at an assumed
+//!   camera height, seen with an assumed downward pitch and no roll. The horizon row follows
+//!   from the pitch; when some object's lowest pixels lie above that horizon, the horizon is
+//!   raised just above them (the pitch is estimated from the lowest mask pixels);
+//! - each instance touches the support at its lowest mask pixels (the contact points); its depth
+//!   is the ray-plane intersection there, and it is modelled as a fronto-parallel surface at that
+//!   depth whose silhouette edges recede (a slightly rounded front, see
+//!   [`DepthPriorConfig::roundness`]);
+//! - background: the support plane below the horizon, a fronto-parallel far wall elsewhere (and
+//!   wherever the plane would be farther than the wall).
+//!
+//! The depth is metric only up to the assumed camera height: scaling the height scales the scene.
+
+use crate::camera::PinholeCamera;
+use crate::image2d::{GrayF32Image, Mask};
+use crate::planes::Plane;
+use glam::{Vec2, Vec3};
+
+/// Diagonal of a 36 x 24 mm full frame (mm): the reference of 35 mm-equivalent focal lengths
+/// (CIPA DC-008 / EXIF `FocalLengthIn35mmFilm` is defined by the diagonal angle of view).
+pub const FULL_FRAME_DIAGONAL_MM: f32 = 43.266_615;
+
+/// Default assumed vertical field of view (degrees) when nothing is known: 60 deg, about a
+/// 28 mm-equivalent lens in landscape, typical of phone main cameras (which range 24-28 mm).
+pub const DEFAULT_FOV_Y_DEG: f32 = 60.0;
+
+/// Errors of the intrinsics helpers and the depth prior.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DepthPriorError {
+    #[error("image size {0}x{1} is empty")]
+    EmptyImage(u32, u32),
+    #[error("invalid {what}: {value}")]
+    BadParameter { what: &'static str, value: f32 },
+    #[error("instance mask {index} is {got:?}, the image is {expected:?}")]
+    MaskSize { index: usize, got: (u32, u32), expected: (u32, u32) },
+}
+
+/// Intrinsics from an EXIF 35 mm-equivalent focal length (mm): `f_px = f_35 / 43.27 mm * diagonal
+/// in pixels` (principal point at the image centre, square pixels).
+///
+/// # Errors
+/// [`DepthPriorError`] for an empty image or a non-positive focal length.
+pub fn intrinsics_from_35mm(focal_35mm_mm: f32, width: u32, height: u32) -> Result<PinholeCamera, DepthPriorError> {
+    if width == 0 || height == 0 {
+        return Err(DepthPriorError::EmptyImage(width, height));
+    }
+    if !(focal_35mm_mm.is_finite() && focal_35mm_mm > 0.0) {
+        return Err(DepthPriorError::BadParameter { what: "35 mm focal length", value: focal_35mm_mm });
+    }
+    let diag = ((width as f32).powi(2) + (height as f32).powi(2)).sqrt();
+    let f = focal_35mm_mm / FULL_FRAME_DIAGONAL_MM * diag;
+    Ok(PinholeCamera::new(f, f, 0.5 * width as f32, 0.5 * height as f32, width, height))
+}
+
+/// Intrinsics from an assumed vertical field of view (degrees).
+///
+/// # Errors
+/// [`DepthPriorError`] for an empty image or a field of view outside (0, 180) degrees.
+pub fn intrinsics_from_fov(fov_y_deg: f32, width: u32, height: u32) -> Result<PinholeCamera, DepthPriorError> {
+    if width == 0 || height == 0 {
+        return Err(DepthPriorError::EmptyImage(width, height));
+    }
+    if !(fov_y_deg > 0.0 && fov_y_deg < 180.0) {
+        return Err(DepthPriorError::BadParameter { what: "vertical field of view (deg)", value: fov_y_deg });
+    }
+    Ok(PinholeCamera::from_fov_y(fov_y_deg.to_radians(), width, height))
+}
+
+/// Intrinsics from what is known: the 35 mm-equivalent focal length when present, else the
+/// assumed vertical field of view.
+///
+/// # Errors
+/// See [`intrinsics_from_35mm`] and [`intrinsics_from_fov`].
+pub fn intrinsics_or_assumed(focal_35mm_mm: Option<f32>, fov_y_deg: f32, width: u32, height: u32) -> Result<PinholeCamera, DepthPriorError> {
+    match focal_35mm_mm {
+        Some(f) => intrinsics_from_35mm(f, width, height),
+        None => intrinsics_from_fov(fov_y_deg, width, height),
+    }
+}
+
+/// Settings of [`depth_prior`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthPriorConfig {
+    /// Camera height above the support plane (metres). 1.0 m: a photo taken while seated at, or
+    /// standing over, a table; the whole scene scales with it.
+    pub camera_height_m: f32,
+    /// Downward pitch of the optical axis (degrees). 30 deg: a typical "objects on a table" shot.
+    pub pitch_down_deg: f32,
+    /// Contact points must lie at least this many pixels below the horizon; otherwise the
+    /// horizon (pitch) is moved up to satisfy it.
+    pub horizon_margin_px: f32,
+    /// Contact points are the lowest mask pixel of every column whose lowest pixel is within this
+    /// share of the box height from the mask's bottom row.
+    pub contact_band: f32,
+    /// The far wall sits at `max(far_wall_min_m, far_wall_factor * farthest contact depth)`.
+    pub far_wall_min_m: f32,
+    pub far_wall_factor: f32,
+    /// How far the silhouette edges of an instance recede behind its contact depth, as a share
+    /// of its half width (0 = flat card, 1 = half-cylinder-like).
+    pub roundness: f32,
+}
+
+impl Default for DepthPriorConfig {
+    fn default() -> Self {
+        Self { camera_height_m: 1.0, pitch_down_deg: 30.0, horizon_margin_px: 4.0, contact_band: 0.1, far_wall_min_m: 3.0, far_wall_factor: 1.5, roundness: 0.5 }
+    }
+}
+
+/// Output of [`depth_prior`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthPriorResult {
+    /// Dense depth (metres along the optical axis) at image size.
+    pub depth: GrayF32Image,
+    /// The support plane in the camera frame (normal = up, towards the camera).
+    pub support: Plane,
+    /// Gravity-up direction in the camera frame.
+    pub up_in_camera: Vec3,
+    /// Pitch actually used (degrees, after the horizon adjustment).
+    pub pitch_down_deg: f32,
+    /// Image row of the horizon (may lie outside the image).
+    pub horizon_row: f32,
+    /// Far wall depth (metres).
+    pub far_wall_m: f32,
+    /// Per instance: contact depth (metres) and its contact pixels.
+    pub instance_depth_m: Vec<f32>,
+    pub contact_pixels: Vec<Vec<Vec2>>,
+}
+
+/// Lowest mask pixel of every column within the bottom band of the mask.
+pub fn contact_pixels(mask: &Mask, band: f32) -> Vec<Vec2> {
+    let Some(b) = mask.bounding_box() else { return Vec::new() };
+    let limit = b.y1 as f32 - 1.0 - band.max(0.0) * b.height() as f32;
+    let mut out = Vec::new();
+    for x in b.x0..b.x1 {
+        if let Some(y) = (b.y0..b.y1).rev().find(|&y| mask.get(x, y)) {
+            if y as f32 >= limit {
+                out.push(Vec2::new(x as f32, y as f32));
+            }
+        }
+    }
+    out
+}
+
+/// Builds the geometric depth prior (see the module docs).
+///
+/// # Errors
+/// [`DepthPriorError`] for bad parameters or masks of the wrong size.
+pub fn depth_prior(camera: &PinholeCamera, instance_masks: &[Mask], config: &DepthPriorConfig) -> Result<DepthPriorResult, DepthPriorError> {
+    let (w, h) = (camera.width, camera.height);
+    if w == 0 || h == 0 {
+        return Err(DepthPriorError::EmptyImage(w, h));
+    }
+    if !(config.camera_height_m.is_finite() && config.camera_height_m > 0.0) {
+        return Err(DepthPriorError::BadParameter { what: "camera height (m)", value: config.camera_height_m });
+    }
+    if !(config.pitch_down_deg > -89.0 && config.pitch_down_deg < 89.0) {
+        return Err(DepthPriorError::BadParameter { what: "pitch (deg)", value: config.pitch_down_deg });
+    }
+    for (index, m) in instance_masks.iter().enumerate() {
+        if m.size() != (w, h) {
+            return Err(DepthPriorError::MaskSize { index, got: m.size(), expected: (w, h) });
+        }
+    }
+    let contacts: Vec<Vec<Vec2>> = instance_masks.iter().map(|m| contact_pixels(m, config.contact_band)).collect();
+    // Horizon row for a pitch theta (down positive): v_h = cy - fy tan(theta).
+    let mut pitch = config.pitch_down_deg.to_radians();
+    let mut horizon = camera.cy - camera.fy * pitch.tan();
+    if let Some(top_contact) = contacts.iter().flatten().map(|p| p.y).min_by(|a, b| a.total_cmp(b)) {
+        if top_contact < horizon + config.horizon_margin_px {
+            horizon = top_contact - config.horizon_margin_px;
+            pitch = ((camera.cy - horizon) / camera.fy).atan();
+        }
+    }
+    let down = Vec3::new(0.0, pitch.cos(), pitch.sin());
+    let up = -down;
+    let support = Plane { normal: up, offset: config.camera_height_m };
+    let plane_depth = |px: Vec2| -> Option<f32> {
+        let dir = camera.unproject(px, 1.0);
+        support.intersect_ray(dir)
+    };
+    let instance_depth_m: Vec<f32> = contacts
+        .iter()
+        .map(|c| {
+            let mut d: Vec<f32> = c.iter().filter_map(|&p| plane_depth(p)).collect();
+            d.sort_by(|a, b| a.total_cmp(b));
+            d.get(d.len() / 2).copied().unwrap_or(f32::NAN)
+        })
+        .collect();
+    let farthest = instance_depth_m.iter().copied().filter(|d| d.is_finite()).fold(0.0f32, f32::max);
+    let far_wall = config.far_wall_min_m.max(config.far_wall_factor * farthest);
+
+    let mut depth = GrayF32Image::new(w, h, far_wall);
+    for y in 0..h {
+        for x in 0..w {
+            if let Some(z) = plane_depth(Vec2::new(x as f32, y as f32)) {
+                depth.set(x, y, z.min(far_wall));
+            }
+        }
+    }
+    // Instances, far to near so that nearer ones win where masks overlap.
+    let mut order: Vec<usize> = (0..instance_masks.len()).filter(|&i| instance_depth_m[i].is_finite()).collect();
+    order.sort_by(|&a, &b| instance_depth_m[b].total_cmp(&instance_depth_m[a]));
+    for i in order {
+        let m = &instance_masks[i];
+        let z_c = instance_depth_m[i].min(far_wall);
+        let Some(b) = m.bounding_box() else { continue };
+        let half_width_m = 0.5 * b.width() as f32 * z_c / camera.fx;
+        let dist = m.distance_to_boundary();
+        let dmax = dist.data.iter().copied().fold(0.0f32, f32::max).max(1.0);
+        for y in b.y0..b.y1 {
+            for x in b.x0..b.x1 {
+                if !m.get(x, y) {
+                    continue;
+                }
+                let r = 1.0 - (dist.get(x, y) / dmax).min(1.0);
+                let recede = config.roundness * half_width_m * (1.0 - (1.0 - r * r).max(0.0).sqrt());
+                depth.set(x, y, (z_c + recede).min(far_wall));
+            }
+        }
+    }
+    Ok(DepthPriorResult { depth, support, up_in_camera: up, pitch_down_deg: pitch.to_degrees(), horizon_row: horizon, far_wall_m: far_wall, instance_depth_m, contact_pixels: contacts })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn full_frame_50mm() {
+        // A 36x24 image at "50 mm": f_px = 50 / 43.27 * diag = 50 px per mm -> f = 50 * 1 (1 px = 1 mm).
+        let cam = intrinsics_from_35mm(50.0, 36, 24).unwrap();
+        assert!((cam.fx - 50.0).abs() < 1e-3, "{}", cam.fx);
+        assert!(intrinsics_from_35mm(0.0, 36, 24).is_err());
+        assert!(intrinsics_from_fov(60.0, 0, 24).is_err());
+        let c = intrinsics_or_assumed(None, 60.0, 640, 480).unwrap();
+        assert!((c.fov_y_rad().to_degrees() - 60.0).abs() < 1e-3);
+    }
+}

@@ -1,0 +1,374 @@
+//! Closed relief meshes lifted from an instance's depth and mask: the embedded default of the
+//! image-to-3D role (paper Sec. 3.1 uses Hunyuan3D 2.5; DESIGN.md §4 names this as the
+//! no-weights fallback).
+//!
+//! Construction (all in the input camera's OpenCV frame, metres):
+//! 1. The mask is cut into square cells of [`ReliefConfig::cell_px`] pixels; a cell is inside when
+//!    at least half of its pixels are. Only the largest 4-connected group of cells is kept, and
+//!    cells that touch another only at a corner get one of the two shared neighbours added, so
+//!    that every vertex is manifold. Holes in the mask are kept (a mug handle stays a handle)
+//!    unless [`ReliefConfig::fill_holes`] is set.
+//! 2. Front surface: one vertex per cell corner, back-projected at the mean of the adjacent
+//!    cells' depths (each cell's depth is the median of its valid depth pixels; invalid depth is
+//!    filled from its neighbours first).
+//! 3. Back surface: the front depth mirrored about a back plane at `median front depth +
+//!    thickness / 2`, where the thickness is the mask's width in metres times
+//!    [`ReliefConfig::depth_to_width`] (objects are taken to be roughly as deep as wide), and at
+//!    least [`ReliefConfig::min_thickness_fraction`] of it behind the front. Back vertices lie on
+//!    the same camera rays as the front ones, so the silhouette seen from the input camera is the
+//!    mask exactly.
+//! 4. Side walls join front and back along every boundary edge of the cell set (outer and hole
+//!    boundaries), so the mesh is closed (every edge in exactly two triangles) and consistently
+//!    oriented with outward normals.
+//!
+//! UVs: front and back vertices both use the image coordinates of their pixel inside the texture
+//! crop (the mask's bounding box plus a margin), so the back shows the mirrored photo and the
+//! side walls stretch the boundary pixels; the crop is the base colour texture.
+
+use crate::camera::PinholeCamera;
+use crate::image2d::{check_same_size, fill_invalid_depth, GrayF32Image, ImageError, Mask, PixelBox};
+use crate::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use crate::pose::Similarity;
+use glam::{Quat, Vec2, Vec3};
+use std::collections::HashSet;
+
+/// Errors of relief meshing.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReliefError {
+    #[error(transparent)]
+    Image(#[from] ImageError),
+    #[error("the mask has no cell of {0}x{0} pixels at least half inside")]
+    EmptyMask(u32),
+    #[error("the instance has no valid depth inside its mask")]
+    NoDepth,
+    #[error("cell size must be at least 1 pixel")]
+    BadCellSize,
+}
+
+/// Settings of [`relief_mesh`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReliefConfig {
+    /// Cell side in pixels (the grid resolution of the front surface). When `max_cells_across`
+    /// asks for fewer cells, the cell grows.
+    pub cell_px: u32,
+    /// Largest number of cells along the longer side of the mask's box.
+    pub max_cells_across: u32,
+    /// Object depth (front to back) as a multiple of its width in metres.
+    pub depth_to_width: f32,
+    /// Smallest front-to-back gap, as a fraction of the thickness.
+    pub min_thickness_fraction: f32,
+    /// Fill holes of the mask before meshing (otherwise holes become tunnels).
+    pub fill_holes: bool,
+    /// Margin (pixels) of the texture crop around the mask's box.
+    pub texture_margin_px: u32,
+    /// Centre the mesh at its bounding-box centre and return the offset as `camera_from_object`
+    /// (otherwise the mesh is in camera coordinates and the pose is the identity).
+    pub centre: bool,
+}
+
+impl Default for ReliefConfig {
+    fn default() -> Self {
+        Self { cell_px: 4, max_cells_across: 96, depth_to_width: 1.0, min_thickness_fraction: 0.1, fill_holes: false, texture_margin_px: 2, centre: true }
+    }
+}
+
+/// Output of [`relief_mesh`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReliefResult {
+    /// The closed, textured mesh (object frame when `centre`, else camera frame).
+    pub mesh: Mesh,
+    /// Maps mesh coordinates to camera-frame metres.
+    pub camera_from_object: Similarity,
+    /// Front-to-back thickness used (metres).
+    pub thickness_m: f32,
+    /// The crop of the photo used as texture (pixel box in the input image).
+    pub texture_box: PixelBox,
+    /// Number of cells meshed.
+    pub cells: usize,
+}
+
+/// Builds a closed relief mesh for one instance.
+///
+/// `depth` holds metres along the optical axis (0 or non-finite = unknown); `photo` gives the
+/// texture. All three rasters must have the camera's image size.
+///
+/// # Errors
+/// [`ReliefError`] on size mismatch, an empty mask, no valid depth in the mask, or a zero cell.
+pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera: &PinholeCamera, config: &ReliefConfig) -> Result<ReliefResult, ReliefError> {
+    check_same_size((photo.width, photo.height), mask.size())?;
+    check_same_size(depth.size(), mask.size())?;
+    check_same_size((camera.width, camera.height), mask.size())?;
+    if config.cell_px == 0 || config.max_cells_across == 0 {
+        return Err(ReliefError::BadCellSize);
+    }
+    let mask = if config.fill_holes { mask.fill_holes() } else { mask.clone() };
+    let bbox = mask.bounding_box().ok_or(ReliefError::EmptyMask(config.cell_px))?;
+    let longer = bbox.width().max(bbox.height());
+    let cell = config.cell_px.max(longer.div_ceil(config.max_cells_across));
+
+    // Depth: fill holes inside the mask (from valid pixels anywhere near it).
+    let region = mask.dilate(cell);
+    let depth = fill_invalid_depth(depth, Some(&region));
+
+    // Cell occupancy.
+    let gw = bbox.width().div_ceil(cell) as i64;
+    let gh = bbox.height().div_ceil(cell) as i64;
+    let mut inside = vec![false; (gw * gh) as usize];
+    let mut cell_depth = vec![0.0f32; (gw * gh) as usize];
+    let mut samples = Vec::new();
+    for cj in 0..gh {
+        for ci in 0..gw {
+            let (x0, y0) = (bbox.x0 + ci as u32 * cell, bbox.y0 + cj as u32 * cell);
+            let (x1, y1) = ((x0 + cell).min(mask.width), (y0 + cell).min(mask.height));
+            let (mut count, mut total) = (0u32, 0u32);
+            samples.clear();
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    total += 1;
+                    if mask.get(x, y) {
+                        count += 1;
+                        let d = depth.get(x, y);
+                        if d > 0.0 {
+                            samples.push(d);
+                        }
+                    }
+                }
+            }
+            let k = (cj * gw + ci) as usize;
+            if 2 * count >= cell * cell && total > 0 && !samples.is_empty() {
+                inside[k] = true;
+                cell_depth[k] = median(&mut samples);
+            }
+        }
+    }
+    if !inside.iter().any(|&b| b) {
+        return Err(if mask.area() > 0 { ReliefError::NoDepth } else { ReliefError::EmptyMask(config.cell_px) });
+    }
+    let cells_mask = Mask { width: gw as u32, height: gh as u32, data: inside };
+    let mut cells_mask = cells_mask.largest_component();
+    make_vertex_manifold(&mut cells_mask);
+    // Cells added by the manifold repair need a depth: the mean of their inside neighbours.
+    for k in 0..cells_mask.data.len() {
+        if cells_mask.data[k] && cell_depth[k] <= 0.0 {
+            let (ci, cj) = ((k as i64) % gw, (k as i64) / gw);
+            let (mut s, mut c) = (0.0, 0);
+            for (dx, dy) in crate::image2d::NEIGHBOURS_8 {
+                let (x, y) = (ci + dx, cj + dy);
+                if x >= 0 && y >= 0 && x < gw && y < gh && cell_depth[(y * gw + x) as usize] > 0.0 {
+                    s += cell_depth[(y * gw + x) as usize];
+                    c += 1;
+                }
+            }
+            cell_depth[k] = if c > 0 { s / c as f32 } else { 1.0 };
+        }
+    }
+    let at = |ci: i64, cj: i64| ci >= 0 && cj >= 0 && ci < gw && cj < gh && cells_mask.data[(cj * gw + ci) as usize];
+
+    // Corner vertices: (gw + 1) x (gh + 1) lattice; index map.
+    let lw = gw + 1;
+    let mut corner_index = vec![u32::MAX; ((gw + 1) * (gh + 1)) as usize];
+    let mut front_pixels: Vec<Vec2> = Vec::new();
+    let mut front_depths: Vec<f32> = Vec::new();
+    for vj in 0..=gh {
+        for vi in 0..=gw {
+            let (mut s, mut c) = (0.0f32, 0u32);
+            for (ci, cj) in [(vi - 1, vj - 1), (vi, vj - 1), (vi - 1, vj), (vi, vj)] {
+                if at(ci, cj) {
+                    s += cell_depth[(cj * gw + ci) as usize];
+                    c += 1;
+                }
+            }
+            if c > 0 {
+                corner_index[(vj * lw + vi) as usize] = front_pixels.len() as u32;
+                // Corner (vi, vj) is the pixel-edge point between pixel centres.
+                let px = Vec2::new(bbox.x0 as f32 + (vi as u32 * cell) as f32 - 0.5, bbox.y0 as f32 + (vj as u32 * cell) as f32 - 0.5);
+                front_pixels.push(px);
+                front_depths.push(s / c as f32);
+            }
+        }
+    }
+    let nv = front_pixels.len();
+
+    // Thickness from the mask's width in metres at the median depth.
+    let mut sorted = front_depths.clone();
+    let z_med = median(&mut sorted);
+    let width_m = bbox.width() as f32 * z_med / camera.fx;
+    let thickness = (width_m * config.depth_to_width).max(1e-4);
+    let z_mirror = z_med + 0.5 * thickness;
+    let min_gap = config.min_thickness_fraction * thickness;
+
+    let tex_box = bbox.padded(config.texture_margin_px, photo.width, photo.height);
+    let uv_of = |p: Vec2| Vec2::new((p.x + 0.5 - tex_box.x0 as f32) / tex_box.width() as f32, (p.y + 0.5 - tex_box.y0 as f32) / tex_box.height() as f32);
+
+    let mut positions = Vec::with_capacity(2 * nv);
+    let mut uvs = Vec::with_capacity(2 * nv);
+    for k in 0..nv {
+        positions.push(camera.unproject(front_pixels[k], front_depths[k]));
+        uvs.push(uv_of(front_pixels[k]));
+    }
+    for k in 0..nv {
+        let zf = front_depths[k];
+        let zb = (2.0 * z_mirror - zf).max(zf + min_gap);
+        positions.push(camera.unproject(front_pixels[k], zb));
+        uvs.push(uv_of(front_pixels[k]));
+    }
+
+    // Front triangles: normal towards the camera (-z). In pixel axes (x right, y down) with
+    // camera z forward, (a, c, b) of a quad a=(i,j) b=(i+1,j) c=(i+1,j+1) d=(i,j+1) faces -z.
+    let mut indices = Vec::new();
+    let mut directed: HashSet<(u32, u32)> = HashSet::new();
+    let mut front_tris = Vec::new();
+    for cj in 0..gh {
+        for ci in 0..gw {
+            if !at(ci, cj) {
+                continue;
+            }
+            let v = |i: i64, j: i64| corner_index[(j * lw + i) as usize];
+            let (a, b, c, d) = (v(ci, cj), v(ci + 1, cj), v(ci + 1, cj + 1), v(ci, cj + 1));
+            front_tris.push([a, c, b]);
+            front_tris.push([a, d, c]);
+        }
+    }
+    for t in &front_tris {
+        for e in 0..3 {
+            directed.insert((t[e], t[(e + 1) % 3]));
+        }
+    }
+    let off = nv as u32;
+    for t in &front_tris {
+        indices.extend_from_slice(t);
+        // Back: reversed winding.
+        indices.extend_from_slice(&[t[0] + off, t[2] + off, t[1] + off]);
+    }
+    // Side walls along boundary edges (directed edge p->q of the front without its reverse).
+    for t in &front_tris {
+        for e in 0..3 {
+            let (p, q) = (t[e], t[(e + 1) % 3]);
+            if !directed.contains(&(q, p)) {
+                indices.extend_from_slice(&[q, p, p + off]);
+                indices.extend_from_slice(&[q, p + off, q + off]);
+            }
+        }
+    }
+
+    let texture = crop(photo, tex_box);
+    let material = PbrMaterial { name: "relief".to_owned(), base_color_factor: [1.0; 4], base_color_texture: Some(texture), ..PbrMaterial::default() };
+    let mut mesh = Mesh { positions, normals: Vec::new(), uvs, colors: Vec::new(), indices, material };
+    let mut camera_from_object = Similarity::new(Quat::IDENTITY, Vec3::ZERO, 1.0);
+    if config.centre {
+        if let Some((lo, hi)) = mesh.bounds() {
+            let c = 0.5 * (lo + hi);
+            for p in &mut mesh.positions {
+                *p -= c;
+            }
+            camera_from_object.translation = c;
+        }
+    }
+    mesh.compute_normals();
+    Ok(ReliefResult { mesh, camera_from_object, thickness_m: thickness, texture_box: tex_box, cells: cells_mask.area() })
+}
+
+/// Adds cells until no two cells touch only at a corner (a non-manifold vertex).
+fn make_vertex_manifold(cells: &mut Mask) {
+    let (w, h) = (cells.width as i64, cells.height as i64);
+    loop {
+        let mut changed = false;
+        for j in 0..h - 1 {
+            for i in 0..w - 1 {
+                let a = cells.get(i as u32, j as u32);
+                let b = cells.get(i as u32 + 1, j as u32);
+                let c = cells.get(i as u32, j as u32 + 1);
+                let d = cells.get(i as u32 + 1, j as u32 + 1);
+                if a && d && !b && !c {
+                    cells.set(i as u32 + 1, j as u32, true);
+                    changed = true;
+                } else if b && c && !a && !d {
+                    cells.set(i as u32, j as u32, true);
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+}
+
+fn median(v: &mut [f32]) -> f32 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Copies a box of an image.
+pub fn crop(image: &Rgba8Image, b: PixelBox) -> Rgba8Image {
+    let b = b.clamped(image.width, image.height);
+    let mut out = Rgba8Image::new(b.width().max(1), b.height().max(1), [0, 0, 0, 255]);
+    for y in 0..b.height() {
+        for x in 0..b.width() {
+            out.set(x, y, image.get(b.x0 + x, b.y0 + y));
+        }
+    }
+    out
+}
+
+/// Topology report of a triangle mesh (used by tests and by callers that accept user meshes).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshTopology {
+    /// Every undirected edge is used by exactly two triangles.
+    pub closed: bool,
+    /// Every directed edge occurs at most once and its reverse exactly once (consistent winding).
+    pub consistently_oriented: bool,
+    /// Every vertex's triangle fan is one disc (single cycle of neighbours).
+    pub vertex_manifold: bool,
+    /// Signed volume (positive for outward-facing counter-clockwise triangles).
+    pub signed_volume: f64,
+    /// V - E + F.
+    pub euler_characteristic: i64,
+}
+
+/// Checks closedness, orientation and vertex-manifoldness, and computes the signed volume.
+pub fn mesh_topology(mesh: &Mesh) -> MeshTopology {
+    use std::collections::HashMap;
+    let mut undirected: HashMap<(u32, u32), u32> = HashMap::new();
+    let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
+    let mut volume = 0.0f64;
+    for t in mesh.indices.chunks_exact(3) {
+        for e in 0..3 {
+            let (a, b) = (t[e], t[(e + 1) % 3]);
+            *directed.entry((a, b)).or_default() += 1;
+            *undirected.entry((a.min(b), a.max(b))).or_default() += 1;
+        }
+        let [p, q, r] = [t[0], t[1], t[2]].map(|i| mesh.positions[i as usize].as_dvec3());
+        volume += p.dot(q.cross(r)) / 6.0;
+    }
+    let closed = undirected.values().all(|&c| c == 2);
+    let consistently_oriented = directed.iter().all(|(&(a, b), &c)| c == 1 && directed.get(&(b, a)) == Some(&1));
+    // Vertex manifold: the "opposite edges" around each vertex form one cycle.
+    let mut fans: HashMap<u32, Vec<(u32, u32)>> = HashMap::new();
+    for t in mesh.indices.chunks_exact(3) {
+        for e in 0..3 {
+            fans.entry(t[e]).or_default().push((t[(e + 1) % 3], t[(e + 2) % 3]));
+        }
+    }
+    let vertex_manifold = fans.values().all(|fan| {
+        let next: HashMap<u32, u32> = fan.iter().copied().collect();
+        if next.len() != fan.len() {
+            return false;
+        }
+        let start = fan[0].0;
+        let mut cur = start;
+        let mut steps = 0;
+        loop {
+            let Some(&n) = next.get(&cur) else { return false };
+            cur = n;
+            steps += 1;
+            if cur == start || steps > fan.len() {
+                break;
+            }
+        }
+        cur == start && steps == fan.len()
+    });
+    let used: HashSet<u32> = mesh.indices.iter().copied().collect();
+    let euler = used.len() as i64 - undirected.len() as i64 + (mesh.indices.len() / 3) as i64;
+    MeshTopology { closed, consistently_oriented, vertex_manifold, signed_volume: volume, euler_characteristic: euler }
+}

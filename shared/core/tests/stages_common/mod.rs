@@ -1,0 +1,80 @@
+//! Helpers shared by the `stages_*` integration tests: eval-data paths and PNG loading.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use zeroscene_core::image2d::{GrayF32Image, Mask};
+use zeroscene_core::mesh::Rgba8Image;
+
+/// `$ZEROSCENE_EVAL_DATA`, else `<workspace root>/../shared/eval-data`.
+pub fn eval_data() -> PathBuf {
+    std::env::var_os("ZEROSCENE_EVAL_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/eval-data"))
+}
+
+pub fn load_rgba(rel: &str) -> Rgba8Image {
+    let path = eval_data().join(rel);
+    let img = image::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_rgba8();
+    let (w, h) = img.dimensions();
+    Rgba8Image { width: w, height: h, pixels: img.pixels().map(|p| p.0).collect() }
+}
+
+/// A 16-bit depth PNG as metres.
+pub fn load_depth_m(rel: &str, meters_per_unit: f32) -> GrayF32Image {
+    let path = eval_data().join(rel);
+    let img = image::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_luma16();
+    let (w, h) = img.dimensions();
+    GrayF32Image::from_vec(w, h, img.pixels().map(|p| p.0[0] as f32 * meters_per_unit).collect()).unwrap()
+}
+
+/// An 8-bit label PNG.
+pub fn load_labels(rel: &str) -> (u32, u32, Vec<u8>) {
+    let path = eval_data().join(rel);
+    let img = image::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_luma8();
+    let (w, h) = img.dimensions();
+    (w, h, img.pixels().map(|p| p.0[0]).collect())
+}
+
+pub fn label_mask(w: u32, h: u32, labels: &[u8], pred: impl Fn(u8) -> bool) -> Mask {
+    Mask::from_vec(w, h, labels.iter().map(|&l| pred(l)).collect()).unwrap()
+}
+
+/// The YCB-Video frame's intrinsics (from 000001-gt.json).
+pub fn ycbv_camera() -> zeroscene_core::camera::PinholeCamera {
+    let path = eval_data().join("ycbv/000001-gt.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let k = &v["camera"]["K"];
+    let f = |r: usize, c: usize| k[r][c].as_f64().unwrap() as f32;
+    zeroscene_core::camera::PinholeCamera::new(f(0, 0), f(1, 1), f(0, 2), f(1, 2), 640, 480)
+}
+
+pub fn ycbv_meters_per_unit() -> f32 {
+    let text = std::fs::read_to_string(eval_data().join("ycbv/000001-gt.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["depth"]["meters_per_unit"].as_f64().unwrap() as f32
+}
+
+/// Filled disc mask.
+pub fn disc(w: u32, h: u32, cx: f32, cy: f32, r: f32) -> Mask {
+    let mut m = Mask::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            if (x as f32 - cx).powi(2) + (y as f32 - cy).powi(2) <= r * r {
+                m.set(x, y, true);
+            }
+        }
+    }
+    m
+}
+
+/// Filled rectangle mask `[x0, x1) x [y0, y1)`.
+pub fn rect(w: u32, h: u32, x0: u32, y0: u32, x1: u32, y1: u32) -> Mask {
+    let mut m = Mask::new(w, h);
+    for y in y0..y1.min(h) {
+        for x in x0..x1.min(w) {
+            m.set(x, y, true);
+        }
+    }
+    m
+}
