@@ -18,6 +18,7 @@
 //! assert!((px.x - 320.0).abs() < 1e-6 && (px.y - 240.0).abs() < 1e-6);
 //! ```
 
+pub mod backproject;
 pub mod camera;
 pub mod formats;
 pub mod gltf_io;
@@ -30,5 +31,6 @@ pub mod relief;
 pub mod mesh;
 pub mod pose;
 pub mod scene;
+pub mod views;
 
 pub use glam;
