@@ -1,4 +1,41 @@
 //! `zeroscene`: server and CLI.
-fn main() {
-    println!("zeroscene {}", env!("CARGO_PKG_VERSION"));
+
+use clap::{Parser, Subcommand};
+use zeroscene::cli;
+
+#[derive(Debug, Parser)]
+#[command(name = "zeroscene", version, about = "Single photo -> editable 3D scene (ZeroScene).")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Start the HTTP server (API + web app).
+    Serve(cli::serve::ServeArgs),
+    /// Run the pipeline on one photo and write the scene.
+    Generate(cli::generate::GenerateArgs),
+    /// Time the segmenter (ISNet) at 1024x1024.
+    BenchSegment(cli::bench::BenchSegmentArgs),
+    // --- more subcommands: add a variant here (one line each), e.g.
+    // Layout(cli::layout::LayoutArgs),
+    // Eval(cli::eval::EvalArgs),
+    // Texture(cli::texture::TextureArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Serve(args) => {
+            let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+            runtime.block_on(cli::serve::run(args))
+        }
+        Command::Generate(args) => cli::generate::run(args),
+        Command::BenchSegment(args) => cli::bench::run(args),
+        // --- and dispatch it here (one line each), e.g.
+        // Command::Layout(args) => cli::layout::run(args),
+        // Command::Eval(args) => cli::eval::run(args),
+        // Command::Texture(args) => cli::texture::run(args),
+    }
 }

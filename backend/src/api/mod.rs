@@ -1,0 +1,299 @@
+//! The HTTP API (routes are thin: they validate, then call [`crate::jobs`]) and the static web app.
+//!
+//! Documented by the OpenAPI document at `/api/openapi.json` ([`openapi`]).
+
+pub mod openapi;
+
+use std::convert::Infallible;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use axum::body::Body;
+use axum::extract::{DefaultBodyLimit, Multipart, Path, Request, State};
+use axum::http::{header, StatusCode};
+use axum::middleware::{self, Next};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde_json::json;
+
+use crate::error::ApiError;
+use crate::input::{self, InputError};
+use crate::jobs::store::JobStatus;
+use crate::jobs::{Jobs, SubmitError};
+use crate::pipeline::{AssetFile, Stage};
+
+/// The build version reported by `/api/health`.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Server settings that routes need.
+#[derive(Clone)]
+pub struct AppState {
+    pub jobs: Jobs,
+    /// Bearer token required on `/api/*` (except health and the OpenAPI document), if set.
+    pub token: Option<String>,
+}
+
+/// Builds the whole router: `/api/*` plus the static web app from `static_dir`.
+pub fn router(state: AppState, static_dir: Option<PathBuf>) -> Router {
+    // Multipart bodies hold a photo and a depth map, each at most `max_upload_bytes`.
+    let body_limit = 2 * state.jobs.limits().max_upload_bytes + 64 * 1024;
+    let protected = Router::new()
+        .route("/models", get(models))
+        .route("/scenes", post(create_scene))
+        .route("/scenes/{id}", get(get_scene).delete(cancel_scene))
+        .route("/scenes/{id}/cancel", post(cancel_scene))
+        .route("/scenes/{id}/events", get(scene_events))
+        .route("/scenes/{id}/assets/{name}", get(scene_asset))
+        .route("/scenes/{id}/scene.glb", get(scene_glb))
+        .route("/scenes/{id}/objects/{object}/object.glb", get(object_glb))
+        .route("/scenes/{id}/objects/{object}/stages/{stage}", post(rerun_stage))
+        .route_layer(middleware::from_fn_with_state(state.clone(), require_token));
+    let api = Router::new()
+        .route("/health", get(health))
+        .route("/openapi.json", get(openapi_doc))
+        .merge(protected)
+        .fallback(|| async { ApiError::UnknownAsset("no such API route".to_owned()) })
+        .layer(DefaultBodyLimit::max(body_limit))
+        .with_state(state);
+    let app = Router::new().nest("/api", api);
+    match static_dir.filter(|d| d.join("index.html").is_file()) {
+        Some(dir) => {
+            let index = tower_http::services::ServeFile::new(dir.join("index.html"));
+            app.fallback_service(tower_http::services::ServeDir::new(dir).fallback(index))
+        }
+        None => app.fallback(not_built),
+    }
+}
+
+async fn not_built() -> Html<&'static str> {
+    Html(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>ZeroScene</title></head><body>\
+         <h1>ZeroScene</h1><p>The web app is not built. Run <code>cargo xtask web</code>, then reload.</p>\
+         <p>The API is up: see <a href=\"/api/health\">/api/health</a> and <a href=\"/api/openapi.json\">/api/openapi.json</a>.</p>\
+         </body></html>",
+    )
+}
+
+/// Constant-time comparison, so the token cannot be guessed byte by byte from timings.
+fn tokens_equal(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+async fn require_token(State(state): State<AppState>, request: Request, next: Next) -> Result<Response, ApiError> {
+    if let Some(expected) = &state.token {
+        let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
+        // EventSource cannot send headers: `?token=` is accepted too.
+        let from_query = request.uri().query().and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token=")));
+        let ok = given.or(from_query).is_some_and(|g| tokens_equal(g.as_bytes(), expected.as_bytes()));
+        if !ok {
+            return Err(ApiError::Unauthorized);
+        }
+    }
+    Ok(next.run(request).await)
+}
+
+async fn health(State(state): State<AppState>) -> Json<serde_json::Value> {
+    Json(json!({
+        "status": "ok",
+        "version": VERSION,
+        "models": state.jobs.models().report_json(),
+        "workers": state.jobs.workers(),
+        "queued": state.jobs.queued(),
+        "auth": state.token.is_some(),
+    }))
+}
+
+async fn models(State(state): State<AppState>) -> Json<serde_json::Value> {
+    Json(json!({ "version": VERSION, "models": state.jobs.models().report_json() }))
+}
+
+async fn openapi_doc() -> Json<serde_json::Value> {
+    Json(openapi::document())
+}
+
+/// Reads one multipart field, refusing it once it exceeds `limit` bytes.
+async fn read_field(field: &mut axum::extract::multipart::Field<'_>, limit: usize) -> Result<Vec<u8>, ApiError> {
+    let mut out = Vec::new();
+    while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
+        if out.len() + chunk.len() > limit {
+            return Err(InputError::TooLarge { got: out.len() + chunk.len(), limit }.into());
+        }
+        out.extend_from_slice(&chunk);
+    }
+    Ok(out)
+}
+
+fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::BodyTooLarge(e.body_text())
+    } else {
+        ApiError::Multipart(e.body_text())
+    }
+}
+
+async fn text_field(field: &mut axum::extract::multipart::Field<'_>) -> Result<String, ApiError> {
+    let bytes = read_field(field, 1024).await?;
+    String::from_utf8(bytes).map_err(|_| ApiError::Multipart("a text field is not UTF-8".to_owned()))
+}
+
+async fn create_scene(State(state): State<AppState>, mut multipart: Multipart) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+    let limits = *state.jobs.limits();
+    let (mut photo, mut depth, mut depth_scale, mut intrinsics) = (None, None, None, None);
+    while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
+        let name = field.name().unwrap_or_default().to_owned();
+        match name.as_str() {
+            "photo" => photo = Some(read_field(&mut field, limits.max_upload_bytes).await?),
+            "depth" => depth = Some(read_field(&mut field, limits.max_upload_bytes).await?),
+            "depth_scale" => depth_scale = Some(input::parse_depth_scale(&text_field(&mut field).await?)?),
+            "intrinsics" => intrinsics = Some(input::parse_intrinsics(&text_field(&mut field).await?)?),
+            other => return Err(ApiError::UnknownField(other.chars().take(64).collect())),
+        }
+    }
+    let photo = photo.ok_or(ApiError::MissingField("photo"))?;
+    if depth.is_some() && depth_scale.is_none() {
+        return Err(ApiError::MissingField("depth_scale"));
+    }
+    // Decode now (off the async runtime) so that bad images are refused with a 4xx at once.
+    let checked = {
+        let (photo, depth) = (photo.clone(), depth.clone());
+        tokio::task::spawn_blocking(move || -> Result<(), InputError> {
+            let img = input::decode_photo(&photo, &limits)?;
+            if let (Some(d), Some(s)) = (depth, depth_scale) {
+                input::decode_depth(&d, s, img.width(), img.height(), &limits)?;
+            }
+            Ok(())
+        })
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?
+    };
+    checked?;
+    let jobs = state.jobs.clone();
+    let id = tokio::task::spawn_blocking(move || jobs.submit(&photo, depth.as_deref(), depth_scale, intrinsics))
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?
+        .map_err(|e| match e {
+            SubmitError::QueueFull(n) => ApiError::QueueFull(n),
+            SubmitError::Store(s) => ApiError::Store(s),
+        })?;
+    Ok((StatusCode::CREATED, Json(json!({ "id": id, "status": "queued" }))))
+}
+
+fn job_or_404(state: &AppState, id: &str) -> Result<crate::jobs::store::JobRow, ApiError> {
+    state.jobs.store().get(id)?.ok_or_else(|| ApiError::UnknownScene(id.chars().take(64).collect()))
+}
+
+async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, ApiError> {
+    let row = job_or_404(&state, &id)?;
+    let last_progress = state.jobs.store().events_after(&id, 0)?.into_iter().rev().find(|e| e.data.get("type") == Some(&json!("progress"))).map(|e| e.data);
+    Ok(Json(json!({
+        "id": row.id,
+        "status": row.status,
+        "created_ms": row.created_ms,
+        "updated_ms": row.updated_ms,
+        "attempts": row.attempts,
+        "error": row.error,
+        "code": row.error_code,
+        "progress": last_progress,
+        "document": row.document,
+    })))
+}
+
+async fn cancel_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, ApiError> {
+    job_or_404(&state, &id)?;
+    let cancelled = state.jobs.cancel(&id)?;
+    let row = job_or_404(&state, &id)?;
+    Ok(Json(json!({ "id": id, "status": row.status, "cancelled": cancelled })))
+}
+
+async fn scene_events(State(state): State<AppState>, Path(id): Path<String>) -> Result<Sse<impl futures_util::Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    job_or_404(&state, &id)?;
+    struct Cursor {
+        state: AppState,
+        id: String,
+        last: i64,
+        pending: std::collections::VecDeque<crate::jobs::store::EventRow>,
+        rx: tokio::sync::broadcast::Receiver<String>,
+        finished: bool,
+    }
+    let cursor = Cursor { rx: state.jobs.subscribe(), state, id, last: 0, pending: Default::default(), finished: false };
+    let stream = futures_util::stream::unfold(cursor, |mut c| async move {
+        loop {
+            if let Some(ev) = c.pending.pop_front() {
+                c.last = ev.seq;
+                let kind = ev.data.get("type").and_then(|t| t.as_str()).unwrap_or("progress").to_owned();
+                let event = Event::default().id(ev.seq.to_string()).event(kind).data(ev.data.to_string());
+                return Some((Ok(event), c));
+            }
+            if c.finished {
+                return None;
+            }
+            // Read the status before the events: a terminal status seen here means its final
+            // event is already stored, so the stream can end after draining.
+            let status = c.state.jobs.store().get(&c.id).ok().flatten().map(|r| r.status);
+            match c.state.jobs.store().events_after(&c.id, c.last) {
+                Ok(events) => c.pending.extend(events),
+                Err(_) => return None,
+            }
+            if status.is_none_or(JobStatus::is_terminal) {
+                c.finished = true;
+                continue;
+            }
+            if c.pending.is_empty() {
+                // Wait for a new event of any job (or time out and re-check).
+                let _ = tokio::time::timeout(Duration::from_millis(500), c.rx.recv()).await;
+            }
+        }
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(15))))
+}
+
+fn done_document(state: &AppState, id: &str) -> Result<serde_json::Value, ApiError> {
+    let row = job_or_404(state, id)?;
+    match (row.status, row.document) {
+        (JobStatus::Done, Some(doc)) => Ok(doc),
+        (status, _) => Err(ApiError::NotReady(format!("scene `{id}` is {}", status.as_str()))),
+    }
+}
+
+async fn scene_asset(State(state): State<AppState>, Path((id, name)): Path<(String, String)>) -> Result<Response, ApiError> {
+    let file = AssetFile::parse(&name).ok_or_else(|| ApiError::UnknownAsset(name.chars().take(64).collect()))?;
+    done_document(&state, &id)?;
+    let path = state.jobs.asset_path(&id, file)?;
+    let bytes = tokio::fs::read(&path).await.map_err(|e| ApiError::Internal(format!("reading {}: {e}", file.file_name())))?;
+    Ok(([(header::CONTENT_TYPE, file.content_type())], Body::from(bytes)).into_response())
+}
+
+async fn scene_glb(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let doc = done_document(&state, &id)?;
+    let scene: zeroscene_core::scene::Scene =
+        serde_json::from_value(doc.get("scene").cloned().unwrap_or_default()).map_err(|e| ApiError::Internal(format!("stored scene: {e}")))?;
+    let glb = tokio::task::spawn_blocking(move || crate::export::export_glb(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::NotImplemented)?;
+    Ok(([(header::CONTENT_TYPE, "model/gltf-binary")], Body::from(glb)).into_response())
+}
+
+async fn object_glb(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Response, ApiError> {
+    let doc = done_document(&state, &id)?;
+    let mut scene: zeroscene_core::scene::Scene =
+        serde_json::from_value(doc.get("scene").cloned().unwrap_or_default()).map_err(|e| ApiError::Internal(format!("stored scene: {e}")))?;
+    scene.assets.retain(|a| a.id == object);
+    if scene.assets.is_empty() {
+        return Err(ApiError::UnknownObject { scene: id, object: object.chars().take(64).collect() });
+    }
+    let glb = tokio::task::spawn_blocking(move || crate::export::export_glb(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::NotImplemented)?;
+    Ok(([(header::CONTENT_TYPE, "model/gltf-binary")], Body::from(glb)).into_response())
+}
+
+async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)): Path<(String, String, String)>) -> Result<Json<serde_json::Value>, ApiError> {
+    let stage = Stage::parse(&stage).ok_or_else(|| ApiError::UnknownStage(stage.chars().take(64).collect()))?;
+    let doc = done_document(&state, &id)?;
+    let known = doc.pointer("/scene/assets").and_then(|a| a.as_array()).is_some_and(|a| a.iter().any(|x| x.get("id").and_then(|i| i.as_str()) == Some(object.as_str())));
+    if !known {
+        return Err(ApiError::UnknownObject { scene: id, object: object.chars().take(64).collect() });
+    }
+    match stage.unavailable_reason() {
+        Some(reason) => Err(ApiError::NotImplemented(format!("re-running `{}`: {reason}", stage.name()))),
+        None => Err(ApiError::NotImplemented(format!("stage `{}` runs once per scene, not per object", stage.name()))),
+    }
+}

@@ -1,0 +1,106 @@
+//! `zeroscene serve`: the HTTP server.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use crate::api::{self, AppState};
+use crate::input::InputLimits;
+use crate::jobs::{Jobs, JobsConfig};
+use crate::models::Models;
+
+/// Options of `serve` (clap parses them in `main.rs`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    #[arg(long, default_value_t = 8080)]
+    pub port: u16,
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    /// Data dir (database, job files, installed models). Default: env ZEROSCENE_DATA_DIR or <workspace>/.data.
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
+    /// Models config (TOML); see `models::config`.
+    #[arg(long)]
+    pub models: Option<PathBuf>,
+    /// Built web app to serve at `/`. Default: <workspace>/target/web.
+    #[arg(long)]
+    pub static_dir: Option<PathBuf>,
+    /// Bearer token required on the API (for self-hosted deployments).
+    #[arg(long, env = "ZEROSCENE_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Pipelines running at once.
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// Jobs allowed to wait in the queue.
+    #[arg(long, default_value_t = 256)]
+    pub max_queued: usize,
+    /// Largest upload per file, in MiB.
+    #[arg(long, default_value_t = 40)]
+    pub max_upload_mib: usize,
+}
+
+/// A started server.
+pub struct Server {
+    pub addr: SocketAddr,
+    pub jobs: Jobs,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    handle: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+impl Server {
+    /// Stops accepting, finishes open responses and returns.
+    pub async fn stop(mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        let _ = self.handle.await;
+    }
+}
+
+/// Binds and starts the server on the current tokio runtime.
+///
+/// # Errors
+/// When the data dir, the models or the socket cannot be set up.
+pub async fn start(args: &ServeArgs, models: Option<Models>) -> anyhow::Result<Server> {
+    let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
+    std::fs::create_dir_all(&data_dir)?;
+    let models = match models {
+        Some(m) => m,
+        None => {
+            let (m, d) = (args.models.clone(), data_dir.clone());
+            tokio::task::spawn_blocking(move || super::load_models(m.as_deref(), &d)).await??
+        }
+    };
+    let limits = InputLimits { max_upload_bytes: args.max_upload_mib * 1024 * 1024, ..InputLimits::default() };
+    let config = JobsConfig { data_dir: data_dir.clone(), workers: args.workers, max_queued: args.max_queued, limits };
+    let jobs = tokio::task::spawn_blocking(move || Jobs::start(config, models)).await??;
+    let static_dir = args.static_dir.clone().unwrap_or_else(|| super::workspace_root().join("target/web"));
+    let token = args.token.clone().filter(|t| !t.is_empty());
+    let app = api::router(AppState { jobs: jobs.clone(), token }, Some(static_dir));
+    let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await?;
+    let addr = listener.local_addr()?;
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let handle = tokio::spawn(async move {
+        axum::serve(listener, app)
+            .with_graceful_shutdown(async move {
+                let _ = rx.await;
+            })
+            .await
+    });
+    Ok(Server { addr, jobs, shutdown: Some(tx), handle })
+}
+
+/// Runs until Ctrl-C.
+///
+/// # Errors
+/// See [`start`].
+pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
+    let server = start(&args, None).await?;
+    println!("zeroscene {} listening on http://{}", api::VERSION, server.addr);
+    for (role, r) in server.jobs.models().report() {
+        println!("  {role:<17} {}", r.implementation);
+    }
+    tokio::signal::ctrl_c().await?;
+    println!("shutting down");
+    server.stop().await;
+    Ok(())
+}

@@ -1,0 +1,251 @@
+//! Model roles (DESIGN.md section 4) as traits, and the registry that the models config selects.
+//!
+//! Each role has an ONNX Runtime implementation ([`onnx`]), HTTP implementations where the real
+//! models are services ([`http`]), and an embedded default that needs no weights ([`embedded`]).
+//! `implementation()` names what runs (e.g. `onnx:isnet`, `http:hunyuan3d`, `embedded:lanczos3`);
+//! the API and the progress events report it.
+
+pub mod config;
+pub mod embedded;
+pub mod http;
+pub mod onnx;
+
+use std::path::Path;
+use std::sync::Arc;
+
+use image::{GrayImage, RgbImage, RgbaImage};
+use serde::Serialize;
+use zeroscene_core::camera::PinholeCamera;
+
+use crate::input::DepthMap;
+pub use config::{ModelsConfig, RoleConfig};
+
+/// Errors of model implementations.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The role has no usable implementation (not configured, weights missing, not built yet).
+    #[error("{role}: {reason}")]
+    Unavailable { role: &'static str, reason: String },
+    /// A remote service failed or answered something outside its protocol.
+    #[error("{service}: {reason}")]
+    Remote { service: String, reason: String },
+    #[error("onnx runtime: {0}")]
+    Onnx(String),
+    #[error("model output: {0}")]
+    BadOutput(String),
+    #[error("models config: {0}")]
+    Config(String),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// Foreground segmentation: a soft mask (0 = background, 255 = foreground) at the image size.
+pub trait Segmenter: Send + Sync {
+    fn implementation(&self) -> String;
+    /// # Errors
+    /// [`ModelError`] when inference fails.
+    fn segment(&self, image: &RgbImage) -> Result<GrayImage, ModelError>;
+}
+
+/// Monocular depth (metres along the optical axis) for a photo seen by `camera`.
+pub trait DepthEstimator: Send + Sync {
+    fn implementation(&self) -> String;
+    /// # Errors
+    /// [`ModelError`] when inference fails.
+    fn estimate(&self, image: &RgbImage, camera: &PinholeCamera) -> Result<DepthMap, ModelError>;
+}
+
+/// Fills the pixels where `mask` > 127 (object removal / amodal completion).
+pub trait Inpainter: Send + Sync {
+    fn implementation(&self) -> String;
+    /// # Errors
+    /// [`ModelError`] when inference or the remote service fails.
+    fn inpaint(&self, image: &RgbImage, mask: &GrayImage, prompt: &str) -> Result<RgbImage, ModelError>;
+}
+
+/// Lifts one object crop (RGBA, transparent background) to a textured mesh, returned as GLB bytes.
+pub trait ImageTo3d: Send + Sync {
+    fn implementation(&self) -> String;
+    /// # Errors
+    /// [`ModelError`] when the service fails or the role is unavailable.
+    fn generate(&self, crop: &RgbaImage, seed: u64) -> Result<Vec<u8>, ModelError>;
+}
+
+/// Generates an image from a prompt and a geometry condition (section 3.3), optionally only
+/// inside `mask` (> 127) of `known`.
+pub trait TextToImage: Send + Sync {
+    fn implementation(&self) -> String;
+    /// # Errors
+    /// [`ModelError`] when generation fails or the role is unavailable.
+    fn generate(&self, prompt: &str, condition: &RgbImage, known: Option<(&RgbImage, &GrayImage)>) -> Result<RgbImage, ModelError>;
+}
+
+/// Upscales an image by an integer factor.
+pub trait SuperResolver: Send + Sync {
+    fn implementation(&self) -> String;
+    /// # Errors
+    /// [`ModelError`] when inference fails.
+    fn upscale(&self, image: &RgbImage, factor: u32) -> Result<RgbImage, ModelError>;
+}
+
+/// Removes baked-in shading from an albedo estimate.
+pub trait Delighter: Send + Sync {
+    fn implementation(&self) -> String;
+    /// # Errors
+    /// [`ModelError`] when inference fails.
+    fn delight(&self, image: &RgbImage) -> Result<RgbImage, ModelError>;
+}
+
+/// glTF metallic-roughness texture (G = roughness, B = metallic) estimated from an albedo.
+pub trait PbrEstimator: Send + Sync {
+    fn implementation(&self) -> String;
+    /// # Errors
+    /// [`ModelError`] when inference fails.
+    fn metallic_roughness(&self, albedo: &RgbImage) -> Result<RgbImage, ModelError>;
+}
+
+/// The configured implementation of every role.
+#[derive(Clone)]
+pub struct Models {
+    pub segment: Arc<dyn Segmenter>,
+    pub depth: Arc<dyn DepthEstimator>,
+    pub inpaint: Arc<dyn Inpainter>,
+    pub image_to_3d: Arc<dyn ImageTo3d>,
+    pub text_to_image: Arc<dyn TextToImage>,
+    pub super_resolution: Arc<dyn SuperResolver>,
+    pub delight: Arc<dyn Delighter>,
+    pub pbr: Arc<dyn PbrEstimator>,
+}
+
+impl std::fmt::Debug for Models {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_map().entries(self.report().into_iter().map(|(k, v)| (k, v.implementation))).finish()
+    }
+}
+
+/// What `/api/models` and `/api/health` say about one role.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RoleReport {
+    pub implementation: String,
+    /// True when the implementation is a real model (ONNX or HTTP), not the embedded default.
+    pub configured: bool,
+}
+
+impl Models {
+    /// Embedded defaults for every role (no weights, no network).
+    pub fn embedded() -> Self {
+        Self {
+            segment: Arc::new(embedded::BorderContrastSegmenter::default()),
+            depth: Arc::new(embedded::GroundPlanePrior::default()),
+            inpaint: Arc::new(embedded::HarmonicInpainter::default()),
+            image_to_3d: Arc::new(embedded::Unavailable3d),
+            text_to_image: Arc::new(embedded::UnavailableTextToImage),
+            super_resolution: Arc::new(embedded::LanczosUpscaler),
+            delight: Arc::new(embedded::RetinexDelighter::default()),
+            pbr: Arc::new(embedded::HeuristicPbr::default()),
+        }
+    }
+
+    /// Builds every role from the config; roles left out get the default: ISNet through ONNX
+    /// Runtime for `segment` when `<data-dir>/models/isnet/model.onnx` and the runtime exist,
+    /// the embedded implementation otherwise.
+    ///
+    /// # Errors
+    /// [`ModelError::Config`] for a role kind that the role does not support, or an ONNX model
+    /// that is configured but cannot be loaded.
+    pub fn from_config(cfg: &ModelsConfig, data_dir: &Path) -> Result<Self, ModelError> {
+        let mut models = Self::embedded();
+        let ort = onnx::OrtRuntime::new(cfg.ort_dylib.clone(), data_dir, cfg.intra_threads);
+        let segment_cfg = match &cfg.segment {
+            Some(c) => Some(c.clone()),
+            None => {
+                let isnet = data_dir.join(onnx::ISNET_RELATIVE_PATH);
+                (isnet.is_file() && ort.dylib_path().is_some()).then(|| RoleConfig::Onnx(config::OnnxConfig::isnet(isnet)))
+            }
+        };
+        let bad = |role: &str, kind: &str| ModelError::Config(format!("role `{role}` has no `{kind}` implementation"));
+        if let Some(c) = segment_cfg {
+            models.segment = match c {
+                RoleConfig::Embedded => models.segment,
+                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxSegmenter::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                other => return Err(bad("segment", other.kind())),
+            };
+        }
+        if let Some(c) = &cfg.depth {
+            models.depth = match c.clone() {
+                RoleConfig::Embedded => models.depth,
+                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxDepth::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                other => return Err(bad("depth", other.kind())),
+            };
+        }
+        if let Some(c) = &cfg.inpaint {
+            models.inpaint = match c.clone() {
+                RoleConfig::Embedded => models.inpaint,
+                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxInpainter::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                RoleConfig::Openai(o) => Arc::new(http::OpenAiImageEdit::new(o)?),
+                other => return Err(bad("inpaint", other.kind())),
+            };
+        }
+        if let Some(c) = &cfg.image_to_3d {
+            models.image_to_3d = match c.clone() {
+                RoleConfig::Embedded => models.image_to_3d,
+                RoleConfig::Hunyuan3d(h) => Arc::new(http::Hunyuan3d::new(h)?),
+                other => return Err(bad("image_to_3d", other.kind())),
+            };
+        }
+        if let Some(c) = &cfg.text_to_image {
+            models.text_to_image = match c.clone() {
+                RoleConfig::Embedded => models.text_to_image,
+                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxConditionToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                other => return Err(bad("text_to_image", other.kind())),
+            };
+        }
+        if let Some(c) = &cfg.super_resolution {
+            models.super_resolution = match c.clone() {
+                RoleConfig::Embedded => models.super_resolution,
+                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                other => return Err(bad("super_resolution", other.kind())),
+            };
+        }
+        if let Some(c) = &cfg.delight {
+            models.delight = match c.clone() {
+                RoleConfig::Embedded => models.delight,
+                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                other => return Err(bad("delight", other.kind())),
+            };
+        }
+        if let Some(c) = &cfg.pbr {
+            models.pbr = match c.clone() {
+                RoleConfig::Embedded => models.pbr,
+                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                other => return Err(bad("pbr", other.kind())),
+            };
+        }
+        Ok(models)
+    }
+
+    /// Role name -> implementation, in a fixed order.
+    pub fn report(&self) -> Vec<(&'static str, RoleReport)> {
+        let r = |implementation: String| {
+            let configured = !implementation.starts_with("embedded:");
+            RoleReport { implementation, configured }
+        };
+        vec![
+            ("segment", r(self.segment.implementation())),
+            ("depth", r(self.depth.implementation())),
+            ("inpaint", r(self.inpaint.implementation())),
+            ("image_to_3d", r(self.image_to_3d.implementation())),
+            ("text_to_image", r(self.text_to_image.implementation())),
+            ("super_resolution", r(self.super_resolution.implementation())),
+            ("delight", r(self.delight.implementation())),
+            ("pbr", r(self.pbr.implementation())),
+        ]
+    }
+
+    /// [`Models::report`] as a JSON object.
+    pub fn report_json(&self) -> serde_json::Value {
+        serde_json::Value::Object(
+            self.report().into_iter().map(|(k, v)| (k.to_owned(), serde_json::json!(v))).collect(),
+        )
+    }
+}
