@@ -1,1 +1,26 @@
-//! ZeroScene browser app.
+//! # zeroscene-frontend
+//!
+//! The ZeroScene browser app: a Leptos CSR shell around a WebGPU viewport (wasm32 only; built by
+//! `cargo xtask web`, served from `target/web`).
+//!
+//! Invariants: components ([`app`]) never touch wgpu; the [`viewport`] module owns the canvas,
+//! the input handling and the [`zeroscene_gpu::Renderer`]. The page reports its state in the DOM
+//! for tests and tools: `<body data-app-state="loading|ready|no-webgpu|error">`, after each frame
+//! `data-frames-rendered="N"`, and `data-adapter` with the WebGPU adapter's description.
+//!
+//! URL switches: `?no-mesh=1` renders the clear colour only (the browser test's negative
+//! control: its pixel check must fail on that page).
+
+#[cfg(target_arch = "wasm32")]
+pub mod app;
+pub mod dom;
+#[cfg(target_arch = "wasm32")]
+pub mod viewport;
+
+/// Entry point called by the wasm-bindgen glue when the module loads.
+#[cfg(target_arch = "wasm32")]
+#[wasm_bindgen::prelude::wasm_bindgen(start)]
+pub fn start() {
+    console_error_panic_hook::set_once();
+    leptos::mount::mount_to_body(app::App);
+}

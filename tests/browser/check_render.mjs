@@ -3,16 +3,19 @@
 // screenshots the canvas (or the page when the canvas is hidden) to OUT.png and prints one JSON
 // line with what it saw. Used by tests/tests/browser_e2e.rs.
 //
-//   node check_render.mjs URL OUT.png [--gpu=swiftshader|none|blink-off] [--timeout-ms=N]
+//   node check_render.mjs URL OUT.png [--gpu=swiftshader|none|insecure-origin] [--timeout-ms=N]
 //
 // --gpu=swiftshader (default): WebGPU on SwiftShader (TOOLCHAIN.md section 3).
-// --gpu=none: the same headless browser without the WebGPU flags (no adapter is offered).
-// --gpu=blink-off: additionally --disable-blink-features=WebGPU (navigator.gpu is undefined).
+// --gpu=none: the same headless browser without the WebGPU flags: navigator.gpu exists but no
+//   adapter is offered (Chromium 156 has no switch that removes navigator.gpu).
+// --gpu=insecure-origin: the WebGPU flags, but the page is opened as http://zeroscene.test:PORT
+//   (mapped to 127.0.0.1 by --host-resolver-rules), a non-secure origin, where browsers do not
+//   expose navigator.gpu at all.
 import { chromium } from "playwright-core";
 
 const [url, out, ...rest] = process.argv.slice(2);
 if (!url || !out) {
-  console.error("usage: node check_render.mjs URL OUT.png [--gpu=swiftshader|none|blink-off] [--timeout-ms=N]");
+  console.error("usage: node check_render.mjs URL OUT.png [--gpu=swiftshader|none|insecure-origin] [--timeout-ms=N]");
   process.exit(2);
 }
 const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split("=")));
@@ -31,15 +34,30 @@ const webgpu = [
   "--use-angle=vulkan",
   "--use-webgpu-adapter=swiftshader",
 ];
-const args = gpu === "swiftshader" ? [...common, ...webgpu] : gpu === "blink-off" ? [...common, "--disable-blink-features=WebGPU"] : common;
+const INSECURE_HOST = "zeroscene.test";
+let args;
+let pageUrl = url;
+if (gpu === "swiftshader") {
+  args = [...common, ...webgpu];
+} else if (gpu === "none") {
+  args = common;
+} else if (gpu === "insecure-origin") {
+  const u = new URL(url);
+  args = [...common, ...webgpu, `--host-resolver-rules=MAP ${INSECURE_HOST} ${u.hostname}`];
+  u.hostname = INSECURE_HOST;
+  pageUrl = u.toString();
+} else {
+  console.error(`unknown --gpu=${gpu}`);
+  process.exit(2);
+}
 
 const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
-const result = { url, gpu, state: null, frames: 0, adapter: null, message: null, navigatorGpu: null, console: [], screenshot: out };
+const result = { url: pageUrl, gpu, state: null, frames: 0, adapter: null, message: null, navigatorGpu: null, console: [], screenshot: out };
 try {
   const page = await browser.newPage({ viewport: { width: 800, height: 600 }, deviceScaleFactor: 1 });
   page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
   page.on("pageerror", (e) => result.console.push(`pageerror: ${e.message}`));
-  await page.goto(url, { waitUntil: "load", timeout: 60000 });
+  await page.goto(pageUrl, { waitUntil: "load", timeout: 60000 });
   await page.waitForFunction(
     () => {
       const b = document.body;
@@ -59,6 +77,7 @@ try {
       adapter: document.body.dataset.adapter ?? null,
       message: document.getElementById("status-message")?.textContent ?? null,
       navigatorGpu: typeof navigator.gpu,
+      secureContext: window.isSecureContext,
     })),
   );
   const canvas = page.locator("#viewport");
