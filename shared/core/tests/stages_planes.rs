@@ -1,0 +1,207 @@
+//! Background planes (paper Sec. 3.2): synthetic rooms with known planes, and the real YCB-Video
+//! tabletop's background.
+//!
+//! Run: `cargo test -p zeroscene-core --test stages_planes -- --nocapture`.
+
+mod stages_common;
+
+use glam::{Vec2, Vec3};
+use stages_common::*;
+use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::planes::{apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, Plane, PlaneFitConfig, PlaneLabel};
+
+/// Deterministic uniform / normal samples.
+struct Lcg(u64);
+impl Lcg {
+    fn uniform(&mut self) -> f32 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32 + 0.5) / (1u64 << 24) as f32
+    }
+    fn normal(&mut self) -> f32 {
+        let (u, v) = (self.uniform(), self.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f32::consts::TAU * v).cos()
+    }
+}
+
+struct Room {
+    camera: PinholeCamera,
+    planes: Vec<(Plane, PlaneLabel)>,
+    points: Vec<Vec3>,
+    colors: Vec<[f32; 3]>,
+}
+
+/// Camera 1.5 m above a floor, pitched 20 deg down; a back wall 4 m ahead and a left wall 2 m
+/// to the side. Points: one per 2x2 pixels, ray-cast, with 3 mm Gaussian noise along the
+/// normal, plus 5 % uniform outliers in the room.
+fn room() -> Room {
+    let camera = PinholeCamera::from_fov_y(60f32.to_radians(), 640, 480);
+    let pitch = 20f32.to_radians();
+    let up = -Vec3::new(0.0, pitch.cos(), pitch.sin());
+    let forward_h = (Vec3::Z - up * up.dot(Vec3::Z)).normalize();
+    let planes = vec![
+        (Plane { normal: up, offset: 1.5 }, PlaneLabel::Floor),
+        (Plane { normal: -forward_h, offset: 4.0 }, PlaneLabel::Wall),
+        (Plane { normal: Vec3::X, offset: 2.0 }, PlaneLabel::Wall),
+    ];
+    let mut rng = Lcg(7);
+    let (mut points, mut colors) = (Vec::new(), Vec::new());
+    for y in (0..480).step_by(2) {
+        for x in (0..640).step_by(2) {
+            let dir = camera.unproject(Vec2::new(x as f32, y as f32), 1.0);
+            let hit = planes.iter().enumerate().filter_map(|(k, (p, _))| p.intersect_ray(dir).map(|t| (t, k))).min_by(|a, b| a.0.total_cmp(&b.0));
+            if let Some((t, k)) = hit {
+                if t * dir.length() > 12.0 {
+                    continue;
+                }
+                let p = t * dir + planes[k].0.normal * 0.003 * rng.normal();
+                points.push(p);
+                colors.push([k as f32 / 3.0, 0.5, 0.5]);
+            }
+        }
+    }
+    let n_out = points.len() / 20;
+    for _ in 0..n_out {
+        points.push(Vec3::new(-2.0 + 6.0 * rng.uniform(), -1.0 + 2.5 * rng.uniform(), 0.5 + 4.0 * rng.uniform()));
+        colors.push([1.0, 0.0, 0.0]);
+    }
+    Room { camera, planes, points, colors }
+}
+
+#[test]
+fn synthetic_room_planes_recovered() {
+    let room = room();
+    let photo = zeroscene_core::mesh::Rgba8Image::new(640, 480, [90, 90, 90, 255]);
+    let t0 = std::time::Instant::now();
+    let result = fit_background_planes(&room.points, Some(&room.colors), &room.camera, Some(&photo), &PlaneFitConfig::default()).unwrap();
+    println!("{} points ({} used) -> {} planes in {:.2} s; up {:?}", room.points.len(), result.points_used, result.planes.len(), t0.elapsed().as_secs_f32(), result.up_in_camera);
+    assert_eq!(result.planes.len(), 3, "{:?}", result.planes.iter().map(|p| (p.plane, p.label, p.points.len())).collect::<Vec<_>>());
+    for (gt, label) in &room.planes {
+        let found = result.planes.iter().max_by(|a, b| a.plane.normal.dot(gt.normal).total_cmp(&b.plane.normal.dot(gt.normal))).unwrap();
+        let angle_deg = found.plane.normal.dot(gt.normal).clamp(-1.0, 1.0).acos().to_degrees();
+        let offset_err = (found.plane.offset - gt.offset).abs();
+        println!("{label:?}: normal error {angle_deg:.3} deg, offset error {:.2} mm, rms {:.2} mm, {} inliers", offset_err * 1e3, found.rms_m * 1e3, found.points.len());
+        assert!(angle_deg < 1.0, "{label:?}: normal off by {angle_deg} deg");
+        assert!(offset_err < 0.01, "{label:?}: offset off by {offset_err} m");
+        assert_eq!(found.label, *label);
+        // Denoised points lie on the plane; the mesh is planar, faces the camera, is textured
+        // through the input camera.
+        assert!(found.points.iter().all(|p| found.plane.signed_distance(*p).abs() < 1e-4));
+        let mesh = &found.mesh;
+        mesh.validate().unwrap();
+        assert!(mesh.triangle_count() > 10);
+        assert!(mesh.positions.iter().all(|p| found.plane.signed_distance(*p).abs() < 1e-4));
+        for t in 0..mesh.triangle_count() {
+            let [a, b, c] = mesh.triangle(t);
+            assert!((b - a).cross(c - a).dot(found.plane.normal) > 0.0, "triangle {t} faces away");
+        }
+        for (p, uv) in mesh.positions.iter().zip(&mesh.uvs) {
+            let px = room.camera.project(*p).unwrap();
+            assert!((uv.x * 640.0 - 0.5 - px.x).abs() < 1e-2 && (uv.y * 480.0 - 0.5 - px.y).abs() < 1e-2);
+        }
+        // Inliers are mostly true plane points (outliers are red).
+        let red = found.colors.iter().filter(|c| c[0] == 1.0).count();
+        assert!(red * 50 < found.points.len(), "{red} outliers of {}", found.points.len());
+        let asset = found.to_asset("plane");
+        assert_eq!(asset.kind, zeroscene_core::scene::AssetKind::Background);
+    }
+    // Outline area: the floor region seen by the camera is large, the mesh covers it.
+    let floor = result.planes.iter().find(|p| p.label == PlaneLabel::Floor).unwrap();
+    assert!(floor.mesh.area() > 5.0, "floor mesh area {}", floor.mesh.area());
+}
+
+#[test]
+fn convex_hull_outline_and_scale_calibration() {
+    let room = room();
+    let cfg = PlaneFitConfig { outline: zeroscene_core::planes::PlaneOutline::ConvexHull, ..Default::default() };
+    let mut result = fit_background_planes(&room.points, None, &room.camera, None, &cfg).unwrap();
+    for p in &result.planes {
+        assert!(p.mesh.triangle_count() >= 1);
+        assert!(p.mesh.positions.iter().all(|q| p.plane.signed_distance(*q).abs() < 1e-4));
+    }
+    // An object whose contact pixels (rows 400-410 around the centre column) are at twice the
+    // background's depth there: the background must be scaled by 2.
+    let floor = result.planes.iter().find(|p| p.label == PlaneLabel::Floor).unwrap().plane;
+    let pixels: Vec<Vec2> = (300..340).map(|x| Vec2::new(x as f32, 405.0)).collect();
+    let z_bg = floor.intersect_ray(room.camera.unproject(pixels[20], 1.0)).unwrap();
+    let other = ContactObservation { pixels: vec![Vec2::new(320.0, 470.0)], depth_m: 2.0 * floor.intersect_ray(room.camera.unproject(Vec2::new(320.0, 470.0), 1.0)).unwrap() };
+    let cal = calibrate_background_scale(&result, &room.camera, &[ContactObservation { pixels, depth_m: 2.0 * z_bg }, other]).unwrap();
+    assert!((cal.scale - 2.0).abs() < 1e-3, "{cal:?}");
+    let before = result.planes[0].mesh.uvs.clone();
+    apply_background_scale(&mut result, cal.scale).unwrap();
+    let floor_after = result.planes.iter().find(|p| p.label == PlaneLabel::Floor).unwrap().plane;
+    assert!((floor_after.offset - 2.0 * floor.offset).abs() < 1e-4);
+    // Scaling about the camera keeps the projection, so the UVs stay valid.
+    for (p, uv) in result.planes[0].mesh.positions.iter().zip(&before) {
+        let px = room.camera.project(*p).unwrap();
+        assert!((uv.x * 640.0 - 0.5 - px.x).abs() < 1e-2);
+    }
+    assert!(apply_background_scale(&mut result, -1.0).is_err());
+}
+
+#[test]
+fn too_few_points_is_an_error() {
+    let cam = PinholeCamera::from_fov_y(1.0, 64, 48);
+    assert!(fit_background_planes(&[Vec3::Z; 5], None, &cam, None, &PlaneFitConfig::default()).is_err());
+    assert!(fit_background_planes(&[Vec3::Z; 500], Some(&[[0.0; 3]; 3]), &cam, None, &PlaneFitConfig::default()).is_err());
+}
+
+/// Ground-truth object points of the YCB-Video frame in the camera frame.
+fn ycbv_objects_in_camera() -> Vec<(String, Vec<Vec3>)> {
+    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(eval_data().join("ycbv/000001-gt.json")).unwrap()).unwrap();
+    gt["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| {
+            let r: Vec<f32> = o["R_cam_from_model"].as_array().unwrap().iter().flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32)).collect();
+            let t: Vec<f32> = o["t_cam_from_model_m"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
+            let text = std::fs::read_to_string(eval_data().join("ycbv").join(o["model"].as_str().unwrap())).unwrap();
+            let pts = text
+                .lines()
+                .filter_map(|l| {
+                    let v: Vec<f32> = l.split_whitespace().filter_map(|s| s.parse().ok()).collect();
+                    (v.len() >= 3).then(|| {
+                        let p = Vec3::new(v[0], v[1], v[2]);
+                        Vec3::new(r[0] * p.x + r[1] * p.y + r[2] * p.z + t[0], r[3] * p.x + r[4] * p.y + r[5] * p.z + t[1], r[6] * p.x + r[7] * p.y + r[8] * p.z + t[2])
+                    })
+                })
+                .collect();
+            (o["name"].as_str().unwrap().to_owned(), pts)
+        })
+        .collect()
+}
+
+#[test]
+fn real_ycbv_table_plane() {
+    let depth = load_depth_m("ycbv/000001-depth.png", ycbv_meters_per_unit());
+    let (w, h, labels) = load_labels("ycbv/000001-label.png");
+    let photo = load_rgba("ycbv/000001-color.png");
+    let cam = ycbv_camera();
+    let (mut points, mut colors) = (Vec::new(), Vec::new());
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y * w + x) as usize;
+            let z = depth.data[i];
+            if labels[i] == 0 && z > 0.0 {
+                points.push(cam.unproject(Vec2::new(x as f32, y as f32), z));
+                let p = photo.pixels[i];
+                colors.push([p[0] as f32 / 255.0, p[1] as f32 / 255.0, p[2] as f32 / 255.0]);
+            }
+        }
+    }
+    let t0 = std::time::Instant::now();
+    let result = fit_background_planes(&points, Some(&colors), &cam, Some(&photo), &PlaneFitConfig::default()).unwrap();
+    println!("ycbv background: {} points, {} planes in {:.2} s, up {:?}", points.len(), result.planes.len(), t0.elapsed().as_secs_f32(), result.up_in_camera);
+    for p in &result.planes {
+        println!("  {:?} n {:?} d {:.3} m, {} inliers, rms {:.1} mm, mesh {} tris", p.label, p.plane.normal, p.plane.offset, p.points.len(), p.rms_m * 1e3, p.mesh.triangle_count());
+    }
+    let table = result.planes.iter().find(|p| p.label == PlaneLabel::Table).expect("a table plane");
+    // The table is the largest plane, and the ground-truth objects stand on it: their lowest
+    // points (along the table normal) are within 2 cm of the plane, and no object is below it.
+    assert!(std::ptr::eq(table, &result.planes[0]), "the largest plane should be the table");
+    for (name, pts) in ycbv_objects_in_camera() {
+        let lowest = pts.iter().map(|p| table.plane.signed_distance(*p)).fold(f32::INFINITY, f32::min);
+        println!("  {name}: lowest point {:.1} mm above the table", lowest * 1e3);
+        assert!(lowest.abs() < 0.02, "{name}: lowest point {lowest} m from the table plane");
+    }
+}
