@@ -15,7 +15,8 @@
 //! name = asset name; `extras.zeroscene` = `{id, kind, label, camera_from_object}`), one PBR
 //! metallic-roughness material per asset with embedded PNG textures (base colour sRGB,
 //! metallic-roughness and normal linear), f32 `POSITION` (with min/max) / `NORMAL` /
-//! `TEXCOORD_0` / `COLOR_0`, u32 indices, one 4-byte-aligned bufferView per accessor with its
+//! `TEXCOORD_0` / `COLOR_0` / `TANGENT` (computed when there is a normal map, so that viewers
+//! do not generate their own), u32 indices; a mesh without UVs is written without textures, one 4-byte-aligned bufferView per accessor with its
 //! target. Scene frame: the assets' nodes sit under one root node `ZeroScene` that rotates the
 //! OpenCV camera frame (x right, y down, z forward) into glTF axes (x right, y up, camera looking
 //! down -z): `gltf_from_camera = diag(1, -1, -1)`, so a point `p_in_camera` appears at
@@ -37,6 +38,8 @@ use serde_json::{json, Value};
 pub const ROOT_NODE_NAME: &str = "ZeroScene";
 /// Name of the node that carries the input camera.
 pub const CAMERA_NODE_NAME: &str = "input_camera";
+/// Name of the glTF scene (not an asset or node name: three.js makes names unique across both).
+pub const SCENE_NAME: &str = "scene";
 /// Key under a node's / scene's `extras` that holds ZeroScene data.
 pub const EXTRAS_KEY: &str = "zeroscene";
 /// Near plane written into the exported perspective camera (metres).
@@ -488,6 +491,11 @@ impl Builder {
             let uv = self.push_accessor(bytemuck::cast_slice(&mesh.uvs), mesh.uvs.len(), "VEC2", FLOAT, ARRAY_BUFFER, Some(8));
             attributes.insert("TEXCOORD_0".into(), json!(uv));
         }
+        if mesh.material.normal_texture.is_some() && !mesh.uvs.is_empty() {
+            let tangents = compute_tangents(&mesh.positions, &normals, &mesh.uvs, &mesh.indices);
+            let t = self.push_accessor(bytemuck::cast_slice(&tangents), tangents.len(), "VEC4", FLOAT, ARRAY_BUFFER, Some(16));
+            attributes.insert("TANGENT".into(), json!(t));
+        }
         if !mesh.colors.is_empty() {
             let colors: Vec<Vec3> = mesh.colors.iter().map(|c| Vec3::from(*c).clamp(Vec3::ZERO, Vec3::ONE)).collect();
             if colors.iter().any(|c| !c.is_finite()) {
@@ -496,7 +504,14 @@ impl Builder {
             attributes.insert("COLOR_0".into(), json!(self.push_vec3(&colors, false)));
         }
         let indices = self.push_accessor(bytemuck::cast_slice(&mesh.indices), mesh.indices.len(), "SCALAR", UNSIGNED_INT, ELEMENT_ARRAY_BUFFER, None);
-        let material = self.push_material(&mesh.material, &asset.name)?;
+        // Textures need TEXCOORD_0: a mesh without UVs is exported with its factors only.
+        let material = if mesh.uvs.is_empty() {
+            let m = &mesh.material;
+            let untextured = PbrMaterial { base_color_texture: None, metallic_roughness_texture: None, normal_texture: None, ..m.clone() };
+            self.push_material(&untextured, &asset.name)?
+        } else {
+            self.push_material(&mesh.material, &asset.name)?
+        };
         self.meshes.push(json!({
             "name": asset.name,
             "primitives": [{ "attributes": attributes, "indices": indices, "material": material, "mode": 4 }],
@@ -585,6 +600,47 @@ impl Builder {
     }
 }
 
+/// Per-vertex tangents (xyz unit, w = handedness +-1) for normal mapping: per-triangle tangents
+/// from the UV derivatives (Lengyel), area-weighted, Gram-Schmidt against the normal. Vertices
+/// without usable UVs get an arbitrary tangent perpendicular to the normal.
+pub fn compute_tangents(positions: &[Vec3], normals: &[Vec3], uvs: &[Vec2], indices: &[u32]) -> Vec<[f32; 4]> {
+    let n = positions.len();
+    let mut tan = vec![Vec3::ZERO; n];
+    let mut bitan = vec![Vec3::ZERO; n];
+    for tri in indices.chunks_exact(3) {
+        let [a, b, c] = [tri[0] as usize, tri[1] as usize, tri[2] as usize];
+        let (e1, e2) = (positions[b] - positions[a], positions[c] - positions[a]);
+        let (d1, d2) = (uvs[b] - uvs[a], uvs[c] - uvs[a]);
+        let det = d1.x * d2.y - d2.x * d1.y;
+        if det.abs() < 1e-12 || !det.is_finite() {
+            continue;
+        }
+        let r = 1.0 / det;
+        // Weighted by |det| (UV area) through r * det = 1 and the edge lengths (surface area).
+        let t = (e1 * d2.y - e2 * d1.y) * r;
+        let bt = (e2 * d1.x - e1 * d2.x) * r;
+        if !(t.is_finite() && bt.is_finite()) {
+            continue;
+        }
+        for v in [a, b, c] {
+            tan[v] += t;
+            bitan[v] += bt;
+        }
+    }
+    (0..n)
+        .map(|v| {
+            let nrm = normals[v];
+            let mut t = tan[v] - nrm * nrm.dot(tan[v]);
+            if t.length_squared() < 1e-20 || !t.is_finite() {
+                t = nrm.any_orthonormal_vector();
+            }
+            let t = t.normalize_or(Vec3::X);
+            let w = if nrm.cross(t).dot(bitan[v]) < 0.0 { -1.0 } else { 1.0 };
+            [t.x, t.y, t.z, w]
+        })
+        .collect()
+}
+
 fn encode_png(image: &Rgba8Image, keep_alpha: bool) -> Result<Vec<u8>, String> {
     use image::ImageEncoder as _;
     let n = (image.width as usize) * (image.height as usize);
@@ -635,7 +691,7 @@ pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
         }
         extras["camera"] = json!(cam);
     }
-    let scene_json = json!({ "name": "ZeroScene", "nodes": scene_nodes, "extras": { EXTRAS_KEY: extras } });
+    let scene_json = json!({ "name": SCENE_NAME, "nodes": scene_nodes, "extras": { EXTRAS_KEY: extras } });
     b.finish(scene_json, cameras)
 }
 
@@ -647,7 +703,7 @@ pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
 pub fn export_asset_glb(asset: &Asset) -> Result<Vec<u8>, GltfError> {
     let mut b = Builder::default();
     let node = b.push_asset_node(asset, &Similarity::IDENTITY)?;
-    b.finish(json!({ "name": asset.name, "nodes": [node] }), Vec::new())
+    b.finish(json!({ "name": SCENE_NAME, "nodes": [node] }), Vec::new())
 }
 
 #[cfg(test)]
@@ -743,6 +799,27 @@ mod tests {
         let mut a = textured_asset();
         a.camera_from_object.scale = f32::NAN;
         assert!(export_glb(&Scene { camera: None, assets: vec![a] }).is_err());
+    }
+
+    #[test]
+    fn tangents_follow_u_and_handedness() {
+        let m = Mesh::cuboid(Vec3::ONE);
+        let t = compute_tangents(&m.positions, &m.normals, &m.uvs, &m.indices);
+        for (v, t) in t.iter().enumerate() {
+            let tv = Vec3::new(t[0], t[1], t[2]);
+            assert!((tv.length() - 1.0).abs() < 1e-5 && tv.dot(m.normals[v]).abs() < 1e-5);
+            assert!(t[3] == 1.0 || t[3] == -1.0);
+        }
+        // A quad in the xy plane with u along +x and v (down) along -y: tangent +x.
+        let pos = [Vec3::new(0.0, 0.0, 0.0), Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 1.0, 0.0)];
+        let uv = [Vec2::new(0.0, 1.0), Vec2::new(1.0, 1.0), Vec2::new(1.0, 0.0)];
+        let t = compute_tangents(&pos, &[Vec3::Z; 3], &uv, &[0, 1, 2]);
+        assert!((Vec3::new(t[0][0], t[0][1], t[0][2]) - Vec3::X).length() < 1e-6);
+        // Mirrored u flips the tangent and keeps it unit.
+        let uv_m = [Vec2::new(1.0, 1.0), Vec2::new(0.0, 1.0), Vec2::new(0.0, 0.0)];
+        let t = compute_tangents(&pos, &[Vec3::Z; 3], &uv_m, &[0, 1, 2]);
+        assert!((Vec3::new(t[0][0], t[0][1], t[0][2]) + Vec3::X).length() < 1e-6);
+        assert_ne!(t[0][3], 0.0);
     }
 
     #[test]
