@@ -138,7 +138,11 @@ async fn text_field(field: &mut axum::extract::multipart::Field<'_>) -> Result<S
     String::from_utf8(bytes).map_err(|_| ApiError::Multipart("a text field is not UTF-8".to_owned()))
 }
 
-async fn create_scene(State(state): State<AppState>, mut multipart: Multipart) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+async fn create_scene(
+    State(state): State<AppState>,
+    multipart: Result<Multipart, axum::extract::multipart::MultipartRejection>,
+) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+    let mut multipart = multipart.map_err(|e| ApiError::Multipart(e.body_text()))?;
     let limits = *state.jobs.limits();
     let (mut photo, mut depth, mut depth_scale, mut intrinsics) = (None, None, None, None);
     while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {

@@ -29,8 +29,10 @@ const GLB_MAGIC: &[u8; 4] = b"glTF";
 
 // ring is deprecated in rustls 0.23.48 only for lacking post-quantum key exchange; it avoids the
 // aws-lc C build (compile time) and is sound for TLS 1.2/1.3 to model services.
+/// Installs rustls' `ring` provider for the process (reqwest is built with `rustls-no-provider`).
+/// Call before building any `reqwest::Client`; idempotent.
 #[allow(deprecated)]
-fn install_crypto_provider() {
+pub fn install_crypto_provider() {
     // Idempotent: fails only when a provider is already installed, which is fine.
     let _ = rustls::crypto::ring::default_provider().install_default();
 }

@@ -1,0 +1,107 @@
+//! Helpers shared by the backend's integration tests.
+#![allow(dead_code)]
+
+use std::io::Cursor;
+use std::path::PathBuf;
+
+/// A fresh temporary folder (removed by the caller when wanted).
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("zs-test-{tag}-{:016x}", rand::random::<u64>()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// `<workspace>/.data` (where scripts/install_models.sh puts ISNet and ONNX Runtime).
+pub fn installed_data_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.data")
+}
+
+/// The eval data folder (env ZEROSCENE_EVAL_DATA, default `<workspace>/../shared/eval-data`).
+pub fn eval_data() -> PathBuf {
+    std::env::var_os("ZEROSCENE_EVAL_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/eval-data"))
+}
+
+/// A PNG of a red square on a blue background.
+pub fn scene_png(w: u32, h: u32) -> Vec<u8> {
+    let img = image::RgbImage::from_fn(w, h, |x, y| {
+        if x > w / 3 && x < 2 * w / 3 && y > h / 3 && y < 2 * h / 3 { image::Rgb([200, 40, 30]) } else { image::Rgb([40, 90, 170]) }
+    });
+    let mut out = Vec::new();
+    image::DynamicImage::ImageRgb8(img).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    out
+}
+
+/// A 16-bit depth PNG (millimetres), constant `mm`.
+pub fn depth_png(w: u32, h: u32, mm: u16) -> Vec<u8> {
+    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_pixel(w, h, image::Luma([mm]));
+    let mut out = Vec::new();
+    image::DynamicImage::ImageLuma16(img).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    out
+}
+
+pub fn crc32(data: &[u8]) -> u32 {
+    let mut crc = 0xffff_ffffu32;
+    for &b in data {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 { 0xedb8_8320 ^ (crc >> 1) } else { crc >> 1 };
+        }
+    }
+    !crc
+}
+
+/// A valid PNG header declaring `w` x `h` RGB pixels, with a tiny IDAT (a decompression bomb shape).
+pub fn bomb_png(w: u32, h: u32) -> Vec<u8> {
+    fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
+        out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let mut c = kind.to_vec();
+        c.extend_from_slice(data);
+        out.extend_from_slice(&c);
+        out.extend_from_slice(&crc32(&c).to_be_bytes());
+    }
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = w.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+    chunk(&mut out, b"IHDR", &ihdr);
+    chunk(&mut out, b"IDAT", &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
+    chunk(&mut out, b"IEND", &[]);
+    out
+}
+
+/// One parsed Server-Sent Event.
+#[derive(Debug, Clone)]
+pub struct SseEvent {
+    pub id: Option<i64>,
+    pub event: String,
+    pub data: serde_json::Value,
+}
+
+/// Parses a whole `text/event-stream` body (comments and keep-alives skipped).
+pub fn parse_sse(body: &str) -> Vec<SseEvent> {
+    let mut out = Vec::new();
+    for block in body.split("\n\n") {
+        let (mut id, mut event, mut data) = (None, String::from("message"), String::new());
+        for line in block.lines() {
+            if let Some(v) = line.strip_prefix("id:") {
+                id = v.trim().parse().ok();
+            } else if let Some(v) = line.strip_prefix("event:") {
+                event = v.trim().to_owned();
+            } else if let Some(v) = line.strip_prefix("data:") {
+                data.push_str(v.trim_start());
+            }
+        }
+        if !data.is_empty() {
+            out.push(SseEvent { id, event, data: serde_json::from_str(&data).unwrap() });
+        }
+    }
+    out
+}
+
+/// A reqwest client (installs the rustls provider first).
+pub fn client() -> reqwest::Client {
+    zeroscene::models::http::install_crypto_provider();
+    reqwest::Client::new()
+}
