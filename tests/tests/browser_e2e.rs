@@ -12,7 +12,7 @@
 //! (each channel within 6/255), 7x7 patches at the projected centres of the sphere and the two
 //! cubes have the objects' hues, and the lit side of the sphere is brighter than the far side.
 //! The screenshot is also compared with a native (lavapipe) render of the same scene at the
-//! same size: a pixel differs when a channel is off by more than 40/255, at most 2 % may differ
+//! same size: a pixel differs when a channel is off by more than 24/255, at most 0.5 % may differ
 //! (rasterisers differ along edges). The negative control `?no-mesh=1` must fail the check.
 
 use std::io::{Read, Write};
@@ -30,7 +30,7 @@ use zeroscene_gpu::renderer::Renderer;
 use zeroscene_gpu::test_scene::{TestScene, CUBE_CENTRES};
 
 /// Browser vs native render: channel tolerance and allowed fraction of differing pixels.
-const BROWSER_VS_NATIVE: ImageDiffConfig = ImageDiffConfig { max_channel_diff: 40, max_differing_fraction: 0.02 };
+const BROWSER_VS_NATIVE: ImageDiffConfig = ImageDiffConfig { max_channel_diff: 24, max_differing_fraction: 0.005 };
 /// Corner patches must match the clear colour within this per channel.
 const CLEAR_TOLERANCE: u8 = 6;
 
@@ -98,7 +98,8 @@ fn start_server() -> Server {
     let child = Command::new(&bin)
         .args(["serve", "--port", &port.to_string(), "--static-dir"])
         .arg(&web_dir)
-        .env("ZEROSCENE_DATA_DIR", &data_dir.0)
+        .arg("--data-dir")
+        .arg(&data_dir.0)
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()
