@@ -1,0 +1,1170 @@
+//! Layout optimisation (paper Sec. 3.1 "Layout Optimization", schedule in Sec. 4.1).
+//!
+//! For one instance: fit the similarity {T, R, S} that maps the asset's surface points `M`
+//! (object frame, asset units) onto the instance's target point cloud `PC` (camera frame,
+//! metres) by minimising
+//! `L = l1 * CD3D(M, PC) + l2 * CD2D(Proj_C(M), Proj_C(PC))` with Adam.
+//!
+//! # Choices the paper leaves open (all are [`LayoutConfig`] fields)
+//!
+//! - **Parameterisation.** `p_cam = T + S * R * (p_obj - c_obj)` where `c_obj` is the centroid of
+//!   the model points (so R and S act about the object's centre and do not move it). `T` is a
+//!   camera-frame translation in metres. `R = exp([w]x) * R0`: `w` is an axis-angle (so(3))
+//!   increment, initialised to 0, on top of a per-epoch base rotation `R0`; its gradient uses the
+//!   closed-form left Jacobian of SO(3). `S = S0 * exp(rho)` ([`ScaleParam::Log`], default: an
+//!   Adam step of 0.01 then changes the scale by about 1 %, whatever the asset's units) or
+//!   `S = S0 * rho` ([`ScaleParam::Linear`]). Adam's learning rate is 0.01 for every group, as in
+//!   the paper.
+//! - **Initialisation.** `T` = centroid of the target points ([`LayoutConfig::init_push_back`]
+//!   can move it back along the viewing ray by a fraction of the estimated object radius, off by
+//!   default). `S0` = ratio of the target's and the model's bounding-box diagonals
+//!   ([`ScaleInit::BoundingBoxDiagonal`], default) or of their RMS radii ([`ScaleInit::Pca`]), or
+//!   a fixed value (e.g. 1 when the asset is known to be metric).
+//! - **Epochs.** The paper's 20 epochs are 20 independent restarts that differ only by their base
+//!   rotation `R0` ([`RotationInit::SuperFibonacci`]: `epochs` rotations spread uniformly over
+//!   SO(3) by a super-Fibonacci spiral (Alexa, CVPR 2022), deterministic; or
+//!   [`RotationInit::AroundAxis`]: yaws about an axis, e.g. the camera's up axis for upright
+//!   assets; or given quaternions). Every epoch runs the full 2,000-iteration schedule from the
+//!   same `T` and `S0`; the epoch whose loss at its final parameters is lowest is kept.
+//!   Restarts run in parallel on a rayon pool under the `parallel` feature.
+//! - **Distances.** Squared Euclidean distances inside both Chamfer means
+//!   ([`DistanceKind::Squared`], PyTorch3D's convention), each direction averaged and the two
+//!   summed (see [`crate::chamfer`]).
+//! - **2D units.** Projected points are in NDC-like units: `(u - W/2) / (min(W, H)/2)` for pixel
+//!   `u` (same for `v`), so the shorter image side spans [-1, 1] (PyTorch3D's NDC scaling)
+//!   ([`Units2d`]). The 2D term starts at iteration 1,200 of each epoch.
+//! - **Point counts.** 2,048 model points (area-weighted surface samples, made by the caller) and
+//!   at most 4,096 target points (seeded random subset), [`LayoutConfig::model_points`] and
+//!   [`LayoutConfig::target_points`].
+//! - **Outlier filter.** The target cloud is filtered when it is made (mask erosion, robust depth
+//!   band, statistical outlier removal: [`crate::depth::BackprojectConfig`]).
+//! - **Nearest neighbours.** Exact k-d tree queries. Both 3D trees are built once: the target tree
+//!   in the camera frame (queried with the posed model points) and the model tree in the object
+//!   frame (queried with the target points mapped by the inverse similarity; a similarity keeps
+//!   nearest neighbours, distances scale by S). The projected-target 2D tree is fixed too; only
+//!   the projected-model 2D tree is rebuilt, in the 2D phase.
+//!
+//! # Beyond the paper: visibility-aware Chamfer ([`VisibilityConfig`], off in the paper config)
+//!
+//! With a partial view, the model-to-target half of the Chamfer loss pulls the model's hidden
+//! back side onto the visible surface and shrinks the scale. With `visibility.enabled`, only the
+//! model points that are visible under the current pose count in the model-to-target halves (3D
+//! and 2D): front-facing (normal towards the camera; normals from the mesh samples, else PCA
+//! estimates), not self-occluded (a coarse z-buffer over the projected points: a point is kept
+//! when its depth is within a tolerance of the nearest depth in its cell), inside the image, and,
+//! when the scene depth map and the instance mask are given in [`Occlusion`]: not behind another
+//! surface's depth outside the mask, and not on an unobserved pixel of the mask (depth holes, the
+//! rim removed by mask erosion), where the target cannot have a counterpart. A point projecting
+//! outside the mask in front of the scene depth is kept: it is a real free-space violation. The
+//! mask is recomputed every `every_n_iterations` iterations and at the final evaluation. The
+//! target-to-model halves always use all model points.
+//!
+//! # Early stopping ([`EarlyStopping`], off in the paper config)
+//!
+//! When enabled, a phase (3D-only, then 3D+2D) ends once the loss has not improved by a relative
+//! `min_relative_improvement` for `patience` iterations.
+
+use crate::camera::{PinholeCamera, MIN_DEPTH_M};
+use crate::chamfer::{ChamferTerms, DistanceKind};
+use crate::depth::DepthImage;
+use crate::mesh::bounds_of;
+use crate::nn::{KdTree2, KdTree3, NnError};
+use crate::pointcloud::{centroid, covariance, estimate_normals, median_spacing, PointSet, PointSetError};
+use crate::pose::Similarity;
+use crate::sampling::subsample;
+use glam::{Mat3, Quat, Vec2, Vec3};
+use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Adam hyper-parameters (paper Sec. 4.1: lr 0.01 for translation, rotation and scale).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AdamConfig {
+    pub lr_translation: f32,
+    pub lr_rotation: f32,
+    pub lr_scale: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        Self { lr_translation: 0.01, lr_rotation: 0.01, lr_scale: 0.01, beta1: 0.9, beta2: 0.999, eps: 1e-8 }
+    }
+}
+
+/// How each epoch's base rotation `R0` is chosen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum RotationInit {
+    /// `epochs` rotations spread over SO(3) (super-Fibonacci spiral), deterministic.
+    SuperFibonacci,
+    /// `epochs` rotations about `axis` (camera frame), evenly spaced, applied after `base`
+    /// (`[x, y, z, w]`).
+    AroundAxis { axis: [f32; 3], base: [f32; 4] },
+    /// The identity for every epoch.
+    Identity,
+    /// Explicit quaternions `[x, y, z, w]`, used cyclically.
+    Given { rotations: Vec<[f32; 4]> },
+}
+
+/// Initial scale `S0`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", content = "value")]
+pub enum ScaleInit {
+    /// Ratio of the bounding-box diagonals (target / model).
+    BoundingBoxDiagonal,
+    /// Ratio of the RMS radii about the centroids (sqrt of the covariance traces).
+    Pca,
+    /// A fixed value.
+    Fixed(f32),
+}
+
+/// How the scale is parameterised for Adam.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScaleParam {
+    /// `S = S0 * exp(rho)`.
+    Log,
+    /// `S = S0 * rho`.
+    Linear,
+}
+
+/// Units of the projected points in the 2D Chamfer term.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Units2d {
+    /// `(u - W/2) / (min(W, H) / 2)`: the shorter side spans [-1, 1].
+    Ndc,
+    /// Pixels.
+    Pixels,
+    /// Normalised image coordinates `x / z`, `y / z`.
+    NormalizedImage,
+}
+
+/// Visibility-aware model-to-target Chamfer (see the module docs). Not in the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct VisibilityConfig {
+    pub enabled: bool,
+    /// Recompute the visible set every this many iterations.
+    pub every_n_iterations: u32,
+    /// Drop back-facing points (normal . view ray >= `-min_facing_cos`).
+    pub use_normals: bool,
+    pub min_facing_cos: f32,
+    /// Drop self-occluded points with a z-buffer over the projected points.
+    pub zbuffer: bool,
+    /// z-buffer cell size in units of the projected model point spacing.
+    pub cell_size_factor: f32,
+    /// Depth tolerance in units of the (scaled) model point spacing.
+    pub depth_tolerance_factor: f32,
+    /// With [`Occlusion`]: a point is occluded when the scene depth at its pixel (outside this
+    /// instance's mask) is closer than its depth minus this (metres).
+    pub occlusion_tolerance_m: f32,
+    /// When fewer points than this fraction are visible, all points are used.
+    pub min_visible_fraction: f32,
+}
+
+impl Default for VisibilityConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            every_n_iterations: 20,
+            use_normals: true,
+            min_facing_cos: 0.0,
+            zbuffer: true,
+            cell_size_factor: 2.0,
+            depth_tolerance_factor: 3.0,
+            occlusion_tolerance_m: 0.01,
+            min_visible_fraction: 0.05,
+        }
+    }
+}
+
+/// Optional early stopping per phase (off in the paper config).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EarlyStopping {
+    pub enabled: bool,
+    pub patience: u32,
+    pub min_relative_improvement: f32,
+}
+
+impl Default for EarlyStopping {
+    fn default() -> Self {
+        Self { enabled: false, patience: 200, min_relative_improvement: 1e-4 }
+    }
+}
+
+/// Configuration of the layout optimiser. `Default` is the paper's (Sec. 3.1, Sec. 4.1): Adam
+/// lr 0.01, l1 = 1, l2 = 0.05, 20 epochs x 2,000 iterations, 2D term from iteration 1,200, best
+/// epoch kept. The other fields are our documented choices (module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LayoutConfig {
+    pub adam: AdamConfig,
+    /// Weight of the 3D Chamfer term (paper: 1).
+    pub lambda_3d: f32,
+    /// Weight of the 2D projected Chamfer term (paper: 0.05).
+    pub lambda_2d: f32,
+    /// Independent restarts (paper: 20).
+    pub epochs: usize,
+    /// Iterations per epoch (paper: 2,000).
+    pub iterations_per_epoch: usize,
+    /// First iteration that adds the 2D term (paper: 1,200).
+    pub start_2d_iteration: usize,
+    pub distance: DistanceKind,
+    pub units_2d: Units2d,
+    pub rotation_init: RotationInit,
+    pub scale_init: ScaleInit,
+    pub scale_param: ScaleParam,
+    /// Move the initial translation back along the viewing ray by this fraction of the estimated
+    /// object radius (0 = target centroid).
+    pub init_push_back: f32,
+    /// Model points used (a seeded subset when the given set is larger).
+    pub model_points: usize,
+    /// Target points used (a seeded subset when the given set is larger).
+    pub target_points: usize,
+    pub seed: u64,
+    pub visibility: VisibilityConfig,
+    pub early_stopping: EarlyStopping,
+    /// Keep every n-th iteration's loss in the history (1 = all).
+    pub history_stride: usize,
+    /// Call the progress callback every this many iterations.
+    pub progress_every: usize,
+}
+
+impl Default for LayoutConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl LayoutConfig {
+    /// The paper's schedule (Sec. 4.1) with our documented defaults for the rest.
+    pub fn paper() -> Self {
+        Self {
+            adam: AdamConfig::default(),
+            lambda_3d: 1.0,
+            lambda_2d: 0.05,
+            epochs: 20,
+            iterations_per_epoch: 2000,
+            start_2d_iteration: 1200,
+            distance: DistanceKind::Squared,
+            units_2d: Units2d::Ndc,
+            rotation_init: RotationInit::SuperFibonacci,
+            scale_init: ScaleInit::BoundingBoxDiagonal,
+            scale_param: ScaleParam::Log,
+            init_push_back: 0.0,
+            model_points: 2048,
+            target_points: 4096,
+            seed: 0,
+            visibility: VisibilityConfig::default(),
+            early_stopping: EarlyStopping::default(),
+            history_stride: 1,
+            progress_every: 100,
+        }
+    }
+
+    /// The paper config with the visibility-aware model-to-target half switched on.
+    pub fn paper_visibility_aware() -> Self {
+        let mut c = Self::paper();
+        c.visibility.enabled = true;
+        c
+    }
+
+    /// A shortened schedule with the same proportions (2D term from 60 % of each epoch).
+    pub fn with_schedule(mut self, epochs: usize, iterations_per_epoch: usize) -> Self {
+        self.epochs = epochs;
+        self.iterations_per_epoch = iterations_per_epoch;
+        self.start_2d_iteration = iterations_per_epoch * 3 / 5;
+        self
+    }
+
+    fn validate(&self) -> Result<(), LayoutError> {
+        let bad = |m: &str| Err(LayoutError::InvalidConfig(m.to_owned()));
+        if self.epochs == 0 || self.iterations_per_epoch == 0 {
+            return bad("epochs and iterations_per_epoch must be positive");
+        }
+        let a = &self.adam;
+        if !(a.lr_translation >= 0.0 && a.lr_rotation >= 0.0 && a.lr_scale >= 0.0 && a.eps > 0.0) {
+            return bad("learning rates must be >= 0 and eps > 0");
+        }
+        if !(0.0..1.0).contains(&a.beta1) || !(0.0..1.0).contains(&a.beta2) {
+            return bad("Adam betas must be in [0, 1)");
+        }
+        if !(self.lambda_3d >= 0.0 && self.lambda_2d >= 0.0) {
+            return bad("loss weights must be >= 0");
+        }
+        if self.model_points == 0 || self.target_points == 0 {
+            return bad("point counts must be positive");
+        }
+        if let ScaleInit::Fixed(s) = self.scale_init {
+            if !(s.is_finite() && s > 0.0) {
+                return bad("a fixed initial scale must be positive");
+            }
+        }
+        if let RotationInit::Given { rotations } = &self.rotation_init {
+            if rotations.is_empty() {
+                return bad("rotation_init.given needs at least one rotation");
+            }
+        }
+        if self.visibility.every_n_iterations == 0 {
+            return bad("visibility.every_n_iterations must be positive");
+        }
+        Ok(())
+    }
+}
+
+/// Scene depth and this instance's mask, for occlusion by other objects (visibility-aware mode).
+#[derive(Debug, Clone, Copy)]
+pub struct Occlusion<'a> {
+    /// The full scene depth map (metres, camera frame of [`LayoutProblem::camera`]).
+    pub depth: &'a DepthImage,
+    /// This instance's mask, one flag per pixel.
+    pub instance_mask: &'a [bool],
+}
+
+/// One instance to place.
+#[derive(Debug, Clone, Copy)]
+pub struct LayoutProblem<'a> {
+    /// Asset surface points in the object frame and the asset's units (normals optional).
+    pub model: &'a PointSet,
+    /// Target points in the camera frame (metres).
+    pub target: &'a [Vec3],
+    pub camera: PinholeCamera,
+    pub occlusion: Option<Occlusion<'a>>,
+}
+
+/// Progress of a run, reported through the callback.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    pub epoch: usize,
+    pub epochs: usize,
+    pub iteration: usize,
+    pub iterations_per_epoch: usize,
+    pub loss: f32,
+    /// Epochs finished so far (over all workers).
+    pub epochs_done: usize,
+}
+
+/// Progress callback and cancellation flag.
+#[derive(Default)]
+pub struct LayoutControl<'a> {
+    pub progress: Option<&'a mut (dyn FnMut(Progress) + Send)>,
+    /// When set to true, every epoch stops at its next iteration; the result is still returned
+    /// (best of what ran) with `cancelled = true`.
+    pub cancel: Option<&'a AtomicBool>,
+}
+
+impl std::fmt::Debug for LayoutControl<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LayoutControl").field("progress", &self.progress.is_some()).field("cancel", &self.cancel).finish()
+    }
+}
+
+/// What one epoch (restart) did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochReport {
+    pub initial_rotation: Quat,
+    /// The epoch's final pose.
+    pub camera_from_object: Similarity,
+    /// Loss at the final parameters (3D + 2D when the schedule has a 2D phase).
+    pub final_loss: f32,
+    pub final_cd3d: ChamferTerms,
+    pub final_cd2d: ChamferTerms,
+    /// Optimiser steps taken (= iterations_per_epoch unless stopped early or cancelled).
+    pub iterations_run: usize,
+    /// Of which with the 2D term.
+    pub iterations_2d: usize,
+    /// Loss per iteration (every `history_stride`-th).
+    pub loss_history: Vec<f32>,
+    /// Number of model points counted in the model-to-target half at the end.
+    pub visible_points: usize,
+}
+
+/// Result of [`optimize_layout`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LayoutResult {
+    /// The best epoch's pose: asset points (own units) to camera-frame metres.
+    pub camera_from_object: Similarity,
+    pub loss: f32,
+    pub best_epoch: usize,
+    pub epochs: Vec<EpochReport>,
+    pub cancelled: bool,
+    pub model_points_used: usize,
+    pub target_points_used: usize,
+}
+
+impl LayoutResult {
+    /// Total optimiser steps over all epochs.
+    pub fn total_iterations(&self) -> usize {
+        self.epochs.iter().map(|e| e.iterations_run).sum()
+    }
+}
+
+/// Errors of the layout optimiser.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LayoutError {
+    #[error("invalid layout config: {0}")]
+    InvalidConfig(String),
+    #[error("model points: {0}")]
+    Model(PointSetError),
+    #[error("target points: {0}")]
+    Target(PointSetError),
+    #[error("target points lie behind the camera")]
+    TargetBehindCamera,
+    #[error("nearest-neighbour index: {0}")]
+    Nn(#[from] NnError),
+    #[error("occlusion depth/mask does not match the camera size")]
+    OcclusionSize,
+}
+
+/// Maps camera points to the configured 2D units: `u = kx * x / z + ox`, `v = ky * y / z + oy`.
+#[derive(Debug, Clone, Copy)]
+struct Projector {
+    kx: f32,
+    ky: f32,
+    ox: f32,
+    oy: f32,
+}
+
+impl Projector {
+    fn new(camera: &PinholeCamera, units: Units2d) -> Self {
+        match units {
+            Units2d::Pixels => Self { kx: camera.fx, ky: camera.fy, ox: camera.cx, oy: camera.cy },
+            Units2d::NormalizedImage => Self { kx: 1.0, ky: 1.0, ox: 0.0, oy: 0.0 },
+            Units2d::Ndc => {
+                let half = 0.5 * camera.width.min(camera.height) as f32;
+                let (w2, h2) = (0.5 * camera.width as f32, 0.5 * camera.height as f32);
+                Self { kx: camera.fx / half, ky: camera.fy / half, ox: (camera.cx - w2) / half, oy: (camera.cy - h2) / half }
+            }
+        }
+    }
+
+    #[inline]
+    fn project(&self, p: Vec3) -> Vec2 {
+        Vec2::new(self.kx * p.x / p.z + self.ox, self.ky * p.y / p.z + self.oy)
+    }
+
+    /// `J^T g` for `J = d project / d p`.
+    #[inline]
+    fn pull_back(&self, p: Vec3, g: Vec2) -> Vec3 {
+        let iz = 1.0 / p.z;
+        Vec3::new(self.kx * iz * g.x, self.ky * iz * g.y, -(self.kx * p.x * g.x + self.ky * p.y * g.y) * iz * iz)
+    }
+}
+
+/// Everything fixed over a run.
+struct Prepared {
+    /// Model points minus their centroid (object frame).
+    x: Vec<Vec3>,
+    /// Object-frame unit normals (empty when unavailable).
+    normals: Vec<Vec3>,
+    model_tree: KdTree3,
+    model_centroid: Vec3,
+    /// Median model point spacing (object units).
+    spacing: f32,
+    target: Vec<Vec3>,
+    target_tree: KdTree3,
+    target_2d: Vec<Vec2>,
+    target_2d_tree: Option<KdTree2>,
+    /// Pixels that produced a target point (dilated by 1 px), when [`Occlusion`] is given.
+    observed: Option<Vec<bool>>,
+    proj: Projector,
+    camera: PinholeCamera,
+    t0: Vec3,
+    s0: f32,
+}
+
+/// Parameters optimised by Adam.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    pub translation: Vec3,
+    pub rotation_increment: Vec3,
+    pub rho: f32,
+}
+
+/// Loss parts at one evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LossParts {
+    pub loss: f32,
+    pub cd3d: ChamferTerms,
+    pub cd2d: ChamferTerms,
+}
+
+/// Gradient of the loss with respect to [`Params`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ParamGrad {
+    pub translation: Vec3,
+    pub rotation_increment: Vec3,
+    pub rho: f32,
+}
+
+/// Reusable buffers of one epoch.
+struct Scratch {
+    p: Vec<Vec3>,
+    g: Vec<Vec3>,
+    u: Vec<Vec2>,
+    u_valid_idx: Vec<u32>,
+    u_valid: Vec<Vec2>,
+}
+
+impl Scratch {
+    fn new(n: usize) -> Self {
+        Self { p: vec![Vec3::ZERO; n], g: vec![Vec3::ZERO; n], u: vec![Vec2::ZERO; n], u_valid_idx: Vec::new(), u_valid: Vec::new() }
+    }
+}
+
+/// Left Jacobian of SO(3) at `w`.
+fn so3_left_jacobian(w: Vec3) -> Mat3 {
+    let theta = w.length();
+    let k = Mat3::from_cols(Vec3::new(0.0, w.z, -w.y), Vec3::new(-w.z, 0.0, w.x), Vec3::new(w.y, -w.x, 0.0));
+    let (a, b) = if theta < 1e-4 {
+        (0.5 - theta * theta / 24.0, 1.0 / 6.0 - theta * theta / 120.0)
+    } else {
+        ((1.0 - theta.cos()) / (theta * theta), (theta - theta.sin()) / (theta * theta * theta))
+    };
+    Mat3::IDENTITY + k * a + k * k * b
+}
+
+impl Prepared {
+    fn new(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<Self, LayoutError> {
+        problem.model.validate().map_err(LayoutError::Model)?;
+        PointSet::new(problem.target.to_vec()).validate().map_err(LayoutError::Target)?;
+        let model = subsample(problem.model, config.model_points, config.seed ^ 0x6d6f_6465_6c00);
+        let target_set = subsample(&PointSet::new(problem.target.to_vec()), config.target_points, config.seed ^ 0x7461_7267_6574);
+        let target = target_set.points;
+        if target.iter().any(|p| p.z <= MIN_DEPTH_M) {
+            return Err(LayoutError::TargetBehindCamera);
+        }
+        if let Some(occ) = problem.occlusion {
+            let n = (problem.camera.width as usize) * (problem.camera.height as usize);
+            if occ.depth.width != problem.camera.width || occ.depth.height != problem.camera.height || occ.instance_mask.len() != n {
+                return Err(LayoutError::OcclusionSize);
+            }
+        }
+        let model_centroid = centroid(&model.points).unwrap_or(Vec3::ZERO);
+        let x: Vec<Vec3> = model.points.iter().map(|&p| p - model_centroid).collect();
+        let normals = if model.has_normals() {
+            model.normals.clone()
+        } else if config.visibility.enabled && config.visibility.use_normals && x.len() >= 4 {
+            estimate_normals(&x, 12)?
+        } else {
+            Vec::new()
+        };
+        let model_tree = KdTree3::new(&x)?;
+        let spacing = median_spacing(&x)?;
+        let target_tree = KdTree3::new(&target)?;
+        let proj = Projector::new(&problem.camera, config.units_2d);
+        let target_2d: Vec<Vec2> = target.iter().map(|&p| proj.project(p)).collect();
+        let target_2d_tree = if config.lambda_2d > 0.0 { Some(KdTree2::new(&target_2d)?) } else { None };
+
+        let t_centroid = centroid(&target).unwrap_or(Vec3::Z);
+        let s0 = match config.scale_init {
+            ScaleInit::Fixed(s) => s,
+            ScaleInit::BoundingBoxDiagonal => {
+                let d = |pts: &[Vec3]| bounds_of(pts).map_or(0.0, |(lo, hi)| (hi - lo).length());
+                ratio(d(&target), d(&x))
+            }
+            ScaleInit::Pca => {
+                let r = |pts: &[Vec3]| covariance(pts).map_or(0.0, |c| (c.x_axis.x + c.y_axis.y + c.z_axis.z).max(0.0).sqrt());
+                ratio(r(&target), r(&x))
+            }
+        };
+        let observed = problem.occlusion.map(|_| {
+            let cam = &problem.camera;
+            let (w, h) = (i64::from(cam.width), i64::from(cam.height));
+            let mut obs = vec![false; (cam.width as usize) * (cam.height as usize)];
+            for &q in problem.target {
+                if let Some(px) = cam.project(q) {
+                    let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
+                    for dy in -1..=1 {
+                        for dx in -1..=1 {
+                            let (xx, yy) = (xi + dx, yi + dy);
+                            if xx >= 0 && yy >= 0 && xx < w && yy < h {
+                                obs[(yy * w + xx) as usize] = true;
+                            }
+                        }
+                    }
+                }
+            }
+            obs
+        });
+        let radius = x.iter().map(|p| p.length()).fold(0.0f32, f32::max) * s0;
+        let t0 = t_centroid + t_centroid.normalize_or(Vec3::Z) * (config.init_push_back * radius);
+        Ok(Self {
+            x,
+            normals,
+            model_tree,
+            model_centroid,
+            spacing,
+            target,
+            target_tree,
+            target_2d,
+            target_2d_tree,
+            observed,
+            proj,
+            camera: problem.camera,
+            t0,
+            s0,
+        })
+    }
+
+    fn scale(&self, rho: f32, param: ScaleParam) -> f32 {
+        match param {
+            ScaleParam::Log => self.s0 * rho.exp(),
+            ScaleParam::Linear => self.s0 * rho,
+        }
+    }
+
+    fn rotation(params: &Params, base: Quat) -> Quat {
+        (Quat::from_scaled_axis(params.rotation_increment) * base).normalize()
+    }
+
+    /// `camera_from_object` for parameters.
+    fn similarity(&self, params: &Params, base: Quat, config: &LayoutConfig) -> Similarity {
+        let r = Self::rotation(params, base);
+        let s = self.scale(params.rho, config.scale_param);
+        Similarity::new(r, params.translation - s * (r * self.model_centroid), s)
+    }
+
+    /// The visible mask under the current pose (see [`VisibilityConfig`]).
+    fn visibility(&self, p: &[Vec3], rot: Quat, scale: f32, cfg: &VisibilityConfig, occ: Option<&Occlusion<'_>>) -> Vec<bool> {
+        let cam = &self.camera;
+        let n = p.len();
+        let mut vis: Vec<bool> = (0..n)
+            .map(|i| {
+                let q = p[i];
+                if q.z <= MIN_DEPTH_M {
+                    return false;
+                }
+                let px = Vec2::new(cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+                if !cam.contains(px) {
+                    return false;
+                }
+                if cfg.use_normals && !self.normals.is_empty() {
+                    let nrm = rot * self.normals[i];
+                    if nrm.dot(q.normalize()) >= -cfg.min_facing_cos {
+                        return false;
+                    }
+                }
+                if let (Some(o), Some(observed)) = (occ, self.observed.as_ref()) {
+                    let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
+                    let idx = (yi.clamp(0, i64::from(cam.height) - 1) as usize) * (cam.width as usize)
+                        + xi.clamp(0, i64::from(cam.width) - 1) as usize;
+                    if o.instance_mask[idx] {
+                        // On this instance: counted only where the sensor gave a target point
+                        // (not in depth holes or the eroded rim).
+                        if !observed[idx] {
+                            return false;
+                        }
+                    } else if let Some(d) = o.depth.valid_at(xi, yi) {
+                        // Behind another surface: occluded. In front of it: a real error, kept.
+                        if d < q.z - cfg.occlusion_tolerance_m {
+                            return false;
+                        }
+                    }
+                }
+                true
+            })
+            .collect();
+        if cfg.zbuffer {
+            let z_mean = p.iter().map(|q| q.z).sum::<f32>() / n.max(1) as f32;
+            let footprint_px = cam.fx * scale * self.spacing / z_mean.max(MIN_DEPTH_M);
+            let cell = (cfg.cell_size_factor * footprint_px).max(1.0);
+            let gw = ((cam.width as f32 / cell).ceil() as usize).max(1);
+            let gh = ((cam.height as f32 / cell).ceil() as usize).max(1);
+            let mut zmin = vec![f32::INFINITY; gw * gh];
+            let cell_of = |q: Vec3| -> usize {
+                let u = (cam.fx * q.x / q.z + cam.cx) / cell;
+                let v = (cam.fy * q.y / q.z + cam.cy) / cell;
+                (v.max(0.0) as usize).min(gh - 1) * gw + (u.max(0.0) as usize).min(gw - 1)
+            };
+            // All in-front points occlude (also back-facing ones: they are real surface).
+            for q in p.iter().filter(|q| q.z > MIN_DEPTH_M) {
+                let c = cell_of(*q);
+                zmin[c] = zmin[c].min(q.z);
+            }
+            let tol = cfg.depth_tolerance_factor * scale * self.spacing;
+            for i in 0..n {
+                if vis[i] && p[i].z > zmin[cell_of(p[i])] + tol {
+                    vis[i] = false;
+                }
+            }
+        }
+        let count = vis.iter().filter(|&&v| v).count();
+        if (count as f32) < cfg.min_visible_fraction * n as f32 || count == 0 {
+            vis.fill(true);
+        }
+        vis
+    }
+
+    /// Loss and gradient at `params`. `visible` restricts the model-to-target halves.
+    fn evaluate(
+        &self,
+        params: &Params,
+        base: Quat,
+        config: &LayoutConfig,
+        visible: Option<&[bool]>,
+        use_2d: bool,
+        s: &mut Scratch,
+    ) -> Result<(LossParts, ParamGrad), LayoutError> {
+        let rot = Self::rotation(params, base);
+        let r = Mat3::from_quat(rot);
+        let scale = self.scale(params.rho, config.scale_param);
+        let t = params.translation;
+        let kind = config.distance;
+        let (l1, l2) = (config.lambda_3d, config.lambda_2d);
+        for (pi, &xi) in s.p.iter_mut().zip(&self.x) {
+            *pi = t + scale * (r * xi);
+        }
+        s.g.fill(Vec3::ZERO);
+        let is_vis = |i: usize| visible.is_none_or(|v| v[i]);
+        let n_vis = (0..self.x.len()).filter(|&i| is_vis(i)).count().max(1) as f32;
+        let nt = self.target.len() as f32;
+
+        // 3D, model -> target (target tree fixed in the camera frame).
+        let mut mt = 0.0f64;
+        for i in 0..s.p.len() {
+            if !is_vis(i) {
+                continue;
+            }
+            let nn = self.target_tree.nearest(s.p[i]);
+            mt += f64::from(kind.value(nn.distance_sq));
+            let v = s.p[i] - self.target[nn.index];
+            s.g[i] += (l1 * kind.grad_factor(nn.distance_sq) / n_vis) * v;
+        }
+        // 3D, target -> model (model tree fixed in the object frame).
+        let rt = r.transpose();
+        let inv_s = 1.0 / scale;
+        let mut tm = 0.0f64;
+        for &q in &self.target {
+            let y = inv_s * (rt * (q - t));
+            let nn = self.model_tree.nearest(y);
+            let d2 = scale * scale * nn.distance_sq;
+            tm += f64::from(kind.value(d2));
+            let v = s.p[nn.index] - q;
+            s.g[nn.index] += (l1 * kind.grad_factor(d2) / nt) * v;
+        }
+        let cd3d = ChamferTerms { a_to_b: (mt / f64::from(n_vis)) as f32, b_to_a: (tm / f64::from(nt)) as f32 };
+        let mut cd2d = ChamferTerms::default();
+
+        if use_2d && l2 > 0.0 {
+            if let Some(t2_tree) = &self.target_2d_tree {
+                s.u_valid.clear();
+                s.u_valid_idx.clear();
+                for i in 0..s.p.len() {
+                    if s.p[i].z > MIN_DEPTH_M {
+                        s.u[i] = self.proj.project(s.p[i]);
+                        s.u_valid.push(s.u[i]);
+                        s.u_valid_idx.push(i as u32);
+                    }
+                }
+                if !s.u_valid.is_empty() {
+                    let n2 = s.u_valid_idx.iter().filter(|&&i| is_vis(i as usize)).count().max(1) as f32;
+                    let mut mt2 = 0.0f64;
+                    for &i in &s.u_valid_idx {
+                        let i = i as usize;
+                        if !is_vis(i) {
+                            continue;
+                        }
+                        let nn = t2_tree.nearest(s.u[i]);
+                        mt2 += f64::from(kind.value(nn.distance_sq));
+                        let gu = (l2 * kind.grad_factor(nn.distance_sq) / n2) * (s.u[i] - self.target_2d[nn.index]);
+                        s.g[i] += self.proj.pull_back(s.p[i], gu);
+                    }
+                    let model_2d_tree = KdTree2::new(&s.u_valid)?;
+                    let nt2 = self.target_2d.len() as f32;
+                    let mut tm2 = 0.0f64;
+                    for &q in &self.target_2d {
+                        let nn = model_2d_tree.nearest(q);
+                        let i = s.u_valid_idx[nn.index] as usize;
+                        tm2 += f64::from(kind.value(nn.distance_sq));
+                        let gu = (l2 * kind.grad_factor(nn.distance_sq) / nt2) * (s.u[i] - q);
+                        s.g[i] += self.proj.pull_back(s.p[i], gu);
+                    }
+                    cd2d = ChamferTerms { a_to_b: (mt2 / f64::from(n2)) as f32, b_to_a: (tm2 / f64::from(nt2)) as f32 };
+                }
+            }
+        }
+
+        let mut g_t = Vec3::ZERO;
+        let mut torque = Vec3::ZERO;
+        let mut g_s = 0.0f32;
+        for (pi, gi) in s.p.iter().zip(&s.g) {
+            let a = *pi - t;
+            g_t += *gi;
+            torque += a.cross(*gi);
+            g_s += gi.dot(a);
+        }
+        g_s *= inv_s;
+        let g_rho = match config.scale_param {
+            ScaleParam::Log => scale * g_s,
+            ScaleParam::Linear => self.s0 * g_s,
+        };
+        let g_w = so3_left_jacobian(params.rotation_increment).transpose() * torque;
+        let loss = l1 * cd3d.total() + if use_2d { l2 * cd2d.total() } else { 0.0 };
+        Ok((LossParts { loss, cd3d, cd2d }, ParamGrad { translation: g_t, rotation_increment: g_w, rho: g_rho }))
+    }
+}
+
+fn ratio(a: f32, b: f32) -> f32 {
+    if a > 0.0 && b > 0.0 && (a / b).is_finite() {
+        a / b
+    } else {
+        1.0
+    }
+}
+
+/// The base rotations of the epochs.
+pub fn epoch_rotations(init: &RotationInit, epochs: usize) -> Vec<Quat> {
+    match init {
+        RotationInit::Identity => vec![Quat::IDENTITY; epochs],
+        RotationInit::Given { rotations } => {
+            (0..epochs).map(|e| Quat::from_array(rotations[e % rotations.len().max(1)]).normalize()).collect()
+        }
+        RotationInit::AroundAxis { axis, base } => {
+            let axis = Vec3::from_array(*axis).normalize_or(Vec3::NEG_Y);
+            let base = Quat::from_array(*base).normalize();
+            (0..epochs)
+                .map(|e| Quat::from_axis_angle(axis, std::f32::consts::TAU * e as f32 / epochs as f32) * base)
+                .collect()
+        }
+        RotationInit::SuperFibonacci => super_fibonacci(epochs),
+    }
+}
+
+/// `n` unit quaternions spread uniformly over SO(3) (Alexa, "Super-Fibonacci Spirals", 2022).
+pub fn super_fibonacci(n: usize) -> Vec<Quat> {
+    let phi = std::f64::consts::SQRT_2;
+    let psi = 1.533_751_168_755_204_3_f64;
+    (0..n)
+        .map(|i| {
+            let s = i as f64 + 0.5;
+            let r = (s / n as f64).sqrt();
+            let big_r = (1.0 - s / n as f64).sqrt();
+            let alpha = std::f64::consts::TAU * s / phi;
+            let beta = std::f64::consts::TAU * s / psi;
+            Quat::from_xyzw(
+                (r * alpha.sin()) as f32,
+                (r * alpha.cos()) as f32,
+                (big_r * beta.sin()) as f32,
+                (big_r * beta.cos()) as f32,
+            )
+            .normalize()
+        })
+        .collect()
+}
+
+/// Adam state for the 7 parameters.
+#[derive(Debug, Clone, Copy, Default)]
+struct Adam {
+    m: [f32; 7],
+    v: [f32; 7],
+    t: i32,
+}
+
+impl Adam {
+    fn step(&mut self, params: &mut Params, grad: &ParamGrad, cfg: &AdamConfig) {
+        self.t += 1;
+        let g = [
+            grad.translation.x,
+            grad.translation.y,
+            grad.translation.z,
+            grad.rotation_increment.x,
+            grad.rotation_increment.y,
+            grad.rotation_increment.z,
+            grad.rho,
+        ];
+        let lr = [cfg.lr_translation, cfg.lr_translation, cfg.lr_translation, cfg.lr_rotation, cfg.lr_rotation, cfg.lr_rotation, cfg.lr_scale];
+        let bc1 = 1.0 - cfg.beta1.powi(self.t);
+        let bc2 = 1.0 - cfg.beta2.powi(self.t);
+        let mut delta = [0.0f32; 7];
+        for k in 0..7 {
+            let gk = if g[k].is_finite() { g[k] } else { 0.0 };
+            self.m[k] = cfg.beta1 * self.m[k] + (1.0 - cfg.beta1) * gk;
+            self.v[k] = cfg.beta2 * self.v[k] + (1.0 - cfg.beta2) * gk * gk;
+            let m_hat = self.m[k] / bc1;
+            let v_hat = self.v[k] / bc2;
+            delta[k] = lr[k] * m_hat / (v_hat.sqrt() + cfg.eps);
+        }
+        params.translation -= Vec3::new(delta[0], delta[1], delta[2]);
+        params.rotation_increment -= Vec3::new(delta[3], delta[4], delta[5]);
+        params.rho -= delta[6];
+    }
+}
+
+/// Shared progress state (callback behind a mutex so parallel epochs can report).
+struct Reporter<'a, 'b> {
+    callback: std::sync::Mutex<Option<&'b mut (dyn FnMut(Progress) + Send + 'a)>>,
+    cancel: Option<&'b AtomicBool>,
+    epochs_done: std::sync::atomic::AtomicUsize,
+}
+
+impl Reporter<'_, '_> {
+    fn report(&self, p: Progress) {
+        if let Ok(mut guard) = self.callback.lock() {
+            if let Some(cb) = guard.as_mut() {
+                cb(p);
+            }
+        }
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.is_some_and(|c| c.load(Ordering::Relaxed))
+    }
+}
+
+fn run_epoch(
+    prep: &Prepared,
+    config: &LayoutConfig,
+    occ: Option<&Occlusion<'_>>,
+    epoch: usize,
+    base: Quat,
+    reporter: &Reporter<'_, '_>,
+) -> Result<EpochReport, LayoutError> {
+    let iters = config.iterations_per_epoch;
+    let start_2d = config.start_2d_iteration;
+    let has_2d = config.lambda_2d > 0.0 && start_2d < iters;
+    let initial_rho = match config.scale_param {
+        ScaleParam::Log => 0.0,
+        ScaleParam::Linear => 1.0,
+    };
+    let mut params = Params { translation: prep.t0, rotation_increment: Vec3::ZERO, rho: initial_rho };
+    let mut adam = Adam::default();
+    let mut scratch = Scratch::new(prep.x.len());
+    let mut visible: Option<Vec<bool>> = None;
+    let mut history = Vec::with_capacity(iters / config.history_stride.max(1) + 1);
+    let (mut iterations_run, mut iterations_2d) = (0usize, 0usize);
+    let mut best_phase_loss = f32::INFINITY;
+    let mut since_best = 0u32;
+    let mut it = 0usize;
+    while it < iters {
+        if reporter.cancelled() {
+            break;
+        }
+        let use_2d = has_2d && it >= start_2d;
+        if config.visibility.enabled && (it as u32) % config.visibility.every_n_iterations == 0 {
+            let rot = Prepared::rotation(&params, base);
+            let s = prep.scale(params.rho, config.scale_param);
+            for (pi, &xi) in scratch.p.iter_mut().zip(&prep.x) {
+                *pi = params.translation + s * (rot * xi);
+            }
+            visible = Some(prep.visibility(&scratch.p, rot, s, &config.visibility, occ));
+        }
+        let (parts, grad) = prep.evaluate(&params, base, config, visible.as_deref(), use_2d, &mut scratch)?;
+        if it % config.history_stride.max(1) == 0 {
+            history.push(parts.loss);
+        }
+        adam.step(&mut params, &grad, &config.adam);
+        iterations_run += 1;
+        if use_2d {
+            iterations_2d += 1;
+        }
+        if config.progress_every > 0 && it % config.progress_every == 0 {
+            reporter.report(Progress {
+                epoch,
+                epochs: config.epochs,
+                iteration: it,
+                iterations_per_epoch: iters,
+                loss: parts.loss,
+                epochs_done: reporter.epochs_done.load(Ordering::Relaxed),
+            });
+        }
+        it += 1;
+        if config.early_stopping.enabled {
+            if parts.loss < best_phase_loss * (1.0 - config.early_stopping.min_relative_improvement) {
+                best_phase_loss = parts.loss;
+                since_best = 0;
+            } else {
+                since_best += 1;
+            }
+            if since_best >= config.early_stopping.patience {
+                since_best = 0;
+                best_phase_loss = f32::INFINITY;
+                if has_2d && it < start_2d {
+                    it = start_2d;
+                } else {
+                    break;
+                }
+            }
+        }
+        if has_2d && it == start_2d {
+            // The loss changes definition at the phase boundary.
+            best_phase_loss = f32::INFINITY;
+            since_best = 0;
+        }
+    }
+    // Final evaluation at the final parameters, with the full loss of the schedule.
+    let rot = Prepared::rotation(&params, base);
+    let s = prep.scale(params.rho, config.scale_param);
+    if config.visibility.enabled {
+        for (pi, &xi) in scratch.p.iter_mut().zip(&prep.x) {
+            *pi = params.translation + s * (rot * xi);
+        }
+        visible = Some(prep.visibility(&scratch.p, rot, s, &config.visibility, occ));
+    }
+    let (parts, _) = prep.evaluate(&params, base, config, visible.as_deref(), has_2d, &mut scratch)?;
+    let done = reporter.epochs_done.fetch_add(1, Ordering::Relaxed) + 1;
+    reporter.report(Progress { epoch, epochs: config.epochs, iteration: iterations_run, iterations_per_epoch: iters, loss: parts.loss, epochs_done: done });
+    Ok(EpochReport {
+        initial_rotation: base,
+        camera_from_object: prep.similarity(&params, base, config),
+        final_loss: parts.loss,
+        final_cd3d: parts.cd3d,
+        final_cd2d: parts.cd2d,
+        iterations_run,
+        iterations_2d,
+        loss_history: history,
+        visible_points: visible.as_ref().map_or(prep.x.len(), |v| v.iter().filter(|&&b| b).count()),
+    })
+}
+
+/// Runs the layout optimisation of one instance (see the module docs).
+///
+/// # Errors
+/// [`LayoutError`] on an invalid config, empty or non-finite inputs, or a target behind the camera.
+///
+/// ```
+/// use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem};
+/// use zeroscene_core::{camera::PinholeCamera, mesh::Mesh, pose::Similarity, sampling::sample_surface};
+/// use glam::{Quat, Vec3};
+/// let cam = PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480);
+/// let model = sample_surface(&Mesh::cuboid(Vec3::new(0.1, 0.05, 0.03)), 256, 1).unwrap();
+/// let gt = Similarity::new(Quat::from_rotation_y(0.2), Vec3::new(0.0, 0.0, 1.0), 1.0);
+/// let target: Vec<Vec3> = model.points.iter().map(|&p| gt.transform_point(p)).collect();
+/// let config = LayoutConfig::paper().with_schedule(2, 200);
+/// let result = optimize_layout(&LayoutProblem { model: &model, target: &target, camera: cam, occlusion: None },
+///                              &config, LayoutControl::default()).unwrap();
+/// assert_eq!(result.epochs.len(), 2);
+/// ```
+pub fn optimize_layout(
+    problem: &LayoutProblem<'_>,
+    config: &LayoutConfig,
+    control: LayoutControl<'_>,
+) -> Result<LayoutResult, LayoutError> {
+    config.validate()?;
+    let prep = Prepared::new(problem, config)?;
+    let bases = epoch_rotations(&config.rotation_init, config.epochs);
+    let reporter = Reporter {
+        callback: std::sync::Mutex::new(control.progress),
+        cancel: control.cancel,
+        epochs_done: std::sync::atomic::AtomicUsize::new(0),
+    };
+    let occ = problem.occlusion.as_ref();
+    let run = |(e, base): (usize, &Quat)| run_epoch(&prep, config, occ, e, *base, &reporter);
+    #[cfg(feature = "parallel")]
+    let reports: Vec<Result<EpochReport, LayoutError>> = {
+        use rayon::prelude::*;
+        bases.par_iter().enumerate().map(run).collect()
+    };
+    #[cfg(not(feature = "parallel"))]
+    let reports: Vec<Result<EpochReport, LayoutError>> = bases.iter().enumerate().map(run).collect();
+    let epochs: Vec<EpochReport> = reports.into_iter().collect::<Result<_, _>>()?;
+    let (best_epoch, best) = epochs
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.final_loss.total_cmp(&b.1.final_loss))
+        .ok_or_else(|| LayoutError::InvalidConfig("no epoch ran".to_owned()))?;
+    Ok(LayoutResult {
+        camera_from_object: best.camera_from_object,
+        loss: best.final_loss,
+        best_epoch,
+        cancelled: reporter.cancelled(),
+        model_points_used: prep.x.len(),
+        target_points_used: prep.target.len(),
+        epochs,
+    })
+}
+
+/// Loss and gradient of the layout objective at given parameters (for tests and tools: the
+/// same code path as the optimiser, with a fixed base rotation).
+///
+/// # Errors
+/// As [`optimize_layout`].
+pub fn loss_and_gradient(
+    problem: &LayoutProblem<'_>,
+    config: &LayoutConfig,
+    base: Quat,
+    params: &Params,
+    use_2d: bool,
+) -> Result<(LossParts, ParamGrad), LayoutError> {
+    config.validate()?;
+    let prep = Prepared::new(problem, config)?;
+    let mut scratch = Scratch::new(prep.x.len());
+    let visible = if config.visibility.enabled {
+        let rot = Prepared::rotation(params, base);
+        let s = prep.scale(params.rho, config.scale_param);
+        let p: Vec<Vec3> = prep.x.iter().map(|&x| params.translation + s * (rot * x)).collect();
+        Some(prep.visibility(&p, rot, s, &config.visibility, problem.occlusion.as_ref()))
+    } else {
+        None
+    };
+    prep.evaluate(params, base, config, visible.as_deref(), use_2d, &mut scratch)
+}
+
+/// The initial translation and scale the optimiser would start from.
+///
+/// # Errors
+/// As [`optimize_layout`].
+pub fn initial_params(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<(Params, f32), LayoutError> {
+    let prep = Prepared::new(problem, config)?;
+    let rho = match config.scale_param {
+        ScaleParam::Log => 0.0,
+        ScaleParam::Linear => 1.0,
+    };
+    Ok((Params { translation: prep.t0, rotation_increment: Vec3::ZERO, rho }, prep.s0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn super_fibonacci_is_spread() {
+        let q = super_fibonacci(20);
+        let mut min_angle = f32::INFINITY;
+        for i in 0..q.len() {
+            for j in i + 1..q.len() {
+                min_angle = min_angle.min(crate::pose::rotation_error_deg(q[i], q[j]));
+            }
+        }
+        assert!(min_angle > 30.0, "min pairwise angle {min_angle}");
+    }
+
+    #[test]
+    fn left_jacobian_matches_finite_differences() {
+        let w = Vec3::new(0.4, -0.9, 1.3);
+        let v = Vec3::new(0.2, 0.5, -0.7);
+        let j = so3_left_jacobian(w);
+        let rv = Quat::from_scaled_axis(w) * v;
+        let h = 1e-3;
+        for k in 0..3 {
+            let mut d = Vec3::ZERO;
+            d[k] = h;
+            let fd = (Quat::from_scaled_axis(w + d) * v - Quat::from_scaled_axis(w - d) * v) / (2.0 * h);
+            // d(exp(w) v)/dw_k = -[Rv]x J e_k = J e_k x Rv
+            let expected = j.col(k).cross(rv);
+            assert!((fd - expected).length() < 1e-3, "k={k}: {fd} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn invalid_config_is_rejected() {
+        let model = PointSet::new(vec![Vec3::ZERO, Vec3::X]);
+        let target = [Vec3::Z];
+        let cam = PinholeCamera::new(100.0, 100.0, 50.0, 50.0, 100, 100);
+        let p = LayoutProblem { model: &model, target: &target, camera: cam, occlusion: None };
+        let mut c = LayoutConfig::paper();
+        c.epochs = 0;
+        assert!(matches!(optimize_layout(&p, &c, LayoutControl::default()), Err(LayoutError::InvalidConfig(_))));
+        let behind = [Vec3::new(0.0, 0.0, -1.0)];
+        let p2 = LayoutProblem { target: &behind, ..p };
+        assert_eq!(optimize_layout(&p2, &LayoutConfig::paper(), LayoutControl::default()).unwrap_err(), LayoutError::TargetBehindCamera);
+        let empty = PointSet::default();
+        let p3 = LayoutProblem { model: &empty, ..p };
+        assert!(matches!(optimize_layout(&p3, &LayoutConfig::paper(), LayoutControl::default()), Err(LayoutError::Model(_))));
+    }
+}

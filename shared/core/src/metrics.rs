@@ -1,0 +1,185 @@
+//! Geometry and pose metrics (DESIGN.md §5; paper Sec. 4 "Quantitative comparison").
+//!
+//! - Chamfer distance: [`chamfer_distance`] is the sum of the two mean nearest-neighbour terms
+//!   (see [`crate::chamfer`]); pass [`DistanceKind::Plain`] for metres, `Squared` for m^2. The
+//!   evaluation CLI reports the plain (metres) version and says so.
+//! - F-score at a threshold tau: precision = fraction of predicted points within tau of the
+//!   reference set, recall = fraction of reference points within tau of the prediction,
+//!   F = 2PR / (P + R).
+//! - Object level: per object; scene level: on the union of all objects' points.
+//! - ADD-S (symmetric average distance): mean over the model points posed by the ground truth of
+//!   the distance to the nearest model point posed by the prediction; ADD (non-symmetric) pairs
+//!   points by index. Centroid error: distance between the posed model centroids. Scale error:
+//!   `|S_pred / S_gt - 1|`. Rotation error: geodesic angle in degrees.
+
+use crate::chamfer::{chamfer_3d, DistanceKind};
+use crate::nn::{KdTree3, NnError};
+use crate::pointcloud::centroid;
+use crate::pose::{rotation_error_deg, Similarity};
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// Chamfer distance (both mean terms summed).
+///
+/// # Errors
+/// [`NnError`] when a set is empty or non-finite.
+pub fn chamfer_distance(a: &[Vec3], b: &[Vec3], kind: DistanceKind) -> Result<f32, NnError> {
+    Ok(chamfer_3d(a, b, kind)?.total())
+}
+
+/// Precision, recall and F-score at a distance threshold (same units as the points).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FScore {
+    pub threshold: f32,
+    pub precision: f32,
+    pub recall: f32,
+    pub f_score: f32,
+}
+
+/// F-score of `predicted` against `reference` at `threshold`.
+///
+/// # Errors
+/// [`NnError`] when a set is empty or non-finite.
+pub fn f_score(predicted: &[Vec3], reference: &[Vec3], threshold: f32) -> Result<FScore, NnError> {
+    let tp = KdTree3::new(predicted)?;
+    let tr = KdTree3::new(reference)?;
+    let t2 = threshold * threshold;
+    let precision = predicted.iter().filter(|&&p| tr.nearest(p).distance_sq <= t2).count() as f32 / predicted.len() as f32;
+    let recall = reference.iter().filter(|&&p| tp.nearest(p).distance_sq <= t2).count() as f32 / reference.len() as f32;
+    let f = if precision + recall > 0.0 { 2.0 * precision * recall / (precision + recall) } else { 0.0 };
+    Ok(FScore { threshold, precision, recall, f_score: f })
+}
+
+/// ADD-S: mean distance from each GT-posed model point to the nearest prediction-posed one.
+///
+/// # Errors
+/// [`NnError`] when the model is empty or non-finite.
+pub fn add_s(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similarity) -> Result<f32, NnError> {
+    let pred: Vec<Vec3> = model_points.iter().map(|&p| predicted.transform_point(p)).collect();
+    let tree = KdTree3::new(&pred)?;
+    let s: f64 = model_points
+        .iter()
+        .map(|&p| f64::from(tree.nearest(ground_truth.transform_point(p)).distance_sq.sqrt()))
+        .sum();
+    Ok((s / model_points.len() as f64) as f32)
+}
+
+/// ADD: mean distance between corresponding posed model points.
+pub fn add(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similarity) -> f32 {
+    if model_points.is_empty() {
+        return 0.0;
+    }
+    let s: f64 = model_points
+        .iter()
+        .map(|&p| f64::from(predicted.transform_point(p).distance(ground_truth.transform_point(p))))
+        .sum();
+    (s / model_points.len() as f64) as f32
+}
+
+/// Distance between the posed model centroids.
+pub fn centroid_error(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similarity) -> f32 {
+    let c = centroid(model_points).unwrap_or(Vec3::ZERO);
+    predicted.transform_point(c).distance(ground_truth.transform_point(c))
+}
+
+/// Relative scale error `|S_pred / S_gt - 1|`.
+pub fn scale_error(predicted: &Similarity, ground_truth: &Similarity) -> f32 {
+    (predicted.scale / ground_truth.scale - 1.0).abs()
+}
+
+/// The largest distance between two points (exact, O(n^2); use on a few thousand points).
+pub fn diameter(points: &[Vec3]) -> f32 {
+    let mut best = 0.0f32;
+    for (i, a) in points.iter().enumerate() {
+        for b in &points[i + 1..] {
+            best = best.max(a.distance_squared(*b));
+        }
+    }
+    best.sqrt()
+}
+
+/// All pose metrics of one object.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseMetrics {
+    pub add_s: f32,
+    pub add: f32,
+    /// ADD-S divided by the model diameter (under the GT scale).
+    pub add_s_over_diameter: f32,
+    pub centroid_error: f32,
+    pub scale_error: f32,
+    pub rotation_error_deg: f32,
+    /// Chamfer distance (plain, same units as the camera frame) between the posed model sets.
+    pub chamfer: f32,
+    pub f_score: FScore,
+}
+
+/// Pose metrics of one object from its model points (object frame).
+///
+/// # Errors
+/// [`NnError`] when the model is empty or non-finite.
+pub fn pose_metrics(
+    model_points: &[Vec3],
+    predicted: &Similarity,
+    ground_truth: &Similarity,
+    f_threshold: f32,
+) -> Result<PoseMetrics, NnError> {
+    let adds = add_s(model_points, predicted, ground_truth)?;
+    let d = diameter(model_points) * ground_truth.scale;
+    let pred: Vec<Vec3> = model_points.iter().map(|&p| predicted.transform_point(p)).collect();
+    let gt: Vec<Vec3> = model_points.iter().map(|&p| ground_truth.transform_point(p)).collect();
+    Ok(PoseMetrics {
+        add_s: adds,
+        add: add(model_points, predicted, ground_truth),
+        add_s_over_diameter: if d > 0.0 { adds / d } else { f32::INFINITY },
+        centroid_error: centroid_error(model_points, predicted, ground_truth),
+        scale_error: scale_error(predicted, ground_truth),
+        rotation_error_deg: rotation_error_deg(predicted.rotation, ground_truth.rotation),
+        chamfer: chamfer_distance(&pred, &gt, DistanceKind::Plain)?,
+        f_score: f_score(&pred, &gt, f_threshold)?,
+    })
+}
+
+/// Scene-level Chamfer (plain) and F-score on the union of the posed objects.
+///
+/// # Errors
+/// [`NnError`] when the sets are empty or non-finite.
+pub fn scene_metrics(
+    objects: &[(&[Vec3], Similarity, Similarity)],
+    f_threshold: f32,
+) -> Result<(f32, FScore), NnError> {
+    let mut pred = Vec::new();
+    let mut gt = Vec::new();
+    for (pts, p, g) in objects {
+        pred.extend(pts.iter().map(|&x| p.transform_point(x)));
+        gt.extend(pts.iter().map(|&x| g.transform_point(x)));
+    }
+    Ok((chamfer_distance(&pred, &gt, DistanceKind::Plain)?, f_score(&pred, &gt, f_threshold)?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Quat;
+
+    #[test]
+    fn perfect_pose_has_zero_errors() {
+        let pts = crate::mesh::Mesh::cuboid(Vec3::new(0.1, 0.2, 0.05)).positions;
+        let gt = Similarity::new(Quat::from_rotation_y(0.3), Vec3::new(0.0, 0.1, 1.0), 1.0);
+        let m = pose_metrics(&pts, &gt, &gt, 0.01).unwrap();
+        assert!(m.add_s < 1e-6 && m.add < 1e-6 && m.centroid_error < 1e-6 && m.scale_error < 1e-6);
+        assert!(m.chamfer < 1e-6 && (m.f_score.f_score - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn translation_offset_is_measured() {
+        let pts = crate::mesh::Mesh::cuboid(Vec3::new(0.1, 0.2, 0.05)).positions;
+        let gt = Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.0, 1.0), 1.0);
+        let pred = Similarity::new(Quat::IDENTITY, Vec3::new(0.01, 0.0, 1.0), 1.1);
+        let m = pose_metrics(&pts, &pred, &gt, 0.005).unwrap();
+        assert!((m.centroid_error - 0.01).abs() < 1e-5);
+        assert!((m.scale_error - 0.1).abs() < 1e-5);
+        assert!(m.add > m.add_s - 1e-6);
+        assert!((diameter(&pts) - (0.2f32 * 0.2 + 0.4 * 0.4 + 0.1 * 0.1).sqrt()).abs() < 1e-5);
+        assert!(m.f_score.f_score < 1.0);
+    }
+}

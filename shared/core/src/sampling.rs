@@ -1,0 +1,133 @@
+//! Area-weighted surface sampling of meshes and seeded subsampling of point sets.
+//!
+//! Randomness comes from a ChaCha8 generator seeded by the caller, so results are reproducible
+//! and no OS entropy is needed (wasm32).
+
+use crate::mesh::{triangle_area, Mesh};
+use crate::pointcloud::PointSet;
+use glam::Vec3;
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Errors of sampling.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SamplingError {
+    #[error("mesh has no triangle of positive area")]
+    ZeroArea,
+    #[error("invalid mesh: {0}")]
+    Mesh(#[from] crate::mesh::MeshError),
+}
+
+/// A uniform float in [0, 1) from 24 random bits.
+#[inline]
+pub(crate) fn unit_f32(rng: &mut impl RngCore) -> f32 {
+    (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
+/// Samples `count` points uniformly over the mesh surface (triangles picked with probability
+/// proportional to their area, then a uniform barycentric point). Each point carries the unit
+/// geometric normal of its triangle (counter-clockwise winding = outside).
+///
+/// # Errors
+/// [`SamplingError`] when the mesh is invalid or has zero area.
+pub fn sample_surface(mesh: &Mesh, count: usize, seed: u64) -> Result<PointSet, SamplingError> {
+    mesh.validate()?;
+    let mut cumulative = Vec::with_capacity(mesh.triangle_count());
+    let mut total = 0.0f64;
+    for t in 0..mesh.triangle_count() {
+        total += f64::from(triangle_area(mesh.triangle(t)));
+        cumulative.push(total);
+    }
+    if !(total > 0.0) {
+        return Err(SamplingError::ZeroArea);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = PointSet { points: Vec::with_capacity(count), normals: Vec::with_capacity(count) };
+    for _ in 0..count {
+        let r = f64::from(unit_f32(&mut rng)) * total;
+        let t = cumulative.partition_point(|&c| c <= r).min(cumulative.len() - 1);
+        let [a, b, c] = mesh.triangle(t);
+        let (r1, r2) = (unit_f32(&mut rng).sqrt(), unit_f32(&mut rng));
+        let p = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
+        out.points.push(p);
+        out.normals.push((b - a).cross(c - a).normalize_or(Vec3::Z));
+    }
+    Ok(out)
+}
+
+/// A seeded random subset of `count` points without replacement (all points when the set is
+/// not larger than `count`). Normals follow their points.
+pub fn subsample(set: &PointSet, count: usize, seed: u64) -> PointSet {
+    if set.len() <= count {
+        return set.clone();
+    }
+    let idx = sample_indices(set.len(), count, seed);
+    PointSet {
+        points: idx.iter().map(|&i| set.points[i]).collect(),
+        normals: if set.has_normals() { idx.iter().map(|&i| set.normals[i]).collect() } else { Vec::new() },
+    }
+}
+
+/// `count` distinct indices below `n` (partial Fisher-Yates), in increasing order.
+pub fn sample_indices(n: usize, count: usize, seed: u64) -> Vec<usize> {
+    let count = count.min(n);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut all: Vec<usize> = (0..n).collect();
+    for i in 0..count {
+        let j = i + (rng.next_u64() % (n - i) as u64) as usize;
+        all.swap(i, j);
+    }
+    all.truncate(count);
+    all.sort_unstable();
+    all
+}
+
+/// Samples points on a point set "surface": a seeded subset when it is larger than `count`,
+/// the set itself otherwise.
+pub fn sample_points(set: &PointSet, count: usize, seed: u64) -> PointSet {
+    subsample(set, count, seed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_lie_on_the_box_and_are_area_weighted() {
+        let half = Vec3::new(1.0, 2.0, 3.0);
+        let mesh = Mesh::cuboid(half);
+        let s = sample_surface(&mesh, 20_000, 7).unwrap();
+        assert_eq!(s.len(), 20_000);
+        let mut on_z_faces = 0;
+        for (p, n) in s.points.iter().zip(&s.normals) {
+            let on_face = ((p.abs() - half).abs().min_element()) < 1e-4;
+            assert!(on_face && (p.abs() - half).max_element() < 1e-4, "{p} not on the box");
+            // Normal points outwards.
+            assert!(n.dot(*p) > 0.0);
+            if (p.z.abs() - 3.0).abs() < 1e-4 {
+                on_z_faces += 1;
+            }
+        }
+        // z faces: 2 * (2 x 4) = 16 of total area 88.
+        let frac = on_z_faces as f32 / 20_000.0;
+        assert!((frac - 16.0 / 88.0).abs() < 0.015, "z-face fraction {frac}");
+        // Deterministic for a seed.
+        assert_eq!(sample_surface(&mesh, 10, 7).unwrap().points, s.points[..10].to_vec());
+    }
+
+    #[test]
+    fn zero_area_is_an_error() {
+        let mut m = Mesh::default();
+        m.positions = vec![Vec3::ZERO, Vec3::X, Vec3::X * 2.0];
+        m.indices = vec![0, 1, 2];
+        assert_eq!(sample_surface(&m, 10, 0).unwrap_err(), SamplingError::ZeroArea);
+    }
+
+    #[test]
+    fn subsample_is_distinct() {
+        let idx = sample_indices(100, 30, 3);
+        assert_eq!(idx.len(), 30);
+        assert!(idx.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!(sample_indices(5, 30, 3), vec![0, 1, 2, 3, 4]);
+    }
+}

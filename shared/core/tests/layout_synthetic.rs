@@ -1,0 +1,241 @@
+//! Layout optimiser on synthetic scenes built here: known meshes at known poses, depth rendered
+//! by the core rasteriser, with and without noise and partial visibility.
+
+use glam::{Quat, Vec3};
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+use std::sync::atomic::{AtomicBool, Ordering};
+use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::depth::{backproject_mask, BackprojectConfig, DepthImage};
+use zeroscene_core::layout::{
+    loss_and_gradient, optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Params, Progress, RotationInit,
+};
+use zeroscene_core::mesh::Mesh;
+use zeroscene_core::metrics::{diameter, pose_metrics};
+use zeroscene_core::pointcloud::PointSet;
+use zeroscene_core::pose::Similarity;
+use zeroscene_core::raster::{render_depth, RasterObject};
+use zeroscene_core::sampling::sample_surface;
+
+fn camera() -> PinholeCamera {
+    PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480)
+}
+
+/// An asymmetric "L" made of two boxes (no rotational symmetry), about 16 x 10 x 6 cm.
+fn l_shape() -> Mesh {
+    let mut a = Mesh::cuboid(Vec3::new(0.08, 0.02, 0.03));
+    let b = Mesh::cuboid(Vec3::new(0.02, 0.04, 0.03));
+    let offset_b = Vec3::new(-0.06, 0.06, 0.0);
+    let base = a.positions.len() as u32;
+    a.positions.extend(b.positions.iter().map(|&p| p + offset_b));
+    a.normals.extend(b.normals.iter().copied());
+    a.uvs.extend(b.uvs.iter().copied());
+    a.indices.extend(b.indices.iter().map(|&i| i + base));
+    a
+}
+
+fn gt_pose() -> Similarity {
+    Similarity::new(Quat::from_euler(glam::EulerRot::XYZ, 0.6, -0.5, 0.3).normalize(), Vec3::new(0.04, -0.03, 0.7), 1.0)
+}
+
+/// Renders the mesh at `pose` and back-projects its depth (optionally noisy).
+fn target_points(mesh: &Mesh, pose: Similarity, noise_m: f32, seed: u64) -> (Vec<Vec3>, DepthImage, Vec<bool>) {
+    let cam = camera();
+    let out = render_depth(&cam, &[RasterObject { mesh, camera_from_object: pose, label: 1 }]);
+    let mut depth = out.depth;
+    if noise_m > 0.0 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        for d in depth.depth_m.iter_mut().filter(|d| **d > 0.0) {
+            // Sum of 4 uniforms: roughly Gaussian with std = noise_m.
+            let s: f32 = (0..4).map(|_| rng.next_u32() as f32 / u32::MAX as f32 - 0.5).sum();
+            *d += s * noise_m * (12.0f32 / 4.0).sqrt();
+        }
+    }
+    let mask = out.labels.mask(1);
+    let cfg = if noise_m > 0.0 { BackprojectConfig::default() } else { BackprojectConfig::unfiltered() };
+    (backproject_mask(&depth, &cam, &mask, &cfg).unwrap(), depth, mask)
+}
+
+fn check_recovery(result_pose: &Similarity, model: &PointSet, gt: &Similarity, max_adds_frac: f32, max_scale_err: f32) {
+    let m = pose_metrics(&model.points, result_pose, gt, 0.005).unwrap();
+    let d = diameter(&model.points);
+    eprintln!(
+        "scale {:.3}, ADD-S {:.4} m = {:.2}% of diameter, scale err {:.3}, rot err {:.2} deg, centroid err {:.4} m",
+        result_pose.scale,
+        m.add_s,
+        100.0 * m.add_s / d,
+        m.scale_error,
+        m.rotation_error_deg,
+        m.centroid_error
+    );
+    assert!(m.add_s < max_adds_frac * d, "ADD-S {} >= {} x diameter {}", m.add_s, max_adds_frac, d);
+    assert!(m.scale_error < max_scale_err, "scale error {}", m.scale_error);
+}
+
+#[test]
+fn gradient_matches_finite_differences() {
+    let mesh = l_shape();
+    let model = sample_surface(&mesh, 300, 1).unwrap();
+    let (target, _, _) = target_points(&mesh, gt_pose(), 0.0, 0);
+    let problem = LayoutProblem { model: &model, target: &target, camera: camera(), occlusion: None };
+    let base = Quat::from_rotation_x(0.4);
+    let params = Params { translation: Vec3::new(0.05, -0.02, 0.75), rotation_increment: Vec3::new(0.2, -0.3, 0.1), rho: 0.15 };
+    let mut config = LayoutConfig::paper();
+    config.target_points = 800;
+    for (use_2d, kind) in [(false, zeroscene_core::chamfer::DistanceKind::Squared), (true, zeroscene_core::chamfer::DistanceKind::Squared), (true, zeroscene_core::chamfer::DistanceKind::Plain)] {
+        config.distance = kind;
+        let (_, g) = loss_and_gradient(&problem, &config, base, &params, use_2d).unwrap();
+        let analytic = [g.translation.x, g.translation.y, g.translation.z, g.rotation_increment.x, g.rotation_increment.y, g.rotation_increment.z, g.rho];
+        let h = 2e-4f32;
+        for k in 0..7 {
+            let shift = |sgn: f32| {
+                let mut p = params;
+                match k {
+                    0..=2 => p.translation[k] += sgn * h,
+                    3..=5 => p.rotation_increment[k - 3] += sgn * h,
+                    _ => p.rho += sgn * h,
+                }
+                loss_and_gradient(&problem, &config, base, &p, use_2d).unwrap().0.loss
+            };
+            let fd = (shift(1.0) - shift(-1.0)) / (2.0 * h);
+            let tol = 0.03 * fd.abs().max(analytic[k].abs()) + 2e-4;
+            assert!((fd - analytic[k]).abs() < tol, "2D={use_2d} {kind:?} param {k}: fd {fd} vs analytic {}", analytic[k]);
+        }
+    }
+}
+
+#[test]
+fn paper_schedule_is_really_run() {
+    let mesh = l_shape();
+    let model = sample_surface(&mesh, 128, 2).unwrap();
+    let (target, _, _) = target_points(&mesh, gt_pose(), 0.0, 0);
+    let mut config = LayoutConfig::paper();
+    config.target_points = 256;
+    let problem = LayoutProblem { model: &model, target: &target, camera: camera(), occlusion: None };
+    let mut reports = 0usize;
+    let mut last_done = 0usize;
+    let mut cb = |p: Progress| {
+        reports += 1;
+        last_done = last_done.max(p.epochs_done);
+    };
+    let control = LayoutControl { progress: Some(&mut cb), cancel: None };
+    let r = optimize_layout(&problem, &config, control).unwrap();
+    assert_eq!(r.epochs.len(), 20);
+    assert_eq!(r.total_iterations(), 40_000);
+    for e in &r.epochs {
+        assert_eq!(e.iterations_run, 2000);
+        assert_eq!(e.iterations_2d, 800);
+        assert_eq!(e.loss_history.len(), 2000);
+        // The 2D term switches on at iteration 1200: the loss jumps up there.
+        assert!(e.loss_history[1200] > e.loss_history[1199]);
+    }
+    // Best epoch = lowest final loss.
+    let min = r.epochs.iter().map(|e| e.final_loss).fold(f32::INFINITY, f32::min);
+    assert_eq!(r.loss, min);
+    assert_eq!(r.epochs[r.best_epoch].final_loss, min);
+    // 20 epochs x 20 progress reports + one per epoch end.
+    assert_eq!(reports, 20 * 21);
+    assert_eq!(last_done, 20);
+    // Distinct initial rotations.
+    assert!(zeroscene_core::pose::rotation_error_deg(r.epochs[0].initial_rotation, r.epochs[1].initial_rotation) > 1.0);
+}
+
+#[test]
+fn recovers_pose_from_clean_partial_depth() {
+    let mesh = l_shape();
+    let gt = gt_pose();
+    let model = sample_surface(&mesh, 1024, 3).unwrap();
+    let (target, _, _) = target_points(&mesh, gt, 0.0, 0);
+    let problem = LayoutProblem { model: &model, target: &target, camera: camera(), occlusion: None };
+    let mut config = LayoutConfig::paper_visibility_aware().with_schedule(20, 500);
+    config.target_points = 2048;
+    let r = optimize_layout(&problem, &config, LayoutControl::default()).unwrap();
+    check_recovery(&r.camera_from_object, &model, &gt, 0.03, 0.05);
+}
+
+#[test]
+fn recovers_pose_from_noisy_occluded_depth_with_visibility() {
+    let (noise, occ_dx, erode) = (0.002f32, 0.05f32, 2u32);
+    let mesh = l_shape();
+    let gt = gt_pose();
+    let model = sample_surface(&mesh, 1024, 4).unwrap();
+    let cam = camera();
+    // An occluding box in front of part of the object.
+    let occluder = Mesh::cuboid(Vec3::new(0.03, 0.2, 0.01));
+    let occ_pose = Similarity::new(Quat::IDENTITY, gt.translation + Vec3::new(occ_dx, 0.0, -0.15), 1.0);
+    let out = render_depth(
+        &cam,
+        &[RasterObject { mesh: &mesh, camera_from_object: gt, label: 1 }, RasterObject { mesh: &occluder, camera_from_object: occ_pose, label: 2 }],
+    );
+    let mut depth = out.depth.clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    for d in depth.depth_m.iter_mut().filter(|d| **d > 0.0) {
+        let s: f32 = (0..4).map(|_| rng.next_u32() as f32 / u32::MAX as f32 - 0.5).sum();
+        *d += s * noise * 3.0f32.sqrt();
+    }
+    let mask = out.labels.mask(1);
+    let visible_px = mask.iter().filter(|&&m| m).count();
+    let full_px = render_depth(&cam, &[RasterObject { mesh: &mesh, camera_from_object: gt, label: 1 }]).labels.mask(1).iter().filter(|&&m| m).count();
+    assert!(visible_px * 10 < full_px * 9, "the occluder must hide > 10 % ({visible_px} of {full_px})");
+    let bp = BackprojectConfig { erode_px: erode, ..BackprojectConfig::default() };
+    let target = backproject_mask(&depth, &cam, &mask, &bp).unwrap();
+    let occlusion = zeroscene_core::layout::Occlusion { depth: &depth, instance_mask: &mask };
+    let problem = LayoutProblem { model: &model, target: &target, camera: cam, occlusion: Some(occlusion) };
+    let mut config = LayoutConfig::paper_visibility_aware().with_schedule(20, 500);
+    config.target_points = 2048;
+    let r = optimize_layout(&problem, &config, LayoutControl::default()).unwrap();
+    // Occlusion by another object plus noise: looser bounds (the ADD-S < 10 % target).
+    check_recovery(&r.camera_from_object, &model, &gt, 0.06, 0.15);
+}
+
+/// With a partial view the paper's loss shrinks the scale; the visibility-aware half does not.
+#[test]
+fn visibility_aware_reduces_partial_view_scale_bias() {
+    let mesh = l_shape();
+    let gt = gt_pose();
+    let model = sample_surface(&mesh, 1024, 6).unwrap();
+    let (target, _, _) = target_points(&mesh, gt, 0.001, 11);
+    let problem = LayoutProblem { model: &model, target: &target, camera: camera(), occlusion: None };
+    let mut errs = Vec::new();
+    for visibility in [false, true] {
+        let mut config = LayoutConfig::paper().with_schedule(20, 500);
+        config.target_points = 2048;
+        config.visibility.enabled = visibility;
+        let r = optimize_layout(&problem, &config, LayoutControl::default()).unwrap();
+        eprintln!("visibility-aware = {visibility}: scale {:.3}", r.camera_from_object.scale);
+        errs.push((r.camera_from_object.scale - 1.0).abs());
+    }
+    // Part of the remaining bias is the 2 px mask erosion of the target (its rim is removed).
+    assert!(errs[1] < 0.10, "visibility-aware scale error {}", errs[1]);
+    assert!(errs[1] < errs[0], "visibility-aware {} vs paper loss {}", errs[1], errs[0]);
+}
+
+#[test]
+fn early_stopping_and_cancellation() {
+    let mesh = l_shape();
+    let gt = gt_pose();
+    let model = sample_surface(&mesh, 256, 5).unwrap();
+    let (target, _, _) = target_points(&mesh, gt, 0.0, 0);
+    let problem = LayoutProblem { model: &model, target: &target, camera: camera(), occlusion: None };
+    let mut config = LayoutConfig::paper();
+    config.epochs = 2;
+    config.target_points = 512;
+    config.rotation_init = RotationInit::Given { rotations: vec![gt.rotation.to_array()] };
+    config.early_stopping.enabled = true;
+    let r = optimize_layout(&problem, &config, LayoutControl::default()).unwrap();
+    for e in &r.epochs {
+        assert!(e.iterations_run < 2000, "early stopping did not trigger: {}", e.iterations_run);
+        assert!(e.iterations_2d > 0, "the 2D phase still runs");
+    }
+    let cancel = AtomicBool::new(false);
+    let mut cb = |p: Progress| {
+        if p.iteration >= 100 {
+            cancel.store(true, Ordering::Relaxed);
+        }
+    };
+    config.early_stopping.enabled = false;
+    let control = LayoutControl { progress: Some(&mut cb), cancel: Some(&cancel) };
+    // The callback sets the flag that the optimiser polls: use a separate flag reference.
+    let r = optimize_layout(&problem, &config, control).unwrap();
+    assert!(r.cancelled);
+    assert!(r.total_iterations() < 2 * 2000);
+}
