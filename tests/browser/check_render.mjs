@@ -4,6 +4,10 @@
 // line with what it saw. Used by tests/tests/browser_e2e.rs.
 //
 //   node check_render.mjs URL OUT.png [--gpu=swiftshader|none|insecure-origin] [--timeout-ms=N]
+//                         [--action=orbit:DX,DY|pan:DX,DY|zoom:DELTA_Y]
+//
+// --action: after the first frame, drag with the left button (orbit), drag with Shift held
+//   (pan) or turn the wheel (zoom) at the canvas centre, wait for a new frame, then screenshot.
 //
 // --gpu=swiftshader (default): WebGPU on SwiftShader (TOOLCHAIN.md section 3).
 // --gpu=none: the same headless browser without the WebGPU flags: navigator.gpu exists but no
@@ -67,6 +71,30 @@ try {
     null,
     { timeout: timeoutMs, polling: 100 },
   );
+  if (opt.action) {
+    const [kind, values] = opt.action.split(":");
+    const [a, b] = values.split(",").map(Number);
+    const framesBefore = await page.evaluate(() => Number(document.body.dataset.framesRendered ?? 0));
+    result.framesBefore = framesBefore;
+    const box = await page.locator("#viewport").boundingBox();
+    const cx = Math.round(box.x + box.width / 2);
+    const cy = Math.round(box.y + box.height / 2);
+    await page.mouse.move(cx, cy);
+    if (kind === "orbit" || kind === "pan") {
+      if (kind === "pan") await page.keyboard.down("Shift");
+      await page.mouse.down();
+      await page.mouse.move(cx + a, cy + b, { steps: 6 });
+      await page.mouse.up();
+      if (kind === "pan") await page.keyboard.up("Shift");
+    } else if (kind === "zoom") {
+      await page.mouse.wheel(0, a);
+    } else {
+      throw new Error(`unknown action ${kind}`);
+    }
+    // Wait until the frame for the last input event has been drawn (frames are drawn on demand).
+    await page.waitForFunction((n) => Number(document.body.dataset.framesRendered ?? 0) > n, framesBefore, { timeout: timeoutMs, polling: 100 });
+    await page.waitForTimeout(300);
+  }
   // Let the presented frame reach the compositor before reading pixels.
   await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
   Object.assign(

@@ -28,6 +28,7 @@ use zeroscene_gpu::image_diff::{compare_images, ImageDiffConfig};
 use zeroscene_gpu::offscreen::{OffscreenTarget, OFFSCREEN_FORMAT};
 use zeroscene_gpu::renderer::Renderer;
 use zeroscene_gpu::test_scene::{TestScene, CUBE_CENTRES};
+use zeroscene_gpu::OrbitCamera;
 
 /// Browser vs native render: channel tolerance and allowed fraction of differing pixels.
 const BROWSER_VS_NATIVE: ImageDiffConfig = ImageDiffConfig { max_channel_diff: 24, max_differing_fraction: 0.005 };
@@ -130,6 +131,10 @@ impl BrowserRun {
 }
 
 fn run_browser(url: &str, gpu: &str, out_dir: &Path, name: &str) -> BrowserRun {
+    run_browser_with(url, gpu, None, out_dir, name)
+}
+
+fn run_browser_with(url: &str, gpu: &str, action: Option<&str>, out_dir: &Path, name: &str) -> BrowserRun {
     let script_dir = workspace_root().join("tests/browser");
     require(&script_dir.join("node_modules/playwright-core"), "playwright-core", "run `npm ci` in tests/browser (scripts/setup.sh does)");
     let out = out_dir.join(format!("{name}.png"));
@@ -138,6 +143,7 @@ fn run_browser(url: &str, gpu: &str, out_dir: &Path, name: &str) -> BrowserRun {
         .arg(url)
         .arg(&out)
         .arg(format!("--gpu={gpu}"))
+        .args(action.map(|a| format!("--action={a}")))
         .current_dir(&script_dir)
         .output()
         .expect("running node (install nodejs)");
@@ -176,9 +182,10 @@ fn mean(pixels: &[[u8; 4]]) -> [f32; 3] {
     m
 }
 
-/// Checks that the screenshot shows the built-in scene where the camera puts it.
-fn check_mesh_pixels(img: &Rgba8Image) -> Result<(), String> {
-    let scene = TestScene::builtin();
+/// Checks that the screenshot shows the built-in scene where `camera` puts it.
+fn check_mesh_pixels(img: &Rgba8Image, camera: &OrbitCamera) -> Result<(), String> {
+    let mut scene = TestScene::builtin();
+    scene.camera = *camera;
     let (w, h) = (img.width, img.height);
     if w < 64 || h < 64 {
         return Err(format!("screenshot is only {w}x{h}"));
@@ -213,9 +220,10 @@ fn check_mesh_pixels(img: &Rgba8Image) -> Result<(), String> {
     Ok(())
 }
 
-fn native_render(width: u32, height: u32) -> Rgba8Image {
+fn native_render(width: u32, height: u32, camera: &OrbitCamera) -> Rgba8Image {
     let gpu = pollster::block_on(GpuContext::new_headless()).expect("a native wgpu adapter (lavapipe)");
-    let scene = TestScene::builtin();
+    let mut scene = TestScene::builtin();
+    scene.camera = *camera;
     let mut renderer = Renderer::new(&gpu.device, &gpu.queue, OFFSCREEN_FORMAT);
     let ids: Vec<_> = scene.meshes.iter().map(|m| renderer.upload_mesh(m).expect("upload")).collect();
     let target = OffscreenTarget::new(&gpu.device, width, height).expect("target");
@@ -230,13 +238,14 @@ fn browser_renders_the_mesh_and_explains_missing_webgpu() {
     std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-e2e");
 
     // 1. WebGPU on SwiftShader: the scene is drawn where the camera puts it.
+    let start_camera = TestScene::builtin().camera;
     let run = run_browser(&server.url, "swiftshader", &out_dir, "webgpu");
     assert_eq!(run.str("state"), "ready", "app state: {}", run.report);
     assert!(run.report["frames"].as_u64().unwrap_or(0) >= 1);
-    if let Err(e) = check_mesh_pixels(&run.screenshot) {
+    if let Err(e) = check_mesh_pixels(&run.screenshot, &start_camera) {
         panic!("the mesh check failed on the WebGPU page: {e} (screenshot in target/browser-e2e/webgpu.png)");
     }
-    let native = native_render(run.screenshot.width, run.screenshot.height);
+    let native = native_render(run.screenshot.width, run.screenshot.height, &start_camera);
     let diff = compare_images(&native, &run.screenshot, &BROWSER_VS_NATIVE).expect("same size");
     eprintln!("browser (SwiftShader) vs native (lavapipe): {diff:?}");
     assert!(diff.passed, "browser render differs from the native render: {diff:?}");
@@ -245,7 +254,7 @@ fn browser_renders_the_mesh_and_explains_missing_webgpu() {
     let url = format!("{}?no-mesh=1", server.url.trim_end_matches('/').to_owned() + "/");
     let run = run_browser(&url, "swiftshader", &out_dir, "no-mesh");
     assert_eq!(run.str("state"), "ready");
-    let e = check_mesh_pixels(&run.screenshot).expect_err("the mesh check passed on a page that draws no mesh");
+    let e = check_mesh_pixels(&run.screenshot, &start_camera).expect_err("the mesh check passed on a page that draws no mesh");
     eprintln!("negative control rejected as expected: {e}");
 
     // 3. A browser without the WebGPU flags offers no adapter: the page says so.
@@ -259,22 +268,54 @@ fn browser_renders_the_mesh_and_explains_missing_webgpu() {
     assert!(run.str("message").contains("not a secure context"), "{}", run.report);
     assert_eq!(run.str("state"), "no-webgpu", "{}", run.report);
     assert!(run.str("message").contains("WebGPU is not available"), "{}", run.report);
-    assert!(check_mesh_pixels(&run.screenshot).is_err());
+    assert!(check_mesh_pixels(&run.screenshot, &start_camera).is_err());
+}
+
+#[test]
+fn browser_orbit_pan_and_zoom_move_the_camera() {
+    // Each input is replayed on the Rust camera; the browser frame must match a native render
+    // from that camera, and must no longer match the native render from the start camera.
+    let server = start_server();
+    let out_dir = workspace_root().join("target/browser-e2e");
+    std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-e2e");
+    let start_camera = TestScene::builtin().camera;
+    let cases: [(&str, &str, Box<dyn Fn(&mut OrbitCamera, f32)>); 3] = [
+        ("orbit", "orbit:120,30", Box::new(|c: &mut OrbitCamera, _| c.orbit(120.0, 30.0))),
+        ("pan", "pan:-60,30", Box::new(|c: &mut OrbitCamera, h| c.pan(-60.0, 30.0, h))),
+        ("zoom", "zoom:-200", Box::new(|c: &mut OrbitCamera, _| c.zoom(-200.0))),
+    ];
+    for (name, action, apply) in cases {
+        let run = run_browser_with(&server.url, "swiftshader", Some(action), &out_dir, name);
+        assert_eq!(run.str("state"), "ready", "{}", run.report);
+        let mut expected = start_camera;
+        apply(&mut expected, run.screenshot.height as f32);
+        if let Err(e) = check_mesh_pixels(&run.screenshot, &expected) {
+            panic!("{name}: the frame does not show the scene from the moved camera: {e}");
+        }
+        let unmoved = native_render(run.screenshot.width, run.screenshot.height, &start_camera);
+        let before = compare_images(&unmoved, &run.screenshot, &BROWSER_VS_NATIVE).expect("same size");
+        assert!(!before.passed, "{name}: the view did not change: {before:?}");
+        let native = native_render(run.screenshot.width, run.screenshot.height, &expected);
+        let diff = compare_images(&native, &run.screenshot, &BROWSER_VS_NATIVE).expect("same size");
+        eprintln!("{name}: browser vs native from the moved camera: {diff:?}");
+        assert!(diff.passed, "{name}: browser frame differs from the native render: {diff:?}");
+    }
 }
 
 #[test]
 fn mesh_check_rejects_a_blank_or_shifted_image() {
     // The pixel check itself, on native renders: the real scene passes, a blank frame and a
     // frame with the camera turned away fail.
-    let img = native_render(400, 300);
-    check_mesh_pixels(&img).expect("native render passes");
+    let camera = TestScene::builtin().camera;
+    let img = native_render(400, 300, &camera);
+    check_mesh_pixels(&img, &camera).expect("native render passes");
     let clear = TestScene::builtin().clear_color_rgba8();
-    assert!(check_mesh_pixels(&Rgba8Image::new(400, 300, clear)).is_err());
+    assert!(check_mesh_pixels(&Rgba8Image::new(400, 300, clear), &camera).is_err());
     let mut shifted = Rgba8Image::new(400, 300, clear);
     for y in 0..300 {
         for x in 60..400 {
             shifted.set(x, y, img.get(x - 60, y));
         }
     }
-    assert!(check_mesh_pixels(&shifted).is_err());
+    assert!(check_mesh_pixels(&shifted, &camera).is_err());
 }
