@@ -59,11 +59,30 @@ pub struct InstanceConfig {
     pub depth_weight: f32,
     /// Relative depth jump between neighbours above which they are never in one instance.
     pub depth_cut_rel: f32,
+    /// With depth, colour differences count this much (depth is the more reliable cue).
+    pub colour_weight_with_depth: f32,
+    /// Edge weight added where one of the two depths is missing.
+    pub unknown_depth_weight: f32,
+    /// With depth, adjacent segments are merged when at least this share of the measurable part
+    /// of their common boundary (valid depth on both sides) is depth-continuous (jump below
+    /// `depth_cut_rel`): colour edges inside one object (labels, rims) do not split it.
+    pub merge_min_continuous_share: f32,
 }
 
 impl Default for InstanceConfig {
     fn default() -> Self {
-        Self { saliency_threshold: 0.5, min_area_px: 400, min_fragment_px: 600, felzenszwalb_k: 3000.0, smoothing_sigma_px: 0.8, depth_weight: 1000.0, depth_cut_rel: 0.03 }
+        Self {
+            saliency_threshold: 0.5,
+            min_area_px: 400,
+            min_fragment_px: 600,
+            felzenszwalb_k: 3000.0,
+            smoothing_sigma_px: 0.8,
+            depth_weight: 1000.0,
+            depth_cut_rel: 0.03,
+            colour_weight_with_depth: 0.5,
+            unknown_depth_weight: 30.0,
+            merge_min_continuous_share: 0.5,
+        }
     }
 }
 
@@ -107,25 +126,59 @@ struct EdgeCost<'a> {
     rgb: Vec<[f32; 3]>,
     depth: Option<&'a GrayF32Image>,
     width: usize,
+    height: usize,
     config: &'a InstanceConfig,
 }
 
+/// Depth relation of two neighbouring pixels.
+#[derive(Clone, Copy, PartialEq)]
+enum DepthStep {
+    /// Both valid; the relative jump.
+    Valid(f32),
+    /// One of the depths is missing (sensor holes cluster at depth discontinuities).
+    Unknown,
+    /// No depth map given.
+    NoDepth,
+}
+
 impl EdgeCost<'_> {
+    fn z(&self, x: i64, y: i64) -> Option<f32> {
+        let d = self.depth?;
+        if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
+            return None;
+        }
+        let z = d.data[y as usize * self.width + x as usize];
+        (z.is_finite() && z > 0.0).then_some(z)
+    }
+
+    /// Relative depth jump between pixel `a` and its neighbour `b`, measured both between the
+    /// two pixels and over a 3-pixel baseline (`a - d` to `b + d`), since real depth sensors
+    /// smear discontinuities over a couple of pixels.
+    fn depth_step(&self, a: usize, b: usize) -> DepthStep {
+        if self.depth.is_none() {
+            return DepthStep::NoDepth;
+        }
+        let (ax, ay) = ((a % self.width) as i64, (a / self.width) as i64);
+        let (bx, by) = ((b % self.width) as i64, (b / self.width) as i64);
+        let (dx, dy) = (bx - ax, by - ay);
+        let (Some(za), Some(zb)) = (self.z(ax, ay), self.z(bx, by)) else { return DepthStep::Unknown };
+        let mut rel = (za - zb).abs() / za.min(zb);
+        if let (Some(zo), Some(zp)) = (self.z(ax - dx, ay - dy), self.z(bx + dx, by + dy)) {
+            rel = rel.max((zo - zp).abs() / zo.min(zp));
+        }
+        DepthStep::Valid(rel)
+    }
+
     /// `None` when the edge crosses a depth discontinuity.
     fn weight(&self, a: usize, b: usize) -> Option<f32> {
         let (p, q) = (self.rgb[a], self.rgb[b]);
-        let mut w = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
-        if let Some(d) = self.depth {
-            let (za, zb) = (d.data[a], d.data[b]);
-            if za > 0.0 && zb > 0.0 && za.is_finite() && zb.is_finite() {
-                let rel = (za - zb).abs() / za.min(zb);
-                if rel > self.config.depth_cut_rel {
-                    return None;
-                }
-                w += self.config.depth_weight * rel;
-            }
+        let colour = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        match self.depth_step(a, b) {
+            DepthStep::NoDepth => Some(colour),
+            DepthStep::Unknown => Some(self.config.colour_weight_with_depth * colour + self.config.unknown_depth_weight),
+            DepthStep::Valid(rel) if rel > self.config.depth_cut_rel => None,
+            DepthStep::Valid(rel) => Some(self.config.colour_weight_with_depth * colour + self.config.depth_weight * rel),
         }
-        Some(w)
     }
 }
 
@@ -200,7 +253,7 @@ pub fn extract_instances(saliency: &GrayF32Image, photo: &Rgba8Image, depth: Opt
     }
     let (w, h) = (photo.width as usize, photo.height as usize);
     let foreground = saliency.threshold(config.saliency_threshold);
-    let cost = EdgeCost { rgb: smoothed_rgb(photo, config.smoothing_sigma_px), depth, width: w, config };
+    let cost = EdgeCost { rgb: smoothed_rgb(photo, config.smoothing_sigma_px), depth, width: w, height: h, config };
 
     // Edges inside the foreground (8-neighbourhood, each pair once).
     let mut edges: Vec<(f32, u32, u32)> = Vec::new();
@@ -244,6 +297,51 @@ pub fn extract_instances(saliency: &GrayF32Image, photo: &Rgba8Image, depth: Opt
         let (ra, rb) = (ds.find(a), ds.find(b));
         if ra != rb && ((ds.size[ra as usize] as usize) < config.min_fragment_px || (ds.size[rb as usize] as usize) < config.min_fragment_px) {
             ds.union(ra, rb, wt);
+        }
+    }
+
+    // With depth: merge adjacent segments along depth-continuous boundaries.
+    if depth.is_some() {
+        let mut boundary: std::collections::HashMap<(u32, u32), (u32, u32)> = std::collections::HashMap::new();
+        for y in 0..h {
+            for x in 0..w {
+                let a = y * w + x;
+                if !foreground.data[a] {
+                    continue;
+                }
+                for (dx, dy) in [(1i64, 0i64), (0, 1)] {
+                    let (xx, yy) = (x as i64 + dx, y as i64 + dy);
+                    if xx >= w as i64 || yy >= h as i64 {
+                        continue;
+                    }
+                    let b = yy as usize * w + xx as usize;
+                    if !foreground.data[b] {
+                        continue;
+                    }
+                    let (ra, rb) = (ds.find(a as u32), ds.find(b as u32));
+                    if ra == rb {
+                        continue;
+                    }
+                    let key = (ra.min(rb), ra.max(rb));
+                    let e = boundary.entry(key).or_default();
+                    // (continuous, discontinuous); boundaries with unknown depth do not vote.
+                    match cost.depth_step(a, b) {
+                        DepthStep::Valid(rel) if rel <= config.depth_cut_rel => e.0 += 1,
+                        DepthStep::Valid(_) => e.1 += 1,
+                        _ => {}
+                    }
+                }
+            }
+        }
+        let mut pairs: Vec<((u32, u32), (u32, u32))> = boundary.into_iter().collect();
+        pairs.sort_unstable();
+        for ((ra, rb), (continuous, discontinuous)) in pairs {
+            if continuous as f32 >= config.merge_min_continuous_share * (continuous + discontinuous) as f32 && continuous >= 5 {
+                let (fa, fb) = (ds.find(ra), ds.find(rb));
+                if fa != fb {
+                    ds.union(fa, fb, 0.0);
+                }
+            }
         }
     }
 
@@ -351,7 +449,7 @@ pub fn split_instance(instances: &mut Vec<Instance>, id: u32, clicks: &[Vec2], p
         }
         seeds.push(y as usize * w + x as usize);
     }
-    let cost = EdgeCost { rgb: smoothed_rgb(photo, config.smoothing_sigma_px), depth, width: w, config };
+    let cost = EdgeCost { rgb: smoothed_rgb(photo, config.smoothing_sigma_px), depth, width: w, height: h, config };
     // Minimax (bottleneck) Dijkstra from all seeds; depth-cut edges cost a large constant so
     // that every pixel is still reached.
     const CUT: f32 = 1e6;
