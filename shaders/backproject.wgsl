@@ -64,7 +64,7 @@ struct BackprojectView {
 struct BackprojectParams {
     // x: texture width, y: texture height, z: number of views, w: unused.
     sizes: vec4<u32>,
-    // x: cos(maximum angle), y: depth tolerance (fraction of depth), zw: unused.
+    // x: cos(maximum angle), y: depth tolerance (pixel footprints), zw: unused.
     thresholds: vec4<f32>,
 };
 
@@ -129,7 +129,10 @@ fn cs_backproject(@builtin(global_invocation_id) id: vec3<u32>) {
         let ri = vec2<i32>(r);
         let d = textureLoad(view_position_depth, ri, i32(k), 0).w;
         let e = textureLoad(view_edge, ri, i32(k), 0).x;
-        if (d <= 0.0 || e > 0.5 || q.z > d * (1.0 + params.thresholds.y)) {
+        // Depth tolerance: thresholds.y pixel footprints (q.z / fx), widened by (1 + tan(angle)).
+        let tan_angle = sqrt(max(1.0 - c * c, 0.0)) / c;
+        let tolerance = params.thresholds.y * (q.z / v.intrinsics.x) * (1.0 + tan_angle);
+        if (d <= 0.0 || e > 0.5 || q.z - d > tolerance) {
             continue;
         }
         // Bilinear colour at px (pixel centres at integers), clamped to the image.

@@ -113,16 +113,26 @@ pub struct TexelAtlas {
 pub struct TextureBackprojectConfig {
     /// Views whose direction makes a larger angle with the normal get zero confidence (paper: 60).
     pub max_angle_deg: f32,
-    /// A texel is visible in a view when its depth is at most the view's depth at its pixel times
-    /// (1 + this). The paper gives no value; 0.5 % is about 10x the depth step of a 60 deg
-    /// surface across half a pixel of the default views.
-    pub depth_tolerance_rel: f32,
+    /// A texel is visible in a view when its depth `z` exceeds the view's depth at its nearest
+    /// pixel by at most `depth_tolerance_px * (z / fx) * (1 + tan(angle))`: this many pixel
+    /// footprints, widened on slanted surfaces (the depth step between the texel and the nearest
+    /// pixel centre grows with tan(angle); at most 0.71 footprints x tan(angle)). The paper gives
+    /// no value. A tolerance relative to depth alone (e.g. 0.5 %) lets surfaces just behind a thin
+    /// shell (an eyeball over its socket) take the shell's colour.
+    pub depth_tolerance_px: f32,
 }
 
 impl Default for TextureBackprojectConfig {
     fn default() -> Self {
-        Self { max_angle_deg: 60.0, depth_tolerance_rel: 0.005 }
+        Self { max_angle_deg: 60.0, depth_tolerance_px: 1.5 }
     }
+}
+
+/// The depth tolerance of [`TextureBackprojectConfig::depth_tolerance_px`] for a point at depth
+/// `z` seen at an angle whose cosine is `cos_angle` (> 0) by a camera of focal length `fx`.
+pub fn depth_tolerance(config: &TextureBackprojectConfig, z: f32, fx: f32, cos_angle: f32) -> f32 {
+    let tan = (1.0 - cos_angle * cos_angle).max(0.0).sqrt() / cos_angle;
+    config.depth_tolerance_px * (z / fx) * (1.0 + tan)
 }
 
 /// One photographed view: its camera, its condition maps (depth and edges are used) and its image.
@@ -364,13 +374,17 @@ pub fn sample_pixel_bilinear(image: &Rgba8Image, p: Vec2) -> [f32; 4] {
 /// The confidence of `view` for a surface point with unit normal `n`, before the visibility test:
 /// `weight * cos(angle)` when the angle is at most `max_angle`, else 0.
 pub fn view_confidence(view: &View, p: Vec3, n: Vec3, cos_max_angle: f32) -> f32 {
-    let to_cam = (view.camera_position_in_object - p).normalize_or_zero();
-    let c = n.dot(to_cam);
+    let c = view_cos(view, p, n);
     if c >= cos_max_angle && c > 0.0 {
         c * view.weight
     } else {
         0.0
     }
+}
+
+/// Cosine of the angle between the unit normal `n` at `p` and the direction to the view's camera.
+pub fn view_cos(view: &View, p: Vec3, n: Vec3) -> f32 {
+    n.dot((view.camera_position_in_object - p).normalize_or_zero())
 }
 
 /// Where a point lands in a view: `Some((pixel coordinates, nearest pixel index, depth))` when it
@@ -426,7 +440,8 @@ pub fn backproject(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &Texture
             }
             let Some((px, pi, z)) = project_to_pixel(&v.view.camera, v.view, p) else { continue };
             let d = v.maps.depth[pi];
-            if d <= 0.0 || v.maps.edge[pi] > 0.5 || z > d * (1.0 + config.depth_tolerance_rel) {
+            let cos_angle = view_cos(v.view, p, nrm);
+            if d <= 0.0 || v.maps.edge[pi] > 0.5 || z - d > depth_tolerance(config, z, v.view.camera.fx, cos_angle) {
                 continue;
             }
             let c = sample_pixel_bilinear(v.image, px);

@@ -252,7 +252,7 @@ impl GpuBackprojector {
         });
         let params = BackprojectParamsGpu {
             sizes: [width, height, views.len() as u32, 0],
-            thresholds: [config.max_angle_deg.to_radians().cos(), config.depth_tolerance_rel, 0.0, 0.0],
+            thresholds: [config.max_angle_deg.to_radians().cos(), config.depth_tolerance_px, 0.0, 0.0],
         };
         let params_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("backproject params"),

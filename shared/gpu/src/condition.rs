@@ -416,7 +416,9 @@ pub fn f16_to_f32(h: u16) -> f32 {
     }
 }
 
-/// Copies every layer of a 2D (array) texture to the CPU, tightly packed, layer after layer.
+/// Copies every layer of a 2D (array) texture to the CPU, tightly packed, layer after layer
+/// (one staging buffer per layer, so that a layer, not the whole array, must fit the device's
+/// buffer-size limit).
 pub(crate) async fn read_texture_layers(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
@@ -427,26 +429,37 @@ pub(crate) async fn read_texture_layers(
     let unpadded = bytes_per_texel * w;
     let align = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
     let padded = unpadded.div_ceil(align) * align;
-    let staging = device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("texture read-back"),
-        size: u64::from(padded) * u64::from(h) * u64::from(layers),
-        usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-        mapped_at_creation: false,
-    });
-    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("texture read-back") });
-    encoder.copy_texture_to_buffer(
-        wgpu::TexelCopyTextureInfo { texture, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
-        wgpu::TexelCopyBufferInfo {
-            buffer: &staging,
-            layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(padded), rows_per_image: Some(h) },
-        },
-        wgpu::Extent3d { width: w, height: h, depth_or_array_layers: layers },
-    );
-    queue.submit([encoder.finish()]);
-    let data = map_read(device, &staging).await?;
-    let mut out = Vec::with_capacity((unpadded * h * layers) as usize);
-    for row in data.chunks_exact(padded as usize) {
-        out.extend_from_slice(&row[..unpadded as usize]);
+    let layer_bytes = u64::from(padded) * u64::from(h);
+    if layer_bytes > device.limits().max_buffer_size {
+        return Err(GpuTextureError::BadSize { width: w, height: h, layers });
+    }
+    let mut out = Vec::with_capacity((unpadded as usize) * (h as usize) * (layers as usize));
+    for layer in 0..layers {
+        let staging = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("texture read-back"),
+            size: layer_bytes,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("texture read-back") });
+        encoder.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: 0, y: 0, z: layer },
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &staging,
+                layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(padded), rows_per_image: Some(h) },
+            },
+            wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+        );
+        queue.submit([encoder.finish()]);
+        let data = map_read(device, &staging).await?;
+        for row in data.chunks_exact(padded as usize) {
+            out.extend_from_slice(&row[..unpadded as usize]);
+        }
     }
     Ok(out)
 }
