@@ -136,7 +136,7 @@ const _: () = assert!(std::mem::size_of::<BackprojectViewGpu>() == 112);
 pub struct BackprojectParamsGpu {
     /// Texture width, height, number of views, unused.
     pub sizes: [u32; 4],
-    /// cos(maximum angle), depth tolerance (fraction of depth), unused x2.
+    /// cos(maximum angle), depth tolerance (pixel footprints), unused x2.
     pub thresholds: [f32; 4],
 }
 const _: () = assert!(std::mem::size_of::<BackprojectParamsGpu>() == 32);
