@@ -6,6 +6,8 @@
 //! (TOOLCHAIN.md section 3; `CHROMIUM` overrides the path). Without the node modules these tests
 //! fail with that message; they never pass silently.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use glam::{Quat, Vec2, Vec3};
 use serde_json::Value;
 use std::path::Path;

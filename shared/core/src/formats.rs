@@ -337,6 +337,7 @@ pub(crate) fn fan(corners: &[u32], out: &mut Vec<u32>) {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

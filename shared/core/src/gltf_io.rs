@@ -388,7 +388,7 @@ struct Builder {
 
 impl Builder {
     fn push_view(&mut self, bytes: &[u8], target: Option<u32>, stride: Option<usize>) -> usize {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         let mut view = json!({ "buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len() });
@@ -549,7 +549,7 @@ impl Builder {
     }
 
     fn finish(mut self, scene: Value, cameras: Vec<Value>) -> Result<Vec<u8>, GltfError> {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         let mut root = json!({
@@ -578,7 +578,7 @@ impl Builder {
             root["buffers"] = json!([{ "byteLength": self.bin.len() }]);
         }
         let mut json_bytes = serde_json::to_vec(&root).map_err(|e| GltfError::Encode(e.to_string()))?;
-        while json_bytes.len() % 4 != 0 {
+        while !json_bytes.len().is_multiple_of(4) {
             json_bytes.push(b' ');
         }
         let bin_chunk = if self.bin.is_empty() { 0 } else { 8 + self.bin.len() };
@@ -707,6 +707,7 @@ pub fn export_asset_glb(asset: &Asset) -> Result<Vec<u8>, GltfError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::formats::no_external_files;

@@ -4,6 +4,8 @@
 //! bounds come from the files themselves (glTF accessor JSON, PLY header, `models_info.json`),
 //! read here independently of the importer, and are cross-checked against the known values.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use glam::{Quat, Vec2, Vec3};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -87,9 +89,10 @@ fn damaged_helmet_glb() {
     let m = &m[0];
     assert_eq!((m.positions.len(), m.triangle_count(), m.uvs.len()), (nv, nt, nv));
     assert_unit_normals(m);
-    // The node rotates +90 degrees about x: (x, y, z) -> (x, -z, y).
-    let q = Quat::from_array([0.707_106_8, 0.0, 0.0, 0.707_106_8]);
-    assert_close(q * Vec3::X, Vec3::X, 1e-6, "rotation");
+    // The node rotates +90 degrees about x, (x, y, z) -> (x, -z, y): the rotated accessor box.
+    let r = &root["nodes"][0]["rotation"];
+    let q = Quat::from_xyzw(r[0].as_f64().unwrap() as f32, r[1].as_f64().unwrap() as f32, r[2].as_f64().unwrap() as f32, r[3].as_f64().unwrap() as f32);
+    assert_close(q * Vec3::Y, Vec3::Z, 1e-6, "rotation");
     let (blo, bhi) = m.bounds().unwrap();
     assert_close(blo, Vec3::new(lo.x, -hi.z, lo.y), 1e-5, "min");
     assert_close(bhi, Vec3::new(hi.x, -lo.z, hi.y), 1e-5, "max");
@@ -315,4 +318,89 @@ fn clear_errors_on_bad_files() {
     let mut ply = read("lmo/models/obj_000001.ply");
     ply.truncate(ply.len() / 2);
     assert!(load_asset(&ply, "obj.ply", &no_external_files).is_err());
+}
+
+/// Deterministic xorshift for the mutation test.
+struct XorShift(u64);
+
+impl XorShift {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+#[test]
+fn mutated_files_are_errors_or_assets_never_panics() {
+    const MUTATIONS_PER_FILE: usize = 200;
+    // Small inputs only (textures of 2048^2 would make each iteration slow): the bin of Avocado
+    // resolves, its images do not.
+    let avocado_bin = read("assets/Avocado/Avocado.bin");
+    let resolver = move |uri: &str| if uri == "Avocado.bin" { Ok(avocado_bin.clone()) } else { Err("not in this test".to_owned()) };
+    let mut binary_ply = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
+element face 1\nproperty list uchar uint vertex_indices\nend_header\n".to_vec();
+    for v in [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0] {
+        binary_ply.extend_from_slice(&v.to_le_bytes());
+    }
+    binary_ply.push(3);
+    for i in 0..3u32 {
+        binary_ply.extend_from_slice(&i.to_le_bytes());
+    }
+    // cow.obj without its `mtllib` line (the texture would make each iteration slow).
+    let cow = String::from_utf8(read("assets/cow/cow.obj")).unwrap().replace("mtllib cow.mtl", "").into_bytes();
+    let inputs: Vec<(&str, Vec<u8>)> = vec![
+        ("Duck.glb", read("assets/Duck/Duck.glb")),
+        ("Avocado.gltf", read("assets/Avocado/Avocado.gltf")),
+        ("cow.obj", cow),
+        ("bin.ply", binary_ply),
+        ("points.xyz", {
+            let xyz = read("ycbv/models/025_mug/points.xyz");
+            let cut = xyz[..4000].iter().rposition(|&b| b == b'\n').unwrap() + 1;
+            xyz[..cut].to_vec()
+        }),
+    ];
+    let mut rng = XorShift(0x9E37_79B9_7F4A_7C15);
+    let (mut ok, mut err) = (0, 0);
+    for (name, bytes) in &inputs {
+        // The unmutated input loads (Avocado fails only on its images).
+        assert_eq!(load_asset(bytes, name, &resolver).is_ok(), *name != "Avocado.gltf", "{name}");
+        for _ in 0..MUTATIONS_PER_FILE {
+            let mut m = bytes.clone();
+            match rng.below(3) {
+                0 => m.truncate(rng.below(m.len())),
+                1 => {
+                    // Flip a few bytes, mostly near the start (headers, JSON).
+                    for _ in 0..1 + rng.below(8) {
+                        let at = if rng.below(2) == 0 { rng.below(m.len().min(2048)) } else { rng.below(m.len()) };
+                        m[at] ^= 1 << rng.below(8);
+                    }
+                }
+                _ => {
+                    let at = rng.below(m.len());
+                    let len = rng.below(64).min(m.len() - at);
+                    m.drain(at..at + len);
+                }
+            }
+            match load_asset(&m, name, &resolver) {
+                Ok(asset) => {
+                    ok += 1;
+                    if let AssetGeometry::Meshes(ms) = &asset.geometry {
+                        for mesh in ms {
+                            mesh.validate().unwrap();
+                        }
+                    }
+                }
+                Err(e) => {
+                    err += 1;
+                    assert!(!e.to_string().is_empty());
+                }
+            }
+        }
+    }
+    assert!(err > 0 && ok + err == inputs.len() * MUTATIONS_PER_FILE, "ok {ok}, err {err}");
 }

@@ -287,6 +287,7 @@ fn parse_mtl(
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::super::no_external_files;
     use super::*;

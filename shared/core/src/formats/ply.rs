@@ -328,6 +328,7 @@ pub fn parse_ply(bytes: &[u8]) -> Result<AssetGeometry, FormatError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

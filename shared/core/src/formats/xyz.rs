@@ -35,6 +35,7 @@ pub fn parse_xyz(bytes: &[u8]) -> Result<PointSet, FormatError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 
