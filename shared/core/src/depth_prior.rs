@@ -7,8 +7,10 @@
 //!   (EXIF 35 mm-equivalent focal length: [`intrinsics_from_35mm`]);
 //! - the objects stand on one support plane (floor or table) below the camera, at an assumed
 //!   camera height, seen with an assumed downward pitch and no roll. The horizon row follows
-//!   from the pitch; when some object's lowest pixels lie above that horizon, the horizon is
-//!   raised just above them (the pitch is estimated from the lowest mask pixels);
+//!   from the pitch; when some object's lowest pixels would then lie above the horizon or
+//!   farther than [`DepthPriorConfig::max_contact_ground_distance_m`], the pitch is increased
+//!   until the highest contact lies at that distance (the pitch is estimated from the lowest
+//!   mask pixels);
 //! - each instance touches the support at its lowest mask pixels (the contact points); its depth
 //!   is the ray-plane intersection there, and it is modelled as a fronto-parallel surface at that
 //!   depth whose silhouette edges recede (a slightly rounded front, see
@@ -93,9 +95,10 @@ pub struct DepthPriorConfig {
     pub camera_height_m: f32,
     /// Downward pitch of the optical axis (degrees). 30 deg: a typical "objects on a table" shot.
     pub pitch_down_deg: f32,
-    /// Contact points must lie at least this many pixels below the horizon; otherwise the
-    /// horizon (pitch) is moved up to satisfy it.
-    pub horizon_margin_px: f32,
+    /// The highest contact point may lie at most this far away along the ground (metres); when
+    /// the assumed pitch would put it farther (or above the horizon), the pitch is increased
+    /// until it lies exactly this far: the pitch is then estimated from the lowest mask pixels.
+    pub max_contact_ground_distance_m: f32,
     /// Contact points are the lowest mask pixel of every column whose lowest pixel is within this
     /// share of the box height from the mask's bottom row.
     pub contact_band: f32,
@@ -109,7 +112,7 @@ pub struct DepthPriorConfig {
 
 impl Default for DepthPriorConfig {
     fn default() -> Self {
-        Self { camera_height_m: 1.0, pitch_down_deg: 30.0, horizon_margin_px: 4.0, contact_band: 0.1, far_wall_min_m: 3.0, far_wall_factor: 1.5, roundness: 0.5 }
+        Self { camera_height_m: 1.0, pitch_down_deg: 30.0, max_contact_ground_distance_m: 4.0, contact_band: 0.1, far_wall_min_m: 3.0, far_wall_factor: 1.5, roundness: 0.5 }
     }
 }
 
@@ -169,15 +172,19 @@ pub fn depth_prior(camera: &PinholeCamera, instance_masks: &[Mask], config: &Dep
         }
     }
     let contacts: Vec<Vec<Vec2>> = instance_masks.iter().map(|m| contact_pixels(m, config.contact_band)).collect();
-    // Horizon row for a pitch theta (down positive): v_h = cy - fy tan(theta).
-    let mut pitch = config.pitch_down_deg.to_radians();
-    let mut horizon = camera.cy - camera.fy * pitch.tan();
-    if let Some(top_contact) = contacts.iter().flatten().map(|p| p.y).min_by(|a, b| a.total_cmp(b)) {
-        if top_contact < horizon + config.horizon_margin_px {
-            horizon = top_contact - config.horizon_margin_px;
-            pitch = ((camera.cy - horizon) / camera.fy).atan();
-        }
+    if !(config.max_contact_ground_distance_m.is_finite() && config.max_contact_ground_distance_m > 0.0) {
+        return Err(DepthPriorError::BadParameter { what: "max contact ground distance (m)", value: config.max_contact_ground_distance_m });
     }
+    // A pixel row v looks alpha(v) = atan((v - cy) / fy) below the optical axis, so
+    // alpha(v) + pitch below the horizon; it meets the ground at distance h / tan(that).
+    let mut pitch = config.pitch_down_deg.to_radians();
+    if let Some(top_contact) = contacts.iter().flatten().map(|p| p.y).min_by(|a, b| a.total_cmp(b)) {
+        let alpha = ((top_contact - camera.cy) / camera.fy).atan();
+        let min_pitch = (config.camera_height_m / config.max_contact_ground_distance_m).atan() - alpha;
+        pitch = pitch.max(min_pitch);
+    }
+    // Horizon row for a pitch theta (down positive): v_h = cy - fy tan(theta).
+    let horizon = camera.cy - camera.fy * pitch.tan();
     let down = Vec3::new(0.0, pitch.cos(), pitch.sin());
     let up = -down;
     let support = Plane { normal: up, offset: config.camera_height_m };

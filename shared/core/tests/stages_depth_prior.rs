@@ -1,0 +1,109 @@
+//! The geometric depth prior (no depth given): a synthetic card standing on a floor seen by a
+//! camera at a known height and pitch; the prior must put it at its true depth.
+//!
+//! Run: `cargo test -p zeroscene-core --test stages_depth_prior -- --nocapture`.
+
+mod stages_common;
+
+use glam::{Vec2, Vec3};
+use stages_common::*;
+use zeroscene_core::depth_prior::{depth_prior, intrinsics_from_35mm, intrinsics_from_fov, DepthPriorConfig, DEFAULT_FOV_Y_DEG};
+use zeroscene_core::image2d::Mask;
+
+/// Mask of a vertical 0.3 x 0.2 m card whose bottom edge stands on the floor `dist_m` ahead
+/// (horizontally) of a camera `height_m` above the floor, pitched down by `pitch_deg`.
+/// Returns the mask and the card bottom's true camera-frame depth.
+fn card(cam: &zeroscene_core::camera::PinholeCamera, height_m: f32, pitch_deg: f32, dist_m: f32, lateral_m: f32) -> (Mask, f32) {
+    let p = pitch_deg.to_radians();
+    let down = Vec3::new(0.0, p.cos(), p.sin());
+    let forward_h = (Vec3::Z - down * down.dot(Vec3::Z)).normalize();
+    let right = Vec3::X;
+    let bottom_centre = height_m * down + dist_m * forward_h + lateral_m * right;
+    let mut m = Mask::new(cam.width, cam.height);
+    for y in 0..cam.height {
+        for x in 0..cam.width {
+            let dir = cam.unproject(Vec2::new(x as f32, y as f32), 1.0);
+            // Card plane: forward_h . q = forward_h . bottom_centre.
+            let den = forward_h.dot(dir);
+            if den <= 0.0 {
+                continue;
+            }
+            let q = dir * (forward_h.dot(bottom_centre) / den);
+            let rel = q - bottom_centre;
+            let (u, v) = (rel.dot(right), -rel.dot(down));
+            if u.abs() <= 0.15 && (0.0..=0.2).contains(&v) {
+                m.set(x, y, true);
+            }
+        }
+    }
+    (m, bottom_centre.z)
+}
+
+#[test]
+fn card_on_floor_gets_its_true_depth() {
+    let cam = intrinsics_from_fov(DEFAULT_FOV_Y_DEG, 640, 480).unwrap();
+    let cfg = DepthPriorConfig::default();
+    let (a, za) = card(&cam, cfg.camera_height_m, cfg.pitch_down_deg, 1.2, -0.2);
+    let (b, zb) = card(&cam, cfg.camera_height_m, cfg.pitch_down_deg, 2.0, 0.4);
+    let r = depth_prior(&cam, &[a.clone(), b.clone()], &cfg).unwrap();
+    println!("true {za:.3} / {zb:.3} m, prior {:?}, horizon row {:.1}, pitch {:.1}", r.instance_depth_m, r.horizon_row, r.pitch_down_deg);
+    assert!((r.pitch_down_deg - cfg.pitch_down_deg).abs() < 1e-3, "no horizon adjustment needed");
+    // Contact pixels are pixel-quantised: within 2 % of the true depth.
+    assert!((r.instance_depth_m[0] - za).abs() < 0.02 * za);
+    assert!((r.instance_depth_m[1] - zb).abs() < 0.02 * zb);
+    // The card surfaces: centre at the contact depth, silhouette edges behind it.
+    let bb = a.bounding_box().unwrap();
+    let centre = r.depth.get((bb.x0 + bb.x1) / 2, (bb.y0 + bb.y1) / 2);
+    assert!((centre - r.instance_depth_m[0]).abs() < 0.01 * za, "{centre}");
+    assert!(r.depth.get(bb.x0, bb.y1 - 1) >= centre);
+    // Background below the horizon lies on the support plane; above it is the far wall.
+    let x = 600;
+    let y = 470;
+    let p = cam.unproject(Vec2::new(x as f32, y as f32), r.depth.get(x, y));
+    assert!(r.support.signed_distance(p).abs() < 1e-3, "{}", r.support.signed_distance(p));
+    assert!(r.up_in_camera.dot(p) < 0.0);
+    assert!(r.horizon_row < 240.0);
+    let top = r.depth.get(5, 0);
+    assert!((top - r.far_wall_m).abs() < 1e-6 || r.horizon_row < 0.0);
+    assert!(r.depth.data.iter().all(|d| d.is_finite() && *d > 0.0 && *d <= r.far_wall_m + 1e-4));
+}
+
+#[test]
+fn horizon_moves_above_high_contacts() {
+    let cam = intrinsics_from_fov(DEFAULT_FOV_Y_DEG, 640, 480).unwrap();
+    // The camera really looks 40 deg down, so a card 3 m ahead appears in the upper half; the
+    // prior assumes a level camera (horizon at the centre row), which would put the card's
+    // bottom above the horizon, so the prior must raise the horizon (lower the pitch estimate
+    // to fit the contact).
+    let (m, _) = card(&cam, 1.0, 40.0, 3.0, 0.0);
+    let bottom = m.bounding_box().unwrap().y1 as f32;
+    let cfg = DepthPriorConfig { pitch_down_deg: 0.0, ..Default::default() };
+    let default_horizon = cam.cy - cam.fy * cfg.pitch_down_deg.to_radians().tan();
+    assert!(bottom < default_horizon, "test setup: {bottom} vs {default_horizon}");
+    let r = depth_prior(&cam, &[m], &cfg).unwrap();
+    println!("pitch {:.2} deg, horizon {:.1}, depth {:?}", r.pitch_down_deg, r.horizon_row, r.instance_depth_m);
+    assert!(r.pitch_down_deg > cfg.pitch_down_deg);
+    assert!(r.horizon_row < bottom);
+    // The highest contact is put at the configured ground distance (4 m; truly 3 m): a finite,
+    // plausible depth instead of "beyond the horizon".
+    let c = r.contact_pixels[0].iter().min_by(|a, b| a.y.total_cmp(&b.y)).unwrap();
+    let p = cam.unproject(*c, r.support.intersect_ray(cam.unproject(*c, 1.0)).unwrap());
+    let ground = (p - r.up_in_camera * r.up_in_camera.dot(p)).length();
+    assert!((ground - cfg.max_contact_ground_distance_m).abs() < 0.05, "ground distance {ground}");
+    assert!(r.instance_depth_m[0].is_finite() && r.instance_depth_m[0] < 5.0);
+}
+
+#[test]
+fn intrinsics_helpers_and_errors() {
+    // A phone's 26 mm-equivalent main camera on a 4032 x 3024 photo: f ~ 3024 px.
+    let cam = intrinsics_from_35mm(26.0, 4032, 3024).unwrap();
+    assert!((cam.fx - 3029.3).abs() < 1.0, "{}", cam.fx);
+    assert!(intrinsics_from_fov(0.0, 640, 480).is_err());
+    let cam = intrinsics_from_fov(60.0, 64, 48).unwrap();
+    let bad = zeroscene_core::depth_prior::DepthPriorConfig { camera_height_m: -1.0, ..Default::default() };
+    assert!(depth_prior(&cam, &[], &bad).is_err());
+    assert!(depth_prior(&cam, &[Mask::new(10, 10)], &DepthPriorConfig::default()).is_err());
+    let r = depth_prior(&cam, &[], &DepthPriorConfig::default()).unwrap();
+    assert!(r.instance_depth_m.is_empty());
+    let _ = disc(4, 4, 1.0, 1.0, 1.0);
+}
