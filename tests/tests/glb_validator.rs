@@ -187,3 +187,49 @@ fn reexported_damaged_helmet_passes_the_validator_and_loads_in_three() {
         }
     }
 }
+
+#[test]
+fn reexported_obj_ply_and_gltf_assets_pass_the_validator_and_load_in_three() {
+    let dir = eval_data_dir();
+    let load = |rel: &str| {
+        let path = dir.join(rel);
+        let folder = path.parent().map(Path::to_owned).unwrap_or_default();
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{} (set ZEROSCENE_EVAL_DATA): {e}", path.display()));
+        let resolver = move |uri: &str| std::fs::read(folder.join(uri)).map_err(|e| e.to_string());
+        let loaded = load_asset(&bytes, rel, &resolver).unwrap();
+        loaded.merged_mesh().unwrap()
+    };
+    let pose = |x: f32, scale: f32| Similarity::new(Quat::from_rotation_x(0.2), Vec3::new(x, 0.0, 1.0), scale);
+    let asset = |id: &str, name: &str, mesh: Mesh, pose| Asset {
+        id: id.into(),
+        name: name.into(),
+        kind: AssetKind::Foreground,
+        label: None,
+        mesh,
+        camera_from_object: pose,
+    };
+    let scene = Scene {
+        camera: Some(PinholeCamera::from_fov_y(1.0, 640, 480)),
+        assets: vec![
+            asset("object-1", "avocado", load("assets/Avocado/Avocado.gltf"), pose(-0.2, 2.0)),
+            asset("object-2", "cow", load("assets/cow/cow.obj"), pose(0.0, 0.1)),
+            // LM-O models are in millimetres: scale 0.001 to metres.
+            asset("object-3", "ape", load("lmo/models/obj_000001.ply"), pose(0.2, 0.001)),
+        ],
+    };
+    let tmp = TempDir::new("eval-assets").unwrap();
+    let path = tmp.path().join("eval_assets.glb");
+    std::fs::write(&path, export_glb(&scene).unwrap()).unwrap();
+    let report = validate(&path);
+    assert_eq!(report["info"]["totalTriangleCount"], 682 + 5_856 + 11_678);
+    let three = three_load(&path);
+    let avocado = mesh_report(&three, "avocado");
+    for map in ["map", "metalnessMap", "roughnessMap", "normalMap"] {
+        assert_eq!(avocado["maps"][map], serde_json::json!([2048, 2048]), "{map}");
+    }
+    assert!(avocado["attributes"].as_array().is_some_and(|a| a.iter().any(|v| v == "tangent")));
+    assert_eq!(mesh_report(&three, "cow")["maps"]["map"], serde_json::json!([1024, 1024]));
+    let ape = mesh_report(&three, "ape");
+    assert_eq!(ape["vertices"], 5_841);
+    assert!(ape["attributes"].as_array().is_some_and(|a| a.iter().any(|v| v == "color")), "{ape}");
+}

@@ -791,6 +791,30 @@ mod tests {
     }
 
     #[test]
+    fn json_gltf_with_data_uris() {
+        // Turn an exported GLB into a .gltf whose buffer is a base64 data: URI.
+        let asset = textured_asset();
+        let glb = export_asset_glb(&asset).unwrap();
+        let json_len = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+        let mut root: Value = serde_json::from_slice(&glb[20..20 + json_len]).unwrap();
+        let bin = &glb[28 + json_len..];
+        let uri = format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(bin));
+        root["buffers"][0]["uri"] = json!(uri);
+        let text = serde_json::to_vec(&root).unwrap();
+        let loaded = crate::formats::load_asset(&text, "box.gltf", &no_external_files).unwrap();
+        assert_eq!(loaded.format, crate::formats::FormatKind::Gltf);
+        let AssetGeometry::Meshes(m) = loaded.geometry else { panic!() };
+        assert_eq!(m[0].positions, asset.mesh.positions);
+        assert_eq!(m[0].material.normal_texture, asset.mesh.material.normal_texture);
+        // A relative URI goes to the resolver; an escaping one never does.
+        root["buffers"][0]["uri"] = json!("../secret.bin");
+        let e = crate::formats::load_asset(&serde_json::to_vec(&root).unwrap(), "box.gltf", &|_: &str| -> Result<Vec<u8>, String> {
+            panic!("resolver must not be called")
+        });
+        assert!(matches!(e, Err(FormatError::UnsafeUri { .. })));
+    }
+
+    #[test]
     fn bad_input_is_an_error() {
         assert!(import_gltf(b"glTF\x02\0\0\0\x0c\0\0\0", &no_external_files).is_err());
         assert!(import_gltf(b"{\"asset\":{\"version\":\"2.0\"}}", &no_external_files).is_err());
