@@ -76,7 +76,7 @@ fn test(rest: &[String]) -> Result<()> {
     run_checked(cargo().args(["build", "-p", "zeroscene"]))?;
     let root = workspace_root();
     let mut t = cargo();
-    t.args(["test", "--workspace"])
+    t.args(["test"])
         .env("ZEROSCENE_BIN", root.join("target/debug/zeroscene"))
         .env("ZEROSCENE_WEB_DIR", &web_dir)
         .args(rest);
