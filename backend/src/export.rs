@@ -1,17 +1,12 @@
-//! Scene GLB export. The glTF writer lives in `zeroscene-core` (`gltf_io`); this module is the
-//! one place the backend calls it.
+//! Scene GLB export: the one place the backend calls the glTF writer of `zeroscene-core`
+//! (`gltf_io::export_glb`: one node per asset, PBR materials, embedded textures).
 
 use zeroscene_core::scene::Scene;
-
-/// Why GLB export is unavailable in this build, or `None` when it works.
-pub fn unavailable_reason() -> Option<&'static str> {
-    Some("the glTF writer (zeroscene_core::gltf_io) is not part of this build yet")
-}
 
 /// Builds the GLB of a scene.
 ///
 /// # Errors
-/// A message when export is unavailable or fails.
-pub fn export_glb(_scene: &Scene) -> Result<Vec<u8>, String> {
-    Err(unavailable_reason().unwrap_or("export failed").to_owned())
+/// The writer's message when an asset cannot be exported.
+pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, String> {
+    zeroscene_core::gltf_io::export_glb(scene).map_err(|e| e.to_string())
 }

@@ -118,6 +118,7 @@ async fn upload_progress_document_and_assets() {
     let stages = d["stages"].as_array().unwrap();
     assert_eq!(stages.len(), 9);
     assert_eq!(stages[4]["status"], "not_available");
+    assert_eq!(stages[8]["status"], "done");
     // The red square is about 1/9 of the image.
     let fg = d["foreground_fraction"].as_f64().unwrap();
     assert!((0.08..0.14).contains(&fg), "foreground fraction {fg}");
@@ -133,6 +134,12 @@ async fn upload_progress_document_and_assets() {
         image::DynamicImage::ImageLuma16(g) => assert_eq!(g.get_pixel(3, 3).0[0], 1500),
         other => panic!("depth is {:?}", other.color()),
     }
+    let glb = client.get(format!("{base}/api/scenes/{id}/scene.glb")).send().await.unwrap();
+    assert_eq!(glb.status(), 200);
+    assert_eq!(glb.headers()["content-type"], "model/gltf-binary");
+    assert!(glb.bytes().await.unwrap().starts_with(b"glTF"));
+    let r = client.get(format!("{base}/api/scenes/{id}/objects/object-1/object.glb")).send().await.unwrap();
+    assert_eq!(r.status(), 404);
     // Not on the fixed list: 404, whatever the path looks like.
     for name in ["..%2F..%2Fzeroscene.sqlite3", "input-photo.bin", "scene.json"] {
         let r = client.get(format!("{base}/api/scenes/{id}/assets/{name}")).send().await.unwrap();

@@ -269,12 +269,8 @@ async fn scene_asset(State(state): State<AppState>, Path((id, name)): Path<(Stri
     Ok(([(header::CONTENT_TYPE, file.content_type())], Body::from(bytes)).into_response())
 }
 
-async fn scene_glb(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    let doc = done_document(&state, &id)?;
-    let scene: zeroscene_core::scene::Scene =
-        serde_json::from_value(doc.get("scene").cloned().unwrap_or_default()).map_err(|e| ApiError::Internal(format!("stored scene: {e}")))?;
-    let glb = tokio::task::spawn_blocking(move || crate::export::export_glb(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::NotImplemented)?;
-    Ok(([(header::CONTENT_TYPE, "model/gltf-binary")], Body::from(glb)).into_response())
+async fn scene_glb(state: State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    scene_asset(state, Path((id, AssetFile::SceneGlb.file_name().to_owned()))).await
 }
 
 async fn object_glb(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Response, ApiError> {
@@ -285,7 +281,7 @@ async fn object_glb(State(state): State<AppState>, Path((id, object)): Path<(Str
     if scene.assets.is_empty() {
         return Err(ApiError::UnknownObject { scene: id, object: object.chars().take(64).collect() });
     }
-    let glb = tokio::task::spawn_blocking(move || crate::export::export_glb(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::NotImplemented)?;
+    let glb = tokio::task::spawn_blocking(move || crate::export::export_glb(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::Internal)?;
     Ok(([(header::CONTENT_TYPE, "model/gltf-binary")], Body::from(glb)).into_response())
 }
 

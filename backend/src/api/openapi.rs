@@ -80,10 +80,10 @@ pub fn document() -> Value {
             "/api/scenes/{id}/events": { "parameters": [id_param()], "get": {
                 "summary": "Server-Sent Events: every stored event from the start, then live ones until the job ends. Event types: status ({status, error?}), progress (Progress), resumed.",
                 "responses": { "200": { "description": "text/event-stream", "content": { "text/event-stream": { "schema": { "type": "string" } } } }, "404": not_found } } },
-            "/api/scenes/{id}/assets/{name}": { "parameters": [id_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "enum": ["photo.png", "mask.png", "depth.png", "points.ply"] } }],
+            "/api/scenes/{id}/assets/{name}": { "parameters": [id_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "enum": ["photo.png", "mask.png", "depth.png", "points.ply", "scene.glb"] } }],
                 "get": { "summary": "A file of a finished job: photo (orientation applied), foreground mask, depth (16-bit PNG, millimetres), point cloud (binary PLY, OpenCV camera frame, metres, with a foreground label).",
                     "responses": { "200": { "description": "The file" }, "404": error_response("Unknown scene or asset name."), "409": error_response("The job is not done.") } } },
-            "/api/scenes/{id}/scene.glb": { "parameters": [id_param()], "get": { "summary": "The scene as one GLB.", "responses": { "200": { "description": "model/gltf-binary" }, "404": not_found, "409": error_response("Scene not ready."), "501": error_response("Export not available in this build.") } } },
+            "/api/scenes/{id}/scene.glb": { "parameters": [id_param()], "get": { "summary": "The scene as one GLB.", "responses": { "200": { "description": "model/gltf-binary" }, "404": not_found, "409": error_response("Scene not ready.") } } },
             "/api/scenes/{id}/objects/{object}/object.glb": { "parameters": [id_param(), { "name": "object", "in": "path", "required": true, "schema": { "type": "string" } }],
                 "get": { "summary": "One object as GLB.", "responses": { "200": { "description": "model/gltf-binary" }, "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } } },
             "/api/scenes/{id}/objects/{object}/stages/{stage}": { "parameters": [id_param(), { "name": "object", "in": "path", "required": true, "schema": { "type": "string" } }, { "name": "stage", "in": "path", "required": true, "schema": { "type": "string" } }],

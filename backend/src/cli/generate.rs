@@ -58,19 +58,13 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     let doc_path = stem.with_extension("json");
     crate::jobs::store::write_atomic(&doc_path, serde_json::to_string_pretty(&output.document)?.as_bytes())?;
     for (file, bytes) in &output.files {
-        let path = PathBuf::from(format!("{}.{}", stem.display(), file.file_name()));
+        let path = if *file == pipeline::AssetFile::SceneGlb { args.output.clone() } else { PathBuf::from(format!("{}.{}", stem.display(), file.file_name())) };
         crate::jobs::store::write_atomic(&path, bytes)?;
     }
     for s in &output.document.stages {
         println!("{:<12} {:?} {} {}", s.stage.name(), s.status, s.implementation.clone().unwrap_or_default(), s.message);
     }
     println!("scene document: {}", doc_path.display());
-    match crate::export::export_glb(&output.document.scene) {
-        Ok(glb) => {
-            crate::jobs::store::write_atomic(&args.output, &glb)?;
-            println!("scene GLB: {}", args.output.display());
-            Ok(())
-        }
-        Err(reason) => anyhow::bail!("no GLB written: {reason}"),
-    }
+    println!("scene GLB: {}", args.output.display());
+    Ok(())
 }

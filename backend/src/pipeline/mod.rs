@@ -93,7 +93,6 @@ impl Stage {
             Stage::Meshes => Some("per-instance image-to-3D is not available in this build (needs the instances stage)"),
             Stage::Layout => Some("layout optimisation is not available in this build (needs meshes)"),
             Stage::Background => Some("background plane fitting is not available in this build"),
-            Stage::Export => crate::export::unavailable_reason(),
             _ => None,
         }
     }
@@ -190,10 +189,12 @@ pub enum AssetFile {
     Depth,
     /// Point cloud, binary little-endian PLY (x y z in metres, OpenCV camera frame; r g b; label).
     PointCloud,
+    /// The scene as one GLB.
+    SceneGlb,
 }
 
 impl AssetFile {
-    pub const ALL: [AssetFile; 4] = [AssetFile::Photo, AssetFile::Mask, AssetFile::Depth, AssetFile::PointCloud];
+    pub const ALL: [AssetFile; 5] = [AssetFile::Photo, AssetFile::Mask, AssetFile::Depth, AssetFile::PointCloud, AssetFile::SceneGlb];
 
     pub fn file_name(self) -> &'static str {
         match self {
@@ -201,12 +202,14 @@ impl AssetFile {
             AssetFile::Mask => "mask.png",
             AssetFile::Depth => "depth.png",
             AssetFile::PointCloud => "points.ply",
+            AssetFile::SceneGlb => "scene.glb",
         }
     }
 
     pub fn content_type(self) -> &'static str {
         match self {
             AssetFile::PointCloud => "application/octet-stream",
+            AssetFile::SceneGlb => "model/gltf-binary",
             _ => "image/png",
         }
     }
@@ -312,15 +315,19 @@ pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &
     let ply = pointcloud::to_ply(&cloud);
     done(Stage::PointCloud, t, Some("core:pinhole-unproject".to_owned()), format!("{} points, {fg_points} in the foreground", cloud.points.len()), &mut stages);
 
-    for stage in [Stage::Instances, Stage::Meshes, Stage::Layout, Stage::Background, Stage::Export] {
+    for stage in [Stage::Instances, Stage::Meshes, Stage::Layout, Stage::Background] {
         if let Some(reason) = stage.unavailable_reason() {
             report(stage, 1.0, format!("not available: {reason}"), None);
             stages.push(StageReport { stage, status: StageStatus::NotAvailable, implementation: None, message: reason.to_owned(), duration_ms: 0 });
-        } else {
-            let t = Instant::now();
-            done(stage, t, Some("core:gltf_io".to_owned()), "the scene GLB is built on download".to_owned(), &mut stages);
         }
     }
+
+    // Export.
+    cancel.check()?;
+    let t = Instant::now();
+    let scene = Scene { camera: Some(camera), assets: Vec::new() };
+    let glb = crate::export::export_glb(&scene).map_err(PipelineError::Encode)?;
+    done(Stage::Export, t, Some("core:gltf_io".to_owned()), format!("{} assets, {} bytes", scene.assets.len(), glb.len()), &mut stages);
 
     let enc = |e: image::ImageError| PipelineError::Encode(e.to_string());
     let files = vec![
@@ -328,6 +335,7 @@ pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &
         (AssetFile::Mask, input::to_png(&DynamicImage::ImageLuma8(mask)).map_err(enc)?),
         (AssetFile::Depth, input::depth_to_png16(&depth, STORED_DEPTH_SCALE_M).map_err(enc)?),
         (AssetFile::PointCloud, ply),
+        (AssetFile::SceneGlb, glb),
     ];
     let document = SceneDocument {
         width: w,
@@ -340,7 +348,7 @@ pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &
         foreground_point_count: fg_points,
         stages,
         assets: files.iter().map(|(a, _)| a.file_name().to_owned()).collect(),
-        scene: Scene { camera: Some(camera), assets: Vec::new() },
+        scene,
     };
     Ok(PipelineOutput { document, files })
 }
