@@ -236,6 +236,7 @@ pub fn depth_prior(camera: &PinholeCamera, instance_masks: &[Mask], config: &Dep
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

@@ -438,6 +438,7 @@ pub fn fill_invalid_depth(depth: &GrayF32Image, region: Option<&Mask>) -> GrayF3
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

@@ -84,7 +84,7 @@ struct Entry {
 pub fn inpaint(image: &Rgba8Image, hole: &Mask, config: &InpaintConfig) -> Result<InpaintResult, InpaintError> {
     check_same_size((image.width, image.height), hole.size())?;
     let ps = config.patch_size;
-    if ps < 3 || ps % 2 == 0 {
+    if ps < 3 || ps.is_multiple_of(2) {
         return Err(InpaintError::BadPatchSize(ps));
     }
     let half = (ps / 2) as i64;
@@ -195,10 +195,10 @@ pub fn inpaint(image: &Rgba8Image, hole: &Mask, config: &InpaintConfig) -> Resul
 
     let mut current = vec![f32::NAN; n];
     let mut heap = BinaryHeap::new();
-    for i in 0..n {
+    for (i, cur) in current.iter_mut().enumerate() {
         if is_front(&known, i) {
             let p = priority(&rgb, &known, &confidence, i);
-            current[i] = p;
+            *cur = p;
             heap.push(Entry { priority_bits: p.to_bits(), index: i });
         }
     }
@@ -408,6 +408,7 @@ pub fn psnr_in_mask(a: &Rgba8Image, b: &Rgba8Image, region: &Mask) -> Result<f32
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

@@ -235,17 +235,16 @@ pub fn symmetric_eigen3(m: [[f64; 3]; 3]) -> ([f64; 3], [DVec3; 3]) {
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             // A' = J^T A J with J the rotation in the (p, q) plane.
-            for k in 0..3 {
-                let akp = a[k][p];
-                let akq = a[k][q];
-                a[k][p] = c * akp - s * akq;
-                a[k][q] = s * akp + c * akq;
+            for row in a.iter_mut() {
+                let akp = row[p];
+                let akq = row[q];
+                row[p] = c * akp - s * akq;
+                row[q] = s * akp + c * akq;
             }
+            let (row_p, row_q) = (a[p], a[q]);
             for k in 0..3 {
-                let apk = a[p][k];
-                let aqk = a[q][k];
-                a[p][k] = c * apk - s * aqk;
-                a[q][k] = s * apk + c * aqk;
+                a[p][k] = c * row_p[k] - s * row_q[k];
+                a[q][k] = s * row_p[k] + c * row_q[k];
             }
             for row in &mut v {
                 let vkp = row[p];
@@ -458,7 +457,7 @@ pub fn fit_background_planes(
 
     // 3. Merge near-duplicates, then collect every inlier among all used points (edge points
     //    excluded from the normal partition still lie on their plane), largest first.
-    found.sort_by(|a, b| b.1.len().cmp(&a.1.len()));
+    found.sort_by_key(|f| std::cmp::Reverse(f.1.len()));
     let cos_merge = config.merge_angle_deg.to_radians().cos();
     let mut merged: Vec<(Plane, Vec<usize>)> = Vec::new();
     for (plane, inl) in found {
@@ -538,7 +537,7 @@ pub fn fit_background_planes(
             rms_m: rms,
         });
     }
-    planes.sort_by(|a, b| b.points.len().cmp(&a.points.len()));
+    planes.sort_by_key(|p| std::cmp::Reverse(p.points.len()));
     Ok(BackgroundResult { planes, up_in_camera: up, points_used: pts.len() })
 }
 
@@ -703,7 +702,7 @@ pub fn calibrate_background_scale(result: &BackgroundResult, camera: &PinholeCam
                 supports.iter().filter_map(|p| p.intersect_ray(dir)).min_by(|a, b| a.total_cmp(b))
             })
             .collect();
-        if depths.is_empty() || !(c.depth_m > 0.0) {
+        if depths.is_empty() || c.depth_m.is_nan() || c.depth_m <= 0.0 {
             per_object.push(f32::NAN);
             continue;
         }
@@ -736,6 +735,7 @@ pub fn apply_background_scale(result: &mut BackgroundResult, scale: f32) -> Resu
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

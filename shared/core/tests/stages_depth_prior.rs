@@ -2,6 +2,7 @@
 //! camera at a known height and pitch; the prior must put it at its true depth.
 //!
 //! Run: `cargo test -p zeroscene-core --test stages_depth_prior -- --nocapture`.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod stages_common;
 

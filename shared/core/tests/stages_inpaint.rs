@@ -3,6 +3,7 @@
 //!
 //! Run: `cargo test -p zeroscene-core --test stages_inpaint -- --nocapture` (add `--release` for
 //! the timing check, which only asserts in optimised builds).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod stages_common;
 

@@ -3,6 +3,7 @@
 //! YCB-Video frame (saliency = its ground-truth foreground, depth = its real depth).
 //!
 //! Run: `cargo test -p zeroscene-core --test stages_instances -- --nocapture`.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod stages_common;
 

@@ -2,6 +2,7 @@
 //! tabletop's background.
 //!
 //! Run: `cargo test -p zeroscene-core --test stages_planes -- --nocapture`.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod stages_common;
 

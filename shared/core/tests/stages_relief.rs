@@ -2,6 +2,7 @@
 //! on synthetic masks and on a real YCB-Video instance with its real (holey) depth.
 //!
 //! Run: `cargo test -p zeroscene-core --test stages_relief -- --nocapture`.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod stages_common;
 

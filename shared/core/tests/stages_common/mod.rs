@@ -1,5 +1,5 @@
 //! Helpers shared by the `stages_*` integration tests: eval-data paths and PNG loading.
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::PathBuf;
 use zeroscene_core::image2d::{GrayF32Image, Mask};
