@@ -256,7 +256,7 @@ mod tests {
 
     #[test]
     fn sphere_is_valid_and_outward() {
-        let m = Mesh::uv_sphere(1.0, 16, 8);
+        let m = Mesh::uv_sphere(1.0, 64, 32);
         m.validate().unwrap();
         for t in 0..m.triangle_count() {
             let [a, b, c] = m.triangle(t);
@@ -265,6 +265,7 @@ mod tests {
                 assert!(n.dot(a + b + c) > 0.0, "face {t} points inwards");
             }
         }
-        assert!((m.area() - 4.0 * std::f32::consts::PI).abs() < 0.3);
+        // A 64 x 32 polyhedral sphere has slightly less area than the smooth one (within 1 %).
+        assert!((m.area() / (4.0 * std::f32::consts::PI) - 1.0).abs() < 0.01, "area {}", m.area());
     }
 }
