@@ -140,3 +140,68 @@ pub struct BackprojectParamsGpu {
     pub thresholds: [f32; 4],
 }
 const _: () = assert!(std::mem::size_of::<BackprojectParamsGpu>() == 32);
+
+/// Twin of `LayoutGlobals` in `shaders/layout_chamfer.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct LayoutGlobalsGpu {
+    /// Problems, max model points, max target points, iterations per epoch.
+    pub sizes: [u32; 4],
+    /// Start of the 2D term, step (1) or evaluate (0), distance kind (0 squared, 1 plain),
+    /// total target points.
+    pub schedule: [u32; 4],
+    /// lambda_3d, lambda_2d, minimum depth, unused.
+    pub weights: [f32; 4],
+    /// Learning rates (translation, rotation, scale), eps.
+    pub adam_lr: [f32; 4],
+    /// beta1, beta2, unused x2.
+    pub adam_beta: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<LayoutGlobalsGpu>() == 80);
+
+/// Twin of `LayoutProblem` in `shaders/layout_chamfer.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct LayoutProblemGpu {
+    pub base_rotation: [f32; 4],
+    /// kx, ky, ox, oy of the 2D units.
+    pub projection: [f32; 4],
+    /// Model points, target points, first model point, first target point.
+    pub counts: [u32; 4],
+    /// S0, scale parameterisation (0 log, 1 linear), unused x2.
+    pub scale: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<LayoutProblemGpu>() == 64);
+
+/// Twin of `LayoutState` in `shaders/layout_chamfer.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct LayoutStateGpu {
+    /// Translation, rho.
+    pub t_rho: [f32; 4],
+    /// Rotation increment, Adam step count.
+    pub w_step: [f32; 4],
+    pub m_a: [f32; 4],
+    pub m_b: [f32; 4],
+    pub v_a: [f32; 4],
+    pub v_b: [f32; 4],
+    /// Loss, CD3D model->target, CD3D target->model, CD2D model->target.
+    pub loss_a: [f32; 4],
+    /// CD2D target->model, unused x3.
+    pub loss_b: [f32; 4],
+    /// Iteration, unused x3.
+    pub counters: [u32; 4],
+}
+const _: () = assert!(std::mem::size_of::<LayoutStateGpu>() == 144);
+
+/// Twin of `Contribution` in `shaders/layout_chamfer.wgsl` (written and read on the GPU only).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct LayoutContributionGpu {
+    pub g3: [f32; 4],
+    pub t3: [f32; 4],
+    pub g2: [f32; 4],
+    pub t2: [f32; 4],
+    pub extra: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<LayoutContributionGpu>() == 80);

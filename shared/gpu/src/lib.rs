@@ -34,6 +34,7 @@ pub mod condition;
 pub mod context;
 pub mod gpu_types;
 pub mod image_diff;
+pub mod layout;
 pub mod offscreen;
 pub mod renderer;
 pub mod shaders;

@@ -12,7 +12,8 @@ pub struct ShaderEntry {
     pub file_name: &'static str,
     /// The file's text.
     pub source: &'static str,
-    /// `true` for a pipeline shader (has `vs_main`/`fs_main` and gets `common.wgsl` prepended);
+    /// `true` for a pipeline shader (a render pipeline with `vs_main`/`fs_main`, or compute kernels
+    /// `cs_*` only; gets `common.wgsl` prepended);
     /// `false` for the common struct file.
     pub is_pipeline: bool,
 }
@@ -59,8 +60,16 @@ pub const BACKPROJECT: ShaderEntry = ShaderEntry {
     is_pipeline: true,
 };
 
+/// Layout optimisation (paper Sec. 3.1): compute entries `cs_transform`, `cs_model_to_target`,
+/// `cs_target_to_model`, `cs_reduce_step` (no render pipeline).
+pub const LAYOUT_CHAMFER: ShaderEntry = ShaderEntry {
+    file_name: "layout_chamfer.wgsl",
+    source: include_str!("../../../shaders/layout_chamfer.wgsl"),
+    is_pipeline: true,
+};
+
 /// Every registered shader.
-pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT];
+pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT, LAYOUT_CHAMFER];
 
 /// Vertex entry point used by every pipeline.
 pub const VERTEX_ENTRY: &str = "vs_main";

@@ -59,7 +59,10 @@ fn every_registered_shader_validates_and_pipelines_have_vs_main_fs_main() {
         let module = validate(entry);
         let names: BTreeSet<&str> = module.entry_points.iter().map(|e| e.name.as_str()).collect();
         if entry.is_pipeline {
-            assert!(names.contains(shaders::VERTEX_ENTRY) && names.contains(shaders::FRAGMENT_ENTRY), "{}: {names:?}", entry.file_name);
+            // A render pipeline (vs_main + fs_main), or compute kernels only (cs_* entries).
+            let render = names.contains(shaders::VERTEX_ENTRY) && names.contains(shaders::FRAGMENT_ENTRY);
+            let compute_only = !names.is_empty() && names.iter().all(|n| n.starts_with("cs_"));
+            assert!(render || compute_only, "{}: {names:?}", entry.file_name);
         } else {
             assert!(names.is_empty(), "{} should hold only shared declarations", entry.file_name);
         }

@@ -1,0 +1,355 @@
+//! Layout optimisation on the GPU (paper Sec. 3.1, schedule Sec. 4.1): every instance x every
+//! epoch (restart) of a scene runs as one batch of problems; iterations are encoded
+//! `iterations_per_submit` at a time into one command buffer (four dispatches each, see
+//! `shaders/layout_chamfer.wgsl`), the phase (3D only, then 3D + 2D) comes from a per-problem
+//! iteration counter on the GPU, and only the final state and the loss history are read back.
+//!
+//! Same configuration ([`LayoutConfig`]) and same result type ([`LayoutResult`]) as the CPU
+//! reference [`zeroscene_core::layout::optimize_layout`], with the same point subsets,
+//! initialisation, parameterisation, gradients and Adam update; nearest neighbours are exact
+//! (brute force) on both. Not supported on the GPU (an error, not a silent difference):
+//! `visibility.enabled` and `early_stopping.enabled`.
+//!
+//! Async and wasm-compatible: [`optimize_layouts_gpu`] never blocks the browser.
+
+use glam::{Quat, Vec2, Vec3};
+use wgpu::util::DeviceExt;
+use zeroscene_core::camera::{PinholeCamera, MIN_DEPTH_M};
+use zeroscene_core::chamfer::{ChamferTerms, DistanceKind};
+use zeroscene_core::layout::{epoch_rotations, initial_params, EpochReport, LayoutConfig, LayoutError, LayoutProblem, LayoutResult, ScaleParam, Units2d};
+use zeroscene_core::pointcloud::{centroid, PointSet};
+use zeroscene_core::pose::Similarity;
+use zeroscene_core::sampling::subsample;
+
+use crate::condition::map_read;
+use crate::gpu_types::{LayoutContributionGpu, LayoutGlobalsGpu, LayoutProblemGpu, LayoutStateGpu};
+use crate::shaders;
+
+/// Errors of the GPU layout optimiser.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuLayoutError {
+    #[error(transparent)]
+    Layout(#[from] LayoutError),
+    #[error("not supported by the GPU optimiser: {0}")]
+    Unsupported(&'static str),
+    #[error("no problems given")]
+    NoProblems,
+    #[error("the batch needs a {0}-byte buffer, beyond the device limit")]
+    TooLarge(u64),
+    #[error("reading back from the GPU failed: {0}")]
+    ReadBack(String),
+}
+
+/// How the batch is run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpuLayoutOptions {
+    /// Iterations encoded per command buffer (progress is reported after each).
+    pub iterations_per_submit: usize,
+}
+
+impl Default for GpuLayoutOptions {
+    fn default() -> Self {
+        Self { iterations_per_submit: 100 }
+    }
+}
+
+const TILE: u32 = 256;
+
+struct Prepared {
+    x: Vec<Vec3>,
+    centroid: Vec3,
+    target: Vec<Vec3>,
+    target_2d: Vec<Vec2>,
+    proj: [f32; 4],
+    t0: Vec3,
+    s0: f32,
+}
+
+fn projector(camera: &PinholeCamera, units: Units2d) -> [f32; 4] {
+    match units {
+        Units2d::Pixels => [camera.fx, camera.fy, camera.cx, camera.cy],
+        Units2d::NormalizedImage => [1.0, 1.0, 0.0, 0.0],
+        Units2d::Ndc => {
+            let half = 0.5 * camera.width.min(camera.height) as f32;
+            let (w2, h2) = (0.5 * camera.width as f32, 0.5 * camera.height as f32);
+            [camera.fx / half, camera.fy / half, (camera.cx - w2) / half, (camera.cy - h2) / half]
+        }
+    }
+}
+
+/// The same subsets and initial values as the CPU reference (`layout::Prepared`).
+fn prepare(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<Prepared, GpuLayoutError> {
+    let (params, s0) = initial_params(problem, config)?;
+    let model = subsample(problem.model, config.model_points, config.seed ^ 0x6d6f_6465_6c00);
+    let target = subsample(&PointSet::new(problem.target.to_vec()), config.target_points, config.seed ^ 0x7461_7267_6574).points;
+    let c = centroid(&model.points).unwrap_or(Vec3::ZERO);
+    let proj = projector(&problem.camera, config.units_2d);
+    let target_2d = target.iter().map(|p| Vec2::new(proj[0] * p.x / p.z + proj[2], proj[1] * p.y / p.z + proj[3])).collect();
+    Ok(Prepared { x: model.points.iter().map(|&p| p - c).collect(), centroid: c, target, target_2d, proj, t0: params.translation, s0 })
+}
+
+fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
+        count: None,
+    }
+}
+
+/// Runs the whole schedule of `config` for every problem (instance) at once and returns one
+/// [`LayoutResult`] per problem. `progress(iterations_done, iterations_per_epoch)` is called after
+/// each submitted chunk.
+///
+/// # Errors
+/// The CPU reference's input errors ([`GpuLayoutError::Layout`]), [`GpuLayoutError::Unsupported`]
+/// for visibility-aware Chamfer or early stopping, [`GpuLayoutError::TooLarge`] when a buffer
+/// exceeds the device limits, [`GpuLayoutError::ReadBack`] when mapping fails.
+pub async fn optimize_layouts_gpu(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    problems: &[LayoutProblem<'_>],
+    config: &LayoutConfig,
+    options: &GpuLayoutOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Vec<LayoutResult>, GpuLayoutError> {
+    if config.visibility.enabled {
+        return Err(GpuLayoutError::Unsupported("visibility-aware Chamfer (visibility.enabled)"));
+    }
+    if config.early_stopping.enabled {
+        return Err(GpuLayoutError::Unsupported("early stopping"));
+    }
+    if problems.is_empty() {
+        return Err(GpuLayoutError::NoProblems);
+    }
+    let prepared: Vec<Prepared> = problems.iter().map(|p| prepare(p, config)).collect::<Result<_, _>>()?;
+    let bases = epoch_rotations(&config.rotation_init, config.epochs);
+    let epochs = bases.len();
+    let batch = prepared.len() * epochs;
+    let max_model = prepared.iter().map(|p| p.x.len()).max().unwrap_or(1).max(1) as u32;
+    let max_target = prepared.iter().map(|p| p.target.len()).max().unwrap_or(1).max(1) as u32;
+    let iters = config.iterations_per_epoch as u32;
+    let total_targets: usize = prepared.iter().map(|p| p.target.len()).sum();
+
+    // Inputs.
+    let mut model_points: Vec<[f32; 4]> = Vec::new();
+    let mut targets: Vec<[f32; 4]> = Vec::new();
+    let mut offsets = Vec::new();
+    for p in &prepared {
+        offsets.push((model_points.len() as u32, targets.len() as u32));
+        model_points.extend(p.x.iter().map(|v| v.extend(0.0).to_array()));
+        targets.extend(p.target.iter().map(|v| v.extend(0.0).to_array()));
+    }
+    for p in &prepared {
+        targets.extend(p.target_2d.iter().map(|u| [u.x, u.y, 0.0, 0.0]));
+    }
+    let scale_kind = match config.scale_param {
+        ScaleParam::Log => 0.0,
+        ScaleParam::Linear => 1.0,
+    };
+    let initial_rho = scale_kind; // log: 0, linear: 1
+    let mut problem_records = Vec::with_capacity(batch);
+    let mut states = Vec::with_capacity(batch);
+    for (k, p) in prepared.iter().enumerate() {
+        for base in &bases {
+            problem_records.push(LayoutProblemGpu {
+                base_rotation: base.to_array(),
+                projection: p.proj,
+                counts: [p.x.len() as u32, p.target.len() as u32, offsets[k].0, offsets[k].1],
+                scale: [p.s0, scale_kind, 0.0, 0.0],
+            });
+            let mut s = LayoutStateGpu::zeroed_state();
+            s.t_rho = [p.t0.x, p.t0.y, p.t0.z, initial_rho];
+            states.push(s);
+        }
+    }
+    let limits = device.limits();
+    let contrib_bytes = std::mem::size_of::<LayoutContributionGpu>() as u64;
+    let largest = (batch as u64) * u64::from(max_target) * contrib_bytes;
+    if largest > u64::from(limits.max_storage_buffer_binding_size) || largest > limits.max_buffer_size {
+        return Err(GpuLayoutError::TooLarge(largest));
+    }
+    let globals = |step: u32| LayoutGlobalsGpu {
+        sizes: [batch as u32, max_model, max_target, iters],
+        schedule: [config.start_2d_iteration.min(u32::MAX as usize) as u32, step, u32::from(config.distance == DistanceKind::Plain), total_targets as u32],
+        weights: [config.lambda_3d, config.lambda_2d, MIN_DEPTH_M, 0.0],
+        adam_lr: [config.adam.lr_translation, config.adam.lr_rotation, config.adam.lr_scale, config.adam.eps],
+        adam_beta: [config.adam.beta1, config.adam.beta2, 0.0, 0.0],
+    };
+    let init = |label, contents: &[u8], usage| device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage });
+    let uniform_step = init("layout globals (step)", bytemuck::bytes_of(&globals(1)), wgpu::BufferUsages::UNIFORM);
+    let uniform_eval = init("layout globals (evaluate)", bytemuck::bytes_of(&globals(0)), wgpu::BufferUsages::UNIFORM);
+    let problems_buf = init("layout problems", bytemuck::cast_slice(&problem_records), wgpu::BufferUsages::STORAGE);
+    let states_buf = init("layout states", bytemuck::cast_slice(&states), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
+    let model_buf = init("layout model points", bytemuck::cast_slice(&model_points), wgpu::BufferUsages::STORAGE);
+    let targets_buf = init("layout targets", bytemuck::cast_slice(&targets), wgpu::BufferUsages::STORAGE);
+    let empty = |label, size: u64, extra| {
+        device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size.max(16), usage: wgpu::BufferUsages::STORAGE | extra, mapped_at_creation: false })
+    };
+    let posed_buf = empty("layout posed", 2 * 16 * (batch as u64) * u64::from(max_model), wgpu::BufferUsages::empty());
+    let model_contrib = empty("layout model contributions", contrib_bytes * (batch as u64) * u64::from(max_model), wgpu::BufferUsages::empty());
+    let target_contrib = empty("layout target contributions", contrib_bytes * (batch as u64) * u64::from(max_target), wgpu::BufferUsages::empty());
+    let history_buf = empty("layout history", 4 * (batch as u64) * u64::from(iters), wgpu::BufferUsages::COPY_SRC);
+
+    let module = shaders::create_module(device, &shaders::LAYOUT_CHAMFER);
+    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("layout"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<LayoutGlobalsGpu>() as u64),
+                },
+                count: None,
+            },
+            storage(1, true),
+            storage(2, false),
+            storage(3, true),
+            storage(4, true),
+            storage(5, false),
+            storage(6, false),
+            storage(7, false),
+            storage(8, false),
+        ],
+    });
+    let pipeline_layout =
+        device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("layout"), bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
+    let pipeline = |entry: &str| {
+        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        })
+    };
+    let (transform, model_to_target, target_to_model, reduce_step) =
+        (pipeline("cs_transform"), pipeline("cs_model_to_target"), pipeline("cs_target_to_model"), pipeline("cs_reduce_step"));
+    let group = |uniform: &wgpu::Buffer| {
+        device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("layout"),
+            layout: &layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: problems_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 2, resource: states_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 3, resource: model_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 4, resource: targets_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 5, resource: posed_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 6, resource: model_contrib.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 7, resource: target_contrib.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 8, resource: history_buf.as_entire_binding() },
+            ],
+        })
+    };
+    let (step_group, eval_group) = (group(&uniform_step), group(&uniform_eval));
+    let b = batch as u32;
+    let encode_iteration = |pass: &mut wgpu::ComputePass<'_>, g: &wgpu::BindGroup| {
+        pass.set_bind_group(0, g, &[]);
+        pass.set_pipeline(&transform);
+        pass.dispatch_workgroups(max_model.div_ceil(TILE), b, 1);
+        pass.set_pipeline(&model_to_target);
+        pass.dispatch_workgroups(max_model.div_ceil(TILE), b, 1);
+        pass.set_pipeline(&target_to_model);
+        pass.dispatch_workgroups(max_target.div_ceil(TILE), b, 1);
+        pass.set_pipeline(&reduce_step);
+        pass.dispatch_workgroups(b, 1, 1);
+    };
+    let chunk = options.iterations_per_submit.max(1);
+    let mut done = 0usize;
+    while done < config.iterations_per_epoch {
+        let n = chunk.min(config.iterations_per_epoch - done);
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout iterations") });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("layout iterations"), timestamp_writes: None });
+            for _ in 0..n {
+                encode_iteration(&mut pass, &step_group);
+            }
+        }
+        queue.submit([encoder.finish()]);
+        done += n;
+        progress(done, config.iterations_per_epoch);
+    }
+    // Final evaluation at the final parameters (no step), then read back.
+    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout final evaluation") });
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("layout final evaluation"), timestamp_writes: None });
+        encode_iteration(&mut pass, &eval_group);
+    }
+    let read = |src: &wgpu::Buffer, encoder: &mut wgpu::CommandEncoder| {
+        let staging = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("layout read-back"),
+            size: src.size(),
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        encoder.copy_buffer_to_buffer(src, 0, &staging, 0, src.size());
+        staging
+    };
+    let states_staging = read(&states_buf, &mut encoder);
+    let history_staging = read(&history_buf, &mut encoder);
+    queue.submit([encoder.finish()]);
+    let state_bytes = map_read(device, &states_staging).await.map_err(|e| GpuLayoutError::ReadBack(e.to_string()))?;
+    let history_bytes = map_read(device, &history_staging).await.map_err(|e| GpuLayoutError::ReadBack(e.to_string()))?;
+    let final_states: Vec<LayoutStateGpu> = state_bytes.chunks_exact(std::mem::size_of::<LayoutStateGpu>()).map(bytemuck::pod_read_unaligned).collect();
+    let history: Vec<f32> = history_bytes.chunks_exact(4).map(bytemuck::pod_read_unaligned).collect();
+
+    let has_2d = config.lambda_2d > 0.0 && config.start_2d_iteration < config.iterations_per_epoch;
+    let stride = config.history_stride.max(1);
+    let mut results = Vec::with_capacity(prepared.len());
+    for (k, p) in prepared.iter().enumerate() {
+        let reports: Vec<EpochReport> = bases
+            .iter()
+            .enumerate()
+            .map(|(e, &base)| {
+                let idx = k * epochs + e;
+                let st = &final_states[idx];
+                let w = Vec3::new(st.w_step[0], st.w_step[1], st.w_step[2]);
+                let r = (Quat::from_scaled_axis(w) * base).normalize();
+                let rho = st.t_rho[3];
+                let s = match config.scale_param {
+                    ScaleParam::Log => p.s0 * rho.exp(),
+                    ScaleParam::Linear => p.s0 * rho,
+                };
+                let t = Vec3::new(st.t_rho[0], st.t_rho[1], st.t_rho[2]);
+                let h = &history[idx * iters as usize..(idx + 1) * iters as usize];
+                EpochReport {
+                    initial_rotation: base,
+                    camera_from_object: Similarity::new(r, t - s * (r * p.centroid), s),
+                    final_loss: st.loss_a[0],
+                    final_cd3d: ChamferTerms { a_to_b: st.loss_a[1], b_to_a: st.loss_a[2] },
+                    final_cd2d: ChamferTerms { a_to_b: st.loss_a[3], b_to_a: st.loss_b[0] },
+                    iterations_run: config.iterations_per_epoch,
+                    iterations_2d: if has_2d { config.iterations_per_epoch - config.start_2d_iteration } else { 0 },
+                    loss_history: h.iter().step_by(stride).copied().collect(),
+                    visible_points: p.x.len(),
+                }
+            })
+            .collect();
+        let (best_epoch, best) = reports
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.final_loss.total_cmp(&b.1.final_loss))
+            .ok_or(GpuLayoutError::NoProblems)?;
+        results.push(LayoutResult {
+            camera_from_object: best.camera_from_object,
+            loss: best.final_loss,
+            best_epoch,
+            cancelled: false,
+            model_points_used: p.x.len(),
+            target_points_used: p.target.len(),
+            epochs: reports.clone(),
+        });
+    }
+    Ok(results)
+}
+
+impl LayoutStateGpu {
+    fn zeroed_state() -> Self {
+        bytemuck::Zeroable::zeroed()
+    }
+}
