@@ -64,16 +64,26 @@ async fn main() -> anyhow::Result<()> {
         max_queued: jobs as usize + 10,
         max_upload_mib: 40,
     };
-    // The default models read ISNet from the workspace's data dir.
-    let models = zeroscene::cli::load_models(None, &zeroscene::cli::workspace_root().join(".data"))?;
+    // The default models read ISNet from the workspace's data dir; `--embedded 1` uses the
+    // embedded defaults only (no ONNX Runtime in the process).
+    let models = if arg("--embedded", 0) == 1 {
+        zeroscene::models::Models::embedded()
+    } else {
+        zeroscene::cli::load_models(None, &zeroscene::cli::workspace_root().join(".data"))?
+    };
     let server = serve::start(&args, Some(models)).await?;
     let base = format!("http://{}", server.addr);
     zeroscene::models::http::install_crypto_provider();
     let client = reqwest::Client::builder().pool_max_idle_per_host(clients as usize).build()?;
     println!("server {base}, segment = {}", server.jobs.models().segment.implementation());
 
-    // 1. Memory and disk per queued job.
+    // 1. Memory and disk per queued job. A first job occupies the worker; the baseline is taken
+    // once it has run for a while (so that its inference memory is already counted).
     let photo = photo_png();
+    let form = reqwest::multipart::Form::new().part("photo", reqwest::multipart::Part::bytes(photo.clone()).file_name("p.png"));
+    let first = client.post(format!("{base}/api/scenes")).multipart(form).send().await?.json::<serde_json::Value>().await?;
+    let first_id = first["id"].as_str().unwrap_or_default().to_owned();
+    tokio::time::sleep(Duration::from_secs(arg("--settle", 4))).await;
     let rss_before = rss_kib();
     let disk_before = dir_bytes(&data_dir);
     let t = Instant::now();
@@ -147,6 +157,7 @@ async fn main() -> anyhow::Result<()> {
         pct(1.0)
     );
     println!("RSS at the end: {} KiB", rss_kib());
+    let _ = server.jobs.cancel(&first_id);
     for id in ids.iter() {
         let _ = server.jobs.cancel(id);
     }
