@@ -1,0 +1,58 @@
+//! `zeroscene generate` runs the server's pipeline headless and writes the scene files; bad input
+//! is a clear error with a non-zero exit, not a panic.
+
+mod common;
+
+use std::process::Command;
+
+#[test]
+fn generate_writes_document_assets_and_glb() {
+    let dir = common::temp_dir("cli-generate");
+    let data = dir.join("data"); // empty: embedded models only
+    std::fs::write(dir.join("photo.png"), common::scene_png(48, 32)).unwrap();
+    std::fs::write(dir.join("depth.png"), common::depth_png(48, 32, 2000)).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .arg("generate")
+        .arg(dir.join("photo.png"))
+        .arg("--depth")
+        .arg(dir.join("depth.png"))
+        .args(["--depth-scale", "0.001", "--intrinsics", "50,50,24,16", "-o"])
+        .arg(dir.join("scene.glb"))
+        .arg("--data-dir")
+        .arg(&data)
+        .env_remove("ORT_DYLIB_PATH")
+        .env_remove("ZEROSCENE_DATA_DIR")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let glb = std::fs::read(dir.join("scene.glb")).unwrap();
+    assert_eq!(&glb[..4], b"glTF");
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(doc["depth_source"], "user");
+    assert_eq!(doc["point_count"], 48 * 32);
+    let seg = doc["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "segment").unwrap().clone();
+    assert_eq!(seg["implementation"], "embedded:border-contrast");
+    for f in ["scene.photo.png", "scene.mask.png", "scene.depth.png", "scene.points.ply"] {
+        assert!(dir.join(f).is_file(), "{f}");
+    }
+
+    // A PDF named .png and bad intrinsics are refused with a message.
+    std::fs::write(dir.join("fake.png"), b"%PDF-1.5 not an image").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_zeroscene")).arg("generate").arg(dir.join("fake.png")).arg("-o").arg(dir.join("x.glb")).arg("--data-dir").arg(&data).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unsupported file type: PDF"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .arg("generate")
+        .arg(dir.join("photo.png"))
+        .args(["--intrinsics", "1,2", "-o"])
+        .arg(dir.join("x.glb"))
+        .arg("--data-dir")
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad intrinsics"));
+    let _ = std::fs::remove_dir_all(dir);
+}
