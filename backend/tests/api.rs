@@ -2,6 +2,8 @@
 //! restart survival (a real process killed with SIGKILL), auth, static fallback, and a 4xx for
 //! every kind of bad input.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
+
 mod common;
 
 use std::sync::Arc;

@@ -1,6 +1,8 @@
 //! `zeroscene generate` runs the server's pipeline headless and writes the scene files; bad input
 //! is a clear error with a non-zero exit, not a panic.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
+
 mod common;
 
 use std::process::Command;

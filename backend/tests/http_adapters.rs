@@ -1,6 +1,8 @@
 //! HTTP adapters against local fake servers (axum on 127.0.0.1:0) that speak the documented
 //! protocols, including slow, failing (503 then success) and malformed answers.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
+
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;

@@ -3,6 +3,8 @@
 //!
 //! Needs ONNX Runtime and ISNet installed by `scripts/install_models.sh` (or ORT_DYLIB_PATH).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
+
 mod common;
 
 use std::path::PathBuf;

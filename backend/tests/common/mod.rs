@@ -1,5 +1,5 @@
 //! Helpers shared by the backend's integration tests.
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::Cursor;
 use std::path::PathBuf;
