@@ -173,8 +173,14 @@ async fn bad_inputs_get_4xx_with_json_errors() {
         }
     };
     // Too large (limit 1 MiB per file in this server): a field over the limit, and a body over the body limit.
-    check(413, "too_large", post(photo_form(vec![0u8; 1_300_000])).await.unwrap()).await;
-    check(413, "too_large", post(photo_form(vec![0u8; 3_000_000])).await.unwrap()).await;
+    // The server answers before reading the whole body and closes the connection, so these go
+    // through their own unpooled client (a pooled connection would be reused half-closed).
+    zeroscene::models::http::install_crypto_provider();
+    let oneshot = reqwest::Client::builder().pool_max_idle_per_host(0).build().unwrap();
+    for size in [1_300_000, 3_000_000] {
+        let r = oneshot.post(format!("{base}/api/scenes")).multipart(photo_form(vec![0u8; size])).send().await.unwrap();
+        check(413, "too_large", r).await;
+    }
     // Corrupt PNG.
     let mut corrupt = scene_png(32, 32);
     corrupt.truncate(corrupt.len() / 2);
@@ -221,7 +227,9 @@ async fn bad_inputs_get_4xx_with_json_errors() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancellation_of_running_and_queued_jobs_and_glb_not_ready() {
     let dir = temp_dir("api-cancel");
-    let server = serve::start(&args(dir.clone()), Some(slow_models(Duration::from_millis(1500)))).await.unwrap();
+    let mut a = args(dir.clone());
+    a.max_queued = 1;
+    let server = serve::start(&a, Some(slow_models(Duration::from_millis(1500)))).await.unwrap();
     let base = format!("http://{}", server.addr);
     let client = client();
     let submit = || async {
@@ -230,8 +238,12 @@ async fn cancellation_of_running_and_queued_jobs_and_glb_not_ready() {
         r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned()
     };
     let first = submit().await;
-    let second = submit().await;
     wait_status(&client, &base, &first, &["running"], Duration::from_secs(5)).await;
+    let second = submit().await;
+    // max_queued is 1 in this server: a third upload is refused while the second waits.
+    let r = client.post(format!("{base}/api/scenes")).multipart(photo_form(scene_png(32, 32))).send().await.unwrap();
+    assert_eq!(r.status(), 503);
+    assert_eq!(r.json::<Value>().await.unwrap()["code"], "queue_full");
     // Not done yet: the GLB and the assets are not ready.
     let r = client.get(format!("{base}/api/scenes/{first}/scene.glb")).send().await.unwrap();
     assert_eq!(r.status(), 409);

@@ -22,6 +22,8 @@ use store::{JobParams, JobStatus, Store, StoreError};
 /// Input file names inside a job folder.
 pub const PHOTO_FILE: &str = "input-photo.bin";
 pub const DEPTH_FILE: &str = "input-depth.bin";
+/// Runs after which a job interrupted by restarts is marked failed instead of resumed.
+pub const MAX_ATTEMPTS: i64 = 3;
 
 /// Settings of the job system.
 #[derive(Debug, Clone)]
@@ -94,6 +96,14 @@ impl Jobs {
                 .map_err(|source| StoreError::Io { path: PathBuf::from("<worker thread>"), source })?;
         }
         for id in jobs.0.store.ids_with_status(JobStatus::Running)? {
+            let attempts = jobs.0.store.get(&id)?.map(|r| r.attempts).unwrap_or(0);
+            if attempts >= MAX_ATTEMPTS {
+                // A job that keeps taking the server down is not retried for ever.
+                let reason = format!("interrupted by a server restart {attempts} times; not retried again");
+                jobs.0.store.set_status(&id, JobStatus::Failed, Some((&reason, "interrupted")), None)?;
+                jobs.event(&id, json!({"type": "status", "status": "failed", "error": reason, "code": "interrupted"}));
+                continue;
+            }
             jobs.0.store.set_status(&id, JobStatus::Queued, None, None)?;
             jobs.event(&id, json!({"type": "resumed", "message": "the server restarted during this job; it runs again from its stored input"}));
             jobs.enqueue(id);

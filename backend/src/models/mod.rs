@@ -249,3 +249,25 @@ impl Models {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roles_refuse_kinds_they_do_not_have_and_report_defaults() {
+        let dir = std::env::temp_dir().join("zs-models-empty-data-dir");
+        let m = Models::from_config(&ModelsConfig::default(), &dir).unwrap();
+        let report = m.report();
+        assert_eq!(report.len(), 8);
+        assert!(report.iter().all(|(_, r)| !r.configured), "{report:?}");
+        assert_eq!(report[0].1.implementation, "embedded:border-contrast");
+        let bad = ModelsConfig::parse("[segment]\nkind = \"hunyuan3d\"\nbase_url = \"http://127.0.0.1:1\"").unwrap();
+        assert!(matches!(Models::from_config(&bad, &dir), Err(ModelError::Config(m)) if m.contains("segment")));
+        let missing = ModelsConfig::parse("[depth]\nkind = \"onnx\"\npath = \"nope.onnx\"\ninput_size = [8, 8]").unwrap();
+        assert!(matches!(Models::from_config(&missing, &dir), Err(ModelError::Config(m)) if m.contains("not found")));
+        let http = ModelsConfig::parse("[image_to_3d]\nkind = \"hunyuan3d\"\nbase_url = \"http://127.0.0.1:1\"\nmode = \"async\"").unwrap();
+        let m = Models::from_config(&http, &dir).unwrap();
+        assert_eq!(m.report_json()["image_to_3d"], serde_json::json!({"implementation": "http:hunyuan3d:async", "configured": true}));
+    }
+}
