@@ -437,6 +437,19 @@ pub fn fill_invalid_depth(depth: &GrayF32Image, region: Option<&Mask>) -> GrayF3
     out
 }
 
+/// Like [`fill_invalid_depth`], but only the depth inside `mask` is used and filled: holes of an
+/// object are filled from the object's own depth, never from the background behind it. Pixels
+/// outside the mask become 0.
+pub fn fill_invalid_depth_within(depth: &GrayF32Image, mask: &Mask) -> GrayF32Image {
+    let mut own = depth.clone();
+    for (d, &m) in own.data.iter_mut().zip(&mask.data) {
+        if !m {
+            *d = 0.0;
+        }
+    }
+    fill_invalid_depth(&own, Some(mask))
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
@@ -485,5 +498,16 @@ mod tests {
         }
         let f = fill_invalid_depth(&dep, None);
         assert!(f.data.iter().all(|&v| (v - 1.0).abs() < 1e-6));
+        // Within a mask: the background (depth 5) must not leak into the object's hole.
+        let mut obj = GrayF32Image::new(20, 20, 5.0);
+        let mut m = Mask::new(20, 20);
+        for y in 4..16 {
+            for x in 4..16 {
+                m.set(x, y, true);
+                obj.set(x, y, if x < 6 { 0.0 } else { 1.0 });
+            }
+        }
+        let f = fill_invalid_depth_within(&obj, &m);
+        assert!((f.get(4, 10) - 1.0).abs() < 1e-6 && f.get(0, 0) == 0.0);
     }
 }

@@ -10,7 +10,7 @@
 //!    unless [`ReliefConfig::fill_holes`] is set.
 //! 2. Front surface: one vertex per cell corner, back-projected at the mean of the adjacent
 //!    cells' depths (each cell's depth is the median of its valid depth pixels; invalid depth is
-//!    filled from its neighbours first).
+//!    filled from the object's own neighbouring depth first).
 //! 3. Back surface: the front depth mirrored about a back plane at `median front depth +
 //!    thickness / 2`, where the thickness is the mask's width in metres times
 //!    [`ReliefConfig::depth_to_width`] (objects are taken to be roughly as deep as wide), and at
@@ -26,7 +26,7 @@
 //! side walls stretch the boundary pixels; the crop is the base colour texture.
 
 use crate::camera::PinholeCamera;
-use crate::image2d::{check_same_size, fill_invalid_depth, GrayF32Image, ImageError, Mask, PixelBox};
+use crate::image2d::{check_same_size, fill_invalid_depth_within, GrayF32Image, ImageError, Mask, PixelBox};
 use crate::mesh::{Mesh, PbrMaterial, Rgba8Image};
 use crate::pose::Similarity;
 use glam::{Quat, Vec2, Vec3};
@@ -106,9 +106,8 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
     let longer = bbox.width().max(bbox.height());
     let cell = config.cell_px.max(longer.div_ceil(config.max_cells_across));
 
-    // Depth: fill holes inside the mask (from valid pixels anywhere near it).
-    let region = mask.dilate(cell);
-    let depth = fill_invalid_depth(depth, Some(&region));
+    // Depth: fill holes inside the mask from the object's own depth (not the background's).
+    let depth = fill_invalid_depth_within(depth, &mask);
 
     // Cell occupancy.
     let gw = bbox.width().div_ceil(cell) as i64;

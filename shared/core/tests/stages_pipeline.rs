@@ -11,7 +11,7 @@ mod stages_common;
 use glam::Vec2;
 use stages_common::*;
 use zeroscene_core::depth_prior::{contact_pixels, depth_prior, DepthPriorConfig};
-use zeroscene_core::image2d::{fill_invalid_depth, GrayF32Image};
+use zeroscene_core::image2d::{fill_invalid_depth_within, GrayF32Image};
 use zeroscene_core::inpaint::{remove_objects, ObjectRemovalConfig};
 use zeroscene_core::instances::{extract_instances, union_mask, InstanceConfig};
 use zeroscene_core::planes::{calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig, PlaneLabel};
@@ -37,7 +37,7 @@ fn ycbv_with_depth() {
         let topo = mesh_topology(&r.mesh);
         assert!(topo.closed && topo.consistently_oriented && topo.signed_volume > 0.0, "{topo:?}");
         // Contact depth = the object's own (hole-filled) depth at its lowest pixels.
-        let filled = fill_invalid_depth(&depth, Some(&inst.mask));
+        let filled = fill_invalid_depth_within(&depth, &inst.mask);
         let px = contact_pixels(&inst.mask, 0.1);
         let mut z: Vec<f32> = px.iter().map(|p| filled.get(p.x as u32, p.y as u32)).filter(|z| *z > 0.0).collect();
         z.sort_by(|a, b| a.total_cmp(b));

@@ -146,32 +146,6 @@ fn too_few_points_is_an_error() {
     assert!(fit_background_planes(&[Vec3::Z; 500], Some(&[[0.0; 3]; 3]), &cam, None, &PlaneFitConfig::default()).is_err());
 }
 
-/// Ground-truth object points of the YCB-Video frame in the camera frame.
-fn ycbv_objects_in_camera() -> Vec<(String, Vec<Vec3>)> {
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(eval_data().join("ycbv/000001-gt.json")).unwrap()).unwrap();
-    gt["objects"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|o| {
-            let r: Vec<f32> = o["R_cam_from_model"].as_array().unwrap().iter().flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32)).collect();
-            let t: Vec<f32> = o["t_cam_from_model_m"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
-            let text = std::fs::read_to_string(eval_data().join("ycbv").join(o["model"].as_str().unwrap())).unwrap();
-            let pts = text
-                .lines()
-                .filter_map(|l| {
-                    let v: Vec<f32> = l.split_whitespace().filter_map(|s| s.parse().ok()).collect();
-                    (v.len() >= 3).then(|| {
-                        let p = Vec3::new(v[0], v[1], v[2]);
-                        Vec3::new(r[0] * p.x + r[1] * p.y + r[2] * p.z + t[0], r[3] * p.x + r[4] * p.y + r[5] * p.z + t[1], r[6] * p.x + r[7] * p.y + r[8] * p.z + t[2])
-                    })
-                })
-                .collect();
-            (o["name"].as_str().unwrap().to_owned(), pts)
-        })
-        .collect()
-}
-
 #[test]
 fn real_ycbv_table_plane() {
     let depth = load_depth_m("ycbv/000001-depth.png", ycbv_meters_per_unit());
@@ -200,7 +174,7 @@ fn real_ycbv_table_plane() {
     // The table is the largest plane, and the ground-truth objects stand on it: their lowest
     // points (along the table normal) are within 2 cm of the plane, and no object is below it.
     assert!(std::ptr::eq(table, &result.planes[0]), "the largest plane should be the table");
-    for (name, pts) in ycbv_objects_in_camera() {
+    for (_, name, pts) in ycbv_objects_in_camera() {
         let lowest = pts.iter().map(|p| table.plane.signed_distance(*p)).fold(f32::INFINITY, f32::min);
         println!("  {name}: lowest point {:.1} mm above the table", lowest * 1e3);
         assert!(lowest.abs() < 0.02, "{name}: lowest point {lowest} m from the table plane");

@@ -127,6 +127,15 @@ fn real_ycbv_instances() {
         zs.sort_by(|a, b| a.total_cmp(b));
         let c = r.camera_from_object.translation;
         assert!(c.z > zs[0] && c.z < zs[zs.len() - 1] + r.thickness_m, "centre z {} vs depth {}..{}", c.z, zs[0], zs[zs.len() - 1]);
+        // The front surface is the object's real surface: front vertices (the first half) lie
+        // near the ground-truth model points.
+        let gt_pts = &ycbv_objects_in_camera().into_iter().find(|o| o.0 == id).unwrap().2;
+        let front = &r.mesh.positions[..r.mesh.positions.len() / 2];
+        let mut d: Vec<f32> = front.iter().map(|p| gt_pts.iter().map(|q| (*p + c - *q).length()).fold(f32::INFINITY, f32::min)).collect();
+        d.sort_by(|a, b| a.total_cmp(b));
+        let (median, p90) = (d[d.len() / 2], d[d.len() * 9 / 10]);
+        println!("  front surface to GT model: median {:.1} mm, 90% {:.1} mm", median * 1e3, p90 * 1e3);
+        assert!(median < 0.006 && p90 < 0.015, "median {median} p90 {p90}");
         // Objects are 5-15 cm across.
         assert!(r.thickness_m > 0.03 && r.thickness_m < 0.25, "thickness {}", r.thickness_m);
     }
