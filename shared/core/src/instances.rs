@@ -110,6 +110,25 @@ impl Instance {
     pub fn area(&self) -> usize {
         self.mask.area()
     }
+
+    /// The crop `p_i` of the photo (the instance's box, grown by `margin_px`), with the pixels
+    /// outside the mask made transparent (alpha 0), as image-to-3D services expect.
+    pub fn crop(&self, photo: &Rgba8Image, margin_px: u32) -> Rgba8Image {
+        let b = self.bbox.padded(margin_px, photo.width, photo.height);
+        let mut out = crate::relief::crop(photo, b);
+        if self.mask.size() == (photo.width, photo.height) {
+            for y in 0..out.height {
+                for x in 0..out.width {
+                    if !self.mask.get(b.x0 + x, b.y0 + y) {
+                        let mut p = out.get(x, y);
+                        p[3] = 0;
+                        out.set(x, y, p);
+                    }
+                }
+            }
+        }
+        out
+    }
 }
 
 /// Output of [`extract_instances`].

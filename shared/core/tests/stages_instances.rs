@@ -50,6 +50,10 @@ fn touching_objects_split_by_colour() {
     assert!(best_iou(&r.instances, &a) > 0.95 && best_iou(&r.instances, &b) > 0.95);
     for i in &r.instances {
         assert_eq!(Some(i.bbox), i.mask.bounding_box());
+        let crop = i.crop(&photo, 2);
+        assert_eq!((crop.width, crop.height), (i.bbox.width() + 4, i.bbox.height() + 4));
+        let opaque = crop.pixels.iter().filter(|p| p[3] == 255).count();
+        assert_eq!(opaque, i.area());
     }
 }
 

@@ -117,7 +117,7 @@ fn real_ycbv_instances() {
     assert_eq!(ids.len(), 3);
     for id in ids {
         let mask = label_mask(w, h, &labels, |l| l == id);
-        let holes = (0..mask.data.len()).filter(|&i| mask.data[i] && !(depth.data[i] > 0.0)).count();
+        let holes = (0..mask.data.len()).filter(|&i| mask.data[i] && (depth.data[i].is_nan() || depth.data[i] <= 0.0)).count();
         let r = relief_mesh(&photo, &depth, &mask, &cam, &ReliefConfig::default()).unwrap();
         println!("label {id}: {} mask px, {holes} without depth, thickness {:.3} m", mask.area(), r.thickness_m);
         check_closed(&format!("ycbv label {id}"), &r.mesh, expected_euler(&mask));
