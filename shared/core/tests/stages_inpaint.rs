@@ -100,9 +100,7 @@ fn inpainting_psnr_beats_mean_fill() {
         println!("{}: hole {:.1}% , exemplar PSNR {psnr:.2} dB, mean-fill PSNR {psnr_mean:.2} dB, {} patches, {secs:.2} s", case.name, 100.0 * share, result.iterations);
         assert!(psnr >= case.min_psnr_db, "{}: PSNR {psnr} below {}", case.name, case.min_psnr_db);
         margins.push(psnr - psnr_mean);
-        if !cfg!(debug_assertions) {
-            assert!(secs < 5.0, "{}: {secs} s", case.name);
-        }
+        // Speed is measured by benchmarks, not asserted here (timing depends on the machine).
     }
     println!("margins over mean fill (dB): {margins:?}");
     // Measured (release and debug give the same numbers): +0.62, +2.92, -0.66, -0.07, -1.42,
