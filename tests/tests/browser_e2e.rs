@@ -15,6 +15,8 @@
 //! same size: a pixel differs when a channel is off by more than 24/255, at most 0.5 % may differ
 //! (rasterisers differ along edges). The negative control `?no-mesh=1` must fail the check.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
+
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};

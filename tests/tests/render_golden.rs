@@ -6,6 +6,8 @@
 //! Regenerate the golden only on purpose: `ZEROSCENE_BLESS=1 cargo test -p zeroscene-tests --test render_golden`.
 //! On failure the actual image is written to `target/golden-failures/` for inspection.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
+
 use std::path::PathBuf;
 
 use zeroscene_core::mesh::Rgba8Image;

@@ -2,6 +2,8 @@
 //! naga; the uniform structs' WGSL sizes equal their `#[repr(C)]` twins; vertex inputs match
 //! the Rust vertex buffer layouts.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
+
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 

@@ -2,6 +2,8 @@
 //! the pixels where the objects must be. The pixel-exact comparison against the golden image
 //! lives in `tests/tests/render_golden.rs`.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
+
 use glam::Vec3;
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::offscreen::{OffscreenTarget, OFFSCREEN_FORMAT};
