@@ -273,6 +273,9 @@ fn browser_renders_the_mesh_and_explains_missing_webgpu() {
     assert!(check_mesh_pixels(&run.screenshot, &start_camera).is_err());
 }
 
+/// Replays one browser input on the Rust camera (argument: viewport height in CSS pixels).
+type CameraInput = Box<dyn Fn(&mut OrbitCamera, f32)>;
+
 #[test]
 fn browser_orbit_pan_and_zoom_move_the_camera() {
     // Each input is replayed on the Rust camera; the browser frame must match a native render
@@ -281,7 +284,7 @@ fn browser_orbit_pan_and_zoom_move_the_camera() {
     let out_dir = workspace_root().join("target/browser-e2e");
     std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-e2e");
     let start_camera = TestScene::builtin().camera;
-    let cases: [(&str, &str, Box<dyn Fn(&mut OrbitCamera, f32)>); 3] = [
+    let cases: [(&str, &str, CameraInput); 3] = [
         ("orbit", "orbit:120,30", Box::new(|c: &mut OrbitCamera, _| c.orbit(120.0, 30.0))),
         ("pan", "pan:-60,30", Box::new(|c: &mut OrbitCamera, h| c.pan(-60.0, 30.0, h))),
         ("zoom", "zoom:-200", Box::new(|c: &mut OrbitCamera, _| c.zoom(-200.0))),
