@@ -91,9 +91,18 @@ try {
     } else {
       throw new Error(`unknown action ${kind}`);
     }
-    // Wait until the frame for the last input event has been drawn (frames are drawn on demand).
+    // Frames are drawn on demand: wait for a new one, then until the count stays the same for
+    // 300 ms, i.e. the frame for the last input event has been drawn.
     await page.waitForFunction((n) => Number(document.body.dataset.framesRendered ?? 0) > n, framesBefore, { timeout: timeoutMs, polling: 100 });
-    await page.waitForTimeout(300);
+    const frames = () => page.evaluate(() => Number(document.body.dataset.framesRendered ?? 0));
+    const deadline = Date.now() + timeoutMs;
+    for (let last = await frames(); ; ) {
+      await page.waitForTimeout(300);
+      const now = await frames();
+      if (now === last) break;
+      if (Date.now() > deadline) throw new Error("frames never settled after the input");
+      last = now;
+    }
   }
   // Let the presented frame reach the compositor before reading pixels.
   await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
