@@ -244,11 +244,13 @@ fn cs_model_to_target(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invoc
                 best3 = d2;
                 idx3 = start + q;
             }
-            let e = u - tile_b[q];
-            let e2 = dot(e, e);
-            if (e2 < best2) {
-                best2 = e2;
-                idx2 = start + q;
+            if (with_2d) {
+                let e = u - tile_b[q];
+                let e2 = dot(e, e);
+                if (e2 < best2) {
+                    best2 = e2;
+                    idx2 = start + q;
+                }
             }
         }
         workgroupBarrier();
@@ -311,7 +313,7 @@ fn cs_target_to_model(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invoc
                 best3 = d2;
                 idx3 = start + m;
             }
-            if (pm.w > 0.5) {
+            if (with_2d && pm.w > 0.5) {
                 let e = q2 - tile_b[m];
                 let e2 = dot(e, e);
                 if (e2 < best2) {
