@@ -42,7 +42,9 @@
 //!   in the camera frame (queried with the posed model points) and the model tree in the object
 //!   frame (queried with the target points mapped by the inverse similarity; a similarity keeps
 //!   nearest neighbours, distances scale by S). The projected-target 2D tree is fixed too; only
-//!   the projected-model 2D tree is rebuilt, in the 2D phase.
+//!   the projected-model 2D tree is rebuilt, in the 2D phase. Queries against fixed trees go
+//!   through [`CoherentNn`]: exact results, but a query still within half the gap between its
+//!   previous neighbour and that point's own nearest neighbour reuses it without a tree query.
 //!
 //! # Beyond the paper: visibility-aware Chamfer ([`VisibilityConfig`], off in the paper config)
 //!
@@ -68,7 +70,7 @@ use crate::camera::{PinholeCamera, MIN_DEPTH_M};
 use crate::chamfer::{ChamferTerms, DistanceKind};
 use crate::depth::DepthImage;
 use crate::mesh::bounds_of;
-use crate::nn::{KdTree2, KdTree3, NnError};
+use crate::nn::{CoherentNn, CoherentNn2, FixedIndex2, FixedIndex3, KdTree2, NnError};
 use crate::pointcloud::{centroid, covariance, estimate_normals, median_spacing, PointSet, PointSetError};
 use crate::pose::Similarity;
 use crate::sampling::subsample;
@@ -462,14 +464,16 @@ struct Prepared {
     x: Vec<Vec3>,
     /// Object-frame unit normals (empty when unavailable).
     normals: Vec<Vec3>,
-    model_tree: KdTree3,
+    /// Fixed tree over `x` (object frame).
+    model_index: FixedIndex3,
     model_centroid: Vec3,
     /// Median model point spacing (object units).
     spacing: f32,
     target: Vec<Vec3>,
-    target_tree: KdTree3,
+    /// Fixed tree over `target` (camera frame).
+    target_index: FixedIndex3,
     target_2d: Vec<Vec2>,
-    target_2d_tree: Option<KdTree2>,
+    target_2d_index: Option<FixedIndex2>,
     /// Pixels that produced a target point (dilated by 1 px), when [`Occlusion`] is given.
     observed: Option<Vec<bool>>,
     proj: Projector,
@@ -509,11 +513,24 @@ struct Scratch {
     u: Vec<Vec2>,
     u_valid_idx: Vec<u32>,
     u_valid: Vec<Vec2>,
+    /// Exact, temporally coherent NN caches (see [`CoherentNn`]).
+    nn_model_to_target: CoherentNn,
+    nn_target_to_model: CoherentNn,
+    nn_model_to_target_2d: CoherentNn2,
 }
 
 impl Scratch {
-    fn new(n: usize) -> Self {
-        Self { p: vec![Vec3::ZERO; n], g: vec![Vec3::ZERO; n], u: vec![Vec2::ZERO; n], u_valid_idx: Vec::new(), u_valid: Vec::new() }
+    fn new(n: usize, n_target: usize) -> Self {
+        Self {
+            p: vec![Vec3::ZERO; n],
+            g: vec![Vec3::ZERO; n],
+            u: vec![Vec2::ZERO; n],
+            u_valid_idx: Vec::new(),
+            u_valid: Vec::new(),
+            nn_model_to_target: CoherentNn::new(n),
+            nn_target_to_model: CoherentNn::new(n_target),
+            nn_model_to_target_2d: CoherentNn2::new(n),
+        }
     }
 }
 
@@ -554,12 +571,12 @@ impl Prepared {
         } else {
             Vec::new()
         };
-        let model_tree = KdTree3::new(&x)?;
+        let model_index = FixedIndex3::new(x.clone())?;
         let spacing = median_spacing(&x)?;
-        let target_tree = KdTree3::new(&target)?;
+        let target_index = FixedIndex3::new(target.clone())?;
         let proj = Projector::new(&problem.camera, config.units_2d);
         let target_2d: Vec<Vec2> = target.iter().map(|&p| proj.project(p)).collect();
-        let target_2d_tree = if config.lambda_2d > 0.0 { Some(KdTree2::new(&target_2d)?) } else { None };
+        let target_2d_index = if config.lambda_2d > 0.0 { Some(FixedIndex2::new(target_2d.clone())?) } else { None };
 
         let t_centroid = centroid(&target).unwrap_or(Vec3::Z);
         let s0 = match config.scale_init {
@@ -597,13 +614,13 @@ impl Prepared {
         Ok(Self {
             x,
             normals,
-            model_tree,
+            model_index,
             model_centroid,
             spacing,
             target,
-            target_tree,
+            target_index,
             target_2d,
-            target_2d_tree,
+            target_2d_index,
             observed,
             proj,
             camera: problem.camera,
@@ -731,7 +748,7 @@ impl Prepared {
             if !is_vis(i) {
                 continue;
             }
-            let nn = self.target_tree.nearest(s.p[i]);
+            let nn = s.nn_model_to_target.nearest(&self.target_index, i, s.p[i]);
             mt += f64::from(kind.value(nn.distance_sq));
             let v = s.p[i] - self.target[nn.index];
             s.g[i] += (l1 * kind.grad_factor(nn.distance_sq) / n_vis) * v;
@@ -740,9 +757,9 @@ impl Prepared {
         let rt = r.transpose();
         let inv_s = 1.0 / scale;
         let mut tm = 0.0f64;
-        for &q in &self.target {
+        for (j, &q) in self.target.iter().enumerate() {
             let y = inv_s * (rt * (q - t));
-            let nn = self.model_tree.nearest(y);
+            let nn = s.nn_target_to_model.nearest(&self.model_index, j, y);
             let d2 = scale * scale * nn.distance_sq;
             tm += f64::from(kind.value(d2));
             let v = s.p[nn.index] - q;
@@ -752,7 +769,7 @@ impl Prepared {
         let mut cd2d = ChamferTerms::default();
 
         if use_2d && l2 > 0.0 {
-            if let Some(t2_tree) = &self.target_2d_tree {
+            if let Some(t2_index) = &self.target_2d_index {
                 s.u_valid.clear();
                 s.u_valid_idx.clear();
                 for i in 0..s.p.len() {
@@ -770,7 +787,7 @@ impl Prepared {
                         if !is_vis(i) {
                             continue;
                         }
-                        let nn = t2_tree.nearest(s.u[i]);
+                        let nn = s.nn_model_to_target_2d.nearest(t2_index, i, s.u[i]);
                         mt2 += f64::from(kind.value(nn.distance_sq));
                         let gu = (l2 * kind.grad_factor(nn.distance_sq) / n2) * (s.u[i] - self.target_2d[nn.index]);
                         s.g[i] += self.proj.pull_back(s.p[i], gu);
@@ -934,7 +951,7 @@ fn run_epoch(
     };
     let mut params = Params { translation: prep.t0, rotation_increment: Vec3::ZERO, rho: initial_rho };
     let mut adam = Adam::default();
-    let mut scratch = Scratch::new(prep.x.len());
+    let mut scratch = Scratch::new(prep.x.len(), prep.target.len());
     let mut visible: Option<Vec<bool>> = None;
     let mut history = Vec::with_capacity(iters / config.history_stride.max(1) + 1);
     let (mut iterations_run, mut iterations_2d) = (0usize, 0usize);
@@ -1093,7 +1110,7 @@ pub fn loss_and_gradient(
 ) -> Result<(LossParts, ParamGrad), LayoutError> {
     config.validate()?;
     let prep = Prepared::new(problem, config)?;
-    let mut scratch = Scratch::new(prep.x.len());
+    let mut scratch = Scratch::new(prep.x.len(), prep.target.len());
     let visible = if config.visibility.enabled {
         let rot = Prepared::rotation(params, base);
         let s = prep.scale(params.rho, config.scale_param);

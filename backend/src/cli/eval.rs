@@ -1,0 +1,307 @@
+//! `zeroscene eval DATASET_DIR`: runs the layout optimisation on an evaluation data set with
+//! ground truth and prints per-object and summary metrics, with the paper's loss and with the
+//! visibility-aware option.
+//!
+//! Data sets (see `eval-data/README.md`):
+//! - YCB-Video frame (`000001-gt.json`): real depth, real labels, point models in metres.
+//! - LM-O (`scene_gt.json`): real RGB only; depth and labels are RENDERED from the ground-truth
+//!   models and poses with the core rasteriser (flagged `depth: rendered-from-gt` in the output).
+//!
+//! Metrics (`zeroscene_core::metrics`): ADD-S and ADD-S / diameter (diameter of the model points
+//! under the GT scale), recall of ADD-S < 10 % of the diameter, centroid error (m), scale error
+//! `|S/S_gt - 1|`, rotation error (deg), object and scene Chamfer distance (plain, metres, sum of
+//! both mean terms) and F-score at 1 cm, and wall time per object.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use glam::Vec3;
+use serde::Serialize;
+use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::depth::{DepthImage, LabelImage};
+use zeroscene_core::metrics::{pose_metrics, scene_metrics, PoseMetrics};
+use zeroscene_core::pose::Similarity;
+use zeroscene_core::raster::{render_depth, RasterObject};
+
+use super::layout::{load_model, read_integer_png, run_frame, FrameInput, LayoutFileConfig, LayoutOverrides, ModelAsset};
+
+/// F-score threshold (metres).
+pub const F_SCORE_THRESHOLD_M: f32 = 0.01;
+/// ADD-S recall threshold as a fraction of the diameter.
+pub const ADDS_RECALL_FRACTION: f32 = 0.1;
+/// LM-O objects with fewer rendered visible pixels are skipped.
+pub const MIN_VISIBLE_PIXELS: usize = 200;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// A data set folder: `eval-data/ycbv` or `eval-data/lmo`.
+    pub dataset_dir: PathBuf,
+    /// Which losses to run: `paper`, `visibility` or `both`.
+    #[arg(long, default_value = "both")]
+    pub mode: String,
+    /// Write all numbers as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Config file as for `zeroscene layout`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub overrides: LayoutOverrides,
+}
+
+/// One frame with ground truth.
+struct EvalFrame {
+    id: String,
+    depth_source: &'static str,
+    frame: FrameInput,
+    gt: Vec<Similarity>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ObjectEval {
+    pub frame: String,
+    pub label: u32,
+    pub name: String,
+    pub metrics: PoseMetrics,
+    pub scale: f32,
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RunEval {
+    pub mode: String,
+    pub depth_source: String,
+    pub objects: Vec<ObjectEval>,
+    pub mean_add_s_over_diameter: f32,
+    pub adds_recall: f32,
+    pub mean_centroid_error_m: f32,
+    pub mean_scale_error: f32,
+    pub scene_chamfer_m: f32,
+    pub scene_f_score: f32,
+    pub total_seconds: f64,
+}
+
+fn mat3_rows(v: &serde_json::Value) -> Option<[f32; 9]> {
+    let flat: Vec<f32> = match v.as_array()? {
+        rows if rows.first().is_some_and(|r| r.is_array()) => {
+            rows.iter().flat_map(|r| r.as_array().into_iter().flatten()).filter_map(|x| x.as_f64()).map(|x| x as f32).collect()
+        }
+        flat => flat.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect(),
+    };
+    flat.try_into().ok()
+}
+
+fn vec3(v: &serde_json::Value) -> Option<Vec3> {
+    let a: Vec<f32> = v.as_array()?.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect();
+    (a.len() == 3).then(|| Vec3::new(a[0], a[1], a[2]))
+}
+
+fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+fn load_ycbv(dir: &Path, cfg: &LayoutFileConfig) -> anyhow::Result<Vec<EvalFrame>> {
+    let gt = read_json(&dir.join("000001-gt.json"))?;
+    let k = mat3_rows(&gt["camera"]["K"]).context("gt: camera.K")?;
+    let (w, h) = (gt["camera"]["width"].as_u64().unwrap_or(640) as u32, gt["camera"]["height"].as_u64().unwrap_or(480) as u32);
+    let camera = PinholeCamera::new(k[0], k[4], k[2], k[5], w, h);
+    let mpu = gt["depth"]["meters_per_unit"].as_f64().context("gt: depth.meters_per_unit")? as f32;
+    let depth_file = gt["depth"]["file"].as_str().unwrap_or("000001-depth.png");
+    let label_file = gt["label"]["file"].as_str().unwrap_or("000001-label.png");
+    let (dw, dh, draw) = read_integer_png(&dir.join(depth_file))?;
+    let (lw, lh, labels) = read_integer_png(&dir.join(label_file))?;
+    if (dw, dh) != (w, h) || (lw, lh) != (w, h) {
+        bail!("ycbv: image sizes do not match the camera");
+    }
+    let depth = DepthImage { width: w, height: h, depth_m: draw.iter().map(|&d| d as f32 * mpu).collect() };
+    let mut assets = Vec::new();
+    let mut poses = Vec::new();
+    for o in gt["objects"].as_array().context("gt: objects")? {
+        let label = o["label_value"].as_u64().context("gt: label_value")? as u32;
+        let model = o["model"].as_str().context("gt: model")?;
+        let mut a = load_model(label, &dir.join(model), cfg.layout.model_points, cfg.layout.seed)?;
+        a.name = o["name"].as_str().unwrap_or(&a.name).to_owned();
+        let r = mat3_rows(&o["R_cam_from_model"]).context("gt: R_cam_from_model")?;
+        let t = vec3(&o["t_cam_from_model_m"]).context("gt: t_cam_from_model_m")?;
+        poses.push(Similarity::from_rotation_rows(r, t, 1.0));
+        assets.push(a);
+    }
+    Ok(vec![EvalFrame {
+        id: "ycbv/000001".to_owned(),
+        depth_source: "real",
+        frame: FrameInput { camera, depth, labels: LabelImage { width: w, height: h, labels }, assets },
+        gt: poses,
+    }])
+}
+
+fn load_lmo(dir: &Path, cfg: &LayoutFileConfig) -> anyhow::Result<Vec<EvalFrame>> {
+    let scene_gt = read_json(&dir.join("scene_gt.json"))?;
+    let scene_cam = read_json(&dir.join("scene_camera.json"))?;
+    let mut ids: Vec<String> = scene_gt.as_object().context("scene_gt.json: object")?.keys().cloned().collect();
+    ids.sort_by_key(|k| k.parse::<u64>().unwrap_or(u64::MAX));
+    let mut frames = Vec::new();
+    let mut cache: Vec<(u32, ModelAsset)> = Vec::new();
+    for id in ids {
+        let k = mat3_rows(&scene_cam[&id]["cam_K"]).with_context(|| format!("scene_camera.json: {id}.cam_K"))?;
+        let rgb_path = dir.join("rgb").join(format!("{:06}.png", id.parse::<u64>().unwrap_or(0)));
+        let (w, h) = image::image_dimensions(&rgb_path).with_context(|| format!("reading {}", rgb_path.display()))?;
+        let camera = PinholeCamera::new(k[0], k[4], k[2], k[5], w, h);
+        let mut assets = Vec::new();
+        let mut poses = Vec::new();
+        for o in scene_gt[&id].as_array().context("scene_gt.json: list")? {
+            let obj_id = o["obj_id"].as_u64().context("obj_id")? as u32;
+            if !cache.iter().any(|(i, _)| *i == obj_id) {
+                let path = dir.join("models").join(format!("obj_{obj_id:06}.ply"));
+                let mut a = load_model(obj_id, &path, cfg.layout.model_points, cfg.layout.seed)?;
+                a.name = format!("obj_{obj_id:06}");
+                cache.push((obj_id, a));
+            }
+            let asset = cache.iter().find(|(i, _)| *i == obj_id).map(|(_, a)| a.clone()).context("model cache")?;
+            let r = mat3_rows(&o["cam_R_m2c"]).context("cam_R_m2c")?;
+            let t = vec3(&o["cam_t_m2c"]).context("cam_t_m2c")? * 0.001;
+            // Models are in millimetres: camera metres = R * (0.001 p) + t.
+            poses.push(Similarity::from_rotation_rows(r, t, 0.001));
+            assets.push(asset);
+        }
+        let objects: Vec<RasterObject<'_>> = assets
+            .iter()
+            .zip(&poses)
+            .filter_map(|(a, p)| a.mesh.as_ref().map(|m| RasterObject { mesh: m, camera_from_object: *p, label: a.label }))
+            .collect();
+        let rendered = render_depth(&camera, &objects);
+        // Keep objects that are visible enough.
+        let mut keep_assets = Vec::new();
+        let mut keep_poses = Vec::new();
+        for (a, p) in assets.into_iter().zip(poses) {
+            let px = rendered.labels.labels.iter().filter(|&&l| l == a.label).count();
+            if px >= MIN_VISIBLE_PIXELS {
+                keep_assets.push(a);
+                keep_poses.push(p);
+            } else {
+                eprintln!("[eval] lmo/{id}: skipping {} ({px} visible pixels)", a.name);
+            }
+        }
+        frames.push(EvalFrame {
+            id: format!("lmo/{id}"),
+            depth_source: "rendered-from-gt",
+            frame: FrameInput { camera, depth: rendered.depth, labels: rendered.labels, assets: keep_assets },
+            gt: keep_poses,
+        });
+    }
+    Ok(frames)
+}
+
+fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow::Result<RunEval> {
+    let mut objects = Vec::new();
+    let mut scene_parts: Vec<(Vec<Vec3>, Similarity, Similarity)> = Vec::new();
+    let mut total_seconds = 0.0;
+    for f in frames {
+        let outcomes = run_frame(&f.frame, cfg, true)?;
+        for ((o, asset), gt) in outcomes.iter().zip(&f.frame.assets).zip(&f.gt) {
+            let m = pose_metrics(&asset.points.points, &o.result.camera_from_object, gt, F_SCORE_THRESHOLD_M)?;
+            total_seconds += o.seconds;
+            objects.push(ObjectEval {
+                frame: f.id.clone(),
+                label: o.label,
+                name: o.name.clone(),
+                metrics: m,
+                scale: o.result.camera_from_object.scale,
+                seconds: o.seconds,
+            });
+            scene_parts.push((asset.points.points.clone(), o.result.camera_from_object, *gt));
+        }
+    }
+    let n = objects.len().max(1) as f32;
+    let parts: Vec<(&[Vec3], Similarity, Similarity)> = scene_parts.iter().map(|(p, a, b)| (p.as_slice(), *a, *b)).collect();
+    let (scene_cd, scene_f) = scene_metrics(&parts, F_SCORE_THRESHOLD_M)?;
+    let depth_source = frames.first().map_or("none", |f| f.depth_source).to_owned();
+    Ok(RunEval {
+        mode: mode.to_owned(),
+        depth_source,
+        mean_add_s_over_diameter: objects.iter().map(|o| o.metrics.add_s_over_diameter).sum::<f32>() / n,
+        adds_recall: objects.iter().filter(|o| o.metrics.add_s_over_diameter < ADDS_RECALL_FRACTION).count() as f32 / n,
+        mean_centroid_error_m: objects.iter().map(|o| o.metrics.centroid_error).sum::<f32>() / n,
+        mean_scale_error: objects.iter().map(|o| o.metrics.scale_error).sum::<f32>() / n,
+        scene_chamfer_m: scene_cd,
+        scene_f_score: scene_f.f_score,
+        total_seconds,
+        objects,
+    })
+}
+
+fn print_run(r: &RunEval) {
+    println!("== mode: {} (depth: {}) ==", r.mode, r.depth_source);
+    println!(
+        "{:<14} {:<22} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>7} {:>7}",
+        "frame", "object", "ADD-S mm", "ADD-S/d", "centr mm", "scale", "s.err", "rot deg", "F@1cm", "time s"
+    );
+    for o in &r.objects {
+        let m = &o.metrics;
+        println!(
+            "{:<14} {:<22} {:>8.2} {:>8.2}% {:>9.2} {:>8.4} {:>7.2}% {:>8.2} {:>7.3} {:>7.1}",
+            o.frame,
+            o.name,
+            m.add_s * 1000.0,
+            m.add_s_over_diameter * 100.0,
+            m.centroid_error * 1000.0,
+            o.scale,
+            m.scale_error * 100.0,
+            m.rotation_error_deg,
+            m.f_score.f_score,
+            o.seconds
+        );
+    }
+    println!(
+        "summary: mean ADD-S/d {:.2}%, ADD-S<10%d recall {:.1}%, mean centroid err {:.2} mm, mean scale err {:.2}%, scene CD {:.2} mm, scene F@1cm {:.3}, total {:.1} s",
+        r.mean_add_s_over_diameter * 100.0,
+        r.adds_recall * 100.0,
+        r.mean_centroid_error_m * 1000.0,
+        r.mean_scale_error * 100.0,
+        r.scene_chamfer_m * 1000.0,
+        r.scene_f_score,
+        r.total_seconds
+    );
+}
+
+/// # Errors
+/// Unknown or malformed data sets, optimiser failures.
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    let mut cfg = match &args.config {
+        Some(p) => LayoutFileConfig::load(p)?,
+        None => LayoutFileConfig::default(),
+    };
+    cfg.apply(&args.overrides);
+    let dir = &args.dataset_dir;
+    let frames = if dir.join("000001-gt.json").is_file() {
+        load_ycbv(dir, &cfg)?
+    } else if dir.join("scene_gt.json").is_file() {
+        eprintln!("[eval] LM-O has no depth maps: depth and labels are rendered from the GT models and poses");
+        load_lmo(dir, &cfg)?
+    } else {
+        bail!("{}: not a known data set (expected 000001-gt.json or scene_gt.json)", dir.display());
+    };
+    let modes: Vec<(&str, bool)> = match args.mode.as_str() {
+        "paper" => vec![("paper", false)],
+        "visibility" => vec![("visibility-aware", true)],
+        "both" => vec![("paper", false), ("visibility-aware", true)],
+        other => bail!("--mode {other:?}: expected paper, visibility or both"),
+    };
+    println!(
+        "schedule: {} epochs x {} iterations (2D from {}), {} model / {} target points",
+        cfg.layout.epochs, cfg.layout.iterations_per_epoch, cfg.layout.start_2d_iteration, cfg.layout.model_points, cfg.layout.target_points
+    );
+    let mut runs = Vec::new();
+    for (name, vis) in modes {
+        let mut c = cfg.clone();
+        c.layout.visibility.enabled = vis || args.overrides.visibility_aware && name != "paper";
+        eprintln!("[eval] running {name} ...");
+        let r = evaluate(&frames, &c, name)?;
+        print_run(&r);
+        runs.push(r);
+    }
+    if let Some(p) = &args.json {
+        std::fs::write(p, serde_json::to_vec_pretty(&runs)?).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
