@@ -18,9 +18,11 @@ enum Command {
     Generate(cli::generate::GenerateArgs),
     /// Time the segmenter (ISNet) at 1024x1024.
     BenchSegment(cli::bench::BenchSegmentArgs),
+    /// Fit the pose of each given asset to an RGB-D frame (bring your own assets).
+    Layout(cli::layout::LayoutArgs),
+    /// Run layout on an evaluation data set and print metrics.
+    Eval(cli::eval::EvalArgs),
     // --- more subcommands: add a variant here (one line each), e.g.
-    // Layout(cli::layout::LayoutArgs),
-    // Eval(cli::eval::EvalArgs),
     // Texture(cli::texture::TextureArgs),
 }
 
@@ -33,9 +35,9 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Generate(args) => cli::generate::run(args),
         Command::BenchSegment(args) => cli::bench::run(args),
+        Command::Layout(args) => cli::layout::run(args),
+        Command::Eval(args) => cli::eval::run(args),
         // --- and dispatch it here (one line each), e.g.
-        // Command::Layout(args) => cli::layout::run(args),
-        // Command::Eval(args) => cli::eval::run(args),
         // Command::Texture(args) => cli::texture::run(args),
     }
 }

@@ -1,7 +1,9 @@
 //! CLI subcommands. Each lives in its own module; `main.rs` only parses and dispatches.
 
 pub mod bench;
+pub mod eval;
 pub mod generate;
+pub mod layout;
 pub mod serve;
 
 use std::path::{Path, PathBuf};
