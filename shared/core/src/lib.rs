@@ -23,6 +23,7 @@ pub mod camera;
 pub mod formats;
 pub mod gltf_io;
 pub mod depth_prior;
+pub mod edit;
 pub mod image2d;
 pub mod inpaint;
 pub mod instances;
