@@ -963,7 +963,7 @@ fn run_epoch(
             break;
         }
         let use_2d = has_2d && it >= start_2d;
-        if config.visibility.enabled && (it as u32) % config.visibility.every_n_iterations == 0 {
+        if config.visibility.enabled && (it as u32).is_multiple_of(config.visibility.every_n_iterations) {
             let rot = Prepared::rotation(&params, base);
             let s = prep.scale(params.rho, config.scale_param);
             for (pi, &xi) in scratch.p.iter_mut().zip(&prep.x) {
@@ -972,7 +972,7 @@ fn run_epoch(
             visible = Some(prep.visibility(&scratch.p, rot, s, &config.visibility, occ));
         }
         let (parts, grad) = prep.evaluate(&params, base, config, visible.as_deref(), use_2d, &mut scratch)?;
-        if it % config.history_stride.max(1) == 0 {
+        if it.is_multiple_of(config.history_stride.max(1)) {
             history.push(parts.loss);
         }
         adam.step(&mut params, &grad, &config.adam);
@@ -980,7 +980,7 @@ fn run_epoch(
         if use_2d {
             iterations_2d += 1;
         }
-        if config.progress_every > 0 && it % config.progress_every == 0 {
+        if config.progress_every > 0 && it.is_multiple_of(config.progress_every) {
             reporter.report(Progress {
                 epoch,
                 epochs: config.epochs,

@@ -118,11 +118,10 @@ pub fn symmetric_eigen(m: Mat3) -> (Vec3, Mat3) {
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             // a' = J^T a J on the (p, q) plane; matrices are symmetric so rows == cols.
-            for k in 0..3 {
-                let akp = a[k][p];
-                let akq = a[k][q];
-                a[k][p] = c * akp - s * akq;
-                a[k][q] = s * akp + c * akq;
+            for row in a.iter_mut() {
+                let (akp, akq) = (row[p], row[q]);
+                row[p] = c * akp - s * akq;
+                row[q] = s * akp + c * akq;
             }
             for k in 0..3 {
                 let apk = a[p][k];

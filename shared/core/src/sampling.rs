@@ -38,7 +38,7 @@ pub fn sample_surface(mesh: &Mesh, count: usize, seed: u64) -> Result<PointSet, 
         total += f64::from(triangle_area(mesh.triangle(t)));
         cumulative.push(total);
     }
-    if !(total > 0.0) {
+    if total.is_nan() || total <= 0.0 {
         return Err(SamplingError::ZeroArea);
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
