@@ -458,6 +458,9 @@ pub fn backproject(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &Texture
     Ok(result)
 }
 
+/// One level of the push-pull pyramid: width, height, colour, seen.
+type PyramidLevel = (usize, usize, Vec<[f32; 4]>, Vec<bool>);
+
 /// Fills the texels with zero confidence by push-pull: a pyramid of confidence-masked averages
 /// (each level halves the size; a coarse texel averages its seen children), then every unseen
 /// texel takes the value of its parent, coarsest first. Seen texels are unchanged. When no texel
@@ -465,7 +468,7 @@ pub fn backproject(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &Texture
 pub fn fill_unseen_push_pull(result: &BackprojectResult) -> Rgba8Image {
     let (w0, h0) = (result.width as usize, result.height as usize);
     // levels[k] = (width, height, colour, seen)
-    let mut levels: Vec<(usize, usize, Vec<[f32; 4]>, Vec<bool>)> =
+    let mut levels: Vec<PyramidLevel> =
         vec![(w0, h0, result.color.clone(), result.confidence.iter().map(|&c| c > 0.0).collect())];
     loop {
         let (w, h, color, seen) = &levels[levels.len() - 1];

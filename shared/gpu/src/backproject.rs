@@ -174,7 +174,7 @@ impl GpuBackprojector {
         let limits = device.limits();
         let texels = u64::from(width) * u64::from(height);
         if width == 0 || height == 0 || width > limits.max_texture_dimension_2d || height > limits.max_texture_dimension_2d
-            || 16 * texels > u64::from(limits.max_storage_buffer_binding_size)
+            || 16 * texels > limits.max_storage_buffer_binding_size
         {
             return Err(GpuTextureError::BadSize { width, height, layers: 1 });
         }

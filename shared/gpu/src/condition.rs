@@ -466,8 +466,11 @@ pub(crate) async fn read_texture_layers(
 
 /// A one-shot future completed by a `map_async` callback (works on native and on wasm, where
 /// the browser drives the callback).
+/// The map result (once the callback ran) and the waker of the task awaiting it.
+type MapSlot = Arc<Mutex<(Option<Result<(), wgpu::BufferAsyncError>>, Option<Waker>)>>;
+
 struct MapFuture {
-    slot: Arc<Mutex<(Option<Result<(), wgpu::BufferAsyncError>>, Option<Waker>)>>,
+    slot: MapSlot,
 }
 
 impl Future for MapFuture {
@@ -491,7 +494,7 @@ impl Future for MapFuture {
 /// # Errors
 /// [`GpuTextureError::ReadBack`] when polling or mapping fails.
 pub async fn map_read(device: &wgpu::Device, buffer: &wgpu::Buffer) -> Result<Vec<u8>, GpuTextureError> {
-    let slot: Arc<Mutex<(Option<Result<(), wgpu::BufferAsyncError>>, Option<Waker>)>> = Arc::new(Mutex::new((None, None)));
+    let slot: MapSlot = Arc::new(Mutex::new((None, None)));
     let callback_slot = Arc::clone(&slot);
     buffer.map_async(wgpu::MapMode::Read, .., move |result| {
         let mut guard = match callback_slot.lock() {

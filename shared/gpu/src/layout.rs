@@ -166,7 +166,7 @@ pub async fn optimize_layouts_gpu(
     let limits = device.limits();
     let contrib_bytes = std::mem::size_of::<LayoutContributionGpu>() as u64;
     let largest = (batch as u64) * u64::from(max_target) * contrib_bytes;
-    if largest > u64::from(limits.max_storage_buffer_binding_size) || largest > limits.max_buffer_size {
+    if largest > limits.max_storage_buffer_binding_size || largest > limits.max_buffer_size {
         return Err(GpuLayoutError::TooLarge(largest));
     }
     let globals = |step: u32| LayoutGlobalsGpu {
