@@ -5,7 +5,27 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::input::{self, InputLimits};
-use crate::pipeline::{self, CancelToken, PipelineInput, Progress};
+use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progress};
+
+/// The pipeline options given by the command line.
+///
+/// # Errors
+/// A malformed `--mesh` or an unreadable mesh file.
+pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions> {
+    let mut options = PipelineOptions::default();
+    let layout = &mut options.scene.layout;
+    if args.layout_epochs.is_some() || args.layout_iterations.is_some() {
+        *layout = layout.clone().with_schedule(args.layout_epochs.unwrap_or(layout.epochs), args.layout_iterations.unwrap_or(layout.iterations_per_epoch));
+    }
+    for m in &args.meshes {
+        let (id, path) = m.split_once('=').with_context(|| format!("--mesh `{m}`: expected ID=PATH"))?;
+        let id: u32 = id.trim().parse().with_context(|| format!("--mesh `{m}`: ID must be an instance number"))?;
+        let bytes = std::fs::read(path).with_context(|| format!("reading {path}"))?;
+        let name = std::path::Path::new(path).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        options.scene.uploaded_meshes.push((id, bytes, name));
+    }
+    Ok(options)
+}
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct GenerateArgs {
@@ -24,6 +44,16 @@ pub struct GenerateArgs {
     /// (`<stem>.json`, `<stem>.<asset>`).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Layout restarts per object (paper Sec. 4.1: 20). A relief mesh always uses one.
+    #[arg(long)]
+    pub layout_epochs: Option<usize>,
+    /// Layout iterations per restart (paper Sec. 4.1: 2,000; the 2D term starts at 60 %).
+    #[arg(long)]
+    pub layout_iterations: Option<usize>,
+    /// Use this mesh (GLB, glTF, OBJ, PLY) for instance ID instead of image-to-3D: `ID=PATH`.
+    /// Repeatable.
+    #[arg(long = "mesh", value_name = "ID=PATH")]
+    pub meshes: Vec<String>,
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
     #[arg(long)]
@@ -52,7 +82,8 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         let imp = p.implementation.map(|i| format!(" [{i}]")).unwrap_or_default();
         bar.set_message(format!("{}: {}{imp}", p.stage.name(), p.message));
     };
-    let output = pipeline::run(&input, &models, &InputLimits::default(), &sink, &CancelToken::default())?;
+    let options = options_from_args(&args)?;
+    let output = pipeline::run_with_options(&input, &options, &models, &InputLimits::default(), &sink, &CancelToken::default())?;
     bar.finish();
     let stem = args.output.with_extension("");
     let doc_path = stem.with_extension("json");
@@ -62,7 +93,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         crate::jobs::store::write_atomic(&path, bytes)?;
     }
     for s in &output.document.stages {
-        println!("{:<12} {:?} {} {}", s.stage.name(), s.status, s.implementation.clone().unwrap_or_default(), s.message);
+        println!("{:<12} {:?} {:>8} ms {} {}", s.stage.name(), s.status, s.duration_ms, s.implementation.clone().unwrap_or_default(), s.message);
     }
     println!("scene document: {}", doc_path.display());
     println!("scene GLB: {}", args.output.display());

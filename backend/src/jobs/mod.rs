@@ -299,6 +299,7 @@ impl JobFailure {
             PipelineError::Model(_) => "model_failed",
             PipelineError::Encode(_) => "internal",
             PipelineError::Cancelled => "cancelled",
+            PipelineError::Stage(_) => "stage_failed",
         };
         Self { code, message: e.to_string() }
     }

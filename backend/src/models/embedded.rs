@@ -228,6 +228,37 @@ impl Inpainter for HarmonicInpainter {
     }
 }
 
+/// Exemplar-based inpainting (Criminisi et al. 2004) from core [`zeroscene_core::inpaint`]: the
+/// embedded default of the inpaint role (object removal and occlusion completion). The prompt
+/// is ignored. [`HarmonicInpainter`] stays available as `embedded:harmonic`-style smooth fill
+/// for callers that want a cheap, texture-free fill.
+#[derive(Debug, Clone, Default)]
+pub struct CriminisiInpainter {
+    pub config: zeroscene_core::inpaint::InpaintConfig,
+}
+
+impl Inpainter for CriminisiInpainter {
+    fn implementation(&self) -> String {
+        "embedded:criminisi".to_owned()
+    }
+    fn inpaint(&self, image: &RgbImage, mask: &GrayImage, _prompt: &str) -> Result<RgbImage, ModelError> {
+        let (w, h) = image.dimensions();
+        if mask.dimensions() != (w, h) {
+            return Err(ModelError::BadOutput(format!("mask is {:?}, image is {:?}", mask.dimensions(), (w, h))));
+        }
+        let rgba = zeroscene_core::mesh::Rgba8Image { width: w, height: h, pixels: image.pixels().map(|p| [p.0[0], p.0[1], p.0[2], 255]).collect() };
+        let hole = zeroscene_core::image2d::Mask { width: w, height: h, data: mask.pixels().map(|p| p.0[0] > 127).collect() };
+        if hole.area() == 0 {
+            return Ok(image.clone());
+        }
+        let out = zeroscene_core::inpaint::inpaint(&rgba, &hole, &self.config).map_err(|e| ModelError::BadOutput(e.to_string()))?;
+        Ok(RgbImage::from_fn(w, h, |x, y| {
+            let p = out.image.get(x, y);
+            image::Rgb([p[0], p[1], p[2]])
+        }))
+    }
+}
+
 /// Image-to-3D has no embedded default in this build: configure the Hunyuan3D-2 adapter.
 #[derive(Debug, Clone, Copy)]
 pub struct Unavailable3d;
@@ -363,6 +394,15 @@ mod tests {
         let out = HarmonicInpainter::default().inpaint(&damaged, &mask, "").unwrap();
         let max_err = out.pixels().zip(img.pixels()).flat_map(|(a, b)| (0..3).map(move |k| (i32::from(a.0[k]) - i32::from(b.0[k])).abs())).max().unwrap();
         assert!(max_err <= 2, "max error {max_err}");
+    }
+
+    #[test]
+    fn criminisi_fills_a_hole_in_a_flat_region_with_its_colour() {
+        let img = RgbImage::from_fn(48, 40, |x, _| if x < 24 { image::Rgb([200, 40, 40]) } else { image::Rgb([30, 60, 200]) });
+        let mask = GrayImage::from_fn(48, 40, |x, y| image::Luma([if (4..14).contains(&x) && (12..24).contains(&y) { 255 } else { 0 }]));
+        let out = CriminisiInpainter::default().inpaint(&img, &mask, "").unwrap();
+        assert_eq!(out.get_pixel(8, 18).0, [200, 40, 40]);
+        assert_eq!(out.get_pixel(40, 5).0, [30, 60, 200]);
     }
 
     #[test]

@@ -137,7 +137,7 @@ impl Models {
         Self {
             segment: Arc::new(embedded::BorderContrastSegmenter::default()),
             depth: Arc::new(embedded::GroundPlanePrior::default()),
-            inpaint: Arc::new(embedded::HarmonicInpainter::default()),
+            inpaint: Arc::new(embedded::CriminisiInpainter::default()),
             image_to_3d: Arc::new(embedded::Unavailable3d),
             text_to_image: Arc::new(embedded::UnavailableTextToImage),
             super_resolution: Arc::new(embedded::LanczosUpscaler),

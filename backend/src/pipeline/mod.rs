@@ -7,6 +7,7 @@
 //! not faked: they appear in the scene document with status `not_available` and a reason.
 
 pub mod pointcloud;
+pub mod scene_stages;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -15,7 +16,7 @@ use std::time::Instant;
 use image::{DynamicImage, GrayImage, RgbImage};
 use serde::{Deserialize, Serialize};
 use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::scene::Scene;
+use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
 use crate::input::{self, DepthMap, InputError, InputLimits, Intrinsics};
 use crate::models::{ModelError, Models};
@@ -77,24 +78,21 @@ impl Stage {
             Stage::Decode => (0.0, 0.05),
             Stage::Segment => (0.05, 0.6),
             Stage::Depth => (0.6, 0.7),
-            Stage::PointCloud => (0.7, 0.8),
-            Stage::Instances => (0.8, 0.84),
-            Stage::Meshes => (0.84, 0.88),
-            Stage::Layout => (0.88, 0.92),
-            Stage::Background => (0.92, 0.96),
-            Stage::Export => (0.96, 1.0),
+            Stage::PointCloud => (0.7, 0.72),
+            Stage::Instances => (0.72, 0.76),
+            Stage::Meshes => (0.76, 0.8),
+            Stage::Layout => (0.8, 0.9),
+            Stage::Background => (0.9, 0.97),
+            Stage::Export => (0.97, 1.0),
         }
     }
 
     /// Why a stage is not run by this build, or `None` when it is.
     pub fn unavailable_reason(self) -> Option<&'static str> {
-        match self {
-            Stage::Instances => Some("instance splitting and amodal completion are not available in this build"),
-            Stage::Meshes => Some("per-instance image-to-3D is not available in this build (needs the instances stage)"),
-            Stage::Layout => Some("layout optimisation is not available in this build (needs meshes)"),
-            Stage::Background => Some("background plane fitting is not available in this build"),
-            _ => None,
-        }
+        // Every stage runs in this build; a stage that finds nothing to do (no instances, no
+        // plane) reports `skipped` in the scene document with its reason.
+        let _ = self;
+        None
     }
 }
 
@@ -131,6 +129,10 @@ impl CancelToken {
     pub fn is_cancelled(&self) -> bool {
         self.0.load(Ordering::SeqCst)
     }
+    /// The flag itself (for the layout optimiser's cancel hook).
+    pub fn flag(&self) -> &AtomicBool {
+        &self.0
+    }
     fn check(&self) -> Result<(), PipelineError> {
         if self.is_cancelled() { Err(PipelineError::Cancelled) } else { Ok(()) }
     }
@@ -158,6 +160,8 @@ pub enum PipelineError {
     Encode(String),
     #[error("cancelled")]
     Cancelled,
+    #[error(transparent)]
+    Stage(#[from] scene_stages::StageError),
 }
 
 /// Status of one stage in the scene document.
@@ -166,6 +170,8 @@ pub enum PipelineError {
 pub enum StageStatus {
     Done,
     NotAvailable,
+    /// The stage ran but found nothing to do or failed softly (message says why).
+    Skipped,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -191,10 +197,12 @@ pub enum AssetFile {
     PointCloud,
     /// The scene as one GLB.
     SceneGlb,
+    /// The photo with every foreground instance removed (paper Sec. 3.2), PNG.
+    ObjectFreePhoto,
 }
 
 impl AssetFile {
-    pub const ALL: [AssetFile; 5] = [AssetFile::Photo, AssetFile::Mask, AssetFile::Depth, AssetFile::PointCloud, AssetFile::SceneGlb];
+    pub const ALL: [AssetFile; 6] = [AssetFile::Photo, AssetFile::Mask, AssetFile::Depth, AssetFile::PointCloud, AssetFile::SceneGlb, AssetFile::ObjectFreePhoto];
 
     pub fn file_name(self) -> &'static str {
         match self {
@@ -203,6 +211,7 @@ impl AssetFile {
             AssetFile::Depth => "depth.png",
             AssetFile::PointCloud => "points.ply",
             AssetFile::SceneGlb => "scene.glb",
+            AssetFile::ObjectFreePhoto => "background.png",
         }
     }
 
@@ -237,6 +246,12 @@ pub struct SceneDocument {
     pub point_count: usize,
     pub foreground_point_count: usize,
     pub stages: Vec<StageReport>,
+    /// Instances found (paper Sec. 3.1), one per foreground asset.
+    #[serde(default)]
+    pub instances: Vec<InstanceDoc>,
+    /// Scale applied to the background planes (Sec. 3.2 calibration), when planes were found.
+    #[serde(default)]
+    pub background_scale: Option<f32>,
     /// Asset file names (fetch them at `/api/scenes/{id}/assets/{name}`).
     pub assets: Vec<String>,
     pub scene: Scene,
@@ -254,6 +269,38 @@ pub struct PipelineOutput {
 /// # Errors
 /// [`PipelineError`] for bad input (a client error), a failing model, or cancellation.
 pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &dyn ProgressSink, cancel: &CancelToken) -> Result<PipelineOutput, PipelineError> {
+    run_with_options(input, &PipelineOptions::default(), models, limits, sink, cancel)
+}
+
+/// Options of a run beyond the uploaded bytes (defaults: the paper's).
+#[derive(Debug, Clone, Default)]
+pub struct PipelineOptions {
+    pub scene: scene_stages::SceneOptions,
+}
+
+/// What the scene document says about one instance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InstanceDoc {
+    pub id: u32,
+    /// The scene asset id of its object.
+    pub object: String,
+    pub label: String,
+    pub area_px: usize,
+    /// `[x0, y0, x1, y1]`, max exclusive.
+    pub bbox: [u32; 4],
+    /// Occluded pixels filled by occlusion completion.
+    pub completed_px: usize,
+    /// Implementation of its mesh.
+    pub mesh: String,
+    /// Final layout loss (squared Chamfer terms, paper Sec. 3.1).
+    pub layout_loss: Option<f32>,
+}
+
+/// [`run`] with explicit options.
+///
+/// # Errors
+/// See [`run`].
+pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models: &Models, limits: &InputLimits, sink: &dyn ProgressSink, cancel: &CancelToken) -> Result<PipelineOutput, PipelineError> {
     let mut stages = Vec::new();
     let report = |stage: Stage, local: f32, message: String, implementation: Option<String>| {
         let (a, b) = stage.span();
@@ -315,28 +362,133 @@ pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &
     let ply = pointcloud::to_ply(&cloud);
     done(Stage::PointCloud, t, Some("core:pinhole-unproject".to_owned()), format!("{} points, {fg_points} in the foreground", cloud.points.len()), &mut stages);
 
-    for stage in [Stage::Instances, Stage::Meshes, Stage::Layout, Stage::Background] {
-        if let Some(reason) = stage.unavailable_reason() {
-            report(stage, 1.0, format!("not available: {reason}"), None);
-            stages.push(StageReport { stage, status: StageStatus::NotAvailable, implementation: None, message: reason.to_owned(), duration_ms: 0 });
+    // Instances (paper Sec. 3.1): split the segment mask into instances.
+    cancel.check()?;
+    let t = Instant::now();
+    report(Stage::Instances, 0.0, "splitting the foreground into instances".to_owned(), Some("core:instances".to_owned()));
+    let rgba = scene_stages::to_rgba(&photo);
+    let depth_f = scene_stages::depth_to_gray_f32(&depth);
+    let instances = scene_stages::instances(&mask, &rgba, &depth_f, &options.scene.instances)?;
+    let inst_impl = format!("core:instances+{}", models.inpaint.implementation());
+    let mut completed = Vec::with_capacity(instances.len());
+    for i in 0..instances.len() {
+        cancel.check()?;
+        report(Stage::Instances, 0.2 + 0.8 * i as f32 / instances.len() as f32, format!("completing occlusions of {} ({}/{})", instances[i].label, i + 1, instances.len()), Some(models.inpaint.implementation()));
+        completed.push(scene_stages::complete_instance(i, &instances, &rgba, &depth_f, models)?);
+    }
+    let completed_px: usize = completed.iter().map(|c| c.completed_px).sum();
+    let instance_docs: Vec<InstanceDoc> = instances
+        .iter()
+        .zip(&completed)
+        .map(|(inst, c)| InstanceDoc { id: inst.id, object: format!("object-{}", inst.id), label: inst.label.clone(), area_px: inst.area(), bbox: [inst.bbox.x0, inst.bbox.y0, inst.bbox.x1, inst.bbox.y1], completed_px: c.completed_px, mesh: String::new(), layout_loss: None })
+        .collect();
+    let mut instance_docs = instance_docs;
+    done(Stage::Instances, t, Some(inst_impl), format!("{} instances, {completed_px} occluded pixels completed", instances.len()), &mut stages);
+
+    // Meshes: uploaded mesh, image-to-3D role, or the relief mesh.
+    cancel.check()?;
+    let t = Instant::now();
+    let mut meshes = Vec::with_capacity(instances.len());
+    for (i, (inst, c)) in instances.iter().zip(&completed).enumerate() {
+        cancel.check()?;
+        report(Stage::Meshes, i as f32 / instances.len().max(1) as f32, format!("meshing {} ({}/{})", inst.label, i + 1, instances.len()), Some(models.image_to_3d.implementation()));
+        match scene_stages::object_mesh(inst, c, &camera, models, &options.scene) {
+            Ok(m) => {
+                instance_docs[i].mesh = m.implementation.clone();
+                meshes.push(Some(m));
+            }
+            // An instance without any depth cannot be lifted by the relief mesh: it is kept in
+            // the document (and the mask) but gets no asset.
+            Err(e @ scene_stages::StageError::Relief { .. }) => {
+                instance_docs[i].mesh = format!("skipped: {e}");
+                meshes.push(None);
+            }
+            Err(e) => return Err(e.into()),
         }
+    }
+    let skipped = meshes.iter().filter(|m| m.is_none()).count();
+    let mut mesh_impls: Vec<String> = meshes.iter().flatten().map(|m| m.implementation.clone()).collect();
+    mesh_impls.sort();
+    mesh_impls.dedup();
+    let mesh_impl = if mesh_impls.is_empty() { None } else { Some(mesh_impls.join(",")) };
+    done(Stage::Meshes, t, mesh_impl, format!("{} meshes, {skipped} instances without depth skipped", meshes.len() - skipped), &mut stages);
+
+    // Layout: place every object mesh against its instance's points.
+    cancel.check()?;
+    let t = Instant::now();
+    let scene_depth = zeroscene_core::depth::DepthImage { width: w, height: h, depth_m: depth.depth_m.clone() };
+    let mut assets: Vec<Asset> = Vec::new();
+    let lc = &options.scene.layout;
+    let layout_impl = format!("core:layout({}x{})", lc.epochs, lc.iterations_per_epoch);
+    let n_inst = instances.len();
+    for (i, ((inst, c), m)) in instances.iter().zip(&completed).zip(&meshes).enumerate() {
+        cancel.check()?;
+        let Some(m) = m else { continue };
+        let object = format!("object-{}", inst.id);
+        let target = scene_stages::instance_points(&inst.mask, &depth_f, &camera);
+        let pose = if target.len() < 8 {
+            report(Stage::Layout, i as f32 / n_inst as f32, format!("{object}: too few depth points, keeping the mesh's own pose"), Some(layout_impl.clone()));
+            m.camera_from_object
+        } else {
+            let mut last = Instant::now();
+            let mut cb = |p: zeroscene_core::layout::Progress| {
+                if last.elapsed().as_millis() >= 200 {
+                    last = Instant::now();
+                    let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32) / p.epochs.max(1) as f32;
+                    report(Stage::Layout, (i as f32 + local.min(1.0)) / n_inst as f32, format!("{object}: epoch {}/{}, loss {:.3e}", p.epoch + 1, p.epochs, p.loss), Some(layout_impl.clone()));
+                }
+            };
+            let (pose, loss, cancelled) = scene_stages::layout_object(&object, m, &target, &camera, &scene_depth, &c.amodal_mask.data, lc, &mut cb, cancel.flag())?;
+            if cancelled {
+                return Err(PipelineError::Cancelled);
+            }
+            instance_docs[i].layout_loss = Some(loss);
+            pose
+        };
+        assets.push(Asset { id: object, name: format!("foreground_{}_{}", inst.label, inst.id), kind: AssetKind::Foreground, label: Some(inst.id), mesh: m.mesh.clone(), camera_from_object: pose });
+    }
+    done(Stage::Layout, t, Some(layout_impl), format!("{} objects placed", assets.len()), &mut stages);
+
+    // Background planes (paper Sec. 3.2).
+    cancel.check()?;
+    let t = Instant::now();
+    let bg_impl = format!("core:planes+{}", models.inpaint.implementation());
+    report(Stage::Background, 0.0, "removing the objects and fitting background planes".to_owned(), Some(bg_impl.clone()));
+    let mut background_scale = None;
+    let mut object_free = None;
+    match scene_stages::background(&rgba, &depth_f, &instances, &camera, models, &options.scene.planes) {
+        Ok(bg) => {
+            let msg = format!("{} planes ({}), scale {:.3}, {} points", bg.assets.len(), bg.assets.iter().map(|a| a.name.as_str()).collect::<Vec<_>>().join(", "), bg.scale, bg.points_used);
+            background_scale = Some(bg.scale);
+            object_free = Some(bg.object_free);
+            assets.extend(bg.assets);
+            done(Stage::Background, t, Some(bg_impl), msg, &mut stages);
+        }
+        Err(scene_stages::StageError::Background(reason)) => {
+            report(Stage::Background, 1.0, format!("skipped: {reason}"), Some(bg_impl.clone()));
+            stages.push(StageReport { stage: Stage::Background, status: StageStatus::Skipped, implementation: Some(bg_impl), message: reason, duration_ms: t.elapsed().as_millis() as u64 });
+        }
+        Err(e) => return Err(e.into()),
     }
 
     // Export.
     cancel.check()?;
     let t = Instant::now();
-    let scene = Scene { camera: Some(camera), assets: Vec::new() };
+    let scene = Scene { camera: Some(camera), assets };
     let glb = crate::export::export_glb(&scene).map_err(PipelineError::Encode)?;
     done(Stage::Export, t, Some("core:gltf_io".to_owned()), format!("{} assets, {} bytes", scene.assets.len(), glb.len()), &mut stages);
 
     let enc = |e: image::ImageError| PipelineError::Encode(e.to_string());
-    let files = vec![
+    let mut files = vec![
         (AssetFile::Photo, input::to_png(&DynamicImage::ImageRgb8(photo)).map_err(enc)?),
         (AssetFile::Mask, input::to_png(&DynamicImage::ImageLuma8(mask)).map_err(enc)?),
         (AssetFile::Depth, input::depth_to_png16(&depth, STORED_DEPTH_SCALE_M).map_err(enc)?),
         (AssetFile::PointCloud, ply),
         (AssetFile::SceneGlb, glb),
     ];
+    if let Some(bg) = object_free {
+        files.push((AssetFile::ObjectFreePhoto, input::to_png(&DynamicImage::ImageRgb8(scene_stages::from_rgba(&bg))).map_err(enc)?));
+    }
     let document = SceneDocument {
         width: w,
         height: h,
@@ -347,6 +499,8 @@ pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &
         point_count: cloud.points.len(),
         foreground_point_count: fg_points,
         stages,
+        instances: instance_docs,
+        background_scale,
         assets: files.iter().map(|(a, _)| a.file_name().to_owned()).collect(),
         scene,
     };

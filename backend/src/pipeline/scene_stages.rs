@@ -1,0 +1,354 @@
+//! The photo -> scene stages of paper Sec. 3.1-3.2, built on the core algorithms:
+//! instances ([`zeroscene_core::instances`]), occlusion completion (the inpaint role),
+//! per-object meshes (image-to-3D role, an uploaded mesh, or the core relief mesh), layout
+//! ([`zeroscene_core::layout`]) and background planes ([`zeroscene_core::planes`]).
+//!
+//! Every function here is pure computation on decoded rasters; [`super::run_with_options`]
+//! orders them, reports progress and checks cancellation between them.
+
+use std::sync::atomic::AtomicBool;
+
+use glam::{Quat, Vec2, Vec3};
+use image::{GrayImage, RgbImage};
+use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::depth::DepthImage;
+use zeroscene_core::depth_prior::contact_pixels;
+use zeroscene_core::image2d::{fill_invalid_depth_within, GrayF32Image, Mask};
+use zeroscene_core::instances::{extract_instances, union_mask, Instance, InstanceConfig};
+use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Occlusion, Progress as LayoutProgress, RotationInit, ScaleInit};
+use zeroscene_core::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::planes::{apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig};
+use zeroscene_core::pointcloud::{statistical_outlier_filter, PointSet};
+use zeroscene_core::pose::Similarity;
+use zeroscene_core::relief::{relief_mesh, ReliefConfig};
+use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::scene::{Asset, AssetKind};
+
+use crate::input::DepthMap;
+use crate::models::Models;
+
+/// Band (pixels) around an instance in which nearer instances' pixels count as occluders of
+/// it, i.e. the region amodal completion may add (ours: the paper completes with an inpainting
+/// model and does not give a band).
+pub const OCCLUSION_BAND_PX: u32 = 8;
+/// An occluder pixel must be nearer than the instance's median depth by this much (metres).
+pub const OCCLUDER_MIN_GAP_M: f32 = 0.01;
+/// Padding of the crop that the inpaint role sees for one instance (pixels).
+pub const COMPLETION_CROP_PAD_PX: u32 = 24;
+/// Statistical outlier filter of the per-instance point clouds: neighbours and std ratio.
+pub const OUTLIER_NEIGHBOURS: usize = 16;
+pub const OUTLIER_STD_RATIO: f32 = 2.0;
+/// Background points are taken outside the objects' mask dilated by this (pixels).
+pub const BACKGROUND_MARGIN_PX: u32 = 6;
+/// Surface samples of each object mesh given to the layout optimiser.
+pub const LAYOUT_MODEL_SAMPLES: usize = 4096;
+
+/// Errors of the scene stages (each carries the stage's own message).
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    #[error("instances: {0}")]
+    Instances(#[from] zeroscene_core::instances::InstanceError),
+    #[error("relief mesh for {object}: {reason}")]
+    Relief { object: String, reason: String },
+    #[error("image-to-3D mesh for {object}: {reason}")]
+    Asset { object: String, reason: String },
+    #[error("layout of {object}: {reason}")]
+    Layout { object: String, reason: String },
+    #[error("background: {0}")]
+    Background(String),
+    #[error(transparent)]
+    Model(#[from] crate::models::ModelError),
+}
+
+/// Options of the scene stages (the server and the CLI expose the schedule override).
+#[derive(Debug, Clone)]
+pub struct SceneOptions {
+    pub instances: InstanceConfig,
+    pub relief: ReliefConfig,
+    /// Layout config (paper Sec. 3.1/4.1 by default: 20 epochs x 2,000 iterations).
+    pub layout: LayoutConfig,
+    pub planes: PlaneFitConfig,
+    /// User meshes per instance id (GLB/OBJ/PLY bytes + file name), used instead of the
+    /// image-to-3D role.
+    pub uploaded_meshes: Vec<(u32, Vec<u8>, String)>,
+}
+
+impl Default for SceneOptions {
+    fn default() -> Self {
+        Self { instances: InstanceConfig::default(), relief: ReliefConfig::default(), layout: LayoutConfig::paper(), planes: PlaneFitConfig::default(), uploaded_meshes: Vec::new() }
+    }
+}
+
+pub fn to_rgba(photo: &RgbImage) -> Rgba8Image {
+    let (w, h) = photo.dimensions();
+    Rgba8Image { width: w, height: h, pixels: photo.pixels().map(|p| [p.0[0], p.0[1], p.0[2], 255]).collect() }
+}
+
+pub fn from_rgba(img: &Rgba8Image) -> RgbImage {
+    RgbImage::from_fn(img.width, img.height, |x, y| {
+        let p = img.get(x, y);
+        image::Rgb([p[0], p[1], p[2]])
+    })
+}
+
+pub fn mask_to_gray(mask: &Mask) -> GrayImage {
+    GrayImage::from_fn(mask.width, mask.height, |x, y| image::Luma([if mask.get(x, y) { 255 } else { 0 }]))
+}
+
+pub fn depth_to_gray_f32(depth: &DepthMap) -> GrayF32Image {
+    GrayF32Image { width: depth.width, height: depth.height, data: depth.depth_m.clone() }
+}
+
+fn valid(z: f32) -> bool {
+    z.is_finite() && z > 0.0
+}
+
+fn median(mut v: Vec<f32>) -> Option<f32> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f32::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// Instances from the segment role's soft mask (saliency = mask / 255), the photo and depth.
+///
+/// # Errors
+/// [`StageError::Instances`] on size mismatches.
+pub fn instances(mask: &GrayImage, photo: &Rgba8Image, depth: &GrayF32Image, config: &InstanceConfig) -> Result<Vec<Instance>, StageError> {
+    let saliency = GrayF32Image { width: mask.width(), height: mask.height(), data: mask.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect() };
+    Ok(extract_instances(&saliency, photo, Some(depth), config)?.instances)
+}
+
+/// One instance after occlusion completion.
+#[derive(Debug, Clone)]
+pub struct CompletedInstance {
+    /// Visible mask plus the completed (occluded) pixels.
+    pub amodal_mask: Mask,
+    /// Pixels that were completed.
+    pub completed_px: usize,
+    /// The photo with the completed pixels filled by the inpaint role.
+    pub photo: Rgba8Image,
+    /// Depth inside `amodal_mask` (holes filled from the instance's own depth), 0 outside.
+    pub depth: GrayF32Image,
+}
+
+/// Occlusion completion (paper Sec. 3.1): the pixels within [`OCCLUSION_BAND_PX`] of the
+/// instance that belong to another instance nearer to the camera are the occluded part; the
+/// inpaint role fills them on a padded crop (the rest of the photo is untouched) and the
+/// instance's own depth is extended over them.
+///
+/// # Errors
+/// [`StageError::Model`] when the inpaint role fails.
+pub fn complete_instance(index: usize, all: &[Instance], photo: &Rgba8Image, depth: &GrayF32Image, models: &Models) -> Result<CompletedInstance, StageError> {
+    let inst = &all[index];
+    let (w, h) = (photo.width, photo.height);
+    let own: Vec<f32> = inst.mask.data.iter().zip(&depth.data).filter(|(m, d)| **m && valid(**d)).map(|(_, d)| *d).collect();
+    let own_median = median(own);
+    let band = inst.mask.dilate(OCCLUSION_BAND_PX);
+    let mut hole = Mask::new(w, h);
+    for (j, other) in all.iter().enumerate() {
+        if j == index {
+            continue;
+        }
+        for i in 0..hole.data.len() {
+            if band.data[i] && other.mask.data[i] && !inst.mask.data[i] {
+                let z = depth.data[i];
+                let nearer = match own_median {
+                    Some(m) => !valid(z) || z < m - OCCLUDER_MIN_GAP_M,
+                    None => true,
+                };
+                if nearer {
+                    hole.data[i] = true;
+                }
+            }
+        }
+    }
+    let completed_px = hole.area();
+    let amodal_mask = inst.mask.union(&hole);
+    let mut out_photo = photo.clone();
+    if completed_px > 0 {
+        let bbox = amodal_mask.bounding_box().unwrap_or(inst.bbox).padded(COMPLETION_CROP_PAD_PX, w, h);
+        let crop = RgbImage::from_fn(bbox.width(), bbox.height(), |x, y| {
+            let p = photo.get(bbox.x0 + x, bbox.y0 + y);
+            image::Rgb([p[0], p[1], p[2]])
+        });
+        let crop_hole = GrayImage::from_fn(bbox.width(), bbox.height(), |x, y| image::Luma([if hole.get(bbox.x0 + x, bbox.y0 + y) { 255 } else { 0 }]));
+        let filled = models.inpaint.inpaint(&crop, &crop_hole, &format!("complete the occluded part of {}", inst.label))?;
+        for y in 0..bbox.height() {
+            for x in 0..bbox.width() {
+                if hole.get(bbox.x0 + x, bbox.y0 + y) {
+                    let p = filled.get_pixel(x, y).0;
+                    out_photo.set(bbox.x0 + x, bbox.y0 + y, [p[0], p[1], p[2], 255]);
+                }
+            }
+        }
+    }
+    // The occluded pixels' depth is the occluder's: drop it and fill from the instance's own.
+    let mut own_depth = depth.clone();
+    for (d, &m) in own_depth.data.iter_mut().zip(&hole.data) {
+        if m {
+            *d = 0.0;
+        }
+    }
+    let depth = fill_invalid_depth_within(&own_depth, &amodal_mask);
+    Ok(CompletedInstance { amodal_mask, completed_px, photo: out_photo, depth })
+}
+
+/// Back-projects the valid depth under `mask` and drops statistical outliers.
+pub fn instance_points(mask: &Mask, depth: &GrayF32Image, camera: &PinholeCamera) -> Vec<Vec3> {
+    let mut pts = Vec::new();
+    for y in 0..mask.height {
+        for x in 0..mask.width {
+            let z = depth.get(x, y);
+            if mask.get(x, y) && valid(z) {
+                pts.push(camera.unproject(Vec2::new(x as f32, y as f32), z));
+            }
+        }
+    }
+    if pts.len() <= OUTLIER_NEIGHBOURS + 1 {
+        return pts;
+    }
+    match statistical_outlier_filter(&pts, OUTLIER_NEIGHBOURS, OUTLIER_STD_RATIO) {
+        Ok(keep) => keep.into_iter().map(|i| pts[i]).collect(),
+        Err(_) => pts,
+    }
+}
+
+/// Where an object's mesh came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MeshSource {
+    /// Core relief mesh: already in the camera frame (`camera_from_object` known).
+    Relief,
+    /// Image-to-3D role or an uploaded mesh: normalised, pose unknown.
+    Generated,
+}
+
+/// One object's mesh before layout.
+#[derive(Debug, Clone)]
+pub struct ObjectMesh {
+    pub mesh: Mesh,
+    pub source: MeshSource,
+    pub implementation: String,
+    /// Initial pose (the relief's; identity for generated meshes).
+    pub camera_from_object: Similarity,
+}
+
+/// Mesh of one completed instance: an uploaded mesh, else the image-to-3D role when it is
+/// configured, else the core relief mesh.
+///
+/// # Errors
+/// [`StageError`] when the chosen source fails.
+pub fn object_mesh(inst: &Instance, done: &CompletedInstance, camera: &PinholeCamera, models: &Models, options: &SceneOptions) -> Result<ObjectMesh, StageError> {
+    let object = format!("object-{}", inst.id);
+    let load = |bytes: &[u8], name: &str, implementation: String| -> Result<ObjectMesh, StageError> {
+        let asset = zeroscene_core::formats::load_asset(bytes, name, &zeroscene_core::formats::no_external_files).map_err(|e| StageError::Asset { object: object.clone(), reason: e.to_string() })?;
+        let mesh = asset.merged_mesh().ok_or_else(|| StageError::Asset { object: object.clone(), reason: "the asset has no triangle mesh".to_owned() })?;
+        Ok(ObjectMesh { mesh, source: MeshSource::Generated, implementation, camera_from_object: Similarity::default() })
+    };
+    if let Some((_, bytes, name)) = options.uploaded_meshes.iter().find(|(id, _, _)| *id == inst.id) {
+        return load(bytes, name, "user:upload".to_owned());
+    }
+    let imp = models.image_to_3d.implementation();
+    if imp != "embedded:unavailable" {
+        let crop = inst.crop(&done.photo, 8);
+        let crop = image::RgbaImage::from_fn(crop.width, crop.height, |x, y| image::Rgba(crop.get(x, y)));
+        let glb = models.image_to_3d.generate(&crop, u64::from(inst.id))?;
+        return load(&glb, "object.glb", imp);
+    }
+    let r = relief_mesh(&done.photo, &done.depth, &done.amodal_mask, camera, &options.relief).map_err(|e| StageError::Relief { object, reason: e.to_string() })?;
+    Ok(ObjectMesh { mesh: r.mesh, source: MeshSource::Relief, implementation: "core:relief".to_owned(), camera_from_object: r.camera_from_object })
+}
+
+/// Layout of one object against its target points (paper Sec. 3.1 loss and schedule). A
+/// relief mesh starts from its own camera-frame pose (one epoch from that rotation and scale:
+/// the restarts of the paper exist to find an unknown rotation); a generated mesh gets the
+/// full multi-start initialisation.
+///
+/// # Errors
+/// [`StageError::Layout`] when the optimiser refuses the problem.
+#[allow(clippy::too_many_arguments)]
+pub fn layout_object(
+    object: &str,
+    mesh: &ObjectMesh,
+    target: &[Vec3],
+    camera: &PinholeCamera,
+    scene_depth: &DepthImage,
+    instance_mask: &[bool],
+    config: &LayoutConfig,
+    progress: &mut (dyn FnMut(LayoutProgress) + Send),
+    cancel: &AtomicBool,
+) -> Result<(Similarity, f32, bool), StageError> {
+    let err = |reason: String| StageError::Layout { object: object.to_owned(), reason };
+    let samples = sample_surface(&mesh.mesh, LAYOUT_MODEL_SAMPLES, config.seed).map_err(|e| err(e.to_string()))?;
+    let model = PointSet::new(samples.points);
+    let mut cfg = config.clone();
+    if mesh.source == MeshSource::Relief {
+        let q: Quat = mesh.camera_from_object.rotation;
+        cfg.epochs = 1;
+        cfg.rotation_init = RotationInit::Given { rotations: vec![[q.x, q.y, q.z, q.w]] };
+        cfg.scale_init = ScaleInit::Fixed(mesh.camera_from_object.scale);
+    }
+    let occlusion = cfg.visibility.enabled.then_some(Occlusion { depth: scene_depth, instance_mask });
+    let problem = LayoutProblem { model: &model, target, camera: *camera, occlusion };
+    let control = LayoutControl { progress: Some(progress), cancel: Some(cancel) };
+    let r = optimize_layout(&problem, &cfg, control).map_err(|e| err(e.to_string()))?;
+    Ok((r.camera_from_object, r.loss, r.cancelled))
+}
+
+/// Background result: assets plus what the document reports.
+#[derive(Debug, Clone)]
+pub struct BackgroundOutput {
+    pub assets: Vec<Asset>,
+    pub scale: f32,
+    pub object_free: Rgba8Image,
+    pub points_used: usize,
+}
+
+/// Background (paper Sec. 3.2): remove every instance with the inpaint role, back-project the
+/// depth outside the removed region, fit and mesh planes textured from the object-free photo,
+/// calibrate their scale against the foreground (contact pixels of each instance) and emit one
+/// asset per plane (floor, table, walls).
+///
+/// # Errors
+/// [`StageError`] when inpainting fails or no plane is found.
+pub fn background(photo: &Rgba8Image, depth: &GrayF32Image, instances: &[Instance], camera: &PinholeCamera, models: &Models, config: &PlaneFitConfig) -> Result<BackgroundOutput, StageError> {
+    let (w, h) = (photo.width, photo.height);
+    let objects = union_mask(instances, w, h).dilate(BACKGROUND_MARGIN_PX);
+    let object_free = if objects.area() > 0 { to_rgba(&models.inpaint.inpaint(&from_rgba(photo), &mask_to_gray(&objects), "remove all objects, empty scene")?) } else { photo.clone() };
+    let mut points = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let z = depth.get(x, y);
+            if !objects.get(x, y) && valid(z) {
+                points.push(camera.unproject(Vec2::new(x as f32, y as f32), z));
+            }
+        }
+    }
+    let mut result = fit_background_planes(&points, None, camera, Some(&object_free), config).map_err(|e| StageError::Background(e.to_string()))?;
+    let contacts: Vec<ContactObservation> = instances
+        .iter()
+        .filter_map(|inst| {
+            let px = contact_pixels(&inst.mask, 0.1);
+            let d: Vec<f32> = px.iter().map(|p| depth.get(p.x as u32, p.y as u32)).filter(|z| valid(*z)).collect();
+            median(d).map(|depth_m| ContactObservation { pixels: px, depth_m })
+        })
+        .collect();
+    let scale = match calibrate_background_scale(&result, camera, &contacts) {
+        Ok(c) if c.scale.is_finite() && c.scale > 0.0 => c.scale,
+        _ => 1.0,
+    };
+    apply_background_scale(&mut result, scale).map_err(|e| StageError::Background(e.to_string()))?;
+    let assets = result
+        .planes
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let mut a = p.to_asset(&format!("plane-{i}"));
+            a.name = format!("background_{}_{i}", p.label.name());
+            a.kind = AssetKind::Background;
+            a
+        })
+        .collect();
+    Ok(BackgroundOutput { assets, scale, object_free, points_used: result.points_used })
+}
