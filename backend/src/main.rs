@@ -22,6 +22,8 @@ enum Command {
     Layout(cli::layout::LayoutArgs),
     /// Run layout on an evaluation data set and print metrics.
     Eval(cli::eval::EvalArgs),
+    /// Run the whole pipeline on an evaluation frame (no labels given) and print metrics.
+    EvalPipeline(cli::eval_pipeline::EvalPipelineArgs),
     // --- more subcommands: add a variant here (one line each), e.g.
     // Texture(cli::texture::TextureArgs),
 }
@@ -37,6 +39,7 @@ fn main() -> anyhow::Result<()> {
         Command::BenchSegment(args) => cli::bench::run(args),
         Command::Layout(args) => cli::layout::run(args),
         Command::Eval(args) => cli::eval::run(args),
+        Command::EvalPipeline(args) => cli::eval_pipeline::run(args),
         // --- and dispatch it here (one line each), e.g.
         // Command::Texture(args) => cli::texture::run(args),
     }

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod eval;
+pub mod eval_pipeline;
 pub mod generate;
 pub mod layout;
 pub mod serve;

@@ -262,6 +262,8 @@ pub struct SceneDocument {
 pub struct PipelineOutput {
     pub document: SceneDocument,
     pub files: Vec<(AssetFile, Vec<u8>)>,
+    /// Visible mask of every instance (id, mask), in the order of `document.instances`.
+    pub instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)>,
 }
 
 /// Runs every stage on `input`.
@@ -471,6 +473,8 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
         Err(e) => return Err(e.into()),
     }
 
+    let instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)> = instances.into_iter().map(|i| (i.id, i.mask)).collect();
+
     // Export.
     cancel.check()?;
     let t = Instant::now();
@@ -504,5 +508,5 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
         assets: files.iter().map(|(a, _)| a.file_name().to_owned()).collect(),
         scene,
     };
-    Ok(PipelineOutput { document, files })
+    Ok(PipelineOutput { document, files, instance_masks })
 }
