@@ -330,7 +330,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
         Some(k) => (k.camera(w, h), "user".to_owned()),
         None => (PinholeCamera::from_fov_y(ASSUMED_FOV_Y_DEG.to_radians(), w, h), format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32)),
     };
-    done(Stage::Decode, t, None, format!("{w}x{h} photo{}", if user_depth.is_some() { " with depth" } else { "" }), &mut stages);
+    done(Stage::Decode, t, Some(format!("image-rs; camera: {camera_source}")), format!("{w}x{h} photo{}", if user_depth.is_some() { " with depth" } else { "" }), &mut stages);
 
     // Segment.
     cancel.check()?;
@@ -421,7 +421,8 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     let scene_depth = zeroscene_core::depth::DepthImage { width: w, height: h, depth_m: depth.depth_m.clone() };
     let mut assets: Vec<Asset> = Vec::new();
     let lc = &options.scene.layout;
-    let layout_impl = format!("core:layout({}x{})", lc.epochs, lc.iterations_per_epoch);
+    // A relief mesh runs one epoch from its own pose; a generated mesh the configured restarts.
+    let layout_impl = format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
     let n_inst = instances.len();
     for (i, ((inst, c), m)) in instances.iter().zip(&completed).zip(&meshes).enumerate() {
         cancel.check()?;
