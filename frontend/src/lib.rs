@@ -12,6 +12,8 @@
 //! control: its pixel check must fail on that page).
 
 #[cfg(target_arch = "wasm32")]
+pub mod api;
+#[cfg(target_arch = "wasm32")]
 pub mod app;
 pub mod dom;
 #[cfg(target_arch = "wasm32")]

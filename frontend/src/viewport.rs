@@ -9,7 +9,13 @@ use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use web_sys::HtmlCanvasElement;
-use zeroscene_gpu::renderer::{MeshDraw, Renderer};
+use std::collections::{HashMap, HashSet};
+
+use glam::{Mat4, Vec2, Vec3, Vec4};
+use zeroscene_core::edit::{self, EditableScene, GizmoMode};
+use zeroscene_core::pose::Similarity;
+use zeroscene_core::scene::{AssetKind, Scene};
+use zeroscene_gpu::renderer::{MeshDraw, MeshId, Renderer, ViewCamera};
 use zeroscene_gpu::test_scene::TestScene;
 use zeroscene_gpu::{FrameSettings, OrbitCamera};
 
@@ -71,6 +77,98 @@ enum Drag {
     None,
     Orbit { x: f32, y: f32 },
     Pan { x: f32, y: f32 },
+    /// Dragging the selected asset with the gizmo (positions in CSS pixels of the canvas).
+    Gizmo { x0: f32, y0: f32, pose0: Similarity, pivot_in_camera: Vec3, axis_px_per_m: Vec2 },
+}
+
+/// Linear RGB the selected asset's base colour is blended towards.
+const HIGHLIGHT_RGB: [f32; 3] = [1.0, 0.55, 0.1];
+
+/// One row of the outliner.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssetRow {
+    pub id: String,
+    pub name: String,
+    /// `foreground` or `background`.
+    pub kind: &'static str,
+    pub visible: bool,
+}
+
+/// What the viewport tells the UI about the loaded scene after every change.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SceneInfo {
+    pub assets: Vec<AssetRow>,
+    pub selected: Option<String>,
+    pub can_undo: bool,
+    pub can_redo: bool,
+    pub mode: GizmoMode,
+    /// The gizmo axis: `x`, `y` or `z` (world frame of the viewer, y up).
+    pub axis: char,
+    pub camera_view: bool,
+    pub has_camera: bool,
+}
+
+/// Commands from the UI.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    Select(Option<String>),
+    SetVisible(String, bool),
+    FrameSelected,
+    ToggleCameraView,
+    SetMode(GizmoMode),
+    SetAxis(char),
+    DeleteSelected,
+    Undo,
+    Redo,
+}
+
+struct Loaded {
+    edit: EditableScene,
+    meshes: HashMap<String, MeshId>,
+    /// Tinted copies of meshes, drawn for the selected asset (made on first selection).
+    highlighted: HashMap<String, MeshId>,
+    hidden: HashSet<String>,
+    selected: Option<String>,
+    mode: GizmoMode,
+    axis: char,
+    camera_view: bool,
+}
+
+impl Loaded {
+    fn info(&self) -> SceneInfo {
+        SceneInfo {
+            assets: self
+                .edit
+                .scene
+                .assets
+                .iter()
+                .map(|a| AssetRow {
+                    id: a.id.clone(),
+                    name: a.name.clone(),
+                    kind: match a.kind {
+                        AssetKind::Foreground => "foreground",
+                        AssetKind::Background => "background",
+                    },
+                    visible: !self.hidden.contains(&a.id),
+                })
+                .collect(),
+            selected: self.selected.clone(),
+            can_undo: self.edit.can_undo(),
+            can_redo: self.edit.can_redo(),
+            mode: self.mode,
+            axis: self.axis,
+            camera_view: self.camera_view,
+            has_camera: self.edit.scene.camera.is_some(),
+        }
+    }
+
+    fn axis_in_world(&self) -> Vec3 {
+        match self.axis {
+            'y' => Vec3::Y,
+            'z' => Vec3::Z,
+            _ => Vec3::X,
+        }
+    }
 }
 
 struct Viewport {
@@ -84,17 +182,300 @@ struct Viewport {
     camera: OrbitCamera,
     settings: FrameSettings,
     drag: Drag,
+    /// Where the pointer went down (CSS pixels in the canvas), to tell clicks from drags.
+    down_at: Option<(f32, f32)>,
     frame_scheduled: bool,
     frames_rendered: u64,
+    loaded: Option<Loaded>,
 }
 
 type Shared = Rc<RefCell<Viewport>>;
+
+thread_local! {
+    static VIEWPORT: RefCell<Option<Shared>> = const { RefCell::new(None) };
+    static LISTENER: RefCell<Option<Rc<dyn Fn(SceneInfo)>>> = const { RefCell::new(None) };
+}
+
+/// Registers the UI's callback for scene changes (selection, edits, visibility).
+pub fn on_scene_change(f: impl Fn(SceneInfo) + 'static) {
+    LISTENER.with(|l| *l.borrow_mut() = Some(Rc::new(f)));
+}
+
+fn notify(v: &Viewport) {
+    let Some(loaded) = &v.loaded else { return };
+    let info = loaded.info();
+    dom::set_body_attribute("data-asset-count", &info.assets.len().to_string());
+    dom::set_body_attribute("data-selected-asset", info.selected.as_deref().unwrap_or(""));
+    let pose = info
+        .selected
+        .as_ref()
+        .and_then(|id| loaded.edit.scene.assets.iter().find(|a| &a.id == id))
+        .map(|a| {
+            let p = a.camera_from_object;
+            let (x, y, z, w) = (p.rotation.x, p.rotation.y, p.rotation.z, p.rotation.w);
+            format!("{},{},{},{x},{y},{z},{w},{}", p.translation.x, p.translation.y, p.translation.z, p.scale)
+        })
+        .unwrap_or_default();
+    dom::set_body_attribute("data-selected-pose", &pose);
+    dom::set_body_attribute("data-gizmo-mode", info.mode.name());
+    dom::set_body_attribute("data-camera-view", if info.camera_view { "1" } else { "0" });
+    if let Some(f) = LISTENER.with(|l| l.borrow().clone()) {
+        f(info);
+    }
+}
+
+fn with_viewport<R>(f: impl FnOnce(&Shared) -> R) -> Option<R> {
+    VIEWPORT.with(|v| v.borrow().clone()).map(|s| f(&s))
+}
+
+/// Replaces what is shown by `scene` (uploads its meshes; assets that fail to upload are
+/// reported and skipped).
+///
+/// # Errors
+/// When the viewport has not started.
+pub fn load_scene(scene: Scene) -> Result<Vec<String>, String> {
+    with_viewport(|shared| {
+        let mut problems = Vec::new();
+        {
+            let mut v = shared.borrow_mut();
+            v.renderer.clear_meshes();
+            let mut meshes = HashMap::new();
+            for a in &scene.assets {
+                match v.renderer.upload_mesh(&a.mesh) {
+                    Ok(id) => {
+                        meshes.insert(a.id.clone(), id);
+                    }
+                    Err(e) => problems.push(format!("{}: {e}", a.name)),
+                }
+            }
+            v.loaded = Some(Loaded {
+                edit: EditableScene::new(scene),
+                meshes,
+                highlighted: HashMap::new(),
+                hidden: HashSet::new(),
+                selected: None,
+                mode: GizmoMode::Translate,
+                axis: 'x',
+                camera_view: false,
+            });
+            frame_all(&mut v);
+            notify(&v);
+        }
+        request_frame(shared);
+        problems
+    })
+    .ok_or_else(|| "the 3D viewer is not running".to_owned())
+}
+
+/// The scene with the user's edits (`None` before a scene is loaded).
+pub fn current_scene() -> Option<Scene> {
+    with_viewport(|s| s.borrow().loaded.as_ref().map(|l| l.edit.scene.clone())).flatten()
+}
+
+/// Runs a UI command.
+pub fn command(c: Command) {
+    with_viewport(|shared| {
+        {
+            let mut v = shared.borrow_mut();
+            apply_command(&mut v, c);
+            notify(&v);
+        }
+        request_frame(shared);
+    });
+}
+
+fn apply_command(v: &mut Viewport, c: Command) {
+    let Some(l) = v.loaded.as_mut() else { return };
+    match c {
+        Command::Select(id) => l.selected = id.filter(|id| l.meshes.contains_key(id)),
+        Command::SetVisible(id, visible) => {
+            if visible {
+                l.hidden.remove(&id);
+            } else {
+                l.hidden.insert(id);
+            }
+        }
+        Command::FrameSelected => {
+            let selected = l.selected.clone();
+            frame_assets(v, selected.as_deref());
+        }
+        Command::ToggleCameraView => l.camera_view = !l.camera_view && l.edit.scene.camera.is_some(),
+        Command::SetMode(m) => l.mode = m,
+        Command::SetAxis(a) => l.axis = a,
+        Command::DeleteSelected => {
+            if let Some(id) = l.selected.take() {
+                if let Err(e) = l.edit.delete(&id) {
+                    dom::log(&format!("delete: {e}"));
+                }
+            }
+        }
+        Command::Undo => {
+            if let Err(e) = l.edit.undo() {
+                dom::log(&e.to_string());
+            }
+        }
+        Command::Redo => {
+            if let Err(e) = l.edit.redo() {
+                dom::log(&e.to_string());
+            }
+        }
+    }
+}
+
+fn frame_all(v: &mut Viewport) {
+    frame_assets(v, None);
+}
+
+/// Points the orbit camera at the bounds of one asset (or all visible ones), from the side of
+/// the input camera.
+fn frame_assets(v: &mut Viewport, only: Option<&str>) {
+    let Some(l) = &v.loaded else { return };
+    let bounds = l
+        .edit
+        .scene
+        .assets
+        .iter()
+        .filter(|a| only.is_none_or(|id| a.id == id) && !l.hidden.contains(&a.id))
+        .filter_map(|a| edit::world_bounds(&a.mesh, &edit::world_from_object(&a.camera_from_object)))
+        .reduce(|(a, b), (c, d)| (a.min(c), b.max(d)));
+    let Some((lo, hi)) = bounds else { return };
+    let radius = (0.5 * (hi - lo).length()).max(0.01);
+    v.camera.target = 0.5 * (lo + hi);
+    v.camera.distance_m = (1.2 * radius / (0.5 * v.camera.fov_y_rad).sin()).clamp(zeroscene_gpu::camera::MIN_DISTANCE_M, zeroscene_gpu::camera::MAX_DISTANCE_M);
+    v.camera.near_m = (v.camera.distance_m * 0.01).max(0.001);
+    v.camera.far_m = v.camera.distance_m * 100.0;
+    if only.is_none() {
+        v.camera.yaw_rad = 0.0;
+        v.camera.pitch_rad = 0.0;
+    }
+    if let Some(l) = v.loaded.as_mut() {
+        l.camera_view = l.camera_view && only.is_none();
+    }
+}
+
+impl Viewport {
+    /// The current view: the orbit camera, or the input camera when "camera view" is on
+    /// (letterboxed so the photo, shown with `object-fit: contain`, lines up).
+    fn view(&self, width: u32, height: u32) -> ViewCamera {
+        let aspect = width as f32 / height.max(1) as f32;
+        if let Some(cam) = self.loaded.as_ref().filter(|l| l.camera_view).and_then(|l| l.edit.scene.camera) {
+            let photo_aspect = cam.width as f32 / cam.height.max(1) as f32;
+            let (sx, sy) = if aspect > photo_aspect { (photo_aspect / aspect, 1.0) } else { (1.0, aspect / photo_aspect) };
+            let letterbox = Mat4::from_scale(Vec3::new(sx, sy, 1.0));
+            let camera_from_world = edit::world_from_camera().inverse();
+            return ViewCamera {
+                clip_from_world: letterbox * cam.clip_from_camera(0.01, 100.0) * camera_from_world,
+                position_in_world: Vec3::ZERO,
+            };
+        }
+        ViewCamera { clip_from_world: self.camera.clip_from_world(aspect), position_in_world: self.camera.position_in_world() }
+    }
+
+    fn draws(&mut self) -> Vec<MeshDraw> {
+        let Some(l) = &mut self.loaded else { return self.draws.clone() };
+        if let Some(id) = l.selected.clone().filter(|id| !l.highlighted.contains_key(id)) {
+            if let Some(a) = l.edit.scene.assets.iter().find(|a| a.id == id) {
+                let mut mesh = a.mesh.clone();
+                let f = &mut mesh.material.base_color_factor;
+                // Blend towards the highlight colour; keep texture detail visible.
+                for (k, h) in HIGHLIGHT_RGB.iter().enumerate() {
+                    f[k] = 0.5 * f[k] + 0.5 * h;
+                }
+                match self.renderer.upload_mesh(&mesh) {
+                    Ok(m) => {
+                        l.highlighted.insert(id, m);
+                    }
+                    Err(e) => dom::log(&format!("highlight: {e}")),
+                }
+            }
+        }
+        l.edit
+            .scene
+            .assets
+            .iter()
+            .filter(|a| !l.hidden.contains(&a.id))
+            .filter_map(|a| {
+                let selected = l.selected.as_deref() == Some(a.id.as_str());
+                let mesh = if selected { l.highlighted.get(&a.id).or(l.meshes.get(&a.id)) } else { l.meshes.get(&a.id) };
+                mesh.map(|&mesh| MeshDraw { mesh, world_from_object: vec![edit::world_from_object(&a.camera_from_object)] })
+            })
+            .collect()
+    }
+
+    fn css_size(&self) -> Vec2 {
+        Vec2::new(self.canvas.client_width().max(1) as f32, self.canvas.client_height().max(1) as f32)
+    }
+
+    /// The world-frame ray under CSS pixel `(x, y)` of the canvas.
+    fn ray(&self, x: f32, y: f32) -> (Vec3, Vec3) {
+        let size = self.css_size();
+        let view = self.view(size.x as u32, size.y as u32);
+        let ndc = Vec2::new(2.0 * x / size.x - 1.0, 1.0 - 2.0 * y / size.y);
+        let inv = view.clip_from_world.inverse();
+        let near = inv * Vec4::new(ndc.x, ndc.y, 0.0, 1.0);
+        let far = inv * Vec4::new(ndc.x, ndc.y, 1.0, 1.0);
+        let (near, far) = (near.truncate() / near.w, far.truncate() / far.w);
+        (near, (far - near).normalize_or_zero())
+    }
+
+    /// CSS pixel of a world point.
+    fn project(&self, p: Vec3) -> Option<Vec2> {
+        let size = self.css_size();
+        let view = self.view(size.x as u32, size.y as u32);
+        let c = view.clip_from_world * p.extend(1.0);
+        (c.w > 1e-6).then(|| Vec2::new((c.x / c.w + 1.0) * 0.5 * size.x, (1.0 - c.y / c.w) * 0.5 * size.y))
+    }
+
+    /// The visible asset under CSS pixel `(x, y)`.
+    fn pick(&self, x: f32, y: f32) -> Option<String> {
+        let l = self.loaded.as_ref()?;
+        let (origin, dir) = self.ray(x, y);
+        let visible: Vec<_> = l.edit.scene.assets.iter().filter(|a| !l.hidden.contains(&a.id)).collect();
+        let (i, _) = edit::pick(visible.iter().map(|a| (edit::world_from_object(&a.camera_from_object), &a.mesh)), origin, dir)?;
+        Some(visible[i].id.clone())
+    }
+
+    /// Starts a gizmo drag when `(x, y)` is on the selected asset.
+    fn gizmo_drag(&self, x: f32, y: f32) -> Option<Drag> {
+        let l = self.loaded.as_ref()?;
+        let id = l.selected.as_ref()?;
+        if self.pick(x, y).as_ref() != Some(id) {
+            return None;
+        }
+        let asset = l.edit.scene.assets.iter().find(|a| &a.id == id)?;
+        let (lo, hi) = edit::world_bounds(&asset.mesh, &edit::world_from_object(&asset.camera_from_object))?;
+        let pivot_world = 0.5 * (lo + hi);
+        let a = self.project(pivot_world)?;
+        let b = self.project(pivot_world + 0.1 * l.axis_in_world())?;
+        Some(Drag::Gizmo {
+            x0: x,
+            y0: y,
+            pose0: asset.camera_from_object,
+            pivot_in_camera: edit::world_from_camera().inverse().transform_point3(pivot_world),
+            axis_px_per_m: (b - a) / 0.1,
+        })
+    }
+
+    fn gizmo_pose(&self, drag: &Drag, x: f32, y: f32) -> Option<(String, Similarity)> {
+        let Drag::Gizmo { x0, y0, pose0, pivot_in_camera, axis_px_per_m } = *drag else { return None };
+        let l = self.loaded.as_ref()?;
+        let amount = edit::drag_amount(l.mode, axis_px_per_m, Vec2::new(x - x0, y - y0));
+        let axis = edit::camera_axis_from_world(l.axis_in_world());
+        Some((l.selected.clone()?, edit::apply_gizmo(&pose0, l.mode, axis, pivot_in_camera, amount)))
+    }
+}
+
+fn canvas_xy(canvas: &HtmlCanvasElement, e: &web_sys::MouseEvent) -> (f32, f32) {
+    let r = canvas.get_bounding_client_rect();
+    ((f64::from(e.client_x()) - r.left()) as f32, (f64::from(e.client_y()) - r.top()) as f32)
+}
 
 /// Starts the viewport on `canvas`; `report` is called with each status change.
 pub fn start(canvas: HtmlCanvasElement, options: ViewportOptions, report: impl Fn(ViewportStatus) + 'static) {
     wasm_bindgen_futures::spawn_local(async move {
         match init(canvas, options).await {
             Ok((shared, adapter)) => {
+                VIEWPORT.with(|v| *v.borrow_mut() = Some(shared.clone()));
                 dom::set_body_attribute("data-adapter", &adapter);
                 report(ViewportStatus::Ready { adapter });
                 install_input(&shared);
@@ -196,8 +577,10 @@ async fn init(canvas: HtmlCanvasElement, options: ViewportOptions) -> Result<(Sh
         camera: scene.camera,
         settings: scene.settings,
         drag: Drag::None,
+        down_at: None,
         frame_scheduled: false,
         frames_rendered: 0,
+        loaded: None,
     };
     let adapter_text = if adapter_text.is_empty() { "WebGPU adapter".to_owned() } else { adapter_text };
     Ok((Rc::new(RefCell::new(viewport)), format!("{adapter_text}, {format:?}")))
@@ -252,8 +635,15 @@ fn draw_frame(shared: &Shared) {
             return;
         }
     };
-    let view = frame.texture.create_view(&Default::default());
-    match v.renderer.render(&view, width, height, &v.camera, &v.draws, &v.settings) {
+    let target = frame.texture.create_view(&Default::default());
+    let draws = v.draws();
+    let result = if v.loaded.is_some() {
+        let view = v.view(width, height);
+        v.renderer.render_view(&target, width, height, &view, &draws, &v.settings)
+    } else {
+        v.renderer.render(&target, width, height, &v.camera, &draws, &v.settings)
+    };
+    match result {
         Ok(()) => {
             v.queue.present(frame);
             v.frames_rendered += 1;
@@ -278,10 +668,12 @@ fn install_input(shared: &Shared) {
     {
         let shared = shared.clone();
         listen(&canvas, "pointerdown", true, move |e: web_sys::PointerEvent| {
-            let (x, y) = (e.client_x() as f32, e.client_y() as f32);
-            let pan = e.button() == 2 || e.button() == 1 || e.shift_key();
             let mut v = shared.borrow_mut();
-            v.drag = if pan { Drag::Pan { x, y } } else { Drag::Orbit { x, y } };
+            let (x, y) = canvas_xy(&v.canvas, &e);
+            let pan = e.button() == 2 || e.button() == 1 || e.shift_key();
+            let gizmo = if e.button() == 0 && !pan { v.gizmo_drag(x, y) } else { None };
+            v.drag = gizmo.unwrap_or(if pan { Drag::Pan { x, y } } else { Drag::Orbit { x, y } });
+            v.down_at = Some((x, y));
             // Capture keeps the drag alive outside the canvas; failure only loses that.
             let _ = v.canvas.set_pointer_capture(e.pointer_id());
         });
@@ -289,20 +681,36 @@ fn install_input(shared: &Shared) {
     {
         let shared = shared.clone();
         listen(&canvas, "pointermove", true, move |e: web_sys::PointerEvent| {
-            let (x, y) = (e.client_x() as f32, e.client_y() as f32);
             let changed = {
                 let mut v = shared.borrow_mut();
+                let (x, y) = canvas_xy(&v.canvas, &e);
                 let height_css = v.canvas.client_height() as f32;
                 match v.drag {
                     Drag::None => false,
                     Drag::Orbit { x: x0, y: y0 } => {
                         v.camera.orbit(x - x0, y - y0);
                         v.drag = Drag::Orbit { x, y };
+                        if let Some(l) = v.loaded.as_mut() {
+                            l.camera_view = false;
+                        }
                         true
                     }
                     Drag::Pan { x: x0, y: y0 } => {
                         v.camera.pan(x - x0, y - y0, height_css);
                         v.drag = Drag::Pan { x, y };
+                        if let Some(l) = v.loaded.as_mut() {
+                            l.camera_view = false;
+                        }
+                        true
+                    }
+                    drag @ Drag::Gizmo { .. } => {
+                        // Live preview: the pose is written directly; the undoable edit is
+                        // recorded once on release.
+                        if let Some((id, pose)) = v.gizmo_pose(&drag, x, y) {
+                            if let Some(a) = v.loaded.as_mut().and_then(|l| l.edit.scene.assets.iter_mut().find(|a| a.id == id)) {
+                                a.camera_from_object = pose;
+                            }
+                        }
                         true
                     }
                 }
@@ -314,8 +722,34 @@ fn install_input(shared: &Shared) {
     }
     for kind in ["pointerup", "pointercancel"] {
         let shared = shared.clone();
-        listen(&canvas, kind, true, move |_: web_sys::PointerEvent| {
-            shared.borrow_mut().drag = Drag::None;
+        listen(&canvas, kind, true, move |e: web_sys::PointerEvent| {
+            {
+                let mut v = shared.borrow_mut();
+                let (x, y) = canvas_xy(&v.canvas, &e);
+                let drag = std::mem::replace(&mut v.drag, Drag::None);
+                let click = v.down_at.take().is_some_and(|(x0, y0)| (x - x0).abs() + (y - y0).abs() < 4.0) && kind == "pointerup";
+                if let Drag::Gizmo { pose0, .. } = drag {
+                    let moved = v.gizmo_pose(&drag, x, y);
+                    if let (Some((id, pose)), Some(l)) = (moved, v.loaded.as_mut()) {
+                        if let Some(a) = l.edit.scene.assets.iter_mut().find(|a| a.id == id) {
+                            a.camera_from_object = pose0;
+                        }
+                        if !click {
+                            if let Err(err) = l.edit.set_pose(&id, pose) {
+                                dom::log(&format!("move: {err}"));
+                            }
+                        }
+                    }
+                }
+                if click && v.loaded.is_some() {
+                    let hit = v.pick(x, y);
+                    if let Some(l) = v.loaded.as_mut() {
+                        l.selected = hit;
+                    }
+                }
+                notify(&v);
+            }
+            request_frame(&shared);
         });
     }
     {
@@ -328,13 +762,47 @@ fn install_input(shared: &Shared) {
                 2 => 800.0,
                 _ => 1.0,
             };
-            shared.borrow_mut().camera.zoom((e.delta_y() * scale) as f32);
+            {
+                let mut v = shared.borrow_mut();
+                v.camera.zoom((e.delta_y() * scale) as f32);
+                if let Some(l) = v.loaded.as_mut() {
+                    l.camera_view = false;
+                }
+            }
             request_frame(&shared);
         });
     }
     listen(&canvas, "contextmenu", false, |e: web_sys::Event| e.prevent_default());
     if let Some(window) = web_sys::window() {
-        let shared = shared.clone();
-        listen(&window.into(), "resize", true, move |_: web_sys::Event| request_frame(&shared));
+        {
+            let shared = shared.clone();
+            listen(&window.clone().into(), "resize", true, move |_: web_sys::Event| request_frame(&shared));
+        }
+        listen(&window.into(), "keydown", false, move |e: web_sys::KeyboardEvent| {
+            let in_field = e
+                .target()
+                .and_then(|t| t.dyn_into::<web_sys::Element>().ok())
+                .is_some_and(|el| matches!(el.tag_name().as_str(), "INPUT" | "TEXTAREA" | "SELECT"));
+            if in_field {
+                return;
+            }
+            let ctrl = e.ctrl_key() || e.meta_key();
+            let key = e.key().to_lowercase();
+            let c = match key.as_str() {
+                "z" if ctrl && e.shift_key() => Command::Redo,
+                "z" if ctrl => Command::Undo,
+                "y" if ctrl => Command::Redo,
+                "w" => Command::SetMode(GizmoMode::Translate),
+                "e" => Command::SetMode(GizmoMode::Rotate),
+                "r" => Command::SetMode(GizmoMode::Scale),
+                "x" | "y" | "z" => Command::SetAxis(key.chars().next().unwrap_or('x')),
+                "f" => Command::FrameSelected,
+                "delete" | "backspace" => Command::DeleteSelected,
+                "escape" => Command::Select(None),
+                _ => return,
+            };
+            e.prevent_default();
+            command(c);
+        });
     }
 }

@@ -73,6 +73,13 @@ impl Default for FrameSettings {
     }
 }
 
+/// An explicit camera: world-to-clip (wgpu depth 0..1) and the eye position for shading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewCamera {
+    pub clip_from_world: Mat4,
+    pub position_in_world: Vec3,
+}
+
 /// Handle of an uploaded mesh.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct MeshId(pub usize);
@@ -382,10 +389,15 @@ impl Renderer {
     /// The camera uniform for a target of `width` x `height`.
     pub fn camera_uniform(camera: &OrbitCamera, lighting: &Lighting, width: u32, height: u32) -> CameraUniform {
         let aspect = width as f32 / height.max(1) as f32;
+        Self::view_uniform(&ViewCamera { clip_from_world: camera.clip_from_world(aspect), position_in_world: camera.position_in_world() }, lighting)
+    }
+
+    /// The camera uniform for an explicit view (e.g. the input photo's pinhole camera).
+    pub fn view_uniform(view: &ViewCamera, lighting: &Lighting) -> CameraUniform {
         let l = lighting.light_direction_in_world.normalize_or(Vec3::Y);
         CameraUniform {
-            clip_from_world: camera.clip_from_world(aspect).to_cols_array_2d(),
-            position_in_world: camera.position_in_world().extend(1.0).to_array(),
+            clip_from_world: view.clip_from_world.to_cols_array_2d(),
+            position_in_world: view.position_in_world.extend(1.0).to_array(),
             light_direction_in_world: l.extend(0.0).to_array(),
             light_color: lighting.light_color.extend(lighting.light_intensity).to_array(),
             ambient_sky: lighting.ambient_sky.extend(lighting.ambient_intensity).to_array(),
@@ -408,13 +420,31 @@ impl Renderer {
         draws: &[MeshDraw],
         settings: &FrameSettings,
     ) -> Result<(), RenderError> {
+        let aspect = width as f32 / height.max(1) as f32;
+        let view = ViewCamera { clip_from_world: camera.clip_from_world(aspect), position_in_world: camera.position_in_world() };
+        self.render_view(target, width, height, &view, draws, settings)
+    }
+
+    /// As [`Renderer::render`], from an explicit view-projection.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    pub fn render_view(
+        &mut self,
+        target: &wgpu::TextureView,
+        width: u32,
+        height: u32,
+        view: &ViewCamera,
+        draws: &[MeshDraw],
+        settings: &FrameSettings,
+    ) -> Result<(), RenderError> {
         if width == 0 || height == 0 {
             return Err(RenderError::BadTargetSize { width, height });
         }
         if let Some(bad) = draws.iter().find(|d| d.mesh.0 >= self.meshes.len()) {
             return Err(RenderError::UnknownMesh(bad.mesh.0));
         }
-        let uniform = Self::camera_uniform(camera, &settings.lighting, width, height);
+        let uniform = Self::view_uniform(view, &settings.lighting);
         self.queue.write_buffer(&self.camera_buffer, 0, bytemuck::bytes_of(&uniform));
 
         let instances: Vec<InstanceRaw> =

@@ -1,0 +1,248 @@
+//! The backend's HTTP API as the app uses it (see `/api/openapi.json`): upload, progress over
+//! SSE, cancel, and fetching the finished scene GLB. Errors carry the server's `{error, code}`.
+
+use wasm_bindgen::prelude::*;
+use wasm_bindgen::JsCast;
+use wasm_bindgen_futures::JsFuture;
+
+/// A failed API call: the server's message and code, or a network failure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ApiError {
+    pub message: String,
+    /// The server's error code (`too_large`, `unsupported_type`, ...), `network` or `client`.
+    pub code: String,
+}
+
+impl ApiError {
+    fn client(message: impl Into<String>) -> Self {
+        Self { message: message.into(), code: "client".to_owned() }
+    }
+
+    fn network(e: &JsValue) -> Self {
+        Self { message: format!("the server could not be reached: {}", js_text(e)), code: "network".to_owned() }
+    }
+}
+
+impl std::fmt::Display for ApiError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} ({})", self.message, self.code)
+    }
+}
+
+fn js_text(e: &JsValue) -> String {
+    e.as_string()
+        .or_else(|| e.dyn_ref::<js_sys::Error>().map(|e| String::from(e.message())))
+        .unwrap_or_else(|| format!("{e:?}"))
+}
+
+/// The API URL for `path` (which starts with `/`), keeping a `?token=` of the page URL.
+pub fn url(path: &str) -> String {
+    match crate::dom::query_param("token") {
+        Some(t) => format!("/api{path}?token={}", String::from(js_sys::encode_uri_component(&t))),
+        None => format!("/api{path}"),
+    }
+}
+
+async fn fetch(method: &str, path: &str, body: Option<&JsValue>) -> Result<web_sys::Response, ApiError> {
+    let window = web_sys::window().ok_or_else(|| ApiError::client("no window"))?;
+    let init = web_sys::RequestInit::new();
+    init.set_method(method);
+    if let Some(b) = body {
+        init.set_body(b);
+    }
+    let request = web_sys::Request::new_with_str_and_init(&url(path), &init).map_err(|e| ApiError::network(&e))?;
+    let response: web_sys::Response =
+        JsFuture::from(window.fetch_with_request(&request)).await.map_err(|e| ApiError::network(&e))?.unchecked_into();
+    if response.ok() {
+        return Ok(response);
+    }
+    let status = response.status();
+    let text = match response.text() {
+        Ok(p) => JsFuture::from(p).await.ok().and_then(|v| v.as_string()).unwrap_or_default(),
+        Err(_) => String::new(),
+    };
+    let parsed: Option<serde_json::Value> = serde_json::from_str(&text).ok();
+    let field = |k: &str| parsed.as_ref().and_then(|v| v.get(k)).and_then(|v| v.as_str()).map(str::to_owned);
+    Err(ApiError {
+        message: field("error").unwrap_or_else(|| format!("HTTP {status}: {}", text.chars().take(200).collect::<String>())),
+        code: field("code").unwrap_or_else(|| format!("http_{status}")),
+    })
+}
+
+async fn json(response: web_sys::Response) -> Result<serde_json::Value, ApiError> {
+    let p = response.text().map_err(|e| ApiError::network(&e))?;
+    let text = JsFuture::from(p).await.map_err(|e| ApiError::network(&e))?.as_string().unwrap_or_default();
+    serde_json::from_str(&text).map_err(|e| ApiError::client(format!("the server sent invalid JSON: {e}")))
+}
+
+/// What the user uploads.
+#[derive(Debug, Clone)]
+pub struct Upload {
+    pub photo: web_sys::File,
+    pub depth: Option<web_sys::File>,
+    pub depth_scale: Option<String>,
+    pub intrinsics: Option<String>,
+}
+
+/// Largest upload the server accepts by default (`backend/src/input.rs`).
+pub const MAX_UPLOAD_BYTES: f64 = 40.0 * 1024.0 * 1024.0;
+
+/// Client-side checks before the upload (the server checks everything again).
+///
+/// # Errors
+/// A message for the user.
+pub fn check_upload(u: &Upload) -> Result<(), String> {
+    let ok_type = |f: &web_sys::File, kinds: &[&str]| kinds.contains(&f.type_().as_str());
+    if !ok_type(&u.photo, &["image/png", "image/jpeg"]) {
+        return Err(format!("the photo must be a PNG or JPEG image, not {:?}", if u.photo.type_().is_empty() { "an unknown type".to_owned() } else { u.photo.type_() }));
+    }
+    for (f, what) in std::iter::once((&u.photo, "photo")).chain(u.depth.iter().map(|d| (d, "depth map"))) {
+        if f.size() > MAX_UPLOAD_BYTES {
+            return Err(format!("the {what} is {:.1} MB; the limit is {:.0} MB", f.size() / 1e6, MAX_UPLOAD_BYTES / 1e6));
+        }
+        if f.size() == 0.0 {
+            return Err(format!("the {what} is empty"));
+        }
+    }
+    if let Some(d) = &u.depth {
+        if !ok_type(d, &["image/png"]) {
+            return Err("the depth map must be a 16-bit (or 8-bit) single-channel PNG".to_owned());
+        }
+        match u.depth_scale.as_deref().map(|s| s.trim().parse::<f64>()) {
+            Some(Ok(v)) if v.is_finite() && v > 0.0 => {}
+            _ => return Err("a depth map needs its depth scale in metres per unit (e.g. 0.001 for millimetres)".to_owned()),
+        }
+    }
+    if let Some(k) = u.intrinsics.as_deref() {
+        let v: Result<Vec<f64>, _> = k.split(',').map(|s| s.trim().parse::<f64>()).collect();
+        match v {
+            Ok(v) if v.len() == 4 && v.iter().all(|x| x.is_finite()) && v[0] > 0.0 && v[1] > 0.0 => {}
+            _ => return Err("intrinsics must be four numbers fx,fy,cx,cy in pixels (fx, fy > 0)".to_owned()),
+        }
+    }
+    Ok(())
+}
+
+/// `POST /api/scenes`; returns the new scene's id.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn create_scene(u: &Upload) -> Result<String, ApiError> {
+    check_upload(u).map_err(ApiError::client)?;
+    let form = web_sys::FormData::new().map_err(|e| ApiError::network(&e))?;
+    let add = |r: Result<(), JsValue>| r.map_err(|e| ApiError::network(&e));
+    add(form.append_with_blob_and_filename("photo", &u.photo, &u.photo.name()))?;
+    if let Some(d) = &u.depth {
+        add(form.append_with_blob_and_filename("depth", d, &d.name()))?;
+    }
+    if let Some(s) = &u.depth_scale {
+        add(form.append_with_str("depth_scale", s.trim()))?;
+    }
+    if let Some(k) = &u.intrinsics {
+        add(form.append_with_str("intrinsics", k.trim()))?;
+    }
+    let v = json(fetch("POST", "/scenes", Some(&form.into())).await?).await?;
+    v.get("id").and_then(|i| i.as_str()).map(str::to_owned).ok_or_else(|| ApiError::client("the server's answer has no scene id"))
+}
+
+/// `POST /api/scenes/{id}/cancel`.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn cancel_scene(id: &str) -> Result<(), ApiError> {
+    fetch("POST", &format!("/scenes/{id}/cancel"), None).await.map(|_| ())
+}
+
+/// `GET /api/scenes/{id}` (status, error, document).
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn get_scene(id: &str) -> Result<serde_json::Value, ApiError> {
+    json(fetch("GET", &format!("/scenes/{id}"), None).await?).await
+}
+
+/// `GET /api/scenes/{id}/scene.glb`.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn scene_glb(id: &str) -> Result<Vec<u8>, ApiError> {
+    let response = fetch("GET", &format!("/scenes/{id}/scene.glb"), None).await?;
+    let p = response.array_buffer().map_err(|e| ApiError::network(&e))?;
+    let buffer = JsFuture::from(p).await.map_err(|e| ApiError::network(&e))?;
+    Ok(js_sys::Uint8Array::new(&buffer).to_vec())
+}
+
+/// One event of the progress stream.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JobEvent {
+    Progress { stage: String, fraction: f32, message: String, implementation: Option<String> },
+    Status { status: String, error: Option<String>, code: Option<String> },
+}
+
+/// Opens `GET /api/scenes/{id}/events` (SSE); `on_event` gets each event. The stream closes
+/// itself after a terminal status. Returns the `EventSource` (close it to stop early).
+///
+/// # Errors
+/// When the browser refuses to open the stream.
+pub fn open_events(id: &str, on_event: impl Fn(JobEvent) + 'static) -> Result<web_sys::EventSource, ApiError> {
+    let source = web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| ApiError::network(&e))?;
+    let on_event = std::rc::Rc::new(on_event);
+    for kind in ["progress", "status"] {
+        let on_event = on_event.clone();
+        let src = source.clone();
+        let closure = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
+            let data = e.data().as_string().unwrap_or_default();
+            let Ok(v) = serde_json::from_str::<serde_json::Value>(&data) else { return };
+            let s = |k: &str| v.get(k).and_then(|x| x.as_str()).map(str::to_owned);
+            let event = if kind == "progress" {
+                JobEvent::Progress {
+                    stage: s("stage").unwrap_or_default(),
+                    fraction: v.get("fraction").and_then(serde_json::Value::as_f64).unwrap_or(0.0) as f32,
+                    message: s("message").unwrap_or_default(),
+                    implementation: s("implementation"),
+                }
+            } else {
+                let status = s("status").unwrap_or_default();
+                if matches!(status.as_str(), "done" | "failed" | "cancelled") {
+                    src.close();
+                }
+                JobEvent::Status { status, error: s("error"), code: s("code") }
+            };
+            on_event(event);
+        });
+        // Adding a listener to a live EventSource does not fail.
+        let _ = source.add_event_listener_with_callback(kind, closure.as_ref().unchecked_ref());
+        closure.forget();
+    }
+    Ok(source)
+}
+
+/// Offers `bytes` as a file download named `file_name` (a blob URL on a temporary link).
+///
+/// # Errors
+/// When the browser refuses to create the blob or the link.
+pub fn download(bytes: &[u8], file_name: &str, mime: &str) -> Result<(), String> {
+    let err = |e: JsValue| js_text(&e);
+    let array = js_sys::Uint8Array::from(bytes);
+    let parts = js_sys::Array::of1(&array);
+    let props = web_sys::BlobPropertyBag::new();
+    props.set_type(mime);
+    let blob = web_sys::Blob::new_with_u8_array_sequence_and_options(&parts, &props).map_err(err)?;
+    let href = web_sys::Url::create_object_url_with_blob(&blob).map_err(err)?;
+    let document = web_sys::window().and_then(|w| w.document()).ok_or("no document")?;
+    let a: web_sys::HtmlAnchorElement = document.create_element("a").map_err(err)?.unchecked_into();
+    a.set_href(&href);
+    a.set_download(file_name);
+    let body = document.body().ok_or("no body")?;
+    body.append_child(&a).map_err(err)?;
+    a.click();
+    let _ = body.remove_child(&a);
+    // Revoke later: revoking at once can cancel the download in some browsers.
+    let revoke = Closure::once_into_js(move || {
+        let _ = web_sys::Url::revoke_object_url(&href);
+    });
+    if let Some(w) = web_sys::window() {
+        let _ = w.set_timeout_with_callback_and_timeout_and_arguments_0(revoke.unchecked_ref(), 60_000);
+    }
+    Ok(())
+}

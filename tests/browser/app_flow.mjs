@@ -1,0 +1,186 @@
+// Drives the whole app in headless Chromium with WebGPU (SwiftShader; the flags of
+// check_render.mjs): a refused upload, a real upload with live progress, then editing an opened
+// scene GLB (click-select, gizmo drag, undo/redo) and downloading the edited GLB. Prints one JSON
+// line with what it saw; used by tests/tests/browser_app.rs, which makes the assertions.
+//
+//   node app_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
+//                     --glb=SCENE.glb [--timeout-ms=N]
+import { chromium } from "playwright-core";
+import { writeFile } from "node:fs/promises";
+import path from "node:path";
+
+const [url, outDir, ...rest] = process.argv.slice(2);
+if (!url || !outDir) {
+  console.error("usage: node app_flow.mjs URL OUT_DIR --photo=P [--depth=D --depth-scale=S] [--intrinsics=K] --glb=G");
+  process.exit(2);
+}
+const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split(/=(.*)/s).slice(0, 2)));
+const timeoutMs = Number(opt["timeout-ms"] ?? 150000);
+const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
+const args = [
+  "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
+  "--enable-unsafe-webgpu",
+  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
+  "--use-vulkan=swiftshader", "--use-angle=vulkan", "--use-webgpu-adapter=swiftshader",
+];
+
+const result = { console: [] };
+const body = (page) => page.evaluate(() => ({ ...document.body.dataset }));
+
+// Waits until the frame counter stops changing (frames are drawn on demand).
+async function settle(page) {
+  const frames = () => page.evaluate(() => Number(document.body.dataset.framesRendered ?? 0));
+  const deadline = Date.now() + 30000;
+  for (let last = await frames(); ; ) {
+    await page.waitForTimeout(300);
+    const now = await frames();
+    if (now === last) break;
+    if (Date.now() > deadline) throw new Error("frames never settled");
+    last = now;
+  }
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+}
+
+// Screenshot of the canvas; returns the CSS-pixel positions (relative to the canvas) of pixels
+// that differ from the corner (clear) colour, sampled on a grid, and the fraction of them.
+async function drawnPixels(page, file) {
+  const canvas = page.locator("#viewport");
+  const png = await canvas.screenshot({ path: file });
+  const box = await canvas.boundingBox();
+  // Decode through the page (no image library in node): draw the PNG into a 2D canvas.
+  return await page.evaluate(async ({ b64, w, h }) => {
+    const img = new Image();
+    img.src = "data:image/png;base64," + b64;
+    await img.decode();
+    const c = document.createElement("canvas");
+    c.width = img.width;
+    c.height = img.height;
+    const g = c.getContext("2d");
+    g.drawImage(img, 0, 0);
+    const d = g.getImageData(0, 0, c.width, c.height).data;
+    const at = (x, y) => { const i = 4 * (y * c.width + x); return [d[i], d[i + 1], d[i + 2]]; };
+    const clear = at(2, 2);
+    const hits = [];
+    let total = 0;
+    for (let y = 4; y < c.height - 4; y += 6) {
+      for (let x = 4; x < c.width - 4; x += 6) {
+        total++;
+        const p = at(x, y);
+        if (Math.max(...p.map((v, k) => Math.abs(v - clear[k]))) > 24) hits.push([x * w / c.width, y * h / c.height]);
+      }
+    }
+    return { clear, fraction: hits.length / total, hits };
+  }, { b64: png.toString("base64"), w: box.width, h: box.height });
+}
+
+const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+try {
+  const page = await browser.newPage({ viewport: { width: 1000, height: 700 }, deviceScaleFactor: 1, acceptDownloads: true });
+  page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
+  page.on("pageerror", (e) => result.console.push(`pageerror: ${e.message}`));
+  await page.goto(url, { waitUntil: "load", timeout: 60000 });
+  await page.waitForFunction(() => document.body.dataset.appState === "ready" && Number(document.body.dataset.framesRendered ?? 0) >= 1, null, { timeout: 90000, polling: 100 });
+
+  // 1. A file that is not an image is refused in the page, before any upload.
+  await page.setInputFiles("#photo-input", { name: "notes.txt", mimeType: "text/plain", buffer: Buffer.from("hello") });
+  await page.click("#upload-button");
+  await page.waitForSelector("#upload-error", { timeout: 10000 });
+  result.clientError = await page.textContent("#upload-error");
+  result.stateAfterClientError = (await body(page)).sceneState;
+
+  // 2. The real upload through the page's inputs; progress arrives over SSE.
+  const t0 = Date.now();
+  await page.setInputFiles("#photo-input", opt.photo);
+  await page.click("details summary");
+  if (opt.depth) await page.setInputFiles("#depth-input", opt.depth);
+  if (opt["depth-scale"]) await page.fill("#depth-scale", opt["depth-scale"]);
+  if (opt.intrinsics) await page.fill("#intrinsics", opt.intrinsics);
+  await page.click("#upload-button");
+  const seenStates = new Set();
+  const deadline = Date.now() + timeoutMs;
+  for (;;) {
+    const s = (await body(page)).sceneState;
+    seenStates.add(s);
+    if (["loaded", "failed", "cancelled"].includes(s)) break;
+    if (Date.now() > deadline) throw new Error(`the scene did not finish within ${timeoutMs} ms (state ${s})`);
+    await page.waitForTimeout(100);
+  }
+  result.uploadMs = Date.now() - t0;
+  result.seenStates = [...seenStates];
+  const afterUpload = await body(page);
+  result.upload = { state: afterUpload.sceneState, error: afterUpload.sceneError ?? null, sceneId: afterUpload.sceneId ?? null, assetCount: Number(afterUpload.assetCount ?? -1) };
+  result.stages = await page.$$eval("#progress li[data-stage]", (lis) => lis.map((li) => ({ stage: li.dataset.stage, implementation: li.querySelector(".impl")?.textContent ?? null, message: li.querySelector(".msg")?.textContent ?? "" })));
+  result.outlinerRows = await page.$$eval("#outliner li[data-asset]", (lis) => lis.map((li) => li.dataset.asset));
+  await settle(page);
+  result.uploadPixels = await drawnPixels(page, path.join(outDir, "upload.png"));
+  delete result.uploadPixels.hits;
+
+  // 3. Editing an opened scene GLB: click an asset, drag it along x, undo, redo, download.
+  await page.setInputFiles("#glb-input", opt.glb);
+  await page.waitForFunction(() => document.body.dataset.sceneState === "loaded" && Number(document.body.dataset.assetCount) > 0, null, { timeout: 30000, polling: 100 });
+  await settle(page);
+  const opened = await drawnPixels(page, path.join(outDir, "opened.png"));
+  result.opened = { assetCount: Number((await body(page)).assetCount), fraction: opened.fraction };
+  const box = await page.locator("#viewport").boundingBox();
+  // The drawn pixel nearest the canvas centre.
+  const [cx, cy] = [box.width / 2, box.height / 2];
+  const target = opened.hits.sort((a, b) => Math.hypot(a[0] - cx, a[1] - cy) - Math.hypot(b[0] - cx, b[1] - cy))[0];
+  if (!target) throw new Error("the opened scene shows no pixels to click");
+  const [px, py] = [box.x + target[0], box.y + target[1]];
+  await page.mouse.click(px, py);
+  await page.waitForFunction(() => (document.body.dataset.selectedAsset ?? "") !== "", null, { timeout: 10000, polling: 100 });
+  let b = await body(page);
+  result.selected = b.selectedAsset;
+  result.poseBefore = b.selectedPose;
+  result.outlinerSelected = await page.$$eval("#outliner li[data-selected=true]", (lis) => lis.map((li) => li.dataset.asset));
+  await settle(page);
+  await page.locator("#viewport").screenshot({ path: path.join(outDir, "selected.png") });
+  // A click on empty canvas (a corner) clears the selection; then select again.
+  await page.mouse.click(box.x + 3, box.y + 3);
+  await page.waitForFunction(() => (document.body.dataset.selectedAsset ?? "") === "", null, { timeout: 10000, polling: 100 });
+  await page.mouse.click(px, py);
+  await page.waitForFunction(() => (document.body.dataset.selectedAsset ?? "") !== "", null, { timeout: 10000, polling: 100 });
+  // Move mode, x axis, drag 60 px right.
+  await page.keyboard.press("w");
+  await page.keyboard.press("x");
+  await page.mouse.move(px, py);
+  await page.mouse.down();
+  await page.mouse.move(px + 60, py, { steps: 6 });
+  await page.mouse.up();
+  await settle(page);
+  result.poseAfterDrag = (await body(page)).selectedPose;
+  await page.keyboard.press("Control+z");
+  await settle(page);
+  result.poseAfterUndo = (await body(page)).selectedPose;
+  await page.keyboard.press("Control+Shift+z");
+  await settle(page);
+  result.poseAfterRedo = (await body(page)).selectedPose;
+  // Rotate mode drag, then undo it (the history holds both edits).
+  await page.keyboard.press("e");
+  result.modeAfterE = (await body(page)).gizmoMode;
+  await page.keyboard.press("w");
+
+  const [download] = await Promise.all([page.waitForEvent("download", { timeout: 20000 }), page.click("#download-scene")]);
+  result.downloadName = download.suggestedFilename();
+  result.download = path.join(outDir, "downloaded-scene.glb");
+  await download.saveAs(result.download);
+  const [assetDownload] = await Promise.all([page.waitForEvent("download", { timeout: 20000 }), page.click("#download-asset")]);
+  result.assetDownloadName = assetDownload.suggestedFilename();
+  result.assetDownload = path.join(outDir, "downloaded-asset.glb");
+  await assetDownload.saveAs(result.assetDownload);
+
+  // Delete removes the asset; undo brings it back.
+  await page.keyboard.press("Delete");
+  await settle(page);
+  result.countAfterDelete = Number((await body(page)).assetCount);
+  await page.keyboard.press("Control+z");
+  await settle(page);
+  result.countAfterUndoDelete = Number((await body(page)).assetCount);
+} catch (e) {
+  result.error = String(e && e.message ? e.message : e);
+} finally {
+  await browser.close();
+}
+await writeFile(path.join(outDir, "app_flow.json"), JSON.stringify(result, null, 1));
+console.log(JSON.stringify(result));
+process.exit(result.error ? 1 : 0);

@@ -1,0 +1,229 @@
+//! The browser app end to end (issue 7): the real server (`zeroscene serve`, embedded pipeline),
+//! headless Chromium with WebGPU on SwiftShader driven by `tests/browser/app_flow.mjs`.
+//!
+//! 1. A non-image "photo" is refused in the page with a message, nothing is uploaded.
+//! 2. The YCB-V frame (`000001-color.png` + `000001-depth.png`, depth scale and K from
+//!    `000001-gt.json`) is uploaded through the page's file inputs; progress arrives over SSE for
+//!    every pipeline stage with the implementation that ran it; the scene GLB is fetched,
+//!    imported and drawn (as many assets as the server's scene document lists).
+//! 3. A scene GLB with known assets (written here with core `gltf_io::export_glb`) is opened in
+//!    the page; a click on a drawn pixel selects an asset (GPU-free ray picking against the
+//!    meshes), a 60 px drag in move mode along x changes only its x translation, Ctrl+Z restores
+//!    the exact pose, Ctrl+Shift+Z re-applies it, Delete + Ctrl+Z removes and restores the asset.
+//! 4. The scene and the selected asset are downloaded (blob URL, playwright download event);
+//!    both pass the Khronos glTF validator and load in three.js, and the downloaded scene holds
+//!    the edited pose.
+//!
+//! Requires what `browser_e2e.rs` requires (web build, server binary, `npm ci` in tests/browser
+//! and tests/js, Chromium) plus the eval data (`ZEROSCENE_EVAL_DATA`).
+
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use glam::{Quat, Vec3};
+use serde_json::Value;
+use zeroscene_core::gltf_io::{export_glb, import_scene_glb};
+use zeroscene_core::mesh::Mesh;
+use zeroscene_core::pose::Similarity;
+use zeroscene_core::scene::{Asset, AssetKind, Scene};
+use zeroscene_tests::{eval_data_dir, node_script, workspace_root, TempDir};
+
+/// Pipeline stages the server reports (backend `pipeline::Stage`).
+const STAGES: [&str; 9] = ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
+
+struct Server {
+    child: Child,
+    url: String,
+    port: u16,
+    _data_dir: TempDir,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn http_get(port: u16, path: &str) -> Option<String> {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
+    let mut response = String::new();
+    stream.read_to_string(&mut response).ok()?;
+    Some(response)
+}
+
+fn start_server() -> Server {
+    let root = workspace_root();
+    let web_dir = root.join("target/web");
+    assert!(web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(), "the web build is missing: run `cargo xtask web`");
+    let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
+    assert!(bin.exists(), "the server binary is missing at {}: `cargo build -p zeroscene`", bin.display());
+    let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("free port").port();
+    let data_dir = TempDir::new("app-e2e").expect("temp dir");
+    let child = Command::new(&bin)
+        .args(["serve", "--port", &port.to_string(), "--static-dir"])
+        .arg(&web_dir)
+        .arg("--data-dir")
+        .arg(data_dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
+    let server = Server { child, url: format!("http://127.0.0.1:{port}/"), port, _data_dir: data_dir };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while http_get(port, "/").is_none_or(|r| !r.starts_with("HTTP/1.1 200")) {
+        assert!(Instant::now() < deadline, "the server did not answer within 60 s");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    server
+}
+
+/// Two foreground objects and a floor, in front of the input camera (OpenCV frame, metres).
+fn edit_scene() -> Scene {
+    let mut ball = Mesh::uv_sphere(0.08, 24, 12);
+    ball.material.base_color_factor = [0.9, 0.3, 0.1, 1.0];
+    let mut box_mesh = Mesh::cuboid(Vec3::splat(0.06));
+    box_mesh.material.base_color_factor = [0.1, 0.6, 0.5, 1.0];
+    let mut floor = Mesh::cuboid(Vec3::new(0.4, 0.005, 0.3));
+    floor.material.base_color_factor = [0.5, 0.5, 0.5, 1.0];
+    let asset = |id: &str, kind, mesh: Mesh, t: Vec3| Asset {
+        id: id.to_owned(),
+        name: id.to_owned(),
+        kind,
+        label: None,
+        mesh,
+        camera_from_object: Similarity::new(Quat::from_rotation_y(0.3), t, 1.0),
+    };
+    Scene {
+        camera: Some(zeroscene_core::camera::PinholeCamera::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480)),
+        assets: vec![
+            asset("object-1", AssetKind::Foreground, ball, Vec3::new(0.0, 0.0, 0.6)),
+            asset("object-2", AssetKind::Foreground, box_mesh, Vec3::new(0.17, 0.02, 0.65)),
+            asset("plane-0", AssetKind::Background, floor, Vec3::new(0.0, 0.1, 0.65)),
+        ],
+    }
+}
+
+/// `data-selected-pose`: tx,ty,tz,qx,qy,qz,qw,scale.
+fn pose(v: &Value) -> [f32; 8] {
+    let s = v.as_str().unwrap_or_else(|| panic!("no pose: {v}"));
+    let n: Vec<f32> = s.split(',').map(|x| x.parse().expect("number")).collect();
+    n.try_into().unwrap_or_else(|n: Vec<f32>| panic!("pose has {} numbers: {s}", n.len()))
+}
+
+fn validate_and_load(path: &Path) -> Value {
+    let out = node_script("tests/js", &["gltf-validator"], "validate.mjs", &[path]).unwrap_or_else(|e| panic!("{e}"));
+    let report = out.json().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(report["numErrors"], 0, "{}: validator errors: {report:#}", path.display());
+    assert_eq!(out.code, Some(0), "{}: {}", path.display(), out.stderr);
+    let out = node_script("tests/js", &["three", "playwright-core"], "three_load.mjs", &[path]).unwrap_or_else(|e| panic!("{e}"));
+    let three = out.json().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(three["ok"], true, "{}: three.js failed: {three:#}", path.display());
+    three
+}
+
+#[test]
+fn upload_progress_view_edit_and_download_in_the_browser() {
+    let eval = eval_data_dir().join("ycbv");
+    let gt: Value = serde_json::from_slice(&std::fs::read(eval.join("000001-gt.json")).expect("000001-gt.json")).expect("gt json");
+    let k = &gt["camera"]["K"];
+    let intrinsics = format!("{},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2]);
+    let depth_scale = gt["depth"]["meters_per_unit"].as_f64().expect("meters_per_unit").to_string();
+
+    let out_dir = workspace_root().join("target/browser-app");
+    std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-app");
+    let glb_path = out_dir.join("edit-scene.glb");
+    let scene = edit_scene();
+    std::fs::write(&glb_path, export_glb(&scene).expect("export")).expect("write glb");
+
+    let server = start_server();
+    let script_dir = workspace_root().join("tests/browser");
+    assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
+    let started = Instant::now();
+    let output = Command::new("node")
+        .arg(script_dir.join("app_flow.mjs"))
+        .arg(&server.url)
+        .arg(&out_dir)
+        .arg(format!("--photo={}", eval.join("000001-color.png").display()))
+        .arg(format!("--depth={}", eval.join("000001-depth.png").display()))
+        .arg(format!("--depth-scale={depth_scale}"))
+        .arg(format!("--intrinsics={intrinsics}"))
+        .arg(format!("--glb={}", glb_path.display()))
+        .current_dir(&script_dir)
+        .output()
+        .expect("running node");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let r: Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
+        .unwrap_or_else(|e| panic!("app_flow.mjs printed no JSON ({e}): {stdout}\n{}", String::from_utf8_lossy(&output.stderr)));
+    eprintln!("app_flow ({:.1} s): {r}", started.elapsed().as_secs_f32());
+    assert!(output.status.success() && r.get("error").is_none(), "app_flow.mjs failed: {r:#}");
+
+    // 1. Client-side refusal.
+    assert!(r["clientError"].as_str().unwrap_or("").contains("PNG or JPEG"), "{}", r["clientError"]);
+    assert_eq!(r["stateAfterClientError"], "none", "a refused file must not start an upload");
+
+    // 2. Upload, progress, scene.
+    assert_eq!(r["upload"]["state"], "loaded", "upload: {:#}", r["upload"]);
+    let stages: Vec<&str> = r["stages"].as_array().expect("stages").iter().filter_map(|s| s["stage"].as_str()).collect();
+    for s in STAGES {
+        assert!(stages.contains(&s), "stage {s} not shown; shown: {stages:?}");
+    }
+    let implementation = |stage: &str| r["stages"].as_array().and_then(|a| a.iter().find(|s| s["stage"] == stage)).and_then(|s| s["implementation"].as_str()).map(str::to_owned);
+    assert!(implementation("segment").is_some_and(|i| !i.is_empty()), "the segment stage names no implementation: {:#}", r["stages"]);
+    assert_eq!(implementation("depth").as_deref(), Some("user"), "the uploaded depth map was not used: {:#}", r["stages"]);
+    let id = r["upload"]["sceneId"].as_str().expect("scene id");
+    let doc = http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene");
+    let doc: Value = serde_json::from_str(doc.split("\r\n\r\n").nth(1).unwrap_or("")).expect("scene json");
+    let server_assets = doc.pointer("/document/scene/assets").and_then(Value::as_array).map_or(0, Vec::len);
+    assert_eq!(r["upload"]["assetCount"].as_u64(), Some(server_assets as u64), "the viewer shows a different number of assets than the server made");
+    assert_eq!(r["outlinerRows"].as_array().map(Vec::len), Some(server_assets), "outliner rows");
+    if server_assets > 0 {
+        assert!(r["uploadPixels"]["fraction"].as_f64().unwrap_or(0.0) > 0.01, "the uploaded scene's assets are not drawn: {}", r["uploadPixels"]);
+    }
+    eprintln!("upload to loaded scene: {} ms, {server_assets} assets", r["uploadMs"]);
+
+    // 3. Editing.
+    assert_eq!(r["opened"]["assetCount"], 3);
+    assert!(r["opened"]["fraction"].as_f64().unwrap_or(0.0) > 0.02, "{}", r["opened"]);
+    let selected = r["selected"].as_str().expect("selected");
+    assert!(scene.assets.iter().any(|a| a.id == selected), "selected {selected:?}");
+    assert_eq!(r["outlinerSelected"], serde_json::json!([selected]), "the outliner does not highlight the selection");
+    let before = pose(&r["poseBefore"]);
+    let original = scene.assets.iter().find(|a| a.id == selected).expect("asset").camera_from_object;
+    assert!((before[0] - original.translation.x).abs() < 1e-6 && (before[2] - original.translation.z).abs() < 1e-6);
+    let after = pose(&r["poseAfterDrag"]);
+    let dx = after[0] - before[0];
+    assert!(dx > 0.005, "a 60 px drag to the right along x should move the asset right: dx = {dx} m");
+    for k in 1..8 {
+        assert!((after[k] - before[k]).abs() < 1e-5, "component {k} changed in a move along x: {before:?} -> {after:?}");
+    }
+    assert_eq!(pose(&r["poseAfterUndo"]), before, "undo must restore the exact pose");
+    assert_eq!(pose(&r["poseAfterRedo"]), after, "redo must re-apply the move");
+    assert_eq!(r["modeAfterE"], "rotate");
+    assert_eq!(r["countAfterDelete"], 2);
+    assert_eq!(r["countAfterUndoDelete"], 3);
+
+    // 4. Downloads.
+    assert_eq!(r["downloadName"], "scene.glb");
+    let downloaded = PathBuf::from(r["download"].as_str().expect("download path"));
+    let three = validate_and_load(&downloaded);
+    assert!(three["meshCount"].as_u64().unwrap_or(0) >= 3, "{three:#}");
+    let back = import_scene_glb(&std::fs::read(&downloaded).expect("read download")).expect("import downloaded GLB");
+    assert_eq!(back.assets.len(), 3);
+    let moved = back.assets.iter().find(|a| a.id == selected).expect("selected asset in the download").camera_from_object;
+    assert!((moved.translation.x - after[0]).abs() < 1e-5 && (moved.translation.y - after[1]).abs() < 1e-5, "downloaded pose {moved:?} vs edited {after:?}");
+    let untouched = back.assets.iter().find(|a| a.id != selected).expect("other asset");
+    let orig = scene.assets.iter().find(|a| a.id == untouched.id).expect("orig");
+    assert!((untouched.camera_from_object.translation - orig.camera_from_object.translation).length() < 1e-5);
+    assert_eq!(r["assetDownloadName"], format!("{selected}.glb"));
+    let asset_path = PathBuf::from(r["assetDownload"].as_str().expect("asset download"));
+    validate_and_load(&asset_path);
+    assert!(started.elapsed() < Duration::from_secs(170), "the browser flow took {:?}", started.elapsed());
+}
