@@ -20,10 +20,18 @@
 
 pub mod backproject;
 pub mod camera;
+pub mod chamfer;
+pub mod depth;
+pub mod edit;
+pub mod layout;
+pub mod metrics;
+pub mod nn;
+pub mod pointcloud;
+pub mod raster;
+pub mod sampling;
 pub mod formats;
 pub mod gltf_io;
 pub mod depth_prior;
-pub mod edit;
 pub mod image2d;
 pub mod inpaint;
 pub mod instances;
