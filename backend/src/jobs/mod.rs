@@ -295,7 +295,7 @@ impl JobFailure {
     }
     fn pipeline(e: PipelineError) -> Self {
         let code = match &e {
-            PipelineError::Input(_) | PipelineError::MissingDepthScale => "bad_input",
+            PipelineError::Input(_) | PipelineError::MissingDepthScale | PipelineError::EmbeddedDepth(_) => "bad_input",
             PipelineError::Model(_) => "model_failed",
             PipelineError::Encode(_) => "internal",
             PipelineError::Cancelled => "cancelled",

@@ -6,6 +6,7 @@
 //! [`CancelToken`] between steps. Stages whose implementation does not exist in this build are
 //! not faked: they appear in the scene document with status `not_available` and a reason.
 
+pub mod photo_meta;
 pub mod pointcloud;
 pub mod scene_stages;
 
@@ -162,6 +163,9 @@ pub enum PipelineError {
     Cancelled,
     #[error(transparent)]
     Stage(#[from] scene_stages::StageError),
+    /// The photo's embedded depth metadata is malformed (a client error).
+    #[error(transparent)]
+    EmbeddedDepth(#[from] photo_meta::PhotoMetaError),
 }
 
 /// Status of one stage in the scene document.
@@ -237,9 +241,11 @@ pub struct SceneDocument {
     pub width: u32,
     pub height: u32,
     pub camera: PinholeCamera,
-    /// `user` when the intrinsics were uploaded, else `assumed_fov_60`.
+    /// `user` when the intrinsics were uploaded, `exif_35mm_<f>` from the EXIF 35 mm focal
+    /// length, else `assumed_fov_60`.
     pub camera_source: String,
-    /// `user` when a depth map was uploaded, else the implementation that estimated it.
+    /// `user` when a depth map was uploaded, `photo:gdepth` when it was embedded in the JPEG,
+    /// `core:depth_prior` for the geometric prior, else the depth model's implementation.
     pub depth_source: String,
     /// Fraction of pixels in the foreground mask.
     pub foreground_fraction: f32,
@@ -292,6 +298,8 @@ pub struct InstanceDoc {
     pub bbox: [u32; 4],
     /// Occluded pixels filled by occlusion completion.
     pub completed_px: usize,
+    /// Why occlusion completion was not possible, when it was not.
+    pub completion_error: Option<String>,
     /// Implementation of its mesh.
     pub mesh: String,
     /// Final layout loss (squared Chamfer terms, paper Sec. 3.1).
@@ -326,9 +334,15 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
         }
         None => None,
     };
-    let (camera, camera_source) = match input.intrinsics {
-        Some(k) => (k.camera(w, h), "user".to_owned()),
-        None => (PinholeCamera::from_fov_y(ASSUMED_FOV_Y_DEG.to_radians(), w, h), format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32)),
+    // Depth embedded in the photo (Google depth-map XMP), used when none was uploaded.
+    let embedded_depth = if user_depth.is_none() { photo_meta::gdepth(&input.photo, w, h)? } else { None };
+    let (camera, camera_source) = match (input.intrinsics, photo_meta::focal_length_35mm(&input.photo)) {
+        (Some(k), _) => (k.camera(w, h), "user".to_owned()),
+        (None, Some(f35)) => match zeroscene_core::depth_prior::intrinsics_from_35mm(f35, w, h) {
+            Ok(c) => (c, format!("exif_35mm_{f35}")),
+            Err(_) => (PinholeCamera::from_fov_y(ASSUMED_FOV_Y_DEG.to_radians(), w, h), format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32)),
+        },
+        (None, None) => (PinholeCamera::from_fov_y(ASSUMED_FOV_Y_DEG.to_radians(), w, h), format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32)),
     };
     done(Stage::Decode, t, Some(format!("image-rs; camera: {camera_source}")), format!("{w}x{h} photo{}", if user_depth.is_some() { " with depth" } else { "" }), &mut stages);
 
@@ -345,9 +359,19 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     // Depth.
     cancel.check()?;
     let t = Instant::now();
-    let (depth, depth_source) = match user_depth {
-        Some(d) => (d, "user".to_owned()),
-        None => {
+    let (depth, depth_source) = match (user_depth, embedded_depth) {
+        (Some(d), _) => (d, "user".to_owned()),
+        (None, Some(d)) => (d, "photo:gdepth".to_owned()),
+        (None, None) if models.depth.implementation().starts_with("embedded:") => {
+            // No depth model installed: core's geometric prior, which places each instance on
+            // the support plane at its contact pixels (instances split without depth first).
+            report(Stage::Depth, 0.0, "no depth: geometric prior from the instances' contact points".to_owned(), Some("core:depth_prior".to_owned()));
+            let prelim = scene_stages::instances(&mask, &scene_stages::to_rgba(&photo), None, &options.scene.instances)?;
+            let masks: Vec<zeroscene_core::image2d::Mask> = prelim.into_iter().map(|i| i.mask).collect();
+            let prior = zeroscene_core::depth_prior::depth_prior(&camera, &masks, &options.scene.depth_prior).map_err(scene_stages::StageError::from)?;
+            (DepthMap { width: w, height: h, depth_m: prior.depth.data }, "core:depth_prior".to_owned())
+        }
+        (None, None) => {
             let imp = models.depth.implementation();
             report(Stage::Depth, 0.0, "estimating depth".to_owned(), Some(imp.clone()));
             (models.depth.estimate(&photo, &camera)?, imp)
@@ -370,7 +394,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     report(Stage::Instances, 0.0, "splitting the foreground into instances".to_owned(), Some("core:instances".to_owned()));
     let rgba = scene_stages::to_rgba(&photo);
     let depth_f = scene_stages::depth_to_gray_f32(&depth);
-    let instances = scene_stages::instances(&mask, &rgba, &depth_f, &options.scene.instances)?;
+    let instances = scene_stages::instances(&mask, &rgba, Some(&depth_f), &options.scene.instances)?;
     let inst_impl = format!("core:instances+{}", models.inpaint.implementation());
     let mut completed = Vec::with_capacity(instances.len());
     for i in 0..instances.len() {
@@ -382,7 +406,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     let instance_docs: Vec<InstanceDoc> = instances
         .iter()
         .zip(&completed)
-        .map(|(inst, c)| InstanceDoc { id: inst.id, object: format!("object-{}", inst.id), label: inst.label.clone(), area_px: inst.area(), bbox: [inst.bbox.x0, inst.bbox.y0, inst.bbox.x1, inst.bbox.y1], completed_px: c.completed_px, mesh: String::new(), layout_loss: None })
+        .map(|(inst, c)| InstanceDoc { id: inst.id, object: format!("object-{}", inst.id), label: inst.label.clone(), area_px: inst.area(), bbox: [inst.bbox.x0, inst.bbox.y0, inst.bbox.x1, inst.bbox.y1], completed_px: c.completed_px, completion_error: c.error.clone(), mesh: String::new(), layout_loss: None })
         .collect();
     let mut instance_docs = instance_docs;
     done(Stage::Instances, t, Some(inst_impl), format!("{} instances, {completed_px} occluded pixels completed", instances.len()), &mut stages);

@@ -58,6 +58,8 @@ pub enum StageError {
     Background(String),
     #[error(transparent)]
     Model(#[from] crate::models::ModelError),
+    #[error("depth prior: {0}")]
+    DepthPrior(#[from] zeroscene_core::depth_prior::DepthPriorError),
 }
 
 /// Options of the scene stages (the server and the CLI expose the schedule override).
@@ -68,6 +70,8 @@ pub struct SceneOptions {
     /// Layout config (paper Sec. 3.1/4.1 by default: 20 epochs x 2,000 iterations).
     pub layout: LayoutConfig,
     pub planes: PlaneFitConfig,
+    /// Geometric depth prior used when there is no depth and no depth model.
+    pub depth_prior: zeroscene_core::depth_prior::DepthPriorConfig,
     /// User meshes per instance id (GLB/OBJ/PLY bytes + file name), used instead of the
     /// image-to-3D role.
     pub uploaded_meshes: Vec<(u32, Vec<u8>, String)>,
@@ -75,7 +79,7 @@ pub struct SceneOptions {
 
 impl Default for SceneOptions {
     fn default() -> Self {
-        Self { instances: InstanceConfig::default(), relief: ReliefConfig::default(), layout: LayoutConfig::paper(), planes: PlaneFitConfig::default(), uploaded_meshes: Vec::new() }
+        Self { instances: InstanceConfig::default(), relief: ReliefConfig::default(), layout: LayoutConfig::paper(), planes: PlaneFitConfig::default(), depth_prior: Default::default(), uploaded_meshes: Vec::new() }
     }
 }
 
@@ -115,9 +119,9 @@ fn median(mut v: Vec<f32>) -> Option<f32> {
 ///
 /// # Errors
 /// [`StageError::Instances`] on size mismatches.
-pub fn instances(mask: &GrayImage, photo: &Rgba8Image, depth: &GrayF32Image, config: &InstanceConfig) -> Result<Vec<Instance>, StageError> {
+pub fn instances(mask: &GrayImage, photo: &Rgba8Image, depth: Option<&GrayF32Image>, config: &InstanceConfig) -> Result<Vec<Instance>, StageError> {
     let saliency = GrayF32Image { width: mask.width(), height: mask.height(), data: mask.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect() };
-    Ok(extract_instances(&saliency, photo, Some(depth), config)?.instances)
+    Ok(extract_instances(&saliency, photo, depth, config)?.instances)
 }
 
 /// One instance after occlusion completion.
@@ -131,6 +135,8 @@ pub struct CompletedInstance {
     pub photo: Rgba8Image,
     /// Depth inside `amodal_mask` (holes filled from the instance's own depth), 0 outside.
     pub depth: GrayF32Image,
+    /// Why the inpaint role could not complete it (then only the visible part is used).
+    pub error: Option<String>,
 }
 
 /// Occlusion completion (paper Sec. 3.1): the pixels within [`OCCLUSION_BAND_PX`] of the
@@ -138,8 +144,10 @@ pub struct CompletedInstance {
 /// inpaint role fills them on a padded crop (the rest of the photo is untouched) and the
 /// instance's own depth is extended over them.
 ///
+/// When the inpaint role fails, the instance keeps its visible part and `error` says why.
+///
 /// # Errors
-/// [`StageError::Model`] when the inpaint role fails.
+/// None at present (kept fallible for the roles' sake).
 pub fn complete_instance(index: usize, all: &[Instance], photo: &Rgba8Image, depth: &GrayF32Image, models: &Models) -> Result<CompletedInstance, StageError> {
     let inst = &all[index];
     let (w, h) = (photo.width, photo.height);
@@ -174,7 +182,13 @@ pub fn complete_instance(index: usize, all: &[Instance], photo: &Rgba8Image, dep
             image::Rgb([p[0], p[1], p[2]])
         });
         let crop_hole = GrayImage::from_fn(bbox.width(), bbox.height(), |x, y| image::Luma([if hole.get(bbox.x0 + x, bbox.y0 + y) { 255 } else { 0 }]));
-        let filled = models.inpaint.inpaint(&crop, &crop_hole, &format!("complete the occluded part of {}", inst.label))?;
+        let filled = match models.inpaint.inpaint(&crop, &crop_hole, &format!("complete the occluded part of {}", inst.label)) {
+            Ok(f) => f,
+            // Nothing to copy from (e.g. the crop is all hole): no completion for this instance.
+            Err(e) => {
+                return Ok(CompletedInstance { amodal_mask: inst.mask.clone(), completed_px: 0, photo: photo.clone(), depth: fill_invalid_depth_within(depth, &inst.mask), error: Some(e.to_string()) });
+            }
+        };
         for y in 0..bbox.height() {
             for x in 0..bbox.width() {
                 if hole.get(bbox.x0 + x, bbox.y0 + y) {
@@ -192,7 +206,7 @@ pub fn complete_instance(index: usize, all: &[Instance], photo: &Rgba8Image, dep
         }
     }
     let depth = fill_invalid_depth_within(&own_depth, &amodal_mask);
-    Ok(CompletedInstance { amodal_mask, completed_px, photo: out_photo, depth })
+    Ok(CompletedInstance { amodal_mask, completed_px, photo: out_photo, depth, error: None })
 }
 
 /// Back-projects the valid depth under `mask` and drops statistical outliers.
@@ -315,7 +329,12 @@ pub struct BackgroundOutput {
 pub fn background(photo: &Rgba8Image, depth: &GrayF32Image, instances: &[Instance], camera: &PinholeCamera, models: &Models, config: &PlaneFitConfig) -> Result<BackgroundOutput, StageError> {
     let (w, h) = (photo.width, photo.height);
     let objects = union_mask(instances, w, h).dilate(BACKGROUND_MARGIN_PX);
-    let object_free = if objects.area() > 0 { to_rgba(&models.inpaint.inpaint(&from_rgba(photo), &mask_to_gray(&objects), "remove all objects, empty scene")?) } else { photo.clone() };
+    let object_free = if objects.area() > 0 {
+        let filled = models.inpaint.inpaint(&from_rgba(photo), &mask_to_gray(&objects), "remove all objects, empty scene").map_err(|e| StageError::Background(format!("removing the objects: {e}")))?;
+        to_rgba(&filled)
+    } else {
+        photo.clone()
+    };
     let mut points = Vec::new();
     for y in 0..h {
         for x in 0..w {
