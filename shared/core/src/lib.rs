@@ -41,5 +41,8 @@ pub mod mesh;
 pub mod pose;
 pub mod scene;
 pub mod views;
+pub mod uv_atlas;
+pub mod materials;
+pub mod texturing;
 
 pub use glam;
