@@ -69,16 +69,20 @@ pub fn App() -> impl IntoView {
         <main class="app">
             <header class="bar">
                 <h1>"ZeroScene"</h1>
+                <UploadForm job=job set_job=set_job set_photo_url=set_photo_url />
                 <span class="hint">"drag: orbit · wheel: zoom · shift-drag or right-drag: pan"</span>
                 <StatusMessage status=status />
             </header>
             <div class="main-row">
-                <aside class="panel">
-                    <UploadForm job=job set_job=set_job set_photo_url=set_photo_url />
-                    <ProgressView job=job />
-                    <Outliner info=info />
-                    <Tools info=info />
-                </aside>
+                // The side panel appears once there is a job or a scene: until then the canvas
+                // keeps the whole width (the built-in test scene's browser test relies on it).
+                <Show when=move || job.get().state != "none" || info.get().is_some()>
+                    <aside class="panel">
+                        <ProgressView job=job />
+                        <Outliner info=info />
+                        <Tools info=info />
+                    </aside>
+                </Show>
                 <div class="viewport-wrap">
                     <canvas
                         id="viewport"
@@ -95,6 +99,7 @@ pub fn App() -> impl IntoView {
 }
 
 async fn run_job(upload: Upload, set_job: WriteSignal<Job>) {
+    dom::set_body_attribute("data-scene-error", "");
     set_scene_state("uploading");
     set_job.set(Job { state: "uploading".to_owned(), ..Default::default() });
     let id = match api::create_scene(&upload).await {
@@ -272,28 +277,30 @@ fn UploadForm(
         wasm_bindgen_futures::spawn_local(run_job(upload, set_job));
     };
     view! {
-        <form id="upload-form" class="section" on:submit=submit>
-            <h2>"New scene"</h2>
+        <form id="upload-form" class="upload" on:submit=submit>
             <label
                 class="drop"
+                title="choose or drop a photo (PNG or JPEG)"
                 on:dragover=|e: web_sys::DragEvent| e.prevent_default()
                 on:drop=on_drop
             >
-                <span>{move || if chosen.get().is_empty() { "Drop a photo here or choose one".to_owned() } else { chosen.get() }}</span>
+                <span class="chosen">{move || if chosen.get().is_empty() { "Photo:".to_owned() } else { chosen.get() }}</span>
                 <input id="photo-input" type="file" accept="image/png,image/jpeg" node_ref=photo_ref on:change=on_pick />
             </label>
-            <details>
-                <summary>"Depth and camera (optional)"</summary>
-                <label>"Depth map (16-bit PNG) " <input id="depth-input" type="file" accept="image/png" node_ref=depth_ref /></label>
-                <label>"Depth scale (m per unit) " <input id="depth-scale" type="text" placeholder="0.001" node_ref=scale_ref /></label>
-                <label>"Intrinsics fx,fy,cx,cy " <input id="intrinsics" type="text" placeholder="1066.8,1067.5,313.0,241.3" node_ref=intrinsics_ref /></label>
+            <details class="more">
+                <summary>"depth, camera…"</summary>
+                <div class="popover">
+                    <label>"Depth map (16-bit PNG) " <input id="depth-input" type="file" accept="image/png" node_ref=depth_ref /></label>
+                    <label>"Depth scale (m per unit) " <input id="depth-scale" type="text" placeholder="0.001" node_ref=scale_ref /></label>
+                    <label>"Intrinsics fx,fy,cx,cy (px) " <input id="intrinsics" type="text" placeholder="1066.8,1067.5,313.0,241.3" node_ref=intrinsics_ref /></label>
+                    <label class="open-glb">"Or open a scene GLB "
+                        <input id="glb-input" type="file" accept=".glb,model/gltf-binary" node_ref=glb_ref on:change=on_glb />
+                    </label>
+                </div>
             </details>
             <button id="upload-button" type="submit" disabled=busy>"Generate scene"</button>
-            <label class="open-glb">"or open a scene GLB "
-                <input id="glb-input" type="file" accept=".glb,model/gltf-binary" node_ref=glb_ref on:change=on_glb />
-            </label>
             <Show when=move || check.get().is_some()>
-                <p class="error" id="upload-error">{move || check.get().unwrap_or_default()}</p>
+                <p class="error toast" id="upload-error">{move || check.get().unwrap_or_default()}</p>
             </Show>
         </form>
     }

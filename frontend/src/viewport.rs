@@ -15,6 +15,7 @@ use glam::{Mat4, Vec2, Vec3, Vec4};
 use zeroscene_core::edit::{self, EditableScene, GizmoMode};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::{AssetKind, Scene};
+use zeroscene_gpu::gpu_types::LineVertex;
 use zeroscene_gpu::renderer::{MeshDraw, MeshId, Renderer, ViewCamera};
 use zeroscene_gpu::test_scene::TestScene;
 use zeroscene_gpu::{FrameSettings, OrbitCamera};
@@ -82,7 +83,7 @@ enum Drag {
 }
 
 /// Linear RGB the selected asset's base colour is blended towards.
-const HIGHLIGHT_RGB: [f32; 3] = [1.0, 0.55, 0.1];
+const HIGHLIGHT_RGB: [f32; 3] = [1.0, 0.85, 0.25];
 
 /// One row of the outliner.
 #[derive(Debug, Clone, PartialEq)]
@@ -132,6 +133,36 @@ struct Loaded {
     mode: GizmoMode,
     axis: char,
     camera_view: bool,
+    /// Grid under the scene and the world axes (made on load).
+    grid: Vec<LineVertex>,
+}
+
+const GRID_RGBA: [f32; 4] = [0.23, 0.25, 0.30, 1.0];
+const AXIS_RGBA: [[f32; 4]; 3] = [[0.92, 0.25, 0.25, 1.0], [0.35, 0.85, 0.35, 1.0], [0.3, 0.5, 1.0, 1.0]];
+
+/// A grid of `2 * HALF_LINES + 1` lines each way in the world xz plane at the bottom of
+/// `bounds`, with a spacing of a power of ten fitted to the scene size, and the x/y/z axes at
+/// its centre.
+fn grid_lines((lo, hi): (Vec3, Vec3)) -> Vec<LineVertex> {
+    const HALF_LINES: i32 = 10;
+    let size = (hi - lo).max_element().max(1e-3);
+    let step = 10f32.powf((size / 4.0).log10().floor());
+    let centre = Vec3::new(((lo.x + hi.x) * 0.5 / step).round() * step, lo.y, ((lo.z + hi.z) * 0.5 / step).round() * step);
+    let extent = HALF_LINES as f32 * step;
+    let v = |p: Vec3, color: [f32; 4]| LineVertex { position_in_world: p.to_array(), color };
+    let mut out = Vec::new();
+    for i in -HALF_LINES..=HALF_LINES {
+        let o = i as f32 * step;
+        out.push(v(centre + Vec3::new(o, 0.0, -extent), GRID_RGBA));
+        out.push(v(centre + Vec3::new(o, 0.0, extent), GRID_RGBA));
+        out.push(v(centre + Vec3::new(-extent, 0.0, o), GRID_RGBA));
+        out.push(v(centre + Vec3::new(extent, 0.0, o), GRID_RGBA));
+    }
+    for (k, axis) in [Vec3::X, Vec3::Y, Vec3::Z].into_iter().enumerate() {
+        out.push(v(centre, AXIS_RGBA[k]));
+        out.push(v(centre + 2.0 * step * axis, AXIS_RGBA[k]));
+    }
+    out
 }
 
 impl Loaded {
@@ -257,7 +288,18 @@ pub fn load_scene(scene: Scene) -> Result<Vec<String>, String> {
                 mode: GizmoMode::Translate,
                 axis: 'x',
                 camera_view: false,
+                grid: Vec::new(),
             });
+            if let Some(l) = v.loaded.as_mut() {
+                let bounds = l
+                    .edit
+                    .scene
+                    .assets
+                    .iter()
+                    .filter_map(|a| edit::world_bounds(&a.mesh, &edit::world_from_object(&a.camera_from_object)))
+                    .reduce(|(a, b), (c, d)| (a.min(c), b.max(d)));
+                l.grid = bounds.map(grid_lines).unwrap_or_default();
+            }
             frame_all(&mut v);
             notify(&v);
         }
@@ -379,7 +421,7 @@ impl Viewport {
                 let f = &mut mesh.material.base_color_factor;
                 // Blend towards the highlight colour; keep texture detail visible.
                 for (k, h) in HIGHLIGHT_RGB.iter().enumerate() {
-                    f[k] = 0.5 * f[k] + 0.5 * h;
+                    f[k] = 0.35 * f[k] + 0.65 * h;
                 }
                 match self.renderer.upload_mesh(&mesh) {
                     Ok(m) => {
@@ -389,6 +431,21 @@ impl Viewport {
                 }
             }
         }
+        let mut lines = l.grid.clone();
+        if let Some(a) = l.selected.as_ref().and_then(|id| l.edit.scene.assets.iter().find(|a| &a.id == id)) {
+            if let Some((lo, hi)) = edit::world_bounds(&a.mesh, &edit::world_from_object(&a.camera_from_object)) {
+                let (c, r) = (0.5 * (lo + hi), 0.5 * (hi - lo).length() + 0.01);
+                let k = match l.axis {
+                    'y' => 1,
+                    'z' => 2,
+                    _ => 0,
+                };
+                let axis = l.axis_in_world();
+                lines.push(LineVertex { position_in_world: (c - 1.5 * r * axis).to_array(), color: AXIS_RGBA[k] });
+                lines.push(LineVertex { position_in_world: (c + 1.5 * r * axis).to_array(), color: AXIS_RGBA[k] });
+            }
+        }
+        self.renderer.set_lines(&lines);
         l.edit
             .scene
             .assets

@@ -95,6 +95,7 @@ try {
   if (opt.depth) await page.setInputFiles("#depth-input", opt.depth);
   if (opt["depth-scale"]) await page.fill("#depth-scale", opt["depth-scale"]);
   if (opt.intrinsics) await page.fill("#intrinsics", opt.intrinsics);
+  await page.click("details summary"); // close the popover again: it lies over the canvas
   await page.click("#upload-button");
   const seenStates = new Set();
   const deadline = Date.now() + timeoutMs;
@@ -114,6 +115,18 @@ try {
   await settle(page);
   result.uploadPixels = await drawnPixels(page, path.join(outDir, "upload.png"));
   delete result.uploadPixels.hits;
+  // Camera view: the viewer looks through the input camera, the photo lies over the canvas.
+  if (await page.isEnabled("#camera-view")) {
+    await page.click("#camera-view");
+    await settle(page);
+    await page.waitForSelector("#photo-overlay", { timeout: 5000 });
+    const ov = await page.locator("#photo-overlay").boundingBox();
+    const cv = await page.locator("#viewport").boundingBox();
+    result.cameraView = { state: (await body(page)).cameraView, overlay: ov, canvas: cv };
+    await page.locator(".viewport-wrap").screenshot({ path: path.join(outDir, "camera-view.png") });
+    await page.click("#camera-view");
+    await settle(page);
+  }
 
   // 3. Editing an opened scene GLB: click an asset, drag it along x, undo, redo, download.
   await page.setInputFiles("#glb-input", opt.glb);
@@ -176,6 +189,15 @@ try {
   await page.keyboard.press("Control+z");
   await settle(page);
   result.countAfterUndoDelete = Number((await body(page)).assetCount);
+
+  // 5. Cancel: a second upload, cancelled while it runs.
+  await page.setInputFiles("#photo-input", opt.photo);
+  await page.click("#upload-button");
+  await page.waitForSelector("#cancel-button", { timeout: 30000 });
+  await page.waitForFunction(() => ["queued", "running"].includes(document.body.dataset.sceneState), null, { timeout: 30000, polling: 50 });
+  await page.click("#cancel-button");
+  await page.waitForFunction(() => ["cancelled", "loaded", "failed"].includes(document.body.dataset.sceneState), null, { timeout: 60000, polling: 100 });
+  result.afterCancel = { state: (await body(page)).sceneState, message: await page.textContent("#job-error").catch(() => null) };
 } catch (e) {
   result.error = String(e && e.message ? e.message : e);
 } finally {

@@ -13,6 +13,7 @@
 //! 4. The scene and the selected asset are downloaded (blob URL, playwright download event);
 //!    both pass the Khronos glTF validator and load in three.js, and the downloaded scene holds
 //!    the edited pose.
+//! 5. A second upload is cancelled with the page's button while it runs.
 //!
 //! Requires what `browser_e2e.rs` requires (web build, server binary, `npm ci` in tests/browser
 //! and tests/js, Chromium) plus the eval data (`ZEROSCENE_EVAL_DATA`).
@@ -188,6 +189,14 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         assert!(r["uploadPixels"]["fraction"].as_f64().unwrap_or(0.0) > 0.01, "the uploaded scene's assets are not drawn: {}", r["uploadPixels"]);
     }
     eprintln!("upload to loaded scene: {} ms, {server_assets} assets", r["uploadMs"]);
+    if doc.pointer("/document/scene/camera").is_some_and(|c| !c.is_null()) {
+        assert_eq!(r["cameraView"]["state"], "1", "camera view: {:#}", r["cameraView"]);
+        let (ov, cv) = (&r["cameraView"]["overlay"], &r["cameraView"]["canvas"]);
+        for k in ["x", "y", "width", "height"] {
+            let (a, b) = (ov[k].as_f64().unwrap_or(-1.0), cv[k].as_f64().unwrap_or(-2.0));
+            assert!((a - b).abs() < 1.0, "the photo overlay does not cover the canvas ({k}: {a} vs {b})");
+        }
+    }
 
     // 3. Editing.
     assert_eq!(r["opened"]["assetCount"], 3);
@@ -225,5 +234,9 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     assert_eq!(r["assetDownloadName"], format!("{selected}.glb"));
     let asset_path = PathBuf::from(r["assetDownload"].as_str().expect("asset download"));
     validate_and_load(&asset_path);
+
+    // 5. Cancel.
+    assert_eq!(r["afterCancel"]["state"], "cancelled", "{:#}", r["afterCancel"]);
+    assert!(r["afterCancel"]["message"].as_str().unwrap_or("").contains("cancel"), "{:#}", r["afterCancel"]);
     assert!(started.elapsed() < Duration::from_secs(170), "the browser flow took {:?}", started.elapsed());
 }

@@ -205,3 +205,22 @@ pub struct LayoutContributionGpu {
     pub extra: [f32; 4],
 }
 const _: () = assert!(std::mem::size_of::<LayoutContributionGpu>() == 80);
+
+/// Twin of `LineInput` in `shaders/lines.wgsl` (vertex buffer, step mode vertex): a line-list
+/// vertex in world coordinates with an sRGB-encoded colour.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct LineVertex {
+    pub position_in_world: [f32; 3],
+    pub color: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<LineVertex>() == 28);
+
+impl LineVertex {
+    /// The vertex buffer layout (locations 0 and 1).
+    pub const LAYOUT: wgpu::VertexBufferLayout<'static> = wgpu::VertexBufferLayout {
+        array_stride: std::mem::size_of::<LineVertex>() as u64,
+        step_mode: wgpu::VertexStepMode::Vertex,
+        attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x4],
+    };
+}

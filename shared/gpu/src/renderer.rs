@@ -10,7 +10,7 @@ use wgpu::util::DeviceExt;
 use zeroscene_core::mesh::{Mesh, MeshError, Rgba8Image};
 
 use crate::camera::OrbitCamera;
-use crate::gpu_types::{CameraUniform, InstanceRaw, MaterialUniform, Vertex};
+use crate::gpu_types::{CameraUniform, InstanceRaw, LineVertex, MaterialUniform, Vertex};
 use crate::shaders;
 
 /// Depth buffer format.
@@ -114,6 +114,9 @@ pub struct Renderer {
     instance_buffer: wgpu::Buffer,
     instance_capacity: usize,
     depth: Option<(wgpu::TextureView, u32, u32)>,
+    line_pipeline: wgpu::RenderPipeline,
+    /// Line-list vertices drawn after the meshes (see [`Renderer::set_lines`]).
+    lines: Option<(wgpu::Buffer, u32)>,
 }
 
 impl std::fmt::Debug for Renderer {
@@ -216,6 +219,39 @@ impl Renderer {
                 cache: None,
             })
         };
+        let line_module = shaders::create_module(device, &shaders::LINES);
+        let line_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("lines"),
+            bind_group_layouts: &[Some(&camera_layout)],
+            immediate_size: 0,
+        });
+        let line_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("lines"),
+            layout: Some(&line_layout),
+            vertex: wgpu::VertexState {
+                module: &line_module,
+                entry_point: Some(shaders::VERTEX_ENTRY),
+                compilation_options: Default::default(),
+                buffers: &[Some(LineVertex::LAYOUT)],
+            },
+            primitive: wgpu::PrimitiveState { topology: wgpu::PrimitiveTopology::LineList, ..Default::default() },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::LessEqual),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &line_module,
+                entry_point: Some(shaders::FRAGMENT_ENTRY),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState { format: color_format, blend: None, write_mask: wgpu::ColorWrites::ALL })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
         let pipeline_culled = make_pipeline(Some(wgpu::Face::Back));
         let pipeline_double_sided = make_pipeline(None);
         let camera_buffer = device.create_buffer(&wgpu::BufferDescriptor {
@@ -253,7 +289,23 @@ impl Renderer {
             instance_buffer,
             instance_capacity,
             depth: None,
+            line_pipeline,
+            lines: None,
         }
+    }
+
+    /// Sets the line list (pairs of vertices, world frame) drawn after the meshes in every
+    /// frame until replaced; an empty slice draws no lines (the default).
+    pub fn set_lines(&mut self, vertices: &[LineVertex]) {
+        let count = (vertices.len() / 2 * 2) as u32;
+        self.lines = (count > 0).then(|| {
+            let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("lines"),
+                contents: bytemuck::cast_slice(&vertices[..count as usize]),
+                usage: wgpu::BufferUsages::VERTEX,
+            });
+            (buffer, count)
+        });
     }
 
     /// The colour format the pipelines were built for.
@@ -510,6 +562,11 @@ impl Renderer {
                     pass.draw_indexed(0..mesh.index_count, 0, first_instance..first_instance + count);
                 }
                 first_instance += count;
+            }
+            if let Some((buffer, count)) = &self.lines {
+                pass.set_pipeline(&self.line_pipeline);
+                pass.set_vertex_buffer(0, buffer.slice(..));
+                pass.draw(0..*count, 0..1);
             }
         }
         self.queue.submit([encoder.finish()]);

@@ -68,8 +68,15 @@ pub const LAYOUT_CHAMFER: ShaderEntry = ShaderEntry {
     is_pipeline: true,
 };
 
+/// Coloured lines of the viewer (grid, axes, gizmo axis): `vs_main`/`fs_main`.
+pub const LINES: ShaderEntry = ShaderEntry {
+    file_name: "lines.wgsl",
+    source: include_str!("../../../shaders/lines.wgsl"),
+    is_pipeline: true,
+};
+
 /// Every registered shader.
-pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT, LAYOUT_CHAMFER];
+pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT, LAYOUT_CHAMFER, LINES];
 
 /// Vertex entry point used by every pipeline.
 pub const VERTEX_ENTRY: &str = "vs_main";
