@@ -63,6 +63,9 @@ async fn main() -> anyhow::Result<()> {
         workers: 1,
         max_queued: jobs as usize + 10,
         max_upload_mib: 40,
+        // The load test measures the server, not the layout: a short schedule.
+        layout_epochs: Some(1),
+        layout_iterations: Some(50),
     };
     // The default models read ISNet from the workspace's data dir; `--embedded 1` uses the
     // embedded defaults only (no ONNX Runtime in the process).

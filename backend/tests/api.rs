@@ -26,6 +26,9 @@ fn args(data_dir: std::path::PathBuf) -> ServeArgs {
         workers: 1,
         max_queued: 64,
         max_upload_mib: 1,
+        // A short layout schedule: the paper's takes long in the dev profile.
+        layout_epochs: Some(1),
+        layout_iterations: Some(50),
     }
 }
 
@@ -119,7 +122,13 @@ async fn upload_progress_document_and_assets() {
     assert_eq!(d["point_count"].as_u64(), Some(64 * 48));
     let stages = d["stages"].as_array().unwrap();
     assert_eq!(stages.len(), 9);
-    assert_eq!(stages[4]["status"], "not_available");
+    // Every stage runs (instances, meshes, layout, background included).
+    assert_eq!(stages[4]["stage"], "instances");
+    assert!(stages.iter().all(|s| s["status"] == "done" || s["status"] == "skipped"), "{stages:?}");
+    // The red square is one instance with its own foreground asset.
+    assert_eq!(d["instances"].as_array().map(Vec::len), Some(1), "{}", d["instances"]);
+    let object = d["instances"][0]["object"].as_str().unwrap().to_owned();
+    assert!(d["scene"]["assets"].as_array().unwrap().iter().any(|a| a["id"] == object.as_str() && a["kind"] == "foreground"));
     assert_eq!(stages[8]["status"], "done");
     // The red square is about 1/9 of the image.
     let fg = d["foreground_fraction"].as_f64().unwrap();
@@ -140,14 +149,20 @@ async fn upload_progress_document_and_assets() {
     assert_eq!(glb.status(), 200);
     assert_eq!(glb.headers()["content-type"], "model/gltf-binary");
     assert!(glb.bytes().await.unwrap().starts_with(b"glTF"));
-    let r = client.get(format!("{base}/api/scenes/{id}/objects/object-1/object.glb")).send().await.unwrap();
+    let r = client.get(format!("{base}/api/scenes/{id}/objects/{object}/object.glb")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert!(r.bytes().await.unwrap().starts_with(b"glTF"));
+    let r = client.get(format!("{base}/api/scenes/{id}/objects/object-999/object.glb")).send().await.unwrap();
     assert_eq!(r.status(), 404);
     // Not on the fixed list: 404, whatever the path looks like.
     for name in ["..%2F..%2Fzeroscene.sqlite3", "input-photo.bin", "scene.json"] {
         let r = client.get(format!("{base}/api/scenes/{id}/assets/{name}")).send().await.unwrap();
         assert_eq!(r.status(), 404, "{name}");
     }
-    let r = client.post(format!("{base}/api/scenes/{id}/objects/object-1/stages/layout")).send().await.unwrap();
+    // Per-object re-runs are not implemented yet: a known object gets 501, an unknown one 404.
+    let r = client.post(format!("{base}/api/scenes/{id}/objects/{object}/stages/layout")).send().await.unwrap();
+    assert_eq!(r.status(), 501);
+    let r = client.post(format!("{base}/api/scenes/{id}/objects/object-999/stages/layout")).send().await.unwrap();
     assert_eq!(r.status(), 404);
     let r = client.post(format!("{base}/api/scenes/{id}/objects/object-1/stages/nonsense")).send().await.unwrap();
     assert_eq!(r.status(), 400);

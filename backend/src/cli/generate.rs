@@ -12,11 +12,7 @@ use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progres
 /// # Errors
 /// A malformed `--mesh` or an unreadable mesh file.
 pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions> {
-    let mut options = PipelineOptions::default();
-    let layout = &mut options.scene.layout;
-    if args.layout_epochs.is_some() || args.layout_iterations.is_some() {
-        *layout = layout.clone().with_schedule(args.layout_epochs.unwrap_or(layout.epochs), args.layout_iterations.unwrap_or(layout.iterations_per_epoch));
-    }
+    let mut options = PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations);
     for m in &args.meshes {
         let (id, path) = m.split_once('=').with_context(|| format!("--mesh `{m}`: expected ID=PATH"))?;
         let id: u32 = id.trim().parse().with_context(|| format!("--mesh `{m}`: ID must be an instance number"))?;

@@ -36,6 +36,12 @@ pub struct ServeArgs {
     /// Largest upload per file, in MiB.
     #[arg(long, default_value_t = 40)]
     pub max_upload_mib: usize,
+    /// Layout restarts per object (default: the paper's 20; relief meshes use one).
+    #[arg(long)]
+    pub layout_epochs: Option<usize>,
+    /// Layout iterations per restart (default: the paper's 2,000).
+    #[arg(long)]
+    pub layout_iterations: Option<usize>,
 }
 
 /// A started server.
@@ -71,7 +77,7 @@ pub async fn start(args: &ServeArgs, models: Option<Models>) -> anyhow::Result<S
         }
     };
     let limits = InputLimits { max_upload_bytes: args.max_upload_mib * 1024 * 1024, ..InputLimits::default() };
-    let config = JobsConfig { data_dir: data_dir.clone(), workers: args.workers, max_queued: args.max_queued, limits };
+    let config = JobsConfig { data_dir: data_dir.clone(), workers: args.workers, max_queued: args.max_queued, limits, pipeline: crate::pipeline::PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations) };
     let jobs = tokio::task::spawn_blocking(move || Jobs::start(config, models)).await??;
     let static_dir = args.static_dir.clone().unwrap_or_else(|| super::workspace_root().join("target/web"));
     let token = args.token.clone().filter(|t| !t.is_empty());

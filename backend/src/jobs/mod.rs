@@ -34,6 +34,8 @@ pub struct JobsConfig {
     /// Most jobs waiting in the queue; further uploads get 503 `queue_full`.
     pub max_queued: usize,
     pub limits: InputLimits,
+    /// Pipeline options of every job (e.g. a shorter layout schedule than the paper's).
+    pub pipeline: pipeline::PipelineOptions,
 }
 
 /// Why a job could not be accepted.
@@ -266,7 +268,7 @@ impl Jobs {
             }
             self.event(id, v);
         };
-        let output = pipeline::run(&input, &self.0.models, &self.0.config.limits, &sink, token).map_err(JobFailure::pipeline)?;
+        let output = pipeline::run_with_options(&input, &self.0.config.pipeline, &self.0.models, &self.0.config.limits, &sink, token).map_err(JobFailure::pipeline)?;
         for (file, bytes) in &output.files {
             store::write_atomic(&store.file_path(id, file.file_name()).map_err(JobFailure::store)?, bytes).map_err(JobFailure::store)?;
         }

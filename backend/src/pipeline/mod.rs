@@ -286,6 +286,18 @@ pub struct PipelineOptions {
     pub scene: scene_stages::SceneOptions,
 }
 
+impl PipelineOptions {
+    /// The paper's options with the layout schedule overridden where given (the 2D term keeps
+    /// starting at 60 % of each epoch, as in the paper's 1,200 / 2,000).
+    pub fn with_layout_schedule(mut self, epochs: Option<usize>, iterations_per_epoch: Option<usize>) -> Self {
+        if epochs.is_some() || iterations_per_epoch.is_some() {
+            let l = &self.scene.layout;
+            self.scene.layout = l.clone().with_schedule(epochs.unwrap_or(l.epochs), iterations_per_epoch.unwrap_or(l.iterations_per_epoch));
+        }
+        self
+    }
+}
+
 /// What the scene document says about one instance.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InstanceDoc {

@@ -115,11 +115,24 @@ fn median(mut v: Vec<f32>) -> Option<f32> {
     Some(v[v.len() / 2])
 }
 
+/// Reference image area of [`InstanceConfig`]'s pixel thresholds (core tunes them for 640x480).
+pub const INSTANCE_REFERENCE_PIXELS: f32 = 640.0 * 480.0;
+
+/// `config` with its area thresholds scaled by the image area over
+/// [`INSTANCE_REFERENCE_PIXELS`] (at least 16 pixels), so that small and large photos keep the
+/// same minimum object size relative to the frame.
+pub fn scaled_instance_config(config: &InstanceConfig, width: u32, height: u32) -> InstanceConfig {
+    let f = (width as f32 * height as f32) / INSTANCE_REFERENCE_PIXELS;
+    let scale = |v: usize| ((v as f32 * f).round() as usize).max(16);
+    InstanceConfig { min_area_px: scale(config.min_area_px), min_fragment_px: scale(config.min_fragment_px), ..config.clone() }
+}
+
 /// Instances from the segment role's soft mask (saliency = mask / 255), the photo and depth.
 ///
 /// # Errors
 /// [`StageError::Instances`] on size mismatches.
 pub fn instances(mask: &GrayImage, photo: &Rgba8Image, depth: Option<&GrayF32Image>, config: &InstanceConfig) -> Result<Vec<Instance>, StageError> {
+    let config = &scaled_instance_config(config, mask.width(), mask.height());
     let saliency = GrayF32Image { width: mask.width(), height: mask.height(), data: mask.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect() };
     Ok(extract_instances(&saliency, photo, depth, config)?.instances)
 }
