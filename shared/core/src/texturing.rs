@@ -367,13 +367,62 @@ pub fn texture_mesh(mesh: &Mesh, prompt: &str, stages: &TexturingStages<'_>, con
     let view_disagreement = view_disagreement(&atlas, &inputs, &config.backproject)?;
     let covered = atlas.covered.iter().filter(|&&c| c).count().max(1);
     let seen_fraction = result.confidence.iter().filter(|&&c| c > 0.0).count() as f32 / covered as f32;
-    let mut base_color = fill_unseen_push_pull(&result);
+    let mut filled = result.clone();
+    dilate_seen(&mut filled, GUTTER_TEXELS);
+    let mut base_color = fill_unseen_push_pull(&filled);
     for px in &mut base_color.pixels {
         px[3] = 255;
     }
     let object_size = (hi - lo).length();
     let (metallic_roughness, normal) = estimate_pbr_maps(&base_color, &atlas, &ProceduralMaterial::from_prompt(prompt, object_size), config.normal_strength);
     Ok(TexturingResult { base_color, metallic_roughness, normal, views, view_images, masks, seen_fraction, view_disagreement, implementations })
+}
+
+/// Texels of gutter grown around the seen texels before push-pull (bilinear sampling at chart
+/// borders then reads the border colour, not a coarse pyramid average).
+pub const GUTTER_TEXELS: u32 = 8;
+
+/// Grows the seen region by `iterations` rings: an unseen texel with seen 8-neighbours takes
+/// their mean colour (and a tiny confidence, so push-pull keeps it).
+pub fn dilate_seen(result: &mut crate::backproject::BackprojectResult, iterations: u32) {
+    let (w, h) = (result.width as i64, result.height as i64);
+    for _ in 0..iterations {
+        let mut updates = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let i = (y * w + x) as usize;
+                if result.confidence[i] > 0.0 {
+                    continue;
+                }
+                let (mut sum, mut n) = ([0.0f32; 4], 0u32);
+                for dy in -1..=1i64 {
+                    for dx in -1..=1i64 {
+                        let (nx, ny) = (x + dx, y + dy);
+                        if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                            continue;
+                        }
+                        let j = (ny * w + nx) as usize;
+                        if result.confidence[j] > 0.0 {
+                            for k in 0..4 {
+                                sum[k] += result.color[j][k];
+                            }
+                            n += 1;
+                        }
+                    }
+                }
+                if n > 0 {
+                    updates.push((i, sum.map(|v| v / n as f32)));
+                }
+            }
+        }
+        if updates.is_empty() {
+            break;
+        }
+        for (i, c) in updates {
+            result.color[i] = c;
+            result.confidence[i] = 1e-6;
+        }
+    }
 }
 
 /// Mean over texels seen by at least two views of the confidence-weighted standard deviation of

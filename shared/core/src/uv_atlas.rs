@@ -342,6 +342,9 @@ pub fn unwrap_uvs(mesh: &Mesh, config: &UvAtlasConfig) -> Result<UvAtlasResult, 
             }
         }
     }
+    for a in &mut adjacency {
+        a.sort_unstable();
+    }
     // Degenerate faces get their own tiny charts with any axis; skip them in growing.
     let good: Vec<usize> = (0..nt).filter(|&t| areas[t] > 0.0 && normals[t].length_squared() > 0.5).collect();
     let mut pending = vec![(good, config.max_chart_angle_deg)];
