@@ -3,6 +3,8 @@
 //! background must come out as separate planes at the right scale, progress must be ordered
 //! and cancellation must stop the run.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
+
 use std::sync::Mutex;
 
 use glam::{Quat, Vec3};

@@ -3,6 +3,8 @@
 //! objects each get a foreground asset placed near them, the background has a plane, and the
 //! GLB carries every asset as its own node.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
+
 use std::path::PathBuf;
 use std::process::Command;
 

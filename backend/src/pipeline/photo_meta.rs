@@ -182,6 +182,7 @@ pub(crate) mod tests {
 
     /// A JPEG with an EXIF focal length and a GDepth depth map (8-bit PNG, `format`), the depth
     /// data split over the main and extended XMP packets when `extended`.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn depth_jpeg(w: u32, h: u32, depth_png: &[u8], format: &str, near: f32, far: f32, focal35: u16, extended: bool) -> Vec<u8> {
         let photo = image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 7) as u8, (y * 5) as u8, 90]));
         let mut jpeg = Vec::new();
