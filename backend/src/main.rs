@@ -24,6 +24,8 @@ enum Command {
     Eval(cli::eval::EvalArgs),
     /// Run the whole pipeline on an evaluation frame (no labels given) and print metrics.
     EvalPipeline(cli::eval_pipeline::EvalPipelineArgs),
+    /// Texture a mesh from a text prompt (paper Sec. 3.3) and write a GLB.
+    Texture(cli::texture::TextureArgs),
     // --- more subcommands: add a variant here (one line each), e.g.
     // Texture(cli::texture::TextureArgs),
 }
@@ -40,6 +42,7 @@ fn main() -> anyhow::Result<()> {
         Command::Layout(args) => cli::layout::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::EvalPipeline(args) => cli::eval_pipeline::run(args),
+        Command::Texture(args) => cli::texture::run(args),
         // --- and dispatch it here (one line each), e.g.
         // Command::Texture(args) => cli::texture::run(args),
     }

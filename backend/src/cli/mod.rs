@@ -6,6 +6,7 @@ pub mod eval_pipeline;
 pub mod generate;
 pub mod layout;
 pub mod serve;
+pub mod texture;
 
 use std::path::{Path, PathBuf};
 

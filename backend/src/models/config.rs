@@ -68,6 +68,7 @@ pub enum RoleConfig {
     Onnx(OnnxConfig),
     Openai(OpenAiConfig),
     Hunyuan3d(Hunyuan3dConfig),
+    Comfyui(super::comfyui::ComfyUiConfig),
 }
 
 impl RoleConfig {
@@ -77,6 +78,7 @@ impl RoleConfig {
             RoleConfig::Onnx(_) => "onnx",
             RoleConfig::Openai(_) => "openai",
             RoleConfig::Hunyuan3d(_) => "hunyuan3d",
+            RoleConfig::Comfyui(_) => "comfyui",
         }
     }
 }

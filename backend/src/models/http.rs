@@ -38,7 +38,7 @@ pub fn install_crypto_provider() {
 }
 
 /// A reqwest client plus the runtime that drives it.
-struct HttpClient {
+pub(crate) struct HttpClient {
     service: String,
     client: reqwest::Client,
     runtime: tokio::runtime::Runtime,
@@ -46,7 +46,7 @@ struct HttpClient {
 }
 
 impl HttpClient {
-    fn new(service: &str, policy: HttpPolicy) -> Result<Self, ModelError> {
+    pub(crate) fn new(service: &str, policy: HttpPolicy) -> Result<Self, ModelError> {
         install_crypto_provider();
         let cfg = |e: String| ModelError::Config(format!("{service}: {e}"));
         if !(policy.timeout_s.is_finite() && policy.timeout_s > 0.0) {
@@ -61,12 +61,12 @@ impl HttpClient {
         Ok(Self { service: service.to_owned(), client, runtime, policy })
     }
 
-    fn remote(&self, reason: impl Into<String>) -> ModelError {
+    pub(crate) fn remote(&self, reason: impl Into<String>) -> ModelError {
         ModelError::Remote { service: self.service.clone(), reason: reason.into() }
     }
 
     /// Sends the request that `build` makes, retrying transient failures; returns status and body.
-    fn send(&self, build: &(dyn Fn(&reqwest::Client) -> Result<reqwest::RequestBuilder, ModelError> + Sync)) -> Result<Vec<u8>, ModelError> {
+    pub(crate) fn send(&self, build: &(dyn Fn(&reqwest::Client) -> Result<reqwest::RequestBuilder, ModelError> + Sync)) -> Result<Vec<u8>, ModelError> {
         self.runtime.block_on(async {
             let mut backoff = Duration::from_millis(self.policy.backoff_ms);
             let mut attempt = 0u32;
@@ -107,7 +107,7 @@ impl HttpClient {
     }
 }
 
-fn png_bytes(img: image::DynamicImage) -> Result<Vec<u8>, ModelError> {
+pub(crate) fn png_bytes(img: image::DynamicImage) -> Result<Vec<u8>, ModelError> {
     let mut out = Vec::new();
     img.write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).map_err(|e| ModelError::BadOutput(e.to_string()))?;
     Ok(out)

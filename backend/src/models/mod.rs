@@ -5,10 +5,12 @@
 //! `implementation()` names what runs (e.g. `onnx:isnet`, `http:hunyuan3d`, `embedded:lanczos3`);
 //! the API and the progress events report it.
 
+pub mod comfyui;
 pub mod config;
 pub mod embedded;
 pub mod http;
 pub mod onnx;
+pub mod openai_images;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -197,6 +199,8 @@ impl Models {
             models.text_to_image = match c.clone() {
                 RoleConfig::Embedded => models.text_to_image,
                 RoleConfig::Onnx(o) => Arc::new(onnx::OnnxConditionToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                RoleConfig::Comfyui(c) => Arc::new(comfyui::ComfyUi::new(c)?),
+                RoleConfig::Openai(o) => Arc::new(openai_images::OpenAiTextureEdit::new(o)?),
                 other => return Err(bad("text_to_image", other.kind())),
             };
         }

@@ -1,0 +1,259 @@
+//! `zeroscene texture MESH --prompt TEXT -o OUT.glb`: texture editing from a text prompt (paper
+//! Sec. 3.3), headless. Loads the mesh (GLB, glTF, OBJ, PLY), unwraps UVs when it has none,
+//! runs [`zeroscene_core::texturing::texture_mesh`] with the configured roles (text-to-image,
+//! delight, super-resolution) and writes the base colour, metallic-roughness and normal textures
+//! into a GLB.
+//!
+//! Roles: `text_to_image` configured (ComfyUI, OpenAI-compatible, ONNX) is used through
+//! [`RoleGenerator`]; otherwise the embedded procedural materials
+//! ([`zeroscene_core::texturing::ProceduralGenerator`]). The procedural generator paints albedo
+//! with no baked lighting, so the delight role runs only for real generators.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::Context;
+use image::RgbImage;
+use zeroscene_core::formats::load_asset;
+use zeroscene_core::materials::ProceduralMaterial;
+use zeroscene_core::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::pose::Similarity;
+use zeroscene_core::scene::{Asset, AssetKind};
+use zeroscene_core::texturing::{
+    texture_mesh, CpuConditionRenderer, GeneratorError, ImageStage, ProceduralGenerator, TexturingConfig, TexturingResult, TexturingStages, ViewGenerator,
+    ViewRequest,
+};
+use zeroscene_core::uv_atlas::{has_usable_uvs, unwrap_uvs, UvAtlasConfig};
+use zeroscene_core::views::ViewSetConfig;
+
+use crate::models::comfyui::{request_images, to_rgba8};
+use crate::models::{Delighter, SuperResolver, TextToImage};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct TextureArgs {
+    /// The mesh (GLB, glTF, OBJ, PLY).
+    pub mesh: PathBuf,
+    /// What the texture should look like (material and colour words drive the embedded default).
+    #[arg(long)]
+    pub prompt: String,
+    /// Output GLB.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Number of views, the first N of the paper's 10 (6 principal, then 4 oblique).
+    #[arg(long, default_value_t = 10)]
+    pub views: usize,
+    /// Generation resolution of each view (pixels).
+    #[arg(long, default_value_t = 1024)]
+    pub resolution: u32,
+    /// Output texture size (texels).
+    #[arg(long, default_value_t = 2048)]
+    pub texture_size: u32,
+    /// Super-resolve the views to this size before back-projection (paper: 2K); 0 = off.
+    #[arg(long, default_value_t = 2048)]
+    pub super_resolution: u32,
+    /// Generate every view independently (the paper's ablation) instead of mask-guided progression.
+    #[arg(long)]
+    pub no_progressive: bool,
+    /// Multiply positions by this factor first (e.g. 0.001 for meshes in millimetres).
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f32,
+    /// Confidence is zero beyond this angle between normal and view direction (paper: 60).
+    #[arg(long, default_value_t = 60.0)]
+    pub max_angle_deg: f32,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
+    #[arg(long)]
+    pub models: Option<PathBuf>,
+}
+
+/// A configured text-to-image role as a texturing generator.
+pub struct RoleGenerator(pub Arc<dyn TextToImage>);
+
+impl ViewGenerator for RoleGenerator {
+    fn implementation(&self) -> String {
+        self.0.implementation()
+    }
+    fn generate(&self, r: &ViewRequest<'_>) -> Result<Rgba8Image, GeneratorError> {
+        let (condition, known, mask) = request_images(r);
+        self.0
+            .generate(r.prompt, &condition, Some((&known, &mask)))
+            .map(|img| to_rgba8(&img))
+            .map_err(|e| GeneratorError { implementation: self.0.implementation(), reason: e.to_string() })
+    }
+}
+
+fn rgb_of(image: &Rgba8Image) -> RgbImage {
+    RgbImage::from_fn(image.width, image.height, |x, y| {
+        let p = image.get(x, y);
+        image::Rgb([p[0], p[1], p[2]])
+    })
+}
+
+fn with_alpha_of(rgb: &RgbImage, like: &Rgba8Image) -> Rgba8Image {
+    let mut out = to_rgba8(rgb);
+    if out.width == like.width && out.height == like.height {
+        for (o, l) in out.pixels.iter_mut().zip(&like.pixels) {
+            o[3] = l[3];
+        }
+    }
+    out
+}
+
+/// The delight role as a texturing stage.
+pub struct DelightStage(pub Arc<dyn Delighter>);
+
+impl ImageStage for DelightStage {
+    fn implementation(&self) -> String {
+        self.0.implementation()
+    }
+    fn apply(&self, image: &Rgba8Image, _output_size: u32) -> Result<Rgba8Image, GeneratorError> {
+        let out = self.0.delight(&rgb_of(image)).map_err(|e| GeneratorError { implementation: self.0.implementation(), reason: e.to_string() })?;
+        Ok(with_alpha_of(&out, image))
+    }
+}
+
+/// The super-resolution role as a texturing stage: upscale by the smallest integer factor that
+/// reaches the size, then Lanczos to the exact size.
+pub struct SuperResolutionStage(pub Arc<dyn SuperResolver>);
+
+impl ImageStage for SuperResolutionStage {
+    fn implementation(&self) -> String {
+        self.0.implementation()
+    }
+    fn apply(&self, image: &Rgba8Image, output_size: u32) -> Result<Rgba8Image, GeneratorError> {
+        let factor = output_size.div_ceil(image.width.max(1)).max(1);
+        let up = self.0.upscale(&rgb_of(image), factor).map_err(|e| GeneratorError { implementation: self.0.implementation(), reason: e.to_string() })?;
+        let up = if up.dimensions() == (output_size, output_size) { up } else { image::imageops::resize(&up, output_size, output_size, image::imageops::FilterType::Lanczos3) };
+        Ok(to_rgba8(&up))
+    }
+}
+
+/// Reads files next to the mesh (MTL, textures); refuses absolute paths and `..`.
+fn sibling_resolver(dir: &Path) -> impl Fn(&str) -> Result<Vec<u8>, String> + '_ {
+    move |uri: &str| {
+        let rel = Path::new(uri);
+        if rel.is_absolute() || rel.components().any(|c| matches!(c, std::path::Component::ParentDir)) {
+            return Err(format!("refusing {uri}"));
+        }
+        std::fs::read(dir.join(rel)).map_err(|e| format!("{uri}: {e}"))
+    }
+}
+
+/// Loads a mesh file as one mesh (scaled), with UVs (unwrapped when missing).
+///
+/// # Errors
+/// Unreadable files, point sets, meshes that cannot be unwrapped.
+pub fn load_mesh_for_texturing(path: &Path, scale: f32, texture_size: u32) -> anyhow::Result<(Mesh, bool)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+    let resolver = sibling_resolver(&dir);
+    let asset = load_asset(&bytes, &name, &resolver).with_context(|| format!("loading {}", path.display()))?;
+    let mut mesh = asset.merged_mesh().with_context(|| format!("{} holds points, not a mesh", path.display()))?;
+    if !(scale.is_finite() && scale > 0.0) {
+        anyhow::bail!("--scale must be a positive number");
+    }
+    if scale != 1.0 {
+        for p in &mut mesh.positions {
+            *p *= scale;
+        }
+    }
+    let unwrapped = !has_usable_uvs(&mesh);
+    if unwrapped {
+        let r = unwrap_uvs(&mesh, &UvAtlasConfig { texture_size, ..UvAtlasConfig::default() })?;
+        mesh = r.mesh;
+    }
+    Ok((mesh, unwrapped))
+}
+
+/// The pipeline configuration from the arguments.
+///
+/// # Errors
+/// Zero or too many views.
+pub fn config_from_args(args: &TextureArgs) -> anyhow::Result<TexturingConfig> {
+    let mut views = ViewSetConfig { resolution: args.resolution, ..ViewSetConfig::default() };
+    if args.views == 0 || args.views > views.directions.len() {
+        anyhow::bail!("--views must be in 1..={}", views.directions.len());
+    }
+    views.directions.truncate(args.views);
+    let mut config = TexturingConfig {
+        views,
+        texture_size: args.texture_size,
+        super_resolution_size: (args.super_resolution > 0).then_some(args.super_resolution),
+        progressive: !args.no_progressive,
+        seed: args.seed,
+        ..TexturingConfig::default()
+    };
+    config.backproject.max_angle_deg = args.max_angle_deg;
+    Ok(config)
+}
+
+/// Runs the texturing of `mesh` with the configured roles.
+///
+/// # Errors
+/// A failing stage.
+pub fn texture_with_models(mesh: &Mesh, prompt: &str, models: &crate::models::Models, config: &TexturingConfig) -> anyhow::Result<TexturingResult> {
+    let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
+    let procedural = ProceduralGenerator { material: ProceduralMaterial::from_prompt(prompt, size) };
+    let role = RoleGenerator(models.text_to_image.clone());
+    let embedded = models.text_to_image.implementation().starts_with("embedded:");
+    let generator: &dyn ViewGenerator = if embedded { &procedural } else { &role };
+    let delight = DelightStage(models.delight.clone());
+    let sr = SuperResolutionStage(models.super_resolution.clone());
+    let stages = TexturingStages {
+        generator,
+        renderer: &CpuConditionRenderer,
+        delight: if embedded { None } else { Some(&delight) },
+        super_resolve: Some(&sr),
+    };
+    Ok(texture_mesh(mesh, prompt, &stages, config)?)
+}
+
+/// # Errors
+/// Bad input, model failures, or write failures, with a readable message.
+pub fn run(args: TextureArgs) -> anyhow::Result<()> {
+    let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
+    let models = super::load_models(args.models.as_deref(), &data_dir)?;
+    let config = config_from_args(&args)?;
+    let (mut mesh, unwrapped) = load_mesh_for_texturing(&args.mesh, args.scale, args.texture_size)?;
+    let started = std::time::Instant::now();
+    let result = texture_with_models(&mesh, &args.prompt, &models, &config)?;
+    let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
+    let material = ProceduralMaterial::from_prompt(&args.prompt, size);
+    mesh.material.name = format!("texture: {}", args.prompt.chars().take(60).collect::<String>());
+    mesh.material.base_color_factor = [1.0; 4];
+    mesh.material.metallic_factor = 1.0;
+    mesh.material.roughness_factor = 1.0;
+    mesh.material.base_color_texture = Some(result.base_color.clone());
+    mesh.material.metallic_roughness_texture = Some(result.metallic_roughness.clone());
+    mesh.material.normal_texture = Some(result.normal.clone());
+    if mesh.normals.len() != mesh.positions.len() {
+        mesh.compute_normals();
+    }
+    let name = args.mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "asset".to_owned());
+    let asset = Asset { id: "object-0".to_owned(), name, kind: AssetKind::Foreground, label: None, mesh, camera_from_object: Similarity::IDENTITY };
+    let glb = zeroscene_core::gltf_io::export_asset_glb(&asset).map_err(|e| anyhow::anyhow!("GLB export: {e}"))?;
+    crate::jobs::store::write_atomic(&args.output, &glb)?;
+    let masked: usize = result.masks.iter().map(|m| m.iter().filter(|&&b| b).count()).sum();
+    println!(
+        "textured {} ({}UVs) with {} [delight {}, super-resolution {}]: material {:?} (metallic {}, roughness {:.2}), {} views, {} generated pixels, {:.1} % of texels seen, view disagreement {:.4}, {:.1} s",
+        args.mesh.display(),
+        if unwrapped { "unwrapped " } else { "own " },
+        result.implementations[0],
+        result.implementations[1],
+        result.implementations[2],
+        material.kind,
+        material.metallic,
+        material.roughness,
+        result.views.len(),
+        masked,
+        100.0 * result.seen_fraction,
+        result.view_disagreement,
+        started.elapsed().as_secs_f64()
+    );
+    println!("GLB: {}", args.output.display());
+    Ok(())
+}
+
