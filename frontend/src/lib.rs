@@ -8,8 +8,18 @@
 //! for tests and tools: `<body data-app-state="loading|ready|no-webgpu|error">`, after each frame
 //! `data-frames-rendered="N"`, and `data-adapter` with the WebGPU adapter's description.
 //!
+//! Until a scene is loaded the viewport shows the built-in test scene over the page's full width
+//! (the side panel appears once there is a job or a scene); `tests/tests/browser_e2e.rs` relies
+//! on that. The scene workflow ([`app`], [`api`]): upload (client checks, then `POST
+//! /api/scenes`), progress over SSE, cancel, `scene.glb` imported with core `gltf_io` and handed
+//! to the viewport, which owns the editable scene (core `edit`: undo/redo, gizmo math, ray
+//! picking). More state attributes on `<body>`: `data-scene-state`
+//! (`none|uploading|queued|running|loading|loaded|failed|cancelled`), `data-scene-error`,
+//! `data-scene-id`, `data-asset-count`, `data-selected-asset`, `data-selected-pose`
+//! (`tx,ty,tz,qx,qy,qz,qw,scale`, camera frame), `data-gizmo-mode`, `data-camera-view`.
+//!
 //! URL switches: `?no-mesh=1` renders the clear colour only (the browser test's negative
-//! control: its pixel check must fail on that page).
+//! control: its pixel check must fail on that page); `?token=T` is passed on to the API.
 
 #[cfg(target_arch = "wasm32")]
 pub mod api;

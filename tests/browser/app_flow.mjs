@@ -88,6 +88,13 @@ try {
   result.clientError = await page.textContent("#upload-error");
   result.stateAfterClientError = (await body(page)).sceneState;
 
+  // 1b. A file that claims to be a PNG but is not one passes the page's checks; the server
+  // refuses it and the page shows the server's {error, code}.
+  await page.setInputFiles("#photo-input", { name: "fake.png", mimeType: "image/png", buffer: Buffer.from("this is not a PNG file at all") });
+  await page.click("#upload-button");
+  await page.waitForFunction(() => document.body.dataset.sceneState === "failed", null, { timeout: 20000, polling: 100 });
+  result.serverError = { bodyError: (await body(page)).sceneError, shown: await page.textContent("#job-error") };
+
   // 2. The real upload through the page's inputs; progress arrives over SSE.
   const t0 = Date.now();
   await page.setInputFiles("#photo-input", opt.photo);

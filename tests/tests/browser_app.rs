@@ -1,7 +1,9 @@
 //! The browser app end to end (issue 7): the real server (`zeroscene serve`, embedded pipeline),
 //! headless Chromium with WebGPU on SwiftShader driven by `tests/browser/app_flow.mjs`.
 //!
-//! 1. A non-image "photo" is refused in the page with a message, nothing is uploaded.
+//! 1. A non-image "photo" is refused in the page with a message, nothing is uploaded; a
+//!    fake PNG passes the page's checks, the server refuses it and the page shows its
+//!    `{error, code}`.
 //! 2. The YCB-V frame (`000001-color.png` + `000001-depth.png`, depth scale and K from
 //!    `000001-gt.json`) is uploaded through the page's file inputs; progress arrives over SSE for
 //!    every pipeline stage with the implementation that ran it; the scene GLB is fetched,
@@ -169,6 +171,14 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     // 1. Client-side refusal.
     assert!(r["clientError"].as_str().unwrap_or("").contains("PNG or JPEG"), "{}", r["clientError"]);
     assert_eq!(r["stateAfterClientError"], "none", "a refused file must not start an upload");
+
+    // 1b. The server's refusal is shown with its code.
+    let shown = r["serverError"]["shown"].as_str().unwrap_or("");
+    assert!(
+        ["(unsupported_type)", "(corrupt_image)"].iter().any(|c| shown.contains(c)),
+        "the server's error and code are not shown: {:#}",
+        r["serverError"]
+    );
 
     // 2. Upload, progress, scene.
     assert_eq!(r["upload"]["state"], "loaded", "upload: {:#}", r["upload"]);
