@@ -1,0 +1,52 @@
+//! Wall-clock timing of the layout optimiser on the bench's synthetic instance (2,048 model
+//! points, 4,096 target points). Run:
+//! `cargo run --release -p zeroscene-core --features parallel --example layout_timing -- [epochs] [iterations]`
+//! (default: the paper's 20 x 2,000). Prints the time, the final loss and pose, so runs before
+//! and after a change can be compared.
+
+use glam::{Quat, Vec3};
+use std::time::Instant;
+use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::depth::{backproject_mask, BackprojectConfig};
+use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem};
+use zeroscene_core::mesh::Mesh;
+use zeroscene_core::pose::Similarity;
+use zeroscene_core::raster::{render_depth, RasterObject};
+use zeroscene_core::sampling::sample_surface;
+
+fn main() {
+    let args: Vec<usize> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
+    let epochs = args.first().copied().unwrap_or(20);
+    let iters = args.get(1).copied().unwrap_or(2000);
+    let cam = PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480);
+    let mesh = Mesh::cuboid(Vec3::new(0.08, 0.05, 0.03));
+    let gt = Similarity::new(Quat::from_euler(glam::EulerRot::XYZ, 0.5, -0.4, 0.3), Vec3::new(0.05, -0.02, 0.8), 1.0);
+    let rendered = render_depth(&cam, &[RasterObject { mesh: &mesh, camera_from_object: gt, label: 1 }]);
+    let Ok(target) = backproject_mask(&rendered.depth, &cam, &rendered.labels.mask(1), &BackprojectConfig::unfiltered()) else {
+        eprintln!("rendered object is not visible");
+        return;
+    };
+    let Ok(model) = sample_surface(&mesh, 2048, 3) else {
+        eprintln!("box has no area");
+        return;
+    };
+    let mut config = LayoutConfig::paper();
+    if epochs != 20 || iters != 2000 {
+        // Same proportions as the paper (2D term from 60 % of each epoch).
+        config = config.with_schedule(epochs, iters);
+    }
+    let problem = LayoutProblem { model: &model, target: &target, camera: cam, occlusion: None };
+    let start = Instant::now();
+    match optimize_layout(&problem, &config, LayoutControl::default()) {
+        Ok(r) => {
+            let secs = start.elapsed().as_secs_f64();
+            println!("{epochs} epochs x {iters} iterations: {secs:.2} s wall, {} target points", r.target_points_used);
+            println!("loss {:.9e}, best epoch {}", r.loss, r.best_epoch);
+            println!("pose {:?}", r.camera_from_object);
+            for (i, e) in r.epochs.iter().enumerate() {
+                println!("epoch {i}: final loss {:.9e}", e.final_loss);
+            }
+        }
+        Err(e) => eprintln!("layout failed: {e}"),
+    }
+}
