@@ -142,6 +142,7 @@ fn unwrapped_cube() -> Mesh {
     unwrap_uvs(&cube, &UvAtlasConfig { texture_size: 128, ..UvAtlasConfig::default() }).unwrap().mesh
 }
 
+#[allow(clippy::needless_range_loop)]
 /// Calls `f` with a request for view `k` of a cube at 32 px whose left half is known.
 fn with_request<T>(k: usize, f: impl FnOnce(&ViewRequest<'_>) -> T) -> T {
     let mesh = unwrapped_cube();

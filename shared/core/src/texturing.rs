@@ -256,6 +256,7 @@ impl Accumulator {
     }
 }
 
+#[allow(clippy::needless_range_loop)] // parallel per-pixel arrays
 /// Projects the known texture into a view: per covered pixel, the texel its UV falls in; known
 /// when that texel has confidence > 0. Returns the known image (alpha 255 where known) and the
 /// mask of covered-but-unknown pixels.
@@ -281,6 +282,7 @@ pub fn project_known(maps: &ConditionMaps, texture: &[[f32; 4]], confidence: &[f
     (known, mask)
 }
 
+#[allow(clippy::needless_range_loop)] // parallel per-pixel arrays
 /// Runs the pipeline on `mesh` (which must have UVs; see [`crate::uv_atlas::unwrap_uvs`]).
 ///
 /// # Errors
@@ -384,6 +386,7 @@ pub const GUTTER_TEXELS: u32 = 8;
 
 /// Grows the seen region by `iterations` rings: an unseen texel with seen 8-neighbours takes
 /// their mean colour (and a tiny confidence, so push-pull keeps it).
+#[allow(clippy::needless_range_loop)] // RGBA channels
 pub fn dilate_seen(result: &mut crate::backproject::BackprojectResult, iterations: u32) {
     let (w, h) = (result.width as i64, result.height as i64);
     for _ in 0..iterations {

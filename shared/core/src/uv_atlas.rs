@@ -293,6 +293,7 @@ fn shelf_pack(sizes: &[Vec2], order: &[usize], pad: f32) -> (Vec<Vec2>, f32) {
     (corners, y + shelf_h)
 }
 
+#[allow(clippy::needless_range_loop)] // parallel per-corner arrays
 /// Unwraps `mesh` into a chart atlas (see the module docs). Existing UVs are ignored.
 ///
 /// # Errors
@@ -317,7 +318,7 @@ pub fn unwrap_uvs(mesh: &Mesh, config: &UvAtlasConfig) -> Result<UvAtlasResult, 
         normals.push(cr.normalize_or_zero());
     }
     let total_area: f32 = areas.iter().sum();
-    if !(total_area > 0.0) {
+    if total_area.is_nan() || total_area <= 0.0 {
         return Err(UvAtlasError::Empty);
     }
     // Adjacency over welded edges.

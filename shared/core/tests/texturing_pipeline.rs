@@ -1,6 +1,6 @@
 //! Texture editing (paper Sec. 3.3): UV atlas quality, mask-guided progression, seams, and the
 //! ablation with vs. without mask-guided progression measured as multi-view consistency.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use std::path::PathBuf;
 use std::sync::Mutex;
