@@ -102,6 +102,33 @@ fn atlas_of_a_real_scan_has_no_overlapping_charts_and_bounded_distortion() {
     }
 }
 
+#[test]
+fn atlas_of_the_cow_ignoring_its_uvs_has_no_overlaps() {
+    let path = eval_data().join("assets/cow/cow.obj");
+    let dir = path.parent().unwrap().to_path_buf();
+    let resolver = move |uri: &str| std::fs::read(dir.join(uri)).map_err(|e| e.to_string());
+    let asset = load_asset(&std::fs::read(&path).unwrap(), "cow.obj", &resolver).unwrap();
+    let mut mesh = asset.merged_mesh().unwrap();
+    mesh.uvs.clear();
+    for angle in [30.0f32, 45.0] {
+        let r = unwrap_uvs(&mesh, &UvAtlasConfig { max_chart_angle_deg: angle, ..UvAtlasConfig::default() }).unwrap();
+        let doubly = chart_coverage(&r, 1024).iter().filter(|&&c| c > 1).count();
+        let d = r.distortion;
+        println!(
+            "uv atlas cow (angle {angle}): {} triangles, {} charts, utilisation {:.3}, texel-area ratio min {:.3} max {:.3} std {:.3}, doubly covered texels {doubly}",
+            mesh.triangle_count(),
+            r.chart_count,
+            d.utilisation,
+            d.min_ratio,
+            d.max_ratio,
+            d.std_ratio
+        );
+        assert_eq!(doubly, 0);
+        assert!(r.chart_count * 10 < mesh.triangle_count());
+        assert!(d.min_ratio > 0.6 && d.max_ratio < 1.35, "{d:?}");
+    }
+}
+
 /// A generator standing in for an independent diffusion sample per view: the procedural material
 /// with a per-view colour offset (so it is NOT view-consistent on its own).
 struct JitteredGenerator {
