@@ -7,9 +7,9 @@
 //!    Connectivity is by welded positions, so meshes whose files split vertices still form charts.
 //! 2. **Parameterisation**: each chart is projected onto the plane of its mean normal, rotated to
 //!    its principal axes. A face whose projection flips (normal . axis <= [`MIN_FACING_COS`]) is
-//!    returned to the pool and starts another chart. Every chart is then rasterised on a fine grid;
-//!    when two of its triangles cover the same cell (a self-overlapping projection), the chart is
-//!    segmented again with half the angle, down to single faces.
+//!    returned to the pool and starts another chart. Every chart's projected triangles are then
+//!    tested pairwise (separating axes, bucketed); when two overlap (a self-overlapping projection), the chart is
+//!    split into connected sub-charts grown breadth-first that each cover every cell at most once.
 //! 3. **Packing**: every chart gets the same texel density (texel area proportional to 3D area);
 //!    charts are rotated to lie flat and shelf-packed by decreasing height into the unit square,
 //!    with [`UvAtlasConfig::padding_texels`] texels of padding; the density is the largest that
@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 /// A face joins a chart's projection only when its normal's cosine with the projection axis
 /// exceeds this (keeps projected triangles well away from flipping).
 pub const MIN_FACING_COS: f32 = 0.2;
-/// Resolution of the per-chart overlap grid (cells along the chart's longer side).
+/// Most buckets along a side of the grid that accelerates the per-chart overlap test.
 pub const OVERLAP_GRID_CELLS: usize = 256;
 
 /// Settings of [`unwrap_uvs`].
@@ -243,30 +243,128 @@ fn cells_inside(tri: [Vec2; 3], cols: usize, rows: usize, mut f: impl FnMut(usiz
     }
 }
 
-/// True when two triangles of the projected chart cover the same grid cell.
-fn self_overlaps(tris: &[[Vec2; 3]]) -> bool {
-    let lo = tris.iter().flatten().fold(Vec2::splat(f32::INFINITY), |a, &p| a.min(p));
-    let hi = tris.iter().flatten().fold(Vec2::splat(f32::NEG_INFINITY), |a, &p| a.max(p));
-    let ext = (hi - lo).max_element().max(1e-20);
-    let scale = OVERLAP_GRID_CELLS as f32 / ext;
-    let cols = (((hi.x - lo.x) * scale).ceil() as usize).clamp(1, OVERLAP_GRID_CELLS);
-    let rows = (((hi.y - lo.y) * scale).ceil() as usize).clamp(1, OVERLAP_GRID_CELLS);
-    let mut grid = vec![false; cols * rows];
-    let mut overlap = false;
-    for tri in tris {
-        let s = tri.map(|p| (p - lo) * scale);
-        cells_inside(s, cols, rows, |x, y| {
-            let cell = &mut grid[y * cols + x];
-            if *cell {
-                overlap = true;
+/// True when the interiors of two 2D triangles intersect (separating-axis test; touching along
+/// an edge or at a vertex, within `eps`, is not an overlap).
+fn triangles_overlap(a: &[Vec2; 3], b: &[Vec2; 3], eps: f32) -> bool {
+    for tri in [a, b] {
+        for k in 0..3 {
+            let e = tri[(k + 1) % 3] - tri[k];
+            let n = Vec2::new(-e.y, e.x);
+            let len = n.length();
+            if len < 1e-30 {
+                continue;
             }
-            *cell = true;
-        });
-        if overlap {
-            return true;
+            let n = n / len;
+            let (mut amin, mut amax, mut bmin, mut bmax) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+            for p in a {
+                let d = n.dot(*p);
+                amin = amin.min(d);
+                amax = amax.max(d);
+            }
+            for p in b {
+                let d = n.dot(*p);
+                bmin = bmin.min(d);
+                bmax = bmax.max(d);
+            }
+            if amax <= bmin + eps || bmax <= amin + eps {
+                return false;
+            }
         }
     }
+    true
+}
+
+/// A uniform grid of buckets over a chart's projection, for overlap queries.
+struct BucketGrid {
+    lo: Vec2,
+    scale: f32,
+    cols: usize,
+    rows: usize,
+    cells: Vec<Vec<usize>>,
+    eps: f32,
+}
+
+impl BucketGrid {
+    fn new(tris: &[[Vec2; 3]]) -> Self {
+        let lo = tris.iter().flatten().fold(Vec2::splat(f32::INFINITY), |a, &p| a.min(p));
+        let hi = tris.iter().flatten().fold(Vec2::splat(f32::NEG_INFINITY), |a, &p| a.max(p));
+        let ext = (hi - lo).max_element().max(1e-20);
+        let side = ((tris.len() as f32).sqrt().ceil() as usize).clamp(1, OVERLAP_GRID_CELLS);
+        let scale = side as f32 / ext;
+        let cols = (((hi.x - lo.x) * scale).ceil() as usize).clamp(1, side);
+        let rows = (((hi.y - lo.y) * scale).ceil() as usize).clamp(1, side);
+        Self { lo, scale, cols, rows, cells: vec![Vec::new(); cols * rows], eps: ext * 1e-5 }
+    }
+    fn cell_range(&self, tri: &[Vec2; 3]) -> (usize, usize, usize, usize) {
+        let lo = (tri[0].min(tri[1]).min(tri[2]) - self.lo) * self.scale;
+        let hi = (tri[0].max(tri[1]).max(tri[2]) - self.lo) * self.scale;
+        let c = |v: f32, n: usize| (v.floor().max(0.0) as usize).min(n - 1);
+        (c(lo.x, self.cols), c(hi.x, self.cols), c(lo.y, self.rows), c(hi.y, self.rows))
+    }
+    /// True when `tri` overlaps a triangle already inserted.
+    fn overlaps(&self, tri: &[Vec2; 3], tris: &[[Vec2; 3]]) -> bool {
+        let (x0, x1, y0, y1) = self.cell_range(tri);
+        (y0..=y1).any(|y| (x0..=x1).any(|x| self.cells[y * self.cols + x].iter().any(|&j| triangles_overlap(tri, &tris[j], self.eps))))
+    }
+    fn insert(&mut self, k: usize, tri: &[Vec2; 3]) {
+        let (x0, x1, y0, y1) = self.cell_range(tri);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                self.cells[y * self.cols + x].push(k);
+            }
+        }
+    }
+}
+
+/// True when two triangles of the projected chart overlap.
+fn self_overlaps(tris: &[[Vec2; 3]]) -> bool {
+    let mut grid = BucketGrid::new(tris);
+    for (k, tri) in tris.iter().enumerate() {
+        if grid.overlaps(tri, tris) {
+            return true;
+        }
+        grid.insert(k, tri);
+    }
     false
+}
+
+/// Splits a chart whose projection overlaps itself into connected sub-charts that do not: each
+/// sub-chart grows breadth-first from the first remaining face and takes a neighbour only when
+/// its projected triangle overlaps none of the sub-chart's triangles (exact separating-axis test;
+/// all sub-charts keep the chart's axis).
+fn split_overlapping(chart: &Chart, tris: &[[Vec2; 3]], adjacency: &[Vec<usize>]) -> Vec<Chart> {
+    let local: HashMap<usize, usize> = chart.faces.iter().enumerate().map(|(k, &f)| (f, k)).collect();
+    let mut remaining = vec![true; chart.faces.len()];
+    let mut out = Vec::new();
+    for start in 0..chart.faces.len() {
+        if !remaining[start] {
+            continue;
+        }
+        let mut grid = BucketGrid::new(tris);
+        let mut faces = Vec::new();
+        let mut queue = std::collections::VecDeque::from([start]);
+        let mut queued = vec![false; chart.faces.len()];
+        queued[start] = true;
+        while let Some(k) = queue.pop_front() {
+            if grid.overlaps(&tris[k], tris) {
+                queued[k] = false;
+                continue;
+            }
+            grid.insert(k, &tris[k]);
+            remaining[k] = false;
+            faces.push(chart.faces[k]);
+            for g in &adjacency[chart.faces[k]] {
+                if let Some(&j) = local.get(g) {
+                    if remaining[j] && !queued[j] {
+                        queued[j] = true;
+                        queue.push_back(j);
+                    }
+                }
+            }
+        }
+        out.push(Chart { faces, axis: chart.axis });
+    }
+    out
 }
 
 /// Places boxes (width, height) on shelves of width 1 with `pad` around each; returns the
@@ -348,25 +446,16 @@ pub fn unwrap_uvs(mesh: &Mesh, config: &UvAtlasConfig) -> Result<UvAtlasResult, 
     }
     // Degenerate faces get their own tiny charts with any axis; skip them in growing.
     let good: Vec<usize> = (0..nt).filter(|&t| areas[t] > 0.0 && normals[t].length_squared() > 0.5).collect();
-    let mut pending = vec![(good, config.max_chart_angle_deg)];
     let mut charts: Vec<(Chart, Vec<[Vec2; 3]>)> = Vec::new();
-    while let Some((faces, angle)) = pending.pop() {
-        for chart in grow_charts(&faces, &normals, &areas, &adjacency, angle) {
-            let tris = project_chart(mesh, &chart);
-            if chart.faces.len() > 1 && self_overlaps(&tris) {
-                let next = if angle < 2.0 { 0.0 } else { angle * 0.5 };
-                if next == 0.0 {
-                    for &f in &chart.faces {
-                        let single = Chart { faces: vec![f], axis: normals[f] };
-                        let t = project_chart(mesh, &single);
-                        charts.push((single, t));
-                    }
-                } else {
-                    pending.push((chart.faces, next));
-                }
-            } else {
-                charts.push((chart, tris));
+    for chart in grow_charts(&good, &normals, &areas, &adjacency, config.max_chart_angle_deg) {
+        let tris = project_chart(mesh, &chart);
+        if chart.faces.len() > 1 && self_overlaps(&tris) {
+            for sub in split_overlapping(&chart, &tris, &adjacency) {
+                let t = project_chart(mesh, &sub);
+                charts.push((sub, t));
             }
+        } else {
+            charts.push((chart, tris));
         }
     }
     for t in 0..nt {
@@ -528,5 +617,47 @@ mod tests {
         assert!(matches!(unwrap_uvs(&mesh, &c), Err(UvAtlasError::BadConfig(_))));
         let c = UvAtlasConfig { texture_size: 4, padding_texels: 4, ..UvAtlasConfig::default() };
         assert!(matches!(unwrap_uvs(&mesh, &c), Err(UvAtlasError::DoesNotFit { .. })));
+    }
+}
+
+#[cfg(test)]
+mod overlap_tests {
+    use super::*;
+
+    /// A ramp winding 1.5 turns around +y with a small pitch: every normal is within a few
+    /// degrees of +y, so one chart would hold it all, but its projection overlaps itself.
+    fn helical_ramp() -> Mesh {
+        let (steps, turns) = (96u32, 1.5f32);
+        let mut m = Mesh::default();
+        for i in 0..=steps {
+            let t = i as f32 / steps as f32 * turns * std::f32::consts::TAU;
+            for r in [0.5f32, 1.0] {
+                m.positions.push(Vec3::new(r * t.cos(), 0.02 * t, r * t.sin()));
+            }
+        }
+        for i in 0..steps {
+            let (a, b, c, d) = (2 * i, 2 * i + 1, 2 * i + 2, 2 * i + 3);
+            m.indices.extend([a, c, b, b, c, d]);
+        }
+        m
+    }
+
+    #[test]
+    fn self_overlapping_projection_is_split_not_confetti() {
+        let mesh = helical_ramp();
+        let r = unwrap_uvs(&mesh, &UvAtlasConfig::default()).unwrap();
+        assert!(r.chart_count >= 2 && r.chart_count <= 4, "{} charts", r.chart_count);
+        // Inside every chart no two triangles overlap: rasterise per chart.
+        let n = 512usize;
+        let mut owner = vec![-1i64; n * n];
+        for t in 0..r.mesh.triangle_count() {
+            let tri = [0, 1, 2].map(|k| r.mesh.uvs[r.mesh.indices[3 * t + k] as usize] * n as f32);
+            cells_inside(tri, n, n, |x, y| {
+                let o = owner[y * n + x];
+                assert_eq!(o, -1, "texel ({x}, {y}) covered by {o} (chart {}) and {t} (chart {})", if o >= 0 { r.chart_of_triangle[o as usize] } else { 0 }, r.chart_of_triangle[t]);
+                owner[y * n + x] = t as i64;
+            });
+        }
+        assert!((r.distortion.max_ratio - 1.0).abs() < 0.05, "{:?}", r.distortion);
     }
 }
