@@ -299,3 +299,16 @@ fn openai_edit_paints_only_the_mask_and_fails_clearly() {
     let msg = with_request(0, |r| openai(&format!("{base}/slow"), policy(0.5, 0)).generate(r).unwrap_err().to_string());
     assert!(msg.contains("timed out"), "{msg}");
 }
+
+#[test]
+fn models_config_selects_the_texturing_generators() {
+    let dir = std::env::temp_dir().join("zs-tex-models-empty");
+    let cfg = zeroscene::models::ModelsConfig::parse("[text_to_image]\nkind = \"comfyui\"\nbase_url = \"http://127.0.0.1:1\"\ntimeout_s = 5").unwrap();
+    let m = zeroscene::models::Models::from_config(&cfg, &dir).unwrap();
+    assert_eq!(m.report_json()["text_to_image"], json!({"implementation": "http:comfyui", "configured": true}));
+    let cfg = zeroscene::models::ModelsConfig::parse("[text_to_image]\nkind = \"openai\"\nbase_url = \"http://127.0.0.1:1\"\nmodel = \"gpt-image-1\"").unwrap();
+    let m = zeroscene::models::Models::from_config(&cfg, &dir).unwrap();
+    assert_eq!(m.report_json()["text_to_image"]["implementation"], json!("http:openai-image-edit:gpt-image-1"));
+    let bad = zeroscene::models::ModelsConfig::parse("[segment]\nkind = \"comfyui\"\nbase_url = \"http://127.0.0.1:1\"").unwrap();
+    assert!(zeroscene::models::Models::from_config(&bad, &dir).is_err());
+}

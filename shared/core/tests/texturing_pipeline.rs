@@ -330,6 +330,23 @@ fn ablation_mask_guided_progression_makes_views_consistent() {
     let c = texture_mesh(&mesh, "red brick", &stages, &small_config(false)).unwrap();
     println!("consistent generator, independent views: per-texel std {:.4}", c.view_disagreement);
     assert!(c.view_disagreement < 0.5 * without.view_disagreement);
+
+    // The same on a real scan (LM-O obj_000001, unwrapped), where principal views overlap.
+    let scan = unwrap_uvs(&lmo_mesh_in_metres(), &UvAtlasConfig { texture_size: 256, ..UvAtlasConfig::default() }).unwrap().mesh;
+    let gen = jittered("red brick");
+    let stages = TexturingStages { generator: &gen, ..stages };
+    let with = texture_mesh(&scan, "red brick", &stages, &small_config(true)).unwrap();
+    let without = texture_mesh(&scan, "red brick", &stages, &small_config(false)).unwrap();
+    let masked = |r: &TexturingResult| r.masks.iter().map(|m| m.iter().filter(|&&b| b).count()).sum::<usize>();
+    println!(
+        "ablation (LM-O obj_000001): per-texel std of the views' colours: progressive {:.4}, independent {:.4}; generated pixels {} vs {}",
+        with.view_disagreement,
+        without.view_disagreement,
+        masked(&with),
+        masked(&without)
+    );
+    assert!(with.view_disagreement < 0.5 * without.view_disagreement);
+    assert!(masked(&with) * 10 < masked(&without) * 6, "progression paints about half the pixels");
 }
 
 #[test]
