@@ -123,6 +123,20 @@ pub enum ScaleInit {
     Fixed(f32),
 }
 
+/// Initial translation `T0`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TranslationInit {
+    /// The centroid of the target points (the paper's instances: the asset's own frame is
+    /// unrelated to the camera's).
+    #[default]
+    TargetCentroid,
+    /// The asset's points are already in the camera frame (e.g. a background plane mesh built
+    /// from the scene's own points, paper Sec. 3.2): with `RotationInit::Identity` and
+    /// `ScaleInit::Fixed(1.0)` the optimisation starts from the identity pose.
+    AssetFrame,
+}
+
 /// How the scale is parameterised for Adam.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -221,8 +235,10 @@ pub struct LayoutConfig {
     pub rotation_init: RotationInit,
     pub scale_init: ScaleInit,
     pub scale_param: ScaleParam,
+    /// Where the initial translation `T` comes from (default: the target centroid).
+    pub translation_init: TranslationInit,
     /// Move the initial translation back along the viewing ray by this fraction of the estimated
-    /// object radius (0 = target centroid).
+    /// object radius (0 = target centroid; [`TranslationInit::TargetCentroid`] only).
     pub init_push_back: f32,
     /// Model points used (a seeded subset when the given set is larger).
     pub model_points: usize,
@@ -258,6 +274,7 @@ impl LayoutConfig {
             rotation_init: RotationInit::SuperFibonacci,
             scale_init: ScaleInit::BoundingBoxDiagonal,
             scale_param: ScaleParam::Log,
+            translation_init: TranslationInit::TargetCentroid,
             init_push_back: 0.0,
             model_points: 2048,
             target_points: 4096,
@@ -610,7 +627,10 @@ impl Prepared {
             obs
         });
         let radius = x.iter().map(|p| p.length()).fold(0.0f32, f32::max) * s0;
-        let t0 = t_centroid + t_centroid.normalize_or(Vec3::Z) * (config.init_push_back * radius);
+        let t0 = match config.translation_init {
+            TranslationInit::TargetCentroid => t_centroid + t_centroid.normalize_or(Vec3::Z) * (config.init_push_back * radius),
+            TranslationInit::AssetFrame => model_centroid,
+        };
         Ok(Self {
             x,
             normals,
