@@ -10,7 +10,9 @@
 //! (brute force) on both. Not supported on the GPU (an error, not a silent difference):
 //! `visibility.enabled` and `early_stopping.enabled`.
 //!
-//! Async and wasm-compatible: [`optimize_layouts_gpu`] never blocks the browser.
+//! Async and wasm-compatible: [`optimize_layouts_gpu`] never blocks the browser;
+//! [`optimize_layouts_gpu_driven`] lets a [`GpuLayoutDriver`] pace the chunks, read back live
+//! [`LayoutSnapshot`]s (poses and losses) and stop early.
 
 use glam::{Quat, Vec2, Vec3};
 use wgpu::util::DeviceExt;
@@ -111,7 +113,79 @@ pub async fn optimize_layouts_gpu(
     problems: &[LayoutProblem<'_>],
     config: &LayoutConfig,
     options: &GpuLayoutOptions,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
+) -> Result<Vec<LayoutResult>, GpuLayoutError> {
+    optimize_layouts_gpu_driven(device, queue, problems, config, options, &mut CallbackDriver(progress)).await
+}
+
+/// A snapshot of a running batch, read back between chunks when the driver asks for one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayoutSnapshot {
+    /// Iterations done in every epoch (all epochs run in lockstep).
+    pub iterations_done: usize,
+    pub iterations_per_epoch: usize,
+    /// Per problem: the pose of the epoch with the lowest loss at the last iteration.
+    pub poses: Vec<Similarity>,
+    /// Per problem: that loss (squared Chamfer terms as in [`LayoutResult::loss`]).
+    pub losses: Vec<f32>,
+    /// Per problem: that epoch.
+    pub best_epochs: Vec<usize>,
+}
+
+/// Steers [`optimize_layouts_gpu_driven`] between submitted chunks: pacing (iterations per
+/// chunk), live snapshots of the poses, and stopping. The browser app paces the chunks by
+/// frames; [`optimize_layouts_gpu`] uses a plain progress callback.
+pub trait GpuLayoutDriver {
+    /// Iterations to encode into the next command buffer (`suggested` is
+    /// [`GpuLayoutOptions::iterations_per_submit`]; at least 1 is used).
+    fn next_chunk(&mut self, suggested: usize) -> usize {
+        suggested
+    }
+    /// Whether to read back a [`LayoutSnapshot`] after the chunk that ends at `done` iterations
+    /// (reading back waits for the GPU to finish that chunk).
+    fn wants_snapshot(&mut self, _done: usize) -> bool {
+        false
+    }
+    /// Called after each chunk with the snapshot when one was asked for. Resolving to `false`
+    /// stops the run early: the results then hold the parameters reached so far, with
+    /// `cancelled: true`.
+    fn after_chunk(&mut self, done: usize, total: usize, snapshot: Option<LayoutSnapshot>) -> impl std::future::Future<Output = bool>;
+}
+
+/// [`GpuLayoutDriver`] of a progress callback `(iterations_done, iterations_per_epoch)`.
+pub struct CallbackDriver<F>(pub F);
+
+impl<F: FnMut(usize, usize)> GpuLayoutDriver for CallbackDriver<F> {
+    fn after_chunk(&mut self, done: usize, total: usize, _snapshot: Option<LayoutSnapshot>) -> impl std::future::Future<Output = bool> {
+        (self.0)(done, total);
+        std::future::ready(true)
+    }
+}
+
+/// The camera-from-object pose of one GPU state.
+fn state_pose(st: &LayoutStateGpu, base: Quat, p: &Prepared, scale_param: ScaleParam) -> Similarity {
+    let w = Vec3::new(st.w_step[0], st.w_step[1], st.w_step[2]);
+    let r = (Quat::from_scaled_axis(w) * base).normalize();
+    let rho = st.t_rho[3];
+    let s = match scale_param {
+        ScaleParam::Log => p.s0 * rho.exp(),
+        ScaleParam::Linear => p.s0 * rho,
+    };
+    let t = Vec3::new(st.t_rho[0], st.t_rho[1], st.t_rho[2]);
+    Similarity::new(r, t - s * (r * p.centroid), s)
+}
+
+/// [`optimize_layouts_gpu`] steered by a [`GpuLayoutDriver`] (chunk sizes, snapshots, stop).
+///
+/// # Errors
+/// As [`optimize_layouts_gpu`].
+pub async fn optimize_layouts_gpu_driven(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    problems: &[LayoutProblem<'_>],
+    config: &LayoutConfig,
+    options: &GpuLayoutOptions,
+    driver: &mut impl GpuLayoutDriver,
 ) -> Result<Vec<LayoutResult>, GpuLayoutError> {
     if config.visibility.enabled {
         return Err(GpuLayoutError::Unsupported("visibility-aware Chamfer (visibility.enabled)"));
@@ -259,10 +333,10 @@ pub async fn optimize_layouts_gpu(
         pass.set_pipeline(&reduce_step);
         pass.dispatch_workgroups(b, 1, 1);
     };
-    let chunk = options.iterations_per_submit.max(1);
     let mut done = 0usize;
+    let mut stopped = false;
     while done < config.iterations_per_epoch {
-        let n = chunk.min(config.iterations_per_epoch - done);
+        let n = driver.next_chunk(options.iterations_per_submit).max(1).min(config.iterations_per_epoch - done);
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout iterations") });
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("layout iterations"), timestamp_writes: None });
@@ -272,7 +346,11 @@ pub async fn optimize_layouts_gpu(
         }
         queue.submit([encoder.finish()]);
         done += n;
-        progress(done, config.iterations_per_epoch);
+        let snapshot = if driver.wants_snapshot(done) { Some(read_snapshot(device, queue, &states_buf, &prepared, &bases, config, done).await?) } else { None };
+        if !driver.after_chunk(done, config.iterations_per_epoch, snapshot).await {
+            stopped = done < config.iterations_per_epoch;
+            break;
+        }
     }
     // Final evaluation at the final parameters (no step), then read back.
     let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout final evaluation") });
@@ -308,23 +386,15 @@ pub async fn optimize_layouts_gpu(
             .map(|(e, &base)| {
                 let idx = k * epochs + e;
                 let st = &final_states[idx];
-                let w = Vec3::new(st.w_step[0], st.w_step[1], st.w_step[2]);
-                let r = (Quat::from_scaled_axis(w) * base).normalize();
-                let rho = st.t_rho[3];
-                let s = match config.scale_param {
-                    ScaleParam::Log => p.s0 * rho.exp(),
-                    ScaleParam::Linear => p.s0 * rho,
-                };
-                let t = Vec3::new(st.t_rho[0], st.t_rho[1], st.t_rho[2]);
-                let h = &history[idx * iters as usize..(idx + 1) * iters as usize];
+                let h = &history[idx * iters as usize..idx * iters as usize + done];
                 EpochReport {
                     initial_rotation: base,
-                    camera_from_object: Similarity::new(r, t - s * (r * p.centroid), s),
+                    camera_from_object: state_pose(st, base, p, config.scale_param),
                     final_loss: st.loss_a[0],
                     final_cd3d: ChamferTerms { a_to_b: st.loss_a[1], b_to_a: st.loss_a[2] },
                     final_cd2d: ChamferTerms { a_to_b: st.loss_a[3], b_to_a: st.loss_b[0] },
-                    iterations_run: config.iterations_per_epoch,
-                    iterations_2d: if has_2d { config.iterations_per_epoch - config.start_2d_iteration } else { 0 },
+                    iterations_run: done,
+                    iterations_2d: if has_2d { done.saturating_sub(config.start_2d_iteration) } else { 0 },
                     loss_history: h.iter().step_by(stride).copied().collect(),
                     visible_points: p.x.len(),
                 }
@@ -339,13 +409,48 @@ pub async fn optimize_layouts_gpu(
             camera_from_object: best.camera_from_object,
             loss: best.final_loss,
             best_epoch,
-            cancelled: false,
+            cancelled: stopped,
             model_points_used: p.x.len(),
             target_points_used: p.target.len(),
             epochs: reports.clone(),
         });
     }
     Ok(results)
+}
+
+/// Reads the states back after the submitted work and picks each problem's best epoch so far.
+async fn read_snapshot(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    states_buf: &wgpu::Buffer,
+    prepared: &[Prepared],
+    bases: &[Quat],
+    config: &LayoutConfig,
+    done: usize,
+) -> Result<LayoutSnapshot, GpuLayoutError> {
+    let staging = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("layout snapshot"),
+        size: states_buf.size(),
+        usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+        mapped_at_creation: false,
+    });
+    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout snapshot") });
+    encoder.copy_buffer_to_buffer(states_buf, 0, &staging, 0, states_buf.size());
+    queue.submit([encoder.finish()]);
+    let bytes = map_read(device, &staging).await.map_err(|e| GpuLayoutError::ReadBack(e.to_string()))?;
+    let states: Vec<LayoutStateGpu> = bytes.chunks_exact(std::mem::size_of::<LayoutStateGpu>()).map(bytemuck::pod_read_unaligned).collect();
+    let epochs = bases.len();
+    let mut snap = LayoutSnapshot { iterations_done: done, iterations_per_epoch: config.iterations_per_epoch, poses: Vec::new(), losses: Vec::new(), best_epochs: Vec::new() };
+    for (k, p) in prepared.iter().enumerate() {
+        let best = (0..epochs)
+            .filter_map(|e| states.get(k * epochs + e).map(|st| (e, st)))
+            .min_by(|a, b| a.1.loss_a[0].total_cmp(&b.1.loss_a[0]))
+            .ok_or_else(|| GpuLayoutError::ReadBack("snapshot shorter than the batch".to_owned()))?;
+        snap.poses.push(state_pose(best.1, bases[best.0], p, config.scale_param));
+        snap.losses.push(best.1.loss_a[0]);
+        snap.best_epochs.push(best.0);
+    }
+    Ok(snap)
 }
 
 impl LayoutStateGpu {
