@@ -18,6 +18,7 @@
 
 use crate::camera::PinholeCamera;
 use crate::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use crate::layout::{optimize_layout, LayoutConfig, LayoutProblem, RotationInit, ScaleInit, TranslationInit};
 use crate::pose::Similarity;
 use crate::scene::{Asset, AssetKind};
 use glam::{DVec3, Quat, Vec2, Vec3};
@@ -37,6 +38,8 @@ pub enum PlanesError {
     NoContactHit,
     #[error("invalid scale {0}")]
     BadScale(f32),
+    #[error("placing a plane with the layout loss: {0}")]
+    Layout(String),
 }
 
 /// How a plane's inliers become a polygon.
@@ -186,10 +189,14 @@ pub struct BackgroundPlane {
     pub mesh: Mesh,
     /// RMS distance of the inliers to the plane before denoising (metres).
     pub rms_m: f32,
+    /// Pose of `mesh` in the camera frame: the identity when fitted, then what
+    /// [`place_background_planes`] found with the layout loss (paper Sec. 3.2, Eq. 1).
+    pub camera_from_object: Similarity,
 }
 
 impl BackgroundPlane {
-    /// The plane as a scene asset (`camera_from_object` = identity: the mesh is in camera space).
+    /// The plane as a scene asset (the mesh is in camera space; `camera_from_object` is the
+    /// identity unless [`place_background_planes`] moved it).
     pub fn to_asset(&self, id: &str) -> Asset {
         Asset {
             id: id.to_owned(),
@@ -197,7 +204,7 @@ impl BackgroundPlane {
             kind: AssetKind::Background,
             label: None,
             mesh: self.mesh.clone(),
-            camera_from_object: Similarity::new(Quat::IDENTITY, Vec3::ZERO, 1.0),
+            camera_from_object: self.camera_from_object,
         }
     }
 }
@@ -535,6 +542,7 @@ pub fn fit_background_planes(
             points: projected,
             mesh,
             rms_m: rms,
+            camera_from_object: Similarity::new(Quat::IDENTITY, Vec3::ZERO, 1.0),
         });
     }
     planes.sort_by_key(|p| std::cmp::Reverse(p.points.len()));
@@ -732,6 +740,89 @@ pub fn apply_background_scale(result: &mut BackgroundResult, scale: f32) -> Resu
         p.mesh.positions.iter_mut().for_each(|q| *q *= scale);
     }
     Ok(())
+}
+
+/// The layout settings for background planes: the paper's loss and per-epoch schedule (Sec. 3.1,
+/// 4.1: Adam lr 0.01, l1 = 1, l2 = 0.05, 2,000 iterations, 2D term from 1,200) with one epoch
+/// started from the fitted pose (a plane's orientation is known, so the rotation restarts of the
+/// foreground do not apply: our choice, the paper does not say).
+pub fn background_layout_config() -> LayoutConfig {
+    let mut c = LayoutConfig::paper();
+    c.epochs = 1;
+    c.rotation_init = RotationInit::Identity;
+    c.scale_init = ScaleInit::Fixed(1.0);
+    c.translation_init = TranslationInit::AssetFrame;
+    c
+}
+
+/// What [`place_background_planes`] did to one plane.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlanePlacement {
+    /// Layout loss at the fitted pose (identity) and at the optimised one.
+    pub loss_before: f32,
+    pub loss_after: f32,
+    /// Whether the optimised pose was kept (only when it lowers the loss).
+    pub moved: bool,
+    pub scale: f32,
+    pub translation_m: f32,
+    pub iterations: usize,
+}
+
+/// Places every background plane "as the foreground instances" (paper Sec. 3.2, last step):
+/// the plane's mesh is a set of learnable {T, R, S} optimised with the loss of Eq. 1 against its
+/// target points in the scene's point cloud (`scene_points[inliers]`: the very points the scene
+/// depth gives, in the foreground's frame and scale, before denoising). The mesh samples start
+/// at the fitted (and scale-calibrated) pose, see [`background_layout_config`]. The optimised
+/// pose is stored in [`BackgroundPlane::camera_from_object`] when it has a lower loss than the
+/// start; `progress` gets `(plane index, progress)`, `cancel` stops the optimisation (the best
+/// pose so far is still compared and kept).
+///
+/// # Errors
+/// [`PlanesError::Layout`] when the optimiser rejects a problem (e.g. all targets behind the
+/// camera), [`PlanesError::TooFewPoints`] when a plane has fewer than 3 target points.
+pub fn place_background_planes(
+    result: &mut BackgroundResult,
+    scene_points: &[Vec3],
+    camera: &PinholeCamera,
+    config: &LayoutConfig,
+    mut progress: Option<&mut (dyn FnMut(usize, crate::layout::Progress) + Send)>,
+    cancel: Option<&std::sync::atomic::AtomicBool>,
+) -> Result<Vec<PlanePlacement>, PlanesError> {
+    let mut out = Vec::with_capacity(result.planes.len());
+    for (k, plane) in result.planes.iter_mut().enumerate() {
+        let target: Vec<Vec3> = plane.inliers.iter().filter_map(|&i| scene_points.get(i).copied()).filter(|p| p.is_finite()).collect();
+        if target.len() < 3 {
+            return Err(PlanesError::TooFewPoints { needed: 3, got: target.len() });
+        }
+        let model = crate::sampling::sample_surface(&plane.mesh, config.model_points, config.seed.wrapping_add(k as u64))
+            .map_err(|e| PlanesError::Layout(e.to_string()))?;
+        // The model frame is the mesh's, which is the camera frame after the current pose.
+        let model = crate::pointcloud::PointSet::new(model.points.iter().map(|&p| plane.camera_from_object.transform_point(p)).collect());
+        let problem = LayoutProblem { model: &model, target: &target, camera: *camera, occlusion: None };
+        let (start, _) = crate::layout::initial_params(&problem, config).map_err(|e| PlanesError::Layout(e.to_string()))?;
+        let use_2d = config.iterations_per_epoch > config.start_2d_iteration;
+        let loss_before = crate::layout::loss_and_gradient(&problem, config, Quat::IDENTITY, &start, use_2d).map_err(|e| PlanesError::Layout(e.to_string()))?.0.loss;
+        let mut report = |p: crate::layout::Progress| {
+            if let Some(f) = progress.as_deref_mut() {
+                f(k, p);
+            }
+        };
+        let ctl = crate::layout::LayoutControl { progress: Some(&mut report), cancel };
+        let r = optimize_layout(&problem, config, ctl).map_err(|e| PlanesError::Layout(e.to_string()))?;
+        let moved = r.loss < loss_before;
+        if moved {
+            plane.camera_from_object = r.camera_from_object.compose(&plane.camera_from_object);
+        }
+        out.push(PlanePlacement {
+            loss_before,
+            loss_after: r.loss,
+            moved,
+            scale: r.camera_from_object.scale,
+            translation_m: r.camera_from_object.translation.length(),
+            iterations: r.total_iterations(),
+        });
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

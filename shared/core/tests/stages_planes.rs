@@ -180,3 +180,48 @@ fn real_ycbv_table_plane() {
         assert!(lowest.abs() < 0.02, "{name}: lowest point {lowest} m from the table plane");
     }
 }
+
+/// Paper Sec. 3.2, last step: each plane is placed with the layout loss of Eq. 1. The fitted
+/// planes are displaced (4 cm along the normal, 3 deg about an in-plane axis, scale 0.95 about
+/// the camera, as a background re-estimated from another depth map would be) and the
+/// optimisation against the scene's own points must bring each back within 1 cm and 1 deg.
+#[test]
+fn background_planes_placed_with_the_layout_loss() {
+    use zeroscene_core::planes::{background_layout_config, place_background_planes};
+    use zeroscene_core::pose::Similarity;
+    let room = room();
+    let cfg = PlaneFitConfig { outline: zeroscene_core::planes::PlaneOutline::ConvexHull, ..Default::default() };
+    let mut result = fit_background_planes(&room.points, None, &room.camera, None, &cfg).unwrap();
+    let rms_to = |plane: &zeroscene_core::planes::BackgroundPlane, gt: &Plane| {
+        let d: Vec<f32> = plane.mesh.positions.iter().map(|&p| gt.signed_distance(plane.camera_from_object.transform_point(p))).collect();
+        (d.iter().map(|x| x * x).sum::<f32>() / d.len() as f32).sqrt()
+    };
+    let gt_of = |p: &zeroscene_core::planes::BackgroundPlane| room.planes.iter().max_by(|a, b| a.0.normal.dot(p.plane.normal).total_cmp(&b.0.normal.dot(p.plane.normal))).unwrap().0;
+    let mut before = Vec::new();
+    for p in &mut result.planes {
+        let e1 = p.plane.normal.any_orthonormal_vector();
+        let centre = p.points.iter().copied().sum::<Vec3>() / p.points.len() as f32;
+        let rot = glam::Quat::from_axis_angle(e1, 3f32.to_radians());
+        // About the plane's centre: rotate, then shift along the normal; then scale about the camera.
+        let about = Similarity::new(rot, centre - rot * centre + p.plane.normal * 0.04, 1.0);
+        p.camera_from_object = Similarity::new(glam::Quat::IDENTITY, Vec3::ZERO, 0.95).compose(&about);
+        before.push(rms_to(p, &gt_of(p)));
+    }
+    let mut layout = background_layout_config();
+    // Short schedule for test time, same proportions (2D term from 60 %).
+    layout = layout.with_schedule(1, 400);
+    let placements = place_background_planes(&mut result, &room.points, &room.camera, &layout, None, None).unwrap();
+    assert_eq!(placements.len(), result.planes.len());
+    for ((p, pl), b) in result.planes.iter().zip(&placements).zip(&before) {
+        let gt = gt_of(p);
+        let after = rms_to(p, &gt);
+        let n_after = p.camera_from_object.transform_normal(p.plane.normal).normalize();
+        let angle = n_after.dot(gt.normal).clamp(-1.0, 1.0).acos().to_degrees();
+        println!("{:?}: rms to truth {:.1} -> {:.1} mm, normal error {angle:.2} deg, loss {:.3e} -> {:.3e}, {} iterations", p.label, b * 1e3, after * 1e3, pl.loss_before, pl.loss_after, pl.iterations);
+        assert!(pl.moved && pl.loss_after < pl.loss_before);
+        assert_eq!(pl.iterations, 400);
+        assert!(*b > 0.03, "the perturbation should be visible: {b}");
+        assert!(after < 0.01, "{:?}: {after} m from the true plane after placement", p.label);
+        assert!(angle < 1.0, "{:?}: normal {angle} deg off", p.label);
+    }
+}
