@@ -2,6 +2,11 @@
 //! instances of them (per-instance model matrices) from an [`OrbitCamera`] into a colour
 //! target: a browser canvas's surface texture or an [`crate::offscreen::OffscreenTarget`].
 //!
+//! GPU picking ([`Renderer::request_pick`]): an id-buffer pass draws every instance with its
+//! index in the frame into an [`PICK_FORMAT`] target (same depth test and culling as the lit
+//! pass) and copies the one pixel under the cursor back; the browser reads it when the map
+//! promise resolves, native code after a device poll ([`Renderer::pick_blocking`]).
+//!
 //! Invariant: the renderer knows nothing of the viewer (no DOM, no input, no app state); it
 //! is reused unchanged by the scene viewer, the native tests and the headless CLI.
 
@@ -16,6 +21,52 @@ use crate::shaders;
 /// Depth buffer format.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
+/// Format of the GPU-picking id buffer: `0` where nothing is drawn, else instance index + 1.
+pub const PICK_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+
+/// One `u32` pick id per instance (vertex buffer 2 of the pick pipeline, `@location(10)`).
+const PICK_ID_LAYOUT: wgpu::VertexBufferLayout<'static> = wgpu::VertexBufferLayout {
+    array_stride: 4,
+    step_mode: wgpu::VertexStepMode::Instance,
+    attributes: &[wgpu::VertexAttribute { format: wgpu::VertexFormat::Uint32, offset: 0, shader_location: 10 }],
+};
+
+/// What GPU picking found under a pixel: the index into the `draws` slice and the instance
+/// within that draw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PickHit {
+    pub draw: usize,
+    pub instance: usize,
+}
+
+/// A submitted pick pass whose pixel is being copied back ([`PendingPick::read`]).
+#[derive(Debug)]
+pub struct PendingPick {
+    staging: wgpu::Buffer,
+    /// `(draw, instance)` of each pick id - 1.
+    instances: Vec<(usize, usize)>,
+}
+
+impl PendingPick {
+    /// Maps the copied pixel and calls `on_done` with what it names (`None`: no mesh there).
+    /// In the browser the callback runs when the map promise resolves; natively it runs during
+    /// a later `device.poll` (see [`Renderer::pick_blocking`]).
+    pub fn read(self, on_done: impl FnOnce(Result<Option<PickHit>, RenderError>) + wgpu::WasmNotSend + 'static) {
+        let Self { staging, instances } = self;
+        let buffer = staging.clone();
+        staging.map_async(wgpu::MapMode::Read, ..4, move |mapped| {
+            let result = mapped.map_err(|e| RenderError::ReadBack(e.to_string())).and_then(|()| {
+                let id = {
+                    let view = buffer.get_mapped_range(..4).map_err(|e| RenderError::ReadBack(e.to_string()))?;
+                    u32::from_le_bytes([view[0], view[1], view[2], view[3]])
+                };
+                buffer.unmap();
+                Ok(id.checked_sub(1).and_then(|i| instances.get(i as usize)).map(|&(draw, instance)| PickHit { draw, instance }))
+            });
+            on_done(result);
+        });
+    }
+}
 /// Errors of the renderer.
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
@@ -117,6 +168,13 @@ pub struct Renderer {
     line_pipeline: wgpu::RenderPipeline,
     /// Line-list vertices drawn after the meshes (see [`Renderer::set_lines`]).
     lines: Option<(wgpu::Buffer, u32)>,
+    /// The same line shader without depth test, drawn last (gizmo handles).
+    overlay_line_pipeline: wgpu::RenderPipeline,
+    overlay_lines: Option<(wgpu::Buffer, u32)>,
+    pick_pipeline_culled: wgpu::RenderPipeline,
+    pick_pipeline_double_sided: wgpu::RenderPipeline,
+    /// Id buffer and its depth buffer, kept while the size stays.
+    pick_target: Option<(wgpu::Texture, wgpu::TextureView, wgpu::TextureView, u32, u32)>,
 }
 
 impl std::fmt::Debug for Renderer {
@@ -225,7 +283,7 @@ impl Renderer {
             bind_group_layouts: &[Some(&camera_layout)],
             immediate_size: 0,
         });
-        let line_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        let make_line_pipeline = |depth_compare, depth_write| device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("lines"),
             layout: Some(&line_layout),
             vertex: wgpu::VertexState {
@@ -237,8 +295,8 @@ impl Renderer {
             primitive: wgpu::PrimitiveState { topology: wgpu::PrimitiveTopology::LineList, ..Default::default() },
             depth_stencil: Some(wgpu::DepthStencilState {
                 format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::LessEqual),
+                depth_write_enabled: Some(depth_write),
+                depth_compare: Some(depth_compare),
                 stencil: Default::default(),
                 bias: Default::default(),
             }),
@@ -252,6 +310,50 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
+        let line_pipeline = make_line_pipeline(wgpu::CompareFunction::LessEqual, true);
+        let overlay_line_pipeline = make_line_pipeline(wgpu::CompareFunction::Always, false);
+        let pick_module = shaders::create_module(device, &shaders::PICK);
+        let pick_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("pick"),
+            bind_group_layouts: &[Some(&camera_layout)],
+            immediate_size: 0,
+        });
+        let make_pick_pipeline = |cull_mode| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("pick"),
+                layout: Some(&pick_layout),
+                vertex: wgpu::VertexState {
+                    module: &pick_module,
+                    entry_point: Some(shaders::VERTEX_ENTRY),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(Vertex::LAYOUT), Some(InstanceRaw::LAYOUT), Some(PICK_ID_LAYOUT)],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    front_face: wgpu::FrontFace::Ccw,
+                    cull_mode,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &pick_module,
+                    entry_point: Some(shaders::FRAGMENT_ENTRY),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState { format: PICK_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let pick_pipeline_culled = make_pick_pipeline(Some(wgpu::Face::Back));
+        let pick_pipeline_double_sided = make_pick_pipeline(None);
         let pipeline_culled = make_pipeline(Some(wgpu::Face::Back));
         let pipeline_double_sided = make_pipeline(None);
         let camera_buffer = device.create_buffer(&wgpu::BufferDescriptor {
@@ -291,21 +393,36 @@ impl Renderer {
             depth: None,
             line_pipeline,
             lines: None,
+            overlay_line_pipeline,
+            overlay_lines: None,
+            pick_pipeline_culled,
+            pick_pipeline_double_sided,
+            pick_target: None,
         }
     }
 
-    /// Sets the line list (pairs of vertices, world frame) drawn after the meshes in every
-    /// frame until replaced; an empty slice draws no lines (the default).
-    pub fn set_lines(&mut self, vertices: &[LineVertex]) {
+    /// Sets line-list vertices drawn on top of everything (no depth test), e.g. gizmo handles;
+    /// an empty slice draws none (the default).
+    pub fn set_overlay_lines(&mut self, vertices: &[LineVertex]) {
+        self.overlay_lines = Self::line_buffer(&self.device, vertices);
+    }
+
+    fn line_buffer(device: &wgpu::Device, vertices: &[LineVertex]) -> Option<(wgpu::Buffer, u32)> {
         let count = (vertices.len() / 2 * 2) as u32;
-        self.lines = (count > 0).then(|| {
-            let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        (count > 0).then(|| {
+            let buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("lines"),
                 contents: bytemuck::cast_slice(&vertices[..count as usize]),
                 usage: wgpu::BufferUsages::VERTEX,
             });
             (buffer, count)
-        });
+        })
+    }
+
+    /// Sets the line list (pairs of vertices, world frame) drawn after the meshes in every
+    /// frame until replaced; an empty slice draws no lines (the default).
+    pub fn set_lines(&mut self, vertices: &[LineVertex]) {
+        self.lines = Self::line_buffer(&self.device, vertices);
     }
 
     /// The colour format the pipelines were built for.
@@ -490,24 +607,7 @@ impl Renderer {
         draws: &[MeshDraw],
         settings: &FrameSettings,
     ) -> Result<(), RenderError> {
-        if width == 0 || height == 0 {
-            return Err(RenderError::BadTargetSize { width, height });
-        }
-        if let Some(bad) = draws.iter().find(|d| d.mesh.0 >= self.meshes.len()) {
-            return Err(RenderError::UnknownMesh(bad.mesh.0));
-        }
-        let uniform = Self::view_uniform(view, &settings.lighting);
-        self.queue.write_buffer(&self.camera_buffer, 0, bytemuck::bytes_of(&uniform));
-
-        let instances: Vec<InstanceRaw> =
-            draws.iter().flat_map(|d| d.world_from_object.iter().map(|&m| InstanceRaw::new(m))).collect();
-        if instances.len() > self.instance_capacity {
-            self.instance_capacity = instances.len().next_power_of_two();
-            self.instance_buffer = Self::create_instance_buffer(&self.device, self.instance_capacity);
-        }
-        if !instances.is_empty() {
-            self.queue.write_buffer(&self.instance_buffer, 0, bytemuck::cast_slice(&instances));
-        }
+        self.prepare_frame(width, height, view, draws, &settings.lighting)?;
 
         let depth_view = match &self.depth {
             Some((view, w, h)) if *w == width && *h == height => view.clone(),
@@ -568,8 +668,150 @@ impl Renderer {
                 pass.set_vertex_buffer(0, buffer.slice(..));
                 pass.draw(0..*count, 0..1);
             }
+            if let Some((buffer, count)) = &self.overlay_lines {
+                pass.set_pipeline(&self.overlay_line_pipeline);
+                pass.set_vertex_buffer(0, buffer.slice(..));
+                pass.draw(0..*count, 0..1);
+            }
         }
         self.queue.submit([encoder.finish()]);
         Ok(())
+    }
+
+    /// Checks the draws and uploads the camera uniform and the instance matrices of a frame.
+    fn prepare_frame(&mut self, width: u32, height: u32, view: &ViewCamera, draws: &[MeshDraw], lighting: &Lighting) -> Result<(), RenderError> {
+        if width == 0 || height == 0 {
+            return Err(RenderError::BadTargetSize { width, height });
+        }
+        if let Some(bad) = draws.iter().find(|d| d.mesh.0 >= self.meshes.len()) {
+            return Err(RenderError::UnknownMesh(bad.mesh.0));
+        }
+        let uniform = Self::view_uniform(view, lighting);
+        self.queue.write_buffer(&self.camera_buffer, 0, bytemuck::bytes_of(&uniform));
+        let instances: Vec<InstanceRaw> =
+            draws.iter().flat_map(|d| d.world_from_object.iter().map(|&m| InstanceRaw::new(m))).collect();
+        if instances.len() > self.instance_capacity {
+            self.instance_capacity = instances.len().next_power_of_two();
+            self.instance_buffer = Self::create_instance_buffer(&self.device, self.instance_capacity);
+        }
+        if !instances.is_empty() {
+            self.queue.write_buffer(&self.instance_buffer, 0, bytemuck::cast_slice(&instances));
+        }
+        Ok(())
+    }
+
+    /// GPU picking: draws `draws` seen through `view` into a `width` x `height` id buffer and
+    /// copies the pixel `(x, y)` (pixels of that size, origin top left) for reading with
+    /// [`PendingPick::read`]. Pixels outside the target read as "nothing".
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    pub fn request_pick(&mut self, width: u32, height: u32, view: &ViewCamera, draws: &[MeshDraw], x: u32, y: u32) -> Result<PendingPick, RenderError> {
+        self.prepare_frame(width, height, view, draws, &Lighting::default())?;
+        let max = self.device.limits().max_texture_dimension_2d;
+        if width > max || height > max {
+            return Err(RenderError::BadTargetSize { width, height });
+        }
+        let instances: Vec<(usize, usize)> =
+            draws.iter().enumerate().flat_map(|(d, draw)| (0..draw.world_from_object.len()).map(move |i| (d, i))).collect();
+        let ids: Vec<u32> = (1..=instances.len() as u32).collect();
+        let id_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("pick ids"),
+            contents: bytemuck::cast_slice(if ids.is_empty() { &[0u32][..] } else { &ids }),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        let (texture, id_view, depth_view) = match &self.pick_target {
+            Some((t, v, d, w, h)) if *w == width && *h == height => (t.clone(), v.clone(), d.clone()),
+            _ => {
+                let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+                let make = |label, format, usage| {
+                    self.device.create_texture(&wgpu::TextureDescriptor {
+                        label: Some(label),
+                        size,
+                        mip_level_count: 1,
+                        sample_count: 1,
+                        dimension: wgpu::TextureDimension::D2,
+                        format,
+                        usage,
+                        view_formats: &[],
+                    })
+                };
+                let texture = make("pick ids", PICK_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC);
+                let depth = make("pick depth", DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
+                let (v, d) = (texture.create_view(&Default::default()), depth.create_view(&Default::default()));
+                self.pick_target = Some((texture.clone(), v.clone(), d.clone(), width, height));
+                (texture, v, d)
+            }
+        };
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("pick read-back"),
+            size: u64::from(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT),
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("pick") });
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("pick"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &id_view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT), store: wgpu::StoreOp::Store },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &depth_view,
+                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_bind_group(0, &self.camera_bind_group, &[]);
+            pass.set_vertex_buffer(1, self.instance_buffer.slice(..));
+            pass.set_vertex_buffer(2, id_buffer.slice(..));
+            let mut first_instance = 0u32;
+            for draw in draws {
+                let count = draw.world_from_object.len() as u32;
+                let mesh = &self.meshes[draw.mesh.0];
+                if count > 0 {
+                    pass.set_pipeline(if mesh.double_sided { &self.pick_pipeline_double_sided } else { &self.pick_pipeline_culled });
+                    pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
+                    pass.set_index_buffer(mesh.index_buffer.slice(..), wgpu::IndexFormat::Uint32);
+                    pass.draw_indexed(0..mesh.index_count, 0, first_instance..first_instance + count);
+                }
+                first_instance += count;
+            }
+        }
+        if x < width && y < height {
+            encoder.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo { texture: &texture, mip_level: 0, origin: wgpu::Origin3d { x, y, z: 0 }, aspect: wgpu::TextureAspect::All },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &staging,
+                    layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT), rows_per_image: Some(1) },
+                },
+                wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
+            );
+        }
+        self.queue.submit([encoder.finish()]);
+        Ok(PendingPick { staging, instances })
+    }
+
+    /// [`Renderer::request_pick`] and waiting for the result (native only: the browser cannot
+    /// block on the GPU).
+    ///
+    /// # Errors
+    /// As [`Renderer::render`]; [`RenderError::ReadBack`] when the copy cannot be mapped.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn pick_blocking(&mut self, width: u32, height: u32, view: &ViewCamera, draws: &[MeshDraw], x: u32, y: u32) -> Result<Option<PickHit>, RenderError> {
+        let pending = self.request_pick(width, height, view, draws, x, y)?;
+        let (sender, receiver) = std::sync::mpsc::channel();
+        pending.read(move |r| {
+            // The receiver waits below; a failed send only means it was dropped.
+            let _ = sender.send(r);
+        });
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| RenderError::ReadBack(e.to_string()))?;
+        receiver.recv().map_err(|e| RenderError::ReadBack(e.to_string()))?
     }
 }

@@ -75,8 +75,15 @@ pub const LINES: ShaderEntry = ShaderEntry {
     is_pipeline: true,
 };
 
+/// GPU picking (id buffer): `vs_main`/`fs_main` writing each instance's pick id to R32Uint.
+pub const PICK: ShaderEntry = ShaderEntry {
+    file_name: "pick.wgsl",
+    source: include_str!("../../../shaders/pick.wgsl"),
+    is_pipeline: true,
+};
+
 /// Every registered shader.
-pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT, LAYOUT_CHAMFER, LINES];
+pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT, LAYOUT_CHAMFER, LINES, PICK];
 
 /// Vertex entry point used by every pipeline.
 pub const VERTEX_ENTRY: &str = "vs_main";
