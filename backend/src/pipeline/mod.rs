@@ -293,6 +293,11 @@ impl PipelineOptions {
         if epochs.is_some() || iterations_per_epoch.is_some() {
             let l = &self.scene.layout;
             self.scene.layout = l.clone().with_schedule(epochs.unwrap_or(l.epochs), iterations_per_epoch.unwrap_or(l.iterations_per_epoch));
+            // The background's single epoch follows the per-epoch iteration count.
+            if let Some(it) = iterations_per_epoch {
+                let b = &self.scene.background_layout;
+                self.scene.background_layout = b.clone().with_schedule(b.epochs, it);
+            }
         }
         self
     }
@@ -495,9 +500,16 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     report(Stage::Background, 0.0, "removing the objects and fitting background planes".to_owned(), Some(bg_impl.clone()));
     let mut background_scale = None;
     let mut object_free = None;
-    match scene_stages::background(&rgba, &depth_f, &instances, &camera, models, &options.scene.planes) {
+    match scene_stages::background(&rgba, &depth_f, &instances, &camera, models, &options.scene.planes, &options.scene.background_layout, Some(cancel.flag())) {
         Ok(bg) => {
-            let msg = format!("{} planes ({}), scale {:.3}, {} points", bg.assets.len(), bg.assets.iter().map(|a| a.name.as_str()).collect::<Vec<_>>().join(", "), bg.scale, bg.points_used);
+            let moved = bg.placements.iter().filter(|p| p.moved).count();
+            let msg = format!(
+                "{} planes ({}), scale {:.3}, {} points, {moved} moved by the layout loss",
+                bg.assets.len(),
+                bg.assets.iter().map(|a| a.name.as_str()).collect::<Vec<_>>().join(", "),
+                bg.scale,
+                bg.points_used
+            );
             background_scale = Some(bg.scale);
             object_free = Some(bg.object_free);
             assets.extend(bg.assets);

@@ -17,7 +17,7 @@ use zeroscene_core::image2d::{fill_invalid_depth_within, GrayF32Image, Mask};
 use zeroscene_core::instances::{extract_instances, union_mask, Instance, InstanceConfig};
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Occlusion, Progress as LayoutProgress, RotationInit, ScaleInit};
 use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::planes::{apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig};
+use zeroscene_core::planes::{apply_background_scale, background_layout_config, calibrate_background_scale, fit_background_planes, place_background_planes, ContactObservation, PlaneFitConfig, PlanePlacement};
 use zeroscene_core::pointcloud::{statistical_outlier_filter, PointSet};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::relief::{relief_mesh, ReliefConfig};
@@ -70,6 +70,9 @@ pub struct SceneOptions {
     /// Layout config (paper Sec. 3.1/4.1 by default: 20 epochs x 2,000 iterations).
     pub layout: LayoutConfig,
     pub planes: PlaneFitConfig,
+    /// Layout of the background planes with the loss of Eq. 1 (paper Sec. 3.2): one epoch of the
+    /// paper's 2,000 iterations from the fitted pose ([`background_layout_config`]).
+    pub background_layout: LayoutConfig,
     /// Geometric depth prior used when there is no depth and no depth model.
     pub depth_prior: zeroscene_core::depth_prior::DepthPriorConfig,
     /// User meshes per instance id (GLB/OBJ/PLY bytes + file name), used instead of the
@@ -79,7 +82,7 @@ pub struct SceneOptions {
 
 impl Default for SceneOptions {
     fn default() -> Self {
-        Self { instances: InstanceConfig::default(), relief: ReliefConfig::default(), layout: LayoutConfig::paper(), planes: PlaneFitConfig::default(), depth_prior: Default::default(), uploaded_meshes: Vec::new() }
+        Self { instances: InstanceConfig::default(), relief: ReliefConfig::default(), layout: LayoutConfig::paper(), planes: PlaneFitConfig::default(), background_layout: background_layout_config(), depth_prior: Default::default(), uploaded_meshes: Vec::new() }
     }
 }
 
@@ -330,16 +333,28 @@ pub struct BackgroundOutput {
     pub scale: f32,
     pub object_free: Rgba8Image,
     pub points_used: usize,
+    /// What the layout loss did to each plane (same order as `assets`).
+    pub placements: Vec<PlanePlacement>,
 }
 
 /// Background (paper Sec. 3.2): remove every instance with the inpaint role, back-project the
 /// depth outside the removed region, fit and mesh planes textured from the object-free photo,
-/// calibrate their scale against the foreground (contact pixels of each instance) and emit one
-/// asset per plane (floor, table, walls).
+/// calibrate their scale against the foreground (contact pixels of each instance), place each
+/// plane with the layout loss against the scene's own points, and emit one asset per plane
+/// (floor, table, walls).
 ///
 /// # Errors
 /// [`StageError`] when inpainting fails or no plane is found.
-pub fn background(photo: &Rgba8Image, depth: &GrayF32Image, instances: &[Instance], camera: &PinholeCamera, models: &Models, config: &PlaneFitConfig) -> Result<BackgroundOutput, StageError> {
+pub fn background(
+    photo: &Rgba8Image,
+    depth: &GrayF32Image,
+    instances: &[Instance],
+    camera: &PinholeCamera,
+    models: &Models,
+    config: &PlaneFitConfig,
+    layout: &LayoutConfig,
+    cancel: Option<&std::sync::atomic::AtomicBool>,
+) -> Result<BackgroundOutput, StageError> {
     let (w, h) = (photo.width, photo.height);
     let objects = union_mask(instances, w, h).dilate(BACKGROUND_MARGIN_PX);
     let object_free = if objects.area() > 0 {
@@ -371,6 +386,7 @@ pub fn background(photo: &Rgba8Image, depth: &GrayF32Image, instances: &[Instanc
         _ => 1.0,
     };
     apply_background_scale(&mut result, scale).map_err(|e| StageError::Background(e.to_string()))?;
+    let placements = place_background_planes(&mut result, &points, camera, layout, None, cancel).map_err(|e| StageError::Background(e.to_string()))?;
     let assets = result
         .planes
         .iter()
@@ -382,5 +398,5 @@ pub fn background(photo: &Rgba8Image, depth: &GrayF32Image, instances: &[Instanc
             a
         })
         .collect();
-    Ok(BackgroundOutput { assets, scale, object_free, points_used: result.points_used })
+    Ok(BackgroundOutput { assets, scale, object_free, points_used: result.points_used, placements })
 }
