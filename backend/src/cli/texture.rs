@@ -20,8 +20,8 @@ use zeroscene_core::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind};
 use zeroscene_core::texturing::{
-    texture_mesh, CpuConditionRenderer, GeneratorError, ImageStage, ProceduralGenerator, TexturingConfig, TexturingResult, TexturingStages, ViewGenerator,
-    ViewRequest,
+    texture_mesh_observed, CpuConditionRenderer, GeneratorError, ImageStage, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
+    TexturingStages, ViewGenerator, ViewRequest,
 };
 use zeroscene_core::uv_atlas::{has_usable_uvs, unwrap_uvs, UvAtlasConfig};
 use zeroscene_core::views::ViewSetConfig;
@@ -195,6 +195,21 @@ pub fn config_from_args(args: &TextureArgs) -> anyhow::Result<TexturingConfig> {
 /// # Errors
 /// A failing stage.
 pub fn texture_with_models(mesh: &Mesh, prompt: &str, models: &crate::models::Models, config: &TexturingConfig) -> anyhow::Result<TexturingResult> {
+    Ok(texture_with_models_observed(mesh, prompt, models, config, &mut |_| true)?)
+}
+
+/// [`texture_with_models`] with an observer (each view as soon as it exists; `false` stops it,
+/// see [`zeroscene_core::texturing::texture_mesh_observed`]): the server's texture edits.
+///
+/// # Errors
+/// As [`texture_mesh_observed`].
+pub fn texture_with_models_observed(
+    mesh: &Mesh,
+    prompt: &str,
+    models: &crate::models::Models,
+    config: &TexturingConfig,
+    observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
+) -> Result<TexturingResult, TexturingError> {
     let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
     let procedural = ProceduralGenerator { material: ProceduralMaterial::from_prompt(prompt, size) };
     let role = RoleGenerator(models.text_to_image.clone());
@@ -208,7 +223,22 @@ pub fn texture_with_models(mesh: &Mesh, prompt: &str, models: &crate::models::Mo
         delight: if embedded { None } else { Some(&delight) },
         super_resolve: Some(&sr),
     };
-    Ok(texture_mesh(mesh, prompt, &stages, config)?)
+    texture_mesh_observed(mesh, prompt, &stages, config, observe)
+}
+
+/// Puts the pipeline's maps on `mesh` as its glTF PBR material (factors 1, the maps carry the
+/// values), computing normals when missing.
+pub fn apply_textured_material(mesh: &mut Mesh, prompt: &str, result: &TexturingResult) {
+    mesh.material.name = format!("texture: {}", prompt.chars().take(60).collect::<String>());
+    mesh.material.base_color_factor = [1.0; 4];
+    mesh.material.metallic_factor = 1.0;
+    mesh.material.roughness_factor = 1.0;
+    mesh.material.base_color_texture = Some(result.base_color.clone());
+    mesh.material.metallic_roughness_texture = Some(result.metallic_roughness.clone());
+    mesh.material.normal_texture = Some(result.normal.clone());
+    if mesh.normals.len() != mesh.positions.len() {
+        mesh.compute_normals();
+    }
 }
 
 /// # Errors
@@ -222,16 +252,7 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     let result = texture_with_models(&mesh, &args.prompt, &models, &config)?;
     let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
     let material = ProceduralMaterial::from_prompt(&args.prompt, size);
-    mesh.material.name = format!("texture: {}", args.prompt.chars().take(60).collect::<String>());
-    mesh.material.base_color_factor = [1.0; 4];
-    mesh.material.metallic_factor = 1.0;
-    mesh.material.roughness_factor = 1.0;
-    mesh.material.base_color_texture = Some(result.base_color.clone());
-    mesh.material.metallic_roughness_texture = Some(result.metallic_roughness.clone());
-    mesh.material.normal_texture = Some(result.normal.clone());
-    if mesh.normals.len() != mesh.positions.len() {
-        mesh.compute_normals();
-    }
+    apply_textured_material(&mut mesh, &args.prompt, &result);
     let name = args.mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "asset".to_owned());
     let asset = Asset { id: "object-0".to_owned(), name, kind: AssetKind::Foreground, label: None, mesh, camera_from_object: Similarity::IDENTITY };
     let glb = zeroscene_core::gltf_io::export_asset_glb(&asset).map_err(|e| anyhow::anyhow!("GLB export: {e}"))?;

@@ -9,6 +9,7 @@
 pub mod photo_meta;
 pub mod pointcloud;
 pub mod scene_stages;
+pub mod texture_edit;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -143,6 +143,17 @@ impl ViewGenerator for ProceduralGenerator {
     }
 }
 
+/// Decodes a PNG or JPEG view image (e.g. a texture edit's `view-NN.png`) into RGBA8.
+///
+/// # Errors
+/// A message when the bytes are not a readable image.
+pub fn decode_view_image(bytes: &[u8]) -> Result<Rgba8Image, String> {
+    let img = image::load_from_memory(bytes).map_err(|e| format!("not a readable image: {e}"))?.to_rgba8();
+    let (width, height) = img.dimensions();
+    let pixels = img.pixels().map(|p| p.0).collect();
+    Ok(Rgba8Image { width, height, pixels })
+}
+
 fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
@@ -229,6 +240,19 @@ pub enum TexturingError {
     GeneratorSize { width: u32, height: u32, got_width: u32, got_height: u32 },
     #[error("bad configuration: {0}")]
     BadConfig(&'static str),
+    /// The observer of [`texture_mesh_observed`] asked to stop.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// What [`texture_mesh_observed`] reports while it runs.
+#[derive(Debug, Clone, Copy)]
+pub enum TexturingEvent<'a> {
+    /// View `index` of `count` is generated and composited (the image the later views see;
+    /// before delighting and super-resolution), with the mask its generator was given.
+    View { index: usize, count: usize, view: &'a View, image: &'a Rgba8Image, mask: &'a [bool] },
+    /// A later stage starts: `delight`, `super_resolution`, `backproject`, `pbr`.
+    Stage(&'static str),
 }
 
 /// Confidence-weighted colour sums over the atlas texels.
@@ -282,12 +306,29 @@ pub fn project_known(maps: &ConditionMaps, texture: &[[f32; 4]], confidence: &[f
     (known, mask)
 }
 
-#[allow(clippy::needless_range_loop)] // parallel per-pixel arrays
 /// Runs the pipeline on `mesh` (which must have UVs; see [`crate::uv_atlas::unwrap_uvs`]).
 ///
 /// # Errors
 /// [`TexturingError`] when the mesh, the configuration or a stage fails.
 pub fn texture_mesh(mesh: &Mesh, prompt: &str, stages: &TexturingStages<'_>, config: &TexturingConfig) -> Result<TexturingResult, TexturingError> {
+    texture_mesh_observed(mesh, prompt, stages, config, &mut |_| true)
+}
+
+#[allow(clippy::needless_range_loop)] // parallel per-pixel arrays
+/// [`texture_mesh`], reporting each view as soon as it exists and each later stage to
+/// `observe`; when `observe` answers `false` the pipeline stops with
+/// [`TexturingError::Cancelled`] (the server's cancellation).
+///
+/// # Errors
+/// As [`texture_mesh`], and [`TexturingError::Cancelled`].
+pub fn texture_mesh_observed(
+    mesh: &Mesh,
+    prompt: &str,
+    stages: &TexturingStages<'_>,
+    config: &TexturingConfig,
+    observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
+) -> Result<TexturingResult, TexturingError> {
+    let mut go = |e: TexturingEvent<'_>| if observe(e) { Ok(()) } else { Err(TexturingError::Cancelled) };
     if mesh.uvs.len() != mesh.positions.len() {
         return Err(BackprojectError::NoUvs.into());
     }
@@ -329,6 +370,7 @@ pub fn texture_mesh(mesh: &Mesh, prompt: &str, stages: &TexturingStages<'_>, con
         if config.progressive {
             acc.add(&atlas, ViewImage { view, maps: m, image: &image }, &config.backproject)?;
         }
+        go(TexturingEvent::View { index: k, count: views.len(), view, image: &image, mask: &mask })?;
         view_images.push(image);
         masks.push(mask);
     }
@@ -340,6 +382,9 @@ pub fn texture_mesh(mesh: &Mesh, prompt: &str, stages: &TexturingStages<'_>, con
     let mut implementations = vec![stages.generator.implementation()];
     implementations.push(stages.delight.map(|d| d.implementation()).unwrap_or_else(|| "none".to_owned()));
     implementations.push(if sr.is_some() { upscale.implementation() } else { "none".to_owned() });
+    if sr.is_some() {
+        go(TexturingEvent::Stage("super_resolution"))?;
+    }
     let (final_views, final_maps) = match sr {
         Some(s) => {
             let cfg = ViewSetConfig { resolution: s, ..config.views.clone() };
@@ -350,6 +395,9 @@ pub fn texture_mesh(mesh: &Mesh, prompt: &str, stages: &TexturingStages<'_>, con
         None => (views.clone(), maps.clone()),
     };
     let mut final_images = Vec::with_capacity(views.len());
+    if stages.delight.is_some() {
+        go(TexturingEvent::Stage("delight"))?;
+    }
     for img in &view_images {
         let mut im = match stages.delight {
             Some(d) => d.apply(img, res)?,
@@ -362,7 +410,12 @@ pub fn texture_mesh(mesh: &Mesh, prompt: &str, stages: &TexturingStages<'_>, con
             return Err(TexturingError::GeneratorSize { width: final_maps[0].width, height: final_maps[0].height, got_width: im.width, got_height: im.height });
         }
         final_images.push(im);
+        if sr.is_some() || stages.delight.is_some() {
+            // Once per image: lets the observer cancel between images.
+            go(TexturingEvent::Stage(if sr.is_some() { "super_resolution" } else { "delight" }))?;
+        }
     }
+    go(TexturingEvent::Stage("backproject"))?;
     let inputs: Vec<ViewImage<'_>> =
         final_views.iter().zip(&final_maps).zip(&final_images).map(|((view, maps), image)| ViewImage { view, maps, image }).collect();
     let result = backproject(&atlas, &inputs, &config.backproject)?;
@@ -375,6 +428,7 @@ pub fn texture_mesh(mesh: &Mesh, prompt: &str, stages: &TexturingStages<'_>, con
     for px in &mut base_color.pixels {
         px[3] = 255;
     }
+    go(TexturingEvent::Stage("pbr"))?;
     let object_size = (hi - lo).length();
     let (metallic_roughness, normal) = estimate_pbr_maps(&base_color, &atlas, &ProceduralMaterial::from_prompt(prompt, object_size), config.normal_strength);
     Ok(TexturingResult { base_color, metallic_roughness, normal, views, view_images, masks, seen_fraction, view_disagreement, implementations })

@@ -172,9 +172,85 @@ pub fn default_views(config: &ViewSetConfig, bounds_min: Vec3, bounds_max: Vec3)
         .collect())
 }
 
+
+fn rows(m: &Mat4) -> [[f32; 4]; 4] {
+    m.transpose().to_cols_array_2d()
+}
+
+/// The JSON form of a view used by the texture-edit API (a client rebuilds the [`View`] with
+/// [`view_from_json`] and back-projects on its own GPU): `camera_from_object` and
+/// `world_from_camera` as row-major 4x4 ("world" = the mesh's own frame, OpenCV camera axes),
+/// `camera_position`, intrinsics `fx fy cx cy`, `fov_y_deg`, `width`, `height`, `near_m`,
+/// `far_m`, `weight`.
+pub fn view_to_json(view: &View) -> serde_json::Value {
+    let c = &view.camera;
+    serde_json::json!({
+        "weight": view.weight,
+        "camera_from_object": rows(&view.camera_from_object),
+        "world_from_camera": rows(&view.camera_from_object.inverse()),
+        "camera_position": view.camera_position_in_object.to_array(),
+        "fov_y_deg": c.fov_y_rad().to_degrees(),
+        "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy,
+        "width": c.width, "height": c.height,
+        "near_m": view.near_m, "far_m": view.far_m,
+    })
+}
+
+/// Reads [`view_to_json`]'s form back (extra fields are ignored).
+///
+/// # Errors
+/// [`ViewError::BadConfig`] when a field is missing or not a finite number, the size is zero,
+/// or the focal lengths or the near/far range are not positive.
+pub fn view_from_json(v: &serde_json::Value) -> Result<View, ViewError> {
+    let num = |k: &str| v.get(k).and_then(serde_json::Value::as_f64).map(|x| x as f32).filter(|x| x.is_finite());
+    let int = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).and_then(|x| u32::try_from(x).ok()).filter(|&x| x > 0);
+    let bad = ViewError::BadConfig("a view needs finite fx, fy, cx, cy, near_m, far_m, weight, camera_from_object and a positive width and height");
+    let m: [[f32; 4]; 4] = v.get("camera_from_object").cloned().and_then(|m| serde_json::from_value(m).ok()).ok_or(bad.clone())?;
+    let camera_from_object = Mat4::from_cols_array_2d(&m).transpose();
+    if !camera_from_object.is_finite() {
+        return Err(bad);
+    }
+    let (fx, fy, cx, cy) = (num("fx").ok_or(bad.clone())?, num("fy").ok_or(bad.clone())?, num("cx").ok_or(bad.clone())?, num("cy").ok_or(bad.clone())?);
+    let (width, height) = (int("width").ok_or(bad.clone())?, int("height").ok_or(bad.clone())?);
+    let (near_m, far_m, weight) = (num("near_m").ok_or(bad.clone())?, num("far_m").ok_or(bad.clone())?, num("weight").ok_or(bad.clone())?);
+    if fx <= 0.0 || fy <= 0.0 || near_m <= 0.0 || far_m <= near_m {
+        return Err(bad);
+    }
+    Ok(View {
+        camera: PinholeCamera::new(fx, fy, cx, cy, width, height),
+        camera_from_object,
+        camera_position_in_object: v
+            .get("camera_position")
+            .cloned()
+            .and_then(|p| serde_json::from_value::<[f32; 3]>(p).ok())
+            .map(Vec3::from_array)
+            .filter(|p| p.is_finite())
+            .unwrap_or_else(|| camera_from_object.inverse().transform_point3(Vec3::ZERO)),
+        weight,
+        near_m,
+        far_m,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn views_round_trip_through_the_api_json() {
+        let views = default_views(&ViewSetConfig { resolution: 96, ..Default::default() }, Vec3::splat(-0.2), Vec3::new(0.3, 0.1, 0.2)).unwrap();
+        for v in &views {
+            let back = view_from_json(&view_to_json(v)).unwrap();
+            assert_eq!(back.camera, v.camera);
+            assert!(back.camera_from_object.abs_diff_eq(v.camera_from_object, 1e-6));
+            assert!((back.camera_position_in_object - v.camera_position_in_object).length() < 1e-4);
+            assert_eq!((back.weight, back.near_m, back.far_m), (v.weight, v.near_m, v.far_m));
+        }
+        let mut j = view_to_json(&views[0]);
+        j["width"] = serde_json::json!(0);
+        assert!(view_from_json(&j).is_err());
+        assert!(view_from_json(&serde_json::json!({"fx": 1.0})).is_err());
+    }
 
     #[test]
     fn default_set_is_the_papers() {
