@@ -98,50 +98,13 @@ pub fn covariance(points: &[Vec3]) -> Option<Mat3> {
     Some(Mat3::from_cols_array_2d(&m.map(|r| r.map(|v| (v / n) as f32))))
 }
 
-/// Eigen-decomposition of a symmetric 3x3 matrix (Jacobi rotations), eigenvalues descending,
-/// eigenvectors as the matching columns.
+/// Eigen-decomposition of a symmetric 3x3 matrix, eigenvalues descending, eigenvectors as the
+/// matching columns (f32 front of the one Jacobi solver, [`crate::planes::symmetric_eigen3`]).
 pub fn symmetric_eigen(m: Mat3) -> (Vec3, Mat3) {
-    let mut a = m.to_cols_array_2d().map(|c| c.map(f64::from));
-    let mut v = [[1.0f64, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    for _sweep in 0..50 {
-        let off = a[0][1].abs() + a[0][2].abs() + a[1][2].abs();
-        if off < 1e-18 {
-            break;
-        }
-        for (p, q) in [(0usize, 1usize), (0, 2), (1, 2)] {
-            if a[p][q].abs() < 1e-30 {
-                continue;
-            }
-            let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-            let t = if theta == 0.0 { 1.0 } else { t };
-            let c = 1.0 / (t * t + 1.0).sqrt();
-            let s = t * c;
-            // a' = J^T a J on the (p, q) plane; matrices are symmetric so rows == cols.
-            for row in a.iter_mut() {
-                let (akp, akq) = (row[p], row[q]);
-                row[p] = c * akp - s * akq;
-                row[q] = s * akp + c * akq;
-            }
-            for k in 0..3 {
-                let apk = a[p][k];
-                let aqk = a[q][k];
-                a[p][k] = c * apk - s * aqk;
-                a[q][k] = s * apk + c * aqk;
-            }
-            for row in v.iter_mut() {
-                let vp = row[p];
-                let vq = row[q];
-                row[p] = c * vp - s * vq;
-                row[q] = s * vp + c * vq;
-            }
-        }
-    }
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&i, &j| a[j][j].partial_cmp(&a[i][i]).unwrap_or(std::cmp::Ordering::Equal));
-    let vals = Vec3::new(a[order[0]][order[0]] as f32, a[order[1]][order[1]] as f32, a[order[2]][order[2]] as f32);
-    let col = |k: usize| Vec3::new(v[0][k] as f32, v[1][k] as f32, v[2][k] as f32);
-    (vals, Mat3::from_cols(col(order[0]), col(order[1]), col(order[2])))
+    let a = m.to_cols_array_2d().map(|c| c.map(f64::from));
+    let (vals, vecs) = crate::planes::symmetric_eigen3(a);
+    let vals = Vec3::new(vals[2] as f32, vals[1] as f32, vals[0] as f32);
+    (vals, Mat3::from_cols(vecs[2].as_vec3(), vecs[1].as_vec3(), vecs[0].as_vec3()))
 }
 
 /// Median distance from each point to its nearest other point (a point-spacing estimate).
