@@ -1,8 +1,10 @@
 //! Layout optimisation on the GPU (paper Sec. 3.1, schedule Sec. 4.1): every instance x every
 //! epoch (restart) of a scene runs as one batch of problems; iterations are encoded
-//! `iterations_per_submit` at a time into one command buffer (four dispatches each, see
-//! `shaders/layout_chamfer.wgsl`), the phase (3D only, then 3D + 2D) comes from a per-problem
-//! iteration counter on the GPU, and only the final state and the loss history are read back.
+//! `iterations_per_submit` at a time into one command buffer (two dispatches each: exact
+//! brute-force nearest neighbours with the per-workgroup gradient sums, then the per-problem
+//! reduction, Adam step and posing; see `shaders/layout_chamfer.wgsl`), the phase (3D only, then
+//! 3D + 2D) comes from a per-problem iteration counter on the GPU, and only the final state and
+//! the loss history are read back.
 //!
 //! Same configuration ([`LayoutConfig`]) and same result type ([`LayoutResult`]) as the CPU
 //! reference [`zeroscene_core::layout::optimize_layout`], with the same point subsets,
@@ -55,7 +57,8 @@ impl Default for GpuLayoutOptions {
     }
 }
 
-const TILE: u32 = 256;
+/// Queries per `cs_nearest` workgroup (`QPW` in the shader).
+const QUERIES_PER_GROUP: u32 = 256;
 
 struct Prepared {
     x: Vec<Vec3>,
@@ -211,11 +214,29 @@ pub async fn optimize_layouts_gpu_driven(
     let mut offsets = Vec::new();
     for p in &prepared {
         offsets.push((model_points.len() as u32, targets.len() as u32));
-        model_points.extend(p.x.iter().map(|v| v.extend(0.0).to_array()));
+        model_points.extend(p.x.iter().map(|v| v.extend(v.length_squared()).to_array()));
         targets.extend(p.target.iter().map(|v| v.extend(0.0).to_array()));
     }
     for p in &prepared {
         targets.extend(p.target_2d.iter().map(|u| [u.x, u.y, 0.0, 0.0]));
+    }
+    // The frames the nearest-neighbour ranking works in (see the shader): targets minus their
+    // centroid, with squared norms.
+    let centres: Vec<(Vec3, Vec2)> = prepared.iter().map(|p| (mean3(&p.target), mean2(&p.target_2d))).collect();
+    for (p, (c3, _)) in prepared.iter().zip(&centres) {
+        targets.extend(p.target.iter().map(|&v| (v - *c3).extend((v - *c3).length_squared()).to_array()));
+    }
+    for (p, (_, c2)) in prepared.iter().zip(&centres) {
+        targets.extend(p.target_2d.iter().map(|&u| {
+            let d = u - *c2;
+            [d.x, d.y, d.length_squared(), 0.0]
+        }));
+    }
+    for (c3, c2) in &centres {
+        for _ in 0..epochs {
+            targets.push(c3.extend(0.0).to_array());
+            targets.push([c2.x, c2.y, 0.0, 0.0]);
+        }
     }
     let scale_kind = match config.scale_param {
         ScaleParam::Log => 0.0,
@@ -239,9 +260,15 @@ pub async fn optimize_layouts_gpu_driven(
     }
     let limits = device.limits();
     let contrib_bytes = std::mem::size_of::<LayoutContributionGpu>() as u64;
-    let largest = (batch as u64) * u64::from(max_target) * contrib_bytes;
+    let groups = max_model.div_ceil(QUERIES_PER_GROUP) + max_target.div_ceil(QUERIES_PER_GROUP);
+    let posed_bytes = 2 * 16 * (batch as u64) * u64::from(max_model);
+    let partial_bytes = contrib_bytes * (batch as u64) * u64::from(groups);
+    let largest = posed_bytes.max(partial_bytes).max(16 * targets.len() as u64).max(4 * (batch as u64) * u64::from(iters));
     if largest > limits.max_storage_buffer_binding_size || largest > limits.max_buffer_size {
         return Err(GpuLayoutError::TooLarge(largest));
+    }
+    if batch as u64 > u64::from(limits.max_compute_workgroups_per_dimension) {
+        return Err(GpuLayoutError::TooLarge(batch as u64 * std::mem::size_of::<LayoutStateGpu>() as u64));
     }
     let globals = |step: u32| LayoutGlobalsGpu {
         sizes: [batch as u32, max_model, max_target, iters],
@@ -260,9 +287,8 @@ pub async fn optimize_layouts_gpu_driven(
     let empty = |label, size: u64, extra| {
         device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size.max(16), usage: wgpu::BufferUsages::STORAGE | extra, mapped_at_creation: false })
     };
-    let posed_buf = empty("layout posed", 2 * 16 * (batch as u64) * u64::from(max_model), wgpu::BufferUsages::empty());
-    let model_contrib = empty("layout model contributions", contrib_bytes * (batch as u64) * u64::from(max_model), wgpu::BufferUsages::empty());
-    let target_contrib = empty("layout target contributions", contrib_bytes * (batch as u64) * u64::from(max_target), wgpu::BufferUsages::empty());
+    let posed_buf = empty("layout posed", posed_bytes, wgpu::BufferUsages::empty());
+    let partials = empty("layout partial sums", partial_bytes, wgpu::BufferUsages::empty());
     let history_buf = empty("layout history", 4 * (batch as u64) * u64::from(iters), wgpu::BufferUsages::COPY_SRC);
 
     let module = shaders::create_module(device, &shaders::LAYOUT_CHAMFER);
@@ -286,7 +312,6 @@ pub async fn optimize_layouts_gpu_driven(
             storage(5, false),
             storage(6, false),
             storage(7, false),
-            storage(8, false),
         ],
     });
     let pipeline_layout =
@@ -301,8 +326,7 @@ pub async fn optimize_layouts_gpu_driven(
             cache: None,
         })
     };
-    let (transform, model_to_target, target_to_model, reduce_step) =
-        (pipeline("cs_transform"), pipeline("cs_model_to_target"), pipeline("cs_target_to_model"), pipeline("cs_reduce_step"));
+    let (transform, nearest, reduce_step) = (pipeline("cs_transform"), pipeline("cs_nearest"), pipeline("cs_reduce_step"));
     let group = |uniform: &wgpu::Buffer| {
         device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("layout"),
@@ -314,25 +338,32 @@ pub async fn optimize_layouts_gpu_driven(
                 wgpu::BindGroupEntry { binding: 3, resource: model_buf.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 4, resource: targets_buf.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 5, resource: posed_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 6, resource: model_contrib.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 7, resource: target_contrib.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 8, resource: history_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 6, resource: partials.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 7, resource: history_buf.as_entire_binding() },
             ],
         })
     };
     let (step_group, eval_group) = (group(&uniform_step), group(&uniform_eval));
     let b = batch as u32;
+    // One iteration: nearest neighbours + partial sums, then reduction + Adam + posing for the
+    // next iteration (the first posing is `cs_transform`, below).
     let encode_iteration = |pass: &mut wgpu::ComputePass<'_>, g: &wgpu::BindGroup| {
         pass.set_bind_group(0, g, &[]);
-        pass.set_pipeline(&transform);
-        pass.dispatch_workgroups(max_model.div_ceil(TILE), b, 1);
-        pass.set_pipeline(&model_to_target);
-        pass.dispatch_workgroups(max_model.div_ceil(TILE), b, 1);
-        pass.set_pipeline(&target_to_model);
-        pass.dispatch_workgroups(max_target.div_ceil(TILE), b, 1);
+        pass.set_pipeline(&nearest);
+        pass.dispatch_workgroups(groups, b, 1);
         pass.set_pipeline(&reduce_step);
         pass.dispatch_workgroups(b, 1, 1);
     };
+    {
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout initial pose") });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("layout initial pose"), timestamp_writes: None });
+            pass.set_bind_group(0, &step_group, &[]);
+            pass.set_pipeline(&transform);
+            pass.dispatch_workgroups(max_model.div_ceil(256), b, 1);
+        }
+        queue.submit([encoder.finish()]);
+    }
     let mut done = 0usize;
     let mut stopped = false;
     while done < config.iterations_per_epoch {
@@ -451,6 +482,16 @@ async fn read_snapshot(
         snap.best_epochs.push(best.0);
     }
     Ok(snap)
+}
+
+fn mean3(points: &[Vec3]) -> Vec3 {
+    let sum = points.iter().fold(glam::DVec3::ZERO, |acc, p| acc + p.as_dvec3());
+    (sum / points.len().max(1) as f64).as_vec3()
+}
+
+fn mean2(points: &[Vec2]) -> Vec2 {
+    let sum = points.iter().fold(glam::DVec2::ZERO, |acc, p| acc + p.as_dvec2());
+    (sum / points.len().max(1) as f64).as_vec2()
 }
 
 impl LayoutStateGpu {
