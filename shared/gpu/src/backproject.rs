@@ -345,3 +345,93 @@ impl GpuBackprojectOutput {
         Ok(BackprojectResult { width: self.width, height: self.height, color, confidence })
     }
 }
+
+/// The GPU back-projection as the texturing pipeline's
+/// [`zeroscene_core::texturing::Backprojector`] (native: it blocks on the read-back), e.g.
+/// `zeroscene texture --device gpu`. Each call uploads the mesh, renders the views' condition
+/// maps on the GPU (their depth and edges decide visibility, as the CPU reference's maps do) and
+/// gathers the views into an atlas of the CPU atlas's size.
+#[cfg(not(target_arch = "wasm32"))]
+#[derive(Debug)]
+pub struct GpuTexturingBackprojector<'a> {
+    pub device: &'a wgpu::Device,
+    pub queue: &'a wgpu::Queue,
+    /// The condition settings the CPU maps were rendered with.
+    pub condition: zeroscene_core::backproject::ConditionConfig,
+    /// Described in [`zeroscene_core::texturing::Backprojector::implementation`].
+    pub adapter: String,
+    conditions: crate::condition::ConditionRenderer,
+    gather: GpuBackprojector,
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl<'a> GpuTexturingBackprojector<'a> {
+    pub fn new(device: &'a wgpu::Device, queue: &'a wgpu::Queue, condition: zeroscene_core::backproject::ConditionConfig, adapter: String) -> Self {
+        Self { device, queue, condition, adapter, conditions: crate::condition::ConditionRenderer::new(device), gather: GpuBackprojector::new(device) }
+    }
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl zeroscene_core::texturing::Backprojector for GpuTexturingBackprojector<'_> {
+    fn implementation(&self) -> String {
+        format!("gpu:{}", self.adapter)
+    }
+
+    fn backproject(
+        &self,
+        mesh: &zeroscene_core::mesh::Mesh,
+        atlas: &zeroscene_core::backproject::TexelAtlas,
+        views: &[zeroscene_core::backproject::ViewImage<'_>],
+        config: &TextureBackprojectConfig,
+    ) -> Result<BackprojectResult, zeroscene_core::backproject::BackprojectError> {
+        use zeroscene_core::backproject::BackprojectError;
+        let device_error = |e: GpuTextureError| match e {
+            GpuTextureError::NoUvs => BackprojectError::NoUvs,
+            other => BackprojectError::Device(other.to_string()),
+        };
+        let gpu_mesh = GpuMesh::new(self.device, mesh).map_err(device_error)?;
+        let list: Vec<View> = views.iter().map(|v| *v.view).collect();
+        let images: Vec<Rgba8Image> = views.iter().map(|v| v.image.clone()).collect();
+        let targets = self.conditions.render(self.device, self.queue, &gpu_mesh, &list, &self.condition).map_err(device_error)?;
+        let out = self.gather.run(self.device, self.queue, &gpu_mesh, &targets, &list, &images, atlas.width, atlas.height, config).map_err(device_error)?;
+        pollster::block_on(out.read(self.device, self.queue)).map_err(device_error)
+    }
+}
+
+#[cfg(all(test, not(target_arch = "wasm32")))]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use zeroscene_core::backproject::masked_psnr_rgb;
+    use zeroscene_core::materials::ProceduralMaterial;
+    use zeroscene_core::mesh::Mesh;
+    use zeroscene_core::texturing::{texture_mesh_with, CpuBackprojector, CpuConditionRenderer, ProceduralGenerator, TexturingConfig, TexturingStages};
+    use zeroscene_core::uv_atlas::{unwrap_uvs, UvAtlasConfig};
+    use zeroscene_core::views::ViewSetConfig;
+
+    /// The whole progressive pipeline with the GPU back-projection plugged in gives the CPU
+    /// reference's texture (lavapipe here).
+    #[test]
+    fn texturing_with_the_gpu_backprojector_matches_the_cpu_reference() {
+        let gpu = pollster::block_on(crate::context::GpuContext::new_headless()).expect("a wgpu adapter (lavapipe)");
+        let mut mesh = Mesh::uv_sphere(0.1, 32, 16);
+        mesh.uvs.clear();
+        let mesh = unwrap_uvs(&mesh, &UvAtlasConfig { texture_size: 256, ..UvAtlasConfig::default() }).unwrap().mesh;
+        let procedural = ProceduralGenerator { material: ProceduralMaterial::from_prompt("green marble", 0.2) };
+        let stages = TexturingStages { generator: &procedural, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
+        let mut config = TexturingConfig { texture_size: 256, super_resolution_size: None, ..TexturingConfig::default() };
+        config.views = ViewSetConfig { resolution: 192, ..ViewSetConfig::default() };
+        let bp = GpuTexturingBackprojector::new(&gpu.device, &gpu.queue, config.condition, gpu.adapter_summary());
+        let on_gpu = texture_mesh_with(&mesh, "green marble", &stages, &bp, &config, &mut |_| true).unwrap();
+        let on_cpu = texture_mesh_with(&mesh, "green marble", &stages, &CpuBackprojector, &config, &mut |_| true).unwrap();
+        assert!(on_gpu.implementations[3].starts_with("gpu:"), "{:?}", on_gpu.implementations);
+        let atlas = zeroscene_core::backproject::rasterize_uv_atlas(&mesh, 256, 256).unwrap();
+        let psnr = masked_psnr_rgb(&on_gpu.base_color, &on_cpu.base_color, &atlas.covered).unwrap();
+        assert!(psnr > 35.0, "GPU vs CPU texture: {psnr:.1} dB");
+        assert!((on_gpu.seen_fraction - on_cpu.seen_fraction).abs() < 0.01, "{} vs {}", on_gpu.seen_fraction, on_cpu.seen_fraction);
+        assert!((on_gpu.view_disagreement - on_cpu.view_disagreement).abs() < 0.01);
+        // Mask-guided progression on the GPU: later views paint less than the first.
+        let painted: Vec<usize> = on_gpu.masks.iter().map(|m| m.iter().filter(|&&b| b).count()).collect();
+        assert!(painted[1] < painted[0] && painted[4] < painted[0], "{painted:?}");
+    }
+}
