@@ -186,6 +186,9 @@ pub enum BackprojectError {
     BadSize { width: u32, height: u32 },
     #[error("view {view}: image is {image_width}x{image_height}, maps are {maps_width}x{maps_height}, camera is {camera_width}x{camera_height}")]
     SizeMismatch { view: usize, image_width: u32, image_height: u32, maps_width: u32, maps_height: u32, camera_width: u32, camera_height: u32 },
+    /// A GPU implementation failed (device limits, read-back).
+    #[error("GPU back-projection: {0}")]
+    Device(String),
 }
 
 /// Largest image side accepted (pixels).

@@ -20,7 +20,7 @@
 //! The generator sees the views in the order of the view set (principal views first).
 
 use crate::backproject::{
-    backproject, fill_unseen_push_pull, rasterize_uv_atlas, render_conditions, BackprojectError, ConditionConfig, ConditionMaps, TexelAtlas,
+    backproject, fill_unseen_push_pull, BackprojectResult, rasterize_uv_atlas, render_conditions, BackprojectError, ConditionConfig, ConditionMaps, TexelAtlas,
     TextureBackprojectConfig, ViewImage,
 };
 use crate::materials::ProceduralMaterial;
@@ -77,6 +77,31 @@ pub struct CpuConditionRenderer;
 impl ConditionRenderer for CpuConditionRenderer {
     fn render(&self, mesh: &Mesh, view: &View, config: &ConditionConfig) -> Result<ConditionMaps, BackprojectError> {
         render_conditions(mesh, view, config)
+    }
+}
+
+/// Confidence-weighted back-projection of views into a UV atlas (paper Sec. 3.3): the CPU
+/// reference [`CpuBackprojector`], or a GPU one (`zeroscene_gpu::backproject::GpuTexturingBackprojector`).
+pub trait Backprojector {
+    fn implementation(&self) -> String;
+    /// As [`backproject`]: `mesh` is the mesh `atlas` was rasterised from (a GPU implementation
+    /// rasterises both itself); each view's `maps` have the view's image size.
+    ///
+    /// # Errors
+    /// As [`backproject`].
+    fn backproject(&self, mesh: &Mesh, atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &TextureBackprojectConfig) -> Result<BackprojectResult, BackprojectError>;
+}
+
+/// [`backproject`], the CPU reference.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CpuBackprojector;
+
+impl Backprojector for CpuBackprojector {
+    fn implementation(&self) -> String {
+        "core:cpu".to_owned()
+    }
+    fn backproject(&self, _mesh: &Mesh, atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &TextureBackprojectConfig) -> Result<BackprojectResult, BackprojectError> {
+        backproject(atlas, views, config)
     }
 }
 
@@ -223,7 +248,7 @@ pub struct TexturingResult {
     /// Mean per-texel standard deviation (0..1 RGB) of the views' colours over texels seen by at
     /// least two views: the multi-view consistency measure of the ablation.
     pub view_disagreement: f32,
-    /// Implementations that ran: generator, delight, super-resolution.
+    /// Implementations that ran: generator, delight, super-resolution, back-projection.
     pub implementations: Vec<String>,
 }
 
@@ -265,8 +290,7 @@ impl Accumulator {
     fn new(n: usize) -> Self {
         Self { sum: vec![[0.0; 4]; n], conf: vec![0.0; n] }
     }
-    fn add(&mut self, atlas: &TexelAtlas, view: ViewImage<'_>, config: &TextureBackprojectConfig) -> Result<(), BackprojectError> {
-        let r = backproject(atlas, &[view], config)?;
+    fn add(&mut self, r: &BackprojectResult) {
         for i in 0..self.conf.len() {
             let c = r.confidence[i];
             if c > 0.0 {
@@ -276,7 +300,6 @@ impl Accumulator {
                 self.conf[i] += c;
             }
         }
-        Ok(())
     }
 }
 
@@ -328,6 +351,24 @@ pub fn texture_mesh_observed(
     config: &TexturingConfig,
     observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
 ) -> Result<TexturingResult, TexturingError> {
+    texture_mesh_with(mesh, prompt, stages, &CpuBackprojector, config, observe)
+}
+
+#[allow(clippy::needless_range_loop)] // parallel per-pixel arrays
+/// [`texture_mesh_observed`] with the back-projection done by `backprojector` (every
+/// back-projection of the pipeline: the progressive known texture, the final texture and the
+/// per-view textures of the disagreement measure).
+///
+/// # Errors
+/// As [`texture_mesh_observed`].
+pub fn texture_mesh_with(
+    mesh: &Mesh,
+    prompt: &str,
+    stages: &TexturingStages<'_>,
+    backprojector: &dyn Backprojector,
+    config: &TexturingConfig,
+    observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
+) -> Result<TexturingResult, TexturingError> {
     let mut go = |e: TexturingEvent<'_>| if observe(e) { Ok(()) } else { Err(TexturingError::Cancelled) };
     if mesh.uvs.len() != mesh.positions.len() {
         return Err(BackprojectError::NoUvs.into());
@@ -368,7 +409,7 @@ pub fn texture_mesh_observed(
             }
         }
         if config.progressive {
-            acc.add(&atlas, ViewImage { view, maps: m, image: &image }, &config.backproject)?;
+            acc.add(&backprojector.backproject(mesh, &atlas, &[ViewImage { view, maps: m, image: &image }], &config.backproject)?);
         }
         go(TexturingEvent::View { index: k, count: views.len(), view, image: &image, mask: &mask })?;
         view_images.push(image);
@@ -382,6 +423,7 @@ pub fn texture_mesh_observed(
     let mut implementations = vec![stages.generator.implementation()];
     implementations.push(stages.delight.map(|d| d.implementation()).unwrap_or_else(|| "none".to_owned()));
     implementations.push(if sr.is_some() { upscale.implementation() } else { "none".to_owned() });
+    implementations.push(backprojector.implementation());
     if sr.is_some() {
         go(TexturingEvent::Stage("super_resolution"))?;
     }
@@ -418,8 +460,9 @@ pub fn texture_mesh_observed(
     go(TexturingEvent::Stage("backproject"))?;
     let inputs: Vec<ViewImage<'_>> =
         final_views.iter().zip(&final_maps).zip(&final_images).map(|((view, maps), image)| ViewImage { view, maps, image }).collect();
-    let result = backproject(&atlas, &inputs, &config.backproject)?;
-    let view_disagreement = view_disagreement(&atlas, &inputs, &config.backproject)?;
+    let result = backprojector.backproject(mesh, &atlas, &inputs, &config.backproject)?;
+    let per_view: Vec<_> = inputs.iter().map(|v| backprojector.backproject(mesh, &atlas, &[*v], &config.backproject)).collect::<Result<_, _>>()?;
+    let view_disagreement = disagreement_of(&per_view, atlas.position.len());
     let covered = atlas.covered.iter().filter(|&&c| c).count().max(1);
     let seen_fraction = result.confidence.iter().filter(|&&c| c > 0.0).count() as f32 / covered as f32;
     let mut filled = result.clone();
@@ -488,8 +531,12 @@ pub fn dilate_seen(result: &mut crate::backproject::BackprojectResult, iteration
 /// # Errors
 /// As [`backproject`].
 pub fn view_disagreement(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &TextureBackprojectConfig) -> Result<f32, BackprojectError> {
-    let n = atlas.position.len();
     let per_view: Vec<_> = views.iter().map(|v| backproject(atlas, &[*v], config)).collect::<Result<_, _>>()?;
+    Ok(disagreement_of(&per_view, atlas.position.len()))
+}
+
+/// [`view_disagreement`] from the per-view back-projections.
+fn disagreement_of(per_view: &[BackprojectResult], n: usize) -> f32 {
     let (mut total, mut count) = (0.0f64, 0usize);
     for i in 0..n {
         let seen: Vec<(f32, [f32; 4])> = per_view.iter().filter(|r| r.confidence[i] > 0.0).map(|r| (r.confidence[i], r.color[i])).collect();
@@ -506,7 +553,7 @@ pub fn view_disagreement(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &T
         total += f64::from(sd);
         count += 1;
     }
-    Ok(if count == 0 { 0.0 } else { (total / count as f64) as f32 })
+    if count == 0 { 0.0 } else { (total / count as f64) as f32 }
 }
 
 /// The documented PBR heuristic (embedded default of the PBR role for texturing):
