@@ -120,3 +120,137 @@ fn bad_input_exits_non_zero_with_a_message() {
     assert!(String::from_utf8_lossy(&run.stderr).contains("model.xyz"));
     assert!(!out.exists());
 }
+
+/// An L-shaped object (two boxes): no rotational symmetry, so CPU and GPU must agree on one pose.
+fn l_shape(size: f32) -> zeroscene_core::mesh::Mesh {
+    use glam::Vec3;
+    let mut a = zeroscene_core::mesh::Mesh::cuboid(Vec3::new(0.06, 0.015, 0.02) * size);
+    let b = zeroscene_core::mesh::Mesh::cuboid(Vec3::new(0.015, 0.05, 0.02) * size);
+    let offset = Vec3::new(-0.045, 0.035, 0.0) * size;
+    let base = a.positions.len() as u32;
+    a.positions.extend(b.positions.iter().map(|&p| p + offset));
+    a.normals.extend(b.normals.iter().copied());
+    a.uvs.extend(b.uvs.iter().copied());
+    a.colors.extend(b.colors.iter().copied());
+    a.indices.extend(b.indices.iter().map(|&i| i + base));
+    a
+}
+
+/// A synthetic frame (two L-shaped objects rendered by the core rasteriser): photo, 16-bit depth
+/// (mm), 8-bit labels and one XYZ point asset per object. Returns the CLI arguments.
+fn synthetic_frame(dir: &std::path::Path) -> Vec<String> {
+    use glam::{Quat, Vec3};
+    use zeroscene_core::pose::Similarity;
+    use zeroscene_core::raster::{render_depth, RasterObject};
+    let (w, h) = (320u32, 240u32);
+    let camera = zeroscene_core::camera::PinholeCamera::new(300.0, 300.0, 160.0, 120.0, w, h);
+    let meshes = [l_shape(1.0), l_shape(1.4)];
+    let poses = [
+        Similarity::new(Quat::from_euler(glam::EulerRot::YXZ, 0.5, -0.3, 0.2), Vec3::new(-0.08, 0.02, 0.7), 1.0),
+        Similarity::new(Quat::from_euler(glam::EulerRot::YXZ, -0.6, 0.4, -0.1), Vec3::new(0.1, -0.03, 0.8), 1.0),
+    ];
+    let objects: Vec<RasterObject<'_>> =
+        meshes.iter().zip(&poses).enumerate().map(|(i, (m, p))| RasterObject { mesh: m, camera_from_object: *p, label: i as u32 + 1 }).collect();
+    let out = render_depth(&camera, &objects);
+    let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(w, h, |x, y| image::Luma([(out.depth.depth_m[(y * w + x) as usize] * 1000.0).round() as u16]));
+    depth.save(dir.join("depth.png")).unwrap();
+    let labels = image::GrayImage::from_fn(w, h, |x, y| image::Luma([out.labels.labels[(y * w + x) as usize] as u8]));
+    labels.save(dir.join("labels.png")).unwrap();
+    image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x % 256) as u8, (y % 256) as u8, 128])).save(dir.join("photo.png")).unwrap();
+    let mut args: Vec<String> = ["layout", "--image"].map(String::from).to_vec();
+    args.push(dir.join("photo.png").display().to_string());
+    args.extend(["--depth".to_owned(), dir.join("depth.png").display().to_string(), "--depth-scale".into(), "0.001".into()]);
+    args.extend(["--intrinsics".to_owned(), "300,300,160,120".into(), "--labels".into(), dir.join("labels.png").display().to_string()]);
+    for (i, m) in meshes.iter().enumerate() {
+        let pts = zeroscene_core::sampling::sample_surface(m, 600, 7 + i as u64).unwrap();
+        let text: String = pts.points.iter().map(|p| format!("{} {} {}\n", p.x, p.y, p.z)).collect();
+        let path = dir.join(format!("object{}.xyz", i + 1));
+        std::fs::write(&path, text).unwrap();
+        args.extend(["--asset".to_owned(), format!("{}={}", i + 1, path.display())]);
+    }
+    // Small point counts and a short schedule: lavapipe's brute-force nearest neighbours are slow.
+    std::fs::write(dir.join("layout.json"), r#"{"layout": {"model_points": 256, "target_points": 384}}"#).unwrap();
+    args.extend(["--config".to_owned(), dir.join("layout.json").display().to_string()]);
+    args.extend(["--epochs", "3", "--iterations", "150"].map(String::from));
+    args
+}
+
+fn run_layout(args: &[String], out: &std::path::Path, device: &str) -> serde_json::Value {
+    let mut args = args.to_vec();
+    args.extend(["--out".to_owned(), out.display().to_string(), "--device".into(), device.into()]);
+    let run = bin().args(&args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "--device {device} failed: {stderr}");
+    eprintln!("--device {device}:\n{stderr}");
+    serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
+}
+
+fn matrix(rec: &serde_json::Value) -> [[f64; 4]; 4] {
+    std::array::from_fn(|i| std::array::from_fn(|j| rec["camera_from_object"][i][j].as_f64().unwrap()))
+}
+
+/// `--device gpu` (the batched GPU layout on whatever adapter wgpu finds: lavapipe here) and
+/// `--device cpu` (the reference) on the same synthetic frame and config. Tolerances (as in
+/// `shared/gpu/tests/compute_layout.rs`, f32 GPU vs f32/f64 CPU with different reduction
+/// orders): best loss within 2 % (relative), rotation within 1 deg, translation within 2 mm (1 %
+/// of the objects' ~0.15-0.2 m extent), scale within 1 %. A sanity bound against the truth: the
+/// GPU translation within 5 cm (the short schedule on one-sided depth targets does not converge
+/// to the truth; CPU and GPU agree on where it gets).
+#[test]
+fn gpu_device_matches_cpu_on_a_synthetic_frame() {
+    let tmp = std::env::temp_dir().join(format!("zs-layout-gpu-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let args = synthetic_frame(&tmp);
+    let cpu = run_layout(&args, &tmp.join("cpu.json"), "cpu");
+    let gpu = run_layout(&args, &tmp.join("gpu.json"), "gpu");
+    assert_eq!(cpu["device"], "cpu");
+    assert_eq!(gpu["device"], "gpu");
+    assert!(gpu["adapter"].as_str().is_some_and(|a| !a.is_empty()), "{gpu}");
+    let truth_t = [[-0.08, 0.02, 0.7], [0.1, -0.03, 0.8]];
+    for label in [1u64, 2] {
+        let find = |doc: &serde_json::Value| doc["objects"].as_array().unwrap().iter().find(|o| o["label"].as_u64() == Some(label)).unwrap().clone();
+        let (c, g) = (find(&cpu), find(&gpu));
+        let (lc, lg) = (c["loss"].as_f64().unwrap(), g["loss"].as_f64().unwrap());
+        assert!((lc - lg).abs() / lc.abs().max(1e-12) < 0.02, "label {label}: loss cpu {lc} gpu {lg}");
+        let (mc, mg) = (matrix(&c), matrix(&g));
+        let (sc, sg) = (c["scale"].as_f64().unwrap(), g["scale"].as_f64().unwrap());
+        assert!((sc - sg).abs() / sc < 0.01, "label {label}: scale cpu {sc} gpu {sg}");
+        let rc: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| mc[i][j] / sc));
+        let rg: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| mg[i][j] / sg));
+        let angle = rot_angle_deg(&rc, &rg);
+        let dt = (0..3).map(|i| (mc[i][3] - mg[i][3]).powi(2)).sum::<f64>().sqrt();
+        let dt_truth = (0..3).map(|i| (mg[i][3] - truth_t[label as usize - 1][i]).powi(2)).sum::<f64>().sqrt();
+        eprintln!("label {label}: loss cpu {lc:.4e} gpu {lg:.4e}, rotation diff {angle:.3} deg, translation diff {dt:.2e} m, scale {sc:.4} vs {sg:.4}, GPU off the truth by {dt_truth:.2e} m");
+        assert!(angle < 1.0, "label {label}: rotations differ by {angle} deg");
+        assert!(dt < 0.002, "label {label}: translations differ by {dt} m");
+        assert!(dt_truth < 0.05, "label {label}: GPU translation {dt_truth} m from the truth");
+    }
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+/// `--device gpu` without any adapter (the Vulkan loader pointed at no driver) exits non-zero
+/// with a message naming the problem; an unknown device is refused.
+#[test]
+fn gpu_device_without_adapter_is_a_clear_error() {
+    let tmp = std::env::temp_dir().join(format!("zs-layout-noadapter-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let mut args = synthetic_frame(&tmp);
+    args.extend(["--out".to_owned(), tmp.join("r.json").display().to_string(), "--device".into(), "gpu".into()]);
+    let run = bin()
+        .args(&args)
+        .env("WGPU_BACKEND", "vulkan")
+        .env("VK_ICD_FILENAMES", tmp.join("no-driver.json"))
+        .env("VK_DRIVER_FILES", tmp.join("no-driver.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "succeeded without an adapter: {stderr}");
+    assert!(stderr.contains("no usable GPU adapter"), "{stderr}");
+    assert!(!tmp.join("r.json").exists());
+    let i = args.iter().position(|a| a == "gpu").unwrap();
+    args[i] = "tpu".into();
+    let run = bin().args(&args).output().unwrap();
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("--device \"tpu\""), "{}", String::from_utf8_lossy(&run.stderr));
+    std::fs::remove_dir_all(&tmp).ok();
+}

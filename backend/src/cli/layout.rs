@@ -5,7 +5,7 @@
 //! ```text
 //! zeroscene layout --image RGB.png --depth DEPTH.png --depth-scale METERS_PER_UNIT \
 //!   --intrinsics fx,fy,cx,cy --labels LABELS.png --asset VALUE=PATH [--asset ...] \
-//!   --out RESULT.json [--glb SCENE.glb] [--device cpu] [--config layout.toml] \
+//!   --out RESULT.json [--glb SCENE.glb] [--device cpu|gpu] [--config layout.toml] \
 //!   [--epochs N] [--iterations N] [--visibility-aware]
 //! ```
 //!
@@ -14,6 +14,12 @@
 //! metres. The optional `--config` file (TOML, or JSON by extension) has two optional tables,
 //! `[layout]` (fields of `LayoutConfig`) and `[backproject]` (fields of `BackprojectConfig`);
 //! flags override it.
+//!
+//! `--device gpu` runs every instance x every epoch as one batch on the GPU
+//! (`zeroscene_gpu::layout`, same config and result types as the CPU reference) on whatever
+//! adapter wgpu finds (lavapipe on a machine without a GPU; `WGPU_ADAPTER_NAME` /
+//! `WGPU_BACKEND` choose); the visibility-aware option is CPU-only. RESULT.json then says
+//! `"device": "gpu"` and names the adapter, and each object's `seconds` is the whole batch's.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -56,7 +62,8 @@ pub struct LayoutArgs {
     /// Also write the posed assets as one GLB (scene frame = input camera in glTF axes).
     #[arg(long)]
     pub glb: Option<PathBuf>,
-    /// Compute device; this command runs on the CPU.
+    /// Compute device: `cpu` (the reference, one object after the other) or `gpu` (all objects
+    /// and restarts in one batch on the wgpu adapter found, e.g. lavapipe).
     #[arg(long, default_value = "cpu")]
     pub device: String,
     /// Config file (TOML, or JSON when it ends in .json) with `[layout]` and `[backproject]`.
@@ -178,6 +185,37 @@ pub struct LayoutOutput {
     pub visibility_aware: bool,
     pub epochs: usize,
     pub iterations_per_epoch: usize,
+    /// `cpu` or `gpu`.
+    #[serde(default = "default_device")]
+    pub device: String,
+    /// The GPU adapter (`--device gpu`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adapter: Option<String>,
+}
+
+fn default_device() -> String {
+    "cpu".to_owned()
+}
+
+/// Where the layout runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Device {
+    Cpu,
+    Gpu,
+}
+
+impl Device {
+    /// Parses `--device`.
+    ///
+    /// # Errors
+    /// Anything but `cpu` or `gpu`.
+    pub fn parse(s: &str) -> anyhow::Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "cpu" => Ok(Self::Cpu),
+            "gpu" => Ok(Self::Gpu),
+            _ => bail!("--device {s:?}: expected \"cpu\" or \"gpu\""),
+        }
+    }
 }
 
 /// Parses `fx,fy,cx,cy`.
@@ -250,13 +288,7 @@ pub fn load_model(label: u32, path: &Path, count: usize, seed: u64) -> anyhow::R
 pub fn run_frame(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> anyhow::Result<Vec<ObjectOutcome>> {
     let mut out = Vec::new();
     for asset in &frame.assets {
-        let mask = frame.labels.mask(asset.label);
-        let pixels = mask.iter().filter(|&&m| m).count();
-        if pixels == 0 {
-            bail!("label {} ({}) has no pixels in the label image", asset.label, asset.name);
-        }
-        let target = backproject_mask(&frame.depth, &frame.camera, &mask, &cfg.backproject)
-            .with_context(|| format!("label {} ({}): back-projecting its depth", asset.label, asset.name))?;
+        let (mask, target) = asset_target(frame, asset, cfg)?;
         let problem = LayoutProblem {
             model: &asset.points,
             target: &target,
@@ -285,6 +317,65 @@ pub fn run_frame(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> any
         out.push(ObjectOutcome { label: asset.label, name: asset.name.clone(), result, target_points: target.len(), seconds });
     }
     Ok(out)
+}
+
+/// The instance mask and target points (back-projected depth) of one asset.
+fn asset_target(frame: &FrameInput, asset: &ModelAsset, cfg: &LayoutFileConfig) -> anyhow::Result<(Vec<bool>, Vec<Vec3>)> {
+    let mask = frame.labels.mask(asset.label);
+    let pixels = mask.iter().filter(|&&m| m).count();
+    if pixels == 0 {
+        bail!("label {} ({}) has no pixels in the label image", asset.label, asset.name);
+    }
+    let target = backproject_mask(&frame.depth, &frame.camera, &mask, &cfg.backproject)
+        .with_context(|| format!("label {} ({}): back-projecting its depth", asset.label, asset.name))?;
+    Ok((mask, target))
+}
+
+/// Runs the layout of every asset of the frame as one batch on the GPU (`--device gpu`); also
+/// returns the adapter's description.
+///
+/// # Errors
+/// No adapter or device, the visibility-aware option (CPU only), labels without pixels/depth,
+/// optimiser or read-back errors.
+pub fn run_frame_gpu(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> anyhow::Result<(Vec<ObjectOutcome>, String)> {
+    use zeroscene_gpu::layout::{optimize_layouts_gpu, GpuLayoutOptions};
+    if cfg.layout.visibility.enabled {
+        bail!("--device gpu: the visibility-aware layout (--visibility-aware / visibility.enabled) runs on the CPU only; use --device cpu");
+    }
+    if cfg.layout.early_stopping.enabled {
+        bail!("--device gpu: early stopping (early_stopping.enabled) runs on the CPU only; use --device cpu");
+    }
+    let gpu = pollster::block_on(zeroscene_gpu::context::GpuContext::new_headless())
+        .context("--device gpu: no usable GPU adapter (on a machine without a GPU install Mesa's lavapipe: apt-get install mesa-vulkan-drivers libvulkan1; or use --device cpu)")?;
+    let adapter = gpu.adapter_summary();
+    if !quiet {
+        eprintln!("[layout] GPU adapter: {adapter}");
+    }
+    let targets: Vec<Vec<Vec3>> = frame.assets.iter().map(|a| asset_target(frame, a, cfg).map(|(_, t)| t)).collect::<anyhow::Result<_>>()?;
+    let problems: Vec<LayoutProblem<'_>> =
+        frame.assets.iter().zip(&targets).map(|(a, t)| LayoutProblem { model: &a.points, target: t, camera: frame.camera, occlusion: None }).collect();
+    let started = Instant::now();
+    let mut last_report = Instant::now();
+    let progress = |done: usize, total: usize| {
+        if !quiet && (last_report.elapsed().as_secs_f64() >= 1.0 || done == total) {
+            last_report = Instant::now();
+            eprintln!("[layout] GPU batch of {} object(s) x {} epochs: iteration {done}/{total}", frame.assets.len(), cfg.layout.epochs);
+        }
+    };
+    let results = pollster::block_on(optimize_layouts_gpu(&gpu.device, &gpu.queue, &problems, &cfg.layout, &GpuLayoutOptions::default(), progress))
+        .context("GPU layout optimisation")?;
+    let seconds = started.elapsed().as_secs_f64();
+    let mut out = Vec::new();
+    for ((asset, target), result) in frame.assets.iter().zip(&targets).zip(results) {
+        if !quiet {
+            eprintln!(
+                "[layout] label {} ({}): best epoch {} loss {:.3e}, scale {:.4} (GPU batch {:.1} s)",
+                asset.label, asset.name, result.best_epoch, result.loss, result.camera_from_object.scale, seconds
+            );
+        }
+        out.push(ObjectOutcome { label: asset.label, name: asset.name.clone(), result, target_points: target.len(), seconds });
+    }
+    Ok((out, adapter))
 }
 
 /// A small octahedron per point, so point assets show up in the GLB.
@@ -350,6 +441,8 @@ pub fn output_document(outcomes: &[ObjectOutcome], cfg: &LayoutFileConfig) -> La
         visibility_aware: cfg.layout.visibility.enabled,
         epochs: cfg.layout.epochs,
         iterations_per_epoch: cfg.layout.iterations_per_epoch,
+        device: default_device(),
+        adapter: None,
     }
 }
 
@@ -357,9 +450,7 @@ pub fn output_document(outcomes: &[ObjectOutcome], cfg: &LayoutFileConfig) -> La
 /// Bad input (missing files, malformed intrinsics or assets, size mismatches), optimiser or write
 /// failures, with a readable message.
 pub fn run(args: LayoutArgs) -> anyhow::Result<()> {
-    if !args.device.eq_ignore_ascii_case("cpu") {
-        bail!("--device {:?}: only \"cpu\" is supported by `zeroscene layout`", args.device);
-    }
+    let device = Device::parse(&args.device)?;
     let mut cfg = match &args.config {
         Some(p) => LayoutFileConfig::load(p)?,
         None => LayoutFileConfig::default(),
@@ -396,15 +487,26 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<()> {
         assets.push(load_model(label, Path::new(path), cfg.layout.model_points, cfg.layout.seed)?);
     }
     eprintln!(
-        "[layout] {} object(s), {} epochs x {} iterations, visibility-aware: {}",
+        "[layout] {} object(s), {} epochs x {} iterations, visibility-aware: {}, device: {}",
         assets.len(),
         cfg.layout.epochs,
         cfg.layout.iterations_per_epoch,
-        cfg.layout.visibility.enabled
+        cfg.layout.visibility.enabled,
+        if device == Device::Gpu { "gpu" } else { "cpu" }
     );
     let frame = FrameInput { camera, depth, labels, assets };
-    let outcomes = run_frame(&frame, &cfg, false)?;
-    let doc = output_document(&outcomes, &cfg);
+    let (outcomes, adapter) = match device {
+        Device::Cpu => (run_frame(&frame, &cfg, false)?, None),
+        Device::Gpu => {
+            let (o, a) = run_frame_gpu(&frame, &cfg, false)?;
+            (o, Some(a))
+        }
+    };
+    let mut doc = output_document(&outcomes, &cfg);
+    if let Some(a) = adapter {
+        doc.device = "gpu".to_owned();
+        doc.adapter = Some(a);
+    }
     write_atomic(&args.out, &serde_json::to_vec_pretty(&doc)?)?;
     eprintln!("[layout] wrote {}", args.out.display());
     if let Some(glb) = &args.glb {

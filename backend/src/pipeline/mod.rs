@@ -401,9 +401,8 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     // Point cloud.
     cancel.check()?;
     let t = Instant::now();
-    let cloud = pointcloud::from_depth(&photo, &depth, &mask, &camera, MAX_POINT_CLOUD_POINTS);
+    let mut cloud = pointcloud::from_depth(&photo, &depth, &mask, &camera, MAX_POINT_CLOUD_POINTS);
     let fg_points = cloud.labels.iter().filter(|l| **l == 1).count();
-    let ply = pointcloud::to_ply(&cloud);
     done(Stage::PointCloud, t, Some("core:pinhole-unproject".to_owned()), format!("{} points, {fg_points} in the foreground", cloud.points.len()), &mut stages);
 
     // Instances (paper Sec. 3.1): split the segment mask into instances.
@@ -413,6 +412,9 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     let rgba = scene_stages::to_rgba(&photo);
     let depth_f = scene_stages::depth_to_gray_f32(&depth);
     let instances = scene_stages::instances(&mask, &rgba, Some(&depth_f), &options.scene.instances)?;
+    // points.ply carries each point's instance id (the asset's `label`): the browser's layout targets.
+    cloud.set_instances(&instances.iter().map(|i| (i.id, &i.mask)).collect::<Vec<_>>());
+    let ply = pointcloud::to_ply(&cloud);
     let inst_impl = format!("core:instances+{}", models.inpaint.implementation());
     let mut completed = Vec::with_capacity(instances.len());
     for i in 0..instances.len() {

@@ -6,12 +6,29 @@ use zeroscene_core::camera::PinholeCamera;
 
 use crate::input::DepthMap;
 
-/// Points in the OpenCV camera frame (metres) with colours and labels (1 = foreground mask).
+/// Points in the OpenCV camera frame (metres) with colours and labels (1 = foreground mask),
+/// and, once the instances are known, each point's instance id (0 = none).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PointCloud {
     pub points: Vec<Vec3>,
     pub colors: Vec<[u8; 3]>,
     pub labels: Vec<u8>,
+    /// The pixel `[x, y]` each point came from.
+    pub pixels: Vec<[u32; 2]>,
+    /// Instance id per point (the scene assets' `label`), empty until [`PointCloud::set_instances`].
+    pub instances: Vec<u16>,
+}
+
+impl PointCloud {
+    /// Sets each point's instance id from the instances' masks (`(id, mask)`; the first mask
+    /// containing the point's pixel wins, 0 = none). Ids above 65,535 are stored as 0.
+    pub fn set_instances(&mut self, instances: &[(u32, &zeroscene_core::image2d::Mask)]) {
+        self.instances = self
+            .pixels
+            .iter()
+            .map(|&[x, y]| instances.iter().find(|(_, m)| m.get(x, y)).and_then(|(id, _)| u16::try_from(*id).ok()).unwrap_or(0))
+            .collect();
+    }
 }
 
 /// Back-projects every valid depth pixel (depth > 0 and finite) on a regular grid whose stride
@@ -30,24 +47,31 @@ pub fn from_depth(photo: &RgbImage, depth: &DepthMap, mask: &GrayImage, camera: 
             cloud.points.push(camera.unproject(Vec2::new(x as f32, y as f32), z));
             cloud.colors.push(photo.get_pixel(x, y).0);
             cloud.labels.push(u8::from(mask.get_pixel(x, y).0[0] > 127));
+            cloud.pixels.push([x, y]);
         }
     }
     cloud
 }
 
-/// Binary little-endian PLY: `x y z` (float), `red green blue label` (uchar).
+/// Binary little-endian PLY: `x y z` (float), `red green blue label` (uchar), and when the
+/// instances are set `instance` (ushort: the scene asset's `label`, 0 = none).
 pub fn to_ply(cloud: &PointCloud) -> Vec<u8> {
+    let with_instances = cloud.instances.len() == cloud.points.len() && !cloud.points.is_empty();
     let header = format!(
-        "ply\nformat binary_little_endian 1.0\ncomment frame: OpenCV camera (x right, y down, z forward), metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar label\nend_header\n",
-        cloud.points.len()
+        "ply\nformat binary_little_endian 1.0\ncomment frame: OpenCV camera (x right, y down, z forward), metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar label\n{}end_header\n",
+        cloud.points.len(),
+        if with_instances { "property ushort instance\n" } else { "" }
     );
     let mut out = header.into_bytes();
-    out.reserve(cloud.points.len() * 16);
-    for ((p, c), l) in cloud.points.iter().zip(&cloud.colors).zip(&cloud.labels) {
+    out.reserve(cloud.points.len() * 18);
+    for (i, ((p, c), l)) in cloud.points.iter().zip(&cloud.colors).zip(&cloud.labels).enumerate() {
         for v in [p.x, p.y, p.z] {
             out.extend_from_slice(&v.to_le_bytes());
         }
         out.extend_from_slice(&[c[0], c[1], c[2], *l]);
+        if with_instances {
+            out.extend_from_slice(&cloud.instances[i].to_le_bytes());
+        }
     }
     out
 }
