@@ -2,7 +2,9 @@
 //! Sec. 3.3), headless. Loads the mesh (GLB, glTF, OBJ, PLY), unwraps UVs when it has none,
 //! runs [`zeroscene_core::texturing::texture_mesh`] with the configured roles (text-to-image,
 //! delight, super-resolution) and writes the base colour, metallic-roughness and normal textures
-//! into a GLB.
+//! into a GLB. `--device gpu` does every back-projection of the pipeline with zeroscene-gpu's
+//! kernels ([`zeroscene_gpu::backproject::GpuTexturingBackprojector`] through the
+//! [`zeroscene_core::texturing::Backprojector`] trait) instead of the CPU reference.
 //!
 //! Roles: `text_to_image` configured (ComfyUI, OpenAI-compatible, ONNX) is used through
 //! [`RoleGenerator`]; otherwise the embedded procedural materials
@@ -20,7 +22,7 @@ use zeroscene_core::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind};
 use zeroscene_core::texturing::{
-    texture_mesh_observed, CpuConditionRenderer, GeneratorError, ImageStage, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
+    texture_mesh_with, Backprojector, CpuBackprojector, CpuConditionRenderer, GeneratorError, ImageStage, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
     TexturingStages, ViewGenerator, ViewRequest,
 };
 use zeroscene_core::uv_atlas::{has_usable_uvs, unwrap_uvs, UvAtlasConfig};
@@ -62,6 +64,10 @@ pub struct TextureArgs {
     pub max_angle_deg: f32,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Back-projection device: `cpu` (the reference) or `gpu` (zeroscene-gpu's kernels on
+    /// whatever adapter wgpu finds; lavapipe without a GPU).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
     #[arg(long)]
@@ -195,7 +201,7 @@ pub fn config_from_args(args: &TextureArgs) -> anyhow::Result<TexturingConfig> {
 /// # Errors
 /// A failing stage.
 pub fn texture_with_models(mesh: &Mesh, prompt: &str, models: &crate::models::Models, config: &TexturingConfig) -> anyhow::Result<TexturingResult> {
-    Ok(texture_with_models_observed(mesh, prompt, models, config, &mut |_| true)?)
+    Ok(texture_with_models_observed(mesh, prompt, models, config, &CpuBackprojector, &mut |_| true)?)
 }
 
 /// [`texture_with_models`] with an observer (each view as soon as it exists; `false` stops it,
@@ -208,6 +214,7 @@ pub fn texture_with_models_observed(
     prompt: &str,
     models: &crate::models::Models,
     config: &TexturingConfig,
+    backprojector: &dyn Backprojector,
     observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
 ) -> Result<TexturingResult, TexturingError> {
     let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
@@ -223,7 +230,7 @@ pub fn texture_with_models_observed(
         delight: if embedded { None } else { Some(&delight) },
         super_resolve: Some(&sr),
     };
-    texture_mesh_observed(mesh, prompt, &stages, config, observe)
+    texture_mesh_with(mesh, prompt, &stages, backprojector, config, observe)
 }
 
 /// Puts the pipeline's maps on `mesh` as its glTF PBR material (factors 1, the maps carry the
@@ -248,8 +255,20 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     let models = super::load_models(args.models.as_deref(), &data_dir)?;
     let config = config_from_args(&args)?;
     let (mut mesh, unwrapped) = load_mesh_for_texturing(&args.mesh, args.scale, args.texture_size)?;
+    let gpu = match args.device.trim().to_ascii_lowercase().as_str() {
+        "cpu" => None,
+        "gpu" => Some(pollster::block_on(zeroscene_gpu::context::GpuContext::new_headless()).context(
+            "--device gpu: no usable GPU adapter (on a machine without a GPU install Mesa's lavapipe: apt-get install mesa-vulkan-drivers libvulkan1; or use --device cpu)",
+        )?),
+        other => anyhow::bail!("--device must be cpu or gpu, not {other:?}"),
+    };
+    let gpu_bp = gpu.as_ref().map(|g| zeroscene_gpu::backproject::GpuTexturingBackprojector::new(&g.device, &g.queue, config.condition, g.adapter_summary()));
+    let backprojector: &dyn Backprojector = match &gpu_bp {
+        Some(b) => b,
+        None => &CpuBackprojector,
+    };
     let started = std::time::Instant::now();
-    let result = texture_with_models(&mesh, &args.prompt, &models, &config)?;
+    let result = texture_with_models_observed(&mesh, &args.prompt, &models, &config, backprojector, &mut |_| true)?;
     let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
     let material = ProceduralMaterial::from_prompt(&args.prompt, size);
     apply_textured_material(&mut mesh, &args.prompt, &result);
@@ -259,12 +278,13 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     crate::jobs::store::write_atomic(&args.output, &glb)?;
     let masked: usize = result.masks.iter().map(|m| m.iter().filter(|&&b| b).count()).sum();
     println!(
-        "textured {} ({}UVs) with {} [delight {}, super-resolution {}]: material {:?} (metallic {}, roughness {:.2}), {} views, {} generated pixels, {:.1} % of texels seen, view disagreement {:.4}, {:.1} s",
+        "textured {} ({}UVs) with {} [delight {}, super-resolution {}, back-projection {}]: material {:?} (metallic {}, roughness {:.2}), {} views, {} generated pixels, {:.1} % of texels seen, view disagreement {:.4}, {:.1} s",
         args.mesh.display(),
         if unwrapped { "unwrapped " } else { "own " },
         result.implementations[0],
         result.implementations[1],
         result.implementations[2],
+        result.implementations[3],
         material.kind,
         material.metallic,
         material.roughness,

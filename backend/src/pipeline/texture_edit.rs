@@ -217,7 +217,7 @@ pub fn run_texture_edit(
     let mut encode_error = None;
     let mut view_files = Vec::new();
     let mut generated = Vec::new();
-    let result = crate::cli::texture::texture_with_models_observed(&mesh, &params.prompt, models, &config, &mut |e| {
+    let result = crate::cli::texture::texture_with_models_observed(&mesh, &params.prompt, models, &config, &zeroscene_core::texturing::CpuBackprojector, &mut |e| {
         if cancel.is_cancelled() {
             return false;
         }
@@ -306,6 +306,7 @@ pub fn run_texture_edit(
                 "generator": result.implementations.first(),
                 "delight": result.implementations.get(1),
                 "super_resolution": result.implementations.get(2),
+                "backproject": result.implementations.get(3),
             },
             "duration_ms": started.elapsed().as_millis() as u64,
         },
