@@ -47,6 +47,29 @@ pub enum ApiError {
     Store(#[from] StoreError),
     #[error("internal error: {0}")]
     Internal(String),
+    /// A well-formed request that asks for something invalid (bad box, too few points, ...).
+    #[error("{message}")]
+    BadRequest { code: &'static str, message: String },
+    /// A request the server understood but cannot carry out on this object (422).
+    #[error("{message}")]
+    Unprocessable { code: &'static str, message: String },
+    /// The request conflicts with the edit's or scene's state (e.g. accepting a discarded edit).
+    #[error("{0}")]
+    Conflict(String),
+    #[error("no edit `{edit}` in scene `{scene}`")]
+    UnknownEdit { scene: String, edit: String },
+    #[error("edit: {0}")]
+    Edit(#[from] crate::jobs::edits::EditError),
+}
+
+impl<E: Into<ApiError>> From<crate::jobs::ModifyError<E>> for ApiError {
+    fn from(e: crate::jobs::ModifyError<E>) -> Self {
+        match e {
+            crate::jobs::ModifyError::Store(s) => ApiError::Store(s),
+            crate::jobs::ModifyError::Edit(x) => ApiError::Edit(x),
+            crate::jobs::ModifyError::Rejected(r) => r.into(),
+        }
+    }
 }
 
 impl ApiError {
@@ -70,7 +93,7 @@ impl ApiError {
             ApiError::UnknownScene(_) => (StatusCode::NOT_FOUND, "unknown_scene"),
             ApiError::UnknownObject { .. } => (StatusCode::NOT_FOUND, "unknown_object"),
             ApiError::UnknownAsset(_) => (StatusCode::NOT_FOUND, "unknown_asset"),
-            ApiError::UnknownStage(_) => (StatusCode::BAD_REQUEST, "unknown_stage"),
+            ApiError::UnknownStage(_) => (StatusCode::NOT_FOUND, "unknown_stage"),
             ApiError::NotReady(_) => (StatusCode::CONFLICT, "not_ready"),
             ApiError::NotImplemented(_) => (StatusCode::NOT_IMPLEMENTED, "not_implemented"),
             ApiError::Unauthorized => (StatusCode::UNAUTHORIZED, "unauthorized"),
@@ -80,6 +103,13 @@ impl ApiError {
             ApiError::Model(_) => (StatusCode::INTERNAL_SERVER_ERROR, "model_failed"),
             ApiError::Store(_) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
             ApiError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
+            ApiError::BadRequest { code, .. } => (StatusCode::BAD_REQUEST, code),
+            ApiError::Unprocessable { code, .. } => (StatusCode::UNPROCESSABLE_ENTITY, code),
+            ApiError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
+            ApiError::UnknownEdit { .. } => (StatusCode::NOT_FOUND, "unknown_edit"),
+            ApiError::Edit(crate::jobs::edits::EditError::Invalid(_)) => (StatusCode::CONFLICT, "conflict"),
+            ApiError::Edit(crate::jobs::edits::EditError::Stored(_)) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
+            ApiError::Edit(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
         }
     }
 }

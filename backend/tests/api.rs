@@ -159,13 +159,14 @@ async fn upload_progress_document_and_assets() {
         let r = client.get(format!("{base}/api/scenes/{id}/assets/{name}")).send().await.unwrap();
         assert_eq!(r.status(), 404, "{name}");
     }
-    // Per-object re-runs are not implemented yet: a known object gets 501, an unknown one 404.
+    // Per-object re-runs are edit jobs (tests/api_edits.rs): a known object gets 202, an
+    // unknown one or an unknown stage 404.
     let r = client.post(format!("{base}/api/scenes/{id}/objects/{object}/stages/layout")).send().await.unwrap();
-    assert_eq!(r.status(), 501);
+    assert_eq!(r.status(), 202);
     let r = client.post(format!("{base}/api/scenes/{id}/objects/object-999/stages/layout")).send().await.unwrap();
     assert_eq!(r.status(), 404);
     let r = client.post(format!("{base}/api/scenes/{id}/objects/object-1/stages/nonsense")).send().await.unwrap();
-    assert_eq!(r.status(), 400);
+    assert_eq!(r.status(), 404);
     server.stop().await;
     let _ = std::fs::remove_dir_all(dir);
 }

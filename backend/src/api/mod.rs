@@ -2,6 +2,7 @@
 //!
 //! Documented by the OpenAPI document at `/api/openapi.json` ([`openapi`]).
 
+pub mod edits;
 pub mod openapi;
 
 use std::convert::Infallible;
@@ -22,7 +23,7 @@ use crate::error::ApiError;
 use crate::input::{self, InputError};
 use crate::jobs::store::JobStatus;
 use crate::jobs::{Jobs, SubmitError};
-use crate::pipeline::{AssetFile, Stage};
+use crate::pipeline::AssetFile;
 
 /// The build version reported by `/api/health`.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -48,7 +49,16 @@ pub fn router(state: AppState, static_dir: Option<PathBuf>) -> Router {
         .route("/scenes/{id}/assets/{name}", get(scene_asset))
         .route("/scenes/{id}/scene.glb", get(scene_glb))
         .route("/scenes/{id}/objects/{object}/object.glb", get(object_glb))
-        .route("/scenes/{id}/objects/{object}/stages/{stage}", post(rerun_stage))
+        .route("/scenes/{id}/objects/{object}/stages/{stage}", post(edits::rerun_stage))
+        .route("/scenes/{id}/objects/{object}", axum::routing::patch(edits::patch_object).delete(edits::delete_object))
+        .route("/scenes/{id}/objects/{object}/mesh", axum::routing::put(edits::upload_mesh))
+        .route("/scenes/{id}/objects/{object}/texture", post(edits::texture))
+        .route("/scenes/{id}/instances", post(edits::instances))
+        .route("/scenes/{id}/edits/{edit}", get(edits::get_edit).delete(edits::cancel_edit))
+        .route("/scenes/{id}/edits/{edit}/cancel", post(edits::cancel_edit))
+        .route("/scenes/{id}/edits/{edit}/files/{name}", get(edits::edit_file))
+        .route("/scenes/{id}/edits/{edit}/accept", post(edits::accept))
+        .route("/scenes/{id}/edits/{edit}/revert", post(edits::revert))
         .route_layer(middleware::from_fn_with_state(state.clone(), require_token));
     let api = Router::new()
         .route("/health", get(health))
@@ -114,7 +124,7 @@ async fn openapi_doc() -> Json<serde_json::Value> {
 }
 
 /// Reads one multipart field, refusing it once it exceeds `limit` bytes.
-async fn read_field(field: &mut axum::extract::multipart::Field<'_>, limit: usize) -> Result<Vec<u8>, ApiError> {
+pub(crate) async fn read_field(field: &mut axum::extract::multipart::Field<'_>, limit: usize) -> Result<Vec<u8>, ApiError> {
     let mut out = Vec::new();
     while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
         if out.len() + chunk.len() > limit {
@@ -125,7 +135,7 @@ async fn read_field(field: &mut axum::extract::multipart::Field<'_>, limit: usiz
     Ok(out)
 }
 
-fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
+pub(crate) fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
         ApiError::BodyTooLarge(e.body_text())
     } else {
@@ -184,16 +194,20 @@ async fn create_scene(
     Ok((StatusCode::CREATED, Json(json!({ "id": id, "status": "queued" }))))
 }
 
-fn job_or_404(state: &AppState, id: &str) -> Result<crate::jobs::store::JobRow, ApiError> {
+pub(crate) fn job_or_404(state: &AppState, id: &str) -> Result<crate::jobs::store::JobRow, ApiError> {
     state.jobs.store().get(id)?.ok_or_else(|| ApiError::UnknownScene(id.chars().take(64).collect()))
 }
 
 async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, ApiError> {
     let row = job_or_404(&state, &id)?;
     let last_progress = state.jobs.store().events_after(&id, 0)?.into_iter().rev().find(|e| e.data.get("type") == Some(&json!("progress"))).map(|e| e.data);
+    let edits = state.jobs.store().edits_of(&id)?;
+    // While an edit of a finished scene is queued or running, the scene reads `running`.
+    let status = if row.status == JobStatus::Done && edits.iter().any(|e| !e.status.is_terminal()) { JobStatus::Running } else { row.status };
     Ok(Json(json!({
         "id": row.id,
-        "status": row.status,
+        "status": status,
+        "edits": edits.iter().map(crate::jobs::store::EditRow::to_json).collect::<Vec<_>>(),
         "created_ms": row.created_ms,
         "updated_ms": row.updated_ms,
         "attempts": row.attempts,
@@ -236,11 +250,14 @@ async fn scene_events(State(state): State<AppState>, Path(id): Path<String>) -> 
             // Read the status before the events: a terminal status seen here means its final
             // event is already stored, so the stream can end after draining.
             let status = c.state.jobs.store().get(&c.id).ok().flatten().map(|r| r.status);
+            // Edits of a finished scene keep the stream open until they end too (an edit's end
+            // and its last event are committed together).
+            let editing = c.state.jobs.store().has_active_edits(&c.id).unwrap_or(false);
             match c.state.jobs.store().events_after(&c.id, c.last) {
                 Ok(events) => c.pending.extend(events),
                 Err(_) => return None,
             }
-            if status.is_none_or(JobStatus::is_terminal) {
+            if status.is_none_or(JobStatus::is_terminal) && !editing {
                 c.finished = true;
                 continue;
             }
@@ -253,7 +270,7 @@ async fn scene_events(State(state): State<AppState>, Path(id): Path<String>) -> 
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(15))))
 }
 
-fn done_document(state: &AppState, id: &str) -> Result<serde_json::Value, ApiError> {
+pub(crate) fn done_document(state: &AppState, id: &str) -> Result<serde_json::Value, ApiError> {
     let row = job_or_404(state, id)?;
     match (row.status, row.document) {
         (JobStatus::Done, Some(doc)) => Ok(doc),
@@ -283,17 +300,4 @@ async fn object_glb(State(state): State<AppState>, Path((id, object)): Path<(Str
     }
     let glb = tokio::task::spawn_blocking(move || crate::export::export_glb(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::Internal)?;
     Ok(([(header::CONTENT_TYPE, "model/gltf-binary")], Body::from(glb)).into_response())
-}
-
-async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)): Path<(String, String, String)>) -> Result<Json<serde_json::Value>, ApiError> {
-    let stage = Stage::parse(&stage).ok_or_else(|| ApiError::UnknownStage(stage.chars().take(64).collect()))?;
-    let doc = done_document(&state, &id)?;
-    let known = doc.pointer("/scene/assets").and_then(|a| a.as_array()).is_some_and(|a| a.iter().any(|x| x.get("id").and_then(|i| i.as_str()) == Some(object.as_str())));
-    if !known {
-        return Err(ApiError::UnknownObject { scene: id, object: object.chars().take(64).collect() });
-    }
-    match stage.unavailable_reason() {
-        Some(reason) => Err(ApiError::NotImplemented(format!("re-running `{}`: {reason}", stage.name()))),
-        None => Err(ApiError::NotImplemented(format!("stage `{}` runs once per scene, not per object", stage.name()))),
-    }
 }

@@ -10,10 +10,94 @@ fn id_param() -> Value {
     json!({ "name": "id", "in": "path", "required": true, "description": "Opaque scene id (32 hex digits).", "schema": { "type": "string", "pattern": "^[0-9a-f]{32}$" } })
 }
 
+fn object_param() -> Value {
+    json!({ "name": "object", "in": "path", "required": true, "description": "A scene asset id (`doc.scene.assets[].id`, e.g. object-1, plane-0).", "schema": { "type": "string" } })
+}
+
+fn edit_param() -> Value {
+    json!({ "name": "edit", "in": "path", "required": true, "description": "Opaque edit id (32 hex digits).", "schema": { "type": "string", "pattern": "^[0-9a-f]{32}$" } })
+}
+
+fn queued() -> Value {
+    json!({ "description": "Edit job queued", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Queued" } } } })
+}
+
+fn document_response() -> Value {
+    json!({ "description": "The updated scene document", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/DocumentResponse" } } } })
+}
+
+/// The scene-edit routes (kept apart: one `json!` for everything exceeds the macro recursion limit).
+fn edit_paths() -> Vec<(&'static str, Value)> {
+    vec![
+        ("/api/scenes/{id}/objects/{object}/stages/{stage}", json!({ "parameters": [id_param(), object_param(), { "name": "stage", "in": "path", "required": true, "schema": { "type": "string" } }],
+                "post": { "summary": "Re-run one stage for one foreground object as an edit job: `meshes` (re-lift its mesh, then layout), `layout` (layout only), `instances` (occlusion completion, meshes, layout).",
+                    "responses": { "202": queued(), "404": error_response("Unknown scene, object or stage."), "409": error_response("Scene not ready."), "422": error_response("A stage that runs once per scene (decode, segment, depth, point_cloud, background, export), a background plane, or layout of an object without a mesh."), "503": error_response("The job queue is full.") } } })),
+        ("/api/scenes/{id}/objects/{object}", json!({ "parameters": [id_param(), object_param()],
+                "patch": { "summary": "Save a pose edited in the browser and/or rename (synchronous; scene.glb regenerated).",
+                    "requestBody": { "required": true, "content": { "application/json": { "schema": { "type": "object", "additionalProperties": false, "properties": { "camera_from_object": { "$ref": "#/components/schemas/Similarity" }, "name": { "type": "string", "maxLength": 128 } } } } } },
+                    "responses": { "200": document_response(), "400": error_response("Bad JSON, empty patch, bad pose or name."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } },
+                "delete": { "summary": "Remove the asset (and its instance); its id is never reused.", "responses": { "200": document_response(), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } } })),
+        ("/api/scenes/{id}/objects/{object}/mesh", json!({ "parameters": [id_param(), object_param()],
+                "put": { "summary": "The user's own mesh for a foreground instance; then its layout re-runs (edit job of kind mesh_upload).",
+                    "requestBody": { "required": true, "content": { "multipart/form-data": { "schema": { "type": "object", "required": ["mesh"], "properties": { "mesh": { "type": "string", "format": "binary", "description": "GLB, glTF with embedded buffers, OBJ or PLY (sniffed from the content), at most the upload limit." } } } } } },
+                    "responses": { "202": queued(), "400": error_response("Malformed multipart, missing or unknown field."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "413": error_response("Too large."), "415": error_response("Not a mesh format."), "422": error_response("The mesh cannot be read or has no triangles; a background plane.") } } })),
+        ("/api/scenes/{id}/objects/{object}/texture", json!({ "parameters": [id_param(), object_param()],
+                "post": { "summary": "Texture proposal from a prompt (paper Sec. 3.3), an edit job of kind texture; each generated view is announced by an edit event with its `file`. Applied only by accept.",
+                    "requestBody": { "required": true, "content": { "application/json": { "schema": { "type": "object", "required": ["prompt"], "properties": { "prompt": { "type": "string", "maxLength": 1000 }, "seed": { "type": "integer", "default": 0 }, "views": { "type": "integer", "minimum": 1, "maximum": 10, "default": 10 }, "texture_size": { "type": "integer", "minimum": 64, "maximum": 4096, "default": 2048 } } } } } },
+                    "responses": { "202": queued(), "400": error_response("Bad JSON."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "422": error_response("Empty or long prompt, views or texture_size out of range.") } } })),
+        ("/api/scenes/{id}/instances", json!({ "parameters": [id_param()],
+                "post": { "summary": "Edit the instance masks, then complete, mesh and place the affected instances (edit job of kind add_instance, split_instance or merge_instances). New object ids never reuse old ones.",
+                    "requestBody": { "required": true, "content": { "application/json": { "schema": { "oneOf": [
+                        { "type": "object", "required": ["op", "box"], "properties": { "op": { "const": "add" }, "box": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4, "description": "[x0, y0, x1, y1] photo pixels (box-prompted segmentation)" } } },
+                        { "type": "object", "required": ["op", "object", "points"], "properties": { "op": { "const": "split" }, "object": { "type": "string" }, "points": { "type": "array", "minItems": 2, "items": { "type": "array", "items": { "type": "number" }, "minItems": 2, "maxItems": 2 } } } },
+                        { "type": "object", "required": ["op", "objects"], "properties": { "op": { "const": "merge" }, "objects": { "type": "array", "minItems": 2, "items": { "type": "string" } } } }
+                    ] } } } },
+                    "responses": { "202": queued(), "400": error_response("Bad JSON or op, bad box, fewer than 2 points or a point outside the object, fewer than 2 objects."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "422": error_response("A background plane.") } } })),
+        ("/api/scenes/{id}/edits/{edit}", json!({ "parameters": [id_param(), edit_param()],
+                "get": { "summary": "One edit's row.", "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Edit" } } } }, "404": error_response("Unknown scene or edit.") } },
+                "delete": { "summary": "Cancel a queued or running edit.", "responses": { "200": { "description": "{id, edit, status, cancelled}" }, "404": error_response("Unknown scene or edit.") } } })),
+        ("/api/scenes/{id}/edits/{edit}/cancel", json!({ "parameters": [id_param(), edit_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": { "description": "{id, edit, status, cancelled}" }, "404": error_response("Unknown scene or edit.") } } })),
+        ("/api/scenes/{id}/edits/{edit}/files/{name}", json!({ "parameters": [id_param(), edit_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "pattern": "^[a-z0-9][a-z0-9_-]{0,63}\\.(png|json|glb)$" } }],
+                "get": { "summary": "A file of an edit, named in its result or its events (views, maps, mesh.glb).", "responses": { "200": { "description": "image/png, model/gltf-binary or application/json" }, "404": error_response("Unknown scene, edit or file.") } } })),
+        ("/api/scenes/{id}/edits/{edit}/accept", json!({ "parameters": [id_param(), edit_param()],
+                "post": { "summary": "Apply a proposed texture: the object's mesh and material become the proposed ones (base colour, metallic-roughness, normal textures); scene.glb regenerated.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a finished texture proposal, or not `proposed`.") } } })),
+        ("/api/scenes/{id}/edits/{edit}/revert", json!({ "parameters": [id_param(), edit_param()],
+                "post": { "summary": "Accepted: restore the mesh from before. Proposed: discard it.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a texture proposal that is accepted or proposed.") } } })),
+    ]
+}
+
+/// Schemas of the scene-edit routes.
+fn edit_schemas() -> Vec<(&'static str, Value)> {
+    vec![
+        ("Similarity", json!({ "type": "object", "description": "zeroscene_core::pose::Similarity: p_camera = translation + scale * rotation(p_object); OpenCV camera frame, metres.", "required": ["rotation", "translation", "scale"], "properties": {
+                    "rotation": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4, "description": "unit quaternion [x, y, z, w]" },
+                    "translation": { "type": "array", "items": { "type": "number" }, "minItems": 3, "maxItems": 3 },
+                    "scale": { "type": "number", "exclusiveMinimum": 0 }
+                } })),
+        ("Edit", json!({ "type": "object", "description": "An edit job of a finished scene.", "properties": {
+                    "edit": { "type": "string", "pattern": "^[0-9a-f]{32}$" },
+                    "kind": { "type": "string", "enum": ["layout", "meshes", "instances", "add_instance", "split_instance", "merge_instances", "mesh_upload", "texture"] },
+                    "status": { "type": "string", "enum": ["queued", "running", "done", "failed", "cancelled"] },
+                    "error": { "type": ["string", "null"] },
+                    "code": { "type": ["string", "null"] },
+                    "attempts": { "type": "integer" },
+                    "result": { "type": ["object", "null"], "description": "Stage and instance edits: {objects, new_objects?, removed_objects?}. Texture: {object, prompt, status: proposed|accepted|reverted|discarded, views: [...], texture_size, maps: {base_color, metallic_roughness, normal}, mesh: \"mesh.glb\", metrics}." }
+                } })),
+        ("EditEvent", json!({ "type": "object", "description": "SSE event `edit` on /api/scenes/{id}/events.", "properties": {
+                    "type": { "const": "edit" }, "edit": { "type": "string" }, "kind": { "type": "string" },
+                    "status": { "type": "string", "enum": ["queued", "running", "done", "failed", "cancelled"] },
+                    "stage": { "type": "string" }, "fraction": { "type": "number" }, "message": { "type": "string" },
+                    "implementation": { "type": ["string", "null"] }, "file": { "type": ["string", "null"], "description": "A file of the edit just stored (fetch it at .../edits/{edit}/files/{file})." }
+                } })),
+        ("Queued", json!({ "type": "object", "properties": { "id": { "type": "string" }, "edit": { "type": "string" }, "status": { "const": "queued" } } })),
+        ("DocumentResponse", json!({ "type": "object", "properties": { "id": { "type": "string" }, "document": { "type": "object" } } })),
+    ]
+}
+
 /// The whole document.
 pub fn document() -> Value {
     let not_found = error_response("No scene with this id.");
-    json!({
+    let mut doc = json!({
         "openapi": "3.1.0",
         "info": {
             "title": "ZeroScene API",
@@ -25,7 +109,7 @@ pub fn document() -> Value {
             "schemas": {
                 "Error": { "type": "object", "required": ["error", "code"], "properties": {
                     "error": { "type": "string" },
-                    "code": { "type": "string", "enum": ["too_large", "too_many_pixels", "unsupported_type", "corrupt_image", "bad_intrinsics", "bad_depth_scale", "depth_mismatch", "bad_depth", "bad_multipart", "missing_field", "unknown_field", "unknown_scene", "unknown_object", "unknown_asset", "unknown_stage", "not_ready", "not_implemented", "unauthorized", "queue_full", "model_unavailable", "remote_model_failed", "model_failed", "storage", "internal"] }
+                    "code": { "type": "string", "enum": ["too_large", "too_many_pixels", "unsupported_type", "corrupt_image", "bad_intrinsics", "bad_depth_scale", "depth_mismatch", "bad_depth", "bad_multipart", "missing_field", "unknown_field", "unknown_scene", "unknown_object", "unknown_asset", "unknown_stage", "unknown_edit", "not_ready", "not_implemented", "unauthorized", "queue_full", "model_unavailable", "remote_model_failed", "model_failed", "storage", "internal", "bad_json", "bad_pose", "bad_name", "bad_box", "bad_points", "too_few_objects", "bad_mesh", "bad_texture_params", "stage_per_scene", "not_foreground", "no_mesh", "conflict"] }
                 } },
                 "Role": { "type": "object", "properties": { "implementation": { "type": "string", "examples": ["onnx:isnet", "embedded:lanczos3", "http:hunyuan3d:sync"] }, "configured": { "type": "boolean" } } },
                 "Models": { "type": "object", "additionalProperties": { "$ref": "#/components/schemas/Role" },
@@ -44,6 +128,7 @@ pub fn document() -> Value {
                     "code": { "type": ["string", "null"] },
                     "attempts": { "type": "integer" },
                     "progress": { "oneOf": [{ "$ref": "#/components/schemas/Progress" }, { "type": "null" }] },
+                    "edits": { "type": "array", "items": { "$ref": "#/components/schemas/Edit" }, "description": "Edit jobs of the scene, oldest first. While one is queued or running, status reads `running`." },
                     "document": { "type": ["object", "null"], "description": "The scene document when status is done: image size, camera (OpenCV pinhole), camera_source, depth_source, stages (status done/not_available with the implementation that ran), assets (file names) and scene (core Scene)." }
                 } }
             }
@@ -78,16 +163,25 @@ pub fn document() -> Value {
             },
             "/api/scenes/{id}/cancel": { "parameters": [id_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": { "description": "OK" }, "404": not_found } } },
             "/api/scenes/{id}/events": { "parameters": [id_param()], "get": {
-                "summary": "Server-Sent Events: every stored event from the start, then live ones until the job ends. Event types: status ({status, error?}), progress (Progress), resumed.",
+                "summary": "Server-Sent Events: every stored event from the start, then live ones until the job ends. Event types: status ({status, error?}), progress (Progress), resumed, edit (EditEvent). Stays open while an edit of the scene is queued or running.",
                 "responses": { "200": { "description": "text/event-stream", "content": { "text/event-stream": { "schema": { "type": "string" } } } }, "404": not_found } } },
             "/api/scenes/{id}/assets/{name}": { "parameters": [id_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "enum": ["photo.png", "mask.png", "depth.png", "points.ply", "scene.glb"] } }],
                 "get": { "summary": "A file of a finished job: photo (orientation applied), foreground mask, depth (16-bit PNG, millimetres), point cloud (binary PLY, OpenCV camera frame, metres, with a foreground label).",
                     "responses": { "200": { "description": "The file" }, "404": error_response("Unknown scene or asset name."), "409": error_response("The job is not done.") } } },
             "/api/scenes/{id}/scene.glb": { "parameters": [id_param()], "get": { "summary": "The scene as one GLB.", "responses": { "200": { "description": "model/gltf-binary" }, "404": not_found, "409": error_response("Scene not ready.") } } },
             "/api/scenes/{id}/objects/{object}/object.glb": { "parameters": [id_param(), { "name": "object", "in": "path", "required": true, "schema": { "type": "string" } }],
-                "get": { "summary": "One object as GLB.", "responses": { "200": { "description": "model/gltf-binary" }, "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } } },
-            "/api/scenes/{id}/objects/{object}/stages/{stage}": { "parameters": [id_param(), { "name": "object", "in": "path", "required": true, "schema": { "type": "string" } }, { "name": "stage", "in": "path", "required": true, "schema": { "type": "string" } }],
-                "post": { "summary": "Re-run one stage for one object.", "responses": { "200": { "description": "Re-run queued" }, "400": error_response("Unknown stage."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "501": error_response("The stage is not available in this build.") } } }
+                "get": { "summary": "One object as GLB.", "responses": { "200": { "description": "model/gltf-binary" }, "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } } }
         }
-    })
+    });
+    if let Some(paths) = doc.get_mut("paths").and_then(Value::as_object_mut) {
+        for (k, v) in edit_paths() {
+            paths.insert(k.to_owned(), v);
+        }
+    }
+    if let Some(schemas) = doc.pointer_mut("/components/schemas").and_then(Value::as_object_mut) {
+        for (k, v) in edit_schemas() {
+            schemas.insert(k.to_owned(), v);
+        }
+    }
+    doc
 }

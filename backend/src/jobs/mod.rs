@@ -3,7 +3,13 @@
 //!
 //! On start, jobs found `running` (the server stopped mid-run) are resumed: they get a
 //! `resumed` event and run again from their stored input; `queued` jobs are re-queued in order.
+//!
+//! Edit jobs ([`edits`]) of finished scenes run on the same workers, persist in the same store
+//! (`edits` table, files in `<job>/edits/<edit>/`), are resumed or failed after a restart the
+//! same way, can be cancelled, and report `edit` events on the scene's event stream. Their
+//! changes are applied to the current document, and `scene.glb` rewritten, under one lock.
 
+pub mod edits;
 pub mod store;
 
 use std::collections::HashMap;
@@ -17,7 +23,15 @@ use tokio::sync::broadcast;
 use crate::input::{InputLimits, Intrinsics};
 use crate::models::Models;
 use crate::pipeline::{self, AssetFile, CancelToken, PipelineError, PipelineInput, Progress};
-use store::{JobParams, JobStatus, Store, StoreError};
+use edits::{EditError, EditProgress, EditRequest, SceneState};
+use store::{Commit, EditRow, JobParams, JobStatus, Store, StoreError};
+
+/// What a worker runs next.
+#[derive(Debug, Clone)]
+enum Work {
+    Scene(String),
+    Edit(String),
+}
 
 /// Input file names inside a job folder.
 pub const PHOTO_FILE: &str = "input-photo.bin";
@@ -51,8 +65,12 @@ struct Inner {
     store: Store,
     models: Models,
     config: JobsConfig,
-    queue: Mutex<mpsc::Sender<String>>,
+    queue: Mutex<mpsc::Sender<Work>>,
     queued: AtomicUsize,
+    /// Held while a document is read, changed and written back (edits, PATCH, DELETE, accept).
+    apply: Mutex<()>,
+    /// One lock per scene, held while a document-changing edit of it runs (they run in order).
+    scene_locks: Mutex<HashMap<String, Arc<Mutex<()>>>>,
     tokens: Mutex<HashMap<String, CancelToken>>,
     /// Wakes event streams: carries the id of the job that got a new event.
     notify: broadcast::Sender<String>,
@@ -69,7 +87,7 @@ impl Jobs {
     /// [`StoreError`] when the data dir or database cannot be opened.
     pub fn start(config: JobsConfig, models: Models) -> Result<Self, StoreError> {
         let store = Store::open(&config.data_dir)?;
-        let (tx, rx) = mpsc::channel::<String>();
+        let (tx, rx) = mpsc::channel::<Work>();
         let (notify, _) = broadcast::channel(1024);
         let jobs = Jobs(Arc::new(Inner {
             store,
@@ -77,6 +95,8 @@ impl Jobs {
             config,
             queue: Mutex::new(tx),
             queued: AtomicUsize::new(0),
+            apply: Mutex::new(()),
+            scene_locks: Mutex::new(HashMap::new()),
             tokens: Mutex::new(HashMap::new()),
             notify,
         }));
@@ -91,9 +111,12 @@ impl Jobs {
                         Ok(guard) => guard.recv(),
                         Err(_) => return,
                     };
-                    let Ok(id) = next else { return };
+                    let Ok(work) = next else { return };
                     let Some(inner) = weak.upgrade() else { return };
-                    Jobs(inner).run_job(&id);
+                    match work {
+                        Work::Scene(id) => Jobs(inner).run_job(&id),
+                        Work::Edit(id) => Jobs(inner).run_edit(&id),
+                    }
                 })
                 .map_err(|source| StoreError::Io { path: PathBuf::from("<worker thread>"), source })?;
         }
@@ -108,11 +131,31 @@ impl Jobs {
             }
             jobs.0.store.set_status(&id, JobStatus::Queued, None, None)?;
             jobs.event(&id, json!({"type": "resumed", "message": "the server restarted during this job; it runs again from its stored input"}));
-            jobs.enqueue(id);
+            jobs.enqueue(Work::Scene(id));
         }
         for id in jobs.0.store.ids_with_status(JobStatus::Queued)? {
             if !jobs.0.tokens.lock().map(|t| t.contains_key(&id)).unwrap_or(false) {
-                jobs.enqueue(id);
+                jobs.enqueue(Work::Scene(id));
+            }
+        }
+        // Edits the same way, after the scenes.
+        for id in jobs.0.store.edit_ids_with_status(JobStatus::Running)? {
+            let Some(row) = jobs.0.store.get_edit(&id)? else { continue };
+            if row.attempts >= MAX_ATTEMPTS {
+                let reason = format!("interrupted by a server restart {} times; not retried again", row.attempts);
+                let ev = edit_event_json(&row, JobStatus::Failed, &EditProgress { stage: "restart".to_owned(), fraction: 0.0, message: reason.clone(), implementation: None, file: None });
+                jobs.0.store.commit(&row.scene_id, &Commit { edit: Some((&id, JobStatus::Failed, Some((&reason, "interrupted")), None)), event: Some(&ev), ..Default::default() })?;
+                let _ = jobs.0.notify.send(row.scene_id.clone());
+                continue;
+            }
+            jobs.0.store.set_edit_status(&id, JobStatus::Queued, None)?;
+            let msg = "the server restarted during this edit; it runs again from its stored input".to_owned();
+            jobs.edit_event(&row, JobStatus::Queued, EditProgress { stage: "restart".to_owned(), fraction: 0.0, message: msg, implementation: None, file: None });
+            jobs.enqueue(Work::Edit(id));
+        }
+        for id in jobs.0.store.edit_ids_with_status(JobStatus::Queued)? {
+            if !jobs.0.tokens.lock().map(|t| t.contains_key(&id)).unwrap_or(false) {
+                jobs.enqueue(Work::Edit(id));
             }
         }
         Ok(jobs)
@@ -143,14 +186,17 @@ impl Jobs {
         self.0.notify.subscribe()
     }
 
-    fn enqueue(&self, id: String) {
+    fn enqueue(&self, work: Work) {
+        let id = match &work {
+            Work::Scene(id) | Work::Edit(id) => id.clone(),
+        };
         if let Ok(mut t) = self.0.tokens.lock() {
-            t.insert(id.clone(), CancelToken::default());
+            t.insert(id, CancelToken::default());
         }
         self.0.queued.fetch_add(1, Ordering::SeqCst);
         if let Ok(q) = self.0.queue.lock() {
             // Sending fails only when every worker is gone (shutdown).
-            let _ = q.send(id);
+            let _ = q.send(work);
         }
     }
 
@@ -171,7 +217,7 @@ impl Jobs {
         }
         store.insert(&id, &JobParams { has_depth: depth.is_some(), depth_scale, intrinsics })?;
         self.event(&id, json!({"type": "status", "status": "queued"}));
-        self.enqueue(id.clone());
+        self.enqueue(Work::Scene(id.clone()));
         Ok(id)
     }
 
@@ -189,7 +235,12 @@ impl Jobs {
         if changed {
             self.event(id, json!({"type": "status", "status": "cancelled", "error": "cancelled by the client"}));
         }
-        Ok(changed)
+        // A finished scene's running edits are cancelled with it.
+        let mut edits_cancelled = false;
+        for e in self.0.store.edits_of(id)?.into_iter().filter(|e| !e.status.is_terminal()) {
+            edits_cancelled |= self.cancel_edit(&e.id)?;
+        }
+        Ok(changed || edits_cancelled)
     }
 
     /// Appends an event and wakes streams. Storage failures are logged, not fatal to the job.
@@ -272,6 +323,10 @@ impl Jobs {
         for (file, bytes) in &output.files {
             store::write_atomic(&store.file_path(id, file.file_name()).map_err(JobFailure::store)?, bytes).map_err(JobFailure::store)?;
         }
+        // What per-object edits start from: full-precision depth and the instances.
+        store::write_atomic(&store.file_path(id, edits::DEPTH_F32_FILE).map_err(JobFailure::store)?, &edits::depth_bytes(&output.depth_m)).map_err(JobFailure::store)?;
+        let state = SceneState::new(output.instances.clone(), output.document.width, output.document.height).encode().map_err(JobFailure::edit)?;
+        store.commit(id, &Commit { state: Some(&state), ..Default::default() }).map_err(JobFailure::store)?;
         serde_json::to_value(&output.document).map_err(|e| JobFailure { code: "internal", message: e.to_string() })
     }
 
@@ -295,6 +350,9 @@ impl JobFailure {
     fn store(e: StoreError) -> Self {
         Self { code: "storage", message: e.to_string() }
     }
+    fn edit(e: EditError) -> Self {
+        Self { code: e.code(), message: e.to_string() }
+    }
     fn pipeline(e: PipelineError) -> Self {
         let code = match &e {
             PipelineError::Input(_) | PipelineError::MissingDepthScale | PipelineError::EmbeddedDepth(_) => "bad_input",
@@ -304,5 +362,336 @@ impl JobFailure {
             PipelineError::Stage(_) => "stage_failed",
         };
         Self { code, message: e.to_string() }
+    }
+}
+
+/// The data of an SSE `edit` event (the contract's fields, all always present).
+pub fn edit_event_json(row: &EditRow, status: JobStatus, p: &EditProgress) -> serde_json::Value {
+    json!({
+        "type": "edit",
+        "edit": row.id,
+        "kind": row.kind,
+        "status": status.as_str(),
+        "stage": p.stage,
+        "fraction": p.fraction,
+        "message": p.message,
+        "implementation": p.implementation,
+        "file": p.file,
+    })
+}
+
+/// Why a synchronous document change failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ModifyError<E> {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error(transparent)]
+    Edit(EditError),
+    /// The caller's own refusal.
+    #[error("{0}")]
+    Rejected(E),
+}
+
+/// How an edit's work ended.
+enum EditDone {
+    /// Document changes (applied under the lock) and the result.
+    Changes(Box<edits::EditChanges>, serde_json::Value),
+    /// A proposal only (texture): the result and nothing applied.
+    Proposal(serde_json::Value),
+}
+
+impl Jobs {
+    /// Stores an edit of the finished scene `scene` (with the bytes of an uploaded mesh, if
+    /// any) and queues it; returns the edit id.
+    ///
+    /// # Errors
+    /// [`SubmitError::QueueFull`] when `max_queued` jobs wait.
+    pub fn submit_edit(&self, scene: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<String, SubmitError> {
+        let waiting = self.queued();
+        if waiting >= self.0.config.max_queued {
+            return Err(SubmitError::QueueFull(waiting));
+        }
+        let id = store::new_job_id();
+        let store = &self.0.store;
+        if let Some(bytes) = upload {
+            store::write_atomic(&store.edit_file_path(scene, &id, store::EDIT_INPUT_MESH)?, bytes)?;
+        }
+        let params = serde_json::to_value(request).map_err(StoreError::Json)?;
+        store.insert_edit(&id, scene, request.kind(), &params)?;
+        if let Some(row) = store.get_edit(&id)? {
+            self.edit_event(&row, JobStatus::Queued, EditProgress { stage: request.first_stage().to_owned(), fraction: 0.0, message: "queued".to_owned(), implementation: None, file: None });
+        }
+        self.enqueue(Work::Edit(id.clone()));
+        Ok(id)
+    }
+
+    /// Cancels a queued or running edit; false when it had already finished.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn cancel_edit(&self, edit: &str) -> Result<bool, StoreError> {
+        let Some(row) = self.0.store.get_edit(edit)? else { return Ok(false) };
+        if let Ok(t) = self.0.tokens.lock() {
+            if let Some(token) = t.get(edit) {
+                token.cancel();
+            }
+        }
+        // Under the apply lock: an edit being applied finishes first, or never applies.
+        let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
+        let ev = edit_event_json(&row, JobStatus::Cancelled, &EditProgress { stage: "cancelled".to_owned(), fraction: 0.0, message: "cancelled by the client".to_owned(), implementation: None, file: None });
+        let changed = self.0.store.cancel_edit(edit, &row.scene_id, &ev)?;
+        let _ = self.0.notify.send(row.scene_id.clone());
+        Ok(changed)
+    }
+
+    fn edit_event(&self, row: &EditRow, status: JobStatus, p: EditProgress) {
+        self.event(&row.scene_id, edit_event_json(row, status, &p));
+    }
+
+    fn scene_lock(&self, scene: &str) -> Arc<Mutex<()>> {
+        match self.0.scene_locks.lock() {
+            Ok(mut m) => Arc::clone(m.entry(scene.to_owned()).or_default()),
+            Err(_) => Arc::new(Mutex::new(())),
+        }
+    }
+
+    fn run_edit(&self, id: &str) {
+        self.0.queued.fetch_sub(1, Ordering::SeqCst);
+        let token = self.0.tokens.lock().ok().and_then(|t| t.get(id).cloned()).unwrap_or_default();
+        let finish = |jobs: &Jobs| {
+            if let Ok(mut t) = jobs.0.tokens.lock() {
+                t.remove(id);
+            }
+        };
+        let row = match self.0.store.get_edit(id) {
+            Ok(Some(r)) => r,
+            _ => return finish(self),
+        };
+        if row.status != JobStatus::Queued || token.is_cancelled() {
+            return finish(self);
+        }
+        let request: Result<EditRequest, _> = serde_json::from_value(row.params.clone());
+        let lock = request.as_ref().ok().filter(|r| r.changes_document()).map(|_| self.scene_lock(&row.scene_id));
+        let _guard = lock.as_ref().and_then(|l| l.lock().ok());
+        // Cancelled while waiting for the scene lock?
+        if token.is_cancelled() || self.0.store.get_edit(id).ok().flatten().is_none_or(|r| r.status != JobStatus::Queued) {
+            return finish(self);
+        }
+        if let Err(e) = self.0.store.set_edit_status(id, JobStatus::Running, None) {
+            eprintln!("zeroscene: edit {id}: {e}");
+        }
+        let first = request.as_ref().map(|r| r.first_stage()).unwrap_or("edit");
+        self.edit_event(&row, JobStatus::Running, EditProgress { stage: first.to_owned(), fraction: 0.0, message: format!("running (attempt {})", row.attempts + 1), implementation: None, file: None });
+        let outcome = match request {
+            Ok(request) => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute_edit(&row, &request, &token))) {
+                Ok(r) => r,
+                Err(_) => Err(EditError::Stored("the edit panicked; this is a bug".to_owned())),
+            },
+            Err(e) => Err(EditError::Stored(format!("stored edit params: {e}"))),
+        };
+        let outcome = outcome.and_then(|done| match done {
+            EditDone::Changes(changes, result) => self.apply_edit(&row, &changes, &result, &token),
+            EditDone::Proposal(result) => self.finish_edit(&row, JobStatus::Done, None, Some(&result), "proposal ready").map_err(|e| EditError::Stored(e.to_string())),
+        });
+        match outcome {
+            Ok(()) => {}
+            Err(EditError::Cancelled) => {
+                let _ = self.cancel_edit(id);
+            }
+            Err(e) => {
+                if let Err(se) = self.finish_edit(&row, JobStatus::Failed, Some((&e.to_string(), e.code())), None, &e.to_string()) {
+                    eprintln!("zeroscene: edit {id}: {se}");
+                }
+            }
+        }
+        finish(self);
+    }
+
+    /// Records the end of an edit and its event in one transaction (only if it still runs).
+    fn finish_edit(&self, row: &EditRow, status: JobStatus, error: Option<(&str, &str)>, result: Option<&serde_json::Value>, message: &str) -> Result<(), StoreError> {
+        let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
+        if self.0.store.get_edit(&row.id)?.is_none_or(|r| r.status != JobStatus::Running) {
+            return Ok(());
+        }
+        let ev = edit_event_json(row, status, &EditProgress { stage: "done".to_owned(), fraction: 1.0, message: message.to_owned(), implementation: None, file: None });
+        self.0.store.commit(&row.scene_id, &Commit { edit: Some((&row.id, status, error, result)), event: Some(&ev), ..Default::default() })?;
+        let _ = self.0.notify.send(row.scene_id.clone());
+        Ok(())
+    }
+
+    fn load_document(&self, scene: &str) -> Result<pipeline::SceneDocument, EditError> {
+        let row = self.0.store.get(scene).map_err(|e| EditError::Stored(e.to_string()))?.ok_or_else(|| EditError::Stored("the scene is gone".to_owned()))?;
+        let doc = row.document.filter(|_| row.status == JobStatus::Done).ok_or_else(|| EditError::Invalid("the scene is not done".to_owned()))?;
+        serde_json::from_value(doc).map_err(|e| EditError::Stored(format!("stored document: {e}")))
+    }
+
+    fn read_scene_file(&self, scene: &str, name: &'static str) -> Result<Option<Vec<u8>>, EditError> {
+        let path = self.0.store.file_path(scene, name).map_err(|e| EditError::Stored(e.to_string()))?;
+        match std::fs::read(&path) {
+            Ok(b) => Ok(Some(b)),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(EditError::Stored(format!("reading {name}: {e}"))),
+        }
+    }
+
+    /// The per-instance state of a finished scene.
+    ///
+    /// # Errors
+    /// [`EditError::Stored`] when it is missing (scenes made before edits existed) or unreadable.
+    pub fn scene_state(&self, scene: &str) -> Result<SceneState, EditError> {
+        let row = self.0.store.scene_state(scene).map_err(|e| EditError::Stored(e.to_string()))?;
+        let row = row.ok_or_else(|| EditError::Stored("this scene has no stored instances (it was made by an older server): create it again".to_owned()))?;
+        SceneState::decode(&row)
+    }
+
+    fn execute_edit(&self, row: &EditRow, request: &EditRequest, token: &CancelToken) -> Result<EditDone, EditError> {
+        let scene = &row.scene_id;
+        let doc = self.load_document(scene)?;
+        let (w, h) = (doc.width, doc.height);
+        // Fractions are reported non-decreasing (sub-steps may restart their own count).
+        let high = Mutex::new(0.0f32);
+        let progress = |mut p: EditProgress| {
+            if let Ok(mut h) = high.lock() {
+                *h = h.max(p.fraction.clamp(0.0, 1.0));
+                p.fraction = *h;
+            }
+            self.edit_event(row, JobStatus::Running, p)
+        };
+        if let EditRequest::Texture { .. } = request {
+            return self.execute_texture(row, request, &doc, token, &progress).map(EditDone::Proposal);
+        }
+        let photo_png = self.read_scene_file(scene, AssetFile::Photo.file_name())?.ok_or_else(|| EditError::Stored("no stored photo".to_owned()))?;
+        let photo = image::load_from_memory_with_format(&photo_png, image::ImageFormat::Png).map_err(|e| EditError::Stored(e.to_string()))?.to_rgb8();
+        let photo = pipeline::scene_stages::to_rgba(&photo);
+        let depth = edits::load_depth(self.read_scene_file(scene, edits::DEPTH_F32_FILE)?.as_deref(), self.read_scene_file(scene, AssetFile::Depth.file_name())?.as_deref(), w, h)?;
+        let state = self.scene_state(scene)?;
+        let uploaded_mesh = match request {
+            EditRequest::MeshUpload { .. } => {
+                let path = self.0.store.edit_file_path(scene, &row.id, store::EDIT_INPUT_MESH).map_err(|e| EditError::Stored(e.to_string()))?;
+                Some(std::fs::read(&path).map_err(|e| EditError::Stored(format!("reading the uploaded mesh: {e}")))?)
+            }
+            _ => None,
+        };
+        let input = edits::EditInput { doc: &doc, photo: &photo, depth: &depth, state: &state, models: &self.0.models, options: &self.0.config.pipeline.scene, cancel: token, uploaded_mesh };
+        let (changes, result) = edits::run_document_edit(request, &input, &progress)?;
+        Ok(EditDone::Changes(Box::new(changes), result))
+    }
+
+    /// Applies an edit's changes to the current document, rewrites `scene.glb`, and records the
+    /// document, the instance state, the edit's end and its event in one transaction.
+    fn apply_edit(&self, row: &EditRow, changes: &edits::EditChanges, result: &serde_json::Value, token: &CancelToken) -> Result<(), EditError> {
+        let stored = |e: StoreError| EditError::Stored(e.to_string());
+        let _guard = self.0.apply.lock().map_err(|_| EditError::Stored("lock poisoned".to_owned()))?;
+        if token.is_cancelled() || self.0.store.get_edit(&row.id).map_err(stored)?.is_none_or(|r| r.status != JobStatus::Running) {
+            return Err(EditError::Cancelled);
+        }
+        let mut doc = self.load_document(&row.scene_id)?;
+        edits::apply_changes(&mut doc, changes);
+        let glb = crate::export::export_glb(&doc.scene).map_err(EditError::Stored)?;
+        let state = changes.state.as_ref().map(SceneState::encode).transpose()?;
+        let doc_json = serde_json::to_value(&doc).map_err(|e| EditError::Stored(e.to_string()))?;
+        store::write_atomic(&self.0.store.file_path(&row.scene_id, AssetFile::SceneGlb.file_name()).map_err(stored)?, &glb).map_err(stored)?;
+        let ev = edit_event_json(row, JobStatus::Done, &EditProgress { stage: "done".to_owned(), fraction: 1.0, message: "applied; scene.glb updated".to_owned(), implementation: None, file: None });
+        self.0
+            .store
+            .commit(&row.scene_id, &Commit { document: Some(&doc_json), state: state.as_ref(), edit: Some((&row.id, JobStatus::Done, None, Some(result))), event: Some(&ev) })
+            .map_err(stored)?;
+        let _ = self.0.notify.send(row.scene_id.clone());
+        Ok(())
+    }
+
+    /// Changes a finished scene's document synchronously (pose, name, delete, texture accept or
+    /// revert): `f` edits the document (and the instance state, when stored) and may return a
+    /// new result for `edit`; then `scene.glb` is rewritten and everything committed at once.
+    ///
+    /// # Errors
+    /// [`ModifyError::Rejected`] with `f`'s error; storage and export failures.
+    pub fn modify_scene<E>(
+        &self,
+        scene: &str,
+        edit: Option<&str>,
+        f: impl FnOnce(&mut pipeline::SceneDocument, &mut Option<SceneState>) -> Result<Option<serde_json::Value>, E>,
+    ) -> Result<pipeline::SceneDocument, ModifyError<E>> {
+        let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
+        let mut doc = self.load_document(scene).map_err(ModifyError::Edit)?;
+        let mut state = self.0.store.scene_state(scene)?.map(|r| SceneState::decode(&r)).transpose().map_err(ModifyError::Edit)?;
+        let before_state = state.clone();
+        let new_result = f(&mut doc, &mut state).map_err(ModifyError::Rejected)?;
+        let glb = crate::export::export_glb(&doc.scene).map_err(|e| ModifyError::Edit(EditError::Stored(e)))?;
+        let encoded = if state != before_state { state.as_ref().map(SceneState::encode).transpose().map_err(ModifyError::Edit)? } else { None };
+        let doc_json = serde_json::to_value(&doc).map_err(StoreError::Json)?;
+        store::write_atomic(&self.0.store.file_path(scene, AssetFile::SceneGlb.file_name())?, &glb)?;
+        let edit_update = match (edit, new_result.as_ref()) {
+            (Some(id), Some(r)) => {
+                let row = self.0.store.get_edit(id)?;
+                row.map(|row| (row.status, r)).map(|(status, r)| (id, status, r))
+            }
+            _ => None,
+        };
+        self.0.store.commit(
+            scene,
+            &Commit { document: Some(&doc_json), state: encoded.as_ref(), edit: edit_update.map(|(id, status, r)| (id, status, None, Some(r))), event: None },
+        )?;
+        Ok(doc)
+    }
+}
+
+/// Internal files of a texture edit (valid names, never listed in a result, so never served).
+pub const PROPOSED_MESH_FILE: &str = "proposed-mesh.json";
+pub const PREVIOUS_MESH_FILE: &str = "previous-mesh.json";
+
+impl Jobs {
+    /// Writes a file into an edit's folder (name validated).
+    ///
+    /// # Errors
+    /// [`StoreError`] for a bad name or a failed write.
+    pub fn write_edit_file(&self, scene: &str, edit: &str, name: &str, bytes: &[u8]) -> Result<(), StoreError> {
+        store::write_atomic(&self.0.store.edit_file_path(scene, edit, name)?, bytes)
+    }
+
+    /// Reads a file of an edit's folder (name validated).
+    ///
+    /// # Errors
+    /// [`StoreError`] for a bad name or a failed read.
+    pub fn read_edit_file(&self, scene: &str, edit: &str, name: &str) -> Result<Vec<u8>, StoreError> {
+        let path = self.0.store.edit_file_path(scene, edit, name)?;
+        std::fs::read(&path).map_err(|source| StoreError::Io { path, source })
+    }
+
+    fn execute_texture(&self, row: &EditRow, request: &EditRequest, doc: &pipeline::SceneDocument, token: &CancelToken, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<serde_json::Value, EditError> {
+        use crate::pipeline::texture_edit::{run_texture_edit, TextureEditEvent, TextureEditParams};
+        let EditRequest::Texture { object, prompt, seed, views, texture_size } = request else {
+            return Err(EditError::Invalid("not a texture edit".to_owned()));
+        };
+        let asset = doc.scene.assets.iter().find(|a| &a.id == object).ok_or_else(|| EditError::Invalid(format!("no object `{object}` in the scene")))?;
+        let params = TextureEditParams { prompt: prompt.clone(), seed: *seed, views: *views, texture_size: *texture_size };
+        let scene = row.scene_id.as_str();
+        let mut write_error: Option<StoreError> = None;
+        let mut on_event = |e: TextureEditEvent| {
+            let file = match e.file {
+                Some((name, bytes)) => match self.write_edit_file(scene, &row.id, &name, &bytes) {
+                    Ok(()) => Some(name),
+                    Err(err) => {
+                        write_error.get_or_insert(err);
+                        None
+                    }
+                },
+                None => None,
+            };
+            progress(EditProgress { stage: e.stage, fraction: e.fraction, message: e.message, implementation: e.implementation, file });
+        };
+        let out = run_texture_edit(&self.0.models, asset, &params, token, &mut on_event).map_err(|e| match e {
+            PipelineError::Cancelled => EditError::Cancelled,
+            other => EditError::Texture(other.to_string()),
+        })?;
+        if let Some(e) = write_error {
+            return Err(EditError::Stored(e.to_string()));
+        }
+        for (name, bytes) in &out.files {
+            self.write_edit_file(scene, &row.id, name, bytes).map_err(|e| EditError::Stored(e.to_string()))?;
+        }
+        let mesh = serde_json::to_vec(&out.mesh).map_err(|e| EditError::Stored(e.to_string()))?;
+        self.write_edit_file(scene, &row.id, PROPOSED_MESH_FILE, &mesh).map_err(|e| EditError::Stored(e.to_string()))?;
+        Ok(out.result)
     }
 }

@@ -162,7 +162,27 @@ impl Store {
                 data TEXT NOT NULL,
                 PRIMARY KEY (job_id, seq)
              );
-             CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs(status, created_ms);",
+             CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs(status, created_ms);
+             CREATE TABLE IF NOT EXISTS edits (
+                id TEXT PRIMARY KEY,
+                scene_id TEXT NOT NULL,
+                kind TEXT NOT NULL,
+                params TEXT NOT NULL,
+                status TEXT NOT NULL,
+                error TEXT,
+                error_code TEXT,
+                result TEXT,
+                attempts INTEGER NOT NULL DEFAULT 0,
+                created_ms INTEGER NOT NULL,
+                updated_ms INTEGER NOT NULL
+             );
+             CREATE INDEX IF NOT EXISTS edits_by_scene ON edits(scene_id, created_ms);
+             CREATE INDEX IF NOT EXISTS edits_by_status ON edits(status, created_ms);
+             CREATE TABLE IF NOT EXISTS scene_state (
+                scene_id TEXT PRIMARY KEY,
+                labels BLOB NOT NULL,
+                meta TEXT NOT NULL
+             );",
         )?;
         Ok(Self { conn: Mutex::new(conn), jobs_dir })
     }
@@ -324,6 +344,271 @@ impl Store {
     }
 }
 
+/// One row of the `edits` table: an edit job of a finished scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EditRow {
+    pub id: String,
+    pub scene_id: String,
+    pub kind: String,
+    pub params: serde_json::Value,
+    pub status: JobStatus,
+    pub error: Option<String>,
+    pub error_code: Option<String>,
+    pub result: Option<serde_json::Value>,
+    pub attempts: i64,
+    pub created_ms: i64,
+    pub updated_ms: i64,
+}
+
+impl EditRow {
+    /// The JSON the API shows: `{edit, kind, status, error, result}` (+ code, attempts, times).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "edit": self.id,
+            "kind": self.kind,
+            "status": self.status,
+            "error": self.error,
+            "code": self.error_code,
+            "result": self.result,
+            "attempts": self.attempts,
+            "created_ms": self.created_ms,
+            "updated_ms": self.updated_ms,
+        })
+    }
+}
+
+/// The per-instance state of a scene that edits start from: the label image (16-bit PNG, pixel
+/// = instance id, 0 = none) and the instances' metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneStateRow {
+    pub labels_png: Vec<u8>,
+    pub meta: serde_json::Value,
+}
+
+/// What [`Store::commit`] writes in one transaction.
+#[derive(Debug, Default)]
+pub struct Commit<'a> {
+    /// New scene document.
+    pub document: Option<&'a serde_json::Value>,
+    /// New per-instance state.
+    pub state: Option<&'a SceneStateRow>,
+    /// Edit row update: (edit id, status, error (message, code), result).
+    pub edit: Option<(&'a str, JobStatus, Option<(&'a str, &'a str)>, Option<&'a serde_json::Value>)>,
+    /// Event appended to the scene's stream.
+    pub event: Option<&'a serde_json::Value>,
+}
+
+const EDIT_COLUMNS: &str = "id, scene_id, kind, params, status, error, error_code, result, attempts, created_ms, updated_ms";
+
+fn edit_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(EditRow, String, String, Option<String>)> {
+    let status: String = r.get(4)?;
+    let params: String = r.get(3)?;
+    let result: Option<String> = r.get(7)?;
+    Ok((
+        EditRow {
+            id: r.get(0)?,
+            scene_id: r.get(1)?,
+            kind: r.get(2)?,
+            params: serde_json::Value::Null,
+            status: JobStatus::parse(&status),
+            error: r.get(5)?,
+            error_code: r.get(6)?,
+            result: None,
+            attempts: r.get(8)?,
+            created_ms: r.get(9)?,
+            updated_ms: r.get(10)?,
+        },
+        status,
+        params,
+        result,
+    ))
+}
+
+fn finish_edit_row(t: (EditRow, String, String, Option<String>)) -> Result<EditRow, StoreError> {
+    let (mut row, _, params, result) = t;
+    row.params = serde_json::from_str(&params)?;
+    row.result = result.map(|r| serde_json::from_str(&r)).transpose()?;
+    Ok(row)
+}
+
+fn append_event_tx(tx: &rusqlite::Transaction<'_>, id: &str, data: &serde_json::Value) -> Result<i64, StoreError> {
+    let seq: i64 = tx.query_row("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?;
+    tx.execute("INSERT INTO events (job_id, seq, data) VALUES (?1, ?2, ?3)", params![id, seq, serde_json::to_string(data)?])?;
+    Ok(seq)
+}
+
+impl Store {
+    /// Folder of an edit: `<job folder>/edits/<edit>`.
+    ///
+    /// # Errors
+    /// [`StoreError::BadId`] for an invalid scene or edit id.
+    pub fn edit_dir(&self, scene: &str, edit: &str) -> Result<PathBuf, StoreError> {
+        if !is_valid_id(edit) {
+            return Err(StoreError::BadId);
+        }
+        Ok(self.job_dir(scene)?.join("edits").join(edit))
+    }
+
+    /// Path of a file of an edit; `name` must pass [`is_valid_edit_file_name`] (or be `input-mesh.bin`).
+    ///
+    /// # Errors
+    /// [`StoreError::BadId`] for invalid ids or names.
+    pub fn edit_file_path(&self, scene: &str, edit: &str, name: &str) -> Result<PathBuf, StoreError> {
+        if !(is_valid_edit_file_name(name) || name == EDIT_INPUT_MESH) {
+            return Err(StoreError::BadId);
+        }
+        Ok(self.edit_dir(scene, edit)?.join(name))
+    }
+
+    /// Inserts a queued edit of `scene`.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn insert_edit(&self, id: &str, scene: &str, kind: &str, params: &serde_json::Value) -> Result<(), StoreError> {
+        let now = now_ms();
+        self.conn()?.execute(
+            "INSERT INTO edits (id, scene_id, kind, params, status, created_ms, updated_ms) VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?5)",
+            params![id, scene, kind, serde_json::to_string(params)?, now],
+        )?;
+        Ok(())
+    }
+
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn get_edit(&self, id: &str) -> Result<Option<EditRow>, StoreError> {
+        if !is_valid_id(id) {
+            return Ok(None);
+        }
+        let conn = self.conn()?;
+        let row = conn.query_row(&format!("SELECT {EDIT_COLUMNS} FROM edits WHERE id = ?1"), params![id], edit_from_row).optional()?;
+        drop(conn);
+        row.map(finish_edit_row).transpose()
+    }
+
+    /// Every edit of a scene, oldest first.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn edits_of(&self, scene: &str) -> Result<Vec<EditRow>, StoreError> {
+        let conn = self.conn()?;
+        let mut stmt = conn.prepare_cached(&format!("SELECT {EDIT_COLUMNS} FROM edits WHERE scene_id = ?1 ORDER BY created_ms, rowid"))?;
+        let rows = stmt.query_map(params![scene], edit_from_row)?.collect::<Result<Vec<_>, _>>()?;
+        drop(stmt);
+        drop(conn);
+        rows.into_iter().map(finish_edit_row).collect()
+    }
+
+    /// True while the scene has a queued or running edit.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn has_active_edits(&self, scene: &str) -> Result<bool, StoreError> {
+        let n: i64 = self.conn()?.query_row("SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')", params![scene], |r| r.get(0))?;
+        Ok(n > 0)
+    }
+
+    /// Edit ids with the given status, oldest first.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn edit_ids_with_status(&self, status: JobStatus) -> Result<Vec<String>, StoreError> {
+        let conn = self.conn()?;
+        let mut stmt = conn.prepare("SELECT id FROM edits WHERE status = ?1 ORDER BY created_ms, rowid")?;
+        let ids = stmt.query_map(params![status.as_str()], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
+        Ok(ids)
+    }
+
+    /// Sets an edit's status (a move to `running` counts an attempt).
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn set_edit_status(&self, id: &str, status: JobStatus, error: Option<(&str, &str)>) -> Result<(), StoreError> {
+        self.conn()?.execute(
+            "UPDATE edits SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5,
+                attempts = attempts + (CASE WHEN ?2 = 'running' THEN 1 ELSE 0 END) WHERE id = ?1",
+            params![id, status.as_str(), now_ms(), error.map(|e| e.0), error.map(|e| e.1)],
+        )?;
+        Ok(())
+    }
+
+    /// Marks a queued or running edit cancelled (appending `event` in the same transaction);
+    /// returns false when it had already finished.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn cancel_edit(&self, id: &str, scene: &str, event: &serde_json::Value) -> Result<bool, StoreError> {
+        let mut conn = self.conn()?;
+        let tx = conn.transaction()?;
+        let n = tx.execute(
+            "UPDATE edits SET status = 'cancelled', updated_ms = ?2, error = 'cancelled by the client', error_code = 'cancelled'
+             WHERE id = ?1 AND status IN ('queued', 'running')",
+            params![id, now_ms()],
+        )?;
+        if n > 0 {
+            append_event_tx(&tx, scene, event)?;
+        }
+        tx.commit()?;
+        Ok(n > 0)
+    }
+
+    /// Writes a scene's document, per-instance state, an edit's outcome and an event in ONE
+    /// transaction (all or nothing).
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn commit(&self, scene: &str, c: &Commit<'_>) -> Result<(), StoreError> {
+        let mut conn = self.conn()?;
+        let tx = conn.transaction()?;
+        let now = now_ms();
+        if let Some(doc) = c.document {
+            tx.execute("UPDATE jobs SET document = ?2, updated_ms = ?3 WHERE id = ?1", params![scene, serde_json::to_string(doc)?, now])?;
+        }
+        if let Some(s) = c.state {
+            tx.execute(
+                "INSERT INTO scene_state (scene_id, labels, meta) VALUES (?1, ?2, ?3)
+                 ON CONFLICT(scene_id) DO UPDATE SET labels = excluded.labels, meta = excluded.meta",
+                params![scene, s.labels_png, serde_json::to_string(&s.meta)?],
+            )?;
+        }
+        if let Some((id, status, error, result)) = c.edit {
+            let result = result.map(serde_json::to_string).transpose()?;
+            tx.execute(
+                "UPDATE edits SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5, result = COALESCE(?6, result) WHERE id = ?1",
+                params![id, status.as_str(), now, error.map(|e| e.0), error.map(|e| e.1), result],
+            )?;
+        }
+        if let Some(ev) = c.event {
+            append_event_tx(&tx, scene, ev)?;
+        }
+        tx.commit()?;
+        Ok(())
+    }
+
+    /// The per-instance state of a scene, if stored.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn scene_state(&self, scene: &str) -> Result<Option<SceneStateRow>, StoreError> {
+        let conn = self.conn()?;
+        let row = conn
+            .query_row("SELECT labels, meta FROM scene_state WHERE scene_id = ?1", params![scene], |r| Ok((r.get::<_, Vec<u8>>(0)?, r.get::<_, String>(1)?)))
+            .optional()?;
+        drop(conn);
+        row.map(|(labels_png, meta)| Ok(SceneStateRow { labels_png, meta: serde_json::from_str(&meta)? })).transpose()
+    }
+}
+
+/// Internal file of a mesh-upload edit (never served).
+pub const EDIT_INPUT_MESH: &str = "input-mesh.bin";
+
+/// File names an edit may serve: `^[a-z0-9][a-z0-9_-]{0,63}\.(png|json|glb)$`.
+pub fn is_valid_edit_file_name(name: &str) -> bool {
+    let Some((stem, ext)) = name.rsplit_once('.') else { return false };
+    let mut bytes = stem.bytes();
+    let first_ok = bytes.next().is_some_and(|b| b.is_ascii_lowercase() || b.is_ascii_digit());
+    first_ok && stem.len() <= 64 && bytes.all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-') && matches!(ext, "png" | "json" | "glb")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -359,6 +644,45 @@ mod tests {
         assert!(store.cancel(&id).unwrap());
         assert!(!store.cancel(&id).unwrap());
         assert!(store.get("../../x").unwrap().is_none());
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn edit_file_names_are_validated() {
+        for ok in ["view-03.png", "mesh.glb", "base_color.png", "a.json", "0.png"] {
+            assert!(is_valid_edit_file_name(ok), "{ok}");
+        }
+        for bad in ["", ".png", "-a.png", "A.png", "../x.png", "a/b.png", "a.bin", "a.png.exe", &format!("{}.png", "a".repeat(65)), "a b.png"] {
+            assert!(!is_valid_edit_file_name(bad), "{bad}");
+        }
+    }
+
+    #[test]
+    fn edits_commit_atomically_and_survive_reopen() {
+        let dir = std::env::temp_dir().join(format!("zs-store-{}", new_job_id()));
+        let (scene, edit) = (new_job_id(), new_job_id());
+        {
+            let store = Store::open(&dir).unwrap();
+            store.insert(&scene, &JobParams { has_depth: false, depth_scale: None, intrinsics: None }).unwrap();
+            store.insert_edit(&edit, &scene, "layout", &serde_json::json!({"object": "object-1"})).unwrap();
+            assert!(store.has_active_edits(&scene).unwrap());
+            store.set_edit_status(&edit, JobStatus::Running, None).unwrap();
+            let doc = serde_json::json!({"n": 2});
+            let state = SceneStateRow { labels_png: vec![1, 2, 3], meta: serde_json::json!({"next_id": 4}) };
+            let result = serde_json::json!({"object": "object-1"});
+            store.commit(&scene, &Commit { document: Some(&doc), state: Some(&state), edit: Some((&edit, JobStatus::Done, None, Some(&result))), event: Some(&serde_json::json!({"type": "edit"})) }).unwrap();
+        }
+        let store = Store::open(&dir).unwrap();
+        let row = store.get_edit(&edit).unwrap().unwrap();
+        assert_eq!((row.status, row.attempts, row.kind.as_str()), (JobStatus::Done, 1, "layout"));
+        assert_eq!(row.result.unwrap()["object"], "object-1");
+        assert_eq!(store.get(&scene).unwrap().unwrap().document.unwrap()["n"], 2);
+        assert_eq!(store.scene_state(&scene).unwrap().unwrap().labels_png, vec![1, 2, 3]);
+        assert_eq!(store.events_after(&scene, 0).unwrap().len(), 1);
+        assert!(!store.has_active_edits(&scene).unwrap());
+        assert!(!store.cancel_edit(&edit, &scene, &serde_json::json!({})).unwrap());
+        assert_eq!(store.edits_of(&scene).unwrap().len(), 1);
+        assert!(store.edit_file_path(&scene, &edit, "../x.png").is_err());
         let _ = std::fs::remove_dir_all(dir);
     }
 }

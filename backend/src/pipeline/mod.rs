@@ -271,6 +271,10 @@ pub struct PipelineOutput {
     pub files: Vec<(AssetFile, Vec<u8>)>,
     /// Visible mask of every instance (id, mask), in the order of `document.instances`.
     pub instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)>,
+    /// The instances (visible masks, labels, scores): what per-object edits start from.
+    pub instances: Vec<zeroscene_core::instances::Instance>,
+    /// The depth used (metres, row-major, 0 = none), at full precision.
+    pub depth_m: Vec<f32>,
 }
 
 /// Runs every stage on `input`.
@@ -525,7 +529,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
         Err(e) => return Err(e.into()),
     }
 
-    let instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)> = instances.into_iter().map(|i| (i.id, i.mask)).collect();
+    let instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)> = instances.iter().map(|i| (i.id, i.mask.clone())).collect();
 
     // Export.
     cancel.check()?;
@@ -560,5 +564,5 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
         assets: files.iter().map(|(a, _)| a.file_name().to_owned()).collect(),
         scene,
     };
-    Ok(PipelineOutput { document, files, instance_masks })
+    Ok(PipelineOutput { document, files, instance_masks, instances, depth_m: depth_f.data })
 }

@@ -1,0 +1,407 @@
+//! Scene-edit routes: per-object stage re-runs, instance add/split/merge, user meshes, pose and
+//! name changes, deletes, texture proposals with accept/revert, and the edits' rows and files.
+//! Routes validate synchronously (a 4xx for every bad request) and queue edit jobs
+//! ([`crate::jobs::edits`]); pose, name, delete, accept and revert are synchronous.
+
+use axum::body::{Body, Bytes};
+use axum::extract::{Multipart, Path, State};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::Deserialize;
+use serde_json::{json, Value};
+use zeroscene_core::formats::FormatKind;
+use zeroscene_core::mesh::Mesh;
+use zeroscene_core::pose::Similarity;
+
+use super::{multipart_error, read_field, AppState};
+use crate::error::ApiError;
+use crate::input::InputError;
+use crate::jobs::edits::{object_instance_id, EditRequest, SceneState, MAX_SPLIT_POINTS};
+use crate::jobs::store::{is_valid_edit_file_name, EditRow, JobStatus};
+use crate::jobs::{SubmitError, PREVIOUS_MESH_FILE, PROPOSED_MESH_FILE};
+use crate::pipeline::texture_edit::TextureEditParams;
+use crate::pipeline::{SceneDocument, Stage};
+
+fn short(s: &str) -> String {
+    s.chars().take(64).collect()
+}
+
+/// The done scene's document.
+fn document(state: &AppState, id: &str) -> Result<SceneDocument, ApiError> {
+    let doc = super::done_document(state, id)?;
+    serde_json::from_value(doc).map_err(|e| ApiError::Internal(format!("stored document: {e}")))
+}
+
+fn unknown_object(id: &str, object: &str) -> ApiError {
+    ApiError::UnknownObject { scene: id.to_owned(), object: short(object) }
+}
+
+/// The object must be a foreground instance of the scene (404 when unknown, 422 for a plane).
+fn foreground_instance(doc: &SceneDocument, id: &str, object: &str) -> Result<u32, ApiError> {
+    if let Some(i) = doc.instances.iter().find(|i| i.object == object) {
+        return Ok(i.id);
+    }
+    if doc.scene.assets.iter().any(|a| a.id == object) {
+        return Err(ApiError::Unprocessable { code: "not_foreground", message: format!("`{}` is a background plane: only foreground instances have per-object stages", short(object)) });
+    }
+    Err(unknown_object(id, object))
+}
+
+fn parse_json<T: serde::de::DeserializeOwned>(body: &Bytes) -> Result<T, ApiError> {
+    serde_json::from_slice(body).map_err(|e| ApiError::BadRequest { code: "bad_json", message: format!("request body: {e}") })
+}
+
+fn submit(state: &AppState, id: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<(StatusCode, Json<Value>), ApiError> {
+    let edit = state.jobs.submit_edit(id, request, upload).map_err(|e| match e {
+        SubmitError::QueueFull(n) => ApiError::QueueFull(n),
+        SubmitError::Store(s) => ApiError::Store(s),
+    })?;
+    Ok((StatusCode::ACCEPTED, Json(json!({ "id": id, "edit": edit, "status": "queued" }))))
+}
+
+async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, ApiError> + Send + 'static) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(f).await.map_err(|e| ApiError::Internal(e.to_string()))?
+}
+
+/// `POST /api/scenes/{id}/objects/{object}/stages/{stage}`.
+pub async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)): Path<(String, String, String)>) -> Result<(StatusCode, Json<Value>), ApiError> {
+    let stage = Stage::parse(&stage).ok_or_else(|| ApiError::UnknownStage(short(&stage)))?;
+    let doc = document(&state, &id)?;
+    let request = match stage {
+        Stage::Layout => EditRequest::Layout { object: object.clone() },
+        Stage::Meshes => EditRequest::Meshes { object: object.clone() },
+        Stage::Instances => EditRequest::Instances { object: object.clone() },
+        other => {
+            return Err(ApiError::Unprocessable { code: "stage_per_scene", message: format!("stage `{}` runs once per scene, not per object", other.name()) });
+        }
+    };
+    foreground_instance(&doc, &id, &object)?;
+    if stage == Stage::Layout && !doc.scene.assets.iter().any(|a| a.id == object) {
+        return Err(ApiError::Unprocessable { code: "no_mesh", message: format!("`{}` has no mesh to place: re-run its `meshes` stage first", short(&object)) });
+    }
+    submit(&state, &id, &request, None)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PatchBody {
+    camera_from_object: Option<Similarity>,
+    name: Option<String>,
+}
+
+fn check_similarity(s: &Similarity) -> Result<Similarity, ApiError> {
+    let bad = |m: &str| ApiError::BadRequest { code: "bad_pose", message: format!("camera_from_object: {m}") };
+    let q = s.rotation;
+    let finite = [q.x, q.y, q.z, q.w, s.translation.x, s.translation.y, s.translation.z, s.scale].iter().all(|v| v.is_finite());
+    if !finite {
+        return Err(bad("every number must be finite"));
+    }
+    if !(s.scale > 1e-6 && s.scale < 1e6) {
+        return Err(bad("scale must be in (1e-6, 1e6)"));
+    }
+    let norm = q.length();
+    if !(0.5..=2.0).contains(&norm) {
+        return Err(bad("rotation must be a unit quaternion [x, y, z, w]"));
+    }
+    if s.translation.length() > 1e5 {
+        return Err(bad("translation is further than 100 km"));
+    }
+    Ok(Similarity { rotation: q.normalize(), ..*s })
+}
+
+/// `PATCH /api/scenes/{id}/objects/{object}`: pose and/or name.
+pub async fn patch_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, body: Bytes) -> Result<Json<Value>, ApiError> {
+    let patch: PatchBody = parse_json(&body)?;
+    if patch.camera_from_object.is_none() && patch.name.is_none() {
+        return Err(ApiError::BadRequest { code: "bad_json", message: "give `camera_from_object` and/or `name`".to_owned() });
+    }
+    let pose = patch.camera_from_object.as_ref().map(check_similarity).transpose()?;
+    if let Some(n) = &patch.name {
+        if n.trim().is_empty() || n.chars().count() > 128 || n.chars().any(char::is_control) {
+            return Err(ApiError::BadRequest { code: "bad_name", message: "name must be 1..=128 printable characters".to_owned() });
+        }
+    }
+    document(&state, &id)?;
+    let jobs = state.jobs.clone();
+    let scene = id.clone();
+    let doc = blocking(move || {
+        Ok(jobs.modify_scene(&id, None, |doc, _| {
+            let asset = doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| unknown_object(&id, &object))?;
+            if let Some(p) = pose {
+                asset.camera_from_object = p;
+            }
+            if let Some(n) = patch.name {
+                asset.name = n;
+            }
+            Ok::<_, ApiError>(None)
+        })?)
+    })
+    .await?;
+    Ok(Json(json!({ "id": scene, "document": doc })))
+}
+
+/// `DELETE /api/scenes/{id}/objects/{object}`.
+pub async fn delete_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+    document(&state, &id)?;
+    let jobs = state.jobs.clone();
+    let scene = id.clone();
+    let doc = blocking(move || {
+        Ok(jobs.modify_scene(&scene, None, |doc, st| {
+            let before = doc.scene.assets.len();
+            doc.scene.assets.retain(|a| a.id != object);
+            let was_instance = doc.instances.iter().any(|i| i.object == object);
+            doc.instances.retain(|i| i.object != object);
+            if before == doc.scene.assets.len() && !was_instance {
+                return Err(unknown_object(&scene, &object));
+            }
+            if let (Some(s), Some(iid)) = (st.as_mut(), object_instance_id(&object)) {
+                s.instances.retain(|i| i.id != iid);
+            }
+            Ok::<_, ApiError>(None)
+        })?)
+    })
+    .await?;
+    Ok(Json(json!({ "id": id, "document": doc })))
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "op", rename_all = "snake_case", deny_unknown_fields)]
+enum InstanceOp {
+    Add {
+        #[serde(rename = "box")]
+        bbox: [f64; 4],
+    },
+    Split {
+        object: String,
+        points: Vec<[f64; 2]>,
+    },
+    Merge {
+        objects: Vec<String>,
+    },
+}
+
+/// `POST /api/scenes/{id}/instances`: add (box), split (clicks), merge.
+pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, body: Bytes) -> Result<(StatusCode, Json<Value>), ApiError> {
+    let op: InstanceOp = parse_json(&body)?;
+    let doc = document(&state, &id)?;
+    let (w, h) = (doc.width, doc.height);
+    let request = match op {
+        InstanceOp::Add { bbox } => {
+            let [x0, y0, x1, y1] = bbox;
+            let ok = bbox.iter().all(|v| v.is_finite()) && x0 >= 0.0 && y0 >= 0.0 && x1 <= f64::from(w) && y1 <= f64::from(h) && x1 - x0 >= 2.0 && y1 - y0 >= 2.0;
+            if !ok {
+                return Err(ApiError::BadRequest { code: "bad_box", message: format!("box {bbox:?} must be [x0, y0, x1, y1] with 0 <= x0 < x1 <= {w}, 0 <= y0 < y1 <= {h}, at least 2 pixels each way") });
+            }
+            EditRequest::AddInstance { bbox: [x0.floor() as u32, y0.floor() as u32, (x1.ceil() as u32).min(w), (y1.ceil() as u32).min(h)] }
+        }
+        InstanceOp::Split { object, points } => {
+            if points.len() < 2 || points.len() > MAX_SPLIT_POINTS {
+                return Err(ApiError::BadRequest { code: "bad_points", message: format!("a split needs 2..={MAX_SPLIT_POINTS} points (one per piece), got {}", points.len()) });
+            }
+            foreground_instance(&doc, &id, &object)?;
+            if points.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
+                return Err(ApiError::BadRequest { code: "bad_points", message: "points must be finite [x, y] pixels".to_owned() });
+            }
+            // Every click must fall inside the instance's mask.
+            let (jobs, scene, obj, pts) = (state.jobs.clone(), id.clone(), object.clone(), points.clone());
+            blocking(move || {
+                let st: SceneState = jobs.scene_state(&scene)?;
+                let inst = st.instance_of(&obj).ok_or_else(|| unknown_object(&scene, &obj))?;
+                for p in &pts {
+                    let (x, y) = (p[0].round() as i64, p[1].round() as i64);
+                    if !inst.mask.get_or_false(x, y) {
+                        return Err(ApiError::BadRequest { code: "bad_points", message: format!("point ({}, {}) is not inside `{}`", p[0], p[1], short(&obj)) });
+                    }
+                }
+                Ok(())
+            })
+            .await?;
+            EditRequest::SplitInstance { object, points: points.iter().map(|p| [p[0] as f32, p[1] as f32]).collect() }
+        }
+        InstanceOp::Merge { objects } => {
+            if objects.len() < 2 {
+                return Err(ApiError::BadRequest { code: "too_few_objects", message: format!("a merge needs at least 2 objects, got {}", objects.len()) });
+            }
+            for (k, o) in objects.iter().enumerate() {
+                if objects[..k].contains(o) {
+                    return Err(ApiError::BadRequest { code: "bad_json", message: format!("`{}` is listed twice", short(o)) });
+                }
+                foreground_instance(&doc, &id, o)?;
+            }
+            EditRequest::MergeInstances { objects }
+        }
+    };
+    submit(&state, &id, &request, None)
+}
+
+/// `PUT /api/scenes/{id}/objects/{object}/mesh`: multipart field `mesh` (GLB, glTF with
+/// embedded buffers, OBJ, PLY; sniffed; at most the upload limit).
+pub async fn upload_mesh(
+    State(state): State<AppState>,
+    Path((id, object)): Path<(String, String)>,
+    multipart: Result<Multipart, axum::extract::multipart::MultipartRejection>,
+) -> Result<(StatusCode, Json<Value>), ApiError> {
+    let mut multipart = multipart.map_err(|e| ApiError::Multipart(e.body_text()))?;
+    let limit = state.jobs.limits().max_upload_bytes;
+    let mut mesh = None;
+    while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
+        let name = field.name().unwrap_or_default().to_owned();
+        match name.as_str() {
+            "mesh" => mesh = Some(read_field(&mut field, limit).await?),
+            other => return Err(ApiError::UnknownField(short(other))),
+        }
+    }
+    let bytes = mesh.ok_or(ApiError::MissingField("mesh"))?;
+    let doc = document(&state, &id)?;
+    foreground_instance(&doc, &id, &object)?;
+    match zeroscene_core::formats::sniff(&bytes, "mesh") {
+        Ok(FormatKind::Glb | FormatKind::Gltf | FormatKind::Obj | FormatKind::Ply) => {}
+        Ok(FormatKind::Xyz) => return Err(InputError::UnsupportedType("an XYZ point cloud is not a mesh".to_owned()).into()),
+        Err(_) => return Err(InputError::UnsupportedType("not a GLB, glTF, OBJ or PLY mesh".to_owned()).into()),
+    }
+    // Parse now so that a broken file is refused at once.
+    let bytes = blocking(move || {
+        let asset = zeroscene_core::formats::load_asset(&bytes, "upload", &zeroscene_core::formats::no_external_files)
+            .map_err(|e| ApiError::Unprocessable { code: "bad_mesh", message: format!("the mesh cannot be read: {e}") })?;
+        if asset.merged_mesh().is_none_or(|m| m.indices.is_empty()) {
+            return Err(ApiError::Unprocessable { code: "bad_mesh", message: "the file has no triangle mesh".to_owned() });
+        }
+        Ok(bytes)
+    })
+    .await?;
+    submit(&state, &id, &EditRequest::MeshUpload { object, file_name: "upload".to_owned() }, Some(&bytes))
+}
+
+/// `POST /api/scenes/{id}/objects/{object}/texture`.
+pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, body: Bytes) -> Result<(StatusCode, Json<Value>), ApiError> {
+    let params: TextureEditParams = parse_json(&body)?;
+    params.validate().map_err(|e| ApiError::Unprocessable { code: "bad_texture_params", message: e.to_string() })?;
+    let doc = document(&state, &id)?;
+    if !doc.scene.assets.iter().any(|a| a.id == object) {
+        return Err(unknown_object(&id, &object));
+    }
+    let request = EditRequest::Texture { object, prompt: params.prompt, seed: params.seed, views: params.views, texture_size: params.texture_size };
+    submit(&state, &id, &request, None)
+}
+
+fn edit_of(state: &AppState, id: &str, edit: &str) -> Result<EditRow, ApiError> {
+    super::job_or_404(state, id)?;
+    state.jobs.store().get_edit(edit)?.filter(|r| r.scene_id == id).ok_or_else(|| ApiError::UnknownEdit { scene: id.to_owned(), edit: short(edit) })
+}
+
+/// `GET /api/scenes/{id}/edits/{edit}`.
+pub async fn get_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+    Ok(Json(edit_of(&state, &id, &edit)?.to_json()))
+}
+
+/// `POST /api/scenes/{id}/edits/{edit}/cancel` and `DELETE /api/scenes/{id}/edits/{edit}`.
+pub async fn cancel_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+    edit_of(&state, &id, &edit)?;
+    let jobs = state.jobs.clone();
+    let e = edit.clone();
+    let cancelled = blocking(move || Ok(jobs.cancel_edit(&e)?)).await?;
+    let row = edit_of(&state, &id, &edit)?;
+    Ok(Json(json!({ "id": id, "edit": edit, "status": row.status, "cancelled": cancelled })))
+}
+
+fn json_mentions(v: &Value, name: &str) -> bool {
+    match v {
+        Value::String(s) => s == name,
+        Value::Array(a) => a.iter().any(|x| json_mentions(x, name)),
+        Value::Object(o) => o.values().any(|x| json_mentions(x, name)),
+        _ => false,
+    }
+}
+
+/// `GET /api/scenes/{id}/edits/{edit}/files/{name}`: only names that pass the pattern AND are
+/// listed in the edit's result or events.
+pub async fn edit_file(State(state): State<AppState>, Path((id, edit, name)): Path<(String, String, String)>) -> Result<Response, ApiError> {
+    let row = edit_of(&state, &id, &edit)?;
+    let not_found = || ApiError::UnknownAsset(short(&name));
+    if !is_valid_edit_file_name(&name) {
+        return Err(not_found());
+    }
+    let listed = row.result.as_ref().is_some_and(|r| json_mentions(r, &name))
+        || state.jobs.store().events_after(&id, 0)?.iter().any(|e| e.data.get("edit").and_then(Value::as_str) == Some(edit.as_str()) && e.data.get("file").and_then(Value::as_str) == Some(name.as_str()));
+    if !listed {
+        return Err(not_found());
+    }
+    let jobs = state.jobs.clone();
+    let (scene, e, n) = (id.clone(), edit.clone(), name.clone());
+    let bytes = blocking(move || jobs.read_edit_file(&scene, &e, &n).map_err(|_| ApiError::UnknownAsset(short(&n)))).await?;
+    let content_type = match name.rsplit_once('.').map(|x| x.1) {
+        Some("png") => "image/png",
+        Some("glb") => "model/gltf-binary",
+        _ => "application/json",
+    };
+    Ok(([(header::CONTENT_TYPE, content_type)], Body::from(bytes)).into_response())
+}
+
+fn texture_edit_state(row: &EditRow) -> Result<(String, Value), ApiError> {
+    if row.kind != "texture" {
+        return Err(ApiError::Conflict(format!("edit `{}` is a `{}` edit, not a texture proposal", row.id, row.kind)));
+    }
+    let result = match (row.status, &row.result) {
+        (JobStatus::Done, Some(r)) => r.clone(),
+        (s, _) => return Err(ApiError::Conflict(format!("edit `{}` is {}, not a finished proposal", row.id, s.as_str()))),
+    };
+    let object = result.get("object").and_then(Value::as_str).ok_or_else(|| ApiError::Internal("the proposal names no object".to_owned()))?.to_owned();
+    Ok((object, result))
+}
+
+fn proposal_status(result: &Value) -> &str {
+    result.get("status").and_then(Value::as_str).unwrap_or("")
+}
+
+/// `POST /api/scenes/{id}/edits/{edit}/accept`: the object's mesh becomes the proposed one.
+pub async fn accept(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+    edit_of(&state, &id, &edit)?;
+    let jobs = state.jobs.clone();
+    let scene = id.clone();
+    let doc = blocking(move || {
+        Ok(jobs.modify_scene(&scene, Some(&edit), |doc, _| {
+            let row = jobs.store().get_edit(&edit)?.ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
+            let (object, mut result) = texture_edit_state(&row)?;
+            if proposal_status(&result) != "proposed" {
+                return Err(ApiError::Conflict(format!("the proposal is {}, not proposed", proposal_status(&result))));
+            }
+            let asset = doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))?;
+            let proposed: Mesh = serde_json::from_slice(&jobs.read_edit_file(&scene, &edit, PROPOSED_MESH_FILE)?).map_err(|e| ApiError::Internal(format!("stored proposal: {e}")))?;
+            let previous = serde_json::to_vec(&asset.mesh).map_err(|e| ApiError::Internal(e.to_string()))?;
+            jobs.write_edit_file(&scene, &edit, PREVIOUS_MESH_FILE, &previous)?;
+            asset.mesh = proposed;
+            result["status"] = json!("accepted");
+            Ok(Some(result))
+        })?)
+    })
+    .await?;
+    Ok(Json(json!({ "id": id, "document": doc })))
+}
+
+/// `POST /api/scenes/{id}/edits/{edit}/revert`: an accepted proposal's previous mesh comes
+/// back; a proposal not yet accepted is discarded.
+pub async fn revert(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+    edit_of(&state, &id, &edit)?;
+    let jobs = state.jobs.clone();
+    let scene = id.clone();
+    let doc = blocking(move || {
+        Ok(jobs.modify_scene(&scene, Some(&edit), |doc, _| {
+            let row = jobs.store().get_edit(&edit)?.ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
+            let (object, mut result) = texture_edit_state(&row)?;
+            match proposal_status(&result) {
+                "accepted" => {
+                    let asset = doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))?;
+                    let previous: Mesh = serde_json::from_slice(&jobs.read_edit_file(&scene, &edit, PREVIOUS_MESH_FILE)?).map_err(|e| ApiError::Internal(format!("stored mesh: {e}")))?;
+                    asset.mesh = previous;
+                    result["status"] = json!("reverted");
+                }
+                "proposed" => result["status"] = json!("discarded"),
+                other => return Err(ApiError::Conflict(format!("the proposal is {other}: nothing to revert"))),
+            }
+            Ok(Some(result))
+        })?)
+    })
+    .await?;
+    Ok(Json(json!({ "id": id, "document": doc })))
+}

@@ -1,0 +1,565 @@
+//! Edit jobs of a finished scene: re-running one stage for one object, instance edits (add by
+//! box, split by clicks, merge), a user mesh for an instance, and texture proposals.
+//!
+//! An edit starts from what the scene job stored: the decoded photo (`photo.png`), the depth it
+//! used at full precision ([`DEPTH_F32_FILE`]) and the per-instance state (the label image and
+//! the instances' metadata, in the `scene_state` table). It computes [`EditChanges`] from a
+//! snapshot; the job system applies them to the CURRENT document (assets replaced or removed by
+//! id), so edits of different objects and browser pose edits made meanwhile are kept.
+
+use std::io::Cursor;
+
+use glam::Vec2;
+use image::{GrayImage, ImageBuffer, Luma, RgbImage};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::depth::DepthImage;
+use zeroscene_core::image2d::{GrayF32Image, Mask, PixelBox};
+use zeroscene_core::instances::{add_instance_from_box, merge_instances, split_instance, Instance, InstanceError};
+use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::scene::{Asset, AssetKind};
+
+use super::store::SceneStateRow;
+use crate::models::{ModelError, Models};
+use crate::pipeline::scene_stages::{self, MeshSource, ObjectMesh, SceneOptions, StageError};
+use crate::pipeline::{CancelToken, InstanceDoc, SceneDocument};
+
+/// The depth a scene job used, little-endian `f32` metres, row-major (internal; never served).
+pub const DEPTH_F32_FILE: &str = "depth-m.f32";
+
+/// Largest number of clicks of a split.
+pub const MAX_SPLIT_POINTS: usize = 64;
+
+/// What an edit job does (stored as its params JSON; `kind` is the API's edit kind).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum EditRequest {
+    /// Re-run layout for one object (its current mesh).
+    Layout { object: String },
+    /// Re-lift one object's mesh (occlusion completion, image-to-3D role or relief), then layout.
+    Meshes { object: String },
+    /// Redo one object's occlusion completion, then meshes and layout.
+    Instances { object: String },
+    /// Box-prompted segmentation of a missed instance: `[x0, y0, x1, y1]`, max exclusive.
+    AddInstance { bbox: [u32; 4] },
+    /// Split one instance, one seed click per piece.
+    SplitInstance { object: String, points: Vec<[f32; 2]> },
+    /// Merge instances into the first.
+    MergeInstances { objects: Vec<String> },
+    /// The user's own mesh for an instance (bytes in the edit folder), then layout.
+    MeshUpload { object: String, file_name: String },
+    /// A texture proposal (paper Sec. 3.3); applied only when accepted.
+    Texture { object: String, prompt: String, seed: u64, views: Option<usize>, texture_size: Option<u32> },
+}
+
+impl EditRequest {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            EditRequest::Layout { .. } => "layout",
+            EditRequest::Meshes { .. } => "meshes",
+            EditRequest::Instances { .. } => "instances",
+            EditRequest::AddInstance { .. } => "add_instance",
+            EditRequest::SplitInstance { .. } => "split_instance",
+            EditRequest::MergeInstances { .. } => "merge_instances",
+            EditRequest::MeshUpload { .. } => "mesh_upload",
+            EditRequest::Texture { .. } => "texture",
+        }
+    }
+
+    /// The stage named in the `queued` event.
+    pub fn first_stage(&self) -> &'static str {
+        match self {
+            EditRequest::Layout { .. } | EditRequest::MeshUpload { .. } => "layout",
+            EditRequest::Meshes { .. } => "meshes",
+            EditRequest::Texture { .. } => "texture",
+            _ => "instances",
+        }
+    }
+
+    /// Edits that change the document hold the scene's edit lock while they run (they are
+    /// serialised per scene); texture proposals do not.
+    pub fn changes_document(&self) -> bool {
+        !matches!(self, EditRequest::Texture { .. })
+    }
+}
+
+/// Errors of an edit job (each becomes the edit's `error` with a stable `code`).
+#[derive(Debug, thiserror::Error)]
+pub enum EditError {
+    #[error("cancelled")]
+    Cancelled,
+    #[error("{0}")]
+    Invalid(String),
+    #[error("stored scene data: {0}")]
+    Stored(String),
+    #[error(transparent)]
+    Stage(#[from] StageError),
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("instances: {0}")]
+    Instances(#[from] InstanceError),
+    #[error("texture edit: {0}")]
+    Texture(String),
+}
+
+impl EditError {
+    pub fn code(&self) -> &'static str {
+        match self {
+            EditError::Cancelled => "cancelled",
+            EditError::Invalid(_) | EditError::Instances(_) => "bad_input",
+            EditError::Stored(_) => "storage",
+            EditError::Stage(_) => "stage_failed",
+            EditError::Model(_) => "model_failed",
+            EditError::Texture(_) => "texture_failed",
+        }
+    }
+}
+
+/// One progress report of an edit (becomes an SSE `edit` event).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EditProgress {
+    pub stage: String,
+    pub fraction: f32,
+    pub message: String,
+    pub implementation: Option<String>,
+    /// A file just stored in the edit folder.
+    pub file: Option<String>,
+}
+
+/// The instances' metadata stored next to the label image.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct StateMeta {
+    width: u32,
+    height: u32,
+    instances: Vec<InstanceMeta>,
+    /// Next instance id: ids are never reused, even after a delete or merge.
+    next_id: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct InstanceMeta {
+    id: u32,
+    label: String,
+    score: f32,
+}
+
+/// The per-instance state of a scene: visible masks (disjoint) with labels and scores.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneState {
+    pub width: u32,
+    pub height: u32,
+    pub instances: Vec<Instance>,
+    pub next_id: u32,
+}
+
+impl SceneState {
+    pub fn new(instances: Vec<Instance>, width: u32, height: u32) -> Self {
+        let next_id = instances.iter().map(|i| i.id).max().unwrap_or(0) + 1;
+        Self { width, height, instances, next_id }
+    }
+
+    /// The stored form: a 16-bit label PNG plus JSON metadata.
+    ///
+    /// # Errors
+    /// [`EditError::Stored`] when an id does not fit 16 bits or PNG encoding fails.
+    pub fn encode(&self) -> Result<SceneStateRow, EditError> {
+        let mut labels: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::new(self.width, self.height);
+        for inst in &self.instances {
+            let id = u16::try_from(inst.id).map_err(|_| EditError::Stored(format!("instance id {} does not fit the label image", inst.id)))?;
+            if inst.mask.size() != (self.width, self.height) {
+                return Err(EditError::Stored("an instance mask has the wrong size".to_owned()));
+            }
+            for (i, &m) in inst.mask.data.iter().enumerate() {
+                if m {
+                    labels.as_mut()[i] = id;
+                }
+            }
+        }
+        let mut png = Vec::new();
+        image::DynamicImage::ImageLuma16(labels).write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| EditError::Stored(e.to_string()))?;
+        let meta = StateMeta {
+            width: self.width,
+            height: self.height,
+            instances: self.instances.iter().map(|i| InstanceMeta { id: i.id, label: i.label.clone(), score: i.score }).collect(),
+            next_id: self.next_id,
+        };
+        Ok(SceneStateRow { labels_png: png, meta: serde_json::to_value(meta).map_err(|e| EditError::Stored(e.to_string()))? })
+    }
+
+    /// # Errors
+    /// [`EditError::Stored`] when the stored state is unreadable.
+    pub fn decode(row: &SceneStateRow) -> Result<Self, EditError> {
+        let meta: StateMeta = serde_json::from_value(row.meta.clone()).map_err(|e| EditError::Stored(e.to_string()))?;
+        let labels = image::load_from_memory_with_format(&row.labels_png, image::ImageFormat::Png).map_err(|e| EditError::Stored(e.to_string()))?.to_luma16();
+        if labels.dimensions() != (meta.width, meta.height) {
+            return Err(EditError::Stored("label image size".to_owned()));
+        }
+        let mut instances = Vec::new();
+        for m in meta.instances {
+            let data: Vec<bool> = labels.as_raw().iter().map(|&l| u32::from(l) == m.id).collect();
+            let mask = Mask { width: meta.width, height: meta.height, data };
+            if let Some(bbox) = mask.bounding_box() {
+                instances.push(Instance { id: m.id, mask, bbox, label: m.label, score: m.score });
+            }
+        }
+        Ok(Self { width: meta.width, height: meta.height, instances, next_id: meta.next_id })
+    }
+
+    /// The instance of a scene object id (`object-<id>`).
+    pub fn instance_of(&self, object: &str) -> Option<&Instance> {
+        let id = object_instance_id(object)?;
+        self.instances.iter().find(|i| i.id == id)
+    }
+}
+
+/// `object-7` -> 7.
+pub fn object_instance_id(object: &str) -> Option<u32> {
+    object.strip_prefix("object-")?.parse().ok()
+}
+
+/// The scene object id of an instance.
+pub fn object_id(instance: u32) -> String {
+    format!("object-{instance}")
+}
+
+/// What an edit changes in the scene document (applied to the current document by id).
+#[derive(Debug, Clone, Default)]
+pub struct EditChanges {
+    pub upsert_assets: Vec<Asset>,
+    /// Objects removed (their asset and instance entry).
+    pub remove_objects: Vec<String>,
+    /// Objects whose asset is dropped (an instance left without a mesh) but whose instance stays.
+    pub drop_assets: Vec<String>,
+    pub upsert_instances: Vec<InstanceDoc>,
+    pub state: Option<SceneState>,
+}
+
+/// Applies `changes` to a document: assets and instance entries replaced in place by id, new
+/// foreground assets placed before the background ones.
+pub fn apply_changes(doc: &mut SceneDocument, changes: &EditChanges) {
+    let assets = &mut doc.scene.assets;
+    assets.retain(|a| !changes.remove_objects.contains(&a.id) && !changes.drop_assets.contains(&a.id));
+    for a in &changes.upsert_assets {
+        if let Some(slot) = assets.iter_mut().find(|x| x.id == a.id) {
+            *slot = a.clone();
+        } else {
+            let at = assets.iter().position(|x| x.kind == AssetKind::Background).unwrap_or(assets.len());
+            assets.insert(at, a.clone());
+        }
+    }
+    doc.instances.retain(|i| !changes.remove_objects.contains(&i.object));
+    for i in &changes.upsert_instances {
+        if let Some(slot) = doc.instances.iter_mut().find(|x| x.id == i.id) {
+            *slot = i.clone();
+        } else {
+            doc.instances.push(i.clone());
+        }
+    }
+}
+
+/// Everything an edit reads.
+pub struct EditInput<'a> {
+    pub doc: &'a SceneDocument,
+    pub photo: &'a Rgba8Image,
+    pub depth: &'a GrayF32Image,
+    pub state: &'a SceneState,
+    pub models: &'a Models,
+    pub options: &'a SceneOptions,
+    pub cancel: &'a CancelToken,
+    /// Bytes of an uploaded mesh (mesh-upload edits).
+    pub uploaded_mesh: Option<Vec<u8>>,
+}
+
+/// What re-doing one object does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Redo {
+    /// Layout only, from the object's current mesh.
+    Layout,
+    /// Occlusion completion, mesh, layout.
+    Full,
+}
+
+fn check(cancel: &CancelToken) -> Result<(), EditError> {
+    if cancel.is_cancelled() { Err(EditError::Cancelled) } else { Ok(()) }
+}
+
+fn camera(doc: &SceneDocument) -> PinholeCamera {
+    doc.camera
+}
+
+/// Runs a document-changing edit and returns its changes and result JSON.
+///
+/// # Errors
+/// [`EditError`] when the request does not fit the scene or a stage fails.
+pub fn run_document_edit(request: &EditRequest, input: &EditInput<'_>, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+    let state = input.state;
+    let known = |object: &str| state.instance_of(object).map(|i| i.id).ok_or_else(|| EditError::Invalid(format!("`{object}` is not a foreground instance of this scene")));
+    match request {
+        EditRequest::Layout { object } => {
+            let id = known(object)?;
+            let changes = redo(input, state, &[id], Redo::Layout, true, progress)?;
+            Ok((changes, json!({ "objects": [object] })))
+        }
+        EditRequest::Meshes { object } | EditRequest::Instances { object } => {
+            let id = known(object)?;
+            let changes = redo(input, state, &[id], Redo::Full, true, progress)?;
+            Ok((changes, json!({ "objects": [object] })))
+        }
+        EditRequest::MeshUpload { object, .. } => {
+            let id = known(object)?;
+            let changes = redo(input, state, &[id], Redo::Full, true, progress)?;
+            Ok((changes, json!({ "objects": [object] })))
+        }
+        EditRequest::AddInstance { bbox } => {
+            let b = PixelBox { x0: bbox[0], y0: bbox[1], x1: bbox[2], y1: bbox[3] };
+            if b.is_empty() || b.x1 > state.width || b.y1 > state.height {
+                return Err(EditError::Invalid(format!("box {bbox:?} is empty or outside the {}x{} photo", state.width, state.height)));
+            }
+            let seg_impl = input.models.segment.implementation();
+            progress(EditProgress { stage: "instances".to_owned(), fraction: 0.05, message: "box-prompted segmentation".to_owned(), implementation: Some(seg_impl), file: None });
+            let crop = RgbImage::from_fn(b.width(), b.height(), |x, y| {
+                let p = input.photo.get(b.x0 + x, b.y0 + y);
+                image::Rgb([p[0], p[1], p[2]])
+            });
+            let soft: GrayImage = input.models.segment.segment(&crop)?;
+            let saliency = GrayF32Image { width: soft.width(), height: soft.height(), data: soft.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect() };
+            let config = scene_stages::scaled_instance_config(&input.options.instances, state.width, state.height);
+            let mut next = state.clone();
+            let before: Vec<Instance> = next.instances.clone();
+            let core_id = add_instance_from_box(&mut next.instances, (state.width, state.height), b, &saliency, &config)?;
+            let new_ids = renumber(&mut next, &[core_id]);
+            finish_instance_edit(input, &before, next, &new_ids, progress)
+        }
+        EditRequest::SplitInstance { object, points } => {
+            let id = known(object)?;
+            let clicks: Vec<Vec2> = points.iter().map(|p| Vec2::new(p[0], p[1])).collect();
+            let config = scene_stages::scaled_instance_config(&input.options.instances, state.width, state.height);
+            let mut next = state.clone();
+            let before = next.instances.clone();
+            let ids = split_instance(&mut next.instances, id, &clicks, input.photo, Some(input.depth), &config)?;
+            let renumbered = renumber(&mut next, ids.get(1..).unwrap_or(&[]));
+            let mut new_ids = vec![id];
+            new_ids.extend(renumbered);
+            finish_instance_edit(input, &before, next, &new_ids, progress)
+        }
+        EditRequest::MergeInstances { objects } => {
+            let ids = objects.iter().map(|o| known(o)).collect::<Result<Vec<u32>, _>>()?;
+            let mut next = state.clone();
+            let before = next.instances.clone();
+            let keep = merge_instances(&mut next.instances, &ids)?;
+            finish_instance_edit(input, &before, next, &[keep], progress)
+        }
+        EditRequest::Texture { .. } => Err(EditError::Invalid("a texture edit does not change the document".to_owned())),
+    }
+}
+
+/// Gives the instances with the core's new ids `core_ids` fresh scene ids (`next_id` onwards).
+fn renumber(state: &mut SceneState, core_ids: &[u32]) -> Vec<u32> {
+    let positions: Vec<usize> = core_ids.iter().filter_map(|c| state.instances.iter().position(|i| i.id == *c)).collect();
+    let mut out = Vec::new();
+    for p in positions {
+        let id = state.next_id;
+        state.next_id += 1;
+        state.instances[p].id = id;
+        state.instances[p].label = object_id(id);
+        out.push(id);
+    }
+    out
+}
+
+/// After an instance edit: every instance whose mask changed (plus `new_ids`) is completed,
+/// meshed and placed again; instances that disappeared are removed.
+fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneState, new_ids: &[u32], progress: &(dyn Fn(EditProgress) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+    let mut affected: Vec<u32> = new_ids.to_vec();
+    for inst in &next.instances {
+        if let Some(old) = before.iter().find(|b| b.id == inst.id) {
+            if old.mask != inst.mask && !affected.contains(&inst.id) {
+                affected.push(inst.id);
+            }
+        }
+    }
+    let removed: Vec<String> = before.iter().filter(|b| !next.instances.iter().any(|i| i.id == b.id)).map(|b| object_id(b.id)).collect();
+    let mut changes = redo(input, &next, &affected, Redo::Full, false, progress)?;
+    changes.remove_objects.extend(removed.iter().cloned());
+    let result = json!({
+        "objects": affected.iter().map(|id| object_id(*id)).collect::<Vec<_>>(),
+        "new_objects": new_ids.iter().filter(|id| !before.iter().any(|b| b.id == **id)).map(|id| object_id(*id)).collect::<Vec<_>>(),
+        "removed_objects": removed,
+    });
+    changes.state = Some(next);
+    Ok((changes, result))
+}
+
+/// Completion + mesh + layout (or layout only) for the instances `ids` of `state`. With
+/// `strict`, an instance that cannot be meshed fails the edit; otherwise it keeps no asset (as
+/// in the scene job).
+fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, strict: bool, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<EditChanges, EditError> {
+    let doc = input.doc;
+    let cam = camera(doc);
+    let (w, h) = (state.width, state.height);
+    if (input.photo.width, input.photo.height) != (w, h) || input.depth.size() != (w, h) {
+        return Err(EditError::Stored("the stored photo, depth and labels differ in size".to_owned()));
+    }
+    let scene_depth = DepthImage { width: w, height: h, depth_m: input.depth.data.clone() };
+    let lc = &input.options.layout;
+    let layout_impl = format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
+    let mut options = input.options.clone();
+    let mut changes = EditChanges::default();
+    let n = ids.len().max(1) as f32;
+    for (k, &id) in ids.iter().enumerate() {
+        check(input.cancel)?;
+        let index = state.instances.iter().position(|i| i.id == id).ok_or_else(|| EditError::Invalid(format!("no instance {id}")))?;
+        let inst = &state.instances[index];
+        let object = object_id(id);
+        let base = k as f32 / n;
+        let old_doc = doc.instances.iter().find(|d| d.id == id).cloned();
+        let mut idoc = old_doc.clone().unwrap_or(InstanceDoc {
+            id,
+            object: object.clone(),
+            label: inst.label.clone(),
+            area_px: 0,
+            bbox: [0; 4],
+            completed_px: 0,
+            completion_error: None,
+            mesh: String::new(),
+            layout_loss: None,
+        });
+        idoc.area_px = inst.area();
+        idoc.bbox = [inst.bbox.x0, inst.bbox.y0, inst.bbox.x1, inst.bbox.y1];
+        let existing = doc.scene.assets.iter().find(|a| a.id == object);
+        let need_completion = mode == Redo::Full || lc.visibility.enabled;
+        let completed = if need_completion {
+            progress(EditProgress { stage: "instances".to_owned(), fraction: base, message: format!("completing occlusions of {object}"), implementation: Some(input.models.inpaint.implementation()), file: None });
+            let c = scene_stages::complete_instance(index, &state.instances, input.photo, input.depth, input.models)?;
+            if mode == Redo::Full {
+                idoc.completed_px = c.completed_px;
+                idoc.completion_error = c.error.clone();
+            }
+            Some(c)
+        } else {
+            None
+        };
+        check(input.cancel)?;
+        let mesh: ObjectMesh = match (mode, &completed) {
+            (Redo::Full, Some(c)) => {
+                if let Some(bytes) = &input.uploaded_mesh {
+                    options.uploaded_meshes = vec![(id, bytes.clone(), "upload".to_owned())];
+                }
+                let imp = if input.uploaded_mesh.is_some() { "user:upload".to_owned() } else { input.models.image_to_3d.implementation() };
+                progress(EditProgress { stage: "meshes".to_owned(), fraction: base + 0.2 / n, message: format!("meshing {object}"), implementation: Some(imp), file: None });
+                match scene_stages::object_mesh(inst, c, &cam, input.models, &options) {
+                    Ok(m) => m,
+                    Err(e @ StageError::Relief { .. }) if !strict => {
+                        idoc.mesh = format!("skipped: {e}");
+                        idoc.layout_loss = None;
+                        changes.drop_assets.push(object.clone());
+                        changes.upsert_instances.push(idoc);
+                        continue;
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
+            _ => {
+                let a = existing.ok_or_else(|| EditError::Invalid(format!("`{object}` has no mesh to place: re-run its `meshes` stage first")))?;
+                let relief = old_doc.as_ref().is_some_and(|d| d.mesh == "core:relief");
+                ObjectMesh {
+                    mesh: a.mesh.clone(),
+                    source: if relief { MeshSource::Relief } else { MeshSource::Generated },
+                    implementation: old_doc.as_ref().map(|d| d.mesh.clone()).unwrap_or_default(),
+                    camera_from_object: a.camera_from_object,
+                }
+            }
+        };
+        idoc.mesh = mesh.implementation.clone();
+        check(input.cancel)?;
+        let target = scene_stages::instance_points(&inst.mask, input.depth, &cam);
+        let amodal = completed.as_ref().map(|c| c.amodal_mask.data.clone()).unwrap_or_else(|| inst.mask.data.clone());
+        let pose = if target.len() < 8 {
+            progress(EditProgress { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("{object}: too few depth points, keeping the mesh's own pose"), implementation: Some(layout_impl.clone()), file: None });
+            mesh.camera_from_object
+        } else {
+            progress(EditProgress { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("placing {object}"), implementation: Some(layout_impl.clone()), file: None });
+            let mut last = std::time::Instant::now();
+            let mut cb = |p: zeroscene_core::layout::Progress| {
+                if last.elapsed().as_millis() < 200 {
+                    return;
+                }
+                last = std::time::Instant::now();
+                let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32) / p.epochs.max(1) as f32;
+                progress(EditProgress {
+                    stage: "layout".to_owned(),
+                    fraction: base + (0.4 + 0.6 * local.min(1.0)) / n,
+                    message: format!("{object}: epoch {}/{}, loss {:.3e}", p.epoch + 1, p.epochs, p.loss),
+                    implementation: Some(layout_impl.clone()),
+                    file: None,
+                });
+            };
+            let (pose, loss, cancelled) = scene_stages::layout_object(&object, &mesh, &target, &cam, &scene_depth, &amodal, lc, &mut cb, input.cancel.flag())?;
+            if cancelled {
+                return Err(EditError::Cancelled);
+            }
+            idoc.layout_loss = Some(loss);
+            pose
+        };
+        changes.upsert_assets.push(Asset {
+            id: object.clone(),
+            name: existing.map(|a| a.name.clone()).unwrap_or_else(|| format!("foreground_{}_{}", inst.label, id)),
+            kind: AssetKind::Foreground,
+            label: Some(id),
+            mesh: mesh.mesh,
+            camera_from_object: pose,
+        });
+        changes.upsert_instances.push(idoc);
+    }
+    progress(EditProgress { stage: "export".to_owned(), fraction: 1.0, message: format!("{} objects updated", changes.upsert_assets.len()), implementation: Some("core:gltf_io".to_owned()), file: None });
+    Ok(changes)
+}
+
+/// Reads the stored depth of a scene: the `f32` file when present, else the 16-bit PNG.
+///
+/// # Errors
+/// [`EditError::Stored`] when neither can be read.
+pub fn load_depth(f32_bytes: Option<&[u8]>, png: Option<&[u8]>, width: u32, height: u32) -> Result<GrayF32Image, EditError> {
+    let n = width as usize * height as usize;
+    if let Some(b) = f32_bytes.filter(|b| b.len() == 4 * n) {
+        let data = b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        return Ok(GrayF32Image { width, height, data });
+    }
+    let png = png.ok_or_else(|| EditError::Stored("no stored depth".to_owned()))?;
+    let img = image::load_from_memory_with_format(png, image::ImageFormat::Png).map_err(|e| EditError::Stored(e.to_string()))?.to_luma16();
+    if img.dimensions() != (width, height) {
+        return Err(EditError::Stored("stored depth size".to_owned()));
+    }
+    Ok(GrayF32Image { width, height, data: img.as_raw().iter().map(|&v| f32::from(v) * crate::pipeline::STORED_DEPTH_SCALE_M).collect() })
+}
+
+/// `depth` as little-endian `f32` bytes.
+pub fn depth_bytes(depth: &[f32]) -> Vec<u8> {
+    depth.iter().flat_map(|d| d.to_le_bytes()).collect()
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn state_round_trips_and_ids_are_not_reused() {
+        let (w, h) = (8, 6);
+        let mut a = Mask::new(w, h);
+        a.set(1, 1, true);
+        a.set(2, 1, true);
+        let mut b = Mask::new(w, h);
+        b.set(5, 4, true);
+        let inst = |id: u32, mask: Mask| Instance { id, bbox: mask.bounding_box().unwrap(), mask, label: format!("object-{id}"), score: 0.5 };
+        let mut state = SceneState::new(vec![inst(1, a), inst(3, b)], w, h);
+        assert_eq!(state.next_id, 4);
+        state.instances.retain(|i| i.id != 3);
+        let back = SceneState::decode(&state.encode().unwrap()).unwrap();
+        assert_eq!(back, state);
+        assert_eq!(back.next_id, 4, "a removed id stays used");
+        assert_eq!(object_instance_id("object-12"), Some(12));
+        assert_eq!(object_instance_id("plane-0"), None);
+    }
+}

@@ -1,0 +1,536 @@
+//! The scene-edit API over real HTTP (loopback): pose/name PATCH and DELETE (scene.glb follows),
+//! per-object stage re-runs as edit jobs with their SSE `edit` events in order, instance add /
+//! split / merge (ids never reused), user mesh upload, texture propose -> accept -> revert,
+//! cancellation, restart survival of an edit (a real process killed with SIGKILL), and a 4xx for
+//! every bad request.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
+
+mod common;
+
+use std::io::Cursor;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use common::*;
+use reqwest::multipart::{Form, Part};
+use serde_json::{json, Value};
+use zeroscene::cli::serve::{self, ServeArgs};
+use zeroscene::models::{embedded, ModelError, Models, Segmenter};
+
+fn args(data_dir: std::path::PathBuf) -> ServeArgs {
+    ServeArgs {
+        port: 0,
+        host: "127.0.0.1".to_owned(),
+        data_dir: Some(data_dir),
+        models: None,
+        static_dir: Some(std::path::PathBuf::from("/nonexistent-static-dir")),
+        token: None,
+        workers: 1,
+        max_queued: 64,
+        max_upload_mib: 1,
+        layout_epochs: Some(1),
+        layout_iterations: Some(50),
+    }
+}
+
+/// Blue background with a red and a green rectangle side by side (touching).
+fn two_objects_png(w: u32, h: u32) -> Vec<u8> {
+    let img = image::RgbImage::from_fn(w, h, |x, y| {
+        let inside_y = y >= h / 3 && y < 2 * h / 3;
+        if inside_y && x >= w / 4 && x < w / 2 {
+            image::Rgb([210, 40, 30])
+        } else if inside_y && x >= w / 2 && x < 3 * w / 4 {
+            image::Rgb([40, 200, 60])
+        } else {
+            image::Rgb([40, 90, 170])
+        }
+    });
+    let mut out = Vec::new();
+    image::DynamicImage::ImageRgb8(img).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    out
+}
+
+/// Objects 0.3 m in front of a background at 1.5 m.
+fn two_objects_depth(w: u32, h: u32) -> Vec<u8> {
+    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(w, h, |x, y| {
+        let fg = y >= h / 3 && y < 2 * h / 3 && x >= w / 4 && x < 3 * w / 4;
+        image::Luma([if fg { 1200 } else { 1500 }])
+    });
+    let mut out = Vec::new();
+    image::DynamicImage::ImageLuma16(img).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    out
+}
+
+struct Slow(Duration);
+
+impl Segmenter for Slow {
+    fn implementation(&self) -> String {
+        "embedded:border-contrast".to_owned()
+    }
+    fn segment(&self, image: &image::RgbImage) -> Result<image::GrayImage, ModelError> {
+        // Only box crops (smaller than the photo) are slow: the scene job itself is quick.
+        if image.width() < 96 {
+            std::thread::sleep(self.0);
+        }
+        embedded::BorderContrastSegmenter::default().segment(image)
+    }
+}
+
+async fn get_json(client: &reqwest::Client, url: String) -> Value {
+    client.get(url).send().await.unwrap().json().await.unwrap()
+}
+
+async fn wait_scene(client: &reqwest::Client, base: &str, id: &str, want: &[&str]) -> Value {
+    let start = Instant::now();
+    loop {
+        let v = get_json(client, format!("{base}/api/scenes/{id}")).await;
+        if want.contains(&v["status"].as_str().unwrap_or("")) {
+            return v;
+        }
+        assert!(start.elapsed() < Duration::from_secs(120), "timed out waiting for {want:?}: {}", v["status"]);
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+async fn wait_edit(client: &reqwest::Client, base: &str, id: &str, edit: &str, want: &[&str]) -> Value {
+    let start = Instant::now();
+    loop {
+        let v = get_json(client, format!("{base}/api/scenes/{id}/edits/{edit}")).await;
+        if want.contains(&v["status"].as_str().unwrap_or("")) {
+            return v;
+        }
+        assert!(start.elapsed() < Duration::from_secs(180), "timed out waiting for {want:?}: {v}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+async fn create_scene(client: &reqwest::Client, base: &str) -> (String, Value) {
+    let (w, h) = (96, 64);
+    let form = Form::new()
+        .part("photo", Part::bytes(two_objects_png(w, h)).file_name("p.png"))
+        .part("depth", Part::bytes(two_objects_depth(w, h)).file_name("d.png"))
+        .text("depth_scale", "0.001")
+        .text("intrinsics", "90,90,48,32");
+    let r = client.post(format!("{base}/api/scenes")).multipart(form).send().await.unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let v = wait_scene(client, base, &id, &["done", "failed"]).await;
+    assert_eq!(v["status"], "done", "{}", v["error"]);
+    (id, v["document"].clone())
+}
+
+/// Posts and expects 202 `{id, edit, status: queued}`; returns the edit id.
+async fn post_edit(client: &reqwest::Client, url: String, body: Option<Value>) -> String {
+    let req = client.post(url);
+    let req = match body {
+        Some(b) => req.json(&b),
+        None => req,
+    };
+    let r = req.send().await.unwrap();
+    assert_eq!(r.status(), 202);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["status"], "queued");
+    v["edit"].as_str().unwrap().to_owned()
+}
+
+async fn expect_error(resp: reqwest::Response, status: u16, code: &str) {
+    assert_eq!(resp.status().as_u16(), status, "expected {code}");
+    let v: Value = resp.json().await.unwrap();
+    assert_eq!(v["code"], code, "{v}");
+    assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()));
+}
+
+fn object_ids(doc: &Value) -> Vec<String> {
+    doc["instances"].as_array().unwrap().iter().map(|i| i["object"].as_str().unwrap().to_owned()).collect()
+}
+
+fn asset<'a>(doc: &'a Value, object: &str) -> Option<&'a Value> {
+    doc["scene"]["assets"].as_array().unwrap().iter().find(|a| a["id"] == object)
+}
+
+/// The JSON chunk of a GLB.
+fn glb_json(glb: &[u8]) -> Value {
+    assert!(glb.starts_with(b"glTF"));
+    let len = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    serde_json::from_slice(&glb[20..20 + len]).unwrap()
+}
+
+/// The GLB node and material of a scene object (by its extras id).
+fn glb_object(gltf: &Value, object: &str) -> Option<(Value, Value)> {
+    let node = gltf["nodes"].as_array()?.iter().find(|n| n["extras"]["zeroscene"]["id"] == object)?.clone();
+    let mesh = &gltf["meshes"][node["mesh"].as_u64()? as usize];
+    let material = gltf["materials"][mesh["primitives"][0]["material"].as_u64()? as usize].clone();
+    Some((node, material))
+}
+
+async fn scene_glb(client: &reqwest::Client, base: &str, id: &str) -> Value {
+    let r = client.get(format!("{base}/api/scenes/{id}/scene.glb")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    glb_json(&r.bytes().await.unwrap())
+}
+
+/// The `edit` events of one edit, from a full replay of the scene's stream (which ends once no
+/// edit is active).
+async fn edit_events(client: &reqwest::Client, base: &str, id: &str, edit: &str) -> Vec<Value> {
+    let body = client.get(format!("{base}/api/scenes/{id}/events")).send().await.unwrap().text().await.unwrap();
+    parse_sse(&body).into_iter().filter(|e| e.event == "edit" && e.data["edit"] == edit).map(|e| e.data).collect()
+}
+
+fn check_event_shape(events: &[Value], kind: &str) {
+    assert!(events.len() >= 3, "{events:?}");
+    for e in events {
+        for key in ["type", "edit", "kind", "status", "stage", "fraction", "message", "implementation", "file"] {
+            assert!(e.get(key).is_some(), "event without `{key}`: {e}");
+        }
+        assert_eq!(e["type"], "edit");
+        assert_eq!(e["kind"], kind);
+    }
+    let statuses: Vec<&str> = events.iter().map(|e| e["status"].as_str().unwrap()).collect();
+    assert_eq!(statuses.first(), Some(&"queued"), "{statuses:?}");
+    assert_eq!(statuses.get(1), Some(&"running"), "{statuses:?}");
+    assert_eq!(statuses.last(), Some(&"done"), "{statuses:?}");
+    assert!(statuses[1..statuses.len() - 1].iter().all(|s| *s == "running"), "{statuses:?}");
+    let fractions: Vec<f64> = events[1..].iter().map(|e| e["fraction"].as_f64().unwrap()).collect();
+    assert!(fractions.windows(2).all(|p| p[1] >= p[0] - 1e-6), "fractions decrease: {fractions:?}");
+}
+
+const CUBE_OBJ: &str = "v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1\n\
+f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n";
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pose_stage_instance_mesh_and_texture_edits() {
+    let dir = temp_dir("api-edits");
+    let server = serve::start(&args(dir.clone()), Some(Models::embedded())).await.unwrap();
+    let base = format!("http://{}", server.addr);
+    let client = client();
+    let (id, doc) = create_scene(&client, &base).await;
+    let objects = object_ids(&doc);
+    assert!(!objects.is_empty(), "{}", doc["instances"]);
+    let first = objects[0].clone();
+    let scenes = format!("{base}/api/scenes/{id}");
+
+    // PATCH: the pose and name are saved and scene.glb follows.
+    let mut pose = asset(&doc, &first).unwrap()["camera_from_object"].clone();
+    pose["translation"] = json!([0.05, -0.02, 1.3]);
+    let r = client.patch(format!("{scenes}/objects/{first}")).json(&json!({"camera_from_object": pose, "name": "my red box"})).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["id"], id.as_str());
+    let a = asset(&v["document"], &first).unwrap();
+    let close = |t: &Value, want: [f64; 3]| (0..3).all(|k| (t[k].as_f64().unwrap() - want[k]).abs() < 1e-5);
+    assert!(close(&a["camera_from_object"]["translation"], [0.05, -0.02, 1.3]), "{a}");
+    assert_eq!(a["name"], "my red box");
+    let gltf = scene_glb(&client, &base, &id).await;
+    let (node, _) = glb_object(&gltf, &first).unwrap();
+    assert_eq!(node["name"], "my red box");
+    let rows = &node["extras"]["zeroscene"]["camera_from_object"];
+    for (k, want) in [0.05, -0.02, 1.3].into_iter().enumerate() {
+        assert!((rows[k][3].as_f64().unwrap() - want).abs() < 1e-5, "{rows}");
+    }
+    let stored = get_json(&client, scenes.clone()).await;
+    assert_eq!(asset(&stored["document"], &first).unwrap()["name"], "my red box");
+    // PATCH refusals.
+    expect_error(client.patch(format!("{scenes}/objects/object-999")).json(&json!({"name": "x"})).send().await.unwrap(), 404, "unknown_object").await;
+    expect_error(client.patch(format!("{scenes}/objects/{first}")).body("{not json").send().await.unwrap(), 400, "bad_json").await;
+    expect_error(client.patch(format!("{scenes}/objects/{first}")).json(&json!({})).send().await.unwrap(), 400, "bad_json").await;
+    expect_error(client.patch(format!("{scenes}/objects/{first}")).json(&json!({"colour": 1})).send().await.unwrap(), 400, "bad_json").await;
+    let mut bad = pose.clone();
+    bad["scale"] = json!(-1.0);
+    expect_error(client.patch(format!("{scenes}/objects/{first}")).json(&json!({"camera_from_object": bad})).send().await.unwrap(), 400, "bad_pose").await;
+    expect_error(client.patch(format!("{base}/api/scenes/0123456789abcdef0123456789abcdef/objects/{first}")).json(&json!({"name": "x"})).send().await.unwrap(), 404, "unknown_scene").await;
+
+    // Stage re-runs: layout for one object, as an edit job with its events in order.
+    let edit = post_edit(&client, format!("{scenes}/objects/{first}/stages/layout"), None).await;
+    let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
+    assert_eq!(row["status"], "done", "{row}");
+    assert_eq!((row["kind"].as_str(), row["edit"].as_str()), (Some("layout"), Some(edit.as_str())));
+    let events = edit_events(&client, &base, &id, &edit).await;
+    check_event_shape(&events, "layout");
+    assert!(events.iter().any(|e| e["stage"] == "layout" && e["implementation"].as_str().is_some_and(|i| i.starts_with("core:layout"))), "{events:?}");
+    let after = wait_scene(&client, &base, &id, &["done"]).await;
+    assert!(after["edits"].as_array().unwrap().iter().any(|e| e["edit"] == edit.as_str() && e["status"] == "done"));
+    // Layout moved the object back onto its points (away from the hand-set pose).
+    assert!(!close(&asset(&after["document"], &first).unwrap()["camera_from_object"]["translation"], [0.05, -0.02, 1.3]));
+    let edit = post_edit(&client, format!("{scenes}/objects/{first}/stages/meshes"), None).await;
+    assert_eq!(wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await["status"], "done");
+    let edit = post_edit(&client, format!("{scenes}/objects/{first}/stages/instances"), None).await;
+    assert_eq!(wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await["status"], "done");
+    // Stage refusals.
+    expect_error(client.post(format!("{scenes}/objects/{first}/stages/decode")).send().await.unwrap(), 422, "stage_per_scene").await;
+    expect_error(client.post(format!("{scenes}/objects/{first}/stages/background")).send().await.unwrap(), 422, "stage_per_scene").await;
+    expect_error(client.post(format!("{scenes}/objects/{first}/stages/nonsense")).send().await.unwrap(), 404, "unknown_stage").await;
+    expect_error(client.post(format!("{scenes}/objects/object-999/stages/layout")).send().await.unwrap(), 404, "unknown_object").await;
+    if let Some(plane) = doc["scene"]["assets"].as_array().unwrap().iter().find(|a| a["kind"] == "background") {
+        let plane = plane["id"].as_str().unwrap();
+        expect_error(client.post(format!("{scenes}/objects/{plane}/stages/meshes")).send().await.unwrap(), 422, "not_foreground").await;
+    }
+
+    // Instances: merge everything into one, split it in two, delete one piece, add it back by box.
+    let doc = get_json(&client, scenes.clone()).await["document"].clone();
+    let mut ids = object_ids(&doc);
+    let max_id = |ids: &[String]| ids.iter().map(|o| o.trim_start_matches("object-").parse::<u32>().unwrap()).max().unwrap();
+    let mut highest = max_id(&ids);
+    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "merge", "objects": [first]})).send().await.unwrap(), 400, "too_few_objects").await;
+    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "merge", "objects": [first, "object-999"]})).send().await.unwrap(), 404, "unknown_object").await;
+    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "explode"})).send().await.unwrap(), 400, "bad_json").await;
+    expect_error(client.post(format!("{scenes}/instances")).body("[1,2").send().await.unwrap(), 400, "bad_json").await;
+    if ids.len() >= 2 {
+        let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "merge", "objects": ids}))).await;
+        let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
+        assert_eq!(row["status"], "done", "{row}");
+        assert_eq!(row["kind"], "merge_instances");
+        let doc = get_json(&client, scenes.clone()).await["document"].clone();
+        assert_eq!(object_ids(&doc), vec![ids[0].clone()]);
+        for gone in &ids[1..] {
+            assert!(asset(&doc, gone).is_none(), "{gone} still has an asset");
+        }
+        ids = object_ids(&doc);
+    }
+    let whole = ids[0].clone();
+    // The two rectangles' centres (photo 96x64: red x 24..48, green x 48..72, y 21..42).
+    let (red, green) = ([34.0, 31.0], [60.0, 31.0]);
+    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "split", "object": whole, "points": [red]})).send().await.unwrap(), 400, "bad_points").await;
+    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "split", "object": whole, "points": [red, [2.0, 2.0]]})).send().await.unwrap(), 400, "bad_points").await;
+    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "split", "object": whole, "points": [red, green]}))).await;
+    let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
+    assert_eq!(row["status"], "done", "{row}");
+    let doc = get_json(&client, scenes.clone()).await["document"].clone();
+    let after_split = object_ids(&doc);
+    assert_eq!(after_split.len(), 2, "{after_split:?}");
+    let piece = after_split.iter().find(|o| **o != whole).unwrap().clone();
+    assert_eq!(max_id(&after_split), highest + 1, "a split piece reused an old id: {after_split:?}");
+    highest += 1;
+    assert_eq!(row["result"]["new_objects"], json!([piece]));
+    let green_box = doc["instances"].as_array().unwrap().iter().find(|i| i["object"] == piece.as_str()).unwrap()["bbox"].clone();
+    assert!(green_box[0].as_u64().unwrap() >= 44, "the green piece is {green_box}");
+    // DELETE the piece; the id stays used.
+    let r = client.delete(format!("{scenes}/objects/{piece}")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let v: Value = r.json().await.unwrap();
+    assert!(asset(&v["document"], &piece).is_none());
+    assert!(!object_ids(&v["document"]).contains(&piece));
+    assert!(glb_object(&scene_glb(&client, &base, &id).await, &piece).is_none(), "scene.glb still has {piece}");
+    expect_error(client.delete(format!("{scenes}/objects/{piece}")).send().await.unwrap(), 404, "unknown_object").await;
+    // Add it back with a box around the green rectangle.
+    for bad in [json!([50, 10, 40, 30]), json!([0, 0, 97, 10]), json!([-1, 0, 10, 10]), json!([1, 2, 3])] {
+        let r = client.post(format!("{scenes}/instances")).json(&json!({"op": "add", "box": bad})).send().await.unwrap();
+        assert_eq!(r.status(), 400, "{bad}");
+    }
+    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
+    let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
+    assert_eq!(row["status"], "done", "{row}");
+    let added = format!("object-{}", highest + 1);
+    assert_eq!(row["result"]["new_objects"], json!([added]));
+    let doc = get_json(&client, scenes.clone()).await["document"].clone();
+    assert!(asset(&doc, &added).is_some_and(|a| a["kind"] == "foreground"), "{added} has no asset");
+    let events = edit_events(&client, &base, &id, &edit).await;
+    check_event_shape(&events, "add_instance");
+    assert!(events.iter().any(|e| e["stage"] == "instances" && e["implementation"] == "embedded:border-contrast"));
+
+    // User mesh upload.
+    let mesh_url = format!("{scenes}/objects/{added}/mesh");
+    let put = |part: Part| client.put(mesh_url.clone()).multipart(Form::new().part("mesh", part)).send();
+    let edit = {
+        let r = put(Part::bytes(CUBE_OBJ.as_bytes().to_vec()).file_name("cube.png")).await.unwrap();
+        assert_eq!(r.status(), 202);
+        r.json::<Value>().await.unwrap()["edit"].as_str().unwrap().to_owned()
+    };
+    let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
+    assert_eq!(row["status"], "done", "{row}");
+    let doc = get_json(&client, scenes.clone()).await["document"].clone();
+    let inst = doc["instances"].as_array().unwrap().iter().find(|i| i["object"] == added.as_str()).unwrap();
+    assert_eq!(inst["mesh"], "user:upload");
+    assert_eq!(asset(&doc, &added).unwrap()["mesh"]["positions"].as_array().unwrap().len(), 8);
+    expect_error(put(Part::bytes(two_objects_png(8, 8)).file_name("m.obj")).await.unwrap(), 415, "unsupported_type").await;
+    expect_error(put(Part::bytes(b"1 2 3\n4 5 6\n".to_vec())).await.unwrap(), 415, "unsupported_type").await;
+    expect_error(put(Part::bytes(b"v 0 0 0\nv 1 0 0\nf 1 2 7\n".to_vec())).await.unwrap(), 422, "bad_mesh").await;
+    zeroscene::models::http::install_crypto_provider();
+    let oneshot = reqwest::Client::builder().pool_max_idle_per_host(0).build().unwrap();
+    let big = format!("{CUBE_OBJ}{}", "# padding\n".repeat(120_000));
+    let r = oneshot.put(mesh_url.clone()).multipart(Form::new().part("mesh", Part::bytes(big.into_bytes()))).send().await.unwrap();
+    expect_error(r, 413, "too_large").await;
+    let r = client.put(mesh_url.clone()).multipart(Form::new().text("photo", "x")).send().await.unwrap();
+    expect_error(r, 400, "unknown_field").await;
+    expect_error(client.put(format!("{scenes}/objects/object-999/mesh")).multipart(Form::new().part("mesh", Part::bytes(CUBE_OBJ.as_bytes().to_vec()))).send().await.unwrap(), 404, "unknown_object").await;
+
+    // Texture: propose -> files -> accept (scene.glb gets the three maps) -> revert.
+    let tex_url = format!("{scenes}/objects/{whole}/texture");
+    expect_error(client.post(tex_url.clone()).json(&json!({"prompt": "  "})).send().await.unwrap(), 422, "bad_texture_params").await;
+    expect_error(client.post(tex_url.clone()).json(&json!({"prompt": "x", "views": 0})).send().await.unwrap(), 422, "bad_texture_params").await;
+    expect_error(client.post(tex_url.clone()).body("prompt=x").send().await.unwrap(), 400, "bad_json").await;
+    expect_error(client.post(format!("{scenes}/objects/object-999/texture")).json(&json!({"prompt": "x"})).send().await.unwrap(), 404, "unknown_object").await;
+    let before_mesh = asset(&get_json(&client, scenes.clone()).await["document"], &whole).unwrap()["mesh"].clone();
+    let edit = post_edit(&client, tex_url.clone(), Some(json!({"prompt": "red brick wall", "seed": 3, "views": 2, "texture_size": 64}))).await;
+    let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
+    assert_eq!(row["status"], "done", "{row}");
+    let result = &row["result"];
+    assert_eq!((result["object"].as_str(), result["status"].as_str()), (Some(whole.as_str()), Some("proposed")));
+    assert_eq!(result["views"].as_array().unwrap().len(), 2);
+    let events = edit_events(&client, &base, &id, &edit).await;
+    check_event_shape(&events, "texture");
+    let files: Vec<&str> = events.iter().filter_map(|e| e["file"].as_str()).collect();
+    assert!(files.contains(&"view-00.png") && files.contains(&"view-01.png"), "{files:?}");
+    let files_url = format!("{scenes}/edits/{edit}/files");
+    let r = client.get(format!("{files_url}/view-00.png")).send().await.unwrap();
+    assert_eq!((r.status().as_u16(), r.headers()["content-type"].to_str().unwrap().to_owned()), (200, "image/png".to_owned()));
+    assert!(image::load_from_memory(&r.bytes().await.unwrap()).is_ok());
+    for name in [result["maps"]["base_color"].as_str().unwrap(), result["maps"]["normal"].as_str().unwrap(), result["mesh"].as_str().unwrap()] {
+        assert_eq!(client.get(format!("{files_url}/{name}")).send().await.unwrap().status(), 200, "{name}");
+    }
+    for name in ["proposed-mesh.json", "input-mesh.bin", "..%2F..%2Fscene.glb", "view-99.png", "VIEW-00.png"] {
+        assert_eq!(client.get(format!("{files_url}/{name}")).send().await.unwrap().status(), 404, "{name}");
+    }
+    expect_error(client.get(format!("{scenes}/edits/0123456789abcdef0123456789abcdef")).send().await.unwrap(), 404, "unknown_edit").await;
+    // Still a proposal: the scene is unchanged.
+    assert_eq!(asset(&get_json(&client, scenes.clone()).await["document"], &whole).unwrap()["mesh"], before_mesh);
+    let r = client.post(format!("{scenes}/edits/{edit}/accept")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let gltf = scene_glb(&client, &base, &id).await;
+    let (_, material) = glb_object(&gltf, &whole).unwrap();
+    let pbr = &material["pbrMetallicRoughness"];
+    assert!(pbr["baseColorTexture"].is_object() && pbr["metallicRoughnessTexture"].is_object() && material["normalTexture"].is_object(), "{material}");
+    assert_eq!(get_json(&client, format!("{scenes}/edits/{edit}")).await["result"]["status"], "accepted");
+    expect_error(client.post(format!("{scenes}/edits/{edit}/accept")).send().await.unwrap(), 409, "conflict").await;
+    let r = client.post(format!("{scenes}/edits/{edit}/revert")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(asset(&v["document"], &whole).unwrap()["mesh"], before_mesh);
+    let (_, material) = glb_object(&scene_glb(&client, &base, &id).await, &whole).unwrap();
+    assert!(material.get("normalTexture").is_none(), "{material}");
+    assert_eq!(get_json(&client, format!("{scenes}/edits/{edit}")).await["result"]["status"], "reverted");
+    expect_error(client.post(format!("{scenes}/edits/{edit}/revert")).send().await.unwrap(), 409, "conflict").await;
+    // Accept/revert of a non-texture edit.
+    let layout_edit = after["edits"][0]["edit"].as_str().unwrap();
+    expect_error(client.post(format!("{scenes}/edits/{layout_edit}/accept")).send().await.unwrap(), 409, "conflict").await;
+
+    // The OpenAPI document lists every edit route.
+    let openapi = get_json(&client, format!("{base}/api/openapi.json")).await;
+    for path in [
+        "/api/scenes/{id}/objects/{object}",
+        "/api/scenes/{id}/objects/{object}/stages/{stage}",
+        "/api/scenes/{id}/objects/{object}/mesh",
+        "/api/scenes/{id}/objects/{object}/texture",
+        "/api/scenes/{id}/instances",
+        "/api/scenes/{id}/edits/{edit}",
+        "/api/scenes/{id}/edits/{edit}/files/{name}",
+        "/api/scenes/{id}/edits/{edit}/accept",
+        "/api/scenes/{id}/edits/{edit}/revert",
+    ] {
+        assert!(openapi["paths"].get(path).is_some(), "{path} missing from the OpenAPI document");
+    }
+    server.stop().await;
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn edits_can_be_cancelled() {
+    let dir = temp_dir("api-edit-cancel");
+    let mut models = Models::embedded();
+    models.segment = Arc::new(Slow(Duration::from_millis(2500)));
+    let server = serve::start(&args(dir.clone()), Some(models)).await.unwrap();
+    let base = format!("http://{}", server.addr);
+    let client = client();
+    let (id, doc) = create_scene(&client, &base).await;
+    let scenes = format!("{base}/api/scenes/{id}");
+    let before = object_ids(&doc);
+    // An add by box runs the (slow) segmenter on the crop: cancel it while it runs.
+    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [0, 0, 30, 30]}))).await;
+    wait_edit(&client, &base, &id, &edit, &["running"]).await;
+    assert_eq!(get_json(&client, scenes.clone()).await["status"], "running", "a scene reads running while an edit runs");
+    let v: Value = client.post(format!("{scenes}/edits/{edit}/cancel")).send().await.unwrap().json().await.unwrap();
+    assert_eq!((v["status"].as_str(), v["cancelled"].as_bool()), (Some("cancelled"), Some(true)));
+    // A queued one is cancelled with the scene (DELETE /api/scenes/{id}).
+    let second = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [0, 0, 30, 30]}))).await;
+    let v: Value = client.delete(scenes.clone()).send().await.unwrap().json().await.unwrap();
+    assert_eq!(v["cancelled"], true);
+    for e in [&edit, &second] {
+        let row = wait_edit(&client, &base, &id, e, &["cancelled", "done", "failed"]).await;
+        assert_eq!(row["status"], "cancelled", "{row}");
+    }
+    // The stream ends (no edit is active), the running one stopped without applying anything.
+    let events = edit_events(&client, &base, &id, &edit).await;
+    assert_eq!(events.last().unwrap()["status"], "cancelled", "{events:?}");
+    assert!(!edit_events(&client, &base, &id, &second).await.iter().any(|e| e["status"] == "running"), "the cancelled queued edit ran");
+    tokio::time::sleep(Duration::from_millis(3000)).await;
+    let v = get_json(&client, scenes.clone()).await;
+    assert_eq!(v["status"], "done");
+    assert_eq!(object_ids(&v["document"]), before);
+    assert_eq!(get_json(&client, format!("{scenes}/edits/{edit}")).await["status"], "cancelled");
+    server.stop().await;
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+fn spawn_binary(data_dir: &std::path::Path, models_toml: &std::path::Path) -> (std::process::Child, String) {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .args(["serve", "--layout-epochs", "1", "--layout-iterations", "50", "--port", &port.to_string(), "--data-dir"])
+        .arg(data_dir)
+        .arg("--models")
+        .arg(models_toml)
+        .env_remove("ZEROSCENE_TOKEN")
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    (child, format!("http://127.0.0.1:{port}"))
+}
+
+async fn wait_up(client: &reqwest::Client, base: &str) {
+    let start = Instant::now();
+    while client.get(format!("{base}/api/health")).send().await.is_err() {
+        assert!(start.elapsed() < Duration::from_secs(30), "server did not start");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Kill -9 the server while an edit runs (ISNet on the box crop takes seconds); on restart the
+/// edit runs again from its stored input and finishes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_edit_survives_a_killed_server() {
+    let installed = installed_data_dir();
+    let isnet = installed.join("models/isnet/model.onnx");
+    let ort = installed.join("onnxruntime/libonnxruntime.so.1");
+    assert!(isnet.is_file() && ort.is_file(), "ISNet/ONNX Runtime missing: run scripts/install_models.sh");
+    let dir = temp_dir("api-edit-restart");
+    let toml = dir.join("models.toml");
+    std::fs::write(
+        &toml,
+        format!(
+            "ort_dylib = {:?}\n[segment]\nkind = \"onnx\"\nname = \"isnet\"\npath = {:?}\ninput_size = [1024, 1024]\nmean = [128.0, 128.0, 128.0]\nstd = [256.0, 256.0, 256.0]\n",
+            ort.display().to_string(),
+            isnet.display().to_string()
+        ),
+    )
+    .unwrap();
+    let data = dir.join("data");
+    let client = client();
+    let (mut child, base) = spawn_binary(&data, &toml);
+    wait_up(&client, &base).await;
+    let (id, _) = create_scene(&client, &base).await;
+    let scenes = format!("{base}/api/scenes/{id}");
+    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
+    wait_edit(&client, &base, &id, &edit, &["running"]).await;
+    child.kill().unwrap();
+    child.wait().unwrap();
+
+    let (mut child, base) = spawn_binary(&data, &toml);
+    let scenes = format!("{base}/api/scenes/{id}");
+    wait_up(&client, &base).await;
+    let row = wait_edit(&client, &base, &id, &edit, &["done", "failed", "cancelled"]).await;
+    assert!(row["status"] == "done" || row["status"] == "failed", "{row}");
+    assert_eq!(row["attempts"], 2, "the interrupted edit ran again: {row}");
+    let events = edit_events(&client, &base, &id, &edit).await;
+    let restart = events.iter().position(|e| e["stage"] == "restart" && e["status"] == "queued").expect("no restart event");
+    assert!(events[restart + 1..].iter().any(|e| e["status"] == "running"), "{events:?}");
+    if row["status"] == "done" {
+        let doc = get_json(&client, scenes.clone()).await["document"].clone();
+        let new = row["result"]["new_objects"][0].as_str().unwrap();
+        assert!(object_ids(&doc).contains(&new.to_owned()));
+    } else {
+        // ISNet may find nothing salient in the crop: the edit then fails with its reason.
+        assert!(row["error"].as_str().is_some_and(|e| !e.is_empty()), "{row}");
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let _ = std::fs::remove_dir_all(dir);
+}
