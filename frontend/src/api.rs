@@ -1,5 +1,7 @@
 //! The backend's HTTP API as the app uses it (see `/api/openapi.json`): upload, progress over
-//! SSE, cancel, and fetching the finished scene GLB. Errors carry the server's `{error, code}`.
+//! SSE, cancel, fetching the finished scene GLB, and the scene-edit routes (save a pose or a
+//! delete, instance add/split/merge, a user mesh, re-running a stage; each heavy one is an edit
+//! job whose progress arrives as `edit` events). Errors carry the server's `{error, code}`.
 
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
@@ -44,11 +46,20 @@ pub fn url(path: &str) -> String {
 }
 
 async fn fetch(method: &str, path: &str, body: Option<&JsValue>) -> Result<web_sys::Response, ApiError> {
+    fetch_with(method, path, body, None).await
+}
+
+async fn fetch_with(method: &str, path: &str, body: Option<&JsValue>, content_type: Option<&str>) -> Result<web_sys::Response, ApiError> {
     let window = web_sys::window().ok_or_else(|| ApiError::client("no window"))?;
     let init = web_sys::RequestInit::new();
     init.set_method(method);
     if let Some(b) = body {
         init.set_body(b);
+    }
+    if let Some(t) = content_type {
+        let headers = web_sys::Headers::new().map_err(|e| ApiError::network(&e))?;
+        headers.set("content-type", t).map_err(|e| ApiError::network(&e))?;
+        init.set_headers(&headers);
     }
     let request = web_sys::Request::new_with_str_and_init(&url(path), &init).map_err(|e| ApiError::network(&e))?;
     let response: web_sys::Response =
@@ -170,6 +181,122 @@ pub async fn scene_glb(id: &str) -> Result<Vec<u8>, ApiError> {
     let p = response.array_buffer().map_err(|e| ApiError::network(&e))?;
     let buffer = JsFuture::from(p).await.map_err(|e| ApiError::network(&e))?;
     Ok(js_sys::Uint8Array::new(&buffer).to_vec())
+}
+
+async fn send_json(method: &str, path: &str, body: &serde_json::Value) -> Result<serde_json::Value, ApiError> {
+    let text = JsValue::from_str(&body.to_string());
+    json(fetch_with(method, path, Some(&text), Some("application/json")).await?).await
+}
+
+fn edit_id(v: &serde_json::Value) -> Result<String, ApiError> {
+    v.get("edit").and_then(|e| e.as_str()).map(str::to_owned).ok_or_else(|| ApiError::client("the server's answer has no edit id"))
+}
+
+/// `PATCH /api/scenes/{id}/objects/{object}` with `{"camera_from_object": pose}` (the pose in
+/// the scene document's JSON form); returns the updated `{id, document}`.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::pose::Similarity) -> Result<serde_json::Value, ApiError> {
+    let pose = serde_json::to_value(pose).map_err(|e| ApiError::client(e.to_string()))?;
+    send_json("PATCH", &format!("/scenes/{id}/objects/{object}"), &serde_json::json!({ "camera_from_object": pose })).await
+}
+
+/// `DELETE /api/scenes/{id}/objects/{object}`; returns the updated `{id, document}`.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn delete_object(id: &str, object: &str) -> Result<serde_json::Value, ApiError> {
+    json(fetch("DELETE", &format!("/scenes/{id}/objects/{object}"), None).await?).await
+}
+
+/// `POST /api/scenes/{id}/instances` (`{"op":"add","box":..}`, `split` or `merge`); returns
+/// the edit job's id.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn edit_instances(id: &str, request: &serde_json::Value) -> Result<String, ApiError> {
+    edit_id(&send_json("POST", &format!("/scenes/{id}/instances"), request).await?)
+}
+
+/// `PUT /api/scenes/{id}/objects/{object}/mesh` (multipart field `mesh`); returns the edit id.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn put_object_mesh(id: &str, object: &str, mesh: &web_sys::File) -> Result<String, ApiError> {
+    let form = web_sys::FormData::new().map_err(|e| ApiError::network(&e))?;
+    form.append_with_blob_and_filename("mesh", mesh, &mesh.name()).map_err(|e| ApiError::network(&e))?;
+    edit_id(&json(fetch("PUT", &format!("/scenes/{id}/objects/{object}/mesh"), Some(&form.into())).await?).await?)
+}
+
+/// `POST /api/scenes/{id}/objects/{object}/stages/{stage}`; returns the edit id.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn rerun_stage(id: &str, object: &str, stage: &str) -> Result<String, ApiError> {
+    edit_id(&json(fetch("POST", &format!("/scenes/{id}/objects/{object}/stages/{stage}"), None).await?).await?)
+}
+
+/// `GET /api/scenes/{id}/edits/{edit}`: `{edit, kind, status, error, result}`.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn get_edit(id: &str, edit: &str) -> Result<serde_json::Value, ApiError> {
+    json(fetch("GET", &format!("/scenes/{id}/edits/{edit}"), None).await?).await
+}
+
+/// One `edit` event of the scene's stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EditEvent {
+    pub edit: String,
+    pub kind: String,
+    pub status: String,
+    pub stage: String,
+    pub fraction: f32,
+    pub message: String,
+    pub implementation: Option<String>,
+    pub file: Option<String>,
+}
+
+/// Opens the scene's event stream again for an edit job and passes each `edit` event on; the
+/// stream closes itself when the scene is terminal again (close it earlier when done).
+///
+/// # Errors
+/// When the browser refuses to open the stream.
+pub fn open_edit_events(id: &str, on_event: impl Fn(EditEvent) + 'static) -> Result<web_sys::EventSource, ApiError> {
+    let source = web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| ApiError::network(&e))?;
+    let closure = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
+        let data = e.data().as_string().unwrap_or_default();
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&data) else { return };
+        let s = |k: &str| v.get(k).and_then(|x| x.as_str()).map(str::to_owned);
+        on_event(EditEvent {
+            edit: s("edit").unwrap_or_default(),
+            kind: s("kind").unwrap_or_default(),
+            status: s("status").unwrap_or_default(),
+            stage: s("stage").unwrap_or_default(),
+            fraction: v.get("fraction").and_then(serde_json::Value::as_f64).unwrap_or(0.0) as f32,
+            message: s("message").unwrap_or_default(),
+            implementation: s("implementation"),
+            file: s("file"),
+        });
+    });
+    // Adding a listener to a live EventSource does not fail.
+    let _ = source.add_event_listener_with_callback("edit", closure.as_ref().unchecked_ref());
+    closure.forget();
+    let src = source.clone();
+    let closer = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
+        let data = e.data().as_string().unwrap_or_default();
+        let terminal = serde_json::from_str::<serde_json::Value>(&data)
+            .ok()
+            .and_then(|v| v.get("status").and_then(|s| s.as_str()).map(|s| matches!(s, "done" | "failed" | "cancelled")))
+            .unwrap_or(false);
+        if terminal {
+            src.close();
+        }
+    });
+    let _ = source.add_event_listener_with_callback("status", closer.as_ref().unchecked_ref());
+    closer.forget();
+    Ok(source)
 }
 
 /// One event of the progress stream.

@@ -13,6 +13,7 @@ use zeroscene_core::edit::GizmoMode;
 
 use crate::api::{self, JobEvent, Upload};
 use crate::dom;
+use crate::edits::{self, EditProgress, EditRequest, SyncStatus};
 use crate::viewport::{self, Command, SceneInfo, ViewportOptions, ViewportStatus};
 
 /// Progress of one pipeline stage as the server reported it.
@@ -54,6 +55,10 @@ pub fn App() -> impl IntoView {
     let (job, set_job) = signal(Job { state: "none".to_owned(), ..Default::default() });
     let (info, set_info) = signal(None::<SceneInfo>);
     let (photo_url, set_photo_url) = signal(None::<String>);
+    let sync = RwSignal::new(SyncStatus::default());
+    let edit_progress = RwSignal::new(EditProgress { state: "none".to_owned(), ..Default::default() });
+    let instance_mode = RwSignal::new(InstanceMode::Off);
+    edits::install(sync);
     dom::set_body_attribute("data-app-state", ViewportStatus::Loading.key());
     set_scene_state("none");
     viewport::on_scene_change(move |i| set_info.set(Some(i)));
@@ -81,6 +86,7 @@ pub fn App() -> impl IntoView {
                         <ProgressView job=job />
                         <Outliner info=info />
                         <Tools info=info />
+                        <ServerEdits info=info job=job sync=sync progress=edit_progress mode=instance_mode />
                     </aside>
                 </Show>
                 <div class="viewport-wrap">
@@ -92,6 +98,7 @@ pub fn App() -> impl IntoView {
                     <Show when=move || camera_view() && photo_url.get().is_some()>
                         <img id="photo-overlay" class="photo-overlay" alt="input photo" src=move || photo_url.get().unwrap_or_default() />
                     </Show>
+                    <PhotoEditOverlay info=info job=job progress=edit_progress mode=instance_mode />
                 </div>
             </div>
         </main>
@@ -99,6 +106,7 @@ pub fn App() -> impl IntoView {
 }
 
 async fn run_job(upload: Upload, set_job: WriteSignal<Job>) {
+    edits::set_server_scene(None);
     dom::set_body_attribute("data-scene-error", "");
     set_scene_state("uploading");
     set_job.set(Job { state: "uploading".to_owned(), ..Default::default() });
@@ -176,6 +184,7 @@ fn fail(set_job: WriteSignal<Job>, id: Option<String>, message: &str) {
 
 /// Opens a scene GLB written by ZeroScene (e.g. one downloaded earlier) without the server.
 async fn open_glb(file: web_sys::File, set_job: WriteSignal<Job>) {
+    edits::set_server_scene(None);
     set_job.set(Job { state: "loading".to_owned(), ..Default::default() });
     set_scene_state("loading");
     let buffer = match wasm_bindgen_futures::JsFuture::from(file.array_buffer()).await {
@@ -197,22 +206,13 @@ async fn open_glb(file: web_sys::File, set_job: WriteSignal<Job>) {
 }
 
 async fn load_result(id: &str, set_job: WriteSignal<Job>) {
-    let bytes = match api::scene_glb(id).await {
-        Ok(b) => b,
-        Err(e) => return fail(set_job, Some(id.to_owned()), &format!("fetching the scene: {e}")),
-    };
-    let mut scene = match zeroscene_core::gltf_io::import_scene_glb(&bytes) {
+    let scene = match edits::fetch_scene(id).await {
         Ok(s) => s,
-        Err(e) => return fail(set_job, Some(id.to_owned()), &format!("reading the scene GLB: {e}")),
+        Err(e) => return fail(set_job, Some(id.to_owned()), &e),
     };
-    if scene.camera.is_none() {
-        // The scene document carries the camera too.
-        if let Ok(doc) = api::get_scene(id).await {
-            scene.camera = doc.pointer("/document/scene/camera").cloned().and_then(|c| serde_json::from_value(c).ok());
-        }
-    }
     match viewport::load_scene(scene) {
         Ok(problems) => {
+            edits::set_server_scene(Some(id.to_owned()));
             for p in &problems {
                 dom::log(&format!("asset not shown: {p}"));
             }
@@ -471,6 +471,235 @@ fn Tools(
                     <button type="button" id="download-scene" on:click=|_| download_scene(None)>"Download scene GLB"</button>
                     <button type="button" id="download-asset" disabled=move || selected().is_none() on:click=move |_| download_scene(selected())>"Download selected"</button>
                 </div>
+            </section>
+        </Show>
+    }
+}
+
+/// What a pointer on the photo does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum InstanceMode {
+    Off,
+    /// Drag a box around a missed object.
+    AddBox,
+    /// Click one point per piece of the selected object.
+    Split,
+}
+
+/// Photo pixel under a pointer event on the overlay (the photo is shown `contain`-fitted).
+fn photo_xy(e: &web_sys::PointerEvent, (w, h): (u32, u32)) -> Option<[f64; 2]> {
+    let el = e.current_target()?.dyn_into::<web_sys::Element>().ok()?;
+    let r = el.get_bounding_client_rect();
+    let (w, h) = (f64::from(w), f64::from(h));
+    let scale = (r.width() / w).min(r.height() / h);
+    if scale <= 0.0 {
+        return None;
+    }
+    let (ox, oy) = ((r.width() - w * scale) / 2.0, (r.height() - h * scale) / 2.0);
+    let x = (f64::from(e.client_x()) - r.left() - ox) / scale;
+    let y = (f64::from(e.client_y()) - r.top() - oy) / scale;
+    Some([x.clamp(0.0, w), y.clamp(0.0, h)])
+}
+
+/// Over the viewport while an instance mode is on: drag a box (add) or click points (split) on
+/// the photo; shown in photo pixels (an SVG with the photo's view box, fitted like the photo).
+#[component]
+fn PhotoEditOverlay(
+    /// The viewport's scene state.
+    info: ReadSignal<Option<SceneInfo>>,
+    /// The current job (the scene's server id).
+    job: ReadSignal<Job>,
+    /// The edit job's progress.
+    progress: RwSignal<EditProgress>,
+    /// What the pointer does.
+    mode: RwSignal<InstanceMode>,
+) -> impl IntoView {
+    let size = move || info.get().and_then(|i| i.photo_size);
+    let drag = RwSignal::new(None::<([f64; 2], [f64; 2])>);
+    let points = RwSignal::new(Vec::<[f64; 2]>::new());
+    // Leaving the mode forgets half-made input.
+    Effect::new(move |_| {
+        if mode.get() == InstanceMode::Off {
+            drag.set(None);
+            points.set(Vec::new());
+        }
+    });
+    let down = move |e: web_sys::PointerEvent| {
+        let Some(p) = size().and_then(|s| photo_xy(&e, s)) else { return };
+        match mode.get_untracked() {
+            InstanceMode::AddBox => drag.set(Some((p, p))),
+            InstanceMode::Split => points.update(|v| v.push(p)),
+            InstanceMode::Off => {}
+        }
+    };
+    let moved = move |e: web_sys::PointerEvent| {
+        if let (Some((a, _)), Some(p)) = (drag.get_untracked(), size().and_then(|s| photo_xy(&e, s))) {
+            drag.set(Some((a, p)));
+        }
+    };
+    let up = move |e: web_sys::PointerEvent| {
+        let Some((a, _)) = drag.get_untracked() else { return };
+        let b = size().and_then(|s| photo_xy(&e, s)).unwrap_or(a);
+        drag.set(None);
+        let r = [a[0].min(b[0]), a[1].min(b[1]), a[0].max(b[0]), a[1].max(b[1])];
+        if r[2] - r[0] < 4.0 || r[3] - r[1] < 4.0 {
+            return;
+        }
+        let Some(id) = job.get_untracked().id else { return };
+        mode.set(InstanceMode::Off);
+        wasm_bindgen_futures::spawn_local(edits::run_edit(id, EditRequest::AddBox(r.map(f64::round)), progress));
+    };
+    let apply_split = move |_| {
+        let (Some(id), Some(object)) = (job.get_untracked().id, info.get_untracked().and_then(|i| i.selected)) else { return };
+        let pts = points.get_untracked();
+        mode.set(InstanceMode::Off);
+        wasm_bindgen_futures::spawn_local(edits::run_edit(id, EditRequest::Split { object, points: pts.iter().map(|p| p.map(f64::round)).collect() }, progress));
+    };
+    let view_box = move || size().map(|(w, h)| format!("0 0 {w} {h}")).unwrap_or_default();
+    let marks = move || points.get().into_iter().enumerate().collect::<Vec<(usize, [f64; 2])>>();
+    view! {
+        <Show when=move || mode.get() != InstanceMode::Off && size().is_some()>
+            <div id="edit-overlay" class="edit-overlay" data-mode=move || if mode.get() == InstanceMode::AddBox { "add" } else { "split" }
+                on:pointerdown=down on:pointermove=moved on:pointerup=up>
+                <svg class="edit-marks" viewBox=view_box preserveAspectRatio="xMidYMid meet">
+                    {move || drag.get().map(|(a, b)| view! {
+                        <rect x=a[0].min(b[0]) y=a[1].min(b[1]) width=(a[0] - b[0]).abs() height=(a[1] - b[1]).abs() class="edit-box" />
+                    })}
+                    <For each=marks key=|(i, _)| *i let:pt>
+                        <circle cx=pt.1[0] cy=pt.1[1] r="6" class="edit-point" />
+                    </For>
+                </svg>
+                <div class="edit-hint" on:pointerdown=|e: web_sys::PointerEvent| e.stop_propagation()>
+                    {move || if mode.get() == InstanceMode::AddBox {
+                        "Drag a box around the missed object on the photo".to_owned()
+                    } else {
+                        format!("Click one point on each piece of the selected object ({} so far)", points.get().len())
+                    }}
+                    <Show when=move || mode.get() == InstanceMode::Split>
+                        <button type="button" id="apply-split" disabled=move || points.get().len() < 2 on:click=apply_split>"Split"</button>
+                    </Show>
+                    <button type="button" id="cancel-instance-mode" on:click=move |_| mode.set(InstanceMode::Off)>"Cancel"</button>
+                </div>
+            </div>
+        </Show>
+    }
+}
+
+/// Edits the server runs: add a missed instance, split, merge, the user's mesh, re-run a stage;
+/// their progress; and whether the viewport's edits were saved.
+#[component]
+fn ServerEdits(
+    /// The viewport's scene state.
+    info: ReadSignal<Option<SceneInfo>>,
+    /// The current job (the scene's server id).
+    job: ReadSignal<Job>,
+    /// Saving of gizmo edits and deletes.
+    sync: RwSignal<SyncStatus>,
+    /// The edit job's progress.
+    progress: RwSignal<EditProgress>,
+    /// What a pointer on the photo does.
+    mode: RwSignal<InstanceMode>,
+) -> impl IntoView {
+    let server = move || job.get().id.filter(|_| job.get().state == "loaded");
+    let selected = move || info.get().and_then(|i| i.selected);
+    let idle = move || server().is_some() && !progress.get().busy();
+    let others = move || {
+        let sel = selected();
+        info.get()
+            .map(|i| i.assets.into_iter().filter(|a| a.kind == "foreground" && Some(&a.id) != sel.as_ref()).map(|a| a.id).collect::<Vec<_>>())
+            .unwrap_or_default()
+    };
+    let merge_ref = NodeRef::<html::Select>::new();
+    let stage_ref = NodeRef::<html::Select>::new();
+    let mesh_ref = NodeRef::<html::Input>::new();
+    let start = move |request: EditRequest| {
+        if let Some(id) = server() {
+            wasm_bindgen_futures::spawn_local(edits::run_edit(id, request, progress));
+        }
+    };
+    let enter = move |m: InstanceMode| {
+        if !info.get_untracked().is_some_and(|i| i.camera_view) {
+            viewport::command(Command::ToggleCameraView);
+        }
+        mode.set(if mode.get_untracked() == m { InstanceMode::Off } else { m });
+    };
+    let merge = move |_| {
+        let other = merge_ref.get().map(|s| s.value()).filter(|v| !v.is_empty());
+        if let (Some(a), Some(b)) = (selected(), other) {
+            start(EditRequest::Merge(vec![a, b]));
+        }
+    };
+    let rerun = move |_| {
+        let stage = stage_ref.get().map(|s| s.value()).unwrap_or_else(|| "meshes".to_owned());
+        if let Some(object) = selected() {
+            start(EditRequest::Stage { object, stage });
+        }
+    };
+    let on_mesh = move |_| {
+        if let (Some(object), Some(file)) = (selected(), first_file(&mesh_ref)) {
+            start(EditRequest::Mesh { object, file });
+        }
+        if let Some(i) = mesh_ref.get() {
+            i.set_value("");
+        }
+    };
+    view! {
+        <Show when=move || server().is_some()>
+            <section class="section" id="server-edits">
+                <h2>"Redo with the server"</h2>
+                <p class="hint">"Moves and deletes are saved to the server: "
+                    <span id="sync-state" data-state=move || sync.get().state>{move || match sync.get().state.as_str() {
+                        "saving" => "saving…".to_owned(),
+                        "saved" => format!("saved ({} edits)", sync.get().saved),
+                        "failed" | "local-only" => sync.get().message,
+                        _ => "nothing to save yet".to_owned(),
+                    }}</span>
+                </p>
+                <div class="row">
+                    <button type="button" id="add-instance" disabled=move || !idle() || !info.get().is_some_and(|i| i.has_camera)
+                        class=move || if mode.get() == InstanceMode::AddBox { "on" } else { "" }
+                        on:click=move |_| enter(InstanceMode::AddBox)>"Add missed object (box)"</button>
+                    <button type="button" id="split-instance" disabled=move || !idle() || selected().is_none() || !info.get().is_some_and(|i| i.has_camera)
+                        class=move || if mode.get() == InstanceMode::Split { "on" } else { "" }
+                        on:click=move |_| enter(InstanceMode::Split)>"Split selected"</button>
+                </div>
+                <div class="row">
+                    "Merge selected with "
+                    <select id="merge-with" node_ref=merge_ref>
+                        <For each=others key=|id| id.clone() let:id>
+                            <option value=id.clone()>{id.clone()}</option>
+                        </For>
+                    </select>
+                    <button type="button" id="merge-instances" disabled=move || !idle() || selected().is_none() || others().is_empty() on:click=merge>"Merge"</button>
+                </div>
+                <div class="row">
+                    <label class="file-button">"Replace mesh of selected… "
+                        <input id="mesh-input" type="file" accept=".glb,.gltf,.obj,.ply" node_ref=mesh_ref disabled=move || !idle() || selected().is_none() on:change=on_mesh />
+                    </label>
+                </div>
+                <div class="row">
+                    "Redo "
+                    <select id="stage-select" node_ref=stage_ref>
+                        <option value="meshes">"mesh"</option>
+                        <option value="layout">"layout"</option>
+                        <option value="instances">"completion + mesh"</option>
+                    </select>
+                    <button type="button" id="rerun-stage" disabled=move || !idle() || selected().is_none() on:click=rerun>"for selected"</button>
+                </div>
+                <Show when=move || progress.get().state != "none">
+                    <div id="edit-progress" data-state=move || progress.get().state>
+                        <b>{move || format!("{} edit: {}", progress.get().kind, progress.get().state)}</b>
+                        <progress max="1" value=move || progress.get().fraction.to_string()></progress>
+                        <div class="msg">
+                            {move || progress.get().stage}
+                            {move || progress.get().implementation.map(|i| view! { " " <code class="impl">{i}</code> })}
+                            " " {move || progress.get().message}
+                        </div>
+                        <Show when=move || progress.get().error.is_some()>
+                            <p class="error" id="edit-error">{move || progress.get().error.unwrap_or_default()}</p>
+                        </Show>
+                    </div>
+                </Show>
             </section>
         </Show>
     }

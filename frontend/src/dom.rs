@@ -23,3 +23,19 @@ pub fn query_flag(name: &str) -> bool {
 pub fn log(message: &str) {
     web_sys::console::log_1(&message.into());
 }
+
+/// Resolves after `ms` milliseconds (a `setTimeout` promise; without a window, at once).
+#[cfg(target_arch = "wasm32")]
+pub async fn sleep_ms(ms: i32) {
+    let promise = js_sys::Promise::new(&mut |resolve, _reject| {
+        if let Some(w) = web_sys::window() {
+            // Only fails without a window; then the promise resolves below.
+            if w.set_timeout_with_callback_and_timeout_and_arguments_0(&resolve, ms).is_ok() {
+                return;
+            }
+        }
+        let _ = resolve.call0(&wasm_bindgen::JsValue::NULL);
+    });
+    // A timeout promise does not reject.
+    let _ = wasm_bindgen_futures::JsFuture::from(promise).await;
+}

@@ -18,6 +18,11 @@
 //! `data-scene-id`, `data-asset-count`, `data-selected-asset`, `data-selected-pose`
 //! (`tx,ty,tz,qx,qy,qz,qw,scale`, camera frame), `data-gizmo-mode`, `data-camera-view`.
 //!
+//! Server-side editing ([`edits`]): gizmo moves, deletes, undo and redo are saved to the
+//! server (`PATCH` / `DELETE` of the object); adding a missed instance (a box drawn on the
+//! photo), split, merge, a user mesh and re-running a stage are edit jobs followed on the event
+//! stream, after which the scene is reloaded from the server.
+//!
 //! URL switches: `?no-mesh=1` renders the clear colour only (the browser test's negative
 //! control: its pixel check must fail on that page); `?token=T` is passed on to the API.
 
@@ -26,6 +31,8 @@ pub mod api;
 #[cfg(target_arch = "wasm32")]
 pub mod app;
 pub mod dom;
+#[cfg(target_arch = "wasm32")]
+pub mod edits;
 #[cfg(target_arch = "wasm32")]
 pub mod viewport;
 

@@ -2,6 +2,14 @@
 //! Components start it with [`start`] and learn its state through the callback.
 //!
 //! Frames are drawn on demand (after start, input or a resize) from `requestAnimationFrame`.
+//!
+//! A click selects what the GPU id buffer shows under the cursor ([`Renderer::request_pick`],
+//! read back asynchronously; the CPU ray test of core `edit::pick` is the fallback when the
+//! read-back fails); `<body data-pick-method="gpu|cpu">` says which answered the last click.
+//! Edits of the user (gizmo release, delete, undo, redo) are reported as [`SceneEdit`]s to the
+//! listener of [`on_edit`] (the app saves them to the server). The selected asset shows gizmo
+//! handles drawn on top of the scene: the three axes (the active one bright, with an arrow head
+//! in move mode, a ring around it in rotate mode, a square at its end in scale mode).
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -107,6 +115,20 @@ pub struct SceneInfo {
     pub axis: char,
     pub camera_view: bool,
     pub has_camera: bool,
+    /// Width and height in pixels of the input photo (from the scene's camera).
+    pub photo_size: Option<(u32, u32)>,
+}
+
+/// An edit of the user, reported after it was applied (undo and redo included) so that a
+/// copy elsewhere (the server's scene) can follow.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SceneEdit {
+    /// Asset `id` now has pose `pose` (camera frame, the document's `camera_from_object`).
+    Pose { id: String, pose: Similarity },
+    /// Asset `id` was deleted.
+    Deleted { id: String },
+    /// An undo brought deleted asset `id` back.
+    Restored { id: String },
 }
 
 /// Commands from the UI.
@@ -190,6 +212,7 @@ impl Loaded {
             axis: self.axis,
             camera_view: self.camera_view,
             has_camera: self.edit.scene.camera.is_some(),
+            photo_size: self.edit.scene.camera.map(|c| (c.width, c.height)),
         }
     }
 
@@ -225,6 +248,35 @@ type Shared = Rc<RefCell<Viewport>>;
 thread_local! {
     static VIEWPORT: RefCell<Option<Shared>> = const { RefCell::new(None) };
     static LISTENER: RefCell<Option<Rc<dyn Fn(SceneInfo)>>> = const { RefCell::new(None) };
+    static EDIT_LISTENER: RefCell<Option<Rc<dyn Fn(SceneEdit)>>> = const { RefCell::new(None) };
+}
+
+/// Registers the callback told about each edit of the user (see [`SceneEdit`]).
+pub fn on_edit(f: impl Fn(SceneEdit) + 'static) {
+    EDIT_LISTENER.with(|l| *l.borrow_mut() = Some(Rc::new(f)));
+}
+
+/// Tells the edit listener (call with no viewport borrow held).
+fn emit_edits(edits: Vec<SceneEdit>) {
+    if edits.is_empty() {
+        return;
+    }
+    if let Some(f) = EDIT_LISTENER.with(|l| l.borrow().clone()) {
+        for e in edits {
+            f(e);
+        }
+    }
+}
+
+/// The [`SceneEdit`] that brings another copy of the scene to the state after `edit` was
+/// applied (`undone = false`) or reverted (`true`).
+fn scene_edit(edit: &edit::Edit, undone: bool) -> SceneEdit {
+    match (edit, undone) {
+        (edit::Edit::SetPose { id, after, .. }, false) => SceneEdit::Pose { id: id.clone(), pose: *after },
+        (edit::Edit::SetPose { id, before, .. }, true) => SceneEdit::Pose { id: id.clone(), pose: *before },
+        (edit::Edit::Delete { asset, .. }, false) => SceneEdit::Deleted { id: asset.id.clone() },
+        (edit::Edit::Delete { asset, .. }, true) => SceneEdit::Restored { id: asset.id.clone() },
+    }
 }
 
 /// Registers the UI's callback for scene changes (selection, edits, visibility).
@@ -265,10 +317,25 @@ fn with_viewport<R>(f: impl FnOnce(&Shared) -> R) -> Option<R> {
 /// # Errors
 /// When the viewport has not started.
 pub fn load_scene(scene: Scene) -> Result<Vec<String>, String> {
+    install_scene(scene, false)
+}
+
+/// As [`load_scene`] for a new version of the same scene (e.g. after a server-side edit): the
+/// view, the gizmo mode and axis, hidden assets and the selection stay where their ids still
+/// exist; the edit history starts again.
+///
+/// # Errors
+/// When the viewport has not started.
+pub fn reload_scene(scene: Scene) -> Result<Vec<String>, String> {
+    install_scene(scene, true)
+}
+
+fn install_scene(scene: Scene, keep_view: bool) -> Result<Vec<String>, String> {
     with_viewport(|shared| {
         let mut problems = Vec::new();
         {
             let mut v = shared.borrow_mut();
+            let kept = if keep_view { v.loaded.take() } else { None };
             v.renderer.clear_meshes();
             let mut meshes = HashMap::new();
             for a in &scene.assets {
@@ -290,6 +357,13 @@ pub fn load_scene(scene: Scene) -> Result<Vec<String>, String> {
                 camera_view: false,
                 grid: Vec::new(),
             });
+            if let (Some(old), Some(l)) = (kept.as_ref(), v.loaded.as_mut()) {
+                l.hidden = old.hidden.iter().filter(|id| l.meshes.contains_key(*id)).cloned().collect();
+                l.selected = old.selected.clone().filter(|id| l.meshes.contains_key(id));
+                l.mode = old.mode;
+                l.axis = old.axis;
+                l.camera_view = old.camera_view && l.edit.scene.camera.is_some();
+            }
             if let Some(l) = v.loaded.as_mut() {
                 let bounds = l
                     .edit
@@ -300,7 +374,9 @@ pub fn load_scene(scene: Scene) -> Result<Vec<String>, String> {
                     .reduce(|(a, b), (c, d)| (a.min(c), b.max(d)));
                 l.grid = bounds.map(grid_lines).unwrap_or_default();
             }
-            frame_all(&mut v);
+            if kept.is_none() {
+                frame_all(&mut v);
+            }
             notify(&v);
         }
         request_frame(shared);
@@ -316,18 +392,22 @@ pub fn current_scene() -> Option<Scene> {
 
 /// Runs a UI command.
 pub fn command(c: Command) {
-    with_viewport(|shared| {
-        {
+    let edits = with_viewport(|shared| {
+        let edits = {
             let mut v = shared.borrow_mut();
-            apply_command(&mut v, c);
+            let edits = apply_command(&mut v, c);
             notify(&v);
-        }
+            edits
+        };
         request_frame(shared);
+        edits
     });
+    emit_edits(edits.unwrap_or_default());
 }
 
-fn apply_command(v: &mut Viewport, c: Command) {
-    let Some(l) = v.loaded.as_mut() else { return };
+fn apply_command(v: &mut Viewport, c: Command) -> Vec<SceneEdit> {
+    let mut edits = Vec::new();
+    let Some(l) = v.loaded.as_mut() else { return edits };
     match c {
         Command::Select(id) => l.selected = id.filter(|id| l.meshes.contains_key(id)),
         Command::SetVisible(id, visible) => {
@@ -346,22 +426,22 @@ fn apply_command(v: &mut Viewport, c: Command) {
         Command::SetAxis(a) => l.axis = a,
         Command::DeleteSelected => {
             if let Some(id) = l.selected.take() {
-                if let Err(e) = l.edit.delete(&id) {
-                    dom::log(&format!("delete: {e}"));
+                match l.edit.delete(&id) {
+                    Ok(()) => edits.push(SceneEdit::Deleted { id }),
+                    Err(e) => dom::log(&format!("delete: {e}")),
                 }
             }
         }
-        Command::Undo => {
-            if let Err(e) = l.edit.undo() {
-                dom::log(&e.to_string());
-            }
-        }
-        Command::Redo => {
-            if let Err(e) = l.edit.redo() {
-                dom::log(&e.to_string());
-            }
-        }
+        Command::Undo => match l.edit.undo() {
+            Ok(e) => edits.push(scene_edit(e, true)),
+            Err(e) => dom::log(&e.to_string()),
+        },
+        Command::Redo => match l.edit.redo() {
+            Ok(e) => edits.push(scene_edit(e, false)),
+            Err(e) => dom::log(&e.to_string()),
+        },
     }
+    edits
 }
 
 fn frame_all(v: &mut Viewport) {
@@ -395,6 +475,59 @@ fn frame_assets(v: &mut Viewport, only: Option<&str>) {
     }
 }
 
+/// Gizmo handles around pivot `c` (world frame) for an object of bounding radius `r`: the
+/// three axes (the active one bright and longer), an arrow head (move), a ring (rotate) or a
+/// square (scale) on the active axis.
+fn gizmo_handles(c: Vec3, r: f32, mode: GizmoMode, active: char) -> Vec<LineVertex> {
+    let mut out = Vec::new();
+    let mut line = |a: Vec3, b: Vec3, color: [f32; 4]| {
+        out.push(LineVertex { position_in_world: a.to_array(), color });
+        out.push(LineVertex { position_in_world: b.to_array(), color });
+    };
+    let axes = [('x', Vec3::X), ('y', Vec3::Y), ('z', Vec3::Z)];
+    for (k, &(name, axis)) in axes.iter().enumerate() {
+        let on = name == active;
+        let color = if on { AXIS_RGBA[k] } else { AXIS_RGBA[k].map(|v| v * 0.55) };
+        let length = if on { 1.5 * r } else { 1.1 * r };
+        let back = if on { length } else { 0.0 };
+        line(c - back * axis, c + length * axis, color);
+        if !on {
+            continue;
+        }
+        // Two directions perpendicular to the axis.
+        let u = axis.any_orthonormal_vector();
+        let w = axis.cross(u);
+        let tip = c + length * axis;
+        match mode {
+            GizmoMode::Translate => {
+                let head = 0.18 * r;
+                for d in [u, -u, w, -w] {
+                    line(tip, tip - head * axis + 0.5 * head * d, color);
+                }
+            }
+            GizmoMode::Rotate => {
+                const SEGMENTS: usize = 48;
+                let ring = 1.1 * r;
+                let at = |i: usize| {
+                    let t = i as f32 / SEGMENTS as f32 * std::f32::consts::TAU;
+                    c + ring * (t.cos() * u + t.sin() * w)
+                };
+                for i in 0..SEGMENTS {
+                    line(at(i), at(i + 1), color);
+                }
+            }
+            GizmoMode::Scale => {
+                let h = 0.08 * r;
+                let corners = [u + w, u - w, -u - w, -u + w].map(|d| tip + h * d);
+                for i in 0..4 {
+                    line(corners[i], corners[(i + 1) % 4], color);
+                }
+            }
+        }
+    }
+    out
+}
+
 impl Viewport {
     /// The current view: the orbit camera, or the input camera when "camera view" is on
     /// (letterboxed so the photo, shown with `object-fit: contain`, lines up).
@@ -414,7 +547,12 @@ impl Viewport {
     }
 
     fn draws(&mut self) -> Vec<MeshDraw> {
-        let Some(l) = &mut self.loaded else { return self.draws.clone() };
+        self.draws_with_ids().0
+    }
+
+    /// This frame's draws and, for a loaded scene, the asset id of each draw.
+    fn draws_with_ids(&mut self) -> (Vec<MeshDraw>, Vec<String>) {
+        let Some(l) = &mut self.loaded else { return (self.draws.clone(), Vec::new()) };
         if let Some(id) = l.selected.clone().filter(|id| !l.highlighted.contains_key(id)) {
             if let Some(a) = l.edit.scene.assets.iter().find(|a| a.id == id) {
                 let mut mesh = a.mesh.clone();
@@ -431,21 +569,15 @@ impl Viewport {
                 }
             }
         }
-        let mut lines = l.grid.clone();
+        let mut handles = Vec::new();
         if let Some(a) = l.selected.as_ref().and_then(|id| l.edit.scene.assets.iter().find(|a| &a.id == id)) {
             if let Some((lo, hi)) = edit::world_bounds(&a.mesh, &edit::world_from_object(&a.camera_from_object)) {
                 let (c, r) = (0.5 * (lo + hi), 0.5 * (hi - lo).length() + 0.01);
-                let k = match l.axis {
-                    'y' => 1,
-                    'z' => 2,
-                    _ => 0,
-                };
-                let axis = l.axis_in_world();
-                lines.push(LineVertex { position_in_world: (c - 1.5 * r * axis).to_array(), color: AXIS_RGBA[k] });
-                lines.push(LineVertex { position_in_world: (c + 1.5 * r * axis).to_array(), color: AXIS_RGBA[k] });
+                handles = gizmo_handles(c, r, l.mode, l.axis);
             }
         }
-        self.renderer.set_lines(&lines);
+        self.renderer.set_lines(&l.grid);
+        self.renderer.set_overlay_lines(&handles);
         l.edit
             .scene
             .assets
@@ -454,9 +586,9 @@ impl Viewport {
             .filter_map(|a| {
                 let selected = l.selected.as_deref() == Some(a.id.as_str());
                 let mesh = if selected { l.highlighted.get(&a.id).or(l.meshes.get(&a.id)) } else { l.meshes.get(&a.id) };
-                mesh.map(|&mesh| MeshDraw { mesh, world_from_object: vec![edit::world_from_object(&a.camera_from_object)] })
+                mesh.map(|&mesh| (MeshDraw { mesh, world_from_object: vec![edit::world_from_object(&a.camera_from_object)] }, a.id.clone()))
             })
-            .collect()
+            .unzip()
     }
 
     fn css_size(&self) -> Vec2 {
@@ -519,6 +651,55 @@ impl Viewport {
         let amount = edit::drag_amount(l.mode, axis_px_per_m, Vec2::new(x - x0, y - y0));
         let axis = edit::camera_axis_from_world(l.axis_in_world());
         Some((l.selected.clone()?, edit::apply_gizmo(&pose0, l.mode, axis, pivot_in_camera, amount)))
+    }
+}
+
+/// Selects the asset under CSS pixel `(x, y)` of the canvas from the GPU id buffer (read back
+/// asynchronously); the CPU ray test answers when the GPU pick fails.
+fn select_by_gpu_pick(shared: &Shared, x: f32, y: f32) {
+    let pending = {
+        let mut guard = shared.borrow_mut();
+        let v = &mut *guard;
+        let (width, height) = (v.config.width, v.config.height);
+        let css = v.css_size();
+        let (px, py) = ((x / css.x * width as f32).floor().max(0.0) as u32, (y / css.y * height as f32).floor().max(0.0) as u32);
+        let (draws, ids) = v.draws_with_ids();
+        let view = v.view(width, height);
+        v.renderer.request_pick(width, height, &view, &draws, px, py).map(|p| (p, ids))
+    };
+    let finish = move |shared: &Shared, hit: Option<Option<String>>| {
+        {
+            let mut v = shared.borrow_mut();
+            let (method, hit) = match hit {
+                Some(hit) => ("gpu", hit),
+                None => ("cpu", v.pick(x, y)),
+            };
+            dom::set_body_attribute("data-pick-method", method);
+            if let Some(l) = v.loaded.as_mut() {
+                l.selected = hit.filter(|id| l.meshes.contains_key(id));
+            }
+            notify(&v);
+        }
+        request_frame(shared);
+    };
+    match pending {
+        Ok((pending, ids)) => {
+            let shared = shared.clone();
+            pending.read(move |result| {
+                let hit = match result {
+                    Ok(hit) => Some(hit.and_then(|h| ids.get(h.draw).cloned())),
+                    Err(e) => {
+                        dom::log(&format!("GPU picking failed, using the ray test: {e}"));
+                        None
+                    }
+                };
+                finish(&shared, hit);
+            });
+        }
+        Err(e) => {
+            dom::log(&format!("GPU picking failed, using the ray test: {e}"));
+            finish(shared, None);
+        }
     }
 }
 
@@ -780,6 +961,8 @@ fn install_input(shared: &Shared) {
     for kind in ["pointerup", "pointercancel"] {
         let shared = shared.clone();
         listen(&canvas, kind, true, move |e: web_sys::PointerEvent| {
+            let mut edits = Vec::new();
+            let mut pick_at = None;
             {
                 let mut v = shared.borrow_mut();
                 let (x, y) = canvas_xy(&v.canvas, &e);
@@ -792,21 +975,25 @@ fn install_input(shared: &Shared) {
                             a.camera_from_object = pose0;
                         }
                         if !click {
-                            if let Err(err) = l.edit.set_pose(&id, pose) {
-                                dom::log(&format!("move: {err}"));
+                            let changed = l.edit.scene.assets.iter().find(|a| a.id == id).is_some_and(|a| a.camera_from_object != pose);
+                            match l.edit.set_pose(&id, pose) {
+                                Ok(()) if changed => edits.push(SceneEdit::Pose { id, pose }),
+                                Ok(()) => {}
+                                Err(err) => dom::log(&format!("move: {err}")),
                             }
                         }
                     }
                 }
                 if click && v.loaded.is_some() {
-                    let hit = v.pick(x, y);
-                    if let Some(l) = v.loaded.as_mut() {
-                        l.selected = hit;
-                    }
+                    pick_at = Some((x, y));
                 }
                 notify(&v);
             }
+            if let Some((x, y)) = pick_at {
+                select_by_gpu_pick(&shared, x, y);
+            }
             request_frame(&shared);
+            emit_edits(edits);
         });
     }
     {

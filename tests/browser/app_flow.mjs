@@ -1,10 +1,15 @@
 // Drives the whole app in headless Chromium with WebGPU (SwiftShader; the flags of
-// check_render.mjs): a refused upload, a real upload with live progress, then editing an opened
-// scene GLB (click-select, gizmo drag, undo/redo) and downloading the edited GLB. Prints one JSON
-// line with what it saw; used by tests/tests/browser_app.rs, which makes the assertions.
+// check_render.mjs): a refused upload, a real upload with live progress, editing the uploaded
+// scene with the server (click-select by GPU picking, a gizmo move saved with PATCH, a box drawn
+// on the photo to add a missed instance, download), then editing an opened scene GLB
+// (click-select, gizmo drag, undo/redo) and downloading the edited GLB. Prints one JSON line
+// with what it saw; used by tests/tests/browser_app.rs, which makes the assertions.
 //
 //   node app_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
-//                     --glb=SCENE.glb [--timeout-ms=N]
+//                     --glb=SCENE.glb [--add-box=x0,y0,x1,y1] [--server-edits=0|1] [--timeout-ms=N]
+//
+// --add-box: photo pixels of a box to draw on the photo overlay (add a missed instance);
+// --server-edits=0 skips the server-edit part (when the server lacks the edit routes).
 import { chromium } from "playwright-core";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
@@ -26,6 +31,17 @@ const args = [
 
 const result = { console: [] };
 const body = (page) => page.evaluate(() => ({ ...document.body.dataset }));
+
+// The sampled hit nearest the canvas centre whose four neighbours on the sampling grid are hits
+// too (inside an asset, not on an edge, so that every picking method agrees).
+function interiorHitNearCentre(shot, box) {
+  const key = (p) => `${Math.round(p[0])},${Math.round(p[1])}`;
+  const set = new Set(shot.hits.map(key));
+  const step = 6 * box.width / shot.width;
+  const inside = shot.hits.filter(([x, y]) => [[step, 0], [-step, 0], [0, step], [0, -step]].every(([dx, dy]) => set.has(key([x + dx, y + dy]))));
+  const [cx, cy] = [box.width / 2, box.height / 2];
+  return (inside.length ? inside : shot.hits).sort((a, b) => Math.hypot(a[0] - cx, a[1] - cy) - Math.hypot(b[0] - cx, b[1] - cy))[0];
+}
 
 // Waits until the frame counter stops changing (frames are drawn on demand).
 async function settle(page) {
@@ -69,7 +85,7 @@ async function drawnPixels(page, file) {
         if (Math.max(...p.map((v, k) => Math.abs(v - clear[k]))) > 24) hits.push([x * w / c.width, y * h / c.height]);
       }
     }
-    return { clear, fraction: hits.length / total, hits };
+    return { clear, fraction: hits.length / total, hits, width: c.width };
   }, { b64: png.toString("base64"), w: box.width, h: box.height });
 }
 
@@ -133,6 +149,76 @@ try {
     await page.locator(".viewport-wrap").screenshot({ path: path.join(outDir, "camera-view.png") });
     await page.click("#camera-view");
     await settle(page);
+  }
+
+  // 2b. Editing the uploaded scene with the server: select by clicking (GPU picking), move it
+  // with the gizmo (saved with PATCH), draw a box on the photo to add a missed instance (an
+  // edit job; the scene reloads), download the scene GLB.
+  if (opt["server-edits"] !== "0" && result.upload.state === "loaded" && result.upload.assetCount > 0) {
+    const server = (result.server = {});
+    const shot = await drawnPixels(page, path.join(outDir, "server-scene.png"));
+    const box = await page.locator("#viewport").boundingBox();
+    const t = interiorHitNearCentre(shot, box);
+    if (!t) throw new Error("the uploaded scene shows no pixels to click");
+    const [sx, sy] = [box.x + t[0], box.y + t[1]];
+    await page.mouse.click(sx, sy);
+    await page.waitForFunction(() => (document.body.dataset.selectedAsset ?? "") !== "", null, { timeout: 10000, polling: 100 });
+    let sb = await body(page);
+    Object.assign(server, { selected: sb.selectedAsset, pickMethod: sb.pickMethod ?? null, poseBefore: sb.selectedPose });
+    await settle(page);
+    await page.locator("#viewport").screenshot({ path: path.join(outDir, "server-selected.png") });
+    await page.keyboard.press("w");
+    await page.keyboard.press("x");
+    await page.mouse.move(sx, sy);
+    await page.mouse.down();
+    await page.mouse.move(sx + 60, sy, { steps: 6 });
+    await page.mouse.up();
+    await settle(page);
+    await page.waitForFunction(() => ["saved", "failed"].includes(document.body.dataset.syncState) && Number(document.body.dataset.syncCount ?? 0) + (document.body.dataset.syncState === "failed" ? 1 : 0) >= 1, null, { timeout: 20000, polling: 100 });
+    sb = await body(page);
+    Object.assign(server, { poseAfterDrag: sb.selectedPose, syncState: sb.syncState, syncCount: Number(sb.syncCount ?? 0), syncError: sb.syncError ?? "" });
+    if (opt["add-box"]) {
+      const [x0, y0, x1, y1] = opt["add-box"].split(",").map(Number);
+      server.rowsBefore = await page.$$eval("#outliner li[data-asset]", (lis) => lis.map((li) => li.dataset.asset));
+      await page.click("#add-instance");
+      await page.waitForSelector("#edit-overlay", { timeout: 10000 });
+      // Photo pixels -> page pixels: the overlay's SVG has the photo's view box, fitted like the photo.
+      const fit = await page.evaluate(() => {
+        const r = document.getElementById("edit-overlay").getBoundingClientRect();
+        const [, , w, h] = document.querySelector("#edit-overlay svg").getAttribute("viewBox").split(" ").map(Number);
+        const s = Math.min(r.width / w, r.height / h);
+        return { left: r.left + (r.width - w * s) / 2, top: r.top + (r.height - h * s) / 2, s };
+      });
+      const at = (x, y) => [fit.left + x * fit.s, fit.top + y * fit.s];
+      await page.mouse.move(...at(x0, y0));
+      await page.mouse.down();
+      await page.mouse.move(...at((x0 + x1) / 2, (y0 + y1) / 2), { steps: 4 });
+      await page.mouse.move(...at(x1, y1), { steps: 4 });
+      await page.locator(".viewport-wrap").screenshot({ path: path.join(outDir, "add-box.png") });
+      await page.mouse.up();
+      const states = new Set();
+      const until = Date.now() + timeoutMs;
+      for (;;) {
+        const s = (await body(page)).editState ?? "";
+        states.add(s);
+        if (["done", "failed", "cancelled"].includes(s)) break;
+        if (Date.now() > until) throw new Error(`the add-instance edit did not finish within ${timeoutMs} ms (state ${s})`);
+        await page.waitForTimeout(200);
+      }
+      sb = await body(page);
+      server.addEdit = { state: sb.editState, kind: sb.editKind, id: sb.editId, error: sb.editError ?? "", seen: [...states], shownProgress: await page.textContent("#edit-progress").catch(() => null) };
+      server.rowsAfter = await page.$$eval("#outliner li[data-asset]", (lis) => lis.map((li) => li.dataset.asset));
+      server.assetCountAfterAdd = Number(sb.assetCount ?? -1);
+      await settle(page);
+      await page.locator("#viewport").screenshot({ path: path.join(outDir, "after-add.png") });
+    }
+    const [download] = await Promise.all([page.waitForEvent("download", { timeout: 20000 }), page.click("#download-scene")]);
+    server.download = path.join(outDir, "server-scene.glb");
+    await download.saveAs(server.download);
+    if ((await body(page)).cameraView === "1") {
+      await page.click("#camera-view");
+      await settle(page);
+    }
   }
 
   // 3. Editing an opened scene GLB: click an asset, drag it along x, undo, redo, download.
