@@ -124,7 +124,21 @@ fn xmp_value<'a>(xmp: &'a str, name: &str) -> Option<&'a str> {
     rest.find("</").map(|j| rest[..j].trim())
 }
 
-/// Depth embedded in a Google depth-map JPEG, resampled (nearest) to `width` x `height`, or
+/// The EXIF orientation of a photo (no transform when it has none or cannot be read).
+pub fn exif_orientation(bytes: &[u8]) -> image::metadata::Orientation {
+    use image::ImageDecoder;
+    let none = image::metadata::Orientation::NoTransforms;
+    match image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format() {
+        Ok(reader) => match reader.into_decoder() {
+            Ok(mut decoder) => decoder.orientation().unwrap_or(none),
+            Err(_) => none,
+        },
+        Err(_) => none,
+    }
+}
+
+/// Depth embedded in a Google depth-map JPEG, in the photo's EXIF orientation, resampled
+/// (nearest) to `width` x `height` (the oriented photo's size), or
 /// `Ok(None)` when the photo has no `GDepth:Data`.
 ///
 /// # Errors
@@ -148,7 +162,10 @@ pub fn gdepth(bytes: &[u8], width: u32, height: u32) -> Result<Option<DepthMap>,
     };
     let clean: String = data.chars().filter(|c| !c.is_whitespace()).collect();
     let raw = base64::engine::general_purpose::STANDARD.decode(clean.as_bytes()).map_err(|e| bad(format!("GDepth:Data is not base64: {e}")))?;
-    let img = image::load_from_memory(&raw).map_err(|e| bad(format!("GDepth:Data is not an image: {e}")))?;
+    let mut img = image::load_from_memory(&raw).map_err(|e| bad(format!("GDepth:Data is not an image: {e}")))?;
+    // The depth map is stored in the sensor's orientation, like the JPEG's pixels: it gets the
+    // photo's EXIF orientation too, so that it lines up with the oriented photo.
+    img.apply_orientation(exif_orientation(bytes));
     let (dw, dh) = (img.width(), img.height());
     if dw == 0 || dh == 0 || width == 0 || height == 0 {
         return Err(bad("empty depth image".to_owned()));
@@ -254,6 +271,65 @@ pub(crate) mod tests {
             let dn = (8 * 255 / 15) as f32 / 255.0;
             let expect = if format == "RangeLinear" { 0.5 + dn * 4.0 } else { 4.5 * 0.5 / (4.5 - dn * 4.0) };
             assert!((d.get(16, 3) - expect).abs() < 1e-4, "{format}: {} vs {expect}", d.get(16, 3));
+        }
+    }
+
+    /// `jpeg` with an EXIF APP1 holding only IFD0 Orientation = `orientation` (inserted first).
+    fn with_orientation(jpeg: &[u8], orientation: u16) -> Vec<u8> {
+        let mut tiff = b"II*\0".to_vec();
+        tiff.extend_from_slice(&8u32.to_le_bytes());
+        tiff.extend_from_slice(&1u16.to_le_bytes());
+        tiff.extend_from_slice(&0x0112u16.to_le_bytes());
+        tiff.extend_from_slice(&3u16.to_le_bytes());
+        tiff.extend_from_slice(&1u32.to_le_bytes());
+        tiff.extend_from_slice(&u32::from(orientation).to_le_bytes());
+        tiff.extend_from_slice(&0u32.to_le_bytes());
+        // Replace any EXIF segment (a decoder reads one).
+        let mut out = jpeg[..2].to_vec();
+        out.extend(segment(0xE1, &[EXIF_ID, &tiff].concat()));
+        let mut i = 2;
+        while i + 4 <= jpeg.len() && jpeg[i] == 0xFF && (0xE0..=0xEF).contains(&jpeg[i + 1]) {
+            let len = usize::from(u16::from_be_bytes([jpeg[i + 2], jpeg[i + 3]]));
+            let seg = &jpeg[i..i + 2 + len];
+            if !(jpeg[i + 1] == 0xE1 && seg[4..].starts_with(EXIF_ID)) {
+                out.extend_from_slice(seg);
+            }
+            i += 2 + len;
+        }
+        out.extend_from_slice(&jpeg[i..]);
+        out
+    }
+
+    #[test]
+    fn gdepth_gets_the_photos_exif_orientation() {
+        // Sensor frame 32x16, depth ramp along the sensor's x (near at the left).
+        let plain = depth_jpeg(32, 16, &ramp_png(16, 8), "RangeLinear", 0.5, 4.5, 0, false);
+        for (orientation, rotated) in [(1u16, false), (6, true), (8, true), (3, false)] {
+            let jpeg = with_orientation(&plain, orientation);
+            assert_eq!(exif_orientation(&jpeg), image::metadata::Orientation::from_exif(orientation as u8).unwrap());
+            // The photo decodes oriented (input::decode_photo applies EXIF orientation).
+            let photo = crate::input::decode_photo(&jpeg, &crate::input::InputLimits::default()).unwrap();
+            let (w, h) = photo.dimensions();
+            assert_eq!((w, h), if rotated { (16, 32) } else { (32, 16) }, "orientation {orientation}");
+            let d = gdepth(&jpeg, w, h).unwrap().unwrap();
+            let (near, far) = (0.5, 4.5);
+            let at = |x: u32, y: u32| d.get(x, y);
+            let (first, last) = match orientation {
+                1 => (at(0, 5), at(w - 1, 5)),
+                // 180 degrees: the ramp runs right to left.
+                3 => (at(w - 1, 5), at(0, 5)),
+                // 90 degrees clockwise: the sensor's left column becomes the top row.
+                6 => (at(5, 0), at(5, h - 1)),
+                // 90 degrees counter-clockwise: the sensor's left column becomes the bottom row.
+                _ => (at(5, h - 1), at(5, 0)),
+            };
+            assert!((first - near).abs() < 1e-4 && (last - far).abs() < 1e-3, "orientation {orientation}: {first} .. {last}");
+            // Constant across the ramp.
+            if rotated {
+                assert!((at(0, 9) - at(w - 1, 9)).abs() < 1e-5, "orientation {orientation}");
+            } else {
+                assert!((at(9, 0) - at(9, h - 1)).abs() < 1e-5, "orientation {orientation}");
+            }
         }
     }
 
