@@ -38,13 +38,17 @@
 //!   [`LayoutConfig::target_points`].
 //! - **Outlier filter.** The target cloud is filtered when it is made (mask erosion, robust depth
 //!   band, statistical outlier removal: [`crate::depth::BackprojectConfig`]).
-//! - **Nearest neighbours.** Exact k-d tree queries. Both 3D trees are built once: the target tree
-//!   in the camera frame (queried with the posed model points) and the model tree in the object
-//!   frame (queried with the target points mapped by the inverse similarity; a similarity keeps
-//!   nearest neighbours, distances scale by S). The projected-target 2D tree is fixed too; only
-//!   the projected-model 2D tree is rebuilt, in the 2D phase. Queries against fixed trees go
-//!   through [`CoherentNn`]: exact results, but a query still within half the gap between its
-//!   previous neighbour and that point's own nearest neighbour reuses it without a tree query.
+//! - **Nearest neighbours.** Exact. All indices over fixed sets are built once: the target in
+//!   the camera frame (queried with the posed model points), the model in the object frame
+//!   (queried with the target points mapped by the inverse similarity; a similarity keeps
+//!   nearest neighbours, distances scale by S) and the projected target; only the projected
+//!   model is re-indexed, in the 2D phase. [`NnSearch::Batched`] (default) queries
+//!   [`ExactIndex3`] / [`ExactIndex2`] in batches of 32 spatially close query points (runs of
+//!   the query set's own leaf order), each seeded with its neighbour of the previous iteration;
+//!   [`NnSearch::Kiddo`] asks kiddo's k-d tree one query at a time (the reference). Both return
+//!   the same neighbours and distances; only exact f32 distance ties may resolve to different
+//!   (equally near) points. Results are gathered per query and summed in the query order, so
+//!   the loss and gradient sums are the same whatever the search.
 //!
 //! # Beyond the paper: visibility-aware Chamfer ([`VisibilityConfig`], off in the paper config)
 //!
@@ -70,7 +74,7 @@ use crate::camera::{PinholeCamera, MIN_DEPTH_M};
 use crate::chamfer::{ChamferTerms, DistanceKind};
 use crate::depth::DepthImage;
 use crate::mesh::bounds_of;
-use crate::nn::{CoherentNn, CoherentNn2, FixedIndex2, FixedIndex3, KdTree2, NnError};
+use crate::nn::{ExactIndex, ExactIndex2, ExactIndex3, KdTree2, KdTree3, Neighbour, NnError, MAX_BATCH};
 use crate::pointcloud::{centroid, covariance, estimate_normals, median_spacing, PointSet, PointSetError};
 use crate::pose::Similarity;
 use crate::sampling::subsample;
@@ -145,6 +149,19 @@ pub enum ScaleParam {
     Log,
     /// `S = S0 * rho`.
     Linear,
+}
+
+/// Which exact nearest-neighbour search the optimiser uses (both give the same neighbours;
+/// only exact distance ties may resolve differently).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NnSearch {
+    /// [`ExactIndex3`] / [`ExactIndex2`]: batched leaf-box search seeded by the previous
+    /// iteration's neighbours (default; ~4x faster on the paper schedule, see BENCHMARKS.md).
+    #[default]
+    Batched,
+    /// kiddo's k-d tree ([`crate::nn::KdTree3`]), one query at a time: the reference.
+    Kiddo,
 }
 
 /// Units of the projected points in the 2D Chamfer term.
@@ -247,6 +264,8 @@ pub struct LayoutConfig {
     pub seed: u64,
     pub visibility: VisibilityConfig,
     pub early_stopping: EarlyStopping,
+    /// Nearest-neighbour search (exact either way; not a choice of the paper).
+    pub nn_search: NnSearch,
     /// Keep every n-th iteration's loss in the history (1 = all).
     pub history_stride: usize,
     /// Call the progress callback every this many iterations.
@@ -281,6 +300,7 @@ impl LayoutConfig {
             seed: 0,
             visibility: VisibilityConfig::default(),
             early_stopping: EarlyStopping::default(),
+            nn_search: NnSearch::Batched,
             history_stride: 1,
             progress_every: 100,
         }
@@ -481,16 +501,18 @@ struct Prepared {
     x: Vec<Vec3>,
     /// Object-frame unit normals (empty when unavailable).
     normals: Vec<Vec3>,
-    /// Fixed tree over `x` (object frame).
-    model_index: FixedIndex3,
+    /// Fixed index over `x` (object frame).
+    model_index: ExactIndex3,
     model_centroid: Vec3,
     /// Median model point spacing (object units).
     spacing: f32,
     target: Vec<Vec3>,
-    /// Fixed tree over `target` (camera frame).
-    target_index: FixedIndex3,
+    /// Fixed index over `target` (camera frame).
+    target_index: ExactIndex3,
     target_2d: Vec<Vec2>,
-    target_2d_index: Option<FixedIndex2>,
+    target_2d_index: Option<ExactIndex2>,
+    /// kiddo trees over the same sets, with [`NnSearch::Kiddo`].
+    kiddo: Option<KiddoTrees>,
     /// Pixels that produced a target point (dilated by 1 px), when [`Occlusion`] is given.
     observed: Option<Vec<bool>>,
     proj: Projector,
@@ -530,10 +552,16 @@ struct Scratch {
     u: Vec<Vec2>,
     u_valid_idx: Vec<u32>,
     u_valid: Vec<Vec2>,
-    /// Exact, temporally coherent NN caches (see [`CoherentNn`]).
-    nn_model_to_target: CoherentNn,
-    nn_target_to_model: CoherentNn,
-    nn_model_to_target_2d: CoherentNn2,
+    /// Each query's neighbour at the previous iteration: the search hint (speed only, the
+    /// answers are exact whatever the hint; see [`ExactIndex3`]).
+    nn_model_to_target: Vec<Neighbour>,
+    nn_target_to_model: Vec<Neighbour>,
+    nn_model_to_target_2d: Vec<Neighbour>,
+    /// Indices into the valid projected model points (`u_valid`).
+    nn_target_to_model_2d: Vec<Neighbour>,
+    /// Index over the projected model points, rebuilt at every 2D iteration.
+    model_2d_index: Option<ExactIndex2>,
+    raw_2d: Vec<[f32; 2]>,
 }
 
 impl Scratch {
@@ -544,9 +572,82 @@ impl Scratch {
             u: vec![Vec2::ZERO; n],
             u_valid_idx: Vec::new(),
             u_valid: Vec::new(),
-            nn_model_to_target: CoherentNn::new(n),
-            nn_target_to_model: CoherentNn::new(n_target),
-            nn_model_to_target_2d: CoherentNn2::new(n),
+            nn_model_to_target: vec![NO_NEIGHBOUR; n],
+            nn_target_to_model: vec![NO_NEIGHBOUR; n_target],
+            nn_model_to_target_2d: vec![NO_NEIGHBOUR; n],
+            nn_target_to_model_2d: vec![NO_NEIGHBOUR; n_target],
+            model_2d_index: None,
+            raw_2d: Vec::with_capacity(n),
+        }
+    }
+}
+
+/// Not yet resolved (no hint).
+const NO_NEIGHBOUR: Neighbour = Neighbour { index: usize::MAX, distance_sq: f32::INFINITY };
+
+/// Queries per [`ExactIndex::nearest_batch`] call.
+const BATCH: usize = 32;
+
+/// kiddo's trees over the fixed sets ([`NnSearch::Kiddo`]).
+struct KiddoTrees {
+    model: KdTree3,
+    target: KdTree3,
+    target_2d: Option<KdTree2>,
+}
+
+/// One query at a time against a kiddo tree (the reference search).
+trait ReferenceSearch<const K: usize> {
+    fn nearest_one(&self, q: &[f32; K]) -> Neighbour;
+}
+
+impl ReferenceSearch<3> for KdTree3 {
+    fn nearest_one(&self, q: &[f32; 3]) -> Neighbour {
+        self.nearest(Vec3::from_array(*q))
+    }
+}
+
+impl ReferenceSearch<2> for KdTree2 {
+    fn nearest_one(&self, q: &[f32; 2]) -> Neighbour {
+        self.nearest(Vec2::from_array(*q))
+    }
+}
+
+/// Exact nearest neighbours in `index` of the queries `query(i)` (`None`: skipped), in batches
+/// of consecutive entries of `order` (a spatially compact order of the query slots). `out[i]`
+/// holds the previous answer of slot `i` on input (the search hint) and the answer on output.
+/// With `reference` (kiddo), each query goes to it instead, one at a time.
+fn nearest_in_batches<const K: usize>(
+    index: &ExactIndex<K>,
+    reference: Option<&dyn ReferenceSearch<K>>,
+    order: &[u32],
+    mut query: impl FnMut(usize) -> Option<[f32; K]>,
+    out: &mut [Neighbour],
+) {
+    let mut qs = [[0.0f32; K]; MAX_BATCH];
+    let mut res = [NO_NEIGHBOUR; MAX_BATCH];
+    let mut slots = [0usize; MAX_BATCH];
+    if let Some(tree) = reference {
+        for (i, o) in out.iter_mut().enumerate() {
+            if let Some(q) = query(i) {
+                *o = tree.nearest_one(&q);
+            }
+        }
+        return;
+    }
+    for chunk in order.chunks(BATCH) {
+        let mut nb = 0;
+        for &i in chunk {
+            let i = i as usize;
+            if let Some(q) = query(i) {
+                qs[nb] = q;
+                res[nb] = out[i];
+                slots[nb] = i;
+                nb += 1;
+            }
+        }
+        index.nearest_batch(&qs[..nb], &mut res[..nb]);
+        for b in 0..nb {
+            out[slots[b]] = res[b];
         }
     }
 }
@@ -588,12 +689,20 @@ impl Prepared {
         } else {
             Vec::new()
         };
-        let model_index = FixedIndex3::new(x.clone())?;
+        let model_index = ExactIndex3::from_vec3(&x)?;
         let spacing = median_spacing(&x)?;
-        let target_index = FixedIndex3::new(target.clone())?;
+        let target_index = ExactIndex3::from_vec3(&target)?;
         let proj = Projector::new(&problem.camera, config.units_2d);
         let target_2d: Vec<Vec2> = target.iter().map(|&p| proj.project(p)).collect();
-        let target_2d_index = if config.lambda_2d > 0.0 { Some(FixedIndex2::new(target_2d.clone())?) } else { None };
+        let target_2d_index = if config.lambda_2d > 0.0 { Some(ExactIndex2::from_vec2(&target_2d)?) } else { None };
+        let kiddo = match config.nn_search {
+            NnSearch::Batched => None,
+            NnSearch::Kiddo => Some(KiddoTrees {
+                model: KdTree3::new(&x)?,
+                target: KdTree3::new(&target)?,
+                target_2d: if config.lambda_2d > 0.0 { Some(KdTree2::new(&target_2d)?) } else { None },
+            }),
+        };
 
         let t_centroid = centroid(&target).unwrap_or(Vec3::Z);
         let s0 = match config.scale_init {
@@ -641,6 +750,7 @@ impl Prepared {
             target_index,
             target_2d,
             target_2d_index,
+            kiddo,
             observed,
             proj,
             camera: problem.camera,
@@ -764,11 +874,15 @@ impl Prepared {
 
         // 3D, model -> target (target tree fixed in the camera frame).
         let mut mt = 0.0f64;
+        {
+            let p = &s.p;
+            nearest_in_batches(&self.target_index, self.kiddo.as_ref().map(|k| &k.target as _), self.model_index.leaf_order(), |i| is_vis(i).then(|| p[i].to_array()), &mut s.nn_model_to_target);
+        }
         for i in 0..s.p.len() {
             if !is_vis(i) {
                 continue;
             }
-            let nn = s.nn_model_to_target.nearest(&self.target_index, i, s.p[i]);
+            let nn = s.nn_model_to_target[i];
             mt += f64::from(kind.value(nn.distance_sq));
             let v = s.p[i] - self.target[nn.index];
             s.g[i] += (l1 * kind.grad_factor(nn.distance_sq) / n_vis) * v;
@@ -777,9 +891,12 @@ impl Prepared {
         let rt = r.transpose();
         let inv_s = 1.0 / scale;
         let mut tm = 0.0f64;
+        {
+            let target = &self.target;
+            nearest_in_batches(&self.model_index, self.kiddo.as_ref().map(|k| &k.model as _), self.target_index.leaf_order(), |j| Some((inv_s * (rt * (target[j] - t))).to_array()), &mut s.nn_target_to_model);
+        }
         for (j, &q) in self.target.iter().enumerate() {
-            let y = inv_s * (rt * (q - t));
-            let nn = s.nn_target_to_model.nearest(&self.model_index, j, y);
+            let nn = s.nn_target_to_model[j];
             let d2 = scale * scale * nn.distance_sq;
             tm += f64::from(kind.value(d2));
             let v = s.p[nn.index] - q;
@@ -802,21 +919,40 @@ impl Prepared {
                 if !s.u_valid.is_empty() {
                     let n2 = s.u_valid_idx.iter().filter(|&&i| is_vis(i as usize)).count().max(1) as f32;
                     let mut mt2 = 0.0f64;
+                    {
+                        let (p, u) = (&s.p, &s.u);
+                        let order = self.model_index.leaf_order();
+                        nearest_in_batches(t2_index, self.kiddo.as_ref().and_then(|k| k.target_2d.as_ref()).map(|t| t as _), order, |i| (p[i].z > MIN_DEPTH_M && is_vis(i)).then(|| u[i].to_array()), &mut s.nn_model_to_target_2d);
+                    }
                     for &i in &s.u_valid_idx {
                         let i = i as usize;
                         if !is_vis(i) {
                             continue;
                         }
-                        let nn = s.nn_model_to_target_2d.nearest(t2_index, i, s.u[i]);
+                        let nn = s.nn_model_to_target_2d[i];
                         mt2 += f64::from(kind.value(nn.distance_sq));
                         let gu = (l2 * kind.grad_factor(nn.distance_sq) / n2) * (s.u[i] - self.target_2d[nn.index]);
                         s.g[i] += self.proj.pull_back(s.p[i], gu);
                     }
-                    let model_2d_tree = KdTree2::new(&s.u_valid)?;
+                    s.raw_2d.clear();
+                    s.raw_2d.extend(s.u_valid.iter().map(|u| u.to_array()));
+                    let model_2d_index = match s.model_2d_index.take() {
+                        Some(mut index) => {
+                            index.rebuild(&s.raw_2d)?;
+                            index
+                        }
+                        None => ExactIndex2::new(&s.raw_2d)?,
+                    };
+                    let model_2d_kiddo = if self.kiddo.is_some() { Some(KdTree2::new(&s.u_valid)?) } else { None };
+                    {
+                        let target_2d = &self.target_2d;
+                        nearest_in_batches(&model_2d_index, model_2d_kiddo.as_ref().map(|t| t as _), t2_index.leaf_order(), |j| Some(target_2d[j].to_array()), &mut s.nn_target_to_model_2d);
+                    }
+                    s.model_2d_index = Some(model_2d_index);
                     let nt2 = self.target_2d.len() as f32;
                     let mut tm2 = 0.0f64;
-                    for &q in &self.target_2d {
-                        let nn = model_2d_tree.nearest(q);
+                    for (j, &q) in self.target_2d.iter().enumerate() {
+                        let nn = s.nn_target_to_model_2d[j];
                         let i = s.u_valid_idx[nn.index] as usize;
                         tm2 += f64::from(kind.value(nn.distance_sq));
                         let gu = (l2 * kind.grad_factor(nn.distance_sq) / nt2) * (s.u[i] - q);

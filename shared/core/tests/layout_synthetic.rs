@@ -239,3 +239,46 @@ fn early_stopping_and_cancellation() {
     assert!(r.cancelled);
     assert!(r.total_iterations() < 2 * 2000);
 }
+
+/// The batched nearest-neighbour search (default) and kiddo's tree (the reference) give the
+/// same loss and gradient bit for bit at given parameters (no exact distance ties there), in the
+/// 3D and the 3D + 2D phases, with and without the visibility-aware half. Over a whole run, a few
+/// queries meet exact f32 distance ties (equally near points; the batched search takes the
+/// smaller index, kiddo whichever its traversal meets first), after which the runs drift apart
+/// by rounding only: their losses and poses stay close.
+#[test]
+fn batched_search_equals_kiddo_reference() {
+    use zeroscene_core::layout::NnSearch;
+    let mesh = l_shape();
+    let model = sample_surface(&mesh, 1500, 4).unwrap();
+    let (target, depth, mask) = target_points(&mesh, gt_pose(), 0.002, 5);
+    let occlusion = zeroscene_core::layout::Occlusion { depth: &depth, instance_mask: &mask };
+    for occ in [None, Some(occlusion)] {
+        let problem = LayoutProblem { model: &model, target: &target, camera: camera(), occlusion: occ };
+        for visibility in [false, true] {
+            let mut fast = LayoutConfig::paper();
+            fast.visibility.enabled = visibility;
+            let mut reference = fast.clone();
+            reference.nn_search = NnSearch::Kiddo;
+            assert_eq!(fast.nn_search, NnSearch::Batched, "the paper config uses the batched search");
+            for (e, base) in [Quat::IDENTITY, Quat::from_rotation_x(0.4), Quat::from_euler(glam::EulerRot::XYZ, 2.0, -1.0, 0.5)].into_iter().enumerate() {
+                let params = Params { translation: Vec3::new(0.05, -0.02, 0.72), rotation_increment: Vec3::new(0.1, -0.2, 0.05 * e as f32), rho: -0.1 };
+                for use_2d in [false, true] {
+                    let a = loss_and_gradient(&problem, &fast, base, &params, use_2d).unwrap();
+                    let b = loss_and_gradient(&problem, &reference, base, &params, use_2d).unwrap();
+                    assert_eq!(a, b, "visibility {visibility}, occlusion {}, base {e}, 2D {use_2d}", occ.is_some());
+                }
+            }
+            let short_fast = fast.clone().with_schedule(2, 120);
+            let short_reference = reference.clone().with_schedule(2, 120);
+            let ra = optimize_layout(&problem, &short_fast, LayoutControl::default()).unwrap();
+            let rb = optimize_layout(&problem, &short_reference, LayoutControl::default()).unwrap();
+            assert!((ra.loss - rb.loss).abs() <= 1e-3 * rb.loss, "visibility {visibility}: losses {} vs {}", ra.loss, rb.loss);
+            assert_eq!(ra.best_epoch, rb.best_epoch);
+            let (pa, pb) = (ra.camera_from_object, rb.camera_from_object);
+            assert!(pa.translation.distance(pb.translation) < 1e-3, "{pa:?} vs {pb:?}");
+            assert!((pa.scale / pb.scale - 1.0).abs() < 1e-3, "{pa:?} vs {pb:?}");
+            assert!(zeroscene_core::pose::rotation_error_deg(pa.rotation, pb.rotation) < 0.2, "{pa:?} vs {pb:?}");
+        }
+    }
+}
