@@ -79,6 +79,12 @@ async fn upload_progress_document_and_assets() {
     assert_eq!(health["version"], env!("CARGO_PKG_VERSION"));
     assert_eq!(health["models"]["super_resolution"]["implementation"], "embedded:lanczos3");
     assert_eq!(health["models"]["segment"]["configured"], false);
+    // What runs, not the missing role: the embedded defaults of the pipeline.
+    assert_eq!(health["models"]["image_to_3d"]["implementation"], "core:relief");
+    assert_eq!(health["models"]["image_to_3d"]["role_implementation"], "embedded:unavailable");
+    assert_eq!(health["models"]["text_to_image"]["implementation"], "embedded:procedural-materials");
+    assert_eq!(health["models"]["depth"]["implementation"], "core:depth_prior");
+    assert!(health["models"].as_object().unwrap().values().all(|r| !r["implementation"].as_str().unwrap().contains("unavailable")), "{}", health["models"]);
     let models: Value = client.get(format!("{base}/api/models")).send().await.unwrap().json().await.unwrap();
     assert_eq!(models["models"].as_object().unwrap().len(), 8);
     let openapi: Value = client.get(format!("{base}/api/openapi.json")).send().await.unwrap().json().await.unwrap();

@@ -108,7 +108,7 @@ async fn health(State(state): State<AppState>) -> Json<serde_json::Value> {
     Json(json!({
         "status": "ok",
         "version": VERSION,
-        "models": state.jobs.models().report_json(),
+        "models": crate::pipeline::effective_models_json(state.jobs.models()),
         "workers": state.jobs.workers(),
         "queued": state.jobs.queued(),
         "auth": state.token.is_some(),
@@ -116,7 +116,7 @@ async fn health(State(state): State<AppState>) -> Json<serde_json::Value> {
 }
 
 async fn models(State(state): State<AppState>) -> Json<serde_json::Value> {
-    Json(json!({ "version": VERSION, "models": state.jobs.models().report_json() }))
+    Json(json!({ "version": VERSION, "models": crate::pipeline::effective_models_json(state.jobs.models()) }))
 }
 
 async fn openapi_doc() -> Json<serde_json::Value> {

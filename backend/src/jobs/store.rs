@@ -385,6 +385,9 @@ pub struct SceneStateRow {
     pub meta: serde_json::Value,
 }
 
+/// An edit row update: (edit id, status, error (message, code), result).
+pub type EditUpdate<'a> = (&'a str, JobStatus, Option<(&'a str, &'a str)>, Option<&'a serde_json::Value>);
+
 /// What [`Store::commit`] writes in one transaction.
 #[derive(Debug, Default)]
 pub struct Commit<'a> {
@@ -393,7 +396,7 @@ pub struct Commit<'a> {
     /// New per-instance state.
     pub state: Option<&'a SceneStateRow>,
     /// Edit row update: (edit id, status, error (message, code), result).
-    pub edit: Option<(&'a str, JobStatus, Option<(&'a str, &'a str)>, Option<&'a serde_json::Value>)>,
+    pub edit: Option<EditUpdate<'a>>,
     /// Event appended to the scene's stream.
     pub event: Option<&'a serde_json::Value>,
 }

@@ -98,6 +98,25 @@ impl Stage {
     }
 }
 
+/// What actually runs for each model role (the health and models report): the role's
+/// implementation, except where the pipeline substitutes its embedded default because the role
+/// has none: the core relief mesh for `image_to_3d`, the core geometric depth prior for `depth`
+/// and the procedural prompt materials for `text_to_image` (texture edits). `configured` stays
+/// the role's (false for embedded defaults); `role_implementation` keeps the role's own string.
+pub fn effective_models_json(models: &Models) -> serde_json::Value {
+    let mut out = serde_json::Map::new();
+    for (role, report) in models.report() {
+        let runs = match (role, report.implementation.as_str()) {
+            ("image_to_3d", "embedded:unavailable") => "core:relief".to_owned(),
+            ("text_to_image", "embedded:unavailable") => "embedded:procedural-materials".to_owned(),
+            ("depth", imp) if imp.starts_with("embedded:") => "core:depth_prior".to_owned(),
+            (_, imp) => imp.to_owned(),
+        };
+        out.insert(role.to_owned(), serde_json::json!({ "implementation": runs, "configured": report.configured, "role_implementation": report.implementation }));
+    }
+    serde_json::Value::Object(out)
+}
+
 /// One progress event.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Progress {
