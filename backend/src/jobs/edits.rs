@@ -322,7 +322,7 @@ pub fn run_document_edit(request: &EditRequest, input: &EditInput<'_>, progress:
                 let p = input.photo.get(b.x0 + x, b.y0 + y);
                 image::Rgb([p[0], p[1], p[2]])
             });
-            let soft: GrayImage = input.models.segment.segment(&crop)?;
+            let soft: GrayImage = crate::models::onnx::with_cancel(input.cancel.shared(), || input.models.segment.segment(&crop)).map_err(|e| if input.cancel.is_cancelled() { EditError::Cancelled } else { e.into() })?;
             let saliency = GrayF32Image { width: soft.width(), height: soft.height(), data: soft.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect() };
             let config = scene_stages::scaled_instance_config(&input.options.instances, state.width, state.height);
             let mut next = state.clone();

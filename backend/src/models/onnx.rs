@@ -5,8 +5,10 @@
 //! [`OnnxImageModel`]: the image is resized to `input_size`, normalised `(pixel - mean) / std`
 //! per RGB channel and laid out NCHW.
 
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
-use std::sync::{Mutex, OnceLock};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use image::{imageops::FilterType, GrayImage, RgbImage};
 use ort::session::Session;
@@ -21,6 +23,30 @@ use crate::input::DepthMap;
 pub const ISNET_RELATIVE_PATH: &str = "models/isnet/model.onnx";
 /// Where the installer puts ONNX Runtime, relative to the data dir.
 pub const ORT_RELATIVE_PATH: &str = "onnxruntime/libonnxruntime.so.1";
+
+thread_local! {
+    /// The cancel flag of ONNX runs started on this thread (see [`with_cancel`]).
+    static CANCEL: RefCell<Option<Arc<AtomicBool>>> = const { RefCell::new(None) };
+}
+
+/// How often a running inference looks at its cancel flag.
+pub const CANCEL_POLL: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// Runs `f` with `flag` as the cancel flag of every ONNX run that `f` starts on this thread:
+/// once the flag is set, a run in progress is stopped through `RunOptions::terminate` and
+/// returns [`ModelError::Cancelled`]. (The role traits take no token; the pipeline sets it
+/// around its model calls.)
+pub fn with_cancel<T>(flag: Arc<AtomicBool>, f: impl FnOnce() -> T) -> T {
+    struct Restore(Option<Arc<AtomicBool>>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            let prev = self.0.take();
+            CANCEL.with(|c| *c.borrow_mut() = prev);
+        }
+    }
+    let _restore = Restore(CANCEL.with(|c| c.replace(Some(flag))));
+    f()
+}
 
 static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
 
@@ -173,7 +199,38 @@ impl OnnxImageModel {
             values.push((std::borrow::Cow::<str>::from(name.clone()), ort::session::SessionInputValue::from(tensor)));
         }
         let mut session = self.session.lock().map_err(|_| ModelError::Onnx("session lock poisoned".to_owned()))?;
-        let outputs = session.run(values).map_err(e)?;
+        let cancel = CANCEL.with(|c| c.borrow().clone());
+        let options;
+        let outputs = match &cancel {
+            None => session.run(values).map_err(e)?,
+            Some(flag) => {
+                if flag.load(Ordering::SeqCst) {
+                    return Err(ModelError::Cancelled);
+                }
+                options = ort::session::RunOptions::new().map_err(e)?;
+                let finished = AtomicBool::new(false);
+                let result = std::thread::scope(|scope| {
+                    // Watches the flag while the run lasts; terminate() makes the run return.
+                    scope.spawn(|| {
+                        while !finished.load(Ordering::SeqCst) {
+                            if flag.load(Ordering::SeqCst) {
+                                let _ = options.terminate();
+                                return;
+                            }
+                            std::thread::sleep(CANCEL_POLL);
+                        }
+                    });
+                    let r = session.run_with_options(values, &options);
+                    finished.store(true, Ordering::SeqCst);
+                    r
+                });
+                match result {
+                    Ok(o) => o,
+                    Err(_) if flag.load(Ordering::SeqCst) => return Err(ModelError::Cancelled),
+                    Err(err) => return Err(e(err)),
+                }
+            }
+        };
         let value = outputs.get(&self.output_name).ok_or_else(|| ModelError::BadOutput(format!("no output `{}`", self.output_name)))?;
         let (shape, data) = value.try_extract_tensor::<f32>().map_err(e)?;
         Ok(TensorF32 { shape: shape.iter().copied().collect(), data: data.to_vec() })

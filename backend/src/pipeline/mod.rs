@@ -150,6 +150,10 @@ impl CancelToken {
     pub fn is_cancelled(&self) -> bool {
         self.0.load(Ordering::SeqCst)
     }
+    /// The shared flag (for cancel hooks that need to own it, e.g. ONNX runs).
+    pub fn shared(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.0)
+    }
     /// The flag itself (for the layout optimiser's cancel hook).
     pub fn flag(&self) -> &AtomicBool {
         &self.0
@@ -392,7 +396,8 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     let t = Instant::now();
     let seg_impl = models.segment.implementation();
     report(Stage::Segment, 0.0, "segmenting the foreground".to_owned(), Some(seg_impl.clone()));
-    let mask: GrayImage = models.segment.segment(&photo)?;
+    // A cancel stops an ONNX inference in progress (RunOptions::terminate).
+    let mask: GrayImage = crate::models::onnx::with_cancel(cancel.shared(), || models.segment.segment(&photo)).map_err(|e| if cancel.is_cancelled() { PipelineError::Cancelled } else { e.into() })?;
     let fg_pixels = mask.pixels().filter(|p| p.0[0] > 127).count();
     let foreground_fraction = fg_pixels as f32 / (w as f32 * h as f32);
     done(Stage::Segment, t, Some(seg_impl), format!("{:.1}% of the pixels are foreground", 100.0 * foreground_fraction), &mut stages);
