@@ -14,6 +14,7 @@ use zeroscene_core::edit::GizmoMode;
 use crate::api::{self, JobEvent, Upload};
 use crate::dom;
 use crate::edits::{self, EditProgress, EditRequest, SyncStatus};
+use crate::texture_panel::TexturePanel;
 use crate::viewport::{self, Command, SceneInfo, ViewportOptions, ViewportStatus};
 
 /// Progress of one pipeline stage as the server reported it.
@@ -87,6 +88,7 @@ pub fn App() -> impl IntoView {
                         <Outliner info=info />
                         <Tools info=info />
                         <ServerEdits info=info job=job sync=sync progress=edit_progress mode=instance_mode />
+                        <TexturePanel info=info scene_id=Signal::derive(move || job.get().id) />
                     </aside>
                 </Show>
                 <div class="viewport-wrap">

@@ -34,6 +34,10 @@ pub mod dom;
 #[cfg(target_arch = "wasm32")]
 pub mod edits;
 #[cfg(target_arch = "wasm32")]
+pub mod texture_panel;
+#[cfg(target_arch = "wasm32")]
+pub mod texture_preview;
+#[cfg(target_arch = "wasm32")]
 pub mod viewport;
 
 /// Entry point called by the wasm-bindgen glue when the module loads.

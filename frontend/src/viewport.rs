@@ -21,6 +21,7 @@ use std::collections::{HashMap, HashSet};
 
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use zeroscene_core::edit::{self, EditableScene, GizmoMode};
+use zeroscene_core::mesh::Mesh;
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::{AssetKind, Scene};
 use zeroscene_gpu::gpu_types::LineVertex;
@@ -388,6 +389,44 @@ fn install_scene(scene: Scene, keep_view: bool) -> Result<Vec<String>, String> {
 /// The scene with the user's edits (`None` before a scene is loaded).
 pub fn current_scene() -> Option<Scene> {
     with_viewport(|s| s.borrow().loaded.as_ref().map(|l| l.edit.scene.clone())).flatten()
+}
+
+/// The page's WebGPU device and queue (`None` without WebGPU): for GPU work beside the
+/// renderer, e.g. [`crate::texture_preview`].
+pub fn gpu() -> Option<(wgpu::Device, wgpu::Queue)> {
+    with_viewport(|s| {
+        let v = s.borrow();
+        (v.device.clone(), v.queue.clone())
+    })
+}
+
+/// A copy of an asset's mesh as currently shown.
+pub fn asset_mesh(id: &str) -> Option<Mesh> {
+    with_viewport(|s| s.borrow().loaded.as_ref().and_then(|l| l.edit.scene.assets.iter().find(|a| a.id == id).map(|a| a.mesh.clone()))).flatten()
+}
+
+/// Replaces an asset's mesh (and material) in place, e.g. a texture preview; the pose and the
+/// edit history are kept.
+///
+/// # Errors
+/// When the viewport is not running, the asset does not exist or the mesh cannot be uploaded.
+pub fn set_asset_mesh(id: &str, mesh: Mesh) -> Result<(), String> {
+    with_viewport(|shared| {
+        {
+            let mut guard = shared.borrow_mut();
+            let v = &mut *guard;
+            let l = v.loaded.as_mut().ok_or("no scene is loaded")?;
+            let asset = l.edit.scene.assets.iter_mut().find(|a| a.id == id).ok_or_else(|| format!("no asset {id}"))?;
+            let mesh_id = v.renderer.upload_mesh(&mesh).map_err(|e| e.to_string())?;
+            asset.mesh = mesh;
+            l.meshes.insert(id.to_owned(), mesh_id);
+            l.highlighted.remove(id);
+            notify(v);
+        }
+        request_frame(shared);
+        Ok(())
+    })
+    .ok_or_else(|| "the 3D viewer is not running".to_owned())?
 }
 
 /// Runs a UI command.

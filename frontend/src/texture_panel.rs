@@ -1,0 +1,486 @@
+//! Texture editing of the selected asset from a prompt (paper Sec. 3.3; issue 8), against the
+//! edit API of `backend/README.md`:
+//! 1. Generate: `POST /api/scenes/{id}/objects/{object}/texture` `{prompt, seed, views,
+//!    texture_size}`; the scene's SSE stream is reopened and every `edit` event of this edit
+//!    with a `file` shows that view's thumbnail as soon as it exists (the edit row is also polled,
+//!    so a missed event only delays the thumbnails).
+//! 2. When the edit is proposed, the page fetches `mesh.glb` and the views and back-projects
+//!    them on its own WebGPU device ([`crate::texture_preview`]); the asset is shown with that
+//!    texture and the proposed metallic-roughness map in the viewport (PBR renderer), and the
+//!    panel reports the PSNR of the page's texture against the server's `base_color.png` over
+//!    the texels the views see.
+//! 3. Accept: `POST .../edits/{edit}/accept`, then the asset is reloaded from the updated
+//!    `scene.glb`. Revert: `POST .../edits/{edit}/revert`; the viewport shows the asset as it
+//!    was (reloaded from `scene.glb` after an accepted edit).
+//! Without WebGPU the panel says so and still offers accept/revert of the server's result.
+//!
+//! Page state for tests, on `<body>`: `data-texture-state` =
+//! `idle|posting|generating|backprojecting|preview|server-only|accepting|accepted|reverting|reverted|failed`,
+//! `data-texture-edit`, `data-texture-views` (thumbnails shown), `data-texture-psnr` (dB),
+//! `data-texture-seen` (fraction of texels the page saw), `data-texture-error`.
+
+use leptos::html;
+use leptos::prelude::*;
+use wasm_bindgen::prelude::*;
+use wasm_bindgen::JsCast;
+use wasm_bindgen_futures::JsFuture;
+use zeroscene_core::backproject::TextureBackprojectConfig;
+use zeroscene_core::mesh::Mesh;
+use zeroscene_core::views::{view_from_json, View};
+
+use crate::api::{self, ApiError};
+use crate::dom;
+use crate::viewport::{self, SceneInfo};
+
+/// One thumbnail: the view's file and its URL.
+#[derive(Debug, Clone, PartialEq)]
+struct Thumb {
+    file: String,
+    url: String,
+}
+
+/// The panel's state.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct EditState {
+    /// See the module docs.
+    state: String,
+    object: Option<String>,
+    edit: Option<String>,
+    message: String,
+    fraction: f32,
+    thumbs: Vec<Thumb>,
+    psnr: Option<f64>,
+    seen: Option<f32>,
+    error: Option<String>,
+}
+
+fn set_state(set: WriteSignal<EditState>, state: &str) {
+    dom::set_body_attribute("data-texture-state", state);
+    set.update(|s| s.state = state.to_owned());
+}
+
+fn fail(set: WriteSignal<EditState>, message: &str) {
+    dom::set_body_attribute("data-texture-error", message);
+    dom::log(&format!("texture edit: {message}"));
+    set.update(|s| s.error = Some(message.to_owned()));
+    set_state(set, "failed");
+}
+
+fn js_text(e: &JsValue) -> String {
+    e.as_string().or_else(|| e.dyn_ref::<js_sys::Error>().map(|e| String::from(e.message()))).unwrap_or_else(|| format!("{e:?}"))
+}
+
+async fn fetch(method: &str, path: &str, json_body: Option<&serde_json::Value>) -> Result<web_sys::Response, ApiError> {
+    let network = |e: JsValue| ApiError { message: format!("the server could not be reached: {}", js_text(&e)), code: "network".to_owned() };
+    let window = web_sys::window().ok_or_else(|| ApiError { message: "no window".to_owned(), code: "client".to_owned() })?;
+    let init = web_sys::RequestInit::new();
+    init.set_method(method);
+    if let Some(b) = json_body {
+        init.set_body(&JsValue::from_str(&b.to_string()));
+        let headers = web_sys::Headers::new().map_err(network)?;
+        headers.set("content-type", "application/json").map_err(network)?;
+        init.set_headers(&headers);
+    }
+    let request = web_sys::Request::new_with_str_and_init(&api::url(path), &init).map_err(network)?;
+    let response: web_sys::Response = JsFuture::from(window.fetch_with_request(&request)).await.map_err(network)?.unchecked_into();
+    if response.ok() {
+        return Ok(response);
+    }
+    let status = response.status();
+    let text = match response.text() {
+        Ok(p) => JsFuture::from(p).await.ok().and_then(|v| v.as_string()).unwrap_or_default(),
+        Err(_) => String::new(),
+    };
+    let parsed: Option<serde_json::Value> = serde_json::from_str(&text).ok();
+    let field = |k: &str| parsed.as_ref().and_then(|v| v.get(k)).and_then(|v| v.as_str()).map(str::to_owned);
+    Err(ApiError {
+        message: field("message").or_else(|| field("error")).unwrap_or_else(|| format!("HTTP {status}: {}", text.chars().take(200).collect::<String>())),
+        code: field("code").or_else(|| field("error")).unwrap_or_else(|| format!("http_{status}")),
+    })
+}
+
+async fn fetch_json(method: &str, path: &str, body: Option<&serde_json::Value>) -> Result<serde_json::Value, ApiError> {
+    let r = fetch(method, path, body).await?;
+    let p = r.text().map_err(|e| ApiError { message: js_text(&e), code: "network".to_owned() })?;
+    let text = JsFuture::from(p).await.map_err(|e| ApiError { message: js_text(&e), code: "network".to_owned() })?.as_string().unwrap_or_default();
+    serde_json::from_str(&text).map_err(|e| ApiError { message: format!("the server sent invalid JSON: {e}"), code: "client".to_owned() })
+}
+
+async fn fetch_bytes(path: &str) -> Result<Vec<u8>, ApiError> {
+    let r = fetch("GET", path, None).await?;
+    let p = r.array_buffer().map_err(|e| ApiError { message: js_text(&e), code: "network".to_owned() })?;
+    let b = JsFuture::from(p).await.map_err(|e| ApiError { message: js_text(&e), code: "network".to_owned() })?;
+    Ok(js_sys::Uint8Array::new(&b).to_vec())
+}
+
+async fn sleep_ms(ms: i32) {
+    let p = js_sys::Promise::new(&mut |resolve, _| {
+        if let Some(w) = web_sys::window() {
+            let _ = w.set_timeout_with_callback_and_timeout_and_arguments_0(&resolve, ms);
+        }
+    });
+    let _ = JsFuture::from(p).await;
+}
+
+fn file_path(scene: &str, edit: &str, file: &str) -> String {
+    format!("/scenes/{scene}/edits/{edit}/files/{file}")
+}
+
+fn add_thumb(set: WriteSignal<EditState>, scene: &str, edit: &str, file: &str) {
+    let is_view = file.starts_with("view-") && file.ends_with(".png");
+    if !is_view {
+        return;
+    }
+    let url = api::url(&file_path(scene, edit, file));
+    set.update(|s| {
+        if !s.thumbs.iter().any(|t| t.file == file) {
+            s.thumbs.push(Thumb { file: file.to_owned(), url });
+            s.thumbs.sort_by(|a, b| a.file.cmp(&b.file));
+        }
+        dom::set_body_attribute("data-texture-views", &s.thumbs.len().to_string());
+    });
+}
+
+thread_local! {
+    /// `edit` events of the current edit received over SSE (`data-texture-events`).
+    static EVENTS_SEEN: std::cell::Cell<u32> = const { std::cell::Cell::new(0) };
+}
+
+/// Listens to the scene's SSE stream for `edit` events of `edit`. The stream is reopened when
+/// the server ends it before the edit does (an edit still queued when the stream opened); it is
+/// closed when `done` is set (the edit row is terminal).
+fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done: std::rc::Rc<std::cell::Cell<bool>>) {
+    let Ok(source) = web_sys::EventSource::new(&api::url(&format!("/scenes/{scene}/events"))) else { return };
+    dom::set_body_attribute("data-texture-sse", "connecting");
+    let (scene_s, edit_s) = (scene.to_owned(), edit.to_owned());
+    let on_edit = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
+        let data = e.data().as_string().unwrap_or_default();
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&data) else { return };
+        if v.get("edit").and_then(|x| x.as_str()) != Some(edit_s.as_str()) {
+            return;
+        }
+        EVENTS_SEEN.with(|n| {
+            n.set(n.get() + 1);
+            dom::set_body_attribute("data-texture-events", &n.get().to_string());
+        });
+        if let Some(file) = v.get("file").and_then(|f| f.as_str()) {
+            add_thumb(set, &scene_s, &edit_s, file);
+        }
+        let message = v.get("message").and_then(|m| m.as_str()).unwrap_or_default().to_owned();
+        let fraction = v.get("fraction").and_then(serde_json::Value::as_f64).unwrap_or(0.0) as f32;
+        set.update(|s| {
+            if !message.is_empty() {
+                s.message = message;
+            }
+            s.fraction = s.fraction.max(fraction);
+        });
+    });
+    let _ = source.add_event_listener_with_callback("edit", on_edit.as_ref().unchecked_ref());
+    on_edit.forget();
+    let (scene_s, edit_s, src, done_e) = (scene.to_owned(), edit.to_owned(), source.clone(), done.clone());
+    let on_error = Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| {
+        // The server ended the stream: close it (no automatic retry) and reopen while the
+        // edit runs.
+        src.close();
+        dom::set_body_attribute("data-texture-sse", "ended");
+        if !done_e.get() {
+            let (scene, edit, done) = (scene_s.clone(), edit_s.clone(), done_e.clone());
+            wasm_bindgen_futures::spawn_local(async move {
+                sleep_ms(500).await;
+                if !done.get() {
+                    listen_edit_events(&scene, &edit, set, done);
+                }
+            });
+        }
+    });
+    let _ = source.add_event_listener_with_callback("error", on_error.as_ref().unchecked_ref());
+    on_error.forget();
+    let on_open = Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| dom::set_body_attribute("data-texture-sse", "open"));
+    let _ = source.add_event_listener_with_callback("open", on_open.as_ref().unchecked_ref());
+    on_open.forget();
+    // Closed once the edit is over (checked by the poller).
+    let src = source.clone();
+    wasm_bindgen_futures::spawn_local(async move {
+        while !done.get() && src.ready_state() != web_sys::EventSource::CLOSED {
+            sleep_ms(250).await;
+        }
+        src.close();
+    });
+}
+
+/// Polls the edit row until it is terminal; returns its result or the failure message.
+async fn wait_for_edit(scene: &str, edit: &str, set: WriteSignal<EditState>) -> Result<serde_json::Value, String> {
+    let mut failures = 0;
+    loop {
+        match fetch_json("GET", &format!("/scenes/{scene}/edits/{edit}"), None).await {
+            Ok(row) => {
+                failures = 0;
+                match row.get("status").and_then(|s| s.as_str()).unwrap_or("") {
+                    "done" | "proposed" => return row.get("result").cloned().filter(|r| !r.is_null()).ok_or_else(|| "the finished edit has no result".to_owned()),
+                    "failed" => return Err(row.get("error").and_then(|e| e.as_str()).unwrap_or("the edit failed").to_owned()),
+                    "cancelled" => return Err("the edit was cancelled".to_owned()),
+                    _ => {}
+                }
+                if let Some(files) = row.pointer("/result/views").and_then(|v| v.as_array()) {
+                    for f in files.iter().filter_map(|v| v.get("file").and_then(|f| f.as_str())) {
+                        add_thumb(set, scene, edit, f);
+                    }
+                }
+            }
+            Err(e) => {
+                failures += 1;
+                if failures > 5 {
+                    return Err(e.to_string());
+                }
+            }
+        }
+        sleep_ms(1000).await;
+    }
+}
+
+/// Everything the page needs from a proposed edit to back-project it.
+struct Proposal {
+    mesh: Mesh,
+    views: Vec<View>,
+    files: Vec<String>,
+    texture_size: u32,
+    config: TextureBackprojectConfig,
+    server_base_color: String,
+}
+
+fn parse_proposal(result: &serde_json::Value, mesh: Mesh) -> Result<Proposal, String> {
+    let views_json = result.get("views").and_then(|v| v.as_array()).ok_or("the result lists no views")?;
+    let mut views = Vec::new();
+    let mut files = Vec::new();
+    for v in views_json {
+        views.push(view_from_json(v).map_err(|e| e.to_string())?);
+        files.push(v.get("file").and_then(|f| f.as_str()).ok_or("a view has no file")?.to_owned());
+    }
+    let texture_size = result.get("texture_size").and_then(serde_json::Value::as_u64).and_then(|s| u32::try_from(s).ok()).ok_or("the result has no texture_size")?;
+    let mut config = TextureBackprojectConfig::default();
+    if let Some(b) = result.get("backproject") {
+        if let Some(a) = b.get("max_angle_deg").and_then(serde_json::Value::as_f64) {
+            config.max_angle_deg = a as f32;
+        }
+        if let Some(t) = b.get("depth_tolerance_px").and_then(serde_json::Value::as_f64) {
+            config.depth_tolerance_px = t as f32;
+        }
+    }
+    let server_base_color = result.pointer("/maps/base_color").and_then(|f| f.as_str()).unwrap_or("base_color.png").to_owned();
+    Ok(Proposal { mesh, views, files, texture_size, config, server_base_color })
+}
+
+/// Fetches the proposal, back-projects it in the page and shows it on the asset.
+async fn preview(scene: String, edit: String, object: String, result: serde_json::Value, set: WriteSignal<EditState>) {
+    let mesh_file = result.get("mesh").and_then(|m| m.as_str()).unwrap_or("mesh.glb").to_owned();
+    let glb = match fetch_bytes(&file_path(&scene, &edit, &mesh_file)).await {
+        Ok(b) => b,
+        Err(e) => return fail(set, &format!("fetching {mesh_file}: {e}")),
+    };
+    let mesh = match zeroscene_core::gltf_io::import_scene_glb(&glb).map_err(|e| e.to_string()).and_then(|s| s.assets.into_iter().next().map(|a| a.mesh).ok_or_else(|| "no asset".to_owned())) {
+        Ok(m) => m,
+        Err(e) => return fail(set, &format!("reading {mesh_file}: {e}")),
+    };
+    if viewport::gpu().is_none() {
+        // No WebGPU: the server's own texture is all there is; accept/revert still work.
+        set.update(|s| s.message = "WebGPU is not available in this browser, so the views cannot be back-projected here; you can still accept or revert the server's texture.".to_owned());
+        set_state(set, "server-only");
+        return;
+    }
+    set_state(set, "backprojecting");
+    let p = match parse_proposal(&result, mesh) {
+        Ok(p) => p,
+        Err(e) => return fail(set, &e),
+    };
+    let mut images = Vec::new();
+    for f in &p.files {
+        add_thumb(set, &scene, &edit, f);
+        let bytes = match fetch_bytes(&file_path(&scene, &edit, f)).await {
+            Ok(b) => b,
+            Err(e) => return fail(set, &format!("fetching {f}: {e}")),
+        };
+        match zeroscene_core::texturing::decode_view_image(&bytes) {
+            Ok(i) => images.push(i),
+            Err(e) => return fail(set, &format!("{f}: {e}")),
+        }
+    }
+    let started = js_sys::Date::now();
+    let page = match crate::texture_preview::backproject_views(&p.mesh, &p.views, &images, p.texture_size, &p.config).await {
+        Ok(r) => r,
+        Err(e) => return fail(set, &e),
+    };
+    let gpu_ms = js_sys::Date::now() - started;
+    let server = match fetch_bytes(&file_path(&scene, &edit, &p.server_base_color)).await.map_err(|e| e.to_string()).and_then(|b| zeroscene_core::texturing::decode_view_image(&b)) {
+        Ok(i) => i,
+        Err(e) => return fail(set, &format!("fetching the server's base colour: {e}")),
+    };
+    let psnr = page.psnr_against(&server);
+    let mut mesh = p.mesh;
+    mesh.material.base_color_texture = Some(page.base_color);
+    if let Err(e) = viewport::set_asset_mesh(&object, mesh) {
+        return fail(set, &e);
+    }
+    dom::set_body_attribute("data-texture-psnr", &psnr.map(|v| format!("{v:.2}")).unwrap_or_default());
+    dom::set_body_attribute("data-texture-seen", &format!("{:.4}", page.seen_fraction));
+    dom::set_body_attribute("data-texture-gpu-ms", &format!("{gpu_ms:.0}"));
+    set.update(|s| {
+        s.psnr = psnr;
+        s.seen = Some(page.seen_fraction);
+        s.message = format!("back-projected {} views on this page's GPU in {:.0} ms", p.views.len(), gpu_ms);
+    });
+    set_state(set, "preview");
+}
+
+async fn generate(scene: String, object: String, body: serde_json::Value, set: WriteSignal<EditState>) {
+    dom::set_body_attribute("data-texture-error", "");
+    dom::set_body_attribute("data-texture-views", "0");
+    dom::set_body_attribute("data-texture-psnr", "");
+    dom::set_body_attribute("data-texture-events", "0");
+    EVENTS_SEEN.with(|n| n.set(0));
+    set.set(EditState { state: "posting".to_owned(), object: Some(object.clone()), ..Default::default() });
+    set_state(set, "posting");
+    let posted = match fetch_json("POST", &format!("/scenes/{scene}/objects/{object}/texture"), Some(&body)).await {
+        Ok(v) => v,
+        Err(e) => return fail(set, &e.to_string()),
+    };
+    let Some(edit) = posted.get("edit").and_then(|e| e.as_str()).map(str::to_owned) else {
+        return fail(set, "the server's answer has no edit id");
+    };
+    dom::set_body_attribute("data-texture-edit", &edit);
+    set.update(|s| s.edit = Some(edit.clone()));
+    set_state(set, "generating");
+    let done = std::rc::Rc::new(std::cell::Cell::new(false));
+    listen_edit_events(&scene, &edit, set, done.clone());
+    let result = wait_for_edit(&scene, &edit, set).await;
+    done.set(true);
+    match result {
+        Ok(r) => preview(scene, edit, object, r, set).await,
+        Err(e) => fail(set, &e),
+    }
+}
+
+/// Reloads `object` from the server's current `scene.glb` into the viewport.
+async fn reload_asset(scene: &str, object: &str) -> Result<(), String> {
+    let bytes = api::scene_glb(scene).await.map_err(|e| e.to_string())?;
+    let s = zeroscene_core::gltf_io::import_scene_glb(&bytes).map_err(|e| e.to_string())?;
+    let a = s.assets.into_iter().find(|a| a.id == object).ok_or_else(|| format!("{object} is not in the updated scene"))?;
+    viewport::set_asset_mesh(object, a.mesh)
+}
+
+async fn decide(scene: String, state: EditState, accept: bool, original: Option<Mesh>, set: WriteSignal<EditState>) {
+    let (Some(edit), Some(object)) = (state.edit, state.object) else { return };
+    set_state(set, if accept { "accepting" } else { "reverting" });
+    let action = if accept { "accept" } else { "revert" };
+    if let Err(e) = fetch_json("POST", &format!("/scenes/{scene}/edits/{edit}/{action}"), None).await {
+        return fail(set, &format!("{action}: {e}"));
+    }
+    let was_accepted = state.state == "accepted";
+    let reloaded = if accept || was_accepted {
+        reload_asset(&scene, &object).await
+    } else {
+        original.map_or(Ok(()), |m| viewport::set_asset_mesh(&object, m))
+    };
+    if let Err(e) = reloaded {
+        return fail(set, &format!("reloading {object}: {e}"));
+    }
+    set_state(set, if accept { "accepted" } else { "reverted" });
+}
+
+fn number(input: &NodeRef<html::Input>) -> Option<u64> {
+    input.get().and_then(|i| i.value().trim().parse::<u64>().ok())
+}
+
+/// The texture panel of the selected asset.
+#[component]
+pub fn TexturePanel(
+    /// The viewport's scene state.
+    info: ReadSignal<Option<SceneInfo>>,
+    /// The server scene the viewer shows (`None` for a GLB opened from disk).
+    scene_id: Signal<Option<String>>,
+) -> impl IntoView {
+    let (edit, set_edit) = signal(EditState { state: "idle".to_owned(), ..Default::default() });
+    // The asset's mesh before the preview replaced it (for revert).
+    let original = StoredValue::new_local(None::<(String, Mesh)>);
+    dom::set_body_attribute("data-texture-state", "idle");
+    let prompt_ref = NodeRef::<html::Input>::new();
+    let views_ref = NodeRef::<html::Input>::new();
+    let size_ref = NodeRef::<html::Input>::new();
+    let seed_ref = NodeRef::<html::Input>::new();
+    let selected = move || info.get().and_then(|i| i.selected);
+    let busy = move || matches!(edit.get().state.as_str(), "posting" | "generating" | "backprojecting" | "accepting" | "reverting");
+    let on_generate = move |e: web_sys::SubmitEvent| {
+        e.prevent_default();
+        let (Some(scene), Some(object)) = (scene_id.get_untracked(), info.get_untracked().and_then(|i| i.selected)) else { return };
+        let prompt = prompt_ref.get().map(|i| i.value()).unwrap_or_default();
+        if prompt.trim().is_empty() {
+            return fail(set_edit, "type a prompt first, e.g. \"dark oak wood\"");
+        }
+        let mut body = serde_json::json!({ "prompt": prompt.trim(), "seed": number(&seed_ref).unwrap_or(0) });
+        if let Some(n) = number(&views_ref) {
+            body["views"] = n.into();
+        }
+        if let Some(n) = number(&size_ref) {
+            body["texture_size"] = n.into();
+        }
+        original.set_value(viewport::asset_mesh(&object).map(|m| (object.clone(), m)));
+        wasm_bindgen_futures::spawn_local(generate(scene, object, body, set_edit));
+    };
+    let decide_click = move |accept: bool| {
+        let Some(scene) = scene_id.get_untracked() else { return };
+        let state = edit.get_untracked();
+        let orig = original.get_value().filter(|(id, _)| Some(id) == state.object.as_ref()).map(|(_, m)| m);
+        wasm_bindgen_futures::spawn_local(decide(scene, state, accept, orig, set_edit));
+    };
+    let decided = move || matches!(edit.get().state.as_str(), "preview" | "server-only" | "accepted");
+    view! {
+        <Show when=move || info.get().is_some()>
+            <section class="section" id="texture-panel">
+                <h2>"Texture"</h2>
+                <Show
+                    when=move || scene_id.get().is_some()
+                    fallback=|| view! { <p class="hint">"Texture edits run on the server: generate a scene from a photo first."</p> }
+                >
+                    <Show
+                        when=move || selected().is_some()
+                        fallback=|| view! { <p class="hint">"Select an asset to restyle it from a prompt."</p> }
+                    >
+                        <form id="texture-form" on:submit=on_generate>
+                            <input id="texture-prompt" type="text" placeholder="e.g. red marble, dark oak wood" node_ref=prompt_ref />
+                            <details class="more">
+                                <summary>"views, size…"</summary>
+                                <label>"Views (1-10) " <input id="texture-views" type="number" min="1" max="10" placeholder="10" node_ref=views_ref /></label>
+                                <label>"Texture size " <input id="texture-size" type="number" min="64" max="4096" placeholder="2048" node_ref=size_ref /></label>
+                                <label>"Seed " <input id="texture-seed" type="number" min="0" placeholder="0" node_ref=seed_ref /></label>
+                            </details>
+                            <button id="texture-generate" type="submit" disabled=busy>"Generate texture"</button>
+                        </form>
+                    </Show>
+                    <Show when=move || edit.get().state != "idle">
+                        <p class="hint" id="texture-status">
+                            <b>{move || edit.get().state}</b> " " {move || edit.get().message}
+                        </p>
+                        <div class="thumbs" id="texture-thumbs">
+                            <For each=move || edit.get().thumbs key=|t| t.file.clone() let:t>
+                                <img class="thumb" data-file=t.file.clone() src=t.url.clone() alt=t.file.clone() width="64" height="64" />
+                            </For>
+                        </div>
+                        <Show when=move || edit.get().psnr.is_some()>
+                            <p id="texture-psnr">
+                                "Page vs. server texture: "
+                                {move || edit.get().psnr.map(|p| format!("{p:.1} dB PSNR")).unwrap_or_default()}
+                                {move || edit.get().seen.map(|s| format!(" over the {:.0} % of texels the views see", 100.0 * s)).unwrap_or_default()}
+                            </p>
+                        </Show>
+                        <Show when=move || edit.get().error.is_some()>
+                            <p class="error" id="texture-error">{move || edit.get().error.unwrap_or_default()}</p>
+                        </Show>
+                        <div class="row">
+                            <button id="texture-accept" type="button" disabled=move || !matches!(edit.get().state.as_str(), "preview" | "server-only") on:click=move |_| decide_click(true)>"Accept"</button>
+                            <button id="texture-revert" type="button" disabled=move || !decided() on:click=move |_| decide_click(false)>"Revert"</button>
+                        </div>
+                    </Show>
+                </Show>
+            </section>
+        </Show>
+    }
+}

@@ -1,0 +1,165 @@
+// Texture editing in headless Chromium with WebGPU (SwiftShader; the flags of app_flow.mjs):
+// upload a real photo, select an object, type a prompt, watch the view thumbnails arrive, wait
+// for the page's own GPU back-projection preview, compare screenshots before and after, accept,
+// and download the scene GLB from the page. Prints one JSON line with what it saw; used by
+// tests/tests/browser_texture.rs, which makes the assertions.
+//
+//   node texture_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
+//                         --prompt=TEXT [--views=N] [--texture-size=N] [--timeout-ms=N]
+import { chromium } from "playwright-core";
+import { writeFile } from "node:fs/promises";
+import path from "node:path";
+
+const [url, outDir, ...rest] = process.argv.slice(2);
+if (!url || !outDir) {
+  console.error("usage: node texture_flow.mjs URL OUT_DIR --photo=P [--depth=D --depth-scale=S] [--intrinsics=K] --prompt=TEXT");
+  process.exit(2);
+}
+const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split(/=(.*)/s).slice(0, 2)));
+const timeoutMs = Number(opt["timeout-ms"] ?? 240000);
+const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
+const args = [
+  "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
+  "--enable-unsafe-webgpu",
+  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
+  "--use-vulkan=swiftshader", "--use-angle=vulkan", "--use-webgpu-adapter=swiftshader",
+];
+
+const result = { console: [] };
+const body = (page) => page.evaluate(() => ({ ...document.body.dataset }));
+
+async function settle(page) {
+  const frames = () => page.evaluate(() => Number(document.body.dataset.framesRendered ?? 0));
+  const deadline = Date.now() + 30000;
+  for (let last = await frames(); ; ) {
+    await page.waitForTimeout(300);
+    const now = await frames();
+    if (now === last) break;
+    if (Date.now() > deadline) throw new Error("frames never settled");
+    last = now;
+  }
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+}
+
+async function waitState(page, states, ms) {
+  const deadline = Date.now() + ms;
+  for (;;) {
+    const b = await body(page);
+    if (states.includes(b.textureState)) return b;
+    if (b.textureState === "failed") throw new Error(`texture edit failed: ${b.textureError}`);
+    if (Date.now() > deadline) throw new Error(`texture state ${b.textureState} after ${ms} ms, waiting for ${states}`);
+    await page.waitForTimeout(100);
+  }
+}
+
+// Mean RGB of `after` and `before` over the pixels that differ between them by more than 24 in
+// some channel (the asset whose texture changed), sampled every 2 px.
+async function changedPixels(page, before, after) {
+  return await page.evaluate(async ({ a, b }) => {
+    const decode = async (b64) => {
+      const img = new Image();
+      img.src = "data:image/png;base64," + b64;
+      await img.decode();
+      const c = document.createElement("canvas");
+      c.width = img.width;
+      c.height = img.height;
+      const g = c.getContext("2d");
+      g.drawImage(img, 0, 0);
+      return { w: c.width, h: c.height, d: g.getImageData(0, 0, c.width, c.height).data };
+    };
+    const [x, y] = [await decode(a), await decode(b)];
+    let n = 0, total = 0;
+    const sa = [0, 0, 0], sb = [0, 0, 0];
+    for (let j = 0; j < Math.min(x.h, y.h); j += 2) {
+      for (let i = 0; i < Math.min(x.w, y.w); i += 2) {
+        total++;
+        const k = 4 * (j * x.w + i);
+        let diff = 0;
+        for (let c = 0; c < 3; c++) diff = Math.max(diff, Math.abs(x.d[k + c] - y.d[k + c]));
+        if (diff > 24) {
+          n++;
+          for (let c = 0; c < 3; c++) { sa[c] += x.d[k + c]; sb[c] += y.d[k + c]; }
+        }
+      }
+    }
+    return { changed: n, fraction: n / total, before: sa.map((v) => v / Math.max(n, 1)), after: sb.map((v) => v / Math.max(n, 1)) };
+  }, { a: before.toString("base64"), b: after.toString("base64") });
+}
+
+const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+try {
+  const page = await browser.newPage({ viewport: { width: 1100, height: 760 }, deviceScaleFactor: 1, acceptDownloads: true });
+  page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
+  page.on("pageerror", (e) => result.console.push(`pageerror: ${e.message}`));
+  await page.goto(url, { waitUntil: "load", timeout: 60000 });
+  await page.waitForFunction(() => document.body.dataset.appState === "ready" && Number(document.body.dataset.framesRendered ?? 0) >= 1, null, { timeout: 90000, polling: 100 });
+
+  // 1. Upload the photo with its depth map and intrinsics; wait for the scene.
+  await page.setInputFiles("#photo-input", opt.photo);
+  await page.click("#upload-form details summary");
+  if (opt.depth) await page.setInputFiles("#depth-input", opt.depth);
+  if (opt["depth-scale"]) await page.fill("#depth-scale", opt["depth-scale"]);
+  if (opt.intrinsics) await page.fill("#intrinsics", opt.intrinsics);
+  await page.click("#upload-form details summary");
+  await page.click("#upload-button");
+  await page.waitForFunction(() => ["loaded", "failed", "cancelled"].includes(document.body.dataset.sceneState), null, { timeout: timeoutMs, polling: 200 });
+  let b = await body(page);
+  result.scene = { state: b.sceneState, error: b.sceneError ?? null, id: b.sceneId ?? null, assetCount: Number(b.assetCount ?? -1) };
+  if (b.sceneState !== "loaded") throw new Error(`the scene did not load: ${b.sceneState} ${b.sceneError}`);
+
+  // 2. Select the first object in the outliner and frame it.
+  const objects = await page.$$eval("#outliner li[data-asset]", (lis) => lis.map((li) => li.dataset.asset).filter((id) => id.startsWith("object-")));
+  if (objects.length === 0) throw new Error("the scene has no object to texture");
+  result.object = opt.object ?? objects[0];
+  await page.click(`#outliner li[data-asset="${result.object}"] .asset-name`);
+  await page.waitForFunction((id) => document.body.dataset.selectedAsset === id, result.object, { timeout: 10000, polling: 100 });
+  await page.keyboard.press("f");
+  await settle(page);
+  const before = await page.locator("#viewport").screenshot({ path: path.join(outDir, "before.png") });
+
+  // 3. Prompt, generate; the thumbnails arrive while the edit runs.
+  await page.fill("#texture-prompt", opt.prompt);
+  await page.click("#texture-form details summary");
+  if (opt.views) await page.fill("#texture-views", opt.views);
+  if (opt["texture-size"]) await page.fill("#texture-size", opt["texture-size"]);
+  await page.click("#texture-form details summary");
+  const t0 = Date.now();
+  await page.click("#texture-generate");
+  result.thumbsWhileGenerating = 0;
+  const deadline = Date.now() + timeoutMs;
+  for (;;) {
+    b = await body(page);
+    if (b.textureState === "generating") result.thumbsWhileGenerating = Math.max(result.thumbsWhileGenerating, Number(b.textureViews ?? 0));
+    result.sse = { events: Number(b.textureEvents ?? 0), state: b.textureSse ?? null };
+    if (["preview", "server-only", "failed"].includes(b.textureState)) break;
+    if (Date.now() > deadline) throw new Error(`no preview within ${timeoutMs} ms (state ${b.textureState})`);
+    await page.waitForTimeout(100);
+  }
+  result.editMs = Date.now() - t0;
+  result.preview = { state: b.textureState, error: b.textureError ?? null, edit: b.textureEdit ?? null, views: Number(b.textureViews ?? 0), psnr: b.texturePsnr ? Number(b.texturePsnr) : null, seen: b.textureSeen ? Number(b.textureSeen) : null, gpuMs: Number(b.textureGpuMs ?? -1) };
+  if (b.textureState !== "preview") throw new Error(`no in-page preview: ${b.textureState} ${b.textureError ?? ""}`);
+  result.thumbnails = await page.$$eval("#texture-thumbs img", (imgs) => imgs.map((i) => ({ file: i.dataset.file, loaded: i.complete && i.naturalWidth > 0 })));
+  result.psnrText = await page.textContent("#texture-psnr").catch(() => null);
+  await settle(page);
+  const after = await page.locator("#viewport").screenshot({ path: path.join(outDir, "preview.png") });
+  result.previewPixels = await changedPixels(page, before, after);
+  await page.locator("#texture-panel").screenshot({ path: path.join(outDir, "panel.png") });
+
+  // 4. Accept; the asset is reloaded from the server's updated scene; download the scene.
+  await page.click("#texture-accept");
+  await waitState(page, ["accepted"], 60000);
+  await settle(page);
+  const accepted = await page.locator("#viewport").screenshot({ path: path.join(outDir, "accepted.png") });
+  result.acceptedPixels = await changedPixels(page, before, accepted);
+  const [download] = await Promise.all([page.waitForEvent("download", { timeout: 20000 }), page.click("#download-scene")]);
+  result.download = path.join(outDir, "textured-scene.glb");
+  await download.saveAs(result.download);
+  result.sceneId = (await body(page)).sceneId;
+} catch (e) {
+  result.error = String(e && e.message ? e.message : e);
+} finally {
+  await browser.close();
+}
+await writeFile(path.join(outDir, "texture_flow.json"), JSON.stringify(result, null, 1));
+console.log(JSON.stringify(result));
+process.exit(result.error ? 1 : 0);

@@ -1,0 +1,211 @@
+//! Texture editing end to end in the browser (issue 8): the real server (`zeroscene serve`,
+//! embedded roles: procedural prompt materials), headless Chromium with WebGPU on SwiftShader
+//! driven by `tests/browser/texture_flow.mjs`.
+//!
+//! 1. The YCB-V frame (`000001-color.png` + depth + K from `000001-gt.json`) is uploaded through
+//!    the page and the scene loads; the first object is selected in the outliner.
+//! 2. The prompt "red marble" (4 views, 512² texture) is sent with the texture panel; view
+//!    thumbnails appear from the `edit` events while the edit runs, one per view.
+//! 3. The page fetches `mesh.glb` and the views and back-projects them on its own WebGPU device;
+//!    the preview changes the asset's pixels towards red (screenshots before / after), and the
+//!    page's texture matches the server's `base_color.png` over the texels the views see with a
+//!    PSNR of at least [`MIN_PAGE_VS_SERVER_PSNR_DB`].
+//! 4. Accept: the scene GLB downloaded from the page and the server's `scene.glb` pass the
+//!    Khronos validator, and the object's material has base colour, metallic-roughness and
+//!    normal textures.
+//!
+//! Requires what `browser_app.rs` requires (web build, server binary, npm packages, Chromium,
+//! eval data).
+
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use zeroscene_core::gltf_io::import_scene_glb;
+use zeroscene_tests::{eval_data_dir, node_script, workspace_root, TempDir};
+
+/// Page-vs-server PSNR floor (dB) over seen texels. Both back-project the same views with the
+/// same kernels' maths; they differ by the server's super-resolution step (its views are
+/// upscaled 2x before back-projection) and GPU vs. CPU rasterisation at texel borders.
+const MIN_PAGE_VS_SERVER_PSNR_DB: f64 = 30.0;
+const VIEWS: usize = 4;
+
+struct Server {
+    child: Child,
+    url: String,
+    port: u16,
+    _data_dir: TempDir,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// GET over plain HTTP/1.1; returns status line and body bytes.
+fn http_get(port: u16, path: &str) -> Option<(String, Vec<u8>)> {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(20))).ok()?;
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
+    let mut response = Vec::new();
+    stream.read_to_end(&mut response).ok()?;
+    let split = response.windows(4).position(|w| w == b"\r\n\r\n")?;
+    let head = String::from_utf8_lossy(&response[..split]).into_owned();
+    let mut body = response[split + 4..].to_vec();
+    if head.to_ascii_lowercase().contains("transfer-encoding: chunked") {
+        body = dechunk(&body);
+    }
+    Some((head, body))
+}
+
+fn dechunk(mut data: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    while let Some(line_end) = data.windows(2).position(|w| w == b"\r\n") {
+        let size = usize::from_str_radix(String::from_utf8_lossy(&data[..line_end]).trim(), 16).unwrap_or(0);
+        if size == 0 {
+            break;
+        }
+        let start = line_end + 2;
+        out.extend_from_slice(&data[start..(start + size).min(data.len())]);
+        data = &data[(start + size + 2).min(data.len())..];
+    }
+    out
+}
+
+fn start_server() -> Server {
+    let root = workspace_root();
+    let web_dir = std::env::var("ZEROSCENE_WEB_DIR").map_or_else(|_| root.join("target/web"), PathBuf::from);
+    assert!(web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(), "the web build is missing: run `cargo xtask web`");
+    let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
+    assert!(bin.exists(), "the server binary is missing at {}: `cargo build -p zeroscene`", bin.display());
+    let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("free port").port();
+    let data_dir = TempDir::new("texture-e2e").expect("temp dir");
+    let child = Command::new(&bin)
+        .args(["serve", "--port", &port.to_string(), "--static-dir"])
+        .arg(&web_dir)
+        .arg("--data-dir")
+        .arg(data_dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
+    let server = Server { child, url: format!("http://127.0.0.1:{port}/"), port, _data_dir: data_dir };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while http_get(port, "/").is_none_or(|(h, _)| !h.starts_with("HTTP/1.1 200")) {
+        assert!(Instant::now() < deadline, "the server did not answer within 60 s");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    server
+}
+
+fn validate(path: &Path) {
+    let out = node_script("tests/js", &["gltf-validator"], "validate.mjs", &[path]).unwrap_or_else(|e| panic!("{e}"));
+    let report = out.json().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(report["numErrors"], 0, "{}: validator errors: {report:#}", path.display());
+    assert_eq!(out.code, Some(0), "{}: {}", path.display(), out.stderr);
+}
+
+/// The object's material in a scene GLB has all three PBR textures.
+fn assert_textured(glb: &[u8], object: &str, what: &str) {
+    let scene = import_scene_glb(glb).unwrap_or_else(|e| panic!("{what}: {e}"));
+    let a = scene.assets.iter().find(|a| a.id == object).unwrap_or_else(|| panic!("{what}: no {object}"));
+    let m = &a.mesh.material;
+    assert!(m.base_color_texture.is_some(), "{what}: {object} has no base colour texture");
+    assert!(m.metallic_roughness_texture.is_some(), "{what}: {object} has no metallic-roughness texture");
+    assert!(m.normal_texture.is_some(), "{what}: {object} has no normal texture");
+    assert_eq!(a.mesh.uvs.len(), a.mesh.positions.len(), "{what}: UVs");
+    let base = m.base_color_texture.as_ref().unwrap();
+    let mean = base.pixels.iter().fold([0f64; 3], |s, p| [s[0] + f64::from(p[0]), s[1] + f64::from(p[1]), s[2] + f64::from(p[2])]);
+    assert!(mean[0] > 1.2 * mean[1] && mean[0] > 1.2 * mean[2], "{what}: the accepted texture of a red prompt is not red: {mean:?}");
+}
+
+fn redness(rgb: &Value) -> f64 {
+    let c: Vec<f64> = rgb.as_array().expect("rgb").iter().map(|v| v.as_f64().unwrap_or(0.0)).collect();
+    c[0] - 0.5 * (c[1] + c[2])
+}
+
+#[test]
+fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
+    let eval = eval_data_dir().join("ycbv");
+    let gt: Value = serde_json::from_slice(&std::fs::read(eval.join("000001-gt.json")).expect("000001-gt.json")).expect("gt json");
+    let k = &gt["camera"]["K"];
+    let intrinsics = format!("{},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2]);
+    let depth_scale = gt["depth"]["meters_per_unit"].as_f64().expect("meters_per_unit").to_string();
+    let out_dir = workspace_root().join("target/browser-texture");
+    std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-texture");
+
+    let server = start_server();
+    let script_dir = workspace_root().join("tests/browser");
+    assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
+    let started = Instant::now();
+    let output = Command::new("node")
+        .arg(script_dir.join("texture_flow.mjs"))
+        .arg(&server.url)
+        .arg(&out_dir)
+        .arg(format!("--photo={}", eval.join("000001-color.png").display()))
+        .arg(format!("--depth={}", eval.join("000001-depth.png").display()))
+        .arg(format!("--depth-scale={depth_scale}"))
+        .arg(format!("--intrinsics={intrinsics}"))
+        .arg("--prompt=red marble")
+        .arg(format!("--views={VIEWS}"))
+        .arg("--texture-size=512")
+        .current_dir(&script_dir)
+        .output()
+        .expect("running node");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let r: Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
+        .unwrap_or_else(|e| panic!("texture_flow.mjs printed no JSON ({e}): {stdout}\n{}", String::from_utf8_lossy(&output.stderr)));
+    eprintln!("texture_flow ({:.1} s): {r}", started.elapsed().as_secs_f32());
+    assert!(output.status.success() && r.get("error").is_none(), "texture_flow.mjs failed: {r:#}");
+
+    // 1. Scene.
+    assert_eq!(r["scene"]["state"], "loaded", "{:#}", r["scene"]);
+    let object = r["object"].as_str().expect("object");
+    let scene_id = r["scene"]["id"].as_str().expect("scene id");
+
+    // 2. Thumbnails, one per view, while the edit runs.
+    assert!(r["thumbsWhileGenerating"].as_u64().unwrap_or(0) >= 1, "no view thumbnail appeared while the edit ran: {r:#}");
+    let thumbs = r["thumbnails"].as_array().expect("thumbnails");
+    let files: Vec<&str> = thumbs.iter().filter_map(|t| t["file"].as_str()).collect();
+    let expected: Vec<String> = (0..VIEWS).map(|k| format!("view-{k:02}.png")).collect();
+    assert_eq!(files, expected, "thumbnails");
+    assert!(thumbs.iter().all(|t| t["loaded"] == true), "a thumbnail did not load: {thumbs:?}");
+
+    // 3. The page's GPU preview.
+    let p = &r["preview"];
+    assert_eq!(p["state"], "preview", "{p:#}");
+    let psnr = p["psnr"].as_f64().expect("page-vs-server PSNR");
+    eprintln!("page vs server base colour: {psnr:.2} dB over {:.1} % seen texels; page GPU back-projection {} ms; edit {} ms", 100.0 * p["seen"].as_f64().unwrap_or(0.0), p["gpuMs"], r["editMs"]);
+    assert!(psnr >= MIN_PAGE_VS_SERVER_PSNR_DB, "the page's back-projection differs from the server's: {psnr:.2} dB < {MIN_PAGE_VS_SERVER_PSNR_DB} dB");
+    let page_seen = p["seen"].as_f64().unwrap_or(0.0);
+    assert!(page_seen > 0.5, "the views see too few texels: {p:#}");
+    let edit = p["edit"].as_str().expect("edit id");
+    let (head, row) = http_get(server.port, &format!("/api/scenes/{scene_id}/edits/{edit}")).expect("GET edit");
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+    let row: Value = serde_json::from_slice(&row).expect("edit json");
+    let server_seen = row.pointer("/result/metrics/seen_fraction").and_then(Value::as_f64).unwrap_or_else(|| panic!("no seen_fraction: {row:#}"));
+    assert!((page_seen - server_seen).abs() < 0.05, "the page sees {page_seen:.3} of the texels, the server {server_seen:.3}");
+    assert_eq!(row.pointer("/result/views").and_then(Value::as_array).map(Vec::len), Some(VIEWS), "{row:#}");
+    let px = &r["previewPixels"];
+    assert!(px["fraction"].as_f64().unwrap_or(0.0) > 0.005, "the preview changed no pixels: {px:#}");
+    let (before, after) = (redness(&px["before"]), redness(&px["after"]));
+    assert!(after > before + 10.0, "the red preview did not make the asset redder: redness {before:.1} -> {after:.1} ({px:#})");
+
+    // 4. Accepted: the page's download and the server's scene.glb.
+    let download = PathBuf::from(r["download"].as_str().expect("download"));
+    validate(&download);
+    assert_textured(&std::fs::read(&download).expect("read download"), object, "downloaded scene");
+    let (head, glb) = http_get(server.port, &format!("/api/scenes/{scene_id}/scene.glb")).expect("GET scene.glb");
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+    let server_glb = out_dir.join("server-scene.glb");
+    std::fs::write(&server_glb, &glb).expect("write");
+    validate(&server_glb);
+    assert_textured(&glb, object, "server scene.glb");
+}
