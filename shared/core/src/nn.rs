@@ -359,8 +359,19 @@ impl<const K: usize> ExactIndex<K> {
             }
         }
         let nv = nb.div_ceil(4);
-        let max_of = |d: &[f32; MAX_BATCH]| d[..nb].iter().fold(0.0f32, |m, &x| if x > m || x.is_nan() { x } else { m });
+        // Padding slots never bound the search (and are masked out of the scans).
+        for d in &mut best_d[nb..] {
+            *d = 0.0;
+        }
+        let max_of = |d: &[f32; MAX_BATCH]| {
+            let mut m = Vec4::ZERO;
+            for v in 0..nv {
+                m = m.max(Vec4::from_slice(&d[4 * v..4 * v + 4]));
+            }
+            m.max_element()
+        };
         let mut bound = max_of(&best_d);
+        let batch_mask: u32 = if nb == 32 { u32::MAX } else { (1u32 << nb) - 1 };
         let box_to_batch = |l: &[Vec<f32>; K], h: &[Vec<f32>; K], i: usize| {
             let mut d = 0.0f32;
             for k in 0..K {
@@ -379,7 +390,8 @@ impl<const K: usize> ExactIndex<K> {
                     continue;
                 }
                 // Distance from each query to the leaf's box, 4 queries at a time.
-                let mut d_q = [0.0f32; MAX_BATCH];
+                // The queries whose ball reaches the box, as a bit mask.
+                let mut reach = 0u32;
                 for v in 0..nv {
                     let mut acc = Vec4::ZERO;
                     for k in 0..K {
@@ -388,14 +400,14 @@ impl<const K: usize> ExactIndex<K> {
                         let t = (l - q).max(q - h).max(Vec4::ZERO);
                         acc += t * t;
                     }
-                    acc.write_to_slice(&mut d_q[4 * v..4 * v + 4]);
+                    reach |= acc.cmple(Vec4::from_slice(&best_d[4 * v..4 * v + 4])).bitmask() << (4 * v);
                 }
+                reach &= batch_mask;
                 let ids = &self.ids[leaf];
                 let mut improved = false;
-                for b in 0..nb {
-                    if d_q[b] > best_d[b] {
-                        continue;
-                    }
+                while reach != 0 {
+                    let b = reach.trailing_zeros() as usize;
+                    reach &= reach - 1;
                     // Squared distances to the leaf's points, 4 at a time: ((x^2 + y^2) + z^2),
                     // the same sum as `dist_sq`.
                     let q = &queries[b];
