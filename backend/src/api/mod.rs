@@ -220,7 +220,9 @@ async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Res
 
 async fn cancel_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, ApiError> {
     job_or_404(&state, &id)?;
-    let cancelled = state.jobs.cancel(&id)?;
+    // Cancelling edits waits for an edit being applied: off the async runtime.
+    let (jobs, scene) = (state.jobs.clone(), id.clone());
+    let cancelled = tokio::task::spawn_blocking(move || jobs.cancel(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))??;
     let row = job_or_404(&state, &id)?;
     Ok(Json(json!({ "id": id, "status": row.status, "cancelled": cancelled })))
 }
