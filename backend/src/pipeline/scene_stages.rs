@@ -345,6 +345,7 @@ pub struct BackgroundOutput {
 ///
 /// # Errors
 /// [`StageError`] when inpainting fails or no plane is found.
+#[allow(clippy::too_many_arguments)]
 pub fn background(
     photo: &Rgba8Image,
     depth: &GrayF32Image,
