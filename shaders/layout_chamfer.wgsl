@@ -4,7 +4,7 @@
 // below follows its `evaluate` and `Adam::step`. Dispatches:
 //   cs_transform    (once, before the first iteration) p_i = T + S R x_i, u_i = proj(p_i)
 //   then per iteration two dispatches:
-//   cs_nearest      one workgroup = 256 queries of one problem, either model points (nearest
+//   cs_nearest      one workgroup = QPW queries of one problem, either model points (nearest
 //                   target, 3D and 2D) or target points (nearest model point, 3D in the object
 //                   frame as the CPU reference, and 2D); each workgroup sums the gradient
 //                   contributions of its queries and writes one partial sum.
@@ -17,7 +17,7 @@
 // thread holds 4 queries (one per vec4 lane) so one tile read serves 4 queries. In the hot loop
 // a candidate c is ranked for a query q by |c|^2 - 2 q.c (= |q - c|^2 - |q|^2; 3 FMAs and a
 // min per pair in 3D, 2 FMAs and a min in 2D), in a frame centred on the candidates (target
-// centroid; the model is already centred), and only the best block of 32 candidates is kept;
+// centroid; the model is already centred), and only the best block of BLK candidates is kept;
 // that block is then rescanned with the difference formula |q - c|^2, which gives the reported
 // distance and picks the neighbour inside the block (the first of equal ones). Blocks are thus
 // ranked up to f32 rounding of the expanded form (about 4e-7 of the squared extent of the
@@ -26,11 +26,12 @@
 // contribution to the 7 parameter-gradient sums (dL/dT, torque, dL/dS x S) is summed per
 // workgroup and the partial sums per problem.
 
-const WG: u32 = 64u;
+const WG: u32 = 256u;
 // Queries per workgroup (WG threads x 4 lanes).
-const QPW: u32 = 256u;
+const QPW: u32 = 1024u;
 const TILE: u32 = 256u;
-const BLK: u32 = 32u;
+// Candidates per ranked block (written out as two runs of 8 in min8_3d / min8_2d).
+const BLK: u32 = 16u;
 // The norm given to padding and to model points behind the camera in the 2D candidate tiles.
 const FAR: f32 = 1e30;
 const HUGE: f32 = 3.4e38;
@@ -107,7 +108,8 @@ struct Contribution {
 // WebGPU's default.)
 @group(0) @binding(4) var<storage, read> targets: array<vec4<f32>>;
 // Posed model points [b * max_model + i]: xyz, w = 1 when in front of the camera; then (from
-// index problems x max_model) their projections (xy).
+// index problems x max_model) their projections (xy; z = 1 when in front of the camera, the
+// whole record 0 otherwise).
 @group(0) @binding(5) var<storage, read_write> posed: array<vec4<f32>>;
 // Partial gradient sums, one per cs_nearest workgroup: [b * groups + g], groups = model-point
 // groups then target-point groups.
@@ -141,6 +143,11 @@ fn centroid_uv(b: u32) -> vec2<f32> {
 
 fn posed_uv(k: u32) -> vec2<f32> {
     return posed[globals.sizes.x * globals.sizes.y + k].xy;
+}
+
+// The projection (xy) and 1 in z when the posed point is in front of the camera.
+fn posed_uv_record(k: u32) -> vec4<f32> {
+    return posed[globals.sizes.x * globals.sizes.y + k];
 }
 
 fn model_groups() -> u32 {
@@ -251,7 +258,7 @@ fn write_posed(b: u32, i: u32, r: mat3x3<f32>, s: f32, t: vec3<f32>) {
     let k = b * globals.sizes.y + i;
     if (p.z > globals.weights.z) {
         posed[k] = vec4<f32>(p, 1.0);
-        posed[globals.sizes.x * globals.sizes.y + k] = vec4<f32>(project(b, p), 0.0, 0.0);
+        posed[globals.sizes.x * globals.sizes.y + k] = vec4<f32>(project(b, p), 1.0, 0.0);
     } else {
         posed[k] = vec4<f32>(p, 0.0);
         posed[globals.sizes.x * globals.sizes.y + k] = vec4<f32>(0.0);
@@ -268,9 +275,11 @@ fn cs_transform(@builtin(global_invocation_id) id: vec3<u32>) {
     write_posed(b, i, rotation_of(b), scale_of(b), states[b].t_rho.xyz);
 }
 
-var<workgroup> tile3: array<vec4<f32>, TILE>;
-var<workgroup> tile2: array<vec4<f32>, TILE>;
-var<workgroup> red: array<Contribution, WG>;
+// Candidate tiles as blocks of BLK: the index inside a block is a constant in the hot loop
+// (no run-time clamp of every read).
+const NBLK: u32 = TILE / BLK;
+var<workgroup> tile3: array<array<vec4<f32>, BLK>, NBLK>;
+var<workgroup> tile2: array<array<vec4<f32>, BLK>, NBLK>;
 // Model points, target points, 1 when the 2D term is on (read by one thread, then made
 // workgroup-uniform).
 var<workgroup> wg_info: vec4<u32>;
@@ -279,9 +288,59 @@ fn zero_contribution() -> Contribution {
     return Contribution(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
 }
 
-// Rank: for 4 queries (vec4 lanes; qx, qy, qz = -2 x the centred query) against the tile's
-// candidates [0, count): per block of BLK the smallest |c|^2 - 2 q.c, and the first block that
-// holds the smallest so far. The 2D variant does the same on tile2 at the same time.
+fn add_contribution(a: Contribution, b: Contribution) -> Contribution {
+    return Contribution(a.g3 + b.g3, a.t3 + b.t3, a.g2 + b.g2, a.t2 + b.t2, a.extra + b.extra);
+}
+
+// The hot loop. Four queries per thread, one per vec4 lane; qx, qy, qz (ux, uy in 2D) are -2 x
+// the centred queries, a candidate record is (c, |c|^2), so the rank is |c|^2 - 2 q.c.
+// Written out by hand: loops are not unrolled by every driver (and wgpu bounds each loop).
+fn rank3(qx: vec4<f32>, qy: vec4<f32>, qz: vec4<f32>, a: vec4<f32>) -> vec4<f32> {
+    return fma(qx, vec4<f32>(a.x), fma(qy, vec4<f32>(a.y), fma(qz, vec4<f32>(a.z), vec4<f32>(a.w))));
+}
+
+fn rank2(ux: vec4<f32>, uy: vec4<f32>, e: vec4<f32>) -> vec4<f32> {
+    return fma(ux, vec4<f32>(e.x), fma(uy, vec4<f32>(e.y), vec4<f32>(e.z)));
+}
+
+// The smallest rank over the 8 candidates from tile3[bi][off] (off a constant).
+fn min8_3d(bi: u32, off: u32, qx: vec4<f32>, qy: vec4<f32>, qz: vec4<f32>) -> vec4<f32> {
+    let r0 = rank3(qx, qy, qz, tile3[bi][off]);
+    let r1 = rank3(qx, qy, qz, tile3[bi][off + 1u]);
+    let r2 = rank3(qx, qy, qz, tile3[bi][off + 2u]);
+    let r3 = rank3(qx, qy, qz, tile3[bi][off + 3u]);
+    let r4 = rank3(qx, qy, qz, tile3[bi][off + 4u]);
+    let r5 = rank3(qx, qy, qz, tile3[bi][off + 5u]);
+    let r6 = rank3(qx, qy, qz, tile3[bi][off + 6u]);
+    let r7 = rank3(qx, qy, qz, tile3[bi][off + 7u]);
+    return min(min(min(r0, r1), min(r2, r3)), min(min(r4, r5), min(r6, r7)));
+}
+
+// The smallest rank over the 8 candidates from tile2[bi][off] (off a constant).
+fn min8_2d(bi: u32, off: u32, ux: vec4<f32>, uy: vec4<f32>) -> vec4<f32> {
+    let r0 = rank2(ux, uy, tile2[bi][off]);
+    let r1 = rank2(ux, uy, tile2[bi][off + 1u]);
+    let r2 = rank2(ux, uy, tile2[bi][off + 2u]);
+    let r3 = rank2(ux, uy, tile2[bi][off + 3u]);
+    let r4 = rank2(ux, uy, tile2[bi][off + 4u]);
+    let r5 = rank2(ux, uy, tile2[bi][off + 5u]);
+    let r6 = rank2(ux, uy, tile2[bi][off + 6u]);
+    let r7 = rank2(ux, uy, tile2[bi][off + 7u]);
+    return min(min(min(r0, r1), min(r2, r3)), min(min(r4, r5), min(r6, r7)));
+}
+
+// BLOCK_MIN_BEGIN (BLK = 16)
+fn block_min_3d(bi: u32, qx: vec4<f32>, qy: vec4<f32>, qz: vec4<f32>) -> vec4<f32> {
+    return min(min8_3d(bi, 0u, qx, qy, qz), min8_3d(bi, 8u, qx, qy, qz));
+}
+
+fn block_min_2d(bi: u32, ux: vec4<f32>, uy: vec4<f32>) -> vec4<f32> {
+    return min(min8_2d(bi, 0u, ux, uy), min8_2d(bi, 8u, ux, uy));
+}
+// BLOCK_MIN_END
+
+// Per query lane: the smallest rank so far and the first block (of BLK = 16 candidates) that
+// holds it, for the 3D and the 2D search.
 struct Ranked {
     best3: vec4<f32>,
     blk3: vec4<u32>,
@@ -289,36 +348,147 @@ struct Ranked {
     blk2: vec4<u32>,
 };
 
-fn rank_tile_3d(r: ptr<function, Ranked>, start: u32, count: u32, qx: vec4<f32>, qy: vec4<f32>, qz: vec4<f32>) {
-    for (var s = 0u; s < count; s += BLK) {
-        var m = vec4<f32>(HUGE);
-        for (var c = 0u; c < BLK; c++) {
-            let a = tile3[s + c];
-            m = min(m, fma(qx, vec4<f32>(a.x), fma(qy, vec4<f32>(a.y), fma(qz, vec4<f32>(a.z), vec4<f32>(a.w)))));
+// Ranks the tile's candidates [0, count) (rounded up to whole blocks: the tile is padded).
+fn rank_tile_3d(r0: Ranked, start: u32, count: u32, qx: vec4<f32>, qy: vec4<f32>, qz: vec4<f32>) -> Ranked {
+    var r = r0;
+    for (var bi = 0u; bi * BLK < count; bi++) {
+        let m = block_min_3d(bi, qx, qy, qz);
+        let better = m < r.best3;
+        r.best3 = select(r.best3, m, better);
+        r.blk3 = select(r.blk3, vec4<u32>(start + bi * BLK), better);
+    }
+    return r;
+}
+
+fn rank_tile_3d_2d(r0: Ranked, start: u32, count: u32, qx: vec4<f32>, qy: vec4<f32>, qz: vec4<f32>, ux: vec4<f32>, uy: vec4<f32>) -> Ranked {
+    var r = r0;
+    for (var bi = 0u; bi * BLK < count; bi++) {
+        let m = block_min_3d(bi, qx, qy, qz);
+        let better = m < r.best3;
+        r.best3 = select(r.best3, m, better);
+        r.blk3 = select(r.blk3, vec4<u32>(start + bi * BLK), better);
+        let n = block_min_2d(bi, ux, uy);
+        let better2 = n < r.best2;
+        r.best2 = select(r.best2, n, better2);
+        r.blk2 = select(r.blk2, vec4<u32>(start + bi * BLK), better2);
+    }
+    return r;
+}
+
+// The exact nearest inside a block: squared distance and index (the first of equal ones).
+struct Nearest {
+    d2: f32,
+    index: u32,
+};
+
+fn closer_3d(best: Nearest, q: vec3<f32>, c: vec4<f32>, j: u32) -> Nearest {
+    let d = q - c.xyz;
+    let d2 = dot(d, d);
+    if (d2 < best.d2) {
+        return Nearest(d2, j);
+    }
+    return best;
+}
+
+fn closer_2d(best: Nearest, q: vec2<f32>, c: vec4<f32>, j: u32) -> Nearest {
+    let d = q - c.xy;
+    let d2 = dot(d, d);
+    if (d2 < best.d2) {
+        return Nearest(d2, j);
+    }
+    return best;
+}
+
+// Only candidates with c.z = 1 (posed model points in front of the camera).
+fn closer_2d_valid(best: Nearest, q: vec2<f32>, c: vec4<f32>, j: u32) -> Nearest {
+    let d = q - c.xy;
+    let d2 = dot(d, d);
+    if (c.z > 0.5 && d2 < best.d2) {
+        return Nearest(d2, j);
+    }
+    return best;
+}
+
+// Candidate records: 0 target points (camera frame), 1 target projections, 2 model points
+// (object frame), 3 posed model point projections of problem b.
+fn candidate(kind: u32, b: u32, j: u32) -> vec4<f32> {
+    switch kind {
+        case 0u: {
+            return targets[problems[b].counts.w + j];
         }
-        let better = m < (*r).best3;
-        (*r).best3 = select((*r).best3, m, better);
-        (*r).blk3 = select((*r).blk3, vec4<u32>(start + s), better);
+        case 1u: {
+            return targets[globals.schedule.w + problems[b].counts.w + j];
+        }
+        case 2u: {
+            return model_points[problems[b].counts.z + j];
+        }
+        default: {
+            return posed_uv_record(b * globals.sizes.y + j);
+        }
     }
 }
 
-fn rank_tile_3d_2d(r: ptr<function, Ranked>, start: u32, count: u32, qx: vec4<f32>, qy: vec4<f32>, qz: vec4<f32>, ux: vec4<f32>, uy: vec4<f32>) {
-    for (var s = 0u; s < count; s += BLK) {
-        var m = vec4<f32>(HUGE);
-        var n = vec4<f32>(HUGE);
-        for (var c = 0u; c < BLK; c++) {
-            let a = tile3[s + c];
-            m = min(m, fma(qx, vec4<f32>(a.x), fma(qy, vec4<f32>(a.y), fma(qz, vec4<f32>(a.z), vec4<f32>(a.w)))));
-            let e = tile2[s + c];
-            n = min(n, fma(ux, vec4<f32>(e.x), fma(uy, vec4<f32>(e.y), vec4<f32>(e.z))));
+// Rescans the block [s, s + BLK) of candidates (clamped to n; a repeated last candidate changes
+// nothing) for query q (3D kinds 0, 2; 2D kinds 1, 3).
+fn nearest_in_block(kind: u32, b: u32, q: vec3<f32>, s: u32, n: u32) -> Nearest {
+    var best = Nearest(HUGE, s);
+    let last = n - 1u;
+    for (var h = 0u; h < BLK; h += 4u) {
+        let j0 = min(s + h, last);
+        let j1 = min(s + h + 1u, last);
+        let j2 = min(s + h + 2u, last);
+        let j3 = min(s + h + 3u, last);
+        let c0 = candidate(kind, b, j0);
+        let c1 = candidate(kind, b, j1);
+        let c2 = candidate(kind, b, j2);
+        let c3 = candidate(kind, b, j3);
+        if (kind == 0u || kind == 2u) {
+            best = closer_3d(best, q, c0, j0);
+            best = closer_3d(best, q, c1, j1);
+            best = closer_3d(best, q, c2, j2);
+            best = closer_3d(best, q, c3, j3);
+        } else if (kind == 1u) {
+            best = closer_2d(best, q.xy, c0, j0);
+            best = closer_2d(best, q.xy, c1, j1);
+            best = closer_2d(best, q.xy, c2, j2);
+            best = closer_2d(best, q.xy, c3, j3);
+        } else {
+            best = closer_2d_valid(best, q.xy, c0, j0);
+            best = closer_2d_valid(best, q.xy, c1, j1);
+            best = closer_2d_valid(best, q.xy, c2, j2);
+            best = closer_2d_valid(best, q.xy, c3, j3);
         }
-        let better = m < (*r).best3;
-        (*r).best3 = select((*r).best3, m, better);
-        (*r).blk3 = select((*r).blk3, vec4<u32>(start + s), better);
-        let better2 = n < (*r).best2;
-        (*r).best2 = select((*r).best2, n, better2);
-        (*r).blk2 = select((*r).blk2, vec4<u32>(start + s), better2);
     }
+    return best;
+}
+
+// The contribution of model point i (query lane with best blocks blk3, blk2).
+fn finish_model_query(b: u32, i: u32, n_model: u32, n_target: u32, with_2d: bool, blk3: u32, blk2: u32) -> Contribution {
+    var c = zero_contribution();
+    if (i >= n_model) {
+        return c;
+    }
+    let t_off = problems[b].counts.w;
+    let t = states[b].t_rho.xyz;
+    let k = b * globals.sizes.y + i;
+    let pv = posed[k];
+    let p = pv.xyz;
+    let nn = nearest_in_block(0u, b, p, blk3, n_target);
+    let a = p - t;
+    let gv = (globals.weights.x * grad_factor(nn.d2) / f32(n_model)) * (p - target_3d(t_off + nn.index));
+    c.g3 = vec4<f32>(gv, dot(gv, a));
+    c.t3 = vec4<f32>(cross(a, gv), dist_value(nn.d2));
+    if (with_2d && pv.w > 0.5) {
+        let u = posed_uv(k);
+        let nn2 = nearest_in_block(1u, b, vec3<f32>(u, 0.0), blk2, n_target);
+        // Scaled by the number of points in front of the camera in cs_reduce_step.
+        let gu = (globals.weights.y * grad_factor(nn2.d2)) * (u - target_uv(t_off + nn2.index));
+        let g2 = pull_back(b, p, gu);
+        c.g2 = vec4<f32>(g2, dot(g2, a));
+        c.t2 = vec4<f32>(cross(a, g2), dist_value(nn2.d2));
+        c.extra = vec4<f32>(1.0, 0.0, 0.0, 0.0);
+    }
+    return c;
 }
 
 // Model point -> nearest target point (3D) and nearest projected target point (2D).
@@ -326,7 +496,7 @@ fn model_to_target(b: u32, g: u32, lid: u32, n_model: u32, n_target: u32, with_2
     let t_off = problems[b].counts.w;
     let c3 = centroid_3d(b);
     let c2 = centroid_uv(b);
-    let ids = vec4<u32>(g * QPW + lid) + vec4<u32>(0u, WG, 2u * WG, 3u * WG);
+    let ids = vec4<u32>(g * QPW + 4u * lid) + vec4<u32>(0u, 1u, 2u, 3u);
     let kk = vec4<u32>(b * globals.sizes.y) + min(ids, vec4<u32>(max(n_model, 1u) - 1u));
     let p0 = posed[kk.x].xyz - c3;
     let p1 = posed[kk.y].xyz - c3;
@@ -351,68 +521,59 @@ fn model_to_target(b: u32, g: u32, lid: u32, n_model: u32, n_target: u32, with_2
                 a = target_centred_3d(t_off + j);
                 e = target_centred_uv(t_off + j);
             }
-            tile3[l] = a;
-            tile2[l] = e;
+            tile3[l / BLK][l % BLK] = a;
+            tile2[l / BLK][l % BLK] = e;
         }
         workgroupBarrier();
         let count = min(TILE, n_target - start);
-        if (with_2d) {
-            rank_tile_3d_2d(&r, start, count, qx, qy, qz, ux, uy);
+        if (ids.x >= n_model) {
+            // No query of this thread is in range: only help load the tiles.
+        } else if (with_2d) {
+            r = rank_tile_3d_2d(r, start, count, qx, qy, qz, ux, uy);
         } else {
-            rank_tile_3d(&r, start, count, qx, qy, qz);
+            r = rank_tile_3d(r, start, count, qx, qy, qz);
         }
         workgroupBarrier();
     }
-    var acc = zero_contribution();
-    let t = states[b].t_rho.xyz;
-    let l1 = globals.weights.x;
-    let l2 = globals.weights.y;
-    for (var lane = 0u; lane < 4u; lane++) {
-        let i = ids[lane];
-        if (i >= n_model) {
-            continue;
-        }
-        let k = b * globals.sizes.y + i;
-        let pv = posed[k];
-        let p = pv.xyz;
-        // The exact nearest target inside the best block.
-        let s3 = r.blk3[lane];
-        var bd = HUGE;
-        var bj = s3;
-        for (var j = s3; j < min(s3 + BLK, n_target); j++) {
-            let d = p - target_3d(t_off + j);
-            let d2 = dot(d, d);
-            if (d2 < bd) {
-                bd = d2;
-                bj = j;
-            }
-        }
-        let a = p - t;
-        let gv = (l1 * grad_factor(bd) / f32(n_model)) * (p - target_3d(t_off + bj));
-        acc.g3 += vec4<f32>(gv, dot(gv, a));
-        acc.t3 += vec4<f32>(cross(a, gv), dist_value(bd));
-        if (with_2d && pv.w > 0.5) {
-            let u = posed_uv(k);
-            let s2 = r.blk2[lane];
-            var be = HUGE;
-            var bi = s2;
-            for (var j = s2; j < min(s2 + BLK, n_target); j++) {
-                let e = u - target_uv(t_off + j);
-                let e2 = dot(e, e);
-                if (e2 < be) {
-                    be = e2;
-                    bi = j;
-                }
-            }
-            // Scaled by the number of points in front of the camera in cs_reduce_step.
-            let gu = (l2 * grad_factor(be)) * (u - target_uv(t_off + bi));
-            let g2 = pull_back(b, p, gu);
-            acc.g2 += vec4<f32>(g2, dot(g2, a));
-            acc.t2 += vec4<f32>(cross(a, g2), dist_value(be));
-            acc.extra.x += 1.0;
-        }
-    }
+    var acc = finish_model_query(b, ids.x, n_model, n_target, with_2d, r.blk3.x, r.blk2.x);
+    acc = add_contribution(acc, finish_model_query(b, ids.y, n_model, n_target, with_2d, r.blk3.y, r.blk2.y));
+    acc = add_contribution(acc, finish_model_query(b, ids.z, n_model, n_target, with_2d, r.blk3.z, r.blk2.z));
+    acc = add_contribution(acc, finish_model_query(b, ids.w, n_model, n_target, with_2d, r.blk3.w, r.blk2.w));
     return acc;
+}
+
+// The contribution of target point j (query lane with best blocks blk3, blk2 and best 2D rank
+// best2).
+fn finish_target_query(b: u32, j: u32, n_model: u32, n_target: u32, with_2d: bool, blk3: u32, blk2: u32, best2: f32, rot: mat3x3<f32>, s: f32) -> Contribution {
+    var c = zero_contribution();
+    if (j >= n_target) {
+        return c;
+    }
+    let t_off = problems[b].counts.w;
+    let base = b * globals.sizes.y;
+    let t = states[b].t_rho.xyz;
+    let q = target_3d(t_off + j);
+    let y = (1.0 / s) * ((q - t) * rot);
+    let nn = nearest_in_block(2u, b, y, blk3, n_model);
+    let d2 = s * s * nn.d2;
+    let p = posed[base + nn.index].xyz;
+    let a = p - t;
+    let gv = (globals.weights.x * grad_factor(d2) / f32(n_target)) * (p - q);
+    c.g3 = vec4<f32>(gv, dot(gv, a));
+    c.t3 = vec4<f32>(cross(a, gv), dist_value(d2));
+    // A best rank of FAR or more: no model point in front of the camera.
+    if (with_2d && best2 < 0.5 * FAR) {
+        let v = target_uv(t_off + j);
+        let nn2 = nearest_in_block(3u, b, vec3<f32>(v, 0.0), blk2, n_model);
+        let p2 = posed[base + nn2.index].xyz;
+        let a2 = p2 - t;
+        let gu = (globals.weights.y * grad_factor(nn2.d2) / f32(n_target)) * (posed_uv(base + nn2.index) - v);
+        let g2 = pull_back(b, p2, gu);
+        c.g2 = vec4<f32>(g2, dot(g2, a2));
+        c.t2 = vec4<f32>(cross(a2, g2), dist_value(nn2.d2));
+        c.extra = vec4<f32>(1.0, 0.0, 0.0, 0.0);
+    }
+    return c;
 }
 
 // Target point -> nearest model point: 3D in the object frame (y = R^T (q - T) / S against the
@@ -427,7 +588,7 @@ fn target_to_model(b: u32, g: u32, lid: u32, n_model: u32, n_target: u32, with_2
     let s = scale_of(b);
     let inv_s = 1.0 / s;
     let t = states[b].t_rho.xyz;
-    let ids = vec4<u32>(g * QPW + lid) + vec4<u32>(0u, WG, 2u * WG, 3u * WG);
+    let ids = vec4<u32>(g * QPW + 4u * lid) + vec4<u32>(0u, 1u, 2u, 3u);
     let jj = vec4<u32>(t_off) + min(ids, vec4<u32>(max(n_target, 1u) - 1u));
     let y0 = inv_s * ((target_3d(jj.x) - t) * rot);
     let y1 = inv_s * ((target_3d(jj.y) - t) * rot);
@@ -450,81 +611,61 @@ fn target_to_model(b: u32, g: u32, lid: u32, n_model: u32, n_target: u32, with_2
             var e = vec4<f32>(0.0, 0.0, FAR, 0.0);
             if (i < n_model) {
                 a = model_points[m_off + i];
-                if (with_2d && posed[base + i].w > 0.5) {
-                    let u = posed_uv(base + i) - c2;
-                    e = vec4<f32>(u, dot(u, u), 0.0);
-                }
-            }
-            tile3[l] = a;
-            tile2[l] = e;
-        }
-        workgroupBarrier();
-        let count = min(TILE, n_model - start);
-        if (with_2d) {
-            rank_tile_3d_2d(&r, start, count, qx, qy, qz, ux, uy);
-        } else {
-            rank_tile_3d(&r, start, count, qx, qy, qz);
-        }
-        workgroupBarrier();
-    }
-    var acc = zero_contribution();
-    let l1 = globals.weights.x;
-    let l2 = globals.weights.y;
-    for (var lane = 0u; lane < 4u; lane++) {
-        let j = ids[lane];
-        if (j >= n_target) {
-            continue;
-        }
-        let q = target_3d(t_off + j);
-        let y = inv_s * ((q - t) * rot);
-        let s3 = r.blk3[lane];
-        var bd = HUGE;
-        var bi = s3;
-        for (var i = s3; i < min(s3 + BLK, n_model); i++) {
-            let d = y - model_points[m_off + i].xyz;
-            let d2 = dot(d, d);
-            if (d2 < bd) {
-                bd = d2;
-                bi = i;
-            }
-        }
-        let d2 = s * s * bd;
-        let p = posed[base + bi].xyz;
-        let a = p - t;
-        let gv = (l1 * grad_factor(d2) / f32(n_target)) * (p - q);
-        acc.g3 += vec4<f32>(gv, dot(gv, a));
-        acc.t3 += vec4<f32>(cross(a, gv), dist_value(d2));
-        // A best rank of FAR or more: no model point in front of the camera.
-        if (with_2d && r.best2[lane] < 0.5 * FAR) {
-            let v = target_uv(t_off + j);
-            let s2 = r.blk2[lane];
-            var be = HUGE;
-            var bm = s2;
-            for (var i = s2; i < min(s2 + BLK, n_model); i++) {
-                if (posed[base + i].w > 0.5) {
-                    let e = v - posed_uv(base + i);
-                    let e2 = dot(e, e);
-                    if (e2 < be) {
-                        be = e2;
-                        bm = i;
+                if (with_2d) {
+                    let ur = posed_uv_record(base + i);
+                    if (ur.z > 0.5) {
+                        let u = ur.xy - c2;
+                        e = vec4<f32>(u, dot(u, u), 0.0);
                     }
                 }
             }
-            let p2 = posed[base + bm].xyz;
-            let a2 = p2 - t;
-            let gu = (l2 * grad_factor(be) / f32(n_target)) * (posed_uv(base + bm) - v);
-            let g2 = pull_back(b, p2, gu);
-            acc.g2 += vec4<f32>(g2, dot(g2, a2));
-            acc.t2 += vec4<f32>(cross(a2, g2), dist_value(be));
-            acc.extra.x += 1.0;
+            tile3[l / BLK][l % BLK] = a;
+            tile2[l / BLK][l % BLK] = e;
         }
+        workgroupBarrier();
+        let count = min(TILE, n_model - start);
+        if (ids.x >= n_target) {
+            // No query of this thread is in range: only help load the tiles.
+        } else if (with_2d) {
+            r = rank_tile_3d_2d(r, start, count, qx, qy, qz, ux, uy);
+        } else {
+            r = rank_tile_3d(r, start, count, qx, qy, qz);
+        }
+        workgroupBarrier();
     }
+    var acc = finish_target_query(b, ids.x, n_model, n_target, with_2d, r.blk3.x, r.blk2.x, r.best2.x, rot, s);
+    acc = add_contribution(acc, finish_target_query(b, ids.y, n_model, n_target, with_2d, r.blk3.y, r.blk2.y, r.best2.y, rot, s));
+    acc = add_contribution(acc, finish_target_query(b, ids.z, n_model, n_target, with_2d, r.blk3.z, r.blk2.z, r.best2.z, rot, s));
+    acc = add_contribution(acc, finish_target_query(b, ids.w, n_model, n_target, with_2d, r.blk3.w, r.blk2.w, r.best2.w, rot, s));
     return acc;
+}
+
+struct Pair {
+    x: vec4<f32>,
+    y: vec4<f32>,
+};
+
+// The sums of x and of y over the workgroup (tree reduction in tile3 and tile2).
+fn sum_over_workgroup(lid: u32, x: vec4<f32>, y: vec4<f32>) -> Pair {
+    tile3[lid / BLK][lid % BLK] = x;
+    tile2[lid / BLK][lid % BLK] = y;
+    workgroupBarrier();
+    for (var stride = WG / 2u; stride > 0u; stride /= 2u) {
+        if (lid < stride) {
+            let o = lid + stride;
+            tile3[lid / BLK][lid % BLK] += tile3[o / BLK][o % BLK];
+            tile2[lid / BLK][lid % BLK] += tile2[o / BLK][o % BLK];
+        }
+        workgroupBarrier();
+    }
+    let r = Pair(tile3[0][0], tile2[0][0]);
+    workgroupBarrier();
+    return r;
 }
 
 // One workgroup = QPW queries of one problem: workgroups [0, model_groups()) take model points,
 // the rest target points; writes the workgroup's sum of contributions to partials.
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(256, 1, 1)
 fn cs_nearest(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let b = wg.y;
     let gm = model_groups();
@@ -538,20 +679,13 @@ fn cs_nearest(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_in
     } else {
         c = target_to_model(b, wg.x - gm, lid, info.x, info.y, info.z == 1u);
     }
-    red[lid] = c;
-    workgroupBarrier();
-    for (var stride = WG / 2u; stride > 0u; stride /= 2u) {
-        if (lid < stride) {
-            red[lid].g3 += red[lid + stride].g3;
-            red[lid].t3 += red[lid + stride].t3;
-            red[lid].g2 += red[lid + stride].g2;
-            red[lid].t2 += red[lid + stride].t2;
-            red[lid].extra += red[lid + stride].extra;
-        }
-        workgroupBarrier();
-    }
+    // Sum over the workgroup, two vec4 at a time, in the tile memory (free after the last
+    // tile's barrier; WG <= TILE), so that the workgroup stays within WebGPU's default 16 KiB.
+    let s3 = sum_over_workgroup(lid, c.g3, c.t3);
+    let s2 = sum_over_workgroup(lid, c.g2, c.t2);
+    let se = sum_over_workgroup(lid, c.extra, vec4<f32>(0.0));
     if (lid == 0u) {
-        partials[b * (gm + target_groups()) + wg.x] = red[0];
+        partials[b * (gm + target_groups()) + wg.x] = Contribution(s3.x, s3.y, s2.x, s2.y, se.x);
     }
 }
 
@@ -574,14 +708,10 @@ fn so3_left_jacobian(w: vec3<f32>) -> mat3x3<f32> {
 
 fn finite_or_zero(x: f32) -> f32 {
     // NaN fails every comparison; infinities exceed the largest f32.
-    if (abs(x) <= 3.4028235e38) {
+    if (abs(x) <= 0x1.fffffep+127f) { // f32::MAX exactly (Tint rejects 3.4028235e38 as beyond f32)
         return x;
     }
     return 0.0;
-}
-
-fn add_contribution(a: Contribution, b: Contribution) -> Contribution {
-    return Contribution(a.g3 + b.g3, a.t3 + b.t3, a.g2 + b.g2, a.t2 + b.t2, a.extra + b.extra);
 }
 
 var<workgroup> pose_r: mat3x3<f32>;
