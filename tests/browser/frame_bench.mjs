@@ -81,14 +81,20 @@ try {
   await dragFrames(page, cx, cy, 0, 0, 10); // warm-up (pipelines, buffers)
   await page.waitForTimeout(500);
   result.orbit = stats(await dragFrames(page, cx, cy, 3, 0, frames));
-  // Select what is under the centre, then drag it.
-  await page.mouse.click(box.x + cx, box.y + cy);
-  await page.waitForFunction(() => (document.body.dataset.selectedAsset ?? "") !== "", null, { timeout: 10000, polling: 50 }).catch(() => {});
+  // Select an asset by clicking (points spiralling out from the centre), then drag it.
+  let at = null;
+  for (let k = 0; k < 40 && !at; k++) {
+    const [x, y] = [cx + 8 * k * Math.cos(k * 2.4), cy + 8 * k * Math.sin(k * 2.4)];
+    await page.mouse.click(box.x + x, box.y + y);
+    await page.waitForFunction(() => document.body.dataset.pickMethod, null, { timeout: 5000, polling: 20 }).catch(() => {});
+    await page.waitForTimeout(150);
+    if ((await page.evaluate(() => document.body.dataset.selectedAsset ?? "")) !== "") at = [x, y];
+  }
   result.selected = await page.evaluate(() => document.body.dataset.selectedAsset ?? "");
   result.pickMethod = await page.evaluate(() => document.body.dataset.pickMethod ?? null);
-  if (result.selected) {
+  if (at) {
     await page.keyboard.press("w");
-    result.gizmo = stats(await dragFrames(page, cx, cy, 1, 0, frames));
+    result.gizmo = stats(await dragFrames(page, at[0], at[1], 1, 0, frames));
   }
 } catch (e) {
   result.error = String(e && e.message ? e.message : e);
