@@ -60,8 +60,8 @@ pub const BACKPROJECT: ShaderEntry = ShaderEntry {
     is_pipeline: true,
 };
 
-/// Layout optimisation (paper Sec. 3.1): compute entries `cs_transform`, `cs_model_to_target`,
-/// `cs_target_to_model`, `cs_reduce_step` (no render pipeline).
+/// Layout optimisation (paper Sec. 3.1): compute entries `cs_transform`, `cs_nearest`,
+/// `cs_reduce_step` (no render pipeline).
 pub const LAYOUT_CHAMFER: ShaderEntry = ShaderEntry {
     file_name: "layout_chamfer.wgsl",
     source: include_str!("../../../shaders/layout_chamfer.wgsl"),
