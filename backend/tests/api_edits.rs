@@ -247,6 +247,12 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     assert_eq!((row["kind"].as_str(), row["edit"].as_str()), (Some("layout"), Some(edit.as_str())));
     let events = edit_events(&client, &base, &id, &edit).await;
     check_event_shape(&events, "layout");
+    // The scene's own status events: its job, then running again for the edit and done at the
+    // end (the last event of the stream).
+    let all = parse_sse(&client.get(format!("{scenes}/events")).send().await.unwrap().text().await.unwrap());
+    let statuses: Vec<&str> = all.iter().filter(|e| e.event == "status").map(|e| e.data["status"].as_str().unwrap()).collect();
+    assert_eq!(statuses, ["queued", "running", "done", "running", "done"]);
+    assert_eq!((all.last().unwrap().event.as_str(), all.last().unwrap().data["status"].as_str()), ("status", Some("done")));
     assert!(events.iter().any(|e| e["stage"] == "layout" && e["implementation"].as_str().is_some_and(|i| i.starts_with("core:layout"))), "{events:?}");
     let after = wait_scene(&client, &base, &id, &["done"]).await;
     assert!(after["edits"].as_array().unwrap().iter().any(|e| e["edit"] == edit.as_str() && e["status"] == "done"));

@@ -440,6 +440,19 @@ fn append_event_tx(tx: &rusqlite::Transaction<'_>, id: &str, data: &serde_json::
     Ok(seq)
 }
 
+/// When the last active edit of a scene has ended: the scene's status event again (`done`), in
+/// the same transaction as the edit's last event, so a stream that ends there has seen it.
+fn status_if_idle_tx(tx: &rusqlite::Transaction<'_>, scene: &str) -> Result<(), StoreError> {
+    let active: i64 = tx.query_row("SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')", params![scene], |r| r.get(0))?;
+    let status: Option<String> = tx.query_row("SELECT status FROM jobs WHERE id = ?1", params![scene], |r| r.get(0)).optional()?;
+    if active == 0 {
+        if let Some(status) = status {
+            append_event_tx(tx, scene, &serde_json::json!({"type": "status", "status": status, "edits": "idle"}))?;
+        }
+    }
+    Ok(())
+}
+
 impl Store {
     /// Folder of an edit: `<job folder>/edits/<edit>`.
     ///
@@ -469,10 +482,18 @@ impl Store {
     /// [`StoreError`] on database failure.
     pub fn insert_edit(&self, id: &str, scene: &str, kind: &str, params: &serde_json::Value) -> Result<(), StoreError> {
         let now = now_ms();
-        self.conn()?.execute(
+        let mut conn = self.conn()?;
+        let tx = conn.transaction()?;
+        let active: i64 = tx.query_row("SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')", params![scene], |r| r.get(0))?;
+        tx.execute(
             "INSERT INTO edits (id, scene_id, kind, params, status, created_ms, updated_ms) VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?5)",
             params![id, scene, kind, serde_json::to_string(params)?, now],
         )?;
+        // The scene reads `running` while it has edits: say so on its stream when it starts.
+        if active == 0 {
+            append_event_tx(&tx, scene, &serde_json::json!({"type": "status", "status": "running", "edits": "active"}))?;
+        }
+        tx.commit()?;
         Ok(())
     }
 
@@ -549,6 +570,7 @@ impl Store {
         )?;
         if n > 0 {
             append_event_tx(&tx, scene, event)?;
+            status_if_idle_tx(&tx, scene)?;
         }
         tx.commit()?;
         Ok(n > 0)
@@ -582,6 +604,9 @@ impl Store {
         }
         if let Some(ev) = c.event {
             append_event_tx(&tx, scene, ev)?;
+        }
+        if c.edit.is_some_and(|e| e.1.is_terminal()) {
+            status_if_idle_tx(&tx, scene)?;
         }
         tx.commit()?;
         Ok(())
@@ -681,7 +706,9 @@ mod tests {
         assert_eq!(row.result.unwrap()["object"], "object-1");
         assert_eq!(store.get(&scene).unwrap().unwrap().document.unwrap()["n"], 2);
         assert_eq!(store.scene_state(&scene).unwrap().unwrap().labels_png, vec![1, 2, 3]);
-        assert_eq!(store.events_after(&scene, 0).unwrap().len(), 1);
+        // running (the scene got an edit), the edit's event, done (no edit left).
+        let events = store.events_after(&scene, 0).unwrap();
+        assert_eq!(events.iter().map(|e| e.data["status"].as_str().unwrap_or("edit").to_owned()).collect::<Vec<_>>(), ["running", "edit", "queued"]);
         assert!(!store.has_active_edits(&scene).unwrap());
         assert!(!store.cancel_edit(&edit, &scene, &serde_json::json!({})).unwrap());
         assert_eq!(store.edits_of(&scene).unwrap().len(), 1);
