@@ -177,6 +177,20 @@ try {
     await page.waitForFunction(() => ["saved", "failed"].includes(document.body.dataset.syncState) && Number(document.body.dataset.syncCount ?? 0) + (document.body.dataset.syncState === "failed" ? 1 : 0) >= 1, null, { timeout: 20000, polling: 100 });
     sb = await body(page);
     Object.assign(server, { poseAfterDrag: sb.selectedPose, syncState: sb.syncState, syncCount: Number(sb.syncCount ?? 0), syncError: sb.syncError ?? "" });
+    // The server's copy of an asset, read by the page (same origin).
+    const serverAsset = (id) => page.evaluate(async ({ scene, id }) => {
+      const doc = await (await fetch(`/api/scenes/${scene}`)).json();
+      const a = (doc.document?.scene?.assets ?? []).find((a) => a.id === id);
+      return a ? { id: a.id, camera_from_object: a.camera_from_object } : null;
+    }, { scene: result.upload.sceneId, id });
+    const waitSaved = (n) => page.waitForFunction((n) => document.body.dataset.syncState === "failed" || (document.body.dataset.syncState === "saved" && Number(document.body.dataset.syncCount ?? 0) >= n), n, { timeout: 20000, polling: 100 });
+    // Undo is saved too (a PATCH back to the old pose); redo moves it again.
+    await page.keyboard.press("Control+z");
+    await waitSaved(server.syncCount + 1);
+    server.afterUndo = { pose: (await body(page)).selectedPose, syncState: (await body(page)).syncState, server: await serverAsset(server.selected) };
+    await page.keyboard.press("Control+Shift+z");
+    await waitSaved(server.syncCount + 2);
+    server.afterRedo = { pose: (await body(page)).selectedPose, syncState: (await body(page)).syncState, server: await serverAsset(server.selected) };
     if (opt["add-box"]) {
       const [x0, y0, x1, y1] = opt["add-box"].split(",").map(Number);
       server.rowsBefore = await page.$$eval("#outliner li[data-asset]", (lis) => lis.map((li) => li.dataset.asset));
@@ -215,6 +229,16 @@ try {
     const [download] = await Promise.all([page.waitForEvent("download", { timeout: 20000 }), page.click("#download-scene")]);
     server.download = path.join(outDir, "server-scene.glb");
     await download.saveAs(server.download);
+    // Delete (after the download): the server removes the asset too.
+    const victim = (server.rowsAfter ?? []).find((r) => !(server.rowsBefore ?? []).includes(r));
+    if (victim) {
+      const before = Number((await body(page)).syncCount ?? 0);
+      await page.click(`#outliner li[data-asset="${victim}"] .asset-name`);
+      await page.waitForFunction((v) => document.body.dataset.selectedAsset === v, victim, { timeout: 10000, polling: 50 });
+      await page.keyboard.press("Delete");
+      await waitSaved(before + 1);
+      server.afterDelete = { deleted: victim, syncState: (await body(page)).syncState, assetCount: Number((await body(page)).assetCount), server: await serverAsset(victim) };
+    }
     if ((await body(page)).cameraView === "1") {
       await page.click("#camera-view");
       await settle(page);

@@ -14,7 +14,9 @@
 //!    it and the move is saved (`PATCH`): the server's document then holds the page's pose; a
 //!    box drawn on the photo (the first line of `000001-box.txt`) adds an instance through an
 //!    edit job, after which the outliner lists a new asset id; the downloaded scene GLB passes
-//!    the Khronos validator and three.js and holds the moved pose and the new asset.
+//!    the Khronos validator and three.js and holds the moved pose and the new asset; undo and
+//!    redo of the move are saved too (the server's pose follows both), and deleting the added
+//!    asset removes it from the server's document.
 //! 3. A scene GLB with known assets (written here with core `gltf_io::export_glb`) is opened in
 //!    the page; a click on a drawn pixel selects an asset (GPU-free ray picking against the
 //!    meshes), a 60 px drag in move mode along x changes only its x translation, Ctrl+Z restores
@@ -221,8 +223,10 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     let doc: Value = serde_json::from_str(doc.split("\r\n\r\n").nth(1).unwrap_or("")).expect("scene json");
     // The document is read after the whole flow: step 2b may have added assets since the upload.
     let rows = |k: &str| -> Vec<String> { r["server"][k].as_array().map(|a| a.iter().filter_map(Value::as_str).map(str::to_owned).collect()).unwrap_or_default() };
-    let added = rows("rowsAfter").into_iter().filter(|a| !rows("rowsBefore").contains(a)).count();
-    let server_assets = doc.pointer("/document/scene/assets").and_then(Value::as_array).map_or(0, Vec::len).saturating_sub(added);
+    let doc_ids: Vec<String> =
+        doc.pointer("/document/scene/assets").and_then(Value::as_array).map(|a| a.iter().filter_map(|x| x["id"].as_str()).map(str::to_owned).collect()).unwrap_or_default();
+    let still_added = rows("rowsAfter").into_iter().filter(|a| !rows("rowsBefore").contains(a) && doc_ids.contains(a)).count();
+    let server_assets = doc_ids.len().saturating_sub(still_added);
     assert_eq!(r["upload"]["assetCount"].as_u64(), Some(server_assets as u64), "the viewer shows a different number of assets than the server made");
     assert_eq!(r["outlinerRows"].as_array().map(Vec::len), Some(server_assets), "outliner rows");
     if server_assets > 0 {
@@ -261,6 +265,15 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
             (saved.translation - Vec3::new(after[0], after[1], after[2])).length() < 1e-4 && (saved.scale - after[7]).abs() < 1e-5,
             "the server's pose {saved:?} is not the page's {after:?}"
         );
+        // Undo and redo are saved as well.
+        let server_pose = |v: &Value| -> Similarity { serde_json::from_value(v["server"]["camera_from_object"].clone()).unwrap_or_else(|e| panic!("no server pose ({e}): {v:#}")) };
+        assert_eq!(s["afterUndo"]["syncState"], "saved", "{s:#}");
+        assert_eq!(pose(&s["afterUndo"]["pose"]), before, "undo must restore the exact pose");
+        let undone = server_pose(&s["afterUndo"]);
+        assert!((undone.translation - Vec3::new(before[0], before[1], before[2])).length() < 1e-4, "the server did not follow the undo: {undone:?} vs {before:?}");
+        assert_eq!(s["afterRedo"]["syncState"], "saved", "{s:#}");
+        let redone = server_pose(&s["afterRedo"]);
+        assert!((redone.translation - Vec3::new(after[0], after[1], after[2])).length() < 1e-4, "the server did not follow the redo: {redone:?} vs {after:?}");
         let add = &s["addEdit"];
         assert_eq!(add["state"], "done", "adding an instance from a box failed: {s:#}");
         let before_rows: Vec<&str> = s["rowsBefore"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
@@ -272,6 +285,12 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         assert!(new_rows.iter().all(|n| back.assets.iter().any(|a| a.id == *n)), "the download lacks the added asset {new_rows:?}");
         let moved = back.assets.iter().find(|a| a.id == selected).expect("the moved asset in the download").camera_from_object;
         assert!((moved.translation - saved.translation).length() < 1e-4, "downloaded pose {moved:?} vs saved {saved:?}");
+        // Deleting the added asset removed it on the server too.
+        let deleted = &s["afterDelete"];
+        assert_eq!(deleted["deleted"].as_str(), new_rows.first().copied(), "{s:#}");
+        assert_eq!(deleted["syncState"], "saved", "{deleted:#}");
+        assert!(deleted["server"].is_null(), "the server still has the deleted asset: {deleted:#}");
+        assert_eq!(deleted["assetCount"].as_u64(), Some(before_rows.len() as u64));
     }
 
     // 3. Editing.
