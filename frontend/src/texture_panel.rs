@@ -380,7 +380,8 @@ async fn decide(scene: String, state: EditState, accept: bool, original: Option<
     } else {
         original.map_or(Ok(()), |m| viewport::set_asset_mesh(&object, m))
     };
-    if let Err(e) = reloaded {
+    // Without WebGPU there is no viewer to update: the server's decision is all there is.
+    if let (Err(e), true) = (reloaded, viewport::gpu().is_some()) {
         return fail(set, &format!("reloading {object}: {e}"));
     }
     set_state(set, if accept { "accepted" } else { "reverted" });
