@@ -258,8 +258,15 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     assert!(after["edits"].as_array().unwrap().iter().any(|e| e["edit"] == edit.as_str() && e["status"] == "done"));
     // Layout moved the object back onto its points (away from the hand-set pose).
     assert!(!close(&asset(&after["document"], &first).unwrap()["camera_from_object"]["translation"], [0.05, -0.02, 1.3]));
-    let edit = post_edit(&client, format!("{scenes}/objects/{first}/stages/meshes"), None).await;
+    // `events_after` skips the history: the stream then starts with this edit.
+    let r: Value = client.post(format!("{scenes}/objects/{first}/stages/meshes")).send().await.unwrap().json().await.unwrap();
+    let (edit, seen) = (r["edit"].as_str().unwrap().to_owned(), r["events_after"].as_i64().unwrap());
     assert_eq!(wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await["status"], "done");
+    let tail = parse_sse(&client.get(format!("{scenes}/events?after={seen}")).send().await.unwrap().text().await.unwrap());
+    assert_eq!(tail.first().map(|e| (e.event.as_str(), e.data["status"].as_str())), Some(("status", Some("running"))), "{tail:?}");
+    assert!(tail.iter().all(|e| e.id.unwrap() > seen));
+    assert_eq!(tail[1].data["edit"], edit.as_str());
+    assert_eq!(tail.last().unwrap().data["status"], "done");
     let edit = post_edit(&client, format!("{scenes}/objects/{first}/stages/instances"), None).await;
     assert_eq!(wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await["status"], "done");
     // Stage refusals.

@@ -53,11 +53,12 @@ fn parse_json<T: serde::de::DeserializeOwned>(body: &Bytes) -> Result<T, ApiErro
 }
 
 fn submit(state: &AppState, id: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<(StatusCode, Json<Value>), ApiError> {
-    let edit = state.jobs.submit_edit(id, request, upload).map_err(|e| match e {
+    let (edit, after) = state.jobs.submit_edit_after(id, request, upload).map_err(|e| match e {
         SubmitError::QueueFull(n) => ApiError::QueueFull(n),
         SubmitError::Store(s) => ApiError::Store(s),
     })?;
-    Ok((StatusCode::ACCEPTED, Json(json!({ "id": id, "edit": edit, "status": "queued" }))))
+    // `events_after`: open `/events?after=N` to get only this edit's events onwards.
+    Ok((StatusCode::ACCEPTED, Json(json!({ "id": id, "edit": edit, "status": "queued", "events_after": after }))))
 }
 
 async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, ApiError> + Send + 'static) -> Result<T, ApiError> {

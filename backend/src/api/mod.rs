@@ -227,8 +227,22 @@ async fn cancel_scene(State(state): State<AppState>, Path(id): Path<String>) -> 
     Ok(Json(json!({ "id": id, "status": row.status, "cancelled": cancelled })))
 }
 
-async fn scene_events(State(state): State<AppState>, Path(id): Path<String>) -> Result<Sse<impl futures_util::Stream<Item = Result<Event, Infallible>>>, ApiError> {
+/// `?after=SEQ` of the event stream.
+#[derive(Debug, serde::Deserialize)]
+struct EventsQuery {
+    after: Option<i64>,
+}
+
+async fn scene_events(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    query: Result<axum::extract::Query<EventsQuery>, axum::extract::rejection::QueryRejection>,
+    headers: axum::http::HeaderMap,
+) -> Result<Sse<impl futures_util::Stream<Item = Result<Event, Infallible>>>, ApiError> {
     job_or_404(&state, &id)?;
+    // Skip what the client has seen: `?after=SEQ` (e.g. an edit's `events_after`) or the
+    // standard `Last-Event-ID` of a reconnecting EventSource.
+    let after = query.ok().and_then(|q| q.0.after).or_else(|| headers.get("last-event-id").and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse().ok())).unwrap_or(0).max(0);
     struct Cursor {
         state: AppState,
         id: String,
@@ -237,7 +251,7 @@ async fn scene_events(State(state): State<AppState>, Path(id): Path<String>) -> 
         rx: tokio::sync::broadcast::Receiver<String>,
         finished: bool,
     }
-    let cursor = Cursor { rx: state.jobs.subscribe(), state, id, last: 0, pending: Default::default(), finished: false };
+    let cursor = Cursor { rx: state.jobs.subscribe(), state, id, last: after, pending: Default::default(), finished: false };
     let stream = futures_util::stream::unfold(cursor, |mut c| async move {
         loop {
             if let Some(ev) = c.pending.pop_front() {

@@ -89,7 +89,7 @@ fn edit_schemas() -> Vec<(&'static str, Value)> {
                     "stage": { "type": "string" }, "fraction": { "type": "number" }, "message": { "type": "string" },
                     "implementation": { "type": ["string", "null"] }, "file": { "type": ["string", "null"], "description": "A file of the edit just stored (fetch it at .../edits/{edit}/files/{file})." }
                 } })),
-        ("Queued", json!({ "type": "object", "properties": { "id": { "type": "string" }, "edit": { "type": "string" }, "status": { "const": "queued" } } })),
+        ("Queued", json!({ "type": "object", "properties": { "id": { "type": "string" }, "edit": { "type": "string" }, "status": { "const": "queued" }, "events_after": { "type": "integer", "description": "The scene's last event id before this edit's first event: GET /api/scenes/{id}/events?after=N streams only what follows." } } })),
         ("DocumentResponse", json!({ "type": "object", "properties": { "id": { "type": "string" }, "document": { "type": "object" } } })),
     ]
 }
@@ -162,7 +162,7 @@ pub fn document() -> Value {
                 "delete": { "summary": "Cancel a queued or running job (a finished job is left as it is).", "responses": { "200": { "description": "OK" }, "404": not_found } }
             },
             "/api/scenes/{id}/cancel": { "parameters": [id_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": { "description": "OK" }, "404": not_found } } },
-            "/api/scenes/{id}/events": { "parameters": [id_param()], "get": {
+            "/api/scenes/{id}/events": { "parameters": [id_param(), { "name": "after", "in": "query", "required": false, "description": "Only events with an id above this (also taken from a Last-Event-ID header).", "schema": { "type": "integer", "minimum": 0 } }], "get": {
                 "summary": "Server-Sent Events: every stored event from the start, then live ones until the job ends. Event types: status ({status, error?}), progress (Progress), resumed, edit (EditEvent). Stays open while an edit of the scene is queued or running.",
                 "responses": { "200": { "description": "text/event-stream", "content": { "text/event-stream": { "schema": { "type": "string" } } } }, "404": not_found } } },
             "/api/scenes/{id}/assets/{name}": { "parameters": [id_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "enum": ["photo.png", "mask.png", "depth.png", "points.ply", "scene.glb"] } }],

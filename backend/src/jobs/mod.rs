@@ -407,6 +407,15 @@ impl Jobs {
     /// # Errors
     /// [`SubmitError::QueueFull`] when `max_queued` jobs wait.
     pub fn submit_edit(&self, scene: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<String, SubmitError> {
+        self.submit_edit_after(scene, request, upload).map(|(id, _)| id)
+    }
+
+    /// [`Jobs::submit_edit`], also returning the scene's last event sequence number before the
+    /// edit's first event (open the stream with `?after=` it to see only what follows).
+    ///
+    /// # Errors
+    /// As [`Jobs::submit_edit`].
+    pub fn submit_edit_after(&self, scene: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<(String, i64), SubmitError> {
         let waiting = self.queued();
         if waiting >= self.0.config.max_queued {
             return Err(SubmitError::QueueFull(waiting));
@@ -417,12 +426,13 @@ impl Jobs {
             store::write_atomic(&store.edit_file_path(scene, &id, store::EDIT_INPUT_MESH)?, bytes)?;
         }
         let params = serde_json::to_value(request).map_err(StoreError::Json)?;
+        let after = store.last_event_seq(scene)?;
         store.insert_edit(&id, scene, request.kind(), &params)?;
         if let Some(row) = store.get_edit(&id)? {
             self.edit_event(&row, JobStatus::Queued, EditProgress { stage: request.first_stage().to_owned(), fraction: 0.0, message: "queued".to_owned(), implementation: None, file: None });
         }
         self.enqueue(Work::Edit(id.clone()));
-        Ok(id)
+        Ok((id, after))
     }
 
     /// Cancels a queued or running edit; false when it had already finished.

@@ -304,6 +304,14 @@ impl Store {
         Ok(seq)
     }
 
+    /// The sequence number of the scene's last event (0 when none).
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn last_event_seq(&self, id: &str) -> Result<i64, StoreError> {
+        Ok(self.conn()?.query_row("SELECT COALESCE(MAX(seq), 0) FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?)
+    }
+
     /// Events with `seq > after`, in order.
     ///
     /// # Errors
