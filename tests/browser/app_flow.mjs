@@ -135,6 +135,10 @@ try {
   result.upload = { state: afterUpload.sceneState, error: afterUpload.sceneError ?? null, sceneId: afterUpload.sceneId ?? null, assetCount: Number(afterUpload.assetCount ?? -1) };
   result.stages = await page.$$eval("#progress li[data-stage]", (lis) => lis.map((li) => ({ stage: li.dataset.stage, implementation: li.querySelector(".impl")?.textContent ?? null, message: li.querySelector(".msg")?.textContent ?? "" })));
   result.outlinerRows = await page.$$eval("#outliner li[data-asset]", (lis) => lis.map((li) => li.dataset.asset));
+  // The server's asset count right after the upload (later steps edit the scene).
+  if (afterUpload.sceneId) {
+    result.upload.serverAssetCount = await page.evaluate(async (id) => ((await (await fetch(`/api/scenes/${id}`)).json()).document?.scene?.assets ?? []).length, afterUpload.sceneId);
+  }
   await settle(page);
   result.uploadPixels = await drawnPixels(page, path.join(outDir, "upload.png"));
   delete result.uploadPixels.hits;
@@ -223,6 +227,20 @@ try {
       server.addEdit = { state: sb.editState, kind: sb.editKind, id: sb.editId, error: sb.editError ?? "", seen: [...states], shownProgress: await page.textContent("#edit-progress").catch(() => null) };
       server.rowsAfter = await page.$$eval("#outliner li[data-asset]", (lis) => lis.map((li) => li.dataset.asset));
       server.assetCountAfterAdd = Number(sb.assetCount ?? -1);
+      // Merge: select a foreground object in the outliner, pick another in "merge with".
+      // (Neither the moved asset nor the added one, which later steps check.)
+      const fg = (await page.$$eval("#outliner li[data-asset]", (lis) => lis.filter((li) => li.querySelector(".kind")?.textContent === "foreground").map((li) => li.dataset.asset)))
+        .filter((id) => id !== server.selected && server.rowsBefore.includes(id));
+      if (fg.length >= 2) {
+        await page.click(`#outliner li[data-asset="${fg[0]}"] .asset-name`);
+        await page.waitForFunction((v) => document.body.dataset.selectedAsset === v, fg[0], { timeout: 10000, polling: 50 });
+        await page.selectOption("#merge-with", fg[1]);
+        const doneBefore = Number((await body(page)).editsDone ?? 0);
+        await page.click("#merge-instances");
+        await page.waitForFunction((n) => ["failed", "cancelled"].includes(document.body.dataset.editState) || (document.body.dataset.editState === "done" && Number(document.body.dataset.editsDone ?? 0) > n), doneBefore, { timeout: timeoutMs, polling: 200 });
+        sb = await body(page);
+        server.merge = { objects: [fg[0], fg[1]], state: sb.editState, kind: sb.editKind, error: sb.editError ?? "", rowsAfter: await page.$$eval("#outliner li[data-asset]", (lis) => lis.map((li) => li.dataset.asset)) };
+      }
       await settle(page);
       await page.locator("#viewport").screenshot({ path: path.join(outDir, "after-add.png") });
     }

@@ -13,7 +13,8 @@
 //!    pixel selects an asset by GPU picking (`data-pick-method=gpu`), a 60 px gizmo drag moves
 //!    it and the move is saved (`PATCH`): the server's document then holds the page's pose; a
 //!    box drawn on the photo (the first line of `000001-box.txt`) adds an instance through an
-//!    edit job, after which the outliner lists a new asset id; the downloaded scene GLB passes
+//!    edit job, after which the outliner lists a new asset id; merging two other objects (outliner
+//!    selection + "merge with") leaves one where there were two; the downloaded scene GLB passes
 //!    the Khronos validator and three.js and holds the moved pose and the new asset; undo and
 //!    redo of the move are saved too (the server's pose follows both), and deleting the added
 //!    asset removes it from the server's document.
@@ -221,12 +222,11 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     let id = r["upload"]["sceneId"].as_str().expect("scene id");
     let doc = http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene");
     let doc: Value = serde_json::from_str(doc.split("\r\n\r\n").nth(1).unwrap_or("")).expect("scene json");
-    // The document is read after the whole flow: step 2b may have added assets since the upload.
-    let rows = |k: &str| -> Vec<String> { r["server"][k].as_array().map(|a| a.iter().filter_map(Value::as_str).map(str::to_owned).collect()).unwrap_or_default() };
-    let doc_ids: Vec<String> =
-        doc.pointer("/document/scene/assets").and_then(Value::as_array).map(|a| a.iter().filter_map(|x| x["id"].as_str()).map(str::to_owned).collect()).unwrap_or_default();
-    let still_added = rows("rowsAfter").into_iter().filter(|a| !rows("rowsBefore").contains(a) && doc_ids.contains(a)).count();
-    let server_assets = doc_ids.len().saturating_sub(still_added);
+    // The document read here is the one after the whole flow (step 2b edits the scene); the page
+    // read the server's count right after the upload.
+    let server_assets = r["upload"]["serverAssetCount"]
+        .as_u64()
+        .map_or_else(|| doc.pointer("/document/scene/assets").and_then(Value::as_array).map_or(0, Vec::len), |n| n as usize);
     assert_eq!(r["upload"]["assetCount"].as_u64(), Some(server_assets as u64), "the viewer shows a different number of assets than the server made");
     assert_eq!(r["outlinerRows"].as_array().map(Vec::len), Some(server_assets), "outliner rows");
     if server_assets > 0 {
@@ -279,6 +279,14 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         let before_rows: Vec<&str> = s["rowsBefore"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
         let new_rows: Vec<&str> = s["rowsAfter"].as_array().expect("rows").iter().filter_map(Value::as_str).filter(|r| !before_rows.contains(r)).collect();
         assert!(!new_rows.is_empty(), "no new asset in the outliner after adding an instance: {before_rows:?} -> {:?}", s["rowsAfter"]);
+        // Merging two objects leaves one object where there were two.
+        let merge = &s["merge"];
+        assert_eq!(merge["state"], "done", "merging failed: {merge:#}");
+        let merged_rows: Vec<&str> = merge["rowsAfter"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
+        let after_add: Vec<&str> = s["rowsAfter"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
+        assert_eq!(merged_rows.len() + 1, after_add.len(), "a merge of two objects must leave one: {after_add:?} -> {merged_rows:?}");
+        let merged: Vec<&str> = merge["objects"].as_array().expect("objects").iter().filter_map(Value::as_str).collect();
+        assert!(merged.iter().any(|m| !merged_rows.contains(m)), "both merged objects are still listed: {merged_rows:?}");
         let download = PathBuf::from(s["download"].as_str().expect("server download"));
         validate_and_load(&download);
         let back = import_scene_glb(&std::fs::read(&download).expect("read download")).expect("import the downloaded scene");
@@ -290,7 +298,7 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         assert_eq!(deleted["deleted"].as_str(), new_rows.first().copied(), "{s:#}");
         assert_eq!(deleted["syncState"], "saved", "{deleted:#}");
         assert!(deleted["server"].is_null(), "the server still has the deleted asset: {deleted:#}");
-        assert_eq!(deleted["assetCount"].as_u64(), Some(before_rows.len() as u64));
+        assert_eq!(deleted["assetCount"].as_u64(), Some(merged_rows.len() as u64 - 1));
     }
 
     // 3. Editing.
