@@ -28,7 +28,6 @@
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::Asset;
 use zeroscene_core::texturing::{TexturingConfig, TexturingError, TexturingEvent};
 use zeroscene_core::uv_atlas::{unwrap_uvs, UvAtlasConfig};
@@ -319,6 +318,7 @@ pub fn run_texture_edit(
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
+    use zeroscene_core::pose::Similarity;
     use zeroscene_core::scene::AssetKind;
 
     fn asset() -> Asset {
