@@ -1,7 +1,7 @@
 // Texture editing in headless Chromium with WebGPU (SwiftShader; the flags of app_flow.mjs):
 // upload a real photo, select an object, type a prompt, watch the view thumbnails arrive, wait
 // for the page's own GPU back-projection preview, compare screenshots before and after, accept,
-// and download the scene GLB from the page. Prints one JSON line with what it saw; used by
+// download the scene GLB from the page and the server's, then revert. Prints one JSON line with what it saw; used by
 // tests/tests/browser_texture.rs, which makes the assertions.
 //
 //   node texture_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
@@ -155,6 +155,21 @@ try {
   result.download = path.join(outDir, "textured-scene.glb");
   await download.saveAs(result.download);
   result.sceneId = (await body(page)).sceneId;
+  const sceneGlb = async (file) => {
+    const r = await fetch(new URL(`api/scenes/${result.sceneId}/scene.glb`, url));
+    if (!r.ok) throw new Error(`GET scene.glb: HTTP ${r.status}`);
+    await writeFile(file, Buffer.from(await r.arrayBuffer()));
+    return file;
+  };
+  result.serverAccepted = await sceneGlb(path.join(outDir, "server-accepted.glb"));
+
+  // 5. Revert the accepted edit: the server restores the material, the page reloads the asset.
+  await page.click("#texture-revert");
+  await waitState(page, ["reverted"], 60000);
+  await settle(page);
+  const reverted = await page.locator("#viewport").screenshot({ path: path.join(outDir, "reverted.png") });
+  result.revertedPixels = await changedPixels(page, before, reverted);
+  result.serverReverted = await sceneGlb(path.join(outDir, "server-reverted.glb"));
 } catch (e) {
   result.error = String(e && e.message ? e.message : e);
 } finally {

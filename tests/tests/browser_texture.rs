@@ -13,6 +13,8 @@
 //! 4. Accept: the scene GLB downloaded from the page and the server's `scene.glb` pass the
 //!    Khronos validator, and the object's material has base colour, metallic-roughness and
 //!    normal textures.
+//! 5. Revert: the server's `scene.glb` (validator-clean) has the object's material from before
+//!    (no proposed normal map) and the page shows the asset as before the edit.
 //!
 //! Requires what `browser_app.rs` requires (web build, server binary, npm packages, Chromium,
 //! eval data).
@@ -202,10 +204,16 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     let download = PathBuf::from(r["download"].as_str().expect("download"));
     validate(&download);
     assert_textured(&std::fs::read(&download).expect("read download"), object, "downloaded scene");
-    let (head, glb) = http_get(server.port, &format!("/api/scenes/{scene_id}/scene.glb")).expect("GET scene.glb");
-    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
-    let server_glb = out_dir.join("server-scene.glb");
-    std::fs::write(&server_glb, &glb).expect("write");
-    validate(&server_glb);
-    assert_textured(&glb, object, "server scene.glb");
+    let accepted = PathBuf::from(r["serverAccepted"].as_str().expect("server scene after accept"));
+    validate(&accepted);
+    assert_textured(&std::fs::read(&accepted).expect("read"), object, "server scene.glb after accept");
+
+    // 5. Reverted: the server's scene has the object's material from before, the page shows it.
+    let reverted = PathBuf::from(r["serverReverted"].as_str().expect("server scene after revert"));
+    validate(&reverted);
+    let back = import_scene_glb(&std::fs::read(&reverted).expect("read")).expect("import reverted");
+    let a = back.assets.iter().find(|a| a.id == object).expect("object after revert");
+    assert!(a.mesh.material.normal_texture.is_none(), "the reverted object still has the proposed normal map");
+    let rp = &r["revertedPixels"];
+    assert!(rp["fraction"].as_f64().unwrap_or(1.0) < 0.2 * px["fraction"].as_f64().unwrap_or(0.0), "the page still shows the texture after revert: {rp:#} vs preview {px:#}");
 }
