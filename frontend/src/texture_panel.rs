@@ -149,11 +149,17 @@ thread_local! {
 /// Listens to the scene's SSE stream for `edit` events of `edit`. The stream is reopened when
 /// the server ends it before the edit does (an edit still queued when the stream opened); it is
 /// closed when `done` is set (the edit row is terminal).
-fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done: std::rc::Rc<std::cell::Cell<bool>>) {
-    let Ok(source) = web_sys::EventSource::new(&api::url(&format!("/scenes/{scene}/events"))) else { return };
+fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done: std::rc::Rc<std::cell::Cell<bool>>, after: std::rc::Rc<std::cell::Cell<i64>>) {
+    // `?after=SEQ`: only events after the last one seen (first: the POST's `events_after`).
+    let base = api::url(&format!("/scenes/{scene}/events"));
+    let sep = if base.contains('?') { '&' } else { '?' };
+    let Ok(source) = web_sys::EventSource::new(&format!("{base}{sep}after={}", after.get())) else { return };
     dom::set_body_attribute("data-texture-sse", "connecting");
-    let (scene_s, edit_s) = (scene.to_owned(), edit.to_owned());
+    let (scene_s, edit_s, seen) = (scene.to_owned(), edit.to_owned(), after.clone());
     let on_edit = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
+        if let Ok(seq) = e.last_event_id().trim().parse::<i64>() {
+            seen.set(seen.get().max(seq));
+        }
         let data = e.data().as_string().unwrap_or_default();
         let Ok(v) = serde_json::from_str::<serde_json::Value>(&data) else { return };
         if v.get("edit").and_then(|x| x.as_str()) != Some(edit_s.as_str()) {
@@ -177,18 +183,18 @@ fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done
     });
     let _ = source.add_event_listener_with_callback("edit", on_edit.as_ref().unchecked_ref());
     on_edit.forget();
-    let (scene_s, edit_s, src, done_e) = (scene.to_owned(), edit.to_owned(), source.clone(), done.clone());
+    let (scene_s, edit_s, src, done_e, after_e) = (scene.to_owned(), edit.to_owned(), source.clone(), done.clone(), after.clone());
     let on_error = Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| {
         // The server ended the stream: close it (no automatic retry) and reopen while the
         // edit runs.
         src.close();
         dom::set_body_attribute("data-texture-sse", "ended");
         if !done_e.get() {
-            let (scene, edit, done) = (scene_s.clone(), edit_s.clone(), done_e.clone());
+            let (scene, edit, done, after) = (scene_s.clone(), edit_s.clone(), done_e.clone(), after_e.clone());
             wasm_bindgen_futures::spawn_local(async move {
                 sleep_ms(500).await;
                 if !done.get() {
-                    listen_edit_events(&scene, &edit, set, done);
+                    listen_edit_events(&scene, &edit, set, done, after);
                 }
             });
         }
@@ -350,7 +356,8 @@ async fn generate(scene: String, object: String, body: serde_json::Value, set: W
     set.update(|s| s.edit = Some(edit.clone()));
     set_state(set, "generating");
     let done = std::rc::Rc::new(std::cell::Cell::new(false));
-    listen_edit_events(&scene, &edit, set, done.clone());
+    let after = std::rc::Rc::new(std::cell::Cell::new(posted.get("events_after").and_then(serde_json::Value::as_i64).unwrap_or(0)));
+    listen_edit_events(&scene, &edit, set, done.clone(), after);
     let result = wait_for_edit(&scene, &edit, set).await;
     done.set(true);
     match result {
