@@ -26,9 +26,9 @@
 // contribution to the 7 parameter-gradient sums (dL/dT, torque, dL/dS x S) is summed per
 // workgroup and the partial sums per problem.
 
-const WG: u32 = 256u;
+const WG: u32 = 128u;
 // Queries per workgroup (WG threads x 4 lanes).
-const QPW: u32 = 1024u;
+const QPW: u32 = 512u;
 const TILE: u32 = 256u;
 // Candidates per ranked block (written out as two runs of 8 in min8_3d / min8_2d).
 const BLK: u32 = 16u;
@@ -665,7 +665,7 @@ fn sum_over_workgroup(lid: u32, x: vec4<f32>, y: vec4<f32>) -> Pair {
 
 // One workgroup = QPW queries of one problem: workgroups [0, model_groups()) take model points,
 // the rest target points; writes the workgroup's sum of contributions to partials.
-@compute @workgroup_size(256, 1, 1)
+@compute @workgroup_size(128, 1, 1)
 fn cs_nearest(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let b = wg.y;
     let gm = model_groups();

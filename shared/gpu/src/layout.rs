@@ -58,7 +58,7 @@ impl Default for GpuLayoutOptions {
 }
 
 /// Queries per `cs_nearest` workgroup (`QPW` in the shader).
-const QUERIES_PER_GROUP: u32 = 1024;
+const QUERIES_PER_GROUP: u32 = 512;
 
 struct Prepared {
     x: Vec<Vec3>,
