@@ -389,14 +389,14 @@ impl<const K: usize> ExactIndex<K> {
                 if box_to_batch(&self.leaf_lo, &self.leaf_hi, leaf) > bound {
                     continue;
                 }
-                // Distance from each query to the leaf's box, 4 queries at a time.
-                // The queries whose ball reaches the box, as a bit mask.
+                // The queries whose ball reaches the leaf's box (box distances 4 queries at a
+                // time), as a bit mask.
                 let mut reach = 0u32;
                 for v in 0..nv {
                     let mut acc = Vec4::ZERO;
-                    for k in 0..K {
+                    for (k, qk) in qt.iter().enumerate() {
                         let (l, h) = (Vec4::splat(self.leaf_lo[k][leaf]), Vec4::splat(self.leaf_hi[k][leaf]));
-                        let q = Vec4::from_slice(&qt[k][4 * v..4 * v + 4]);
+                        let q = Vec4::from_slice(&qk[4 * v..4 * v + 4]);
                         let t = (l - q).max(q - h).max(Vec4::ZERO);
                         acc += t * t;
                     }
@@ -412,8 +412,8 @@ impl<const K: usize> ExactIndex<K> {
                     // the same sum as `dist_sq`.
                     let q = &queries[b];
                     let mut d = [Vec4::ZERO; LEAF / 4];
-                    for k in 0..K {
-                        let qk = Vec4::splat(q[k]);
+                    for (k, &qc) in q.iter().enumerate() {
+                        let qk = Vec4::splat(qc);
                         let c = &self.coords[k][leaf];
                         for v in 0..LEAF / 4 {
                             let t = qk - c[v];
