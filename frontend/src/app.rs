@@ -63,6 +63,7 @@ pub fn App() -> impl IntoView {
     dom::set_body_attribute("data-app-state", ViewportStatus::Loading.key());
     set_scene_state("none");
     viewport::on_scene_change(move |i| set_info.set(Some(i)));
+    crate::layout_modes::start_page_modes();
     canvas_ref.on_load(move |canvas| {
         viewport::start(canvas, ViewportOptions::from_url(), move |s: ViewportStatus| {
             dom::set_body_attribute("data-app-state", s.key());
@@ -89,6 +90,7 @@ pub fn App() -> impl IntoView {
                         <Tools info=info />
                         <ServerEdits info=info job=job sync=sync progress=edit_progress mode=instance_mode />
                         <TexturePanel info=info scene_id=Signal::derive(move || job.get().id) />
+                        <crate::layout_panel::LayoutPanel info=info scene_id=Signal::derive(move || job.get().id) />
                     </aside>
                 </Show>
                 <div class="viewport-wrap">

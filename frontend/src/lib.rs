@@ -32,6 +32,12 @@ pub mod api;
 pub mod app;
 pub mod dom;
 #[cfg(target_arch = "wasm32")]
+pub mod gpu_layout;
+#[cfg(target_arch = "wasm32")]
+pub mod layout_panel;
+#[cfg(target_arch = "wasm32")]
+pub mod layout_modes;
+#[cfg(target_arch = "wasm32")]
 pub mod edits;
 #[cfg(target_arch = "wasm32")]
 pub mod texture_panel;

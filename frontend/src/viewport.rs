@@ -429,6 +429,33 @@ pub fn set_asset_mesh(id: &str, mesh: Mesh) -> Result<(), String> {
     .ok_or_else(|| "the 3D viewer is not running".to_owned())?
 }
 
+/// Sets an asset's pose (camera frame), e.g. live poses of the in-page layout. With
+/// `undo_from: Some(before)` the change from `before` is recorded as one undoable edit; with
+/// `None` it is a preview (no history), as during a gizmo drag.
+///
+/// # Errors
+/// When the viewport is not running or the asset does not exist.
+pub fn set_asset_pose(id: &str, pose: Similarity, undo_from: Option<Similarity>) -> Result<(), String> {
+    with_viewport(|shared| {
+        {
+            let mut v = shared.borrow_mut();
+            let l = v.loaded.as_mut().ok_or("no scene is loaded")?;
+            let asset = l.edit.scene.assets.iter_mut().find(|a| a.id == id).ok_or_else(|| format!("no asset {id}"))?;
+            match undo_from {
+                None => asset.camera_from_object = pose,
+                Some(before) => {
+                    asset.camera_from_object = before;
+                    l.edit.set_pose(id, pose).map_err(|e| e.to_string())?;
+                }
+            }
+            notify(&v);
+        }
+        request_frame(shared);
+        Ok(())
+    })
+    .ok_or_else(|| "the 3D viewer is not running".to_owned())?
+}
+
 /// Runs a UI command.
 pub fn command(c: Command) {
     let edits = with_viewport(|shared| {

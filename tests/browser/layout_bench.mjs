@@ -1,0 +1,74 @@
+// Benchmark of the in-page GPU layout (issues 4 and 7) in headless Chromium with WebGPU on
+// SwiftShader (the flags of app_flow.mjs): opens `URL?bench=layout&...`, where the page runs the
+// problem of shared/gpu/examples/bench_gpu.rs (5 instances, 2,048 model / 4,096 target points,
+// the paper's 20 epochs x 2,000 iterations unless --epochs/--iterations shorten it) paced by
+// animation frames exactly as the layout panel runs it, and records every animation frame with
+// requestAnimationFrame timestamps while it runs. Prints one JSON line: the page's numbers
+// (seconds, chunks, longest chunk, losses) and the frame statistics (longest frame, frames over
+// 100 ms, frame count).
+//
+//   node layout_bench.mjs URL [--epochs=E] [--iterations=N] [--instances=K]
+//                             [--model-points=M] [--target-points=T] [--timeout-ms=N]
+// URL is a running `zeroscene serve` (or any static server of target/web).
+import { chromium } from "playwright-core";
+
+const [url, ...rest] = process.argv.slice(2);
+if (!url) {
+  console.error("usage: node layout_bench.mjs URL [--epochs=E] [--iterations=N] ...");
+  process.exit(2);
+}
+const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split(/=(.*)/s).slice(0, 2)));
+const timeoutMs = Number(opt["timeout-ms"] ?? 1800000);
+const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
+const args = [
+  "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
+  "--enable-unsafe-webgpu",
+  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
+  "--use-vulkan=swiftshader", "--use-angle=vulkan", "--use-webgpu-adapter=swiftshader",
+];
+const query = ["epochs", "iterations", "instances", "model-points", "target-points"].filter((k) => opt[k]).map((k) => `&${k}=${opt[k]}`).join("");
+const result = { console: [] };
+const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+try {
+  const page = await browser.newPage({ viewport: { width: 1000, height: 700 }, deviceScaleFactor: 1 });
+  // The first 40 console lines (a broken shader repeats its error once per submit).
+  const log = (line) => { if (result.console.length < 40) result.console.push(line.slice(0, 2000)); };
+  page.on("console", (m) => log(`${m.type()}: ${m.text()}`));
+  page.on("pageerror", (e) => log(`pageerror: ${e.message}`));
+  // Record frames from the first script on: the run starts as soon as WebGPU is up.
+  await page.addInitScript(() => {
+    window.__frames = { deltas: [], last: null, on: true };
+    const tick = (t) => {
+      const f = window.__frames;
+      if (f.last !== null && document.body?.dataset.benchLayout === "running") f.deltas.push(t - f.last);
+      f.last = t;
+      if (f.on) requestAnimationFrame(tick);
+    };
+    requestAnimationFrame(tick);
+  });
+  const sep = url.includes("?") ? "&" : "?";
+  await page.goto(`${url}${sep}bench=layout${query}`, { waitUntil: "load", timeout: 60000 });
+  await page.waitForFunction(() => ["done", "failed", "no-webgpu"].includes(document.body.dataset.benchLayout), null, { timeout: timeoutMs, polling: 500 });
+  const b = await page.evaluate(() => ({ ...document.body.dataset }));
+  result.state = b.benchLayout;
+  result.page = JSON.parse(b.benchDetail ?? "null");
+  result.frames = await page.evaluate(() => {
+    const d = window.__frames.deltas;
+    window.__frames.on = false;
+    const sorted = [...d].sort((a, b) => a - b);
+    return {
+      count: d.length,
+      longestMs: sorted.length ? sorted[sorted.length - 1] : null,
+      over100Ms: d.filter((x) => x > 100).length,
+      medianMs: sorted.length ? sorted[Math.floor(sorted.length / 2)] : null,
+      p99Ms: sorted.length ? sorted[Math.floor(0.99 * (sorted.length - 1))] : null,
+    };
+  });
+} catch (e) {
+  result.error = String(e && e.message ? e.message : e);
+} finally {
+  await browser.close();
+}
+console.log(JSON.stringify(result));
+// exitCode, not exit(): a long line to a pipe must be flushed first.
+process.exitCode = result.error || result.state !== "done" ? 1 : 0;

@@ -1,0 +1,220 @@
+//! In-browser GPU layout end to end (issues 4.1 and 7.4): the real server (`zeroscene serve`,
+//! embedded pipeline, the paper's layout schedule on the CPU) and headless Chromium with WebGPU
+//! on SwiftShader, driven by `tests/browser/layout_flow.mjs`.
+//!
+//! 1. `?selftest=layout`: the page runs the fixed synthetic problem of
+//!    `shared/gpu/tests/compute_layout.rs` (a posed box and two random clouds, 3 epochs x 150
+//!    iterations, 192 / 256 points) with the shared wgpu layout on its WebGPU device and with the
+//!    CPU reference compiled to wasm, and checks that file's tolerances: loss at the first
+//!    iteration of every epoch within 1e-4 (relative), the first 10 iterations within 1e-3, every
+//!    epoch's final loss within 5 %, the best loss within 2 %, the best pose's rotation within
+//!    1 deg, translation within 1 % of the target's extent and scale within 1 %.
+//! 2. The YCB-Video frame is uploaded through the page; the first foreground object is moved
+//!    (> 1 cm) with the gizmo, then optimised in the page on the GPU from that pose ("quick"
+//!    schedule: one epoch of 150 iterations, 512 / 1,024 points, 2D term from 90). Checked: the
+//!    loss fell in both phases (3D only: end < first snapshot; with the 2D term: final < its
+//!    first snapshot), poses were streamed (several snapshots), the loss curve is drawn, the
+//!    result is near the server's CPU result (paper schedule, 2,048 / 4,096 points): translation
+//!    within 1 cm and nearer than the perturbed pose, ADD-S of the object's mesh vertices within
+//!    1 cm (the rotation itself is printed, not asserted: a relief mesh's Chamfer terms barely
+//!    change under some rotations), scale within 5 %; the viewport shows it,
+//!    and `PATCH /api/scenes/{id}/objects/{object}` saved it (the scene document served
+//!    afterwards holds that pose to 1e-5).
+//! 3. Stop: a paper-schedule run stopped after two snapshots ends early (`data-layout-stopped`)
+//!    and its pose is saved.
+//!
+//! The longest animation frame during the run is printed (not asserted: speed is measured by the
+//! benchmark, `tests/browser/layout_bench.mjs`).
+//!
+//! Requires what `browser_app.rs` requires: `ZEROSCENE_BIN`, `ZEROSCENE_WEB_DIR` (or
+//! target/web), `npm ci` in tests/browser, Chromium, the eval data.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use glam::{Quat, Vec3};
+use serde_json::Value;
+use zeroscene_core::pose::{rotation_error_deg, Similarity};
+use zeroscene_tests::{eval_data_dir, workspace_root, TempDir};
+
+struct Server {
+    child: Child,
+    url: String,
+    port: u16,
+    _data_dir: TempDir,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn http_get(port: u16, path: &str) -> Option<String> {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
+    let mut response = String::new();
+    stream.read_to_string(&mut response).ok()?;
+    Some(response)
+}
+
+/// The body of `GET path` (the server sends a Content-Length, no chunking, for files).
+fn http_get_bytes(port: u16, path: &str) -> Vec<u8> {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).expect("connect");
+    stream.set_read_timeout(Some(Duration::from_secs(30))).expect("timeout");
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").expect("write");
+    let mut response = Vec::new();
+    stream.read_to_end(&mut response).expect("read");
+    let at = response.windows(4).position(|w| w == b"\r\n\r\n").expect("HTTP header end") + 4;
+    assert!(response.starts_with(b"HTTP/1.1 200"), "GET {path}: {}", String::from_utf8_lossy(&response[..at]));
+    response[at..].to_vec()
+}
+
+/// ADD-S (mean distance from each point posed by `a` to the nearest point posed by `b`), metres.
+fn add_s(points: &[Vec3], a: &Similarity, b: &Similarity) -> f32 {
+    let pa: Vec<Vec3> = points.iter().map(|&p| a.transform_point(p)).collect();
+    let pb: Vec<Vec3> = points.iter().map(|&p| b.transform_point(p)).collect();
+    pa.iter().map(|p| pb.iter().map(|q| p.distance_squared(*q)).fold(f32::INFINITY, f32::min).sqrt()).sum::<f32>() / pa.len().max(1) as f32
+}
+
+fn start_server() -> Server {
+    let root = workspace_root();
+    let web_dir = std::env::var("ZEROSCENE_WEB_DIR").map_or_else(|_| root.join("target/web"), PathBuf::from);
+    assert!(web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(), "the web build is missing: run `cargo xtask web`");
+    let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
+    assert!(bin.exists(), "the server binary is missing at {}: `cargo build -p zeroscene`", bin.display());
+    let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("free port").port();
+    let data_dir = TempDir::new("layout-e2e").expect("temp dir");
+    let child = Command::new(&bin)
+        .args(["serve", "--port", &port.to_string(), "--static-dir"])
+        .arg(&web_dir)
+        .arg("--data-dir")
+        .arg(data_dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
+    let server = Server { child, url: format!("http://127.0.0.1:{port}/"), port, _data_dir: data_dir };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while http_get(port, "/").is_none_or(|r| !r.starts_with("HTTP/1.1 200")) {
+        assert!(Instant::now() < deadline, "the server did not answer within 60 s");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    server
+}
+
+fn similarity(v: &Value) -> Similarity {
+    serde_json::from_value(v.clone()).unwrap_or_else(|e| panic!("not a Similarity ({e}): {v}"))
+}
+
+/// `data-selected-pose`: tx,ty,tz,qx,qy,qz,qw,scale.
+fn shown_pose(v: &Value) -> Similarity {
+    let s = v.as_str().unwrap_or_else(|| panic!("no pose: {v}"));
+    let n: Vec<f32> = s.split(',').map(|x| x.parse().expect("number")).collect();
+    assert_eq!(n.len(), 8, "{s}");
+    Similarity::new(Quat::from_xyzw(n[3], n[4], n[5], n[6]), Vec3::new(n[0], n[1], n[2]), n[7])
+}
+
+fn distance(a: &Similarity, b: &Similarity) -> (f32, f32, f32) {
+    ((a.translation - b.translation).length(), rotation_error_deg(a.rotation, b.rotation), (a.scale - b.scale).abs() / b.scale)
+}
+
+#[test]
+fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
+    let eval = eval_data_dir().join("ycbv");
+    let gt: Value = serde_json::from_slice(&std::fs::read(eval.join("000001-gt.json")).expect("000001-gt.json")).expect("gt json");
+    let k = &gt["camera"]["K"];
+    let intrinsics = format!("{},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2]);
+    let depth_scale = gt["depth"]["meters_per_unit"].as_f64().expect("meters_per_unit").to_string();
+    let out_dir = workspace_root().join("target/browser-layout");
+    std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-layout");
+
+    let server = start_server();
+    let script_dir = workspace_root().join("tests/browser");
+    assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
+    let started = Instant::now();
+    let output = Command::new("node")
+        .arg(script_dir.join("layout_flow.mjs"))
+        .arg(&server.url)
+        .arg(&out_dir)
+        .arg(format!("--photo={}", eval.join("000001-color.png").display()))
+        .arg(format!("--depth={}", eval.join("000001-depth.png").display()))
+        .arg(format!("--depth-scale={depth_scale}"))
+        .arg(format!("--intrinsics={intrinsics}"))
+        .current_dir(&script_dir)
+        .output()
+        .expect("running node");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let r: Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
+        .unwrap_or_else(|e| panic!("layout_flow.mjs printed no JSON ({e}): {stdout}\n{}", String::from_utf8_lossy(&output.stderr)));
+    eprintln!("layout_flow ({:.1} s): selftest {:#}", started.elapsed().as_secs_f32(), r["selftest"]);
+    eprintln!("layout: {:#}\nframes: {}, in-page run {} ms", r["layout"], r["frames"], r["layoutMs"]);
+    assert!(output.status.success() && r.get("error").is_none(), "layout_flow.mjs failed: {r:#}");
+
+    // 1. GPU vs the wasm CPU reference in the same page.
+    assert_eq!(r["selftest"]["verdict"], "pass", "in-page GPU vs CPU self-test: {:#}", r["selftest"]);
+    assert_eq!(r["selftest"]["detail"].as_array().map(Vec::len), Some(2), "{:#}", r["selftest"]);
+
+    // 2. The in-page optimisation of the perturbed object.
+    let l = &r["layout"];
+    assert_eq!(l["state"], "saved", "{l:#}");
+    assert_eq!(l["stopped"], "0");
+    // The loss falls in each phase (it jumps up where the 2D term is added).
+    let last = l["lastLoss"].as_f64().unwrap();
+    let start_2d = l["start2d"].as_u64().expect("data-layout-start-2d") as usize;
+    let curve: Vec<(usize, f64)> = l["curve"].as_array().expect("curve").iter().map(|p| (p[0].as_u64().unwrap() as usize, p[1].as_f64().unwrap())).collect();
+    assert_eq!(l["firstLoss"].as_f64(), Some(curve[0].1));
+    let end_3d = curve.iter().rev().find(|(it, _)| *it <= start_2d).expect("a 3D-only snapshot").1;
+    let begin_2d = curve.iter().find(|(it, _)| *it > start_2d + 1).expect("a snapshot with the 2D term").1;
+    eprintln!("loss: first {} -> {end_3d} at the end of the 3D-only phase; {begin_2d} -> {last} with the 2D term", curve[0].1);
+    assert!(curve.iter().all(|(_, l)| l.is_finite()) && last.is_finite());
+    assert!(end_3d < curve[0].1, "the loss did not fall in the 3D phase: {} -> {end_3d}", curve[0].1);
+    assert!(last < begin_2d, "the loss did not fall in the 2D phase: {begin_2d} -> {last}");
+    assert!(l["snapshots"].as_u64().unwrap_or(0) >= 3, "no live poses: {l:#}");
+    assert_eq!(l["curveShown"], true, "the loss curve is not drawn");
+    assert_eq!(l["iterations"], "150/150");
+    let server_pose = similarity(&r["serverPose"]);
+    let perturbed = shown_pose(&r["posePerturbed"]);
+    let result = similarity(&l["result"][0]["camera_from_object"]);
+    assert_eq!(l["result"][0]["id"], r["object"]);
+    let (pt, pr, ps) = distance(&perturbed, &server_pose);
+    let (dt, dr, ds) = distance(&result, &server_pose);
+    eprintln!("perturbed: {pt:.4} m, {pr:.2} deg, scale {ps:.4}; after the GPU layout: {dt:.4} m, {dr:.2} deg, scale {ds:.4} from the server's CPU pose");
+    assert!(pt > 0.01, "the gizmo did not perturb the pose enough to test anything: {pt} m ({pr} deg)");
+    // The object's mesh (from the server's scene GLB) posed both ways: ADD-S, the usual pose
+    // metric where a rotation is weakly determined (a relief mesh's Chamfer terms barely change
+    // under some rotations, and Adam's normalised steps move along such directions).
+    let id = r["sceneId"].as_str().expect("scene id");
+    let scene = zeroscene_core::gltf_io::import_scene_glb(&http_get_bytes(server.port, &format!("/api/scenes/{id}/scene.glb"))).expect("scene.glb");
+    let mesh = &scene.assets.iter().find(|a| a.id == r["object"].as_str().unwrap()).expect("the object in scene.glb").mesh;
+    let step = (mesh.positions.len() / 1500).max(1);
+    let vertices: Vec<Vec3> = mesh.positions.iter().step_by(step).copied().collect();
+    let adds = add_s(&vertices, &result, &server_pose);
+    let adds_perturbed = add_s(&vertices, &perturbed, &server_pose);
+    eprintln!("ADD-S to the server's pose: perturbed {adds_perturbed:.4} m, after the GPU layout {adds:.4} m");
+    assert!(dt < 0.01, "translation {dt} m from the server's pose");
+    assert!(adds < 0.01, "ADD-S {adds} m from the server's pose");
+    assert!(ds < 0.05, "scale differs by {ds}");
+    assert!(dt < pt, "the optimisation did not bring the translation back towards the server's: {pt} -> {dt} m");
+    let shown = shown_pose(&l["poseShown"]);
+    assert!(distance(&shown, &result).0 < 1e-5, "the viewport does not show the result: {shown:?} vs {result:?}");
+    // 2b. The PATCH saved it.
+    assert_eq!(l["saved"], 1);
+    let saved = similarity(&r["savedPose"]);
+    let (st, sr, ss) = distance(&saved, &result);
+    assert!(st < 1e-5 && sr < 1e-3 && ss < 1e-5, "the server's document holds {saved:?}, the page found {result:?}");
+
+    // 3. Stop.
+    let s = &r["stop"];
+    assert_eq!(s["state"], "saved", "{s:#}");
+    assert_eq!(s["stopped"], "1", "{s:#}");
+    let done: Vec<usize> = s["iterations"].as_str().unwrap_or("").split('/').map(|x| x.parse().unwrap()).collect();
+    assert!(done[0] < done[1], "a stopped run ran the whole schedule: {s:#}");
+}
