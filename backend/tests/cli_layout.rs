@@ -2,6 +2,8 @@
 //! RESULT.json's format and that the poses are near the ground truth; and that bad input exits
 //! non-zero with a message.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
+
 use std::path::PathBuf;
 use std::process::Command;
 
