@@ -337,6 +337,13 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     assert_eq!(row["result"]["new_objects"], json!([added]));
     let doc = get_json(&client, scenes.clone()).await["document"].clone();
     assert!(asset(&doc, &added).is_some_and(|a| a["kind"] == "foreground"), "{added} has no asset");
+    // points.ply's instance ids follow the edit: the new object's label has target points.
+    let label = asset(&doc, &added).and_then(|a| a["label"].as_u64()).expect("added object has a label");
+    let ply = client.get(format!("{scenes}/assets/points.ply")).send().await.unwrap().bytes().await.unwrap();
+    let body = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    assert!(std::str::from_utf8(&ply[..body]).unwrap().contains("property ushort instance"));
+    let with_label = ply[body..].chunks_exact(18).filter(|r| u64::from(u16::from_le_bytes([r[16], r[17]])) == label).count();
+    assert!(with_label > 50, "{with_label} points.ply points carry the new label {label}");
     let events = edit_events(&client, &base, &id, &edit).await;
     check_event_shape(&events, "add_instance");
     assert!(events.iter().any(|e| e["stage"] == "instances" && e["implementation"] == "embedded:border-contrast"));

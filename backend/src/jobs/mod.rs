@@ -601,6 +601,15 @@ impl Jobs {
         let state = changes.state.as_ref().map(SceneState::encode).transpose()?;
         let doc_json = serde_json::to_value(&doc).map_err(|e| EditError::Stored(e.to_string()))?;
         store::write_atomic(&self.0.store.file_path(&row.scene_id, AssetFile::SceneGlb.file_name()).map_err(stored)?, &glb).map_err(stored)?;
+        // Instances changed (add, split, merge): points.ply's per-point instance ids follow, so
+        // the browser's layout targets match the new objects.
+        if let (Some(next), Some(camera)) = (changes.state.as_ref(), doc.scene.camera.as_ref()) {
+            if let Some(ply) = self.read_scene_file(&row.scene_id, AssetFile::PointCloud.file_name())? {
+                let masks: Vec<(u32, &zeroscene_core::image2d::Mask)> = next.instances.iter().map(|i| (i.id, &i.mask)).collect();
+                let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks).map_err(|e| EditError::Stored(format!("points.ply: {e}")))?;
+                store::write_atomic(&self.0.store.file_path(&row.scene_id, AssetFile::PointCloud.file_name()).map_err(stored)?, &relabelled).map_err(stored)?;
+            }
+        }
         let ev = edit_event_json(row, JobStatus::Done, &EditProgress { stage: "done".to_owned(), fraction: 1.0, message: "applied; scene.glb updated".to_owned(), implementation: None, file: None });
         self.0
             .store

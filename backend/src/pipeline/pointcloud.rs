@@ -26,7 +26,7 @@ impl PointCloud {
         self.instances = self
             .pixels
             .iter()
-            .map(|&[x, y]| instances.iter().find(|(_, m)| m.get(x, y)).and_then(|(id, _)| u16::try_from(*id).ok()).unwrap_or(0))
+            .map(|&[x, y]| instances.iter().find(|(_, m)| m.get_or_false(i64::from(x), i64::from(y))).and_then(|(id, _)| u16::try_from(*id).ok()).unwrap_or(0))
             .collect();
     }
 }
@@ -76,9 +76,97 @@ pub fn to_ply(cloud: &PointCloud) -> Vec<u8> {
     out
 }
 
+/// Reads back a PLY written by [`to_ply`] (with or without the `instance` property); each
+/// point's pixel is recovered by projecting it through `camera` (the points were unprojected
+/// from pixel centres of that camera).
+///
+/// # Errors
+/// A message when the bytes are not this module's PLY layout.
+pub fn from_ply(bytes: &[u8], camera: &PinholeCamera) -> Result<PointCloud, String> {
+    let end = bytes.windows(11).position(|w| w == b"end_header\n").ok_or("no PLY header end")? + 11;
+    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| "PLY header is not UTF-8")?;
+    if !header.starts_with("ply\nformat binary_little_endian 1.0\n") {
+        return Err("not a binary little-endian PLY".to_owned());
+    }
+    let count: usize = header
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .and_then(|n| n.trim().parse().ok())
+        .ok_or("no vertex count")?;
+    let props: Vec<&str> = header.lines().filter_map(|l| l.strip_prefix("property ")).collect();
+    let with_instances = match props.as_slice() {
+        ["float x", "float y", "float z", "uchar red", "uchar green", "uchar blue", "uchar label"] => false,
+        ["float x", "float y", "float z", "uchar red", "uchar green", "uchar blue", "uchar label", "ushort instance"] => true,
+        _ => return Err(format!("unexpected PLY properties {props:?}")),
+    };
+    let stride = if with_instances { 18 } else { 16 };
+    let body = &bytes[end..];
+    if body.len() != count * stride {
+        return Err(format!("PLY body has {} bytes for {count} points of {stride}", body.len()));
+    }
+    let mut cloud = PointCloud::default();
+    for rec in body.chunks_exact(stride) {
+        let f = |k: usize| f32::from_le_bytes([rec[4 * k], rec[4 * k + 1], rec[4 * k + 2], rec[4 * k + 3]]);
+        let p = Vec3::new(f(0), f(1), f(2));
+        let px = camera.project(p).map_or([u32::MAX; 2], |q| [q.x.round().max(0.0) as u32, q.y.round().max(0.0) as u32]);
+        cloud.points.push(p);
+        cloud.colors.push([rec[12], rec[13], rec[14]]);
+        cloud.labels.push(rec[15]);
+        cloud.pixels.push(px);
+        if with_instances {
+            cloud.instances.push(u16::from_le_bytes([rec[16], rec[17]]));
+        }
+    }
+    Ok(cloud)
+}
+
+/// `points.ply` with every point's instance id recomputed from `instances` (after an instance
+/// edit: add, split, merge), keeping points, colours and the foreground flag.
+///
+/// # Errors
+/// As [`from_ply`].
+pub fn relabel_ply(bytes: &[u8], camera: &PinholeCamera, instances: &[(u32, &zeroscene_core::image2d::Mask)]) -> Result<Vec<u8>, String> {
+    let mut cloud = from_ply(bytes, camera)?;
+    cloud.set_instances(instances);
+    Ok(to_ply(&cloud))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn mask_of(f: impl Fn(u32, u32) -> bool) -> zeroscene_core::image2d::Mask {
+        zeroscene_core::image2d::Mask::from_vec(32, 24, (0..24).flat_map(|y| (0..32).map(move |x| (x, y))).map(|(x, y)| f(x, y)).collect()).unwrap()
+    }
+
+    #[test]
+    fn ply_round_trip_and_relabel() {
+        let cam = PinholeCamera::new(100.0, 100.0, 16.0, 12.0, 32, 24);
+        let depth = DepthMap { width: 32, height: 24, depth_m: (0..32 * 24).map(|i| 1.0 + (i % 7) as f32 * 0.1).collect() };
+        let mask = GrayImage::from_fn(32, 24, |x, _| image::Luma([if x < 16 { 255 } else { 0 }]));
+        let mut cloud = from_depth(&RgbImage::from_fn(32, 24, |x, y| image::Rgb([x as u8, y as u8, 7])), &depth, &mask, &cam, 10_000);
+        let left = mask_of(|x, _| x < 16);
+        cloud.set_instances(&[(3, &left)]);
+        let back = from_ply(&to_ply(&cloud), &cam).unwrap();
+        assert_eq!(back, cloud);
+        // Split the left instance into top (id 3) and bottom (id 9) halves.
+        let top = mask_of(|x, y| x < 16 && y < 12);
+        let bottom = mask_of(|x, y| x < 16 && y >= 12);
+        let relabelled = from_ply(&relabel_ply(&to_ply(&cloud), &cam, &[(3, &top), (9, &bottom)]).unwrap(), &cam).unwrap();
+        for (px, id) in relabelled.pixels.iter().zip(&relabelled.instances) {
+            let expected = if px[0] >= 16 { 0 } else if px[1] < 12 { 3 } else { 9 };
+            assert_eq!(*id, expected, "pixel {px:?}");
+        }
+        assert_eq!(relabelled.points, cloud.points);
+        // Old files without instances read too; garbage is an error.
+        let mut plain = cloud.clone();
+        plain.instances.clear();
+        assert!(from_ply(&to_ply(&plain), &cam).unwrap().instances.is_empty());
+        assert!(from_ply(b"ply\nformat ascii 1.0\nend_header\n", &cam).is_err());
+        let mut cut = to_ply(&cloud);
+        cut.truncate(cut.len() - 3);
+        assert!(from_ply(&cut, &cam).is_err());
+    }
 
     #[test]
     fn back_projection_recovers_a_plane() {
