@@ -1,8 +1,12 @@
-//! Helpers shared by the integration tests: locating eval data, starting the server, running node scripts.
+//! Helpers shared by the integration tests: locating eval data, starting the server ([`AppServer`]) and
+//! reading from it ([`http_get`]), running node scripts.
 
 use std::ffi::OsStr;
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 
 /// The workspace root (the folder with the top-level `Cargo.toml`).
 pub fn workspace_root() -> PathBuf {
@@ -107,6 +111,108 @@ impl Drop for TempDir {
     }
 }
 
+/// One HTTP/1.1 response: status line + headers, and the body (de-chunked).
+#[derive(Debug, Clone)]
+pub struct HttpResponse {
+    pub head: String,
+    pub body: Vec<u8>,
+}
+
+impl HttpResponse {
+    /// Status 200.
+    pub fn is_ok(&self) -> bool {
+        self.head.starts_with("HTTP/1.1 200")
+    }
+
+    /// The body as JSON (`Null` when it is not JSON).
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::from_slice(&self.body).unwrap_or(serde_json::Value::Null)
+    }
+}
+
+/// `GET path` on `127.0.0.1:port` over plain HTTP/1.1 (30 s read timeout); `None` when the
+/// server cannot be reached or the answer is not HTTP.
+pub fn http_get(port: u16, path: &str) -> Option<HttpResponse> {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(30))).ok()?;
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
+    let mut response = Vec::new();
+    stream.read_to_end(&mut response).ok()?;
+    let split = response.windows(4).position(|w| w == b"\r\n\r\n")?;
+    let head = String::from_utf8_lossy(&response[..split]).into_owned();
+    let mut body = response[split + 4..].to_vec();
+    if head.to_ascii_lowercase().contains("transfer-encoding: chunked") {
+        body = dechunk(&body);
+    }
+    Some(HttpResponse { head, body })
+}
+
+fn dechunk(mut data: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    while let Some(line_end) = data.windows(2).position(|w| w == b"\r\n") {
+        let size = usize::from_str_radix(String::from_utf8_lossy(&data[..line_end]).trim(), 16).unwrap_or(0);
+        if size == 0 {
+            break;
+        }
+        let start = line_end + 2;
+        out.extend_from_slice(&data[start..(start + size).min(data.len())]);
+        data = &data[(start + size + 2).min(data.len())..];
+    }
+    out
+}
+
+/// A running `zeroscene serve` with the web app on a free port and a fresh data dir; the
+/// process is killed on drop. The binary is `$ZEROSCENE_BIN` (default target/debug/zeroscene),
+/// the app `$ZEROSCENE_WEB_DIR` (default target/web), as `cargo xtask test` sets them.
+#[derive(Debug)]
+pub struct AppServer {
+    child: Child,
+    /// `http://127.0.0.1:PORT/`.
+    pub url: String,
+    pub port: u16,
+    _data_dir: TempDir,
+}
+
+impl AppServer {
+    /// Starts the server and waits (up to 60 s) until `GET /` answers 200.
+    ///
+    /// # Errors
+    /// A missing web build or binary (with the command that makes it), a failed start, or no
+    /// answer in time.
+    pub fn start(tag: &str) -> anyhow::Result<Self> {
+        let root = workspace_root();
+        let web_dir = std::env::var("ZEROSCENE_WEB_DIR").map_or_else(|_| root.join("target/web"), PathBuf::from);
+        anyhow::ensure!(web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(), "the web build is missing: run `cargo xtask web`");
+        let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
+        anyhow::ensure!(bin.exists(), "the server binary is missing at {}: `cargo build -p zeroscene`", bin.display());
+        let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr())?.port();
+        let data_dir = TempDir::new(tag)?;
+        let child = Command::new(&bin)
+            .args(["serve", "--port", &port.to_string(), "--static-dir"])
+            .arg(&web_dir)
+            .arg("--data-dir")
+            .arg(data_dir.path())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| anyhow::anyhow!("starting {}: {e}", bin.display()))?;
+        let server = Self { child, url: format!("http://127.0.0.1:{port}/"), port, _data_dir: data_dir };
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while !http_get(port, "/").is_some_and(|r| r.is_ok()) {
+            anyhow::ensure!(Instant::now() < deadline, "the server did not answer within 60 s");
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        Ok(server)
+    }
+}
+
+impl Drop for AppServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
@@ -118,6 +224,12 @@ mod tests {
         assert!(e.contains("cargo xtask setup") && e.contains("gltf-validator"), "{e}");
         let e = node_script("tests/no-such-npm-dir", &["three"], "x.mjs", &["a"]).unwrap_err().to_string();
         assert!(e.contains("npm ci --prefix tests/no-such-npm-dir"), "{e}");
+    }
+
+    #[test]
+    fn chunked_bodies_are_joined() {
+        assert_eq!(dechunk(b"4\r\nWiki\r\n5\r\npedia\r\n0\r\n\r\n"), b"Wikipedia");
+        assert!(http_get(1, "/").is_none());
     }
 
     #[test]

@@ -32,11 +32,9 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
 
-use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Instant;
 
 use glam::{Quat, Vec3};
 use serde_json::Value;
@@ -44,59 +42,10 @@ use zeroscene_core::gltf_io::{export_glb, import_scene_glb};
 use zeroscene_core::mesh::Mesh;
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
-use zeroscene_tests::{eval_data_dir, node_script, workspace_root, TempDir};
+use zeroscene_tests::{eval_data_dir, http_get, node_script, workspace_root, AppServer};
 
 /// Pipeline stages the server reports (backend `pipeline::Stage`).
 const STAGES: [&str; 9] = ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
-
-struct Server {
-    child: Child,
-    url: String,
-    port: u16,
-    _data_dir: TempDir,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn http_get(port: u16, path: &str) -> Option<String> {
-    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
-    stream.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
-    let mut response = String::new();
-    stream.read_to_string(&mut response).ok()?;
-    Some(response)
-}
-
-fn start_server() -> Server {
-    let root = workspace_root();
-    let web_dir = root.join("target/web");
-    assert!(web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(), "the web build is missing: run `cargo xtask web`");
-    let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
-    assert!(bin.exists(), "the server binary is missing at {}: `cargo build -p zeroscene`", bin.display());
-    let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("free port").port();
-    let data_dir = TempDir::new("app-e2e").expect("temp dir");
-    let child = Command::new(&bin)
-        .args(["serve", "--port", &port.to_string(), "--static-dir"])
-        .arg(&web_dir)
-        .arg("--data-dir")
-        .arg(data_dir.path())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
-    let server = Server { child, url: format!("http://127.0.0.1:{port}/"), port, _data_dir: data_dir };
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while http_get(port, "/").is_none_or(|r| !r.starts_with("HTTP/1.1 200")) {
-        assert!(Instant::now() < deadline, "the server did not answer within 60 s");
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    server
-}
 
 /// Two foreground objects and a floor, in front of the input camera (OpenCV frame, metres).
 fn edit_scene() -> Scene {
@@ -134,7 +83,7 @@ fn pose(v: &Value) -> [f32; 8] {
 /// `true` when the server's OpenAPI document lists `method` for `path`.
 fn server_has_route(port: u16, path: &str, method: &str) -> bool {
     let Some(response) = http_get(port, "/api/openapi.json") else { return false };
-    let doc: Value = serde_json::from_str(response.split("\r\n\r\n").nth(1).unwrap_or("")).unwrap_or(Value::Null);
+    let doc = response.json();
     doc.pointer(&format!("/paths/{}/{method}", path.replace('~', "~0").replace('/', "~1"))).is_some()
 }
 
@@ -163,7 +112,7 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     let scene = edit_scene();
     std::fs::write(&glb_path, export_glb(&scene).expect("export")).expect("write glb");
 
-    let server = start_server();
+    let server = AppServer::start("app-e2e").unwrap_or_else(|e| panic!("{e}"));
     let edit_routes = ["/api/scenes/{id}/objects/{object}", "/api/scenes/{id}/instances", "/api/scenes/{id}/edits/{edit}"];
     let server_edits = server_has_route(server.port, edit_routes[0], "patch")
         && server_has_route(server.port, edit_routes[1], "post")
@@ -220,8 +169,7 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     assert!(implementation("segment").is_some_and(|i| !i.is_empty()), "the segment stage names no implementation: {:#}", r["stages"]);
     assert_eq!(implementation("depth").as_deref(), Some("user"), "the uploaded depth map was not used: {:#}", r["stages"]);
     let id = r["upload"]["sceneId"].as_str().expect("scene id");
-    let doc = http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene");
-    let doc: Value = serde_json::from_str(doc.split("\r\n\r\n").nth(1).unwrap_or("")).expect("scene json");
+    let doc: Value = serde_json::from_slice(&http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene").body).expect("scene json");
     // The document read here is the one after the whole flow (step 2b edits the scene); the page
     // read the server's count right after the upload.
     let server_assets = r["upload"]["serverAssetCount"]
@@ -253,8 +201,7 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         let (before, after) = (pose(&s["poseBefore"]), pose(&s["poseAfterDrag"]));
         assert!(after[0] - before[0] > 0.001, "the gizmo drag did not move {selected} along x: {before:?} -> {after:?}");
         let id = r["upload"]["sceneId"].as_str().expect("scene id");
-        let now = http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene");
-        let now: Value = serde_json::from_str(now.split("\r\n\r\n").nth(1).unwrap_or("")).expect("scene json");
+        let now: Value = serde_json::from_slice(&http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene").body).expect("scene json");
         let saved: Similarity = now
             .pointer("/document/scene/assets")
             .and_then(Value::as_array)

@@ -31,50 +31,19 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
 
-use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Instant;
 
 use glam::{Quat, Vec3};
 use serde_json::Value;
 use zeroscene_core::pose::{rotation_error_deg, Similarity};
-use zeroscene_tests::{eval_data_dir, workspace_root, TempDir};
+use zeroscene_tests::{eval_data_dir, http_get, workspace_root, AppServer};
 
-struct Server {
-    child: Child,
-    url: String,
-    port: u16,
-    _data_dir: TempDir,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn http_get(port: u16, path: &str) -> Option<String> {
-    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
-    stream.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
-    let mut response = String::new();
-    stream.read_to_string(&mut response).ok()?;
-    Some(response)
-}
-
-/// The body of `GET path` (the server sends a Content-Length, no chunking, for files).
-fn http_get_bytes(port: u16, path: &str) -> Vec<u8> {
-    let mut stream = TcpStream::connect(("127.0.0.1", port)).expect("connect");
-    stream.set_read_timeout(Some(Duration::from_secs(30))).expect("timeout");
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").expect("write");
-    let mut response = Vec::new();
-    stream.read_to_end(&mut response).expect("read");
-    let at = response.windows(4).position(|w| w == b"\r\n\r\n").expect("HTTP header end") + 4;
-    assert!(response.starts_with(b"HTTP/1.1 200"), "GET {path}: {}", String::from_utf8_lossy(&response[..at]));
-    response[at..].to_vec()
+/// The body of `GET path`, which must answer 200.
+fn http_get_ok(port: u16, path: &str) -> Vec<u8> {
+    let r = http_get(port, path).unwrap_or_else(|| panic!("GET {path}: no answer"));
+    assert!(r.is_ok(), "GET {path}: {}", r.head);
+    r.body
 }
 
 /// ADD-S (mean distance from each point posed by `a` to the nearest point posed by `b`), metres.
@@ -82,32 +51,6 @@ fn add_s(points: &[Vec3], a: &Similarity, b: &Similarity) -> f32 {
     let pa: Vec<Vec3> = points.iter().map(|&p| a.transform_point(p)).collect();
     let pb: Vec<Vec3> = points.iter().map(|&p| b.transform_point(p)).collect();
     pa.iter().map(|p| pb.iter().map(|q| p.distance_squared(*q)).fold(f32::INFINITY, f32::min).sqrt()).sum::<f32>() / pa.len().max(1) as f32
-}
-
-fn start_server() -> Server {
-    let root = workspace_root();
-    let web_dir = std::env::var("ZEROSCENE_WEB_DIR").map_or_else(|_| root.join("target/web"), PathBuf::from);
-    assert!(web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(), "the web build is missing: run `cargo xtask web`");
-    let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
-    assert!(bin.exists(), "the server binary is missing at {}: `cargo build -p zeroscene`", bin.display());
-    let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("free port").port();
-    let data_dir = TempDir::new("layout-e2e").expect("temp dir");
-    let child = Command::new(&bin)
-        .args(["serve", "--port", &port.to_string(), "--static-dir"])
-        .arg(&web_dir)
-        .arg("--data-dir")
-        .arg(data_dir.path())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
-    let server = Server { child, url: format!("http://127.0.0.1:{port}/"), port, _data_dir: data_dir };
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while http_get(port, "/").is_none_or(|r| !r.starts_with("HTTP/1.1 200")) {
-        assert!(Instant::now() < deadline, "the server did not answer within 60 s");
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    server
 }
 
 fn similarity(v: &Value) -> Similarity {
@@ -136,7 +79,7 @@ fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
     let out_dir = workspace_root().join("target/browser-layout");
     std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-layout");
 
-    let server = start_server();
+    let server = AppServer::start("layout-e2e").unwrap_or_else(|e| panic!("{e}"));
     let script_dir = workspace_root().join("tests/browser");
     assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
     let started = Instant::now();
@@ -192,7 +135,7 @@ fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
     // metric where a rotation is weakly determined (a relief mesh's Chamfer terms barely change
     // under some rotations, and Adam's normalised steps move along such directions).
     let id = r["sceneId"].as_str().expect("scene id");
-    let scene = zeroscene_core::gltf_io::import_scene_glb(&http_get_bytes(server.port, &format!("/api/scenes/{id}/scene.glb"))).expect("scene.glb");
+    let scene = zeroscene_core::gltf_io::import_scene_glb(&http_get_ok(server.port, &format!("/api/scenes/{id}/scene.glb"))).expect("scene.glb");
     let mesh = &scene.assets.iter().find(|a| a.id == r["object"].as_str().unwrap()).expect("the object in scene.glb").mesh;
     let step = (mesh.positions.len() / 1500).max(1);
     let vertices: Vec<Vec3> = mesh.positions.iter().step_by(step).copied().collect();

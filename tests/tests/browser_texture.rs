@@ -21,91 +21,19 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
 
-use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Instant;
 
 use serde_json::Value;
 use zeroscene_core::gltf_io::import_scene_glb;
-use zeroscene_tests::{eval_data_dir, node_script, workspace_root, TempDir};
+use zeroscene_tests::{eval_data_dir, http_get, node_script, workspace_root, AppServer};
 
 /// Page-vs-server PSNR floor (dB) over seen texels. Both back-project the same views with the
 /// same kernels' maths; they differ by the server's super-resolution step (its views are
 /// upscaled 2x before back-projection) and GPU vs. CPU rasterisation at texel borders.
 const MIN_PAGE_VS_SERVER_PSNR_DB: f64 = 30.0;
 const VIEWS: usize = 4;
-
-struct Server {
-    child: Child,
-    url: String,
-    port: u16,
-    _data_dir: TempDir,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// GET over plain HTTP/1.1; returns status line and body bytes.
-fn http_get(port: u16, path: &str) -> Option<(String, Vec<u8>)> {
-    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
-    stream.set_read_timeout(Some(Duration::from_secs(20))).ok()?;
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
-    let mut response = Vec::new();
-    stream.read_to_end(&mut response).ok()?;
-    let split = response.windows(4).position(|w| w == b"\r\n\r\n")?;
-    let head = String::from_utf8_lossy(&response[..split]).into_owned();
-    let mut body = response[split + 4..].to_vec();
-    if head.to_ascii_lowercase().contains("transfer-encoding: chunked") {
-        body = dechunk(&body);
-    }
-    Some((head, body))
-}
-
-fn dechunk(mut data: &[u8]) -> Vec<u8> {
-    let mut out = Vec::new();
-    while let Some(line_end) = data.windows(2).position(|w| w == b"\r\n") {
-        let size = usize::from_str_radix(String::from_utf8_lossy(&data[..line_end]).trim(), 16).unwrap_or(0);
-        if size == 0 {
-            break;
-        }
-        let start = line_end + 2;
-        out.extend_from_slice(&data[start..(start + size).min(data.len())]);
-        data = &data[(start + size + 2).min(data.len())..];
-    }
-    out
-}
-
-fn start_server() -> Server {
-    let root = workspace_root();
-    let web_dir = std::env::var("ZEROSCENE_WEB_DIR").map_or_else(|_| root.join("target/web"), PathBuf::from);
-    assert!(web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(), "the web build is missing: run `cargo xtask web`");
-    let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
-    assert!(bin.exists(), "the server binary is missing at {}: `cargo build -p zeroscene`", bin.display());
-    let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("free port").port();
-    let data_dir = TempDir::new("texture-e2e").expect("temp dir");
-    let child = Command::new(&bin)
-        .args(["serve", "--port", &port.to_string(), "--static-dir"])
-        .arg(&web_dir)
-        .arg("--data-dir")
-        .arg(data_dir.path())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
-    let server = Server { child, url: format!("http://127.0.0.1:{port}/"), port, _data_dir: data_dir };
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while http_get(port, "/").is_none_or(|(h, _)| !h.starts_with("HTTP/1.1 200")) {
-        assert!(Instant::now() < deadline, "the server did not answer within 60 s");
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    server
-}
 
 fn validate(path: &Path) {
     let out = node_script("tests/js", &["gltf-validator"], "validate.mjs", &[path]).unwrap_or_else(|e| panic!("{e}"));
@@ -143,7 +71,7 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     let out_dir = workspace_root().join("target/browser-texture");
     std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-texture");
 
-    let server = start_server();
+    let server = AppServer::start("texture-e2e").unwrap_or_else(|e| panic!("{e}"));
     let script_dir = workspace_root().join("tests/browser");
     assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
     let started = Instant::now();
@@ -189,9 +117,9 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     let page_seen = p["seen"].as_f64().unwrap_or(0.0);
     assert!(page_seen > 0.5, "the views see too few texels: {p:#}");
     let edit = p["edit"].as_str().expect("edit id");
-    let (head, row) = http_get(server.port, &format!("/api/scenes/{scene_id}/edits/{edit}")).expect("GET edit");
-    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
-    let row: Value = serde_json::from_slice(&row).expect("edit json");
+    let got = http_get(server.port, &format!("/api/scenes/{scene_id}/edits/{edit}")).expect("GET edit");
+    assert!(got.is_ok(), "{}", got.head);
+    let row: Value = serde_json::from_slice(&got.body).expect("edit json");
     let server_seen = row.pointer("/result/metrics/seen_fraction").and_then(Value::as_f64).unwrap_or_else(|| panic!("no seen_fraction: {row:#}"));
     assert!((page_seen - server_seen).abs() < 0.05, "the page sees {page_seen:.3} of the texels, the server {server_seen:.3}");
     assert_eq!(row.pointer("/result/views").and_then(Value::as_array).map(Vec::len), Some(VIEWS), "{row:#}");
