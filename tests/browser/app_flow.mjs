@@ -10,7 +10,7 @@
 //
 // --add-box: photo pixels of a box to draw on the photo overlay (add a missed instance);
 // --server-edits=0 skips the server-edit part (when the server lacks the edit routes).
-import { chromium } from "playwright-core";
+import { parseOptions, launchWebGpuBrowser, body, settle } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
 
@@ -19,18 +19,10 @@ if (!url || !outDir) {
   console.error("usage: node app_flow.mjs URL OUT_DIR --photo=P [--depth=D --depth-scale=S] [--intrinsics=K] --glb=G");
   process.exit(2);
 }
-const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split(/=(.*)/s).slice(0, 2)));
+const opt = parseOptions(rest);
 const timeoutMs = Number(opt["timeout-ms"] ?? 150000);
-const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
-const args = [
-  "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-  "--enable-unsafe-webgpu",
-  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
-  "--use-vulkan=swiftshader", "--use-angle=vulkan", "--use-webgpu-adapter=swiftshader",
-];
 
 const result = { console: [] };
-const body = (page) => page.evaluate(() => ({ ...document.body.dataset }));
 
 // The sampled hit nearest the canvas centre whose four neighbours on the sampling grid are hits
 // too (inside an asset, not on an edge, so that every picking method agrees).
@@ -44,18 +36,6 @@ function interiorHitNearCentre(shot, box) {
 }
 
 // Waits until the frame counter stops changing (frames are drawn on demand).
-async function settle(page) {
-  const frames = () => page.evaluate(() => Number(document.body.dataset.framesRendered ?? 0));
-  const deadline = Date.now() + 30000;
-  for (let last = await frames(); ; ) {
-    await page.waitForTimeout(300);
-    const now = await frames();
-    if (now === last) break;
-    if (Date.now() > deadline) throw new Error("frames never settled");
-    last = now;
-  }
-  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
-}
 
 // Screenshot of the canvas; returns the CSS-pixel positions (relative to the canvas) of pixels
 // that differ from the corner (clear) colour, sampled on a grid, and the fraction of them.
@@ -89,7 +69,7 @@ async function drawnPixels(page, file) {
   }, { b64: png.toString("base64"), w: box.width, h: box.height });
 }
 
-const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+const browser = await launchWebGpuBrowser();
 try {
   const page = await browser.newPage({ viewport: { width: 1000, height: 700 }, deviceScaleFactor: 1, acceptDownloads: true });
   page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));

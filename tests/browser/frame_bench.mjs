@@ -10,23 +10,16 @@
 //
 //   node frame_bench.mjs URL SCENE.glb [--frames=N] [--width=W --height=H]
 //   (serve the app first, e.g. `target/debug/zeroscene serve --static-dir target/web --port 8080`)
-import { chromium } from "playwright-core";
+import { parseOptions, launchWebGpuBrowser } from "./common.mjs";
 
 const [url, glb, ...rest] = process.argv.slice(2);
 if (!url || !glb) {
   console.error("usage: node frame_bench.mjs URL SCENE.glb [--frames=N] [--width=W --height=H]");
   process.exit(2);
 }
-const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split(/=(.*)/s).slice(0, 2)));
+const opt = parseOptions(rest);
 const frames = Number(opt.frames ?? 240);
 const [width, height] = [Number(opt.width ?? 1000), Number(opt.height ?? 700)];
-const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
-const args = [
-  "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-  "--enable-unsafe-webgpu",
-  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
-  "--use-vulkan=swiftshader", "--use-angle=vulkan", "--use-webgpu-adapter=swiftshader",
-];
 
 // In the page: synthetic pointer events on the canvas, one move per animation frame; returns the
 // frame intervals and the app's frame counter before and after.
@@ -65,7 +58,7 @@ function stats({ intervals, drawn }) {
 }
 
 const result = { url, glb, frames, viewport: [width, height] };
-const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+const browser = await launchWebGpuBrowser();
 try {
   const page = await browser.newPage({ viewport: { width, height }, deviceScaleFactor: 1 });
   await page.goto(url, { waitUntil: "load", timeout: 60000 });

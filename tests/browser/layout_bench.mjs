@@ -10,25 +10,18 @@
 //   node layout_bench.mjs URL [--epochs=E] [--iterations=N] [--instances=K]
 //                             [--model-points=M] [--target-points=T] [--timeout-ms=N]
 // URL is a running `zeroscene serve` (or any static server of target/web).
-import { chromium } from "playwright-core";
+import { parseOptions, launchWebGpuBrowser } from "./common.mjs";
 
 const [url, ...rest] = process.argv.slice(2);
 if (!url) {
   console.error("usage: node layout_bench.mjs URL [--epochs=E] [--iterations=N] ...");
   process.exit(2);
 }
-const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split(/=(.*)/s).slice(0, 2)));
+const opt = parseOptions(rest);
 const timeoutMs = Number(opt["timeout-ms"] ?? 1800000);
-const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
-const args = [
-  "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-  "--enable-unsafe-webgpu",
-  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
-  "--use-vulkan=swiftshader", "--use-angle=vulkan", "--use-webgpu-adapter=swiftshader",
-];
 const query = ["epochs", "iterations", "instances", "model-points", "target-points"].filter((k) => opt[k]).map((k) => `&${k}=${opt[k]}`).join("");
 const result = { console: [] };
-const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+const browser = await launchWebGpuBrowser();
 try {
   const page = await browser.newPage({ viewport: { width: 1000, height: 700 }, deviceScaleFactor: 1 });
   // The first 40 console lines (a broken shader repeats its error once per submit).

@@ -12,7 +12,7 @@
 //
 //   node layout_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
 //                        [--schedule=quick] [--timeout-ms=N]
-import { chromium } from "playwright-core";
+import { parseOptions, launchWebGpuBrowser, body, settle } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
 
@@ -21,31 +21,11 @@ if (!url || !outDir) {
   console.error("usage: node layout_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=K");
   process.exit(2);
 }
-const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split(/=(.*)/s).slice(0, 2)));
+const opt = parseOptions(rest);
 const timeoutMs = Number(opt["timeout-ms"] ?? 300000);
-const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
-const args = [
-  "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-  "--enable-unsafe-webgpu",
-  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
-  "--use-vulkan=swiftshader", "--use-angle=vulkan", "--use-webgpu-adapter=swiftshader",
-];
 
 const result = { console: [] };
-const body = (page) => page.evaluate(() => ({ ...document.body.dataset }));
 
-async function settle(page) {
-  const frames = () => page.evaluate(() => Number(document.body.dataset.framesRendered ?? 0));
-  const deadline = Date.now() + 30000;
-  for (let last = await frames(); ; ) {
-    await page.waitForTimeout(300);
-    const now = await frames();
-    if (now === last) break;
-    if (Date.now() > deadline) throw new Error("frames never settled");
-    last = now;
-  }
-  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
-}
 
 // Canvas pixels that differ from the clear colour (CSS px relative to the canvas), on a grid.
 async function drawnPixels(page) {
@@ -101,7 +81,7 @@ async function gizmoDrag(page, key, dx) {
   throw new Error(`no gizmo drag (${key}) moved ${result.object}`);
 }
 
-const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+const browser = await launchWebGpuBrowser();
 try {
   const page = await browser.newPage({ viewport: { width: 1000, height: 700 }, deviceScaleFactor: 1 });
   // The first 40 console lines (a broken shader repeats its error once per submit).

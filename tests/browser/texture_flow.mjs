@@ -6,7 +6,7 @@
 //
 //   node texture_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
 //                         --prompt=TEXT [--views=N] [--texture-size=N] [--timeout-ms=N]
-import { chromium } from "playwright-core";
+import { parseOptions, launchWebGpuBrowser, body, settle } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
 
@@ -15,31 +15,11 @@ if (!url || !outDir) {
   console.error("usage: node texture_flow.mjs URL OUT_DIR --photo=P [--depth=D --depth-scale=S] [--intrinsics=K] --prompt=TEXT");
   process.exit(2);
 }
-const opt = Object.fromEntries(rest.map((a) => a.replace(/^--/, "").split(/=(.*)/s).slice(0, 2)));
+const opt = parseOptions(rest);
 const timeoutMs = Number(opt["timeout-ms"] ?? 240000);
-const executablePath = process.env.CHROMIUM_BIN ?? "/usr/bin/chromium";
-const args = [
-  "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-  "--enable-unsafe-webgpu",
-  "--enable-features=Vulkan,SkiaGraphite,CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies",
-  "--use-vulkan=swiftshader", "--use-angle=vulkan", "--use-webgpu-adapter=swiftshader",
-];
 
 const result = { console: [] };
-const body = (page) => page.evaluate(() => ({ ...document.body.dataset }));
 
-async function settle(page) {
-  const frames = () => page.evaluate(() => Number(document.body.dataset.framesRendered ?? 0));
-  const deadline = Date.now() + 30000;
-  for (let last = await frames(); ; ) {
-    await page.waitForTimeout(300);
-    const now = await frames();
-    if (now === last) break;
-    if (Date.now() > deadline) throw new Error("frames never settled");
-    last = now;
-  }
-  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
-}
 
 async function waitState(page, states, ms) {
   const deadline = Date.now() + ms;
@@ -86,7 +66,7 @@ async function changedPixels(page, before, after) {
   }, { a: before.toString("base64"), b: after.toString("base64") });
 }
 
-const browser = await chromium.launch({ executablePath, headless: true, args, timeout: 60000 });
+const browser = await launchWebGpuBrowser();
 try {
   const page = await browser.newPage({ viewport: { width: 1100, height: 760 }, deviceScaleFactor: 1, acceptDownloads: true });
   page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
