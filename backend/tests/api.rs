@@ -321,28 +321,6 @@ async fn bearer_token_and_static_fallback() {
 }
 
 /// Starts the real binary; returns the child and its base URL.
-fn spawn_binary(data_dir: &std::path::Path, models_toml: &std::path::Path) -> (std::process::Child, String) {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
-        .args(["serve", "--port", &port.to_string(), "--data-dir"])
-        .arg(data_dir)
-        .arg("--models")
-        .arg(models_toml)
-        .env_remove("ZEROSCENE_TOKEN")
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    (child, format!("http://127.0.0.1:{port}"))
-}
-
-async fn wait_up(client: &reqwest::Client, base: &str) {
-    let start = Instant::now();
-    while client.get(format!("{base}/api/health")).send().await.is_err() {
-        assert!(start.elapsed() < Duration::from_secs(30), "server did not start");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
 /// Kill -9 the server while one job runs and one waits; on restart both finish.
 /// Uses ISNet (installed by scripts/install_models.sh) so that a job takes seconds.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -364,7 +342,7 @@ async fn jobs_survive_a_killed_server() {
     .unwrap();
     let data = dir.join("data");
     let client = client();
-    let (mut child, base) = spawn_binary(&data, &toml);
+    let (mut child, base) = spawn_binary(&data, &toml, &[]);
     wait_up(&client, &base).await;
     let health: Value = client.get(format!("{base}/api/health")).send().await.unwrap().json().await.unwrap();
     assert_eq!(health["models"]["segment"]["implementation"], "onnx:isnet");
@@ -380,7 +358,7 @@ async fn jobs_survive_a_killed_server() {
     child.kill().unwrap();
     child.wait().unwrap();
 
-    let (mut child, base) = spawn_binary(&data, &toml);
+    let (mut child, base) = spawn_binary(&data, &toml, &[]);
     wait_up(&client, &base).await;
     for id in &ids {
         let v = wait_status(&client, &base, id, &["done", "failed"], Duration::from_secs(90)).await;

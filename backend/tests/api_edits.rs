@@ -481,28 +481,6 @@ async fn edits_can_be_cancelled() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-fn spawn_binary(data_dir: &std::path::Path, models_toml: &std::path::Path) -> (std::process::Child, String) {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
-        .args(["serve", "--layout-epochs", "1", "--layout-iterations", "50", "--port", &port.to_string(), "--data-dir"])
-        .arg(data_dir)
-        .arg("--models")
-        .arg(models_toml)
-        .env_remove("ZEROSCENE_TOKEN")
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    (child, format!("http://127.0.0.1:{port}"))
-}
-
-async fn wait_up(client: &reqwest::Client, base: &str) {
-    let start = Instant::now();
-    while client.get(format!("{base}/api/health")).send().await.is_err() {
-        assert!(start.elapsed() < Duration::from_secs(30), "server did not start");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
 /// Kill -9 the server while an edit runs (ISNet on the box crop takes seconds); on restart the
 /// edit runs again from its stored input and finishes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -524,7 +502,7 @@ async fn an_edit_survives_a_killed_server() {
     .unwrap();
     let data = dir.join("data");
     let client = client();
-    let (mut child, base) = spawn_binary(&data, &toml);
+    let (mut child, base) = spawn_binary(&data, &toml, &["--layout-epochs", "1", "--layout-iterations", "50"]);
     wait_up(&client, &base).await;
     let (id, _) = create_scene(&client, &base).await;
     let scenes = format!("{base}/api/scenes/{id}");
@@ -533,7 +511,7 @@ async fn an_edit_survives_a_killed_server() {
     child.kill().unwrap();
     child.wait().unwrap();
 
-    let (mut child, base) = spawn_binary(&data, &toml);
+    let (mut child, base) = spawn_binary(&data, &toml, &["--layout-epochs", "1", "--layout-iterations", "50"]);
     let scenes = format!("{base}/api/scenes/{id}");
     wait_up(&client, &base).await;
     let row = wait_edit(&client, &base, &id, &edit, &["done", "failed", "cancelled"]).await;

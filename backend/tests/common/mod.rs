@@ -105,3 +105,31 @@ pub fn client() -> reqwest::Client {
     zeroscene::models::http::install_crypto_provider();
     reqwest::Client::new()
 }
+
+/// Starts the real `zeroscene serve` binary on a free port with `data_dir` and `models_toml`
+/// (plus `extra_args`, e.g. a short layout schedule), no bearer token; returns the child and the
+/// base URL. Wait for it with [`wait_up`].
+pub fn spawn_binary(data_dir: &std::path::Path, models_toml: &std::path::Path, extra_args: &[&str]) -> (std::process::Child, String) {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .arg("serve")
+        .args(extra_args)
+        .args(["--port", &port.to_string(), "--data-dir"])
+        .arg(data_dir)
+        .arg("--models")
+        .arg(models_toml)
+        .env_remove("ZEROSCENE_TOKEN")
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    (child, format!("http://127.0.0.1:{port}"))
+}
+
+/// Waits (up to 30 s) until `GET {base}/api/health` answers.
+pub async fn wait_up(client: &reqwest::Client, base: &str) {
+    let start = std::time::Instant::now();
+    while client.get(format!("{base}/api/health")).send().await.is_err() {
+        assert!(start.elapsed() < std::time::Duration::from_secs(30), "server did not start");
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+}
