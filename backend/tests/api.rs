@@ -12,25 +12,8 @@ use std::time::{Duration, Instant};
 use common::*;
 use reqwest::multipart::{Form, Part};
 use serde_json::Value;
-use zeroscene::cli::serve::{self, ServeArgs};
+use zeroscene::cli::serve;
 use zeroscene::models::{embedded, ModelError, Models, Segmenter};
-
-fn args(data_dir: std::path::PathBuf) -> ServeArgs {
-    ServeArgs {
-        port: 0,
-        host: "127.0.0.1".to_owned(),
-        data_dir: Some(data_dir),
-        models: None,
-        static_dir: Some(std::path::PathBuf::from("/nonexistent-static-dir")),
-        token: None,
-        workers: 1,
-        max_queued: 64,
-        max_upload_mib: 1,
-        // A short layout schedule: the paper's takes long in the dev profile.
-        layout_epochs: Some(1),
-        layout_iterations: Some(50),
-    }
-}
 
 /// The embedded segmenter, slowed down so that jobs are observably queued/running.
 struct SlowSegmenter(Duration);
@@ -70,7 +53,7 @@ async fn wait_status(client: &reqwest::Client, base: &str, id: &str, want: &[&st
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn upload_progress_document_and_assets() {
     let dir = temp_dir("api-upload");
-    let server = serve::start(&args(dir.clone()), Some(Models::embedded())).await.unwrap();
+    let server = serve::start(&serve_args(dir.clone(), 1), Some(Models::embedded())).await.unwrap();
     let base = format!("http://{}", server.addr);
     let client = client();
 
@@ -180,7 +163,7 @@ async fn upload_progress_document_and_assets() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_inputs_get_4xx_with_json_errors() {
     let dir = temp_dir("api-bad");
-    let server = serve::start(&args(dir.clone()), Some(Models::embedded())).await.unwrap();
+    let server = serve::start(&serve_args(dir.clone(), 1), Some(Models::embedded())).await.unwrap();
     let base = format!("http://{}", server.addr);
     let client = client();
     let post = |form: Form| client.post(format!("{base}/api/scenes")).multipart(form).send();
@@ -249,7 +232,7 @@ async fn bad_inputs_get_4xx_with_json_errors() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancellation_of_running_and_queued_jobs_and_glb_not_ready() {
     let dir = temp_dir("api-cancel");
-    let mut a = args(dir.clone());
+    let mut a = serve_args(dir.clone(), 1);
     a.max_queued = 1;
     let server = serve::start(&a, Some(slow_models(Duration::from_millis(1500)))).await.unwrap();
     let base = format!("http://{}", server.addr);
@@ -298,7 +281,7 @@ async fn bearer_token_and_static_fallback() {
     let web = temp_dir("api-web");
     std::fs::write(web.join("index.html"), "<html>the app</html>").unwrap();
     std::fs::write(web.join("app.js"), "console.log(1)").unwrap();
-    let mut a = args(dir.clone());
+    let mut a = serve_args(dir.clone(), 1);
     a.token = Some("s3cret".to_owned());
     a.static_dir = Some(web.clone());
     let server = serve::start(&a, Some(Models::embedded())).await.unwrap();

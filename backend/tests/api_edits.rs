@@ -15,24 +15,8 @@ use std::time::{Duration, Instant};
 use common::*;
 use reqwest::multipart::{Form, Part};
 use serde_json::{json, Value};
-use zeroscene::cli::serve::{self, ServeArgs};
+use zeroscene::cli::serve;
 use zeroscene::models::{embedded, ModelError, Models, Segmenter};
-
-fn args(data_dir: std::path::PathBuf) -> ServeArgs {
-    ServeArgs {
-        port: 0,
-        host: "127.0.0.1".to_owned(),
-        data_dir: Some(data_dir),
-        models: None,
-        static_dir: Some(std::path::PathBuf::from("/nonexistent-static-dir")),
-        token: None,
-        workers: 1,
-        max_queued: 64,
-        max_upload_mib: 1,
-        layout_epochs: Some(1),
-        layout_iterations: Some(50),
-    }
-}
 
 /// Blue background with a red and a green rectangle side by side (touching).
 fn two_objects_png(w: u32, h: u32) -> Vec<u8> {
@@ -201,7 +185,7 @@ f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pose_stage_instance_mesh_and_texture_edits() {
     let dir = temp_dir("api-edits");
-    let server = serve::start(&args(dir.clone()), Some(Models::embedded())).await.unwrap();
+    let server = serve::start(&serve_args(dir.clone(), 1), Some(Models::embedded())).await.unwrap();
     let base = format!("http://{}", server.addr);
     let client = client();
     let (id, doc) = create_scene(&client, &base).await;
@@ -448,7 +432,7 @@ async fn edits_can_be_cancelled() {
     let dir = temp_dir("api-edit-cancel");
     let mut models = Models::embedded();
     models.segment = Arc::new(Slow(Duration::from_millis(2500)));
-    let server = serve::start(&args(dir.clone()), Some(models)).await.unwrap();
+    let server = serve::start(&serve_args(dir.clone(), 1), Some(models)).await.unwrap();
     let base = format!("http://{}", server.addr);
     let client = client();
     let (id, doc) = create_scene(&client, &base).await;

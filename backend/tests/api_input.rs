@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use common::*;
 use reqwest::multipart::{Form, Part};
 use serde_json::Value;
-use zeroscene::cli::serve::{self, ServeArgs};
+use zeroscene::cli::serve;
 use zeroscene::models::config::OnnxConfig;
 use zeroscene::models::onnx::{with_cancel, OnnxImageModel, OnnxSegmenter, OrtRuntime};
 use zeroscene::models::{ModelError, Models, Segmenter};
@@ -119,22 +119,6 @@ fn cmyk_jpeg(blocks_x: u32, blocks_y: u32, ink: impl Fn(u32, u32) -> [u8; 4]) ->
     out
 }
 
-fn args(data_dir: std::path::PathBuf) -> ServeArgs {
-    ServeArgs {
-        port: 0,
-        host: "127.0.0.1".to_owned(),
-        data_dir: Some(data_dir),
-        models: None,
-        static_dir: Some(std::path::PathBuf::from("/nonexistent-static-dir")),
-        token: None,
-        workers: 1,
-        max_queued: 64,
-        max_upload_mib: 4,
-        layout_epochs: Some(1),
-        layout_iterations: Some(50),
-    }
-}
-
 async fn wait_status(client: &reqwest::Client, base: &str, id: &str, want: &[&str]) -> Value {
     let start = Instant::now();
     loop {
@@ -158,7 +142,7 @@ async fn a_cmyk_jpeg_is_converted_to_rgb() {
     let sof = jpeg.windows(2).position(|w| w == [0xFF, 0xC0]).unwrap();
     assert_eq!(jpeg[sof + 9], 4, "components");
     let dir = temp_dir("api-cmyk");
-    let server = serve::start(&args(dir.clone()), Some(Models::embedded())).await.unwrap();
+    let server = serve::start(&serve_args(dir.clone(), 4), Some(Models::embedded())).await.unwrap();
     let base = format!("http://{}", server.addr);
     let client = client();
     let r = client.post(format!("{base}/api/scenes")).multipart(Form::new().part("photo", Part::bytes(jpeg).file_name("cmyk.jpg"))).send().await.unwrap();

@@ -133,3 +133,22 @@ pub async fn wait_up(client: &reqwest::Client, base: &str) {
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
     }
 }
+
+/// `zeroscene serve` settings for in-process API tests: a free port on 127.0.0.1, `data_dir`, the
+/// embedded models, no web app, no token, one worker, uploads up to `max_upload_mib`, and a short
+/// layout schedule (1 epoch x 50 iterations: the paper's takes long in the dev profile).
+pub fn serve_args(data_dir: PathBuf, max_upload_mib: usize) -> zeroscene::cli::serve::ServeArgs {
+    zeroscene::cli::serve::ServeArgs {
+        port: 0,
+        host: "127.0.0.1".to_owned(),
+        data_dir: Some(data_dir),
+        models: None,
+        static_dir: Some(PathBuf::from("/nonexistent-static-dir")),
+        token: None,
+        workers: 1,
+        max_queued: 64,
+        max_upload_mib,
+        layout_epochs: Some(1),
+        layout_iterations: Some(50),
+    }
+}
