@@ -177,10 +177,29 @@ pub async fn get_scene(id: &str) -> Result<serde_json::Value, ApiError> {
 /// # Errors
 /// The server's refusal or a network failure.
 pub async fn scene_glb(id: &str) -> Result<Vec<u8>, ApiError> {
-    let response = fetch("GET", &format!("/scenes/{id}/scene.glb"), None).await?;
+    get_bytes(&format!("/scenes/{id}/scene.glb")).await
+}
+
+/// The body of `GET /api{path}`.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn get_bytes(path: &str) -> Result<Vec<u8>, ApiError> {
+    let response = fetch("GET", path, None).await?;
     let p = response.array_buffer().map_err(|e| ApiError::network(&e))?;
     let buffer = JsFuture::from(p).await.map_err(|e| ApiError::network(&e))?;
     Ok(js_sys::Uint8Array::new(&buffer).to_vec())
+}
+
+/// `method /api{path}`, with `body` as JSON when given; the answer as JSON.
+///
+/// # Errors
+/// The server's refusal, a network failure or an answer that is not JSON.
+pub async fn request_json(method: &str, path: &str, body: Option<&serde_json::Value>) -> Result<serde_json::Value, ApiError> {
+    match body {
+        Some(b) => send_json(method, path, b).await,
+        None => json(fetch(method, path, None).await?).await,
+    }
 }
 
 async fn send_json(method: &str, path: &str, body: &serde_json::Value) -> Result<serde_json::Value, ApiError> {

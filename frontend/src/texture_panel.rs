@@ -23,12 +23,11 @@ use leptos::html;
 use leptos::prelude::*;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
-use wasm_bindgen_futures::JsFuture;
 use zeroscene_core::backproject::TextureBackprojectConfig;
 use zeroscene_core::mesh::Mesh;
 use zeroscene_core::views::{view_from_json, View};
 
-use crate::api::{self, ApiError};
+use crate::api;
 use crate::dom;
 use crate::viewport::{self, SceneInfo};
 
@@ -64,62 +63,6 @@ fn fail(set: WriteSignal<EditState>, message: &str) {
     dom::log(&format!("texture edit: {message}"));
     set.update(|s| s.error = Some(message.to_owned()));
     set_state(set, "failed");
-}
-
-fn js_text(e: &JsValue) -> String {
-    e.as_string().or_else(|| e.dyn_ref::<js_sys::Error>().map(|e| String::from(e.message()))).unwrap_or_else(|| format!("{e:?}"))
-}
-
-async fn fetch(method: &str, path: &str, json_body: Option<&serde_json::Value>) -> Result<web_sys::Response, ApiError> {
-    let network = |e: JsValue| ApiError { message: format!("the server could not be reached: {}", js_text(&e)), code: "network".to_owned() };
-    let window = web_sys::window().ok_or_else(|| ApiError { message: "no window".to_owned(), code: "client".to_owned() })?;
-    let init = web_sys::RequestInit::new();
-    init.set_method(method);
-    if let Some(b) = json_body {
-        init.set_body(&JsValue::from_str(&b.to_string()));
-        let headers = web_sys::Headers::new().map_err(network)?;
-        headers.set("content-type", "application/json").map_err(network)?;
-        init.set_headers(&headers);
-    }
-    let request = web_sys::Request::new_with_str_and_init(&api::url(path), &init).map_err(network)?;
-    let response: web_sys::Response = JsFuture::from(window.fetch_with_request(&request)).await.map_err(network)?.unchecked_into();
-    if response.ok() {
-        return Ok(response);
-    }
-    let status = response.status();
-    let text = match response.text() {
-        Ok(p) => JsFuture::from(p).await.ok().and_then(|v| v.as_string()).unwrap_or_default(),
-        Err(_) => String::new(),
-    };
-    let parsed: Option<serde_json::Value> = serde_json::from_str(&text).ok();
-    let field = |k: &str| parsed.as_ref().and_then(|v| v.get(k)).and_then(|v| v.as_str()).map(str::to_owned);
-    Err(ApiError {
-        message: field("message").or_else(|| field("error")).unwrap_or_else(|| format!("HTTP {status}: {}", text.chars().take(200).collect::<String>())),
-        code: field("code").or_else(|| field("error")).unwrap_or_else(|| format!("http_{status}")),
-    })
-}
-
-async fn fetch_json(method: &str, path: &str, body: Option<&serde_json::Value>) -> Result<serde_json::Value, ApiError> {
-    let r = fetch(method, path, body).await?;
-    let p = r.text().map_err(|e| ApiError { message: js_text(&e), code: "network".to_owned() })?;
-    let text = JsFuture::from(p).await.map_err(|e| ApiError { message: js_text(&e), code: "network".to_owned() })?.as_string().unwrap_or_default();
-    serde_json::from_str(&text).map_err(|e| ApiError { message: format!("the server sent invalid JSON: {e}"), code: "client".to_owned() })
-}
-
-async fn fetch_bytes(path: &str) -> Result<Vec<u8>, ApiError> {
-    let r = fetch("GET", path, None).await?;
-    let p = r.array_buffer().map_err(|e| ApiError { message: js_text(&e), code: "network".to_owned() })?;
-    let b = JsFuture::from(p).await.map_err(|e| ApiError { message: js_text(&e), code: "network".to_owned() })?;
-    Ok(js_sys::Uint8Array::new(&b).to_vec())
-}
-
-async fn sleep_ms(ms: i32) {
-    let p = js_sys::Promise::new(&mut |resolve, _| {
-        if let Some(w) = web_sys::window() {
-            let _ = w.set_timeout_with_callback_and_timeout_and_arguments_0(&resolve, ms);
-        }
-    });
-    let _ = JsFuture::from(p).await;
 }
 
 fn file_path(scene: &str, edit: &str, file: &str) -> String {
@@ -192,7 +135,7 @@ fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done
         if !done_e.get() {
             let (scene, edit, done, after) = (scene_s.clone(), edit_s.clone(), done_e.clone(), after_e.clone());
             wasm_bindgen_futures::spawn_local(async move {
-                sleep_ms(500).await;
+                dom::sleep_ms(500).await;
                 if !done.get() {
                     listen_edit_events(&scene, &edit, set, done, after);
                 }
@@ -208,7 +151,7 @@ fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done
     let src = source.clone();
     wasm_bindgen_futures::spawn_local(async move {
         while !done.get() && src.ready_state() != web_sys::EventSource::CLOSED {
-            sleep_ms(250).await;
+            dom::sleep_ms(250).await;
         }
         src.close();
     });
@@ -218,7 +161,7 @@ fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done
 async fn wait_for_edit(scene: &str, edit: &str, set: WriteSignal<EditState>) -> Result<serde_json::Value, String> {
     let mut failures = 0;
     loop {
-        match fetch_json("GET", &format!("/scenes/{scene}/edits/{edit}"), None).await {
+        match api::request_json("GET", &format!("/scenes/{scene}/edits/{edit}"), None).await {
             Ok(row) => {
                 failures = 0;
                 match row.get("status").and_then(|s| s.as_str()).unwrap_or("") {
@@ -240,7 +183,7 @@ async fn wait_for_edit(scene: &str, edit: &str, set: WriteSignal<EditState>) -> 
                 }
             }
         }
-        sleep_ms(1000).await;
+        dom::sleep_ms(1000).await;
     }
 }
 
@@ -279,7 +222,7 @@ fn parse_proposal(result: &serde_json::Value, mesh: Mesh) -> Result<Proposal, St
 /// Fetches the proposal, back-projects it in the page and shows it on the asset.
 async fn preview(scene: String, edit: String, object: String, result: serde_json::Value, set: WriteSignal<EditState>) {
     let mesh_file = result.get("mesh").and_then(|m| m.as_str()).unwrap_or("mesh.glb").to_owned();
-    let glb = match fetch_bytes(&file_path(&scene, &edit, &mesh_file)).await {
+    let glb = match api::get_bytes(&file_path(&scene, &edit, &mesh_file)).await {
         Ok(b) => b,
         Err(e) => return fail(set, &format!("fetching {mesh_file}: {e}")),
     };
@@ -301,7 +244,7 @@ async fn preview(scene: String, edit: String, object: String, result: serde_json
     let mut images = Vec::new();
     for f in &p.files {
         add_thumb(set, &scene, &edit, f);
-        let bytes = match fetch_bytes(&file_path(&scene, &edit, f)).await {
+        let bytes = match api::get_bytes(&file_path(&scene, &edit, f)).await {
             Ok(b) => b,
             Err(e) => return fail(set, &format!("fetching {f}: {e}")),
         };
@@ -316,7 +259,7 @@ async fn preview(scene: String, edit: String, object: String, result: serde_json
         Err(e) => return fail(set, &e),
     };
     let gpu_ms = js_sys::Date::now() - started;
-    let server = match fetch_bytes(&file_path(&scene, &edit, &p.server_base_color)).await.map_err(|e| e.to_string()).and_then(|b| zeroscene_core::texturing::decode_view_image(&b)) {
+    let server = match api::get_bytes(&file_path(&scene, &edit, &p.server_base_color)).await.map_err(|e| e.to_string()).and_then(|b| zeroscene_core::texturing::decode_view_image(&b)) {
         Ok(i) => i,
         Err(e) => return fail(set, &format!("fetching the server's base colour: {e}")),
     };
@@ -345,7 +288,7 @@ async fn generate(scene: String, object: String, body: serde_json::Value, set: W
     EVENTS_SEEN.with(|n| n.set(0));
     set.set(EditState { state: "posting".to_owned(), object: Some(object.clone()), ..Default::default() });
     set_state(set, "posting");
-    let posted = match fetch_json("POST", &format!("/scenes/{scene}/objects/{object}/texture"), Some(&body)).await {
+    let posted = match api::request_json("POST", &format!("/scenes/{scene}/objects/{object}/texture"), Some(&body)).await {
         Ok(v) => v,
         Err(e) => return fail(set, &e.to_string()),
     };
@@ -378,7 +321,7 @@ async fn decide(scene: String, state: EditState, accept: bool, original: Option<
     let (Some(edit), Some(object)) = (state.edit, state.object) else { return };
     set_state(set, if accept { "accepting" } else { "reverting" });
     let action = if accept { "accept" } else { "revert" };
-    if let Err(e) = fetch_json("POST", &format!("/scenes/{scene}/edits/{edit}/{action}"), None).await {
+    if let Err(e) = api::request_json("POST", &format!("/scenes/{scene}/edits/{edit}/{action}"), None).await {
         return fail(set, &format!("{action}: {e}"));
     }
     let was_accepted = state.state == "accepted";
