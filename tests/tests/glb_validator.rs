@@ -86,6 +86,7 @@ fn textured_material() -> PbrMaterial {
         base_color_texture: Some(base),
         metallic_roughness_texture: Some(mr),
         normal_texture: Some(normal),
+        normal_scale: 1.0,
         double_sided: false,
     }
 }

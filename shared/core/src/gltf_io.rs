@@ -7,7 +7,7 @@
 //! transpose; winding flipped under mirroring transforms): `POSITION`, `NORMAL`, `TEXCOORD_0`,
 //! `COLOR_0` (linear RGB), indices. Primitives that share a material are merged into one
 //! [`Mesh`]; materials keep base colour / metallic / roughness factors, the base colour,
-//! metallic-roughness and normal textures (decoded to RGBA8; the texture's `texCoord` set,
+//! metallic-roughness and normal textures (decoded to RGBA8) and `normalTexture.scale` (the texture's `texCoord` set,
 //! samplers, `KHR_texture_transform`, occlusion and emissive maps are not kept), `doubleSided`.
 //! Point primitives become a point set when the file has no triangles; line primitives are skipped.
 //!
@@ -15,8 +15,9 @@
 //! name = asset name; `extras.zeroscene` = `{id, kind, label, camera_from_object}`), one PBR
 //! metallic-roughness material per asset with embedded PNG textures (base colour sRGB,
 //! metallic-roughness and normal linear), f32 `POSITION` (with min/max) / `NORMAL` /
-//! `TEXCOORD_0` / `COLOR_0` / `TANGENT` (computed when there is a normal map, so that viewers
-//! do not generate their own), u32 indices; a mesh without UVs is written without textures, one 4-byte-aligned bufferView per accessor with its
+//! `TEXCOORD_0` / `COLOR_0` / `TANGENT` (computed by [`crate::mesh::compute_tangents`] when there is a normal
+//! map, so that viewers do not generate their own and agree with the viewport; `TANGENT` is
+//! not read back: the viewport computes the same tangents), u32 indices; a mesh without UVs is written without textures, one 4-byte-aligned bufferView per accessor with its
 //! target. Scene frame: the assets' nodes sit under one root node `ZeroScene` that rotates the
 //! OpenCV camera frame (x right, y down, z forward) into glTF axes (x right, y up, camera looking
 //! down -z): `gltf_from_camera = diag(1, -1, -1)`, so a point `p_in_camera` appears at
@@ -161,6 +162,7 @@ impl<'a> Context<'a> {
         let base_color_texture = pbr.base_color_texture().map(|t| self.image(t.texture().source())).transpose()?;
         let metallic_roughness_texture = pbr.metallic_roughness_texture().map(|t| self.image(t.texture().source())).transpose()?;
         let normal_texture = material.normal_texture().map(|t| self.image(t.texture().source())).transpose()?;
+        let normal_scale = material.normal_texture().map_or(1.0, |t| t.scale());
         let out = PbrMaterial {
             name: material.name().map_or_else(|| format!("material-{i}"), str::to_owned),
             base_color_factor: pbr.base_color_factor(),
@@ -169,6 +171,7 @@ impl<'a> Context<'a> {
             base_color_texture,
             metallic_roughness_texture,
             normal_texture,
+            normal_scale: if normal_scale.is_finite() { normal_scale } else { 1.0 },
             double_sided: material.double_sided(),
         };
         self.materials[i] = Some(out.clone());
@@ -442,6 +445,13 @@ impl Builder {
             "metallicFactor": finite(m.metallic_factor, "metallic")?,
             "roughnessFactor": finite(m.roughness_factor, "roughness")?,
         });
+        let finite_scale = |v: f32| {
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(GltfError::Export { asset: asset.to_owned(), message: "material normal scale is not finite".to_owned() })
+            }
+        };
         let mut material = json!({ "name": m.name, "doubleSided": m.double_sided });
         let mut blend = factor[3] < 1.0;
         if let Some(t) = &m.base_color_texture {
@@ -454,6 +464,9 @@ impl Builder {
         }
         if let Some(t) = &m.normal_texture {
             material["normalTexture"] = json!({ "index": self.push_png(t, false, asset, "normal")? });
+            if m.normal_scale != 1.0 {
+                material["normalTexture"]["scale"] = json!(finite_scale(m.normal_scale)?);
+            }
         }
         material["pbrMetallicRoughness"] = pbr;
         if blend {
@@ -600,46 +613,9 @@ impl Builder {
     }
 }
 
-/// Per-vertex tangents (xyz unit, w = handedness +-1) for normal mapping: per-triangle tangents
-/// from the UV derivatives (Lengyel), area-weighted, Gram-Schmidt against the normal. Vertices
-/// without usable UVs get an arbitrary tangent perpendicular to the normal.
-pub fn compute_tangents(positions: &[Vec3], normals: &[Vec3], uvs: &[Vec2], indices: &[u32]) -> Vec<[f32; 4]> {
-    let n = positions.len();
-    let mut tan = vec![Vec3::ZERO; n];
-    let mut bitan = vec![Vec3::ZERO; n];
-    for tri in indices.chunks_exact(3) {
-        let [a, b, c] = [tri[0] as usize, tri[1] as usize, tri[2] as usize];
-        let (e1, e2) = (positions[b] - positions[a], positions[c] - positions[a]);
-        let (d1, d2) = (uvs[b] - uvs[a], uvs[c] - uvs[a]);
-        let det = d1.x * d2.y - d2.x * d1.y;
-        if det.abs() < 1e-12 || !det.is_finite() {
-            continue;
-        }
-        let r = 1.0 / det;
-        // Weighted by |det| (UV area) through r * det = 1 and the edge lengths (surface area).
-        let t = (e1 * d2.y - e2 * d1.y) * r;
-        let bt = (e2 * d1.x - e1 * d2.x) * r;
-        if !(t.is_finite() && bt.is_finite()) {
-            continue;
-        }
-        for v in [a, b, c] {
-            tan[v] += t;
-            bitan[v] += bt;
-        }
-    }
-    (0..n)
-        .map(|v| {
-            let nrm = normals[v];
-            let mut t = tan[v] - nrm * nrm.dot(tan[v]);
-            if t.length_squared() < 1e-20 || !t.is_finite() {
-                t = nrm.any_orthonormal_vector();
-            }
-            let t = t.normalize_or(Vec3::X);
-            let w = if nrm.cross(t).dot(bitan[v]) < 0.0 { -1.0 } else { 1.0 };
-            [t.x, t.y, t.z, w]
-        })
-        .collect()
-}
+/// Per-vertex glTF `TANGENT`s; see [`crate::mesh::compute_tangents`] (which holds the
+/// handedness convention).
+pub use crate::mesh::compute_tangents;
 
 fn encode_png(image: &Rgba8Image, keep_alpha: bool) -> Result<Vec<u8>, String> {
     use image::ImageEncoder as _;
@@ -719,6 +695,7 @@ mod tests {
         mesh.material.base_color_texture = Some(tex);
         mesh.material.metallic_roughness_texture = Some(Rgba8Image::new(2, 2, [0, 128, 255, 255]));
         mesh.material.normal_texture = Some(Rgba8Image::new(2, 2, [128, 128, 255, 255]));
+        mesh.material.normal_scale = 0.75;
         mesh.colors = vec![[0.5, 0.25, 1.0]; mesh.positions.len()];
         Asset {
             id: "object-1".into(),
@@ -767,6 +744,7 @@ mod tests {
             assert_eq!(a.mesh.material.base_color_texture, b.mesh.material.base_color_texture);
             assert_eq!(a.mesh.material.metallic_roughness_texture, b.mesh.material.metallic_roughness_texture);
             assert_eq!(a.mesh.material.normal_texture, b.mesh.material.normal_texture);
+            assert_eq!(a.mesh.material.normal_scale, b.mesh.material.normal_scale);
             let p = Vec3::new(0.3, -0.1, 0.2);
             assert!((a.camera_from_object.transform_point(p) - b.camera_from_object.transform_point(p)).length() < 1e-6);
         }

@@ -130,9 +130,17 @@ pub struct PbrMaterial {
     pub base_color_texture: Option<Rgba8Image>,
     /// glTF packing: G = roughness, B = metallic (linear).
     pub metallic_roughness_texture: Option<Rgba8Image>,
-    /// Tangent-space normal map (linear).
+    /// Tangent-space normal map (linear; glTF convention: +X = +u, +Y = up in the image, see
+    /// [`compute_tangents`]).
     pub normal_texture: Option<Rgba8Image>,
+    /// glTF `normalTexture.scale`: multiplies the X and Y of the decoded normal (1 = as stored).
+    #[serde(default = "one")]
+    pub normal_scale: f32,
     pub double_sided: bool,
+}
+
+fn one() -> f32 {
+    1.0
 }
 
 impl Default for PbrMaterial {
@@ -145,6 +153,7 @@ impl Default for PbrMaterial {
             base_color_texture: None,
             metallic_roughness_texture: None,
             normal_texture: None,
+            normal_scale: 1.0,
             double_sided: false,
         }
     }
@@ -282,6 +291,63 @@ impl Mesh {
     }
 }
 
+/// Per-vertex tangents for tangent-space normal maps, as glTF 2.0's `TANGENT` attribute: xyz is
+/// the unit direction of increasing u, Gram-Schmidt orthogonalised against the vertex normal;
+/// w = +-1 is the handedness such that the bitangent `cross(normal, xyz) * w` points *up in the
+/// texture image*, i.e. towards decreasing glTF v (glTF UVs have v down). That is the +Y of a
+/// glTF normal map ("+X is right and +Y is up"), and the convention of the maps that
+/// [`crate::texturing::estimate_pbr_maps`] bakes; a plain (unmirrored) UV layout seen from the
+/// front gets w = +1, a mirrored one w = -1.
+///
+/// Per-triangle tangents from the UV derivatives (Lengyel's method, the per-triangle step of
+/// MikkTSpace without its vertex splitting), summed per vertex: each triangle's weight is its
+/// surface area over its UV area, so triangles of one chart agree. Triangles with degenerate UVs
+/// or out-of-range indices contribute nothing; vertices left without a usable tangent (no UVs at
+/// all, say) get an arbitrary unit vector perpendicular to the normal, w = +1. Missing normals or
+/// UVs (shorter slices) read as +Z and (0, 0); nothing here panics.
+pub fn compute_tangents(positions: &[Vec3], normals: &[Vec3], uvs: &[Vec2], indices: &[u32]) -> Vec<[f32; 4]> {
+    let n = positions.len();
+    let mut tan = vec![Vec3::ZERO; n];
+    let mut bitan = vec![Vec3::ZERO; n];
+    let uv = |i: usize| uvs.get(i).copied().unwrap_or(Vec2::ZERO);
+    for tri in indices.chunks_exact(3) {
+        let [a, b, c] = [tri[0] as usize, tri[1] as usize, tri[2] as usize];
+        if a >= n || b >= n || c >= n {
+            continue;
+        }
+        let (e1, e2) = (positions[b] - positions[a], positions[c] - positions[a]);
+        let (d1, d2) = (uv(b) - uv(a), uv(c) - uv(a));
+        let det = d1.x * d2.y - d2.x * d1.y;
+        if det.abs() < 1e-12 || !det.is_finite() {
+            continue;
+        }
+        let r = 1.0 / det;
+        // dP/du and dP/dv of the triangle's affine parameterisation.
+        let t = (e1 * d2.y - e2 * d1.y) * r;
+        let bt = (e2 * d1.x - e1 * d2.x) * r;
+        if !(t.is_finite() && bt.is_finite()) {
+            continue;
+        }
+        for v in [a, b, c] {
+            tan[v] += t;
+            bitan[v] += bt;
+        }
+    }
+    (0..n)
+        .map(|v| {
+            let nrm = normals.get(v).copied().unwrap_or(Vec3::Z).normalize_or(Vec3::Z);
+            let mut t = tan[v] - nrm * nrm.dot(tan[v]);
+            if t.length_squared() < 1e-20 || !t.is_finite() {
+                t = nrm.any_orthonormal_vector();
+            }
+            let t = t.normalize_or(Vec3::X);
+            // bitan is dP/dv with v down; "up in the image" is -dP/dv.
+            let w = if nrm.cross(t).dot(-bitan[v]) < 0.0 { -1.0 } else { 1.0 };
+            [t.x, t.y, t.z, w]
+        })
+        .collect()
+}
+
 pub fn triangle_area([a, b, c]: [Vec3; 3]) -> f32 {
     0.5 * (b - a).cross(c - a).length()
 }
@@ -342,6 +408,61 @@ mod tests {
             let n = (b - a).cross(c - a);
             let centre = (a + b + c) / 3.0;
             assert!(n.dot(centre) > 0.0, "face {t} points inwards");
+        }
+    }
+
+    /// The bitangent `cross(n, t) * w` of a vertex.
+    fn bitangent(n: Vec3, t: [f32; 4]) -> Vec3 {
+        n.cross(Vec3::new(t[0], t[1], t[2])) * t[3]
+    }
+
+    #[test]
+    fn tangents_of_a_uv_mapped_cube_follow_u_and_image_up() {
+        let m = Mesh::cuboid(Vec3::new(1.0, 2.0, 3.0));
+        let t = compute_tangents(&m.positions, &m.normals, &m.uvs, &m.indices);
+        assert_eq!(t.len(), m.positions.len());
+        for face in 0..6 {
+            // Vertices 4f..4f+3 sit at (su, sv) = (-1,-1), (1,-1), (1,1), (-1,1) with
+            // uv = ((su + 1) / 2, (1 - sv) / 2): +u runs from vertex 0 to 1, image up (-v) from
+            // vertex 0 to 3.
+            let p = &m.positions[4 * face..4 * face + 4];
+            let (u_dir, up_dir) = ((p[1] - p[0]).normalize(), (p[3] - p[0]).normalize());
+            for v in 4 * face..4 * face + 4 {
+                let tv = Vec3::new(t[v][0], t[v][1], t[v][2]);
+                assert!((tv.length() - 1.0).abs() < 1e-5 && tv.dot(m.normals[v]).abs() < 1e-5, "vertex {v}: {tv}");
+                assert!((tv - u_dir).length() < 1e-5, "vertex {v}: tangent {tv}, +u is {u_dir}");
+                // An unmirrored layout seen from outside: right-handed, bitangent = image up.
+                assert_eq!(t[v][3], 1.0, "vertex {v}");
+                assert!((bitangent(m.normals[v], t[v]) - up_dir).length() < 1e-5, "vertex {v}");
+            }
+        }
+    }
+
+    #[test]
+    fn tangents_of_a_quad_mirrored_and_degenerate() {
+        // A quad in the xy plane facing +z, image upright: u along +x, v (down) along -y.
+        let pos = [Vec3::new(0.0, 0.0, 0.0), Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(0.0, 1.0, 0.0)];
+        let idx = [0, 1, 2, 0, 2, 3];
+        let uv = [Vec2::new(0.0, 1.0), Vec2::new(1.0, 1.0), Vec2::new(1.0, 0.0), Vec2::new(0.0, 0.0)];
+        for t in compute_tangents(&pos, &[Vec3::Z; 4], &uv, &idx) {
+            assert_eq!(t, [1.0, 0.0, 0.0, 1.0]);
+            assert!((bitangent(Vec3::Z, t) - Vec3::Y).length() < 1e-6);
+        }
+        // Mirrored u: the tangent flips, and so does w, so the bitangent still points image-up.
+        let uv_m: Vec<Vec2> = uv.iter().map(|p| Vec2::new(1.0 - p.x, p.y)).collect();
+        for t in compute_tangents(&pos, &[Vec3::Z; 4], &uv_m, &idx) {
+            assert_eq!(t, [-1.0, 0.0, 0.0, -1.0]);
+            assert!((bitangent(Vec3::Z, t) - Vec3::Y).length() < 1e-6);
+        }
+        // Mirrored v: same tangent, left-handed, bitangent -y (which is image up now).
+        let uv_v: Vec<Vec2> = uv.iter().map(|p| Vec2::new(p.x, 1.0 - p.y)).collect();
+        for t in compute_tangents(&pos, &[Vec3::Z; 4], &uv_v, &idx) {
+            assert_eq!(t, [1.0, 0.0, 0.0, -1.0]);
+        }
+        // No UVs, bad indices, missing normals: unit tangents perpendicular to the normal.
+        for t in compute_tangents(&pos, &[], &[], &[0, 1, 9]) {
+            let tv = Vec3::new(t[0], t[1], t[2]);
+            assert!((tv.length() - 1.0).abs() < 1e-6 && tv.z.abs() < 1e-6 && t[3] == 1.0, "{t:?}");
         }
     }
 
