@@ -17,7 +17,7 @@ struct Camera {
     ambient_ground: vec4<f32>,
 };
 
-// Twin: gpu_types::MaterialUniform (32 bytes).
+// Twin: gpu_types::MaterialUniform (48 bytes).
 struct Material {
     // Linear RGBA (glTF baseColorFactor).
     base_color_factor: vec4<f32>,
@@ -27,4 +27,11 @@ struct Material {
     has_base_color_texture: u32,
     // 1 to light back faces with the flipped normal (glTF doubleSided).
     double_sided: u32,
+    // 1 when the normal texture is real, 0 when the bound texture is the flat 1x1 default.
+    has_normal_texture: u32,
+    // glTF normalTexture.scale (scales X and Y of the decoded tangent-space normal).
+    normal_scale: f32,
+    // Explicit padding to the struct's 16-byte alignment (the Rust twin spells it out too).
+    padding_0: u32,
+    padding_1: u32,
 };

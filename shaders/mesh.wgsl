@@ -1,5 +1,8 @@
 // Lit mesh pipeline: Lambert diffuse + GGX specular (Smith-Schlick visibility, Schlick Fresnel)
-// from one directional light, plus a hemisphere ambient. glTF metallic-roughness inputs.
+// from one directional light, plus a hemisphere ambient. glTF metallic-roughness inputs and a
+// tangent-space normal map (glTF 2.0: +X = tangent = +u, +Y = bitangent = up in the image,
+// bitangent = cross(normal, tangent.xyz) * tangent.w; per-vertex tangents from
+// zeroscene_core::mesh::compute_tangents, the same ones the GLB export writes).
 // `common.wgsl` is prepended by the shader registry.
 
 @group(0) @binding(0) var<uniform> camera: Camera;
@@ -9,12 +12,17 @@
 // glTF packing: G = roughness, B = metallic.
 @group(1) @binding(2) var metallic_roughness_texture: texture_2d<f32>;
 @group(1) @binding(3) var material_sampler: sampler;
+// Linear (Rgba8Unorm), RGB = (normal_in_tangent + 1) / 2; a flat 1x1 (128, 128, 255) when the
+// material has none (then material.has_normal_texture is 0 and the sample is not used).
+@group(1) @binding(4) var normal_texture: texture_2d<f32>;
 
 // Twin: gpu_types::Vertex (32 bytes).
 struct VertexInput {
     @location(0) position_in_object: vec3<f32>,
     @location(1) normal_in_object: vec3<f32>,
     @location(2) uv: vec2<f32>,
+    // Twin: gpu_types::TANGENT_LAYOUT (its own vertex buffer). xyz: unit tangent (+u), w: +-1.
+    @location(11) tangent_in_object: vec4<f32>,
 };
 
 // Twin: gpu_types::InstanceRaw (112 bytes).
@@ -33,6 +41,8 @@ struct VertexOutput {
     @location(0) position_in_world: vec3<f32>,
     @location(1) normal_in_world: vec3<f32>,
     @location(2) uv: vec2<f32>,
+    // xyz: tangent in world (not unit), w: handedness, negated under mirroring instances.
+    @location(3) tangent_in_world: vec4<f32>,
 };
 
 @vertex
@@ -54,6 +64,11 @@ fn vs_main(vertex: VertexInput, instance: InstanceInput) -> VertexOutput {
     out.position_in_world = p_in_world.xyz;
     out.normal_in_world = normal_from_object * vertex.normal_in_object;
     out.uv = vertex.uv;
+    // Tangents are surface directions: they transform with the model matrix itself. A mirroring
+    // matrix flips cross(normal, tangent), so the handedness flips with it.
+    let linear = mat3x3<f32>(world_from_object[0].xyz, world_from_object[1].xyz, world_from_object[2].xyz);
+    let mirrored = select(1.0, -1.0, determinant(linear) < 0.0);
+    out.tangent_in_world = vec4<f32>(linear * vertex.tangent_in_object.xyz, vertex.tangent_in_object.w * mirrored);
     return out;
 }
 
@@ -70,11 +85,29 @@ fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> @loca
     // Textures are bound as *Srgb formats where sRGB, so samples are linear.
     let base_sample = textureSample(base_color_texture, material_sampler, in.uv);
     let mr_sample = textureSample(metallic_roughness_texture, material_sampler, in.uv);
+    // Sampled unconditionally (uniform control flow for the implicit derivatives), used only
+    // where the material has a map.
+    let normal_sample = textureSample(normal_texture, material_sampler, in.uv).xyz;
     let base = material.base_color_factor * base_sample;
     let metallic = clamp(material.metallic_factor * mr_sample.b, 0.0, 1.0);
     let roughness = clamp(material.roughness_factor * mr_sample.g, 0.04, 1.0);
 
     var n = normalize(in.normal_in_world);
+    if (material.has_normal_texture == 1u) {
+        // Gram-Schmidt the interpolated tangent against the interpolated normal; a degenerate
+        // tangent (parallel to the normal) leaves the geometric normal.
+        let t_raw = in.tangent_in_world.xyz - n * dot(n, in.tangent_in_world.xyz);
+        if (dot(t_raw, t_raw) > 1e-12) {
+            let t = normalize(t_raw);
+            let b = cross(n, t) * select(1.0, -1.0, in.tangent_in_world.w < 0.0);
+            let m = (normal_sample * 2.0 - vec3<f32>(1.0)) * vec3<f32>(material.normal_scale, material.normal_scale, 1.0);
+            let perturbed = t * m.x + b * m.y + n * m.z;
+            if (dot(perturbed, perturbed) > 1e-12) {
+                n = normalize(perturbed);
+            }
+        }
+    }
+    // Back faces of double-sided materials: the whole tangent frame flips (glTF sample viewer).
     if (!front_facing && material.double_sided == 1u) {
         n = -n;
     }

@@ -29,8 +29,14 @@ pub struct MaterialUniform {
     pub roughness_factor: f32,
     pub has_base_color_texture: u32,
     pub double_sided: u32,
+    /// 1 when the bound normal texture is the material's, 0 for the flat default.
+    pub has_normal_texture: u32,
+    /// glTF `normalTexture.scale`.
+    pub normal_scale: f32,
+    /// WGSL rounds the struct up to its 16-byte alignment.
+    pub padding: [u32; 2],
 }
-const _: () = assert!(std::mem::size_of::<MaterialUniform>() == 32);
+const _: () = assert!(std::mem::size_of::<MaterialUniform>() == 48);
 
 /// Twin of `VertexInput` in `shaders/mesh.wgsl` (vertex buffer, step mode vertex).
 #[repr(C)]
@@ -72,6 +78,16 @@ impl Vertex {
         attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2],
     };
 }
+
+/// Per-vertex tangents (xyz, handedness in w; [`zeroscene_core::mesh::compute_tangents`]): a
+/// separate vertex buffer (buffer 2 of the lit pipeline) so that [`Vertex`] stays the same for
+/// the condition and back-projection pipelines, which do not need it. Location 11 (10 is the
+/// pick pipeline's id).
+pub const TANGENT_LAYOUT: wgpu::VertexBufferLayout<'static> = wgpu::VertexBufferLayout {
+    array_stride: 16,
+    step_mode: wgpu::VertexStepMode::Vertex,
+    attributes: &wgpu::vertex_attr_array![11 => Float32x4],
+};
 
 impl InstanceRaw {
     /// The instance buffer layout (locations 3-9).

@@ -2,6 +2,25 @@
 //! instances of them (per-instance model matrices) from an [`OrbitCamera`] into a colour
 //! target: a browser canvas's surface texture or an [`crate::offscreen::OffscreenTarget`].
 //!
+//! Shading (`shaders/mesh.wgsl`): glTF 2.0 metallic-roughness - Lambert + GGX from one
+//! directional light plus a hemisphere ambient - with the material's base colour (sRGB),
+//! metallic-roughness (linear, G = roughness, B = metallic) and tangent-space normal (linear,
+//! `normalTexture.scale` applied to X and Y) textures. Missing textures are bound as 1x1
+//! defaults (white; flat [`FLAT_NORMAL_RGBA8`]) and flagged in the material uniform, so a mesh
+//! without a normal map shades exactly as it did before normal mapping existed.
+//!
+//! Tangents are per vertex, computed on the CPU at upload by
+//! [`zeroscene_core::mesh::compute_tangents`] (handedness in w) and sent as their own vertex
+//! buffer, rather than per pixel from screen-space derivatives (a cotangent frame): they are
+//! the very tangents the GLB export writes as `TANGENT`, so the viewport, native renders and
+//! external glTF viewers agree on a texture edit's relief; they are smooth across the triangles
+//! of a chart (derivative frames are faceted per triangle and noisy under minification); and
+//! the fragment shader needs no `dpdx`/`dpdy`, so it has no derivative uniformity
+//! constraints beyond the unconditional `textureSample`s (WGSL requires uniform control flow
+//! for those; the normal map is sampled unconditionally and only its use is gated). Meshes
+//! without a normal map (or without UVs, which a normal map needs) get a zeroed tangent
+//! buffer and skip the perturbation.
+//!
 //! GPU picking ([`Renderer::request_pick`]): an id-buffer pass draws every instance with its
 //! index in the frame into an [`PICK_FORMAT`] target (same depth test and culling as the lit
 //! pass) and copies the one pixel under the cursor back; the browser reads it when the map
@@ -12,11 +31,15 @@
 
 use glam::{Mat4, Vec3};
 use wgpu::util::DeviceExt;
-use zeroscene_core::mesh::{Mesh, MeshError, Rgba8Image};
+use zeroscene_core::mesh::{compute_tangents, Mesh, MeshError, Rgba8Image};
 
 use crate::camera::OrbitCamera;
-use crate::gpu_types::{CameraUniform, InstanceRaw, LineVertex, MaterialUniform, Vertex};
+use crate::gpu_types::{CameraUniform, InstanceRaw, LineVertex, MaterialUniform, Vertex, TANGENT_LAYOUT};
 use crate::shaders;
+
+/// The flat tangent-space normal (0, 0, 1) as a linear RGBA8 texel: bound where a material has
+/// no normal map (the shader then ignores it: 128 decodes to 0.0039, not 0).
+pub const FLAT_NORMAL_RGBA8: [u8; 4] = [128, 128, 255, 255];
 
 /// Depth buffer format.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -144,6 +167,8 @@ pub struct MeshDraw {
 
 struct GpuMesh {
     vertex_buffer: wgpu::Buffer,
+    /// [`TANGENT_LAYOUT`] per vertex (zeros when the material has no normal map).
+    tangent_buffer: wgpu::Buffer,
     index_buffer: wgpu::Buffer,
     index_count: u32,
     material_bind_group: wgpu::BindGroup,
@@ -232,6 +257,7 @@ impl Renderer {
                     ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
                     count: None,
                 },
+                texture_entry(4),
             ],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -247,7 +273,7 @@ impl Renderer {
                     module: &module,
                     entry_point: Some(shaders::VERTEX_ENTRY),
                     compilation_options: Default::default(),
-                    buffers: &[Some(Vertex::LAYOUT), Some(InstanceRaw::LAYOUT)],
+                    buffers: &[Some(Vertex::LAYOUT), Some(InstanceRaw::LAYOUT), Some(TANGENT_LAYOUT)],
                 },
                 primitive: wgpu::PrimitiveState {
                     topology: wgpu::PrimitiveTopology::TriangleList,
@@ -502,7 +528,26 @@ impl Renderer {
             usage: wgpu::BufferUsages::INDEX,
         });
         let material = &mesh.material;
+        // A normal map needs UVs (as in the GLB export, which drops textures without them).
+        let has_normal_texture = material.normal_texture.is_some() && !mesh.uvs.is_empty();
+        let tangent_buffer = if has_normal_texture {
+            let tangents = compute_tangents(&mesh.positions, &mesh.normals, &mesh.uvs, &mesh.indices);
+            self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("tangents"),
+                contents: bytemuck::cast_slice(&tangents),
+                usage: wgpu::BufferUsages::VERTEX,
+            })
+        } else {
+            // The shader reads the attribute but ignores it; wgpu zero-fills new buffers.
+            self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("tangents (unused)"),
+                size: TANGENT_LAYOUT.array_stride * mesh.positions.len() as u64,
+                usage: wgpu::BufferUsages::VERTEX,
+                mapped_at_creation: false,
+            })
+        };
         let white = Rgba8Image::new(1, 1, [255; 4]);
+        let flat_normal = Rgba8Image::new(1, 1, FLAT_NORMAL_RGBA8);
         let base_color = self.create_texture(
             "base_color",
             material.base_color_texture.as_ref().unwrap_or(&white),
@@ -513,12 +558,20 @@ impl Renderer {
             material.metallic_roughness_texture.as_ref().unwrap_or(&white),
             wgpu::TextureFormat::Rgba8Unorm,
         )?;
+        let normal = self.create_texture(
+            "normal",
+            material.normal_texture.as_ref().filter(|_| has_normal_texture).unwrap_or(&flat_normal),
+            wgpu::TextureFormat::Rgba8Unorm,
+        )?;
         let uniform = MaterialUniform {
             base_color_factor: material.base_color_factor,
             metallic_factor: material.metallic_factor,
             roughness_factor: material.roughness_factor,
             has_base_color_texture: u32::from(material.base_color_texture.is_some()),
             double_sided: u32::from(material.double_sided),
+            has_normal_texture: u32::from(has_normal_texture),
+            normal_scale: if material.normal_scale.is_finite() { material.normal_scale } else { 1.0 },
+            padding: [0; 2],
         };
         let material_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("material"),
@@ -533,10 +586,12 @@ impl Renderer {
                 wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&base_color) },
                 wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&metallic_roughness) },
                 wgpu::BindGroupEntry { binding: 3, resource: wgpu::BindingResource::Sampler(&self.sampler) },
+                wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::TextureView(&normal) },
             ],
         });
         self.meshes.push(GpuMesh {
             vertex_buffer,
+            tangent_buffer,
             index_buffer,
             index_count: mesh.indices.len() as u32,
             material_bind_group,
@@ -658,6 +713,7 @@ impl Renderer {
                     pass.set_pipeline(if mesh.double_sided { &self.pipeline_double_sided } else { &self.pipeline_culled });
                     pass.set_bind_group(1, &mesh.material_bind_group, &[]);
                     pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
+                    pass.set_vertex_buffer(2, mesh.tangent_buffer.slice(..));
                     pass.set_index_buffer(mesh.index_buffer.slice(..), wgpu::IndexFormat::Uint32);
                     pass.draw_indexed(0..mesh.index_count, 0, first_instance..first_instance + count);
                 }

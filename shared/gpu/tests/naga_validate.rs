@@ -7,7 +7,7 @@
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 
-use zeroscene_gpu::gpu_types::{CameraUniform, InstanceRaw, MaterialUniform, Vertex};
+use zeroscene_gpu::gpu_types::{CameraUniform, InstanceRaw, MaterialUniform, Vertex, TANGENT_LAYOUT};
 use zeroscene_gpu::shaders::{self, ShaderEntry};
 
 fn shaders_dir() -> PathBuf {
@@ -110,12 +110,13 @@ fn mesh_vertex_inputs_match_buffer_layouts() {
         .attributes
         .iter()
         .chain(InstanceRaw::LAYOUT.attributes)
+        .chain(TANGENT_LAYOUT.attributes)
         .map(|a| (a.shader_location, a.format.size() / 4))
         .collect();
     rust_inputs.sort_unstable();
     assert_eq!(wgsl_inputs, rust_inputs);
     // Attributes tile each buffer's stride exactly (no hidden padding).
-    for layout in [Vertex::LAYOUT, InstanceRaw::LAYOUT] {
+    for layout in [Vertex::LAYOUT, InstanceRaw::LAYOUT, TANGENT_LAYOUT] {
         let total: u64 = layout.attributes.iter().map(|a| a.format.size()).sum();
         assert_eq!(total, layout.array_stride);
     }
