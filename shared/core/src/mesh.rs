@@ -427,13 +427,13 @@ mod tests {
             // vertex 0 to 3.
             let p = &m.positions[4 * face..4 * face + 4];
             let (u_dir, up_dir) = ((p[1] - p[0]).normalize(), (p[3] - p[0]).normalize());
-            for v in 4 * face..4 * face + 4 {
-                let tv = Vec3::new(t[v][0], t[v][1], t[v][2]);
+            for (v, tangent) in t.iter().enumerate().skip(4 * face).take(4) {
+                let tv = Vec3::new(tangent[0], tangent[1], tangent[2]);
                 assert!((tv.length() - 1.0).abs() < 1e-5 && tv.dot(m.normals[v]).abs() < 1e-5, "vertex {v}: {tv}");
                 assert!((tv - u_dir).length() < 1e-5, "vertex {v}: tangent {tv}, +u is {u_dir}");
                 // An unmirrored layout seen from outside: right-handed, bitangent = image up.
-                assert_eq!(t[v][3], 1.0, "vertex {v}");
-                assert!((bitangent(m.normals[v], t[v]) - up_dir).length() < 1e-5, "vertex {v}");
+                assert_eq!(tangent[3], 1.0, "vertex {v}");
+                assert!((bitangent(m.normals[v], *tangent) - up_dir).length() < 1e-5, "vertex {v}");
             }
         }
     }
