@@ -5,6 +5,13 @@
 //! against the CPU reference on lavapipe), then fills unseen texels on the CPU like the server
 //! (gutter dilation + push-pull). Like [`crate::viewport`], this is a GPU module: components call
 //! [`backproject_views`] and never touch wgpu.
+//!
+//! Only the base colour is made here: the rest of the proposal's material - its
+//! metallic-roughness map and its tangent-space normal map (`PbrMaterial::normal_texture`,
+//! `normal_scale`) - comes with `mesh.glb`, and the texture panel hands that whole mesh with the
+//! page's base colour to [`crate::viewport::set_asset_mesh`], so the viewport's renderer shades the
+//! preview with the proposed relief (tangents are computed at upload, the same ones the GLB's
+//! `TANGENT` holds).
 
 use zeroscene_core::backproject::{fill_unseen_push_pull, masked_psnr_rgb, ConditionConfig, TextureBackprojectConfig};
 use zeroscene_core::mesh::{Mesh, Rgba8Image};
