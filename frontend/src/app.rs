@@ -64,6 +64,13 @@ pub fn App() -> impl IntoView {
     set_scene_state("none");
     viewport::on_scene_change(move |i| set_info.set(Some(i)));
     crate::layout_modes::start_page_modes();
+    // Compile the GPU layout kernels in the background as soon as WebGPU is up, so the first
+    // in-page optimisation neither waits for nor stalls on them (`gpu_warmup`).
+    wasm_bindgen_futures::spawn_local(async {
+        if let Some((device, _)) = crate::gpu_layout::wait_for_gpu().await {
+            crate::gpu_warmup::start(&device);
+        }
+    });
     canvas_ref.on_load(move |canvas| {
         viewport::start(canvas, ViewportOptions::from_url(), move |s: ViewportStatus| {
             dom::set_body_attribute("data-app-state", s.key());

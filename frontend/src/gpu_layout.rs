@@ -242,6 +242,22 @@ pub async fn next_frame() {
     let _ = JsFuture::from(promise).await;
 }
 
+/// Waits (up to ~30 s of frames) for the viewport's WebGPU device; `None` when the page has no
+/// WebGPU or the viewport failed.
+pub async fn wait_for_gpu() -> Option<(wgpu::Device, wgpu::Queue)> {
+    for _ in 0..1800 {
+        if let Some(gpu) = crate::viewport::gpu() {
+            return Some(gpu);
+        }
+        let state = web_sys::window().and_then(|w| w.document()).and_then(|d| d.body()).and_then(|b| b.get_attribute("data-app-state"));
+        if matches!(state.as_deref(), Some("no-webgpu" | "error")) {
+            return None;
+        }
+        next_frame().await;
+    }
+    None
+}
+
 /// Milliseconds since the page's time origin.
 pub fn now_ms() -> f64 {
     web_sys::window()
@@ -262,6 +278,9 @@ pub struct FramePacer<F: FnMut(&LayoutSnapshot)> {
     /// Chunks run and the longest chunk (submit to snapshot read back), ms.
     pub chunks: usize,
     pub longest_chunk_ms: f64,
+    /// When the first chunk was submitted and when its snapshot came back ([`now_ms`]).
+    pub first_submit_ms: Option<f64>,
+    pub first_snapshot_ms: Option<f64>,
 }
 
 impl<F: FnMut(&LayoutSnapshot)> FramePacer<F> {
@@ -271,13 +290,14 @@ impl<F: FnMut(&LayoutSnapshot)> FramePacer<F> {
     pub const MAX_CHUNK: usize = 100;
 
     pub fn new(on_snapshot: F, stop: Arc<AtomicBool>) -> Self {
-        Self { on_snapshot, stop, chunk: 1, submitted_at: now_ms(), chunks: 0, longest_chunk_ms: 0.0 }
+        Self { on_snapshot, stop, chunk: 1, submitted_at: now_ms(), chunks: 0, longest_chunk_ms: 0.0, first_submit_ms: None, first_snapshot_ms: None }
     }
 }
 
 impl<F: FnMut(&LayoutSnapshot)> GpuLayoutDriver for FramePacer<F> {
     fn next_chunk(&mut self, _suggested: usize) -> usize {
         self.submitted_at = now_ms();
+        self.first_submit_ms.get_or_insert(self.submitted_at);
         self.chunk
     }
 
@@ -287,7 +307,9 @@ impl<F: FnMut(&LayoutSnapshot)> GpuLayoutDriver for FramePacer<F> {
 
     fn after_chunk(&mut self, _done: usize, _total: usize, snapshot: Option<LayoutSnapshot>) -> impl std::future::Future<Output = bool> {
         // The snapshot's read-back waited for the chunk: this is its time on the GPU (+ map).
-        let took = (now_ms() - self.submitted_at).max(0.01);
+        let now = now_ms();
+        self.first_snapshot_ms.get_or_insert(now);
+        let took = (now - self.submitted_at).max(0.01);
         self.chunks += 1;
         self.longest_chunk_ms = self.longest_chunk_ms.max(took);
         let scaled = (self.chunk as f64 * Self::TARGET_CHUNK_MS / took).floor() as usize;
@@ -341,6 +363,8 @@ pub async fn optimise(
     );
     // A kernel the browser's WebGPU refuses (limits, WGSL) shows up as a validation error, not as
     // a failed call: catch it instead of reporting zeros as a result.
+    // The kernels compiled off the GPU process's main thread first (see `gpu_warmup`).
+    crate::gpu_warmup::layout_ready(device).await;
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
     let results = optimize_layouts_gpu_driven(device, queue, &problems, config, &GpuLayoutOptions::default(), &mut pacer).await;
     if let Some(e) = scope.pop().await {

@@ -8,8 +8,10 @@
 //! - `?bench=layout[&epochs=E&iterations=N&instances=K&model-points=M&target-points=T]`: the
 //!   GPU benchmark problem of `shared/gpu/examples/bench_gpu.rs` (defaults: the paper's whole
 //!   schedule for 5 instances of 2,048 / 4,096 points) run paced by frames as the panel runs it.
-//!   `data-bench-layout` = `running|done|failed`, `data-bench-detail` (JSON: seconds, chunks,
-//!   longest chunk, losses).
+//!   `data-bench-layout` = `building` (the problem, on the CPU) → `warming` (waiting for the
+//!   kernels compiled ahead of time, [`crate::gpu_warmup`]) → `running` (the optimisation) →
+//!   `done|failed`; `data-bench-detail` (JSON: seconds of the optimisation, chunks, longest chunk,
+//!   losses, phase times on the page clock).
 
 use std::cell::Cell;
 use std::sync::atomic::AtomicBool;
@@ -25,7 +27,6 @@ use zeroscene_core::sampling::sample_surface;
 
 use crate::dom;
 use crate::gpu_layout;
-use crate::viewport;
 
 /// Starts `?selftest=layout` / `?bench=layout` once the viewport's WebGPU device is up.
 pub fn start_page_modes() {
@@ -37,19 +38,7 @@ pub fn start_page_modes() {
     wasm_bindgen_futures::spawn_local(async move {
         let attr = if selftest { "data-selftest-layout" } else { "data-bench-layout" };
         dom::set_body_attribute(attr, "waiting");
-        // The viewport starts asynchronously; give it up to ~30 s of frames.
-        let mut gpu = None;
-        for _ in 0..1800 {
-            gpu = viewport::gpu();
-            if gpu.is_some() {
-                break;
-            }
-            let state = web_sys::window().and_then(|w| w.document()).and_then(|d| d.body()).and_then(|b| b.get_attribute("data-app-state"));
-            if matches!(state.as_deref(), Some("no-webgpu" | "error")) {
-                break;
-            }
-            gpu_layout::next_frame().await;
-        }
+        let gpu = gpu_layout::wait_for_gpu().await;
         let Some((device, queue)) = gpu else {
             dom::set_body_attribute(attr, "no-webgpu");
             return;
@@ -158,6 +147,7 @@ async fn selftest_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
         let camera = selftest_camera();
         let problems: Vec<LayoutProblem<'_>> = cases.iter().map(|(_, m, t)| LayoutProblem { model: m, target: t, camera, occlusion: None }).collect();
         let mut pacer = gpu_layout::FramePacer::new(|_: &zeroscene_gpu::layout::LayoutSnapshot| {}, Arc::new(AtomicBool::new(false)));
+        crate::gpu_warmup::layout_ready(device).await;
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let gpu = zeroscene_gpu::layout::optimize_layouts_gpu_driven(device, queue, &problems, &config, &Default::default(), &mut pacer).await;
         if let Some(e) = scope.pop().await {
@@ -191,9 +181,10 @@ fn param(name: &str, default: usize) -> usize {
 }
 
 async fn bench_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
-    dom::set_body_attribute("data-bench-layout", "running");
+    dom::set_body_attribute("data-bench-layout", "building");
     let (epochs, iterations) = (param("epochs", 20), param("iterations", 2000));
     let (instances, model_points, target_points) = (param("instances", 5), param("model-points", 2048), param("target-points", 4096));
+    let started_ms = gpu_layout::now_ms();
     let outcome: Result<serde_json::Value, String> = async {
         // The problem of `shared/gpu/examples/bench_gpu.rs`.
         let camera = PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480);
@@ -218,6 +209,7 @@ async fn bench_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
             targets.push(t);
         }
         let problems: Vec<LayoutProblem<'_>> = models.iter().zip(&targets).map(|(m, t)| LayoutProblem { model: m, target: t, camera, occlusion: None }).collect();
+        let problem_built = gpu_layout::now_ms();
         let mut config = LayoutConfig::paper();
         if epochs != 20 || iterations != 2000 {
             config = config.with_schedule(epochs, iterations);
@@ -232,6 +224,13 @@ async fn bench_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
             },
             Arc::new(AtomicBool::new(false)),
         );
+        // As the layout panel does: wait for the kernels compiled ahead of time (`gpu_warmup`),
+        // started when the device came up with the page. Here that overlaps the page's start-up,
+        // so the wait is its own state (`warming`); the optimisation proper is `running`.
+        dom::set_body_attribute("data-bench-layout", "warming");
+        crate::gpu_warmup::layout_ready(device).await;
+        dom::set_body_attribute("data-bench-layout", "running");
+        let warm_ms = gpu_layout::now_ms();
         let t0 = gpu_layout::now_ms();
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let results = zeroscene_gpu::layout::optimize_layouts_gpu_driven(device, queue, &problems, &config, &Default::default(), &mut pacer).await;
@@ -245,6 +244,11 @@ async fn bench_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
             "model_points": model_points, "target_points": target_points, "chunks": pacer.chunks,
             "longest_chunk_ms": pacer.longest_chunk_ms, "snapshots": snapshots.get(),
             "losses": results.iter().map(|r| r.loss).collect::<Vec<_>>(),
+            // Phases on the page's clock (performance.now(), ms), to place long frames.
+            "phases_ms": {
+                "started": started_ms, "kernels_ready": warm_ms, "problem_built": problem_built, "first_submit": pacer.first_submit_ms,
+                "first_snapshot": pacer.first_snapshot_ms, "finished": gpu_layout::now_ms(),
+            },
             "adapter": web_sys::window().and_then(|w| w.document()).and_then(|d| d.body()).and_then(|b| b.get_attribute("data-adapter")),
         }))
     }

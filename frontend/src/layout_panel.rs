@@ -114,6 +114,8 @@ async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start:
         dom::set_body_attribute(k, "");
     }
     set.update(|s| s.curve.clear());
+    // Phase times on the page clock (performance.now(), ms), to place slow frames.
+    let mut phases = vec![("clicked", gpu_layout::now_ms())];
     set_state(set, "loading", "fetching the scene's points");
     let Some((device, queue)) = viewport::gpu() else {
         return set_state(set, "no-webgpu", "WebGPU is not available in this browser, so the layout cannot run in the page; the server's result is shown.");
@@ -123,6 +125,10 @@ async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start:
         Ok(p) => p,
         Err(e) => return set_state(set, "failed", &e),
     };
+    phases.push(("points", gpu_layout::now_ms()));
+    // Let a frame through between the CPU steps (parsing the points, filtering and sampling),
+    // so that none of them adds to another in one long frame.
+    gpu_layout::next_frame().await;
     let Some(scene) = viewport::current_scene() else { return set_state(set, "failed", "no scene is loaded") };
     let Some(camera) = scene.camera else { return set_state(set, "failed", "the scene has no camera") };
     let config = schedule.config(start);
@@ -130,6 +136,8 @@ async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start:
         Ok(t) => t,
         Err(e) => return set_state(set, "failed", &e),
     };
+    phases.push(("targets", gpu_layout::now_ms()));
+    gpu_layout::next_frame().await;
     set.update(|s| s.total = config.iterations_per_epoch);
     set_state(set, "running", &format!("optimising {} asset(s): {} epoch(s) × {} iterations on the GPU", targets.len(), config.epochs, config.iterations_per_epoch));
     let snapshots = Cell::new(0usize);
@@ -161,6 +169,9 @@ async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start:
             return set_state(set, "failed", &e);
         }
     };
+    phases.push(("optimised", gpu_layout::now_ms()));
+    let phase_json: serde_json::Map<String, serde_json::Value> = phases.iter().map(|(k, t)| ((*k).to_owned(), serde_json::json!(t.round()))).collect();
+    dom::set_body_attribute("data-layout-phases", &serde_json::Value::Object(phase_json).to_string());
     dom::set_body_attribute("data-layout-longest-chunk-ms", &format!("{longest:.1}"));
     dom::set_body_attribute("data-layout-curve", &serde_json::to_string(&*curve.borrow()).unwrap_or_default());
     let stopped = outcomes.iter().any(|o| o.cancelled);

@@ -34,6 +34,8 @@ pub mod dom;
 #[cfg(target_arch = "wasm32")]
 pub mod gpu_layout;
 #[cfg(target_arch = "wasm32")]
+pub mod gpu_warmup;
+#[cfg(target_arch = "wasm32")]
 pub mod layout_panel;
 #[cfg(target_arch = "wasm32")]
 pub mod layout_modes;

@@ -129,10 +129,12 @@ try {
   await page.selectOption("#layout-schedule", opt.schedule ?? "quick");
   await page.selectOption("#layout-start", "current");
   await page.evaluate(() => {
-    window.__frames = { last: null, longest: 0, count: 0, on: true };
+    window.__frames = { last: null, longest: 0, count: 0, long: [], on: true };
     const tick = (t) => {
       const f = window.__frames;
       if (f.last !== null) f.longest = Math.max(f.longest, t - f.last);
+      // Where frames over 100 ms lie on the page clock (compare with data-layout-phases).
+      if (f.last !== null && t - f.last > 100 && f.long.length < 20) f.long.push({ fromMs: Math.round(f.last), ms: Math.round(t - f.last) });
       f.last = t;
       f.count++;
       if (f.on) requestAnimationFrame(tick);
@@ -143,7 +145,7 @@ try {
   await page.click("#layout-run-selected");
   await page.waitForFunction(() => ["saved", "failed", "no-webgpu"].includes(document.body.dataset.layoutState), null, { timeout: timeoutMs, polling: 100 });
   result.layoutMs = Date.now() - t0;
-  result.frames = await page.evaluate(() => { window.__frames.on = false; return { longestMs: window.__frames.longest, count: window.__frames.count }; });
+  result.frames = await page.evaluate(() => { window.__frames.on = false; return { longestMs: window.__frames.longest, count: window.__frames.count, long: window.__frames.long, phases: JSON.parse(document.body.dataset.layoutPhases ?? "null") }; });
   b = await body(page);
   result.layout = {
     state: b.layoutState, error: b.layoutError ?? null, firstLoss: Number(b.layoutFirstLoss), lastLoss: Number(b.layoutLastLoss),

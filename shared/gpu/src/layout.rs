@@ -93,6 +93,35 @@ fn prepare(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<Prepare
     Ok(Prepared { x: model.points.iter().map(|&p| p - c).collect(), centroid: c, target, target_2d, proj, t0: params.translation, s0 })
 }
 
+/// The layout kernels' compute entry points: first posing, nearest neighbours + partial sums,
+/// reduction + Adam step + posing.
+pub const ENTRY_POINTS: [&str; 3] = ["cs_transform", "cs_nearest", "cs_reduce_step"];
+
+/// The one bind group layout of the layout kernels (globals, problems, states, model points,
+/// targets, posed points, partial sums, loss history). Public so that a page can compile the
+/// same pipelines ahead of time (the browser app's `gpu_warmup`).
+pub fn bind_group_layout_entries() -> [wgpu::BindGroupLayoutEntry; 8] {
+    [
+        wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<LayoutGlobalsGpu>() as u64),
+            },
+            count: None,
+        },
+        storage(1, true),
+        storage(2, false),
+        storage(3, true),
+        storage(4, true),
+        storage(5, false),
+        storage(6, false),
+        storage(7, false),
+    ]
+}
+
 fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
@@ -292,28 +321,8 @@ pub async fn optimize_layouts_gpu_driven(
     let history_buf = empty("layout history", 4 * (batch as u64) * u64::from(iters), wgpu::BufferUsages::COPY_SRC);
 
     let module = shaders::create_module(device, &shaders::LAYOUT_CHAMFER);
-    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-        label: Some("layout"),
-        entries: &[
-            wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<LayoutGlobalsGpu>() as u64),
-                },
-                count: None,
-            },
-            storage(1, true),
-            storage(2, false),
-            storage(3, true),
-            storage(4, true),
-            storage(5, false),
-            storage(6, false),
-            storage(7, false),
-        ],
-    });
+    let layout_entries = bind_group_layout_entries();
+    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("layout"), entries: &layout_entries });
     let pipeline_layout =
         device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("layout"), bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
     let pipeline = |entry: &str| {
@@ -326,7 +335,7 @@ pub async fn optimize_layouts_gpu_driven(
             cache: None,
         })
     };
-    let (transform, nearest, reduce_step) = (pipeline("cs_transform"), pipeline("cs_nearest"), pipeline("cs_reduce_step"));
+    let [transform, nearest, reduce_step] = ENTRY_POINTS.map(pipeline);
     let group = |uniform: &wgpu::Buffer| {
         device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("layout"),
