@@ -212,3 +212,51 @@ fn normal_scale_scales_the_tilt_and_a_map_without_uvs_is_ignored() {
     let expected = shade_like_mesh_wgsl(Vec3::Z, p, &lighting());
     assert!(max_channel_difference(got, expected) <= TOLERANCE, "no UVs: GPU {got:?}, CPU {expected:?}");
 }
+
+/// The texture-edit pipeline's own normal map (`estimate_pbr_maps`: luminance as a height field,
+/// strength 2 as in `TexturingConfig`) of a bright square on black shows its relief: under a
+/// light from +x and +y (world = +u and image up on this quad) the square's left and bottom
+/// rims (facing -x, -y) are darker than the flat middle and its right and top rims brighter, each
+/// rim as the CPU reference of the map's texel there. Ties the bake's convention to the viewer's.
+#[test]
+fn a_texture_edits_bump_map_shows_its_relief() {
+    use zeroscene_core::backproject::TexelAtlas;
+    use zeroscene_core::materials::ProceduralMaterial;
+    use zeroscene_core::texturing::estimate_pbr_maps;
+
+    const N: u32 = 16;
+    let mut albedo = Rgba8Image::new(N, N, [0, 0, 0, 255]);
+    for y in 6..10 {
+        for x in 6..10 {
+            albedo.set(x, y, [255, 255, 255, 255]);
+        }
+    }
+    let texels = (N * N) as usize;
+    let atlas = TexelAtlas { width: N, height: N, position: vec![Vec3::ZERO; texels], normal: vec![Vec3::Z; texels], covered: vec![true; texels] };
+    let (_, normal) = estimate_pbr_maps(&albedo, &atlas, &ProceduralMaterial::from_prompt("stone", 1.0), 2.0);
+    let mut rig = Rig::new();
+    let image = rig.render(&quad(Some(normal.clone())), Mat4::IDENTITY);
+    // World point -> pixel (orthographic, y up) and the texel of the map there.
+    let pixel = |p: Vec2| {
+        let s = |c: f32| ((c / HALF_VIEW + 1.0) * 0.5 * SIZE as f32) as u32;
+        (s(p.x), SIZE - 1 - s(p.y))
+    };
+    let texel = |p: Vec2| normal.get(((p.x + 1.0) * 0.5 * N as f32) as u32, ((1.0 - p.y) * 0.5 * N as f32) as u32);
+    // The square spans [-0.25, 0.25]^2; its rims' texel pairs straddle x, y = +-0.25. A point
+    // just inside the rim band reads one of the pair, which holds the same tilt.
+    let centre = Vec2::ZERO;
+    let (cx, cy) = pixel(centre);
+    let middle = image.get(cx, cy);
+    assert!(max_channel_difference(middle, shade_like_mesh_wgsl(Vec3::Z, pixel_on_plane(cx, cy), &lighting())) <= TOLERANCE);
+    for (rim, lit_more) in [(Vec2::new(-0.27, 0.0), false), (Vec2::new(0.27, 0.0), true), (Vec2::new(0.0, -0.27), false), (Vec2::new(0.0, 0.27), true)] {
+        let (x, y) = pixel(rim);
+        let got = image.get(x, y);
+        let t = texel(rim);
+        let expected = shade_like_mesh_wgsl(decode(t), pixel_on_plane(x, y), &lighting());
+        eprintln!("rim {rim} (pixel {x},{y}, texel {t:?}): GPU {got:?}, CPU {expected:?}, middle {middle:?}");
+        assert!(t[..2] != [128, 128], "rim {rim}: texel {t:?} is flat");
+        assert!(max_channel_difference(got, expected) <= TOLERANCE, "rim {rim}: GPU {got:?}, CPU {expected:?}");
+        assert_eq!(got[0] > middle[0] + 5, lit_more, "rim {rim}: {got:?} vs middle {middle:?}");
+        assert_eq!(got[0] + 5 < middle[0], !lit_more, "rim {rim}: {got:?} vs middle {middle:?}");
+    }
+}
