@@ -23,10 +23,10 @@ use std::sync::Arc;
 
 use leptos::prelude::*;
 use wasm_bindgen::JsCast;
-use wasm_bindgen_futures::JsFuture;
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::AssetKind;
 
+use crate::api;
 use crate::dom;
 use crate::gpu_layout::{self, Schedule, ScenePoints, Start};
 use crate::viewport::{self, SceneInfo};
@@ -59,50 +59,19 @@ thread_local! {
     static POINTS: RefCell<Option<(String, Rc<ScenePoints>)>> = const { RefCell::new(None) };
 }
 
-fn js_text(e: &wasm_bindgen::JsValue) -> String {
-    e.as_string().or_else(|| e.dyn_ref::<js_sys::Error>().map(|e| String::from(e.message()))).unwrap_or_else(|| format!("{e:?}"))
-}
-
-async fn request(method: &str, path: &str, json_body: Option<&serde_json::Value>) -> Result<web_sys::Response, String> {
-    let window = web_sys::window().ok_or("no window")?;
-    let init = web_sys::RequestInit::new();
-    init.set_method(method);
-    if let Some(b) = json_body {
-        let headers = web_sys::Headers::new().map_err(|e| js_text(&e))?;
-        headers.set("content-type", "application/json").map_err(|e| js_text(&e))?;
-        init.set_headers(&headers);
-        init.set_body(&wasm_bindgen::JsValue::from_str(&b.to_string()));
-    }
-    let req = web_sys::Request::new_with_str_and_init(&crate::api::url(path), &init).map_err(|e| js_text(&e))?;
-    let resp: web_sys::Response = JsFuture::from(window.fetch_with_request(&req)).await.map_err(|e| format!("the server could not be reached: {}", js_text(&e)))?.unchecked_into();
-    if resp.ok() {
-        return Ok(resp);
-    }
-    let status = resp.status();
-    let text = match resp.text() {
-        Ok(p) => JsFuture::from(p).await.ok().and_then(|v| v.as_string()).unwrap_or_default(),
-        Err(_) => String::new(),
-    };
-    let v: Option<serde_json::Value> = serde_json::from_str(&text).ok();
-    let field = |k: &str| v.as_ref().and_then(|v| v.get(k)).and_then(|x| x.as_str()).map(str::to_owned);
-    Err(format!("{} {path}: HTTP {status}: {}{}", method, field("message").or(field("error")).unwrap_or(text), field("error").map(|c| format!(" ({c})")).unwrap_or_default()))
-}
-
 async fn scene_points(scene: &str) -> Result<Rc<ScenePoints>, String> {
     if let Some(p) = POINTS.with(|p| p.borrow().as_ref().filter(|(id, _)| id == scene).map(|(_, p)| p.clone())) {
         return Ok(p);
     }
-    let resp = request("GET", &format!("/scenes/{scene}/assets/points.ply"), None).await?;
-    let buf = JsFuture::from(resp.array_buffer().map_err(|e| js_text(&e))?).await.map_err(|e| js_text(&e))?;
-    let parsed = Rc::new(gpu_layout::parse_points_ply(&js_sys::Uint8Array::new(&buf).to_vec())?);
+    let bytes = api::get_bytes(&format!("/scenes/{scene}/assets/points.ply")).await.map_err(|e| format!("fetching the scene's points: {e}"))?;
+    let parsed = Rc::new(gpu_layout::parse_points_ply(&bytes)?);
     POINTS.with(|p| *p.borrow_mut() = Some((scene.to_owned(), parsed.clone())));
     Ok(parsed)
 }
 
 /// `PATCH /api/scenes/{id}/objects/{object}` with the pose.
 async fn save_pose(scene: &str, object: &str, pose: &Similarity) -> Result<(), String> {
-    let body = serde_json::json!({ "camera_from_object": pose });
-    request("PATCH", &format!("/scenes/{scene}/objects/{object}"), Some(&body)).await.map(|_| ())
+    api::patch_object_pose(scene, object, pose).await.map(|_| ()).map_err(|e| e.to_string())
 }
 
 fn pose_json(p: &Similarity) -> serde_json::Value {
