@@ -17,11 +17,8 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
 
-use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::process::Command;
 
 use glam::Vec3;
 use zeroscene_core::mesh::Rgba8Image;
@@ -31,45 +28,25 @@ use zeroscene_gpu::offscreen::{OffscreenTarget, OFFSCREEN_FORMAT};
 use zeroscene_gpu::renderer::Renderer;
 use zeroscene_gpu::test_scene::{TestScene, CUBE_CENTRES};
 use zeroscene_gpu::OrbitCamera;
+use zeroscene_tests::{http_get, workspace_root, AppServer};
 
 /// Browser vs native render: channel tolerance and allowed fraction of differing pixels.
 const BROWSER_VS_NATIVE: ImageDiffConfig = ImageDiffConfig { max_channel_diff: 24, max_differing_fraction: 0.005 };
 /// Corner patches must match the clear colour within this per channel.
 const CLEAR_TOLERANCE: u8 = 6;
 
-fn workspace_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+/// The server under test: one this test starts ([`AppServer`]), or `$ZEROSCENE_E2E_URL`.
+enum Server {
+    Local(AppServer),
+    External(String),
 }
 
-struct Server {
-    child: Option<Child>,
-    url: String,
-    _data_dir: Option<TempDir>,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        if let Some(child) = &mut self.child {
-            let _ = child.kill();
-            let _ = child.wait();
+impl Server {
+    fn url(&self) -> &str {
+        match self {
+            Server::Local(s) => &s.url,
+            Server::External(url) => url,
         }
-    }
-}
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
-        let dir = std::env::temp_dir().join(format!("zeroscene-{tag}-{}-{nanos}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("create temp dir");
-        Self(dir)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 
@@ -77,47 +54,15 @@ fn require(path: &Path, what: &str, fix: &str) {
     assert!(path.exists(), "{what} is missing at {} — {fix}", path.display());
 }
 
-fn http_get_status(port: u16) -> Option<String> {
-    let mut stream = TcpStream::connect(("127.0.0.1", port)).ok()?;
-    stream.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-    stream.write_all(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
-    let mut response = String::new();
-    stream.read_to_string(&mut response).ok()?;
-    Some(response)
-}
-
 fn start_server() -> Server {
     if let Ok(url) = std::env::var("ZEROSCENE_E2E_URL") {
-        return Server { child: None, url, _data_dir: None };
+        return Server::External(url);
     }
-    let root = workspace_root();
-    let web_dir = std::env::var("ZEROSCENE_WEB_DIR").map_or_else(|_| root.join("target/web"), PathBuf::from);
-    require(&web_dir.join("index.html"), "the web build", "run `cargo xtask web`");
-    require(&web_dir.join("pkg/zeroscene_frontend_bg.wasm"), "the web build's wasm", "run `cargo xtask web`");
-    let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
-    require(&bin, "the server binary", "run `cargo build -p zeroscene` or set ZEROSCENE_BIN");
-    let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("free port").port();
-    let data_dir = TempDir::new("e2e-data");
-    let child = Command::new(&bin)
-        .args(["serve", "--port", &port.to_string(), "--static-dir"])
-        .arg(&web_dir)
-        .arg("--data-dir")
-        .arg(&data_dir.0)
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
-    let server = Server { child: Some(child), url: format!("http://127.0.0.1:{port}/"), _data_dir: Some(data_dir) };
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let Some(response) = http_get_status(port) {
-            assert!(response.starts_with("HTTP/1.1 200"), "GET / on the server: {}", response.lines().next().unwrap_or(""));
-            assert!(response.contains("zeroscene_frontend"), "GET / does not serve the app's index.html");
-            return server;
-        }
-        assert!(Instant::now() < deadline, "the server did not answer on port {port} within 60 s");
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    let server = AppServer::start("e2e-data").unwrap_or_else(|e| panic!("{e:#}"));
+    let index = http_get(server.port, "/").expect("GET / on the server");
+    assert!(index.is_ok(), "GET / on the server: {}", index.head.lines().next().unwrap_or(""));
+    assert!(String::from_utf8_lossy(&index.body).contains("zeroscene_frontend"), "GET / does not serve the app's index.html");
+    Server::Local(server)
 }
 
 #[derive(Debug)]
@@ -241,7 +186,7 @@ fn browser_renders_the_mesh_and_explains_missing_webgpu() {
 
     // 1. WebGPU on SwiftShader: the scene is drawn where the camera puts it.
     let start_camera = TestScene::builtin().camera;
-    let run = run_browser(&server.url, "swiftshader", &out_dir, "webgpu");
+    let run = run_browser(server.url(), "swiftshader", &out_dir, "webgpu");
     assert_eq!(run.str("state"), "ready", "app state: {}", run.report);
     assert!(run.report["frames"].as_u64().unwrap_or(0) >= 1);
     if let Err(e) = check_mesh_pixels(&run.screenshot, &start_camera) {
@@ -253,19 +198,19 @@ fn browser_renders_the_mesh_and_explains_missing_webgpu() {
     assert!(diff.passed, "browser render differs from the native render: {diff:?}");
 
     // 2. Negative control: without the mesh the same check must fail.
-    let url = format!("{}?no-mesh=1", server.url.trim_end_matches('/').to_owned() + "/");
+    let url = format!("{}?no-mesh=1", server.url().trim_end_matches('/').to_owned() + "/");
     let run = run_browser(&url, "swiftshader", &out_dir, "no-mesh");
     assert_eq!(run.str("state"), "ready");
     let e = check_mesh_pixels(&run.screenshot, &start_camera).expect_err("the mesh check passed on a page that draws no mesh");
     eprintln!("negative control rejected as expected: {e}");
 
     // 3. A browser without the WebGPU flags offers no adapter: the page says so.
-    let run = run_browser(&server.url, "none", &out_dir, "no-adapter");
+    let run = run_browser(server.url(), "none", &out_dir, "no-adapter");
     assert_eq!(run.str("state"), "no-webgpu", "{}", run.report);
     assert!(run.str("message").contains("WebGPU is not available"), "{}", run.report);
 
     // 4. No navigator.gpu at all (the page opened from a non-secure origin): the same message.
-    let run = run_browser(&server.url, "insecure-origin", &out_dir, "no-navigator-gpu");
+    let run = run_browser(server.url(), "insecure-origin", &out_dir, "no-navigator-gpu");
     assert_eq!(run.str("navigatorGpu"), "undefined", "{}", run.report);
     assert!(run.str("message").contains("not a secure context"), "{}", run.report);
     assert_eq!(run.str("state"), "no-webgpu", "{}", run.report);
@@ -290,7 +235,7 @@ fn browser_orbit_pan_and_zoom_move_the_camera() {
         ("zoom", "zoom:-200", Box::new(|c: &mut OrbitCamera, _| c.zoom(-200.0))),
     ];
     for (name, action, apply) in cases {
-        let run = run_browser_with(&server.url, "swiftshader", Some(action), &out_dir, name);
+        let run = run_browser_with(server.url(), "swiftshader", Some(action), &out_dir, name);
         assert_eq!(run.str("state"), "ready", "{}", run.report);
         let mut expected = start_camera;
         apply(&mut expected, run.screenshot.height as f32);
