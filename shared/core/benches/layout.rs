@@ -6,6 +6,8 @@
 //!   from 1,200) for one synthetic instance (2,048 model points, 4,096 target points, rendered
 //!   partial depth), epochs in parallel with the `parallel` feature.
 
+#![allow(clippy::expect_used)] // benchmark set-up: a failure is the report
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use glam::{Quat, Vec3};
 use rand_chacha::rand_core::{RngCore, SeedableRng};

@@ -589,10 +589,12 @@ mod tests {
 
     #[test]
     fn uv_atlas_of_a_quad_is_linear() {
-        let mut mesh = Mesh::default();
-        mesh.positions = vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(2.0, 0.0, 0.0), Vec3::new(2.0, 2.0, 0.0), Vec3::new(0.0, 2.0, 0.0)];
-        mesh.uvs = vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, 1.0), Vec2::new(0.0, 1.0)];
-        mesh.indices = vec![0, 1, 2, 0, 2, 3];
+        let mesh = Mesh {
+            positions: vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(2.0, 0.0, 0.0), Vec3::new(2.0, 2.0, 0.0), Vec3::new(0.0, 2.0, 0.0)],
+            uvs: vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, 1.0), Vec2::new(0.0, 1.0)],
+            indices: vec![0, 1, 2, 0, 2, 3],
+            ..Mesh::default()
+        };
         let atlas = rasterize_uv_atlas(&mesh, 8, 8).unwrap();
         assert!(atlas.covered.iter().all(|&c| c));
         let p = atlas.position[3 * 8 + 5];

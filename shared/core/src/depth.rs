@@ -241,7 +241,7 @@ mod tests {
         assert!(pts.iter().all(|p| (p.z - 1.0).abs() < 1e-6));
         // 16 x 26 pixels survive the erosion, minus the far outlier; SOR may trim a few corner
         // pixels of the perfect grid (their neighbours are farther), never more than 5 %.
-        assert!(pts.len() <= 16 * 26 - 1 && pts.len() >= (16 * 26) * 95 / 100, "{}", pts.len());
+        assert!(pts.len() < 16 * 26 && pts.len() >= (16 * 26) * 95 / 100, "{}", pts.len());
         let empty = vec![false; 64 * 48];
         assert!(matches!(backproject_mask(&depth, &cam, &empty, &BackprojectConfig::default()), Err(DepthError::TooFewPoints(0))));
     }

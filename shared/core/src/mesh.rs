@@ -208,7 +208,7 @@ impl Mesh {
 
     /// Checks the index buffer and attribute lengths.
     pub fn validate(&self) -> Result<(), MeshError> {
-        if self.indices.len() % 3 != 0 {
+        if !self.indices.len().is_multiple_of(3) {
             return Err(MeshError::IndexCountNotMultipleOfThree(self.indices.len()));
         }
         let n = self.positions.len();

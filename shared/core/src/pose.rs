@@ -54,8 +54,7 @@ impl Similarity {
 
     /// Row-major 4x4 (as written to JSON: 4 rows of 4 numbers).
     pub fn to_rows(&self) -> [[f32; 4]; 4] {
-        let m = self.to_mat4().transpose().to_cols_array_2d();
-        m
+        self.to_mat4().transpose().to_cols_array_2d()
     }
 
     /// Decomposes a 4x4 matrix made of rotation x isotropic scale plus translation.

@@ -117,9 +117,7 @@ mod tests {
 
     #[test]
     fn zero_area_is_an_error() {
-        let mut m = Mesh::default();
-        m.positions = vec![Vec3::ZERO, Vec3::X, Vec3::X * 2.0];
-        m.indices = vec![0, 1, 2];
+        let m = Mesh { positions: vec![Vec3::ZERO, Vec3::X, Vec3::X * 2.0], indices: vec![0, 1, 2], ..Mesh::default() };
         assert_eq!(sample_surface(&m, 10, 0).unwrap_err(), SamplingError::ZeroArea);
     }
 

@@ -606,7 +606,7 @@ pub fn unwrap_uvs(mesh: &Mesh, config: &UvAtlasConfig) -> Result<UvAtlasResult, 
             area_3d += areas[f];
             let uv = tris[k].map(|p| corners[c] + p * scale);
             area_uv += 0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs();
-            for j in 0..3 {
+            for (j, uv_j) in uv.iter().enumerate() {
                 let vi = mesh.indices[3 * f + j];
                 let next = out.positions.len() as u32;
                 let id = *remap.entry(vi).or_insert_with(|| {
@@ -618,7 +618,7 @@ pub fn unwrap_uvs(mesh: &Mesh, config: &UvAtlasConfig) -> Result<UvAtlasResult, 
                         out.colors.push(mesh.colors[vi as usize]);
                     }
                     // glTF v points down: flip so the chart keeps its orientation on screen.
-                    out.uvs.push(Vec2::new(uv[j].x, 1.0 - uv[j].y));
+                    out.uvs.push(Vec2::new(uv_j.x, 1.0 - uv_j.y));
                     next
                 });
                 out.indices[3 * f + j] = id;

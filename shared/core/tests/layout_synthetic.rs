@@ -1,6 +1,8 @@
 //! Layout optimiser on synthetic scenes built here: known meshes at known poses, depth rendered
 //! by the core rasteriser, with and without noise and partial visibility.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure report
+
 use glam::{Quat, Vec3};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -86,6 +88,7 @@ fn gradient_matches_finite_differences() {
         let (_, g) = loss_and_gradient(&problem, &config, base, &params, use_2d).unwrap();
         let analytic = [g.translation.x, g.translation.y, g.translation.z, g.rotation_increment.x, g.rotation_increment.y, g.rotation_increment.z, g.rho];
         let h = 2e-4f32;
+        #[allow(clippy::needless_range_loop)] // k also picks the parameter to shift
         for k in 0..7 {
             let shift = |sgn: f32| {
                 let mut p = params;
