@@ -203,7 +203,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (v, t) = (args.views, args.texture);
         rows.push((format!("condition maps: 10 views of {v}x{v} (position+depth, normal, uv, edges)"), t_cond));
         rows.push((format!("back-projection: 10 views of {v}x{v} into {t}x{t} (UV atlas + gather; images on the GPU; {:.1} % texels seen)", 100.0 * seen), t_bp));
-        rows.push((format!("back-projection incl. uploading the 10 RGBA8 images"), t_bp_upload));
+        rows.push(("back-projection incl. uploading the 10 RGBA8 images".to_owned(), t_bp_upload));
         rows.push((format!("read-back of the {t}x{t} result (colour + confidence)"), t_read));
     }
 

@@ -10,6 +10,8 @@
 //! - the best pose: rotation within 1 deg, translation within 1 % of the target's extent,
 //!   scale within 1 % (relative).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure report
+
 use glam::{Quat, Vec3};
 use zeroscene_core::camera::PinholeCamera;
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutResult};

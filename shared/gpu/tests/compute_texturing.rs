@@ -13,6 +13,8 @@
 //! - back-projection: seen/unseen differs on < 1 % of texels; on texels seen by both, the mean
 //!   absolute colour difference is < 1/255 and 99 % differ by < 2/255.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure report
+
 use std::path::PathBuf;
 
 use glam::{Quat, Vec2, Vec3};
