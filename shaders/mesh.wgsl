@@ -1,6 +1,7 @@
 // Lit mesh pipeline: Lambert diffuse + GGX specular (Smith-Schlick visibility, Schlick Fresnel)
-// from one directional light, plus a hemisphere ambient. glTF metallic-roughness inputs and a
-// tangent-space normal map (glTF 2.0: +X = tangent = +u, +Y = bitangent = up in the image,
+// from one directional light, plus an environment light (a sky/ground environment: diffuse
+// irradiance and a roughness-blurred specular reflection with the split-sum environment BRDF).
+// glTF metallic-roughness inputs and a tangent-space normal map (glTF 2.0: +X = tangent = +u, +Y = bitangent = up in the image,
 // bitangent = cross(normal, tangent.xyz) * tangent.w; per-vertex tangents from
 // zeroscene_core::mesh::compute_tangents, the same ones the GLB export writes).
 // `common.wgsl` is prepended by the shader registry.
@@ -80,6 +81,16 @@ fn srgb_from_linear(c: vec3<f32>) -> vec3<f32> {
     return select(hi, lo, c <= vec3<f32>(0.0031308));
 }
 
+// Split-sum environment BRDF, analytic fit (Karis 2014, "Physically Based Shading on Mobile").
+fn env_brdf_approx(f0: vec3<f32>, roughness: f32, n_dot_v: f32) -> vec3<f32> {
+    let c0 = vec4<f32>(-1.0, -0.0275, -0.572, 0.022);
+    let c1 = vec4<f32>(1.0, 0.0425, 1.04, -0.04);
+    let r = roughness * c0 + c1;
+    let a004 = min(r.x * r.x, exp2(-9.28 * n_dot_v)) * r.x + r.y;
+    let ab = vec2<f32>(-1.04, 1.04) * a004 + r.zw;
+    return f0 * ab.x + vec3<f32>(ab.y);
+}
+
 @fragment
 fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> @location(0) vec4<f32> {
     // Textures are bound as *Srgb formats where sRGB, so samples are linear.
@@ -132,13 +143,19 @@ fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> @loca
 
     let radiance = camera.light_color.rgb * camera.light_color.a;
     let direct = (diffuse + specular) * radiance * n_dot_l;
-    let up = 0.5 * (n.y + 1.0);
-    let ambient_light = mix(
-        camera.ambient_ground.rgb * camera.ambient_ground.a,
-        camera.ambient_sky.rgb * camera.ambient_sky.a,
-        up,
-    );
-    let ambient = ambient_light * base.rgb * (1.0 - 0.5 * metallic);
+    // Environment light: a sky/ground environment (the hemisphere colours). Diffuse: its
+    // irradiance at n. Specular: its radiance in the mirror direction, blurred towards the
+    // hemisphere average as roughness grows, weighted by the split-sum environment BRDF
+    // (Karis' analytic fit), so metals reflect the environment instead of going dark.
+    let sky = camera.ambient_sky.rgb * camera.ambient_sky.a;
+    let ground = camera.ambient_ground.rgb * camera.ambient_ground.a;
+    let irradiance = mix(ground, sky, 0.5 * (n.y + 1.0));
+    let r = reflect(-v, n);
+    let sharp = mix(ground, sky, smoothstep(-0.15, 0.15, r.y));
+    let blurred = mix(ground, sky, 0.5 * (r.y + 1.0));
+    let env_specular = mix(sharp, blurred, roughness);
+    let env_brdf = env_brdf_approx(f0, roughness, n_dot_v);
+    let ambient = irradiance * base.rgb * (vec3<f32>(1.0) - env_brdf) * (1.0 - metallic) + env_specular * env_brdf;
     let color = direct + ambient;
     // The render target is a non-sRGB format on every platform (browser canvases prefer
     // bgra8unorm), so the shader encodes sRGB itself and output stays identical everywhere.

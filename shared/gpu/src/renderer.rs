@@ -3,7 +3,10 @@
 //! target: a browser canvas's surface texture or an [`crate::offscreen::OffscreenTarget`].
 //!
 //! Shading (`shaders/mesh.wgsl`): glTF 2.0 metallic-roughness - Lambert + GGX from one
-//! directional light plus a hemisphere ambient - with the material's base colour (sRGB),
+//! directional light plus an environment light (a sky/ground environment from
+//! [`Lighting::ambient_sky`] / [`Lighting::ambient_ground`]: diffuse irradiance at the normal, and
+//! specular reflection of the environment in the mirror direction, blurred with roughness and
+//! weighted by the split-sum environment BRDF, so metals reflect the sky and the ground) - with the material's base colour (sRGB),
 //! metallic-roughness (linear, G = roughness, B = metallic) and tangent-space normal (linear,
 //! `normalTexture.scale` applied to X and Y) textures. Missing textures are bound as 1x1
 //! defaults (white; flat [`FLAT_NORMAL_RGBA8`]) and flagged in the material uniform, so a mesh
@@ -107,7 +110,8 @@ pub enum RenderError {
     ReadBack(String),
 }
 
-/// A directional light plus hemisphere ambient (all colours linear RGB).
+/// A directional light plus the environment light (all colours linear RGB): the environment is
+/// the sky colour above the horizon and the ground colour below it, times `ambient_intensity`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Lighting {
     /// Direction from the surface towards the light, world frame (normalised on upload).

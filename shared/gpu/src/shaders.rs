@@ -37,7 +37,7 @@ pub const COMMON: ShaderEntry = ShaderEntry {
     is_pipeline: false,
 };
 
-/// The lit mesh pipeline (Lambert + GGX, directional light + hemisphere ambient).
+/// The lit mesh pipeline (Lambert + GGX, directional light + sky/ground environment light).
 pub const MESH: ShaderEntry = ShaderEntry {
     file_name: "mesh.wgsl",
     source: include_str!("../../../shaders/mesh.wgsl"),

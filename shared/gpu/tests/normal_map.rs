@@ -1,9 +1,10 @@
 //! Tangent-space normal maps in the lit pipeline (glTF 2.0 convention), on the native adapter
 //! (lavapipe without a GPU): a flat, UV-mapped quad facing an orthographic camera is drawn with
 //! a uniform normal map that encodes a tilted normal, and the centre pixel is compared with a
-//! CPU evaluation of `shaders/mesh.wgsl`'s shading (Lambert diffuse + GGX specular + hemisphere
-//! ambient) at the normal the map should produce: +X of the map along +u, +Y along "up in the
-//! image" (decreasing glTF v), rotated with the instance. The flat map changes nothing.
+//! CPU evaluation of `shaders/mesh.wgsl`'s shading (Lambert diffuse + GGX specular + the
+//! environment light) at the normal the map should produce: +X of the map along +u, +Y along
+//! "up in the image" (decreasing glTF v), rotated with the instance. The flat map changes
+//! nothing. A polished metal reflects the environment (sky above, ground below).
 //!
 //! Tolerance: 2 levels of the 8-bit target per channel. Rasterisation of the quad is exact, the
 //! sampled texel is uniform, and the CPU reference decodes the same 8-bit texel, so the only
@@ -68,6 +69,14 @@ fn srgb_from_linear(c: f32) -> f32 {
 
 /// `fs_main` of `shaders/mesh.wgsl` for a grey dielectric (metallic 0) at world normal `n`.
 fn shade_like_mesh_wgsl(n: Vec3, p: Vec3, lighting: &Lighting) -> [u8; 4] {
+    shade_material_like_mesh_wgsl(n, p, lighting, BASE, 0.0, ROUGHNESS)
+}
+
+/// `fs_main` of `shaders/mesh.wgsl` for a grey material (`base` in all channels) at world
+/// normal `n`: direct light (Lambert + GGX) and the environment light (sky/ground irradiance,
+/// roughness-blurred mirror reflection, split-sum environment BRDF).
+fn shade_material_like_mesh_wgsl(n: Vec3, p: Vec3, lighting: &Lighting, base: f32, metallic: f32, roughness: f32) -> [u8; 4] {
+    let roughness = roughness.clamp(0.04, 1.0);
     let v = (EYE - p).normalize();
     let l = lighting.light_direction_in_world.normalize();
     let h = (v + l).normalize();
@@ -75,21 +84,36 @@ fn shade_like_mesh_wgsl(n: Vec3, p: Vec3, lighting: &Lighting) -> [u8; 4] {
     let n_dot_v = n.dot(v).max(1e-4);
     let n_dot_h = n.dot(h).max(0.0);
     let v_dot_h = v.dot(h).max(0.0);
-    let f0 = 0.04;
+    let f0 = 0.04 + (base - 0.04) * metallic;
     let fresnel = f0 + (1.0 - f0) * (1.0 - v_dot_h).powi(5);
-    let alpha2 = (ROUGHNESS * ROUGHNESS).powi(2);
+    let alpha2 = (roughness * roughness).powi(2);
     let d_denom = n_dot_h * n_dot_h * (alpha2 - 1.0) + 1.0;
     let distribution = alpha2 / (PI * d_denom * d_denom);
-    let k = (ROUGHNESS + 1.0).powi(2) / 8.0;
+    let k = (roughness + 1.0).powi(2) / 8.0;
     let visibility = 1.0 / ((n_dot_l * (1.0 - k) + k) * (n_dot_v * (1.0 - k) + k) * 4.0);
     let specular = distribution * visibility * fresnel;
-    let diffuse = (1.0 - fresnel) * BASE / PI;
+    let diffuse = (1.0 - fresnel) * (1.0 - metallic) * base / PI;
     let radiance = lighting.light_color * lighting.light_intensity;
     let direct = radiance * (diffuse + specular) * n_dot_l;
-    let up = 0.5 * (n.y + 1.0);
+    // The environment light.
     let ground = lighting.ambient_ground * lighting.ambient_intensity;
     let sky = lighting.ambient_sky * lighting.ambient_intensity;
-    let ambient = ground.lerp(sky, up) * BASE;
+    let irradiance = ground.lerp(sky, 0.5 * (n.y + 1.0));
+    let r = -v - 2.0 * n.dot(-v) * n;
+    let smoothstep = |e0: f32, e1: f32, x: f32| {
+        let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+        t * t * (3.0 - 2.0 * t)
+    };
+    let sharp = ground.lerp(sky, smoothstep(-0.15, 0.15, r.y));
+    let blurred = ground.lerp(sky, 0.5 * (r.y + 1.0));
+    let env_specular = sharp.lerp(blurred, roughness);
+    let env_brdf = {
+        let (c0, c1) = ([-1.0f32, -0.0275, -0.572, 0.022], [1.0f32, 0.0425, 1.04, -0.04]);
+        let rr: Vec<f32> = (0..4).map(|i| roughness * c0[i] + c1[i]).collect();
+        let a004 = (rr[0] * rr[0]).min((-9.28 * n_dot_v).exp2()) * rr[0] + rr[1];
+        f0 * (-1.04 * a004 + rr[2]) + (1.04 * a004 + rr[3])
+    };
+    let ambient = irradiance * base * (1.0 - env_brdf) * (1.0 - metallic) + env_specular * env_brdf;
     let c = (direct + ambient).clamp(Vec3::ZERO, Vec3::ONE);
     let q = |x: f32| (srgb_from_linear(x) * 255.0).round() as u8;
     [q(c.x), q(c.y), q(c.z), 255]
@@ -116,13 +140,17 @@ impl Rig {
     }
 
     fn render(&mut self, mesh: &Mesh, world_from_object: Mat4) -> Rgba8Image {
+        self.render_lit(mesh, world_from_object, lighting())
+    }
+
+    fn render_lit(&mut self, mesh: &Mesh, world_from_object: Mat4, lighting: Lighting) -> Rgba8Image {
         self.renderer.clear_meshes();
         let id = self.renderer.upload_mesh(mesh).expect("upload");
         let view = ViewCamera {
             clip_from_world: Mat4::orthographic_rh(-HALF_VIEW, HALF_VIEW, -HALF_VIEW, HALF_VIEW, 0.5, 4.0) * Mat4::look_at_rh(EYE, Vec3::ZERO, Vec3::Y),
             position_in_world: EYE,
         };
-        let settings = FrameSettings { lighting: lighting(), ..FrameSettings::default() };
+        let settings = FrameSettings { lighting, ..FrameSettings::default() };
         let draws = [MeshDraw { mesh: id, world_from_object: vec![world_from_object] }];
         self.renderer.render_view(&self.target.view, SIZE, SIZE, &view, &draws, &settings).expect("render");
         self.target.read_rgba8(&self.gpu.device, &self.gpu.queue).expect("read back")
@@ -259,4 +287,43 @@ fn a_texture_edits_bump_map_shows_its_relief() {
         assert_eq!(got[0] > middle[0] + 5, lit_more, "rim {rim}: {got:?} vs middle {middle:?}");
         assert_eq!(got[0] + 5 < middle[0], !lit_more, "rim {rim}: {got:?} vs middle {middle:?}");
     }
+}
+
+/// The environment light on a metal: with the directional light off, a white polished metal
+/// shows the environment in its mirror direction (the sky where the reflection points up, the
+/// ground where it points down), as the CPU evaluation of the shader says; a grey dielectric
+/// under the same light keeps its diffuse look.
+#[test]
+fn a_metal_reflects_the_environment_in_its_mirror_direction() {
+    let mut rig = Rig::new();
+    let (cx, cy) = (SIZE / 2, SIZE / 2);
+    let p = pixel_on_plane(cx, cy);
+    let env_only = Lighting { light_intensity: 0.0, ..lighting() };
+    let metal = |normal_texture| {
+        let mut m = quad(Some(normal_texture));
+        m.material.base_color_factor = [0.95, 0.95, 0.95, 1.0];
+        m.material.metallic_factor = 1.0;
+        m.material.roughness_factor = 0.2;
+        m
+    };
+    let mut seen = Vec::new();
+    // Normals tilted up, not at all, and down (towards image up = world +y).
+    for tilt in [0.45f32, 0.0, -0.45] {
+        let map = normal_map(Vec3::new(0.0, tilt, 1.0));
+        let n_world = decode(map.get(0, 0));
+        let got = rig.render_lit(&metal(map), Mat4::IDENTITY, env_only).get(cx, cy);
+        let expected = shade_material_like_mesh_wgsl(n_world, p, &env_only, 0.95, 1.0, 0.2);
+        eprintln!("metal, normal {n_world}: GPU {got:?}, CPU {expected:?}");
+        assert!(max_channel_difference(got, expected) <= TOLERANCE, "metal, normal {n_world}: GPU {got:?}, CPU {expected:?}");
+        seen.push(got);
+    }
+    let blueness = |c: [u8; 4]| i32::from(c[2]) - i32::from(c[0]);
+    // Reflection up: the (blue) sky; down: the (warm) ground.
+    assert!(blueness(seen[0]) > 20, "tilted up: {:?}", seen[0]);
+    assert!(blueness(seen[2]) < -5, "tilted down: {:?}", seen[2]);
+    // A polished metal is not darkened by the missing diffuse term: it is about as bright as the
+    // environment it reflects (well above the old hemisphere ambient, base x 0.5).
+    let sky = lighting().ambient_sky * lighting().ambient_intensity;
+    let dim = (srgb_from_linear(0.5 * 0.95 * sky.z) * 255.0) as u8;
+    assert!(seen[0][2] > dim + 20, "tilted up: {:?} vs half the sky {dim}", seen[0]);
 }
