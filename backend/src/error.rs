@@ -58,6 +58,9 @@ pub enum ApiError {
     Conflict(String),
     #[error("no edit `{edit}` in scene `{scene}`")]
     UnknownEdit { scene: String, edit: String },
+    /// Something a well-formed request names is not there, with its own code (e.g. `not_deleted`).
+    #[error("{message}")]
+    NotFound { code: &'static str, message: String },
     #[error("edit: {0}")]
     Edit(#[from] crate::jobs::edits::EditError),
 }
@@ -107,6 +110,7 @@ impl ApiError {
             ApiError::Unprocessable { code, .. } => (StatusCode::UNPROCESSABLE_ENTITY, code),
             ApiError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
             ApiError::UnknownEdit { .. } => (StatusCode::NOT_FOUND, "unknown_edit"),
+            ApiError::NotFound { code, .. } => (StatusCode::NOT_FOUND, code),
             ApiError::Edit(crate::jobs::edits::EditError::Invalid(_)) => (StatusCode::CONFLICT, "conflict"),
             ApiError::Edit(crate::jobs::edits::EditError::Stored(_)) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
             ApiError::Edit(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),

@@ -1,8 +1,8 @@
 //! The scene-edit API over real HTTP (loopback): pose/name PATCH and DELETE (scene.glb follows),
 //! per-object stage re-runs as edit jobs with their SSE `edit` events in order, instance add /
 //! split / merge (ids never reused), user mesh upload, texture propose -> accept -> revert,
-//! cancellation, restart survival of an edit (a real process killed with SIGKILL), and a 4xx for
-//! every bad request.
+//! cancellation, restart survival of an edit (a real process killed with SIGKILL), restore of a
+//! deleted object (also after a restart), and a 4xx for every bad request.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
 
@@ -512,6 +512,134 @@ async fn an_edit_survives_a_killed_server() {
         // ISNet may find nothing salient in the crop: the edit then fails with its reason.
         assert!(row["error"].as_str().is_some_and(|e| !e.is_empty()), "{row}");
     }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The number of vertices of a scene object's first primitive in a GLB (its POSITION accessor).
+fn glb_vertex_count(gltf: &Value, object: &str) -> Option<u64> {
+    let node = gltf["nodes"].as_array()?.iter().find(|n| n["extras"]["zeroscene"]["id"] == object)?;
+    let mesh = &gltf["meshes"][node["mesh"].as_u64()? as usize];
+    gltf["accessors"][mesh["primitives"][0]["attributes"]["POSITION"].as_u64()? as usize]["count"].as_u64()
+}
+
+async fn points_ply(client: &reqwest::Client, base: &str, id: &str) -> Vec<u8> {
+    let r = client.get(format!("{base}/api/scenes/{id}/assets/points.ply")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    r.bytes().await.unwrap().to_vec()
+}
+
+/// DELETE keeps what it removed on the server; POST `.../restore` (the browser's undo) puts the
+/// object back exactly (document, scene.glb, object.glb, points.ply, its instance state, so its
+/// stages run again), refuses a second restore and objects that were never deleted, and works
+/// after the server was killed and started again (the real binary).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_deleted_object_is_restored_exactly_even_after_a_restart() {
+    let dir = temp_dir("api-restore");
+    let toml = dir.join("models.toml");
+    std::fs::write(&toml, "[segment]\nkind = \"embedded\"\n").unwrap();
+    let data = dir.join("data");
+    let args = ["--layout-epochs", "1", "--layout-iterations", "50"];
+    let client = client();
+    let (mut child, base) = spawn_binary(&data, &toml, &args);
+    wait_up(&client, &base).await;
+    let (id, doc) = create_scene(&client, &base).await;
+    let scenes = format!("{base}/api/scenes/{id}");
+    let first = object_ids(&doc).first().cloned().expect("a foreground object");
+    let original = asset(&doc, &first).unwrap().clone();
+    let vertices = original["mesh"]["positions"].as_array().unwrap().len() as u64;
+    assert!(vertices > 0);
+    let points_before = points_ply(&client, &base, &id).await;
+    assert_eq!(glb_vertex_count(&scene_glb(&client, &base, &id).await, &first), Some(vertices));
+
+    // Nothing to restore yet: an object of the scene, an unknown one, an unknown scene.
+    let restore = |base: &str, scene: &str, object: &str| client.post(format!("{base}/api/scenes/{scene}/objects/{object}/restore")).send();
+    expect_error(restore(&base, &id, &first).await.unwrap(), 409, "conflict").await;
+    let r = restore(&base, &id, "object-999").await.unwrap();
+    assert_eq!(r.status(), 404);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["code"], "not_deleted", "{v}");
+    assert!(v["error"].as_str().unwrap().contains("object-999") && v["error"].as_str().unwrap().contains("not a deleted object"), "{v}");
+    expect_error(restore(&base, "0123456789abcdef0123456789abcdef", &first).await.unwrap(), 404, "unknown_scene").await;
+
+    // DELETE, then restore: the document is the one before the delete, the files follow.
+    let r = client.delete(format!("{scenes}/objects/{first}")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert!(asset(&r.json::<Value>().await.unwrap()["document"], &first).is_none());
+    assert!(glb_object(&scene_glb(&client, &base, &id).await, &first).is_none(), "scene.glb still has {first}");
+    expect_error(client.get(format!("{scenes}/objects/{first}/object.glb")).send().await.unwrap(), 404, "unknown_object").await;
+    assert!(get_json(&client, format!("{base}/api/openapi.json")).await["paths"].get("/api/scenes/{id}/objects/{object}/restore").is_some());
+    let r = restore(&base, &id, &first).await.unwrap();
+    assert_eq!(r.status(), 200);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["id"], id.as_str());
+    assert_eq!(asset(&v["document"], &first), Some(&original), "the restored asset differs");
+    assert_eq!(v["document"], doc, "delete + restore must give back the document as it was");
+    assert_eq!(get_json(&client, scenes.clone()).await["document"], doc);
+    assert_eq!(glb_vertex_count(&scene_glb(&client, &base, &id).await, &first), Some(vertices), "scene.glb lacks the restored {first}");
+    assert_eq!(client.get(format!("{scenes}/objects/{first}/object.glb")).send().await.unwrap().status(), 200);
+    assert_eq!(points_ply(&client, &base, &id).await, points_before, "points.ply's instance ids are not those of the run");
+    // Restoring twice does not duplicate it.
+    expect_error(restore(&base, &id, &first).await.unwrap(), 409, "conflict").await;
+    let now = get_json(&client, scenes.clone()).await["document"].clone();
+    assert_eq!(now["scene"]["assets"].as_array().unwrap().iter().filter(|a| a["id"] == first.as_str()).count(), 1);
+    assert_eq!(object_ids(&now).iter().filter(|o| **o == first).count(), 1);
+    // Its instance state is back: its layout stage runs again.
+    let edit = post_edit(&client, format!("{scenes}/objects/{first}/stages/layout"), None).await;
+    let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
+    assert_eq!(row["status"], "done", "{row}");
+
+    // Rename and move it, delete it, kill the server, start it again, restore.
+    let mut pose = asset(&get_json(&client, scenes.clone()).await["document"], &first).unwrap()["camera_from_object"].clone();
+    pose["translation"] = json!([0.04, 0.01, 1.25]);
+    let r = client.patch(format!("{scenes}/objects/{first}")).json(&json!({"camera_from_object": pose, "name": "kept box"})).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let before_delete = r.json::<Value>().await.unwrap()["document"].clone();
+    let kept = asset(&before_delete, &first).unwrap().clone();
+    assert_eq!(client.delete(format!("{scenes}/objects/{first}")).send().await.unwrap().status(), 200);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let (mut child, base) = spawn_binary(&data, &toml, &args);
+    wait_up(&client, &base).await;
+    let scenes = format!("{base}/api/scenes/{id}");
+    assert!(asset(&get_json(&client, scenes.clone()).await["document"], &first).is_none());
+    let r = restore(&base, &id, &first).await.unwrap();
+    assert_eq!(r.status(), 200, "restore after a restart");
+    let v: Value = r.json().await.unwrap();
+    let back = asset(&v["document"], &first).unwrap();
+    assert_eq!(back["name"], "kept box");
+    assert_eq!(back["camera_from_object"], kept["camera_from_object"]);
+    assert_eq!(back["mesh"]["positions"].as_array().unwrap().len() as u64, vertices);
+    assert_eq!(back, &kept);
+    assert_eq!(v["document"], before_delete);
+    let gltf = scene_glb(&client, &base, &id).await;
+    assert_eq!(glb_vertex_count(&gltf, &first), Some(vertices));
+    assert_eq!(glb_object(&gltf, &first).unwrap().0["name"], "kept box");
+    expect_error(restore(&base, &id, &first).await.unwrap(), 409, "conflict").await;
+
+    // An instance edit between the delete and the restore: the pixels the new instance took stay
+    // its own, the rest come back to the restored object, and points.ply's instance ids follow.
+    let label = original["label"].as_u64().expect("a foreground label");
+    let with_label = |ply: &[u8], label: u64| {
+        let body = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        ply[body..].chunks_exact(18).filter(|r| u64::from(u16::from_le_bytes([r[16], r[17]])) == label).count()
+    };
+    let at_run = with_label(&points_before, label);
+    assert!(at_run > 50, "{at_run} points of {first}");
+    assert_eq!(client.delete(format!("{scenes}/objects/{first}")).send().await.unwrap().status(), 200);
+    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
+    let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
+    assert_eq!(row["status"], "done", "{row}");
+    let added = row["result"]["new_objects"][0].as_str().unwrap().to_owned();
+    assert_eq!(with_label(&points_ply(&client, &base, &id).await, label), 0, "the deleted {first} still has points");
+    let r = restore(&base, &id, &first).await.unwrap();
+    assert_eq!(r.status(), 200);
+    let v: Value = r.json().await.unwrap();
+    assert!(object_ids(&v["document"]).contains(&added) && object_ids(&v["document"]).contains(&first), "{}", v["document"]["instances"]);
+    let ply = points_ply(&client, &base, &id).await;
+    let (mine, theirs) = (with_label(&ply, label), with_label(&ply, asset(&v["document"], &added).unwrap()["label"].as_u64().unwrap()));
+    assert!(mine > 0 && mine < at_run && theirs > 0, "points of {first}: {at_run} at the run, {mine} after the restore; {theirs} of {added}");
     child.kill().unwrap();
     child.wait().unwrap();
     let _ = std::fs::remove_dir_all(dir);

@@ -1,7 +1,7 @@
 //! Scene-edit routes: per-object stage re-runs, instance add/split/merge, user meshes, pose and
-//! name changes, deletes, texture proposals with accept/revert, and the edits' rows and files.
+//! name changes, deletes and their restores, texture proposals with accept/revert, and the edits' rows and files.
 //! Routes validate synchronously (a 4xx for every bad request) and queue edit jobs
-//! ([`crate::jobs::edits`]); pose, name, delete, accept and revert are synchronous.
+//! ([`crate::jobs::edits`]); pose, name, delete, restore, accept and revert are synchronous.
 
 use axum::body::{Body, Bytes};
 use axum::extract::{Multipart, Path, State};
@@ -17,7 +17,8 @@ use zeroscene_core::pose::Similarity;
 use super::{multipart_error, read_field, AppState};
 use crate::error::ApiError;
 use crate::input::InputError;
-use crate::jobs::edits::{object_instance_id, EditRequest, SceneState, MAX_SPLIT_POINTS};
+use crate::jobs::deleted::ObjectError;
+use crate::jobs::edits::{EditRequest, SceneState, MAX_SPLIT_POINTS};
 use crate::jobs::store::{is_valid_edit_file_name, EditRow, JobStatus};
 use crate::jobs::{SubmitError, PREVIOUS_MESH_FILE, PROPOSED_MESH_FILE};
 use crate::pipeline::texture_edit::TextureEditParams;
@@ -142,27 +143,36 @@ pub async fn patch_object(State(state): State<AppState>, Path((id, object)): Pat
     Ok(Json(json!({ "id": scene, "document": doc })))
 }
 
-/// `DELETE /api/scenes/{id}/objects/{object}`.
+impl From<ObjectError> for ApiError {
+    fn from(e: ObjectError) -> Self {
+        match e {
+            ObjectError::Unknown { scene, object } => ApiError::UnknownObject { scene, object: short(&object) },
+            e @ ObjectError::NotDeleted { .. } => ApiError::NotFound { code: "not_deleted", message: e.to_string() },
+            e @ ObjectError::Exists { .. } => ApiError::Conflict(e.to_string()),
+        }
+    }
+}
+
+/// `DELETE /api/scenes/{id}/objects/{object}`: the object leaves the scene; what was removed is
+/// kept for [`restore_object`].
 pub async fn delete_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
     document(&state, &id)?;
     let jobs = state.jobs.clone();
     let scene = id.clone();
-    let doc = blocking(move || {
-        Ok(jobs.modify_scene(&scene, None, |doc, st| {
-            let before = doc.scene.assets.len();
-            doc.scene.assets.retain(|a| a.id != object);
-            let was_instance = doc.instances.iter().any(|i| i.object == object);
-            doc.instances.retain(|i| i.object != object);
-            if before == doc.scene.assets.len() && !was_instance {
-                return Err(unknown_object(&scene, &object));
-            }
-            if let (Some(s), Some(iid)) = (st.as_mut(), object_instance_id(&object)) {
-                s.instances.retain(|i| i.id != iid);
-            }
-            Ok::<_, ApiError>(None)
-        })?)
-    })
-    .await?;
+    let doc = blocking(move || Ok(jobs.delete_object(&scene, &object)?)).await?;
+    Ok(Json(json!({ "id": id, "document": doc })))
+}
+
+/// `POST /api/scenes/{id}/objects/{object}/restore`: a deleted object comes back as it was
+/// (the browser's undo of a delete).
+pub async fn restore_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+    document(&state, &id)?;
+    if object.is_empty() || object.len() > 128 {
+        return Err(ApiError::NotFound { code: "not_deleted", message: format!("`{}` is not a deleted object of scene `{}`", short(&object), short(&id)) });
+    }
+    let jobs = state.jobs.clone();
+    let scene = id.clone();
+    let doc = blocking(move || Ok(jobs.restore_object(&scene, &object)?)).await?;
     Ok(Json(json!({ "id": id, "document": doc })))
 }
 

@@ -51,6 +51,7 @@ pub fn router(state: AppState, static_dir: Option<PathBuf>) -> Router {
         .route("/scenes/{id}/objects/{object}/object.glb", get(object_glb))
         .route("/scenes/{id}/objects/{object}/stages/{stage}", post(edits::rerun_stage))
         .route("/scenes/{id}/objects/{object}", axum::routing::patch(edits::patch_object).delete(edits::delete_object))
+        .route("/scenes/{id}/objects/{object}/restore", post(edits::restore_object))
         .route("/scenes/{id}/objects/{object}/mesh", axum::routing::put(edits::upload_mesh))
         .route("/scenes/{id}/objects/{object}/texture", post(edits::texture))
         .route("/scenes/{id}/instances", post(edits::instances))

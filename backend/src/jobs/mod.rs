@@ -9,6 +9,7 @@
 //! same way, can be cancelled, and report `edit` events on the scene's event stream. Their
 //! changes are applied to the current document, and `scene.glb` rewritten, under one lock.
 
+pub mod deleted;
 pub mod edits;
 pub mod store;
 
@@ -604,22 +605,18 @@ impl Jobs {
         // Instances changed (add, split, merge): points.ply's per-point instance ids follow, so
         // the browser's layout targets match the new objects.
         if let (Some(next), Some(camera)) = (changes.state.as_ref(), doc.scene.camera.as_ref()) {
-            if let Some(ply) = self.read_scene_file(&row.scene_id, AssetFile::PointCloud.file_name())? {
-                let masks: Vec<(u32, &zeroscene_core::image2d::Mask)> = next.instances.iter().map(|i| (i.id, &i.mask)).collect();
-                let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks).map_err(|e| EditError::Stored(format!("points.ply: {e}")))?;
-                store::write_atomic(&self.0.store.file_path(&row.scene_id, AssetFile::PointCloud.file_name()).map_err(stored)?, &relabelled).map_err(stored)?;
-            }
+            self.relabel_points(&row.scene_id, next, camera)?;
         }
         let ev = edit_event_json(row, JobStatus::Done, &EditProgress { stage: "done".to_owned(), fraction: 1.0, message: "applied; scene.glb updated".to_owned(), implementation: None, file: None });
         self.0
             .store
-            .commit(&row.scene_id, &Commit { document: Some(&doc_json), state: state.as_ref(), edit: Some((&row.id, JobStatus::Done, None, Some(result))), event: Some(&ev) })
+            .commit(&row.scene_id, &Commit { document: Some(&doc_json), state: state.as_ref(), edit: Some((&row.id, JobStatus::Done, None, Some(result))), event: Some(&ev), deleted: None })
             .map_err(stored)?;
         let _ = self.0.notify.send(row.scene_id.clone());
         Ok(())
     }
 
-    /// Changes a finished scene's document synchronously (pose, name, delete, texture accept or
+    /// Changes a finished scene's document synchronously (pose, name, texture accept or
     /// revert): `f` edits the document (and the instance state, when stored) and may return a
     /// new result for `edit`; then `scene.glb` is rewritten and everything committed at once.
     ///
@@ -631,16 +628,69 @@ impl Jobs {
         edit: Option<&str>,
         f: impl FnOnce(&mut pipeline::SceneDocument, &mut Option<SceneState>) -> Result<Option<serde_json::Value>, E>,
     ) -> Result<pipeline::SceneDocument, ModifyError<E>> {
+        self.change_scene(scene, edit, |doc, state| f(doc, state).map(|result| SceneChange { result, ..Default::default() }).map_err(ModifyError::Rejected))
+    }
+
+    /// `DELETE /api/scenes/{id}/objects/{object}`: the object's asset, instance entry and
+    /// instance state leave the scene and are kept in `deleted_objects` (same transaction) for
+    /// [`Jobs::restore_object`]; `scene.glb` is rewritten. A second delete of the same object
+    /// replaces what was kept.
+    ///
+    /// # Errors
+    /// [`deleted::ObjectError::Unknown`] when the scene has no such object; storage failures.
+    pub fn delete_object(&self, scene: &str, object: &str) -> Result<pipeline::SceneDocument, ModifyError<deleted::ObjectError>> {
+        self.change_scene(scene, None, |doc, state| {
+            let taken = deleted::take_object(doc, state.as_mut(), object).ok_or_else(|| ModifyError::Rejected(deleted::ObjectError::Unknown { scene: scene.to_owned(), object: object.to_owned() }))?;
+            let row = taken.encode().map_err(ModifyError::Edit)?;
+            Ok(SceneChange { deleted: Some(store::DeletedChange::Put { object: object.to_owned(), row }), ..Default::default() })
+        })
+    }
+
+    /// `POST /api/scenes/{id}/objects/{object}/restore`: puts a deleted object back as it was
+    /// (asset, instance entry, instance state), rewrites `scene.glb` and, when its instance came
+    /// back, `points.ply`'s instance ids; the kept row goes in the same transaction.
+    ///
+    /// # Errors
+    /// [`deleted::ObjectError::NotDeleted`] when nothing of that id is kept,
+    /// [`deleted::ObjectError::Exists`] when the scene has that id; storage failures.
+    pub fn restore_object(&self, scene: &str, object: &str) -> Result<pipeline::SceneDocument, ModifyError<deleted::ObjectError>> {
+        self.change_scene(scene, None, |doc, state| {
+            let exists = || ModifyError::Rejected(deleted::ObjectError::Exists { scene: scene.to_owned(), object: object.to_owned() });
+            let Some(row) = self.0.store.deleted_object(scene, object)? else {
+                if doc.scene.assets.iter().any(|a| a.id == object) || doc.instances.iter().any(|i| i.object == object) {
+                    return Err(exists());
+                }
+                return Err(ModifyError::Rejected(deleted::ObjectError::NotDeleted { scene: scene.to_owned(), object: object.to_owned() }));
+            };
+            let kept = deleted::DeletedObject::decode(&row).map_err(ModifyError::Edit)?;
+            let relabel_points = deleted::put_back(doc, state.as_mut(), &kept, scene).map_err(ModifyError::Rejected)?;
+            Ok(SceneChange { deleted: Some(store::DeletedChange::Remove(object.to_owned())), relabel_points, ..Default::default() })
+        })
+    }
+
+    /// The one place where a finished scene's document changes synchronously: under the apply
+    /// lock, `f` changes the document and instance state; then `scene.glb` (and `points.ply`
+    /// when asked) is rewritten and document, state, edit result and deleted-object change are
+    /// committed in one transaction.
+    fn change_scene<E>(
+        &self,
+        scene: &str,
+        edit: Option<&str>,
+        f: impl FnOnce(&mut pipeline::SceneDocument, &mut Option<SceneState>) -> Result<SceneChange, ModifyError<E>>,
+    ) -> Result<pipeline::SceneDocument, ModifyError<E>> {
         let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
         let mut doc = self.load_document(scene).map_err(ModifyError::Edit)?;
         let mut state = self.0.store.scene_state(scene)?.map(|r| SceneState::decode(&r)).transpose().map_err(ModifyError::Edit)?;
         let before_state = state.clone();
-        let new_result = f(&mut doc, &mut state).map_err(ModifyError::Rejected)?;
+        let change = f(&mut doc, &mut state)?;
         let glb = crate::export::export_glb(&doc.scene).map_err(|e| ModifyError::Edit(EditError::Stored(e)))?;
         let encoded = if state != before_state { state.as_ref().map(SceneState::encode).transpose().map_err(ModifyError::Edit)? } else { None };
         let doc_json = serde_json::to_value(&doc).map_err(StoreError::Json)?;
         store::write_atomic(&self.0.store.file_path(scene, AssetFile::SceneGlb.file_name())?, &glb)?;
-        let edit_update = match (edit, new_result.as_ref()) {
+        if let (true, Some(next), Some(camera)) = (change.relabel_points, state.as_ref(), doc.scene.camera.as_ref()) {
+            self.relabel_points(scene, next, camera).map_err(ModifyError::Edit)?;
+        }
+        let edit_update = match (edit, change.result.as_ref()) {
             (Some(id), Some(r)) => {
                 let row = self.0.store.get_edit(id)?;
                 row.map(|row| (row.status, r)).map(|(status, r)| (id, status, r))
@@ -649,10 +699,39 @@ impl Jobs {
         };
         self.0.store.commit(
             scene,
-            &Commit { document: Some(&doc_json), state: encoded.as_ref(), edit: edit_update.map(|(id, status, r)| (id, status, None, Some(r))), event: None },
+            &Commit {
+                document: Some(&doc_json),
+                state: encoded.as_ref(),
+                edit: edit_update.map(|(id, status, r)| (id, status, None, Some(r))),
+                event: None,
+                deleted: change.deleted.as_ref(),
+            },
         )?;
         Ok(doc)
     }
+
+    /// Rewrites `points.ply`'s per-point instance ids from `state`'s masks (the browser's layout
+    /// targets follow the objects), when the scene has the file.
+    fn relabel_points(&self, scene: &str, state: &SceneState, camera: &zeroscene_core::camera::PinholeCamera) -> Result<(), EditError> {
+        let stored = |e: StoreError| EditError::Stored(e.to_string());
+        if let Some(ply) = self.read_scene_file(scene, AssetFile::PointCloud.file_name())? {
+            let masks: Vec<(u32, &zeroscene_core::image2d::Mask)> = state.instances.iter().map(|i| (i.id, &i.mask)).collect();
+            let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks).map_err(|e| EditError::Stored(format!("points.ply: {e}")))?;
+            store::write_atomic(&self.0.store.file_path(scene, AssetFile::PointCloud.file_name()).map_err(stored)?, &relabelled).map_err(stored)?;
+        }
+        Ok(())
+    }
+}
+
+/// What a synchronous change of a document commits besides the document and state.
+#[derive(Default)]
+struct SceneChange {
+    /// New result of the edit named (texture accept or revert).
+    result: Option<serde_json::Value>,
+    /// A deleted object kept or forgotten.
+    deleted: Option<store::DeletedChange>,
+    /// Rewrite `points.ply`'s instance ids from the new state.
+    relabel_points: bool,
 }
 
 /// Internal files of a texture edit (valid names, never listed in a result, so never served).

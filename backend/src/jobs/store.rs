@@ -182,6 +182,14 @@ impl Store {
                 scene_id TEXT PRIMARY KEY,
                 labels BLOB NOT NULL,
                 meta TEXT NOT NULL
+             );
+             CREATE TABLE IF NOT EXISTS deleted_objects (
+                scene_id TEXT NOT NULL,
+                object TEXT NOT NULL,
+                data TEXT NOT NULL,
+                mask BLOB,
+                deleted_ms INTEGER NOT NULL,
+                PRIMARY KEY (scene_id, object)
              );",
         )?;
         Ok(Self { conn: Mutex::new(conn), jobs_dir })
@@ -393,6 +401,23 @@ pub struct SceneStateRow {
     pub meta: serde_json::Value,
 }
 
+/// What a `DELETE` of an object removed, kept so that it can be restored (`deleted_objects`
+/// table): `data` is [`super::deleted::DeletedObject`]'s JSON, `mask_png` its instance mask.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeletedRow {
+    pub data: serde_json::Value,
+    pub mask_png: Option<Vec<u8>>,
+}
+
+/// A change of a scene's deleted objects, committed with the document.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DeletedChange {
+    /// `object` was deleted: keep (or replace) its row.
+    Put { object: String, row: DeletedRow },
+    /// `object` was restored: forget its row.
+    Remove(String),
+}
+
 /// An edit row update: (edit id, status, error (message, code), result).
 pub type EditUpdate<'a> = (&'a str, JobStatus, Option<(&'a str, &'a str)>, Option<&'a serde_json::Value>);
 
@@ -407,6 +432,8 @@ pub struct Commit<'a> {
     pub edit: Option<EditUpdate<'a>>,
     /// Event appended to the scene's stream.
     pub event: Option<&'a serde_json::Value>,
+    /// A deleted object kept or forgotten.
+    pub deleted: Option<&'a DeletedChange>,
 }
 
 const EDIT_COLUMNS: &str = "id, scene_id, kind, params, status, error, error_code, result, attempts, created_ms, updated_ms";
@@ -610,6 +637,19 @@ impl Store {
                 params![id, status.as_str(), now, error.map(|e| e.0), error.map(|e| e.1), result],
             )?;
         }
+        match c.deleted {
+            Some(DeletedChange::Put { object, row }) => {
+                tx.execute(
+                    "INSERT INTO deleted_objects (scene_id, object, data, mask, deleted_ms) VALUES (?1, ?2, ?3, ?4, ?5)
+                     ON CONFLICT(scene_id, object) DO UPDATE SET data = excluded.data, mask = excluded.mask, deleted_ms = excluded.deleted_ms",
+                    params![scene, object, serde_json::to_string(&row.data)?, row.mask_png, now],
+                )?;
+            }
+            Some(DeletedChange::Remove(object)) => {
+                tx.execute("DELETE FROM deleted_objects WHERE scene_id = ?1 AND object = ?2", params![scene, object])?;
+            }
+            None => {}
+        }
         if let Some(ev) = c.event {
             append_event_tx(&tx, scene, ev)?;
         }
@@ -631,6 +671,32 @@ impl Store {
             .optional()?;
         drop(conn);
         row.map(|(labels_png, meta)| Ok(SceneStateRow { labels_png, meta: serde_json::from_str(&meta)? })).transpose()
+    }
+
+    /// What the `DELETE` of `object` removed from `scene`, while it is not restored.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn deleted_object(&self, scene: &str, object: &str) -> Result<Option<DeletedRow>, StoreError> {
+        let conn = self.conn()?;
+        let row = conn
+            .query_row("SELECT data, mask FROM deleted_objects WHERE scene_id = ?1 AND object = ?2", params![scene, object], |r| {
+                Ok((r.get::<_, String>(0)?, r.get::<_, Option<Vec<u8>>>(1)?))
+            })
+            .optional()?;
+        drop(conn);
+        row.map(|(data, mask_png)| Ok(DeletedRow { data: serde_json::from_str(&data)?, mask_png })).transpose()
+    }
+
+    /// The ids of a scene's deleted (restorable) objects, oldest deletion first.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn deleted_objects(&self, scene: &str) -> Result<Vec<String>, StoreError> {
+        let conn = self.conn()?;
+        let mut stmt = conn.prepare_cached("SELECT object FROM deleted_objects WHERE scene_id = ?1 ORDER BY deleted_ms, rowid")?;
+        let ids = stmt.query_map(params![scene], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
+        Ok(ids)
     }
 }
 
@@ -706,7 +772,7 @@ mod tests {
             let doc = serde_json::json!({"n": 2});
             let state = SceneStateRow { labels_png: vec![1, 2, 3], meta: serde_json::json!({"next_id": 4}) };
             let result = serde_json::json!({"object": "object-1"});
-            store.commit(&scene, &Commit { document: Some(&doc), state: Some(&state), edit: Some((&edit, JobStatus::Done, None, Some(&result))), event: Some(&serde_json::json!({"type": "edit"})) }).unwrap();
+            store.commit(&scene, &Commit { document: Some(&doc), state: Some(&state), edit: Some((&edit, JobStatus::Done, None, Some(&result))), event: Some(&serde_json::json!({"type": "edit"})), deleted: None }).unwrap();
         }
         let store = Store::open(&dir).unwrap();
         let row = store.get_edit(&edit).unwrap().unwrap();
