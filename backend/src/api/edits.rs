@@ -54,7 +54,13 @@ fn parse_json<T: serde::de::DeserializeOwned>(body: &Bytes) -> Result<T, ApiErro
 }
 
 fn submit(state: &AppState, id: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<(StatusCode, Json<Value>), ApiError> {
-    let (edit, after) = state.jobs.submit_edit_after(id, request, upload).map_err(|e| match e {
+    let files: Vec<(&str, &[u8])> = upload.map(|b| (crate::jobs::store::EDIT_INPUT_MESH, b)).into_iter().collect();
+    submit_files(state, id, request, &files)
+}
+
+/// [`submit`] with the edit's input files `(name, bytes)`.
+fn submit_files(state: &AppState, id: &str, request: &EditRequest, files: &[(&str, &[u8])]) -> Result<(StatusCode, Json<Value>), ApiError> {
+    let (edit, after) = state.jobs.submit_edit_files(id, request, files).map_err(|e| match e {
         SubmitError::QueueFull(n) => ApiError::QueueFull(n),
         SubmitError::Store(s) => ApiError::Store(s),
     })?;
@@ -284,16 +290,92 @@ pub async fn upload_mesh(
     submit(&state, &id, &EditRequest::MeshUpload { object, file_name: "upload".to_owned() }, Some(&bytes))
 }
 
-/// `POST /api/scenes/{id}/objects/{object}/texture`.
-pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, body: Bytes) -> Result<(StatusCode, Json<Value>), ApiError> {
-    let params: TextureEditParams = parse_json(&body)?;
-    params.validate().map_err(|e| ApiError::Unprocessable { code: "bad_texture_params", message: e.to_string() })?;
+/// The view index of a texture route's multipart part `view-N` / `view-NN` (`None`: not a view part).
+fn texture_view_part(name: &str) -> Option<Result<usize, ApiError>> {
+    let digits = name.strip_prefix("view-")?;
+    let bad = || ApiError::Unprocessable { code: "bad_view_index", message: format!("part `{}`: expected `view-N` with N a view index (0 = front)", short(name)) };
+    Some(if digits.is_empty() || digits.len() > 3 || !digits.bytes().all(|b| b.is_ascii_digit()) { Err(bad()) } else { digits.parse().map_err(|_| bad()) })
+}
+
+/// The multipart form of the texture route: `params` (the JSON body's object) and `view-NN`
+/// image parts, each at most the upload limit.
+async fn texture_multipart(state: &AppState, request: axum::extract::Request) -> Result<(TextureEditParams, Vec<(usize, Vec<u8>)>), ApiError> {
+    let mut multipart = <Multipart as axum::extract::FromRequest<AppState>>::from_request(request, state).await.map_err(|e| ApiError::Multipart(e.body_text()))?;
+    let limit = state.jobs.limits().max_upload_bytes;
+    let mut params = None;
+    let mut images: Vec<(usize, Vec<u8>)> = Vec::new();
+    while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
+        let name = field.name().unwrap_or_default().to_owned();
+        if name == "params" {
+            params = Some(parse_json::<TextureEditParams>(&Bytes::from(read_field(&mut field, 64 * 1024).await?))?);
+        } else if let Some(index) = texture_view_part(&name) {
+            let index = index?;
+            if images.iter().any(|(k, _)| *k == index) {
+                return Err(ApiError::Unprocessable { code: "bad_view_index", message: format!("two images for view {index}") });
+            }
+            images.push((index, read_field(&mut field, limit).await?));
+        } else {
+            return Err(ApiError::UnknownField(short(&name)));
+        }
+    }
+    Ok((params.ok_or(ApiError::MissingField("params"))?, images))
+}
+
+/// Decodes a user's view picture like a photo upload (PNG or JPEG, sniffed; the upload's size
+/// and pixel limits: 415 / 413 / 422) and fits it to the `resolution`² view (centre-crop, resize);
+/// returns its PNG for the edit's folder.
+fn texture_view_image(index: usize, bytes: &[u8], limits: &crate::input::InputLimits, resolution: u32) -> Result<Vec<u8>, ApiError> {
+    let rgb = crate::input::decode_photo(bytes, limits).map_err(|e| match e {
+        InputError::UnsupportedType(what) => InputError::UnsupportedType(format!("view {index}: {what}")),
+        InputError::Corrupt(what) => InputError::Corrupt(format!("view {index}: {what}")),
+        other => other,
+    })?;
+    let image = zeroscene_core::mesh::Rgba8Image { width: rgb.width(), height: rgb.height(), pixels: rgb.pixels().map(|p| [p[0], p[1], p[2], 255]).collect() };
+    let fitted = zeroscene_core::texturing::fit_view_image(&image, resolution, resolution);
+    let raw: Vec<u8> = fitted.pixels.iter().flatten().copied().collect();
+    let img = image::RgbaImage::from_raw(fitted.width, fitted.height, raw).ok_or_else(|| ApiError::Internal("fitted view image size".to_owned()))?;
+    crate::input::to_png(&image::DynamicImage::ImageRgba8(img)).map_err(|e| ApiError::Internal(format!("encoding the view image: {e}")))
+}
+
+/// `POST /api/scenes/{id}/objects/{object}/texture`: a JSON body ([`TextureEditParams`]), or
+/// `multipart/form-data` with that JSON as part `params` and the user's pictures of views as
+/// parts `view-N` (see backend/README.md).
+pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, request: axum::extract::Request) -> Result<(StatusCode, Json<Value>), ApiError> {
+    let multipart = request.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|c| c.trim_start().to_ascii_lowercase().starts_with("multipart/form-data"));
+    let (params, images) = if multipart {
+        texture_multipart(&state, request).await?
+    } else {
+        let body = <Bytes as axum::extract::FromRequest<AppState>>::from_request(request, &state).await.map_err(|e| {
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::BodyTooLarge(e.body_text())
+            } else {
+                ApiError::BadRequest { code: "bad_body", message: e.body_text() }
+            }
+        })?;
+        (parse_json::<TextureEditParams>(&body)?, Vec::new())
+    };
+    let bad_params = |e: crate::pipeline::texture_edit::TextureEditParamsError| ApiError::Unprocessable { code: "bad_texture_params", message: e.to_string() };
+    let indices: Vec<usize> = images.iter().map(|(k, _)| *k).collect();
+    if let Err(e) = params.validate_with_views(&indices) {
+        use crate::pipeline::texture_edit::TextureEditParamsError as E;
+        return Err(match e {
+            E::ViewIndex { .. } | E::DuplicateView { .. } => ApiError::Unprocessable { code: "bad_view_index", message: e.to_string() },
+            e => bad_params(e),
+        });
+    }
     let doc = document(&state, &id)?;
     if !doc.scene.assets.iter().any(|a| a.id == object) {
         return Err(unknown_object(&id, &object));
     }
-    let request = EditRequest::Texture { object, prompt: params.prompt, seed: params.seed, views: params.views, texture_size: params.texture_size };
-    submit(&state, &id, &request, None)
+    let resolution = params.config().views.resolution;
+    let limits = state.jobs.limits().clone();
+    let files = blocking(move || {
+        images.iter().map(|(k, bytes)| texture_view_image(*k, bytes, &limits, resolution).map(|png| (crate::pipeline::texture_edit::input_view_file_name(*k), png))).collect::<Result<Vec<_>, _>>()
+    })
+    .await?;
+    let request = EditRequest::Texture { object, prompt: params.prompt, seed: params.seed, views: params.views, texture_size: params.texture_size, view_images: indices };
+    let files: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
+    submit_files(&state, &id, &request, &files)
 }
 
 fn edit_of(state: &AppState, id: &str, edit: &str) -> Result<EditRow, ApiError> {

@@ -6,6 +6,10 @@
 //! kernels ([`zeroscene_gpu::backproject::GpuTexturingBackprojector`] through the
 //! [`zeroscene_core::texturing::Backprojector`] trait) instead of the CPU reference.
 //!
+//! `--view-image INDEX=PATH` (repeatable) gives the user's picture for a view instead of
+//! generating it ([`zeroscene_core::texturing::texture_mesh_given`]: centre-cropped to the view
+//! and resized; the later views are generated only where it does not reach).
+//!
 //! Roles: `text_to_image` configured (ComfyUI, OpenAI-compatible, ONNX) is used through
 //! [`RoleGenerator`]; otherwise the embedded procedural materials
 //! ([`zeroscene_core::texturing::ProceduralGenerator`]). The procedural generator paints albedo
@@ -22,7 +26,7 @@ use zeroscene_core::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind};
 use zeroscene_core::texturing::{
-    texture_mesh_with, Backprojector, CpuBackprojector, CpuConditionRenderer, GeneratorError, ImageStage, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
+    texture_mesh_given, Backprojector, CpuBackprojector, CpuConditionRenderer, GeneratorError, ImageStage, GivenView, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
     TexturingStages, ViewGenerator, ViewRequest,
 };
 use zeroscene_core::uv_atlas::{has_usable_uvs, unwrap_uvs, UvAtlasConfig};
@@ -64,6 +68,10 @@ pub struct TextureArgs {
     pub max_angle_deg: f32,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The user's picture for a view, used instead of generating it: `INDEX=PATH` (view index
+    /// 0..views, 0 = front; PNG or JPEG, centre-cropped to the view and resized). Repeatable.
+    #[arg(long = "view-image", value_name = "INDEX=PATH")]
+    pub view_image: Vec<String>,
     /// Back-projection device: `cpu` (the reference) or `gpu` (zeroscene-gpu's kernels on
     /// whatever adapter wgpu finds; lavapipe without a GPU).
     #[arg(long, default_value = "cpu")]
@@ -217,6 +225,23 @@ pub fn texture_with_models_observed(
     backprojector: &dyn Backprojector,
     observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
 ) -> Result<TexturingResult, TexturingError> {
+    texture_with_models_given(mesh, prompt, models, config, backprojector, &[], observe)
+}
+
+/// [`texture_with_models_observed`] with the user's pictures of some views
+/// ([`zeroscene_core::texturing::texture_mesh_given`]).
+///
+/// # Errors
+/// As [`texture_mesh_given`].
+pub fn texture_with_models_given(
+    mesh: &Mesh,
+    prompt: &str,
+    models: &crate::models::Models,
+    config: &TexturingConfig,
+    backprojector: &dyn Backprojector,
+    given: &[GivenView],
+    observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
+) -> Result<TexturingResult, TexturingError> {
     let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
     let procedural = ProceduralGenerator { material: ProceduralMaterial::from_prompt(prompt, size) };
     let role = RoleGenerator(models.text_to_image.clone());
@@ -230,7 +255,29 @@ pub fn texture_with_models_observed(
         delight: if embedded { None } else { Some(&delight) },
         super_resolve: Some(&sr),
     };
-    texture_mesh_with(mesh, prompt, &stages, backprojector, config, observe)
+    texture_mesh_given(mesh, prompt, &stages, backprojector, config, given, observe)
+}
+
+/// Parses and loads the `--view-image INDEX=PATH` arguments (index checked against `views`).
+///
+/// # Errors
+/// A malformed argument, an index outside the views or given twice, an unreadable image.
+pub fn load_view_images(specs: &[String], views: usize) -> anyhow::Result<Vec<GivenView>> {
+    let mut out: Vec<GivenView> = Vec::new();
+    for spec in specs {
+        let (index, path) = spec.split_once('=').with_context(|| format!("--view-image {spec:?}: expected INDEX=PATH"))?;
+        let index: usize = index.trim().parse().with_context(|| format!("--view-image {spec:?}: the index must be a number"))?;
+        if index >= views {
+            anyhow::bail!("--view-image {spec:?}: view {index} is not among the {views} views (0..{views})");
+        }
+        if out.iter().any(|g| g.view_index == index) {
+            anyhow::bail!("--view-image: view {index} is given twice");
+        }
+        let bytes = std::fs::read(path).with_context(|| format!("reading {path}"))?;
+        let rgb = crate::input::decode_photo(&bytes, &crate::input::InputLimits::default()).with_context(|| format!("--view-image {path}"))?;
+        out.push(GivenView { view_index: index, image: to_rgba8(&rgb) });
+    }
+    Ok(out)
 }
 
 /// Puts the pipeline's maps on `mesh` as its glTF PBR material (factors 1, the maps carry the
@@ -254,6 +301,7 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
     let models = super::load_models(args.models.as_deref(), &data_dir)?;
     let config = config_from_args(&args)?;
+    let given = load_view_images(&args.view_image, config.views.directions.len())?;
     let (mut mesh, unwrapped) = load_mesh_for_texturing(&args.mesh, args.scale, args.texture_size)?;
     let gpu = match args.device.trim().to_ascii_lowercase().as_str() {
         "cpu" => None,
@@ -268,7 +316,7 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
         None => &CpuBackprojector,
     };
     let started = std::time::Instant::now();
-    let result = texture_with_models_observed(&mesh, &args.prompt, &models, &config, backprojector, &mut |_| true)?;
+    let result = texture_with_models_given(&mesh, &args.prompt, &models, &config, backprojector, &given, &mut |_| true)?;
     let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
     let material = ProceduralMaterial::from_prompt(&args.prompt, size);
     apply_textured_material(&mut mesh, &args.prompt, &result);
@@ -278,7 +326,7 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     crate::jobs::store::write_atomic(&args.output, &glb)?;
     let masked: usize = result.masks.iter().map(|m| m.iter().filter(|&&b| b).count()).sum();
     println!(
-        "textured {} ({}UVs) with {} [delight {}, super-resolution {}, back-projection {}]: material {:?} (metallic {}, roughness {:.2}), {} views, {} generated pixels, {:.1} % of texels seen, view disagreement {:.4}, {:.1} s",
+        "textured {} ({}UVs) with {} [delight {}, super-resolution {}, back-projection {}]: material {:?} (metallic {}, roughness {:.2}), {} views ({} from the user's images), {} generated pixels, {:.1} % of texels seen, view disagreement {:.4}, {:.1} s",
         args.mesh.display(),
         if unwrapped { "unwrapped " } else { "own " },
         result.implementations[0],
@@ -289,6 +337,7 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
         material.metallic,
         material.roughness,
         result.views.len(),
+        given.len(),
         masked,
         100.0 * result.seen_fraction,
         result.view_disagreement,

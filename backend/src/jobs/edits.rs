@@ -49,8 +49,18 @@ pub enum EditRequest {
     MergeInstances { objects: Vec<String> },
     /// The user's own mesh for an instance (bytes in the edit folder), then layout.
     MeshUpload { object: String, file_name: String },
-    /// A texture proposal (paper Sec. 3.3); applied only when accepted.
-    Texture { object: String, prompt: String, seed: u64, views: Option<usize>, texture_size: Option<u32> },
+    /// A texture proposal (paper Sec. 3.3); applied only when accepted. `view_images`: the views
+    /// the user gave a picture for, each stored (fitted to the view) as the edit's
+    /// [`crate::pipeline::texture_edit::input_view_file_name`] file.
+    Texture {
+        object: String,
+        prompt: String,
+        seed: u64,
+        views: Option<usize>,
+        texture_size: Option<u32>,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        view_images: Vec<usize>,
+    },
 }
 
 impl EditRequest {

@@ -417,14 +417,25 @@ impl Jobs {
     /// # Errors
     /// As [`Jobs::submit_edit`].
     pub fn submit_edit_after(&self, scene: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<(String, i64), SubmitError> {
+        let files: Vec<(&str, &[u8])> = upload.map(|b| (store::EDIT_INPUT_MESH, b)).into_iter().collect();
+        self.submit_edit_files(scene, request, &files)
+    }
+
+    /// [`Jobs::submit_edit_after`] with input files `(name, bytes)` written into the edit's
+    /// folder before it is queued (so a restarted server runs it again from them), e.g. the
+    /// user's view pictures of a texture edit.
+    ///
+    /// # Errors
+    /// As [`Jobs::submit_edit`]; a bad file name is a store error.
+    pub fn submit_edit_files(&self, scene: &str, request: &EditRequest, files: &[(&str, &[u8])]) -> Result<(String, i64), SubmitError> {
         let waiting = self.queued();
         if waiting >= self.0.config.max_queued {
             return Err(SubmitError::QueueFull(waiting));
         }
         let id = store::new_job_id();
         let store = &self.0.store;
-        if let Some(bytes) = upload {
-            store::write_atomic(&store.edit_file_path(scene, &id, store::EDIT_INPUT_MESH)?, bytes)?;
+        for (name, bytes) in files {
+            store::write_atomic(&store.edit_file_path(scene, &id, name)?, bytes)?;
         }
         let params = serde_json::to_value(request).map_err(StoreError::Json)?;
         let after = store.last_event_seq(scene)?;
@@ -758,12 +769,20 @@ impl Jobs {
 
     fn execute_texture(&self, row: &EditRow, request: &EditRequest, doc: &pipeline::SceneDocument, token: &CancelToken, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<serde_json::Value, EditError> {
         use crate::pipeline::texture_edit::{run_texture_edit, TextureEditEvent, TextureEditParams};
-        let EditRequest::Texture { object, prompt, seed, views, texture_size } = request else {
+        let EditRequest::Texture { object, prompt, seed, views, texture_size, view_images } = request else {
             return Err(EditError::Invalid("not a texture edit".to_owned()));
         };
         let asset = doc.scene.assets.iter().find(|a| &a.id == object).ok_or_else(|| EditError::Invalid(format!("no object `{object}` in the scene")))?;
-        let params = TextureEditParams { prompt: prompt.clone(), seed: *seed, views: *views, texture_size: *texture_size };
         let scene = row.scene_id.as_str();
+        // The user's view pictures, stored by the route (fitted to the view).
+        let mut given = Vec::with_capacity(view_images.len());
+        for &k in view_images {
+            let name = crate::pipeline::texture_edit::input_view_file_name(k);
+            let bytes = self.read_edit_file(scene, &row.id, &name).map_err(|e| EditError::Stored(format!("the picture for view {k}: {e}")))?;
+            let image = zeroscene_core::texturing::decode_view_image(&bytes).map_err(|e| EditError::Stored(format!("{name}: {e}")))?;
+            given.push(zeroscene_core::texturing::GivenView { view_index: k, image });
+        }
+        let params = TextureEditParams { prompt: prompt.clone(), seed: *seed, views: *views, texture_size: *texture_size, view_images: given };
         let mut write_error: Option<StoreError> = None;
         let mut on_event = |e: TextureEditEvent| {
             let file = match e.file {

@@ -19,6 +19,16 @@
 //!   `fov_y_deg`, `width`/`height`, `near_m`/`far_m`, `camera_position`, `weight`, and the
 //!   back-projection settings in `backproject` (max angle, depth tolerance).
 //!
+//! User images: [`TextureEditParams::view_images`] gives the pictures of some views (the route
+//! takes them as multipart parts; the job stores them as [`input_view_file_name`] files of the
+//! edit, so a restarted server runs the edit again from them). Each is centre-cropped to the
+//! view's aspect and resized to the generation resolution
+//! ([`zeroscene_core::texturing::fit_view_image`]) and is that view's image where the mesh is
+//! visible; the generator paints only the later views' unknown regions. Such a view's event and
+//! JSON say `implementation` / `source` `user-image`. The prompt may be empty when every view
+//! requested has a picture (the generator is never called; PBR values then use the default
+//! material).
+//!
 //! Choices: the mesh is always re-unwrapped (chart atlas of `zeroscene_core::uv_atlas`): the
 //! asset's own UVs map its photo crop and may overlap (relief meshes map front and back onto the
 //! same crop), which back-projection cannot use. Views are generated at
@@ -29,7 +39,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use zeroscene_core::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::scene::Asset;
-use zeroscene_core::texturing::{TexturingConfig, TexturingError, TexturingEvent};
+use zeroscene_core::texturing::{GivenView, TexturingConfig, TexturingError, TexturingEvent};
 use zeroscene_core::uv_atlas::{unwrap_uvs, UvAtlasConfig};
 use zeroscene_core::views::{View, ViewSetConfig};
 
@@ -48,6 +58,18 @@ pub struct TextureEditParams {
     /// Side of the output textures (default 2048).
     #[serde(default)]
     pub texture_size: Option<u32>,
+    /// The user's pictures of some views, used instead of generating them (see the module
+    /// docs). Not part of the JSON body: the route reads them from multipart parts `view-NN`.
+    #[serde(skip)]
+    pub view_images: Vec<GivenView>,
+}
+
+/// The implementation (and view `source`) named for a view that came from the user's picture.
+pub const USER_IMAGE_IMPLEMENTATION: &str = "user-image";
+
+/// File name of the user's picture for view `k` in the edit's folder (fitted to the view).
+pub fn input_view_file_name(k: usize) -> String {
+    format!("input-view-{k:02}.png")
 }
 
 /// Default texture side of an edit (texels).
@@ -72,6 +94,10 @@ pub enum TextureEditParamsError {
     Views { got: usize, max: usize },
     #[error("texture_size must be in {}..={}, not {got}", TEXTURE_SIZE_RANGE.0, TEXTURE_SIZE_RANGE.1)]
     TextureSize { got: u32 },
+    #[error("an image is given for view {index}, but the edit has views 0..{count}")]
+    ViewIndex { index: usize, count: usize },
+    #[error("two images are given for view {index}")]
+    DuplicateView { index: usize },
 }
 
 impl TextureEditParams {
@@ -80,17 +106,43 @@ impl TextureEditParams {
     /// # Errors
     /// [`TextureEditParamsError`] with what is wrong.
     pub fn validate(&self) -> Result<(), TextureEditParamsError> {
-        if self.prompt.trim().is_empty() {
-            return Err(TextureEditParamsError::EmptyPrompt);
-        }
-        if self.prompt.chars().count() > MAX_PROMPT_CHARS {
-            return Err(TextureEditParamsError::LongPrompt);
-        }
+        let given: Vec<usize> = self.view_images.iter().map(|g| g.view_index).collect();
+        self.validate_with_views(&given)
+    }
+
+    /// The number of views the edit renders.
+    pub fn view_count(&self) -> usize {
+        self.views.unwrap_or_else(|| ViewSetConfig::default().directions.len())
+    }
+
+    /// [`Self::validate`] with `given` the indices of the views that have a user picture (the
+    /// route checks them before decoding the pictures). The prompt may be empty only when every
+    /// view has one.
+    ///
+    /// # Errors
+    /// [`TextureEditParamsError`] with what is wrong.
+    pub fn validate_with_views(&self, given: &[usize]) -> Result<(), TextureEditParamsError> {
         let max = ViewSetConfig::default().directions.len();
         if let Some(n) = self.views {
             if n == 0 || n > max {
                 return Err(TextureEditParamsError::Views { got: n, max });
             }
+        }
+        let count = self.view_count();
+        for (k, &index) in given.iter().enumerate() {
+            if index >= count {
+                return Err(TextureEditParamsError::ViewIndex { index, count });
+            }
+            if given[..k].contains(&index) {
+                return Err(TextureEditParamsError::DuplicateView { index });
+            }
+        }
+        let all_given = (0..count).all(|k| given.contains(&k));
+        if self.prompt.trim().is_empty() && !all_given {
+            return Err(TextureEditParamsError::EmptyPrompt);
+        }
+        if self.prompt.chars().count() > MAX_PROMPT_CHARS {
+            return Err(TextureEditParamsError::LongPrompt);
         }
         if let Some(s) = self.texture_size {
             if !(TEXTURE_SIZE_RANGE.0..=TEXTURE_SIZE_RANGE.1).contains(&s) {
@@ -155,12 +207,17 @@ fn png(image: &Rgba8Image) -> Result<Vec<u8>, PipelineError> {
 }
 
 /// The JSON of one view: [`zeroscene_core::views::view_to_json`] plus its file and index and
-/// how many pixels its generator painted.
-pub fn view_json(k: usize, view: &View, generated_pixels: usize) -> serde_json::Value {
+/// how many pixels its generator painted; `given` views (the user's picture) say `source`
+/// `user-image` and name their stored picture in `user_image`, the others `source` `generator`.
+pub fn view_json(k: usize, view: &View, generated_pixels: usize, given: bool) -> serde_json::Value {
     let mut v = zeroscene_core::views::view_to_json(view);
     v["file"] = json!(view_file_name(k));
     v["index"] = json!(k);
     v["generated_pixels"] = json!(generated_pixels);
+    v["source"] = json!(if given { USER_IMAGE_IMPLEMENTATION } else { "generator" });
+    if given {
+        v["user_image"] = json!(input_view_file_name(k));
+    }
     v
 }
 
@@ -216,25 +273,30 @@ pub fn run_texture_edit(
     let mut encode_error = None;
     let mut view_files = Vec::new();
     let mut generated = Vec::new();
-    let result = crate::cli::texture::texture_with_models_observed(&mesh, &params.prompt, models, &config, &zeroscene_core::texturing::CpuBackprojector, &mut |e| {
+    let mut given_views = Vec::new();
+    let backprojector = zeroscene_core::texturing::CpuBackprojector;
+    let result = crate::cli::texture::texture_with_models_given(&mesh, &params.prompt, models, &config, &backprojector, &params.view_images, &mut |e| {
         if cancel.is_cancelled() {
             return false;
         }
         match e {
-            TexturingEvent::View { index, count, image, mask, .. } => {
+            TexturingEvent::View { index, count, image, mask, given, .. } => {
                 let name = view_file_name(index);
                 match png(image) {
                     Ok(bytes) => {
                         let painted = mask.iter().filter(|&&m| m).count();
                         generated.push(painted);
+                        given_views.push(given);
                         view_files.push((name.clone(), bytes.clone()));
-                        emit(
-                            "views",
-                            0.1 + 0.7 * (index + 1) as f32 / count as f32,
-                            format!("view {} of {count} generated ({painted} new pixels)", index + 1),
-                            Some(generator.clone()),
-                            Some((name, bytes)),
-                        );
+                        let (message, implementation) = match (given, painted) {
+                            (false, _) => (format!("view {} of {count} generated ({painted} new pixels)", index + 1), generator.clone()),
+                            (true, 0) => (format!("view {} of {count} from the user's image", index + 1), USER_IMAGE_IMPLEMENTATION.to_owned()),
+                            (true, _) => (
+                                format!("view {} of {count} from the user's image, {painted} transparent pixels generated", index + 1),
+                                format!("{USER_IMAGE_IMPLEMENTATION}+{generator}"),
+                            ),
+                        };
+                        emit("views", 0.1 + 0.7 * (index + 1) as f32 / count as f32, message, Some(implementation), Some((name, bytes)));
                     }
                     Err(err) => {
                         encode_error = Some(err);
@@ -268,7 +330,7 @@ pub fn run_texture_edit(
         camera_from_object: asset.camera_from_object,
     };
     let glb = zeroscene_core::gltf_io::export_asset_glb(&proposed).map_err(|e| PipelineError::Encode(format!("mesh.glb: {e}")))?;
-    let views: Vec<serde_json::Value> = result.views.iter().enumerate().map(|(k, v)| view_json(k, v, generated.get(k).copied().unwrap_or(0))).collect();
+    let views: Vec<serde_json::Value> = result.views.iter().enumerate().map(|(k, v)| view_json(k, v, generated.get(k).copied().unwrap_or(0), given_views.get(k).copied().unwrap_or(false))).collect();
     let views_json = serde_json::to_vec_pretty(&views).map_err(|e| PipelineError::Encode(e.to_string()))?;
     let mut files = vec![
         ("base_color.png".to_owned(), png(&result.base_color)?),
@@ -299,6 +361,7 @@ pub fn run_texture_edit(
             "seen_fraction": result.seen_fraction,
             "view_disagreement": result.view_disagreement,
             "generated_pixels": generated.iter().sum::<usize>(),
+            "user_views": given_views.iter().enumerate().filter(|(_, &g)| g).map(|(k, _)| k).collect::<Vec<_>>(),
             "charts": atlas.chart_count,
             "material": format!("{:?}", material.kind).to_lowercase(),
             "implementations": {
@@ -335,7 +398,7 @@ mod tests {
     }
 
     fn small(views: usize) -> TextureEditParams {
-        TextureEditParams { prompt: "red marble".to_owned(), seed: 3, views: Some(views), texture_size: Some(128) }
+        TextureEditParams { prompt: "red marble".to_owned(), seed: 3, views: Some(views), texture_size: Some(128), view_images: Vec::new() }
     }
 
     #[test]
@@ -407,7 +470,7 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_refused() {
-        let p = |prompt: &str, views, size| TextureEditParams { prompt: prompt.to_owned(), seed: 0, views, texture_size: size };
+        let p = |prompt: &str, views, size| TextureEditParams { prompt: prompt.to_owned(), seed: 0, views, texture_size: size, view_images: Vec::new() };
         assert_eq!(p(" ", None, None).validate(), Err(TextureEditParamsError::EmptyPrompt));
         assert!(matches!(p("wood", Some(0), None).validate(), Err(TextureEditParamsError::Views { .. })));
         assert!(matches!(p("wood", Some(11), None).validate(), Err(TextureEditParamsError::Views { .. })));

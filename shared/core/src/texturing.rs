@@ -13,6 +13,12 @@
 //!    the known image; outside the mask its answer is replaced by the known projection
 //!    (z = z_proj * m + z_gen * (1 - m) in image space, m = 1 where known).
 //!    With `progressive = false` every view is generated independently (the paper's ablation).
+//!    A view may instead come from the user ([`GivenView`], [`texture_mesh_given`]): their
+//!    picture, fitted to the view ([`fit_view_image`]: centre-crop to the view's aspect, then
+//!    resize), is that view's image wherever the mesh is visible in it (it wins over what earlier
+//!    views projected there), so it is known to the later views and they are generated only
+//!    where it did not reach. The generator is not called for a given view unless some visible
+//!    pixels of the picture are transparent (alpha 0): only those are generated.
 //! 3. Each view is delighted and super-resolved ([`ImageStage`]s; the backend plugs its roles
 //!    in), then all views are back-projected at the super-resolved size, unseen texels are filled
 //!    by push-pull, and metallic-roughness and normal maps are estimated ([`estimate_pbr_maps`]).
@@ -265,6 +271,9 @@ pub enum TexturingError {
     GeneratorSize { width: u32, height: u32, got_width: u32, got_height: u32 },
     #[error("bad configuration: {0}")]
     BadConfig(&'static str),
+    /// A [`GivenView`] for a view the configuration does not have, or two for the same view.
+    #[error("an image is given for view {index}, but the views are 0..{count} (each at most once)")]
+    GivenView { index: usize, count: usize },
     /// The observer of [`texture_mesh_observed`] asked to stop.
     #[error("cancelled")]
     Cancelled,
@@ -275,9 +284,44 @@ pub enum TexturingError {
 pub enum TexturingEvent<'a> {
     /// View `index` of `count` is generated and composited (the image the later views see;
     /// before delighting and super-resolution), with the mask its generator was given.
-    View { index: usize, count: usize, view: &'a View, image: &'a Rgba8Image, mask: &'a [bool] },
+    /// `given`: the image came from the user ([`GivenView`]), not (only) from the generator.
+    View { index: usize, count: usize, view: &'a View, image: &'a Rgba8Image, mask: &'a [bool], given: bool },
     /// A later stage starts: `delight`, `super_resolution`, `backproject`, `pbr`.
     Stage(&'static str),
+}
+
+/// A view image the user gives instead of having it generated (paper Sec. 3.3's first view is
+/// usually the one a user has a picture of: the front).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GivenView {
+    /// Index of the view in the view set.
+    pub view_index: usize,
+    /// Any size: fitted to the view with [`fit_view_image`]. Alpha 0 marks pixels to generate.
+    pub image: Rgba8Image,
+}
+
+/// Fits a picture to a `width` x `height` view: the largest centred crop with the view's aspect
+/// ratio (nothing is stretched, the borders of the longer side are cut), resized with a
+/// triangle filter (area-averaging when shrinking). An image of the right size is returned as is.
+pub fn fit_view_image(image: &Rgba8Image, width: u32, height: u32) -> Rgba8Image {
+    if (image.width, image.height) == (width, height) || image.width == 0 || image.height == 0 || width == 0 || height == 0 {
+        return if (image.width, image.height) == (width, height) { image.clone() } else { Rgba8Image::new(width, height, [0; 4]) };
+    }
+    // Crop: keep the full extent of the side that limits, centre the other.
+    let (iw, ih) = (u64::from(image.width), u64::from(image.height));
+    let (cw, ch) = if iw * u64::from(height) > ih * u64::from(width) {
+        (((ih * u64::from(width)) / u64::from(height)).max(1), ih)
+    } else {
+        (iw, ((iw * u64::from(height)) / u64::from(width)).max(1))
+    };
+    let (x0, y0) = ((iw - cw) / 2, (ih - ch) / 2);
+    let raw: Vec<u8> = image.pixels.iter().flatten().copied().collect();
+    let Some(full) = image::RgbaImage::from_raw(image.width, image.height, raw) else {
+        return Rgba8Image::new(width, height, [0; 4]);
+    };
+    let crop = image::imageops::crop_imm(&full, x0 as u32, y0 as u32, cw as u32, ch as u32).to_image();
+    let out = image::imageops::resize(&crop, width, height, image::imageops::FilterType::Triangle);
+    Rgba8Image { width, height, pixels: out.pixels().map(|p| p.0).collect() }
 }
 
 /// Confidence-weighted colour sums over the atlas texels.
@@ -369,7 +413,35 @@ pub fn texture_mesh_with(
     config: &TexturingConfig,
     observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
 ) -> Result<TexturingResult, TexturingError> {
+    texture_mesh_given(mesh, prompt, stages, backprojector, config, &[], observe)
+}
+
+#[allow(clippy::needless_range_loop)] // parallel per-pixel arrays
+/// [`texture_mesh_with`] where the user gives the images of some views ([`GivenView`], see the
+/// module docs): a given view's picture is fitted to the view and used wherever the mesh is
+/// visible in it (its mask is empty and the generator is not called, unless the picture has
+/// transparent visible pixels, which alone are generated); the later views' masks exclude what
+/// it covers. Delighting, super-resolution and back-projection treat it like any view.
+///
+/// # Errors
+/// As [`texture_mesh_with`], and [`TexturingError::GivenView`] for an index outside the views or
+/// given twice.
+pub fn texture_mesh_given(
+    mesh: &Mesh,
+    prompt: &str,
+    stages: &TexturingStages<'_>,
+    backprojector: &dyn Backprojector,
+    config: &TexturingConfig,
+    given: &[GivenView],
+    observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
+) -> Result<TexturingResult, TexturingError> {
     let mut go = |e: TexturingEvent<'_>| if observe(e) { Ok(()) } else { Err(TexturingError::Cancelled) };
+    let count = config.views.directions.len();
+    for (k, g) in given.iter().enumerate() {
+        if g.view_index >= count || given[..k].iter().any(|o| o.view_index == g.view_index) {
+            return Err(TexturingError::GivenView { index: g.view_index, count });
+        }
+    }
     if mesh.uvs.len() != mesh.positions.len() {
         return Err(BackprojectError::NoUvs.into());
     }
@@ -396,13 +468,39 @@ pub fn texture_mesh_with(
         } else {
             (Rgba8Image::new(m.width, m.height, [0, 0, 0, 0]), m.depth.iter().map(|&d| d > 0.0).collect())
         };
-        let request = ViewRequest { view_index: k, view, condition: m, known: &known, mask: &mask, prompt, seed: config.seed.wrapping_add(k as u64) };
-        let generated = stages.generator.generate(&request)?;
-        if generated.width != m.width || generated.height != m.height || generated.pixels.len() != m.depth.len() {
-            return Err(TexturingError::GeneratorSize { width: m.width, height: m.height, got_width: generated.width, got_height: generated.height });
-        }
-        // Outside the mask, the known projection wins.
-        let mut image = generated;
+        let user = given.iter().find(|g| g.view_index == k).map(|g| fit_view_image(&g.image, m.width, m.height));
+        // A given view: its opaque pixels are known wherever the mesh is visible; only its
+        // transparent visible pixels (if any) are left to the generator.
+        let (known, mask) = match &user {
+            Some(u) => {
+                let mut known = known;
+                let mut mask = mask;
+                for i in 0..mask.len() {
+                    if m.depth[i] <= 0.0 {
+                        continue;
+                    }
+                    // Transparent pixels keep what the view had: known, or in the mask.
+                    if u.pixels[i][3] > 0 {
+                        let p = u.pixels[i];
+                        known.pixels[i] = [p[0], p[1], p[2], 255];
+                        mask[i] = false;
+                    }
+                }
+                (known, mask)
+            }
+            None => (known, mask),
+        };
+        let mut image = if user.is_some() && !mask.iter().any(|&b| b) {
+            Rgba8Image::new(m.width, m.height, [0, 0, 0, 0])
+        } else {
+            let request = ViewRequest { view_index: k, view, condition: m, known: &known, mask: &mask, prompt, seed: config.seed.wrapping_add(k as u64) };
+            let generated = stages.generator.generate(&request)?;
+            if generated.width != m.width || generated.height != m.height || generated.pixels.len() != m.depth.len() {
+                return Err(TexturingError::GeneratorSize { width: m.width, height: m.height, got_width: generated.width, got_height: generated.height });
+            }
+            generated
+        };
+        // Outside the mask, the known projection (and the user's picture) wins.
         for i in 0..mask.len() {
             if !mask[i] && known.pixels[i][3] == 255 {
                 image.pixels[i] = known.pixels[i];
@@ -411,7 +509,7 @@ pub fn texture_mesh_with(
         if config.progressive {
             acc.add(&backprojector.backproject(mesh, &atlas, &[ViewImage { view, maps: m, image: &image }], &config.backproject)?);
         }
-        go(TexturingEvent::View { index: k, count: views.len(), view, image: &image, mask: &mask })?;
+        go(TexturingEvent::View { index: k, count: views.len(), view, image: &image, mask: &mask, given: user.is_some() })?;
         view_images.push(image);
         masks.push(mask);
     }
