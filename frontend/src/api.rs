@@ -1,6 +1,6 @@
 //! The backend's HTTP API as the app uses it (see `/api/openapi.json`): upload, progress over
-//! SSE, cancel, fetching the finished scene GLB, and the scene-edit routes (save a pose or a
-//! delete, instance add/split/merge, a user mesh, re-running a stage; each heavy one is an edit
+//! SSE, cancel, fetching the finished scene GLB, and the scene-edit routes (save a pose, a
+//! delete or its undo, instance add/split/merge, a user mesh, re-running a stage; each heavy one is an edit
 //! job whose progress arrives as `edit` events). Errors carry the server's `{error, code}`.
 
 use wasm_bindgen::prelude::*;
@@ -227,6 +227,16 @@ pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::po
 /// The server's refusal or a network failure.
 pub async fn delete_object(id: &str, object: &str) -> Result<serde_json::Value, ApiError> {
     json(fetch("DELETE", &format!("/scenes/{id}/objects/{object}"), None).await?).await
+}
+
+/// `POST /api/scenes/{id}/objects/{object}/restore` (the undo of a delete: the server puts back
+/// what `DELETE` removed); returns the updated `{id, document}`.
+///
+/// # Errors
+/// The server's refusal (`not_deleted`, `conflict`, ...) or a network failure; a server older
+/// than the route answers 404 `unknown_asset` ("no such API route").
+pub async fn restore_object(id: &str, object: &str) -> Result<serde_json::Value, ApiError> {
+    json(fetch("POST", &format!("/scenes/{id}/objects/{object}/restore"), None).await?).await
 }
 
 /// `POST /api/scenes/{id}/instances` (`{"op":"add","box":..}`, `split` or `merge`); returns

@@ -1,11 +1,13 @@
 //! Editing that involves the server: the viewport's edits (gizmo moves, deletes, undo, redo)
-//! are saved in order (`PATCH` / `DELETE` of the object), and the heavy edits (add, split or
-//! merge instances, a user mesh, re-running a stage) are edit jobs: posted, followed on the
-//! scene's reopened event stream and by polling the edit's row, then the scene is reloaded
-//! from the server (`scene.glb` + document), which also brings in accepted texture edits.
+//! are saved in order (`PATCH` / `DELETE` of the object, `POST .../restore` for an undone
+//! delete), and the heavy edits (add, split or merge instances, a user mesh, re-running a
+//! stage) are edit jobs: posted, followed on the scene's reopened event stream and by polling
+//! the edit's row, then the scene is reloaded from the server (`scene.glb` + document), which
+//! also brings in accepted texture edits.
 //!
-//! Page state on `<body>`: `data-sync-state` = `idle|saving|saved|failed|local-only`,
-//! `data-sync-count` (edits the server confirmed), `data-sync-error`; `data-edit-state` =
+//! Page state on `<body>`: `data-sync-state` = `idle|saving|saved|failed|local-only` (the last
+//! only with a server older than the restore route), `data-sync-count` (edits the server
+//! confirmed), `data-sync-error`; `data-edit-state` =
 //! `posting|queued|running|loading|done|failed|cancelled`, `data-edit-id`, `data-edit-kind`,
 //! `data-edit-error`, `data-edits-done` (edit jobs finished and reloaded).
 
@@ -121,7 +123,13 @@ fn set_sync(state: &str, message: &str) {
     }
 }
 
-/// Sends the queued edits one after the other (order matters: a move, then its undo).
+/// The code of the API's answer to a route it does not have: a server older than the restore
+/// route (`POST .../objects/{object}/restore`) answers an undone delete with it.
+const NO_SUCH_ROUTE: &str = "unknown_asset";
+
+/// Sends the queued edits one after the other (order matters: a move, then its undo). An undone
+/// delete is restored on the server (`POST .../restore`); only a server without that route
+/// leaves it `local-only` (back in this view and its downloads, not on the server).
 async fn drain() {
     loop {
         let Some((id, edit)) = QUEUE.with(|q| q.borrow_mut().pop_front()) else { break };
@@ -129,12 +137,15 @@ async fn drain() {
         let result = match &edit {
             SceneEdit::Pose { id: object, pose } => api::patch_object_pose(&id, object, pose).await.map(|_| "saved"),
             SceneEdit::Deleted { id: object } => api::delete_object(&id, object).await.map(|_| "saved"),
-            SceneEdit::Restored { .. } => Ok("local-only"),
+            SceneEdit::Restored { id: object } => match api::restore_object(&id, object).await {
+                Err(e) if e.code == NO_SUCH_ROUTE => Ok("local-only"),
+                other => other.map(|_| "saved"),
+            },
         };
         match result {
             Ok("local-only") => {
                 let SceneEdit::Restored { id: object } = &edit else { continue };
-                set_sync("local-only", &format!("{object} is back in this view (and in downloads from it); the server had already removed it"));
+                set_sync("local-only", &format!("{object} is back in this view (and in downloads from it); this server cannot restore deleted objects"));
             }
             Ok(_) => {
                 SAVED.with(|s| s.set(s.get() + 1));
