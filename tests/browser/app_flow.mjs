@@ -1,9 +1,10 @@
 // Drives the whole app in headless Chromium with WebGPU (SwiftShader; the flags of
 // check_render.mjs): a refused upload, a real upload with live progress, editing the uploaded
 // scene with the server (click-select by GPU picking, a gizmo move saved with PATCH, a box drawn
-// on the photo to add a missed instance, download), then editing an opened scene GLB
-// (click-select, gizmo drag, undo/redo) and downloading the edited GLB. Prints one JSON line
-// with what it saw; used by tests/tests/browser_app.rs, which makes the assertions.
+// on the photo to add a missed instance, download, a delete and its undo restored on the
+// server), then editing an opened scene GLB (click-select, gizmo drag, undo/redo) and
+// downloading the edited GLB. Prints one JSON line with what it saw; used by
+// tests/tests/browser_app.rs, which makes the assertions.
 //
 //   node app_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
 //                     --glb=SCENE.glb [--add-box=x0,y0,x1,y1] [--server-edits=0|1] [--timeout-ms=N]
@@ -231,11 +232,17 @@ try {
     const victim = (server.rowsAfter ?? []).find((r) => !(server.rowsBefore ?? []).includes(r));
     if (victim) {
       const before = Number((await body(page)).syncCount ?? 0);
+      server.beforeDelete = await serverAsset(victim);
       await page.click(`#outliner li[data-asset="${victim}"] .asset-name`);
       await page.waitForFunction((v) => document.body.dataset.selectedAsset === v, victim, { timeout: 10000, polling: 50 });
       await page.keyboard.press("Delete");
       await waitSaved(before + 1);
       server.afterDelete = { deleted: victim, syncState: (await body(page)).syncState, assetCount: Number((await body(page)).assetCount), server: await serverAsset(victim) };
+      // Undo of the delete: the server restores the object (POST .../restore), as it was.
+      await page.keyboard.press("Control+z");
+      await waitSaved(before + 2);
+      const ub = await body(page);
+      server.afterUndoDelete = { syncState: ub.syncState, syncError: ub.syncError ?? "", assetCount: Number(ub.assetCount), server: await serverAsset(victim) };
     }
     if ((await body(page)).cameraView === "1") {
       await page.click("#camera-view");

@@ -246,6 +246,12 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         assert_eq!(deleted["syncState"], "saved", "{deleted:#}");
         assert!(deleted["server"].is_null(), "the server still has the deleted asset: {deleted:#}");
         assert_eq!(deleted["assetCount"].as_u64(), Some(merged_rows.len() as u64 - 1));
+        // Its undo restored it on the server, as it was before the delete.
+        let undone = &s["afterUndoDelete"];
+        assert_eq!(undone["syncState"], "saved", "the undone delete was not saved: {undone:#}");
+        assert_eq!(undone["assetCount"].as_u64(), Some(merged_rows.len() as u64), "{undone:#}");
+        assert!(!undone["server"].is_null(), "the server's document lacks the restored asset: {s:#}");
+        assert_eq!(undone["server"], s["beforeDelete"], "the restored asset differs from the deleted one: {s:#}");
     }
 
     // 3. Editing.
