@@ -687,17 +687,6 @@ impl Store {
         drop(conn);
         row.map(|(data, mask_png)| Ok(DeletedRow { data: serde_json::from_str(&data)?, mask_png })).transpose()
     }
-
-    /// The ids of a scene's deleted (restorable) objects, oldest deletion first.
-    ///
-    /// # Errors
-    /// [`StoreError`] on database failure.
-    pub fn deleted_objects(&self, scene: &str) -> Result<Vec<String>, StoreError> {
-        let conn = self.conn()?;
-        let mut stmt = conn.prepare_cached("SELECT object FROM deleted_objects WHERE scene_id = ?1 ORDER BY deleted_ms, rowid")?;
-        let ids = stmt.query_map(params![scene], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
-        Ok(ids)
-    }
 }
 
 /// Internal file of a mesh-upload edit (never served).
@@ -746,6 +735,28 @@ mod tests {
         assert!(store.cancel(&id).unwrap());
         assert!(!store.cancel(&id).unwrap());
         assert!(store.get("../../x").unwrap().is_none());
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn deleted_objects_are_kept_across_reopen_until_removed() {
+        let dir = std::env::temp_dir().join(format!("zs-store-{}", new_job_id()));
+        let scene = new_job_id();
+        let row = DeletedRow { data: serde_json::json!({"object": "object-2"}), mask_png: Some(vec![9, 8, 7]) };
+        {
+            let store = Store::open(&dir).unwrap();
+            store.insert(&scene, &JobParams { has_depth: false, depth_scale: None, intrinsics: None }).unwrap();
+            let put = DeletedChange::Put { object: "object-2".to_owned(), row: row.clone() };
+            store.commit(&scene, &Commit { deleted: Some(&put), ..Default::default() }).unwrap();
+            // A second delete of the same id replaces the row.
+            store.commit(&scene, &Commit { deleted: Some(&put), ..Default::default() }).unwrap();
+        }
+        let store = Store::open(&dir).unwrap();
+        assert_eq!(store.deleted_object(&scene, "object-2").unwrap(), Some(row));
+        assert_eq!(store.deleted_object(&scene, "object-3").unwrap(), None);
+        assert_eq!(store.deleted_object(&new_job_id(), "object-2").unwrap(), None);
+        store.commit(&scene, &Commit { deleted: Some(&DeletedChange::Remove("object-2".to_owned())), ..Default::default() }).unwrap();
+        assert_eq!(store.deleted_object(&scene, "object-2").unwrap(), None);
         let _ = std::fs::remove_dir_all(dir);
     }
 
