@@ -258,6 +258,21 @@ pub async fn put_object_mesh(id: &str, object: &str, mesh: &web_sys::File) -> Re
     edit_id(&json(fetch("PUT", &format!("/scenes/{id}/objects/{object}/mesh"), Some(&form.into())).await?).await?)
 }
 
+/// `POST /api/scenes/{id}/objects/{object}/texture` as `multipart/form-data`: part `params` (the
+/// JSON body `{prompt, seed, views, texture_size}`) and the user's pictures of views as parts
+/// `view-N`; returns the server's answer `{id, edit, status, events_after}`.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn post_texture_with_images(id: &str, object: &str, params: &serde_json::Value, images: &[(usize, web_sys::File)]) -> Result<serde_json::Value, ApiError> {
+    let form = web_sys::FormData::new().map_err(|e| ApiError::network(&e))?;
+    form.append_with_str("params", &params.to_string()).map_err(|e| ApiError::network(&e))?;
+    for (view, file) in images {
+        form.append_with_blob_and_filename(&format!("view-{view}"), file, &file.name()).map_err(|e| ApiError::network(&e))?;
+    }
+    json(fetch("POST", &format!("/scenes/{id}/objects/{object}/texture"), Some(&form.into())).await?).await
+}
+
 /// `POST /api/scenes/{id}/objects/{object}/stages/{stage}`; returns the edit id.
 ///
 /// # Errors

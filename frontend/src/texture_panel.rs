@@ -14,10 +14,17 @@
 //!    was (reloaded from `scene.glb` after an accepted edit).
 //! Without WebGPU the panel says so and still offers accept/revert of the server's result.
 //!
+//! "Image for view": the user may give their own picture (PNG or JPEG, at most the upload limit;
+//! checked here first) for any of the views (default view 0, the front); it is sent with the
+//! prompt as multipart part `view-N` and the server uses it as that view's image (centre-cropped
+//! to the view), generating the other views only where it does not reach. The prompt may then
+//! be empty only if every view has a picture.
+//!
 //! Page state for tests, on `<body>`: `data-texture-state` =
 //! `idle|posting|generating|backprojecting|preview|server-only|accepting|accepted|reverting|reverted|failed`,
 //! `data-texture-edit`, `data-texture-views` (thumbnails shown), `data-texture-psnr` (dB),
-//! `data-texture-seen` (fraction of texels the page saw), `data-texture-error`.
+//! `data-texture-seen` (fraction of texels the page saw), `data-texture-error`,
+//! `data-texture-pictures` (views with a user picture, e.g. `0,3`), `data-texture-picture-error`.
 
 use leptos::html;
 use leptos::prelude::*;
@@ -36,6 +43,38 @@ use crate::viewport::{self, SceneInfo};
 struct Thumb {
     file: String,
     url: String,
+}
+
+/// The user's picture for one view, with its object URL for the thumbnail.
+#[derive(Debug, Clone, PartialEq)]
+struct Picture {
+    view: usize,
+    file: web_sys::File,
+    url: String,
+}
+
+/// The views' names, in the order of the view set (`zeroscene_core::views`).
+const VIEW_NAMES: [&str; 10] =
+    ["front", "right", "back", "left", "top", "bottom", "oblique 45° above", "oblique 135° below", "oblique 225° above", "oblique 325° below"];
+
+/// Client-side checks of a picture (the server checks again, content-sniffed).
+fn check_picture(file: &web_sys::File) -> Result<(), String> {
+    let kind = file.type_();
+    if !matches!(kind.as_str(), "image/png" | "image/jpeg") {
+        return Err(format!("the image for a view must be a PNG or JPEG, not {}", if kind.is_empty() { "a file of unknown type".to_owned() } else { kind }));
+    }
+    if file.size() == 0.0 {
+        return Err("the image is empty".to_owned());
+    }
+    if file.size() > api::MAX_UPLOAD_BYTES {
+        return Err(format!("the image is {:.1} MB; the limit is {:.0} MB", file.size() / 1e6, api::MAX_UPLOAD_BYTES / 1e6));
+    }
+    Ok(())
+}
+
+fn publish_pictures(pictures: &[Picture]) {
+    let views: Vec<String> = pictures.iter().map(|p| p.view.to_string()).collect();
+    dom::set_body_attribute("data-texture-pictures", &views.join(","));
 }
 
 /// The panel's state.
@@ -280,7 +319,7 @@ async fn preview(scene: String, edit: String, object: String, result: serde_json
     set_state(set, "preview");
 }
 
-async fn generate(scene: String, object: String, body: serde_json::Value, set: WriteSignal<EditState>) {
+async fn generate(scene: String, object: String, body: serde_json::Value, pictures: Vec<(usize, web_sys::File)>, set: WriteSignal<EditState>) {
     dom::set_body_attribute("data-texture-error", "");
     dom::set_body_attribute("data-texture-views", "0");
     dom::set_body_attribute("data-texture-psnr", "");
@@ -288,7 +327,12 @@ async fn generate(scene: String, object: String, body: serde_json::Value, set: W
     EVENTS_SEEN.with(|n| n.set(0));
     set.set(EditState { state: "posting".to_owned(), object: Some(object.clone()), ..Default::default() });
     set_state(set, "posting");
-    let posted = match api::request_json("POST", &format!("/scenes/{scene}/objects/{object}/texture"), Some(&body)).await {
+    let posted = if pictures.is_empty() {
+        api::request_json("POST", &format!("/scenes/{scene}/objects/{object}/texture"), Some(&body)).await
+    } else {
+        api::post_texture_with_images(&scene, &object, &body, &pictures).await
+    };
+    let posted = match posted {
         Ok(v) => v,
         Err(e) => return fail(set, &e.to_string()),
     };
@@ -357,14 +401,59 @@ pub fn TexturePanel(
     let views_ref = NodeRef::<html::Input>::new();
     let size_ref = NodeRef::<html::Input>::new();
     let seed_ref = NodeRef::<html::Input>::new();
+    let picture_ref = NodeRef::<html::Input>::new();
+    let picture_view_ref = NodeRef::<html::Select>::new();
+    let (pictures, set_pictures) = signal_local(Vec::<Picture>::new());
+    let (picture_error, set_picture_error) = signal(None::<String>);
+    let show_picture_error = move |m: Option<String>| {
+        dom::set_body_attribute("data-texture-picture-error", m.as_deref().unwrap_or(""));
+        set_picture_error.set(m);
+    };
+    let on_picture = move |_| {
+        let Some(input) = picture_ref.get() else { return };
+        let Some(file) = input.files().and_then(|f| f.get(0)) else { return };
+        input.set_value("");
+        let view = picture_view_ref.get().and_then(|s| s.value().parse::<usize>().ok()).unwrap_or(0);
+        if let Err(m) = check_picture(&file) {
+            return show_picture_error(Some(m));
+        }
+        show_picture_error(None);
+        let url = web_sys::Url::create_object_url_with_blob(&file).unwrap_or_default();
+        set_pictures.update(|ps| {
+            if let Some(old) = ps.iter().position(|p| p.view == view) {
+                let _ = web_sys::Url::revoke_object_url(&ps[old].url);
+                ps.remove(old);
+            }
+            ps.push(Picture { view, file, url });
+            ps.sort_by_key(|p| p.view);
+            publish_pictures(ps);
+        });
+    };
+    let remove_picture = move |view: usize| {
+        set_pictures.update(|ps| {
+            ps.retain(|p| {
+                if p.view == view {
+                    let _ = web_sys::Url::revoke_object_url(&p.url);
+                }
+                p.view != view
+            });
+            publish_pictures(ps);
+        });
+    };
     let selected = move || info.get().and_then(|i| i.selected);
     let busy = move || matches!(edit.get().state.as_str(), "posting" | "generating" | "backprojecting" | "accepting" | "reverting");
     let on_generate = move |e: web_sys::SubmitEvent| {
         e.prevent_default();
         let (Some(scene), Some(object)) = (scene_id.get_untracked(), info.get_untracked().and_then(|i| i.selected)) else { return };
         let prompt = prompt_ref.get().map(|i| i.value()).unwrap_or_default();
-        if prompt.trim().is_empty() {
-            return fail(set_edit, "type a prompt first, e.g. \"dark oak wood\"");
+        let view_count = number(&views_ref).map_or(VIEW_NAMES.len(), |n| n as usize);
+        let chosen: Vec<(usize, web_sys::File)> = pictures.get_untracked().into_iter().map(|p| (p.view, p.file)).collect();
+        if let Some((v, _)) = chosen.iter().find(|(v, _)| *v >= view_count) {
+            return fail(set_edit, &format!("the image is for view {v}, but only views 0..{view_count} are rendered: add views or remove the image"));
+        }
+        let all_views_given = (0..view_count).all(|k| chosen.iter().any(|(v, _)| *v == k));
+        if prompt.trim().is_empty() && !all_views_given {
+            return fail(set_edit, "type a prompt first, e.g. \"dark oak wood\" (it may be empty only when every view has an image)");
         }
         let mut body = serde_json::json!({ "prompt": prompt.trim(), "seed": number(&seed_ref).unwrap_or(0) });
         if let Some(n) = number(&views_ref) {
@@ -374,7 +463,7 @@ pub fn TexturePanel(
             body["texture_size"] = n.into();
         }
         original.set_value(viewport::asset_mesh(&object).map(|m| (object.clone(), m)));
-        wasm_bindgen_futures::spawn_local(generate(scene, object, body, set_edit));
+        wasm_bindgen_futures::spawn_local(generate(scene, object, body, chosen, set_edit));
     };
     let decide_click = move |accept: bool| {
         let Some(scene) = scene_id.get_untracked() else { return };
@@ -403,6 +492,30 @@ pub fn TexturePanel(
                                 <label>"Texture size " <input id="texture-size" type="number" min="64" max="4096" placeholder="2048" node_ref=size_ref /></label>
                                 <label>"Seed " <input id="texture-seed" type="number" min="0" placeholder="0" node_ref=seed_ref /></label>
                             </details>
+                            <div class="row" id="texture-picture-row">
+                                <label>
+                                    "Image for view "
+                                    <select id="texture-picture-view" node_ref=picture_view_ref>
+                                        {VIEW_NAMES.iter().enumerate().map(|(k, name)| view! { <option value=k.to_string() selected=k == 0>{format!("{k}: {name}")}</option> }).collect_view()}
+                                    </select>
+                                </label>
+                                <input id="texture-picture" type="file" accept="image/png,image/jpeg" node_ref=picture_ref on:change=on_picture />
+                            </div>
+                            <Show when=move || picture_error.get().is_some()>
+                                <p class="error" id="texture-picture-error">{move || picture_error.get().unwrap_or_default()}</p>
+                            </Show>
+                            <div class="thumbs" id="texture-pictures">
+                                <For each=move || pictures.get() key=|p| (p.view, p.url.clone()) let:p>
+                                    <figure class="thumb" data-view=p.view.to_string()>
+                                        <img src=p.url.clone() alt=format!("your image for view {}", p.view) width="48" height="48" />
+                                        <figcaption>
+                                            {format!("view {}", p.view)}
+                                            " "
+                                            <button type="button" class="texture-picture-remove" title="remove this image" on:click=move |_| remove_picture(p.view)>"×"</button>
+                                        </figcaption>
+                                    </figure>
+                                </For>
+                            </div>
                             <button id="texture-generate" type="submit" disabled=busy>"Generate texture"</button>
                         </form>
                     </Show>

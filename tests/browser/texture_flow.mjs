@@ -1,11 +1,14 @@
 // Texture editing in headless Chromium with WebGPU (SwiftShader; the flags of app_flow.mjs):
 // upload a real photo, select an object, type a prompt, watch the view thumbnails arrive, wait
 // for the page's own GPU back-projection preview, compare screenshots before and after, accept,
-// download the scene GLB from the page and the server's, then revert. Prints one JSON line with what it saw; used by
+// download the scene GLB from the page and the server's, then revert. With --view-image the
+// user's picture for view 0 (front) is picked first (after --bad-view-image, a file the panel
+// must refuse), and the view-00 thumbnail's opaque pixels are measured. Prints one JSON line with what it saw; used by
 // tests/tests/browser_texture.rs, which makes the assertions.
 //
 //   node texture_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
 //                         --prompt=TEXT [--views=N] [--texture-size=N] [--timeout-ms=N]
+//                         [--view-image=PNG] [--bad-view-image=FILE]
 import { parseOptions, launchWebGpuBrowser, body, settle } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
@@ -103,6 +106,20 @@ try {
   if (opt.views) await page.fill("#texture-views", opt.views);
   if (opt["texture-size"]) await page.fill("#texture-size", opt["texture-size"]);
   await page.click("#texture-form details summary");
+  if (opt["bad-view-image"]) {
+    await page.setInputFiles("#texture-picture", opt["bad-view-image"]);
+    await page.waitForFunction(() => (document.body.dataset.texturePictureError ?? "") !== "", null, { timeout: 10000, polling: 100 });
+    b = await body(page);
+    result.badPicture = { error: b.texturePictureError, shown: await page.textContent("#texture-picture-error").catch(() => null), pictures: b.texturePictures ?? "" };
+  }
+  if (opt["view-image"]) {
+    await page.selectOption("#texture-picture-view", "0");
+    await page.setInputFiles("#texture-picture", opt["view-image"]);
+    await page.waitForFunction(() => document.body.dataset.texturePictures === "0", null, { timeout: 10000, polling: 100 });
+    await page.waitForFunction(() => { const i = document.querySelector("#texture-pictures img"); return i && i.complete && i.naturalWidth > 0; }, null, { timeout: 10000, polling: 100 });
+    b = await body(page);
+    result.picture = { pictures: b.texturePictures, error: b.texturePictureError ?? "", thumbs: await page.$$eval("#texture-pictures figure", (fs) => fs.map((f) => f.dataset.view)) };
+  }
   const t0 = Date.now();
   await page.click("#texture-generate");
   result.thumbsWhileGenerating = 0;
@@ -120,6 +137,28 @@ try {
   if (b.textureState !== "preview") throw new Error(`no in-page preview: ${b.textureState} ${b.textureError ?? ""}`);
   result.thumbnails = await page.$$eval("#texture-thumbs img", (imgs) => imgs.map((i) => ({ file: i.dataset.file, loaded: i.complete && i.naturalWidth > 0 })));
   result.psnrText = await page.textContent("#texture-psnr").catch(() => null);
+  // Mean colour of the view-00 thumbnail's opaque pixels (where the asset is seen).
+  result.view0 = await page.$eval('#texture-thumbs img[data-file="view-00.png"]', async (img) => {
+    if (!img.complete || img.naturalWidth === 0) await img.decode();
+    const c = document.createElement("canvas");
+    c.width = img.naturalWidth;
+    c.height = img.naturalHeight;
+    const g = c.getContext("2d");
+    g.drawImage(img, 0, 0);
+    const d = g.getImageData(0, 0, c.width, c.height).data;
+    let n = 0, far = 0;
+    const s = [0, 0, 0];
+    for (let k = 0; k < d.length; k += 4) {
+      if (d[k + 3] !== 255) continue;
+      n++;
+      for (let c2 = 0; c2 < 3; c2++) s[c2] += d[k + c2];
+    }
+    const mean = s.map((v) => v / Math.max(n, 1));
+    for (let k = 0; k < d.length; k += 4) {
+      if (d[k + 3] === 255 && Math.max(Math.abs(d[k] - mean[0]), Math.abs(d[k + 1] - mean[1]), Math.abs(d[k + 2] - mean[2])) > 8) far++;
+    }
+    return { width: c.width, opaque: n, mean, far };
+  }).catch((e) => ({ error: String(e) }));
   await settle(page);
   const after = await page.locator("#viewport").screenshot({ path: path.join(outDir, "preview.png") });
   result.previewPixels = await changedPixels(page, before, after);

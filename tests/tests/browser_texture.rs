@@ -4,8 +4,11 @@
 //!
 //! 1. The YCB-V frame (`000001-color.png` + depth + K from `000001-gt.json`) is uploaded through
 //!    the page and the scene loads; the first object is selected in the outliner.
-//! 2. The prompt "red marble" (4 views, 512² texture) is sent with the texture panel; view
-//!    thumbnails appear from the `edit` events while the edit runs, one per view.
+//! 2. The prompt "red marble" (4 views, 512² texture) is sent with the texture panel, with the
+//!    user's own picture (solid red, 4:3) for view 0 picked in "Image for view" after a text
+//!    file the panel refuses (its message shown); view thumbnails appear from the `edit` events
+//!    while the edit runs, one per view, and the view-00 thumbnail is the picture's colour on
+//!    every pixel where the asset is seen (the server's result says `source: user-image`).
 //! 3. The page fetches `mesh.glb` and the views and back-projects them on its own WebGPU device;
 //!    the preview changes the asset's pixels towards red (screenshots before / after), and the
 //!    page's texture matches the server's `base_color.png` over the texels the views see with a
@@ -34,6 +37,8 @@ use zeroscene_tests::{eval_data_dir, http_get, node_script, workspace_root, AppS
 /// upscaled 2x before back-projection) and GPU vs. CPU rasterisation at texel borders.
 const MIN_PAGE_VS_SERVER_PSNR_DB: f64 = 30.0;
 const VIEWS: usize = 4;
+/// The user's picture for view 0 (front): solid red, so the prompt's red assertions still hold.
+const PICTURE_RGB: [u8; 3] = [235, 25, 25];
 
 fn validate(path: &Path) {
     let out = node_script("tests/js", &["gltf-validator"], "validate.mjs", &[path]).unwrap_or_else(|e| panic!("{e}"));
@@ -71,6 +76,13 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     let out_dir = workspace_root().join("target/browser-texture");
     std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-texture");
 
+    // The user's picture for the front view (4:3, centre-cropped by the server) and a file the
+    // panel must refuse.
+    let picture = out_dir.join("front-view.png");
+    image::RgbImage::from_pixel(64, 48, image::Rgb(PICTURE_RGB)).save(&picture).expect("write front-view.png");
+    let not_an_image = out_dir.join("not-an-image.txt");
+    std::fs::write(&not_an_image, "this is text").expect("write not-an-image.txt");
+
     let server = AppServer::start("texture-e2e").unwrap_or_else(|e| panic!("{e}"));
     let script_dir = workspace_root().join("tests/browser");
     assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
@@ -86,6 +98,8 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
         .arg("--prompt=red marble")
         .arg(format!("--views={VIEWS}"))
         .arg("--texture-size=512")
+        .arg(format!("--view-image={}", picture.display()))
+        .arg(format!("--bad-view-image={}", not_an_image.display()))
         .current_dir(&script_dir)
         .output()
         .expect("running node");
@@ -109,6 +123,19 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     assert!(thumbs.iter().all(|t| t["loaded"] == true), "a thumbnail did not load: {thumbs:?}");
 
     // 3. The page's GPU preview.
+    // The refused file left no picture; the good one is view 0's, and view-00 shows it.
+    assert!(r["badPicture"]["error"].as_str().is_some_and(|e| e.contains("PNG or JPEG")), "{:#}", r["badPicture"]);
+    assert!(r["badPicture"]["shown"].as_str().is_some_and(|e| e.contains("PNG or JPEG")), "the refusal is not shown: {:#}", r["badPicture"]);
+    assert_eq!(r["badPicture"]["pictures"], "", "{:#}", r["badPicture"]);
+    assert_eq!(r["picture"]["pictures"], "0", "{:#}", r["picture"]);
+    assert_eq!(r["picture"]["error"], "", "{:#}", r["picture"]);
+    let v0 = &r["view0"];
+    assert!(v0["opaque"].as_u64().unwrap_or(0) > 1000, "view-00 shows too little of the asset: {v0:#}");
+    let mean: Vec<f64> = v0["mean"].as_array().expect("view-00 mean").iter().map(|v| v.as_f64().unwrap_or(-1.0)).collect();
+    for c in 0..3 {
+        assert!((mean[c] - f64::from(PICTURE_RGB[c])).abs() <= 2.0, "view-00 is not the user's picture: mean {mean:?}, picture {PICTURE_RGB:?}");
+    }
+    assert_eq!(v0["far"], 0, "view-00 has pixels that are not the picture's colour: {v0:#}");
     let p = &r["preview"];
     assert_eq!(p["state"], "preview", "{p:#}");
     let psnr = p["psnr"].as_f64().expect("page-vs-server PSNR");
@@ -123,6 +150,8 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     let server_seen = row.pointer("/result/metrics/seen_fraction").and_then(Value::as_f64).unwrap_or_else(|| panic!("no seen_fraction: {row:#}"));
     assert!((page_seen - server_seen).abs() < 0.05, "the page sees {page_seen:.3} of the texels, the server {server_seen:.3}");
     assert_eq!(row.pointer("/result/views").and_then(Value::as_array).map(Vec::len), Some(VIEWS), "{row:#}");
+    assert_eq!(row.pointer("/result/views/0/source").and_then(Value::as_str), Some("user-image"), "view 0 did not come from the user's picture: {row:#}");
+    assert_eq!(row.pointer("/result/views/1/source").and_then(Value::as_str), Some("generator"), "{row:#}");
     let px = &r["previewPixels"];
     assert!(px["fraction"].as_f64().unwrap_or(0.0) > 0.005, "the preview changed no pixels: {px:#}");
     let (before, after) = (redness(&px["before"]), redness(&px["after"]));

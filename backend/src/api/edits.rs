@@ -368,7 +368,7 @@ pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(St
         return Err(unknown_object(&id, &object));
     }
     let resolution = params.config().views.resolution;
-    let limits = state.jobs.limits().clone();
+    let limits = *state.jobs.limits();
     let files = blocking(move || {
         images.iter().map(|(k, bytes)| texture_view_image(*k, bytes, &limits, resolution).map(|png| (crate::pipeline::texture_edit::input_view_file_name(*k), png))).collect::<Result<Vec<_>, _>>()
     })
