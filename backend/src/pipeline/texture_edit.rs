@@ -482,5 +482,39 @@ mod tests {
         assert!(matches!(r, Err(PipelineError::Stage(_))), "{r:?}");
         let params: TextureEditParams = serde_json::from_str(r#"{"prompt":"oak"}"#).unwrap();
         assert_eq!((params.seed, params.views, params.texture_size), (0, None, None));
+        assert!(params.view_images.is_empty());
+        // User pictures: indices inside the views, each once; an empty prompt needs them all.
+        assert_eq!(p("wood", Some(3), None).validate_with_views(&[0, 2]), Ok(()));
+        assert_eq!(p("wood", Some(3), None).validate_with_views(&[3]), Err(TextureEditParamsError::ViewIndex { index: 3, count: 3 }));
+        assert_eq!(p("wood", None, None).validate_with_views(&[10]), Err(TextureEditParamsError::ViewIndex { index: 10, count: 10 }));
+        assert_eq!(p("wood", Some(3), None).validate_with_views(&[1, 1]), Err(TextureEditParamsError::DuplicateView { index: 1 }));
+        assert_eq!(p("", Some(2), None).validate_with_views(&[0]), Err(TextureEditParamsError::EmptyPrompt));
+        assert_eq!(p("", Some(2), None).validate_with_views(&[1, 0]), Ok(()));
+    }
+
+    #[test]
+    fn a_user_picture_is_view_zero_and_is_reported_as_such() {
+        let models = Models::embedded();
+        let mut params = small(3);
+        params.view_images = vec![GivenView { view_index: 0, image: Rgba8Image::new(300, 200, [10, 200, 30, 255]) }];
+        let mut events = Vec::new();
+        let out = run_texture_edit(&models, &asset(), &params, &CancelToken::default(), &mut |e| events.push(e)).unwrap();
+        let v0 = events.iter().find(|e| e.file.as_ref().is_some_and(|f| f.0 == "view-00.png")).unwrap();
+        assert_eq!(v0.implementation.as_deref(), Some(USER_IMAGE_IMPLEMENTATION));
+        let img = image::load_from_memory(&v0.file.as_ref().unwrap().1).unwrap().to_rgba8();
+        let opaque: Vec<_> = img.pixels().filter(|p| p[3] == 255).collect();
+        assert!(opaque.len() > 1000 && opaque.iter().all(|p| p.0 == [10, 200, 30, 255]), "{} opaque pixels", opaque.len());
+        let v1 = events.iter().find(|e| e.file.as_ref().is_some_and(|f| f.0 == "view-01.png")).unwrap();
+        assert!(v1.implementation.as_deref().is_some_and(|i| i.starts_with("embedded:procedural")), "{:?}", v1.implementation);
+        let views = out.result["views"].as_array().unwrap();
+        assert_eq!((views[0]["source"].as_str(), views[0]["generated_pixels"].as_u64()), (Some("user-image"), Some(0)));
+        assert_eq!(views[0]["user_image"], "input-view-00.png");
+        assert_eq!(views[1]["source"], "generator");
+        assert!(views[1].get("user_image").is_none());
+        assert_eq!(out.result["metrics"]["user_views"], json!([0]));
+        // A picture for a view the edit does not have is refused before anything runs.
+        params.view_images[0].view_index = 3;
+        let r = run_texture_edit(&models, &asset(), &params, &CancelToken::default(), &mut |_| {});
+        assert!(matches!(r, Err(PipelineError::Stage(_))), "{r:?}");
     }
 }
