@@ -3,7 +3,7 @@
 //! only where the picture did not reach (mask-guided progression), and the back-projected base
 //! colour carries the picture's colour. Over real HTTP: the multipart form of
 //! `POST /objects/{object}/texture`, its 4xx answers, and an edit with a picture that survives a
-//! killed server.
+//! killed server; `zeroscene texture --view-image`.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)] // tests
 
@@ -456,5 +456,54 @@ async fn a_texture_edit_with_a_user_image_survives_a_killed_server() {
     check_view_is_the_picture(&edit_file(&client, &scenes, &edit, "view-00.png").await, &picture, 512);
     child.kill().unwrap();
     child.wait().unwrap();
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The CLI.
+
+const CUBE_OBJ: &str = "v -0.1 -0.1 -0.1\nv 0.1 -0.1 -0.1\nv 0.1 0.1 -0.1\nv -0.1 0.1 -0.1\nv -0.1 -0.1 0.1\nv 0.1 -0.1 0.1\nv 0.1 0.1 0.1\nv -0.1 0.1 0.1\n\
+f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n";
+
+/// `zeroscene texture --view-image 0=PATH` with one view: the front is the picture, and every
+/// other texel is filled from it (push-pull), so the whole base colour is the picture's colour,
+/// not the prompt's green. A view index outside the views is refused with a clear message.
+#[test]
+fn the_cli_takes_a_picture_for_a_view() {
+    let dir = temp_dir("texture-view-image-cli");
+    let mesh = dir.join("cube.obj");
+    std::fs::write(&mesh, CUBE_OBJ).unwrap();
+    let picture = dir.join("front.png");
+    image::RgbImage::from_pixel(80, 60, image::Rgb([ORANGE[0], ORANGE[1], ORANGE[2]])).save(&picture).unwrap();
+    let out = dir.join("out.glb");
+    let run = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+            .arg("texture")
+            .arg(&mesh)
+            .args(["--prompt", "green marble", "--views", "1", "--resolution", "96", "--texture-size", "128", "--super-resolution", "0", "--data-dir"])
+            .arg(dir.join("data"))
+            .args(extra)
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let spec = format!("0={}", picture.display());
+    let o = run(&["--view-image", &spec]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("1 views (1 from the user's images), 0 generated pixels"), "{stdout}");
+    let scene = zeroscene_core::gltf_io::import_scene_glb(&std::fs::read(&out).unwrap()).unwrap();
+    let base = scene.assets[0].mesh.material.base_color_texture.clone().expect("a base colour texture");
+    let mut errors: Vec<u8> = base.pixels.iter().map(|p| (0..3).map(|c| p[c].abs_diff(ORANGE[c])).max().unwrap()).collect();
+    errors.sort_unstable();
+    assert!(errors[errors.len() / 2] <= 4, "the median texel is {} off the picture", errors[errors.len() / 2]);
+    let bad = format!("1={}", picture.display());
+    let o = run(&["--view-image", &bad]);
+    assert!(!o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("view 1 is not among the 1 views"), "{stderr}");
+    let o = run(&["--view-image", "front.png"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("expected INDEX=PATH"));
     let _ = std::fs::remove_dir_all(dir);
 }
