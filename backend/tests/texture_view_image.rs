@@ -360,6 +360,10 @@ async fn a_texture_edit_with_a_user_image_over_http() {
     let text = b"this is not an image, just some words".to_vec();
     let m = expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", text)])).send().await.unwrap(), 415, "unsupported_type").await;
     assert!(m.contains("view 0"), "{m}");
+    // WebP is refused like in the photo upload (the server decodes PNG and JPEG only).
+    let mut webp = b"RIFF\x24\x00\x00\x00WEBPVP8 \x18\x00\x00\x00".to_vec();
+    webp.resize(64, 0);
+    expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", webp)])).send().await.unwrap(), 415, "unsupported_type").await;
     let big = vec![0x89u8; 1024 * 1024 + 10];
     expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", big)])).send().await.unwrap(), 413, "too_large").await;
     expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", bomb_png(20_000, 20_000))])).send().await.unwrap(), 413, "too_many_pixels").await;
