@@ -251,4 +251,70 @@ mod tests {
         assert!(restored.mask.get(0, 0) && !restored.mask.get(1, 0));
         assert_eq!(state.next_id, 4);
     }
+
+    /// A stage edit of object-1 and an instance edit (adding object-3) computed from a snapshot,
+    /// while the browser deletes object-1 (or restores a deleted object-2): the delete and the
+    /// restore win over the snapshot when the edits are applied.
+    #[test]
+    fn deletes_and_restores_made_while_an_edit_runs_are_kept() {
+        use super::super::edits::{apply_changes, objects_of, reconcile_with_current, EditChanges};
+        let (doc0, state0) = fixture();
+        let inst = |id: u32, m: Mask| Instance { id, bbox: m.bounding_box().unwrap(), mask: m, label: format!("object-{id}"), score: 0.75 };
+        // The edits, from the snapshot (doc0, state0).
+        let mut moved = asset("object-1", AssetKind::Foreground);
+        moved.camera_from_object.translation.x = 1.0;
+        let stage_edit = EditChanges { upsert_assets: vec![moved], upsert_instances: vec![idoc(1)], snapshot_objects: objects_of(&doc0, Some(&state0)), ..Default::default() };
+        let mut next = state0.clone();
+        next.instances.push(inst(3, mask(6, 4, &[(2, 2), (0, 0)])));
+        next.next_id = 4;
+        let add_edit = EditChanges {
+            upsert_assets: vec![asset("object-3", AssetKind::Foreground)],
+            upsert_instances: vec![idoc(3)],
+            state: Some(next),
+            snapshot_objects: objects_of(&doc0, Some(&state0)),
+            ..Default::default()
+        };
+
+        // Meanwhile object-1 is deleted.
+        let (mut doc, mut state) = (doc0.clone(), state0.clone());
+        take_object(&mut doc, Some(&mut state), "object-1").unwrap();
+        for edit in [&stage_edit, &add_edit] {
+            let mut changes = edit.clone();
+            reconcile_with_current(&mut changes, &doc, Some(&state));
+            let mut applied = doc.clone();
+            apply_changes(&mut applied, &changes);
+            assert!(!applied.scene.assets.iter().any(|a| a.id == "object-1"), "the deleted object came back");
+            assert!(!applied.instances.iter().any(|i| i.object == "object-1"));
+            if let Some(st) = &changes.state {
+                assert!(st.instances.iter().all(|i| i.id != 1), "its instance came back");
+                assert!(st.instances.iter().any(|i| i.id == 3), "the edit's own instance is kept");
+            }
+        }
+        // Without the reconciliation the stage edit would resurrect it (the test can fail).
+        let mut naive = doc.clone();
+        apply_changes(&mut naive, &stage_edit);
+        assert!(naive.scene.assets.iter().any(|a| a.id == "object-1"));
+
+        // Deleted before the add edit started, restored while it ran: the restored instance is
+        // kept, minus the pixel the new instance took.
+        let (mut doc1, mut state1) = (doc0.clone(), state0.clone());
+        let gone = take_object(&mut doc1, Some(&mut state1), "object-1").unwrap();
+        let mut next = state1.clone();
+        next.instances.push(inst(3, mask(6, 4, &[(2, 2), (0, 0)])));
+        next.next_id = 4;
+        let mut changes = EditChanges {
+            upsert_assets: vec![asset("object-3", AssetKind::Foreground)],
+            upsert_instances: vec![idoc(3)],
+            state: Some(next),
+            snapshot_objects: objects_of(&doc1, Some(&state1)),
+            ..Default::default()
+        };
+        put_back(&mut doc1, Some(&mut state1), &gone, "s").unwrap();
+        reconcile_with_current(&mut changes, &doc1, Some(&state1));
+        let st = changes.state.as_ref().unwrap();
+        let restored = st.instances.iter().find(|i| i.id == 1).expect("the restored instance is kept");
+        assert!(restored.mask.get(1, 0) && !restored.mask.get(0, 0), "masks stay disjoint");
+        apply_changes(&mut doc1, &changes);
+        assert!(doc1.scene.assets.iter().any(|a| a.id == "object-1") && doc1.scene.assets.iter().any(|a| a.id == "object-3"));
+    }
 }

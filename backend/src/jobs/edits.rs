@@ -5,7 +5,8 @@
 //! used at full precision ([`DEPTH_F32_FILE`]) and the per-instance state (the label image and
 //! the instances' metadata, in the `scene_state` table). It computes [`EditChanges`] from a
 //! snapshot; the job system applies them to the CURRENT document (assets replaced or removed by
-//! id), so edits of different objects and browser pose edits made meanwhile are kept.
+//! id), so edits of different objects and browser pose edits made meanwhile are kept, and
+//! objects deleted or restored meanwhile stay so ([`reconcile_with_current`]).
 
 use std::io::Cursor;
 
@@ -243,6 +244,65 @@ pub struct EditChanges {
     pub drop_assets: Vec<String>,
     pub upsert_instances: Vec<InstanceDoc>,
     pub state: Option<SceneState>,
+    /// The objects (assets and instances) of the snapshot the edit started from, so that
+    /// [`reconcile_with_current`] can tell what a delete or restore changed while it ran.
+    pub snapshot_objects: Vec<String>,
+}
+
+/// The objects of a document and its instance state: asset ids, instance entries, and the
+/// state's instances.
+pub fn objects_of(doc: &SceneDocument, state: Option<&SceneState>) -> Vec<String> {
+    let mut out: Vec<String> = doc.scene.assets.iter().map(|a| a.id.clone()).collect();
+    out.extend(doc.instances.iter().map(|i| i.object.clone()));
+    if let Some(st) = state {
+        out.extend(st.instances.iter().map(|i| object_id(i.id)));
+    }
+    out.sort();
+    out.dedup();
+    out
+}
+
+/// Adapts an edit computed from a snapshot to what the scene is NOW, for the objects the
+/// browser deleted or restored while the edit ran (`DELETE` / `POST .../restore` are
+/// synchronous and do not wait for edit jobs):
+/// - an object of the snapshot that is gone now (deleted meanwhile) stays gone: the edit's
+///   upserts of it and its instance in the edit's new state are dropped (its pixels become
+///   unlabelled, as the delete made them);
+/// - an instance of the current state that the snapshot did not have (restored meanwhile) and
+///   that the edit's new state does not have is kept, on the pixels no instance of the edit's
+///   state claims (masks stay disjoint).
+///
+/// Without a recorded snapshot (`snapshot_objects` empty) nothing is changed.
+pub fn reconcile_with_current(changes: &mut EditChanges, current: &SceneDocument, current_state: Option<&SceneState>) {
+    if changes.snapshot_objects.is_empty() {
+        return;
+    }
+    let now = objects_of(current, current_state);
+    let gone: Vec<String> = changes.snapshot_objects.iter().filter(|o| now.binary_search(o).is_err()).cloned().collect();
+    changes.upsert_assets.retain(|a| !gone.contains(&a.id));
+    changes.upsert_instances.retain(|i| !gone.contains(&i.object));
+    changes.drop_assets.retain(|o| !gone.contains(o));
+    let snapshot = &changes.snapshot_objects;
+    if let Some(next) = changes.state.as_mut() {
+        next.instances.retain(|i| !gone.contains(&object_id(i.id)));
+        if let Some(cur) = current_state {
+            for inst in &cur.instances {
+                let object = object_id(inst.id);
+                let restored = snapshot.binary_search(&object).is_err() && !next.instances.iter().any(|i| i.id == inst.id);
+                if !restored || changes.remove_objects.contains(&object) {
+                    continue;
+                }
+                let mut kept = inst.clone();
+                for other in &next.instances {
+                    for (k, o) in kept.mask.data.iter_mut().zip(&other.mask.data) {
+                        *k &= !*o;
+                    }
+                }
+                next.next_id = next.next_id.max(inst.id + 1);
+                next.instances.push(kept);
+            }
+        }
+    }
 }
 
 /// Applies `changes` to a document: assets and instance entries replaced in place by id, new
@@ -303,6 +363,12 @@ fn camera(doc: &SceneDocument) -> PinholeCamera {
 /// # Errors
 /// [`EditError`] when the request does not fit the scene or a stage fails.
 pub fn run_document_edit(request: &EditRequest, input: &EditInput<'_>, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+    let (mut changes, result) = run_document_edit_on_snapshot(request, input, progress)?;
+    changes.snapshot_objects = objects_of(input.doc, Some(input.state));
+    Ok((changes, result))
+}
+
+fn run_document_edit_on_snapshot(request: &EditRequest, input: &EditInput<'_>, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
     let state = input.state;
     let known = |object: &str| state.instance_of(object).map(|i| i.id).ok_or_else(|| EditError::Invalid(format!("`{object}` is not a foreground instance of this scene")));
     match request {

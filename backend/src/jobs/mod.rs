@@ -608,6 +608,11 @@ impl Jobs {
             return Err(EditError::Cancelled);
         }
         let mut doc = self.load_document(&row.scene_id)?;
+        // Deletes and restores made while the edit ran win over the edit's snapshot.
+        let mut changes = changes.clone();
+        let current_state = self.scene_state(&row.scene_id).ok();
+        edits::reconcile_with_current(&mut changes, &doc, current_state.as_ref());
+        let changes = &changes;
         edits::apply_changes(&mut doc, changes);
         let glb = crate::export::export_glb(&doc.scene).map_err(EditError::Stored)?;
         let state = changes.state.as_ref().map(SceneState::encode).transpose()?;
