@@ -8,6 +8,7 @@
 //!    `000001-gt.json`) is uploaded through the page's file inputs; progress arrives over SSE for
 //!    every pipeline stage with the implementation that ran it; the scene GLB is fetched,
 //!    imported and drawn (as many assets as the server's scene document lists).
+//!
 //! 2b. Editing the uploaded scene with the server (when the server's OpenAPI document lists
 //!    the scene-edit routes; otherwise the step is skipped with a message): a click on a drawn
 //!    pixel selects an asset by GPU picking (`data-pick-method=gpu`), a 60 px gizmo drag moves
