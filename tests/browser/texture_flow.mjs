@@ -120,6 +120,21 @@ try {
     b = await body(page);
     result.picture = { pictures: b.texturePictures, error: b.texturePictureError ?? "", thumbs: await page.$$eval("#texture-pictures figure", (fs) => fs.map((f) => f.dataset.view)) };
   }
+  // Frames from the click to the preview (the views arriving, the page's back-projection).
+  await page.evaluate(() => {
+    window.__frames = { last: null, count: 0, longest: 0, long: [], on: true };
+    const tick = (t) => {
+      const f = window.__frames;
+      if (f.last !== null) {
+        f.count++;
+        f.longest = Math.max(f.longest, t - f.last);
+        if (t - f.last > 100 && f.long.length < 20) f.long.push({ fromMs: Math.round(f.last), ms: Math.round(t - f.last), state: document.body.dataset.textureState ?? "" });
+      }
+      f.last = t;
+      if (f.on) requestAnimationFrame(tick);
+    };
+    requestAnimationFrame(tick);
+  });
   const t0 = Date.now();
   await page.click("#texture-generate");
   result.thumbsWhileGenerating = 0;
@@ -133,6 +148,7 @@ try {
     await page.waitForTimeout(100);
   }
   result.editMs = Date.now() - t0;
+  result.framesDuringEdit = await page.evaluate(() => { const f = window.__frames; f.on = false; return { count: f.count, longestMs: f.longest, long: f.long }; });
   result.preview = { state: b.textureState, error: b.textureError ?? null, edit: b.textureEdit ?? null, views: Number(b.textureViews ?? 0), psnr: b.texturePsnr ? Number(b.texturePsnr) : null, seen: b.textureSeen ? Number(b.textureSeen) : null, gpuMs: Number(b.textureGpuMs ?? -1) };
   if (b.textureState !== "preview") throw new Error(`no in-page preview: ${b.textureState} ${b.textureError ?? ""}`);
   result.thumbnails = await page.$$eval("#texture-thumbs img", (imgs) => imgs.map((i) => ({ file: i.dataset.file, loaded: i.complete && i.naturalWidth > 0 })));
