@@ -34,42 +34,6 @@ fn slow_models(delay: Duration) -> Models {
     m
 }
 
-/// `POST /api/scenes` with a multipart `photo` of `size` zero bytes over a plain TCP socket: the
-/// body is written until the server stops reading (a write error ends the writing, not the
-/// request), then the answer is read. Returns the status and the JSON body.
-fn post_photo_raw(addr: std::net::SocketAddr, size: usize) -> (u16, Value) {
-    use std::io::{Read, Write};
-    let boundary = "zeroscene-test-boundary";
-    let mut body = format!("--{boundary}\r\ncontent-disposition: form-data; name=\"photo\"; filename=\"photo.png\"\r\ncontent-type: image/png\r\n\r\n").into_bytes();
-    body.resize(body.len() + size, 0);
-    body.extend_from_slice(format!("\r\n--{boundary}--\r\n").as_bytes());
-    let head = format!(
-        "POST /api/scenes HTTP/1.1\r\nhost: {addr}\r\ncontent-type: multipart/form-data; boundary={boundary}\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
-        body.len()
-    );
-    let mut stream = std::net::TcpStream::connect(addr).unwrap();
-    stream.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
-    stream.write_all(head.as_bytes()).unwrap();
-    for chunk in body.chunks(64 * 1024) {
-        if stream.write_all(chunk).is_err() {
-            break;
-        }
-    }
-    let mut answer = Vec::new();
-    let mut buf = [0u8; 8192];
-    // Read what arrived; a reset after the answer ends the reading.
-    while let Ok(n) = stream.read(&mut buf) {
-        if n == 0 {
-            break;
-        }
-        answer.extend_from_slice(&buf[..n]);
-    }
-    let text = String::from_utf8_lossy(&answer).into_owned();
-    let status = text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or_else(|| panic!("no HTTP answer: {text:?}"));
-    let json = text.split_once("\r\n\r\n").map_or("", |(_, b)| b);
-    (status, serde_json::from_str(json).unwrap_or_else(|e| panic!("answer body is not JSON ({e}): {text:?}")))
-}
-
 fn photo_form(photo: Vec<u8>) -> Form {
     Form::new().part("photo", Part::bytes(photo).file_name("photo.png"))
 }
@@ -218,9 +182,9 @@ async fn bad_inputs_get_4xx_with_json_errors() {
     // reports the broken pipe of its body write instead of the answer (timing-dependent), so
     // these are sent as a browser or curl does: write until the server stops reading, then read
     // the answer it sent.
-    let addr = server.addr;
     for size in [1_300_000, 3_000_000] {
-        let (status, v) = tokio::task::spawn_blocking(move || post_photo_raw(addr, size)).await.unwrap();
+        let url = format!("{base}/api/scenes");
+        let (status, v) = tokio::task::spawn_blocking(move || send_multipart_raw("POST", &url, &[RawPart { name: "photo", file_name: Some("photo.png"), bytes: &vec![0u8; size] }])).await.unwrap();
         assert_eq!(status, 413, "{size} bytes: {v}");
         assert_eq!(v["code"], "too_large", "{v}");
         assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()));

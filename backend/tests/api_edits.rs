@@ -349,11 +349,11 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     expect_error(put(Part::bytes(two_objects_png(8, 8)).file_name("m.obj")).await.unwrap(), 415, "unsupported_type").await;
     expect_error(put(Part::bytes(b"1 2 3\n4 5 6\n".to_vec())).await.unwrap(), 415, "unsupported_type").await;
     expect_error(put(Part::bytes(b"v 0 0 0\nv 1 0 0\nf 1 2 7\n".to_vec())).await.unwrap(), 422, "bad_mesh").await;
-    zeroscene::models::http::install_crypto_provider();
-    let oneshot = reqwest::Client::builder().pool_max_idle_per_host(0).build().unwrap();
+    // Over the upload limit: the server answers 413 before reading it all (see send_multipart_raw).
     let big = format!("{CUBE_OBJ}{}", "# padding\n".repeat(120_000));
-    let r = oneshot.put(mesh_url.clone()).multipart(Form::new().part("mesh", Part::bytes(big.into_bytes()))).send().await.unwrap();
-    expect_error(r, 413, "too_large").await;
+    let url = mesh_url.clone();
+    let (status, v) = tokio::task::spawn_blocking(move || send_multipart_raw("PUT", &url, &[RawPart { name: "mesh", file_name: Some("mesh.obj"), bytes: big.as_bytes() }])).await.unwrap();
+    assert_eq!((status, v["code"].as_str()), (413, Some("too_large")), "{v}");
     let r = client.put(mesh_url.clone()).multipart(Form::new().text("photo", "x")).send().await.unwrap();
     expect_error(r, 400, "unknown_field").await;
     expect_error(client.put(format!("{scenes}/objects/object-999/mesh")).multipart(Form::new().part("mesh", Part::bytes(CUBE_OBJ.as_bytes().to_vec()))).send().await.unwrap(), 404, "unknown_object").await;

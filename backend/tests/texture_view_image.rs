@@ -364,8 +364,15 @@ async fn a_texture_edit_with_a_user_image_over_http() {
     let mut webp = b"RIFF\x24\x00\x00\x00WEBPVP8 \x18\x00\x00\x00".to_vec();
     webp.resize(64, 0);
     expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", webp)])).send().await.unwrap(), 415, "unsupported_type").await;
-    let big = vec![0x89u8; 1024 * 1024 + 10];
-    expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", big)])).send().await.unwrap(), 413, "too_large").await;
+    // Over the upload limit: the server answers 413 before reading it all (see send_multipart_raw).
+    let (big_url, big_params) = (url.clone(), params.to_string());
+    let (status, v) = tokio::task::spawn_blocking(move || {
+        let big = vec![0x89u8; 1024 * 1024 + 10];
+        send_multipart_raw("POST", &big_url, &[RawPart { name: "params", file_name: None, bytes: big_params.as_bytes() }, RawPart { name: "view-0", file_name: Some("view.png"), bytes: &big }])
+    })
+    .await
+    .unwrap();
+    assert_eq!((status, v["code"].as_str()), (413, Some("too_large")), "{v}");
     expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", bomb_png(20_000, 20_000))])).send().await.unwrap(), 413, "too_many_pixels").await;
     let ok_png = png_of(&image::DynamicImage::ImageRgb8(picture.clone()));
     let m = expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-3", ok_png.clone())])).send().await.unwrap(), 422, "bad_view_index").await;

@@ -152,3 +152,55 @@ pub fn serve_args(data_dir: PathBuf, max_upload_mib: usize) -> zeroscene::cli::s
         layout_iterations: Some(50),
     }
 }
+
+/// One part of a multipart body: a file when `file_name` is given, else a text field.
+pub struct RawPart<'a> {
+    pub name: &'a str,
+    pub file_name: Option<&'a str>,
+    pub bytes: &'a [u8],
+}
+
+/// `METHOD url` (`http://host:port/path`) with a multipart body, over a plain TCP socket, for
+/// bodies the server refuses before reading them whole (413): the body is written until the
+/// server stops reading (a write error ends the writing, not the request), then the answer it
+/// sent is read, as browsers and curl do. reqwest instead fails such a request with the broken
+/// pipe of its body write, depending on timing. Returns the status and the JSON body.
+pub fn send_multipart_raw(method: &str, url: &str, parts: &[RawPart<'_>]) -> (u16, serde_json::Value) {
+    use std::io::{Read, Write};
+    let rest = url.strip_prefix("http://").expect("an http:// URL");
+    let (host, path) = rest.split_at(rest.find('/').unwrap_or(rest.len()));
+    let boundary = "zeroscene-test-boundary";
+    let mut body = Vec::new();
+    for p in parts {
+        let file = p.file_name.map(|f| format!("; filename=\"{f}\"\r\ncontent-type: application/octet-stream")).unwrap_or_default();
+        body.extend_from_slice(format!("--{boundary}\r\ncontent-disposition: form-data; name=\"{}\"{file}\r\n\r\n", p.name).as_bytes());
+        body.extend_from_slice(p.bytes);
+        body.extend_from_slice(b"\r\n");
+    }
+    body.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
+    let head = format!(
+        "{method} {path} HTTP/1.1\r\nhost: {host}\r\ncontent-type: multipart/form-data; boundary={boundary}\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
+        body.len()
+    );
+    let mut stream = std::net::TcpStream::connect(host).unwrap();
+    stream.set_read_timeout(Some(std::time::Duration::from_secs(30))).unwrap();
+    stream.write_all(head.as_bytes()).unwrap();
+    for chunk in body.chunks(64 * 1024) {
+        if stream.write_all(chunk).is_err() {
+            break;
+        }
+    }
+    let mut answer = Vec::new();
+    let mut buf = [0u8; 8192];
+    // Read what arrived; a reset after the answer ends the reading.
+    while let Ok(n) = stream.read(&mut buf) {
+        if n == 0 {
+            break;
+        }
+        answer.extend_from_slice(&buf[..n]);
+    }
+    let text = String::from_utf8_lossy(&answer).into_owned();
+    let status = text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or_else(|| panic!("no HTTP answer: {text:?}"));
+    let json = text.split_once("\r\n\r\n").map_or("", |(_, b)| b);
+    (status, serde_json::from_str(json).unwrap_or_else(|e| panic!("answer body is not JSON ({e}): {text:?}")))
+}
