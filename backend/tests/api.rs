@@ -7,7 +7,7 @@
 mod common;
 
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 use reqwest::multipart::{Form, Part};
@@ -39,15 +39,7 @@ fn photo_form(photo: Vec<u8>) -> Form {
 }
 
 async fn wait_status(client: &reqwest::Client, base: &str, id: &str, want: &[&str], timeout: Duration) -> Value {
-    let start = Instant::now();
-    loop {
-        let v: Value = client.get(format!("{base}/api/scenes/{id}")).send().await.unwrap().json().await.unwrap();
-        if want.contains(&v["status"].as_str().unwrap_or("")) {
-            return v;
-        }
-        assert!(start.elapsed() < timeout, "timed out waiting for {want:?}: {v}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_for_status(client, format!("{base}/api/scenes/{id}"), want, timeout).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

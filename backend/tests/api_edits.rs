@@ -8,43 +8,14 @@
 
 mod common;
 
-use std::io::Cursor;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 use reqwest::multipart::{Form, Part};
 use serde_json::{json, Value};
 use zeroscene::cli::serve;
 use zeroscene::models::{embedded, ModelError, Models, Segmenter};
-
-/// Blue background with a red and a green rectangle side by side (touching).
-fn two_objects_png(w: u32, h: u32) -> Vec<u8> {
-    let img = image::RgbImage::from_fn(w, h, |x, y| {
-        let inside_y = y >= h / 3 && y < 2 * h / 3;
-        if inside_y && x >= w / 4 && x < w / 2 {
-            image::Rgb([210, 40, 30])
-        } else if inside_y && x >= w / 2 && x < 3 * w / 4 {
-            image::Rgb([40, 200, 60])
-        } else {
-            image::Rgb([40, 90, 170])
-        }
-    });
-    let mut out = Vec::new();
-    image::DynamicImage::ImageRgb8(img).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
-    out
-}
-
-/// Objects 0.3 m in front of a background at 1.5 m.
-fn two_objects_depth(w: u32, h: u32) -> Vec<u8> {
-    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(w, h, |x, y| {
-        let fg = y >= h / 3 && y < 2 * h / 3 && x >= w / 4 && x < 3 * w / 4;
-        image::Luma([if fg { 1200 } else { 1500 }])
-    });
-    let mut out = Vec::new();
-    image::DynamicImage::ImageLuma16(img).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
-    out
-}
 
 struct Slow(Duration);
 
@@ -61,50 +32,19 @@ impl Segmenter for Slow {
     }
 }
 
-async fn get_json(client: &reqwest::Client, url: String) -> Value {
-    client.get(url).send().await.unwrap().json().await.unwrap()
-}
-
 async fn wait_scene(client: &reqwest::Client, base: &str, id: &str, want: &[&str]) -> Value {
-    let start = Instant::now();
-    loop {
-        let v = get_json(client, format!("{base}/api/scenes/{id}")).await;
-        if want.contains(&v["status"].as_str().unwrap_or("")) {
-            return v;
-        }
-        assert!(start.elapsed() < Duration::from_secs(120), "timed out waiting for {want:?}: {}", v["status"]);
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_for_status(client, format!("{base}/api/scenes/{id}"), want, Duration::from_secs(120)).await
 }
 
 async fn wait_edit(client: &reqwest::Client, base: &str, id: &str, edit: &str, want: &[&str]) -> Value {
-    let start = Instant::now();
-    loop {
-        let v = get_json(client, format!("{base}/api/scenes/{id}/edits/{edit}")).await;
-        if want.contains(&v["status"].as_str().unwrap_or("")) {
-            return v;
-        }
-        assert!(start.elapsed() < Duration::from_secs(180), "timed out waiting for {want:?}: {v}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_for_status(client, format!("{base}/api/scenes/{id}/edits/{edit}"), want, Duration::from_secs(180)).await
 }
 
 async fn create_scene(client: &reqwest::Client, base: &str) -> (String, Value) {
-    let (w, h) = (96, 64);
-    let form = Form::new()
-        .part("photo", Part::bytes(two_objects_png(w, h)).file_name("p.png"))
-        .part("depth", Part::bytes(two_objects_depth(w, h)).file_name("d.png"))
-        .text("depth_scale", "0.001")
-        .text("intrinsics", "90,90,48,32");
-    let r = client.post(format!("{base}/api/scenes")).multipart(form).send().await.unwrap();
-    assert_eq!(r.status(), 201);
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
-    let v = wait_scene(client, base, &id, &["done", "failed"]).await;
-    assert_eq!(v["status"], "done", "{}", v["error"]);
+    let (id, v) = create_two_object_scene(client, base, Duration::from_secs(120)).await;
     (id, v["document"].clone())
 }
 
-/// Posts and expects 202 `{id, edit, status: queued}`; returns the edit id.
 async fn post_edit(client: &reqwest::Client, url: String, body: Option<Value>) -> String {
     let req = client.post(url);
     let req = match body {
@@ -116,13 +56,6 @@ async fn post_edit(client: &reqwest::Client, url: String, body: Option<Value>) -
     let v: Value = r.json().await.unwrap();
     assert_eq!(v["status"], "queued");
     v["edit"].as_str().unwrap().to_owned()
-}
-
-async fn expect_error(resp: reqwest::Response, status: u16, code: &str) {
-    assert_eq!(resp.status().as_u16(), status, "expected {code}");
-    let v: Value = resp.json().await.unwrap();
-    assert_eq!(v["code"], code, "{v}");
-    assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()));
 }
 
 fn object_ids(doc: &Value) -> Vec<String> {

@@ -9,9 +9,8 @@
 
 mod common;
 
-use std::io::Cursor;
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 use glam::Vec3;
@@ -223,64 +222,16 @@ fn fitting_a_picture_centre_crops_it_to_the_view() {
 // ---------------------------------------------------------------------------------------------
 // Over HTTP.
 
-/// Blue background with a red and a green rectangle side by side (as in `api_edits.rs`).
-fn two_objects_png(w: u32, h: u32) -> Vec<u8> {
-    let img = image::RgbImage::from_fn(w, h, |x, y| {
-        let inside_y = y >= h / 3 && y < 2 * h / 3;
-        if inside_y && x >= w / 4 && x < w / 2 {
-            image::Rgb([210, 40, 30])
-        } else if inside_y && x >= w / 2 && x < 3 * w / 4 {
-            image::Rgb([40, 200, 60])
-        } else {
-            image::Rgb([40, 90, 170])
-        }
-    });
-    png_of(&image::DynamicImage::ImageRgb8(img))
-}
-
-fn two_objects_depth(w: u32, h: u32) -> Vec<u8> {
-    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(w, h, |x, y| {
-        let fg = y >= h / 3 && y < 2 * h / 3 && x >= w / 4 && x < 3 * w / 4;
-        image::Luma([if fg { 1200 } else { 1500 }])
-    });
-    png_of(&image::DynamicImage::ImageLuma16(img))
-}
-
-fn png_of(img: &image::DynamicImage) -> Vec<u8> {
-    let mut out = Vec::new();
-    img.write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
-    out
-}
-
-async fn get_json(client: &reqwest::Client, url: String) -> Value {
-    client.get(url).send().await.unwrap().json().await.unwrap()
-}
+/// How long the HTTP tests wait for a scene or an edit.
+const WAIT: Duration = Duration::from_secs(300);
 
 async fn wait_status(client: &reqwest::Client, url: String, want: &[&str]) -> Value {
-    let start = Instant::now();
-    loop {
-        let v = get_json(client, url.clone()).await;
-        if want.contains(&v["status"].as_str().unwrap_or("")) {
-            return v;
-        }
-        assert!(start.elapsed() < Duration::from_secs(300), "timed out waiting for {want:?}: {v}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_for_status(client, url, want, WAIT).await
 }
 
 /// A done scene of the two-rectangle photo; returns its id and first object.
 async fn create_scene(client: &reqwest::Client, base: &str) -> (String, String) {
-    let (w, h) = (96, 64);
-    let form = Form::new()
-        .part("photo", Part::bytes(two_objects_png(w, h)).file_name("p.png"))
-        .part("depth", Part::bytes(two_objects_depth(w, h)).file_name("d.png"))
-        .text("depth_scale", "0.001")
-        .text("intrinsics", "90,90,48,32");
-    let r = client.post(format!("{base}/api/scenes")).multipart(form).send().await.unwrap();
-    assert_eq!(r.status(), 201);
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
-    let v = wait_status(client, format!("{base}/api/scenes/{id}"), &["done", "failed"]).await;
-    assert_eq!(v["status"], "done", "{}", v["error"]);
+    let (id, v) = create_two_object_scene(client, base, WAIT).await;
     let object = v["document"]["scene"]["assets"].as_array().unwrap().iter().find(|a| a["kind"] == "foreground").expect("a foreground asset")["id"].as_str().unwrap().to_owned();
     (id, object)
 }
@@ -305,15 +256,6 @@ fn texture_form(params: Value, parts: Vec<(&str, Vec<u8>)>) -> Form {
         form = form.part(name.to_owned(), Part::bytes(bytes).file_name("view.png"));
     }
     form
-}
-
-async fn expect_error(resp: reqwest::Response, status: u16, code: &str) -> String {
-    assert_eq!(resp.status().as_u16(), status, "expected {code}");
-    let v: Value = resp.json().await.unwrap();
-    assert_eq!(v["code"], code, "{v}");
-    let message = v["error"].as_str().unwrap_or_default().to_owned();
-    assert!(!message.is_empty(), "{v}");
-    message
 }
 
 async fn edit_file(client: &reqwest::Client, scenes: &str, edit: &str, name: &str) -> image::RgbaImage {

@@ -3,6 +3,9 @@
 
 use std::io::Cursor;
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
 
 /// A fresh temporary folder (removed by the caller when wanted).
 pub fn temp_dir(tag: &str) -> PathBuf {
@@ -203,4 +206,81 @@ pub fn send_multipart_raw(method: &str, url: &str, parts: &[RawPart<'_>]) -> (u1
     let status = text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or_else(|| panic!("no HTTP answer: {text:?}"));
     let json = text.split_once("\r\n\r\n").map_or("", |(_, b)| b);
     (status, serde_json::from_str(json).unwrap_or_else(|e| panic!("answer body is not JSON ({e}): {text:?}")))
+}
+
+/// `img` as PNG bytes.
+pub fn png_of(img: &image::DynamicImage) -> Vec<u8> {
+    let mut out = Vec::new();
+    img.write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
+    out
+}
+
+/// Blue background with a red and a green rectangle side by side (touching).
+pub fn two_objects_png(w: u32, h: u32) -> Vec<u8> {
+    let img = image::RgbImage::from_fn(w, h, |x, y| {
+        let inside_y = y >= h / 3 && y < 2 * h / 3;
+        if inside_y && x >= w / 4 && x < w / 2 {
+            image::Rgb([210, 40, 30])
+        } else if inside_y && x >= w / 2 && x < 3 * w / 4 {
+            image::Rgb([40, 200, 60])
+        } else {
+            image::Rgb([40, 90, 170])
+        }
+    });
+    png_of(&image::DynamicImage::ImageRgb8(img))
+}
+
+/// The depth of [`two_objects_png`] (millimetres): objects 0.3 m in front of a background at 1.5 m.
+pub fn two_objects_depth(w: u32, h: u32) -> Vec<u8> {
+    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(w, h, |x, y| {
+        let fg = y >= h / 3 && y < 2 * h / 3 && x >= w / 4 && x < 3 * w / 4;
+        image::Luma([if fg { 1200 } else { 1500 }])
+    });
+    png_of(&image::DynamicImage::ImageLuma16(img))
+}
+
+/// `GET url` as JSON.
+pub async fn get_json(client: &reqwest::Client, url: String) -> Value {
+    client.get(url).send().await.unwrap().json().await.unwrap()
+}
+
+/// Polls `url` (a scene or an edit) until its `status` is one of `want`; fails after `timeout`.
+pub async fn wait_for_status(client: &reqwest::Client, url: String, want: &[&str], timeout: Duration) -> Value {
+    let start = Instant::now();
+    loop {
+        let v = get_json(client, url.clone()).await;
+        if want.contains(&v["status"].as_str().unwrap_or("")) {
+            return v;
+        }
+        assert!(start.elapsed() < timeout, "timed out waiting for {want:?}: {v}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Uploads the 96 x 64 [`two_objects_png`] photo with its depth and intrinsics and waits (up to
+/// `timeout`) until the scene is done; returns its id and its final status JSON.
+pub async fn create_two_object_scene(client: &reqwest::Client, base: &str, timeout: Duration) -> (String, Value) {
+    use reqwest::multipart::{Form, Part};
+    let (w, h) = (96, 64);
+    let form = Form::new()
+        .part("photo", Part::bytes(two_objects_png(w, h)).file_name("p.png"))
+        .part("depth", Part::bytes(two_objects_depth(w, h)).file_name("d.png"))
+        .text("depth_scale", "0.001")
+        .text("intrinsics", "90,90,48,32");
+    let r = client.post(format!("{base}/api/scenes")).multipart(form).send().await.unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let v = wait_for_status(client, format!("{base}/api/scenes/{id}"), &["done", "failed"], timeout).await;
+    assert_eq!(v["status"], "done", "{}", v["error"]);
+    (id, v)
+}
+
+/// Asserts an error answer: `status`, JSON `code`, a non-empty `error` message (returned).
+pub async fn expect_error(resp: reqwest::Response, status: u16, code: &str) -> String {
+    assert_eq!(resp.status().as_u16(), status, "expected {code}");
+    let v: Value = resp.json().await.unwrap();
+    assert_eq!(v["code"], code, "{v}");
+    let message = v["error"].as_str().unwrap_or_default().to_owned();
+    assert!(!message.is_empty(), "{v}");
+    message
 }
