@@ -11,7 +11,7 @@
 //
 // --add-box: photo pixels of a box to draw on the photo overlay (add a missed instance);
 // --server-edits=0 skips the server-edit part (when the server lacks the edit routes).
-import { parseOptions, launchWebGpuBrowser, body, settle } from "./common.mjs";
+import { parseOptions, launchWebGpuBrowser, body, settle, waitForApp, submitUpload } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
 
@@ -76,7 +76,7 @@ try {
   page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
   page.on("pageerror", (e) => result.console.push(`pageerror: ${e.message}`));
   await page.goto(url, { waitUntil: "load", timeout: 60000 });
-  await page.waitForFunction(() => document.body.dataset.appState === "ready" && Number(document.body.dataset.framesRendered ?? 0) >= 1, null, { timeout: 90000, polling: 100 });
+  await waitForApp(page);
 
   // 1. A file that is not an image is refused in the page, before any upload.
   await page.setInputFiles("#photo-input", { name: "notes.txt", mimeType: "text/plain", buffer: Buffer.from("hello") });
@@ -94,13 +94,7 @@ try {
 
   // 2. The real upload through the page's inputs; progress arrives over SSE.
   const t0 = Date.now();
-  await page.setInputFiles("#photo-input", opt.photo);
-  await page.click("details summary");
-  if (opt.depth) await page.setInputFiles("#depth-input", opt.depth);
-  if (opt["depth-scale"]) await page.fill("#depth-scale", opt["depth-scale"]);
-  if (opt.intrinsics) await page.fill("#intrinsics", opt.intrinsics);
-  await page.click("details summary"); // close the popover again: it lies over the canvas
-  await page.click("#upload-button");
+  await submitUpload(page, opt);
   const seenStates = new Set();
   const deadline = Date.now() + timeoutMs;
   for (;;) {

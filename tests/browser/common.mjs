@@ -34,3 +34,51 @@ export async function settle(page) {
   }
   await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
 }
+
+// Waits until the app's viewport is up and has drawn a frame.
+export async function waitForApp(page) {
+  await page.waitForFunction(() => document.body.dataset.appState === "ready" && Number(document.body.dataset.framesRendered ?? 0) >= 1, null, { timeout: 90000, polling: 100 });
+}
+
+// Fills the upload form with opt.photo and, when given, opt.depth, opt["depth-scale"] and
+// opt.intrinsics (behind the form's "more" popover, closed again: it lies over the canvas), and
+// submits it.
+export async function submitUpload(page, opt) {
+  await page.setInputFiles("#photo-input", opt.photo);
+  await page.click("#upload-form details summary");
+  if (opt.depth) await page.setInputFiles("#depth-input", opt.depth);
+  if (opt["depth-scale"]) await page.fill("#depth-scale", opt["depth-scale"]);
+  if (opt.intrinsics) await page.fill("#intrinsics", opt.intrinsics);
+  await page.click("#upload-form details summary");
+  await page.click("#upload-button");
+}
+
+// Waits until the uploaded scene is loaded, failed or cancelled; returns the body attributes.
+export async function waitForScene(page, timeoutMs) {
+  await page.waitForFunction(() => ["loaded", "failed", "cancelled"].includes(document.body.dataset.sceneState), null, { timeout: timeoutMs, polling: 200 });
+  return await body(page);
+}
+
+// Starts recording the page's animation frames: intervals, the longest, and the ones over
+// 100 ms with where they lie on the page clock and the body attribute `stateKey` at their end.
+export async function startFrameRecorder(page, stateKey) {
+  await page.evaluate((key) => {
+    window.__frames = { last: null, count: 0, longest: 0, long: [], on: true };
+    const tick = (t) => {
+      const f = window.__frames;
+      if (f.last !== null) {
+        f.count++;
+        f.longest = Math.max(f.longest, t - f.last);
+        if (t - f.last > 100 && f.long.length < 20) f.long.push({ fromMs: Math.round(f.last), ms: Math.round(t - f.last), state: document.body.dataset[key] ?? "" });
+      }
+      f.last = t;
+      if (f.on) requestAnimationFrame(tick);
+    };
+    requestAnimationFrame(tick);
+  }, stateKey);
+}
+
+// Stops the recorder; returns { count, longestMs, long }.
+export async function stopFrameRecorder(page) {
+  return await page.evaluate(() => { const f = window.__frames; f.on = false; return { count: f.count, longestMs: f.longest, long: f.long }; });
+}

@@ -12,7 +12,7 @@
 //
 //   node layout_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
 //                        [--schedule=quick] [--timeout-ms=N]
-import { parseOptions, launchWebGpuBrowser, body, settle } from "./common.mjs";
+import { parseOptions, launchWebGpuBrowser, body, settle, waitForApp, submitUpload, waitForScene, startFrameRecorder, stopFrameRecorder } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
 
@@ -98,16 +98,9 @@ try {
 
   // 2. Upload the YCB-V frame.
   await page.goto(url, { waitUntil: "load", timeout: 60000 });
-  await page.waitForFunction(() => document.body.dataset.appState === "ready" && Number(document.body.dataset.framesRendered ?? 0) >= 1, null, { timeout: 90000, polling: 100 });
-  await page.setInputFiles("#photo-input", opt.photo);
-  await page.click("details summary");
-  if (opt.depth) await page.setInputFiles("#depth-input", opt.depth);
-  if (opt["depth-scale"]) await page.fill("#depth-scale", opt["depth-scale"]);
-  if (opt.intrinsics) await page.fill("#intrinsics", opt.intrinsics);
-  await page.click("details summary");
-  await page.click("#upload-button");
-  await page.waitForFunction(() => ["loaded", "failed", "cancelled"].includes(document.body.dataset.sceneState), null, { timeout: timeoutMs, polling: 200 });
-  let b = await body(page);
+  await waitForApp(page);
+  await submitUpload(page, opt);
+  let b = await waitForScene(page, timeoutMs);
   if (b.sceneState !== "loaded") throw new Error(`the scene did not load: ${b.sceneState} ${b.sceneError ?? ""}`);
   result.sceneId = b.sceneId;
   const getScene = () => page.evaluate(async (id) => (await fetch(`/api/scenes/${id}`)).json(), result.sceneId);
@@ -128,24 +121,13 @@ try {
   // 3. Optimise it on the GPU from the perturbed pose; measure frames while it runs.
   await page.selectOption("#layout-schedule", opt.schedule ?? "quick");
   await page.selectOption("#layout-start", "current");
-  await page.evaluate(() => {
-    window.__frames = { last: null, longest: 0, count: 0, long: [], on: true };
-    const tick = (t) => {
-      const f = window.__frames;
-      if (f.last !== null) f.longest = Math.max(f.longest, t - f.last);
-      // Where frames over 100 ms lie on the page clock (compare with data-layout-phases).
-      if (f.last !== null && t - f.last > 100 && f.long.length < 20) f.long.push({ fromMs: Math.round(f.last), ms: Math.round(t - f.last) });
-      f.last = t;
-      f.count++;
-      if (f.on) requestAnimationFrame(tick);
-    };
-    requestAnimationFrame(tick);
-  });
+  // Long frames are placed on the page clock: compare with data-layout-phases.
+  await startFrameRecorder(page, "layoutState");
   const t0 = Date.now();
   await page.click("#layout-run-selected");
   await page.waitForFunction(() => ["saved", "failed", "no-webgpu"].includes(document.body.dataset.layoutState), null, { timeout: timeoutMs, polling: 100 });
   result.layoutMs = Date.now() - t0;
-  result.frames = await page.evaluate(() => { window.__frames.on = false; return { longestMs: window.__frames.longest, count: window.__frames.count, long: window.__frames.long, phases: JSON.parse(document.body.dataset.layoutPhases ?? "null") }; });
+  result.frames = { ...(await stopFrameRecorder(page)), phases: JSON.parse((await body(page)).layoutPhases ?? "null") };
   b = await body(page);
   result.layout = {
     state: b.layoutState, error: b.layoutError ?? null, firstLoss: Number(b.layoutFirstLoss), lastLoss: Number(b.layoutLastLoss),

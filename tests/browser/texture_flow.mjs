@@ -9,7 +9,7 @@
 //   node texture_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
 //                         --prompt=TEXT [--views=N] [--texture-size=N] [--timeout-ms=N]
 //                         [--view-image=PNG] [--bad-view-image=FILE]
-import { parseOptions, launchWebGpuBrowser, body, settle } from "./common.mjs";
+import { parseOptions, launchWebGpuBrowser, body, settle, waitForApp, submitUpload, waitForScene, startFrameRecorder, stopFrameRecorder } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
 
@@ -75,18 +75,11 @@ try {
   page.on("console", (m) => result.console.push(`${m.type()}: ${m.text()}`));
   page.on("pageerror", (e) => result.console.push(`pageerror: ${e.message}`));
   await page.goto(url, { waitUntil: "load", timeout: 60000 });
-  await page.waitForFunction(() => document.body.dataset.appState === "ready" && Number(document.body.dataset.framesRendered ?? 0) >= 1, null, { timeout: 90000, polling: 100 });
+  await waitForApp(page);
 
   // 1. Upload the photo with its depth map and intrinsics; wait for the scene.
-  await page.setInputFiles("#photo-input", opt.photo);
-  await page.click("#upload-form details summary");
-  if (opt.depth) await page.setInputFiles("#depth-input", opt.depth);
-  if (opt["depth-scale"]) await page.fill("#depth-scale", opt["depth-scale"]);
-  if (opt.intrinsics) await page.fill("#intrinsics", opt.intrinsics);
-  await page.click("#upload-form details summary");
-  await page.click("#upload-button");
-  await page.waitForFunction(() => ["loaded", "failed", "cancelled"].includes(document.body.dataset.sceneState), null, { timeout: timeoutMs, polling: 200 });
-  let b = await body(page);
+  await submitUpload(page, opt);
+  let b = await waitForScene(page, timeoutMs);
   result.scene = { state: b.sceneState, error: b.sceneError ?? null, id: b.sceneId ?? null, assetCount: Number(b.assetCount ?? -1) };
   if (b.sceneState !== "loaded") throw new Error(`the scene did not load: ${b.sceneState} ${b.sceneError}`);
 
@@ -121,20 +114,7 @@ try {
     result.picture = { pictures: b.texturePictures, error: b.texturePictureError ?? "", thumbs: await page.$$eval("#texture-pictures figure", (fs) => fs.map((f) => f.dataset.view)) };
   }
   // Frames from the click to the preview (the views arriving, the page's back-projection).
-  await page.evaluate(() => {
-    window.__frames = { last: null, count: 0, longest: 0, long: [], on: true };
-    const tick = (t) => {
-      const f = window.__frames;
-      if (f.last !== null) {
-        f.count++;
-        f.longest = Math.max(f.longest, t - f.last);
-        if (t - f.last > 100 && f.long.length < 20) f.long.push({ fromMs: Math.round(f.last), ms: Math.round(t - f.last), state: document.body.dataset.textureState ?? "" });
-      }
-      f.last = t;
-      if (f.on) requestAnimationFrame(tick);
-    };
-    requestAnimationFrame(tick);
-  });
+  await startFrameRecorder(page, "textureState");
   const t0 = Date.now();
   await page.click("#texture-generate");
   result.thumbsWhileGenerating = 0;
@@ -148,7 +128,7 @@ try {
     await page.waitForTimeout(100);
   }
   result.editMs = Date.now() - t0;
-  result.framesDuringEdit = await page.evaluate(() => { const f = window.__frames; f.on = false; return { count: f.count, longestMs: f.longest, long: f.long }; });
+  result.framesDuringEdit = await stopFrameRecorder(page);
   result.preview = { state: b.textureState, error: b.textureError ?? null, edit: b.textureEdit ?? null, views: Number(b.textureViews ?? 0), psnr: b.texturePsnr ? Number(b.texturePsnr) : null, seen: b.textureSeen ? Number(b.textureSeen) : null, gpuMs: Number(b.textureGpuMs ?? -1) };
   if (b.textureState !== "preview") throw new Error(`no in-page preview: ${b.textureState} ${b.textureError ?? ""}`);
   result.thumbnails = await page.$$eval("#texture-thumbs img", (imgs) => imgs.map((i) => ({ file: i.dataset.file, loaded: i.complete && i.naturalWidth > 0 })));
