@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests: locating eval data, starting the server ([`AppServer`]) and
 //! reading from it ([`http_get`]), running node scripts.
 
-use std::ffi::OsStr;
+use std::ffi::{OsStr, OsString};
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
@@ -80,6 +80,38 @@ pub fn node_script<S: AsRef<OsStr>>(npm_dir: &str, packages: &[&str], script: &s
         stdout: String::from_utf8_lossy(&output.stdout).into_owned(),
         stderr: String::from_utf8_lossy(&output.stderr).into_owned(),
     })
+}
+
+/// The upload of the YCB-V frame `000001` as the browser flows make it: `--photo`, `--depth`,
+/// `--depth-scale` (from `000001-gt.json`) and `--intrinsics` (its K as `fx,fy,cx,cy`).
+///
+/// # Errors
+/// A missing or malformed `000001-gt.json`.
+pub fn ycbv_upload_args() -> anyhow::Result<Vec<String>> {
+    let eval = eval_data_dir().join("ycbv");
+    let gt: serde_json::Value = serde_json::from_slice(&std::fs::read(eval.join("000001-gt.json"))?)?;
+    let k = &gt["camera"]["K"];
+    let depth_scale = gt["depth"]["meters_per_unit"].as_f64().ok_or_else(|| anyhow::anyhow!("000001-gt.json has no depth.meters_per_unit"))?;
+    Ok(vec![
+        format!("--photo={}", eval.join("000001-color.png").display()),
+        format!("--depth={}", eval.join("000001-depth.png").display()),
+        format!("--depth-scale={depth_scale}"),
+        format!("--intrinsics={},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2]),
+    ])
+}
+
+/// Runs the browser flow `tests/browser/<script> URL OUT_DIR ARGS...` ([`node_script`]; it needs
+/// `playwright-core`) and returns whether it exited 0 and the JSON report of its last stdout line.
+///
+/// # Errors
+/// Missing node modules, node that cannot start, or no JSON report (quoting stdout and stderr).
+pub fn run_browser_flow(script: &str, url: &str, out_dir: &Path, args: &[String]) -> anyhow::Result<(bool, serde_json::Value)> {
+    let mut all: Vec<OsString> = vec![url.into(), out_dir.as_os_str().to_owned()];
+    all.extend(args.iter().map(OsString::from));
+    let out = node_script("tests/browser", &["playwright-core"], script, &all)?;
+    let report = serde_json::from_str(out.stdout.lines().last().unwrap_or(""))
+        .map_err(|e| anyhow::anyhow!("{script} printed no JSON report ({e})\n--- stdout\n{}\n--- stderr\n{}", out.stdout, out.stderr))?;
+    Ok((out.code == Some(0), report))
 }
 
 /// A fresh folder under the system temp dir, removed on drop.

@@ -34,7 +34,6 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Instant;
 
 use glam::{Quat, Vec3};
@@ -43,7 +42,7 @@ use zeroscene_core::gltf_io::{export_glb, import_scene_glb};
 use zeroscene_core::mesh::Mesh;
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
-use zeroscene_tests::{eval_data_dir, http_get, node_script, workspace_root, AppServer};
+use zeroscene_tests::{eval_data_dir, http_get, node_script, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
 
 /// Pipeline stages the server reports (backend `pipeline::Stage`).
 const STAGES: [&str; 9] = ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
@@ -102,10 +101,6 @@ fn validate_and_load(path: &Path) -> Value {
 #[test]
 fn upload_progress_view_edit_and_download_in_the_browser() {
     let eval = eval_data_dir().join("ycbv");
-    let gt: Value = serde_json::from_slice(&std::fs::read(eval.join("000001-gt.json")).expect("000001-gt.json")).expect("gt json");
-    let k = &gt["camera"]["K"];
-    let intrinsics = format!("{},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2]);
-    let depth_scale = gt["depth"]["meters_per_unit"].as_f64().expect("meters_per_unit").to_string();
 
     let out_dir = workspace_root().join("target/browser-app");
     std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-app");
@@ -124,29 +119,17 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     // The first object of the ground-truth boxes: `name x0 y0 x1 y1`.
     let boxes = std::fs::read_to_string(eval.join("000001-box.txt")).expect("000001-box.txt");
     let add_box: Vec<f64> = boxes.lines().next().expect("a box").split_whitespace().skip(1).map(|v| v.parse().expect("number")).collect();
-    let script_dir = workspace_root().join("tests/browser");
-    assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
+    let mut args = ycbv_upload_args().unwrap_or_else(|e| panic!("{e}"));
+    args.extend([
+        format!("--glb={}", glb_path.display()),
+        format!("--add-box={}", add_box.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(",")),
+        format!("--server-edits={}", u8::from(server_edits)),
+        "--timeout-ms=300000".to_owned(),
+    ]);
     let started = Instant::now();
-    let output = Command::new("node")
-        .arg(script_dir.join("app_flow.mjs"))
-        .arg(&server.url)
-        .arg(&out_dir)
-        .arg(format!("--photo={}", eval.join("000001-color.png").display()))
-        .arg(format!("--depth={}", eval.join("000001-depth.png").display()))
-        .arg(format!("--depth-scale={depth_scale}"))
-        .arg(format!("--intrinsics={intrinsics}"))
-        .arg(format!("--glb={}", glb_path.display()))
-        .arg(format!("--add-box={}", add_box.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(",")))
-        .arg(format!("--server-edits={}", u8::from(server_edits)))
-        .arg("--timeout-ms=300000")
-        .current_dir(&script_dir)
-        .output()
-        .expect("running node");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let r: Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
-        .unwrap_or_else(|e| panic!("app_flow.mjs printed no JSON ({e}): {stdout}\n{}", String::from_utf8_lossy(&output.stderr)));
+    let (exited_ok, r) = run_browser_flow("app_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
     eprintln!("app_flow ({:.1} s): {r}", started.elapsed().as_secs_f32());
-    assert!(output.status.success() && r.get("error").is_none(), "app_flow.mjs failed: {r:#}");
+    assert!(exited_ok && r.get("error").is_none(), "app_flow.mjs failed: {r:#}");
 
     // 1. Client-side refusal.
     assert!(r["clientError"].as_str().unwrap_or("").contains("PNG or JPEG"), "{}", r["clientError"]);

@@ -31,13 +31,12 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
 
-use std::process::Command;
 use std::time::Instant;
 
 use glam::{Quat, Vec3};
 use serde_json::Value;
 use zeroscene_core::pose::{rotation_error_deg, Similarity};
-use zeroscene_tests::{eval_data_dir, http_get, workspace_root, AppServer};
+use zeroscene_tests::{http_get, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
 
 /// The body of `GET path`, which must answer 200.
 fn http_get_ok(port: u16, path: &str) -> Vec<u8> {
@@ -71,35 +70,16 @@ fn distance(a: &Similarity, b: &Similarity) -> (f32, f32, f32) {
 
 #[test]
 fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
-    let eval = eval_data_dir().join("ycbv");
-    let gt: Value = serde_json::from_slice(&std::fs::read(eval.join("000001-gt.json")).expect("000001-gt.json")).expect("gt json");
-    let k = &gt["camera"]["K"];
-    let intrinsics = format!("{},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2]);
-    let depth_scale = gt["depth"]["meters_per_unit"].as_f64().expect("meters_per_unit").to_string();
     let out_dir = workspace_root().join("target/browser-layout");
     std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-layout");
 
     let server = AppServer::start("layout-e2e").unwrap_or_else(|e| panic!("{e}"));
-    let script_dir = workspace_root().join("tests/browser");
-    assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
+    let args = ycbv_upload_args().unwrap_or_else(|e| panic!("{e}"));
     let started = Instant::now();
-    let output = Command::new("node")
-        .arg(script_dir.join("layout_flow.mjs"))
-        .arg(&server.url)
-        .arg(&out_dir)
-        .arg(format!("--photo={}", eval.join("000001-color.png").display()))
-        .arg(format!("--depth={}", eval.join("000001-depth.png").display()))
-        .arg(format!("--depth-scale={depth_scale}"))
-        .arg(format!("--intrinsics={intrinsics}"))
-        .current_dir(&script_dir)
-        .output()
-        .expect("running node");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let r: Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
-        .unwrap_or_else(|e| panic!("layout_flow.mjs printed no JSON ({e}): {stdout}\n{}", String::from_utf8_lossy(&output.stderr)));
+    let (exited_ok, r) = run_browser_flow("layout_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
     eprintln!("layout_flow ({:.1} s): selftest {:#}", started.elapsed().as_secs_f32(), r["selftest"]);
     eprintln!("layout: {:#}\nframes: {}, in-page run {} ms", r["layout"], r["frames"], r["layoutMs"]);
-    assert!(output.status.success() && r.get("error").is_none(), "layout_flow.mjs failed: {r:#}");
+    assert!(exited_ok && r.get("error").is_none(), "layout_flow.mjs failed: {r:#}");
 
     // 1. GPU vs the wasm CPU reference in the same page.
     assert_eq!(r["selftest"]["verdict"], "pass", "in-page GPU vs CPU self-test: {:#}", r["selftest"]);

@@ -25,12 +25,11 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Instant;
 
 use serde_json::Value;
 use zeroscene_core::gltf_io::import_scene_glb;
-use zeroscene_tests::{eval_data_dir, http_get, node_script, workspace_root, AppServer};
+use zeroscene_tests::{http_get, node_script, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
 
 /// Page-vs-server PSNR floor (dB) over seen texels. Both back-project the same views with the
 /// same kernels' maths; they differ by the server's super-resolution step (its views are
@@ -68,11 +67,6 @@ fn redness(rgb: &Value) -> f64 {
 
 #[test]
 fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
-    let eval = eval_data_dir().join("ycbv");
-    let gt: Value = serde_json::from_slice(&std::fs::read(eval.join("000001-gt.json")).expect("000001-gt.json")).expect("gt json");
-    let k = &gt["camera"]["K"];
-    let intrinsics = format!("{},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2]);
-    let depth_scale = gt["depth"]["meters_per_unit"].as_f64().expect("meters_per_unit").to_string();
     let out_dir = workspace_root().join("target/browser-texture");
     std::fs::create_dir_all(&out_dir).expect("mkdir target/browser-texture");
 
@@ -84,30 +78,18 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     std::fs::write(&not_an_image, "this is text").expect("write not-an-image.txt");
 
     let server = AppServer::start("texture-e2e").unwrap_or_else(|e| panic!("{e}"));
-    let script_dir = workspace_root().join("tests/browser");
-    assert!(script_dir.join("node_modules/playwright-core").exists(), "run `npm ci` in tests/browser");
+    let mut args = ycbv_upload_args().unwrap_or_else(|e| panic!("{e}"));
+    args.extend([
+        "--prompt=red marble".to_owned(),
+        format!("--views={VIEWS}"),
+        "--texture-size=512".to_owned(),
+        format!("--view-image={}", picture.display()),
+        format!("--bad-view-image={}", not_an_image.display()),
+    ]);
     let started = Instant::now();
-    let output = Command::new("node")
-        .arg(script_dir.join("texture_flow.mjs"))
-        .arg(&server.url)
-        .arg(&out_dir)
-        .arg(format!("--photo={}", eval.join("000001-color.png").display()))
-        .arg(format!("--depth={}", eval.join("000001-depth.png").display()))
-        .arg(format!("--depth-scale={depth_scale}"))
-        .arg(format!("--intrinsics={intrinsics}"))
-        .arg("--prompt=red marble")
-        .arg(format!("--views={VIEWS}"))
-        .arg("--texture-size=512")
-        .arg(format!("--view-image={}", picture.display()))
-        .arg(format!("--bad-view-image={}", not_an_image.display()))
-        .current_dir(&script_dir)
-        .output()
-        .expect("running node");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let r: Value = serde_json::from_str(stdout.lines().last().unwrap_or(""))
-        .unwrap_or_else(|e| panic!("texture_flow.mjs printed no JSON ({e}): {stdout}\n{}", String::from_utf8_lossy(&output.stderr)));
+    let (exited_ok, r) = run_browser_flow("texture_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
     eprintln!("texture_flow ({:.1} s): {r}", started.elapsed().as_secs_f32());
-    assert!(output.status.success() && r.get("error").is_none(), "texture_flow.mjs failed: {r:#}");
+    assert!(exited_ok && r.get("error").is_none(), "texture_flow.mjs failed: {r:#}");
 
     // 1. Scene.
     assert_eq!(r["scene"]["state"], "loaded", "{:#}", r["scene"]);
