@@ -187,35 +187,11 @@ async fn bench_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
     let started_ms = gpu_layout::now_ms();
     let outcome: Result<serde_json::Value, String> = async {
         // The problem of `shared/gpu/examples/bench_gpu.rs`.
-        let camera = PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480);
-        let shapes = [
-            Mesh::cuboid(Vec3::new(0.12, 0.06, 0.04)),
-            Mesh::uv_sphere(0.08, 32, 16),
-            Mesh::cuboid(Vec3::new(0.05, 0.15, 0.05)),
-            Mesh::cuboid(Vec3::new(0.2, 0.02, 0.1)),
-            Mesh::uv_sphere(0.05, 24, 12),
-        ];
-        let mut models = Vec::new();
-        let mut targets = Vec::new();
-        for k in 0..instances {
-            let mesh = &shapes[k % shapes.len()];
-            models.push(sample_surface(mesh, model_points, 10 + k as u64).map_err(|e| e.to_string())?);
-            let gt = Similarity::new(
-                Quat::from_euler(glam::EulerRot::YXZ, 0.3 * k as f32, 0.2, -0.1 * k as f32),
-                Vec3::new(-0.3 + 0.15 * k as f32, 0.05 * (k as f32 - 2.0), 1.0 + 0.1 * k as f32),
-                1.0 + 0.1 * k as f32,
-            );
-            let t: Vec<Vec3> = sample_surface(mesh, target_points, 100 + k as u64).map_err(|e| e.to_string())?.points.iter().map(|&p| gt.transform_point(p)).collect();
-            targets.push(t);
-        }
-        let problems: Vec<LayoutProblem<'_>> = models.iter().zip(&targets).map(|(m, t)| LayoutProblem { model: m, target: t, camera, occlusion: None }).collect();
+        let scene = zeroscene_gpu::layout_bench::bench_scene(instances, model_points, target_points).map_err(|e| e.to_string())?;
+        let problems: Vec<LayoutProblem<'_>> =
+            scene.models.iter().zip(&scene.targets).map(|(m, t)| LayoutProblem { model: m, target: t, camera: scene.camera, occlusion: None }).collect();
         let problem_built = gpu_layout::now_ms();
-        let mut config = LayoutConfig::paper();
-        if epochs != 20 || iterations != 2000 {
-            config = config.with_schedule(epochs, iterations);
-        }
-        config.model_points = model_points;
-        config.target_points = target_points;
+        let config = zeroscene_gpu::layout_bench::bench_config(epochs, iterations, model_points, target_points);
         let snapshots = Cell::new(0usize);
         let mut pacer = gpu_layout::FramePacer::new(
             |s: &zeroscene_gpu::layout::LayoutSnapshot| {

@@ -20,19 +20,16 @@
 
 use std::time::Instant;
 
-use glam::{Quat, Vec3};
+use glam::Vec3;
 use zeroscene_core::backproject::{ConditionConfig, TextureBackprojectConfig};
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::layout::{LayoutConfig, LayoutProblem};
+use zeroscene_core::layout::LayoutProblem;
 use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::pointcloud::PointSet;
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::sampling::sample_surface;
 use zeroscene_core::views::{default_views, ViewSetConfig};
 use zeroscene_gpu::backproject::GpuBackprojector;
 use zeroscene_gpu::condition::{ConditionRenderer, GpuMesh};
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::layout::{optimize_layouts_gpu, GpuLayoutOptions};
+use zeroscene_gpu::layout_bench::{bench_config, bench_scene};
 
 struct Args {
     epochs: usize,
@@ -93,36 +90,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     if !args.skip_layout {
         // A synthetic scene: 5 shapes at known poses in front of the camera.
-        let camera = PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480);
-        let shapes = [
-            Mesh::cuboid(Vec3::new(0.12, 0.06, 0.04)),
-            Mesh::uv_sphere(0.08, 32, 16),
-            Mesh::cuboid(Vec3::new(0.05, 0.15, 0.05)),
-            Mesh::cuboid(Vec3::new(0.2, 0.02, 0.1)),
-            Mesh::uv_sphere(0.05, 24, 12),
-        ];
-        let mut models = Vec::new();
-        let mut targets = Vec::new();
-        for k in 0..args.instances {
-            let mesh = &shapes[k % shapes.len()];
-            let model: PointSet = sample_surface(mesh, args.model_points, 10 + k as u64)?;
-            let gt = Similarity::new(
-                Quat::from_euler(glam::EulerRot::YXZ, 0.3 * k as f32, 0.2, -0.1 * k as f32),
-                Vec3::new(-0.3 + 0.15 * k as f32, 0.05 * (k as f32 - 2.0), 1.0 + 0.1 * k as f32),
-                1.0 + 0.1 * k as f32,
-            );
-            let target: Vec<Vec3> = sample_surface(mesh, args.target_points, 100 + k as u64)?.points.iter().map(|&p| gt.transform_point(p)).collect();
-            models.push(model);
-            targets.push(target);
-        }
+        let scene = bench_scene(args.instances, args.model_points, args.target_points)?;
         let problems: Vec<LayoutProblem<'_>> =
-            models.iter().zip(&targets).map(|(m, t)| LayoutProblem { model: m, target: t, camera, occlusion: None }).collect();
-        let mut config = LayoutConfig::paper();
-        if args.epochs != 20 || args.iterations != 2000 {
-            config = config.with_schedule(args.epochs, args.iterations);
-        }
-        config.model_points = args.model_points;
-        config.target_points = args.target_points;
+            scene.models.iter().zip(&scene.targets).map(|(m, t)| LayoutProblem { model: m, target: t, camera: scene.camera, occlusion: None }).collect();
+        let config = bench_config(args.epochs, args.iterations, args.model_points, args.target_points);
         let mut best = f64::INFINITY;
         let mut final_loss = 0.0;
         for _ in 0..args.repeat {

@@ -35,6 +35,7 @@ pub mod context;
 pub mod gpu_types;
 pub mod image_diff;
 pub mod layout;
+pub mod layout_bench;
 pub mod offscreen;
 pub mod renderer;
 pub mod shaders;
