@@ -28,7 +28,7 @@ use zeroscene_core::backproject::{BackprojectResult, TextureBackprojectConfig};
 use zeroscene_core::mesh::Rgba8Image;
 use zeroscene_core::views::View;
 
-use crate::condition::{array_view, map_read, texture_entry, ConditionTargets, GpuMesh, GpuTextureError};
+use crate::condition::{array_view, map_read, storage_entry, texture_entry, uniform_entry, ConditionTargets, GpuMesh, GpuTextureError};
 use crate::gpu_types::{BackprojectParamsGpu, BackprojectViewGpu, Vertex};
 use crate::shaders;
 
@@ -50,15 +50,6 @@ pub struct GpuBackprojectOutput {
     pub height: u32,
     pub color: wgpu::Buffer,
     pub confidence: wgpu::Buffer,
-}
-
-fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
-        count: None,
-    }
 }
 
 /// The shader's view record.
@@ -105,16 +96,7 @@ impl GpuBackprojector {
         let gather_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("backproject"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<BackprojectParamsGpu>() as u64),
-                    },
-                    count: None,
-                },
+                uniform_entry(0, wgpu::ShaderStages::COMPUTE, std::mem::size_of::<BackprojectParamsGpu>()),
                 storage_entry(1, true),
                 texture_entry(2, wgpu::TextureViewDimension::D2),
                 texture_entry(3, wgpu::TextureViewDimension::D2),

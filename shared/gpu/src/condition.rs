@@ -121,7 +121,9 @@ pub struct ConditionRenderer {
     edge_layout: wgpu::BindGroupLayout,
 }
 
-fn uniform_entry(binding: u32, visibility: wgpu::ShaderStages, size: usize) -> wgpu::BindGroupLayoutEntry {
+/// Bind group layout entries shared by the compute kernels (condition edges, back-projection,
+/// layout): a uniform buffer of `size` bytes, a storage buffer, a sampled float texture.
+pub(crate) fn uniform_entry(binding: u32, visibility: wgpu::ShaderStages, size: usize) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
         visibility,
@@ -130,6 +132,15 @@ fn uniform_entry(binding: u32, visibility: wgpu::ShaderStages, size: usize) -> w
             has_dynamic_offset: false,
             min_binding_size: wgpu::BufferSize::new(size as u64),
         },
+        count: None,
+    }
+}
+
+pub(crate) fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
         count: None,
     }
 }

@@ -25,7 +25,7 @@ use zeroscene_core::pointcloud::{centroid, PointSet};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::sampling::subsample;
 
-use crate::condition::map_read;
+use crate::condition::{map_read, storage_entry, uniform_entry};
 use crate::gpu_types::{LayoutContributionGpu, LayoutGlobalsGpu, LayoutProblemGpu, LayoutStateGpu};
 use crate::shaders;
 
@@ -102,33 +102,15 @@ pub const ENTRY_POINTS: [&str; 3] = ["cs_transform", "cs_nearest", "cs_reduce_st
 /// same pipelines ahead of time (the browser app's `gpu_warmup`).
 pub fn bind_group_layout_entries() -> [wgpu::BindGroupLayoutEntry; 8] {
     [
-        wgpu::BindGroupLayoutEntry {
-            binding: 0,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: false,
-                min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<LayoutGlobalsGpu>() as u64),
-            },
-            count: None,
-        },
-        storage(1, true),
-        storage(2, false),
-        storage(3, true),
-        storage(4, true),
-        storage(5, false),
-        storage(6, false),
-        storage(7, false),
+        uniform_entry(0, wgpu::ShaderStages::COMPUTE, std::mem::size_of::<LayoutGlobalsGpu>()),
+        storage_entry(1, true),
+        storage_entry(2, false),
+        storage_entry(3, true),
+        storage_entry(4, true),
+        storage_entry(5, false),
+        storage_entry(6, false),
+        storage_entry(7, false),
     ]
-}
-
-fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
-        count: None,
-    }
 }
 
 /// Runs the whole schedule of `config` for every problem (instance) at once and returns one
