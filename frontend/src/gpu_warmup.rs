@@ -38,7 +38,8 @@ enum Warm {
     Compiling,
     /// The JavaScript objects (module, layouts, pipelines) kept alive so Dawn's cache keeps them.
     Ready(#[allow(dead_code)] Vec<JsValue>),
-    Failed(String),
+    /// Logged and reported on `<body>`; wgpu then compiles the pipelines itself.
+    Failed,
 }
 
 thread_local! {
@@ -87,7 +88,7 @@ pub fn start(device: &wgpu::Device) {
                 dom::log(&format!("compiling the layout kernels ahead of time failed (the run compiles them itself): {e}"));
                 dom::set_body_attribute("data-layout-warmup-error", &e);
                 report("failed");
-                Warm::Failed(e)
+                Warm::Failed
             }
         };
         STATE.with(|s| *s.borrow_mut() = next);
@@ -101,14 +102,6 @@ pub async fn layout_ready(device: &wgpu::Device) {
     while STATE.with(|s| matches!(*s.borrow(), Warm::Compiling)) {
         next_frame().await;
     }
-}
-
-/// The warm-up's error, if it failed.
-pub fn failure() -> Option<String> {
-    STATE.with(|s| match &*s.borrow() {
-        Warm::Failed(e) => Some(e.clone()),
-        _ => None,
-    })
 }
 
 fn js_error(context: &str, e: &JsValue) -> String {

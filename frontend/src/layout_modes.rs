@@ -206,7 +206,7 @@ async fn bench_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
         dom::set_body_attribute("data-bench-layout", "warming");
         crate::gpu_warmup::layout_ready(device).await;
         dom::set_body_attribute("data-bench-layout", "running");
-        let warm_ms = gpu_layout::now_ms();
+        // The optimisation's clock starts when the kernels are ready.
         let t0 = gpu_layout::now_ms();
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let results = zeroscene_gpu::layout::optimize_layouts_gpu_driven(device, queue, &problems, &config, &Default::default(), &mut pacer).await;
@@ -222,7 +222,7 @@ async fn bench_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
             "losses": results.iter().map(|r| r.loss).collect::<Vec<_>>(),
             // Phases on the page's clock (performance.now(), ms), to place long frames.
             "phases_ms": {
-                "started": started_ms, "kernels_ready": warm_ms, "problem_built": problem_built, "first_submit": pacer.first_submit_ms,
+                "started": started_ms, "kernels_ready": t0, "problem_built": problem_built, "first_submit": pacer.first_submit_ms,
                 "first_snapshot": pacer.first_snapshot_ms, "finished": gpu_layout::now_ms(),
             },
             "adapter": web_sys::window().and_then(|w| w.document()).and_then(|d| d.body()).and_then(|b| b.get_attribute("data-adapter")),
