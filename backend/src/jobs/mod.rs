@@ -512,7 +512,7 @@ impl Jobs {
             Err(e) => Err(EditError::Stored(format!("stored edit params: {e}"))),
         };
         let outcome = outcome.and_then(|done| match done {
-            EditDone::Changes(changes, result) => self.apply_edit(&row, &changes, &result, &token),
+            EditDone::Changes(changes, result) => self.apply_edit(&row, *changes, &result, &token),
             EditDone::Proposal(result) => self.finish_edit(&row, JobStatus::Done, None, Some(&result), "proposal ready").map_err(|e| EditError::Stored(e.to_string())),
         });
         match outcome {
@@ -601,7 +601,7 @@ impl Jobs {
 
     /// Applies an edit's changes to the current document, rewrites `scene.glb`, and records the
     /// document, the instance state, the edit's end and its event in one transaction.
-    fn apply_edit(&self, row: &EditRow, changes: &edits::EditChanges, result: &serde_json::Value, token: &CancelToken) -> Result<(), EditError> {
+    fn apply_edit(&self, row: &EditRow, mut changes: edits::EditChanges, result: &serde_json::Value, token: &CancelToken) -> Result<(), EditError> {
         let stored = |e: StoreError| EditError::Stored(e.to_string());
         let _guard = self.0.apply.lock().map_err(|_| EditError::Stored("lock poisoned".to_owned()))?;
         if token.is_cancelled() || self.0.store.get_edit(&row.id).map_err(stored)?.is_none_or(|r| r.status != JobStatus::Running) {
@@ -609,11 +609,9 @@ impl Jobs {
         }
         let mut doc = self.load_document(&row.scene_id)?;
         // Deletes and restores made while the edit ran win over the edit's snapshot.
-        let mut changes = changes.clone();
         let current_state = self.scene_state(&row.scene_id).ok();
         edits::reconcile_with_current(&mut changes, &doc, current_state.as_ref());
-        let changes = &changes;
-        edits::apply_changes(&mut doc, changes);
+        edits::apply_changes(&mut doc, &changes);
         let glb = crate::export::export_glb(&doc.scene).map_err(EditError::Stored)?;
         let state = changes.state.as_ref().map(SceneState::encode).transpose()?;
         let doc_json = serde_json::to_value(&doc).map_err(|e| EditError::Stored(e.to_string()))?;
