@@ -11,7 +11,7 @@
 //
 // --add-box: photo pixels of a box to draw on the photo overlay (add a missed instance);
 // --server-edits=0 skips the server-edit part (when the server lacks the edit routes).
-import { parseOptions, launchWebGpuBrowser, body, settle, waitForApp, submitUpload } from "./common.mjs";
+import { parseOptions, launchWebGpuBrowser, body, settle, waitForApp, submitUpload, drawnPixels } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
 
@@ -37,38 +37,6 @@ function interiorHitNearCentre(shot, box) {
 }
 
 // Waits until the frame counter stops changing (frames are drawn on demand).
-
-// Screenshot of the canvas; returns the CSS-pixel positions (relative to the canvas) of pixels
-// that differ from the corner (clear) colour, sampled on a grid, and the fraction of them.
-async function drawnPixels(page, file) {
-  const canvas = page.locator("#viewport");
-  const png = await canvas.screenshot({ path: file });
-  const box = await canvas.boundingBox();
-  // Decode through the page (no image library in node): draw the PNG into a 2D canvas.
-  return await page.evaluate(async ({ b64, w, h }) => {
-    const img = new Image();
-    img.src = "data:image/png;base64," + b64;
-    await img.decode();
-    const c = document.createElement("canvas");
-    c.width = img.width;
-    c.height = img.height;
-    const g = c.getContext("2d");
-    g.drawImage(img, 0, 0);
-    const d = g.getImageData(0, 0, c.width, c.height).data;
-    const at = (x, y) => { const i = 4 * (y * c.width + x); return [d[i], d[i + 1], d[i + 2]]; };
-    const clear = at(2, 2);
-    const hits = [];
-    let total = 0;
-    for (let y = 4; y < c.height - 4; y += 6) {
-      for (let x = 4; x < c.width - 4; x += 6) {
-        total++;
-        const p = at(x, y);
-        if (Math.max(...p.map((v, k) => Math.abs(v - clear[k]))) > 24) hits.push([x * w / c.width, y * h / c.height]);
-      }
-    }
-    return { clear, fraction: hits.length / total, hits, width: c.width };
-  }, { b64: png.toString("base64"), w: box.width, h: box.height });
-}
 
 const browser = await launchWebGpuBrowser();
 try {
@@ -115,7 +83,7 @@ try {
     result.upload.serverAssetCount = await page.evaluate(async (id) => ((await (await fetch(`/api/scenes/${id}`)).json()).document?.scene?.assets ?? []).length, afterUpload.sceneId);
   }
   await settle(page);
-  result.uploadPixels = await drawnPixels(page, path.join(outDir, "upload.png"));
+  result.uploadPixels = await drawnPixels(page, { file: path.join(outDir, "upload.png") });
   delete result.uploadPixels.hits;
   // Camera view: the viewer looks through the input camera, the photo lies over the canvas.
   if (await page.isEnabled("#camera-view")) {
@@ -135,7 +103,7 @@ try {
   // edit job; the scene reloads), download the scene GLB.
   if (opt["server-edits"] !== "0" && result.upload.state === "loaded" && result.upload.assetCount > 0) {
     const server = (result.server = {});
-    const shot = await drawnPixels(page, path.join(outDir, "server-scene.png"));
+    const shot = await drawnPixels(page, { file: path.join(outDir, "server-scene.png") });
     const box = await page.locator("#viewport").boundingBox();
     const t = interiorHitNearCentre(shot, box);
     if (!t) throw new Error("the uploaded scene shows no pixels to click");
@@ -248,7 +216,7 @@ try {
   await page.setInputFiles("#glb-input", opt.glb);
   await page.waitForFunction(() => document.body.dataset.sceneState === "loaded" && Number(document.body.dataset.assetCount) > 0, null, { timeout: 30000, polling: 100 });
   await settle(page);
-  const opened = await drawnPixels(page, path.join(outDir, "opened.png"));
+  const opened = await drawnPixels(page, { file: path.join(outDir, "opened.png") });
   result.opened = { assetCount: Number((await body(page)).assetCount), fraction: opened.fraction };
   const box = await page.locator("#viewport").boundingBox();
   // The drawn pixel nearest the canvas centre.

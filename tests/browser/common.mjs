@@ -82,3 +82,44 @@ export async function startFrameRecorder(page, stateKey) {
 export async function stopFrameRecorder(page) {
   return await page.evaluate(() => { const f = window.__frames; f.on = false; return { count: f.count, longestMs: f.longest, long: f.long }; });
 }
+
+// Screenshot of the viewport canvas (written to `file` when given); returns the CSS-pixel
+// positions (relative to the canvas) of pixels that differ from the corner (clear) colour by
+// more than 24 in a channel, sampled every `step` pixels, and the fraction of the samples they are.
+export async function drawnPixels(page, { file, step = 6 } = {}) {
+  const canvas = page.locator("#viewport");
+  const png = await canvas.screenshot(file ? { path: file } : {});
+  const box = await canvas.boundingBox();
+  // Decode through the page (no image library in node): draw the PNG into a 2D canvas.
+  return await page.evaluate(async ({ b64, w, h, step }) => {
+    const img = new Image();
+    img.src = "data:image/png;base64," + b64;
+    await img.decode();
+    const c = document.createElement("canvas");
+    c.width = img.width;
+    c.height = img.height;
+    const g = c.getContext("2d");
+    g.drawImage(img, 0, 0);
+    const d = g.getImageData(0, 0, c.width, c.height).data;
+    const at = (x, y) => { const i = 4 * (y * c.width + x); return [d[i], d[i + 1], d[i + 2]]; };
+    const clear = at(2, 2);
+    const hits = [];
+    let total = 0;
+    for (let y = 4; y < c.height - 4; y += step) {
+      for (let x = 4; x < c.width - 4; x += step) {
+        total++;
+        const p = at(x, y);
+        if (Math.max(...p.map((v, k) => Math.abs(v - clear[k]))) > 24) hits.push([x * w / c.width, y * h / c.height]);
+      }
+    }
+    return { clear, fraction: hits.length / total, hits, width: c.width };
+  }, { b64: png.toString("base64"), w: box.width, h: box.height, step });
+}
+
+// Collects the page's console lines and uncaught errors into `lines`: the first `max` of them,
+// each cut at 2,000 characters (a broken shader repeats its error once per submit).
+export function collectConsole(page, lines, max = 40) {
+  const log = (line) => { if (lines.length < max) lines.push(line.slice(0, 2000)); };
+  page.on("console", (m) => log(`${m.type()}: ${m.text()}`));
+  page.on("pageerror", (e) => log(`pageerror: ${e.message}`));
+}

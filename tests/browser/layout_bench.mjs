@@ -12,7 +12,7 @@
 //   node layout_bench.mjs URL [--epochs=E] [--iterations=N] [--instances=K]
 //                             [--model-points=M] [--target-points=T] [--timeout-ms=N]
 // URL is a running `zeroscene serve` (or any static server of target/web).
-import { parseOptions, launchWebGpuBrowser } from "./common.mjs";
+import { parseOptions, launchWebGpuBrowser, collectConsole } from "./common.mjs";
 
 const [url, ...rest] = process.argv.slice(2);
 if (!url) {
@@ -26,10 +26,7 @@ const result = { console: [] };
 const browser = await launchWebGpuBrowser();
 try {
   const page = await browser.newPage({ viewport: { width: 1000, height: 700 }, deviceScaleFactor: 1 });
-  // The first 40 console lines (a broken shader repeats its error once per submit).
-  const log = (line) => { if (result.console.length < 40) result.console.push(line.slice(0, 2000)); };
-  page.on("console", (m) => log(`${m.type()}: ${m.text()}`));
-  page.on("pageerror", (e) => log(`pageerror: ${e.message}`));
+  collectConsole(page, result.console);
   // Record frames from the first script on: the run starts as soon as WebGPU is up.
   await page.addInitScript(() => {
     // Every frame interval since the page's first frame, tagged with the bench state at its end

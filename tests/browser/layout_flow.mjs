@@ -12,7 +12,7 @@
 //
 //   node layout_flow.mjs URL OUT_DIR --photo=P --depth=D --depth-scale=S --intrinsics=fx,fy,cx,cy
 //                        [--schedule=quick] [--timeout-ms=N]
-import { parseOptions, launchWebGpuBrowser, body, settle, waitForApp, submitUpload, waitForScene, startFrameRecorder, stopFrameRecorder } from "./common.mjs";
+import { parseOptions, launchWebGpuBrowser, body, settle, waitForApp, submitUpload, waitForScene, startFrameRecorder, stopFrameRecorder, drawnPixels, collectConsole } from "./common.mjs";
 import { writeFile } from "node:fs/promises";
 import path from "node:path";
 
@@ -27,41 +27,13 @@ const timeoutMs = Number(opt["timeout-ms"] ?? 300000);
 const result = { console: [] };
 
 
-// Canvas pixels that differ from the clear colour (CSS px relative to the canvas), on a grid.
-async function drawnPixels(page) {
-  const canvas = page.locator("#viewport");
-  const png = await canvas.screenshot();
-  const box = await canvas.boundingBox();
-  return await page.evaluate(async ({ b64, w, h }) => {
-    const img = new Image();
-    img.src = "data:image/png;base64," + b64;
-    await img.decode();
-    const c = document.createElement("canvas");
-    c.width = img.width;
-    c.height = img.height;
-    const g = c.getContext("2d");
-    g.drawImage(img, 0, 0);
-    const d = g.getImageData(0, 0, c.width, c.height).data;
-    const at = (x, y) => { const i = 4 * (y * c.width + x); return [d[i], d[i + 1], d[i + 2]]; };
-    const clear = at(2, 2);
-    const hits = [];
-    for (let y = 4; y < c.height - 4; y += 5) {
-      for (let x = 4; x < c.width - 4; x += 5) {
-        const p = at(x, y);
-        if (Math.max(...p.map((v, k) => Math.abs(v - clear[k]))) > 24) hits.push([x * w / c.width, y * h / c.height]);
-      }
-    }
-    return hits;
-  }, { b64: png.toString("base64"), w: box.width, h: box.height });
-}
-
 // Drags from the drawn pixels nearest the canvas centre until the selected asset's pose changes.
 async function gizmoDrag(page, key, dx) {
   await page.keyboard.press(key);
   await page.keyboard.press("x");
   const box = await page.locator("#viewport").boundingBox();
   const [cx, cy] = [box.width / 2, box.height / 2];
-  const hits = (await drawnPixels(page)).sort((a, b) => Math.hypot(a[0] - cx, a[1] - cy) - Math.hypot(b[0] - cx, b[1] - cy));
+  const hits = (await drawnPixels(page, { step: 5 })).hits.sort((a, b) => Math.hypot(a[0] - cx, a[1] - cy) - Math.hypot(b[0] - cx, b[1] - cy));
   const before = (await body(page)).selectedPose;
   for (const [x, y] of hits.slice(0, 40).filter((_, i) => i % 4 === 0)) {
     const [px, py] = [box.x + x, box.y + y];
@@ -84,10 +56,7 @@ async function gizmoDrag(page, key, dx) {
 const browser = await launchWebGpuBrowser();
 try {
   const page = await browser.newPage({ viewport: { width: 1000, height: 700 }, deviceScaleFactor: 1 });
-  // The first 40 console lines (a broken shader repeats its error once per submit).
-  const log = (line) => { if (result.console.length < 40) result.console.push(line.slice(0, 2000)); };
-  page.on("console", (m) => log(`${m.type()}: ${m.text()}`));
-  page.on("pageerror", (e) => log(`pageerror: ${e.message}`));
+  collectConsole(page, result.console);
 
   // 1. The in-page GPU vs CPU self-test.
   const sep = url.includes("?") ? "&" : "?";
