@@ -156,6 +156,87 @@ pub fn scene_metrics(
     Ok((chamfer_distance(&pred, &gt, DistanceKind::Plain)?, f_score(&pred, &gt, f_threshold)?))
 }
 
+
+/// Instance segmentation against ground-truth visible masks (photo-fidelity issue): which
+/// annotated objects are found, split or merged.
+///
+/// - an object is *recalled* when some predicted instance has IoU >= `recall_iou` with it;
+/// - an object is *split* when two or more predicted instances each cover at least
+///   [`SPLIT_MIN_COVER`] of it and lie mostly (more than half their pixels) on it;
+/// - a predicted instance *merges* objects when it covers at least [`SPLIT_MIN_COVER`] of two
+///   or more of them.
+///
+/// Only objects with more than `min_visible_px` visible pixels are scored.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InstanceScores {
+    pub objects: Vec<ObjectInstanceScore>,
+    pub scored: usize,
+    pub recalled: usize,
+    pub recall: f32,
+    pub split: usize,
+    /// Predicted instances that merge two or more scored objects.
+    pub merging_instances: usize,
+    pub predicted: usize,
+}
+
+/// One ground-truth object in [`InstanceScores`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ObjectInstanceScore {
+    pub id: u32,
+    pub visible_px: usize,
+    pub best_iou: f32,
+    pub best_instance: Option<u32>,
+    /// Predicted instances that each cover >= [`SPLIT_MIN_COVER`] of it and lie mostly on it.
+    pub pieces: Vec<u32>,
+}
+
+/// Share of an object a piece must cover to count for a split or a merge.
+pub const SPLIT_MIN_COVER: f32 = 0.1;
+
+/// Scores `predicted` instance masks against `truth` (see [`InstanceScores`]).
+pub fn instance_scores(predicted: &[(u32, &crate::image2d::Mask)], truth: &[(u32, &crate::image2d::Mask)], min_visible_px: usize, recall_iou: f32) -> InstanceScores {
+    let mut objects = Vec::new();
+    let areas: Vec<usize> = predicted.iter().map(|(_, m)| m.area()).collect();
+    let mut covers_of: Vec<usize> = vec![0; predicted.len()];
+    for (gid, g) in truth {
+        let ga = g.area();
+        if ga <= min_visible_px {
+            continue;
+        }
+        let (mut best_iou, mut best_instance, mut pieces) = (0.0f32, None, Vec::new());
+        for (k, (pid, p)) in predicted.iter().enumerate() {
+            let inter = p.data.iter().zip(&g.data).filter(|(a, b)| **a && **b).count();
+            if inter == 0 {
+                continue;
+            }
+            let iou = inter as f32 / (ga + areas[k] - inter) as f32;
+            if iou > best_iou {
+                best_iou = iou;
+                best_instance = Some(*pid);
+            }
+            let cover = inter as f32 / ga as f32;
+            if cover >= SPLIT_MIN_COVER {
+                covers_of[k] += 1;
+                if 2 * inter > areas[k] {
+                    pieces.push(*pid);
+                }
+            }
+        }
+        objects.push(ObjectInstanceScore { id: *gid, visible_px: ga, best_iou, best_instance, pieces });
+    }
+    let scored = objects.len();
+    let recalled = objects.iter().filter(|o| o.best_iou >= recall_iou).count();
+    InstanceScores {
+        scored,
+        recalled,
+        recall: if scored == 0 { 1.0 } else { recalled as f32 / scored as f32 },
+        split: objects.iter().filter(|o| o.pieces.len() >= 2).count(),
+        merging_instances: covers_of.iter().filter(|&&c| c >= 2).count(),
+        predicted: predicted.len(),
+        objects,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -181,5 +262,32 @@ mod tests {
         assert!(m.add > m.add_s - 1e-6);
         assert!((diameter(&pts) - (0.2f32 * 0.2 + 0.4 * 0.4 + 0.1 * 0.1).sqrt()).abs() < 1e-5);
         assert!(m.f_score.f_score < 1.0);
+    }
+
+    #[test]
+    fn instance_scores_find_recall_splits_and_merges() {
+        use crate::image2d::Mask;
+        let rect = |x0: u32, x1: u32| {
+            let mut m = Mask::new(100, 10);
+            for y in 0..10 {
+                for x in x0..x1 {
+                    m.set(x, y, true);
+                }
+            }
+            m
+        };
+        let (a, b, c) = (rect(0, 30), rect(30, 60), rect(60, 100));
+        // a found whole; b split in two halves; c merged with nothing but found.
+        let (pa, pb1, pb2, pc) = (rect(0, 29), rect(30, 45), rect(45, 60), rect(60, 100));
+        let s = instance_scores(&[(1, &pa), (2, &pb1), (3, &pb2), (4, &pc)], &[(10, &a), (11, &b), (12, &c)], 100, 0.5);
+        // (half of b has IoU exactly 0.5: found, but b is still split.)
+        assert_eq!((s.scored, s.recalled, s.split, s.merging_instances), (3, 3, 1, 0));
+        assert_eq!(s.objects[1].pieces, vec![2, 3]);
+        // One instance over a and b merges them (each at IoU 0.5); c is missed.
+        let ab = rect(0, 60);
+        let s = instance_scores(&[(1, &ab)], &[(10, &a), (11, &b), (12, &c)], 100, 0.5);
+        assert_eq!((s.scored, s.recalled, s.split, s.merging_instances), (3, 2, 0, 1));
+        // Objects at or below the size floor are not scored.
+        assert_eq!(instance_scores(&[(1, &ab)], &[(10, &a), (12, &c)], 300, 0.5).scored, 1);
     }
 }

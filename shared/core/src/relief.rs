@@ -21,9 +21,12 @@
 //!    boundaries), so the mesh is closed (every edge in exactly two triangles) and consistently
 //!    oriented with outward normals.
 //!
-//! UVs: front and back vertices both use the image coordinates of their pixel inside the texture
-//! crop (the mask's bounding box plus a margin), so the back shows the mirrored photo and the
-//! side walls stretch the boundary pixels; the crop is the base colour texture.
+//! UVs: front vertices use the image coordinates of their pixel inside the texture crop (the
+//! mask's bounding box plus a margin), so the input view shows the photo exactly; back vertices
+//! use the pixel mirrored left-right about the box's centre line, so the back shows the front
+//! mirrored and each side wall sweeps across the object's own colours. Texels of the crop outside
+//! the mask take the nearest object colour, so no background reaches the mesh. Depth farther
+//! than [`ReliefConfig::outlier_band`] mask widths from the object's median is dropped first.
 
 use crate::camera::PinholeCamera;
 use crate::image2d::{check_same_size, fill_invalid_depth_within, GrayF32Image, ImageError, Mask, PixelBox};
@@ -61,6 +64,9 @@ pub struct ReliefConfig {
     pub fill_holes: bool,
     /// Margin (pixels) of the texture crop around the mask's box.
     pub texture_margin_px: u32,
+    /// Depth values farther than this multiple of the mask's width (metres) from the object's
+    /// median depth are dropped before meshing (then filled from the object's own depth).
+    pub outlier_band: f32,
     /// Centre the mesh at its bounding-box centre and return the offset as `camera_from_object`
     /// (otherwise the mesh is in camera coordinates and the pose is the identity).
     pub centre: bool,
@@ -68,7 +74,7 @@ pub struct ReliefConfig {
 
 impl Default for ReliefConfig {
     fn default() -> Self {
-        Self { cell_px: 4, max_cells_across: 96, depth_to_width: 1.0, min_thickness_fraction: 0.1, fill_holes: false, texture_margin_px: 2, centre: true }
+        Self { cell_px: 4, max_cells_across: 96, depth_to_width: 1.0, min_thickness_fraction: 0.1, fill_holes: false, texture_margin_px: 2, outlier_band: 1.0, centre: true }
     }
 }
 
@@ -106,8 +112,10 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
     let longer = bbox.width().max(bbox.height());
     let cell = config.cell_px.max(longer.div_ceil(config.max_cells_across));
 
-    // Depth: fill holes inside the mask from the object's own depth (not the background's).
-    let depth = fill_invalid_depth_within(depth, &mask);
+    // Depth: drop values far from the object's own (background or occluder depth bleeding into
+    // the mask at its edges would pull the front into long sheets), then fill holes inside the
+    // mask from the object's own depth (not the background's).
+    let depth = fill_invalid_depth_within(&reject_depth_outliers(depth, &mask, camera, config.outlier_band), &mask);
 
     // Cell occupancy.
     let gw = bbox.width().div_ceil(cell) as i64;
@@ -205,11 +213,16 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
         positions.push(camera.unproject(front_pixels[k], front_depths[k]));
         uvs.push(uv_of(front_pixels[k]));
     }
+    // The back shows the front mirrored left-right about the mask box's vertical centre line
+    // (read from behind, a label reads as from the front), so the side walls sweep across the
+    // object's own colours from one side to the other instead of stretching one boundary pixel
+    // along the view direction.
+    let mirror_x = (bbox.x0 + bbox.x1) as f32 - 1.0;
     for k in 0..nv {
         let zf = front_depths[k];
         let zb = (2.0 * z_mirror - zf).max(zf + min_gap);
         positions.push(camera.unproject(front_pixels[k], zb));
-        uvs.push(uv_of(front_pixels[k]));
+        uvs.push(uv_of(Vec2::new(mirror_x - front_pixels[k].x, front_pixels[k].y)));
     }
 
     // Front triangles: normal towards the camera (-z). In pixel axes (x right, y down) with
@@ -250,7 +263,9 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
         }
     }
 
-    let texture = crop(photo, tex_box);
+    // Texels outside the mask take the nearest object colour: bilinear sampling at the boundary
+    // and the mirrored back never pick up the background.
+    let texture = crop_object_colours(photo, &mask, tex_box);
     let material = PbrMaterial { name: "relief".to_owned(), base_color_factor: [1.0; 4], base_color_texture: Some(texture), ..PbrMaterial::default() };
     let mut mesh = Mesh { positions, normals: Vec::new(), uvs, colors: Vec::new(), indices, material };
     let mut camera_from_object = Similarity::new(Quat::IDENTITY, Vec3::ZERO, 1.0);
@@ -265,6 +280,65 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
     }
     mesh.compute_normals();
     Ok(ReliefResult { mesh, camera_from_object, thickness_m: thickness, texture_box: tex_box, cells: cells_mask.area() })
+}
+
+/// `depth` with the values under `mask` that lie farther than `band` x the mask's width (in
+/// metres at the median depth) from the median depth set to 0. An object's depth spans at most
+/// about its width; farther values are the background or an occluder seen through the mask's
+/// edge.
+pub fn reject_depth_outliers(depth: &GrayF32Image, mask: &Mask, camera: &PinholeCamera, band: f32) -> GrayF32Image {
+    let mut vals: Vec<f32> = mask.data.iter().zip(&depth.data).filter(|(m, d)| **m && **d > 0.0 && d.is_finite()).map(|(_, d)| *d).collect();
+    let Some(bbox) = mask.bounding_box() else { return depth.clone() };
+    if vals.is_empty() || !(band.is_finite() && band > 0.0) {
+        return depth.clone();
+    }
+    let z_med = median(&mut vals);
+    let width_m = bbox.width().max(bbox.height()) as f32 * z_med / camera.fx;
+    let limit = band * width_m;
+    let mut out = depth.clone();
+    for (d, &m) in out.data.iter_mut().zip(&mask.data) {
+        if m && (*d - z_med).abs() > limit {
+            *d = 0.0;
+        }
+    }
+    out
+}
+
+/// The crop `b` of `photo` where pixels outside `mask` take the colour of the nearest pixel
+/// inside it (breadth-first from the mask, 8-neighbours).
+pub fn crop_object_colours(photo: &Rgba8Image, mask: &Mask, b: PixelBox) -> Rgba8Image {
+    let mut out = crop(photo, b);
+    let (w, h) = (out.width as usize, out.height as usize);
+    let mut done = vec![false; w * h];
+    let mut queue = std::collections::VecDeque::new();
+    for y in 0..h {
+        for x in 0..w {
+            let (gx, gy) = (b.x0 + x as u32, b.y0 + y as u32);
+            if gx < mask.width && gy < mask.height && mask.get(gx, gy) {
+                done[y * w + x] = true;
+                queue.push_back((x, y));
+            }
+        }
+    }
+    if queue.is_empty() {
+        return out;
+    }
+    while let Some((x, y)) = queue.pop_front() {
+        let c = out.get(x as u32, y as u32);
+        for (dx, dy) in crate::image2d::NEIGHBOURS_8 {
+            let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+            if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                continue;
+            }
+            let k = ny as usize * w + nx as usize;
+            if !done[k] {
+                done[k] = true;
+                out.set(nx as u32, ny as u32, c);
+                queue.push_back((nx as usize, ny as usize));
+            }
+        }
+    }
+    out
 }
 
 /// Adds cells until no two cells touch only at a corner (a non-manifold vertex).
