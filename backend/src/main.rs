@@ -24,6 +24,11 @@ enum Command {
     Eval(cli::eval::EvalArgs),
     /// Run the whole pipeline on an evaluation frame (no labels given) and print metrics.
     EvalPipeline(cli::eval_pipeline::EvalPipelineArgs),
+    /// Photo fidelity of the generated (or a given) scene: input-view PSNR/SSIM, instance IoU,
+    /// holes of orbited views, contact sheets.
+    EvalPhoto(cli::eval_photo::EvalPhotoArgs),
+    /// Instances of the pipeline against ground-truth masks (YCB-Video labels, BOP renders).
+    EvalInstances(cli::eval_instances::EvalInstancesArgs),
     /// Texture a mesh from a text prompt (paper Sec. 3.3) and write a GLB.
     Texture(cli::texture::TextureArgs),
     // --- more subcommands: add a variant here (one line each), e.g.
@@ -42,6 +47,8 @@ fn main() -> anyhow::Result<()> {
         Command::Layout(args) => cli::layout::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::EvalPipeline(args) => cli::eval_pipeline::run(args),
+        Command::EvalPhoto(args) => cli::eval_photo::run(args),
+        Command::EvalInstances(args) => cli::eval_instances::run(args),
         Command::Texture(args) => cli::texture::run(args),
         // --- and dispatch it here (one line each), e.g.
         // Command::Texture(args) => cli::texture::run(args),

@@ -2,6 +2,8 @@
 
 pub mod bench;
 pub mod eval;
+pub mod eval_instances;
+pub mod eval_photo;
 pub mod eval_pipeline;
 pub mod generate;
 pub mod layout;

@@ -180,7 +180,7 @@ mod tests {
     }
 
     fn idoc(id: u32) -> InstanceDoc {
-        InstanceDoc { id, object: format!("object-{id}"), label: format!("object-{id}"), area_px: 2, bbox: [0, 0, 1, 1], completed_px: 0, completion_error: None, mesh: "core:relief".to_owned(), layout_loss: Some(0.5) }
+        InstanceDoc { id, object: format!("object-{id}"), label: format!("object-{id}"), area_px: 2, bbox: [0, 0, 1, 1], completed_px: 0, completion_error: None, mesh: "core:relief".to_owned(), layout_loss: Some(0.5), input_view_iou: None, layout_pose_kept: None }
     }
 
     fn mask(w: u32, h: u32, px: &[(u32, u32)]) -> Mask {

@@ -500,6 +500,8 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
             completion_error: None,
             mesh: String::new(),
             layout_loss: None,
+            input_view_iou: None,
+            layout_pose_kept: None,
         });
         idoc.area_px = inst.area();
         idoc.bbox = [inst.bbox.x0, inst.bbox.y0, inst.bbox.x1, inst.bbox.y1];
@@ -575,7 +577,11 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
             if cancelled {
                 return Err(EditError::Cancelled);
             }
+            let amodal_mask = zeroscene_core::image2d::Mask { width: w, height: h, data: amodal };
+            let (pose, iou, kept) = scene_stages::gate_layout(&mesh, pose, &cam, &amodal_mask);
             idoc.layout_loss = Some(loss);
+            idoc.input_view_iou = Some(iou);
+            idoc.layout_pose_kept = Some(kept);
             pose
         };
         changes.upsert_assets.push(Asset {

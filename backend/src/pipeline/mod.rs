@@ -349,6 +349,13 @@ pub struct InstanceDoc {
     pub mesh: String,
     /// Final layout loss (squared Chamfer terms, paper Sec. 3.1).
     pub layout_loss: Option<f32>,
+    /// IoU of the object's silhouette from the input camera with its mask, after the layout.
+    #[serde(default)]
+    pub input_view_iou: Option<f32>,
+    /// Whether the layout's pose was kept (false: it would have made the input view worse, so
+    /// the mesh's own pose stayed).
+    #[serde(default)]
+    pub layout_pose_kept: Option<bool>,
 }
 
 /// [`run`] with explicit options.
@@ -454,7 +461,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     let instance_docs: Vec<InstanceDoc> = instances
         .iter()
         .zip(&completed)
-        .map(|(inst, c)| InstanceDoc { id: inst.id, object: format!("object-{}", inst.id), label: inst.label.clone(), area_px: inst.area(), bbox: [inst.bbox.x0, inst.bbox.y0, inst.bbox.x1, inst.bbox.y1], completed_px: c.completed_px, completion_error: c.error.clone(), mesh: String::new(), layout_loss: None })
+        .map(|(inst, c)| InstanceDoc { id: inst.id, object: format!("object-{}", inst.id), label: inst.label.clone(), area_px: inst.area(), bbox: [inst.bbox.x0, inst.bbox.y0, inst.bbox.x1, inst.bbox.y1], completed_px: c.completed_px, completion_error: c.error.clone(), mesh: String::new(), layout_loss: None, input_view_iou: None, layout_pose_kept: None })
         .collect();
     let mut instance_docs = instance_docs;
     done(Stage::Instances, t, Some(inst_impl), format!("{} instances, {completed_px} occluded pixels completed", instances.len()), &mut stages);
@@ -517,7 +524,10 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
             if cancelled {
                 return Err(PipelineError::Cancelled);
             }
+            let (pose, iou, kept) = scene_stages::gate_layout(m, pose, &camera, &c.amodal_mask);
             instance_docs[i].layout_loss = Some(loss);
+            instance_docs[i].input_view_iou = Some(iou);
+            instance_docs[i].layout_pose_kept = Some(kept);
             pose
         };
         assets.push(Asset { id: object, name: format!("foreground_{}_{}", inst.label, inst.id), kind: AssetKind::Foreground, label: Some(inst.id), mesh: m.mesh.clone(), camera_from_object: pose });
@@ -531,7 +541,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     report(Stage::Background, 0.0, "removing the objects and fitting background planes".to_owned(), Some(bg_impl.clone()));
     let mut background_scale = None;
     let mut object_free = None;
-    match scene_stages::background(&rgba, &depth_f, &instances, &camera, models, &options.scene.planes, &options.scene.background_layout, Some(cancel.flag())) {
+    match scene_stages::background(&rgba, &depth_f, &instances, &camera, models, &options.scene.planes, &options.scene.background_layout, &assets, Some(cancel.flag())) {
         Ok(bg) => {
             let moved = bg.placements.iter().filter(|p| p.moved).count();
             let msg = format!(

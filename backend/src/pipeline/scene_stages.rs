@@ -8,7 +8,7 @@
 
 use std::sync::atomic::AtomicBool;
 
-use glam::{Quat, Vec2, Vec3};
+use glam::{Vec2, Vec3};
 use image::{GrayImage, RgbImage};
 use zeroscene_core::camera::PinholeCamera;
 use zeroscene_core::depth::DepthImage;
@@ -202,7 +202,9 @@ pub fn complete_instance(index: usize, all: &[Instance], photo: &Rgba8Image, dep
             Ok(f) => f,
             // Nothing to copy from (e.g. the crop is all hole): no completion for this instance.
             Err(e) => {
-                return Ok(CompletedInstance { amodal_mask: inst.mask.clone(), completed_px: 0, photo: photo.clone(), depth: fill_invalid_depth_within(depth, &inst.mask), error: Some(e.to_string()) });
+                let mut own = fill_invalid_depth_within(depth, &inst.mask);
+                place_depthless_instance(&mut own, &inst.mask, depth);
+                return Ok(CompletedInstance { amodal_mask: inst.mask.clone(), completed_px: 0, photo: photo.clone(), depth: own, error: Some(e.to_string()) });
             }
         };
         for y in 0..bbox.height() {
@@ -221,8 +223,30 @@ pub fn complete_instance(index: usize, all: &[Instance], photo: &Rgba8Image, dep
             *d = 0.0;
         }
     }
-    let depth = fill_invalid_depth_within(&own_depth, &amodal_mask);
+    let mut depth = fill_invalid_depth_within(&own_depth, &amodal_mask);
+    place_depthless_instance(&mut depth, &amodal_mask, &own_depth);
     Ok(CompletedInstance { amodal_mask, completed_px, photo: out_photo, depth, error: None })
+}
+
+/// Width (pixels) of the ring around a mask whose depth places an instance that has none.
+pub const DEPTHLESS_RING_PX: u32 = 6;
+
+/// An instance with no valid depth inside its mask (a sensor hole on a shiny or dark object)
+/// would get no mesh and leave its pixels to the background: it is placed as a surface at the
+/// median depth of the ring of [`DEPTHLESS_RING_PX`] around it (1 % nearer, so it stays in front
+/// of what it stands on), which reproduces its mask from the input camera.
+pub fn place_depthless_instance(depth: &mut GrayF32Image, mask: &Mask, scene_depth: &GrayF32Image) {
+    if mask.data.iter().zip(&depth.data).any(|(m, d)| *m && valid(*d)) {
+        return;
+    }
+    let ring = mask.dilate(DEPTHLESS_RING_PX);
+    let around: Vec<f32> = ring.data.iter().zip(&mask.data).zip(&scene_depth.data).filter(|((r, m), d)| **r && !**m && valid(**d)).map(|(_, d)| *d).collect();
+    let Some(z) = median(around) else { return };
+    for (d, &m) in depth.data.iter_mut().zip(&mask.data) {
+        if m {
+            *d = 0.99 * z;
+        }
+    }
 }
 
 /// Back-projects the valid depth under `mask` and drops statistical outliers.
@@ -311,19 +335,57 @@ pub fn layout_object(
 ) -> Result<(Similarity, f32, bool), StageError> {
     let err = |reason: String| StageError::Layout { object: object.to_owned(), reason };
     let samples = sample_surface(&mesh.mesh, LAYOUT_MODEL_SAMPLES, config.seed).map_err(|e| err(e.to_string()))?;
-    let model = PointSet::new(samples.points);
     let mut cfg = config.clone();
-    if mesh.source == MeshSource::Relief {
-        let q: Quat = mesh.camera_from_object.rotation;
+    let relief = mesh.source == MeshSource::Relief;
+    // A relief mesh is already in place: its samples go in camera coordinates and the one epoch
+    // starts from the identity (T = the asset's own frame, not the target centroid, which lies
+    // on the visible front and would pull the closed mesh half its thickness towards the camera).
+    let model = if relief {
         cfg.epochs = 1;
-        cfg.rotation_init = RotationInit::Given { rotations: vec![[q.x, q.y, q.z, q.w]] };
-        cfg.scale_init = ScaleInit::Fixed(mesh.camera_from_object.scale);
-    }
+        cfg.rotation_init = RotationInit::Identity;
+        cfg.scale_init = ScaleInit::Fixed(1.0);
+        cfg.translation_init = zeroscene_core::layout::TranslationInit::AssetFrame;
+        PointSet::new(samples.points.iter().map(|&p| mesh.camera_from_object.transform_point(p)).collect())
+    } else {
+        PointSet::new(samples.points)
+    };
     let occlusion = cfg.visibility.enabled.then_some(Occlusion { depth: scene_depth, instance_mask });
     let problem = LayoutProblem { model: &model, target, camera: *camera, occlusion };
     let control = LayoutControl { progress: Some(progress), cancel: Some(cancel) };
     let r = optimize_layout(&problem, &cfg, control).map_err(|e| err(e.to_string()))?;
-    Ok((r.camera_from_object, r.loss, r.cancelled))
+    let pose = if relief { r.camera_from_object.compose(&mesh.camera_from_object) } else { r.camera_from_object };
+    Ok((pose, r.loss, r.cancelled))
+}
+
+/// Input-view fidelity gate of a layout (photo-fidelity invariant): the silhouette of the
+/// object alone from the input camera against its (amodal) mask, before and after. A relief
+/// mesh's own pose reproduces its mask by construction, so the layout's pose is kept only when
+/// its silhouette IoU is at least as good ([`FIDELITY_IOU_SLACK`]); a generated mesh has no
+/// pose of its own, so its layout pose is always kept and its IoU reported.
+pub fn gate_layout(mesh: &ObjectMesh, laid_out: Similarity, camera: &PinholeCamera, mask: &Mask) -> (Similarity, f32, bool) {
+    let after = zeroscene_core::fidelity::silhouette_iou(&mesh.mesh, laid_out, camera, mask);
+    if mesh.source != MeshSource::Relief {
+        return (laid_out, after, true);
+    }
+    let before = zeroscene_core::fidelity::silhouette_iou(&mesh.mesh, mesh.camera_from_object, camera, mask);
+    if after + FIDELITY_IOU_SLACK >= before && after >= MIN_INPUT_VIEW_IOU {
+        (laid_out, after, true)
+    } else {
+        (mesh.camera_from_object, before, false)
+    }
+}
+
+/// IoU a pose may lose against the mask and still count as "not worse" (rasterisation noise).
+pub const FIDELITY_IOU_SLACK: f32 = 0.002;
+/// The photo-fidelity floor: no stage may leave an object whose silhouette from the input
+/// camera covers its mask with an IoU below this.
+pub const MIN_INPUT_VIEW_IOU: f32 = 0.9;
+
+/// `plane` moved by `pose` (a similarity of the camera frame).
+pub fn posed_plane(plane: &zeroscene_core::planes::Plane, pose: &Similarity) -> zeroscene_core::planes::Plane {
+    let n = (pose.rotation * plane.normal).normalize_or(plane.normal);
+    let q = pose.transform_point(-plane.offset * plane.normal);
+    zeroscene_core::planes::Plane { normal: n, offset: -n.dot(q) }
 }
 
 /// Background result: assets plus what the document reports.
@@ -354,6 +416,7 @@ pub fn background(
     models: &Models,
     config: &PlaneFitConfig,
     layout: &LayoutConfig,
+    foreground: &[Asset],
     cancel: Option<&std::sync::atomic::AtomicBool>,
 ) -> Result<BackgroundOutput, StageError> {
     let (w, h) = (photo.width, photo.height);
@@ -374,6 +437,7 @@ pub fn background(
         }
     }
     let mut result = fit_background_planes(&points, None, camera, Some(&object_free), config).map_err(|e| StageError::Background(e.to_string()))?;
+    let fitted: Vec<zeroscene_core::planes::Plane> = result.planes.iter().map(|p| p.plane).collect();
     let contacts: Vec<ContactObservation> = instances
         .iter()
         .filter_map(|inst| {
@@ -388,16 +452,28 @@ pub fn background(
     };
     apply_background_scale(&mut result, scale).map_err(|e| StageError::Background(e.to_string()))?;
     let placements = place_background_planes(&mut result, &points, camera, layout, None, cancel).map_err(|e| StageError::Background(e.to_string()))?;
-    let assets = result
-        .planes
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let mut a = p.to_asset(&format!("plane-{i}"));
-            a.name = format!("background_{}_{i}", p.label.name());
-            a.kind = AssetKind::Background;
-            a
-        })
-        .collect();
-    Ok(BackgroundOutput { assets, scale, object_free, points_used: result.points_used, placements })
+    // Every pixel gets a background surface: the planes where they are (and continued behind and
+    // under the objects), a backdrop at the scene's depth elsewhere, all cut along the input
+    // camera's rays so the input view shows the object-free photo ([`cover_background`]).
+    let placed: Vec<zeroscene_core::planes::Plane> = result.planes.iter().map(|p| posed_plane(&p.plane, &p.camera_from_object)).collect();
+    let names: Vec<&str> = result.planes.iter().map(|p| p.label.name()).collect();
+    // Where the objects finally stand, seen from the input camera: the surfaces continued behind
+    // them stay behind that.
+    let items: Vec<zeroscene_core::fidelity::DrawItem<'_>> = foreground.iter().enumerate().map(|(i, a)| zeroscene_core::fidelity::DrawItem { mesh: &a.mesh, camera_from_object: a.camera_from_object, id: i as u32 + 1 }).collect();
+    let rendered = zeroscene_core::fidelity::render_unlit(camera, &Similarity::default(), &items, [0; 4]);
+    let object_depth = GrayF32Image { width: w, height: h, data: rendered.depth };
+    let cover = zeroscene_core::backdrop::cover_background(&fitted, &placed, scale, depth, &objects, &object_depth, camera, &object_free, &names, &zeroscene_core::backdrop::CoverConfig::default());
+    let mut assets = Vec::new();
+    let mut kept_placements = Vec::new();
+    for c in cover.meshes {
+        let (id, name) = match c.plane {
+            Some(i) => (format!("plane-{i}"), format!("background_{}_{i}", result.planes[i].label.name())),
+            None => (format!("plane-{}", result.planes.len()), format!("background_backdrop_{}", result.planes.len())),
+        };
+        if let Some(i) = c.plane {
+            kept_placements.push(placements[i]);
+        }
+        assets.push(Asset { id, name, kind: AssetKind::Background, label: None, mesh: c.mesh, camera_from_object: Similarity::default() });
+    }
+    Ok(BackgroundOutput { assets, scale, object_free, points_used: result.points_used, placements: kept_placements })
 }
