@@ -22,8 +22,10 @@
 //! OpenCV camera frame (x right, y down, z forward) into glTF axes (x right, y up, camera looking
 //! down -z): `gltf_from_camera = diag(1, -1, -1)`, so a point `p_in_camera` appears at
 //! `(x, -y, -z)`. When the scene has a camera, a node `input_camera` holds a glTF perspective
-//! camera at the origin (`yfov` from `fy`, `aspectRatio` from the image size; the principal
-//! point offset cannot be expressed and is dropped) so viewers can look through the input camera.
+//! camera at the origin (`yfov` from `fy`, `aspectRatio` from the image size) so viewers can look
+//! through the input camera; glTF cannot express a principal point off the image centre, so the
+//! node's `extras.zeroscene` carries the full `intrinsics` and the `projection_matrix` they give
+//! (column-major OpenGL, see [`opengl_projection`]), which a viewer sets to match exactly.
 //! [`import_scene_glb`] reads such a file back into a [`Scene`].
 
 use crate::camera::PinholeCamera;
@@ -662,13 +664,37 @@ pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
                 "name": CAMERA_NODE_NAME, "type": "perspective",
                 "perspective": { "yfov": yfov, "aspectRatio": aspect, "znear": EXPORT_ZNEAR_M },
             }));
-            b.nodes.push(json!({ "name": CAMERA_NODE_NAME, "camera": 0 }));
+            // glTF's perspective camera has no principal point: the full intrinsics and the
+            // OpenGL projection they give go in the node's extras (three.js:
+            // `camera.projectionMatrix.fromArray(extras.zeroscene.projection_matrix)`).
+            b.nodes.push(json!({ "name": CAMERA_NODE_NAME, "camera": 0, "extras": { EXTRAS_KEY: {
+                "intrinsics": { "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "width": cam.width, "height": cam.height },
+                "projection_matrix": opengl_projection(cam, EXPORT_ZNEAR_M, EXPORT_ZFAR_M),
+                "projection_matrix_layout": "column-major, OpenGL clip space (z in -1..1), glTF camera axes",
+            } } }));
             scene_nodes.push(b.nodes.len() - 1);
         }
         extras["camera"] = json!(cam);
     }
     let scene_json = json!({ "name": SCENE_NAME, "nodes": scene_nodes, "extras": { EXTRAS_KEY: extras } });
     b.finish(scene_json, cameras)
+}
+
+/// Far plane of the projection written into the camera node's extras (metres).
+pub const EXPORT_ZFAR_M: f32 = 1000.0;
+
+/// The OpenGL projection (column-major, clip z in -1..1) of `cam` for a camera with glTF axes
+/// (x right, y up, looking down -z), principal point included: pixel `(u, v)` of the OpenCV
+/// camera maps to NDC `(2u/w - 1, 1 - 2v/h)`.
+pub fn opengl_projection(cam: &PinholeCamera, near: f32, far: f32) -> [f32; 16] {
+    let (w, h) = (cam.width as f32, cam.height.max(1) as f32);
+    let (a, b) = (-(far + near) / (far - near), -2.0 * far * near / (far - near));
+    [
+        2.0 * cam.fx / w, 0.0, 0.0, 0.0,
+        0.0, 2.0 * cam.fy / h, 0.0, 0.0,
+        1.0 - 2.0 * cam.cx / w, 2.0 * cam.cy / h - 1.0, a, -1.0,
+        0.0, 0.0, b, 0.0,
+    ]
 }
 
 /// Exports one asset as GLB in its own frame (the node has no transform; its pose in the scene
@@ -833,5 +859,24 @@ mod tests {
             let [a, b, c] = m.triangle(t);
             assert!((b - a).cross(c - a).dot(a + b + c) > 0.0);
         }
+    }
+
+    #[test]
+    fn camera_node_extras_carry_the_projection_with_the_principal_point() {
+        let cam = PinholeCamera::new(500.0, 510.0, 300.0, 250.0, 640, 480);
+        let glb = export_glb(&Scene { camera: Some(cam), assets: vec![textured_asset()] }).unwrap();
+        let doc = gltf::Gltf::from_slice(&glb).unwrap();
+        let node = doc.nodes().find(|n| n.name() == Some(CAMERA_NODE_NAME)).unwrap();
+        let extras: Value = serde_json::from_str(node.extras().as_ref().unwrap().get()).unwrap();
+        let m: Vec<f32> = serde_json::from_value(extras[EXTRAS_KEY]["projection_matrix"].clone()).unwrap();
+        let m = Mat4::from_cols_slice(&m);
+        // An OpenCV point seen at pixel (u, v) lands at NDC (2u/w - 1, 1 - 2v/h).
+        let p_cv = Vec3::new(0.2, -0.1, 2.0);
+        let px = cam.project(p_cv).unwrap();
+        let clip = m * crate::camera::gltf_from_opencv(p_cv).extend(1.0);
+        let ndc = clip.truncate() / clip.w;
+        assert!((ndc.x - (2.0 * px.x / 640.0 - 1.0)).abs() < 1e-5 && (ndc.y - (1.0 - 2.0 * px.y / 480.0)).abs() < 1e-5, "{ndc}");
+        assert!(ndc.z > -1.0 && ndc.z < 1.0);
+        assert_eq!(extras[EXTRAS_KEY]["intrinsics"]["cx"], 300.0);
     }
 }

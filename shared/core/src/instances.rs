@@ -67,6 +67,13 @@ pub struct InstanceConfig {
     /// of their common boundary (valid depth on both sides) is depth-continuous (jump below
     /// `depth_cut_rel`): colour edges inside one object (labels, rims) do not split it.
     pub merge_min_continuous_share: f32,
+    /// Without depth, brightness differences count this much against chroma differences in an
+    /// edge weight (shading changes across one object's faces; with depth: 1).
+    pub luma_weight_without_depth: f32,
+    /// A segment with almost no valid depth (under a tenth of its pixels: a sensor hole on a
+    /// dark or slanted face) cannot be told apart by depth: it joins the neighbour it shares the
+    /// longest boundary with when it has less than this share of that neighbour's area.
+    pub depthless_fragment_max_share: f32,
 }
 
 impl Default for InstanceConfig {
@@ -82,6 +89,8 @@ impl Default for InstanceConfig {
             colour_weight_with_depth: 0.5,
             unknown_depth_weight: 30.0,
             merge_min_continuous_share: 0.5,
+            luma_weight_without_depth: 0.5,
+            depthless_fragment_max_share: 0.25,
         }
     }
 }
@@ -191,7 +200,14 @@ impl EdgeCost<'_> {
     /// `None` when the edge crosses a depth discontinuity.
     fn weight(&self, a: usize, b: usize) -> Option<f32> {
         let (p, q) = (self.rgb[a], self.rgb[b]);
-        let colour = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+        // Split the difference into its brightness part (along grey) and its chroma part; the
+        // brightness part counts `luma_weight` times: the faces of one box differ in shading,
+        // two objects more often in hue.
+        let luma2 = (d[0] + d[1] + d[2]).powi(2) / 3.0;
+        let chroma2 = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] - luma2).max(0.0);
+        let wl = if self.depth.is_some() { 1.0 } else { self.config.luma_weight_without_depth };
+        let colour = (wl * wl * luma2 + chroma2).sqrt();
         match self.depth_step(a, b) {
             DepthStep::NoDepth => Some(colour),
             DepthStep::Unknown => Some(self.config.colour_weight_with_depth * colour + self.config.unknown_depth_weight),
@@ -364,6 +380,11 @@ pub fn extract_instances(saliency: &GrayF32Image, photo: &Rgba8Image, depth: Opt
         }
     }
 
+    // With depth: a small segment without depth joins the neighbour it touches most.
+    if let Some(d) = depth {
+        merge_depthless_fragments(&mut ds, &foreground, d, w, h, config.depthless_fragment_max_share);
+    }
+
     // Collect segments.
     let mut root_to_slot = std::collections::HashMap::new();
     let mut masks: Vec<Mask> = Vec::new();
@@ -392,6 +413,69 @@ pub fn extract_instances(saliency: &GrayF32Image, photo: &Rgba8Image, depth: Opt
     instances.sort_by_key(|(m, _)| Reverse(m.area()));
     let instances = instances.into_iter().enumerate().filter_map(|(k, (m, s))| Instance::new(k as u32 + 1, m, s)).collect();
     Ok(InstancesResult { instances, foreground })
+}
+
+/// Merges each segment with valid depth on under a tenth of its pixels into the neighbour with
+/// the longest common boundary, when its area is below `max_share` of that neighbour's.
+fn merge_depthless_fragments(ds: &mut DisjointSet, foreground: &Mask, depth: &GrayF32Image, w: usize, h: usize, max_share: f32) {
+    loop {
+        let mut valid: std::collections::HashMap<u32, (u32, u32)> = std::collections::HashMap::new();
+        let mut boundary: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+        for y in 0..h {
+            for x in 0..w {
+                let a = y * w + x;
+                if !foreground.data[a] {
+                    continue;
+                }
+                let ra = ds.find(a as u32);
+                let z = depth.data[a];
+                let e = valid.entry(ra).or_default();
+                e.1 += 1;
+                if z.is_finite() && z > 0.0 {
+                    e.0 += 1;
+                }
+                for (dx, dy) in [(1usize, 0usize), (0, 1)] {
+                    let (xx, yy) = (x + dx, y + dy);
+                    if xx >= w || yy >= h || !foreground.data[yy * w + xx] {
+                        continue;
+                    }
+                    let rb = ds.find((yy * w + xx) as u32);
+                    if ra != rb {
+                        *boundary.entry((ra, rb)).or_default() += 1;
+                        *boundary.entry((rb, ra)).or_default() += 1;
+                    }
+                }
+            }
+        }
+        let mut best: std::collections::HashMap<u32, (u32, u32)> = std::collections::HashMap::new();
+        for (&(a, b), &n) in &boundary {
+            let e = best.entry(a).or_insert((b, 0));
+            if n > e.1 || (n == e.1 && b < e.0) {
+                *e = (b, n);
+            }
+        }
+        let mut merged = false;
+        let mut order: Vec<u32> = valid.keys().copied().collect();
+        order.sort_unstable();
+        for a in order {
+            let (ok, total) = valid[&a];
+            if 10 * ok >= total {
+                continue;
+            }
+            let Some(&(b, _)) = best.get(&a) else { continue };
+            let (ra, rb) = (ds.find(a), ds.find(b));
+            if ra == rb {
+                continue;
+            }
+            if (ds.size[ra as usize] as f32) < max_share * ds.size[rb as usize] as f32 {
+                ds.union(ra, rb, 0.0);
+                merged = true;
+            }
+        }
+        if !merged {
+            break;
+        }
+    }
 }
 
 /// Adds an instance from a user-drawn box (box-prompted segmentation).

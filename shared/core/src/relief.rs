@@ -74,7 +74,7 @@ pub struct ReliefConfig {
 
 impl Default for ReliefConfig {
     fn default() -> Self {
-        Self { cell_px: 4, max_cells_across: 96, depth_to_width: 1.0, min_thickness_fraction: 0.1, fill_holes: false, texture_margin_px: 2, outlier_band: 1.0, centre: true }
+        Self { cell_px: 2, max_cells_across: 96, depth_to_width: 1.0, min_thickness_fraction: 0.1, fill_holes: false, texture_margin_px: 2, outlier_band: 1.0, centre: true }
     }
 }
 
