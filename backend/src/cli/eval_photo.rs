@@ -5,7 +5,8 @@
 //! (yaw -30, -15, +15, +30 degrees, pitch +15), and a contact sheet PNG per photo
 //! (`<report stem>-<photo stem>.png` beside the report, or in `--sheets DIR`): photo, input
 //! view, |difference|, asset ids (false colour), then the five orbits; empty pixels are magenta (in the orbits: inside the
-//! input-view region; outside it they are dark grey).
+//! input-view region; outside it they are dark grey). A one-row summary (photo, input view,
+//! orbits at -30 and +30 degrees) goes beside it as `...-summary.png`.
 
 use std::path::{Path, PathBuf};
 
@@ -146,6 +147,8 @@ pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
         let (mut result, images, scene_glb) = evaluate_photo(&input, glb.as_deref(), &options, &models, &sink)?;
         let sheet_path = sheets.join(format!("{report_stem}-{}.png", stem(path)));
         std::fs::write(&sheet_path, images.contact_sheet.to_png().map_err(anyhow::Error::msg)?).with_context(|| format!("writing {}", sheet_path.display()))?;
+        let summary_path = sheets.join(format!("{report_stem}-{}-summary.png", stem(path)));
+        std::fs::write(&summary_path, images.summary.to_png().map_err(anyhow::Error::msg)?).with_context(|| format!("writing {}", summary_path.display()))?;
         if args.keep_glb {
             if let Some(bytes) = scene_glb {
                 std::fs::write(sheets.join(format!("{report_stem}-{}.glb", stem(path))), bytes)?;

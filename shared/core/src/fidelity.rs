@@ -418,6 +418,9 @@ pub struct FidelityImages {
     pub orbits: Vec<Rgba8Image>,
     /// Photo, input view, |difference|, asset ids, then the orbits, 4 tiles of `tile_width` a row.
     pub contact_sheet: Rgba8Image,
+    /// One row: photo, input view and the two orbits at the largest yaws (-30 and +30 degrees by
+    /// default), tiles of 2/3 `tile_width`: what the scene looks like, for a page or a README.
+    pub summary: Rgba8Image,
 }
 
 /// Centre of the foreground seen in `render` (input view), else the point at the median
@@ -634,6 +637,10 @@ pub fn evaluate(photo: &Rgba8Image, scene: &Scene, instances: &[(u32, &Mask)], c
     let mut tiles = vec![photo.clone(), input.color.clone(), diff, ids_view];
     tiles.extend(orbit_images.iter().cloned());
     let contact = contact_sheet(&tiles, 4, config.tile_width);
+    let extreme = |sign: f32| config.orbits.iter().enumerate().filter(|(_, o)| o.pitch_deg == 0.0 && o.yaw_deg * sign > 0.0).max_by(|a, b| (a.1.yaw_deg * sign).total_cmp(&(b.1.yaw_deg * sign))).map(|(i, _)| i);
+    let mut row = vec![photo.clone(), input.color.clone()];
+    row.extend([extreme(-1.0), extreme(1.0)].into_iter().flatten().map(|i| orbit_images[i].clone()));
+    let summary = contact_sheet(&row, row.len(), config.tile_width * 2 / 3);
     let report = FidelityReport {
         width: camera.width,
         height: camera.height,
@@ -647,7 +654,7 @@ pub fn evaluate(photo: &Rgba8Image, scene: &Scene, instances: &[(u32, &Mask)], c
         orbit_centre: centre.to_array(),
         orbits,
     };
-    Ok((report, FidelityImages { input_view: input.color, orbits: orbit_images, contact_sheet: contact }))
+    Ok((report, FidelityImages { input_view: input.color, orbits: orbit_images, contact_sheet: contact, summary }))
 }
 
 /// IoU of `mesh` at `camera_from_object`, seen alone from `camera`, with `mask`.
