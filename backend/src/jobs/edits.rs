@@ -578,7 +578,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
                 return Err(EditError::Cancelled);
             }
             let amodal_mask = zeroscene_core::image2d::Mask { width: w, height: h, data: amodal };
-            let (pose, iou, kept) = scene_stages::gate_layout(&mesh, pose, &cam, &amodal_mask);
+            let (pose, iou, kept) = scene_stages::gate_layout(&mesh, pose, &cam, &amodal_mask, scene_stages::GateMode::UserRerun);
             idoc.layout_loss = Some(loss);
             idoc.input_view_iou = Some(iou);
             idoc.layout_pose_kept = Some(kept);

@@ -524,7 +524,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
             if cancelled {
                 return Err(PipelineError::Cancelled);
             }
-            let (pose, iou, kept) = scene_stages::gate_layout(m, pose, &camera, &c.amodal_mask);
+            let (pose, iou, kept) = scene_stages::gate_layout(m, pose, &camera, &c.amodal_mask, scene_stages::GateMode::Pipeline);
             instance_docs[i].layout_loss = Some(loss);
             instance_docs[i].input_view_iou = Some(iou);
             instance_docs[i].layout_pose_kept = Some(kept);

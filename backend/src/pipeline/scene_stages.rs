@@ -360,25 +360,44 @@ pub fn layout_object(
 /// Input-view fidelity gate of a layout (photo-fidelity invariant): the silhouette of the
 /// object alone from the input camera against its (amodal) mask, before and after. A relief
 /// mesh's own pose reproduces its mask by construction, so the layout's pose is kept only when
-/// its silhouette IoU is at least as good ([`FIDELITY_IOU_SLACK`]); a generated mesh has no
-/// pose of its own, so its layout pose is always kept and its IoU reported.
-pub fn gate_layout(mesh: &ObjectMesh, laid_out: Similarity, camera: &PinholeCamera, mask: &Mask) -> (Similarity, f32, bool) {
+/// its silhouette IoU is at least as good ([`FIDELITY_IOU_SLACK`]): the better of the two stays
+/// (a relief the user moved away and re-placed with the layout goes back when the layout brings
+/// it nearer its mask). A generated mesh has no pose of its own, so its layout pose is always
+/// kept and its IoU reported.
+///
+/// `mode` [`GateMode::UserRerun`] (a user re-running the layout of an object, whose current pose
+/// may be one they set by hand): the layout's pose is kept unless it would take a silhouette
+/// that meets [`MIN_INPUT_VIEW_IOU`] below it.
+pub fn gate_layout(mesh: &ObjectMesh, laid_out: Similarity, camera: &PinholeCamera, mask: &Mask, mode: GateMode) -> (Similarity, f32, bool) {
     let after = zeroscene_core::fidelity::silhouette_iou(&mesh.mesh, laid_out, camera, mask);
     if mesh.source != MeshSource::Relief {
         return (laid_out, after, true);
     }
     let before = zeroscene_core::fidelity::silhouette_iou(&mesh.mesh, mesh.camera_from_object, camera, mask);
-    if after + FIDELITY_IOU_SLACK >= before && after >= MIN_INPUT_VIEW_IOU {
+    let keep = match mode {
+        GateMode::Pipeline => after + FIDELITY_IOU_SLACK >= before,
+        GateMode::UserRerun => after + FIDELITY_IOU_SLACK >= before || before < MIN_INPUT_VIEW_IOU || after >= MIN_INPUT_VIEW_IOU,
+    };
+    if keep {
         (laid_out, after, true)
     } else {
         (mesh.camera_from_object, before, false)
     }
 }
 
+/// Which rule [`gate_layout`] applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GateMode {
+    /// The scene job: the relief's own pose is the construction pose; keep the better.
+    Pipeline,
+    /// A user's re-run of one object's layout from its current pose.
+    UserRerun,
+}
+
 /// IoU a pose may lose against the mask and still count as "not worse" (rasterisation noise).
 pub const FIDELITY_IOU_SLACK: f32 = 0.002;
-/// The photo-fidelity floor: no stage may leave an object whose silhouette from the input
-/// camera covers its mask with an IoU below this.
+/// The photo-fidelity floor that the pipeline's scenes are held to (tests, `eval-photo`): an
+/// object's silhouette from the input camera covers its mask with at least this IoU.
 pub const MIN_INPUT_VIEW_IOU: f32 = 0.9;
 
 /// `plane` moved by `pose` (a similarity of the camera frame).

@@ -149,3 +149,40 @@ fn expected_euler(mask: &Mask) -> i64 {
     let big_holes = holes.connected_components(false).areas.iter().filter(|&&a| a >= 64).count() as i64;
     2 - 2 * big_holes
 }
+
+#[test]
+fn texture_holds_only_object_colours_and_the_silhouette_is_the_mask() {
+    // A red disc on a blue background, with a ring of far background depth bleeding into the
+    // mask's edge: the mesh must take no blue texel, no sheet towards the far depth, and seen
+    // from the camera it must cover the mask.
+    let mask = disc(160, 120, 80.0, 60.0, 30.0);
+    let (w, h) = mask.size();
+    let cam = PinholeCamera::from_fov_y(60f32.to_radians(), w, h);
+    let mut photo = Rgba8Image::new(w, h, [0, 0, 255, 255]);
+    let mut depth = GrayF32Image::new(w, h, 0.0);
+    let inner = mask.erode(2);
+    for i in 0..mask.data.len() {
+        if mask.data[i] {
+            photo.pixels[i] = [220, 30, 30, 255];
+            depth.data[i] = if inner.data[i] { 1.0 } else { 3.0 };
+        }
+    }
+    let r = relief_mesh(&photo, &depth, &mask, &cam, &ReliefConfig::default()).unwrap();
+    let tex = r.mesh.material.base_color_texture.as_ref().unwrap();
+    assert!(tex.pixels.iter().all(|p| p[2] < 100), "a background texel reached the texture");
+    let c = r.camera_from_object.translation;
+    let z_max_front = r.mesh.positions.iter().take(r.mesh.positions.len() / 2).map(|p| p.z + c.z).fold(0.0f32, f32::max);
+    assert!(z_max_front < 1.2, "the front reaches the bled depth: {z_max_front}");
+    let iou = zeroscene_core::fidelity::silhouette_iou(&r.mesh, r.camera_from_object, &cam, &mask);
+    assert!(iou >= 0.95, "silhouette IoU {iou}");
+    // The back is the front mirrored left-right: UVs of back vertices are mirrored in u.
+    let n = r.mesh.positions.len() / 2;
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for k in 0..n {
+        let (f, b) = (r.mesh.uvs[k], r.mesh.uvs[n + k]);
+        assert!((f.y - b.y).abs() < 1e-6);
+        lo = lo.min(f.x + b.x);
+        hi = hi.max(f.x + b.x);
+    }
+    assert!(hi - lo < 1e-3, "front u + back u is constant (a mirror): {lo}..{hi}");
+}
