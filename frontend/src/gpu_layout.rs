@@ -4,7 +4,8 @@
 //! Inputs, as the server's layout stage builds them: targets are the scene's `points.ply` (OpenCV
 //! camera frame, metres) filtered by each asset's `label` (the per-point `instance` property)
 //! and cleaned by the same statistical outlier filter (16 neighbours, 2 standard deviations);
-//! model points are 2,048 area-weighted samples of the asset's mesh (`zeroscene_core::sampling`);
+//! model points are 2,048 area-weighted samples of the asset's mesh (`zeroscene_core::sampling`;
+//! from the current pose: of the part of the mesh that faces the camera, `camera_facing_part`);
 //! the camera of the 2D term is the scene's.
 //!
 //! Two starts: [`Start::Restarts`] is the paper's multi-start (the configured epochs from
@@ -218,8 +219,11 @@ pub fn build_targets(scene: &Scene, points: &ScenePoints, ids: &[String], config
         if target.len() < MIN_TARGET_POINTS {
             return Err(format!("{id}: only {} depth points in its instance, too few to optimise", target.len()));
         }
-        let samples = sample_surface(&asset.mesh, config.model_points, config.seed).map_err(|e| format!("{id}: sampling its mesh: {e}"))?;
         let pose0 = asset.camera_from_object;
+        // From the current pose, the model is the side of the mesh that faces the camera (what
+        // the depth target sees), as the server does for its relief meshes.
+        let facing = if start == Start::CurrentPose { zeroscene_core::sampling::camera_facing_part(&asset.mesh, &pose0) } else { None };
+        let samples = sample_surface(facing.as_ref().unwrap_or(&asset.mesh), config.model_points, config.seed).map_err(|e| format!("{id}: sampling its mesh: {e}"))?;
         let model = match start {
             Start::CurrentPose => PointSet::new(samples.points.iter().map(|&p| pose0.transform_point(p)).collect()),
             Start::Restarts => PointSet::new(samples.points),

@@ -2,7 +2,8 @@
 // downloaded file: GLTFLoader in a real headless Chromium (WebGL on SwiftShader; playwright-core
 // driving the system Chromium, three.js served from node_modules on 127.0.0.1), every material
 // replaced by an unlit MeshBasicMaterial with the same base colour, texture, vertex colours and
-// sidedness, the camera's projection taken from the `input_camera` node's
+// sidedness (textures sampled bilinearly without mipmaps, as the project's render does), the
+// camera's projection taken from the `input_camera` node's
 // `extras.zeroscene.projection_matrix` (glTF's own perspective camera has no principal point),
 // the canvas at the camera's image size, magenta where nothing is drawn.
 //
@@ -43,6 +44,13 @@ try {
     if (!o.isMesh) return;
     meshes += 1;
     const m = o.material;
+    // Bilinear, no mipmaps: the project's render samples the texture bilinearly too.
+    if (m.map) {
+      m.map.generateMipmaps = false;
+      m.map.minFilter = THREE.LinearFilter;
+      m.map.magFilter = THREE.LinearFilter;
+      m.map.needsUpdate = true;
+    }
     o.material = new THREE.MeshBasicMaterial({ color: m.color, map: m.map, vertexColors: m.vertexColors, side: m.side, transparent: false });
   });
   const renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });

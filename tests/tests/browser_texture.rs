@@ -81,6 +81,9 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     let mut args = ycbv_upload_args().unwrap_or_else(|e| panic!("{e}"));
     args.extend([
         "--prompt=red marble".to_owned(),
+        // The gelatin box (white and red): the largest object, the foam brick, is red all over
+        // (its relief texture holds only its own colours), so a red prompt could not show on it.
+        "--object=object-3".to_owned(),
         format!("--views={VIEWS}"),
         "--texture-size=512".to_owned(),
         format!("--view-image={}", picture.display()),

@@ -3,7 +3,8 @@
 //! YCB-Video frame's scene from `zeroscene generate`, rendered unlit by
 //! `tests/js/three_render.mjs` in headless Chromium (WebGL on SwiftShader) and by core's
 //! `fidelity::render_unlit`, must agree: both cover the image, and the colours match at
-//! >= 30 dB PSNR (texture filtering differs: three.js samples mipmaps).
+//! >= 30 dB PSNR (both sample textures bilinearly; the photo's sensor noise makes any
+//! half-pixel disagreement cost many dB, so this also checks the pixel-centre convention).
 //!
 //! Needs the `zeroscene` binary (`$ZEROSCENE_BIN`, default target/debug/zeroscene; `cargo xtask
 //! test` builds it), `npm ci --prefix tests/js` and Chromium.
@@ -50,6 +51,9 @@ fn three_js_render_of_the_glb_from_its_input_camera_matches_the_projects_render(
     let their_cover = theirs.pixels.iter().filter(|p| drawn(p)).count() as f32 / theirs.pixels.len() as f32;
     assert!(ours.coverage() >= 0.99 && their_cover >= 0.99, "coverage: ours {}, three.js {their_cover}", ours.coverage());
     let db = psnr(&ours.color, &theirs);
+    // Both pictures beside the GLB, for a person to look at when this fails.
+    std::fs::write(workspace_root().join("target/three-fidelity-core.png"), ours.color.to_png().unwrap()).ok();
+    std::fs::copy(&png, workspace_root().join("target/three-fidelity-three.png")).ok();
     eprintln!("three.js vs core unlit render of the YCB-Video scene: {db:.2} dB, coverage {their_cover:.4}");
     assert!(db >= 30.0, "three.js render differs from the project's: {db:.2} dB");
 }

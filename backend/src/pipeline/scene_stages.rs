@@ -334,9 +334,13 @@ pub fn layout_object(
     cancel: &AtomicBool,
 ) -> Result<(Similarity, f32, bool), StageError> {
     let err = |reason: String| StageError::Layout { object: object.to_owned(), reason };
-    let samples = sample_surface(&mesh.mesh, LAYOUT_MODEL_SAMPLES, config.seed).map_err(|e| err(e.to_string()))?;
     let mut cfg = config.clone();
     let relief = mesh.source == MeshSource::Relief;
+    // A relief mesh's target is the depth of its own front: the model is the part of the mesh
+    // that faces the camera (a closed mesh's back and walls have no depth to match, and pulled
+    // it into the front: the shrinking bias).
+    let facing = if relief { zeroscene_core::sampling::camera_facing_part(&mesh.mesh, &mesh.camera_from_object) } else { None };
+    let samples = sample_surface(facing.as_ref().unwrap_or(&mesh.mesh), LAYOUT_MODEL_SAMPLES, config.seed).map_err(|e| err(e.to_string()))?;
     // A relief mesh is already in place: its samples go in camera coordinates and the one epoch
     // starts from the identity (T = the asset's own frame, not the target centroid, which lies
     // on the visible front and would pull the closed mesh half its thickness towards the camera).

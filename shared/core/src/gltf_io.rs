@@ -684,15 +684,16 @@ pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
 pub const EXPORT_ZFAR_M: f32 = 1000.0;
 
 /// The OpenGL projection (column-major, clip z in -1..1) of `cam` for a camera with glTF axes
-/// (x right, y up, looking down -z), principal point included: pixel `(u, v)` of the OpenCV
-/// camera maps to NDC `(2u/w - 1, 1 - 2v/h)`.
+/// (x right, y up, looking down -z), principal point included. OpenCV puts pixel i's centre at
+/// u = i, OpenGL at window x = i + 0.5: pixel `(u, v)` maps to NDC `(2(u + 0.5)/w - 1,
+/// 1 - 2(v + 0.5)/h)`, so both sample the same ray for every pixel.
 pub fn opengl_projection(cam: &PinholeCamera, near: f32, far: f32) -> [f32; 16] {
     let (w, h) = (cam.width as f32, cam.height.max(1) as f32);
     let (a, b) = (-(far + near) / (far - near), -2.0 * far * near / (far - near));
     [
         2.0 * cam.fx / w, 0.0, 0.0, 0.0,
         0.0, 2.0 * cam.fy / h, 0.0, 0.0,
-        1.0 - 2.0 * cam.cx / w, 2.0 * cam.cy / h - 1.0, a, -1.0,
+        1.0 - 2.0 * (cam.cx + 0.5) / w, 2.0 * (cam.cy + 0.5) / h - 1.0, a, -1.0,
         0.0, 0.0, b, 0.0,
     ]
 }
@@ -870,12 +871,13 @@ mod tests {
         let extras: Value = serde_json::from_str(node.extras().as_ref().unwrap().get()).unwrap();
         let m: Vec<f32> = serde_json::from_value(extras[EXTRAS_KEY]["projection_matrix"].clone()).unwrap();
         let m = Mat4::from_cols_slice(&m);
-        // An OpenCV point seen at pixel (u, v) lands at NDC (2u/w - 1, 1 - 2v/h).
+        // An OpenCV point seen at pixel (u, v) lands at NDC (2(u + 0.5)/w - 1, 1 - 2(v + 0.5)/h):
+        // OpenGL's pixel centres are at half-integer window coordinates.
         let p_cv = Vec3::new(0.2, -0.1, 2.0);
         let px = cam.project(p_cv).unwrap();
         let clip = m * crate::camera::gltf_from_opencv(p_cv).extend(1.0);
         let ndc = clip.truncate() / clip.w;
-        assert!((ndc.x - (2.0 * px.x / 640.0 - 1.0)).abs() < 1e-5 && (ndc.y - (1.0 - 2.0 * px.y / 480.0)).abs() < 1e-5, "{ndc}");
+        assert!((ndc.x - (2.0 * (px.x + 0.5) / 640.0 - 1.0)).abs() < 1e-5 && (ndc.y - (1.0 - 2.0 * (px.y + 0.5) / 480.0)).abs() < 1e-5, "{ndc}");
         assert!(ndc.z > -1.0 && ndc.z < 1.0);
         assert_eq!(extras[EXTRAS_KEY]["intrinsics"]["cx"], 300.0);
     }

@@ -11,8 +11,8 @@
 //! 2. Front surface: one vertex per cell corner, back-projected at the mean of the adjacent
 //!    cells' depths (each cell's depth is the median of its valid depth pixels; invalid depth is
 //!    filled from the object's own neighbouring depth first).
-//! 3. Back surface: the front depth mirrored about a back plane at `median front depth +
-//!    thickness / 2`, where the thickness is the mask's width in metres times
+//! 3. Back surface: the front depth mirrored about a back plane at `nearest front depth (5th
+//!    percentile) + thickness / 2`, where the thickness is the mask's width in metres times
 //!    [`ReliefConfig::depth_to_width`] (objects are taken to be roughly as deep as wide), and at
 //!    least [`ReliefConfig::min_thickness_fraction`] of it behind the front. Back vertices lie on
 //!    the same camera rays as the front ones, so the silhouette seen from the input camera is the
@@ -201,7 +201,14 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
     let z_med = median(&mut sorted);
     let width_m = bbox.width() as f32 * z_med / camera.fx;
     let thickness = (width_m * config.depth_to_width).max(1e-4);
-    let z_mirror = z_med + 0.5 * thickness;
+    // The object's depth extent starts at its nearest visible point: mirror about half a
+    // thickness behind it (about the median front depth, an object whose visible surface recedes,
+    // like a box's top face, came out half that recession too deep).
+    let z_near = {
+        let k = sorted.len() / 20;
+        sorted[k.min(sorted.len() - 1)]
+    };
+    let z_mirror = z_near.max(z_med - 0.5 * thickness) + 0.5 * thickness;
     let min_gap = config.min_thickness_fraction * thickness;
 
     let tex_box = bbox.padded(config.texture_margin_px, photo.width, photo.height);

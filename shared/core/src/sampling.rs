@@ -57,6 +57,23 @@ pub fn sample_surface(mesh: &Mesh, count: usize, seed: u64) -> Result<PointSet, 
 
 /// A seeded random subset of `count` points without replacement (all points when the set is
 /// not larger than `count`). Normals follow their points.
+/// The triangles of `mesh` that face the camera (the origin of the camera frame) when posed by
+/// `camera_from_object`, as a mesh in the object's frame (positions and UVs kept, unused
+/// vertices kept too); `None` when no triangle faces it. No occlusion test: for a closed mesh this
+/// is the side a depth map can see, the model that matches a depth target of its visible
+/// surface (a relief mesh's front, built from that very depth).
+pub fn camera_facing_part(mesh: &Mesh, camera_from_object: &crate::pose::Similarity) -> Option<Mesh> {
+    let posed: Vec<Vec3> = mesh.positions.iter().map(|&p| camera_from_object.transform_point(p)).collect();
+    let mut indices = Vec::new();
+    for t in mesh.indices.chunks_exact(3) {
+        let [a, b, c] = [posed[t[0] as usize], posed[t[1] as usize], posed[t[2] as usize]];
+        if (b - a).cross(c - a).dot(-a) > 0.0 {
+            indices.extend_from_slice(t);
+        }
+    }
+    (!indices.is_empty()).then(|| Mesh { indices, ..mesh.clone() })
+}
+
 pub fn subsample(set: &PointSet, count: usize, seed: u64) -> PointSet {
     if set.len() <= count {
         return set.clone();
