@@ -225,6 +225,9 @@ pub fn build_targets(scene: &Scene, points: &ScenePoints, ids: &[String], config
         let facing = if start == Start::CurrentPose { zeroscene_core::sampling::camera_facing_part(&asset.mesh, &pose0) } else { None };
         let samples = sample_surface(facing.as_ref().unwrap_or(&asset.mesh), config.model_points, config.seed).map_err(|e| format!("{id}: sampling its mesh: {e}"))?;
         let model = match start {
+            // (The server also drops the samples that its mask shows hidden by other objects; the
+            // page has no mask of the pose the mesh was built in, and filtering at a moved pose
+            // would cut the model lopsided.)
             Start::CurrentPose => PointSet::new(samples.points.iter().map(|&p| pose0.transform_point(p)).collect()),
             Start::Restarts => PointSet::new(samples.points),
         };

@@ -76,8 +76,10 @@ try {
   const before = await getScene();
   const fg = (before.document?.scene?.assets ?? []).filter((a) => a.kind === "foreground" || a.kind === "Foreground" || String(a.id).startsWith("object-"));
   if (fg.length === 0) throw new Error("the server made no foreground asset");
-  result.object = fg[0].id;
-  result.serverPose = fg[0].camera_from_object;
+  // --object=ID picks the object (default: the first foreground asset).
+  const chosen = fg.find((a) => a.id === opt.object) ?? fg[0];
+  result.object = chosen.id;
+  result.serverPose = chosen.camera_from_object;
 
   // Select it, frame it, perturb it with the gizmo (a move along x).
   await page.click(`#outliner li[data-asset="${result.object}"] .asset-name`);

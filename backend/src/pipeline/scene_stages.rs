@@ -40,6 +40,8 @@ pub const OUTLIER_NEIGHBOURS: usize = 16;
 pub const OUTLIER_STD_RATIO: f32 = 2.0;
 /// Background points are taken outside the objects' mask dilated by this (pixels).
 pub const BACKGROUND_MARGIN_PX: u32 = 6;
+/// Fewest model samples kept by the visible-part filter of a relief's layout (else all are used).
+pub const MIN_SEEN_MODEL_POINTS: usize = 64;
 /// Surface samples of each object mesh given to the layout optimiser.
 pub const LAYOUT_MODEL_SAMPLES: usize = 4096;
 
@@ -349,7 +351,10 @@ pub fn layout_object(
         cfg.rotation_init = RotationInit::Identity;
         cfg.scale_init = ScaleInit::Fixed(1.0);
         cfg.translation_init = zeroscene_core::layout::TranslationInit::AssetFrame;
-        PointSet::new(samples.points.iter().map(|&p| mesh.camera_from_object.transform_point(p)).collect())
+        let posed: Vec<Vec3> = samples.points.iter().map(|&p| mesh.camera_from_object.transform_point(p)).collect();
+        // Only what the photo shows of it: completed (occluded) parts have no depth points.
+        let seen = zeroscene_core::sampling::projected_mask(target, camera, 1);
+        PointSet::new(zeroscene_core::sampling::points_seen_in_mask(&posed, camera, &seen, MIN_SEEN_MODEL_POINTS))
     } else {
         PointSet::new(samples.points)
     };
