@@ -2,10 +2,10 @@
 //! with the embedded defaults and a short layout schedule, must give a scene that, seen from
 //! the photo's camera, is the photo, and that stays whole from nearby views:
 //!
-//! - input view: PSNR >= 25 dB over the whole image (empty pixels count as errors), coverage
-//!   >= 0.99, every instance's silhouette IoU >= 0.9 with its mask and its centroid within 2 %
-//!   of the image diagonal;
-//! - orbits: empty pixels inside the input-view region <= 2 % at +-15 degrees, <= 8 % at +-30.
+//! - input view: PSNR of at least 25 dB over the whole image (empty pixels count as errors),
+//!   coverage of at least 0.99, every instance's silhouette IoU at least 0.9 with its mask and
+//!   its centroid within 2 % of the image diagonal;
+//! - orbits: empty pixels inside the input-view region at most 2 % at +-15 degrees, 8 % at +-30.
 //!
 //! Cases: the YCB-Video frame with its depth and intrinsics, the same frame RGB only, one LM-O
 //! image RGB only, and one of the shared ordinary photos (pottery.jpg, downscaled to 1024 px

@@ -2,9 +2,9 @@
 //! node's extras, principal point off centre), shows what the project's own render shows: the
 //! YCB-Video frame's scene from `zeroscene generate`, rendered unlit by
 //! `tests/js/three_render.mjs` in headless Chromium (WebGL on SwiftShader) and by core's
-//! `fidelity::render_unlit`, must agree: both cover the image, and the colours match at
-//! >= 30 dB PSNR (both sample textures bilinearly; the photo's sensor noise makes any
-//! half-pixel disagreement cost many dB, so this also checks the pixel-centre convention).
+//! `fidelity::render_unlit`, must agree: both cover the image, and the colours match at 30 dB
+//! PSNR or more (both sample textures bilinearly; the photo's sensor noise makes any half-pixel
+//! disagreement cost many dB, so this also checks the pixel-centre convention).
 //!
 //! Needs the `zeroscene` binary (`$ZEROSCENE_BIN`, default target/debug/zeroscene; `cargo xtask
 //! test` builds it), `npm ci --prefix tests/js` and Chromium.

@@ -78,6 +78,9 @@ pub struct EvalPhotoReport {
     pub photos: Vec<PhotoFidelity>,
 }
 
+/// A scene with its instance masks, its document and GLB (the last two when generated).
+type Generated = (zeroscene_core::scene::Scene, Vec<(u32, Mask)>, Option<pipeline::SceneDocument>, Option<Vec<u8>>);
+
 /// Generates (or loads) the scene of one photo and measures it.
 ///
 /// # Errors
@@ -87,7 +90,7 @@ pub fn evaluate_photo(input: &PipelineInput, glb: Option<&[u8]>, options: &Pipel
     let photo = input::decode_photo(&input.photo, &limits)?;
     let rgba = pipeline::scene_stages::to_rgba(&photo);
     let started = std::time::Instant::now();
-    let (scene, masks, doc, glb_out): (zeroscene_core::scene::Scene, Vec<(u32, Mask)>, Option<pipeline::SceneDocument>, Option<Vec<u8>>) = match glb {
+    let (scene, masks, doc, glb_out): Generated = match glb {
         Some(bytes) => (zeroscene_core::gltf_io::import_scene_glb(bytes).context("reading the scene GLB")?, Vec::new(), None, None),
         None => {
             let out = pipeline::run_with_options(input, options, models, &limits, sink, &CancelToken::default())?;

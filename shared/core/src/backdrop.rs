@@ -79,6 +79,9 @@ pub struct CoverOutput {
     pub cell_px: u32,
 }
 
+/// A curtain: (far surface label, near surface label, its two cell corners).
+type Curtain = (i32, i32, (usize, usize), (usize, usize));
+
 const BACKDROP: i32 = -1;
 const NONE: i32 = -2;
 
@@ -218,9 +221,9 @@ pub fn cover_background(
     if !bd.data.iter().any(|&z| z > 0.0) {
         // Nothing to diffuse from: the backdrop sits behind everything seen.
         let far = all.last().copied().unwrap_or(1.0) * 1.1;
-        for k in 0..n {
-            if label[k] == BACKDROP {
-                bd.data[k] = far;
+        for (d, &l) in bd.data.iter_mut().zip(&label) {
+            if l == BACKDROP {
+                *d = far;
             }
         }
     }
@@ -261,8 +264,7 @@ pub fn cover_background(
     // Curtains: where two neighbouring cells lie on different surfaces, a quad joins the two
     // surfaces along their common cell edge (e.g. a table's front edge down to the floor), so a
     // nearby view sees no gap between them. It belongs to the farther surface's mesh.
-    // (far label, near label, corner a, corner b)
-    let mut curtains: Vec<(i32, i32, (usize, usize), (usize, usize))> = Vec::new();
+    let mut curtains: Vec<Curtain> = Vec::new();
     for cj in 0..gh {
         for ci in 0..gw {
             let k = cj * gw + ci;
