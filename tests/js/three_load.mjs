@@ -6,14 +6,10 @@
 // Exit status: 0 when the loader parsed the file and every mesh has geometry, 1 otherwise,
 // 2 on usage / browser failure.
 // Usage: node tests/js/three_load.mjs FILE.glb     (env CHROMIUM overrides /usr/bin/chromium)
-import { createServer } from 'node:http';
 import { readFile } from 'node:fs/promises';
-import path from 'node:path';
-import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
+import { serveThreePage } from './three_server.mjs';
 
-const HERE = path.dirname(fileURLToPath(import.meta.url));
-const THREE_ROOT = path.join(HERE, 'node_modules', 'three');
 const TIMEOUT_MS = 60_000;
 
 const PAGE = `<!doctype html>
@@ -69,29 +65,6 @@ try {
 }
 </script></body></html>`;
 
-function serve(glb) {
-  const server = createServer(async (req, res) => {
-    const url = new URL(req.url, 'http://127.0.0.1');
-    try {
-      if (url.pathname === '/' || url.pathname === '/index.html') {
-        res.writeHead(200, { 'content-type': 'text/html' }).end(PAGE);
-      } else if (url.pathname === '/favicon.ico') {
-        res.writeHead(204).end();
-      } else if (url.pathname === '/model.glb') {
-        res.writeHead(200, { 'content-type': 'model/gltf-binary' }).end(glb);
-      } else if (url.pathname.startsWith('/three/')) {
-        const file = path.resolve(THREE_ROOT, '.' + decodeURIComponent(url.pathname.slice('/three'.length)));
-        if (!file.startsWith(THREE_ROOT + path.sep) || !file.endsWith('.js')) throw new Error('outside three');
-        res.writeHead(200, { 'content-type': 'text/javascript' }).end(await readFile(file));
-      } else {
-        res.writeHead(404).end();
-      }
-    } catch {
-      res.writeHead(404).end();
-    }
-  });
-  return new Promise((resolve) => server.listen(0, '127.0.0.1', () => resolve(server)));
-}
 
 async function main() {
   const file = process.argv[2];
@@ -100,7 +73,7 @@ async function main() {
     return 2;
   }
   const glb = await readFile(file);
-  const server = await serve(glb);
+  const server = await serveThreePage(PAGE, glb);
   // playwright-core gives the browser its own temporary profile (--user-data-dir) and removes it.
   let browser;
   try {

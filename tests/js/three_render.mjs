@@ -11,14 +11,10 @@
 //
 // Prints one JSON line {ok, width, height, meshes, error?}; exit 0 on success, 1 on a page
 // error, 2 on usage / browser failure.
-import { createServer } from 'node:http';
 import { readFile, writeFile } from 'node:fs/promises';
-import path from 'node:path';
-import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
+import { serveThreePage } from './three_server.mjs';
 
-const HERE = path.dirname(fileURLToPath(import.meta.url));
-const THREE_ROOT = path.join(HERE, 'node_modules', 'three');
 const TIMEOUT_MS = 90_000;
 
 const PAGE = `<!doctype html>
@@ -67,29 +63,6 @@ try {
 }
 </script></body></html>`;
 
-function serve(glb) {
-  const server = createServer(async (req, res) => {
-    const url = new URL(req.url, 'http://127.0.0.1');
-    try {
-      if (url.pathname === '/' || url.pathname === '/index.html') {
-        res.writeHead(200, { 'content-type': 'text/html' }).end(PAGE);
-      } else if (url.pathname === '/favicon.ico') {
-        res.writeHead(204).end();
-      } else if (url.pathname === '/model.glb') {
-        res.writeHead(200, { 'content-type': 'model/gltf-binary' }).end(glb);
-      } else if (url.pathname.startsWith('/three/')) {
-        const file = path.resolve(THREE_ROOT, '.' + decodeURIComponent(url.pathname.slice('/three'.length)));
-        if (!file.startsWith(THREE_ROOT + path.sep) || !file.endsWith('.js')) throw new Error('outside three');
-        res.writeHead(200, { 'content-type': 'text/javascript' }).end(await readFile(file));
-      } else {
-        res.writeHead(404).end();
-      }
-    } catch {
-      res.writeHead(404).end();
-    }
-  });
-  return new Promise((resolve) => server.listen(0, '127.0.0.1', () => resolve(server)));
-}
 
 async function main() {
   const [file, out] = process.argv.slice(2);
@@ -97,7 +70,7 @@ async function main() {
     console.error('usage: node three_render.mjs FILE.glb OUT.png');
     return 2;
   }
-  const server = await serve(await readFile(file));
+  const server = await serveThreePage(PAGE, await readFile(file));
   let browser;
   try {
     browser = await chromium.launch({

@@ -81,6 +81,10 @@ fn linear_to_srgb(c: f32) -> f32 {
     if c <= 0.003_130_8 { c * 12.92 } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 }
 }
 
+fn rgb_opaque([r, g, b]: [u8; 3]) -> [u8; 4] {
+    [r, g, b, 255]
+}
+
 /// Vertex attributes carried through clipping: uv, linear colour.
 #[derive(Debug, Clone, Copy)]
 struct ClipVertex {
@@ -190,7 +194,7 @@ pub fn render_unlit(camera: &PinholeCamera, view_from_camera: &Similarity, items
     let pixels = color
         .iter()
         .zip(&ids)
-        .map(|(c, &id)| if id == 0 { empty } else { [0, 1, 2].map(|k| (linear_to_srgb(c[k]) * 255.0).round() as u8).into_iter().chain([255]).collect::<Vec<u8>>().try_into().unwrap_or(empty) })
+        .map(|(c, &id)| if id == 0 { empty } else { rgb_opaque([0, 1, 2].map(|k| (linear_to_srgb(c[k]) * 255.0).round() as u8)) })
         .collect();
     let depth = zbuf.into_iter().map(|z| if z.is_finite() { z } else { 0.0 }).collect();
     UnlitRender { color: Rgba8Image { width: camera.width, height: camera.height, pixels }, ids, depth }
@@ -275,7 +279,7 @@ fn with_worst_fill(render: &UnlitRender, photo: &Rgba8Image) -> Rgba8Image {
         .iter()
         .zip(&render.ids)
         .zip(&photo.pixels)
-        .map(|((&c, &id), p)| if id != 0 { c } else { [0, 1, 2].map(|k| if p[k] >= 128 { 0 } else { 255 }).into_iter().chain([255]).collect::<Vec<u8>>().try_into().unwrap_or(c) })
+        .map(|((&c, &id), p)| if id != 0 { c } else { rgb_opaque([0, 1, 2].map(|k| if p[k] >= 128 { 0 } else { 255 })) })
         .collect();
     Rgba8Image { width: photo.width, height: photo.height, pixels }
 }
