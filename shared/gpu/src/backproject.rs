@@ -380,6 +380,37 @@ impl zeroscene_core::texturing::Backprojector for GpuTexturingBackprojector<'_> 
     }
 }
 
+/// The texturing pipeline's condition maps G ([`zeroscene_core::texturing::ConditionRenderer`])
+/// rendered on the GPU (native: it blocks on the read-back): what the generator of a texture
+/// edit is conditioned on when the server has a GPU. Each call uploads the mesh and renders one
+/// view.
+#[cfg(not(target_arch = "wasm32"))]
+#[derive(Debug)]
+pub struct GpuTexturingConditions<'a> {
+    pub device: &'a wgpu::Device,
+    pub queue: &'a wgpu::Queue,
+    conditions: crate::condition::ConditionRenderer,
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl<'a> GpuTexturingConditions<'a> {
+    pub fn new(device: &'a wgpu::Device, queue: &'a wgpu::Queue) -> Self {
+        Self { device, queue, conditions: crate::condition::ConditionRenderer::new(device) }
+    }
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl zeroscene_core::texturing::ConditionRenderer for GpuTexturingConditions<'_> {
+    fn render(&self, mesh: &zeroscene_core::mesh::Mesh, view: &View, config: &zeroscene_core::backproject::ConditionConfig) -> Result<zeroscene_core::backproject::ConditionMaps, zeroscene_core::backproject::BackprojectError> {
+        use zeroscene_core::backproject::BackprojectError;
+        let device_error = |e: GpuTextureError| BackprojectError::Device(e.to_string());
+        let gpu_mesh = GpuMesh::new(self.device, mesh).map_err(device_error)?;
+        let targets = self.conditions.render(self.device, self.queue, &gpu_mesh, std::slice::from_ref(view), config).map_err(device_error)?;
+        let mut maps = pollster::block_on(targets.read_maps(self.device, self.queue)).map_err(device_error)?;
+        maps.pop().ok_or_else(|| BackprojectError::Device("the GPU returned no condition maps".to_owned()))
+    }
+}
+
 #[cfg(all(test, not(target_arch = "wasm32")))]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
