@@ -790,18 +790,9 @@ pub fn place_background_planes(
 ) -> Result<Vec<PlanePlacement>, PlanesError> {
     let mut out = Vec::with_capacity(result.planes.len());
     for (k, plane) in result.planes.iter_mut().enumerate() {
-        let target: Vec<Vec3> = plane.inliers.iter().filter_map(|&i| scene_points.get(i).copied()).filter(|p| p.is_finite()).collect();
-        if target.len() < 3 {
-            return Err(PlanesError::TooFewPoints { needed: 3, got: target.len() });
-        }
-        let model = crate::sampling::sample_surface(&plane.mesh, config.model_points, config.seed.wrapping_add(k as u64))
-            .map_err(|e| PlanesError::Layout(e.to_string()))?;
-        // The model frame is the mesh's, which is the camera frame after the current pose.
-        let model = crate::pointcloud::PointSet::new(model.points.iter().map(|&p| plane.camera_from_object.transform_point(p)).collect());
-        let problem = LayoutProblem { model: &model, target: &target, camera: *camera, occlusion: None };
-        let (start, _) = crate::layout::initial_params(&problem, config).map_err(|e| PlanesError::Layout(e.to_string()))?;
-        let use_2d = config.iterations_per_epoch > config.start_2d_iteration;
-        let loss_before = crate::layout::loss_and_gradient(&problem, config, Quat::IDENTITY, &start, use_2d).map_err(|e| PlanesError::Layout(e.to_string()))?.0.loss;
+        let setup = plane_placement_problem(plane, k, scene_points, config)?;
+        let problem = LayoutProblem { model: &setup.model, target: &setup.target, camera: *camera, occlusion: None };
+        let loss_before = setup.loss_before(camera, config)?;
         let mut report = |p: crate::layout::Progress| {
             if let Some(f) = progress.as_deref_mut() {
                 f(k, p);
@@ -809,20 +800,56 @@ pub fn place_background_planes(
         };
         let ctl = crate::layout::LayoutControl { progress: Some(&mut report), cancel };
         let r = optimize_layout(&problem, config, ctl).map_err(|e| PlanesError::Layout(e.to_string()))?;
-        let moved = r.loss < loss_before;
-        if moved {
-            plane.camera_from_object = r.camera_from_object.compose(&plane.camera_from_object);
-        }
-        out.push(PlanePlacement {
-            loss_before,
-            loss_after: r.loss,
-            moved,
-            scale: r.camera_from_object.scale,
-            translation_m: r.camera_from_object.translation.length(),
-            iterations: r.total_iterations(),
-        });
+        out.push(apply_plane_placement(plane, &r, loss_before));
     }
     Ok(out)
+}
+
+/// The layout problem of one background plane in [`place_background_planes`]: the plane's mesh
+/// samples at its current pose (camera frame) and its inlier points. A GPU optimiser runs the
+/// same problems in one batch and applies its results with [`apply_plane_placement`].
+#[derive(Debug, Clone)]
+pub struct PlanePlacementProblem {
+    pub model: crate::pointcloud::PointSet,
+    pub target: Vec<Vec3>,
+}
+
+impl PlanePlacementProblem {
+    /// The layout loss at the start (the identity of [`background_layout_config`]'s asset frame).
+    ///
+    /// # Errors
+    /// [`PlanesError::Layout`] when the loss cannot be evaluated.
+    pub fn loss_before(&self, camera: &PinholeCamera, config: &LayoutConfig) -> Result<f32, PlanesError> {
+        let problem = LayoutProblem { model: &self.model, target: &self.target, camera: *camera, occlusion: None };
+        let (start, _) = crate::layout::initial_params(&problem, config).map_err(|e| PlanesError::Layout(e.to_string()))?;
+        let use_2d = config.iterations_per_epoch > config.start_2d_iteration;
+        Ok(crate::layout::loss_and_gradient(&problem, config, Quat::IDENTITY, &start, use_2d).map_err(|e| PlanesError::Layout(e.to_string()))?.0.loss)
+    }
+}
+
+/// The problem of plane `k` (its index seeds the sampling).
+///
+/// # Errors
+/// [`PlanesError::TooFewPoints`] under 3 finite inliers, [`PlanesError::Layout`] when the mesh
+/// cannot be sampled.
+pub fn plane_placement_problem(plane: &BackgroundPlane, k: usize, scene_points: &[Vec3], config: &LayoutConfig) -> Result<PlanePlacementProblem, PlanesError> {
+    let target: Vec<Vec3> = plane.inliers.iter().filter_map(|&i| scene_points.get(i).copied()).filter(|p| p.is_finite()).collect();
+    if target.len() < 3 {
+        return Err(PlanesError::TooFewPoints { needed: 3, got: target.len() });
+    }
+    let model = crate::sampling::sample_surface(&plane.mesh, config.model_points, config.seed.wrapping_add(k as u64)).map_err(|e| PlanesError::Layout(e.to_string()))?;
+    // The model frame is the mesh's, which is the camera frame after the current pose.
+    let model = crate::pointcloud::PointSet::new(model.points.iter().map(|&p| plane.camera_from_object.transform_point(p)).collect());
+    Ok(PlanePlacementProblem { model, target })
+}
+
+/// Keeps an optimised plane pose when it lowers the loss (see [`place_background_planes`]).
+pub fn apply_plane_placement(plane: &mut BackgroundPlane, r: &crate::layout::LayoutResult, loss_before: f32) -> PlanePlacement {
+    let moved = r.loss < loss_before;
+    if moved {
+        plane.camera_from_object = r.camera_from_object.compose(&plane.camera_from_object);
+    }
+    PlanePlacement { loss_before, loss_after: r.loss, moved, scale: r.camera_from_object.scale, translation_m: r.camera_from_object.translation.length(), iterations: r.total_iterations() }
 }
 
 #[cfg(test)]
