@@ -66,6 +66,7 @@ async fn main() -> anyhow::Result<()> {
         // The load test measures the server, not the layout: a short schedule.
         layout_epochs: Some(1),
         layout_iterations: Some(50),
+        device: "auto".to_owned(),
     };
     // The default models read ISNet from the workspace's data dir; `--embedded 1` uses the
     // embedded defaults only (no ONNX Runtime in the process).

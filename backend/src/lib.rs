@@ -9,12 +9,14 @@
 //! - [`models`][]: model roles as traits with ONNX, HTTP and embedded implementations.
 //! - [`export`][]: the scene GLB.
 //! - [`cli`][]: subcommands.
+//! - [`compute`][]: `--device auto|cpu|gpu` and the GPU adapter policy.
 //!
 //! Invariant: CPU-heavy work (decoding, inference, pipeline stages) never runs on the async
 //! runtime's threads: it runs on the job workers or in `spawn_blocking`.
 
 pub mod api;
 pub mod cli;
+pub mod compute;
 pub mod error;
 pub mod export;
 pub mod input;

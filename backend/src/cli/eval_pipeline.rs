@@ -198,6 +198,7 @@ pub fn run(args: EvalPipelineArgs) -> anyhow::Result<()> {
         layout_epochs: args.layout_epochs,
         layout_iterations: args.layout_iterations,
         meshes: Vec::new(),
+        device: "cpu".to_owned(),
         data_dir: None,
         models: None,
     };

@@ -10,9 +10,10 @@ use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progres
 /// The pipeline options given by the command line.
 ///
 /// # Errors
-/// A malformed `--mesh` or an unreadable mesh file.
+/// A malformed `--mesh` or `--device`, an unreadable mesh file, `--device gpu` without an adapter.
 pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions> {
     let mut options = PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations);
+    options.gpu = crate::compute::ComputeDevice::parse(&args.device)?.open("zeroscene generate")?;
     for m in &args.meshes {
         let (id, path) = m.split_once('=').with_context(|| format!("--mesh `{m}`: expected ID=PATH"))?;
         let id: u32 = id.trim().parse().with_context(|| format!("--mesh `{m}`: ID must be an instance number"))?;
@@ -50,6 +51,11 @@ pub struct GenerateArgs {
     /// Repeatable.
     #[arg(long = "mesh", value_name = "ID=PATH")]
     pub meshes: Vec<String>,
+    /// Where the GPU kernels run (layout, background placement): `auto` (a hardware GPU if the
+    /// machine has one, never a software adapter), `cpu`, or `gpu` (the adapter wgpu picks,
+    /// lavapipe included).
+    #[arg(long, default_value = "auto")]
+    pub device: String,
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
     #[arg(long)]

@@ -5,7 +5,7 @@
 //! ```text
 //! zeroscene layout --image RGB.png --depth DEPTH.png --depth-scale METERS_PER_UNIT \
 //!   --intrinsics fx,fy,cx,cy --labels LABELS.png --asset VALUE=PATH [--asset ...] \
-//!   --out RESULT.json [--glb SCENE.glb] [--device cpu|gpu] [--config layout.toml] \
+//!   --out RESULT.json [--glb SCENE.glb] [--device cpu|gpu|auto] [--config layout.toml] \
 //!   [--epochs N] [--iterations N] [--visibility-aware]
 //! ```
 //!
@@ -62,8 +62,9 @@ pub struct LayoutArgs {
     /// Also write the posed assets as one GLB (scene frame = input camera in glTF axes).
     #[arg(long)]
     pub glb: Option<PathBuf>,
-    /// Compute device: `cpu` (the reference, one object after the other) or `gpu` (all objects
-    /// and restarts in one batch on the wgpu adapter found, e.g. lavapipe).
+    /// Compute device: `cpu` (the reference, one object after the other), `gpu` (all objects
+    /// and restarts in one batch on the wgpu adapter found, e.g. lavapipe) or `auto` (a
+    /// hardware GPU if there is one, else the CPU).
     #[arg(long, default_value = "cpu")]
     pub device: String,
     /// Config file (TOML, or JSON when it ends in .json) with `[layout]` and `[backproject]`.
@@ -197,26 +198,8 @@ fn default_device() -> String {
     "cpu".to_owned()
 }
 
-/// Where the layout runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Device {
-    Cpu,
-    Gpu,
-}
-
-impl Device {
-    /// Parses `--device`.
-    ///
-    /// # Errors
-    /// Anything but `cpu` or `gpu`.
-    pub fn parse(s: &str) -> anyhow::Result<Self> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "cpu" => Ok(Self::Cpu),
-            "gpu" => Ok(Self::Gpu),
-            _ => bail!("--device {s:?}: expected \"cpu\" or \"gpu\""),
-        }
-    }
-}
+/// Where the layout runs (`--device`, shared with `serve` and `generate`).
+pub use crate::compute::ComputeDevice as Device;
 
 /// Parses `fx,fy,cx,cy`.
 ///
@@ -331,13 +314,13 @@ fn asset_target(frame: &FrameInput, asset: &ModelAsset, cfg: &LayoutFileConfig) 
     Ok((mask, target))
 }
 
-/// Runs the layout of every asset of the frame as one batch on the GPU (`--device gpu`); also
-/// returns the adapter's description.
+/// Runs the layout of every asset of the frame as one batch on `gpu` (`--device gpu`, or
+/// `auto` on a machine with a hardware GPU); also returns the adapter's description.
 ///
 /// # Errors
-/// No adapter or device, the visibility-aware option (CPU only), labels without pixels/depth,
+/// The visibility-aware option (CPU only), labels without pixels/depth,
 /// optimiser or read-back errors.
-pub fn run_frame_gpu(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> anyhow::Result<(Vec<ObjectOutcome>, String)> {
+pub fn run_frame_gpu(frame: &FrameInput, cfg: &LayoutFileConfig, gpu: &zeroscene_gpu::context::GpuContext, quiet: bool) -> anyhow::Result<(Vec<ObjectOutcome>, String)> {
     use zeroscene_gpu::layout::{optimize_layouts_gpu, GpuLayoutOptions};
     if cfg.layout.visibility.enabled {
         bail!("--device gpu: the visibility-aware layout (--visibility-aware / visibility.enabled) runs on the CPU only; use --device cpu");
@@ -345,8 +328,6 @@ pub fn run_frame_gpu(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) ->
     if cfg.layout.early_stopping.enabled {
         bail!("--device gpu: early stopping (early_stopping.enabled) runs on the CPU only; use --device cpu");
     }
-    let gpu = pollster::block_on(zeroscene_gpu::context::GpuContext::new_headless())
-        .context("--device gpu: no usable GPU adapter (on a machine without a GPU install Mesa's lavapipe: apt-get install mesa-vulkan-drivers libvulkan1; or use --device cpu)")?;
     let adapter = gpu.adapter_summary();
     if !quiet {
         eprintln!("[layout] GPU adapter: {adapter}");
@@ -492,13 +473,13 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<()> {
         cfg.layout.epochs,
         cfg.layout.iterations_per_epoch,
         cfg.layout.visibility.enabled,
-        if device == Device::Gpu { "gpu" } else { "cpu" }
+        device.name()
     );
     let frame = FrameInput { camera, depth, labels, assets };
-    let (outcomes, adapter) = match device {
-        Device::Cpu => (run_frame(&frame, &cfg, false)?, None),
-        Device::Gpu => {
-            let (o, a) = run_frame_gpu(&frame, &cfg, false)?;
+    let (outcomes, adapter) = match device.open("[layout]")? {
+        None => (run_frame(&frame, &cfg, false)?, None),
+        Some(gpu) => {
+            let (o, a) = run_frame_gpu(&frame, &cfg, &gpu, false)?;
             (o, Some(a))
         }
     };

@@ -26,7 +26,7 @@ use zeroscene_core::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind};
 use zeroscene_core::texturing::{
-    texture_mesh_given, Backprojector, CpuBackprojector, CpuConditionRenderer, GeneratorError, ImageStage, GivenView, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
+    texture_mesh_given, Backprojector, ConditionRenderer, CpuBackprojector, CpuConditionRenderer, GeneratorError, ImageStage, GivenView, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
     TexturingStages, ViewGenerator, ViewRequest,
 };
 use zeroscene_core::uv_atlas::{has_usable_uvs, unwrap_uvs, UvAtlasConfig};
@@ -72,8 +72,8 @@ pub struct TextureArgs {
     /// 0..views, 0 = front; PNG or JPEG, centre-cropped to the view and resized). Repeatable.
     #[arg(long = "view-image", value_name = "INDEX=PATH")]
     pub view_image: Vec<String>,
-    /// Back-projection device: `cpu` (the reference) or `gpu` (zeroscene-gpu's kernels on
-    /// whatever adapter wgpu finds; lavapipe without a GPU).
+    /// Back-projection device: `cpu` (the reference), `gpu` (zeroscene-gpu's kernels on
+    /// whatever adapter wgpu finds; lavapipe without a GPU) or `auto` (a hardware GPU if any).
     #[arg(long, default_value = "cpu")]
     pub device: String,
     #[arg(long)]
@@ -225,7 +225,14 @@ pub fn texture_with_models_observed(
     backprojector: &dyn Backprojector,
     observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
 ) -> Result<TexturingResult, TexturingError> {
-    texture_with_models_given(mesh, prompt, models, config, backprojector, &[], observe)
+    texture_with_models_given(mesh, prompt, models, config, &TexturingKernels { backprojector, renderer: &CpuConditionRenderer }, &[], observe)
+}
+
+/// Where the condition maps and the back-projection of a texturing run: the CPU references or
+/// zeroscene-gpu's kernels (`--device`).
+pub struct TexturingKernels<'a> {
+    pub backprojector: &'a dyn Backprojector,
+    pub renderer: &'a dyn ConditionRenderer,
 }
 
 /// [`texture_with_models_observed`] with the user's pictures of some views
@@ -238,7 +245,7 @@ pub fn texture_with_models_given(
     prompt: &str,
     models: &crate::models::Models,
     config: &TexturingConfig,
-    backprojector: &dyn Backprojector,
+    kernels: &TexturingKernels<'_>,
     given: &[GivenView],
     observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
 ) -> Result<TexturingResult, TexturingError> {
@@ -251,11 +258,11 @@ pub fn texture_with_models_given(
     let sr = SuperResolutionStage(models.super_resolution.clone());
     let stages = TexturingStages {
         generator,
-        renderer: &CpuConditionRenderer,
+        renderer: kernels.renderer,
         delight: if embedded { None } else { Some(&delight) },
         super_resolve: Some(&sr),
     };
-    texture_mesh_given(mesh, prompt, &stages, backprojector, config, given, observe)
+    texture_mesh_given(mesh, prompt, &stages, kernels.backprojector, config, given, observe)
 }
 
 /// Parses and loads the `--view-image INDEX=PATH` arguments (index checked against `views`).
@@ -303,20 +310,19 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     let config = config_from_args(&args)?;
     let given = load_view_images(&args.view_image, config.views.directions.len())?;
     let (mut mesh, unwrapped) = load_mesh_for_texturing(&args.mesh, args.scale, args.texture_size)?;
-    let gpu = match args.device.trim().to_ascii_lowercase().as_str() {
-        "cpu" => None,
-        "gpu" => Some(pollster::block_on(zeroscene_gpu::context::GpuContext::new_headless()).context(
-            "--device gpu: no usable GPU adapter (on a machine without a GPU install Mesa's lavapipe: apt-get install mesa-vulkan-drivers libvulkan1; or use --device cpu)",
-        )?),
-        other => anyhow::bail!("--device must be cpu or gpu, not {other:?}"),
-    };
+    let gpu = crate::compute::ComputeDevice::parse(&args.device)?.open("zeroscene texture")?;
     let gpu_bp = gpu.as_ref().map(|g| zeroscene_gpu::backproject::GpuTexturingBackprojector::new(&g.device, &g.queue, config.condition, g.adapter_summary()));
     let backprojector: &dyn Backprojector = match &gpu_bp {
         Some(b) => b,
         None => &CpuBackprojector,
     };
     let started = std::time::Instant::now();
-    let result = texture_with_models_given(&mesh, &args.prompt, &models, &config, backprojector, &given, &mut |_| true)?;
+    let gpu_maps = gpu.as_ref().map(|g| zeroscene_gpu::backproject::GpuTexturingConditions::new(&g.device, &g.queue));
+    let renderer: &dyn ConditionRenderer = match &gpu_maps {
+        Some(r) => r,
+        None => &CpuConditionRenderer,
+    };
+    let result = texture_with_models_given(&mesh, &args.prompt, &models, &config, &TexturingKernels { backprojector, renderer }, &given, &mut |_| true)?;
     let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
     let material = ProceduralMaterial::from_prompt(&args.prompt, size);
     apply_textured_material(&mut mesh, &args.prompt, &result);

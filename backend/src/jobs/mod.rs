@@ -800,7 +800,7 @@ impl Jobs {
             };
             progress(EditProgress { stage: e.stage, fraction: e.fraction, message: e.message, implementation: e.implementation, file });
         };
-        let out = run_texture_edit(&self.0.models, asset, &params, token, &mut on_event).map_err(|e| match e {
+        let out = run_texture_edit(&self.0.models, asset, &params, token, self.0.config.pipeline.gpu.as_deref(), &mut on_event).map_err(|e| match e {
             PipelineError::Cancelled => EditError::Cancelled,
             other => EditError::Texture(other.to_string()),
         })?;

@@ -6,6 +6,7 @@
 //! [`CancelToken`] between steps. Stages whose implementation does not exist in this build are
 //! not faked: they appear in the scene document with status `not_available` and a reason.
 
+pub mod gpu_stages;
 pub mod photo_meta;
 pub mod pointcloud;
 pub mod scene_stages;
@@ -312,6 +313,10 @@ pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &
 #[derive(Debug, Clone, Default)]
 pub struct PipelineOptions {
     pub scene: scene_stages::SceneOptions,
+    /// The GPU of `--device` ([`crate::compute`]): the layout and the background planes' placement
+    /// run there in batches ([`gpu_stages`]), texture edits' condition maps and back-projection
+    /// too. `None`: the CPU references.
+    pub gpu: Option<Arc<zeroscene_gpu::context::GpuContext>>,
 }
 
 impl PipelineOptions {
@@ -501,29 +506,69 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     let mut assets: Vec<Asset> = Vec::new();
     let lc = &options.scene.layout;
     // A relief mesh runs one epoch from its own pose; a generated mesh the configured restarts.
-    let layout_impl = format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
+    let mut layout_impl = format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
     let n_inst = instances.len();
+    let targets: Vec<Vec<zeroscene_core::glam::Vec3>> = instances.iter().zip(&meshes).map(|(inst, m)| if m.is_some() { scene_stages::instance_points(&inst.mask, &depth_f, &camera) } else { Vec::new() }).collect();
+    // With a GPU, every object in one batch per layout config; `gpu_poses[i]` is instance i's
+    // (pose, loss). A config the GPU cannot run falls back to the CPU loop below.
+    let mut gpu_poses: Vec<Option<(zeroscene_core::pose::Similarity, f32)>> = vec![None; n_inst];
+    if let Some(gpu) = &options.gpu {
+        let laid: Vec<usize> = (0..n_inst).filter(|&i| meshes[i].is_some() && targets[i].len() >= 8).collect();
+        let items: Vec<gpu_stages::GpuLayoutItem<'_>> = laid.iter().filter_map(|&i| meshes[i].as_ref().map(|m| gpu_stages::GpuLayoutItem { object: format!("object-{}", instances[i].id), mesh: m, target: &targets[i] })).collect();
+        if !items.is_empty() {
+            let gpu_impl = format!("gpu:layout on {} ({} it/epoch; relief 1 epoch, generated {} epochs)", gpu.adapter_summary(), lc.iterations_per_epoch, lc.epochs);
+            report(Stage::Layout, 0.0, format!("{} objects in one GPU batch per layout config", items.len()), Some(gpu_impl.clone()));
+            let mut on_chunk = |c: gpu_stages::GpuChunk| {
+                report(
+                    Stage::Layout,
+                    c.fraction(),
+                    format!("GPU batch {}/{} ({} objects x {} epochs): iteration {}/{}", c.batch + 1, c.batches, c.objects, c.epochs, c.iterations_done, c.iterations_per_epoch),
+                    Some(gpu_impl.clone()),
+                );
+            };
+            match gpu_stages::layout_objects_gpu(gpu, &items, &camera, lc, &mut on_chunk, cancel.flag())? {
+                gpu_stages::GpuRun::Done(poses) => {
+                    for (&i, p) in laid.iter().zip(poses) {
+                        gpu_poses[i] = Some(p);
+                    }
+                    layout_impl = gpu_impl;
+                }
+                gpu_stages::GpuRun::Cancelled => return Err(PipelineError::Cancelled),
+                gpu_stages::GpuRun::Fallback(why) => {
+                    eprintln!("zeroscene: layout: {why}; running it on the CPU");
+                    report(Stage::Layout, 0.0, format!("{why}; running the layout on the CPU"), Some(layout_impl.clone()));
+                    layout_impl = format!("{layout_impl}; GPU fallback: {why}");
+                }
+            }
+        }
+    }
     for (i, ((inst, c), m)) in instances.iter().zip(&completed).zip(&meshes).enumerate() {
         cancel.check()?;
         let Some(m) = m else { continue };
         let object = format!("object-{}", inst.id);
-        let target = scene_stages::instance_points(&inst.mask, &depth_f, &camera);
+        let target = &targets[i];
         let pose = if target.len() < 8 {
             report(Stage::Layout, i as f32 / n_inst as f32, format!("{object}: too few depth points, keeping the mesh's own pose"), Some(layout_impl.clone()));
             m.camera_from_object
         } else {
-            let mut last = Instant::now();
-            let mut cb = |p: zeroscene_core::layout::Progress| {
-                if last.elapsed().as_millis() >= 200 {
-                    last = Instant::now();
-                    let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32) / p.epochs.max(1) as f32;
-                    report(Stage::Layout, (i as f32 + local.min(1.0)) / n_inst as f32, format!("{object}: epoch {}/{}, loss {:.3e}", p.epoch + 1, p.epochs, p.loss), Some(layout_impl.clone()));
+            let (pose, loss) = match gpu_poses[i] {
+                Some(done) => done,
+                None => {
+                    let mut last = Instant::now();
+                    let mut cb = |p: zeroscene_core::layout::Progress| {
+                        if last.elapsed().as_millis() >= 200 {
+                            last = Instant::now();
+                            let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32) / p.epochs.max(1) as f32;
+                            report(Stage::Layout, (i as f32 + local.min(1.0)) / n_inst as f32, format!("{object}: epoch {}/{}, loss {:.3e}", p.epoch + 1, p.epochs, p.loss), Some(layout_impl.clone()));
+                        }
+                    };
+                    let (pose, loss, cancelled) = scene_stages::layout_object(&object, m, target, &camera, &scene_depth, &c.amodal_mask.data, lc, &mut cb, cancel.flag())?;
+                    if cancelled {
+                        return Err(PipelineError::Cancelled);
+                    }
+                    (pose, loss)
                 }
             };
-            let (pose, loss, cancelled) = scene_stages::layout_object(&object, m, &target, &camera, &scene_depth, &c.amodal_mask.data, lc, &mut cb, cancel.flag())?;
-            if cancelled {
-                return Err(PipelineError::Cancelled);
-            }
             let (pose, iou, kept) = scene_stages::gate_layout(m, pose, &camera, &c.amodal_mask, scene_stages::GateMode::Pipeline);
             instance_docs[i].layout_loss = Some(loss);
             instance_docs[i].input_view_iou = Some(iou);
@@ -541,15 +586,16 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     report(Stage::Background, 0.0, "removing the objects and fitting background planes".to_owned(), Some(bg_impl.clone()));
     let mut background_scale = None;
     let mut object_free = None;
-    match scene_stages::background(&rgba, &depth_f, &instances, &camera, models, &options.scene.planes, &options.scene.background_layout, &assets, Some(cancel.flag())) {
+    match scene_stages::background(&rgba, &depth_f, &instances, &camera, models, &options.scene.planes, &options.scene.background_layout, &assets, Some(cancel.flag()), options.gpu.as_deref()) {
         Ok(bg) => {
             let moved = bg.placements.iter().filter(|p| p.moved).count();
             let msg = format!(
-                "{} planes ({}), scale {:.3}, {} points, {moved} moved by the layout loss",
+                "{} planes ({}), scale {:.3}, {} points, {moved} moved by the layout loss (placement: {})",
                 bg.assets.len(),
                 bg.assets.iter().map(|a| a.name.as_str()).collect::<Vec<_>>().join(", "),
                 bg.scale,
-                bg.points_used
+                bg.points_used,
+                bg.placement_device
             );
             background_scale = Some(bg.scale);
             object_free = Some(bg.object_free);

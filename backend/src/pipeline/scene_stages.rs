@@ -336,6 +336,29 @@ pub fn layout_object(
     cancel: &AtomicBool,
 ) -> Result<(Similarity, f32, bool), StageError> {
     let err = |reason: String| StageError::Layout { object: object.to_owned(), reason };
+    let setup = layout_setup(object, mesh, target, camera, config)?;
+    let cfg = &setup.config;
+    let occlusion = cfg.visibility.enabled.then_some(Occlusion { depth: scene_depth, instance_mask });
+    let problem = LayoutProblem { model: &setup.model, target, camera: *camera, occlusion };
+    let control = LayoutControl { progress: Some(progress), cancel: Some(cancel) };
+    let r = optimize_layout(&problem, cfg, control).map_err(|e| err(e.to_string()))?;
+    Ok((layout_pose(mesh, &r.camera_from_object), r.loss, r.cancelled))
+}
+
+/// What the optimiser gets for one object: its model samples and its config (see
+/// [`layout_setup`]). The GPU batch of the pipeline (`pipeline::gpu_stages`) runs the same.
+#[derive(Debug, Clone)]
+pub struct LayoutSetup {
+    pub model: PointSet,
+    pub config: LayoutConfig,
+}
+
+/// The model samples and the config of one object's layout ([`layout_object`] without the run).
+///
+/// # Errors
+/// [`StageError::Layout`] when the mesh cannot be sampled.
+pub fn layout_setup(object: &str, mesh: &ObjectMesh, target: &[Vec3], camera: &PinholeCamera, config: &LayoutConfig) -> Result<LayoutSetup, StageError> {
+    let err = |reason: String| StageError::Layout { object: object.to_owned(), reason };
     let mut cfg = config.clone();
     let relief = mesh.source == MeshSource::Relief;
     // A relief mesh's target is the depth of its own front: the model is the part of the mesh
@@ -358,12 +381,17 @@ pub fn layout_object(
     } else {
         PointSet::new(samples.points)
     };
-    let occlusion = cfg.visibility.enabled.then_some(Occlusion { depth: scene_depth, instance_mask });
-    let problem = LayoutProblem { model: &model, target, camera: *camera, occlusion };
-    let control = LayoutControl { progress: Some(progress), cancel: Some(cancel) };
-    let r = optimize_layout(&problem, &cfg, control).map_err(|e| err(e.to_string()))?;
-    let pose = if relief { r.camera_from_object.compose(&mesh.camera_from_object) } else { r.camera_from_object };
-    Ok((pose, r.loss, r.cancelled))
+    Ok(LayoutSetup { model, config: cfg })
+}
+
+/// The object's pose from the optimiser's result (a relief's samples were in camera
+/// coordinates, so its result composes with the mesh's own pose).
+pub fn layout_pose(mesh: &ObjectMesh, optimised: &Similarity) -> Similarity {
+    if mesh.source == MeshSource::Relief {
+        optimised.compose(&mesh.camera_from_object)
+    } else {
+        *optimised
+    }
 }
 
 /// Input-view fidelity gate of a layout (photo-fidelity invariant): the silhouette of the
@@ -425,6 +453,9 @@ pub struct BackgroundOutput {
     pub points_used: usize,
     /// What the layout loss did to each plane (same order as `assets`).
     pub placements: Vec<PlanePlacement>,
+    /// Where the planes' placement ran: `core:cpu`, `gpu:<adapter>`, or the CPU with the reason
+    /// the GPU could not run it.
+    pub placement_device: String,
 }
 
 /// Background (paper Sec. 3.2): remove every instance with the inpaint role, back-project the
@@ -446,6 +477,7 @@ pub fn background(
     layout: &LayoutConfig,
     foreground: &[Asset],
     cancel: Option<&std::sync::atomic::AtomicBool>,
+    gpu: Option<&zeroscene_gpu::context::GpuContext>,
 ) -> Result<BackgroundOutput, StageError> {
     let (w, h) = (photo.width, photo.height);
     let objects = union_mask(instances, w, h).dilate(BACKGROUND_MARGIN_PX);
@@ -479,7 +511,19 @@ pub fn background(
         _ => 1.0,
     };
     apply_background_scale(&mut result, scale).map_err(|e| StageError::Background(e.to_string()))?;
-    let placements = place_background_planes(&mut result, &points, camera, layout, None, cancel).map_err(|e| StageError::Background(e.to_string()))?;
+    // One GPU batch for every plane when there is a GPU (`pipeline::gpu_stages`), else the CPU.
+    let on_gpu = match gpu {
+        Some(g) => match super::gpu_stages::place_background_planes_gpu(g, &mut result, &points, camera, layout, cancel)? {
+            super::gpu_stages::GpuRun::Done(p) => Ok((p, format!("gpu:{}", g.adapter_summary()))),
+            super::gpu_stages::GpuRun::Cancelled => return Err(StageError::Background("cancelled".to_owned())),
+            super::gpu_stages::GpuRun::Fallback(why) => Err(format!("core:cpu ({why}; ran on the CPU)")),
+        },
+        None => Err("core:cpu".to_owned()),
+    };
+    let (placements, placement_device) = match on_gpu {
+        Ok(done) => done,
+        Err(device) => (place_background_planes(&mut result, &points, camera, layout, None, cancel).map_err(|e| StageError::Background(e.to_string()))?, device),
+    };
     // Every pixel gets a background surface: the planes where they are (and continued behind and
     // under the objects), a backdrop at the scene's depth elsewhere, all cut along the input
     // camera's rays so the input view shows the object-free photo ([`cover_background`]).
@@ -503,5 +547,5 @@ pub fn background(
         }
         assets.push(Asset { id, name, kind: AssetKind::Background, label: None, mesh: c.mesh, camera_from_object: Similarity::default() });
     }
-    Ok(BackgroundOutput { assets, scale, object_free, points_used: result.points_used, placements: kept_placements })
+    Ok(BackgroundOutput { assets, scale, object_free, points_used: result.points_used, placements: kept_placements, placement_device })
 }

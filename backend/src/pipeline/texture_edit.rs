@@ -241,6 +241,7 @@ pub fn run_texture_edit(
     asset: &Asset,
     params: &TextureEditParams,
     cancel: &CancelToken,
+    gpu: Option<&zeroscene_gpu::context::GpuContext>,
     on_event: &mut dyn FnMut(TextureEditEvent),
 ) -> Result<TextureEditOutput, PipelineError> {
     let bad = |reason: String| PipelineError::Stage(StageError::Asset { object: asset.id.clone(), reason });
@@ -274,8 +275,18 @@ pub fn run_texture_edit(
     let mut view_files = Vec::new();
     let mut generated = Vec::new();
     let mut given_views = Vec::new();
-    let backprojector = zeroscene_core::texturing::CpuBackprojector;
-    let result = crate::cli::texture::texture_with_models_given(&mesh, &params.prompt, models, &config, &backprojector, &params.view_images, &mut |e| {
+    // With a GPU (`--device`), the condition maps and the back-projection run there.
+    let gpu_stages = gpu.map(|g| {
+        (
+            zeroscene_gpu::backproject::GpuTexturingBackprojector::new(&g.device, &g.queue, config.condition, g.adapter_summary()),
+            zeroscene_gpu::backproject::GpuTexturingConditions::new(&g.device, &g.queue),
+        )
+    });
+    let kernels = match &gpu_stages {
+        Some((b, r)) => crate::cli::texture::TexturingKernels { backprojector: b, renderer: r },
+        None => crate::cli::texture::TexturingKernels { backprojector: &zeroscene_core::texturing::CpuBackprojector, renderer: &zeroscene_core::texturing::CpuConditionRenderer },
+    };
+    let result = crate::cli::texture::texture_with_models_given(&mesh, &params.prompt, models, &config, &kernels, &params.view_images, &mut |e| {
         if cancel.is_cancelled() {
             return false;
         }
@@ -405,7 +416,7 @@ mod tests {
     fn views_arrive_in_order_and_the_files_decode() {
         let models = Models::embedded();
         let mut events = Vec::new();
-        let out = run_texture_edit(&models, &asset(), &small(4), &CancelToken::default(), &mut |e| events.push(e)).unwrap();
+        let out = run_texture_edit(&models, &asset(), &small(4), &CancelToken::default(), None, &mut |e| events.push(e)).unwrap();
         let view_events: Vec<&String> = events.iter().filter_map(|e| e.file.as_ref().map(|f| &f.0)).collect();
         assert_eq!(view_events, ["view-00.png", "view-01.png", "view-02.png", "view-03.png"]);
         for w in events.windows(2) {
@@ -456,7 +467,7 @@ mod tests {
         let models = Models::embedded();
         let cancel = CancelToken::default();
         let mut files = 0;
-        let r = run_texture_edit(&models, &asset(), &small(6), &cancel, &mut |e| {
+        let r = run_texture_edit(&models, &asset(), &small(6), &cancel, None, &mut |e| {
             if e.file.is_some() {
                 files += 1;
                 if files == 2 {
@@ -478,7 +489,7 @@ mod tests {
         assert_eq!(p("wood", None, None).validate(), Ok(()));
         let c = p("wood", None, None).config();
         assert_eq!((c.views.directions.len(), c.views.resolution, c.texture_size, c.super_resolution_size), (10, 1024, 2048, Some(2048)));
-        let r = run_texture_edit(&Models::embedded(), &asset(), &p("", None, None), &CancelToken::default(), &mut |_| {});
+        let r = run_texture_edit(&Models::embedded(), &asset(), &p("", None, None), &CancelToken::default(), None, &mut |_| {});
         assert!(matches!(r, Err(PipelineError::Stage(_))), "{r:?}");
         let params: TextureEditParams = serde_json::from_str(r#"{"prompt":"oak"}"#).unwrap();
         assert_eq!((params.seed, params.views, params.texture_size), (0, None, None));
@@ -498,7 +509,7 @@ mod tests {
         let mut params = small(3);
         params.view_images = vec![GivenView { view_index: 0, image: Rgba8Image::new(300, 200, [10, 200, 30, 255]) }];
         let mut events = Vec::new();
-        let out = run_texture_edit(&models, &asset(), &params, &CancelToken::default(), &mut |e| events.push(e)).unwrap();
+        let out = run_texture_edit(&models, &asset(), &params, &CancelToken::default(), None, &mut |e| events.push(e)).unwrap();
         let v0 = events.iter().find(|e| e.file.as_ref().is_some_and(|f| f.0 == "view-00.png")).unwrap();
         assert_eq!(v0.implementation.as_deref(), Some(USER_IMAGE_IMPLEMENTATION));
         let img = image::load_from_memory(&v0.file.as_ref().unwrap().1).unwrap().to_rgba8();
@@ -514,7 +525,7 @@ mod tests {
         assert_eq!(out.result["metrics"]["user_views"], json!([0]));
         // A picture for a view the edit does not have is refused before anything runs.
         params.view_images[0].view_index = 3;
-        let r = run_texture_edit(&models, &asset(), &params, &CancelToken::default(), &mut |_| {});
+        let r = run_texture_edit(&models, &asset(), &params, &CancelToken::default(), None, &mut |_| {});
         assert!(matches!(r, Err(PipelineError::Stage(_))), "{r:?}");
     }
 }

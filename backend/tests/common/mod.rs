@@ -153,6 +153,7 @@ pub fn serve_args(data_dir: PathBuf, max_upload_mib: usize) -> zeroscene::cli::s
         max_upload_mib,
         layout_epochs: Some(1),
         layout_iterations: Some(50),
+        device: "auto".to_owned(),
     }
 }
 
