@@ -172,6 +172,29 @@ fn hand_encoded_add_mul_graph_runs_through_ort() {
     assert_eq!(up.get_pixel(1, 1).0, [90, 50, 130]);
 }
 
+/// `execution_provider` of the models config: `cpu` and `auto` open a session on any runtime;
+/// `cuda` and `tensorrt` either run (a runtime with them, on a machine with CUDA) or fail with a
+/// message that names the provider, never silently on the CPU.
+#[test]
+fn execution_providers_open_a_session_or_say_why_not() {
+    use zeroscene::models::config::ExecutionProvider;
+    let bytes = model(
+        &[Node { op: "Add", inputs: &["x", "quarter"], outputs: &["y"], ints: &[] }],
+        &[scalar("quarter", 0.25)],
+        &[value_info("x", &[Some(1), Some(3), None, None])],
+        &[value_info("y", &[Some(1), Some(3), None, None])],
+    );
+    for ep in [ExecutionProvider::Cpu, ExecutionProvider::Auto] {
+        runtime().with_execution_provider(ep).session_from_memory(&bytes).unwrap_or_else(|e| panic!("{ep:?}: {e}"));
+    }
+    for (ep, name) in [(ExecutionProvider::Cuda, "CUDAExecutionProvider"), (ExecutionProvider::Tensorrt, "TensorrtExecutionProvider")] {
+        if let Err(e) = runtime().with_execution_provider(ep).session_from_memory(&bytes) {
+            let message = e.to_string();
+            assert!(message.contains(name) && message.contains("execution_provider"), "{ep:?}: {message}");
+        }
+    }
+}
+
 #[test]
 fn hand_encoded_reduce_mean_graph_is_a_segmenter() {
     // mask = mean over channels of the normalised image: a [1,1,h,w] output in 0..1.

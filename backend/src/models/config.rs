@@ -4,6 +4,7 @@
 //! # ONNX Runtime shared library; else env ORT_DYLIB_PATH; else <data-dir>/onnxruntime/libonnxruntime.so.1
 //! ort_dylib = "/opt/onnxruntime/lib/libonnxruntime.so.1"
 //! intra_threads = 4
+//! execution_provider = "auto"     # auto (CUDA, else TensorRT, else CPU) | cuda | tensorrt | cpu
 //!
 //! [segment]            # left out: ISNet from <data-dir>/models/isnet/model.onnx if installed
 //! kind = "onnx"
@@ -35,6 +36,9 @@ use super::ModelError;
 pub struct ModelsConfig {
     pub ort_dylib: Option<PathBuf>,
     pub intra_threads: Option<usize>,
+    /// ONNX Runtime execution provider of every ONNX role (ISNet included).
+    #[serde(default)]
+    pub execution_provider: ExecutionProvider,
     pub segment: Option<RoleConfig>,
     pub depth: Option<RoleConfig>,
     pub inpaint: Option<RoleConfig>,
@@ -43,6 +47,21 @@ pub struct ModelsConfig {
     pub super_resolution: Option<RoleConfig>,
     pub delight: Option<RoleConfig>,
     pub pbr: Option<RoleConfig>,
+}
+
+/// `execution_provider` in the models config: where ONNX Runtime runs the ONNX roles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ExecutionProvider {
+    /// CUDA if the loaded runtime has it and it registers (a CUDA device and its libraries),
+    /// else TensorRT likewise, else the CPU.
+    #[default]
+    Auto,
+    /// CUDA or an error.
+    Cuda,
+    /// TensorRT (with CUDA for the nodes TensorRT does not take) or an error.
+    Tensorrt,
+    Cpu,
 }
 
 impl ModelsConfig {
@@ -276,5 +295,10 @@ mod tests {
         assert!(matches!(cfg.image_to_3d, Some(RoleConfig::Hunyuan3d(ref h)) if h.mode == Hunyuan3dMode::Async));
         assert!(ModelsConfig::parse("[segment]\nkind = \"onnx\"\npath = \"x\"\ninput_size = [1, 1]\nbogus = 1").is_err());
         assert!(ModelsConfig::parse("[segment]\nkind = \"nonsense\"").is_err());
+        assert_eq!(cfg.execution_provider, ExecutionProvider::Auto);
+        for (text, ep) in [("cuda", ExecutionProvider::Cuda), ("tensorrt", ExecutionProvider::Tensorrt), ("cpu", ExecutionProvider::Cpu), ("auto", ExecutionProvider::Auto)] {
+            assert_eq!(ModelsConfig::parse(&format!("execution_provider = \"{text}\"")).unwrap().execution_provider, ep);
+        }
+        assert!(ModelsConfig::parse("execution_provider = \"gpu\"").is_err());
     }
 }

@@ -157,7 +157,7 @@ impl Models {
     /// that is configured but cannot be loaded.
     pub fn from_config(cfg: &ModelsConfig, data_dir: &Path) -> Result<Self, ModelError> {
         let mut models = Self::embedded();
-        let ort = onnx::OrtRuntime::new(cfg.ort_dylib.clone(), data_dir, cfg.intra_threads);
+        let ort = onnx::OrtRuntime::new(cfg.ort_dylib.clone(), data_dir, cfg.intra_threads).with_execution_provider(cfg.execution_provider);
         let segment_cfg = match &cfg.segment {
             Some(c) => Some(c.clone()),
             None => {

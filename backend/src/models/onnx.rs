@@ -4,6 +4,10 @@
 //! env `ORT_DYLIB_PATH`, `<data-dir>/onnxruntime/libonnxruntime.so.1`. A model is an
 //! [`OnnxImageModel`]: the image is resized to `input_size`, normalised `(pixel - mean) / std`
 //! per RGB channel and laid out NCHW.
+//!
+//! Every session (every ONNX role, ISNet included) is opened on the models config's
+//! `execution_provider` ([`ExecutionProvider`]: `auto` tries CUDA, then TensorRT, then takes the
+//! CPU), and a line on stderr says which provider runs which model.
 
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
@@ -15,7 +19,7 @@ use ort::session::Session;
 use ort::value::Tensor;
 use zeroscene_core::camera::PinholeCamera;
 
-use super::config::OnnxConfig;
+use super::config::{ExecutionProvider, OnnxConfig};
 use super::{DepthEstimator, Delighter, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage};
 use crate::input::DepthMap;
 
@@ -55,6 +59,7 @@ static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = On
 pub struct OrtRuntime {
     dylib: Option<PathBuf>,
     intra_threads: Option<usize>,
+    execution_provider: ExecutionProvider,
 }
 
 impl OrtRuntime {
@@ -63,7 +68,47 @@ impl OrtRuntime {
             .or_else(|| std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from))
             .or_else(|| Some(data_dir.join(ORT_RELATIVE_PATH)))
             .filter(|p| p.is_file());
-        Self { dylib, intra_threads }
+        Self { dylib, intra_threads, execution_provider: ExecutionProvider::Auto }
+    }
+
+    /// The execution provider of the sessions it opens (default [`ExecutionProvider::Auto`]).
+    #[must_use]
+    pub fn with_execution_provider(mut self, execution_provider: ExecutionProvider) -> Self {
+        self.execution_provider = execution_provider;
+        self
+    }
+
+    /// A session builder with the configured execution provider registered, and the provider's
+    /// name (`CUDAExecutionProvider`, `TensorrtExecutionProvider`, `CPUExecutionProvider`) plus
+    /// why the ones tried before it were not taken (`auto`).
+    fn builder(&self, env: &ort::environment::Environment) -> Result<(ort::session::builder::SessionBuilder, String), ModelError> {
+        use ort::ep::ExecutionProvider as _;
+        let plain = || Session::builder(env).map_err(|e| ModelError::Onnx(e.to_string()));
+        // Registers one provider, failing when it is not in the runtime or does not register.
+        let register = |name: &'static str, available: ort::Result<bool>, ep: ort::ep::ExecutionProviderDispatch| -> Result<ort::session::builder::SessionBuilder, String> {
+            if !available.unwrap_or(false) {
+                return Err(format!("{name} is not in this ONNX Runtime build"));
+            }
+            plain().map_err(|e| e.to_string())?.with_execution_providers([ep.error_on_failure()]).map_err(|e| format!("{name} did not register: {}", e.to_string().lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or_default()))
+        };
+        let cuda = || register(ort::ep::CUDA::NAME, ort::ep::CUDA::is_available(), ort::ep::CUDA::default().build());
+        let tensorrt = || register(ort::ep::TensorRT::NAME, ort::ep::TensorRT::is_available(), ort::ep::TensorRT::default().build());
+        let cpu = "CPUExecutionProvider".to_owned();
+        match self.execution_provider {
+            ExecutionProvider::Cpu => Ok((plain()?, cpu)),
+            ExecutionProvider::Cuda => Ok((cuda().map_err(|e| ModelError::Onnx(format!("execution_provider = \"cuda\": {e}")))?, ort::ep::CUDA::NAME.to_owned())),
+            ExecutionProvider::Tensorrt => Ok((tensorrt().map_err(|e| ModelError::Onnx(format!("execution_provider = \"tensorrt\": {e}")))?, ort::ep::TensorRT::NAME.to_owned())),
+            ExecutionProvider::Auto => {
+                let mut skipped = Vec::new();
+                for (name, attempt) in [(ort::ep::CUDA::NAME, &cuda as &dyn Fn() -> Result<ort::session::builder::SessionBuilder, String>), (ort::ep::TensorRT::NAME, &tensorrt)] {
+                    match attempt() {
+                        Ok(b) => return Ok((b, format!("{name} (auto)"))),
+                        Err(why) => skipped.push(why),
+                    }
+                }
+                Ok((plain()?, format!("{cpu} (auto: {})", skipped.join("; "))))
+            }
+        }
     }
 
     pub fn dylib_path(&self) -> Option<&Path> {
@@ -91,11 +136,13 @@ impl OrtRuntime {
     pub fn session(&self, model: &Path) -> Result<Session, ModelError> {
         let env = self.environment()?;
         let e = |e: ort::Error| ModelError::Onnx(format!("{}: {e}", model.display()));
-        let mut builder = Session::builder(env).map_err(e)?;
+        let (mut builder, provider) = self.builder(env)?;
         if let Some(n) = self.intra_threads {
             builder = builder.with_intra_threads(n).map_err(|err| ModelError::Onnx(err.to_string()))?;
         }
-        builder.commit_from_file(model).map_err(e)
+        let session = builder.commit_from_file(model).map_err(e)?;
+        eprintln!("zeroscene: ONNX Runtime runs {} on {provider}", model.display());
+        Ok(session)
     }
 
     /// Opens a session on model bytes held in memory (tests build tiny graphs this way).
@@ -105,7 +152,8 @@ impl OrtRuntime {
     pub fn session_from_memory(&self, bytes: &[u8]) -> Result<Session, ModelError> {
         let env = self.environment()?;
         let e = |e: ort::Error| ModelError::Onnx(e.to_string());
-        Session::builder(env).map_err(e)?.commit_from_memory(bytes).map_err(e)
+        let (mut builder, _provider) = self.builder(env)?;
+        builder.commit_from_memory(bytes).map_err(e)
     }
 }
 
