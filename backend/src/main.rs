@@ -18,6 +18,8 @@ enum Command {
     Generate(cli::generate::GenerateArgs),
     /// Time the segmenter (ISNet) at 1024x1024.
     BenchSegment(cli::bench::BenchSegmentArgs),
+    /// Time the whole pipeline per stage on the shared photos and the YCB-Video frame.
+    BenchPipeline(cli::bench_pipeline::BenchPipelineArgs),
     /// Fit the pose of each given asset to an RGB-D frame (bring your own assets).
     Layout(cli::layout::LayoutArgs),
     /// Run layout on an evaluation data set and print metrics.
@@ -44,6 +46,7 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Generate(args) => cli::generate::run(args),
         Command::BenchSegment(args) => cli::bench::run(args),
+        Command::BenchPipeline(args) => cli::bench_pipeline::run(args),
         Command::Layout(args) => cli::layout::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::EvalPipeline(args) => cli::eval_pipeline::run(args),

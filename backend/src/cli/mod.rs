@@ -1,6 +1,7 @@
 //! CLI subcommands. Each lives in its own module; `main.rs` only parses and dispatches.
 
 pub mod bench;
+pub mod bench_pipeline;
 pub mod eval;
 pub mod eval_instances;
 pub mod eval_photo;
