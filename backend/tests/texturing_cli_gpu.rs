@@ -50,5 +50,5 @@ fn gpu_backprojection_in_the_cli_matches_the_cpu_reference() {
     println!("GPU vs CPU base colour over covered texels: {psnr:.1} dB");
     assert!(psnr > 30.0, "GPU vs CPU base colour: {psnr:.1} dB");
     let bad = Command::new(env!("CARGO_BIN_EXE_zeroscene")).arg("texture").arg(&cow).args(["--prompt", "x", "-o"]).arg(dir.join("x.glb")).args(["--device", "tpu"]).output().unwrap();
-    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--device must be cpu or gpu"));
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains(r#"--device "tpu": expected "auto", "cpu" or "gpu""#));
 }
