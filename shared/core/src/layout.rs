@@ -65,6 +65,20 @@
 //! mask is recomputed every `every_n_iterations` iterations and at the final evaluation. The
 //! target-to-model halves always use all model points.
 //!
+//! # Beyond the paper: the users' default removes the scale bias ([`RefineConfig`], issue 19)
+//!
+//! Measured one cause at a time (`examples/layout_bias.rs`, BENCHMARKS.md "Layout scale bias"):
+//! on a partial view the paper's loss makes objects 10-20 % too small because (1) its
+//! model-to-target half pulls the model's hidden back side onto the visible surface, (2) the
+//! target is the eroded mask's depth, so the model's visible rim has no counterpart and is
+//! pulled inward, in 3D and in the 2D term (whose target is the eroded target's projection),
+//! and (3) the lowest paper loss prefers the shrunken fits, so the best epoch is picked by a
+//! biased loss. [`LayoutConfig::user`] keeps the paper's schedule and then refines the
+//! [`RefineConfig::candidates`] lowest-loss epochs with visible-only model-to-target halves
+//! (observed pixels not dilated) and the whole instance mask as the 2D target, and keeps the
+//! candidate whose refined loss is lowest. [`LayoutConfig::paper`] (the `--paper` flag) is the
+//! paper's configuration exactly.
+//!
 //! # Early stopping ([`EarlyStopping`], off in the paper config)
 //!
 //! When enabled, a phase (3D-only, then 3D+2D) ends once the loss has not improved by a relative
@@ -230,6 +244,52 @@ impl Default for EarlyStopping {
     }
 }
 
+/// Beyond the paper (issue 19): a final refinement of the best epoch's pose that removes the
+/// paper loss's scale bias on partial views. Off in the paper config, on in
+/// [`LayoutConfig::user`].
+///
+/// From the best epoch's parameters, `iterations` more Adam steps (learning rate `lr` for every
+/// group, falling linearly to a tenth) on
+/// `lambda_3d * (CD3D_visible(M, PC)) + lambda_2d * CD2D(Proj(M), Silhouette)` where
+/// - the model-to-target 3D half counts only the model points visible under the current pose
+///   whose pixel produced a target point (the [`VisibilityConfig`] tests, with the observed
+///   pixels not dilated: model points on the rim removed by mask erosion or on depth holes have
+///   no counterpart and would pull the model inward); the target-to-model half counts all
+///   target points against all model points;
+/// - the 2D target is the instance's whole mask (`silhouette`: every mask pixel, not only those
+///   that survived erosion and depth filtering), its model-to-mask half counts every projected
+///   model point in the image that is not behind another surface (back-facing and
+///   self-occluded points too: they project inside the object's own silhouette).
+///
+/// Needs [`Occlusion`] (scene depth and mask) for the silhouette and the occlusion tests;
+/// without it the 2D target is the projected target points, as in the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RefineConfig {
+    pub enabled: bool,
+    pub iterations: usize,
+    pub lr: f32,
+    pub lambda_3d: f32,
+    pub lambda_2d: f32,
+    /// The 2D target is the instance mask's pixels (else the projected target points).
+    pub silhouette: bool,
+    /// Recompute the visible set every this many iterations.
+    pub every_n_iterations: u32,
+    /// Refine the epochs with the lowest paper loss, this many, and keep the one with the lowest
+    /// refined loss (the paper loss prefers shrunken fits, so its best epoch can be the wrong
+    /// one; the refined loss does not).
+    pub candidates: usize,
+    /// Each candidate is refined from its scale times each of these factors (a partly occluded
+    /// instance's target underestimates its size, and so the initial scale).
+    pub scale_starts: [f32; 2],
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self { enabled: false, iterations: 400, lr: 0.002, lambda_3d: 1.0, lambda_2d: 0.05, silhouette: true, every_n_iterations: 10, candidates: 5, scale_starts: [1.0, 1.0] }
+    }
+}
+
 /// Configuration of the layout optimiser. `Default` is the paper's (Sec. 3.1, Sec. 4.1): Adam
 /// lr 0.01, l1 = 1, l2 = 0.05, 20 epochs x 2,000 iterations, 2D term from iteration 1,200, best
 /// epoch kept. The other fields are our documented choices (module docs).
@@ -264,6 +324,8 @@ pub struct LayoutConfig {
     pub seed: u64,
     pub visibility: VisibilityConfig,
     pub early_stopping: EarlyStopping,
+    /// Final refinement (beyond the paper, off in [`LayoutConfig::paper`]).
+    pub refine: RefineConfig,
     /// Nearest-neighbour search (exact either way; not a choice of the paper).
     pub nn_search: NnSearch,
     /// Keep every n-th iteration's loss in the history (1 = all).
@@ -300,6 +362,7 @@ impl LayoutConfig {
             seed: 0,
             visibility: VisibilityConfig::default(),
             early_stopping: EarlyStopping::default(),
+            refine: RefineConfig::default(),
             nn_search: NnSearch::Batched,
             history_stride: 1,
             progress_every: 100,
@@ -310,6 +373,15 @@ impl LayoutConfig {
     pub fn paper_visibility_aware() -> Self {
         let mut c = Self::paper();
         c.visibility.enabled = true;
+        c
+    }
+
+    /// The users' default (server, page, `layout` and `eval` without `--paper`): the paper's
+    /// schedule and loss, then the unbiased refinement of [`RefineConfig`] (issue 19). The paper
+    /// configuration is [`LayoutConfig::paper`].
+    pub fn user() -> Self {
+        let mut c = Self::paper();
+        c.refine.enabled = true;
         c
     }
 
@@ -351,6 +423,11 @@ impl LayoutConfig {
         }
         if self.visibility.every_n_iterations == 0 {
             return bad("visibility.every_n_iterations must be positive");
+        }
+        let r = &self.refine;
+        let non_negative = |v: f32| v >= 0.0;
+        if r.enabled && (r.every_n_iterations == 0 || r.candidates == 0 || ![r.lr, r.lambda_3d, r.lambda_2d].into_iter().all(non_negative)) {
+            return bad("refine: every_n_iterations and candidates must be positive, lr and weights >= 0");
         }
         Ok(())
     }
@@ -434,6 +511,9 @@ pub struct LayoutResult {
     pub cancelled: bool,
     pub model_points_used: usize,
     pub target_points_used: usize,
+    /// With [`RefineConfig::enabled`]: the best epoch's pose before the refinement.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unrefined_camera_from_object: Option<Similarity>,
 }
 
 impl LayoutResult {
@@ -515,6 +595,11 @@ struct Prepared {
     kiddo: Option<KiddoTrees>,
     /// Pixels that produced a target point (dilated by 1 px), when [`Occlusion`] is given.
     observed: Option<Vec<bool>>,
+    /// The same, not dilated (the refinement's visibility).
+    observed_strict: Option<Vec<bool>>,
+    /// The instance mask's pixels in 2D units and their index (refinement silhouette), when
+    /// [`Occlusion`] is given and the refinement is on.
+    silhouette: Option<(Vec<Vec2>, ExactIndex2)>,
     proj: Projector,
     camera: PinholeCamera,
     t0: Vec3,
@@ -664,6 +749,20 @@ fn so3_left_jacobian(w: Vec3) -> Mat3 {
     Mat3::IDENTITY + k * a + k * k * b
 }
 
+/// Which terms an evaluation counts (the paper's, or the refinement's).
+#[derive(Clone, Copy)]
+struct Terms<'a> {
+    /// Model points counted in the 3D model-to-target half (`None`: all).
+    visible: Option<&'a [bool]>,
+    /// Model points counted in the 2D model-to-target half (`None`: as `visible`).
+    visible_2d: Option<&'a [bool]>,
+    use_2d: bool,
+    l1: f32,
+    l2: f32,
+    /// The 2D target and its index, instead of the projected target points.
+    target_2d: Option<(&'a [Vec2], &'a ExactIndex2)>,
+}
+
 impl Prepared {
     fn new(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<Self, LayoutError> {
         problem.model.validate().map_err(LayoutError::Model)?;
@@ -684,7 +783,7 @@ impl Prepared {
         let x: Vec<Vec3> = model.points.iter().map(|&p| p - model_centroid).collect();
         let normals = if model.has_normals() {
             model.normals.clone()
-        } else if config.visibility.enabled && config.visibility.use_normals && x.len() >= 4 {
+        } else if (config.visibility.enabled || config.refine.enabled) && config.visibility.use_normals && x.len() >= 4 {
             estimate_normals(&x, 12)?
         } else {
             Vec::new()
@@ -716,25 +815,54 @@ impl Prepared {
                 ratio(r(&target), r(&x))
             }
         };
-        let observed = problem.occlusion.map(|_| {
-            let cam = &problem.camera;
-            let (w, h) = (i64::from(cam.width), i64::from(cam.height));
-            let mut obs = vec![false; (cam.width as usize) * (cam.height as usize)];
-            for &q in problem.target {
-                if let Some(px) = cam.project(q) {
-                    let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
-                    for dy in -1..=1 {
-                        for dx in -1..=1 {
-                            let (xx, yy) = (xi + dx, yi + dy);
-                            if xx >= 0 && yy >= 0 && xx < w && yy < h {
-                                obs[(yy * w + xx) as usize] = true;
+        let observed_pixels = |dilate: i64| {
+            problem.occlusion.map(|_| {
+                let cam = &problem.camera;
+                let (w, h) = (i64::from(cam.width), i64::from(cam.height));
+                let mut obs = vec![false; (cam.width as usize) * (cam.height as usize)];
+                for &q in problem.target {
+                    if let Some(px) = cam.project(q) {
+                        let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
+                        for dy in -dilate..=dilate {
+                            for dx in -dilate..=dilate {
+                                let (xx, yy) = (xi + dx, yi + dy);
+                                if xx >= 0 && yy >= 0 && xx < w && yy < h {
+                                    obs[(yy * w + xx) as usize] = true;
+                                }
                             }
                         }
                     }
                 }
+                obs
+            })
+        };
+        let observed = observed_pixels(1);
+        let observed_strict = if config.refine.enabled { observed_pixels(0) } else { None };
+        let silhouette = match (problem.occlusion, config.refine.enabled && config.refine.silhouette) {
+            (Some(occ), true) => {
+                let cam = &problem.camera;
+                let w = cam.width as usize;
+                let mut px: Vec<Vec2> = occ
+                    .instance_mask
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &m)| m)
+                    .map(|(i, _)| proj.project(cam.unproject(Vec2::new((i % w) as f32, (i / w) as f32), 1.0)))
+                    .collect();
+                if px.len() > config.target_points {
+                    // A seeded subset, as for the target points.
+                    let subset = subsample(&PointSet::new(px.iter().map(|u| u.extend(0.0)).collect()), config.target_points, config.seed ^ 0x7369_6c68);
+                    px = subset.points.iter().map(|p| p.truncate()).collect();
+                }
+                if px.is_empty() {
+                    None
+                } else {
+                    let index = ExactIndex2::from_vec2(&px)?;
+                    Some((px, index))
+                }
             }
-            obs
-        });
+            _ => None,
+        };
         let radius = x.iter().map(|p| p.length()).fold(0.0f32, f32::max) * s0;
         let t0 = match config.translation_init {
             TranslationInit::TargetCentroid => t_centroid + t_centroid.normalize_or(Vec3::Z) * (config.init_push_back * radius),
@@ -752,6 +880,8 @@ impl Prepared {
             target_2d_index,
             kiddo,
             observed,
+            observed_strict,
+            silhouette,
             proj,
             camera: problem.camera,
             t0,
@@ -779,6 +909,48 @@ impl Prepared {
 
     /// The visible mask under the current pose (see [`VisibilityConfig`]).
     fn visibility(&self, p: &[Vec3], rot: Quat, scale: f32, cfg: &VisibilityConfig, occ: Option<&Occlusion<'_>>) -> Vec<bool> {
+        self.visibility_with(p, rot, scale, cfg, occ, self.observed.as_ref())
+    }
+
+    /// Model points that can appear in the silhouette: in the image, in front of the camera and
+    /// not behind another surface outside the instance mask.
+    fn silhouette_visibility(&self, p: &[Vec3], cfg: &VisibilityConfig, occ: Option<&Occlusion<'_>>) -> Vec<bool> {
+        let cam = &self.camera;
+        p.iter()
+            .map(|&q| {
+                if q.z <= MIN_DEPTH_M {
+                    return false;
+                }
+                let px = Vec2::new(cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+                if !cam.contains(px) {
+                    return false;
+                }
+                if let Some(o) = occ {
+                    let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
+                    let idx = (yi.clamp(0, i64::from(cam.height) - 1) as usize) * (cam.width as usize)
+                        + xi.clamp(0, i64::from(cam.width) - 1) as usize;
+                    if !o.instance_mask[idx] {
+                        if let Some(d) = o.depth.valid_at(xi, yi) {
+                            if d < q.z - cfg.occlusion_tolerance_m {
+                                return false;
+                            }
+                        }
+                    }
+                }
+                true
+            })
+            .collect()
+    }
+
+    fn visibility_with(
+        &self,
+        p: &[Vec3],
+        rot: Quat,
+        scale: f32,
+        cfg: &VisibilityConfig,
+        occ: Option<&Occlusion<'_>>,
+        observed: Option<&Vec<bool>>,
+    ) -> Vec<bool> {
         let cam = &self.camera;
         let n = p.len();
         let mut vis: Vec<bool> = (0..n)
@@ -797,7 +969,7 @@ impl Prepared {
                         return false;
                     }
                 }
-                if let (Some(o), Some(observed)) = (occ, self.observed.as_ref()) {
+                if let (Some(o), Some(observed)) = (occ, observed) {
                     let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
                     let idx = (yi.clamp(0, i64::from(cam.height) - 1) as usize) * (cam.width as usize)
                         + xi.clamp(0, i64::from(cam.width) - 1) as usize;
@@ -848,7 +1020,8 @@ impl Prepared {
         vis
     }
 
-    /// Loss and gradient at `params`. `visible` restricts the model-to-target halves.
+    /// Loss and gradient at `params` with the paper's terms; `visible` restricts the
+    /// model-to-target halves.
     fn evaluate(
         &self,
         params: &Params,
@@ -858,12 +1031,26 @@ impl Prepared {
         use_2d: bool,
         s: &mut Scratch,
     ) -> Result<(LossParts, ParamGrad), LayoutError> {
+        let terms = Terms { visible, visible_2d: None, use_2d, l1: config.lambda_3d, l2: config.lambda_2d, target_2d: None };
+        self.evaluate_terms(params, base, config, &terms, s)
+    }
+
+    /// Loss and gradient at `params` for the given [`Terms`].
+    fn evaluate_terms(
+        &self,
+        params: &Params,
+        base: Quat,
+        config: &LayoutConfig,
+        terms: &Terms<'_>,
+        s: &mut Scratch,
+    ) -> Result<(LossParts, ParamGrad), LayoutError> {
+        let (visible, use_2d) = (terms.visible, terms.use_2d);
         let rot = Self::rotation(params, base);
         let r = Mat3::from_quat(rot);
         let scale = self.scale(params.rho, config.scale_param);
         let t = params.translation;
         let kind = config.distance;
-        let (l1, l2) = (config.lambda_3d, config.lambda_2d);
+        let (l1, l2) = (terms.l1, terms.l2);
         for (pi, &xi) in s.p.iter_mut().zip(&self.x) {
             *pi = t + scale * (r * xi);
         }
@@ -905,8 +1092,16 @@ impl Prepared {
         let cd3d = ChamferTerms { a_to_b: (mt / f64::from(n_vis)) as f32, b_to_a: (tm / f64::from(nt)) as f32 };
         let mut cd2d = ChamferTerms::default();
 
+        let (target_2d, target_2d_index, target_2d_kiddo): (&[Vec2], Option<&ExactIndex2>, Option<&KdTree2>) = match terms.target_2d {
+            Some((t2, index)) => (t2, Some(index), None),
+            None => (&self.target_2d, self.target_2d_index.as_ref(), self.kiddo.as_ref().and_then(|k| k.target_2d.as_ref())),
+        };
+        let is_vis_2d = |i: usize| terms.visible_2d.map_or_else(|| is_vis(i), |v| v[i]);
         if use_2d && l2 > 0.0 {
-            if let Some(t2_index) = &self.target_2d_index {
+            if let Some(t2_index) = target_2d_index {
+                if s.nn_target_to_model_2d.len() != target_2d.len() {
+                    s.nn_target_to_model_2d = vec![NO_NEIGHBOUR; target_2d.len()];
+                }
                 s.u_valid.clear();
                 s.u_valid_idx.clear();
                 for i in 0..s.p.len() {
@@ -917,21 +1112,21 @@ impl Prepared {
                     }
                 }
                 if !s.u_valid.is_empty() {
-                    let n2 = s.u_valid_idx.iter().filter(|&&i| is_vis(i as usize)).count().max(1) as f32;
+                    let n2 = s.u_valid_idx.iter().filter(|&&i| is_vis_2d(i as usize)).count().max(1) as f32;
                     let mut mt2 = 0.0f64;
                     {
                         let (p, u) = (&s.p, &s.u);
                         let order = self.model_index.leaf_order();
-                        nearest_in_batches(t2_index, self.kiddo.as_ref().and_then(|k| k.target_2d.as_ref()).map(|t| t as _), order, |i| (p[i].z > MIN_DEPTH_M && is_vis(i)).then(|| u[i].to_array()), &mut s.nn_model_to_target_2d);
+                        nearest_in_batches(t2_index, target_2d_kiddo.map(|t| t as _), order, |i| (p[i].z > MIN_DEPTH_M && is_vis_2d(i)).then(|| u[i].to_array()), &mut s.nn_model_to_target_2d);
                     }
                     for &i in &s.u_valid_idx {
                         let i = i as usize;
-                        if !is_vis(i) {
+                        if !is_vis_2d(i) {
                             continue;
                         }
                         let nn = s.nn_model_to_target_2d[i];
                         mt2 += f64::from(kind.value(nn.distance_sq));
-                        let gu = (l2 * kind.grad_factor(nn.distance_sq) / n2) * (s.u[i] - self.target_2d[nn.index]);
+                        let gu = (l2 * kind.grad_factor(nn.distance_sq) / n2) * (s.u[i] - target_2d[nn.index]);
                         s.g[i] += self.proj.pull_back(s.p[i], gu);
                     }
                     s.raw_2d.clear();
@@ -943,15 +1138,12 @@ impl Prepared {
                         }
                         None => ExactIndex2::new(&s.raw_2d)?,
                     };
-                    let model_2d_kiddo = if self.kiddo.is_some() { Some(KdTree2::new(&s.u_valid)?) } else { None };
-                    {
-                        let target_2d = &self.target_2d;
-                        nearest_in_batches(&model_2d_index, model_2d_kiddo.as_ref().map(|t| t as _), t2_index.leaf_order(), |j| Some(target_2d[j].to_array()), &mut s.nn_target_to_model_2d);
-                    }
+                    let model_2d_kiddo = if target_2d_kiddo.is_some() { Some(KdTree2::new(&s.u_valid)?) } else { None };
+                    nearest_in_batches(&model_2d_index, model_2d_kiddo.as_ref().map(|t| t as _), t2_index.leaf_order(), |j| Some(target_2d[j].to_array()), &mut s.nn_target_to_model_2d);
                     s.model_2d_index = Some(model_2d_index);
-                    let nt2 = self.target_2d.len() as f32;
+                    let nt2 = target_2d.len() as f32;
                     let mut tm2 = 0.0f64;
-                    for (j, &q) in self.target_2d.iter().enumerate() {
+                    for (j, &q) in target_2d.iter().enumerate() {
                         let nn = s.nn_target_to_model_2d[j];
                         let i = s.u_valid_idx[nn.index] as usize;
                         tm2 += f64::from(kind.value(nn.distance_sq));
@@ -1195,6 +1387,128 @@ fn run_epoch(
     })
 }
 
+/// The refinement phase of [`RefineConfig`] from `start`; returns the refined pose and its loss.
+fn run_refinement(
+    prep: &Prepared,
+    config: &LayoutConfig,
+    occ: Option<&Occlusion<'_>>,
+    start: Similarity,
+    cancel: Option<&AtomicBool>,
+) -> Result<(Similarity, f32), LayoutError> {
+    let rc = &config.refine;
+    let base = start.rotation;
+    let ratio = start.scale / prep.s0;
+    let rho = match config.scale_param {
+        ScaleParam::Log => ratio.max(1e-12).ln(),
+        ScaleParam::Linear => ratio,
+    };
+    let mut params = Params { translation: start.transform_point(prep.model_centroid), rotation_increment: Vec3::ZERO, rho };
+    let mut adam = Adam::default();
+    let mut scratch = Scratch::new(prep.x.len(), prep.target.len());
+    let silhouette = prep.silhouette.as_ref().map(|(t, i)| (t.as_slice(), i));
+    let mut visible: Vec<bool> = Vec::new();
+    let mut visible_2d: Vec<bool> = Vec::new();
+    let update_visibility = |params: &Params, p: &mut Vec<Vec3>, visible: &mut Vec<bool>, visible_2d: &mut Vec<bool>| {
+        let rot = Prepared::rotation(params, base);
+        let s = prep.scale(params.rho, config.scale_param);
+        for (pi, &xi) in p.iter_mut().zip(&prep.x) {
+            *pi = params.translation + s * (rot * xi);
+        }
+        *visible = prep.visibility_with(p, rot, s, &config.visibility, occ, prep.observed_strict.as_ref());
+        if silhouette.is_some() {
+            *visible_2d = prep.silhouette_visibility(p, &config.visibility, occ);
+        }
+    };
+    let mut p = vec![Vec3::ZERO; prep.x.len()];
+    let iterations = rc.iterations;
+    for it in 0..iterations {
+        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            break;
+        }
+        if (it as u32).is_multiple_of(rc.every_n_iterations) {
+            update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
+        }
+        let terms = Terms {
+            visible: Some(&visible),
+            visible_2d: silhouette.map(|_| visible_2d.as_slice()),
+            use_2d: true,
+            l1: rc.lambda_3d,
+            l2: rc.lambda_2d,
+            target_2d: silhouette,
+        };
+        let (_, grad) = prep.evaluate_terms(&params, base, config, &terms, &mut scratch)?;
+        let lr = rc.lr * (1.0 - 0.9 * it as f32 / iterations.max(1) as f32);
+        let adam_cfg = AdamConfig { lr_translation: lr, lr_rotation: lr, lr_scale: lr, ..config.adam };
+        adam.step(&mut params, &grad, &adam_cfg);
+    }
+    update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
+    let terms = Terms { visible: Some(&visible), visible_2d: silhouette.map(|_| visible_2d.as_slice()), use_2d: true, l1: rc.lambda_3d, l2: rc.lambda_2d, target_2d: silhouette };
+    let (parts, _) = prep.evaluate_terms(&params, base, config, &terms, &mut scratch)?;
+    Ok((prep.similarity(&params, base, config), parts.loss))
+}
+
+/// Runs only the refinement of [`RefineConfig`] on a finished result (e.g. the GPU kernel's,
+/// which runs the paper schedule): the result's pose becomes the refined one and the earlier
+/// pose is kept in [`LayoutResult::unrefined_camera_from_object`]. Does nothing when the
+/// refinement is off.
+///
+/// # Errors
+/// As [`optimize_layout`].
+pub fn refine_layout(problem: &LayoutProblem<'_>, config: &LayoutConfig, mut result: LayoutResult, cancel: Option<&AtomicBool>) -> Result<LayoutResult, LayoutError> {
+    if !config.refine.enabled || result.unrefined_camera_from_object.is_some() {
+        return Ok(result);
+    }
+    config.validate()?;
+    let prep = Prepared::new(problem, config)?;
+    let (pose, best_epoch) = refine_candidates(&prep, config, problem.occlusion.as_ref(), &result.epochs, cancel)?;
+    result.unrefined_camera_from_object = Some(result.epochs[best_epoch].camera_from_object);
+    result.camera_from_object = pose;
+    result.best_epoch = best_epoch;
+    result.loss = result.epochs[best_epoch].final_loss;
+    Ok(result)
+}
+
+/// Refines the [`RefineConfig::candidates`] epochs of lowest loss; returns the refined pose of
+/// lowest refined loss and its epoch.
+fn refine_candidates(
+    prep: &Prepared,
+    config: &LayoutConfig,
+    occ: Option<&Occlusion<'_>>,
+    epochs: &[EpochReport],
+    cancel: Option<&AtomicBool>,
+) -> Result<(Similarity, usize), LayoutError> {
+    let mut order: Vec<usize> = (0..epochs.len()).collect();
+    order.sort_by(|&a, &b| epochs[a].final_loss.total_cmp(&epochs[b].final_loss));
+    order.truncate(config.refine.candidates.max(1));
+    let mut starts: Vec<(usize, f32)> = order.iter().map(|&e| (e, config.refine.scale_starts[0])).collect();
+    if config.refine.scale_starts[1] != config.refine.scale_starts[0] {
+        starts.extend(order.iter().map(|&e| (e, config.refine.scale_starts[1])));
+    }
+    let run = |&(e, f): &(usize, f32)| {
+        let mut start = epochs[e].camera_from_object;
+        if f != 1.0 {
+            // Scale about the model centroid: keep its camera-frame position.
+            let c = start.transform_point(prep.model_centroid);
+            start.scale *= f;
+            start.translation = c - start.scale * (start.rotation * prep.model_centroid);
+        }
+        run_refinement(prep, config, occ, start, cancel).map(|(pose, loss)| (pose, loss, e))
+    };
+    #[cfg(feature = "parallel")]
+    let refined: Vec<Result<(Similarity, f32, usize), LayoutError>> = {
+        use rayon::prelude::*;
+        starts.par_iter().map(run).collect()
+    };
+    #[cfg(not(feature = "parallel"))]
+    let refined: Vec<Result<(Similarity, f32, usize), LayoutError>> = starts.iter().map(run).collect();
+    let refined: Vec<(Similarity, f32, usize)> = refined.into_iter().collect::<Result<_, _>>()?;
+    refined
+        .into_iter()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(pose, _, e)| (pose, e))
+        .ok_or_else(|| LayoutError::InvalidConfig("no epoch to refine".to_owned()))
+}
+
 /// Runs the layout optimisation of one instance (see the module docs).
 ///
 /// # Errors
@@ -1241,13 +1555,20 @@ pub fn optimize_layout(
         .enumerate()
         .min_by(|a, b| a.1.final_loss.total_cmp(&b.1.final_loss))
         .ok_or_else(|| LayoutError::InvalidConfig("no epoch ran".to_owned()))?;
+    let (camera_from_object, unrefined, best_epoch) = if config.refine.enabled && !reporter.cancelled() {
+        let (pose, e) = refine_candidates(&prep, config, occ, &epochs, control.cancel)?;
+        (pose, Some(epochs[e].camera_from_object), e)
+    } else {
+        (best.camera_from_object, None, best_epoch)
+    };
     Ok(LayoutResult {
-        camera_from_object: best.camera_from_object,
-        loss: best.final_loss,
+        camera_from_object,
+        loss: epochs[best_epoch].final_loss,
         best_epoch,
         cancelled: reporter.cancelled(),
         model_points_used: prep.x.len(),
         target_points_used: prep.target.len(),
+        unrefined_camera_from_object: unrefined,
         epochs,
     })
 }

@@ -28,6 +28,7 @@ pub mod metrics;
 pub mod nn;
 pub mod pointcloud;
 pub mod raster;
+pub mod synthetic;
 pub mod fidelity;
 pub mod sampling;
 pub mod formats;

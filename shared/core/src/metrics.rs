@@ -98,6 +98,82 @@ pub fn diameter(points: &[Vec3]) -> f32 {
     best.sqrt()
 }
 
+/// Geometric self-symmetries of a model: rotations `S` (object frame, about the centroid) that
+/// map the model onto itself. Candidates are the rotations by 180, 120 and 90 degrees about each
+/// principal axis, and every 30 degrees about an axis that also maps onto itself under 45
+/// degrees (a body of revolution); each is refined by a few ICP steps of the model against
+/// itself and kept when its mean nearest-neighbour distance is below `tolerance` (model units;
+/// the evaluation uses 4 % of the diameter: scanned models are not exactly symmetric) and it
+/// stayed within 10 degrees of its candidate. Always contains
+/// the identity first. For symmetry-aware rotation errors of the symmetric YCB-Video and LM-O
+/// objects (issue 19): texture could break the tie, the geometry-only layout cannot.
+pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
+    use glam::{Mat3, Quat};
+    let mut out = vec![Quat::IDENTITY];
+    let Some(c) = centroid(points) else { return out };
+    let Some(cov) = crate::pointcloud::covariance(points) else { return out };
+    let m = [
+        [f64::from(cov.x_axis.x), f64::from(cov.y_axis.x), f64::from(cov.z_axis.x)],
+        [f64::from(cov.x_axis.y), f64::from(cov.y_axis.y), f64::from(cov.z_axis.y)],
+        [f64::from(cov.x_axis.z), f64::from(cov.y_axis.z), f64::from(cov.z_axis.z)],
+    ];
+    let (_, axes) = crate::planes::symmetric_eigen3(m);
+    let centred: Vec<Vec3> = points.iter().map(|&p| p - c).collect();
+    let Ok(tree) = KdTree3::new(&centred) else { return out };
+    let mean_gap = |q: Quat| -> f32 {
+        let s: f64 = centred.iter().map(|&p| f64::from(tree.nearest(q * p).distance_sq.sqrt())).sum();
+        (s / centred.len() as f64) as f32
+    };
+    // ICP of the model onto itself from `q`: rotation only (both sets are centred).
+    let refine = |mut q: Quat| -> Quat {
+        for _ in 0..15 {
+            let mut h = Mat3::ZERO;
+            for &p in &centred {
+                let n = centred[tree.nearest(q * p).index];
+                h += Mat3::from_cols(n * p.x, n * p.y, n * p.z);
+            }
+            // Orthogonal polar factor by Higham's iteration R <- (R + R^-T) / 2.
+            let mut r = h * (1.0 / h.determinant().abs().cbrt().max(1e-20));
+            for _ in 0..30 {
+                r = (r + r.inverse().transpose()) * 0.5;
+            }
+            if r.determinant() <= 0.0 || !r.is_finite() {
+                break;
+            }
+            q = Quat::from_mat3(&r).normalize();
+        }
+        q
+    };
+    let consider = |q: Quat, out: &mut Vec<Quat>| {
+        let q0 = q;
+        let q = refine(q);
+        if mean_gap(q) <= tolerance && crate::pose::rotation_error_deg(q, q0) < 10.0 && !out.iter().any(|o| crate::pose::rotation_error_deg(*o, q) < 5.0) {
+            out.push(q);
+        }
+    };
+    for axis in axes {
+        let a = axis.as_vec3().normalize_or_zero();
+        if a == Vec3::ZERO {
+            continue;
+        }
+        let turn = |deg: f32| Quat::from_axis_angle(a, deg.to_radians());
+        let revolution = [45.0f32, 135.0].iter().all(|&d| {
+            let q = refine(turn(d));
+            mean_gap(q) <= tolerance && crate::pose::rotation_error_deg(q, turn(d)) < 10.0
+        });
+        let angles: Vec<f32> = if revolution { (1..12).map(|k| 30.0 * k as f32).collect() } else { vec![180.0, 120.0, 240.0, 90.0, 270.0] };
+        for deg in angles {
+            consider(turn(deg), &mut out);
+        }
+    }
+    out
+}
+
+/// Rotation error (degrees) up to the model's symmetries: `min_S angle(R_pred, R_gt * S)`.
+pub fn symmetric_rotation_error_deg(predicted: glam::Quat, ground_truth: glam::Quat, symmetries: &[glam::Quat]) -> f32 {
+    symmetries.iter().map(|s| rotation_error_deg(predicted, ground_truth * *s)).fold(rotation_error_deg(predicted, ground_truth), f32::min)
+}
+
 /// All pose metrics of one object.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PoseMetrics {
@@ -239,6 +315,27 @@ pub fn instance_scores(predicted: &[(u32, &crate::image2d::Mask)], truth: &[(u32
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_box_has_its_half_turns_as_symmetries_and_an_l_shape_none() {
+        use crate::mesh::Mesh;
+        let cuboid = crate::sampling::sample_surface(&Mesh::cuboid(Vec3::new(0.05, 0.03, 0.02)), 3000, 1).unwrap().points;
+        let d = diameter(&cuboid);
+        let sym = symmetry_rotations(&cuboid, 0.02 * d);
+        assert_eq!(sym.len(), 4, "identity and three half turns");
+        let turned = glam::Quat::from_rotation_z(std::f32::consts::PI) * glam::Quat::from_rotation_x(0.1);
+        let err = symmetric_rotation_error_deg(turned, glam::Quat::IDENTITY, &sym);
+        assert!((err - 0.1f32.to_degrees()).abs() < 0.5, "symmetric error {err}");
+        let mut l = Mesh::cuboid(Vec3::new(0.08, 0.02, 0.03));
+        let b = Mesh::cuboid(Vec3::new(0.02, 0.04, 0.03));
+        let base = l.positions.len() as u32;
+        l.positions.extend(b.positions.iter().map(|&p| p + Vec3::new(-0.06, 0.06, 0.0)));
+        l.normals.extend(b.normals.iter().copied());
+        l.uvs.extend(b.uvs.iter().copied());
+        l.indices.extend(b.indices.iter().map(|&i| i + base));
+        let pts = crate::sampling::sample_surface(&l, 3000, 1).unwrap().points;
+        assert_eq!(symmetry_rotations(&pts, 0.02 * diameter(&pts)).len(), 1, "only the identity");
+    }
     use super::*;
     use glam::Quat;
 

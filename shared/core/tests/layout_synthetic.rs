@@ -285,3 +285,60 @@ fn batched_search_equals_kiddo_reference() {
         }
     }
 }
+
+/// Issue 19: on synthetic tabletop frames (`zeroscene_core::synthetic`: sensor noise, depth-edge
+/// holes and flying pixels, label noise, objects occluding each other) the paper's loss makes
+/// objects too small; the users' default (the same schedule, then the unbiased refinement of
+/// `RefineConfig`) removes most of it. Short schedule and few points to keep the test small; the
+/// full measurement is `zeroscene eval --synthetic` (BENCHMARKS.md).
+#[test]
+fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
+    use zeroscene_core::layout::Occlusion;
+    use zeroscene_core::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
+    let meshes = [l_shape(), Mesh::cuboid(Vec3::new(0.045, 0.03, 0.02)), Mesh::cuboid(Vec3::new(0.03, 0.03, 0.05))];
+    let models: Vec<SyntheticModel> = meshes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| SyntheticModel { name: format!("m{i}"), points: sample_surface(m, 1024, i as u64).unwrap().points, mesh: Some(m.clone()), units_to_m: 1.0 })
+        .collect();
+    let assets: Vec<PointSet> = meshes.iter().enumerate().map(|(i, m)| sample_surface(m, 1024, 50 + i as u64).unwrap()).collect();
+    let mut paper = LayoutConfig::paper().with_schedule(8, 500);
+    paper.model_points = 1024;
+    paper.target_points = 2048;
+    let mut user = paper.clone();
+    user.refine.enabled = true;
+    let (mut err_paper, mut err_user) = (Vec::new(), Vec::new());
+    for seed in 0..2u64 {
+        let f = render_frame(&models, &SyntheticConfig::default(), seed);
+        for (k, asset) in assets.iter().enumerate() {
+            if f.visible_pixels[k] < 300 {
+                continue;
+            }
+            let mask = f.labels.mask(k as u32 + 1);
+            let target = backproject_mask(&f.depth, &f.camera, &mask, &BackprojectConfig::default()).unwrap();
+            let problem = LayoutProblem { model: asset, target: &target, camera: f.camera, occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }) };
+            let a = optimize_layout(&problem, &paper, LayoutControl::default()).unwrap();
+            let b = optimize_layout(&problem, &user, LayoutControl::default()).unwrap();
+            assert!(a.unrefined_camera_from_object.is_none());
+            assert!(b.unrefined_camera_from_object.is_some());
+            let (sa, sb) = (a.camera_from_object.scale / f.ground_truth[k].scale, b.camera_from_object.scale / f.ground_truth[k].scale);
+            eprintln!("seed {seed} object {k}: paper scale {sa:.3}, users' default {sb:.3}");
+            err_paper.push((sa - 1.0).abs());
+            err_user.push((sb - 1.0).abs());
+        }
+    }
+    assert!(err_paper.len() >= 4, "too few visible objects: {}", err_paper.len());
+    // Medians: a restart schedule this short sometimes lands in a wrong basin, which no local
+    // refinement can leave; the bias shows in the typical object.
+    let median = |v: &mut Vec<f32>| {
+        v.sort_by(f32::total_cmp);
+        v[v.len() / 2]
+    };
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    let (mean_paper, mean_user) = (mean(&err_paper), mean(&err_user));
+    let (med_paper, med_user) = (median(&mut err_paper), median(&mut err_user));
+    eprintln!("|scale - 1|: paper median {med_paper:.3} mean {mean_paper:.3}; users' default median {med_user:.3} mean {mean_user:.3}");
+    assert!(med_paper > 0.08, "the paper loss's bias should show here: {med_paper}");
+    assert!(med_user < 0.5 * med_paper, "users' default {med_user} vs paper {med_paper} (medians)");
+    assert!(mean_user < mean_paper, "users' default {mean_user} vs paper {mean_paper} (means)");
+}

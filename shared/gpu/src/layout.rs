@@ -20,7 +20,7 @@ use glam::{Quat, Vec2, Vec3};
 use wgpu::util::DeviceExt;
 use zeroscene_core::camera::{PinholeCamera, MIN_DEPTH_M};
 use zeroscene_core::chamfer::{ChamferTerms, DistanceKind};
-use zeroscene_core::layout::{epoch_rotations, initial_params, EpochReport, LayoutConfig, LayoutError, LayoutProblem, LayoutResult, ScaleParam, Units2d};
+use zeroscene_core::layout::{epoch_rotations, initial_params, EpochReport, LayoutConfig, LayoutError, LayoutProblem, LayoutResult, refine_layout, ScaleParam, Units2d};
 use zeroscene_core::pointcloud::{centroid, PointSet};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::sampling::subsample;
@@ -434,8 +434,19 @@ pub async fn optimize_layouts_gpu_driven(
             cancelled: stopped,
             model_points_used: p.x.len(),
             target_points_used: p.target.len(),
+            unrefined_camera_from_object: None,
             epochs: reports.clone(),
         });
+    }
+    // The unbiased refinement (issue 19, `config.refine`) is a short CPU phase in core after the
+    // kernel's schedule, the same code as the CPU path's (and the page's, in wasm).
+    if config.refine.enabled && !stopped {
+        results = results
+            .into_iter()
+            .zip(problems)
+            .map(|(r, problem)| refine_layout(problem, config, r, None))
+            .collect::<Result<_, _>>()
+            .map_err(GpuLayoutError::Layout)?;
     }
     Ok(results)
 }

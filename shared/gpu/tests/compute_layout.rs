@@ -131,6 +131,25 @@ fn gpu_layout_matches_the_cpu_reference() {
     }
 }
 
+/// The users' default (issue 19): the kernel runs the paper schedule and core refines each
+/// result on the CPU, so the GPU and CPU paths still agree.
+#[test]
+fn users_default_refinement_agrees_between_gpu_and_cpu() {
+    let mut config = config();
+    config.refine.enabled = true;
+    config.refine.iterations = 60;
+    for (name, size, cpu, g) in run_both(&config) {
+        let (a, b) = (g.camera_from_object, cpu.camera_from_object);
+        assert!(g.unrefined_camera_from_object.is_some() && cpu.unrefined_camera_from_object.is_some(), "{name}: not refined");
+        let rot = rotation_error_deg(a.rotation, b.rotation);
+        let dt = (a.translation - b.translation).length();
+        eprintln!("{name}: refined, epoch cpu {} gpu {}, rotation diff {rot:.3} deg, translation diff {dt:.2e}, scale {} vs {}", cpu.best_epoch, g.best_epoch, a.scale, b.scale);
+        assert!(rot < 1.0, "{name}: rotation differs by {rot} deg");
+        assert!(dt < 0.01 * size, "{name}: translation differs by {dt}");
+        assert!(rel(a.scale, b.scale) < 0.01, "{name}: scale {} vs {}", a.scale, b.scale);
+    }
+}
+
 #[test]
 fn unsupported_options_are_errors_not_silent_differences() {
     let gpu = gpu();
