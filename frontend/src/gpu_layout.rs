@@ -91,7 +91,9 @@ impl Schedule {
             Schedule::Short => (4, 400, 1024, 2048),
             Schedule::Quick => (2, 150, 512, 1024),
         };
-        let mut c = LayoutConfig::paper();
+        // The users' default (issue 19): the paper's loss and schedule on the GPU, then core's
+        // unbiased refinement of each result (CPU, in wasm).
+        let mut c = LayoutConfig::user();
         if self != Schedule::Paper {
             c = c.with_schedule(epochs, iterations);
         }

@@ -19,7 +19,8 @@ use glam::Vec3;
 use serde::Serialize;
 use zeroscene_core::camera::PinholeCamera;
 use zeroscene_core::depth::{DepthImage, LabelImage};
-use zeroscene_core::metrics::{pose_metrics, scene_metrics, PoseMetrics};
+use zeroscene_core::metrics::{diameter, pose_metrics, scene_metrics, symmetric_rotation_error_deg, symmetry_rotations, PoseMetrics};
+use zeroscene_core::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
 use zeroscene_core::pose::Similarity;
 use zeroscene_core::raster::{render_depth, RasterObject};
 
@@ -36,9 +37,14 @@ pub const MIN_VISIBLE_PIXELS: usize = 200;
 pub struct EvalArgs {
     /// A data set folder: `eval-data/ycbv` or `eval-data/lmo`.
     pub dataset_dir: PathBuf,
-    /// Which losses to run: `paper`, `visibility` or `both`.
-    #[arg(long, default_value = "both")]
+    /// Which configurations to run, comma-separated: `paper`, `visibility`, `user` (the users'
+    /// default), `both` (paper,visibility) or `all`.
+    #[arg(long, default_value = "paper,user")]
     pub mode: String,
+    /// Instead of the data set's own frames, this many synthetic frames made from its models
+    /// (`zeroscene_core::synthetic`: a table, sensor noise, occlusion; seeds 0..N).
+    #[arg(long)]
+    pub synthetic: Option<u64>,
     /// Write all numbers as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -64,6 +70,12 @@ pub struct ObjectEval {
     pub name: String,
     pub metrics: PoseMetrics,
     pub scale: f32,
+    /// Translation error: distance between the posed model centroids (mm).
+    pub translation_error_mm: f32,
+    /// Rotation error up to the model's geometric symmetries (degrees;
+    /// `metrics::symmetry_rotations` at 4 % of the diameter: scanned models are not exactly symmetric).
+    pub rotation_error_sym_deg: f32,
+    pub symmetries: usize,
     pub seconds: f64,
 }
 
@@ -76,6 +88,8 @@ pub struct RunEval {
     pub adds_recall: f32,
     pub mean_centroid_error_m: f32,
     pub mean_scale_error: f32,
+    pub max_centroid_error_m: f32,
+    pub mean_rotation_error_sym_deg: f32,
     pub scene_chamfer_m: f32,
     pub scene_f_score: f32,
     pub total_seconds: f64,
@@ -192,14 +206,69 @@ fn load_lmo(dir: &Path, cfg: &LayoutFileConfig) -> anyhow::Result<Vec<EvalFrame>
     Ok(frames)
 }
 
+/// `n` synthetic frames (seeds 0..n) made from the data set's models: three per frame, taken
+/// in turn from the distinct models of `frames`.
+fn synthetic_frames(frames: &[EvalFrame], n: u64) -> anyhow::Result<Vec<EvalFrame>> {
+    let mut models: Vec<ModelAsset> = Vec::new();
+    let mut units: Vec<f32> = Vec::new();
+    for f in frames {
+        for (a, gt) in f.frame.assets.iter().zip(&f.gt) {
+            if !models.iter().any(|m| m.name == a.name) {
+                models.push(a.clone());
+                units.push(gt.scale);
+            }
+        }
+    }
+    if models.is_empty() {
+        bail!("--synthetic: the data set has no models");
+    }
+    let config = SyntheticConfig::default();
+    let per_frame = models.len().min(3);
+    let mut out = Vec::new();
+    for seed in 0..n {
+        let first = (seed as usize * per_frame) % models.len();
+        let pick: Vec<usize> = (0..per_frame).map(|k| (first + k) % models.len()).collect();
+        let synth: Vec<SyntheticModel> = pick
+            .iter()
+            .map(|&i| SyntheticModel { name: models[i].name.clone(), points: models[i].points.points.clone(), mesh: models[i].mesh.clone(), units_to_m: units[i] })
+            .collect();
+        let f = render_frame(&synth, &config, seed);
+        let mut assets = Vec::new();
+        let mut gt = Vec::new();
+        for (k, &i) in pick.iter().enumerate() {
+            if f.visible_pixels[k] < MIN_VISIBLE_PIXELS {
+                eprintln!("[eval] synthetic/{seed}: skipping {} ({} visible pixels)", models[i].name, f.visible_pixels[k]);
+                continue;
+            }
+            let mut a = models[i].clone();
+            a.label = k as u32 + 1;
+            assets.push(a);
+            gt.push(f.ground_truth[k]);
+        }
+        out.push(EvalFrame {
+            id: format!("synthetic/{seed}"),
+            depth_source: "synthetic",
+            frame: FrameInput { camera: f.camera, depth: f.depth, labels: f.labels, assets },
+            gt,
+        });
+    }
+    Ok(out)
+}
+
 fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow::Result<RunEval> {
     let mut objects = Vec::new();
     let mut scene_parts: Vec<(Vec<Vec3>, Similarity, Similarity)> = Vec::new();
     let mut total_seconds = 0.0;
+    let mut symmetry_cache: Vec<(String, Vec<glam::Quat>)> = Vec::new();
     for f in frames {
         let outcomes = run_frame(&f.frame, cfg, true)?;
         for ((o, asset), gt) in outcomes.iter().zip(&f.frame.assets).zip(&f.gt) {
             let m = pose_metrics(&asset.points.points, &o.result.camera_from_object, gt, F_SCORE_THRESHOLD_M)?;
+            if !symmetry_cache.iter().any(|(n, _)| *n == asset.name) {
+                let d = diameter(&asset.points.points);
+                symmetry_cache.push((asset.name.clone(), symmetry_rotations(&asset.points.points, 0.04 * d)));
+            }
+            let sym = symmetry_cache.iter().find(|(n, _)| *n == asset.name).map(|(_, s)| s.as_slice()).unwrap_or_default();
             total_seconds += o.seconds;
             objects.push(ObjectEval {
                 frame: f.id.clone(),
@@ -207,6 +276,9 @@ fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow:
                 name: o.name.clone(),
                 metrics: m,
                 scale: o.result.camera_from_object.scale,
+                translation_error_mm: m.centroid_error * 1000.0,
+                rotation_error_sym_deg: symmetric_rotation_error_deg(o.result.camera_from_object.rotation, gt.rotation, sym),
+                symmetries: sym.len(),
                 seconds: o.seconds,
             });
             scene_parts.push((asset.points.points.clone(), o.result.camera_from_object, *gt));
@@ -223,6 +295,8 @@ fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow:
         adds_recall: objects.iter().filter(|o| o.metrics.add_s_over_diameter < ADDS_RECALL_FRACTION).count() as f32 / n,
         mean_centroid_error_m: objects.iter().map(|o| o.metrics.centroid_error).sum::<f32>() / n,
         mean_scale_error: objects.iter().map(|o| o.metrics.scale_error).sum::<f32>() / n,
+        max_centroid_error_m: objects.iter().map(|o| o.metrics.centroid_error).fold(0.0, f32::max),
+        mean_rotation_error_sym_deg: objects.iter().map(|o| o.rotation_error_sym_deg).sum::<f32>() / n,
         scene_chamfer_m: scene_cd,
         scene_f_score: scene_f.f_score,
         total_seconds,
@@ -233,35 +307,62 @@ fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow:
 fn print_run(r: &RunEval) {
     println!("== mode: {} (depth: {}) ==", r.mode, r.depth_source);
     println!(
-        "{:<14} {:<22} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>7} {:>7}",
-        "frame", "object", "ADD-S mm", "ADD-S/d", "centr mm", "scale", "s.err", "rot deg", "F@1cm", "time s"
+        "{:<14} {:<22} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7}",
+        "frame", "object", "ADD-S mm", "ADD-S/d", "centr mm", "scale", "s.err", "rot deg", "rot sym", "F@1cm", "time s"
     );
     for o in &r.objects {
         let m = &o.metrics;
         println!(
-            "{:<14} {:<22} {:>8.2} {:>8.2}% {:>9.2} {:>8.4} {:>7.2}% {:>8.2} {:>7.3} {:>7.1}",
+            "{:<14} {:<22} {:>8.2} {:>8.2}% {:>9.2} {:>8.4} {:>7.2}% {:>8.2} {:>8.2} {:>7.3} {:>7.1}",
             o.frame,
             o.name,
             m.add_s * 1000.0,
             m.add_s_over_diameter * 100.0,
-            m.centroid_error * 1000.0,
+            o.translation_error_mm,
             o.scale,
             m.scale_error * 100.0,
             m.rotation_error_deg,
+            o.rotation_error_sym_deg,
             m.f_score.f_score,
             o.seconds
         );
     }
     println!(
-        "summary: mean ADD-S/d {:.2}%, ADD-S<10%d recall {:.1}%, mean centroid err {:.2} mm, mean scale err {:.2}%, scene CD {:.2} mm, scene F@1cm {:.3}, total {:.1} s",
+        "summary: mean ADD-S/d {:.2}%, ADD-S<10%d recall {:.1}%, mean centroid err {:.2} mm (max {:.2}), mean scale err {:.2}%, mean rot err (sym) {:.1} deg, scene CD {:.2} mm, scene F@1cm {:.3}, total {:.1} s",
         r.mean_add_s_over_diameter * 100.0,
         r.adds_recall * 100.0,
         r.mean_centroid_error_m * 1000.0,
+        r.max_centroid_error_m * 1000.0,
         r.mean_scale_error * 100.0,
+        r.mean_rotation_error_sym_deg,
         r.scene_chamfer_m * 1000.0,
         r.scene_f_score,
         r.total_seconds
     );
+}
+
+/// `--mode`: a comma-separated list of `paper` (the paper's configuration), `visibility` (the
+/// paper's plus the visibility-aware half), `user` (the users' default: the paper's plus the
+/// unbiased refinement, issue 19); `both` = `paper,visibility`, `all` = all three.
+/// Returns (name, visibility-aware, refinement).
+fn parse_modes(s: &str) -> anyhow::Result<Vec<(&'static str, bool, bool)>> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim) {
+        let add: &[(&'static str, bool, bool)] = match part {
+            "paper" => &[("paper", false, false)],
+            "visibility" => &[("visibility-aware", true, false)],
+            "user" => &[("user-default", false, true)],
+            "both" => &[("paper", false, false), ("visibility-aware", true, false)],
+            "all" => &[("paper", false, false), ("visibility-aware", true, false), ("user-default", false, true)],
+            other => bail!("--mode {other:?}: expected paper, visibility, user, both or all (comma-separated)"),
+        };
+        for m in add {
+            if !out.contains(m) {
+                out.push(*m);
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// # Errors
@@ -281,20 +382,20 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     } else {
         bail!("{}: not a known data set (expected 000001-gt.json or scene_gt.json)", dir.display());
     };
-    let modes: Vec<(&str, bool)> = match args.mode.as_str() {
-        "paper" => vec![("paper", false)],
-        "visibility" => vec![("visibility-aware", true)],
-        "both" => vec![("paper", false), ("visibility-aware", true)],
-        other => bail!("--mode {other:?}: expected paper, visibility or both"),
+    let frames = match args.synthetic {
+        Some(n) => synthetic_frames(&frames, n)?,
+        None => frames,
     };
+    let modes = parse_modes(&args.mode)?;
     println!(
         "schedule: {} epochs x {} iterations (2D from {}), {} model / {} target points",
         cfg.layout.epochs, cfg.layout.iterations_per_epoch, cfg.layout.start_2d_iteration, cfg.layout.model_points, cfg.layout.target_points
     );
     let mut runs = Vec::new();
-    for (name, vis) in modes {
+    for (name, vis, refine) in modes {
         let mut c = cfg.clone();
         c.layout.visibility.enabled = vis || args.overrides.visibility_aware && name != "paper";
+        c.layout.refine.enabled = refine && !args.overrides.paper;
         eprintln!("[eval] running {name} ...");
         let r = evaluate(&frames, &c, name)?;
         print_run(&r);

@@ -199,6 +199,7 @@ pub fn run(args: EvalPipelineArgs) -> anyhow::Result<()> {
         layout_iterations: args.layout_iterations,
         meshes: Vec::new(),
         device: "cpu".to_owned(),
+        paper: false,
         data_dir: None,
         models: None,
     };

@@ -14,6 +14,10 @@ use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progres
 pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions> {
     let mut options = PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations);
     options.gpu = crate::compute::ComputeDevice::parse(&args.device)?.open("zeroscene generate")?;
+    if args.paper {
+        // The paper's layout exactly (Sec. 3.1, 4.1): no unbiased refinement (issue 19).
+        options.scene.layout.refine.enabled = false;
+    }
     for m in &args.meshes {
         let (id, path) = m.split_once('=').with_context(|| format!("--mesh `{m}`: expected ID=PATH"))?;
         let id: u32 = id.trim().parse().with_context(|| format!("--mesh `{m}`: ID must be an instance number"))?;
@@ -56,6 +60,9 @@ pub struct GenerateArgs {
     /// lavapipe included).
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// The paper's layout configuration exactly (no unbiased refinement of the poses, issue 19).
+    #[arg(long)]
+    pub paper: bool,
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
     #[arg(long)]

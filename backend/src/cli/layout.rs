@@ -6,8 +6,11 @@
 //! zeroscene layout --image RGB.png --depth DEPTH.png --depth-scale METERS_PER_UNIT \
 //!   --intrinsics fx,fy,cx,cy --labels LABELS.png --asset VALUE=PATH [--asset ...] \
 //!   --out RESULT.json [--glb SCENE.glb] [--device cpu|gpu|auto] [--config layout.toml] \
-//!   [--epochs N] [--iterations N] [--visibility-aware]
+//!   [--epochs N] [--iterations N] [--visibility-aware] [--paper]
 //! ```
+//!
+//! The layout is the users' default (`LayoutConfig::user`: the paper's loss and schedule, then
+//! the unbiased refinement of issue 19); `--paper` runs the paper's configuration exactly.
 //!
 //! RESULT.json: `{"objects": [{"label", "name", "camera_from_object" (4 rows of 4), "scale",
 //! "loss", ...}]}`; `camera_from_object` maps asset-file points (own units) to OpenCV camera
@@ -90,17 +93,28 @@ pub struct LayoutOverrides {
     /// Count only model points visible under the current pose in the model-to-target halves.
     #[arg(long)]
     pub visibility_aware: bool,
+    /// The paper's configuration exactly (Sec. 3.1, 4.1): no unbiased refinement (issue 19;
+    /// `layout.refine` in the config file). Without it the users' default refines each result.
+    #[arg(long)]
+    pub paper: bool,
     /// Seed of the point sampling.
     #[arg(long)]
     pub seed: Option<u64>,
 }
 
-/// The config file's contents.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// The config file's contents. Without a file, or when the file does not set
+/// `layout.refine.enabled`, the layout is the users' default ([`LayoutConfig::user`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default)]
 pub struct LayoutFileConfig {
     pub layout: LayoutConfig,
     pub backproject: BackprojectConfig,
+}
+
+impl Default for LayoutFileConfig {
+    fn default() -> Self {
+        Self { layout: LayoutConfig::user(), backproject: BackprojectConfig::default() }
+    }
 }
 
 impl LayoutFileConfig {
@@ -110,11 +124,18 @@ impl LayoutFileConfig {
     /// Unreadable or invalid files, with the path in the message.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
-        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) {
-            serde_json::from_str(&text).with_context(|| format!("parsing JSON config {}", path.display()))
+        let value: serde_json::Value = if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) {
+            serde_json::from_str(&text).with_context(|| format!("parsing JSON config {}", path.display()))?
         } else {
-            toml::from_str(&text).with_context(|| format!("parsing TOML config {}", path.display()))
+            let t: toml::Value = toml::from_str(&text).with_context(|| format!("parsing TOML config {}", path.display()))?;
+            serde_json::to_value(t).with_context(|| format!("parsing TOML config {}", path.display()))?
+        };
+        let refine_set = value.pointer("/layout/refine/enabled").is_some();
+        let mut cfg: Self = serde_json::from_value(value).with_context(|| format!("invalid config {}", path.display()))?;
+        if !refine_set {
+            cfg.layout.refine.enabled = true;
         }
+        Ok(cfg)
     }
 
     pub fn apply(&mut self, o: &LayoutOverrides) {
@@ -129,6 +150,9 @@ impl LayoutFileConfig {
         }
         if o.visibility_aware {
             self.layout.visibility.enabled = true;
+        }
+        if o.paper {
+            self.layout.refine.enabled = false;
         }
         if let Some(s) = o.seed {
             self.layout.seed = s;
@@ -184,6 +208,9 @@ pub struct ObjectRecord {
 pub struct LayoutOutput {
     pub objects: Vec<ObjectRecord>,
     pub visibility_aware: bool,
+    /// Whether the unbiased refinement ran (false with `--paper`).
+    #[serde(default)]
+    pub refined: bool,
     pub epochs: usize,
     pub iterations_per_epoch: usize,
     /// `cpu` or `gpu`.
@@ -420,6 +447,7 @@ pub fn output_document(outcomes: &[ObjectOutcome], cfg: &LayoutFileConfig) -> La
             })
             .collect(),
         visibility_aware: cfg.layout.visibility.enabled,
+        refined: cfg.layout.refine.enabled,
         epochs: cfg.layout.epochs,
         iterations_per_epoch: cfg.layout.iterations_per_epoch,
         device: default_device(),
@@ -468,11 +496,12 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<()> {
         assets.push(load_model(label, Path::new(path), cfg.layout.model_points, cfg.layout.seed)?);
     }
     eprintln!(
-        "[layout] {} object(s), {} epochs x {} iterations, visibility-aware: {}, device: {}",
+        "[layout] {} object(s), {} epochs x {} iterations, visibility-aware: {}, refinement: {}, device: {}",
         assets.len(),
         cfg.layout.epochs,
         cfg.layout.iterations_per_epoch,
         cfg.layout.visibility.enabled,
+        if cfg.layout.refine.enabled { "on (users' default)" } else { "off (--paper)" },
         device.name()
     );
     let frame = FrameInput { camera, depth, labels, assets };

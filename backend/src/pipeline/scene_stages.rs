@@ -84,7 +84,7 @@ pub struct SceneOptions {
 
 impl Default for SceneOptions {
     fn default() -> Self {
-        Self { instances: InstanceConfig::default(), relief: ReliefConfig::default(), layout: LayoutConfig::paper(), planes: PlaneFitConfig::default(), background_layout: background_layout_config(), depth_prior: Default::default(), uploaded_meshes: Vec::new() }
+        Self { instances: InstanceConfig::default(), relief: ReliefConfig::default(), layout: LayoutConfig::user(), planes: PlaneFitConfig::default(), background_layout: background_layout_config(), depth_prior: Default::default(), uploaded_meshes: Vec::new() }
     }
 }
 
