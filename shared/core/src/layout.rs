@@ -385,11 +385,15 @@ impl LayoutConfig {
         c
     }
 
-    /// A shortened schedule with the same proportions (2D term from 60 % of each epoch).
+    /// A shortened schedule with the same proportions (2D term from 60 % of each epoch; the
+    /// refinement, when on, a fifth of an epoch's iterations for at most a quarter of the epochs,
+    /// as 400 for 5 of the paper's 20 x 2,000).
     pub fn with_schedule(mut self, epochs: usize, iterations_per_epoch: usize) -> Self {
         self.epochs = epochs;
         self.iterations_per_epoch = iterations_per_epoch;
         self.start_2d_iteration = iterations_per_epoch * 3 / 5;
+        self.refine.iterations = (iterations_per_epoch / 5).max(1);
+        self.refine.candidates = epochs.div_ceil(4).max(1);
         self
     }
 

@@ -306,7 +306,8 @@ fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
     paper.model_points = 1024;
     paper.target_points = 2048;
     let mut user = paper.clone();
-    user.refine.enabled = true;
+    // The refinement as it runs after the paper's full schedule (400 iterations, 5 candidates).
+    user.refine = zeroscene_core::layout::RefineConfig { enabled: true, ..Default::default() };
     let (mut err_paper, mut err_user) = (Vec::new(), Vec::new());
     for seed in 0..2u64 {
         let f = render_frame(&models, &SyntheticConfig::default(), seed);
