@@ -202,9 +202,14 @@ fn matrix(rec: &serde_json::Value) -> [[f64; 4]; 4] {
 fn gpu_device_matches_cpu_on_a_synthetic_frame() {
     let tmp = std::env::temp_dir().join(format!("zs-layout-gpu-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
-    let args = synthetic_frame(&tmp);
+    // The kernel against the CPU reference: the paper's configuration. (The users' default
+    // refines both results with the same core code; its agreement is tested in
+    // shared/gpu/tests/compute_layout.rs on a converged schedule.)
+    let mut args = synthetic_frame(&tmp);
+    args.push("--paper".to_owned());
     let cpu = run_layout(&args, &tmp.join("cpu.json"), "cpu");
     let gpu = run_layout(&args, &tmp.join("gpu.json"), "gpu");
+    assert_eq!(cpu["refined"], false);
     assert_eq!(cpu["device"], "cpu");
     assert_eq!(gpu["device"], "gpu");
     assert!(gpu["adapter"].as_str().is_some_and(|a| !a.is_empty()), "{gpu}");
