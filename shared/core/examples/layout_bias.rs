@@ -55,7 +55,7 @@ fn apply_variant(name: &str, base: &LayoutConfig) -> Option<(LayoutConfig, Backp
             }
             "no2d" => c.lambda_2d = 0.0,
             "refine" => c.refine.enabled = true,
-            "up" => c.refine.scale_starts = [1.0, 1.25],
+            "up" => c.refine.extra_scale_start = Some(1.25),
             "nosil" => c.refine.silhouette = false,
             "r800" => c.refine.iterations = 800,
             "rlr5" => c.refine.lr = 0.005,

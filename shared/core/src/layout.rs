@@ -279,14 +279,14 @@ pub struct RefineConfig {
     /// refined loss (the paper loss prefers shrunken fits, so its best epoch can be the wrong
     /// one; the refined loss does not).
     pub candidates: usize,
-    /// Each candidate is refined from its scale times each of these factors (a partly occluded
-    /// instance's target underestimates its size, and so the initial scale).
-    pub scale_starts: [f32; 2],
+    /// Also refine each candidate from its scale times this factor (a partly occluded
+    /// instance's target underestimates its size, and so the initial scale). Off by default.
+    pub extra_scale_start: Option<f32>,
 }
 
 impl Default for RefineConfig {
     fn default() -> Self {
-        Self { enabled: false, iterations: 400, lr: 0.002, lambda_3d: 1.0, lambda_2d: 0.05, silhouette: true, every_n_iterations: 10, candidates: 5, scale_starts: [1.0, 1.0] }
+        Self { enabled: false, iterations: 400, lr: 0.002, lambda_3d: 1.0, lambda_2d: 0.05, silhouette: true, every_n_iterations: 10, candidates: 5, extra_scale_start: None }
     }
 }
 
@@ -916,32 +916,34 @@ impl Prepared {
         self.visibility_with(p, rot, scale, cfg, occ, self.observed.as_ref())
     }
 
+    /// A camera-frame point's pixel, when it is in front of the camera and inside the image.
+    fn image_pixel(&self, q: Vec3) -> Option<Vec2> {
+        let cam = &self.camera;
+        if q.z <= MIN_DEPTH_M {
+            return None;
+        }
+        let px = Vec2::new(cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+        cam.contains(px).then_some(px)
+    }
+
+    /// The nearest pixel `(x, y)` of `px` and its index in the image (clamped to the image).
+    fn pixel_index(&self, px: Vec2) -> (i64, i64, usize) {
+        let cam = &self.camera;
+        let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
+        let idx = (yi.clamp(0, i64::from(cam.height) - 1) as usize) * (cam.width as usize) + xi.clamp(0, i64::from(cam.width) - 1) as usize;
+        (xi, yi, idx)
+    }
+
     /// Model points that can appear in the silhouette: in the image, in front of the camera and
     /// not behind another surface outside the instance mask.
     fn silhouette_visibility(&self, p: &[Vec3], cfg: &VisibilityConfig, occ: Option<&Occlusion<'_>>) -> Vec<bool> {
-        let cam = &self.camera;
         p.iter()
             .map(|&q| {
-                if q.z <= MIN_DEPTH_M {
-                    return false;
-                }
-                let px = Vec2::new(cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
-                if !cam.contains(px) {
-                    return false;
-                }
-                if let Some(o) = occ {
-                    let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
-                    let idx = (yi.clamp(0, i64::from(cam.height) - 1) as usize) * (cam.width as usize)
-                        + xi.clamp(0, i64::from(cam.width) - 1) as usize;
-                    if !o.instance_mask[idx] {
-                        if let Some(d) = o.depth.valid_at(xi, yi) {
-                            if d < q.z - cfg.occlusion_tolerance_m {
-                                return false;
-                            }
-                        }
-                    }
-                }
-                true
+                let Some(px) = self.image_pixel(q) else { return false };
+                occ.is_none_or(|o| {
+                    let (xi, yi, idx) = self.pixel_index(px);
+                    o.instance_mask[idx] || !behind_other_surface(o, xi, yi, q.z, cfg.occlusion_tolerance_m)
+                })
             })
             .collect()
     }
@@ -960,13 +962,7 @@ impl Prepared {
         let mut vis: Vec<bool> = (0..n)
             .map(|i| {
                 let q = p[i];
-                if q.z <= MIN_DEPTH_M {
-                    return false;
-                }
-                let px = Vec2::new(cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
-                if !cam.contains(px) {
-                    return false;
-                }
+                let Some(px) = self.image_pixel(q) else { return false };
                 if cfg.use_normals && !self.normals.is_empty() {
                     let nrm = rot * self.normals[i];
                     if nrm.dot(q.normalize()) >= -cfg.min_facing_cos {
@@ -974,20 +970,16 @@ impl Prepared {
                     }
                 }
                 if let (Some(o), Some(observed)) = (occ, observed) {
-                    let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
-                    let idx = (yi.clamp(0, i64::from(cam.height) - 1) as usize) * (cam.width as usize)
-                        + xi.clamp(0, i64::from(cam.width) - 1) as usize;
+                    let (xi, yi, idx) = self.pixel_index(px);
                     if o.instance_mask[idx] {
                         // On this instance: counted only where the sensor gave a target point
                         // (not in depth holes or the eroded rim).
                         if !observed[idx] {
                             return false;
                         }
-                    } else if let Some(d) = o.depth.valid_at(xi, yi) {
-                        // Behind another surface: occluded. In front of it: a real error, kept.
-                        if d < q.z - cfg.occlusion_tolerance_m {
-                            return false;
-                        }
+                    } else if behind_other_surface(o, xi, yi, q.z, cfg.occlusion_tolerance_m) {
+                        // Occluded. In front of the other surface it is a real error, kept.
+                        return false;
                     }
                 }
                 true
@@ -1177,6 +1169,12 @@ impl Prepared {
         let loss = l1 * cd3d.total() + if use_2d { l2 * cd2d.total() } else { 0.0 };
         Ok((LossParts { loss, cd3d, cd2d }, ParamGrad { translation: g_t, rotation_increment: g_w, rho: g_rho }))
     }
+}
+
+/// Whether the scene depth at pixel `(x, y)` (outside the instance) is more than `tolerance`
+/// closer than `z`: the point is behind another surface there.
+fn behind_other_surface(o: &Occlusion<'_>, x: i64, y: i64, z: f32, tolerance: f32) -> bool {
+    o.depth.valid_at(x, y).is_some_and(|d| d < z - tolerance)
 }
 
 fn ratio(a: f32, b: f32) -> f32 {
@@ -1391,6 +1389,12 @@ fn run_epoch(
     })
 }
 
+/// The refinement's terms: visible-only 3D model-to-target half, the silhouette (when there is
+/// one) as the 2D target with its own visible set.
+fn refine_terms<'a>(rc: &RefineConfig, silhouette: Option<(&'a [Vec2], &'a ExactIndex2)>, visible: &'a [bool], visible_2d: &'a [bool]) -> Terms<'a> {
+    Terms { visible: Some(visible), visible_2d: silhouette.map(|_| visible_2d), use_2d: true, l1: rc.lambda_3d, l2: rc.lambda_2d, target_2d: silhouette }
+}
+
 /// The refinement phase of [`RefineConfig`] from `start`; returns the refined pose and its loss.
 fn run_refinement(
     prep: &Prepared,
@@ -1432,22 +1436,13 @@ fn run_refinement(
         if (it as u32).is_multiple_of(rc.every_n_iterations) {
             update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
         }
-        let terms = Terms {
-            visible: Some(&visible),
-            visible_2d: silhouette.map(|_| visible_2d.as_slice()),
-            use_2d: true,
-            l1: rc.lambda_3d,
-            l2: rc.lambda_2d,
-            target_2d: silhouette,
-        };
-        let (_, grad) = prep.evaluate_terms(&params, base, config, &terms, &mut scratch)?;
+        let (_, grad) = prep.evaluate_terms(&params, base, config, &refine_terms(rc, silhouette, &visible, &visible_2d), &mut scratch)?;
         let lr = rc.lr * (1.0 - 0.9 * it as f32 / iterations.max(1) as f32);
         let adam_cfg = AdamConfig { lr_translation: lr, lr_rotation: lr, lr_scale: lr, ..config.adam };
         adam.step(&mut params, &grad, &adam_cfg);
     }
     update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
-    let terms = Terms { visible: Some(&visible), visible_2d: silhouette.map(|_| visible_2d.as_slice()), use_2d: true, l1: rc.lambda_3d, l2: rc.lambda_2d, target_2d: silhouette };
-    let (parts, _) = prep.evaluate_terms(&params, base, config, &terms, &mut scratch)?;
+    let (parts, _) = prep.evaluate_terms(&params, base, config, &refine_terms(rc, silhouette, &visible, &visible_2d), &mut scratch)?;
     Ok((prep.similarity(&params, base, config), parts.loss))
 }
 
@@ -1458,13 +1453,25 @@ fn run_refinement(
 ///
 /// # Errors
 /// As [`optimize_layout`].
-pub fn refine_layout(problem: &LayoutProblem<'_>, config: &LayoutConfig, mut result: LayoutResult, cancel: Option<&AtomicBool>) -> Result<LayoutResult, LayoutError> {
+pub fn refine_layout(problem: &LayoutProblem<'_>, config: &LayoutConfig, result: LayoutResult, cancel: Option<&AtomicBool>) -> Result<LayoutResult, LayoutError> {
     if !config.refine.enabled || result.unrefined_camera_from_object.is_some() {
         return Ok(result);
     }
     config.validate()?;
     let prep = Prepared::new(problem, config)?;
-    let (pose, best_epoch) = refine_candidates(&prep, config, problem.occlusion.as_ref(), &result.epochs, cancel)?;
+    apply_refinement(&prep, config, problem.occlusion.as_ref(), result, cancel)
+}
+
+/// The refinement of a result: its pose becomes the best refined candidate's, `best_epoch` and
+/// `loss` that candidate's epoch, and the epoch's own pose is kept as the unrefined one.
+fn apply_refinement(
+    prep: &Prepared,
+    config: &LayoutConfig,
+    occ: Option<&Occlusion<'_>>,
+    mut result: LayoutResult,
+    cancel: Option<&AtomicBool>,
+) -> Result<LayoutResult, LayoutError> {
+    let (pose, best_epoch) = refine_candidates(prep, config, occ, &result.epochs, cancel)?;
     result.unrefined_camera_from_object = Some(result.epochs[best_epoch].camera_from_object);
     result.camera_from_object = pose;
     result.best_epoch = best_epoch;
@@ -1484,9 +1491,9 @@ fn refine_candidates(
     let mut order: Vec<usize> = (0..epochs.len()).collect();
     order.sort_by(|&a, &b| epochs[a].final_loss.total_cmp(&epochs[b].final_loss));
     order.truncate(config.refine.candidates.max(1));
-    let mut starts: Vec<(usize, f32)> = order.iter().map(|&e| (e, config.refine.scale_starts[0])).collect();
-    if config.refine.scale_starts[1] != config.refine.scale_starts[0] {
-        starts.extend(order.iter().map(|&e| (e, config.refine.scale_starts[1])));
+    let mut starts: Vec<(usize, f32)> = order.iter().map(|&e| (e, 1.0)).collect();
+    if let Some(f) = config.refine.extra_scale_start {
+        starts.extend(order.iter().map(|&e| (e, f)));
     }
     let run = |&(e, f): &(usize, f32)| {
         let mut start = epochs[e].camera_from_object;
@@ -1559,22 +1566,21 @@ pub fn optimize_layout(
         .enumerate()
         .min_by(|a, b| a.1.final_loss.total_cmp(&b.1.final_loss))
         .ok_or_else(|| LayoutError::InvalidConfig("no epoch ran".to_owned()))?;
-    let (camera_from_object, unrefined, best_epoch) = if config.refine.enabled && !reporter.cancelled() {
-        let (pose, e) = refine_candidates(&prep, config, occ, &epochs, control.cancel)?;
-        (pose, Some(epochs[e].camera_from_object), e)
-    } else {
-        (best.camera_from_object, None, best_epoch)
-    };
-    Ok(LayoutResult {
-        camera_from_object,
-        loss: epochs[best_epoch].final_loss,
+    let result = LayoutResult {
+        camera_from_object: best.camera_from_object,
+        loss: best.final_loss,
         best_epoch,
         cancelled: reporter.cancelled(),
         model_points_used: prep.x.len(),
         target_points_used: prep.target.len(),
-        unrefined_camera_from_object: unrefined,
+        unrefined_camera_from_object: None,
         epochs,
-    })
+    };
+    if config.refine.enabled && !result.cancelled {
+        apply_refinement(&prep, config, occ, result, control.cancel)
+    } else {
+        Ok(result)
+    }
 }
 
 /// Loss and gradient of the layout objective at given parameters (for tests and tools: the
