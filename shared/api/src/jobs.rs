@@ -1,0 +1,123 @@
+//! Scene jobs: their status and the answers of the scene routes, health and models.
+
+use std::collections::BTreeMap;
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::edits::Edit;
+use crate::pipeline::{Progress, SceneDocument};
+
+/// A job's (or an edit's) life cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum JobStatus {
+    Queued,
+    Running,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+impl JobStatus {
+    pub const ALL: [JobStatus; 5] = [JobStatus::Queued, JobStatus::Running, JobStatus::Done, JobStatus::Failed, JobStatus::Cancelled];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Done => "done",
+            JobStatus::Failed => "failed",
+            JobStatus::Cancelled => "cancelled",
+        }
+    }
+
+    /// The status named `s` (`None` for an unknown name).
+    pub fn parse(s: &str) -> Option<JobStatus> {
+        JobStatus::ALL.into_iter().find(|j| j.as_str() == s)
+    }
+
+    pub fn is_terminal(self) -> bool {
+        matches!(self, JobStatus::Done | JobStatus::Failed | JobStatus::Cancelled)
+    }
+}
+
+/// `201` of `POST /api/scenes`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Created {
+    pub id: String,
+    pub status: JobStatus,
+}
+
+/// `GET /api/scenes/{id}`: a job's status, with its scene document when done.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SceneStatus {
+    pub id: String,
+    /// While an edit of a finished scene is queued or running, the scene reads `running`.
+    pub status: JobStatus,
+    /// Edit jobs of the scene, oldest first.
+    pub edits: Vec<Edit>,
+    pub created_ms: i64,
+    pub updated_ms: i64,
+    pub attempts: i64,
+    pub error: Option<String>,
+    pub code: Option<String>,
+    /// The last progress event.
+    pub progress: Option<Progress>,
+    /// The scene document once the job is done.
+    pub document: Option<SceneDocument>,
+}
+
+/// The answer of a cancel (`DELETE` or `POST .../cancel` of a scene or an edit).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Cancelled {
+    pub id: String,
+    /// The edit cancelled, for an edit's cancel.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub edit: Option<String>,
+    pub status: JobStatus,
+    /// Whether anything was still queued or running (false: it had ended already).
+    pub cancelled: bool,
+}
+
+/// The answer of the synchronous edits (pose, name, delete, restore, accept, revert).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct DocumentResponse {
+    pub id: String,
+    pub document: SceneDocument,
+}
+
+/// What runs for one model role.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct RoleReport {
+    /// What actually runs, e.g. `onnx:isnet`, `core:relief`, `http:hunyuan3d:sync`.
+    pub implementation: String,
+    /// False for embedded defaults.
+    pub configured: bool,
+    /// The role's own implementation string, before the pipeline's substitutions.
+    pub role_implementation: String,
+}
+
+/// Model roles by name: segment, depth, inpaint, image_to_3d, text_to_image, super_resolution,
+/// delight, pbr.
+pub type ModelRoles = BTreeMap<String, RoleReport>;
+
+/// `GET /api/health`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Health {
+    /// Always `ok`.
+    pub status: String,
+    pub version: String,
+    pub models: ModelRoles,
+    pub workers: usize,
+    pub queued: usize,
+    /// Whether the server asks for a bearer token.
+    pub auth: bool,
+}
+
+/// `GET /api/models`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ModelsReport {
+    pub version: String,
+    pub models: ModelRoles,
+}
