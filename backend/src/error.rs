@@ -121,7 +121,7 @@ impl ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, code) = self.status_and_code();
-        let mut response = (status, Json(serde_json::json!({ "error": self.to_string(), "code": code }))).into_response();
+        let mut response = (status, Json(zeroscene_api::ErrorBody { error: self.to_string(), code: code.to_owned() })).into_response();
         if matches!(self, ApiError::Unauthorized) {
             if let Ok(v) = axum::http::HeaderValue::from_str("Bearer") {
                 response.headers_mut().insert(axum::http::header::WWW_AUTHENTICATE, v);

@@ -162,7 +162,7 @@ pub fn decode_photo(bytes: &[u8], limits: &InputLimits) -> Result<RgbImage, Inpu
 }
 
 /// A depth map in metres; 0 marks pixels without a measurement.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DepthMap {
     pub width: u32,
     pub height: u32,

@@ -2,20 +2,26 @@
 //! SSE, cancel, fetching the finished scene GLB, and the scene-edit routes (save a pose, a
 //! delete or its undo, instance add/split/merge, a user mesh, re-running a stage; each heavy one is an edit
 //! job whose progress arrives as `edit` events). Errors carry the server's `{error, code}`.
+//! Every body is a type of the `zeroscene-api` contract crate, the same the server serialises.
 
+use serde::de::DeserializeOwned;
+use serde::Serialize;
 use wasm_bindgen::prelude::*;
+use zeroscene_api::edits::{InstanceOp, ObjectPatch, TextureParams};
+use zeroscene_api::events::{EditEvent, JobEvent};
+use zeroscene_api::{Created, DocumentResponse, Edit, ErrorBody, Queued, SceneStatus};
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::JsFuture;
 
 /// A failed API call: the server's message and code, or a network failure.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ApiError {
+pub struct CallError {
     pub message: String,
     /// The server's error code (`too_large`, `unsupported_type`, ...), `network` or `client`.
     pub code: String,
 }
 
-impl ApiError {
+impl CallError {
     fn client(message: impl Into<String>) -> Self {
         Self { message: message.into(), code: "client".to_owned() }
     }
@@ -25,7 +31,7 @@ impl ApiError {
     }
 }
 
-impl std::fmt::Display for ApiError {
+impl std::fmt::Display for CallError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{} ({})", self.message, self.code)
     }
@@ -45,25 +51,25 @@ pub fn url(path: &str) -> String {
     }
 }
 
-async fn fetch(method: &str, path: &str, body: Option<&JsValue>) -> Result<web_sys::Response, ApiError> {
+async fn fetch(method: &str, path: &str, body: Option<&JsValue>) -> Result<web_sys::Response, CallError> {
     fetch_with(method, path, body, None).await
 }
 
-async fn fetch_with(method: &str, path: &str, body: Option<&JsValue>, content_type: Option<&str>) -> Result<web_sys::Response, ApiError> {
-    let window = web_sys::window().ok_or_else(|| ApiError::client("no window"))?;
+async fn fetch_with(method: &str, path: &str, body: Option<&JsValue>, content_type: Option<&str>) -> Result<web_sys::Response, CallError> {
+    let window = web_sys::window().ok_or_else(|| CallError::client("no window"))?;
     let init = web_sys::RequestInit::new();
     init.set_method(method);
     if let Some(b) = body {
         init.set_body(b);
     }
     if let Some(t) = content_type {
-        let headers = web_sys::Headers::new().map_err(|e| ApiError::network(&e))?;
-        headers.set("content-type", t).map_err(|e| ApiError::network(&e))?;
+        let headers = web_sys::Headers::new().map_err(|e| CallError::network(&e))?;
+        headers.set("content-type", t).map_err(|e| CallError::network(&e))?;
         init.set_headers(&headers);
     }
-    let request = web_sys::Request::new_with_str_and_init(&url(path), &init).map_err(|e| ApiError::network(&e))?;
+    let request = web_sys::Request::new_with_str_and_init(&url(path), &init).map_err(|e| CallError::network(&e))?;
     let response: web_sys::Response =
-        JsFuture::from(window.fetch_with_request(&request)).await.map_err(|e| ApiError::network(&e))?.unchecked_into();
+        JsFuture::from(window.fetch_with_request(&request)).await.map_err(|e| CallError::network(&e))?.unchecked_into();
     if response.ok() {
         return Ok(response);
     }
@@ -72,18 +78,16 @@ async fn fetch_with(method: &str, path: &str, body: Option<&JsValue>, content_ty
         Ok(p) => JsFuture::from(p).await.ok().and_then(|v| v.as_string()).unwrap_or_default(),
         Err(_) => String::new(),
     };
-    let parsed: Option<serde_json::Value> = serde_json::from_str(&text).ok();
-    let field = |k: &str| parsed.as_ref().and_then(|v| v.get(k)).and_then(|v| v.as_str()).map(str::to_owned);
-    Err(ApiError {
-        message: field("error").unwrap_or_else(|| format!("HTTP {status}: {}", text.chars().take(200).collect::<String>())),
-        code: field("code").unwrap_or_else(|| format!("http_{status}")),
+    Err(match serde_json::from_str::<ErrorBody>(&text) {
+        Ok(b) => CallError { message: b.error, code: b.code },
+        Err(_) => CallError { message: format!("HTTP {status}: {}", text.chars().take(200).collect::<String>()), code: format!("http_{status}") },
     })
 }
 
-async fn json(response: web_sys::Response) -> Result<serde_json::Value, ApiError> {
-    let p = response.text().map_err(|e| ApiError::network(&e))?;
-    let text = JsFuture::from(p).await.map_err(|e| ApiError::network(&e))?.as_string().unwrap_or_default();
-    serde_json::from_str(&text).map_err(|e| ApiError::client(format!("the server sent invalid JSON: {e}")))
+async fn json<T: DeserializeOwned>(response: web_sys::Response) -> Result<T, CallError> {
+    let p = response.text().map_err(|e| CallError::network(&e))?;
+    let text = JsFuture::from(p).await.map_err(|e| CallError::network(&e))?.as_string().unwrap_or_default();
+    serde_json::from_str(&text).map_err(|e| CallError::client(format!("the server sent invalid JSON: {e}")))
 }
 
 /// What the user uploads.
@@ -138,10 +142,10 @@ pub fn check_upload(u: &Upload) -> Result<(), String> {
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn create_scene(u: &Upload) -> Result<String, ApiError> {
-    check_upload(u).map_err(ApiError::client)?;
-    let form = web_sys::FormData::new().map_err(|e| ApiError::network(&e))?;
-    let add = |r: Result<(), JsValue>| r.map_err(|e| ApiError::network(&e));
+pub async fn create_scene(u: &Upload) -> Result<String, CallError> {
+    check_upload(u).map_err(CallError::client)?;
+    let form = web_sys::FormData::new().map_err(|e| CallError::network(&e))?;
+    let add = |r: Result<(), JsValue>| r.map_err(|e| CallError::network(&e));
     add(form.append_with_blob_and_filename("photo", &u.photo, &u.photo.name()))?;
     if let Some(d) = &u.depth {
         add(form.append_with_blob_and_filename("depth", d, &d.name()))?;
@@ -152,15 +156,15 @@ pub async fn create_scene(u: &Upload) -> Result<String, ApiError> {
     if let Some(k) = &u.intrinsics {
         add(form.append_with_str("intrinsics", k.trim()))?;
     }
-    let v = json(fetch("POST", "/scenes", Some(&form.into())).await?).await?;
-    v.get("id").and_then(|i| i.as_str()).map(str::to_owned).ok_or_else(|| ApiError::client("the server's answer has no scene id"))
+    let created: Created = json(fetch("POST", "/scenes", Some(&form.into())).await?).await?;
+    Ok(created.id)
 }
 
 /// `POST /api/scenes/{id}/cancel`.
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn cancel_scene(id: &str) -> Result<(), ApiError> {
+pub async fn cancel_scene(id: &str) -> Result<(), CallError> {
     fetch("POST", &format!("/scenes/{id}/cancel"), None).await.map(|_| ())
 }
 
@@ -168,7 +172,7 @@ pub async fn cancel_scene(id: &str) -> Result<(), ApiError> {
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn get_scene(id: &str) -> Result<serde_json::Value, ApiError> {
+pub async fn get_scene(id: &str) -> Result<SceneStatus, CallError> {
     json(fetch("GET", &format!("/scenes/{id}"), None).await?).await
 }
 
@@ -176,7 +180,7 @@ pub async fn get_scene(id: &str) -> Result<serde_json::Value, ApiError> {
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn scene_glb(id: &str) -> Result<Vec<u8>, ApiError> {
+pub async fn scene_glb(id: &str) -> Result<Vec<u8>, CallError> {
     get_bytes(&format!("/scenes/{id}/scene.glb")).await
 }
 
@@ -184,48 +188,31 @@ pub async fn scene_glb(id: &str) -> Result<Vec<u8>, ApiError> {
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn get_bytes(path: &str) -> Result<Vec<u8>, ApiError> {
+pub async fn get_bytes(path: &str) -> Result<Vec<u8>, CallError> {
     let response = fetch("GET", path, None).await?;
-    let p = response.array_buffer().map_err(|e| ApiError::network(&e))?;
-    let buffer = JsFuture::from(p).await.map_err(|e| ApiError::network(&e))?;
+    let p = response.array_buffer().map_err(|e| CallError::network(&e))?;
+    let buffer = JsFuture::from(p).await.map_err(|e| CallError::network(&e))?;
     Ok(js_sys::Uint8Array::new(&buffer).to_vec())
 }
 
-/// `method /api{path}`, with `body` as JSON when given; the answer as JSON.
-///
-/// # Errors
-/// The server's refusal, a network failure or an answer that is not JSON.
-pub async fn request_json(method: &str, path: &str, body: Option<&serde_json::Value>) -> Result<serde_json::Value, ApiError> {
-    match body {
-        Some(b) => send_json(method, path, b).await,
-        None => json(fetch(method, path, None).await?).await,
-    }
+async fn send_json<B: Serialize, T: DeserializeOwned>(method: &str, path: &str, body: &B) -> Result<T, CallError> {
+    let text = serde_json::to_string(body).map_err(|e| CallError::client(e.to_string()))?;
+    json(fetch_with(method, path, Some(&JsValue::from_str(&text)), Some("application/json")).await?).await
 }
 
-async fn send_json(method: &str, path: &str, body: &serde_json::Value) -> Result<serde_json::Value, ApiError> {
-    let text = JsValue::from_str(&body.to_string());
-    json(fetch_with(method, path, Some(&text), Some("application/json")).await?).await
-}
-
-fn edit_id(v: &serde_json::Value) -> Result<String, ApiError> {
-    v.get("edit").and_then(|e| e.as_str()).map(str::to_owned).ok_or_else(|| ApiError::client("the server's answer has no edit id"))
-}
-
-/// `PATCH /api/scenes/{id}/objects/{object}` with `{"camera_from_object": pose}` (the pose in
-/// the scene document's JSON form); returns the updated `{id, document}`.
+/// `PATCH /api/scenes/{id}/objects/{object}` with the new pose; returns the updated document.
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::pose::Similarity) -> Result<serde_json::Value, ApiError> {
-    let pose = serde_json::to_value(pose).map_err(|e| ApiError::client(e.to_string()))?;
-    send_json("PATCH", &format!("/scenes/{id}/objects/{object}"), &serde_json::json!({ "camera_from_object": pose })).await
+pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::pose::Similarity) -> Result<DocumentResponse, CallError> {
+    send_json("PATCH", &format!("/scenes/{id}/objects/{object}"), &ObjectPatch { camera_from_object: Some(*pose), name: None }).await
 }
 
 /// `DELETE /api/scenes/{id}/objects/{object}`; returns the updated `{id, document}`.
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn delete_object(id: &str, object: &str) -> Result<serde_json::Value, ApiError> {
+pub async fn delete_object(id: &str, object: &str) -> Result<DocumentResponse, CallError> {
     json(fetch("DELETE", &format!("/scenes/{id}/objects/{object}"), None).await?).await
 }
 
@@ -235,71 +222,74 @@ pub async fn delete_object(id: &str, object: &str) -> Result<serde_json::Value, 
 /// # Errors
 /// The server's refusal (`not_deleted`, `conflict`, ...) or a network failure; a server older
 /// than the route answers 404 `unknown_asset` ("no such API route").
-pub async fn restore_object(id: &str, object: &str) -> Result<serde_json::Value, ApiError> {
+pub async fn restore_object(id: &str, object: &str) -> Result<DocumentResponse, CallError> {
     json(fetch("POST", &format!("/scenes/{id}/objects/{object}/restore"), None).await?).await
 }
 
-/// `POST /api/scenes/{id}/instances` (`{"op":"add","box":..}`, `split` or `merge`); returns
-/// the edit job's id.
+/// `POST /api/scenes/{id}/instances` (add, split or merge); returns the edit job's id.
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn edit_instances(id: &str, request: &serde_json::Value) -> Result<String, ApiError> {
-    edit_id(&send_json("POST", &format!("/scenes/{id}/instances"), request).await?)
+pub async fn edit_instances(id: &str, request: &InstanceOp) -> Result<String, CallError> {
+    send_json::<_, Queued>("POST", &format!("/scenes/{id}/instances"), request).await.map(|q| q.edit)
 }
 
 /// `PUT /api/scenes/{id}/objects/{object}/mesh` (multipart field `mesh`); returns the edit id.
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn put_object_mesh(id: &str, object: &str, mesh: &web_sys::File) -> Result<String, ApiError> {
-    let form = web_sys::FormData::new().map_err(|e| ApiError::network(&e))?;
-    form.append_with_blob_and_filename("mesh", mesh, &mesh.name()).map_err(|e| ApiError::network(&e))?;
-    edit_id(&json(fetch("PUT", &format!("/scenes/{id}/objects/{object}/mesh"), Some(&form.into())).await?).await?)
+pub async fn put_object_mesh(id: &str, object: &str, mesh: &web_sys::File) -> Result<String, CallError> {
+    let form = web_sys::FormData::new().map_err(|e| CallError::network(&e))?;
+    form.append_with_blob_and_filename("mesh", mesh, &mesh.name()).map_err(|e| CallError::network(&e))?;
+    json::<Queued>(fetch("PUT", &format!("/scenes/{id}/objects/{object}/mesh"), Some(&form.into())).await?).await.map(|q| q.edit)
 }
 
-/// `POST /api/scenes/{id}/objects/{object}/texture` as `multipart/form-data`: part `params` (the
-/// JSON body `{prompt, seed, views, texture_size}`) and the user's pictures of views as parts
-/// `view-N`; returns the server's answer `{id, edit, status, events_after}`.
+/// `POST /api/scenes/{id}/objects/{object}/texture`: the JSON body, or, with the user's
+/// pictures of views, `multipart/form-data` with part `params` (that JSON) and parts `view-N`.
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn post_texture_with_images(id: &str, object: &str, params: &serde_json::Value, images: &[(usize, web_sys::File)]) -> Result<serde_json::Value, ApiError> {
-    let form = web_sys::FormData::new().map_err(|e| ApiError::network(&e))?;
-    form.append_with_str("params", &params.to_string()).map_err(|e| ApiError::network(&e))?;
-    for (view, file) in images {
-        form.append_with_blob_and_filename(&format!("view-{view}"), file, &file.name()).map_err(|e| ApiError::network(&e))?;
+pub async fn post_texture(id: &str, object: &str, params: &TextureParams, images: &[(usize, web_sys::File)]) -> Result<Queued, CallError> {
+    let path = format!("/scenes/{id}/objects/{object}/texture");
+    if images.is_empty() {
+        return send_json("POST", &path, params).await;
     }
-    json(fetch("POST", &format!("/scenes/{id}/objects/{object}/texture"), Some(&form.into())).await?).await
+    let form = web_sys::FormData::new().map_err(|e| CallError::network(&e))?;
+    let text = serde_json::to_string(params).map_err(|e| CallError::client(e.to_string()))?;
+    form.append_with_str("params", &text).map_err(|e| CallError::network(&e))?;
+    for (view, file) in images {
+        form.append_with_blob_and_filename(&format!("view-{view}"), file, &file.name()).map_err(|e| CallError::network(&e))?;
+    }
+    json(fetch("POST", &path, Some(&form.into())).await?).await
+}
+
+/// `POST /api/scenes/{id}/edits/{edit}/accept` or `.../revert`; returns the updated document.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn texture_decision(id: &str, edit: &str, action: &str) -> Result<DocumentResponse, CallError> {
+    json(fetch("POST", &format!("/scenes/{id}/edits/{edit}/{action}"), None).await?).await
 }
 
 /// `POST /api/scenes/{id}/objects/{object}/stages/{stage}`; returns the edit id.
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn rerun_stage(id: &str, object: &str, stage: &str) -> Result<String, ApiError> {
-    edit_id(&json(fetch("POST", &format!("/scenes/{id}/objects/{object}/stages/{stage}"), None).await?).await?)
+pub async fn rerun_stage(id: &str, object: &str, stage: &str) -> Result<String, CallError> {
+    json::<Queued>(fetch("POST", &format!("/scenes/{id}/objects/{object}/stages/{stage}"), None).await?).await.map(|q| q.edit)
 }
 
-/// `GET /api/scenes/{id}/edits/{edit}`: `{edit, kind, status, error, result}`.
+/// `GET /api/scenes/{id}/edits/{edit}`: the edit's row.
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn get_edit(id: &str, edit: &str) -> Result<serde_json::Value, ApiError> {
+pub async fn get_edit(id: &str, edit: &str) -> Result<Edit, CallError> {
     json(fetch("GET", &format!("/scenes/{id}/edits/{edit}"), None).await?).await
 }
 
-/// One `edit` event of the scene's stream.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EditEvent {
-    pub edit: String,
-    pub kind: String,
-    pub status: String,
-    pub stage: String,
-    pub fraction: f32,
-    pub message: String,
-    pub implementation: Option<String>,
-    pub file: Option<String>,
+/// The contract event in an SSE message's data (`None` for data that is not one).
+pub fn event_of(e: &web_sys::MessageEvent) -> Option<JobEvent> {
+    serde_json::from_str(&e.data().as_string()?).ok()
 }
 
 /// Opens the scene's event stream again for an edit job and passes each `edit` event on; the
@@ -307,34 +297,19 @@ pub struct EditEvent {
 ///
 /// # Errors
 /// When the browser refuses to open the stream.
-pub fn open_edit_events(id: &str, on_event: impl Fn(EditEvent) + 'static) -> Result<web_sys::EventSource, ApiError> {
-    let source = web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| ApiError::network(&e))?;
+pub fn open_edit_events(id: &str, on_event: impl Fn(EditEvent) + 'static) -> Result<web_sys::EventSource, CallError> {
+    let source = web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| CallError::network(&e))?;
     let closure = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
-        let data = e.data().as_string().unwrap_or_default();
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(&data) else { return };
-        let s = |k: &str| v.get(k).and_then(|x| x.as_str()).map(str::to_owned);
-        on_event(EditEvent {
-            edit: s("edit").unwrap_or_default(),
-            kind: s("kind").unwrap_or_default(),
-            status: s("status").unwrap_or_default(),
-            stage: s("stage").unwrap_or_default(),
-            fraction: v.get("fraction").and_then(serde_json::Value::as_f64).unwrap_or(0.0) as f32,
-            message: s("message").unwrap_or_default(),
-            implementation: s("implementation"),
-            file: s("file"),
-        });
+        if let Some(JobEvent::Edit(edit)) = event_of(&e) {
+            on_event(edit);
+        }
     });
     // Adding a listener to a live EventSource does not fail.
     let _ = source.add_event_listener_with_callback("edit", closure.as_ref().unchecked_ref());
     closure.forget();
     let src = source.clone();
     let closer = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
-        let data = e.data().as_string().unwrap_or_default();
-        let terminal = serde_json::from_str::<serde_json::Value>(&data)
-            .ok()
-            .and_then(|v| v.get("status").and_then(|s| s.as_str()).map(|s| matches!(s, "done" | "failed" | "cancelled")))
-            .unwrap_or(false);
-        if terminal {
+        if matches!(event_of(&e), Some(JobEvent::Status(s)) if s.is_terminal()) {
             src.close();
         }
     });
@@ -343,42 +318,23 @@ pub fn open_edit_events(id: &str, on_event: impl Fn(EditEvent) + 'static) -> Res
     Ok(source)
 }
 
-/// One event of the progress stream.
-#[derive(Debug, Clone, PartialEq)]
-pub enum JobEvent {
-    Progress { stage: String, fraction: f32, message: String, implementation: Option<String> },
-    Status { status: String, error: Option<String>, code: Option<String> },
-}
-
-/// Opens `GET /api/scenes/{id}/events` (SSE); `on_event` gets each event. The stream closes
-/// itself after a terminal status. Returns the `EventSource` (close it to stop early).
+/// Opens `GET /api/scenes/{id}/events` (SSE); `on_event` gets each progress and status event.
+/// The stream closes itself after a terminal status. Returns the `EventSource` (close it to stop
+/// early).
 ///
 /// # Errors
 /// When the browser refuses to open the stream.
-pub fn open_events(id: &str, on_event: impl Fn(JobEvent) + 'static) -> Result<web_sys::EventSource, ApiError> {
-    let source = web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| ApiError::network(&e))?;
+pub fn open_events(id: &str, on_event: impl Fn(JobEvent) + 'static) -> Result<web_sys::EventSource, CallError> {
+    let source = web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| CallError::network(&e))?;
     let on_event = std::rc::Rc::new(on_event);
     for kind in ["progress", "status"] {
         let on_event = on_event.clone();
         let src = source.clone();
         let closure = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
-            let data = e.data().as_string().unwrap_or_default();
-            let Ok(v) = serde_json::from_str::<serde_json::Value>(&data) else { return };
-            let s = |k: &str| v.get(k).and_then(|x| x.as_str()).map(str::to_owned);
-            let event = if kind == "progress" {
-                JobEvent::Progress {
-                    stage: s("stage").unwrap_or_default(),
-                    fraction: v.get("fraction").and_then(serde_json::Value::as_f64).unwrap_or(0.0) as f32,
-                    message: s("message").unwrap_or_default(),
-                    implementation: s("implementation"),
-                }
-            } else {
-                let status = s("status").unwrap_or_default();
-                if matches!(status.as_str(), "done" | "failed" | "cancelled") {
-                    src.close();
-                }
-                JobEvent::Status { status, error: s("error"), code: s("code") }
-            };
+            let Some(event) = event_of(&e) else { return };
+            if matches!(&event, JobEvent::Status(s) if s.is_terminal()) {
+                src.close();
+            }
             on_event(event);
         });
         // Adding a listener to a live EventSource does not fail.

@@ -11,7 +11,9 @@ use leptos::prelude::*;
 use wasm_bindgen::JsCast;
 use zeroscene_core::edit::GizmoMode;
 
-use crate::api::{self, JobEvent, Upload};
+use crate::api::{self, Upload};
+use zeroscene_api::events::{JobEvent, StatusEvent};
+use zeroscene_api::{JobStatus, Progress};
 use crate::dom;
 use crate::edits::{self, EditProgress, EditRequest, SyncStatus};
 use crate::texture_panel::TexturePanel;
@@ -136,7 +138,8 @@ async fn run_job(upload: Upload, set_job: WriteSignal<Job>) {
     set_scene_state("queued");
     let id2 = id.clone();
     let opened = api::open_events(&id, move |event| match event {
-        JobEvent::Progress { stage, fraction, message, implementation } => set_job.update(|j| {
+        JobEvent::Progress(Progress { stage, fraction, message, implementation }) => set_job.update(|j| {
+            let stage = stage.name().to_owned();
             j.fraction = fraction;
             match j.stages.iter_mut().find(|s| s.stage == stage) {
                 Some(row) => {
@@ -146,7 +149,7 @@ async fn run_job(upload: Upload, set_job: WriteSignal<Job>) {
                 None => j.stages.push(StageRow { stage, message, implementation }),
             }
         }),
-        JobEvent::Status { status, error, code } => match status.as_str() {
+        JobEvent::Status(StatusEvent { status: Some(status), error, code, .. }) => match status.as_str() {
             "done" => {
                 set_job.update(|j| {
                     j.state = "loading".to_owned();
@@ -160,9 +163,9 @@ async fn run_job(upload: Upload, set_job: WriteSignal<Job>) {
                 let message = match (error, code) {
                     (Some(e), Some(c)) => format!("{e} ({c})"),
                     (Some(e), None) => e,
-                    _ => status.clone(),
+                    _ => status.as_str().to_owned(),
                 };
-                if status == "cancelled" {
+                if status == JobStatus::Cancelled {
                     set_job.update(|j| {
                         j.state = "cancelled".to_owned();
                         j.error = Some(message);
@@ -177,6 +180,7 @@ async fn run_job(upload: Upload, set_job: WriteSignal<Job>) {
                 set_scene_state(other);
             }
         },
+        JobEvent::Status(_) | JobEvent::Resumed(_) | JobEvent::Edit(_) => {}
     });
     if let Err(e) = opened {
         fail(set_job, Some(id), &e.to_string());

@@ -15,6 +15,8 @@ use std::cell::{Cell, RefCell};
 use std::collections::VecDeque;
 
 use leptos::prelude::*;
+use zeroscene_api::edits::InstanceOp;
+use zeroscene_api::JobStatus;
 use zeroscene_core::scene::Scene;
 
 use crate::api;
@@ -169,8 +171,8 @@ pub async fn fetch_scene(id: &str) -> Result<Scene, String> {
     let bytes = api::scene_glb(id).await.map_err(|e| format!("fetching the scene: {e}"))?;
     let mut scene = zeroscene_core::gltf_io::import_scene_glb(&bytes).map_err(|e| format!("reading the scene GLB: {e}"))?;
     if scene.camera.is_none() {
-        if let Ok(doc) = api::get_scene(id).await {
-            scene.camera = doc.pointer("/document/scene/camera").cloned().and_then(|c| serde_json::from_value(c).ok());
+        if let Ok(status) = api::get_scene(id).await {
+            scene.camera = status.document.and_then(|d| d.scene.camera);
         }
     }
     Ok(scene)
@@ -204,9 +206,9 @@ pub async fn run_edit(id: String, request: EditRequest, progress: RwSignal<EditP
     let kind = request.kind().to_owned();
     set_edit(progress, |p| *p = EditProgress { state: "posting".to_owned(), kind: kind.clone(), ..Default::default() });
     let posted = match &request {
-        EditRequest::AddBox(b) => api::edit_instances(&id, &serde_json::json!({ "op": "add", "box": b })).await,
-        EditRequest::Split { object, points } => api::edit_instances(&id, &serde_json::json!({ "op": "split", "object": object, "points": points })).await,
-        EditRequest::Merge(objects) => api::edit_instances(&id, &serde_json::json!({ "op": "merge", "objects": objects })).await,
+        EditRequest::AddBox(b) => api::edit_instances(&id, &InstanceOp::Add { bbox: *b }).await,
+        EditRequest::Split { object, points } => api::edit_instances(&id, &InstanceOp::Split { object: object.clone(), points: points.clone() }).await,
+        EditRequest::Merge(objects) => api::edit_instances(&id, &InstanceOp::Merge { objects: objects.clone() }).await,
         EditRequest::Mesh { object, file } => api::put_object_mesh(&id, object, file).await,
         EditRequest::Stage { object, stage } => api::rerun_stage(&id, object, stage).await,
     };
@@ -232,8 +234,8 @@ pub async fn run_edit(id: String, request: EditRequest, progress: RwSignal<EditP
             if !p.busy() || p.state == "loading" {
                 return;
             }
-            if matches!(e.status.as_str(), "queued" | "running") {
-                p.state = e.status.clone();
+            if matches!(e.status, JobStatus::Queued | JobStatus::Running) {
+                p.state = e.status.as_str().to_owned();
             }
             if !e.stage.is_empty() {
                 p.stage = e.stage.clone();
@@ -249,7 +251,7 @@ pub async fn run_edit(id: String, request: EditRequest, progress: RwSignal<EditP
     // The edit's row is the authority on when it is over; the stream only shows progress.
     let row = loop {
         match api::get_edit(&id, &edit).await {
-            Ok(row) if matches!(row.get("status").and_then(|s| s.as_str()), Some("done" | "failed" | "cancelled")) => break Ok(row),
+            Ok(row) if row.status.is_terminal() => break Ok(row),
             Ok(_) => {}
             Err(e) if e.code != "network" => break Err(e.to_string()),
             Err(e) => dom::log(&format!("polling the edit: {e}")),
@@ -268,11 +270,11 @@ pub async fn run_edit(id: String, request: EditRequest, progress: RwSignal<EditP
             })
         }
     };
-    let status = row.get("status").and_then(|s| s.as_str()).unwrap_or("failed").to_owned();
-    if status != "done" {
-        let error = row.get("error").and_then(|s| s.as_str()).map_or_else(|| status.clone(), str::to_owned);
+    if row.status != JobStatus::Done {
+        let status = row.status.as_str().to_owned();
+        let error = row.error.unwrap_or_else(|| status.clone());
         return set_edit(progress, |p| {
-            p.state = status.clone();
+            p.state = status;
             p.error = Some(error);
         });
     }

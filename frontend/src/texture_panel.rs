@@ -32,7 +32,9 @@ use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use zeroscene_core::backproject::TextureBackprojectConfig;
 use zeroscene_core::mesh::Mesh;
-use zeroscene_core::views::{view_from_json, View};
+use zeroscene_api::edits::{EditResult, TextureParams, TextureResult, ViewInfo};
+use zeroscene_api::{JobEvent, JobStatus};
+use zeroscene_core::views::View;
 
 use crate::api;
 use crate::dom;
@@ -142,20 +144,18 @@ fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done
         if let Ok(seq) = e.last_event_id().trim().parse::<i64>() {
             seen.set(seen.get().max(seq));
         }
-        let data = e.data().as_string().unwrap_or_default();
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(&data) else { return };
-        if v.get("edit").and_then(|x| x.as_str()) != Some(edit_s.as_str()) {
+        let Some(JobEvent::Edit(v)) = api::event_of(&e) else { return };
+        if v.edit != edit_s {
             return;
         }
         EVENTS_SEEN.with(|n| {
             n.set(n.get() + 1);
             dom::set_body_attribute("data-texture-events", &n.get().to_string());
         });
-        if let Some(file) = v.get("file").and_then(|f| f.as_str()) {
+        if let Some(file) = &v.file {
             add_thumb(set, &scene_s, &edit_s, file);
         }
-        let message = v.get("message").and_then(|m| m.as_str()).unwrap_or_default().to_owned();
-        let fraction = v.get("fraction").and_then(serde_json::Value::as_f64).unwrap_or(0.0) as f32;
+        let (message, fraction) = (v.message, v.fraction);
         set.update(|s| {
             if !message.is_empty() {
                 s.message = message;
@@ -196,22 +196,24 @@ fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done
     });
 }
 
-/// Polls the edit row until it is terminal; returns its result or the failure message.
-async fn wait_for_edit(scene: &str, edit: &str, set: WriteSignal<EditState>) -> Result<serde_json::Value, String> {
+/// Polls the edit row until it is terminal; returns its proposal or the failure message.
+async fn wait_for_edit(scene: &str, edit: &str, set: WriteSignal<EditState>) -> Result<TextureResult, String> {
     let mut failures = 0;
     loop {
-        match api::request_json("GET", &format!("/scenes/{scene}/edits/{edit}"), None).await {
+        match api::get_edit(scene, edit).await {
             Ok(row) => {
                 failures = 0;
-                match row.get("status").and_then(|s| s.as_str()).unwrap_or("") {
-                    "done" | "proposed" => return row.get("result").cloned().filter(|r| !r.is_null()).ok_or_else(|| "the finished edit has no result".to_owned()),
-                    "failed" => return Err(row.get("error").and_then(|e| e.as_str()).unwrap_or("the edit failed").to_owned()),
-                    "cancelled" => return Err("the edit was cancelled".to_owned()),
-                    _ => {}
+                match row.status {
+                    JobStatus::Done => {
+                        return row.result.as_ref().and_then(EditResult::texture).cloned().ok_or_else(|| "the finished edit has no texture proposal".to_owned());
+                    }
+                    JobStatus::Failed => return Err(row.error.unwrap_or_else(|| "the edit failed".to_owned())),
+                    JobStatus::Cancelled => return Err("the edit was cancelled".to_owned()),
+                    JobStatus::Queued | JobStatus::Running => {}
                 }
-                if let Some(files) = row.pointer("/result/views").and_then(|v| v.as_array()) {
-                    for f in files.iter().filter_map(|v| v.get("file").and_then(|f| f.as_str())) {
-                        add_thumb(set, scene, edit, f);
+                if let Some(t) = row.result.as_ref().and_then(EditResult::texture) {
+                    for v in &t.views {
+                        add_thumb(set, scene, edit, &v.file);
                     }
                 }
             }
@@ -236,31 +238,16 @@ struct Proposal {
     server_base_color: String,
 }
 
-fn parse_proposal(result: &serde_json::Value, mesh: Mesh) -> Result<Proposal, String> {
-    let views_json = result.get("views").and_then(|v| v.as_array()).ok_or("the result lists no views")?;
-    let mut views = Vec::new();
-    let mut files = Vec::new();
-    for v in views_json {
-        views.push(view_from_json(v).map_err(|e| e.to_string())?);
-        files.push(v.get("file").and_then(|f| f.as_str()).ok_or("a view has no file")?.to_owned());
-    }
-    let texture_size = result.get("texture_size").and_then(serde_json::Value::as_u64).and_then(|s| u32::try_from(s).ok()).ok_or("the result has no texture_size")?;
-    let mut config = TextureBackprojectConfig::default();
-    if let Some(b) = result.get("backproject") {
-        if let Some(a) = b.get("max_angle_deg").and_then(serde_json::Value::as_f64) {
-            config.max_angle_deg = a as f32;
-        }
-        if let Some(t) = b.get("depth_tolerance_px").and_then(serde_json::Value::as_f64) {
-            config.depth_tolerance_px = t as f32;
-        }
-    }
-    let server_base_color = result.pointer("/maps/base_color").and_then(|f| f.as_str()).unwrap_or("base_color.png").to_owned();
-    Ok(Proposal { mesh, views, files, texture_size, config, server_base_color })
+fn parse_proposal(result: &TextureResult, mesh: Mesh) -> Result<Proposal, String> {
+    let views = result.views.iter().map(ViewInfo::to_view).collect::<Result<Vec<View>, String>>()?;
+    let files = result.views.iter().map(|v| v.file.clone()).collect();
+    let config = TextureBackprojectConfig { max_angle_deg: result.backproject.max_angle_deg, depth_tolerance_px: result.backproject.depth_tolerance_px, ..TextureBackprojectConfig::default() };
+    Ok(Proposal { mesh, views, files, texture_size: result.texture_size, config, server_base_color: result.maps.base_color.clone() })
 }
 
 /// Fetches the proposal, back-projects it in the page and shows it on the asset.
-async fn preview(scene: String, edit: String, object: String, result: serde_json::Value, set: WriteSignal<EditState>) {
-    let mesh_file = result.get("mesh").and_then(|m| m.as_str()).unwrap_or("mesh.glb").to_owned();
+async fn preview(scene: String, edit: String, object: String, result: TextureResult, set: WriteSignal<EditState>) {
+    let mesh_file = result.mesh.clone();
     let glb = match api::get_bytes(&file_path(&scene, &edit, &mesh_file)).await {
         Ok(b) => b,
         Err(e) => return fail(set, &format!("fetching {mesh_file}: {e}")),
@@ -319,7 +306,7 @@ async fn preview(scene: String, edit: String, object: String, result: serde_json
     set_state(set, "preview");
 }
 
-async fn generate(scene: String, object: String, body: serde_json::Value, pictures: Vec<(usize, web_sys::File)>, set: WriteSignal<EditState>) {
+async fn generate(scene: String, object: String, body: TextureParams, pictures: Vec<(usize, web_sys::File)>, set: WriteSignal<EditState>) {
     dom::set_body_attribute("data-texture-error", "");
     dom::set_body_attribute("data-texture-views", "0");
     dom::set_body_attribute("data-texture-psnr", "");
@@ -327,23 +314,16 @@ async fn generate(scene: String, object: String, body: serde_json::Value, pictur
     EVENTS_SEEN.with(|n| n.set(0));
     set.set(EditState { state: "posting".to_owned(), object: Some(object.clone()), ..Default::default() });
     set_state(set, "posting");
-    let posted = if pictures.is_empty() {
-        api::request_json("POST", &format!("/scenes/{scene}/objects/{object}/texture"), Some(&body)).await
-    } else {
-        api::post_texture_with_images(&scene, &object, &body, &pictures).await
-    };
-    let posted = match posted {
-        Ok(v) => v,
+    let posted = match api::post_texture(&scene, &object, &body, &pictures).await {
+        Ok(q) => q,
         Err(e) => return fail(set, &e.to_string()),
     };
-    let Some(edit) = posted.get("edit").and_then(|e| e.as_str()).map(str::to_owned) else {
-        return fail(set, "the server's answer has no edit id");
-    };
+    let edit = posted.edit.clone();
     dom::set_body_attribute("data-texture-edit", &edit);
     set.update(|s| s.edit = Some(edit.clone()));
     set_state(set, "generating");
     let done = std::rc::Rc::new(std::cell::Cell::new(false));
-    let after = std::rc::Rc::new(std::cell::Cell::new(posted.get("events_after").and_then(serde_json::Value::as_i64).unwrap_or(0)));
+    let after = std::rc::Rc::new(std::cell::Cell::new(posted.events_after));
     listen_edit_events(&scene, &edit, set, done.clone(), after);
     let result = wait_for_edit(&scene, &edit, set).await;
     done.set(true);
@@ -365,7 +345,7 @@ async fn decide(scene: String, state: EditState, accept: bool, original: Option<
     let (Some(edit), Some(object)) = (state.edit, state.object) else { return };
     set_state(set, if accept { "accepting" } else { "reverting" });
     let action = if accept { "accept" } else { "revert" };
-    if let Err(e) = api::request_json("POST", &format!("/scenes/{scene}/edits/{edit}/{action}"), None).await {
+    if let Err(e) = api::texture_decision(&scene, &edit, action).await {
         return fail(set, &format!("{action}: {e}"));
     }
     let was_accepted = state.state == "accepted";
@@ -455,13 +435,12 @@ pub fn TexturePanel(
         if prompt.trim().is_empty() && !all_views_given {
             return fail(set_edit, "type a prompt first, e.g. \"dark oak wood\" (it may be empty only when every view has an image)");
         }
-        let mut body = serde_json::json!({ "prompt": prompt.trim(), "seed": number(&seed_ref).unwrap_or(0) });
-        if let Some(n) = number(&views_ref) {
-            body["views"] = n.into();
-        }
-        if let Some(n) = number(&size_ref) {
-            body["texture_size"] = n.into();
-        }
+        let body = TextureParams {
+            prompt: prompt.trim().to_owned(),
+            seed: number(&seed_ref).unwrap_or(0),
+            views: number(&views_ref).and_then(|n| usize::try_from(n).ok()),
+            texture_size: number(&size_ref).and_then(|n| u32::try_from(n).ok()),
+        };
         original.set_value(viewport::asset_mesh(&object).map(|m| (object.clone(), m)));
         wasm_bindgen_futures::spawn_local(generate(scene, object, body, chosen, set_edit));
     };

@@ -8,8 +8,9 @@ use axum::extract::{Multipart, Path, State};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use serde::Deserialize;
-use serde_json::{json, Value};
+use serde_json::Value;
+use zeroscene_api::edits::{InstanceOp, ObjectPatch, ProposalStatus, TextureResult};
+use zeroscene_api::{Cancelled, DocumentResponse, EditKind, JobEvent, Queued};
 use zeroscene_core::formats::FormatKind;
 use zeroscene_core::mesh::Mesh;
 use zeroscene_core::pose::Similarity;
@@ -18,7 +19,7 @@ use super::{multipart_error, read_field, AppState};
 use crate::error::ApiError;
 use crate::input::InputError;
 use crate::jobs::deleted::ObjectError;
-use crate::jobs::edits::{EditRequest, SceneState, MAX_SPLIT_POINTS};
+use crate::jobs::edits::{EditJob, SceneState, MAX_SPLIT_POINTS};
 use crate::jobs::store::{is_valid_edit_file_name, EditRow, JobStatus};
 use crate::jobs::{SubmitError, PREVIOUS_MESH_FILE, PROPOSED_MESH_FILE};
 use crate::pipeline::texture_edit::TextureEditParams;
@@ -30,8 +31,7 @@ fn short(s: &str) -> String {
 
 /// The done scene's document.
 fn document(state: &AppState, id: &str) -> Result<SceneDocument, ApiError> {
-    let doc = super::done_document(state, id)?;
-    serde_json::from_value(doc).map_err(|e| ApiError::Internal(format!("stored document: {e}")))
+    super::done_document(state, id)
 }
 
 fn unknown_object(id: &str, object: &str) -> ApiError {
@@ -53,19 +53,19 @@ fn parse_json<T: serde::de::DeserializeOwned>(body: &Bytes) -> Result<T, ApiErro
     serde_json::from_slice(body).map_err(|e| ApiError::BadRequest { code: "bad_json", message: format!("request body: {e}") })
 }
 
-fn submit(state: &AppState, id: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<(StatusCode, Json<Value>), ApiError> {
+fn submit(state: &AppState, id: &str, request: &EditJob, upload: Option<&[u8]>) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let files: Vec<(&str, &[u8])> = upload.map(|b| (crate::jobs::store::EDIT_INPUT_MESH, b)).into_iter().collect();
     submit_files(state, id, request, &files)
 }
 
 /// [`submit`] with the edit's input files `(name, bytes)`.
-fn submit_files(state: &AppState, id: &str, request: &EditRequest, files: &[(&str, &[u8])]) -> Result<(StatusCode, Json<Value>), ApiError> {
+fn submit_files(state: &AppState, id: &str, request: &EditJob, files: &[(&str, &[u8])]) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let (edit, after) = state.jobs.submit_edit_files(id, request, files).map_err(|e| match e {
         SubmitError::QueueFull(n) => ApiError::QueueFull(n),
         SubmitError::Store(s) => ApiError::Store(s),
     })?;
     // `events_after`: open `/events?after=N` to get only this edit's events onwards.
-    Ok((StatusCode::ACCEPTED, Json(json!({ "id": id, "edit": edit, "status": "queued", "events_after": after }))))
+    Ok((StatusCode::ACCEPTED, Json(Queued { id: id.to_owned(), edit, status: JobStatus::Queued, events_after: after })))
 }
 
 async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, ApiError> + Send + 'static) -> Result<T, ApiError> {
@@ -73,13 +73,13 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, ApiError> + S
 }
 
 /// `POST /api/scenes/{id}/objects/{object}/stages/{stage}`.
-pub async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)): Path<(String, String, String)>) -> Result<(StatusCode, Json<Value>), ApiError> {
+pub async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)): Path<(String, String, String)>) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let stage = Stage::parse(&stage).ok_or_else(|| ApiError::UnknownStage(short(&stage)))?;
     let doc = document(&state, &id)?;
     let request = match stage {
-        Stage::Layout => EditRequest::Layout { object: object.clone() },
-        Stage::Meshes => EditRequest::Meshes { object: object.clone() },
-        Stage::Instances => EditRequest::Instances { object: object.clone() },
+        Stage::Layout => EditJob::Layout { object: object.clone() },
+        Stage::Meshes => EditJob::Meshes { object: object.clone() },
+        Stage::Instances => EditJob::Instances { object: object.clone() },
         other => {
             return Err(ApiError::Unprocessable { code: "stage_per_scene", message: format!("stage `{}` runs once per scene, not per object", other.name()) });
         }
@@ -89,13 +89,6 @@ pub async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)
         return Err(ApiError::Unprocessable { code: "no_mesh", message: format!("`{}` has no mesh to place: re-run its `meshes` stage first", short(&object)) });
     }
     submit(&state, &id, &request, None)
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PatchBody {
-    camera_from_object: Option<Similarity>,
-    name: Option<String>,
 }
 
 fn check_similarity(s: &Similarity) -> Result<Similarity, ApiError> {
@@ -119,8 +112,8 @@ fn check_similarity(s: &Similarity) -> Result<Similarity, ApiError> {
 }
 
 /// `PATCH /api/scenes/{id}/objects/{object}`: pose and/or name.
-pub async fn patch_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, body: Bytes) -> Result<Json<Value>, ApiError> {
-    let patch: PatchBody = parse_json(&body)?;
+pub async fn patch_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, body: Bytes) -> Result<Json<DocumentResponse>, ApiError> {
+    let patch: ObjectPatch = parse_json(&body)?;
     if patch.camera_from_object.is_none() && patch.name.is_none() {
         return Err(ApiError::BadRequest { code: "bad_json", message: "give `camera_from_object` and/or `name`".to_owned() });
     }
@@ -146,7 +139,7 @@ pub async fn patch_object(State(state): State<AppState>, Path((id, object)): Pat
         })?)
     })
     .await?;
-    Ok(Json(json!({ "id": scene, "document": doc })))
+    Ok(Json(DocumentResponse { id: scene, document: doc }))
 }
 
 impl From<ObjectError> for ApiError {
@@ -161,17 +154,17 @@ impl From<ObjectError> for ApiError {
 
 /// `DELETE /api/scenes/{id}/objects/{object}`: the object leaves the scene; what was removed is
 /// kept for [`restore_object`].
-pub async fn delete_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+pub async fn delete_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
     document(&state, &id)?;
     let jobs = state.jobs.clone();
     let scene = id.clone();
     let doc = blocking(move || Ok(jobs.delete_object(&scene, &object)?)).await?;
-    Ok(Json(json!({ "id": id, "document": doc })))
+    Ok(Json(DocumentResponse { id, document: doc }))
 }
 
 /// `POST /api/scenes/{id}/objects/{object}/restore`: a deleted object comes back as it was
 /// (the browser's undo of a delete).
-pub async fn restore_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+pub async fn restore_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
     document(&state, &id)?;
     if object.is_empty() || object.len() > 128 {
         return Err(ApiError::NotFound { code: "not_deleted", message: format!("`{}` is not a deleted object of scene `{}`", short(&object), short(&id)) });
@@ -179,27 +172,11 @@ pub async fn restore_object(State(state): State<AppState>, Path((id, object)): P
     let jobs = state.jobs.clone();
     let scene = id.clone();
     let doc = blocking(move || Ok(jobs.restore_object(&scene, &object)?)).await?;
-    Ok(Json(json!({ "id": id, "document": doc })))
-}
-
-#[derive(Deserialize)]
-#[serde(tag = "op", rename_all = "snake_case", deny_unknown_fields)]
-enum InstanceOp {
-    Add {
-        #[serde(rename = "box")]
-        bbox: [f64; 4],
-    },
-    Split {
-        object: String,
-        points: Vec<[f64; 2]>,
-    },
-    Merge {
-        objects: Vec<String>,
-    },
+    Ok(Json(DocumentResponse { id, document: doc }))
 }
 
 /// `POST /api/scenes/{id}/instances`: add (box), split (clicks), merge.
-pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, body: Bytes) -> Result<(StatusCode, Json<Value>), ApiError> {
+pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, body: Bytes) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let op: InstanceOp = parse_json(&body)?;
     let doc = document(&state, &id)?;
     let (w, h) = (doc.width, doc.height);
@@ -210,7 +187,7 @@ pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, bo
             if !ok {
                 return Err(ApiError::BadRequest { code: "bad_box", message: format!("box {bbox:?} must be [x0, y0, x1, y1] with 0 <= x0 < x1 <= {w}, 0 <= y0 < y1 <= {h}, at least 2 pixels each way") });
             }
-            EditRequest::AddInstance { bbox: [x0.floor() as u32, y0.floor() as u32, (x1.ceil() as u32).min(w), (y1.ceil() as u32).min(h)] }
+            EditJob::AddInstance { bbox: [x0.floor() as u32, y0.floor() as u32, (x1.ceil() as u32).min(w), (y1.ceil() as u32).min(h)] }
         }
         InstanceOp::Split { object, points } => {
             if points.len() < 2 || points.len() > MAX_SPLIT_POINTS {
@@ -234,7 +211,7 @@ pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, bo
                 Ok(())
             })
             .await?;
-            EditRequest::SplitInstance { object, points: points.iter().map(|p| [p[0] as f32, p[1] as f32]).collect() }
+            EditJob::SplitInstance { object, points: points.iter().map(|p| [p[0] as f32, p[1] as f32]).collect() }
         }
         InstanceOp::Merge { objects } => {
             if objects.len() < 2 {
@@ -246,7 +223,7 @@ pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, bo
                 }
                 foreground_instance(&doc, &id, o)?;
             }
-            EditRequest::MergeInstances { objects }
+            EditJob::MergeInstances { objects }
         }
     };
     submit(&state, &id, &request, None)
@@ -258,7 +235,7 @@ pub async fn upload_mesh(
     State(state): State<AppState>,
     Path((id, object)): Path<(String, String)>,
     multipart: Result<Multipart, axum::extract::multipart::MultipartRejection>,
-) -> Result<(StatusCode, Json<Value>), ApiError> {
+) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let mut multipart = multipart.map_err(|e| ApiError::Multipart(e.body_text()))?;
     let limit = state.jobs.limits().max_upload_bytes;
     let mut mesh = None;
@@ -287,7 +264,7 @@ pub async fn upload_mesh(
         Ok(bytes)
     })
     .await?;
-    submit(&state, &id, &EditRequest::MeshUpload { object, file_name: "upload".to_owned() }, Some(&bytes))
+    submit(&state, &id, &EditJob::MeshUpload { object, file_name: "upload".to_owned() }, Some(&bytes))
 }
 
 /// The view index of a texture route's multipart part `view-N` / `view-NN` (`None`: not a view part).
@@ -307,7 +284,7 @@ async fn texture_multipart(state: &AppState, request: axum::extract::Request) ->
     while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
         let name = field.name().unwrap_or_default().to_owned();
         if name == "params" {
-            params = Some(parse_json::<TextureEditParams>(&Bytes::from(read_field(&mut field, 64 * 1024).await?))?);
+            params = Some(TextureEditParams::from(parse_json::<zeroscene_api::TextureParams>(&Bytes::from(read_field(&mut field, 64 * 1024).await?))?));
         } else if let Some(index) = texture_view_part(&name) {
             let index = index?;
             if images.iter().any(|(k, _)| *k == index) {
@@ -337,10 +314,10 @@ fn texture_view_image(index: usize, bytes: &[u8], limits: &crate::input::InputLi
     crate::input::to_png(&image::DynamicImage::ImageRgba8(img)).map_err(|e| ApiError::Internal(format!("encoding the view image: {e}")))
 }
 
-/// `POST /api/scenes/{id}/objects/{object}/texture`: a JSON body ([`TextureEditParams`]), or
+/// `POST /api/scenes/{id}/objects/{object}/texture`: a JSON body ([`zeroscene_api::TextureParams`]), or
 /// `multipart/form-data` with that JSON as part `params` and the user's pictures of views as
 /// parts `view-N` (see backend/README.md).
-pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, request: axum::extract::Request) -> Result<(StatusCode, Json<Value>), ApiError> {
+pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, request: axum::extract::Request) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let multipart = request.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|c| c.trim_start().to_ascii_lowercase().starts_with("multipart/form-data"));
     let (params, images) = if multipart {
         texture_multipart(&state, request).await?
@@ -352,7 +329,7 @@ pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(St
                 ApiError::BadRequest { code: "bad_body", message: e.body_text() }
             }
         })?;
-        (parse_json::<TextureEditParams>(&body)?, Vec::new())
+        (TextureEditParams::from(parse_json::<zeroscene_api::TextureParams>(&body)?), Vec::new())
     };
     let bad_params = |e: crate::pipeline::texture_edit::TextureEditParamsError| ApiError::Unprocessable { code: "bad_texture_params", message: e.to_string() };
     let indices: Vec<usize> = images.iter().map(|(k, _)| *k).collect();
@@ -373,7 +350,7 @@ pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(St
         images.iter().map(|(k, bytes)| texture_view_image(*k, bytes, &limits, resolution).map(|png| (crate::pipeline::texture_edit::input_view_file_name(*k), png))).collect::<Result<Vec<_>, _>>()
     })
     .await?;
-    let request = EditRequest::Texture { object, prompt: params.prompt, seed: params.seed, views: params.views, texture_size: params.texture_size, view_images: indices };
+    let request = EditJob::Texture { object, prompt: params.prompt, seed: params.seed, views: params.views, texture_size: params.texture_size, view_images: indices };
     let files: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
     submit_files(&state, &id, &request, &files)
 }
@@ -384,27 +361,18 @@ fn edit_of(state: &AppState, id: &str, edit: &str) -> Result<EditRow, ApiError> 
 }
 
 /// `GET /api/scenes/{id}/edits/{edit}`.
-pub async fn get_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
-    Ok(Json(edit_of(&state, &id, &edit)?.to_json()))
+pub async fn get_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<zeroscene_api::Edit>, ApiError> {
+    Ok(Json(edit_of(&state, &id, &edit)?.to_api()?))
 }
 
 /// `POST /api/scenes/{id}/edits/{edit}/cancel` and `DELETE /api/scenes/{id}/edits/{edit}`.
-pub async fn cancel_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+pub async fn cancel_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Cancelled>, ApiError> {
     edit_of(&state, &id, &edit)?;
     let jobs = state.jobs.clone();
     let e = edit.clone();
     let cancelled = blocking(move || Ok(jobs.cancel_edit(&e)?)).await?;
     let row = edit_of(&state, &id, &edit)?;
-    Ok(Json(json!({ "id": id, "edit": edit, "status": row.status, "cancelled": cancelled })))
-}
-
-fn json_mentions(v: &Value, name: &str) -> bool {
-    match v {
-        Value::String(s) => s == name,
-        Value::Array(a) => a.iter().any(|x| json_mentions(x, name)),
-        Value::Object(o) => o.values().any(|x| json_mentions(x, name)),
-        _ => false,
-    }
+    Ok(Json(Cancelled { id, edit: Some(edit), status: row.status, cancelled }))
 }
 
 /// `GET /api/scenes/{id}/edits/{edit}/files/{name}`: only names that pass the pattern AND are
@@ -415,8 +383,9 @@ pub async fn edit_file(State(state): State<AppState>, Path((id, edit, name)): Pa
     if !is_valid_edit_file_name(&name) {
         return Err(not_found());
     }
-    let listed = row.result.as_ref().is_some_and(|r| json_mentions(r, &name))
-        || state.jobs.store().events_after(&id, 0)?.iter().any(|e| e.data.get("edit").and_then(Value::as_str) == Some(edit.as_str()) && e.data.get("file").and_then(Value::as_str) == Some(name.as_str()));
+    let result = row.to_api()?.result;
+    let listed = result.as_ref().is_some_and(|r| r.files().contains(&name.as_str()))
+        || state.jobs.store().events_after(&id, 0)?.iter().any(|e| matches!(e.event(), Some(JobEvent::Edit(ev)) if ev.edit == edit && ev.file.as_deref() == Some(name.as_str())));
     if !listed {
         return Err(not_found());
     }
@@ -431,70 +400,70 @@ pub async fn edit_file(State(state): State<AppState>, Path((id, edit, name)): Pa
     Ok(([(header::CONTENT_TYPE, content_type)], Body::from(bytes)).into_response())
 }
 
-fn texture_edit_state(row: &EditRow) -> Result<(String, Value), ApiError> {
-    if row.kind != "texture" {
+fn texture_edit_state(row: &EditRow) -> Result<TextureResult, ApiError> {
+    if row.edit_kind() != Some(EditKind::Texture) {
         return Err(ApiError::Conflict(format!("edit `{}` is a `{}` edit, not a texture proposal", row.id, row.kind)));
     }
-    let result = match (row.status, &row.result) {
-        (JobStatus::Done, Some(r)) => r.clone(),
-        (s, _) => return Err(ApiError::Conflict(format!("edit `{}` is {}, not a finished proposal", row.id, s.as_str()))),
-    };
-    let object = result.get("object").and_then(Value::as_str).ok_or_else(|| ApiError::Internal("the proposal names no object".to_owned()))?.to_owned();
-    Ok((object, result))
+    match (row.status, row.to_api()?.result) {
+        (JobStatus::Done, Some(zeroscene_api::EditResult::Texture(t))) => Ok(*t),
+        (JobStatus::Done, _) => Err(ApiError::Internal("the proposal's result is not a texture proposal".to_owned())),
+        (s, _) => Err(ApiError::Conflict(format!("edit `{}` is {}, not a finished proposal", row.id, s.as_str()))),
+    }
 }
 
-fn proposal_status(result: &Value) -> &str {
-    result.get("status").and_then(Value::as_str).unwrap_or("")
+fn with_status(mut result: TextureResult, status: ProposalStatus) -> Result<Option<Value>, ApiError> {
+    result.status = status;
+    serde_json::to_value(result).map(Some).map_err(|e| ApiError::Internal(e.to_string()))
 }
 
 /// `POST /api/scenes/{id}/edits/{edit}/accept`: the object's mesh becomes the proposed one.
-pub async fn accept(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+pub async fn accept(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
     edit_of(&state, &id, &edit)?;
     let jobs = state.jobs.clone();
     let scene = id.clone();
     let doc = blocking(move || {
         Ok(jobs.modify_scene(&scene, Some(&edit), |doc, _| {
             let row = jobs.store().get_edit(&edit)?.ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
-            let (object, mut result) = texture_edit_state(&row)?;
-            if proposal_status(&result) != "proposed" {
-                return Err(ApiError::Conflict(format!("the proposal is {}, not proposed", proposal_status(&result))));
+            let result = texture_edit_state(&row)?;
+            let object = result.object.clone();
+            if result.status != ProposalStatus::Proposed {
+                return Err(ApiError::Conflict(format!("the proposal is {}, not proposed", result.status.as_str())));
             }
             let asset = doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))?;
             let proposed: Mesh = serde_json::from_slice(&jobs.read_edit_file(&scene, &edit, PROPOSED_MESH_FILE)?).map_err(|e| ApiError::Internal(format!("stored proposal: {e}")))?;
             let previous = serde_json::to_vec(&asset.mesh).map_err(|e| ApiError::Internal(e.to_string()))?;
             jobs.write_edit_file(&scene, &edit, PREVIOUS_MESH_FILE, &previous)?;
             asset.mesh = proposed;
-            result["status"] = json!("accepted");
-            Ok(Some(result))
+            with_status(result, ProposalStatus::Accepted)
         })?)
     })
     .await?;
-    Ok(Json(json!({ "id": id, "document": doc })))
+    Ok(Json(DocumentResponse { id, document: doc }))
 }
 
 /// `POST /api/scenes/{id}/edits/{edit}/revert`: an accepted proposal's previous mesh comes
 /// back; a proposal not yet accepted is discarded.
-pub async fn revert(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Value>, ApiError> {
+pub async fn revert(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
     edit_of(&state, &id, &edit)?;
     let jobs = state.jobs.clone();
     let scene = id.clone();
     let doc = blocking(move || {
         Ok(jobs.modify_scene(&scene, Some(&edit), |doc, _| {
             let row = jobs.store().get_edit(&edit)?.ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
-            let (object, mut result) = texture_edit_state(&row)?;
-            match proposal_status(&result) {
-                "accepted" => {
+            let result = texture_edit_state(&row)?;
+            let object = result.object.clone();
+            match result.status {
+                ProposalStatus::Accepted => {
                     let asset = doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))?;
                     let previous: Mesh = serde_json::from_slice(&jobs.read_edit_file(&scene, &edit, PREVIOUS_MESH_FILE)?).map_err(|e| ApiError::Internal(format!("stored mesh: {e}")))?;
                     asset.mesh = previous;
-                    result["status"] = json!("reverted");
+                    with_status(result, ProposalStatus::Reverted)
                 }
-                "proposed" => result["status"] = json!("discarded"),
-                other => return Err(ApiError::Conflict(format!("the proposal is {other}: nothing to revert"))),
+                ProposalStatus::Proposed => with_status(result, ProposalStatus::Discarded),
+                other => Err(ApiError::Conflict(format!("the proposal is {}: nothing to revert", other.as_str()))),
             }
-            Ok(Some(result))
         })?)
     })
     .await?;
-    Ok(Json(json!({ "id": id, "document": doc })))
+    Ok(Json(DocumentResponse { id, document: doc }))
 }

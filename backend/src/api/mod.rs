@@ -17,7 +17,8 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use serde_json::json;
+use zeroscene_api::events::JobEvent;
+use zeroscene_api::{Cancelled, Created, Health, ModelsReport, SceneDocument, SceneStatus};
 
 use crate::error::ApiError;
 use crate::input::{self, InputError};
@@ -105,19 +106,19 @@ async fn require_token(State(state): State<AppState>, request: Request, next: Ne
     Ok(next.run(request).await)
 }
 
-async fn health(State(state): State<AppState>) -> Json<serde_json::Value> {
-    Json(json!({
-        "status": "ok",
-        "version": VERSION,
-        "models": crate::pipeline::effective_models_json(state.jobs.models()),
-        "workers": state.jobs.workers(),
-        "queued": state.jobs.queued(),
-        "auth": state.token.is_some(),
-    }))
+async fn health(State(state): State<AppState>) -> Json<Health> {
+    Json(Health {
+        status: "ok".to_owned(),
+        version: VERSION.to_owned(),
+        models: crate::pipeline::effective_models(state.jobs.models()),
+        workers: state.jobs.workers(),
+        queued: state.jobs.queued(),
+        auth: state.token.is_some(),
+    })
 }
 
-async fn models(State(state): State<AppState>) -> Json<serde_json::Value> {
-    Json(json!({ "version": VERSION, "models": crate::pipeline::effective_models_json(state.jobs.models()) }))
+async fn models(State(state): State<AppState>) -> Json<ModelsReport> {
+    Json(ModelsReport { version: VERSION.to_owned(), models: crate::pipeline::effective_models(state.jobs.models()) })
 }
 
 async fn openapi_doc() -> Json<serde_json::Value> {
@@ -152,7 +153,7 @@ async fn text_field(field: &mut axum::extract::multipart::Field<'_>) -> Result<S
 async fn create_scene(
     State(state): State<AppState>,
     multipart: Result<Multipart, axum::extract::multipart::MultipartRejection>,
-) -> Result<(StatusCode, Json<serde_json::Value>), ApiError> {
+) -> Result<(StatusCode, Json<Created>), ApiError> {
     let mut multipart = multipart.map_err(|e| ApiError::Multipart(e.body_text()))?;
     let limits = *state.jobs.limits();
     let (mut photo, mut depth, mut depth_scale, mut intrinsics) = (None, None, None, None);
@@ -192,40 +193,49 @@ async fn create_scene(
             SubmitError::QueueFull(n) => ApiError::QueueFull(n),
             SubmitError::Store(s) => ApiError::Store(s),
         })?;
-    Ok((StatusCode::CREATED, Json(json!({ "id": id, "status": "queued" }))))
+    Ok((StatusCode::CREATED, Json(Created { id, status: JobStatus::Queued })))
 }
 
 pub(crate) fn job_or_404(state: &AppState, id: &str) -> Result<crate::jobs::store::JobRow, ApiError> {
     state.jobs.store().get(id)?.ok_or_else(|| ApiError::UnknownScene(id.chars().take(64).collect()))
 }
 
-async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, ApiError> {
+async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<SceneStatus>, ApiError> {
     let row = job_or_404(&state, &id)?;
-    let last_progress = state.jobs.store().events_after(&id, 0)?.into_iter().rev().find(|e| e.data.get("type") == Some(&json!("progress"))).map(|e| e.data);
+    let last_progress = state.jobs.store().events_after(&id, 0)?.into_iter().rev().find_map(|e| match e.event() {
+        Some(JobEvent::Progress(p)) => Some(p),
+        _ => None,
+    });
     let edits = state.jobs.store().edits_of(&id)?;
     // While an edit of a finished scene is queued or running, the scene reads `running`.
     let status = if row.status == JobStatus::Done && edits.iter().any(|e| !e.status.is_terminal()) { JobStatus::Running } else { row.status };
-    Ok(Json(json!({
-        "id": row.id,
-        "status": status,
-        "edits": edits.iter().map(crate::jobs::store::EditRow::to_json).collect::<Vec<_>>(),
-        "created_ms": row.created_ms,
-        "updated_ms": row.updated_ms,
-        "attempts": row.attempts,
-        "error": row.error,
-        "code": row.error_code,
-        "progress": last_progress,
-        "document": row.document,
-    })))
+    let document = row.document.map(stored_document).transpose()?;
+    Ok(Json(SceneStatus {
+        id: row.id,
+        status,
+        edits: edits.iter().map(crate::jobs::store::EditRow::to_api).collect::<Result<_, _>>()?,
+        created_ms: row.created_ms,
+        updated_ms: row.updated_ms,
+        attempts: row.attempts,
+        error: row.error,
+        code: row.error_code,
+        progress: last_progress,
+        document,
+    }))
 }
 
-async fn cancel_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, ApiError> {
+/// A stored scene document, typed.
+pub(crate) fn stored_document(doc: serde_json::Value) -> Result<SceneDocument, ApiError> {
+    serde_json::from_value(doc).map_err(|e| ApiError::Internal(format!("stored document: {e}")))
+}
+
+async fn cancel_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<Cancelled>, ApiError> {
     job_or_404(&state, &id)?;
     // Cancelling edits waits for an edit being applied: off the async runtime.
     let (jobs, scene) = (state.jobs.clone(), id.clone());
     let cancelled = tokio::task::spawn_blocking(move || jobs.cancel(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))??;
     let row = job_or_404(&state, &id)?;
-    Ok(Json(json!({ "id": id, "status": row.status, "cancelled": cancelled })))
+    Ok(Json(Cancelled { id, edit: None, status: row.status, cancelled }))
 }
 
 /// `?after=SEQ` of the event stream.
@@ -257,7 +267,7 @@ async fn scene_events(
         loop {
             if let Some(ev) = c.pending.pop_front() {
                 c.last = ev.seq;
-                let kind = ev.data.get("type").and_then(|t| t.as_str()).unwrap_or("progress").to_owned();
+                let kind = ev.event().map_or("progress", |e| e.kind());
                 let event = Event::default().id(ev.seq.to_string()).event(kind).data(ev.data.to_string());
                 return Some((Ok(event), c));
             }
@@ -287,10 +297,10 @@ async fn scene_events(
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(15))))
 }
 
-pub(crate) fn done_document(state: &AppState, id: &str) -> Result<serde_json::Value, ApiError> {
+pub(crate) fn done_document(state: &AppState, id: &str) -> Result<SceneDocument, ApiError> {
     let row = job_or_404(state, id)?;
     match (row.status, row.document) {
-        (JobStatus::Done, Some(doc)) => Ok(doc),
+        (JobStatus::Done, Some(doc)) => stored_document(doc),
         (status, _) => Err(ApiError::NotReady(format!("scene `{id}` is {}", status.as_str()))),
     }
 }
@@ -308,9 +318,7 @@ async fn scene_glb(state: State<AppState>, Path(id): Path<String>) -> Result<Res
 }
 
 async fn object_glb(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Response, ApiError> {
-    let doc = done_document(&state, &id)?;
-    let mut scene: zeroscene_core::scene::Scene =
-        serde_json::from_value(doc.get("scene").cloned().unwrap_or_default()).map_err(|e| ApiError::Internal(format!("stored scene: {e}")))?;
+    let mut scene = done_document(&state, &id)?.scene;
     scene.assets.retain(|a| a.id == object);
     if scene.assets.is_empty() {
         return Err(ApiError::UnknownObject { scene: id, object: object.chars().take(64).collect() });

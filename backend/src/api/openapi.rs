@@ -1,4 +1,6 @@
-//! The OpenAPI 3.1 document served at `/api/openapi.json`, written by hand next to the routes.
+//! The OpenAPI 3.1 document served at `/api/openapi.json`: the paths (summaries, parameters,
+//! status codes) are written here next to the routes; every body schema is generated from the
+//! contract's types in `zeroscene-api` ([`zeroscene_api::schema::components`]).
 
 use serde_json::{json, Value};
 
@@ -22,6 +24,14 @@ fn queued() -> Value {
     json!({ "description": "Edit job queued", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Queued" } } } })
 }
 
+fn json_body(description: &str, schema: &str) -> Value {
+    json!({ "description": description, "content": { "application/json": { "schema": { "$ref": format!("#/components/schemas/{schema}") } } } })
+}
+
+fn cancelled() -> Value {
+    json_body("What was cancelled (false: it had ended already)", "Cancelled")
+}
+
 fn document_response() -> Value {
     json!({ "description": "The updated scene document", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/DocumentResponse" } } } })
 }
@@ -34,7 +44,7 @@ fn edit_paths() -> Vec<(&'static str, Value)> {
                     "responses": { "202": queued(), "404": error_response("Unknown scene, object or stage."), "409": error_response("Scene not ready."), "422": error_response("A stage that runs once per scene (decode, segment, depth, point_cloud, background, export), a background plane, or layout of an object without a mesh."), "503": error_response("The job queue is full.") } } })),
         ("/api/scenes/{id}/objects/{object}", json!({ "parameters": [id_param(), object_param()],
                 "patch": { "summary": "Save a pose edited in the browser and/or rename (synchronous; scene.glb regenerated).",
-                    "requestBody": { "required": true, "content": { "application/json": { "schema": { "type": "object", "additionalProperties": false, "properties": { "camera_from_object": { "$ref": "#/components/schemas/Similarity" }, "name": { "type": "string", "maxLength": 128 } } } } } },
+                    "requestBody": { "required": true, "content": { "application/json": { "schema": { "$ref": "#/components/schemas/ObjectPatch" } } } },
                     "responses": { "200": document_response(), "400": error_response("Bad JSON, empty patch, bad pose or name."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } },
                 "delete": { "summary": "Remove the asset (and its instance); its id is never reused. What was removed (asset, instance entry, instance mask) is kept on the server for `restore`.", "responses": { "200": document_response(), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } } })),
         ("/api/scenes/{id}/objects/{object}/restore", json!({ "parameters": [id_param(), object_param()],
@@ -47,55 +57,23 @@ fn edit_paths() -> Vec<(&'static str, Value)> {
         ("/api/scenes/{id}/objects/{object}/texture", json!({ "parameters": [id_param(), object_param()],
                 "post": { "summary": "Texture proposal from a prompt (paper Sec. 3.3), an edit job of kind texture; each generated view is announced by an edit event with its `file`. Applied only by accept. The multipart form adds the user's pictures of views (part `view-N`, N = view index, 0 = front): each is centre-cropped to the view, resized to the generation resolution and used as that view's image where the mesh is visible (event implementation and view `source` `user-image`); the other views are generated only where it does not reach.",
                     "requestBody": { "required": true, "content": {
-                        "application/json": { "schema": { "type": "object", "required": ["prompt"], "properties": { "prompt": { "type": "string", "maxLength": 1000, "description": "May be empty only when every view has a picture (multipart)." }, "seed": { "type": "integer", "default": 0 }, "views": { "type": "integer", "minimum": 1, "maximum": 10, "default": 10 }, "texture_size": { "type": "integer", "minimum": 64, "maximum": 4096, "default": 2048 } } } },
+                        "application/json": { "schema": { "$ref": "#/components/schemas/TextureParams" } },
                         "multipart/form-data": { "schema": { "type": "object", "required": ["params"], "properties": { "params": { "type": "string", "description": "The JSON body above, as text." } }, "patternProperties": { "^view-[0-9]{1,3}$": { "type": "string", "format": "binary", "description": "PNG or JPEG (content-sniffed), at most the upload limit and its pixel limits, for view N < views; each view at most once." } } } } } },
                     "responses": { "202": queued(), "400": error_response("Bad JSON, bad multipart, missing `params`, unknown part."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "413": error_response("A picture over the upload limit (too_large) or its pixel limits (too_many_pixels)."), "415": error_response("A picture that is not a PNG or JPEG."), "422": error_response("Empty or long prompt, views or texture_size out of range (bad_texture_params); a picture for a view outside the views requested or given twice (bad_view_index); an unreadable picture (corrupt_image).") } } })),
         ("/api/scenes/{id}/instances", json!({ "parameters": [id_param()],
                 "post": { "summary": "Edit the instance masks, then complete, mesh and place the affected instances (edit job of kind add_instance, split_instance or merge_instances). New object ids never reuse old ones.",
-                    "requestBody": { "required": true, "content": { "application/json": { "schema": { "oneOf": [
-                        { "type": "object", "required": ["op", "box"], "properties": { "op": { "const": "add" }, "box": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4, "description": "[x0, y0, x1, y1] photo pixels (box-prompted segmentation)" } } },
-                        { "type": "object", "required": ["op", "object", "points"], "properties": { "op": { "const": "split" }, "object": { "type": "string" }, "points": { "type": "array", "minItems": 2, "items": { "type": "array", "items": { "type": "number" }, "minItems": 2, "maxItems": 2 } } } },
-                        { "type": "object", "required": ["op", "objects"], "properties": { "op": { "const": "merge" }, "objects": { "type": "array", "minItems": 2, "items": { "type": "string" } } } }
-                    ] } } } },
+                    "requestBody": { "required": true, "content": { "application/json": { "schema": { "$ref": "#/components/schemas/InstanceOp" } } } },
                     "responses": { "202": queued(), "400": error_response("Bad JSON or op, bad box, fewer than 2 points or a point outside the object, fewer than 2 objects."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "422": error_response("A background plane.") } } })),
         ("/api/scenes/{id}/edits/{edit}", json!({ "parameters": [id_param(), edit_param()],
                 "get": { "summary": "One edit's row.", "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Edit" } } } }, "404": error_response("Unknown scene or edit.") } },
-                "delete": { "summary": "Cancel a queued or running edit.", "responses": { "200": { "description": "{id, edit, status, cancelled}" }, "404": error_response("Unknown scene or edit.") } } })),
-        ("/api/scenes/{id}/edits/{edit}/cancel", json!({ "parameters": [id_param(), edit_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": { "description": "{id, edit, status, cancelled}" }, "404": error_response("Unknown scene or edit.") } } })),
+                "delete": { "summary": "Cancel a queued or running edit.", "responses": { "200": cancelled(), "404": error_response("Unknown scene or edit.") } } })),
+        ("/api/scenes/{id}/edits/{edit}/cancel", json!({ "parameters": [id_param(), edit_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": cancelled(), "404": error_response("Unknown scene or edit.") } } })),
         ("/api/scenes/{id}/edits/{edit}/files/{name}", json!({ "parameters": [id_param(), edit_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "pattern": "^[a-z0-9][a-z0-9_-]{0,63}\\.(png|json|glb)$" } }],
                 "get": { "summary": "A file of an edit, named in its result or its events (views, maps, mesh.glb).", "responses": { "200": { "description": "image/png, model/gltf-binary or application/json" }, "404": error_response("Unknown scene, edit or file.") } } })),
         ("/api/scenes/{id}/edits/{edit}/accept", json!({ "parameters": [id_param(), edit_param()],
                 "post": { "summary": "Apply a proposed texture: the object's mesh and material become the proposed ones (base colour, metallic-roughness, normal textures); scene.glb regenerated.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a finished texture proposal, or not `proposed`.") } } })),
         ("/api/scenes/{id}/edits/{edit}/revert", json!({ "parameters": [id_param(), edit_param()],
                 "post": { "summary": "Accepted: restore the mesh from before. Proposed: discard it.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a texture proposal that is accepted or proposed.") } } })),
-    ]
-}
-
-/// Schemas of the scene-edit routes.
-fn edit_schemas() -> Vec<(&'static str, Value)> {
-    vec![
-        ("Similarity", json!({ "type": "object", "description": "zeroscene_core::pose::Similarity: p_camera = translation + scale * rotation(p_object); OpenCV camera frame, metres.", "required": ["rotation", "translation", "scale"], "properties": {
-                    "rotation": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4, "description": "unit quaternion [x, y, z, w]" },
-                    "translation": { "type": "array", "items": { "type": "number" }, "minItems": 3, "maxItems": 3 },
-                    "scale": { "type": "number", "exclusiveMinimum": 0 }
-                } })),
-        ("Edit", json!({ "type": "object", "description": "An edit job of a finished scene.", "properties": {
-                    "edit": { "type": "string", "pattern": "^[0-9a-f]{32}$" },
-                    "kind": { "type": "string", "enum": ["layout", "meshes", "instances", "add_instance", "split_instance", "merge_instances", "mesh_upload", "texture"] },
-                    "status": { "type": "string", "enum": ["queued", "running", "done", "failed", "cancelled"] },
-                    "error": { "type": ["string", "null"] },
-                    "code": { "type": ["string", "null"] },
-                    "attempts": { "type": "integer" },
-                    "result": { "type": ["object", "null"], "description": "Stage and instance edits: {objects, new_objects?, removed_objects?}. Texture: {object, prompt, status: proposed|accepted|reverted|discarded, views: [...], texture_size, maps: {base_color, metallic_roughness, normal}, mesh: \"mesh.glb\", metrics}." }
-                } })),
-        ("EditEvent", json!({ "type": "object", "description": "SSE event `edit` on /api/scenes/{id}/events.", "properties": {
-                    "type": { "const": "edit" }, "edit": { "type": "string" }, "kind": { "type": "string" },
-                    "status": { "type": "string", "enum": ["queued", "running", "done", "failed", "cancelled"] },
-                    "stage": { "type": "string" }, "fraction": { "type": "number" }, "message": { "type": "string" },
-                    "implementation": { "type": ["string", "null"] }, "file": { "type": ["string", "null"], "description": "A file of the edit just stored (fetch it at .../edits/{edit}/files/{file})." }
-                } })),
-        ("Queued", json!({ "type": "object", "properties": { "id": { "type": "string" }, "edit": { "type": "string" }, "status": { "const": "queued" }, "events_after": { "type": "integer", "description": "The scene's last event id before this edit's first event: GET /api/scenes/{id}/events?after=N streams only what follows." } } })),
-        ("DocumentResponse", json!({ "type": "object", "properties": { "id": { "type": "string" }, "document": { "type": "object" } } })),
     ]
 }
 
@@ -111,39 +89,14 @@ pub fn document() -> Value {
         },
         "components": {
             "securitySchemes": { "bearer": { "type": "http", "scheme": "bearer" } },
-            "schemas": {
-                "Error": { "type": "object", "required": ["error", "code"], "properties": {
-                    "error": { "type": "string" },
-                    "code": { "type": "string", "enum": ["too_large", "too_many_pixels", "unsupported_type", "corrupt_image", "bad_intrinsics", "bad_depth_scale", "depth_mismatch", "bad_depth", "bad_multipart", "missing_field", "unknown_field", "unknown_scene", "unknown_object", "unknown_asset", "unknown_stage", "unknown_edit", "not_ready", "not_implemented", "unauthorized", "queue_full", "model_unavailable", "remote_model_failed", "model_failed", "storage", "internal", "bad_json", "bad_pose", "bad_name", "bad_box", "bad_points", "too_few_objects", "bad_mesh", "bad_texture_params", "bad_view_index", "bad_body", "stage_per_scene", "not_foreground", "no_mesh", "conflict"] }
-                } },
-                "Role": { "type": "object", "properties": { "implementation": { "type": "string", "examples": ["onnx:isnet", "embedded:lanczos3", "http:hunyuan3d:sync"] }, "configured": { "type": "boolean" } } },
-                "Models": { "type": "object", "additionalProperties": { "$ref": "#/components/schemas/Role" },
-                    "description": "Keys: segment, depth, inpaint, image_to_3d, text_to_image, super_resolution, delight, pbr." },
-                "Progress": { "type": "object", "properties": {
-                    "type": { "const": "progress" },
-                    "stage": { "type": "string", "enum": ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"] },
-                    "fraction": { "type": "number", "minimum": 0, "maximum": 1 },
-                    "message": { "type": "string" },
-                    "implementation": { "type": ["string", "null"] }
-                } },
-                "SceneStatus": { "type": "object", "properties": {
-                    "id": { "type": "string" },
-                    "status": { "type": "string", "enum": ["queued", "running", "done", "failed", "cancelled"] },
-                    "error": { "type": ["string", "null"] },
-                    "code": { "type": ["string", "null"] },
-                    "attempts": { "type": "integer" },
-                    "progress": { "oneOf": [{ "$ref": "#/components/schemas/Progress" }, { "type": "null" }] },
-                    "edits": { "type": "array", "items": { "$ref": "#/components/schemas/Edit" }, "description": "Edit jobs of the scene, oldest first. While one is queued or running, status reads `running`." },
-                    "document": { "type": ["object", "null"], "description": "The scene document when status is done: image size, camera (OpenCV pinhole), camera_source, depth_source, stages (status done/not_available with the implementation that ran), assets (file names) and scene (core Scene)." }
-                } }
-            }
+            "schemas": {}
         },
         "security": [{ "bearer": [] }],
         "paths": {
             "/api/health": { "get": { "summary": "Health, build version and the implementation of every model role.", "security": [],
-                "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "type": "object", "properties": { "status": { "const": "ok" }, "version": { "type": "string" }, "models": { "$ref": "#/components/schemas/Models" }, "workers": { "type": "integer" }, "queued": { "type": "integer" } } } } } } } } },
-            "/api/openapi.json": { "get": { "summary": "This document.", "security": [], "responses": { "200": { "description": "OpenAPI 3.1" } } } },
-            "/api/models": { "get": { "summary": "Configured model roles.", "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "type": "object", "properties": { "version": { "type": "string" }, "models": { "$ref": "#/components/schemas/Models" } } } } } }, "401": error_response("Missing or wrong token.") } } },
+                "responses": { "200": json_body("OK", "Health") } } },
+            "/api/openapi.json": { "get": { "summary": "This document.", "security": [], "responses": { "200": { "description": "OpenAPI 3.1", "content": { "application/json": { "schema": { "type": "object", "required": ["openapi", "paths", "components"] } } } } } } },
+            "/api/models": { "get": { "summary": "Configured model roles.", "responses": { "200": json_body("OK", "ModelsReport"), "401": error_response("Missing or wrong token.") } } },
             "/api/scenes": { "post": {
                 "summary": "Create a scene job from a photo (optionally a depth map with its scale, and intrinsics).",
                 "requestBody": { "required": true, "content": { "multipart/form-data": { "schema": { "type": "object", "required": ["photo"], "properties": {
@@ -153,7 +106,7 @@ pub fn document() -> Value {
                     "intrinsics": { "type": "string", "description": "fx,fy,cx,cy in pixels. Default: 60 degree vertical field of view, centred." }
                 } } } } },
                 "responses": {
-                    "201": { "description": "Accepted", "content": { "application/json": { "schema": { "type": "object", "properties": { "id": { "type": "string" }, "status": { "const": "queued" } } } } } },
+                    "201": json_body("Accepted", "Created"),
                     "400": error_response("Malformed multipart, missing or unknown field, bad intrinsics or depth scale."),
                     "401": error_response("Missing or wrong token."),
                     "413": error_response("Upload or decoded pixel count too large."),
@@ -164,12 +117,12 @@ pub fn document() -> Value {
             "/api/scenes/{id}": {
                 "parameters": [id_param()],
                 "get": { "summary": "Status of a job, with its scene document when done.", "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/SceneStatus" } } } }, "404": not_found } },
-                "delete": { "summary": "Cancel a queued or running job (a finished job is left as it is).", "responses": { "200": { "description": "OK" }, "404": not_found } }
+                "delete": { "summary": "Cancel a queued or running job (a finished job is left as it is).", "responses": { "200": cancelled(), "404": not_found } }
             },
-            "/api/scenes/{id}/cancel": { "parameters": [id_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": { "description": "OK" }, "404": not_found } } },
+            "/api/scenes/{id}/cancel": { "parameters": [id_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": cancelled(), "404": not_found } } },
             "/api/scenes/{id}/events": { "parameters": [id_param(), { "name": "after", "in": "query", "required": false, "description": "Only events with an id above this (also taken from a Last-Event-ID header).", "schema": { "type": "integer", "minimum": 0 } }], "get": {
                 "summary": "Server-Sent Events: every stored event from the start, then live ones until the job ends. Event types: status ({status, error?}), progress (Progress), resumed, edit (EditEvent). Stays open while an edit of the scene is queued or running.",
-                "responses": { "200": { "description": "text/event-stream", "content": { "text/event-stream": { "schema": { "type": "string" } } } }, "404": not_found } } },
+                "responses": { "200": { "description": "text/event-stream; each event's data is a JobEvent (its `type` is the SSE event name, its SSE id the sequence number).", "content": { "text/event-stream": { "schema": { "type": "string" }, "x-event-data": { "$ref": "#/components/schemas/JobEvent" } } } }, "404": not_found } } },
             "/api/scenes/{id}/assets/{name}": { "parameters": [id_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "enum": ["photo.png", "mask.png", "depth.png", "points.ply", "scene.glb"] } }],
                 "get": { "summary": "A file of a finished job: photo (orientation applied), foreground mask, depth (16-bit PNG, millimetres), point cloud (binary PLY, OpenCV camera frame, metres, with a foreground label).",
                     "responses": { "200": { "description": "The file" }, "404": error_response("Unknown scene or asset name."), "409": error_response("The job is not done.") } } },
@@ -184,9 +137,7 @@ pub fn document() -> Value {
         }
     }
     if let Some(schemas) = doc.pointer_mut("/components/schemas").and_then(Value::as_object_mut) {
-        for (k, v) in edit_schemas() {
-            schemas.insert(k.to_owned(), v);
-        }
+        *schemas = zeroscene_api::schema::components();
     }
     doc
 }

@@ -13,7 +13,7 @@ use std::io::Cursor;
 use glam::Vec2;
 use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 use serde::{Deserialize, Serialize};
-use serde_json::json;
+use zeroscene_api::edits::ObjectsResult;
 use zeroscene_core::camera::PinholeCamera;
 use zeroscene_core::depth::DepthImage;
 use zeroscene_core::image2d::{GrayF32Image, Mask, PixelBox};
@@ -26,6 +26,12 @@ use crate::models::{ModelError, Models};
 use crate::pipeline::scene_stages::{self, MeshSource, ObjectMesh, SceneOptions, StageError};
 use crate::pipeline::{CancelToken, InstanceDoc, SceneDocument};
 
+/// The stored JSON of a stage or instance edit's result.
+fn objects_result(r: ObjectsResult) -> serde_json::Value {
+    // Plain strings: serialising cannot fail.
+    serde_json::to_value(r).unwrap_or_default()
+}
+
 /// The depth a scene job used, little-endian `f32` metres, row-major (internal; never served).
 pub const DEPTH_F32_FILE: &str = "depth-m.f32";
 
@@ -35,7 +41,7 @@ pub const MAX_SPLIT_POINTS: usize = 64;
 /// What an edit job does (stored as its params JSON; `kind` is the API's edit kind).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
-pub enum EditRequest {
+pub enum EditJob {
     /// Re-run layout for one object (its current mesh).
     Layout { object: String },
     /// Re-lift one object's mesh (occlusion completion, image-to-3D role or relief), then layout.
@@ -64,26 +70,26 @@ pub enum EditRequest {
     },
 }
 
-impl EditRequest {
+impl EditJob {
     pub fn kind(&self) -> &'static str {
         match self {
-            EditRequest::Layout { .. } => "layout",
-            EditRequest::Meshes { .. } => "meshes",
-            EditRequest::Instances { .. } => "instances",
-            EditRequest::AddInstance { .. } => "add_instance",
-            EditRequest::SplitInstance { .. } => "split_instance",
-            EditRequest::MergeInstances { .. } => "merge_instances",
-            EditRequest::MeshUpload { .. } => "mesh_upload",
-            EditRequest::Texture { .. } => "texture",
+            EditJob::Layout { .. } => "layout",
+            EditJob::Meshes { .. } => "meshes",
+            EditJob::Instances { .. } => "instances",
+            EditJob::AddInstance { .. } => "add_instance",
+            EditJob::SplitInstance { .. } => "split_instance",
+            EditJob::MergeInstances { .. } => "merge_instances",
+            EditJob::MeshUpload { .. } => "mesh_upload",
+            EditJob::Texture { .. } => "texture",
         }
     }
 
     /// The stage named in the `queued` event.
     pub fn first_stage(&self) -> &'static str {
         match self {
-            EditRequest::Layout { .. } | EditRequest::MeshUpload { .. } => "layout",
-            EditRequest::Meshes { .. } => "meshes",
-            EditRequest::Texture { .. } => "texture",
+            EditJob::Layout { .. } | EditJob::MeshUpload { .. } => "layout",
+            EditJob::Meshes { .. } => "meshes",
+            EditJob::Texture { .. } => "texture",
             _ => "instances",
         }
     }
@@ -91,7 +97,7 @@ impl EditRequest {
     /// Edits that change the document hold the scene's edit lock while they run (they are
     /// serialised per scene); texture proposals do not.
     pub fn changes_document(&self) -> bool {
-        !matches!(self, EditRequest::Texture { .. })
+        !matches!(self, EditJob::Texture { .. })
     }
 }
 
@@ -129,7 +135,7 @@ impl EditError {
 
 /// One progress report of an edit (becomes an SSE `edit` event).
 #[derive(Debug, Clone, PartialEq)]
-pub struct EditProgress {
+pub struct EditStep {
     pub stage: String,
     pub fraction: f32,
     pub message: String,
@@ -362,38 +368,38 @@ fn camera(doc: &SceneDocument) -> PinholeCamera {
 ///
 /// # Errors
 /// [`EditError`] when the request does not fit the scene or a stage fails.
-pub fn run_document_edit(request: &EditRequest, input: &EditInput<'_>, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+pub fn run_document_edit(request: &EditJob, input: &EditInput<'_>, progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
     let (mut changes, result) = run_document_edit_on_snapshot(request, input, progress)?;
     changes.snapshot_objects = objects_of(input.doc, Some(input.state));
     Ok((changes, result))
 }
 
-fn run_document_edit_on_snapshot(request: &EditRequest, input: &EditInput<'_>, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+fn run_document_edit_on_snapshot(request: &EditJob, input: &EditInput<'_>, progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
     let state = input.state;
     let known = |object: &str| state.instance_of(object).map(|i| i.id).ok_or_else(|| EditError::Invalid(format!("`{object}` is not a foreground instance of this scene")));
     match request {
-        EditRequest::Layout { object } => {
+        EditJob::Layout { object } => {
             let id = known(object)?;
             let changes = redo(input, state, &[id], Redo::Layout, true, progress)?;
-            Ok((changes, json!({ "objects": [object] })))
+            Ok((changes, objects_result(ObjectsResult { objects: vec![object.clone()], new_objects: None, removed_objects: None })))
         }
-        EditRequest::Meshes { object } | EditRequest::Instances { object } => {
+        EditJob::Meshes { object } | EditJob::Instances { object } => {
             let id = known(object)?;
             let changes = redo(input, state, &[id], Redo::Full, true, progress)?;
-            Ok((changes, json!({ "objects": [object] })))
+            Ok((changes, objects_result(ObjectsResult { objects: vec![object.clone()], new_objects: None, removed_objects: None })))
         }
-        EditRequest::MeshUpload { object, .. } => {
+        EditJob::MeshUpload { object, .. } => {
             let id = known(object)?;
             let changes = redo(input, state, &[id], Redo::Full, true, progress)?;
-            Ok((changes, json!({ "objects": [object] })))
+            Ok((changes, objects_result(ObjectsResult { objects: vec![object.clone()], new_objects: None, removed_objects: None })))
         }
-        EditRequest::AddInstance { bbox } => {
+        EditJob::AddInstance { bbox } => {
             let b = PixelBox { x0: bbox[0], y0: bbox[1], x1: bbox[2], y1: bbox[3] };
             if b.is_empty() || b.x1 > state.width || b.y1 > state.height {
                 return Err(EditError::Invalid(format!("box {bbox:?} is empty or outside the {}x{} photo", state.width, state.height)));
             }
             let seg_impl = input.models.segment.implementation();
-            progress(EditProgress { stage: "instances".to_owned(), fraction: 0.05, message: "box-prompted segmentation".to_owned(), implementation: Some(seg_impl), file: None });
+            progress(EditStep { stage: "instances".to_owned(), fraction: 0.05, message: "box-prompted segmentation".to_owned(), implementation: Some(seg_impl), file: None });
             let crop = RgbImage::from_fn(b.width(), b.height(), |x, y| {
                 let p = input.photo.get(b.x0 + x, b.y0 + y);
                 image::Rgb([p[0], p[1], p[2]])
@@ -407,7 +413,7 @@ fn run_document_edit_on_snapshot(request: &EditRequest, input: &EditInput<'_>, p
             let new_ids = renumber(&mut next, &[core_id]);
             finish_instance_edit(input, &before, next, &new_ids, progress)
         }
-        EditRequest::SplitInstance { object, points } => {
+        EditJob::SplitInstance { object, points } => {
             let id = known(object)?;
             let clicks: Vec<Vec2> = points.iter().map(|p| Vec2::new(p[0], p[1])).collect();
             let config = scene_stages::scaled_instance_config(&input.options.instances, state.width, state.height);
@@ -419,14 +425,14 @@ fn run_document_edit_on_snapshot(request: &EditRequest, input: &EditInput<'_>, p
             new_ids.extend(renumbered);
             finish_instance_edit(input, &before, next, &new_ids, progress)
         }
-        EditRequest::MergeInstances { objects } => {
+        EditJob::MergeInstances { objects } => {
             let ids = objects.iter().map(|o| known(o)).collect::<Result<Vec<u32>, _>>()?;
             let mut next = state.clone();
             let before = next.instances.clone();
             let keep = merge_instances(&mut next.instances, &ids)?;
             finish_instance_edit(input, &before, next, &[keep], progress)
         }
-        EditRequest::Texture { .. } => Err(EditError::Invalid("a texture edit does not change the document".to_owned())),
+        EditJob::Texture { .. } => Err(EditError::Invalid("a texture edit does not change the document".to_owned())),
     }
 }
 
@@ -446,7 +452,7 @@ fn renumber(state: &mut SceneState, core_ids: &[u32]) -> Vec<u32> {
 
 /// After an instance edit: every instance whose mask changed (plus `new_ids`) is completed,
 /// meshed and placed again; instances that disappeared are removed.
-fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneState, new_ids: &[u32], progress: &(dyn Fn(EditProgress) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneState, new_ids: &[u32], progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
     let mut affected: Vec<u32> = new_ids.to_vec();
     for inst in &next.instances {
         if let Some(old) = before.iter().find(|b| b.id == inst.id) {
@@ -458,10 +464,10 @@ fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneS
     let removed: Vec<String> = before.iter().filter(|b| !next.instances.iter().any(|i| i.id == b.id)).map(|b| object_id(b.id)).collect();
     let mut changes = redo(input, &next, &affected, Redo::Full, false, progress)?;
     changes.remove_objects.extend(removed.iter().cloned());
-    let result = json!({
-        "objects": affected.iter().map(|id| object_id(*id)).collect::<Vec<_>>(),
-        "new_objects": new_ids.iter().filter(|id| !before.iter().any(|b| b.id == **id)).map(|id| object_id(*id)).collect::<Vec<_>>(),
-        "removed_objects": removed,
+    let result = objects_result(ObjectsResult {
+        objects: affected.iter().map(|id| object_id(*id)).collect(),
+        new_objects: Some(new_ids.iter().filter(|id| !before.iter().any(|b| b.id == **id)).map(|id| object_id(*id)).collect()),
+        removed_objects: Some(removed),
     });
     changes.state = Some(next);
     Ok((changes, result))
@@ -470,7 +476,7 @@ fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneS
 /// Completion + mesh + layout (or layout only) for the instances `ids` of `state`. With
 /// `strict`, an instance that cannot be meshed fails the edit; otherwise it keeps no asset (as
 /// in the scene job).
-fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, strict: bool, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<EditChanges, EditError> {
+fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, strict: bool, progress: &(dyn Fn(EditStep) + Sync)) -> Result<EditChanges, EditError> {
     let doc = input.doc;
     let cam = camera(doc);
     let (w, h) = (state.width, state.height);
@@ -508,7 +514,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
         let existing = doc.scene.assets.iter().find(|a| a.id == object);
         let need_completion = mode == Redo::Full || lc.visibility.enabled;
         let completed = if need_completion {
-            progress(EditProgress { stage: "instances".to_owned(), fraction: base, message: format!("completing occlusions of {object}"), implementation: Some(input.models.inpaint.implementation()), file: None });
+            progress(EditStep { stage: "instances".to_owned(), fraction: base, message: format!("completing occlusions of {object}"), implementation: Some(input.models.inpaint.implementation()), file: None });
             let c = scene_stages::complete_instance(index, &state.instances, input.photo, input.depth, input.models)?;
             if mode == Redo::Full {
                 idoc.completed_px = c.completed_px;
@@ -525,7 +531,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
                     options.uploaded_meshes = vec![(id, bytes.clone(), "upload".to_owned())];
                 }
                 let imp = if input.uploaded_mesh.is_some() { "user:upload".to_owned() } else { input.models.image_to_3d.implementation() };
-                progress(EditProgress { stage: "meshes".to_owned(), fraction: base + 0.2 / n, message: format!("meshing {object}"), implementation: Some(imp), file: None });
+                progress(EditStep { stage: "meshes".to_owned(), fraction: base + 0.2 / n, message: format!("meshing {object}"), implementation: Some(imp), file: None });
                 match scene_stages::object_mesh(inst, c, &cam, input.models, &options) {
                     Ok(m) => m,
                     Err(e @ StageError::Relief { .. }) if !strict => {
@@ -554,10 +560,10 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
         let target = scene_stages::instance_points(&inst.mask, input.depth, &cam);
         let amodal = completed.as_ref().map(|c| c.amodal_mask.data.clone()).unwrap_or_else(|| inst.mask.data.clone());
         let pose = if target.len() < 8 {
-            progress(EditProgress { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("{object}: too few depth points, keeping the mesh's own pose"), implementation: Some(layout_impl.clone()), file: None });
+            progress(EditStep { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("{object}: too few depth points, keeping the mesh's own pose"), implementation: Some(layout_impl.clone()), file: None });
             mesh.camera_from_object
         } else {
-            progress(EditProgress { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("placing {object}"), implementation: Some(layout_impl.clone()), file: None });
+            progress(EditStep { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("placing {object}"), implementation: Some(layout_impl.clone()), file: None });
             let mut last = std::time::Instant::now();
             let mut cb = |p: zeroscene_core::layout::Progress| {
                 if last.elapsed().as_millis() < 200 {
@@ -565,7 +571,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
                 }
                 last = std::time::Instant::now();
                 let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32) / p.epochs.max(1) as f32;
-                progress(EditProgress {
+                progress(EditStep {
                     stage: "layout".to_owned(),
                     fraction: base + (0.4 + 0.6 * local.min(1.0)) / n,
                     message: format!("{object}: epoch {}/{}, loss {:.3e}", p.epoch + 1, p.epochs, p.loss),
@@ -594,7 +600,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
         });
         changes.upsert_instances.push(idoc);
     }
-    progress(EditProgress { stage: "export".to_owned(), fraction: 1.0, message: format!("{} objects updated", changes.upsert_assets.len()), implementation: Some("core:gltf_io".to_owned()), file: None });
+    progress(EditStep { stage: "export".to_owned(), fraction: 1.0, message: format!("{} objects updated", changes.upsert_assets.len()), implementation: Some("core:gltf_io".to_owned()), file: None });
     Ok(changes)
 }
 

@@ -18,13 +18,15 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 
-use serde_json::json;
+use zeroscene_api::events::{EditEvent, JobEvent, ResumedEvent, StatusEvent};
+use zeroscene_api::EditKind;
 use tokio::sync::broadcast;
 
 use crate::input::{InputLimits, Intrinsics};
 use crate::models::Models;
-use crate::pipeline::{self, AssetFile, CancelToken, PipelineError, PipelineInput, Progress};
-use edits::{EditError, EditProgress, EditRequest, SceneState};
+use crate::pipeline::state::{Checkpoints, FileCheckpoints};
+use crate::pipeline::{self, AssetFile, CancelToken, PipelineError, PipelineInput, Progress, Stage};
+use edits::{EditError, EditStep, EditJob, SceneState};
 use store::{Commit, EditRow, JobParams, JobStatus, Store, StoreError};
 
 /// What a worker runs next.
@@ -127,11 +129,18 @@ impl Jobs {
                 // A job that keeps taking the server down is not retried for ever.
                 let reason = format!("interrupted by a server restart {attempts} times; not retried again");
                 jobs.0.store.set_status(&id, JobStatus::Failed, Some((&reason, "interrupted")), None)?;
-                jobs.event(&id, json!({"type": "status", "status": "failed", "error": reason, "code": "interrupted"}));
+                jobs.emit(&id, JobEvent::Status(StatusEvent::failed(reason, "interrupted")));
                 continue;
             }
             jobs.0.store.set_status(&id, JobStatus::Queued, None, None)?;
-            jobs.event(&id, json!({"type": "resumed", "message": "the server restarted during this job; it runs again from its stored input"}));
+            // The stages completed before the restart are not run again.
+            let done = jobs.checkpoints(&id).ok().and_then(|c| c.load()).and_then(|s| s.last_stage());
+            let from_stage = done.and_then(|d| Stage::ALL.get(d.index() + 1).copied());
+            let message = match (done, from_stage) {
+                (Some(d), Some(next)) => format!("the server restarted during this job; it resumes at stage {} ({} and the stages before it were kept)", next.name(), d.name()),
+                _ => "the server restarted during this job; it runs again from its stored input".to_owned(),
+            };
+            jobs.emit(&id, JobEvent::Resumed(ResumedEvent { message, from_stage }));
             jobs.enqueue(Work::Scene(id));
         }
         for id in jobs.0.store.ids_with_status(JobStatus::Queued)? {
@@ -144,14 +153,14 @@ impl Jobs {
             let Some(row) = jobs.0.store.get_edit(&id)? else { continue };
             if row.attempts >= MAX_ATTEMPTS {
                 let reason = format!("interrupted by a server restart {} times; not retried again", row.attempts);
-                let ev = edit_event_json(&row, JobStatus::Failed, &EditProgress { stage: "restart".to_owned(), fraction: 0.0, message: reason.clone(), implementation: None, file: None });
+                let ev = edit_event_json(&row, JobStatus::Failed, &EditStep { stage: "restart".to_owned(), fraction: 0.0, message: reason.clone(), implementation: None, file: None });
                 jobs.0.store.commit(&row.scene_id, &Commit { edit: Some((&id, JobStatus::Failed, Some((&reason, "interrupted")), None)), event: Some(&ev), ..Default::default() })?;
                 let _ = jobs.0.notify.send(row.scene_id.clone());
                 continue;
             }
             jobs.0.store.set_edit_status(&id, JobStatus::Queued, None)?;
             let msg = "the server restarted during this edit; it runs again from its stored input".to_owned();
-            jobs.edit_event(&row, JobStatus::Queued, EditProgress { stage: "restart".to_owned(), fraction: 0.0, message: msg, implementation: None, file: None });
+            jobs.edit_event(&row, JobStatus::Queued, EditStep { stage: "restart".to_owned(), fraction: 0.0, message: msg, implementation: None, file: None });
             jobs.enqueue(Work::Edit(id));
         }
         for id in jobs.0.store.edit_ids_with_status(JobStatus::Queued)? {
@@ -217,7 +226,7 @@ impl Jobs {
             store::write_atomic(&store.file_path(&id, DEPTH_FILE)?, d)?;
         }
         store.insert(&id, &JobParams { has_depth: depth.is_some(), depth_scale, intrinsics })?;
-        self.event(&id, json!({"type": "status", "status": "queued"}));
+        self.emit(&id, JobEvent::Status(StatusEvent::new(JobStatus::Queued)));
         self.enqueue(Work::Scene(id.clone()));
         Ok(id)
     }
@@ -234,7 +243,7 @@ impl Jobs {
         }
         let changed = self.0.store.cancel(id)?;
         if changed {
-            self.event(id, json!({"type": "status", "status": "cancelled", "error": "cancelled by the client"}));
+            self.emit(id, JobEvent::Status(StatusEvent { error: Some("cancelled by the client".to_owned()), ..StatusEvent::new(JobStatus::Cancelled) }));
         }
         // A finished scene's running edits are cancelled with it.
         let mut edits_cancelled = false;
@@ -242,6 +251,11 @@ impl Jobs {
             edits_cancelled |= self.cancel_edit(&e.id)?;
         }
         Ok(changed || edits_cancelled)
+    }
+
+    /// Appends a contract event and wakes streams.
+    fn emit(&self, id: &str, event: JobEvent) {
+        self.event(id, event_json(&event));
     }
 
     /// Appends an event and wakes streams. Storage failures are logged, not fatal to the job.
@@ -259,6 +273,13 @@ impl Jobs {
             if let Ok(mut t) = jobs.0.tokens.lock() {
                 t.remove(id);
             }
+            // The checkpoint is only needed while the job can still resume.
+            if let Ok(c) = jobs.checkpoints(id) {
+                let still_queued = jobs.0.store.get(id).ok().flatten().is_some_and(|r| r.status == JobStatus::Queued);
+                if !still_queued {
+                    let _ = std::fs::remove_file(&c.path);
+                }
+            }
         };
         let row = match self.0.store.get(id) {
             Ok(Some(r)) => r,
@@ -270,7 +291,7 @@ impl Jobs {
         if let Err(e) = self.0.store.set_status(id, JobStatus::Running, None, None) {
             eprintln!("zeroscene: job {id}: {e}");
         }
-        self.event(id, json!({"type": "status", "status": "running", "attempt": row.attempts + 1}));
+        self.emit(id, JobEvent::Status(StatusEvent { attempt: Some(row.attempts + 1), ..StatusEvent::new(JobStatus::Running) }));
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute(id, &row.params, &token)));
         let result = match outcome {
             Ok(r) => r,
@@ -286,7 +307,7 @@ impl Jobs {
                 if let Err(e) = store.set_status(id, JobStatus::Done, None, Some(&document)) {
                     eprintln!("zeroscene: job {id}: {e}");
                 }
-                self.event(id, json!({"type": "status", "status": "done"}));
+                self.emit(id, JobEvent::Status(StatusEvent::new(JobStatus::Done)));
             }
             Err(f) if f.code == "cancelled" => {
                 let _ = store.cancel(id);
@@ -295,10 +316,15 @@ impl Jobs {
                 if let Err(e) = store.set_status(id, JobStatus::Failed, Some((&f.message, f.code)), None) {
                     eprintln!("zeroscene: job {id}: {e}");
                 }
-                self.event(id, json!({"type": "status", "status": "failed", "error": f.message, "code": f.code}));
+                self.emit(id, JobEvent::Status(StatusEvent::failed(f.message, f.code)));
             }
         }
         finish(self);
+    }
+
+    /// Where job `id` keeps its pipeline state between stages.
+    fn checkpoints(&self, id: &str) -> Result<FileCheckpoints, StoreError> {
+        Ok(FileCheckpoints { path: self.0.store.file_path(id, CHECKPOINT_FILE)? })
     }
 
     fn execute(&self, id: &str, params: &JobParams, token: &CancelToken) -> Result<serde_json::Value, JobFailure> {
@@ -313,14 +339,9 @@ impl Jobs {
             depth_scale: params.depth_scale,
             intrinsics: params.intrinsics,
         };
-        let sink = |p: Progress| {
-            let mut v = serde_json::to_value(&p).unwrap_or_default();
-            if let Some(o) = v.as_object_mut() {
-                o.insert("type".to_owned(), json!("progress"));
-            }
-            self.event(id, v);
-        };
-        let output = pipeline::run_with_options(&input, &self.0.config.pipeline, &self.0.models, &self.0.config.limits, &sink, token).map_err(JobFailure::pipeline)?;
+        let sink = |p: Progress| self.emit(id, JobEvent::Progress(p));
+        let checkpoints = self.checkpoints(id).map_err(JobFailure::store)?;
+        let output = pipeline::run_stages(&input, &self.0.config.pipeline, &self.0.models, &self.0.config.limits, &sink, token, Some(&checkpoints)).map_err(JobFailure::pipeline)?;
         for (file, bytes) in &output.files {
             store::write_atomic(&store.file_path(id, file.file_name()).map_err(JobFailure::store)?, bytes).map_err(JobFailure::store)?;
         }
@@ -339,6 +360,9 @@ impl Jobs {
         self.0.store.file_path(id, file.file_name())
     }
 }
+
+/// The pipeline state of a running job (internal; removed when the job ends).
+pub const CHECKPOINT_FILE: &str = "checkpoint.cbor";
 
 /// How a job ended when it did not succeed.
 #[derive(Debug)]
@@ -367,18 +391,24 @@ impl JobFailure {
 }
 
 /// The data of an SSE `edit` event (the contract's fields, all always present).
-pub fn edit_event_json(row: &EditRow, status: JobStatus, p: &EditProgress) -> serde_json::Value {
-    json!({
-        "type": "edit",
-        "edit": row.id,
-        "kind": row.kind,
-        "status": status.as_str(),
-        "stage": p.stage,
-        "fraction": p.fraction,
-        "message": p.message,
-        "implementation": p.implementation,
-        "file": p.file,
-    })
+pub fn edit_event_json(row: &EditRow, status: JobStatus, p: &EditStep) -> serde_json::Value {
+    event_json(&JobEvent::Edit(EditEvent {
+        edit: row.id.clone(),
+        // Rows are only written from `EditJob::kind`.
+        kind: row.edit_kind().unwrap_or(EditKind::Layout),
+        status,
+        stage: p.stage.clone(),
+        fraction: p.fraction,
+        message: p.message.clone(),
+        implementation: p.implementation.clone(),
+        file: p.file.clone(),
+    }))
+}
+
+/// The stored (and streamed) JSON of an event.
+pub fn event_json(event: &JobEvent) -> serde_json::Value {
+    // A JobEvent is plain data: serialising it cannot fail.
+    serde_json::to_value(event).unwrap_or_default()
 }
 
 /// Why a synchronous document change failed.
@@ -407,7 +437,7 @@ impl Jobs {
     ///
     /// # Errors
     /// [`SubmitError::QueueFull`] when `max_queued` jobs wait.
-    pub fn submit_edit(&self, scene: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<String, SubmitError> {
+    pub fn submit_edit(&self, scene: &str, request: &EditJob, upload: Option<&[u8]>) -> Result<String, SubmitError> {
         self.submit_edit_after(scene, request, upload).map(|(id, _)| id)
     }
 
@@ -416,7 +446,7 @@ impl Jobs {
     ///
     /// # Errors
     /// As [`Jobs::submit_edit`].
-    pub fn submit_edit_after(&self, scene: &str, request: &EditRequest, upload: Option<&[u8]>) -> Result<(String, i64), SubmitError> {
+    pub fn submit_edit_after(&self, scene: &str, request: &EditJob, upload: Option<&[u8]>) -> Result<(String, i64), SubmitError> {
         let files: Vec<(&str, &[u8])> = upload.map(|b| (store::EDIT_INPUT_MESH, b)).into_iter().collect();
         self.submit_edit_files(scene, request, &files)
     }
@@ -427,7 +457,7 @@ impl Jobs {
     ///
     /// # Errors
     /// As [`Jobs::submit_edit`]; a bad file name is a store error.
-    pub fn submit_edit_files(&self, scene: &str, request: &EditRequest, files: &[(&str, &[u8])]) -> Result<(String, i64), SubmitError> {
+    pub fn submit_edit_files(&self, scene: &str, request: &EditJob, files: &[(&str, &[u8])]) -> Result<(String, i64), SubmitError> {
         let waiting = self.queued();
         if waiting >= self.0.config.max_queued {
             return Err(SubmitError::QueueFull(waiting));
@@ -441,7 +471,7 @@ impl Jobs {
         let after = store.last_event_seq(scene)?;
         store.insert_edit(&id, scene, request.kind(), &params)?;
         if let Some(row) = store.get_edit(&id)? {
-            self.edit_event(&row, JobStatus::Queued, EditProgress { stage: request.first_stage().to_owned(), fraction: 0.0, message: "queued".to_owned(), implementation: None, file: None });
+            self.edit_event(&row, JobStatus::Queued, EditStep { stage: request.first_stage().to_owned(), fraction: 0.0, message: "queued".to_owned(), implementation: None, file: None });
         }
         self.enqueue(Work::Edit(id.clone()));
         Ok((id, after))
@@ -460,13 +490,13 @@ impl Jobs {
         }
         // Under the apply lock: an edit being applied finishes first, or never applies.
         let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
-        let ev = edit_event_json(&row, JobStatus::Cancelled, &EditProgress { stage: "cancelled".to_owned(), fraction: 0.0, message: "cancelled by the client".to_owned(), implementation: None, file: None });
+        let ev = edit_event_json(&row, JobStatus::Cancelled, &EditStep { stage: "cancelled".to_owned(), fraction: 0.0, message: "cancelled by the client".to_owned(), implementation: None, file: None });
         let changed = self.0.store.cancel_edit(edit, &row.scene_id, &ev)?;
         let _ = self.0.notify.send(row.scene_id.clone());
         Ok(changed)
     }
 
-    fn edit_event(&self, row: &EditRow, status: JobStatus, p: EditProgress) {
+    fn edit_event(&self, row: &EditRow, status: JobStatus, p: EditStep) {
         self.event(&row.scene_id, edit_event_json(row, status, &p));
     }
 
@@ -484,6 +514,13 @@ impl Jobs {
             if let Ok(mut t) = jobs.0.tokens.lock() {
                 t.remove(id);
             }
+            // The checkpoint is only needed while the job can still resume.
+            if let Ok(c) = jobs.checkpoints(id) {
+                let still_queued = jobs.0.store.get(id).ok().flatten().is_some_and(|r| r.status == JobStatus::Queued);
+                if !still_queued {
+                    let _ = std::fs::remove_file(&c.path);
+                }
+            }
         };
         let row = match self.0.store.get_edit(id) {
             Ok(Some(r)) => r,
@@ -492,7 +529,7 @@ impl Jobs {
         if row.status != JobStatus::Queued || token.is_cancelled() {
             return finish(self);
         }
-        let request: Result<EditRequest, _> = serde_json::from_value(row.params.clone());
+        let request: Result<EditJob, _> = serde_json::from_value(row.params.clone());
         let lock = request.as_ref().ok().filter(|r| r.changes_document()).map(|_| self.scene_lock(&row.scene_id));
         let _guard = lock.as_ref().and_then(|l| l.lock().ok());
         // Cancelled while waiting for the scene lock?
@@ -503,7 +540,7 @@ impl Jobs {
             eprintln!("zeroscene: edit {id}: {e}");
         }
         let first = request.as_ref().map(|r| r.first_stage()).unwrap_or("edit");
-        self.edit_event(&row, JobStatus::Running, EditProgress { stage: first.to_owned(), fraction: 0.0, message: format!("running (attempt {})", row.attempts + 1), implementation: None, file: None });
+        self.edit_event(&row, JobStatus::Running, EditStep { stage: first.to_owned(), fraction: 0.0, message: format!("running (attempt {})", row.attempts + 1), implementation: None, file: None });
         let outcome = match request {
             Ok(request) => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute_edit(&row, &request, &token))) {
                 Ok(r) => r,
@@ -535,7 +572,7 @@ impl Jobs {
         if self.0.store.get_edit(&row.id)?.is_none_or(|r| r.status != JobStatus::Running) {
             return Ok(());
         }
-        let ev = edit_event_json(row, status, &EditProgress { stage: "done".to_owned(), fraction: 1.0, message: message.to_owned(), implementation: None, file: None });
+        let ev = edit_event_json(row, status, &EditStep { stage: "done".to_owned(), fraction: 1.0, message: message.to_owned(), implementation: None, file: None });
         self.0.store.commit(&row.scene_id, &Commit { edit: Some((&row.id, status, error, result)), event: Some(&ev), ..Default::default() })?;
         let _ = self.0.notify.send(row.scene_id.clone());
         Ok(())
@@ -566,20 +603,20 @@ impl Jobs {
         SceneState::decode(&row)
     }
 
-    fn execute_edit(&self, row: &EditRow, request: &EditRequest, token: &CancelToken) -> Result<EditDone, EditError> {
+    fn execute_edit(&self, row: &EditRow, request: &EditJob, token: &CancelToken) -> Result<EditDone, EditError> {
         let scene = &row.scene_id;
         let doc = self.load_document(scene)?;
         let (w, h) = (doc.width, doc.height);
         // Fractions are reported non-decreasing (sub-steps may restart their own count).
         let high = Mutex::new(0.0f32);
-        let progress = |mut p: EditProgress| {
+        let progress = |mut p: EditStep| {
             if let Ok(mut h) = high.lock() {
                 *h = h.max(p.fraction.clamp(0.0, 1.0));
                 p.fraction = *h;
             }
             self.edit_event(row, JobStatus::Running, p)
         };
-        if let EditRequest::Texture { .. } = request {
+        if let EditJob::Texture { .. } = request {
             return self.execute_texture(row, request, &doc, token, &progress).map(EditDone::Proposal);
         }
         let photo_png = self.read_scene_file(scene, AssetFile::Photo.file_name())?.ok_or_else(|| EditError::Stored("no stored photo".to_owned()))?;
@@ -588,7 +625,7 @@ impl Jobs {
         let depth = edits::load_depth(self.read_scene_file(scene, edits::DEPTH_F32_FILE)?.as_deref(), self.read_scene_file(scene, AssetFile::Depth.file_name())?.as_deref(), w, h)?;
         let state = self.scene_state(scene)?;
         let uploaded_mesh = match request {
-            EditRequest::MeshUpload { .. } => {
+            EditJob::MeshUpload { .. } => {
                 let path = self.0.store.edit_file_path(scene, &row.id, store::EDIT_INPUT_MESH).map_err(|e| EditError::Stored(e.to_string()))?;
                 Some(std::fs::read(&path).map_err(|e| EditError::Stored(format!("reading the uploaded mesh: {e}")))?)
             }
@@ -621,7 +658,7 @@ impl Jobs {
         if let (Some(next), Some(camera)) = (changes.state.as_ref(), doc.scene.camera.as_ref()) {
             self.relabel_points(&row.scene_id, next, camera)?;
         }
-        let ev = edit_event_json(row, JobStatus::Done, &EditProgress { stage: "done".to_owned(), fraction: 1.0, message: "applied; scene.glb updated".to_owned(), implementation: None, file: None });
+        let ev = edit_event_json(row, JobStatus::Done, &EditStep { stage: "done".to_owned(), fraction: 1.0, message: "applied; scene.glb updated".to_owned(), implementation: None, file: None });
         self.0
             .store
             .commit(&row.scene_id, &Commit { document: Some(&doc_json), state: state.as_ref(), edit: Some((&row.id, JobStatus::Done, None, Some(result))), event: Some(&ev), deleted: None })
@@ -770,9 +807,9 @@ impl Jobs {
         std::fs::read(&path).map_err(|source| StoreError::Io { path, source })
     }
 
-    fn execute_texture(&self, row: &EditRow, request: &EditRequest, doc: &pipeline::SceneDocument, token: &CancelToken, progress: &(dyn Fn(EditProgress) + Sync)) -> Result<serde_json::Value, EditError> {
+    fn execute_texture(&self, row: &EditRow, request: &EditJob, doc: &pipeline::SceneDocument, token: &CancelToken, progress: &(dyn Fn(EditStep) + Sync)) -> Result<serde_json::Value, EditError> {
         use crate::pipeline::texture_edit::{run_texture_edit, TextureEditEvent, TextureEditParams};
-        let EditRequest::Texture { object, prompt, seed, views, texture_size, view_images } = request else {
+        let EditJob::Texture { object, prompt, seed, views, texture_size, view_images } = request else {
             return Err(EditError::Invalid("not a texture edit".to_owned()));
         };
         let asset = doc.scene.assets.iter().find(|a| &a.id == object).ok_or_else(|| EditError::Invalid(format!("no object `{object}` in the scene")))?;
@@ -798,7 +835,7 @@ impl Jobs {
                 },
                 None => None,
             };
-            progress(EditProgress { stage: e.stage, fraction: e.fraction, message: e.message, implementation: e.implementation, file });
+            progress(EditStep { stage: e.stage, fraction: e.fraction, message: e.message, implementation: e.implementation, file });
         };
         let out = run_texture_edit(&self.0.models, asset, &params, token, self.0.config.pipeline.gpu.as_deref(), &mut on_event).map_err(|e| match e {
             PipelineError::Cancelled => EditError::Cancelled,

@@ -25,39 +25,18 @@ pub enum StoreError {
     Poisoned,
 }
 
-/// A job's life cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum JobStatus {
-    Queued,
-    Running,
-    Done,
-    Failed,
-    Cancelled,
+pub use zeroscene_api::JobStatus;
+
+use zeroscene_api::events::{EditsActivity, JobEvent, StatusEvent};
+
+/// The status event of a finished scene whose edits start or stop.
+fn edits_activity_event(status: JobStatus, edits: EditsActivity) -> serde_json::Value {
+    serde_json::to_value(JobEvent::Status(StatusEvent { edits: Some(edits), ..StatusEvent::new(status) })).unwrap_or_default()
 }
 
-impl JobStatus {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            JobStatus::Queued => "queued",
-            JobStatus::Running => "running",
-            JobStatus::Done => "done",
-            JobStatus::Failed => "failed",
-            JobStatus::Cancelled => "cancelled",
-        }
-    }
-    fn parse(s: &str) -> JobStatus {
-        match s {
-            "queued" => JobStatus::Queued,
-            "running" => JobStatus::Running,
-            "done" => JobStatus::Done,
-            "cancelled" => JobStatus::Cancelled,
-            _ => JobStatus::Failed,
-        }
-    }
-    pub fn is_terminal(self) -> bool {
-        matches!(self, JobStatus::Done | JobStatus::Failed | JobStatus::Cancelled)
-    }
+/// A stored status name (an unknown one reads as failed).
+fn parse_status(s: &str) -> JobStatus {
+    JobStatus::parse(s).unwrap_or(JobStatus::Failed)
 }
 
 /// Parameters of a job besides its files.
@@ -87,6 +66,13 @@ pub struct JobRow {
 pub struct EventRow {
     pub seq: i64,
     pub data: serde_json::Value,
+}
+
+impl EventRow {
+    /// The event, typed (`None` for data that is not one of the contract's events).
+    pub fn event(&self) -> Option<zeroscene_api::JobEvent> {
+        serde_json::from_value(self.data.clone()).ok()
+    }
 }
 
 /// A random 128-bit id as 32 lowercase hex digits.
@@ -261,7 +247,7 @@ impl Store {
         let Some((id, status, created_ms, updated_ms, error, error_code, params, document, attempts)) = row else { return Ok(None) };
         Ok(Some(JobRow {
             id,
-            status: JobStatus::parse(&status),
+            status: parse_status(&status),
             created_ms,
             updated_ms,
             error,
@@ -377,18 +363,27 @@ pub struct EditRow {
 }
 
 impl EditRow {
-    /// The JSON the API shows: `{edit, kind, status, error, result}` (+ code, attempts, times).
-    pub fn to_json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "edit": self.id,
-            "kind": self.kind,
-            "status": self.status,
-            "error": self.error,
-            "code": self.error_code,
-            "result": self.result,
-            "attempts": self.attempts,
-            "created_ms": self.created_ms,
-            "updated_ms": self.updated_ms,
+    /// The row's kind (`None` for a name outside the contract).
+    pub fn edit_kind(&self) -> Option<zeroscene_api::EditKind> {
+        zeroscene_api::EditKind::parse(&self.kind)
+    }
+
+    /// The row as the API shows it.
+    ///
+    /// # Errors
+    /// [`StoreError::Json`] when the stored kind or result is not the contract's.
+    pub fn to_api(&self) -> Result<zeroscene_api::Edit, StoreError> {
+        let kind = zeroscene_api::EditKind::parse(&self.kind).ok_or_else(|| <serde_json::Error as serde::de::Error>::custom(format!("unknown edit kind `{}`", self.kind)))?;
+        Ok(zeroscene_api::Edit {
+            edit: self.id.clone(),
+            kind,
+            status: self.status,
+            error: self.error.clone(),
+            code: self.error_code.clone(),
+            result: self.result.clone().map(serde_json::from_value).transpose()?,
+            attempts: self.attempts,
+            created_ms: self.created_ms,
+            updated_ms: self.updated_ms,
         })
     }
 }
@@ -448,7 +443,7 @@ fn edit_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(EditRow, String, St
             scene_id: r.get(1)?,
             kind: r.get(2)?,
             params: serde_json::Value::Null,
-            status: JobStatus::parse(&status),
+            status: parse_status(&status),
             error: r.get(5)?,
             error_code: r.get(6)?,
             result: None,
@@ -482,7 +477,7 @@ fn status_if_idle_tx(tx: &rusqlite::Transaction<'_>, scene: &str) -> Result<(), 
     let status: Option<String> = tx.query_row("SELECT status FROM jobs WHERE id = ?1", params![scene], |r| r.get(0)).optional()?;
     if active == 0 {
         if let Some(status) = status {
-            append_event_tx(tx, scene, &serde_json::json!({"type": "status", "status": status, "edits": "idle"}))?;
+            append_event_tx(tx, scene, &edits_activity_event(parse_status(&status), EditsActivity::Idle))?;
         }
     }
     Ok(())
@@ -526,7 +521,7 @@ impl Store {
         )?;
         // The scene reads `running` while it has edits: say so on its stream when it starts.
         if active == 0 {
-            append_event_tx(&tx, scene, &serde_json::json!({"type": "status", "status": "running", "edits": "active"}))?;
+            append_event_tx(&tx, scene, &edits_activity_event(JobStatus::Running, EditsActivity::Active))?;
         }
         tx.commit()?;
         Ok(())

@@ -127,7 +127,7 @@ impl std::fmt::Debug for Models {
 
 /// What `/api/models` and `/api/health` say about one role.
 #[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct RoleReport {
+pub struct RoleStatus {
     pub implementation: String,
     /// True when the implementation is a real model (ONNX or HTTP), not the embedded default.
     pub configured: bool,
@@ -229,10 +229,10 @@ impl Models {
     }
 
     /// Role name -> implementation, in a fixed order.
-    pub fn report(&self) -> Vec<(&'static str, RoleReport)> {
+    pub fn report(&self) -> Vec<(&'static str, RoleStatus)> {
         let r = |implementation: String| {
             let configured = !implementation.starts_with("embedded:");
-            RoleReport { implementation, configured }
+            RoleStatus { implementation, configured }
         };
         vec![
             ("segment", r(self.segment.implementation())),

@@ -8,7 +8,7 @@ use crate::input::DepthMap;
 
 /// Points in the OpenCV camera frame (metres) with colours and labels (1 = foreground mask),
 /// and, once the instances are known, each point's instance id (0 = none).
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PointCloud {
     pub points: Vec<Vec3>,
     pub colors: Vec<[u8; 3]>,

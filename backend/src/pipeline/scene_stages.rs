@@ -143,7 +143,7 @@ pub fn instances(mask: &GrayImage, photo: &Rgba8Image, depth: Option<&GrayF32Ima
 }
 
 /// One instance after occlusion completion.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct CompletedInstance {
     /// Visible mask plus the completed (occluded) pixels.
     pub amodal_mask: Mask,
@@ -272,7 +272,7 @@ pub fn instance_points(mask: &Mask, depth: &GrayF32Image, camera: &PinholeCamera
 }
 
 /// Where an object's mesh came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum MeshSource {
     /// Core relief mesh: already in the camera frame (`camera_from_object` known).
     Relief,
@@ -281,7 +281,7 @@ pub enum MeshSource {
 }
 
 /// One object's mesh before layout.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct ObjectMesh {
     pub mesh: Mesh,
     pub source: MeshSource,

@@ -35,8 +35,7 @@
 //! `min(1024, texture_size)` pixels (paper: 1024) and super-resolved to `min(2048, 2 x that)`
 //! (paper: 2K); the defaults (`texture_size` 2048, 10 views) are the paper's.
 
-use serde::{Deserialize, Serialize};
-use serde_json::json;
+use zeroscene_api::edits::{BackprojectInfo, PbrMaps, ProposalStatus, TextureImplementations, TextureMetrics, TextureResult, ViewInfo};
 use zeroscene_core::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::scene::Asset;
 use zeroscene_core::texturing::{GivenView, TexturingConfig, TexturingError, TexturingEvent};
@@ -46,22 +45,26 @@ use zeroscene_core::views::{View, ViewSetConfig};
 use super::{scene_stages::StageError, CancelToken, PipelineError};
 use crate::models::{ModelError, Models};
 
-/// The request body of the texture route.
-#[derive(Serialize, Deserialize, Clone, Debug)]
+/// What a texture edit runs with: the route's body ([`zeroscene_api::TextureParams`]) and the
+/// user's pictures of views.
+#[derive(Clone, Debug, serde::Deserialize)]
+#[serde(from = "zeroscene_api::TextureParams")]
 pub struct TextureEditParams {
     pub prompt: String,
-    #[serde(default)]
     pub seed: u64,
     /// The first N of the paper's 10 views (default 10).
-    #[serde(default)]
     pub views: Option<usize>,
     /// Side of the output textures (default 2048).
-    #[serde(default)]
     pub texture_size: Option<u32>,
     /// The user's pictures of some views, used instead of generating them (see the module
     /// docs). Not part of the JSON body: the route reads them from multipart parts `view-NN`.
-    #[serde(skip)]
     pub view_images: Vec<GivenView>,
+}
+
+impl From<zeroscene_api::TextureParams> for TextureEditParams {
+    fn from(p: zeroscene_api::TextureParams) -> Self {
+        Self { prompt: p.prompt, seed: p.seed, views: p.views, texture_size: p.texture_size, view_images: Vec::new() }
+    }
 }
 
 /// The implementation (and view `source`) named for a view that came from the user's picture.
@@ -206,19 +209,11 @@ fn png(image: &Rgba8Image) -> Result<Vec<u8>, PipelineError> {
     crate::input::to_png(&image::DynamicImage::ImageRgba8(img)).map_err(|e| PipelineError::Encode(e.to_string()))
 }
 
-/// The JSON of one view: [`zeroscene_core::views::view_to_json`] plus its file and index and
-/// how many pixels its generator painted; `given` views (the user's picture) say `source`
-/// `user-image` and name their stored picture in `user_image`, the others `source` `generator`.
-pub fn view_json(k: usize, view: &View, generated_pixels: usize, given: bool) -> serde_json::Value {
-    let mut v = zeroscene_core::views::view_to_json(view);
-    v["file"] = json!(view_file_name(k));
-    v["index"] = json!(k);
-    v["generated_pixels"] = json!(generated_pixels);
-    v["source"] = json!(if given { USER_IMAGE_IMPLEMENTATION } else { "generator" });
-    if given {
-        v["user_image"] = json!(input_view_file_name(k));
-    }
-    v
+/// The contract's form of view `k`: its camera, file and how many pixels its generator painted;
+/// `given` views (the user's picture) say `source` `user-image` and name their stored picture in
+/// `user_image`, the others `source` `generator`.
+pub fn view_info(k: usize, view: &View, generated_pixels: usize, given: bool) -> ViewInfo {
+    ViewInfo::new(k, view, generated_pixels, given.then(|| input_view_file_name(k)))
 }
 
 fn stage_error(asset: &Asset, e: TexturingError) -> PipelineError {
@@ -341,7 +336,7 @@ pub fn run_texture_edit(
         camera_from_object: asset.camera_from_object,
     };
     let glb = zeroscene_core::gltf_io::export_asset_glb(&proposed).map_err(|e| PipelineError::Encode(format!("mesh.glb: {e}")))?;
-    let views: Vec<serde_json::Value> = result.views.iter().enumerate().map(|(k, v)| view_json(k, v, generated.get(k).copied().unwrap_or(0), given_views.get(k).copied().unwrap_or(false))).collect();
+    let views: Vec<ViewInfo> = result.views.iter().enumerate().map(|(k, v)| view_info(k, v, generated.get(k).copied().unwrap_or(0), given_views.get(k).copied().unwrap_or(false))).collect();
     let views_json = serde_json::to_vec_pretty(&views).map_err(|e| PipelineError::Encode(e.to_string()))?;
     let mut files = vec![
         ("base_color.png".to_owned(), png(&result.base_color)?),
@@ -352,38 +347,36 @@ pub fn run_texture_edit(
     ];
     files.extend(view_files);
     let material = zeroscene_core::materials::ProceduralMaterial::from_prompt(&params.prompt, 1.0);
-    let result_json = json!({
-        "object": asset.id,
-        "prompt": params.prompt,
-        "seed": params.seed,
-        "status": "proposed",
-        "views": views,
-        "texture_size": config.texture_size,
-        "view_resolution": config.views.resolution,
-        "super_resolution": config.super_resolution_size,
-        "backproject": {
-            "max_angle_deg": config.backproject.max_angle_deg,
-            "depth_tolerance_px": config.backproject.depth_tolerance_px,
-        },
-        "maps": {"base_color": "base_color.png", "metallic_roughness": "metallic_roughness.png", "normal": "normal.png"},
-        "mesh": "mesh.glb",
-        "views_file": "views.json",
-        "metrics": {
-            "seen_fraction": result.seen_fraction,
-            "view_disagreement": result.view_disagreement,
-            "generated_pixels": generated.iter().sum::<usize>(),
-            "user_views": given_views.iter().enumerate().filter(|(_, &g)| g).map(|(k, _)| k).collect::<Vec<_>>(),
-            "charts": atlas.chart_count,
-            "material": format!("{:?}", material.kind).to_lowercase(),
-            "implementations": {
-                "generator": result.implementations.first(),
-                "delight": result.implementations.get(1),
-                "super_resolution": result.implementations.get(2),
-                "backproject": result.implementations.get(3),
+    let typed = TextureResult {
+        object: asset.id.clone(),
+        prompt: params.prompt.clone(),
+        seed: params.seed,
+        status: ProposalStatus::Proposed,
+        views,
+        texture_size: config.texture_size,
+        view_resolution: config.views.resolution,
+        super_resolution: config.super_resolution_size,
+        backproject: BackprojectInfo { max_angle_deg: config.backproject.max_angle_deg, depth_tolerance_px: config.backproject.depth_tolerance_px },
+        maps: PbrMaps { base_color: "base_color.png".to_owned(), metallic_roughness: "metallic_roughness.png".to_owned(), normal: "normal.png".to_owned() },
+        mesh: "mesh.glb".to_owned(),
+        views_file: "views.json".to_owned(),
+        metrics: TextureMetrics {
+            seen_fraction: result.seen_fraction,
+            view_disagreement: result.view_disagreement,
+            generated_pixels: generated.iter().sum::<usize>(),
+            user_views: given_views.iter().enumerate().filter(|(_, &g)| g).map(|(k, _)| k).collect(),
+            charts: atlas.chart_count,
+            material: format!("{:?}", material.kind).to_lowercase(),
+            implementations: TextureImplementations {
+                generator: result.implementations.first().cloned(),
+                delight: result.implementations.get(1).cloned(),
+                super_resolution: result.implementations.get(2).cloned(),
+                backproject: result.implementations.get(3).cloned(),
             },
-            "duration_ms": started.elapsed().as_millis() as u64,
+            duration_ms: started.elapsed().as_millis() as u64,
         },
-    });
+    };
+    let result_json = serde_json::to_value(&typed).map_err(|e| PipelineError::Encode(e.to_string()))?;
     emit("export", 1.0, format!("proposed: {} views, {:.1} % of texels seen", result.views.len(), 100.0 * result.seen_fraction), None, None);
     Ok(TextureEditOutput { result: result_json, files, mesh: proposed.mesh })
 }
@@ -392,6 +385,7 @@ pub fn run_texture_edit(
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
+    use serde_json::json;
     use zeroscene_core::pose::Similarity;
     use zeroscene_core::scene::AssetKind;
 

@@ -4,6 +4,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use zeroscene_core::pose::Similarity;
+use zeroscene_core::views::View;
 
 use crate::jobs::JobStatus;
 
@@ -188,6 +189,49 @@ pub struct ViewInfo {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub user_image: Option<String>,
 }
+
+impl ViewInfo {
+    /// View `index` of a proposal: its camera in core's form, its file `view-NN.png`, and, for a
+    /// view the user gave a picture for, that picture's file.
+    pub fn new(index: usize, view: &View, generated_pixels: usize, user_image: Option<String>) -> Self {
+        let c = &view.camera;
+        let rows = |m: &glam::Mat4| m.transpose().to_cols_array_2d();
+        Self {
+            weight: view.weight,
+            camera_from_object: rows(&view.camera_from_object),
+            world_from_camera: rows(&view.camera_from_object.inverse()),
+            camera_position: view.camera_position_in_object.to_array(),
+            fov_y_deg: c.fov_y_rad().to_degrees(),
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            width: c.width,
+            height: c.height,
+            near_m: view.near_m,
+            far_m: view.far_m,
+            file: format!("view-{index:02}.png"),
+            index,
+            generated_pixels,
+            source: if user_image.is_some() { USER_IMAGE_SOURCE.to_owned() } else { GENERATOR_SOURCE.to_owned() },
+            user_image,
+        }
+    }
+
+    /// The core view back (validated by [`zeroscene_core::views::view_from_json`]).
+    ///
+    /// # Errors
+    /// A message when a number is not finite or a size is zero.
+    pub fn to_view(&self) -> Result<View, String> {
+        let v = serde_json::to_value(self).map_err(|e| e.to_string())?;
+        zeroscene_core::views::view_from_json(&v).map_err(|e| e.to_string())
+    }
+}
+
+/// [`ViewInfo::source`] of a view made by the generator.
+pub const GENERATOR_SOURCE: &str = "generator";
+/// [`ViewInfo::source`] of a view that came from the user's picture.
+pub const USER_IMAGE_SOURCE: &str = "user-image";
 
 /// The back-projection settings the proposal used (the page repeats them).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
