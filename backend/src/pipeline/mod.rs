@@ -14,6 +14,7 @@ pub mod scene_stages;
 pub mod stages;
 pub mod state;
 pub mod texture_edit;
+pub mod texturing;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -1,6 +1,6 @@
 //! Texture edits of one scene asset from a text prompt (paper Sec. 3.3): the server side of
 //! `POST /api/scenes/{id}/objects/{object}/texture`. It runs the same progressive, mask-guided
-//! pipeline as `zeroscene texture` ([`crate::cli::texture::texture_with_models_observed`]) on
+//! pipeline as `zeroscene texture` ([`super::texturing::texture_with_models_observed`]) on
 //! the asset's mesh in its own frame and proposes the result; the edit job (`crate::jobs`)
 //! stores the files and applies the material only when the user accepts.
 //!
@@ -278,10 +278,10 @@ pub fn run_texture_edit(
         )
     });
     let kernels = match &gpu_stages {
-        Some((b, r)) => crate::cli::texture::TexturingKernels { backprojector: b, renderer: r },
-        None => crate::cli::texture::TexturingKernels { backprojector: &zeroscene_core::texturing::CpuBackprojector, renderer: &zeroscene_core::texturing::CpuConditionRenderer },
+        Some((b, r)) => super::texturing::TexturingKernels { backprojector: b, renderer: r },
+        None => super::texturing::TexturingKernels { backprojector: &zeroscene_core::texturing::CpuBackprojector, renderer: &zeroscene_core::texturing::CpuConditionRenderer },
     };
-    let result = crate::cli::texture::texture_with_models_given(&mesh, &params.prompt, models, &config, &kernels, &params.view_images, &mut |e| {
+    let result = super::texturing::texture_with_models_given(&mesh, &params.prompt, models, &config, &kernels, &params.view_images, &mut |e| {
         if cancel.is_cancelled() {
             return false;
         }
@@ -326,7 +326,7 @@ pub fn run_texture_edit(
     }
     let result = result.map_err(|e| stage_error(asset, e))?;
     cancel.check()?;
-    crate::cli::texture::apply_textured_material(&mut mesh, &params.prompt, &result);
+    super::texturing::apply_textured_material(&mut mesh, &params.prompt, &result);
     let proposed = Asset {
         id: asset.id.clone(),
         name: asset.name.clone(),
