@@ -34,10 +34,8 @@ pub struct BenchPipelineArgs {
     /// `auto`, `cpu` or `gpu` (see `zeroscene serve --help`).
     #[arg(long, default_value = "auto")]
     pub device: String,
-    #[arg(long)]
-    pub layout_epochs: Option<usize>,
-    #[arg(long)]
-    pub layout_iterations: Option<usize>,
+    #[command(flatten)]
+    pub schedule: super::args::ScheduleArgs,
     /// Runs per input; the table shows the last.
     #[arg(long, default_value_t = 2)]
     pub runs: usize,
@@ -107,7 +105,7 @@ struct Timing {
 pub fn run(args: BenchPipelineArgs) -> anyhow::Result<()> {
     let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
     let models = super::load_models(args.models.as_deref(), &data_dir)?;
-    let mut options = pipeline::PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations);
+    let mut options = pipeline::PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
     let device = crate::compute::ComputeDevice::parse(&args.device)?;
     options.gpu = device.open("zeroscene bench-pipeline")?;
     let adapter = options.gpu.as_ref().map(|g| g.adapter_summary()).unwrap_or_else(|| "none (CPU)".to_owned());

@@ -23,15 +23,8 @@ pub struct EvalPhotoArgs {
     /// Photos (PNG or JPEG). With `--depth`, `--intrinsics` or `--glb`, exactly one.
     #[arg(required = true)]
     pub photos: Vec<PathBuf>,
-    /// Depth map of the photo (single-channel PNG, same size).
-    #[arg(long)]
-    pub depth: Option<PathBuf>,
-    /// Metres per depth unit.
-    #[arg(long)]
-    pub depth_scale: Option<String>,
-    /// Intrinsics `fx,fy,cx,cy` in pixels.
-    #[arg(long)]
-    pub intrinsics: Option<String>,
+    #[command(flatten)]
+    pub input: super::args::PhotoInputArgs,
     /// Score this scene instead of generating one (instances are then not scored: the GLB
     /// carries no masks).
     #[arg(long)]
@@ -45,16 +38,10 @@ pub struct EvalPhotoArgs {
     /// Also write the generated scene GLB beside each contact sheet.
     #[arg(long)]
     pub keep_glb: bool,
-    /// Layout restarts per object (paper Sec. 4.1: 20; relief meshes use one).
-    #[arg(long)]
-    pub layout_epochs: Option<usize>,
-    /// Layout iterations per restart (paper Sec. 4.1: 2,000).
-    #[arg(long)]
-    pub layout_iterations: Option<usize>,
-    #[arg(long)]
-    pub data_dir: Option<PathBuf>,
-    #[arg(long)]
-    pub models: Option<PathBuf>,
+    #[command(flatten)]
+    pub schedule: super::args::ScheduleArgs,
+    #[command(flatten)]
+    pub model_args: super::args::ModelArgs,
 }
 
 /// One photo's result.
@@ -122,12 +109,11 @@ fn stem(p: &Path) -> String {
 /// # Errors
 /// Bad arguments, unreadable files, pipeline failures.
 pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
-    if args.photos.len() > 1 && (args.depth.is_some() || args.intrinsics.is_some() || args.glb.is_some()) {
+    if args.photos.len() > 1 && (args.input.depth.is_some() || args.input.intrinsics.is_some() || args.glb.is_some()) {
         bail!("--depth, --intrinsics and --glb describe one photo: give exactly one");
     }
-    let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
-    let models = super::load_models(args.models.as_deref(), &data_dir)?;
-    let options = PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations);
+    let models = args.model_args.load()?;
+    let options = PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
     let sheets = args.sheets.clone().unwrap_or_else(|| args.out.parent().map(Path::to_path_buf).unwrap_or_default());
     std::fs::create_dir_all(&sheets).with_context(|| format!("creating {}", sheets.display()))?;
     let glb = args.glb.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?;
@@ -136,9 +122,9 @@ pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
     for path in &args.photos {
         let input = PipelineInput {
             photo: std::fs::read(path).with_context(|| format!("reading {}", path.display()))?,
-            depth: args.depth.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?,
-            depth_scale: args.depth_scale.as_deref().map(input::parse_depth_scale).transpose()?,
-            intrinsics: args.intrinsics.as_deref().map(input::parse_intrinsics).transpose()?,
+            depth: args.input.depth.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?,
+            depth_scale: args.input.depth_scale.as_deref().map(input::parse_depth_scale).transpose()?,
+            intrinsics: args.input.intrinsics.as_deref().map(input::parse_intrinsics).transpose()?,
         };
         eprintln!("eval-photo: {}", path.display());
         let sink = |p: Progress| {

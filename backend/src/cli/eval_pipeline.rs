@@ -39,16 +39,10 @@ pub const ASSET_SAMPLES: usize = 4096;
 pub struct EvalPipelineArgs {
     /// The data set folder (`eval-data/ycbv`).
     pub dataset: PathBuf,
-    /// Layout restarts per object (default: the paper's 20; relief meshes use one).
-    #[arg(long)]
-    pub layout_epochs: Option<usize>,
-    /// Layout iterations per restart (default: the paper's 2,000).
-    #[arg(long)]
-    pub layout_iterations: Option<usize>,
-    #[arg(long)]
-    pub data_dir: Option<PathBuf>,
-    #[arg(long)]
-    pub models: Option<PathBuf>,
+    #[command(flatten)]
+    pub schedule: super::args::ScheduleArgs,
+    #[command(flatten)]
+    pub model_args: super::args::ModelArgs,
     /// Write the report as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -187,21 +181,16 @@ pub fn evaluate(dir: &Path, options: &PipelineOptions, models: &crate::models::M
 /// # Errors
 /// See [`evaluate`].
 pub fn run(args: EvalPipelineArgs) -> anyhow::Result<()> {
-    let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
-    let models = super::load_models(args.models.as_deref(), &data_dir)?;
+    let models = args.model_args.load()?;
     let gen = super::generate::GenerateArgs {
         photo: PathBuf::new(),
-        depth: None,
-        depth_scale: None,
-        intrinsics: None,
+        input: super::args::PhotoInputArgs::default(),
         output: PathBuf::new(),
-        layout_epochs: args.layout_epochs,
-        layout_iterations: args.layout_iterations,
+        schedule: args.schedule,
         meshes: Vec::new(),
         device: "cpu".to_owned(),
         paper: false,
-        data_dir: None,
-        models: None,
+        model_args: super::args::ModelArgs::default(),
     };
     let options = super::generate::options_from_args(&gen)?;
     let quiet = |_p: Progress| {};

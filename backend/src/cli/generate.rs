@@ -12,7 +12,7 @@ use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progres
 /// # Errors
 /// A malformed `--mesh` or `--device`, an unreadable mesh file, `--device gpu` without an adapter.
 pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions> {
-    let mut options = PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations);
+    let mut options = PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
     options.gpu = crate::compute::ComputeDevice::parse(&args.device)?.open("zeroscene generate")?;
     if args.paper {
         // The paper's layout exactly (Sec. 3.1, 4.1): no unbiased refinement (issue 19).
@@ -32,25 +32,14 @@ pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions>
 pub struct GenerateArgs {
     /// The photo (PNG or JPEG).
     pub photo: PathBuf,
-    /// Depth map (single-channel PNG, same size as the photo).
-    #[arg(long)]
-    pub depth: Option<PathBuf>,
-    /// Metres per depth unit (e.g. 0.001 for millimetres).
-    #[arg(long)]
-    pub depth_scale: Option<String>,
-    /// Intrinsics `fx,fy,cx,cy` in pixels.
-    #[arg(long)]
-    pub intrinsics: Option<String>,
+    #[command(flatten)]
+    pub input: super::args::PhotoInputArgs,
     /// Output GLB. The scene document and the asset files are written next to it
     /// (`<stem>.json`, `<stem>.<asset>`).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Layout restarts per object (paper Sec. 4.1: 20). A relief mesh always uses one.
-    #[arg(long)]
-    pub layout_epochs: Option<usize>,
-    /// Layout iterations per restart (paper Sec. 4.1: 2,000; the 2D term starts at 60 %).
-    #[arg(long)]
-    pub layout_iterations: Option<usize>,
+    #[command(flatten)]
+    pub schedule: super::args::ScheduleArgs,
     /// Use this mesh (GLB, glTF, OBJ, PLY) for instance ID instead of image-to-3D: `ID=PATH`.
     /// Repeatable.
     #[arg(long = "mesh", value_name = "ID=PATH")]
@@ -63,22 +52,19 @@ pub struct GenerateArgs {
     /// The paper's layout configuration exactly (no unbiased refinement of the poses, issue 19).
     #[arg(long)]
     pub paper: bool,
-    #[arg(long)]
-    pub data_dir: Option<PathBuf>,
-    #[arg(long)]
-    pub models: Option<PathBuf>,
+    #[command(flatten)]
+    pub model_args: super::args::ModelArgs,
 }
 
 /// # Errors
 /// Bad input, model failures, or write failures, with a readable message.
 pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
-    let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
-    let models = super::load_models(args.models.as_deref(), &data_dir)?;
+    let models = args.model_args.load()?;
     let input = PipelineInput {
         photo: std::fs::read(&args.photo).with_context(|| format!("reading {}", args.photo.display()))?,
-        depth: args.depth.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?,
-        depth_scale: args.depth_scale.as_deref().map(input::parse_depth_scale).transpose()?,
-        intrinsics: args.intrinsics.as_deref().map(input::parse_intrinsics).transpose()?,
+        depth: args.input.depth.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?,
+        depth_scale: args.input.depth_scale.as_deref().map(input::parse_depth_scale).transpose()?,
+        intrinsics: args.input.intrinsics.as_deref().map(input::parse_intrinsics).transpose()?,
     };
     let bar = indicatif::ProgressBar::new(1000);
     bar.set_style(

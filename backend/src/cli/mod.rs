@@ -1,5 +1,6 @@
 //! CLI subcommands. Each lives in its own module; `main.rs` only parses and dispatches.
 
+pub mod args;
 pub mod bench;
 pub mod bench_pipeline;
 pub mod eval;

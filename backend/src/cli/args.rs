@@ -1,0 +1,56 @@
+//! Argument groups shared by several subcommands (flattened into each, so the flags are the
+//! same everywhere).
+
+use std::path::PathBuf;
+
+use crate::models::Models;
+
+/// The photo's optional depth map and intrinsics.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct PhotoInputArgs {
+    /// Depth map (single-channel PNG, same size as the photo).
+    #[arg(long)]
+    pub depth: Option<PathBuf>,
+    /// Metres per depth unit (e.g. 0.001 for millimetres).
+    #[arg(long)]
+    pub depth_scale: Option<String>,
+    /// Intrinsics `fx,fy,cx,cy` in pixels.
+    #[arg(long)]
+    pub intrinsics: Option<String>,
+}
+
+/// The layout schedule (default: the paper's, Sec. 4.1).
+#[derive(Debug, Clone, Copy, Default, clap::Args)]
+pub struct ScheduleArgs {
+    /// Layout restarts per object (paper Sec. 4.1: 20). A relief mesh always uses one.
+    #[arg(long)]
+    pub layout_epochs: Option<usize>,
+    /// Layout iterations per restart (paper Sec. 4.1: 2,000; the 2D term starts at 60 %).
+    #[arg(long)]
+    pub layout_iterations: Option<usize>,
+}
+
+/// Where the models and their configuration are.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ModelArgs {
+    /// Data folder (models, onnxruntime); default `ZEROSCENE_DATA_DIR` or `<workspace>/.data`.
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
+    /// The models configuration (TOML); default: the embedded roles.
+    #[arg(long)]
+    pub models: Option<PathBuf>,
+}
+
+impl ModelArgs {
+    pub fn data_dir(&self) -> PathBuf {
+        self.data_dir.clone().unwrap_or_else(super::default_data_dir)
+    }
+
+    /// Every role, built from the configuration.
+    ///
+    /// # Errors
+    /// As [`super::load_models`].
+    pub fn load(&self) -> anyhow::Result<Models> {
+        super::load_models(self.models.as_deref(), &self.data_dir())
+    }
+}
