@@ -416,8 +416,24 @@ fn with_status(mut result: TextureResult, status: ProposalStatus) -> Result<Opti
     serde_json::to_value(result).map(Some).map_err(|e| ApiError::Internal(e.to_string()))
 }
 
-/// `POST /api/scenes/{id}/edits/{edit}/accept`: the object's mesh becomes the proposed one.
-pub async fn accept(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
+/// The asset of `object` in `doc`, for a proposal's decision.
+fn proposal_asset<'a>(doc: &'a mut SceneDocument, object: &str) -> Result<&'a mut zeroscene_core::scene::Asset, ApiError> {
+    doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))
+}
+
+/// A stored mesh of an edit (the proposal or the mesh it replaced).
+fn stored_mesh(jobs: &crate::jobs::Jobs, scene: &str, edit: &str, name: &str) -> Result<Mesh, ApiError> {
+    serde_json::from_slice(&jobs.read_edit_file(scene, edit, name)?).map_err(|e| ApiError::Internal(format!("stored mesh {name}: {e}")))
+}
+
+/// A decision on texture proposal `edit`, under the scene's lock: `decide` changes the document
+/// and returns the proposal's new status, which is stored with the document.
+async fn decide_proposal(
+    state: AppState,
+    id: String,
+    edit: String,
+    decide: impl FnOnce(&crate::jobs::Jobs, &str, &str, &mut SceneDocument, &TextureResult) -> Result<ProposalStatus, ApiError> + Send + 'static,
+) -> Result<Json<DocumentResponse>, ApiError> {
     edit_of(&state, &id, &edit)?;
     let jobs = state.jobs.clone();
     let scene = id.clone();
@@ -425,45 +441,41 @@ pub async fn accept(State(state): State<AppState>, Path((id, edit)): Path<(Strin
         Ok(jobs.modify_scene(&scene, Some(&edit), |doc, _| {
             let row = jobs.store().get_edit(&edit)?.ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
             let result = texture_edit_state(&row)?;
-            let object = result.object.clone();
-            if result.status != ProposalStatus::Proposed {
-                return Err(ApiError::Conflict(format!("the proposal is {}, not proposed", result.status.as_str())));
-            }
-            let asset = doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))?;
-            let proposed: Mesh = serde_json::from_slice(&jobs.read_edit_file(&scene, &edit, PROPOSED_MESH_FILE)?).map_err(|e| ApiError::Internal(format!("stored proposal: {e}")))?;
-            let previous = serde_json::to_vec(&asset.mesh).map_err(|e| ApiError::Internal(e.to_string()))?;
-            jobs.write_edit_file(&scene, &edit, PREVIOUS_MESH_FILE, &previous)?;
-            asset.mesh = proposed;
-            with_status(result, ProposalStatus::Accepted)
+            let status = decide(&jobs, &scene, &edit, doc, &result)?;
+            with_status(result, status)
         })?)
     })
     .await?;
     Ok(Json(DocumentResponse { id, document: doc }))
 }
 
+/// `POST /api/scenes/{id}/edits/{edit}/accept`: the object's mesh becomes the proposed one.
+pub async fn accept(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
+    decide_proposal(state, id, edit, |jobs, scene, edit, doc, result| {
+        if result.status != ProposalStatus::Proposed {
+            return Err(ApiError::Conflict(format!("the proposal is {}, not proposed", result.status.as_str())));
+        }
+        let asset = proposal_asset(doc, &result.object)?;
+        let proposed = stored_mesh(jobs, scene, edit, PROPOSED_MESH_FILE)?;
+        let previous = serde_json::to_vec(&asset.mesh).map_err(|e| ApiError::Internal(e.to_string()))?;
+        jobs.write_edit_file(scene, edit, PREVIOUS_MESH_FILE, &previous)?;
+        asset.mesh = proposed;
+        Ok(ProposalStatus::Accepted)
+    })
+    .await
+}
+
 /// `POST /api/scenes/{id}/edits/{edit}/revert`: an accepted proposal's previous mesh comes
 /// back; a proposal not yet accepted is discarded.
 pub async fn revert(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
-    edit_of(&state, &id, &edit)?;
-    let jobs = state.jobs.clone();
-    let scene = id.clone();
-    let doc = blocking(move || {
-        Ok(jobs.modify_scene(&scene, Some(&edit), |doc, _| {
-            let row = jobs.store().get_edit(&edit)?.ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
-            let result = texture_edit_state(&row)?;
-            let object = result.object.clone();
-            match result.status {
-                ProposalStatus::Accepted => {
-                    let asset = doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))?;
-                    let previous: Mesh = serde_json::from_slice(&jobs.read_edit_file(&scene, &edit, PREVIOUS_MESH_FILE)?).map_err(|e| ApiError::Internal(format!("stored mesh: {e}")))?;
-                    asset.mesh = previous;
-                    with_status(result, ProposalStatus::Reverted)
-                }
-                ProposalStatus::Proposed => with_status(result, ProposalStatus::Discarded),
-                other => Err(ApiError::Conflict(format!("the proposal is {}: nothing to revert", other.as_str()))),
-            }
-        })?)
+    decide_proposal(state, id, edit, |jobs, scene, edit, doc, result| match result.status {
+        ProposalStatus::Accepted => {
+            let previous = stored_mesh(jobs, scene, edit, PREVIOUS_MESH_FILE)?;
+            proposal_asset(doc, &result.object)?.mesh = previous;
+            Ok(ProposalStatus::Reverted)
+        }
+        ProposalStatus::Proposed => Ok(ProposalStatus::Discarded),
+        other => Err(ApiError::Conflict(format!("the proposal is {}: nothing to revert", other.as_str()))),
     })
-    .await?;
-    Ok(Json(DocumentResponse { id, document: doc }))
+    .await
 }
