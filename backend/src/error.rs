@@ -62,7 +62,7 @@ pub enum ApiError {
     #[error("{message}")]
     NotFound { code: &'static str, message: String },
     #[error("edit: {0}")]
-    Edit(#[from] crate::jobs::edits::EditError),
+    Edit(#[from] crate::jobs::edits::EditJobError),
 }
 
 impl<E: Into<ApiError>> From<crate::jobs::ModifyError<E>> for ApiError {
@@ -111,8 +111,8 @@ impl ApiError {
             ApiError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
             ApiError::UnknownEdit { .. } => (StatusCode::NOT_FOUND, "unknown_edit"),
             ApiError::NotFound { code, .. } => (StatusCode::NOT_FOUND, code),
-            ApiError::Edit(crate::jobs::edits::EditError::Invalid(_)) => (StatusCode::CONFLICT, "conflict"),
-            ApiError::Edit(crate::jobs::edits::EditError::Stored(_)) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
+            ApiError::Edit(crate::jobs::edits::EditJobError::Invalid(_)) => (StatusCode::CONFLICT, "conflict"),
+            ApiError::Edit(crate::jobs::edits::EditJobError::Stored(_)) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
             ApiError::Edit(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
         }
     }

@@ -7,11 +7,11 @@ use zeroscene::cli;
 #[command(name = "zeroscene", version, about = "Single photo -> editable 3D scene (ZeroScene).")]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Verb,
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {
+enum Verb {
     /// Start the HTTP server (API + web app).
     Serve(cli::serve::ServeArgs),
     /// Run the pipeline on one photo and write the scene.
@@ -40,20 +40,20 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Serve(args) => {
+        Verb::Serve(args) => {
             let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
             runtime.block_on(cli::serve::run(args))
         }
-        Command::Generate(args) => cli::generate::run(args),
-        Command::BenchSegment(args) => cli::bench::run(args),
-        Command::BenchPipeline(args) => cli::bench_pipeline::run(args),
-        Command::Layout(args) => cli::layout::run(args),
-        Command::Eval(args) => cli::eval::run(args),
-        Command::EvalPipeline(args) => cli::eval_pipeline::run(args),
-        Command::EvalPhoto(args) => cli::eval_photo::run(args),
-        Command::EvalInstances(args) => cli::eval_instances::run(args),
-        Command::Texture(args) => cli::texture::run(args),
+        Verb::Generate(args) => cli::generate::run(args),
+        Verb::BenchSegment(args) => cli::bench::run(args),
+        Verb::BenchPipeline(args) => cli::bench_pipeline::run(args),
+        Verb::Layout(args) => cli::layout::run(args),
+        Verb::Eval(args) => cli::eval::run(args),
+        Verb::EvalPipeline(args) => cli::eval_pipeline::run(args),
+        Verb::EvalPhoto(args) => cli::eval_photo::run(args),
+        Verb::EvalInstances(args) => cli::eval_instances::run(args),
+        Verb::Texture(args) => cli::texture::run(args),
         // --- and dispatch it here (one line each), e.g.
-        // Command::Texture(args) => cli::texture::run(args),
+        // Verb::Texture(args) => cli::texture::run(args),
     }
 }

@@ -9,7 +9,7 @@ use serde::Serialize;
 use wasm_bindgen::prelude::*;
 use zeroscene_api::edits::{InstanceOp, ObjectPatch, TextureParams};
 use zeroscene_api::events::{EditEvent, JobEvent};
-use zeroscene_api::{Created, DocumentResponse, Edit, ErrorBody, Queued, SceneStatus};
+use zeroscene_api::{Created, DocumentResponse, EditRecord, ErrorBody, Queued, SceneStatus};
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::JsFuture;
 
@@ -283,7 +283,7 @@ pub async fn rerun_stage(id: &str, object: &str, stage: &str) -> Result<String, 
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn get_edit(id: &str, edit: &str) -> Result<Edit, CallError> {
+pub async fn get_edit(id: &str, edit: &str) -> Result<EditRecord, CallError> {
     json(fetch("GET", &format!("/scenes/{id}/edits/{edit}"), None).await?).await
 }
 

@@ -361,7 +361,7 @@ fn edit_of(state: &AppState, id: &str, edit: &str) -> Result<EditRow, ApiError> 
 }
 
 /// `GET /api/scenes/{id}/edits/{edit}`.
-pub async fn get_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<zeroscene_api::Edit>, ApiError> {
+pub async fn get_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<zeroscene_api::EditRecord>, ApiError> {
     Ok(Json(edit_of(&state, &id, &edit)?.to_api()?))
 }
 

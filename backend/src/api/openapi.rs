@@ -65,7 +65,7 @@ fn edit_paths() -> Vec<(&'static str, Value)> {
                     "requestBody": { "required": true, "content": { "application/json": { "schema": { "$ref": "#/components/schemas/InstanceOp" } } } },
                     "responses": { "202": queued(), "400": error_response("Bad JSON or op, bad box, fewer than 2 points or a point outside the object, fewer than 2 objects."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "422": error_response("A background plane.") } } })),
         ("/api/scenes/{id}/edits/{edit}", json!({ "parameters": [id_param(), edit_param()],
-                "get": { "summary": "One edit's row.", "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/Edit" } } } }, "404": error_response("Unknown scene or edit.") } },
+                "get": { "summary": "One edit's row.", "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/EditRecord" } } } }, "404": error_response("Unknown scene or edit.") } },
                 "delete": { "summary": "Cancel a queued or running edit.", "responses": { "200": cancelled(), "404": error_response("Unknown scene or edit.") } } })),
         ("/api/scenes/{id}/edits/{edit}/cancel", json!({ "parameters": [id_param(), edit_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": cancelled(), "404": error_response("Unknown scene or edit.") } } })),
         ("/api/scenes/{id}/edits/{edit}/files/{name}", json!({ "parameters": [id_param(), edit_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "pattern": "^[a-z0-9][a-z0-9_-]{0,63}\\.(png|json|glb)$" } }],

@@ -21,7 +21,7 @@ use zeroscene_core::image2d::Mask;
 use zeroscene_core::instances::Instance;
 use zeroscene_core::scene::Asset;
 
-use super::edits::{object_instance_id, EditError, SceneState};
+use super::edits::{object_instance_id, EditJobError, SceneState};
 use super::store::DeletedRow;
 use crate::pipeline::{InstanceDoc, SceneDocument};
 
@@ -70,16 +70,16 @@ struct Stored {
     instance: Option<DeletedInstance>,
 }
 
-fn stored(e: impl std::fmt::Display) -> EditError {
-    EditError::Stored(format!("deleted object: {e}"))
+fn stored(e: impl std::fmt::Display) -> EditJobError {
+    EditJobError::Stored(format!("deleted object: {e}"))
 }
 
 impl DeletedObject {
     /// The stored form: JSON plus the mask as an 8-bit PNG (255 inside).
     ///
     /// # Errors
-    /// [`EditError::Stored`] when encoding fails.
-    pub fn encode(&self) -> Result<DeletedRow, EditError> {
+    /// [`EditJobError::Stored`] when encoding fails.
+    pub fn encode(&self) -> Result<DeletedRow, EditJobError> {
         let data = Stored { object: self.object.clone(), asset: self.asset.clone(), instance_doc: self.instance_doc.clone(), instance: self.instance.as_ref().map(|(i, _)| i.clone()) };
         let mask_png = match &self.instance {
             Some((_, mask)) => {
@@ -95,8 +95,8 @@ impl DeletedObject {
     }
 
     /// # Errors
-    /// [`EditError::Stored`] when the row is unreadable.
-    pub fn decode(row: &DeletedRow) -> Result<Self, EditError> {
+    /// [`EditJobError::Stored`] when the row is unreadable.
+    pub fn decode(row: &DeletedRow) -> Result<Self, EditJobError> {
         let data: Stored = serde_json::from_value(row.data.clone()).map_err(stored)?;
         let instance = match (data.instance, &row.mask_png) {
             (Some(i), Some(png)) => {

@@ -127,17 +127,17 @@ impl Jobs {
         let outcome = match request {
             Ok(request) => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute_edit(&row, &request, &token))) {
                 Ok(r) => r,
-                Err(_) => Err(EditError::Stored("the edit panicked; this is a bug".to_owned())),
+                Err(_) => Err(EditJobError::Stored("the edit panicked; this is a bug".to_owned())),
             },
-            Err(e) => Err(EditError::Stored(format!("stored edit params: {e}"))),
+            Err(e) => Err(EditJobError::Stored(format!("stored edit params: {e}"))),
         };
         let outcome = outcome.and_then(|done| match done {
             EditDone::Changes(changes, result) => self.apply_edit(&row, *changes, &result, &token),
-            EditDone::Proposal(result) => self.finish_edit(&row, JobStatus::Done, None, Some(&result), "proposal ready").map_err(|e| EditError::Stored(e.to_string())),
+            EditDone::Proposal(result) => self.finish_edit(&row, JobStatus::Done, None, Some(&result), "proposal ready").map_err(|e| EditJobError::Stored(e.to_string())),
         });
         match outcome {
             Ok(()) => {}
-            Err(EditError::Cancelled) => {
+            Err(EditJobError::Cancelled) => {
                 let _ = self.cancel_edit(id);
             }
             Err(e) => {
@@ -161,32 +161,32 @@ impl Jobs {
         Ok(())
     }
 
-    fn load_document(&self, scene: &str) -> Result<pipeline::SceneDocument, EditError> {
-        let row = self.0.store.get(scene).map_err(|e| EditError::Stored(e.to_string()))?.ok_or_else(|| EditError::Stored("the scene is gone".to_owned()))?;
-        let doc = row.document.filter(|_| row.status == JobStatus::Done).ok_or_else(|| EditError::Invalid("the scene is not done".to_owned()))?;
-        serde_json::from_value(doc).map_err(|e| EditError::Stored(format!("stored document: {e}")))
+    fn load_document(&self, scene: &str) -> Result<pipeline::SceneDocument, EditJobError> {
+        let row = self.0.store.get(scene).map_err(|e| EditJobError::Stored(e.to_string()))?.ok_or_else(|| EditJobError::Stored("the scene is gone".to_owned()))?;
+        let doc = row.document.filter(|_| row.status == JobStatus::Done).ok_or_else(|| EditJobError::Invalid("the scene is not done".to_owned()))?;
+        serde_json::from_value(doc).map_err(|e| EditJobError::Stored(format!("stored document: {e}")))
     }
 
-    fn read_scene_file(&self, scene: &str, name: &'static str) -> Result<Option<Vec<u8>>, EditError> {
-        let path = self.0.store.file_path(scene, name).map_err(|e| EditError::Stored(e.to_string()))?;
+    fn read_scene_file(&self, scene: &str, name: &'static str) -> Result<Option<Vec<u8>>, EditJobError> {
+        let path = self.0.store.file_path(scene, name).map_err(|e| EditJobError::Stored(e.to_string()))?;
         match std::fs::read(&path) {
             Ok(b) => Ok(Some(b)),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(EditError::Stored(format!("reading {name}: {e}"))),
+            Err(e) => Err(EditJobError::Stored(format!("reading {name}: {e}"))),
         }
     }
 
     /// The per-instance state of a finished scene.
     ///
     /// # Errors
-    /// [`EditError::Stored`] when it is missing (scenes made before edits existed) or unreadable.
-    pub fn scene_state(&self, scene: &str) -> Result<SceneState, EditError> {
-        let row = self.0.store.scene_state(scene).map_err(|e| EditError::Stored(e.to_string()))?;
-        let row = row.ok_or_else(|| EditError::Stored("this scene has no stored instances (it was made by an older server): create it again".to_owned()))?;
+    /// [`EditJobError::Stored`] when it is missing (scenes made before edits existed) or unreadable.
+    pub fn scene_state(&self, scene: &str) -> Result<SceneState, EditJobError> {
+        let row = self.0.store.scene_state(scene).map_err(|e| EditJobError::Stored(e.to_string()))?;
+        let row = row.ok_or_else(|| EditJobError::Stored("this scene has no stored instances (it was made by an older server): create it again".to_owned()))?;
         SceneState::decode(&row)
     }
 
-    fn execute_edit(&self, row: &EditRow, request: &EditJob, token: &CancelToken) -> Result<EditDone, EditError> {
+    fn execute_edit(&self, row: &EditRow, request: &EditJob, token: &CancelToken) -> Result<EditDone, EditJobError> {
         let scene = &row.scene_id;
         let doc = self.load_document(scene)?;
         let (w, h) = (doc.width, doc.height);
@@ -202,15 +202,15 @@ impl Jobs {
         if let EditJob::Texture { .. } = request {
             return self.execute_texture(row, request, &doc, token, &progress).map(EditDone::Proposal);
         }
-        let photo_png = self.read_scene_file(scene, AssetFile::Photo.file_name())?.ok_or_else(|| EditError::Stored("no stored photo".to_owned()))?;
-        let photo = image::load_from_memory_with_format(&photo_png, image::ImageFormat::Png).map_err(|e| EditError::Stored(e.to_string()))?.to_rgb8();
+        let photo_png = self.read_scene_file(scene, AssetFile::Photo.file_name())?.ok_or_else(|| EditJobError::Stored("no stored photo".to_owned()))?;
+        let photo = image::load_from_memory_with_format(&photo_png, image::ImageFormat::Png).map_err(|e| EditJobError::Stored(e.to_string()))?.to_rgb8();
         let photo = pipeline::scene_stages::to_rgba(&photo);
         let depth = edits::load_depth(self.read_scene_file(scene, edits::DEPTH_F32_FILE)?.as_deref(), self.read_scene_file(scene, AssetFile::Depth.file_name())?.as_deref(), w, h)?;
         let state = self.scene_state(scene)?;
         let uploaded_mesh = match request {
             EditJob::MeshUpload { .. } => {
-                let path = self.0.store.edit_file_path(scene, &row.id, store::EDIT_INPUT_MESH).map_err(|e| EditError::Stored(e.to_string()))?;
-                Some(std::fs::read(&path).map_err(|e| EditError::Stored(format!("reading the uploaded mesh: {e}")))?)
+                let path = self.0.store.edit_file_path(scene, &row.id, store::EDIT_INPUT_MESH).map_err(|e| EditJobError::Stored(e.to_string()))?;
+                Some(std::fs::read(&path).map_err(|e| EditJobError::Stored(format!("reading the uploaded mesh: {e}")))?)
             }
             _ => None,
         };
@@ -221,20 +221,20 @@ impl Jobs {
 
     /// Applies an edit's changes to the current document, rewrites `scene.glb`, and records the
     /// document, the instance state, the edit's end and its event in one transaction.
-    fn apply_edit(&self, row: &EditRow, mut changes: edits::EditChanges, result: &serde_json::Value, token: &CancelToken) -> Result<(), EditError> {
-        let stored = |e: StoreError| EditError::Stored(e.to_string());
-        let _guard = self.0.apply.lock().map_err(|_| EditError::Stored("lock poisoned".to_owned()))?;
+    fn apply_edit(&self, row: &EditRow, mut changes: edits::EditChanges, result: &serde_json::Value, token: &CancelToken) -> Result<(), EditJobError> {
+        let stored = |e: StoreError| EditJobError::Stored(e.to_string());
+        let _guard = self.0.apply.lock().map_err(|_| EditJobError::Stored("lock poisoned".to_owned()))?;
         if token.is_cancelled() || self.0.store.get_edit(&row.id).map_err(stored)?.is_none_or(|r| r.status != JobStatus::Running) {
-            return Err(EditError::Cancelled);
+            return Err(EditJobError::Cancelled);
         }
         let mut doc = self.load_document(&row.scene_id)?;
         // Deletes and restores made while the edit ran win over the edit's snapshot.
         let current_state = self.scene_state(&row.scene_id).ok();
         edits::reconcile_with_current(&mut changes, &doc, current_state.as_ref());
         edits::apply_changes(&mut doc, &changes);
-        let glb = crate::export::export_glb(&doc.scene).map_err(EditError::Stored)?;
+        let glb = crate::export::export_glb(&doc.scene).map_err(EditJobError::Stored)?;
         let state = changes.state.as_ref().map(SceneState::encode).transpose()?;
-        let doc_json = serde_json::to_value(&doc).map_err(|e| EditError::Stored(e.to_string()))?;
+        let doc_json = serde_json::to_value(&doc).map_err(|e| EditJobError::Stored(e.to_string()))?;
         store::write_atomic(&self.0.store.file_path(&row.scene_id, AssetFile::SceneGlb.file_name()).map_err(stored)?, &glb).map_err(stored)?;
         // Instances changed (add, split, merge): points.ply's per-point instance ids follow, so
         // the browser's layout targets match the new objects.
@@ -317,7 +317,7 @@ impl Jobs {
         let mut state = self.0.store.scene_state(scene)?.map(|r| SceneState::decode(&r)).transpose().map_err(ModifyError::Edit)?;
         let before_state = state.clone();
         let change = f(&mut doc, &mut state)?;
-        let glb = crate::export::export_glb(&doc.scene).map_err(|e| ModifyError::Edit(EditError::Stored(e)))?;
+        let glb = crate::export::export_glb(&doc.scene).map_err(|e| ModifyError::Edit(EditJobError::Stored(e)))?;
         let encoded = if state != before_state { state.as_ref().map(SceneState::encode).transpose().map_err(ModifyError::Edit)? } else { None };
         let doc_json = serde_json::to_value(&doc).map_err(StoreError::Json)?;
         store::write_atomic(&self.0.store.file_path(scene, AssetFile::SceneGlb.file_name())?, &glb)?;
@@ -346,11 +346,11 @@ impl Jobs {
 
     /// Rewrites `points.ply`'s per-point instance ids from `state`'s masks (the browser's layout
     /// targets follow the objects), when the scene has the file.
-    fn relabel_points(&self, scene: &str, state: &SceneState, camera: &zeroscene_core::camera::PinholeCamera) -> Result<(), EditError> {
-        let stored = |e: StoreError| EditError::Stored(e.to_string());
+    fn relabel_points(&self, scene: &str, state: &SceneState, camera: &zeroscene_core::camera::PinholeCamera) -> Result<(), EditJobError> {
+        let stored = |e: StoreError| EditJobError::Stored(e.to_string());
         if let Some(ply) = self.read_scene_file(scene, AssetFile::PointCloud.file_name())? {
             let masks: Vec<(u32, &zeroscene_core::image2d::Mask)> = state.instances.iter().map(|i| (i.id, &i.mask)).collect();
-            let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks).map_err(|e| EditError::Stored(format!("points.ply: {e}")))?;
+            let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks).map_err(|e| EditJobError::Stored(format!("points.ply: {e}")))?;
             store::write_atomic(&self.0.store.file_path(scene, AssetFile::PointCloud.file_name()).map_err(stored)?, &relabelled).map_err(stored)?;
         }
         Ok(())
@@ -390,19 +390,19 @@ impl Jobs {
         std::fs::read(&path).map_err(|source| StoreError::Io { path, source })
     }
 
-    fn execute_texture(&self, row: &EditRow, request: &EditJob, doc: &pipeline::SceneDocument, token: &CancelToken, progress: &(dyn Fn(EditStep) + Sync)) -> Result<serde_json::Value, EditError> {
+    fn execute_texture(&self, row: &EditRow, request: &EditJob, doc: &pipeline::SceneDocument, token: &CancelToken, progress: &(dyn Fn(EditStep) + Sync)) -> Result<serde_json::Value, EditJobError> {
         use crate::pipeline::texture_edit::{run_texture_edit, TextureEditEvent, TextureEditParams};
         let EditJob::Texture { object, prompt, seed, views, texture_size, view_images } = request else {
-            return Err(EditError::Invalid("not a texture edit".to_owned()));
+            return Err(EditJobError::Invalid("not a texture edit".to_owned()));
         };
-        let asset = doc.scene.assets.iter().find(|a| &a.id == object).ok_or_else(|| EditError::Invalid(format!("no object `{object}` in the scene")))?;
+        let asset = doc.scene.assets.iter().find(|a| &a.id == object).ok_or_else(|| EditJobError::Invalid(format!("no object `{object}` in the scene")))?;
         let scene = row.scene_id.as_str();
         // The user's view pictures, stored by the route (fitted to the view).
         let mut given = Vec::with_capacity(view_images.len());
         for &k in view_images {
             let name = crate::pipeline::texture_edit::input_view_file_name(k);
-            let bytes = self.read_edit_file(scene, &row.id, &name).map_err(|e| EditError::Stored(format!("the picture for view {k}: {e}")))?;
-            let image = zeroscene_core::texturing::decode_view_image(&bytes).map_err(|e| EditError::Stored(format!("{name}: {e}")))?;
+            let bytes = self.read_edit_file(scene, &row.id, &name).map_err(|e| EditJobError::Stored(format!("the picture for view {k}: {e}")))?;
+            let image = zeroscene_core::texturing::decode_view_image(&bytes).map_err(|e| EditJobError::Stored(format!("{name}: {e}")))?;
             given.push(zeroscene_core::texturing::GivenView { view_index: k, image });
         }
         let params = TextureEditParams { prompt: prompt.clone(), seed: *seed, views: *views, texture_size: *texture_size, view_images: given };
@@ -421,17 +421,17 @@ impl Jobs {
             progress(EditStep { stage: e.stage, fraction: e.fraction, message: e.message, implementation: e.implementation, file });
         };
         let out = run_texture_edit(&self.0.models, asset, &params, token, self.0.config.pipeline.gpu.as_deref(), &mut on_event).map_err(|e| match e {
-            PipelineError::Cancelled => EditError::Cancelled,
-            other => EditError::Texture(other.to_string()),
+            PipelineError::Cancelled => EditJobError::Cancelled,
+            other => EditJobError::Texture(other.to_string()),
         })?;
         if let Some(e) = write_error {
-            return Err(EditError::Stored(e.to_string()));
+            return Err(EditJobError::Stored(e.to_string()));
         }
         for (name, bytes) in &out.files {
-            self.write_edit_file(scene, &row.id, name, bytes).map_err(|e| EditError::Stored(e.to_string()))?;
+            self.write_edit_file(scene, &row.id, name, bytes).map_err(|e| EditJobError::Stored(e.to_string()))?;
         }
-        let mesh = serde_json::to_vec(&out.mesh).map_err(|e| EditError::Stored(e.to_string()))?;
-        self.write_edit_file(scene, &row.id, PROPOSED_MESH_FILE, &mesh).map_err(|e| EditError::Stored(e.to_string()))?;
+        let mesh = serde_json::to_vec(&out.mesh).map_err(|e| EditJobError::Stored(e.to_string()))?;
+        self.write_edit_file(scene, &row.id, PROPOSED_MESH_FILE, &mesh).map_err(|e| EditJobError::Stored(e.to_string()))?;
         Ok(out.result)
     }
 }

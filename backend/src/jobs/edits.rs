@@ -103,7 +103,7 @@ impl EditJob {
 
 /// Errors of an edit job (each becomes the edit's `error` with a stable `code`).
 #[derive(Debug, thiserror::Error)]
-pub enum EditError {
+pub enum EditJobError {
     #[error("cancelled")]
     Cancelled,
     #[error("{0}")]
@@ -120,15 +120,15 @@ pub enum EditError {
     Texture(String),
 }
 
-impl EditError {
+impl EditJobError {
     pub fn code(&self) -> &'static str {
         match self {
-            EditError::Cancelled => "cancelled",
-            EditError::Invalid(_) | EditError::Instances(_) => "bad_input",
-            EditError::Stored(_) => "storage",
-            EditError::Stage(_) => "stage_failed",
-            EditError::Model(_) => "model_failed",
-            EditError::Texture(_) => "texture_failed",
+            EditJobError::Cancelled => "cancelled",
+            EditJobError::Invalid(_) | EditJobError::Instances(_) => "bad_input",
+            EditJobError::Stored(_) => "storage",
+            EditJobError::Stage(_) => "stage_failed",
+            EditJobError::Model(_) => "model_failed",
+            EditJobError::Texture(_) => "texture_failed",
         }
     }
 }
@@ -179,13 +179,13 @@ impl SceneState {
     /// The stored form: a 16-bit label PNG plus JSON metadata.
     ///
     /// # Errors
-    /// [`EditError::Stored`] when an id does not fit 16 bits or PNG encoding fails.
-    pub fn encode(&self) -> Result<SceneStateRow, EditError> {
+    /// [`EditJobError::Stored`] when an id does not fit 16 bits or PNG encoding fails.
+    pub fn encode(&self) -> Result<SceneStateRow, EditJobError> {
         let mut labels: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::new(self.width, self.height);
         for inst in &self.instances {
-            let id = u16::try_from(inst.id).map_err(|_| EditError::Stored(format!("instance id {} does not fit the label image", inst.id)))?;
+            let id = u16::try_from(inst.id).map_err(|_| EditJobError::Stored(format!("instance id {} does not fit the label image", inst.id)))?;
             if inst.mask.size() != (self.width, self.height) {
-                return Err(EditError::Stored("an instance mask has the wrong size".to_owned()));
+                return Err(EditJobError::Stored("an instance mask has the wrong size".to_owned()));
             }
             for (i, &m) in inst.mask.data.iter().enumerate() {
                 if m {
@@ -194,23 +194,23 @@ impl SceneState {
             }
         }
         let mut png = Vec::new();
-        image::DynamicImage::ImageLuma16(labels).write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| EditError::Stored(e.to_string()))?;
+        image::DynamicImage::ImageLuma16(labels).write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| EditJobError::Stored(e.to_string()))?;
         let meta = StateMeta {
             width: self.width,
             height: self.height,
             instances: self.instances.iter().map(|i| InstanceMeta { id: i.id, label: i.label.clone(), score: i.score }).collect(),
             next_id: self.next_id,
         };
-        Ok(SceneStateRow { labels_png: png, meta: serde_json::to_value(meta).map_err(|e| EditError::Stored(e.to_string()))? })
+        Ok(SceneStateRow { labels_png: png, meta: serde_json::to_value(meta).map_err(|e| EditJobError::Stored(e.to_string()))? })
     }
 
     /// # Errors
-    /// [`EditError::Stored`] when the stored state is unreadable.
-    pub fn decode(row: &SceneStateRow) -> Result<Self, EditError> {
-        let meta: StateMeta = serde_json::from_value(row.meta.clone()).map_err(|e| EditError::Stored(e.to_string()))?;
-        let labels = image::load_from_memory_with_format(&row.labels_png, image::ImageFormat::Png).map_err(|e| EditError::Stored(e.to_string()))?.to_luma16();
+    /// [`EditJobError::Stored`] when the stored state is unreadable.
+    pub fn decode(row: &SceneStateRow) -> Result<Self, EditJobError> {
+        let meta: StateMeta = serde_json::from_value(row.meta.clone()).map_err(|e| EditJobError::Stored(e.to_string()))?;
+        let labels = image::load_from_memory_with_format(&row.labels_png, image::ImageFormat::Png).map_err(|e| EditJobError::Stored(e.to_string()))?.to_luma16();
         if labels.dimensions() != (meta.width, meta.height) {
-            return Err(EditError::Stored("label image size".to_owned()));
+            return Err(EditJobError::Stored("label image size".to_owned()));
         }
         let mut instances = Vec::new();
         for m in meta.instances {
@@ -356,8 +356,8 @@ enum Redo {
     Full,
 }
 
-fn check(cancel: &CancelToken) -> Result<(), EditError> {
-    if cancel.is_cancelled() { Err(EditError::Cancelled) } else { Ok(()) }
+fn check(cancel: &CancelToken) -> Result<(), EditJobError> {
+    if cancel.is_cancelled() { Err(EditJobError::Cancelled) } else { Ok(()) }
 }
 
 fn camera(doc: &SceneDocument) -> PinholeCamera {
@@ -367,16 +367,16 @@ fn camera(doc: &SceneDocument) -> PinholeCamera {
 /// Runs a document-changing edit and returns its changes and result JSON.
 ///
 /// # Errors
-/// [`EditError`] when the request does not fit the scene or a stage fails.
-pub fn run_document_edit(request: &EditJob, input: &EditInput<'_>, progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+/// [`EditJobError`] when the request does not fit the scene or a stage fails.
+pub fn run_document_edit(request: &EditJob, input: &EditInput<'_>, progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditJobError> {
     let (mut changes, result) = run_document_edit_on_snapshot(request, input, progress)?;
     changes.snapshot_objects = objects_of(input.doc, Some(input.state));
     Ok((changes, result))
 }
 
-fn run_document_edit_on_snapshot(request: &EditJob, input: &EditInput<'_>, progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+fn run_document_edit_on_snapshot(request: &EditJob, input: &EditInput<'_>, progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditJobError> {
     let state = input.state;
-    let known = |object: &str| state.instance_of(object).map(|i| i.id).ok_or_else(|| EditError::Invalid(format!("`{object}` is not a foreground instance of this scene")));
+    let known = |object: &str| state.instance_of(object).map(|i| i.id).ok_or_else(|| EditJobError::Invalid(format!("`{object}` is not a foreground instance of this scene")));
     match request {
         EditJob::Layout { object } => {
             let id = known(object)?;
@@ -396,7 +396,7 @@ fn run_document_edit_on_snapshot(request: &EditJob, input: &EditInput<'_>, progr
         EditJob::AddInstance { bbox } => {
             let b = PixelBox { x0: bbox[0], y0: bbox[1], x1: bbox[2], y1: bbox[3] };
             if b.is_empty() || b.x1 > state.width || b.y1 > state.height {
-                return Err(EditError::Invalid(format!("box {bbox:?} is empty or outside the {}x{} photo", state.width, state.height)));
+                return Err(EditJobError::Invalid(format!("box {bbox:?} is empty or outside the {}x{} photo", state.width, state.height)));
             }
             let seg_impl = input.models.segment.implementation();
             progress(EditStep { stage: "instances".to_owned(), fraction: 0.05, message: "box-prompted segmentation".to_owned(), implementation: Some(seg_impl), file: None });
@@ -404,7 +404,7 @@ fn run_document_edit_on_snapshot(request: &EditJob, input: &EditInput<'_>, progr
                 let p = input.photo.get(b.x0 + x, b.y0 + y);
                 image::Rgb([p[0], p[1], p[2]])
             });
-            let soft: GrayImage = crate::models::onnx::with_cancel(input.cancel.shared(), || input.models.segment.segment(&crop)).map_err(|e| if input.cancel.is_cancelled() { EditError::Cancelled } else { e.into() })?;
+            let soft: GrayImage = crate::models::onnx::with_cancel(input.cancel.shared(), || input.models.segment.segment(&crop)).map_err(|e| if input.cancel.is_cancelled() { EditJobError::Cancelled } else { e.into() })?;
             let saliency = GrayF32Image { width: soft.width(), height: soft.height(), data: soft.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect() };
             let config = scene_stages::scaled_instance_config(&input.options.instances, state.width, state.height);
             let mut next = state.clone();
@@ -432,7 +432,7 @@ fn run_document_edit_on_snapshot(request: &EditJob, input: &EditInput<'_>, progr
             let keep = merge_instances(&mut next.instances, &ids)?;
             finish_instance_edit(input, &before, next, &[keep], progress)
         }
-        EditJob::Texture { .. } => Err(EditError::Invalid("a texture edit does not change the document".to_owned())),
+        EditJob::Texture { .. } => Err(EditJobError::Invalid("a texture edit does not change the document".to_owned())),
     }
 }
 
@@ -452,7 +452,7 @@ fn renumber(state: &mut SceneState, core_ids: &[u32]) -> Vec<u32> {
 
 /// After an instance edit: every instance whose mask changed (plus `new_ids`) is completed,
 /// meshed and placed again; instances that disappeared are removed.
-fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneState, new_ids: &[u32], progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditError> {
+fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneState, new_ids: &[u32], progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditJobError> {
     let mut affected: Vec<u32> = new_ids.to_vec();
     for inst in &next.instances {
         if let Some(old) = before.iter().find(|b| b.id == inst.id) {
@@ -476,12 +476,12 @@ fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneS
 /// Completion + mesh + layout (or layout only) for the instances `ids` of `state`. With
 /// `strict`, an instance that cannot be meshed fails the edit; otherwise it keeps no asset (as
 /// in the scene job).
-fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, strict: bool, progress: &(dyn Fn(EditStep) + Sync)) -> Result<EditChanges, EditError> {
+fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, strict: bool, progress: &(dyn Fn(EditStep) + Sync)) -> Result<EditChanges, EditJobError> {
     let doc = input.doc;
     let cam = camera(doc);
     let (w, h) = (state.width, state.height);
     if (input.photo.width, input.photo.height) != (w, h) || input.depth.size() != (w, h) {
-        return Err(EditError::Stored("the stored photo, depth and labels differ in size".to_owned()));
+        return Err(EditJobError::Stored("the stored photo, depth and labels differ in size".to_owned()));
     }
     let scene_depth = DepthImage { width: w, height: h, depth_m: input.depth.data.clone() };
     let lc = &input.options.layout;
@@ -491,7 +491,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
     let n = ids.len().max(1) as f32;
     for (k, &id) in ids.iter().enumerate() {
         check(input.cancel)?;
-        let index = state.instances.iter().position(|i| i.id == id).ok_or_else(|| EditError::Invalid(format!("no instance {id}")))?;
+        let index = state.instances.iter().position(|i| i.id == id).ok_or_else(|| EditJobError::Invalid(format!("no instance {id}")))?;
         let inst = &state.instances[index];
         let object = object_id(id);
         let base = k as f32 / n;
@@ -545,7 +545,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
                 }
             }
             _ => {
-                let a = existing.ok_or_else(|| EditError::Invalid(format!("`{object}` has no mesh to place: re-run its `meshes` stage first")))?;
+                let a = existing.ok_or_else(|| EditJobError::Invalid(format!("`{object}` has no mesh to place: re-run its `meshes` stage first")))?;
                 let relief = old_doc.as_ref().is_some_and(|d| d.mesh == "core:relief");
                 ObjectMesh {
                     mesh: a.mesh.clone(),
@@ -581,7 +581,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
             };
             let (pose, loss, cancelled) = scene_stages::layout_object(&object, &mesh, &target, &cam, &scene_depth, &amodal, lc, &mut cb, input.cancel.flag())?;
             if cancelled {
-                return Err(EditError::Cancelled);
+                return Err(EditJobError::Cancelled);
             }
             let amodal_mask = zeroscene_core::image2d::Mask { width: w, height: h, data: amodal };
             let (pose, iou, kept) = scene_stages::gate_layout(&mesh, pose, &cam, &amodal_mask, scene_stages::GateMode::UserRerun);
@@ -607,17 +607,17 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
 /// Reads the stored depth of a scene: the `f32` file when present, else the 16-bit PNG.
 ///
 /// # Errors
-/// [`EditError::Stored`] when neither can be read.
-pub fn load_depth(f32_bytes: Option<&[u8]>, png: Option<&[u8]>, width: u32, height: u32) -> Result<GrayF32Image, EditError> {
+/// [`EditJobError::Stored`] when neither can be read.
+pub fn load_depth(f32_bytes: Option<&[u8]>, png: Option<&[u8]>, width: u32, height: u32) -> Result<GrayF32Image, EditJobError> {
     let n = width as usize * height as usize;
     if let Some(b) = f32_bytes.filter(|b| b.len() == 4 * n) {
         let data = b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         return Ok(GrayF32Image { width, height, data });
     }
-    let png = png.ok_or_else(|| EditError::Stored("no stored depth".to_owned()))?;
-    let img = image::load_from_memory_with_format(png, image::ImageFormat::Png).map_err(|e| EditError::Stored(e.to_string()))?.to_luma16();
+    let png = png.ok_or_else(|| EditJobError::Stored("no stored depth".to_owned()))?;
+    let img = image::load_from_memory_with_format(png, image::ImageFormat::Png).map_err(|e| EditJobError::Stored(e.to_string()))?.to_luma16();
     if img.dimensions() != (width, height) {
-        return Err(EditError::Stored("stored depth size".to_owned()));
+        return Err(EditJobError::Stored("stored depth size".to_owned()));
     }
     Ok(GrayF32Image { width, height, data: img.as_raw().iter().map(|&v| f32::from(v) * crate::pipeline::STORED_DEPTH_SCALE_M).collect() })
 }

@@ -30,7 +30,7 @@ use crate::input::{InputLimits, Intrinsics};
 use crate::models::Models;
 use crate::pipeline::state::{Checkpoints, FileCheckpoints};
 use crate::pipeline::{self, AssetFile, CancelToken, PipelineError, PipelineInput, Progress, Stage};
-use edits::{EditError, EditStep, EditJob, SceneState};
+use edits::{EditJobError, EditStep, EditJob, SceneState};
 use store::{Commit, EditRow, JobParams, JobStatus, Store, StoreError};
 
 /// What a worker runs next.
@@ -379,7 +379,7 @@ impl JobFailure {
     fn store(e: StoreError) -> Self {
         Self { code: "storage", message: e.to_string() }
     }
-    fn edit(e: EditError) -> Self {
+    fn edit(e: EditJobError) -> Self {
         Self { code: e.code(), message: e.to_string() }
     }
     fn pipeline(e: PipelineError) -> Self {
@@ -421,7 +421,7 @@ pub enum ModifyError<E> {
     #[error(transparent)]
     Store(#[from] StoreError),
     #[error(transparent)]
-    Edit(EditError),
+    Edit(EditJobError),
     /// The caller's own refusal.
     #[error("{0}")]
     Rejected(E),

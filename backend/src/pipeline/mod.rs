@@ -2,7 +2,7 @@
 //! `zeroscene generate`.
 //!
 //! The stages are data ([`stages::STAGES`]: name, model role, what each reads and writes in the
-//! [`state::RunState`]) run by one runner ([`run_stages`]) that owns cancellation, timing,
+//! [`state::PipelineState`]) run by one runner ([`run_stages`]) that owns cancellation, timing,
 //! progress ([`Progress`]: stage, overall fraction, message, which implementation ran, sent to a
 //! [`ProgressSink`]), the stage reports of the scene document and, for the server's jobs, a
 //! checkpoint after each stage so that a restarted job resumes after its last completed stage.
@@ -215,7 +215,7 @@ pub fn run_stages(
     checkpoints: Option<&dyn state::Checkpoints>,
 ) -> Result<PipelineOutput, PipelineError> {
     let key = checkpoint_key(input, options);
-    let mut st = checkpoints.and_then(|c| c.load()).filter(|s| s.input_key == key).unwrap_or_else(|| state::RunState::new(key));
+    let mut st = checkpoints.and_then(|c| c.load()).filter(|s| s.input_key == key).unwrap_or_else(|| state::PipelineState::new(key));
     for spec in &stages::STAGES {
         if st.has_run(spec.stage) {
             continue;
@@ -235,15 +235,15 @@ pub fn run_stages(
 }
 
 /// The files and the scene document of a state whose every stage has run.
-fn finish(st: state::RunState) -> Result<PipelineOutput, PipelineError> {
-    use state::RunState;
-    let photo = RunState::need(&st.photo, "photo")?.0.clone();
+fn finish(st: state::PipelineState) -> Result<PipelineOutput, PipelineError> {
+    use state::PipelineState;
+    let photo = PipelineState::need(&st.photo, "photo")?.0.clone();
     let (w, h) = photo.dimensions();
-    let mask = RunState::need(&st.mask, "mask")?.0.clone();
-    let depth = RunState::need(&st.depth, "depth")?;
-    let cloud = RunState::need(&st.cloud, "point cloud")?;
-    let camera = *RunState::need(&st.camera, "camera")?;
-    let glb = RunState::need(&st.glb, "scene GLB")?.clone();
+    let mask = PipelineState::need(&st.mask, "mask")?.0.clone();
+    let depth = PipelineState::need(&st.depth, "depth")?;
+    let cloud = PipelineState::need(&st.cloud, "point cloud")?;
+    let camera = *PipelineState::need(&st.camera, "camera")?;
+    let glb = PipelineState::need(&st.glb, "scene GLB")?.clone();
     let enc = |e: image::ImageError| PipelineError::Encode(e.to_string());
     let mut files = vec![
         (AssetFile::Photo, input::to_png(&DynamicImage::ImageRgb8(photo)).map_err(enc)?),

@@ -1,5 +1,5 @@
 //! The scene pipeline as data: [`STAGES`] lists every stage with its name, the model role it
-//! uses, what it reads from and writes into the [`RunState`], and the function that runs it.
+//! uses, what it reads from and writes into the [`PipelineState`], and the function that runs it.
 //! [`super::run_stages`] is the one runner: it owns cancellation, timing, the progress events,
 //! the stage reports and the checkpoint after each stage.
 
@@ -9,7 +9,7 @@ use image::GrayImage;
 use zeroscene_core::camera::PinholeCamera;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
-use super::state::{PngGray, PngRgb, RunState};
+use super::state::{PngGray, PngRgb, PipelineState};
 use super::{gpu_stages, pointcloud, scene_stages, stage_span, InstanceDoc, PipelineError, PipelineInput, PipelineOptions, Progress, ProgressSink, Stage, StageStatus};
 use super::{CancelToken, ASSUMED_FOV_Y_DEG, MAX_POINT_CLOUD_POINTS};
 use crate::input::{self, DepthMap, InputLimits};
@@ -61,11 +61,11 @@ pub struct StageSpec {
     pub stage: Stage,
     /// The model role it calls, if any (`segment`, `depth`, `inpaint`, `image_to_3d`).
     pub role: Option<&'static str>,
-    /// [`RunState`] fields it reads.
+    /// [`PipelineState`] fields it reads.
     pub inputs: &'static [&'static str],
-    /// [`RunState`] fields it writes.
+    /// [`PipelineState`] fields it writes.
     pub outputs: &'static [&'static str],
-    pub run: fn(&StageCtx<'_>, &mut RunState) -> Result<StageOutcome, PipelineError>,
+    pub run: fn(&StageCtx<'_>, &mut PipelineState) -> Result<StageOutcome, PipelineError>,
 }
 
 impl std::fmt::Debug for StageSpec {
@@ -92,7 +92,7 @@ pub fn spec(stage: Stage) -> &'static StageSpec {
     &STAGES[stage.index()]
 }
 
-fn decode(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
+fn decode(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
     let input = ctx.input;
     ctx.report(0.0, "decoding the photo".to_owned(), None);
     let photo = input::decode_photo(&input.photo, ctx.limits)?;
@@ -125,8 +125,8 @@ fn decode(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, Pipelin
     Ok(StageOutcome::done(implementation, message))
 }
 
-fn segment(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
-    let photo = &RunState::need(&st.photo, "photo")?.0;
+fn segment(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
+    let photo = &PipelineState::need(&st.photo, "photo")?.0;
     let seg_impl = ctx.models.segment.implementation();
     ctx.report(0.0, "segmenting the foreground".to_owned(), Some(seg_impl.clone()));
     // A cancel stops an ONNX inference in progress (RunOptions::terminate).
@@ -139,10 +139,10 @@ fn segment(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, Pipeli
     Ok(StageOutcome::done(Some(seg_impl), message))
 }
 
-fn depth(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
-    let photo = &RunState::need(&st.photo, "photo")?.0;
-    let mask = &RunState::need(&st.mask, "mask")?.0;
-    let camera = *RunState::need(&st.camera, "camera")?;
+fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
+    let photo = &PipelineState::need(&st.photo, "photo")?.0;
+    let mask = &PipelineState::need(&st.mask, "mask")?.0;
+    let camera = *PipelineState::need(&st.camera, "camera")?;
     let (w, h) = photo.dimensions();
     let (depth, source) = match (st.user_depth.clone(), st.embedded_depth.clone()) {
         (Some(d), _) => (d, "user".to_owned()),
@@ -168,8 +168,8 @@ fn depth(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, Pipeline
     Ok(StageOutcome::done(Some(source), format!("{valid} pixels with depth")))
 }
 
-fn point_cloud(_ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
-    let cloud = pointcloud::from_depth(&RunState::need(&st.photo, "photo")?.0, RunState::need(&st.depth, "depth")?, &RunState::need(&st.mask, "mask")?.0, RunState::need(&st.camera, "camera")?, MAX_POINT_CLOUD_POINTS);
+fn point_cloud(_ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
+    let cloud = pointcloud::from_depth(&PipelineState::need(&st.photo, "photo")?.0, PipelineState::need(&st.depth, "depth")?, &PipelineState::need(&st.mask, "mask")?.0, PipelineState::need(&st.camera, "camera")?, MAX_POINT_CLOUD_POINTS);
     st.foreground_points = cloud.labels.iter().filter(|l| **l == 1).count();
     let message = format!("{} points, {} in the foreground", cloud.points.len(), st.foreground_points);
     st.cloud = Some(cloud);
@@ -177,11 +177,11 @@ fn point_cloud(_ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, P
 }
 
 /// Instances (paper Sec. 3.1): split the segment mask into instances, complete occluded ones.
-fn instances(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
+fn instances(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
     ctx.report(0.0, "splitting the foreground into instances".to_owned(), Some("core:instances".to_owned()));
-    let rgba = scene_stages::to_rgba(&RunState::need(&st.photo, "photo")?.0);
-    let depth_f = scene_stages::depth_to_gray_f32(RunState::need(&st.depth, "depth")?);
-    let instances = scene_stages::instances(&RunState::need(&st.mask, "mask")?.0, &rgba, Some(&depth_f), &ctx.options.scene.instances)?;
+    let rgba = scene_stages::to_rgba(&PipelineState::need(&st.photo, "photo")?.0);
+    let depth_f = scene_stages::depth_to_gray_f32(PipelineState::need(&st.depth, "depth")?);
+    let instances = scene_stages::instances(&PipelineState::need(&st.mask, "mask")?.0, &rgba, Some(&depth_f), &ctx.options.scene.instances)?;
     // points.ply carries each point's instance id (the asset's `label`): the browser's layout targets.
     if let Some(cloud) = st.cloud.as_mut() {
         cloud.set_instances(&instances.iter().map(|i| (i.id, &i.mask)).collect::<Vec<_>>());
@@ -217,8 +217,8 @@ fn instances(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, Pipe
 }
 
 /// Meshes: uploaded mesh, image-to-3D role, or the relief mesh.
-fn meshes(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
-    let camera = *RunState::need(&st.camera, "camera")?;
+fn meshes(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
+    let camera = *PipelineState::need(&st.camera, "camera")?;
     let n = st.instances.len();
     let mut meshes = Vec::with_capacity(n);
     for (i, (inst, c)) in st.instances.iter().zip(&st.completed).enumerate() {
@@ -250,9 +250,9 @@ fn meshes(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, Pipelin
 
 /// Layout (paper Sec. 3.1, Eq. 1): place every object mesh against its instance's points; on
 /// the GPU in batches when there is one.
-fn layout(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
-    let camera = *RunState::need(&st.camera, "camera")?;
-    let depth = RunState::need(&st.depth, "depth")?;
+fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
+    let camera = *PipelineState::need(&st.camera, "camera")?;
+    let depth = PipelineState::need(&st.depth, "depth")?;
     let depth_f = scene_stages::depth_to_gray_f32(depth);
     let scene_depth = zeroscene_core::depth::DepthImage { width: depth.width, height: depth.height, depth_m: depth.depth_m.clone() };
     let (instances, completed, meshes) = (&st.instances, &st.completed, &st.meshes);
@@ -336,10 +336,10 @@ fn layout(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, Pipelin
 }
 
 /// Background planes (paper Sec. 3.2).
-fn background(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
-    let camera = *RunState::need(&st.camera, "camera")?;
-    let rgba = scene_stages::to_rgba(&RunState::need(&st.photo, "photo")?.0);
-    let depth_f = scene_stages::depth_to_gray_f32(RunState::need(&st.depth, "depth")?);
+fn background(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
+    let camera = *PipelineState::need(&st.camera, "camera")?;
+    let rgba = scene_stages::to_rgba(&PipelineState::need(&st.photo, "photo")?.0);
+    let depth_f = scene_stages::depth_to_gray_f32(PipelineState::need(&st.depth, "depth")?);
     let implementation = Some(format!("core:planes+{}", ctx.models.inpaint.implementation()));
     ctx.report(0.0, "removing the objects and fitting background planes".to_owned(), implementation.clone());
     let o = &ctx.options;
@@ -364,7 +364,7 @@ fn background(ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, Pip
     }
 }
 
-fn export(_ctx: &StageCtx<'_>, st: &mut RunState) -> Result<StageOutcome, PipelineError> {
+fn export(_ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
     let scene = Scene { camera: st.camera, assets: st.assets.clone() };
     let glb = crate::export::export_glb(&scene).map_err(PipelineError::Encode)?;
     let message = format!("{} assets, {} bytes", scene.assets.len(), glb.len());

@@ -1,4 +1,4 @@
-//! What the scene pipeline has produced so far ([`RunState`]): every stage reads its inputs from
+//! What the scene pipeline has produced so far ([`PipelineState`]): every stage reads its inputs from
 //! it and writes its outputs into it, and the runner persists it after each stage (a
 //! [`Checkpoints`] store), so a job interrupted by a restart resumes after its last completed
 //! stage instead of from the photo.
@@ -25,9 +25,9 @@ use crate::input::DepthMap;
 pub const CHECKPOINT_VERSION: u32 = 1;
 
 /// The pipeline's data between stages. Fields are `None` (or empty) until the stage that makes
-/// them has run; [`RunState::stages`] lists the stages completed, in order.
+/// them has run; [`PipelineState::stages`] lists the stages completed, in order.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct RunState {
+pub struct PipelineState {
     pub version: u32,
     /// FNV-1a of the job's input bytes and options: a checkpoint of other input is not resumed.
     pub input_key: u64,
@@ -62,7 +62,7 @@ pub struct RunState {
     pub glb: Option<Vec<u8>>,
 }
 
-impl RunState {
+impl PipelineState {
     /// A fresh state for the input with key `input_key`.
     pub fn new(input_key: u64) -> Self {
         Self { version: CHECKPOINT_VERSION, input_key, ..Default::default() }
@@ -104,12 +104,12 @@ impl RunState {
 /// Where the runner keeps a job's state between stages.
 pub trait Checkpoints: Send + Sync {
     /// The last state saved, if any.
-    fn load(&self) -> Option<RunState>;
+    fn load(&self) -> Option<PipelineState>;
     /// Saves the state after a completed stage (atomically: a crash leaves the previous one).
     ///
     /// # Errors
     /// [`PipelineError::Encode`] when it cannot be written.
-    fn save(&self, state: &RunState) -> Result<(), PipelineError>;
+    fn save(&self, state: &PipelineState) -> Result<(), PipelineError>;
 }
 
 /// Checkpoints in one file (written to a temporary name, then renamed over the old one).
@@ -119,11 +119,11 @@ pub struct FileCheckpoints {
 }
 
 impl Checkpoints for FileCheckpoints {
-    fn load(&self) -> Option<RunState> {
-        RunState::decode(&std::fs::read(&self.path).ok()?)
+    fn load(&self) -> Option<PipelineState> {
+        PipelineState::decode(&std::fs::read(&self.path).ok()?)
     }
 
-    fn save(&self, state: &RunState) -> Result<(), PipelineError> {
+    fn save(&self, state: &PipelineState) -> Result<(), PipelineError> {
         let bytes = state.encode()?;
         let tmp = self.path.with_extension("tmp");
         std::fs::write(&tmp, &bytes).and_then(|()| std::fs::rename(&tmp, &self.path)).map_err(|e| PipelineError::Encode(format!("writing {}: {e}", self.path.display())))

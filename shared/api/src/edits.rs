@@ -54,7 +54,7 @@ impl EditKind {
 
 /// An edit job's row (`GET /api/scenes/{id}/edits/{edit}`, and `edits` of the scene).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct Edit {
+pub struct EditRecord {
     pub edit: String,
     pub kind: EditKind,
     pub status: JobStatus,

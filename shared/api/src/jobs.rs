@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::edits::Edit;
+use crate::edits::EditRecord;
 use crate::pipeline::{Progress, SceneDocument};
 
 /// A job's (or an edit's) life cycle.
@@ -56,7 +56,7 @@ pub struct SceneStatus {
     /// While an edit of a finished scene is queued or running, the scene reads `running`.
     pub status: JobStatus,
     /// Edit jobs of the scene, oldest first.
-    pub edits: Vec<Edit>,
+    pub edits: Vec<EditRecord>,
     pub created_ms: i64,
     pub updated_ms: i64,
     pub attempts: i64,

@@ -96,7 +96,7 @@ pub fn components() -> serde_json::Map<String, serde_json::Value> {
     add::<crate::Cancelled>(&mut g);
     add::<crate::DocumentResponse>(&mut g);
     add::<crate::JobEvent>(&mut g);
-    add::<crate::Edit>(&mut g);
+    add::<crate::EditRecord>(&mut g);
     add::<crate::Queued>(&mut g);
     add::<crate::InstanceOp>(&mut g);
     add::<crate::ObjectPatch>(&mut g);

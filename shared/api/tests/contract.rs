@@ -50,7 +50,7 @@ fn names_match_their_serde_form() {
 #[test]
 fn components_cover_the_contract_and_refer_inside_it() {
     let c = zeroscene_api::schema::components();
-    for name in ["Error", "Health", "SceneStatus", "SceneDocument", "Progress", "JobEvent", "Edit", "EditResult", "TextureResult", "Queued", "InstanceOp", "ObjectPatch", "TextureParams", "Stage", "JobStatus"] {
+    for name in ["Error", "Health", "SceneStatus", "SceneDocument", "Progress", "JobEvent", "EditRecord", "EditResult", "TextureResult", "Queued", "InstanceOp", "ObjectPatch", "TextureParams", "Stage", "JobStatus"] {
         assert!(c.contains_key(name), "component {name} missing; have {:?}", c.keys().collect::<Vec<_>>());
     }
     let text = serde_json::to_string(&c).unwrap();

@@ -34,9 +34,9 @@ impl EditRow {
     ///
     /// # Errors
     /// [`StoreError::Json`] when the stored kind or result is not the contract's.
-    pub fn to_api(&self) -> Result<zeroscene_api::Edit, StoreError> {
+    pub fn to_api(&self) -> Result<zeroscene_api::EditRecord, StoreError> {
         let kind = zeroscene_api::EditKind::parse(&self.kind).ok_or_else(|| <serde_json::Error as serde::de::Error>::custom(format!("unknown edit kind `{}`", self.kind)))?;
-        Ok(zeroscene_api::Edit {
+        Ok(zeroscene_api::EditRecord {
             edit: self.id.clone(),
             kind,
             status: self.status,
