@@ -83,6 +83,18 @@ impl Jobs {
         self.event(&row.scene_id, edit_event_json(row, status, &p));
     }
 
+    /// A progress event of a running edit; dropped once the edit is cancelled (the check and
+    /// the append are one transaction, so the stream never shows progress after `cancelled`).
+    fn edit_progress(&self, row: &EditRow, p: EditStep) {
+        match self.0.store.append_edit_progress(&row.scene_id, &row.id, &edit_event_json(row, JobStatus::Running, &p)) {
+            Ok(true) => {
+                let _ = self.0.notify.send(row.scene_id.clone());
+            }
+            Ok(false) => {}
+            Err(e) => eprintln!("zeroscene: storing an event of edit {}: {e}", row.id),
+        }
+    }
+
     fn scene_lock(&self, scene: &str) -> Arc<Mutex<()>> {
         match self.0.scene_locks.lock() {
             Ok(mut m) => Arc::clone(m.entry(scene.to_owned()).or_default()),
@@ -96,13 +108,6 @@ impl Jobs {
         let finish = |jobs: &Jobs| {
             if let Ok(mut t) = jobs.0.tokens.lock() {
                 t.remove(id);
-            }
-            // The checkpoint is only needed while the job can still resume.
-            if let Ok(c) = jobs.checkpoints(id) {
-                let still_queued = jobs.0.store.get(id).ok().flatten().is_some_and(|r| r.status == JobStatus::Queued);
-                if !still_queued {
-                    let _ = std::fs::remove_file(&c.path);
-                }
             }
         };
         let row = match self.0.store.get_edit(id) {
@@ -123,7 +128,7 @@ impl Jobs {
             eprintln!("zeroscene: edit {id}: {e}");
         }
         let first = request.as_ref().map(|r| r.first_stage()).unwrap_or("edit");
-        self.edit_event(&row, JobStatus::Running, EditStep { stage: first.to_owned(), fraction: 0.0, message: format!("running (attempt {})", row.attempts + 1), implementation: None, file: None });
+        self.edit_progress(&row, EditStep { stage: first.to_owned(), fraction: 0.0, message: format!("running (attempt {})", row.attempts + 1), implementation: None, file: None });
         let outcome = match request {
             Ok(request) => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute_edit(&row, &request, &token))) {
                 Ok(r) => r,
@@ -197,7 +202,7 @@ impl Jobs {
                 *h = h.max(p.fraction.clamp(0.0, 1.0));
                 p.fraction = *h;
             }
-            self.edit_event(row, JobStatus::Running, p)
+            self.edit_progress(row, p)
         };
         if let EditJob::Texture { .. } = request {
             return self.execute_texture(row, request, &doc, token, &progress).map(EditDone::Proposal);

@@ -146,6 +146,24 @@ fn status_if_idle_tx(tx: &rusqlite::Transaction<'_>, scene: &str) -> Result<(), 
 }
 
 impl Store {
+    /// Appends a progress event of edit `edit` to its scene's stream only while the edit is
+    /// queued or running (in one transaction with that check, so no progress follows its
+    /// cancellation); returns whether it was appended.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn append_edit_progress(&self, scene: &str, edit: &str, data: &serde_json::Value) -> Result<bool, StoreError> {
+        let mut conn = self.conn()?;
+        let tx = conn.transaction()?;
+        let active: i64 = tx.query_row("SELECT COUNT(*) FROM edits WHERE id = ?1 AND status IN ('queued', 'running')", params![edit], |r| r.get(0))?;
+        if active == 0 {
+            return Ok(false);
+        }
+        append_event_tx(&tx, scene, data)?;
+        tx.commit()?;
+        Ok(true)
+    }
+
     /// Folder of an edit: `<job folder>/edits/<edit>`.
     ///
     /// # Errors
