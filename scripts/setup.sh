@@ -28,11 +28,12 @@ if command -v rustup >/dev/null 2>&1 && rustup target list --installed 2>/dev/nu
   need_wasm_std=0
 fi
 if [ "$need_wasm_std" = 1 ]; then
-  # TOOLCHAIN.md section 1: Debian's rustc-web ships the std sources needed for -Zbuild-std.
-  APT_PKGS+=(rustc-web cargo-web rust-web-src lld-19)
+  # TOOLCHAIN.md section 1: Debian's rustc-web ships the std sources needed for -Zbuild-std;
+  # rust-web-clippy is clippy for that same rustc (`cargo xtask lint` checks the frontend with it).
+  APT_PKGS+=(rustc-web cargo-web rust-web-src rust-web-clippy lld-19)
 fi
 if ! command -v cargo >/dev/null 2>&1; then
-  APT_PKGS+=(rustc-web cargo-web rust-web-src lld-19)
+  APT_PKGS+=(rustc-web cargo-web rust-web-src rust-web-clippy lld-19)
 fi
 if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
   APT_PKGS+=(nodejs npm)

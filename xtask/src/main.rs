@@ -3,11 +3,15 @@
 //! - `setup`            install what is missing (scripts/setup.sh)
 //! - `web [--dev]`      build the browser app into target/web (wasm32 + wasm-bindgen)
 //! - `run [ARGS..]`     build the app and the server (release) and serve http://127.0.0.1:8080
-//! - `test [ARGS..]`    build the app and the server binary, then run every test
+//! - `lint [--skip-fmt] [--skip-wasm]` rustfmt check, clippy on the native crates and on the
+//!   frontend (wasm32), warnings as errors (see `lint.rs`)
+//! - `test [--no-lint] [ARGS..]` run the lint (fail fast; `--no-lint` skips it), build the app
+//!   and the server binary, then run every test (ARGS go to `cargo test`)
 //!
 //! The README's two commands (`./dev.sh run`, `./dev.sh test`) call `scripts/setup.sh` first and
-//! then `run` / `test` here.
+//! then `run` / `test` here; CI (`.ci/run`) runs `./dev.sh test`, so it gets the lint too.
 
+mod lint;
 mod web;
 
 use anyhow::{bail, Context, Result};
@@ -17,7 +21,7 @@ use std::process::Command;
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some((cmd, rest)) = args.split_first() else {
-        bail!("usage: cargo xtask <setup|web|run|test> [ARGS..]");
+        bail!("usage: cargo xtask <setup|web|run|lint|test> [ARGS..]");
     };
     match cmd.as_str() {
         "setup" => setup(rest),
@@ -28,8 +32,9 @@ fn main() -> Result<()> {
             Ok(())
         }
         "run" => run(rest),
+        "lint" => lint::lint(rest),
         "test" => test(rest),
-        other => bail!("unknown xtask command {other:?}; expected setup, web, run or test"),
+        other => bail!("unknown xtask command {other:?}; expected setup, web, run, lint or test"),
     }
 }
 
@@ -71,6 +76,16 @@ fn run(rest: &[String]) -> Result<()> {
 }
 
 fn test(rest: &[String]) -> Result<()> {
+    // `--no-lint` is ours when it comes before a `--` (what follows goes to the test binaries).
+    let ours = rest.iter().position(|a| a == "--").unwrap_or(rest.len());
+    let lint = !rest[..ours].iter().any(|a| a == "--no-lint");
+    let rest: Vec<&String> =
+        rest.iter().enumerate().filter(|(i, a)| *i >= ours || *a != "--no-lint").map(|(_, a)| a).collect();
+    if lint {
+        lint::lint(&[]).context("the lint failed, so no test ran (`cargo xtask test --no-lint` skips the lint)")?;
+    } else {
+        eprintln!("[xtask] --no-lint: the lint is skipped");
+    }
     let web_dir = web::build_web(true)?;
     // The end-to-end tests start the real server binary: build it first.
     run_checked(cargo().args(["build", "-p", "zeroscene"]))?;

@@ -9,12 +9,12 @@ use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const WASM_TARGET: &str = "wasm32-unknown-unknown";
-const CRATE: &str = "zeroscene-frontend";
+pub const WASM_TARGET: &str = "wasm32-unknown-unknown";
+pub const CRATE: &str = "zeroscene-frontend";
 const ARTIFACT: &str = "zeroscene_frontend";
 const DEBIAN_WASM_LD: &str = "/usr/lib/llvm-19/bin/wasm-ld";
 
-fn rustup_has_wasm_target() -> bool {
+pub fn rustup_has_wasm_target() -> bool {
     Command::new("rustup")
         .args(["target", "list", "--installed"])
         .output()
@@ -32,6 +32,31 @@ fn wasm_bindgen_bin() -> PathBuf {
     }
 }
 
+/// Target directory of the Debian `rustc-web` builds (a different rustc than rustup's).
+pub const DEBIAN_TARGET_DIR: &str = "target/wasm";
+
+/// Debian's `/usr/bin/cargo` (rustc-web) set up for the `-Zbuild-std` recipe: its own rustc
+/// first on PATH (so its `cargo-clippy` and `clippy-driver` too), `RUSTC_BOOTSTRAP=1`, wasm-ld
+/// from lld-19. The caller adds the subcommand and `-Zbuild-std=std,panic_abort`.
+///
+/// # Errors
+/// When Debian's cargo or wasm-ld is not installed.
+pub fn debian_cargo() -> Result<Command> {
+    if !Path::new("/usr/bin/cargo").exists() || !Path::new(DEBIAN_WASM_LD).exists() {
+        bail!("no wasm32 toolchain: run scripts/setup.sh (installs Debian rustc-web, rust-web-src, lld-19)");
+    }
+    let mut cargo = Command::new("/usr/bin/cargo");
+    let path = format!("/usr/bin:{}", std::env::var("PATH").unwrap_or_default());
+    cargo
+        .env("PATH", path)
+        .env("RUSTC", "/usr/bin/rustc")
+        .env("RUSTC_BOOTSTRAP", "1")
+        .env("CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_LINKER", DEBIAN_WASM_LD)
+        .env_remove("RUSTUP_TOOLCHAIN")
+        .env_remove("CARGO");
+    Ok(cargo)
+}
+
 /// Builds the app and returns the directory to serve (target/web).
 pub fn build_web(release: bool) -> Result<PathBuf> {
     let root = workspace_root();
@@ -44,19 +69,9 @@ pub fn build_web(release: bool) -> Result<PathBuf> {
         build = Command::new("cargo");
         build.args(["build", "-p", CRATE, "--target", WASM_TARGET, "--profile", profile]);
     } else {
-        if !Path::new("/usr/bin/cargo").exists() || !Path::new(DEBIAN_WASM_LD).exists() {
-            bail!("no wasm32 toolchain: run scripts/setup.sh (installs Debian rustc-web, rust-web-src, lld-19)");
-        }
-        target_dir = root.join("target/wasm");
-        build = Command::new("/usr/bin/cargo");
-        let path = format!("/usr/bin:{}", std::env::var("PATH").unwrap_or_default());
+        target_dir = root.join(DEBIAN_TARGET_DIR);
+        build = debian_cargo()?;
         build
-            .env("PATH", path)
-            .env("RUSTC", "/usr/bin/rustc")
-            .env("RUSTC_BOOTSTRAP", "1")
-            .env("CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_LINKER", DEBIAN_WASM_LD)
-            .env_remove("RUSTUP_TOOLCHAIN")
-            .env_remove("CARGO")
             .args(["build", "-p", CRATE, "--target", WASM_TARGET, "--profile", profile])
             .args(["-Zbuild-std=std,panic_abort"]);
     }
