@@ -350,6 +350,9 @@ pub struct Outcome {
 ///
 /// # Errors
 /// The GPU optimiser's errors, as text.
+// Each argument is a separate input of the one call in `layout_panel`; bundling them would only
+// move the list into a struct built at that call.
+#[allow(clippy::too_many_arguments)]
 pub async fn optimise(
     device: &wgpu::Device,
     queue: &wgpu::Queue,

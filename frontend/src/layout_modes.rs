@@ -55,8 +55,11 @@ fn selftest_camera() -> PinholeCamera {
     PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480)
 }
 
+/// One self-test case: its name, the model points and the target points.
+type SelftestCase = (&'static str, PointSet, Vec<Vec3>);
+
 /// The cases of `shared/gpu/tests/compute_layout.rs`: a box at a known pose and two random clouds.
-fn selftest_cases() -> Result<Vec<(&'static str, PointSet, Vec<Vec3>)>, String> {
+fn selftest_cases() -> Result<Vec<SelftestCase>, String> {
     let mut cases = Vec::new();
     let mesh = Mesh::cuboid(Vec3::new(0.12, 0.06, 0.04));
     let model = sample_surface(&mesh, 256, 1).map_err(|e| e.to_string())?;

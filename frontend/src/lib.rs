@@ -40,6 +40,9 @@ pub mod layout_panel;
 #[cfg(target_arch = "wasm32")]
 pub mod layout_modes;
 #[cfg(target_arch = "wasm32")]
+// Its save loop is `loop { let Some(..) = .. else { break } .. }`; edits.rs is being rewritten
+// on the typed API crate, which should make it a `while let` and drop this allow.
+#[allow(clippy::while_let_loop)]
 pub mod edits;
 #[cfg(target_arch = "wasm32")]
 pub mod texture_panel;

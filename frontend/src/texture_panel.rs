@@ -12,6 +12,7 @@
 //! 3. Accept: `POST .../edits/{edit}/accept`, then the asset is reloaded from the updated
 //!    `scene.glb`. Revert: `POST .../edits/{edit}/revert`; the viewport shows the asset as it
 //!    was (reloaded from `scene.glb` after an accepted edit).
+//!
 //! Without WebGPU the panel says so and still offers accept/revert of the server's result.
 //!
 //! "Image for view": the user may give their own picture (PNG or JPEG, at most the upload limit;

@@ -143,10 +143,13 @@ pub enum Command {
     Redo,
 }
 
+/// A registered callback (the UI's), told about each `T`.
+type Listener<T> = RefCell<Option<Rc<dyn Fn(T)>>>;
+
 thread_local! {
     static VIEWPORT: RefCell<Option<Shared>> = const { RefCell::new(None) };
-    static LISTENER: RefCell<Option<Rc<dyn Fn(SceneInfo)>>> = const { RefCell::new(None) };
-    static EDIT_LISTENER: RefCell<Option<Rc<dyn Fn(SceneEdit)>>> = const { RefCell::new(None) };
+    static LISTENER: Listener<SceneInfo> = const { RefCell::new(None) };
+    static EDIT_LISTENER: Listener<SceneEdit> = const { RefCell::new(None) };
 }
 
 /// Registers the callback told about each edit of the user (see [`SceneEdit`]).
