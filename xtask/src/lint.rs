@@ -1,7 +1,8 @@
 //! `cargo xtask lint`: formatting and clippy for the whole workspace, warnings as errors.
 //!
 //! Three steps, each run even when an earlier one fails (the summary names every failed step):
-//! 1. `cargo fmt --all --check` (rustfmt.toml at the root);
+//! 1. `cargo fmt --all --check` (rustfmt.toml at the root), listing the files that differ (`-l`)
+//!    rather than printing every diff;
 //! 2. `cargo clippy --all-targets -- -D warnings` from the root, i.e. the workspace's
 //!    default members (core, gpu, backend, tests, xtask);
 //! 3. clippy for the frontend on wasm32 (it does not build natively): rustup's clippy when the
@@ -36,9 +37,12 @@ pub fn lint(args: &[String]) -> Result<()> {
     let mut failed = Vec::new();
     if skip_fmt {
         eprintln!("[xtask] lint: --skip-fmt: formatting not checked");
-    } else if let Err(e) = run_checked(cargo().args(["fmt", "--all", "--check"])) {
+    } else if let Err(e) = run_checked(cargo().args(["fmt", "--all", "--check", "--", "-l"])) {
         eprintln!("[xtask] lint: {e}");
-        failed.push("fmt: the code is not formatted as rustfmt.toml says; run `cargo fmt --all` and commit the result");
+        failed.push(
+            "fmt: the files listed above are not formatted as rustfmt.toml says: `cargo fmt --all --check` shows \
+             the diff, `cargo fmt --all` applies it (commit the result)",
+        );
     }
     if let Err(e) = run_checked(cargo().args(["clippy", "--all-targets", "--", "-D", "warnings"])) {
         eprintln!("[xtask] lint: {e}");

@@ -5,8 +5,9 @@
 //! - `run [ARGS..]`     build the app and the server (release) and serve http://127.0.0.1:8080
 //! - `lint [--skip-fmt] [--skip-wasm]` rustfmt check, clippy on the native crates and on the
 //!   frontend (wasm32), warnings as errors (see `lint.rs`)
-//! - `test [--no-lint] [ARGS..]` run the lint (fail fast; `--no-lint` skips it), build the app
-//!   and the server binary, then run every test (ARGS go to `cargo test`)
+//! - `test [--no-lint | --skip-fmt | --skip-wasm] [ARGS..]` run the lint (fail fast; `--no-lint`
+//!   skips it, the other two are passed to it), build the app and the server binary, then run
+//!   every test (ARGS go to `cargo test`)
 //!
 //! The README's two commands (`./dev.sh run`, `./dev.sh test`) call `scripts/setup.sh` first and
 //! then `run` / `test` here; CI (`.ci/run`) runs `./dev.sh test`, so it gets the lint too.
@@ -76,13 +77,15 @@ fn run(rest: &[String]) -> Result<()> {
 }
 
 fn test(rest: &[String]) -> Result<()> {
-    // `--no-lint` is ours when it comes before a `--` (what follows goes to the test binaries).
+    // The lint flags are ours when they come before a `--` (what follows goes to the test binaries).
+    const LINT_FLAGS: [&str; 3] = ["--no-lint", "--skip-fmt", "--skip-wasm"];
     let ours = rest.iter().position(|a| a == "--").unwrap_or(rest.len());
-    let lint = !rest[..ours].iter().any(|a| a == "--no-lint");
-    let rest: Vec<&String> =
-        rest.iter().enumerate().filter(|(i, a)| *i >= ours || *a != "--no-lint").map(|(_, a)| a).collect();
-    if lint {
-        lint::lint(&[]).context("the lint failed, so no test ran (`cargo xtask test --no-lint` skips the lint)")?;
+    let (flags, rest): (Vec<_>, Vec<_>) =
+        rest.iter().enumerate().partition(|(i, a)| *i < ours && LINT_FLAGS.contains(&a.as_str()));
+    let flags: Vec<String> = flags.into_iter().map(|(_, a)| a.clone()).collect();
+    let rest: Vec<&String> = rest.into_iter().map(|(_, a)| a).collect();
+    if !flags.iter().any(|a| a == "--no-lint") {
+        lint::lint(&flags).context("the lint failed, so no test ran (`cargo xtask test --no-lint` skips the lint)")?;
     } else {
         eprintln!("[xtask] --no-lint: the lint is skipped");
     }
