@@ -133,8 +133,7 @@ const NO_SUCH_ROUTE: &str = "unknown_asset";
 /// delete is restored on the server (`POST .../restore`); only a server without that route
 /// leaves it `local-only` (back in this view and its downloads, not on the server).
 async fn drain() {
-    loop {
-        let Some((id, edit)) = QUEUE.with(|q| q.borrow_mut().pop_front()) else { break };
+    while let Some((id, edit)) = QUEUE.with(|q| q.borrow_mut().pop_front()) {
         set_sync("saving", "");
         let result = match &edit {
             SceneEdit::Pose { id: object, pose } => api::patch_object_pose(&id, object, pose).await.map(|_| "saved"),
