@@ -8,5 +8,5 @@ use zeroscene_core::scene::Scene;
 /// # Errors
 /// The writer's message when an asset cannot be exported.
 pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, String> {
-    zeroscene_core::gltf_io::export_glb(scene).map_err(|e| e.to_string())
+    zeroscene_core::formats::gltf::export_glb(scene).map_err(|e| e.to_string())
 }

@@ -9,7 +9,7 @@
 use std::io::Cursor;
 
 use image::{DynamicImage, ImageDecoder, ImageFormat, ImageReader, RgbImage};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 
 /// Default largest upload (one file) in bytes: 40 MiB.
 pub const DEFAULT_MAX_UPLOAD_BYTES: usize = 40 * 1024 * 1024;

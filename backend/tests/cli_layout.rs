@@ -124,10 +124,10 @@ fn bad_input_exits_non_zero_with_a_message() {
 }
 
 /// An L-shaped object (two boxes): no rotational symmetry, so CPU and GPU must agree on one pose.
-fn l_shape(size: f32) -> zeroscene_core::mesh::Mesh {
+fn l_shape(size: f32) -> zeroscene_core::geom::mesh::Mesh {
     use glam::Vec3;
-    let mut a = zeroscene_core::mesh::Mesh::cuboid(Vec3::new(0.06, 0.015, 0.02) * size);
-    let b = zeroscene_core::mesh::Mesh::cuboid(Vec3::new(0.015, 0.05, 0.02) * size);
+    let mut a = zeroscene_core::geom::mesh::Mesh::cuboid(Vec3::new(0.06, 0.015, 0.02) * size);
+    let b = zeroscene_core::geom::mesh::Mesh::cuboid(Vec3::new(0.015, 0.05, 0.02) * size);
     let offset = Vec3::new(-0.045, 0.035, 0.0) * size;
     let base = a.positions.len() as u32;
     a.positions.extend(b.positions.iter().map(|&p| p + offset));
@@ -142,10 +142,10 @@ fn l_shape(size: f32) -> zeroscene_core::mesh::Mesh {
 /// (mm), 8-bit labels and one XYZ point asset per object. Returns the CLI arguments.
 fn synthetic_frame(dir: &std::path::Path) -> Vec<String> {
     use glam::{Quat, Vec3};
-    use zeroscene_core::pose::Similarity;
-    use zeroscene_core::raster::{render_depth, RasterObject};
+    use zeroscene_core::geom::pose::Similarity;
+    use zeroscene_core::geom::raster::{render_depth, RasterObject};
     let (w, h) = (320u32, 240u32);
-    let camera = zeroscene_core::camera::PinholeCamera::new(300.0, 300.0, 160.0, 120.0, w, h);
+    let camera = zeroscene_core::geom::camera::PinholeCamera::new(300.0, 300.0, 160.0, 120.0, w, h);
     let meshes = [l_shape(1.0), l_shape(1.4)];
     let poses = [
         Similarity::new(Quat::from_euler(glam::EulerRot::YXZ, 0.5, -0.3, 0.2), Vec3::new(-0.08, 0.02, 0.7), 1.0),
@@ -164,7 +164,7 @@ fn synthetic_frame(dir: &std::path::Path) -> Vec<String> {
     args.extend(["--depth".to_owned(), dir.join("depth.png").display().to_string(), "--depth-scale".into(), "0.001".into()]);
     args.extend(["--intrinsics".to_owned(), "300,300,160,120".into(), "--labels".into(), dir.join("labels.png").display().to_string()]);
     for (i, m) in meshes.iter().enumerate() {
-        let pts = zeroscene_core::sampling::sample_surface(m, 600, 7 + i as u64).unwrap();
+        let pts = zeroscene_core::geom::sampling::sample_surface(m, 600, 7 + i as u64).unwrap();
         let text: String = pts.points.iter().map(|p| format!("{} {} {}\n", p.x, p.y, p.z)).collect();
         let path = dir.join(format!("object{}.xyz", i + 1));
         std::fs::write(&path, text).unwrap();

@@ -16,7 +16,7 @@ use zeroscene::compute::ComputeDevice;
 use zeroscene::input::{InputLimits, Intrinsics};
 use zeroscene::models::Models;
 use zeroscene::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progress, Stage, StageStatus};
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::AssetKind;
 
 const MAX_TRANSLATION_M: f32 = 0.001;
@@ -98,9 +98,9 @@ fn two_object_input() -> PipelineInput {
 #[test]
 fn a_generated_and_a_relief_mesh_in_two_gpu_batches_match_the_cpu() {
     let gpu = ComputeDevice::Gpu.open("gpu_pipeline test").unwrap().expect("an adapter (lavapipe)");
-    let cuboid = zeroscene_core::mesh::Mesh::cuboid(glam::Vec3::new(0.1, 0.12, 0.02));
+    let cuboid = zeroscene_core::geom::mesh::Mesh::cuboid(glam::Vec3::new(0.1, 0.12, 0.02));
     let asset = zeroscene_core::scene::Asset { id: "box".to_owned(), name: "box".to_owned(), kind: AssetKind::Foreground, label: None, mesh: cuboid, camera_from_object: Similarity::IDENTITY };
-    let glb = zeroscene_core::gltf_io::export_asset_glb(&asset).unwrap();
+    let glb = zeroscene_core::formats::gltf::export_asset_glb(&asset).unwrap();
     let mut options = PipelineOptions::default().with_layout_schedule(Some(1), Some(100));
     options.scene.uploaded_meshes.push((1, glb, "box.glb".to_owned()));
     let run = |options: &PipelineOptions| {

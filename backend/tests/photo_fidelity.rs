@@ -106,7 +106,7 @@ fn a_given_glb_is_scored_and_an_empty_scene_fails_clearly() {
     // --glb reads the scene instead of generating it; a GLB with no camera is a clear error.
     let dir = out_dir("glb");
     let glb = dir.join("empty.glb");
-    std::fs::write(&glb, zeroscene_core::gltf_io::export_glb(&zeroscene_core::scene::Scene::default()).unwrap()).unwrap();
+    std::fs::write(&glb, zeroscene_core::formats::gltf::export_glb(&zeroscene_core::scene::Scene::default()).unwrap()).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
         .arg("eval-photo")
         .arg(eval_data().join("ycbv/000001-color.png"))

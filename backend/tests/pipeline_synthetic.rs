@@ -11,10 +11,10 @@ use glam::{Quat, Vec3};
 use zeroscene::input::{Intrinsics, InputLimits};
 use zeroscene::models::Models;
 use zeroscene::pipeline::{self, CancelToken, PipelineError, PipelineInput, PipelineOptions, Progress, Stage, StageStatus};
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::raster::{render_depth, RasterObject};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::raster::{render_depth, RasterObject};
 use zeroscene_core::scene::AssetKind;
 
 const W: u32 = 320;

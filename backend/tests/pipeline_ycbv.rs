@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use glam::Vec3;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::geom::pose::Similarity;
 
 fn eval_data() -> PathBuf {
     std::env::var_os("ZEROSCENE_EVAL_DATA").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/eval-data"))
@@ -69,7 +69,7 @@ fn ycbv_frame_through_generate() {
         assert!(d < 0.03, "{}: nearest asset centroid {d} m from the GT centroid", o["name"]);
     }
     // The GLB holds every asset as its own node.
-    let scene = zeroscene_core::gltf_io::import_scene_glb(&std::fs::read(&glb).unwrap()).unwrap();
+    let scene = zeroscene_core::formats::gltf::import_scene_glb(&std::fs::read(&glb).unwrap()).unwrap();
     assert_eq!(scene.assets.len(), assets.len());
     assert!(scene.assets.iter().any(|a| a.name.starts_with("foreground_")) && scene.assets.iter().any(|a| a.name.starts_with("background_")));
     std::fs::remove_dir_all(&out_dir).ok();

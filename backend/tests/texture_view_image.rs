@@ -18,12 +18,12 @@ use reqwest::multipart::{Form, Part};
 use serde_json::{json, Value};
 use zeroscene::cli::serve;
 use zeroscene::models::Models;
-use zeroscene_core::backproject::{backproject, rasterize_uv_atlas, render_conditions, ConditionConfig, TextureBackprojectConfig, ViewImage};
-use zeroscene_core::materials::ProceduralMaterial;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::texturing::backproject::{backproject, rasterize_uv_atlas, render_conditions, ConditionConfig, TextureBackprojectConfig, ViewImage};
+use zeroscene_core::texturing::materials::ProceduralMaterial;
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::texturing::*;
-use zeroscene_core::uv_atlas::{unwrap_uvs, UvAtlasConfig};
-use zeroscene_core::views::ViewSetConfig;
+use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
+use zeroscene_core::texturing::views::ViewSetConfig;
 
 // ---------------------------------------------------------------------------------------------
 // Pipeline level.
@@ -446,7 +446,7 @@ fn the_cli_takes_a_picture_for_a_view() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
     assert!(stdout.contains("1 views (1 from the user's images), 0 generated pixels"), "{stdout}");
-    let scene = zeroscene_core::gltf_io::import_scene_glb(&std::fs::read(&out).unwrap()).unwrap();
+    let scene = zeroscene_core::formats::gltf::import_scene_glb(&std::fs::read(&out).unwrap()).unwrap();
     let base = scene.assets[0].mesh.material.base_color_texture.clone().expect("a base colour texture");
     let mut errors: Vec<u8> = base.pixels.iter().map(|p| (0..3).map(|c| p[c].abs_diff(ORANGE[c])).max().unwrap()).collect();
     errors.sort_unstable();

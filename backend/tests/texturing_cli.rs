@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use zeroscene_core::formats::{load_asset, no_external_files, AssetGeometry};
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::mesh::Rgba8Image;
 
 fn workspace() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")

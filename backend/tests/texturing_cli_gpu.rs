@@ -8,9 +8,9 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use zeroscene_core::backproject::masked_psnr_rgb;
+use zeroscene_core::texturing::backproject::masked_psnr_rgb;
 use zeroscene_core::formats::{load_asset, no_external_files};
-use zeroscene_core::mesh::Mesh;
+use zeroscene_core::geom::mesh::Mesh;
 
 fn texture(mesh: &Path, out: &Path, device: &str) -> String {
     let data = common::temp_dir("tex-gpu-data");
@@ -45,7 +45,7 @@ fn gpu_backprojection_in_the_cli_matches_the_cpu_reference() {
     assert!(gpu_out.contains("back-projection gpu:"), "{gpu_out}");
     let (a, b) = (mesh_of(&cpu), mesh_of(&gpu));
     let (ta, tb) = (a.material.base_color_texture.clone().unwrap(), b.material.base_color_texture.unwrap());
-    let atlas = zeroscene_core::backproject::rasterize_uv_atlas(&a, ta.width, ta.height).unwrap();
+    let atlas = zeroscene_core::texturing::backproject::rasterize_uv_atlas(&a, ta.width, ta.height).unwrap();
     let psnr = masked_psnr_rgb(&ta, &tb, &atlas.covered).unwrap();
     println!("GPU vs CPU base colour over covered texels: {psnr:.1} dB");
     assert!(psnr > 30.0, "GPU vs CPU base colour: {psnr:.1} dB");

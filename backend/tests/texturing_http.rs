@@ -20,11 +20,11 @@ use zeroscene::models::comfyui::{ComfyUi, ComfyUiConfig};
 use zeroscene::models::config::{HttpPolicy, OpenAiConfig};
 use zeroscene::models::openai_images::OpenAiTextureEdit;
 use zeroscene::models::ModelError;
-use zeroscene_core::backproject::{render_conditions, ConditionConfig};
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::texturing::backproject::{render_conditions, ConditionConfig};
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::texturing::{texture_mesh, CpuConditionRenderer, TexturingConfig, TexturingStages, ViewGenerator, ViewRequest};
-use zeroscene_core::uv_atlas::{unwrap_uvs, UvAtlasConfig};
-use zeroscene_core::views::{default_views, ViewSetConfig};
+use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
+use zeroscene_core::texturing::views::{default_views, ViewSetConfig};
 
 const B64: base64::engine::GeneralPurpose = base64::engine::general_purpose::STANDARD;
 

@@ -216,7 +216,7 @@ fn edit_id(v: &serde_json::Value) -> Result<String, ApiError> {
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::pose::Similarity) -> Result<serde_json::Value, ApiError> {
+pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::geom::pose::Similarity) -> Result<serde_json::Value, ApiError> {
     let pose = serde_json::to_value(pose).map_err(|e| ApiError::client(e.to_string()))?;
     send_json("PATCH", &format!("/scenes/{id}/objects/{object}"), &serde_json::json!({ "camera_from_object": pose })).await
 }

@@ -9,7 +9,7 @@
 use leptos::html;
 use leptos::prelude::*;
 use wasm_bindgen::JsCast;
-use zeroscene_core::edit::GizmoMode;
+use zeroscene_core::scene::edit::GizmoMode;
 
 use crate::api::{self, JobEvent, Upload};
 use crate::dom;
@@ -203,7 +203,7 @@ async fn open_glb(file: web_sys::File, set_job: WriteSignal<Job>) {
         Err(e) => return fail(set_job, None, &format!("reading {}: {e:?}", file.name())),
     };
     let bytes = js_sys::Uint8Array::new(&buffer).to_vec();
-    let scene = match zeroscene_core::gltf_io::import_scene_glb(&bytes) {
+    let scene = match zeroscene_core::formats::gltf::import_scene_glb(&bytes) {
         Ok(s) => s,
         Err(e) => return fail(set_job, None, &format!("{} is not a ZeroScene GLB: {e}", file.name())),
     };
@@ -422,8 +422,8 @@ fn download_scene(only: Option<String>) {
         None => "scene.glb".to_owned(),
     };
     let result = match &only {
-        Some(_) => scene.assets.first().map(zeroscene_core::gltf_io::export_asset_glb),
-        None => Some(zeroscene_core::gltf_io::export_glb(&scene)),
+        Some(_) => scene.assets.first().map(zeroscene_core::formats::gltf::export_asset_glb),
+        None => Some(zeroscene_core::formats::gltf::export_glb(&scene)),
     };
     match result {
         Some(Ok(bytes)) => {

@@ -167,7 +167,7 @@ async fn drain() {
 /// A message for the user.
 pub async fn fetch_scene(id: &str) -> Result<Scene, String> {
     let bytes = api::scene_glb(id).await.map_err(|e| format!("fetching the scene: {e}"))?;
-    let mut scene = zeroscene_core::gltf_io::import_scene_glb(&bytes).map_err(|e| format!("reading the scene GLB: {e}"))?;
+    let mut scene = zeroscene_core::formats::gltf::import_scene_glb(&bytes).map_err(|e| format!("reading the scene GLB: {e}"))?;
     if scene.camera.is_none() {
         if let Ok(doc) = api::get_scene(id).await {
             scene.camera = doc.pointer("/document/scene/camera").cloned().and_then(|c| serde_json::from_value(c).ok());

@@ -4,7 +4,7 @@
 //! Inputs, as the server's layout stage builds them: targets are the scene's `points.ply` (OpenCV
 //! camera frame, metres) filtered by each asset's `label` (the per-point `instance` property)
 //! and cleaned by the same statistical outlier filter (16 neighbours, 2 standard deviations);
-//! model points are 2,048 area-weighted samples of the asset's mesh (`zeroscene_core::sampling`;
+//! model points are 2,048 area-weighted samples of the asset's mesh (`zeroscene_core::geom::sampling`;
 //! from the current pose: of the part of the mesh that faces the camera, `camera_facing_part`);
 //! the camera of the 2D term is the scene's.
 //!
@@ -28,9 +28,9 @@ use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::JsFuture;
 use zeroscene_core::layout::{LayoutConfig, LayoutProblem, RotationInit, ScaleInit, TranslationInit};
-use zeroscene_core::pointcloud::{statistical_outlier_filter, PointSet};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::pointcloud::{statistical_outlier_filter, PointSet};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_core::scene::{AssetKind, Scene};
 use zeroscene_gpu::layout::{optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutOptions, LayoutSnapshot};
 
@@ -224,7 +224,7 @@ pub fn build_targets(scene: &Scene, points: &ScenePoints, ids: &[String], config
         let pose0 = asset.camera_from_object;
         // From the current pose, the model is the side of the mesh that faces the camera (what
         // the depth target sees), as the server does for its relief meshes.
-        let facing = if start == Start::CurrentPose { zeroscene_core::sampling::camera_facing_part(&asset.mesh, &pose0) } else { None };
+        let facing = if start == Start::CurrentPose { zeroscene_core::geom::sampling::camera_facing_part(&asset.mesh, &pose0) } else { None };
         let samples = sample_surface(facing.as_ref().unwrap_or(&asset.mesh), config.model_points, config.seed).map_err(|e| format!("{id}: sampling its mesh: {e}"))?;
         let model = match start {
             // (The server also drops the samples that its mask shows hidden by other objects; the
@@ -354,7 +354,7 @@ pub async fn optimise(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     targets: &[Target],
-    camera: zeroscene_core::camera::PinholeCamera,
+    camera: zeroscene_core::geom::camera::PinholeCamera,
     config: &LayoutConfig,
     start: Start,
     stop: Arc<AtomicBool>,

@@ -18,12 +18,12 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
 use glam::{Quat, Vec3};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutResult};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pointcloud::PointSet;
-use zeroscene_core::pose::{rotation_error_deg, Similarity};
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pointcloud::PointSet;
+use zeroscene_core::geom::pose::{rotation_error_deg, Similarity};
+use zeroscene_core::geom::sampling::sample_surface;
 
 use crate::dom;
 use crate::gpu_layout;
@@ -157,7 +157,7 @@ async fn selftest_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
         let mut details = Vec::new();
         for ((name, _, target), (problem, g)) in cases.iter().zip(problems.iter().zip(&gpu)) {
             let cpu = optimize_layout(problem, &config, LayoutControl::default()).map_err(|e| e.to_string())?;
-            let (lo, hi) = zeroscene_core::mesh::bounds_of(target).ok_or("empty target")?;
+            let (lo, hi) = zeroscene_core::geom::mesh::bounds_of(target).ok_or("empty target")?;
             details.push(compare(name, (hi - lo).length(), &cpu, g)?);
             gpu_layout::next_frame().await;
         }

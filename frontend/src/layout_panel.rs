@@ -23,7 +23,7 @@ use std::sync::Arc;
 
 use leptos::prelude::*;
 use wasm_bindgen::JsCast;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::AssetKind;
 
 use crate::api;

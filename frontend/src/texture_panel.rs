@@ -30,9 +30,9 @@ use leptos::html;
 use leptos::prelude::*;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
-use zeroscene_core::backproject::TextureBackprojectConfig;
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::views::{view_from_json, View};
+use zeroscene_core::texturing::backproject::TextureBackprojectConfig;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::texturing::views::{view_from_json, View};
 
 use crate::api;
 use crate::dom;
@@ -53,7 +53,7 @@ struct Picture {
     url: String,
 }
 
-/// The views' names, in the order of the view set (`zeroscene_core::views`).
+/// The views' names, in the order of the view set (`zeroscene_core::texturing::views`).
 const VIEW_NAMES: [&str; 10] =
     ["front", "right", "back", "left", "top", "bottom", "oblique 45° above", "oblique 135° below", "oblique 225° above", "oblique 325° below"];
 
@@ -265,7 +265,7 @@ async fn preview(scene: String, edit: String, object: String, result: serde_json
         Ok(b) => b,
         Err(e) => return fail(set, &format!("fetching {mesh_file}: {e}")),
     };
-    let mesh = match zeroscene_core::gltf_io::import_scene_glb(&glb).map_err(|e| e.to_string()).and_then(|s| s.assets.into_iter().next().map(|a| a.mesh).ok_or_else(|| "no asset".to_owned())) {
+    let mesh = match zeroscene_core::formats::gltf::import_scene_glb(&glb).map_err(|e| e.to_string()).and_then(|s| s.assets.into_iter().next().map(|a| a.mesh).ok_or_else(|| "no asset".to_owned())) {
         Ok(m) => m,
         Err(e) => return fail(set, &format!("reading {mesh_file}: {e}")),
     };
@@ -356,7 +356,7 @@ async fn generate(scene: String, object: String, body: serde_json::Value, pictur
 /// Reloads `object` from the server's current `scene.glb` into the viewport.
 async fn reload_asset(scene: &str, object: &str) -> Result<(), String> {
     let bytes = api::scene_glb(scene).await.map_err(|e| e.to_string())?;
-    let s = zeroscene_core::gltf_io::import_scene_glb(&bytes).map_err(|e| e.to_string())?;
+    let s = zeroscene_core::formats::gltf::import_scene_glb(&bytes).map_err(|e| e.to_string())?;
     let a = s.assets.into_iter().find(|a| a.id == object).ok_or_else(|| format!("{object} is not in the updated scene"))?;
     viewport::set_asset_mesh(object, a.mesh)
 }

@@ -13,10 +13,10 @@
 //! preview with the proposed relief (tangents are computed at upload, the same ones the GLB's
 //! `TANGENT` holds).
 
-use zeroscene_core::backproject::{fill_unseen_push_pull, masked_psnr_rgb, ConditionConfig, TextureBackprojectConfig};
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::texturing::backproject::{fill_unseen_push_pull, masked_psnr_rgb, ConditionConfig, TextureBackprojectConfig};
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::texturing::{dilate_seen, GUTTER_TEXELS};
-use zeroscene_core::views::View;
+use zeroscene_core::texturing::views::View;
 use zeroscene_gpu::backproject::GpuBackprojector;
 use zeroscene_gpu::condition::{ConditionRenderer, GpuMesh};
 
@@ -62,7 +62,7 @@ pub async fn backproject_views(
     let mut result = output.read(&device, &queue).await.map_err(|e| format!("reading the texture back: {e}"))?;
     let seen: Vec<bool> = result.confidence.iter().map(|&c| c > 0.0).collect();
     // Covered texels: the CPU rasteriser of the same UV atlas (the GPU's stays on the GPU).
-    let covered = zeroscene_core::backproject::rasterize_uv_atlas(mesh, texture_size, texture_size)
+    let covered = zeroscene_core::texturing::backproject::rasterize_uv_atlas(mesh, texture_size, texture_size)
         .map(|a| a.covered.iter().filter(|&&c| c).count())
         .map_err(|e| format!("UV atlas: {e}"))?;
     let seen_fraction = seen.iter().filter(|&&s| s).count() as f32 / covered.max(1) as f32;

@@ -20,9 +20,9 @@ use web_sys::HtmlCanvasElement;
 use std::collections::{HashMap, HashSet};
 
 use glam::{Mat4, Vec2, Vec3, Vec4};
-use zeroscene_core::edit::{self, EditableScene, GizmoMode};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::scene::edit::{self, EditableScene, GizmoMode};
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{AssetKind, Scene};
 use zeroscene_gpu::gpu_types::LineVertex;
 use zeroscene_gpu::renderer::{MeshDraw, MeshId, Renderer, ViewCamera};

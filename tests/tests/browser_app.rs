@@ -38,9 +38,9 @@ use std::time::Instant;
 
 use glam::{Quat, Vec3};
 use serde_json::Value;
-use zeroscene_core::gltf_io::{export_glb, import_scene_glb};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::formats::gltf::{export_glb, import_scene_glb};
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 use zeroscene_tests::{eval_data_dir, http_get, node_script, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
 
@@ -64,7 +64,7 @@ fn edit_scene() -> Scene {
         camera_from_object: Similarity::new(Quat::from_rotation_y(0.3), t, 1.0),
     };
     Scene {
-        camera: Some(zeroscene_core::camera::PinholeCamera::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480)),
+        camera: Some(zeroscene_core::geom::camera::PinholeCamera::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480)),
         assets: vec![
             asset("object-1", AssetKind::Foreground, ball, Vec3::new(0.0, 0.0, 0.6)),
             asset("object-2", AssetKind::Foreground, box_mesh, Vec3::new(0.17, 0.02, 0.65)),

@@ -35,7 +35,7 @@ use std::time::Instant;
 
 use glam::{Quat, Vec3};
 use serde_json::Value;
-use zeroscene_core::pose::{rotation_error_deg, Similarity};
+use zeroscene_core::geom::pose::{rotation_error_deg, Similarity};
 use zeroscene_tests::{http_get, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
 
 /// The body of `GET path`, which must answer 200.
@@ -120,7 +120,7 @@ fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
     // metric where a rotation is weakly determined (a relief mesh's Chamfer terms barely change
     // under some rotations, and Adam's normalised steps move along such directions).
     let id = r["sceneId"].as_str().expect("scene id");
-    let scene = zeroscene_core::gltf_io::import_scene_glb(&http_get_ok(server.port, &format!("/api/scenes/{id}/scene.glb"))).expect("scene.glb");
+    let scene = zeroscene_core::formats::gltf::import_scene_glb(&http_get_ok(server.port, &format!("/api/scenes/{id}/scene.glb"))).expect("scene.glb");
     let mesh = &scene.assets.iter().find(|a| a.id == r["object"].as_str().unwrap()).expect("the object in scene.glb").mesh;
     let step = (mesh.positions.len() / 1500).max(1);
     let vertices: Vec<Vec3> = mesh.positions.iter().step_by(step).copied().collect();

@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde_json::Value;
-use zeroscene_core::gltf_io::import_scene_glb;
+use zeroscene_core::formats::gltf::import_scene_glb;
 use zeroscene_tests::{http_get, node_script, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
 
 /// Page-vs-server PSNR floor (dB) over seen texels. Both back-project the same views with the

@@ -11,11 +11,11 @@
 use glam::{Quat, Vec2, Vec3};
 use serde_json::Value;
 use std::path::Path;
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::formats::{load_asset, AssetGeometry};
-use zeroscene_core::gltf_io::{export_asset_glb, export_glb, CAMERA_NODE_NAME, ROOT_NODE_NAME};
-use zeroscene_core::mesh::{Mesh, PbrMaterial, Rgba8Image};
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::formats::gltf::{export_asset_glb, export_glb, CAMERA_NODE_NAME, ROOT_NODE_NAME};
+use zeroscene_core::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 use zeroscene_tests::{eval_data_dir, node_script, TempDir};
 

@@ -10,7 +10,7 @@
 
 use std::path::PathBuf;
 
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::image_diff::{compare_images, ImageDiffConfig};
 use zeroscene_gpu::offscreen::{OffscreenTarget, OFFSCREEN_FORMAT};

@@ -14,9 +14,9 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use zeroscene_core::fidelity::{psnr, render_unlit, scene_items, EMPTY_COLOR};
-use zeroscene_core::mesh::Rgba8Image;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::eval::fidelity::{psnr, render_unlit, scene_items, EMPTY_COLOR};
+use zeroscene_core::geom::mesh::Rgba8Image;
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_tests::{eval_data_dir, node_script, workspace_root, TempDir};
 
 #[test]
@@ -37,7 +37,7 @@ fn three_js_render_of_the_glb_from_its_input_camera_matches_the_projects_render(
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 
-    let scene = zeroscene_core::gltf_io::import_scene_glb(&std::fs::read(&glb).unwrap()).unwrap();
+    let scene = zeroscene_core::formats::gltf::import_scene_glb(&std::fs::read(&glb).unwrap()).unwrap();
     let camera = scene.camera.expect("the GLB carries its camera");
     assert!((camera.cx - 320.0).abs() > 5.0, "the frame's principal point is off centre: {camera:?}");
     let ours = render_unlit(&camera, &Similarity::default(), &scene_items(&scene), EMPTY_COLOR);

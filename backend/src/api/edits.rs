@@ -11,8 +11,8 @@ use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use zeroscene_core::formats::FormatKind;
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
 
 use super::{multipart_error, read_field, AppState};
 use crate::error::ApiError;
@@ -330,7 +330,7 @@ fn texture_view_image(index: usize, bytes: &[u8], limits: &crate::input::InputLi
         InputError::Corrupt(what) => InputError::Corrupt(format!("view {index}: {what}")),
         other => other,
     })?;
-    let image = zeroscene_core::mesh::Rgba8Image { width: rgb.width(), height: rgb.height(), pixels: rgb.pixels().map(|p| [p[0], p[1], p[2], 255]).collect() };
+    let image = zeroscene_core::geom::mesh::Rgba8Image { width: rgb.width(), height: rgb.height(), pixels: rgb.pixels().map(|p| [p[0], p[1], p[2], 255]).collect() };
     let fitted = zeroscene_core::texturing::fit_view_image(&image, resolution, resolution);
     let raw: Vec<u8> = fitted.pixels.iter().flatten().copied().collect();
     let img = image::RgbaImage::from_raw(fitted.width, fitted.height, raw).ok_or_else(|| ApiError::Internal("fitted view image size".to_owned()))?;

@@ -74,7 +74,7 @@ fn edit_paths() -> Vec<(&'static str, Value)> {
 /// Schemas of the scene-edit routes.
 fn edit_schemas() -> Vec<(&'static str, Value)> {
     vec![
-        ("Similarity", json!({ "type": "object", "description": "zeroscene_core::pose::Similarity: p_camera = translation + scale * rotation(p_object); OpenCV camera frame, metres.", "required": ["rotation", "translation", "scale"], "properties": {
+        ("Similarity", json!({ "type": "object", "description": "zeroscene_core::geom::pose::Similarity: p_camera = translation + scale * rotation(p_object); OpenCV camera frame, metres.", "required": ["rotation", "translation", "scale"], "properties": {
                     "rotation": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4, "description": "unit quaternion [x, y, z, w]" },
                     "translation": { "type": "array", "items": { "type": "number" }, "minItems": 3, "maxItems": 3 },
                     "scale": { "type": "number", "exclusiveMinimum": 0 }

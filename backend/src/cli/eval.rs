@@ -7,7 +7,7 @@
 //! - LM-O (`scene_gt.json`): real RGB only; depth and labels are RENDERED from the ground-truth
 //!   models and poses with the core rasteriser (flagged `depth: rendered-from-gt` in the output).
 //!
-//! Metrics (`zeroscene_core::metrics`): ADD-S and ADD-S / diameter (diameter of the model points
+//! Metrics (`zeroscene_core::eval::metrics`): ADD-S and ADD-S / diameter (diameter of the model points
 //! under the GT scale), recall of ADD-S < 10 % of the diameter, centroid error (m), scale error
 //! `|S/S_gt - 1|`, rotation error (deg), object and scene Chamfer distance (plain, metres, sum of
 //! both mean terms) and F-score at 1 cm, and wall time per object.
@@ -17,12 +17,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::Serialize;
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::{DepthImage, LabelImage};
-use zeroscene_core::metrics::{diameter, pose_metrics, scene_metrics, symmetric_rotation_error_deg, symmetry_rotations, PoseMetrics};
-use zeroscene_core::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::raster::{render_depth, RasterObject};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::{DepthImage, LabelImage};
+use zeroscene_core::eval::metrics::{diameter, pose_metrics, scene_metrics, symmetric_rotation_error_deg, symmetry_rotations, PoseMetrics};
+use zeroscene_core::eval::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::raster::{render_depth, RasterObject};
 
 use super::layout::{load_model, read_integer_png, run_frame, FrameInput, LayoutFileConfig, LayoutOverrides, ModelAsset};
 
@@ -42,7 +42,7 @@ pub struct EvalArgs {
     #[arg(long, default_value = "paper,user")]
     pub mode: String,
     /// Instead of the data set's own frames, this many synthetic frames made from its models
-    /// (`zeroscene_core::synthetic`: a table, sensor noise, occlusion; seeds 0..N).
+    /// (`zeroscene_core::eval::synthetic`: a table, sensor noise, occlusion; seeds 0..N).
     #[arg(long)]
     pub synthetic: Option<u64>,
     /// Write all numbers as JSON here.

@@ -1,5 +1,5 @@
 //! `zeroscene eval-instances DATASET...`: the pipeline's instances against ground-truth visible
-//! masks ([`zeroscene_core::metrics::instance_scores`]): recall at IoU 0.5 of the annotated
+//! masks ([`zeroscene_core::eval::metrics::instance_scores`]): recall at IoU 0.5 of the annotated
 //! objects with more than 2,000 visible pixels, objects split into two or more instances, and
 //! instances that merge objects.
 //!
@@ -14,10 +14,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use serde::Serialize;
-use zeroscene_core::image2d::Mask;
-use zeroscene_core::metrics::{instance_scores, InstanceScores};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::raster::{render_depth, RasterObject};
+use zeroscene_core::geom::image2d::Mask;
+use zeroscene_core::eval::metrics::{instance_scores, InstanceScores};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::raster::{render_depth, RasterObject};
 
 use crate::input::{InputLimits, Intrinsics};
 use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions};
@@ -99,7 +99,7 @@ pub fn bop_scene(dir: &Path) -> anyhow::Result<Vec<GroundTruthImage>> {
     let mut out = Vec::new();
     let mut keys: Vec<&String> = gt.as_object().context("scene_gt.json: not an object")?.keys().collect();
     keys.sort_by_key(|k| k.parse::<u32>().unwrap_or(u32::MAX));
-    let mut meshes: std::collections::HashMap<u64, zeroscene_core::mesh::Mesh> = std::collections::HashMap::new();
+    let mut meshes: std::collections::HashMap<u64, zeroscene_core::geom::mesh::Mesh> = std::collections::HashMap::new();
     for key in keys {
         let rgb = dir.join("rgb").join(format!("{:06}.png", key.parse::<u32>().unwrap_or(0)));
         if !rgb.is_file() {
@@ -111,7 +111,7 @@ pub fn bop_scene(dir: &Path) -> anyhow::Result<Vec<GroundTruthImage>> {
         if k.len() != 9 {
             bail!("scene_camera.json: image {key} has no 3x3 cam_K");
         }
-        let camera = zeroscene_core::camera::PinholeCamera::new(k[0], k[4], k[2], k[5], w, h);
+        let camera = zeroscene_core::geom::camera::PinholeCamera::new(k[0], k[4], k[2], k[5], w, h);
         let mut objects = Vec::new();
         for o in gt[key.as_str()].as_array().context("scene_gt: image entry")? {
             let id = o["obj_id"].as_u64().context("scene_gt: obj_id")?;

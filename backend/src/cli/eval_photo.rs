@@ -1,5 +1,5 @@
 //! `zeroscene eval-photo PHOTO... --out REPORT.json`: photo fidelity of the scene the pipeline
-//! makes (or of a given `--glb`), measured by core's [`zeroscene_core::fidelity`]: the scene
+//! makes (or of a given `--glb`), measured by core's [`zeroscene_core::eval::fidelity`]: the scene
 //! rendered from its input camera with unlit base colour against the photo (PSNR, SSIM,
 //! coverage), per-instance silhouette IoU and centroid offset, empty pixels of orbited views
 //! (yaw -30, -15, +15, +30 degrees, pitch +15), and a contact sheet PNG per photo
@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use serde::Serialize;
-use zeroscene_core::fidelity::{evaluate, FidelityConfig, FidelityReport};
-use zeroscene_core::image2d::Mask;
+use zeroscene_core::eval::fidelity::{evaluate, FidelityConfig, FidelityReport};
+use zeroscene_core::geom::image2d::Mask;
 
 use crate::input::{self, InputLimits};
 use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progress};
@@ -85,13 +85,13 @@ type Generated = (zeroscene_core::scene::Scene, Vec<(u32, Mask)>, Option<pipelin
 ///
 /// # Errors
 /// Unreadable inputs, a failing pipeline or a scene without a camera.
-pub fn evaluate_photo(input: &PipelineInput, glb: Option<&[u8]>, options: &PipelineOptions, models: &crate::models::Models, sink: &dyn pipeline::ProgressSink) -> anyhow::Result<(PhotoFidelity, zeroscene_core::fidelity::FidelityImages, Option<Vec<u8>>)> {
+pub fn evaluate_photo(input: &PipelineInput, glb: Option<&[u8]>, options: &PipelineOptions, models: &crate::models::Models, sink: &dyn pipeline::ProgressSink) -> anyhow::Result<(PhotoFidelity, zeroscene_core::eval::fidelity::FidelityImages, Option<Vec<u8>>)> {
     let limits = InputLimits::default();
     let photo = input::decode_photo(&input.photo, &limits)?;
     let rgba = pipeline::scene_stages::to_rgba(&photo);
     let started = std::time::Instant::now();
     let (scene, masks, doc, glb_out): Generated = match glb {
-        Some(bytes) => (zeroscene_core::gltf_io::import_scene_glb(bytes).context("reading the scene GLB")?, Vec::new(), None, None),
+        Some(bytes) => (zeroscene_core::formats::gltf::import_scene_glb(bytes).context("reading the scene GLB")?, Vec::new(), None, None),
         None => {
             let out = pipeline::run_with_options(input, options, models, &limits, sink, &CancelToken::default())?;
             let glb = out.files.iter().find(|(a, _)| *a == pipeline::AssetFile::SceneGlb).map(|(_, b)| b.clone());

@@ -18,11 +18,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::Serialize;
-use zeroscene_core::chamfer::DistanceKind;
-use zeroscene_core::image2d::Mask;
-use zeroscene_core::metrics::{chamfer_distance, f_score};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::chamfer::DistanceKind;
+use zeroscene_core::geom::image2d::Mask;
+use zeroscene_core::eval::metrics::{chamfer_distance, f_score};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_core::scene::AssetKind;
 
 use crate::input::{InputLimits, Intrinsics};

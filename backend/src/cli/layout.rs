@@ -30,13 +30,13 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::{backproject_mask, BackprojectConfig, DepthImage, LabelImage};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImage, LabelImage};
 use zeroscene_core::formats::{self, AssetGeometry};
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutResult, Occlusion, Progress};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pointcloud::{median_spacing, PointSet};
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pointcloud::{median_spacing, PointSet};
+use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -521,7 +521,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<()> {
     eprintln!("[layout] wrote {}", args.out.display());
     if let Some(glb) = &args.glb {
         let scene = posed_scene(&frame, &outcomes);
-        let bytes = zeroscene_core::gltf_io::export_glb(&scene).context("exporting the GLB")?;
+        let bytes = zeroscene_core::formats::gltf::export_glb(&scene).context("exporting the GLB")?;
         write_atomic(glb, &bytes)?;
         eprintln!("[layout] wrote {}", glb.display());
     }

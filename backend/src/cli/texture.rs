@@ -21,16 +21,16 @@ use std::sync::Arc;
 use anyhow::Context;
 use image::RgbImage;
 use zeroscene_core::formats::load_asset;
-use zeroscene_core::materials::ProceduralMaterial;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::texturing::materials::ProceduralMaterial;
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind};
 use zeroscene_core::texturing::{
     texture_mesh_given, Backprojector, ConditionRenderer, CpuBackprojector, CpuConditionRenderer, GeneratorError, ImageStage, GivenView, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
     TexturingStages, ViewGenerator, ViewRequest,
 };
-use zeroscene_core::uv_atlas::{has_usable_uvs, unwrap_uvs, UvAtlasConfig};
-use zeroscene_core::views::ViewSetConfig;
+use zeroscene_core::texturing::uv_atlas::{has_usable_uvs, unwrap_uvs, UvAtlasConfig};
+use zeroscene_core::texturing::views::ViewSetConfig;
 
 use crate::models::comfyui::{request_images, to_rgba8};
 use crate::models::{Delighter, SuperResolver, TextToImage};
@@ -328,7 +328,7 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     apply_textured_material(&mut mesh, &args.prompt, &result);
     let name = args.mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "asset".to_owned());
     let asset = Asset { id: "object-0".to_owned(), name, kind: AssetKind::Foreground, label: None, mesh, camera_from_object: Similarity::IDENTITY };
-    let glb = zeroscene_core::gltf_io::export_asset_glb(&asset).map_err(|e| anyhow::anyhow!("GLB export: {e}"))?;
+    let glb = zeroscene_core::formats::gltf::export_asset_glb(&asset).map_err(|e| anyhow::anyhow!("GLB export: {e}"))?;
     crate::jobs::store::write_atomic(&args.output, &glb)?;
     let masked: usize = result.masks.iter().map(|m| m.iter().filter(|&&b| b).count()).sum();
     println!(

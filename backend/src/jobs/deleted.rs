@@ -17,8 +17,8 @@
 use std::io::Cursor;
 
 use serde::{Deserialize, Serialize};
-use zeroscene_core::image2d::Mask;
-use zeroscene_core::instances::Instance;
+use zeroscene_core::geom::image2d::Mask;
+use zeroscene_core::scene::instances::Instance;
 use zeroscene_core::scene::Asset;
 
 use super::edits::{object_instance_id, EditError, SceneState};
@@ -170,9 +170,9 @@ pub fn put_back(doc: &mut SceneDocument, state: Option<&mut SceneState>, deleted
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use zeroscene_core::camera::PinholeCamera;
-    use zeroscene_core::mesh::Mesh;
-    use zeroscene_core::pose::Similarity;
+    use zeroscene_core::geom::camera::PinholeCamera;
+    use zeroscene_core::geom::mesh::Mesh;
+    use zeroscene_core::geom::pose::Similarity;
     use zeroscene_core::scene::AssetKind;
 
     fn asset(id: &str, kind: AssetKind) -> Asset {

@@ -14,11 +14,11 @@ use glam::Vec2;
 use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::DepthImage;
-use zeroscene_core::image2d::{GrayF32Image, Mask, PixelBox};
-use zeroscene_core::instances::{add_instance_from_box, merge_instances, split_instance, Instance, InstanceError};
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::DepthImage;
+use zeroscene_core::geom::image2d::{GrayF32Image, Mask, PixelBox};
+use zeroscene_core::scene::instances::{add_instance_from_box, merge_instances, split_instance, Instance, InstanceError};
+use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::scene::{Asset, AssetKind};
 
 use super::store::SceneStateRow;
@@ -577,7 +577,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
             if cancelled {
                 return Err(EditError::Cancelled);
             }
-            let amodal_mask = zeroscene_core::image2d::Mask { width: w, height: h, data: amodal };
+            let amodal_mask = zeroscene_core::geom::image2d::Mask { width: w, height: h, data: amodal };
             let (pose, iou, kept) = scene_stages::gate_layout(&mesh, pose, &cam, &amodal_mask, scene_stages::GateMode::UserRerun);
             idoc.layout_loss = Some(loss);
             idoc.input_view_iou = Some(iou);

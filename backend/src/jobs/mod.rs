@@ -726,10 +726,10 @@ impl Jobs {
 
     /// Rewrites `points.ply`'s per-point instance ids from `state`'s masks (the browser's layout
     /// targets follow the objects), when the scene has the file.
-    fn relabel_points(&self, scene: &str, state: &SceneState, camera: &zeroscene_core::camera::PinholeCamera) -> Result<(), EditError> {
+    fn relabel_points(&self, scene: &str, state: &SceneState, camera: &zeroscene_core::geom::camera::PinholeCamera) -> Result<(), EditError> {
         let stored = |e: StoreError| EditError::Stored(e.to_string());
         if let Some(ply) = self.read_scene_file(scene, AssetFile::PointCloud.file_name())? {
-            let masks: Vec<(u32, &zeroscene_core::image2d::Mask)> = state.instances.iter().map(|i| (i.id, &i.mask)).collect();
+            let masks: Vec<(u32, &zeroscene_core::geom::image2d::Mask)> = state.instances.iter().map(|i| (i.id, &i.mask)).collect();
             let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks).map_err(|e| EditError::Stored(format!("points.ply: {e}")))?;
             store::write_atomic(&self.0.store.file_path(scene, AssetFile::PointCloud.file_name()).map_err(stored)?, &relabelled).map_err(stored)?;
         }

@@ -23,7 +23,7 @@ use std::time::Duration;
 
 use image::{GrayImage, RgbImage};
 use serde::Deserialize;
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::texturing::{GeneratorError, ViewGenerator, ViewRequest};
 
 use super::config::HttpPolicy;

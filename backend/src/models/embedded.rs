@@ -3,7 +3,7 @@
 //! ([`Unavailable3d`], [`UnavailableTextToImage`]).
 
 use image::{imageops::FilterType, GrayImage, RgbImage, RgbaImage};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 
 use super::{DepthEstimator, Delighter, ImageTo3d, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage};
 use crate::input::DepthMap;
@@ -228,13 +228,13 @@ impl Inpainter for HarmonicInpainter {
     }
 }
 
-/// Exemplar-based inpainting (Criminisi et al. 2004) from core [`zeroscene_core::inpaint`]: the
+/// Exemplar-based inpainting (Criminisi et al. 2004) from core [`zeroscene_core::scene::inpaint`]: the
 /// embedded default of the inpaint role (object removal and occlusion completion). The prompt
 /// is ignored. [`HarmonicInpainter`] stays available as `embedded:harmonic`-style smooth fill
 /// for callers that want a cheap, texture-free fill.
 #[derive(Debug, Clone, Default)]
 pub struct CriminisiInpainter {
-    pub config: zeroscene_core::inpaint::InpaintConfig,
+    pub config: zeroscene_core::scene::inpaint::InpaintConfig,
 }
 
 impl Inpainter for CriminisiInpainter {
@@ -246,12 +246,12 @@ impl Inpainter for CriminisiInpainter {
         if mask.dimensions() != (w, h) {
             return Err(ModelError::BadOutput(format!("mask is {:?}, image is {:?}", mask.dimensions(), (w, h))));
         }
-        let rgba = zeroscene_core::mesh::Rgba8Image { width: w, height: h, pixels: image.pixels().map(|p| [p.0[0], p.0[1], p.0[2], 255]).collect() };
-        let hole = zeroscene_core::image2d::Mask { width: w, height: h, data: mask.pixels().map(|p| p.0[0] > 127).collect() };
+        let rgba = zeroscene_core::geom::mesh::Rgba8Image { width: w, height: h, pixels: image.pixels().map(|p| [p.0[0], p.0[1], p.0[2], 255]).collect() };
+        let hole = zeroscene_core::geom::image2d::Mask { width: w, height: h, data: mask.pixels().map(|p| p.0[0] > 127).collect() };
         if hole.area() == 0 {
             return Ok(image.clone());
         }
-        let out = zeroscene_core::inpaint::inpaint(&rgba, &hole, &self.config).map_err(|e| ModelError::BadOutput(e.to_string()))?;
+        let out = zeroscene_core::scene::inpaint::inpaint(&rgba, &hole, &self.config).map_err(|e| ModelError::BadOutput(e.to_string()))?;
         Ok(RgbImage::from_fn(w, h, |x, y| {
             let p = out.image.get(x, y);
             image::Rgb([p[0], p[1], p[2]])

@@ -17,7 +17,7 @@ use std::sync::Arc;
 
 use image::{GrayImage, RgbImage, RgbaImage};
 use serde::Serialize;
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 
 use crate::input::DepthMap;
 pub use config::{ModelsConfig, RoleConfig};

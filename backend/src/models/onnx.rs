@@ -17,7 +17,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use image::{imageops::FilterType, GrayImage, RgbImage};
 use ort::session::Session;
 use ort::value::Tensor;
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 
 use super::config::{ExecutionProvider, OnnxConfig};
 use super::{DepthEstimator, Delighter, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage};

@@ -6,7 +6,7 @@
 //! into the known image outside the mask.
 
 use image::{GrayImage, RgbImage};
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::texturing::{GeneratorError, ViewGenerator, ViewRequest};
 
 use super::comfyui::{request_images, to_rgba8};

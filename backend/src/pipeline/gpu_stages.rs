@@ -5,7 +5,7 @@
 //! the placement of the background planes in one more batch.
 //!
 //! The problems are built by the same code as the CPU path ([`scene_stages::layout_setup`],
-//! [`zeroscene_core::planes::plane_placement_problem`]), and the GPU kernel is matched against
+//! [`zeroscene_core::scene::planes::plane_placement_problem`]), and the GPU kernel is matched against
 //! the CPU reference. A config the kernel does not support ([`GpuLayoutError::Unsupported`],
 //! e.g. the visibility-aware loss) or any other GPU failure is no job failure: the caller runs
 //! the CPU path and says so ([`GpuRun::Fallback`]).
@@ -13,10 +13,10 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use glam::Vec3;
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::layout::{LayoutConfig, LayoutProblem, LayoutResult};
-use zeroscene_core::planes::{apply_plane_placement, plane_placement_problem, BackgroundResult, PlanePlacement};
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::scene::planes::{apply_plane_placement, plane_placement_problem, BackgroundResult, PlanePlacement};
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::layout::{optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutError, GpuLayoutOptions, LayoutSnapshot};
 
@@ -131,7 +131,7 @@ pub fn layout_objects_gpu(
     Ok(GpuRun::Done(out.into_iter().flatten().collect()))
 }
 
-/// [`zeroscene_core::planes::place_background_planes`] with every plane in one GPU batch.
+/// [`zeroscene_core::scene::planes::place_background_planes`] with every plane in one GPU batch.
 ///
 /// # Errors
 /// [`StageError::Background`] for a plane without enough inliers or a loss that cannot be
@@ -144,7 +144,7 @@ pub fn place_background_planes_gpu(
     config: &LayoutConfig,
     cancel: Option<&AtomicBool>,
 ) -> Result<GpuRun<Vec<PlanePlacement>>, StageError> {
-    let bg = |e: zeroscene_core::planes::PlanesError| StageError::Background(e.to_string());
+    let bg = |e: zeroscene_core::scene::planes::PlanesError| StageError::Background(e.to_string());
     let setups = result.planes.iter().enumerate().map(|(k, p)| plane_placement_problem(p, k, scene_points, config)).collect::<Result<Vec<_>, _>>().map_err(bg)?;
     if setups.is_empty() {
         return Ok(GpuRun::Done(Vec::new()));

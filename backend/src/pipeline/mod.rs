@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use image::{DynamicImage, GrayImage, RgbImage};
 use serde::{Deserialize, Serialize};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
 use crate::input::{self, DepthMap, InputError, InputLimits, Intrinsics};
@@ -294,9 +294,9 @@ pub struct PipelineOutput {
     pub document: SceneDocument,
     pub files: Vec<(AssetFile, Vec<u8>)>,
     /// Visible mask of every instance (id, mask), in the order of `document.instances`.
-    pub instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)>,
+    pub instance_masks: Vec<(u32, zeroscene_core::geom::image2d::Mask)>,
     /// The instances (visible masks, labels, scores): what per-object edits start from.
-    pub instances: Vec<zeroscene_core::instances::Instance>,
+    pub instances: Vec<zeroscene_core::scene::instances::Instance>,
     /// The depth used (metres, row-major, 0 = none), at full precision.
     pub depth_m: Vec<f32>,
 }
@@ -395,7 +395,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     let embedded_depth = if user_depth.is_none() { photo_meta::gdepth(&input.photo, w, h)? } else { None };
     let (camera, camera_source) = match (input.intrinsics, photo_meta::focal_length_35mm(&input.photo)) {
         (Some(k), _) => (k.camera(w, h), "user".to_owned()),
-        (None, Some(f35)) => match zeroscene_core::depth_prior::intrinsics_from_35mm(f35, w, h) {
+        (None, Some(f35)) => match zeroscene_core::scene::depth_prior::intrinsics_from_35mm(f35, w, h) {
             Ok(c) => (c, format!("exif_35mm_{f35}")),
             Err(_) => (PinholeCamera::from_fov_y(ASSUMED_FOV_Y_DEG.to_radians(), w, h), format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32)),
         },
@@ -425,8 +425,8 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
             // the support plane at its contact pixels (instances split without depth first).
             report(Stage::Depth, 0.0, "no depth: geometric prior from the instances' contact points".to_owned(), Some("core:depth_prior".to_owned()));
             let prelim = scene_stages::instances(&mask, &scene_stages::to_rgba(&photo), None, &options.scene.instances)?;
-            let masks: Vec<zeroscene_core::image2d::Mask> = prelim.into_iter().map(|i| i.mask).collect();
-            let prior = zeroscene_core::depth_prior::depth_prior(&camera, &masks, &options.scene.depth_prior).map_err(scene_stages::StageError::from)?;
+            let masks: Vec<zeroscene_core::geom::image2d::Mask> = prelim.into_iter().map(|i| i.mask).collect();
+            let prior = zeroscene_core::scene::depth_prior::depth_prior(&camera, &masks, &options.scene.depth_prior).map_err(scene_stages::StageError::from)?;
             (DepthMap { width: w, height: h, depth_m: prior.depth.data }, "core:depth_prior".to_owned())
         }
         (None, None) => {
@@ -502,7 +502,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     // Layout: place every object mesh against its instance's points.
     cancel.check()?;
     let t = Instant::now();
-    let scene_depth = zeroscene_core::depth::DepthImage { width: w, height: h, depth_m: depth.depth_m.clone() };
+    let scene_depth = zeroscene_core::geom::depth::DepthImage { width: w, height: h, depth_m: depth.depth_m.clone() };
     let mut assets: Vec<Asset> = Vec::new();
     let lc = &options.scene.layout;
     // A relief mesh runs one epoch from its own pose; a generated mesh the configured restarts.
@@ -511,7 +511,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
     let targets: Vec<Vec<zeroscene_core::glam::Vec3>> = instances.iter().zip(&meshes).map(|(inst, m)| if m.is_some() { scene_stages::instance_points(&inst.mask, &depth_f, &camera) } else { Vec::new() }).collect();
     // With a GPU, every object in one batch per layout config; `gpu_poses[i]` is instance i's
     // (pose, loss). A config the GPU cannot run falls back to the CPU loop below.
-    let mut gpu_poses: Vec<Option<(zeroscene_core::pose::Similarity, f32)>> = vec![None; n_inst];
+    let mut gpu_poses: Vec<Option<(zeroscene_core::geom::pose::Similarity, f32)>> = vec![None; n_inst];
     if let Some(gpu) = &options.gpu {
         let laid: Vec<usize> = (0..n_inst).filter(|&i| meshes[i].is_some() && targets[i].len() >= 8).collect();
         let items: Vec<gpu_stages::GpuLayoutItem<'_>> = laid.iter().filter_map(|&i| meshes[i].as_ref().map(|m| gpu_stages::GpuLayoutItem { object: format!("object-{}", instances[i].id), mesh: m, target: &targets[i] })).collect();
@@ -609,7 +609,7 @@ pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models
         Err(e) => return Err(e.into()),
     }
 
-    let instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)> = instances.iter().map(|i| (i.id, i.mask.clone())).collect();
+    let instance_masks: Vec<(u32, zeroscene_core::geom::image2d::Mask)> = instances.iter().map(|i| (i.id, i.mask.clone())).collect();
 
     // Export.
     cancel.check()?;

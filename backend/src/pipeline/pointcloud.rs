@@ -2,7 +2,7 @@
 
 use glam::{Vec2, Vec3};
 use image::{GrayImage, RgbImage};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 
 use crate::input::DepthMap;
 
@@ -22,7 +22,7 @@ pub struct PointCloud {
 impl PointCloud {
     /// Sets each point's instance id from the instances' masks (`(id, mask)`; the first mask
     /// containing the point's pixel wins, 0 = none). Ids above 65,535 are stored as 0.
-    pub fn set_instances(&mut self, instances: &[(u32, &zeroscene_core::image2d::Mask)]) {
+    pub fn set_instances(&mut self, instances: &[(u32, &zeroscene_core::geom::image2d::Mask)]) {
         self.instances = self
             .pixels
             .iter()
@@ -125,7 +125,7 @@ pub fn from_ply(bytes: &[u8], camera: &PinholeCamera) -> Result<PointCloud, Stri
 ///
 /// # Errors
 /// As [`from_ply`].
-pub fn relabel_ply(bytes: &[u8], camera: &PinholeCamera, instances: &[(u32, &zeroscene_core::image2d::Mask)]) -> Result<Vec<u8>, String> {
+pub fn relabel_ply(bytes: &[u8], camera: &PinholeCamera, instances: &[(u32, &zeroscene_core::geom::image2d::Mask)]) -> Result<Vec<u8>, String> {
     let mut cloud = from_ply(bytes, camera)?;
     cloud.set_instances(instances);
     Ok(to_ply(&cloud))
@@ -135,8 +135,8 @@ pub fn relabel_ply(bytes: &[u8], camera: &PinholeCamera, instances: &[(u32, &zer
 mod tests {
     use super::*;
 
-    fn mask_of(f: impl Fn(u32, u32) -> bool) -> zeroscene_core::image2d::Mask {
-        zeroscene_core::image2d::Mask::from_vec(32, 24, (0..24).flat_map(|y| (0..32).map(move |x| (x, y))).map(|(x, y)| f(x, y)).collect()).unwrap()
+    fn mask_of(f: impl Fn(u32, u32) -> bool) -> zeroscene_core::geom::image2d::Mask {
+        zeroscene_core::geom::image2d::Mask::from_vec(32, 24, (0..24).flat_map(|y| (0..32).map(move |x| (x, y))).map(|(x, y)| f(x, y)).collect()).unwrap()
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The photo -> scene stages of paper Sec. 3.1-3.2, built on the core algorithms:
-//! instances ([`zeroscene_core::instances`]), occlusion completion (the inpaint role),
+//! instances ([`zeroscene_core::scene::instances`]), occlusion completion (the inpaint role),
 //! per-object meshes (image-to-3D role, an uploaded mesh, or the core relief mesh), layout
-//! ([`zeroscene_core::layout`]) and background planes ([`zeroscene_core::planes`]).
+//! ([`zeroscene_core::layout`]) and background planes ([`zeroscene_core::scene::planes`]).
 //!
 //! Every function here is pure computation on decoded rasters; [`super::run_with_options`]
 //! orders them, reports progress and checks cancellation between them.
@@ -10,18 +10,18 @@ use std::sync::atomic::AtomicBool;
 
 use glam::{Vec2, Vec3};
 use image::{GrayImage, RgbImage};
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::DepthImage;
-use zeroscene_core::depth_prior::contact_pixels;
-use zeroscene_core::image2d::{fill_invalid_depth_within, GrayF32Image, Mask};
-use zeroscene_core::instances::{extract_instances, union_mask, Instance, InstanceConfig};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::DepthImage;
+use zeroscene_core::scene::depth_prior::contact_pixels;
+use zeroscene_core::geom::image2d::{fill_invalid_depth_within, GrayF32Image, Mask};
+use zeroscene_core::scene::instances::{extract_instances, union_mask, Instance, InstanceConfig};
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Occlusion, Progress as LayoutProgress, RotationInit, ScaleInit};
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::planes::{apply_background_scale, background_layout_config, calibrate_background_scale, fit_background_planes, place_background_planes, ContactObservation, PlaneFitConfig, PlanePlacement};
-use zeroscene_core::pointcloud::{statistical_outlier_filter, PointSet};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::relief::{relief_mesh, ReliefConfig};
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::scene::planes::{apply_background_scale, background_layout_config, calibrate_background_scale, fit_background_planes, place_background_planes, ContactObservation, PlaneFitConfig, PlanePlacement};
+use zeroscene_core::geom::pointcloud::{statistical_outlier_filter, PointSet};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::scene::relief::{relief_mesh, ReliefConfig};
+use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_core::scene::{Asset, AssetKind};
 
 use crate::input::DepthMap;
@@ -49,7 +49,7 @@ pub const LAYOUT_MODEL_SAMPLES: usize = 4096;
 #[derive(Debug, thiserror::Error)]
 pub enum StageError {
     #[error("instances: {0}")]
-    Instances(#[from] zeroscene_core::instances::InstanceError),
+    Instances(#[from] zeroscene_core::scene::instances::InstanceError),
     #[error("relief mesh for {object}: {reason}")]
     Relief { object: String, reason: String },
     #[error("image-to-3D mesh for {object}: {reason}")]
@@ -61,7 +61,7 @@ pub enum StageError {
     #[error(transparent)]
     Model(#[from] crate::models::ModelError),
     #[error("depth prior: {0}")]
-    DepthPrior(#[from] zeroscene_core::depth_prior::DepthPriorError),
+    DepthPrior(#[from] zeroscene_core::scene::depth_prior::DepthPriorError),
 }
 
 /// Options of the scene stages (the server and the CLI expose the schedule override).
@@ -76,7 +76,7 @@ pub struct SceneOptions {
     /// paper's 2,000 iterations from the fitted pose ([`background_layout_config`]).
     pub background_layout: LayoutConfig,
     /// Geometric depth prior used when there is no depth and no depth model.
-    pub depth_prior: zeroscene_core::depth_prior::DepthPriorConfig,
+    pub depth_prior: zeroscene_core::scene::depth_prior::DepthPriorConfig,
     /// User meshes per instance id (GLB/OBJ/PLY bytes + file name), used instead of the
     /// image-to-3D role.
     pub uploaded_meshes: Vec<(u32, Vec<u8>, String)>,
@@ -364,7 +364,7 @@ pub fn layout_setup(object: &str, mesh: &ObjectMesh, target: &[Vec3], camera: &P
     // A relief mesh's target is the depth of its own front: the model is the part of the mesh
     // that faces the camera (a closed mesh's back and walls have no depth to match, and pulled
     // it into the front: the shrinking bias).
-    let facing = if relief { zeroscene_core::sampling::camera_facing_part(&mesh.mesh, &mesh.camera_from_object) } else { None };
+    let facing = if relief { zeroscene_core::geom::sampling::camera_facing_part(&mesh.mesh, &mesh.camera_from_object) } else { None };
     let samples = sample_surface(facing.as_ref().unwrap_or(&mesh.mesh), LAYOUT_MODEL_SAMPLES, config.seed).map_err(|e| err(e.to_string()))?;
     // A relief mesh is already in place: its samples go in camera coordinates and the one epoch
     // starts from the identity (T = the asset's own frame, not the target centroid, which lies
@@ -376,8 +376,8 @@ pub fn layout_setup(object: &str, mesh: &ObjectMesh, target: &[Vec3], camera: &P
         cfg.translation_init = zeroscene_core::layout::TranslationInit::AssetFrame;
         let posed: Vec<Vec3> = samples.points.iter().map(|&p| mesh.camera_from_object.transform_point(p)).collect();
         // Only what the photo shows of it: completed (occluded) parts have no depth points.
-        let seen = zeroscene_core::sampling::projected_mask(target, camera, 1);
-        PointSet::new(zeroscene_core::sampling::points_seen_in_mask(&posed, camera, &seen, MIN_SEEN_MODEL_POINTS))
+        let seen = zeroscene_core::geom::sampling::projected_mask(target, camera, 1);
+        PointSet::new(zeroscene_core::geom::sampling::points_seen_in_mask(&posed, camera, &seen, MIN_SEEN_MODEL_POINTS))
     } else {
         PointSet::new(samples.points)
     };
@@ -406,11 +406,11 @@ pub fn layout_pose(mesh: &ObjectMesh, optimised: &Similarity) -> Similarity {
 /// may be one they set by hand): the layout's pose is kept unless it would take a silhouette
 /// that meets [`MIN_INPUT_VIEW_IOU`] below it.
 pub fn gate_layout(mesh: &ObjectMesh, laid_out: Similarity, camera: &PinholeCamera, mask: &Mask, mode: GateMode) -> (Similarity, f32, bool) {
-    let after = zeroscene_core::fidelity::silhouette_iou(&mesh.mesh, laid_out, camera, mask);
+    let after = zeroscene_core::eval::fidelity::silhouette_iou(&mesh.mesh, laid_out, camera, mask);
     if mesh.source != MeshSource::Relief {
         return (laid_out, after, true);
     }
-    let before = zeroscene_core::fidelity::silhouette_iou(&mesh.mesh, mesh.camera_from_object, camera, mask);
+    let before = zeroscene_core::eval::fidelity::silhouette_iou(&mesh.mesh, mesh.camera_from_object, camera, mask);
     let keep = match mode {
         GateMode::Pipeline => after + FIDELITY_IOU_SLACK >= before,
         GateMode::UserRerun => after + FIDELITY_IOU_SLACK >= before || before < MIN_INPUT_VIEW_IOU || after >= MIN_INPUT_VIEW_IOU,
@@ -438,10 +438,10 @@ pub const FIDELITY_IOU_SLACK: f32 = 0.002;
 pub const MIN_INPUT_VIEW_IOU: f32 = 0.9;
 
 /// `plane` moved by `pose` (a similarity of the camera frame).
-pub fn posed_plane(plane: &zeroscene_core::planes::Plane, pose: &Similarity) -> zeroscene_core::planes::Plane {
+pub fn posed_plane(plane: &zeroscene_core::scene::planes::Plane, pose: &Similarity) -> zeroscene_core::scene::planes::Plane {
     let n = (pose.rotation * plane.normal).normalize_or(plane.normal);
     let q = pose.transform_point(-plane.offset * plane.normal);
-    zeroscene_core::planes::Plane { normal: n, offset: -n.dot(q) }
+    zeroscene_core::scene::planes::Plane { normal: n, offset: -n.dot(q) }
 }
 
 /// Background result: assets plus what the document reports.
@@ -497,7 +497,7 @@ pub fn background(
         }
     }
     let mut result = fit_background_planes(&points, None, camera, Some(&object_free), config).map_err(|e| StageError::Background(e.to_string()))?;
-    let fitted: Vec<zeroscene_core::planes::Plane> = result.planes.iter().map(|p| p.plane).collect();
+    let fitted: Vec<zeroscene_core::scene::planes::Plane> = result.planes.iter().map(|p| p.plane).collect();
     let contacts: Vec<ContactObservation> = instances
         .iter()
         .filter_map(|inst| {
@@ -527,14 +527,14 @@ pub fn background(
     // Every pixel gets a background surface: the planes where they are (and continued behind and
     // under the objects), a backdrop at the scene's depth elsewhere, all cut along the input
     // camera's rays so the input view shows the object-free photo ([`cover_background`]).
-    let placed: Vec<zeroscene_core::planes::Plane> = result.planes.iter().map(|p| posed_plane(&p.plane, &p.camera_from_object)).collect();
+    let placed: Vec<zeroscene_core::scene::planes::Plane> = result.planes.iter().map(|p| posed_plane(&p.plane, &p.camera_from_object)).collect();
     let names: Vec<&str> = result.planes.iter().map(|p| p.label.name()).collect();
     // Where the objects finally stand, seen from the input camera: the surfaces continued behind
     // them stay behind that.
-    let items: Vec<zeroscene_core::fidelity::DrawItem<'_>> = foreground.iter().enumerate().map(|(i, a)| zeroscene_core::fidelity::DrawItem { mesh: &a.mesh, camera_from_object: a.camera_from_object, id: i as u32 + 1 }).collect();
-    let rendered = zeroscene_core::fidelity::render_unlit(camera, &Similarity::default(), &items, [0; 4]);
+    let items: Vec<zeroscene_core::eval::fidelity::DrawItem<'_>> = foreground.iter().enumerate().map(|(i, a)| zeroscene_core::eval::fidelity::DrawItem { mesh: &a.mesh, camera_from_object: a.camera_from_object, id: i as u32 + 1 }).collect();
+    let rendered = zeroscene_core::eval::fidelity::render_unlit(camera, &Similarity::default(), &items, [0; 4]);
     let object_depth = GrayF32Image { width: w, height: h, data: rendered.depth };
-    let cover = zeroscene_core::backdrop::cover_background(&fitted, &placed, scale, depth, &objects, &object_depth, camera, &object_free, &names, &zeroscene_core::backdrop::CoverConfig::default());
+    let cover = zeroscene_core::scene::backdrop::cover_background(&fitted, &placed, scale, depth, &objects, &object_depth, camera, &object_free, &names, &zeroscene_core::scene::backdrop::CoverConfig::default());
     let mut assets = Vec::new();
     let mut kept_placements = Vec::new();
     for c in cover.meshes {

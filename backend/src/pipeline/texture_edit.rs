@@ -10,7 +10,7 @@
 //!   resolution, alpha 0 where the mesh is not seen);
 //! - `base_color.png`, `metallic_roughness.png` (glTF packing, G roughness, B metallic),
 //!   `normal.png` (tangent space), `mesh.glb` (the mesh in its own frame with UVs and the proposed
-//!   PBR material, exported with `zeroscene_core::gltf_io`) and `views.json` (the result's
+//!   PBR material, exported with `zeroscene_core::formats::gltf`) and `views.json` (the result's
 //!   `views`);
 //! - the result JSON of the API contract: `{object, prompt, status: "proposed", views: [...],
 //!   texture_size, maps, mesh, metrics}`. Each view carries everything a client needs to
@@ -29,7 +29,7 @@
 //! requested has a picture (the generator is never called; PBR values then use the default
 //! material).
 //!
-//! Choices: the mesh is always re-unwrapped (chart atlas of `zeroscene_core::uv_atlas`): the
+//! Choices: the mesh is always re-unwrapped (chart atlas of `zeroscene_core::texturing::uv_atlas`): the
 //! asset's own UVs map its photo crop and may overlap (relief meshes map front and back onto the
 //! same crop), which back-projection cannot use. Views are generated at
 //! `min(1024, texture_size)` pixels (paper: 1024) and super-resolved to `min(2048, 2 x that)`
@@ -37,11 +37,11 @@
 
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::scene::Asset;
 use zeroscene_core::texturing::{GivenView, TexturingConfig, TexturingError, TexturingEvent};
-use zeroscene_core::uv_atlas::{unwrap_uvs, UvAtlasConfig};
-use zeroscene_core::views::{View, ViewSetConfig};
+use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
+use zeroscene_core::texturing::views::{View, ViewSetConfig};
 
 use super::{scene_stages::StageError, CancelToken, PipelineError};
 use crate::models::{ModelError, Models};
@@ -206,11 +206,11 @@ fn png(image: &Rgba8Image) -> Result<Vec<u8>, PipelineError> {
     crate::input::to_png(&image::DynamicImage::ImageRgba8(img)).map_err(|e| PipelineError::Encode(e.to_string()))
 }
 
-/// The JSON of one view: [`zeroscene_core::views::view_to_json`] plus its file and index and
+/// The JSON of one view: [`zeroscene_core::texturing::views::view_to_json`] plus its file and index and
 /// how many pixels its generator painted; `given` views (the user's picture) say `source`
 /// `user-image` and name their stored picture in `user_image`, the others `source` `generator`.
 pub fn view_json(k: usize, view: &View, generated_pixels: usize, given: bool) -> serde_json::Value {
-    let mut v = zeroscene_core::views::view_to_json(view);
+    let mut v = zeroscene_core::texturing::views::view_to_json(view);
     v["file"] = json!(view_file_name(k));
     v["index"] = json!(k);
     v["generated_pixels"] = json!(generated_pixels);
@@ -266,7 +266,7 @@ pub fn run_texture_edit(
     }
     cancel.check()?;
     let generator = if models.text_to_image.implementation().starts_with("embedded:") {
-        format!("embedded:procedural-{:?}", zeroscene_core::materials::ProceduralMaterial::from_prompt(&params.prompt, 1.0).kind).to_lowercase()
+        format!("embedded:procedural-{:?}", zeroscene_core::texturing::materials::ProceduralMaterial::from_prompt(&params.prompt, 1.0).kind).to_lowercase()
     } else {
         models.text_to_image.implementation()
     };
@@ -340,7 +340,7 @@ pub fn run_texture_edit(
         mesh,
         camera_from_object: asset.camera_from_object,
     };
-    let glb = zeroscene_core::gltf_io::export_asset_glb(&proposed).map_err(|e| PipelineError::Encode(format!("mesh.glb: {e}")))?;
+    let glb = zeroscene_core::formats::gltf::export_asset_glb(&proposed).map_err(|e| PipelineError::Encode(format!("mesh.glb: {e}")))?;
     let views: Vec<serde_json::Value> = result.views.iter().enumerate().map(|(k, v)| view_json(k, v, generated.get(k).copied().unwrap_or(0), given_views.get(k).copied().unwrap_or(false))).collect();
     let views_json = serde_json::to_vec_pretty(&views).map_err(|e| PipelineError::Encode(e.to_string()))?;
     let mut files = vec![
@@ -351,7 +351,7 @@ pub fn run_texture_edit(
         ("mesh.glb".to_owned(), glb),
     ];
     files.extend(view_files);
-    let material = zeroscene_core::materials::ProceduralMaterial::from_prompt(&params.prompt, 1.0);
+    let material = zeroscene_core::texturing::materials::ProceduralMaterial::from_prompt(&params.prompt, 1.0);
     let result_json = json!({
         "object": asset.id,
         "prompt": params.prompt,
@@ -392,7 +392,7 @@ pub fn run_texture_edit(
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
-    use zeroscene_core::pose::Similarity;
+    use zeroscene_core::geom::pose::Similarity;
     use zeroscene_core::scene::AssetKind;
 
     fn asset() -> Asset {
@@ -436,7 +436,7 @@ mod tests {
         for n in ["metallic_roughness.png", "normal.png", "view-03.png"] {
             image::load_from_memory(&file(n)).unwrap();
         }
-        let scene = zeroscene_core::gltf_io::import_scene_glb(&file("mesh.glb")).unwrap();
+        let scene = zeroscene_core::formats::gltf::import_scene_glb(&file("mesh.glb")).unwrap();
         let m = &scene.assets[0].mesh;
         assert_eq!(m.uvs.len(), m.positions.len());
         assert!(m.material.base_color_texture.is_some() && m.material.metallic_roughness_texture.is_some() && m.material.normal_texture.is_some());

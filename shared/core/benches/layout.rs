@@ -12,14 +12,14 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use glam::{Quat, Vec3};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use std::hint::black_box;
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::chamfer::{chamfer_3d, DistanceKind};
-use zeroscene_core::depth::{backproject_mask, BackprojectConfig};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::chamfer::{chamfer_3d, DistanceKind};
+use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig};
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::raster::{render_depth, RasterObject};
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::raster::{render_depth, RasterObject};
+use zeroscene_core::geom::sampling::sample_surface;
 
 fn random_points(n: usize, seed: u64) -> Vec<Vec3> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

@@ -1,5 +1,5 @@
 //! Where does the layout's scale bias come from (issue 19)? Runs layout variants on the real
-//! YCB-Video frame and on synthetic frames (`zeroscene_core::synthetic`) and prints mean
+//! YCB-Video frame and on synthetic frames (`zeroscene_core::eval::synthetic`) and prints mean
 //! ADD-S / d, scale error and centroid error per variant.
 //!
 //! ```text
@@ -14,15 +14,15 @@
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::{backproject_mask, BackprojectConfig, DepthImage, LabelImage};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImage, LabelImage};
 use zeroscene_core::formats::{load_asset, AssetGeometry};
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Occlusion};
-use zeroscene_core::metrics::{pose_metrics, symmetric_rotation_error_deg, symmetry_rotations};
-use zeroscene_core::pointcloud::PointSet;
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::sampling::sample_surface;
-use zeroscene_core::synthetic::{render_frame, SensorNoise, SyntheticConfig, SyntheticModel};
+use zeroscene_core::eval::metrics::{pose_metrics, symmetric_rotation_error_deg, symmetry_rotations};
+use zeroscene_core::geom::pointcloud::PointSet;
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::eval::synthetic::{render_frame, SensorNoise, SyntheticConfig, SyntheticModel};
 
 struct Frame {
     id: String,
@@ -89,7 +89,7 @@ fn load_model(path: &Path, units_to_m: f32) -> Model {
         }
         AssetGeometry::Points(p) => (PointSet::with_normals(p.positions.clone(), if p.normals.len() == p.positions.len() { p.normals.clone() } else { Vec::new() }), None),
     };
-    let d = zeroscene_core::metrics::diameter(&points.points);
+    let d = zeroscene_core::eval::metrics::diameter(&points.points);
     let symmetries = symmetry_rotations(&points.points, 0.04 * d);
     
     Model { name, synth: SyntheticModel { name: String::new(), points: points.points.clone(), mesh, units_to_m }, points, symmetries }

@@ -9,14 +9,14 @@
 
 use glam::{Quat, Vec3};
 use std::time::Instant;
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::{backproject_mask, BackprojectConfig};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig};
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, NnSearch};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::metrics::pose_metrics;
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::raster::{render_depth, RasterObject};
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::eval::metrics::pose_metrics;
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::raster::{render_depth, RasterObject};
+use zeroscene_core::geom::sampling::sample_surface;
 
 fn main() {
     let raw: Vec<String> = std::env::args().skip(1).collect();

@@ -11,41 +11,18 @@
 //! named by their spaces: `camera_from_object * p_in_object = p_in_camera`.
 //!
 //! ```
-//! use zeroscene_core::camera::PinholeCamera;
+//! use zeroscene_core::geom::camera::PinholeCamera;
 //! use glam::Vec3;
 //! let cam = PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480);
 //! let px = cam.project(Vec3::new(0.0, 0.0, 2.0)).unwrap();
 //! assert!((px.x - 320.0).abs() < 1e-6 && (px.y - 240.0).abs() < 1e-6);
 //! ```
 
-pub mod backproject;
-pub mod camera;
-pub mod chamfer;
-pub mod depth;
-pub mod edit;
-pub mod layout;
-pub mod metrics;
-pub mod nn;
-pub mod pointcloud;
-pub mod raster;
-pub mod synthetic;
-pub mod fidelity;
-pub mod sampling;
+pub mod eval;
 pub mod formats;
-pub mod gltf_io;
-pub mod depth_prior;
-pub mod image2d;
-pub mod inpaint;
-pub mod instances;
-pub mod planes;
-pub mod backdrop;
-pub mod relief;
-pub mod mesh;
-pub mod pose;
+pub mod geom;
+pub mod layout;
 pub mod scene;
-pub mod views;
-pub mod uv_atlas;
-pub mod materials;
 pub mod texturing;
 
 pub use glam;

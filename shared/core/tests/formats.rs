@@ -10,9 +10,9 @@ use glam::{Quat, Vec2, Vec3};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use zeroscene_core::formats::{load_asset, no_external_files, srgb_u8_to_linear, AssetGeometry, FormatKind, LoadedAsset};
-use zeroscene_core::gltf_io::{export_asset_glb, export_glb, import_scene_glb};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::formats::gltf::{export_asset_glb, export_glb, import_scene_glb};
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
 fn eval_dir() -> PathBuf {
@@ -72,7 +72,7 @@ fn assert_unit_normals(m: &Mesh) {
     }
 }
 
-fn texture_size(t: &Option<zeroscene_core::mesh::Rgba8Image>) -> Option<(u32, u32)> {
+fn texture_size(t: &Option<zeroscene_core::geom::mesh::Rgba8Image>) -> Option<(u32, u32)> {
     t.as_ref().map(|t| (t.width, t.height))
 }
 
@@ -286,7 +286,7 @@ fn export_import_round_trips() {
     }
     // The whole scene: nodes, ids, kinds, labels and poses come back; importing it as a plain glTF
     // bakes the poses and the OpenCV -> glTF flip (x, -y, -z).
-    let scene = Scene { camera: Some(zeroscene_core::camera::PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480)), assets };
+    let scene = Scene { camera: Some(zeroscene_core::geom::camera::PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480)), assets };
     let glb = export_glb(&scene).unwrap();
     let back = import_scene_glb(&glb).unwrap();
     assert_eq!(back.camera, scene.camera);

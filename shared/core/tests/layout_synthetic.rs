@@ -6,17 +6,17 @@
 use glam::{Quat, Vec3};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use std::sync::atomic::{AtomicBool, Ordering};
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::{backproject_mask, BackprojectConfig, DepthImage};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImage};
 use zeroscene_core::layout::{
     loss_and_gradient, optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Params, Progress, RotationInit,
 };
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::metrics::{diameter, pose_metrics};
-use zeroscene_core::pointcloud::PointSet;
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::raster::{render_depth, RasterObject};
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::eval::metrics::{diameter, pose_metrics};
+use zeroscene_core::geom::pointcloud::PointSet;
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::raster::{render_depth, RasterObject};
+use zeroscene_core::geom::sampling::sample_surface;
 
 fn camera() -> PinholeCamera {
     PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480)
@@ -83,7 +83,7 @@ fn gradient_matches_finite_differences() {
     let params = Params { translation: Vec3::new(0.05, -0.02, 0.75), rotation_increment: Vec3::new(0.2, -0.3, 0.1), rho: 0.15 };
     let mut config = LayoutConfig::paper();
     config.target_points = 800;
-    for (use_2d, kind) in [(false, zeroscene_core::chamfer::DistanceKind::Squared), (true, zeroscene_core::chamfer::DistanceKind::Squared), (true, zeroscene_core::chamfer::DistanceKind::Plain)] {
+    for (use_2d, kind) in [(false, zeroscene_core::geom::chamfer::DistanceKind::Squared), (true, zeroscene_core::geom::chamfer::DistanceKind::Squared), (true, zeroscene_core::geom::chamfer::DistanceKind::Plain)] {
         config.distance = kind;
         let (_, g) = loss_and_gradient(&problem, &config, base, &params, use_2d).unwrap();
         let analytic = [g.translation.x, g.translation.y, g.translation.z, g.rotation_increment.x, g.rotation_increment.y, g.rotation_increment.z, g.rho];
@@ -139,7 +139,7 @@ fn paper_schedule_is_really_run() {
     assert_eq!(reports, 20 * 21);
     assert_eq!(last_done, 20);
     // Distinct initial rotations.
-    assert!(zeroscene_core::pose::rotation_error_deg(r.epochs[0].initial_rotation, r.epochs[1].initial_rotation) > 1.0);
+    assert!(zeroscene_core::geom::pose::rotation_error_deg(r.epochs[0].initial_rotation, r.epochs[1].initial_rotation) > 1.0);
 }
 
 #[test]
@@ -281,12 +281,12 @@ fn batched_search_equals_kiddo_reference() {
             let (pa, pb) = (ra.camera_from_object, rb.camera_from_object);
             assert!(pa.translation.distance(pb.translation) < 1e-3, "{pa:?} vs {pb:?}");
             assert!((pa.scale / pb.scale - 1.0).abs() < 1e-3, "{pa:?} vs {pb:?}");
-            assert!(zeroscene_core::pose::rotation_error_deg(pa.rotation, pb.rotation) < 0.2, "{pa:?} vs {pb:?}");
+            assert!(zeroscene_core::geom::pose::rotation_error_deg(pa.rotation, pb.rotation) < 0.2, "{pa:?} vs {pb:?}");
         }
     }
 }
 
-/// Issue 19: on synthetic tabletop frames (`zeroscene_core::synthetic`: sensor noise, depth-edge
+/// Issue 19: on synthetic tabletop frames (`zeroscene_core::eval::synthetic`: sensor noise, depth-edge
 /// holes and flying pixels, label noise, objects occluding each other) the paper's loss makes
 /// objects too small; the users' default (the same schedule, then the unbiased refinement of
 /// `RefineConfig`) removes most of it. Short schedule and few points to keep the test small; the
@@ -294,7 +294,7 @@ fn batched_search_equals_kiddo_reference() {
 #[test]
 fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
     use zeroscene_core::layout::Occlusion;
-    use zeroscene_core::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
+    use zeroscene_core::eval::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
     let meshes = [l_shape(), Mesh::cuboid(Vec3::new(0.045, 0.03, 0.02)), Mesh::cuboid(Vec3::new(0.03, 0.03, 0.05))];
     let models: Vec<SyntheticModel> = meshes
         .iter()

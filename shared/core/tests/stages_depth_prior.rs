@@ -8,13 +8,13 @@ mod stages_common;
 
 use glam::{Vec2, Vec3};
 use stages_common::*;
-use zeroscene_core::depth_prior::{depth_prior, intrinsics_from_35mm, intrinsics_from_fov, DepthPriorConfig, DEFAULT_FOV_Y_DEG};
-use zeroscene_core::image2d::Mask;
+use zeroscene_core::scene::depth_prior::{depth_prior, intrinsics_from_35mm, intrinsics_from_fov, DepthPriorConfig, DEFAULT_FOV_Y_DEG};
+use zeroscene_core::geom::image2d::Mask;
 
 /// Mask of a vertical 0.3 x 0.2 m card whose bottom edge stands on the floor `dist_m` ahead
 /// (horizontally) of a camera `height_m` above the floor, pitched down by `pitch_deg`.
 /// Returns the mask and the card bottom's true camera-frame depth.
-fn card(cam: &zeroscene_core::camera::PinholeCamera, height_m: f32, pitch_deg: f32, dist_m: f32, lateral_m: f32) -> (Mask, f32) {
+fn card(cam: &zeroscene_core::geom::camera::PinholeCamera, height_m: f32, pitch_deg: f32, dist_m: f32, lateral_m: f32) -> (Mask, f32) {
     let p = pitch_deg.to_radians();
     let down = Vec3::new(0.0, p.cos(), p.sin());
     let forward_h = (Vec3::Z - down * down.dot(Vec3::Z)).normalize();
@@ -101,7 +101,7 @@ fn intrinsics_helpers_and_errors() {
     assert!((cam.fx - 3029.3).abs() < 1.0, "{}", cam.fx);
     assert!(intrinsics_from_fov(0.0, 640, 480).is_err());
     let cam = intrinsics_from_fov(60.0, 64, 48).unwrap();
-    let bad = zeroscene_core::depth_prior::DepthPriorConfig { camera_height_m: -1.0, ..Default::default() };
+    let bad = zeroscene_core::scene::depth_prior::DepthPriorConfig { camera_height_m: -1.0, ..Default::default() };
     assert!(depth_prior(&cam, &[], &bad).is_err());
     assert!(depth_prior(&cam, &[Mask::new(10, 10)], &DepthPriorConfig::default()).is_err());
     let r = depth_prior(&cam, &[], &DepthPriorConfig::default()).unwrap();

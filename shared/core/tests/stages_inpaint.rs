@@ -8,9 +8,9 @@
 mod stages_common;
 
 use stages_common::*;
-use zeroscene_core::image2d::Mask;
-use zeroscene_core::inpaint::{inpaint, psnr_in_mask, remove_objects, InpaintConfig, ObjectRemovalConfig};
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::image2d::Mask;
+use zeroscene_core::scene::inpaint::{inpaint, psnr_in_mask, remove_objects, InpaintConfig, ObjectRemovalConfig};
+use zeroscene_core::geom::mesh::Rgba8Image;
 
 /// Pixels of the hole painted magenta, so that nothing of the original can leak through.
 fn damage(img: &Rgba8Image, hole: &Mask) -> Rgba8Image {

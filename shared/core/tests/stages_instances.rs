@@ -9,9 +9,9 @@ mod stages_common;
 
 use glam::Vec2;
 use stages_common::*;
-use zeroscene_core::image2d::{GrayF32Image, Mask, PixelBox};
-use zeroscene_core::instances::{add_instance_from_box, extract_instances, merge_instances, split_instance, Instance, InstanceConfig, InstanceError};
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::image2d::{GrayF32Image, Mask, PixelBox};
+use zeroscene_core::scene::instances::{add_instance_from_box, extract_instances, merge_instances, split_instance, Instance, InstanceConfig, InstanceError};
+use zeroscene_core::geom::mesh::Rgba8Image;
 
 const W: u32 = 320;
 const H: u32 = 240;

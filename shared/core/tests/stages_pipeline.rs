@@ -10,12 +10,12 @@ mod stages_common;
 
 use glam::Vec2;
 use stages_common::*;
-use zeroscene_core::depth_prior::{contact_pixels, depth_prior, DepthPriorConfig};
-use zeroscene_core::image2d::{fill_invalid_depth_within, GrayF32Image};
-use zeroscene_core::inpaint::{remove_objects, ObjectRemovalConfig};
-use zeroscene_core::instances::{extract_instances, union_mask, InstanceConfig};
-use zeroscene_core::planes::{calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig, PlaneLabel};
-use zeroscene_core::relief::{mesh_topology, relief_mesh, ReliefConfig};
+use zeroscene_core::scene::depth_prior::{contact_pixels, depth_prior, DepthPriorConfig};
+use zeroscene_core::geom::image2d::{fill_invalid_depth_within, GrayF32Image};
+use zeroscene_core::scene::inpaint::{remove_objects, ObjectRemovalConfig};
+use zeroscene_core::scene::instances::{extract_instances, union_mask, InstanceConfig};
+use zeroscene_core::scene::planes::{calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig, PlaneLabel};
+use zeroscene_core::scene::relief::{mesh_topology, relief_mesh, ReliefConfig};
 
 #[test]
 fn ycbv_with_depth() {
@@ -85,7 +85,7 @@ fn ycbv_without_depth_uses_the_prior() {
     }
     // The prior's background is a plane: the plane fit finds it exactly, with the prior's up.
     let (mut points, mut n) = (Vec::new(), 0);
-    let fg = masks.iter().fold(zeroscene_core::image2d::Mask::new(w, h), |a, m| a.union(m));
+    let fg = masks.iter().fold(zeroscene_core::geom::image2d::Mask::new(w, h), |a, m| a.union(m));
     for y in 0..h {
         for x in 0..w {
             let i = (y * w + x) as usize;

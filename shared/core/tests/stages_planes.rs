@@ -8,8 +8,8 @@ mod stages_common;
 
 use glam::{Vec2, Vec3};
 use stages_common::*;
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::planes::{apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, Plane, PlaneFitConfig, PlaneLabel};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::scene::planes::{apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, Plane, PlaneFitConfig, PlaneLabel};
 
 /// Deterministic uniform / normal samples.
 struct Lcg(u64);
@@ -71,7 +71,7 @@ fn room() -> Room {
 #[test]
 fn synthetic_room_planes_recovered() {
     let room = room();
-    let photo = zeroscene_core::mesh::Rgba8Image::new(640, 480, [90, 90, 90, 255]);
+    let photo = zeroscene_core::geom::mesh::Rgba8Image::new(640, 480, [90, 90, 90, 255]);
     let t0 = std::time::Instant::now();
     let result = fit_background_planes(&room.points, Some(&room.colors), &room.camera, Some(&photo), &PlaneFitConfig::default()).unwrap();
     println!("{} points ({} used) -> {} planes in {:.2} s; up {:?}", room.points.len(), result.points_used, result.planes.len(), t0.elapsed().as_secs_f32(), result.up_in_camera);
@@ -113,7 +113,7 @@ fn synthetic_room_planes_recovered() {
 #[test]
 fn convex_hull_outline_and_scale_calibration() {
     let room = room();
-    let cfg = PlaneFitConfig { outline: zeroscene_core::planes::PlaneOutline::ConvexHull, ..Default::default() };
+    let cfg = PlaneFitConfig { outline: zeroscene_core::scene::planes::PlaneOutline::ConvexHull, ..Default::default() };
     let mut result = fit_background_planes(&room.points, None, &room.camera, None, &cfg).unwrap();
     for p in &result.planes {
         assert!(p.mesh.triangle_count() >= 1);
@@ -187,16 +187,16 @@ fn real_ycbv_table_plane() {
 /// optimisation against the scene's own points must bring each back within 1 cm and 1 deg.
 #[test]
 fn background_planes_placed_with_the_layout_loss() {
-    use zeroscene_core::planes::{background_layout_config, place_background_planes};
-    use zeroscene_core::pose::Similarity;
+    use zeroscene_core::scene::planes::{background_layout_config, place_background_planes};
+    use zeroscene_core::geom::pose::Similarity;
     let room = room();
-    let cfg = PlaneFitConfig { outline: zeroscene_core::planes::PlaneOutline::ConvexHull, ..Default::default() };
+    let cfg = PlaneFitConfig { outline: zeroscene_core::scene::planes::PlaneOutline::ConvexHull, ..Default::default() };
     let mut result = fit_background_planes(&room.points, None, &room.camera, None, &cfg).unwrap();
-    let rms_to = |plane: &zeroscene_core::planes::BackgroundPlane, gt: &Plane| {
+    let rms_to = |plane: &zeroscene_core::scene::planes::BackgroundPlane, gt: &Plane| {
         let d: Vec<f32> = plane.mesh.positions.iter().map(|&p| gt.signed_distance(plane.camera_from_object.transform_point(p))).collect();
         (d.iter().map(|x| x * x).sum::<f32>() / d.len() as f32).sqrt()
     };
-    let gt_of = |p: &zeroscene_core::planes::BackgroundPlane| room.planes.iter().max_by(|a, b| a.0.normal.dot(p.plane.normal).total_cmp(&b.0.normal.dot(p.plane.normal))).unwrap().0;
+    let gt_of = |p: &zeroscene_core::scene::planes::BackgroundPlane| room.planes.iter().max_by(|a, b| a.0.normal.dot(p.plane.normal).total_cmp(&b.0.normal.dot(p.plane.normal))).unwrap().0;
     let mut before = Vec::new();
     for p in &mut result.planes {
         let e1 = p.plane.normal.any_orthonormal_vector();

@@ -7,12 +7,12 @@
 mod stages_common;
 
 use stages_common::*;
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::image2d::{GrayF32Image, Mask};
-use zeroscene_core::mesh::Rgba8Image;
-use zeroscene_core::relief::{mesh_topology, relief_mesh, ReliefConfig, ReliefError};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::image2d::{GrayF32Image, Mask};
+use zeroscene_core::geom::mesh::Rgba8Image;
+use zeroscene_core::scene::relief::{mesh_topology, relief_mesh, ReliefConfig, ReliefError};
 
-fn check_closed(name: &str, mesh: &zeroscene_core::mesh::Mesh, expected_euler: i64) {
+fn check_closed(name: &str, mesh: &zeroscene_core::geom::mesh::Mesh, expected_euler: i64) {
     mesh.validate().unwrap();
     let topo = mesh_topology(mesh);
     println!("{name}: {} vertices, {} triangles, {topo:?}", mesh.positions.len(), mesh.triangle_count());
@@ -173,7 +173,7 @@ fn texture_holds_only_object_colours_and_the_silhouette_is_the_mask() {
     let c = r.camera_from_object.translation;
     let z_max_front = r.mesh.positions.iter().take(r.mesh.positions.len() / 2).map(|p| p.z + c.z).fold(0.0f32, f32::max);
     assert!(z_max_front < 1.2, "the front reaches the bled depth: {z_max_front}");
-    let iou = zeroscene_core::fidelity::silhouette_iou(&r.mesh, r.camera_from_object, &cam, &mask);
+    let iou = zeroscene_core::eval::fidelity::silhouette_iou(&r.mesh, r.camera_from_object, &cam, &mask);
     assert!(iou >= 0.95, "silhouette IoU {iou}");
     // The back is the front mirrored left-right: UVs of back vertices are mirrored in u.
     let n = r.mesh.positions.len() / 2;

@@ -6,13 +6,13 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 use glam::Vec3;
-use zeroscene_core::backproject::{backproject, rasterize_uv_atlas, render_conditions, ConditionConfig, TextureBackprojectConfig, ViewImage};
+use zeroscene_core::texturing::backproject::{backproject, rasterize_uv_atlas, render_conditions, ConditionConfig, TextureBackprojectConfig, ViewImage};
 use zeroscene_core::formats::{load_asset, no_external_files};
-use zeroscene_core::materials::ProceduralMaterial;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::texturing::materials::ProceduralMaterial;
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::texturing::*;
-use zeroscene_core::uv_atlas::{chart_coverage, unwrap_uvs, UvAtlasConfig};
-use zeroscene_core::views::ViewSetConfig;
+use zeroscene_core::texturing::uv_atlas::{chart_coverage, unwrap_uvs, UvAtlasConfig};
+use zeroscene_core::texturing::views::ViewSetConfig;
 
 fn eval_data() -> PathBuf {
     std::env::var_os("ZEROSCENE_EVAL_DATA")
@@ -250,7 +250,7 @@ fn seams_stay_continuous_in_renders() {
     let result = texture_mesh(&mesh, "white marble", &stages, &config).unwrap();
     assert!(result.seen_fraction > 0.95, "{}", result.seen_fraction);
     // Oblique view 6 (azimuth 45, elevation +20) looks at the front/right/top edges: seams.
-    let view = zeroscene_core::views::default_views(&ViewSetConfig { resolution: 256, ..ViewSetConfig::default() }, Vec3::splat(-0.5), Vec3::splat(0.5)).unwrap()[6];
+    let view = zeroscene_core::texturing::views::default_views(&ViewSetConfig { resolution: 256, ..ViewSetConfig::default() }, Vec3::splat(-0.5), Vec3::splat(0.5)).unwrap()[6];
     let maps = render_conditions(&mesh, &view, &ConditionConfig::default()).unwrap();
     let (mut seam_err, mut seam_n, mut inner_err, mut inner_n) = (0.0f32, 0usize, 0.0f32, 0usize);
     let mut seam_max = 0.0f32;
@@ -299,14 +299,14 @@ fn ablation_mask_guided_progression_makes_views_consistent() {
                     }
                     let x = maps[j].position[p];
                     let nrm = maps[j].normal[p];
-                    if zeroscene_core::backproject::view_cos(vi, x, nrm) < 0.5 {
+                    if zeroscene_core::texturing::backproject::view_cos(vi, x, nrm) < 0.5 {
                         continue;
                     }
-                    let Some((px, pi, z)) = zeroscene_core::backproject::project_to_pixel(&vi.camera, vi, x) else { continue };
+                    let Some((px, pi, z)) = zeroscene_core::texturing::backproject::project_to_pixel(&vi.camera, vi, x) else { continue };
                     if maps[i].depth[pi] <= 0.0 || (z - maps[i].depth[pi]).abs() > 0.01 || maps[i].edge[pi] > 0.5 {
                         continue;
                     }
-                    let a = zeroscene_core::backproject::sample_pixel_bilinear(&r.view_images[i], px);
+                    let a = zeroscene_core::texturing::backproject::sample_pixel_bilinear(&r.view_images[i], px);
                     let b = r.view_images[j].pixels[p];
                     err += (0..3).map(|k| f64::from((a[k] - f32::from(b[k]) / 255.0).abs())).sum::<f64>() / 3.0;
                     n += 1;

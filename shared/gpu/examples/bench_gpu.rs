@@ -21,10 +21,10 @@
 use std::time::Instant;
 
 use glam::Vec3;
-use zeroscene_core::backproject::{ConditionConfig, TextureBackprojectConfig};
+use zeroscene_core::texturing::backproject::{ConditionConfig, TextureBackprojectConfig};
 use zeroscene_core::layout::LayoutProblem;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::views::{default_views, ViewSetConfig};
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::texturing::views::{default_views, ViewSetConfig};
 use zeroscene_gpu::backproject::GpuBackprojector;
 use zeroscene_gpu::condition::{ConditionRenderer, GpuMesh};
 use zeroscene_gpu::context::GpuContext;

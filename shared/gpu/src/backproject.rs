@@ -2,13 +2,13 @@
 //! render pass gives each texel its surface point and normal, then one compute invocation per
 //! texel gathers every view's colour with confidence = weight x cos(angle), zero beyond 60 deg,
 //! zero on depth edges and where the view's depth test fails. The CPU reference is
-//! [`zeroscene_core::backproject::backproject`]; unseen texels (confidence 0) are filled on the
-//! CPU with [`zeroscene_core::backproject::fill_unseen_push_pull`].
+//! [`zeroscene_core::texturing::backproject::backproject`]; unseen texels (confidence 0) are filled on the
+//! CPU with [`zeroscene_core::texturing::backproject::fill_unseen_push_pull`].
 //!
 //! ```no_run
 //! # #[cfg(not(target_arch = "wasm32"))]
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! use zeroscene_core::{backproject::*, mesh::{Mesh, Rgba8Image}, views::*};
+//! use zeroscene_core::{texturing::backproject::*, geom::mesh::{Mesh, Rgba8Image}, texturing::views::*};
 //! use zeroscene_gpu::{backproject::GpuBackprojector, condition::{ConditionRenderer, GpuMesh}, context::GpuContext};
 //! let gpu = pollster::block_on(GpuContext::new_headless())?;
 //! let mesh = Mesh::uv_sphere(1.0, 32, 16);
@@ -24,9 +24,9 @@
 //! ```
 
 use wgpu::util::DeviceExt;
-use zeroscene_core::backproject::{BackprojectResult, TextureBackprojectConfig};
-use zeroscene_core::mesh::Rgba8Image;
-use zeroscene_core::views::View;
+use zeroscene_core::texturing::backproject::{BackprojectResult, TextureBackprojectConfig};
+use zeroscene_core::geom::mesh::Rgba8Image;
+use zeroscene_core::texturing::views::View;
 
 use crate::condition::{array_view, map_read, storage_entry, texture_entry, uniform_entry, ConditionTargets, GpuMesh, GpuTextureError};
 use crate::gpu_types::{BackprojectParamsGpu, BackprojectViewGpu, Vertex};
@@ -339,7 +339,7 @@ pub struct GpuTexturingBackprojector<'a> {
     pub device: &'a wgpu::Device,
     pub queue: &'a wgpu::Queue,
     /// The condition settings the CPU maps were rendered with.
-    pub condition: zeroscene_core::backproject::ConditionConfig,
+    pub condition: zeroscene_core::texturing::backproject::ConditionConfig,
     /// Described in [`zeroscene_core::texturing::Backprojector::implementation`].
     pub adapter: String,
     conditions: crate::condition::ConditionRenderer,
@@ -348,7 +348,7 @@ pub struct GpuTexturingBackprojector<'a> {
 
 #[cfg(not(target_arch = "wasm32"))]
 impl<'a> GpuTexturingBackprojector<'a> {
-    pub fn new(device: &'a wgpu::Device, queue: &'a wgpu::Queue, condition: zeroscene_core::backproject::ConditionConfig, adapter: String) -> Self {
+    pub fn new(device: &'a wgpu::Device, queue: &'a wgpu::Queue, condition: zeroscene_core::texturing::backproject::ConditionConfig, adapter: String) -> Self {
         Self { device, queue, condition, adapter, conditions: crate::condition::ConditionRenderer::new(device), gather: GpuBackprojector::new(device) }
     }
 }
@@ -361,12 +361,12 @@ impl zeroscene_core::texturing::Backprojector for GpuTexturingBackprojector<'_> 
 
     fn backproject(
         &self,
-        mesh: &zeroscene_core::mesh::Mesh,
-        atlas: &zeroscene_core::backproject::TexelAtlas,
-        views: &[zeroscene_core::backproject::ViewImage<'_>],
+        mesh: &zeroscene_core::geom::mesh::Mesh,
+        atlas: &zeroscene_core::texturing::backproject::TexelAtlas,
+        views: &[zeroscene_core::texturing::backproject::ViewImage<'_>],
         config: &TextureBackprojectConfig,
-    ) -> Result<BackprojectResult, zeroscene_core::backproject::BackprojectError> {
-        use zeroscene_core::backproject::BackprojectError;
+    ) -> Result<BackprojectResult, zeroscene_core::texturing::backproject::BackprojectError> {
+        use zeroscene_core::texturing::backproject::BackprojectError;
         let device_error = |e: GpuTextureError| match e {
             GpuTextureError::NoUvs => BackprojectError::NoUvs,
             other => BackprojectError::Device(other.to_string()),
@@ -401,8 +401,8 @@ impl<'a> GpuTexturingConditions<'a> {
 
 #[cfg(not(target_arch = "wasm32"))]
 impl zeroscene_core::texturing::ConditionRenderer for GpuTexturingConditions<'_> {
-    fn render(&self, mesh: &zeroscene_core::mesh::Mesh, view: &View, config: &zeroscene_core::backproject::ConditionConfig) -> Result<zeroscene_core::backproject::ConditionMaps, zeroscene_core::backproject::BackprojectError> {
-        use zeroscene_core::backproject::BackprojectError;
+    fn render(&self, mesh: &zeroscene_core::geom::mesh::Mesh, view: &View, config: &zeroscene_core::texturing::backproject::ConditionConfig) -> Result<zeroscene_core::texturing::backproject::ConditionMaps, zeroscene_core::texturing::backproject::BackprojectError> {
+        use zeroscene_core::texturing::backproject::BackprojectError;
         let device_error = |e: GpuTextureError| BackprojectError::Device(e.to_string());
         let gpu_mesh = GpuMesh::new(self.device, mesh).map_err(device_error)?;
         let targets = self.conditions.render(self.device, self.queue, &gpu_mesh, std::slice::from_ref(view), config).map_err(device_error)?;
@@ -415,12 +415,12 @@ impl zeroscene_core::texturing::ConditionRenderer for GpuTexturingConditions<'_>
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
-    use zeroscene_core::backproject::masked_psnr_rgb;
-    use zeroscene_core::materials::ProceduralMaterial;
-    use zeroscene_core::mesh::Mesh;
+    use zeroscene_core::texturing::backproject::masked_psnr_rgb;
+    use zeroscene_core::texturing::materials::ProceduralMaterial;
+    use zeroscene_core::geom::mesh::Mesh;
     use zeroscene_core::texturing::{texture_mesh_with, CpuBackprojector, CpuConditionRenderer, ProceduralGenerator, TexturingConfig, TexturingStages};
-    use zeroscene_core::uv_atlas::{unwrap_uvs, UvAtlasConfig};
-    use zeroscene_core::views::ViewSetConfig;
+    use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
+    use zeroscene_core::texturing::views::ViewSetConfig;
 
     /// The whole progressive pipeline with the GPU back-projection plugged in gives the CPU
     /// reference's texture (lavapipe here).
@@ -438,7 +438,7 @@ mod tests {
         let on_gpu = texture_mesh_with(&mesh, "green marble", &stages, &bp, &config, &mut |_| true).unwrap();
         let on_cpu = texture_mesh_with(&mesh, "green marble", &stages, &CpuBackprojector, &config, &mut |_| true).unwrap();
         assert!(on_gpu.implementations[3].starts_with("gpu:"), "{:?}", on_gpu.implementations);
-        let atlas = zeroscene_core::backproject::rasterize_uv_atlas(&mesh, 256, 256).unwrap();
+        let atlas = zeroscene_core::texturing::backproject::rasterize_uv_atlas(&mesh, 256, 256).unwrap();
         let psnr = masked_psnr_rgb(&on_gpu.base_color, &on_cpu.base_color, &atlas.covered).unwrap();
         assert!(psnr > 35.0, "GPU vs CPU texture: {psnr:.1} dB");
         assert!((on_gpu.seen_fraction - on_cpu.seen_fraction).abs() < 0.01, "{} vs {}", on_gpu.seen_fraction, on_cpu.seen_fraction);

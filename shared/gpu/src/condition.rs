@@ -1,7 +1,7 @@
 //! Geometry-condition rendering on the GPU (paper Sec. 3.3): for a mesh and the texturing views
-//! ([`zeroscene_core::views`]), per-pixel position + depth, normal and UV (one render pass per
+//! ([`zeroscene_core::texturing::views`]), per-pixel position + depth, normal and UV (one render pass per
 //! view into array-texture layers), then the depth-edge map (a compute pass per view). The CPU
-//! reference is [`zeroscene_core::backproject::render_conditions`]; conventions are documented
+//! reference is [`zeroscene_core::texturing::backproject::render_conditions`]; conventions are documented
 //! there (pixel (i, j) samples camera pixel coordinates (i, j): the projection is shifted by half
 //! a pixel because the rasteriser samples framebuffer centres at i + 0.5).
 //!
@@ -14,9 +14,9 @@ use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll, Waker};
 
 use wgpu::util::DeviceExt;
-use zeroscene_core::backproject::{ConditionConfig, ConditionMaps};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::views::View;
+use zeroscene_core::texturing::backproject::{ConditionConfig, ConditionMaps};
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::texturing::views::View;
 
 use crate::gpu_types::{ConditionViewUniform, Vertex};
 use crate::shaders;
@@ -32,7 +32,7 @@ const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 #[derive(Debug, thiserror::Error)]
 pub enum GpuTextureError {
     #[error("mesh is invalid: {0}")]
-    InvalidMesh(#[from] zeroscene_core::mesh::MeshError),
+    InvalidMesh(#[from] zeroscene_core::geom::mesh::MeshError),
     #[error("mesh has no triangles")]
     EmptyMesh,
     #[error("mesh has no UVs")]

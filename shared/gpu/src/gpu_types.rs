@@ -79,7 +79,7 @@ impl Vertex {
     };
 }
 
-/// Per-vertex tangents (xyz, handedness in w; [`zeroscene_core::mesh::compute_tangents`]): a
+/// Per-vertex tangents (xyz, handedness in w; [`zeroscene_core::geom::mesh::compute_tangents`]): a
 /// separate vertex buffer (buffer 2 of the lit pipeline) so that [`Vertex`] stays the same for
 /// the condition and back-projection pipelines, which do not need it. Location 11 (10 is the
 /// pick pipeline's id).

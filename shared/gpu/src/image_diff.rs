@@ -1,6 +1,6 @@
 //! Image comparison with an explicit tolerance (golden-image tests).
 
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::mesh::Rgba8Image;
 
 /// Tolerance of an image comparison.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,7 +43,7 @@ pub enum ImageDiffError {
 /// [`ImageDiffError::SizeMismatch`] when the sizes differ, [`ImageDiffError::Empty`] for 0x0.
 ///
 /// ```
-/// use zeroscene_core::mesh::Rgba8Image;
+/// use zeroscene_core::geom::mesh::Rgba8Image;
 /// use zeroscene_gpu::image_diff::{compare_images, ImageDiffConfig};
 /// let a = Rgba8Image::new(4, 4, [10, 20, 30, 255]);
 /// let mut b = a.clone();

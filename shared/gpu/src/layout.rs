@@ -18,12 +18,12 @@
 
 use glam::{Quat, Vec2, Vec3};
 use wgpu::util::DeviceExt;
-use zeroscene_core::camera::{PinholeCamera, MIN_DEPTH_M};
-use zeroscene_core::chamfer::{ChamferTerms, DistanceKind};
+use zeroscene_core::geom::camera::{PinholeCamera, MIN_DEPTH_M};
+use zeroscene_core::geom::chamfer::{ChamferTerms, DistanceKind};
 use zeroscene_core::layout::{epoch_rotations, initial_params, EpochReport, LayoutConfig, LayoutError, LayoutProblem, LayoutResult, refine_layout, ScaleParam, Units2d};
-use zeroscene_core::pointcloud::{centroid, PointSet};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::sampling::subsample;
+use zeroscene_core::geom::pointcloud::{centroid, PointSet};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::sampling::subsample;
 
 use crate::condition::{map_read, storage_entry, uniform_entry};
 use crate::gpu_types::{LayoutContributionGpu, LayoutGlobalsGpu, LayoutProblemGpu, LayoutStateGpu};

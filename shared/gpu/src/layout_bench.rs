@@ -4,12 +4,12 @@
 //! in front of a 640 x 480 camera, every instance with its own model and target samples.
 
 use glam::{Quat, Vec3};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::layout::LayoutConfig;
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pointcloud::PointSet;
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::sampling::{sample_surface, SamplingError};
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pointcloud::PointSet;
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::sampling::{sample_surface, SamplingError};
 
 /// The benchmark scene: the camera, and per instance its model points (object frame) and its
 /// target points (camera frame, at the instance's ground-truth pose).

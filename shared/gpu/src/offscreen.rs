@@ -1,7 +1,7 @@
 //! An offscreen colour target with CPU read-back (native tests, headless CLI).
 
 #[cfg(not(target_arch = "wasm32"))]
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::mesh::Rgba8Image;
 
 use crate::renderer::RenderError;
 

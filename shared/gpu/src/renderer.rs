@@ -1,4 +1,4 @@
-//! The mesh renderer: uploads [`zeroscene_core::mesh::Mesh`]es once, then draws any number of
+//! The mesh renderer: uploads [`zeroscene_core::geom::mesh::Mesh`]es once, then draws any number of
 //! instances of them (per-instance model matrices) from an [`OrbitCamera`] into a colour
 //! target: a browser canvas's surface texture or an [`crate::offscreen::OffscreenTarget`].
 //!
@@ -13,7 +13,7 @@
 //! without a normal map shades exactly as it did before normal mapping existed.
 //!
 //! Tangents are per vertex, computed on the CPU at upload by
-//! [`zeroscene_core::mesh::compute_tangents`] (handedness in w) and sent as their own vertex
+//! [`zeroscene_core::geom::mesh::compute_tangents`] (handedness in w) and sent as their own vertex
 //! buffer, rather than per pixel from screen-space derivatives (a cotangent frame): they are
 //! the very tangents the GLB export writes as `TANGENT`, so the viewport, native renders and
 //! external glTF viewers agree on a texture edit's relief; they are smooth across the triangles
@@ -34,7 +34,7 @@
 
 use glam::{Mat4, Vec3};
 use wgpu::util::DeviceExt;
-use zeroscene_core::mesh::{compute_tangents, Mesh, MeshError, Rgba8Image};
+use zeroscene_core::geom::mesh::{compute_tangents, Mesh, MeshError, Rgba8Image};
 
 use crate::camera::OrbitCamera;
 use crate::gpu_types::{CameraUniform, InstanceRaw, LineVertex, MaterialUniform, Vertex, TANGENT_LAYOUT};

@@ -3,7 +3,7 @@
 //! draw exactly the same thing and can predict where it lands on screen.
 
 use glam::{Mat4, Vec2, Vec3};
-use zeroscene_core::mesh::{Mesh, PbrMaterial};
+use zeroscene_core::geom::mesh::{Mesh, PbrMaterial};
 
 use crate::camera::OrbitCamera;
 use crate::renderer::{FrameSettings, MeshDraw, MeshId};

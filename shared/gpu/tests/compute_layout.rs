@@ -13,12 +13,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed expectation is the failure report
 
 use glam::{Quat, Vec3};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutResult};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pointcloud::PointSet;
-use zeroscene_core::pose::{rotation_error_deg, Similarity};
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pointcloud::PointSet;
+use zeroscene_core::geom::pose::{rotation_error_deg, Similarity};
+use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::layout::{optimize_layouts_gpu, GpuLayoutOptions};
 
@@ -74,7 +74,7 @@ fn config() -> LayoutConfig {
 }
 
 fn extent(points: &[Vec3]) -> f32 {
-    let (lo, hi) = zeroscene_core::mesh::bounds_of(points).expect("points");
+    let (lo, hi) = zeroscene_core::geom::mesh::bounds_of(points).expect("points");
     (hi - lo).length()
 }
 

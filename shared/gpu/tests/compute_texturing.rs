@@ -18,14 +18,14 @@
 use std::path::PathBuf;
 
 use glam::{Quat, Vec2, Vec3};
-use zeroscene_core::backproject::{
+use zeroscene_core::texturing::backproject::{
     backproject, fill_unseen_push_pull, masked_psnr_rgb, rasterize_uv_atlas, render_conditions, ConditionConfig, ConditionMaps,
     TextureBackprojectConfig, ViewImage,
 };
 use zeroscene_core::formats::load_asset;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::views::{default_views, View, ViewSetConfig};
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::texturing::views::{default_views, View, ViewSetConfig};
 use zeroscene_gpu::backproject::GpuBackprojector;
 use zeroscene_gpu::condition::{ConditionRenderer, GpuMesh};
 use zeroscene_gpu::context::GpuContext;

@@ -5,11 +5,11 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code
 
 use glam::{Quat, Vec3};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::layout::{LayoutConfig, LayoutProblem};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::layout::{optimize_layouts_gpu, optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutOptions, LayoutSnapshot};
 

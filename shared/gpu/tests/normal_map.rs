@@ -16,7 +16,7 @@
 use std::f32::consts::{FRAC_PI_2, PI};
 
 use glam::{Mat3, Mat4, Vec2, Vec3};
-use zeroscene_core::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use zeroscene_core::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::offscreen::{OffscreenTarget, OFFSCREEN_FORMAT};
 use zeroscene_gpu::renderer::{FrameSettings, Lighting, MeshDraw, Renderer, ViewCamera, FLAT_NORMAL_RGBA8};
@@ -248,8 +248,8 @@ fn normal_scale_scales_the_tilt_and_a_map_without_uvs_is_ignored() {
 /// rim as the CPU reference of the map's texel there. Ties the bake's convention to the viewer's.
 #[test]
 fn a_texture_edits_bump_map_shows_its_relief() {
-    use zeroscene_core::backproject::TexelAtlas;
-    use zeroscene_core::materials::ProceduralMaterial;
+    use zeroscene_core::texturing::backproject::TexelAtlas;
+    use zeroscene_core::texturing::materials::ProceduralMaterial;
     use zeroscene_core::texturing::estimate_pbr_maps;
 
     const N: u32 = 16;

@@ -1,12 +1,12 @@
 //! GPU picking (id buffer, `Renderer::request_pick`) against the CPU ray test
-//! (`zeroscene_core::edit::pick`) on the native adapter (lavapipe without a GPU): both must name
+//! (`zeroscene_core::scene::edit::pick`) on the native adapter (lavapipe without a GPU): both must name
 //! the same instance under every sampled pixel away from silhouettes, including where one
 //! instance hides another, and "nothing" on the background.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test code: a failed expectation is the failure report
 
 use glam::{Mat4, Vec2, Vec3, Vec4};
-use zeroscene_core::edit;
+use zeroscene_core::scene::edit;
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::offscreen::OFFSCREEN_FORMAT;
 use zeroscene_gpu::renderer::{MeshDraw, PickHit, Renderer, ViewCamera};
@@ -34,7 +34,7 @@ fn gpu_picking_agrees_with_the_cpu_ray_test() {
     draws[1].world_from_object.push(Mat4::from_scale_rotation_translation(Vec3::splat(0.4), glam::Quat::IDENTITY, 0.5 * eye));
     let targets: Vec<(Mat4, usize, usize)> =
         draws.iter().enumerate().flat_map(|(d, draw)| draw.world_from_object.iter().enumerate().map(move |(i, &m)| (m, d, i))).collect();
-    let meshes: Vec<&zeroscene_core::mesh::Mesh> = draws.iter().map(|d| &scene.meshes[ids.iter().position(|&i| i == d.mesh).unwrap()]).collect();
+    let meshes: Vec<&zeroscene_core::geom::mesh::Mesh> = draws.iter().map(|d| &scene.meshes[ids.iter().position(|&i| i == d.mesh).unwrap()]).collect();
 
     let (w, h) = (160u32, 120u32);
     let view = ViewCamera { clip_from_world: scene.camera.clip_from_world(w as f32 / h as f32), position_in_world: eye };

@@ -59,10 +59,10 @@ fn test_scene_lands_where_the_camera_says() {
 fn bad_inputs_are_errors_not_panics() {
     let gpu = pollster::block_on(GpuContext::new_headless()).expect("a wgpu adapter");
     let mut renderer = Renderer::new(&gpu.device, &gpu.queue, OFFSCREEN_FORMAT);
-    let mut mesh = zeroscene_core::mesh::Mesh::cuboid(Vec3::ONE);
+    let mut mesh = zeroscene_core::geom::mesh::Mesh::cuboid(Vec3::ONE);
     mesh.indices.push(9999);
     assert!(renderer.upload_mesh(&mesh).is_err());
-    assert!(renderer.upload_mesh(&zeroscene_core::mesh::Mesh::default()).is_err());
+    assert!(renderer.upload_mesh(&zeroscene_core::geom::mesh::Mesh::default()).is_err());
     let target = OffscreenTarget::new(&gpu.device, 8, 8).expect("target");
     let scene = TestScene::builtin();
     let draw = MeshDraw { mesh: zeroscene_gpu::MeshId(5), world_from_object: vec![glam::Mat4::IDENTITY] };

@@ -12,7 +12,7 @@
 //! texture file is an error (the resolver says why), not a silently untextured mesh.
 
 use super::{decode_image, fan, resolve_relative, srgb_u8_to_linear, AssetGeometry, FormatError, PointSet, Resolver};
-use crate::mesh::{Mesh, PbrMaterial};
+use crate::geom::mesh::{Mesh, PbrMaterial};
 use glam::{Vec2, Vec3};
 use std::collections::HashMap;
 

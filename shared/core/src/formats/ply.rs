@@ -7,7 +7,7 @@
 //! property is parsed and skipped. A file without faces is a point set.
 
 use super::{fan, AssetGeometry, FormatError, PointSet};
-use crate::mesh::Mesh;
+use crate::geom::mesh::Mesh;
 use glam::{Vec2, Vec3};
 
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -2,8 +2,8 @@
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::PathBuf;
-use zeroscene_core::image2d::{GrayF32Image, Mask};
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::image2d::{GrayF32Image, Mask};
+use zeroscene_core::geom::mesh::Rgba8Image;
 
 /// `$ZEROSCENE_EVAL_DATA`, else `<workspace root>/../shared/eval-data`.
 pub fn eval_data() -> PathBuf {
@@ -40,13 +40,13 @@ pub fn label_mask(w: u32, h: u32, labels: &[u8], pred: impl Fn(u8) -> bool) -> M
 }
 
 /// The YCB-Video frame's intrinsics (from 000001-gt.json).
-pub fn ycbv_camera() -> zeroscene_core::camera::PinholeCamera {
+pub fn ycbv_camera() -> zeroscene_core::geom::camera::PinholeCamera {
     let path = eval_data().join("ycbv/000001-gt.json");
     let text = std::fs::read_to_string(&path).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let k = &v["camera"]["K"];
     let f = |r: usize, c: usize| k[r][c].as_f64().unwrap() as f32;
-    zeroscene_core::camera::PinholeCamera::new(f(0, 0), f(1, 1), f(0, 2), f(1, 2), 640, 480)
+    zeroscene_core::geom::camera::PinholeCamera::new(f(0, 0), f(1, 1), f(0, 2), f(1, 2), 640, 480)
 }
 
 pub fn ycbv_meters_per_unit() -> f32 {

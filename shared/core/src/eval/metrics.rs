@@ -1,7 +1,7 @@
 //! Geometry and pose metrics (DESIGN.md §5; paper Sec. 4 "Quantitative comparison").
 //!
 //! - Chamfer distance: [`chamfer_distance`] is the sum of the two mean nearest-neighbour terms
-//!   (see [`crate::chamfer`]); pass [`DistanceKind::Plain`] for metres, `Squared` for m^2. The
+//!   (see [`crate::geom::chamfer`]); pass [`DistanceKind::Plain`] for metres, `Squared` for m^2. The
 //!   evaluation CLI reports the plain (metres) version and says so.
 //! - F-score at a threshold tau: precision = fraction of predicted points within tau of the
 //!   reference set, recall = fraction of reference points within tau of the prediction,
@@ -12,10 +12,10 @@
 //!   points by index. Centroid error: distance between the posed model centroids. Scale error:
 //!   `|S_pred / S_gt - 1|`. Rotation error: geodesic angle in degrees.
 
-use crate::chamfer::{chamfer_3d, DistanceKind};
-use crate::nn::{KdTree3, NnError};
-use crate::pointcloud::centroid;
-use crate::pose::{rotation_error_deg, Similarity};
+use crate::geom::chamfer::{chamfer_3d, DistanceKind};
+use crate::geom::nn::{KdTree3, NnError};
+use crate::geom::pointcloud::centroid;
+use crate::geom::pose::{rotation_error_deg, Similarity};
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
@@ -111,13 +111,13 @@ pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
     use glam::{Mat3, Quat};
     let mut out = vec![Quat::IDENTITY];
     let Some(c) = centroid(points) else { return out };
-    let Some(cov) = crate::pointcloud::covariance(points) else { return out };
+    let Some(cov) = crate::geom::pointcloud::covariance(points) else { return out };
     let m = [
         [f64::from(cov.x_axis.x), f64::from(cov.y_axis.x), f64::from(cov.z_axis.x)],
         [f64::from(cov.x_axis.y), f64::from(cov.y_axis.y), f64::from(cov.z_axis.y)],
         [f64::from(cov.x_axis.z), f64::from(cov.y_axis.z), f64::from(cov.z_axis.z)],
     ];
-    let (_, axes) = crate::planes::symmetric_eigen3(m);
+    let (_, axes) = crate::scene::planes::symmetric_eigen3(m);
     let centred: Vec<Vec3> = points.iter().map(|&p| p - c).collect();
     let Ok(tree) = KdTree3::new(&centred) else { return out };
     let mean_gap = |q: Quat| -> f32 {
@@ -147,7 +147,7 @@ pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
     let consider = |q: Quat, out: &mut Vec<Quat>| {
         let q0 = q;
         let q = refine(q);
-        if mean_gap(q) <= tolerance && crate::pose::rotation_error_deg(q, q0) < 10.0 && !out.iter().any(|o| crate::pose::rotation_error_deg(*o, q) < 5.0) {
+        if mean_gap(q) <= tolerance && crate::geom::pose::rotation_error_deg(q, q0) < 10.0 && !out.iter().any(|o| crate::geom::pose::rotation_error_deg(*o, q) < 5.0) {
             out.push(q);
         }
     };
@@ -159,7 +159,7 @@ pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
         let turn = |deg: f32| Quat::from_axis_angle(a, deg.to_radians());
         let revolution = [45.0f32, 135.0].iter().all(|&d| {
             let q = refine(turn(d));
-            mean_gap(q) <= tolerance && crate::pose::rotation_error_deg(q, turn(d)) < 10.0
+            mean_gap(q) <= tolerance && crate::geom::pose::rotation_error_deg(q, turn(d)) < 10.0
         });
         let angles: Vec<f32> = if revolution { (1..12).map(|k| 30.0 * k as f32).collect() } else { vec![180.0, 120.0, 240.0, 90.0, 270.0] };
         for deg in angles {
@@ -270,7 +270,7 @@ pub struct ObjectInstanceScore {
 pub const SPLIT_MIN_COVER: f32 = 0.1;
 
 /// Scores `predicted` instance masks against `truth` (see [`InstanceScores`]).
-pub fn instance_scores(predicted: &[(u32, &crate::image2d::Mask)], truth: &[(u32, &crate::image2d::Mask)], min_visible_px: usize, recall_iou: f32) -> InstanceScores {
+pub fn instance_scores(predicted: &[(u32, &crate::geom::image2d::Mask)], truth: &[(u32, &crate::geom::image2d::Mask)], min_visible_px: usize, recall_iou: f32) -> InstanceScores {
     let mut objects = Vec::new();
     let areas: Vec<usize> = predicted.iter().map(|(_, m)| m.area()).collect();
     let mut covers_of: Vec<usize> = vec![0; predicted.len()];
@@ -318,8 +318,8 @@ mod tests {
 
     #[test]
     fn a_box_has_its_half_turns_as_symmetries_and_an_l_shape_none() {
-        use crate::mesh::Mesh;
-        let cuboid = crate::sampling::sample_surface(&Mesh::cuboid(Vec3::new(0.05, 0.03, 0.02)), 3000, 1).unwrap().points;
+        use crate::geom::mesh::Mesh;
+        let cuboid = crate::geom::sampling::sample_surface(&Mesh::cuboid(Vec3::new(0.05, 0.03, 0.02)), 3000, 1).unwrap().points;
         let d = diameter(&cuboid);
         let sym = symmetry_rotations(&cuboid, 0.02 * d);
         assert_eq!(sym.len(), 4, "identity and three half turns");
@@ -333,7 +333,7 @@ mod tests {
         l.normals.extend(b.normals.iter().copied());
         l.uvs.extend(b.uvs.iter().copied());
         l.indices.extend(b.indices.iter().map(|&i| i + base));
-        let pts = crate::sampling::sample_surface(&l, 3000, 1).unwrap().points;
+        let pts = crate::geom::sampling::sample_surface(&l, 3000, 1).unwrap().points;
         assert_eq!(symmetry_rotations(&pts, 0.02 * diameter(&pts)).len(), 1, "only the identity");
     }
     use super::*;
@@ -341,7 +341,7 @@ mod tests {
 
     #[test]
     fn perfect_pose_has_zero_errors() {
-        let pts = crate::mesh::Mesh::cuboid(Vec3::new(0.1, 0.2, 0.05)).positions;
+        let pts = crate::geom::mesh::Mesh::cuboid(Vec3::new(0.1, 0.2, 0.05)).positions;
         let gt = Similarity::new(Quat::from_rotation_y(0.3), Vec3::new(0.0, 0.1, 1.0), 1.0);
         let m = pose_metrics(&pts, &gt, &gt, 0.01).unwrap();
         assert!(m.add_s < 1e-6 && m.add < 1e-6 && m.centroid_error < 1e-6 && m.scale_error < 1e-6);
@@ -350,7 +350,7 @@ mod tests {
 
     #[test]
     fn translation_offset_is_measured() {
-        let pts = crate::mesh::Mesh::cuboid(Vec3::new(0.1, 0.2, 0.05)).positions;
+        let pts = crate::geom::mesh::Mesh::cuboid(Vec3::new(0.1, 0.2, 0.05)).positions;
         let gt = Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.0, 1.0), 1.0);
         let pred = Similarity::new(Quat::IDENTITY, Vec3::new(0.01, 0.0, 1.0), 1.1);
         let m = pose_metrics(&pts, &pred, &gt, 0.005).unwrap();
@@ -363,7 +363,7 @@ mod tests {
 
     #[test]
     fn instance_scores_find_recall_splits_and_merges() {
-        use crate::image2d::Mask;
+        use crate::geom::image2d::Mask;
         let rect = |x0: u32, x1: u32| {
             let mut m = Mask::new(100, 10);
             for y in 0..10 {

@@ -29,7 +29,7 @@
 //!   Restarts run in parallel on a rayon pool under the `parallel` feature.
 //! - **Distances.** Squared Euclidean distances inside both Chamfer means
 //!   ([`DistanceKind::Squared`], PyTorch3D's convention), each direction averaged and the two
-//!   summed (see [`crate::chamfer`]).
+//!   summed (see [`crate::geom::chamfer`]).
 //! - **2D units.** Projected points are in NDC-like units: `(u - W/2) / (min(W, H)/2)` for pixel
 //!   `u` (same for `v`), so the shorter image side spans [-1, 1] (PyTorch3D's NDC scaling)
 //!   ([`Units2d`]). The 2D term starts at iteration 1,200 of each epoch.
@@ -37,7 +37,7 @@
 //!   at most 4,096 target points (seeded random subset), [`LayoutConfig::model_points`] and
 //!   [`LayoutConfig::target_points`].
 //! - **Outlier filter.** The target cloud is filtered when it is made (mask erosion, robust depth
-//!   band, statistical outlier removal: [`crate::depth::BackprojectConfig`]).
+//!   band, statistical outlier removal: [`crate::geom::depth::BackprojectConfig`]).
 //! - **Nearest neighbours.** Exact. All indices over fixed sets are built once: the target in
 //!   the camera frame (queried with the posed model points), the model in the object frame
 //!   (queried with the target points mapped by the inverse similarity; a similarity keeps
@@ -84,14 +84,14 @@
 //! When enabled, a phase (3D-only, then 3D+2D) ends once the loss has not improved by a relative
 //! `min_relative_improvement` for `patience` iterations.
 
-use crate::camera::{PinholeCamera, MIN_DEPTH_M};
-use crate::chamfer::{ChamferTerms, DistanceKind};
-use crate::depth::DepthImage;
-use crate::mesh::bounds_of;
-use crate::nn::{ExactIndex, ExactIndex2, ExactIndex3, KdTree2, KdTree3, Neighbour, NnError, MAX_BATCH};
-use crate::pointcloud::{centroid, covariance, estimate_normals, median_spacing, PointSet, PointSetError};
-use crate::pose::Similarity;
-use crate::sampling::subsample;
+use crate::geom::camera::{PinholeCamera, MIN_DEPTH_M};
+use crate::geom::chamfer::{ChamferTerms, DistanceKind};
+use crate::geom::depth::DepthImage;
+use crate::geom::mesh::bounds_of;
+use crate::geom::nn::{ExactIndex, ExactIndex2, ExactIndex3, KdTree2, KdTree3, Neighbour, NnError, MAX_BATCH};
+use crate::geom::pointcloud::{centroid, covariance, estimate_normals, median_spacing, PointSet, PointSetError};
+use crate::geom::pose::Similarity;
+use crate::geom::sampling::subsample;
 use glam::{Mat3, Quat, Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -174,7 +174,7 @@ pub enum NnSearch {
     /// iteration's neighbours (default; ~4x faster on the paper schedule, see BENCHMARKS.md).
     #[default]
     Batched,
-    /// kiddo's k-d tree ([`crate::nn::KdTree3`]), one query at a time: the reference.
+    /// kiddo's k-d tree ([`crate::geom::nn::KdTree3`]), one query at a time: the reference.
     Kiddo,
 }
 
@@ -1527,7 +1527,7 @@ fn refine_candidates(
 ///
 /// ```
 /// use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem};
-/// use zeroscene_core::{camera::PinholeCamera, mesh::Mesh, pose::Similarity, sampling::sample_surface};
+/// use zeroscene_core::{geom::camera::PinholeCamera, geom::mesh::Mesh, geom::pose::Similarity, geom::sampling::sample_surface};
 /// use glam::{Quat, Vec3};
 /// let cam = PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480);
 /// let model = sample_surface(&Mesh::cuboid(Vec3::new(0.1, 0.05, 0.03)), 256, 1).unwrap();
@@ -1632,7 +1632,7 @@ mod tests {
         let mut min_angle = f32::INFINITY;
         for i in 0..q.len() {
             for j in i + 1..q.len() {
-                min_angle = min_angle.min(crate::pose::rotation_error_deg(q[i], q[j]));
+                min_angle = min_angle.min(crate::geom::pose::rotation_error_deg(q[i], q[j]));
             }
         }
         assert!(min_angle > 30.0, "min pairwise angle {min_angle}");

@@ -14,17 +14,17 @@
 //! - **label boundary noise**: each label pixel next to another label flips to that label with
 //!   probability `label_flip_p` (segmentation masks are not pixel-exact).
 //!
-//! Models come as meshes (rasterised exactly, [`crate::raster`]) or as surface points (splatted
+//! Models come as meshes (rasterised exactly, [`crate::geom::raster`]) or as surface points (splatted
 //! as camera-facing discs of radius `splat_radius_factor` x the distance to the point's 4th
 //! nearest neighbour, so their silhouettes are a fraction of a point spacing too large). Objects
 //! are placed on a disc of the table close enough that some occlude others.
 
-use crate::camera::PinholeCamera;
-use crate::depth::{DepthImage, LabelImage};
-use crate::mesh::{bounds_of, Mesh};
-use crate::pointcloud::median_spacing;
-use crate::pose::Similarity;
-use crate::raster::{render_depth, RasterObject};
+use crate::geom::camera::PinholeCamera;
+use crate::geom::depth::{DepthImage, LabelImage};
+use crate::geom::mesh::{bounds_of, Mesh};
+use crate::geom::pointcloud::median_spacing;
+use crate::geom::pose::Similarity;
+use crate::geom::raster::{render_depth, RasterObject};
 use glam::{Mat3, Quat, Vec3};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -235,7 +235,7 @@ fn splat_points(camera: &PinholeCamera, points: &[Vec3], pose: &Similarity, radi
     // Per-point radius: the distance to the 4th nearest neighbour (point models are not sampled
     // uniformly; a global spacing leaves holes where they are sparse).
     let fallback = median_spacing(points).unwrap_or(0.0);
-    let tree = crate::nn::KdTree3::new(points).ok();
+    let tree = crate::geom::nn::KdTree3::new(points).ok();
     let (w, h) = (i64::from(camera.width), i64::from(camera.height));
     for &p in points {
         let local = tree.as_ref().and_then(|t| t.nearest_k(p, 5).last().map(|n| n.distance_sq.sqrt())).unwrap_or(fallback);
@@ -320,7 +320,7 @@ fn degrade(depth: &mut DepthImage, labels: &mut LabelImage, camera: &PinholeCame
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sampling::sample_surface;
+    use crate::geom::sampling::sample_surface;
 
     #[test]
     fn exact_frame_back_projects_onto_the_models() {

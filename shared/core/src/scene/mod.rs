@@ -1,8 +1,17 @@
-//! The scene document: every asset with its pose, in the input camera's frame.
+//! The scene document: every asset with its pose, in the input camera's frame (this file), and
+//! the stages that build it from a photo (paper Sec. 3.1-3.2), one child module each.
 
-use crate::camera::PinholeCamera;
-use crate::mesh::Mesh;
-use crate::pose::Similarity;
+pub mod backdrop;
+pub mod depth_prior;
+pub mod edit;
+pub mod inpaint;
+pub mod instances;
+pub mod planes;
+pub mod relief;
+
+use crate::geom::camera::PinholeCamera;
+use crate::geom::mesh::Mesh;
+use crate::geom::pose::Similarity;
 use serde::{Deserialize, Serialize};
 
 /// Foreground object or background plane.

@@ -3,8 +3,8 @@
 //! Randomness comes from a ChaCha8 generator seeded by the caller, so results are reproducible
 //! and no OS entropy is needed (wasm32).
 
-use crate::mesh::{triangle_area, Mesh};
-use crate::pointcloud::PointSet;
+use crate::geom::mesh::{triangle_area, Mesh};
+use crate::geom::pointcloud::PointSet;
 use glam::Vec3;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -15,7 +15,7 @@ pub enum SamplingError {
     #[error("mesh has no triangle of positive area")]
     ZeroArea,
     #[error("invalid mesh: {0}")]
-    Mesh(#[from] crate::mesh::MeshError),
+    Mesh(#[from] crate::geom::mesh::MeshError),
 }
 
 /// A uniform float in [0, 1) from 24 random bits.
@@ -62,7 +62,7 @@ pub fn sample_surface(mesh: &Mesh, count: usize, seed: u64) -> Result<PointSet, 
 /// vertices kept too); `None` when no triangle faces it. No occlusion test: for a closed mesh this
 /// is the side a depth map can see, the model that matches a depth target of its visible
 /// surface (a relief mesh's front, built from that very depth).
-pub fn camera_facing_part(mesh: &Mesh, camera_from_object: &crate::pose::Similarity) -> Option<Mesh> {
+pub fn camera_facing_part(mesh: &Mesh, camera_from_object: &crate::geom::pose::Similarity) -> Option<Mesh> {
     let posed: Vec<Vec3> = mesh.positions.iter().map(|&p| camera_from_object.transform_point(p)).collect();
     let mut indices = Vec::new();
     for t in mesh.indices.chunks_exact(3) {
@@ -78,7 +78,7 @@ pub fn camera_facing_part(mesh: &Mesh, camera_from_object: &crate::pose::Similar
 /// the instance that the photo shows); all of them when fewer than `min_kept` would remain.
 /// With [`camera_facing_part`], the model of a depth target that sees only the visible surface:
 /// parts hidden by other objects (an amodal mesh's completed region) have no target points.
-pub fn points_seen_in_mask(points: &[Vec3], camera: &crate::camera::PinholeCamera, mask: &crate::image2d::Mask, min_kept: usize) -> Vec<Vec3> {
+pub fn points_seen_in_mask(points: &[Vec3], camera: &crate::geom::camera::PinholeCamera, mask: &crate::geom::image2d::Mask, min_kept: usize) -> Vec<Vec3> {
     let kept: Vec<Vec3> = points
         .iter()
         .copied()
@@ -89,8 +89,8 @@ pub fn points_seen_in_mask(points: &[Vec3], camera: &crate::camera::PinholeCamer
 
 /// A mask of the pixels that `points` (camera frame) project to, grown by `grow_px`: the
 /// visible region of an instance given its depth points.
-pub fn projected_mask(points: &[Vec3], camera: &crate::camera::PinholeCamera, grow_px: u32) -> crate::image2d::Mask {
-    let mut m = crate::image2d::Mask::new(camera.width, camera.height);
+pub fn projected_mask(points: &[Vec3], camera: &crate::geom::camera::PinholeCamera, grow_px: u32) -> crate::geom::image2d::Mask {
+    let mut m = crate::geom::image2d::Mask::new(camera.width, camera.height);
     for &p in points {
         if let Some(px) = camera.project(p) {
             let (x, y) = (px.x.round() as i64, px.y.round() as i64);

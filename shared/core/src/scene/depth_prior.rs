@@ -20,9 +20,9 @@
 //!
 //! The depth is metric only up to the assumed camera height: scaling the height scales the scene.
 
-use crate::camera::PinholeCamera;
-use crate::image2d::{GrayF32Image, Mask};
-use crate::planes::Plane;
+use crate::geom::camera::PinholeCamera;
+use crate::geom::image2d::{GrayF32Image, Mask};
+use crate::scene::planes::Plane;
 use glam::{Vec2, Vec3};
 
 /// Diagonal of a 36 x 24 mm full frame (mm): the reference of 35 mm-equivalent focal lengths

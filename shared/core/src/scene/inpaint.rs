@@ -15,8 +15,8 @@
 //! (a lazy max-heap). A 640x480 image with a 10% hole takes about a second in release mode on
 //! one core (see `shared/core/tests/stages_inpaint.rs`).
 
-use crate::image2d::{check_same_size, ImageError, Mask};
-use crate::mesh::Rgba8Image;
+use crate::geom::image2d::{check_same_size, ImageError, Mask};
+use crate::geom::mesh::Rgba8Image;
 use std::collections::BinaryHeap;
 
 /// Errors of inpainting.

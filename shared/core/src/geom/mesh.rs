@@ -227,7 +227,7 @@ impl Mesh {
     }
 
     /// Applies a similarity to positions and normals.
-    pub fn transformed(&self, t: &crate::pose::Similarity) -> Mesh {
+    pub fn transformed(&self, t: &crate::geom::pose::Similarity) -> Mesh {
         let mut out = self.clone();
         for p in &mut out.positions {
             *p = t.transform_point(*p);

@@ -18,8 +18,8 @@
 //! 4. Vertices on chart borders are duplicated (one copy per chart).
 //!
 //! ```
-//! use zeroscene_core::mesh::Mesh;
-//! use zeroscene_core::uv_atlas::{unwrap_uvs, UvAtlasConfig};
+//! use zeroscene_core::geom::mesh::Mesh;
+//! use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
 //! let mut mesh = Mesh::uv_sphere(1.0, 16, 8);
 //! mesh.uvs.clear();
 //! let atlas = unwrap_uvs(&mesh, &UvAtlasConfig::default()).unwrap();
@@ -29,7 +29,7 @@
 
 use std::collections::HashMap;
 
-use crate::mesh::{Mesh, MeshError};
+use crate::geom::mesh::{Mesh, MeshError};
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -125,7 +125,7 @@ struct Chart {
 }
 
 fn weld(positions: &[Vec3]) -> Vec<u32> {
-    let (lo, hi) = crate::mesh::bounds_of(positions).unwrap_or((Vec3::ZERO, Vec3::ONE));
+    let (lo, hi) = crate::geom::mesh::bounds_of(positions).unwrap_or((Vec3::ZERO, Vec3::ONE));
     let eps = ((hi - lo).max_element() * 1e-6).max(1e-12);
     let mut map: HashMap<(i64, i64, i64), u32> = HashMap::new();
     positions

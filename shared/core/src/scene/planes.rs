@@ -16,10 +16,10 @@
 //! Conventions: a plane is `n . p + d = 0` with `|n| = 1`, oriented towards the camera (the
 //! camera centre, the origin, is on the positive side, so `d > 0` is the camera's distance).
 
-use crate::camera::PinholeCamera;
-use crate::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use crate::geom::camera::PinholeCamera;
+use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
 use crate::layout::{optimize_layout, LayoutConfig, LayoutProblem, RotationInit, ScaleInit, TranslationInit};
-use crate::pose::Similarity;
+use crate::geom::pose::Similarity;
 use crate::scene::{Asset, AssetKind};
 use glam::{DVec3, Quat, Vec2, Vec3};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
@@ -584,7 +584,7 @@ fn plane_mesh(plane: &Plane, projected: &[Vec3], camera: &PinholeCamera, texture
                 let cell = cell_m.max(ext.max_element() / max_cells.max(1) as f32).max(1e-6);
                 let gw = ((ext.x / cell).floor() as usize + 1).max(1);
                 let gh = ((ext.y / cell).floor() as usize + 1).max(1);
-                let mut occ = crate::image2d::Mask::new(gw as u32, gh as u32);
+                let mut occ = crate::geom::image2d::Mask::new(gw as u32, gh as u32);
                 for p in &uv {
                     let i = (((p.x - lo.x) / cell) as usize).min(gw - 1);
                     let j = (((p.y - lo.y) / cell) as usize).min(gh - 1);
@@ -810,7 +810,7 @@ pub fn place_background_planes(
 /// same problems in one batch and applies its results with [`apply_plane_placement`].
 #[derive(Debug, Clone)]
 pub struct PlanePlacementProblem {
-    pub model: crate::pointcloud::PointSet,
+    pub model: crate::geom::pointcloud::PointSet,
     pub target: Vec<Vec3>,
 }
 
@@ -837,9 +837,9 @@ pub fn plane_placement_problem(plane: &BackgroundPlane, k: usize, scene_points: 
     if target.len() < 3 {
         return Err(PlanesError::TooFewPoints { needed: 3, got: target.len() });
     }
-    let model = crate::sampling::sample_surface(&plane.mesh, config.model_points, config.seed.wrapping_add(k as u64)).map_err(|e| PlanesError::Layout(e.to_string()))?;
+    let model = crate::geom::sampling::sample_surface(&plane.mesh, config.model_points, config.seed.wrapping_add(k as u64)).map_err(|e| PlanesError::Layout(e.to_string()))?;
     // The model frame is the mesh's, which is the camera frame after the current pose.
-    let model = crate::pointcloud::PointSet::new(model.points.iter().map(|&p| plane.camera_from_object.transform_point(p)).collect());
+    let model = crate::geom::pointcloud::PointSet::new(model.points.iter().map(|&p| plane.camera_from_object.transform_point(p)).collect());
     Ok(PlanePlacementProblem { model, target })
 }
 

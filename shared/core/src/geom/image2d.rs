@@ -1,8 +1,8 @@
 //! Small owned 2D rasters used by the photo -> scene stages: a float image (depth, saliency),
 //! a binary mask, pixel boxes, and the morphology / connected-component helpers on them.
 //!
-//! Row-major, top row first, like [`crate::mesh::Rgba8Image`]. Pixel `(x, y)` is column `x`,
-//! row `y`; its centre is at integer coordinates (OpenCV convention, see [`crate::camera`]).
+//! Row-major, top row first, like [`crate::geom::mesh::Rgba8Image`]. Pixel `(x, y)` is column `x`,
+//! row `y`; its centre is at integer coordinates (OpenCV convention, see [`crate::geom::camera`]).
 
 use serde::{Deserialize, Serialize};
 

@@ -14,7 +14,7 @@
 //! the paper (325) and [`ViewSetConfig::symmetric`] gives 315. Both are configuration.
 //!
 //! ```
-//! use zeroscene_core::views::{default_views, ViewSetConfig};
+//! use zeroscene_core::texturing::views::{default_views, ViewSetConfig};
 //! use glam::Vec3;
 //! let views = default_views(&ViewSetConfig::default(), Vec3::splat(-1.0), Vec3::splat(1.0)).unwrap();
 //! assert_eq!(views.len(), 10);
@@ -25,7 +25,7 @@
 //! }
 //! ```
 
-use crate::camera::PinholeCamera;
+use crate::geom::camera::PinholeCamera;
 use glam::{Mat3, Mat4, Vec3};
 use serde::{Deserialize, Serialize};
 

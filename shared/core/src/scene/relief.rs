@@ -28,10 +28,10 @@
 //! the mask take the nearest object colour, so no background reaches the mesh. Depth farther
 //! than [`ReliefConfig::outlier_band`] mask widths from the object's median is dropped first.
 
-use crate::camera::PinholeCamera;
-use crate::image2d::{check_same_size, fill_invalid_depth_within, GrayF32Image, ImageError, Mask, PixelBox};
-use crate::mesh::{Mesh, PbrMaterial, Rgba8Image};
-use crate::pose::Similarity;
+use crate::geom::camera::PinholeCamera;
+use crate::geom::image2d::{check_same_size, fill_invalid_depth_within, GrayF32Image, ImageError, Mask, PixelBox};
+use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use crate::geom::pose::Similarity;
 use glam::{Quat, Vec2, Vec3};
 use std::collections::HashSet;
 
@@ -159,7 +159,7 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
         if cells_mask.data[k] && cell_depth[k] <= 0.0 {
             let (ci, cj) = ((k as i64) % gw, (k as i64) / gw);
             let (mut s, mut c) = (0.0, 0);
-            for (dx, dy) in crate::image2d::NEIGHBOURS_8 {
+            for (dx, dy) in crate::geom::image2d::NEIGHBOURS_8 {
                 let (x, y) = (ci + dx, cj + dy);
                 if x >= 0 && y >= 0 && x < gw && y < gh && cell_depth[(y * gw + x) as usize] > 0.0 {
                     s += cell_depth[(y * gw + x) as usize];
@@ -332,7 +332,7 @@ pub fn crop_object_colours(photo: &Rgba8Image, mask: &Mask, b: PixelBox) -> Rgba
     }
     while let Some((x, y)) = queue.pop_front() {
         let c = out.get(x as u32, y as u32);
-        for (dx, dy) in crate::image2d::NEIGHBOURS_8 {
+        for (dx, dy) in crate::geom::image2d::NEIGHBOURS_8 {
             let (nx, ny) = (x as i64 + dx, y as i64 + dy);
             if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
                 continue;

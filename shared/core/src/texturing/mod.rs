@@ -25,13 +25,18 @@
 //!
 //! The generator sees the views in the order of the view set (principal views first).
 
-use crate::backproject::{
+pub mod backproject;
+pub mod materials;
+pub mod uv_atlas;
+pub mod views;
+
+use crate::texturing::backproject::{
     backproject, fill_unseen_push_pull, BackprojectResult, rasterize_uv_atlas, render_conditions, BackprojectError, ConditionConfig, ConditionMaps, TexelAtlas,
     TextureBackprojectConfig, ViewImage,
 };
-use crate::materials::ProceduralMaterial;
-use crate::mesh::{Mesh, Rgba8Image};
-use crate::views::{default_views, View, ViewError, ViewSetConfig};
+use crate::texturing::materials::ProceduralMaterial;
+use crate::geom::mesh::{Mesh, Rgba8Image};
+use crate::texturing::views::{default_views, View, ViewError, ViewSetConfig};
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -151,7 +156,7 @@ pub fn resize_bilinear(image: &Rgba8Image, width: u32, height: u32) -> Rgba8Imag
 }
 
 /// The embedded generator: a procedural solid material evaluated at the condition's position
-/// channels (view-consistent by construction, see [`crate::materials`]).
+/// channels (view-consistent by construction, see [`crate::texturing::materials`]).
 #[derive(Debug, Clone, Copy)]
 pub struct ProceduralGenerator {
     pub material: ProceduralMaterial,
@@ -373,7 +378,7 @@ pub fn project_known(maps: &ConditionMaps, texture: &[[f32; 4]], confidence: &[f
     (known, mask)
 }
 
-/// Runs the pipeline on `mesh` (which must have UVs; see [`crate::uv_atlas::unwrap_uvs`]).
+/// Runs the pipeline on `mesh` (which must have UVs; see [`crate::texturing::uv_atlas::unwrap_uvs`]).
 ///
 /// # Errors
 /// [`TexturingError`] when the mesh, the configuration or a stage fails.
@@ -445,7 +450,7 @@ pub fn texture_mesh_given(
     if mesh.uvs.len() != mesh.positions.len() {
         return Err(BackprojectError::NoUvs.into());
     }
-    if config.texture_size == 0 || config.texture_size > crate::backproject::MAX_SIDE {
+    if config.texture_size == 0 || config.texture_size > crate::texturing::backproject::MAX_SIDE {
         return Err(TexturingError::BadConfig("texture_size must be in 1..=16384"));
     }
     if config.views.directions.is_empty() {
@@ -582,7 +587,7 @@ pub const GUTTER_TEXELS: u32 = 8;
 /// Grows the seen region by `iterations` rings: an unseen texel with seen 8-neighbours takes
 /// their mean colour (and a tiny confidence, so push-pull keeps it).
 #[allow(clippy::needless_range_loop)] // RGBA channels
-pub fn dilate_seen(result: &mut crate::backproject::BackprojectResult, iterations: u32) {
+pub fn dilate_seen(result: &mut crate::texturing::backproject::BackprojectResult, iterations: u32) {
     let (w, h) = (result.width as i64, result.height as i64);
     for _ in 0..iterations {
         let mut updates = Vec::new();

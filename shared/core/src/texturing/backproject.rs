@@ -25,9 +25,9 @@
 //! its own barycentric rasteriser with the same pixel convention.)
 //!
 //! ```
-//! use zeroscene_core::backproject::*;
-//! use zeroscene_core::mesh::{Mesh, Rgba8Image};
-//! use zeroscene_core::views::{default_views, ViewSetConfig};
+//! use zeroscene_core::texturing::backproject::*;
+//! use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+//! use zeroscene_core::texturing::views::{default_views, ViewSetConfig};
 //! use glam::Vec3;
 //! let mesh = Mesh::cuboid(Vec3::splat(0.5));
 //! let config = ViewSetConfig { resolution: 64, ..ViewSetConfig::default() };
@@ -45,9 +45,9 @@
 //! }
 //! ```
 
-use crate::camera::PinholeCamera;
-use crate::mesh::{Mesh, MeshError, Rgba8Image};
-use crate::views::View;
+use crate::geom::camera::PinholeCamera;
+use crate::geom::mesh::{Mesh, MeshError, Rgba8Image};
+use crate::texturing::views::View;
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -553,7 +553,7 @@ pub fn masked_psnr_rgb(a: &Rgba8Image, b: &Rgba8Image, mask: &[bool]) -> Option<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::views::{default_views, ViewSetConfig};
+    use crate::texturing::views::{default_views, ViewSetConfig};
 
     fn cube_views(res: u32) -> Vec<View> {
         default_views(&ViewSetConfig { resolution: res, ..ViewSetConfig::default() }, Vec3::splat(-0.5), Vec3::splat(0.5)).unwrap()

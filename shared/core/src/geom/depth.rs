@@ -3,8 +3,8 @@
 //! split by the instance masks; the paper says outliers are filtered but not how, so the filter
 //! is [`BackprojectConfig`]).
 
-use crate::camera::PinholeCamera;
-use crate::pointcloud::statistical_outlier_filter;
+use crate::geom::camera::PinholeCamera;
+use crate::geom::pointcloud::statistical_outlier_filter;
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 

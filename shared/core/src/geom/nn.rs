@@ -540,7 +540,7 @@ mod tests {
     /// Point sets like the layout's: surface samples of a box (whole faces share a coordinate,
     /// hard for split-plane trees) and random clouds, with queries near and far.
     fn cases() -> Vec<(Vec<Vec3>, Vec<Vec3>)> {
-        let boxy = crate::sampling::sample_surface(&crate::mesh::Mesh::cuboid(Vec3::new(0.08, 0.05, 0.03)), 2048, 3).unwrap().points;
+        let boxy = crate::geom::sampling::sample_surface(&crate::geom::mesh::Mesh::cuboid(Vec3::new(0.08, 0.05, 0.03)), 2048, 3).unwrap().points;
         let partial: Vec<Vec3> = boxy.iter().copied().filter(|p| p.z > 0.0 || p.x > 0.07).collect();
         let queries_near: Vec<Vec3> = boxy.iter().zip(random_points(boxy.len(), 9)).map(|(&p, r)| p + 0.004 * r).collect();
         let queries_far: Vec<Vec3> = random_points(2000, 10).into_iter().map(|r| 0.2 * r).collect();

@@ -17,8 +17,8 @@
 //! on the box crop), [`split_instance`] (seeded minimax region growing from clicks, i.e. a
 //! watershed on the same edge weights) and [`merge_instances`].
 
-use crate::image2d::{check_same_size, GrayF32Image, ImageError, Mask, PixelBox};
-use crate::mesh::Rgba8Image;
+use crate::geom::image2d::{check_same_size, GrayF32Image, ImageError, Mask, PixelBox};
+use crate::geom::mesh::Rgba8Image;
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
 use std::cmp::Reverse;
@@ -124,7 +124,7 @@ impl Instance {
     /// outside the mask made transparent (alpha 0), as image-to-3D services expect.
     pub fn crop(&self, photo: &Rgba8Image, margin_px: u32) -> Rgba8Image {
         let b = self.bbox.padded(margin_px, photo.width, photo.height);
-        let mut out = crate::relief::crop(photo, b);
+        let mut out = crate::scene::relief::crop(photo, b);
         if self.mask.size() == (photo.width, photo.height) {
             for y in 0..out.height {
                 for x in 0..out.width {
@@ -570,7 +570,7 @@ pub fn split_instance(instances: &mut Vec<Instance>, id: u32, clicks: &[Vec2], p
             continue;
         }
         let (x, y) = ((i % w) as i64, (i / w) as i64);
-        for (dx, dy) in crate::image2d::NEIGHBOURS_8 {
+        for (dx, dy) in crate::geom::image2d::NEIGHBOURS_8 {
             let (xx, yy) = (x + dx, y + dy);
             if !mask.get_or_false(xx, yy) {
                 continue;

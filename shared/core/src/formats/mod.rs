@@ -11,7 +11,7 @@
 //! lines of numbers), not trusted from the file name; the name only names the asset and breaks
 //! no ties.
 //!
-//! Output conventions (those of [`crate::mesh::Mesh`]): counter-clockwise triangles, UVs with v down
+//! Output conventions (those of [`crate::geom::mesh::Mesh`]): counter-clockwise triangles, UVs with v down
 //! (glTF; OBJ/PLY `v` is flipped on import), vertex colours in linear RGB 0..1 (8-bit PLY/OBJ colours
 //! are taken as sRGB and linearised, glTF `COLOR_0` is already linear). Positions keep the file's
 //! units (LM-O PLY models are in millimetres): scaling is the caller's decision.
@@ -29,12 +29,13 @@
 //! assert_eq!(meshes[0].triangle_count(), 2);
 //! ```
 
+pub mod gltf;
 pub mod obj;
 pub mod ply;
 pub mod xyz;
 
-use crate::gltf_io::GltfError;
-use crate::mesh::{Mesh, Rgba8Image};
+use crate::formats::gltf::GltfError;
+use crate::geom::mesh::{Mesh, Rgba8Image};
 use glam::{Vec2, Vec3};
 
 /// Returns the bytes of a URI relative to the file being loaded, or a message saying why not.
@@ -135,7 +136,7 @@ pub enum FormatError {
     #[error("image {name:?}: {message}")]
     Image { name: String, message: String },
     #[error("mesh is invalid: {0}")]
-    Mesh(#[from] crate::mesh::MeshError),
+    Mesh(#[from] crate::geom::mesh::MeshError),
 }
 
 /// Sniffs the format from the content. The file name is used only in the error message.
@@ -195,7 +196,7 @@ pub fn load_asset(bytes: &[u8], file_name: &str, resolver: &Resolver<'_>) -> Res
     let stem = file_stem(file_name);
     let (name, geometry) = match format {
         FormatKind::Glb | FormatKind::Gltf => {
-            let imported = crate::gltf_io::import_gltf(bytes, resolver)?;
+            let imported = crate::formats::gltf::import_gltf(bytes, resolver)?;
             (stem, imported.geometry)
         }
         FormatKind::Obj => (stem, obj::parse_obj(bytes, resolver)?),

@@ -27,10 +27,10 @@
 //! about the camera, or the Sec. 3.2 placement by the layout loss) changes its 3D geometry but
 //! not the input view: callers mesh with the final planes.
 
-use crate::camera::PinholeCamera;
-use crate::image2d::{fill_invalid_depth, GrayF32Image, Mask, PixelBox};
-use crate::mesh::{Mesh, PbrMaterial, Rgba8Image};
-use crate::planes::Plane;
+use crate::geom::camera::PinholeCamera;
+use crate::geom::image2d::{fill_invalid_depth, GrayF32Image, Mask, PixelBox};
+use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use crate::scene::planes::Plane;
 use glam::{Vec2, Vec3};
 use std::collections::VecDeque;
 
@@ -300,7 +300,7 @@ pub fn cover_background(
             y1 = y1.max(((cj + 1) * cell).min(h));
         }
         let tex_box = PixelBox { x0, y0, x1, y1 };
-        let tex = crate::relief::crop(texture, tex_box);
+        let tex = crate::scene::relief::crop(texture, tex_box);
         let uv_of = |px: Vec2| Vec2::new(((px.x + 0.5 - x0 as f32) / tex_box.width() as f32).clamp(0.0, 1.0), ((px.y + 0.5 - y0 as f32) / tex_box.height() as f32).clamp(0.0, 1.0));
         let lw = gw + 1;
         let mut corner = vec![u32::MAX; lw * (gh + 1)];
@@ -357,8 +357,8 @@ pub fn cover_background(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::fidelity::{render_unlit, DrawItem, EMPTY_COLOR};
-    use crate::pose::Similarity;
+    use crate::eval::fidelity::{render_unlit, DrawItem, EMPTY_COLOR};
+    use crate::geom::pose::Similarity;
 
     #[test]
     fn a_floor_and_a_wall_cover_the_image_and_continue_behind_an_object() {

@@ -1,7 +1,7 @@
 //! Point sets (positions with optional unit normals) and their basic statistics.
 
-use crate::nn::{KdTree3, NnError};
-use crate::pose::Similarity;
+use crate::geom::nn::{KdTree3, NnError};
+use crate::geom::pose::Similarity;
 use glam::{Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -99,10 +99,10 @@ pub fn covariance(points: &[Vec3]) -> Option<Mat3> {
 }
 
 /// Eigen-decomposition of a symmetric 3x3 matrix, eigenvalues descending, eigenvectors as the
-/// matching columns (f32 front of the one Jacobi solver, [`crate::planes::symmetric_eigen3`]).
+/// matching columns (f32 front of the one Jacobi solver, [`crate::scene::planes::symmetric_eigen3`]).
 pub fn symmetric_eigen(m: Mat3) -> (Vec3, Mat3) {
     let a = m.to_cols_array_2d().map(|c| c.map(f64::from));
-    let (vals, vecs) = crate::planes::symmetric_eigen3(a);
+    let (vals, vecs) = crate::scene::planes::symmetric_eigen3(a);
     let vals = Vec3::new(vals[2] as f32, vals[1] as f32, vals[0] as f32);
     (vals, Mat3::from_cols(vecs[2].as_vec3(), vecs[1].as_vec3(), vecs[0].as_vec3()))
 }
@@ -191,8 +191,8 @@ mod tests {
 
     #[test]
     fn normals_of_a_sphere_point_outwards() {
-        let mesh = crate::mesh::Mesh::uv_sphere(1.0, 32, 16);
-        let pts = crate::sampling::sample_surface(&mesh, 2000, 5).unwrap().points;
+        let mesh = crate::geom::mesh::Mesh::uv_sphere(1.0, 32, 16);
+        let pts = crate::geom::sampling::sample_surface(&mesh, 2000, 5).unwrap().points;
         let normals = estimate_normals(&pts, 10).unwrap();
         for (p, n) in pts.iter().zip(&normals) {
             assert!(n.dot(p.normalize()) > 0.9);

@@ -24,10 +24,10 @@
 //! photo's content reaches there. Empty pixels inside it are holes the user sees: missing backs,
 //! missing background behind objects.
 
-use crate::camera::PinholeCamera;
-use crate::image2d::Mask;
-use crate::mesh::{Mesh, Rgba8Image};
-use crate::pose::Similarity;
+use crate::geom::camera::PinholeCamera;
+use crate::geom::image2d::Mask;
+use crate::geom::mesh::{Mesh, Rgba8Image};
+use crate::geom::pose::Similarity;
 use crate::scene::{AssetKind, Scene};
 use glam::{Quat, Vec2, Vec3, Vec4};
 use serde::{Deserialize, Serialize};
@@ -670,7 +670,7 @@ pub fn silhouette_iou(mesh: &Mesh, camera_from_object: Similarity, camera: &Pinh
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::PbrMaterial;
+    use crate::geom::mesh::PbrMaterial;
     use crate::scene::Asset;
 
     /// A camera-facing textured quad covering the whole image at depth `z`.

@@ -6,10 +6,10 @@
 //! interpolated perspective-correctly (1/z linear in screen space). Triangles are two-sided.
 //! Triangles with a vertex closer than `near_m` are skipped (no near-plane clipping).
 
-use crate::camera::PinholeCamera;
-use crate::depth::{DepthImage, LabelImage};
-use crate::mesh::Mesh;
-use crate::pose::Similarity;
+use crate::geom::camera::PinholeCamera;
+use crate::geom::depth::{DepthImage, LabelImage};
+use crate::geom::mesh::Mesh;
+use crate::geom::pose::Similarity;
 use glam::{Vec2, Vec3};
 
 /// One mesh to render, its pose and the label written where it is visible.

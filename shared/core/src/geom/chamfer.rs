@@ -9,7 +9,7 @@
 //! nearest-neighbour assignment is treated as constant (it is piecewise constant almost
 //! everywhere, as in autograd implementations).
 
-use crate::nn::{KdTree2, KdTree3, NnError};
+use crate::geom::nn::{KdTree2, KdTree3, NnError};
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 

@@ -15,7 +15,7 @@
 //! name = asset name; `extras.zeroscene` = `{id, kind, label, camera_from_object}`), one PBR
 //! metallic-roughness material per asset with embedded PNG textures (base colour sRGB,
 //! metallic-roughness and normal linear), f32 `POSITION` (with min/max) / `NORMAL` /
-//! `TEXCOORD_0` / `COLOR_0` / `TANGENT` (computed by [`crate::mesh::compute_tangents`] when there is a normal
+//! `TEXCOORD_0` / `COLOR_0` / `TANGENT` (computed by [`crate::geom::mesh::compute_tangents`] when there is a normal
 //! map, so that viewers do not generate their own and agree with the viewport; `TANGENT` is
 //! not read back: the viewport computes the same tangents), u32 indices; a mesh without UVs is written without textures, one 4-byte-aligned bufferView per accessor with its
 //! target. Scene frame: the assets' nodes sit under one root node `ZeroScene` that rotates the
@@ -28,10 +28,10 @@
 //! (column-major OpenGL, see [`opengl_projection`]), which a viewer sets to match exactly.
 //! [`import_scene_glb`] reads such a file back into a [`Scene`].
 
-use crate::camera::PinholeCamera;
+use crate::geom::camera::PinholeCamera;
 use crate::formats::{append_mesh, decode_image, resolve_relative, AssetGeometry, FormatError, PointSet, Resolver};
-use crate::mesh::{Mesh, PbrMaterial, Rgba8Image};
-use crate::pose::Similarity;
+use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use crate::geom::pose::Similarity;
 use crate::scene::{Asset, AssetKind, Scene};
 use base64::Engine as _;
 use glam::{Mat3, Mat4, Quat, Vec2, Vec3};
@@ -417,7 +417,7 @@ impl Builder {
     fn push_vec3(&mut self, data: &[Vec3], min_max: bool) -> usize {
         let i = self.push_accessor(bytemuck::cast_slice(data), data.len(), "VEC3", FLOAT, ARRAY_BUFFER, Some(12));
         if min_max {
-            let (lo, hi) = crate::mesh::bounds_of(data).unwrap_or((Vec3::ZERO, Vec3::ZERO));
+            let (lo, hi) = crate::geom::mesh::bounds_of(data).unwrap_or((Vec3::ZERO, Vec3::ZERO));
             self.accessors[i]["min"] = json!([lo.x, lo.y, lo.z]);
             self.accessors[i]["max"] = json!([hi.x, hi.y, hi.z]);
         }
@@ -615,9 +615,9 @@ impl Builder {
     }
 }
 
-/// Per-vertex glTF `TANGENT`s; see [`crate::mesh::compute_tangents`] (which holds the
+/// Per-vertex glTF `TANGENT`s; see [`crate::geom::mesh::compute_tangents`] (which holds the
 /// handedness convention).
-pub use crate::mesh::compute_tangents;
+pub use crate::geom::mesh::compute_tangents;
 
 fn encode_png(image: &Rgba8Image, keep_alpha: bool) -> Result<Vec<u8>, String> {
     use image::ImageEncoder as _;
@@ -875,7 +875,7 @@ mod tests {
         // OpenGL's pixel centres are at half-integer window coordinates.
         let p_cv = Vec3::new(0.2, -0.1, 2.0);
         let px = cam.project(p_cv).unwrap();
-        let clip = m * crate::camera::gltf_from_opencv(p_cv).extend(1.0);
+        let clip = m * crate::geom::camera::gltf_from_opencv(p_cv).extend(1.0);
         let ndc = clip.truncate() / clip.w;
         assert!((ndc.x - (2.0 * (px.x + 0.5) / 640.0 - 1.0)).abs() < 1e-5 && (ndc.y - (1.0 - 2.0 * (px.y + 0.5) / 480.0)).abs() < 1e-5, "{ndc}");
         assert!(ndc.z > -1.0 && ndc.z < 1.0);

@@ -21,7 +21,7 @@
 //! 0.85, brick 0 / 0.9, leather 0 / 0.6, ceramic 0 / 0.2, rubber 0 / 0.9.
 //!
 //! ```
-//! use zeroscene_core::materials::{ProceduralMaterial, MaterialKind};
+//! use zeroscene_core::texturing::materials::{ProceduralMaterial, MaterialKind};
 //! use glam::Vec3;
 //! let m = ProceduralMaterial::from_prompt("a dark red wooden chair", 1.0);
 //! assert_eq!(m.kind, MaterialKind::Wood);

@@ -8,9 +8,9 @@
 
 use glam::{Mat4, Quat, Vec2, Vec3};
 
-use crate::camera::gltf_from_opencv_matrix;
-use crate::mesh::Mesh;
-use crate::pose::Similarity;
+use crate::geom::camera::gltf_from_opencv_matrix;
+use crate::geom::mesh::Mesh;
+use crate::geom::pose::Similarity;
 use crate::scene::{Asset, Scene};
 
 /// Radians of rotation per pixel of drag in rotate mode.
@@ -313,7 +313,7 @@ pub fn pick<'a>(targets: impl IntoIterator<Item = (Mat4, &'a Mesh)>, origin: Vec
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::PbrMaterial;
+    use crate::geom::mesh::PbrMaterial;
     use crate::scene::AssetKind;
 
     fn quad_mesh() -> Mesh {
