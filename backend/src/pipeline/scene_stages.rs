@@ -438,10 +438,10 @@ pub const FIDELITY_IOU_SLACK: f32 = 0.002;
 pub const MIN_INPUT_VIEW_IOU: f32 = 0.9;
 
 /// `plane` moved by `pose` (a similarity of the camera frame).
-pub fn posed_plane(plane: &zeroscene_core::scene::planes::Plane, pose: &Similarity) -> zeroscene_core::scene::planes::Plane {
+pub fn posed_plane(plane: &zeroscene_core::geom::plane::Plane, pose: &Similarity) -> zeroscene_core::geom::plane::Plane {
     let n = (pose.rotation * plane.normal).normalize_or(plane.normal);
     let q = pose.transform_point(-plane.offset * plane.normal);
-    zeroscene_core::scene::planes::Plane { normal: n, offset: -n.dot(q) }
+    zeroscene_core::geom::plane::Plane { normal: n, offset: -n.dot(q) }
 }
 
 /// Background result: assets plus what the document reports.
@@ -497,7 +497,7 @@ pub fn background(
         }
     }
     let mut result = fit_background_planes(&points, None, camera, Some(&object_free), config).map_err(|e| StageError::Background(e.to_string()))?;
-    let fitted: Vec<zeroscene_core::scene::planes::Plane> = result.planes.iter().map(|p| p.plane).collect();
+    let fitted: Vec<zeroscene_core::geom::plane::Plane> = result.planes.iter().map(|p| p.plane).collect();
     let contacts: Vec<ContactObservation> = instances
         .iter()
         .filter_map(|inst| {
@@ -527,7 +527,7 @@ pub fn background(
     // Every pixel gets a background surface: the planes where they are (and continued behind and
     // under the objects), a backdrop at the scene's depth elsewhere, all cut along the input
     // camera's rays so the input view shows the object-free photo ([`cover_background`]).
-    let placed: Vec<zeroscene_core::scene::planes::Plane> = result.planes.iter().map(|p| posed_plane(&p.plane, &p.camera_from_object)).collect();
+    let placed: Vec<zeroscene_core::geom::plane::Plane> = result.planes.iter().map(|p| posed_plane(&p.plane, &p.camera_from_object)).collect();
     let names: Vec<&str> = result.planes.iter().map(|p| p.label.name()).collect();
     // Where the objects finally stand, seen from the input camera: the surfaces continued behind
     // them stay behind that.

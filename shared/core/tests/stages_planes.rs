@@ -9,7 +9,8 @@ mod stages_common;
 use glam::{Vec2, Vec3};
 use stages_common::*;
 use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::scene::planes::{apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, Plane, PlaneFitConfig, PlaneLabel};
+use zeroscene_core::scene::planes::{apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig, PlaneLabel};
+use zeroscene_core::geom::plane::Plane;
 
 /// Deterministic uniform / normal samples.
 struct Lcg(u64);

@@ -117,7 +117,7 @@ pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
         [f64::from(cov.x_axis.y), f64::from(cov.y_axis.y), f64::from(cov.z_axis.y)],
         [f64::from(cov.x_axis.z), f64::from(cov.y_axis.z), f64::from(cov.z_axis.z)],
     ];
-    let (_, axes) = crate::scene::planes::symmetric_eigen3(m);
+    let (_, axes) = crate::geom::linalg::symmetric_eigen3(m);
     let centred: Vec<Vec3> = points.iter().map(|&p| p - c).collect();
     let Ok(tree) = KdTree3::new(&centred) else { return out };
     let mean_gap = |q: Quat| -> f32 {

@@ -4,6 +4,7 @@
 //! Row-major, top row first, like [`crate::geom::mesh::Rgba8Image`]. Pixel `(x, y)` is column `x`,
 //! row `y`; its centre is at integer coordinates (OpenCV convention, see [`crate::geom::camera`]).
 
+use crate::geom::mesh::Rgba8Image;
 use serde::{Deserialize, Serialize};
 
 /// Errors of raster construction.
@@ -448,6 +449,18 @@ pub fn fill_invalid_depth_within(depth: &GrayF32Image, mask: &Mask) -> GrayF32Im
         }
     }
     fill_invalid_depth(&own, Some(mask))
+}
+
+/// Copies a box of an image.
+pub fn crop(image: &Rgba8Image, b: PixelBox) -> Rgba8Image {
+    let b = b.clamped(image.width, image.height);
+    let mut out = Rgba8Image::new(b.width().max(1), b.height().max(1), [0, 0, 0, 255]);
+    for y in 0..b.height() {
+        for x in 0..b.width() {
+            out.set(x, y, image.get(b.x0 + x, b.y0 + y));
+        }
+    }
+    out
 }
 
 #[cfg(test)]

@@ -99,10 +99,10 @@ pub fn covariance(points: &[Vec3]) -> Option<Mat3> {
 }
 
 /// Eigen-decomposition of a symmetric 3x3 matrix, eigenvalues descending, eigenvectors as the
-/// matching columns (f32 front of the one Jacobi solver, [`crate::scene::planes::symmetric_eigen3`]).
+/// matching columns (f32 front of the one Jacobi solver, [`crate::geom::linalg::symmetric_eigen3`]).
 pub fn symmetric_eigen(m: Mat3) -> (Vec3, Mat3) {
     let a = m.to_cols_array_2d().map(|c| c.map(f64::from));
-    let (vals, vecs) = crate::scene::planes::symmetric_eigen3(a);
+    let (vals, vecs) = crate::geom::linalg::symmetric_eigen3(a);
     let vals = Vec3::new(vals[2] as f32, vals[1] as f32, vals[0] as f32);
     (vals, Mat3::from_cols(vecs[2].as_vec3(), vecs[1].as_vec3(), vecs[0].as_vec3()))
 }

@@ -30,7 +30,7 @@
 use crate::geom::camera::PinholeCamera;
 use crate::geom::image2d::{fill_invalid_depth, GrayF32Image, Mask, PixelBox};
 use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
-use crate::scene::planes::Plane;
+use crate::geom::plane::Plane;
 use glam::{Vec2, Vec3};
 use std::collections::VecDeque;
 
@@ -300,7 +300,7 @@ pub fn cover_background(
             y1 = y1.max(((cj + 1) * cell).min(h));
         }
         let tex_box = PixelBox { x0, y0, x1, y1 };
-        let tex = crate::scene::relief::crop(texture, tex_box);
+        let tex = crate::geom::image2d::crop(texture, tex_box);
         let uv_of = |px: Vec2| Vec2::new(((px.x + 0.5 - x0 as f32) / tex_box.width() as f32).clamp(0.0, 1.0), ((px.y + 0.5 - y0 as f32) / tex_box.height() as f32).clamp(0.0, 1.0));
         let lw = gw + 1;
         let mut corner = vec![u32::MAX; lw * (gh + 1)];

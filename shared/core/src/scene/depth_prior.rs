@@ -22,7 +22,7 @@
 
 use crate::geom::camera::PinholeCamera;
 use crate::geom::image2d::{GrayF32Image, Mask};
-use crate::scene::planes::Plane;
+use crate::geom::plane::Plane;
 use glam::{Vec2, Vec3};
 
 /// Diagonal of a 36 x 24 mm full frame (mm): the reference of 35 mm-equivalent focal lengths

@@ -124,7 +124,7 @@ impl Instance {
     /// outside the mask made transparent (alpha 0), as image-to-3D services expect.
     pub fn crop(&self, photo: &Rgba8Image, margin_px: u32) -> Rgba8Image {
         let b = self.bbox.padded(margin_px, photo.width, photo.height);
-        let mut out = crate::scene::relief::crop(photo, b);
+        let mut out = crate::geom::image2d::crop(photo, b);
         if self.mask.size() == (photo.width, photo.height) {
             for y in 0..out.height {
                 for x in 0..out.width {

@@ -29,7 +29,7 @@
 //! than [`ReliefConfig::outlier_band`] mask widths from the object's median is dropped first.
 
 use crate::geom::camera::PinholeCamera;
-use crate::geom::image2d::{check_same_size, fill_invalid_depth_within, GrayF32Image, ImageError, Mask, PixelBox};
+use crate::geom::image2d::{check_same_size, crop, fill_invalid_depth_within, GrayF32Image, ImageError, Mask, PixelBox};
 use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
 use crate::geom::pose::Similarity;
 use glam::{Quat, Vec2, Vec3};
@@ -377,18 +377,6 @@ fn make_vertex_manifold(cells: &mut Mask) {
 fn median(v: &mut [f32]) -> f32 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
-}
-
-/// Copies a box of an image.
-pub fn crop(image: &Rgba8Image, b: PixelBox) -> Rgba8Image {
-    let b = b.clamped(image.width, image.height);
-    let mut out = Rgba8Image::new(b.width().max(1), b.height().max(1), [0, 0, 0, 255]);
-    for y in 0..b.height() {
-        for x in 0..b.width() {
-            out.set(x, y, image.get(b.x0 + x, b.y0 + y));
-        }
-    }
-    out
 }
 
 /// Topology report of a triangle mesh (used by tests and by callers that accept user meshes).
