@@ -11,7 +11,7 @@
 //! metallic), else roughness from the Phong exponent `Ns` as `sqrt(2 / (Ns + 2))`. A missing MTL or
 //! texture file is an error (the resolver says why), not a silently untextured mesh.
 
-use super::{decode_image, fan, resolve_relative, srgb_u8_to_linear, AssetGeometry, FormatError, PointSet, Resolver};
+use super::asset::{decode_image, fan, resolve_relative, srgb_u8_to_linear, AssetGeometry, FormatError, PointAsset, Resolver};
 use crate::geom::mesh::{Mesh, PbrMaterial};
 use glam::{Vec2, Vec3};
 use std::collections::HashMap;
@@ -132,7 +132,7 @@ pub fn parse_obj(bytes: &[u8], resolver: &Resolver<'_>) -> Result<AssetGeometry,
         } else {
             Vec::new()
         };
-        return Ok(AssetGeometry::Points(PointSet { positions, normals: Vec::new(), colors }));
+        return Ok(AssetGeometry::Points(PointAsset { positions, normals: Vec::new(), colors }));
     }
 
     let all_colored = !vertex_colors.is_empty() && vertex_colors.iter().all(Option::is_some);
@@ -289,7 +289,7 @@ fn parse_mtl(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
-    use super::super::no_external_files;
+    use crate::formats::asset::no_external_files;
     use super::*;
 
     fn meshes(g: AssetGeometry) -> Vec<Mesh> {

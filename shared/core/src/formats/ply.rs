@@ -6,7 +6,7 @@
 //! the list property `vertex_indices` or `vertex_index`, fan-triangulated. Every other element and
 //! property is parsed and skipped. A file without faces is a point set.
 
-use super::{fan, AssetGeometry, FormatError, PointSet};
+use super::asset::{fan, AssetGeometry, FormatError, PointAsset};
 use crate::geom::mesh::Mesh;
 use glam::{Vec2, Vec3};
 
@@ -322,7 +322,7 @@ pub fn parse_ply(bytes: &[u8]) -> Result<AssetGeometry, FormatError> {
         return Err(FormatError::NoGeometry("PLY"));
     }
     if indices.is_empty() {
-        return Ok(AssetGeometry::Points(PointSet { positions, normals, colors }));
+        return Ok(AssetGeometry::Points(PointAsset { positions, normals, colors }));
     }
     Ok(AssetGeometry::Meshes(vec![Mesh { positions, normals, uvs, colors, indices, ..Default::default() }]))
 }

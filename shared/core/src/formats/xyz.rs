@@ -1,7 +1,7 @@
 //! `.xyz` text point sets: one point per line, `x y z` separated by spaces, tabs, commas or
 //! semicolons; further columns are ignored; empty lines and `#` / `//` comments are skipped.
 
-use super::{FormatError, PointSet};
+use super::asset::{FormatError, PointAsset};
 use glam::Vec3;
 
 /// Parses an `.xyz` point set.
@@ -9,7 +9,7 @@ use glam::Vec3;
 /// # Errors
 /// [`FormatError::Xyz`] with the line number for a line with fewer than 3 numbers;
 /// [`FormatError::NoGeometry`] for a file without points.
-pub fn parse_xyz(bytes: &[u8]) -> Result<PointSet, FormatError> {
+pub fn parse_xyz(bytes: &[u8]) -> Result<PointAsset, FormatError> {
     let text = String::from_utf8_lossy(bytes);
     let mut positions = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -31,7 +31,7 @@ pub fn parse_xyz(bytes: &[u8]) -> Result<PointSet, FormatError> {
     if positions.is_empty() {
         return Err(FormatError::NoGeometry("XYZ"));
     }
-    Ok(PointSet { positions, ..Default::default() })
+    Ok(PointAsset { positions, ..Default::default() })
 }
 
 #[cfg(test)]
