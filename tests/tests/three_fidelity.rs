@@ -2,7 +2,7 @@
 //! node's extras, principal point off centre), shows what the project's own render shows: the
 //! YCB-Video frame's scene from `zeroscene generate`, rendered unlit by
 //! `tests/js/three_render.mjs` in headless Chromium (WebGL on SwiftShader) and by core's
-//! `fidelity::render_unlit`, must agree: both cover the image, and the colours match at 30 dB
+//! `geom::unlit::render_unlit`, must agree: both cover the image, and the colours match at 30 dB
 //! PSNR or more (both sample textures bilinearly; the photo's sensor noise makes any half-pixel
 //! disagreement cost many dB, so this also checks the pixel-centre convention).
 //!
@@ -14,7 +14,8 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use zeroscene_core::eval::fidelity::{psnr, render_unlit, scene_items, EMPTY_COLOR};
+use zeroscene_core::eval::fidelity::{psnr, scene_items};
+use zeroscene_core::geom::unlit::{render_unlit, EMPTY_COLOR};
 use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_tests::{eval_data_dir, node_script, workspace_root, TempDir};

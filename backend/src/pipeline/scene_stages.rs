@@ -531,8 +531,8 @@ pub fn background(
     let names: Vec<&str> = result.planes.iter().map(|p| p.label.name()).collect();
     // Where the objects finally stand, seen from the input camera: the surfaces continued behind
     // them stay behind that.
-    let items: Vec<zeroscene_core::eval::fidelity::DrawItem<'_>> = foreground.iter().enumerate().map(|(i, a)| zeroscene_core::eval::fidelity::DrawItem { mesh: &a.mesh, camera_from_object: a.camera_from_object, id: i as u32 + 1 }).collect();
-    let rendered = zeroscene_core::eval::fidelity::render_unlit(camera, &Similarity::default(), &items, [0; 4]);
+    let items: Vec<zeroscene_core::geom::unlit::DrawItem<'_>> = foreground.iter().enumerate().map(|(i, a)| zeroscene_core::geom::unlit::DrawItem { mesh: &a.mesh, camera_from_object: a.camera_from_object, id: i as u32 + 1 }).collect();
+    let rendered = zeroscene_core::geom::unlit::render_unlit(camera, &Similarity::default(), &items, [0; 4]);
     let object_depth = GrayF32Image { width: w, height: h, data: rendered.depth };
     let cover = zeroscene_core::scene::backdrop::cover_background(&fitted, &placed, scale, depth, &objects, &object_depth, camera, &object_free, &names, &zeroscene_core::scene::backdrop::CoverConfig::default());
     let mut assets = Vec::new();

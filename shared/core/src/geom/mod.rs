@@ -14,3 +14,4 @@ pub mod pointcloud;
 pub mod pose;
 pub mod raster;
 pub mod sampling;
+pub mod unlit;

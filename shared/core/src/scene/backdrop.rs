@@ -357,7 +357,7 @@ pub fn cover_background(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::eval::fidelity::{render_unlit, DrawItem, EMPTY_COLOR};
+    use crate::geom::unlit::{render_unlit, DrawItem, EMPTY_COLOR};
     use crate::geom::pose::Similarity;
 
     #[test]
