@@ -1,0 +1,347 @@
+//! The layout configuration: every choice the paper leaves open is a field (see the module docs
+//! of [`crate::layout`]); [`LayoutConfig::paper`] and [`LayoutConfig::user`].
+
+use crate::geom::chamfer::DistanceKind;
+use serde::{Deserialize, Serialize};
+use super::problem::LayoutError;
+
+/// Adam hyper-parameters (paper Sec. 4.1: lr 0.01 for translation, rotation and scale).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AdamConfig {
+    pub lr_translation: f32,
+    pub lr_rotation: f32,
+    pub lr_scale: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        Self { lr_translation: 0.01, lr_rotation: 0.01, lr_scale: 0.01, beta1: 0.9, beta2: 0.999, eps: 1e-8 }
+    }
+}
+
+/// How each epoch's base rotation `R0` is chosen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum RotationInit {
+    /// `epochs` rotations spread over SO(3) (super-Fibonacci spiral), deterministic.
+    SuperFibonacci,
+    /// `epochs` rotations about `axis` (camera frame), evenly spaced, applied after `base`
+    /// (`[x, y, z, w]`).
+    AroundAxis { axis: [f32; 3], base: [f32; 4] },
+    /// The identity for every epoch.
+    Identity,
+    /// Explicit quaternions `[x, y, z, w]`, used cyclically.
+    Given { rotations: Vec<[f32; 4]> },
+}
+
+/// Initial scale `S0`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", content = "value")]
+pub enum ScaleInit {
+    /// Ratio of the bounding-box diagonals (target / model).
+    BoundingBoxDiagonal,
+    /// Ratio of the RMS radii about the centroids (sqrt of the covariance traces).
+    Pca,
+    /// A fixed value.
+    Fixed(f32),
+}
+
+/// Initial translation `T0`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TranslationInit {
+    /// The centroid of the target points (the paper's instances: the asset's own frame is
+    /// unrelated to the camera's).
+    #[default]
+    TargetCentroid,
+    /// The asset's points are already in the camera frame (e.g. a background plane mesh built
+    /// from the scene's own points, paper Sec. 3.2): with `RotationInit::Identity` and
+    /// `ScaleInit::Fixed(1.0)` the optimisation starts from the identity pose.
+    AssetFrame,
+}
+
+/// How the scale is parameterised for Adam.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScaleParam {
+    /// `S = S0 * exp(rho)`.
+    Log,
+    /// `S = S0 * rho`.
+    Linear,
+}
+
+/// Which exact nearest-neighbour search the optimiser uses (both give the same neighbours;
+/// only exact distance ties may resolve differently).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NnSearch {
+    /// [`ExactIndex3`] / [`ExactIndex2`]: batched leaf-box search seeded by the previous
+    /// iteration's neighbours (default; ~4x faster on the paper schedule, see BENCHMARKS.md).
+    #[default]
+    Batched,
+    /// kiddo's k-d tree ([`crate::geom::nn::KdTree3`]), one query at a time: the reference.
+    Kiddo,
+}
+
+/// Units of the projected points in the 2D Chamfer term.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Units2d {
+    /// `(u - W/2) / (min(W, H) / 2)`: the shorter side spans [-1, 1].
+    Ndc,
+    /// Pixels.
+    Pixels,
+    /// Normalised image coordinates `x / z`, `y / z`.
+    NormalizedImage,
+}
+
+/// Visibility-aware model-to-target Chamfer (see the module docs). Not in the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct VisibilityConfig {
+    pub enabled: bool,
+    /// Recompute the visible set every this many iterations.
+    pub every_n_iterations: u32,
+    /// Drop back-facing points (normal . view ray >= `-min_facing_cos`).
+    pub use_normals: bool,
+    pub min_facing_cos: f32,
+    /// Drop self-occluded points with a z-buffer over the projected points.
+    pub zbuffer: bool,
+    /// z-buffer cell size in units of the projected model point spacing.
+    pub cell_size_factor: f32,
+    /// Depth tolerance in units of the (scaled) model point spacing.
+    pub depth_tolerance_factor: f32,
+    /// With [`Occlusion`]: a point is occluded when the scene depth at its pixel (outside this
+    /// instance's mask) is closer than its depth minus this (metres).
+    pub occlusion_tolerance_m: f32,
+    /// When fewer points than this fraction are visible, all points are used.
+    pub min_visible_fraction: f32,
+}
+
+impl Default for VisibilityConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            every_n_iterations: 20,
+            use_normals: true,
+            min_facing_cos: 0.0,
+            zbuffer: true,
+            cell_size_factor: 2.0,
+            depth_tolerance_factor: 3.0,
+            occlusion_tolerance_m: 0.01,
+            min_visible_fraction: 0.05,
+        }
+    }
+}
+
+/// Optional early stopping per phase (off in the paper config).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EarlyStopping {
+    pub enabled: bool,
+    pub patience: u32,
+    pub min_relative_improvement: f32,
+}
+
+impl Default for EarlyStopping {
+    fn default() -> Self {
+        Self { enabled: false, patience: 200, min_relative_improvement: 1e-4 }
+    }
+}
+
+/// Beyond the paper (issue 19): a final refinement of the best epoch's pose that removes the
+/// paper loss's scale bias on partial views. Off in the paper config, on in
+/// [`LayoutConfig::user`].
+///
+/// From the best epoch's parameters, `iterations` more Adam steps (learning rate `lr` for every
+/// group, falling linearly to a tenth) on
+/// `lambda_3d * (CD3D_visible(M, PC)) + lambda_2d * CD2D(Proj(M), Silhouette)` where
+/// - the model-to-target 3D half counts only the model points visible under the current pose
+///   whose pixel produced a target point (the [`VisibilityConfig`] tests, with the observed
+///   pixels not dilated: model points on the rim removed by mask erosion or on depth holes have
+///   no counterpart and would pull the model inward); the target-to-model half counts all
+///   target points against all model points;
+/// - the 2D target is the instance's whole mask (`silhouette`: every mask pixel, not only those
+///   that survived erosion and depth filtering), its model-to-mask half counts every projected
+///   model point in the image that is not behind another surface (back-facing and
+///   self-occluded points too: they project inside the object's own silhouette).
+///
+/// Needs [`Occlusion`] (scene depth and mask) for the silhouette and the occlusion tests;
+/// without it the 2D target is the projected target points, as in the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RefineConfig {
+    pub enabled: bool,
+    pub iterations: usize,
+    pub lr: f32,
+    pub lambda_3d: f32,
+    pub lambda_2d: f32,
+    /// The 2D target is the instance mask's pixels (else the projected target points).
+    pub silhouette: bool,
+    /// Recompute the visible set every this many iterations.
+    pub every_n_iterations: u32,
+    /// Refine the epochs with the lowest paper loss, this many, and keep the one with the lowest
+    /// refined loss (the paper loss prefers shrunken fits, so its best epoch can be the wrong
+    /// one; the refined loss does not).
+    pub candidates: usize,
+    /// Also refine each candidate from its scale times this factor (a partly occluded
+    /// instance's target underestimates its size, and so the initial scale). Off by default.
+    pub extra_scale_start: Option<f32>,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self { enabled: false, iterations: 400, lr: 0.002, lambda_3d: 1.0, lambda_2d: 0.05, silhouette: true, every_n_iterations: 10, candidates: 5, extra_scale_start: None }
+    }
+}
+
+/// Configuration of the layout optimiser. `Default` is the paper's (Sec. 3.1, Sec. 4.1): Adam
+/// lr 0.01, l1 = 1, l2 = 0.05, 20 epochs x 2,000 iterations, 2D term from iteration 1,200, best
+/// epoch kept. The other fields are our documented choices (module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LayoutConfig {
+    pub adam: AdamConfig,
+    /// Weight of the 3D Chamfer term (paper: 1).
+    pub lambda_3d: f32,
+    /// Weight of the 2D projected Chamfer term (paper: 0.05).
+    pub lambda_2d: f32,
+    /// Independent restarts (paper: 20).
+    pub epochs: usize,
+    /// Iterations per epoch (paper: 2,000).
+    pub iterations_per_epoch: usize,
+    /// First iteration that adds the 2D term (paper: 1,200).
+    pub start_2d_iteration: usize,
+    pub distance: DistanceKind,
+    pub units_2d: Units2d,
+    pub rotation_init: RotationInit,
+    pub scale_init: ScaleInit,
+    pub scale_param: ScaleParam,
+    /// Where the initial translation `T` comes from (default: the target centroid).
+    pub translation_init: TranslationInit,
+    /// Move the initial translation back along the viewing ray by this fraction of the estimated
+    /// object radius (0 = target centroid; [`TranslationInit::TargetCentroid`] only).
+    pub init_push_back: f32,
+    /// Model points used (a seeded subset when the given set is larger).
+    pub model_points: usize,
+    /// Target points used (a seeded subset when the given set is larger).
+    pub target_points: usize,
+    pub seed: u64,
+    pub visibility: VisibilityConfig,
+    pub early_stopping: EarlyStopping,
+    /// Final refinement (beyond the paper, off in [`LayoutConfig::paper`]).
+    pub refine: RefineConfig,
+    /// Nearest-neighbour search (exact either way; not a choice of the paper).
+    pub nn_search: NnSearch,
+    /// Keep every n-th iteration's loss in the history (1 = all).
+    pub history_stride: usize,
+    /// Call the progress callback every this many iterations.
+    pub progress_every: usize,
+}
+
+impl Default for LayoutConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl LayoutConfig {
+    /// The paper's schedule (Sec. 4.1) with our documented defaults for the rest.
+    pub fn paper() -> Self {
+        Self {
+            adam: AdamConfig::default(),
+            lambda_3d: 1.0,
+            lambda_2d: 0.05,
+            epochs: 20,
+            iterations_per_epoch: 2000,
+            start_2d_iteration: 1200,
+            distance: DistanceKind::Squared,
+            units_2d: Units2d::Ndc,
+            rotation_init: RotationInit::SuperFibonacci,
+            scale_init: ScaleInit::BoundingBoxDiagonal,
+            scale_param: ScaleParam::Log,
+            translation_init: TranslationInit::TargetCentroid,
+            init_push_back: 0.0,
+            model_points: 2048,
+            target_points: 4096,
+            seed: 0,
+            visibility: VisibilityConfig::default(),
+            early_stopping: EarlyStopping::default(),
+            refine: RefineConfig::default(),
+            nn_search: NnSearch::Batched,
+            history_stride: 1,
+            progress_every: 100,
+        }
+    }
+
+    /// The paper config with the visibility-aware model-to-target half switched on.
+    pub fn paper_visibility_aware() -> Self {
+        let mut c = Self::paper();
+        c.visibility.enabled = true;
+        c
+    }
+
+    /// The users' default (server, page, `layout` and `eval` without `--paper`): the paper's
+    /// schedule and loss, then the unbiased refinement of [`RefineConfig`] (issue 19). The paper
+    /// configuration is [`LayoutConfig::paper`].
+    pub fn user() -> Self {
+        let mut c = Self::paper();
+        c.refine.enabled = true;
+        c
+    }
+
+    /// A shortened schedule with the same proportions (2D term from 60 % of each epoch; the
+    /// refinement, when on, a fifth of an epoch's iterations for at most a quarter of the epochs,
+    /// as 400 for 5 of the paper's 20 x 2,000).
+    pub fn with_schedule(mut self, epochs: usize, iterations_per_epoch: usize) -> Self {
+        self.epochs = epochs;
+        self.iterations_per_epoch = iterations_per_epoch;
+        self.start_2d_iteration = iterations_per_epoch * 3 / 5;
+        self.refine.iterations = (iterations_per_epoch / 5).max(1);
+        self.refine.candidates = epochs.div_ceil(4).max(1);
+        self
+    }
+
+    pub(super) fn validate(&self) -> Result<(), LayoutError> {
+        let bad = |m: &str| Err(LayoutError::InvalidConfig(m.to_owned()));
+        if self.epochs == 0 || self.iterations_per_epoch == 0 {
+            return bad("epochs and iterations_per_epoch must be positive");
+        }
+        let a = &self.adam;
+        if !(a.lr_translation >= 0.0 && a.lr_rotation >= 0.0 && a.lr_scale >= 0.0 && a.eps > 0.0) {
+            return bad("learning rates must be >= 0 and eps > 0");
+        }
+        if !(0.0..1.0).contains(&a.beta1) || !(0.0..1.0).contains(&a.beta2) {
+            return bad("Adam betas must be in [0, 1)");
+        }
+        if !(self.lambda_3d >= 0.0 && self.lambda_2d >= 0.0) {
+            return bad("loss weights must be >= 0");
+        }
+        if self.model_points == 0 || self.target_points == 0 {
+            return bad("point counts must be positive");
+        }
+        if let ScaleInit::Fixed(s) = self.scale_init {
+            if !(s.is_finite() && s > 0.0) {
+                return bad("a fixed initial scale must be positive");
+            }
+        }
+        if let RotationInit::Given { rotations } = &self.rotation_init {
+            if rotations.is_empty() {
+                return bad("rotation_init.given needs at least one rotation");
+            }
+        }
+        if self.visibility.every_n_iterations == 0 {
+            return bad("visibility.every_n_iterations must be positive");
+        }
+        let r = &self.refine;
+        let non_negative = |v: f32| v >= 0.0;
+        if r.enabled && (r.every_n_iterations == 0 || r.candidates == 0 || ![r.lr, r.lambda_3d, r.lambda_2d].into_iter().all(non_negative)) {
+            return bad("refine: every_n_iterations and candidates must be positive, lr and weights >= 0");
+        }
+        Ok(())
+    }
+}
