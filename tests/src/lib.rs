@@ -1,6 +1,9 @@
 //! Helpers shared by the integration tests: locating eval data, starting the server ([`AppServer`]) and
 //! reading from it ([`http_get`]), running node scripts.
 
+
+pub mod module_graph;
+
 use std::ffi::{OsStr, OsString};
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};

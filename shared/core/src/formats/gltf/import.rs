@@ -272,7 +272,7 @@ pub fn import_gltf(bytes: &[u8], resolver: &Resolver<'_>) -> Result<ImportedGltf
 /// As [`import_gltf`]; [`GltfError::Invalid`] when a ZeroScene node is malformed.
 pub fn import_scene_glb(bytes: &[u8]) -> Result<Scene, FormatError> {
     let gltf = gltf::Gltf::from_slice(bytes).map_err(|e| FormatError::Gltf(GltfError::Parse(e.to_string())))?;
-    let mut ctx = Context::new(&gltf, &crate::formats::no_external_files)?;
+    let mut ctx = Context::new(&gltf, &crate::formats::asset::no_external_files)?;
     let document = &gltf.document;
     let extras_of = |raw: &gltf::json::Extras| -> Option<Value> {
         let v: Value = serde_json::from_str(raw.as_ref()?.get()).ok()?;
