@@ -29,26 +29,23 @@
 //! pass) and copies the one pixel under the cursor back; the browser reads it when the map
 //! promise resolves, native code after a device poll ([`Renderer::pick_blocking`]).
 //!
+//! Files: `types.rs` the public types, `pick.rs` GPU picking, this file the renderer itself.
+//!
 //! Invariant: the renderer knows nothing of the viewer (no DOM, no input, no app state); it
 //! is reused unchanged by the scene viewer, the native tests and the headless CLI.
 
-use glam::{Mat4, Vec3};
+use glam::Vec3;
 use wgpu::util::DeviceExt;
-use zeroscene_core::geom::mesh::{compute_tangents, Mesh, MeshError, Rgba8Image};
+use zeroscene_core::geom::mesh::{compute_tangents, Mesh, Rgba8Image};
 
 use crate::camera::OrbitCamera;
 use crate::gpu_types::{CameraUniform, InstanceRaw, LineVertex, MaterialUniform, Vertex, TANGENT_LAYOUT};
 use crate::shaders;
 
-/// The flat tangent-space normal (0, 0, 1) as a linear RGBA8 texel: bound where a material has
-/// no normal map (the shader then ignores it: 128 decodes to 0.0039, not 0).
-pub const FLAT_NORMAL_RGBA8: [u8; 4] = [128, 128, 255, 255];
+mod pick;
+mod types;
 
-/// Depth buffer format.
-pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
-
-/// Format of the GPU-picking id buffer: `0` where nothing is drawn, else instance index + 1.
-pub const PICK_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+pub use types::{FrameSettings, Lighting, MeshDraw, MeshId, PendingPick, PickHit, RenderError, ViewCamera, DEPTH_FORMAT, FLAT_NORMAL_RGBA8, PICK_FORMAT};
 
 /// One `u32` pick id per instance (vertex buffer 2 of the pick pipeline, `@location(10)`).
 const PICK_ID_LAYOUT: wgpu::VertexBufferLayout<'static> = wgpu::VertexBufferLayout {
@@ -56,118 +53,6 @@ const PICK_ID_LAYOUT: wgpu::VertexBufferLayout<'static> = wgpu::VertexBufferLayo
     step_mode: wgpu::VertexStepMode::Instance,
     attributes: &[wgpu::VertexAttribute { format: wgpu::VertexFormat::Uint32, offset: 0, shader_location: 10 }],
 };
-
-/// What GPU picking found under a pixel: the index into the `draws` slice and the instance
-/// within that draw.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PickHit {
-    pub draw: usize,
-    pub instance: usize,
-}
-
-/// A submitted pick pass whose pixel is being copied back ([`PendingPick::read`]).
-#[derive(Debug)]
-pub struct PendingPick {
-    staging: wgpu::Buffer,
-    /// `(draw, instance)` of each pick id - 1.
-    instances: Vec<(usize, usize)>,
-}
-
-impl PendingPick {
-    /// Maps the copied pixel and calls `on_done` with what it names (`None`: no mesh there).
-    /// In the browser the callback runs when the map promise resolves; natively it runs during
-    /// a later `device.poll` (see [`Renderer::pick_blocking`]).
-    pub fn read(self, on_done: impl FnOnce(Result<Option<PickHit>, RenderError>) + wgpu::WasmNotSend + 'static) {
-        let Self { staging, instances } = self;
-        let buffer = staging.clone();
-        staging.map_async(wgpu::MapMode::Read, ..4, move |mapped| {
-            let result = mapped.map_err(|e| RenderError::ReadBack(e.to_string())).and_then(|()| {
-                let id = {
-                    let view = buffer.get_mapped_range(..4).map_err(|e| RenderError::ReadBack(e.to_string()))?;
-                    u32::from_le_bytes([view[0], view[1], view[2], view[3]])
-                };
-                buffer.unmap();
-                Ok(id.checked_sub(1).and_then(|i| instances.get(i as usize)).map(|&(draw, instance)| PickHit { draw, instance }))
-            });
-            on_done(result);
-        });
-    }
-}
-/// Errors of the renderer.
-#[derive(Debug, thiserror::Error)]
-pub enum RenderError {
-    #[error("mesh is invalid: {0}")]
-    InvalidMesh(#[from] MeshError),
-    #[error("mesh has no triangles")]
-    EmptyMesh,
-    #[error("unknown mesh id {0}")]
-    UnknownMesh(usize),
-    #[error("texture {name} is {width}x{height} with {pixels} pixels")]
-    BadTexture { name: &'static str, width: u32, height: u32, pixels: usize },
-    #[error("target size {width}x{height} is not drawable")]
-    BadTargetSize { width: u32, height: u32 },
-    #[error("reading the render target back failed: {0}")]
-    ReadBack(String),
-}
-
-/// A directional light plus the environment light (all colours linear RGB): the environment is
-/// the sky colour above the horizon and the ground colour below it, times `ambient_intensity`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Lighting {
-    /// Direction from the surface towards the light, world frame (normalised on upload).
-    pub light_direction_in_world: Vec3,
-    pub light_color: Vec3,
-    pub light_intensity: f32,
-    pub ambient_sky: Vec3,
-    pub ambient_ground: Vec3,
-    pub ambient_intensity: f32,
-}
-
-impl Default for Lighting {
-    fn default() -> Self {
-        Self {
-            light_direction_in_world: Vec3::new(0.4, 0.8, 0.6),
-            light_color: Vec3::ONE,
-            light_intensity: 3.0,
-            ambient_sky: Vec3::new(0.6, 0.7, 0.9),
-            ambient_ground: Vec3::new(0.35, 0.3, 0.25),
-            ambient_intensity: 0.35,
-        }
-    }
-}
-
-/// Settings of one frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameSettings {
-    /// Clear colour as stored in the target (sRGB-encoded 0..1; targets are non-sRGB formats
-    /// and the shader encodes sRGB itself).
-    pub clear_color_srgb: [f64; 4],
-    pub lighting: Lighting,
-}
-
-impl Default for FrameSettings {
-    fn default() -> Self {
-        Self { clear_color_srgb: [0.09, 0.10, 0.13, 1.0], lighting: Lighting::default() }
-    }
-}
-
-/// An explicit camera: world-to-clip (wgpu depth 0..1) and the eye position for shading.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ViewCamera {
-    pub clip_from_world: Mat4,
-    pub position_in_world: Vec3,
-}
-
-/// Handle of an uploaded mesh.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct MeshId(pub usize);
-
-/// Instances of one mesh to draw this frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MeshDraw {
-    pub mesh: MeshId,
-    pub world_from_object: Vec<Mat4>,
-}
 
 struct GpuMesh {
     vertex_buffer: wgpu::Buffer,
@@ -758,120 +643,5 @@ impl Renderer {
             self.queue.write_buffer(&self.instance_buffer, 0, bytemuck::cast_slice(&instances));
         }
         Ok(())
-    }
-
-    /// GPU picking: draws `draws` seen through `view` into a `width` x `height` id buffer and
-    /// copies the pixel `(x, y)` (pixels of that size, origin top left) for reading with
-    /// [`PendingPick::read`]. Pixels outside the target read as "nothing".
-    ///
-    /// # Errors
-    /// As [`Renderer::render`].
-    pub fn request_pick(&mut self, width: u32, height: u32, view: &ViewCamera, draws: &[MeshDraw], x: u32, y: u32) -> Result<PendingPick, RenderError> {
-        self.prepare_frame(width, height, view, draws, &Lighting::default())?;
-        let max = self.device.limits().max_texture_dimension_2d;
-        if width > max || height > max {
-            return Err(RenderError::BadTargetSize { width, height });
-        }
-        let instances: Vec<(usize, usize)> =
-            draws.iter().enumerate().flat_map(|(d, draw)| (0..draw.world_from_object.len()).map(move |i| (d, i))).collect();
-        let ids: Vec<u32> = (1..=instances.len() as u32).collect();
-        let id_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("pick ids"),
-            contents: bytemuck::cast_slice(if ids.is_empty() { &[0u32][..] } else { &ids }),
-            usage: wgpu::BufferUsages::VERTEX,
-        });
-        let (texture, id_view, depth_view) = match &self.pick_target {
-            Some((t, v, d, w, h)) if *w == width && *h == height => (t.clone(), v.clone(), d.clone()),
-            _ => {
-                let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
-                let make = |label, format, usage| {
-                    self.device.create_texture(&wgpu::TextureDescriptor {
-                        label: Some(label),
-                        size,
-                        mip_level_count: 1,
-                        sample_count: 1,
-                        dimension: wgpu::TextureDimension::D2,
-                        format,
-                        usage,
-                        view_formats: &[],
-                    })
-                };
-                let texture = make("pick ids", PICK_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC);
-                let depth = make("pick depth", DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
-                let (v, d) = (texture.create_view(&Default::default()), depth.create_view(&Default::default()));
-                self.pick_target = Some((texture.clone(), v.clone(), d.clone(), width, height));
-                (texture, v, d)
-            }
-        };
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("pick read-back"),
-            size: u64::from(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT),
-            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-            mapped_at_creation: false,
-        });
-        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("pick") });
-        {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("pick"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &id_view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT), store: wgpu::StoreOp::Store },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &depth_view,
-                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_bind_group(0, &self.camera_bind_group, &[]);
-            pass.set_vertex_buffer(1, self.instance_buffer.slice(..));
-            pass.set_vertex_buffer(2, id_buffer.slice(..));
-            let mut first_instance = 0u32;
-            for draw in draws {
-                let count = draw.world_from_object.len() as u32;
-                let mesh = &self.meshes[draw.mesh.0];
-                if count > 0 {
-                    pass.set_pipeline(if mesh.double_sided { &self.pick_pipeline_double_sided } else { &self.pick_pipeline_culled });
-                    pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
-                    pass.set_index_buffer(mesh.index_buffer.slice(..), wgpu::IndexFormat::Uint32);
-                    pass.draw_indexed(0..mesh.index_count, 0, first_instance..first_instance + count);
-                }
-                first_instance += count;
-            }
-        }
-        if x < width && y < height {
-            encoder.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo { texture: &texture, mip_level: 0, origin: wgpu::Origin3d { x, y, z: 0 }, aspect: wgpu::TextureAspect::All },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &staging,
-                    layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT), rows_per_image: Some(1) },
-                },
-                wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
-            );
-        }
-        self.queue.submit([encoder.finish()]);
-        Ok(PendingPick { staging, instances })
-    }
-
-    /// [`Renderer::request_pick`] and waiting for the result (native only: the browser cannot
-    /// block on the GPU).
-    ///
-    /// # Errors
-    /// As [`Renderer::render`]; [`RenderError::ReadBack`] when the copy cannot be mapped.
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn pick_blocking(&mut self, width: u32, height: u32, view: &ViewCamera, draws: &[MeshDraw], x: u32, y: u32) -> Result<Option<PickHit>, RenderError> {
-        let pending = self.request_pick(width, height, view, draws, x, y)?;
-        let (sender, receiver) = std::sync::mpsc::channel();
-        pending.read(move |r| {
-            // The receiver waits below; a failed send only means it was dropped.
-            let _ = sender.send(r);
-        });
-        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| RenderError::ReadBack(e.to_string()))?;
-        receiver.recv().map_err(|e| RenderError::ReadBack(e.to_string()))?
     }
 }
