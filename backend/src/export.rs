@@ -1,5 +1,5 @@
 //! Scene GLB export: the one place the backend calls the glTF writer of `zeroscene-core`
-//! (`gltf_io::export_glb`: one node per asset, PBR materials, embedded textures).
+//! (`gltf::export_glb`: one node per asset, PBR materials, embedded textures).
 
 use zeroscene_core::scene::Scene;
 

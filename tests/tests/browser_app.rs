@@ -19,7 +19,7 @@
 //!    the Khronos validator and three.js and holds the moved pose and the new asset; undo and
 //!    redo of the move are saved too (the server's pose follows both), and deleting the added
 //!    asset removes it from the server's document.
-//! 3. A scene GLB with known assets (written here with core `gltf_io::export_glb`) is opened in
+//! 3. A scene GLB with known assets (written here with core `gltf::export_glb`) is opened in
 //!    the page; a click on a drawn pixel selects an asset (GPU-free ray picking against the
 //!    meshes), a 60 px drag in move mode along x changes only its x translation, Ctrl+Z restores
 //!    the exact pose, Ctrl+Shift+Z re-applies it, Delete + Ctrl+Z removes and restores the asset.

@@ -296,7 +296,7 @@ impl Mesh {
 /// w = +-1 is the handedness such that the bitangent `cross(normal, xyz) * w` points *up in the
 /// texture image*, i.e. towards decreasing glTF v (glTF UVs have v down). That is the +Y of a
 /// glTF normal map ("+X is right and +Y is up"), and the convention of the maps that
-/// [`crate::texturing::estimate_pbr_maps`] bakes; a plain (unmirrored) UV layout seen from the
+/// `texturing::estimate_pbr_maps` bakes; a plain (unmirrored) UV layout seen from the
 /// front gets w = +1, a mirrored one w = -1.
 ///
 /// Per-triangle tangents from the UV derivatives (Lengyel's method, the per-triangle step of
