@@ -7,6 +7,12 @@
 //! knows nothing of wgpu. It compiles for `wasm32-unknown-unknown` and native. Its CPU
 //! implementations are the reference that the GPU crate is tested against.
 //!
+//! Modules, one folder per layer (ARCHITECTURE.md has the map; no folder or file imports one
+//! that imports it back, checked by `tests/tests/module_graph.rs`): [`geom`] (cameras, poses,
+//! meshes, point clouds, nearest neighbours, Chamfer, rasterisers; depends on no other folder),
+//! [`layout`] and [`texturing`] (on `geom`), [`scene`] (the document and its stages; on `geom` and
+//! `layout`), [`formats`] and [`eval`] (on `geom` and `scene`).
+//!
 //! Frames and units: cameras follow OpenCV (x right, y down, z forward), metres. Transforms are
 //! named by their spaces: `camera_from_object * p_in_object = p_in_camera`.
 //!

@@ -12,7 +12,7 @@ pub fn no_external_files(uri: &str) -> Result<Vec<u8>, String> {
     Err(format!("no external files are available (asked for {uri:?})"))
 }
 
-/// The file formats that [`load_asset`] reads.
+/// The file formats that [`load_asset`](crate::formats::load_asset) reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FormatKind {
     /// Binary glTF 2.0.
@@ -78,7 +78,7 @@ impl LoadedAsset {
     }
 }
 
-/// Errors of [`load_asset`] and the format readers.
+/// Errors of [`load_asset`](crate::formats::load_asset) and the format readers.
 #[derive(Debug, thiserror::Error)]
 pub enum FormatError {
     #[error("{file_name:?}: not a recognised asset format (expected GLB, glTF, OBJ, PLY or XYZ)")]

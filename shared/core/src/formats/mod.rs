@@ -16,7 +16,7 @@
 //! are taken as sRGB and linearised, glTF `COLOR_0` is already linear). Positions keep the file's
 //! units (LM-O PLY models are in millimetres): scaling is the caller's decision.
 //!
-//! Meshes: primitives / groups that share a material are merged into one [`Mesh`] per material, in
+//! Meshes: primitives / groups that share a material are merged into one [`Mesh`](crate::geom::mesh::Mesh) per material, in
 //! order of first appearance; [`LoadedAsset::merged_mesh`] merges everything into one mesh when only
 //! the geometry matters.
 //!

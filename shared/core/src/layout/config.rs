@@ -79,7 +79,7 @@ pub enum ScaleParam {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NnSearch {
-    /// [`ExactIndex3`] / [`ExactIndex2`]: batched leaf-box search seeded by the previous
+    /// [`ExactIndex3`](crate::geom::nn::ExactIndex3) / [`ExactIndex2`](crate::geom::nn::ExactIndex2): batched leaf-box search seeded by the previous
     /// iteration's neighbours (default; ~4x faster on the paper schedule, see BENCHMARKS.md).
     #[default]
     Batched,
@@ -115,7 +115,7 @@ pub struct VisibilityConfig {
     pub cell_size_factor: f32,
     /// Depth tolerance in units of the (scaled) model point spacing.
     pub depth_tolerance_factor: f32,
-    /// With [`Occlusion`]: a point is occluded when the scene depth at its pixel (outside this
+    /// With [`Occlusion`](crate::layout::Occlusion): a point is occluded when the scene depth at its pixel (outside this
     /// instance's mask) is closer than its depth minus this (metres).
     pub occlusion_tolerance_m: f32,
     /// When fewer points than this fraction are visible, all points are used.
@@ -170,7 +170,7 @@ impl Default for EarlyStopping {
 ///   model point in the image that is not behind another surface (back-facing and
 ///   self-occluded points too: they project inside the object's own silhouette).
 ///
-/// Needs [`Occlusion`] (scene depth and mask) for the silhouette and the occlusion tests;
+/// Needs [`Occlusion`](crate::layout::Occlusion) (scene depth and mask) for the silhouette and the occlusion tests;
 /// without it the 2D target is the projected target points, as in the paper.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]

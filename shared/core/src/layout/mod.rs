@@ -28,7 +28,7 @@
 //!   same `T` and `S0`; the epoch whose loss at its final parameters is lowest is kept.
 //!   Restarts run in parallel on a rayon pool under the `parallel` feature.
 //! - **Distances.** Squared Euclidean distances inside both Chamfer means
-//!   ([`DistanceKind::Squared`], PyTorch3D's convention), each direction averaged and the two
+//!   ([`DistanceKind::Squared`](crate::geom::chamfer::DistanceKind::Squared), PyTorch3D's convention), each direction averaged and the two
 //!   summed (see [`crate::geom::chamfer`]).
 //! - **2D units.** Projected points are in NDC-like units: `(u - W/2) / (min(W, H)/2)` for pixel
 //!   `u` (same for `v`), so the shorter image side spans [-1, 1] (PyTorch3D's NDC scaling)
@@ -43,7 +43,7 @@
 //!   (queried with the target points mapped by the inverse similarity; a similarity keeps
 //!   nearest neighbours, distances scale by S) and the projected target; only the projected
 //!   model is re-indexed, in the 2D phase. [`NnSearch::Batched`] (default) queries
-//!   [`ExactIndex3`] / [`ExactIndex2`] in batches of 32 spatially close query points (runs of
+//!   [`ExactIndex3`](crate::geom::nn::ExactIndex3) / [`ExactIndex2`](crate::geom::nn::ExactIndex2) in batches of 32 spatially close query points (runs of
 //!   the query set's own leaf order), each seeded with its neighbour of the previous iteration;
 //!   [`NnSearch::Kiddo`] asks kiddo's k-d tree one query at a time (the reference). Both return
 //!   the same neighbours and distances; only exact f32 distance ties may resolve to different

@@ -78,7 +78,7 @@ pub struct EpochReport {
     pub visible_points: usize,
 }
 
-/// Result of [`optimize_layout`].
+/// Result of [`optimize_layout`](crate::layout::optimize_layout).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LayoutResult {
     /// The best epoch's pose: asset points (own units) to camera-frame metres.
@@ -89,7 +89,7 @@ pub struct LayoutResult {
     pub cancelled: bool,
     pub model_points_used: usize,
     pub target_points_used: usize,
-    /// With [`RefineConfig::enabled`]: the best epoch's pose before the refinement.
+    /// With [`RefineConfig::enabled`](crate::layout::RefineConfig::enabled): the best epoch's pose before the refinement.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unrefined_camera_from_object: Option<Similarity>,
 }

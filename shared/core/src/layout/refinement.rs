@@ -73,7 +73,7 @@ fn run_refinement(
 /// refinement is off.
 ///
 /// # Errors
-/// As [`optimize_layout`].
+/// As [`optimize_layout`](crate::layout::optimize_layout).
 pub fn refine_layout(problem: &LayoutProblem<'_>, config: &LayoutConfig, result: LayoutResult, cancel: Option<&AtomicBool>) -> Result<LayoutResult, LayoutError> {
     if !config.refine.enabled || result.unrefined_camera_from_object.is_some() {
         return Ok(result);

@@ -99,15 +99,15 @@ impl ConditionRenderer for CpuConditionRenderer {
 /// reference [`CpuBackprojector`], or a GPU one (`zeroscene_gpu::backproject::GpuTexturingBackprojector`).
 pub trait Backprojector {
     fn implementation(&self) -> String;
-    /// As [`backproject`]: `mesh` is the mesh `atlas` was rasterised from (a GPU implementation
+    /// As [`backproject()`]: `mesh` is the mesh `atlas` was rasterised from (a GPU implementation
     /// rasterises both itself); each view's `maps` have the view's image size.
     ///
     /// # Errors
-    /// As [`backproject`].
+    /// As [`backproject()`].
     fn backproject(&self, mesh: &Mesh, atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &TextureBackprojectConfig) -> Result<BackprojectResult, BackprojectError>;
 }
 
-/// [`backproject`], the CPU reference.
+/// [`backproject()`], the CPU reference.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CpuBackprojector;
 

@@ -264,7 +264,7 @@ pub fn import_gltf(bytes: &[u8], resolver: &Resolver<'_>) -> Result<ImportedGltf
     Err(FormatError::NoGeometry("glTF"))
 }
 
-/// Reads a GLB written by [`export_glb`] back into a [`Scene`]: every node with
+/// Reads a GLB written by [`export_glb`](super::export_glb) back into a [`Scene`]: every node with
 /// `extras.zeroscene` becomes an asset (mesh in its own frame, pose from the node's TRS), the
 /// camera comes from the scene's extras.
 ///

@@ -4,12 +4,12 @@
 //! `import.rs` the reader, `export.rs` the GLB writer; this file is their public face.
 //!
 //! **Import** ([`import_gltf`], used by [`crate::formats::load_asset`]): GLB or JSON glTF; buffers
-//! from the GLB `BIN` chunk, `data:` URIs (base64) or the caller's [`Resolver`]. Every triangle
+//! from the GLB `BIN` chunk, `data:` URIs (base64) or the caller's [`Resolver`](crate::formats::Resolver). Every triangle
 //! primitive (triangles, strips, fans) of every mesh instance in the default scene (else the first
 //! scene, else every root node) is read with its node transform baked in (normals by the inverse
 //! transpose; winding flipped under mirroring transforms): `POSITION`, `NORMAL`, `TEXCOORD_0`,
 //! `COLOR_0` (linear RGB), indices. Primitives that share a material are merged into one
-//! [`Mesh`]; materials keep base colour / metallic / roughness factors, the base colour,
+//! [`Mesh`](crate::geom::mesh::Mesh); materials keep base colour / metallic / roughness factors, the base colour,
 //! metallic-roughness and normal textures (decoded to RGBA8) and `normalTexture.scale` (the texture's `texCoord` set,
 //! samplers, `KHR_texture_transform`, occlusion and emissive maps are not kept), `doubleSided`.
 //! Point primitives become a point set when the file has no triangles; line primitives are skipped.
@@ -29,7 +29,7 @@
 //! through the input camera; glTF cannot express a principal point off the image centre, so the
 //! node's `extras.zeroscene` carries the full `intrinsics` and the `projection_matrix` they give
 //! (column-major OpenGL, see [`opengl_projection`]), which a viewer sets to match exactly.
-//! [`import_scene_glb`] reads such a file back into a [`Scene`].
+//! [`import_scene_glb`] reads such a file back into a [`Scene`](crate::scene::Scene).
 
 mod export;
 mod import;

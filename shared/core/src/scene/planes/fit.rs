@@ -141,13 +141,13 @@ pub struct BackgroundPlane {
     /// RMS distance of the inliers to the plane before denoising (metres).
     pub rms_m: f32,
     /// Pose of `mesh` in the camera frame: the identity when fitted, then what
-    /// [`place_background_planes`] found with the layout loss (paper Sec. 3.2, Eq. 1).
+    /// [`place_background_planes`](crate::scene::planes::place_background_planes) found with the layout loss (paper Sec. 3.2, Eq. 1).
     pub camera_from_object: Similarity,
 }
 
 impl BackgroundPlane {
     /// The plane as a scene asset (the mesh is in camera space; `camera_from_object` is the
-    /// identity unless [`place_background_planes`] moved it).
+    /// identity unless [`place_background_planes`](crate::scene::planes::place_background_planes) moved it).
     pub fn to_asset(&self, id: &str) -> Asset {
         Asset {
             id: id.to_owned(),
