@@ -1,7 +1,9 @@
 //! GPU picking ([`Renderer::request_pick`], [`Renderer::pick_blocking`]): the id-buffer pass and
 //! the read-back of the pixel under the cursor.
 
-use super::types::{Lighting, MeshDraw, PendingPick, PickHit, RenderError, ViewCamera, DEPTH_FORMAT, PICK_FORMAT};
+#[cfg(not(target_arch = "wasm32"))]
+use super::types::PickHit;
+use super::types::{Lighting, MeshDraw, PendingPick, RenderError, ViewCamera, DEPTH_FORMAT, PICK_FORMAT};
 use super::Renderer;
 use wgpu::util::DeviceExt;
 
