@@ -204,7 +204,7 @@ async fn send_json<B: Serialize, T: DeserializeOwned>(method: &str, path: &str, 
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::pose::Similarity) -> Result<DocumentResponse, CallError> {
+pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::geom::pose::Similarity) -> Result<DocumentResponse, CallError> {
     send_json("PATCH", &format!("/scenes/{id}/objects/{object}"), &ObjectPatch { camera_from_object: Some(*pose), name: None }).await
 }
 

@@ -12,15 +12,16 @@ use serde_json::Value;
 use zeroscene_api::edits::{InstanceOp, ObjectPatch, ProposalStatus, TextureResult};
 use zeroscene_api::{Cancelled, DocumentResponse, EditKind, JobEvent, Queued};
 use zeroscene_core::formats::FormatKind;
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
 
 use super::{multipart_error, read_field, AppState};
 use crate::error::ApiError;
 use crate::input::InputError;
 use crate::jobs::deleted::ObjectError;
 use crate::jobs::edits::{EditJob, SceneState, MAX_SPLIT_POINTS};
-use crate::jobs::store::{is_valid_edit_file_name, EditRow, JobStatus};
+use crate::jobs::edit_store::{is_valid_edit_file_name, EditRow};
+use crate::jobs::store::JobStatus;
 use crate::jobs::{SubmitError, PREVIOUS_MESH_FILE, PROPOSED_MESH_FILE};
 use crate::pipeline::texture_edit::TextureEditParams;
 use crate::pipeline::{SceneDocument, Stage};
@@ -54,7 +55,7 @@ fn parse_json<T: serde::de::DeserializeOwned>(body: &Bytes) -> Result<T, ApiErro
 }
 
 fn submit(state: &AppState, id: &str, request: &EditJob, upload: Option<&[u8]>) -> Result<(StatusCode, Json<Queued>), ApiError> {
-    let files: Vec<(&str, &[u8])> = upload.map(|b| (crate::jobs::store::EDIT_INPUT_MESH, b)).into_iter().collect();
+    let files: Vec<(&str, &[u8])> = upload.map(|b| (crate::jobs::edit_store::EDIT_INPUT_MESH, b)).into_iter().collect();
     submit_files(state, id, request, &files)
 }
 
@@ -307,7 +308,7 @@ fn texture_view_image(index: usize, bytes: &[u8], limits: &crate::input::InputLi
         InputError::Corrupt(what) => InputError::Corrupt(format!("view {index}: {what}")),
         other => other,
     })?;
-    let image = zeroscene_core::mesh::Rgba8Image { width: rgb.width(), height: rgb.height(), pixels: rgb.pixels().map(|p| [p[0], p[1], p[2], 255]).collect() };
+    let image = zeroscene_core::geom::mesh::Rgba8Image { width: rgb.width(), height: rgb.height(), pixels: rgb.pixels().map(|p| [p[0], p[1], p[2], 255]).collect() };
     let fitted = zeroscene_core::texturing::fit_view_image(&image, resolution, resolution);
     let raw: Vec<u8> = fitted.pixels.iter().flatten().copied().collect();
     let img = image::RgbaImage::from_raw(fitted.width, fitted.height, raw).ok_or_else(|| ApiError::Internal("fitted view image size".to_owned()))?;

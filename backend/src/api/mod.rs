@@ -213,7 +213,7 @@ async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Res
     Ok(Json(SceneStatus {
         id: row.id,
         status,
-        edits: edits.iter().map(crate::jobs::store::EditRow::to_api).collect::<Result<_, _>>()?,
+        edits: edits.iter().map(crate::jobs::edit_store::EditRow::to_api).collect::<Result<_, _>>()?,
         created_ms: row.created_ms,
         updated_ms: row.updated_ms,
         attempts: row.attempts,

@@ -30,13 +30,13 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::{backproject_mask, BackprojectConfig, DepthImage, LabelImage};
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImage, LabelImage};
 use zeroscene_core::formats::{self, AssetGeometry};
-use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutResult, Occlusion, Progress};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pointcloud::{median_spacing, PointSet};
-use zeroscene_core::sampling::sample_surface;
+use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutProgress, LayoutResult, Occlusion};
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pointcloud::{median_spacing, PointSet};
+use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -308,7 +308,7 @@ pub fn run_frame(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> any
         let started = Instant::now();
         let (label, name, epochs) = (asset.label, asset.name.clone(), cfg.layout.epochs);
         let mut last_done = 0usize;
-        let mut report = |p: Progress| {
+        let mut report = |p: LayoutProgress| {
             if !quiet && p.epochs_done > last_done {
                 last_done = p.epochs_done;
                 eprintln!("[layout] label {label} ({name}): epoch {}/{epochs} done, loss {:.3e}", p.epochs_done, p.loss);
@@ -521,7 +521,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<()> {
     eprintln!("[layout] wrote {}", args.out.display());
     if let Some(glb) = &args.glb {
         let scene = posed_scene(&frame, &outcomes);
-        let bytes = zeroscene_core::gltf_io::export_glb(&scene).context("exporting the GLB")?;
+        let bytes = zeroscene_core::formats::gltf::export_glb(&scene).context("exporting the GLB")?;
         write_atomic(glb, &bytes)?;
         eprintln!("[layout] wrote {}", glb.display());
     }

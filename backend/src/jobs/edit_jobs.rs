@@ -30,7 +30,7 @@ impl Jobs {
     /// # Errors
     /// As [`Jobs::submit_edit`].
     pub fn submit_edit_after(&self, scene: &str, request: &EditJob, upload: Option<&[u8]>) -> Result<(String, i64), SubmitError> {
-        let files: Vec<(&str, &[u8])> = upload.map(|b| (store::EDIT_INPUT_MESH, b)).into_iter().collect();
+        let files: Vec<(&str, &[u8])> = upload.map(|b| (edit_store::EDIT_INPUT_MESH, b)).into_iter().collect();
         self.submit_edit_files(scene, request, &files)
     }
 
@@ -214,7 +214,7 @@ impl Jobs {
         let state = self.scene_state(scene)?;
         let uploaded_mesh = match request {
             EditJob::MeshUpload { .. } => {
-                let path = self.0.store.edit_file_path(scene, &row.id, store::EDIT_INPUT_MESH).map_err(|e| EditJobError::Stored(e.to_string()))?;
+                let path = self.0.store.edit_file_path(scene, &row.id, edit_store::EDIT_INPUT_MESH).map_err(|e| EditJobError::Stored(e.to_string()))?;
                 Some(std::fs::read(&path).map_err(|e| EditJobError::Stored(format!("reading the uploaded mesh: {e}")))?)
             }
             _ => None,
@@ -281,7 +281,7 @@ impl Jobs {
         self.change_scene(scene, None, |doc, state| {
             let taken = deleted::take_object(doc, state.as_mut(), object).ok_or_else(|| ModifyError::Rejected(deleted::ObjectError::Unknown { scene: scene.to_owned(), object: object.to_owned() }))?;
             let row = taken.encode().map_err(ModifyError::Edit)?;
-            Ok(SceneChange { deleted: Some(store::DeletedChange::Put { object: object.to_owned(), row }), ..Default::default() })
+            Ok(SceneChange { deleted: Some(edit_store::DeletedChange::Put { object: object.to_owned(), row }), ..Default::default() })
         })
     }
 
@@ -303,7 +303,7 @@ impl Jobs {
             };
             let kept = deleted::DeletedObject::decode(&row).map_err(ModifyError::Edit)?;
             let relabel_points = deleted::put_back(doc, state.as_mut(), &kept, scene).map_err(ModifyError::Rejected)?;
-            Ok(SceneChange { deleted: Some(store::DeletedChange::Remove(object.to_owned())), relabel_points, ..Default::default() })
+            Ok(SceneChange { deleted: Some(edit_store::DeletedChange::Remove(object.to_owned())), relabel_points, ..Default::default() })
         })
     }
 
@@ -351,10 +351,10 @@ impl Jobs {
 
     /// Rewrites `points.ply`'s per-point instance ids from `state`'s masks (the browser's layout
     /// targets follow the objects), when the scene has the file.
-    fn relabel_points(&self, scene: &str, state: &SceneState, camera: &zeroscene_core::camera::PinholeCamera) -> Result<(), EditJobError> {
+    fn relabel_points(&self, scene: &str, state: &SceneState, camera: &zeroscene_core::geom::camera::PinholeCamera) -> Result<(), EditJobError> {
         let stored = |e: StoreError| EditJobError::Stored(e.to_string());
         if let Some(ply) = self.read_scene_file(scene, AssetFile::PointCloud.file_name())? {
-            let masks: Vec<(u32, &zeroscene_core::image2d::Mask)> = state.instances.iter().map(|i| (i.id, &i.mask)).collect();
+            let masks: Vec<(u32, &zeroscene_core::geom::image2d::Mask)> = state.instances.iter().map(|i| (i.id, &i.mask)).collect();
             let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks).map_err(|e| EditJobError::Stored(format!("points.ply: {e}")))?;
             store::write_atomic(&self.0.store.file_path(scene, AssetFile::PointCloud.file_name()).map_err(stored)?, &relabelled).map_err(stored)?;
         }
@@ -368,14 +368,11 @@ struct SceneChange {
     /// New result of the edit named (texture accept or revert).
     result: Option<serde_json::Value>,
     /// A deleted object kept or forgotten.
-    deleted: Option<store::DeletedChange>,
+    deleted: Option<edit_store::DeletedChange>,
     /// Rewrite `points.ply`'s instance ids from the new state.
     relabel_points: bool,
 }
 
-/// Internal files of a texture edit (valid names, never listed in a result, so never served).
-pub const PROPOSED_MESH_FILE: &str = "proposed-mesh.json";
-pub const PREVIOUS_MESH_FILE: &str = "previous-mesh.json";
 
 impl Jobs {
     /// Writes a file into an edit's folder (name validated).

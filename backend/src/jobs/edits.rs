@@ -14,14 +14,14 @@ use glam::Vec2;
 use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 use serde::{Deserialize, Serialize};
 use zeroscene_api::edits::ObjectsResult;
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::depth::DepthImage;
-use zeroscene_core::image2d::{GrayF32Image, Mask, PixelBox};
-use zeroscene_core::instances::{add_instance_from_box, merge_instances, split_instance, Instance, InstanceError};
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::depth::DepthImage;
+use zeroscene_core::geom::image2d::{GrayF32Image, Mask, PixelBox};
+use zeroscene_core::scene::instances::{add_instance_from_box, merge_instances, split_instance, Instance, InstanceError};
+use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::scene::{Asset, AssetKind};
 
-use super::store::SceneStateRow;
+use super::edit_store::SceneStateRow;
 use crate::models::{ModelError, Models};
 use crate::pipeline::scene_stages::{self, MeshSource, ObjectMesh, SceneOptions, StageError};
 use crate::pipeline::{CancelToken, InstanceDoc, SceneDocument};
@@ -565,7 +565,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
         } else {
             progress(EditStep { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("placing {object}"), implementation: Some(layout_impl.clone()), file: None });
             let mut last = std::time::Instant::now();
-            let mut cb = |p: zeroscene_core::layout::Progress| {
+            let mut cb = |p: zeroscene_core::layout::LayoutProgress| {
                 if last.elapsed().as_millis() < 200 {
                     return;
                 }
@@ -583,7 +583,7 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
             if cancelled {
                 return Err(EditJobError::Cancelled);
             }
-            let amodal_mask = zeroscene_core::image2d::Mask { width: w, height: h, data: amodal };
+            let amodal_mask = zeroscene_core::geom::image2d::Mask { width: w, height: h, data: amodal };
             let (pose, iou, kept) = scene_stages::gate_layout(&mesh, pose, &cam, &amodal_mask, scene_stages::GateMode::UserRerun);
             idoc.layout_loss = Some(loss);
             idoc.input_view_iou = Some(iou);

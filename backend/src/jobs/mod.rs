@@ -13,9 +13,12 @@
 pub mod deleted;
 mod edit_jobs;
 pub mod edits;
+pub mod edit_store;
 pub mod store;
 
-pub use edit_jobs::{PREVIOUS_MESH_FILE, PROPOSED_MESH_FILE};
+/// Internal files of a texture edit (valid names, never listed in a result, so never served).
+pub const PROPOSED_MESH_FILE: &str = "proposed-mesh.json";
+pub const PREVIOUS_MESH_FILE: &str = "previous-mesh.json";
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -31,7 +34,8 @@ use crate::models::Models;
 use crate::pipeline::state::{Checkpoints, FileCheckpoints};
 use crate::pipeline::{self, AssetFile, CancelToken, PipelineError, PipelineInput, Progress, Stage};
 use edits::{EditJobError, EditStep, EditJob, SceneState};
-use store::{Commit, EditRow, JobParams, JobStatus, Store, StoreError};
+use edit_store::{Commit, EditRow};
+use store::{JobParams, JobStatus, Store, StoreError};
 
 /// What a worker runs next.
 #[derive(Debug, Clone)]

@@ -11,8 +11,6 @@ use std::sync::Mutex;
 use rusqlite::{params, Connection, OptionalExtension};
 use serde::{Deserialize, Serialize};
 
-mod edit_rows;
-pub use edit_rows::*;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -33,12 +31,12 @@ pub use zeroscene_api::JobStatus;
 use zeroscene_api::events::{EditsActivity, JobEvent, StatusEvent};
 
 /// The status event of a finished scene whose edits start or stop.
-fn edits_activity_event(status: JobStatus, edits: EditsActivity) -> serde_json::Value {
+pub(super) fn edits_activity_event(status: JobStatus, edits: EditsActivity) -> serde_json::Value {
     serde_json::to_value(JobEvent::Status(StatusEvent { edits: Some(edits), ..StatusEvent::new(status) })).unwrap_or_default()
 }
 
 /// A stored status name (an unknown one reads as failed).
-fn parse_status(s: &str) -> JobStatus {
+pub(super) fn parse_status(s: &str) -> JobStatus {
     JobStatus::parse(s).unwrap_or(JobStatus::Failed)
 }
 
@@ -88,7 +86,7 @@ pub fn is_valid_id(id: &str) -> bool {
     id.len() == 32 && id.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
 }
 
-fn now_ms() -> i64 {
+pub(super) fn now_ms() -> i64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
 }
 
@@ -184,7 +182,7 @@ impl Store {
         Ok(Self { conn: Mutex::new(conn), jobs_dir })
     }
 
-    fn conn(&self) -> Result<std::sync::MutexGuard<'_, Connection>, StoreError> {
+    pub(super) fn conn(&self) -> Result<std::sync::MutexGuard<'_, Connection>, StoreError> {
         self.conn.lock().map_err(|_| StoreError::Poisoned)
     }
 
@@ -352,6 +350,7 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::jobs::edit_store::*;
 
     #[test]
     fn ids_are_random_hex_and_validated() {

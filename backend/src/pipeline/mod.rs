@@ -15,38 +15,19 @@ pub mod stages;
 pub mod state;
 pub mod texture_edit;
 pub mod texturing;
+pub mod types;
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Instant;
 
 use image::DynamicImage;
 use zeroscene_core::scene::Scene;
 
-use crate::input::{self, InputError, InputLimits, Intrinsics};
-use crate::models::{ModelError, Models};
-
-/// Vertical field of view assumed when the user gives no intrinsics (degrees).
-pub const ASSUMED_FOV_Y_DEG: f32 = 60.0;
-/// Most points written to the scene point cloud (pixels are subsampled on a regular grid).
-pub const MAX_POINT_CLOUD_POINTS: usize = 400_000;
+use crate::input::{self, InputLimits};
+use crate::models::Models;
 
 pub use zeroscene_api::pipeline::{AssetFile, InstanceDoc, Progress, SceneDocument, Stage, StageReport, StageStatus};
 
-/// The overall fraction span of a stage (stages are weighted by typical cost).
-pub fn stage_span(stage: Stage) -> (f32, f32) {
-    match stage {
-        Stage::Decode => (0.0, 0.05),
-        Stage::Segment => (0.05, 0.6),
-        Stage::Depth => (0.6, 0.7),
-        Stage::PointCloud => (0.7, 0.72),
-        Stage::Instances => (0.72, 0.76),
-        Stage::Meshes => (0.76, 0.8),
-        Stage::Layout => (0.8, 0.9),
-        Stage::Background => (0.9, 0.97),
-        Stage::Export => (0.97, 1.0),
-    }
-}
+pub use types::*;
 
 /// What actually runs for each model role (the health and models report): the role's
 /// implementation, except where the pipeline substitutes its embedded default because the role
@@ -69,119 +50,12 @@ pub fn effective_models(models: &Models) -> zeroscene_api::jobs::ModelRoles {
         .collect()
 }
 
-/// Receives progress events (the server stores them and streams them; the CLI draws a bar).
-pub trait ProgressSink: Send + Sync {
-    fn report(&self, progress: Progress);
-}
-
-impl<F: Fn(Progress) + Send + Sync> ProgressSink for F {
-    fn report(&self, progress: Progress) {
-        self(progress)
-    }
-}
-
-/// Shared cancellation flag, checked between pipeline steps.
-#[derive(Debug, Clone, Default)]
-pub struct CancelToken(Arc<AtomicBool>);
-
-impl CancelToken {
-    pub fn cancel(&self) {
-        self.0.store(true, Ordering::SeqCst);
-    }
-    pub fn is_cancelled(&self) -> bool {
-        self.0.load(Ordering::SeqCst)
-    }
-    /// The shared flag (for cancel hooks that need to own it, e.g. ONNX runs).
-    pub fn shared(&self) -> Arc<AtomicBool> {
-        Arc::clone(&self.0)
-    }
-    /// The flag itself (for the layout optimiser's cancel hook).
-    pub fn flag(&self) -> &AtomicBool {
-        &self.0
-    }
-    fn check(&self) -> Result<(), PipelineError> {
-        if self.is_cancelled() { Err(PipelineError::Cancelled) } else { Ok(()) }
-    }
-}
-
-/// What a job starts from (the bytes as uploaded; they are validated by the decode stage).
-#[derive(Debug, Clone)]
-pub struct PipelineInput {
-    pub photo: Vec<u8>,
-    pub depth: Option<Vec<u8>>,
-    /// Metres per depth unit; required with `depth`.
-    pub depth_scale: Option<f32>,
-    pub intrinsics: Option<Intrinsics>,
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum PipelineError {
-    #[error(transparent)]
-    Input(#[from] InputError),
-    #[error("a depth map needs a depth scale (metres per unit)")]
-    MissingDepthScale,
-    #[error(transparent)]
-    Model(#[from] ModelError),
-    #[error("encoding an output failed: {0}")]
-    Encode(String),
-    #[error("cancelled")]
-    Cancelled,
-    #[error(transparent)]
-    Stage(#[from] scene_stages::StageError),
-    /// The photo's embedded depth metadata is malformed (a client error).
-    #[error(transparent)]
-    EmbeddedDepth(#[from] photo_meta::PhotoMetaError),
-}
-
-/// Millimetres per unit of the stored depth PNG.
-pub const STORED_DEPTH_SCALE_M: f32 = 0.001;
-
-/// Everything a run produces.
-#[derive(Debug, Clone)]
-pub struct PipelineOutput {
-    pub document: SceneDocument,
-    pub files: Vec<(AssetFile, Vec<u8>)>,
-    /// Visible mask of every instance (id, mask), in the order of `document.instances`.
-    pub instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)>,
-    /// The instances (visible masks, labels, scores): what per-object edits start from.
-    pub instances: Vec<zeroscene_core::instances::Instance>,
-    /// The depth used (metres, row-major, 0 = none), at full precision.
-    pub depth_m: Vec<f32>,
-}
-
 /// Runs every stage on `input`.
 ///
 /// # Errors
 /// [`PipelineError`] for bad input (a client error), a failing model, or cancellation.
 pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &dyn ProgressSink, cancel: &CancelToken) -> Result<PipelineOutput, PipelineError> {
     run_with_options(input, &PipelineOptions::default(), models, limits, sink, cancel)
-}
-
-/// Options of a run beyond the uploaded bytes (defaults: the paper's).
-#[derive(Debug, Clone, Default)]
-pub struct PipelineOptions {
-    pub scene: scene_stages::SceneOptions,
-    /// The GPU of `--device` ([`crate::compute`]): the layout and the background planes' placement
-    /// run there in batches ([`gpu_stages`]), texture edits' condition maps and back-projection
-    /// too. `None`: the CPU references.
-    pub gpu: Option<Arc<zeroscene_gpu::context::GpuContext>>,
-}
-
-impl PipelineOptions {
-    /// The paper's options with the layout schedule overridden where given (the 2D term keeps
-    /// starting at 60 % of each epoch, as in the paper's 1,200 / 2,000).
-    pub fn with_layout_schedule(mut self, epochs: Option<usize>, iterations_per_epoch: Option<usize>) -> Self {
-        if epochs.is_some() || iterations_per_epoch.is_some() {
-            let l = &self.scene.layout;
-            self.scene.layout = l.clone().with_schedule(epochs.unwrap_or(l.epochs), iterations_per_epoch.unwrap_or(l.iterations_per_epoch));
-            // The background's single epoch follows the per-epoch iteration count.
-            if let Some(it) = iterations_per_epoch {
-                let b = &self.scene.background_layout;
-                self.scene.background_layout = b.clone().with_schedule(b.epochs, it);
-            }
-        }
-        self
-    }
 }
 
 /// [`run`] with explicit options.
@@ -255,7 +129,7 @@ fn finish(st: state::PipelineState) -> Result<PipelineOutput, PipelineError> {
     if let Some(bg) = &st.object_free {
         files.push((AssetFile::ObjectFreePhoto, input::to_png(&DynamicImage::ImageRgb8(scene_stages::from_rgba(bg))).map_err(enc)?));
     }
-    let instance_masks: Vec<(u32, zeroscene_core::image2d::Mask)> = st.instances.iter().map(|i| (i.id, i.mask.clone())).collect();
+    let instance_masks: Vec<(u32, zeroscene_core::geom::image2d::Mask)> = st.instances.iter().map(|i| (i.id, i.mask.clone())).collect();
     let document = SceneDocument {
         width: w,
         height: h,

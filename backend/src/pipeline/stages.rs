@@ -6,12 +6,13 @@
 use std::time::Instant;
 
 use image::GrayImage;
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
 use super::state::{PngGray, PngRgb, PipelineState};
-use super::{gpu_stages, pointcloud, scene_stages, stage_span, InstanceDoc, PipelineError, PipelineInput, PipelineOptions, Progress, ProgressSink, Stage, StageStatus};
-use super::{CancelToken, ASSUMED_FOV_Y_DEG, MAX_POINT_CLOUD_POINTS};
+use super::types::{stage_span, CancelToken, PipelineError, PipelineInput, PipelineOptions, ProgressSink, ASSUMED_FOV_Y_DEG, MAX_POINT_CLOUD_POINTS};
+use super::{gpu_stages, pointcloud, scene_stages};
+use zeroscene_api::pipeline::{InstanceDoc, Progress, Stage, StageStatus};
 use crate::input::{self, DepthMap, InputLimits};
 use crate::models::Models;
 
@@ -109,7 +110,7 @@ fn decode(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     let assumed = || (PinholeCamera::from_fov_y(ASSUMED_FOV_Y_DEG.to_radians(), w, h), format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32));
     let (camera, camera_source) = match (input.intrinsics, super::photo_meta::focal_length_35mm(&input.photo)) {
         (Some(k), _) => (k.camera(w, h), "user".to_owned()),
-        (None, Some(f35)) => match zeroscene_core::depth_prior::intrinsics_from_35mm(f35, w, h) {
+        (None, Some(f35)) => match zeroscene_core::scene::depth_prior::intrinsics_from_35mm(f35, w, h) {
             Ok(c) => (c, format!("exif_35mm_{f35}")),
             Err(_) => assumed(),
         },
@@ -152,8 +153,8 @@ fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pip
             // the support plane at its contact pixels (instances split without depth first).
             ctx.report(0.0, "no depth: geometric prior from the instances' contact points".to_owned(), Some("core:depth_prior".to_owned()));
             let prelim = scene_stages::instances(mask, &scene_stages::to_rgba(photo), None, &ctx.options.scene.instances)?;
-            let masks: Vec<zeroscene_core::image2d::Mask> = prelim.into_iter().map(|i| i.mask).collect();
-            let prior = zeroscene_core::depth_prior::depth_prior(&camera, &masks, &ctx.options.scene.depth_prior).map_err(scene_stages::StageError::from)?;
+            let masks: Vec<zeroscene_core::geom::image2d::Mask> = prelim.into_iter().map(|i| i.mask).collect();
+            let prior = zeroscene_core::scene::depth_prior::depth_prior(&camera, &masks, &ctx.options.scene.depth_prior).map_err(scene_stages::StageError::from)?;
             (DepthMap { width: w, height: h, depth_m: prior.depth.data }, "core:depth_prior".to_owned())
         }
         (None, None) => {
@@ -254,7 +255,7 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     let camera = *PipelineState::need(&st.camera, "camera")?;
     let depth = PipelineState::need(&st.depth, "depth")?;
     let depth_f = scene_stages::depth_to_gray_f32(depth);
-    let scene_depth = zeroscene_core::depth::DepthImage { width: depth.width, height: depth.height, depth_m: depth.depth_m.clone() };
+    let scene_depth = zeroscene_core::geom::depth::DepthImage { width: depth.width, height: depth.height, depth_m: depth.depth_m.clone() };
     let (instances, completed, meshes) = (&st.instances, &st.completed, &st.meshes);
     let lc = &ctx.options.scene.layout;
     // A relief mesh runs one epoch from its own pose; a generated mesh the configured restarts.
@@ -264,7 +265,7 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
         instances.iter().zip(meshes).map(|(inst, m)| if m.is_some() { scene_stages::instance_points(&inst.mask, &depth_f, &camera) } else { Vec::new() }).collect();
     // With a GPU, every object in one batch per layout config; `gpu_poses[i]` is instance i's
     // (pose, loss). A config the GPU cannot run falls back to the CPU loop below.
-    let mut gpu_poses: Vec<Option<(zeroscene_core::pose::Similarity, f32)>> = vec![None; n];
+    let mut gpu_poses: Vec<Option<(zeroscene_core::geom::pose::Similarity, f32)>> = vec![None; n];
     if let Some(gpu) = &ctx.options.gpu {
         let laid: Vec<usize> = (0..n).filter(|&i| meshes[i].is_some() && targets[i].len() >= 8).collect();
         let items: Vec<gpu_stages::GpuLayoutItem<'_>> = laid.iter().filter_map(|&i| meshes[i].as_ref().map(|m| gpu_stages::GpuLayoutItem { object: format!("object-{}", instances[i].id), mesh: m, target: &targets[i] })).collect();
@@ -308,7 +309,7 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
                 Some(done) => done,
                 None => {
                     let mut last = Instant::now();
-                    let mut cb = |p: zeroscene_core::layout::Progress| {
+                    let mut cb = |p: zeroscene_core::layout::LayoutProgress| {
                         if last.elapsed().as_millis() >= 200 {
                             last = Instant::now();
                             let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32) / p.epochs.max(1) as f32;

@@ -10,14 +10,15 @@ use std::path::PathBuf;
 
 use image::{GrayImage, RgbImage};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
-use zeroscene_core::camera::PinholeCamera;
-use zeroscene_core::instances::Instance;
-use zeroscene_core::mesh::Rgba8Image;
+use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::scene::instances::Instance;
+use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::scene::Asset;
 
 use super::pointcloud::PointCloud;
 use super::scene_stages::{CompletedInstance, ObjectMesh};
-use super::{InstanceDoc, PipelineError, Stage, StageReport};
+use super::types::PipelineError;
+use zeroscene_api::pipeline::{InstanceDoc, Stage, StageReport};
 use crate::input::DepthMap;
 
 /// Version of the checkpoint format; a checkpoint of another version is ignored (the job runs

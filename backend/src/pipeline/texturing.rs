@@ -7,8 +7,8 @@
 use std::sync::Arc;
 
 use image::RgbImage;
-use zeroscene_core::materials::ProceduralMaterial;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::texturing::materials::ProceduralMaterial;
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::texturing::{
     texture_mesh_given, Backprojector, ConditionRenderer, CpuBackprojector, CpuConditionRenderer, GeneratorError, GivenView, ImageStage, ProceduralGenerator, TexturingConfig,
     TexturingError, TexturingEvent, TexturingResult, TexturingStages, ViewGenerator, ViewRequest,

@@ -100,7 +100,7 @@ pub(super) async fn open_glb(file: web_sys::File, set_job: WriteSignal<Job>) {
         Err(e) => return fail(set_job, None, &format!("reading {}: {e:?}", file.name())),
     };
     let bytes = js_sys::Uint8Array::new(&buffer).to_vec();
-    let scene = match zeroscene_core::gltf_io::import_scene_glb(&bytes) {
+    let scene = match zeroscene_core::formats::gltf::import_scene_glb(&bytes) {
         Ok(s) => s,
         Err(e) => return fail(set_job, None, &format!("{} is not a ZeroScene GLB: {e}", file.name())),
     };

@@ -1,7 +1,7 @@
 //! The edit tools: gizmo mode, camera view, frame, undo/redo, delete, GLB downloads.
 
 use leptos::prelude::*;
-use zeroscene_core::edit::GizmoMode;
+use zeroscene_core::scene::edit::GizmoMode;
 
 use crate::api;
 use crate::dom;
@@ -17,8 +17,8 @@ fn download_scene(only: Option<String>) {
         None => "scene.glb".to_owned(),
     };
     let result = match &only {
-        Some(_) => scene.assets.first().map(zeroscene_core::gltf_io::export_asset_glb),
-        None => Some(zeroscene_core::gltf_io::export_glb(&scene)),
+        Some(_) => scene.assets.first().map(zeroscene_core::formats::gltf::export_asset_glb),
+        None => Some(zeroscene_core::formats::gltf::export_glb(&scene)),
     };
     match result {
         Some(Ok(bytes)) => {

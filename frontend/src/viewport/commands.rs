@@ -1,6 +1,6 @@
 //! What each UI [`Command`] does to the viewport, and the [`SceneEdit`]s it reports.
 
-use zeroscene_core::edit;
+use zeroscene_core::scene::edit;
 
 use super::state::{frame_assets, Viewport};
 use super::{Command, SceneEdit};

@@ -5,7 +5,7 @@ use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use web_sys::HtmlCanvasElement;
 
-use zeroscene_core::edit;
+use zeroscene_core::scene::edit;
 use zeroscene_gpu::renderer::MeshDraw;
 
 use super::gizmo::gizmo_handles;

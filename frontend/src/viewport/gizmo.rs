@@ -2,7 +2,7 @@
 //! handles of the selected asset.
 
 use glam::Vec3;
-use zeroscene_core::edit::GizmoMode;
+use zeroscene_core::scene::edit::GizmoMode;
 use zeroscene_gpu::gpu_types::LineVertex;
 
 const GRID_RGBA: [f32; 4] = [0.23, 0.25, 0.30, 1.0];

@@ -5,8 +5,8 @@ use glam::Vec2;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use web_sys::HtmlCanvasElement;
-use zeroscene_core::edit::{self, GizmoMode};
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::scene::edit::{self, GizmoMode};
+use zeroscene_core::geom::pose::Similarity;
 
 use super::frame::request_frame;
 use super::picking::select_by_gpu_pick;

@@ -31,9 +31,9 @@ use std::rc::Rc;
 use web_sys::HtmlCanvasElement;
 use std::collections::{HashMap, HashSet};
 
-use zeroscene_core::edit::{self, EditableScene, GizmoMode};
-use zeroscene_core::mesh::Mesh;
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::scene::edit::{self, EditableScene, GizmoMode};
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::Scene;
 
 use crate::dom;

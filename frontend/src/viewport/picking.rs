@@ -2,7 +2,7 @@
 //! click: the GPU id buffer first, the CPU ray test of core `edit::pick` as the fallback.
 
 use glam::{Vec2, Vec3, Vec4};
-use zeroscene_core::edit;
+use zeroscene_core::scene::edit;
 
 use super::frame::request_frame;
 use super::notify;

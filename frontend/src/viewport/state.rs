@@ -7,8 +7,8 @@ use std::rc::Rc;
 
 use glam::{Mat4, Vec2, Vec3};
 use web_sys::HtmlCanvasElement;
-use zeroscene_core::edit::{self, EditableScene, GizmoMode};
-use zeroscene_core::pose::Similarity;
+use zeroscene_core::scene::edit::{self, EditableScene, GizmoMode};
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::AssetKind;
 use zeroscene_gpu::gpu_types::LineVertex;
 use zeroscene_gpu::renderer::{MeshDraw, MeshId, Renderer, ViewCamera};

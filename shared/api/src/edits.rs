@@ -3,8 +3,8 @@
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::views::View;
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::texturing::views::View;
 
 use crate::jobs::JobStatus;
 
@@ -218,13 +218,13 @@ impl ViewInfo {
         }
     }
 
-    /// The core view back (validated by [`zeroscene_core::views::view_from_json`]).
+    /// The core view back (validated by [`zeroscene_core::texturing::views::view_from_json`]).
     ///
     /// # Errors
     /// A message when a number is not finite or a size is zero.
     pub fn to_view(&self) -> Result<View, String> {
         let v = serde_json::to_value(self).map_err(|e| e.to_string())?;
-        zeroscene_core::views::view_from_json(&v).map_err(|e| e.to_string())
+        zeroscene_core::texturing::views::view_from_json(&v).map_err(|e| e.to_string())
     }
 }
 

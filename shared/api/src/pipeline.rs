@@ -4,7 +4,7 @@
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use zeroscene_core::camera::PinholeCamera;
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::scene::Scene;
 
 /// Pipeline stages, in order. Their snake_case names are the API's `stage` strings.

@@ -8,7 +8,7 @@ use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
 /// Where the OpenAPI document keeps its component schemas.
 pub const COMPONENTS_PATH: &str = "/components/schemas";
 
-/// `zeroscene_core::pose::Similarity`.
+/// `zeroscene_core::geom::pose::Similarity`.
 pub fn similarity(_: &mut SchemaGenerator) -> Schema {
     json_schema!({
         "type": "object",
@@ -28,7 +28,7 @@ pub fn optional_similarity(g: &mut SchemaGenerator) -> Schema {
     json_schema!({ "anyOf": [s, { "type": "null" }] })
 }
 
-/// `zeroscene_core::camera::PinholeCamera`.
+/// `zeroscene_core::geom::camera::PinholeCamera`.
 pub fn camera(_: &mut SchemaGenerator) -> Schema {
     json_schema!({
         "type": "object",
@@ -59,7 +59,7 @@ pub fn scene(g: &mut SchemaGenerator) -> Schema {
                     "name": { "type": "string" },
                     "kind": { "enum": ["foreground", "background"] },
                     "label": { "type": ["integer", "null"], "minimum": 0 },
-                    "mesh": { "type": "object", "description": "zeroscene_core::mesh::Mesh: positions, normals, uvs, indices, material (textures as PNG base64)." },
+                    "mesh": { "type": "object", "description": "zeroscene_core::geom::mesh::Mesh: positions, normals, uvs, indices, material (textures as PNG base64)." },
                     "camera_from_object": pose
                 }
             } }

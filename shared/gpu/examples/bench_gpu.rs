@@ -21,12 +21,12 @@
 use std::time::Instant;
 
 use glam::Vec3;
-use zeroscene_core::backproject::{ConditionConfig, TextureBackprojectConfig};
+use zeroscene_core::texturing::backproject::{ConditionConfig, TextureBackprojectConfig};
 use zeroscene_core::layout::LayoutProblem;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::views::{default_views, ViewSetConfig};
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::texturing::views::{default_views, ViewSetConfig};
 use zeroscene_gpu::backproject::GpuBackprojector;
-use zeroscene_gpu::condition::{ConditionRenderer, GpuMesh};
+use zeroscene_gpu::condition::{GpuConditionRenderer, GpuMesh};
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::layout::{optimize_layouts_gpu, GpuLayoutOptions};
 use zeroscene_gpu::layout_bench::{bench_config, bench_scene};
@@ -115,7 +115,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mesh = Mesh::uv_sphere(1.0, 256, 128);
         let views = default_views(&ViewSetConfig { resolution: args.views, ..ViewSetConfig::default() }, Vec3::splat(-1.0), Vec3::splat(1.0))?;
         let gpu_mesh = GpuMesh::new(&gpu.device, &mesh)?;
-        let renderer = ConditionRenderer::new(&gpu.device);
+        let renderer = GpuConditionRenderer::new(&gpu.device);
         let backprojector = GpuBackprojector::new(&gpu.device);
         let images: Vec<Rgba8Image> = (0..views.len())
             .map(|k| {

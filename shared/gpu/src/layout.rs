@@ -18,12 +18,12 @@
 
 use glam::{Quat, Vec2, Vec3};
 use wgpu::util::DeviceExt;
-use zeroscene_core::camera::{PinholeCamera, MIN_DEPTH_M};
-use zeroscene_core::chamfer::{ChamferTerms, DistanceKind};
+use zeroscene_core::geom::camera::{PinholeCamera, MIN_DEPTH_M};
+use zeroscene_core::geom::chamfer::{ChamferTerms, DistanceKind};
 use zeroscene_core::layout::{epoch_rotations, initial_params, EpochReport, LayoutConfig, LayoutError, LayoutProblem, LayoutResult, refine_layout, ScaleParam, Units2d};
-use zeroscene_core::pointcloud::{centroid, PointSet};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::sampling::subsample;
+use zeroscene_core::geom::pointcloud::{centroid, PointSet};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::sampling::subsample;
 
 use crate::condition::{map_read, storage_entry, uniform_entry};
 use crate::gpu_types::{LayoutContributionGpu, LayoutGlobalsGpu, LayoutProblemGpu, LayoutStateGpu};
@@ -60,7 +60,7 @@ impl Default for GpuLayoutOptions {
 /// Queries per `cs_nearest` workgroup (`QPW` in the shader).
 const QUERIES_PER_GROUP: u32 = 512;
 
-struct Prepared {
+struct GpuPrepared {
     x: Vec<Vec3>,
     centroid: Vec3,
     target: Vec<Vec3>,
@@ -83,14 +83,14 @@ fn projector(camera: &PinholeCamera, units: Units2d) -> [f32; 4] {
 }
 
 /// The same subsets and initial values as the CPU reference (`layout::Prepared`).
-fn prepare(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<Prepared, GpuLayoutError> {
+fn prepare(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<GpuPrepared, GpuLayoutError> {
     let (params, s0) = initial_params(problem, config)?;
     let model = subsample(problem.model, config.model_points, config.seed ^ 0x6d6f_6465_6c00);
     let target = subsample(&PointSet::new(problem.target.to_vec()), config.target_points, config.seed ^ 0x7461_7267_6574).points;
     let c = centroid(&model.points).unwrap_or(Vec3::ZERO);
     let proj = projector(&problem.camera, config.units_2d);
     let target_2d = target.iter().map(|p| Vec2::new(proj[0] * p.x / p.z + proj[2], proj[1] * p.y / p.z + proj[3])).collect();
-    Ok(Prepared { x: model.points.iter().map(|&p| p - c).collect(), centroid: c, target, target_2d, proj, t0: params.translation, s0 })
+    Ok(GpuPrepared { x: model.points.iter().map(|&p| p - c).collect(), centroid: c, target, target_2d, proj, t0: params.translation, s0 })
 }
 
 /// The layout kernels' compute entry points: first posing, nearest neighbours + partial sums,
@@ -177,7 +177,7 @@ impl<F: FnMut(usize, usize)> GpuLayoutDriver for CallbackDriver<F> {
 }
 
 /// The camera-from-object pose of one GPU state.
-fn state_pose(st: &LayoutStateGpu, base: Quat, p: &Prepared, scale_param: ScaleParam) -> Similarity {
+fn state_pose(st: &LayoutStateGpu, base: Quat, p: &GpuPrepared, scale_param: ScaleParam) -> Similarity {
     let w = Vec3::new(st.w_step[0], st.w_step[1], st.w_step[2]);
     let r = (Quat::from_scaled_axis(w) * base).normalize();
     let rho = st.t_rho[3];
@@ -210,7 +210,7 @@ pub async fn optimize_layouts_gpu_driven(
     if problems.is_empty() {
         return Err(GpuLayoutError::NoProblems);
     }
-    let prepared: Vec<Prepared> = problems.iter().map(|p| prepare(p, config)).collect::<Result<_, _>>()?;
+    let prepared: Vec<GpuPrepared> = problems.iter().map(|p| prepare(p, config)).collect::<Result<_, _>>()?;
     let bases = epoch_rotations(&config.rotation_init, config.epochs);
     let epochs = bases.len();
     let batch = prepared.len() * epochs;
@@ -456,7 +456,7 @@ async fn read_snapshot(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     states_buf: &wgpu::Buffer,
-    prepared: &[Prepared],
+    prepared: &[GpuPrepared],
     bases: &[Quat],
     config: &LayoutConfig,
     done: usize,

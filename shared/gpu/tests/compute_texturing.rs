@@ -18,16 +18,16 @@
 use std::path::PathBuf;
 
 use glam::{Quat, Vec2, Vec3};
-use zeroscene_core::backproject::{
+use zeroscene_core::texturing::backproject::{
     backproject, fill_unseen_push_pull, masked_psnr_rgb, rasterize_uv_atlas, render_conditions, ConditionConfig, ConditionMaps,
     TextureBackprojectConfig, ViewImage,
 };
 use zeroscene_core::formats::load_asset;
-use zeroscene_core::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::pose::Similarity;
-use zeroscene_core::views::{default_views, View, ViewSetConfig};
+use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::texturing::views::{default_views, View, ViewSetConfig};
 use zeroscene_gpu::backproject::GpuBackprojector;
-use zeroscene_gpu::condition::{ConditionRenderer, GpuMesh};
+use zeroscene_gpu::condition::{GpuConditionRenderer, GpuMesh};
 use zeroscene_gpu::context::GpuContext;
 
 fn gpu() -> GpuContext {
@@ -99,7 +99,7 @@ fn condition_maps_match_the_cpu_reference() {
     let mesh = composite_mesh();
     let views = views_for(&mesh, 160);
     let gpu_mesh = GpuMesh::new(&gpu.device, &mesh).expect("upload");
-    let renderer = ConditionRenderer::new(&gpu.device);
+    let renderer = GpuConditionRenderer::new(&gpu.device);
     let config = ConditionConfig::default();
     let targets = renderer.render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config).expect("render");
     let gpu_maps = pollster::block_on(targets.read_maps(&gpu.device, &gpu.queue)).expect("read back");
@@ -141,7 +141,7 @@ fn backprojection_matches_the_cpu_reference() {
     let cpu = backproject(&atlas, &inputs, &bp_config).expect("cpu back-projection");
 
     let gpu_mesh = GpuMesh::new(&gpu.device, &mesh).expect("upload");
-    let targets = ConditionRenderer::new(&gpu.device).render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config).expect("render");
+    let targets = GpuConditionRenderer::new(&gpu.device).render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config).expect("render");
     let out = GpuBackprojector::new(&gpu.device)
         .run(&gpu.device, &gpu.queue, &gpu_mesh, &targets, &views, &images, tw, th, &bp_config)
         .expect("gpu back-projection");
@@ -175,7 +175,7 @@ fn round_trip(gpu: &GpuContext, mesh: &Mesh, texture: &Rgba8Image, resolution: u
     let views = views_for(mesh, resolution);
     let gpu_mesh = GpuMesh::new(&gpu.device, mesh).expect("upload");
     let config = ConditionConfig::default();
-    let targets = ConditionRenderer::new(&gpu.device).render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config).expect("render");
+    let targets = GpuConditionRenderer::new(&gpu.device).render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config).expect("render");
     let maps = pollster::block_on(targets.read_maps(&gpu.device, &gpu.queue)).expect("read back");
     // "Photographs": the texture sampled at each pixel's UV (unlit), background black.
     let images: Vec<Rgba8Image> = maps

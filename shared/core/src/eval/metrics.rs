@@ -1,0 +1,390 @@
+//! Geometry and pose metrics (DESIGN.md §5; paper Sec. 4 "Quantitative comparison").
+//!
+//! - Chamfer distance: [`chamfer_distance`] is the sum of the two mean nearest-neighbour terms
+//!   (see [`crate::geom::chamfer`]); pass [`DistanceKind::Plain`] for metres, `Squared` for m^2. The
+//!   evaluation CLI reports the plain (metres) version and says so.
+//! - F-score at a threshold tau: precision = fraction of predicted points within tau of the
+//!   reference set, recall = fraction of reference points within tau of the prediction,
+//!   F = 2PR / (P + R).
+//! - Object level: per object; scene level: on the union of all objects' points.
+//! - ADD-S (symmetric average distance): mean over the model points posed by the ground truth of
+//!   the distance to the nearest model point posed by the prediction; ADD (non-symmetric) pairs
+//!   points by index. Centroid error: distance between the posed model centroids. Scale error:
+//!   `|S_pred / S_gt - 1|`. Rotation error: geodesic angle in degrees.
+
+use crate::geom::chamfer::{chamfer_3d, DistanceKind};
+use crate::geom::nn::{KdTree3, NnError};
+use crate::geom::pointcloud::centroid;
+use crate::geom::pose::{rotation_error_deg, Similarity};
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// Chamfer distance (both mean terms summed).
+///
+/// # Errors
+/// [`NnError`] when a set is empty or non-finite.
+pub fn chamfer_distance(a: &[Vec3], b: &[Vec3], kind: DistanceKind) -> Result<f32, NnError> {
+    Ok(chamfer_3d(a, b, kind)?.total())
+}
+
+/// Precision, recall and F-score at a distance threshold (same units as the points).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FScore {
+    pub threshold: f32,
+    pub precision: f32,
+    pub recall: f32,
+    pub f_score: f32,
+}
+
+/// F-score of `predicted` against `reference` at `threshold`.
+///
+/// # Errors
+/// [`NnError`] when a set is empty or non-finite.
+pub fn f_score(predicted: &[Vec3], reference: &[Vec3], threshold: f32) -> Result<FScore, NnError> {
+    let tp = KdTree3::new(predicted)?;
+    let tr = KdTree3::new(reference)?;
+    let t2 = threshold * threshold;
+    let precision = predicted.iter().filter(|&&p| tr.nearest(p).distance_sq <= t2).count() as f32 / predicted.len() as f32;
+    let recall = reference.iter().filter(|&&p| tp.nearest(p).distance_sq <= t2).count() as f32 / reference.len() as f32;
+    let f = if precision + recall > 0.0 { 2.0 * precision * recall / (precision + recall) } else { 0.0 };
+    Ok(FScore { threshold, precision, recall, f_score: f })
+}
+
+/// ADD-S: mean distance from each GT-posed model point to the nearest prediction-posed one.
+///
+/// # Errors
+/// [`NnError`] when the model is empty or non-finite.
+pub fn add_s(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similarity) -> Result<f32, NnError> {
+    let pred: Vec<Vec3> = model_points.iter().map(|&p| predicted.transform_point(p)).collect();
+    let tree = KdTree3::new(&pred)?;
+    let s: f64 = model_points
+        .iter()
+        .map(|&p| f64::from(tree.nearest(ground_truth.transform_point(p)).distance_sq.sqrt()))
+        .sum();
+    Ok((s / model_points.len() as f64) as f32)
+}
+
+/// ADD: mean distance between corresponding posed model points.
+pub fn add(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similarity) -> f32 {
+    if model_points.is_empty() {
+        return 0.0;
+    }
+    let s: f64 = model_points
+        .iter()
+        .map(|&p| f64::from(predicted.transform_point(p).distance(ground_truth.transform_point(p))))
+        .sum();
+    (s / model_points.len() as f64) as f32
+}
+
+/// Distance between the posed model centroids.
+pub fn centroid_error(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similarity) -> f32 {
+    let c = centroid(model_points).unwrap_or(Vec3::ZERO);
+    predicted.transform_point(c).distance(ground_truth.transform_point(c))
+}
+
+/// Relative scale error `|S_pred / S_gt - 1|`.
+pub fn scale_error(predicted: &Similarity, ground_truth: &Similarity) -> f32 {
+    (predicted.scale / ground_truth.scale - 1.0).abs()
+}
+
+/// The largest distance between two points (exact, O(n^2); use on a few thousand points).
+pub fn diameter(points: &[Vec3]) -> f32 {
+    let mut best = 0.0f32;
+    for (i, a) in points.iter().enumerate() {
+        for b in &points[i + 1..] {
+            best = best.max(a.distance_squared(*b));
+        }
+    }
+    best.sqrt()
+}
+
+/// Geometric self-symmetries of a model: rotations `S` (object frame, about the centroid) that
+/// map the model onto itself. Candidates are the rotations by 180, 120 and 90 degrees about each
+/// principal axis, and every 30 degrees about an axis that also maps onto itself under 45
+/// degrees (a body of revolution); each is refined by a few ICP steps of the model against
+/// itself and kept when its mean nearest-neighbour distance is below `tolerance` (model units;
+/// the evaluation uses 4 % of the diameter: scanned models are not exactly symmetric) and it
+/// stayed within 10 degrees of its candidate. Always contains
+/// the identity first. For symmetry-aware rotation errors of the symmetric YCB-Video and LM-O
+/// objects (issue 19): texture could break the tie, the geometry-only layout cannot.
+pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
+    use glam::{Mat3, Quat};
+    let mut out = vec![Quat::IDENTITY];
+    let Some(c) = centroid(points) else { return out };
+    let Some(cov) = crate::geom::pointcloud::covariance(points) else { return out };
+    let m = [
+        [f64::from(cov.x_axis.x), f64::from(cov.y_axis.x), f64::from(cov.z_axis.x)],
+        [f64::from(cov.x_axis.y), f64::from(cov.y_axis.y), f64::from(cov.z_axis.y)],
+        [f64::from(cov.x_axis.z), f64::from(cov.y_axis.z), f64::from(cov.z_axis.z)],
+    ];
+    let (_, axes) = crate::geom::linalg::symmetric_eigen3(m);
+    let centred: Vec<Vec3> = points.iter().map(|&p| p - c).collect();
+    let Ok(tree) = KdTree3::new(&centred) else { return out };
+    let mean_gap = |q: Quat| -> f32 {
+        let s: f64 = centred.iter().map(|&p| f64::from(tree.nearest(q * p).distance_sq.sqrt())).sum();
+        (s / centred.len() as f64) as f32
+    };
+    // ICP of the model onto itself from `q`: rotation only (both sets are centred).
+    let refine = |mut q: Quat| -> Quat {
+        for _ in 0..15 {
+            let mut h = Mat3::ZERO;
+            for &p in &centred {
+                let n = centred[tree.nearest(q * p).index];
+                h += Mat3::from_cols(n * p.x, n * p.y, n * p.z);
+            }
+            // Orthogonal polar factor by Higham's iteration R <- (R + R^-T) / 2.
+            let mut r = h * (1.0 / h.determinant().abs().cbrt().max(1e-20));
+            for _ in 0..30 {
+                r = (r + r.inverse().transpose()) * 0.5;
+            }
+            if r.determinant() <= 0.0 || !r.is_finite() {
+                break;
+            }
+            q = Quat::from_mat3(&r).normalize();
+        }
+        q
+    };
+    let consider = |q: Quat, out: &mut Vec<Quat>| {
+        let q0 = q;
+        let q = refine(q);
+        if mean_gap(q) <= tolerance && crate::geom::pose::rotation_error_deg(q, q0) < 10.0 && !out.iter().any(|o| crate::geom::pose::rotation_error_deg(*o, q) < 5.0) {
+            out.push(q);
+        }
+    };
+    for axis in axes {
+        let a = axis.as_vec3().normalize_or_zero();
+        if a == Vec3::ZERO {
+            continue;
+        }
+        let turn = |deg: f32| Quat::from_axis_angle(a, deg.to_radians());
+        let revolution = [45.0f32, 135.0].iter().all(|&d| {
+            let q = refine(turn(d));
+            mean_gap(q) <= tolerance && crate::geom::pose::rotation_error_deg(q, turn(d)) < 10.0
+        });
+        let angles: Vec<f32> = if revolution { (1..12).map(|k| 30.0 * k as f32).collect() } else { vec![180.0, 120.0, 240.0, 90.0, 270.0] };
+        for deg in angles {
+            consider(turn(deg), &mut out);
+        }
+    }
+    out
+}
+
+/// Rotation error (degrees) up to the model's symmetries: `min_S angle(R_pred, R_gt * S)`.
+pub fn symmetric_rotation_error_deg(predicted: glam::Quat, ground_truth: glam::Quat, symmetries: &[glam::Quat]) -> f32 {
+    symmetries.iter().map(|s| rotation_error_deg(predicted, ground_truth * *s)).fold(rotation_error_deg(predicted, ground_truth), f32::min)
+}
+
+/// All pose metrics of one object.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseMetrics {
+    pub add_s: f32,
+    pub add: f32,
+    /// ADD-S divided by the model diameter (under the GT scale).
+    pub add_s_over_diameter: f32,
+    pub centroid_error: f32,
+    pub scale_error: f32,
+    pub rotation_error_deg: f32,
+    /// Chamfer distance (plain, same units as the camera frame) between the posed model sets.
+    pub chamfer: f32,
+    pub f_score: FScore,
+}
+
+/// Pose metrics of one object from its model points (object frame).
+///
+/// # Errors
+/// [`NnError`] when the model is empty or non-finite.
+pub fn pose_metrics(
+    model_points: &[Vec3],
+    predicted: &Similarity,
+    ground_truth: &Similarity,
+    f_threshold: f32,
+) -> Result<PoseMetrics, NnError> {
+    let adds = add_s(model_points, predicted, ground_truth)?;
+    let d = diameter(model_points) * ground_truth.scale;
+    let pred: Vec<Vec3> = model_points.iter().map(|&p| predicted.transform_point(p)).collect();
+    let gt: Vec<Vec3> = model_points.iter().map(|&p| ground_truth.transform_point(p)).collect();
+    Ok(PoseMetrics {
+        add_s: adds,
+        add: add(model_points, predicted, ground_truth),
+        add_s_over_diameter: if d > 0.0 { adds / d } else { f32::INFINITY },
+        centroid_error: centroid_error(model_points, predicted, ground_truth),
+        scale_error: scale_error(predicted, ground_truth),
+        rotation_error_deg: rotation_error_deg(predicted.rotation, ground_truth.rotation),
+        chamfer: chamfer_distance(&pred, &gt, DistanceKind::Plain)?,
+        f_score: f_score(&pred, &gt, f_threshold)?,
+    })
+}
+
+/// Scene-level Chamfer (plain) and F-score on the union of the posed objects.
+///
+/// # Errors
+/// [`NnError`] when the sets are empty or non-finite.
+pub fn scene_metrics(
+    objects: &[(&[Vec3], Similarity, Similarity)],
+    f_threshold: f32,
+) -> Result<(f32, FScore), NnError> {
+    let mut pred = Vec::new();
+    let mut gt = Vec::new();
+    for (pts, p, g) in objects {
+        pred.extend(pts.iter().map(|&x| p.transform_point(x)));
+        gt.extend(pts.iter().map(|&x| g.transform_point(x)));
+    }
+    Ok((chamfer_distance(&pred, &gt, DistanceKind::Plain)?, f_score(&pred, &gt, f_threshold)?))
+}
+
+
+/// Instance segmentation against ground-truth visible masks (photo-fidelity issue): which
+/// annotated objects are found, split or merged.
+///
+/// - an object is *recalled* when some predicted instance has IoU >= `recall_iou` with it;
+/// - an object is *split* when two or more predicted instances each cover at least
+///   [`SPLIT_MIN_COVER`] of it and lie mostly (more than half their pixels) on it;
+/// - a predicted instance *merges* objects when it covers at least [`SPLIT_MIN_COVER`] of two
+///   or more of them.
+///
+/// Only objects with more than `min_visible_px` visible pixels are scored.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InstanceScores {
+    pub objects: Vec<ObjectInstanceScore>,
+    pub scored: usize,
+    pub recalled: usize,
+    pub recall: f32,
+    pub split: usize,
+    /// Predicted instances that merge two or more scored objects.
+    pub merging_instances: usize,
+    pub predicted: usize,
+}
+
+/// One ground-truth object in [`InstanceScores`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ObjectInstanceScore {
+    pub id: u32,
+    pub visible_px: usize,
+    pub best_iou: f32,
+    pub best_instance: Option<u32>,
+    /// Predicted instances that each cover >= [`SPLIT_MIN_COVER`] of it and lie mostly on it.
+    pub pieces: Vec<u32>,
+}
+
+/// Share of an object a piece must cover to count for a split or a merge.
+pub const SPLIT_MIN_COVER: f32 = 0.1;
+
+/// Scores `predicted` instance masks against `truth` (see [`InstanceScores`]).
+pub fn instance_scores(predicted: &[(u32, &crate::geom::image2d::Mask)], truth: &[(u32, &crate::geom::image2d::Mask)], min_visible_px: usize, recall_iou: f32) -> InstanceScores {
+    let mut objects = Vec::new();
+    let areas: Vec<usize> = predicted.iter().map(|(_, m)| m.area()).collect();
+    let mut covers_of: Vec<usize> = vec![0; predicted.len()];
+    for (gid, g) in truth {
+        let ga = g.area();
+        if ga <= min_visible_px {
+            continue;
+        }
+        let (mut best_iou, mut best_instance, mut pieces) = (0.0f32, None, Vec::new());
+        for (k, (pid, p)) in predicted.iter().enumerate() {
+            let inter = p.data.iter().zip(&g.data).filter(|(a, b)| **a && **b).count();
+            if inter == 0 {
+                continue;
+            }
+            let iou = inter as f32 / (ga + areas[k] - inter) as f32;
+            if iou > best_iou {
+                best_iou = iou;
+                best_instance = Some(*pid);
+            }
+            let cover = inter as f32 / ga as f32;
+            if cover >= SPLIT_MIN_COVER {
+                covers_of[k] += 1;
+                if 2 * inter > areas[k] {
+                    pieces.push(*pid);
+                }
+            }
+        }
+        objects.push(ObjectInstanceScore { id: *gid, visible_px: ga, best_iou, best_instance, pieces });
+    }
+    let scored = objects.len();
+    let recalled = objects.iter().filter(|o| o.best_iou >= recall_iou).count();
+    InstanceScores {
+        scored,
+        recalled,
+        recall: if scored == 0 { 1.0 } else { recalled as f32 / scored as f32 },
+        split: objects.iter().filter(|o| o.pieces.len() >= 2).count(),
+        merging_instances: covers_of.iter().filter(|&&c| c >= 2).count(),
+        predicted: predicted.len(),
+        objects,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+
+    #[test]
+    fn a_box_has_its_half_turns_as_symmetries_and_an_l_shape_none() {
+        use crate::geom::mesh::Mesh;
+        let cuboid = crate::geom::sampling::sample_surface(&Mesh::cuboid(Vec3::new(0.05, 0.03, 0.02)), 3000, 1).unwrap().points;
+        let d = diameter(&cuboid);
+        let sym = symmetry_rotations(&cuboid, 0.02 * d);
+        assert_eq!(sym.len(), 4, "identity and three half turns");
+        let turned = glam::Quat::from_rotation_z(std::f32::consts::PI) * glam::Quat::from_rotation_x(0.1);
+        let err = symmetric_rotation_error_deg(turned, glam::Quat::IDENTITY, &sym);
+        assert!((err - 0.1f32.to_degrees()).abs() < 0.5, "symmetric error {err}");
+        let mut l = Mesh::cuboid(Vec3::new(0.08, 0.02, 0.03));
+        let b = Mesh::cuboid(Vec3::new(0.02, 0.04, 0.03));
+        let base = l.positions.len() as u32;
+        l.positions.extend(b.positions.iter().map(|&p| p + Vec3::new(-0.06, 0.06, 0.0)));
+        l.normals.extend(b.normals.iter().copied());
+        l.uvs.extend(b.uvs.iter().copied());
+        l.indices.extend(b.indices.iter().map(|&i| i + base));
+        let pts = crate::geom::sampling::sample_surface(&l, 3000, 1).unwrap().points;
+        assert_eq!(symmetry_rotations(&pts, 0.02 * diameter(&pts)).len(), 1, "only the identity");
+    }
+    use super::*;
+    use glam::Quat;
+
+    #[test]
+    fn perfect_pose_has_zero_errors() {
+        let pts = crate::geom::mesh::Mesh::cuboid(Vec3::new(0.1, 0.2, 0.05)).positions;
+        let gt = Similarity::new(Quat::from_rotation_y(0.3), Vec3::new(0.0, 0.1, 1.0), 1.0);
+        let m = pose_metrics(&pts, &gt, &gt, 0.01).unwrap();
+        assert!(m.add_s < 1e-6 && m.add < 1e-6 && m.centroid_error < 1e-6 && m.scale_error < 1e-6);
+        assert!(m.chamfer < 1e-6 && (m.f_score.f_score - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn translation_offset_is_measured() {
+        let pts = crate::geom::mesh::Mesh::cuboid(Vec3::new(0.1, 0.2, 0.05)).positions;
+        let gt = Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.0, 1.0), 1.0);
+        let pred = Similarity::new(Quat::IDENTITY, Vec3::new(0.01, 0.0, 1.0), 1.1);
+        let m = pose_metrics(&pts, &pred, &gt, 0.005).unwrap();
+        assert!((m.centroid_error - 0.01).abs() < 1e-5);
+        assert!((m.scale_error - 0.1).abs() < 1e-5);
+        assert!(m.add > m.add_s - 1e-6);
+        assert!((diameter(&pts) - (0.2f32 * 0.2 + 0.4 * 0.4 + 0.1 * 0.1).sqrt()).abs() < 1e-5);
+        assert!(m.f_score.f_score < 1.0);
+    }
+
+    #[test]
+    fn instance_scores_find_recall_splits_and_merges() {
+        use crate::geom::image2d::Mask;
+        let rect = |x0: u32, x1: u32| {
+            let mut m = Mask::new(100, 10);
+            for y in 0..10 {
+                for x in x0..x1 {
+                    m.set(x, y, true);
+                }
+            }
+            m
+        };
+        let (a, b, c) = (rect(0, 30), rect(30, 60), rect(60, 100));
+        // a found whole; b split in two halves; c merged with nothing but found.
+        let (pa, pb1, pb2, pc) = (rect(0, 29), rect(30, 45), rect(45, 60), rect(60, 100));
+        let s = instance_scores(&[(1, &pa), (2, &pb1), (3, &pb2), (4, &pc)], &[(10, &a), (11, &b), (12, &c)], 100, 0.5);
+        // (half of b has IoU exactly 0.5: found, but b is still split.)
+        assert_eq!((s.scored, s.recalled, s.split, s.merging_instances), (3, 3, 1, 0));
+        assert_eq!(s.objects[1].pieces, vec![2, 3]);
+        // One instance over a and b merges them (each at IoU 0.5); c is missed.
+        let ab = rect(0, 60);
+        let s = instance_scores(&[(1, &ab)], &[(10, &a), (11, &b), (12, &c)], 100, 0.5);
+        assert_eq!((s.scored, s.recalled, s.split, s.merging_instances), (3, 2, 0, 1));
+        // Objects at or below the size floor are not scored.
+        assert_eq!(instance_scores(&[(1, &ab)], &[(10, &a), (12, &c)], 300, 0.5).scored, 1);
+    }
+}
