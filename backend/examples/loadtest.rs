@@ -24,7 +24,12 @@ fn arg(name: &str, default: u64) -> u64 {
 fn rss_kib() -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse().ok())
+        })
         .unwrap_or(0)
 }
 
@@ -42,7 +47,9 @@ fn dir_bytes(dir: &std::path::Path) -> u64 {
 fn photo_png() -> Vec<u8> {
     let img = image::RgbImage::from_fn(640, 480, |x, y| image::Rgb([(x % 256) as u8, (y % 256) as u8, 128]));
     let mut out = Vec::new();
-    image::DynamicImage::ImageRgb8(img).write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png).unwrap_or_default();
+    image::DynamicImage::ImageRgb8(img)
+        .write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
+        .unwrap_or_default();
     out
 }
 
@@ -84,8 +91,10 @@ async fn main() -> anyhow::Result<()> {
     // 1. Memory and disk per queued job. A first job occupies the worker; the baseline is taken
     // once it has run for a while (so that its inference memory is already counted).
     let photo = photo_png();
-    let form = reqwest::multipart::Form::new().part("photo", reqwest::multipart::Part::bytes(photo.clone()).file_name("p.png"));
-    let first = client.post(format!("{base}/api/scenes")).multipart(form).send().await?.json::<serde_json::Value>().await?;
+    let form = reqwest::multipart::Form::new()
+        .part("photo", reqwest::multipart::Part::bytes(photo.clone()).file_name("p.png"));
+    let first =
+        client.post(format!("{base}/api/scenes")).multipart(form).send().await?.json::<serde_json::Value>().await?;
     let first_id = first["id"].as_str().unwrap_or_default().to_owned();
     tokio::time::sleep(Duration::from_secs(arg("--settle", 4))).await;
     let rss_before = rss_kib();
@@ -93,7 +102,8 @@ async fn main() -> anyhow::Result<()> {
     let t = Instant::now();
     let mut ids = Vec::new();
     for _ in 0..jobs {
-        let form = reqwest::multipart::Form::new().part("photo", reqwest::multipart::Part::bytes(photo.clone()).file_name("p.png"));
+        let form = reqwest::multipart::Form::new()
+            .part("photo", reqwest::multipart::Part::bytes(photo.clone()).file_name("p.png"));
         let r = client.post(format!("{base}/api/scenes")).multipart(form).send().await?;
         anyhow::ensure!(r.status() == 201, "upload failed: {}", r.status());
         ids.push(r.json::<serde_json::Value>().await?["id"].as_str().unwrap_or_default().to_owned());
@@ -120,7 +130,8 @@ async fn main() -> anyhow::Result<()> {
     let ids = Arc::new(ids);
     let mut tasks = Vec::new();
     for c in 0..clients {
-        let (client, base, ids, done, errors) = (client.clone(), base.clone(), Arc::clone(&ids), Arc::clone(&done), Arc::clone(&errors));
+        let (client, base, ids, done, errors) =
+            (client.clone(), base.clone(), Arc::clone(&ids), Arc::clone(&done), Arc::clone(&errors));
         tasks.push(tokio::spawn(async move {
             let mut latencies = Vec::new();
             let mut i = c as usize;

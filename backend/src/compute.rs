@@ -57,7 +57,8 @@ impl ComputeDevice {
     pub fn open(self, who: &str) -> anyhow::Result<Option<Arc<GpuContext>>> {
         let gpu = match self {
             Self::Cpu => None,
-            Self::Auto => pollster::block_on(GpuContext::new_hardware()).context("--device auto: the GPU adapter found refused a device (use --device cpu)")?,
+            Self::Auto => pollster::block_on(GpuContext::new_hardware())
+                .context("--device auto: the GPU adapter found refused a device (use --device cpu)")?,
             Self::Gpu => Some(pollster::block_on(GpuContext::new_headless()).context(NO_ADAPTER_HINT)?),
         };
         match &gpu {

@@ -112,7 +112,9 @@ impl ApiError {
             ApiError::UnknownEdit { .. } => (StatusCode::NOT_FOUND, "unknown_edit"),
             ApiError::NotFound { code, .. } => (StatusCode::NOT_FOUND, code),
             ApiError::Edit(crate::jobs::edits::EditJobError::Invalid(_)) => (StatusCode::CONFLICT, "conflict"),
-            ApiError::Edit(crate::jobs::edits::EditJobError::Stored(_)) => (StatusCode::INTERNAL_SERVER_ERROR, "storage"),
+            ApiError::Edit(crate::jobs::edits::EditJobError::Stored(_)) => {
+                (StatusCode::INTERNAL_SERVER_ERROR, "storage")
+            }
             ApiError::Edit(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
         }
     }
@@ -121,7 +123,8 @@ impl ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, code) = self.status_and_code();
-        let mut response = (status, Json(zeroscene_api::ErrorBody { error: self.to_string(), code: code.to_owned() })).into_response();
+        let mut response =
+            (status, Json(zeroscene_api::ErrorBody { error: self.to_string(), code: code.to_owned() })).into_response();
         if matches!(self, ApiError::Unauthorized) {
             if let Ok(v) = axum::http::HeaderValue::from_str("Bearer") {
                 response.headers_mut().insert(axum::http::header::WWW_AUTHENTICATE, v);

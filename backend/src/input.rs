@@ -74,7 +74,8 @@ impl Intrinsics {
 /// [`InputError::BadIntrinsics`] unless there are exactly four finite numbers with `fx, fy > 0`.
 pub fn parse_intrinsics(text: &str) -> Result<Intrinsics, InputError> {
     let bad = || InputError::BadIntrinsics(text.chars().take(64).collect());
-    let values: Vec<f32> = text.split(',').map(|s| s.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| bad())?;
+    let values: Vec<f32> =
+        text.split(',').map(|s| s.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| bad())?;
     let [fx, fy, cx, cy] = values[..] else { return Err(bad()) };
     if !(values.iter().all(|v| v.is_finite()) && fx > 0.0 && fy > 0.0) {
         return Err(bad());
@@ -100,7 +101,9 @@ fn describe_unknown(bytes: &[u8]) -> String {
     }
     match image::guess_format(bytes) {
         Ok(f) => format!("{f:?} image"),
-        Err(_) if bytes.iter().take(512).all(|b| b.is_ascii() && (*b >= 0x20 || b"\n\r\t".contains(b))) => "text".to_owned(),
+        Err(_) if bytes.iter().take(512).all(|b| b.is_ascii() && (*b >= 0x20 || b"\n\r\t".contains(b))) => {
+            "text".to_owned()
+        }
         Err(_) => "unknown binary data".to_owned(),
     }
 }
@@ -179,7 +182,13 @@ impl DepthMap {
 ///
 /// # Errors
 /// [`InputError`] on size/type/pixel problems, a colour depth map, or a size unlike the photo's.
-pub fn decode_depth(bytes: &[u8], scale_m: f32, photo_w: u32, photo_h: u32, limits: &InputLimits) -> Result<DepthMap, InputError> {
+pub fn decode_depth(
+    bytes: &[u8],
+    scale_m: f32,
+    photo_w: u32,
+    photo_h: u32,
+    limits: &InputLimits,
+) -> Result<DepthMap, InputError> {
     let img = decode_checked(bytes, limits)?;
     let (width, height) = (img.width(), img.height());
     if (width, height) != (photo_w, photo_h) {
@@ -188,7 +197,9 @@ pub fn decode_depth(bytes: &[u8], scale_m: f32, photo_w: u32, photo_h: u32, limi
     let depth_m: Vec<f32> = match img {
         DynamicImage::ImageLuma16(g) => g.into_raw().into_iter().map(|v| f32::from(v) * scale_m).collect(),
         DynamicImage::ImageLuma8(g) => g.into_raw().into_iter().map(|v| f32::from(v) * scale_m).collect(),
-        other => return Err(InputError::BadDepth(format!("expected a single-channel (grey) PNG, got {:?}", other.color()))),
+        other => {
+            return Err(InputError::BadDepth(format!("expected a single-channel (grey) PNG, got {:?}", other.color())))
+        }
     };
     Ok(DepthMap { width, height, depth_m })
 }
@@ -196,8 +207,13 @@ pub fn decode_depth(bytes: &[u8], scale_m: f32, photo_w: u32, photo_h: u32, limi
 /// Encodes a depth map back to a 16-bit PNG at the given scale (for storage; lossless for inputs).
 pub fn depth_to_png16(depth: &DepthMap, scale_m: f32) -> Result<Vec<u8>, image::ImageError> {
     let raw: Vec<u16> = depth.depth_m.iter().map(|d| (d / scale_m).round().clamp(0.0, 65535.0) as u16).collect();
-    let buf = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(depth.width, depth.height, raw)
-        .ok_or_else(|| image::ImageError::Parameter(image::error::ParameterError::from_kind(image::error::ParameterErrorKind::DimensionMismatch)))?;
+    let buf = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(depth.width, depth.height, raw).ok_or_else(
+        || {
+            image::ImageError::Parameter(image::error::ParameterError::from_kind(
+                image::error::ParameterErrorKind::DimensionMismatch,
+            ))
+        },
+    )?;
     let mut out = Vec::new();
     DynamicImage::ImageLuma16(buf).write_to(&mut Cursor::new(&mut out), ImageFormat::Png)?;
     Ok(out)
@@ -274,9 +290,16 @@ mod tests {
         assert_eq!(rgb.dimensions(), (4, 3));
         assert_eq!(rgb.get_pixel(1, 0).0, [78, 78, 78]); // 20000/65535*255 = 77.8
         let rgba = image::RgbaImage::from_pixel(2, 2, image::Rgba([10, 20, 30, 0]));
-        assert_eq!(decode_photo(&png(DynamicImage::ImageRgba8(rgba)), &limits).unwrap().get_pixel(0, 0).0, [10, 20, 30]);
-        assert!(matches!(decode_photo(b"%PDF-1.4 hello", &limits), Err(InputError::UnsupportedType(t)) if t.contains("PDF")));
-        assert!(matches!(decode_photo(b"just some text\n", &limits), Err(InputError::UnsupportedType(t)) if t == "text"));
+        assert_eq!(
+            decode_photo(&png(DynamicImage::ImageRgba8(rgba)), &limits).unwrap().get_pixel(0, 0).0,
+            [10, 20, 30]
+        );
+        assert!(
+            matches!(decode_photo(b"%PDF-1.4 hello", &limits), Err(InputError::UnsupportedType(t)) if t.contains("PDF"))
+        );
+        assert!(
+            matches!(decode_photo(b"just some text\n", &limits), Err(InputError::UnsupportedType(t)) if t == "text")
+        );
         let mut broken = png(DynamicImage::ImageRgb8(RgbImage::new(8, 8)));
         broken.truncate(40);
         assert!(matches!(decode_photo(&broken, &limits), Err(InputError::Corrupt(_))));
@@ -288,13 +311,13 @@ mod tests {
     #[test]
     fn exif_orientation_is_applied() {
         // A 2x1 JPEG with an EXIF APP1 segment saying "rotate 90 CW" (orientation 6) must come out 1x2.
-        let img = RgbImage::from_fn(16, 8, |x, _| if x < 8 { image::Rgb([255, 0, 0]) } else { image::Rgb([0, 0, 255]) });
+        let img =
+            RgbImage::from_fn(16, 8, |x, _| if x < 8 { image::Rgb([255, 0, 0]) } else { image::Rgb([0, 0, 255]) });
         let mut jpeg = Vec::new();
         DynamicImage::ImageRgb8(img).write_to(&mut Cursor::new(&mut jpeg), ImageFormat::Jpeg).unwrap();
         // TIFF header (big endian), one IFD entry: tag 0x0112 SHORT count 1 value 6.
-        let tiff: [u8; 26] = [
-            b'M', b'M', 0, 42, 0, 0, 0, 8, 0, 1, 0x01, 0x12, 0, 3, 0, 0, 0, 1, 0, 6, 0, 0, 0, 0, 0, 0,
-        ];
+        let tiff: [u8; 26] =
+            [b'M', b'M', 0, 42, 0, 0, 0, 8, 0, 1, 0x01, 0x12, 0, 3, 0, 0, 0, 1, 0, 6, 0, 0, 0, 0, 0, 0];
         let mut app1 = b"Exif\0\0".to_vec();
         app1.extend_from_slice(&tiff);
         let mut with_exif = jpeg[..2].to_vec();
@@ -305,16 +328,25 @@ mod tests {
         let out = decode_photo(&with_exif, &InputLimits::default()).unwrap();
         assert_eq!(out.dimensions(), (8, 16));
         // Rotating 90 degrees clockwise puts the left (red) half on top.
-        assert!(out.get_pixel(4, 2).0[0] > 200 && out.get_pixel(4, 13).0[2] > 200, "{:?} {:?}", out.get_pixel(4, 2), out.get_pixel(4, 13));
+        assert!(
+            out.get_pixel(4, 2).0[0] > 200 && out.get_pixel(4, 13).0[2] > 200,
+            "{:?} {:?}",
+            out.get_pixel(4, 2),
+            out.get_pixel(4, 13)
+        );
     }
 
     #[test]
     fn depth_roundtrip_and_mismatch() {
-        let g16 = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(3, 2, |x, y| image::Luma([(1000 + x + 10 * y) as u16]));
+        let g16 =
+            image::ImageBuffer::<image::Luma<u16>, _>::from_fn(3, 2, |x, y| image::Luma([(1000 + x + 10 * y) as u16]));
         let bytes = png(DynamicImage::ImageLuma16(g16));
         let d = decode_depth(&bytes, 0.001, 3, 2, &InputLimits::default()).unwrap();
         assert!((d.get(2, 1) - 1.012).abs() < 1e-6);
         assert_eq!(decode_depth(&depth_to_png16(&d, 0.001).unwrap(), 0.001, 3, 2, &InputLimits::default()).unwrap(), d);
-        assert!(matches!(decode_depth(&bytes, 0.001, 4, 2, &InputLimits::default()), Err(InputError::DepthMismatch { .. })));
+        assert!(matches!(
+            decode_depth(&bytes, 0.001, 4, 2, &InputLimits::default()),
+            Err(InputError::DepthMismatch { .. })
+        ));
     }
 }

@@ -59,11 +59,21 @@ async fn upload_progress_document_and_assets() {
     assert_eq!(health["models"]["image_to_3d"]["role_implementation"], "embedded:unavailable");
     assert_eq!(health["models"]["text_to_image"]["implementation"], "embedded:procedural-materials");
     assert_eq!(health["models"]["depth"]["implementation"], "core:depth_prior");
-    assert!(health["models"].as_object().unwrap().values().all(|r| !r["implementation"].as_str().unwrap().contains("unavailable")), "{}", health["models"]);
+    assert!(
+        health["models"]
+            .as_object()
+            .unwrap()
+            .values()
+            .all(|r| !r["implementation"].as_str().unwrap().contains("unavailable")),
+        "{}",
+        health["models"]
+    );
     let models: Value = client.get(format!("{base}/api/models")).send().await.unwrap().json().await.unwrap();
     assert_eq!(models["models"].as_object().unwrap().len(), 8);
     let openapi: Value = client.get(format!("{base}/api/openapi.json")).send().await.unwrap().json().await.unwrap();
-    for path in ["/api/scenes", "/api/scenes/{id}", "/api/scenes/{id}/events", "/api/scenes/{id}/scene.glb", "/api/health"] {
+    for path in
+        ["/api/scenes", "/api/scenes/{id}", "/api/scenes/{id}/events", "/api/scenes/{id}/scene.glb", "/api/health"]
+    {
         assert!(openapi["paths"].get(path).is_some(), "{path} missing from the OpenAPI document");
     }
 
@@ -82,17 +92,21 @@ async fn upload_progress_document_and_assets() {
     let events = parse_sse(&body);
     let ids: Vec<i64> = events.iter().map(|e| e.id.unwrap()).collect();
     assert!(ids.windows(2).all(|p| p[1] == p[0] + 1), "ids not consecutive: {ids:?}");
-    let statuses: Vec<&str> = events.iter().filter(|e| e.event == "status").map(|e| e.data["status"].as_str().unwrap()).collect();
+    let statuses: Vec<&str> =
+        events.iter().filter(|e| e.event == "status").map(|e| e.data["status"].as_str().unwrap()).collect();
     assert_eq!(statuses, ["queued", "running", "done"]);
     let progress: Vec<&common::SseEvent> = events.iter().filter(|e| e.event == "progress").collect();
     let fractions: Vec<f64> = progress.iter().map(|e| e.data["fraction"].as_f64().unwrap()).collect();
     assert!(fractions.windows(2).all(|p| p[1] >= p[0]), "fractions decrease: {fractions:?}");
     assert!((fractions.last().unwrap() - 1.0).abs() < 1e-6);
-    let stage_order = ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
+    let stage_order =
+        ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
     let mut seen: Vec<&str> = progress.iter().map(|e| e.data["stage"].as_str().unwrap()).collect();
     seen.dedup();
     assert_eq!(seen, stage_order);
-    assert!(progress.iter().any(|e| e.data["stage"] == "segment" && e.data["implementation"] == "embedded:border-contrast"));
+    assert!(progress
+        .iter()
+        .any(|e| e.data["stage"] == "segment" && e.data["implementation"] == "embedded:border-contrast"));
 
     let doc = wait_status(&client, &base, &id, &["done"], Duration::from_secs(5)).await;
     let d = &doc["document"];
@@ -109,7 +123,11 @@ async fn upload_progress_document_and_assets() {
     // The red square is one instance with its own foreground asset.
     assert_eq!(d["instances"].as_array().map(Vec::len), Some(1), "{}", d["instances"]);
     let object = d["instances"][0]["object"].as_str().unwrap().to_owned();
-    assert!(d["scene"]["assets"].as_array().unwrap().iter().any(|a| a["id"] == object.as_str() && a["kind"] == "foreground"));
+    assert!(d["scene"]["assets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|a| a["id"] == object.as_str() && a["kind"] == "foreground"));
     assert_eq!(stages[8]["status"], "done");
     // The red square is about 1/9 of the image.
     let fg = d["foreground_fraction"].as_f64().unwrap();
@@ -119,9 +137,11 @@ async fn upload_progress_document_and_assets() {
     assert_eq!(ply.status(), 200);
     let ply = ply.bytes().await.unwrap();
     assert!(ply.starts_with(b"ply\n"));
-    let mask = client.get(format!("{base}/api/scenes/{id}/assets/mask.png")).send().await.unwrap().bytes().await.unwrap();
+    let mask =
+        client.get(format!("{base}/api/scenes/{id}/assets/mask.png")).send().await.unwrap().bytes().await.unwrap();
     assert_eq!(image::load_from_memory(&mask).unwrap().to_luma8().get_pixel(32, 24).0[0], 255);
-    let depth = client.get(format!("{base}/api/scenes/{id}/assets/depth.png")).send().await.unwrap().bytes().await.unwrap();
+    let depth =
+        client.get(format!("{base}/api/scenes/{id}/assets/depth.png")).send().await.unwrap().bytes().await.unwrap();
     match image::load_from_memory(&depth).unwrap() {
         image::DynamicImage::ImageLuma16(g) => assert_eq!(g.get_pixel(3, 3).0[0], 1500),
         other => panic!("depth is {:?}", other.color()),
@@ -176,7 +196,15 @@ async fn bad_inputs_get_4xx_with_json_errors() {
     // the answer it sent.
     for size in [1_300_000, 3_000_000] {
         let url = format!("{base}/api/scenes");
-        let (status, v) = tokio::task::spawn_blocking(move || send_multipart_raw("POST", &url, &[RawPart { name: "photo", file_name: Some("photo.png"), bytes: &vec![0u8; size] }])).await.unwrap();
+        let (status, v) = tokio::task::spawn_blocking(move || {
+            send_multipart_raw(
+                "POST",
+                &url,
+                &[RawPart { name: "photo", file_name: Some("photo.png"), bytes: &vec![0u8; size] }],
+            )
+        })
+        .await
+        .unwrap();
         assert_eq!(status, 413, "{size} bytes: {v}");
         assert_eq!(v["code"], "too_large", "{v}");
         assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()));
@@ -186,8 +214,18 @@ async fn bad_inputs_get_4xx_with_json_errors() {
     corrupt.truncate(corrupt.len() / 2);
     check(422, "corrupt_image", post(photo_form(corrupt)).await.unwrap()).await;
     // Wrong types, whatever the file name says.
-    check(415, "unsupported_type", post(Form::new().part("photo", Part::bytes(b"%PDF-1.7\n%...".to_vec()).file_name("x.png"))).await.unwrap()).await;
-    check(415, "unsupported_type", post(Form::new().part("photo", Part::bytes(b"hello world\n".to_vec()).file_name("x.jpg"))).await.unwrap()).await;
+    check(
+        415,
+        "unsupported_type",
+        post(Form::new().part("photo", Part::bytes(b"%PDF-1.7\n%...".to_vec()).file_name("x.png"))).await.unwrap(),
+    )
+    .await;
+    check(
+        415,
+        "unsupported_type",
+        post(Form::new().part("photo", Part::bytes(b"hello world\n".to_vec()).file_name("x.jpg"))).await.unwrap(),
+    )
+    .await;
     // Pixel bomb.
     check(413, "too_many_pixels", post(photo_form(bomb_png(100_000, 100_000))).await.unwrap()).await;
     // Bad intrinsics, bad depth scale, missing fields, unknown field, mismatched depth.
@@ -195,12 +233,24 @@ async fn bad_inputs_get_4xx_with_json_errors() {
     check(400, "bad_intrinsics", post(photo_form(scene_png(8, 8)).text("intrinsics", "a,b,c,d")).await.unwrap()).await;
     check(400, "bad_depth_scale", post(photo_form(scene_png(8, 8)).text("depth_scale", "-2")).await.unwrap()).await;
     check(400, "missing_field", post(Form::new().text("intrinsics", "1,1,1,1")).await.unwrap()).await;
-    check(400, "missing_field", post(photo_form(scene_png(8, 8)).part("depth", Part::bytes(depth_png(8, 8, 1)))).await.unwrap()).await;
+    check(
+        400,
+        "missing_field",
+        post(photo_form(scene_png(8, 8)).part("depth", Part::bytes(depth_png(8, 8, 1)))).await.unwrap(),
+    )
+    .await;
     check(400, "unknown_field", post(photo_form(scene_png(8, 8)).text("path", "/etc/passwd")).await.unwrap()).await;
-    let mismatched = photo_form(scene_png(8, 8)).part("depth", Part::bytes(depth_png(9, 8, 1))).text("depth_scale", "0.001");
+    let mismatched =
+        photo_form(scene_png(8, 8)).part("depth", Part::bytes(depth_png(9, 8, 1))).text("depth_scale", "0.001");
     check(422, "depth_mismatch", post(mismatched).await.unwrap()).await;
     // Malformed multipart: no boundary, and a broken body.
-    let r = client.post(format!("{base}/api/scenes")).header("content-type", "multipart/form-data").body("x").send().await.unwrap();
+    let r = client
+        .post(format!("{base}/api/scenes"))
+        .header("content-type", "multipart/form-data")
+        .body("x")
+        .send()
+        .await
+        .unwrap();
     check(400, "bad_multipart", r).await;
     let r = client
         .post(format!("{base}/api/scenes"))
@@ -233,7 +283,8 @@ async fn cancellation_of_running_and_queued_jobs_and_glb_not_ready() {
     let base = format!("http://{}", server.addr);
     let client = client();
     let submit = || async {
-        let r = client.post(format!("{base}/api/scenes")).multipart(photo_form(scene_png(32, 32))).send().await.unwrap();
+        let r =
+            client.post(format!("{base}/api/scenes")).multipart(photo_form(scene_png(32, 32))).send().await.unwrap();
         assert_eq!(r.status(), 201);
         r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned()
     };
@@ -250,7 +301,8 @@ async fn cancellation_of_running_and_queued_jobs_and_glb_not_ready() {
     assert_eq!(r.json::<Value>().await.unwrap()["code"], "not_ready");
     assert_eq!(client.get(format!("{base}/api/scenes/{second}/assets/mask.png")).send().await.unwrap().status(), 409);
     // Cancel the queued one with POST .../cancel and the running one with DELETE.
-    let v: Value = client.post(format!("{base}/api/scenes/{second}/cancel")).send().await.unwrap().json().await.unwrap();
+    let v: Value =
+        client.post(format!("{base}/api/scenes/{second}/cancel")).send().await.unwrap().json().await.unwrap();
     assert_eq!((v["status"].as_str(), v["cancelled"].as_bool()), (Some("cancelled"), Some(true)));
     let v: Value = client.delete(format!("{base}/api/scenes/{first}")).send().await.unwrap().json().await.unwrap();
     assert_eq!(v["status"], "cancelled");
@@ -261,7 +313,9 @@ async fn cancellation_of_running_and_queued_jobs_and_glb_not_ready() {
         assert_eq!(v["status"], "cancelled", "{v}");
         assert!(v["document"].is_null());
     }
-    let events = parse_sse(&client.get(format!("{base}/api/scenes/{second}/events")).send().await.unwrap().text().await.unwrap());
+    let events = parse_sse(
+        &client.get(format!("{base}/api/scenes/{second}/events")).send().await.unwrap().text().await.unwrap(),
+    );
     assert!(!events.iter().any(|e| e.data["status"] == "running"), "the cancelled queued job ran");
     // Cancelling a finished job changes nothing.
     let v: Value = client.delete(format!("{base}/api/scenes/{first}")).send().await.unwrap().json().await.unwrap();
@@ -292,7 +346,10 @@ async fn bearer_token_and_static_fallback() {
     let r = client.post(format!("{base}/api/scenes")).multipart(photo_form(scene_png(8, 8))).send().await.unwrap();
     assert_eq!(r.status(), 401);
     assert_eq!(client.get(format!("{base}/app.js")).send().await.unwrap().text().await.unwrap(), "console.log(1)");
-    assert_eq!(client.get(format!("{base}/scenes/abc")).send().await.unwrap().text().await.unwrap(), "<html>the app</html>");
+    assert_eq!(
+        client.get(format!("{base}/scenes/abc")).send().await.unwrap().text().await.unwrap(),
+        "<html>the app</html>"
+    );
     server.stop().await;
     let _ = std::fs::remove_dir_all(dir);
     let _ = std::fs::remove_dir_all(web);
@@ -326,7 +383,8 @@ async fn jobs_survive_a_killed_server() {
     assert_eq!(health["models"]["segment"]["implementation"], "onnx:isnet");
     let mut ids = Vec::new();
     for _ in 0..2 {
-        let r = client.post(format!("{base}/api/scenes")).multipart(photo_form(scene_png(64, 48))).send().await.unwrap();
+        let r =
+            client.post(format!("{base}/api/scenes")).multipart(photo_form(scene_png(64, 48))).send().await.unwrap();
         assert_eq!(r.status(), 201);
         ids.push(r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned());
     }
@@ -344,7 +402,9 @@ async fn jobs_survive_a_killed_server() {
     }
     let first: Value = client.get(format!("{base}/api/scenes/{}", ids[0])).send().await.unwrap().json().await.unwrap();
     assert_eq!(first["attempts"], 2, "the interrupted job ran again");
-    let events = parse_sse(&client.get(format!("{base}/api/scenes/{}/events", ids[0])).send().await.unwrap().text().await.unwrap());
+    let events = parse_sse(
+        &client.get(format!("{base}/api/scenes/{}/events", ids[0])).send().await.unwrap().text().await.unwrap(),
+    );
     assert!(events.iter().any(|e| e.event == "resumed"));
     let seg = first["document"]["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "segment").unwrap().clone();
     assert_eq!(seg["implementation"], "onnx:isnet");

@@ -130,7 +130,12 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     // PATCH: the pose and name are saved and scene.glb follows.
     let mut pose = asset(&doc, &first).unwrap()["camera_from_object"].clone();
     pose["translation"] = json!([0.05, -0.02, 1.3]);
-    let r = client.patch(format!("{scenes}/objects/{first}")).json(&json!({"camera_from_object": pose, "name": "my red box"})).send().await.unwrap();
+    let r = client
+        .patch(format!("{scenes}/objects/{first}"))
+        .json(&json!({"camera_from_object": pose, "name": "my red box"}))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 200);
     let v: Value = r.json().await.unwrap();
     assert_eq!(v["id"], id.as_str());
@@ -148,14 +153,54 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     let stored = get_json(&client, scenes.clone()).await;
     assert_eq!(asset(&stored["document"], &first).unwrap()["name"], "my red box");
     // PATCH refusals.
-    expect_error(client.patch(format!("{scenes}/objects/object-999")).json(&json!({"name": "x"})).send().await.unwrap(), 404, "unknown_object").await;
-    expect_error(client.patch(format!("{scenes}/objects/{first}")).body("{not json").send().await.unwrap(), 400, "bad_json").await;
-    expect_error(client.patch(format!("{scenes}/objects/{first}")).json(&json!({})).send().await.unwrap(), 400, "bad_json").await;
-    expect_error(client.patch(format!("{scenes}/objects/{first}")).json(&json!({"colour": 1})).send().await.unwrap(), 400, "bad_json").await;
+    expect_error(
+        client.patch(format!("{scenes}/objects/object-999")).json(&json!({"name": "x"})).send().await.unwrap(),
+        404,
+        "unknown_object",
+    )
+    .await;
+    expect_error(
+        client.patch(format!("{scenes}/objects/{first}")).body("{not json").send().await.unwrap(),
+        400,
+        "bad_json",
+    )
+    .await;
+    expect_error(
+        client.patch(format!("{scenes}/objects/{first}")).json(&json!({})).send().await.unwrap(),
+        400,
+        "bad_json",
+    )
+    .await;
+    expect_error(
+        client.patch(format!("{scenes}/objects/{first}")).json(&json!({"colour": 1})).send().await.unwrap(),
+        400,
+        "bad_json",
+    )
+    .await;
     let mut bad = pose.clone();
     bad["scale"] = json!(-1.0);
-    expect_error(client.patch(format!("{scenes}/objects/{first}")).json(&json!({"camera_from_object": bad})).send().await.unwrap(), 400, "bad_pose").await;
-    expect_error(client.patch(format!("{base}/api/scenes/0123456789abcdef0123456789abcdef/objects/{first}")).json(&json!({"name": "x"})).send().await.unwrap(), 404, "unknown_scene").await;
+    expect_error(
+        client
+            .patch(format!("{scenes}/objects/{first}"))
+            .json(&json!({"camera_from_object": bad}))
+            .send()
+            .await
+            .unwrap(),
+        400,
+        "bad_pose",
+    )
+    .await;
+    expect_error(
+        client
+            .patch(format!("{base}/api/scenes/0123456789abcdef0123456789abcdef/objects/{first}"))
+            .json(&json!({"name": "x"}))
+            .send()
+            .await
+            .unwrap(),
+        404,
+        "unknown_scene",
+    )
+    .await;
 
     // Stage re-runs: layout for one object, as an edit job with its events in order.
     let edit = post_edit(&client, format!("{scenes}/objects/{first}/stages/layout"), None).await;
@@ -167,46 +212,117 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     // The scene's own status events: its job, then running again for the edit and done at the
     // end (the last event of the stream).
     let all = parse_sse(&client.get(format!("{scenes}/events")).send().await.unwrap().text().await.unwrap());
-    let statuses: Vec<&str> = all.iter().filter(|e| e.event == "status").map(|e| e.data["status"].as_str().unwrap()).collect();
+    let statuses: Vec<&str> =
+        all.iter().filter(|e| e.event == "status").map(|e| e.data["status"].as_str().unwrap()).collect();
     assert_eq!(statuses, ["queued", "running", "done", "running", "done"]);
-    assert_eq!((all.last().unwrap().event.as_str(), all.last().unwrap().data["status"].as_str()), ("status", Some("done")));
-    assert!(events.iter().any(|e| e["stage"] == "layout" && e["implementation"].as_str().is_some_and(|i| i.starts_with("core:layout"))), "{events:?}");
+    assert_eq!(
+        (all.last().unwrap().event.as_str(), all.last().unwrap().data["status"].as_str()),
+        ("status", Some("done"))
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e["stage"] == "layout"
+                && e["implementation"].as_str().is_some_and(|i| i.starts_with("core:layout"))),
+        "{events:?}"
+    );
     let after = wait_scene(&client, &base, &id, &["done"]).await;
     assert!(after["edits"].as_array().unwrap().iter().any(|e| e["edit"] == edit.as_str() && e["status"] == "done"));
     // Layout moved the object back onto its points (away from the hand-set pose).
-    assert!(!close(&asset(&after["document"], &first).unwrap()["camera_from_object"]["translation"], [0.05, -0.02, 1.3]));
+    assert!(!close(
+        &asset(&after["document"], &first).unwrap()["camera_from_object"]["translation"],
+        [0.05, -0.02, 1.3]
+    ));
     // `events_after` skips the history: the stream then starts with this edit.
-    let r: Value = client.post(format!("{scenes}/objects/{first}/stages/meshes")).send().await.unwrap().json().await.unwrap();
+    let r: Value =
+        client.post(format!("{scenes}/objects/{first}/stages/meshes")).send().await.unwrap().json().await.unwrap();
     let (edit, seen) = (r["edit"].as_str().unwrap().to_owned(), r["events_after"].as_i64().unwrap());
     assert_eq!(wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await["status"], "done");
-    let tail = parse_sse(&client.get(format!("{scenes}/events?after={seen}")).send().await.unwrap().text().await.unwrap());
-    assert_eq!(tail.first().map(|e| (e.event.as_str(), e.data["status"].as_str())), Some(("status", Some("running"))), "{tail:?}");
+    let tail =
+        parse_sse(&client.get(format!("{scenes}/events?after={seen}")).send().await.unwrap().text().await.unwrap());
+    assert_eq!(
+        tail.first().map(|e| (e.event.as_str(), e.data["status"].as_str())),
+        Some(("status", Some("running"))),
+        "{tail:?}"
+    );
     assert!(tail.iter().all(|e| e.id.unwrap() > seen));
     assert_eq!(tail[1].data["edit"], edit.as_str());
     assert_eq!(tail.last().unwrap().data["status"], "done");
     let edit = post_edit(&client, format!("{scenes}/objects/{first}/stages/instances"), None).await;
     assert_eq!(wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await["status"], "done");
     // Stage refusals.
-    expect_error(client.post(format!("{scenes}/objects/{first}/stages/decode")).send().await.unwrap(), 422, "stage_per_scene").await;
-    expect_error(client.post(format!("{scenes}/objects/{first}/stages/background")).send().await.unwrap(), 422, "stage_per_scene").await;
-    expect_error(client.post(format!("{scenes}/objects/{first}/stages/nonsense")).send().await.unwrap(), 404, "unknown_stage").await;
-    expect_error(client.post(format!("{scenes}/objects/object-999/stages/layout")).send().await.unwrap(), 404, "unknown_object").await;
+    expect_error(
+        client.post(format!("{scenes}/objects/{first}/stages/decode")).send().await.unwrap(),
+        422,
+        "stage_per_scene",
+    )
+    .await;
+    expect_error(
+        client.post(format!("{scenes}/objects/{first}/stages/background")).send().await.unwrap(),
+        422,
+        "stage_per_scene",
+    )
+    .await;
+    expect_error(
+        client.post(format!("{scenes}/objects/{first}/stages/nonsense")).send().await.unwrap(),
+        404,
+        "unknown_stage",
+    )
+    .await;
+    expect_error(
+        client.post(format!("{scenes}/objects/object-999/stages/layout")).send().await.unwrap(),
+        404,
+        "unknown_object",
+    )
+    .await;
     if let Some(plane) = doc["scene"]["assets"].as_array().unwrap().iter().find(|a| a["kind"] == "background") {
         let plane = plane["id"].as_str().unwrap();
-        expect_error(client.post(format!("{scenes}/objects/{plane}/stages/meshes")).send().await.unwrap(), 422, "not_foreground").await;
+        expect_error(
+            client.post(format!("{scenes}/objects/{plane}/stages/meshes")).send().await.unwrap(),
+            422,
+            "not_foreground",
+        )
+        .await;
     }
 
     // Instances: merge everything into one, split it in two, delete one piece, add it back by box.
     let doc = get_json(&client, scenes.clone()).await["document"].clone();
     let mut ids = object_ids(&doc);
-    let max_id = |ids: &[String]| ids.iter().map(|o| o.trim_start_matches("object-").parse::<u32>().unwrap()).max().unwrap();
+    let max_id =
+        |ids: &[String]| ids.iter().map(|o| o.trim_start_matches("object-").parse::<u32>().unwrap()).max().unwrap();
     let mut highest = max_id(&ids);
-    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "merge", "objects": [first]})).send().await.unwrap(), 400, "too_few_objects").await;
-    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "merge", "objects": [first, "object-999"]})).send().await.unwrap(), 404, "unknown_object").await;
-    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "explode"})).send().await.unwrap(), 400, "bad_json").await;
+    expect_error(
+        client
+            .post(format!("{scenes}/instances"))
+            .json(&json!({"op": "merge", "objects": [first]}))
+            .send()
+            .await
+            .unwrap(),
+        400,
+        "too_few_objects",
+    )
+    .await;
+    expect_error(
+        client
+            .post(format!("{scenes}/instances"))
+            .json(&json!({"op": "merge", "objects": [first, "object-999"]}))
+            .send()
+            .await
+            .unwrap(),
+        404,
+        "unknown_object",
+    )
+    .await;
+    expect_error(
+        client.post(format!("{scenes}/instances")).json(&json!({"op": "explode"})).send().await.unwrap(),
+        400,
+        "bad_json",
+    )
+    .await;
     expect_error(client.post(format!("{scenes}/instances")).body("[1,2").send().await.unwrap(), 400, "bad_json").await;
     if ids.len() >= 2 {
-        let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "merge", "objects": ids}))).await;
+        let edit =
+            post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "merge", "objects": ids}))).await;
         let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
         assert_eq!(row["status"], "done", "{row}");
         assert_eq!(row["kind"], "merge_instances");
@@ -220,9 +336,34 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     let whole = ids[0].clone();
     // The two rectangles' centres (photo 96x64: red x 24..48, green x 48..72, y 21..42).
     let (red, green) = ([34.0, 31.0], [60.0, 31.0]);
-    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "split", "object": whole, "points": [red]})).send().await.unwrap(), 400, "bad_points").await;
-    expect_error(client.post(format!("{scenes}/instances")).json(&json!({"op": "split", "object": whole, "points": [red, [2.0, 2.0]]})).send().await.unwrap(), 400, "bad_points").await;
-    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "split", "object": whole, "points": [red, green]}))).await;
+    expect_error(
+        client
+            .post(format!("{scenes}/instances"))
+            .json(&json!({"op": "split", "object": whole, "points": [red]}))
+            .send()
+            .await
+            .unwrap(),
+        400,
+        "bad_points",
+    )
+    .await;
+    expect_error(
+        client
+            .post(format!("{scenes}/instances"))
+            .json(&json!({"op": "split", "object": whole, "points": [red, [2.0, 2.0]]}))
+            .send()
+            .await
+            .unwrap(),
+        400,
+        "bad_points",
+    )
+    .await;
+    let edit = post_edit(
+        &client,
+        format!("{scenes}/instances"),
+        Some(json!({"op": "split", "object": whole, "points": [red, green]})),
+    )
+    .await;
     let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
     assert_eq!(row["status"], "done", "{row}");
     let doc = get_json(&client, scenes.clone()).await["document"].clone();
@@ -232,7 +373,8 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     assert_eq!(max_id(&after_split), highest + 1, "a split piece reused an old id: {after_split:?}");
     highest += 1;
     assert_eq!(row["result"]["new_objects"], json!([piece]));
-    let green_box = doc["instances"].as_array().unwrap().iter().find(|i| i["object"] == piece.as_str()).unwrap()["bbox"].clone();
+    let green_box =
+        doc["instances"].as_array().unwrap().iter().find(|i| i["object"] == piece.as_str()).unwrap()["bbox"].clone();
     assert!(green_box[0].as_u64().unwrap() >= 44, "the green piece is {green_box}");
     // DELETE the piece; the id stays used.
     let r = client.delete(format!("{scenes}/objects/{piece}")).send().await.unwrap();
@@ -244,10 +386,12 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     expect_error(client.delete(format!("{scenes}/objects/{piece}")).send().await.unwrap(), 404, "unknown_object").await;
     // Add it back with a box around the green rectangle.
     for bad in [json!([50, 10, 40, 30]), json!([0, 0, 97, 10]), json!([-1, 0, 10, 10]), json!([1, 2, 3])] {
-        let r = client.post(format!("{scenes}/instances")).json(&json!({"op": "add", "box": bad})).send().await.unwrap();
+        let r =
+            client.post(format!("{scenes}/instances")).json(&json!({"op": "add", "box": bad})).send().await.unwrap();
         assert_eq!(r.status(), 400, "{bad}");
     }
-    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
+    let edit =
+        post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
     let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
     assert_eq!(row["status"], "done", "{row}");
     let added = format!("object-{}", highest + 1);
@@ -259,7 +403,8 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     let ply = client.get(format!("{scenes}/assets/points.ply")).send().await.unwrap().bytes().await.unwrap();
     let body = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
     assert!(std::str::from_utf8(&ply[..body]).unwrap().contains("property ushort instance"));
-    let with_label = ply[body..].chunks_exact(18).filter(|r| u64::from(u16::from_le_bytes([r[16], r[17]])) == label).count();
+    let with_label =
+        ply[body..].chunks_exact(18).filter(|r| u64::from(u16::from_le_bytes([r[16], r[17]])) == label).count();
     assert!(with_label > 50, "{with_label} points.ply points carry the new label {label}");
     let events = edit_events(&client, &base, &id, &edit).await;
     check_event_shape(&events, "add_instance");
@@ -279,26 +424,61 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     let inst = doc["instances"].as_array().unwrap().iter().find(|i| i["object"] == added.as_str()).unwrap();
     assert_eq!(inst["mesh"], "user:upload");
     assert_eq!(asset(&doc, &added).unwrap()["mesh"]["positions"].as_array().unwrap().len(), 8);
-    expect_error(put(Part::bytes(two_objects_png(8, 8)).file_name("m.obj")).await.unwrap(), 415, "unsupported_type").await;
+    expect_error(put(Part::bytes(two_objects_png(8, 8)).file_name("m.obj")).await.unwrap(), 415, "unsupported_type")
+        .await;
     expect_error(put(Part::bytes(b"1 2 3\n4 5 6\n".to_vec())).await.unwrap(), 415, "unsupported_type").await;
     expect_error(put(Part::bytes(b"v 0 0 0\nv 1 0 0\nf 1 2 7\n".to_vec())).await.unwrap(), 422, "bad_mesh").await;
     // Over the upload limit: the server answers 413 before reading it all (see send_multipart_raw).
     let big = format!("{CUBE_OBJ}{}", "# padding\n".repeat(120_000));
     let url = mesh_url.clone();
-    let (status, v) = tokio::task::spawn_blocking(move || send_multipart_raw("PUT", &url, &[RawPart { name: "mesh", file_name: Some("mesh.obj"), bytes: big.as_bytes() }])).await.unwrap();
+    let (status, v) = tokio::task::spawn_blocking(move || {
+        send_multipart_raw("PUT", &url, &[RawPart { name: "mesh", file_name: Some("mesh.obj"), bytes: big.as_bytes() }])
+    })
+    .await
+    .unwrap();
     assert_eq!((status, v["code"].as_str()), (413, Some("too_large")), "{v}");
     let r = client.put(mesh_url.clone()).multipart(Form::new().text("photo", "x")).send().await.unwrap();
     expect_error(r, 400, "unknown_field").await;
-    expect_error(client.put(format!("{scenes}/objects/object-999/mesh")).multipart(Form::new().part("mesh", Part::bytes(CUBE_OBJ.as_bytes().to_vec()))).send().await.unwrap(), 404, "unknown_object").await;
+    expect_error(
+        client
+            .put(format!("{scenes}/objects/object-999/mesh"))
+            .multipart(Form::new().part("mesh", Part::bytes(CUBE_OBJ.as_bytes().to_vec())))
+            .send()
+            .await
+            .unwrap(),
+        404,
+        "unknown_object",
+    )
+    .await;
 
     // Texture: propose -> files -> accept (scene.glb gets the three maps) -> revert.
     let tex_url = format!("{scenes}/objects/{whole}/texture");
-    expect_error(client.post(tex_url.clone()).json(&json!({"prompt": "  "})).send().await.unwrap(), 422, "bad_texture_params").await;
-    expect_error(client.post(tex_url.clone()).json(&json!({"prompt": "x", "views": 0})).send().await.unwrap(), 422, "bad_texture_params").await;
+    expect_error(
+        client.post(tex_url.clone()).json(&json!({"prompt": "  "})).send().await.unwrap(),
+        422,
+        "bad_texture_params",
+    )
+    .await;
+    expect_error(
+        client.post(tex_url.clone()).json(&json!({"prompt": "x", "views": 0})).send().await.unwrap(),
+        422,
+        "bad_texture_params",
+    )
+    .await;
     expect_error(client.post(tex_url.clone()).body("prompt=x").send().await.unwrap(), 400, "bad_json").await;
-    expect_error(client.post(format!("{scenes}/objects/object-999/texture")).json(&json!({"prompt": "x"})).send().await.unwrap(), 404, "unknown_object").await;
+    expect_error(
+        client.post(format!("{scenes}/objects/object-999/texture")).json(&json!({"prompt": "x"})).send().await.unwrap(),
+        404,
+        "unknown_object",
+    )
+    .await;
     let before_mesh = asset(&get_json(&client, scenes.clone()).await["document"], &whole).unwrap()["mesh"].clone();
-    let edit = post_edit(&client, tex_url.clone(), Some(json!({"prompt": "red brick wall", "seed": 3, "views": 2, "texture_size": 64}))).await;
+    let edit = post_edit(
+        &client,
+        tex_url.clone(),
+        Some(json!({"prompt": "red brick wall", "seed": 3, "views": 2, "texture_size": 64})),
+    )
+    .await;
     let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
     assert_eq!(row["status"], "done", "{row}");
     let result = &row["result"];
@@ -310,15 +490,27 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     assert!(files.contains(&"view-00.png") && files.contains(&"view-01.png"), "{files:?}");
     let files_url = format!("{scenes}/edits/{edit}/files");
     let r = client.get(format!("{files_url}/view-00.png")).send().await.unwrap();
-    assert_eq!((r.status().as_u16(), r.headers()["content-type"].to_str().unwrap().to_owned()), (200, "image/png".to_owned()));
+    assert_eq!(
+        (r.status().as_u16(), r.headers()["content-type"].to_str().unwrap().to_owned()),
+        (200, "image/png".to_owned())
+    );
     assert!(image::load_from_memory(&r.bytes().await.unwrap()).is_ok());
-    for name in [result["maps"]["base_color"].as_str().unwrap(), result["maps"]["normal"].as_str().unwrap(), result["mesh"].as_str().unwrap()] {
+    for name in [
+        result["maps"]["base_color"].as_str().unwrap(),
+        result["maps"]["normal"].as_str().unwrap(),
+        result["mesh"].as_str().unwrap(),
+    ] {
         assert_eq!(client.get(format!("{files_url}/{name}")).send().await.unwrap().status(), 200, "{name}");
     }
     for name in ["proposed-mesh.json", "input-mesh.bin", "..%2F..%2Fscene.glb", "view-99.png", "VIEW-00.png"] {
         assert_eq!(client.get(format!("{files_url}/{name}")).send().await.unwrap().status(), 404, "{name}");
     }
-    expect_error(client.get(format!("{scenes}/edits/0123456789abcdef0123456789abcdef")).send().await.unwrap(), 404, "unknown_edit").await;
+    expect_error(
+        client.get(format!("{scenes}/edits/0123456789abcdef0123456789abcdef")).send().await.unwrap(),
+        404,
+        "unknown_edit",
+    )
+    .await;
     // Still a proposal: the scene is unchanged.
     assert_eq!(asset(&get_json(&client, scenes.clone()).await["document"], &whole).unwrap()["mesh"], before_mesh);
     let r = client.post(format!("{scenes}/edits/{edit}/accept")).send().await.unwrap();
@@ -326,7 +518,12 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     let gltf = scene_glb(&client, &base, &id).await;
     let (_, material) = glb_object(&gltf, &whole).unwrap();
     let pbr = &material["pbrMetallicRoughness"];
-    assert!(pbr["baseColorTexture"].is_object() && pbr["metallicRoughnessTexture"].is_object() && material["normalTexture"].is_object(), "{material}");
+    assert!(
+        pbr["baseColorTexture"].is_object()
+            && pbr["metallicRoughnessTexture"].is_object()
+            && material["normalTexture"].is_object(),
+        "{material}"
+    );
     assert_eq!(get_json(&client, format!("{scenes}/edits/{edit}")).await["result"]["status"], "accepted");
     expect_error(client.post(format!("{scenes}/edits/{edit}/accept")).send().await.unwrap(), 409, "conflict").await;
     let r = client.post(format!("{scenes}/edits/{edit}/revert")).send().await.unwrap();
@@ -339,7 +536,8 @@ async fn pose_stage_instance_mesh_and_texture_edits() {
     expect_error(client.post(format!("{scenes}/edits/{edit}/revert")).send().await.unwrap(), 409, "conflict").await;
     // Accept/revert of a non-texture edit.
     let layout_edit = after["edits"][0]["edit"].as_str().unwrap();
-    expect_error(client.post(format!("{scenes}/edits/{layout_edit}/accept")).send().await.unwrap(), 409, "conflict").await;
+    expect_error(client.post(format!("{scenes}/edits/{layout_edit}/accept")).send().await.unwrap(), 409, "conflict")
+        .await;
 
     // The OpenAPI document lists every edit route.
     let openapi = get_json(&client, format!("{base}/api/openapi.json")).await;
@@ -372,13 +570,19 @@ async fn edits_can_be_cancelled() {
     let scenes = format!("{base}/api/scenes/{id}");
     let before = object_ids(&doc);
     // An add by box runs the (slow) segmenter on the crop: cancel it while it runs.
-    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [0, 0, 30, 30]}))).await;
+    let edit =
+        post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [0, 0, 30, 30]}))).await;
     wait_edit(&client, &base, &id, &edit, &["running"]).await;
-    assert_eq!(get_json(&client, scenes.clone()).await["status"], "running", "a scene reads running while an edit runs");
+    assert_eq!(
+        get_json(&client, scenes.clone()).await["status"],
+        "running",
+        "a scene reads running while an edit runs"
+    );
     let v: Value = client.post(format!("{scenes}/edits/{edit}/cancel")).send().await.unwrap().json().await.unwrap();
     assert_eq!((v["status"].as_str(), v["cancelled"].as_bool()), (Some("cancelled"), Some(true)));
     // A queued one is cancelled with the scene (DELETE /api/scenes/{id}).
-    let second = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [0, 0, 30, 30]}))).await;
+    let second =
+        post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [0, 0, 30, 30]}))).await;
     let v: Value = client.delete(scenes.clone()).send().await.unwrap().json().await.unwrap();
     assert_eq!(v["cancelled"], true);
     for e in [&edit, &second] {
@@ -388,7 +592,10 @@ async fn edits_can_be_cancelled() {
     // The stream ends (no edit is active), the running one stopped without applying anything.
     let events = edit_events(&client, &base, &id, &edit).await;
     assert_eq!(events.last().unwrap()["status"], "cancelled", "{events:?}");
-    assert!(!edit_events(&client, &base, &id, &second).await.iter().any(|e| e["status"] == "running"), "the cancelled queued edit ran");
+    assert!(
+        !edit_events(&client, &base, &id, &second).await.iter().any(|e| e["status"] == "running"),
+        "the cancelled queued edit ran"
+    );
     tokio::time::sleep(Duration::from_millis(3000)).await;
     let v = get_json(&client, scenes.clone()).await;
     assert_eq!(v["status"], "done");
@@ -423,7 +630,8 @@ async fn an_edit_survives_a_killed_server() {
     wait_up(&client, &base).await;
     let (id, _) = create_scene(&client, &base).await;
     let scenes = format!("{base}/api/scenes/{id}");
-    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
+    let edit =
+        post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
     wait_edit(&client, &base, &id, &edit, &["running"]).await;
     child.kill().unwrap();
     child.wait().unwrap();
@@ -435,7 +643,8 @@ async fn an_edit_survives_a_killed_server() {
     assert!(row["status"] == "done" || row["status"] == "failed", "{row}");
     assert_eq!(row["attempts"], 2, "the interrupted edit ran again: {row}");
     let events = edit_events(&client, &base, &id, &edit).await;
-    let restart = events.iter().position(|e| e["stage"] == "restart" && e["status"] == "queued").expect("no restart event");
+    let restart =
+        events.iter().position(|e| e["stage"] == "restart" && e["status"] == "queued").expect("no restart event");
     assert!(events[restart + 1..].iter().any(|e| e["status"] == "running"), "{events:?}");
     if row["status"] == "done" {
         let doc = get_json(&client, scenes.clone()).await["document"].clone();
@@ -487,13 +696,19 @@ async fn a_deleted_object_is_restored_exactly_even_after_a_restart() {
     assert_eq!(glb_vertex_count(&scene_glb(&client, &base, &id).await, &first), Some(vertices));
 
     // Nothing to restore yet: an object of the scene, an unknown one, an unknown scene.
-    let restore = |base: &str, scene: &str, object: &str| client.post(format!("{base}/api/scenes/{scene}/objects/{object}/restore")).send();
+    let restore = |base: &str, scene: &str, object: &str| {
+        client.post(format!("{base}/api/scenes/{scene}/objects/{object}/restore")).send()
+    };
     expect_error(restore(&base, &id, &first).await.unwrap(), 409, "conflict").await;
     let r = restore(&base, &id, "object-999").await.unwrap();
     assert_eq!(r.status(), 404);
     let v: Value = r.json().await.unwrap();
     assert_eq!(v["code"], "not_deleted", "{v}");
-    assert!(v["error"].as_str().unwrap().contains("object-999") && v["error"].as_str().unwrap().contains("not a deleted object"), "{v}");
+    assert!(
+        v["error"].as_str().unwrap().contains("object-999")
+            && v["error"].as_str().unwrap().contains("not a deleted object"),
+        "{v}"
+    );
     expect_error(restore(&base, "0123456789abcdef0123456789abcdef", &first).await.unwrap(), 404, "unknown_scene").await;
 
     // DELETE, then restore: the document is the one before the delete, the files follow.
@@ -501,8 +716,15 @@ async fn a_deleted_object_is_restored_exactly_even_after_a_restart() {
     assert_eq!(r.status(), 200);
     assert!(asset(&r.json::<Value>().await.unwrap()["document"], &first).is_none());
     assert!(glb_object(&scene_glb(&client, &base, &id).await, &first).is_none(), "scene.glb still has {first}");
-    expect_error(client.get(format!("{scenes}/objects/{first}/object.glb")).send().await.unwrap(), 404, "unknown_object").await;
-    assert!(get_json(&client, format!("{base}/api/openapi.json")).await["paths"].get("/api/scenes/{id}/objects/{object}/restore").is_some());
+    expect_error(
+        client.get(format!("{scenes}/objects/{first}/object.glb")).send().await.unwrap(),
+        404,
+        "unknown_object",
+    )
+    .await;
+    assert!(get_json(&client, format!("{base}/api/openapi.json")).await["paths"]
+        .get("/api/scenes/{id}/objects/{object}/restore")
+        .is_some());
     let r = restore(&base, &id, &first).await.unwrap();
     assert_eq!(r.status(), 200);
     let v: Value = r.json().await.unwrap();
@@ -510,9 +732,17 @@ async fn a_deleted_object_is_restored_exactly_even_after_a_restart() {
     assert_eq!(asset(&v["document"], &first), Some(&original), "the restored asset differs");
     assert_eq!(v["document"], doc, "delete + restore must give back the document as it was");
     assert_eq!(get_json(&client, scenes.clone()).await["document"], doc);
-    assert_eq!(glb_vertex_count(&scene_glb(&client, &base, &id).await, &first), Some(vertices), "scene.glb lacks the restored {first}");
+    assert_eq!(
+        glb_vertex_count(&scene_glb(&client, &base, &id).await, &first),
+        Some(vertices),
+        "scene.glb lacks the restored {first}"
+    );
     assert_eq!(client.get(format!("{scenes}/objects/{first}/object.glb")).send().await.unwrap().status(), 200);
-    assert_eq!(points_ply(&client, &base, &id).await, points_before, "points.ply's instance ids are not those of the run");
+    assert_eq!(
+        points_ply(&client, &base, &id).await,
+        points_before,
+        "points.ply's instance ids are not those of the run"
+    );
     // Restoring twice does not duplicate it.
     expect_error(restore(&base, &id, &first).await.unwrap(), 409, "conflict").await;
     let now = get_json(&client, scenes.clone()).await["document"].clone();
@@ -524,9 +754,15 @@ async fn a_deleted_object_is_restored_exactly_even_after_a_restart() {
     assert_eq!(row["status"], "done", "{row}");
 
     // Rename and move it, delete it, kill the server, start it again, restore.
-    let mut pose = asset(&get_json(&client, scenes.clone()).await["document"], &first).unwrap()["camera_from_object"].clone();
+    let mut pose =
+        asset(&get_json(&client, scenes.clone()).await["document"], &first).unwrap()["camera_from_object"].clone();
     pose["translation"] = json!([0.04, 0.01, 1.25]);
-    let r = client.patch(format!("{scenes}/objects/{first}")).json(&json!({"camera_from_object": pose, "name": "kept box"})).send().await.unwrap();
+    let r = client
+        .patch(format!("{scenes}/objects/{first}"))
+        .json(&json!({"camera_from_object": pose, "name": "kept box"}))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 200);
     let before_delete = r.json::<Value>().await.unwrap()["document"].clone();
     let kept = asset(&before_delete, &first).unwrap().clone();
@@ -561,7 +797,8 @@ async fn a_deleted_object_is_restored_exactly_even_after_a_restart() {
     let at_run = with_label(&points_before, label);
     assert!(at_run > 50, "{at_run} points of {first}");
     assert_eq!(client.delete(format!("{scenes}/objects/{first}")).send().await.unwrap().status(), 200);
-    let edit = post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
+    let edit =
+        post_edit(&client, format!("{scenes}/instances"), Some(json!({"op": "add", "box": [44, 14, 80, 50]}))).await;
     let row = wait_edit(&client, &base, &id, &edit, &["done", "failed"]).await;
     assert_eq!(row["status"], "done", "{row}");
     let added = row["result"]["new_objects"][0].as_str().unwrap().to_owned();
@@ -569,10 +806,18 @@ async fn a_deleted_object_is_restored_exactly_even_after_a_restart() {
     let r = restore(&base, &id, &first).await.unwrap();
     assert_eq!(r.status(), 200);
     let v: Value = r.json().await.unwrap();
-    assert!(object_ids(&v["document"]).contains(&added) && object_ids(&v["document"]).contains(&first), "{}", v["document"]["instances"]);
+    assert!(
+        object_ids(&v["document"]).contains(&added) && object_ids(&v["document"]).contains(&first),
+        "{}",
+        v["document"]["instances"]
+    );
     let ply = points_ply(&client, &base, &id).await;
-    let (mine, theirs) = (with_label(&ply, label), with_label(&ply, asset(&v["document"], &added).unwrap()["label"].as_u64().unwrap()));
-    assert!(mine > 0 && mine < at_run && theirs > 0, "points of {first}: {at_run} at the run, {mine} after the restore; {theirs} of {added}");
+    let (mine, theirs) =
+        (with_label(&ply, label), with_label(&ply, asset(&v["document"], &added).unwrap()["label"].as_u64().unwrap()));
+    assert!(
+        mine > 0 && mine < at_run && theirs > 0,
+        "points of {first}: {at_run} at the run, {mine} after the restore; {theirs} of {added}"
+    );
     child.kill().unwrap();
     child.wait().unwrap();
     let _ = std::fs::remove_dir_all(dir);

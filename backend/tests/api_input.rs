@@ -145,13 +145,19 @@ async fn a_cmyk_jpeg_is_converted_to_rgb() {
     let server = serve::start(&serve_args(dir.clone(), 4), Some(Models::embedded())).await.unwrap();
     let base = format!("http://{}", server.addr);
     let client = client();
-    let r = client.post(format!("{base}/api/scenes")).multipart(Form::new().part("photo", Part::bytes(jpeg).file_name("cmyk.jpg"))).send().await.unwrap();
+    let r = client
+        .post(format!("{base}/api/scenes"))
+        .multipart(Form::new().part("photo", Part::bytes(jpeg).file_name("cmyk.jpg")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
     let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
     let v = wait_status(&client, &base, &id, &["done", "failed"]).await;
     assert_eq!(v["status"], "done", "{v}");
     assert_eq!((v["document"]["width"].as_u64(), v["document"]["height"].as_u64()), (Some(64), Some(48)));
-    let png = client.get(format!("{base}/api/scenes/{id}/assets/photo.png")).send().await.unwrap().bytes().await.unwrap();
+    let png =
+        client.get(format!("{base}/api/scenes/{id}/assets/photo.png")).send().await.unwrap().bytes().await.unwrap();
     let photo = image::load_from_memory(&png).unwrap().to_rgb8();
     let near = |p: [u8; 3], want: [u8; 3]| p.iter().zip(want).all(|(a, b)| (i16::from(*a) - i16::from(b)).abs() <= 2);
     assert!(near(photo.get_pixel(28, 20).0, [255, 0, 0]), "red ink decoded as {:?}", photo.get_pixel(28, 20).0);

@@ -40,7 +40,15 @@ fn generate_writes_document_assets_and_glb() {
 
     // A PDF named .png and bad intrinsics are refused with a message.
     std::fs::write(dir.join("fake.png"), b"%PDF-1.5 not an image").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_zeroscene")).arg("generate").arg(dir.join("fake.png")).arg("-o").arg(dir.join("x.glb")).arg("--data-dir").arg(&data).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .arg("generate")
+        .arg(dir.join("fake.png"))
+        .arg("-o")
+        .arg(dir.join("x.glb"))
+        .arg("--data-dir")
+        .arg(&data)
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("unsupported file type: PDF"), "{err}");

@@ -18,7 +18,8 @@ fn bin() -> Command {
 }
 
 fn ycbv_args(dir: &std::path::Path, out: &std::path::Path) -> Vec<String> {
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("000001-gt.json")).unwrap()).unwrap();
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("000001-gt.json")).unwrap()).unwrap();
     let k = &gt["camera"]["K"];
     let intr = format!("{},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2]);
     let mut args = vec![
@@ -67,7 +68,8 @@ fn layout_on_ycbv_writes_poses_near_ground_truth() {
     assert!(run.status.success(), "layout failed: {stderr}");
     assert!(stderr.contains("epoch"), "no progress on stderr: {stderr}");
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("000001-gt.json")).unwrap()).unwrap();
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("000001-gt.json")).unwrap()).unwrap();
     let objects = doc["objects"].as_array().unwrap();
     assert_eq!(objects.len(), 3);
     for o in gt["objects"].as_array().unwrap() {
@@ -75,19 +77,22 @@ fn layout_on_ycbv_writes_poses_near_ground_truth() {
         let rec = objects.iter().find(|r| r["label"].as_u64() == Some(label)).unwrap();
         let m = rec["camera_from_object"].as_array().unwrap();
         assert_eq!(m.len(), 4);
-        let rows: Vec<Vec<f64>> = m.iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()).collect();
+        let rows: Vec<Vec<f64>> =
+            m.iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()).collect();
         assert!(rows.iter().all(|r| r.len() == 4));
         assert_eq!(rows[3], vec![0.0, 0.0, 0.0, 1.0]);
         let scale = rec["scale"].as_f64().unwrap();
         assert!(rec["loss"].as_f64().unwrap().is_finite());
         // The translation (column 3) is within 3 cm of the GT, the scale within 20 %.
         let t_gt: Vec<f64> = o["t_cam_from_model_m"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
-        let dt = ((rows[0][3] - t_gt[0]).powi(2) + (rows[1][3] - t_gt[1]).powi(2) + (rows[2][3] - t_gt[2]).powi(2)).sqrt();
+        let dt =
+            ((rows[0][3] - t_gt[0]).powi(2) + (rows[1][3] - t_gt[1]).powi(2) + (rows[2][3] - t_gt[2]).powi(2)).sqrt();
         assert!(dt < 0.03, "label {label}: translation off by {dt} m");
         assert!((scale - 1.0).abs() < 0.2, "label {label}: scale {scale}");
         // Rotation part = scale * R.
         let r: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| rows[i][j] / scale));
-        let r_gt: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| o["R_cam_from_model"][i][j].as_f64().unwrap()));
+        let r_gt: [[f64; 3]; 3] =
+            std::array::from_fn(|i| std::array::from_fn(|j| o["R_cam_from_model"][i][j].as_f64().unwrap()));
         let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1]) - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
             + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
         assert!((det - 1.0).abs() < 1e-3, "not a rotation times scale: det {det}");
@@ -113,7 +118,11 @@ fn bad_input_exits_non_zero_with_a_message() {
     args[i + 1] = dir.join("no-such-depth.png").display().to_string();
     let run = bin().args(&args).output().unwrap();
     assert!(!run.status.success());
-    assert!(String::from_utf8_lossy(&run.stderr).contains("no-such-depth.png"), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        String::from_utf8_lossy(&run.stderr).contains("no-such-depth.png"),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     // Missing asset file.
     let mut args = ycbv_args(&dir, &out);
     args.extend(["--asset".to_owned(), "99=/nonexistent/model.xyz".to_owned()]);
@@ -151,18 +160,36 @@ fn synthetic_frame(dir: &std::path::Path) -> Vec<String> {
         Similarity::new(Quat::from_euler(glam::EulerRot::YXZ, 0.5, -0.3, 0.2), Vec3::new(-0.08, 0.02, 0.7), 1.0),
         Similarity::new(Quat::from_euler(glam::EulerRot::YXZ, -0.6, 0.4, -0.1), Vec3::new(0.1, -0.03, 0.8), 1.0),
     ];
-    let objects: Vec<RasterObject<'_>> =
-        meshes.iter().zip(&poses).enumerate().map(|(i, (m, p))| RasterObject { mesh: m, camera_from_object: *p, label: i as u32 + 1 }).collect();
+    let objects: Vec<RasterObject<'_>> = meshes
+        .iter()
+        .zip(&poses)
+        .enumerate()
+        .map(|(i, (m, p))| RasterObject { mesh: m, camera_from_object: *p, label: i as u32 + 1 })
+        .collect();
     let out = render_depth(&camera, &objects);
-    let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(w, h, |x, y| image::Luma([(out.depth.depth_m[(y * w + x) as usize] * 1000.0).round() as u16]));
+    let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(w, h, |x, y| {
+        image::Luma([(out.depth.depth_m[(y * w + x) as usize] * 1000.0).round() as u16])
+    });
     depth.save(dir.join("depth.png")).unwrap();
     let labels = image::GrayImage::from_fn(w, h, |x, y| image::Luma([out.labels.labels[(y * w + x) as usize] as u8]));
     labels.save(dir.join("labels.png")).unwrap();
-    image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x % 256) as u8, (y % 256) as u8, 128])).save(dir.join("photo.png")).unwrap();
+    image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x % 256) as u8, (y % 256) as u8, 128]))
+        .save(dir.join("photo.png"))
+        .unwrap();
     let mut args: Vec<String> = ["layout", "--image"].map(String::from).to_vec();
     args.push(dir.join("photo.png").display().to_string());
-    args.extend(["--depth".to_owned(), dir.join("depth.png").display().to_string(), "--depth-scale".into(), "0.001".into()]);
-    args.extend(["--intrinsics".to_owned(), "300,300,160,120".into(), "--labels".into(), dir.join("labels.png").display().to_string()]);
+    args.extend([
+        "--depth".to_owned(),
+        dir.join("depth.png").display().to_string(),
+        "--depth-scale".into(),
+        "0.001".into(),
+    ]);
+    args.extend([
+        "--intrinsics".to_owned(),
+        "300,300,160,120".into(),
+        "--labels".into(),
+        dir.join("labels.png").display().to_string(),
+    ]);
     for (i, m) in meshes.iter().enumerate() {
         let pts = zeroscene_core::geom::sampling::sample_surface(m, 600, 7 + i as u64).unwrap();
         let text: String = pts.points.iter().map(|p| format!("{} {} {}\n", p.x, p.y, p.z)).collect();
@@ -215,7 +242,9 @@ fn gpu_device_matches_cpu_on_a_synthetic_frame() {
     assert!(gpu["adapter"].as_str().is_some_and(|a| !a.is_empty()), "{gpu}");
     let truth_t = [[-0.08, 0.02, 0.7], [0.1, -0.03, 0.8]];
     for label in [1u64, 2] {
-        let find = |doc: &serde_json::Value| doc["objects"].as_array().unwrap().iter().find(|o| o["label"].as_u64() == Some(label)).unwrap().clone();
+        let find = |doc: &serde_json::Value| {
+            doc["objects"].as_array().unwrap().iter().find(|o| o["label"].as_u64() == Some(label)).unwrap().clone()
+        };
         let (c, g) = (find(&cpu), find(&gpu));
         let (lc, lg) = (c["loss"].as_f64().unwrap(), g["loss"].as_f64().unwrap());
         assert!((lc - lg).abs() / lc.abs().max(1e-12) < 0.02, "label {label}: loss cpu {lc} gpu {lg}");
@@ -258,6 +287,10 @@ fn gpu_device_without_adapter_is_a_clear_error() {
     args[i] = "tpu".into();
     let run = bin().args(&args).output().unwrap();
     assert!(!run.status.success());
-    assert!(String::from_utf8_lossy(&run.stderr).contains("--device \"tpu\""), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        String::from_utf8_lossy(&run.stderr).contains("--device \"tpu\""),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     std::fs::remove_dir_all(&tmp).ok();
 }

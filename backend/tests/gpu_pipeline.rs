@@ -31,7 +31,11 @@ fn pose_difference(a: &Similarity, b: &Similarity) -> (f32, f32, f32) {
 
 fn assert_same_pose(what: &str, gpu: &Similarity, cpu: &Similarity) {
     let (dt, dr, ds) = pose_difference(gpu, cpu);
-    assert!(dt <= MAX_TRANSLATION_M && dr <= MAX_ROTATION_DEG && ds <= 1e-3, "{what}: GPU {gpu:?} vs CPU {cpu:?}: {:.3} mm, {dr:.3} deg, scale {ds:.2e}", dt * 1000.0);
+    assert!(
+        dt <= MAX_TRANSLATION_M && dr <= MAX_ROTATION_DEG && ds <= 1e-3,
+        "{what}: GPU {gpu:?} vs CPU {cpu:?}: {:.3} mm, {dr:.3} deg, scale {ds:.2e}",
+        dt * 1000.0
+    );
 }
 
 fn stage<'a>(doc: &'a Value, name: &str) -> &'a Value {
@@ -42,20 +46,36 @@ fn stage<'a>(doc: &'a Value, name: &str) -> &'a Value {
 /// document and the progress messages of its layout stage.
 async fn scene_on_server(device: &str) -> (Value, Vec<String>) {
     let dir = common::temp_dir(&format!("gpu-pipeline-{device}"));
-    let args = zeroscene::cli::serve::ServeArgs { layout_iterations: Some(100), device: device.to_owned(), ..common::serve_args(dir.clone(), 8) };
+    let args = zeroscene::cli::serve::ServeArgs {
+        layout_iterations: Some(100),
+        device: device.to_owned(),
+        ..common::serve_args(dir.clone(), 8)
+    };
     let server = zeroscene::cli::serve::start(&args, Some(Models::embedded())).await.unwrap();
     let base = format!("http://{}", server.addr);
     let client = common::client();
     let (id, v) = common::create_two_object_scene(&client, &base, Duration::from_secs(600)).await;
     let events = server.jobs.store().events_after(&id, 0).unwrap();
-    let layout_messages = events.iter().filter(|e| e.data["stage"] == "layout").filter_map(|e| e.data["message"].as_str().map(str::to_owned)).collect();
+    let layout_messages = events
+        .iter()
+        .filter(|e| e.data["stage"] == "layout")
+        .filter_map(|e| e.data["message"].as_str().map(str::to_owned))
+        .collect();
     server.stop().await;
     let _ = std::fs::remove_dir_all(&dir);
     (v["document"].clone(), layout_messages)
 }
 
 fn poses(doc: &Value, kind: &str) -> Vec<(String, Similarity)> {
-    doc["scene"]["assets"].as_array().unwrap().iter().filter(|a| a["kind"] == kind).map(|a| (a["id"].as_str().unwrap().to_owned(), serde_json::from_value(a["camera_from_object"].clone()).unwrap())).collect()
+    doc["scene"]["assets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["kind"] == kind)
+        .map(|a| {
+            (a["id"].as_str().unwrap().to_owned(), serde_json::from_value(a["camera_from_object"].clone()).unwrap())
+        })
+        .collect()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -64,9 +84,16 @@ async fn the_servers_gpu_path_gives_the_cpu_paths_poses() {
     let (cpu_doc, _) = scene_on_server("cpu").await;
     let layout = stage(&gpu_doc, "layout");
     assert!(layout["implementation"].as_str().unwrap().starts_with("gpu:layout on "), "{layout}");
-    assert!(stage(&cpu_doc, "layout")["implementation"].as_str().unwrap().starts_with("core:layout"), "{}", stage(&cpu_doc, "layout"));
+    assert!(
+        stage(&cpu_doc, "layout")["implementation"].as_str().unwrap().starts_with("core:layout"),
+        "{}",
+        stage(&cpu_doc, "layout")
+    );
     // One progress event per GPU chunk (100 iterations a chunk: one chunk here).
-    assert!(gpu_messages.iter().any(|m| m.starts_with("GPU batch 1/1 (2 objects x 1 epochs): iteration 100/100")), "{gpu_messages:?}");
+    assert!(
+        gpu_messages.iter().any(|m| m.starts_with("GPU batch 1/1 (2 objects x 1 epochs): iteration 100/100")),
+        "{gpu_messages:?}"
+    );
     let bg = stage(&gpu_doc, "background");
     assert!(bg["message"].as_str().unwrap().contains("(placement: gpu:"), "{bg}");
     let (g, c) = (poses(&gpu_doc, "foreground"), poses(&cpu_doc, "foreground"));
@@ -99,14 +126,29 @@ fn two_object_input() -> PipelineInput {
 fn a_generated_and_a_relief_mesh_in_two_gpu_batches_match_the_cpu() {
     let gpu = ComputeDevice::Gpu.open("gpu_pipeline test").unwrap().expect("an adapter (lavapipe)");
     let cuboid = zeroscene_core::geom::mesh::Mesh::cuboid(glam::Vec3::new(0.1, 0.12, 0.02));
-    let asset = zeroscene_core::scene::Asset { id: "box".to_owned(), name: "box".to_owned(), kind: AssetKind::Foreground, label: None, mesh: cuboid, camera_from_object: Similarity::IDENTITY };
+    let asset = zeroscene_core::scene::Asset {
+        id: "box".to_owned(),
+        name: "box".to_owned(),
+        kind: AssetKind::Foreground,
+        label: None,
+        mesh: cuboid,
+        camera_from_object: Similarity::IDENTITY,
+    };
     let glb = zeroscene_core::formats::gltf::export_asset_glb(&asset).unwrap();
     let mut options = PipelineOptions::default().with_layout_schedule(Some(1), Some(100));
     options.scene.uploaded_meshes.push((1, glb, "box.glb".to_owned()));
     let run = |options: &PipelineOptions| {
         let events = Mutex::new(Vec::<Progress>::new());
         let sink = |p: Progress| events.lock().unwrap().push(p);
-        let out = pipeline::run_with_options(&two_object_input(), options, &Models::embedded(), &InputLimits::default(), &sink, &CancelToken::default()).unwrap();
+        let out = pipeline::run_with_options(
+            &two_object_input(),
+            options,
+            &Models::embedded(),
+            &InputLimits::default(),
+            &sink,
+            &CancelToken::default(),
+        )
+        .unwrap();
         (out, events.into_inner().unwrap())
     };
     let (cpu, _) = run(&options);
@@ -114,8 +156,15 @@ fn a_generated_and_a_relief_mesh_in_two_gpu_batches_match_the_cpu() {
     let (on_gpu, events) = run(&options);
     let meshes: Vec<&str> = on_gpu.document.instances.iter().map(|i| i.mesh.as_str()).collect();
     assert!(meshes.contains(&"user:upload") && meshes.contains(&"core:relief"), "{meshes:?}");
-    let chunks: Vec<&str> = events.iter().filter(|e| e.stage == Stage::Layout && e.message.starts_with("GPU batch")).map(|e| e.message.as_str()).collect();
-    assert!(chunks.iter().any(|m| m.starts_with("GPU batch 1/2")) && chunks.iter().any(|m| m.starts_with("GPU batch 2/2")), "{chunks:?}");
+    let chunks: Vec<&str> = events
+        .iter()
+        .filter(|e| e.stage == Stage::Layout && e.message.starts_with("GPU batch"))
+        .map(|e| e.message.as_str())
+        .collect();
+    assert!(
+        chunks.iter().any(|m| m.starts_with("GPU batch 1/2")) && chunks.iter().any(|m| m.starts_with("GPU batch 2/2")),
+        "{chunks:?}"
+    );
     for (g, c) in on_gpu.document.scene.assets.iter().zip(&cpu.document.scene.assets) {
         assert_eq!(g.id, c.id);
         if g.kind == AssetKind::Foreground {
@@ -124,7 +173,14 @@ fn a_generated_and_a_relief_mesh_in_two_gpu_batches_match_the_cpu() {
     }
     // Background meshes are cut along the camera's rays from the placed planes: the same
     // placement gives the same vertices (within the pose tolerance).
-    let bg = |d: &pipeline::SceneDocument| d.scene.assets.iter().filter(|a| a.kind == AssetKind::Background).map(|a| a.mesh.positions.clone()).collect::<Vec<_>>();
+    let bg = |d: &pipeline::SceneDocument| {
+        d.scene
+            .assets
+            .iter()
+            .filter(|a| a.kind == AssetKind::Background)
+            .map(|a| a.mesh.positions.clone())
+            .collect::<Vec<_>>()
+    };
     let (bg_gpu, bg_cpu) = (bg(&on_gpu.document), bg(&cpu.document));
     assert!(!bg_gpu.is_empty());
     assert_eq!(bg_gpu.len(), bg_cpu.len());
@@ -147,13 +203,29 @@ fn a_config_the_gpu_does_not_support_falls_back_to_the_cpu() {
     options.gpu = Some(gpu);
     let events = Mutex::new(Vec::<Progress>::new());
     let sink = |p: Progress| events.lock().unwrap().push(p);
-    let out = pipeline::run_with_options(&two_object_input(), &options, &Models::embedded(), &InputLimits::default(), &sink, &CancelToken::default()).unwrap();
+    let out = pipeline::run_with_options(
+        &two_object_input(),
+        &options,
+        &Models::embedded(),
+        &InputLimits::default(),
+        &sink,
+        &CancelToken::default(),
+    )
+    .unwrap();
     let layout = out.document.stages.iter().find(|s| s.stage == Stage::Layout).unwrap();
     assert_eq!(layout.status, StageStatus::Done);
     let imp = layout.implementation.clone().unwrap_or_default();
-    assert!(imp.starts_with("core:layout") && imp.contains("GPU fallback: the GPU layout does not support visibility-aware"), "{imp}");
+    assert!(
+        imp.starts_with("core:layout")
+            && imp.contains("GPU fallback: the GPU layout does not support visibility-aware"),
+        "{imp}"
+    );
     let events = events.into_inner().unwrap();
-    assert!(events.iter().any(|e| e.stage == Stage::Layout && e.message.contains("running the layout on the CPU")), "{:?}", events.iter().map(|e| &e.message).collect::<Vec<_>>());
+    assert!(
+        events.iter().any(|e| e.stage == Stage::Layout && e.message.contains("running the layout on the CPU")),
+        "{:?}",
+        events.iter().map(|e| &e.message).collect::<Vec<_>>()
+    );
     assert!(out.document.instances.iter().all(|i| i.layout_loss.is_some()), "{:?}", out.document.instances);
 }
 

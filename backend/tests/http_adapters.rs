@@ -14,7 +14,7 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use base64::Engine;
 use serde_json::{json, Value};
-use zeroscene::models::config::{Hunyuan3dConfig, Hunyuan3dMode, HttpPolicy, OpenAiConfig};
+use zeroscene::models::config::{HttpPolicy, Hunyuan3dConfig, Hunyuan3dMode, OpenAiConfig};
 use zeroscene::models::http::{Hunyuan3d, OpenAiImageEdit};
 use zeroscene::models::{ImageTo3d, Inpainter, ModelError};
 
@@ -77,7 +77,14 @@ impl Counter {
 fn check_generate_body(body: &Value) -> Result<(), String> {
     let png = B64.decode(body["image"].as_str().ok_or("no image")?).map_err(|e| e.to_string())?;
     image::load_from_memory(&png).map_err(|e| e.to_string())?;
-    for (k, v) in [("type", json!("glb")), ("seed", json!(77)), ("octree_resolution", json!(256)), ("num_inference_steps", json!(5)), ("texture", json!(false)), ("face_count", json!(10000))] {
+    for (k, v) in [
+        ("type", json!("glb")),
+        ("seed", json!(77)),
+        ("octree_resolution", json!(256)),
+        ("num_inference_steps", json!(5)),
+        ("texture", json!(false)),
+        ("face_count", json!(10000)),
+    ] {
         if body[k] != v {
             return Err(format!("{k} = {}", body[k]));
         }
@@ -117,12 +124,15 @@ fn hunyuan_sync_generate_and_retry_after_503() {
 fn hunyuan_async_send_then_poll_status() {
     let polls = Counter::default();
     let router = Router::new()
-        .route("/send", post(|Json(body): Json<Value>| async move {
-            match check_generate_body(&body) {
-                Ok(()) => Json(json!({"uid": "job-1"})).into_response(),
-                Err(e) => (StatusCode::BAD_REQUEST, e).into_response(),
-            }
-        }))
+        .route(
+            "/send",
+            post(|Json(body): Json<Value>| async move {
+                match check_generate_body(&body) {
+                    Ok(()) => Json(json!({"uid": "job-1"})).into_response(),
+                    Err(e) => (StatusCode::BAD_REQUEST, e).into_response(),
+                }
+            }),
+        )
         .route(
             "/status/{uid}",
             get(|State(c): State<Counter>, Path(uid): Path<String>| async move {
@@ -147,15 +157,21 @@ fn hunyuan_async_send_then_poll_status() {
 fn hunyuan_failures_are_clear_errors() {
     let calls = Counter::default();
     let router = Router::new()
-        .route("/generate", post(|State(c): State<Counter>| async move {
-            c.bump();
-            (StatusCode::SERVICE_UNAVAILABLE, "overloaded")
-        }))
+        .route(
+            "/generate",
+            post(|State(c): State<Counter>| async move {
+                c.bump();
+                (StatusCode::SERVICE_UNAVAILABLE, "overloaded")
+            }),
+        )
         .with_state(calls.clone());
     let (_rt, base) = serve(router);
     let err = hunyuan(&base, Hunyuan3dMode::Sync, policy(5.0, 1)).generate(&crop(), 77).unwrap_err();
     let msg = err.to_string();
-    assert!(matches!(err, ModelError::Remote { .. }) && msg.contains("503") && msg.contains("after 2 attempts"), "{msg}");
+    assert!(
+        matches!(err, ModelError::Remote { .. }) && msg.contains("503") && msg.contains("after 2 attempts"),
+        "{msg}"
+    );
     assert_eq!(calls.get(), 2);
 
     // Malformed: the api_server's error JSON instead of a GLB; bad /send and /status answers.
@@ -170,10 +186,13 @@ fn hunyuan_failures_are_clear_errors() {
     assert!(msg.contains("invalid JSON"), "{msg}");
 
     // Slow: the answer comes after the timeout.
-    let router = Router::new().route("/generate", post(|| async {
-        tokio::time::sleep(Duration::from_secs(3)).await;
-        fake_glb()
-    }));
+    let router = Router::new().route(
+        "/generate",
+        post(|| async {
+            tokio::time::sleep(Duration::from_secs(3)).await;
+            fake_glb()
+        }),
+    );
     let (_rt3, base) = serve(router);
     let t = std::time::Instant::now();
     let msg = hunyuan(&base, Hunyuan3dMode::Sync, policy(0.3, 0)).generate(&crop(), 77).unwrap_err().to_string();
@@ -182,7 +201,10 @@ fn hunyuan_failures_are_clear_errors() {
 
     // Down: nothing listens on the port.
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let msg = hunyuan(&format!("http://127.0.0.1:{port}"), Hunyuan3dMode::Sync, policy(2.0, 1)).generate(&crop(), 77).unwrap_err().to_string();
+    let msg = hunyuan(&format!("http://127.0.0.1:{port}"), Hunyuan3dMode::Sync, policy(2.0, 1))
+        .generate(&crop(), 77)
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("unreachable"), "{msg}");
 }
 
@@ -209,10 +231,18 @@ async fn fake_edit(State(c): State<Counter>, mut form: Multipart) -> Response {
         fields.insert(name, field.bytes().await.unwrap_or_default().to_vec());
     }
     let text = |k: &str| String::from_utf8(fields.get(k).cloned().unwrap_or_default()).unwrap_or_default();
-    if text("model") != "test-edit" || text("n") != "1" || text("response_format") != "b64_json" || text("size") != "16x8" || text("prompt") != "remove the cup" {
-        return (StatusCode::BAD_REQUEST, format!("bad fields {:?}", fields.keys().collect::<Vec<_>>())).into_response();
+    if text("model") != "test-edit"
+        || text("n") != "1"
+        || text("response_format") != "b64_json"
+        || text("size") != "16x8"
+        || text("prompt") != "remove the cup"
+    {
+        return (StatusCode::BAD_REQUEST, format!("bad fields {:?}", fields.keys().collect::<Vec<_>>()))
+            .into_response();
     }
-    let (Some(img), Some(mask)) = (fields.get("image"), fields.get("mask")) else { return (StatusCode::BAD_REQUEST, "image and mask").into_response() };
+    let (Some(img), Some(mask)) = (fields.get("image"), fields.get("mask")) else {
+        return (StatusCode::BAD_REQUEST, "image and mask").into_response();
+    };
     let img = image::load_from_memory(img).unwrap().to_rgb8();
     let mask = image::load_from_memory(mask).unwrap().to_rgba8();
     // OpenAI convention: alpha 0 where to edit. The test masks the left half.
@@ -248,10 +278,14 @@ fn openai_image_edit_protocol_retry_and_errors() {
     let router = Router::new()
         .route("/a/v1/images/edits", post(|| async { Json(json!({"data": []})) }))
         .route("/b/v1/images/edits", post(|| async { Json(json!({"data": [{"b64_json": "!!!"}]})) }))
-        .route("/c/v1/images/edits", post(|| async { Json(json!({"data": [{"b64_json": B64.encode(b"not an image")}]})) }));
+        .route(
+            "/c/v1/images/edits",
+            post(|| async { Json(json!({"data": [{"b64_json": B64.encode(b"not an image")}]})) }),
+        );
     let (_rt2, base) = serve(router);
     for (path, want) in [("a", "no data[0].b64_json"), ("b", "not base64"), ("c", "not an image")] {
-        let msg = openai(&format!("{base}/{path}"), policy(5.0, 0)).inpaint(&image, &mask, "x").unwrap_err().to_string();
+        let msg =
+            openai(&format!("{base}/{path}"), policy(5.0, 0)).inpaint(&image, &mask, "x").unwrap_err().to_string();
         assert!(msg.contains(want), "{path}: {msg}");
     }
 }

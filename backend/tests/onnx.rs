@@ -10,7 +10,7 @@ mod common;
 use std::path::PathBuf;
 
 use zeroscene::models::config::OnnxConfig;
-use zeroscene::models::onnx::{OnnxImageModel, OnnxSegmenter, OrtRuntime, OnnxImageToImage, TensorF32};
+use zeroscene::models::onnx::{OnnxImageModel, OnnxImageToImage, OnnxSegmenter, OrtRuntime, TensorF32};
 use zeroscene::models::{Segmenter, SuperResolver};
 
 // ---- a minimal protobuf writer for ONNX ModelProto ----------------------------------------
@@ -160,7 +160,8 @@ fn hand_encoded_add_mul_graph_runs_through_ort() {
     // Normalise pixels to 0..1; the output maps back with value * 100.
     cfg.output_std = [100.0; 3];
     let model = OnnxImageModel::from_session(session, cfg).unwrap();
-    let out = model.run(vec![TensorF32 { shape: vec![1, 3, 1, 2], data: vec![0.0, 1.0, 2.0, 3.0, -0.25, 0.5] }]).unwrap();
+    let out =
+        model.run(vec![TensorF32 { shape: vec![1, 3, 1, 2], data: vec![0.0, 1.0, 2.0, 3.0, -0.25, 0.5] }]).unwrap();
     assert_eq!(out.shape, vec![1, 3, 1, 2]);
     assert_eq!(out.data, vec![0.5, 2.5, 4.5, 6.5, 0.0, 1.5]);
     // Through the image path: pixel 51 -> 0.2 -> (0.45 * 2) = 0.9 -> 90.
@@ -187,7 +188,9 @@ fn execution_providers_open_a_session_or_say_why_not() {
     for ep in [ExecutionProvider::Cpu, ExecutionProvider::Auto] {
         runtime().with_execution_provider(ep).session_from_memory(&bytes).unwrap_or_else(|e| panic!("{ep:?}: {e}"));
     }
-    for (ep, name) in [(ExecutionProvider::Cuda, "CUDAExecutionProvider"), (ExecutionProvider::Tensorrt, "TensorrtExecutionProvider")] {
+    for (ep, name) in
+        [(ExecutionProvider::Cuda, "CUDAExecutionProvider"), (ExecutionProvider::Tensorrt, "TensorrtExecutionProvider")]
+    {
         if let Err(e) = runtime().with_execution_provider(ep).session_from_memory(&bytes) {
             let message = e.to_string();
             assert!(message.contains(name) && message.contains("execution_provider"), "{ep:?}: {message}");
@@ -207,7 +210,11 @@ fn hand_encoded_reduce_mean_graph_is_a_segmenter() {
     let rt = runtime();
     let model = OnnxImageModel::from_session(rt.session_from_memory(&bytes).unwrap(), config("mean", [8, 8])).unwrap();
     let seg = OnnxSegmenter::new(model);
-    let img = image::RgbImage::from_fn(16, 16, |x, _| if x < 8 { image::Rgb([255, 255, 255]) } else { image::Rgb([0, 0, 0]) });
+    let img = image::RgbImage::from_fn(
+        16,
+        16,
+        |x, _| if x < 8 { image::Rgb([255, 255, 255]) } else { image::Rgb([0, 0, 0]) },
+    );
     let mask = seg.segment(&img).unwrap();
     assert_eq!(mask.dimensions(), (16, 16));
     assert_eq!(mask.get_pixel(2, 5).0[0], 255);

@@ -86,7 +86,11 @@ fn validator(doc: &Value, schema: &Value) -> jsonschema::Validator {
 fn check(doc: &Value, schema: &Value, value: &Value, what: &str) {
     let v = validator(doc, schema);
     let errors: Vec<String> = v.iter_errors(value).map(|e| format!("{} at {}", e, e.instance_path())).take(5).collect();
-    assert!(errors.is_empty(), "{what}: the answer does not match its documented schema: {errors:?}\n{}", serde_json::to_string(value).unwrap().chars().take(600).collect::<String>());
+    assert!(
+        errors.is_empty(),
+        "{what}: the answer does not match its documented schema: {errors:?}\n{}",
+        serde_json::to_string(value).unwrap().chars().take(600).collect::<String>()
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -111,7 +115,12 @@ async fn every_answer_matches_the_openapi_document() {
     let id = created["id"].as_str().unwrap().to_owned();
     let done = r.wait("/api/scenes/{id}", &[&id], &["done", "failed"]).await;
     assert_eq!(done["status"], "done", "{}", done["error"]);
-    let objects: Vec<String> = done["document"]["instances"].as_array().unwrap().iter().map(|i| i["object"].as_str().unwrap().to_owned()).collect();
+    let objects: Vec<String> = done["document"]["instances"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["object"].as_str().unwrap().to_owned())
+        .collect();
     assert!(objects.len() >= 2, "the two-object photo gives two objects: {objects:?}");
     let (a, b) = (objects[0].clone(), objects[1].clone());
     for name in ["photo.png", "mask.png", "depth.png", "points.ply", "scene.glb"] {
@@ -122,19 +131,48 @@ async fn every_answer_matches_the_openapi_document() {
     r.call(Method::GET, "/api/scenes/{id}/objects/{object}/object.glb", &[&id, &a], None).await;
 
     // Synchronous edits.
-    let pose = done["document"]["scene"]["assets"].as_array().unwrap().iter().find(|x| x["id"] == a.as_str()).unwrap()["camera_from_object"].clone();
-    r.call(Method::PATCH, "/api/scenes/{id}/objects/{object}", &[&id, &a], Some(Body::Json(json!({"camera_from_object": pose, "name": "box a"})))).await;
-    r.call(Method::PATCH, "/api/scenes/{id}/objects/{object}", &[&id, &a], Some(Body::Json(json!({"nam": "typo"})))).await;
+    let pose = done["document"]["scene"]["assets"].as_array().unwrap().iter().find(|x| x["id"] == a.as_str()).unwrap()
+        ["camera_from_object"]
+        .clone();
+    r.call(
+        Method::PATCH,
+        "/api/scenes/{id}/objects/{object}",
+        &[&id, &a],
+        Some(Body::Json(json!({"camera_from_object": pose, "name": "box a"}))),
+    )
+    .await;
+    r.call(Method::PATCH, "/api/scenes/{id}/objects/{object}", &[&id, &a], Some(Body::Json(json!({"nam": "typo"}))))
+        .await;
 
     // Edit jobs: a stage re-run, an instance add, a user mesh, a texture proposal.
-    let (s, q) = r.call(Method::POST, "/api/scenes/{id}/objects/{object}/stages/{stage}", &[&id, &a, "layout"], None).await;
+    let (s, q) =
+        r.call(Method::POST, "/api/scenes/{id}/objects/{object}/stages/{stage}", &[&id, &a, "layout"], None).await;
     assert_eq!(s, 202, "{q}");
     let layout_edit = q["edit"].as_str().unwrap().to_owned();
     r.wait("/api/scenes/{id}/edits/{edit}", &[&id, &layout_edit], &["done", "failed"]).await;
     r.call(Method::POST, "/api/scenes/{id}/objects/{object}/stages/{stage}", &[&id, &a, "decode"], None).await;
-    r.call(Method::POST, "/api/scenes/{id}/instances", &[&id], Some(Body::Json(json!({"op": "add", "box": [2, 2, 20, 20]})))).await;
-    r.call(Method::POST, "/api/scenes/{id}/instances", &[&id], Some(Body::Json(json!({"op": "merge", "objects": [a.clone()]})))).await;
-    let (s, q) = r.call(Method::POST, "/api/scenes/{id}/instances", &[&id], Some(Body::Json(json!({"op": "merge", "objects": [a.clone(), b.clone()]})))).await;
+    r.call(
+        Method::POST,
+        "/api/scenes/{id}/instances",
+        &[&id],
+        Some(Body::Json(json!({"op": "add", "box": [2, 2, 20, 20]}))),
+    )
+    .await;
+    r.call(
+        Method::POST,
+        "/api/scenes/{id}/instances",
+        &[&id],
+        Some(Body::Json(json!({"op": "merge", "objects": [a.clone()]}))),
+    )
+    .await;
+    let (s, q) = r
+        .call(
+            Method::POST,
+            "/api/scenes/{id}/instances",
+            &[&id],
+            Some(Body::Json(json!({"op": "merge", "objects": [a.clone(), b.clone()]}))),
+        )
+        .await;
     assert_eq!(s, 202, "{q}");
     let merge_edit = q["edit"].as_str().unwrap().to_owned();
     r.wait("/api/scenes/{id}/edits/{edit}", &[&id, &merge_edit], &["done", "failed"]).await;
@@ -142,11 +180,19 @@ async fn every_answer_matches_the_openapi_document() {
     let object = scene["document"]["instances"][0]["object"].as_str().unwrap().to_owned();
     let cube = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
     let form = Form::new().part("mesh", Part::bytes(cube.as_bytes().to_vec()).file_name("m.obj"));
-    let (s, q) = r.call(Method::PUT, "/api/scenes/{id}/objects/{object}/mesh", &[&id, &object], Some(Body::Form(form))).await;
+    let (s, q) =
+        r.call(Method::PUT, "/api/scenes/{id}/objects/{object}/mesh", &[&id, &object], Some(Body::Form(form))).await;
     assert_eq!(s, 202, "{q}");
     let mesh_edit = q["edit"].as_str().unwrap().to_owned();
     r.wait("/api/scenes/{id}/edits/{edit}", &[&id, &mesh_edit], &["done", "failed"]).await;
-    let (s, q) = r.call(Method::POST, "/api/scenes/{id}/objects/{object}/texture", &[&id, &object], Some(Body::Json(json!({"prompt": "red brick", "views": 2, "texture_size": 64})))).await;
+    let (s, q) = r
+        .call(
+            Method::POST,
+            "/api/scenes/{id}/objects/{object}/texture",
+            &[&id, &object],
+            Some(Body::Json(json!({"prompt": "red brick", "views": 2, "texture_size": 64}))),
+        )
+        .await;
     assert_eq!(s, 202, "{q}");
     let tex = q["edit"].as_str().unwrap().to_owned();
     let row = r.wait("/api/scenes/{id}/edits/{edit}", &[&id, &tex], &["done", "failed"]).await;
@@ -177,7 +223,12 @@ async fn every_answer_matches_the_openapi_document() {
     assert_eq!(s, 200);
     let stream = String::from_utf8(r.answers.last().unwrap().body.clone()).unwrap();
     let events = parse_sse(&stream);
-    assert!(events.iter().any(|e| e.event == "progress") && events.iter().any(|e| e.event == "edit") && events.iter().any(|e| e.event == "status"), "{stream}");
+    assert!(
+        events.iter().any(|e| e.event == "progress")
+            && events.iter().any(|e| e.event == "edit")
+            && events.iter().any(|e| e.event == "status"),
+        "{stream}"
+    );
     for e in &events {
         check(&doc, &json!({ "$ref": "#/components/schemas/JobEvent" }), &e.data, &format!("SSE event {}", e.event));
         assert_eq!(e.data["type"], e.event.as_str(), "the SSE event name is the data's type");
@@ -191,7 +242,13 @@ async fn every_answer_matches_the_openapi_document() {
         assert!(op.is_object(), "{m} {} is not documented", ans.template);
         called.insert((ans.template.clone(), m.clone()));
         let response = &op["responses"][ans.status.to_string()];
-        assert!(response.is_object(), "{m} {} answered {}, which is not documented: {}", ans.template, ans.status, String::from_utf8_lossy(&ans.body).chars().take(300).collect::<String>());
+        assert!(
+            response.is_object(),
+            "{m} {} answered {}, which is not documented: {}",
+            ans.template,
+            ans.status,
+            String::from_utf8_lossy(&ans.body).chars().take(300).collect::<String>()
+        );
         if ans.content_type.starts_with("application/json") {
             let schema = &response["content"]["application/json"]["schema"];
             assert!(schema.is_object(), "{m} {} {}: a JSON answer with no documented schema", ans.template, ans.status);

@@ -63,7 +63,8 @@ fn check(name: &str, photo: &Path, extra: &[String]) {
 }
 
 fn ycbv_args(dir: &Path) -> Vec<String> {
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("000001-gt.json")).unwrap()).unwrap();
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("000001-gt.json")).unwrap()).unwrap();
     let k = &gt["camera"]["K"];
     vec![
         "--depth".into(),
@@ -106,7 +107,8 @@ fn a_given_glb_is_scored_and_an_empty_scene_fails_clearly() {
     // --glb reads the scene instead of generating it; a GLB with no camera is a clear error.
     let dir = out_dir("glb");
     let glb = dir.join("empty.glb");
-    std::fs::write(&glb, zeroscene_core::formats::gltf::export_glb(&zeroscene_core::scene::Scene::default()).unwrap()).unwrap();
+    std::fs::write(&glb, zeroscene_core::formats::gltf::export_glb(&zeroscene_core::scene::Scene::default()).unwrap())
+        .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
         .arg("eval-photo")
         .arg(eval_data().join("ycbv/000001-color.png"))
@@ -117,5 +119,9 @@ fn a_given_glb_is_scored_and_an_empty_scene_fails_clearly() {
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("no input camera"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no input camera"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

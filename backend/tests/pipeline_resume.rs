@@ -16,7 +16,12 @@ use zeroscene::pipeline::{self, CancelToken, PipelineError, PipelineInput, Pipel
 
 fn input() -> PipelineInput {
     let (w, h) = (96, 64);
-    PipelineInput { photo: two_objects_png(w, h), depth: Some(two_objects_depth(w, h)), depth_scale: Some(0.001), intrinsics: Some(Intrinsics { fx: 90.0, fy: 90.0, cx: 48.0, cy: 32.0 }) }
+    PipelineInput {
+        photo: two_objects_png(w, h),
+        depth: Some(two_objects_depth(w, h)),
+        depth_scale: Some(0.001),
+        intrinsics: Some(Intrinsics { fx: 90.0, fy: 90.0, cx: 48.0, cy: 32.0 }),
+    }
 }
 
 fn options() -> PipelineOptions {
@@ -44,21 +49,37 @@ fn a_stopped_job_resumes_after_its_last_completed_stage() {
     // Resume: only meshes .. export run.
     let seen = Mutex::new(Vec::new());
     let recorder = |p: Progress| seen.lock().unwrap().push(p.stage);
-    let resumed = pipeline::run_stages(&input(), &options(), &models, &limits, &recorder, &CancelToken::default(), Some(&checkpoints)).unwrap();
+    let resumed = pipeline::run_stages(
+        &input(),
+        &options(),
+        &models,
+        &limits,
+        &recorder,
+        &CancelToken::default(),
+        Some(&checkpoints),
+    )
+    .unwrap();
     let stages = seen.into_inner().unwrap();
     assert_eq!(stages.first(), Some(&Stage::Meshes), "{stages:?}");
     assert!(!stages.iter().any(|s| s.index() < Stage::Meshes.index()), "a completed stage ran again: {stages:?}");
     assert_eq!(resumed.document.stages.iter().map(|s| s.stage).collect::<Vec<_>>(), Stage::ALL.to_vec());
 
     // The same scene as an uninterrupted run (durations aside).
-    let fresh = pipeline::run_stages(&input(), &options(), &models, &limits, &|_: Progress| {}, &CancelToken::default(), None).unwrap();
+    let fresh =
+        pipeline::run_stages(&input(), &options(), &models, &limits, &|_: Progress| {}, &CancelToken::default(), None)
+            .unwrap();
     let (mut a, mut b) = (resumed.document.clone(), fresh.document.clone());
     for s in a.stages.iter_mut().chain(b.stages.iter_mut()) {
         s.duration_ms = 0;
     }
     assert_eq!(a, b);
-    assert_eq!(resumed.files.iter().map(|f| f.0).collect::<Vec<_>>(), fresh.files.iter().map(|f| f.0).collect::<Vec<_>>());
-    let glb = |o: &pipeline::PipelineOutput| o.files.iter().find(|f| f.0 == pipeline::AssetFile::SceneGlb).map(|f| f.1.clone());
+    assert_eq!(
+        resumed.files.iter().map(|f| f.0).collect::<Vec<_>>(),
+        fresh.files.iter().map(|f| f.0).collect::<Vec<_>>()
+    );
+    let glb = |o: &pipeline::PipelineOutput| {
+        o.files.iter().find(|f| f.0 == pipeline::AssetFile::SceneGlb).map(|f| f.1.clone())
+    };
     assert_eq!(glb(&resumed), glb(&fresh), "the same GLB");
 
     // A checkpoint of another input is ignored: everything runs.
@@ -66,7 +87,8 @@ fn a_stopped_job_resumes_after_its_last_completed_stage() {
     other.intrinsics = Some(Intrinsics { fx: 95.0, fy: 95.0, cx: 48.0, cy: 32.0 });
     let seen = Mutex::new(Vec::new());
     let recorder = |p: Progress| seen.lock().unwrap().push(p.stage);
-    pipeline::run_stages(&other, &options(), &models, &limits, &recorder, &CancelToken::default(), Some(&checkpoints)).unwrap();
+    pipeline::run_stages(&other, &options(), &models, &limits, &recorder, &CancelToken::default(), Some(&checkpoints))
+        .unwrap();
     assert_eq!(seen.into_inner().unwrap().first(), Some(&Stage::Decode));
 }
 

@@ -8,9 +8,11 @@
 use std::sync::Mutex;
 
 use glam::{Quat, Vec3};
-use zeroscene::input::{Intrinsics, InputLimits};
+use zeroscene::input::{InputLimits, Intrinsics};
 use zeroscene::models::Models;
-use zeroscene::pipeline::{self, CancelToken, PipelineError, PipelineInput, PipelineOptions, Progress, Stage, StageStatus};
+use zeroscene::pipeline::{
+    self, CancelToken, PipelineError, PipelineInput, PipelineOptions, Progress, Stage, StageStatus,
+};
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pose::Similarity;
@@ -42,12 +44,19 @@ fn render() -> Synthetic {
     let camera = PinholeCamera::new(F, F, W as f32 / 2.0, H as f32 / 2.0, W, H);
     let rot = Quat::from_rotation_x(PITCH);
     let cam_from_table = Similarity::new(rot, rot * Vec3::new(0.0, HEIGHT_M, 0.0), 1.0);
-    let table = quad(Vec3::new(-1.5, 0.0, 0.0), Vec3::new(1.5, 0.0, 0.0), Vec3::new(1.5, 0.0, 1.6), Vec3::new(-1.5, 0.0, 1.6));
-    let wall = quad(Vec3::new(-1.5, 0.0, 1.6), Vec3::new(1.5, 0.0, 1.6), Vec3::new(1.5, -1.5, 1.6), Vec3::new(-1.5, -1.5, 1.6));
+    let table =
+        quad(Vec3::new(-1.5, 0.0, 0.0), Vec3::new(1.5, 0.0, 0.0), Vec3::new(1.5, 0.0, 1.6), Vec3::new(-1.5, 0.0, 1.6));
+    let wall = quad(
+        Vec3::new(-1.5, 0.0, 1.6),
+        Vec3::new(1.5, 0.0, 1.6),
+        Vec3::new(1.5, -1.5, 1.6),
+        Vec3::new(-1.5, -1.5, 1.6),
+    );
     let half = Vec3::new(0.05, 0.05, 0.05);
     let cube = Mesh::cuboid(half);
     let boxes = [Vec3::new(-0.12, -0.05, 0.75), Vec3::new(0.14, -0.05, 0.9)];
-    let box_poses: Vec<Similarity> = boxes.iter().map(|c| cam_from_table.compose(&Similarity::new(Quat::from_rotation_y(0.4), *c, 1.0))).collect();
+    let box_poses: Vec<Similarity> =
+        boxes.iter().map(|c| cam_from_table.compose(&Similarity::new(Quat::from_rotation_y(0.4), *c, 1.0))).collect();
     let mut objects = vec![
         RasterObject { mesh: &table, camera_from_object: cam_from_table, label: 10 },
         RasterObject { mesh: &wall, camera_from_object: cam_from_table, label: 11 },
@@ -67,7 +76,9 @@ fn render() -> Synthetic {
             _ => [0, 0, 0],
         })
     });
-    let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(W, H, |x, y| image::Luma([(out.depth.depth_m[(y * W + x) as usize] * 10_000.0).round() as u16]));
+    let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(W, H, |x, y| {
+        image::Luma([(out.depth.depth_m[(y * W + x) as usize] * 10_000.0).round() as u16])
+    });
     let png = |img: image::DynamicImage| {
         let mut v = Vec::new();
         img.write_to(&mut std::io::Cursor::new(&mut v), image::ImageFormat::Png).unwrap();
@@ -82,7 +93,12 @@ fn render() -> Synthetic {
 }
 
 fn input(s: &Synthetic) -> PipelineInput {
-    PipelineInput { photo: s.photo_png.clone(), depth: Some(s.depth_png.clone()), depth_scale: Some(1e-4), intrinsics: Some(Intrinsics { fx: F, fy: F, cx: W as f32 / 2.0, cy: H as f32 / 2.0 }) }
+    PipelineInput {
+        photo: s.photo_png.clone(),
+        depth: Some(s.depth_png.clone()),
+        depth_scale: Some(1e-4),
+        intrinsics: Some(Intrinsics { fx: F, fy: F, cx: W as f32 / 2.0, cy: H as f32 / 2.0 }),
+    }
 }
 
 fn short() -> PipelineOptions {
@@ -96,7 +112,15 @@ fn synthetic_scene_instances_planes_scale_and_progress() {
     let s = render();
     let events = Mutex::new(Vec::<Progress>::new());
     let sink = |p: Progress| events.lock().unwrap().push(p);
-    let out = pipeline::run_with_options(&input(&s), &short(), &Models::embedded(), &InputLimits::default(), &sink, &CancelToken::default()).unwrap();
+    let out = pipeline::run_with_options(
+        &input(&s),
+        &short(),
+        &Models::embedded(),
+        &InputLimits::default(),
+        &sink,
+        &CancelToken::default(),
+    )
+    .unwrap();
     let doc = &out.document;
     for st in &doc.stages {
         assert_eq!(st.status, StageStatus::Done, "{st:?}");
@@ -145,7 +169,8 @@ fn synthetic_scene_instances_planes_scale_and_progress() {
     let best_table = bg
         .iter()
         .map(|a| {
-            let errs: Vec<f32> = a.mesh.positions.iter().map(|&p| table_on(a.camera_from_object.transform_point(p))).collect();
+            let errs: Vec<f32> =
+                a.mesh.positions.iter().map(|&p| table_on(a.camera_from_object.transform_point(p))).collect();
             errs.iter().sum::<f32>() / errs.len().max(1) as f32
         })
         .fold(f32::INFINITY, f32::min);
@@ -159,7 +184,10 @@ fn synthetic_scene_instances_planes_scale_and_progress() {
     }
     assert!(ev.windows(2).all(|w| w[1].fraction >= w[0].fraction - 1e-6), "fractions go back");
     assert!((ev.last().unwrap().fraction - 1.0).abs() < 1e-6);
-    assert!(ev.iter().filter(|p| p.stage == Stage::Layout).all(|p| p.implementation.as_deref().is_some_and(|i| i.starts_with("core:layout"))));
+    assert!(ev
+        .iter()
+        .filter(|p| p.stage == Stage::Layout)
+        .all(|p| p.implementation.as_deref().is_some_and(|i| i.starts_with("core:layout"))));
 }
 
 #[test]
@@ -177,7 +205,8 @@ fn cancellation_stops_the_run() {
             *reached_export.lock().unwrap() = true;
         }
     };
-    let r = pipeline::run_with_options(&input(&s), &short(), &Models::embedded(), &InputLimits::default(), &sink, &token);
+    let r =
+        pipeline::run_with_options(&input(&s), &short(), &Models::embedded(), &InputLimits::default(), &sink, &token);
     assert!(matches!(r, Err(PipelineError::Cancelled)), "{:?}", r.err());
     assert!(!*reached_export.lock().unwrap());
 }

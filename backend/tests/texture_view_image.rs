@@ -18,12 +18,14 @@ use reqwest::multipart::{Form, Part};
 use serde_json::{json, Value};
 use zeroscene::cli::serve;
 use zeroscene::models::Models;
-use zeroscene_core::texturing::backproject::{backproject, rasterize_uv_atlas, render_conditions, ConditionConfig, TextureBackprojectConfig, ViewImage};
-use zeroscene_core::texturing::materials::ProceduralMaterial;
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::texturing::*;
+use zeroscene_core::texturing::backproject::{
+    backproject, rasterize_uv_atlas, render_conditions, ConditionConfig, TextureBackprojectConfig, ViewImage,
+};
+use zeroscene_core::texturing::materials::ProceduralMaterial;
 use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
 use zeroscene_core::texturing::views::ViewSetConfig;
+use zeroscene_core::texturing::*;
 
 // ---------------------------------------------------------------------------------------------
 // Pipeline level.
@@ -46,7 +48,10 @@ impl ViewGenerator for Recording {
 
 fn recording() -> Recording {
     // Green marble: far from the user's orange.
-    Recording { inner: ProceduralGenerator { material: ProceduralMaterial::from_prompt("green marble", 1.7) }, log: Mutex::new(Vec::new()) }
+    Recording {
+        inner: ProceduralGenerator { material: ProceduralMaterial::from_prompt("green marble", 1.7) },
+        log: Mutex::new(Vec::new()),
+    }
 }
 
 fn unwrapped_cube() -> Mesh {
@@ -56,7 +61,12 @@ fn unwrapped_cube() -> Mesh {
 }
 
 fn small_config() -> TexturingConfig {
-    TexturingConfig { views: ViewSetConfig { resolution: 160, ..ViewSetConfig::default() }, texture_size: 256, super_resolution_size: Some(240), ..TexturingConfig::default() }
+    TexturingConfig {
+        views: ViewSetConfig { resolution: 160, ..ViewSetConfig::default() },
+        texture_size: 256,
+        super_resolution_size: Some(240),
+        ..TexturingConfig::default()
+    }
 }
 
 const ORANGE: [u8; 4] = [230, 120, 20, 255];
@@ -71,23 +81,33 @@ fn texel(uv: glam::Vec2, ts: u32) -> usize {
 fn a_user_image_replaces_the_first_view_and_later_views_fill_only_the_rest() {
     let mesh = unwrapped_cube();
     let gen = recording();
-    let stages = TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
+    let stages =
+        TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
     let config = small_config();
     // A 4:3 picture, solid orange: any crop of it is orange.
     let picture = GivenView { view_index: 0, image: Rgba8Image::new(400, 300, ORANGE) };
     let mut given_events = Vec::new();
-    let result = texture_mesh_given(&mesh, "green marble", &stages, &CpuBackprojector, &config, std::slice::from_ref(&picture), &mut |e| {
-        if let TexturingEvent::View { index, given, .. } = e {
-            given_events.push((index, given));
-        }
-        true
-    })
+    let result = texture_mesh_given(
+        &mesh,
+        "green marble",
+        &stages,
+        &CpuBackprojector,
+        &config,
+        std::slice::from_ref(&picture),
+        &mut |e| {
+            if let TexturingEvent::View { index, given, .. } = e {
+                given_events.push((index, given));
+            }
+            true
+        },
+    )
     .unwrap();
     let log = gen.log.lock().unwrap();
     let called: Vec<usize> = log.iter().map(|l| l.0).collect();
     assert_eq!(called, (1..10).collect::<Vec<_>>(), "the generator is not called for the user's view 0");
     assert_eq!(given_events, (0..10).map(|k| (k, k == 0)).collect::<Vec<_>>());
-    let maps: Vec<_> = result.views.iter().map(|v| render_conditions(&mesh, v, &ConditionConfig::default()).unwrap()).collect();
+    let maps: Vec<_> =
+        result.views.iter().map(|v| render_conditions(&mesh, v, &ConditionConfig::default()).unwrap()).collect();
     // View 0 is the picture wherever the cube is visible, transparent elsewhere; its mask is empty.
     assert!(result.masks[0].iter().all(|&m| !m));
     for (i, p) in result.view_images[0].pixels.iter().enumerate() {
@@ -97,14 +117,25 @@ fn a_user_image_replaces_the_first_view_and_later_views_fill_only_the_rest() {
     // user's included) saw; pixels seen by the user's view are never in it.
     let atlas = rasterize_uv_atlas(&mesh, config.texture_size, config.texture_size).unwrap();
     let bp = TextureBackprojectConfig::default();
-    let by_user = backproject(&atlas, &[ViewImage { view: &result.views[0], maps: &maps[0], image: &result.view_images[0] }], &bp).unwrap();
+    let by_user = backproject(
+        &atlas,
+        &[ViewImage { view: &result.views[0], maps: &maps[0], image: &result.view_images[0] }],
+        &bp,
+    )
+    .unwrap();
     let mut known_from_user = 0usize;
     for (call, (k, mask)) in log.iter().enumerate() {
         let k = *k;
         assert_eq!(result.masks[k], *mask, "call {call}");
-        let earlier: Vec<ViewImage<'_>> = (0..k).map(|j| ViewImage { view: &result.views[j], maps: &maps[j], image: &result.view_images[j] }).collect();
+        let earlier: Vec<ViewImage<'_>> = (0..k)
+            .map(|j| ViewImage { view: &result.views[j], maps: &maps[j], image: &result.view_images[j] })
+            .collect();
         let seen = backproject(&atlas, &earlier, &bp).unwrap().confidence;
-        let others = if k > 1 { backproject(&atlas, &earlier[1..], &bp).unwrap().confidence } else { vec![0.0; atlas.position.len()] };
+        let others = if k > 1 {
+            backproject(&atlas, &earlier[1..], &bp).unwrap().confidence
+        } else {
+            vec![0.0; atlas.position.len()]
+        };
         let m = &maps[k];
         for i in 0..mask.len() {
             if m.depth[i] <= 0.0 {
@@ -125,9 +156,21 @@ fn a_user_image_replaces_the_first_view_and_later_views_fill_only_the_rest() {
             }
         }
     }
-    assert!(known_from_user > 500, "the oblique views see the front face: {known_from_user} pixels known from the picture");
+    assert!(
+        known_from_user > 500,
+        "the oblique views see the front face: {known_from_user} pixels known from the picture"
+    );
     // Texels seen mostly by view 0 (> 80 % of their confidence at the final size) are orange.
-    let per_view: Vec<_> = (0..10).map(|k| backproject(&atlas, &[ViewImage { view: &result.views[k], maps: &maps[k], image: &result.view_images[k] }], &bp).unwrap()).collect();
+    let per_view: Vec<_> = (0..10)
+        .map(|k| {
+            backproject(
+                &atlas,
+                &[ViewImage { view: &result.views[k], maps: &maps[k], image: &result.view_images[k] }],
+                &bp,
+            )
+            .unwrap()
+        })
+        .collect();
     let mut errors = Vec::new();
     for t in 0..atlas.position.len() {
         let total: f32 = per_view.iter().map(|r| r.confidence[t]).sum();
@@ -145,15 +188,26 @@ fn a_user_image_replaces_the_first_view_and_later_views_fill_only_the_rest() {
     // Tolerance: the bilinear super-resolution and back-projection mix in the transparent
     // background only at the face's rim: mean <= 1, 99 % within 8, all within 16 of 255 (a
     // generated green marble texel is > 100 off).
-    assert!(mean <= 1.0 && p99 <= 8 && worst <= 16, "base colour off the picture: mean {mean:.2}, p99 {p99}, max {worst}");
+    assert!(
+        mean <= 1.0 && p99 <= 8 && worst <= 16,
+        "base colour off the picture: mean {mean:.2}, p99 {p99}, max {worst}"
+    );
 }
 
 #[test]
 fn transparent_pixels_of_a_user_image_are_the_only_ones_generated() {
     let mesh = unwrapped_cube();
     let gen = recording();
-    let stages = TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
-    let config = TexturingConfig { views: ViewSetConfig { resolution: 160, directions: ViewSetConfig::default().directions[..2].to_vec(), ..ViewSetConfig::default() }, ..small_config() };
+    let stages =
+        TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
+    let config = TexturingConfig {
+        views: ViewSetConfig {
+            resolution: 160,
+            directions: ViewSetConfig::default().directions[..2].to_vec(),
+            ..ViewSetConfig::default()
+        },
+        ..small_config()
+    };
     // The right half of the (square) picture is transparent.
     let mut image = Rgba8Image::new(160, 160, ORANGE);
     for y in 0..160 {
@@ -161,7 +215,16 @@ fn transparent_pixels_of_a_user_image_are_the_only_ones_generated() {
             image.set(x, y, [0, 0, 0, 0]);
         }
     }
-    let result = texture_mesh_given(&mesh, "green marble", &stages, &CpuBackprojector, &config, &[GivenView { view_index: 0, image }], &mut |_| true).unwrap();
+    let result = texture_mesh_given(
+        &mesh,
+        "green marble",
+        &stages,
+        &CpuBackprojector,
+        &config,
+        &[GivenView { view_index: 0, image }],
+        &mut |_| true,
+    )
+    .unwrap();
     let log = gen.log.lock().unwrap();
     assert_eq!(log.iter().map(|l| l.0).collect::<Vec<_>>(), [0, 1]);
     let m = render_conditions(&mesh, &result.views[0], &ConditionConfig::default()).unwrap();
@@ -181,7 +244,8 @@ fn transparent_pixels_of_a_user_image_are_the_only_ones_generated() {
 fn a_user_image_for_a_missing_view_is_refused() {
     let mesh = unwrapped_cube();
     let gen = recording();
-    let stages = TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
+    let stages =
+        TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
     let config = small_config();
     let g = |k| GivenView { view_index: k, image: Rgba8Image::new(8, 8, ORANGE) };
     let r = texture_mesh_given(&mesh, "wood", &stages, &CpuBackprojector, &config, &[g(10)], &mut |_| true);
@@ -215,7 +279,11 @@ fn fitting_a_picture_centre_crops_it_to_the_view() {
     assert_eq!(half.get(25, 6), [0, 200, 0, 255]);
     assert_eq!(half.get(25, 18), [0, 0, 200, 255]);
     // Tall pictures lose their top and bottom.
-    let tall = Rgba8Image { width: 10, height: 30, pixels: (0..300).map(|i| if (100..200).contains(&i) { [9, 9, 9, 255] } else { [1, 1, 1, 255] }).collect() };
+    let tall = Rgba8Image {
+        width: 10,
+        height: 30,
+        pixels: (0..300).map(|i| if (100..200).contains(&i) { [9, 9, 9, 255] } else { [1, 1, 1, 255] }).collect(),
+    };
     assert!(fit_view_image(&tall, 10, 10).pixels.iter().all(|p| *p == [9, 9, 9, 255]));
 }
 
@@ -232,7 +300,15 @@ async fn wait_status(client: &reqwest::Client, url: String, want: &[&str]) -> Va
 /// A done scene of the two-rectangle photo; returns its id and first object.
 async fn create_scene(client: &reqwest::Client, base: &str) -> (String, String) {
     let (id, v) = create_two_object_scene(client, base, WAIT).await;
-    let object = v["document"]["scene"]["assets"].as_array().unwrap().iter().find(|a| a["kind"] == "foreground").expect("a foreground asset")["id"].as_str().unwrap().to_owned();
+    let object = v["document"]["scene"]["assets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["kind"] == "foreground")
+        .expect("a foreground asset")["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
     (id, object)
 }
 
@@ -269,7 +345,11 @@ async fn edit_file(client: &reqwest::Client, scenes: &str, edit: &str, name: &st
 /// visible on a fair share of the view.
 fn check_view_is_the_picture(view: &image::RgbaImage, picture: &image::RgbImage, resolution: u32) {
     assert_eq!(view.dimensions(), (resolution, resolution));
-    let src = Rgba8Image { width: picture.width(), height: picture.height(), pixels: picture.pixels().map(|p| [p[0], p[1], p[2], 255]).collect() };
+    let src = Rgba8Image {
+        width: picture.width(),
+        height: picture.height(),
+        pixels: picture.pixels().map(|p| [p[0], p[1], p[2], 255]).collect(),
+    };
     let fitted = fit_view_image(&src, resolution, resolution);
     let mut visible = 0;
     for (i, p) in view.pixels().enumerate() {
@@ -300,40 +380,132 @@ async fn a_texture_edit_with_a_user_image_over_http() {
 
     // Bad requests first: nothing is queued for them.
     let text = b"this is not an image, just some words".to_vec();
-    let m = expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", text)])).send().await.unwrap(), 415, "unsupported_type").await;
+    let m = expect_error(
+        client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", text)])).send().await.unwrap(),
+        415,
+        "unsupported_type",
+    )
+    .await;
     assert!(m.contains("view 0"), "{m}");
     // WebP is refused like in the photo upload (the server decodes PNG and JPEG only).
     let mut webp = b"RIFF\x24\x00\x00\x00WEBPVP8 \x18\x00\x00\x00".to_vec();
     webp.resize(64, 0);
-    expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", webp)])).send().await.unwrap(), 415, "unsupported_type").await;
+    expect_error(
+        client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", webp)])).send().await.unwrap(),
+        415,
+        "unsupported_type",
+    )
+    .await;
     // Over the upload limit: the server answers 413 before reading it all (see send_multipart_raw).
     let (big_url, big_params) = (url.clone(), params.to_string());
     let (status, v) = tokio::task::spawn_blocking(move || {
         let big = vec![0x89u8; 1024 * 1024 + 10];
-        send_multipart_raw("POST", &big_url, &[RawPart { name: "params", file_name: None, bytes: big_params.as_bytes() }, RawPart { name: "view-0", file_name: Some("view.png"), bytes: &big }])
+        send_multipart_raw(
+            "POST",
+            &big_url,
+            &[
+                RawPart { name: "params", file_name: None, bytes: big_params.as_bytes() },
+                RawPart { name: "view-0", file_name: Some("view.png"), bytes: &big },
+            ],
+        )
     })
     .await
     .unwrap();
     assert_eq!((status, v["code"].as_str()), (413, Some("too_large")), "{v}");
-    expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-0", bomb_png(20_000, 20_000))])).send().await.unwrap(), 413, "too_many_pixels").await;
+    expect_error(
+        client
+            .post(&url)
+            .multipart(texture_form(params.clone(), vec![("view-0", bomb_png(20_000, 20_000))]))
+            .send()
+            .await
+            .unwrap(),
+        413,
+        "too_many_pixels",
+    )
+    .await;
     let ok_png = png_of(&image::DynamicImage::ImageRgb8(picture.clone()));
-    let m = expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-3", ok_png.clone())])).send().await.unwrap(), 422, "bad_view_index").await;
+    let m = expect_error(
+        client
+            .post(&url)
+            .multipart(texture_form(params.clone(), vec![("view-3", ok_png.clone())]))
+            .send()
+            .await
+            .unwrap(),
+        422,
+        "bad_view_index",
+    )
+    .await;
     assert!(m.contains("view 3") && m.contains("0..3"), "{m}");
-    expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-x", ok_png.clone())])).send().await.unwrap(), 422, "bad_view_index").await;
-    expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("view-1", ok_png.clone()), ("view-01", ok_png.clone())])).send().await.unwrap(), 422, "bad_view_index").await;
-    expect_error(client.post(&url).multipart(Form::new().part("view-0", Part::bytes(ok_png.clone()))).send().await.unwrap(), 400, "missing_field").await;
-    expect_error(client.post(&url).multipart(texture_form(params.clone(), vec![("photo", ok_png.clone())])).send().await.unwrap(), 400, "unknown_field").await;
+    expect_error(
+        client
+            .post(&url)
+            .multipart(texture_form(params.clone(), vec![("view-x", ok_png.clone())]))
+            .send()
+            .await
+            .unwrap(),
+        422,
+        "bad_view_index",
+    )
+    .await;
+    expect_error(
+        client
+            .post(&url)
+            .multipart(texture_form(params.clone(), vec![("view-1", ok_png.clone()), ("view-01", ok_png.clone())]))
+            .send()
+            .await
+            .unwrap(),
+        422,
+        "bad_view_index",
+    )
+    .await;
+    expect_error(
+        client.post(&url).multipart(Form::new().part("view-0", Part::bytes(ok_png.clone()))).send().await.unwrap(),
+        400,
+        "missing_field",
+    )
+    .await;
+    expect_error(
+        client
+            .post(&url)
+            .multipart(texture_form(params.clone(), vec![("photo", ok_png.clone())]))
+            .send()
+            .await
+            .unwrap(),
+        400,
+        "unknown_field",
+    )
+    .await;
     // An empty prompt needs a picture for every view.
     let empty = json!({"prompt": "", "views": 3, "texture_size": 128});
-    expect_error(client.post(&url).multipart(texture_form(empty, vec![("view-0", ok_png.clone())])).send().await.unwrap(), 422, "bad_texture_params").await;
-    expect_error(client.post(format!("{scenes}/objects/object-999/texture")).multipart(texture_form(params.clone(), vec![("view-0", ok_png.clone())])).send().await.unwrap(), 404, "unknown_object").await;
+    expect_error(
+        client.post(&url).multipart(texture_form(empty, vec![("view-0", ok_png.clone())])).send().await.unwrap(),
+        422,
+        "bad_texture_params",
+    )
+    .await;
+    expect_error(
+        client
+            .post(format!("{scenes}/objects/object-999/texture"))
+            .multipart(texture_form(params.clone(), vec![("view-0", ok_png.clone())]))
+            .send()
+            .await
+            .unwrap(),
+        404,
+        "unknown_object",
+    )
+    .await;
     // The JSON body still works as before.
     let r = client.post(&url).json(&json!({"prompt": "oak", "views": 1, "texture_size": 64})).send().await.unwrap();
     assert_eq!(r.status(), 202);
     let json_edit = r.json::<Value>().await.unwrap()["edit"].as_str().unwrap().to_owned();
 
     // The propose with a picture for view 0.
-    let r = client.post(&url).multipart(texture_form(params.clone(), vec![("view-00", ok_png.clone())])).send().await.unwrap();
+    let r = client
+        .post(&url)
+        .multipart(texture_form(params.clone(), vec![("view-00", ok_png.clone())]))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 202);
     let edit = r.json::<Value>().await.unwrap()["edit"].as_str().unwrap().to_owned();
     let row = wait_status(&client, format!("{scenes}/edits/{edit}"), &["done", "failed", "cancelled"]).await;
@@ -354,7 +526,11 @@ async fn a_texture_edit_with_a_user_image_over_http() {
     assert!(stored.pixels().all(|p| p[0] < 100 && p[3] == 255));
     // The events say where view 0 came from.
     let body = client.get(format!("{scenes}/events")).send().await.unwrap().text().await.unwrap();
-    let events: Vec<Value> = parse_sse(&body).into_iter().filter(|e| e.event == "edit" && e.data["edit"] == edit.as_str()).map(|e| e.data).collect();
+    let events: Vec<Value> = parse_sse(&body)
+        .into_iter()
+        .filter(|e| e.event == "edit" && e.data["edit"] == edit.as_str())
+        .map(|e| e.data)
+        .collect();
     let v0 = events.iter().find(|e| e["file"] == "view-00.png").expect("view-00 event");
     assert_eq!(v0["implementation"], "user-image", "{v0}");
     let v1 = events.iter().find(|e| e["file"] == "view-01.png").expect("view-01 event");
@@ -391,7 +567,12 @@ async fn a_texture_edit_with_a_user_image_survives_a_killed_server() {
     let ok_png = png_of(&image::DynamicImage::ImageRgb8(picture.clone()));
     // Big enough that it is still running when the server dies.
     let params = json!({"prompt": "oak wood", "views": 10, "texture_size": 512});
-    let r = client.post(format!("{base}/api/scenes/{id}/objects/{object}/texture")).multipart(texture_form(params, vec![("view-0", ok_png)])).send().await.unwrap();
+    let r = client
+        .post(format!("{base}/api/scenes/{id}/objects/{object}/texture"))
+        .multipart(texture_form(params, vec![("view-0", ok_png)]))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 202);
     let edit = r.json::<Value>().await.unwrap()["edit"].as_str().unwrap().to_owned();
     let before = get_json(&client, format!("{base}/api/scenes/{id}/edits/{edit}")).await;
@@ -405,7 +586,10 @@ async fn a_texture_edit_with_a_user_image_survives_a_killed_server() {
     let row = wait_status(&client, format!("{scenes}/edits/{edit}"), &["done", "failed", "cancelled"]).await;
     assert_eq!(row["status"], "done", "{row}");
     assert_eq!(row["result"]["views"][0]["source"], "user-image");
-    println!("before the kill: {}; after the restart: attempts {}, {} ms", before["status"], row["attempts"], row["result"]["metrics"]["duration_ms"]);
+    println!(
+        "before the kill: {}; after the restart: attempts {}, {} ms",
+        before["status"], row["attempts"], row["result"]["metrics"]["duration_ms"]
+    );
     check_view_is_the_picture(&edit_file(&client, &scenes, &edit, "view-00.png").await, &picture, 512);
     child.kill().unwrap();
     child.wait().unwrap();
@@ -433,7 +617,19 @@ fn the_cli_takes_a_picture_for_a_view() {
         std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
             .arg("texture")
             .arg(&mesh)
-            .args(["--prompt", "green marble", "--views", "1", "--resolution", "96", "--texture-size", "128", "--super-resolution", "0", "--data-dir"])
+            .args([
+                "--prompt",
+                "green marble",
+                "--views",
+                "1",
+                "--resolution",
+                "96",
+                "--texture-size",
+                "128",
+                "--super-resolution",
+                "0",
+                "--data-dir",
+            ])
             .arg(dir.join("data"))
             .args(extra)
             .arg("-o")
@@ -448,7 +644,8 @@ fn the_cli_takes_a_picture_for_a_view() {
     assert!(stdout.contains("1 views (1 from the user's images), 0 generated pixels"), "{stdout}");
     let scene = zeroscene_core::formats::gltf::import_scene_glb(&std::fs::read(&out).unwrap()).unwrap();
     let base = scene.assets[0].mesh.material.base_color_texture.clone().expect("a base colour texture");
-    let mut errors: Vec<u8> = base.pixels.iter().map(|p| (0..3).map(|c| p[c].abs_diff(ORANGE[c])).max().unwrap()).collect();
+    let mut errors: Vec<u8> =
+        base.pixels.iter().map(|p| (0..3).map(|c| p[c].abs_diff(ORANGE[c])).max().unwrap()).collect();
     errors.sort_unstable();
     assert!(errors[errors.len() / 2] <= 4, "the median texel is {} off the picture", errors[errors.len() / 2]);
     let bad = format!("1={}", picture.display());

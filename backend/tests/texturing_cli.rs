@@ -36,7 +36,11 @@ fn texture(mesh: &Path, prompt: &str, out: &Path, extra: &[&str]) -> String {
 }
 
 fn validate(glb: &Path) {
-    let o = Command::new("node").arg(workspace().join("tests/js/validate.mjs")).arg(glb).output().expect("node (tests/js) is needed");
+    let o = Command::new("node")
+        .arg(workspace().join("tests/js/validate.mjs"))
+        .arg(glb)
+        .output()
+        .expect("node (tests/js) is needed");
     let report = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "validator: {report} {}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
@@ -82,14 +86,23 @@ fn texture_cli_writes_valid_pbr_glbs_for_obj_and_uvless_ply() {
     assert_eq!(mesh.uvs.len(), mesh.positions.len());
     let c = mean_rgb(mesh.material.base_color_texture.as_ref().unwrap());
     assert!(c[2] > c[0] && c[2] < 160.0, "dark blue: {c:?}");
-    assert!(mesh.material.metallic_roughness_texture.as_ref().unwrap().pixels.iter().all(|p| p[2] == 255), "metal is metallic");
+    assert!(
+        mesh.material.metallic_roughness_texture.as_ref().unwrap().pixels.iter().all(|p| p[2] == 255),
+        "metal is metallic"
+    );
 
     let out = dir.join("ape-indep.glb");
     texture(&ply, "white marble", &out, &["--scale", "0.001", "--no-progressive", "--views", "6"]);
     validate(&out);
 
     // Bad arguments are clear errors.
-    let o = Command::new(env!("CARGO_BIN_EXE_zeroscene")).arg("texture").arg(&cow).args(["--prompt", "x", "--views", "11", "-o"]).arg(dir.join("x.glb")).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .arg("texture")
+        .arg(&cow)
+        .args(["--prompt", "x", "--views", "11", "-o"])
+        .arg(dir.join("x.glb"))
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--views"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&dir).ok();

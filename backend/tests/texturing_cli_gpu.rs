@@ -8,9 +8,9 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use zeroscene_core::texturing::backproject::masked_psnr_rgb;
 use zeroscene_core::formats::{load_asset, no_external_files};
 use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::texturing::backproject::masked_psnr_rgb;
 
 fn texture(mesh: &Path, out: &Path, device: &str) -> String {
     let data = common::temp_dir("tex-gpu-data");
@@ -19,7 +19,18 @@ fn texture(mesh: &Path, out: &Path, device: &str) -> String {
         .arg(mesh)
         .args(["--prompt", "green marble", "-o"])
         .arg(out)
-        .args(["--resolution", "160", "--texture-size", "256", "--super-resolution", "0", "--views", "6", "--device", device])
+        .args([
+            "--resolution",
+            "160",
+            "--texture-size",
+            "256",
+            "--super-resolution",
+            "0",
+            "--views",
+            "6",
+            "--device",
+            device,
+        ])
         .arg("--data-dir")
         .arg(&data)
         .output()
@@ -49,6 +60,16 @@ fn gpu_backprojection_in_the_cli_matches_the_cpu_reference() {
     let psnr = masked_psnr_rgb(&ta, &tb, &atlas.covered).unwrap();
     println!("GPU vs CPU base colour over covered texels: {psnr:.1} dB");
     assert!(psnr > 30.0, "GPU vs CPU base colour: {psnr:.1} dB");
-    let bad = Command::new(env!("CARGO_BIN_EXE_zeroscene")).arg("texture").arg(&cow).args(["--prompt", "x", "-o"]).arg(dir.join("x.glb")).args(["--device", "tpu"]).output().unwrap();
-    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains(r#"--device "tpu": expected "auto", "cpu" or "gpu""#));
+    let bad = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .arg("texture")
+        .arg(&cow)
+        .args(["--prompt", "x", "-o"])
+        .arg(dir.join("x.glb"))
+        .args(["--device", "tpu"])
+        .output()
+        .unwrap();
+    assert!(
+        !bad.status.success()
+            && String::from_utf8_lossy(&bad.stderr).contains(r#"--device "tpu": expected "auto", "cpu" or "gpu""#)
+    );
 }

@@ -20,11 +20,13 @@ use zeroscene::models::comfyui::{ComfyUi, ComfyUiConfig};
 use zeroscene::models::config::{HttpPolicy, OpenAiConfig};
 use zeroscene::models::openai_images::OpenAiTextureEdit;
 use zeroscene::models::ModelError;
-use zeroscene_core::texturing::backproject::{render_conditions, ConditionConfig};
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::texturing::{texture_mesh, CpuConditionRenderer, TexturingConfig, TexturingStages, ViewGenerator, ViewRequest};
+use zeroscene_core::texturing::backproject::{render_conditions, ConditionConfig};
 use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
 use zeroscene_core::texturing::views::{default_views, ViewSetConfig};
+use zeroscene_core::texturing::{
+    texture_mesh, CpuConditionRenderer, TexturingConfig, TexturingStages, ViewGenerator, ViewRequest,
+};
 
 const B64: base64::engine::GeneralPurpose = base64::engine::general_purpose::STANDARD;
 
@@ -65,8 +67,12 @@ async fn upload(State(s): State<Shared>, mut form: Multipart) -> Response {
         let file = field.file_name().map(str::to_owned);
         fields.insert(name, (file, field.bytes().await.unwrap_or_default().to_vec()));
     }
-    let Some((Some(file), bytes)) = fields.get("image").cloned() else { return (StatusCode::BAD_REQUEST, "no image file").into_response() };
-    if fields.get("type").map(|t| t.1.as_slice()) != Some(b"input".as_slice()) || image::load_from_memory(&bytes).is_err() {
+    let Some((Some(file), bytes)) = fields.get("image").cloned() else {
+        return (StatusCode::BAD_REQUEST, "no image file").into_response();
+    };
+    if fields.get("type").map(|t| t.1.as_slice()) != Some(b"input".as_slice())
+        || image::load_from_memory(&bytes).is_err()
+    {
         return (StatusCode::BAD_REQUEST, "bad upload").into_response();
     }
     s.lock().unwrap().uploads.insert(format!("zs/{file}"), bytes);
@@ -80,11 +86,19 @@ async fn queue(State(s): State<Shared>, Json(body): Json<Value>) -> Response {
     for (node, what) in [("4", "condition"), ("7", "known"), ("8", "mask")] {
         let name = w[node]["inputs"]["image"].as_str().unwrap_or_default();
         if !st.uploads.contains_key(name) || !name.contains(what) {
-            return (StatusCode::BAD_REQUEST, Json(json!({"error": {"message": format!("node {node}: {name}")}, "node_errors": {}}))).into_response();
+            return (
+                StatusCode::BAD_REQUEST,
+                Json(json!({"error": {"message": format!("node {node}: {name}")}, "node_errors": {}})),
+            )
+                .into_response();
         }
     }
-    if !w["10"]["inputs"]["seed"].is_u64() || w["2"]["inputs"]["text"].as_str().is_none_or(|t| t.contains("{{")) || body["client_id"].as_str().is_none() {
-        return (StatusCode::BAD_REQUEST, Json(json!({"error": "bad workflow", "node_errors": {"10": "seed"}}))).into_response();
+    if !w["10"]["inputs"]["seed"].is_u64()
+        || w["2"]["inputs"]["text"].as_str().is_none_or(|t| t.contains("{{"))
+        || body["client_id"].as_str().is_none()
+    {
+        return (StatusCode::BAD_REQUEST, Json(json!({"error": "bad workflow", "node_errors": {"10": "seed"}})))
+            .into_response();
     }
     st.prompts.push(w.clone());
     let id = format!("p-{}", st.prompts.len());
@@ -111,12 +125,18 @@ async fn view(State(s): State<Shared>, Query(q): Query<HashMap<String, String>>)
     if st.mode == "bad-view" {
         return "not a png".into_response();
     }
-    let (Some(file), Some("output")) = (q.get("filename"), q.get("type").map(String::as_str)) else { return (StatusCode::BAD_REQUEST, "query").into_response() };
+    let (Some(file), Some("output")) = (q.get("filename"), q.get("type").map(String::as_str)) else {
+        return (StatusCode::BAD_REQUEST, "query").into_response();
+    };
     let n: usize = file.trim_start_matches("zeroscene_texture_").trim_end_matches("_.png").parse().unwrap_or(0);
-    let Some(w) = st.prompts.get(n.wrapping_sub(1)) else { return (StatusCode::NOT_FOUND, "no such output").into_response() };
+    let Some(w) = st.prompts.get(n.wrapping_sub(1)) else {
+        return (StatusCode::NOT_FOUND, "no such output").into_response();
+    };
     let mask_name = w["8"]["inputs"]["image"].as_str().unwrap_or_default();
     let mask = image::load_from_memory(&st.uploads[mask_name]).unwrap().to_luma8();
-    let out = image::RgbImage::from_fn(mask.width(), mask.height(), |x, y| image::Rgb(if mask.get_pixel(x, y).0[0] > 127 { [220, 20, 20] } else { [20, 20, 220] }));
+    let out = image::RgbImage::from_fn(mask.width(), mask.height(), |x, y| {
+        image::Rgb(if mask.get_pixel(x, y).0[0] > 127 { [220, 20, 20] } else { [20, 20, 220] })
+    });
     png(image::DynamicImage::ImageRgb8(out)).into_response()
 }
 
@@ -133,7 +153,8 @@ fn comfy_server(mode: &str) -> (tokio::runtime::Runtime, String, Shared) {
 }
 
 fn comfy(base: &str, http: HttpPolicy, job_timeout_s: Option<f64>) -> ComfyUi {
-    ComfyUi::new(ComfyUiConfig { base_url: base.to_owned(), workflow: None, poll_ms: 10, seed: 5, job_timeout_s, http }).unwrap()
+    ComfyUi::new(ComfyUiConfig { base_url: base.to_owned(), workflow: None, poll_ms: 10, seed: 5, job_timeout_s, http })
+        .unwrap()
 }
 
 fn unwrapped_cube() -> Mesh {
@@ -146,7 +167,12 @@ fn unwrapped_cube() -> Mesh {
 /// Calls `f` with a request for view `k` of a cube at 32 px whose left half is known.
 fn with_request<T>(k: usize, f: impl FnOnce(&ViewRequest<'_>) -> T) -> T {
     let mesh = unwrapped_cube();
-    let views = default_views(&ViewSetConfig { resolution: 32, ..ViewSetConfig::default() }, Vec3::splat(-0.5), Vec3::splat(0.5)).unwrap();
+    let views = default_views(
+        &ViewSetConfig { resolution: 32, ..ViewSetConfig::default() },
+        Vec3::splat(-0.5),
+        Vec3::splat(0.5),
+    )
+    .unwrap();
     let maps = render_conditions(&mesh, &views[k], &ConditionConfig::default()).unwrap();
     let mut known = Rgba8Image::new(32, 32, [0; 4]);
     let mut mask = vec![false; 32 * 32];
@@ -159,7 +185,15 @@ fn with_request<T>(k: usize, f: impl FnOnce(&ViewRequest<'_>) -> T) -> T {
             }
         }
     }
-    let r = ViewRequest { view_index: k, view: &views[k], condition: &maps, known: &known, mask: &mask, prompt: "a red \"teapot\"", seed: 42 };
+    let r = ViewRequest {
+        view_index: k,
+        view: &views[k],
+        condition: &maps,
+        known: &known,
+        mask: &mask,
+        prompt: "a red \"teapot\"",
+        seed: 42,
+    };
     f(&r)
 }
 
@@ -232,19 +266,30 @@ fn comfyui_failures_are_clear_errors() {
         }));
     let (_rt4, base) = serve(router);
     for (path, want) in [("a", "no `prompt_id`"), ("b", "400"), ("c", "invalid JSON"), ("d", "timed out")] {
-        let msg = with_request(0, |r| comfy(&format!("{base}/{path}"), policy(0.5, 0), None).generate(r).unwrap_err().to_string());
+        let msg = with_request(0, |r| {
+            comfy(&format!("{base}/{path}"), policy(0.5, 0), None).generate(r).unwrap_err().to_string()
+        });
         assert!(msg.contains(want), "{path}: {msg}");
     }
     // Down.
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let msg = with_request(0, |r| comfy(&format!("http://127.0.0.1:{port}"), policy(1.0, 1), None).generate(r).unwrap_err().to_string());
+    let msg = with_request(0, |r| {
+        comfy(&format!("http://127.0.0.1:{port}"), policy(1.0, 1), None).generate(r).unwrap_err().to_string()
+    });
     assert!(msg.contains("unreachable"), "{msg}");
     // A workflow without the placeholders is refused at configuration time.
     let dir = std::env::temp_dir().join(format!("zs-comfy-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("wf.json");
     std::fs::write(&bad, r#"{"1": {"class_type": "SaveImage", "inputs": {"images": "{{PROMPT}}"}}}"#).unwrap();
-    let cfg = ComfyUiConfig { base_url: base.clone(), workflow: Some(bad), poll_ms: 10, seed: 0, job_timeout_s: None, http: policy(1.0, 0) };
+    let cfg = ComfyUiConfig {
+        base_url: base.clone(),
+        workflow: Some(bad),
+        poll_ms: 10,
+        seed: 0,
+        job_timeout_s: None,
+        http: policy(1.0, 0),
+    };
     assert!(matches!(ComfyUi::new(cfg), Err(ModelError::Config(m)) if m.contains("{{CONDITION_IMAGE}}")));
 }
 
@@ -262,7 +307,9 @@ async fn fake_edit(Path(mode): Path<String>, mut form: Multipart) -> Response {
         "garbage" => return "{not json".into_response(),
         _ => {}
     }
-    let (Some(img), Some(mask)) = (fields.get("image"), fields.get("mask")) else { return (StatusCode::BAD_REQUEST, "image and mask").into_response() };
+    let (Some(img), Some(mask)) = (fields.get("image"), fields.get("mask")) else {
+        return (StatusCode::BAD_REQUEST, "image and mask").into_response();
+    };
     if String::from_utf8_lossy(fields.get("prompt").map(Vec::as_slice).unwrap_or_default()) != "a red \"teapot\"" {
         return (StatusCode::BAD_REQUEST, "prompt").into_response();
     }
@@ -270,12 +317,22 @@ async fn fake_edit(Path(mode): Path<String>, mut form: Multipart) -> Response {
     let mask = image::load_from_memory(mask).unwrap().to_rgba8();
     // Transparent where to paint: paint only there; elsewhere answer something else, which the
     // adapter must not keep.
-    let out = image::RgbImage::from_fn(img.width(), img.height(), |x, y| image::Rgb(if mask.get_pixel(x, y).0[3] == 0 { [0, 255, 0] } else { [255, 255, 255] }));
+    let out = image::RgbImage::from_fn(img.width(), img.height(), |x, y| {
+        image::Rgb(if mask.get_pixel(x, y).0[3] == 0 { [0, 255, 0] } else { [255, 255, 255] })
+    });
     Json(json!({"data": [{"b64_json": B64.encode(png(image::DynamicImage::ImageRgb8(out)))}]})).into_response()
 }
 
 fn openai(base: &str, http: HttpPolicy) -> OpenAiTextureEdit {
-    OpenAiTextureEdit::new(OpenAiConfig { base_url: base.to_owned(), model: "img-edit".to_owned(), api_key_env: None, prompt: "p".to_owned(), size: None, http }).unwrap()
+    OpenAiTextureEdit::new(OpenAiConfig {
+        base_url: base.to_owned(),
+        model: "img-edit".to_owned(),
+        api_key_env: None,
+        prompt: "p".to_owned(),
+        size: None,
+        http,
+    })
+    .unwrap()
 }
 
 #[test]
@@ -294,7 +351,8 @@ fn openai_edit_paints_only_the_mask_and_fails_clearly() {
             }
         }
     });
-    let msg = with_request(0, |r| openai(&format!("{base}/garbage"), policy(5.0, 0)).generate(r).unwrap_err().to_string());
+    let msg =
+        with_request(0, |r| openai(&format!("{base}/garbage"), policy(5.0, 0)).generate(r).unwrap_err().to_string());
     assert!(msg.contains("invalid JSON"), "{msg}");
     let msg = with_request(0, |r| openai(&format!("{base}/slow"), policy(0.5, 0)).generate(r).unwrap_err().to_string());
     assert!(msg.contains("timed out"), "{msg}");
@@ -303,12 +361,20 @@ fn openai_edit_paints_only_the_mask_and_fails_clearly() {
 #[test]
 fn models_config_selects_the_texturing_generators() {
     let dir = std::env::temp_dir().join("zs-tex-models-empty");
-    let cfg = zeroscene::models::ModelsConfig::parse("[text_to_image]\nkind = \"comfyui\"\nbase_url = \"http://127.0.0.1:1\"\ntimeout_s = 5").unwrap();
+    let cfg = zeroscene::models::ModelsConfig::parse(
+        "[text_to_image]\nkind = \"comfyui\"\nbase_url = \"http://127.0.0.1:1\"\ntimeout_s = 5",
+    )
+    .unwrap();
     let m = zeroscene::models::Models::from_config(&cfg, &dir).unwrap();
     assert_eq!(m.report_json()["text_to_image"], json!({"implementation": "http:comfyui", "configured": true}));
-    let cfg = zeroscene::models::ModelsConfig::parse("[text_to_image]\nkind = \"openai\"\nbase_url = \"http://127.0.0.1:1\"\nmodel = \"gpt-image-1\"").unwrap();
+    let cfg = zeroscene::models::ModelsConfig::parse(
+        "[text_to_image]\nkind = \"openai\"\nbase_url = \"http://127.0.0.1:1\"\nmodel = \"gpt-image-1\"",
+    )
+    .unwrap();
     let m = zeroscene::models::Models::from_config(&cfg, &dir).unwrap();
     assert_eq!(m.report_json()["text_to_image"]["implementation"], json!("http:openai-image-edit:gpt-image-1"));
-    let bad = zeroscene::models::ModelsConfig::parse("[segment]\nkind = \"comfyui\"\nbase_url = \"http://127.0.0.1:1\"").unwrap();
+    let bad =
+        zeroscene::models::ModelsConfig::parse("[segment]\nkind = \"comfyui\"\nbase_url = \"http://127.0.0.1:1\"")
+            .unwrap();
     assert!(zeroscene::models::Models::from_config(&bad, &dir).is_err());
 }

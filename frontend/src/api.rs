@@ -7,11 +7,11 @@
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 use wasm_bindgen::prelude::*;
+use wasm_bindgen::JsCast;
+use wasm_bindgen_futures::JsFuture;
 use zeroscene_api::edits::{InstanceOp, ObjectPatch, TextureParams};
 use zeroscene_api::events::{EditEvent, JobEvent};
 use zeroscene_api::{Created, DocumentResponse, EditRecord, ErrorBody, Queued, SceneStatus};
-use wasm_bindgen::JsCast;
-use wasm_bindgen_futures::JsFuture;
 
 /// A failed API call: the server's message and code, or a network failure.
 #[derive(Debug, Clone, PartialEq)]
@@ -55,7 +55,12 @@ async fn fetch(method: &str, path: &str, body: Option<&JsValue>) -> Result<web_s
     fetch_with(method, path, body, None).await
 }
 
-async fn fetch_with(method: &str, path: &str, body: Option<&JsValue>, content_type: Option<&str>) -> Result<web_sys::Response, CallError> {
+async fn fetch_with(
+    method: &str,
+    path: &str,
+    body: Option<&JsValue>,
+    content_type: Option<&str>,
+) -> Result<web_sys::Response, CallError> {
     let window = web_sys::window().ok_or_else(|| CallError::client("no window"))?;
     let init = web_sys::RequestInit::new();
     init.set_method(method);
@@ -80,7 +85,10 @@ async fn fetch_with(method: &str, path: &str, body: Option<&JsValue>, content_ty
     };
     Err(match serde_json::from_str::<ErrorBody>(&text) {
         Ok(b) => CallError { message: b.error, code: b.code },
-        Err(_) => CallError { message: format!("HTTP {status}: {}", text.chars().take(200).collect::<String>()), code: format!("http_{status}") },
+        Err(_) => CallError {
+            message: format!("HTTP {status}: {}", text.chars().take(200).collect::<String>()),
+            code: format!("http_{status}"),
+        },
     })
 }
 
@@ -109,11 +117,18 @@ pub const MAX_UPLOAD_BYTES: f64 = 40.0 * 1024.0 * 1024.0;
 pub fn check_upload(u: &Upload) -> Result<(), String> {
     let ok_type = |f: &web_sys::File, kinds: &[&str]| kinds.contains(&f.type_().as_str());
     if !ok_type(&u.photo, &["image/png", "image/jpeg"]) {
-        return Err(format!("the photo must be a PNG or JPEG image, not {:?}", if u.photo.type_().is_empty() { "an unknown type".to_owned() } else { u.photo.type_() }));
+        return Err(format!(
+            "the photo must be a PNG or JPEG image, not {:?}",
+            if u.photo.type_().is_empty() { "an unknown type".to_owned() } else { u.photo.type_() }
+        ));
     }
     for (f, what) in std::iter::once((&u.photo, "photo")).chain(u.depth.iter().map(|d| (d, "depth map"))) {
         if f.size() > MAX_UPLOAD_BYTES {
-            return Err(format!("the {what} is {:.1} MB; the limit is {:.0} MB", f.size() / 1e6, MAX_UPLOAD_BYTES / 1e6));
+            return Err(format!(
+                "the {what} is {:.1} MB; the limit is {:.0} MB",
+                f.size() / 1e6,
+                MAX_UPLOAD_BYTES / 1e6
+            ));
         }
         if f.size() == 0.0 {
             return Err(format!("the {what} is empty"));
@@ -125,7 +140,11 @@ pub fn check_upload(u: &Upload) -> Result<(), String> {
         }
         match u.depth_scale.as_deref().map(|s| s.trim().parse::<f64>()) {
             Some(Ok(v)) if v.is_finite() && v > 0.0 => {}
-            _ => return Err("a depth map needs its depth scale in metres per unit (e.g. 0.001 for millimetres)".to_owned()),
+            _ => {
+                return Err(
+                    "a depth map needs its depth scale in metres per unit (e.g. 0.001 for millimetres)".to_owned()
+                )
+            }
         }
     }
     if let Some(k) = u.intrinsics.as_deref() {
@@ -204,8 +223,17 @@ async fn send_json<B: Serialize, T: DeserializeOwned>(method: &str, path: &str, 
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn patch_object_pose(id: &str, object: &str, pose: &zeroscene_core::geom::pose::Similarity) -> Result<DocumentResponse, CallError> {
-    send_json("PATCH", &format!("/scenes/{id}/objects/{object}"), &ObjectPatch { camera_from_object: Some(*pose), name: None }).await
+pub async fn patch_object_pose(
+    id: &str,
+    object: &str,
+    pose: &zeroscene_core::geom::pose::Similarity,
+) -> Result<DocumentResponse, CallError> {
+    send_json(
+        "PATCH",
+        &format!("/scenes/{id}/objects/{object}"),
+        &ObjectPatch { camera_from_object: Some(*pose), name: None },
+    )
+    .await
 }
 
 /// `DELETE /api/scenes/{id}/objects/{object}`; returns the updated `{id, document}`.
@@ -241,7 +269,9 @@ pub async fn edit_instances(id: &str, request: &InstanceOp) -> Result<String, Ca
 pub async fn put_object_mesh(id: &str, object: &str, mesh: &web_sys::File) -> Result<String, CallError> {
     let form = web_sys::FormData::new().map_err(|e| CallError::network(&e))?;
     form.append_with_blob_and_filename("mesh", mesh, &mesh.name()).map_err(|e| CallError::network(&e))?;
-    json::<Queued>(fetch("PUT", &format!("/scenes/{id}/objects/{object}/mesh"), Some(&form.into())).await?).await.map(|q| q.edit)
+    json::<Queued>(fetch("PUT", &format!("/scenes/{id}/objects/{object}/mesh"), Some(&form.into())).await?)
+        .await
+        .map(|q| q.edit)
 }
 
 /// `POST /api/scenes/{id}/objects/{object}/texture`: the JSON body, or, with the user's
@@ -249,7 +279,12 @@ pub async fn put_object_mesh(id: &str, object: &str, mesh: &web_sys::File) -> Re
 ///
 /// # Errors
 /// The server's refusal or a network failure.
-pub async fn post_texture(id: &str, object: &str, params: &TextureParams, images: &[(usize, web_sys::File)]) -> Result<Queued, CallError> {
+pub async fn post_texture(
+    id: &str,
+    object: &str,
+    params: &TextureParams,
+    images: &[(usize, web_sys::File)],
+) -> Result<Queued, CallError> {
     let path = format!("/scenes/{id}/objects/{object}/texture");
     if images.is_empty() {
         return send_json("POST", &path, params).await;
@@ -258,7 +293,8 @@ pub async fn post_texture(id: &str, object: &str, params: &TextureParams, images
     let text = serde_json::to_string(params).map_err(|e| CallError::client(e.to_string()))?;
     form.append_with_str("params", &text).map_err(|e| CallError::network(&e))?;
     for (view, file) in images {
-        form.append_with_blob_and_filename(&format!("view-{view}"), file, &file.name()).map_err(|e| CallError::network(&e))?;
+        form.append_with_blob_and_filename(&format!("view-{view}"), file, &file.name())
+            .map_err(|e| CallError::network(&e))?;
     }
     json(fetch("POST", &path, Some(&form.into())).await?).await
 }
@@ -276,7 +312,9 @@ pub async fn texture_decision(id: &str, edit: &str, action: &str) -> Result<Docu
 /// # Errors
 /// The server's refusal or a network failure.
 pub async fn rerun_stage(id: &str, object: &str, stage: &str) -> Result<String, CallError> {
-    json::<Queued>(fetch("POST", &format!("/scenes/{id}/objects/{object}/stages/{stage}"), None).await?).await.map(|q| q.edit)
+    json::<Queued>(fetch("POST", &format!("/scenes/{id}/objects/{object}/stages/{stage}"), None).await?)
+        .await
+        .map(|q| q.edit)
 }
 
 /// `GET /api/scenes/{id}/edits/{edit}`: the edit's row.
@@ -298,7 +336,8 @@ pub fn event_of(e: &web_sys::MessageEvent) -> Option<JobEvent> {
 /// # Errors
 /// When the browser refuses to open the stream.
 pub fn open_edit_events(id: &str, on_event: impl Fn(EditEvent) + 'static) -> Result<web_sys::EventSource, CallError> {
-    let source = web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| CallError::network(&e))?;
+    let source =
+        web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| CallError::network(&e))?;
     let closure = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
         if let Some(JobEvent::Edit(edit)) = event_of(&e) {
             on_event(edit);
@@ -325,7 +364,8 @@ pub fn open_edit_events(id: &str, on_event: impl Fn(EditEvent) + 'static) -> Res
 /// # Errors
 /// When the browser refuses to open the stream.
 pub fn open_events(id: &str, on_event: impl Fn(JobEvent) + 'static) -> Result<web_sys::EventSource, CallError> {
-    let source = web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| CallError::network(&e))?;
+    let source =
+        web_sys::EventSource::new(&url(&format!("/scenes/{id}/events"))).map_err(|e| CallError::network(&e))?;
     let on_event = std::rc::Rc::new(on_event);
     for kind in ["progress", "status"] {
         let on_event = on_event.clone();

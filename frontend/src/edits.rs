@@ -168,7 +168,8 @@ async fn drain() {
 /// A message for the user.
 pub async fn fetch_scene(id: &str) -> Result<Scene, String> {
     let bytes = api::scene_glb(id).await.map_err(|e| format!("fetching the scene: {e}"))?;
-    let mut scene = zeroscene_core::formats::gltf::import_scene_glb(&bytes).map_err(|e| format!("reading the scene GLB: {e}"))?;
+    let mut scene =
+        zeroscene_core::formats::gltf::import_scene_glb(&bytes).map_err(|e| format!("reading the scene GLB: {e}"))?;
     if scene.camera.is_none() {
         if let Ok(status) = api::get_scene(id).await {
             scene.camera = status.document.and_then(|d| d.scene.camera);
@@ -206,7 +207,9 @@ pub async fn run_edit(id: String, request: EditRequest, progress: RwSignal<EditP
     set_edit(progress, |p| *p = EditProgress { state: "posting".to_owned(), kind: kind.clone(), ..Default::default() });
     let posted = match &request {
         EditRequest::AddBox(b) => api::edit_instances(&id, &InstanceOp::Add { bbox: *b }).await,
-        EditRequest::Split { object, points } => api::edit_instances(&id, &InstanceOp::Split { object: object.clone(), points: points.clone() }).await,
+        EditRequest::Split { object, points } => {
+            api::edit_instances(&id, &InstanceOp::Split { object: object.clone(), points: points.clone() }).await
+        }
         EditRequest::Merge(objects) => api::edit_instances(&id, &InstanceOp::Merge { objects: objects.clone() }).await,
         EditRequest::Mesh { object, file } => api::put_object_mesh(&id, object, file).await,
         EditRequest::Stage { object, stage } => api::rerun_stage(&id, object, stage).await,

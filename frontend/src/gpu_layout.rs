@@ -27,10 +27,10 @@ use glam::Vec3;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::JsFuture;
-use zeroscene_core::layout::{LayoutConfig, LayoutProblem, RotationInit, ScaleInit, TranslationInit};
 use zeroscene_core::geom::pointcloud::{statistical_outlier_filter, PointSet};
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::layout::{LayoutConfig, LayoutProblem, RotationInit, ScaleInit, TranslationInit};
 use zeroscene_core::scene::{AssetKind, Scene};
 use zeroscene_gpu::layout::{optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutOptions, LayoutSnapshot};
 
@@ -178,7 +178,11 @@ pub fn parse_points_ply(bytes: &[u8]) -> Result<ScenePoints, String> {
         Some(props[..i].iter().map(|(_, s)| s).sum())
     };
     let stride: usize = props.iter().map(|(_, s)| s).sum();
-    let (ox, oy, oz) = (offset("x").ok_or("points.ply: no x")?, offset("y").ok_or("points.ply: no y")?, offset("z").ok_or("points.ply: no z")?);
+    let (ox, oy, oz) = (
+        offset("x").ok_or("points.ply: no x")?,
+        offset("y").ok_or("points.ply: no y")?,
+        offset("z").ok_or("points.ply: no z")?,
+    );
     let oi = offset("instance").ok_or(
         "this scene's points.ply has no per-point instance ids (it was made by an older server); regenerate the scene to optimise in the browser",
     )?;
@@ -201,7 +205,13 @@ pub fn parse_points_ply(bytes: &[u8]) -> Result<ScenePoints, String> {
 /// # Errors
 /// An unknown or background asset, one without a label or with too few target points, a mesh
 /// that cannot be sampled.
-pub fn build_targets(scene: &Scene, points: &ScenePoints, ids: &[String], config: &LayoutConfig, start: Start) -> Result<Vec<Target>, String> {
+pub fn build_targets(
+    scene: &Scene,
+    points: &ScenePoints,
+    ids: &[String],
+    config: &LayoutConfig,
+    start: Start,
+) -> Result<Vec<Target>, String> {
     let mut out = Vec::new();
     for id in ids {
         let asset = scene.assets.iter().find(|a| &a.id == id).ok_or_else(|| format!("no asset {id}"))?;
@@ -209,7 +219,13 @@ pub fn build_targets(scene: &Scene, points: &ScenePoints, ids: &[String], config
             return Err(format!("{id} is a background plane: the layout places foreground objects"));
         }
         let label = asset.label.ok_or_else(|| format!("{id} has no instance label"))?;
-        let raw: Vec<Vec3> = points.points.iter().zip(&points.instances).filter(|(_, i)| u32::from(**i) == label).map(|(p, _)| *p).collect();
+        let raw: Vec<Vec3> = points
+            .points
+            .iter()
+            .zip(&points.instances)
+            .filter(|(_, i)| u32::from(**i) == label)
+            .map(|(p, _)| *p)
+            .collect();
         let target = if raw.len() > OUTLIER_NEIGHBOURS + 1 {
             match statistical_outlier_filter(&raw, OUTLIER_NEIGHBOURS, OUTLIER_STD_RATIO) {
                 Ok(keep) => keep.into_iter().map(|i| raw[i]).collect(),
@@ -224,8 +240,13 @@ pub fn build_targets(scene: &Scene, points: &ScenePoints, ids: &[String], config
         let pose0 = asset.camera_from_object;
         // From the current pose, the model is the side of the mesh that faces the camera (what
         // the depth target sees), as the server does for its relief meshes.
-        let facing = if start == Start::CurrentPose { zeroscene_core::geom::sampling::camera_facing_part(&asset.mesh, &pose0) } else { None };
-        let samples = sample_surface(facing.as_ref().unwrap_or(&asset.mesh), config.model_points, config.seed).map_err(|e| format!("{id}: sampling its mesh: {e}"))?;
+        let facing = if start == Start::CurrentPose {
+            zeroscene_core::geom::sampling::camera_facing_part(&asset.mesh, &pose0)
+        } else {
+            None
+        };
+        let samples = sample_surface(facing.as_ref().unwrap_or(&asset.mesh), config.model_points, config.seed)
+            .map_err(|e| format!("{id}: sampling its mesh: {e}"))?;
         let model = match start {
             // (The server also drops the samples that its mask shows hidden by other objects; the
             // page has no mask of the pose the mesh was built in, and filtering at a moved pose
@@ -258,7 +279,10 @@ pub async fn wait_for_gpu() -> Option<(wgpu::Device, wgpu::Queue)> {
         if let Some(gpu) = crate::viewport::gpu() {
             return Some(gpu);
         }
-        let state = web_sys::window().and_then(|w| w.document()).and_then(|d| d.body()).and_then(|b| b.get_attribute("data-app-state"));
+        let state = web_sys::window()
+            .and_then(|w| w.document())
+            .and_then(|d| d.body())
+            .and_then(|b| b.get_attribute("data-app-state"));
         if matches!(state.as_deref(), Some("no-webgpu" | "error")) {
             return None;
         }
@@ -299,7 +323,16 @@ impl<F: FnMut(&LayoutSnapshot)> FramePacer<F> {
     pub const MAX_CHUNK: usize = 100;
 
     pub fn new(on_snapshot: F, stop: Arc<AtomicBool>) -> Self {
-        Self { on_snapshot, stop, chunk: 1, submitted_at: now_ms(), chunks: 0, longest_chunk_ms: 0.0, first_submit_ms: None, first_snapshot_ms: None }
+        Self {
+            on_snapshot,
+            stop,
+            chunk: 1,
+            submitted_at: now_ms(),
+            chunks: 0,
+            longest_chunk_ms: 0.0,
+            first_submit_ms: None,
+            first_snapshot_ms: None,
+        }
     }
 }
 
@@ -314,7 +347,12 @@ impl<F: FnMut(&LayoutSnapshot)> GpuLayoutDriver for FramePacer<F> {
         true
     }
 
-    fn after_chunk(&mut self, _done: usize, _total: usize, snapshot: Option<LayoutSnapshot>) -> impl std::future::Future<Output = bool> {
+    fn after_chunk(
+        &mut self,
+        _done: usize,
+        _total: usize,
+        snapshot: Option<LayoutSnapshot>,
+    ) -> impl std::future::Future<Output = bool> {
         // The snapshot's read-back waited for the chunk: this is its time on the GPU (+ map).
         let now = now_ms();
         self.first_snapshot_ms.get_or_insert(now);
@@ -367,8 +405,12 @@ pub async fn optimise(
         targets.iter().map(|t| LayoutProblem { model: &t.model, target: &t.target, camera, occlusion: None }).collect();
     let mut pacer = FramePacer::new(
         |s: &LayoutSnapshot| {
-            let live: Vec<(String, Similarity, f32)> =
-                targets.iter().zip(&s.poses).zip(&s.losses).map(|((t, p), l)| (t.id.clone(), t.camera_from_object(*p, start), *l)).collect();
+            let live: Vec<(String, Similarity, f32)> = targets
+                .iter()
+                .zip(&s.poses)
+                .zip(&s.losses)
+                .map(|((t, p), l)| (t.id.clone(), t.camera_from_object(*p, start), *l))
+                .collect();
             on_snapshot(s.iterations_done, s.iterations_per_epoch, &live);
         },
         stop,
@@ -378,7 +420,8 @@ pub async fn optimise(
     // The kernels compiled off the GPU process's main thread first (see `gpu_warmup`).
     crate::gpu_warmup::layout_ready(device).await;
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let results = optimize_layouts_gpu_driven(device, queue, &problems, config, &GpuLayoutOptions::default(), &mut pacer).await;
+    let results =
+        optimize_layouts_gpu_driven(device, queue, &problems, config, &GpuLayoutOptions::default(), &mut pacer).await;
     if let Some(e) = scope.pop().await {
         return Err(format!("WebGPU refused the layout kernels: {e}"));
     }

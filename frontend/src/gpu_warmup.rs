@@ -85,7 +85,9 @@ pub fn start(device: &wgpu::Device) {
                 Warm::Ready(kept)
             }
             Err(e) => {
-                dom::log(&format!("compiling the layout kernels ahead of time failed (the run compiles them itself): {e}"));
+                dom::log(&format!(
+                    "compiling the layout kernels ahead of time failed (the run compiles them itself): {e}"
+                ));
                 dom::set_body_attribute("data-layout-warmup-error", &e);
                 report("failed");
                 Warm::Failed
@@ -105,12 +107,18 @@ pub async fn layout_ready(device: &wgpu::Device) {
 }
 
 fn js_error(context: &str, e: &JsValue) -> String {
-    let text = e.as_string().or_else(|| Reflect::get(e, &JsValue::from_str("message")).ok().and_then(|m| m.as_string())).unwrap_or_else(|| format!("{e:?}"));
+    let text = e
+        .as_string()
+        .or_else(|| Reflect::get(e, &JsValue::from_str("message")).ok().and_then(|m| m.as_string()))
+        .unwrap_or_else(|| format!("{e:?}"));
     format!("{context}: {text}")
 }
 
 fn call(target: &JsValue, method: &str, args: &[JsValue]) -> Result<JsValue, String> {
-    let f: Function = Reflect::get(target, &JsValue::from_str(method)).map_err(|e| js_error(method, &e))?.dyn_into().map_err(|_| format!("GPUDevice.{method} is not a function"))?;
+    let f: Function = Reflect::get(target, &JsValue::from_str(method))
+        .map_err(|e| js_error(method, &e))?
+        .dyn_into()
+        .map_err(|_| format!("GPUDevice.{method} is not a function"))?;
     f.apply(target, &args.iter().collect::<Array>()).map_err(|e| js_error(method, &e))
 }
 
@@ -132,11 +140,16 @@ fn layout_entry(e: &wgpu::BindGroupLayoutEntry) -> Result<JsValue, String> {
         wgpu::BufferBindingType::Storage { read_only: true } => "read-only-storage",
         wgpu::BufferBindingType::Storage { read_only: false } => "storage",
     };
-    let mut buffer = vec![("type", JsValue::from_str(kind)), ("hasDynamicOffset", JsValue::from_bool(has_dynamic_offset))];
+    let mut buffer =
+        vec![("type", JsValue::from_str(kind)), ("hasDynamicOffset", JsValue::from_bool(has_dynamic_offset))];
     if let Some(size) = min_binding_size {
         buffer.push(("minBindingSize", JsValue::from_f64(size.get() as f64)));
     }
-    object(&[("binding", JsValue::from(e.binding)), ("visibility", JsValue::from(e.visibility.bits())), ("buffer", object(&buffer)?)])
+    object(&[
+        ("binding", JsValue::from(e.binding)),
+        ("visibility", JsValue::from(e.visibility.bits())),
+        ("buffer", object(&buffer)?),
+    ])
 }
 
 async fn compile(device: &wgpu::Device) -> Result<Vec<JsValue>, String> {
@@ -144,16 +157,34 @@ async fn compile(device: &wgpu::Device) -> Result<Vec<JsValue>, String> {
         return Err("the device is not a WebGPU device".to_owned());
     };
     let dev: &JsValue = gpu.as_ref();
-    let module = call(dev, "createShaderModule", &[object(&[("code", JsValue::from_str(&shaders::LAYOUT_CHAMFER.composed())), ("label", JsValue::from_str(shaders::LAYOUT_CHAMFER.file_name))])?])?;
+    let module = call(
+        dev,
+        "createShaderModule",
+        &[object(&[
+            ("code", JsValue::from_str(&shaders::LAYOUT_CHAMFER.composed())),
+            ("label", JsValue::from_str(shaders::LAYOUT_CHAMFER.file_name)),
+        ])?],
+    )?;
     let entries: Array = bind_group_layout_entries().iter().map(layout_entry).collect::<Result<_, _>>()?;
-    let group_layout = call(dev, "createBindGroupLayout", &[object(&[("label", JsValue::from_str("layout")), ("entries", entries.into())])?])?;
-    let pipeline_layout = call(dev, "createPipelineLayout", &[object(&[("label", JsValue::from_str("layout")), ("bindGroupLayouts", Array::of1(&group_layout).into())])?])?;
+    let group_layout = call(
+        dev,
+        "createBindGroupLayout",
+        &[object(&[("label", JsValue::from_str("layout")), ("entries", entries.into())])?],
+    )?;
+    let pipeline_layout = call(
+        dev,
+        "createPipelineLayout",
+        &[object(&[("label", JsValue::from_str("layout")), ("bindGroupLayouts", Array::of1(&group_layout).into())])?],
+    )?;
     // All three at once: the browser may compile them in parallel.
     let mut promises = Vec::new();
     for entry in ENTRY_POINTS {
         let stage = object(&[("module", module.clone()), ("entryPoint", JsValue::from_str(entry))])?;
-        let desc = object(&[("label", JsValue::from_str(entry)), ("layout", pipeline_layout.clone()), ("compute", stage)])?;
-        let promise: Promise = call(dev, "createComputePipelineAsync", &[desc])?.dyn_into().map_err(|_| "createComputePipelineAsync did not return a promise".to_owned())?;
+        let desc =
+            object(&[("label", JsValue::from_str(entry)), ("layout", pipeline_layout.clone()), ("compute", stage)])?;
+        let promise: Promise = call(dev, "createComputePipelineAsync", &[desc])?
+            .dyn_into()
+            .map_err(|_| "createComputePipelineAsync did not return a promise".to_owned())?;
         promises.push((entry, promise));
     }
     let mut kept = vec![module, group_layout, pipeline_layout];

@@ -19,11 +19,11 @@ use std::sync::Arc;
 
 use glam::{Quat, Vec3};
 use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutResult};
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pointcloud::PointSet;
 use zeroscene_core::geom::pose::{rotation_error_deg, Similarity};
 use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutResult};
 
 use crate::dom;
 use crate::gpu_layout;
@@ -102,7 +102,10 @@ fn compare(name: &str, extent: f32, cpu: &LayoutResult, g: &LayoutResult) -> Res
             let r = rel(ge.loss_history[i], ce.loss_history[i]);
             worst_10 = worst_10.max(r);
             if r >= 1e-3 {
-                return Err(format!("{name} epoch {e} iteration {i}: {} vs {}", ge.loss_history[i], ce.loss_history[i]));
+                return Err(format!(
+                    "{name} epoch {e} iteration {i}: {} vs {}",
+                    ge.loss_history[i], ce.loss_history[i]
+                ));
             }
         }
         let f = rel(ge.final_loss, ce.final_loss);
@@ -148,11 +151,23 @@ async fn selftest_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
         config.model_points = 192;
         config.target_points = 256;
         let camera = selftest_camera();
-        let problems: Vec<LayoutProblem<'_>> = cases.iter().map(|(_, m, t)| LayoutProblem { model: m, target: t, camera, occlusion: None }).collect();
-        let mut pacer = gpu_layout::FramePacer::new(|_: &zeroscene_gpu::layout::LayoutSnapshot| {}, Arc::new(AtomicBool::new(false)));
+        let problems: Vec<LayoutProblem<'_>> =
+            cases.iter().map(|(_, m, t)| LayoutProblem { model: m, target: t, camera, occlusion: None }).collect();
+        let mut pacer = gpu_layout::FramePacer::new(
+            |_: &zeroscene_gpu::layout::LayoutSnapshot| {},
+            Arc::new(AtomicBool::new(false)),
+        );
         crate::gpu_warmup::layout_ready(device).await;
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let gpu = zeroscene_gpu::layout::optimize_layouts_gpu_driven(device, queue, &problems, &config, &Default::default(), &mut pacer).await;
+        let gpu = zeroscene_gpu::layout::optimize_layouts_gpu_driven(
+            device,
+            queue,
+            &problems,
+            &config,
+            &Default::default(),
+            &mut pacer,
+        )
+        .await;
         if let Some(e) = scope.pop().await {
             return Err(format!("WebGPU refused the layout kernels: {e}"));
         }
@@ -186,7 +201,8 @@ fn param(name: &str, default: usize) -> usize {
 async fn bench_layout(device: &wgpu::Device, queue: &wgpu::Queue) {
     dom::set_body_attribute("data-bench-layout", "building");
     let (epochs, iterations) = (param("epochs", 20), param("iterations", 2000));
-    let (instances, model_points, target_points) = (param("instances", 5), param("model-points", 2048), param("target-points", 4096));
+    let (instances, model_points, target_points) =
+        (param("instances", 5), param("model-points", 2048), param("target-points", 4096));
     let started_ms = gpu_layout::now_ms();
     let outcome: Result<serde_json::Value, String> = async {
         // The problem of `shared/gpu/examples/bench_gpu.rs`.

@@ -28,7 +28,7 @@ use zeroscene_core::scene::AssetKind;
 
 use crate::api;
 use crate::dom;
-use crate::gpu_layout::{self, Schedule, ScenePoints, Start};
+use crate::gpu_layout::{self, ScenePoints, Schedule, Start};
 use crate::viewport::{self, SceneInfo};
 
 /// What the panel shows.
@@ -63,7 +63,9 @@ async fn scene_points(scene: &str) -> Result<Rc<ScenePoints>, String> {
     if let Some(p) = POINTS.with(|p| p.borrow().as_ref().filter(|(id, _)| id == scene).map(|(_, p)| p.clone())) {
         return Ok(p);
     }
-    let bytes = api::get_bytes(&format!("/scenes/{scene}/assets/points.ply")).await.map_err(|e| format!("fetching the scene's points: {e}"))?;
+    let bytes = api::get_bytes(&format!("/scenes/{scene}/assets/points.ply"))
+        .await
+        .map_err(|e| format!("fetching the scene's points: {e}"))?;
     let parsed = Rc::new(gpu_layout::parse_points_ply(&bytes)?);
     POINTS.with(|p| *p.borrow_mut() = Some((scene.to_owned(), parsed.clone())));
     Ok(parsed)
@@ -78,8 +80,22 @@ fn pose_json(p: &Similarity) -> serde_json::Value {
     serde_json::to_value(p).unwrap_or(serde_json::Value::Null)
 }
 
-async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start: Start, stop: Arc<AtomicBool>, set: WriteSignal<RunState>) {
-    for k in ["data-layout-error", "data-layout-result", "data-layout-stopped", "data-layout-saved", "data-layout-first-loss", "data-layout-last-loss"] {
+async fn run(
+    scene: Option<String>,
+    ids: Vec<String>,
+    schedule: Schedule,
+    start: Start,
+    stop: Arc<AtomicBool>,
+    set: WriteSignal<RunState>,
+) {
+    for k in [
+        "data-layout-error",
+        "data-layout-result",
+        "data-layout-stopped",
+        "data-layout-saved",
+        "data-layout-first-loss",
+        "data-layout-last-loss",
+    ] {
         dom::set_body_attribute(k, "");
     }
     set.update(|s| s.curve.clear());
@@ -89,7 +105,13 @@ async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start:
     let Some((device, queue)) = viewport::gpu() else {
         return set_state(set, "no-webgpu", "WebGPU is not available in this browser, so the layout cannot run in the page; the server's result is shown.");
     };
-    let Some(scene_id) = scene else { return set_state(set, "failed", "this scene is not on the server (open it from an upload to optimise and save)") };
+    let Some(scene_id) = scene else {
+        return set_state(
+            set,
+            "failed",
+            "this scene is not on the server (open it from an upload to optimise and save)",
+        );
+    };
     let points = match scene_points(&scene_id).await {
         Ok(p) => p,
         Err(e) => return set_state(set, "failed", &e),
@@ -108,7 +130,16 @@ async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start:
     phases.push(("targets", gpu_layout::now_ms()));
     gpu_layout::next_frame().await;
     set.update(|s| s.total = config.iterations_per_epoch);
-    set_state(set, "running", &format!("optimising {} asset(s): {} epoch(s) × {} iterations on the GPU", targets.len(), config.epochs, config.iterations_per_epoch));
+    set_state(
+        set,
+        "running",
+        &format!(
+            "optimising {} asset(s): {} epoch(s) × {} iterations on the GPU",
+            targets.len(),
+            config.epochs,
+            config.iterations_per_epoch
+        ),
+    );
     let snapshots = Cell::new(0usize);
     let curve = RefCell::new(Vec::<(usize, f32)>::new());
     dom::set_body_attribute("data-layout-start-2d", &config.start_2d_iteration.to_string());
@@ -128,7 +159,8 @@ async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start:
         curve.borrow_mut().push((done, loss));
         set.update(|s| s.curve.push((done, loss)));
     };
-    let result = gpu_layout::optimise(&device, &queue, &targets, camera, &config, start, stop.clone(), on_snapshot).await;
+    let result =
+        gpu_layout::optimise(&device, &queue, &targets, camera, &config, start, stop.clone(), on_snapshot).await;
     let (outcomes, longest) = match result {
         Ok(r) => r,
         Err(e) => {
@@ -139,7 +171,8 @@ async fn run(scene: Option<String>, ids: Vec<String>, schedule: Schedule, start:
         }
     };
     phases.push(("optimised", gpu_layout::now_ms()));
-    let phase_json: serde_json::Map<String, serde_json::Value> = phases.iter().map(|(k, t)| ((*k).to_owned(), serde_json::json!(t.round()))).collect();
+    let phase_json: serde_json::Map<String, serde_json::Value> =
+        phases.iter().map(|(k, t)| ((*k).to_owned(), serde_json::json!(t.round()))).collect();
     dom::set_body_attribute("data-layout-phases", &serde_json::Value::Object(phase_json).to_string());
     dom::set_body_attribute("data-layout-longest-chunk-ms", &format!("{longest:.1}"));
     dom::set_body_attribute("data-layout-curve", &serde_json::to_string(&*curve.borrow()).unwrap_or_default());
@@ -178,7 +211,9 @@ fn curve_points(curve: &[(usize, f32)], total: usize) -> String {
     curve
         .iter()
         .zip(&logs)
-        .map(|((it, _), lg)| format!("{:.1},{:.1}", 200.0 * *it as f32 / total.max(1) as f32, 4.0 + 72.0 * (hi - lg) / span))
+        .map(|((it, _), lg)| {
+            format!("{:.1},{:.1}", 200.0 * *it as f32 / total.max(1) as f32, 4.0 + 72.0 * (hi - lg) / span)
+        })
         .collect::<Vec<_>>()
         .join(" ")
 }
@@ -198,7 +233,9 @@ pub fn LayoutPanel(
     dom::set_body_attribute("data-layout-state", "idle");
     let running = move || matches!(run_state.get().state.as_str(), "loading" | "running" | "saving");
     let selected_fg = move || {
-        info.get().and_then(|i| i.selected.clone().filter(|id| i.assets.iter().any(|a| &a.id == id && a.kind == "foreground")))
+        info.get().and_then(|i| {
+            i.selected.clone().filter(|id| i.assets.iter().any(|a| &a.id == id && a.kind == "foreground"))
+        })
     };
     let go = {
         let stop = stop.clone();
@@ -206,7 +243,13 @@ pub fn LayoutPanel(
             let Some(i) = info.get_untracked() else { return };
             let ids: Vec<String> = if all {
                 viewport::current_scene()
-                    .map(|s| s.assets.iter().filter(|a| a.kind == AssetKind::Foreground && a.label.is_some()).map(|a| a.id.clone()).collect())
+                    .map(|s| {
+                        s.assets
+                            .iter()
+                            .filter(|a| a.kind == AssetKind::Foreground && a.label.is_some())
+                            .map(|a| a.id.clone())
+                            .collect()
+                    })
                     .unwrap_or_default()
             } else {
                 i.selected.into_iter().collect()
@@ -216,7 +259,14 @@ pub fn LayoutPanel(
                 return;
             }
             stop.store(false, Ordering::Relaxed);
-            wasm_bindgen_futures::spawn_local(run(scene_id.get_untracked(), ids, schedule.get_untracked(), start.get_untracked(), stop.clone(), set_run));
+            wasm_bindgen_futures::spawn_local(run(
+                scene_id.get_untracked(),
+                ids,
+                schedule.get_untracked(),
+                start.get_untracked(),
+                stop.clone(),
+                set_run,
+            ));
         }
     };
     let go_sel = go.clone();
@@ -266,4 +316,3 @@ pub fn LayoutPanel(
         </Show>
     }
 }
-

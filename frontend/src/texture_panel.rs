@@ -31,10 +31,10 @@ use leptos::html;
 use leptos::prelude::*;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
-use zeroscene_core::texturing::backproject::TextureBackprojectConfig;
-use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_api::edits::{EditResult, TextureParams, TextureResult, ViewInfo};
 use zeroscene_api::{JobEvent, JobStatus};
+use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::texturing::backproject::TextureBackprojectConfig;
 use zeroscene_core::texturing::views::View;
 
 use crate::api;
@@ -57,20 +57,37 @@ struct Picture {
 }
 
 /// The views' names, in the order of the view set (`zeroscene_core::texturing::views`).
-const VIEW_NAMES: [&str; 10] =
-    ["front", "right", "back", "left", "top", "bottom", "oblique 45° above", "oblique 135° below", "oblique 225° above", "oblique 325° below"];
+const VIEW_NAMES: [&str; 10] = [
+    "front",
+    "right",
+    "back",
+    "left",
+    "top",
+    "bottom",
+    "oblique 45° above",
+    "oblique 135° below",
+    "oblique 225° above",
+    "oblique 325° below",
+];
 
 /// Client-side checks of a picture (the server checks again, content-sniffed).
 fn check_picture(file: &web_sys::File) -> Result<(), String> {
     let kind = file.type_();
     if !matches!(kind.as_str(), "image/png" | "image/jpeg") {
-        return Err(format!("the image for a view must be a PNG or JPEG, not {}", if kind.is_empty() { "a file of unknown type".to_owned() } else { kind }));
+        return Err(format!(
+            "the image for a view must be a PNG or JPEG, not {}",
+            if kind.is_empty() { "a file of unknown type".to_owned() } else { kind }
+        ));
     }
     if file.size() == 0.0 {
         return Err("the image is empty".to_owned());
     }
     if file.size() > api::MAX_UPLOAD_BYTES {
-        return Err(format!("the image is {:.1} MB; the limit is {:.0} MB", file.size() / 1e6, api::MAX_UPLOAD_BYTES / 1e6));
+        return Err(format!(
+            "the image is {:.1} MB; the limit is {:.0} MB",
+            file.size() / 1e6,
+            api::MAX_UPLOAD_BYTES / 1e6
+        ));
     }
     Ok(())
 }
@@ -134,7 +151,13 @@ thread_local! {
 /// Listens to the scene's SSE stream for `edit` events of `edit`. The stream is reopened when
 /// the server ends it before the edit does (an edit still queued when the stream opened); it is
 /// closed when `done` is set (the edit row is terminal).
-fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done: std::rc::Rc<std::cell::Cell<bool>>, after: std::rc::Rc<std::cell::Cell<i64>>) {
+fn listen_edit_events(
+    scene: &str,
+    edit: &str,
+    set: WriteSignal<EditState>,
+    done: std::rc::Rc<std::cell::Cell<bool>>,
+    after: std::rc::Rc<std::cell::Cell<i64>>,
+) {
     // `?after=SEQ`: only events after the last one seen (first: the POST's `events_after`).
     let base = api::url(&format!("/scenes/{scene}/events"));
     let sep = if base.contains('?') { '&' } else { '?' };
@@ -166,7 +189,8 @@ fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done
     });
     let _ = source.add_event_listener_with_callback("edit", on_edit.as_ref().unchecked_ref());
     on_edit.forget();
-    let (scene_s, edit_s, src, done_e, after_e) = (scene.to_owned(), edit.to_owned(), source.clone(), done.clone(), after.clone());
+    let (scene_s, edit_s, src, done_e, after_e) =
+        (scene.to_owned(), edit.to_owned(), source.clone(), done.clone(), after.clone());
     let on_error = Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| {
         // The server ended the stream: close it (no automatic retry) and reopen while the
         // edit runs.
@@ -184,7 +208,9 @@ fn listen_edit_events(scene: &str, edit: &str, set: WriteSignal<EditState>, done
     });
     let _ = source.add_event_listener_with_callback("error", on_error.as_ref().unchecked_ref());
     on_error.forget();
-    let on_open = Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| dom::set_body_attribute("data-texture-sse", "open"));
+    let on_open = Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| {
+        dom::set_body_attribute("data-texture-sse", "open")
+    });
     let _ = source.add_event_listener_with_callback("open", on_open.as_ref().unchecked_ref());
     on_open.forget();
     // Closed once the edit is over (checked by the poller).
@@ -206,7 +232,12 @@ async fn wait_for_edit(scene: &str, edit: &str, set: WriteSignal<EditState>) -> 
                 failures = 0;
                 match row.status {
                     JobStatus::Done => {
-                        return row.result.as_ref().and_then(EditResult::texture).cloned().ok_or_else(|| "the finished edit has no texture proposal".to_owned());
+                        return row
+                            .result
+                            .as_ref()
+                            .and_then(EditResult::texture)
+                            .cloned()
+                            .ok_or_else(|| "the finished edit has no texture proposal".to_owned());
                     }
                     JobStatus::Failed => return Err(row.error.unwrap_or_else(|| "the edit failed".to_owned())),
                     JobStatus::Cancelled => return Err("the edit was cancelled".to_owned()),
@@ -242,8 +273,18 @@ struct Proposal {
 fn parse_proposal(result: &TextureResult, mesh: Mesh) -> Result<Proposal, String> {
     let views = result.views.iter().map(ViewInfo::to_view).collect::<Result<Vec<View>, String>>()?;
     let files = result.views.iter().map(|v| v.file.clone()).collect();
-    let config = TextureBackprojectConfig { max_angle_deg: result.backproject.max_angle_deg, depth_tolerance_px: result.backproject.depth_tolerance_px };
-    Ok(Proposal { mesh, views, files, texture_size: result.texture_size, config, server_base_color: result.maps.base_color.clone() })
+    let config = TextureBackprojectConfig {
+        max_angle_deg: result.backproject.max_angle_deg,
+        depth_tolerance_px: result.backproject.depth_tolerance_px,
+    };
+    Ok(Proposal {
+        mesh,
+        views,
+        files,
+        texture_size: result.texture_size,
+        config,
+        server_base_color: result.maps.base_color.clone(),
+    })
 }
 
 /// Fetches the proposal, back-projects it in the page and shows it on the asset.
@@ -253,7 +294,10 @@ async fn preview(scene: String, edit: String, object: String, result: TextureRes
         Ok(b) => b,
         Err(e) => return fail(set, &format!("fetching {mesh_file}: {e}")),
     };
-    let mesh = match zeroscene_core::formats::gltf::import_scene_glb(&glb).map_err(|e| e.to_string()).and_then(|s| s.assets.into_iter().next().map(|a| a.mesh).ok_or_else(|| "no asset".to_owned())) {
+    let mesh = match zeroscene_core::formats::gltf::import_scene_glb(&glb)
+        .map_err(|e| e.to_string())
+        .and_then(|s| s.assets.into_iter().next().map(|a| a.mesh).ok_or_else(|| "no asset".to_owned()))
+    {
         Ok(m) => m,
         Err(e) => return fail(set, &format!("reading {mesh_file}: {e}")),
     };
@@ -281,12 +325,17 @@ async fn preview(scene: String, edit: String, object: String, result: TextureRes
         }
     }
     let started = js_sys::Date::now();
-    let page = match crate::texture_preview::backproject_views(&p.mesh, &p.views, &images, p.texture_size, &p.config).await {
-        Ok(r) => r,
-        Err(e) => return fail(set, &e),
-    };
+    let page =
+        match crate::texture_preview::backproject_views(&p.mesh, &p.views, &images, p.texture_size, &p.config).await {
+            Ok(r) => r,
+            Err(e) => return fail(set, &e),
+        };
     let gpu_ms = js_sys::Date::now() - started;
-    let server = match api::get_bytes(&file_path(&scene, &edit, &p.server_base_color)).await.map_err(|e| e.to_string()).and_then(|b| zeroscene_core::texturing::decode_view_image(&b)) {
+    let server = match api::get_bytes(&file_path(&scene, &edit, &p.server_base_color))
+        .await
+        .map_err(|e| e.to_string())
+        .and_then(|b| zeroscene_core::texturing::decode_view_image(&b))
+    {
         Ok(i) => i,
         Err(e) => return fail(set, &format!("fetching the server's base colour: {e}")),
     };
@@ -307,7 +356,13 @@ async fn preview(scene: String, edit: String, object: String, result: TextureRes
     set_state(set, "preview");
 }
 
-async fn generate(scene: String, object: String, body: TextureParams, pictures: Vec<(usize, web_sys::File)>, set: WriteSignal<EditState>) {
+async fn generate(
+    scene: String,
+    object: String,
+    body: TextureParams,
+    pictures: Vec<(usize, web_sys::File)>,
+    set: WriteSignal<EditState>,
+) {
     dom::set_body_attribute("data-texture-error", "");
     dom::set_body_attribute("data-texture-views", "0");
     dom::set_body_attribute("data-texture-psnr", "");
@@ -338,7 +393,8 @@ async fn generate(scene: String, object: String, body: TextureParams, pictures: 
 async fn reload_asset(scene: &str, object: &str) -> Result<(), String> {
     let bytes = api::scene_glb(scene).await.map_err(|e| e.to_string())?;
     let s = zeroscene_core::formats::gltf::import_scene_glb(&bytes).map_err(|e| e.to_string())?;
-    let a = s.assets.into_iter().find(|a| a.id == object).ok_or_else(|| format!("{object} is not in the updated scene"))?;
+    let a =
+        s.assets.into_iter().find(|a| a.id == object).ok_or_else(|| format!("{object} is not in the updated scene"))?;
     viewport::set_asset_mesh(object, a.mesh)
 }
 
@@ -422,19 +478,28 @@ pub fn TexturePanel(
         });
     };
     let selected = move || info.get().and_then(|i| i.selected);
-    let busy = move || matches!(edit.get().state.as_str(), "posting" | "generating" | "backprojecting" | "accepting" | "reverting");
+    let busy = move || {
+        matches!(edit.get().state.as_str(), "posting" | "generating" | "backprojecting" | "accepting" | "reverting")
+    };
     let on_generate = move |e: web_sys::SubmitEvent| {
         e.prevent_default();
-        let (Some(scene), Some(object)) = (scene_id.get_untracked(), info.get_untracked().and_then(|i| i.selected)) else { return };
+        let (Some(scene), Some(object)) = (scene_id.get_untracked(), info.get_untracked().and_then(|i| i.selected))
+        else {
+            return;
+        };
         let prompt = prompt_ref.get().map(|i| i.value()).unwrap_or_default();
         let view_count = number(&views_ref).map_or(VIEW_NAMES.len(), |n| n as usize);
-        let chosen: Vec<(usize, web_sys::File)> = pictures.get_untracked().into_iter().map(|p| (p.view, p.file)).collect();
+        let chosen: Vec<(usize, web_sys::File)> =
+            pictures.get_untracked().into_iter().map(|p| (p.view, p.file)).collect();
         if let Some((v, _)) = chosen.iter().find(|(v, _)| *v >= view_count) {
             return fail(set_edit, &format!("the image is for view {v}, but only views 0..{view_count} are rendered: add views or remove the image"));
         }
         let all_views_given = (0..view_count).all(|k| chosen.iter().any(|(v, _)| *v == k));
         if prompt.trim().is_empty() && !all_views_given {
-            return fail(set_edit, "type a prompt first, e.g. \"dark oak wood\" (it may be empty only when every view has an image)");
+            return fail(
+                set_edit,
+                "type a prompt first, e.g. \"dark oak wood\" (it may be empty only when every view has an image)",
+            );
         }
         let body = TextureParams {
             prompt: prompt.trim().to_owned(),

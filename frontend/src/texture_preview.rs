@@ -13,10 +13,12 @@
 //! preview with the proposed relief (tangents are computed at upload, the same ones the GLB's
 //! `TANGENT` holds).
 
-use zeroscene_core::texturing::backproject::{fill_unseen_push_pull, masked_psnr_rgb, ConditionConfig, TextureBackprojectConfig};
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::texturing::{dilate_seen, GUTTER_TEXELS};
+use zeroscene_core::texturing::backproject::{
+    fill_unseen_push_pull, masked_psnr_rgb, ConditionConfig, TextureBackprojectConfig,
+};
 use zeroscene_core::texturing::views::View;
+use zeroscene_core::texturing::{dilate_seen, GUTTER_TEXELS};
 use zeroscene_gpu::backproject::GpuBackprojector;
 use zeroscene_gpu::condition::{GpuConditionRenderer, GpuMesh};
 

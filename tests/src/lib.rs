@@ -1,7 +1,6 @@
 //! Helpers shared by the integration tests: locating eval data, starting the server ([`AppServer`]) and
 //! reading from it ([`http_get`]), running node scripts.
 
-
 pub mod module_graph;
 
 use std::ffi::{OsStr, OsString};
@@ -70,7 +69,12 @@ pub fn require_node_modules(npm_dir: &str, packages: &[&str]) -> anyhow::Result<
 ///
 /// # Errors
 /// Missing node modules (with the setup command), or `node` that cannot be started.
-pub fn node_script<S: AsRef<OsStr>>(npm_dir: &str, packages: &[&str], script: &str, args: &[S]) -> anyhow::Result<NodeOutput> {
+pub fn node_script<S: AsRef<OsStr>>(
+    npm_dir: &str,
+    packages: &[&str],
+    script: &str,
+    args: &[S],
+) -> anyhow::Result<NodeOutput> {
     let dir = require_node_modules(npm_dir, packages)?;
     let output = Command::new(std::env::var_os("NODE").unwrap_or_else(|| "node".into()))
         .arg(dir.join(script))
@@ -94,7 +98,9 @@ pub fn ycbv_upload_args() -> anyhow::Result<Vec<String>> {
     let eval = eval_data_dir().join("ycbv");
     let gt: serde_json::Value = serde_json::from_slice(&std::fs::read(eval.join("000001-gt.json"))?)?;
     let k = &gt["camera"]["K"];
-    let depth_scale = gt["depth"]["meters_per_unit"].as_f64().ok_or_else(|| anyhow::anyhow!("000001-gt.json has no depth.meters_per_unit"))?;
+    let depth_scale = gt["depth"]["meters_per_unit"]
+        .as_f64()
+        .ok_or_else(|| anyhow::anyhow!("000001-gt.json has no depth.meters_per_unit"))?;
     Ok(vec![
         format!("--photo={}", eval.join("000001-color.png").display()),
         format!("--depth={}", eval.join("000001-depth.png").display()),
@@ -108,12 +114,18 @@ pub fn ycbv_upload_args() -> anyhow::Result<Vec<String>> {
 ///
 /// # Errors
 /// Missing node modules, node that cannot start, or no JSON report (quoting stdout and stderr).
-pub fn run_browser_flow(script: &str, url: &str, out_dir: &Path, args: &[String]) -> anyhow::Result<(bool, serde_json::Value)> {
+pub fn run_browser_flow(
+    script: &str,
+    url: &str,
+    out_dir: &Path,
+    args: &[String],
+) -> anyhow::Result<(bool, serde_json::Value)> {
     let mut all: Vec<OsString> = vec![url.into(), out_dir.as_os_str().to_owned()];
     all.extend(args.iter().map(OsString::from));
     let out = node_script("tests/browser", &["playwright-core"], script, &all)?;
-    let report = serde_json::from_str(out.stdout.lines().last().unwrap_or(""))
-        .map_err(|e| anyhow::anyhow!("{script} printed no JSON report ({e})\n--- stdout\n{}\n--- stderr\n{}", out.stdout, out.stderr))?;
+    let report = serde_json::from_str(out.stdout.lines().last().unwrap_or("")).map_err(|e| {
+        anyhow::anyhow!("{script} printed no JSON report ({e})\n--- stdout\n{}\n--- stderr\n{}", out.stdout, out.stderr)
+    })?;
     Ok((out.code == Some(0), report))
 }
 
@@ -217,7 +229,10 @@ impl AppServer {
     pub fn start(tag: &str) -> anyhow::Result<Self> {
         let root = workspace_root();
         let web_dir = std::env::var("ZEROSCENE_WEB_DIR").map_or_else(|_| root.join("target/web"), PathBuf::from);
-        anyhow::ensure!(web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(), "the web build is missing: run `cargo xtask web`");
+        anyhow::ensure!(
+            web_dir.join("pkg/zeroscene_frontend_bg.wasm").exists(),
+            "the web build is missing: run `cargo xtask web`"
+        );
         let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| root.join("target/debug/zeroscene"), PathBuf::from);
         anyhow::ensure!(bin.exists(), "the server binary is missing at {}: `cargo build -p zeroscene`", bin.display());
         let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr())?.port();

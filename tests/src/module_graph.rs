@@ -116,7 +116,8 @@ fn tokens(src: &str) -> Vec<(Tok, usize)> {
                 i += 1;
             }
             let word: String = c[start..i].iter().collect();
-            let raw_string = (word == "r" || word == "br") && (at(i) == '"' || (at(i) == '#' && (at(i + 1) == '"' || at(i + 1) == '#')));
+            let raw_string = (word == "r" || word == "br")
+                && (at(i) == '"' || (at(i) == '#' && (at(i + 1) == '"' || at(i + 1) == '#')));
             if raw_string {
                 let mut hashes = 0usize;
                 while at(i) == '#' {
@@ -143,7 +144,10 @@ fn tokens(src: &str) -> Vec<(Tok, usize)> {
                 out.push((Tok::Ident(word), line));
             }
         } else if ch.is_ascii_digit() {
-            while i < c.len() && (c[i].is_alphanumeric() || c[i] == '_' || c[i] == '.') && !(c[i] == '.' && at(i + 1) == '.') {
+            while i < c.len()
+                && (c[i].is_alphanumeric() || c[i] == '_' || c[i] == '.')
+                && !(c[i] == '.' && at(i + 1) == '.')
+            {
                 i += 1;
             }
         } else {
@@ -283,7 +287,8 @@ fn paths_in(file_module: &str, src: &str) -> (Vec<WrittenPath>, Vec<String>) {
             Tok::Ident(w) => {
                 let after_dollar = i > 0 && toks[i - 1].0 == Tok::Dollar;
                 let after_sep = i > 0 && toks[i - 1].0 == Tok::PathSep;
-                let visibility_in = i >= 3 && toks[i - 1].0 == Tok::Ident("in".to_owned()) && toks[i - 2].0 == Tok::Other('(');
+                let visibility_in =
+                    i >= 3 && toks[i - 1].0 == Tok::Ident("in".to_owned()) && toks[i - 2].0 == Tok::Other('(');
                 let line = toks[i].1;
                 let mut path = vec![w.clone()];
                 i += 1;
@@ -364,7 +369,11 @@ pub fn crate_module_graph(src: &Path) -> std::io::Result<ModuleGraph> {
         for (from, path, line) in paths {
             let Some(to) = resolve(&from, &path, &graph.modules) else { continue };
             if to != from {
-                graph.edges.entry(from).or_default().entry(to).or_insert_with(|| EdgeSite { file: file.clone(), line, path: path.join("::") });
+                graph.edges.entry(from).or_default().entry(to).or_insert_with(|| EdgeSite {
+                    file: file.clone(),
+                    line,
+                    path: path.join("::"),
+                });
             }
         }
     }
@@ -396,7 +405,12 @@ impl ModuleGraph {
             Open,
             Done,
         }
-        fn visit(g: &ModuleGraph, m: &str, marks: &mut BTreeMap<String, Mark>, stack: &mut Vec<String>) -> Option<Vec<String>> {
+        fn visit(
+            g: &ModuleGraph,
+            m: &str,
+            marks: &mut BTreeMap<String, Mark>,
+            stack: &mut Vec<String>,
+        ) -> Option<Vec<String>> {
             marks.insert(m.to_owned(), Mark::Open);
             stack.push(m.to_owned());
             for to in g.edges.get(m).into_iter().flat_map(BTreeMap::keys) {
@@ -476,7 +490,14 @@ impl ModuleGraph {
                 }
             }
         }
-        let mut t = Tarjan { g: self, index: BTreeMap::new(), low: BTreeMap::new(), stack: Vec::new(), on_stack: BTreeSet::new(), groups: Vec::new() };
+        let mut t = Tarjan {
+            g: self,
+            index: BTreeMap::new(),
+            low: BTreeMap::new(),
+            stack: Vec::new(),
+            on_stack: BTreeSet::new(),
+            groups: Vec::new(),
+        };
         for m in &self.modules {
             if !t.index.contains_key(m) {
                 t.visit(m);
@@ -495,7 +516,15 @@ impl ModuleGraph {
                 .edges
                 .iter()
                 .filter(|(from, _)| keep.contains(from))
-                .map(|(from, tos)| (from.clone(), tos.iter().filter(|(to, _)| keep.contains(to)).map(|(to, site)| (to.clone(), site.clone())).collect()))
+                .map(|(from, tos)| {
+                    (
+                        from.clone(),
+                        tos.iter()
+                            .filter(|(to, _)| keep.contains(to))
+                            .map(|(to, site)| (to.clone(), site.clone()))
+                            .collect(),
+                    )
+                })
                 .collect(),
         };
         sub.find_cycle()
@@ -522,7 +551,12 @@ pub fn check_acyclic(src: &Path) -> Result<ModuleGraph, String> {
     let g = crate_module_graph(src).map_err(|e| format!("{}: {e}", src.display()))?;
     let report = |what: &str, g: &ModuleGraph, c: &[String]| {
         let groups: Vec<String> = g.cyclic_groups().iter().map(|grp| format!("  {{{}}}", grp.join(", "))).collect();
-        format!("import cycle between {what} of {}:\n{}modules on cycles:\n{}", src.display(), g.describe(c), groups.join("\n"))
+        format!(
+            "import cycle between {what} of {}:\n{}modules on cycles:\n{}",
+            src.display(),
+            g.describe(c),
+            groups.join("\n")
+        )
     };
     if let Some(c) = g.find_cycle() {
         return Err(report("modules", &g, &c));

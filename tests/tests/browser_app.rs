@@ -42,10 +42,13 @@ use zeroscene_core::formats::gltf::{export_glb, import_scene_glb};
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
-use zeroscene_tests::{eval_data_dir, http_get, node_script, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
+use zeroscene_tests::{
+    eval_data_dir, http_get, node_script, run_browser_flow, workspace_root, ycbv_upload_args, AppServer,
+};
 
 /// Pipeline stages the server reports (backend `pipeline::Stage`).
-const STAGES: [&str; 9] = ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
+const STAGES: [&str; 9] =
+    ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
 
 /// Two foreground objects and a floor, in front of the input camera (OpenCV frame, metres).
 fn edit_scene() -> Scene {
@@ -64,7 +67,9 @@ fn edit_scene() -> Scene {
         camera_from_object: Similarity::new(Quat::from_rotation_y(0.3), t, 1.0),
     };
     Scene {
-        camera: Some(zeroscene_core::geom::camera::PinholeCamera::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480)),
+        camera: Some(zeroscene_core::geom::camera::PinholeCamera::new(
+            1066.778, 1067.487, 312.9869, 241.3109, 640, 480,
+        )),
         assets: vec![
             asset("object-1", AssetKind::Foreground, ball, Vec3::new(0.0, 0.0, 0.6)),
             asset("object-2", AssetKind::Foreground, box_mesh, Vec3::new(0.17, 0.02, 0.65)),
@@ -92,7 +97,8 @@ fn validate_and_load(path: &Path) -> Value {
     let report = out.json().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(report["numErrors"], 0, "{}: validator errors: {report:#}", path.display());
     assert_eq!(out.code, Some(0), "{}: {}", path.display(), out.stderr);
-    let out = node_script("tests/js", &["three", "playwright-core"], "three_load.mjs", &[path]).unwrap_or_else(|e| panic!("{e}"));
+    let out = node_script("tests/js", &["three", "playwright-core"], "three_load.mjs", &[path])
+        .unwrap_or_else(|e| panic!("{e}"));
     let three = out.json().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(three["ok"], true, "{}: three.js failed: {three:#}", path.display());
     three
@@ -109,16 +115,20 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     std::fs::write(&glb_path, export_glb(&scene).expect("export")).expect("write glb");
 
     let server = AppServer::start("app-e2e").unwrap_or_else(|e| panic!("{e}"));
-    let edit_routes = ["/api/scenes/{id}/objects/{object}", "/api/scenes/{id}/instances", "/api/scenes/{id}/edits/{edit}"];
+    let edit_routes =
+        ["/api/scenes/{id}/objects/{object}", "/api/scenes/{id}/instances", "/api/scenes/{id}/edits/{edit}"];
     let server_edits = server_has_route(server.port, edit_routes[0], "patch")
         && server_has_route(server.port, edit_routes[1], "post")
         && server_has_route(server.port, edit_routes[2], "get");
     if !server_edits {
-        eprintln!("SKIPPED step 2b: the server's /api/openapi.json does not list the scene-edit routes {edit_routes:?}");
+        eprintln!(
+            "SKIPPED step 2b: the server's /api/openapi.json does not list the scene-edit routes {edit_routes:?}"
+        );
     }
     // The first object of the ground-truth boxes: `name x0 y0 x1 y1`.
     let boxes = std::fs::read_to_string(eval.join("000001-box.txt")).expect("000001-box.txt");
-    let add_box: Vec<f64> = boxes.lines().next().expect("a box").split_whitespace().skip(1).map(|v| v.parse().expect("number")).collect();
+    let add_box: Vec<f64> =
+        boxes.lines().next().expect("a box").split_whitespace().skip(1).map(|v| v.parse().expect("number")).collect();
     let mut args = ycbv_upload_args().unwrap_or_else(|e| panic!("{e}"));
     args.extend([
         format!("--glb={}", glb_path.display()),
@@ -127,7 +137,8 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         "--timeout-ms=300000".to_owned(),
     ]);
     let started = Instant::now();
-    let (exited_ok, r) = run_browser_flow("app_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
+    let (exited_ok, r) =
+        run_browser_flow("app_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
     eprintln!("app_flow ({:.1} s): {r}", started.elapsed().as_secs_f32());
     assert!(exited_ok && r.get("error").is_none(), "app_flow.mjs failed: {r:#}");
 
@@ -145,24 +156,51 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
 
     // 2. Upload, progress, scene.
     assert_eq!(r["upload"]["state"], "loaded", "upload: {:#}", r["upload"]);
-    let stages: Vec<&str> = r["stages"].as_array().expect("stages").iter().filter_map(|s| s["stage"].as_str()).collect();
+    let stages: Vec<&str> =
+        r["stages"].as_array().expect("stages").iter().filter_map(|s| s["stage"].as_str()).collect();
     for s in STAGES {
         assert!(stages.contains(&s), "stage {s} not shown; shown: {stages:?}");
     }
-    let implementation = |stage: &str| r["stages"].as_array().and_then(|a| a.iter().find(|s| s["stage"] == stage)).and_then(|s| s["implementation"].as_str()).map(str::to_owned);
-    assert!(implementation("segment").is_some_and(|i| !i.is_empty()), "the segment stage names no implementation: {:#}", r["stages"]);
-    assert_eq!(implementation("depth").as_deref(), Some("user"), "the uploaded depth map was not used: {:#}", r["stages"]);
+    let implementation = |stage: &str| {
+        r["stages"]
+            .as_array()
+            .and_then(|a| a.iter().find(|s| s["stage"] == stage))
+            .and_then(|s| s["implementation"].as_str())
+            .map(str::to_owned)
+    };
+    assert!(
+        implementation("segment").is_some_and(|i| !i.is_empty()),
+        "the segment stage names no implementation: {:#}",
+        r["stages"]
+    );
+    assert_eq!(
+        implementation("depth").as_deref(),
+        Some("user"),
+        "the uploaded depth map was not used: {:#}",
+        r["stages"]
+    );
     let id = r["upload"]["sceneId"].as_str().expect("scene id");
-    let doc: Value = serde_json::from_slice(&http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene").body).expect("scene json");
+    let doc: Value =
+        serde_json::from_slice(&http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene").body)
+            .expect("scene json");
     // The document read here is the one after the whole flow (step 2b edits the scene); the page
     // read the server's count right after the upload.
-    let server_assets = r["upload"]["serverAssetCount"]
-        .as_u64()
-        .map_or_else(|| doc.pointer("/document/scene/assets").and_then(Value::as_array).map_or(0, Vec::len), |n| n as usize);
-    assert_eq!(r["upload"]["assetCount"].as_u64(), Some(server_assets as u64), "the viewer shows a different number of assets than the server made");
+    let server_assets = r["upload"]["serverAssetCount"].as_u64().map_or_else(
+        || doc.pointer("/document/scene/assets").and_then(Value::as_array).map_or(0, Vec::len),
+        |n| n as usize,
+    );
+    assert_eq!(
+        r["upload"]["assetCount"].as_u64(),
+        Some(server_assets as u64),
+        "the viewer shows a different number of assets than the server made"
+    );
     assert_eq!(r["outlinerRows"].as_array().map(Vec::len), Some(server_assets), "outliner rows");
     if server_assets > 0 {
-        assert!(r["uploadPixels"]["fraction"].as_f64().unwrap_or(0.0) > 0.01, "the uploaded scene's assets are not drawn: {}", r["uploadPixels"]);
+        assert!(
+            r["uploadPixels"]["fraction"].as_f64().unwrap_or(0.0) > 0.01,
+            "the uploaded scene's assets are not drawn: {}",
+            r["uploadPixels"]
+        );
     }
     eprintln!("upload to loaded scene: {} ms, {server_assets} assets", r["uploadMs"]);
     if doc.pointer("/document/scene/camera").is_some_and(|c| !c.is_null()) {
@@ -183,9 +221,14 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         assert_eq!(s["pickMethod"], "gpu", "the click was not answered by GPU picking: {s:#}");
         assert_eq!(s["syncState"], "saved", "the gizmo move was not saved: {s:#}");
         let (before, after) = (pose(&s["poseBefore"]), pose(&s["poseAfterDrag"]));
-        assert!(after[0] - before[0] > 0.001, "the gizmo drag did not move {selected} along x: {before:?} -> {after:?}");
+        assert!(
+            after[0] - before[0] > 0.001,
+            "the gizmo drag did not move {selected} along x: {before:?} -> {after:?}"
+        );
         let id = r["upload"]["sceneId"].as_str().expect("scene id");
-        let now: Value = serde_json::from_slice(&http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene").body).expect("scene json");
+        let now: Value =
+            serde_json::from_slice(&http_get(server.port, &format!("/api/scenes/{id}")).expect("GET scene").body)
+                .expect("scene json");
         let saved: Similarity = now
             .pointer("/document/scene/assets")
             .and_then(Value::as_array)
@@ -193,37 +236,75 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
             .map(|a| serde_json::from_value(a["camera_from_object"].clone()).expect("pose json"))
             .unwrap_or_else(|| panic!("{selected} is gone from the server's document: {now:#}"));
         assert!(
-            (saved.translation - Vec3::new(after[0], after[1], after[2])).length() < 1e-4 && (saved.scale - after[7]).abs() < 1e-5,
+            (saved.translation - Vec3::new(after[0], after[1], after[2])).length() < 1e-4
+                && (saved.scale - after[7]).abs() < 1e-5,
             "the server's pose {saved:?} is not the page's {after:?}"
         );
         // Undo and redo are saved as well.
-        let server_pose = |v: &Value| -> Similarity { serde_json::from_value(v["server"]["camera_from_object"].clone()).unwrap_or_else(|e| panic!("no server pose ({e}): {v:#}")) };
+        let server_pose = |v: &Value| -> Similarity {
+            serde_json::from_value(v["server"]["camera_from_object"].clone())
+                .unwrap_or_else(|e| panic!("no server pose ({e}): {v:#}"))
+        };
         assert_eq!(s["afterUndo"]["syncState"], "saved", "{s:#}");
         assert_eq!(pose(&s["afterUndo"]["pose"]), before, "undo must restore the exact pose");
         let undone = server_pose(&s["afterUndo"]);
-        assert!((undone.translation - Vec3::new(before[0], before[1], before[2])).length() < 1e-4, "the server did not follow the undo: {undone:?} vs {before:?}");
+        assert!(
+            (undone.translation - Vec3::new(before[0], before[1], before[2])).length() < 1e-4,
+            "the server did not follow the undo: {undone:?} vs {before:?}"
+        );
         assert_eq!(s["afterRedo"]["syncState"], "saved", "{s:#}");
         let redone = server_pose(&s["afterRedo"]);
-        assert!((redone.translation - Vec3::new(after[0], after[1], after[2])).length() < 1e-4, "the server did not follow the redo: {redone:?} vs {after:?}");
+        assert!(
+            (redone.translation - Vec3::new(after[0], after[1], after[2])).length() < 1e-4,
+            "the server did not follow the redo: {redone:?} vs {after:?}"
+        );
         let add = &s["addEdit"];
         assert_eq!(add["state"], "done", "adding an instance from a box failed: {s:#}");
-        let before_rows: Vec<&str> = s["rowsBefore"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
-        let new_rows: Vec<&str> = s["rowsAfter"].as_array().expect("rows").iter().filter_map(Value::as_str).filter(|r| !before_rows.contains(r)).collect();
-        assert!(!new_rows.is_empty(), "no new asset in the outliner after adding an instance: {before_rows:?} -> {:?}", s["rowsAfter"]);
+        let before_rows: Vec<&str> =
+            s["rowsBefore"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
+        let new_rows: Vec<&str> = s["rowsAfter"]
+            .as_array()
+            .expect("rows")
+            .iter()
+            .filter_map(Value::as_str)
+            .filter(|r| !before_rows.contains(r))
+            .collect();
+        assert!(
+            !new_rows.is_empty(),
+            "no new asset in the outliner after adding an instance: {before_rows:?} -> {:?}",
+            s["rowsAfter"]
+        );
         // Merging two objects leaves one object where there were two.
         let merge = &s["merge"];
         assert_eq!(merge["state"], "done", "merging failed: {merge:#}");
-        let merged_rows: Vec<&str> = merge["rowsAfter"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
+        let merged_rows: Vec<&str> =
+            merge["rowsAfter"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
         let after_add: Vec<&str> = s["rowsAfter"].as_array().expect("rows").iter().filter_map(Value::as_str).collect();
-        assert_eq!(merged_rows.len() + 1, after_add.len(), "a merge of two objects must leave one: {after_add:?} -> {merged_rows:?}");
-        let merged: Vec<&str> = merge["objects"].as_array().expect("objects").iter().filter_map(Value::as_str).collect();
-        assert!(merged.iter().any(|m| !merged_rows.contains(m)), "both merged objects are still listed: {merged_rows:?}");
+        assert_eq!(
+            merged_rows.len() + 1,
+            after_add.len(),
+            "a merge of two objects must leave one: {after_add:?} -> {merged_rows:?}"
+        );
+        let merged: Vec<&str> =
+            merge["objects"].as_array().expect("objects").iter().filter_map(Value::as_str).collect();
+        assert!(
+            merged.iter().any(|m| !merged_rows.contains(m)),
+            "both merged objects are still listed: {merged_rows:?}"
+        );
         let download = PathBuf::from(s["download"].as_str().expect("server download"));
         validate_and_load(&download);
-        let back = import_scene_glb(&std::fs::read(&download).expect("read download")).expect("import the downloaded scene");
-        assert!(new_rows.iter().all(|n| back.assets.iter().any(|a| a.id == *n)), "the download lacks the added asset {new_rows:?}");
-        let moved = back.assets.iter().find(|a| a.id == selected).expect("the moved asset in the download").camera_from_object;
-        assert!((moved.translation - saved.translation).length() < 1e-4, "downloaded pose {moved:?} vs saved {saved:?}");
+        let back =
+            import_scene_glb(&std::fs::read(&download).expect("read download")).expect("import the downloaded scene");
+        assert!(
+            new_rows.iter().all(|n| back.assets.iter().any(|a| a.id == *n)),
+            "the download lacks the added asset {new_rows:?}"
+        );
+        let moved =
+            back.assets.iter().find(|a| a.id == selected).expect("the moved asset in the download").camera_from_object;
+        assert!(
+            (moved.translation - saved.translation).length() < 1e-4,
+            "downloaded pose {moved:?} vs saved {saved:?}"
+        );
         // Deleting the added asset removed it on the server too.
         let deleted = &s["afterDelete"];
         assert_eq!(deleted["deleted"].as_str(), new_rows.first().copied(), "{s:#}");
@@ -251,7 +332,10 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     let dx = after[0] - before[0];
     assert!(dx > 0.005, "a 60 px drag to the right along x should move the asset right: dx = {dx} m");
     for k in 1..8 {
-        assert!((after[k] - before[k]).abs() < 1e-5, "component {k} changed in a move along x: {before:?} -> {after:?}");
+        assert!(
+            (after[k] - before[k]).abs() < 1e-5,
+            "component {k} changed in a move along x: {before:?} -> {after:?}"
+        );
     }
     assert_eq!(pose(&r["poseAfterUndo"]), before, "undo must restore the exact pose");
     assert_eq!(pose(&r["poseAfterRedo"]), after, "redo must re-apply the move");
@@ -266,8 +350,12 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     assert!(three["meshCount"].as_u64().unwrap_or(0) >= 3, "{three:#}");
     let back = import_scene_glb(&std::fs::read(&downloaded).expect("read download")).expect("import downloaded GLB");
     assert_eq!(back.assets.len(), 3);
-    let moved = back.assets.iter().find(|a| a.id == selected).expect("selected asset in the download").camera_from_object;
-    assert!((moved.translation.x - after[0]).abs() < 1e-5 && (moved.translation.y - after[1]).abs() < 1e-5, "downloaded pose {moved:?} vs edited {after:?}");
+    let moved =
+        back.assets.iter().find(|a| a.id == selected).expect("selected asset in the download").camera_from_object;
+    assert!(
+        (moved.translation.x - after[0]).abs() < 1e-5 && (moved.translation.y - after[1]).abs() < 1e-5,
+        "downloaded pose {moved:?} vs edited {after:?}"
+    );
     let untouched = back.assets.iter().find(|a| a.id != selected).expect("other asset");
     let orig = scene.assets.iter().find(|a| a.id == untouched.id).expect("orig");
     assert!((untouched.camera_from_object.translation - orig.camera_from_object.translation).length() < 1e-5);

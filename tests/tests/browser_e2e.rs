@@ -61,7 +61,10 @@ fn start_server() -> Server {
     let server = AppServer::start("e2e-data").unwrap_or_else(|e| panic!("{e:#}"));
     let index = http_get(server.port, "/").expect("GET / on the server");
     assert!(index.is_ok(), "GET / on the server: {}", index.head.lines().next().unwrap_or(""));
-    assert!(String::from_utf8_lossy(&index.body).contains("zeroscene_frontend"), "GET / does not serve the app's index.html");
+    assert!(
+        String::from_utf8_lossy(&index.body).contains("zeroscene_frontend"),
+        "GET / does not serve the app's index.html"
+    );
     Server::Local(server)
 }
 
@@ -83,7 +86,11 @@ fn run_browser(url: &str, gpu: &str, out_dir: &Path, name: &str) -> BrowserRun {
 
 fn run_browser_with(url: &str, gpu: &str, action: Option<&str>, out_dir: &Path, name: &str) -> BrowserRun {
     let script_dir = workspace_root().join("tests/browser");
-    require(&script_dir.join("node_modules/playwright-core"), "playwright-core", "run `npm ci` in tests/browser (scripts/setup.sh does)");
+    require(
+        &script_dir.join("node_modules/playwright-core"),
+        "playwright-core",
+        "run `npm ci` in tests/browser (scripts/setup.sh does)",
+    );
     let out = out_dir.join(format!("{name}.png"));
     let output = Command::new("node")
         .arg(script_dir.join("check_render.mjs"))
@@ -97,12 +104,13 @@ fn run_browser_with(url: &str, gpu: &str, action: Option<&str>, out_dir: &Path, 
     let stdout = String::from_utf8_lossy(&output.stdout);
     let stderr = String::from_utf8_lossy(&output.stderr);
     let line = stdout.lines().last().unwrap_or("");
-    let report: serde_json::Value =
-        serde_json::from_str(line).unwrap_or_else(|e| panic!("check_render.mjs printed no JSON ({e}): {stdout}\n{stderr}"));
+    let report: serde_json::Value = serde_json::from_str(line)
+        .unwrap_or_else(|e| panic!("check_render.mjs printed no JSON ({e}): {stdout}\n{stderr}"));
     assert!(output.status.success(), "check_render.mjs failed: {report}\n{stderr}");
     eprintln!("[{name}] {report}");
     let png = image::open(&out).unwrap_or_else(|e| panic!("reading {}: {e}", out.display())).to_rgba8();
-    let screenshot = Rgba8Image { width: png.width(), height: png.height(), pixels: png.pixels().map(|p| p.0).collect() };
+    let screenshot =
+        Rgba8Image { width: png.width(), height: png.height(), pixels: png.pixels().map(|p| p.0).collect() };
     BrowserRun { report, screenshot }
 }
 
@@ -201,7 +209,8 @@ fn browser_renders_the_mesh_and_explains_missing_webgpu() {
     let url = format!("{}?no-mesh=1", server.url().trim_end_matches('/').to_owned() + "/");
     let run = run_browser(&url, "swiftshader", &out_dir, "no-mesh");
     assert_eq!(run.str("state"), "ready");
-    let e = check_mesh_pixels(&run.screenshot, &start_camera).expect_err("the mesh check passed on a page that draws no mesh");
+    let e = check_mesh_pixels(&run.screenshot, &start_camera)
+        .expect_err("the mesh check passed on a page that draws no mesh");
     eprintln!("negative control rejected as expected: {e}");
 
     // 3. A browser without the WebGPU flags offers no adapter: the page says so.

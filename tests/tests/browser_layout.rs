@@ -36,7 +36,7 @@ use std::time::Instant;
 use glam::{Quat, Vec3};
 use serde_json::Value;
 use zeroscene_core::geom::pose::{rotation_error_deg, Similarity};
-use zeroscene_tests::{http_get, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
+use zeroscene_tests::{http_get, run_browser_flow, workspace_root, ycbv_upload_args, AppServer};
 
 /// The body of `GET path`, which must answer 200.
 fn http_get_ok(port: u16, path: &str) -> Vec<u8> {
@@ -49,7 +49,8 @@ fn http_get_ok(port: u16, path: &str) -> Vec<u8> {
 fn add_s(points: &[Vec3], a: &Similarity, b: &Similarity) -> f32 {
     let pa: Vec<Vec3> = points.iter().map(|&p| a.transform_point(p)).collect();
     let pb: Vec<Vec3> = points.iter().map(|&p| b.transform_point(p)).collect();
-    pa.iter().map(|p| pb.iter().map(|q| p.distance_squared(*q)).fold(f32::INFINITY, f32::min).sqrt()).sum::<f32>() / pa.len().max(1) as f32
+    pa.iter().map(|p| pb.iter().map(|q| p.distance_squared(*q)).fold(f32::INFINITY, f32::min).sqrt()).sum::<f32>()
+        / pa.len().max(1) as f32
 }
 
 fn similarity(v: &Value) -> Similarity {
@@ -65,7 +66,11 @@ fn shown_pose(v: &Value) -> Similarity {
 }
 
 fn distance(a: &Similarity, b: &Similarity) -> (f32, f32, f32) {
-    ((a.translation - b.translation).length(), rotation_error_deg(a.rotation, b.rotation), (a.scale - b.scale).abs() / b.scale)
+    (
+        (a.translation - b.translation).length(),
+        rotation_error_deg(a.rotation, b.rotation),
+        (a.scale - b.scale).abs() / b.scale,
+    )
 }
 
 #[test]
@@ -81,7 +86,8 @@ fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
     // pulls an occluded object smaller (the foam brick: 14 % in 150 iterations).
     args.push("--object=object-3".to_owned());
     let started = Instant::now();
-    let (exited_ok, r) = run_browser_flow("layout_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
+    let (exited_ok, r) =
+        run_browser_flow("layout_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
     eprintln!("layout_flow ({:.1} s): selftest {:#}", started.elapsed().as_secs_f32(), r["selftest"]);
     eprintln!("layout: {:#}\nframes: {}, in-page run {} ms", r["layout"], r["frames"], r["layoutMs"]);
     assert!(exited_ok && r.get("error").is_none(), "layout_flow.mjs failed: {r:#}");
@@ -97,11 +103,19 @@ fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
     // The loss falls in each phase (it jumps up where the 2D term is added).
     let last = l["lastLoss"].as_f64().unwrap();
     let start_2d = l["start2d"].as_u64().expect("data-layout-start-2d") as usize;
-    let curve: Vec<(usize, f64)> = l["curve"].as_array().expect("curve").iter().map(|p| (p[0].as_u64().unwrap() as usize, p[1].as_f64().unwrap())).collect();
+    let curve: Vec<(usize, f64)> = l["curve"]
+        .as_array()
+        .expect("curve")
+        .iter()
+        .map(|p| (p[0].as_u64().unwrap() as usize, p[1].as_f64().unwrap()))
+        .collect();
     assert_eq!(l["firstLoss"].as_f64(), Some(curve[0].1));
     let end_3d = curve.iter().rev().find(|(it, _)| *it <= start_2d).expect("a 3D-only snapshot").1;
     let begin_2d = curve.iter().find(|(it, _)| *it > start_2d + 1).expect("a snapshot with the 2D term").1;
-    eprintln!("loss: first {} -> {end_3d} at the end of the 3D-only phase; {begin_2d} -> {last} with the 2D term", curve[0].1);
+    eprintln!(
+        "loss: first {} -> {end_3d} at the end of the 3D-only phase; {begin_2d} -> {last} with the 2D term",
+        curve[0].1
+    );
     assert!(curve.iter().all(|(_, l)| l.is_finite()) && last.is_finite());
     assert!(end_3d < curve[0].1, "the loss did not fall in the 3D phase: {} -> {end_3d}", curve[0].1);
     assert!(last < begin_2d, "the loss did not fall in the 2D phase: {begin_2d} -> {last}");
@@ -120,8 +134,13 @@ fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
     // metric where a rotation is weakly determined (a relief mesh's Chamfer terms barely change
     // under some rotations, and Adam's normalised steps move along such directions).
     let id = r["sceneId"].as_str().expect("scene id");
-    let scene = zeroscene_core::formats::gltf::import_scene_glb(&http_get_ok(server.port, &format!("/api/scenes/{id}/scene.glb"))).expect("scene.glb");
-    let mesh = &scene.assets.iter().find(|a| a.id == r["object"].as_str().unwrap()).expect("the object in scene.glb").mesh;
+    let scene = zeroscene_core::formats::gltf::import_scene_glb(&http_get_ok(
+        server.port,
+        &format!("/api/scenes/{id}/scene.glb"),
+    ))
+    .expect("scene.glb");
+    let mesh =
+        &scene.assets.iter().find(|a| a.id == r["object"].as_str().unwrap()).expect("the object in scene.glb").mesh;
     let step = (mesh.positions.len() / 1500).max(1);
     let vertices: Vec<Vec3> = mesh.positions.iter().step_by(step).copied().collect();
     let adds = add_s(&vertices, &result, &server_pose);

@@ -29,7 +29,7 @@ use std::time::Instant;
 
 use serde_json::Value;
 use zeroscene_core::formats::gltf::import_scene_glb;
-use zeroscene_tests::{http_get, node_script, workspace_root, AppServer, run_browser_flow, ycbv_upload_args};
+use zeroscene_tests::{http_get, node_script, run_browser_flow, workspace_root, ycbv_upload_args, AppServer};
 
 /// Page-vs-server PSNR floor (dB) over seen texels. Both back-project the same views with the
 /// same kernels' maths; they differ by the server's super-resolution step (its views are
@@ -56,8 +56,14 @@ fn assert_textured(glb: &[u8], object: &str, what: &str) {
     assert!(m.normal_texture.is_some(), "{what}: {object} has no normal texture");
     assert_eq!(a.mesh.uvs.len(), a.mesh.positions.len(), "{what}: UVs");
     let base = m.base_color_texture.as_ref().unwrap();
-    let mean = base.pixels.iter().fold([0f64; 3], |s, p| [s[0] + f64::from(p[0]), s[1] + f64::from(p[1]), s[2] + f64::from(p[2])]);
-    assert!(mean[0] > 1.2 * mean[1] && mean[0] > 1.2 * mean[2], "{what}: the accepted texture of a red prompt is not red: {mean:?}");
+    let mean = base
+        .pixels
+        .iter()
+        .fold([0f64; 3], |s, p| [s[0] + f64::from(p[0]), s[1] + f64::from(p[1]), s[2] + f64::from(p[2])]);
+    assert!(
+        mean[0] > 1.2 * mean[1] && mean[0] > 1.2 * mean[2],
+        "{what}: the accepted texture of a red prompt is not red: {mean:?}"
+    );
 }
 
 fn redness(rgb: &Value) -> f64 {
@@ -90,7 +96,8 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
         format!("--bad-view-image={}", not_an_image.display()),
     ]);
     let started = Instant::now();
-    let (exited_ok, r) = run_browser_flow("texture_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
+    let (exited_ok, r) =
+        run_browser_flow("texture_flow.mjs", &server.url, &out_dir, &args).unwrap_or_else(|e| panic!("{e}"));
     eprintln!("texture_flow ({:.1} s): {r}", started.elapsed().as_secs_f32());
     assert!(exited_ok && r.get("error").is_none(), "texture_flow.mjs failed: {r:#}");
 
@@ -100,7 +107,10 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     let scene_id = r["scene"]["id"].as_str().expect("scene id");
 
     // 2. Thumbnails, one per view, while the edit runs.
-    assert!(r["thumbsWhileGenerating"].as_u64().unwrap_or(0) >= 1, "no view thumbnail appeared while the edit ran: {r:#}");
+    assert!(
+        r["thumbsWhileGenerating"].as_u64().unwrap_or(0) >= 1,
+        "no view thumbnail appeared while the edit ran: {r:#}"
+    );
     let thumbs = r["thumbnails"].as_array().expect("thumbnails");
     let files: Vec<&str> = thumbs.iter().filter_map(|t| t["file"].as_str()).collect();
     let expected: Vec<String> = (0..VIEWS).map(|k| format!("view-{k:02}.png")).collect();
@@ -110,32 +120,58 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     // 3. The page's GPU preview.
     // The refused file left no picture; the good one is view 0's, and view-00 shows it.
     assert!(r["badPicture"]["error"].as_str().is_some_and(|e| e.contains("PNG or JPEG")), "{:#}", r["badPicture"]);
-    assert!(r["badPicture"]["shown"].as_str().is_some_and(|e| e.contains("PNG or JPEG")), "the refusal is not shown: {:#}", r["badPicture"]);
+    assert!(
+        r["badPicture"]["shown"].as_str().is_some_and(|e| e.contains("PNG or JPEG")),
+        "the refusal is not shown: {:#}",
+        r["badPicture"]
+    );
     assert_eq!(r["badPicture"]["pictures"], "", "{:#}", r["badPicture"]);
     assert_eq!(r["picture"]["pictures"], "0", "{:#}", r["picture"]);
     assert_eq!(r["picture"]["error"], "", "{:#}", r["picture"]);
     let v0 = &r["view0"];
     assert!(v0["opaque"].as_u64().unwrap_or(0) > 1000, "view-00 shows too little of the asset: {v0:#}");
-    let mean: Vec<f64> = v0["mean"].as_array().expect("view-00 mean").iter().map(|v| v.as_f64().unwrap_or(-1.0)).collect();
+    let mean: Vec<f64> =
+        v0["mean"].as_array().expect("view-00 mean").iter().map(|v| v.as_f64().unwrap_or(-1.0)).collect();
     for c in 0..3 {
-        assert!((mean[c] - f64::from(PICTURE_RGB[c])).abs() <= 2.0, "view-00 is not the user's picture: mean {mean:?}, picture {PICTURE_RGB:?}");
+        assert!(
+            (mean[c] - f64::from(PICTURE_RGB[c])).abs() <= 2.0,
+            "view-00 is not the user's picture: mean {mean:?}, picture {PICTURE_RGB:?}"
+        );
     }
     assert_eq!(v0["far"], 0, "view-00 has pixels that are not the picture's colour: {v0:#}");
     let p = &r["preview"];
     assert_eq!(p["state"], "preview", "{p:#}");
     let psnr = p["psnr"].as_f64().expect("page-vs-server PSNR");
-    eprintln!("page vs server base colour: {psnr:.2} dB over {:.1} % seen texels; page GPU back-projection {} ms; edit {} ms", 100.0 * p["seen"].as_f64().unwrap_or(0.0), p["gpuMs"], r["editMs"]);
-    assert!(psnr >= MIN_PAGE_VS_SERVER_PSNR_DB, "the page's back-projection differs from the server's: {psnr:.2} dB < {MIN_PAGE_VS_SERVER_PSNR_DB} dB");
+    eprintln!(
+        "page vs server base colour: {psnr:.2} dB over {:.1} % seen texels; page GPU back-projection {} ms; edit {} ms",
+        100.0 * p["seen"].as_f64().unwrap_or(0.0),
+        p["gpuMs"],
+        r["editMs"]
+    );
+    assert!(
+        psnr >= MIN_PAGE_VS_SERVER_PSNR_DB,
+        "the page's back-projection differs from the server's: {psnr:.2} dB < {MIN_PAGE_VS_SERVER_PSNR_DB} dB"
+    );
     let page_seen = p["seen"].as_f64().unwrap_or(0.0);
     assert!(page_seen > 0.5, "the views see too few texels: {p:#}");
     let edit = p["edit"].as_str().expect("edit id");
     let got = http_get(server.port, &format!("/api/scenes/{scene_id}/edits/{edit}")).expect("GET edit");
     assert!(got.is_ok(), "{}", got.head);
     let row: Value = serde_json::from_slice(&got.body).expect("edit json");
-    let server_seen = row.pointer("/result/metrics/seen_fraction").and_then(Value::as_f64).unwrap_or_else(|| panic!("no seen_fraction: {row:#}"));
-    assert!((page_seen - server_seen).abs() < 0.05, "the page sees {page_seen:.3} of the texels, the server {server_seen:.3}");
+    let server_seen = row
+        .pointer("/result/metrics/seen_fraction")
+        .and_then(Value::as_f64)
+        .unwrap_or_else(|| panic!("no seen_fraction: {row:#}"));
+    assert!(
+        (page_seen - server_seen).abs() < 0.05,
+        "the page sees {page_seen:.3} of the texels, the server {server_seen:.3}"
+    );
     assert_eq!(row.pointer("/result/views").and_then(Value::as_array).map(Vec::len), Some(VIEWS), "{row:#}");
-    assert_eq!(row.pointer("/result/views/0/source").and_then(Value::as_str), Some("user-image"), "view 0 did not come from the user's picture: {row:#}");
+    assert_eq!(
+        row.pointer("/result/views/0/source").and_then(Value::as_str),
+        Some("user-image"),
+        "view 0 did not come from the user's picture: {row:#}"
+    );
     assert_eq!(row.pointer("/result/views/1/source").and_then(Value::as_str), Some("generator"), "{row:#}");
     let px = &r["previewPixels"];
     assert!(px["fraction"].as_f64().unwrap_or(0.0) > 0.005, "the preview changed no pixels: {px:#}");
@@ -144,7 +180,10 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     // red marble can be darker than the box's printed red.)
     let (before, after) = (redness(&px["before"]), redness(&px["after"]));
     let a: Vec<f64> = px["after"].as_array().expect("after").iter().map(|v| v.as_f64().unwrap_or(0.0)).collect();
-    assert!(a[0] >= 2.0 * a[1] && a[0] >= 2.0 * a[2] && after > 40.0, "the red preview is not red: mean {a:?}, redness {before:.1} -> {after:.1} ({px:#})");
+    assert!(
+        a[0] >= 2.0 * a[1] && a[0] >= 2.0 * a[2] && after > 40.0,
+        "the red preview is not red: mean {a:?}, redness {before:.1} -> {after:.1} ({px:#})"
+    );
 
     // 4. Accepted: the page's download and the server's scene.glb.
     let download = PathBuf::from(r["download"].as_str().expect("download"));
@@ -161,5 +200,8 @@ fn texture_edit_from_a_prompt_with_gpu_preview_in_the_browser() {
     let a = back.assets.iter().find(|a| a.id == object).expect("object after revert");
     assert!(a.mesh.material.normal_texture.is_none(), "the reverted object still has the proposed normal map");
     let rp = &r["revertedPixels"];
-    assert!(rp["fraction"].as_f64().unwrap_or(1.0) < 0.2 * px["fraction"].as_f64().unwrap_or(0.0), "the page still shows the texture after revert: {rp:#} vs preview {px:#}");
+    assert!(
+        rp["fraction"].as_f64().unwrap_or(1.0) < 0.2 * px["fraction"].as_f64().unwrap_or(0.0),
+        "the page still shows the texture after revert: {rp:#} vs preview {px:#}"
+    );
 }

@@ -11,9 +11,9 @@
 use glam::{Quat, Vec2, Vec3};
 use serde_json::Value;
 use std::path::Path;
-use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::formats::{load_asset, AssetGeometry};
 use zeroscene_core::formats::gltf::{export_asset_glb, export_glb, CAMERA_NODE_NAME, ROOT_NODE_NAME};
+use zeroscene_core::formats::{load_asset, AssetGeometry};
+use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
@@ -43,7 +43,8 @@ fn validate(path: &Path) -> Value {
 
 /// Loads a file with three.js GLTFLoader in headless Chromium; returns the loader's report.
 fn three_load(path: &Path) -> Value {
-    let out = node_script(JS_DIR, &["three", "playwright-core"], "three_load.mjs", &[path]).unwrap_or_else(|e| panic!("{e}"));
+    let out =
+        node_script(JS_DIR, &["three", "playwright-core"], "three_load.mjs", &[path]).unwrap_or_else(|e| panic!("{e}"));
     let report = out.json().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(report["ok"], true, "{}: three.js failed: {report:#}", path.display());
     assert_eq!(out.code, Some(0), "{}: three_load.mjs failed: {report:#}\n{}", path.display(), out.stderr);
@@ -51,7 +52,10 @@ fn three_load(path: &Path) -> Value {
 }
 
 fn names(report: &Value) -> Vec<String> {
-    report["nodeNames"].as_array().map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_owned)).collect()).unwrap_or_default()
+    report["nodeNames"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_owned)).collect())
+        .unwrap_or_default()
 }
 
 fn mesh_report<'a>(report: &'a Value, name: &str) -> &'a Value {
@@ -99,24 +103,59 @@ fn test_scene() -> Scene {
     ball.material = PbrMaterial { name: "vertex-coloured".into(), ..Default::default() };
     ball.normals.clear(); // the exporter computes them
     let mut floor = Mesh {
-        positions: vec![Vec3::new(-0.5, 0.0, -0.5), Vec3::new(0.5, 0.0, -0.5), Vec3::new(0.5, 0.0, 0.5), Vec3::new(-0.5, 0.0, 0.5)],
+        positions: vec![
+            Vec3::new(-0.5, 0.0, -0.5),
+            Vec3::new(0.5, 0.0, -0.5),
+            Vec3::new(0.5, 0.0, 0.5),
+            Vec3::new(-0.5, 0.0, 0.5),
+        ],
         uvs: vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, 1.0), Vec2::new(0.0, 1.0)],
         // Normal -y: up in the OpenCV camera frame (y down).
         indices: vec![0, 1, 2, 0, 2, 3],
-        material: PbrMaterial { name: "floor".into(), base_color_factor: [0.4, 0.35, 0.3, 1.0], double_sided: true, ..Default::default() },
+        material: PbrMaterial {
+            name: "floor".into(),
+            base_color_factor: [0.4, 0.35, 0.3, 1.0],
+            double_sided: true,
+            ..Default::default()
+        },
         ..Default::default()
     };
     floor.compute_normals();
-    let asset = |id: &str, name: &str, kind, label, mesh, pose| Asset { id: id.into(), name: name.into(), kind, label, mesh, camera_from_object: pose };
+    let asset = |id: &str, name: &str, kind, label, mesh, pose| Asset {
+        id: id.into(),
+        name: name.into(),
+        kind,
+        label,
+        mesh,
+        camera_from_object: pose,
+    };
     Scene {
         camera: Some(PinholeCamera::new(525.0, 525.0, 319.5, 239.5, 640, 480)),
         assets: vec![
-            asset("object-1", "crate_textured", AssetKind::Foreground, Some(1), crate_mesh,
-                Similarity::new(Quat::from_rotation_y(0.5), Vec3::new(0.1, 0.02, 1.2), 1.0)),
-            asset("object-2", "ball", AssetKind::Foreground, Some(2), ball,
-                Similarity::new(Quat::IDENTITY, Vec3::new(-0.15, 0.0, 1.4), 0.9)),
-            asset("plane-0", "floor", AssetKind::Background, None, floor,
-                Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.1, 1.6), 1.0)),
+            asset(
+                "object-1",
+                "crate_textured",
+                AssetKind::Foreground,
+                Some(1),
+                crate_mesh,
+                Similarity::new(Quat::from_rotation_y(0.5), Vec3::new(0.1, 0.02, 1.2), 1.0),
+            ),
+            asset(
+                "object-2",
+                "ball",
+                AssetKind::Foreground,
+                Some(2),
+                ball,
+                Similarity::new(Quat::IDENTITY, Vec3::new(-0.15, 0.0, 1.4), 0.9),
+            ),
+            asset(
+                "plane-0",
+                "floor",
+                AssetKind::Background,
+                None,
+                floor,
+                Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.1, 1.6), 1.0),
+            ),
         ],
     }
 }
@@ -195,7 +234,8 @@ fn reexported_obj_ply_and_gltf_assets_pass_the_validator_and_load_in_three() {
     let load = |rel: &str| {
         let path = dir.join(rel);
         let folder = path.parent().map(Path::to_owned).unwrap_or_default();
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{} (set ZEROSCENE_EVAL_DATA): {e}", path.display()));
+        let bytes =
+            std::fs::read(&path).unwrap_or_else(|e| panic!("{} (set ZEROSCENE_EVAL_DATA): {e}", path.display()));
         let resolver = move |uri: &str| std::fs::read(folder.join(uri)).map_err(|e| e.to_string());
         let loaded = load_asset(&bytes, rel, &resolver).unwrap();
         loaded.merged_mesh().unwrap()

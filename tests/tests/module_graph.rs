@@ -43,7 +43,12 @@ fn assert_only_known_cycles(crate_src: &str, known: &[&[&str]], known_top: &[&[&
         let found = g.cyclic_groups();
         let known: Vec<Vec<String>> = known.iter().map(|grp| grp.iter().map(|m| (*m).to_owned()).collect()).collect();
         let cycles: Vec<String> = found.iter().filter_map(|grp| g.find_cycle_in(grp)).map(|c| g.describe(&c)).collect();
-        assert_eq!(found, known, "{crate_src}: the groups of {what} on cycles changed; one cycle of each:\n{}", cycles.join("\n"));
+        assert_eq!(
+            found,
+            known,
+            "{crate_src}: the groups of {what} on cycles changed; one cycle of each:\n{}",
+            cycles.join("\n")
+        );
     }
 }
 
@@ -53,7 +58,15 @@ fn backend_modules_have_only_known_cycles() {
         "backend/src",
         &[
             &["crate::api", "crate::api::edits", "crate::api::openapi"],
-            &["crate::models", "crate::models::comfyui", "crate::models::config", "crate::models::embedded", "crate::models::http", "crate::models::onnx", "crate::models::openai_images"],
+            &[
+                "crate::models",
+                "crate::models::comfyui",
+                "crate::models::config",
+                "crate::models::embedded",
+                "crate::models::http",
+                "crate::models::onnx",
+                "crate::models::openai_images",
+            ],
             &["crate::pipeline::gpu_stages", "crate::pipeline::scene_stages"],
         ],
         // The folder-level cycle (cli -> api -> error -> jobs -> pipeline -> cli) is gone: the
@@ -69,9 +82,23 @@ fn frontend_modules_have_only_known_cycles() {
     assert_only_known_cycles(
         "frontend/src",
         &[
-            &["crate::app", "crate::app::job", "crate::app::photo_overlay", "crate::app::server_edits", "crate::app::upload"],
+            &[
+                "crate::app",
+                "crate::app::job",
+                "crate::app::photo_overlay",
+                "crate::app::server_edits",
+                "crate::app::upload",
+            ],
             &["crate::gpu_layout", "crate::gpu_warmup"],
-            &["crate::viewport", "crate::viewport::commands", "crate::viewport::frame", "crate::viewport::input", "crate::viewport::picking", "crate::viewport::setup", "crate::viewport::state"],
+            &[
+                "crate::viewport",
+                "crate::viewport::commands",
+                "crate::viewport::frame",
+                "crate::viewport::input",
+                "crate::viewport::picking",
+                "crate::viewport::setup",
+                "crate::viewport::state",
+            ],
         ],
         &[&["crate::gpu_layout", "crate::gpu_warmup"]],
     );
@@ -112,7 +139,12 @@ fn planted_cycles_are_found() {
     write(&root, "cyc/src/a/x.rs", "pub fn f() { super::y::h(); }\n");
     write(&root, "cyc/src/a/y.rs", "use crate::a::x::f;\npub fn h() { f(); }\n");
     let e = check_acyclic(&root.join("cyc/src")).unwrap_err();
-    assert!(e.contains("between modules") && e.contains("crate::a::x -> crate::a::y") && e.contains("crate::a::y -> crate::a::x"), "{e}");
+    assert!(
+        e.contains("between modules")
+            && e.contains("crate::a::x -> crate::a::y")
+            && e.contains("crate::a::y -> crate::a::x"),
+        "{e}"
+    );
 
     // Folder level only: a::x -> b::z and b::w -> a::y, no cycle between files.
     write(&root, "top/src/lib.rs", "pub mod a;\npub mod b;\n");
@@ -124,7 +156,12 @@ fn planted_cycles_are_found() {
     write(&root, "top/src/b/w.rs", "pub fn k() { crate::a::y::h(); }\n");
     assert!(crate_module_graph(&root.join("top/src")).unwrap().find_cycle().is_none());
     let e = check_acyclic(&root.join("top/src")).unwrap_err();
-    assert!(e.contains("between top-level modules") && e.contains("crate::a -> crate::b") && e.contains("crate::b -> crate::a"), "{e}");
+    assert!(
+        e.contains("between top-level modules")
+            && e.contains("crate::a -> crate::b")
+            && e.contains("crate::b -> crate::a"),
+        "{e}"
+    );
 
     // A parent that re-exports its child while the child uses the parent.
     write(&root, "facade/src/lib.rs", "pub mod a;\n");
@@ -134,5 +171,3 @@ fn planted_cycles_are_found() {
     assert!(e.contains("crate::a -> crate::a::x") && e.contains("crate::a::x -> crate::a"), "{e}");
     let _ = std::fs::remove_dir_all(&root);
 }
-
-

@@ -25,7 +25,8 @@ fn workspace_root() -> PathBuf {
 }
 
 fn render_test_scene(width: u32, height: u32) -> Rgba8Image {
-    let gpu = pollster::block_on(GpuContext::new_headless()).expect("a wgpu adapter (lavapipe: apt-get install mesa-vulkan-drivers libvulkan1)");
+    let gpu = pollster::block_on(GpuContext::new_headless())
+        .expect("a wgpu adapter (lavapipe: apt-get install mesa-vulkan-drivers libvulkan1)");
     eprintln!("adapter: {}", gpu.adapter_summary());
     let scene = TestScene::builtin();
     let mut renderer = Renderer::new(&gpu.device, &gpu.queue, OFFSCREEN_FORMAT);

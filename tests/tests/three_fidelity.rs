@@ -15,22 +15,32 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use zeroscene_core::eval::fidelity::{psnr, scene_items};
-use zeroscene_core::geom::unlit::{render_unlit, EMPTY_COLOR};
 use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::geom::unlit::{render_unlit, EMPTY_COLOR};
 use zeroscene_tests::{eval_data_dir, node_script, workspace_root, TempDir};
 
 #[test]
 fn three_js_render_of_the_glb_from_its_input_camera_matches_the_projects_render() {
     let tmp = TempDir::new("three-fidelity").unwrap();
     let glb = tmp.path().join("scene.glb");
-    let bin = std::env::var("ZEROSCENE_BIN").map_or_else(|_| workspace_root().join("target/debug/zeroscene"), PathBuf::from);
-    assert!(bin.is_file(), "{} missing: build it with `cargo build -p zeroscene` (cargo xtask test does)", bin.display());
+    let bin =
+        std::env::var("ZEROSCENE_BIN").map_or_else(|_| workspace_root().join("target/debug/zeroscene"), PathBuf::from);
+    assert!(
+        bin.is_file(),
+        "{} missing: build it with `cargo build -p zeroscene` (cargo xtask test does)",
+        bin.display()
+    );
     let dir = eval_data_dir().join("ycbv");
     let gt: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("000001-gt.json")).unwrap()).unwrap();
     let k = &gt["camera"]["K"];
     let out = Command::new(&bin)
-        .args(["generate", dir.join("000001-color.png").to_str().unwrap(), "--depth", dir.join("000001-depth.png").to_str().unwrap()])
+        .args([
+            "generate",
+            dir.join("000001-color.png").to_str().unwrap(),
+            "--depth",
+            dir.join("000001-depth.png").to_str().unwrap(),
+        ])
         .args(["--depth-scale", &gt["depth"]["meters_per_unit"].to_string()])
         .args(["--intrinsics", &format!("{},{},{},{}", k[0][0], k[1][1], k[0][2], k[1][2])])
         .args(["--layout-epochs", "1", "--layout-iterations", "50", "-o", glb.to_str().unwrap()])
@@ -44,13 +54,18 @@ fn three_js_render_of_the_glb_from_its_input_camera_matches_the_projects_render(
     let ours = render_unlit(&camera, &Similarity::default(), &scene_items(&scene), EMPTY_COLOR);
 
     let png = tmp.path().join("three.png");
-    let r = node_script("tests/js", &["three", "playwright-core"], "three_render.mjs", &[glb.as_path(), png.as_path()]).unwrap_or_else(|e| panic!("{e}"));
+    let r = node_script("tests/js", &["three", "playwright-core"], "three_render.mjs", &[glb.as_path(), png.as_path()])
+        .unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(r.code, Some(0), "three_render.mjs: {}\n{}", r.stdout, r.stderr);
     let theirs = Rgba8Image::from_encoded(&std::fs::read(&png).unwrap()).unwrap();
     assert_eq!((theirs.width, theirs.height), (camera.width, camera.height));
     let drawn = |p: &[u8; 4]| *p != EMPTY_COLOR;
     let their_cover = theirs.pixels.iter().filter(|p| drawn(p)).count() as f32 / theirs.pixels.len() as f32;
-    assert!(ours.coverage() >= 0.99 && their_cover >= 0.99, "coverage: ours {}, three.js {their_cover}", ours.coverage());
+    assert!(
+        ours.coverage() >= 0.99 && their_cover >= 0.99,
+        "coverage: ours {}, three.js {their_cover}",
+        ours.coverage()
+    );
     let db = psnr(&ours.color, &theirs);
     // Both pictures beside the GLB, for a person to look at when this fails.
     std::fs::write(workspace_root().join("target/three-fidelity-core.png"), ours.color.to_png().unwrap()).ok();

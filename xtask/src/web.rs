@@ -83,10 +83,7 @@ pub fn build_web(release: bool) -> Result<PathBuf> {
     let pkg = out.join("pkg");
     std::fs::create_dir_all(&pkg).with_context(|| format!("creating {}", pkg.display()))?;
     run_checked(
-        Command::new(wasm_bindgen_bin())
-            .args(["--target", "web", "--no-typescript", "--out-dir"])
-            .arg(&pkg)
-            .arg(&wasm),
+        Command::new(wasm_bindgen_bin()).args(["--target", "web", "--no-typescript", "--out-dir"]).arg(&pkg).arg(&wasm),
     )?;
     let bg = pkg.join(format!("{ARTIFACT}_bg.wasm"));
     if release {
@@ -143,7 +140,9 @@ fn optimise_with_wasm_opt(wasm: &Path) {
         return;
     };
     if version < MIN_WASM_OPT_VERSION {
-        eprintln!("[xtask] wasm-opt {version} is older than {MIN_WASM_OPT_VERSION} and breaks wasm-bindgen output: skipped");
+        eprintln!(
+            "[xtask] wasm-opt {version} is older than {MIN_WASM_OPT_VERSION} and breaks wasm-bindgen output: skipped"
+        );
         return;
     }
     let tmp = wasm.with_extension("opt.wasm");

@@ -19,8 +19,8 @@ use super::{multipart_error, read_field, AppState};
 use crate::error::ApiError;
 use crate::input::InputError;
 use crate::jobs::deleted::ObjectError;
-use crate::jobs::edits::{EditJob, SceneState, MAX_SPLIT_POINTS};
 use crate::jobs::edit_store::{is_valid_edit_file_name, EditRow};
+use crate::jobs::edits::{EditJob, SceneState, MAX_SPLIT_POINTS};
 use crate::jobs::store::JobStatus;
 use crate::jobs::{SubmitError, PREVIOUS_MESH_FILE, PROPOSED_MESH_FILE};
 use crate::pipeline::texture_edit::TextureEditParams;
@@ -45,22 +45,39 @@ fn foreground_instance(doc: &SceneDocument, id: &str, object: &str) -> Result<u3
         return Ok(i.id);
     }
     if doc.scene.assets.iter().any(|a| a.id == object) {
-        return Err(ApiError::Unprocessable { code: "not_foreground", message: format!("`{}` is a background plane: only foreground instances have per-object stages", short(object)) });
+        return Err(ApiError::Unprocessable {
+            code: "not_foreground",
+            message: format!(
+                "`{}` is a background plane: only foreground instances have per-object stages",
+                short(object)
+            ),
+        });
     }
     Err(unknown_object(id, object))
 }
 
 fn parse_json<T: serde::de::DeserializeOwned>(body: &Bytes) -> Result<T, ApiError> {
-    serde_json::from_slice(body).map_err(|e| ApiError::BadRequest { code: "bad_json", message: format!("request body: {e}") })
+    serde_json::from_slice(body)
+        .map_err(|e| ApiError::BadRequest { code: "bad_json", message: format!("request body: {e}") })
 }
 
-fn submit(state: &AppState, id: &str, request: &EditJob, upload: Option<&[u8]>) -> Result<(StatusCode, Json<Queued>), ApiError> {
+fn submit(
+    state: &AppState,
+    id: &str,
+    request: &EditJob,
+    upload: Option<&[u8]>,
+) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let files: Vec<(&str, &[u8])> = upload.map(|b| (crate::jobs::edit_store::EDIT_INPUT_MESH, b)).into_iter().collect();
     submit_files(state, id, request, &files)
 }
 
 /// [`submit`] with the edit's input files `(name, bytes)`.
-fn submit_files(state: &AppState, id: &str, request: &EditJob, files: &[(&str, &[u8])]) -> Result<(StatusCode, Json<Queued>), ApiError> {
+fn submit_files(
+    state: &AppState,
+    id: &str,
+    request: &EditJob,
+    files: &[(&str, &[u8])],
+) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let (edit, after) = state.jobs.submit_edit_files(id, request, files).map_err(|e| match e {
         SubmitError::QueueFull(n) => ApiError::QueueFull(n),
         SubmitError::Store(s) => ApiError::Store(s),
@@ -74,7 +91,10 @@ async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, ApiError> + S
 }
 
 /// `POST /api/scenes/{id}/objects/{object}/stages/{stage}`.
-pub async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)): Path<(String, String, String)>) -> Result<(StatusCode, Json<Queued>), ApiError> {
+pub async fn rerun_stage(
+    State(state): State<AppState>,
+    Path((id, object, stage)): Path<(String, String, String)>,
+) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let stage = Stage::parse(&stage).ok_or_else(|| ApiError::UnknownStage(short(&stage)))?;
     let doc = document(&state, &id)?;
     let request = match stage {
@@ -82,12 +102,18 @@ pub async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)
         Stage::Meshes => EditJob::Meshes { object: object.clone() },
         Stage::Instances => EditJob::Instances { object: object.clone() },
         other => {
-            return Err(ApiError::Unprocessable { code: "stage_per_scene", message: format!("stage `{}` runs once per scene, not per object", other.name()) });
+            return Err(ApiError::Unprocessable {
+                code: "stage_per_scene",
+                message: format!("stage `{}` runs once per scene, not per object", other.name()),
+            });
         }
     };
     foreground_instance(&doc, &id, &object)?;
     if stage == Stage::Layout && !doc.scene.assets.iter().any(|a| a.id == object) {
-        return Err(ApiError::Unprocessable { code: "no_mesh", message: format!("`{}` has no mesh to place: re-run its `meshes` stage first", short(&object)) });
+        return Err(ApiError::Unprocessable {
+            code: "no_mesh",
+            message: format!("`{}` has no mesh to place: re-run its `meshes` stage first", short(&object)),
+        });
     }
     submit(&state, &id, &request, None)
 }
@@ -95,7 +121,8 @@ pub async fn rerun_stage(State(state): State<AppState>, Path((id, object, stage)
 fn check_similarity(s: &Similarity) -> Result<Similarity, ApiError> {
     let bad = |m: &str| ApiError::BadRequest { code: "bad_pose", message: format!("camera_from_object: {m}") };
     let q = s.rotation;
-    let finite = [q.x, q.y, q.z, q.w, s.translation.x, s.translation.y, s.translation.z, s.scale].iter().all(|v| v.is_finite());
+    let finite =
+        [q.x, q.y, q.z, q.w, s.translation.x, s.translation.y, s.translation.z, s.scale].iter().all(|v| v.is_finite());
     if !finite {
         return Err(bad("every number must be finite"));
     }
@@ -113,15 +140,25 @@ fn check_similarity(s: &Similarity) -> Result<Similarity, ApiError> {
 }
 
 /// `PATCH /api/scenes/{id}/objects/{object}`: pose and/or name.
-pub async fn patch_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, body: Bytes) -> Result<Json<DocumentResponse>, ApiError> {
+pub async fn patch_object(
+    State(state): State<AppState>,
+    Path((id, object)): Path<(String, String)>,
+    body: Bytes,
+) -> Result<Json<DocumentResponse>, ApiError> {
     let patch: ObjectPatch = parse_json(&body)?;
     if patch.camera_from_object.is_none() && patch.name.is_none() {
-        return Err(ApiError::BadRequest { code: "bad_json", message: "give `camera_from_object` and/or `name`".to_owned() });
+        return Err(ApiError::BadRequest {
+            code: "bad_json",
+            message: "give `camera_from_object` and/or `name`".to_owned(),
+        });
     }
     let pose = patch.camera_from_object.as_ref().map(check_similarity).transpose()?;
     if let Some(n) = &patch.name {
         if n.trim().is_empty() || n.chars().count() > 128 || n.chars().any(char::is_control) {
-            return Err(ApiError::BadRequest { code: "bad_name", message: "name must be 1..=128 printable characters".to_owned() });
+            return Err(ApiError::BadRequest {
+                code: "bad_name",
+                message: "name must be 1..=128 printable characters".to_owned(),
+            });
         }
     }
     document(&state, &id)?;
@@ -129,7 +166,8 @@ pub async fn patch_object(State(state): State<AppState>, Path((id, object)): Pat
     let scene = id.clone();
     let doc = blocking(move || {
         Ok(jobs.modify_scene(&id, None, |doc, _| {
-            let asset = doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| unknown_object(&id, &object))?;
+            let asset =
+                doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| unknown_object(&id, &object))?;
             if let Some(p) = pose {
                 asset.camera_from_object = p;
             }
@@ -155,7 +193,10 @@ impl From<ObjectError> for ApiError {
 
 /// `DELETE /api/scenes/{id}/objects/{object}`: the object leaves the scene; what was removed is
 /// kept for [`restore_object`].
-pub async fn delete_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
+pub async fn delete_object(
+    State(state): State<AppState>,
+    Path((id, object)): Path<(String, String)>,
+) -> Result<Json<DocumentResponse>, ApiError> {
     document(&state, &id)?;
     let jobs = state.jobs.clone();
     let scene = id.clone();
@@ -165,10 +206,16 @@ pub async fn delete_object(State(state): State<AppState>, Path((id, object)): Pa
 
 /// `POST /api/scenes/{id}/objects/{object}/restore`: a deleted object comes back as it was
 /// (the browser's undo of a delete).
-pub async fn restore_object(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
+pub async fn restore_object(
+    State(state): State<AppState>,
+    Path((id, object)): Path<(String, String)>,
+) -> Result<Json<DocumentResponse>, ApiError> {
     document(&state, &id)?;
     if object.is_empty() || object.len() > 128 {
-        return Err(ApiError::NotFound { code: "not_deleted", message: format!("`{}` is not a deleted object of scene `{}`", short(&object), short(&id)) });
+        return Err(ApiError::NotFound {
+            code: "not_deleted",
+            message: format!("`{}` is not a deleted object of scene `{}`", short(&object), short(&id)),
+        });
     }
     let jobs = state.jobs.clone();
     let scene = id.clone();
@@ -177,26 +224,47 @@ pub async fn restore_object(State(state): State<AppState>, Path((id, object)): P
 }
 
 /// `POST /api/scenes/{id}/instances`: add (box), split (clicks), merge.
-pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, body: Bytes) -> Result<(StatusCode, Json<Queued>), ApiError> {
+pub async fn instances(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<(StatusCode, Json<Queued>), ApiError> {
     let op: InstanceOp = parse_json(&body)?;
     let doc = document(&state, &id)?;
     let (w, h) = (doc.width, doc.height);
     let request = match op {
         InstanceOp::Add { bbox } => {
             let [x0, y0, x1, y1] = bbox;
-            let ok = bbox.iter().all(|v| v.is_finite()) && x0 >= 0.0 && y0 >= 0.0 && x1 <= f64::from(w) && y1 <= f64::from(h) && x1 - x0 >= 2.0 && y1 - y0 >= 2.0;
+            let ok = bbox.iter().all(|v| v.is_finite())
+                && x0 >= 0.0
+                && y0 >= 0.0
+                && x1 <= f64::from(w)
+                && y1 <= f64::from(h)
+                && x1 - x0 >= 2.0
+                && y1 - y0 >= 2.0;
             if !ok {
                 return Err(ApiError::BadRequest { code: "bad_box", message: format!("box {bbox:?} must be [x0, y0, x1, y1] with 0 <= x0 < x1 <= {w}, 0 <= y0 < y1 <= {h}, at least 2 pixels each way") });
             }
-            EditJob::AddInstance { bbox: [x0.floor() as u32, y0.floor() as u32, (x1.ceil() as u32).min(w), (y1.ceil() as u32).min(h)] }
+            EditJob::AddInstance {
+                bbox: [x0.floor() as u32, y0.floor() as u32, (x1.ceil() as u32).min(w), (y1.ceil() as u32).min(h)],
+            }
         }
         InstanceOp::Split { object, points } => {
             if points.len() < 2 || points.len() > MAX_SPLIT_POINTS {
-                return Err(ApiError::BadRequest { code: "bad_points", message: format!("a split needs 2..={MAX_SPLIT_POINTS} points (one per piece), got {}", points.len()) });
+                return Err(ApiError::BadRequest {
+                    code: "bad_points",
+                    message: format!(
+                        "a split needs 2..={MAX_SPLIT_POINTS} points (one per piece), got {}",
+                        points.len()
+                    ),
+                });
             }
             foreground_instance(&doc, &id, &object)?;
             if points.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
-                return Err(ApiError::BadRequest { code: "bad_points", message: "points must be finite [x, y] pixels".to_owned() });
+                return Err(ApiError::BadRequest {
+                    code: "bad_points",
+                    message: "points must be finite [x, y] pixels".to_owned(),
+                });
             }
             // Every click must fall inside the instance's mask.
             let (jobs, scene, obj, pts) = (state.jobs.clone(), id.clone(), object.clone(), points.clone());
@@ -206,7 +274,10 @@ pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, bo
                 for p in &pts {
                     let (x, y) = (p[0].round() as i64, p[1].round() as i64);
                     if !inst.mask.get_or_false(x, y) {
-                        return Err(ApiError::BadRequest { code: "bad_points", message: format!("point ({}, {}) is not inside `{}`", p[0], p[1], short(&obj)) });
+                        return Err(ApiError::BadRequest {
+                            code: "bad_points",
+                            message: format!("point ({}, {}) is not inside `{}`", p[0], p[1], short(&obj)),
+                        });
                     }
                 }
                 Ok(())
@@ -216,11 +287,17 @@ pub async fn instances(State(state): State<AppState>, Path(id): Path<String>, bo
         }
         InstanceOp::Merge { objects } => {
             if objects.len() < 2 {
-                return Err(ApiError::BadRequest { code: "too_few_objects", message: format!("a merge needs at least 2 objects, got {}", objects.len()) });
+                return Err(ApiError::BadRequest {
+                    code: "too_few_objects",
+                    message: format!("a merge needs at least 2 objects, got {}", objects.len()),
+                });
             }
             for (k, o) in objects.iter().enumerate() {
                 if objects[..k].contains(o) {
-                    return Err(ApiError::BadRequest { code: "bad_json", message: format!("`{}` is listed twice", short(o)) });
+                    return Err(ApiError::BadRequest {
+                        code: "bad_json",
+                        message: format!("`{}` is listed twice", short(o)),
+                    });
                 }
                 foreground_instance(&doc, &id, o)?;
             }
@@ -252,15 +329,23 @@ pub async fn upload_mesh(
     foreground_instance(&doc, &id, &object)?;
     match zeroscene_core::formats::sniff(&bytes, "mesh") {
         Ok(FormatKind::Glb | FormatKind::Gltf | FormatKind::Obj | FormatKind::Ply) => {}
-        Ok(FormatKind::Xyz) => return Err(InputError::UnsupportedType("an XYZ point cloud is not a mesh".to_owned()).into()),
+        Ok(FormatKind::Xyz) => {
+            return Err(InputError::UnsupportedType("an XYZ point cloud is not a mesh".to_owned()).into())
+        }
         Err(_) => return Err(InputError::UnsupportedType("not a GLB, glTF, OBJ or PLY mesh".to_owned()).into()),
     }
     // Parse now so that a broken file is refused at once.
     let bytes = blocking(move || {
         let asset = zeroscene_core::formats::load_asset(&bytes, "upload", &zeroscene_core::formats::no_external_files)
-            .map_err(|e| ApiError::Unprocessable { code: "bad_mesh", message: format!("the mesh cannot be read: {e}") })?;
+            .map_err(|e| ApiError::Unprocessable {
+                code: "bad_mesh",
+                message: format!("the mesh cannot be read: {e}"),
+            })?;
         if asset.merged_mesh().is_none_or(|m| m.indices.is_empty()) {
-            return Err(ApiError::Unprocessable { code: "bad_mesh", message: "the file has no triangle mesh".to_owned() });
+            return Err(ApiError::Unprocessable {
+                code: "bad_mesh",
+                message: "the file has no triangle mesh".to_owned(),
+            });
         }
         Ok(bytes)
     })
@@ -271,25 +356,42 @@ pub async fn upload_mesh(
 /// The view index of a texture route's multipart part `view-N` / `view-NN` (`None`: not a view part).
 fn texture_view_part(name: &str) -> Option<Result<usize, ApiError>> {
     let digits = name.strip_prefix("view-")?;
-    let bad = || ApiError::Unprocessable { code: "bad_view_index", message: format!("part `{}`: expected `view-N` with N a view index (0 = front)", short(name)) };
-    Some(if digits.is_empty() || digits.len() > 3 || !digits.bytes().all(|b| b.is_ascii_digit()) { Err(bad()) } else { digits.parse().map_err(|_| bad()) })
+    let bad = || ApiError::Unprocessable {
+        code: "bad_view_index",
+        message: format!("part `{}`: expected `view-N` with N a view index (0 = front)", short(name)),
+    };
+    Some(if digits.is_empty() || digits.len() > 3 || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        Err(bad())
+    } else {
+        digits.parse().map_err(|_| bad())
+    })
 }
 
 /// The multipart form of the texture route: `params` (the JSON body's object) and `view-NN`
 /// image parts, each at most the upload limit.
-async fn texture_multipart(state: &AppState, request: axum::extract::Request) -> Result<(TextureEditParams, Vec<(usize, Vec<u8>)>), ApiError> {
-    let mut multipart = <Multipart as axum::extract::FromRequest<AppState>>::from_request(request, state).await.map_err(|e| ApiError::Multipart(e.body_text()))?;
+async fn texture_multipart(
+    state: &AppState,
+    request: axum::extract::Request,
+) -> Result<(TextureEditParams, Vec<(usize, Vec<u8>)>), ApiError> {
+    let mut multipart = <Multipart as axum::extract::FromRequest<AppState>>::from_request(request, state)
+        .await
+        .map_err(|e| ApiError::Multipart(e.body_text()))?;
     let limit = state.jobs.limits().max_upload_bytes;
     let mut params = None;
     let mut images: Vec<(usize, Vec<u8>)> = Vec::new();
     while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
         let name = field.name().unwrap_or_default().to_owned();
         if name == "params" {
-            params = Some(TextureEditParams::from(parse_json::<zeroscene_api::TextureParams>(&Bytes::from(read_field(&mut field, 64 * 1024).await?))?));
+            params = Some(TextureEditParams::from(parse_json::<zeroscene_api::TextureParams>(&Bytes::from(
+                read_field(&mut field, 64 * 1024).await?,
+            ))?));
         } else if let Some(index) = texture_view_part(&name) {
             let index = index?;
             if images.iter().any(|(k, _)| *k == index) {
-                return Err(ApiError::Unprocessable { code: "bad_view_index", message: format!("two images for view {index}") });
+                return Err(ApiError::Unprocessable {
+                    code: "bad_view_index",
+                    message: format!("two images for view {index}"),
+                });
             }
             images.push((index, read_field(&mut field, limit).await?));
         } else {
@@ -302,42 +404,67 @@ async fn texture_multipart(state: &AppState, request: axum::extract::Request) ->
 /// Decodes a user's view picture like a photo upload (PNG or JPEG, sniffed; the upload's size
 /// and pixel limits: 415 / 413 / 422) and fits it to the `resolution`² view (centre-crop, resize);
 /// returns its PNG for the edit's folder.
-fn texture_view_image(index: usize, bytes: &[u8], limits: &crate::input::InputLimits, resolution: u32) -> Result<Vec<u8>, ApiError> {
+fn texture_view_image(
+    index: usize,
+    bytes: &[u8],
+    limits: &crate::input::InputLimits,
+    resolution: u32,
+) -> Result<Vec<u8>, ApiError> {
     let rgb = crate::input::decode_photo(bytes, limits).map_err(|e| match e {
         InputError::UnsupportedType(what) => InputError::UnsupportedType(format!("view {index}: {what}")),
         InputError::Corrupt(what) => InputError::Corrupt(format!("view {index}: {what}")),
         other => other,
     })?;
-    let image = zeroscene_core::geom::mesh::Rgba8Image { width: rgb.width(), height: rgb.height(), pixels: rgb.pixels().map(|p| [p[0], p[1], p[2], 255]).collect() };
+    let image = zeroscene_core::geom::mesh::Rgba8Image {
+        width: rgb.width(),
+        height: rgb.height(),
+        pixels: rgb.pixels().map(|p| [p[0], p[1], p[2], 255]).collect(),
+    };
     let fitted = zeroscene_core::texturing::fit_view_image(&image, resolution, resolution);
     let raw: Vec<u8> = fitted.pixels.iter().flatten().copied().collect();
-    let img = image::RgbaImage::from_raw(fitted.width, fitted.height, raw).ok_or_else(|| ApiError::Internal("fitted view image size".to_owned()))?;
-    crate::input::to_png(&image::DynamicImage::ImageRgba8(img)).map_err(|e| ApiError::Internal(format!("encoding the view image: {e}")))
+    let img = image::RgbaImage::from_raw(fitted.width, fitted.height, raw)
+        .ok_or_else(|| ApiError::Internal("fitted view image size".to_owned()))?;
+    crate::input::to_png(&image::DynamicImage::ImageRgba8(img))
+        .map_err(|e| ApiError::Internal(format!("encoding the view image: {e}")))
 }
 
 /// `POST /api/scenes/{id}/objects/{object}/texture`: a JSON body ([`zeroscene_api::TextureParams`]), or
 /// `multipart/form-data` with that JSON as part `params` and the user's pictures of views as
 /// parts `view-N` (see backend/README.md).
-pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(String, String)>, request: axum::extract::Request) -> Result<(StatusCode, Json<Queued>), ApiError> {
-    let multipart = request.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|c| c.trim_start().to_ascii_lowercase().starts_with("multipart/form-data"));
+pub async fn texture(
+    State(state): State<AppState>,
+    Path((id, object)): Path<(String, String)>,
+    request: axum::extract::Request,
+) -> Result<(StatusCode, Json<Queued>), ApiError> {
+    let multipart = request
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|c| c.trim_start().to_ascii_lowercase().starts_with("multipart/form-data"));
     let (params, images) = if multipart {
         texture_multipart(&state, request).await?
     } else {
-        let body = <Bytes as axum::extract::FromRequest<AppState>>::from_request(request, &state).await.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::BodyTooLarge(e.body_text())
-            } else {
-                ApiError::BadRequest { code: "bad_body", message: e.body_text() }
-            }
-        })?;
+        let body =
+            <Bytes as axum::extract::FromRequest<AppState>>::from_request(request, &state).await.map_err(|e| {
+                if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                    ApiError::BodyTooLarge(e.body_text())
+                } else {
+                    ApiError::BadRequest { code: "bad_body", message: e.body_text() }
+                }
+            })?;
         (TextureEditParams::from(parse_json::<zeroscene_api::TextureParams>(&body)?), Vec::new())
     };
-    let bad_params = |e: crate::pipeline::texture_edit::TextureEditParamsError| ApiError::Unprocessable { code: "bad_texture_params", message: e.to_string() };
+    let bad_params = |e: crate::pipeline::texture_edit::TextureEditParamsError| ApiError::Unprocessable {
+        code: "bad_texture_params",
+        message: e.to_string(),
+    };
     let indices: Vec<usize> = images.iter().map(|(k, _)| *k).collect();
     if let Err(e) = params.validate_with_views(&indices) {
         use crate::pipeline::texture_edit::TextureEditParamsError as E;
         return Err(match e {
-            E::ViewIndex { .. } | E::DuplicateView { .. } => ApiError::Unprocessable { code: "bad_view_index", message: e.to_string() },
+            E::ViewIndex { .. } | E::DuplicateView { .. } => {
+                ApiError::Unprocessable { code: "bad_view_index", message: e.to_string() }
+            }
             e => bad_params(e),
         });
     }
@@ -348,26 +475,50 @@ pub async fn texture(State(state): State<AppState>, Path((id, object)): Path<(St
     let resolution = params.config().views.resolution;
     let limits = *state.jobs.limits();
     let files = blocking(move || {
-        images.iter().map(|(k, bytes)| texture_view_image(*k, bytes, &limits, resolution).map(|png| (crate::pipeline::texture_edit::input_view_file_name(*k), png))).collect::<Result<Vec<_>, _>>()
+        images
+            .iter()
+            .map(|(k, bytes)| {
+                texture_view_image(*k, bytes, &limits, resolution)
+                    .map(|png| (crate::pipeline::texture_edit::input_view_file_name(*k), png))
+            })
+            .collect::<Result<Vec<_>, _>>()
     })
     .await?;
-    let request = EditJob::Texture { object, prompt: params.prompt, seed: params.seed, views: params.views, texture_size: params.texture_size, view_images: indices };
+    let request = EditJob::Texture {
+        object,
+        prompt: params.prompt,
+        seed: params.seed,
+        views: params.views,
+        texture_size: params.texture_size,
+        view_images: indices,
+    };
     let files: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
     submit_files(&state, &id, &request, &files)
 }
 
 fn edit_of(state: &AppState, id: &str, edit: &str) -> Result<EditRow, ApiError> {
     super::job_or_404(state, id)?;
-    state.jobs.store().get_edit(edit)?.filter(|r| r.scene_id == id).ok_or_else(|| ApiError::UnknownEdit { scene: id.to_owned(), edit: short(edit) })
+    state
+        .jobs
+        .store()
+        .get_edit(edit)?
+        .filter(|r| r.scene_id == id)
+        .ok_or_else(|| ApiError::UnknownEdit { scene: id.to_owned(), edit: short(edit) })
 }
 
 /// `GET /api/scenes/{id}/edits/{edit}`.
-pub async fn get_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<zeroscene_api::EditRecord>, ApiError> {
+pub async fn get_edit(
+    State(state): State<AppState>,
+    Path((id, edit)): Path<(String, String)>,
+) -> Result<Json<zeroscene_api::EditRecord>, ApiError> {
     Ok(Json(edit_of(&state, &id, &edit)?.to_api()?))
 }
 
 /// `POST /api/scenes/{id}/edits/{edit}/cancel` and `DELETE /api/scenes/{id}/edits/{edit}`.
-pub async fn cancel_edit(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<Cancelled>, ApiError> {
+pub async fn cancel_edit(
+    State(state): State<AppState>,
+    Path((id, edit)): Path<(String, String)>,
+) -> Result<Json<Cancelled>, ApiError> {
     edit_of(&state, &id, &edit)?;
     let jobs = state.jobs.clone();
     let e = edit.clone();
@@ -378,7 +529,10 @@ pub async fn cancel_edit(State(state): State<AppState>, Path((id, edit)): Path<(
 
 /// `GET /api/scenes/{id}/edits/{edit}/files/{name}`: only names that pass the pattern AND are
 /// listed in the edit's result or events.
-pub async fn edit_file(State(state): State<AppState>, Path((id, edit, name)): Path<(String, String, String)>) -> Result<Response, ApiError> {
+pub async fn edit_file(
+    State(state): State<AppState>,
+    Path((id, edit, name)): Path<(String, String, String)>,
+) -> Result<Response, ApiError> {
     let row = edit_of(&state, &id, &edit)?;
     let not_found = || ApiError::UnknownAsset(short(&name));
     if !is_valid_edit_file_name(&name) {
@@ -392,7 +546,8 @@ pub async fn edit_file(State(state): State<AppState>, Path((id, edit, name)): Pa
     }
     let jobs = state.jobs.clone();
     let (scene, e, n) = (id.clone(), edit.clone(), name.clone());
-    let bytes = blocking(move || jobs.read_edit_file(&scene, &e, &n).map_err(|_| ApiError::UnknownAsset(short(&n)))).await?;
+    let bytes =
+        blocking(move || jobs.read_edit_file(&scene, &e, &n).map_err(|_| ApiError::UnknownAsset(short(&n)))).await?;
     let content_type = match name.rsplit_once('.').map(|x| x.1) {
         Some("png") => "image/png",
         Some("glb") => "model/gltf-binary",
@@ -418,13 +573,21 @@ fn with_status(mut result: TextureResult, status: ProposalStatus) -> Result<Opti
 }
 
 /// The asset of `object` in `doc`, for a proposal's decision.
-fn proposal_asset<'a>(doc: &'a mut SceneDocument, object: &str) -> Result<&'a mut zeroscene_core::scene::Asset, ApiError> {
-    doc.scene.assets.iter_mut().find(|a| a.id == object).ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))
+fn proposal_asset<'a>(
+    doc: &'a mut SceneDocument,
+    object: &str,
+) -> Result<&'a mut zeroscene_core::scene::Asset, ApiError> {
+    doc.scene
+        .assets
+        .iter_mut()
+        .find(|a| a.id == object)
+        .ok_or_else(|| ApiError::Conflict(format!("`{object}` is no longer in the scene")))
 }
 
 /// A stored mesh of an edit (the proposal or the mesh it replaced).
 fn stored_mesh(jobs: &crate::jobs::Jobs, scene: &str, edit: &str, name: &str) -> Result<Mesh, ApiError> {
-    serde_json::from_slice(&jobs.read_edit_file(scene, edit, name)?).map_err(|e| ApiError::Internal(format!("stored mesh {name}: {e}")))
+    serde_json::from_slice(&jobs.read_edit_file(scene, edit, name)?)
+        .map_err(|e| ApiError::Internal(format!("stored mesh {name}: {e}")))
 }
 
 /// A decision on texture proposal `edit`, under the scene's lock: `decide` changes the document
@@ -433,14 +596,19 @@ async fn decide_proposal(
     state: AppState,
     id: String,
     edit: String,
-    decide: impl FnOnce(&crate::jobs::Jobs, &str, &str, &mut SceneDocument, &TextureResult) -> Result<ProposalStatus, ApiError> + Send + 'static,
+    decide: impl FnOnce(&crate::jobs::Jobs, &str, &str, &mut SceneDocument, &TextureResult) -> Result<ProposalStatus, ApiError>
+        + Send
+        + 'static,
 ) -> Result<Json<DocumentResponse>, ApiError> {
     edit_of(&state, &id, &edit)?;
     let jobs = state.jobs.clone();
     let scene = id.clone();
     let doc = blocking(move || {
         Ok(jobs.modify_scene(&scene, Some(&edit), |doc, _| {
-            let row = jobs.store().get_edit(&edit)?.ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
+            let row = jobs
+                .store()
+                .get_edit(&edit)?
+                .ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
             let result = texture_edit_state(&row)?;
             let status = decide(&jobs, &scene, &edit, doc, &result)?;
             with_status(result, status)
@@ -451,7 +619,10 @@ async fn decide_proposal(
 }
 
 /// `POST /api/scenes/{id}/edits/{edit}/accept`: the object's mesh becomes the proposed one.
-pub async fn accept(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
+pub async fn accept(
+    State(state): State<AppState>,
+    Path((id, edit)): Path<(String, String)>,
+) -> Result<Json<DocumentResponse>, ApiError> {
     decide_proposal(state, id, edit, |jobs, scene, edit, doc, result| {
         if result.status != ProposalStatus::Proposed {
             return Err(ApiError::Conflict(format!("the proposal is {}, not proposed", result.status.as_str())));
@@ -468,7 +639,10 @@ pub async fn accept(State(state): State<AppState>, Path((id, edit)): Path<(Strin
 
 /// `POST /api/scenes/{id}/edits/{edit}/revert`: an accepted proposal's previous mesh comes
 /// back; a proposal not yet accepted is discarded.
-pub async fn revert(State(state): State<AppState>, Path((id, edit)): Path<(String, String)>) -> Result<Json<DocumentResponse>, ApiError> {
+pub async fn revert(
+    State(state): State<AppState>,
+    Path((id, edit)): Path<(String, String)>,
+) -> Result<Json<DocumentResponse>, ApiError> {
     decide_proposal(state, id, edit, |jobs, scene, edit, doc, result| match result.status {
         ProposalStatus::Accepted => {
             let previous = stored_mesh(jobs, scene, edit, PREVIOUS_MESH_FILE)?;

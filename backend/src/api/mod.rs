@@ -95,7 +95,11 @@ fn tokens_equal(a: &[u8], b: &[u8]) -> bool {
 
 async fn require_token(State(state): State<AppState>, request: Request, next: Next) -> Result<Response, ApiError> {
     if let Some(expected) = &state.token {
-        let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
+        let given = request
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
         // EventSource cannot send headers: `?token=` is accepted too.
         let from_query = request.uri().query().and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token=")));
         let ok = given.or(from_query).is_some_and(|g| tokens_equal(g.as_bytes(), expected.as_bytes()));
@@ -126,7 +130,10 @@ async fn openapi_doc() -> Json<serde_json::Value> {
 }
 
 /// Reads one multipart field, refusing it once it exceeds `limit` bytes.
-pub(crate) async fn read_field(field: &mut axum::extract::multipart::Field<'_>, limit: usize) -> Result<Vec<u8>, ApiError> {
+pub(crate) async fn read_field(
+    field: &mut axum::extract::multipart::Field<'_>,
+    limit: usize,
+) -> Result<Vec<u8>, ApiError> {
     let mut out = Vec::new();
     while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
         if out.len() + chunk.len() > limit {
@@ -208,7 +215,11 @@ async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Res
     });
     let edits = state.jobs.store().edits_of(&id)?;
     // While an edit of a finished scene is queued or running, the scene reads `running`.
-    let status = if row.status == JobStatus::Done && edits.iter().any(|e| !e.status.is_terminal()) { JobStatus::Running } else { row.status };
+    let status = if row.status == JobStatus::Done && edits.iter().any(|e| !e.status.is_terminal()) {
+        JobStatus::Running
+    } else {
+        row.status
+    };
     let document = row.document.map(stored_document).transpose()?;
     Ok(Json(SceneStatus {
         id: row.id,
@@ -233,7 +244,9 @@ async fn cancel_scene(State(state): State<AppState>, Path(id): Path<String>) -> 
     job_or_404(&state, &id)?;
     // Cancelling edits waits for an edit being applied: off the async runtime.
     let (jobs, scene) = (state.jobs.clone(), id.clone());
-    let cancelled = tokio::task::spawn_blocking(move || jobs.cancel(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))??;
+    let cancelled = tokio::task::spawn_blocking(move || jobs.cancel(&scene))
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))??;
     let row = job_or_404(&state, &id)?;
     Ok(Json(Cancelled { id, edit: None, status: row.status, cancelled }))
 }
@@ -253,7 +266,12 @@ async fn scene_events(
     job_or_404(&state, &id)?;
     // Skip what the client has seen: `?after=SEQ` (e.g. an edit's `events_after`) or the
     // standard `Last-Event-ID` of a reconnecting EventSource.
-    let after = query.ok().and_then(|q| q.0.after).or_else(|| headers.get("last-event-id").and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse().ok())).unwrap_or(0).max(0);
+    let after = query
+        .ok()
+        .and_then(|q| q.0.after)
+        .or_else(|| headers.get("last-event-id").and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse().ok()))
+        .unwrap_or(0)
+        .max(0);
     struct Cursor {
         state: AppState,
         id: String,
@@ -262,7 +280,8 @@ async fn scene_events(
         rx: tokio::sync::broadcast::Receiver<String>,
         finished: bool,
     }
-    let cursor = Cursor { rx: state.jobs.subscribe(), state, id, last: after, pending: Default::default(), finished: false };
+    let cursor =
+        Cursor { rx: state.jobs.subscribe(), state, id, last: after, pending: Default::default(), finished: false };
     let stream = futures_util::stream::unfold(cursor, |mut c| async move {
         loop {
             if let Some(ev) = c.pending.pop_front() {
@@ -305,11 +324,15 @@ pub(crate) fn done_document(state: &AppState, id: &str) -> Result<SceneDocument,
     }
 }
 
-async fn scene_asset(State(state): State<AppState>, Path((id, name)): Path<(String, String)>) -> Result<Response, ApiError> {
+async fn scene_asset(
+    State(state): State<AppState>,
+    Path((id, name)): Path<(String, String)>,
+) -> Result<Response, ApiError> {
     let file = AssetFile::parse(&name).ok_or_else(|| ApiError::UnknownAsset(name.chars().take(64).collect()))?;
     done_document(&state, &id)?;
     let path = state.jobs.asset_path(&id, file)?;
-    let bytes = tokio::fs::read(&path).await.map_err(|e| ApiError::Internal(format!("reading {}: {e}", file.file_name())))?;
+    let bytes =
+        tokio::fs::read(&path).await.map_err(|e| ApiError::Internal(format!("reading {}: {e}", file.file_name())))?;
     Ok(([(header::CONTENT_TYPE, file.content_type())], Body::from(bytes)).into_response())
 }
 
@@ -317,12 +340,18 @@ async fn scene_glb(state: State<AppState>, Path(id): Path<String>) -> Result<Res
     scene_asset(state, Path((id, AssetFile::SceneGlb.file_name().to_owned()))).await
 }
 
-async fn object_glb(State(state): State<AppState>, Path((id, object)): Path<(String, String)>) -> Result<Response, ApiError> {
+async fn object_glb(
+    State(state): State<AppState>,
+    Path((id, object)): Path<(String, String)>,
+) -> Result<Response, ApiError> {
     let mut scene = done_document(&state, &id)?.scene;
     scene.assets.retain(|a| a.id == object);
     if scene.assets.is_empty() {
         return Err(ApiError::UnknownObject { scene: id, object: object.chars().take(64).collect() });
     }
-    let glb = tokio::task::spawn_blocking(move || crate::export::export_glb(&scene)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::Internal)?;
+    let glb = tokio::task::spawn_blocking(move || crate::export::export_glb(&scene))
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?
+        .map_err(ApiError::Internal)?;
     Ok(([(header::CONTENT_TYPE, "model/gltf-binary")], Body::from(glb)).into_response())
 }

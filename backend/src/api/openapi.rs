@@ -39,41 +39,74 @@ fn document_response() -> Value {
 /// The scene-edit routes (kept apart: one `json!` for everything exceeds the macro recursion limit).
 fn edit_paths() -> Vec<(&'static str, Value)> {
     vec![
-        ("/api/scenes/{id}/objects/{object}/stages/{stage}", json!({ "parameters": [id_param(), object_param(), { "name": "stage", "in": "path", "required": true, "schema": { "type": "string" } }],
+        (
+            "/api/scenes/{id}/objects/{object}/stages/{stage}",
+            json!({ "parameters": [id_param(), object_param(), { "name": "stage", "in": "path", "required": true, "schema": { "type": "string" } }],
                 "post": { "summary": "Re-run one stage for one foreground object as an edit job: `meshes` (re-lift its mesh, then layout), `layout` (layout only), `instances` (occlusion completion, meshes, layout).",
-                    "responses": { "202": queued(), "404": error_response("Unknown scene, object or stage."), "409": error_response("Scene not ready."), "422": error_response("A stage that runs once per scene (decode, segment, depth, point_cloud, background, export), a background plane, or layout of an object without a mesh."), "503": error_response("The job queue is full.") } } })),
-        ("/api/scenes/{id}/objects/{object}", json!({ "parameters": [id_param(), object_param()],
+                    "responses": { "202": queued(), "404": error_response("Unknown scene, object or stage."), "409": error_response("Scene not ready."), "422": error_response("A stage that runs once per scene (decode, segment, depth, point_cloud, background, export), a background plane, or layout of an object without a mesh."), "503": error_response("The job queue is full.") } } }),
+        ),
+        (
+            "/api/scenes/{id}/objects/{object}",
+            json!({ "parameters": [id_param(), object_param()],
                 "patch": { "summary": "Save a pose edited in the browser and/or rename (synchronous; scene.glb regenerated).",
                     "requestBody": { "required": true, "content": { "application/json": { "schema": { "$ref": "#/components/schemas/ObjectPatch" } } } },
                     "responses": { "200": document_response(), "400": error_response("Bad JSON, empty patch, bad pose or name."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } },
-                "delete": { "summary": "Remove the asset (and its instance); its id is never reused. What was removed (asset, instance entry, instance mask) is kept on the server for `restore`.", "responses": { "200": document_response(), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } } })),
-        ("/api/scenes/{id}/objects/{object}/restore", json!({ "parameters": [id_param(), object_param()],
+                "delete": { "summary": "Remove the asset (and its instance); its id is never reused. What was removed (asset, instance entry, instance mask) is kept on the server for `restore`.", "responses": { "200": document_response(), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready.") } } }),
+        ),
+        (
+            "/api/scenes/{id}/objects/{object}/restore",
+            json!({ "parameters": [id_param(), object_param()],
                 "post": { "summary": "Undo a delete: the object comes back exactly as it was deleted (same id, pose, mesh, material, name; its instance entry and mask), scene.glb and points.ply's instance ids rewritten (synchronous). Restoring again is refused (409).",
-                    "responses": { "200": document_response(), "404": error_response("Unknown scene (`unknown_scene`), or the object is not a deleted one (`not_deleted`)."), "409": error_response("Scene not ready (`not_ready`), or an object with that id is in the scene (`conflict`: not deleted, or restored already).") } } })),
-        ("/api/scenes/{id}/objects/{object}/mesh", json!({ "parameters": [id_param(), object_param()],
+                    "responses": { "200": document_response(), "404": error_response("Unknown scene (`unknown_scene`), or the object is not a deleted one (`not_deleted`)."), "409": error_response("Scene not ready (`not_ready`), or an object with that id is in the scene (`conflict`: not deleted, or restored already).") } } }),
+        ),
+        (
+            "/api/scenes/{id}/objects/{object}/mesh",
+            json!({ "parameters": [id_param(), object_param()],
                 "put": { "summary": "The user's own mesh for a foreground instance; then its layout re-runs (edit job of kind mesh_upload).",
                     "requestBody": { "required": true, "content": { "multipart/form-data": { "schema": { "type": "object", "required": ["mesh"], "properties": { "mesh": { "type": "string", "format": "binary", "description": "GLB, glTF with embedded buffers, OBJ or PLY (sniffed from the content), at most the upload limit." } } } } } },
-                    "responses": { "202": queued(), "400": error_response("Malformed multipart, missing or unknown field."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "413": error_response("Too large."), "415": error_response("Not a mesh format."), "422": error_response("The mesh cannot be read or has no triangles; a background plane.") } } })),
-        ("/api/scenes/{id}/objects/{object}/texture", json!({ "parameters": [id_param(), object_param()],
+                    "responses": { "202": queued(), "400": error_response("Malformed multipart, missing or unknown field."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "413": error_response("Too large."), "415": error_response("Not a mesh format."), "422": error_response("The mesh cannot be read or has no triangles; a background plane.") } } }),
+        ),
+        (
+            "/api/scenes/{id}/objects/{object}/texture",
+            json!({ "parameters": [id_param(), object_param()],
                 "post": { "summary": "Texture proposal from a prompt (paper Sec. 3.3), an edit job of kind texture; each generated view is announced by an edit event with its `file`. Applied only by accept. The multipart form adds the user's pictures of views (part `view-N`, N = view index, 0 = front): each is centre-cropped to the view, resized to the generation resolution and used as that view's image where the mesh is visible (event implementation and view `source` `user-image`); the other views are generated only where it does not reach.",
                     "requestBody": { "required": true, "content": {
                         "application/json": { "schema": { "$ref": "#/components/schemas/TextureParams" } },
                         "multipart/form-data": { "schema": { "type": "object", "required": ["params"], "properties": { "params": { "type": "string", "description": "The JSON body above, as text." } }, "patternProperties": { "^view-[0-9]{1,3}$": { "type": "string", "format": "binary", "description": "PNG or JPEG (content-sniffed), at most the upload limit and its pixel limits, for view N < views; each view at most once." } } } } } },
-                    "responses": { "202": queued(), "400": error_response("Bad JSON, bad multipart, missing `params`, unknown part."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "413": error_response("A picture over the upload limit (too_large) or its pixel limits (too_many_pixels)."), "415": error_response("A picture that is not a PNG or JPEG."), "422": error_response("Empty or long prompt, views or texture_size out of range (bad_texture_params); a picture for a view outside the views requested or given twice (bad_view_index); an unreadable picture (corrupt_image).") } } })),
-        ("/api/scenes/{id}/instances", json!({ "parameters": [id_param()],
+                    "responses": { "202": queued(), "400": error_response("Bad JSON, bad multipart, missing `params`, unknown part."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "413": error_response("A picture over the upload limit (too_large) or its pixel limits (too_many_pixels)."), "415": error_response("A picture that is not a PNG or JPEG."), "422": error_response("Empty or long prompt, views or texture_size out of range (bad_texture_params); a picture for a view outside the views requested or given twice (bad_view_index); an unreadable picture (corrupt_image).") } } }),
+        ),
+        (
+            "/api/scenes/{id}/instances",
+            json!({ "parameters": [id_param()],
                 "post": { "summary": "Edit the instance masks, then complete, mesh and place the affected instances (edit job of kind add_instance, split_instance or merge_instances). New object ids never reuse old ones.",
                     "requestBody": { "required": true, "content": { "application/json": { "schema": { "$ref": "#/components/schemas/InstanceOp" } } } },
-                    "responses": { "202": queued(), "400": error_response("Bad JSON or op, bad box, fewer than 2 points or a point outside the object, fewer than 2 objects."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "422": error_response("A background plane.") } } })),
-        ("/api/scenes/{id}/edits/{edit}", json!({ "parameters": [id_param(), edit_param()],
+                    "responses": { "202": queued(), "400": error_response("Bad JSON or op, bad box, fewer than 2 points or a point outside the object, fewer than 2 objects."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "422": error_response("A background plane.") } } }),
+        ),
+        (
+            "/api/scenes/{id}/edits/{edit}",
+            json!({ "parameters": [id_param(), edit_param()],
                 "get": { "summary": "One edit's row.", "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/EditRecord" } } } }, "404": error_response("Unknown scene or edit.") } },
-                "delete": { "summary": "Cancel a queued or running edit.", "responses": { "200": cancelled(), "404": error_response("Unknown scene or edit.") } } })),
-        ("/api/scenes/{id}/edits/{edit}/cancel", json!({ "parameters": [id_param(), edit_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": cancelled(), "404": error_response("Unknown scene or edit.") } } })),
-        ("/api/scenes/{id}/edits/{edit}/files/{name}", json!({ "parameters": [id_param(), edit_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "pattern": "^[a-z0-9][a-z0-9_-]{0,63}\\.(png|json|glb)$" } }],
-                "get": { "summary": "A file of an edit, named in its result or its events (views, maps, mesh.glb).", "responses": { "200": { "description": "image/png, model/gltf-binary or application/json" }, "404": error_response("Unknown scene, edit or file.") } } })),
-        ("/api/scenes/{id}/edits/{edit}/accept", json!({ "parameters": [id_param(), edit_param()],
-                "post": { "summary": "Apply a proposed texture: the object's mesh and material become the proposed ones (base colour, metallic-roughness, normal textures); scene.glb regenerated.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a finished texture proposal, or not `proposed`.") } } })),
-        ("/api/scenes/{id}/edits/{edit}/revert", json!({ "parameters": [id_param(), edit_param()],
-                "post": { "summary": "Accepted: restore the mesh from before. Proposed: discard it.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a texture proposal that is accepted or proposed.") } } })),
+                "delete": { "summary": "Cancel a queued or running edit.", "responses": { "200": cancelled(), "404": error_response("Unknown scene or edit.") } } }),
+        ),
+        (
+            "/api/scenes/{id}/edits/{edit}/cancel",
+            json!({ "parameters": [id_param(), edit_param()], "post": { "summary": "Cancel (same as DELETE).", "responses": { "200": cancelled(), "404": error_response("Unknown scene or edit.") } } }),
+        ),
+        (
+            "/api/scenes/{id}/edits/{edit}/files/{name}",
+            json!({ "parameters": [id_param(), edit_param(), { "name": "name", "in": "path", "required": true, "schema": { "type": "string", "pattern": "^[a-z0-9][a-z0-9_-]{0,63}\\.(png|json|glb)$" } }],
+                "get": { "summary": "A file of an edit, named in its result or its events (views, maps, mesh.glb).", "responses": { "200": { "description": "image/png, model/gltf-binary or application/json" }, "404": error_response("Unknown scene, edit or file.") } } }),
+        ),
+        (
+            "/api/scenes/{id}/edits/{edit}/accept",
+            json!({ "parameters": [id_param(), edit_param()],
+                "post": { "summary": "Apply a proposed texture: the object's mesh and material become the proposed ones (base colour, metallic-roughness, normal textures); scene.glb regenerated.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a finished texture proposal, or not `proposed`.") } } }),
+        ),
+        (
+            "/api/scenes/{id}/edits/{edit}/revert",
+            json!({ "parameters": [id_param(), edit_param()],
+                "post": { "summary": "Accepted: restore the mesh from before. Proposed: discard it.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a texture proposal that is accepted or proposed.") } } }),
+        ),
     ]
 }
 

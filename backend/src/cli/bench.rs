@@ -25,7 +25,9 @@ pub fn run(args: BenchSegmentArgs) -> anyhow::Result<()> {
     let imp = models.segment.implementation();
     let image = match &args.photo {
         Some(p) => image::open(p)?.to_rgb8(),
-        None => image::RgbImage::from_fn(1024, 1024, |x, y| image::Rgb([(x % 256) as u8, (y % 256) as u8, ((x + y) % 256) as u8])),
+        None => image::RgbImage::from_fn(1024, 1024, |x, y| {
+            image::Rgb([(x % 256) as u8, (y % 256) as u8, ((x + y) % 256) as u8])
+        }),
     };
     let t = Instant::now();
     models.segment.segment(&image)?;

@@ -77,12 +77,20 @@ fn inputs(args: &BenchPipelineArgs) -> anyhow::Result<Vec<BenchInput>> {
     if let Some(dir) = ycbv {
         out.push(BenchInput {
             name: "ycbv/000001".to_owned(),
-            input: PipelineInput { photo: read(&dir.join("000001-color.png"))?, depth: Some(read(&dir.join("000001-depth.png"))?), depth_scale: Some(YCBV_DEPTH_SCALE), intrinsics: Some(YCBV_INTRINSICS) },
+            input: PipelineInput {
+                photo: read(&dir.join("000001-color.png"))?,
+                depth: Some(read(&dir.join("000001-depth.png"))?),
+                depth_scale: Some(YCBV_DEPTH_SCALE),
+                intrinsics: Some(YCBV_INTRINSICS),
+            },
         });
     }
     for p in photos {
         let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        out.push(BenchInput { name, input: PipelineInput { photo: read(&p)?, depth: None, depth_scale: None, intrinsics: None } });
+        out.push(BenchInput {
+            name,
+            input: PipelineInput { photo: read(&p)?, depth: None, depth_scale: None, intrinsics: None },
+        });
     }
     Ok(out)
 }
@@ -105,12 +113,19 @@ struct Timing {
 pub fn run(args: BenchPipelineArgs) -> anyhow::Result<()> {
     let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
     let models = super::load_models(args.models.as_deref(), &data_dir)?;
-    let mut options = pipeline::PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
+    let mut options = pipeline::PipelineOptions::default()
+        .with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
     let device = crate::compute::ComputeDevice::parse(&args.device)?;
     options.gpu = device.open("zeroscene bench-pipeline")?;
     let adapter = options.gpu.as_ref().map(|g| g.adapter_summary()).unwrap_or_else(|| "none (CPU)".to_owned());
     let lc = &options.scene.layout;
-    println!("device: --device {} -> {adapter}; layout {} epochs x {} iterations; {} run(s) per input, the last shown", device.name(), lc.epochs, lc.iterations_per_epoch, args.runs.max(1));
+    println!(
+        "device: --device {} -> {adapter}; layout {} epochs x {} iterations; {} run(s) per input, the last shown",
+        device.name(),
+        lc.epochs,
+        lc.iterations_per_epoch,
+        args.runs.max(1)
+    );
     let quiet = |_p: Progress| {};
     let mut timings = Vec::new();
     for b in inputs(&args)? {
@@ -118,7 +133,15 @@ pub fn run(args: BenchPipelineArgs) -> anyhow::Result<()> {
         let mut last = None;
         for run in 0..args.runs.max(1) {
             let t = Instant::now();
-            let out = pipeline::run_with_options(&b.input, &options, &models, &InputLimits::default(), &quiet, &CancelToken::default()).with_context(|| format!("{}: the pipeline failed", b.name))?;
+            let out = pipeline::run_with_options(
+                &b.input,
+                &options,
+                &models,
+                &InputLimits::default(),
+                &quiet,
+                &CancelToken::default(),
+            )
+            .with_context(|| format!("{}: the pipeline failed", b.name))?;
             let total = t.elapsed().as_millis() as u64;
             if run == 0 {
                 first_total = total;
@@ -127,11 +150,16 @@ pub fn run(args: BenchPipelineArgs) -> anyhow::Result<()> {
         }
         let Some((out, total)) = last else { continue };
         let doc = &out.document;
-        let imp = |s: Stage| doc.stages.iter().find(|r| r.stage == s).and_then(|r| r.implementation.clone()).unwrap_or_default();
+        let imp = |s: Stage| {
+            doc.stages.iter().find(|r| r.stage == s).and_then(|r| r.implementation.clone()).unwrap_or_default()
+        };
         timings.push(Timing {
             input: b.name.clone(),
             pixels: format!("{}x{}", doc.width, doc.height),
-            stages_ms: Stage::ALL.iter().map(|s| (s.name().to_owned(), doc.stages.iter().find(|r| r.stage == *s).map_or(0, |r| r.duration_ms))).collect(),
+            stages_ms: Stage::ALL
+                .iter()
+                .map(|s| (s.name().to_owned(), doc.stages.iter().find(|r| r.stage == *s).map_or(0, |r| r.duration_ms)))
+                .collect(),
             total_ms: total,
             first_run_total_ms: first_total,
             objects: doc.instances.len(),
@@ -145,7 +173,13 @@ pub fn run(args: BenchPipelineArgs) -> anyhow::Result<()> {
         println!("{}: segment {}; layout {}", t.input, t.segment, t.layout);
     }
     if let Some(p) = &args.json {
-        crate::jobs::store::write_atomic(p, serde_json::to_string_pretty(&serde_json::json!({ "device": device.name(), "adapter": adapter, "timings": timings }))?.as_bytes())?;
+        crate::jobs::store::write_atomic(
+            p,
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "device": device.name(), "adapter": adapter, "timings": timings }),
+            )?
+            .as_bytes(),
+        )?;
     }
     Ok(())
 }

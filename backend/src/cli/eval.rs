@@ -17,14 +17,18 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::Serialize;
+use zeroscene_core::eval::metrics::{
+    diameter, pose_metrics, scene_metrics, symmetric_rotation_error_deg, symmetry_rotations, PoseMetrics,
+};
+use zeroscene_core::eval::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::depth::{DepthImage, LabelImage};
-use zeroscene_core::eval::metrics::{diameter, pose_metrics, scene_metrics, symmetric_rotation_error_deg, symmetry_rotations, PoseMetrics};
-use zeroscene_core::eval::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::raster::{render_depth, RasterObject};
 
-use super::layout::{load_model, read_integer_png, run_frame, FrameInput, LayoutFileConfig, LayoutOverrides, ModelAsset};
+use super::layout::{
+    load_model, read_integer_png, run_frame, FrameInput, LayoutFileConfig, LayoutOverrides, ModelAsset,
+};
 
 /// F-score threshold (metres).
 pub const F_SCORE_THRESHOLD_M: f32 = 0.01;
@@ -97,9 +101,12 @@ pub struct RunEval {
 
 fn mat3_rows(v: &serde_json::Value) -> Option<[f32; 9]> {
     let flat: Vec<f32> = match v.as_array()? {
-        rows if rows.first().is_some_and(|r| r.is_array()) => {
-            rows.iter().flat_map(|r| r.as_array().into_iter().flatten()).filter_map(|x| x.as_f64()).map(|x| x as f32).collect()
-        }
+        rows if rows.first().is_some_and(|r| r.is_array()) => rows
+            .iter()
+            .flat_map(|r| r.as_array().into_iter().flatten())
+            .filter_map(|x| x.as_f64())
+            .map(|x| x as f32)
+            .collect(),
         flat => flat.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect(),
     };
     flat.try_into().ok()
@@ -118,7 +125,8 @@ fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
 fn load_ycbv(dir: &Path, cfg: &LayoutFileConfig) -> anyhow::Result<Vec<EvalFrame>> {
     let gt = read_json(&dir.join("000001-gt.json"))?;
     let k = mat3_rows(&gt["camera"]["K"]).context("gt: camera.K")?;
-    let (w, h) = (gt["camera"]["width"].as_u64().unwrap_or(640) as u32, gt["camera"]["height"].as_u64().unwrap_or(480) as u32);
+    let (w, h) =
+        (gt["camera"]["width"].as_u64().unwrap_or(640) as u32, gt["camera"]["height"].as_u64().unwrap_or(480) as u32);
     let camera = PinholeCamera::new(k[0], k[4], k[2], k[5], w, h);
     let mpu = gt["depth"]["meters_per_unit"].as_f64().context("gt: depth.meters_per_unit")? as f32;
     let depth_file = gt["depth"]["file"].as_str().unwrap_or("000001-depth.png");
@@ -181,7 +189,9 @@ fn load_lmo(dir: &Path, cfg: &LayoutFileConfig) -> anyhow::Result<Vec<EvalFrame>
         let objects: Vec<RasterObject<'_>> = assets
             .iter()
             .zip(&poses)
-            .filter_map(|(a, p)| a.mesh.as_ref().map(|m| RasterObject { mesh: m, camera_from_object: *p, label: a.label }))
+            .filter_map(|(a, p)| {
+                a.mesh.as_ref().map(|m| RasterObject { mesh: m, camera_from_object: *p, label: a.label })
+            })
             .collect();
         let rendered = render_depth(&camera, &objects);
         // Keep objects that are visible enough.
@@ -230,14 +240,22 @@ fn synthetic_frames(frames: &[EvalFrame], n: u64) -> anyhow::Result<Vec<EvalFram
         let pick: Vec<usize> = (0..per_frame).map(|k| (first + k) % models.len()).collect();
         let synth: Vec<SyntheticModel> = pick
             .iter()
-            .map(|&i| SyntheticModel { name: models[i].name.clone(), points: models[i].points.points.clone(), mesh: models[i].mesh.clone(), units_to_m: units[i] })
+            .map(|&i| SyntheticModel {
+                name: models[i].name.clone(),
+                points: models[i].points.points.clone(),
+                mesh: models[i].mesh.clone(),
+                units_to_m: units[i],
+            })
             .collect();
         let f = render_frame(&synth, &config, seed);
         let mut assets = Vec::new();
         let mut gt = Vec::new();
         for (k, &i) in pick.iter().enumerate() {
             if f.visible_pixels[k] < MIN_VISIBLE_PIXELS {
-                eprintln!("[eval] synthetic/{seed}: skipping {} ({} visible pixels)", models[i].name, f.visible_pixels[k]);
+                eprintln!(
+                    "[eval] synthetic/{seed}: skipping {} ({} visible pixels)",
+                    models[i].name, f.visible_pixels[k]
+                );
                 continue;
             }
             let mut a = models[i].clone();
@@ -268,7 +286,8 @@ fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow:
                 let d = diameter(&asset.points.points);
                 symmetry_cache.push((asset.name.clone(), symmetry_rotations(&asset.points.points, 0.04 * d)));
             }
-            let sym = symmetry_cache.iter().find(|(n, _)| *n == asset.name).map(|(_, s)| s.as_slice()).unwrap_or_default();
+            let sym =
+                symmetry_cache.iter().find(|(n, _)| *n == asset.name).map(|(_, s)| s.as_slice()).unwrap_or_default();
             total_seconds += o.seconds;
             objects.push(ObjectEval {
                 frame: f.id.clone(),
@@ -277,7 +296,11 @@ fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow:
                 metrics: m,
                 scale: o.result.camera_from_object.scale,
                 translation_error_mm: m.centroid_error * 1000.0,
-                rotation_error_sym_deg: symmetric_rotation_error_deg(o.result.camera_from_object.rotation, gt.rotation, sym),
+                rotation_error_sym_deg: symmetric_rotation_error_deg(
+                    o.result.camera_from_object.rotation,
+                    gt.rotation,
+                    sym,
+                ),
                 symmetries: sym.len(),
                 seconds: o.seconds,
             });
@@ -285,7 +308,8 @@ fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow:
         }
     }
     let n = objects.len().max(1) as f32;
-    let parts: Vec<(&[Vec3], Similarity, Similarity)> = scene_parts.iter().map(|(p, a, b)| (p.as_slice(), *a, *b)).collect();
+    let parts: Vec<(&[Vec3], Similarity, Similarity)> =
+        scene_parts.iter().map(|(p, a, b)| (p.as_slice(), *a, *b)).collect();
     let (scene_cd, scene_f) = scene_metrics(&parts, F_SCORE_THRESHOLD_M)?;
     let depth_source = frames.first().map_or("none", |f| f.depth_source).to_owned();
     Ok(RunEval {
@@ -389,7 +413,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let modes = parse_modes(&args.mode)?;
     println!(
         "schedule: {} epochs x {} iterations (2D from {}), {} model / {} target points",
-        cfg.layout.epochs, cfg.layout.iterations_per_epoch, cfg.layout.start_2d_iteration, cfg.layout.model_points, cfg.layout.target_points
+        cfg.layout.epochs,
+        cfg.layout.iterations_per_epoch,
+        cfg.layout.start_2d_iteration,
+        cfg.layout.model_points,
+        cfg.layout.target_points
     );
     let mut runs = Vec::new();
     for (name, vis, refine) in modes {

@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use serde::Serialize;
-use zeroscene_core::geom::image2d::Mask;
 use zeroscene_core::eval::metrics::{instance_scores, InstanceScores};
+use zeroscene_core::geom::image2d::Mask;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::raster::{render_depth, RasterObject};
 
@@ -60,7 +60,15 @@ pub struct GroundTruthImage {
 }
 
 fn floats(v: &serde_json::Value) -> Vec<f32> {
-    v.as_array().map(|a| a.iter().flat_map(|x| x.as_array().cloned().unwrap_or_else(|| vec![x.clone()])).filter_map(|x| x.as_f64()).map(|x| x as f32).collect()).unwrap_or_default()
+    v.as_array()
+        .map(|a| {
+            a.iter()
+                .flat_map(|x| x.as_array().cloned().unwrap_or_else(|| vec![x.clone()]))
+                .filter_map(|x| x.as_f64())
+                .map(|x| x as f32)
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// The YCB-Video frame of `dir` (labels from its label PNG).
@@ -68,20 +76,29 @@ fn floats(v: &serde_json::Value) -> Vec<f32> {
 /// # Errors
 /// Missing or malformed files.
 pub fn ycbv_frame(dir: &Path, rgb_only: bool) -> anyhow::Result<GroundTruthImage> {
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("000001-gt.json"))?).context("parsing 000001-gt.json")?;
+    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("000001-gt.json"))?)
+        .context("parsing 000001-gt.json")?;
     let k = floats(&gt["camera"]["K"]);
     if k.len() != 9 {
         bail!("gt: camera.K is not 3x3");
     }
     let mpu = gt["depth"]["meters_per_unit"].as_f64().context("gt: depth.meters_per_unit")? as f32;
-    let (w, h, labels) = super::layout::read_integer_png(&dir.join(gt["label"]["file"].as_str().unwrap_or("000001-label.png")))?;
+    let (w, h, labels) =
+        super::layout::read_integer_png(&dir.join(gt["label"]["file"].as_str().unwrap_or("000001-label.png")))?;
     let mut ids: Vec<u32> = labels.iter().copied().filter(|&l| l != 0).collect();
     ids.sort_unstable();
     ids.dedup();
-    let masks = ids.iter().map(|&id| (id, Mask { width: w, height: h, data: labels.iter().map(|&l| l == id).collect() })).collect();
+    let masks = ids
+        .iter()
+        .map(|&id| (id, Mask { width: w, height: h, data: labels.iter().map(|&l| l == id).collect() }))
+        .collect();
     let input = PipelineInput {
         photo: std::fs::read(dir.join(gt["color"].as_str().unwrap_or("000001-color.png")))?,
-        depth: if rgb_only { None } else { Some(std::fs::read(dir.join(gt["depth"]["file"].as_str().unwrap_or("000001-depth.png")))?) },
+        depth: if rgb_only {
+            None
+        } else {
+            Some(std::fs::read(dir.join(gt["depth"]["file"].as_str().unwrap_or("000001-depth.png")))?)
+        },
         depth_scale: if rgb_only { None } else { Some(mpu) },
         intrinsics: if rgb_only { None } else { Some(Intrinsics { fx: k[0], fy: k[4], cx: k[2], cy: k[5] }) },
     };
@@ -94,8 +111,10 @@ pub fn ycbv_frame(dir: &Path, rgb_only: bool) -> anyhow::Result<GroundTruthImage
 /// # Errors
 /// Missing or malformed files.
 pub fn bop_scene(dir: &Path) -> anyhow::Result<Vec<GroundTruthImage>> {
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("scene_gt.json"))?).context("parsing scene_gt.json")?;
-    let cams: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("scene_camera.json"))?).context("parsing scene_camera.json")?;
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("scene_gt.json"))?).context("parsing scene_gt.json")?;
+    let cams: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("scene_camera.json"))?)
+        .context("parsing scene_camera.json")?;
     let mut out = Vec::new();
     let mut keys: Vec<&String> = gt.as_object().context("scene_gt.json: not an object")?.keys().collect();
     keys.sort_by_key(|k| k.parse::<u32>().unwrap_or(u32::MAX));
@@ -118,10 +137,15 @@ pub fn bop_scene(dir: &Path) -> anyhow::Result<Vec<GroundTruthImage>> {
             if let std::collections::hash_map::Entry::Vacant(e) = meshes.entry(id) {
                 let path = dir.join("models").join(format!("obj_{id:06}.ply"));
                 let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-                let asset = zeroscene_core::formats::load_asset(&bytes, &path.to_string_lossy(), &zeroscene_core::formats::no_external_files)?;
+                let asset = zeroscene_core::formats::load_asset(
+                    &bytes,
+                    &path.to_string_lossy(),
+                    &zeroscene_core::formats::no_external_files,
+                )?;
                 e.insert(asset.merged_mesh().context("model without triangles")?);
             }
-            let r: [f32; 9] = floats(&o["cam_R_m2c"]).try_into().map_err(|_| anyhow::anyhow!("cam_R_m2c is not 3x3"))?;
+            let r: [f32; 9] =
+                floats(&o["cam_R_m2c"]).try_into().map_err(|_| anyhow::anyhow!("cam_R_m2c is not 3x3"))?;
             let t = floats(&o["cam_t_m2c"]);
             if t.len() != 3 {
                 bail!("cam_t_m2c is not a 3-vector");
@@ -129,10 +153,22 @@ pub fn bop_scene(dir: &Path) -> anyhow::Result<Vec<GroundTruthImage>> {
             // Millimetres throughout: the camera is unit-free.
             objects.push((id as u32, Similarity::from_rotation_rows(r, glam::Vec3::new(t[0], t[1], t[2]), 1.0)));
         }
-        let items: Vec<RasterObject<'_>> = objects.iter().map(|(id, pose)| RasterObject { mesh: &meshes[&u64::from(*id)], camera_from_object: *pose, label: *id }).collect();
+        let items: Vec<RasterObject<'_>> = objects
+            .iter()
+            .map(|(id, pose)| RasterObject { mesh: &meshes[&u64::from(*id)], camera_from_object: *pose, label: *id })
+            .collect();
         let r = render_depth(&camera, &items);
-        let masks = objects.iter().map(|(id, _)| (*id, Mask { width: w, height: h, data: r.labels.labels.iter().map(|&l| l == *id).collect() })).collect();
-        out.push(GroundTruthImage { name: format!("{}/{key}", dir.display()), input: PipelineInput { photo, depth: None, depth_scale: None, intrinsics: None }, masks });
+        let masks = objects
+            .iter()
+            .map(|(id, _)| {
+                (*id, Mask { width: w, height: h, data: r.labels.labels.iter().map(|&l| l == *id).collect() })
+            })
+            .collect();
+        out.push(GroundTruthImage {
+            name: format!("{}/{key}", dir.display()),
+            input: PipelineInput { photo, depth: None, depth_scale: None, intrinsics: None },
+            masks,
+        });
     }
     Ok(out)
 }
@@ -143,10 +179,21 @@ pub fn bop_scene(dir: &Path) -> anyhow::Result<Vec<GroundTruthImage>> {
 /// A failing pipeline.
 pub fn score_image(image: &GroundTruthImage, models: &crate::models::Models) -> anyhow::Result<ImageInstances> {
     let options = PipelineOptions::default().with_layout_schedule(Some(1), Some(1));
-    let out = pipeline::run_with_options(&image.input, &options, models, &InputLimits::default(), &|_: pipeline::Progress| {}, &CancelToken::default())?;
+    let out = pipeline::run_with_options(
+        &image.input,
+        &options,
+        models,
+        &InputLimits::default(),
+        &|_: pipeline::Progress| {},
+        &CancelToken::default(),
+    )?;
     let predicted: Vec<(u32, &Mask)> = out.instance_masks.iter().map(|(i, m)| (*i, m)).collect();
     let truth: Vec<(u32, &Mask)> = image.masks.iter().map(|(i, m)| (*i, m)).collect();
-    Ok(ImageInstances { image: image.name.clone(), with_depth: image.input.depth.is_some(), scores: instance_scores(&predicted, &truth, MIN_VISIBLE_PX, RECALL_IOU) })
+    Ok(ImageInstances {
+        image: image.name.clone(),
+        with_depth: image.input.depth.is_some(),
+        scores: instance_scores(&predicted, &truth, MIN_VISIBLE_PX, RECALL_IOU),
+    })
 }
 
 /// # Errors
@@ -169,9 +216,15 @@ pub fn run(args: EvalInstancesArgs) -> anyhow::Result<()> {
     for img in &images {
         let r = score_image(img, &models)?;
         let s = &r.scores;
-        println!("{:<40} {:>6} {:>4}/{:<4} {:>6} {:>6} {:>9}", r.image, r.with_depth, s.recalled, s.scored, s.split, s.merging_instances, s.predicted);
+        println!(
+            "{:<40} {:>6} {:>4}/{:<4} {:>6} {:>6} {:>9}",
+            r.image, r.with_depth, s.recalled, s.scored, s.split, s.merging_instances, s.predicted
+        );
         for o in &s.objects {
-            println!("    object {:>3}: {:>6} px, best IoU {:.3} (instance {:?}), pieces {:?}", o.id, o.visible_px, o.best_iou, o.best_instance, o.pieces);
+            println!(
+                "    object {:>3}: {:>6} px, best IoU {:.3} (instance {:?}), pieces {:?}",
+                o.id, o.visible_px, o.best_iou, o.best_instance, o.pieces
+            );
         }
         results.push(r);
     }

@@ -72,13 +72,24 @@ type Generated = (zeroscene_core::scene::Scene, Vec<(u32, Mask)>, Option<pipelin
 ///
 /// # Errors
 /// Unreadable inputs, a failing pipeline or a scene without a camera.
-pub fn evaluate_photo(input: &PipelineInput, glb: Option<&[u8]>, options: &PipelineOptions, models: &crate::models::Models, sink: &dyn pipeline::ProgressSink) -> anyhow::Result<(PhotoFidelity, zeroscene_core::eval::fidelity::FidelityImages, Option<Vec<u8>>)> {
+pub fn evaluate_photo(
+    input: &PipelineInput,
+    glb: Option<&[u8]>,
+    options: &PipelineOptions,
+    models: &crate::models::Models,
+    sink: &dyn pipeline::ProgressSink,
+) -> anyhow::Result<(PhotoFidelity, zeroscene_core::eval::fidelity::FidelityImages, Option<Vec<u8>>)> {
     let limits = InputLimits::default();
     let photo = input::decode_photo(&input.photo, &limits)?;
     let rgba = pipeline::scene_stages::to_rgba(&photo);
     let started = std::time::Instant::now();
     let (scene, masks, doc, glb_out): Generated = match glb {
-        Some(bytes) => (zeroscene_core::formats::gltf::import_scene_glb(bytes).context("reading the scene GLB")?, Vec::new(), None, None),
+        Some(bytes) => (
+            zeroscene_core::formats::gltf::import_scene_glb(bytes).context("reading the scene GLB")?,
+            Vec::new(),
+            None,
+            None,
+        ),
         None => {
             let out = pipeline::run_with_options(input, options, models, &limits, sink, &CancelToken::default())?;
             let glb = out.files.iter().find(|(a, _)| *a == pipeline::AssetFile::SceneGlb).map(|(_, b)| b.clone());
@@ -87,7 +98,8 @@ pub fn evaluate_photo(input: &PipelineInput, glb: Option<&[u8]>, options: &Pipel
     };
     let pipeline_s = if glb.is_some() { 0.0 } else { started.elapsed().as_secs_f32() };
     let mask_refs: Vec<(u32, &Mask)> = masks.iter().map(|(i, m)| (*i, m)).collect();
-    let (fidelity, images) = evaluate(&rgba, &scene, &mask_refs, &FidelityConfig::default()).map_err(anyhow::Error::msg)?;
+    let (fidelity, images) =
+        evaluate(&rgba, &scene, &mask_refs, &FidelityConfig::default()).map_err(anyhow::Error::msg)?;
     let result = PhotoFidelity {
         photo: String::new(),
         with_depth: input.depth.is_some(),
@@ -95,7 +107,10 @@ pub fn evaluate_photo(input: &PipelineInput, glb: Option<&[u8]>, options: &Pipel
         depth_source: doc.as_ref().map(|d| d.depth_source.clone()),
         instances: masks.len(),
         pipeline_s,
-        stages: doc.as_ref().map(|d| d.stages.iter().map(|s| (s.stage.name().to_owned(), s.duration_ms)).collect()).unwrap_or_default(),
+        stages: doc
+            .as_ref()
+            .map(|d| d.stages.iter().map(|s| (s.stage.name().to_owned(), s.duration_ms)).collect())
+            .unwrap_or_default(),
         contact_sheet: String::new(),
         fidelity,
     };
@@ -113,16 +128,23 @@ pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
         bail!("--depth, --intrinsics and --glb describe one photo: give exactly one");
     }
     let models = args.model_args.load()?;
-    let options = PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
+    let options =
+        PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
     let sheets = args.sheets.clone().unwrap_or_else(|| args.out.parent().map(Path::to_path_buf).unwrap_or_default());
     std::fs::create_dir_all(&sheets).with_context(|| format!("creating {}", sheets.display()))?;
-    let glb = args.glb.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?;
+    let glb =
+        args.glb.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?;
     let report_stem = stem(&args.out);
     let mut photos = Vec::new();
     for path in &args.photos {
         let input = PipelineInput {
             photo: std::fs::read(path).with_context(|| format!("reading {}", path.display()))?,
-            depth: args.input.depth.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?,
+            depth: args
+                .input
+                .depth
+                .as_ref()
+                .map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display())))
+                .transpose()?,
             depth_scale: args.input.depth_scale.as_deref().map(input::parse_depth_scale).transpose()?,
             intrinsics: args.input.intrinsics.as_deref().map(input::parse_intrinsics).transpose()?,
         };
@@ -135,9 +157,11 @@ pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
         };
         let (mut result, images, scene_glb) = evaluate_photo(&input, glb.as_deref(), &options, &models, &sink)?;
         let sheet_path = sheets.join(format!("{report_stem}-{}.png", stem(path)));
-        std::fs::write(&sheet_path, images.contact_sheet.to_png().map_err(anyhow::Error::msg)?).with_context(|| format!("writing {}", sheet_path.display()))?;
+        std::fs::write(&sheet_path, images.contact_sheet.to_png().map_err(anyhow::Error::msg)?)
+            .with_context(|| format!("writing {}", sheet_path.display()))?;
         let summary_path = sheets.join(format!("{report_stem}-{}-summary.png", stem(path)));
-        std::fs::write(&summary_path, images.summary.to_png().map_err(anyhow::Error::msg)?).with_context(|| format!("writing {}", summary_path.display()))?;
+        std::fs::write(&summary_path, images.summary.to_png().map_err(anyhow::Error::msg)?)
+            .with_context(|| format!("writing {}", summary_path.display()))?;
         if args.keep_glb {
             if let Some(bytes) = scene_glb {
                 std::fs::write(sheets.join(format!("{report_stem}-{}.glb", stem(path))), bytes)?;
@@ -159,7 +183,8 @@ pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
         photos.push(result);
     }
     let report = EvalPhotoReport { photos };
-    std::fs::write(&args.out, serde_json::to_vec_pretty(&report)?).with_context(|| format!("writing {}", args.out.display()))?;
+    std::fs::write(&args.out, serde_json::to_vec_pretty(&report)?)
+        .with_context(|| format!("writing {}", args.out.display()))?;
     println!("{}", serde_json::to_string(&report.photos.iter().map(|p| serde_json::json!({"photo": p.photo, "psnr_db": p.fidelity.psnr_db, "ssim": p.fidelity.ssim, "coverage": p.fidelity.coverage, "min_instance_iou": p.fidelity.min_instance_iou, "orbits": p.fidelity.orbits.iter().map(|o| o.empty_in_region).collect::<Vec<_>>(), "pipeline_s": p.pipeline_s})).collect::<Vec<_>>())?);
     Ok(())
 }

@@ -18,9 +18,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::Serialize;
+use zeroscene_core::eval::metrics::{chamfer_distance, f_score};
 use zeroscene_core::geom::chamfer::DistanceKind;
 use zeroscene_core::geom::image2d::Mask;
-use zeroscene_core::eval::metrics::{chamfer_distance, f_score};
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_core::scene::AssetKind;
@@ -78,7 +78,11 @@ pub struct PipelineEval {
 fn mat3_rows(v: &serde_json::Value) -> Option<[f32; 9]> {
     let rows = v.as_array()?;
     let flat: Vec<f32> = if rows.len() == 3 && rows.iter().all(|r| r.is_array()) {
-        rows.iter().flat_map(|r| r.as_array().into_iter().flatten()).filter_map(|x| x.as_f64()).map(|x| x as f32).collect()
+        rows.iter()
+            .flat_map(|r| r.as_array().into_iter().flatten())
+            .filter_map(|x| x.as_f64())
+            .map(|x| x as f32)
+            .collect()
     } else {
         rows.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect()
     };
@@ -89,7 +93,12 @@ fn read_xyz(path: &Path) -> anyhow::Result<Vec<Vec3>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut pts = Vec::new();
     for (n, line) in text.lines().enumerate() {
-        let v: Vec<f32> = line.split_whitespace().take(3).map(str::parse).collect::<Result<_, _>>().with_context(|| format!("{}:{}", path.display(), n + 1))?;
+        let v: Vec<f32> = line
+            .split_whitespace()
+            .take(3)
+            .map(str::parse)
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("{}:{}", path.display(), n + 1))?;
         if v.len() == 3 {
             pts.push(Vec3::new(v[0], v[1], v[2]));
         }
@@ -101,12 +110,18 @@ fn read_xyz(path: &Path) -> anyhow::Result<Vec<Vec3>> {
 ///
 /// # Errors
 /// Missing or malformed data set files, or a pipeline failure.
-pub fn evaluate(dir: &Path, options: &PipelineOptions, models: &crate::models::Models, sink: &dyn pipeline::ProgressSink) -> anyhow::Result<PipelineEval> {
+pub fn evaluate(
+    dir: &Path,
+    options: &PipelineOptions,
+    models: &crate::models::Models,
+    sink: &dyn pipeline::ProgressSink,
+) -> anyhow::Result<PipelineEval> {
     let gt_path = dir.join("000001-gt.json");
     if !gt_path.is_file() {
         bail!("{}: expected 000001-gt.json (YCB-Video frame)", dir.display());
     }
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&gt_path)?).context("parsing 000001-gt.json")?;
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&gt_path)?).context("parsing 000001-gt.json")?;
     let k = mat3_rows(&gt["camera"]["K"]).context("gt: camera.K")?;
     let mpu = gt["depth"]["meters_per_unit"].as_f64().context("gt: depth.meters_per_unit")? as f32;
     let color = gt["color"].as_str().unwrap_or("000001-color.png");
@@ -119,7 +134,8 @@ pub fn evaluate(dir: &Path, options: &PipelineOptions, models: &crate::models::M
         intrinsics: Some(Intrinsics { fx: k[0], fy: k[4], cx: k[2], cy: k[5] }),
     };
     let started = std::time::Instant::now();
-    let out = pipeline::run_with_options(&input, options, models, &InputLimits::default(), sink, &CancelToken::default())?;
+    let out =
+        pipeline::run_with_options(&input, options, models, &InputLimits::default(), sink, &CancelToken::default())?;
     let total_ms = started.elapsed().as_millis() as u64;
     let (lw, lh, labels) = super::layout::read_integer_png(&dir.join(label_file))?;
     if (lw, lh) != (out.document.width, out.document.height) {
@@ -138,18 +154,27 @@ pub fn evaluate(dir: &Path, options: &PipelineOptions, models: &crate::models::M
         let model = o["model"].as_str().context("gt: model")?;
         let r = mat3_rows(&o["R_cam_from_model"]).context("gt: R_cam_from_model")?;
         let t = o["t_cam_from_model_m"].as_array().context("gt: t_cam_from_model_m")?;
-        let t = Vec3::new(t[0].as_f64().unwrap_or(0.0) as f32, t[1].as_f64().unwrap_or(0.0) as f32, t[2].as_f64().unwrap_or(0.0) as f32);
+        let t = Vec3::new(
+            t[0].as_f64().unwrap_or(0.0) as f32,
+            t[1].as_f64().unwrap_or(0.0) as f32,
+            t[2].as_f64().unwrap_or(0.0) as f32,
+        );
         let pose = Similarity::from_rotation_rows(r, t, 1.0);
         let gt_pts: Vec<Vec3> = read_xyz(&dir.join(model))?.into_iter().map(|p| pose.transform_point(p)).collect();
         scene_gt.extend_from_slice(&gt_pts);
         let gt_mask = Mask { width: lw, height: lh, data: labels.iter().map(|&l| l == label).collect() };
         let best = out.instance_masks.iter().map(|(id, m)| (*id, m.iou(&gt_mask))).max_by(|a, b| a.1.total_cmp(&b.1));
         let (instance, best_iou) = best.map_or((None, 0.0), |(id, iou)| (Some(id), iou));
-        let asset = instance.filter(|_| best_iou >= RECALL_IOU).and_then(|id| assets.iter().find(|a| a.label == Some(id) && a.kind == AssetKind::Foreground));
+        let asset = instance
+            .filter(|_| best_iou >= RECALL_IOU)
+            .and_then(|id| assets.iter().find(|a| a.label == Some(id) && a.kind == AssetKind::Foreground));
         let (chamfer_m, f) = match asset {
             Some(a) => {
                 let pred = sample(a)?;
-                (Some(chamfer_distance(&pred, &gt_pts, DistanceKind::Plain)?), Some(f_score(&pred, &gt_pts, F_THRESHOLD_M)?.f_score))
+                (
+                    Some(chamfer_distance(&pred, &gt_pts, DistanceKind::Plain)?),
+                    Some(f_score(&pred, &gt_pts, F_THRESHOLD_M)?.f_score),
+                )
             }
             None => (None, None),
         };
@@ -162,7 +187,10 @@ pub fn evaluate(dir: &Path, options: &PipelineOptions, models: &crate::models::M
     let (scene_chamfer_m, scene_f_score) = if scene_pred.is_empty() || scene_gt.is_empty() {
         (None, None)
     } else {
-        (Some(chamfer_distance(&scene_pred, &scene_gt, DistanceKind::Plain)?), Some(f_score(&scene_pred, &scene_gt, F_THRESHOLD_M)?.f_score))
+        (
+            Some(chamfer_distance(&scene_pred, &scene_gt, DistanceKind::Plain)?),
+            Some(f_score(&scene_pred, &scene_gt, F_THRESHOLD_M)?.f_score),
+        )
     };
     let found = objects.iter().filter(|o| o.best_iou >= RECALL_IOU).count();
     Ok(PipelineEval {
@@ -173,7 +201,19 @@ pub fn evaluate(dir: &Path, options: &PipelineOptions, models: &crate::models::M
         objects,
         scene_chamfer_m,
         scene_f_score,
-        stages: out.document.stages.iter().map(|s| (s.stage.name().to_owned(), format!("{:?}", s.status), s.implementation.clone().unwrap_or_default(), s.duration_ms)).collect(),
+        stages: out
+            .document
+            .stages
+            .iter()
+            .map(|s| {
+                (
+                    s.stage.name().to_owned(),
+                    format!("{:?}", s.status),
+                    s.implementation.clone().unwrap_or_default(),
+                    s.duration_ms,
+                )
+            })
+            .collect(),
         total_ms,
     })
 }
@@ -195,7 +235,10 @@ pub fn run(args: EvalPipelineArgs) -> anyhow::Result<()> {
     let options = super::generate::options_from_args(&gen)?;
     let quiet = |_p: Progress| {};
     let r = evaluate(&args.dataset, &options, &models, &quiet)?;
-    println!("frame {}  (F-score threshold {} m; Chamfer = plain distance, mean of both directions, metres)", r.frame, r.f_threshold_m);
+    println!(
+        "frame {}  (F-score threshold {} m; Chamfer = plain distance, mean of both directions, metres)",
+        r.frame, r.f_threshold_m
+    );
     println!("instances found: {}, instance recall (IoU >= {RECALL_IOU}): {:.2}", r.instances_found, r.instance_recall);
     for o in &r.objects {
         let f = |v: Option<f32>| v.map_or("-".to_owned(), |x| format!("{x:.4}"));

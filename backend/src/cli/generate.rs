@@ -12,7 +12,8 @@ use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progres
 /// # Errors
 /// A malformed `--mesh` or `--device`, an unreadable mesh file, `--device gpu` without an adapter.
 pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions> {
-    let mut options = PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
+    let mut options =
+        PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
     options.gpu = crate::compute::ComputeDevice::parse(&args.device)?.open("zeroscene generate")?;
     if args.paper {
         // The paper's layout exactly (Sec. 3.1, 4.1): no unbiased refinement (issue 19).
@@ -62,7 +63,12 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     let models = args.model_args.load()?;
     let input = PipelineInput {
         photo: std::fs::read(&args.photo).with_context(|| format!("reading {}", args.photo.display()))?,
-        depth: args.input.depth.as_ref().map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display()))).transpose()?,
+        depth: args
+            .input
+            .depth
+            .as_ref()
+            .map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display())))
+            .transpose()?,
         depth_scale: args.input.depth_scale.as_deref().map(input::parse_depth_scale).transpose()?,
         intrinsics: args.input.intrinsics.as_deref().map(input::parse_intrinsics).transpose()?,
     };
@@ -78,17 +84,29 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
         bar.set_message(format!("{}: {}{imp}", p.stage.name(), p.message));
     };
     let options = options_from_args(&args)?;
-    let output = pipeline::run_with_options(&input, &options, &models, &InputLimits::default(), &sink, &CancelToken::default())?;
+    let output =
+        pipeline::run_with_options(&input, &options, &models, &InputLimits::default(), &sink, &CancelToken::default())?;
     bar.finish();
     let stem = args.output.with_extension("");
     let doc_path = stem.with_extension("json");
     crate::jobs::store::write_atomic(&doc_path, serde_json::to_string_pretty(&output.document)?.as_bytes())?;
     for (file, bytes) in &output.files {
-        let path = if *file == pipeline::AssetFile::SceneGlb { args.output.clone() } else { PathBuf::from(format!("{}.{}", stem.display(), file.file_name())) };
+        let path = if *file == pipeline::AssetFile::SceneGlb {
+            args.output.clone()
+        } else {
+            PathBuf::from(format!("{}.{}", stem.display(), file.file_name()))
+        };
         crate::jobs::store::write_atomic(&path, bytes)?;
     }
     for s in &output.document.stages {
-        println!("{:<12} {:?} {:>8} ms {} {}", s.stage.name(), s.status, s.duration_ms, s.implementation.clone().unwrap_or_default(), s.message);
+        println!(
+            "{:<12} {:?} {:>8} ms {} {}",
+            s.stage.name(),
+            s.status,
+            s.duration_ms,
+            s.implementation.clone().unwrap_or_default(),
+            s.message
+        );
     }
     println!("scene document: {}", doc_path.display());
     println!("scene GLB: {}", args.output.display());

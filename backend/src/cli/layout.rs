@@ -30,13 +30,15 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
+use zeroscene_core::formats::{self, AssetGeometry};
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImage, LabelImage};
-use zeroscene_core::formats::{self, AssetGeometry};
-use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutProgress, LayoutResult, Occlusion};
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pointcloud::{median_spacing, PointSet};
 use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::layout::{
+    optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutProgress, LayoutResult, Occlusion,
+};
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -127,11 +129,13 @@ impl LayoutFileConfig {
         let value: serde_json::Value = if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) {
             serde_json::from_str(&text).with_context(|| format!("parsing JSON config {}", path.display()))?
         } else {
-            let t: toml::Value = toml::from_str(&text).with_context(|| format!("parsing TOML config {}", path.display()))?;
+            let t: toml::Value =
+                toml::from_str(&text).with_context(|| format!("parsing TOML config {}", path.display()))?;
             serde_json::to_value(t).with_context(|| format!("parsing TOML config {}", path.display()))?
         };
         let refine_set = value.pointer("/layout/refine/enabled").is_some();
-        let mut cfg: Self = serde_json::from_value(value).with_context(|| format!("invalid config {}", path.display()))?;
+        let mut cfg: Self =
+            serde_json::from_value(value).with_context(|| format!("invalid config {}", path.display()))?;
         if !refine_set {
             cfg.layout.refine.enabled = true;
         }
@@ -273,7 +277,8 @@ pub fn load_model(label: u32, path: &Path, count: usize, seed: u64) -> anyhow::R
         std::fs::read(dir.join(uri)).map_err(|e| format!("{uri}: {e}"))
     };
     let file_name = path.to_string_lossy().to_string();
-    let loaded = formats::load_asset(&bytes, &file_name, &resolver).with_context(|| format!("loading asset {}", path.display()))?;
+    let loaded = formats::load_asset(&bytes, &file_name, &resolver)
+        .with_context(|| format!("loading asset {}", path.display()))?;
     let name = loaded.name.clone();
     match &loaded.geometry {
         AssetGeometry::Meshes(_) => {
@@ -311,7 +316,10 @@ pub fn run_frame(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> any
         let mut report = |p: LayoutProgress| {
             if !quiet && p.epochs_done > last_done {
                 last_done = p.epochs_done;
-                eprintln!("[layout] label {label} ({name}): epoch {}/{epochs} done, loss {:.3e}", p.epochs_done, p.loss);
+                eprintln!(
+                    "[layout] label {label} ({name}): epoch {}/{epochs} done, loss {:.3e}",
+                    p.epochs_done, p.loss
+                );
             }
         };
         let control = LayoutControl { progress: Some(&mut report), cancel: None };
@@ -324,13 +332,23 @@ pub fn run_frame(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> any
                 asset.label, asset.name, result.best_epoch, result.loss, result.camera_from_object.scale, seconds
             );
         }
-        out.push(ObjectOutcome { label: asset.label, name: asset.name.clone(), result, target_points: target.len(), seconds });
+        out.push(ObjectOutcome {
+            label: asset.label,
+            name: asset.name.clone(),
+            result,
+            target_points: target.len(),
+            seconds,
+        });
     }
     Ok(out)
 }
 
 /// The instance mask and target points (back-projected depth) of one asset.
-fn asset_target(frame: &FrameInput, asset: &ModelAsset, cfg: &LayoutFileConfig) -> anyhow::Result<(Vec<bool>, Vec<Vec3>)> {
+fn asset_target(
+    frame: &FrameInput,
+    asset: &ModelAsset,
+    cfg: &LayoutFileConfig,
+) -> anyhow::Result<(Vec<bool>, Vec<Vec3>)> {
     let mask = frame.labels.mask(asset.label);
     let pixels = mask.iter().filter(|&&m| m).count();
     if pixels == 0 {
@@ -347,7 +365,12 @@ fn asset_target(frame: &FrameInput, asset: &ModelAsset, cfg: &LayoutFileConfig) 
 /// # Errors
 /// The visibility-aware option (CPU only), labels without pixels/depth,
 /// optimiser or read-back errors.
-pub fn run_frame_gpu(frame: &FrameInput, cfg: &LayoutFileConfig, gpu: &zeroscene_gpu::context::GpuContext, quiet: bool) -> anyhow::Result<(Vec<ObjectOutcome>, String)> {
+pub fn run_frame_gpu(
+    frame: &FrameInput,
+    cfg: &LayoutFileConfig,
+    gpu: &zeroscene_gpu::context::GpuContext,
+    quiet: bool,
+) -> anyhow::Result<(Vec<ObjectOutcome>, String)> {
     use zeroscene_gpu::layout::{optimize_layouts_gpu, GpuLayoutOptions};
     if cfg.layout.visibility.enabled {
         bail!("--device gpu: the visibility-aware layout (--visibility-aware / visibility.enabled) runs on the CPU only; use --device cpu");
@@ -359,19 +382,35 @@ pub fn run_frame_gpu(frame: &FrameInput, cfg: &LayoutFileConfig, gpu: &zeroscene
     if !quiet {
         eprintln!("[layout] GPU adapter: {adapter}");
     }
-    let targets: Vec<Vec<Vec3>> = frame.assets.iter().map(|a| asset_target(frame, a, cfg).map(|(_, t)| t)).collect::<anyhow::Result<_>>()?;
-    let problems: Vec<LayoutProblem<'_>> =
-        frame.assets.iter().zip(&targets).map(|(a, t)| LayoutProblem { model: &a.points, target: t, camera: frame.camera, occlusion: None }).collect();
+    let targets: Vec<Vec<Vec3>> =
+        frame.assets.iter().map(|a| asset_target(frame, a, cfg).map(|(_, t)| t)).collect::<anyhow::Result<_>>()?;
+    let problems: Vec<LayoutProblem<'_>> = frame
+        .assets
+        .iter()
+        .zip(&targets)
+        .map(|(a, t)| LayoutProblem { model: &a.points, target: t, camera: frame.camera, occlusion: None })
+        .collect();
     let started = Instant::now();
     let mut last_report = Instant::now();
     let progress = |done: usize, total: usize| {
         if !quiet && (last_report.elapsed().as_secs_f64() >= 1.0 || done == total) {
             last_report = Instant::now();
-            eprintln!("[layout] GPU batch of {} object(s) x {} epochs: iteration {done}/{total}", frame.assets.len(), cfg.layout.epochs);
+            eprintln!(
+                "[layout] GPU batch of {} object(s) x {} epochs: iteration {done}/{total}",
+                frame.assets.len(),
+                cfg.layout.epochs
+            );
         }
     };
-    let results = pollster::block_on(optimize_layouts_gpu(&gpu.device, &gpu.queue, &problems, &cfg.layout, &GpuLayoutOptions::default(), progress))
-        .context("GPU layout optimisation")?;
+    let results = pollster::block_on(optimize_layouts_gpu(
+        &gpu.device,
+        &gpu.queue,
+        &problems,
+        &cfg.layout,
+        &GpuLayoutOptions::default(),
+        progress,
+    ))
+    .context("GPU layout optimisation")?;
     let seconds = started.elapsed().as_secs_f64();
     let mut out = Vec::new();
     for ((asset, target), result) in frame.assets.iter().zip(&targets).zip(results) {
@@ -381,7 +420,13 @@ pub fn run_frame_gpu(frame: &FrameInput, cfg: &LayoutFileConfig, gpu: &zeroscene
                 asset.label, asset.name, result.best_epoch, result.loss, result.camera_from_object.scale, seconds
             );
         }
-        out.push(ObjectOutcome { label: asset.label, name: asset.name.clone(), result, target_points: target.len(), seconds });
+        out.push(ObjectOutcome {
+            label: asset.label,
+            name: asset.name.clone(),
+            result,
+            target_points: target.len(),
+            seconds,
+        });
     }
     Ok((out, adapter))
 }
@@ -391,7 +436,8 @@ fn points_as_mesh(points: &[Vec3]) -> Mesh {
     let r = 0.5 * median_spacing(points).unwrap_or(0.0).max(1e-6);
     let mut m = Mesh::default();
     let dirs = [Vec3::X, -Vec3::X, Vec3::Y, -Vec3::Y, Vec3::Z, -Vec3::Z];
-    let faces: [[usize; 3]; 8] = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
+    let faces: [[usize; 3]; 8] =
+        [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
     for &p in points {
         let base = m.positions.len() as u32;
         for d in dirs {
@@ -465,14 +511,12 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<()> {
         None => LayoutFileConfig::default(),
     };
     cfg.apply(&args.overrides);
-    let depth_scale: f32 = args
-        .depth_scale
-        .trim()
-        .parse()
-        .ok()
-        .filter(|s: &f32| s.is_finite() && *s > 0.0)
-        .with_context(|| format!("--depth-scale {:?}: expected a positive number of metres per unit", args.depth_scale))?;
-    let rgb = image::image_dimensions(&args.image).with_context(|| format!("reading image {}", args.image.display()))?;
+    let depth_scale: f32 =
+        args.depth_scale.trim().parse().ok().filter(|s: &f32| s.is_finite() && *s > 0.0).with_context(|| {
+            format!("--depth-scale {:?}: expected a positive number of metres per unit", args.depth_scale)
+        })?;
+    let rgb =
+        image::image_dimensions(&args.image).with_context(|| format!("reading image {}", args.image.display()))?;
     let (dw, dh, draw) = read_integer_png(&args.depth)?;
     let (lw, lh, labels) = read_integer_png(&args.labels)?;
     if (dw, dh) != rgb || (lw, lh) != rgb {
@@ -483,10 +527,9 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<()> {
     let labels = LabelImage { width: lw, height: lh, labels };
     let mut assets = Vec::new();
     for spec in &args.assets {
-        let (value, path) = spec
-            .split_once('=')
-            .with_context(|| format!("--asset {spec:?}: expected VALUE=PATH"))?;
-        let label: u32 = value.trim().parse().with_context(|| format!("--asset {spec:?}: VALUE must be a label integer"))?;
+        let (value, path) = spec.split_once('=').with_context(|| format!("--asset {spec:?}: expected VALUE=PATH"))?;
+        let label: u32 =
+            value.trim().parse().with_context(|| format!("--asset {spec:?}: VALUE must be a label integer"))?;
         if label == 0 {
             bail!("--asset {spec:?}: label 0 is the background");
         }

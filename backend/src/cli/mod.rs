@@ -19,7 +19,11 @@ use crate::models::{Models, ModelsConfig};
 /// The workspace root when run from the source tree (for default data/static dirs), else ".".
 pub fn workspace_root() -> PathBuf {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    manifest.parent().filter(|p| p.join("Cargo.toml").is_file()).map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+    manifest
+        .parent()
+        .filter(|p| p.join("Cargo.toml").is_file())
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
 }
 
 /// Default data dir: env `ZEROSCENE_DATA_DIR`, else `<workspace>/.data`.

@@ -84,8 +84,12 @@ pub async fn start(args: &ServeArgs, models: Option<Models>) -> anyhow::Result<S
     let limits = InputLimits { max_upload_bytes: args.max_upload_mib * 1024 * 1024, ..InputLimits::default() };
     let device = crate::compute::ComputeDevice::parse(&args.device)?;
     let gpu = tokio::task::spawn_blocking(move || device.open("zeroscene serve")).await??;
-    let pipeline = crate::pipeline::PipelineOptions { gpu, ..crate::pipeline::PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations) };
-    let config = JobsConfig { data_dir: data_dir.clone(), workers: args.workers, max_queued: args.max_queued, limits, pipeline };
+    let pipeline = crate::pipeline::PipelineOptions {
+        gpu,
+        ..crate::pipeline::PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations)
+    };
+    let config =
+        JobsConfig { data_dir: data_dir.clone(), workers: args.workers, max_queued: args.max_queued, limits, pipeline };
     let jobs = tokio::task::spawn_blocking(move || Jobs::start(config, models)).await??;
     let static_dir = args.static_dir.clone().unwrap_or_else(|| super::workspace_root().join("target/web"));
     let token = args.token.clone().filter(|t| !t.is_empty());

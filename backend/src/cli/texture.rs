@@ -23,9 +23,11 @@ use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind};
 use zeroscene_core::texturing::materials::ProceduralMaterial;
-use zeroscene_core::texturing::{Backprojector, ConditionRenderer, CpuBackprojector, CpuConditionRenderer, GivenView, TexturingConfig};
 use zeroscene_core::texturing::uv_atlas::{has_usable_uvs, unwrap_uvs, UvAtlasConfig};
 use zeroscene_core::texturing::views::ViewSetConfig;
+use zeroscene_core::texturing::{
+    Backprojector, ConditionRenderer, CpuBackprojector, CpuConditionRenderer, GivenView, TexturingConfig,
+};
 
 use crate::models::comfyui::to_rgba8;
 use crate::pipeline::texturing::{apply_textured_material, texture_with_models_given, TexturingKernels};
@@ -144,8 +146,10 @@ pub fn config_from_args(args: &TextureArgs) -> anyhow::Result<TexturingConfig> {
 pub fn load_view_images(specs: &[String], views: usize) -> anyhow::Result<Vec<GivenView>> {
     let mut out: Vec<GivenView> = Vec::new();
     for spec in specs {
-        let (index, path) = spec.split_once('=').with_context(|| format!("--view-image {spec:?}: expected INDEX=PATH"))?;
-        let index: usize = index.trim().parse().with_context(|| format!("--view-image {spec:?}: the index must be a number"))?;
+        let (index, path) =
+            spec.split_once('=').with_context(|| format!("--view-image {spec:?}: expected INDEX=PATH"))?;
+        let index: usize =
+            index.trim().parse().with_context(|| format!("--view-image {spec:?}: the index must be a number"))?;
         if index >= views {
             anyhow::bail!("--view-image {spec:?}: view {index} is not among the {views} views (0..{views})");
         }
@@ -153,7 +157,8 @@ pub fn load_view_images(specs: &[String], views: usize) -> anyhow::Result<Vec<Gi
             anyhow::bail!("--view-image: view {index} is given twice");
         }
         let bytes = std::fs::read(path).with_context(|| format!("reading {path}"))?;
-        let rgb = crate::input::decode_photo(&bytes, &crate::input::InputLimits::default()).with_context(|| format!("--view-image {path}"))?;
+        let rgb = crate::input::decode_photo(&bytes, &crate::input::InputLimits::default())
+            .with_context(|| format!("--view-image {path}"))?;
         out.push(GivenView { view_index: index, image: to_rgba8(&rgb) });
     }
     Ok(out)
@@ -168,7 +173,14 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     let given = load_view_images(&args.view_image, config.views.directions.len())?;
     let (mut mesh, unwrapped) = load_mesh_for_texturing(&args.mesh, args.scale, args.texture_size)?;
     let gpu = crate::compute::ComputeDevice::parse(&args.device)?.open("zeroscene texture")?;
-    let gpu_bp = gpu.as_ref().map(|g| zeroscene_gpu::backproject::GpuTexturingBackprojector::new(&g.device, &g.queue, config.condition, g.adapter_summary()));
+    let gpu_bp = gpu.as_ref().map(|g| {
+        zeroscene_gpu::backproject::GpuTexturingBackprojector::new(
+            &g.device,
+            &g.queue,
+            config.condition,
+            g.adapter_summary(),
+        )
+    });
     let backprojector: &dyn Backprojector = match &gpu_bp {
         Some(b) => b,
         None => &CpuBackprojector,
@@ -179,13 +191,29 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
         Some(r) => r,
         None => &CpuConditionRenderer,
     };
-    let result = texture_with_models_given(&mesh, &args.prompt, &models, &config, &TexturingKernels { backprojector, renderer }, &given, &mut |_| true)?;
+    let result = texture_with_models_given(
+        &mesh,
+        &args.prompt,
+        &models,
+        &config,
+        &TexturingKernels { backprojector, renderer },
+        &given,
+        &mut |_| true,
+    )?;
     let size = mesh.bounds().map(|(lo, hi)| (hi - lo).length()).unwrap_or(1.0);
     let material = ProceduralMaterial::from_prompt(&args.prompt, size);
     apply_textured_material(&mut mesh, &args.prompt, &result);
     let name = args.mesh.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "asset".to_owned());
-    let asset = Asset { id: "object-0".to_owned(), name, kind: AssetKind::Foreground, label: None, mesh, camera_from_object: Similarity::IDENTITY };
-    let glb = zeroscene_core::formats::gltf::export_asset_glb(&asset).map_err(|e| anyhow::anyhow!("GLB export: {e}"))?;
+    let asset = Asset {
+        id: "object-0".to_owned(),
+        name,
+        kind: AssetKind::Foreground,
+        label: None,
+        mesh,
+        camera_from_object: Similarity::IDENTITY,
+    };
+    let glb =
+        zeroscene_core::formats::gltf::export_asset_glb(&asset).map_err(|e| anyhow::anyhow!("GLB export: {e}"))?;
     crate::jobs::store::write_atomic(&args.output, &glb)?;
     let masked: usize = result.masks.iter().map(|m| m.iter().filter(|&&b| b).count()).sum();
     println!(
@@ -209,4 +237,3 @@ pub fn run(args: TextureArgs) -> anyhow::Result<()> {
     println!("GLB: {}", args.output.display());
     Ok(())
 }
-

@@ -21,8 +21,8 @@ use zeroscene_core::geom::image2d::Mask;
 use zeroscene_core::scene::instances::Instance;
 use zeroscene_core::scene::Asset;
 
-use super::edits::{object_instance_id, EditJobError, SceneState};
 use super::edit_store::DeletedRow;
+use super::edits::{object_instance_id, EditJobError, SceneState};
 use crate::pipeline::{InstanceDoc, SceneDocument};
 
 /// Why a delete or restore was refused.
@@ -80,13 +80,21 @@ impl DeletedObject {
     /// # Errors
     /// [`EditJobError::Stored`] when encoding fails.
     pub fn encode(&self) -> Result<DeletedRow, EditJobError> {
-        let data = Stored { object: self.object.clone(), asset: self.asset.clone(), instance_doc: self.instance_doc.clone(), instance: self.instance.as_ref().map(|(i, _)| i.clone()) };
+        let data = Stored {
+            object: self.object.clone(),
+            asset: self.asset.clone(),
+            instance_doc: self.instance_doc.clone(),
+            instance: self.instance.as_ref().map(|(i, _)| i.clone()),
+        };
         let mask_png = match &self.instance {
             Some((_, mask)) => {
                 let pixels = mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect();
-                let img = image::GrayImage::from_raw(mask.width, mask.height, pixels).ok_or_else(|| stored("mask size"))?;
+                let img =
+                    image::GrayImage::from_raw(mask.width, mask.height, pixels).ok_or_else(|| stored("mask size"))?;
                 let mut png = Vec::new();
-                image::DynamicImage::ImageLuma8(img).write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png).map_err(stored)?;
+                image::DynamicImage::ImageLuma8(img)
+                    .write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png)
+                    .map_err(stored)?;
                 Some(png)
             }
             None => None,
@@ -135,7 +143,12 @@ pub fn take_object(doc: &mut SceneDocument, state: Option<&mut SceneState>, obje
 /// # Errors
 /// [`ObjectError::Exists`] (nothing changed) when the document has an asset or instance entry
 /// with the object's id.
-pub fn put_back(doc: &mut SceneDocument, state: Option<&mut SceneState>, deleted: &DeletedObject, scene: &str) -> Result<bool, ObjectError> {
+pub fn put_back(
+    doc: &mut SceneDocument,
+    state: Option<&mut SceneState>,
+    deleted: &DeletedObject,
+    scene: &str,
+) -> Result<bool, ObjectError> {
     let object = &deleted.object;
     if doc.scene.assets.iter().any(|a| &a.id == object) || doc.instances.iter().any(|i| &i.object == object) {
         return Err(ObjectError::Exists { scene: scene.to_owned(), object: object.clone() });
@@ -161,7 +174,9 @@ pub fn put_back(doc: &mut SceneDocument, state: Option<&mut SceneState>, deleted
     }
     let Some(bbox) = visible.bounding_box() else { return Ok(false) };
     let at = meta.index.min(state.instances.len());
-    state.instances.insert(at, Instance { id: meta.id, mask: visible, bbox, label: meta.label.clone(), score: meta.score });
+    state
+        .instances
+        .insert(at, Instance { id: meta.id, mask: visible, bbox, label: meta.label.clone(), score: meta.score });
     state.next_id = state.next_id.max(meta.id + 1);
     Ok(true)
 }
@@ -176,11 +191,30 @@ mod tests {
     use zeroscene_core::scene::AssetKind;
 
     fn asset(id: &str, kind: AssetKind) -> Asset {
-        Asset { id: id.to_owned(), name: format!("name of {id}"), kind, label: object_instance_id(id), mesh: Mesh::default(), camera_from_object: Similarity::IDENTITY }
+        Asset {
+            id: id.to_owned(),
+            name: format!("name of {id}"),
+            kind,
+            label: object_instance_id(id),
+            mesh: Mesh::default(),
+            camera_from_object: Similarity::IDENTITY,
+        }
     }
 
     fn idoc(id: u32) -> InstanceDoc {
-        InstanceDoc { id, object: format!("object-{id}"), label: format!("object-{id}"), area_px: 2, bbox: [0, 0, 1, 1], completed_px: 0, completion_error: None, mesh: "core:relief".to_owned(), layout_loss: Some(0.5), input_view_iou: None, layout_pose_kept: None }
+        InstanceDoc {
+            id,
+            object: format!("object-{id}"),
+            label: format!("object-{id}"),
+            area_px: 2,
+            bbox: [0, 0, 1, 1],
+            completed_px: 0,
+            completion_error: None,
+            mesh: "core:relief".to_owned(),
+            layout_loss: Some(0.5),
+            input_view_iou: None,
+            layout_pose_kept: None,
+        }
     }
 
     fn mask(w: u32, h: u32, px: &[(u32, u32)]) -> Mask {
@@ -207,10 +241,21 @@ mod tests {
             assets: Vec::new(),
             scene: zeroscene_core::scene::Scene::default(),
         };
-        doc.scene.assets = vec![asset("object-1", AssetKind::Foreground), asset("object-2", AssetKind::Foreground), asset("plane-0", AssetKind::Background)];
+        doc.scene.assets = vec![
+            asset("object-1", AssetKind::Foreground),
+            asset("object-2", AssetKind::Foreground),
+            asset("plane-0", AssetKind::Background),
+        ];
         doc.instances = vec![idoc(1), idoc(2)];
-        let inst = |id: u32, m: Mask| Instance { id, bbox: m.bounding_box().unwrap(), mask: m, label: format!("object-{id}"), score: 0.75 };
-        let state = SceneState::new(vec![inst(1, mask(6, 4, &[(0, 0), (1, 0)])), inst(2, mask(6, 4, &[(4, 3), (5, 3)]))], 6, 4);
+        let inst = |id: u32, m: Mask| Instance {
+            id,
+            bbox: m.bounding_box().unwrap(),
+            mask: m,
+            label: format!("object-{id}"),
+            score: 0.75,
+        };
+        let state =
+            SceneState::new(vec![inst(1, mask(6, 4, &[(0, 0), (1, 0)])), inst(2, mask(6, 4, &[(4, 3), (5, 3)]))], 6, 4);
         (doc, state)
     }
 
@@ -228,12 +273,16 @@ mod tests {
         assert!(put_back(&mut doc, Some(&mut state), &back, "s").unwrap());
         assert_eq!(doc, doc0);
         assert_eq!(state, state0);
-        assert_eq!(put_back(&mut doc, Some(&mut state), &back, "s"), Err(ObjectError::Exists { scene: "s".to_owned(), object: "object-1".to_owned() }));
+        assert_eq!(
+            put_back(&mut doc, Some(&mut state), &back, "s"),
+            Err(ObjectError::Exists { scene: "s".to_owned(), object: "object-1".to_owned() })
+        );
         assert_eq!(doc, doc0, "a refused restore changes nothing");
         // A plane has no instance: only its asset comes back.
         let plane = take_object(&mut doc, Some(&mut state), "plane-0").unwrap();
         assert!(plane.instance.is_none() && plane.instance_doc.is_none());
-        assert!(!put_back(&mut doc, Some(&mut state), &DeletedObject::decode(&plane.encode().unwrap()).unwrap(), "s").unwrap());
+        assert!(!put_back(&mut doc, Some(&mut state), &DeletedObject::decode(&plane.encode().unwrap()).unwrap(), "s")
+            .unwrap());
         assert_eq!(doc, doc0);
     }
 
@@ -243,7 +292,13 @@ mod tests {
         let deleted = take_object(&mut doc, Some(&mut state), "object-1").unwrap();
         // An instance added meanwhile covers (1, 0).
         let m = mask(6, 4, &[(1, 0), (2, 0)]);
-        state.instances.push(Instance { id: state.next_id, bbox: m.bounding_box().unwrap(), mask: m, label: "object-3".to_owned(), score: 1.0 });
+        state.instances.push(Instance {
+            id: state.next_id,
+            bbox: m.bounding_box().unwrap(),
+            mask: m,
+            label: "object-3".to_owned(),
+            score: 1.0,
+        });
         state.next_id += 1;
         assert!(put_back(&mut doc, Some(&mut state), &deleted, "s").unwrap());
         let restored = state.instance_of("object-1").unwrap();
@@ -259,11 +314,22 @@ mod tests {
     fn deletes_and_restores_made_while_an_edit_runs_are_kept() {
         use super::super::edits::{apply_changes, objects_of, reconcile_with_current, EditChanges};
         let (doc0, state0) = fixture();
-        let inst = |id: u32, m: Mask| Instance { id, bbox: m.bounding_box().unwrap(), mask: m, label: format!("object-{id}"), score: 0.75 };
+        let inst = |id: u32, m: Mask| Instance {
+            id,
+            bbox: m.bounding_box().unwrap(),
+            mask: m,
+            label: format!("object-{id}"),
+            score: 0.75,
+        };
         // The edits, from the snapshot (doc0, state0).
         let mut moved = asset("object-1", AssetKind::Foreground);
         moved.camera_from_object.translation.x = 1.0;
-        let stage_edit = EditChanges { upsert_assets: vec![moved], upsert_instances: vec![idoc(1)], snapshot_objects: objects_of(&doc0, Some(&state0)), ..Default::default() };
+        let stage_edit = EditChanges {
+            upsert_assets: vec![moved],
+            upsert_instances: vec![idoc(1)],
+            snapshot_objects: objects_of(&doc0, Some(&state0)),
+            ..Default::default()
+        };
         let mut next = state0.clone();
         next.instances.push(inst(3, mask(6, 4, &[(2, 2), (0, 0)])));
         next.next_id = 4;
@@ -315,6 +381,9 @@ mod tests {
         let restored = st.instances.iter().find(|i| i.id == 1).expect("the restored instance is kept");
         assert!(restored.mask.get(1, 0) && !restored.mask.get(0, 0), "masks stay disjoint");
         apply_changes(&mut doc1, &changes);
-        assert!(doc1.scene.assets.iter().any(|a| a.id == "object-1") && doc1.scene.assets.iter().any(|a| a.id == "object-3"));
+        assert!(
+            doc1.scene.assets.iter().any(|a| a.id == "object-1")
+                && doc1.scene.assets.iter().any(|a| a.id == "object-3")
+        );
     }
 }

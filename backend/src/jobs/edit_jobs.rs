@@ -29,7 +29,12 @@ impl Jobs {
     ///
     /// # Errors
     /// As [`Jobs::submit_edit`].
-    pub fn submit_edit_after(&self, scene: &str, request: &EditJob, upload: Option<&[u8]>) -> Result<(String, i64), SubmitError> {
+    pub fn submit_edit_after(
+        &self,
+        scene: &str,
+        request: &EditJob,
+        upload: Option<&[u8]>,
+    ) -> Result<(String, i64), SubmitError> {
         let files: Vec<(&str, &[u8])> = upload.map(|b| (edit_store::EDIT_INPUT_MESH, b)).into_iter().collect();
         self.submit_edit_files(scene, request, &files)
     }
@@ -40,7 +45,12 @@ impl Jobs {
     ///
     /// # Errors
     /// As [`Jobs::submit_edit`]; a bad file name is a store error.
-    pub fn submit_edit_files(&self, scene: &str, request: &EditJob, files: &[(&str, &[u8])]) -> Result<(String, i64), SubmitError> {
+    pub fn submit_edit_files(
+        &self,
+        scene: &str,
+        request: &EditJob,
+        files: &[(&str, &[u8])],
+    ) -> Result<(String, i64), SubmitError> {
         let waiting = self.queued();
         if waiting >= self.0.config.max_queued {
             return Err(SubmitError::QueueFull(waiting));
@@ -54,7 +64,17 @@ impl Jobs {
         let after = store.last_event_seq(scene)?;
         store.insert_edit(&id, scene, request.kind(), &params)?;
         if let Some(row) = store.get_edit(&id)? {
-            self.edit_event(&row, JobStatus::Queued, EditStep { stage: request.first_stage().to_owned(), fraction: 0.0, message: "queued".to_owned(), implementation: None, file: None });
+            self.edit_event(
+                &row,
+                JobStatus::Queued,
+                EditStep {
+                    stage: request.first_stage().to_owned(),
+                    fraction: 0.0,
+                    message: "queued".to_owned(),
+                    implementation: None,
+                    file: None,
+                },
+            );
         }
         self.enqueue(Work::Edit(id.clone()));
         Ok((id, after))
@@ -73,7 +93,17 @@ impl Jobs {
         }
         // Under the apply lock: an edit being applied finishes first, or never applies.
         let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
-        let ev = edit_event_json(&row, JobStatus::Cancelled, &EditStep { stage: "cancelled".to_owned(), fraction: 0.0, message: "cancelled by the client".to_owned(), implementation: None, file: None });
+        let ev = edit_event_json(
+            &row,
+            JobStatus::Cancelled,
+            &EditStep {
+                stage: "cancelled".to_owned(),
+                fraction: 0.0,
+                message: "cancelled by the client".to_owned(),
+                implementation: None,
+                file: None,
+            },
+        );
         let changed = self.0.store.cancel_edit(edit, &row.scene_id, &ev)?;
         let _ = self.0.notify.send(row.scene_id.clone());
         Ok(changed)
@@ -121,16 +151,29 @@ impl Jobs {
         let lock = request.as_ref().ok().filter(|r| r.changes_document()).map(|_| self.scene_lock(&row.scene_id));
         let _guard = lock.as_ref().and_then(|l| l.lock().ok());
         // Cancelled while waiting for the scene lock?
-        if token.is_cancelled() || self.0.store.get_edit(id).ok().flatten().is_none_or(|r| r.status != JobStatus::Queued) {
+        if token.is_cancelled()
+            || self.0.store.get_edit(id).ok().flatten().is_none_or(|r| r.status != JobStatus::Queued)
+        {
             return finish(self);
         }
         if let Err(e) = self.0.store.set_edit_status(id, JobStatus::Running, None) {
             eprintln!("zeroscene: edit {id}: {e}");
         }
         let first = request.as_ref().map(|r| r.first_stage()).unwrap_or("edit");
-        self.edit_progress(&row, EditStep { stage: first.to_owned(), fraction: 0.0, message: format!("running (attempt {})", row.attempts + 1), implementation: None, file: None });
+        self.edit_progress(
+            &row,
+            EditStep {
+                stage: first.to_owned(),
+                fraction: 0.0,
+                message: format!("running (attempt {})", row.attempts + 1),
+                implementation: None,
+                file: None,
+            },
+        );
         let outcome = match request {
-            Ok(request) => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute_edit(&row, &request, &token))) {
+            Ok(request) => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                self.execute_edit(&row, &request, &token)
+            })) {
                 Ok(r) => r,
                 Err(_) => Err(EditJobError::Stored("the edit panicked; this is a bug".to_owned())),
             },
@@ -138,7 +181,9 @@ impl Jobs {
         };
         let outcome = outcome.and_then(|done| match done {
             EditDone::Changes(changes, result) => self.apply_edit(&row, *changes, &result, &token),
-            EditDone::Proposal(result) => self.finish_edit(&row, JobStatus::Done, None, Some(&result), "proposal ready").map_err(|e| EditJobError::Stored(e.to_string())),
+            EditDone::Proposal(result) => self
+                .finish_edit(&row, JobStatus::Done, None, Some(&result), "proposal ready")
+                .map_err(|e| EditJobError::Stored(e.to_string())),
         });
         match outcome {
             Ok(()) => {}
@@ -146,7 +191,9 @@ impl Jobs {
                 let _ = self.cancel_edit(id);
             }
             Err(e) => {
-                if let Err(se) = self.finish_edit(&row, JobStatus::Failed, Some((&e.to_string(), e.code())), None, &e.to_string()) {
+                if let Err(se) =
+                    self.finish_edit(&row, JobStatus::Failed, Some((&e.to_string(), e.code())), None, &e.to_string())
+                {
                     eprintln!("zeroscene: edit {id}: {se}");
                 }
             }
@@ -155,20 +202,48 @@ impl Jobs {
     }
 
     /// Records the end of an edit and its event in one transaction (only if it still runs).
-    fn finish_edit(&self, row: &EditRow, status: JobStatus, error: Option<(&str, &str)>, result: Option<&serde_json::Value>, message: &str) -> Result<(), StoreError> {
+    fn finish_edit(
+        &self,
+        row: &EditRow,
+        status: JobStatus,
+        error: Option<(&str, &str)>,
+        result: Option<&serde_json::Value>,
+        message: &str,
+    ) -> Result<(), StoreError> {
         let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
         if self.0.store.get_edit(&row.id)?.is_none_or(|r| r.status != JobStatus::Running) {
             return Ok(());
         }
-        let ev = edit_event_json(row, status, &EditStep { stage: "done".to_owned(), fraction: 1.0, message: message.to_owned(), implementation: None, file: None });
-        self.0.store.commit(&row.scene_id, &Commit { edit: Some((&row.id, status, error, result)), event: Some(&ev), ..Default::default() })?;
+        let ev = edit_event_json(
+            row,
+            status,
+            &EditStep {
+                stage: "done".to_owned(),
+                fraction: 1.0,
+                message: message.to_owned(),
+                implementation: None,
+                file: None,
+            },
+        );
+        self.0.store.commit(
+            &row.scene_id,
+            &Commit { edit: Some((&row.id, status, error, result)), event: Some(&ev), ..Default::default() },
+        )?;
         let _ = self.0.notify.send(row.scene_id.clone());
         Ok(())
     }
 
     fn load_document(&self, scene: &str) -> Result<pipeline::SceneDocument, EditJobError> {
-        let row = self.0.store.get(scene).map_err(|e| EditJobError::Stored(e.to_string()))?.ok_or_else(|| EditJobError::Stored("the scene is gone".to_owned()))?;
-        let doc = row.document.filter(|_| row.status == JobStatus::Done).ok_or_else(|| EditJobError::Invalid("the scene is not done".to_owned()))?;
+        let row = self
+            .0
+            .store
+            .get(scene)
+            .map_err(|e| EditJobError::Stored(e.to_string()))?
+            .ok_or_else(|| EditJobError::Stored("the scene is gone".to_owned()))?;
+        let doc = row
+            .document
+            .filter(|_| row.status == JobStatus::Done)
+            .ok_or_else(|| EditJobError::Invalid("the scene is not done".to_owned()))?;
         serde_json::from_value(doc).map_err(|e| EditJobError::Stored(format!("stored document: {e}")))
     }
 
@@ -187,7 +262,11 @@ impl Jobs {
     /// [`EditJobError::Stored`] when it is missing (scenes made before edits existed) or unreadable.
     pub fn scene_state(&self, scene: &str) -> Result<SceneState, EditJobError> {
         let row = self.0.store.scene_state(scene).map_err(|e| EditJobError::Stored(e.to_string()))?;
-        let row = row.ok_or_else(|| EditJobError::Stored("this scene has no stored instances (it was made by an older server): create it again".to_owned()))?;
+        let row = row.ok_or_else(|| {
+            EditJobError::Stored(
+                "this scene has no stored instances (it was made by an older server): create it again".to_owned(),
+            )
+        })?;
         SceneState::decode(&row)
     }
 
@@ -207,29 +286,62 @@ impl Jobs {
         if let EditJob::Texture { .. } = request {
             return self.execute_texture(row, request, &doc, token, &progress).map(EditDone::Proposal);
         }
-        let photo_png = self.read_scene_file(scene, AssetFile::Photo.file_name())?.ok_or_else(|| EditJobError::Stored("no stored photo".to_owned()))?;
-        let photo = image::load_from_memory_with_format(&photo_png, image::ImageFormat::Png).map_err(|e| EditJobError::Stored(e.to_string()))?.to_rgb8();
+        let photo_png = self
+            .read_scene_file(scene, AssetFile::Photo.file_name())?
+            .ok_or_else(|| EditJobError::Stored("no stored photo".to_owned()))?;
+        let photo = image::load_from_memory_with_format(&photo_png, image::ImageFormat::Png)
+            .map_err(|e| EditJobError::Stored(e.to_string()))?
+            .to_rgb8();
         let photo = pipeline::scene_stages::to_rgba(&photo);
-        let depth = edits::load_depth(self.read_scene_file(scene, edits::DEPTH_F32_FILE)?.as_deref(), self.read_scene_file(scene, AssetFile::Depth.file_name())?.as_deref(), w, h)?;
+        let depth = edits::load_depth(
+            self.read_scene_file(scene, edits::DEPTH_F32_FILE)?.as_deref(),
+            self.read_scene_file(scene, AssetFile::Depth.file_name())?.as_deref(),
+            w,
+            h,
+        )?;
         let state = self.scene_state(scene)?;
         let uploaded_mesh = match request {
             EditJob::MeshUpload { .. } => {
-                let path = self.0.store.edit_file_path(scene, &row.id, edit_store::EDIT_INPUT_MESH).map_err(|e| EditJobError::Stored(e.to_string()))?;
-                Some(std::fs::read(&path).map_err(|e| EditJobError::Stored(format!("reading the uploaded mesh: {e}")))?)
+                let path = self
+                    .0
+                    .store
+                    .edit_file_path(scene, &row.id, edit_store::EDIT_INPUT_MESH)
+                    .map_err(|e| EditJobError::Stored(e.to_string()))?;
+                Some(
+                    std::fs::read(&path)
+                        .map_err(|e| EditJobError::Stored(format!("reading the uploaded mesh: {e}")))?,
+                )
             }
             _ => None,
         };
-        let input = edits::EditInput { doc: &doc, photo: &photo, depth: &depth, state: &state, models: &self.0.models, options: &self.0.config.pipeline.scene, cancel: token, uploaded_mesh };
+        let input = edits::EditInput {
+            doc: &doc,
+            photo: &photo,
+            depth: &depth,
+            state: &state,
+            models: &self.0.models,
+            options: &self.0.config.pipeline.scene,
+            cancel: token,
+            uploaded_mesh,
+        };
         let (changes, result) = edits::run_document_edit(request, &input, &progress)?;
         Ok(EditDone::Changes(Box::new(changes), result))
     }
 
     /// Applies an edit's changes to the current document, rewrites `scene.glb`, and records the
     /// document, the instance state, the edit's end and its event in one transaction.
-    fn apply_edit(&self, row: &EditRow, mut changes: edits::EditChanges, result: &serde_json::Value, token: &CancelToken) -> Result<(), EditJobError> {
+    fn apply_edit(
+        &self,
+        row: &EditRow,
+        mut changes: edits::EditChanges,
+        result: &serde_json::Value,
+        token: &CancelToken,
+    ) -> Result<(), EditJobError> {
         let stored = |e: StoreError| EditJobError::Stored(e.to_string());
         let _guard = self.0.apply.lock().map_err(|_| EditJobError::Stored("lock poisoned".to_owned()))?;
-        if token.is_cancelled() || self.0.store.get_edit(&row.id).map_err(stored)?.is_none_or(|r| r.status != JobStatus::Running) {
+        if token.is_cancelled()
+            || self.0.store.get_edit(&row.id).map_err(stored)?.is_none_or(|r| r.status != JobStatus::Running)
+        {
             return Err(EditJobError::Cancelled);
         }
         let mut doc = self.load_document(&row.scene_id)?;
@@ -240,16 +352,39 @@ impl Jobs {
         let glb = crate::export::export_glb(&doc.scene).map_err(EditJobError::Stored)?;
         let state = changes.state.as_ref().map(SceneState::encode).transpose()?;
         let doc_json = serde_json::to_value(&doc).map_err(|e| EditJobError::Stored(e.to_string()))?;
-        store::write_atomic(&self.0.store.file_path(&row.scene_id, AssetFile::SceneGlb.file_name()).map_err(stored)?, &glb).map_err(stored)?;
+        store::write_atomic(
+            &self.0.store.file_path(&row.scene_id, AssetFile::SceneGlb.file_name()).map_err(stored)?,
+            &glb,
+        )
+        .map_err(stored)?;
         // Instances changed (add, split, merge): points.ply's per-point instance ids follow, so
         // the browser's layout targets match the new objects.
         if let (Some(next), Some(camera)) = (changes.state.as_ref(), doc.scene.camera.as_ref()) {
             self.relabel_points(&row.scene_id, next, camera)?;
         }
-        let ev = edit_event_json(row, JobStatus::Done, &EditStep { stage: "done".to_owned(), fraction: 1.0, message: "applied; scene.glb updated".to_owned(), implementation: None, file: None });
+        let ev = edit_event_json(
+            row,
+            JobStatus::Done,
+            &EditStep {
+                stage: "done".to_owned(),
+                fraction: 1.0,
+                message: "applied; scene.glb updated".to_owned(),
+                implementation: None,
+                file: None,
+            },
+        );
         self.0
             .store
-            .commit(&row.scene_id, &Commit { document: Some(&doc_json), state: state.as_ref(), edit: Some((&row.id, JobStatus::Done, None, Some(result))), event: Some(&ev), deleted: None })
+            .commit(
+                &row.scene_id,
+                &Commit {
+                    document: Some(&doc_json),
+                    state: state.as_ref(),
+                    edit: Some((&row.id, JobStatus::Done, None, Some(result))),
+                    event: Some(&ev),
+                    deleted: None,
+                },
+            )
             .map_err(stored)?;
         let _ = self.0.notify.send(row.scene_id.clone());
         Ok(())
@@ -267,7 +402,9 @@ impl Jobs {
         edit: Option<&str>,
         f: impl FnOnce(&mut pipeline::SceneDocument, &mut Option<SceneState>) -> Result<Option<serde_json::Value>, E>,
     ) -> Result<pipeline::SceneDocument, ModifyError<E>> {
-        self.change_scene(scene, edit, |doc, state| f(doc, state).map(|result| SceneChange { result, ..Default::default() }).map_err(ModifyError::Rejected))
+        self.change_scene(scene, edit, |doc, state| {
+            f(doc, state).map(|result| SceneChange { result, ..Default::default() }).map_err(ModifyError::Rejected)
+        })
     }
 
     /// `DELETE /api/scenes/{id}/objects/{object}`: the object's asset, instance entry and
@@ -277,11 +414,23 @@ impl Jobs {
     ///
     /// # Errors
     /// [`deleted::ObjectError::Unknown`] when the scene has no such object; storage failures.
-    pub fn delete_object(&self, scene: &str, object: &str) -> Result<pipeline::SceneDocument, ModifyError<deleted::ObjectError>> {
+    pub fn delete_object(
+        &self,
+        scene: &str,
+        object: &str,
+    ) -> Result<pipeline::SceneDocument, ModifyError<deleted::ObjectError>> {
         self.change_scene(scene, None, |doc, state| {
-            let taken = deleted::take_object(doc, state.as_mut(), object).ok_or_else(|| ModifyError::Rejected(deleted::ObjectError::Unknown { scene: scene.to_owned(), object: object.to_owned() }))?;
+            let taken = deleted::take_object(doc, state.as_mut(), object).ok_or_else(|| {
+                ModifyError::Rejected(deleted::ObjectError::Unknown {
+                    scene: scene.to_owned(),
+                    object: object.to_owned(),
+                })
+            })?;
             let row = taken.encode().map_err(ModifyError::Edit)?;
-            Ok(SceneChange { deleted: Some(edit_store::DeletedChange::Put { object: object.to_owned(), row }), ..Default::default() })
+            Ok(SceneChange {
+                deleted: Some(edit_store::DeletedChange::Put { object: object.to_owned(), row }),
+                ..Default::default()
+            })
         })
     }
 
@@ -292,18 +441,34 @@ impl Jobs {
     /// # Errors
     /// [`deleted::ObjectError::NotDeleted`] when nothing of that id is kept,
     /// [`deleted::ObjectError::Exists`] when the scene has that id; storage failures.
-    pub fn restore_object(&self, scene: &str, object: &str) -> Result<pipeline::SceneDocument, ModifyError<deleted::ObjectError>> {
+    pub fn restore_object(
+        &self,
+        scene: &str,
+        object: &str,
+    ) -> Result<pipeline::SceneDocument, ModifyError<deleted::ObjectError>> {
         self.change_scene(scene, None, |doc, state| {
-            let exists = || ModifyError::Rejected(deleted::ObjectError::Exists { scene: scene.to_owned(), object: object.to_owned() });
+            let exists = || {
+                ModifyError::Rejected(deleted::ObjectError::Exists {
+                    scene: scene.to_owned(),
+                    object: object.to_owned(),
+                })
+            };
             let Some(row) = self.0.store.deleted_object(scene, object)? else {
                 if doc.scene.assets.iter().any(|a| a.id == object) || doc.instances.iter().any(|i| i.object == object) {
                     return Err(exists());
                 }
-                return Err(ModifyError::Rejected(deleted::ObjectError::NotDeleted { scene: scene.to_owned(), object: object.to_owned() }));
+                return Err(ModifyError::Rejected(deleted::ObjectError::NotDeleted {
+                    scene: scene.to_owned(),
+                    object: object.to_owned(),
+                }));
             };
             let kept = deleted::DeletedObject::decode(&row).map_err(ModifyError::Edit)?;
             let relabel_points = deleted::put_back(doc, state.as_mut(), &kept, scene).map_err(ModifyError::Rejected)?;
-            Ok(SceneChange { deleted: Some(edit_store::DeletedChange::Remove(object.to_owned())), relabel_points, ..Default::default() })
+            Ok(SceneChange {
+                deleted: Some(edit_store::DeletedChange::Remove(object.to_owned())),
+                relabel_points,
+                ..Default::default()
+            })
         })
     }
 
@@ -319,11 +484,16 @@ impl Jobs {
     ) -> Result<pipeline::SceneDocument, ModifyError<E>> {
         let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
         let mut doc = self.load_document(scene).map_err(ModifyError::Edit)?;
-        let mut state = self.0.store.scene_state(scene)?.map(|r| SceneState::decode(&r)).transpose().map_err(ModifyError::Edit)?;
+        let mut state =
+            self.0.store.scene_state(scene)?.map(|r| SceneState::decode(&r)).transpose().map_err(ModifyError::Edit)?;
         let before_state = state.clone();
         let change = f(&mut doc, &mut state)?;
         let glb = crate::export::export_glb(&doc.scene).map_err(|e| ModifyError::Edit(EditJobError::Stored(e)))?;
-        let encoded = if state != before_state { state.as_ref().map(SceneState::encode).transpose().map_err(ModifyError::Edit)? } else { None };
+        let encoded = if state != before_state {
+            state.as_ref().map(SceneState::encode).transpose().map_err(ModifyError::Edit)?
+        } else {
+            None
+        };
         let doc_json = serde_json::to_value(&doc).map_err(StoreError::Json)?;
         store::write_atomic(&self.0.store.file_path(scene, AssetFile::SceneGlb.file_name())?, &glb)?;
         if let (true, Some(next), Some(camera)) = (change.relabel_points, state.as_ref(), doc.scene.camera.as_ref()) {
@@ -351,12 +521,23 @@ impl Jobs {
 
     /// Rewrites `points.ply`'s per-point instance ids from `state`'s masks (the browser's layout
     /// targets follow the objects), when the scene has the file.
-    fn relabel_points(&self, scene: &str, state: &SceneState, camera: &zeroscene_core::geom::camera::PinholeCamera) -> Result<(), EditJobError> {
+    fn relabel_points(
+        &self,
+        scene: &str,
+        state: &SceneState,
+        camera: &zeroscene_core::geom::camera::PinholeCamera,
+    ) -> Result<(), EditJobError> {
         let stored = |e: StoreError| EditJobError::Stored(e.to_string());
         if let Some(ply) = self.read_scene_file(scene, AssetFile::PointCloud.file_name())? {
-            let masks: Vec<(u32, &zeroscene_core::geom::image2d::Mask)> = state.instances.iter().map(|i| (i.id, &i.mask)).collect();
-            let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks).map_err(|e| EditJobError::Stored(format!("points.ply: {e}")))?;
-            store::write_atomic(&self.0.store.file_path(scene, AssetFile::PointCloud.file_name()).map_err(stored)?, &relabelled).map_err(stored)?;
+            let masks: Vec<(u32, &zeroscene_core::geom::image2d::Mask)> =
+                state.instances.iter().map(|i| (i.id, &i.mask)).collect();
+            let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks)
+                .map_err(|e| EditJobError::Stored(format!("points.ply: {e}")))?;
+            store::write_atomic(
+                &self.0.store.file_path(scene, AssetFile::PointCloud.file_name()).map_err(stored)?,
+                &relabelled,
+            )
+            .map_err(stored)?;
         }
         Ok(())
     }
@@ -372,7 +553,6 @@ struct SceneChange {
     /// Rewrite `points.ply`'s instance ids from the new state.
     relabel_points: bool,
 }
-
 
 impl Jobs {
     /// Writes a file into an edit's folder (name validated).
@@ -392,22 +572,43 @@ impl Jobs {
         std::fs::read(&path).map_err(|source| StoreError::Io { path, source })
     }
 
-    fn execute_texture(&self, row: &EditRow, request: &EditJob, doc: &pipeline::SceneDocument, token: &CancelToken, progress: &(dyn Fn(EditStep) + Sync)) -> Result<serde_json::Value, EditJobError> {
+    fn execute_texture(
+        &self,
+        row: &EditRow,
+        request: &EditJob,
+        doc: &pipeline::SceneDocument,
+        token: &CancelToken,
+        progress: &(dyn Fn(EditStep) + Sync),
+    ) -> Result<serde_json::Value, EditJobError> {
         use crate::pipeline::texture_edit::{run_texture_edit, TextureEditEvent, TextureEditParams};
         let EditJob::Texture { object, prompt, seed, views, texture_size, view_images } = request else {
             return Err(EditJobError::Invalid("not a texture edit".to_owned()));
         };
-        let asset = doc.scene.assets.iter().find(|a| &a.id == object).ok_or_else(|| EditJobError::Invalid(format!("no object `{object}` in the scene")))?;
+        let asset = doc
+            .scene
+            .assets
+            .iter()
+            .find(|a| &a.id == object)
+            .ok_or_else(|| EditJobError::Invalid(format!("no object `{object}` in the scene")))?;
         let scene = row.scene_id.as_str();
         // The user's view pictures, stored by the route (fitted to the view).
         let mut given = Vec::with_capacity(view_images.len());
         for &k in view_images {
             let name = crate::pipeline::texture_edit::input_view_file_name(k);
-            let bytes = self.read_edit_file(scene, &row.id, &name).map_err(|e| EditJobError::Stored(format!("the picture for view {k}: {e}")))?;
-            let image = zeroscene_core::texturing::decode_view_image(&bytes).map_err(|e| EditJobError::Stored(format!("{name}: {e}")))?;
+            let bytes = self
+                .read_edit_file(scene, &row.id, &name)
+                .map_err(|e| EditJobError::Stored(format!("the picture for view {k}: {e}")))?;
+            let image = zeroscene_core::texturing::decode_view_image(&bytes)
+                .map_err(|e| EditJobError::Stored(format!("{name}: {e}")))?;
             given.push(zeroscene_core::texturing::GivenView { view_index: k, image });
         }
-        let params = TextureEditParams { prompt: prompt.clone(), seed: *seed, views: *views, texture_size: *texture_size, view_images: given };
+        let params = TextureEditParams {
+            prompt: prompt.clone(),
+            seed: *seed,
+            views: *views,
+            texture_size: *texture_size,
+            view_images: given,
+        };
         let mut write_error: Option<StoreError> = None;
         let mut on_event = |e: TextureEditEvent| {
             let file = match e.file {
@@ -420,9 +621,23 @@ impl Jobs {
                 },
                 None => None,
             };
-            progress(EditStep { stage: e.stage, fraction: e.fraction, message: e.message, implementation: e.implementation, file });
+            progress(EditStep {
+                stage: e.stage,
+                fraction: e.fraction,
+                message: e.message,
+                implementation: e.implementation,
+                file,
+            });
         };
-        let out = run_texture_edit(&self.0.models, asset, &params, token, self.0.config.pipeline.gpu.as_deref(), &mut on_event).map_err(|e| match e {
+        let out = run_texture_edit(
+            &self.0.models,
+            asset,
+            &params,
+            token,
+            self.0.config.pipeline.gpu.as_deref(),
+            &mut on_event,
+        )
+        .map_err(|e| match e {
             PipelineError::Cancelled => EditJobError::Cancelled,
             other => EditJobError::Texture(other.to_string()),
         })?;
@@ -433,7 +648,8 @@ impl Jobs {
             self.write_edit_file(scene, &row.id, name, bytes).map_err(|e| EditJobError::Stored(e.to_string()))?;
         }
         let mesh = serde_json::to_vec(&out.mesh).map_err(|e| EditJobError::Stored(e.to_string()))?;
-        self.write_edit_file(scene, &row.id, PROPOSED_MESH_FILE, &mesh).map_err(|e| EditJobError::Stored(e.to_string()))?;
+        self.write_edit_file(scene, &row.id, PROPOSED_MESH_FILE, &mesh)
+            .map_err(|e| EditJobError::Stored(e.to_string()))?;
         Ok(out.result)
     }
 }

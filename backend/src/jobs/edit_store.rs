@@ -36,7 +36,9 @@ impl EditRow {
     /// # Errors
     /// [`StoreError::Json`] when the stored kind or result is not the contract's.
     pub fn to_api(&self) -> Result<zeroscene_api::EditRecord, StoreError> {
-        let kind = zeroscene_api::EditKind::parse(&self.kind).ok_or_else(|| <serde_json::Error as serde::de::Error>::custom(format!("unknown edit kind `{}`", self.kind)))?;
+        let kind = zeroscene_api::EditKind::parse(&self.kind).ok_or_else(|| {
+            <serde_json::Error as serde::de::Error>::custom(format!("unknown edit kind `{}`", self.kind))
+        })?;
         Ok(zeroscene_api::EditRecord {
             edit: self.id.clone(),
             kind,
@@ -94,7 +96,8 @@ pub struct Commit<'a> {
     pub deleted: Option<&'a DeletedChange>,
 }
 
-const EDIT_COLUMNS: &str = "id, scene_id, kind, params, status, error, error_code, result, attempts, created_ms, updated_ms";
+const EDIT_COLUMNS: &str =
+    "id, scene_id, kind, params, status, error, error_code, result, attempts, created_ms, updated_ms";
 
 fn edit_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(EditRow, String, String, Option<String>)> {
     let status: String = r.get(4)?;
@@ -128,16 +131,25 @@ fn finish_edit_row(t: (EditRow, String, String, Option<String>)) -> Result<EditR
 }
 
 fn append_event_tx(tx: &rusqlite::Transaction<'_>, id: &str, data: &serde_json::Value) -> Result<i64, StoreError> {
-    let seq: i64 = tx.query_row("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?;
-    tx.execute("INSERT INTO events (job_id, seq, data) VALUES (?1, ?2, ?3)", params![id, seq, serde_json::to_string(data)?])?;
+    let seq: i64 =
+        tx.query_row("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?;
+    tx.execute(
+        "INSERT INTO events (job_id, seq, data) VALUES (?1, ?2, ?3)",
+        params![id, seq, serde_json::to_string(data)?],
+    )?;
     Ok(seq)
 }
 
 /// When the last active edit of a scene has ended: the scene's status event again (`done`), in
 /// the same transaction as the edit's last event, so a stream that ends there has seen it.
 fn status_if_idle_tx(tx: &rusqlite::Transaction<'_>, scene: &str) -> Result<(), StoreError> {
-    let active: i64 = tx.query_row("SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')", params![scene], |r| r.get(0))?;
-    let status: Option<String> = tx.query_row("SELECT status FROM jobs WHERE id = ?1", params![scene], |r| r.get(0)).optional()?;
+    let active: i64 = tx.query_row(
+        "SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')",
+        params![scene],
+        |r| r.get(0),
+    )?;
+    let status: Option<String> =
+        tx.query_row("SELECT status FROM jobs WHERE id = ?1", params![scene], |r| r.get(0)).optional()?;
     if active == 0 {
         if let Some(status) = status {
             append_event_tx(tx, scene, &edits_activity_event(parse_status(&status), EditsActivity::Idle))?;
@@ -156,7 +168,11 @@ impl Store {
     pub fn append_edit_progress(&self, scene: &str, edit: &str, data: &serde_json::Value) -> Result<bool, StoreError> {
         let mut conn = self.conn()?;
         let tx = conn.transaction()?;
-        let active: i64 = tx.query_row("SELECT COUNT(*) FROM edits WHERE id = ?1 AND status IN ('queued', 'running')", params![edit], |r| r.get(0))?;
+        let active: i64 = tx.query_row(
+            "SELECT COUNT(*) FROM edits WHERE id = ?1 AND status IN ('queued', 'running')",
+            params![edit],
+            |r| r.get(0),
+        )?;
         if active == 0 {
             return Ok(false);
         }
@@ -195,7 +211,11 @@ impl Store {
         let now = now_ms();
         let mut conn = self.conn()?;
         let tx = conn.transaction()?;
-        let active: i64 = tx.query_row("SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')", params![scene], |r| r.get(0))?;
+        let active: i64 = tx.query_row(
+            "SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')",
+            params![scene],
+            |r| r.get(0),
+        )?;
         tx.execute(
             "INSERT INTO edits (id, scene_id, kind, params, status, created_ms, updated_ms) VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?5)",
             params![id, scene, kind, serde_json::to_string(params)?, now],
@@ -215,7 +235,9 @@ impl Store {
             return Ok(None);
         }
         let conn = self.conn()?;
-        let row = conn.query_row(&format!("SELECT {EDIT_COLUMNS} FROM edits WHERE id = ?1"), params![id], edit_from_row).optional()?;
+        let row = conn
+            .query_row(&format!("SELECT {EDIT_COLUMNS} FROM edits WHERE id = ?1"), params![id], edit_from_row)
+            .optional()?;
         drop(conn);
         row.map(finish_edit_row).transpose()
     }
@@ -226,7 +248,9 @@ impl Store {
     /// [`StoreError`] on database failure.
     pub fn edits_of(&self, scene: &str) -> Result<Vec<EditRow>, StoreError> {
         let conn = self.conn()?;
-        let mut stmt = conn.prepare_cached(&format!("SELECT {EDIT_COLUMNS} FROM edits WHERE scene_id = ?1 ORDER BY created_ms, rowid"))?;
+        let mut stmt = conn.prepare_cached(&format!(
+            "SELECT {EDIT_COLUMNS} FROM edits WHERE scene_id = ?1 ORDER BY created_ms, rowid"
+        ))?;
         let rows = stmt.query_map(params![scene], edit_from_row)?.collect::<Result<Vec<_>, _>>()?;
         drop(stmt);
         drop(conn);
@@ -238,7 +262,11 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn has_active_edits(&self, scene: &str) -> Result<bool, StoreError> {
-        let n: i64 = self.conn()?.query_row("SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')", params![scene], |r| r.get(0))?;
+        let n: i64 = self.conn()?.query_row(
+            "SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')",
+            params![scene],
+            |r| r.get(0),
+        )?;
         Ok(n > 0)
     }
 
@@ -249,7 +277,8 @@ impl Store {
     pub fn edit_ids_with_status(&self, status: JobStatus) -> Result<Vec<String>, StoreError> {
         let conn = self.conn()?;
         let mut stmt = conn.prepare("SELECT id FROM edits WHERE status = ?1 ORDER BY created_ms, rowid")?;
-        let ids = stmt.query_map(params![status.as_str()], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
+        let ids =
+            stmt.query_map(params![status.as_str()], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
         Ok(ids)
     }
 
@@ -297,7 +326,10 @@ impl Store {
         let tx = conn.transaction()?;
         let now = now_ms();
         if let Some(doc) = c.document {
-            tx.execute("UPDATE jobs SET document = ?2, updated_ms = ?3 WHERE id = ?1", params![scene, serde_json::to_string(doc)?, now])?;
+            tx.execute(
+                "UPDATE jobs SET document = ?2, updated_ms = ?3 WHERE id = ?1",
+                params![scene, serde_json::to_string(doc)?, now],
+            )?;
         }
         if let Some(s) = c.state {
             tx.execute(
@@ -343,7 +375,9 @@ impl Store {
     pub fn scene_state(&self, scene: &str) -> Result<Option<SceneStateRow>, StoreError> {
         let conn = self.conn()?;
         let row = conn
-            .query_row("SELECT labels, meta FROM scene_state WHERE scene_id = ?1", params![scene], |r| Ok((r.get::<_, Vec<u8>>(0)?, r.get::<_, String>(1)?)))
+            .query_row("SELECT labels, meta FROM scene_state WHERE scene_id = ?1", params![scene], |r| {
+                Ok((r.get::<_, Vec<u8>>(0)?, r.get::<_, String>(1)?))
+            })
             .optional()?;
         drop(conn);
         row.map(|(labels_png, meta)| Ok(SceneStateRow { labels_png, meta: serde_json::from_str(&meta)? })).transpose()
@@ -356,9 +390,11 @@ impl Store {
     pub fn deleted_object(&self, scene: &str, object: &str) -> Result<Option<DeletedRow>, StoreError> {
         let conn = self.conn()?;
         let row = conn
-            .query_row("SELECT data, mask FROM deleted_objects WHERE scene_id = ?1 AND object = ?2", params![scene, object], |r| {
-                Ok((r.get::<_, String>(0)?, r.get::<_, Option<Vec<u8>>>(1)?))
-            })
+            .query_row(
+                "SELECT data, mask FROM deleted_objects WHERE scene_id = ?1 AND object = ?2",
+                params![scene, object],
+                |r| Ok((r.get::<_, String>(0)?, r.get::<_, Option<Vec<u8>>>(1)?)),
+            )
             .optional()?;
         drop(conn);
         row.map(|(data, mask_png)| Ok(DeletedRow { data: serde_json::from_str(&data)?, mask_png })).transpose()
@@ -373,6 +409,8 @@ pub fn is_valid_edit_file_name(name: &str) -> bool {
     let Some((stem, ext)) = name.rsplit_once('.') else { return false };
     let mut bytes = stem.bytes();
     let first_ok = bytes.next().is_some_and(|b| b.is_ascii_lowercase() || b.is_ascii_digit());
-    first_ok && stem.len() <= 64 && bytes.all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-') && matches!(ext, "png" | "json" | "glb")
+    first_ok
+        && stem.len() <= 64
+        && bytes.all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-')
+        && matches!(ext, "png" | "json" | "glb")
 }
-

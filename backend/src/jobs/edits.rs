@@ -17,8 +17,10 @@ use zeroscene_api::edits::ObjectsResult;
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::depth::DepthImage;
 use zeroscene_core::geom::image2d::{GrayF32Image, Mask, PixelBox};
-use zeroscene_core::scene::instances::{add_instance_from_box, merge_instances, split_instance, Instance, InstanceError};
 use zeroscene_core::geom::mesh::Rgba8Image;
+use zeroscene_core::scene::instances::{
+    add_instance_from_box, merge_instances, split_instance, Instance, InstanceError,
+};
 use zeroscene_core::scene::{Asset, AssetKind};
 
 use super::edit_store::SceneStateRow;
@@ -183,7 +185,8 @@ impl SceneState {
     pub fn encode(&self) -> Result<SceneStateRow, EditJobError> {
         let mut labels: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::new(self.width, self.height);
         for inst in &self.instances {
-            let id = u16::try_from(inst.id).map_err(|_| EditJobError::Stored(format!("instance id {} does not fit the label image", inst.id)))?;
+            let id = u16::try_from(inst.id)
+                .map_err(|_| EditJobError::Stored(format!("instance id {} does not fit the label image", inst.id)))?;
             if inst.mask.size() != (self.width, self.height) {
                 return Err(EditJobError::Stored("an instance mask has the wrong size".to_owned()));
             }
@@ -194,21 +197,33 @@ impl SceneState {
             }
         }
         let mut png = Vec::new();
-        image::DynamicImage::ImageLuma16(labels).write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| EditJobError::Stored(e.to_string()))?;
+        image::DynamicImage::ImageLuma16(labels)
+            .write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png)
+            .map_err(|e| EditJobError::Stored(e.to_string()))?;
         let meta = StateMeta {
             width: self.width,
             height: self.height,
-            instances: self.instances.iter().map(|i| InstanceMeta { id: i.id, label: i.label.clone(), score: i.score }).collect(),
+            instances: self
+                .instances
+                .iter()
+                .map(|i| InstanceMeta { id: i.id, label: i.label.clone(), score: i.score })
+                .collect(),
             next_id: self.next_id,
         };
-        Ok(SceneStateRow { labels_png: png, meta: serde_json::to_value(meta).map_err(|e| EditJobError::Stored(e.to_string()))? })
+        Ok(SceneStateRow {
+            labels_png: png,
+            meta: serde_json::to_value(meta).map_err(|e| EditJobError::Stored(e.to_string()))?,
+        })
     }
 
     /// # Errors
     /// [`EditJobError::Stored`] when the stored state is unreadable.
     pub fn decode(row: &SceneStateRow) -> Result<Self, EditJobError> {
-        let meta: StateMeta = serde_json::from_value(row.meta.clone()).map_err(|e| EditJobError::Stored(e.to_string()))?;
-        let labels = image::load_from_memory_with_format(&row.labels_png, image::ImageFormat::Png).map_err(|e| EditJobError::Stored(e.to_string()))?.to_luma16();
+        let meta: StateMeta =
+            serde_json::from_value(row.meta.clone()).map_err(|e| EditJobError::Stored(e.to_string()))?;
+        let labels = image::load_from_memory_with_format(&row.labels_png, image::ImageFormat::Png)
+            .map_err(|e| EditJobError::Stored(e.to_string()))?
+            .to_luma16();
         if labels.dimensions() != (meta.width, meta.height) {
             return Err(EditJobError::Stored("label image size".to_owned()));
         }
@@ -284,7 +299,8 @@ pub fn reconcile_with_current(changes: &mut EditChanges, current: &SceneDocument
         return;
     }
     let now = objects_of(current, current_state);
-    let gone: Vec<String> = changes.snapshot_objects.iter().filter(|o| now.binary_search(o).is_err()).cloned().collect();
+    let gone: Vec<String> =
+        changes.snapshot_objects.iter().filter(|o| now.binary_search(o).is_err()).cloned().collect();
     changes.upsert_assets.retain(|a| !gone.contains(&a.id));
     changes.upsert_instances.retain(|i| !gone.contains(&i.object));
     changes.drop_assets.retain(|o| !gone.contains(o));
@@ -294,7 +310,8 @@ pub fn reconcile_with_current(changes: &mut EditChanges, current: &SceneDocument
         if let Some(cur) = current_state {
             for inst in &cur.instances {
                 let object = object_id(inst.id);
-                let restored = snapshot.binary_search(&object).is_err() && !next.instances.iter().any(|i| i.id == inst.id);
+                let restored =
+                    snapshot.binary_search(&object).is_err() && !next.instances.iter().any(|i| i.id == inst.id);
                 if !restored || changes.remove_objects.contains(&object) {
                     continue;
                 }
@@ -357,7 +374,11 @@ enum Redo {
 }
 
 fn check(cancel: &CancelToken) -> Result<(), EditJobError> {
-    if cancel.is_cancelled() { Err(EditJobError::Cancelled) } else { Ok(()) }
+    if cancel.is_cancelled() {
+        Err(EditJobError::Cancelled)
+    } else {
+        Ok(())
+    }
 }
 
 fn camera(doc: &SceneDocument) -> PinholeCamera {
@@ -368,48 +389,98 @@ fn camera(doc: &SceneDocument) -> PinholeCamera {
 ///
 /// # Errors
 /// [`EditJobError`] when the request does not fit the scene or a stage fails.
-pub fn run_document_edit(request: &EditJob, input: &EditInput<'_>, progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditJobError> {
+pub fn run_document_edit(
+    request: &EditJob,
+    input: &EditInput<'_>,
+    progress: &(dyn Fn(EditStep) + Sync),
+) -> Result<(EditChanges, serde_json::Value), EditJobError> {
     let (mut changes, result) = run_document_edit_on_snapshot(request, input, progress)?;
     changes.snapshot_objects = objects_of(input.doc, Some(input.state));
     Ok((changes, result))
 }
 
-fn run_document_edit_on_snapshot(request: &EditJob, input: &EditInput<'_>, progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditJobError> {
+fn run_document_edit_on_snapshot(
+    request: &EditJob,
+    input: &EditInput<'_>,
+    progress: &(dyn Fn(EditStep) + Sync),
+) -> Result<(EditChanges, serde_json::Value), EditJobError> {
     let state = input.state;
-    let known = |object: &str| state.instance_of(object).map(|i| i.id).ok_or_else(|| EditJobError::Invalid(format!("`{object}` is not a foreground instance of this scene")));
+    let known = |object: &str| {
+        state
+            .instance_of(object)
+            .map(|i| i.id)
+            .ok_or_else(|| EditJobError::Invalid(format!("`{object}` is not a foreground instance of this scene")))
+    };
     match request {
         EditJob::Layout { object } => {
             let id = known(object)?;
             let changes = redo(input, state, &[id], Redo::Layout, true, progress)?;
-            Ok((changes, objects_result(ObjectsResult { objects: vec![object.clone()], new_objects: None, removed_objects: None })))
+            Ok((
+                changes,
+                objects_result(ObjectsResult {
+                    objects: vec![object.clone()],
+                    new_objects: None,
+                    removed_objects: None,
+                }),
+            ))
         }
         EditJob::Meshes { object } | EditJob::Instances { object } => {
             let id = known(object)?;
             let changes = redo(input, state, &[id], Redo::Full, true, progress)?;
-            Ok((changes, objects_result(ObjectsResult { objects: vec![object.clone()], new_objects: None, removed_objects: None })))
+            Ok((
+                changes,
+                objects_result(ObjectsResult {
+                    objects: vec![object.clone()],
+                    new_objects: None,
+                    removed_objects: None,
+                }),
+            ))
         }
         EditJob::MeshUpload { object, .. } => {
             let id = known(object)?;
             let changes = redo(input, state, &[id], Redo::Full, true, progress)?;
-            Ok((changes, objects_result(ObjectsResult { objects: vec![object.clone()], new_objects: None, removed_objects: None })))
+            Ok((
+                changes,
+                objects_result(ObjectsResult {
+                    objects: vec![object.clone()],
+                    new_objects: None,
+                    removed_objects: None,
+                }),
+            ))
         }
         EditJob::AddInstance { bbox } => {
             let b = PixelBox { x0: bbox[0], y0: bbox[1], x1: bbox[2], y1: bbox[3] };
             if b.is_empty() || b.x1 > state.width || b.y1 > state.height {
-                return Err(EditJobError::Invalid(format!("box {bbox:?} is empty or outside the {}x{} photo", state.width, state.height)));
+                return Err(EditJobError::Invalid(format!(
+                    "box {bbox:?} is empty or outside the {}x{} photo",
+                    state.width, state.height
+                )));
             }
             let seg_impl = input.models.segment.implementation();
-            progress(EditStep { stage: "instances".to_owned(), fraction: 0.05, message: "box-prompted segmentation".to_owned(), implementation: Some(seg_impl), file: None });
+            progress(EditStep {
+                stage: "instances".to_owned(),
+                fraction: 0.05,
+                message: "box-prompted segmentation".to_owned(),
+                implementation: Some(seg_impl),
+                file: None,
+            });
             let crop = RgbImage::from_fn(b.width(), b.height(), |x, y| {
                 let p = input.photo.get(b.x0 + x, b.y0 + y);
                 image::Rgb([p[0], p[1], p[2]])
             });
-            let soft: GrayImage = crate::models::onnx::with_cancel(input.cancel.shared(), || input.models.segment.segment(&crop)).map_err(|e| if input.cancel.is_cancelled() { EditJobError::Cancelled } else { e.into() })?;
-            let saliency = GrayF32Image { width: soft.width(), height: soft.height(), data: soft.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect() };
+            let soft: GrayImage =
+                crate::models::onnx::with_cancel(input.cancel.shared(), || input.models.segment.segment(&crop))
+                    .map_err(|e| if input.cancel.is_cancelled() { EditJobError::Cancelled } else { e.into() })?;
+            let saliency = GrayF32Image {
+                width: soft.width(),
+                height: soft.height(),
+                data: soft.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect(),
+            };
             let config = scene_stages::scaled_instance_config(&input.options.instances, state.width, state.height);
             let mut next = state.clone();
             let before: Vec<Instance> = next.instances.clone();
-            let core_id = add_instance_from_box(&mut next.instances, (state.width, state.height), b, &saliency, &config)?;
+            let core_id =
+                add_instance_from_box(&mut next.instances, (state.width, state.height), b, &saliency, &config)?;
             let new_ids = renumber(&mut next, &[core_id]);
             finish_instance_edit(input, &before, next, &new_ids, progress)
         }
@@ -438,7 +509,8 @@ fn run_document_edit_on_snapshot(request: &EditJob, input: &EditInput<'_>, progr
 
 /// Gives the instances with the core's new ids `core_ids` fresh scene ids (`next_id` onwards).
 fn renumber(state: &mut SceneState, core_ids: &[u32]) -> Vec<u32> {
-    let positions: Vec<usize> = core_ids.iter().filter_map(|c| state.instances.iter().position(|i| i.id == *c)).collect();
+    let positions: Vec<usize> =
+        core_ids.iter().filter_map(|c| state.instances.iter().position(|i| i.id == *c)).collect();
     let mut out = Vec::new();
     for p in positions {
         let id = state.next_id;
@@ -452,7 +524,13 @@ fn renumber(state: &mut SceneState, core_ids: &[u32]) -> Vec<u32> {
 
 /// After an instance edit: every instance whose mask changed (plus `new_ids`) is completed,
 /// meshed and placed again; instances that disappeared are removed.
-fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneState, new_ids: &[u32], progress: &(dyn Fn(EditStep) + Sync)) -> Result<(EditChanges, serde_json::Value), EditJobError> {
+fn finish_instance_edit(
+    input: &EditInput<'_>,
+    before: &[Instance],
+    next: SceneState,
+    new_ids: &[u32],
+    progress: &(dyn Fn(EditStep) + Sync),
+) -> Result<(EditChanges, serde_json::Value), EditJobError> {
     let mut affected: Vec<u32> = new_ids.to_vec();
     for inst in &next.instances {
         if let Some(old) = before.iter().find(|b| b.id == inst.id) {
@@ -461,12 +539,15 @@ fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneS
             }
         }
     }
-    let removed: Vec<String> = before.iter().filter(|b| !next.instances.iter().any(|i| i.id == b.id)).map(|b| object_id(b.id)).collect();
+    let removed: Vec<String> =
+        before.iter().filter(|b| !next.instances.iter().any(|i| i.id == b.id)).map(|b| object_id(b.id)).collect();
     let mut changes = redo(input, &next, &affected, Redo::Full, false, progress)?;
     changes.remove_objects.extend(removed.iter().cloned());
     let result = objects_result(ObjectsResult {
         objects: affected.iter().map(|id| object_id(*id)).collect(),
-        new_objects: Some(new_ids.iter().filter(|id| !before.iter().any(|b| b.id == **id)).map(|id| object_id(*id)).collect()),
+        new_objects: Some(
+            new_ids.iter().filter(|id| !before.iter().any(|b| b.id == **id)).map(|id| object_id(*id)).collect(),
+        ),
         removed_objects: Some(removed),
     });
     changes.state = Some(next);
@@ -476,7 +557,14 @@ fn finish_instance_edit(input: &EditInput<'_>, before: &[Instance], next: SceneS
 /// Completion + mesh + layout (or layout only) for the instances `ids` of `state`. With
 /// `strict`, an instance that cannot be meshed fails the edit; otherwise it keeps no asset (as
 /// in the scene job).
-fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, strict: bool, progress: &(dyn Fn(EditStep) + Sync)) -> Result<EditChanges, EditJobError> {
+fn redo(
+    input: &EditInput<'_>,
+    state: &SceneState,
+    ids: &[u32],
+    mode: Redo,
+    strict: bool,
+    progress: &(dyn Fn(EditStep) + Sync),
+) -> Result<EditChanges, EditJobError> {
     let doc = input.doc;
     let cam = camera(doc);
     let (w, h) = (state.width, state.height);
@@ -485,13 +573,18 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
     }
     let scene_depth = DepthImage { width: w, height: h, depth_m: input.depth.data.clone() };
     let lc = &input.options.layout;
-    let layout_impl = format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
+    let layout_impl =
+        format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
     let mut options = input.options.clone();
     let mut changes = EditChanges::default();
     let n = ids.len().max(1) as f32;
     for (k, &id) in ids.iter().enumerate() {
         check(input.cancel)?;
-        let index = state.instances.iter().position(|i| i.id == id).ok_or_else(|| EditJobError::Invalid(format!("no instance {id}")))?;
+        let index = state
+            .instances
+            .iter()
+            .position(|i| i.id == id)
+            .ok_or_else(|| EditJobError::Invalid(format!("no instance {id}")))?;
         let inst = &state.instances[index];
         let object = object_id(id);
         let base = k as f32 / n;
@@ -514,7 +607,13 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
         let existing = doc.scene.assets.iter().find(|a| a.id == object);
         let need_completion = mode == Redo::Full || lc.visibility.enabled;
         let completed = if need_completion {
-            progress(EditStep { stage: "instances".to_owned(), fraction: base, message: format!("completing occlusions of {object}"), implementation: Some(input.models.inpaint.implementation()), file: None });
+            progress(EditStep {
+                stage: "instances".to_owned(),
+                fraction: base,
+                message: format!("completing occlusions of {object}"),
+                implementation: Some(input.models.inpaint.implementation()),
+                file: None,
+            });
             let c = scene_stages::complete_instance(index, &state.instances, input.photo, input.depth, input.models)?;
             if mode == Redo::Full {
                 idoc.completed_px = c.completed_px;
@@ -530,8 +629,18 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
                 if let Some(bytes) = &input.uploaded_mesh {
                     options.uploaded_meshes = vec![(id, bytes.clone(), "upload".to_owned())];
                 }
-                let imp = if input.uploaded_mesh.is_some() { "user:upload".to_owned() } else { input.models.image_to_3d.implementation() };
-                progress(EditStep { stage: "meshes".to_owned(), fraction: base + 0.2 / n, message: format!("meshing {object}"), implementation: Some(imp), file: None });
+                let imp = if input.uploaded_mesh.is_some() {
+                    "user:upload".to_owned()
+                } else {
+                    input.models.image_to_3d.implementation()
+                };
+                progress(EditStep {
+                    stage: "meshes".to_owned(),
+                    fraction: base + 0.2 / n,
+                    message: format!("meshing {object}"),
+                    implementation: Some(imp),
+                    file: None,
+                });
                 match scene_stages::object_mesh(inst, c, &cam, input.models, &options) {
                     Ok(m) => m,
                     Err(e @ StageError::Relief { .. }) if !strict => {
@@ -545,7 +654,9 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
                 }
             }
             _ => {
-                let a = existing.ok_or_else(|| EditJobError::Invalid(format!("`{object}` has no mesh to place: re-run its `meshes` stage first")))?;
+                let a = existing.ok_or_else(|| {
+                    EditJobError::Invalid(format!("`{object}` has no mesh to place: re-run its `meshes` stage first"))
+                })?;
                 let relief = old_doc.as_ref().is_some_and(|d| d.mesh == "core:relief");
                 ObjectMesh {
                     mesh: a.mesh.clone(),
@@ -560,17 +671,30 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
         let target = scene_stages::instance_points(&inst.mask, input.depth, &cam);
         let amodal = completed.as_ref().map(|c| c.amodal_mask.data.clone()).unwrap_or_else(|| inst.mask.data.clone());
         let pose = if target.len() < 8 {
-            progress(EditStep { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("{object}: too few depth points, keeping the mesh's own pose"), implementation: Some(layout_impl.clone()), file: None });
+            progress(EditStep {
+                stage: "layout".to_owned(),
+                fraction: base + 0.4 / n,
+                message: format!("{object}: too few depth points, keeping the mesh's own pose"),
+                implementation: Some(layout_impl.clone()),
+                file: None,
+            });
             mesh.camera_from_object
         } else {
-            progress(EditStep { stage: "layout".to_owned(), fraction: base + 0.4 / n, message: format!("placing {object}"), implementation: Some(layout_impl.clone()), file: None });
+            progress(EditStep {
+                stage: "layout".to_owned(),
+                fraction: base + 0.4 / n,
+                message: format!("placing {object}"),
+                implementation: Some(layout_impl.clone()),
+                file: None,
+            });
             let mut last = std::time::Instant::now();
             let mut cb = |p: zeroscene_core::layout::LayoutProgress| {
                 if last.elapsed().as_millis() < 200 {
                     return;
                 }
                 last = std::time::Instant::now();
-                let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32) / p.epochs.max(1) as f32;
+                let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32)
+                    / p.epochs.max(1) as f32;
                 progress(EditStep {
                     stage: "layout".to_owned(),
                     fraction: base + (0.4 + 0.6 * local.min(1.0)) / n,
@@ -579,12 +703,23 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
                     file: None,
                 });
             };
-            let (pose, loss, cancelled) = scene_stages::layout_object(&object, &mesh, &target, &cam, &scene_depth, &amodal, lc, &mut cb, input.cancel.flag())?;
+            let (pose, loss, cancelled) = scene_stages::layout_object(
+                &object,
+                &mesh,
+                &target,
+                &cam,
+                &scene_depth,
+                &amodal,
+                lc,
+                &mut cb,
+                input.cancel.flag(),
+            )?;
             if cancelled {
                 return Err(EditJobError::Cancelled);
             }
             let amodal_mask = zeroscene_core::geom::image2d::Mask { width: w, height: h, data: amodal };
-            let (pose, iou, kept) = scene_stages::gate_layout(&mesh, pose, &cam, &amodal_mask, scene_stages::GateMode::UserRerun);
+            let (pose, iou, kept) =
+                scene_stages::gate_layout(&mesh, pose, &cam, &amodal_mask, scene_stages::GateMode::UserRerun);
             idoc.layout_loss = Some(loss);
             idoc.input_view_iou = Some(iou);
             idoc.layout_pose_kept = Some(kept);
@@ -600,7 +735,13 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
         });
         changes.upsert_instances.push(idoc);
     }
-    progress(EditStep { stage: "export".to_owned(), fraction: 1.0, message: format!("{} objects updated", changes.upsert_assets.len()), implementation: Some("core:gltf_io".to_owned()), file: None });
+    progress(EditStep {
+        stage: "export".to_owned(),
+        fraction: 1.0,
+        message: format!("{} objects updated", changes.upsert_assets.len()),
+        implementation: Some("core:gltf_io".to_owned()),
+        file: None,
+    });
     Ok(changes)
 }
 
@@ -608,18 +749,29 @@ fn redo(input: &EditInput<'_>, state: &SceneState, ids: &[u32], mode: Redo, stri
 ///
 /// # Errors
 /// [`EditJobError::Stored`] when neither can be read.
-pub fn load_depth(f32_bytes: Option<&[u8]>, png: Option<&[u8]>, width: u32, height: u32) -> Result<GrayF32Image, EditJobError> {
+pub fn load_depth(
+    f32_bytes: Option<&[u8]>,
+    png: Option<&[u8]>,
+    width: u32,
+    height: u32,
+) -> Result<GrayF32Image, EditJobError> {
     let n = width as usize * height as usize;
     if let Some(b) = f32_bytes.filter(|b| b.len() == 4 * n) {
         let data = b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         return Ok(GrayF32Image { width, height, data });
     }
     let png = png.ok_or_else(|| EditJobError::Stored("no stored depth".to_owned()))?;
-    let img = image::load_from_memory_with_format(png, image::ImageFormat::Png).map_err(|e| EditJobError::Stored(e.to_string()))?.to_luma16();
+    let img = image::load_from_memory_with_format(png, image::ImageFormat::Png)
+        .map_err(|e| EditJobError::Stored(e.to_string()))?
+        .to_luma16();
     if img.dimensions() != (width, height) {
         return Err(EditJobError::Stored("stored depth size".to_owned()));
     }
-    Ok(GrayF32Image { width, height, data: img.as_raw().iter().map(|&v| f32::from(v) * crate::pipeline::STORED_DEPTH_SCALE_M).collect() })
+    Ok(GrayF32Image {
+        width,
+        height,
+        data: img.as_raw().iter().map(|&v| f32::from(v) * crate::pipeline::STORED_DEPTH_SCALE_M).collect(),
+    })
 }
 
 /// `depth` as little-endian `f32` bytes.
@@ -640,7 +792,13 @@ mod tests {
         a.set(2, 1, true);
         let mut b = Mask::new(w, h);
         b.set(5, 4, true);
-        let inst = |id: u32, mask: Mask| Instance { id, bbox: mask.bounding_box().unwrap(), mask, label: format!("object-{id}"), score: 0.5 };
+        let inst = |id: u32, mask: Mask| Instance {
+            id,
+            bbox: mask.bounding_box().unwrap(),
+            mask,
+            label: format!("object-{id}"),
+            score: 0.5,
+        };
         let mut state = SceneState::new(vec![inst(1, a), inst(3, b)], w, h);
         assert_eq!(state.next_id, 4);
         state.instances.retain(|i| i.id != 3);

@@ -12,8 +12,8 @@
 
 pub mod deleted;
 mod edit_jobs;
-pub mod edits;
 pub mod edit_store;
+pub mod edits;
 pub mod store;
 
 /// Internal files of a texture edit (valid names, never listed in a result, so never served).
@@ -25,16 +25,16 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 
+use tokio::sync::broadcast;
 use zeroscene_api::events::{EditEvent, JobEvent, ResumedEvent, StatusEvent};
 use zeroscene_api::EditKind;
-use tokio::sync::broadcast;
 
 use crate::input::{InputLimits, Intrinsics};
 use crate::models::Models;
 use crate::pipeline::state::{Checkpoints, FileCheckpoints};
 use crate::pipeline::{self, AssetFile, CancelToken, PipelineError, PipelineInput, Progress, Stage};
-use edits::{EditJobError, EditStep, EditJob, SceneState};
 use edit_store::{Commit, EditRow};
+use edits::{EditJob, EditJobError, EditStep, SceneState};
 use store::{JobParams, JobStatus, Store, StoreError};
 
 /// What a worker runs next.
@@ -161,14 +161,35 @@ impl Jobs {
             let Some(row) = jobs.0.store.get_edit(&id)? else { continue };
             if row.attempts >= MAX_ATTEMPTS {
                 let reason = format!("interrupted by a server restart {} times; not retried again", row.attempts);
-                let ev = edit_event_json(&row, JobStatus::Failed, &EditStep { stage: "restart".to_owned(), fraction: 0.0, message: reason.clone(), implementation: None, file: None });
-                jobs.0.store.commit(&row.scene_id, &Commit { edit: Some((&id, JobStatus::Failed, Some((&reason, "interrupted")), None)), event: Some(&ev), ..Default::default() })?;
+                let ev = edit_event_json(
+                    &row,
+                    JobStatus::Failed,
+                    &EditStep {
+                        stage: "restart".to_owned(),
+                        fraction: 0.0,
+                        message: reason.clone(),
+                        implementation: None,
+                        file: None,
+                    },
+                );
+                jobs.0.store.commit(
+                    &row.scene_id,
+                    &Commit {
+                        edit: Some((&id, JobStatus::Failed, Some((&reason, "interrupted")), None)),
+                        event: Some(&ev),
+                        ..Default::default()
+                    },
+                )?;
                 let _ = jobs.0.notify.send(row.scene_id.clone());
                 continue;
             }
             jobs.0.store.set_edit_status(&id, JobStatus::Queued, None)?;
             let msg = "the server restarted during this edit; it runs again from its stored input".to_owned();
-            jobs.edit_event(&row, JobStatus::Queued, EditStep { stage: "restart".to_owned(), fraction: 0.0, message: msg, implementation: None, file: None });
+            jobs.edit_event(
+                &row,
+                JobStatus::Queued,
+                EditStep { stage: "restart".to_owned(), fraction: 0.0, message: msg, implementation: None, file: None },
+            );
             jobs.enqueue(Work::Edit(id));
         }
         for id in jobs.0.store.edit_ids_with_status(JobStatus::Queued)? {
@@ -222,7 +243,13 @@ impl Jobs {
     ///
     /// # Errors
     /// [`SubmitError::QueueFull`] when `max_queued` jobs are waiting.
-    pub fn submit(&self, photo: &[u8], depth: Option<&[u8]>, depth_scale: Option<f32>, intrinsics: Option<Intrinsics>) -> Result<String, SubmitError> {
+    pub fn submit(
+        &self,
+        photo: &[u8],
+        depth: Option<&[u8]>,
+        depth_scale: Option<f32>,
+        intrinsics: Option<Intrinsics>,
+    ) -> Result<String, SubmitError> {
         let waiting = self.queued();
         if waiting >= self.0.config.max_queued {
             return Err(SubmitError::QueueFull(waiting));
@@ -251,7 +278,13 @@ impl Jobs {
         }
         let changed = self.0.store.cancel(id)?;
         if changed {
-            self.emit(id, JobEvent::Status(StatusEvent { error: Some("cancelled by the client".to_owned()), ..StatusEvent::new(JobStatus::Cancelled) }));
+            self.emit(
+                id,
+                JobEvent::Status(StatusEvent {
+                    error: Some("cancelled by the client".to_owned()),
+                    ..StatusEvent::new(JobStatus::Cancelled)
+                }),
+            );
         }
         // A finished scene's running edits are cancelled with it.
         let mut edits_cancelled = false;
@@ -299,7 +332,10 @@ impl Jobs {
         if let Err(e) = self.0.store.set_status(id, JobStatus::Running, None, None) {
             eprintln!("zeroscene: job {id}: {e}");
         }
-        self.emit(id, JobEvent::Status(StatusEvent { attempt: Some(row.attempts + 1), ..StatusEvent::new(JobStatus::Running) }));
+        self.emit(
+            id,
+            JobEvent::Status(StatusEvent { attempt: Some(row.attempts + 1), ..StatusEvent::new(JobStatus::Running) }),
+        );
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute(id, &row.params, &token)));
         let result = match outcome {
             Ok(r) => r,
@@ -339,7 +375,8 @@ impl Jobs {
         let store = &self.0.store;
         let read = |name: &'static str| -> Result<Vec<u8>, JobFailure> {
             let path = store.file_path(id, name).map_err(JobFailure::store)?;
-            std::fs::read(&path).map_err(|e| JobFailure { code: "storage", message: format!("reading the stored input failed: {e}") })
+            std::fs::read(&path)
+                .map_err(|e| JobFailure { code: "storage", message: format!("reading the stored input failed: {e}") })
         };
         let input = PipelineInput {
             photo: read(PHOTO_FILE)?,
@@ -349,13 +386,29 @@ impl Jobs {
         };
         let sink = |p: Progress| self.emit(id, JobEvent::Progress(p));
         let checkpoints = self.checkpoints(id).map_err(JobFailure::store)?;
-        let output = pipeline::run_stages(&input, &self.0.config.pipeline, &self.0.models, &self.0.config.limits, &sink, token, Some(&checkpoints)).map_err(JobFailure::pipeline)?;
+        let output = pipeline::run_stages(
+            &input,
+            &self.0.config.pipeline,
+            &self.0.models,
+            &self.0.config.limits,
+            &sink,
+            token,
+            Some(&checkpoints),
+        )
+        .map_err(JobFailure::pipeline)?;
         for (file, bytes) in &output.files {
-            store::write_atomic(&store.file_path(id, file.file_name()).map_err(JobFailure::store)?, bytes).map_err(JobFailure::store)?;
+            store::write_atomic(&store.file_path(id, file.file_name()).map_err(JobFailure::store)?, bytes)
+                .map_err(JobFailure::store)?;
         }
         // What per-object edits start from: full-precision depth and the instances.
-        store::write_atomic(&store.file_path(id, edits::DEPTH_F32_FILE).map_err(JobFailure::store)?, &edits::depth_bytes(&output.depth_m)).map_err(JobFailure::store)?;
-        let state = SceneState::new(output.instances.clone(), output.document.width, output.document.height).encode().map_err(JobFailure::edit)?;
+        store::write_atomic(
+            &store.file_path(id, edits::DEPTH_F32_FILE).map_err(JobFailure::store)?,
+            &edits::depth_bytes(&output.depth_m),
+        )
+        .map_err(JobFailure::store)?;
+        let state = SceneState::new(output.instances.clone(), output.document.width, output.document.height)
+            .encode()
+            .map_err(JobFailure::edit)?;
         store.commit(id, &Commit { state: Some(&state), ..Default::default() }).map_err(JobFailure::store)?;
         serde_json::to_value(&output.document).map_err(|e| JobFailure { code: "internal", message: e.to_string() })
     }
@@ -430,4 +483,3 @@ pub enum ModifyError<E> {
     #[error("{0}")]
     Rejected(E),
 }
-

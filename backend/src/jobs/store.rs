@@ -11,7 +11,6 @@ use std::sync::Mutex;
 use rusqlite::{params, Connection, OptionalExtension};
 use serde::{Deserialize, Serialize};
 
-
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     #[error("database: {0}")]
@@ -32,7 +31,8 @@ use zeroscene_api::events::{EditsActivity, JobEvent, StatusEvent};
 
 /// The status event of a finished scene whose edits start or stop.
 pub(super) fn edits_activity_event(status: JobStatus, edits: EditsActivity) -> serde_json::Value {
-    serde_json::to_value(JobEvent::Status(StatusEvent { edits: Some(edits), ..StatusEvent::new(status) })).unwrap_or_default()
+    serde_json::to_value(JobEvent::Status(StatusEvent { edits: Some(edits), ..StatusEvent::new(status) }))
+        .unwrap_or_default()
 }
 
 /// A stored status name (an unknown one reads as failed).
@@ -98,7 +98,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
     let io = |source| StoreError::Io { path: path.to_owned(), source };
     let dir = path.parent().ok_or_else(|| io(std::io::Error::other("no parent folder")))?;
     std::fs::create_dir_all(dir).map_err(io)?;
-    let tmp = dir.join(format!(".{}.tmp-{:016x}", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(), rand::random::<u64>()));
+    let tmp = dir.join(format!(
+        ".{}.tmp-{:016x}",
+        path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
+        rand::random::<u64>()
+    ));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -245,7 +249,9 @@ impl Store {
             )
             .optional()?;
         drop(conn);
-        let Some((id, status, created_ms, updated_ms, error, error_code, params, document, attempts)) = row else { return Ok(None) };
+        let Some((id, status, created_ms, updated_ms, error, error_code, params, document, attempts)) = row else {
+            return Ok(None);
+        };
         Ok(Some(JobRow {
             id,
             status: parse_status(&status),
@@ -263,7 +269,13 @@ impl Store {
     ///
     /// # Errors
     /// [`StoreError`] on database failure.
-    pub fn set_status(&self, id: &str, status: JobStatus, error: Option<(&str, &str)>, document: Option<&serde_json::Value>) -> Result<(), StoreError> {
+    pub fn set_status(
+        &self,
+        id: &str,
+        status: JobStatus,
+        error: Option<(&str, &str)>,
+        document: Option<&serde_json::Value>,
+    ) -> Result<(), StoreError> {
         let document = document.map(serde_json::to_string).transpose()?;
         self.conn()?.execute(
             "UPDATE jobs SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5, document = COALESCE(?6, document),
@@ -293,8 +305,12 @@ impl Store {
     pub fn append_event(&self, id: &str, data: &serde_json::Value) -> Result<i64, StoreError> {
         let mut conn = self.conn()?;
         let tx = conn.transaction()?;
-        let seq: i64 = tx.query_row("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?;
-        tx.execute("INSERT INTO events (job_id, seq, data) VALUES (?1, ?2, ?3)", params![id, seq, serde_json::to_string(data)?])?;
+        let seq: i64 =
+            tx.query_row("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?;
+        tx.execute(
+            "INSERT INTO events (job_id, seq, data) VALUES (?1, ?2, ?3)",
+            params![id, seq, serde_json::to_string(data)?],
+        )?;
         tx.commit()?;
         Ok(seq)
     }
@@ -304,7 +320,9 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn last_event_seq(&self, id: &str) -> Result<i64, StoreError> {
-        Ok(self.conn()?.query_row("SELECT COALESCE(MAX(seq), 0) FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?)
+        Ok(self
+            .conn()?
+            .query_row("SELECT COALESCE(MAX(seq), 0) FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?)
     }
 
     /// Events with `seq > after`, in order.
@@ -313,7 +331,8 @@ impl Store {
     /// [`StoreError`] on database failure.
     pub fn events_after(&self, id: &str, after: i64) -> Result<Vec<EventRow>, StoreError> {
         let conn = self.conn()?;
-        let mut stmt = conn.prepare_cached("SELECT seq, data FROM events WHERE job_id = ?1 AND seq > ?2 ORDER BY seq")?;
+        let mut stmt =
+            conn.prepare_cached("SELECT seq, data FROM events WHERE job_id = ?1 AND seq > ?2 ORDER BY seq")?;
         let rows = stmt.query_map(params![id, after], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, String>(1)?)))?;
         let mut out = Vec::new();
         for row in rows {
@@ -330,7 +349,8 @@ impl Store {
     pub fn ids_with_status(&self, status: JobStatus) -> Result<Vec<String>, StoreError> {
         let conn = self.conn()?;
         let mut stmt = conn.prepare("SELECT id FROM jobs WHERE status = ?1 ORDER BY created_ms, rowid")?;
-        let ids = stmt.query_map(params![status.as_str()], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
+        let ids =
+            stmt.query_map(params![status.as_str()], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
         Ok(ids)
     }
 
@@ -357,7 +377,13 @@ mod tests {
         let a = new_job_id();
         assert!(is_valid_id(&a));
         assert_ne!(a, new_job_id());
-        for bad in ["", "../etc/passwd", "ABCDEF0123456789abcdef0123456789", &"a".repeat(33), "0123456789abcdef0123456789abcde/"] {
+        for bad in [
+            "",
+            "../etc/passwd",
+            "ABCDEF0123456789abcdef0123456789",
+            &"a".repeat(33),
+            "0123456789abcdef0123456789abcde/",
+        ] {
             assert!(!is_valid_id(bad), "{bad}");
         }
     }
@@ -403,7 +429,12 @@ mod tests {
         assert_eq!(store.deleted_object(&scene, "object-2").unwrap(), Some(row));
         assert_eq!(store.deleted_object(&scene, "object-3").unwrap(), None);
         assert_eq!(store.deleted_object(&new_job_id(), "object-2").unwrap(), None);
-        store.commit(&scene, &Commit { deleted: Some(&DeletedChange::Remove("object-2".to_owned())), ..Default::default() }).unwrap();
+        store
+            .commit(
+                &scene,
+                &Commit { deleted: Some(&DeletedChange::Remove("object-2".to_owned())), ..Default::default() },
+            )
+            .unwrap();
         assert_eq!(store.deleted_object(&scene, "object-2").unwrap(), None);
         let _ = std::fs::remove_dir_all(dir);
     }
@@ -413,7 +444,18 @@ mod tests {
         for ok in ["view-03.png", "mesh.glb", "base_color.png", "a.json", "0.png"] {
             assert!(is_valid_edit_file_name(ok), "{ok}");
         }
-        for bad in ["", ".png", "-a.png", "A.png", "../x.png", "a/b.png", "a.bin", "a.png.exe", &format!("{}.png", "a".repeat(65)), "a b.png"] {
+        for bad in [
+            "",
+            ".png",
+            "-a.png",
+            "A.png",
+            "../x.png",
+            "a/b.png",
+            "a.bin",
+            "a.png.exe",
+            &format!("{}.png", "a".repeat(65)),
+            "a b.png",
+        ] {
             assert!(!is_valid_edit_file_name(bad), "{bad}");
         }
     }
@@ -431,7 +473,18 @@ mod tests {
             let doc = serde_json::json!({"n": 2});
             let state = SceneStateRow { labels_png: vec![1, 2, 3], meta: serde_json::json!({"next_id": 4}) };
             let result = serde_json::json!({"object": "object-1"});
-            store.commit(&scene, &Commit { document: Some(&doc), state: Some(&state), edit: Some((&edit, JobStatus::Done, None, Some(&result))), event: Some(&serde_json::json!({"type": "edit"})), deleted: None }).unwrap();
+            store
+                .commit(
+                    &scene,
+                    &Commit {
+                        document: Some(&doc),
+                        state: Some(&state),
+                        edit: Some((&edit, JobStatus::Done, None, Some(&result))),
+                        event: Some(&serde_json::json!({"type": "edit"})),
+                        deleted: None,
+                    },
+                )
+                .unwrap();
         }
         let store = Store::open(&dir).unwrap();
         let row = store.get_edit(&edit).unwrap().unwrap();
@@ -441,7 +494,10 @@ mod tests {
         assert_eq!(store.scene_state(&scene).unwrap().unwrap().labels_png, vec![1, 2, 3]);
         // running (the scene got an edit), the edit's event, done (no edit left).
         let events = store.events_after(&scene, 0).unwrap();
-        assert_eq!(events.iter().map(|e| e.data["status"].as_str().unwrap_or("edit").to_owned()).collect::<Vec<_>>(), ["running", "edit", "queued"]);
+        assert_eq!(
+            events.iter().map(|e| e.data["status"].as_str().unwrap_or("edit").to_owned()).collect::<Vec<_>>(),
+            ["running", "edit", "queued"]
+        );
         assert!(!store.has_active_edits(&scene).unwrap());
         assert!(!store.cancel_edit(&edit, &scene, &serde_json::json!({})).unwrap());
         assert_eq!(store.edits_of(&scene).unwrap().len(), 1);

@@ -33,7 +33,8 @@ use super::{ModelError, TextToImage};
 /// The default workflow template.
 pub const DEFAULT_WORKFLOW: &str = include_str!("../../assets/comfyui_texture_workflow.json");
 /// Placeholders of the workflow template.
-pub const PLACEHOLDERS: [&str; 5] = ["{{CONDITION_IMAGE}}", "{{KNOWN_IMAGE}}", "{{MASK_IMAGE}}", "{{PROMPT}}", "{{SEED}}"];
+pub const PLACEHOLDERS: [&str; 5] =
+    ["{{CONDITION_IMAGE}}", "{{KNOWN_IMAGE}}", "{{MASK_IMAGE}}", "{{PROMPT}}", "{{SEED}}"];
 
 fn default_poll_ms() -> u64 {
     500
@@ -66,7 +67,14 @@ pub struct ComfyUi {
 }
 
 /// Replaces the placeholders in a workflow (see the module docs).
-pub fn fill_workflow(template: &serde_json::Value, condition: &str, known: &str, mask: &str, prompt: &str, seed: u64) -> serde_json::Value {
+pub fn fill_workflow(
+    template: &serde_json::Value,
+    condition: &str,
+    known: &str,
+    mask: &str,
+    prompt: &str,
+    seed: u64,
+) -> serde_json::Value {
     use serde_json::Value;
     match template {
         Value::String(s) => match s.as_str() {
@@ -77,8 +85,12 @@ pub fn fill_workflow(template: &serde_json::Value, condition: &str, known: &str,
             "{{SEED}}" => Value::from(seed),
             _ => template.clone(),
         },
-        Value::Array(a) => Value::Array(a.iter().map(|v| fill_workflow(v, condition, known, mask, prompt, seed)).collect()),
-        Value::Object(o) => Value::Object(o.iter().map(|(k, v)| (k.clone(), fill_workflow(v, condition, known, mask, prompt, seed))).collect()),
+        Value::Array(a) => {
+            Value::Array(a.iter().map(|v| fill_workflow(v, condition, known, mask, prompt, seed)).collect())
+        }
+        Value::Object(o) => Value::Object(
+            o.iter().map(|(k, v)| (k.clone(), fill_workflow(v, condition, known, mask, prompt, seed))).collect(),
+        ),
         _ => template.clone(),
     }
 }
@@ -102,10 +114,12 @@ impl ComfyUi {
     /// holding every placeholder) or a bad policy.
     pub fn new(config: ComfyUiConfig) -> Result<Self, ModelError> {
         let text = match &config.workflow {
-            Some(p) => std::fs::read_to_string(p).map_err(|e| ModelError::Config(format!("comfyui workflow {}: {e}", p.display())))?,
+            Some(p) => std::fs::read_to_string(p)
+                .map_err(|e| ModelError::Config(format!("comfyui workflow {}: {e}", p.display())))?,
             None => DEFAULT_WORKFLOW.to_owned(),
         };
-        let workflow: serde_json::Value = serde_json::from_str(&text).map_err(|e| ModelError::Config(format!("comfyui workflow is not JSON: {e}")))?;
+        let workflow: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| ModelError::Config(format!("comfyui workflow is not JSON: {e}")))?;
         if !workflow.is_object() {
             return Err(ModelError::Config("comfyui workflow must be a JSON object (API format)".to_owned()));
         }
@@ -127,13 +141,22 @@ impl ComfyUi {
     fn upload(&self, png: &[u8], name: &str) -> Result<String, ModelError> {
         let url = self.url("/upload/image");
         let build = |c: &reqwest::Client| -> Result<reqwest::RequestBuilder, ModelError> {
-            let part = reqwest::multipart::Part::bytes(png.to_vec()).file_name(name.to_owned()).mime_str("image/png").map_err(|e| ModelError::Config(e.to_string()))?;
-            let form = reqwest::multipart::Form::new().part("image", part).text("type", "input").text("overwrite", "true");
+            let part = reqwest::multipart::Part::bytes(png.to_vec())
+                .file_name(name.to_owned())
+                .mime_str("image/png")
+                .map_err(|e| ModelError::Config(e.to_string()))?;
+            let form =
+                reqwest::multipart::Form::new().part("image", part).text("type", "input").text("overwrite", "true");
             Ok(c.post(&url).multipart(form))
         };
         let answer = self.http.send(&build)?;
-        let v: serde_json::Value = serde_json::from_slice(&answer).map_err(|e| self.http.remote(format!("/upload/image answered invalid JSON: {e}")))?;
-        let stored = v.get("name").and_then(|n| n.as_str()).filter(|n| !n.is_empty()).ok_or_else(|| self.http.remote("/upload/image answer has no `name`"))?;
+        let v: serde_json::Value = serde_json::from_slice(&answer)
+            .map_err(|e| self.http.remote(format!("/upload/image answered invalid JSON: {e}")))?;
+        let stored = v
+            .get("name")
+            .and_then(|n| n.as_str())
+            .filter(|n| !n.is_empty())
+            .ok_or_else(|| self.http.remote("/upload/image answer has no `name`"))?;
         // LoadImage takes `subfolder/name` when the server put it in a subfolder.
         Ok(match v.get("subfolder").and_then(|s| s.as_str()).filter(|s| !s.is_empty()) {
             Some(sub) => format!("{sub}/{stored}"),
@@ -145,17 +168,32 @@ impl ComfyUi {
     ///
     /// # Errors
     /// [`ModelError::Remote`] for any failure of the service or an answer outside the protocol.
-    pub fn run(&self, condition: &RgbImage, known: &RgbImage, mask: &GrayImage, prompt: &str, seed: u64) -> Result<RgbImage, ModelError> {
+    pub fn run(
+        &self,
+        condition: &RgbImage,
+        known: &RgbImage,
+        mask: &GrayImage,
+        prompt: &str,
+        seed: u64,
+    ) -> Result<RgbImage, ModelError> {
         let tag = format!("{}-{seed}", self.client_id);
-        let condition_name = self.upload(&png_bytes(image::DynamicImage::ImageRgb8(condition.clone()))?, &format!("{tag}-condition.png"))?;
-        let known_name = self.upload(&png_bytes(image::DynamicImage::ImageRgb8(known.clone()))?, &format!("{tag}-known.png"))?;
-        let mask_name = self.upload(&png_bytes(image::DynamicImage::ImageLuma8(mask.clone()))?, &format!("{tag}-mask.png"))?;
+        let condition_name = self
+            .upload(&png_bytes(image::DynamicImage::ImageRgb8(condition.clone()))?, &format!("{tag}-condition.png"))?;
+        let known_name =
+            self.upload(&png_bytes(image::DynamicImage::ImageRgb8(known.clone()))?, &format!("{tag}-known.png"))?;
+        let mask_name =
+            self.upload(&png_bytes(image::DynamicImage::ImageLuma8(mask.clone()))?, &format!("{tag}-mask.png"))?;
         let workflow = fill_workflow(&self.workflow, &condition_name, &known_name, &mask_name, prompt, seed);
         let body = serde_json::json!({ "prompt": workflow, "client_id": self.client_id });
         let url = self.url("/prompt");
         let answer = self.http.send(&|c| Ok(c.post(&url).json(&body)))?;
-        let v: serde_json::Value = serde_json::from_slice(&answer).map_err(|e| self.http.remote(format!("/prompt answered invalid JSON: {e}")))?;
-        let id = v.get("prompt_id").and_then(|p| p.as_str()).ok_or_else(|| self.http.remote(format!("/prompt answer has no `prompt_id`: {v}")))?.to_owned();
+        let v: serde_json::Value = serde_json::from_slice(&answer)
+            .map_err(|e| self.http.remote(format!("/prompt answered invalid JSON: {e}")))?;
+        let id = v
+            .get("prompt_id")
+            .and_then(|p| p.as_str())
+            .ok_or_else(|| self.http.remote(format!("/prompt answer has no `prompt_id`: {v}")))?
+            .to_owned();
         if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
             return Err(self.http.remote(format!("/prompt answered an unusable prompt_id {id:?}")));
         }
@@ -164,13 +202,18 @@ impl ComfyUi {
         let deadline = std::time::Instant::now() + Duration::from_secs_f64(limit_s);
         let image_ref = loop {
             let answer = self.http.send(&|c| Ok(c.get(&history_url)))?;
-            let v: serde_json::Value = serde_json::from_slice(&answer).map_err(|e| self.http.remote(format!("/history answered invalid JSON: {e}")))?;
+            let v: serde_json::Value = serde_json::from_slice(&answer)
+                .map_err(|e| self.http.remote(format!("/history answered invalid JSON: {e}")))?;
             if let Some(entry) = v.get(&id) {
                 if entry.pointer("/status/status_str").and_then(|s| s.as_str()) == Some("error") {
-                    return Err(self.http.remote(format!("workflow failed: {}", entry.pointer("/status/messages").map(|m| m.to_string()).unwrap_or_default())));
+                    return Err(self.http.remote(format!(
+                        "workflow failed: {}",
+                        entry.pointer("/status/messages").map(|m| m.to_string()).unwrap_or_default()
+                    )));
                 }
                 let outputs = entry.get("outputs").and_then(|o| o.as_object());
-                let first = outputs.and_then(|o| o.values().find_map(|node| node.get("images").and_then(|i| i.get(0)).cloned()));
+                let first = outputs
+                    .and_then(|o| o.values().find_map(|node| node.get("images").and_then(|i| i.get(0)).cloned()));
                 if let Some(img) = first {
                     break img;
                 }
@@ -188,13 +231,23 @@ impl ComfyUi {
         if filename.is_empty() {
             return Err(self.http.remote("history output image has no filename"));
         }
-        let (subfolder, kind) = (field("subfolder"), if field("type").is_empty() { "output".to_owned() } else { field("type") });
-        let view_url = reqwest::Url::parse_with_params(&self.url("/view"), &[("filename", filename.as_str()), ("subfolder", subfolder.as_str()), ("type", kind.as_str())])
-            .map_err(|e| self.http.remote(format!("bad /view URL: {e}")))?;
+        let (subfolder, kind) =
+            (field("subfolder"), if field("type").is_empty() { "output".to_owned() } else { field("type") });
+        let view_url = reqwest::Url::parse_with_params(
+            &self.url("/view"),
+            &[("filename", filename.as_str()), ("subfolder", subfolder.as_str()), ("type", kind.as_str())],
+        )
+        .map_err(|e| self.http.remote(format!("bad /view URL: {e}")))?;
         let bytes = self.http.send(&|c| Ok(c.get(view_url.clone())))?;
-        let out = image::load_from_memory(&bytes).map_err(|e| self.http.remote(format!("/view answered no image: {e}")))?.to_rgb8();
+        let out = image::load_from_memory(&bytes)
+            .map_err(|e| self.http.remote(format!("/view answered no image: {e}")))?
+            .to_rgb8();
         let (w, h) = condition.dimensions();
-        Ok(if out.dimensions() == (w, h) { out } else { image::imageops::resize(&out, w, h, image::imageops::FilterType::Lanczos3) })
+        Ok(if out.dimensions() == (w, h) {
+            out
+        } else {
+            image::imageops::resize(&out, w, h, image::imageops::FilterType::Lanczos3)
+        })
     }
 }
 
@@ -222,7 +275,11 @@ pub fn request_images(r: &ViewRequest<'_>) -> (RgbImage, RgbImage, GrayImage) {
 
 /// RGB -> RGBA8 (opaque).
 pub fn to_rgba8(image: &RgbImage) -> Rgba8Image {
-    Rgba8Image { width: image.width(), height: image.height(), pixels: image.pixels().map(|p| [p.0[0], p.0[1], p.0[2], 255]).collect() }
+    Rgba8Image {
+        width: image.width(),
+        height: image.height(),
+        pixels: image.pixels().map(|p| [p.0[0], p.0[1], p.0[2], 255]).collect(),
+    }
 }
 
 impl ViewGenerator for ComfyUi {
@@ -239,7 +296,12 @@ impl TextToImage for ComfyUi {
     fn implementation(&self) -> String {
         "http:comfyui".to_owned()
     }
-    fn generate(&self, prompt: &str, condition: &RgbImage, known: Option<(&RgbImage, &GrayImage)>) -> Result<RgbImage, ModelError> {
+    fn generate(
+        &self,
+        prompt: &str,
+        condition: &RgbImage,
+        known: Option<(&RgbImage, &GrayImage)>,
+    ) -> Result<RgbImage, ModelError> {
         let seed = self.next_seed.fetch_add(1, Ordering::Relaxed);
         let (w, h) = condition.dimensions();
         let (k, m) = match known {

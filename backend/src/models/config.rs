@@ -291,13 +291,25 @@ mod tests {
         )
         .unwrap();
         assert!(matches!(cfg.segment, Some(RoleConfig::Onnx(ref o)) if o.std == [256.0; 3]));
-        assert!(matches!(cfg.inpaint, Some(RoleConfig::Openai(ref o)) if o.http.retries == 1 && o.model == "gpt-image-1"));
+        assert!(
+            matches!(cfg.inpaint, Some(RoleConfig::Openai(ref o)) if o.http.retries == 1 && o.model == "gpt-image-1")
+        );
         assert!(matches!(cfg.image_to_3d, Some(RoleConfig::Hunyuan3d(ref h)) if h.mode == Hunyuan3dMode::Async));
-        assert!(ModelsConfig::parse("[segment]\nkind = \"onnx\"\npath = \"x\"\ninput_size = [1, 1]\nbogus = 1").is_err());
+        assert!(
+            ModelsConfig::parse("[segment]\nkind = \"onnx\"\npath = \"x\"\ninput_size = [1, 1]\nbogus = 1").is_err()
+        );
         assert!(ModelsConfig::parse("[segment]\nkind = \"nonsense\"").is_err());
         assert_eq!(cfg.execution_provider, ExecutionProvider::Auto);
-        for (text, ep) in [("cuda", ExecutionProvider::Cuda), ("tensorrt", ExecutionProvider::Tensorrt), ("cpu", ExecutionProvider::Cpu), ("auto", ExecutionProvider::Auto)] {
-            assert_eq!(ModelsConfig::parse(&format!("execution_provider = \"{text}\"")).unwrap().execution_provider, ep);
+        for (text, ep) in [
+            ("cuda", ExecutionProvider::Cuda),
+            ("tensorrt", ExecutionProvider::Tensorrt),
+            ("cpu", ExecutionProvider::Cpu),
+            ("auto", ExecutionProvider::Auto),
+        ] {
+            assert_eq!(
+                ModelsConfig::parse(&format!("execution_provider = \"{text}\"")).unwrap().execution_provider,
+                ep
+            );
         }
         assert!(ModelsConfig::parse("execution_provider = \"gpu\"").is_err());
     }

@@ -5,12 +5,20 @@
 use image::{imageops::FilterType, GrayImage, RgbImage, RgbaImage};
 use zeroscene_core::geom::camera::PinholeCamera;
 
-use super::{DepthEstimator, Delighter, ImageTo3d, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage};
+use super::{
+    Delighter, DepthEstimator, ImageTo3d, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage,
+};
 use crate::input::DepthMap;
 
 /// Copies `filled` into `image` where `mask` > 127.
 pub fn composite(image: &RgbImage, filled: &RgbImage, mask: &GrayImage) -> RgbImage {
-    RgbImage::from_fn(image.width(), image.height(), |x, y| if mask.get_pixel(x, y).0[0] > 127 { *filled.get_pixel(x, y) } else { *image.get_pixel(x, y) })
+    RgbImage::from_fn(image.width(), image.height(), |x, y| {
+        if mask.get_pixel(x, y).0[0] > 127 {
+            *filled.get_pixel(x, y)
+        } else {
+            *image.get_pixel(x, y)
+        }
+    })
 }
 
 /// Foreground = pixels whose colour is rare along the image border.
@@ -96,7 +104,11 @@ impl DepthEstimator for GroundPlanePrior {
             .map(|v| {
                 let dy = (v as f32 - camera.cy) / camera.fy;
                 let dot_up = -dy * c - s;
-                if dot_up < 0.0 { (self.camera_height_m / -dot_up).min(self.max_depth_m) } else { self.max_depth_m }
+                if dot_up < 0.0 {
+                    (self.camera_height_m / -dot_up).min(self.max_depth_m)
+                } else {
+                    self.max_depth_m
+                }
             })
             .collect();
         let depth_m = (0..h).flat_map(|v| std::iter::repeat_n(row_depth[v as usize], w as usize)).collect();
@@ -197,7 +209,11 @@ fn harmonic_fill(values: &[[f32; 3]], known: &[bool], w: usize, h: usize, iterat
                     n += 1.0;
                 }
             }
-            if n > 0.0 { s.map(|v| v / n) } else { [0.0; 3] }
+            if n > 0.0 {
+                s.map(|v| v / n)
+            } else {
+                [0.0; 3]
+            }
         };
         for (v, k) in out.iter_mut().zip(known) {
             if !*k {
@@ -224,7 +240,9 @@ impl Inpainter for HarmonicInpainter {
             return Err(ModelError::BadOutput("the mask covers the whole image: nothing to inpaint from".to_owned()));
         }
         let filled = harmonic_fill(&values, &known, w as usize, h as usize, self.iterations);
-        Ok(RgbImage::from_fn(w, h, |x, y| image::Rgb(filled[(y * w + x) as usize].map(|v| v.round().clamp(0.0, 255.0) as u8))))
+        Ok(RgbImage::from_fn(w, h, |x, y| {
+            image::Rgb(filled[(y * w + x) as usize].map(|v| v.round().clamp(0.0, 255.0) as u8))
+        }))
     }
 }
 
@@ -246,12 +264,21 @@ impl Inpainter for CriminisiInpainter {
         if mask.dimensions() != (w, h) {
             return Err(ModelError::BadOutput(format!("mask is {:?}, image is {:?}", mask.dimensions(), (w, h))));
         }
-        let rgba = zeroscene_core::geom::mesh::Rgba8Image { width: w, height: h, pixels: image.pixels().map(|p| [p.0[0], p.0[1], p.0[2], 255]).collect() };
-        let hole = zeroscene_core::geom::image2d::Mask { width: w, height: h, data: mask.pixels().map(|p| p.0[0] > 127).collect() };
+        let rgba = zeroscene_core::geom::mesh::Rgba8Image {
+            width: w,
+            height: h,
+            pixels: image.pixels().map(|p| [p.0[0], p.0[1], p.0[2], 255]).collect(),
+        };
+        let hole = zeroscene_core::geom::image2d::Mask {
+            width: w,
+            height: h,
+            data: mask.pixels().map(|p| p.0[0] > 127).collect(),
+        };
         if hole.area() == 0 {
             return Ok(image.clone());
         }
-        let out = zeroscene_core::scene::inpaint::inpaint(&rgba, &hole, &self.config).map_err(|e| ModelError::BadOutput(e.to_string()))?;
+        let out = zeroscene_core::scene::inpaint::inpaint(&rgba, &hole, &self.config)
+            .map_err(|e| ModelError::BadOutput(e.to_string()))?;
         Ok(RgbImage::from_fn(w, h, |x, y| {
             let p = out.image.get(x, y);
             image::Rgb([p[0], p[1], p[2]])
@@ -270,7 +297,9 @@ impl ImageTo3d for Unavailable3d {
     fn generate(&self, _crop: &RgbaImage, _seed: u64) -> Result<Vec<u8>, ModelError> {
         Err(ModelError::Unavailable {
             role: "image_to_3d",
-            reason: "no embedded image-to-3D implementation in this build; configure `[image_to_3d] kind = \"hunyuan3d\"`".to_owned(),
+            reason:
+                "no embedded image-to-3D implementation in this build; configure `[image_to_3d] kind = \"hunyuan3d\"`"
+                    .to_owned(),
         })
     }
 }
@@ -283,8 +312,16 @@ impl TextToImage for UnavailableTextToImage {
     fn implementation(&self) -> String {
         "embedded:unavailable".to_owned()
     }
-    fn generate(&self, _prompt: &str, _condition: &RgbImage, _known: Option<(&RgbImage, &GrayImage)>) -> Result<RgbImage, ModelError> {
-        Err(ModelError::Unavailable { role: "text_to_image", reason: "no embedded text-to-image implementation in this build".to_owned() })
+    fn generate(
+        &self,
+        _prompt: &str,
+        _condition: &RgbImage,
+        _known: Option<(&RgbImage, &GrayImage)>,
+    ) -> Result<RgbImage, ModelError> {
+        Err(ModelError::Unavailable {
+            role: "text_to_image",
+            reason: "no embedded text-to-image implementation in this build".to_owned(),
+        })
     }
 }
 
@@ -328,7 +365,9 @@ impl Delighter for RetinexDelighter {
     }
     fn delight(&self, image: &RgbImage) -> Result<RgbImage, ModelError> {
         let (w, h) = image.dimensions();
-        let lum = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_fn(w, h, |x, y| image::Luma([luminance(image.get_pixel(x, y))]));
+        let lum = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_fn(w, h, |x, y| {
+            image::Luma([luminance(image.get_pixel(x, y))])
+        });
         let sigma = (w.min(h) as f32 * self.sigma_frac).max(0.5);
         let blurred = image::imageops::blur(&lum, sigma);
         let mean = lum.pixels().map(|p| p.0[0]).sum::<f32>() / (w as f32 * h as f32).max(1.0);
@@ -384,7 +423,9 @@ mod tests {
     fn harmonic_inpainting_reproduces_a_linear_ramp() {
         // A linear function is harmonic: filling a hole in a ramp must give the ramp back.
         let img = RgbImage::from_fn(64, 48, |x, y| image::Rgb([(x * 3) as u8, (y * 4) as u8, 100]));
-        let mask = GrayImage::from_fn(64, 48, |x, y| image::Luma([if (20..40).contains(&x) && (10..30).contains(&y) { 255 } else { 0 }]));
+        let mask = GrayImage::from_fn(64, 48, |x, y| {
+            image::Luma([if (20..40).contains(&x) && (10..30).contains(&y) { 255 } else { 0 }])
+        });
         let mut damaged = img.clone();
         for (x, y, p) in damaged.enumerate_pixels_mut() {
             if mask.get_pixel(x, y).0[0] > 0 {
@@ -392,14 +433,25 @@ mod tests {
             }
         }
         let out = HarmonicInpainter::default().inpaint(&damaged, &mask, "").unwrap();
-        let max_err = out.pixels().zip(img.pixels()).flat_map(|(a, b)| (0..3).map(move |k| (i32::from(a.0[k]) - i32::from(b.0[k])).abs())).max().unwrap();
+        let max_err = out
+            .pixels()
+            .zip(img.pixels())
+            .flat_map(|(a, b)| (0..3).map(move |k| (i32::from(a.0[k]) - i32::from(b.0[k])).abs()))
+            .max()
+            .unwrap();
         assert!(max_err <= 2, "max error {max_err}");
     }
 
     #[test]
     fn criminisi_fills_a_hole_in_a_flat_region_with_its_colour() {
-        let img = RgbImage::from_fn(48, 40, |x, _| if x < 24 { image::Rgb([200, 40, 40]) } else { image::Rgb([30, 60, 200]) });
-        let mask = GrayImage::from_fn(48, 40, |x, y| image::Luma([if (4..14).contains(&x) && (12..24).contains(&y) { 255 } else { 0 }]));
+        let img = RgbImage::from_fn(
+            48,
+            40,
+            |x, _| if x < 24 { image::Rgb([200, 40, 40]) } else { image::Rgb([30, 60, 200]) },
+        );
+        let mask = GrayImage::from_fn(48, 40, |x, y| {
+            image::Luma([if (4..14).contains(&x) && (12..24).contains(&y) { 255 } else { 0 }])
+        });
         let out = CriminisiInpainter::default().inpaint(&img, &mask, "").unwrap();
         assert_eq!(out.get_pixel(8, 18).0, [200, 40, 40]);
         assert_eq!(out.get_pixel(40, 5).0, [30, 60, 200]);
@@ -407,7 +459,13 @@ mod tests {
 
     #[test]
     fn border_contrast_finds_a_central_object() {
-        let img = RgbImage::from_fn(80, 60, |x, y| if (30..50).contains(&x) && (20..40).contains(&y) { image::Rgb([200, 30, 30]) } else { image::Rgb([40, 90, 160]) });
+        let img = RgbImage::from_fn(80, 60, |x, y| {
+            if (30..50).contains(&x) && (20..40).contains(&y) {
+                image::Rgb([200, 30, 30])
+            } else {
+                image::Rgb([40, 90, 160])
+            }
+        });
         let mask = BorderContrastSegmenter::default().segment(&img).unwrap();
         assert_eq!(mask.get_pixel(40, 30).0[0], 255);
         assert_eq!(mask.get_pixel(5, 5).0[0], 0);
@@ -434,9 +492,15 @@ mod tests {
 
     #[test]
     fn retinex_flattens_a_shading_ramp() {
-        let img = RgbImage::from_fn(64, 64, |x, _| { let v = (60 + x * 2) as u8; image::Rgb([v, v, v]) });
+        let img = RgbImage::from_fn(64, 64, |x, _| {
+            let v = (60 + x * 2) as u8;
+            image::Rgb([v, v, v])
+        });
         let out = RetinexDelighter { sigma_frac: 0.25 }.delight(&img).unwrap();
-        let spread = |im: &RgbImage| { let v: Vec<u8> = (8..56).map(|x| im.get_pixel(x, 32).0[0]).collect(); v.iter().max().unwrap() - v.iter().min().unwrap() };
+        let spread = |im: &RgbImage| {
+            let v: Vec<u8> = (8..56).map(|x| im.get_pixel(x, 32).0[0]).collect();
+            v.iter().max().unwrap() - v.iter().min().unwrap()
+        };
         assert!(spread(&out) < spread(&img) / 2, "{} vs {}", spread(&out), spread(&img));
     }
 }

@@ -19,7 +19,7 @@ use std::time::Duration;
 use base64::Engine;
 use image::{GrayImage, RgbImage, RgbaImage};
 
-use super::config::{Hunyuan3dConfig, Hunyuan3dMode, HttpPolicy, OpenAiConfig};
+use super::config::{HttpPolicy, Hunyuan3dConfig, Hunyuan3dMode, OpenAiConfig};
 use super::{ImageTo3d, Inpainter, ModelError};
 
 /// Largest response body accepted from a model service (GLBs with textures can be large).
@@ -57,7 +57,12 @@ impl HttpClient {
             .connect_timeout(Duration::from_secs_f64(policy.timeout_s.min(10.0)))
             .build()
             .map_err(|e| cfg(e.to_string()))?;
-        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).thread_name("zs-http").enable_all().build().map_err(|e| cfg(e.to_string()))?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("zs-http")
+            .enable_all()
+            .build()
+            .map_err(|e| cfg(e.to_string()))?;
         Ok(Self { service: service.to_owned(), client, runtime, policy })
     }
 
@@ -66,18 +71,29 @@ impl HttpClient {
     }
 
     /// Sends the request that `build` makes, retrying transient failures; returns status and body.
-    pub(crate) fn send(&self, build: &(dyn Fn(&reqwest::Client) -> Result<reqwest::RequestBuilder, ModelError> + Sync)) -> Result<Vec<u8>, ModelError> {
+    pub(crate) fn send(
+        &self,
+        build: &(dyn Fn(&reqwest::Client) -> Result<reqwest::RequestBuilder, ModelError> + Sync),
+    ) -> Result<Vec<u8>, ModelError> {
         self.runtime.block_on(async {
             let mut backoff = Duration::from_millis(self.policy.backoff_ms);
             let mut attempt = 0u32;
             loop {
                 let outcome: Result<Vec<u8>, (bool, String)> = async {
-                    let response = build(&self.client).map_err(|e| (false, e.to_string()))?.send().await.map_err(|e| {
-                        let what = if e.is_timeout() { "timed out" } else if e.is_connect() { "is unreachable (connection failed)" } else { "request failed" };
-                        (true, format!("{what}: {e}"))
-                    })?;
+                    let response =
+                        build(&self.client).map_err(|e| (false, e.to_string()))?.send().await.map_err(|e| {
+                            let what = if e.is_timeout() {
+                                "timed out"
+                            } else if e.is_connect() {
+                                "is unreachable (connection failed)"
+                            } else {
+                                "request failed"
+                            };
+                            (true, format!("{what}: {e}"))
+                        })?;
                     let status = response.status();
-                    let bytes = response.bytes().await.map_err(|e| (true, format!("reading the response failed: {e}")))?;
+                    let bytes =
+                        response.bytes().await.map_err(|e| (true, format!("reading the response failed: {e}")))?;
                     if bytes.len() > MAX_RESPONSE_BYTES {
                         return Err((false, format!("response of {} bytes is too large", bytes.len())));
                     }
@@ -98,7 +114,8 @@ impl HttpClient {
                         let _ = reason;
                     }
                     Err((_, reason)) => {
-                        let tries = if attempt > 0 { format!(" (after {} attempts)", attempt + 1) } else { String::new() };
+                        let tries =
+                            if attempt > 0 { format!(" (after {} attempts)", attempt + 1) } else { String::new() };
                         return Err(self.remote(format!("{reason}{tries}")));
                     }
                 }
@@ -109,7 +126,8 @@ impl HttpClient {
 
 pub(crate) fn png_bytes(img: image::DynamicImage) -> Result<Vec<u8>, ModelError> {
     let mut out = Vec::new();
-    img.write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).map_err(|e| ModelError::BadOutput(e.to_string()))?;
+    img.write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png)
+        .map_err(|e| ModelError::BadOutput(e.to_string()))?;
     Ok(out)
 }
 
@@ -156,7 +174,13 @@ impl Hunyuan3d {
 
 impl ImageTo3d for Hunyuan3d {
     fn implementation(&self) -> String {
-        format!("http:hunyuan3d:{}", match self.config.mode { Hunyuan3dMode::Sync => "sync", Hunyuan3dMode::Async => "async" })
+        format!(
+            "http:hunyuan3d:{}",
+            match self.config.mode {
+                Hunyuan3dMode::Sync => "sync",
+                Hunyuan3dMode::Async => "async",
+            }
+        )
     }
 
     fn generate(&self, crop: &RgbaImage, seed: u64) -> Result<Vec<u8>, ModelError> {
@@ -170,8 +194,13 @@ impl ImageTo3d for Hunyuan3d {
             Hunyuan3dMode::Async => {
                 let url = self.url("/send");
                 let answer = self.http.send(&|c| Ok(c.post(&url).json(&body)))?;
-                let v: serde_json::Value = serde_json::from_slice(&answer).map_err(|e| self.http.remote(format!("/send answered invalid JSON: {e}")))?;
-                let uid = v.get("uid").and_then(|u| u.as_str()).ok_or_else(|| self.http.remote("/send answer has no `uid`"))?.to_owned();
+                let v: serde_json::Value = serde_json::from_slice(&answer)
+                    .map_err(|e| self.http.remote(format!("/send answered invalid JSON: {e}")))?;
+                let uid = v
+                    .get("uid")
+                    .and_then(|u| u.as_str())
+                    .ok_or_else(|| self.http.remote("/send answer has no `uid`"))?
+                    .to_owned();
                 if uid.is_empty() || !uid.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
                     return Err(self.http.remote(format!("/send answered an unusable uid {uid:?}")));
                 }
@@ -179,19 +208,32 @@ impl ImageTo3d for Hunyuan3d {
                 let deadline = std::time::Instant::now() + Duration::from_secs_f64(self.config.http.timeout_s);
                 loop {
                     let answer = self.http.send(&|c| Ok(c.get(&status_url)))?;
-                    let v: serde_json::Value = serde_json::from_slice(&answer).map_err(|e| self.http.remote(format!("/status answered invalid JSON: {e}")))?;
+                    let v: serde_json::Value = serde_json::from_slice(&answer)
+                        .map_err(|e| self.http.remote(format!("/status answered invalid JSON: {e}")))?;
                     match v.get("status").and_then(|s| s.as_str()) {
                         Some("completed") => {
-                            let b64 = v.get("model_base64").and_then(|m| m.as_str()).ok_or_else(|| self.http.remote("completed status has no `model_base64`"))?;
-                            let bytes = base64::engine::general_purpose::STANDARD.decode(b64).map_err(|e| self.http.remote(format!("model_base64 is not base64: {e}")))?;
+                            let b64 = v
+                                .get("model_base64")
+                                .and_then(|m| m.as_str())
+                                .ok_or_else(|| self.http.remote("completed status has no `model_base64`"))?;
+                            let bytes = base64::engine::general_purpose::STANDARD
+                                .decode(b64)
+                                .map_err(|e| self.http.remote(format!("model_base64 is not base64: {e}")))?;
                             return self.check_glb(bytes);
                         }
                         Some("processing" | "texturing") => {}
-                        Some("error") => return Err(self.http.remote(format!("generation failed: {}", v.get("message").map(|m| m.to_string()).unwrap_or_default()))),
+                        Some("error") => {
+                            return Err(self.http.remote(format!(
+                                "generation failed: {}",
+                                v.get("message").map(|m| m.to_string()).unwrap_or_default()
+                            )))
+                        }
                         other => return Err(self.http.remote(format!("unknown status {other:?}"))),
                     }
                     if std::time::Instant::now() > deadline {
-                        return Err(self.http.remote(format!("job {uid} not completed within {} s", self.config.http.timeout_s)));
+                        return Err(self
+                            .http
+                            .remote(format!("job {uid} not completed within {} s", self.config.http.timeout_s)));
                     }
                     std::thread::sleep(Duration::from_millis(self.config.poll_ms));
                 }
@@ -213,7 +255,9 @@ impl OpenAiImageEdit {
     pub fn new(config: OpenAiConfig) -> Result<Self, ModelError> {
         let http = HttpClient::new("openai-image-edit", config.http)?;
         let api_key = match &config.api_key_env {
-            Some(var) => Some(std::env::var(var).map_err(|_| ModelError::Config(format!("env {var} (api_key_env) is not set")))?),
+            Some(var) => Some(
+                std::env::var(var).map_err(|_| ModelError::Config(format!("env {var} (api_key_env) is not set")))?,
+            ),
             None => None,
         };
         Ok(Self { config, http, api_key })
@@ -229,14 +273,19 @@ impl Inpainter for OpenAiImageEdit {
         let (w, h) = image.dimensions();
         let image_png = png_bytes(image::DynamicImage::ImageRgb8(image.clone()))?;
         // OpenAI convention: transparent (alpha 0) where the image should be edited.
-        let mask_rgba = RgbaImage::from_fn(w, h, |x, y| image::Rgba([0, 0, 0, if mask.get_pixel(x, y).0[0] > 127 { 0 } else { 255 }]));
+        let mask_rgba = RgbaImage::from_fn(w, h, |x, y| {
+            image::Rgba([0, 0, 0, if mask.get_pixel(x, y).0[0] > 127 { 0 } else { 255 }])
+        });
         let mask_png = png_bytes(image::DynamicImage::ImageRgba8(mask_rgba))?;
         let prompt = if prompt.trim().is_empty() { self.config.prompt.clone() } else { prompt.to_owned() };
         let size = self.config.size.clone().unwrap_or_else(|| format!("{w}x{h}"));
         let url = format!("{}/v1/images/edits", self.config.base_url.trim_end_matches('/'));
         let build = |c: &reqwest::Client| -> Result<reqwest::RequestBuilder, ModelError> {
             let part = |bytes: &Vec<u8>, name: &str| {
-                reqwest::multipart::Part::bytes(bytes.clone()).file_name(name.to_owned()).mime_str("image/png").map_err(|e| ModelError::Config(e.to_string()))
+                reqwest::multipart::Part::bytes(bytes.clone())
+                    .file_name(name.to_owned())
+                    .mime_str("image/png")
+                    .map_err(|e| ModelError::Config(e.to_string()))
             };
             let form = reqwest::multipart::Form::new()
                 .part("image", part(&image_png, "image.png")?)
@@ -253,16 +302,25 @@ impl Inpainter for OpenAiImageEdit {
             Ok(req)
         };
         let answer = self.http.send(&build)?;
-        let v: serde_json::Value = serde_json::from_slice(&answer).map_err(|e| self.http.remote(format!("answered invalid JSON: {e}")))?;
+        let v: serde_json::Value =
+            serde_json::from_slice(&answer).map_err(|e| self.http.remote(format!("answered invalid JSON: {e}")))?;
         let b64 = v
             .get("data")
             .and_then(|d| d.get(0))
             .and_then(|d| d.get("b64_json"))
             .and_then(|b| b.as_str())
             .ok_or_else(|| self.http.remote("answer has no data[0].b64_json"))?;
-        let bytes = base64::engine::general_purpose::STANDARD.decode(b64).map_err(|e| self.http.remote(format!("b64_json is not base64: {e}")))?;
-        let edited = image::load_from_memory(&bytes).map_err(|e| self.http.remote(format!("b64_json is not an image: {e}")))?.to_rgb8();
-        let edited = if edited.dimensions() == (w, h) { edited } else { image::imageops::resize(&edited, w, h, image::imageops::FilterType::Lanczos3) };
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(b64)
+            .map_err(|e| self.http.remote(format!("b64_json is not base64: {e}")))?;
+        let edited = image::load_from_memory(&bytes)
+            .map_err(|e| self.http.remote(format!("b64_json is not an image: {e}")))?
+            .to_rgb8();
+        let edited = if edited.dimensions() == (w, h) {
+            edited
+        } else {
+            image::imageops::resize(&edited, w, h, image::imageops::FilterType::Lanczos3)
+        };
         Ok(super::embedded::composite(image, &edited, mask))
     }
 }

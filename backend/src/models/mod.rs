@@ -79,7 +79,12 @@ pub trait TextToImage: Send + Sync {
     fn implementation(&self) -> String;
     /// # Errors
     /// [`ModelError`] when generation fails or the role is unavailable.
-    fn generate(&self, prompt: &str, condition: &RgbImage, known: Option<(&RgbImage, &GrayImage)>) -> Result<RgbImage, ModelError>;
+    fn generate(
+        &self,
+        prompt: &str,
+        condition: &RgbImage,
+        known: Option<(&RgbImage, &GrayImage)>,
+    ) -> Result<RgbImage, ModelError>;
 }
 
 /// Upscales an image by an integer factor.
@@ -157,19 +162,23 @@ impl Models {
     /// that is configured but cannot be loaded.
     pub fn from_config(cfg: &ModelsConfig, data_dir: &Path) -> Result<Self, ModelError> {
         let mut models = Self::embedded();
-        let ort = onnx::OrtRuntime::new(cfg.ort_dylib.clone(), data_dir, cfg.intra_threads).with_execution_provider(cfg.execution_provider);
+        let ort = onnx::OrtRuntime::new(cfg.ort_dylib.clone(), data_dir, cfg.intra_threads)
+            .with_execution_provider(cfg.execution_provider);
         let segment_cfg = match &cfg.segment {
             Some(c) => Some(c.clone()),
             None => {
                 let isnet = data_dir.join(onnx::ISNET_RELATIVE_PATH);
-                (isnet.is_file() && ort.dylib_path().is_some()).then(|| RoleConfig::Onnx(config::OnnxConfig::isnet(isnet)))
+                (isnet.is_file() && ort.dylib_path().is_some())
+                    .then(|| RoleConfig::Onnx(config::OnnxConfig::isnet(isnet)))
             }
         };
         let bad = |role: &str, kind: &str| ModelError::Config(format!("role `{role}` has no `{kind}` implementation"));
         if let Some(c) = segment_cfg {
             models.segment = match c {
                 RoleConfig::Embedded => models.segment,
-                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxSegmenter::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                RoleConfig::Onnx(o) => {
+                    Arc::new(onnx::OnnxSegmenter::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?))
+                }
                 other => return Err(bad("segment", other.kind())),
             };
         }
@@ -183,7 +192,9 @@ impl Models {
         if let Some(c) = &cfg.inpaint {
             models.inpaint = match c.clone() {
                 RoleConfig::Embedded => models.inpaint,
-                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxInpainter::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                RoleConfig::Onnx(o) => {
+                    Arc::new(onnx::OnnxInpainter::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?))
+                }
                 RoleConfig::Openai(o) => Arc::new(http::OpenAiImageEdit::new(o)?),
                 other => return Err(bad("inpaint", other.kind())),
             };
@@ -198,7 +209,9 @@ impl Models {
         if let Some(c) = &cfg.text_to_image {
             models.text_to_image = match c.clone() {
                 RoleConfig::Embedded => models.text_to_image,
-                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxConditionToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                RoleConfig::Onnx(o) => {
+                    Arc::new(onnx::OnnxConditionToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?))
+                }
                 RoleConfig::Comfyui(c) => Arc::new(comfyui::ComfyUi::new(c)?),
                 RoleConfig::Openai(o) => Arc::new(openai_images::OpenAiTextureEdit::new(o)?),
                 other => return Err(bad("text_to_image", other.kind())),
@@ -207,21 +220,27 @@ impl Models {
         if let Some(c) = &cfg.super_resolution {
             models.super_resolution = match c.clone() {
                 RoleConfig::Embedded => models.super_resolution,
-                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                RoleConfig::Onnx(o) => {
+                    Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?))
+                }
                 other => return Err(bad("super_resolution", other.kind())),
             };
         }
         if let Some(c) = &cfg.delight {
             models.delight = match c.clone() {
                 RoleConfig::Embedded => models.delight,
-                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                RoleConfig::Onnx(o) => {
+                    Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?))
+                }
                 other => return Err(bad("delight", other.kind())),
             };
         }
         if let Some(c) = &cfg.pbr {
             models.pbr = match c.clone() {
                 RoleConfig::Embedded => models.pbr,
-                RoleConfig::Onnx(o) => Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?)),
+                RoleConfig::Onnx(o) => {
+                    Arc::new(onnx::OnnxImageToImage::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?))
+                }
                 other => return Err(bad("pbr", other.kind())),
             };
         }
@@ -268,10 +287,17 @@ mod tests {
         assert_eq!(report[0].1.implementation, "embedded:border-contrast");
         let bad = ModelsConfig::parse("[segment]\nkind = \"hunyuan3d\"\nbase_url = \"http://127.0.0.1:1\"").unwrap();
         assert!(matches!(Models::from_config(&bad, &dir), Err(ModelError::Config(m)) if m.contains("segment")));
-        let missing = ModelsConfig::parse("[depth]\nkind = \"onnx\"\npath = \"nope.onnx\"\ninput_size = [8, 8]").unwrap();
+        let missing =
+            ModelsConfig::parse("[depth]\nkind = \"onnx\"\npath = \"nope.onnx\"\ninput_size = [8, 8]").unwrap();
         assert!(matches!(Models::from_config(&missing, &dir), Err(ModelError::Config(m)) if m.contains("not found")));
-        let http = ModelsConfig::parse("[image_to_3d]\nkind = \"hunyuan3d\"\nbase_url = \"http://127.0.0.1:1\"\nmode = \"async\"").unwrap();
+        let http = ModelsConfig::parse(
+            "[image_to_3d]\nkind = \"hunyuan3d\"\nbase_url = \"http://127.0.0.1:1\"\nmode = \"async\"",
+        )
+        .unwrap();
         let m = Models::from_config(&http, &dir).unwrap();
-        assert_eq!(m.report_json()["image_to_3d"], serde_json::json!({"implementation": "http:hunyuan3d:async", "configured": true}));
+        assert_eq!(
+            m.report_json()["image_to_3d"],
+            serde_json::json!({"implementation": "http:hunyuan3d:async", "configured": true})
+        );
     }
 }

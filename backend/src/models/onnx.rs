@@ -20,7 +20,7 @@ use ort::value::Tensor;
 use zeroscene_core::geom::camera::PinholeCamera;
 
 use super::config::{ExecutionProvider, OnnxConfig};
-use super::{DepthEstimator, Delighter, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage};
+use super::{Delighter, DepthEstimator, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage};
 use crate::input::DepthMap;
 
 /// Where the installer puts ISNet, relative to the data dir.
@@ -81,26 +81,48 @@ impl OrtRuntime {
     /// A session builder with the configured execution provider registered, and the provider's
     /// name (`CUDAExecutionProvider`, `TensorrtExecutionProvider`, `CPUExecutionProvider`) plus
     /// why the ones tried before it were not taken (`auto`).
-    fn builder(&self, env: &ort::environment::Environment) -> Result<(ort::session::builder::SessionBuilder, String), ModelError> {
+    fn builder(
+        &self,
+        env: &ort::environment::Environment,
+    ) -> Result<(ort::session::builder::SessionBuilder, String), ModelError> {
         use ort::ep::ExecutionProvider as _;
         let plain = || Session::builder(env).map_err(|e| ModelError::Onnx(e.to_string()));
         // Registers one provider, failing when it is not in the runtime or does not register.
-        let register = |name: &'static str, available: ort::Result<bool>, ep: ort::ep::ExecutionProviderDispatch| -> Result<ort::session::builder::SessionBuilder, String> {
+        let register = |name: &'static str,
+                        available: ort::Result<bool>,
+                        ep: ort::ep::ExecutionProviderDispatch|
+         -> Result<ort::session::builder::SessionBuilder, String> {
             if !available.unwrap_or(false) {
                 return Err(format!("{name} is not in this ONNX Runtime build"));
             }
-            plain().map_err(|e| e.to_string())?.with_execution_providers([ep.error_on_failure()]).map_err(|e| format!("{name} did not register: {}", e.to_string().lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or_default()))
+            plain().map_err(|e| e.to_string())?.with_execution_providers([ep.error_on_failure()]).map_err(|e| {
+                format!(
+                    "{name} did not register: {}",
+                    e.to_string().lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or_default()
+                )
+            })
         };
         let cuda = || register(ort::ep::CUDA::NAME, ort::ep::CUDA::is_available(), ort::ep::CUDA::default().build());
-        let tensorrt = || register(ort::ep::TensorRT::NAME, ort::ep::TensorRT::is_available(), ort::ep::TensorRT::default().build());
+        let tensorrt = || {
+            register(ort::ep::TensorRT::NAME, ort::ep::TensorRT::is_available(), ort::ep::TensorRT::default().build())
+        };
         let cpu = "CPUExecutionProvider".to_owned();
         match self.execution_provider {
             ExecutionProvider::Cpu => Ok((plain()?, cpu)),
-            ExecutionProvider::Cuda => Ok((cuda().map_err(|e| ModelError::Onnx(format!("execution_provider = \"cuda\": {e}")))?, ort::ep::CUDA::NAME.to_owned())),
-            ExecutionProvider::Tensorrt => Ok((tensorrt().map_err(|e| ModelError::Onnx(format!("execution_provider = \"tensorrt\": {e}")))?, ort::ep::TensorRT::NAME.to_owned())),
+            ExecutionProvider::Cuda => Ok((
+                cuda().map_err(|e| ModelError::Onnx(format!("execution_provider = \"cuda\": {e}")))?,
+                ort::ep::CUDA::NAME.to_owned(),
+            )),
+            ExecutionProvider::Tensorrt => Ok((
+                tensorrt().map_err(|e| ModelError::Onnx(format!("execution_provider = \"tensorrt\": {e}")))?,
+                ort::ep::TensorRT::NAME.to_owned(),
+            )),
             ExecutionProvider::Auto => {
                 let mut skipped = Vec::new();
-                for (name, attempt) in [(ort::ep::CUDA::NAME, &cuda as &dyn Fn() -> Result<ort::session::builder::SessionBuilder, String>), (ort::ep::TensorRT::NAME, &tensorrt)] {
+                for (name, attempt) in [
+                    (ort::ep::CUDA::NAME, &cuda as &dyn Fn() -> Result<ort::session::builder::SessionBuilder, String>),
+                    (ort::ep::TensorRT::NAME, &tensorrt),
+                ] {
                     match attempt() {
                         Ok(b) => return Ok((b, format!("{name} (auto)"))),
                         Err(why) => skipped.push(why),
@@ -197,11 +219,18 @@ impl OnnxImageModel {
         if config.input_size[0] == 0 || config.input_size[1] == 0 || config.std.contains(&0.0) {
             return Err(ModelError::Config("input_size and std must be non-zero".to_owned()));
         }
-        let input_names =
-            if config.inputs.is_empty() { session.inputs().iter().map(|o| o.name().to_owned()).collect() } else { config.inputs.clone() };
+        let input_names = if config.inputs.is_empty() {
+            session.inputs().iter().map(|o| o.name().to_owned()).collect()
+        } else {
+            config.inputs.clone()
+        };
         let output_name = match &config.output {
             Some(o) => o.clone(),
-            None => session.outputs().first().map(|o| o.name().to_owned()).ok_or_else(|| ModelError::Config("model has no outputs".to_owned()))?,
+            None => session
+                .outputs()
+                .first()
+                .map(|o| o.name().to_owned())
+                .ok_or_else(|| ModelError::Config("model has no outputs".to_owned()))?,
         };
         Ok(Self { session: Mutex::new(session), config, input_names, output_name })
     }
@@ -214,7 +243,11 @@ impl OnnxImageModel {
     /// Resizes and normalises an RGB image into a [1, 3, H, W] tensor.
     pub fn image_tensor(&self, image: &RgbImage) -> TensorF32 {
         let [w, h] = self.config.input_size;
-        let resized = if image.dimensions() == (w, h) { image.clone() } else { image::imageops::resize(image, w, h, FilterType::Triangle) };
+        let resized = if image.dimensions() == (w, h) {
+            image.clone()
+        } else {
+            image::imageops::resize(image, w, h, FilterType::Triangle)
+        };
         let plane = (w as usize) * (h as usize);
         let mut data = vec![0.0f32; 3 * plane];
         for (i, p) in resized.pixels().enumerate() {
@@ -229,7 +262,10 @@ impl OnnxImageModel {
     pub fn mask_tensor(&self, mask: &GrayImage) -> TensorF32 {
         let [w, h] = self.config.input_size;
         let resized = image::imageops::resize(mask, w, h, FilterType::Nearest);
-        TensorF32 { shape: vec![1, 1, i64::from(h), i64::from(w)], data: resized.pixels().map(|p| if p.0[0] > 127 { 1.0 } else { 0.0 }).collect() }
+        TensorF32 {
+            shape: vec![1, 1, i64::from(h), i64::from(w)],
+            data: resized.pixels().map(|p| if p.0[0] > 127 { 1.0 } else { 0.0 }).collect(),
+        }
     }
 
     /// Runs the graph on tensors given in input order; returns the configured output.
@@ -238,7 +274,11 @@ impl OnnxImageModel {
     /// [`ModelError::Onnx`] when the run fails or the output is not f32.
     pub fn run(&self, inputs: Vec<TensorF32>) -> Result<TensorF32, ModelError> {
         if inputs.len() != self.input_names.len() {
-            return Err(ModelError::Onnx(format!("model takes {} inputs, got {}", self.input_names.len(), inputs.len())));
+            return Err(ModelError::Onnx(format!(
+                "model takes {} inputs, got {}",
+                self.input_names.len(),
+                inputs.len()
+            )));
         }
         let e = |e: ort::Error| ModelError::Onnx(e.to_string());
         let mut values = Vec::with_capacity(inputs.len());
@@ -279,7 +319,9 @@ impl OnnxImageModel {
                 }
             }
         };
-        let value = outputs.get(&self.output_name).ok_or_else(|| ModelError::BadOutput(format!("no output `{}`", self.output_name)))?;
+        let value = outputs
+            .get(&self.output_name)
+            .ok_or_else(|| ModelError::BadOutput(format!("no output `{}`", self.output_name)))?;
         let (shape, data) = value.try_extract_tensor::<f32>().map_err(e)?;
         Ok(TensorF32 { shape: shape.iter().copied().collect(), data: data.to_vec() })
     }
@@ -289,7 +331,9 @@ impl OnnxImageModel {
     /// # Errors
     /// [`ModelError::BadOutput`] for another shape.
     pub fn rgb_from_output(&self, t: &TensorF32) -> Result<RgbImage, ModelError> {
-        let [_, c, h, w] = t.shape[..] else { return Err(ModelError::BadOutput(format!("expected [1,3,H,W], got {:?}", t.shape))) };
+        let [_, c, h, w] = t.shape[..] else {
+            return Err(ModelError::BadOutput(format!("expected [1,3,H,W], got {:?}", t.shape)));
+        };
         if c != 3 || h <= 0 || w <= 0 {
             return Err(ModelError::BadOutput(format!("expected [1,3,H,W], got {:?}", t.shape)));
         }
@@ -297,7 +341,11 @@ impl OnnxImageModel {
         let plane = (w as usize) * (h as usize);
         Ok(RgbImage::from_fn(w, h, |x, y| {
             let i = (y as usize) * (w as usize) + x as usize;
-            image::Rgb(std::array::from_fn(|k| (t.data[k * plane + i] * self.config.output_std[k] + self.config.output_mean[k]).round().clamp(0.0, 255.0) as u8))
+            image::Rgb(std::array::from_fn(|k| {
+                (t.data[k * plane + i] * self.config.output_std[k] + self.config.output_mean[k])
+                    .round()
+                    .clamp(0.0, 255.0) as u8
+            }))
         }))
     }
 }
@@ -331,7 +379,9 @@ impl Segmenter for OnnxSegmenter {
     fn segment(&self, image: &RgbImage) -> Result<GrayImage, ModelError> {
         let out = self.0.run(vec![self.0.image_tensor(image)])?;
         let (w, h, data) = single_plane(&out)?;
-        let mask = GrayImage::from_fn(w, h, |x, y| image::Luma([(data[(y * w + x) as usize].clamp(0.0, 1.0) * 255.0).round() as u8]));
+        let mask = GrayImage::from_fn(w, h, |x, y| {
+            image::Luma([(data[(y * w + x) as usize].clamp(0.0, 1.0) * 255.0).round() as u8])
+        });
         Ok(image::imageops::resize(&mask, image.width(), image.height(), FilterType::Triangle))
     }
 }
@@ -374,7 +424,12 @@ impl Inpainter for OnnxInpainter {
     }
     fn inpaint(&self, image: &RgbImage, mask: &GrayImage, _prompt: &str) -> Result<RgbImage, ModelError> {
         let out = self.0.run(vec![self.0.image_tensor(image), self.0.mask_tensor(mask)])?;
-        let filled = image::imageops::resize(&self.0.rgb_from_output(&out)?, image.width(), image.height(), FilterType::Lanczos3);
+        let filled = image::imageops::resize(
+            &self.0.rgb_from_output(&out)?,
+            image.width(),
+            image.height(),
+            FilterType::Lanczos3,
+        );
         Ok(super::embedded::composite(image, &filled, mask))
     }
 }
@@ -437,12 +492,25 @@ impl TextToImage for OnnxConditionToImage {
     fn implementation(&self) -> String {
         self.0.name()
     }
-    fn generate(&self, prompt: &str, condition: &RgbImage, known: Option<(&RgbImage, &GrayImage)>) -> Result<RgbImage, ModelError> {
+    fn generate(
+        &self,
+        prompt: &str,
+        condition: &RgbImage,
+        known: Option<(&RgbImage, &GrayImage)>,
+    ) -> Result<RgbImage, ModelError> {
         if !prompt.trim().is_empty() {
-            return Err(ModelError::Unavailable { role: "text_to_image", reason: "the ONNX generator takes no text prompt".to_owned() });
+            return Err(ModelError::Unavailable {
+                role: "text_to_image",
+                reason: "the ONNX generator takes no text prompt".to_owned(),
+            });
         }
         let out = self.0.run(vec![self.0.image_tensor(condition)])?;
-        let generated = image::imageops::resize(&self.0.rgb_from_output(&out)?, condition.width(), condition.height(), FilterType::Lanczos3);
+        let generated = image::imageops::resize(
+            &self.0.rgb_from_output(&out)?,
+            condition.width(),
+            condition.height(),
+            FilterType::Lanczos3,
+        );
         Ok(match known {
             Some((img, unknown_mask)) => super::embedded::composite(img, &generated, unknown_mask),
             None => generated,

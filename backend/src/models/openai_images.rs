@@ -28,9 +28,21 @@ impl OpenAiTextureEdit {
         Ok(Self { inner: OpenAiImageEdit::new(config)?, model })
     }
 
-    fn edit(&self, condition: &RgbImage, known: &RgbImage, mask: &GrayImage, prompt: &str) -> Result<RgbImage, ModelError> {
+    fn edit(
+        &self,
+        condition: &RgbImage,
+        known: &RgbImage,
+        mask: &GrayImage,
+        prompt: &str,
+    ) -> Result<RgbImage, ModelError> {
         // Unknown pixels show the geometry condition, so the model sees the shape it paints.
-        let image = RgbImage::from_fn(known.width(), known.height(), |x, y| if mask.get_pixel(x, y).0[0] > 127 { *condition.get_pixel(x, y) } else { *known.get_pixel(x, y) });
+        let image = RgbImage::from_fn(known.width(), known.height(), |x, y| {
+            if mask.get_pixel(x, y).0[0] > 127 {
+                *condition.get_pixel(x, y)
+            } else {
+                *known.get_pixel(x, y)
+            }
+        });
         self.inner.inpaint(&image, mask, prompt)
     }
 }
@@ -51,11 +63,18 @@ impl TextToImage for OpenAiTextureEdit {
     fn implementation(&self) -> String {
         format!("http:openai-image-edit:{}", self.model)
     }
-    fn generate(&self, prompt: &str, condition: &RgbImage, known: Option<(&RgbImage, &GrayImage)>) -> Result<RgbImage, ModelError> {
+    fn generate(
+        &self,
+        prompt: &str,
+        condition: &RgbImage,
+        known: Option<(&RgbImage, &GrayImage)>,
+    ) -> Result<RgbImage, ModelError> {
         let (w, h) = condition.dimensions();
         match known {
             Some((k, m)) => self.edit(condition, k, m, prompt),
-            None => self.edit(condition, &RgbImage::new(w, h), &GrayImage::from_pixel(w, h, image::Luma([255])), prompt),
+            None => {
+                self.edit(condition, &RgbImage::new(w, h), &GrayImage::from_pixel(w, h, image::Luma([255])), prompt)
+            }
         }
     }
 }

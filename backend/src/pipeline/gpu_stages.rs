@@ -14,11 +14,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use glam::Vec3;
 use zeroscene_core::geom::camera::PinholeCamera;
+use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::layout::{LayoutConfig, LayoutProblem, LayoutResult};
 use zeroscene_core::scene::planes::{apply_plane_placement, plane_placement_problem, BackgroundResult, PlanePlacement};
-use zeroscene_core::geom::pose::Similarity;
 use zeroscene_gpu::context::GpuContext;
-use zeroscene_gpu::layout::{optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutError, GpuLayoutOptions, LayoutSnapshot};
+use zeroscene_gpu::layout::{
+    optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutError, GpuLayoutOptions, LayoutSnapshot,
+};
 
 use super::scene_stages::{self, layout_pose, layout_setup, ObjectMesh, StageError};
 
@@ -68,7 +70,12 @@ struct Driver<'a, F: FnMut(usize, usize)> {
 }
 
 impl<F: FnMut(usize, usize)> GpuLayoutDriver for Driver<'_, F> {
-    fn after_chunk(&mut self, done: usize, total: usize, _snapshot: Option<LayoutSnapshot>) -> impl std::future::Future<Output = bool> {
+    fn after_chunk(
+        &mut self,
+        done: usize,
+        total: usize,
+        _snapshot: Option<LayoutSnapshot>,
+    ) -> impl std::future::Future<Output = bool> {
         (self.progress)(done, total);
         std::future::ready(!self.cancel.is_some_and(|c| c.load(Ordering::SeqCst)))
     }
@@ -82,9 +89,22 @@ fn why(e: &GpuLayoutError) -> String {
 }
 
 /// One batch on the GPU; `None` result vector when cancelled.
-fn run_batch(gpu: &GpuContext, problems: &[LayoutProblem<'_>], config: &LayoutConfig, progress: impl FnMut(usize, usize), cancel: Option<&AtomicBool>) -> Result<Option<Vec<LayoutResult>>, GpuLayoutError> {
+fn run_batch(
+    gpu: &GpuContext,
+    problems: &[LayoutProblem<'_>],
+    config: &LayoutConfig,
+    progress: impl FnMut(usize, usize),
+    cancel: Option<&AtomicBool>,
+) -> Result<Option<Vec<LayoutResult>>, GpuLayoutError> {
     let mut driver = Driver { progress, cancel };
-    let results = pollster::block_on(optimize_layouts_gpu_driven(&gpu.device, &gpu.queue, problems, config, &GpuLayoutOptions::default(), &mut driver))?;
+    let results = pollster::block_on(optimize_layouts_gpu_driven(
+        &gpu.device,
+        &gpu.queue,
+        problems,
+        config,
+        &GpuLayoutOptions::default(),
+        &mut driver,
+    ))?;
     if results.iter().any(|r| r.cancelled) || cancel.is_some_and(|c| c.load(Ordering::SeqCst)) {
         return Ok(None);
     }
@@ -105,7 +125,10 @@ pub fn layout_objects_gpu(
     progress: &mut dyn FnMut(GpuChunk),
     cancel: &AtomicBool,
 ) -> Result<GpuRun<Vec<(Similarity, f32)>>, StageError> {
-    let setups: Vec<scene_stages::LayoutSetup> = items.iter().map(|it| layout_setup(&it.object, it.mesh, it.target, camera, config)).collect::<Result<_, _>>()?;
+    let setups: Vec<scene_stages::LayoutSetup> = items
+        .iter()
+        .map(|it| layout_setup(&it.object, it.mesh, it.target, camera, config))
+        .collect::<Result<_, _>>()?;
     // Distinct configs, in order of first appearance.
     let mut groups: Vec<(LayoutConfig, Vec<usize>)> = Vec::new();
     for (i, s) in setups.iter().enumerate() {
@@ -117,8 +140,25 @@ pub fn layout_objects_gpu(
     let mut out: Vec<Option<(Similarity, f32)>> = vec![None; items.len()];
     let batches = groups.len();
     for (batch, (cfg, members)) in groups.iter().enumerate() {
-        let problems: Vec<LayoutProblem<'_>> = members.iter().map(|&i| LayoutProblem { model: &setups[i].model, target: items[i].target, camera: *camera, occlusion: None }).collect();
-        let report = |done: usize, total: usize| progress(GpuChunk { batch, batches, objects: members.len(), epochs: cfg.epochs, iterations_done: done, iterations_per_epoch: total });
+        let problems: Vec<LayoutProblem<'_>> = members
+            .iter()
+            .map(|&i| LayoutProblem {
+                model: &setups[i].model,
+                target: items[i].target,
+                camera: *camera,
+                occlusion: None,
+            })
+            .collect();
+        let report = |done: usize, total: usize| {
+            progress(GpuChunk {
+                batch,
+                batches,
+                objects: members.len(),
+                epochs: cfg.epochs,
+                iterations_done: done,
+                iterations_per_epoch: total,
+            })
+        };
         let results = match run_batch(gpu, &problems, cfg, report, Some(cancel)) {
             Ok(Some(r)) => r,
             Ok(None) => return Ok(GpuRun::Cancelled),
@@ -145,16 +185,34 @@ pub fn place_background_planes_gpu(
     cancel: Option<&AtomicBool>,
 ) -> Result<GpuRun<Vec<PlanePlacement>>, StageError> {
     let bg = |e: zeroscene_core::scene::planes::PlanesError| StageError::Background(e.to_string());
-    let setups = result.planes.iter().enumerate().map(|(k, p)| plane_placement_problem(p, k, scene_points, config)).collect::<Result<Vec<_>, _>>().map_err(bg)?;
+    let setups = result
+        .planes
+        .iter()
+        .enumerate()
+        .map(|(k, p)| plane_placement_problem(p, k, scene_points, config))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(bg)?;
     if setups.is_empty() {
         return Ok(GpuRun::Done(Vec::new()));
     }
-    let before: Vec<f32> = setups.iter().map(|s| s.loss_before(camera, config)).collect::<Result<_, _>>().map_err(bg)?;
-    let problems: Vec<LayoutProblem<'_>> = setups.iter().map(|s| LayoutProblem { model: &s.model, target: &s.target, camera: *camera, occlusion: None }).collect();
+    let before: Vec<f32> =
+        setups.iter().map(|s| s.loss_before(camera, config)).collect::<Result<_, _>>().map_err(bg)?;
+    let problems: Vec<LayoutProblem<'_>> = setups
+        .iter()
+        .map(|s| LayoutProblem { model: &s.model, target: &s.target, camera: *camera, occlusion: None })
+        .collect();
     let results = match run_batch(gpu, &problems, config, |_, _| {}, cancel) {
         Ok(Some(r)) => r,
         Ok(None) => return Ok(GpuRun::Cancelled),
         Err(e) => return Ok(GpuRun::Fallback(why(&e))),
     };
-    Ok(GpuRun::Done(result.planes.iter_mut().zip(&results).zip(before).map(|((plane, r), b)| apply_plane_placement(plane, r, b)).collect()))
+    Ok(GpuRun::Done(
+        result
+            .planes
+            .iter_mut()
+            .zip(&results)
+            .zip(before)
+            .map(|((plane, r), b)| apply_plane_placement(plane, r, b))
+            .collect(),
+    ))
 }

@@ -45,7 +45,14 @@ pub fn effective_models(models: &Models) -> zeroscene_api::jobs::ModelRoles {
                 ("depth", imp) if imp.starts_with("embedded:") => "core:depth_prior".to_owned(),
                 (_, imp) => imp.to_owned(),
             };
-            (role.to_owned(), zeroscene_api::RoleReport { implementation: runs, configured: report.configured, role_implementation: report.implementation })
+            (
+                role.to_owned(),
+                zeroscene_api::RoleReport {
+                    implementation: runs,
+                    configured: report.configured,
+                    role_implementation: report.implementation,
+                },
+            )
         })
         .collect()
 }
@@ -54,7 +61,13 @@ pub fn effective_models(models: &Models) -> zeroscene_api::jobs::ModelRoles {
 ///
 /// # Errors
 /// [`PipelineError`] for bad input (a client error), a failing model, or cancellation.
-pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &dyn ProgressSink, cancel: &CancelToken) -> Result<PipelineOutput, PipelineError> {
+pub fn run(
+    input: &PipelineInput,
+    models: &Models,
+    limits: &InputLimits,
+    sink: &dyn ProgressSink,
+    cancel: &CancelToken,
+) -> Result<PipelineOutput, PipelineError> {
     run_with_options(input, &PipelineOptions::default(), models, limits, sink, cancel)
 }
 
@@ -62,13 +75,21 @@ pub fn run(input: &PipelineInput, models: &Models, limits: &InputLimits, sink: &
 ///
 /// # Errors
 /// See [`run`].
-pub fn run_with_options(input: &PipelineInput, options: &PipelineOptions, models: &Models, limits: &InputLimits, sink: &dyn ProgressSink, cancel: &CancelToken) -> Result<PipelineOutput, PipelineError> {
+pub fn run_with_options(
+    input: &PipelineInput,
+    options: &PipelineOptions,
+    models: &Models,
+    limits: &InputLimits,
+    sink: &dyn ProgressSink,
+    cancel: &CancelToken,
+) -> Result<PipelineOutput, PipelineError> {
     run_stages(input, options, models, limits, sink, cancel, None)
 }
 
 /// The key of a checkpoint: the job's input bytes and the options that change its result.
 fn checkpoint_key(input: &PipelineInput, options: &PipelineOptions) -> u64 {
-    let params = format!("{:?}|{:?}|{:?}|{:?}", input.depth_scale, input.intrinsics, options.scene, options.gpu.is_some());
+    let params =
+        format!("{:?}|{:?}|{:?}|{:?}", input.depth_scale, input.intrinsics, options.scene, options.gpu.is_some());
     state::input_key(&[&input.photo, input.depth.as_deref().unwrap_or_default(), params.as_bytes()])
 }
 
@@ -89,7 +110,10 @@ pub fn run_stages(
     checkpoints: Option<&dyn state::Checkpoints>,
 ) -> Result<PipelineOutput, PipelineError> {
     let key = checkpoint_key(input, options);
-    let mut st = checkpoints.and_then(|c| c.load()).filter(|s| s.input_key == key).unwrap_or_else(|| state::PipelineState::new(key));
+    let mut st = checkpoints
+        .and_then(|c| c.load())
+        .filter(|s| s.input_key == key)
+        .unwrap_or_else(|| state::PipelineState::new(key));
     for spec in &stages::STAGES {
         if st.has_run(spec.stage) {
             continue;
@@ -98,9 +122,19 @@ pub fn run_stages(
         let started = Instant::now();
         let ctx = stages::StageCtx { input, options, models, limits, sink, cancel, stage: spec.stage };
         let outcome = (spec.run)(&ctx, &mut st)?;
-        let shown = if outcome.status == StageStatus::Skipped { format!("skipped: {}", outcome.message) } else { outcome.message.clone() };
+        let shown = if outcome.status == StageStatus::Skipped {
+            format!("skipped: {}", outcome.message)
+        } else {
+            outcome.message.clone()
+        };
         ctx.report(1.0, shown, outcome.implementation.clone());
-        st.stages.push(StageReport { stage: spec.stage, status: outcome.status, implementation: outcome.implementation, message: outcome.message, duration_ms: started.elapsed().as_millis() as u64 });
+        st.stages.push(StageReport {
+            stage: spec.stage,
+            status: outcome.status,
+            implementation: outcome.implementation,
+            message: outcome.message,
+            duration_ms: started.elapsed().as_millis() as u64,
+        });
         if let Some(c) = checkpoints {
             c.save(&st)?;
         }
@@ -127,9 +161,13 @@ fn finish(st: state::PipelineState) -> Result<PipelineOutput, PipelineError> {
         (AssetFile::SceneGlb, glb),
     ];
     if let Some(bg) = &st.object_free {
-        files.push((AssetFile::ObjectFreePhoto, input::to_png(&DynamicImage::ImageRgb8(scene_stages::from_rgba(bg))).map_err(enc)?));
+        files.push((
+            AssetFile::ObjectFreePhoto,
+            input::to_png(&DynamicImage::ImageRgb8(scene_stages::from_rgba(bg))).map_err(enc)?,
+        ));
     }
-    let instance_masks: Vec<(u32, zeroscene_core::geom::image2d::Mask)> = st.instances.iter().map(|i| (i.id, i.mask.clone())).collect();
+    let instance_masks: Vec<(u32, zeroscene_core::geom::image2d::Mask)> =
+        st.instances.iter().map(|i| (i.id, i.mask.clone())).collect();
     let document = SceneDocument {
         width: w,
         height: h,

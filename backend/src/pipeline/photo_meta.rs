@@ -66,8 +66,18 @@ pub fn focal_length_35mm(bytes: &[u8]) -> Option<f32> {
         b"MM" => false,
         _ => return None,
     };
-    let u16_at = |o: usize| -> Option<u16> { let b = tiff.get(o..o + 2)?; Some(if le { u16::from_le_bytes([b[0], b[1]]) } else { u16::from_be_bytes([b[0], b[1]]) }) };
-    let u32_at = |o: usize| -> Option<u32> { let b = tiff.get(o..o + 4)?; Some(if le { u32::from_le_bytes([b[0], b[1], b[2], b[3]]) } else { u32::from_be_bytes([b[0], b[1], b[2], b[3]]) }) };
+    let u16_at = |o: usize| -> Option<u16> {
+        let b = tiff.get(o..o + 2)?;
+        Some(if le { u16::from_le_bytes([b[0], b[1]]) } else { u16::from_be_bytes([b[0], b[1]]) })
+    };
+    let u32_at = |o: usize| -> Option<u32> {
+        let b = tiff.get(o..o + 4)?;
+        Some(if le {
+            u32::from_le_bytes([b[0], b[1], b[2], b[3]])
+        } else {
+            u32::from_be_bytes([b[0], b[1], b[2], b[3]])
+        })
+    };
     // Finds `tag` in the IFD at `ifd`; returns the entry offset.
     let find = |ifd: usize, tag: u16| -> Option<usize> {
         let n = usize::from(u16_at(ifd)?);
@@ -161,7 +171,9 @@ pub fn gdepth(bytes: &[u8], width: u32, height: u32) -> Result<Option<DepthMap>,
         other => return Err(bad(format!("unknown GDepth:Format `{other}`"))),
     };
     let clean: String = data.chars().filter(|c| !c.is_whitespace()).collect();
-    let raw = base64::engine::general_purpose::STANDARD.decode(clean.as_bytes()).map_err(|e| bad(format!("GDepth:Data is not base64: {e}")))?;
+    let raw = base64::engine::general_purpose::STANDARD
+        .decode(clean.as_bytes())
+        .map_err(|e| bad(format!("GDepth:Data is not base64: {e}")))?;
     let mut img = image::load_from_memory(&raw).map_err(|e| bad(format!("GDepth:Data is not an image: {e}")))?;
     // The depth map is stored in the sensor's orientation, like the JPEG's pixels: it gets the
     // photo's EXIF orientation too, so that it lines up with the oriented photo.
@@ -200,10 +212,21 @@ pub(crate) mod tests {
     /// A JPEG with an EXIF focal length and a GDepth depth map (8-bit PNG, `format`), the depth
     /// data split over the main and extended XMP packets when `extended`.
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn depth_jpeg(w: u32, h: u32, depth_png: &[u8], format: &str, near: f32, far: f32, focal35: u16, extended: bool) -> Vec<u8> {
+    pub(crate) fn depth_jpeg(
+        w: u32,
+        h: u32,
+        depth_png: &[u8],
+        format: &str,
+        near: f32,
+        far: f32,
+        focal35: u16,
+        extended: bool,
+    ) -> Vec<u8> {
         let photo = image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 7) as u8, (y * 5) as u8, 90]));
         let mut jpeg = Vec::new();
-        image::DynamicImage::ImageRgb8(photo).write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg).unwrap();
+        image::DynamicImage::ImageRgb8(photo)
+            .write_to(&mut std::io::Cursor::new(&mut jpeg), image::ImageFormat::Jpeg)
+            .unwrap();
         let b64 = base64::engine::general_purpose::STANDARD.encode(depth_png);
         let head = format!("<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\"><rdf:Description xmlns:GDepth=\"http://ns.google.com/photos/1.0/depthmap/\" GDepth:Format=\"{format}\" GDepth:Near=\"{near}\" GDepth:Far=\"{far}\" GDepth:Mime=\"image/png\"");
         let mut segs = Vec::new();
@@ -240,7 +263,10 @@ pub(crate) mod tests {
                 segs.extend(segment(0xE1, &p));
             }
         } else {
-            segs.extend(segment(0xE1, &[XMP_ID, format!("{head} GDepth:Data=\"{b64}\"/></rdf:RDF></x:xmpmeta>").as_bytes()].concat()));
+            segs.extend(segment(
+                0xE1,
+                &[XMP_ID, format!("{head} GDepth:Data=\"{b64}\"/></rdf:RDF></x:xmpmeta>").as_bytes()].concat(),
+            ));
         }
         let mut out = jpeg[..2].to_vec();
         out.extend(segs);
@@ -251,7 +277,9 @@ pub(crate) mod tests {
     fn ramp_png(w: u32, h: u32) -> Vec<u8> {
         let img = image::GrayImage::from_fn(w, h, |x, _| image::Luma([(x * 255 / (w - 1)) as u8]));
         let mut v = Vec::new();
-        image::DynamicImage::ImageLuma8(img).write_to(&mut std::io::Cursor::new(&mut v), image::ImageFormat::Png).unwrap();
+        image::DynamicImage::ImageLuma8(img)
+            .write_to(&mut std::io::Cursor::new(&mut v), image::ImageFormat::Png)
+            .unwrap();
         v
     }
 
@@ -323,7 +351,10 @@ pub(crate) mod tests {
                 // 90 degrees counter-clockwise: the sensor's left column becomes the bottom row.
                 _ => (at(5, h - 1), at(5, 0)),
             };
-            assert!((first - near).abs() < 1e-4 && (last - far).abs() < 1e-3, "orientation {orientation}: {first} .. {last}");
+            assert!(
+                (first - near).abs() < 1e-4 && (last - far).abs() < 1e-3,
+                "orientation {orientation}: {first} .. {last}"
+            );
             // Constant across the ramp.
             if rotated {
                 assert!((at(0, 9) - at(w - 1, 9)).abs() < 1e-5, "orientation {orientation}");
@@ -359,8 +390,18 @@ pub(crate) mod tests {
         assert!((out.document.camera.fx - 35.0 / 43.266_615 * 80.0).abs() < 1e-3);
         // Without embedded depth (a PNG) and no depth model: the core geometric prior.
         let mut png = Vec::new();
-        image::load_from_memory(&jpeg).unwrap().write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
-        let out = run(&PipelineInput { photo: png, ..input }, &models, &crate::input::InputLimits::default(), &sink, &CancelToken::default()).unwrap();
+        image::load_from_memory(&jpeg)
+            .unwrap()
+            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
+        let out = run(
+            &PipelineInput { photo: png, ..input },
+            &models,
+            &crate::input::InputLimits::default(),
+            &sink,
+            &CancelToken::default(),
+        )
+        .unwrap();
         assert_eq!(out.document.depth_source, "core:depth_prior");
         assert!(out.document.camera_source.starts_with("assumed_fov"));
     }

@@ -26,14 +26,26 @@ impl PointCloud {
         self.instances = self
             .pixels
             .iter()
-            .map(|&[x, y]| instances.iter().find(|(_, m)| m.get_or_false(i64::from(x), i64::from(y))).and_then(|(id, _)| u16::try_from(*id).ok()).unwrap_or(0))
+            .map(|&[x, y]| {
+                instances
+                    .iter()
+                    .find(|(_, m)| m.get_or_false(i64::from(x), i64::from(y)))
+                    .and_then(|(id, _)| u16::try_from(*id).ok())
+                    .unwrap_or(0)
+            })
             .collect();
     }
 }
 
 /// Back-projects every valid depth pixel (depth > 0 and finite) on a regular grid whose stride
 /// keeps at most `max_points` points.
-pub fn from_depth(photo: &RgbImage, depth: &DepthMap, mask: &GrayImage, camera: &PinholeCamera, max_points: usize) -> PointCloud {
+pub fn from_depth(
+    photo: &RgbImage,
+    depth: &DepthMap,
+    mask: &GrayImage,
+    camera: &PinholeCamera,
+    max_points: usize,
+) -> PointCloud {
     let (w, h) = (depth.width, depth.height);
     let pixels = (w as usize) * (h as usize);
     let stride = ((pixels as f64 / max_points.max(1) as f64).sqrt().ceil() as u32).max(1);
@@ -96,7 +108,9 @@ pub fn from_ply(bytes: &[u8], camera: &PinholeCamera) -> Result<PointCloud, Stri
     let props: Vec<&str> = header.lines().filter_map(|l| l.strip_prefix("property ")).collect();
     let with_instances = match props.as_slice() {
         ["float x", "float y", "float z", "uchar red", "uchar green", "uchar blue", "uchar label"] => false,
-        ["float x", "float y", "float z", "uchar red", "uchar green", "uchar blue", "uchar label", "ushort instance"] => true,
+        ["float x", "float y", "float z", "uchar red", "uchar green", "uchar blue", "uchar label", "ushort instance"] => {
+            true
+        }
         _ => return Err(format!("unexpected PLY properties {props:?}")),
     };
     let stride = if with_instances { 18 } else { 16 };
@@ -108,7 +122,8 @@ pub fn from_ply(bytes: &[u8], camera: &PinholeCamera) -> Result<PointCloud, Stri
     for rec in body.chunks_exact(stride) {
         let f = |k: usize| f32::from_le_bytes([rec[4 * k], rec[4 * k + 1], rec[4 * k + 2], rec[4 * k + 3]]);
         let p = Vec3::new(f(0), f(1), f(2));
-        let px = camera.project(p).map_or([u32::MAX; 2], |q| [q.x.round().max(0.0) as u32, q.y.round().max(0.0) as u32]);
+        let px =
+            camera.project(p).map_or([u32::MAX; 2], |q| [q.x.round().max(0.0) as u32, q.y.round().max(0.0) as u32]);
         cloud.points.push(p);
         cloud.colors.push([rec[12], rec[13], rec[14]]);
         cloud.labels.push(rec[15]);
@@ -125,7 +140,11 @@ pub fn from_ply(bytes: &[u8], camera: &PinholeCamera) -> Result<PointCloud, Stri
 ///
 /// # Errors
 /// As [`from_ply`].
-pub fn relabel_ply(bytes: &[u8], camera: &PinholeCamera, instances: &[(u32, &zeroscene_core::geom::image2d::Mask)]) -> Result<Vec<u8>, String> {
+pub fn relabel_ply(
+    bytes: &[u8],
+    camera: &PinholeCamera,
+    instances: &[(u32, &zeroscene_core::geom::image2d::Mask)],
+) -> Result<Vec<u8>, String> {
     let mut cloud = from_ply(bytes, camera)?;
     cloud.set_instances(instances);
     Ok(to_ply(&cloud))
@@ -136,15 +155,27 @@ mod tests {
     use super::*;
 
     fn mask_of(f: impl Fn(u32, u32) -> bool) -> zeroscene_core::geom::image2d::Mask {
-        zeroscene_core::geom::image2d::Mask::from_vec(32, 24, (0..24).flat_map(|y| (0..32).map(move |x| (x, y))).map(|(x, y)| f(x, y)).collect()).unwrap()
+        zeroscene_core::geom::image2d::Mask::from_vec(
+            32,
+            24,
+            (0..24).flat_map(|y| (0..32).map(move |x| (x, y))).map(|(x, y)| f(x, y)).collect(),
+        )
+        .unwrap()
     }
 
     #[test]
     fn ply_round_trip_and_relabel() {
         let cam = PinholeCamera::new(100.0, 100.0, 16.0, 12.0, 32, 24);
-        let depth = DepthMap { width: 32, height: 24, depth_m: (0..32 * 24).map(|i| 1.0 + (i % 7) as f32 * 0.1).collect() };
+        let depth =
+            DepthMap { width: 32, height: 24, depth_m: (0..32 * 24).map(|i| 1.0 + (i % 7) as f32 * 0.1).collect() };
         let mask = GrayImage::from_fn(32, 24, |x, _| image::Luma([if x < 16 { 255 } else { 0 }]));
-        let mut cloud = from_depth(&RgbImage::from_fn(32, 24, |x, y| image::Rgb([x as u8, y as u8, 7])), &depth, &mask, &cam, 10_000);
+        let mut cloud = from_depth(
+            &RgbImage::from_fn(32, 24, |x, y| image::Rgb([x as u8, y as u8, 7])),
+            &depth,
+            &mask,
+            &cam,
+            10_000,
+        );
         let left = mask_of(|x, _| x < 16);
         cloud.set_instances(&[(3, &left)]);
         let back = from_ply(&to_ply(&cloud), &cam).unwrap();
@@ -152,9 +183,16 @@ mod tests {
         // Split the left instance into top (id 3) and bottom (id 9) halves.
         let top = mask_of(|x, y| x < 16 && y < 12);
         let bottom = mask_of(|x, y| x < 16 && y >= 12);
-        let relabelled = from_ply(&relabel_ply(&to_ply(&cloud), &cam, &[(3, &top), (9, &bottom)]).unwrap(), &cam).unwrap();
+        let relabelled =
+            from_ply(&relabel_ply(&to_ply(&cloud), &cam, &[(3, &top), (9, &bottom)]).unwrap(), &cam).unwrap();
         for (px, id) in relabelled.pixels.iter().zip(&relabelled.instances) {
-            let expected = if px[0] >= 16 { 0 } else if px[1] < 12 { 3 } else { 9 };
+            let expected = if px[0] >= 16 {
+                0
+            } else if px[1] < 12 {
+                3
+            } else {
+                9
+            };
             assert_eq!(*id, expected, "pixel {px:?}");
         }
         assert_eq!(relabelled.points, cloud.points);

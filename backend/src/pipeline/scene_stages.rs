@@ -12,16 +12,21 @@ use glam::{Vec2, Vec3};
 use image::{GrayImage, RgbImage};
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::depth::DepthImage;
-use zeroscene_core::scene::depth_prior::contact_pixels;
 use zeroscene_core::geom::image2d::{fill_invalid_depth_within, GrayF32Image, Mask};
-use zeroscene_core::scene::instances::{extract_instances, union_mask, Instance, InstanceConfig};
-use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutProgress, Occlusion, RotationInit, ScaleInit};
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::scene::planes::{apply_background_scale, background_layout_config, calibrate_background_scale, fit_background_planes, place_background_planes, ContactObservation, PlaneFitConfig, PlanePlacement};
 use zeroscene_core::geom::pointcloud::{statistical_outlier_filter, PointSet};
 use zeroscene_core::geom::pose::Similarity;
-use zeroscene_core::scene::relief::{relief_mesh, ReliefConfig};
 use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::layout::{
+    optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutProgress, Occlusion, RotationInit, ScaleInit,
+};
+use zeroscene_core::scene::depth_prior::contact_pixels;
+use zeroscene_core::scene::instances::{extract_instances, union_mask, Instance, InstanceConfig};
+use zeroscene_core::scene::planes::{
+    apply_background_scale, background_layout_config, calibrate_background_scale, fit_background_planes,
+    place_background_planes, ContactObservation, PlaneFitConfig, PlanePlacement,
+};
+use zeroscene_core::scene::relief::{relief_mesh, ReliefConfig};
 use zeroscene_core::scene::{Asset, AssetKind};
 
 use crate::input::DepthMap;
@@ -84,7 +89,15 @@ pub struct SceneOptions {
 
 impl Default for SceneOptions {
     fn default() -> Self {
-        Self { instances: InstanceConfig::default(), relief: ReliefConfig::default(), layout: LayoutConfig::user(), planes: PlaneFitConfig::default(), background_layout: background_layout_config(), depth_prior: Default::default(), uploaded_meshes: Vec::new() }
+        Self {
+            instances: InstanceConfig::default(),
+            relief: ReliefConfig::default(),
+            layout: LayoutConfig::user(),
+            planes: PlaneFitConfig::default(),
+            background_layout: background_layout_config(),
+            depth_prior: Default::default(),
+            uploaded_meshes: Vec::new(),
+        }
     }
 }
 
@@ -129,16 +142,29 @@ pub const INSTANCE_REFERENCE_PIXELS: f32 = 640.0 * 480.0;
 pub fn scaled_instance_config(config: &InstanceConfig, width: u32, height: u32) -> InstanceConfig {
     let f = (width as f32 * height as f32) / INSTANCE_REFERENCE_PIXELS;
     let scale = |v: usize| ((v as f32 * f).round() as usize).max(16);
-    InstanceConfig { min_area_px: scale(config.min_area_px), min_fragment_px: scale(config.min_fragment_px), ..config.clone() }
+    InstanceConfig {
+        min_area_px: scale(config.min_area_px),
+        min_fragment_px: scale(config.min_fragment_px),
+        ..config.clone()
+    }
 }
 
 /// Instances from the segment role's soft mask (saliency = mask / 255), the photo and depth.
 ///
 /// # Errors
 /// [`StageError::Instances`] on size mismatches.
-pub fn instances(mask: &GrayImage, photo: &Rgba8Image, depth: Option<&GrayF32Image>, config: &InstanceConfig) -> Result<Vec<Instance>, StageError> {
+pub fn instances(
+    mask: &GrayImage,
+    photo: &Rgba8Image,
+    depth: Option<&GrayF32Image>,
+    config: &InstanceConfig,
+) -> Result<Vec<Instance>, StageError> {
     let config = &scaled_instance_config(config, mask.width(), mask.height());
-    let saliency = GrayF32Image { width: mask.width(), height: mask.height(), data: mask.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect() };
+    let saliency = GrayF32Image {
+        width: mask.width(),
+        height: mask.height(),
+        data: mask.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect(),
+    };
     Ok(extract_instances(&saliency, photo, depth, config)?.instances)
 }
 
@@ -166,10 +192,17 @@ pub struct CompletedInstance {
 ///
 /// # Errors
 /// None at present (kept fallible for the roles' sake).
-pub fn complete_instance(index: usize, all: &[Instance], photo: &Rgba8Image, depth: &GrayF32Image, models: &Models) -> Result<CompletedInstance, StageError> {
+pub fn complete_instance(
+    index: usize,
+    all: &[Instance],
+    photo: &Rgba8Image,
+    depth: &GrayF32Image,
+    models: &Models,
+) -> Result<CompletedInstance, StageError> {
     let inst = &all[index];
     let (w, h) = (photo.width, photo.height);
-    let own: Vec<f32> = inst.mask.data.iter().zip(&depth.data).filter(|(m, d)| **m && valid(**d)).map(|(_, d)| *d).collect();
+    let own: Vec<f32> =
+        inst.mask.data.iter().zip(&depth.data).filter(|(m, d)| **m && valid(**d)).map(|(_, d)| *d).collect();
     let own_median = median(own);
     let band = inst.mask.dilate(OCCLUSION_BAND_PX);
     let mut hole = Mask::new(w, h);
@@ -199,16 +232,25 @@ pub fn complete_instance(index: usize, all: &[Instance], photo: &Rgba8Image, dep
             let p = photo.get(bbox.x0 + x, bbox.y0 + y);
             image::Rgb([p[0], p[1], p[2]])
         });
-        let crop_hole = GrayImage::from_fn(bbox.width(), bbox.height(), |x, y| image::Luma([if hole.get(bbox.x0 + x, bbox.y0 + y) { 255 } else { 0 }]));
-        let filled = match models.inpaint.inpaint(&crop, &crop_hole, &format!("complete the occluded part of {}", inst.label)) {
-            Ok(f) => f,
-            // Nothing to copy from (e.g. the crop is all hole): no completion for this instance.
-            Err(e) => {
-                let mut own = fill_invalid_depth_within(depth, &inst.mask);
-                place_depthless_instance(&mut own, &inst.mask, depth);
-                return Ok(CompletedInstance { amodal_mask: inst.mask.clone(), completed_px: 0, photo: photo.clone(), depth: own, error: Some(e.to_string()) });
-            }
-        };
+        let crop_hole = GrayImage::from_fn(bbox.width(), bbox.height(), |x, y| {
+            image::Luma([if hole.get(bbox.x0 + x, bbox.y0 + y) { 255 } else { 0 }])
+        });
+        let filled =
+            match models.inpaint.inpaint(&crop, &crop_hole, &format!("complete the occluded part of {}", inst.label)) {
+                Ok(f) => f,
+                // Nothing to copy from (e.g. the crop is all hole): no completion for this instance.
+                Err(e) => {
+                    let mut own = fill_invalid_depth_within(depth, &inst.mask);
+                    place_depthless_instance(&mut own, &inst.mask, depth);
+                    return Ok(CompletedInstance {
+                        amodal_mask: inst.mask.clone(),
+                        completed_px: 0,
+                        photo: photo.clone(),
+                        depth: own,
+                        error: Some(e.to_string()),
+                    });
+                }
+            };
         for y in 0..bbox.height() {
             for x in 0..bbox.width() {
                 if hole.get(bbox.x0 + x, bbox.y0 + y) {
@@ -242,7 +284,14 @@ pub fn place_depthless_instance(depth: &mut GrayF32Image, mask: &Mask, scene_dep
         return;
     }
     let ring = mask.dilate(DEPTHLESS_RING_PX);
-    let around: Vec<f32> = ring.data.iter().zip(&mask.data).zip(&scene_depth.data).filter(|((r, m), d)| **r && !**m && valid(**d)).map(|(_, d)| *d).collect();
+    let around: Vec<f32> = ring
+        .data
+        .iter()
+        .zip(&mask.data)
+        .zip(&scene_depth.data)
+        .filter(|((r, m), d)| **r && !**m && valid(**d))
+        .map(|(_, d)| *d)
+        .collect();
     let Some(z) = median(around) else { return };
     for (d, &m) in depth.data.iter_mut().zip(&mask.data) {
         if m {
@@ -295,12 +344,27 @@ pub struct ObjectMesh {
 ///
 /// # Errors
 /// [`StageError`] when the chosen source fails.
-pub fn object_mesh(inst: &Instance, done: &CompletedInstance, camera: &PinholeCamera, models: &Models, options: &SceneOptions) -> Result<ObjectMesh, StageError> {
+pub fn object_mesh(
+    inst: &Instance,
+    done: &CompletedInstance,
+    camera: &PinholeCamera,
+    models: &Models,
+    options: &SceneOptions,
+) -> Result<ObjectMesh, StageError> {
     let object = format!("object-{}", inst.id);
     let load = |bytes: &[u8], name: &str, implementation: String| -> Result<ObjectMesh, StageError> {
-        let asset = zeroscene_core::formats::load_asset(bytes, name, &zeroscene_core::formats::no_external_files).map_err(|e| StageError::Asset { object: object.clone(), reason: e.to_string() })?;
-        let mesh = asset.merged_mesh().ok_or_else(|| StageError::Asset { object: object.clone(), reason: "the asset has no triangle mesh".to_owned() })?;
-        Ok(ObjectMesh { mesh, source: MeshSource::Generated, implementation, camera_from_object: Similarity::default() })
+        let asset = zeroscene_core::formats::load_asset(bytes, name, &zeroscene_core::formats::no_external_files)
+            .map_err(|e| StageError::Asset { object: object.clone(), reason: e.to_string() })?;
+        let mesh = asset.merged_mesh().ok_or_else(|| StageError::Asset {
+            object: object.clone(),
+            reason: "the asset has no triangle mesh".to_owned(),
+        })?;
+        Ok(ObjectMesh {
+            mesh,
+            source: MeshSource::Generated,
+            implementation,
+            camera_from_object: Similarity::default(),
+        })
     };
     if let Some((_, bytes, name)) = options.uploaded_meshes.iter().find(|(id, _, _)| *id == inst.id) {
         return load(bytes, name, "user:upload".to_owned());
@@ -312,8 +376,14 @@ pub fn object_mesh(inst: &Instance, done: &CompletedInstance, camera: &PinholeCa
         let glb = models.image_to_3d.generate(&crop, u64::from(inst.id))?;
         return load(&glb, "object.glb", imp);
     }
-    let r = relief_mesh(&done.photo, &done.depth, &done.amodal_mask, camera, &options.relief).map_err(|e| StageError::Relief { object, reason: e.to_string() })?;
-    Ok(ObjectMesh { mesh: r.mesh, source: MeshSource::Relief, implementation: "core:relief".to_owned(), camera_from_object: r.camera_from_object })
+    let r = relief_mesh(&done.photo, &done.depth, &done.amodal_mask, camera, &options.relief)
+        .map_err(|e| StageError::Relief { object, reason: e.to_string() })?;
+    Ok(ObjectMesh {
+        mesh: r.mesh,
+        source: MeshSource::Relief,
+        implementation: "core:relief".to_owned(),
+        camera_from_object: r.camera_from_object,
+    })
 }
 
 /// Layout of one object against its target points (paper Sec. 3.1 loss and schedule). A
@@ -357,15 +427,26 @@ pub struct LayoutSetup {
 ///
 /// # Errors
 /// [`StageError::Layout`] when the mesh cannot be sampled.
-pub fn layout_setup(object: &str, mesh: &ObjectMesh, target: &[Vec3], camera: &PinholeCamera, config: &LayoutConfig) -> Result<LayoutSetup, StageError> {
+pub fn layout_setup(
+    object: &str,
+    mesh: &ObjectMesh,
+    target: &[Vec3],
+    camera: &PinholeCamera,
+    config: &LayoutConfig,
+) -> Result<LayoutSetup, StageError> {
     let err = |reason: String| StageError::Layout { object: object.to_owned(), reason };
     let mut cfg = config.clone();
     let relief = mesh.source == MeshSource::Relief;
     // A relief mesh's target is the depth of its own front: the model is the part of the mesh
     // that faces the camera (a closed mesh's back and walls have no depth to match, and pulled
     // it into the front: the shrinking bias).
-    let facing = if relief { zeroscene_core::geom::sampling::camera_facing_part(&mesh.mesh, &mesh.camera_from_object) } else { None };
-    let samples = sample_surface(facing.as_ref().unwrap_or(&mesh.mesh), LAYOUT_MODEL_SAMPLES, config.seed).map_err(|e| err(e.to_string()))?;
+    let facing = if relief {
+        zeroscene_core::geom::sampling::camera_facing_part(&mesh.mesh, &mesh.camera_from_object)
+    } else {
+        None
+    };
+    let samples = sample_surface(facing.as_ref().unwrap_or(&mesh.mesh), LAYOUT_MODEL_SAMPLES, config.seed)
+        .map_err(|e| err(e.to_string()))?;
     // A relief mesh is already in place: its samples go in camera coordinates and the one epoch
     // starts from the identity (T = the asset's own frame, not the target centroid, which lies
     // on the visible front and would pull the closed mesh half its thickness towards the camera).
@@ -405,7 +486,13 @@ pub fn layout_pose(mesh: &ObjectMesh, optimised: &Similarity) -> Similarity {
 /// `mode` [`GateMode::UserRerun`] (a user re-running the layout of an object, whose current pose
 /// may be one they set by hand): the layout's pose is kept unless it would take a silhouette
 /// that meets [`MIN_INPUT_VIEW_IOU`] below it.
-pub fn gate_layout(mesh: &ObjectMesh, laid_out: Similarity, camera: &PinholeCamera, mask: &Mask, mode: GateMode) -> (Similarity, f32, bool) {
+pub fn gate_layout(
+    mesh: &ObjectMesh,
+    laid_out: Similarity,
+    camera: &PinholeCamera,
+    mask: &Mask,
+    mode: GateMode,
+) -> (Similarity, f32, bool) {
     let after = zeroscene_core::eval::fidelity::silhouette_iou(&mesh.mesh, laid_out, camera, mask);
     if mesh.source != MeshSource::Relief {
         return (laid_out, after, true);
@@ -413,7 +500,9 @@ pub fn gate_layout(mesh: &ObjectMesh, laid_out: Similarity, camera: &PinholeCame
     let before = zeroscene_core::eval::fidelity::silhouette_iou(&mesh.mesh, mesh.camera_from_object, camera, mask);
     let keep = match mode {
         GateMode::Pipeline => after + FIDELITY_IOU_SLACK >= before,
-        GateMode::UserRerun => after + FIDELITY_IOU_SLACK >= before || before < MIN_INPUT_VIEW_IOU || after >= MIN_INPUT_VIEW_IOU,
+        GateMode::UserRerun => {
+            after + FIDELITY_IOU_SLACK >= before || before < MIN_INPUT_VIEW_IOU || after >= MIN_INPUT_VIEW_IOU
+        }
     };
     if keep {
         (laid_out, after, true)
@@ -438,7 +527,10 @@ pub const FIDELITY_IOU_SLACK: f32 = 0.002;
 pub const MIN_INPUT_VIEW_IOU: f32 = 0.9;
 
 /// `plane` moved by `pose` (a similarity of the camera frame).
-pub fn posed_plane(plane: &zeroscene_core::geom::plane::Plane, pose: &Similarity) -> zeroscene_core::geom::plane::Plane {
+pub fn posed_plane(
+    plane: &zeroscene_core::geom::plane::Plane,
+    pose: &Similarity,
+) -> zeroscene_core::geom::plane::Plane {
     let n = (pose.rotation * plane.normal).normalize_or(plane.normal);
     let q = pose.transform_point(-plane.offset * plane.normal);
     zeroscene_core::geom::plane::Plane { normal: n, offset: -n.dot(q) }
@@ -482,7 +574,10 @@ pub fn background(
     let (w, h) = (photo.width, photo.height);
     let objects = union_mask(instances, w, h).dilate(BACKGROUND_MARGIN_PX);
     let object_free = if objects.area() > 0 {
-        let filled = models.inpaint.inpaint(&from_rgba(photo), &mask_to_gray(&objects), "remove all objects, empty scene").map_err(|e| StageError::Background(format!("removing the objects: {e}")))?;
+        let filled = models
+            .inpaint
+            .inpaint(&from_rgba(photo), &mask_to_gray(&objects), "remove all objects, empty scene")
+            .map_err(|e| StageError::Background(format!("removing the objects: {e}")))?;
         to_rgba(&filled)
     } else {
         photo.clone()
@@ -496,7 +591,8 @@ pub fn background(
             }
         }
     }
-    let mut result = fit_background_planes(&points, None, camera, Some(&object_free), config).map_err(|e| StageError::Background(e.to_string()))?;
+    let mut result = fit_background_planes(&points, None, camera, Some(&object_free), config)
+        .map_err(|e| StageError::Background(e.to_string()))?;
     let fitted: Vec<zeroscene_core::geom::plane::Plane> = result.planes.iter().map(|p| p.plane).collect();
     let contacts: Vec<ContactObservation> = instances
         .iter()
@@ -513,28 +609,54 @@ pub fn background(
     apply_background_scale(&mut result, scale).map_err(|e| StageError::Background(e.to_string()))?;
     // One GPU batch for every plane when there is a GPU (`pipeline::gpu_stages`), else the CPU.
     let on_gpu = match gpu {
-        Some(g) => match super::gpu_stages::place_background_planes_gpu(g, &mut result, &points, camera, layout, cancel)? {
-            super::gpu_stages::GpuRun::Done(p) => Ok((p, format!("gpu:{}", g.adapter_summary()))),
-            super::gpu_stages::GpuRun::Cancelled => return Err(StageError::Background("cancelled".to_owned())),
-            super::gpu_stages::GpuRun::Fallback(why) => Err(format!("core:cpu ({why}; ran on the CPU)")),
-        },
+        Some(g) => {
+            match super::gpu_stages::place_background_planes_gpu(g, &mut result, &points, camera, layout, cancel)? {
+                super::gpu_stages::GpuRun::Done(p) => Ok((p, format!("gpu:{}", g.adapter_summary()))),
+                super::gpu_stages::GpuRun::Cancelled => return Err(StageError::Background("cancelled".to_owned())),
+                super::gpu_stages::GpuRun::Fallback(why) => Err(format!("core:cpu ({why}; ran on the CPU)")),
+            }
+        }
         None => Err("core:cpu".to_owned()),
     };
     let (placements, placement_device) = match on_gpu {
         Ok(done) => done,
-        Err(device) => (place_background_planes(&mut result, &points, camera, layout, None, cancel).map_err(|e| StageError::Background(e.to_string()))?, device),
+        Err(device) => (
+            place_background_planes(&mut result, &points, camera, layout, None, cancel)
+                .map_err(|e| StageError::Background(e.to_string()))?,
+            device,
+        ),
     };
     // Every pixel gets a background surface: the planes where they are (and continued behind and
     // under the objects), a backdrop at the scene's depth elsewhere, all cut along the input
     // camera's rays so the input view shows the object-free photo ([`cover_background`]).
-    let placed: Vec<zeroscene_core::geom::plane::Plane> = result.planes.iter().map(|p| posed_plane(&p.plane, &p.camera_from_object)).collect();
+    let placed: Vec<zeroscene_core::geom::plane::Plane> =
+        result.planes.iter().map(|p| posed_plane(&p.plane, &p.camera_from_object)).collect();
     let names: Vec<&str> = result.planes.iter().map(|p| p.label.name()).collect();
     // Where the objects finally stand, seen from the input camera: the surfaces continued behind
     // them stay behind that.
-    let items: Vec<zeroscene_core::geom::unlit::DrawItem<'_>> = foreground.iter().enumerate().map(|(i, a)| zeroscene_core::geom::unlit::DrawItem { mesh: &a.mesh, camera_from_object: a.camera_from_object, id: i as u32 + 1 }).collect();
+    let items: Vec<zeroscene_core::geom::unlit::DrawItem<'_>> = foreground
+        .iter()
+        .enumerate()
+        .map(|(i, a)| zeroscene_core::geom::unlit::DrawItem {
+            mesh: &a.mesh,
+            camera_from_object: a.camera_from_object,
+            id: i as u32 + 1,
+        })
+        .collect();
     let rendered = zeroscene_core::geom::unlit::render_unlit(camera, &Similarity::default(), &items, [0; 4]);
     let object_depth = GrayF32Image { width: w, height: h, data: rendered.depth };
-    let cover = zeroscene_core::scene::backdrop::cover_background(&fitted, &placed, scale, depth, &objects, &object_depth, camera, &object_free, &names, &zeroscene_core::scene::backdrop::CoverConfig::default());
+    let cover = zeroscene_core::scene::backdrop::cover_background(
+        &fitted,
+        &placed,
+        scale,
+        depth,
+        &objects,
+        &object_depth,
+        camera,
+        &object_free,
+        &names,
+        &zeroscene_core::scene::backdrop::CoverConfig::default(),
+    );
     let mut assets = Vec::new();
     let mut kept_placements = Vec::new();
     for c in cover.meshes {
@@ -545,7 +667,21 @@ pub fn background(
         if let Some(i) = c.plane {
             kept_placements.push(placements[i]);
         }
-        assets.push(Asset { id, name, kind: AssetKind::Background, label: None, mesh: c.mesh, camera_from_object: Similarity::default() });
+        assets.push(Asset {
+            id,
+            name,
+            kind: AssetKind::Background,
+            label: None,
+            mesh: c.mesh,
+            camera_from_object: Similarity::default(),
+        });
     }
-    Ok(BackgroundOutput { assets, scale, object_free, points_used: result.points_used, placements: kept_placements, placement_device })
+    Ok(BackgroundOutput {
+        assets,
+        scale,
+        object_free,
+        points_used: result.points_used,
+        placements: kept_placements,
+        placement_device,
+    })
 }

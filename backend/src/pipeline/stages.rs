@@ -9,12 +9,15 @@ use image::GrayImage;
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
-use super::state::{PngGray, PngRgb, PipelineState};
-use super::types::{stage_span, CancelToken, PipelineError, PipelineInput, PipelineOptions, ProgressSink, ASSUMED_FOV_Y_DEG, MAX_POINT_CLOUD_POINTS};
+use super::state::{PipelineState, PngGray, PngRgb};
+use super::types::{
+    stage_span, CancelToken, PipelineError, PipelineInput, PipelineOptions, ProgressSink, ASSUMED_FOV_Y_DEG,
+    MAX_POINT_CLOUD_POINTS,
+};
 use super::{gpu_stages, pointcloud, scene_stages};
-use zeroscene_api::pipeline::{InstanceDoc, Progress, Stage, StageStatus};
 use crate::input::{self, DepthMap, InputLimits};
 use crate::models::Models;
+use zeroscene_api::pipeline::{InstanceDoc, Progress, Stage, StageStatus};
 
 /// What every stage may use besides the state.
 pub struct StageCtx<'a> {
@@ -31,7 +34,12 @@ impl StageCtx<'_> {
     /// A progress event at `local` (0..1) of the current stage.
     pub fn report(&self, local: f32, message: String, implementation: Option<String>) {
         let (a, b) = stage_span(self.stage);
-        self.sink.report(Progress { stage: self.stage, fraction: a + (b - a) * local.clamp(0.0, 1.0), message, implementation });
+        self.sink.report(Progress {
+            stage: self.stage,
+            fraction: a + (b - a) * local.clamp(0.0, 1.0),
+            message,
+            implementation,
+        });
     }
 
     fn check(&self) -> Result<(), PipelineError> {
@@ -71,20 +79,67 @@ pub struct StageSpec {
 
 impl std::fmt::Debug for StageSpec {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("StageSpec").field("stage", &self.stage).field("role", &self.role).field("inputs", &self.inputs).field("outputs", &self.outputs).finish()
+        f.debug_struct("StageSpec")
+            .field("stage", &self.stage)
+            .field("role", &self.role)
+            .field("inputs", &self.inputs)
+            .field("outputs", &self.outputs)
+            .finish()
     }
 }
 
 /// The pipeline, in order (the order of [`Stage::ALL`]).
 pub const STAGES: [StageSpec; 9] = [
-    StageSpec { stage: Stage::Decode, role: None, inputs: &["input"], outputs: &["photo", "user_depth", "embedded_depth", "camera"], run: decode },
+    StageSpec {
+        stage: Stage::Decode,
+        role: None,
+        inputs: &["input"],
+        outputs: &["photo", "user_depth", "embedded_depth", "camera"],
+        run: decode,
+    },
     StageSpec { stage: Stage::Segment, role: Some("segment"), inputs: &["photo"], outputs: &["mask"], run: segment },
-    StageSpec { stage: Stage::Depth, role: Some("depth"), inputs: &["photo", "mask", "camera", "user_depth", "embedded_depth"], outputs: &["depth"], run: depth },
-    StageSpec { stage: Stage::PointCloud, role: None, inputs: &["photo", "depth", "mask", "camera"], outputs: &["cloud"], run: point_cloud },
-    StageSpec { stage: Stage::Instances, role: Some("inpaint"), inputs: &["photo", "depth", "mask", "cloud"], outputs: &["instances", "completed", "instance_docs", "cloud"], run: instances },
-    StageSpec { stage: Stage::Meshes, role: Some("image_to_3d"), inputs: &["instances", "completed", "camera"], outputs: &["meshes", "instance_docs"], run: meshes },
-    StageSpec { stage: Stage::Layout, role: None, inputs: &["instances", "completed", "meshes", "depth", "camera"], outputs: &["assets", "instance_docs"], run: layout },
-    StageSpec { stage: Stage::Background, role: Some("inpaint"), inputs: &["photo", "depth", "instances", "camera", "assets"], outputs: &["assets", "object_free"], run: background },
+    StageSpec {
+        stage: Stage::Depth,
+        role: Some("depth"),
+        inputs: &["photo", "mask", "camera", "user_depth", "embedded_depth"],
+        outputs: &["depth"],
+        run: depth,
+    },
+    StageSpec {
+        stage: Stage::PointCloud,
+        role: None,
+        inputs: &["photo", "depth", "mask", "camera"],
+        outputs: &["cloud"],
+        run: point_cloud,
+    },
+    StageSpec {
+        stage: Stage::Instances,
+        role: Some("inpaint"),
+        inputs: &["photo", "depth", "mask", "cloud"],
+        outputs: &["instances", "completed", "instance_docs", "cloud"],
+        run: instances,
+    },
+    StageSpec {
+        stage: Stage::Meshes,
+        role: Some("image_to_3d"),
+        inputs: &["instances", "completed", "camera"],
+        outputs: &["meshes", "instance_docs"],
+        run: meshes,
+    },
+    StageSpec {
+        stage: Stage::Layout,
+        role: None,
+        inputs: &["instances", "completed", "meshes", "depth", "camera"],
+        outputs: &["assets", "instance_docs"],
+        run: layout,
+    },
+    StageSpec {
+        stage: Stage::Background,
+        role: Some("inpaint"),
+        inputs: &["photo", "depth", "instances", "camera", "assets"],
+        outputs: &["assets", "object_free"],
+        run: background,
+    },
     StageSpec { stage: Stage::Export, role: None, inputs: &["assets", "camera"], outputs: &["glb"], run: export },
 ];
 
@@ -107,7 +162,12 @@ fn decode(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     };
     // Depth embedded in the photo (Google depth-map XMP), used when none was uploaded.
     let embedded_depth = if user_depth.is_none() { super::photo_meta::gdepth(&input.photo, w, h)? } else { None };
-    let assumed = || (PinholeCamera::from_fov_y(ASSUMED_FOV_Y_DEG.to_radians(), w, h), format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32));
+    let assumed = || {
+        (
+            PinholeCamera::from_fov_y(ASSUMED_FOV_Y_DEG.to_radians(), w, h),
+            format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32),
+        )
+    };
     let (camera, camera_source) = match (input.intrinsics, super::photo_meta::focal_length_35mm(&input.photo)) {
         (Some(k), _) => (k.camera(w, h), "user".to_owned()),
         (None, Some(f35)) => match zeroscene_core::scene::depth_prior::intrinsics_from_35mm(f35, w, h) {
@@ -132,7 +192,8 @@ fn segment(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, P
     ctx.report(0.0, "segmenting the foreground".to_owned(), Some(seg_impl.clone()));
     // A cancel stops an ONNX inference in progress (RunOptions::terminate).
     let cancel = ctx.cancel;
-    let mask: GrayImage = crate::models::onnx::with_cancel(cancel.shared(), || ctx.models.segment.segment(photo)).map_err(|e| if cancel.is_cancelled() { PipelineError::Cancelled } else { e.into() })?;
+    let mask: GrayImage = crate::models::onnx::with_cancel(cancel.shared(), || ctx.models.segment.segment(photo))
+        .map_err(|e| if cancel.is_cancelled() { PipelineError::Cancelled } else { e.into() })?;
     let fg = mask.pixels().filter(|p| p.0[0] > 127).count();
     st.foreground_fraction = fg as f32 / (mask.width() as f32 * mask.height() as f32);
     let message = format!("{:.1}% of the pixels are foreground", 100.0 * st.foreground_fraction);
@@ -151,10 +212,17 @@ fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pip
         (None, None) if ctx.models.depth.implementation().starts_with("embedded:") => {
             // No depth model installed: core's geometric prior, which places each instance on
             // the support plane at its contact pixels (instances split without depth first).
-            ctx.report(0.0, "no depth: geometric prior from the instances' contact points".to_owned(), Some("core:depth_prior".to_owned()));
-            let prelim = scene_stages::instances(mask, &scene_stages::to_rgba(photo), None, &ctx.options.scene.instances)?;
+            ctx.report(
+                0.0,
+                "no depth: geometric prior from the instances' contact points".to_owned(),
+                Some("core:depth_prior".to_owned()),
+            );
+            let prelim =
+                scene_stages::instances(mask, &scene_stages::to_rgba(photo), None, &ctx.options.scene.instances)?;
             let masks: Vec<zeroscene_core::geom::image2d::Mask> = prelim.into_iter().map(|i| i.mask).collect();
-            let prior = zeroscene_core::scene::depth_prior::depth_prior(&camera, &masks, &ctx.options.scene.depth_prior).map_err(scene_stages::StageError::from)?;
+            let prior =
+                zeroscene_core::scene::depth_prior::depth_prior(&camera, &masks, &ctx.options.scene.depth_prior)
+                    .map_err(scene_stages::StageError::from)?;
             (DepthMap { width: w, height: h, depth_m: prior.depth.data }, "core:depth_prior".to_owned())
         }
         (None, None) => {
@@ -170,7 +238,13 @@ fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pip
 }
 
 fn point_cloud(_ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
-    let cloud = pointcloud::from_depth(&PipelineState::need(&st.photo, "photo")?.0, PipelineState::need(&st.depth, "depth")?, &PipelineState::need(&st.mask, "mask")?.0, PipelineState::need(&st.camera, "camera")?, MAX_POINT_CLOUD_POINTS);
+    let cloud = pointcloud::from_depth(
+        &PipelineState::need(&st.photo, "photo")?.0,
+        PipelineState::need(&st.depth, "depth")?,
+        &PipelineState::need(&st.mask, "mask")?.0,
+        PipelineState::need(&st.camera, "camera")?,
+        MAX_POINT_CLOUD_POINTS,
+    );
     st.foreground_points = cloud.labels.iter().filter(|l| **l == 1).count();
     let message = format!("{} points, {} in the foreground", cloud.points.len(), st.foreground_points);
     st.cloud = Some(cloud);
@@ -182,7 +256,12 @@ fn instances(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome,
     ctx.report(0.0, "splitting the foreground into instances".to_owned(), Some("core:instances".to_owned()));
     let rgba = scene_stages::to_rgba(&PipelineState::need(&st.photo, "photo")?.0);
     let depth_f = scene_stages::depth_to_gray_f32(PipelineState::need(&st.depth, "depth")?);
-    let instances = scene_stages::instances(&PipelineState::need(&st.mask, "mask")?.0, &rgba, Some(&depth_f), &ctx.options.scene.instances)?;
+    let instances = scene_stages::instances(
+        &PipelineState::need(&st.mask, "mask")?.0,
+        &rgba,
+        Some(&depth_f),
+        &ctx.options.scene.instances,
+    )?;
     // points.ply carries each point's instance id (the asset's `label`): the browser's layout targets.
     if let Some(cloud) = st.cloud.as_mut() {
         cloud.set_instances(&instances.iter().map(|i| (i.id, &i.mask)).collect::<Vec<_>>());
@@ -190,7 +269,11 @@ fn instances(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome,
     let mut completed = Vec::with_capacity(instances.len());
     for i in 0..instances.len() {
         ctx.check()?;
-        ctx.report(0.2 + 0.8 * i as f32 / instances.len() as f32, format!("completing occlusions of {} ({}/{})", instances[i].label, i + 1, instances.len()), Some(ctx.models.inpaint.implementation()));
+        ctx.report(
+            0.2 + 0.8 * i as f32 / instances.len() as f32,
+            format!("completing occlusions of {} ({}/{})", instances[i].label, i + 1, instances.len()),
+            Some(ctx.models.inpaint.implementation()),
+        );
         completed.push(scene_stages::complete_instance(i, &instances, &rgba, &depth_f, ctx.models)?);
     }
     let completed_px: usize = completed.iter().map(|c| c.completed_px).sum();
@@ -224,7 +307,11 @@ fn meshes(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     let mut meshes = Vec::with_capacity(n);
     for (i, (inst, c)) in st.instances.iter().zip(&st.completed).enumerate() {
         ctx.check()?;
-        ctx.report(i as f32 / n.max(1) as f32, format!("meshing {} ({}/{n})", inst.label, i + 1), Some(ctx.models.image_to_3d.implementation()));
+        ctx.report(
+            i as f32 / n.max(1) as f32,
+            format!("meshing {} ({}/{n})", inst.label, i + 1),
+            Some(ctx.models.image_to_3d.implementation()),
+        );
         match scene_stages::object_mesh(inst, c, &camera, ctx.models, &ctx.options.scene) {
             Ok(m) => {
                 st.instance_docs[i].mesh = m.implementation.clone();
@@ -255,27 +342,69 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     let camera = *PipelineState::need(&st.camera, "camera")?;
     let depth = PipelineState::need(&st.depth, "depth")?;
     let depth_f = scene_stages::depth_to_gray_f32(depth);
-    let scene_depth = zeroscene_core::geom::depth::DepthImage { width: depth.width, height: depth.height, depth_m: depth.depth_m.clone() };
+    let scene_depth = zeroscene_core::geom::depth::DepthImage {
+        width: depth.width,
+        height: depth.height,
+        depth_m: depth.depth_m.clone(),
+    };
     let (instances, completed, meshes) = (&st.instances, &st.completed, &st.meshes);
     let lc = &ctx.options.scene.layout;
     // A relief mesh runs one epoch from its own pose; a generated mesh the configured restarts.
-    let mut layout_impl = format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
+    let mut layout_impl =
+        format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
     let n = instances.len();
-    let targets: Vec<Vec<zeroscene_core::glam::Vec3>> =
-        instances.iter().zip(meshes).map(|(inst, m)| if m.is_some() { scene_stages::instance_points(&inst.mask, &depth_f, &camera) } else { Vec::new() }).collect();
+    let targets: Vec<Vec<zeroscene_core::glam::Vec3>> = instances
+        .iter()
+        .zip(meshes)
+        .map(
+            |(inst, m)| {
+                if m.is_some() {
+                    scene_stages::instance_points(&inst.mask, &depth_f, &camera)
+                } else {
+                    Vec::new()
+                }
+            },
+        )
+        .collect();
     // With a GPU, every object in one batch per layout config; `gpu_poses[i]` is instance i's
     // (pose, loss). A config the GPU cannot run falls back to the CPU loop below.
     let mut gpu_poses: Vec<Option<(zeroscene_core::geom::pose::Similarity, f32)>> = vec![None; n];
     if let Some(gpu) = &ctx.options.gpu {
         let laid: Vec<usize> = (0..n).filter(|&i| meshes[i].is_some() && targets[i].len() >= 8).collect();
-        let items: Vec<gpu_stages::GpuLayoutItem<'_>> = laid.iter().filter_map(|&i| meshes[i].as_ref().map(|m| gpu_stages::GpuLayoutItem { object: format!("object-{}", instances[i].id), mesh: m, target: &targets[i] })).collect();
+        let items: Vec<gpu_stages::GpuLayoutItem<'_>> = laid
+            .iter()
+            .filter_map(|&i| {
+                meshes[i].as_ref().map(|m| gpu_stages::GpuLayoutItem {
+                    object: format!("object-{}", instances[i].id),
+                    mesh: m,
+                    target: &targets[i],
+                })
+            })
+            .collect();
         if !items.is_empty() {
-            let gpu_impl = format!("gpu:layout on {} ({} it/epoch; relief 1 epoch, generated {} epochs)", gpu.adapter_summary(), lc.iterations_per_epoch, lc.epochs);
-            ctx.report(0.0, format!("{} objects in one GPU batch per layout config", items.len()), Some(gpu_impl.clone()));
+            let gpu_impl = format!(
+                "gpu:layout on {} ({} it/epoch; relief 1 epoch, generated {} epochs)",
+                gpu.adapter_summary(),
+                lc.iterations_per_epoch,
+                lc.epochs
+            );
+            ctx.report(
+                0.0,
+                format!("{} objects in one GPU batch per layout config", items.len()),
+                Some(gpu_impl.clone()),
+            );
             let mut on_chunk = |c: gpu_stages::GpuChunk| {
                 ctx.report(
                     c.fraction(),
-                    format!("GPU batch {}/{} ({} objects x {} epochs): iteration {}/{}", c.batch + 1, c.batches, c.objects, c.epochs, c.iterations_done, c.iterations_per_epoch),
+                    format!(
+                        "GPU batch {}/{} ({} objects x {} epochs): iteration {}/{}",
+                        c.batch + 1,
+                        c.batches,
+                        c.objects,
+                        c.epochs,
+                        c.iterations_done,
+                        c.iterations_per_epoch
+                    ),
                     Some(gpu_impl.clone()),
                 );
             };
@@ -302,7 +431,11 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
         let object = format!("object-{}", inst.id);
         let target = &targets[i];
         let pose = if target.len() < 8 {
-            ctx.report(i as f32 / n as f32, format!("{object}: too few depth points, keeping the mesh's own pose"), Some(layout_impl.clone()));
+            ctx.report(
+                i as f32 / n as f32,
+                format!("{object}: too few depth points, keeping the mesh's own pose"),
+                Some(layout_impl.clone()),
+            );
             m.camera_from_object
         } else {
             let (pose, loss) = match gpu_poses[i] {
@@ -312,24 +445,48 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
                     let mut cb = |p: zeroscene_core::layout::LayoutProgress| {
                         if last.elapsed().as_millis() >= 200 {
                             last = Instant::now();
-                            let local = (p.epochs_done as f32 + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32) / p.epochs.max(1) as f32;
-                            ctx.report((i as f32 + local.min(1.0)) / n as f32, format!("{object}: epoch {}/{}, loss {:.3e}", p.epoch + 1, p.epochs, p.loss), Some(layout_impl.clone()));
+                            let local = (p.epochs_done as f32
+                                + p.iteration as f32 / p.iterations_per_epoch.max(1) as f32)
+                                / p.epochs.max(1) as f32;
+                            ctx.report(
+                                (i as f32 + local.min(1.0)) / n as f32,
+                                format!("{object}: epoch {}/{}, loss {:.3e}", p.epoch + 1, p.epochs, p.loss),
+                                Some(layout_impl.clone()),
+                            );
                         }
                     };
-                    let (pose, loss, cancelled) = scene_stages::layout_object(&object, m, target, &camera, &scene_depth, &c.amodal_mask.data, lc, &mut cb, ctx.cancel.flag())?;
+                    let (pose, loss, cancelled) = scene_stages::layout_object(
+                        &object,
+                        m,
+                        target,
+                        &camera,
+                        &scene_depth,
+                        &c.amodal_mask.data,
+                        lc,
+                        &mut cb,
+                        ctx.cancel.flag(),
+                    )?;
                     if cancelled {
                         return Err(PipelineError::Cancelled);
                     }
                     (pose, loss)
                 }
             };
-            let (pose, iou, kept) = scene_stages::gate_layout(m, pose, &camera, &c.amodal_mask, scene_stages::GateMode::Pipeline);
+            let (pose, iou, kept) =
+                scene_stages::gate_layout(m, pose, &camera, &c.amodal_mask, scene_stages::GateMode::Pipeline);
             st.instance_docs[i].layout_loss = Some(loss);
             st.instance_docs[i].input_view_iou = Some(iou);
             st.instance_docs[i].layout_pose_kept = Some(kept);
             pose
         };
-        assets.push(Asset { id: object, name: format!("foreground_{}_{}", inst.label, inst.id), kind: AssetKind::Foreground, label: Some(inst.id), mesh: m.mesh.clone(), camera_from_object: pose });
+        assets.push(Asset {
+            id: object,
+            name: format!("foreground_{}_{}", inst.label, inst.id),
+            kind: AssetKind::Foreground,
+            label: Some(inst.id),
+            mesh: m.mesh.clone(),
+            camera_from_object: pose,
+        });
     }
     let message = format!("{} objects placed", assets.len());
     st.assets = assets;
@@ -344,7 +501,18 @@ fn background(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome
     let implementation = Some(format!("core:planes+{}", ctx.models.inpaint.implementation()));
     ctx.report(0.0, "removing the objects and fitting background planes".to_owned(), implementation.clone());
     let o = &ctx.options;
-    match scene_stages::background(&rgba, &depth_f, &st.instances, &camera, ctx.models, &o.scene.planes, &o.scene.background_layout, &st.assets, Some(ctx.cancel.flag()), o.gpu.as_deref()) {
+    match scene_stages::background(
+        &rgba,
+        &depth_f,
+        &st.instances,
+        &camera,
+        ctx.models,
+        &o.scene.planes,
+        &o.scene.background_layout,
+        &st.assets,
+        Some(ctx.cancel.flag()),
+        o.gpu.as_deref(),
+    ) {
         Ok(bg) => {
             let moved = bg.placements.iter().filter(|p| p.moved).count();
             let message = format!(
@@ -360,7 +528,9 @@ fn background(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome
             st.assets.extend(bg.assets);
             Ok(StageOutcome::done(implementation, message))
         }
-        Err(scene_stages::StageError::Background(reason)) => Ok(StageOutcome { status: StageStatus::Skipped, implementation, message: reason }),
+        Err(scene_stages::StageError::Background(reason)) => {
+            Ok(StageOutcome { status: StageStatus::Skipped, implementation, message: reason })
+        }
         Err(e) => Err(e.into()),
     }
 }

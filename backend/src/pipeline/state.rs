@@ -11,15 +11,15 @@ use std::path::PathBuf;
 use image::{GrayImage, RgbImage};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::scene::instances::Instance;
 use zeroscene_core::geom::mesh::Rgba8Image;
+use zeroscene_core::scene::instances::Instance;
 use zeroscene_core::scene::Asset;
 
 use super::pointcloud::PointCloud;
 use super::scene_stages::{CompletedInstance, ObjectMesh};
 use super::types::PipelineError;
-use zeroscene_api::pipeline::{InstanceDoc, Stage, StageReport};
 use crate::input::DepthMap;
+use zeroscene_api::pipeline::{InstanceDoc, Stage, StageReport};
 
 /// Version of the checkpoint format; a checkpoint of another version is ignored (the job runs
 /// from the start).
@@ -127,7 +127,9 @@ impl Checkpoints for FileCheckpoints {
     fn save(&self, state: &PipelineState) -> Result<(), PipelineError> {
         let bytes = state.encode()?;
         let tmp = self.path.with_extension("tmp");
-        std::fs::write(&tmp, &bytes).and_then(|()| std::fs::rename(&tmp, &self.path)).map_err(|e| PipelineError::Encode(format!("writing {}: {e}", self.path.display())))
+        std::fs::write(&tmp, &bytes)
+            .and_then(|()| std::fs::rename(&tmp, &self.path))
+            .map_err(|e| PipelineError::Encode(format!("writing {}: {e}", self.path.display())))
     }
 }
 

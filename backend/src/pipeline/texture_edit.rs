@@ -35,12 +35,14 @@
 //! `min(1024, texture_size)` pixels (paper: 1024) and super-resolved to `min(2048, 2 x that)`
 //! (paper: 2K); the defaults (`texture_size` 2048, 10 views) are the paper's.
 
-use zeroscene_api::edits::{BackprojectInfo, PbrMaps, ProposalStatus, TextureImplementations, TextureMetrics, TextureResult, ViewInfo};
+use zeroscene_api::edits::{
+    BackprojectInfo, PbrMaps, ProposalStatus, TextureImplementations, TextureMetrics, TextureResult, ViewInfo,
+};
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::scene::Asset;
-use zeroscene_core::texturing::{GivenView, TexturingConfig, TexturingError, TexturingEvent};
 use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
 use zeroscene_core::texturing::views::{View, ViewSetConfig};
+use zeroscene_core::texturing::{GivenView, TexturingConfig, TexturingError, TexturingEvent};
 
 use super::scene_stages::StageError;
 use super::types::{CancelToken, PipelineError};
@@ -205,8 +207,9 @@ pub fn view_file_name(k: usize) -> String {
 
 fn png(image: &Rgba8Image) -> Result<Vec<u8>, PipelineError> {
     let raw: Vec<u8> = image.pixels.iter().flatten().copied().collect();
-    let img = image::RgbaImage::from_raw(image.width, image.height, raw)
-        .ok_or_else(|| PipelineError::Encode(format!("image of {}x{} has {} pixels", image.width, image.height, image.pixels.len())))?;
+    let img = image::RgbaImage::from_raw(image.width, image.height, raw).ok_or_else(|| {
+        PipelineError::Encode(format!("image of {}x{} has {} pixels", image.width, image.height, image.pixels.len()))
+    })?;
     crate::input::to_png(&image::DynamicImage::ImageRgba8(img)).map_err(|e| PipelineError::Encode(e.to_string()))
 }
 
@@ -220,8 +223,12 @@ pub fn view_info(k: usize, view: &View, generated_pixels: usize, given: bool) ->
 fn stage_error(asset: &Asset, e: TexturingError) -> PipelineError {
     match e {
         TexturingError::Cancelled => PipelineError::Cancelled,
-        TexturingError::Generator(g) => PipelineError::Model(ModelError::Remote { service: g.implementation, reason: g.reason }),
-        other => PipelineError::Stage(StageError::Asset { object: asset.id.clone(), reason: format!("texturing: {other}") }),
+        TexturingError::Generator(g) => {
+            PipelineError::Model(ModelError::Remote { service: g.implementation, reason: g.reason })
+        }
+        other => {
+            PipelineError::Stage(StageError::Asset { object: asset.id.clone(), reason: format!("texturing: {other}") })
+        }
     }
 }
 
@@ -244,25 +251,40 @@ pub fn run_texture_edit(
     params.validate().map_err(|e| bad(e.to_string()))?;
     let config = params.config();
     let started = std::time::Instant::now();
-    let mut emit = |stage: &str, fraction: f32, message: String, implementation: Option<String>, file: Option<(String, Vec<u8>)>| {
+    let mut emit = |stage: &str,
+                    fraction: f32,
+                    message: String,
+                    implementation: Option<String>,
+                    file: Option<(String, Vec<u8>)>| {
         on_event(TextureEditEvent { stage: stage.to_owned(), fraction, message, implementation, file });
     };
     cancel.check()?;
     if asset.mesh.triangle_count() == 0 {
         return Err(bad("the asset has no triangles to texture".to_owned()));
     }
-    emit("uv_atlas", 0.0, format!("unwrapping {} triangles into a {}² atlas", asset.mesh.triangle_count(), config.texture_size), Some("core:uv_atlas".to_owned()), None);
+    emit(
+        "uv_atlas",
+        0.0,
+        format!("unwrapping {} triangles into a {}² atlas", asset.mesh.triangle_count(), config.texture_size),
+        Some("core:uv_atlas".to_owned()),
+        None,
+    );
     let mut source = asset.mesh.clone();
     source.material = Default::default();
     source.uvs.clear();
-    let atlas = unwrap_uvs(&source, &UvAtlasConfig { texture_size: config.texture_size, ..UvAtlasConfig::default() }).map_err(|e| bad(format!("UV unwrapping: {e}")))?;
+    let atlas = unwrap_uvs(&source, &UvAtlasConfig { texture_size: config.texture_size, ..UvAtlasConfig::default() })
+        .map_err(|e| bad(format!("UV unwrapping: {e}")))?;
     let mut mesh = atlas.mesh;
     if mesh.normals.len() != mesh.positions.len() {
         mesh.compute_normals();
     }
     cancel.check()?;
     let generator = if models.text_to_image.implementation().starts_with("embedded:") {
-        format!("embedded:procedural-{:?}", zeroscene_core::texturing::materials::ProceduralMaterial::from_prompt(&params.prompt, 1.0).kind).to_lowercase()
+        format!(
+            "embedded:procedural-{:?}",
+            zeroscene_core::texturing::materials::ProceduralMaterial::from_prompt(&params.prompt, 1.0).kind
+        )
+        .to_lowercase()
     } else {
         models.text_to_image.implementation()
     };
@@ -274,28 +296,43 @@ pub fn run_texture_edit(
     // With a GPU (`--device`), the condition maps and the back-projection run there.
     let gpu_stages = gpu.map(|g| {
         (
-            zeroscene_gpu::backproject::GpuTexturingBackprojector::new(&g.device, &g.queue, config.condition, g.adapter_summary()),
+            zeroscene_gpu::backproject::GpuTexturingBackprojector::new(
+                &g.device,
+                &g.queue,
+                config.condition,
+                g.adapter_summary(),
+            ),
             zeroscene_gpu::backproject::GpuTexturingConditions::new(&g.device, &g.queue),
         )
     });
     let kernels = match &gpu_stages {
         Some((b, r)) => super::texturing::TexturingKernels { backprojector: b, renderer: r },
-        None => super::texturing::TexturingKernels { backprojector: &zeroscene_core::texturing::CpuBackprojector, renderer: &zeroscene_core::texturing::CpuConditionRenderer },
+        None => super::texturing::TexturingKernels {
+            backprojector: &zeroscene_core::texturing::CpuBackprojector,
+            renderer: &zeroscene_core::texturing::CpuConditionRenderer,
+        },
     };
-    let result = super::texturing::texture_with_models_given(&mesh, &params.prompt, models, &config, &kernels, &params.view_images, &mut |e| {
-        if cancel.is_cancelled() {
-            return false;
-        }
-        match e {
-            TexturingEvent::View { index, count, image, mask, given, .. } => {
-                let name = view_file_name(index);
-                match png(image) {
-                    Ok(bytes) => {
-                        let painted = mask.iter().filter(|&&m| m).count();
-                        generated.push(painted);
-                        given_views.push(given);
-                        view_files.push((name.clone(), bytes.clone()));
-                        let (message, implementation) = match (given, painted) {
+    let result = super::texturing::texture_with_models_given(
+        &mesh,
+        &params.prompt,
+        models,
+        &config,
+        &kernels,
+        &params.view_images,
+        &mut |e| {
+            if cancel.is_cancelled() {
+                return false;
+            }
+            match e {
+                TexturingEvent::View { index, count, image, mask, given, .. } => {
+                    let name = view_file_name(index);
+                    match png(image) {
+                        Ok(bytes) => {
+                            let painted = mask.iter().filter(|&&m| m).count();
+                            generated.push(painted);
+                            given_views.push(given);
+                            view_files.push((name.clone(), bytes.clone()));
+                            let (message, implementation) = match (given, painted) {
                             (false, _) => (format!("view {} of {count} generated ({painted} new pixels)", index + 1), generator.clone()),
                             (true, 0) => (format!("view {} of {count} from the user's image", index + 1), USER_IMAGE_IMPLEMENTATION.to_owned()),
                             (true, _) => (
@@ -303,25 +340,32 @@ pub fn run_texture_edit(
                                 format!("{USER_IMAGE_IMPLEMENTATION}+{generator}"),
                             ),
                         };
-                        emit("views", 0.1 + 0.7 * (index + 1) as f32 / count as f32, message, Some(implementation), Some((name, bytes)));
-                    }
-                    Err(err) => {
-                        encode_error = Some(err);
-                        return false;
+                            emit(
+                                "views",
+                                0.1 + 0.7 * (index + 1) as f32 / count as f32,
+                                message,
+                                Some(implementation),
+                                Some((name, bytes)),
+                            );
+                        }
+                        Err(err) => {
+                            encode_error = Some(err);
+                            return false;
+                        }
                     }
                 }
+                TexturingEvent::Stage(stage) => {
+                    let fraction = match stage {
+                        "super_resolution" | "delight" => 0.82,
+                        "backproject" => 0.88,
+                        _ => 0.94,
+                    };
+                    emit(stage, fraction, stage.replace('_', "-"), None, None);
+                }
             }
-            TexturingEvent::Stage(stage) => {
-                let fraction = match stage {
-                    "super_resolution" | "delight" => 0.82,
-                    "backproject" => 0.88,
-                    _ => 0.94,
-                };
-                emit(stage, fraction, stage.replace('_', "-"), None, None);
-            }
-        }
-        true
-    });
+            true
+        },
+    );
     if let Some(e) = encode_error {
         return Err(e);
     }
@@ -336,8 +380,16 @@ pub fn run_texture_edit(
         mesh,
         camera_from_object: asset.camera_from_object,
     };
-    let glb = zeroscene_core::formats::gltf::export_asset_glb(&proposed).map_err(|e| PipelineError::Encode(format!("mesh.glb: {e}")))?;
-    let views: Vec<ViewInfo> = result.views.iter().enumerate().map(|(k, v)| view_info(k, v, generated.get(k).copied().unwrap_or(0), given_views.get(k).copied().unwrap_or(false))).collect();
+    let glb = zeroscene_core::formats::gltf::export_asset_glb(&proposed)
+        .map_err(|e| PipelineError::Encode(format!("mesh.glb: {e}")))?;
+    let views: Vec<ViewInfo> = result
+        .views
+        .iter()
+        .enumerate()
+        .map(|(k, v)| {
+            view_info(k, v, generated.get(k).copied().unwrap_or(0), given_views.get(k).copied().unwrap_or(false))
+        })
+        .collect();
     let views_json = serde_json::to_vec_pretty(&views).map_err(|e| PipelineError::Encode(e.to_string()))?;
     let mut files = vec![
         ("base_color.png".to_owned(), png(&result.base_color)?),
@@ -357,8 +409,15 @@ pub fn run_texture_edit(
         texture_size: config.texture_size,
         view_resolution: config.views.resolution,
         super_resolution: config.super_resolution_size,
-        backproject: BackprojectInfo { max_angle_deg: config.backproject.max_angle_deg, depth_tolerance_px: config.backproject.depth_tolerance_px },
-        maps: PbrMaps { base_color: "base_color.png".to_owned(), metallic_roughness: "metallic_roughness.png".to_owned(), normal: "normal.png".to_owned() },
+        backproject: BackprojectInfo {
+            max_angle_deg: config.backproject.max_angle_deg,
+            depth_tolerance_px: config.backproject.depth_tolerance_px,
+        },
+        maps: PbrMaps {
+            base_color: "base_color.png".to_owned(),
+            metallic_roughness: "metallic_roughness.png".to_owned(),
+            normal: "normal.png".to_owned(),
+        },
         mesh: "mesh.glb".to_owned(),
         views_file: "views.json".to_owned(),
         metrics: TextureMetrics {
@@ -378,7 +437,13 @@ pub fn run_texture_edit(
         },
     };
     let result_json = serde_json::to_value(&typed).map_err(|e| PipelineError::Encode(e.to_string()))?;
-    emit("export", 1.0, format!("proposed: {} views, {:.1} % of texels seen", result.views.len(), 100.0 * result.seen_fraction), None, None);
+    emit(
+        "export",
+        1.0,
+        format!("proposed: {} views, {:.1} % of texels seen", result.views.len(), 100.0 * result.seen_fraction),
+        None,
+        None,
+    );
     Ok(TextureEditOutput { result: result_json, files, mesh: proposed.mesh })
 }
 
@@ -404,14 +469,22 @@ mod tests {
     }
 
     fn small(views: usize) -> TextureEditParams {
-        TextureEditParams { prompt: "red marble".to_owned(), seed: 3, views: Some(views), texture_size: Some(128), view_images: Vec::new() }
+        TextureEditParams {
+            prompt: "red marble".to_owned(),
+            seed: 3,
+            views: Some(views),
+            texture_size: Some(128),
+            view_images: Vec::new(),
+        }
     }
 
     #[test]
     fn views_arrive_in_order_and_the_files_decode() {
         let models = Models::embedded();
         let mut events = Vec::new();
-        let out = run_texture_edit(&models, &asset(), &small(4), &CancelToken::default(), None, &mut |e| events.push(e)).unwrap();
+        let out =
+            run_texture_edit(&models, &asset(), &small(4), &CancelToken::default(), None, &mut |e| events.push(e))
+                .unwrap();
         let view_events: Vec<&String> = events.iter().filter_map(|e| e.file.as_ref().map(|f| &f.0)).collect();
         assert_eq!(view_events, ["view-00.png", "view-01.png", "view-02.png", "view-03.png"]);
         for w in events.windows(2) {
@@ -422,11 +495,14 @@ mod tests {
             let img = image::load_from_memory(&e.file.as_ref().unwrap().1).unwrap();
             assert_eq!((img.width(), img.height()), (128, 128));
         }
-        let file = |n: &str| out.files.iter().find(|f| f.0 == n).map(|f| f.1.clone()).unwrap_or_else(|| panic!("{n} missing"));
+        let file =
+            |n: &str| out.files.iter().find(|f| f.0 == n).map(|f| f.1.clone()).unwrap_or_else(|| panic!("{n} missing"));
         let base = image::load_from_memory(&file("base_color.png")).unwrap().to_rgb8();
         assert_eq!(base.dimensions(), (128, 128));
         // Red marble: the texture is red on average.
-        let mean = base.pixels().fold([0f64; 3], |a, p| [a[0] + f64::from(p[0]), a[1] + f64::from(p[1]), a[2] + f64::from(p[2])]);
+        let mean = base
+            .pixels()
+            .fold([0f64; 3], |a, p| [a[0] + f64::from(p[0]), a[1] + f64::from(p[1]), a[2] + f64::from(p[2])]);
         assert!(mean[0] > 1.3 * mean[1] && mean[0] > 1.3 * mean[2], "not red: {mean:?}");
         for n in ["metallic_roughness.png", "normal.png", "view-03.png"] {
             image::load_from_memory(&file(n)).unwrap();
@@ -434,7 +510,11 @@ mod tests {
         let scene = zeroscene_core::formats::gltf::import_scene_glb(&file("mesh.glb")).unwrap();
         let m = &scene.assets[0].mesh;
         assert_eq!(m.uvs.len(), m.positions.len());
-        assert!(m.material.base_color_texture.is_some() && m.material.metallic_roughness_texture.is_some() && m.material.normal_texture.is_some());
+        assert!(
+            m.material.base_color_texture.is_some()
+                && m.material.metallic_roughness_texture.is_some()
+                && m.material.normal_texture.is_some()
+        );
         assert_eq!(out.mesh.positions.len(), m.positions.len());
         let r = &out.result;
         assert_eq!(r["status"], "proposed");
@@ -449,7 +529,10 @@ mod tests {
         let m: Vec<Vec<f64>> = serde_json::from_value(views[1]["world_from_camera"].clone()).unwrap();
         let p: Vec<f64> = serde_json::from_value(views[1]["camera_position"].clone()).unwrap();
         for k in 0..3 {
-            assert!((m[k][3] - p[k]).abs() < 1e-4, "world_from_camera is row-major with the camera position as translation");
+            assert!(
+                (m[k][3] - p[k]).abs() < 1e-4,
+                "world_from_camera is row-major with the camera position as translation"
+            );
         }
         assert!(r["metrics"]["seen_fraction"].as_f64().unwrap() > 0.5);
         let json_views: serde_json::Value = serde_json::from_slice(&file("views.json")).unwrap();
@@ -476,24 +559,49 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_refused() {
-        let p = |prompt: &str, views, size| TextureEditParams { prompt: prompt.to_owned(), seed: 0, views, texture_size: size, view_images: Vec::new() };
+        let p = |prompt: &str, views, size| TextureEditParams {
+            prompt: prompt.to_owned(),
+            seed: 0,
+            views,
+            texture_size: size,
+            view_images: Vec::new(),
+        };
         assert_eq!(p(" ", None, None).validate(), Err(TextureEditParamsError::EmptyPrompt));
         assert!(matches!(p("wood", Some(0), None).validate(), Err(TextureEditParamsError::Views { .. })));
         assert!(matches!(p("wood", Some(11), None).validate(), Err(TextureEditParamsError::Views { .. })));
         assert!(matches!(p("wood", None, Some(8)).validate(), Err(TextureEditParamsError::TextureSize { .. })));
         assert_eq!(p("wood", None, None).validate(), Ok(()));
         let c = p("wood", None, None).config();
-        assert_eq!((c.views.directions.len(), c.views.resolution, c.texture_size, c.super_resolution_size), (10, 1024, 2048, Some(2048)));
-        let r = run_texture_edit(&Models::embedded(), &asset(), &p("", None, None), &CancelToken::default(), None, &mut |_| {});
+        assert_eq!(
+            (c.views.directions.len(), c.views.resolution, c.texture_size, c.super_resolution_size),
+            (10, 1024, 2048, Some(2048))
+        );
+        let r = run_texture_edit(
+            &Models::embedded(),
+            &asset(),
+            &p("", None, None),
+            &CancelToken::default(),
+            None,
+            &mut |_| {},
+        );
         assert!(matches!(r, Err(PipelineError::Stage(_))), "{r:?}");
         let params: TextureEditParams = serde_json::from_str(r#"{"prompt":"oak"}"#).unwrap();
         assert_eq!((params.seed, params.views, params.texture_size), (0, None, None));
         assert!(params.view_images.is_empty());
         // User pictures: indices inside the views, each once; an empty prompt needs them all.
         assert_eq!(p("wood", Some(3), None).validate_with_views(&[0, 2]), Ok(()));
-        assert_eq!(p("wood", Some(3), None).validate_with_views(&[3]), Err(TextureEditParamsError::ViewIndex { index: 3, count: 3 }));
-        assert_eq!(p("wood", None, None).validate_with_views(&[10]), Err(TextureEditParamsError::ViewIndex { index: 10, count: 10 }));
-        assert_eq!(p("wood", Some(3), None).validate_with_views(&[1, 1]), Err(TextureEditParamsError::DuplicateView { index: 1 }));
+        assert_eq!(
+            p("wood", Some(3), None).validate_with_views(&[3]),
+            Err(TextureEditParamsError::ViewIndex { index: 3, count: 3 })
+        );
+        assert_eq!(
+            p("wood", None, None).validate_with_views(&[10]),
+            Err(TextureEditParamsError::ViewIndex { index: 10, count: 10 })
+        );
+        assert_eq!(
+            p("wood", Some(3), None).validate_with_views(&[1, 1]),
+            Err(TextureEditParamsError::DuplicateView { index: 1 })
+        );
         assert_eq!(p("", Some(2), None).validate_with_views(&[0]), Err(TextureEditParamsError::EmptyPrompt));
         assert_eq!(p("", Some(2), None).validate_with_views(&[1, 0]), Ok(()));
     }
@@ -504,14 +612,23 @@ mod tests {
         let mut params = small(3);
         params.view_images = vec![GivenView { view_index: 0, image: Rgba8Image::new(300, 200, [10, 200, 30, 255]) }];
         let mut events = Vec::new();
-        let out = run_texture_edit(&models, &asset(), &params, &CancelToken::default(), None, &mut |e| events.push(e)).unwrap();
+        let out = run_texture_edit(&models, &asset(), &params, &CancelToken::default(), None, &mut |e| events.push(e))
+            .unwrap();
         let v0 = events.iter().find(|e| e.file.as_ref().is_some_and(|f| f.0 == "view-00.png")).unwrap();
         assert_eq!(v0.implementation.as_deref(), Some(USER_IMAGE_IMPLEMENTATION));
         let img = image::load_from_memory(&v0.file.as_ref().unwrap().1).unwrap().to_rgba8();
         let opaque: Vec<_> = img.pixels().filter(|p| p[3] == 255).collect();
-        assert!(opaque.len() > 1000 && opaque.iter().all(|p| p.0 == [10, 200, 30, 255]), "{} opaque pixels", opaque.len());
+        assert!(
+            opaque.len() > 1000 && opaque.iter().all(|p| p.0 == [10, 200, 30, 255]),
+            "{} opaque pixels",
+            opaque.len()
+        );
         let v1 = events.iter().find(|e| e.file.as_ref().is_some_and(|f| f.0 == "view-01.png")).unwrap();
-        assert!(v1.implementation.as_deref().is_some_and(|i| i.starts_with("embedded:procedural")), "{:?}", v1.implementation);
+        assert!(
+            v1.implementation.as_deref().is_some_and(|i| i.starts_with("embedded:procedural")),
+            "{:?}",
+            v1.implementation
+        );
         let views = out.result["views"].as_array().unwrap();
         assert_eq!((views[0]["source"].as_str(), views[0]["generated_pixels"].as_u64()), (Some("user-image"), Some(0)));
         assert_eq!(views[0]["user_image"], "input-view-00.png");

@@ -7,11 +7,12 @@
 use std::sync::Arc;
 
 use image::RgbImage;
-use zeroscene_core::texturing::materials::ProceduralMaterial;
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::texturing::materials::ProceduralMaterial;
 use zeroscene_core::texturing::{
-    texture_mesh_given, Backprojector, ConditionRenderer, CpuBackprojector, CpuConditionRenderer, GeneratorError, GivenView, ImageStage, ProceduralGenerator, TexturingConfig,
-    TexturingError, TexturingEvent, TexturingResult, TexturingStages, ViewGenerator, ViewRequest,
+    texture_mesh_given, Backprojector, ConditionRenderer, CpuBackprojector, CpuConditionRenderer, GeneratorError,
+    GivenView, ImageStage, ProceduralGenerator, TexturingConfig, TexturingError, TexturingEvent, TexturingResult,
+    TexturingStages, ViewGenerator, ViewRequest,
 };
 
 use crate::models::comfyui::{request_images, to_rgba8};
@@ -58,7 +59,10 @@ impl ImageStage for DelightStage {
         self.0.implementation()
     }
     fn apply(&self, image: &Rgba8Image, _output_size: u32) -> Result<Rgba8Image, GeneratorError> {
-        let out = self.0.delight(&rgb_of(image)).map_err(|e| GeneratorError { implementation: self.0.implementation(), reason: e.to_string() })?;
+        let out = self
+            .0
+            .delight(&rgb_of(image))
+            .map_err(|e| GeneratorError { implementation: self.0.implementation(), reason: e.to_string() })?;
         Ok(with_alpha_of(&out, image))
     }
 }
@@ -73,8 +77,15 @@ impl ImageStage for SuperResolutionStage {
     }
     fn apply(&self, image: &Rgba8Image, output_size: u32) -> Result<Rgba8Image, GeneratorError> {
         let factor = output_size.div_ceil(image.width.max(1)).max(1);
-        let up = self.0.upscale(&rgb_of(image), factor).map_err(|e| GeneratorError { implementation: self.0.implementation(), reason: e.to_string() })?;
-        let up = if up.dimensions() == (output_size, output_size) { up } else { image::imageops::resize(&up, output_size, output_size, image::imageops::FilterType::Lanczos3) };
+        let up = self
+            .0
+            .upscale(&rgb_of(image), factor)
+            .map_err(|e| GeneratorError { implementation: self.0.implementation(), reason: e.to_string() })?;
+        let up = if up.dimensions() == (output_size, output_size) {
+            up
+        } else {
+            image::imageops::resize(&up, output_size, output_size, image::imageops::FilterType::Lanczos3)
+        };
         Ok(to_rgba8(&up))
     }
 }
@@ -83,7 +94,12 @@ impl ImageStage for SuperResolutionStage {
 ///
 /// # Errors
 /// A failing stage.
-pub fn texture_with_models(mesh: &Mesh, prompt: &str, models: &crate::models::Models, config: &TexturingConfig) -> anyhow::Result<TexturingResult> {
+pub fn texture_with_models(
+    mesh: &Mesh,
+    prompt: &str,
+    models: &crate::models::Models,
+    config: &TexturingConfig,
+) -> anyhow::Result<TexturingResult> {
     Ok(texture_with_models_observed(mesh, prompt, models, config, &CpuBackprojector, &mut |_| true)?)
 }
 
@@ -100,7 +116,15 @@ pub fn texture_with_models_observed(
     backprojector: &dyn Backprojector,
     observe: &mut dyn FnMut(TexturingEvent<'_>) -> bool,
 ) -> Result<TexturingResult, TexturingError> {
-    texture_with_models_given(mesh, prompt, models, config, &TexturingKernels { backprojector, renderer: &CpuConditionRenderer }, &[], observe)
+    texture_with_models_given(
+        mesh,
+        prompt,
+        models,
+        config,
+        &TexturingKernels { backprojector, renderer: &CpuConditionRenderer },
+        &[],
+        observe,
+    )
 }
 
 /// Where the condition maps and the back-projection of a texturing run: the CPU references or

@@ -65,7 +65,11 @@ impl CancelToken {
     /// # Errors
     /// [`PipelineError::Cancelled`].
     pub fn check(&self) -> Result<(), PipelineError> {
-        if self.is_cancelled() { Err(PipelineError::Cancelled) } else { Ok(()) }
+        if self.is_cancelled() {
+            Err(PipelineError::Cancelled)
+        } else {
+            Ok(())
+        }
     }
 }
 
@@ -130,7 +134,9 @@ impl PipelineOptions {
     pub fn with_layout_schedule(mut self, epochs: Option<usize>, iterations_per_epoch: Option<usize>) -> Self {
         if epochs.is_some() || iterations_per_epoch.is_some() {
             let l = &self.scene.layout;
-            self.scene.layout = l.clone().with_schedule(epochs.unwrap_or(l.epochs), iterations_per_epoch.unwrap_or(l.iterations_per_epoch));
+            self.scene.layout = l
+                .clone()
+                .with_schedule(epochs.unwrap_or(l.epochs), iterations_per_epoch.unwrap_or(l.iterations_per_epoch));
             // The background's single epoch follows the per-epoch iteration count.
             if let Some(it) = iterations_per_epoch {
                 let b = &self.scene.background_layout;
@@ -140,4 +146,3 @@ impl PipelineOptions {
         self
     }
 }
-

@@ -29,7 +29,11 @@ pub fn eval_data() -> PathBuf {
 /// A PNG of a red square on a blue background.
 pub fn scene_png(w: u32, h: u32) -> Vec<u8> {
     let img = image::RgbImage::from_fn(w, h, |x, y| {
-        if x > w / 3 && x < 2 * w / 3 && y > h / 3 && y < 2 * h / 3 { image::Rgb([200, 40, 30]) } else { image::Rgb([40, 90, 170]) }
+        if x > w / 3 && x < 2 * w / 3 && y > h / 3 && y < 2 * h / 3 {
+            image::Rgb([200, 40, 30])
+        } else {
+            image::Rgb([40, 90, 170])
+        }
     });
     let mut out = Vec::new();
     image::DynamicImage::ImageRgb8(img).write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
@@ -112,7 +116,11 @@ pub fn client() -> reqwest::Client {
 /// Starts the real `zeroscene serve` binary on a free port with `data_dir` and `models_toml`
 /// (plus `extra_args`, e.g. a short layout schedule), no bearer token; returns the child and the
 /// base URL. Wait for it with [`wait_up`].
-pub fn spawn_binary(data_dir: &std::path::Path, models_toml: &std::path::Path, extra_args: &[&str]) -> (std::process::Child, String) {
+pub fn spawn_binary(
+    data_dir: &std::path::Path,
+    models_toml: &std::path::Path,
+    extra_args: &[&str],
+) -> (std::process::Child, String) {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
         .arg("serve")
@@ -176,8 +184,13 @@ pub fn send_multipart_raw(method: &str, url: &str, parts: &[RawPart<'_>]) -> (u1
     let boundary = "zeroscene-test-boundary";
     let mut body = Vec::new();
     for p in parts {
-        let file = p.file_name.map(|f| format!("; filename=\"{f}\"\r\ncontent-type: application/octet-stream")).unwrap_or_default();
-        body.extend_from_slice(format!("--{boundary}\r\ncontent-disposition: form-data; name=\"{}\"{file}\r\n\r\n", p.name).as_bytes());
+        let file = p
+            .file_name
+            .map(|f| format!("; filename=\"{f}\"\r\ncontent-type: application/octet-stream"))
+            .unwrap_or_default();
+        body.extend_from_slice(
+            format!("--{boundary}\r\ncontent-disposition: form-data; name=\"{}\"{file}\r\n\r\n", p.name).as_bytes(),
+        );
         body.extend_from_slice(p.bytes);
         body.extend_from_slice(b"\r\n");
     }
@@ -204,7 +217,11 @@ pub fn send_multipart_raw(method: &str, url: &str, parts: &[RawPart<'_>]) -> (u1
         answer.extend_from_slice(&buf[..n]);
     }
     let text = String::from_utf8_lossy(&answer).into_owned();
-    let status = text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or_else(|| panic!("no HTTP answer: {text:?}"));
+    let status = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("no HTTP answer: {text:?}"));
     let json = text.split_once("\r\n\r\n").map_or("", |(_, b)| b);
     (status, serde_json::from_str(json).unwrap_or_else(|e| panic!("answer body is not JSON ({e}): {text:?}")))
 }

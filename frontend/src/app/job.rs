@@ -5,11 +5,11 @@ use leptos::prelude::*;
 
 use super::{set_scene_state, Job, StageRow};
 use crate::api::{self, Upload};
-use zeroscene_api::events::{JobEvent, StatusEvent};
-use zeroscene_api::{JobStatus, Progress};
 use crate::dom;
 use crate::edits;
 use crate::viewport;
+use zeroscene_api::events::{JobEvent, StatusEvent};
+use zeroscene_api::{JobStatus, Progress};
 
 pub(super) async fn run_job(upload: Upload, set_job: WriteSignal<Job>) {
     edits::set_server_scene(None);

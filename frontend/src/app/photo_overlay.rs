@@ -72,10 +72,16 @@ pub(super) fn PhotoEditOverlay(
         wasm_bindgen_futures::spawn_local(edits::run_edit(id, EditRequest::AddBox(r.map(f64::round)), progress));
     };
     let apply_split = move |_| {
-        let (Some(id), Some(object)) = (job.get_untracked().id, info.get_untracked().and_then(|i| i.selected)) else { return };
+        let (Some(id), Some(object)) = (job.get_untracked().id, info.get_untracked().and_then(|i| i.selected)) else {
+            return;
+        };
         let pts = points.get_untracked();
         mode.set(InstanceMode::Off);
-        wasm_bindgen_futures::spawn_local(edits::run_edit(id, EditRequest::Split { object, points: pts.iter().map(|p| p.map(f64::round)).collect() }, progress));
+        wasm_bindgen_futures::spawn_local(edits::run_edit(
+            id,
+            EditRequest::Split { object, points: pts.iter().map(|p| p.map(f64::round)).collect() },
+            progress,
+        ));
     };
     let view_box = move || size().map(|(w, h)| format!("0 0 {w} {h}")).unwrap_or_default();
     let marks = move || points.get().into_iter().enumerate().collect::<Vec<(usize, [f64; 2])>>();

@@ -29,7 +29,13 @@ pub(super) fn ServerEdits(
     let others = move || {
         let sel = selected();
         info.get()
-            .map(|i| i.assets.into_iter().filter(|a| a.kind == "foreground" && Some(&a.id) != sel.as_ref()).map(|a| a.id).collect::<Vec<_>>())
+            .map(|i| {
+                i.assets
+                    .into_iter()
+                    .filter(|a| a.kind == "foreground" && Some(&a.id) != sel.as_ref())
+                    .map(|a| a.id)
+                    .collect::<Vec<_>>()
+            })
             .unwrap_or_default()
     };
     let merge_ref = NodeRef::<html::Select>::new();

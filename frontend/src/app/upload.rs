@@ -51,7 +51,12 @@ pub(super) fn UploadForm(
             set_check.set(Some("choose a photo first".to_owned()));
             return;
         };
-        let upload = Upload { photo, depth: first_file(&depth_ref), depth_scale: text_value(&scale_ref), intrinsics: text_value(&intrinsics_ref) };
+        let upload = Upload {
+            photo,
+            depth: first_file(&depth_ref),
+            depth_scale: text_value(&scale_ref),
+            intrinsics: text_value(&intrinsics_ref),
+        };
         if let Err(msg) = api::check_upload(&upload) {
             dom::set_body_attribute("data-scene-error", &msg);
             set_check.set(Some(msg));

@@ -20,7 +20,6 @@ impl Viewport {
         self.draws_with_ids().0
     }
 
-
     /// This frame's draws and, for a loaded scene, the asset id of each draw.
     pub(super) fn draws_with_ids(&mut self) -> (Vec<MeshDraw>, Vec<String>) {
         let Some(l) = &mut self.loaded else { return (self.draws.clone(), Vec::new()) };
@@ -56,8 +55,14 @@ impl Viewport {
             .filter(|a| !l.hidden.contains(&a.id))
             .filter_map(|a| {
                 let selected = l.selected.as_deref() == Some(a.id.as_str());
-                let mesh = if selected { l.highlighted.get(&a.id).or(l.meshes.get(&a.id)) } else { l.meshes.get(&a.id) };
-                mesh.map(|&mesh| (MeshDraw { mesh, world_from_object: vec![edit::world_from_object(&a.camera_from_object)] }, a.id.clone()))
+                let mesh =
+                    if selected { l.highlighted.get(&a.id).or(l.meshes.get(&a.id)) } else { l.meshes.get(&a.id) };
+                mesh.map(|&mesh| {
+                    (
+                        MeshDraw { mesh, world_from_object: vec![edit::world_from_object(&a.camera_from_object)] },
+                        a.id.clone(),
+                    )
+                })
             })
             .unzip()
     }

@@ -15,7 +15,8 @@ pub(super) fn grid_lines((lo, hi): (Vec3, Vec3)) -> Vec<LineVertex> {
     const HALF_LINES: i32 = 10;
     let size = (hi - lo).max_element().max(1e-3);
     let step = 10f32.powf((size / 4.0).log10().floor());
-    let centre = Vec3::new(((lo.x + hi.x) * 0.5 / step).round() * step, lo.y, ((lo.z + hi.z) * 0.5 / step).round() * step);
+    let centre =
+        Vec3::new(((lo.x + hi.x) * 0.5 / step).round() * step, lo.y, ((lo.z + hi.z) * 0.5 / step).round() * step);
     let extent = HALF_LINES as f32 * step;
     let v = |p: Vec3, color: [f32; 4]| LineVertex { position_in_world: p.to_array(), color };
     let mut out = Vec::new();

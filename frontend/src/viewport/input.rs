@@ -5,8 +5,8 @@ use glam::Vec2;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use web_sys::HtmlCanvasElement;
-use zeroscene_core::scene::edit::{self, GizmoMode};
 use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::scene::edit::{self, GizmoMode};
 
 use super::frame::request_frame;
 use super::picking::select_by_gpu_pick;
@@ -50,12 +50,21 @@ fn canvas_xy(canvas: &HtmlCanvasElement, e: &web_sys::MouseEvent) -> (f32, f32) 
     ((f64::from(e.client_x()) - r.left()) as f32, (f64::from(e.client_y()) - r.top()) as f32)
 }
 
-fn listen<E: wasm_bindgen::convert::FromWasmAbi + 'static>(target: &web_sys::EventTarget, kind: &str, passive: bool, f: impl FnMut(E) + 'static) {
+fn listen<E: wasm_bindgen::convert::FromWasmAbi + 'static>(
+    target: &web_sys::EventTarget,
+    kind: &str,
+    passive: bool,
+    f: impl FnMut(E) + 'static,
+) {
     let closure = Closure::<dyn FnMut(E)>::new(f);
     let options = web_sys::AddEventListenerOptions::new();
     options.set_passive(passive);
     // Adding a listener only fails for a detached target; input then just does nothing.
-    let _ = target.add_event_listener_with_callback_and_add_event_listener_options(kind, closure.as_ref().unchecked_ref(), &options);
+    let _ = target.add_event_listener_with_callback_and_add_event_listener_options(
+        kind,
+        closure.as_ref().unchecked_ref(),
+        &options,
+    );
     // The viewport lives as long as the page.
     closure.forget();
 }
@@ -104,7 +113,9 @@ pub(super) fn install_input(shared: &Shared) {
                         // Live preview: the pose is written directly; the undoable edit is
                         // recorded once on release.
                         if let Some((id, pose)) = v.gizmo_pose(&drag, x, y) {
-                            if let Some(a) = v.loaded.as_mut().and_then(|l| l.edit.scene.assets.iter_mut().find(|a| a.id == id)) {
+                            if let Some(a) =
+                                v.loaded.as_mut().and_then(|l| l.edit.scene.assets.iter_mut().find(|a| a.id == id))
+                            {
                                 a.camera_from_object = pose;
                             }
                         }
@@ -126,7 +137,8 @@ pub(super) fn install_input(shared: &Shared) {
                 let mut v = shared.borrow_mut();
                 let (x, y) = canvas_xy(&v.canvas, &e);
                 let drag = std::mem::replace(&mut v.drag, Drag::None);
-                let click = v.down_at.take().is_some_and(|(x0, y0)| (x - x0).abs() + (y - y0).abs() < 4.0) && kind == "pointerup";
+                let click = v.down_at.take().is_some_and(|(x0, y0)| (x - x0).abs() + (y - y0).abs() < 4.0)
+                    && kind == "pointerup";
                 if let Drag::Gizmo { pose0, .. } = drag {
                     let moved = v.gizmo_pose(&drag, x, y);
                     if let (Some((id, pose)), Some(l)) = (moved, v.loaded.as_mut()) {
@@ -134,7 +146,13 @@ pub(super) fn install_input(shared: &Shared) {
                             a.camera_from_object = pose0;
                         }
                         if !click {
-                            let changed = l.edit.scene.assets.iter().find(|a| a.id == id).is_some_and(|a| a.camera_from_object != pose);
+                            let changed = l
+                                .edit
+                                .scene
+                                .assets
+                                .iter()
+                                .find(|a| a.id == id)
+                                .is_some_and(|a| a.camera_from_object != pose);
                             match l.edit.set_pose(&id, pose) {
                                 Ok(()) if changed => edits.push(SceneEdit::Pose { id, pose }),
                                 Ok(()) => {}

@@ -28,12 +28,12 @@ mod state;
 use std::cell::RefCell;
 use std::rc::Rc;
 
-use web_sys::HtmlCanvasElement;
 use std::collections::{HashMap, HashSet};
+use web_sys::HtmlCanvasElement;
 
-use zeroscene_core::scene::edit::{self, EditableScene, GizmoMode};
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::scene::edit::{self, EditableScene, GizmoMode};
 use zeroscene_core::scene::Scene;
 
 use crate::dom;
@@ -45,7 +45,9 @@ use state::{Loaded, Shared, Viewport};
 pub enum ViewportStatus {
     Loading,
     /// Rendering; `adapter` describes the WebGPU adapter.
-    Ready { adapter: String },
+    Ready {
+        adapter: String,
+    },
     /// The browser has no WebGPU (or no adapter); the reason is shown to the user.
     NoWebGpu(String),
     /// WebGPU exists but setting up the renderer failed.
@@ -169,7 +171,6 @@ fn emit_edits(edits: Vec<SceneEdit>) {
     }
 }
 
-
 /// Registers the UI's callback for scene changes (selection, edits, visibility).
 pub fn on_scene_change(f: impl Fn(SceneInfo) + 'static) {
     LISTENER.with(|l| *l.borrow_mut() = Some(Rc::new(f)));
@@ -220,7 +221,6 @@ pub fn load_scene(scene: Scene) -> Result<Vec<String>, String> {
 pub fn reload_scene(scene: Scene) -> Result<Vec<String>, String> {
     install_scene(scene, true)
 }
-
 
 fn install_scene(scene: Scene, keep_view: bool) -> Result<Vec<String>, String> {
     with_viewport(|shared| {
@@ -293,7 +293,10 @@ pub fn gpu() -> Option<(wgpu::Device, wgpu::Queue)> {
 
 /// A copy of an asset's mesh as currently shown.
 pub fn asset_mesh(id: &str) -> Option<Mesh> {
-    with_viewport(|s| s.borrow().loaded.as_ref().and_then(|l| l.edit.scene.assets.iter().find(|a| a.id == id).map(|a| a.mesh.clone()))).flatten()
+    with_viewport(|s| {
+        s.borrow().loaded.as_ref().and_then(|l| l.edit.scene.assets.iter().find(|a| a.id == id).map(|a| a.mesh.clone()))
+    })
+    .flatten()
 }
 
 /// Replaces an asset's mesh (and material) in place, e.g. a texture preview; the pose and the
@@ -361,7 +364,6 @@ pub fn command(c: Command) {
     });
     emit_edits(edits.unwrap_or_default());
 }
-
 
 /// Starts the viewport on `canvas`; `report` is called with each status change.
 pub fn start(canvas: HtmlCanvasElement, options: ViewportOptions, report: impl Fn(ViewportStatus) + 'static) {

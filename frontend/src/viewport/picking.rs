@@ -35,7 +35,8 @@ impl Viewport {
         let l = self.loaded.as_ref()?;
         let (origin, dir) = self.ray(x, y);
         let visible: Vec<_> = l.edit.scene.assets.iter().filter(|a| !l.hidden.contains(&a.id)).collect();
-        let (i, _) = edit::pick(visible.iter().map(|a| (edit::world_from_object(&a.camera_from_object), &a.mesh)), origin, dir)?;
+        let (i, _) =
+            edit::pick(visible.iter().map(|a| (edit::world_from_object(&a.camera_from_object), &a.mesh)), origin, dir)?;
         Some(visible[i].id.clone())
     }
 }
@@ -48,7 +49,8 @@ pub(super) fn select_by_gpu_pick(shared: &Shared, x: f32, y: f32) {
         let v = &mut *guard;
         let (width, height) = (v.config.width, v.config.height);
         let css = v.css_size();
-        let (px, py) = ((x / css.x * width as f32).floor().max(0.0) as u32, (y / css.y * height as f32).floor().max(0.0) as u32);
+        let (px, py) =
+            ((x / css.x * width as f32).floor().max(0.0) as u32, (y / css.y * height as f32).floor().max(0.0) as u32);
         let (draws, ids) = v.draws_with_ids();
         let view = v.view(width, height);
         v.renderer.request_pick(width, height, &view, &draws, px, py).map(|p| (p, ids))

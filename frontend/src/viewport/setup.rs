@@ -19,7 +19,10 @@ fn navigator_has_gpu() -> bool {
         .is_some_and(|gpu| !gpu.is_undefined() && !gpu.is_null())
 }
 
-pub(super) async fn init(canvas: HtmlCanvasElement, options: ViewportOptions) -> Result<(Shared, String), ViewportStatus> {
+pub(super) async fn init(
+    canvas: HtmlCanvasElement,
+    options: ViewportOptions,
+) -> Result<(Shared, String), ViewportStatus> {
     if !navigator_has_gpu() {
         let secure = web_sys::window().is_some_and(|w| w.is_secure_context());
         let reason = if secure {

@@ -7,8 +7,8 @@ use std::rc::Rc;
 
 use glam::{Mat4, Vec2, Vec3};
 use web_sys::HtmlCanvasElement;
-use zeroscene_core::scene::edit::{self, EditableScene, GizmoMode};
 use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::scene::edit::{self, EditableScene, GizmoMode};
 use zeroscene_core::scene::AssetKind;
 use zeroscene_gpu::gpu_types::LineVertex;
 use zeroscene_gpu::renderer::{MeshDraw, MeshId, Renderer, ViewCamera};
@@ -19,10 +19,22 @@ use super::{AssetRow, SceneInfo};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) enum Drag {
     None,
-    Orbit { x: f32, y: f32 },
-    Pan { x: f32, y: f32 },
+    Orbit {
+        x: f32,
+        y: f32,
+    },
+    Pan {
+        x: f32,
+        y: f32,
+    },
     /// Dragging the selected asset with the gizmo (positions in CSS pixels of the canvas).
-    Gizmo { x0: f32, y0: f32, pose0: Similarity, pivot_in_camera: Vec3, axis_px_per_m: Vec2 },
+    Gizmo {
+        x0: f32,
+        y0: f32,
+        pose0: Similarity,
+        pivot_in_camera: Vec3,
+        axis_px_per_m: Vec2,
+    },
 }
 
 pub(super) struct Loaded {
@@ -104,7 +116,8 @@ impl Viewport {
         let aspect = width as f32 / height.max(1) as f32;
         if let Some(cam) = self.loaded.as_ref().filter(|l| l.camera_view).and_then(|l| l.edit.scene.camera) {
             let photo_aspect = cam.width as f32 / cam.height.max(1) as f32;
-            let (sx, sy) = if aspect > photo_aspect { (photo_aspect / aspect, 1.0) } else { (1.0, aspect / photo_aspect) };
+            let (sx, sy) =
+                if aspect > photo_aspect { (photo_aspect / aspect, 1.0) } else { (1.0, aspect / photo_aspect) };
             let letterbox = Mat4::from_scale(Vec3::new(sx, sy, 1.0));
             let camera_from_world = edit::world_from_camera().inverse();
             return ViewCamera {
@@ -112,7 +125,10 @@ impl Viewport {
                 position_in_world: Vec3::ZERO,
             };
         }
-        ViewCamera { clip_from_world: self.camera.clip_from_world(aspect), position_in_world: self.camera.position_in_world() }
+        ViewCamera {
+            clip_from_world: self.camera.clip_from_world(aspect),
+            position_in_world: self.camera.position_in_world(),
+        }
     }
 
     pub(super) fn css_size(&self) -> Vec2 {
@@ -139,7 +155,8 @@ pub(super) fn frame_assets(v: &mut Viewport, only: Option<&str>) {
     let Some((lo, hi)) = bounds else { return };
     let radius = (0.5 * (hi - lo).length()).max(0.01);
     v.camera.target = 0.5 * (lo + hi);
-    v.camera.distance_m = (1.2 * radius / (0.5 * v.camera.fov_y_rad).sin()).clamp(zeroscene_gpu::camera::MIN_DISTANCE_M, zeroscene_gpu::camera::MAX_DISTANCE_M);
+    v.camera.distance_m = (1.2 * radius / (0.5 * v.camera.fov_y_rad).sin())
+        .clamp(zeroscene_gpu::camera::MIN_DISTANCE_M, zeroscene_gpu::camera::MAX_DISTANCE_M);
     v.camera.near_m = (v.camera.distance_m * 0.01).max(0.001);
     v.camera.far_m = v.camera.distance_m * 100.0;
     if only.is_none() {

@@ -31,8 +31,16 @@ pub enum EditKind {
 }
 
 impl EditKind {
-    pub const ALL: [EditKind; 8] =
-        [EditKind::Layout, EditKind::Meshes, EditKind::Instances, EditKind::AddInstance, EditKind::SplitInstance, EditKind::MergeInstances, EditKind::MeshUpload, EditKind::Texture];
+    pub const ALL: [EditKind; 8] = [
+        EditKind::Layout,
+        EditKind::Meshes,
+        EditKind::Instances,
+        EditKind::AddInstance,
+        EditKind::SplitInstance,
+        EditKind::MergeInstances,
+        EditKind::MeshUpload,
+        EditKind::Texture,
+    ];
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -90,7 +98,13 @@ impl EditResult {
         match self {
             EditResult::Objects(_) => Vec::new(),
             EditResult::Texture(t) => {
-                let mut out = vec![t.mesh.as_str(), t.views_file.as_str(), t.maps.base_color.as_str(), t.maps.metallic_roughness.as_str(), t.maps.normal.as_str()];
+                let mut out = vec![
+                    t.mesh.as_str(),
+                    t.views_file.as_str(),
+                    t.maps.base_color.as_str(),
+                    t.maps.metallic_roughness.as_str(),
+                    t.maps.normal.as_str(),
+                ];
                 for v in &t.views {
                     out.push(v.file.as_str());
                     if let Some(u) = &v.user_image {

@@ -63,7 +63,12 @@ impl StatusEvent {
         Self { status: Some(status), ..Default::default() }
     }
     pub fn failed(error: impl Into<String>, code: impl Into<String>) -> Self {
-        Self { status: Some(JobStatus::Failed), error: Some(error.into()), code: Some(code.into()), ..Default::default() }
+        Self {
+            status: Some(JobStatus::Failed),
+            error: Some(error.into()),
+            code: Some(code.into()),
+            ..Default::default()
+        }
     }
     /// Whether the job ended with this event.
     pub fn is_terminal(&self) -> bool {

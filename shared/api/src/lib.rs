@@ -19,7 +19,9 @@ pub mod jobs;
 pub mod pipeline;
 pub mod schema;
 
-pub use edits::{EditKind, EditRecord, EditResult, InstanceOp, ObjectPatch, ObjectsResult, Queued, TextureParams, TextureResult};
+pub use edits::{
+    EditKind, EditRecord, EditResult, InstanceOp, ObjectPatch, ObjectsResult, Queued, TextureParams, TextureResult,
+};
 pub use error::ErrorBody;
 pub use events::{EditEvent, JobEvent, StatusEvent};
 pub use jobs::{Cancelled, Created, DocumentResponse, Health, JobStatus, ModelsReport, RoleReport, SceneStatus};

@@ -32,8 +32,17 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 9] =
-        [Stage::Decode, Stage::Segment, Stage::Depth, Stage::PointCloud, Stage::Instances, Stage::Meshes, Stage::Layout, Stage::Background, Stage::Export];
+    pub const ALL: [Stage; 9] = [
+        Stage::Decode,
+        Stage::Segment,
+        Stage::Depth,
+        Stage::PointCloud,
+        Stage::Instances,
+        Stage::Meshes,
+        Stage::Layout,
+        Stage::Background,
+        Stage::Export,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -110,7 +119,14 @@ pub enum AssetFile {
 }
 
 impl AssetFile {
-    pub const ALL: [AssetFile; 6] = [AssetFile::Photo, AssetFile::Mask, AssetFile::Depth, AssetFile::PointCloud, AssetFile::SceneGlb, AssetFile::ObjectFreePhoto];
+    pub const ALL: [AssetFile; 6] = [
+        AssetFile::Photo,
+        AssetFile::Mask,
+        AssetFile::Depth,
+        AssetFile::PointCloud,
+        AssetFile::SceneGlb,
+        AssetFile::ObjectFreePhoto,
+    ];
 
     pub fn file_name(self) -> &'static str {
         match self {

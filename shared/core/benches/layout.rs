@@ -15,11 +15,11 @@ use std::hint::black_box;
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::chamfer::{chamfer_3d, DistanceKind};
 use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig};
-use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem};
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::raster::{render_depth, RasterObject};
 use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem};
 
 fn random_points(n: usize, seed: u64) -> Vec<Vec3> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

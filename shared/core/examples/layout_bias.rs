@@ -14,15 +14,15 @@
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
+use zeroscene_core::eval::metrics::{pose_metrics, symmetric_rotation_error_deg, symmetry_rotations};
+use zeroscene_core::eval::synthetic::{render_frame, SensorNoise, SyntheticConfig, SyntheticModel};
+use zeroscene_core::formats::{load_asset, AssetGeometry};
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImage, LabelImage};
-use zeroscene_core::formats::{load_asset, AssetGeometry};
-use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Occlusion};
-use zeroscene_core::eval::metrics::{pose_metrics, symmetric_rotation_error_deg, symmetry_rotations};
 use zeroscene_core::geom::pointcloud::PointSet;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::sample_surface;
-use zeroscene_core::eval::synthetic::{render_frame, SensorNoise, SyntheticConfig, SyntheticModel};
+use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Occlusion};
 
 struct Frame {
     id: String,
@@ -81,18 +81,34 @@ fn read_png_u32(path: &Path) -> (u32, u32, Vec<u32>) {
 fn load_model(path: &Path, units_to_m: f32) -> Model {
     let bytes = std::fs::read(path).unwrap();
     let a = load_asset(&bytes, &path.to_string_lossy(), &|_: &str| Err("no".to_owned())).unwrap();
-    let name = path.parent().and_then(|p| p.file_name()).map(|s| s.to_string_lossy().to_string()).filter(|s| s != "models").unwrap_or(a.name.clone());
+    let name = path
+        .parent()
+        .and_then(|p| p.file_name())
+        .map(|s| s.to_string_lossy().to_string())
+        .filter(|s| s != "models")
+        .unwrap_or(a.name.clone());
     let (points, mesh) = match &a.geometry {
         AssetGeometry::Meshes(_) => {
             let m = a.merged_mesh().unwrap();
             (sample_surface(&m, 2621, 0).unwrap(), Some(m))
         }
-        AssetGeometry::Points(p) => (PointSet::with_normals(p.positions.clone(), if p.normals.len() == p.positions.len() { p.normals.clone() } else { Vec::new() }), None),
+        AssetGeometry::Points(p) => (
+            PointSet::with_normals(
+                p.positions.clone(),
+                if p.normals.len() == p.positions.len() { p.normals.clone() } else { Vec::new() },
+            ),
+            None,
+        ),
     };
     let d = zeroscene_core::eval::metrics::diameter(&points.points);
     let symmetries = symmetry_rotations(&points.points, 0.04 * d);
-    
-    Model { name, synth: SyntheticModel { name: String::new(), points: points.points.clone(), mesh, units_to_m }, points, symmetries }
+
+    Model {
+        name,
+        synth: SyntheticModel { name: String::new(), points: points.points.clone(), mesh, units_to_m },
+        points,
+        symmetries,
+    }
 }
 
 fn main() {
@@ -131,7 +147,8 @@ fn main() {
 
     let mut frames = Vec::new();
     if sets.contains("real") {
-        let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ycbv_dir.join("000001-gt.json")).unwrap()).unwrap();
+        let gt: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(ycbv_dir.join("000001-gt.json")).unwrap()).unwrap();
         let camera = PinholeCamera::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480);
         let (w, h, d) = read_png_u32(&ycbv_dir.join("000001-depth.png"));
         let (_, _, l) = read_png_u32(&ycbv_dir.join("000001-label.png"));
@@ -139,8 +156,14 @@ fn main() {
         let labels = LabelImage { width: w, height: h, labels: l };
         let mut objects = Vec::new();
         for (k, o) in gt["objects"].as_array().unwrap().iter().enumerate() {
-            let r: Vec<f32> = o["R_cam_from_model"].as_array().unwrap().iter().flat_map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32)).collect();
-            let t: Vec<f32> = o["t_cam_from_model_m"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect();
+            let r: Vec<f32> = o["R_cam_from_model"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .flat_map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32))
+                .collect();
+            let t: Vec<f32> =
+                o["t_cam_from_model_m"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect();
             let pose = Similarity::from_rotation_rows(r.try_into().unwrap(), Vec3::new(t[0], t[1], t[2]), 1.0);
             objects.push((o["label_value"].as_u64().unwrap() as u32, k, pose));
         }
@@ -157,14 +180,21 @@ fn main() {
         }
         if sets.contains("lmo") {
             let k = lmo_first + (seed as usize * 3) % lmo_ids.len();
-            let idx = vec![k, lmo_first + (k - lmo_first + 1) % lmo_ids.len(), lmo_first + (k - lmo_first + 2) % lmo_ids.len()];
+            let idx = vec![
+                k,
+                lmo_first + (k - lmo_first + 1) % lmo_ids.len(),
+                lmo_first + (k - lmo_first + 2) % lmo_ids.len(),
+            ];
             frames.push(synth_frame(&format!("lmo-s{seed}"), &models, &idx, &cfg, 100 + seed));
         }
     }
 
     let base = LayoutConfig::paper().with_schedule(epochs, iters);
     println!("schedule {epochs} x {iters}, {} frames, noise: {}", frames.len(), if clean { "none" } else { "sensor" });
-    println!("{:<28} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7}", "variant", "ADD-S/d", "|s-1|", "s mean", "cent mm", "max mm", "rot deg");
+    println!(
+        "{:<28} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7}",
+        "variant", "ADD-S/d", "|s-1|", "s mean", "cent mm", "max mm", "rot deg"
+    );
     for v in &variants {
         let Some((lc, bc)) = apply_variant(v, &base) else {
             eprintln!("unknown variant {v}");
@@ -176,12 +206,23 @@ fn main() {
             for &(label, mi, gt) in &f.objects {
                 let m = &models[mi];
                 let mask = f.labels.mask(label);
-                let target = match backproject_mask(&f.depth, &f.camera, &mask, &bc) { Ok(t) => t, Err(e) => { eprintln!("{} {}: {e}", f.id, m.name); continue } };
+                let target = match backproject_mask(&f.depth, &f.camera, &mask, &bc) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        eprintln!("{} {}: {e}", f.id, m.name);
+                        continue;
+                    }
+                };
                 if target.len() < 50 {
                     eprintln!("{} {}: {} target points", f.id, m.name, target.len());
                     continue;
                 }
-                let problem = LayoutProblem { model: &m.points, target: &target, camera: f.camera, occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }) };
+                let problem = LayoutProblem {
+                    model: &m.points,
+                    target: &target,
+                    camera: f.camera,
+                    occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }),
+                };
                 let r = optimize_layout(&problem, &lc, LayoutControl::default()).unwrap();
                 let pm = pose_metrics(&m.points.points, &r.camera_from_object, &gt, 0.01).unwrap();
                 let re = symmetric_rotation_error_deg(r.camera_from_object.rotation, gt.rotation, &m.symmetries);
@@ -193,10 +234,26 @@ fn main() {
                 cmax = cmax.max(pm.centroid_error * 1000.0);
                 rot += re;
                 n += 1.0;
-                per.push(format!("{}:{}:{:.1}%/s{:.3}/{:.1}mm", f.id, m.name, pm.add_s_over_diameter * 100.0, s, pm.centroid_error * 1000.0));
+                per.push(format!(
+                    "{}:{}:{:.1}%/s{:.3}/{:.1}mm",
+                    f.id,
+                    m.name,
+                    pm.add_s_over_diameter * 100.0,
+                    s,
+                    pm.centroid_error * 1000.0
+                ));
             }
         }
-        println!("{:<28} {:>7.2}% {:>7.2}% {:>8.3} {:>8.2} {:>8.2} {:>7.1}", v, 100.0 * adds / n, 100.0 * serr / n, sm / n, cent / n, cmax, rot / n);
+        println!(
+            "{:<28} {:>7.2}% {:>7.2}% {:>8.3} {:>8.2} {:>8.2} {:>7.1}",
+            v,
+            100.0 * adds / n,
+            100.0 * serr / n,
+            sm / n,
+            cent / n,
+            cmax,
+            rot / n
+        );
         eprintln!("  {}", per.join("  "));
     }
 }

@@ -9,14 +9,14 @@
 
 use glam::{Quat, Vec3};
 use std::time::Instant;
+use zeroscene_core::eval::metrics::pose_metrics;
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig};
-use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, NnSearch};
 use zeroscene_core::geom::mesh::Mesh;
-use zeroscene_core::eval::metrics::pose_metrics;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::raster::{render_depth, RasterObject};
 use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, NnSearch};
 
 fn main() {
     let raw: Vec<String> = std::env::args().skip(1).collect();
@@ -28,7 +28,9 @@ fn main() {
     let mesh = Mesh::cuboid(Vec3::new(0.08, 0.05, 0.03));
     let gt = Similarity::new(Quat::from_euler(glam::EulerRot::XYZ, 0.5, -0.4, 0.3), Vec3::new(0.05, -0.02, 0.8), 1.0);
     let rendered = render_depth(&cam, &[RasterObject { mesh: &mesh, camera_from_object: gt, label: 1 }]);
-    let Ok(target) = backproject_mask(&rendered.depth, &cam, &rendered.labels.mask(1), &BackprojectConfig::unfiltered()) else {
+    let Ok(target) =
+        backproject_mask(&rendered.depth, &cam, &rendered.labels.mask(1), &BackprojectConfig::unfiltered())
+    else {
         eprintln!("rendered object is not visible");
         return;
     };

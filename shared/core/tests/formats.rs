@@ -9,8 +9,10 @@
 use glam::{Quat, Vec2, Vec3};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use zeroscene_core::formats::{load_asset, no_external_files, srgb_u8_to_linear, AssetGeometry, FormatKind, LoadedAsset};
 use zeroscene_core::formats::gltf::{export_asset_glb, export_glb, import_scene_glb};
+use zeroscene_core::formats::{
+    load_asset, no_external_files, srgb_u8_to_linear, AssetGeometry, FormatKind, LoadedAsset,
+};
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
@@ -58,7 +60,12 @@ fn gltf_stats(root: &Value) -> (usize, usize, Vec3, Vec3) {
     let prim = &root["meshes"][0]["primitives"][0];
     let pos = &root["accessors"][prim["attributes"]["POSITION"].as_u64().unwrap() as usize];
     let idx = &root["accessors"][prim["indices"].as_u64().unwrap() as usize];
-    (pos["count"].as_u64().unwrap() as usize, idx["count"].as_u64().unwrap() as usize / 3, vec3(&pos["min"]), vec3(&pos["max"]))
+    (
+        pos["count"].as_u64().unwrap() as usize,
+        idx["count"].as_u64().unwrap() as usize / 3,
+        vec3(&pos["min"]),
+        vec3(&pos["max"]),
+    )
 }
 
 fn assert_close(a: Vec3, b: Vec3, tol: f32, what: &str) {
@@ -91,7 +98,12 @@ fn damaged_helmet_glb() {
     assert_unit_normals(m);
     // The node rotates +90 degrees about x, (x, y, z) -> (x, -z, y): the rotated accessor box.
     let r = &root["nodes"][0]["rotation"];
-    let q = Quat::from_xyzw(r[0].as_f64().unwrap() as f32, r[1].as_f64().unwrap() as f32, r[2].as_f64().unwrap() as f32, r[3].as_f64().unwrap() as f32);
+    let q = Quat::from_xyzw(
+        r[0].as_f64().unwrap() as f32,
+        r[1].as_f64().unwrap() as f32,
+        r[2].as_f64().unwrap() as f32,
+        r[3].as_f64().unwrap() as f32,
+    );
     assert_close(q * Vec3::Y, Vec3::Z, 1e-6, "rotation");
     let (blo, bhi) = m.bounds().unwrap();
     assert_close(blo, Vec3::new(lo.x, -hi.z, lo.y), 1e-5, "min");
@@ -238,7 +250,11 @@ fn as_asset(a: &LoadedAsset, id: &str, kind: AssetKind) -> Asset {
         kind,
         label: Some(7),
         mesh: meshes(a)[0].clone(),
-        camera_from_object: Similarity::new(Quat::from_rotation_z(0.3) * Quat::from_rotation_x(-0.2), Vec3::new(0.05, -0.1, 1.2), 0.25),
+        camera_from_object: Similarity::new(
+            Quat::from_rotation_z(0.3) * Quat::from_rotation_x(-0.2),
+            Vec3::new(0.05, -0.1, 1.2),
+            0.25,
+        ),
     }
 }
 
@@ -277,7 +293,11 @@ fn export_import_round_trips() {
     let mut assets = Vec::new();
     for (k, rel) in files.iter().enumerate() {
         let loaded = load(rel);
-        let asset = as_asset(&loaded, &format!("object-{k}"), if k == 4 { AssetKind::Background } else { AssetKind::Foreground });
+        let asset = as_asset(
+            &loaded,
+            &format!("object-{k}"),
+            if k == 4 { AssetKind::Background } else { AssetKind::Foreground },
+        );
         // One asset in its own frame: the mesh comes back bit for bit, textures pixel for pixel.
         let glb = export_asset_glb(&asset).unwrap();
         let back = load_asset(&glb, "x.glb", &no_external_files).unwrap();
@@ -286,7 +306,10 @@ fn export_import_round_trips() {
     }
     // The whole scene: nodes, ids, kinds, labels and poses come back; importing it as a plain glTF
     // bakes the poses and the OpenCV -> glTF flip (x, -y, -z).
-    let scene = Scene { camera: Some(zeroscene_core::geom::camera::PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480)), assets };
+    let scene = Scene {
+        camera: Some(zeroscene_core::geom::camera::PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480)),
+        assets,
+    };
     let glb = export_glb(&scene).unwrap();
     let back = import_scene_glb(&glb).unwrap();
     assert_eq!(back.camera, scene.camera);
@@ -341,7 +364,13 @@ fn mutated_files_are_errors_or_assets_never_panics() {
     // Small inputs only (textures of 2048^2 would make each iteration slow): the bin of Avocado
     // resolves, its images do not.
     let avocado_bin = read("assets/Avocado/Avocado.bin");
-    let resolver = move |uri: &str| if uri == "Avocado.bin" { Ok(avocado_bin.clone()) } else { Err("not in this test".to_owned()) };
+    let resolver = move |uri: &str| {
+        if uri == "Avocado.bin" {
+            Ok(avocado_bin.clone())
+        } else {
+            Err("not in this test".to_owned())
+        }
+    };
     let mut binary_ply = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
 element face 1\nproperty list uchar uint vertex_indices\nend_header\n".to_vec();
     for v in [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0] {

@@ -6,17 +6,18 @@
 use glam::{Quat, Vec3};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use std::sync::atomic::{AtomicBool, Ordering};
+use zeroscene_core::eval::metrics::{diameter, pose_metrics};
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImage};
-use zeroscene_core::layout::{
-    loss_and_gradient, optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Params, LayoutProgress, RotationInit,
-};
 use zeroscene_core::geom::mesh::Mesh;
-use zeroscene_core::eval::metrics::{diameter, pose_metrics};
 use zeroscene_core::geom::pointcloud::PointSet;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::raster::{render_depth, RasterObject};
 use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::layout::{
+    loss_and_gradient, optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutProgress, Params,
+    RotationInit,
+};
 
 fn camera() -> PinholeCamera {
     PinholeCamera::new(600.0, 600.0, 320.0, 240.0, 640, 480)
@@ -80,13 +81,26 @@ fn gradient_matches_finite_differences() {
     let (target, _, _) = target_points(&mesh, gt_pose(), 0.0, 0);
     let problem = LayoutProblem { model: &model, target: &target, camera: camera(), occlusion: None };
     let base = Quat::from_rotation_x(0.4);
-    let params = Params { translation: Vec3::new(0.05, -0.02, 0.75), rotation_increment: Vec3::new(0.2, -0.3, 0.1), rho: 0.15 };
+    let params =
+        Params { translation: Vec3::new(0.05, -0.02, 0.75), rotation_increment: Vec3::new(0.2, -0.3, 0.1), rho: 0.15 };
     let mut config = LayoutConfig::paper();
     config.target_points = 800;
-    for (use_2d, kind) in [(false, zeroscene_core::geom::chamfer::DistanceKind::Squared), (true, zeroscene_core::geom::chamfer::DistanceKind::Squared), (true, zeroscene_core::geom::chamfer::DistanceKind::Plain)] {
+    for (use_2d, kind) in [
+        (false, zeroscene_core::geom::chamfer::DistanceKind::Squared),
+        (true, zeroscene_core::geom::chamfer::DistanceKind::Squared),
+        (true, zeroscene_core::geom::chamfer::DistanceKind::Plain),
+    ] {
         config.distance = kind;
         let (_, g) = loss_and_gradient(&problem, &config, base, &params, use_2d).unwrap();
-        let analytic = [g.translation.x, g.translation.y, g.translation.z, g.rotation_increment.x, g.rotation_increment.y, g.rotation_increment.z, g.rho];
+        let analytic = [
+            g.translation.x,
+            g.translation.y,
+            g.translation.z,
+            g.rotation_increment.x,
+            g.rotation_increment.y,
+            g.rotation_increment.z,
+            g.rho,
+        ];
         let h = 2e-4f32;
         #[allow(clippy::needless_range_loop)] // k also picks the parameter to shift
         for k in 0..7 {
@@ -101,7 +115,11 @@ fn gradient_matches_finite_differences() {
             };
             let fd = (shift(1.0) - shift(-1.0)) / (2.0 * h);
             let tol = 0.03 * fd.abs().max(analytic[k].abs()) + 2e-4;
-            assert!((fd - analytic[k]).abs() < tol, "2D={use_2d} {kind:?} param {k}: fd {fd} vs analytic {}", analytic[k]);
+            assert!(
+                (fd - analytic[k]).abs() < tol,
+                "2D={use_2d} {kind:?} param {k}: fd {fd} vs analytic {}",
+                analytic[k]
+            );
         }
     }
 }
@@ -139,7 +157,10 @@ fn paper_schedule_is_really_run() {
     assert_eq!(reports, 20 * 21);
     assert_eq!(last_done, 20);
     // Distinct initial rotations.
-    assert!(zeroscene_core::geom::pose::rotation_error_deg(r.epochs[0].initial_rotation, r.epochs[1].initial_rotation) > 1.0);
+    assert!(
+        zeroscene_core::geom::pose::rotation_error_deg(r.epochs[0].initial_rotation, r.epochs[1].initial_rotation)
+            > 1.0
+    );
 }
 
 #[test]
@@ -167,7 +188,10 @@ fn recovers_pose_from_noisy_occluded_depth_with_visibility() {
     let occ_pose = Similarity::new(Quat::IDENTITY, gt.translation + Vec3::new(occ_dx, 0.0, -0.15), 1.0);
     let out = render_depth(
         &cam,
-        &[RasterObject { mesh: &mesh, camera_from_object: gt, label: 1 }, RasterObject { mesh: &occluder, camera_from_object: occ_pose, label: 2 }],
+        &[
+            RasterObject { mesh: &mesh, camera_from_object: gt, label: 1 },
+            RasterObject { mesh: &occluder, camera_from_object: occ_pose, label: 2 },
+        ],
     );
     let mut depth = out.depth.clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
@@ -177,7 +201,12 @@ fn recovers_pose_from_noisy_occluded_depth_with_visibility() {
     }
     let mask = out.labels.mask(1);
     let visible_px = mask.iter().filter(|&&m| m).count();
-    let full_px = render_depth(&cam, &[RasterObject { mesh: &mesh, camera_from_object: gt, label: 1 }]).labels.mask(1).iter().filter(|&&m| m).count();
+    let full_px = render_depth(&cam, &[RasterObject { mesh: &mesh, camera_from_object: gt, label: 1 }])
+        .labels
+        .mask(1)
+        .iter()
+        .filter(|&&m| m)
+        .count();
     assert!(visible_px * 10 < full_px * 9, "the occluder must hide > 10 % ({visible_px} of {full_px})");
     let bp = BackprojectConfig { erode_px: erode, ..BackprojectConfig::default() };
     let target = backproject_mask(&depth, &cam, &mask, &bp).unwrap();
@@ -264,8 +293,16 @@ fn batched_search_equals_kiddo_reference() {
             let mut reference = fast.clone();
             reference.nn_search = NnSearch::Kiddo;
             assert_eq!(fast.nn_search, NnSearch::Batched, "the paper config uses the batched search");
-            for (e, base) in [Quat::IDENTITY, Quat::from_rotation_x(0.4), Quat::from_euler(glam::EulerRot::XYZ, 2.0, -1.0, 0.5)].into_iter().enumerate() {
-                let params = Params { translation: Vec3::new(0.05, -0.02, 0.72), rotation_increment: Vec3::new(0.1, -0.2, 0.05 * e as f32), rho: -0.1 };
+            for (e, base) in
+                [Quat::IDENTITY, Quat::from_rotation_x(0.4), Quat::from_euler(glam::EulerRot::XYZ, 2.0, -1.0, 0.5)]
+                    .into_iter()
+                    .enumerate()
+            {
+                let params = Params {
+                    translation: Vec3::new(0.05, -0.02, 0.72),
+                    rotation_increment: Vec3::new(0.1, -0.2, 0.05 * e as f32),
+                    rho: -0.1,
+                };
                 for use_2d in [false, true] {
                     let a = loss_and_gradient(&problem, &fast, base, &params, use_2d).unwrap();
                     let b = loss_and_gradient(&problem, &reference, base, &params, use_2d).unwrap();
@@ -276,7 +313,12 @@ fn batched_search_equals_kiddo_reference() {
             let short_reference = reference.clone().with_schedule(2, 120);
             let ra = optimize_layout(&problem, &short_fast, LayoutControl::default()).unwrap();
             let rb = optimize_layout(&problem, &short_reference, LayoutControl::default()).unwrap();
-            assert!((ra.loss - rb.loss).abs() <= 1e-3 * rb.loss, "visibility {visibility}: losses {} vs {}", ra.loss, rb.loss);
+            assert!(
+                (ra.loss - rb.loss).abs() <= 1e-3 * rb.loss,
+                "visibility {visibility}: losses {} vs {}",
+                ra.loss,
+                rb.loss
+            );
             assert_eq!(ra.best_epoch, rb.best_epoch);
             let (pa, pb) = (ra.camera_from_object, rb.camera_from_object);
             assert!(pa.translation.distance(pb.translation) < 1e-3, "{pa:?} vs {pb:?}");
@@ -293,15 +335,21 @@ fn batched_search_equals_kiddo_reference() {
 /// full measurement is `zeroscene eval --synthetic` (BENCHMARKS.md).
 #[test]
 fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
-    use zeroscene_core::layout::Occlusion;
     use zeroscene_core::eval::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
+    use zeroscene_core::layout::Occlusion;
     let meshes = [l_shape(), Mesh::cuboid(Vec3::new(0.045, 0.03, 0.02)), Mesh::cuboid(Vec3::new(0.03, 0.03, 0.05))];
     let models: Vec<SyntheticModel> = meshes
         .iter()
         .enumerate()
-        .map(|(i, m)| SyntheticModel { name: format!("m{i}"), points: sample_surface(m, 1024, i as u64).unwrap().points, mesh: Some(m.clone()), units_to_m: 1.0 })
+        .map(|(i, m)| SyntheticModel {
+            name: format!("m{i}"),
+            points: sample_surface(m, 1024, i as u64).unwrap().points,
+            mesh: Some(m.clone()),
+            units_to_m: 1.0,
+        })
         .collect();
-    let assets: Vec<PointSet> = meshes.iter().enumerate().map(|(i, m)| sample_surface(m, 1024, 50 + i as u64).unwrap()).collect();
+    let assets: Vec<PointSet> =
+        meshes.iter().enumerate().map(|(i, m)| sample_surface(m, 1024, 50 + i as u64).unwrap()).collect();
     let mut paper = LayoutConfig::paper().with_schedule(8, 500);
     paper.model_points = 1024;
     paper.target_points = 2048;
@@ -317,12 +365,20 @@ fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
             }
             let mask = f.labels.mask(k as u32 + 1);
             let target = backproject_mask(&f.depth, &f.camera, &mask, &BackprojectConfig::default()).unwrap();
-            let problem = LayoutProblem { model: asset, target: &target, camera: f.camera, occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }) };
+            let problem = LayoutProblem {
+                model: asset,
+                target: &target,
+                camera: f.camera,
+                occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }),
+            };
             let a = optimize_layout(&problem, &paper, LayoutControl::default()).unwrap();
             let b = optimize_layout(&problem, &user, LayoutControl::default()).unwrap();
             assert!(a.unrefined_camera_from_object.is_none());
             assert!(b.unrefined_camera_from_object.is_some());
-            let (sa, sb) = (a.camera_from_object.scale / f.ground_truth[k].scale, b.camera_from_object.scale / f.ground_truth[k].scale);
+            let (sa, sb) = (
+                a.camera_from_object.scale / f.ground_truth[k].scale,
+                b.camera_from_object.scale / f.ground_truth[k].scale,
+            );
             eprintln!("seed {seed} object {k}: paper scale {sa:.3}, users' default {sb:.3}");
             err_paper.push((sa - 1.0).abs());
             err_user.push((sb - 1.0).abs());

@@ -8,13 +8,21 @@ mod stages_common;
 
 use glam::{Vec2, Vec3};
 use stages_common::*;
-use zeroscene_core::scene::depth_prior::{depth_prior, intrinsics_from_35mm, intrinsics_from_fov, DepthPriorConfig, DEFAULT_FOV_Y_DEG};
 use zeroscene_core::geom::image2d::Mask;
+use zeroscene_core::scene::depth_prior::{
+    depth_prior, intrinsics_from_35mm, intrinsics_from_fov, DepthPriorConfig, DEFAULT_FOV_Y_DEG,
+};
 
 /// Mask of a vertical 0.3 x 0.2 m card whose bottom edge stands on the floor `dist_m` ahead
 /// (horizontally) of a camera `height_m` above the floor, pitched down by `pitch_deg`.
 /// Returns the mask and the card bottom's true camera-frame depth.
-fn card(cam: &zeroscene_core::geom::camera::PinholeCamera, height_m: f32, pitch_deg: f32, dist_m: f32, lateral_m: f32) -> (Mask, f32) {
+fn card(
+    cam: &zeroscene_core::geom::camera::PinholeCamera,
+    height_m: f32,
+    pitch_deg: f32,
+    dist_m: f32,
+    lateral_m: f32,
+) -> (Mask, f32) {
     let p = pitch_deg.to_radians();
     let down = Vec3::new(0.0, p.cos(), p.sin());
     let forward_h = (Vec3::Z - down * down.dot(Vec3::Z)).normalize();
@@ -47,7 +55,10 @@ fn card_on_floor_gets_its_true_depth() {
     let (a, za) = card(&cam, cfg.camera_height_m, cfg.pitch_down_deg, 1.2, -0.2);
     let (b, zb) = card(&cam, cfg.camera_height_m, cfg.pitch_down_deg, 2.0, 0.4);
     let r = depth_prior(&cam, &[a.clone(), b.clone()], &cfg).unwrap();
-    println!("true {za:.3} / {zb:.3} m, prior {:?}, horizon row {:.1}, pitch {:.1}", r.instance_depth_m, r.horizon_row, r.pitch_down_deg);
+    println!(
+        "true {za:.3} / {zb:.3} m, prior {:?}, horizon row {:.1}, pitch {:.1}",
+        r.instance_depth_m, r.horizon_row, r.pitch_down_deg
+    );
     assert!((r.pitch_down_deg - cfg.pitch_down_deg).abs() < 1e-3, "no horizon adjustment needed");
     // Contact pixels are pixel-quantised: within 2 % of the true depth.
     assert!((r.instance_depth_m[0] - za).abs() < 0.02 * za);

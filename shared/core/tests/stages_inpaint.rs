@@ -9,8 +9,8 @@ mod stages_common;
 
 use stages_common::*;
 use zeroscene_core::geom::image2d::Mask;
-use zeroscene_core::scene::inpaint::{inpaint, psnr_in_mask, remove_objects, InpaintConfig, ObjectRemovalConfig};
 use zeroscene_core::geom::mesh::Rgba8Image;
+use zeroscene_core::scene::inpaint::{inpaint, psnr_in_mask, remove_objects, InpaintConfig, ObjectRemovalConfig};
 
 /// Pixels of the hole painted magenta, so that nothing of the original can leak through.
 fn damage(img: &Rgba8Image, hole: &Mask) -> Rgba8Image {
@@ -65,12 +65,42 @@ fn cases() -> Vec<Case> {
     let (w, h) = (640, 480);
     vec![
         // 10% of the image: 192 x 160 = 30,720 pixels.
-        Case { name: "ycbv rect 10%", image: "ycbv/000001-color.png", hole: rect(w, h, 40, 300, 232, 460), min_psnr_db: 13.5 },
-        Case { name: "ycbv blobs", image: "ycbv/000001-color.png", hole: blobs(w, h, &[(500.0, 100.0, 40.0), (120.0, 120.0, 35.0), (540.0, 380.0, 45.0), (330.0, 60.0, 30.0)]), min_psnr_db: 15.5 },
-        Case { name: "ycbv rect 10% keyboard", image: "ycbv/000001-color.png", hole: rect(w, h, 60, 0, 252, 160), min_psnr_db: 9.7 },
-        Case { name: "lmo rect 10% board", image: "lmo/rgb/000003.png", hole: rect(w, h, 200, 320, 392, 480), min_psnr_db: 9.4 },
-        Case { name: "lmo rect 10%", image: "lmo/rgb/000003.png", hole: rect(w, h, 420, 40, 612, 200), min_psnr_db: 10.7 },
-        Case { name: "lmo blobs", image: "lmo/rgb/000003.png", hole: blobs(w, h, &[(100.0, 400.0, 40.0), (560.0, 420.0, 35.0), (80.0, 80.0, 45.0), (600.0, 250.0, 30.0)]), min_psnr_db: 17.0 },
+        Case {
+            name: "ycbv rect 10%",
+            image: "ycbv/000001-color.png",
+            hole: rect(w, h, 40, 300, 232, 460),
+            min_psnr_db: 13.5,
+        },
+        Case {
+            name: "ycbv blobs",
+            image: "ycbv/000001-color.png",
+            hole: blobs(w, h, &[(500.0, 100.0, 40.0), (120.0, 120.0, 35.0), (540.0, 380.0, 45.0), (330.0, 60.0, 30.0)]),
+            min_psnr_db: 15.5,
+        },
+        Case {
+            name: "ycbv rect 10% keyboard",
+            image: "ycbv/000001-color.png",
+            hole: rect(w, h, 60, 0, 252, 160),
+            min_psnr_db: 9.7,
+        },
+        Case {
+            name: "lmo rect 10% board",
+            image: "lmo/rgb/000003.png",
+            hole: rect(w, h, 200, 320, 392, 480),
+            min_psnr_db: 9.4,
+        },
+        Case {
+            name: "lmo rect 10%",
+            image: "lmo/rgb/000003.png",
+            hole: rect(w, h, 420, 40, 612, 200),
+            min_psnr_db: 10.7,
+        },
+        Case {
+            name: "lmo blobs",
+            image: "lmo/rgb/000003.png",
+            hole: blobs(w, h, &[(100.0, 400.0, 40.0), (560.0, 420.0, 35.0), (80.0, 80.0, 45.0), (600.0, 250.0, 30.0)]),
+            min_psnr_db: 17.0,
+        },
     ]
 }
 
@@ -97,7 +127,12 @@ fn inpainting_psnr_beats_mean_fill() {
         let plain = inpaint(&damaged, hole, &InpaintConfig { blend_overlaps: false, ..Default::default() }).unwrap();
         let psnr_plain = psnr_in_mask(&plain.image, &original, hole).unwrap();
         println!("{}: plain Criminisi (no blending) {psnr_plain:.2} dB", case.name);
-        println!("{}: hole {:.1}% , exemplar PSNR {psnr:.2} dB, mean-fill PSNR {psnr_mean:.2} dB, {} patches, {secs:.2} s", case.name, 100.0 * share, result.iterations);
+        println!(
+            "{}: hole {:.1}% , exemplar PSNR {psnr:.2} dB, mean-fill PSNR {psnr_mean:.2} dB, {} patches, {secs:.2} s",
+            case.name,
+            100.0 * share,
+            result.iterations
+        );
         assert!(psnr >= case.min_psnr_db, "{}: PSNR {psnr} below {}", case.name, case.min_psnr_db);
         margins.push(psnr - psnr_mean);
         // Speed is measured by benchmarks, not asserted here (timing depends on the machine).
@@ -126,7 +161,11 @@ fn object_removal_fills_with_background() {
     assert!(removal.filled_mask.area() > objects.area());
     // The fill must look like its surroundings (the ring just outside the filled mask), far more
     // than the removed objects did.
-    let ring = removal.filled_mask.dilate(12).intersection(&Mask { width: w, height: h, data: removal.filled_mask.data.iter().map(|b| !b).collect() });
+    let ring = removal.filled_mask.dilate(12).intersection(&Mask {
+        width: w,
+        height: h,
+        data: removal.filled_mask.data.iter().map(|b| !b).collect(),
+    });
     let mean = |img: &Rgba8Image, m: &Mask| {
         let (mut s, mut n) = ([0.0f32; 3], 0.0f32);
         for (p, &b) in img.pixels.iter().zip(&m.data) {
@@ -139,10 +178,14 @@ fn object_removal_fills_with_background() {
         }
         s.map(|v| v / n)
     };
-    let dist = |a: [f32; 3], b: [f32; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    let dist =
+        |a: [f32; 3], b: [f32; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
     let ring_mean = mean(&photo, &ring);
     let fill_mean = mean(&removal.image, &removal.filled_mask);
     let object_mean = mean(&photo, &removal.filled_mask);
     println!("ring {ring_mean:?} fill {fill_mean:?} objects {object_mean:?}");
-    assert!(dist(fill_mean, ring_mean) < 0.5 * dist(object_mean, ring_mean), "fill {fill_mean:?} ring {ring_mean:?} objects {object_mean:?}");
+    assert!(
+        dist(fill_mean, ring_mean) < 0.5 * dist(object_mean, ring_mean),
+        "fill {fill_mean:?} ring {ring_mean:?} objects {object_mean:?}"
+    );
 }

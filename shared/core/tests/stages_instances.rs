@@ -10,14 +10,17 @@ mod stages_common;
 use glam::Vec2;
 use stages_common::*;
 use zeroscene_core::geom::image2d::{GrayF32Image, Mask, PixelBox};
-use zeroscene_core::scene::instances::{add_instance_from_box, extract_instances, merge_instances, split_instance, Instance, InstanceConfig, InstanceError};
 use zeroscene_core::geom::mesh::Rgba8Image;
+use zeroscene_core::scene::instances::{
+    add_instance_from_box, extract_instances, merge_instances, split_instance, Instance, InstanceConfig, InstanceError,
+};
 
 const W: u32 = 320;
 const H: u32 = 240;
 
 fn saliency_of(mask: &Mask) -> GrayF32Image {
-    GrayF32Image::from_vec(mask.width, mask.height, mask.data.iter().map(|&b| if b { 0.95 } else { 0.02 }).collect()).unwrap()
+    GrayF32Image::from_vec(mask.width, mask.height, mask.data.iter().map(|&b| if b { 0.95 } else { 0.02 }).collect())
+        .unwrap()
 }
 
 /// A photo: grey background; each (mask, colour) painted with +-`noise` per-pixel texture.
@@ -29,7 +32,12 @@ fn paint(parts: &[(&Mask, [u8; 3])], noise: i32) -> Rgba8Image {
             if m.data[i] {
                 s = s.wrapping_mul(1103515245).wrapping_add(12345);
                 let n = ((s >> 16) % (2 * noise as u32 + 1)) as i32 - noise;
-                img.pixels[i] = [(c[0] as i32 + n).clamp(0, 255) as u8, (c[1] as i32 + n).clamp(0, 255) as u8, (c[2] as i32 + n).clamp(0, 255) as u8, 255];
+                img.pixels[i] = [
+                    (c[0] as i32 + n).clamp(0, 255) as u8,
+                    (c[1] as i32 + n).clamp(0, 255) as u8,
+                    (c[2] as i32 + n).clamp(0, 255) as u8,
+                    255,
+                ];
             }
         }
     }
@@ -43,7 +51,11 @@ fn best_iou(instances: &[Instance], gt: &Mask) -> f32 {
 #[test]
 fn touching_objects_split_by_colour() {
     let a = disc(W, H, 120.0, 120.0, 50.0);
-    let b = disc(W, H, 200.0, 120.0, 40.0).intersection(&Mask { width: W, height: H, data: a.data.iter().map(|x| !x).collect() });
+    let b = disc(W, H, 200.0, 120.0, 40.0).intersection(&Mask {
+        width: W,
+        height: H,
+        data: a.data.iter().map(|x| !x).collect(),
+    });
     let photo = paint(&[(&a, [200, 40, 40]), (&b, [40, 60, 200])], 12);
     let r = extract_instances(&saliency_of(&a.union(&b)), &photo, None, &InstanceConfig::default()).unwrap();
     assert_eq!(r.instances.len(), 2, "{:?}", r.instances.iter().map(|i| i.area()).collect::<Vec<_>>());
@@ -60,7 +72,11 @@ fn touching_objects_split_by_colour() {
 #[test]
 fn same_colour_objects_split_by_depth_only() {
     let a = disc(W, H, 120.0, 120.0, 50.0);
-    let b = disc(W, H, 200.0, 120.0, 40.0).intersection(&Mask { width: W, height: H, data: a.data.iter().map(|x| !x).collect() });
+    let b = disc(W, H, 200.0, 120.0, 40.0).intersection(&Mask {
+        width: W,
+        height: H,
+        data: a.data.iter().map(|x| !x).collect(),
+    });
     let photo = paint(&[(&a, [180, 50, 50]), (&b, [180, 50, 50])], 25);
     let mut depth = GrayF32Image::new(W, H, 2.0);
     for i in 0..depth.data.len() {
@@ -93,7 +109,11 @@ fn tiny_components_are_removed() {
 #[test]
 fn user_edits_add_split_merge() {
     let a = disc(W, H, 120.0, 120.0, 50.0);
-    let b = disc(W, H, 200.0, 120.0, 40.0).intersection(&Mask { width: W, height: H, data: a.data.iter().map(|x| !x).collect() });
+    let b = disc(W, H, 200.0, 120.0, 40.0).intersection(&Mask {
+        width: W,
+        height: H,
+        data: a.data.iter().map(|x| !x).collect(),
+    });
     let photo = paint(&[(&a, [200, 40, 40]), (&b, [40, 60, 200])], 12);
     let cfg = InstanceConfig::default();
     let mut inst = extract_instances(&saliency_of(&a.union(&b)), &photo, None, &cfg).unwrap().instances;
@@ -103,7 +123,9 @@ fn user_edits_add_split_merge() {
     assert_eq!(inst.len(), 1);
     assert_eq!(inst[0].id, kept);
     assert_eq!(inst[0].area(), a.union(&b).area());
-    let parts = split_instance(&mut inst, kept, &[Vec2::new(110.0, 120.0), Vec2::new(215.0, 120.0)], &photo, None, &cfg).unwrap();
+    let parts =
+        split_instance(&mut inst, kept, &[Vec2::new(110.0, 120.0), Vec2::new(215.0, 120.0)], &photo, None, &cfg)
+            .unwrap();
     assert_eq!(parts.len(), 2);
     assert!(inst.iter().find(|i| i.id == parts[0]).unwrap().mask.iou(&a) > 0.95);
     assert!(inst.iter().find(|i| i.id == parts[1]).unwrap().mask.iou(&b) > 0.95);
@@ -122,8 +144,13 @@ fn user_edits_add_split_merge() {
     // Errors.
     assert!(matches!(merge_instances(&mut inst, &[parts[0]]), Err(InstanceError::TooFew { .. })));
     assert!(matches!(merge_instances(&mut inst, &[parts[0], 999]), Err(InstanceError::UnknownId(999))));
-    assert!(matches!(split_instance(&mut inst, parts[0], &[Vec2::new(1.0, 1.0), Vec2::new(120.0, 120.0)], &photo, None, &cfg), Err(InstanceError::ClickOutside { .. })));
-    assert!(add_instance_from_box(&mut inst, (W, H), PixelBox { x0: 300, y0: 0, x1: 400, y1: 10 }, &local, &cfg).is_err());
+    assert!(matches!(
+        split_instance(&mut inst, parts[0], &[Vec2::new(1.0, 1.0), Vec2::new(120.0, 120.0)], &photo, None, &cfg),
+        Err(InstanceError::ClickOutside { .. })
+    ));
+    assert!(
+        add_instance_from_box(&mut inst, (W, H), PixelBox { x0: 300, y0: 0, x1: 400, y1: 10 }, &local, &cfg).is_err()
+    );
 }
 
 #[test]
@@ -138,7 +165,11 @@ fn real_ycbv_foreground_split_into_objects() {
     for use_depth in [true, false] {
         let r = extract_instances(&sal, &photo, use_depth.then_some(&depth), &cfg).unwrap();
         let ious: Vec<f32> = gt.iter().map(|(_, m)| best_iou(&r.instances, m)).collect();
-        println!("depth {use_depth}: {} instances (areas {:?}), best IoU per GT object {ious:?}", r.instances.len(), r.instances.iter().map(|i| i.area()).collect::<Vec<_>>());
+        println!(
+            "depth {use_depth}: {} instances (areas {:?}), best IoU per GT object {ious:?}",
+            r.instances.len(),
+            r.instances.iter().map(|i| i.area()).collect::<Vec<_>>()
+        );
         if use_depth {
             // The mug and the foam brick are both red and touch: depth separates them.
             // Measured: 3 instances, IoU 1.00 / 0.96 / 0.97.
@@ -149,10 +180,21 @@ fn real_ycbv_foreground_split_into_objects() {
     // Clicks split a merged mug + brick back apart.
     let mut inst = vec![];
     let merged = gt[1].1.union(&gt[2].1);
-    inst.push(extract_instances(&saliency_of(&merged), &photo, None, &InstanceConfig { felzenszwalb_k: 1e9, ..cfg.clone() }).unwrap().instances.remove(0));
+    inst.push(
+        extract_instances(&saliency_of(&merged), &photo, None, &InstanceConfig { felzenszwalb_k: 1e9, ..cfg.clone() })
+            .unwrap()
+            .instances
+            .remove(0),
+    );
     let id = inst[0].id;
-    let parts = split_instance(&mut inst, id, &[Vec2::new(400.0, 180.0), Vec2::new(460.0, 320.0)], &photo, Some(&depth), &cfg).unwrap();
-    let ious: Vec<f32> = parts.iter().zip([&gt[1].1, &gt[2].1]).map(|(pid, m)| inst.iter().find(|i| i.id == *pid).unwrap().mask.iou(m)).collect();
+    let parts =
+        split_instance(&mut inst, id, &[Vec2::new(400.0, 180.0), Vec2::new(460.0, 320.0)], &photo, Some(&depth), &cfg)
+            .unwrap();
+    let ious: Vec<f32> = parts
+        .iter()
+        .zip([&gt[1].1, &gt[2].1])
+        .map(|(pid, m)| inst.iter().find(|i| i.id == *pid).unwrap().mask.iou(m))
+        .collect();
     println!("click split of mug + brick: IoU {ious:?}");
     // Measured: IoU 0.98 / 0.98.
     assert!(ious.iter().all(|&i| i > 0.9), "{ious:?}");

@@ -10,11 +10,13 @@ mod stages_common;
 
 use glam::Vec2;
 use stages_common::*;
-use zeroscene_core::scene::depth_prior::{contact_pixels, depth_prior, DepthPriorConfig};
 use zeroscene_core::geom::image2d::{fill_invalid_depth_within, GrayF32Image};
+use zeroscene_core::scene::depth_prior::{contact_pixels, depth_prior, DepthPriorConfig};
 use zeroscene_core::scene::inpaint::{remove_objects, ObjectRemovalConfig};
 use zeroscene_core::scene::instances::{extract_instances, union_mask, InstanceConfig};
-use zeroscene_core::scene::planes::{calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig, PlaneLabel};
+use zeroscene_core::scene::planes::{
+    calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig, PlaneLabel,
+};
 use zeroscene_core::scene::relief::{mesh_topology, relief_mesh, ReliefConfig};
 
 #[test]
@@ -56,7 +58,8 @@ fn ycbv_with_depth() {
             }
         }
     }
-    let bg = fit_background_planes(&points, Some(&colors), &cam, Some(&removal.image), &PlaneFitConfig::default()).unwrap();
+    let bg =
+        fit_background_planes(&points, Some(&colors), &cam, Some(&removal.image), &PlaneFitConfig::default()).unwrap();
     assert_eq!(bg.planes[0].label, PlaneLabel::Table);
     let cal = calibrate_background_scale(&bg, &cam, &contacts).unwrap();
     println!("scale calibration with metric depth: {cal:?}");
@@ -81,7 +84,10 @@ fn ycbv_without_depth_uses_the_prior() {
     for m in &masks {
         let r = relief_mesh(&photo, &prior.depth, m, &cam, &ReliefConfig::default()).unwrap();
         let topo = mesh_topology(&r.mesh);
-        assert!(topo.closed && topo.consistently_oriented && topo.vertex_manifold && topo.signed_volume > 0.0, "{topo:?}");
+        assert!(
+            topo.closed && topo.consistently_oriented && topo.vertex_manifold && topo.signed_volume > 0.0,
+            "{topo:?}"
+        );
     }
     // The prior's background is a plane: the plane fit finds it exactly, with the prior's up.
     let (mut points, mut n) = (Vec::new(), 0);
@@ -96,7 +102,14 @@ fn ycbv_without_depth_uses_the_prior() {
         }
     }
     assert!(n > 1000);
-    let bg = fit_background_planes(&points, None, &cam, None, &PlaneFitConfig { up_hint: Some(prior.up_in_camera), ..Default::default() }).unwrap();
+    let bg = fit_background_planes(
+        &points,
+        None,
+        &cam,
+        None,
+        &PlaneFitConfig { up_hint: Some(prior.up_in_camera), ..Default::default() },
+    )
+    .unwrap();
     let p = &bg.planes[0];
     assert!(p.plane.normal.dot(prior.support.normal) > 0.9998, "{:?} vs {:?}", p.plane, prior.support);
     assert!((p.plane.offset - prior.support.offset).abs() < 0.005);

@@ -9,8 +9,11 @@ mod stages_common;
 use glam::{Vec2, Vec3};
 use stages_common::*;
 use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::scene::planes::{apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig, PlaneLabel};
 use zeroscene_core::geom::plane::Plane;
+use zeroscene_core::scene::planes::{
+    apply_background_scale, calibrate_background_scale, fit_background_planes, ContactObservation, PlaneFitConfig,
+    PlaneLabel,
+};
 
 /// Deterministic uniform / normal samples.
 struct Lcg(u64);
@@ -50,7 +53,11 @@ fn room() -> Room {
     for y in (0..480).step_by(2) {
         for x in (0..640).step_by(2) {
             let dir = camera.unproject(Vec2::new(x as f32, y as f32), 1.0);
-            let hit = planes.iter().enumerate().filter_map(|(k, (p, _))| p.intersect_ray(dir).map(|t| (t, k))).min_by(|a, b| a.0.total_cmp(&b.0));
+            let hit = planes
+                .iter()
+                .enumerate()
+                .filter_map(|(k, (p, _))| p.intersect_ray(dir).map(|t| (t, k)))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
             if let Some((t, k)) = hit {
                 if t * dir.length() > 12.0 {
                     continue;
@@ -74,14 +81,37 @@ fn synthetic_room_planes_recovered() {
     let room = room();
     let photo = zeroscene_core::geom::mesh::Rgba8Image::new(640, 480, [90, 90, 90, 255]);
     let t0 = std::time::Instant::now();
-    let result = fit_background_planes(&room.points, Some(&room.colors), &room.camera, Some(&photo), &PlaneFitConfig::default()).unwrap();
-    println!("{} points ({} used) -> {} planes in {:.2} s; up {:?}", room.points.len(), result.points_used, result.planes.len(), t0.elapsed().as_secs_f32(), result.up_in_camera);
-    assert_eq!(result.planes.len(), 3, "{:?}", result.planes.iter().map(|p| (p.plane, p.label, p.points.len())).collect::<Vec<_>>());
+    let result =
+        fit_background_planes(&room.points, Some(&room.colors), &room.camera, Some(&photo), &PlaneFitConfig::default())
+            .unwrap();
+    println!(
+        "{} points ({} used) -> {} planes in {:.2} s; up {:?}",
+        room.points.len(),
+        result.points_used,
+        result.planes.len(),
+        t0.elapsed().as_secs_f32(),
+        result.up_in_camera
+    );
+    assert_eq!(
+        result.planes.len(),
+        3,
+        "{:?}",
+        result.planes.iter().map(|p| (p.plane, p.label, p.points.len())).collect::<Vec<_>>()
+    );
     for (gt, label) in &room.planes {
-        let found = result.planes.iter().max_by(|a, b| a.plane.normal.dot(gt.normal).total_cmp(&b.plane.normal.dot(gt.normal))).unwrap();
+        let found = result
+            .planes
+            .iter()
+            .max_by(|a, b| a.plane.normal.dot(gt.normal).total_cmp(&b.plane.normal.dot(gt.normal)))
+            .unwrap();
         let angle_deg = found.plane.normal.dot(gt.normal).clamp(-1.0, 1.0).acos().to_degrees();
         let offset_err = (found.plane.offset - gt.offset).abs();
-        println!("{label:?}: normal error {angle_deg:.3} deg, offset error {:.2} mm, rms {:.2} mm, {} inliers", offset_err * 1e3, found.rms_m * 1e3, found.points.len());
+        println!(
+            "{label:?}: normal error {angle_deg:.3} deg, offset error {:.2} mm, rms {:.2} mm, {} inliers",
+            offset_err * 1e3,
+            found.rms_m * 1e3,
+            found.points.len()
+        );
         assert!(angle_deg < 1.0, "{label:?}: normal off by {angle_deg} deg");
         assert!(offset_err < 0.01, "{label:?}: offset off by {offset_err} m");
         assert_eq!(found.label, *label);
@@ -125,8 +155,13 @@ fn convex_hull_outline_and_scale_calibration() {
     let floor = result.planes.iter().find(|p| p.label == PlaneLabel::Floor).unwrap().plane;
     let pixels: Vec<Vec2> = (300..340).map(|x| Vec2::new(x as f32, 405.0)).collect();
     let z_bg = floor.intersect_ray(room.camera.unproject(pixels[20], 1.0)).unwrap();
-    let other = ContactObservation { pixels: vec![Vec2::new(320.0, 470.0)], depth_m: 2.0 * floor.intersect_ray(room.camera.unproject(Vec2::new(320.0, 470.0), 1.0)).unwrap() };
-    let cal = calibrate_background_scale(&result, &room.camera, &[ContactObservation { pixels, depth_m: 2.0 * z_bg }, other]).unwrap();
+    let other = ContactObservation {
+        pixels: vec![Vec2::new(320.0, 470.0)],
+        depth_m: 2.0 * floor.intersect_ray(room.camera.unproject(Vec2::new(320.0, 470.0), 1.0)).unwrap(),
+    };
+    let cal =
+        calibrate_background_scale(&result, &room.camera, &[ContactObservation { pixels, depth_m: 2.0 * z_bg }, other])
+            .unwrap();
     assert!((cal.scale - 2.0).abs() < 1e-3, "{cal:?}");
     let before = result.planes[0].mesh.uvs.clone();
     apply_background_scale(&mut result, cal.scale).unwrap();
@@ -144,7 +179,9 @@ fn convex_hull_outline_and_scale_calibration() {
 fn too_few_points_is_an_error() {
     let cam = PinholeCamera::from_fov_y(1.0, 64, 48);
     assert!(fit_background_planes(&[Vec3::Z; 5], None, &cam, None, &PlaneFitConfig::default()).is_err());
-    assert!(fit_background_planes(&[Vec3::Z; 500], Some(&[[0.0; 3]; 3]), &cam, None, &PlaneFitConfig::default()).is_err());
+    assert!(
+        fit_background_planes(&[Vec3::Z; 500], Some(&[[0.0; 3]; 3]), &cam, None, &PlaneFitConfig::default()).is_err()
+    );
 }
 
 #[test]
@@ -167,9 +204,23 @@ fn real_ycbv_table_plane() {
     }
     let t0 = std::time::Instant::now();
     let result = fit_background_planes(&points, Some(&colors), &cam, Some(&photo), &PlaneFitConfig::default()).unwrap();
-    println!("ycbv background: {} points, {} planes in {:.2} s, up {:?}", points.len(), result.planes.len(), t0.elapsed().as_secs_f32(), result.up_in_camera);
+    println!(
+        "ycbv background: {} points, {} planes in {:.2} s, up {:?}",
+        points.len(),
+        result.planes.len(),
+        t0.elapsed().as_secs_f32(),
+        result.up_in_camera
+    );
     for p in &result.planes {
-        println!("  {:?} n {:?} d {:.3} m, {} inliers, rms {:.1} mm, mesh {} tris", p.label, p.plane.normal, p.plane.offset, p.points.len(), p.rms_m * 1e3, p.mesh.triangle_count());
+        println!(
+            "  {:?} n {:?} d {:.3} m, {} inliers, rms {:.1} mm, mesh {} tris",
+            p.label,
+            p.plane.normal,
+            p.plane.offset,
+            p.points.len(),
+            p.rms_m * 1e3,
+            p.mesh.triangle_count()
+        );
     }
     let table = result.planes.iter().find(|p| p.label == PlaneLabel::Table).expect("a table plane");
     // The table is the largest plane, and the ground-truth objects stand on it: their lowest
@@ -188,16 +239,27 @@ fn real_ycbv_table_plane() {
 /// optimisation against the scene's own points must bring each back within 1 cm and 1 deg.
 #[test]
 fn background_planes_placed_with_the_layout_loss() {
-    use zeroscene_core::scene::planes::{background_layout_config, place_background_planes};
     use zeroscene_core::geom::pose::Similarity;
+    use zeroscene_core::scene::planes::{background_layout_config, place_background_planes};
     let room = room();
     let cfg = PlaneFitConfig { outline: zeroscene_core::scene::planes::PlaneOutline::ConvexHull, ..Default::default() };
     let mut result = fit_background_planes(&room.points, None, &room.camera, None, &cfg).unwrap();
     let rms_to = |plane: &zeroscene_core::scene::planes::BackgroundPlane, gt: &Plane| {
-        let d: Vec<f32> = plane.mesh.positions.iter().map(|&p| gt.signed_distance(plane.camera_from_object.transform_point(p))).collect();
+        let d: Vec<f32> = plane
+            .mesh
+            .positions
+            .iter()
+            .map(|&p| gt.signed_distance(plane.camera_from_object.transform_point(p)))
+            .collect();
         (d.iter().map(|x| x * x).sum::<f32>() / d.len() as f32).sqrt()
     };
-    let gt_of = |p: &zeroscene_core::scene::planes::BackgroundPlane| room.planes.iter().max_by(|a, b| a.0.normal.dot(p.plane.normal).total_cmp(&b.0.normal.dot(p.plane.normal))).unwrap().0;
+    let gt_of = |p: &zeroscene_core::scene::planes::BackgroundPlane| {
+        room.planes
+            .iter()
+            .max_by(|a, b| a.0.normal.dot(p.plane.normal).total_cmp(&b.0.normal.dot(p.plane.normal)))
+            .unwrap()
+            .0
+    };
     let mut before = Vec::new();
     for p in &mut result.planes {
         let e1 = p.plane.normal.any_orthonormal_vector();
@@ -218,7 +280,15 @@ fn background_planes_placed_with_the_layout_loss() {
         let after = rms_to(p, &gt);
         let n_after = p.camera_from_object.transform_normal(p.plane.normal).normalize();
         let angle = n_after.dot(gt.normal).clamp(-1.0, 1.0).acos().to_degrees();
-        println!("{:?}: rms to truth {:.1} -> {:.1} mm, normal error {angle:.2} deg, loss {:.3e} -> {:.3e}, {} iterations", p.label, b * 1e3, after * 1e3, pl.loss_before, pl.loss_after, pl.iterations);
+        println!(
+            "{:?}: rms to truth {:.1} -> {:.1} mm, normal error {angle:.2} deg, loss {:.3e} -> {:.3e}, {} iterations",
+            p.label,
+            b * 1e3,
+            after * 1e3,
+            pl.loss_before,
+            pl.loss_after,
+            pl.iterations
+        );
         assert!(pl.moved && pl.loss_after < pl.loss_before);
         assert_eq!(pl.iterations, 400);
         assert!(*b > 0.03, "the perturbation should be visible: {b}");

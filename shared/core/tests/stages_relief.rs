@@ -22,7 +22,10 @@ fn check_closed(name: &str, mesh: &zeroscene_core::geom::mesh::Mesh, expected_eu
     assert!(topo.signed_volume > 0.0, "{name}: volume {}", topo.signed_volume);
     assert_eq!(topo.euler_characteristic, expected_euler, "{name}: genus");
     assert_eq!(mesh.uvs.len(), mesh.positions.len());
-    assert!(mesh.uvs.iter().all(|uv| (0.0..=1.0).contains(&uv.x) && (0.0..=1.0).contains(&uv.y)), "{name}: UV out of range");
+    assert!(
+        mesh.uvs.iter().all(|uv| (0.0..=1.0).contains(&uv.x) && (0.0..=1.0).contains(&uv.y)),
+        "{name}: UV out of range"
+    );
     assert!(mesh.material.base_color_texture.is_some());
 }
 
@@ -64,7 +67,10 @@ fn disc_is_closed_sphere_topology() {
     assert!((r.thickness_m - width_m).abs() < 0.15 * width_m, "{} vs {width_m}", r.thickness_m);
     for p in &r.mesh.positions {
         let px = cam.project(*p + c).unwrap();
-        assert!(mask.dilate(5).get_or_false(px.x.round() as i64, px.y.round() as i64), "vertex projects outside at {px}");
+        assert!(
+            mask.dilate(5).get_or_false(px.x.round() as i64, px.y.round() as i64),
+            "vertex projects outside at {px}"
+        );
     }
 }
 
@@ -98,7 +104,10 @@ fn mask_with_hole_is_a_torus_or_filled() {
 fn bad_inputs_are_errors() {
     let mask = Mask::new(32, 32);
     let (photo, depth, cam) = synthetic(&mask, 1.0);
-    assert!(matches!(relief_mesh(&photo, &depth, &mask, &cam, &ReliefConfig::default()), Err(ReliefError::EmptyMask(_))));
+    assert!(matches!(
+        relief_mesh(&photo, &depth, &mask, &cam, &ReliefConfig::default()),
+        Err(ReliefError::EmptyMask(_))
+    ));
     let m = rect(32, 32, 4, 4, 20, 20);
     let zero = GrayF32Image::new(32, 32, 0.0);
     assert!(matches!(relief_mesh(&photo, &zero, &m, &cam, &ReliefConfig::default()), Err(ReliefError::NoDepth)));
@@ -117,21 +126,30 @@ fn real_ycbv_instances() {
     assert_eq!(ids.len(), 3);
     for id in ids {
         let mask = label_mask(w, h, &labels, |l| l == id);
-        let holes = (0..mask.data.len()).filter(|&i| mask.data[i] && (depth.data[i].is_nan() || depth.data[i] <= 0.0)).count();
+        let holes =
+            (0..mask.data.len()).filter(|&i| mask.data[i] && (depth.data[i].is_nan() || depth.data[i] <= 0.0)).count();
         let r = relief_mesh(&photo, &depth, &mask, &cam, &ReliefConfig::default()).unwrap();
         println!("label {id}: {} mask px, {holes} without depth, thickness {:.3} m", mask.area(), r.thickness_m);
         check_closed(&format!("ycbv label {id}"), &r.mesh, expected_euler(&mask));
         // The front surface lies at the measured depth: the mesh centre is within the object's
         // depth range plus half its thickness.
-        let mut zs: Vec<f32> = (0..mask.data.len()).filter(|&i| mask.data[i] && depth.data[i] > 0.0).map(|i| depth.data[i]).collect();
+        let mut zs: Vec<f32> =
+            (0..mask.data.len()).filter(|&i| mask.data[i] && depth.data[i] > 0.0).map(|i| depth.data[i]).collect();
         zs.sort_by(|a, b| a.total_cmp(b));
         let c = r.camera_from_object.translation;
-        assert!(c.z > zs[0] && c.z < zs[zs.len() - 1] + r.thickness_m, "centre z {} vs depth {}..{}", c.z, zs[0], zs[zs.len() - 1]);
+        assert!(
+            c.z > zs[0] && c.z < zs[zs.len() - 1] + r.thickness_m,
+            "centre z {} vs depth {}..{}",
+            c.z,
+            zs[0],
+            zs[zs.len() - 1]
+        );
         // The front surface is the object's real surface: front vertices (the first half) lie
         // near the ground-truth model points.
         let gt_pts = &ycbv_objects_in_camera().into_iter().find(|o| o.0 == id).unwrap().2;
         let front = &r.mesh.positions[..r.mesh.positions.len() / 2];
-        let mut d: Vec<f32> = front.iter().map(|p| gt_pts.iter().map(|q| (*p + c - *q).length()).fold(f32::INFINITY, f32::min)).collect();
+        let mut d: Vec<f32> =
+            front.iter().map(|p| gt_pts.iter().map(|q| (*p + c - *q).length()).fold(f32::INFINITY, f32::min)).collect();
         d.sort_by(|a, b| a.total_cmp(b));
         let (median, p90) = (d[d.len() / 2], d[d.len() * 9 / 10]);
         println!("  front surface to GT model: median {:.1} mm, 90% {:.1} mm", median * 1e3, p90 * 1e3);
@@ -145,7 +163,11 @@ fn real_ycbv_instances() {
 /// component), estimated from the mask itself (holes larger than a few cells survive meshing).
 fn expected_euler(mask: &Mask) -> i64 {
     let main = mask.largest_component();
-    let holes = main.fill_holes().intersection(&Mask { width: main.width, height: main.height, data: main.data.iter().map(|b| !b).collect() });
+    let holes = main.fill_holes().intersection(&Mask {
+        width: main.width,
+        height: main.height,
+        data: main.data.iter().map(|b| !b).collect(),
+    });
     let big_holes = holes.connected_components(false).areas.iter().filter(|&&a| a >= 64).count() as i64;
     2 - 2 * big_holes
 }
@@ -171,7 +193,8 @@ fn texture_holds_only_object_colours_and_the_silhouette_is_the_mask() {
     let tex = r.mesh.material.base_color_texture.as_ref().unwrap();
     assert!(tex.pixels.iter().all(|p| p[2] < 100), "a background texel reached the texture");
     let c = r.camera_from_object.translation;
-    let z_max_front = r.mesh.positions.iter().take(r.mesh.positions.len() / 2).map(|p| p.z + c.z).fold(0.0f32, f32::max);
+    let z_max_front =
+        r.mesh.positions.iter().take(r.mesh.positions.len() / 2).map(|p| p.z + c.z).fold(0.0f32, f32::max);
     assert!(z_max_front < 1.2, "the front reaches the bled depth: {z_max_front}");
     let iou = zeroscene_core::eval::fidelity::silhouette_iou(&r.mesh, r.camera_from_object, &cam, &mask);
     assert!(iou >= 0.95, "silhouette IoU {iou}");

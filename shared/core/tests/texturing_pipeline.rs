@@ -6,13 +6,15 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 use glam::Vec3;
-use zeroscene_core::texturing::backproject::{backproject, rasterize_uv_atlas, render_conditions, ConditionConfig, TextureBackprojectConfig, ViewImage};
 use zeroscene_core::formats::{load_asset, no_external_files};
-use zeroscene_core::texturing::materials::ProceduralMaterial;
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
-use zeroscene_core::texturing::*;
+use zeroscene_core::texturing::backproject::{
+    backproject, rasterize_uv_atlas, render_conditions, ConditionConfig, TextureBackprojectConfig, ViewImage,
+};
+use zeroscene_core::texturing::materials::ProceduralMaterial;
 use zeroscene_core::texturing::uv_atlas::{chart_coverage, unwrap_uvs, UvAtlasConfig};
 use zeroscene_core::texturing::views::ViewSetConfig;
+use zeroscene_core::texturing::*;
 
 fn eval_data() -> PathBuf {
     std::env::var_os("ZEROSCENE_EVAL_DATA")
@@ -143,8 +145,12 @@ impl ViewGenerator for JitteredGenerator {
     fn generate(&self, r: &ViewRequest<'_>) -> Result<Rgba8Image, GeneratorError> {
         let mut img = self.inner.generate(r)?;
         // A deterministic per-view offset in -amplitude..amplitude per channel.
-        let s = r.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15).wrapping_add((r.view_index as u64).wrapping_mul(0x2545_f491_4f6c_dd1d));
-        let off: [f32; 3] = [0, 1, 2].map(|k| ((((s >> (k * 16)) & 0xffff) as f32 / 65535.0) * 2.0 - 1.0) * self.amplitude);
+        let s = r
+            .seed
+            .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            .wrapping_add((r.view_index as u64).wrapping_mul(0x2545_f491_4f6c_dd1d));
+        let off: [f32; 3] =
+            [0, 1, 2].map(|k| ((((s >> (k * 16)) & 0xffff) as f32 / 65535.0) * 2.0 - 1.0) * self.amplitude);
         for p in &mut img.pixels {
             if p[3] > 0 {
                 for k in 0..3 {
@@ -174,20 +180,25 @@ impl ViewGenerator for Recording {
 }
 
 fn jittered(prompt: &str) -> JitteredGenerator {
-    JitteredGenerator { inner: ProceduralGenerator { material: ProceduralMaterial::from_prompt(prompt, 1.7) }, amplitude: 0.25 }
+    JitteredGenerator {
+        inner: ProceduralGenerator { material: ProceduralMaterial::from_prompt(prompt, 1.7) },
+        amplitude: 0.25,
+    }
 }
 
 #[test]
 fn mask_guided_progression_paints_only_unknown_pixels() {
     let mesh = unwrapped_cube();
     let gen = Recording { inner: jittered("green marble"), log: Mutex::new(Vec::new()) };
-    let stages = TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
+    let stages =
+        TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
     let config = small_config(true);
     let result = texture_mesh(&mesh, "green marble", &stages, &config).unwrap();
     let log = gen.log.lock().unwrap();
     assert_eq!(log.len(), 10);
     let atlas = rasterize_uv_atlas(&mesh, config.texture_size, config.texture_size).unwrap();
-    let maps: Vec<_> = result.views.iter().map(|v| render_conditions(&mesh, v, &ConditionConfig::default()).unwrap()).collect();
+    let maps: Vec<_> =
+        result.views.iter().map(|v| render_conditions(&mesh, v, &ConditionConfig::default()).unwrap()).collect();
     let mut total_masked = 0usize;
     let mut total_covered = 0usize;
     for k in 0..10 {
@@ -198,9 +209,14 @@ fn mask_guided_progression_paints_only_unknown_pixels() {
         total_masked += masked;
         total_covered += covered;
         // Independently: the texels seen by the earlier views' composited images.
-        let earlier: Vec<ViewImage<'_>> =
-            (0..k).map(|j| ViewImage { view: &result.views[j], maps: &maps[j], image: &result.view_images[j] }).collect();
-        let seen = if k == 0 { vec![0.0; atlas.position.len()] } else { backproject(&atlas, &earlier, &TextureBackprojectConfig::default()).unwrap().confidence };
+        let earlier: Vec<ViewImage<'_>> = (0..k)
+            .map(|j| ViewImage { view: &result.views[j], maps: &maps[j], image: &result.view_images[j] })
+            .collect();
+        let seen = if k == 0 {
+            vec![0.0; atlas.position.len()]
+        } else {
+            backproject(&atlas, &earlier, &TextureBackprojectConfig::default()).unwrap().confidence
+        };
         let ts = config.texture_size as f32;
         let mut known_px = 0usize;
         for i in 0..mask.len() {
@@ -232,11 +248,16 @@ fn mask_guided_progression_paints_only_unknown_pixels() {
     }
     assert_eq!(result.masks.len(), 10);
     // The principal views of a cube do not overlap; the oblique ones are almost all known.
-    assert!(total_masked * 10 < total_covered * 6, "progression generates {total_masked} of {total_covered} covered pixels");
+    assert!(
+        total_masked * 10 < total_covered * 6,
+        "progression generates {total_masked} of {total_covered} covered pixels"
+    );
     // The known image really differs from what the generator said there (per-view jitter), so
     // the composite did its job.
     let (mask, _, generated) = &log[7];
-    let differs = (0..mask.len()).filter(|&i| !mask[i] && maps[7].depth[i] > 0.0 && generated.pixels[i] != result.view_images[7].pixels[i]).count();
+    let differs = (0..mask.len())
+        .filter(|&i| !mask[i] && maps[7].depth[i] > 0.0 && generated.pixels[i] != result.view_images[7].pixels[i])
+        .count();
     assert!(differs > 100, "{differs}");
 }
 
@@ -245,12 +266,18 @@ fn seams_stay_continuous_in_renders() {
     let mesh = unwrapped_cube();
     let material = ProceduralMaterial::from_prompt("white marble", 1.7);
     let gen = ProceduralGenerator { material };
-    let stages = TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
+    let stages =
+        TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
     let config = TexturingConfig { texture_size: 512, ..small_config(true) };
     let result = texture_mesh(&mesh, "white marble", &stages, &config).unwrap();
     assert!(result.seen_fraction > 0.95, "{}", result.seen_fraction);
     // Oblique view 6 (azimuth 45, elevation +20) looks at the front/right/top edges: seams.
-    let view = zeroscene_core::texturing::views::default_views(&ViewSetConfig { resolution: 256, ..ViewSetConfig::default() }, Vec3::splat(-0.5), Vec3::splat(0.5)).unwrap()[6];
+    let view = zeroscene_core::texturing::views::default_views(
+        &ViewSetConfig { resolution: 256, ..ViewSetConfig::default() },
+        Vec3::splat(-0.5),
+        Vec3::splat(0.5),
+    )
+    .unwrap()[6];
     let maps = render_conditions(&mesh, &view, &ConditionConfig::default()).unwrap();
     let (mut seam_err, mut seam_n, mut inner_err, mut inner_n) = (0.0f32, 0usize, 0.0f32, 0usize);
     let mut seam_max = 0.0f32;
@@ -282,13 +309,15 @@ fn seams_stay_continuous_in_renders() {
 fn ablation_mask_guided_progression_makes_views_consistent() {
     let mesh = unwrapped_cube();
     let gen = jittered("red brick");
-    let stages = TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
+    let stages =
+        TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
     let with = texture_mesh(&mesh, "red brick", &stages, &small_config(true)).unwrap();
     let without = texture_mesh(&mesh, "red brick", &stages, &small_config(false)).unwrap();
     // Reprojection error between overlapping views: view j's pixels re-rendered from view i's
     // image through the shared surface points (pairs of principal and oblique views).
     let reproj = |r: &TexturingResult| {
-        let maps: Vec<_> = r.views.iter().map(|v| render_conditions(&mesh, v, &ConditionConfig::default()).unwrap()).collect();
+        let maps: Vec<_> =
+            r.views.iter().map(|v| render_conditions(&mesh, v, &ConditionConfig::default()).unwrap()).collect();
         let (mut err, mut n) = (0.0f64, 0usize);
         for j in 6..10 {
             for i in 0..6 {
@@ -302,7 +331,10 @@ fn ablation_mask_guided_progression_makes_views_consistent() {
                     if zeroscene_core::texturing::backproject::view_cos(vi, x, nrm) < 0.5 {
                         continue;
                     }
-                    let Some((px, pi, z)) = zeroscene_core::texturing::backproject::project_to_pixel(&vi.camera, vi, x) else { continue };
+                    let Some((px, pi, z)) = zeroscene_core::texturing::backproject::project_to_pixel(&vi.camera, vi, x)
+                    else {
+                        continue;
+                    };
                     if maps[i].depth[pi] <= 0.0 || (z - maps[i].depth[pi]).abs() > 0.01 || maps[i].edge[pi] > 0.5 {
                         continue;
                     }
@@ -322,7 +354,12 @@ fn ablation_mask_guided_progression_makes_views_consistent() {
         with.view_disagreement, without.view_disagreement
     );
     assert!(nw > 1000 && no > 1000);
-    assert!(with.view_disagreement < 0.5 * without.view_disagreement, "{} vs {}", with.view_disagreement, without.view_disagreement);
+    assert!(
+        with.view_disagreement < 0.5 * without.view_disagreement,
+        "{} vs {}",
+        with.view_disagreement,
+        without.view_disagreement
+    );
     assert!(rw < 0.5 * ro, "{rw} vs {ro}");
     // A view-consistent generator agrees with itself either way.
     let consistent = ProceduralGenerator { material: ProceduralMaterial::from_prompt("red brick", 1.7) };
@@ -332,7 +369,9 @@ fn ablation_mask_guided_progression_makes_views_consistent() {
     assert!(c.view_disagreement < 0.5 * without.view_disagreement);
 
     // The same on a real scan (LM-O obj_000001, unwrapped), where principal views overlap.
-    let scan = unwrap_uvs(&lmo_mesh_in_metres(), &UvAtlasConfig { texture_size: 256, ..UvAtlasConfig::default() }).unwrap().mesh;
+    let scan = unwrap_uvs(&lmo_mesh_in_metres(), &UvAtlasConfig { texture_size: 256, ..UvAtlasConfig::default() })
+        .unwrap()
+        .mesh;
     let gen = jittered("red brick");
     let stages = TexturingStages { generator: &gen, ..stages };
     let with = texture_mesh(&scan, "red brick", &stages, &small_config(true)).unwrap();
@@ -354,7 +393,8 @@ fn bad_inputs_are_errors() {
     let mut mesh = Mesh::cuboid(Vec3::splat(0.5));
     mesh.uvs.clear();
     let gen = ProceduralGenerator { material: ProceduralMaterial::from_prompt("", 1.0) };
-    let stages = TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
+    let stages =
+        TexturingStages { generator: &gen, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
     assert!(texture_mesh(&mesh, "x", &stages, &small_config(true)).is_err());
     let mesh = unwrapped_cube();
     let bad = TexturingConfig { texture_size: 0, ..small_config(true) };
@@ -369,5 +409,8 @@ fn bad_inputs_are_errors() {
         }
     }
     let stages = TexturingStages { generator: &Wrong, ..stages };
-    assert!(matches!(texture_mesh(&mesh, "x", &stages, &small_config(true)), Err(TexturingError::GeneratorSize { .. })));
+    assert!(matches!(
+        texture_mesh(&mesh, "x", &stages, &small_config(true)),
+        Err(TexturingError::GeneratorSize { .. })
+    ));
 }

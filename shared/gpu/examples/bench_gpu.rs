@@ -21,9 +21,9 @@
 use std::time::Instant;
 
 use glam::Vec3;
-use zeroscene_core::texturing::backproject::{ConditionConfig, TextureBackprojectConfig};
-use zeroscene_core::layout::LayoutProblem;
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
+use zeroscene_core::layout::LayoutProblem;
+use zeroscene_core::texturing::backproject::{ConditionConfig, TextureBackprojectConfig};
 use zeroscene_core::texturing::views::{default_views, ViewSetConfig};
 use zeroscene_gpu::backproject::GpuBackprojector;
 use zeroscene_gpu::condition::{GpuConditionRenderer, GpuMesh};
@@ -59,7 +59,11 @@ fn parse() -> Result<Args, String> {
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
-        let mut value = || it.next().ok_or(format!("{flag} needs a value")).and_then(|v| v.parse::<usize>().map_err(|e| format!("{flag}: {e}")));
+        let mut value = || {
+            it.next()
+                .ok_or(format!("{flag} needs a value"))
+                .and_then(|v| v.parse::<usize>().map_err(|e| format!("{flag}: {e}")))
+        };
         match flag.as_str() {
             "--epochs" => a.epochs = value()?,
             "--iterations" => a.iterations = value()?,
@@ -91,14 +95,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if !args.skip_layout {
         // A synthetic scene: 5 shapes at known poses in front of the camera.
         let scene = bench_scene(args.instances, args.model_points, args.target_points)?;
-        let problems: Vec<LayoutProblem<'_>> =
-            scene.models.iter().zip(&scene.targets).map(|(m, t)| LayoutProblem { model: m, target: t, camera: scene.camera, occlusion: None }).collect();
+        let problems: Vec<LayoutProblem<'_>> = scene
+            .models
+            .iter()
+            .zip(&scene.targets)
+            .map(|(m, t)| LayoutProblem { model: m, target: t, camera: scene.camera, occlusion: None })
+            .collect();
         let config = bench_config(args.epochs, args.iterations, args.model_points, args.target_points);
         let mut best = f64::INFINITY;
         let mut final_loss = 0.0;
         for _ in 0..args.repeat {
             let start = Instant::now();
-            let results = pollster::block_on(optimize_layouts_gpu(&gpu.device, &gpu.queue, &problems, &config, &GpuLayoutOptions::default(), |_, _| {}))?;
+            let results = pollster::block_on(optimize_layouts_gpu(
+                &gpu.device,
+                &gpu.queue,
+                &problems,
+                &config,
+                &GpuLayoutOptions::default(),
+                |_, _| {},
+            ))?;
             best = best.min(start.elapsed().as_secs_f64());
             final_loss = results.iter().map(|r| r.loss).sum::<f32>();
         }
@@ -113,7 +128,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     if !args.skip_texture {
         let mesh = Mesh::uv_sphere(1.0, 256, 128);
-        let views = default_views(&ViewSetConfig { resolution: args.views, ..ViewSetConfig::default() }, Vec3::splat(-1.0), Vec3::splat(1.0))?;
+        let views = default_views(
+            &ViewSetConfig { resolution: args.views, ..ViewSetConfig::default() },
+            Vec3::splat(-1.0),
+            Vec3::splat(1.0),
+        )?;
         let gpu_mesh = GpuMesh::new(&gpu.device, &mesh)?;
         let renderer = GpuConditionRenderer::new(&gpu.device);
         let backprojector = GpuBackprojector::new(&gpu.device);
@@ -126,13 +145,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 img
             })
             .collect();
-        let (mut t_cond, mut t_bp, mut t_bp_upload, mut t_read) = (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let (mut t_cond, mut t_bp, mut t_bp_upload, mut t_read) =
+            (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
         let mut seen = 0.0;
         // Upload the images once as an array texture for the gather-only timing.
         let color = {
             let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some("bench colours"),
-                size: wgpu::Extent3d { width: args.views, height: args.views, depth_or_array_layers: views.len() as u32 },
+                size: wgpu::Extent3d {
+                    width: args.views,
+                    height: args.views,
+                    depth_or_array_layers: views.len() as u32,
+                },
                 mip_level_count: 1,
                 sample_count: 1,
                 dimension: wgpu::TextureDimension::D2,
@@ -142,9 +166,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             });
             for (layer, image) in images.iter().enumerate() {
                 gpu.queue.write_texture(
-                    wgpu::TexelCopyTextureInfo { texture: &texture, mip_level: 0, origin: wgpu::Origin3d { x: 0, y: 0, z: layer as u32 }, aspect: wgpu::TextureAspect::All },
+                    wgpu::TexelCopyTextureInfo {
+                        texture: &texture,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d { x: 0, y: 0, z: layer as u32 },
+                        aspect: wgpu::TextureAspect::All,
+                    },
                     bytemuck::cast_slice(&image.pixels),
-                    wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * args.views), rows_per_image: Some(args.views) },
+                    wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(4 * args.views),
+                        rows_per_image: Some(args.views),
+                    },
                     wgpu::Extent3d { width: args.views, height: args.views, depth_or_array_layers: 1 },
                 );
             }
@@ -158,12 +191,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             t_cond = t_cond.min(start.elapsed().as_secs_f64());
             let start = Instant::now();
             let out = backprojector.run_with_color_texture(
-                &gpu.device, &gpu.queue, &gpu_mesh, &targets, &views, &color, args.texture, args.texture, &TextureBackprojectConfig::default(),
+                &gpu.device,
+                &gpu.queue,
+                &gpu_mesh,
+                &targets,
+                &views,
+                &color,
+                args.texture,
+                args.texture,
+                &TextureBackprojectConfig::default(),
             )?;
             wait(&gpu)?;
             t_bp = t_bp.min(start.elapsed().as_secs_f64());
             let start = Instant::now();
-            let _ = backprojector.run(&gpu.device, &gpu.queue, &gpu_mesh, &targets, &views, &images, args.texture, args.texture, &TextureBackprojectConfig::default())?;
+            let _ = backprojector.run(
+                &gpu.device,
+                &gpu.queue,
+                &gpu_mesh,
+                &targets,
+                &views,
+                &images,
+                args.texture,
+                args.texture,
+                &TextureBackprojectConfig::default(),
+            )?;
             wait(&gpu)?;
             t_bp_upload = t_bp_upload.min(start.elapsed().as_secs_f64());
             let start = Instant::now();

@@ -24,11 +24,13 @@
 //! ```
 
 use wgpu::util::DeviceExt;
-use zeroscene_core::texturing::backproject::{BackprojectResult, TextureBackprojectConfig};
 use zeroscene_core::geom::mesh::Rgba8Image;
+use zeroscene_core::texturing::backproject::{BackprojectResult, TextureBackprojectConfig};
 use zeroscene_core::texturing::views::View;
 
-use crate::condition::{array_view, map_read, storage_entry, texture_entry, uniform_entry, ConditionTargets, GpuMesh, GpuTextureError};
+use crate::condition::{
+    array_view, map_read, storage_entry, texture_entry, uniform_entry, ConditionTargets, GpuMesh, GpuTextureError,
+};
 use crate::gpu_types::{BackprojectParamsGpu, BackprojectViewGpu, Vertex};
 use crate::shaders;
 
@@ -71,7 +73,8 @@ impl GpuBackprojector {
             bind_group_layouts: &[],
             immediate_size: 0,
         });
-        let target = Some(wgpu::ColorTargetState { format: ATLAS_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL });
+        let target =
+            Some(wgpu::ColorTargetState { format: ATLAS_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL });
         let atlas_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("uv atlas"),
             layout: Some(&atlas_layout),
@@ -81,7 +84,11 @@ impl GpuBackprojector {
                 compilation_options: Default::default(),
                 buffers: &[Some(Vertex::LAYOUT)],
             },
-            primitive: wgpu::PrimitiveState { topology: wgpu::PrimitiveTopology::TriangleList, cull_mode: None, ..Default::default() },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                cull_mode: None,
+                ..Default::default()
+            },
             depth_stencil: None,
             multisample: Default::default(),
             fragment: Some(wgpu::FragmentState {
@@ -149,13 +156,20 @@ impl GpuBackprojector {
         if views.is_empty() {
             return Err(GpuTextureError::NoViews);
         }
-        let bad_image = |i: &Rgba8Image| i.width != targets.width || i.height != targets.height || i.pixels.len() != (i.width as usize) * (i.height as usize);
+        let bad_image = |i: &Rgba8Image| {
+            i.width != targets.width
+                || i.height != targets.height
+                || i.pixels.len() != (i.width as usize) * (i.height as usize)
+        };
         if images.len() != views.len() || views.len() as u32 != targets.layers || images.iter().any(bad_image) {
             return Err(GpuTextureError::BadImages { count: images.len(), views: views.len() });
         }
         let limits = device.limits();
         let texels = u64::from(width) * u64::from(height);
-        if width == 0 || height == 0 || width > limits.max_texture_dimension_2d || height > limits.max_texture_dimension_2d
+        if width == 0
+            || height == 0
+            || width > limits.max_texture_dimension_2d
+            || height > limits.max_texture_dimension_2d
             || 16 * texels > limits.max_storage_buffer_binding_size
         {
             return Err(GpuTextureError::BadSize { width, height, layers: 1 });
@@ -180,7 +194,11 @@ impl GpuBackprojector {
                     aspect: wgpu::TextureAspect::All,
                 },
                 bytemuck::cast_slice(&image.pixels),
-                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * image.width), rows_per_image: Some(image.height) },
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(4 * image.width),
+                    rows_per_image: Some(image.height),
+                },
                 wgpu::Extent3d { width: image.width, height: image.height, depth_or_array_layers: 1 },
             );
         }
@@ -209,7 +227,10 @@ impl GpuBackprojector {
             return Err(GpuTextureError::NoUvs);
         }
         if views.is_empty() || views.len() as u32 != targets.layers || color.depth_or_array_layers() != targets.layers {
-            return Err(GpuTextureError::BadImages { count: color.depth_or_array_layers() as usize, views: views.len() });
+            return Err(GpuTextureError::BadImages {
+                count: color.depth_or_array_layers() as usize,
+                views: views.len(),
+            });
         }
         let texels = u64::from(width) * u64::from(height);
         let atlas = |label| {
@@ -225,7 +246,8 @@ impl GpuBackprojector {
             })
         };
         let (atlas_position, atlas_normal) = (atlas("atlas position"), atlas("atlas normal"));
-        let (apv, anv) = (atlas_position.create_view(&Default::default()), atlas_normal.create_view(&Default::default()));
+        let (apv, anv) =
+            (atlas_position.create_view(&Default::default()), atlas_normal.create_view(&Default::default()));
         let view_records: Vec<BackprojectViewGpu> = views.iter().map(backproject_view_gpu).collect();
         let views_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("backproject views"),
@@ -274,7 +296,10 @@ impl GpuBackprojector {
                     view,
                     depth_slice: None,
                     resolve_target: None,
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT), store: wgpu::StoreOp::Store },
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
                 })
             };
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -291,7 +316,10 @@ impl GpuBackprojector {
             pass.draw_indexed(0..mesh.index_count, 0, 0..1);
         }
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("backproject"), timestamp_writes: None });
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("backproject"),
+                timestamp_writes: None,
+            });
             pass.set_pipeline(&self.gather_pipeline);
             pass.set_bind_group(0, &group, &[]);
             pass.dispatch_workgroups(width.div_ceil(8), height.div_ceil(8), 1);
@@ -314,7 +342,8 @@ impl GpuBackprojectOutput {
                 usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
                 mapped_at_creation: false,
             });
-            let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("backproject read-back") });
+            let mut encoder =
+                device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("backproject read-back") });
             encoder.copy_buffer_to_buffer(src, 0, &staging, 0, src.size());
             queue.submit([encoder.finish()]);
             staging
@@ -348,8 +377,20 @@ pub struct GpuTexturingBackprojector<'a> {
 
 #[cfg(not(target_arch = "wasm32"))]
 impl<'a> GpuTexturingBackprojector<'a> {
-    pub fn new(device: &'a wgpu::Device, queue: &'a wgpu::Queue, condition: zeroscene_core::texturing::backproject::ConditionConfig, adapter: String) -> Self {
-        Self { device, queue, condition, adapter, conditions: crate::condition::GpuConditionRenderer::new(device), gather: GpuBackprojector::new(device) }
+    pub fn new(
+        device: &'a wgpu::Device,
+        queue: &'a wgpu::Queue,
+        condition: zeroscene_core::texturing::backproject::ConditionConfig,
+        adapter: String,
+    ) -> Self {
+        Self {
+            device,
+            queue,
+            condition,
+            adapter,
+            conditions: crate::condition::GpuConditionRenderer::new(device),
+            gather: GpuBackprojector::new(device),
+        }
     }
 }
 
@@ -374,8 +415,12 @@ impl zeroscene_core::texturing::Backprojector for GpuTexturingBackprojector<'_> 
         let gpu_mesh = GpuMesh::new(self.device, mesh).map_err(device_error)?;
         let list: Vec<View> = views.iter().map(|v| *v.view).collect();
         let images: Vec<Rgba8Image> = views.iter().map(|v| v.image.clone()).collect();
-        let targets = self.conditions.render(self.device, self.queue, &gpu_mesh, &list, &self.condition).map_err(device_error)?;
-        let out = self.gather.run(self.device, self.queue, &gpu_mesh, &targets, &list, &images, atlas.width, atlas.height, config).map_err(device_error)?;
+        let targets =
+            self.conditions.render(self.device, self.queue, &gpu_mesh, &list, &self.condition).map_err(device_error)?;
+        let out = self
+            .gather
+            .run(self.device, self.queue, &gpu_mesh, &targets, &list, &images, atlas.width, atlas.height, config)
+            .map_err(device_error)?;
         pollster::block_on(out.read(self.device, self.queue)).map_err(device_error)
     }
 }
@@ -401,11 +446,22 @@ impl<'a> GpuTexturingConditions<'a> {
 
 #[cfg(not(target_arch = "wasm32"))]
 impl zeroscene_core::texturing::ConditionRenderer for GpuTexturingConditions<'_> {
-    fn render(&self, mesh: &zeroscene_core::geom::mesh::Mesh, view: &View, config: &zeroscene_core::texturing::backproject::ConditionConfig) -> Result<zeroscene_core::texturing::backproject::ConditionMaps, zeroscene_core::texturing::backproject::BackprojectError> {
+    fn render(
+        &self,
+        mesh: &zeroscene_core::geom::mesh::Mesh,
+        view: &View,
+        config: &zeroscene_core::texturing::backproject::ConditionConfig,
+    ) -> Result<
+        zeroscene_core::texturing::backproject::ConditionMaps,
+        zeroscene_core::texturing::backproject::BackprojectError,
+    > {
         use zeroscene_core::texturing::backproject::BackprojectError;
         let device_error = |e: GpuTextureError| BackprojectError::Device(e.to_string());
         let gpu_mesh = GpuMesh::new(self.device, mesh).map_err(device_error)?;
-        let targets = self.conditions.render(self.device, self.queue, &gpu_mesh, std::slice::from_ref(view), config).map_err(device_error)?;
+        let targets = self
+            .conditions
+            .render(self.device, self.queue, &gpu_mesh, std::slice::from_ref(view), config)
+            .map_err(device_error)?;
         let mut maps = pollster::block_on(targets.read_maps(self.device, self.queue)).map_err(device_error)?;
         maps.pop().ok_or_else(|| BackprojectError::Device("the GPU returned no condition maps".to_owned()))
     }
@@ -415,12 +471,15 @@ impl zeroscene_core::texturing::ConditionRenderer for GpuTexturingConditions<'_>
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
+    use zeroscene_core::geom::mesh::Mesh;
     use zeroscene_core::texturing::backproject::masked_psnr_rgb;
     use zeroscene_core::texturing::materials::ProceduralMaterial;
-    use zeroscene_core::geom::mesh::Mesh;
-    use zeroscene_core::texturing::{texture_mesh_with, CpuBackprojector, CpuConditionRenderer, ProceduralGenerator, TexturingConfig, TexturingStages};
     use zeroscene_core::texturing::uv_atlas::{unwrap_uvs, UvAtlasConfig};
     use zeroscene_core::texturing::views::ViewSetConfig;
+    use zeroscene_core::texturing::{
+        texture_mesh_with, CpuBackprojector, CpuConditionRenderer, ProceduralGenerator, TexturingConfig,
+        TexturingStages,
+    };
 
     /// The whole progressive pipeline with the GPU back-projection plugged in gives the CPU
     /// reference's texture (lavapipe here).
@@ -431,17 +490,29 @@ mod tests {
         mesh.uvs.clear();
         let mesh = unwrap_uvs(&mesh, &UvAtlasConfig { texture_size: 256, ..UvAtlasConfig::default() }).unwrap().mesh;
         let procedural = ProceduralGenerator { material: ProceduralMaterial::from_prompt("green marble", 0.2) };
-        let stages = TexturingStages { generator: &procedural, renderer: &CpuConditionRenderer, delight: None, super_resolve: None };
-        let mut config = TexturingConfig { texture_size: 256, super_resolution_size: None, ..TexturingConfig::default() };
+        let stages = TexturingStages {
+            generator: &procedural,
+            renderer: &CpuConditionRenderer,
+            delight: None,
+            super_resolve: None,
+        };
+        let mut config =
+            TexturingConfig { texture_size: 256, super_resolution_size: None, ..TexturingConfig::default() };
         config.views = ViewSetConfig { resolution: 192, ..ViewSetConfig::default() };
         let bp = GpuTexturingBackprojector::new(&gpu.device, &gpu.queue, config.condition, gpu.adapter_summary());
         let on_gpu = texture_mesh_with(&mesh, "green marble", &stages, &bp, &config, &mut |_| true).unwrap();
-        let on_cpu = texture_mesh_with(&mesh, "green marble", &stages, &CpuBackprojector, &config, &mut |_| true).unwrap();
+        let on_cpu =
+            texture_mesh_with(&mesh, "green marble", &stages, &CpuBackprojector, &config, &mut |_| true).unwrap();
         assert!(on_gpu.implementations[3].starts_with("gpu:"), "{:?}", on_gpu.implementations);
         let atlas = zeroscene_core::texturing::backproject::rasterize_uv_atlas(&mesh, 256, 256).unwrap();
         let psnr = masked_psnr_rgb(&on_gpu.base_color, &on_cpu.base_color, &atlas.covered).unwrap();
         assert!(psnr > 35.0, "GPU vs CPU texture: {psnr:.1} dB");
-        assert!((on_gpu.seen_fraction - on_cpu.seen_fraction).abs() < 0.01, "{} vs {}", on_gpu.seen_fraction, on_cpu.seen_fraction);
+        assert!(
+            (on_gpu.seen_fraction - on_cpu.seen_fraction).abs() < 0.01,
+            "{} vs {}",
+            on_gpu.seen_fraction,
+            on_cpu.seen_fraction
+        );
         assert!((on_gpu.view_disagreement - on_cpu.view_disagreement).abs() < 0.01);
         // Mask-guided progression on the GPU: later views paint less than the first.
         let painted: Vec<usize> = on_gpu.masks.iter().map(|m| m.iter().filter(|&&b| b).count()).collect();

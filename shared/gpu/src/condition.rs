@@ -14,8 +14,8 @@ use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll, Waker};
 
 use wgpu::util::DeviceExt;
-use zeroscene_core::texturing::backproject::{ConditionConfig, ConditionMaps};
 use zeroscene_core::geom::mesh::Mesh;
+use zeroscene_core::texturing::backproject::{ConditionConfig, ConditionMaps};
 use zeroscene_core::texturing::views::View;
 
 use crate::gpu_types::{ConditionViewUniform, Vertex};
@@ -140,7 +140,11 @@ pub(crate) fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLay
     wgpu::BindGroupLayoutEntry {
         binding,
         visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
         count: None,
     }
 }
@@ -168,7 +172,10 @@ pub(crate) fn layer_view(texture: &wgpu::Texture, layer: u32) -> wgpu::TextureVi
 }
 
 pub(crate) fn array_view(texture: &wgpu::Texture) -> wgpu::TextureView {
-    texture.create_view(&wgpu::TextureViewDescriptor { dimension: Some(wgpu::TextureViewDimension::D2Array), ..Default::default() })
+    texture.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::D2Array),
+        ..Default::default()
+    })
 }
 
 /// The uniform of one view (projection shifted by half a pixel, see the module docs).
@@ -223,7 +230,11 @@ impl GpuConditionRenderer {
                 compilation_options: Default::default(),
                 buffers: &[Some(Vertex::LAYOUT)],
             },
-            primitive: wgpu::PrimitiveState { topology: wgpu::PrimitiveTopology::TriangleList, cull_mode: None, ..Default::default() },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                cull_mode: None,
+                ..Default::default()
+            },
             depth_stencil: Some(wgpu::DepthStencilState {
                 format: DEPTH_FORMAT,
                 depth_write_enabled: Some(true),
@@ -277,7 +288,10 @@ impl GpuConditionRenderer {
         }
         let layers = views.len() as u32;
         let limits = device.limits();
-        if width == 0 || height == 0 || width > limits.max_texture_dimension_2d || height > limits.max_texture_dimension_2d
+        if width == 0
+            || height == 0
+            || width > limits.max_texture_dimension_2d
+            || height > limits.max_texture_dimension_2d
             || layers > limits.max_texture_array_layers
         {
             return Err(GpuTextureError::BadSize { width, height, layers });
@@ -294,7 +308,9 @@ impl GpuConditionRenderer {
                 view_formats: &[],
             })
         };
-        let rt = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_SRC;
+        let rt = wgpu::TextureUsages::RENDER_ATTACHMENT
+            | wgpu::TextureUsages::TEXTURE_BINDING
+            | wgpu::TextureUsages::COPY_SRC;
         let targets = ConditionTargets {
             width,
             height,
@@ -305,7 +321,9 @@ impl GpuConditionRenderer {
             edge: make(
                 "condition edge",
                 EDGE_FORMAT,
-                wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_SRC,
+                wgpu::TextureUsages::STORAGE_BINDING
+                    | wgpu::TextureUsages::TEXTURE_BINDING
+                    | wgpu::TextureUsages::COPY_SRC,
             ),
         };
         let depth = device.create_texture(&wgpu::TextureDescriptor {
@@ -332,14 +350,21 @@ impl GpuConditionRenderer {
                 layout: &self.render_layout,
                 entries: &[wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() }],
             });
-            let (pd, nv, uvv) = (layer_view(&targets.position_depth, layer), layer_view(&targets.normal, layer), layer_view(&targets.uv, layer));
+            let (pd, nv, uvv) = (
+                layer_view(&targets.position_depth, layer),
+                layer_view(&targets.normal, layer),
+                layer_view(&targets.uv, layer),
+            );
             {
                 let clear = |view| {
                     Some(wgpu::RenderPassColorAttachment {
                         view,
                         depth_slice: None,
                         resolve_target: None,
-                        ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT), store: wgpu::StoreOp::Store },
+                        ops: wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                            store: wgpu::StoreOp::Store,
+                        },
                     })
                 };
                 let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -347,7 +372,10 @@ impl GpuConditionRenderer {
                     color_attachments: &[clear(&pd), clear(&nv), clear(&uvv)],
                     depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                         view: &depth_view,
-                        depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+                        depth_ops: Some(wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(1.0),
+                            store: wgpu::StoreOp::Store,
+                        }),
                         stencil_ops: None,
                     }),
                     timestamp_writes: None,
@@ -366,10 +394,16 @@ impl GpuConditionRenderer {
                 entries: &[
                     wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() },
                     wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&pd) },
-                    wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&layer_view(&targets.edge, layer)) },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: wgpu::BindingResource::TextureView(&layer_view(&targets.edge, layer)),
+                    },
                 ],
             });
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("condition edges"), timestamp_writes: None });
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("condition edges"),
+                timestamp_writes: None,
+            });
             pass.set_pipeline(&self.edge_pipeline);
             pass.set_bind_group(0, &edge_group, &[]);
             pass.dispatch_workgroups(width.div_ceil(8), height.div_ceil(8), 1);
@@ -384,7 +418,11 @@ impl ConditionTargets {
     ///
     /// # Errors
     /// [`GpuTextureError::ReadBack`] when mapping fails.
-    pub async fn read_maps(&self, device: &wgpu::Device, queue: &wgpu::Queue) -> Result<Vec<ConditionMaps>, GpuTextureError> {
+    pub async fn read_maps(
+        &self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+    ) -> Result<Vec<ConditionMaps>, GpuTextureError> {
         let pd = read_texture_layers(device, queue, &self.position_depth, 16).await?;
         let nr = read_texture_layers(device, queue, &self.normal, 8).await?;
         let uv = read_texture_layers(device, queue, &self.uv, 8).await?;
@@ -393,10 +431,19 @@ impl ConditionTargets {
         let mut out = Vec::with_capacity(self.layers as usize);
         for layer in 0..self.layers as usize {
             let f32s = |bytes: &[u8], stride: usize, k: usize| -> Vec<f32> {
-                (0..n).map(|i| bytemuck::pod_read_unaligned::<f32>(&bytes[(layer * n + i) * stride + 4 * k..][..4])).collect()
+                (0..n)
+                    .map(|i| bytemuck::pod_read_unaligned::<f32>(&bytes[(layer * n + i) * stride + 4 * k..][..4]))
+                    .collect()
             };
             let f16s = |bytes: &[u8], k: usize| -> Vec<f32> {
-                (0..n).map(|i| f16_to_f32(u16::from_le_bytes([bytes[(layer * n + i) * 8 + 2 * k], bytes[(layer * n + i) * 8 + 2 * k + 1]]))).collect()
+                (0..n)
+                    .map(|i| {
+                        f16_to_f32(u16::from_le_bytes([
+                            bytes[(layer * n + i) * 8 + 2 * k],
+                            bytes[(layer * n + i) * 8 + 2 * k + 1],
+                        ]))
+                    })
+                    .collect()
             };
             let (px, py, pz, d) = (f32s(&pd, 16, 0), f32s(&pd, 16, 1), f32s(&pd, 16, 2), f32s(&pd, 16, 3));
             let (nx, ny, nz) = (f16s(&nr, 0), f16s(&nr, 1), f16s(&nr, 2));
@@ -422,7 +469,13 @@ pub fn f16_to_f32(h: u16) -> f32 {
     let frac = f32::from(h & 0x3ff);
     match exp {
         0 => sign * frac * 2f32.powi(-24),
-        31 => if frac == 0.0 { sign * f32::INFINITY } else { f32::NAN },
+        31 => {
+            if frac == 0.0 {
+                sign * f32::INFINITY
+            } else {
+                f32::NAN
+            }
+        }
         _ => sign * (1.0 + frac / 1024.0) * 2f32.powi(exp - 15),
     }
 }
@@ -452,7 +505,8 @@ pub(crate) async fn read_texture_layers(
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("texture read-back") });
+        let mut encoder =
+            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("texture read-back") });
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
                 texture,

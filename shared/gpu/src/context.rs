@@ -42,7 +42,12 @@ impl GpuContext {
     pub async fn new_hardware() -> Result<Option<Self>, ContextError> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all());
-        let mut adapters: Vec<wgpu::Adapter> = instance.enumerate_adapters(backends).await.into_iter().filter(|a| !is_software_adapter(&a.get_info())).collect();
+        let mut adapters: Vec<wgpu::Adapter> = instance
+            .enumerate_adapters(backends)
+            .await
+            .into_iter()
+            .filter(|a| !is_software_adapter(&a.get_info()))
+            .collect();
         let rank = |t: wgpu::DeviceType| match t {
             wgpu::DeviceType::DiscreteGpu => 0,
             wgpu::DeviceType::IntegratedGpu => 1,
@@ -81,5 +86,6 @@ impl GpuContext {
 /// Driver"), whatever type the driver reports.
 pub fn is_software_adapter(info: &wgpu::AdapterInfo) -> bool {
     let name = info.name.to_ascii_lowercase();
-    info.device_type == wgpu::DeviceType::Cpu || ["llvmpipe", "lavapipe", "swiftshader", "softpipe", "basic render driver"].iter().any(|s| name.contains(s))
+    info.device_type == wgpu::DeviceType::Cpu
+        || ["llvmpipe", "lavapipe", "swiftshader", "softpipe", "basic render driver"].iter().any(|s| name.contains(s))
 }

@@ -52,7 +52,11 @@ pub enum ImageDiffError {
 /// assert_eq!(r.differing_pixels, 1);
 /// assert!(r.passed); // 1/16 = 6.25 % <= 10 %
 /// ```
-pub fn compare_images(a: &Rgba8Image, b: &Rgba8Image, config: &ImageDiffConfig) -> Result<ImageDiffResult, ImageDiffError> {
+pub fn compare_images(
+    a: &Rgba8Image,
+    b: &Rgba8Image,
+    config: &ImageDiffConfig,
+) -> Result<ImageDiffResult, ImageDiffError> {
     if (a.width, a.height) != (b.width, b.height) {
         return Err(ImageDiffError::SizeMismatch(a.width, a.height, b.width, b.height));
     }

@@ -20,10 +20,13 @@ use glam::{Quat, Vec2, Vec3};
 use wgpu::util::DeviceExt;
 use zeroscene_core::geom::camera::{PinholeCamera, MIN_DEPTH_M};
 use zeroscene_core::geom::chamfer::{ChamferTerms, DistanceKind};
-use zeroscene_core::layout::{epoch_rotations, initial_params, EpochReport, LayoutConfig, LayoutError, LayoutProblem, LayoutResult, refine_layout, ScaleParam, Units2d};
 use zeroscene_core::geom::pointcloud::{centroid, PointSet};
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::subsample;
+use zeroscene_core::layout::{
+    epoch_rotations, initial_params, refine_layout, EpochReport, LayoutConfig, LayoutError, LayoutProblem,
+    LayoutResult, ScaleParam, Units2d,
+};
 
 use crate::condition::{map_read, storage_entry, uniform_entry};
 use crate::gpu_types::{LayoutContributionGpu, LayoutGlobalsGpu, LayoutProblemGpu, LayoutStateGpu};
@@ -86,11 +89,21 @@ fn projector(camera: &PinholeCamera, units: Units2d) -> [f32; 4] {
 fn prepare(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<GpuPrepared, GpuLayoutError> {
     let (params, s0) = initial_params(problem, config)?;
     let model = subsample(problem.model, config.model_points, config.seed ^ 0x6d6f_6465_6c00);
-    let target = subsample(&PointSet::new(problem.target.to_vec()), config.target_points, config.seed ^ 0x7461_7267_6574).points;
+    let target =
+        subsample(&PointSet::new(problem.target.to_vec()), config.target_points, config.seed ^ 0x7461_7267_6574).points;
     let c = centroid(&model.points).unwrap_or(Vec3::ZERO);
     let proj = projector(&problem.camera, config.units_2d);
-    let target_2d = target.iter().map(|p| Vec2::new(proj[0] * p.x / p.z + proj[2], proj[1] * p.y / p.z + proj[3])).collect();
-    Ok(GpuPrepared { x: model.points.iter().map(|&p| p - c).collect(), centroid: c, target, target_2d, proj, t0: params.translation, s0 })
+    let target_2d =
+        target.iter().map(|p| Vec2::new(proj[0] * p.x / p.z + proj[2], proj[1] * p.y / p.z + proj[3])).collect();
+    Ok(GpuPrepared {
+        x: model.points.iter().map(|&p| p - c).collect(),
+        centroid: c,
+        target,
+        target_2d,
+        proj,
+        t0: params.translation,
+        s0,
+    })
 }
 
 /// The layout kernels' compute entry points: first posing, nearest neighbours + partial sums,
@@ -163,14 +176,24 @@ pub trait GpuLayoutDriver {
     /// Called after each chunk with the snapshot when one was asked for. Resolving to `false`
     /// stops the run early: the results then hold the parameters reached so far, with
     /// `cancelled: true`.
-    fn after_chunk(&mut self, done: usize, total: usize, snapshot: Option<LayoutSnapshot>) -> impl std::future::Future<Output = bool>;
+    fn after_chunk(
+        &mut self,
+        done: usize,
+        total: usize,
+        snapshot: Option<LayoutSnapshot>,
+    ) -> impl std::future::Future<Output = bool>;
 }
 
 /// [`GpuLayoutDriver`] of a progress callback `(iterations_done, iterations_per_epoch)`.
 pub struct CallbackDriver<F>(pub F);
 
 impl<F: FnMut(usize, usize)> GpuLayoutDriver for CallbackDriver<F> {
-    fn after_chunk(&mut self, done: usize, total: usize, _snapshot: Option<LayoutSnapshot>) -> impl std::future::Future<Output = bool> {
+    fn after_chunk(
+        &mut self,
+        done: usize,
+        total: usize,
+        _snapshot: Option<LayoutSnapshot>,
+    ) -> impl std::future::Future<Output = bool> {
         (self.0)(done, total);
         std::future::ready(true)
     }
@@ -274,7 +297,8 @@ pub async fn optimize_layouts_gpu_driven(
     let groups = max_model.div_ceil(QUERIES_PER_GROUP) + max_target.div_ceil(QUERIES_PER_GROUP);
     let posed_bytes = 2 * 16 * (batch as u64) * u64::from(max_model);
     let partial_bytes = contrib_bytes * (batch as u64) * u64::from(groups);
-    let largest = posed_bytes.max(partial_bytes).max(16 * targets.len() as u64).max(4 * (batch as u64) * u64::from(iters));
+    let largest =
+        posed_bytes.max(partial_bytes).max(16 * targets.len() as u64).max(4 * (batch as u64) * u64::from(iters));
     if largest > limits.max_storage_buffer_binding_size || largest > limits.max_buffer_size {
         return Err(GpuLayoutError::TooLarge(largest));
     }
@@ -283,20 +307,36 @@ pub async fn optimize_layouts_gpu_driven(
     }
     let globals = |step: u32| LayoutGlobalsGpu {
         sizes: [batch as u32, max_model, max_target, iters],
-        schedule: [config.start_2d_iteration.min(u32::MAX as usize) as u32, step, u32::from(config.distance == DistanceKind::Plain), total_targets as u32],
+        schedule: [
+            config.start_2d_iteration.min(u32::MAX as usize) as u32,
+            step,
+            u32::from(config.distance == DistanceKind::Plain),
+            total_targets as u32,
+        ],
         weights: [config.lambda_3d, config.lambda_2d, MIN_DEPTH_M, 0.0],
         adam_lr: [config.adam.lr_translation, config.adam.lr_rotation, config.adam.lr_scale, config.adam.eps],
         adam_beta: [config.adam.beta1, config.adam.beta2, 0.0, 0.0],
     };
-    let init = |label, contents: &[u8], usage| device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage });
+    let init = |label, contents: &[u8], usage| {
+        device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage })
+    };
     let uniform_step = init("layout globals (step)", bytemuck::bytes_of(&globals(1)), wgpu::BufferUsages::UNIFORM);
     let uniform_eval = init("layout globals (evaluate)", bytemuck::bytes_of(&globals(0)), wgpu::BufferUsages::UNIFORM);
     let problems_buf = init("layout problems", bytemuck::cast_slice(&problem_records), wgpu::BufferUsages::STORAGE);
-    let states_buf = init("layout states", bytemuck::cast_slice(&states), wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
+    let states_buf = init(
+        "layout states",
+        bytemuck::cast_slice(&states),
+        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+    );
     let model_buf = init("layout model points", bytemuck::cast_slice(&model_points), wgpu::BufferUsages::STORAGE);
     let targets_buf = init("layout targets", bytemuck::cast_slice(&targets), wgpu::BufferUsages::STORAGE);
     let empty = |label, size: u64, extra| {
-        device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size.max(16), usage: wgpu::BufferUsages::STORAGE | extra, mapped_at_creation: false })
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: size.max(16),
+            usage: wgpu::BufferUsages::STORAGE | extra,
+            mapped_at_creation: false,
+        })
     };
     let posed_buf = empty("layout posed", posed_bytes, wgpu::BufferUsages::empty());
     let partials = empty("layout partial sums", partial_bytes, wgpu::BufferUsages::empty());
@@ -304,9 +344,13 @@ pub async fn optimize_layouts_gpu_driven(
 
     let module = shaders::create_module(device, &shaders::LAYOUT_CHAMFER);
     let layout_entries = bind_group_layout_entries();
-    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("layout"), entries: &layout_entries });
-    let pipeline_layout =
-        device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("layout"), bind_group_layouts: &[Some(&layout)], immediate_size: 0 });
+    let layout = device
+        .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some("layout"), entries: &layout_entries });
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("layout"),
+        bind_group_layouts: &[Some(&layout)],
+        immediate_size: 0,
+    });
     let pipeline = |entry: &str| {
         device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(entry),
@@ -346,9 +390,13 @@ pub async fn optimize_layouts_gpu_driven(
         pass.dispatch_workgroups(b, 1, 1);
     };
     {
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout initial pose") });
+        let mut encoder =
+            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout initial pose") });
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("layout initial pose"), timestamp_writes: None });
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("layout initial pose"),
+                timestamp_writes: None,
+            });
             pass.set_bind_group(0, &step_group, &[]);
             pass.set_pipeline(&transform);
             pass.dispatch_workgroups(max_model.div_ceil(256), b, 1);
@@ -359,25 +407,37 @@ pub async fn optimize_layouts_gpu_driven(
     let mut stopped = false;
     while done < config.iterations_per_epoch {
         let n = driver.next_chunk(options.iterations_per_submit).max(1).min(config.iterations_per_epoch - done);
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout iterations") });
+        let mut encoder =
+            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout iterations") });
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("layout iterations"), timestamp_writes: None });
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("layout iterations"),
+                timestamp_writes: None,
+            });
             for _ in 0..n {
                 encode_iteration(&mut pass, &step_group);
             }
         }
         queue.submit([encoder.finish()]);
         done += n;
-        let snapshot = if driver.wants_snapshot(done) { Some(read_snapshot(device, queue, &states_buf, &prepared, &bases, config, done).await?) } else { None };
+        let snapshot = if driver.wants_snapshot(done) {
+            Some(read_snapshot(device, queue, &states_buf, &prepared, &bases, config, done).await?)
+        } else {
+            None
+        };
         if !driver.after_chunk(done, config.iterations_per_epoch, snapshot).await {
             stopped = done < config.iterations_per_epoch;
             break;
         }
     }
     // Final evaluation at the final parameters (no step), then read back.
-    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout final evaluation") });
+    let mut encoder =
+        device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("layout final evaluation") });
     {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("layout final evaluation"), timestamp_writes: None });
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("layout final evaluation"),
+            timestamp_writes: None,
+        });
         encode_iteration(&mut pass, &eval_group);
     }
     let read = |src: &wgpu::Buffer, encoder: &mut wgpu::CommandEncoder| {
@@ -394,8 +454,10 @@ pub async fn optimize_layouts_gpu_driven(
     let history_staging = read(&history_buf, &mut encoder);
     queue.submit([encoder.finish()]);
     let state_bytes = map_read(device, &states_staging).await.map_err(|e| GpuLayoutError::ReadBack(e.to_string()))?;
-    let history_bytes = map_read(device, &history_staging).await.map_err(|e| GpuLayoutError::ReadBack(e.to_string()))?;
-    let final_states: Vec<LayoutStateGpu> = state_bytes.chunks_exact(std::mem::size_of::<LayoutStateGpu>()).map(bytemuck::pod_read_unaligned).collect();
+    let history_bytes =
+        map_read(device, &history_staging).await.map_err(|e| GpuLayoutError::ReadBack(e.to_string()))?;
+    let final_states: Vec<LayoutStateGpu> =
+        state_bytes.chunks_exact(std::mem::size_of::<LayoutStateGpu>()).map(bytemuck::pod_read_unaligned).collect();
     let history: Vec<f32> = history_bytes.chunks_exact(4).map(bytemuck::pod_read_unaligned).collect();
 
     let has_2d = config.lambda_2d > 0.0 && config.start_2d_iteration < config.iterations_per_epoch;
@@ -471,9 +533,16 @@ async fn read_snapshot(
     encoder.copy_buffer_to_buffer(states_buf, 0, &staging, 0, states_buf.size());
     queue.submit([encoder.finish()]);
     let bytes = map_read(device, &staging).await.map_err(|e| GpuLayoutError::ReadBack(e.to_string()))?;
-    let states: Vec<LayoutStateGpu> = bytes.chunks_exact(std::mem::size_of::<LayoutStateGpu>()).map(bytemuck::pod_read_unaligned).collect();
+    let states: Vec<LayoutStateGpu> =
+        bytes.chunks_exact(std::mem::size_of::<LayoutStateGpu>()).map(bytemuck::pod_read_unaligned).collect();
     let epochs = bases.len();
-    let mut snap = LayoutSnapshot { iterations_done: done, iterations_per_epoch: config.iterations_per_epoch, poses: Vec::new(), losses: Vec::new(), best_epochs: Vec::new() };
+    let mut snap = LayoutSnapshot {
+        iterations_done: done,
+        iterations_per_epoch: config.iterations_per_epoch,
+        poses: Vec::new(),
+        losses: Vec::new(),
+        best_epochs: Vec::new(),
+    };
     for (k, p) in prepared.iter().enumerate() {
         let best = (0..epochs)
             .filter_map(|e| states.get(k * epochs + e).map(|st| (e, st)))

@@ -5,11 +5,11 @@
 
 use glam::{Quat, Vec3};
 use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::layout::LayoutConfig;
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pointcloud::PointSet;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::{sample_surface, SamplingError};
+use zeroscene_core::layout::LayoutConfig;
 
 /// The benchmark scene: the camera, and per instance its model points (object frame) and its
 /// target points (camera frame, at the instance's ground-truth pose).
@@ -44,7 +44,13 @@ pub fn bench_scene(instances: usize, model_points: usize, target_points: usize) 
             Vec3::new(-0.3 + 0.15 * k as f32, 0.05 * (k as f32 - 2.0), 1.0 + 0.1 * k as f32),
             1.0 + 0.1 * k as f32,
         );
-        targets.push(sample_surface(mesh, target_points, 100 + k as u64)?.points.iter().map(|&p| gt.transform_point(p)).collect());
+        targets.push(
+            sample_surface(mesh, target_points, 100 + k as u64)?
+                .points
+                .iter()
+                .map(|&p| gt.transform_point(p))
+                .collect(),
+        );
     }
     Ok(BenchScene { camera, models, targets })
 }

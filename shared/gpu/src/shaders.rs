@@ -31,18 +31,12 @@ impl ShaderEntry {
 }
 
 /// Shared structs (`Camera`, `Material`).
-pub const COMMON: ShaderEntry = ShaderEntry {
-    file_name: "common.wgsl",
-    source: include_str!("../../../shaders/common.wgsl"),
-    is_pipeline: false,
-};
+pub const COMMON: ShaderEntry =
+    ShaderEntry { file_name: "common.wgsl", source: include_str!("../../../shaders/common.wgsl"), is_pipeline: false };
 
 /// The lit mesh pipeline (Lambert + GGX, directional light + sky/ground environment light).
-pub const MESH: ShaderEntry = ShaderEntry {
-    file_name: "mesh.wgsl",
-    source: include_str!("../../../shaders/mesh.wgsl"),
-    is_pipeline: true,
-};
+pub const MESH: ShaderEntry =
+    ShaderEntry { file_name: "mesh.wgsl", source: include_str!("../../../shaders/mesh.wgsl"), is_pipeline: true };
 
 /// Geometry-condition maps (paper Sec. 3.3): render pass `vs_main`/`fs_main` (position + depth,
 /// normal, UV per pixel) and compute entry `cs_edges` (depth edges).
@@ -69,18 +63,12 @@ pub const LAYOUT_CHAMFER: ShaderEntry = ShaderEntry {
 };
 
 /// Coloured lines of the viewer (grid, axes, gizmo axis): `vs_main`/`fs_main`.
-pub const LINES: ShaderEntry = ShaderEntry {
-    file_name: "lines.wgsl",
-    source: include_str!("../../../shaders/lines.wgsl"),
-    is_pipeline: true,
-};
+pub const LINES: ShaderEntry =
+    ShaderEntry { file_name: "lines.wgsl", source: include_str!("../../../shaders/lines.wgsl"), is_pipeline: true };
 
 /// GPU picking (id buffer): `vs_main`/`fs_main` writing each instance's pick id to R32Uint.
-pub const PICK: ShaderEntry = ShaderEntry {
-    file_name: "pick.wgsl",
-    source: include_str!("../../../shaders/pick.wgsl"),
-    is_pipeline: true,
-};
+pub const PICK: ShaderEntry =
+    ShaderEntry { file_name: "pick.wgsl", source: include_str!("../../../shaders/pick.wgsl"), is_pipeline: true };
 
 /// Every registered shader.
 pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT, LAYOUT_CHAMFER, LINES, PICK];

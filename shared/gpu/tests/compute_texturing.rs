@@ -18,20 +18,21 @@
 use std::path::PathBuf;
 
 use glam::{Quat, Vec2, Vec3};
-use zeroscene_core::texturing::backproject::{
-    backproject, fill_unseen_push_pull, masked_psnr_rgb, rasterize_uv_atlas, render_conditions, ConditionConfig, ConditionMaps,
-    TextureBackprojectConfig, ViewImage,
-};
 use zeroscene_core::formats::load_asset;
 use zeroscene_core::geom::mesh::{Mesh, Rgba8Image};
 use zeroscene_core::geom::pose::Similarity;
+use zeroscene_core::texturing::backproject::{
+    backproject, fill_unseen_push_pull, masked_psnr_rgb, rasterize_uv_atlas, render_conditions, ConditionConfig,
+    ConditionMaps, TextureBackprojectConfig, ViewImage,
+};
 use zeroscene_core::texturing::views::{default_views, View, ViewSetConfig};
 use zeroscene_gpu::backproject::GpuBackprojector;
 use zeroscene_gpu::condition::{GpuConditionRenderer, GpuMesh};
 use zeroscene_gpu::context::GpuContext;
 
 fn gpu() -> GpuContext {
-    pollster::block_on(GpuContext::new_headless()).expect("a wgpu adapter (lavapipe: apt-get install mesa-vulkan-drivers libvulkan1)")
+    pollster::block_on(GpuContext::new_headless())
+        .expect("a wgpu adapter (lavapipe: apt-get install mesa-vulkan-drivers libvulkan1)")
 }
 
 fn eval_data() -> PathBuf {
@@ -44,8 +45,11 @@ fn eval_data() -> PathBuf {
 /// UVs from both meshes packed side by side.
 fn composite_mesh() -> Mesh {
     let mut sphere = Mesh::uv_sphere(0.4, 48, 24);
-    let mut cube = Mesh::cuboid(Vec3::new(0.5, 0.35, 0.3))
-        .transformed(&Similarity::new(Quat::from_euler(glam::EulerRot::YXZ, 0.5, 0.3, 0.0), Vec3::new(0.0, 0.0, -0.4), 1.0));
+    let mut cube = Mesh::cuboid(Vec3::new(0.5, 0.35, 0.3)).transformed(&Similarity::new(
+        Quat::from_euler(glam::EulerRot::YXZ, 0.5, 0.3, 0.0),
+        Vec3::new(0.0, 0.0, -0.4),
+        1.0,
+    ));
     for uv in &mut sphere.uvs {
         *uv = Vec2::new(0.5 * uv.x, uv.y * 0.98 + 0.01);
     }
@@ -80,7 +84,8 @@ fn compare_maps(cpu: &ConditionMaps, gpu: &ConditionMaps, view: usize) {
     assert!(!both.is_empty());
     let depth_ok = both.iter().filter(|&&i| ((cpu.depth[i] - gpu.depth[i]) / cpu.depth[i]).abs() < 1e-4).count();
     assert!(fraction(depth_ok, both.len()) > 0.995, "view {view}: depth agrees on {depth_ok} of {}", both.len());
-    let agree: Vec<usize> = both.iter().copied().filter(|&i| ((cpu.depth[i] - gpu.depth[i]) / cpu.depth[i]).abs() < 1e-4).collect();
+    let agree: Vec<usize> =
+        both.iter().copied().filter(|&i| ((cpu.depth[i] - gpu.depth[i]) / cpu.depth[i]).abs() < 1e-4).collect();
     let normal_ok = agree.iter().filter(|&&i| (cpu.normal[i] - gpu.normal[i]).length() < 2e-3).count();
     let uv_ok = agree.iter().filter(|&&i| (cpu.uv[i] - gpu.uv[i]).length() < 1e-4).count();
     let pos_ok = agree.iter().filter(|&&i| (cpu.position[i] - gpu.position[i]).length() < 1e-4).count();
@@ -131,7 +136,8 @@ fn backprojection_matches_the_cpu_reference() {
     let views = views_for(&mesh, 192);
     let config = ConditionConfig::default();
     let bp_config = TextureBackprojectConfig::default();
-    let cpu_maps: Vec<ConditionMaps> = views.iter().map(|v| render_conditions(&mesh, v, &config).expect("maps")).collect();
+    let cpu_maps: Vec<ConditionMaps> =
+        views.iter().map(|v| render_conditions(&mesh, v, &config).expect("maps")).collect();
     // Both sides get the same images (made from the CPU maps): what is compared is the gather.
     let images: Vec<Rgba8Image> = cpu_maps.iter().map(pattern_image).collect();
     let (tw, th) = (256, 192);
@@ -141,7 +147,9 @@ fn backprojection_matches_the_cpu_reference() {
     let cpu = backproject(&atlas, &inputs, &bp_config).expect("cpu back-projection");
 
     let gpu_mesh = GpuMesh::new(&gpu.device, &mesh).expect("upload");
-    let targets = GpuConditionRenderer::new(&gpu.device).render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config).expect("render");
+    let targets = GpuConditionRenderer::new(&gpu.device)
+        .render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config)
+        .expect("render");
     let out = GpuBackprojector::new(&gpu.device)
         .run(&gpu.device, &gpu.queue, &gpu_mesh, &targets, &views, &images, tw, th, &bp_config)
         .expect("gpu back-projection");
@@ -154,13 +162,17 @@ fn backprojection_matches_the_cpu_reference() {
     assert!(cpu_seen > n / 4, "the views see a good part of the atlas ({cpu_seen} of {n})");
     assert!(fraction(seen_diff, n) < 0.01, "seen/unseen differs on {seen_diff} of {n}");
     let both: Vec<usize> = (0..n).filter(|&i| cpu.seen(i) && g.seen(i)).collect();
-    let diffs: Vec<f32> = both.iter().map(|&i| (0..3).map(|k| (cpu.color[i][k] - g.color[i][k]).abs()).fold(0.0, f32::max)).collect();
+    let diffs: Vec<f32> =
+        both.iter().map(|&i| (0..3).map(|k| (cpu.color[i][k] - g.color[i][k]).abs()).fold(0.0, f32::max)).collect();
     let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
     let within = diffs.iter().filter(|&&d| d < 2.0 / 255.0).count();
     eprintln!("colour: mean abs diff {mean:.2e}, {within} of {} within 2/255", diffs.len());
     assert!(mean < 1.0 / 255.0, "mean colour difference {mean}");
     assert!(fraction(within, diffs.len()) > 0.99);
-    let conf_ok = both.iter().filter(|&&i| (cpu.confidence[i] - g.confidence[i]).abs() < 1e-3 * cpu.confidence[i].max(0.1)).count();
+    let conf_ok = both
+        .iter()
+        .filter(|&&i| (cpu.confidence[i] - g.confidence[i]).abs() < 1e-3 * cpu.confidence[i].max(0.1))
+        .count();
     assert!(fraction(conf_ok, both.len()) > 0.99, "confidence agrees on {conf_ok} of {}", both.len());
 }
 
@@ -175,7 +187,9 @@ fn round_trip(gpu: &GpuContext, mesh: &Mesh, texture: &Rgba8Image, resolution: u
     let views = views_for(mesh, resolution);
     let gpu_mesh = GpuMesh::new(&gpu.device, mesh).expect("upload");
     let config = ConditionConfig::default();
-    let targets = GpuConditionRenderer::new(&gpu.device).render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config).expect("render");
+    let targets = GpuConditionRenderer::new(&gpu.device)
+        .render(&gpu.device, &gpu.queue, &gpu_mesh, &views, &config)
+        .expect("render");
     let maps = pollster::block_on(targets.read_maps(&gpu.device, &gpu.queue)).expect("read back");
     // "Photographs": the texture sampled at each pixel's UV (unlit), background black.
     let images: Vec<Rgba8Image> = maps
@@ -191,7 +205,17 @@ fn round_trip(gpu: &GpuContext, mesh: &Mesh, texture: &Rgba8Image, resolution: u
         })
         .collect();
     let out = GpuBackprojector::new(&gpu.device)
-        .run(&gpu.device, &gpu.queue, &gpu_mesh, &targets, &views, &images, texture.width, texture.height, &TextureBackprojectConfig::default())
+        .run(
+            &gpu.device,
+            &gpu.queue,
+            &gpu_mesh,
+            &targets,
+            &views,
+            &images,
+            texture.width,
+            texture.height,
+            &TextureBackprojectConfig::default(),
+        )
         .expect("back-project");
     let result = pollster::block_on(out.read(&gpu.device, &gpu.queue)).expect("read back");
     let seen: Vec<bool> = (0..result.confidence.len()).map(|i| result.seen(i)).collect();
@@ -205,7 +229,10 @@ fn round_trip(gpu: &GpuContext, mesh: &Mesh, texture: &Rgba8Image, resolution: u
         let dir = PathBuf::from(dir);
         let save = |name: &str, img: &Rgba8Image| {
             let raw: Vec<u8> = img.pixels.iter().flatten().copied().collect();
-            image::RgbaImage::from_raw(img.width, img.height, raw).expect("size").save(dir.join(name)).expect("write png");
+            image::RgbaImage::from_raw(img.width, img.height, raw)
+                .expect("size")
+                .save(dir.join(name))
+                .expect("write png");
         };
         let tag = texture.width.to_string() + "_" + &mesh.positions.len().to_string();
         save(&format!("{tag}_back.png"), &back);
@@ -214,7 +241,13 @@ fn round_trip(gpu: &GpuContext, mesh: &Mesh, texture: &Rgba8Image, resolution: u
         let mut diff = back.clone();
         for (i, (d, (a, b))) in diff.pixels.iter_mut().zip(back.pixels.iter().zip(&texture.pixels)).enumerate() {
             let e = (0..3).map(|k| (i32::from(a[k]) - i32::from(b[k])).unsigned_abs()).max().unwrap_or(0);
-            *d = if seen[i] { [(4 * e).min(255) as u8, 0, 0, 255] } else if atlas.covered[i] { [0, 0, 255, 255] } else { [0, 64, 0, 255] };
+            *d = if seen[i] {
+                [(4 * e).min(255) as u8, 0, 0, 255]
+            } else if atlas.covered[i] {
+                [0, 0, 255, 255]
+            } else {
+                [0, 64, 0, 255]
+            };
         }
         save(&format!("{tag}_diff.png"), &diff);
     }
@@ -241,7 +274,11 @@ fn round_trip_on_real_textured_assets() {
     // large part of its texture but few view pixels; 1024^2 is enough for the others. Measured on
     // lavapipe: Duck 31.7 dB / 97.3 %, Avocado 31.4 dB / 93.1 %, cow 43.2 dB / 99.0 %.
     // ZEROSCENE_DUMP_DIR=<dir> writes the back-projected, filled and error images there.
-    let cases = [("Duck/Duck.glb", 2048, 30.0, 0.85), ("Avocado/Avocado.gltf", 1024, 30.0, 0.85), ("cow/cow.obj", 1024, 30.0, 0.85)];
+    let cases = [
+        ("Duck/Duck.glb", 2048, 30.0, 0.85),
+        ("Avocado/Avocado.gltf", 1024, 30.0, 0.85),
+        ("cow/cow.obj", 1024, 30.0, 0.85),
+    ];
     let mut failures = Vec::new();
     for (path, resolution, min_psnr, min_coverage) in cases {
         let (mesh, texture) = load(path);

@@ -6,12 +6,14 @@
 
 use glam::{Quat, Vec3};
 use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::layout::{LayoutConfig, LayoutProblem};
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::sample_surface;
+use zeroscene_core::layout::{LayoutConfig, LayoutProblem};
 use zeroscene_gpu::context::GpuContext;
-use zeroscene_gpu::layout::{optimize_layouts_gpu, optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutOptions, LayoutSnapshot};
+use zeroscene_gpu::layout::{
+    optimize_layouts_gpu, optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutOptions, LayoutSnapshot,
+};
 
 struct Driver {
     chunk: usize,
@@ -27,7 +29,12 @@ impl GpuLayoutDriver for Driver {
     fn wants_snapshot(&mut self, _done: usize) -> bool {
         true
     }
-    fn after_chunk(&mut self, done: usize, _total: usize, snapshot: Option<LayoutSnapshot>) -> impl std::future::Future<Output = bool> {
+    fn after_chunk(
+        &mut self,
+        done: usize,
+        _total: usize,
+        snapshot: Option<LayoutSnapshot>,
+    ) -> impl std::future::Future<Output = bool> {
         self.chunks.push(done);
         self.snapshots.extend(snapshot);
         std::future::ready(done < self.stop_after)
@@ -41,20 +48,42 @@ fn driven_runs_match_and_stop() {
     let mesh = Mesh::cuboid(Vec3::new(0.12, 0.06, 0.04));
     let model = sample_surface(&mesh, 160, 1).unwrap();
     let gt = Similarity::new(Quat::from_euler(glam::EulerRot::YXZ, 0.4, -0.2, 0.1), Vec3::new(0.05, -0.02, 0.9), 1.3);
-    let target: Vec<Vec3> = sample_surface(&mesh, 200, 2).unwrap().points.iter().map(|&p| gt.transform_point(p)).collect();
+    let target: Vec<Vec3> =
+        sample_surface(&mesh, 200, 2).unwrap().points.iter().map(|&p| gt.transform_point(p)).collect();
     let problems = [LayoutProblem { model: &model, target: &target, camera, occlusion: None }];
     let mut config = LayoutConfig::paper().with_schedule(2, 60);
     config.model_points = 128;
     config.target_points = 160;
 
-    let plain = pollster::block_on(optimize_layouts_gpu(&gpu.device, &gpu.queue, &problems, &config, &GpuLayoutOptions::default(), |_, _| {})).unwrap();
+    let plain = pollster::block_on(optimize_layouts_gpu(
+        &gpu.device,
+        &gpu.queue,
+        &problems,
+        &config,
+        &GpuLayoutOptions::default(),
+        |_, _| {},
+    ))
+    .unwrap();
     let mut d = Driver { chunk: 7, stop_after: usize::MAX, snapshots: Vec::new(), chunks: Vec::new() };
-    let driven = pollster::block_on(optimize_layouts_gpu_driven(&gpu.device, &gpu.queue, &problems, &config, &GpuLayoutOptions::default(), &mut d)).unwrap();
+    let driven = pollster::block_on(optimize_layouts_gpu_driven(
+        &gpu.device,
+        &gpu.queue,
+        &problems,
+        &config,
+        &GpuLayoutOptions::default(),
+        &mut d,
+    ))
+    .unwrap();
     assert_eq!(d.chunks, vec![7, 14, 21, 28, 35, 42, 49, 56, 60]);
     assert!(!driven[0].cancelled);
     for (a, b) in plain[0].epochs.iter().zip(&driven[0].epochs) {
         assert_eq!(a.loss_history.len(), b.loss_history.len());
-        assert!((a.final_loss - b.final_loss).abs() <= 1e-6 * a.final_loss.abs(), "{} vs {}", a.final_loss, b.final_loss);
+        assert!(
+            (a.final_loss - b.final_loss).abs() <= 1e-6 * a.final_loss.abs(),
+            "{} vs {}",
+            a.final_loss,
+            b.final_loss
+        );
     }
     assert!((plain[0].camera_from_object.translation - driven[0].camera_from_object.translation).length() < 1e-6);
     // Snapshots: one per chunk, the last one at the final parameters' iteration, losses falling.
@@ -65,7 +94,15 @@ fn driven_runs_match_and_stop() {
 
     // Stop after 20 iterations.
     let mut d = Driver { chunk: 10, stop_after: 20, snapshots: Vec::new(), chunks: Vec::new() };
-    let stopped = pollster::block_on(optimize_layouts_gpu_driven(&gpu.device, &gpu.queue, &problems, &config, &GpuLayoutOptions::default(), &mut d)).unwrap();
+    let stopped = pollster::block_on(optimize_layouts_gpu_driven(
+        &gpu.device,
+        &gpu.queue,
+        &problems,
+        &config,
+        &GpuLayoutOptions::default(),
+        &mut d,
+    ))
+    .unwrap();
     assert_eq!(d.chunks, vec![10, 20]);
     assert!(stopped[0].cancelled);
     assert!(stopped[0].epochs.iter().all(|e| e.iterations_run == 20 && e.loss_history.len() == 20));

@@ -77,7 +77,11 @@ fn uniform_struct_sizes_match_rust_twins() {
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).expect("layout");
     let size_of = |name: &str| {
-        let (handle, _) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("no struct {name}"));
+        let (handle, _) = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("no struct {name}"));
         layouter[handle].size as usize
     };
     assert_eq!(size_of("Camera"), std::mem::size_of::<CameraUniform>());

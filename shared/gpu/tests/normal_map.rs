@@ -36,7 +36,12 @@ fn lighting() -> Lighting {
 /// A quad in the xy plane facing +z, image upright: u along +x, glTF v (down) along -y.
 fn quad(normal_texture: Option<Rgba8Image>) -> Mesh {
     Mesh {
-        positions: vec![Vec3::new(-1.0, -1.0, 0.0), Vec3::new(1.0, -1.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(-1.0, 1.0, 0.0)],
+        positions: vec![
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(-1.0, 1.0, 0.0),
+        ],
         normals: vec![Vec3::Z; 4],
         uvs: vec![Vec2::new(0.0, 1.0), Vec2::new(1.0, 1.0), Vec2::new(1.0, 0.0), Vec2::new(0.0, 0.0)],
         colors: Vec::new(),
@@ -64,7 +69,11 @@ fn decode(texel: [u8; 4]) -> Vec3 {
 }
 
 fn srgb_from_linear(c: f32) -> f32 {
-    if c <= 0.003_130_8 { c * 12.92 } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 }
+    if c <= 0.003_130_8 {
+        c * 12.92
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
 }
 
 /// `fs_main` of `shaders/mesh.wgsl` for a grey dielectric (metallic 0) at world normal `n`.
@@ -75,7 +84,14 @@ fn shade_like_mesh_wgsl(n: Vec3, p: Vec3, lighting: &Lighting) -> [u8; 4] {
 /// `fs_main` of `shaders/mesh.wgsl` for a grey material (`base` in all channels) at world
 /// normal `n`: direct light (Lambert + GGX) and the environment light (sky/ground irradiance,
 /// roughness-blurred mirror reflection, split-sum environment BRDF).
-fn shade_material_like_mesh_wgsl(n: Vec3, p: Vec3, lighting: &Lighting, base: f32, metallic: f32, roughness: f32) -> [u8; 4] {
+fn shade_material_like_mesh_wgsl(
+    n: Vec3,
+    p: Vec3,
+    lighting: &Lighting,
+    base: f32,
+    metallic: f32,
+    roughness: f32,
+) -> [u8; 4] {
     let roughness = roughness.clamp(0.04, 1.0);
     let v = (EYE - p).normalize();
     let l = lighting.light_direction_in_world.normalize();
@@ -133,7 +149,8 @@ struct Rig {
 
 impl Rig {
     fn new() -> Self {
-        let gpu = pollster::block_on(GpuContext::new_headless()).expect("a wgpu adapter (lavapipe: mesa-vulkan-drivers)");
+        let gpu =
+            pollster::block_on(GpuContext::new_headless()).expect("a wgpu adapter (lavapipe: mesa-vulkan-drivers)");
         let renderer = Renderer::new(&gpu.device, &gpu.queue, OFFSCREEN_FORMAT);
         let target = OffscreenTarget::new(&gpu.device, SIZE, SIZE).expect("target");
         Self { gpu, renderer, target }
@@ -147,7 +164,8 @@ impl Rig {
         self.renderer.clear_meshes();
         let id = self.renderer.upload_mesh(mesh).expect("upload");
         let view = ViewCamera {
-            clip_from_world: Mat4::orthographic_rh(-HALF_VIEW, HALF_VIEW, -HALF_VIEW, HALF_VIEW, 0.5, 4.0) * Mat4::look_at_rh(EYE, Vec3::ZERO, Vec3::Y),
+            clip_from_world: Mat4::orthographic_rh(-HALF_VIEW, HALF_VIEW, -HALF_VIEW, HALF_VIEW, 0.5, 4.0)
+                * Mat4::look_at_rh(EYE, Vec3::ZERO, Vec3::Y),
             position_in_world: EYE,
         };
         let settings = FrameSettings { lighting, ..FrameSettings::default() };
@@ -213,7 +231,8 @@ fn flat_normal_map_changes_nothing() {
         let world_from_object = Mat4::from_rotation_z(angle) * Mat4::from_rotation_x(-0.5);
         let without = rig.render(&quad(None), world_from_object);
         let flat = rig.render(&quad(Some(Rgba8Image::new(8, 8, FLAT_NORMAL_RGBA8))), world_from_object);
-        let worst = without.pixels.iter().zip(&flat.pixels).map(|(&a, &b)| max_channel_difference(a, b)).max().unwrap_or(0);
+        let worst =
+            without.pixels.iter().zip(&flat.pixels).map(|(&a, &b)| max_channel_difference(a, b)).max().unwrap_or(0);
         assert!(worst <= TOLERANCE, "rotation {angle}: the flat map moved a pixel by {worst} levels");
         // The quad is in view (the comparison is not between two empty images).
         let clear = without.get(0, 0);
@@ -249,8 +268,8 @@ fn normal_scale_scales_the_tilt_and_a_map_without_uvs_is_ignored() {
 #[test]
 fn a_texture_edits_bump_map_shows_its_relief() {
     use zeroscene_core::texturing::backproject::TexelAtlas;
-    use zeroscene_core::texturing::materials::ProceduralMaterial;
     use zeroscene_core::texturing::estimate_pbr_maps;
+    use zeroscene_core::texturing::materials::ProceduralMaterial;
 
     const N: u32 = 16;
     let mut albedo = Rgba8Image::new(N, N, [0, 0, 0, 255]);
@@ -260,7 +279,13 @@ fn a_texture_edits_bump_map_shows_its_relief() {
         }
     }
     let texels = (N * N) as usize;
-    let atlas = TexelAtlas { width: N, height: N, position: vec![Vec3::ZERO; texels], normal: vec![Vec3::Z; texels], covered: vec![true; texels] };
+    let atlas = TexelAtlas {
+        width: N,
+        height: N,
+        position: vec![Vec3::ZERO; texels],
+        normal: vec![Vec3::Z; texels],
+        covered: vec![true; texels],
+    };
     let (_, normal) = estimate_pbr_maps(&albedo, &atlas, &ProceduralMaterial::from_prompt("stone", 1.0), 2.0);
     let mut rig = Rig::new();
     let image = rig.render(&quad(Some(normal.clone())), Mat4::IDENTITY);
@@ -275,8 +300,15 @@ fn a_texture_edits_bump_map_shows_its_relief() {
     let centre = Vec2::ZERO;
     let (cx, cy) = pixel(centre);
     let middle = image.get(cx, cy);
-    assert!(max_channel_difference(middle, shade_like_mesh_wgsl(Vec3::Z, pixel_on_plane(cx, cy), &lighting())) <= TOLERANCE);
-    for (rim, lit_more) in [(Vec2::new(-0.27, 0.0), false), (Vec2::new(0.27, 0.0), true), (Vec2::new(0.0, -0.27), false), (Vec2::new(0.0, 0.27), true)] {
+    assert!(
+        max_channel_difference(middle, shade_like_mesh_wgsl(Vec3::Z, pixel_on_plane(cx, cy), &lighting())) <= TOLERANCE
+    );
+    for (rim, lit_more) in [
+        (Vec2::new(-0.27, 0.0), false),
+        (Vec2::new(0.27, 0.0), true),
+        (Vec2::new(0.0, -0.27), false),
+        (Vec2::new(0.0, 0.27), true),
+    ] {
         let (x, y) = pixel(rim);
         let got = image.get(x, y);
         let t = texel(rim);
@@ -314,7 +346,10 @@ fn a_metal_reflects_the_environment_in_its_mirror_direction() {
         let got = rig.render_lit(&metal(map), Mat4::IDENTITY, env_only).get(cx, cy);
         let expected = shade_material_like_mesh_wgsl(n_world, p, &env_only, 0.95, 1.0, 0.2);
         eprintln!("metal, normal {n_world}: GPU {got:?}, CPU {expected:?}");
-        assert!(max_channel_difference(got, expected) <= TOLERANCE, "metal, normal {n_world}: GPU {got:?}, CPU {expected:?}");
+        assert!(
+            max_channel_difference(got, expected) <= TOLERANCE,
+            "metal, normal {n_world}: GPU {got:?}, CPU {expected:?}"
+        );
         seen.push(got);
     }
     let blueness = |c: [u8; 4]| i32::from(c[2]) - i32::from(c[0]);

@@ -31,16 +31,26 @@ fn gpu_picking_agrees_with_the_cpu_ray_test() {
     let mut draws = scene.draws(&ids);
     // A third cube halfway between the camera and the sphere hides the sphere's centre.
     let eye = scene.camera.position_in_world();
-    draws[1].world_from_object.push(Mat4::from_scale_rotation_translation(Vec3::splat(0.4), glam::Quat::IDENTITY, 0.5 * eye));
-    let targets: Vec<(Mat4, usize, usize)> =
-        draws.iter().enumerate().flat_map(|(d, draw)| draw.world_from_object.iter().enumerate().map(move |(i, &m)| (m, d, i))).collect();
-    let meshes: Vec<&zeroscene_core::geom::mesh::Mesh> = draws.iter().map(|d| &scene.meshes[ids.iter().position(|&i| i == d.mesh).unwrap()]).collect();
+    draws[1].world_from_object.push(Mat4::from_scale_rotation_translation(
+        Vec3::splat(0.4),
+        glam::Quat::IDENTITY,
+        0.5 * eye,
+    ));
+    let targets: Vec<(Mat4, usize, usize)> = draws
+        .iter()
+        .enumerate()
+        .flat_map(|(d, draw)| draw.world_from_object.iter().enumerate().map(move |(i, &m)| (m, d, i)))
+        .collect();
+    let meshes: Vec<&zeroscene_core::geom::mesh::Mesh> =
+        draws.iter().map(|d| &scene.meshes[ids.iter().position(|&i| i == d.mesh).unwrap()]).collect();
 
     let (w, h) = (160u32, 120u32);
-    let view = ViewCamera { clip_from_world: scene.camera.clip_from_world(w as f32 / h as f32), position_in_world: eye };
+    let view =
+        ViewCamera { clip_from_world: scene.camera.clip_from_world(w as f32 / h as f32), position_in_world: eye };
     let cpu = |x: u32, y: u32| -> Option<PickHit> {
         let (o, d) = ray(&view, x, y, w, h);
-        edit::pick(targets.iter().map(|&(m, d, _)| (m, meshes[d])), o, d).map(|(k, _)| PickHit { draw: targets[k].1, instance: targets[k].2 })
+        edit::pick(targets.iter().map(|&(m, d, _)| (m, meshes[d])), o, d)
+            .map(|(k, _)| PickHit { draw: targets[k].1, instance: targets[k].2 })
     };
     let mut gpu_pick = |x: u32, y: u32| renderer.pick_blocking(w, h, &view, &draws, x, y).expect("pick");
 
@@ -63,7 +73,11 @@ fn gpu_picking_agrees_with_the_cpu_ray_test() {
             }
             // A disagreement must sit on a silhouette: a neighbour pixel shows something else.
             let neighbours = [(x - 1, y), (x + 1, y), (x, y - 1), (x, y + 1)].map(|(a, b)| gpu_pick(a, b));
-            assert!(neighbours.iter().any(|n| *n != g), "GPU {g:?} vs CPU {:?} at ({x},{y}) away from any edge", cpu(x, y));
+            assert!(
+                neighbours.iter().any(|n| *n != g),
+                "GPU {g:?} vs CPU {:?} at ({x},{y}) away from any edge",
+                cpu(x, y)
+            );
         }
     }
     eprintln!("GPU and CPU picking agree on {agreed} of {compared} pixels");

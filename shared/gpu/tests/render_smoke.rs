@@ -46,7 +46,10 @@ fn test_scene_lands_where_the_camera_says() {
     let r = scene.sphere_radius_px(h) * 0.7;
     let lit = image.get((centre.x + 0.3 * r) as u32, (centre.y - 0.6 * r) as u32);
     let dark = image.get((centre.x - 0.3 * r) as u32, (centre.y + 0.6 * r) as u32);
-    assert!(u32::from(lit[0]) + u32::from(lit[1]) > u32::from(dark[0]) + u32::from(dark[1]) + 40, "lit {lit:?} vs dark {dark:?}");
+    assert!(
+        u32::from(lit[0]) + u32::from(lit[1]) > u32::from(dark[0]) + u32::from(dark[1]) + 40,
+        "lit {lit:?} vs dark {dark:?}"
+    );
 
     // Drawing nothing leaves only the clear colour: the checks above really see the meshes.
     renderer.render(&target.view, w, h, &scene.camera, &[], &scene.settings).expect("render");

@@ -34,7 +34,12 @@ pub const OUTSIDE_COLOR: [u8; 4] = [64, 64, 72, 255];
 
 /// Every asset of `scene` as a draw item, ids 1.. in asset order.
 pub fn scene_items(scene: &Scene) -> Vec<DrawItem<'_>> {
-    scene.assets.iter().enumerate().map(|(i, a)| DrawItem { mesh: &a.mesh, camera_from_object: a.camera_from_object, id: i as u32 + 1 }).collect()
+    scene
+        .assets
+        .iter()
+        .enumerate()
+        .map(|(i, a)| DrawItem { mesh: &a.mesh, camera_from_object: a.camera_from_object, id: i as u32 + 1 })
+        .collect()
 }
 
 /// The photo with its empty pixels replaced by the worst colour per channel (see module docs).
@@ -45,7 +50,9 @@ fn with_worst_fill(render: &UnlitRender, photo: &Rgba8Image) -> Rgba8Image {
         .iter()
         .zip(&render.ids)
         .zip(&photo.pixels)
-        .map(|((&c, &id), p)| if id != 0 { c } else { rgb_opaque([0, 1, 2].map(|k| if p[k] >= 128 { 0 } else { 255 })) })
+        .map(
+            |((&c, &id), p)| if id != 0 { c } else { rgb_opaque([0, 1, 2].map(|k| if p[k] >= 128 { 0 } else { 255 })) },
+        )
         .collect();
     Rgba8Image { width: photo.width, height: photo.height, pixels }
 }
@@ -60,7 +67,11 @@ pub fn psnr(a: &Rgba8Image, b: &Rgba8Image) -> f32 {
         }
     }
     let mse = se / (3.0 * a.pixels.len().max(1) as f64);
-    if mse <= 0.0 { 99.0 } else { (10.0 * (255.0f64 * 255.0 / mse).log10()) as f32 }
+    if mse <= 0.0 {
+        99.0
+    } else {
+        (10.0 * (255.0f64 * 255.0 / mse).log10()) as f32
+    }
 }
 
 fn gaussian_blur(data: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
@@ -93,7 +104,9 @@ fn gaussian_blur(data: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
 /// same-sized images, averaged over the image.
 pub fn ssim(a: &Rgba8Image, b: &Rgba8Image) -> f32 {
     let (w, h) = (a.width as usize, a.height as usize);
-    let luma = |img: &Rgba8Image| -> Vec<f32> { img.pixels.iter().map(|p| 0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])).collect() };
+    let luma = |img: &Rgba8Image| -> Vec<f32> {
+        img.pixels.iter().map(|p| 0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])).collect()
+    };
     let (x, y) = (luma(a), luma(b));
     let xx: Vec<f32> = x.iter().map(|v| v * v).collect();
     let yy: Vec<f32> = y.iter().map(|v| v * v).collect();
@@ -103,7 +116,8 @@ pub fn ssim(a: &Rgba8Image, b: &Rgba8Image) -> f32 {
     let mut total = 0.0f64;
     for i in 0..w * h {
         let (vx, vy, cxy) = (sxx[i] - mx[i] * mx[i], syy[i] - my[i] * my[i], sxy[i] - mx[i] * my[i]);
-        let s = ((2.0 * mx[i] * my[i] + c1) * (2.0 * cxy + c2)) / ((mx[i] * mx[i] + my[i] * my[i] + c1) * (vx + vy + c2));
+        let s =
+            ((2.0 * mx[i] * my[i] + c1) * (2.0 * cxy + c2)) / ((mx[i] * mx[i] + my[i] * my[i] + c1) * (vx + vy + c2));
         total += f64::from(s);
     }
     (total / (w * h).max(1) as f64) as f32
@@ -129,7 +143,11 @@ pub struct FidelityConfig {
 impl Default for FidelityConfig {
     fn default() -> Self {
         let o = |yaw_deg, pitch_deg| OrbitSpec { yaw_deg, pitch_deg };
-        Self { orbits: vec![o(-30.0, 0.0), o(-15.0, 0.0), o(15.0, 0.0), o(30.0, 0.0), o(0.0, 15.0)], sheet_step_px: 2, tile_width: 480 }
+        Self {
+            orbits: vec![o(-30.0, 0.0), o(-15.0, 0.0), o(15.0, 0.0), o(30.0, 0.0), o(0.0, 15.0)],
+            sheet_step_px: 2,
+            tile_width: 480,
+        }
     }
 }
 
@@ -304,10 +322,18 @@ pub fn contact_sheet(tiles: &[Rgba8Image], per_row: usize, tile_width: u32) -> R
 ///
 /// # Errors
 /// A message when the scene has no camera or sizes differ.
-pub fn evaluate(photo: &Rgba8Image, scene: &Scene, instances: &[(u32, &Mask)], config: &FidelityConfig) -> Result<(FidelityReport, FidelityImages), String> {
+pub fn evaluate(
+    photo: &Rgba8Image,
+    scene: &Scene,
+    instances: &[(u32, &Mask)],
+    config: &FidelityConfig,
+) -> Result<(FidelityReport, FidelityImages), String> {
     let camera = scene.camera.ok_or("the scene has no input camera")?;
     if (camera.width, camera.height) != (photo.width, photo.height) {
-        return Err(format!("the scene's camera is {}x{}, the photo {}x{}", camera.width, camera.height, photo.width, photo.height));
+        return Err(format!(
+            "the scene's camera is {}x{}, the photo {}x{}",
+            camera.width, camera.height, photo.width, photo.height
+        ));
     }
     let items = scene_items(scene);
     let identity = Similarity::default();
@@ -351,11 +377,18 @@ pub fn evaluate(photo: &Rgba8Image, scene: &Scene, instances: &[(u32, &Mask)], c
             centroid_offset_diag: offset / diag,
         });
     }
-    let mean_instance_iou = if inst.is_empty() { 1.0 } else { inst.iter().map(|i| i.iou).sum::<f32>() / inst.len() as f32 };
+    let mean_instance_iou =
+        if inst.is_empty() { 1.0 } else { inst.iter().map(|i| i.iou).sum::<f32>() / inst.len() as f32 };
     let min_instance_iou = inst.iter().map(|i| i.iou).fold(1.0f32, f32::min);
     let max_centroid_offset_diag = inst.iter().map(|i| i.centroid_offset_diag).fold(0.0f32, f32::max);
 
-    let fg_ids: Vec<u32> = scene.assets.iter().enumerate().filter(|(_, a)| a.kind == AssetKind::Foreground).map(|(i, _)| i as u32 + 1).collect();
+    let fg_ids: Vec<u32> = scene
+        .assets
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| a.kind == AssetKind::Foreground)
+        .map(|(i, _)| i as u32 + 1)
+        .collect();
     let centre = foreground_centre(&camera, &input, &fg_ids);
     let sheet = depth_sheet(&camera, &input.depth, config.sheet_step_px);
     let mut orbits = Vec::new();
@@ -388,10 +421,16 @@ pub fn evaluate(photo: &Rgba8Image, scene: &Scene, instances: &[(u32, &Mask)], c
     let diff = Rgba8Image {
         width: photo.width,
         height: photo.height,
-        pixels: filled.pixels.iter().zip(&photo.pixels).map(|(a, b)| {
-            let d = (0..3).map(|k| (i32::from(a[k]) - i32::from(b[k])).unsigned_abs()).max().unwrap_or(0).min(255) as u8;
-            [d, d, d, 255]
-        }).collect(),
+        pixels: filled
+            .pixels
+            .iter()
+            .zip(&photo.pixels)
+            .map(|(a, b)| {
+                let d = (0..3).map(|k| (i32::from(a[k]) - i32::from(b[k])).unsigned_abs()).max().unwrap_or(0).min(255)
+                    as u8;
+                [d, d, d, 255]
+            })
+            .collect(),
     };
     // Asset ids in false colour (foreground warm, background cool), empty magenta.
     let id_colour = |id: u32| -> [u8; 4] {
@@ -400,14 +439,30 @@ pub fn evaluate(photo: &Rgba8Image, scene: &Scene, instances: &[(u32, &Mask)], c
         }
         let h = id.wrapping_mul(2_654_435_761);
         let v = [(h >> 24) as u8, (h >> 16) as u8, (h >> 8) as u8];
-        if fg_ids.contains(&id) { [200 + v[0] % 56, 60 + v[1] % 140, v[2] % 80, 255] } else { [v[0] % 80, 60 + v[1] % 120, 160 + v[2] % 96, 255] }
+        if fg_ids.contains(&id) {
+            [200 + v[0] % 56, 60 + v[1] % 140, v[2] % 80, 255]
+        } else {
+            [v[0] % 80, 60 + v[1] % 120, 160 + v[2] % 96, 255]
+        }
     };
-    let ids_view = Rgba8Image { width: photo.width, height: photo.height, pixels: input.ids.iter().map(|&i| id_colour(i)).collect() };
+    let ids_view = Rgba8Image {
+        width: photo.width,
+        height: photo.height,
+        pixels: input.ids.iter().map(|&i| id_colour(i)).collect(),
+    };
     // Row 1: photo, input view, |difference|, asset ids, then the orbits.
     let mut tiles = vec![photo.clone(), input.color.clone(), diff, ids_view];
     tiles.extend(orbit_images.iter().cloned());
     let contact = contact_sheet(&tiles, 4, config.tile_width);
-    let extreme = |sign: f32| config.orbits.iter().enumerate().filter(|(_, o)| o.pitch_deg == 0.0 && o.yaw_deg * sign > 0.0).max_by(|a, b| (a.1.yaw_deg * sign).total_cmp(&(b.1.yaw_deg * sign))).map(|(i, _)| i);
+    let extreme = |sign: f32| {
+        config
+            .orbits
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| o.pitch_deg == 0.0 && o.yaw_deg * sign > 0.0)
+            .max_by(|a, b| (a.1.yaw_deg * sign).total_cmp(&(b.1.yaw_deg * sign)))
+            .map(|(i, _)| i)
+    };
     let mut row = vec![photo.clone(), input.color.clone()];
     row.extend([extreme(-1.0), extreme(1.0)].into_iter().flatten().map(|i| orbit_images[i].clone()));
     let summary = contact_sheet(&row, row.len(), config.tile_width * 2 / 3);
@@ -442,11 +497,23 @@ mod tests {
     /// A camera-facing textured quad covering the whole image at depth `z`.
     fn backdrop(camera: &PinholeCamera, z: f32, texture: Rgba8Image) -> Mesh {
         let (w, h) = (camera.width as f32, camera.height as f32);
-        let corners = [Vec2::new(-0.5, -0.5), Vec2::new(w - 0.5, -0.5), Vec2::new(w - 0.5, h - 0.5), Vec2::new(-0.5, h - 0.5)];
+        let corners =
+            [Vec2::new(-0.5, -0.5), Vec2::new(w - 0.5, -0.5), Vec2::new(w - 0.5, h - 0.5), Vec2::new(-0.5, h - 0.5)];
         let positions = corners.iter().map(|&p| camera.unproject(p, z)).collect();
         let uvs = corners.iter().map(|p| Vec2::new((p.x + 0.5) / w, (p.y + 0.5) / h)).collect();
         // Facing the camera (normal towards -z): a, c, b order in pixel axes.
-        Mesh { positions, normals: vec![], uvs, colors: vec![], indices: vec![0, 2, 1, 0, 3, 2], material: PbrMaterial { base_color_factor: [1.0; 4], base_color_texture: Some(texture), ..PbrMaterial::default() } }
+        Mesh {
+            positions,
+            normals: vec![],
+            uvs,
+            colors: vec![],
+            indices: vec![0, 2, 1, 0, 3, 2],
+            material: PbrMaterial {
+                base_color_factor: [1.0; 4],
+                base_color_texture: Some(texture),
+                ..PbrMaterial::default()
+            },
+        }
     }
 
     fn photo(w: u32, h: u32) -> Rgba8Image {
@@ -463,7 +530,17 @@ mod tests {
     fn a_backdrop_textured_with_the_photo_reproduces_it_exactly() {
         let cam = PinholeCamera::new(80.0, 80.0, 37.0, 22.0, 64, 48);
         let img = photo(64, 48);
-        let scene = Scene { camera: Some(cam), assets: vec![Asset { id: "p".into(), name: "p".into(), kind: AssetKind::Background, label: None, mesh: backdrop(&cam, 2.0, img.clone()), camera_from_object: Similarity::default() }] };
+        let scene = Scene {
+            camera: Some(cam),
+            assets: vec![Asset {
+                id: "p".into(),
+                name: "p".into(),
+                kind: AssetKind::Background,
+                label: None,
+                mesh: backdrop(&cam, 2.0, img.clone()),
+                camera_from_object: Similarity::default(),
+            }],
+        };
         let (report, images) = evaluate(&img, &scene, &[], &FidelityConfig::default()).unwrap();
         assert_eq!(report.coverage, 1.0);
         assert!(report.psnr_db > 45.0, "{report:?}");
@@ -492,15 +569,34 @@ mod tests {
         // A small camera-facing card at 1 m over a wall at 2 m with a hole behind the card.
         let card = Mesh::cuboid(Vec3::new(0.1, 0.1, 0.001));
         let card_pose = Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.0, 1.0), 1.0);
-        let r = render_unlit(&cam, &Similarity::default(), &[DrawItem { mesh: &card, camera_from_object: card_pose, id: 1 }], EMPTY_COLOR);
+        let r = render_unlit(
+            &cam,
+            &Similarity::default(),
+            &[DrawItem { mesh: &card, camera_from_object: card_pose, id: 1 }],
+            EMPTY_COLOR,
+        );
         let card_mask = r.mask_of(1);
         assert!(card_mask.area() > 100);
         assert!((silhouette_iou(&card, card_pose, &cam, &card_mask) - 1.0).abs() < 1e-6);
         // The wall: the full backdrop minus the card's footprint.
         let wall = backdrop(&cam, 2.0, img.clone());
         let mut scene = Scene { camera: Some(cam), assets: vec![] };
-        scene.assets.push(Asset { id: "o".into(), name: "o".into(), kind: AssetKind::Foreground, label: Some(7), mesh: card.clone(), camera_from_object: card_pose });
-        scene.assets.push(Asset { id: "w".into(), name: "w".into(), kind: AssetKind::Background, label: None, mesh: wall, camera_from_object: Similarity::default() });
+        scene.assets.push(Asset {
+            id: "o".into(),
+            name: "o".into(),
+            kind: AssetKind::Foreground,
+            label: Some(7),
+            mesh: card.clone(),
+            camera_from_object: card_pose,
+        });
+        scene.assets.push(Asset {
+            id: "w".into(),
+            name: "w".into(),
+            kind: AssetKind::Background,
+            label: None,
+            mesh: wall,
+            camera_from_object: Similarity::default(),
+        });
         let (whole, _) = evaluate(&img, &scene, &[(7, &card_mask)], &FidelityConfig::default()).unwrap();
         assert!((whole.instances[0].iou - 1.0).abs() < 1e-6);
         assert!(whole.instances[0].centroid_offset_px < 1e-3);
@@ -509,7 +605,16 @@ mod tests {
         let wall_mesh = &mut scene.assets[1].mesh;
         let (w, h) = (96.0f32, 72.0f32);
         let (lo, hi) = (Vec2::new(w * 0.46, h * 0.45), Vec2::new(w * 0.54, h * 0.55));
-        let ring = [Vec2::new(-0.5, -0.5), Vec2::new(w - 0.5, -0.5), Vec2::new(w - 0.5, h - 0.5), Vec2::new(-0.5, h - 0.5), lo, Vec2::new(hi.x, lo.y), hi, Vec2::new(lo.x, hi.y)];
+        let ring = [
+            Vec2::new(-0.5, -0.5),
+            Vec2::new(w - 0.5, -0.5),
+            Vec2::new(w - 0.5, h - 0.5),
+            Vec2::new(-0.5, h - 0.5),
+            lo,
+            Vec2::new(hi.x, lo.y),
+            hi,
+            Vec2::new(lo.x, hi.y),
+        ];
         wall_mesh.positions = ring.iter().map(|&p| cam.unproject(p, 2.0)).collect();
         wall_mesh.uvs = ring.iter().map(|p| Vec2::new((p.x + 0.5) / w, (p.y + 0.5) / h)).collect();
         // Frame between outer (0..4) and inner (4..8) rectangles, facing the camera.
@@ -526,14 +631,41 @@ mod tests {
         let mut m = backdrop(&cam, 1.0, img.clone());
         // Reverse the winding: seen from behind, nothing is drawn unless double-sided.
         m.indices = vec![0, 1, 2, 0, 2, 3];
-        let r = render_unlit(&cam, &Similarity::default(), &[DrawItem { mesh: &m, camera_from_object: Similarity::default(), id: 1 }], EMPTY_COLOR);
+        let r = render_unlit(
+            &cam,
+            &Similarity::default(),
+            &[DrawItem { mesh: &m, camera_from_object: Similarity::default(), id: 1 }],
+            EMPTY_COLOR,
+        );
         assert_eq!(r.coverage(), 0.0);
         m.material.double_sided = true;
-        let r = render_unlit(&cam, &Similarity::default(), &[DrawItem { mesh: &m, camera_from_object: Similarity::default(), id: 1 }], EMPTY_COLOR);
+        let r = render_unlit(
+            &cam,
+            &Similarity::default(),
+            &[DrawItem { mesh: &m, camera_from_object: Similarity::default(), id: 1 }],
+            EMPTY_COLOR,
+        );
         assert_eq!(r.coverage(), 1.0);
         // A floor through the camera's feet that starts behind it is clipped, not dropped.
-        let floor = Mesh { positions: vec![Vec3::new(-5.0, 0.5, -2.0), Vec3::new(5.0, 0.5, -2.0), Vec3::new(5.0, 0.5, 20.0), Vec3::new(-5.0, 0.5, 20.0)], normals: vec![], uvs: vec![], colors: vec![], indices: vec![0, 1, 2, 0, 2, 3], material: PbrMaterial { double_sided: true, ..PbrMaterial::default() } };
-        let r = render_unlit(&cam, &Similarity::default(), &[DrawItem { mesh: &floor, camera_from_object: Similarity::default(), id: 1 }], EMPTY_COLOR);
+        let floor = Mesh {
+            positions: vec![
+                Vec3::new(-5.0, 0.5, -2.0),
+                Vec3::new(5.0, 0.5, -2.0),
+                Vec3::new(5.0, 0.5, 20.0),
+                Vec3::new(-5.0, 0.5, 20.0),
+            ],
+            normals: vec![],
+            uvs: vec![],
+            colors: vec![],
+            indices: vec![0, 1, 2, 0, 2, 3],
+            material: PbrMaterial { double_sided: true, ..PbrMaterial::default() },
+        };
+        let r = render_unlit(
+            &cam,
+            &Similarity::default(),
+            &[DrawItem { mesh: &floor, camera_from_object: Similarity::default(), id: 1 }],
+            EMPTY_COLOR,
+        );
         // Everything below the horizon (the principal row) is floor.
         assert!(r.ids[(29 * 40 + 20) as usize] == 1 && r.ids[(5 * 40 + 20) as usize] == 0);
     }
@@ -541,7 +673,11 @@ mod tests {
     #[test]
     fn orbit_view_looks_at_the_centre_and_raises_the_camera_for_positive_pitch() {
         let centre = Vec3::new(0.1, 0.05, 1.0);
-        for spec in [OrbitSpec { yaw_deg: 30.0, pitch_deg: 0.0 }, OrbitSpec { yaw_deg: -15.0, pitch_deg: 0.0 }, OrbitSpec { yaw_deg: 0.0, pitch_deg: 15.0 }] {
+        for spec in [
+            OrbitSpec { yaw_deg: 30.0, pitch_deg: 0.0 },
+            OrbitSpec { yaw_deg: -15.0, pitch_deg: 0.0 },
+            OrbitSpec { yaw_deg: 0.0, pitch_deg: 15.0 },
+        ] {
             let v = orbit_view(centre, spec);
             let c = v.transform_point(centre);
             assert!(c.x.abs() < 1e-5 && c.y.abs() < 1e-5 && c.z > 0.9, "{spec:?} {c}");

@@ -44,7 +44,8 @@ pub fn f_score(predicted: &[Vec3], reference: &[Vec3], threshold: f32) -> Result
     let tp = KdTree3::new(predicted)?;
     let tr = KdTree3::new(reference)?;
     let t2 = threshold * threshold;
-    let precision = predicted.iter().filter(|&&p| tr.nearest(p).distance_sq <= t2).count() as f32 / predicted.len() as f32;
+    let precision =
+        predicted.iter().filter(|&&p| tr.nearest(p).distance_sq <= t2).count() as f32 / predicted.len() as f32;
     let recall = reference.iter().filter(|&&p| tp.nearest(p).distance_sq <= t2).count() as f32 / reference.len() as f32;
     let f = if precision + recall > 0.0 { 2.0 * precision * recall / (precision + recall) } else { 0.0 };
     Ok(FScore { threshold, precision, recall, f_score: f })
@@ -57,10 +58,8 @@ pub fn f_score(predicted: &[Vec3], reference: &[Vec3], threshold: f32) -> Result
 pub fn add_s(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similarity) -> Result<f32, NnError> {
     let pred: Vec<Vec3> = model_points.iter().map(|&p| predicted.transform_point(p)).collect();
     let tree = KdTree3::new(&pred)?;
-    let s: f64 = model_points
-        .iter()
-        .map(|&p| f64::from(tree.nearest(ground_truth.transform_point(p)).distance_sq.sqrt()))
-        .sum();
+    let s: f64 =
+        model_points.iter().map(|&p| f64::from(tree.nearest(ground_truth.transform_point(p)).distance_sq.sqrt())).sum();
     Ok((s / model_points.len() as f64) as f32)
 }
 
@@ -147,7 +146,10 @@ pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
     let consider = |q: Quat, out: &mut Vec<Quat>| {
         let q0 = q;
         let q = refine(q);
-        if mean_gap(q) <= tolerance && crate::geom::pose::rotation_error_deg(q, q0) < 10.0 && !out.iter().any(|o| crate::geom::pose::rotation_error_deg(*o, q) < 5.0) {
+        if mean_gap(q) <= tolerance
+            && crate::geom::pose::rotation_error_deg(q, q0) < 10.0
+            && !out.iter().any(|o| crate::geom::pose::rotation_error_deg(*o, q) < 5.0)
+        {
             out.push(q);
         }
     };
@@ -161,7 +163,11 @@ pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
             let q = refine(turn(d));
             mean_gap(q) <= tolerance && crate::geom::pose::rotation_error_deg(q, turn(d)) < 10.0
         });
-        let angles: Vec<f32> = if revolution { (1..12).map(|k| 30.0 * k as f32).collect() } else { vec![180.0, 120.0, 240.0, 90.0, 270.0] };
+        let angles: Vec<f32> = if revolution {
+            (1..12).map(|k| 30.0 * k as f32).collect()
+        } else {
+            vec![180.0, 120.0, 240.0, 90.0, 270.0]
+        };
         for deg in angles {
             consider(turn(deg), &mut out);
         }
@@ -171,7 +177,10 @@ pub fn symmetry_rotations(points: &[Vec3], tolerance: f32) -> Vec<glam::Quat> {
 
 /// Rotation error (degrees) up to the model's symmetries: `min_S angle(R_pred, R_gt * S)`.
 pub fn symmetric_rotation_error_deg(predicted: glam::Quat, ground_truth: glam::Quat, symmetries: &[glam::Quat]) -> f32 {
-    symmetries.iter().map(|s| rotation_error_deg(predicted, ground_truth * *s)).fold(rotation_error_deg(predicted, ground_truth), f32::min)
+    symmetries
+        .iter()
+        .map(|s| rotation_error_deg(predicted, ground_truth * *s))
+        .fold(rotation_error_deg(predicted, ground_truth), f32::min)
 }
 
 /// All pose metrics of one object.
@@ -232,7 +241,6 @@ pub fn scene_metrics(
     Ok((chamfer_distance(&pred, &gt, DistanceKind::Plain)?, f_score(&pred, &gt, f_threshold)?))
 }
 
-
 /// Instance segmentation against ground-truth visible masks (photo-fidelity issue): which
 /// annotated objects are found, split or merged.
 ///
@@ -270,7 +278,12 @@ pub struct ObjectInstanceScore {
 pub const SPLIT_MIN_COVER: f32 = 0.1;
 
 /// Scores `predicted` instance masks against `truth` (see [`InstanceScores`]).
-pub fn instance_scores(predicted: &[(u32, &crate::geom::image2d::Mask)], truth: &[(u32, &crate::geom::image2d::Mask)], min_visible_px: usize, recall_iou: f32) -> InstanceScores {
+pub fn instance_scores(
+    predicted: &[(u32, &crate::geom::image2d::Mask)],
+    truth: &[(u32, &crate::geom::image2d::Mask)],
+    min_visible_px: usize,
+    recall_iou: f32,
+) -> InstanceScores {
     let mut objects = Vec::new();
     let areas: Vec<usize> = predicted.iter().map(|(_, m)| m.area()).collect();
     let mut covers_of: Vec<usize> = vec![0; predicted.len()];
@@ -319,7 +332,8 @@ mod tests {
     #[test]
     fn a_box_has_its_half_turns_as_symmetries_and_an_l_shape_none() {
         use crate::geom::mesh::Mesh;
-        let cuboid = crate::geom::sampling::sample_surface(&Mesh::cuboid(Vec3::new(0.05, 0.03, 0.02)), 3000, 1).unwrap().points;
+        let cuboid =
+            crate::geom::sampling::sample_surface(&Mesh::cuboid(Vec3::new(0.05, 0.03, 0.02)), 3000, 1).unwrap().points;
         let d = diameter(&cuboid);
         let sym = symmetry_rotations(&cuboid, 0.02 * d);
         assert_eq!(sym.len(), 4, "identity and three half turns");

@@ -74,7 +74,16 @@ impl Default for SensorNoise {
 impl SensorNoise {
     /// No degradation at all (exact depth and labels).
     pub fn none() -> Self {
-        Self { axial_base_m: 0.0, axial_quadratic_m: 0.0, quantum_m: 0.0, edge_jump_m: 0.02, edge_hole_p: 0.0, edge_flying_p: 0.0, hole_p: 0.0, label_flip_p: 0.0 }
+        Self {
+            axial_base_m: 0.0,
+            axial_quadratic_m: 0.0,
+            quantum_m: 0.0,
+            edge_jump_m: 0.02,
+            edge_hole_p: 0.0,
+            edge_flying_p: 0.0,
+            hole_p: 0.0,
+            label_flip_p: 0.0,
+        }
     }
 }
 
@@ -155,7 +164,8 @@ fn resting_rotation(k: u32) -> Quat {
 pub fn render_frame(models: &[SyntheticModel], config: &SyntheticConfig, seed: u64) -> SyntheticFrame {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5359_4e54);
     let (w, h) = (config.width, config.height);
-    let camera = PinholeCamera::new(config.focal_px, config.focal_px, (w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0, w, h);
+    let camera =
+        PinholeCamera::new(config.focal_px, config.focal_px, (w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0, w, h);
     // World: table z = 0, up +Z. Objects on a disc, spread in angle so that they do not stack.
     let n = models.len().max(1);
     let phase = uniform(&mut rng) * std::f32::consts::TAU;
@@ -176,7 +186,8 @@ pub fn render_frame(models: &[SyntheticModel], config: &SyntheticConfig, seed: u
     }
     // Camera looking at the table centre from an elevation and azimuth.
     let d = config.distance_m[0] + (config.distance_m[1] - config.distance_m[0]) * uniform(&mut rng);
-    let el = (config.elevation_deg[0] + (config.elevation_deg[1] - config.elevation_deg[0]) * uniform(&mut rng)).to_radians();
+    let el = (config.elevation_deg[0] + (config.elevation_deg[1] - config.elevation_deg[0]) * uniform(&mut rng))
+        .to_radians();
     let az = uniform(&mut rng) * std::f32::consts::TAU;
     let target = Vec3::new(0.0, 0.0, 0.04);
     let eye = target + d * Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
@@ -192,7 +203,8 @@ pub fn render_frame(models: &[SyntheticModel], config: &SyntheticConfig, seed: u
     // Table: a large quad under everything (label 0).
     let table = table_grid(1.5, 60);
     let table_pose = camera_from_world;
-    let mut raster: Vec<RasterObject<'_>> = vec![RasterObject { mesh: &table, camera_from_object: table_pose, label: 0 }];
+    let mut raster: Vec<RasterObject<'_>> =
+        vec![RasterObject { mesh: &table, camera_from_object: table_pose, label: 0 }];
     for (i, m) in models.iter().enumerate() {
         if let Some(mesh) = &m.mesh {
             raster.push(RasterObject { mesh, camera_from_object: ground_truth[i], label: i as u32 + 1 });
@@ -202,10 +214,19 @@ pub fn render_frame(models: &[SyntheticModel], config: &SyntheticConfig, seed: u
     let (mut depth, mut labels) = (out.depth, out.labels);
     for (i, m) in models.iter().enumerate() {
         if m.mesh.is_none() && !m.points.is_empty() {
-            splat_points(&camera, &m.points, &ground_truth[i], config.splat_radius_factor, i as u32 + 1, &mut depth, &mut labels);
+            splat_points(
+                &camera,
+                &m.points,
+                &ground_truth[i],
+                config.splat_radius_factor,
+                i as u32 + 1,
+                &mut depth,
+                &mut labels,
+            );
         }
     }
-    let visible_pixels = (0..models.len()).map(|i| labels.labels.iter().filter(|&&l| l == i as u32 + 1).count()).collect();
+    let visible_pixels =
+        (0..models.len()).map(|i| labels.labels.iter().filter(|&&l| l == i as u32 + 1).count()).collect();
     degrade(&mut depth, &mut labels, &camera, &config.noise, &mut rng);
     SyntheticFrame { camera, depth, labels, ground_truth, visible_pixels }
 }
@@ -231,14 +252,23 @@ fn table_grid(half: f32, n: u32) -> Mesh {
 }
 
 /// Splats posed points as camera-facing discs into the depth and label images (z-tested).
-fn splat_points(camera: &PinholeCamera, points: &[Vec3], pose: &Similarity, radius_factor: f32, label: u32, depth: &mut DepthImage, labels: &mut LabelImage) {
+fn splat_points(
+    camera: &PinholeCamera,
+    points: &[Vec3],
+    pose: &Similarity,
+    radius_factor: f32,
+    label: u32,
+    depth: &mut DepthImage,
+    labels: &mut LabelImage,
+) {
     // Per-point radius: the distance to the 4th nearest neighbour (point models are not sampled
     // uniformly; a global spacing leaves holes where they are sparse).
     let fallback = median_spacing(points).unwrap_or(0.0);
     let tree = crate::geom::nn::KdTree3::new(points).ok();
     let (w, h) = (i64::from(camera.width), i64::from(camera.height));
     for &p in points {
-        let local = tree.as_ref().and_then(|t| t.nearest_k(p, 5).last().map(|n| n.distance_sq.sqrt())).unwrap_or(fallback);
+        let local =
+            tree.as_ref().and_then(|t| t.nearest_k(p, 5).last().map(|n| n.distance_sq.sqrt())).unwrap_or(fallback);
         let radius = radius_factor * local * pose.scale;
         let q = pose.transform_point(p);
         if q.z <= 1e-3 {
@@ -266,7 +296,13 @@ fn splat_points(camera: &PinholeCamera, points: &[Vec3], pose: &Similarity, radi
 }
 
 /// Applies [`SensorNoise`].
-fn degrade(depth: &mut DepthImage, labels: &mut LabelImage, camera: &PinholeCamera, noise: &SensorNoise, rng: &mut ChaCha8Rng) {
+fn degrade(
+    depth: &mut DepthImage,
+    labels: &mut LabelImage,
+    camera: &PinholeCamera,
+    noise: &SensorNoise,
+    rng: &mut ChaCha8Rng,
+) {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let clean = depth.depth_m.clone();
     let clean_labels = labels.labels.clone();

@@ -120,7 +120,6 @@ pub enum GltfError {
     Encode(String),
 }
 
-
 /// The file name without folders and extension ("asset" when nothing is left).
 pub fn file_stem(file_name: &str) -> String {
     let base = file_name.rsplit(['/', '\\']).next().unwrap_or(file_name);
@@ -128,7 +127,11 @@ pub fn file_stem(file_name: &str) -> String {
         Some(i) if i > 0 => &base[..i],
         _ => base,
     };
-    if stem.is_empty() { "asset".to_owned() } else { stem.to_owned() }
+    if stem.is_empty() {
+        "asset".to_owned()
+    } else {
+        stem.to_owned()
+    }
 }
 
 /// Checks a relative URI from inside an asset file, percent-decodes it and asks the resolver.
@@ -192,7 +195,11 @@ pub(crate) fn decode_image(bytes: &[u8], name: &str) -> Result<Rgba8Image, Forma
 /// sRGB-encoded 8-bit value to linear 0..1.
 pub fn srgb_u8_to_linear(v: u8) -> f32 {
     let c = v as f32 / 255.0;
-    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
 }
 
 /// Linear 0..1 to an sRGB-encoded 8-bit value.

@@ -36,7 +36,8 @@ pub mod ply;
 pub mod xyz;
 
 pub use asset::{
-    file_stem, linear_to_srgb_u8, no_external_files, srgb_u8_to_linear, AssetGeometry, FormatError, FormatKind, GltfError, LoadedAsset, PointAsset, Resolver,
+    file_stem, linear_to_srgb_u8, no_external_files, srgb_u8_to_linear, AssetGeometry, FormatError, FormatKind,
+    GltfError, LoadedAsset, PointAsset, Resolver,
 };
 
 /// Sniffs the format from the content. The file name is used only in the error message.

@@ -11,7 +11,9 @@
 //! metallic), else roughness from the Phong exponent `Ns` as `sqrt(2 / (Ns + 2))`. A missing MTL or
 //! texture file is an error (the resolver says why), not a silently untextured mesh.
 
-use super::asset::{decode_image, fan, resolve_relative, srgb_u8_to_linear, AssetGeometry, FormatError, PointAsset, Resolver};
+use super::asset::{
+    decode_image, fan, resolve_relative, srgb_u8_to_linear, AssetGeometry, FormatError, PointAsset, Resolver,
+};
 use crate::geom::mesh::{Mesh, PbrMaterial};
 use glam::{Vec2, Vec3};
 use std::collections::HashMap;
@@ -68,7 +70,8 @@ pub fn parse_obj(bytes: &[u8], resolver: &Resolver<'_>) -> Result<AssetGeometry,
                 });
             }
             "vt" => {
-                let values = parse_floats(tokens).map_err(|t| err(format!("bad number {t:?} in texture coordinate")))?;
+                let values =
+                    parse_floats(tokens).map_err(|t| err(format!("bad number {t:?} in texture coordinate")))?;
                 let u = *values.first().ok_or_else(|| err("texture coordinate needs u".into()))?;
                 let v = values.get(1).copied().unwrap_or(0.0);
                 texcoords.push(Vec2::new(u, 1.0 - v));
@@ -240,7 +243,8 @@ fn parse_mtl(
     let mut current: Option<(PbrMaterial, Option<f32>, Option<f32>)> = None;
     let finish = |m: Option<(PbrMaterial, Option<f32>, Option<f32>)>, out: &mut HashMap<String, PbrMaterial>| {
         if let Some((mut mat, pr, ns)) = m {
-            mat.roughness_factor = pr.or_else(|| ns.map(|ns| (2.0 / (ns.max(0.0) + 2.0)).sqrt())).unwrap_or(mat.roughness_factor);
+            mat.roughness_factor =
+                pr.or_else(|| ns.map(|ns| (2.0 / (ns.max(0.0) + 2.0)).sqrt())).unwrap_or(mat.roughness_factor);
             out.insert(mat.name.clone(), mat);
         }
     };
@@ -258,7 +262,9 @@ fn parse_mtl(
         }
         let Some((mat, pr, ns)) = current.as_mut() else { continue };
         let number = |t: Option<&str>| -> Result<f32, FormatError> {
-            t.and_then(|t| t.parse::<f32>().ok()).filter(|v| v.is_finite()).ok_or_else(|| err(format!("{keyword} needs a number")))
+            t.and_then(|t| t.parse::<f32>().ok())
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| err(format!("{keyword} needs a number")))
         };
         match keyword {
             "Kd" => {
@@ -289,8 +295,8 @@ fn parse_mtl(
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
-    use crate::formats::asset::no_external_files;
     use super::*;
+    use crate::formats::asset::no_external_files;
 
     fn meshes(g: AssetGeometry) -> Vec<Mesh> {
         match g {

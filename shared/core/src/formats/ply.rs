@@ -194,7 +194,9 @@ struct VertexSlots {
 
 impl VertexSlots {
     fn new(props: &[Property]) -> Self {
-        let find = |names: &[&str]| props.iter().position(|p| names.contains(&p.name.as_str()) && matches!(p.kind, PropKind::Scalar(_)));
+        let find = |names: &[&str]| {
+            props.iter().position(|p| names.contains(&p.name.as_str()) && matches!(p.kind, PropKind::Scalar(_)))
+        };
         Self {
             pos: [find(&["x"]), find(&["y"]), find(&["z"])],
             normal: [find(&["nx"]), find(&["ny"]), find(&["nz"])],
@@ -218,7 +220,11 @@ fn all<const N: usize>(slots: [Option<usize>; N]) -> Option<[usize; N]> {
 
 fn srgb_f_to_linear(c: f64) -> f32 {
     let c = c.clamp(0.0, 1.0) as f32;
-    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
 }
 
 /// Parses a PLY file; see the module docs.
@@ -229,7 +235,9 @@ pub fn parse_ply(bytes: &[u8]) -> Result<AssetGeometry, FormatError> {
     let (encoding, elements, body) = parse_header(bytes)?;
     let data = &bytes[body..];
     let mut values = match encoding {
-        Encoding::Ascii => Values::Ascii(std::str::from_utf8(data).map_err(|_| err("ASCII body is not text"))?.split_ascii_whitespace()),
+        Encoding::Ascii => Values::Ascii(
+            std::str::from_utf8(data).map_err(|_| err("ASCII body is not text"))?.split_ascii_whitespace(),
+        ),
         Encoding::LittleEndian => Values::Binary { data, pos: 0, big_endian: false },
         Encoding::BigEndian => Values::Binary { data, pos: 0, big_endian: true },
     };
@@ -306,7 +314,11 @@ pub fn parse_ply(bytes: &[u8]) -> Result<AssetGeometry, FormatError> {
                 normals.push(Vec3::new(row[x] as f32, row[y] as f32, row[z] as f32).normalize_or(Vec3::Z));
             }
             if let (Some([r, g, b]), Some(scale)) = (color, color_scale) {
-                colors.push([srgb_f_to_linear(row[r] / scale), srgb_f_to_linear(row[g] / scale), srgb_f_to_linear(row[b] / scale)]);
+                colors.push([
+                    srgb_f_to_linear(row[r] / scale),
+                    srgb_f_to_linear(row[g] / scale),
+                    srgb_f_to_linear(row[b] / scale),
+                ]);
             }
             if let Some([u, v]) = uv {
                 uvs.push(Vec2::new(row[u] as f32, 1.0 - row[v] as f32));
@@ -348,8 +360,12 @@ mod tests {
 
     #[test]
     fn ascii_and_binary_agree() {
-        let verts: [([f32; 3], [u8; 3]); 4] =
-            [([0.0, 0.0, 0.0], [0, 0, 0]), ([1.0, 0.0, 0.0], [255, 0, 0]), ([1.0, 1.0, -2.5], [0, 255, 0]), ([0.0, 1.0, 0.0], [0, 128, 0])];
+        let verts: [([f32; 3], [u8; 3]); 4] = [
+            ([0.0, 0.0, 0.0], [0, 0, 0]),
+            ([1.0, 0.0, 0.0], [255, 0, 0]),
+            ([1.0, 1.0, -2.5], [0, 255, 0]),
+            ([0.0, 1.0, 0.0], [0, 128, 0]),
+        ];
         let mut ascii = HEADER.replace("{F}", "ascii");
         for (p, c) in verts {
             ascii += &format!("{} {} {} {} {} {}\n", p[0], p[1], p[2], c[0], c[1], c[2]);

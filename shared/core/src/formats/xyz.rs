@@ -20,7 +20,9 @@ pub fn parse_xyz(bytes: &[u8]) -> Result<PointAsset, FormatError> {
         let mut p = [0.0f32; 3];
         let mut tokens = line.split(|c: char| c.is_whitespace() || c == ',' || c == ';').filter(|s| !s.is_empty());
         for (k, slot) in p.iter_mut().enumerate() {
-            let tok = tokens.next().ok_or_else(|| FormatError::Xyz { line: i + 1, message: format!("expected 3 numbers, found {k}") })?;
+            let tok = tokens
+                .next()
+                .ok_or_else(|| FormatError::Xyz { line: i + 1, message: format!("expected 3 numbers, found {k}") })?;
             *slot = match tok.parse::<f32>() {
                 Ok(v) if v.is_finite() => v,
                 _ => return Err(FormatError::Xyz { line: i + 1, message: format!("bad number {tok:?}") }),

@@ -66,10 +66,22 @@ impl PinholeCamera {
         let a = far_m / (far_m - near_m);
         let b = -near_m * far_m / (far_m - near_m);
         glam::Mat4::from_cols_array(&[
-            2.0 * self.fx / w, 0.0, 0.0, 0.0,
-            0.0, -2.0 * self.fy / h, 0.0, 0.0,
-            2.0 * self.cx / w - 1.0, 1.0 - 2.0 * self.cy / h, a, 1.0,
-            0.0, 0.0, b, 0.0,
+            2.0 * self.fx / w,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            -2.0 * self.fy / h,
+            0.0,
+            0.0,
+            2.0 * self.cx / w - 1.0,
+            1.0 - 2.0 * self.cy / h,
+            a,
+            1.0,
+            0.0,
+            0.0,
+            b,
+            0.0,
         ])
     }
 }

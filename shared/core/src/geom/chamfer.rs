@@ -212,7 +212,11 @@ mod tests {
                     am[i][axis] -= h;
                     let fd = (chamfer_3d(&ap, &b, kind).unwrap().total() - chamfer_3d(&am, &b, kind).unwrap().total())
                         / (2.0 * h);
-                    assert!((fd - g[i][axis]).abs() < 2e-3 * (1.0 + fd.abs()), "{kind:?} i={i} axis={axis}: fd {fd} vs {}", g[i][axis]);
+                    assert!(
+                        (fd - g[i][axis]).abs() < 2e-3 * (1.0 + fd.abs()),
+                        "{kind:?} i={i} axis={axis}: fd {fd} vs {}",
+                        g[i][axis]
+                    );
                 }
             }
             let a2: Vec<Vec2> = a.iter().map(|p| p.truncate()).collect();
@@ -225,9 +229,14 @@ mod tests {
                     let mut am = a2.clone();
                     ap[i][axis] += h;
                     am[i][axis] -= h;
-                    let fd = (chamfer_2d(&ap, &b2, kind).unwrap().total() - chamfer_2d(&am, &b2, kind).unwrap().total())
+                    let fd = (chamfer_2d(&ap, &b2, kind).unwrap().total()
+                        - chamfer_2d(&am, &b2, kind).unwrap().total())
                         / (2.0 * h);
-                    assert!((fd - g2[i][axis]).abs() < 2e-3 * (1.0 + fd.abs()), "2D {kind:?} i={i}: fd {fd} vs {}", g2[i][axis]);
+                    assert!(
+                        (fd - g2[i][axis]).abs() < 2e-3 * (1.0 + fd.abs()),
+                        "2D {kind:?} i={i}: fd {fd} vs {}",
+                        g2[i][axis]
+                    );
                 }
             }
         }

@@ -109,7 +109,14 @@ pub struct BackprojectConfig {
 
 impl Default for BackprojectConfig {
     fn default() -> Self {
-        Self { erode_px: 2, depth_mad_k: Some(4.0), depth_min_band_m: 0.02, sor_k: Some(16), sor_std_ratio: 2.0, min_points: 10 }
+        Self {
+            erode_px: 2,
+            depth_mad_k: Some(4.0),
+            depth_min_band_m: 0.02,
+            sor_k: Some(16),
+            sor_std_ratio: 2.0,
+            min_points: 10,
+        }
     }
 }
 
@@ -164,7 +171,12 @@ pub fn backproject_mask(
         return Err(DepthError::SizeMismatch { expected: n, got: mask.len() });
     }
     if depth.width != camera.width || depth.height != camera.height {
-        return Err(DepthError::ImageSize { depth_w: depth.width, depth_h: depth.height, w: camera.width, h: camera.height });
+        return Err(DepthError::ImageSize {
+            depth_w: depth.width,
+            depth_h: depth.height,
+            w: camera.width,
+            h: camera.height,
+        });
     }
     let mask = erode_mask(mask, depth.width, depth.height, config.erode_px);
     let mut pixels: Vec<(u32, u32, f32)> = Vec::new();
@@ -243,7 +255,10 @@ mod tests {
         // pixels of the perfect grid (their neighbours are farther), never more than 5 %.
         assert!(pts.len() < 16 * 26 && pts.len() >= (16 * 26) * 95 / 100, "{}", pts.len());
         let empty = vec![false; 64 * 48];
-        assert!(matches!(backproject_mask(&depth, &cam, &empty, &BackprojectConfig::default()), Err(DepthError::TooFewPoints(0))));
+        assert!(matches!(
+            backproject_mask(&depth, &cam, &empty, &BackprojectConfig::default()),
+            Err(DepthError::TooFewPoints(0))
+        ));
     }
 
     #[test]

@@ -175,12 +175,20 @@ impl Mask {
 
     /// Pixel-wise OR.
     pub fn union(&self, other: &Mask) -> Mask {
-        Mask { width: self.width, height: self.height, data: self.data.iter().zip(&other.data).map(|(a, b)| *a || *b).collect() }
+        Mask {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().zip(&other.data).map(|(a, b)| *a || *b).collect(),
+        }
     }
 
     /// Pixel-wise AND.
     pub fn intersection(&self, other: &Mask) -> Mask {
-        Mask { width: self.width, height: self.height, data: self.data.iter().zip(&other.data).map(|(a, b)| *a && *b).collect() }
+        Mask {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().zip(&other.data).map(|(a, b)| *a && *b).collect(),
+        }
     }
 
     /// Intersection over union; 0 when both are empty.
@@ -342,7 +350,11 @@ impl Mask {
                 if d[i] == 0.0 {
                     continue;
                 }
-                let v = d[i].min(at(&d, x - 1, y) + 1.0).min(at(&d, x, y - 1) + 1.0).min(at(&d, x - 1, y - 1) + s2).min(at(&d, x + 1, y - 1) + s2);
+                let v = d[i]
+                    .min(at(&d, x - 1, y) + 1.0)
+                    .min(at(&d, x, y - 1) + 1.0)
+                    .min(at(&d, x - 1, y - 1) + s2)
+                    .min(at(&d, x + 1, y - 1) + s2);
                 d[i] = v;
             }
         }
@@ -352,7 +364,11 @@ impl Mask {
                 if d[i] == 0.0 {
                     continue;
                 }
-                let v = d[i].min(at(&d, x + 1, y) + 1.0).min(at(&d, x, y + 1) + 1.0).min(at(&d, x + 1, y + 1) + s2).min(at(&d, x - 1, y + 1) + s2);
+                let v = d[i]
+                    .min(at(&d, x + 1, y) + 1.0)
+                    .min(at(&d, x, y + 1) + 1.0)
+                    .min(at(&d, x + 1, y + 1) + s2)
+                    .min(at(&d, x - 1, y + 1) + s2);
                 d[i] = v;
             }
         }
@@ -485,7 +501,11 @@ mod tests {
         let a = disc(64, 64, 16.0, 16.0, 8.0).union(&disc(64, 64, 48.0, 48.0, 8.0));
         let cc = a.connected_components(true);
         assert_eq!(cc.count(), 2);
-        let ring = disc(64, 64, 32.0, 32.0, 20.0).intersection(&Mask { width: 64, height: 64, data: disc(64, 64, 32.0, 32.0, 10.0).data.iter().map(|b| !b).collect() });
+        let ring = disc(64, 64, 32.0, 32.0, 20.0).intersection(&Mask {
+            width: 64,
+            height: 64,
+            data: disc(64, 64, 32.0, 32.0, 10.0).data.iter().map(|b| !b).collect(),
+        });
         let filled = ring.fill_holes();
         assert_eq!(filled.area(), disc(64, 64, 32.0, 32.0, 20.0).area());
     }

@@ -81,7 +81,6 @@ pub(crate) fn mean_and_covariance(points: impl Iterator<Item = Vec3> + Clone) ->
     Some((mean, c, n))
 }
 
-
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
@@ -92,9 +91,16 @@ mod tests {
         // Rotated diag(1, 2, 5).
         let r = glam::DMat3::from_quat(glam::DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -0.7, 1.1));
         let m = r * glam::DMat3::from_diagonal(DVec3::new(5.0, 1.0, 2.0)) * r.transpose();
-        let a = [[m.x_axis.x, m.y_axis.x, m.z_axis.x], [m.x_axis.y, m.y_axis.y, m.z_axis.y], [m.x_axis.z, m.y_axis.z, m.z_axis.z]];
+        let a = [
+            [m.x_axis.x, m.y_axis.x, m.z_axis.x],
+            [m.x_axis.y, m.y_axis.y, m.z_axis.y],
+            [m.x_axis.z, m.y_axis.z, m.z_axis.z],
+        ];
         let (vals, vecs) = symmetric_eigen3(a);
-        assert!((vals[0] - 1.0).abs() < 1e-9 && (vals[1] - 2.0).abs() < 1e-9 && (vals[2] - 5.0).abs() < 1e-9, "{vals:?}");
+        assert!(
+            (vals[0] - 1.0).abs() < 1e-9 && (vals[1] - 2.0).abs() < 1e-9 && (vals[2] - 5.0).abs() < 1e-9,
+            "{vals:?}"
+        );
         assert!(vecs[0].dot(r.y_axis).abs() > 1.0 - 1e-9);
         assert!(vecs[2].dot(r.x_axis).abs() > 1.0 - 1e-9);
         // Already diagonal and repeated eigenvalues.

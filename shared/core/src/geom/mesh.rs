@@ -37,9 +37,13 @@ impl Rgba8Image {
             return Err(format!("{}x{} image with {} pixels", self.width, self.height, self.pixels.len()));
         }
         let mut out = Vec::new();
-        image::codecs::png::PngEncoder::new_with_quality(&mut out, image::codecs::png::CompressionType::Fast, image::codecs::png::FilterType::Adaptive)
-            .write_image(raw, self.width, self.height, image::ExtendedColorType::Rgba8)
-            .map_err(|e| e.to_string())?;
+        image::codecs::png::PngEncoder::new_with_quality(
+            &mut out,
+            image::codecs::png::CompressionType::Fast,
+            image::codecs::png::FilterType::Adaptive,
+        )
+        .write_image(raw, self.width, self.height, image::ExtendedColorType::Rgba8)
+        .map_err(|e| e.to_string())?;
         Ok(out)
     }
 
@@ -59,7 +63,13 @@ impl Serialize for Rgba8Image {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         use base64::Engine;
         let png = self.to_png().map_err(serde::ser::Error::custom)?;
-        Rgba8ImageRepr { width: self.width, height: self.height, png: Some(base64::engine::general_purpose::STANDARD.encode(png)), pixels: None }.serialize(serializer)
+        Rgba8ImageRepr {
+            width: self.width,
+            height: self.height,
+            png: Some(base64::engine::general_purpose::STANDARD.encode(png)),
+            pixels: None,
+        }
+        .serialize(serializer)
     }
 }
 
@@ -70,14 +80,25 @@ impl<'de> Deserialize<'de> for Rgba8Image {
         let r = Rgba8ImageRepr::deserialize(deserializer)?;
         let img = match (r.png, r.pixels) {
             (Some(b64), _) => {
-                let bytes = base64::engine::general_purpose::STANDARD.decode(b64.as_bytes()).map_err(D::Error::custom)?;
+                let bytes =
+                    base64::engine::general_purpose::STANDARD.decode(b64.as_bytes()).map_err(D::Error::custom)?;
                 Self::from_encoded(&bytes).map_err(D::Error::custom)?
             }
             (None, Some(pixels)) => Self { width: r.width, height: r.height, pixels },
             (None, None) => return Err(D::Error::custom("an image needs `png` or `pixels`")),
         };
-        if img.width != r.width || img.height != r.height || img.pixels.len() != (r.width as usize) * (r.height as usize) {
-            return Err(D::Error::custom(format!("image is {}x{} with {} pixels, declared {}x{}", img.width, img.height, img.pixels.len(), r.width, r.height)));
+        if img.width != r.width
+            || img.height != r.height
+            || img.pixels.len() != (r.width as usize) * (r.height as usize)
+        {
+            return Err(D::Error::custom(format!(
+                "image is {}x{} with {} pixels, declared {}x{}",
+                img.width,
+                img.height,
+                img.pixels.len(),
+                r.width,
+                r.height
+            )));
         }
         Ok(img)
     }
@@ -387,12 +408,22 @@ mod tests {
         assert_eq!(back, img);
         // 20x smaller than the pixel-array form on a smooth image.
         let legacy = serde_json::json!({"width": 64, "height": 48, "pixels": img.pixels});
-        assert!(json.to_string().len() * 3 < legacy.to_string().len(), "{} vs {}", json.to_string().len(), legacy.to_string().len());
+        assert!(
+            json.to_string().len() * 3 < legacy.to_string().len(),
+            "{} vs {}",
+            json.to_string().len(),
+            legacy.to_string().len()
+        );
         // The older pixel-array form still reads.
         assert_eq!(serde_json::from_value::<Rgba8Image>(legacy).unwrap(), img);
         // Bad input: size mismatch, bad base64, no data.
-        assert!(serde_json::from_value::<Rgba8Image>(serde_json::json!({"width": 2, "height": 2, "pixels": [[0, 0, 0, 0]]})).is_err());
-        assert!(serde_json::from_value::<Rgba8Image>(serde_json::json!({"width": 64, "height": 48, "png": "%%%"})).is_err());
+        assert!(serde_json::from_value::<Rgba8Image>(
+            serde_json::json!({"width": 2, "height": 2, "pixels": [[0, 0, 0, 0]]})
+        )
+        .is_err());
+        assert!(
+            serde_json::from_value::<Rgba8Image>(serde_json::json!({"width": 64, "height": 48, "png": "%%%"})).is_err()
+        );
         let mut wrong = json;
         wrong["width"] = 65.into();
         assert!(serde_json::from_value::<Rgba8Image>(wrong).is_err());
@@ -441,7 +472,8 @@ mod tests {
     #[test]
     fn tangents_of_a_quad_mirrored_and_degenerate() {
         // A quad in the xy plane facing +z, image upright: u along +x, v (down) along -y.
-        let pos = [Vec3::new(0.0, 0.0, 0.0), Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(0.0, 1.0, 0.0)];
+        let pos =
+            [Vec3::new(0.0, 0.0, 0.0), Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(0.0, 1.0, 0.0)];
         let idx = [0, 1, 2, 0, 2, 3];
         let uv = [Vec2::new(0.0, 1.0), Vec2::new(1.0, 1.0), Vec2::new(1.0, 0.0), Vec2::new(0.0, 0.0)];
         for t in compute_tangents(&pos, &[Vec3::Z; 4], &uv, &idx) {

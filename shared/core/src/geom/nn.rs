@@ -134,7 +134,6 @@ impl KdTree2 {
         let nn = self.tree.nearest_one::<SquaredEuclidean>(&query.to_array());
         Neighbour { index: nn.item as usize, distance_sq: nn.distance }
     }
-
 }
 
 /// Points per leaf (cluster) of [`ExactIndex`]; leaves are padded to this size.
@@ -227,7 +226,13 @@ impl<const K: usize> ExactIndex<K> {
     /// # Errors
     /// As [`ExactIndex::new`]; the index is then empty and must not be queried.
     pub fn rebuild(&mut self, points: &[[f32; K]]) -> Result<(), NnError> {
-        for v in self.group_lo.iter_mut().chain(self.group_hi.iter_mut()).chain(self.leaf_lo.iter_mut()).chain(self.leaf_hi.iter_mut()) {
+        for v in self
+            .group_lo
+            .iter_mut()
+            .chain(self.group_hi.iter_mut())
+            .chain(self.leaf_lo.iter_mut())
+            .chain(self.leaf_hi.iter_mut())
+        {
             v.clear();
         }
         for c in &mut self.coords {
@@ -540,9 +545,16 @@ mod tests {
     /// Point sets like the layout's: surface samples of a box (whole faces share a coordinate,
     /// hard for split-plane trees) and random clouds, with queries near and far.
     fn cases() -> Vec<(Vec<Vec3>, Vec<Vec3>)> {
-        let boxy = crate::geom::sampling::sample_surface(&crate::geom::mesh::Mesh::cuboid(Vec3::new(0.08, 0.05, 0.03)), 2048, 3).unwrap().points;
+        let boxy = crate::geom::sampling::sample_surface(
+            &crate::geom::mesh::Mesh::cuboid(Vec3::new(0.08, 0.05, 0.03)),
+            2048,
+            3,
+        )
+        .unwrap()
+        .points;
         let partial: Vec<Vec3> = boxy.iter().copied().filter(|p| p.z > 0.0 || p.x > 0.07).collect();
-        let queries_near: Vec<Vec3> = boxy.iter().zip(random_points(boxy.len(), 9)).map(|(&p, r)| p + 0.004 * r).collect();
+        let queries_near: Vec<Vec3> =
+            boxy.iter().zip(random_points(boxy.len(), 9)).map(|(&p, r)| p + 0.004 * r).collect();
         let queries_far: Vec<Vec3> = random_points(2000, 10).into_iter().map(|r| 0.2 * r).collect();
         let cloud = random_points(4096, 11);
         vec![
@@ -581,7 +593,11 @@ mod tests {
                     assert_eq!(k.distance_sq, bf.distance_sq, "case {case}: kiddo distance");
                     if k.index != bf.index {
                         mismatches_kiddo += 1;
-                        assert_eq!(dist_sq(q, &raw[k.index]), bf.distance_sq, "case {case}: kiddo's point is not a tie");
+                        assert_eq!(
+                            dist_sq(q, &raw[k.index]),
+                            bf.distance_sq,
+                            "case {case}: kiddo's point is not a tie"
+                        );
                     }
                 }
             }
@@ -600,7 +616,8 @@ mod tests {
                 }
             }
         }
-        let queries: Vec<Vec2> = random_points(3000, 21).into_iter().map(|r| Vec2::new(-1.2 + 0.2 * r.x, -0.85 + 0.2 * r.y)).collect();
+        let queries: Vec<Vec2> =
+            random_points(3000, 21).into_iter().map(|r| Vec2::new(-1.2 + 0.2 * r.x, -0.85 + 0.2 * r.y)).collect();
         let kiddo = KdTree2::new(&grid).unwrap();
         let index = ExactIndex2::from_vec2(&grid).unwrap();
         let raw: Vec<[f32; 2]> = grid.iter().map(|p| p.to_array()).collect();

@@ -54,4 +54,3 @@ pub(crate) fn fit_plane_indexed(points: &[Vec3], idx: Option<&[usize]>) -> Optio
     let n = vecs[0];
     Some(Plane { normal: n.as_vec3(), offset: (-n.dot(mean)) as f32 }.oriented_to_camera())
 }
-

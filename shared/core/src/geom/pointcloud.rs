@@ -116,10 +116,8 @@ pub fn median_spacing(points: &[Vec3]) -> Result<f32, NnError> {
     if points.len() < 2 {
         return Ok(0.0);
     }
-    let mut d: Vec<f32> = points
-        .iter()
-        .map(|&p| tree.nearest_k(p, 2).get(1).map_or(0.0, |n| n.distance_sq.sqrt()))
-        .collect();
+    let mut d: Vec<f32> =
+        points.iter().map(|&p| tree.nearest_k(p, 2).get(1).map_or(0.0, |n| n.distance_sq.sqrt())).collect();
     let mid = d.len() / 2;
     d.select_nth_unstable_by(mid, f32::total_cmp);
     Ok(d[mid])
@@ -201,7 +199,8 @@ mod tests {
 
     #[test]
     fn outlier_filter_drops_far_points() {
-        let mut pts: Vec<Vec3> = (0..400).map(|i| Vec3::new((i % 20) as f32 * 0.01, (i / 20) as f32 * 0.01, 0.0)).collect();
+        let mut pts: Vec<Vec3> =
+            (0..400).map(|i| Vec3::new((i % 20) as f32 * 0.01, (i / 20) as f32 * 0.01, 0.0)).collect();
         pts.push(Vec3::new(5.0, 5.0, 5.0));
         let kept = statistical_outlier_filter(&pts, 8, 2.0).unwrap();
         assert!(!kept.contains(&400));

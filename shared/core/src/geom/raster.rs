@@ -44,7 +44,8 @@ pub fn render_depth(camera: &PinholeCamera, objects: &[RasterObject<'_>]) -> Ras
             if v.iter().any(|p| p.z <= DEFAULT_NEAR_M) {
                 continue;
             }
-            let s: [Vec2; 3] = v.map(|p| Vec2::new(camera.fx * p.x / p.z + camera.cx, camera.fy * p.y / p.z + camera.cy));
+            let s: [Vec2; 3] =
+                v.map(|p| Vec2::new(camera.fx * p.x / p.z + camera.cx, camera.fy * p.y / p.z + camera.cy));
             let area = edge(s[0], s[1], s[2]);
             if area.abs() < 1e-12 {
                 continue;
@@ -127,7 +128,8 @@ mod tests {
                 let d = out.depth.get(x, y);
                 if d > 0.0 {
                     let p = cam.unproject(Vec2::new(x as f32, y as f32), d);
-                    let (c, r) = if out.labels.get(x, y) == 1 { (near.translation, 1.0) } else { (far.translation, 2.0) };
+                    let (c, r) =
+                        if out.labels.get(x, y) == 1 { (near.translation, 1.0) } else { (far.translation, 2.0) };
                     assert!(((p - c).length() - r).abs() < 0.01 * r, "pixel {x},{y}");
                 }
             }

@@ -78,18 +78,31 @@ pub fn camera_facing_part(mesh: &Mesh, camera_from_object: &crate::geom::pose::S
 /// the instance that the photo shows); all of them when fewer than `min_kept` would remain.
 /// With [`camera_facing_part`], the model of a depth target that sees only the visible surface:
 /// parts hidden by other objects (an amodal mesh's completed region) have no target points.
-pub fn points_seen_in_mask(points: &[Vec3], camera: &crate::geom::camera::PinholeCamera, mask: &crate::geom::image2d::Mask, min_kept: usize) -> Vec<Vec3> {
+pub fn points_seen_in_mask(
+    points: &[Vec3],
+    camera: &crate::geom::camera::PinholeCamera,
+    mask: &crate::geom::image2d::Mask,
+    min_kept: usize,
+) -> Vec<Vec3> {
     let kept: Vec<Vec3> = points
         .iter()
         .copied()
         .filter(|&p| camera.project(p).is_some_and(|px| mask.get_or_false(px.x.round() as i64, px.y.round() as i64)))
         .collect();
-    if kept.len() < min_kept { points.to_vec() } else { kept }
+    if kept.len() < min_kept {
+        points.to_vec()
+    } else {
+        kept
+    }
 }
 
 /// A mask of the pixels that `points` (camera frame) project to, grown by `grow_px`: the
 /// visible region of an instance given its depth points.
-pub fn projected_mask(points: &[Vec3], camera: &crate::geom::camera::PinholeCamera, grow_px: u32) -> crate::geom::image2d::Mask {
+pub fn projected_mask(
+    points: &[Vec3],
+    camera: &crate::geom::camera::PinholeCamera,
+    grow_px: u32,
+) -> crate::geom::image2d::Mask {
     let mut m = crate::geom::image2d::Mask::new(camera.width, camera.height);
     for &p in points {
         if let Some(px) = camera.project(p) {
@@ -99,7 +112,11 @@ pub fn projected_mask(points: &[Vec3], camera: &crate::geom::camera::PinholeCame
             }
         }
     }
-    if grow_px > 0 { m.dilate(grow_px) } else { m }
+    if grow_px > 0 {
+        m.dilate(grow_px)
+    } else {
+        m
+    }
 }
 
 pub fn subsample(set: &PointSet, count: usize, seed: u64) -> PointSet {

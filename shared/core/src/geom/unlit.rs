@@ -51,12 +51,20 @@ impl UnlitRender {
 }
 
 fn srgb_to_linear(c: f32) -> f32 {
-    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
 }
 
 fn linear_to_srgb(c: f32) -> f32 {
     let c = c.clamp(0.0, 1.0);
-    if c <= 0.003_130_8 { c * 12.92 } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 }
+    if c <= 0.003_130_8 {
+        c * 12.92
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
 }
 
 pub(crate) fn rgb_opaque([r, g, b]: [u8; 3]) -> [u8; 4] {
@@ -125,7 +133,8 @@ fn sample(texture: &Rgba8Image, uv: Vec2, lut: &[f32; 256]) -> Vec4 {
     let (x0, y0) = (x.floor() as u32, y.floor() as u32);
     let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
     let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-    let lin = |p: [u8; 4]| Vec4::new(lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize], f32::from(p[3]) / 255.0);
+    let lin =
+        |p: [u8; 4]| Vec4::new(lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize], f32::from(p[3]) / 255.0);
     let top = lin(texture.get(x0, y0)).lerp(lin(texture.get(x1, y0)), fx);
     let bottom = lin(texture.get(x0, y1)).lerp(lin(texture.get(x1, y1)), fx);
     top.lerp(bottom, fy)
@@ -133,7 +142,12 @@ fn sample(texture: &Rgba8Image, uv: Vec2, lut: &[f32; 256]) -> Vec4 {
 
 /// Renders `items` seen from the view `view_from_camera` (input-camera frame to view frame,
 /// OpenCV axes) through `camera`'s intrinsics, unlit. Empty pixels get `empty`.
-pub fn render_unlit(camera: &PinholeCamera, view_from_camera: &Similarity, items: &[DrawItem<'_>], empty: [u8; 4]) -> UnlitRender {
+pub fn render_unlit(
+    camera: &PinholeCamera,
+    view_from_camera: &Similarity,
+    items: &[DrawItem<'_>],
+    empty: [u8; 4],
+) -> UnlitRender {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let lut = srgb_lut();
     let mut color = vec![Vec4::ZERO; w * h];
@@ -142,7 +156,12 @@ pub fn render_unlit(camera: &PinholeCamera, view_from_camera: &Similarity, items
     for item in items {
         let mesh = item.mesh;
         let m = &mesh.material;
-        let material = Material { factor: Vec4::from(m.base_color_factor), texture: m.base_color_texture.as_ref().filter(|t| t.width > 0 && t.height > 0 && !mesh.uvs.is_empty()), double_sided: m.double_sided, depth_test: true };
+        let material = Material {
+            factor: Vec4::from(m.base_color_factor),
+            texture: m.base_color_texture.as_ref().filter(|t| t.width > 0 && t.height > 0 && !mesh.uvs.is_empty()),
+            double_sided: m.double_sided,
+            depth_test: true,
+        };
         let pose = view_from_camera.compose(&item.camera_from_object);
         let verts: Vec<Vec3> = mesh.positions.iter().map(|&p| pose.transform_point(p)).collect();
         let vertex = |i: u32| -> ClipVertex {
@@ -165,23 +184,49 @@ pub fn render_unlit(camera: &PinholeCamera, view_from_camera: &Similarity, items
             }
             let poly = if tri.iter().all(|v| v.p.z >= NEAR_M) { tri.to_vec() } else { clip_near(tri, NEAR_M) };
             for k in 1..poly.len().saturating_sub(1) {
-                raster_triangle(camera, [&poly[0], &poly[k], &poly[k + 1]], item.id, &material, &lut, &mut color, &mut ids, &mut zbuf);
+                raster_triangle(
+                    camera,
+                    [&poly[0], &poly[k], &poly[k + 1]],
+                    item.id,
+                    &material,
+                    &lut,
+                    &mut color,
+                    &mut ids,
+                    &mut zbuf,
+                );
             }
         }
     }
-    let pixels = color
-        .iter()
-        .zip(&ids)
-        .map(|(c, &id)| if id == 0 { empty } else { rgb_opaque([0, 1, 2].map(|k| (linear_to_srgb(c[k]) * 255.0).round() as u8)) })
-        .collect();
+    let pixels =
+        color
+            .iter()
+            .zip(&ids)
+            .map(|(c, &id)| {
+                if id == 0 {
+                    empty
+                } else {
+                    rgb_opaque([0, 1, 2].map(|k| (linear_to_srgb(c[k]) * 255.0).round() as u8))
+                }
+            })
+            .collect();
     let depth = zbuf.into_iter().map(|z| if z.is_finite() { z } else { 0.0 }).collect();
     UnlitRender { color: Rgba8Image { width: camera.width, height: camera.height, pixels }, ids, depth }
 }
 
 #[allow(clippy::too_many_arguments)]
-fn raster_triangle(camera: &PinholeCamera, v: [&ClipVertex; 3], id: u32, material: &Material<'_>, lut: &[f32; 256], color: &mut [Vec4], ids: &mut [u32], zbuf: &mut [f32]) {
+fn raster_triangle(
+    camera: &PinholeCamera,
+    v: [&ClipVertex; 3],
+    id: u32,
+    material: &Material<'_>,
+    lut: &[f32; 256],
+    color: &mut [Vec4],
+    ids: &mut [u32],
+    zbuf: &mut [f32],
+) {
     let (w, h) = (camera.width as i64, camera.height as i64);
-    let s: [Vec2; 3] = v.map(|q| Vec2::new(camera.fx * q.p.x / q.p.z + camera.cx, camera.fy * q.p.y / q.p.z + camera.cy));
+    let s: [Vec2; 3] =
+        v.map(|q| Vec2::new(camera.fx * q.p.x / q.p.z + camera.cx, camera.fy * q.p.y / q.p.z + camera.cy));
     let area = edge(s[0], s[1], s[2]);
     if !area.is_finite() || area.abs() < 1e-12 {
         return;
@@ -238,7 +283,16 @@ pub(crate) fn raster_coverage(camera: &PinholeCamera, tris: &[[Vec3; 3]]) -> Mas
         }
         let poly = clip_near(tri, NEAR_M);
         for k in 1..poly.len().saturating_sub(1) {
-            raster_triangle(camera, [&poly[0], &poly[k], &poly[k + 1]], 1, &material, &lut, &mut color, &mut ids, &mut zbuf);
+            raster_triangle(
+                camera,
+                [&poly[0], &poly[k], &poly[k + 1]],
+                1,
+                &material,
+                &lut,
+                &mut color,
+                &mut ids,
+                &mut zbuf,
+            );
         }
     }
     Mask { width: camera.width, height: camera.height, data: ids.iter().map(|&i| i != 0).collect() }

@@ -1,8 +1,8 @@
 //! Adam over the 7 layout parameters.
 
-use glam::Vec3;
 use super::config::AdamConfig;
 use super::loss::{ParamGrad, Params};
+use glam::Vec3;
 
 /// Adam state for the 7 parameters.
 #[derive(Debug, Clone, Copy, Default)]
@@ -24,7 +24,15 @@ impl Adam {
             grad.rotation_increment.z,
             grad.rho,
         ];
-        let lr = [cfg.lr_translation, cfg.lr_translation, cfg.lr_translation, cfg.lr_rotation, cfg.lr_rotation, cfg.lr_rotation, cfg.lr_scale];
+        let lr = [
+            cfg.lr_translation,
+            cfg.lr_translation,
+            cfg.lr_translation,
+            cfg.lr_rotation,
+            cfg.lr_rotation,
+            cfg.lr_rotation,
+            cfg.lr_scale,
+        ];
         let bc1 = 1.0 - cfg.beta1.powi(self.t);
         let bc2 = 1.0 - cfg.beta2.powi(self.t);
         let mut delta = [0.0f32; 7];

@@ -1,9 +1,9 @@
 //! The layout configuration: every choice the paper leaves open is a field (see the module docs
 //! of [`crate::layout`]); [`LayoutConfig::paper`] and [`LayoutConfig::user`].
 
+use super::problem::LayoutError;
 use crate::geom::chamfer::DistanceKind;
 use serde::{Deserialize, Serialize};
-use super::problem::LayoutError;
 
 /// Adam hyper-parameters (paper Sec. 4.1: lr 0.01 for translation, rotation and scale).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -195,7 +195,17 @@ pub struct RefineConfig {
 
 impl Default for RefineConfig {
     fn default() -> Self {
-        Self { enabled: false, iterations: 400, lr: 0.002, lambda_3d: 1.0, lambda_2d: 0.05, silhouette: true, every_n_iterations: 10, candidates: 5, extra_scale_start: None }
+        Self {
+            enabled: false,
+            iterations: 400,
+            lr: 0.002,
+            lambda_3d: 1.0,
+            lambda_2d: 0.05,
+            silhouette: true,
+            every_n_iterations: 10,
+            candidates: 5,
+            extra_scale_start: None,
+        }
     }
 }
 
@@ -339,7 +349,11 @@ impl LayoutConfig {
         }
         let r = &self.refine;
         let non_negative = |v: f32| v >= 0.0;
-        if r.enabled && (r.every_n_iterations == 0 || r.candidates == 0 || ![r.lr, r.lambda_3d, r.lambda_2d].into_iter().all(non_negative)) {
+        if r.enabled
+            && (r.every_n_iterations == 0
+                || r.candidates == 0
+                || ![r.lr, r.lambda_3d, r.lambda_2d].into_iter().all(non_negative))
+        {
             return bad("refine: every_n_iterations and candidates must be positive, lr and weights >= 0");
         }
         Ok(())

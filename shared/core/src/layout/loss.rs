@@ -1,13 +1,13 @@
 //! The loss of Sec. 3.1 and its gradient: 3D and 2D Chamfer terms between the posed model
 //! points and the target, evaluated with exact nearest neighbours over fixed indices.
 
+use super::config::{LayoutConfig, ScaleParam, Units2d};
+use super::problem::LayoutError;
 use crate::geom::camera::{PinholeCamera, MIN_DEPTH_M};
 use crate::geom::chamfer::ChamferTerms;
 use crate::geom::nn::{ExactIndex, ExactIndex2, ExactIndex3, KdTree2, KdTree3, Neighbour, MAX_BATCH};
 use crate::geom::pose::Similarity;
 use glam::{Mat3, Quat, Vec2, Vec3};
-use super::config::{LayoutConfig, ScaleParam, Units2d};
-use super::problem::LayoutError;
 
 /// Maps camera points to the configured 2D units: `u = kx * x / z + ox`, `v = ky * y / z + oy`.
 #[derive(Debug, Clone, Copy)]
@@ -26,7 +26,12 @@ impl Projector {
             Units2d::Ndc => {
                 let half = 0.5 * camera.width.min(camera.height) as f32;
                 let (w2, h2) = (0.5 * camera.width as f32, 0.5 * camera.height as f32);
-                Self { kx: camera.fx / half, ky: camera.fy / half, ox: (camera.cx - w2) / half, oy: (camera.cy - h2) / half }
+                Self {
+                    kx: camera.fx / half,
+                    ky: camera.fy / half,
+                    ox: (camera.cx - w2) / half,
+                    oy: (camera.cy - h2) / half,
+                }
             }
         }
     }
@@ -262,7 +267,8 @@ impl Prepared {
         use_2d: bool,
         s: &mut Scratch,
     ) -> Result<(LossParts, ParamGrad), LayoutError> {
-        let terms = Terms { visible, visible_2d: None, use_2d, l1: config.lambda_3d, l2: config.lambda_2d, target_2d: None };
+        let terms =
+            Terms { visible, visible_2d: None, use_2d, l1: config.lambda_3d, l2: config.lambda_2d, target_2d: None };
         self.evaluate_terms(params, base, config, &terms, s)
     }
 
@@ -294,7 +300,13 @@ impl Prepared {
         let mut mt = 0.0f64;
         {
             let p = &s.p;
-            nearest_in_batches(&self.target_index, self.kiddo.as_ref().map(|k| &k.target as _), self.model_index.leaf_order(), |i| is_vis(i).then(|| p[i].to_array()), &mut s.nn_model_to_target);
+            nearest_in_batches(
+                &self.target_index,
+                self.kiddo.as_ref().map(|k| &k.target as _),
+                self.model_index.leaf_order(),
+                |i| is_vis(i).then(|| p[i].to_array()),
+                &mut s.nn_model_to_target,
+            );
         }
         for i in 0..s.p.len() {
             if !is_vis(i) {
@@ -311,7 +323,13 @@ impl Prepared {
         let mut tm = 0.0f64;
         {
             let target = &self.target;
-            nearest_in_batches(&self.model_index, self.kiddo.as_ref().map(|k| &k.model as _), self.target_index.leaf_order(), |j| Some((inv_s * (rt * (target[j] - t))).to_array()), &mut s.nn_target_to_model);
+            nearest_in_batches(
+                &self.model_index,
+                self.kiddo.as_ref().map(|k| &k.model as _),
+                self.target_index.leaf_order(),
+                |j| Some((inv_s * (rt * (target[j] - t))).to_array()),
+                &mut s.nn_target_to_model,
+            );
         }
         for (j, &q) in self.target.iter().enumerate() {
             let nn = s.nn_target_to_model[j];
@@ -323,10 +341,15 @@ impl Prepared {
         let cd3d = ChamferTerms { a_to_b: (mt / f64::from(n_vis)) as f32, b_to_a: (tm / f64::from(nt)) as f32 };
         let mut cd2d = ChamferTerms::default();
 
-        let (target_2d, target_2d_index, target_2d_kiddo): (&[Vec2], Option<&ExactIndex2>, Option<&KdTree2>) = match terms.target_2d {
-            Some((t2, index)) => (t2, Some(index), None),
-            None => (&self.target_2d, self.target_2d_index.as_ref(), self.kiddo.as_ref().and_then(|k| k.target_2d.as_ref())),
-        };
+        let (target_2d, target_2d_index, target_2d_kiddo): (&[Vec2], Option<&ExactIndex2>, Option<&KdTree2>) =
+            match terms.target_2d {
+                Some((t2, index)) => (t2, Some(index), None),
+                None => (
+                    &self.target_2d,
+                    self.target_2d_index.as_ref(),
+                    self.kiddo.as_ref().and_then(|k| k.target_2d.as_ref()),
+                ),
+            };
         let is_vis_2d = |i: usize| terms.visible_2d.map_or_else(|| is_vis(i), |v| v[i]);
         if use_2d && l2 > 0.0 {
             if let Some(t2_index) = target_2d_index {
@@ -348,7 +371,13 @@ impl Prepared {
                     {
                         let (p, u) = (&s.p, &s.u);
                         let order = self.model_index.leaf_order();
-                        nearest_in_batches(t2_index, target_2d_kiddo.map(|t| t as _), order, |i| (p[i].z > MIN_DEPTH_M && is_vis_2d(i)).then(|| u[i].to_array()), &mut s.nn_model_to_target_2d);
+                        nearest_in_batches(
+                            t2_index,
+                            target_2d_kiddo.map(|t| t as _),
+                            order,
+                            |i| (p[i].z > MIN_DEPTH_M && is_vis_2d(i)).then(|| u[i].to_array()),
+                            &mut s.nn_model_to_target_2d,
+                        );
                     }
                     for &i in &s.u_valid_idx {
                         let i = i as usize;
@@ -370,7 +399,13 @@ impl Prepared {
                         None => ExactIndex2::new(&s.raw_2d)?,
                     };
                     let model_2d_kiddo = if target_2d_kiddo.is_some() { Some(KdTree2::new(&s.u_valid)?) } else { None };
-                    nearest_in_batches(&model_2d_index, model_2d_kiddo.as_ref().map(|t| t as _), t2_index.leaf_order(), |j| Some(target_2d[j].to_array()), &mut s.nn_target_to_model_2d);
+                    nearest_in_batches(
+                        &model_2d_index,
+                        model_2d_kiddo.as_ref().map(|t| t as _),
+                        t2_index.leaf_order(),
+                        |j| Some(target_2d[j].to_array()),
+                        &mut s.nn_target_to_model_2d,
+                    );
                     s.model_2d_index = Some(model_2d_index);
                     let nt2 = target_2d.len() as f32;
                     let mut tm2 = 0.0f64;
@@ -405,7 +440,6 @@ impl Prepared {
         Ok((LossParts { loss, cd3d, cd2d }, ParamGrad { translation: g_t, rotation_increment: g_w, rho: g_rho }))
     }
 }
-
 
 #[cfg(test)]
 mod tests {

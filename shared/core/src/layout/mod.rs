@@ -99,7 +99,10 @@ mod problem;
 mod refinement;
 mod visibility;
 
-pub use config::{AdamConfig, EarlyStopping, LayoutConfig, NnSearch, RefineConfig, RotationInit, ScaleInit, ScaleParam, TranslationInit, Units2d, VisibilityConfig};
+pub use config::{
+    AdamConfig, EarlyStopping, LayoutConfig, NnSearch, RefineConfig, RotationInit, ScaleInit, ScaleParam,
+    TranslationInit, Units2d, VisibilityConfig,
+};
 pub use loss::{LossParts, ParamGrad, Params};
 pub use optimiser::{epoch_rotations, initial_params, loss_and_gradient, optimize_layout, super_fibonacci};
 pub use problem::{EpochReport, LayoutControl, LayoutError, LayoutProblem, LayoutProgress, LayoutResult, Occlusion};

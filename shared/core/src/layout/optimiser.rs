@@ -1,13 +1,13 @@
 //! The optimiser of Sec. 3.1: independent epochs from spread base rotations, Adam on the loss,
 //! the best epoch kept, then the refinement when it is on.
 
-use glam::{Quat, Vec3};
-use std::sync::atomic::{AtomicBool, Ordering};
 use super::adam::Adam;
 use super::config::{LayoutConfig, RotationInit, ScaleParam};
 use super::loss::{LossParts, ParamGrad, Params, Prepared, Scratch};
-use super::problem::{EpochReport, LayoutControl, LayoutError, LayoutProblem, LayoutResult, Occlusion, LayoutProgress};
+use super::problem::{EpochReport, LayoutControl, LayoutError, LayoutProblem, LayoutProgress, LayoutResult, Occlusion};
 use super::refinement::apply_refinement;
+use glam::{Quat, Vec3};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The base rotations of the epochs.
 pub fn epoch_rotations(init: &RotationInit, epochs: usize) -> Vec<Quat> {
@@ -161,7 +161,14 @@ fn run_epoch(
     }
     let (parts, _) = prep.evaluate(&params, base, config, visible.as_deref(), has_2d, &mut scratch)?;
     let done = reporter.epochs_done.fetch_add(1, Ordering::Relaxed) + 1;
-    reporter.report(LayoutProgress { epoch, epochs: config.epochs, iteration: iterations_run, iterations_per_epoch: iters, loss: parts.loss, epochs_done: done });
+    reporter.report(LayoutProgress {
+        epoch,
+        epochs: config.epochs,
+        iteration: iterations_run,
+        iterations_per_epoch: iters,
+        loss: parts.loss,
+        epochs_done: done,
+    });
     Ok(EpochReport {
         initial_rotation: base,
         camera_from_object: prep.similarity(&params, base, config),
@@ -277,7 +284,6 @@ pub fn initial_params(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Res
     Ok((Params { translation: prep.t0, rotation_increment: Vec3::ZERO, rho }, prep.s0))
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -307,9 +313,15 @@ mod tests {
         assert!(matches!(optimize_layout(&p, &c, LayoutControl::default()), Err(LayoutError::InvalidConfig(_))));
         let behind = [Vec3::new(0.0, 0.0, -1.0)];
         let p2 = LayoutProblem { target: &behind, ..p };
-        assert_eq!(optimize_layout(&p2, &LayoutConfig::paper(), LayoutControl::default()).unwrap_err(), LayoutError::TargetBehindCamera);
+        assert_eq!(
+            optimize_layout(&p2, &LayoutConfig::paper(), LayoutControl::default()).unwrap_err(),
+            LayoutError::TargetBehindCamera
+        );
         let empty = PointSet::default();
         let p3 = LayoutProblem { model: &empty, ..p };
-        assert!(matches!(optimize_layout(&p3, &LayoutConfig::paper(), LayoutControl::default()), Err(LayoutError::Model(_))));
+        assert!(matches!(
+            optimize_layout(&p3, &LayoutConfig::paper(), LayoutControl::default()),
+            Err(LayoutError::Model(_))
+        ));
     }
 }

@@ -1,29 +1,33 @@
 //! Everything fixed over a run ([`Prepared`]): subsampled model and target, their indices, the
 //! 2D target, the observed pixels and the initial translation and scale.
 
+use super::config::{LayoutConfig, NnSearch, ScaleInit, TranslationInit};
+use super::loss::{KiddoTrees, Prepared, Projector};
+use super::problem::{LayoutError, LayoutProblem};
 use crate::geom::camera::MIN_DEPTH_M;
 use crate::geom::mesh::bounds_of;
 use crate::geom::nn::{ExactIndex2, ExactIndex3, KdTree2, KdTree3};
 use crate::geom::pointcloud::{centroid, covariance, estimate_normals, median_spacing, PointSet};
 use crate::geom::sampling::subsample;
 use glam::{Vec2, Vec3};
-use super::config::{LayoutConfig, NnSearch, ScaleInit, TranslationInit};
-use super::loss::{KiddoTrees, Prepared, Projector};
-use super::problem::{LayoutError, LayoutProblem};
 
 impl Prepared {
     pub(super) fn new(problem: &LayoutProblem<'_>, config: &LayoutConfig) -> Result<Self, LayoutError> {
         problem.model.validate().map_err(LayoutError::Model)?;
         PointSet::new(problem.target.to_vec()).validate().map_err(LayoutError::Target)?;
         let model = subsample(problem.model, config.model_points, config.seed ^ 0x6d6f_6465_6c00);
-        let target_set = subsample(&PointSet::new(problem.target.to_vec()), config.target_points, config.seed ^ 0x7461_7267_6574);
+        let target_set =
+            subsample(&PointSet::new(problem.target.to_vec()), config.target_points, config.seed ^ 0x7461_7267_6574);
         let target = target_set.points;
         if target.iter().any(|p| p.z <= MIN_DEPTH_M) {
             return Err(LayoutError::TargetBehindCamera);
         }
         if let Some(occ) = problem.occlusion {
             let n = (problem.camera.width as usize) * (problem.camera.height as usize);
-            if occ.depth.width != problem.camera.width || occ.depth.height != problem.camera.height || occ.instance_mask.len() != n {
+            if occ.depth.width != problem.camera.width
+                || occ.depth.height != problem.camera.height
+                || occ.instance_mask.len() != n
+            {
                 return Err(LayoutError::OcclusionSize);
             }
         }
@@ -31,7 +35,8 @@ impl Prepared {
         let x: Vec<Vec3> = model.points.iter().map(|&p| p - model_centroid).collect();
         let normals = if model.has_normals() {
             model.normals.clone()
-        } else if (config.visibility.enabled || config.refine.enabled) && config.visibility.use_normals && x.len() >= 4 {
+        } else if (config.visibility.enabled || config.refine.enabled) && config.visibility.use_normals && x.len() >= 4
+        {
             estimate_normals(&x, 12)?
         } else {
             Vec::new()
@@ -59,7 +64,9 @@ impl Prepared {
                 ratio(d(&target), d(&x))
             }
             ScaleInit::Pca => {
-                let r = |pts: &[Vec3]| covariance(pts).map_or(0.0, |c| (c.x_axis.x + c.y_axis.y + c.z_axis.z).max(0.0).sqrt());
+                let r = |pts: &[Vec3]| {
+                    covariance(pts).map_or(0.0, |c| (c.x_axis.x + c.y_axis.y + c.z_axis.z).max(0.0).sqrt())
+                };
                 ratio(r(&target), r(&x))
             }
         };
@@ -99,7 +106,11 @@ impl Prepared {
                     .collect();
                 if px.len() > config.target_points {
                     // A seeded subset, as for the target points.
-                    let subset = subsample(&PointSet::new(px.iter().map(|u| u.extend(0.0)).collect()), config.target_points, config.seed ^ 0x7369_6c68);
+                    let subset = subsample(
+                        &PointSet::new(px.iter().map(|u| u.extend(0.0)).collect()),
+                        config.target_points,
+                        config.seed ^ 0x7369_6c68,
+                    );
                     px = subset.points.iter().map(|p| p.truncate()).collect();
                 }
                 if px.is_empty() {
@@ -113,7 +124,9 @@ impl Prepared {
         };
         let radius = x.iter().map(|p| p.length()).fold(0.0f32, f32::max) * s0;
         let t0 = match config.translation_init {
-            TranslationInit::TargetCentroid => t_centroid + t_centroid.normalize_or(Vec3::Z) * (config.init_push_back * radius),
+            TranslationInit::TargetCentroid => {
+                t_centroid + t_centroid.normalize_or(Vec3::Z) * (config.init_push_back * radius)
+            }
             TranslationInit::AssetFrame => model_centroid,
         };
         Ok(Self {

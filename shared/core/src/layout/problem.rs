@@ -54,7 +54,10 @@ pub struct LayoutControl<'a> {
 
 impl std::fmt::Debug for LayoutControl<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LayoutControl").field("progress", &self.progress.is_some()).field("cancel", &self.cancel).finish()
+        f.debug_struct("LayoutControl")
+            .field("progress", &self.progress.is_some())
+            .field("cancel", &self.cancel)
+            .finish()
     }
 }
 

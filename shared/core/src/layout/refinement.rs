@@ -1,19 +1,31 @@
 //! The refinement of the users' default ([`RefineConfig`], issue 19): the lowest-loss epochs
 //! refined with visible-only terms and the instance mask as the 2D target.
 
-use crate::geom::nn::ExactIndex2;
-use crate::geom::pose::Similarity;
-use glam::{Vec2, Vec3};
-use std::sync::atomic::{AtomicBool, Ordering};
 use super::adam::Adam;
 use super::config::{AdamConfig, LayoutConfig, RefineConfig, ScaleParam};
 use super::loss::{Params, Prepared, Scratch, Terms};
 use super::problem::{EpochReport, LayoutError, LayoutProblem, LayoutResult, Occlusion};
+use crate::geom::nn::ExactIndex2;
+use crate::geom::pose::Similarity;
+use glam::{Vec2, Vec3};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The refinement's terms: visible-only 3D model-to-target half, the silhouette (when there is
 /// one) as the 2D target with its own visible set.
-fn refine_terms<'a>(rc: &RefineConfig, silhouette: Option<(&'a [Vec2], &'a ExactIndex2)>, visible: &'a [bool], visible_2d: &'a [bool]) -> Terms<'a> {
-    Terms { visible: Some(visible), visible_2d: silhouette.map(|_| visible_2d), use_2d: true, l1: rc.lambda_3d, l2: rc.lambda_2d, target_2d: silhouette }
+fn refine_terms<'a>(
+    rc: &RefineConfig,
+    silhouette: Option<(&'a [Vec2], &'a ExactIndex2)>,
+    visible: &'a [bool],
+    visible_2d: &'a [bool],
+) -> Terms<'a> {
+    Terms {
+        visible: Some(visible),
+        visible_2d: silhouette.map(|_| visible_2d),
+        use_2d: true,
+        l1: rc.lambda_3d,
+        l2: rc.lambda_2d,
+        target_2d: silhouette,
+    }
 }
 
 /// The refinement phase of [`RefineConfig`] from `start`; returns the refined pose and its loss.
@@ -31,23 +43,25 @@ fn run_refinement(
         ScaleParam::Log => ratio.max(1e-12).ln(),
         ScaleParam::Linear => ratio,
     };
-    let mut params = Params { translation: start.transform_point(prep.model_centroid), rotation_increment: Vec3::ZERO, rho };
+    let mut params =
+        Params { translation: start.transform_point(prep.model_centroid), rotation_increment: Vec3::ZERO, rho };
     let mut adam = Adam::default();
     let mut scratch = Scratch::new(prep.x.len(), prep.target.len());
     let silhouette = prep.silhouette.as_ref().map(|(t, i)| (t.as_slice(), i));
     let mut visible: Vec<bool> = Vec::new();
     let mut visible_2d: Vec<bool> = Vec::new();
-    let update_visibility = |params: &Params, p: &mut Vec<Vec3>, visible: &mut Vec<bool>, visible_2d: &mut Vec<bool>| {
-        let rot = Prepared::rotation(params, base);
-        let s = prep.scale(params.rho, config.scale_param);
-        for (pi, &xi) in p.iter_mut().zip(&prep.x) {
-            *pi = params.translation + s * (rot * xi);
-        }
-        *visible = prep.visibility_with(p, rot, s, &config.visibility, occ, prep.observed_strict.as_ref());
-        if silhouette.is_some() {
-            *visible_2d = prep.silhouette_visibility(p, &config.visibility, occ);
-        }
-    };
+    let update_visibility =
+        |params: &Params, p: &mut Vec<Vec3>, visible: &mut Vec<bool>, visible_2d: &mut Vec<bool>| {
+            let rot = Prepared::rotation(params, base);
+            let s = prep.scale(params.rho, config.scale_param);
+            for (pi, &xi) in p.iter_mut().zip(&prep.x) {
+                *pi = params.translation + s * (rot * xi);
+            }
+            *visible = prep.visibility_with(p, rot, s, &config.visibility, occ, prep.observed_strict.as_ref());
+            if silhouette.is_some() {
+                *visible_2d = prep.silhouette_visibility(p, &config.visibility, occ);
+            }
+        };
     let mut p = vec![Vec3::ZERO; prep.x.len()];
     let iterations = rc.iterations;
     for it in 0..iterations {
@@ -57,13 +71,20 @@ fn run_refinement(
         if (it as u32).is_multiple_of(rc.every_n_iterations) {
             update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
         }
-        let (_, grad) = prep.evaluate_terms(&params, base, config, &refine_terms(rc, silhouette, &visible, &visible_2d), &mut scratch)?;
+        let (_, grad) = prep.evaluate_terms(
+            &params,
+            base,
+            config,
+            &refine_terms(rc, silhouette, &visible, &visible_2d),
+            &mut scratch,
+        )?;
         let lr = rc.lr * (1.0 - 0.9 * it as f32 / iterations.max(1) as f32);
         let adam_cfg = AdamConfig { lr_translation: lr, lr_rotation: lr, lr_scale: lr, ..config.adam };
         adam.step(&mut params, &grad, &adam_cfg);
     }
     update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
-    let (parts, _) = prep.evaluate_terms(&params, base, config, &refine_terms(rc, silhouette, &visible, &visible_2d), &mut scratch)?;
+    let (parts, _) =
+        prep.evaluate_terms(&params, base, config, &refine_terms(rc, silhouette, &visible, &visible_2d), &mut scratch)?;
     Ok((prep.similarity(&params, base, config), parts.loss))
 }
 
@@ -74,7 +95,12 @@ fn run_refinement(
 ///
 /// # Errors
 /// As [`optimize_layout`](crate::layout::optimize_layout).
-pub fn refine_layout(problem: &LayoutProblem<'_>, config: &LayoutConfig, result: LayoutResult, cancel: Option<&AtomicBool>) -> Result<LayoutResult, LayoutError> {
+pub fn refine_layout(
+    problem: &LayoutProblem<'_>,
+    config: &LayoutConfig,
+    result: LayoutResult,
+    cancel: Option<&AtomicBool>,
+) -> Result<LayoutResult, LayoutError> {
     if !config.refine.enabled || result.unrefined_camera_from_object.is_some() {
         return Ok(result);
     }

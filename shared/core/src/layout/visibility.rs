@@ -1,15 +1,22 @@
 //! Which model points count in the model-to-target halves: facing the camera, in the image, not
 //! occluded by other surfaces, not hidden by the model itself (see [`VisibilityConfig`]).
 
-use crate::geom::camera::MIN_DEPTH_M;
-use glam::{Quat, Vec2, Vec3};
 use super::config::VisibilityConfig;
 use super::loss::Prepared;
 use super::problem::Occlusion;
+use crate::geom::camera::MIN_DEPTH_M;
+use glam::{Quat, Vec2, Vec3};
 
 impl Prepared {
     /// The visible mask under the current pose (see [`VisibilityConfig`]).
-    pub(super) fn visibility(&self, p: &[Vec3], rot: Quat, scale: f32, cfg: &VisibilityConfig, occ: Option<&Occlusion<'_>>) -> Vec<bool> {
+    pub(super) fn visibility(
+        &self,
+        p: &[Vec3],
+        rot: Quat,
+        scale: f32,
+        cfg: &VisibilityConfig,
+        occ: Option<&Occlusion<'_>>,
+    ) -> Vec<bool> {
         self.visibility_with(p, rot, scale, cfg, occ, self.observed.as_ref())
     }
 
@@ -27,13 +34,19 @@ impl Prepared {
     pub(super) fn pixel_index(&self, px: Vec2) -> (i64, i64, usize) {
         let cam = &self.camera;
         let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
-        let idx = (yi.clamp(0, i64::from(cam.height) - 1) as usize) * (cam.width as usize) + xi.clamp(0, i64::from(cam.width) - 1) as usize;
+        let idx = (yi.clamp(0, i64::from(cam.height) - 1) as usize) * (cam.width as usize)
+            + xi.clamp(0, i64::from(cam.width) - 1) as usize;
         (xi, yi, idx)
     }
 
     /// Model points that can appear in the silhouette: in the image, in front of the camera and
     /// not behind another surface outside the instance mask.
-    pub(super) fn silhouette_visibility(&self, p: &[Vec3], cfg: &VisibilityConfig, occ: Option<&Occlusion<'_>>) -> Vec<bool> {
+    pub(super) fn silhouette_visibility(
+        &self,
+        p: &[Vec3],
+        cfg: &VisibilityConfig,
+        occ: Option<&Occlusion<'_>>,
+    ) -> Vec<bool> {
         p.iter()
             .map(|&q| {
                 let Some(px) = self.image_pixel(q) else { return false };

@@ -55,7 +55,14 @@ pub struct CoverConfig {
 
 impl Default for CoverConfig {
     fn default() -> Self {
-        Self { cell_px: 4, max_cells_across: 320, plane_tolerance_rel: 0.04, plane_tolerance_m: 0.02, max_depth_factor: 3.0, behind_margin_rel: 0.01 }
+        Self {
+            cell_px: 4,
+            max_cells_across: 320,
+            plane_tolerance_rel: 0.04,
+            plane_tolerance_m: 0.02,
+            max_depth_factor: 3.0,
+            behind_margin_rel: 0.01,
+        }
     }
 }
 
@@ -124,7 +131,10 @@ pub fn cover_background(
     let centre = |ci: usize, cj: usize| -> Vec2 {
         let x0 = (ci as u32 * cell) as f32;
         let y0 = (cj as u32 * cell) as f32;
-        Vec2::new((x0 + cell as f32 - 1.0).min(w as f32 - 1.0) * 0.5 + x0 * 0.5, (y0 + cell as f32 - 1.0).min(h as f32 - 1.0) * 0.5 + y0 * 0.5)
+        Vec2::new(
+            (x0 + cell as f32 - 1.0).min(w as f32 - 1.0) * 0.5 + x0 * 0.5,
+            (y0 + cell as f32 - 1.0).min(h as f32 - 1.0) * 0.5 + y0 * 0.5,
+        )
     };
 
     // 1. Per-cell background depth, object nearest depth, and assignment.
@@ -164,7 +174,11 @@ pub fn cover_background(
             let tol = config.plane_tolerance_m.max(config.plane_tolerance_rel * d);
             // The first (largest) plane within the tolerance: near-coplanar planes would
             // otherwise alternate cell by cell with the depth noise.
-            let best = assign_planes.iter().enumerate().filter_map(|(p, plane)| plane.intersect_ray(dir).map(|t| (p, (t - d).abs()))).find(|(_, e)| *e < tol);
+            let best = assign_planes
+                .iter()
+                .enumerate()
+                .filter_map(|(p, plane)| plane.intersect_ray(dir).map(|t| (p, (t - d).abs())))
+                .find(|(_, e)| *e < tol);
             label[k] = best.map_or(BACKDROP, |(p, _)| p as i32);
         }
     }
@@ -231,13 +245,16 @@ pub fn cover_background(
     let backdrop_depth: Vec<f32> = (0..n)
         .map(|k| {
             let z = if bd.data[k] > 0.0 { bd.data[k] } else { p95 };
-            let z = if obj_near[k].is_finite() { z.max(obj_near[k] * (1.0 + 4.0 * config.behind_margin_rel)) } else { z };
+            let z =
+                if obj_near[k].is_finite() { z.max(obj_near[k] * (1.0 + 4.0 * config.behind_margin_rel)) } else { z };
             z * depth_scale
         })
         .collect();
 
     // 3. Meshes. A corner's point on surface `g` (a plane, or the backdrop).
-    let corner_px = |vi: usize, vj: usize| Vec2::new(((vi as u32 * cell).min(w)) as f32 - 0.5, ((vj as u32 * cell).min(h)) as f32 - 0.5);
+    let corner_px = |vi: usize, vj: usize| {
+        Vec2::new(((vi as u32 * cell).min(w)) as f32 - 0.5, ((vj as u32 * cell).min(h)) as f32 - 0.5)
+    };
     let corner_depth = |g: i32, vi: usize, vj: usize| -> f32 {
         let px = corner_px(vi, vj);
         if g >= 0 {
@@ -249,7 +266,12 @@ pub fn cover_background(
             })
         } else {
             let (mut s, mut c) = (0.0, 0);
-            for (ci, cj) in [(vi as i64 - 1, vj as i64 - 1), (vi as i64, vj as i64 - 1), (vi as i64 - 1, vj as i64), (vi as i64, vj as i64)] {
+            for (ci, cj) in [
+                (vi as i64 - 1, vj as i64 - 1),
+                (vi as i64, vj as i64 - 1),
+                (vi as i64 - 1, vj as i64),
+                (vi as i64, vj as i64),
+            ] {
                 if ci >= 0 && cj >= 0 && (ci as usize) < gw && (cj as usize) < gh {
                     let k = cj as usize * gw + ci as usize;
                     if label[k] == BACKDROP {
@@ -258,7 +280,11 @@ pub fn cover_background(
                     }
                 }
             }
-            if c > 0 { s / c as f32 } else { p95 * depth_scale }
+            if c > 0 {
+                s / c as f32
+            } else {
+                p95 * depth_scale
+            }
         }
     };
     // Curtains: where two neighbouring cells lie on different surfaces, a quad joins the two
@@ -279,7 +305,8 @@ pub fn cover_background(
                 }
                 let (a, b) = if dx == 1 { ((ci + 1, cj), (ci + 1, cj + 1)) } else { ((ci, cj + 1), (ci + 1, cj + 1)) };
                 let mid = |g: i32| corner_depth(g, a.0, a.1) + corner_depth(g, b.0, b.1);
-                let (far, near) = if mid(label[k]) >= mid(label[m]) { (label[k], label[m]) } else { (label[m], label[k]) };
+                let (far, near) =
+                    if mid(label[k]) >= mid(label[m]) { (label[k], label[m]) } else { (label[m], label[k]) };
                 curtains.push((far, near, a, b));
             }
         }
@@ -301,7 +328,12 @@ pub fn cover_background(
         }
         let tex_box = PixelBox { x0, y0, x1, y1 };
         let tex = crate::geom::image2d::crop(texture, tex_box);
-        let uv_of = |px: Vec2| Vec2::new(((px.x + 0.5 - x0 as f32) / tex_box.width() as f32).clamp(0.0, 1.0), ((px.y + 0.5 - y0 as f32) / tex_box.height() as f32).clamp(0.0, 1.0));
+        let uv_of = |px: Vec2| {
+            Vec2::new(
+                ((px.x + 0.5 - x0 as f32) / tex_box.width() as f32).clamp(0.0, 1.0),
+                ((px.y + 0.5 - y0 as f32) / tex_box.height() as f32).clamp(0.0, 1.0),
+            )
+        };
         let lw = gw + 1;
         let mut corner = vec![u32::MAX; lw * (gh + 1)];
         let mut positions = Vec::new();
@@ -345,10 +377,22 @@ pub fn cover_background(
             p if p >= 0 => names.get(p as usize).copied().unwrap_or("plane"),
             _ => "backdrop",
         };
-        let material = PbrMaterial { name: name.to_owned(), base_color_factor: [1.0; 4], base_color_texture: Some(tex), roughness_factor: 0.9, double_sided: true, ..PbrMaterial::default() };
+        let material = PbrMaterial {
+            name: name.to_owned(),
+            base_color_factor: [1.0; 4],
+            base_color_texture: Some(tex),
+            roughness_factor: 0.9,
+            double_sided: true,
+            ..PbrMaterial::default()
+        };
         let mut mesh = Mesh { positions, normals: Vec::new(), uvs, colors: Vec::new(), indices, material };
         mesh.compute_normals();
-        meshes.push(CoverMesh { plane: (g >= 0).then_some(g as usize), mesh, cells: cells.len(), cells_under_objects: under_count });
+        meshes.push(CoverMesh {
+            plane: (g >= 0).then_some(g as usize),
+            mesh,
+            cells: cells.len(),
+            cells_under_objects: under_count,
+        });
     }
     CoverOutput { meshes, cell_px: cell }
 }
@@ -357,8 +401,8 @@ pub fn cover_background(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::geom::unlit::{render_unlit, DrawItem, EMPTY_COLOR};
     use crate::geom::pose::Similarity;
+    use crate::geom::unlit::{render_unlit, DrawItem, EMPTY_COLOR};
 
     #[test]
     fn a_floor_and_a_wall_cover_the_image_and_continue_behind_an_object() {
@@ -370,7 +414,10 @@ mod tests {
         for y in 0..90 {
             for x in 0..120 {
                 let dir = cam.unproject(Vec2::new(x as f32, y as f32), 1.0);
-                let t = [floor.intersect_ray(dir), wall.intersect_ray(dir)].into_iter().flatten().fold(f32::INFINITY, f32::min);
+                let t = [floor.intersect_ray(dir), wall.intersect_ray(dir)]
+                    .into_iter()
+                    .flatten()
+                    .fold(f32::INFINITY, f32::min);
                 depth.set(x, y, t);
             }
         }
@@ -389,10 +436,31 @@ mod tests {
                 object_depth.data[i] = 1.5;
             }
         }
-        let out = cover_background(&[floor, wall], &[floor, wall], 1.0, &depth, &objects, &object_depth, &cam, &tex, &["floor", "wall"], &CoverConfig::default());
-        assert_eq!(out.meshes.len(), 2, "no backdrop needed: {:?}", out.meshes.iter().map(|m| (m.plane, m.cells)).collect::<Vec<_>>());
+        let out = cover_background(
+            &[floor, wall],
+            &[floor, wall],
+            1.0,
+            &depth,
+            &objects,
+            &object_depth,
+            &cam,
+            &tex,
+            &["floor", "wall"],
+            &CoverConfig::default(),
+        );
+        assert_eq!(
+            out.meshes.len(),
+            2,
+            "no backdrop needed: {:?}",
+            out.meshes.iter().map(|m| (m.plane, m.cells)).collect::<Vec<_>>()
+        );
         assert!(out.meshes.iter().all(|m| m.cells_under_objects > 0));
-        let items: Vec<DrawItem<'_>> = out.meshes.iter().enumerate().map(|(i, m)| DrawItem { mesh: &m.mesh, camera_from_object: Similarity::default(), id: i as u32 + 1 }).collect();
+        let items: Vec<DrawItem<'_>> = out
+            .meshes
+            .iter()
+            .enumerate()
+            .map(|(i, m)| DrawItem { mesh: &m.mesh, camera_from_object: Similarity::default(), id: i as u32 + 1 })
+            .collect();
         let r = render_unlit(&cam, &Similarity::default(), &items, EMPTY_COLOR);
         assert_eq!(r.coverage(), 1.0);
         // Behind the object the surfaces are the planes (depth > the object's 1.5 m).
@@ -419,10 +487,26 @@ mod tests {
             }
         }
         let tex = Rgba8Image::new(64, 48, [10, 20, 30, 255]);
-        let out = cover_background(&[], &[], 2.0, &depth, &Mask::new(64, 48), &GrayF32Image::new(64, 48, 0.0), &cam, &tex, &[], &CoverConfig::default());
+        let out = cover_background(
+            &[],
+            &[],
+            2.0,
+            &depth,
+            &Mask::new(64, 48),
+            &GrayF32Image::new(64, 48, 0.0),
+            &cam,
+            &tex,
+            &[],
+            &CoverConfig::default(),
+        );
         assert_eq!(out.meshes.len(), 1);
         assert!(out.meshes[0].plane.is_none());
-        let r = render_unlit(&cam, &Similarity::default(), &[DrawItem { mesh: &out.meshes[0].mesh, camera_from_object: Similarity::default(), id: 1 }], EMPTY_COLOR);
+        let r = render_unlit(
+            &cam,
+            &Similarity::default(),
+            &[DrawItem { mesh: &out.meshes[0].mesh, camera_from_object: Similarity::default(), id: 1 }],
+            EMPTY_COLOR,
+        );
         assert_eq!(r.coverage(), 1.0);
         assert!(r.color.pixels.iter().all(|p| *p == [10, 20, 30, 255]));
         // Scaled like the planes (x2), within the corner averaging.

@@ -80,7 +80,12 @@ pub fn intrinsics_from_fov(fov_y_deg: f32, width: u32, height: u32) -> Result<Pi
 ///
 /// # Errors
 /// See [`intrinsics_from_35mm`] and [`intrinsics_from_fov`].
-pub fn intrinsics_or_assumed(focal_35mm_mm: Option<f32>, fov_y_deg: f32, width: u32, height: u32) -> Result<PinholeCamera, DepthPriorError> {
+pub fn intrinsics_or_assumed(
+    focal_35mm_mm: Option<f32>,
+    fov_y_deg: f32,
+    width: u32,
+    height: u32,
+) -> Result<PinholeCamera, DepthPriorError> {
     match focal_35mm_mm {
         Some(f) => intrinsics_from_35mm(f, width, height),
         None => intrinsics_from_fov(fov_y_deg, width, height),
@@ -112,7 +117,15 @@ pub struct DepthPriorConfig {
 
 impl Default for DepthPriorConfig {
     fn default() -> Self {
-        Self { camera_height_m: 1.0, pitch_down_deg: 30.0, max_contact_ground_distance_m: 4.0, contact_band: 0.1, far_wall_min_m: 3.0, far_wall_factor: 1.5, roundness: 0.5 }
+        Self {
+            camera_height_m: 1.0,
+            pitch_down_deg: 30.0,
+            max_contact_ground_distance_m: 4.0,
+            contact_band: 0.1,
+            far_wall_min_m: 3.0,
+            far_wall_factor: 1.5,
+            roundness: 0.5,
+        }
     }
 }
 
@@ -155,7 +168,11 @@ pub fn contact_pixels(mask: &Mask, band: f32) -> Vec<Vec2> {
 ///
 /// # Errors
 /// [`DepthPriorError`] for bad parameters or masks of the wrong size.
-pub fn depth_prior(camera: &PinholeCamera, instance_masks: &[Mask], config: &DepthPriorConfig) -> Result<DepthPriorResult, DepthPriorError> {
+pub fn depth_prior(
+    camera: &PinholeCamera,
+    instance_masks: &[Mask],
+    config: &DepthPriorConfig,
+) -> Result<DepthPriorResult, DepthPriorError> {
     let (w, h) = (camera.width, camera.height);
     if w == 0 || h == 0 {
         return Err(DepthPriorError::EmptyImage(w, h));
@@ -173,7 +190,10 @@ pub fn depth_prior(camera: &PinholeCamera, instance_masks: &[Mask], config: &Dep
     }
     let contacts: Vec<Vec<Vec2>> = instance_masks.iter().map(|m| contact_pixels(m, config.contact_band)).collect();
     if !(config.max_contact_ground_distance_m.is_finite() && config.max_contact_ground_distance_m > 0.0) {
-        return Err(DepthPriorError::BadParameter { what: "max contact ground distance (m)", value: config.max_contact_ground_distance_m });
+        return Err(DepthPriorError::BadParameter {
+            what: "max contact ground distance (m)",
+            value: config.max_contact_ground_distance_m,
+        });
     }
     // A pixel row v looks alpha(v) = atan((v - cy) / fy) below the optical axis, so
     // alpha(v) + pitch below the horizon; it meets the ground at distance h / tan(that).
@@ -232,7 +252,16 @@ pub fn depth_prior(camera: &PinholeCamera, instance_masks: &[Mask], config: &Dep
             }
         }
     }
-    Ok(DepthPriorResult { depth, support, up_in_camera: up, pitch_down_deg: pitch.to_degrees(), horizon_row: horizon, far_wall_m: far_wall, instance_depth_m, contact_pixels: contacts })
+    Ok(DepthPriorResult {
+        depth,
+        support,
+        up_in_camera: up,
+        pitch_down_deg: pitch.to_degrees(),
+        horizon_row: horizon,
+        far_wall_m: far_wall,
+        instance_depth_m,
+        contact_pixels: contacts,
+    })
 }
 
 #[cfg(test)]

@@ -209,7 +209,13 @@ pub fn camera_axis_from_world(axis_in_world: Vec3) -> Vec3 {
 /// rotating and scaling about `pivot_in_camera` (e.g. the asset's centre):
 /// translate moves by `amount` metres; rotate turns by `amount` radians; scale multiplies the
 /// scale by `exp(amount)` (never below [`MIN_SCALE`]).
-pub fn apply_gizmo(pose: &Similarity, mode: GizmoMode, axis_in_camera: Vec3, pivot_in_camera: Vec3, amount: f32) -> Similarity {
+pub fn apply_gizmo(
+    pose: &Similarity,
+    mode: GizmoMode,
+    axis_in_camera: Vec3,
+    pivot_in_camera: Vec3,
+    amount: f32,
+) -> Similarity {
     let axis = axis_in_camera.normalize_or(Vec3::X);
     match mode {
         GizmoMode::Translate => Similarity { translation: pose.translation + amount * axis, ..*pose },
@@ -318,7 +324,12 @@ mod tests {
 
     fn quad_mesh() -> Mesh {
         Mesh {
-            positions: vec![Vec3::new(-0.5, -0.5, 0.0), Vec3::new(0.5, -0.5, 0.0), Vec3::new(0.5, 0.5, 0.0), Vec3::new(-0.5, 0.5, 0.0)],
+            positions: vec![
+                Vec3::new(-0.5, -0.5, 0.0),
+                Vec3::new(0.5, -0.5, 0.0),
+                Vec3::new(0.5, 0.5, 0.0),
+                Vec3::new(-0.5, 0.5, 0.0),
+            ],
             normals: vec![],
             uvs: vec![],
             colors: vec![],
@@ -431,7 +442,12 @@ mod tests {
         // Scaled asset: distance stays in world units.
         let mut big = s.clone();
         big.assets[0].camera_from_object.scale = 4.0;
-        let hit = pick(big.assets.iter().map(|a| (world_from_object(&a.camera_from_object), &a.mesh)), Vec3::new(1.5, 0.0, 0.0), Vec3::NEG_Z).unwrap();
+        let hit = pick(
+            big.assets.iter().map(|a| (world_from_object(&a.camera_from_object), &a.mesh)),
+            Vec3::new(1.5, 0.0, 0.0),
+            Vec3::NEG_Z,
+        )
+        .unwrap();
         assert_eq!(hit.0, 0);
         assert!((hit.1 - 1.0).abs() < 1e-5);
     }

@@ -180,8 +180,10 @@ pub fn inpaint(image: &Rgba8Image, hole: &Mask, config: &InpaintConfig) -> Resul
                 0.0
             }
         };
-        let nx = (kv(px + 1, py - 1) + 2.0 * kv(px + 1, py) + kv(px + 1, py + 1)) - (kv(px - 1, py - 1) + 2.0 * kv(px - 1, py) + kv(px - 1, py + 1));
-        let ny = (kv(px - 1, py + 1) + 2.0 * kv(px, py + 1) + kv(px + 1, py + 1)) - (kv(px - 1, py - 1) + 2.0 * kv(px, py - 1) + kv(px + 1, py - 1));
+        let nx = (kv(px + 1, py - 1) + 2.0 * kv(px + 1, py) + kv(px + 1, py + 1))
+            - (kv(px - 1, py - 1) + 2.0 * kv(px - 1, py) + kv(px - 1, py + 1));
+        let ny = (kv(px - 1, py + 1) + 2.0 * kv(px, py + 1) + kv(px + 1, py + 1))
+            - (kv(px - 1, py - 1) + 2.0 * kv(px, py - 1) + kv(px + 1, py - 1));
         let nl = (nx * nx + ny * ny).sqrt();
         let d = if nl > 0.0 {
             // Isophote = gradient rotated by 90 degrees.
@@ -326,14 +328,34 @@ pub fn inpaint(image: &Rgba8Image, hole: &Mask, config: &InpaintConfig) -> Resul
     let pixels = rgb
         .iter()
         .zip(&alpha_ch)
-        .map(|(c, &a)| [c[0].round().clamp(0.0, 255.0) as u8, c[1].round().clamp(0.0, 255.0) as u8, c[2].round().clamp(0.0, 255.0) as u8, a])
+        .map(|(c, &a)| {
+            [
+                c[0].round().clamp(0.0, 255.0) as u8,
+                c[1].round().clamp(0.0, 255.0) as u8,
+                c[2].round().clamp(0.0, 255.0) as u8,
+                a,
+            ]
+        })
         .collect();
-    Ok(InpaintResult { image: Rgba8Image { width: image.width, height: image.height, pixels }, iterations, filled_pixels: filled })
+    Ok(InpaintResult {
+        image: Rgba8Image { width: image.width, height: image.height, pixels },
+        iterations,
+        filled_pixels: filled,
+    })
 }
 
 /// Confidence term C(p) of the paper at the moment of filling (known pixels' confidences / area).
 #[allow(clippy::too_many_arguments)]
-fn confidence_of(known: &[bool], confidence: &[f32], px: i64, py: i64, half: i64, w: i64, h: i64, patch_area: f32) -> f32 {
+fn confidence_of(
+    known: &[bool],
+    confidence: &[f32],
+    px: i64,
+    py: i64,
+    half: i64,
+    w: i64,
+    h: i64,
+    patch_area: f32,
+) -> f32 {
     let mut c = 0.0;
     for y in (py - half).max(0)..=(py + half).min(h - 1) {
         for x in (px - half).max(0)..=(px + half).min(w - 1) {
@@ -375,7 +397,11 @@ pub struct ObjectRemovalResult {
 ///
 /// # Errors
 /// See [`inpaint`].
-pub fn remove_objects(image: &Rgba8Image, objects: &Mask, config: &ObjectRemovalConfig) -> Result<ObjectRemovalResult, InpaintError> {
+pub fn remove_objects(
+    image: &Rgba8Image,
+    objects: &Mask,
+    config: &ObjectRemovalConfig,
+) -> Result<ObjectRemovalResult, InpaintError> {
     check_same_size((image.width, image.height), objects.size())?;
     let filled_mask = objects.dilate(config.dilate_px);
     let result = inpaint(image, &filled_mask, &config.inpaint)?;

@@ -210,9 +210,13 @@ impl EdgeCost<'_> {
         let colour = (wl * wl * luma2 + chroma2).sqrt();
         match self.depth_step(a, b) {
             DepthStep::NoDepth => Some(colour),
-            DepthStep::Unknown => Some(self.config.colour_weight_with_depth * colour + self.config.unknown_depth_weight),
+            DepthStep::Unknown => {
+                Some(self.config.colour_weight_with_depth * colour + self.config.unknown_depth_weight)
+            }
             DepthStep::Valid(rel) if rel > self.config.depth_cut_rel => None,
-            DepthStep::Valid(rel) => Some(self.config.colour_weight_with_depth * colour + self.config.depth_weight * rel),
+            DepthStep::Valid(rel) => {
+                Some(self.config.colour_weight_with_depth * colour + self.config.depth_weight * rel)
+            }
         }
     }
 }
@@ -233,7 +237,11 @@ fn smoothed_rgb(image: &Rgba8Image, sigma: f32) -> Vec<[f32; 3]> {
                 let mut acc = [0.0f32; 3];
                 for (k, &kv) in kernel.iter().enumerate() {
                     let o = k as i64 - r;
-                    let (xx, yy) = if horizontal { ((x + o).clamp(0, w as i64 - 1), y) } else { (x, (y + o).clamp(0, h as i64 - 1)) };
+                    let (xx, yy) = if horizontal {
+                        ((x + o).clamp(0, w as i64 - 1), y)
+                    } else {
+                        (x, (y + o).clamp(0, h as i64 - 1))
+                    };
                     let s = src[yy as usize * w + xx as usize];
                     for c in 0..3 {
                         acc[c] += kv * s[c];
@@ -281,7 +289,12 @@ impl DisjointSet {
 ///
 /// # Errors
 /// [`InstanceError::Image`] when the sizes differ.
-pub fn extract_instances(saliency: &GrayF32Image, photo: &Rgba8Image, depth: Option<&GrayF32Image>, config: &InstanceConfig) -> Result<InstancesResult, InstanceError> {
+pub fn extract_instances(
+    saliency: &GrayF32Image,
+    photo: &Rgba8Image,
+    depth: Option<&GrayF32Image>,
+    config: &InstanceConfig,
+) -> Result<InstancesResult, InstanceError> {
     check_same_size(saliency.size(), (photo.width, photo.height))?;
     if let Some(d) = depth {
         check_same_size(saliency.size(), d.size())?;
@@ -330,7 +343,10 @@ pub fn extract_instances(saliency: &GrayF32Image, photo: &Rgba8Image, depth: Opt
     // Small fragments join their cheapest neighbour.
     for &(wt, a, b) in &edges {
         let (ra, rb) = (ds.find(a), ds.find(b));
-        if ra != rb && ((ds.size[ra as usize] as usize) < config.min_fragment_px || (ds.size[rb as usize] as usize) < config.min_fragment_px) {
+        if ra != rb
+            && ((ds.size[ra as usize] as usize) < config.min_fragment_px
+                || (ds.size[rb as usize] as usize) < config.min_fragment_px)
+        {
             ds.union(ra, rb, wt);
         }
     }
@@ -371,7 +387,9 @@ pub fn extract_instances(saliency: &GrayF32Image, photo: &Rgba8Image, depth: Opt
         let mut pairs: Vec<((u32, u32), (u32, u32))> = boundary.into_iter().collect();
         pairs.sort_unstable();
         for ((ra, rb), (continuous, discontinuous)) in pairs {
-            if continuous as f32 >= config.merge_min_continuous_share * (continuous + discontinuous) as f32 && continuous >= 5 {
+            if continuous as f32 >= config.merge_min_continuous_share * (continuous + discontinuous) as f32
+                && continuous >= 5
+            {
                 let (fa, fb) = (ds.find(ra), ds.find(rb));
                 if fa != fb {
                     ds.union(fa, fb, 0.0);
@@ -411,13 +429,21 @@ pub fn extract_instances(saliency: &GrayF32Image, photo: &Rgba8Image, depth: Opt
         })
         .collect();
     instances.sort_by_key(|(m, _)| Reverse(m.area()));
-    let instances = instances.into_iter().enumerate().filter_map(|(k, (m, s))| Instance::new(k as u32 + 1, m, s)).collect();
+    let instances =
+        instances.into_iter().enumerate().filter_map(|(k, (m, s))| Instance::new(k as u32 + 1, m, s)).collect();
     Ok(InstancesResult { instances, foreground })
 }
 
 /// Merges each segment with valid depth on under a tenth of its pixels into the neighbour with
 /// the longest common boundary, when its area is below `max_share` of that neighbour's.
-fn merge_depthless_fragments(ds: &mut DisjointSet, foreground: &Mask, depth: &GrayF32Image, w: usize, h: usize, max_share: f32) {
+fn merge_depthless_fragments(
+    ds: &mut DisjointSet,
+    foreground: &Mask,
+    depth: &GrayF32Image,
+    w: usize,
+    h: usize,
+    max_share: f32,
+) {
     loop {
         let mut valid: std::collections::HashMap<u32, (u32, u32)> = std::collections::HashMap::new();
         let mut boundary: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
@@ -487,7 +513,13 @@ fn merge_depthless_fragments(ds: &mut DisjointSet, foreground: &Mask, depth: &Gr
 ///
 /// # Errors
 /// [`InstanceError`] for an empty box, a crop of the wrong size, or a too small result.
-pub fn add_instance_from_box(instances: &mut Vec<Instance>, image_size: (u32, u32), bbox: PixelBox, saliency_in_box: &GrayF32Image, config: &InstanceConfig) -> Result<u32, InstanceError> {
+pub fn add_instance_from_box(
+    instances: &mut Vec<Instance>,
+    image_size: (u32, u32),
+    bbox: PixelBox,
+    saliency_in_box: &GrayF32Image,
+    config: &InstanceConfig,
+) -> Result<u32, InstanceError> {
     let clamped = bbox.clamped(image_size.0, image_size.1);
     if clamped.is_empty() || clamped != bbox {
         return Err(InstanceError::BadBox(bbox));
@@ -521,7 +553,8 @@ pub fn add_instance_from_box(instances: &mut Vec<Instance>, image_size: (u32, u3
         }
     }
     let id = instances.iter().map(|i| i.id).max().unwrap_or(0) + 1;
-    let inst = Instance::new(id, mask, score / area as f32).ok_or(InstanceError::TooSmall { area, min: config.min_area_px })?;
+    let inst = Instance::new(id, mask, score / area as f32)
+        .ok_or(InstanceError::TooSmall { area, min: config.min_area_px })?;
     instances.push(inst);
     Ok(id)
 }
@@ -533,7 +566,14 @@ pub fn add_instance_from_box(instances: &mut Vec<Instance>, image_size: (u32, u3
 /// # Errors
 /// [`InstanceError`] for an unknown id, fewer than two clicks, a click outside the instance, or
 /// size mismatches.
-pub fn split_instance(instances: &mut Vec<Instance>, id: u32, clicks: &[Vec2], photo: &Rgba8Image, depth: Option<&GrayF32Image>, config: &InstanceConfig) -> Result<Vec<u32>, InstanceError> {
+pub fn split_instance(
+    instances: &mut Vec<Instance>,
+    id: u32,
+    clicks: &[Vec2],
+    photo: &Rgba8Image,
+    depth: Option<&GrayF32Image>,
+    config: &InstanceConfig,
+) -> Result<Vec<u32>, InstanceError> {
     if clicks.len() < 2 {
         return Err(InstanceError::TooFew { what: "clicks", needed: 2, got: clicks.len() });
     }

@@ -29,7 +29,9 @@
 //! than [`ReliefConfig::outlier_band`] mask widths from the object's median is dropped first.
 
 use crate::geom::camera::PinholeCamera;
-use crate::geom::image2d::{check_same_size, crop, fill_invalid_depth_within, GrayF32Image, ImageError, Mask, PixelBox};
+use crate::geom::image2d::{
+    check_same_size, crop, fill_invalid_depth_within, GrayF32Image, ImageError, Mask, PixelBox,
+};
 use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
 use crate::geom::pose::Similarity;
 use glam::{Quat, Vec2, Vec3};
@@ -74,7 +76,16 @@ pub struct ReliefConfig {
 
 impl Default for ReliefConfig {
     fn default() -> Self {
-        Self { cell_px: 2, max_cells_across: 96, depth_to_width: 1.0, min_thickness_fraction: 0.1, fill_holes: false, texture_margin_px: 2, outlier_band: 1.0, centre: true }
+        Self {
+            cell_px: 2,
+            max_cells_across: 96,
+            depth_to_width: 1.0,
+            min_thickness_fraction: 0.1,
+            fill_holes: false,
+            texture_margin_px: 2,
+            outlier_band: 1.0,
+            centre: true,
+        }
     }
 }
 
@@ -100,7 +111,13 @@ pub struct ReliefResult {
 ///
 /// # Errors
 /// [`ReliefError`] on size mismatch, an empty mask, no valid depth in the mask, or a zero cell.
-pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera: &PinholeCamera, config: &ReliefConfig) -> Result<ReliefResult, ReliefError> {
+pub fn relief_mesh(
+    photo: &Rgba8Image,
+    depth: &GrayF32Image,
+    mask: &Mask,
+    camera: &PinholeCamera,
+    config: &ReliefConfig,
+) -> Result<ReliefResult, ReliefError> {
     check_same_size((photo.width, photo.height), mask.size())?;
     check_same_size(depth.size(), mask.size())?;
     check_same_size((camera.width, camera.height), mask.size())?;
@@ -188,7 +205,10 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
             if c > 0 {
                 corner_index[(vj * lw + vi) as usize] = front_pixels.len() as u32;
                 // Corner (vi, vj) is the pixel-edge point between pixel centres.
-                let px = Vec2::new(bbox.x0 as f32 + (vi as u32 * cell) as f32 - 0.5, bbox.y0 as f32 + (vj as u32 * cell) as f32 - 0.5);
+                let px = Vec2::new(
+                    bbox.x0 as f32 + (vi as u32 * cell) as f32 - 0.5,
+                    bbox.y0 as f32 + (vj as u32 * cell) as f32 - 0.5,
+                );
                 front_pixels.push(px);
                 front_depths.push(s / c as f32);
             }
@@ -212,7 +232,12 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
     let min_gap = config.min_thickness_fraction * thickness;
 
     let tex_box = bbox.padded(config.texture_margin_px, photo.width, photo.height);
-    let uv_of = |p: Vec2| Vec2::new((p.x + 0.5 - tex_box.x0 as f32) / tex_box.width() as f32, (p.y + 0.5 - tex_box.y0 as f32) / tex_box.height() as f32);
+    let uv_of = |p: Vec2| {
+        Vec2::new(
+            (p.x + 0.5 - tex_box.x0 as f32) / tex_box.width() as f32,
+            (p.y + 0.5 - tex_box.y0 as f32) / tex_box.height() as f32,
+        )
+    };
 
     let mut positions = Vec::with_capacity(2 * nv);
     let mut uvs = Vec::with_capacity(2 * nv);
@@ -273,7 +298,12 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
     // Texels outside the mask take the nearest object colour: bilinear sampling at the boundary
     // and the mirrored back never pick up the background.
     let texture = crop_object_colours(photo, &mask, tex_box);
-    let material = PbrMaterial { name: "relief".to_owned(), base_color_factor: [1.0; 4], base_color_texture: Some(texture), ..PbrMaterial::default() };
+    let material = PbrMaterial {
+        name: "relief".to_owned(),
+        base_color_factor: [1.0; 4],
+        base_color_texture: Some(texture),
+        ..PbrMaterial::default()
+    };
     let mut mesh = Mesh { positions, normals: Vec::new(), uvs, colors: Vec::new(), indices, material };
     let mut camera_from_object = Similarity::new(Quat::IDENTITY, Vec3::ZERO, 1.0);
     if config.centre {
@@ -286,7 +316,13 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
         }
     }
     mesh.compute_normals();
-    Ok(ReliefResult { mesh, camera_from_object, thickness_m: thickness, texture_box: tex_box, cells: cells_mask.area() })
+    Ok(ReliefResult {
+        mesh,
+        camera_from_object,
+        thickness_m: thickness,
+        texture_box: tex_box,
+        cells: cells_mask.area(),
+    })
 }
 
 /// `depth` with the values under `mask` that lie farther than `band` x the mask's width (in
@@ -294,7 +330,8 @@ pub fn relief_mesh(photo: &Rgba8Image, depth: &GrayF32Image, mask: &Mask, camera
 /// about its width; farther values are the background or an occluder seen through the mask's
 /// edge.
 pub fn reject_depth_outliers(depth: &GrayF32Image, mask: &Mask, camera: &PinholeCamera, band: f32) -> GrayF32Image {
-    let mut vals: Vec<f32> = mask.data.iter().zip(&depth.data).filter(|(m, d)| **m && **d > 0.0 && d.is_finite()).map(|(_, d)| *d).collect();
+    let mut vals: Vec<f32> =
+        mask.data.iter().zip(&depth.data).filter(|(m, d)| **m && **d > 0.0 && d.is_finite()).map(|(_, d)| *d).collect();
     let Some(bbox) = mask.bounding_box() else { return depth.clone() };
     if vals.is_empty() || !(band.is_finite() && band > 0.0) {
         return depth.clone();

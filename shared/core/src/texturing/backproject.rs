@@ -185,7 +185,15 @@ pub enum BackprojectError {
     #[error("image size {width}x{height} is not usable")]
     BadSize { width: u32, height: u32 },
     #[error("view {view}: image is {image_width}x{image_height}, maps are {maps_width}x{maps_height}, camera is {camera_width}x{camera_height}")]
-    SizeMismatch { view: usize, image_width: u32, image_height: u32, maps_width: u32, maps_height: u32, camera_width: u32, camera_height: u32 },
+    SizeMismatch {
+        view: usize,
+        image_width: u32,
+        image_height: u32,
+        maps_width: u32,
+        maps_height: u32,
+        camera_width: u32,
+        camera_height: u32,
+    },
     /// A GPU implementation failed (device limits, read-back).
     #[error("GPU back-projection: {0}")]
     Device(String),
@@ -248,7 +256,11 @@ fn raster_triangle(s: [Vec2; 3], width: u32, height: u32, offset: f32, mut f: im
 /// # Errors
 /// [`BackprojectError::InvalidMesh`] for a mesh failing [`Mesh::validate`],
 /// [`BackprojectError::BadSize`] for a camera image size of 0 or above [`MAX_SIDE`].
-pub fn render_conditions(mesh: &Mesh, view: &View, config: &ConditionConfig) -> Result<ConditionMaps, BackprojectError> {
+pub fn render_conditions(
+    mesh: &Mesh,
+    view: &View,
+    config: &ConditionConfig,
+) -> Result<ConditionMaps, BackprojectError> {
     mesh.validate()?;
     let cam = &view.camera;
     let (w, h) = (cam.width, cam.height);
@@ -283,8 +295,10 @@ pub fn render_conditions(mesh: &Mesh, view: &View, config: &ConditionConfig) -> 
                 zbuf[i] = z;
                 let pc = [q[0] * z, q[1] * z, q[2] * z];
                 maps.depth[i] = z;
-                maps.position[i] = pc[0] * mesh.positions[idx[0]] + pc[1] * mesh.positions[idx[1]] + pc[2] * mesh.positions[idx[2]];
-                maps.normal[i] = (pc[0] * normals[idx[0]] + pc[1] * normals[idx[1]] + pc[2] * normals[idx[2]]).normalize_or_zero();
+                maps.position[i] =
+                    pc[0] * mesh.positions[idx[0]] + pc[1] * mesh.positions[idx[1]] + pc[2] * mesh.positions[idx[2]];
+                maps.normal[i] =
+                    (pc[0] * normals[idx[0]] + pc[1] * normals[idx[1]] + pc[2] * normals[idx[2]]).normalize_or_zero();
                 if has_uv {
                     maps.uv[i] = pc[0] * mesh.uvs[idx[0]] + pc[1] * mesh.uvs[idx[1]] + pc[2] * mesh.uvs[idx[2]];
                 }
@@ -339,7 +353,13 @@ pub fn rasterize_uv_atlas(mesh: &Mesh, width: u32, height: u32) -> Result<TexelA
         return Err(BackprojectError::NoUvs);
     }
     let n = (width as usize) * (height as usize);
-    let mut atlas = TexelAtlas { width, height, position: vec![Vec3::ZERO; n], normal: vec![Vec3::ZERO; n], covered: vec![false; n] };
+    let mut atlas = TexelAtlas {
+        width,
+        height,
+        position: vec![Vec3::ZERO; n],
+        normal: vec![Vec3::ZERO; n],
+        covered: vec![false; n],
+    };
     let normals = normals_of(mesh);
     let scale = Vec2::new(width as f32, height as f32);
     for t in 0..mesh.triangle_count() {
@@ -348,8 +368,10 @@ pub fn rasterize_uv_atlas(mesh: &Mesh, width: u32, height: u32) -> Result<TexelA
         raster_triangle(s, width, height, 0.5, |x, y, b| {
             let i = y * (width as usize) + x;
             atlas.covered[i] = true;
-            atlas.position[i] = b[0] * mesh.positions[idx[0]] + b[1] * mesh.positions[idx[1]] + b[2] * mesh.positions[idx[2]];
-            atlas.normal[i] = (b[0] * normals[idx[0]] + b[1] * normals[idx[1]] + b[2] * normals[idx[2]]).normalize_or_zero();
+            atlas.position[i] =
+                b[0] * mesh.positions[idx[0]] + b[1] * mesh.positions[idx[1]] + b[2] * mesh.positions[idx[2]];
+            atlas.normal[i] =
+                (b[0] * normals[idx[0]] + b[1] * normals[idx[1]] + b[2] * normals[idx[2]]).normalize_or_zero();
         });
     }
     Ok(atlas)
@@ -409,10 +431,17 @@ pub fn project_to_pixel(camera: &PinholeCamera, view: &View, p: Vec3) -> Option<
 ///
 /// # Errors
 /// [`BackprojectError::SizeMismatch`] when a view's image, maps and camera differ in size.
-pub fn backproject(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &TextureBackprojectConfig) -> Result<BackprojectResult, BackprojectError> {
+pub fn backproject(
+    atlas: &TexelAtlas,
+    views: &[ViewImage<'_>],
+    config: &TextureBackprojectConfig,
+) -> Result<BackprojectResult, BackprojectError> {
     for (k, v) in views.iter().enumerate() {
         let c = &v.view.camera;
-        if v.image.width != v.maps.width || v.image.height != v.maps.height || c.width != v.maps.width || c.height != v.maps.height
+        if v.image.width != v.maps.width
+            || v.image.height != v.maps.height
+            || c.width != v.maps.width
+            || c.height != v.maps.height
             || v.image.pixels.len() != (v.image.width as usize) * (v.image.height as usize)
         {
             return Err(BackprojectError::SizeMismatch {
@@ -427,7 +456,12 @@ pub fn backproject(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &Texture
         }
     }
     let n = atlas.position.len();
-    let mut result = BackprojectResult { width: atlas.width, height: atlas.height, color: vec![[0.0; 4]; n], confidence: vec![0.0; n] };
+    let mut result = BackprojectResult {
+        width: atlas.width,
+        height: atlas.height,
+        color: vec![[0.0; 4]; n],
+        confidence: vec![0.0; n],
+    };
     let cos_max = config.max_angle_deg.to_radians().cos();
     for i in 0..n {
         if !atlas.covered[i] {
@@ -556,7 +590,12 @@ mod tests {
     use crate::texturing::views::{default_views, ViewSetConfig};
 
     fn cube_views(res: u32) -> Vec<View> {
-        default_views(&ViewSetConfig { resolution: res, ..ViewSetConfig::default() }, Vec3::splat(-0.5), Vec3::splat(0.5)).unwrap()
+        default_views(
+            &ViewSetConfig { resolution: res, ..ViewSetConfig::default() },
+            Vec3::splat(-0.5),
+            Vec3::splat(0.5),
+        )
+        .unwrap()
     }
 
     #[test]
@@ -590,7 +629,12 @@ mod tests {
     #[test]
     fn uv_atlas_of_a_quad_is_linear() {
         let mesh = Mesh {
-            positions: vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(2.0, 0.0, 0.0), Vec3::new(2.0, 2.0, 0.0), Vec3::new(0.0, 2.0, 0.0)],
+            positions: vec![
+                Vec3::new(0.0, 0.0, 0.0),
+                Vec3::new(2.0, 0.0, 0.0),
+                Vec3::new(2.0, 2.0, 0.0),
+                Vec3::new(0.0, 2.0, 0.0),
+            ],
             uvs: vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, 1.0), Vec2::new(0.0, 1.0)],
             indices: vec![0, 1, 2, 0, 2, 3],
             ..Mesh::default()
@@ -608,9 +652,19 @@ mod tests {
         let mut mesh = Mesh::default();
         for (z, u0) in [(0.5f32, 0.0f32), (-0.5, 0.5)] {
             let b = mesh.positions.len() as u32;
-            mesh.positions.extend([Vec3::new(-0.5, -0.5, z), Vec3::new(0.5, -0.5, z), Vec3::new(0.5, 0.5, z), Vec3::new(-0.5, 0.5, z)]);
+            mesh.positions.extend([
+                Vec3::new(-0.5, -0.5, z),
+                Vec3::new(0.5, -0.5, z),
+                Vec3::new(0.5, 0.5, z),
+                Vec3::new(-0.5, 0.5, z),
+            ]);
             mesh.normals.extend([Vec3::Z; 4]);
-            mesh.uvs.extend([Vec2::new(u0, 1.0), Vec2::new(u0 + 0.5, 1.0), Vec2::new(u0 + 0.5, 0.0), Vec2::new(u0, 0.0)]);
+            mesh.uvs.extend([
+                Vec2::new(u0, 1.0),
+                Vec2::new(u0 + 0.5, 1.0),
+                Vec2::new(u0 + 0.5, 0.0),
+                Vec2::new(u0, 0.0),
+            ]);
             mesh.indices.extend([b, b + 1, b + 2, b, b + 2, b + 3]);
         }
         let views = cube_views(64);
@@ -618,7 +672,12 @@ mod tests {
         let maps = render_conditions(&mesh, &front[0], &ConditionConfig::default()).unwrap();
         let image = Rgba8Image::new(64, 64, [0, 255, 0, 255]);
         let atlas = rasterize_uv_atlas(&mesh, 32, 16).unwrap();
-        let r = backproject(&atlas, &[ViewImage { view: &front[0], maps: &maps, image: &image }], &TextureBackprojectConfig::default()).unwrap();
+        let r = backproject(
+            &atlas,
+            &[ViewImage { view: &front[0], maps: &maps, image: &image }],
+            &TextureBackprojectConfig::default(),
+        )
+        .unwrap();
         let near_seen = (0..16).flat_map(|y| (0..16).map(move |x| y * 32 + x)).filter(|&i| r.seen(i)).count();
         let far_seen = (0..16).flat_map(|y| (16..32).map(move |x| y * 32 + x)).filter(|&i| r.seen(i)).count();
         assert!(near_seen > 150, "near quad seen at {near_seen} texels");
@@ -660,7 +719,10 @@ mod tests {
         assert_eq!(masked_psnr_rgb(&a, &b, &[true; 16]), Some(f64::INFINITY));
         b.pixels[0] = [110, 100, 100, 255];
         let expected = 10.0 * (255.0f64 * 255.0 / (100.0 / 3.0)).log10();
-        assert!((masked_psnr_rgb(&a, &b, &[true; 16]).unwrap() - 10.0 * (255.0f64 * 255.0 / (100.0 / 48.0)).log10()).abs() < 1e-9);
+        assert!(
+            (masked_psnr_rgb(&a, &b, &[true; 16]).unwrap() - 10.0 * (255.0f64 * 255.0 / (100.0 / 48.0)).log10()).abs()
+                < 1e-9
+        );
         let mut mask = [false; 16];
         mask[0] = true;
         assert!((masked_psnr_rgb(&a, &b, &mask).unwrap() - expected).abs() < 1e-9);

@@ -146,9 +146,14 @@ impl ProceduralMaterial {
     /// `object_size` (the object's bounding-box diagonal) sets the pattern scale.
     pub fn from_prompt(prompt: &str, object_size: f32) -> Self {
         let ws = words(prompt);
-        let kind = ws.iter().find_map(|w| MATERIAL_WORDS.iter().find(|(k, _)| w.starts_with(k)).map(|&(_, m)| m)).unwrap_or(MaterialKind::Plastic);
+        let kind = ws
+            .iter()
+            .find_map(|w| MATERIAL_WORDS.iter().find(|(k, _)| w.starts_with(k)).map(|&(_, m)| m))
+            .unwrap_or(MaterialKind::Plastic);
         let (mut color, metallic, mut roughness) = kind.defaults();
-        if let Some(c) = ws.iter().find_map(|w| COLOUR_WORDS.iter().find(|(k, _)| w == k || w.strip_suffix("ish") == Some(k)).map(|&(_, c)| c)) {
+        if let Some(c) = ws.iter().find_map(|w| {
+            COLOUR_WORDS.iter().find(|(k, _)| w == k || w.strip_suffix("ish") == Some(k)).map(|&(_, c)| c)
+        }) {
             color = c;
         }
         let has = |k: &str| ws.iter().any(|w| w == k);
@@ -207,7 +212,8 @@ impl ProceduralMaterial {
                 if u < m / bw || v < m / bh {
                     Vec3::splat(0.7)
                 } else {
-                    c * (0.8 + 0.35 * hash_noise(Vec3::new(((q.x + q.z + offset) / bw).floor(), row, 0.0), seed)) * (0.92 + 0.12 * fbm(q * 2.0, seed + 2, 2))
+                    c * (0.8 + 0.35 * hash_noise(Vec3::new(((q.x + q.z + offset) / bw).floor(), row, 0.0), seed))
+                        * (0.92 + 0.12 * fbm(q * 2.0, seed + 2, 2))
                 }
             }
             MaterialKind::Leather => c * (0.85 + 0.25 * cellular(q * 3.0, seed)),
@@ -219,7 +225,10 @@ impl ProceduralMaterial {
 }
 
 fn hash(ix: i32, iy: i32, iz: i32, seed: u32) -> u32 {
-    let mut h = (ix as u32).wrapping_mul(0x8da6_b343) ^ (iy as u32).wrapping_mul(0xd816_3841) ^ (iz as u32).wrapping_mul(0xcb1a_b31f) ^ seed.wrapping_mul(0x9e37_79b9);
+    let mut h = (ix as u32).wrapping_mul(0x8da6_b343)
+        ^ (iy as u32).wrapping_mul(0xd816_3841)
+        ^ (iz as u32).wrapping_mul(0xcb1a_b31f)
+        ^ seed.wrapping_mul(0x9e37_79b9);
     h ^= h >> 13;
     h = h.wrapping_mul(0x5bd1_e995);
     h ^ (h >> 15)

@@ -34,12 +34,12 @@ pub mod views;
 pub use texels::{dilate_seen, estimate_pbr_maps, view_disagreement, GUTTER_TEXELS};
 use texels::{disagreement_of, to_u8};
 
+use crate::geom::mesh::{Mesh, Rgba8Image};
 use crate::texturing::backproject::{
-    backproject, fill_unseen_push_pull, BackprojectResult, rasterize_uv_atlas, render_conditions, BackprojectError, ConditionConfig, ConditionMaps, TexelAtlas,
-    TextureBackprojectConfig, ViewImage,
+    backproject, fill_unseen_push_pull, rasterize_uv_atlas, render_conditions, BackprojectError, BackprojectResult,
+    ConditionConfig, ConditionMaps, TexelAtlas, TextureBackprojectConfig, ViewImage,
 };
 use crate::texturing::materials::ProceduralMaterial;
-use crate::geom::mesh::{Mesh, Rgba8Image};
 use crate::texturing::views::{default_views, View, ViewError, ViewSetConfig};
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
@@ -104,7 +104,13 @@ pub trait Backprojector {
     ///
     /// # Errors
     /// As [`backproject()`].
-    fn backproject(&self, mesh: &Mesh, atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &TextureBackprojectConfig) -> Result<BackprojectResult, BackprojectError>;
+    fn backproject(
+        &self,
+        mesh: &Mesh,
+        atlas: &TexelAtlas,
+        views: &[ViewImage<'_>],
+        config: &TextureBackprojectConfig,
+    ) -> Result<BackprojectResult, BackprojectError>;
 }
 
 /// [`backproject()`], the CPU reference.
@@ -115,7 +121,13 @@ impl Backprojector for CpuBackprojector {
     fn implementation(&self) -> String {
         "core:cpu".to_owned()
     }
-    fn backproject(&self, _mesh: &Mesh, atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &TextureBackprojectConfig) -> Result<BackprojectResult, BackprojectError> {
+    fn backproject(
+        &self,
+        _mesh: &Mesh,
+        atlas: &TexelAtlas,
+        views: &[ViewImage<'_>],
+        config: &TextureBackprojectConfig,
+    ) -> Result<BackprojectResult, BackprojectError> {
         backproject(atlas, views, config)
     }
 }
@@ -309,8 +321,17 @@ pub struct GivenView {
 /// ratio (nothing is stretched, the borders of the longer side are cut), resized with a
 /// triangle filter (area-averaging when shrinking). An image of the right size is returned as is.
 pub fn fit_view_image(image: &Rgba8Image, width: u32, height: u32) -> Rgba8Image {
-    if (image.width, image.height) == (width, height) || image.width == 0 || image.height == 0 || width == 0 || height == 0 {
-        return if (image.width, image.height) == (width, height) { image.clone() } else { Rgba8Image::new(width, height, [0; 4]) };
+    if (image.width, image.height) == (width, height)
+        || image.width == 0
+        || image.height == 0
+        || width == 0
+        || height == 0
+    {
+        return if (image.width, image.height) == (width, height) {
+            image.clone()
+        } else {
+            Rgba8Image::new(width, height, [0; 4])
+        };
     }
     // Crop: keep the full extent of the side that limits, centre the other.
     let (iw, ih) = (u64::from(image.width), u64::from(image.height));
@@ -356,7 +377,13 @@ impl Accumulator {
 /// Projects the known texture into a view: per covered pixel, the texel its UV falls in; known
 /// when that texel has confidence > 0. Returns the known image (alpha 255 where known) and the
 /// mask of covered-but-unknown pixels.
-pub fn project_known(maps: &ConditionMaps, texture: &[[f32; 4]], confidence: &[f32], texture_width: u32, texture_height: u32) -> (Rgba8Image, Vec<bool>) {
+pub fn project_known(
+    maps: &ConditionMaps,
+    texture: &[[f32; 4]],
+    confidence: &[f32],
+    texture_width: u32,
+    texture_height: u32,
+) -> (Rgba8Image, Vec<bool>) {
     let mut known = Rgba8Image::new(maps.width, maps.height, [0, 0, 0, 0]);
     let mut mask = vec![false; maps.depth.len()];
     let (tw, th) = (texture_width as f32, texture_height as f32);
@@ -382,7 +409,12 @@ pub fn project_known(maps: &ConditionMaps, texture: &[[f32; 4]], confidence: &[f
 ///
 /// # Errors
 /// [`TexturingError`] when the mesh, the configuration or a stage fails.
-pub fn texture_mesh(mesh: &Mesh, prompt: &str, stages: &TexturingStages<'_>, config: &TexturingConfig) -> Result<TexturingResult, TexturingError> {
+pub fn texture_mesh(
+    mesh: &Mesh,
+    prompt: &str,
+    stages: &TexturingStages<'_>,
+    config: &TexturingConfig,
+) -> Result<TexturingResult, TexturingError> {
     texture_mesh_observed(mesh, prompt, stages, config, &mut |_| true)
 }
 
@@ -458,7 +490,8 @@ pub fn texture_mesh_given(
     }
     let (lo, hi) = mesh.bounds().ok_or(ViewError::BadBounds)?;
     let views = default_views(&config.views, lo, hi)?;
-    let maps: Vec<ConditionMaps> = views.iter().map(|v| stages.renderer.render(mesh, v, &config.condition)).collect::<Result<_, _>>()?;
+    let maps: Vec<ConditionMaps> =
+        views.iter().map(|v| stages.renderer.render(mesh, v, &config.condition)).collect::<Result<_, _>>()?;
     let ts = config.texture_size;
     let atlas = rasterize_uv_atlas(mesh, ts, ts)?;
     let n_tex = atlas.position.len();
@@ -467,8 +500,12 @@ pub fn texture_mesh_given(
     let mut masks = Vec::with_capacity(views.len());
     for (k, (view, m)) in views.iter().zip(&maps).enumerate() {
         let (known, mask) = if config.progressive {
-            let color: Vec<[f32; 4]> =
-                acc.sum.iter().zip(&acc.conf).map(|(s, &c)| if c > 0.0 { s.map(|v| v / c) } else { [0.0; 4] }).collect();
+            let color: Vec<[f32; 4]> = acc
+                .sum
+                .iter()
+                .zip(&acc.conf)
+                .map(|(s, &c)| if c > 0.0 { s.map(|v| v / c) } else { [0.0; 4] })
+                .collect();
             project_known(m, &color, &acc.conf, ts, ts)
         } else {
             (Rgba8Image::new(m.width, m.height, [0, 0, 0, 0]), m.depth.iter().map(|&d| d > 0.0).collect())
@@ -498,10 +535,23 @@ pub fn texture_mesh_given(
         let mut image = if user.is_some() && !mask.iter().any(|&b| b) {
             Rgba8Image::new(m.width, m.height, [0, 0, 0, 0])
         } else {
-            let request = ViewRequest { view_index: k, view, condition: m, known: &known, mask: &mask, prompt, seed: config.seed.wrapping_add(k as u64) };
+            let request = ViewRequest {
+                view_index: k,
+                view,
+                condition: m,
+                known: &known,
+                mask: &mask,
+                prompt,
+                seed: config.seed.wrapping_add(k as u64),
+            };
             let generated = stages.generator.generate(&request)?;
             if generated.width != m.width || generated.height != m.height || generated.pixels.len() != m.depth.len() {
-                return Err(TexturingError::GeneratorSize { width: m.width, height: m.height, got_width: generated.width, got_height: generated.height });
+                return Err(TexturingError::GeneratorSize {
+                    width: m.width,
+                    height: m.height,
+                    got_width: generated.width,
+                    got_height: generated.height,
+                });
             }
             generated
         };
@@ -512,9 +562,21 @@ pub fn texture_mesh_given(
             }
         }
         if config.progressive {
-            acc.add(&backprojector.backproject(mesh, &atlas, &[ViewImage { view, maps: m, image: &image }], &config.backproject)?);
+            acc.add(&backprojector.backproject(
+                mesh,
+                &atlas,
+                &[ViewImage { view, maps: m, image: &image }],
+                &config.backproject,
+            )?);
         }
-        go(TexturingEvent::View { index: k, count: views.len(), view, image: &image, mask: &mask, given: user.is_some() })?;
+        go(TexturingEvent::View {
+            index: k,
+            count: views.len(),
+            view,
+            image: &image,
+            mask: &mask,
+            given: user.is_some(),
+        })?;
         view_images.push(image);
         masks.push(mask);
     }
@@ -534,7 +596,8 @@ pub fn texture_mesh_given(
         Some(s) => {
             let cfg = ViewSetConfig { resolution: s, ..config.views.clone() };
             let v = default_views(&cfg, lo, hi)?;
-            let m: Vec<ConditionMaps> = v.iter().map(|v| stages.renderer.render(mesh, v, &config.condition)).collect::<Result<_, _>>()?;
+            let m: Vec<ConditionMaps> =
+                v.iter().map(|v| stages.renderer.render(mesh, v, &config.condition)).collect::<Result<_, _>>()?;
             (v, m)
         }
         None => (views.clone(), maps.clone()),
@@ -552,7 +615,12 @@ pub fn texture_mesh_given(
             im = upscale.apply(&im, s)?;
         }
         if im.width != final_maps[0].width || im.height != final_maps[0].height {
-            return Err(TexturingError::GeneratorSize { width: final_maps[0].width, height: final_maps[0].height, got_width: im.width, got_height: im.height });
+            return Err(TexturingError::GeneratorSize {
+                width: final_maps[0].width,
+                height: final_maps[0].height,
+                got_width: im.width,
+                got_height: im.height,
+            });
         }
         final_images.push(im);
         if sr.is_some() || stages.delight.is_some() {
@@ -561,10 +629,17 @@ pub fn texture_mesh_given(
         }
     }
     go(TexturingEvent::Stage("backproject"))?;
-    let inputs: Vec<ViewImage<'_>> =
-        final_views.iter().zip(&final_maps).zip(&final_images).map(|((view, maps), image)| ViewImage { view, maps, image }).collect();
+    let inputs: Vec<ViewImage<'_>> = final_views
+        .iter()
+        .zip(&final_maps)
+        .zip(&final_images)
+        .map(|((view, maps), image)| ViewImage { view, maps, image })
+        .collect();
     let result = backprojector.backproject(mesh, &atlas, &inputs, &config.backproject)?;
-    let per_view: Vec<_> = inputs.iter().map(|v| backprojector.backproject(mesh, &atlas, &[*v], &config.backproject)).collect::<Result<_, _>>()?;
+    let per_view: Vec<_> = inputs
+        .iter()
+        .map(|v| backprojector.backproject(mesh, &atlas, &[*v], &config.backproject))
+        .collect::<Result<_, _>>()?;
     let view_disagreement = disagreement_of(&per_view, atlas.position.len());
     let covered = atlas.covered.iter().filter(|&&c| c).count().max(1);
     let seen_fraction = result.confidence.iter().filter(|&&c| c > 0.0).count() as f32 / covered as f32;
@@ -576,8 +651,23 @@ pub fn texture_mesh_given(
     }
     go(TexturingEvent::Stage("pbr"))?;
     let object_size = (hi - lo).length();
-    let (metallic_roughness, normal) = estimate_pbr_maps(&base_color, &atlas, &ProceduralMaterial::from_prompt(prompt, object_size), config.normal_strength);
-    Ok(TexturingResult { base_color, metallic_roughness, normal, views, view_images, masks, seen_fraction, view_disagreement, implementations })
+    let (metallic_roughness, normal) = estimate_pbr_maps(
+        &base_color,
+        &atlas,
+        &ProceduralMaterial::from_prompt(prompt, object_size),
+        config.normal_strength,
+    );
+    Ok(TexturingResult {
+        base_color,
+        metallic_roughness,
+        normal,
+        views,
+        view_images,
+        masks,
+        seen_fraction,
+        view_disagreement,
+        implementations,
+    })
 }
 
 #[cfg(test)]
@@ -588,7 +678,13 @@ mod tests {
     #[test]
     fn flat_albedo_gives_flat_normals_and_word_pbr() {
         let albedo = Rgba8Image::new(8, 8, [100, 100, 100, 255]);
-        let atlas = TexelAtlas { width: 8, height: 8, position: vec![Vec3::ZERO; 64], normal: vec![Vec3::Z; 64], covered: vec![true; 64] };
+        let atlas = TexelAtlas {
+            width: 8,
+            height: 8,
+            position: vec![Vec3::ZERO; 64],
+            normal: vec![Vec3::Z; 64],
+            covered: vec![true; 64],
+        };
         let m = ProceduralMaterial::from_prompt("gold metal", 1.0);
         let (mr, n) = estimate_pbr_maps(&albedo, &atlas, &m, 2.0);
         assert!(n.pixels.iter().all(|p| p[0] == 128 && p[1] == 128 && p[2] == 255));

@@ -2,7 +2,9 @@
 //! disagreement, and the PBR maps estimated from the albedo (re-exported by [`crate::texturing`]).
 
 use crate::geom::mesh::Rgba8Image;
-use crate::texturing::backproject::{backproject, BackprojectError, BackprojectResult, TexelAtlas, TextureBackprojectConfig, ViewImage};
+use crate::texturing::backproject::{
+    backproject, BackprojectError, BackprojectResult, TexelAtlas, TextureBackprojectConfig, ViewImage,
+};
 use crate::texturing::materials::ProceduralMaterial;
 use glam::Vec3;
 
@@ -59,7 +61,11 @@ pub fn dilate_seen(result: &mut crate::texturing::backproject::BackprojectResult
 ///
 /// # Errors
 /// As [`backproject`].
-pub fn view_disagreement(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &TextureBackprojectConfig) -> Result<f32, BackprojectError> {
+pub fn view_disagreement(
+    atlas: &TexelAtlas,
+    views: &[ViewImage<'_>],
+    config: &TextureBackprojectConfig,
+) -> Result<f32, BackprojectError> {
     let per_view: Vec<_> = views.iter().map(|v| backproject(atlas, &[*v], config)).collect::<Result<_, _>>()?;
     Ok(disagreement_of(&per_view, atlas.position.len()))
 }
@@ -68,7 +74,8 @@ pub fn view_disagreement(atlas: &TexelAtlas, views: &[ViewImage<'_>], config: &T
 pub(super) fn disagreement_of(per_view: &[BackprojectResult], n: usize) -> f32 {
     let (mut total, mut count) = (0.0f64, 0usize);
     for i in 0..n {
-        let seen: Vec<(f32, [f32; 4])> = per_view.iter().filter(|r| r.confidence[i] > 0.0).map(|r| (r.confidence[i], r.color[i])).collect();
+        let seen: Vec<(f32, [f32; 4])> =
+            per_view.iter().filter(|r| r.confidence[i] > 0.0).map(|r| (r.confidence[i], r.color[i])).collect();
         if seen.len() < 2 {
             continue;
         }
@@ -82,7 +89,11 @@ pub(super) fn disagreement_of(per_view: &[BackprojectResult], n: usize) -> f32 {
         total += f64::from(sd);
         count += 1;
     }
-    if count == 0 { 0.0 } else { (total / count as f64) as f32 }
+    if count == 0 {
+        0.0
+    } else {
+        (total / count as f64) as f32
+    }
 }
 
 /// The documented PBR heuristic (embedded default of the PBR role for texturing):
@@ -92,13 +103,30 @@ pub(super) fn disagreement_of(per_view: &[BackprojectResult], n: usize) -> f32 {
 ///   normal = normalize(-s dh/du, s dh/dv_up, 1) with central differences between covered texels
 ///   (one-sided at chart borders, flat where a texel has no covered neighbour), +x = +u and
 ///   +y = up in the image (glTF).
-pub fn estimate_pbr_maps(albedo: &Rgba8Image, atlas: &TexelAtlas, material: &ProceduralMaterial, strength: f32) -> (Rgba8Image, Rgba8Image) {
+pub fn estimate_pbr_maps(
+    albedo: &Rgba8Image,
+    atlas: &TexelAtlas,
+    material: &ProceduralMaterial,
+    strength: f32,
+) -> (Rgba8Image, Rgba8Image) {
     let (w, h) = (albedo.width as usize, albedo.height as usize);
-    let lum: Vec<f32> = albedo.pixels.iter().map(|p| (0.2126 * f32::from(p[0]) + 0.7152 * f32::from(p[1]) + 0.0722 * f32::from(p[2])) / 255.0).collect();
+    let lum: Vec<f32> = albedo
+        .pixels
+        .iter()
+        .map(|p| (0.2126 * f32::from(p[0]) + 0.7152 * f32::from(p[1]) + 0.0722 * f32::from(p[2])) / 255.0)
+        .collect();
     let covered = |x: usize, y: usize| atlas.covered.get(y * w + x).copied().unwrap_or(true);
     let mean_lum = {
-        let (s, c) = lum.iter().enumerate().filter(|(i, _)| atlas.covered.get(*i).copied().unwrap_or(true)).fold((0.0f32, 0usize), |(s, c), (_, l)| (s + l, c + 1));
-        if c > 0 { s / c as f32 } else { 0.5 }
+        let (s, c) = lum
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| atlas.covered.get(*i).copied().unwrap_or(true))
+            .fold((0.0f32, 0usize), |(s, c), (_, l)| (s + l, c + 1));
+        if c > 0 {
+            s / c as f32
+        } else {
+            0.5
+        }
     };
     let mut mr = Rgba8Image::new(albedo.width, albedo.height, [0, 0, 0, 255]);
     let mut normal = Rgba8Image::new(albedo.width, albedo.height, [128, 128, 255, 255]);

@@ -66,11 +66,17 @@ impl ViewSetConfig {
         let oblique = [(45.0, 20.0), (135.0, -20.0), (225.0, 20.0), (last_azimuth_deg, -20.0)];
         let mut directions: Vec<ViewDirection> = principal
             .iter()
-            .map(|&(azimuth_deg, elevation_deg)| ViewDirection { azimuth_deg, elevation_deg, weight: PRINCIPAL_VIEW_WEIGHT })
+            .map(|&(azimuth_deg, elevation_deg)| ViewDirection {
+                azimuth_deg,
+                elevation_deg,
+                weight: PRINCIPAL_VIEW_WEIGHT,
+            })
             .collect();
-        directions.extend(
-            oblique.iter().map(|&(azimuth_deg, elevation_deg)| ViewDirection { azimuth_deg, elevation_deg, weight: OBLIQUE_VIEW_WEIGHT }),
-        );
+        directions.extend(oblique.iter().map(|&(azimuth_deg, elevation_deg)| ViewDirection {
+            azimuth_deg,
+            elevation_deg,
+            weight: OBLIQUE_VIEW_WEIGHT,
+        }));
         Self { directions, fov_y_deg: 30.0, resolution: 1024, fill_fraction: 0.9 }
     }
 
@@ -114,13 +120,22 @@ pub enum ViewError {
 pub fn look_at_opencv(eye: Vec3, target: Vec3, up: Vec3) -> Mat4 {
     let forward = (target - eye).normalize_or(Vec3::NEG_Z);
     // Fall back to another up vector when looking along `up`.
-    let up = if forward.cross(up).length_squared() < 1e-8 { Vec3::NEG_Z.cross(forward).cross(forward).normalize_or(Vec3::Z) } else { up };
+    let up = if forward.cross(up).length_squared() < 1e-8 {
+        Vec3::NEG_Z.cross(forward).cross(forward).normalize_or(Vec3::Z)
+    } else {
+        up
+    };
     let right = forward.cross(up).normalize_or(Vec3::X);
     let down = forward.cross(right);
     // Rows of the rotation camera_from_object are the camera axes in object coordinates.
     let rotation = Mat3::from_cols(right, down, forward).transpose();
     let translation = -(rotation * eye);
-    Mat4::from_cols(rotation.x_axis.extend(0.0), rotation.y_axis.extend(0.0), rotation.z_axis.extend(0.0), translation.extend(1.0))
+    Mat4::from_cols(
+        rotation.x_axis.extend(0.0),
+        rotation.y_axis.extend(0.0),
+        rotation.z_axis.extend(0.0),
+        translation.extend(1.0),
+    )
 }
 
 /// Unit direction from the object centre towards a camera at the given azimuth/elevation.
@@ -172,7 +187,6 @@ pub fn default_views(config: &ViewSetConfig, bounds_min: Vec3, bounds_max: Vec3)
         .collect())
 }
 
-
 fn rows(m: &Mat4) -> [[f32; 4]; 4] {
     m.transpose().to_cols_array_2d()
 }
@@ -203,16 +217,26 @@ pub fn view_to_json(view: &View) -> serde_json::Value {
 /// or the focal lengths or the near/far range are not positive.
 pub fn view_from_json(v: &serde_json::Value) -> Result<View, ViewError> {
     let num = |k: &str| v.get(k).and_then(serde_json::Value::as_f64).map(|x| x as f32).filter(|x| x.is_finite());
-    let int = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).and_then(|x| u32::try_from(x).ok()).filter(|&x| x > 0);
-    let bad = ViewError::BadConfig("a view needs finite fx, fy, cx, cy, near_m, far_m, weight, camera_from_object and a positive width and height");
-    let m: [[f32; 4]; 4] = v.get("camera_from_object").cloned().and_then(|m| serde_json::from_value(m).ok()).ok_or(bad.clone())?;
+    let int =
+        |k: &str| v.get(k).and_then(serde_json::Value::as_u64).and_then(|x| u32::try_from(x).ok()).filter(|&x| x > 0);
+    let bad = ViewError::BadConfig(
+        "a view needs finite fx, fy, cx, cy, near_m, far_m, weight, camera_from_object and a positive width and height",
+    );
+    let m: [[f32; 4]; 4] =
+        v.get("camera_from_object").cloned().and_then(|m| serde_json::from_value(m).ok()).ok_or(bad.clone())?;
     let camera_from_object = Mat4::from_cols_array_2d(&m).transpose();
     if !camera_from_object.is_finite() {
         return Err(bad);
     }
-    let (fx, fy, cx, cy) = (num("fx").ok_or(bad.clone())?, num("fy").ok_or(bad.clone())?, num("cx").ok_or(bad.clone())?, num("cy").ok_or(bad.clone())?);
+    let (fx, fy, cx, cy) = (
+        num("fx").ok_or(bad.clone())?,
+        num("fy").ok_or(bad.clone())?,
+        num("cx").ok_or(bad.clone())?,
+        num("cy").ok_or(bad.clone())?,
+    );
     let (width, height) = (int("width").ok_or(bad.clone())?, int("height").ok_or(bad.clone())?);
-    let (near_m, far_m, weight) = (num("near_m").ok_or(bad.clone())?, num("far_m").ok_or(bad.clone())?, num("weight").ok_or(bad.clone())?);
+    let (near_m, far_m, weight) =
+        (num("near_m").ok_or(bad.clone())?, num("far_m").ok_or(bad.clone())?, num("weight").ok_or(bad.clone())?);
     if fx <= 0.0 || fy <= 0.0 || near_m <= 0.0 || far_m <= near_m {
         return Err(bad);
     }
@@ -238,7 +262,12 @@ mod tests {
 
     #[test]
     fn views_round_trip_through_the_api_json() {
-        let views = default_views(&ViewSetConfig { resolution: 96, ..Default::default() }, Vec3::splat(-0.2), Vec3::new(0.3, 0.1, 0.2)).unwrap();
+        let views = default_views(
+            &ViewSetConfig { resolution: 96, ..Default::default() },
+            Vec3::splat(-0.2),
+            Vec3::new(0.3, 0.1, 0.2),
+        )
+        .unwrap();
         for v in &views {
             let back = view_from_json(&view_to_json(v)).unwrap();
             assert_eq!(back.camera, v.camera);

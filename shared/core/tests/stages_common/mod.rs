@@ -81,14 +81,21 @@ pub fn rect(w: u32, h: u32, x0: u32, y0: u32, x1: u32, y1: u32) -> Mask {
 
 /// Ground-truth object points of the YCB-Video frame in the camera frame.
 pub fn ycbv_objects_in_camera() -> Vec<(u8, String, Vec<glam::Vec3>)> {
-    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(eval_data().join("ycbv/000001-gt.json")).unwrap()).unwrap();
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(eval_data().join("ycbv/000001-gt.json")).unwrap()).unwrap();
     gt["objects"]
         .as_array()
         .unwrap()
         .iter()
         .map(|o| {
-            let r: Vec<f32> = o["R_cam_from_model"].as_array().unwrap().iter().flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32)).collect();
-            let t: Vec<f32> = o["t_cam_from_model_m"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
+            let r: Vec<f32> = o["R_cam_from_model"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32))
+                .collect();
+            let t: Vec<f32> =
+                o["t_cam_from_model_m"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
             let text = std::fs::read_to_string(eval_data().join("ycbv").join(o["model"].as_str().unwrap())).unwrap();
             let pts = text
                 .lines()
@@ -96,7 +103,11 @@ pub fn ycbv_objects_in_camera() -> Vec<(u8, String, Vec<glam::Vec3>)> {
                     let v: Vec<f32> = l.split_whitespace().filter_map(|s| s.parse().ok()).collect();
                     (v.len() >= 3).then(|| {
                         let p = glam::Vec3::new(v[0], v[1], v[2]);
-                        glam::Vec3::new(r[0] * p.x + r[1] * p.y + r[2] * p.z + t[0], r[3] * p.x + r[4] * p.y + r[5] * p.z + t[1], r[6] * p.x + r[7] * p.y + r[8] * p.z + t[2])
+                        glam::Vec3::new(
+                            r[0] * p.x + r[1] * p.y + r[2] * p.z + t[0],
+                            r[3] * p.x + r[4] * p.y + r[5] * p.z + t[1],
+                            r[6] * p.x + r[7] * p.y + r[8] * p.z + t[2],
+                        )
                     })
                 })
                 .collect();
@@ -104,4 +115,3 @@ pub fn ycbv_objects_in_camera() -> Vec<(u8, String, Vec<glam::Vec3>)> {
         })
         .collect()
 }
-

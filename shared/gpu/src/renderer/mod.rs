@@ -45,7 +45,10 @@ use crate::shaders;
 mod pick;
 mod types;
 
-pub use types::{FrameSettings, Lighting, MeshDraw, MeshId, PendingPick, PickHit, RenderError, ViewCamera, DEPTH_FORMAT, FLAT_NORMAL_RGBA8, PICK_FORMAT};
+pub use types::{
+    FrameSettings, Lighting, MeshDraw, MeshId, PendingPick, PickHit, RenderError, ViewCamera, DEPTH_FORMAT,
+    FLAT_NORMAL_RGBA8, PICK_FORMAT,
+};
 
 /// One `u32` pick id per instance (vertex buffer 2 of the pick pipeline, `@location(10)`).
 const PICK_ID_LAYOUT: wgpu::VertexBufferLayout<'static> = wgpu::VertexBufferLayout {
@@ -93,7 +96,10 @@ pub struct Renderer {
 
 impl std::fmt::Debug for Renderer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Renderer").field("color_format", &self.color_format).field("meshes", &self.meshes.len()).finish()
+        f.debug_struct("Renderer")
+            .field("color_format", &self.color_format)
+            .field("meshes", &self.meshes.len())
+            .finish()
     }
 }
 
@@ -198,33 +204,39 @@ impl Renderer {
             bind_group_layouts: &[Some(&camera_layout)],
             immediate_size: 0,
         });
-        let make_line_pipeline = |depth_compare, depth_write| device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("lines"),
-            layout: Some(&line_layout),
-            vertex: wgpu::VertexState {
-                module: &line_module,
-                entry_point: Some(shaders::VERTEX_ENTRY),
-                compilation_options: Default::default(),
-                buffers: &[Some(LineVertex::LAYOUT)],
-            },
-            primitive: wgpu::PrimitiveState { topology: wgpu::PrimitiveTopology::LineList, ..Default::default() },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(depth_write),
-                depth_compare: Some(depth_compare),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &line_module,
-                entry_point: Some(shaders::FRAGMENT_ENTRY),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState { format: color_format, blend: None, write_mask: wgpu::ColorWrites::ALL })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let make_line_pipeline = |depth_compare, depth_write| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("lines"),
+                layout: Some(&line_layout),
+                vertex: wgpu::VertexState {
+                    module: &line_module,
+                    entry_point: Some(shaders::VERTEX_ENTRY),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(LineVertex::LAYOUT)],
+                },
+                primitive: wgpu::PrimitiveState { topology: wgpu::PrimitiveTopology::LineList, ..Default::default() },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(depth_write),
+                    depth_compare: Some(depth_compare),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &line_module,
+                    entry_point: Some(shaders::FRAGMENT_ENTRY),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: color_format,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
         let line_pipeline = make_line_pipeline(wgpu::CompareFunction::LessEqual, true);
         let overlay_line_pipeline = make_line_pipeline(wgpu::CompareFunction::Always, false);
         let pick_module = shaders::create_module(device, &shaders::PICK);
@@ -261,7 +273,11 @@ impl Renderer {
                     module: &pick_module,
                     entry_point: Some(shaders::FRAGMENT_ENTRY),
                     compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState { format: PICK_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL })],
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: PICK_FORMAT,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
                 }),
                 multiview_mask: None,
                 cache: None,
@@ -354,11 +370,26 @@ impl Renderer {
         })
     }
 
-    fn create_texture(&self, name: &'static str, image: &Rgba8Image, format: wgpu::TextureFormat) -> Result<wgpu::TextureView, RenderError> {
+    fn create_texture(
+        &self,
+        name: &'static str,
+        image: &Rgba8Image,
+        format: wgpu::TextureFormat,
+    ) -> Result<wgpu::TextureView, RenderError> {
         let max = self.device.limits().max_texture_dimension_2d;
         let expected = (image.width as usize) * (image.height as usize);
-        if image.width == 0 || image.height == 0 || image.width > max || image.height > max || image.pixels.len() != expected {
-            return Err(RenderError::BadTexture { name, width: image.width, height: image.height, pixels: image.pixels.len() });
+        if image.width == 0
+            || image.height == 0
+            || image.width > max
+            || image.height > max
+            || image.pixels.len() != expected
+        {
+            return Err(RenderError::BadTexture {
+                name,
+                width: image.width,
+                height: image.height,
+                pixels: image.pixels.len(),
+            });
         }
         let size = wgpu::Extent3d { width: image.width, height: image.height, depth_or_array_layers: 1 };
         let texture = self.device.create_texture(&wgpu::TextureDescriptor {
@@ -372,9 +403,18 @@ impl Renderer {
             view_formats: &[],
         });
         self.queue.write_texture(
-            wgpu::TexelCopyTextureInfo { texture: &texture, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
+            wgpu::TexelCopyTextureInfo {
+                texture: &texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
             bytemuck::cast_slice(&image.pixels),
-            wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * image.width), rows_per_image: Some(image.height) },
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(4 * image.width),
+                rows_per_image: Some(image.height),
+            },
             size,
         );
         Ok(texture.create_view(&Default::default()))
@@ -502,7 +542,13 @@ impl Renderer {
     /// The camera uniform for a target of `width` x `height`.
     pub fn camera_uniform(camera: &OrbitCamera, lighting: &Lighting, width: u32, height: u32) -> CameraUniform {
         let aspect = width as f32 / height.max(1) as f32;
-        Self::view_uniform(&ViewCamera { clip_from_world: camera.clip_from_world(aspect), position_in_world: camera.position_in_world() }, lighting)
+        Self::view_uniform(
+            &ViewCamera {
+                clip_from_world: camera.clip_from_world(aspect),
+                position_in_world: camera.position_in_world(),
+            },
+            lighting,
+        )
     }
 
     /// The camera uniform for an explicit view (e.g. the input photo's pinhole camera).
@@ -534,7 +580,10 @@ impl Renderer {
         settings: &FrameSettings,
     ) -> Result<(), RenderError> {
         let aspect = width as f32 / height.max(1) as f32;
-        let view = ViewCamera { clip_from_world: camera.clip_from_world(aspect), position_in_world: camera.position_in_world() };
+        let view = ViewCamera {
+            clip_from_world: camera.clip_from_world(aspect),
+            position_in_world: camera.position_in_world(),
+        };
         self.render_view(target, width, height, &view, draws, settings)
     }
 
@@ -581,7 +630,10 @@ impl Renderer {
                     view: target,
                     depth_slice: None,
                     resolve_target: None,
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a }), store: wgpu::StoreOp::Store },
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color { r, g, b, a }),
+                        store: wgpu::StoreOp::Store,
+                    },
                 })],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &depth_view,
@@ -599,7 +651,11 @@ impl Renderer {
                 let count = draw.world_from_object.len() as u32;
                 let mesh = &self.meshes[draw.mesh.0];
                 if count > 0 {
-                    pass.set_pipeline(if mesh.double_sided { &self.pipeline_double_sided } else { &self.pipeline_culled });
+                    pass.set_pipeline(if mesh.double_sided {
+                        &self.pipeline_double_sided
+                    } else {
+                        &self.pipeline_culled
+                    });
                     pass.set_bind_group(1, &mesh.material_bind_group, &[]);
                     pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
                     pass.set_vertex_buffer(2, mesh.tangent_buffer.slice(..));
@@ -624,7 +680,14 @@ impl Renderer {
     }
 
     /// Checks the draws and uploads the camera uniform and the instance matrices of a frame.
-    fn prepare_frame(&mut self, width: u32, height: u32, view: &ViewCamera, draws: &[MeshDraw], lighting: &Lighting) -> Result<(), RenderError> {
+    fn prepare_frame(
+        &mut self,
+        width: u32,
+        height: u32,
+        view: &ViewCamera,
+        draws: &[MeshDraw],
+        lighting: &Lighting,
+    ) -> Result<(), RenderError> {
         if width == 0 || height == 0 {
             return Err(RenderError::BadTargetSize { width, height });
         }

@@ -14,14 +14,25 @@ impl Renderer {
     ///
     /// # Errors
     /// As [`Renderer::render`].
-    pub fn request_pick(&mut self, width: u32, height: u32, view: &ViewCamera, draws: &[MeshDraw], x: u32, y: u32) -> Result<PendingPick, RenderError> {
+    pub fn request_pick(
+        &mut self,
+        width: u32,
+        height: u32,
+        view: &ViewCamera,
+        draws: &[MeshDraw],
+        x: u32,
+        y: u32,
+    ) -> Result<PendingPick, RenderError> {
         self.prepare_frame(width, height, view, draws, &Lighting::default())?;
         let max = self.device.limits().max_texture_dimension_2d;
         if width > max || height > max {
             return Err(RenderError::BadTargetSize { width, height });
         }
-        let instances: Vec<(usize, usize)> =
-            draws.iter().enumerate().flat_map(|(d, draw)| (0..draw.world_from_object.len()).map(move |i| (d, i))).collect();
+        let instances: Vec<(usize, usize)> = draws
+            .iter()
+            .enumerate()
+            .flat_map(|(d, draw)| (0..draw.world_from_object.len()).map(move |i| (d, i)))
+            .collect();
         let ids: Vec<u32> = (1..=instances.len() as u32).collect();
         let id_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("pick ids"),
@@ -44,7 +55,11 @@ impl Renderer {
                         view_formats: &[],
                     })
                 };
-                let texture = make("pick ids", PICK_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC);
+                let texture = make(
+                    "pick ids",
+                    PICK_FORMAT,
+                    wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+                );
                 let depth = make("pick depth", DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
                 let (v, d) = (texture.create_view(&Default::default()), depth.create_view(&Default::default()));
                 self.pick_target = Some((texture.clone(), v.clone(), d.clone(), width, height));
@@ -65,7 +80,10 @@ impl Renderer {
                     view: &id_view,
                     depth_slice: None,
                     resolve_target: None,
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT), store: wgpu::StoreOp::Store },
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
                 })],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &depth_view,
@@ -84,7 +102,11 @@ impl Renderer {
                 let count = draw.world_from_object.len() as u32;
                 let mesh = &self.meshes[draw.mesh.0];
                 if count > 0 {
-                    pass.set_pipeline(if mesh.double_sided { &self.pick_pipeline_double_sided } else { &self.pick_pipeline_culled });
+                    pass.set_pipeline(if mesh.double_sided {
+                        &self.pick_pipeline_double_sided
+                    } else {
+                        &self.pick_pipeline_culled
+                    });
                     pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
                     pass.set_index_buffer(mesh.index_buffer.slice(..), wgpu::IndexFormat::Uint32);
                     pass.draw_indexed(0..mesh.index_count, 0, first_instance..first_instance + count);
@@ -94,10 +116,19 @@ impl Renderer {
         }
         if x < width && y < height {
             encoder.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo { texture: &texture, mip_level: 0, origin: wgpu::Origin3d { x, y, z: 0 }, aspect: wgpu::TextureAspect::All },
+                wgpu::TexelCopyTextureInfo {
+                    texture: &texture,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d { x, y, z: 0 },
+                    aspect: wgpu::TextureAspect::All,
+                },
                 wgpu::TexelCopyBufferInfo {
                     buffer: &staging,
-                    layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT), rows_per_image: Some(1) },
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT),
+                        rows_per_image: Some(1),
+                    },
                 },
                 wgpu::Extent3d { width: 1, height: 1, depth_or_array_layers: 1 },
             );
@@ -112,7 +143,15 @@ impl Renderer {
     /// # Errors
     /// As [`Renderer::render`]; [`RenderError::ReadBack`] when the copy cannot be mapped.
     #[cfg(not(target_arch = "wasm32"))]
-    pub fn pick_blocking(&mut self, width: u32, height: u32, view: &ViewCamera, draws: &[MeshDraw], x: u32, y: u32) -> Result<Option<PickHit>, RenderError> {
+    pub fn pick_blocking(
+        &mut self,
+        width: u32,
+        height: u32,
+        view: &ViewCamera,
+        draws: &[MeshDraw],
+        x: u32,
+        y: u32,
+    ) -> Result<Option<PickHit>, RenderError> {
         let pending = self.request_pick(width, height, view, draws, x, y)?;
         let (sender, receiver) = std::sync::mpsc::channel();
         pending.read(move |r| {

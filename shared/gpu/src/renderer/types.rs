@@ -44,7 +44,10 @@ impl PendingPick {
                     u32::from_le_bytes([view[0], view[1], view[2], view[3]])
                 };
                 buffer.unmap();
-                Ok(id.checked_sub(1).and_then(|i| instances.get(i as usize)).map(|&(draw, instance)| PickHit { draw, instance }))
+                Ok(id
+                    .checked_sub(1)
+                    .and_then(|i| instances.get(i as usize))
+                    .map(|&(draw, instance)| PickHit { draw, instance }))
             });
             on_done(result);
         });

@@ -1,6 +1,8 @@
 //! GLB export (see the module docs of [`crate::formats::gltf`]).
 
-use super::schema::{opengl_projection, CAMERA_NODE_NAME, EXPORT_ZFAR_M, EXPORT_ZNEAR_M, EXTRAS_KEY, ROOT_NODE_NAME, SCENE_NAME};
+use super::schema::{
+    opengl_projection, CAMERA_NODE_NAME, EXPORT_ZFAR_M, EXPORT_ZNEAR_M, EXTRAS_KEY, ROOT_NODE_NAME, SCENE_NAME,
+};
 use crate::formats::asset::GltfError;
 use crate::geom::mesh::{compute_tangents, PbrMaterial, Rgba8Image};
 use crate::geom::pose::Similarity;
@@ -45,7 +47,15 @@ impl Builder {
         self.buffer_views.len() - 1
     }
 
-    fn push_accessor(&mut self, bytes: &[u8], count: usize, ty: &str, component: u32, target: u32, stride: Option<usize>) -> usize {
+    fn push_accessor(
+        &mut self,
+        bytes: &[u8],
+        count: usize,
+        ty: &str,
+        component: u32,
+        target: u32,
+        stride: Option<usize>,
+    ) -> usize {
         let view = self.push_view(bytes, Some(target), stride);
         self.accessors.push(json!({ "bufferView": view, "componentType": component, "count": count, "type": ty }));
         self.accessors.len() - 1
@@ -62,7 +72,8 @@ impl Builder {
     }
 
     fn push_png(&mut self, image: &Rgba8Image, keep_alpha: bool, asset: &str, what: &str) -> Result<usize, GltfError> {
-        let png = encode_png(image, keep_alpha).map_err(|message| GltfError::Export { asset: asset.to_owned(), message: format!("{what}: {message}") })?;
+        let png = encode_png(image, keep_alpha)
+            .map_err(|message| GltfError::Export { asset: asset.to_owned(), message: format!("{what}: {message}") })?;
         let view = self.push_view(&png, None, None);
         self.images.push(json!({ "bufferView": view, "mimeType": "image/png", "name": format!("{asset}_{what}") }));
         self.textures.push(json!({ "sampler": 0, "source": self.images.len() - 1 }));
@@ -78,7 +89,12 @@ impl Builder {
             }
         };
         let f = &m.base_color_factor;
-        let factor = [finite(f[0], "base colour")?, finite(f[1], "base colour")?, finite(f[2], "base colour")?, finite(f[3], "alpha")?];
+        let factor = [
+            finite(f[0], "base colour")?,
+            finite(f[1], "base colour")?,
+            finite(f[2], "base colour")?,
+            finite(f[3], "alpha")?,
+        ];
         let mut pbr = json!({
             "baseColorFactor": factor,
             "metallicFactor": finite(m.metallic_factor, "metallic")?,
@@ -88,7 +104,10 @@ impl Builder {
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(GltfError::Export { asset: asset.to_owned(), message: "material normal scale is not finite".to_owned() })
+                Err(GltfError::Export {
+                    asset: asset.to_owned(),
+                    message: "material normal scale is not finite".to_owned(),
+                })
             }
         };
         let mut material = json!({ "name": m.name, "doubleSided": m.double_sided });
@@ -140,12 +159,26 @@ impl Builder {
             if mesh.uvs.iter().any(|uv| !uv.is_finite()) {
                 return Err(err("non-finite texture coordinate".into()));
             }
-            let uv = self.push_accessor(bytemuck::cast_slice(&mesh.uvs), mesh.uvs.len(), "VEC2", FLOAT, ARRAY_BUFFER, Some(8));
+            let uv = self.push_accessor(
+                bytemuck::cast_slice(&mesh.uvs),
+                mesh.uvs.len(),
+                "VEC2",
+                FLOAT,
+                ARRAY_BUFFER,
+                Some(8),
+            );
             attributes.insert("TEXCOORD_0".into(), json!(uv));
         }
         if mesh.material.normal_texture.is_some() && !mesh.uvs.is_empty() {
             let tangents = compute_tangents(&mesh.positions, &normals, &mesh.uvs, &mesh.indices);
-            let t = self.push_accessor(bytemuck::cast_slice(&tangents), tangents.len(), "VEC4", FLOAT, ARRAY_BUFFER, Some(16));
+            let t = self.push_accessor(
+                bytemuck::cast_slice(&tangents),
+                tangents.len(),
+                "VEC4",
+                FLOAT,
+                ARRAY_BUFFER,
+                Some(16),
+            );
             attributes.insert("TANGENT".into(), json!(t));
         }
         if !mesh.colors.is_empty() {
@@ -155,11 +188,23 @@ impl Builder {
             }
             attributes.insert("COLOR_0".into(), json!(self.push_vec3(&colors, false)));
         }
-        let indices = self.push_accessor(bytemuck::cast_slice(&mesh.indices), mesh.indices.len(), "SCALAR", UNSIGNED_INT, ELEMENT_ARRAY_BUFFER, None);
+        let indices = self.push_accessor(
+            bytemuck::cast_slice(&mesh.indices),
+            mesh.indices.len(),
+            "SCALAR",
+            UNSIGNED_INT,
+            ELEMENT_ARRAY_BUFFER,
+            None,
+        );
         // Textures need TEXCOORD_0: a mesh without UVs is exported with its factors only.
         let material = if mesh.uvs.is_empty() {
             let m = &mesh.material;
-            let untextured = PbrMaterial { base_color_texture: None, metallic_roughness_texture: None, normal_texture: None, ..m.clone() };
+            let untextured = PbrMaterial {
+                base_color_texture: None,
+                metallic_roughness_texture: None,
+                normal_texture: None,
+                ..m.clone()
+            };
             self.push_material(&untextured, &asset.name)?
         } else {
             self.push_material(&mesh.material, &asset.name)?
@@ -176,7 +221,10 @@ impl Builder {
         let mesh = self.push_mesh(asset)?;
         let p = &asset.camera_from_object;
         if !(p.translation.is_finite() && p.rotation.is_finite() && p.scale.is_finite() && p.scale > 0.0) {
-            return Err(GltfError::Export { asset: asset.name.clone(), message: "pose is not a finite similarity with positive scale".into() });
+            return Err(GltfError::Export {
+                asset: asset.name.clone(),
+                message: "pose is not a finite similarity with positive scale".into(),
+            });
         }
         let mut extras = json!({ "id": asset.id, "kind": asset.kind, "camera_from_object": p.to_rows() });
         if let Some(label) = asset.label {
@@ -235,7 +283,8 @@ impl Builder {
         }
         let bin_chunk = if self.bin.is_empty() { 0 } else { 8 + self.bin.len() };
         let total = 12 + 8 + json_bytes.len() + bin_chunk;
-        let total32 = u32::try_from(total).map_err(|_| GltfError::Encode(format!("GLB of {total} bytes exceeds 4 GiB")))?;
+        let total32 =
+            u32::try_from(total).map_err(|_| GltfError::Encode(format!("GLB of {total} bytes exceeds 4 GiB")))?;
         let mut out = Vec::with_capacity(total);
         out.extend_from_slice(b"glTF");
         out.extend_from_slice(&2u32.to_le_bytes());
@@ -264,7 +313,9 @@ fn encode_png(image: &Rgba8Image, keep_alpha: bool) -> Result<Vec<u8>, String> {
         (image.pixels.iter().flat_map(|p| [p[0], p[1], p[2]]).collect(), image::ExtendedColorType::Rgb8)
     };
     let mut out = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut out).write_image(&raw, image.width, image.height, color).map_err(|e| e.to_string())?;
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(&raw, image.width, image.height, color)
+        .map_err(|e| e.to_string())?;
     Ok(out)
 }
 
@@ -323,4 +374,3 @@ pub fn export_asset_glb(asset: &Asset) -> Result<Vec<u8>, GltfError> {
     let node = b.push_asset_node(asset, &Similarity::IDENTITY)?;
     b.finish(json!({ "name": SCENE_NAME, "nodes": [node] }), Vec::new())
 }
-

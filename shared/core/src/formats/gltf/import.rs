@@ -1,7 +1,9 @@
 //! glTF / GLB import (see the module docs of [`crate::formats::gltf`]).
 
 use super::schema::EXTRAS_KEY;
-use crate::formats::asset::{append_mesh, decode_image, resolve_relative, AssetGeometry, FormatError, GltfError, PointAsset, Resolver};
+use crate::formats::asset::{
+    append_mesh, decode_image, resolve_relative, AssetGeometry, FormatError, GltfError, PointAsset, Resolver,
+};
 use crate::geom::camera::PinholeCamera;
 use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
 use crate::geom::pose::Similarity;
@@ -35,7 +37,11 @@ fn decode_data_uri(uri: &str) -> Option<Result<Vec<u8>, FormatError>> {
     if !meta.ends_with(";base64") {
         return Some(Err(invalid("data: URI is not base64")));
     }
-    Some(base64::engine::general_purpose::STANDARD.decode(data.trim()).map_err(|e| invalid(format!("bad base64 in data: URI: {e}"))))
+    Some(
+        base64::engine::general_purpose::STANDARD
+            .decode(data.trim())
+            .map_err(|e| invalid(format!("bad base64 in data: URI: {e}"))),
+    )
 }
 
 fn load_uri(uri: &str, resolver: &Resolver<'_>) -> Result<Vec<u8>, FormatError> {
@@ -51,11 +57,18 @@ impl<'a> Context<'a> {
         let mut buffers = Vec::new();
         for buffer in document.buffers() {
             let data = match buffer.source() {
-                gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| invalid("buffer refers to a missing GLB BIN chunk"))?,
+                gltf::buffer::Source::Bin => {
+                    gltf.blob.clone().ok_or_else(|| invalid("buffer refers to a missing GLB BIN chunk"))?
+                }
                 gltf::buffer::Source::Uri(uri) => load_uri(uri, resolver)?,
             };
             if data.len() < buffer.length() {
-                return Err(invalid(format!("buffer {} has {} bytes, needs {}", buffer.index(), data.len(), buffer.length())));
+                return Err(invalid(format!(
+                    "buffer {} has {} bytes, needs {}",
+                    buffer.index(),
+                    data.len(),
+                    buffer.length()
+                )));
             }
             buffers.push(data);
         }
@@ -87,7 +100,9 @@ impl<'a> Context<'a> {
         let decoded = match image.source() {
             gltf::image::Source::View { view, .. } => {
                 let data = &self.buffers[view.buffer().index()];
-                let bytes = data.get(view.offset()..view.offset() + view.length()).ok_or_else(|| invalid("image view out of range"))?;
+                let bytes = data
+                    .get(view.offset()..view.offset() + view.length())
+                    .ok_or_else(|| invalid("image view out of range"))?;
                 decode_image(bytes, &name)?
             }
             gltf::image::Source::Uri { uri, .. } => decode_image(&load_uri(uri, self.resolver)?, uri)?,
@@ -99,14 +114,20 @@ impl<'a> Context<'a> {
     fn material(&mut self, material: gltf::Material<'_>) -> Result<PbrMaterial, FormatError> {
         let Some(i) = material.index() else {
             // glTF's default material: white, fully metallic, fully rough.
-            return Ok(PbrMaterial { base_color_factor: [1.0; 4], metallic_factor: 1.0, roughness_factor: 1.0, ..Default::default() });
+            return Ok(PbrMaterial {
+                base_color_factor: [1.0; 4],
+                metallic_factor: 1.0,
+                roughness_factor: 1.0,
+                ..Default::default()
+            });
         };
         if let Some(m) = &self.materials[i] {
             return Ok(m.clone());
         }
         let pbr = material.pbr_metallic_roughness();
         let base_color_texture = pbr.base_color_texture().map(|t| self.image(t.texture().source())).transpose()?;
-        let metallic_roughness_texture = pbr.metallic_roughness_texture().map(|t| self.image(t.texture().source())).transpose()?;
+        let metallic_roughness_texture =
+            pbr.metallic_roughness_texture().map(|t| self.image(t.texture().source())).transpose()?;
         let normal_texture = material.normal_texture().map(|t| self.image(t.texture().source())).transpose()?;
         let normal_scale = material.normal_texture().map_or(1.0, |t| t.scale());
         let out = PbrMaterial {
@@ -133,10 +154,16 @@ impl<'a> Context<'a> {
             reader.read_positions().ok_or_else(|| invalid("primitive without POSITION"))?.map(Vec3::from).collect();
         let n = positions.len();
         let check = |len: usize, what: &str| {
-            if len == n { Ok(()) } else { Err(invalid(format!("{what} has {len} entries for {n} positions"))) }
+            if len == n {
+                Ok(())
+            } else {
+                Err(invalid(format!("{what} has {len} entries for {n} positions")))
+            }
         };
-        let normals: Vec<Vec3> = reader.read_normals().map(|r| r.map(|v| Vec3::from(v).normalize_or(Vec3::Z)).collect()).unwrap_or_default();
-        let uvs: Vec<Vec2> = reader.read_tex_coords(0).map(|r| r.into_f32().map(Vec2::from).collect()).unwrap_or_default();
+        let normals: Vec<Vec3> =
+            reader.read_normals().map(|r| r.map(|v| Vec3::from(v).normalize_or(Vec3::Z)).collect()).unwrap_or_default();
+        let uvs: Vec<Vec2> =
+            reader.read_tex_coords(0).map(|r| r.into_f32().map(Vec2::from).collect()).unwrap_or_default();
         let colors: Vec<[f32; 3]> = reader.read_colors(0).map(|r| r.into_rgb_f32().collect()).unwrap_or_default();
         for (len, what) in [(normals.len(), "NORMAL"), (uvs.len(), "TEXCOORD_0"), (colors.len(), "COLOR_0")] {
             if len != 0 {
@@ -222,7 +249,8 @@ pub fn import_gltf(bytes: &[u8], resolver: &Resolver<'_>) -> Result<ImportedGltf
     // Material index (None = default material) -> merged mesh, in order of first appearance.
     let mut buckets: Vec<(Option<usize>, Mesh)> = Vec::new();
     let mut points = PointAsset::default();
-    let mut stack: Vec<(gltf::Node<'_>, Mat4, usize)> = roots.into_iter().rev().map(|n| (n, Mat4::IDENTITY, 0)).collect();
+    let mut stack: Vec<(gltf::Node<'_>, Mat4, usize)> =
+        roots.into_iter().rev().map(|n| (n, Mat4::IDENTITY, 0)).collect();
     while let Some((node, parent, depth)) = stack.pop() {
         if depth > MAX_NODE_DEPTH {
             return Err(invalid("node hierarchy is deeper than 64 levels (or has a cycle)"));
@@ -292,7 +320,8 @@ pub fn import_scene_glb(bytes: &[u8]) -> Result<Scene, FormatError> {
             .map_err(|e| invalid(format!("node {id:?}: bad kind: {e}")))?;
         let label = z.get("label").and_then(Value::as_u64).and_then(|l| u32::try_from(l).ok());
         let (t, r, s) = node.transform().decomposed();
-        let camera_from_object = Similarity::new(Quat::from_array(r).normalize(), Vec3::from(t), (s[0] + s[1] + s[2]) / 3.0);
+        let camera_from_object =
+            Similarity::new(Quat::from_array(r).normalize(), Vec3::from(t), (s[0] + s[1] + s[2]) / 3.0);
         let mut mesh = Mesh::default();
         if let Some(m) = node.mesh() {
             let mut first = true;
@@ -318,7 +347,6 @@ pub fn import_scene_glb(bytes: &[u8]) -> Result<Scene, FormatError> {
     }
     Ok(Scene { camera, assets })
 }
-
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]

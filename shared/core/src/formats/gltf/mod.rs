@@ -37,7 +37,9 @@ mod schema;
 
 pub use export::{export_asset_glb, export_glb};
 pub use import::{import_gltf, import_scene_glb, ImportedGltf};
-pub use schema::{opengl_projection, CAMERA_NODE_NAME, EXPORT_ZFAR_M, EXPORT_ZNEAR_M, EXTRAS_KEY, ROOT_NODE_NAME, SCENE_NAME};
+pub use schema::{
+    opengl_projection, CAMERA_NODE_NAME, EXPORT_ZFAR_M, EXPORT_ZNEAR_M, EXTRAS_KEY, ROOT_NODE_NAME, SCENE_NAME,
+};
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
@@ -88,15 +90,25 @@ mod tests {
         assert_eq!(root["nodes"][1]["name"], "box");
         assert_eq!(root["nodes"][1]["extras"]["zeroscene"]["kind"], "foreground");
         assert_eq!(root["images"].as_array().unwrap().len(), 3);
-        let pos = &root["accessors"][root["meshes"][0]["primitives"][0]["attributes"]["POSITION"].as_u64().unwrap() as usize];
+        let pos =
+            &root["accessors"][root["meshes"][0]["primitives"][0]["attributes"]["POSITION"].as_u64().unwrap() as usize];
         assert_eq!(pos["min"], json!([-0.1f32, -0.2f32, -0.3f32]));
     }
 
     #[test]
     fn scene_round_trip() {
-        let mut plane = Asset { id: "plane-0".into(), name: "floor".into(), kind: AssetKind::Background, label: None, ..textured_asset() };
+        let mut plane = Asset {
+            id: "plane-0".into(),
+            name: "floor".into(),
+            kind: AssetKind::Background,
+            label: None,
+            ..textured_asset()
+        };
         plane.mesh = Mesh::cuboid(Vec3::new(1.0, 0.01, 1.0));
-        let scene = Scene { camera: Some(PinholeCamera::new(500.0, 510.0, 320.0, 240.0, 640, 480)), assets: vec![textured_asset(), plane] };
+        let scene = Scene {
+            camera: Some(PinholeCamera::new(500.0, 510.0, 320.0, 240.0, 640, 480)),
+            assets: vec![textured_asset(), plane],
+        };
         let back = import_scene_glb(&export_glb(&scene).unwrap()).unwrap();
         assert_eq!(back.camera, scene.camera);
         assert_eq!(back.assets.len(), 2);
@@ -110,7 +122,9 @@ mod tests {
             assert_eq!(a.mesh.material.normal_texture, b.mesh.material.normal_texture);
             assert_eq!(a.mesh.material.normal_scale, b.mesh.material.normal_scale);
             let p = Vec3::new(0.3, -0.1, 0.2);
-            assert!((a.camera_from_object.transform_point(p) - b.camera_from_object.transform_point(p)).length() < 1e-6);
+            assert!(
+                (a.camera_from_object.transform_point(p) - b.camera_from_object.transform_point(p)).length() < 1e-6
+            );
         }
     }
 
@@ -140,7 +154,8 @@ mod tests {
         let json_len = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
         let mut root: Value = serde_json::from_slice(&glb[20..20 + json_len]).unwrap();
         let bin = &glb[28 + json_len..];
-        let uri = format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(bin));
+        let uri =
+            format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(bin));
         root["buffers"][0]["uri"] = json!(uri);
         let text = serde_json::to_vec(&root).unwrap();
         let loaded = crate::formats::load_asset(&text, "box.gltf", &no_external_files).unwrap();
@@ -150,7 +165,10 @@ mod tests {
         assert_eq!(m[0].material.normal_texture, asset.mesh.material.normal_texture);
         // A relative URI goes to the resolver; an escaping one never does.
         root["buffers"][0]["uri"] = json!("../secret.bin");
-        let e = crate::formats::load_asset(&serde_json::to_vec(&root).unwrap(), "box.gltf", &|_: &str| -> Result<Vec<u8>, String> {
+        let e = crate::formats::load_asset(&serde_json::to_vec(&root).unwrap(), "box.gltf", &|_: &str| -> Result<
+            Vec<u8>,
+            String,
+        > {
             panic!("resolver must not be called")
         });
         assert!(matches!(e, Err(FormatError::UnsafeUri { .. })));
@@ -189,7 +207,6 @@ mod tests {
         assert_ne!(t[0][3], 0.0);
     }
 
-
     #[test]
     fn camera_node_extras_carry_the_projection_with_the_principal_point() {
         let cam = PinholeCamera::new(500.0, 510.0, 300.0, 250.0, 640, 480);
@@ -205,7 +222,11 @@ mod tests {
         let px = cam.project(p_cv).unwrap();
         let clip = m * crate::geom::camera::gltf_from_opencv(p_cv).extend(1.0);
         let ndc = clip.truncate() / clip.w;
-        assert!((ndc.x - (2.0 * (px.x + 0.5) / 640.0 - 1.0)).abs() < 1e-5 && (ndc.y - (1.0 - 2.0 * (px.y + 0.5) / 480.0)).abs() < 1e-5, "{ndc}");
+        assert!(
+            (ndc.x - (2.0 * (px.x + 0.5) / 640.0 - 1.0)).abs() < 1e-5
+                && (ndc.y - (1.0 - 2.0 * (px.y + 0.5) / 480.0)).abs() < 1e-5,
+            "{ndc}"
+        );
         assert!(ndc.z > -1.0 && ndc.z < 1.0);
         assert_eq!(extras[EXTRAS_KEY]["intrinsics"]["cx"], 300.0);
     }

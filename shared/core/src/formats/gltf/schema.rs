@@ -25,9 +25,21 @@ pub fn opengl_projection(cam: &PinholeCamera, near: f32, far: f32) -> [f32; 16] 
     let (w, h) = (cam.width as f32, cam.height.max(1) as f32);
     let (a, b) = (-(far + near) / (far - near), -2.0 * far * near / (far - near));
     [
-        2.0 * cam.fx / w, 0.0, 0.0, 0.0,
-        0.0, 2.0 * cam.fy / h, 0.0, 0.0,
-        1.0 - 2.0 * (cam.cx + 0.5) / w, 2.0 * (cam.cy + 0.5) / h - 1.0, a, -1.0,
-        0.0, 0.0, b, 0.0,
+        2.0 * cam.fx / w,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        2.0 * cam.fy / h,
+        0.0,
+        0.0,
+        1.0 - 2.0 * (cam.cx + 0.5) / w,
+        2.0 * (cam.cy + 0.5) / h - 1.0,
+        a,
+        -1.0,
+        0.0,
+        0.0,
+        b,
+        0.0,
     ]
 }

@@ -1,11 +1,11 @@
 //! Plane fitting and meshing: normals, RANSAC + least squares, denoising, labels, meshes.
 
 use crate::geom::camera::PinholeCamera;
+use crate::geom::linalg::{mean_and_covariance, symmetric_eigen3};
 use crate::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
+use crate::geom::plane::{fit_plane_indexed, Plane};
 use crate::geom::pose::Similarity;
 use crate::scene::{Asset, AssetKind};
-use crate::geom::linalg::{mean_and_covariance, symmetric_eigen3};
-use crate::geom::plane::{fit_plane_indexed, Plane};
 use glam::{Quat, Vec2, Vec3};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
@@ -252,7 +252,9 @@ pub fn fit_background_planes(
     let mut rng = SplitMix(config.seed);
 
     // 1. Partition by normal direction: greedy mode seeking on the sphere.
-    let mut free: Vec<usize> = (0..pts.len()).filter(|&i| normals[i].1 <= config.max_surface_variation && normals[i].0 != Vec3::ZERO).collect();
+    let mut free: Vec<usize> = (0..pts.len())
+        .filter(|&i| normals[i].1 <= config.max_surface_variation && normals[i].0 != Vec3::ZERO)
+        .collect();
     let mut clusters: Vec<Vec<usize>> = Vec::new();
     while free.len() >= min_points && clusters.len() < 4 * config.max_planes {
         let probe: Vec<usize> = (0..free.len().min(2000)).map(|_| free[rng.below(free.len())]).collect();
@@ -271,7 +273,8 @@ pub fn fit_background_planes(
             let sum: Vec3 = probe.iter().map(|&i| normals[i].0).filter(|n| n.dot(dir) > cos_cluster).sum();
             dir = sum.normalize_or(dir);
         }
-        let (members, rest): (Vec<usize>, Vec<usize>) = free.iter().partition(|&&i| normals[i].0.dot(dir) > cos_cluster);
+        let (members, rest): (Vec<usize>, Vec<usize>) =
+            free.iter().partition(|&&i| normals[i].0.dot(dir) > cos_cluster);
         if members.len() < min_points {
             break;
         }
@@ -286,7 +289,11 @@ pub fn fit_background_planes(
         while remaining.len() >= min_points && found.len() < 2 * config.max_planes {
             let mut best: Option<(usize, Plane)> = None;
             for _ in 0..config.ransac_iterations {
-                let (a, b, c) = (pts[remaining[rng.below(remaining.len())]], pts[remaining[rng.below(remaining.len())]], pts[remaining[rng.below(remaining.len())]]);
+                let (a, b, c) = (
+                    pts[remaining[rng.below(remaining.len())]],
+                    pts[remaining[rng.below(remaining.len())]],
+                    pts[remaining[rng.below(remaining.len())]],
+                );
                 let n = (b - a).cross(c - a);
                 if n.length_squared() < 1e-12 {
                     continue;
@@ -302,7 +309,8 @@ pub fn fit_background_planes(
             if count < min_points {
                 break;
             }
-            let mut inliers: Vec<usize> = remaining.iter().copied().filter(|&i| plane.signed_distance(pts[i]).abs() < thr).collect();
+            let mut inliers: Vec<usize> =
+                remaining.iter().copied().filter(|&i| plane.signed_distance(pts[i]).abs() < thr).collect();
             for _ in 0..config.refine_rounds {
                 if let Some(p) = fit_plane_indexed(&pts, Some(&inliers)) {
                     plane = p;
@@ -324,7 +332,10 @@ pub fn fit_background_planes(
     let cos_merge = config.merge_angle_deg.to_radians().cos();
     let mut merged: Vec<(Plane, Vec<usize>)> = Vec::new();
     for (plane, inl) in found {
-        if let Some(m) = merged.iter_mut().find(|m| m.0.normal.dot(plane.normal) > cos_merge && (m.0.offset - plane.offset).abs() < 2.0 * thr) {
+        if let Some(m) = merged
+            .iter_mut()
+            .find(|m| m.0.normal.dot(plane.normal) > cos_merge && (m.0.offset - plane.offset).abs() < 2.0 * thr)
+        {
             m.1.extend(inl);
             if let Some(p) = fit_plane_indexed(&pts, Some(&m.1)) {
                 m.0 = p;
@@ -373,7 +384,10 @@ pub fn fit_background_planes(
         })
         .collect();
     // The lowest up-facing plane (largest distance below the camera) is the floor if far enough.
-    if let Some(k) = (0..merged.len()).filter(|&k| labels[k] == PlaneLabel::Table).max_by(|&a, &b| merged[a].0.offset.total_cmp(&merged[b].0.offset)) {
+    if let Some(k) = (0..merged.len())
+        .filter(|&k| labels[k] == PlaneLabel::Table)
+        .max_by(|&a, &b| merged[a].0.offset.total_cmp(&merged[b].0.offset))
+    {
         if merged[k].0.offset >= config.min_floor_distance_m {
             labels[k] = PlaneLabel::Floor;
         }
@@ -387,7 +401,8 @@ pub fn fit_background_planes(
             continue;
         }
         let plane = fit_plane_indexed(&pts, Some(&members)).unwrap_or(*plane);
-        let rms = (members.iter().map(|&i| plane.signed_distance(pts[i]).powi(2)).sum::<f32>() / members.len() as f32).sqrt();
+        let rms =
+            (members.iter().map(|&i| plane.signed_distance(pts[i]).powi(2)).sum::<f32>() / members.len() as f32).sqrt();
         let projected: Vec<Vec3> = members.iter().map(|&i| plane.project(pts[i])).collect();
         let mesh = plane_mesh(&plane, &projected, camera, texture, config.outline, labels[k]);
         planes.push(BackgroundPlane {
@@ -417,7 +432,14 @@ fn plane_basis(plane: &Plane) -> (Vec3, Vec3, Vec3) {
 }
 
 /// Meshes projected inliers as a planar polygon, front face towards the camera.
-fn plane_mesh(plane: &Plane, projected: &[Vec3], camera: &PinholeCamera, texture: Option<&Rgba8Image>, outline: PlaneOutline, label: PlaneLabel) -> Mesh {
+fn plane_mesh(
+    plane: &Plane,
+    projected: &[Vec3],
+    camera: &PinholeCamera,
+    texture: Option<&Rgba8Image>,
+    outline: PlaneOutline,
+    label: PlaneLabel,
+) -> Mesh {
     let (origin, e1, e2) = plane_basis(plane);
     let uv: Vec<Vec2> = projected.iter().map(|p| Vec2::new((*p - origin).dot(e1), (*p - origin).dot(e2))).collect();
     let mut coords: Vec<Vec2> = Vec::new();
@@ -531,7 +553,8 @@ mod tests {
         let n = Vec3::new(0.2, -0.9, -0.3).normalize();
         let d = 0.8;
         let (_, e1, e2) = plane_basis(&Plane { normal: n, offset: d });
-        let pts: Vec<Vec3> = (0..100).map(|i| -d * n + (i % 10) as f32 * 0.1 * e1 + (i / 10) as f32 * 0.07 * e2).collect();
+        let pts: Vec<Vec3> =
+            (0..100).map(|i| -d * n + (i % 10) as f32 * 0.1 * e1 + (i / 10) as f32 * 0.07 * e2).collect();
         let p = fit_plane_least_squares(&pts).unwrap();
         assert!(p.normal.dot(n) > 1.0 - 1e-6 && (p.offset - d).abs() < 1e-5, "{p:?}");
     }

@@ -23,6 +23,12 @@ mod fit;
 mod placement;
 mod scale;
 
-pub use fit::{convex_hull, estimate_normals, fit_background_planes, BackgroundPlane, BackgroundResult, PlaneFitConfig, PlaneLabel, PlaneOutline, PlanesError};
-pub use placement::{apply_plane_placement, background_layout_config, place_background_planes, plane_placement_problem, PlanePlacement, PlanePlacementProblem};
+pub use fit::{
+    convex_hull, estimate_normals, fit_background_planes, BackgroundPlane, BackgroundResult, PlaneFitConfig,
+    PlaneLabel, PlaneOutline, PlanesError,
+};
+pub use placement::{
+    apply_plane_placement, background_layout_config, place_background_planes, plane_placement_problem, PlanePlacement,
+    PlanePlacementProblem,
+};
 pub use scale::{apply_background_scale, calibrate_background_scale, ContactObservation, ScaleCalibration};

@@ -1,11 +1,11 @@
 //! The background planes placed "as the foreground instances" by the layout optimiser (paper
 //! Sec. 3.2, last step), on the CPU or as GPU batches.
 
+use super::fit::{BackgroundPlane, BackgroundResult, PlanesError};
 use crate::geom::camera::PinholeCamera;
 use crate::layout::{optimize_layout, LayoutConfig, LayoutProblem, RotationInit, ScaleInit, TranslationInit};
 use glam::{Quat, Vec3};
 use serde::{Deserialize, Serialize};
-use super::fit::{BackgroundPlane, BackgroundResult, PlanesError};
 
 /// The layout settings for background planes: the paper's loss and per-epoch schedule (Sec. 3.1,
 /// 4.1: Adam lr 0.01, l1 = 1, l2 = 0.05, 2,000 iterations, 2D term from 1,200) with one epoch
@@ -86,9 +86,13 @@ impl PlanePlacementProblem {
     /// [`PlanesError::Layout`] when the loss cannot be evaluated.
     pub fn loss_before(&self, camera: &PinholeCamera, config: &LayoutConfig) -> Result<f32, PlanesError> {
         let problem = LayoutProblem { model: &self.model, target: &self.target, camera: *camera, occlusion: None };
-        let (start, _) = crate::layout::initial_params(&problem, config).map_err(|e| PlanesError::Layout(e.to_string()))?;
+        let (start, _) =
+            crate::layout::initial_params(&problem, config).map_err(|e| PlanesError::Layout(e.to_string()))?;
         let use_2d = config.iterations_per_epoch > config.start_2d_iteration;
-        Ok(crate::layout::loss_and_gradient(&problem, config, Quat::IDENTITY, &start, use_2d).map_err(|e| PlanesError::Layout(e.to_string()))?.0.loss)
+        Ok(crate::layout::loss_and_gradient(&problem, config, Quat::IDENTITY, &start, use_2d)
+            .map_err(|e| PlanesError::Layout(e.to_string()))?
+            .0
+            .loss)
     }
 }
 
@@ -97,22 +101,43 @@ impl PlanePlacementProblem {
 /// # Errors
 /// [`PlanesError::TooFewPoints`] under 3 finite inliers, [`PlanesError::Layout`] when the mesh
 /// cannot be sampled.
-pub fn plane_placement_problem(plane: &BackgroundPlane, k: usize, scene_points: &[Vec3], config: &LayoutConfig) -> Result<PlanePlacementProblem, PlanesError> {
-    let target: Vec<Vec3> = plane.inliers.iter().filter_map(|&i| scene_points.get(i).copied()).filter(|p| p.is_finite()).collect();
+pub fn plane_placement_problem(
+    plane: &BackgroundPlane,
+    k: usize,
+    scene_points: &[Vec3],
+    config: &LayoutConfig,
+) -> Result<PlanePlacementProblem, PlanesError> {
+    let target: Vec<Vec3> =
+        plane.inliers.iter().filter_map(|&i| scene_points.get(i).copied()).filter(|p| p.is_finite()).collect();
     if target.len() < 3 {
         return Err(PlanesError::TooFewPoints { needed: 3, got: target.len() });
     }
-    let model = crate::geom::sampling::sample_surface(&plane.mesh, config.model_points, config.seed.wrapping_add(k as u64)).map_err(|e| PlanesError::Layout(e.to_string()))?;
+    let model =
+        crate::geom::sampling::sample_surface(&plane.mesh, config.model_points, config.seed.wrapping_add(k as u64))
+            .map_err(|e| PlanesError::Layout(e.to_string()))?;
     // The model frame is the mesh's, which is the camera frame after the current pose.
-    let model = crate::geom::pointcloud::PointSet::new(model.points.iter().map(|&p| plane.camera_from_object.transform_point(p)).collect());
+    let model = crate::geom::pointcloud::PointSet::new(
+        model.points.iter().map(|&p| plane.camera_from_object.transform_point(p)).collect(),
+    );
     Ok(PlanePlacementProblem { model, target })
 }
 
 /// Keeps an optimised plane pose when it lowers the loss (see [`place_background_planes`]).
-pub fn apply_plane_placement(plane: &mut BackgroundPlane, r: &crate::layout::LayoutResult, loss_before: f32) -> PlanePlacement {
+pub fn apply_plane_placement(
+    plane: &mut BackgroundPlane,
+    r: &crate::layout::LayoutResult,
+    loss_before: f32,
+) -> PlanePlacement {
     let moved = r.loss < loss_before;
     if moved {
         plane.camera_from_object = r.camera_from_object.compose(&plane.camera_from_object);
     }
-    PlanePlacement { loss_before, loss_after: r.loss, moved, scale: r.camera_from_object.scale, translation_m: r.camera_from_object.translation.length(), iterations: r.total_iterations() }
+    PlanePlacement {
+        loss_before,
+        loss_after: r.loss,
+        moved,
+        scale: r.camera_from_object.scale,
+        translation_m: r.camera_from_object.translation.length(),
+        iterations: r.total_iterations(),
+    }
 }

@@ -1,9 +1,9 @@
 //! Scale calibration of the background against the foreground (paper Sec. 3.2).
 
+use super::fit::{BackgroundResult, PlaneLabel, PlanesError};
 use crate::geom::camera::PinholeCamera;
 use crate::geom::plane::Plane;
 use glam::Vec2;
-use super::fit::{BackgroundResult, PlaneLabel, PlanesError};
 
 /// One foreground object's contact with the support: the pixels where it touches the support
 /// (e.g. the bottom pixels of its mask) and its depth there from the foreground geometry.
@@ -32,9 +32,18 @@ pub struct ScaleCalibration {
 ///
 /// # Errors
 /// [`PlanesError::NoContactHit`] when no ray meets a plane.
-pub fn calibrate_background_scale(result: &BackgroundResult, camera: &PinholeCamera, contacts: &[ContactObservation]) -> Result<ScaleCalibration, PlanesError> {
+pub fn calibrate_background_scale(
+    result: &BackgroundResult,
+    camera: &PinholeCamera,
+    contacts: &[ContactObservation],
+) -> Result<ScaleCalibration, PlanesError> {
     let supports: Vec<&Plane> = {
-        let s: Vec<&Plane> = result.planes.iter().filter(|p| matches!(p.label, PlaneLabel::Floor | PlaneLabel::Table)).map(|p| &p.plane).collect();
+        let s: Vec<&Plane> = result
+            .planes
+            .iter()
+            .filter(|p| matches!(p.label, PlaneLabel::Floor | PlaneLabel::Table))
+            .map(|p| &p.plane)
+            .collect();
         if s.is_empty() {
             result.planes.iter().map(|p| &p.plane).collect()
         } else {

@@ -31,7 +31,13 @@ pub(super) fn weld(positions: &[Vec3]) -> Vec<u32> {
 }
 
 /// Grows charts over `faces` (a subset of the mesh) with the given angle.
-pub(super) fn grow_charts(faces: &[usize], normals: &[Vec3], areas: &[f32], adjacency: &[Vec<usize>], max_angle_deg: f32) -> Vec<Chart> {
+pub(super) fn grow_charts(
+    faces: &[usize],
+    normals: &[Vec3],
+    areas: &[f32],
+    adjacency: &[Vec<usize>],
+    max_angle_deg: f32,
+) -> Vec<Chart> {
     let cos_max = max_angle_deg.to_radians().cos();
     let mut allowed: HashMap<usize, bool> = faces.iter().map(|&f| (f, true)).collect();
     let mut order = faces.to_vec();
@@ -61,7 +67,8 @@ pub(super) fn grow_charts(faces: &[usize], normals: &[Vec3], areas: &[f32], adja
         }
         // Faces that face away from the final axis go back to the pool.
         let axis = sum.normalize_or(normals[seed]);
-        let (keep, reject): (Vec<usize>, Vec<usize>) = members.into_iter().partition(|&f| f == seed || normals[f].dot(axis) > MIN_FACING_COS);
+        let (keep, reject): (Vec<usize>, Vec<usize>) =
+            members.into_iter().partition(|&f| f == seed || normals[f].dot(axis) > MIN_FACING_COS);
         for f in reject {
             allowed.insert(f, true);
         }
@@ -81,7 +88,8 @@ pub(super) fn plane_basis(axis: Vec3) -> (Vec3, Vec3) {
 /// Projects a chart's vertices (per face corner) to its plane, on principal axes.
 pub(super) fn project_chart(mesh: &Mesh, chart: &Chart) -> Vec<[Vec2; 3]> {
     let (t, b) = plane_basis(chart.axis);
-    let mut tris: Vec<[Vec2; 3]> = chart.faces.iter().map(|&f| mesh.triangle(f).map(|p| Vec2::new(p.dot(t), p.dot(b)))).collect();
+    let mut tris: Vec<[Vec2; 3]> =
+        chart.faces.iter().map(|&f| mesh.triangle(f).map(|p| Vec2::new(p.dot(t), p.dot(b)))).collect();
     // Principal axes of the projected corners.
     let n = (tris.len() * 3) as f32;
     let mean = tris.iter().flatten().fold(Vec2::ZERO, |a, &p| a + p) / n;
@@ -148,7 +156,8 @@ pub(super) fn triangles_overlap(a: &[Vec2; 3], b: &[Vec2; 3], eps: f32) -> bool 
                 continue;
             }
             let n = n / len;
-            let (mut amin, mut amax, mut bmin, mut bmax) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+            let (mut amin, mut amax, mut bmin, mut bmax) =
+                (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
             for p in a {
                 let d = n.dot(*p);
                 amin = amin.min(d);
@@ -197,7 +206,9 @@ impl BucketGrid {
     /// True when `tri` overlaps a triangle already inserted.
     pub(super) fn overlaps(&self, tri: &[Vec2; 3], tris: &[[Vec2; 3]]) -> bool {
         let (x0, x1, y0, y1) = self.cell_range(tri);
-        (y0..=y1).any(|y| (x0..=x1).any(|x| self.cells[y * self.cols + x].iter().any(|&j| triangles_overlap(tri, &tris[j], self.eps))))
+        (y0..=y1).any(|y| {
+            (x0..=x1).any(|x| self.cells[y * self.cols + x].iter().any(|&j| triangles_overlap(tri, &tris[j], self.eps)))
+        })
     }
     pub(super) fn insert(&mut self, k: usize, tri: &[Vec2; 3]) {
         let (x0, x1, y0, y1) = self.cell_range(tri);

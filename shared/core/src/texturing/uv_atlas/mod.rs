@@ -334,7 +334,11 @@ mod tests {
         mesh.uvs.clear();
         let r = unwrap_uvs(&mesh, &UvAtlasConfig::default()).unwrap();
         assert_eq!(r.chart_count, 6);
-        assert!((r.distortion.max_ratio - 1.0).abs() < 1e-3 && (r.distortion.min_ratio - 1.0).abs() < 1e-3, "{:?}", r.distortion);
+        assert!(
+            (r.distortion.max_ratio - 1.0).abs() < 1e-3 && (r.distortion.min_ratio - 1.0).abs() < 1e-3,
+            "{:?}",
+            r.distortion
+        );
         assert!(r.distortion.utilisation > 0.3, "{:?}", r.distortion);
         assert!(chart_coverage(&r, 256).iter().all(|&c| c <= 1));
         assert!(has_usable_uvs(&r.mesh));
@@ -384,7 +388,13 @@ mod overlap_tests {
             let tri = [0, 1, 2].map(|k| r.mesh.uvs[r.mesh.indices[3 * t + k] as usize] * n as f32);
             cells_inside(tri, n, n, |x, y| {
                 let o = owner[y * n + x];
-                assert_eq!(o, -1, "texel ({x}, {y}) covered by {o} (chart {}) and {t} (chart {})", if o >= 0 { r.chart_of_triangle[o as usize] } else { 0 }, r.chart_of_triangle[t]);
+                assert_eq!(
+                    o,
+                    -1,
+                    "texel ({x}, {y}) covered by {o} (chart {}) and {t} (chart {})",
+                    if o >= 0 { r.chart_of_triangle[o as usize] } else { 0 },
+                    r.chart_of_triangle[t]
+                );
                 owner[y * n + x] = t as i64;
             });
         }
