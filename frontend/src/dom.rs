@@ -1,4 +1,6 @@
-//! Small DOM helpers: the state attributes on `<body>` and URL switches.
+//! Small DOM helpers: the state attributes on `<body>`, URL switches, frames and the clock.
+
+use wasm_bindgen::JsCast;
 
 /// Sets `name="value"` on `<body>`; silently does nothing outside a document.
 pub fn set_body_attribute(name: &str, value: &str) {
@@ -38,4 +40,27 @@ pub async fn sleep_ms(ms: i32) {
     });
     // A timeout promise does not reject.
     let _ = wasm_bindgen_futures::JsFuture::from(promise).await;
+}
+
+/// Resolves on the next animation frame.
+pub async fn next_frame() {
+    let promise = js_sys::Promise::new(&mut |resolve, _reject| {
+        if let Some(w) = web_sys::window() {
+            // Without a window there is no frame to wait for; the promise then never resolves,
+            // which cannot happen in a page.
+            let _ = w.request_animation_frame(&resolve);
+        }
+    });
+    // A requestAnimationFrame promise does not reject.
+    let _ = wasm_bindgen_futures::JsFuture::from(promise).await;
+}
+
+/// Milliseconds since the page's time origin.
+pub fn now_ms() -> f64 {
+    web_sys::window()
+        .and_then(|w| js_sys::Reflect::get(&w, &wasm_bindgen::JsValue::from_str("performance")).ok())
+        .and_then(|p| js_sys::Reflect::get(&p, &wasm_bindgen::JsValue::from_str("now")).ok().map(|f| (p, f)))
+        .and_then(|(p, f)| f.dyn_ref::<js_sys::Function>().and_then(|f| f.call0(&p).ok()))
+        .and_then(|v| v.as_f64())
+        .unwrap_or_else(js_sys::Date::now)
 }

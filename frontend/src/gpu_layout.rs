@@ -20,13 +20,11 @@
 //! submitted on the next `requestAnimationFrame`. The chunk size adapts so that a chunk takes
 //! about [`FramePacer::TARGET_CHUNK_MS`].
 
+pub use crate::dom::{next_frame, now_ms};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use glam::Vec3;
-use wasm_bindgen::prelude::*;
-use wasm_bindgen::JsCast;
-use wasm_bindgen_futures::JsFuture;
 use zeroscene_core::geom::pointcloud::{statistical_outlier_filter, PointSet};
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::sample_surface;
@@ -259,19 +257,6 @@ pub fn build_targets(
     Ok(out)
 }
 
-/// Resolves on the next animation frame.
-pub async fn next_frame() {
-    let promise = js_sys::Promise::new(&mut |resolve, _reject| {
-        if let Some(w) = web_sys::window() {
-            // Without a window there is no frame to wait for; the promise then never resolves,
-            // which cannot happen in a page.
-            let _ = w.request_animation_frame(&resolve);
-        }
-    });
-    // A requestAnimationFrame promise does not reject.
-    let _ = JsFuture::from(promise).await;
-}
-
 /// Waits (up to ~30 s of frames) for the viewport's WebGPU device; `None` when the page has no
 /// WebGPU or the viewport failed.
 pub async fn wait_for_gpu() -> Option<(wgpu::Device, wgpu::Queue)> {
@@ -289,16 +274,6 @@ pub async fn wait_for_gpu() -> Option<(wgpu::Device, wgpu::Queue)> {
         next_frame().await;
     }
     None
-}
-
-/// Milliseconds since the page's time origin.
-pub fn now_ms() -> f64 {
-    web_sys::window()
-        .and_then(|w| js_sys::Reflect::get(&w, &JsValue::from_str("performance")).ok())
-        .and_then(|p| js_sys::Reflect::get(&p, &JsValue::from_str("now")).ok().map(|f| (p, f)))
-        .and_then(|(p, f)| f.dyn_ref::<js_sys::Function>().and_then(|f| f.call0(&p).ok()))
-        .and_then(|v| v.as_f64())
-        .unwrap_or_else(js_sys::Date::now)
 }
 
 /// Paces the GPU schedule by animation frames: one chunk per frame, a snapshot after each,

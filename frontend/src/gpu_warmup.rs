@@ -28,7 +28,7 @@ use zeroscene_gpu::layout::{bind_group_layout_entries, ENTRY_POINTS};
 use zeroscene_gpu::shaders;
 
 use crate::dom;
-use crate::gpu_layout::next_frame;
+use crate::dom::next_frame;
 
 /// Animation frames [`start`] waits before compiling (about a second at 60 Hz).
 pub const START_DELAY_FRAMES: usize = 60;
@@ -76,11 +76,11 @@ pub fn start(device: &wgpu::Device) {
         for _ in 0..START_DELAY_FRAMES {
             next_frame().await;
         }
-        let t0 = crate::gpu_layout::now_ms();
+        let t0 = crate::dom::now_ms();
         let outcome = compile(&device).await;
         let next = match outcome {
             Ok(kept) => {
-                dom::set_body_attribute("data-layout-warmup-ms", &format!("{:.0}", crate::gpu_layout::now_ms() - t0));
+                dom::set_body_attribute("data-layout-warmup-ms", &format!("{:.0}", crate::dom::now_ms() - t0));
                 report("ready");
                 Warm::Ready(kept)
             }

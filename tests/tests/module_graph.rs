@@ -29,79 +29,24 @@ fn gpu_modules_have_no_cycle() {
     assert_acyclic("shared/gpu/src");
 }
 
-/// The backend and the frontend are not yet acyclic: a parent module that holds shared types
-/// and also builds its children (`models/mod.rs`, `api/mod.rs`), pipeline stages that call each
-/// other, the CLI's texturing kernels used by the server pipeline, frontend modules that share
-/// helpers. Their cycles are listed here exactly, as groups of modules on common cycles, between
-/// files and between top-level modules: a new cycle fails the test, and a group that shrinks or
-/// goes must be updated here (the list only gets shorter).
-fn assert_only_known_cycles(crate_src: &str, known: &[&[&str]], known_top: &[&[&str]]) {
-    let src = workspace_root().join(crate_src);
-    let graph = crate_module_graph(&src).unwrap();
-    assert!(graph.modules.len() > 3, "{crate_src}: only {} modules found", graph.modules.len());
-    for (what, g, known) in [("modules", graph.clone(), known), ("top-level modules", graph.top_level(), known_top)] {
-        let found = g.cyclic_groups();
-        let known: Vec<Vec<String>> = known.iter().map(|grp| grp.iter().map(|m| (*m).to_owned()).collect()).collect();
-        let cycles: Vec<String> = found.iter().filter_map(|grp| g.find_cycle_in(grp)).map(|c| g.describe(&c)).collect();
-        assert_eq!(
-            found,
-            known,
-            "{crate_src}: the groups of {what} on cycles changed; one cycle of each:\n{}",
-            cycles.join("\n")
-        );
-    }
+#[test]
+fn api_modules_have_no_cycle() {
+    assert_acyclic("shared/api/src");
 }
 
 #[test]
-fn backend_modules_have_only_known_cycles() {
-    assert_only_known_cycles(
-        "backend/src",
-        &[
-            &["crate::api", "crate::api::edits", "crate::api::openapi"],
-            &[
-                "crate::models",
-                "crate::models::comfyui",
-                "crate::models::config",
-                "crate::models::embedded",
-                "crate::models::http",
-                "crate::models::onnx",
-                "crate::models::openai_images",
-            ],
-            &["crate::pipeline::gpu_stages", "crate::pipeline::scene_stages"],
-        ],
-        // The folder-level cycle (cli -> api -> error -> jobs -> pipeline -> cli) is gone: the
-        // texturing stages the server used from cli/ live in pipeline/.
-        &[],
-    );
+fn xtask_modules_have_no_cycle() {
+    assert_acyclic("xtask/src");
 }
 
 #[test]
-fn frontend_modules_have_only_known_cycles() {
-    // `app/` and `viewport/` (split by concern from app.rs and viewport.rs) keep their shared
-    // types and state in mod.rs, which also calls into the children.
-    assert_only_known_cycles(
-        "frontend/src",
-        &[
-            &[
-                "crate::app",
-                "crate::app::job",
-                "crate::app::photo_overlay",
-                "crate::app::server_edits",
-                "crate::app::upload",
-            ],
-            &["crate::gpu_layout", "crate::gpu_warmup"],
-            &[
-                "crate::viewport",
-                "crate::viewport::commands",
-                "crate::viewport::frame",
-                "crate::viewport::input",
-                "crate::viewport::picking",
-                "crate::viewport::setup",
-                "crate::viewport::state",
-            ],
-        ],
-        &[&["crate::gpu_layout", "crate::gpu_warmup"]],
-    );
+fn backend_modules_have_no_cycle() {
+    assert_acyclic("backend/src");
+}
+
+#[test]
+fn frontend_modules_have_no_cycle() {
+    assert_acyclic("frontend/src");
 }
 
 fn write(root: &Path, rel: &str, text: &str) {

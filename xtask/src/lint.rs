@@ -13,8 +13,8 @@
 //!
 //! Flags: `--skip-fmt` leaves out step 1, `--skip-wasm` step 3.
 
+use crate::util::{cargo, run_checked, workspace_root};
 use crate::web::{self, CRATE, WASM_TARGET};
-use crate::{cargo, run_checked, workspace_root};
 use anyhow::{bail, Context, Result};
 use std::path::Path;
 

@@ -13,11 +13,12 @@
 //! then `run` / `test` here; CI (`.ci/run`) runs `./dev.sh test`, so it gets the lint too.
 
 mod lint;
+mod util;
 mod web;
 
 use anyhow::{bail, Context, Result};
-use std::path::{Path, PathBuf};
 use std::process::Command;
+use util::{cargo, run_checked, workspace_root};
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -37,26 +38,6 @@ fn main() -> Result<()> {
         "test" => test(rest),
         other => bail!("unknown xtask command {other:?}; expected setup, web, run, lint or test"),
     }
-}
-
-/// The workspace root (the parent of this crate's directory).
-pub fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
-}
-
-/// Runs a command in the workspace root and fails with its name when it fails.
-pub fn run_checked(cmd: &mut Command) -> Result<()> {
-    let shown = format!("{cmd:?}");
-    eprintln!("[xtask] {shown}");
-    let status = cmd.current_dir(workspace_root()).status().with_context(|| format!("starting {shown}"))?;
-    if !status.success() {
-        bail!("{shown} failed with {status}");
-    }
-    Ok(())
-}
-
-fn cargo() -> Command {
-    Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned()))
 }
 
 fn setup(rest: &[String]) -> Result<()> {

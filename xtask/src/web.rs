@@ -4,7 +4,7 @@
 //! Debian `rustc-web` recipe of TOOLCHAIN.md section 1 (`-Zbuild-std` with `RUSTC_BOOTSTRAP=1`,
 //! wasm-ld from lld-19), in its own target subdirectory since it is a different rustc.
 
-use crate::{run_checked, workspace_root};
+use crate::util::{run_checked, workspace_root};
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::process::Command;

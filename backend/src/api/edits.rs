@@ -15,7 +15,7 @@ use zeroscene_core::formats::FormatKind;
 use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pose::Similarity;
 
-use super::{multipart_error, read_field, AppState};
+use super::common::{done_document, job_or_404, multipart_error, read_field, AppState};
 use crate::error::ApiError;
 use crate::input::InputError;
 use crate::jobs::deleted::ObjectError;
@@ -32,7 +32,7 @@ fn short(s: &str) -> String {
 
 /// The done scene's document.
 fn document(state: &AppState, id: &str) -> Result<SceneDocument, ApiError> {
-    super::done_document(state, id)
+    done_document(state, id)
 }
 
 fn unknown_object(id: &str, object: &str) -> ApiError {
@@ -497,7 +497,7 @@ pub async fn texture(
 }
 
 fn edit_of(state: &AppState, id: &str, edit: &str) -> Result<EditRow, ApiError> {
-    super::job_or_404(state, id)?;
+    job_or_404(state, id)?;
     state
         .jobs
         .store()

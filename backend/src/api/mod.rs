@@ -2,8 +2,12 @@
 //!
 //! Documented by the OpenAPI document at `/api/openapi.json` ([`openapi`]).
 
+mod common;
 pub mod edits;
 pub mod openapi;
+
+use common::{done_document, job_or_404, multipart_error, read_field, stored_document};
+pub use common::{AppState, VERSION};
 
 use std::convert::Infallible;
 use std::path::PathBuf;
@@ -18,24 +22,13 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use zeroscene_api::events::JobEvent;
-use zeroscene_api::{Cancelled, Created, Health, ModelsReport, SceneDocument, SceneStatus};
+use zeroscene_api::{Cancelled, Created, Health, ModelsReport, SceneStatus};
 
 use crate::error::ApiError;
 use crate::input::{self, InputError};
 use crate::jobs::store::JobStatus;
-use crate::jobs::{Jobs, SubmitError};
+use crate::jobs::SubmitError;
 use crate::pipeline::AssetFile;
-
-/// The build version reported by `/api/health`.
-pub const VERSION: &str = env!("CARGO_PKG_VERSION");
-
-/// Server settings that routes need.
-#[derive(Clone)]
-pub struct AppState {
-    pub jobs: Jobs,
-    /// Bearer token required on `/api/*` (except health and the OpenAPI document), if set.
-    pub token: Option<String>,
-}
 
 /// Builds the whole router: `/api/*` plus the static web app from `static_dir`.
 pub fn router(state: AppState, static_dir: Option<PathBuf>) -> Router {
@@ -129,29 +122,6 @@ async fn openapi_doc() -> Json<serde_json::Value> {
     Json(openapi::document())
 }
 
-/// Reads one multipart field, refusing it once it exceeds `limit` bytes.
-pub(crate) async fn read_field(
-    field: &mut axum::extract::multipart::Field<'_>,
-    limit: usize,
-) -> Result<Vec<u8>, ApiError> {
-    let mut out = Vec::new();
-    while let Some(chunk) = field.chunk().await.map_err(multipart_error)? {
-        if out.len() + chunk.len() > limit {
-            return Err(InputError::TooLarge { got: out.len() + chunk.len(), limit }.into());
-        }
-        out.extend_from_slice(&chunk);
-    }
-    Ok(out)
-}
-
-pub(crate) fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
-    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::BodyTooLarge(e.body_text())
-    } else {
-        ApiError::Multipart(e.body_text())
-    }
-}
-
 async fn text_field(field: &mut axum::extract::multipart::Field<'_>) -> Result<String, ApiError> {
     let bytes = read_field(field, 1024).await?;
     String::from_utf8(bytes).map_err(|_| ApiError::Multipart("a text field is not UTF-8".to_owned()))
@@ -203,10 +173,6 @@ async fn create_scene(
     Ok((StatusCode::CREATED, Json(Created { id, status: JobStatus::Queued })))
 }
 
-pub(crate) fn job_or_404(state: &AppState, id: &str) -> Result<crate::jobs::store::JobRow, ApiError> {
-    state.jobs.store().get(id)?.ok_or_else(|| ApiError::UnknownScene(id.chars().take(64).collect()))
-}
-
 async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<SceneStatus>, ApiError> {
     let row = job_or_404(&state, &id)?;
     let last_progress = state.jobs.store().events_after(&id, 0)?.into_iter().rev().find_map(|e| match e.event() {
@@ -233,11 +199,6 @@ async fn get_scene(State(state): State<AppState>, Path(id): Path<String>) -> Res
         progress: last_progress,
         document,
     }))
-}
-
-/// A stored scene document, typed.
-pub(crate) fn stored_document(doc: serde_json::Value) -> Result<SceneDocument, ApiError> {
-    serde_json::from_value(doc).map_err(|e| ApiError::Internal(format!("stored document: {e}")))
 }
 
 async fn cancel_scene(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<Cancelled>, ApiError> {
@@ -314,14 +275,6 @@ async fn scene_events(
         }
     });
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(15))))
-}
-
-pub(crate) fn done_document(state: &AppState, id: &str) -> Result<SceneDocument, ApiError> {
-    let row = job_or_404(state, id)?;
-    match (row.status, row.document) {
-        (JobStatus::Done, Some(doc)) => stored_document(doc),
-        (status, _) => Err(ApiError::NotReady(format!("scene `{id}` is {}", status.as_str()))),
-    }
 }
 
 async fn scene_asset(

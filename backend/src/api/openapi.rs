@@ -117,7 +117,7 @@ pub fn document() -> Value {
         "openapi": "3.1.0",
         "info": {
             "title": "ZeroScene API",
-            "version": super::VERSION,
+            "version": super::common::VERSION,
             "description": "Single photo to editable 3D scene. Errors are always JSON `{\"error\": message, \"code\": stable_code}`. When the server runs with `--token`, every route except /api/health and /api/openapi.json needs `Authorization: Bearer TOKEN` (or `?token=TOKEN`, for EventSource)."
         },
         "components": {

@@ -22,40 +22,19 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use image::{GrayImage, RgbImage};
-use serde::Deserialize;
+
 use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::texturing::{GeneratorError, ViewGenerator, ViewRequest};
 
-use super::config::HttpPolicy;
+pub use super::config::ComfyUiConfig;
 use super::http::{png_bytes, HttpClient};
-use super::{ModelError, TextToImage};
+use super::roles::{ModelError, TextToImage};
 
 /// The default workflow template.
 pub const DEFAULT_WORKFLOW: &str = include_str!("../../assets/comfyui_texture_workflow.json");
 /// Placeholders of the workflow template.
 pub const PLACEHOLDERS: [&str; 5] =
     ["{{CONDITION_IMAGE}}", "{{KNOWN_IMAGE}}", "{{MASK_IMAGE}}", "{{PROMPT}}", "{{SEED}}"];
-
-fn default_poll_ms() -> u64 {
-    500
-}
-
-/// `[text_to_image] kind = "comfyui"`.
-#[derive(Debug, Clone, Deserialize)]
-pub struct ComfyUiConfig {
-    pub base_url: String,
-    /// Workflow template file (API format); default: the built-in one.
-    pub workflow: Option<std::path::PathBuf>,
-    #[serde(default = "default_poll_ms")]
-    pub poll_ms: u64,
-    /// First seed; view k of a request uses the request's seed.
-    #[serde(default)]
-    pub seed: u64,
-    /// Total time allowed for one generation (queue + sampling), seconds; default: `timeout_s`.
-    pub job_timeout_s: Option<f64>,
-    #[serde(flatten)]
-    pub http: HttpPolicy,
-}
 
 /// The ComfyUI client.
 pub struct ComfyUi {

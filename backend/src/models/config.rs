@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::ModelError;
+use super::roles::ModelError;
 
 /// The whole file. Every role is optional; a missing role uses its default.
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -87,7 +87,7 @@ pub enum RoleConfig {
     Onnx(OnnxConfig),
     Openai(OpenAiConfig),
     Hunyuan3d(Hunyuan3dConfig),
-    Comfyui(super::comfyui::ComfyUiConfig),
+    Comfyui(ComfyUiConfig),
 }
 
 impl RoleConfig {
@@ -260,6 +260,27 @@ pub struct Hunyuan3dConfig {
     /// Interval between `/status/{uid}` polls in async mode.
     #[serde(default = "default_poll_ms")]
     pub poll_ms: u64,
+    #[serde(flatten)]
+    pub http: HttpPolicy,
+}
+
+fn default_comfyui_poll_ms() -> u64 {
+    500
+}
+
+/// `[text_to_image] kind = "comfyui"`.
+#[derive(Debug, Clone, Deserialize)]
+pub struct ComfyUiConfig {
+    pub base_url: String,
+    /// Workflow template file (API format); default: the built-in one.
+    pub workflow: Option<std::path::PathBuf>,
+    #[serde(default = "default_comfyui_poll_ms")]
+    pub poll_ms: u64,
+    /// First seed; view k of a request uses the request's seed.
+    #[serde(default)]
+    pub seed: u64,
+    /// Total time allowed for one generation (queue + sampling), seconds; default: `timeout_s`.
+    pub job_timeout_s: Option<f64>,
     #[serde(flatten)]
     pub http: HttpPolicy,
 }

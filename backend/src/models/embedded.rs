@@ -5,7 +5,7 @@
 use image::{imageops::FilterType, GrayImage, RgbImage, RgbaImage};
 use zeroscene_core::geom::camera::PinholeCamera;
 
-use super::{
+use super::roles::{
     Delighter, DepthEstimator, ImageTo3d, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage,
 };
 use crate::input::DepthMap;

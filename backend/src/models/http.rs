@@ -20,7 +20,7 @@ use base64::Engine;
 use image::{GrayImage, RgbImage, RgbaImage};
 
 use super::config::{HttpPolicy, Hunyuan3dConfig, Hunyuan3dMode, OpenAiConfig};
-use super::{ImageTo3d, Inpainter, ModelError};
+use super::roles::{ImageTo3d, Inpainter, ModelError};
 
 /// Largest response body accepted from a model service (GLBs with textures can be large).
 pub const MAX_RESPONSE_BYTES: usize = 512 * 1024 * 1024;

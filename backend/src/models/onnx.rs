@@ -20,7 +20,9 @@ use ort::value::Tensor;
 use zeroscene_core::geom::camera::PinholeCamera;
 
 use super::config::{ExecutionProvider, OnnxConfig};
-use super::{Delighter, DepthEstimator, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage};
+use super::roles::{
+    Delighter, DepthEstimator, Inpainter, ModelError, PbrEstimator, Segmenter, SuperResolver, TextToImage,
+};
 use crate::input::DepthMap;
 
 /// Where the installer puts ISNet, relative to the data dir.

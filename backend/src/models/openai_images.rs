@@ -12,7 +12,7 @@ use zeroscene_core::texturing::{GeneratorError, ViewGenerator, ViewRequest};
 use super::comfyui::{request_images, to_rgba8};
 use super::config::OpenAiConfig;
 use super::http::OpenAiImageEdit;
-use super::{Inpainter, ModelError, TextToImage};
+use super::roles::{Inpainter, ModelError, TextToImage};
 
 /// The OpenAI-compatible texturing generator.
 pub struct OpenAiTextureEdit {

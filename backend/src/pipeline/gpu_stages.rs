@@ -216,3 +216,20 @@ pub fn place_background_planes_gpu(
             .collect(),
     ))
 }
+
+impl scene_stages::PlanePlacementDevice for GpuContext {
+    fn place(
+        &self,
+        result: &mut BackgroundResult,
+        points: &[Vec3],
+        camera: &PinholeCamera,
+        layout: &LayoutConfig,
+        cancel: Option<&AtomicBool>,
+    ) -> Result<Result<(Vec<PlanePlacement>, String), String>, StageError> {
+        Ok(match place_background_planes_gpu(self, result, points, camera, layout, cancel)? {
+            GpuRun::Done(p) => Ok((p, format!("gpu:{}", self.adapter_summary()))),
+            GpuRun::Cancelled => return Err(StageError::Background("cancelled".to_owned())),
+            GpuRun::Fallback(why) => Err(format!("core:cpu ({why}; ran on the CPU)")),
+        })
+    }
+}

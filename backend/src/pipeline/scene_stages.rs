@@ -24,7 +24,7 @@ use zeroscene_core::scene::depth_prior::contact_pixels;
 use zeroscene_core::scene::instances::{extract_instances, union_mask, Instance, InstanceConfig};
 use zeroscene_core::scene::planes::{
     apply_background_scale, background_layout_config, calibrate_background_scale, fit_background_planes,
-    place_background_planes, ContactObservation, PlaneFitConfig, PlanePlacement,
+    place_background_planes, BackgroundResult, ContactObservation, PlaneFitConfig, PlanePlacement,
 };
 use zeroscene_core::scene::relief::{relief_mesh, ReliefConfig};
 use zeroscene_core::scene::{Asset, AssetKind};
@@ -550,6 +550,24 @@ pub struct BackgroundOutput {
     pub placement_device: String,
 }
 
+/// Where the background planes' placement runs besides the CPU reference: a GPU
+/// ([`super::gpu_stages`] implements it for `zeroscene_gpu::context::GpuContext`).
+pub trait PlanePlacementDevice {
+    /// Places every plane of `result` with the layout loss against `points`: `Ok(Ok((placements,
+    /// device)))` when it ran, `Ok(Err(reason))` when the CPU must run it instead.
+    ///
+    /// # Errors
+    /// [`StageError::Background`] when it fails for good or is cancelled.
+    fn place(
+        &self,
+        result: &mut BackgroundResult,
+        points: &[Vec3],
+        camera: &PinholeCamera,
+        layout: &LayoutConfig,
+        cancel: Option<&std::sync::atomic::AtomicBool>,
+    ) -> Result<Result<(Vec<PlanePlacement>, String), String>, StageError>;
+}
+
 /// Background (paper Sec. 3.2): remove every instance with the inpaint role, back-project the
 /// depth outside the removed region, fit and mesh planes textured from the object-free photo,
 /// calibrate their scale against the foreground (contact pixels of each instance), place each
@@ -569,7 +587,7 @@ pub fn background(
     layout: &LayoutConfig,
     foreground: &[Asset],
     cancel: Option<&std::sync::atomic::AtomicBool>,
-    gpu: Option<&zeroscene_gpu::context::GpuContext>,
+    gpu: Option<&dyn PlanePlacementDevice>,
 ) -> Result<BackgroundOutput, StageError> {
     let (w, h) = (photo.width, photo.height);
     let objects = union_mask(instances, w, h).dilate(BACKGROUND_MARGIN_PX);
@@ -609,13 +627,7 @@ pub fn background(
     apply_background_scale(&mut result, scale).map_err(|e| StageError::Background(e.to_string()))?;
     // One GPU batch for every plane when there is a GPU (`pipeline::gpu_stages`), else the CPU.
     let on_gpu = match gpu {
-        Some(g) => {
-            match super::gpu_stages::place_background_planes_gpu(g, &mut result, &points, camera, layout, cancel)? {
-                super::gpu_stages::GpuRun::Done(p) => Ok((p, format!("gpu:{}", g.adapter_summary()))),
-                super::gpu_stages::GpuRun::Cancelled => return Err(StageError::Background("cancelled".to_owned())),
-                super::gpu_stages::GpuRun::Fallback(why) => Err(format!("core:cpu ({why}; ran on the CPU)")),
-            }
-        }
+        Some(g) => g.place(&mut result, &points, camera, layout, cancel)?,
         None => Err("core:cpu".to_owned()),
     };
     let (placements, placement_device) = match on_gpu {

@@ -511,7 +511,7 @@ fn background(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome
         &o.scene.background_layout,
         &st.assets,
         Some(ctx.cancel.flag()),
-        o.gpu.as_deref(),
+        o.gpu.as_deref().map(|g| g as &dyn scene_stages::PlanePlacementDevice),
     ) {
         Ok(bg) => {
             let moved = bg.placements.iter().filter(|p| p.moved).count();

@@ -3,7 +3,7 @@
 
 use leptos::prelude::*;
 
-use super::{set_scene_state, Job, StageRow};
+use super::shared::{set_scene_state, Job, StageRow};
 use crate::api::{self, Upload};
 use crate::dom;
 use crate::edits;

@@ -14,6 +14,7 @@ mod job;
 mod outliner;
 mod photo_overlay;
 mod server_edits;
+mod shared;
 mod toolbar;
 mod upload;
 
@@ -27,39 +28,9 @@ use crate::viewport::{self, SceneInfo, ViewportOptions, ViewportStatus};
 use outliner::Outliner;
 use photo_overlay::PhotoEditOverlay;
 use server_edits::ServerEdits;
+use shared::*;
 use toolbar::Tools;
 use upload::{ProgressView, UploadForm};
-
-/// Progress of one pipeline stage as the server reported it.
-#[derive(Debug, Clone, PartialEq)]
-struct StageRow {
-    stage: String,
-    message: String,
-    implementation: Option<String>,
-}
-
-/// The job being processed.
-#[derive(Debug, Clone, PartialEq, Default)]
-struct Job {
-    id: Option<String>,
-    /// `none`, `uploading`, `queued`, `running`, `loading`, `loaded`, `failed`, `cancelled`.
-    state: String,
-    fraction: f32,
-    stages: Vec<StageRow>,
-    error: Option<String>,
-}
-
-fn set_scene_state(state: &str) {
-    dom::set_body_attribute("data-scene-state", state);
-}
-
-fn first_file(input: &NodeRef<html::Input>) -> Option<web_sys::File> {
-    input.get().and_then(|i| i.files()).and_then(|f| f.get(0))
-}
-
-fn text_value(input: &NodeRef<html::Input>) -> Option<String> {
-    input.get().map(|i| i.value()).filter(|v| !v.trim().is_empty())
-}
 
 /// The page: side panel (upload, progress, outliner, tools) and the 3D viewport.
 #[component]
@@ -127,16 +98,6 @@ pub fn App() -> impl IntoView {
             </div>
         </main>
     }
-}
-
-/// What a pointer on the photo does.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum InstanceMode {
-    Off,
-    /// Drag a box around a missed object.
-    AddBox,
-    /// Click one point per piece of the selected object.
-    Split,
 }
 
 /// The viewport's status line; a prominent panel when WebGPU is missing or failed.

@@ -4,7 +4,7 @@
 use leptos::prelude::*;
 use wasm_bindgen::JsCast;
 
-use super::{InstanceMode, Job};
+use super::shared::{InstanceMode, Job};
 use crate::edits::{self, EditProgress, EditRequest};
 use crate::viewport::SceneInfo;
 

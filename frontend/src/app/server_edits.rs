@@ -4,7 +4,7 @@
 use leptos::html;
 use leptos::prelude::*;
 
-use super::{first_file, InstanceMode, Job};
+use super::shared::{first_file, InstanceMode, Job};
 use crate::edits::{self, EditProgress, EditRequest, SyncStatus};
 use crate::viewport::{self, Command, SceneInfo};
 

@@ -4,7 +4,7 @@ use leptos::html;
 use leptos::prelude::*;
 
 use super::job::{open_glb, run_job};
-use super::{first_file, text_value, Job};
+use super::shared::{first_file, text_value, Job};
 use crate::api::{self, Upload};
 use crate::dom;
 

@@ -2,8 +2,11 @@
 
 use zeroscene_core::scene::edit;
 
+use super::events::{emit_edits, notify};
+use super::frame::request_frame;
+use super::state::with_viewport;
 use super::state::{frame_assets, Viewport};
-use super::{Command, SceneEdit};
+use super::types::{Command, SceneEdit};
 use crate::dom;
 
 /// The [`SceneEdit`] that brings another copy of the scene to the state after `edit` was
@@ -54,4 +57,19 @@ pub(super) fn apply_command(v: &mut Viewport, c: Command) -> Vec<SceneEdit> {
         },
     }
     edits
+}
+
+/// Runs a UI command.
+pub fn command(c: Command) {
+    let edits = with_viewport(|shared| {
+        let edits = {
+            let mut v = shared.borrow_mut();
+            let edits = apply_command(&mut v, c);
+            notify(&v);
+            edits
+        };
+        request_frame(shared);
+        edits
+    });
+    emit_edits(edits.unwrap_or_default());
 }

@@ -8,10 +8,12 @@ use web_sys::HtmlCanvasElement;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::scene::edit::{self, GizmoMode};
 
+use super::commands::command;
+use super::events::{emit_edits, notify};
 use super::frame::request_frame;
 use super::picking::select_by_gpu_pick;
 use super::state::{Drag, Shared, Viewport};
-use super::{command, emit_edits, notify, Command, SceneEdit};
+use super::types::{Command, SceneEdit};
 use crate::dom;
 
 impl Viewport {

@@ -15,18 +15,18 @@
 //! [`setup`] (WebGPU start-up), [`frame`] (the frame loop and this frame's draws), [`gizmo`]
 //! (grid and gizmo line geometry), [`picking`] (screen rays and selection by click), [`input`]
 //! (pointer, wheel and keyboard listeners, gizmo drags) and [`commands`] (what each UI command
-//! does). This file holds the public API used by the components.
+//! does), [`types`] (the API's types) and [`events`] (the UI's listeners). This file holds the
+//! public API used by the components; no child module uses it.
 
 mod commands;
+mod events;
 mod frame;
 mod gizmo;
 mod input;
 mod picking;
 mod setup;
 mod state;
-
-use std::cell::RefCell;
-use std::rc::Rc;
+mod types;
 
 use std::collections::{HashMap, HashSet};
 use web_sys::HtmlCanvasElement;
@@ -37,171 +37,12 @@ use zeroscene_core::scene::edit::{self, EditableScene, GizmoMode};
 use zeroscene_core::scene::Scene;
 
 use crate::dom;
+pub use commands::command;
+use events::notify;
+pub use events::{on_edit, on_scene_change};
 use frame::request_frame;
-use state::{Loaded, Shared, Viewport};
-
-/// What the viewport reports to the UI.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ViewportStatus {
-    Loading,
-    /// Rendering; `adapter` describes the WebGPU adapter.
-    Ready {
-        adapter: String,
-    },
-    /// The browser has no WebGPU (or no adapter); the reason is shown to the user.
-    NoWebGpu(String),
-    /// WebGPU exists but setting up the renderer failed.
-    Error(String),
-}
-
-impl ViewportStatus {
-    /// The value of `<body data-app-state>`.
-    pub fn key(&self) -> &'static str {
-        match self {
-            Self::Loading => "loading",
-            Self::Ready { .. } => "ready",
-            Self::NoWebGpu(_) => "no-webgpu",
-            Self::Error(_) => "error",
-        }
-    }
-
-    /// The text shown to the user.
-    pub fn message(&self) -> String {
-        match self {
-            Self::Loading => "Starting WebGPU…".to_owned(),
-            Self::Ready { adapter } => format!("WebGPU ready ({adapter})"),
-            Self::NoWebGpu(reason) => format!(
-                "WebGPU is not available in this browser, so the 3D viewer cannot start ({reason}). \
-                 Use a current Chrome or Edge, or enable WebGPU in Firefox or Safari."
-            ),
-            Self::Error(e) => format!("The 3D viewer failed to start: {e}"),
-        }
-    }
-}
-
-/// Start-up options of the viewport.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ViewportOptions {
-    /// Draw the built-in test scene (`false` with `?no-mesh=1`: clear colour only).
-    pub draw_meshes: bool,
-}
-
-impl ViewportOptions {
-    /// Reads the URL switches.
-    pub fn from_url() -> Self {
-        Self { draw_meshes: !dom::query_flag("no-mesh") }
-    }
-}
-
-/// One row of the outliner.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AssetRow {
-    pub id: String,
-    pub name: String,
-    /// `foreground` or `background`.
-    pub kind: &'static str,
-    pub visible: bool,
-}
-
-/// What the viewport tells the UI about the loaded scene after every change.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct SceneInfo {
-    pub assets: Vec<AssetRow>,
-    pub selected: Option<String>,
-    pub can_undo: bool,
-    pub can_redo: bool,
-    pub mode: GizmoMode,
-    /// The gizmo axis: `x`, `y` or `z` (world frame of the viewer, y up).
-    pub axis: char,
-    pub camera_view: bool,
-    pub has_camera: bool,
-    /// Width and height in pixels of the input photo (from the scene's camera).
-    pub photo_size: Option<(u32, u32)>,
-}
-
-/// An edit of the user, reported after it was applied (undo and redo included) so that a
-/// copy elsewhere (the server's scene) can follow.
-#[derive(Debug, Clone, PartialEq)]
-pub enum SceneEdit {
-    /// Asset `id` now has pose `pose` (camera frame, the document's `camera_from_object`).
-    Pose { id: String, pose: Similarity },
-    /// Asset `id` was deleted.
-    Deleted { id: String },
-    /// An undo brought deleted asset `id` back.
-    Restored { id: String },
-}
-
-/// Commands from the UI.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Command {
-    Select(Option<String>),
-    SetVisible(String, bool),
-    FrameSelected,
-    ToggleCameraView,
-    SetMode(GizmoMode),
-    SetAxis(char),
-    DeleteSelected,
-    Undo,
-    Redo,
-}
-
-/// A registered callback (the UI's), told about each `T`.
-type Listener<T> = RefCell<Option<Rc<dyn Fn(T)>>>;
-
-thread_local! {
-    static VIEWPORT: RefCell<Option<Shared>> = const { RefCell::new(None) };
-    static LISTENER: Listener<SceneInfo> = const { RefCell::new(None) };
-    static EDIT_LISTENER: Listener<SceneEdit> = const { RefCell::new(None) };
-}
-
-/// Registers the callback told about each edit of the user (see [`SceneEdit`]).
-pub fn on_edit(f: impl Fn(SceneEdit) + 'static) {
-    EDIT_LISTENER.with(|l| *l.borrow_mut() = Some(Rc::new(f)));
-}
-
-/// Tells the edit listener (call with no viewport borrow held).
-fn emit_edits(edits: Vec<SceneEdit>) {
-    if edits.is_empty() {
-        return;
-    }
-    if let Some(f) = EDIT_LISTENER.with(|l| l.borrow().clone()) {
-        for e in edits {
-            f(e);
-        }
-    }
-}
-
-/// Registers the UI's callback for scene changes (selection, edits, visibility).
-pub fn on_scene_change(f: impl Fn(SceneInfo) + 'static) {
-    LISTENER.with(|l| *l.borrow_mut() = Some(Rc::new(f)));
-}
-
-fn notify(v: &Viewport) {
-    let Some(loaded) = &v.loaded else { return };
-    let info = loaded.info();
-    dom::set_body_attribute("data-asset-count", &info.assets.len().to_string());
-    dom::set_body_attribute("data-selected-asset", info.selected.as_deref().unwrap_or(""));
-    let pose = info
-        .selected
-        .as_ref()
-        .and_then(|id| loaded.edit.scene.assets.iter().find(|a| &a.id == id))
-        .map(|a| {
-            let p = a.camera_from_object;
-            let (x, y, z, w) = (p.rotation.x, p.rotation.y, p.rotation.z, p.rotation.w);
-            format!("{},{},{},{x},{y},{z},{w},{}", p.translation.x, p.translation.y, p.translation.z, p.scale)
-        })
-        .unwrap_or_default();
-    dom::set_body_attribute("data-selected-pose", &pose);
-    dom::set_body_attribute("data-gizmo-mode", info.mode.name());
-    dom::set_body_attribute("data-camera-view", if info.camera_view { "1" } else { "0" });
-    if let Some(f) = LISTENER.with(|l| l.borrow().clone()) {
-        f(info);
-    }
-}
-
-fn with_viewport<R>(f: impl FnOnce(&Shared) -> R) -> Option<R> {
-    VIEWPORT.with(|v| v.borrow().clone()).map(|s| f(&s))
-}
+use state::{with_viewport, Loaded, VIEWPORT};
+pub use types::*;
 
 /// Replaces what is shown by `scene` (uploads its meshes; assets that fail to upload are
 /// reported and skipped).
@@ -348,21 +189,6 @@ pub fn set_asset_pose(id: &str, pose: Similarity, undo_from: Option<Similarity>)
         Ok(())
     })
     .ok_or_else(|| "the 3D viewer is not running".to_owned())?
-}
-
-/// Runs a UI command.
-pub fn command(c: Command) {
-    let edits = with_viewport(|shared| {
-        let edits = {
-            let mut v = shared.borrow_mut();
-            let edits = commands::apply_command(&mut v, c);
-            notify(&v);
-            edits
-        };
-        request_frame(shared);
-        edits
-    });
-    emit_edits(edits.unwrap_or_default());
 }
 
 /// Starts the viewport on `canvas`; `report` is called with each status change.

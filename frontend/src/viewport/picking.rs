@@ -4,8 +4,8 @@
 use glam::{Vec2, Vec3, Vec4};
 use zeroscene_core::scene::edit;
 
+use super::events::notify;
 use super::frame::request_frame;
-use super::notify;
 use super::state::{Shared, Viewport};
 use crate::dom;
 

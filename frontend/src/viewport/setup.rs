@@ -11,7 +11,7 @@ use zeroscene_gpu::test_scene::TestScene;
 
 use super::frame::canvas_size;
 use super::state::{Drag, Shared, Viewport};
-use super::{ViewportOptions, ViewportStatus};
+use super::types::{ViewportOptions, ViewportStatus};
 
 fn navigator_has_gpu() -> bool {
     web_sys::window()

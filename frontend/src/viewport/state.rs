@@ -14,7 +14,7 @@ use zeroscene_gpu::gpu_types::LineVertex;
 use zeroscene_gpu::renderer::{MeshDraw, MeshId, Renderer, ViewCamera};
 use zeroscene_gpu::{FrameSettings, OrbitCamera};
 
-use super::{AssetRow, SceneInfo};
+use super::types::{AssetRow, SceneInfo};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) enum Drag {
@@ -166,4 +166,13 @@ pub(super) fn frame_assets(v: &mut Viewport, only: Option<&str>) {
     if let Some(l) = v.loaded.as_mut() {
         l.camera_view = l.camera_view && only.is_none();
     }
+}
+
+thread_local! {
+    /// The running viewport (set by `start`).
+    pub(super) static VIEWPORT: std::cell::RefCell<Option<Shared>> = const { std::cell::RefCell::new(None) };
+}
+
+pub(super) fn with_viewport<R>(f: impl FnOnce(&Shared) -> R) -> Option<R> {
+    VIEWPORT.with(|v| v.borrow().clone()).map(|s| f(&s))
 }

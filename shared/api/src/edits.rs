@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::texturing::views::View;
 
-use crate::jobs::JobStatus;
+use crate::status::JobStatus;
 
 /// What an edit job does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]

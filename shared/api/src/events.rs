@@ -6,8 +6,8 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::edits::EditKind;
-use crate::jobs::JobStatus;
 use crate::pipeline::{Progress, Stage};
+use crate::status::JobStatus;
 
 /// One event of a scene's stream.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]

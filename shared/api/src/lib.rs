@@ -18,6 +18,7 @@ pub mod events;
 pub mod jobs;
 pub mod pipeline;
 pub mod schema;
+pub mod status;
 
 pub use edits::{
     EditKind, EditRecord, EditResult, InstanceOp, ObjectPatch, ObjectsResult, Queued, TextureParams, TextureResult,
