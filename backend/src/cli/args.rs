@@ -19,6 +19,23 @@ pub struct PhotoInputArgs {
     pub intrinsics: Option<String>,
 }
 
+impl PhotoInputArgs {
+    /// The pipeline's input: `photo`'s bytes with these files and values.
+    ///
+    /// # Errors
+    /// An unreadable file, or a depth scale or intrinsics that do not parse.
+    pub fn read(&self, photo: &std::path::Path) -> anyhow::Result<crate::pipeline::PipelineInput> {
+        use anyhow::Context;
+        let read = |p: &std::path::Path| std::fs::read(p).with_context(|| format!("reading {}", p.display()));
+        Ok(crate::pipeline::PipelineInput {
+            photo: read(photo)?,
+            depth: self.depth.as_deref().map(read).transpose()?,
+            depth_scale: self.depth_scale.as_deref().map(crate::input::parse_depth_scale).transpose()?,
+            intrinsics: self.intrinsics.as_deref().map(crate::input::parse_intrinsics).transpose()?,
+        })
+    }
+}
+
 /// The layout schedule (default: the paper's, Sec. 4.1).
 #[derive(Debug, Clone, Copy, Default, clap::Args)]
 pub struct ScheduleArgs {

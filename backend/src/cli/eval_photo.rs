@@ -137,17 +137,7 @@ pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
     let report_stem = stem(&args.out);
     let mut photos = Vec::new();
     for path in &args.photos {
-        let input = PipelineInput {
-            photo: std::fs::read(path).with_context(|| format!("reading {}", path.display()))?,
-            depth: args
-                .input
-                .depth
-                .as_ref()
-                .map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display())))
-                .transpose()?,
-            depth_scale: args.input.depth_scale.as_deref().map(input::parse_depth_scale).transpose()?,
-            intrinsics: args.input.intrinsics.as_deref().map(input::parse_intrinsics).transpose()?,
-        };
+        let input = args.input.read(path)?;
         eprintln!("eval-photo: {}", path.display());
         let sink = |p: Progress| {
             if p.message.starts_with("object-") && !p.message.contains("epoch 1/") {

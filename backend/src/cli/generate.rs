@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::input::{self, InputLimits};
-use crate::pipeline::{self, CancelToken, PipelineInput, PipelineOptions, Progress};
+use crate::input::InputLimits;
+use crate::pipeline::{self, CancelToken, PipelineOptions, Progress};
 
 /// The pipeline options given by the command line.
 ///
@@ -61,17 +61,7 @@ pub struct GenerateArgs {
 /// Bad input, model failures, or write failures, with a readable message.
 pub fn run(args: GenerateArgs) -> anyhow::Result<()> {
     let models = args.model_args.load()?;
-    let input = PipelineInput {
-        photo: std::fs::read(&args.photo).with_context(|| format!("reading {}", args.photo.display()))?,
-        depth: args
-            .input
-            .depth
-            .as_ref()
-            .map(|p| std::fs::read(p).with_context(|| format!("reading {}", p.display())))
-            .transpose()?,
-        depth_scale: args.input.depth_scale.as_deref().map(input::parse_depth_scale).transpose()?,
-        intrinsics: args.input.intrinsics.as_deref().map(input::parse_intrinsics).transpose()?,
-    };
+    let input = args.input.read(&args.photo)?;
     let bar = indicatif::ProgressBar::new(1000);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% {msg}")
