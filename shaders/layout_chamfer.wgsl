@@ -1,3 +1,5 @@
+// Over 700 lines: one compute program (all its passes share the bindings and the state layout,
+// and WGSL has no imports beyond the registry's common.wgsl prefix).
 // Layout optimisation on the GPU (paper Sec. 3.1, schedule Sec. 4.1): many problems at once
 // (one problem = one instance x one epoch/restart), the whole schedule without a CPU round trip
 // per iteration. The CPU reference is zeroscene_core::layout (optimize_layout); every formula

@@ -3,6 +3,9 @@
 //! split / merge (ids never reused), user mesh upload, texture propose -> accept -> revert,
 //! cancellation, restart survival of an edit (a real process killed with SIGKILL), restore of a
 //! deleted object (also after a restart), and a 4xx for every bad request.
+//!
+//! Over 700 lines: one server session per test drives many edits in order (each step depends on
+//! the scene the previous ones left); splitting it would repeat the scene set-up per file.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
 

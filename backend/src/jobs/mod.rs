@@ -14,6 +14,7 @@ pub mod deleted;
 mod edit_jobs;
 pub mod edit_store;
 pub mod edits;
+pub mod scene_state;
 pub mod store;
 
 /// Internal files of a texture edit (valid names, never listed in a result, so never served).

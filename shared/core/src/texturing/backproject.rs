@@ -1,6 +1,9 @@
 //! Geometry-condition maps and confidence-weighted back-projection into UV space (paper
 //! Sec. 3.3): the CPU reference of `zeroscene_gpu::condition` and `zeroscene_gpu::backproject`.
 //!
+//! Over 700 lines since the 120-column formatting: the CPU reference of two GPU kernels
+//! kept in one file so that each function sits next to the one the GPU tests match it against.
+//!
 //! 1. [`render_conditions`] rasterises a mesh from a [`View`] into per-pixel object-space
 //!    position (3), normal (3) and depth-edge (1) maps, the 7-channel condition G of the paper,
 //!    plus depth (metres along the optical axis) and UV maps.

@@ -2,6 +2,10 @@
 //! generation, then delighting, super-resolution, confidence-weighted back-projection into the
 //! UV texture, filling of unseen texels and PBR maps.
 //!
+//! Over 700 lines only since the 120-column formatting: it is the one sequential pipeline
+//! of Sec. 3.3 (generation, delight, super-resolution, back-projection, fill, PBR); its parts
+//! already live in `views`, `backproject`, `materials`, `texels` and `uv_atlas`.
+//!
 //! The pipeline ([`texture_mesh`]):
 //! 1. Render the 7-channel condition G (normal, position, depth edge) for the views of
 //!    [`TexturingConfig::views`] with a [`ConditionRenderer`] (CPU reference:

@@ -2,6 +2,10 @@
 //! instances of them (per-instance model matrices) from an [`OrbitCamera`] into a colour
 //! target: a browser canvas's surface texture or an [`crate::offscreen::OffscreenTarget`].
 //!
+//! Over 700 lines since the 120-column formatting: the renderer's pipelines, uploads and
+//! draw pass share one set of bind-group layouts; its types and GPU picking are in `types.rs`
+//! and `pick.rs`.
+//!
 //! Shading (`shaders/mesh.wgsl`): glTF 2.0 metallic-roughness - Lambert + GGX from one
 //! directional light plus an environment light (a sky/ground environment from
 //! [`Lighting::ambient_sky`] / [`Lighting::ambient_ground`]: diffuse irradiance at the normal, and
