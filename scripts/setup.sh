@@ -28,7 +28,7 @@ if command -v rustup >/dev/null 2>&1 && rustup target list --installed 2>/dev/nu
   need_wasm_std=0
 fi
 if [ "$need_wasm_std" = 1 ]; then
-  # TOOLCHAIN.md section 1: Debian's rustc-web ships the std sources needed for -Zbuild-std;
+  # Debian's rustc-web ships the std sources needed for -Zbuild-std;
   # rust-web-clippy is clippy for that same rustc (`cargo xtask lint` checks the frontend with it).
   APT_PKGS+=(rustc-web cargo-web rust-web-src rust-web-clippy lld-19)
 fi
@@ -65,7 +65,7 @@ if [ "$have_wb" != "$WASM_BINDGEN_VERSION" ] && command -v wasm-bindgen >/dev/nu
 fi
 if [ "$have_wb" != "$WASM_BINDGEN_VERSION" ]; then
   log "cargo install wasm-bindgen-cli $WASM_BINDGEN_VERSION (about 8 minutes on 2 cores)"
-  # No --locked: one locked dependency is not served by the registry reachable here (TOOLCHAIN.md §2).
+  # No --locked: one locked dependency is not served by the registry reachable here.
   cargo install wasm-bindgen-cli --version "$WASM_BINDGEN_VERSION" --quiet
 else
   log "wasm-bindgen-cli $WASM_BINDGEN_VERSION present"

@@ -9,7 +9,7 @@
 // --action: after the first frame, drag with the left button (orbit), drag with Shift held
 //   (pan) or turn the wheel (zoom) at the canvas centre, wait for a new frame, then screenshot.
 //
-// --gpu=swiftshader (default): WebGPU on SwiftShader (TOOLCHAIN.md section 3).
+// --gpu=swiftshader (default): WebGPU on SwiftShader.
 // --gpu=none: the same headless browser without the WebGPU flags: navigator.gpu exists but no
 //   adapter is offered (Chromium 156 has no switch that removes navigator.gpu).
 // --gpu=insecure-origin: the WebGPU flags, but the page is opened as http://zeroscene.test:PORT

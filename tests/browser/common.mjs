@@ -1,5 +1,5 @@
 // Shared by the browser flows and benchmarks: option parsing, the Chromium launch with WebGPU on
-// SwiftShader (TOOLCHAIN.md section 3), and reading the page's state from <body> data attributes.
+// SwiftShader, and reading the page's state from <body> data attributes.
 import { chromium } from "playwright-core";
 
 // `--key=value` arguments as an object (the value may itself contain `=`).

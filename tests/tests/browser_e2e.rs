@@ -5,7 +5,7 @@
 //!
 //! Requires (it builds nothing itself): the web build in `target/web` (`cargo xtask web`), the
 //! server binary (`ZEROSCENE_BIN`, default `target/debug/zeroscene`: `cargo build -p zeroscene`),
-//! `npm ci` in `tests/browser`, and Chromium (TOOLCHAIN.md section 3). `cargo xtask test` does all
+//! `npm ci` in `tests/browser`, and Chromium. `cargo xtask test` does all
 //! of that. `ZEROSCENE_E2E_URL=http://host:port/` tests an already running server instead.
 //!
 //! Pixel checks (see [`check_mesh_pixels`]): the four 6x6 corner patches are the clear colour

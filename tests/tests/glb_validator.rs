@@ -3,7 +3,7 @@
 //! (`tests/js/three_load.mjs`, playwright-core with `/usr/bin/chromium`) must load every node.
 //!
 //! Requires `npm ci --prefix tests/js` (`cargo xtask setup` runs it) and Chromium
-//! (TOOLCHAIN.md section 3; `CHROMIUM` overrides the path). Without the node modules these tests
+//! (`CHROMIUM` overrides the path). Without the node modules these tests
 //! fail with that message; they never pass silently.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]

@@ -1,7 +1,7 @@
 //! Builds the browser app: frontend (wasm32) -> wasm-bindgen -> optional wasm-opt -> target/web.
 //!
 //! Uses the rustup `wasm32-unknown-unknown` target when its std is installed; otherwise the
-//! Debian `rustc-web` recipe of TOOLCHAIN.md section 1 (`-Zbuild-std` with `RUSTC_BOOTSTRAP=1`,
+//! Debian `rustc-web` recipe (`-Zbuild-std` with `RUSTC_BOOTSTRAP=1`,
 //! wasm-ld from lld-19), in its own target subdirectory since it is a different rustc.
 
 use crate::util::{run_checked, workspace_root};

@@ -1,4 +1,5 @@
-//! Model roles (DESIGN.md section 4) as traits, and the registry that the models config selects.
+//! Model roles (segment, depth, inpaint, image-to-3D, text-to-image, super-resolution, delight,
+//! PBR) as traits, and the registry that the models config selects.
 //!
 //! Each role has an ONNX Runtime implementation ([`onnx`]), HTTP implementations where the real
 //! models are services ([`http`]), and an embedded default that needs no weights ([`embedded`]).

@@ -1,4 +1,4 @@
-//! The model roles (DESIGN.md section 4) as traits, and their error: what every implementation
+//! The model roles as traits, and their error: what every implementation
 //! (ONNX, HTTP, embedded) implements and what the pipeline calls.
 
 use image::{GrayImage, RgbImage, RgbaImage};

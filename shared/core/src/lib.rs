@@ -1,6 +1,6 @@
 //! # zeroscene-core
 //!
-//! Pure geometry and scene types for ZeroScene (paper: `shared/paper/ZeroScene.tex`).
+//! Pure geometry and scene types for ZeroScene (paper: ZeroScene, 2026).
 //!
 //! Invariants (see ARCHITECTURE.md): this crate does no IO (no `std::fs`, no network), spawns no
 //! threads (except through the optional `parallel` feature, native only), reads no clocks, and

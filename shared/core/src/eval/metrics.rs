@@ -1,4 +1,4 @@
-//! Geometry and pose metrics (DESIGN.md §5; paper Sec. 4 "Quantitative comparison").
+//! Geometry and pose metrics (paper Sec. 4 "Quantitative comparison").
 //!
 //! - Chamfer distance: [`chamfer_distance`] is the sum of the two mean nearest-neighbour terms
 //!   (see [`crate::geom::chamfer`]); pass [`DistanceKind::Plain`] for metres, `Squared` for m^2. The

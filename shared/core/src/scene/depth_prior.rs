@@ -1,6 +1,6 @@
 //! Camera intrinsics helpers and a geometric depth prior for photos that come without depth:
 //! the embedded default of the depth/pointmap role (the paper estimates a pointmap with DUSt3R,
-//! Sec. 3.1; DESIGN.md §4 asks for a documented geometric prior when no model is installed).
+//! Sec. 3.1; the documented geometric prior used when no depth model is installed).
 //!
 //! The prior's assumptions (all in [`DepthPriorConfig`]):
 //! - the camera is a pinhole with an assumed vertical field of view unless intrinsics are known

@@ -1,7 +1,7 @@
 //! Exemplar-based inpainting (Criminisi, Pérez and Toyama, "Region filling and object removal by
 //! exemplar-based image inpainting", IEEE TIP 2004): the embedded default of the inpaint /
 //! object-removal role (paper Sec. 3.1 occlusion completion and Sec. 3.2 object removal use a
-//! VLM; DESIGN.md §4 names this classical method as the no-weights fallback).
+//! VLM; the classical method used as the no-weights fallback).
 //!
 //! The fill front is processed in order of priority `P(p) = C(p) * D(p)`: the confidence term `C`
 //! (share of already-reliable pixels in the patch around `p`) times the data term `D`

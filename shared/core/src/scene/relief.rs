@@ -1,5 +1,5 @@
 //! Closed relief meshes lifted from an instance's depth and mask: the embedded default of the
-//! image-to-3D role (paper Sec. 3.1 uses Hunyuan3D 2.5; DESIGN.md §4 names this as the
+//! image-to-3D role (paper Sec. 3.1 uses Hunyuan3D 2.5; this is the
 //! no-weights fallback).
 //!
 //! Construction (all in the input camera's OpenCV frame, metres):

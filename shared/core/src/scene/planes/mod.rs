@@ -6,7 +6,7 @@
 //! floor / table / wall / ceiling from its normal relative to gravity, and calibrate the
 //! background's scale against the foreground.
 //!
-//! Meshing is the simplification DESIGN.md allows instead of the paper's plane-guided Poisson
+//! Meshing is a documented simplification instead of the paper's plane-guided Poisson
 //! reconstruction: the inliers are projected into 2D plane coordinates, rasterised into an
 //! occupancy grid (closed by one cell to bridge sampling gaps) and every occupied cell becomes
 //! two triangles (or, with [`PlaneOutline::ConvexHull`], the convex hull is fan-triangulated).
