@@ -28,6 +28,7 @@ pub mod eval;
 pub mod formats;
 pub mod geom;
 pub mod layout;
+pub mod physics;
 pub mod scene;
 pub mod texturing;
 

@@ -1,0 +1,19 @@
+//! Physically plausible scenes (beyond the paper, whose layout loss, Eq. 1, only fits points):
+//! the relation graph (gravity, what rests on what, which pairs touch), the physics-aware
+//! correction that makes objects rest on their supports without interpenetrating, and the
+//! convex colliders and mass properties that the drop test and the simulator exports use.
+//!
+//! Files: `hull.rs` convex hulls and mass properties, `clip.rs` cutting a closed mesh with a
+//! plane, `relations.rs` bodies, supports and the relation graph, `settle.rs` the correction
+//! and the contact metrics. Depends on `geom` and `scene` (the document's assets).
+
+pub mod clip;
+pub mod hull;
+pub mod relations;
+pub mod settle;
+
+pub use hull::{mass_properties, ConvexHull, MassProperties};
+pub use relations::{
+    relation_graph, support_planes, Body, Provenance, RelationConfig, RelationGraph, SupportPlane, SupportRef,
+};
+pub use settle::{measure, settle, BodyReport, ContactMetrics, PairReport, SettleConfig, SettleReport};

@@ -1,0 +1,427 @@
+//! Physics-aware correction after the layout: every object rests on its support, nothing
+//! interpenetrates, and the photo's own view stays as it was.
+//!
+//! The layout loss (paper Eq. 1) only fits points; this step enforces the contact and
+//! non-penetration constraints on its result by the smallest changes that satisfy them, in the
+//! relation graph's support order (supports before what they carry), as a projection onto the
+//! constraints (position-based, as in Müller et al., "Position Based Dynamics", 2007) rather
+//! than a penalty added to the loss: the constraints then hold exactly instead of trading
+//! against the fit, and the fit is disturbed only as far as they require. Per object:
+//!
+//! - **Model meshes** (real shapes): translated along gravity so that the lowest point lies on
+//!   the support surface (sinking and floating alike); pairs that overlap are pushed apart
+//!   horizontally along their separating axis, half each (a stacked pair vertically: the upper
+//!   one up).
+//! - **Generated meshes** (lifted from one view, their hidden sides a guess): a floating object
+//!   slides along the input camera's rays, scaled about the camera centre, until its lowest
+//!   point touches the support: its image in the photo is unchanged (a similarity about the
+//!   camera centre projects to the same pixels). The part below the support is cut away and the
+//!   cut capped ([`super::clip::clip_mesh`]); where two objects overlap, the generated one(s)
+//!   are cut along the separating axis (both at the middle of the overlap, or the generated one
+//!   at the other's surface), since the overlap is made of hidden, guessed geometry.
+//!
+//! Colliders are the convex hulls of the settled meshes; a generated object's collider is
+//! filled down to its support (its hull includes its vertices' projections onto the support
+//! surface), since what lies between an object's visible bottom and the table is not seen and
+//! a one-view object has no reason to stand on less than its footprint.
+
+use super::clip::clip_mesh;
+use super::hull::ConvexHull;
+use super::relations::{
+    bodies, hull_gap, relation_graph_with, support_planes, surface_height, Provenance, RelationConfig, RelationGraph,
+    SupportPlane, SupportRef,
+};
+use crate::geom::pose::Similarity;
+use crate::scene::{Asset, AssetKind, Scene};
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// Settings of [`settle`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SettleConfig {
+    pub relations: RelationConfig,
+    /// Contact and penetration within this are satisfied (metres).
+    pub tolerance_m: f32,
+    /// Rounds of pair resolution (each round re-measures every pair).
+    pub rounds: usize,
+    /// Fill generated objects' colliders down to their support.
+    pub fill_generated_colliders: bool,
+}
+
+impl Default for SettleConfig {
+    fn default() -> Self {
+        Self { relations: RelationConfig::default(), tolerance_m: 0.0005, rounds: 6, fill_generated_colliders: true }
+    }
+}
+
+/// Contact state of one object.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ContactMetrics {
+    /// How deep the object's collider reaches below its support surface (metres, >= 0).
+    pub support_penetration_m: f32,
+    /// Gap between the object's mesh and its support surface (metres, >= 0; 0 when unsupported).
+    pub floating_gap_m: f32,
+    /// Deepest overlap with any other object's collider (metres, >= 0).
+    pub max_pair_penetration_m: f32,
+}
+
+/// What [`settle`] did to one object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BodyReport {
+    pub id: String,
+    pub name: String,
+    pub provenance: Provenance,
+    /// Asset id of its support (a plane or an object), `None` when it rests on nothing found.
+    pub rests_on: Option<String>,
+    pub before: ContactMetrics,
+    pub after: ContactMetrics,
+    /// Distance its centre moved (metres).
+    pub moved_m: f32,
+    /// Factor its scale was multiplied by.
+    pub scale_factor: f32,
+    /// Whether its mesh was cut (at its support or a neighbour).
+    pub cut: bool,
+}
+
+/// An overlapping pair before and after.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairReport {
+    pub a: String,
+    pub b: String,
+    pub before_m: f32,
+    pub after_m: f32,
+}
+
+/// The outcome of [`settle`] (also of [`measure`], with nothing changed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SettleReport {
+    pub graph: RelationGraph,
+    /// Per foreground object, in scene order.
+    pub bodies: Vec<BodyReport>,
+    /// Pairs that overlapped by more than the tolerance before or after.
+    pub pairs: Vec<PairReport>,
+    /// Per object (same order as `bodies`): its collider in its own frame (the frame of its
+    /// mesh), ready for a rigid body at its pose.
+    pub colliders: Vec<Option<ConvexHull>>,
+    pub supports: Vec<SupportPlane>,
+}
+
+/// Relations and contact metrics of a scene, changing nothing.
+pub fn measure(scene: &Scene, provenance: &dyn Fn(&Asset) -> Provenance, config: &SettleConfig) -> SettleReport {
+    let mut copy = scene.clone();
+    run(&mut copy, provenance, None, config, false)
+}
+
+/// Settles the foreground objects of `scene` whose ids are in `only` (all when `None`); the
+/// others stay as they are but still support and block. Returns the relations, the metrics
+/// before and after, and the colliders.
+pub fn settle(
+    scene: &mut Scene,
+    provenance: &dyn Fn(&Asset) -> Provenance,
+    only: Option<&[String]>,
+    config: &SettleConfig,
+) -> SettleReport {
+    run(scene, provenance, only, config, true)
+}
+
+struct State {
+    /// Index into scene.assets per body.
+    asset: Vec<usize>,
+    provenance: Vec<Provenance>,
+    movable: Vec<bool>,
+    cut: Vec<bool>,
+}
+
+fn world_points(a: &Asset) -> Vec<Vec3> {
+    a.mesh.positions.iter().map(|p| a.camera_from_object.transform_point(*p)).collect()
+}
+
+/// `n . x + d >= 0` in the scene frame, as a plane in the asset's own frame.
+fn to_object_plane(pose: &Similarity, n: Vec3, d: f32) -> (Vec3, f32) {
+    let no = pose.rotation.conjugate() * n;
+    (no, (n.dot(pose.translation) + d) / pose.scale)
+}
+
+fn cut_asset(a: &mut Asset, n: Vec3, d: f32) -> bool {
+    let (no, dobj) = to_object_plane(&a.camera_from_object, n, d);
+    match clip_mesh(&a.mesh, no, dobj) {
+        Some(m) => {
+            a.mesh = m;
+            true
+        }
+        None => false,
+    }
+}
+
+fn colliders(
+    scene: &Scene,
+    st: &State,
+    graph: &RelationGraph,
+    planes: &[SupportPlane],
+    config: &SettleConfig,
+) -> Vec<Option<ConvexHull>> {
+    let up = -graph.down;
+    let plain: Vec<Option<ConvexHull>> =
+        st.asset.iter().map(|&k| ConvexHull::from_points(&world_points(&scene.assets[k]))).collect();
+    let mut out = plain.clone();
+    for i in 0..st.asset.len() {
+        if st.provenance[i] != Provenance::Generated || !config.fill_generated_colliders {
+            continue;
+        }
+        let (Some(s), Some(hull)) = (graph.supports[i], &plain[i]) else { continue };
+        let mut pts = hull.vertices.clone();
+        for v in &hull.vertices {
+            if let Some(h) = surface_height(s, *v, graph.down, planes, &plain) {
+                let below = up.dot(*v) - h;
+                if below > 0.0 {
+                    pts.push(*v - up * below);
+                }
+            }
+        }
+        out[i] = ConvexHull::from_points(&pts).or(out[i].take());
+    }
+    out
+}
+
+fn metrics(
+    scene: &Scene,
+    st: &State,
+    graph: &RelationGraph,
+    planes: &[SupportPlane],
+    hulls: &[Option<ConvexHull>],
+) -> Vec<ContactMetrics> {
+    let up = -graph.down;
+    let mut out = vec![ContactMetrics::default(); st.asset.len()];
+    for (i, &k) in st.asset.iter().enumerate() {
+        let Some(hull) = &hulls[i] else { continue };
+        if let Some(s) = graph.supports[i] {
+            let pts = world_points(&scene.assets[k]);
+            let low_of = |vs: &[Vec3]| {
+                vs.iter()
+                    .filter_map(|v| surface_height(s, *v, graph.down, planes, hulls).map(|h| up.dot(*v) - h))
+                    .fold(f32::INFINITY, f32::min)
+            };
+            let mesh_low = low_of(&pts);
+            let hull_low = low_of(&hull.vertices);
+            out[i].support_penetration_m = (-hull_low.min(mesh_low)).max(0.0);
+            if mesh_low.is_finite() {
+                out[i].floating_gap_m = mesh_low.max(0.0);
+            }
+        }
+        for (j, other) in hulls.iter().enumerate() {
+            if j == i {
+                continue;
+            }
+            if let Some(o) = other {
+                let pen = (-hull_gap(hull, o)).max(0.0);
+                out[i].max_pair_penetration_m = out[i].max_pair_penetration_m.max(pen);
+            }
+        }
+    }
+    out
+}
+
+fn run(
+    scene: &mut Scene,
+    provenance: &dyn Fn(&Asset) -> Provenance,
+    only: Option<&[String]>,
+    config: &SettleConfig,
+    apply: bool,
+) -> SettleReport {
+    let planes = support_planes(scene);
+    let list = bodies(scene, provenance);
+    let asset: Vec<usize> = list
+        .iter()
+        .map(|b| scene.assets.iter().position(|a| a.id == b.id && a.kind == AssetKind::Foreground).unwrap_or(0))
+        .collect();
+    let n = list.len();
+    let mut st = State {
+        asset,
+        provenance: list.iter().map(|b| b.provenance).collect(),
+        movable: list.iter().map(|b| only.is_none_or(|ids| ids.contains(&b.id))).collect(),
+        cut: vec![false; n],
+    };
+    let (down, source) = super::relations::gravity(&planes);
+    let up = -down;
+    let plain: Vec<Option<ConvexHull>> = list.iter().map(|b| b.world_hull()).collect();
+    let graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
+    let before_hulls = colliders(scene, &st, &graph, &planes, config);
+    let before = metrics(scene, &st, &graph, &planes, &before_hulls);
+    let start: Vec<Similarity> = st.asset.iter().map(|&k| scene.assets[k].camera_from_object).collect();
+    if apply {
+        // 1. Contact with the support, supports first.
+        for i in graph.support_order() {
+            let Some(s) = graph.supports[i] else { continue };
+            if !st.movable[i] {
+                continue;
+            }
+            let k = st.asset[i];
+            let current: Vec<Option<ConvexHull>> =
+                st.asset.iter().map(|&kk| ConvexHull::from_points(&world_points(&scene.assets[kk]))).collect();
+            let pts = world_points(&scene.assets[k]);
+            let Some((low_v, gap)) = pts
+                .iter()
+                .filter_map(|v| surface_height(s, *v, down, &planes, &current).map(|h| (*v, up.dot(*v) - h)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+            else {
+                continue;
+            };
+            let Some(h) = surface_height(s, low_v, down, &planes, &current) else { continue };
+            let a = &mut scene.assets[k];
+            match st.provenance[i] {
+                Provenance::Model => {
+                    if gap.abs() > config.tolerance_m {
+                        a.camera_from_object.translation -= up * gap;
+                    }
+                }
+                Provenance::Generated => {
+                    if gap < -config.tolerance_m {
+                        // Keep up . x >= h.
+                        st.cut[i] |= cut_asset(a, up, -h);
+                    } else if gap > config.tolerance_m {
+                        // Slide along the camera rays: heights scale with the factor.
+                        let low = up.dot(low_v);
+                        let lambda = h / low;
+                        if low.abs() > 1e-6 && lambda.is_finite() && lambda > 0.0 && (0.5..2.0).contains(&lambda) {
+                            let p = &mut a.camera_from_object;
+                            p.translation *= lambda;
+                            p.scale *= lambda;
+                        } else {
+                            a.camera_from_object.translation -= up * gap;
+                        }
+                    }
+                }
+            }
+        }
+        // 2. Pairs that overlap.
+        for _ in 0..config.rounds {
+            let hulls = colliders(scene, &st, &graph, &planes, config);
+            let mut changed = false;
+            for i in 0..n {
+                for j in i + 1..n {
+                    let (Some(a), Some(b)) = (&hulls[i], &hulls[j]) else { continue };
+                    if !(st.movable[i] || st.movable[j]) {
+                        continue;
+                    }
+                    let Some((axis, overlap)) = separating_axis(a, b) else { continue };
+                    if overlap <= config.tolerance_m {
+                        continue;
+                    }
+                    changed = true;
+                    let a1 = a.extent_along(axis).1;
+                    let b0 = b.extent_along(axis).0;
+                    let gen_i = st.provenance[i] == Provenance::Generated && st.movable[i];
+                    let gen_j = st.provenance[j] == Provenance::Generated && st.movable[j];
+                    let (ki, kj) = (st.asset[i], st.asset[j]);
+                    if gen_i || gen_j {
+                        // Cut planes along `axis`: i keeps axis . x <= m_i, j keeps >= m_j.
+                        let (mi, mj) = match (gen_i, gen_j) {
+                            (true, true) => {
+                                let m = 0.5 * (a1 + b0);
+                                (m, m)
+                            }
+                            (true, false) => (b0, b0),
+                            _ => (a1, a1),
+                        };
+                        if gen_i {
+                            st.cut[i] |= cut_asset(&mut scene.assets[ki], -axis, mi);
+                        }
+                        if gen_j {
+                            st.cut[j] |= cut_asset(&mut scene.assets[kj], axis, -mj);
+                        }
+                    } else {
+                        // Model meshes move: horizontally unless the axis is mostly vertical.
+                        let vertical = axis.dot(up).abs() > 0.7;
+                        let dir = if vertical {
+                            up * axis.dot(up).signum()
+                        } else {
+                            (axis - up * axis.dot(up)).normalize_or(axis)
+                        };
+                        let push = overlap / dir.dot(axis).abs().max(0.3);
+                        match (st.movable[i], st.movable[j], vertical) {
+                            (_, true, true) if axis.dot(up) > 0.0 => {
+                                scene.assets[kj].camera_from_object.translation += dir * push
+                            }
+                            (true, _, true) => scene.assets[ki].camera_from_object.translation -= dir * push,
+                            (true, true, false) => {
+                                scene.assets[ki].camera_from_object.translation -= dir * (0.5 * push);
+                                scene.assets[kj].camera_from_object.translation += dir * (0.5 * push);
+                            }
+                            (true, false, _) => scene.assets[ki].camera_from_object.translation -= dir * push,
+                            (false, true, _) => scene.assets[kj].camera_from_object.translation += dir * push,
+                            _ => {}
+                        }
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+    }
+    let after_hulls = colliders(scene, &st, &graph, &planes, config);
+    let after = metrics(scene, &st, &graph, &planes, &after_hulls);
+    let id_of = |s: SupportRef| match s {
+        SupportRef::Plane(p) => planes.get(p).map(|x| x.id.clone()),
+        SupportRef::Object(o) => list.get(o).map(|x| x.id.clone()),
+    };
+    let reports = (0..n)
+        .map(|i| {
+            let a = &scene.assets[st.asset[i]];
+            let (p0, p1) = (start[i], a.camera_from_object);
+            let centre = a.mesh.bounds().map(|(lo, hi)| 0.5 * (lo + hi)).unwrap_or_default();
+            BodyReport {
+                id: a.id.clone(),
+                name: a.name.clone(),
+                provenance: st.provenance[i],
+                rests_on: graph.supports[i].and_then(id_of),
+                before: before[i],
+                after: after[i],
+                moved_m: (p1.transform_point(centre) - p0.transform_point(centre)).length(),
+                scale_factor: p1.scale / p0.scale,
+                cut: st.cut[i],
+            }
+        })
+        .collect();
+    let mut pairs = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            let pen = |h: &[Option<ConvexHull>]| match (&h[i], &h[j]) {
+                (Some(a), Some(b)) => (-hull_gap(a, b)).max(0.0),
+                _ => 0.0,
+            };
+            let (b0, a0) = (pen(&before_hulls), pen(&after_hulls));
+            if b0 > config.tolerance_m || a0 > config.tolerance_m {
+                pairs.push(PairReport { a: list[i].id.clone(), b: list[j].id.clone(), before_m: b0, after_m: a0 });
+            }
+        }
+    }
+    let own_frame = (0..n)
+        .map(|i| {
+            let pose = scene.assets[st.asset[i]].camera_from_object;
+            let inv = pose.inverse();
+            after_hulls[i].as_ref().map(|h| h.transformed(|p| inv.transform_point(p)))
+        })
+        .collect();
+    SettleReport { graph, bodies: reports, pairs, colliders: own_frame, supports: planes }
+}
+
+/// The axis (a face normal of either hull, oriented from `a` to `b`) along which the overlap of
+/// the two hulls' extents is smallest, and that overlap; `None` when they are apart.
+pub fn separating_axis(a: &ConvexHull, b: &ConvexHull) -> Option<(Vec3, f32)> {
+    let mut best: Option<(Vec3, f32)> = None;
+    for (n, _) in a.planes.iter().chain(b.planes.iter()) {
+        let (a0, a1) = a.extent_along(*n);
+        let (b0, b1) = b.extent_along(*n);
+        // Overlap pushing b along +n (a's max vs b's min), or along -n.
+        for (axis, overlap) in [(*n, a1 - b0), (-*n, b1 - a0)] {
+            if overlap <= 0.0 {
+                return None;
+            }
+            if best.is_none_or(|(_, o)| overlap < o) {
+                best = Some((axis, overlap));
+            }
+        }
+    }
+    best
+}
