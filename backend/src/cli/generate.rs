@@ -18,6 +18,8 @@ pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions>
     if args.paper {
         // The paper's layout exactly (Sec. 3.1, 4.1): no unbiased refinement (issue 19).
         options.scene.layout.refine.enabled = false;
+        // No physics-aware correction either (beyond the paper, issue 16): measured only.
+        options.scene.physics = None;
     }
     for m in &args.meshes {
         let (id, path) = m.split_once('=').with_context(|| format!("--mesh `{m}`: expected ID=PATH"))?;

@@ -238,6 +238,7 @@ mod tests {
             stages: Vec::new(),
             instances: Vec::new(),
             background_scale: None,
+            physics: None,
             assets: Vec::new(),
             scene: zeroscene_core::scene::Scene::default(),
         };

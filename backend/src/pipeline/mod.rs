@@ -180,6 +180,7 @@ fn finish(st: state::PipelineState) -> Result<PipelineOutput, PipelineError> {
         stages: st.stages,
         instances: st.instance_docs,
         background_scale: st.background_scale,
+        physics: st.physics,
         assets: files.iter().map(|(a, _)| a.file_name().to_owned()).collect(),
         scene: Scene { camera: Some(camera), assets: st.assets },
     };

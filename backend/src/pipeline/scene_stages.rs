@@ -85,6 +85,10 @@ pub struct SceneOptions {
     /// User meshes per instance id (GLB/OBJ/PLY bytes + file name), used instead of the
     /// image-to-3D role.
     pub uploaded_meshes: Vec<(u32, Vec<u8>, String)>,
+    /// The physics-aware correction after the background (objects rest on their supports,
+    /// nothing interpenetrates; beyond the paper, whose layout only fits points). `None`: the
+    /// stage only measures (the paper configuration, `--paper`).
+    pub physics: Option<zeroscene_core::physics::SettleConfig>,
 }
 
 impl Default for SceneOptions {
@@ -97,6 +101,7 @@ impl Default for SceneOptions {
             background_layout: background_layout_config(),
             depth_prior: Default::default(),
             uploaded_meshes: Vec::new(),
+            physics: Some(zeroscene_core::physics::SettleConfig::default()),
         }
     }
 }

@@ -89,7 +89,7 @@ impl std::fmt::Debug for StageSpec {
 }
 
 /// The pipeline, in order (the order of [`Stage::ALL`]).
-pub const STAGES: [StageSpec; 9] = [
+pub const STAGES: [StageSpec; 10] = [
     StageSpec {
         stage: Stage::Decode,
         role: None,
@@ -140,7 +140,20 @@ pub const STAGES: [StageSpec; 9] = [
         outputs: &["assets", "object_free"],
         run: background,
     },
-    StageSpec { stage: Stage::Export, role: None, inputs: &["assets", "camera"], outputs: &["glb"], run: export },
+    StageSpec {
+        stage: Stage::Physics,
+        role: None,
+        inputs: &["assets", "instance_docs"],
+        outputs: &["assets", "physics", "scene_physics"],
+        run: physics,
+    },
+    StageSpec {
+        stage: Stage::Export,
+        role: None,
+        inputs: &["assets", "camera", "scene_physics"],
+        outputs: &["glb"],
+        run: export,
+    },
 ];
 
 /// The spec of `stage`.
@@ -532,6 +545,96 @@ fn background(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome
             Ok(StageOutcome { status: StageStatus::Skipped, implementation, message: reason })
         }
         Err(e) => Err(e.into()),
+    }
+}
+
+/// Physics (beyond the paper): the relation graph and, unless the paper configuration is asked
+/// for, the correction that makes every object rest on its support without interpenetrating
+/// (`zeroscene_core::physics::settle`).
+fn physics(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
+    use zeroscene_core::physics::{measure, settle, ScenePhysics, SettleConfig};
+    ctx.report(0.0, "resting the objects on their supports".to_owned(), Some("core:physics".to_owned()));
+    let docs = st.instance_docs.clone();
+    let provenance = |a: &Asset| provenance_of(a, &docs);
+    let mut scene = Scene { camera: st.camera, assets: std::mem::take(&mut st.assets) };
+    let (report, settled) = match &ctx.options.scene.physics {
+        Some(config) => (settle(&mut scene, &provenance, None, config), true),
+        None => (measure(&scene, &provenance, &SettleConfig::default()), false),
+    };
+    let label_of = |id: &str| docs.iter().find(|d| d.object == id).map(|d| d.label.clone());
+    let sp = ScenePhysics::from_report(&scene, &report, &label_of);
+    st.assets = scene.assets;
+    let doc = physics_doc(&report, &sp, settled);
+    let worst = |f: fn(&zeroscene_api::pipeline::ContactDoc) -> f32| {
+        doc.objects.iter().map(|o| f(&o.after)).fold(0.0f32, f32::max) * 1000.0
+    };
+    let message = format!(
+        "{} objects ({} on a support), gravity from {}{}; after: penetration {:.1} mm, gap {:.1} mm, overlap {:.1} mm",
+        doc.objects.len(),
+        doc.objects.iter().filter(|o| o.rests_on.is_some()).count(),
+        doc.gravity_source,
+        if settled { ", settled" } else { ", measured only (paper configuration)" },
+        worst(|c| c.support_penetration_m),
+        worst(|c| c.floating_gap_m),
+        worst(|c| c.max_pair_penetration_m),
+    );
+    st.physics = Some(doc);
+    st.scene_physics = Some(sp);
+    Ok(StageOutcome::done(Some("core:physics".to_owned()), message))
+}
+
+/// Relief meshes are lifted from one view (their hidden sides may yield); uploaded meshes and
+/// the image-to-3D role's complete shapes are models (only their pose moves).
+pub fn provenance_of(asset: &Asset, docs: &[InstanceDoc]) -> zeroscene_core::physics::Provenance {
+    use zeroscene_core::physics::Provenance;
+    match docs.iter().find(|d| d.object == asset.id) {
+        Some(d) if d.mesh == "core:relief" => Provenance::Generated,
+        _ => Provenance::Model,
+    }
+}
+
+/// The document's physics section of a settle report.
+pub fn physics_doc(
+    report: &zeroscene_core::physics::SettleReport,
+    sp: &zeroscene_core::physics::ScenePhysics,
+    settled: bool,
+) -> zeroscene_api::pipeline::PhysicsDoc {
+    use zeroscene_api::pipeline::{ContactDoc, PairDoc, PhysicsDoc, PhysicsObjectDoc};
+    let contact = |c: &zeroscene_core::physics::ContactMetrics| ContactDoc {
+        support_penetration_m: c.support_penetration_m,
+        floating_gap_m: c.floating_gap_m,
+        max_pair_penetration_m: c.max_pair_penetration_m,
+    };
+    let ids: Vec<String> = report.bodies.iter().map(|b| b.id.clone()).collect();
+    PhysicsDoc {
+        gravity_down: report.graph.down.to_array(),
+        gravity_source: report.graph.gravity_source.clone(),
+        settled,
+        objects: report
+            .bodies
+            .iter()
+            .map(|b| PhysicsObjectDoc {
+                id: b.id.clone(),
+                name: b.name.clone(),
+                provenance: match b.provenance {
+                    zeroscene_core::physics::Provenance::Generated => "generated".to_owned(),
+                    zeroscene_core::physics::Provenance::Model => "model".to_owned(),
+                },
+                rests_on: b.rests_on.clone(),
+                before: contact(&b.before),
+                after: contact(&b.after),
+                moved_m: b.moved_m,
+                scale_factor: b.scale_factor,
+                cut: b.cut,
+                mass_kg: sp.bodies.iter().find(|x| x.id == b.id).map(|x| x.mass.mass).unwrap_or(0.0),
+            })
+            .collect(),
+        touching: report.graph.touching.iter().map(|&(i, j)| [ids[i].clone(), ids[j].clone()]).collect(),
+        pairs: report
+            .pairs
+            .iter()
+            .map(|p| PairDoc { a: p.a.clone(), b: p.b.clone(), before_m: p.before_m, after_m: p.after_m })
+            .collect(),
     }
 }
 

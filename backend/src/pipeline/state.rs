@@ -59,6 +59,9 @@ pub struct PipelineState {
     // background
     pub background_scale: Option<f32>,
     pub object_free: Option<Rgba8Image>,
+    // physics
+    pub physics: Option<zeroscene_api::pipeline::PhysicsDoc>,
+    pub scene_physics: Option<zeroscene_core::physics::ScenePhysics>,
     // export
     pub glb: Option<Vec<u8>>,
 }

@@ -25,7 +25,8 @@ pub fn stage_span(stage: Stage) -> (f32, f32) {
         Stage::Instances => (0.72, 0.76),
         Stage::Meshes => (0.76, 0.8),
         Stage::Layout => (0.8, 0.9),
-        Stage::Background => (0.9, 0.97),
+        Stage::Background => (0.9, 0.96),
+        Stage::Physics => (0.96, 0.97),
         Stage::Export => (0.97, 1.0),
     }
 }

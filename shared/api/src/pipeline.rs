@@ -27,12 +27,15 @@ pub enum Stage {
     Layout,
     /// Background planes (paper Sec. 3.2).
     Background,
+    /// Physics-aware correction: objects rest on their supports, nothing interpenetrates
+    /// (beyond the paper; off with `--paper`).
+    Physics,
     /// The scene GLB.
     Export,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 9] = [
+    pub const ALL: [Stage; 10] = [
         Stage::Decode,
         Stage::Segment,
         Stage::Depth,
@@ -41,6 +44,7 @@ impl Stage {
         Stage::Meshes,
         Stage::Layout,
         Stage::Background,
+        Stage::Physics,
         Stage::Export,
     ];
 
@@ -54,6 +58,7 @@ impl Stage {
             Stage::Meshes => "meshes",
             Stage::Layout => "layout",
             Stage::Background => "background",
+            Stage::Physics => "physics",
             Stage::Export => "export",
         }
     }
@@ -203,8 +208,68 @@ pub struct SceneDocument {
     /// Scale applied to the background planes (Sec. 3.2 calibration), when planes were found.
     #[serde(default)]
     pub background_scale: Option<f32>,
+    /// Relations, contact metrics and the correction (stage `physics`), when it ran.
+    #[serde(default)]
+    pub physics: Option<PhysicsDoc>,
     /// Asset file names (fetch them at `/api/scenes/{id}/assets/{name}`).
     pub assets: Vec<String>,
     #[schemars(schema_with = "crate::schema::scene")]
     pub scene: Scene,
+}
+
+/// Contact state of one object (metres, all >= 0).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct ContactDoc {
+    /// How deep its collider reaches below its support surface.
+    pub support_penetration_m: f32,
+    /// Gap between its mesh and its support surface (0 when it rests on nothing).
+    pub floating_gap_m: f32,
+    /// Deepest overlap with another object's collider.
+    pub max_pair_penetration_m: f32,
+}
+
+/// One object of the relation graph.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PhysicsObjectDoc {
+    /// Scene asset id.
+    pub id: String,
+    pub name: String,
+    /// `generated` (lifted from one view: its hidden sides may be cut) or `model` (a real
+    /// shape: only its pose moves).
+    pub provenance: String,
+    /// Asset id of what it rests on (a plane or an object), when something was found.
+    pub rests_on: Option<String>,
+    pub before: ContactDoc,
+    pub after: ContactDoc,
+    /// Distance its centre moved (metres) and the factor its scale changed by.
+    pub moved_m: f32,
+    pub scale_factor: f32,
+    /// Whether its mesh was cut at its support or a neighbour.
+    pub cut: bool,
+    /// Mass from its collider's volume and the density for its label (kg).
+    pub mass_kg: f32,
+}
+
+/// Two objects whose colliders overlapped (metres).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PairDoc {
+    pub a: String,
+    pub b: String,
+    pub before_m: f32,
+    pub after_m: f32,
+}
+
+/// The scene's physics: gravity, the relation graph and what the correction did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PhysicsDoc {
+    /// Unit gravity in the scene's OpenCV camera frame.
+    pub gravity_down: [f32; 3],
+    /// `plane:<asset id>` (the largest floor or table) or `camera` (a level camera assumed).
+    pub gravity_source: String,
+    /// Whether the correction moved anything (false: measured only, e.g. `--paper`).
+    pub settled: bool,
+    pub objects: Vec<PhysicsObjectDoc>,
+    /// Pairs that touch (asset ids).
+    pub touching: Vec<[String; 2]>,
+    pub pairs: Vec<PairDoc>,
 }

@@ -8,12 +8,14 @@
 //! and the contact metrics. Depends on `geom` and `scene` (the document's assets).
 
 pub mod clip;
+pub mod export;
 pub mod hull;
 pub mod relations;
 pub mod settle;
 
+pub use export::{density_for_label, BodyPhysics, ScenePhysics, DEFAULT_DENSITY_KG_M3};
 pub use hull::{mass_properties, ConvexHull, MassProperties};
 pub use relations::{
     relation_graph, support_planes, Body, Provenance, RelationConfig, RelationGraph, SupportPlane, SupportRef,
 };
-pub use settle::{measure, settle, BodyReport, ContactMetrics, PairReport, SettleConfig, SettleReport};
+pub use settle::{measure, settle, settle_with, BodyReport, ContactMetrics, PairReport, SettleConfig, SettleReport};

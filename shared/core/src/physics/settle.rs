@@ -109,7 +109,7 @@ pub struct SettleReport {
 /// Relations and contact metrics of a scene, changing nothing.
 pub fn measure(scene: &Scene, provenance: &dyn Fn(&Asset) -> Provenance, config: &SettleConfig) -> SettleReport {
     let mut copy = scene.clone();
-    run(&mut copy, provenance, None, config, false)
+    run(&mut copy, provenance, None, &[], config, false)
 }
 
 /// Settles the foreground objects of `scene` whose ids are in `only` (all when `None`); the
@@ -121,7 +121,20 @@ pub fn settle(
     only: Option<&[String]>,
     config: &SettleConfig,
 ) -> SettleReport {
-    run(scene, provenance, only, config, true)
+    run(scene, provenance, only, &[], config, true)
+}
+
+/// [`settle`] with the user's word on what rests on what: each `(object id, support)` replaces
+/// the relation graph's support of that object (`Some(asset id)` of a plane or an object,
+/// `None`: it rests on nothing and is left where it is). Unknown ids are ignored.
+pub fn settle_with(
+    scene: &mut Scene,
+    provenance: &dyn Fn(&Asset) -> Provenance,
+    only: Option<&[String]>,
+    supports: &[(String, Option<String>)],
+    config: &SettleConfig,
+) -> SettleReport {
+    run(scene, provenance, only, supports, config, true)
 }
 
 struct State {
@@ -225,6 +238,7 @@ fn run(
     scene: &mut Scene,
     provenance: &dyn Fn(&Asset) -> Provenance,
     only: Option<&[String]>,
+    overrides: &[(String, Option<String>)],
     config: &SettleConfig,
     apply: bool,
 ) -> SettleReport {
@@ -244,7 +258,18 @@ fn run(
     let (down, source) = super::relations::gravity(&planes);
     let up = -down;
     let plain: Vec<Option<ConvexHull>> = list.iter().map(|b| b.world_hull()).collect();
-    let graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
+    let mut graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
+    for (object, support) in overrides {
+        let Some(i) = list.iter().position(|b| &b.id == object) else { continue };
+        graph.supports[i] = match support {
+            None => None,
+            Some(s) => match (planes.iter().position(|p| &p.id == s), list.iter().position(|b| &b.id == s)) {
+                (Some(p), _) => Some(SupportRef::Plane(p)),
+                (None, Some(o)) if o != i => Some(SupportRef::Object(o)),
+                _ => graph.supports[i],
+            },
+        };
+    }
     let before_hulls = colliders(scene, &st, &graph, &planes, config);
     let before = metrics(scene, &st, &graph, &planes, &before_hulls);
     let start: Vec<Similarity> = st.asset.iter().map(|&k| scene.assets[k].camera_from_object).collect();
