@@ -55,6 +55,11 @@ pub struct EvalArgs {
     /// Config file as for `zeroscene layout`.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Also score each object after the physics-aware correction (issue 16): the objects as
+    /// known models (moved, never cut) resting on the table plane fitted to the frame's
+    /// unlabelled depth points, no interpenetration.
+    #[arg(long)]
+    pub physics: bool,
     #[command(flatten)]
     pub overrides: LayoutOverrides,
 }
@@ -81,6 +86,21 @@ pub struct ObjectEval {
     pub rotation_error_sym_deg: f32,
     pub symmetries: usize,
     pub seconds: f64,
+    /// After the physics-aware correction (`--physics`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub settled: Option<SettledEval>,
+}
+
+/// An object after the physics-aware correction.
+#[derive(Debug, Clone, Serialize)]
+pub struct SettledEval {
+    pub add_s_over_diameter: f32,
+    pub translation_error_mm: f32,
+    /// How far the correction moved it (mm).
+    pub moved_mm: f32,
+    pub rests_on: Option<String>,
+    pub before: zeroscene_core::physics::ContactMetrics,
+    pub after: zeroscene_core::physics::ContactMetrics,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -97,6 +117,87 @@ pub struct RunEval {
     pub scene_chamfer_m: f32,
     pub scene_f_score: f32,
     pub total_seconds: f64,
+    /// Mean ADD-S / diameter after the physics-aware correction (`--physics`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub settled_mean_add_s_over_diameter: Option<f32>,
+}
+
+/// The table under a frame's objects: the largest plane (RANSAC, 1 cm) of its unlabelled depth
+/// points (every 4th pixel), as a background quad over their extent, or `None` without one.
+fn table_asset(frame: &FrameInput) -> Option<zeroscene_core::scene::Asset> {
+    let (w, h) = (frame.depth.width, frame.depth.height);
+    let mut pts = Vec::new();
+    for y in (0..h).step_by(4) {
+        for x in (0..w).step_by(4) {
+            let k = (y * w + x) as usize;
+            let z = frame.depth.depth_m[k];
+            if z > 0.0 && frame.labels.labels.get(k) == Some(&0) {
+                pts.push(frame.camera.unproject(glam::Vec2::new(x as f32, y as f32), z));
+            }
+        }
+    }
+    if pts.len() < 500 {
+        return None;
+    }
+    let plane = zeroscene_core::physics::relations::ransac_plane(&pts, 0.01)?;
+    let inliers: Vec<Vec3> = pts.into_iter().filter(|p| plane.signed_distance(*p).abs() <= 0.01).collect();
+    if inliers.len() < 300 {
+        return None;
+    }
+    let n = plane.normal;
+    let (u, v) = (n.any_orthonormal_vector(), n.cross(n.any_orthonormal_vector()));
+    let on = |p: Vec3| p - n * plane.signed_distance(p);
+    let (mut lo, mut hi) = (glam::Vec2::splat(f32::INFINITY), glam::Vec2::splat(f32::NEG_INFINITY));
+    for p in &inliers {
+        let q = glam::Vec2::new(u.dot(*p), v.dot(*p));
+        lo = lo.min(q);
+        hi = hi.max(q);
+    }
+    let origin = on(Vec3::ZERO);
+    let corner = |a: f32, b: f32| on(origin + u * a + v * b);
+    let mut mesh = zeroscene_core::geom::mesh::Mesh::default();
+    mesh.positions = vec![corner(lo.x, lo.y), corner(hi.x, lo.y), corner(hi.x, hi.y), corner(lo.x, hi.y)];
+    mesh.indices = vec![0, 1, 2, 0, 2, 3];
+    Some(zeroscene_core::scene::Asset {
+        id: "plane-0".into(),
+        name: "background_table_0".into(),
+        kind: zeroscene_core::scene::AssetKind::Background,
+        label: None,
+        mesh,
+        camera_from_object: Similarity::IDENTITY,
+    })
+}
+
+/// The frame's objects at their layout poses on the frame's table, settled as known models;
+/// per object its new pose and its report.
+fn settle_frame(
+    frame: &FrameInput,
+    poses: &[Similarity],
+) -> Vec<(Similarity, zeroscene_core::physics::settle::BodyReport)> {
+    use zeroscene_core::physics::{settle, Provenance, SettleConfig};
+    use zeroscene_core::scene::{Asset, AssetKind, Scene};
+    let mut scene = Scene { camera: Some(frame.camera), assets: table_asset(frame).into_iter().collect() };
+    for (k, (asset, pose)) in frame.assets.iter().zip(poses).enumerate() {
+        let mut mesh = zeroscene_core::geom::mesh::Mesh::default();
+        mesh.positions = asset.points.points.clone();
+        scene.assets.push(Asset {
+            id: format!("object-{k}"),
+            name: asset.name.clone(),
+            kind: AssetKind::Foreground,
+            label: Some(asset.label),
+            mesh,
+            camera_from_object: *pose,
+        });
+    }
+    let report = settle(&mut scene, &|_| Provenance::Model, None, &SettleConfig::default());
+    (0..frame.assets.len())
+        .filter_map(|k| {
+            let id = format!("object-{k}");
+            let a = scene.assets.iter().find(|a| a.id == id)?;
+            let b = report.bodies.iter().find(|b| b.id == id)?;
+            Some((a.camera_from_object, b.clone()))
+        })
+        .collect()
 }
 
 fn mat3_rows(v: &serde_json::Value) -> Option<[f32; 9]> {
@@ -273,15 +374,35 @@ fn synthetic_frames(frames: &[EvalFrame], n: u64) -> anyhow::Result<Vec<EvalFram
     Ok(out)
 }
 
-fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow::Result<RunEval> {
+fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str, physics: bool) -> anyhow::Result<RunEval> {
     let mut objects = Vec::new();
     let mut scene_parts: Vec<(Vec<Vec3>, Similarity, Similarity)> = Vec::new();
     let mut total_seconds = 0.0;
     let mut symmetry_cache: Vec<(String, Vec<glam::Quat>)> = Vec::new();
     for f in frames {
         let outcomes = run_frame(&f.frame, cfg, true)?;
-        for ((o, asset), gt) in outcomes.iter().zip(&f.frame.assets).zip(&f.gt) {
+        let settled = if physics {
+            let poses: Vec<Similarity> = outcomes.iter().map(|o| o.result.camera_from_object).collect();
+            settle_frame(&f.frame, &poses)
+        } else {
+            Vec::new()
+        };
+        for (k, ((o, asset), gt)) in outcomes.iter().zip(&f.frame.assets).zip(&f.gt).enumerate() {
             let m = pose_metrics(&asset.points.points, &o.result.camera_from_object, gt, F_SCORE_THRESHOLD_M)?;
+            let settled = match settled.get(k) {
+                Some((pose, body)) => {
+                    let sm = pose_metrics(&asset.points.points, pose, gt, F_SCORE_THRESHOLD_M)?;
+                    Some(SettledEval {
+                        add_s_over_diameter: sm.add_s_over_diameter,
+                        translation_error_mm: sm.centroid_error * 1000.0,
+                        moved_mm: body.moved_m * 1000.0,
+                        rests_on: body.rests_on.clone(),
+                        before: body.before,
+                        after: body.after,
+                    })
+                }
+                None => None,
+            };
             if !symmetry_cache.iter().any(|(n, _)| *n == asset.name) {
                 let d = diameter(&asset.points.points);
                 symmetry_cache.push((asset.name.clone(), symmetry_rotations(&asset.points.points, 0.04 * d)));
@@ -303,6 +424,7 @@ fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow:
                 ),
                 symmetries: sym.len(),
                 seconds: o.seconds,
+                settled,
             });
             scene_parts.push((asset.points.points.clone(), o.result.camera_from_object, *gt));
         }
@@ -324,6 +446,8 @@ fn evaluate(frames: &[EvalFrame], cfg: &LayoutFileConfig, mode: &str) -> anyhow:
         scene_chamfer_m: scene_cd,
         scene_f_score: scene_f.f_score,
         total_seconds,
+        settled_mean_add_s_over_diameter: physics
+            .then(|| objects.iter().filter_map(|o| o.settled.as_ref().map(|s| s.add_s_over_diameter)).sum::<f32>() / n),
         objects,
     })
 }
@@ -363,6 +487,32 @@ fn print_run(r: &RunEval) {
         r.scene_f_score,
         r.total_seconds
     );
+    if let Some(mean) = r.settled_mean_add_s_over_diameter {
+        println!("after the physics-aware correction:");
+        for o in &r.objects {
+            let Some(s) = &o.settled else { continue };
+            println!(
+                "  {:<22} ADD-S/d {:>6.2}% (was {:.2}%), centroid {:>6.2} mm, moved {:>6.2} mm, on {:<20} gap {:.1} -> {:.1} mm, penetration {:.1} -> {:.1} mm, overlap {:.1} -> {:.1} mm",
+                o.name,
+                s.add_s_over_diameter * 100.0,
+                o.metrics.add_s_over_diameter * 100.0,
+                s.translation_error_mm,
+                s.moved_mm,
+                s.rests_on.as_deref().unwrap_or("nothing"),
+                s.before.floating_gap_m * 1e3,
+                s.after.floating_gap_m * 1e3,
+                s.before.support_penetration_m * 1e3,
+                s.after.support_penetration_m * 1e3,
+                s.before.max_pair_penetration_m * 1e3,
+                s.after.max_pair_penetration_m * 1e3,
+            );
+        }
+        println!(
+            "summary after the correction: mean ADD-S/d {:.2}% (was {:.2}%)",
+            mean * 100.0,
+            r.mean_add_s_over_diameter * 100.0
+        );
+    }
 }
 
 /// `--mode`: a comma-separated list of `paper` (the paper's configuration), `visibility` (the
@@ -425,7 +575,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         c.layout.visibility.enabled = vis || args.overrides.visibility_aware && name != "paper";
         c.layout.refine.enabled = refine && !args.overrides.paper;
         eprintln!("[eval] running {name} ...");
-        let r = evaluate(&frames, &c, name)?;
+        let r = evaluate(&frames, &c, name, args.physics)?;
         print_run(&r);
         runs.push(r);
     }

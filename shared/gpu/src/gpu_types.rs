@@ -240,3 +240,41 @@ impl LineVertex {
         attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x4],
     };
 }
+
+/// Twin of `ContactParams` in `shaders/physics_contact.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct ContactParamsGpu {
+    /// Unit gravity in the scene frame, w unused.
+    pub down: [f32; 4],
+    /// Bodies, pairs, unused x2.
+    pub counts: [u32; 4],
+}
+const _: () = assert!(std::mem::size_of::<ContactParamsGpu>() == 32);
+
+/// Twin of `ContactBody` in `shaders/physics_contact.wgsl`: a body's ranges in the point and
+/// normal buffers and its support (kind 0 none, 1 plane, 2 object; index).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct ContactBodyGpu {
+    pub mesh_offset: u32,
+    pub mesh_count: u32,
+    pub hull_offset: u32,
+    pub hull_count: u32,
+    pub normal_offset: u32,
+    pub normal_count: u32,
+    pub support_kind: u32,
+    pub support_index: u32,
+}
+const _: () = assert!(std::mem::size_of::<ContactBodyGpu>() == 32);
+
+/// Twin of `ContactPair` in `shaders/physics_contact.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct ContactPairGpu {
+    pub i: u32,
+    pub j: u32,
+    pub axis_offset: u32,
+    pub axis_count: u32,
+}
+const _: () = assert!(std::mem::size_of::<ContactPairGpu>() == 16);

@@ -8,6 +8,7 @@
 //! - [`camera`]: the orbit camera of the viewers.
 //! - [`renderer`]: meshes + per-instance matrices + camera -> a colour target with depth.
 //! - [`offscreen`]: an offscreen target with read-back; [`context`]: a headless device (native).
+//! - [`physics`]: the contact metrics of the physics-aware correction (pairs of convex colliders, supports).
 //! - [`test_scene`]: the deterministic built-in object; [`image_diff`]: golden-image comparison.
 //!
 //! ```no_run
@@ -37,6 +38,7 @@ pub mod image_diff;
 pub mod layout;
 pub mod layout_bench;
 pub mod offscreen;
+pub mod physics;
 pub mod renderer;
 pub mod shaders;
 pub mod test_scene;

@@ -70,8 +70,16 @@ pub const LINES: ShaderEntry =
 pub const PICK: ShaderEntry =
     ShaderEntry { file_name: "pick.wgsl", source: include_str!("../../../shaders/pick.wgsl"), is_pipeline: true };
 
+/// Contact metrics of the physics-aware correction (issue 16): compute entries `cs_pair_axes`,
+/// `cs_pair_reduce`, `cs_support_lows`.
+pub const PHYSICS_CONTACT: ShaderEntry = ShaderEntry {
+    file_name: "physics_contact.wgsl",
+    source: include_str!("../../../shaders/physics_contact.wgsl"),
+    is_pipeline: true,
+};
+
 /// Every registered shader.
-pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT, LAYOUT_CHAMFER, LINES, PICK];
+pub const ALL: &[ShaderEntry] = &[COMMON, MESH, CONDITION, BACKPROJECT, LAYOUT_CHAMFER, LINES, PICK, PHYSICS_CONTACT];
 
 /// Vertex entry point used by every pipeline.
 pub const VERTEX_ENTRY: &str = "vs_main";
