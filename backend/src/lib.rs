@@ -9,6 +9,7 @@
 //! - [`models`][]: model roles as traits with ONNX, HTTP and embedded implementations.
 //! - [`export`][]: the scene GLB.
 //! - [`cli`][]: subcommands.
+//! - [`physics_sim`][]: the drop test of a scene in rapier3d (`zeroscene eval-physics`).
 //! - [`compute`][]: `--device auto|cpu|gpu` and the GPU adapter policy.
 //!
 //! Invariant: CPU-heavy work (decoding, inference, pipeline stages) never runs on the async
@@ -22,4 +23,5 @@ pub mod export;
 pub mod input;
 pub mod jobs;
 pub mod models;
+pub mod physics_sim;
 pub mod pipeline;

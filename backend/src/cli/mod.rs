@@ -6,6 +6,7 @@ pub mod bench_pipeline;
 pub mod eval;
 pub mod eval_instances;
 pub mod eval_photo;
+pub mod eval_physics;
 pub mod eval_pipeline;
 pub mod generate;
 pub mod layout;
