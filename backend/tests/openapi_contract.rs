@@ -1,10 +1,10 @@
 //! Every route's answers against the served OpenAPI document, over real HTTP (loopback): a
 //! client that records each call (route template, method, status, body) drives a whole session
 //! (upload, progress, the finished scene, pose and name edits, a stage re-run, an instance add,
-//! a user mesh, a texture proposal with accept and revert, delete and restore, cancels and the
-//! errors of bad requests); each JSON answer is validated with a JSON Schema validator against
-//! the schema the document gives for that route, method and status, and each SSE event's data
-//! against `JobEvent`. Every documented route and method must have been called.
+//! a user mesh, a texture proposal with accept and revert, a settle with its revert, delete and
+//! restore, cancels and the errors of bad requests); each JSON answer is validated with a JSON
+//! Schema validator against the schema the document gives for that route, method and status,
+//! and each SSE event's data against `JobEvent`. Every documented route and method must have been called.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a failed unwrap is a failed test
 
@@ -204,6 +204,35 @@ async fn every_answer_matches_the_openapi_document() {
     r.call(Method::POST, "/api/scenes/{id}/edits/{edit}/revert", &[&id, &tex], None).await;
     r.call(Method::POST, "/api/scenes/{id}/edits/{edit}/cancel", &[&id, &tex], None).await;
     r.call(Method::DELETE, "/api/scenes/{id}/edits/{edit}", &[&id, &tex], None).await;
+
+    // Settle (physics) as an edit job, its row with the settle result, its revert (twice: 409);
+    // bad JSON, an unknown object, a plane to settle.
+    let (s, q) = r
+        .call(
+            Method::POST,
+            "/api/scenes/{id}/settle",
+            &[&id],
+            Some(Body::Json(json!({"objects": null, "supports": {object.clone(): null}}))),
+        )
+        .await;
+    assert_eq!(s, 202, "{q}");
+    let settle_edit = q["edit"].as_str().unwrap().to_owned();
+    let row = r.wait("/api/scenes/{id}/edits/{edit}", &[&id, &settle_edit], &["done", "failed"]).await;
+    assert_eq!(row["status"], "done", "{row}");
+    assert!(row["result"]["physics"]["objects"].is_array(), "{row}");
+    r.call(Method::POST, "/api/scenes/{id}/edits/{edit}/revert", &[&id, &settle_edit], None).await;
+    r.call(Method::POST, "/api/scenes/{id}/edits/{edit}/revert", &[&id, &settle_edit], None).await;
+    r.call(Method::POST, "/api/scenes/{id}/settle", &[&id], Some(Body::Json(json!({"objects": "all"})))).await;
+    r.call(Method::POST, "/api/scenes/{id}/settle", &[&id], Some(Body::Json(json!({"objects": ["object-999"]})))).await;
+    let plane = scene["document"]["scene"]["assets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["kind"] == "background")
+        .map(|a| a["id"].as_str().unwrap().to_owned());
+    if let Some(plane) = plane {
+        r.call(Method::POST, "/api/scenes/{id}/settle", &[&id], Some(Body::Json(json!({"objects": [plane]})))).await;
+    }
 
     // Delete and restore; cancels of a finished scene; unknown things.
     r.call(Method::DELETE, "/api/scenes/{id}/objects/{object}", &[&id, &object], None).await;

@@ -1,5 +1,6 @@
 //! Scene-edit routes: per-object stage re-runs, instance add/split/merge, user meshes, pose and
-//! name changes, deletes and their restores, texture proposals with accept/revert, and the edits' rows and files.
+//! name changes, deletes and their restores, texture proposals with accept/revert, settling the
+//! scene (physics, with revert), and the edits' rows and files.
 //! Routes validate synchronously (a 4xx for every bad request) and queue edit jobs
 //! ([`crate::jobs::edits`]); pose, name, delete, restore, accept and revert are synchronous.
 
@@ -9,7 +10,7 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde_json::Value;
-use zeroscene_api::edits::{InstanceOp, ObjectPatch, ProposalStatus, TextureResult};
+use zeroscene_api::edits::{InstanceOp, ObjectPatch, ProposalStatus, SettleRequest, TextureResult};
 use zeroscene_api::{Cancelled, DocumentResponse, EditKind, JobEvent, Queued};
 use zeroscene_core::formats::FormatKind;
 use zeroscene_core::geom::mesh::Mesh;
@@ -305,6 +306,63 @@ pub async fn instances(
         }
     };
     submit(&state, &id, &request, None)
+}
+
+/// A foreground asset of the scene (404 when unknown, 422 for a plane): settling moves objects.
+fn foreground_asset(doc: &SceneDocument, id: &str, object: &str) -> Result<(), ApiError> {
+    match doc.scene.assets.iter().find(|a| a.id == object) {
+        Some(a) if a.kind == zeroscene_core::scene::AssetKind::Foreground => Ok(()),
+        Some(_) => Err(ApiError::Unprocessable {
+            code: "not_foreground",
+            message: format!("`{}` is a background plane: it does not move", short(object)),
+        }),
+        None => Err(unknown_object(id, object)),
+    }
+}
+
+/// `POST /api/scenes/{id}/settle`: the physics-aware correction of the scene as it is now
+/// (edit job of kind `settle`, [`crate::jobs::settle`]).
+pub async fn settle(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Result<(StatusCode, Json<Queued>), ApiError> {
+    let request: SettleRequest = parse_json(&body)?;
+    let doc = document(&state, &id)?;
+    if let Some(objects) = &request.objects {
+        if objects.is_empty() {
+            return Err(ApiError::BadRequest {
+                code: "bad_json",
+                message: "`objects`: give at least one object, or null for all".to_owned(),
+            });
+        }
+        for (k, o) in objects.iter().enumerate() {
+            if objects[..k].contains(o) {
+                return Err(ApiError::BadRequest {
+                    code: "bad_json",
+                    message: format!("`{}` is listed twice", short(o)),
+                });
+            }
+            foreground_asset(&doc, &id, o)?;
+        }
+    }
+    for (object, support) in &request.supports {
+        foreground_asset(&doc, &id, object)?;
+        if let Some(s) = support {
+            if s == object || !doc.scene.assets.iter().any(|a| &a.id == s) {
+                return Err(ApiError::Unprocessable {
+                    code: "bad_support",
+                    message: format!(
+                        "`{}` cannot rest on `{}`: give another asset of the scene (a plane or an object), or null",
+                        short(object),
+                        short(s)
+                    ),
+                });
+            }
+        }
+    }
+    let job = EditJob::Settle { objects: request.objects, supports: request.supports.into_iter().collect() };
+    submit(&state, &id, &job, None)
 }
 
 /// `PUT /api/scenes/{id}/objects/{object}/mesh`: multipart field `mesh` (GLB, glTF with
@@ -638,11 +696,15 @@ pub async fn accept(
 }
 
 /// `POST /api/scenes/{id}/edits/{edit}/revert`: an accepted proposal's previous mesh comes
-/// back; a proposal not yet accepted is discarded.
+/// back; a proposal not yet accepted is discarded; a finished settle edit's objects get their
+/// poses and meshes from before it, and the physics section too.
 pub async fn revert(
     State(state): State<AppState>,
     Path((id, edit)): Path<(String, String)>,
 ) -> Result<Json<DocumentResponse>, ApiError> {
+    if edit_of(&state, &id, &edit)?.edit_kind() == Some(EditKind::Settle) {
+        return revert_settle(state, id, edit).await;
+    }
     decide_proposal(state, id, edit, |jobs, scene, edit, doc, result| match result.status {
         ProposalStatus::Accepted => {
             let previous = stored_mesh(jobs, scene, edit, PREVIOUS_MESH_FILE)?;
@@ -653,4 +715,42 @@ pub async fn revert(
         other => Err(ApiError::Conflict(format!("the proposal is {}: nothing to revert", other.as_str()))),
     })
     .await
+}
+
+/// The revert of a settle edit, under the scene's lock (once: a second revert is a 409).
+async fn revert_settle(state: AppState, id: String, edit: String) -> Result<Json<DocumentResponse>, ApiError> {
+    use crate::jobs::settle::{revert_settle, SettlePrevious, SETTLE_PREVIOUS_FILE};
+    let jobs = state.jobs.clone();
+    let scene = id.clone();
+    let doc = blocking(move || {
+        Ok(jobs.modify_scene(&scene, Some(&edit), |doc, _| {
+            let row = jobs
+                .store()
+                .get_edit(&edit)?
+                .ok_or_else(|| ApiError::UnknownEdit { scene: scene.clone(), edit: edit.clone() })?;
+            let mut result = match (row.status, row.to_api()?.result) {
+                (JobStatus::Done, Some(zeroscene_api::EditResult::Settle(r))) => *r,
+                (s, _) => {
+                    return Err(ApiError::Conflict(format!(
+                        "edit `{}` is {}, not a finished settle edit",
+                        row.id,
+                        s.as_str()
+                    )))
+                }
+            };
+            if result.reverted {
+                return Err(ApiError::Conflict(format!("settle edit `{}` was reverted already", row.id)));
+            }
+            let previous: SettlePrevious =
+                serde_json::from_slice(&jobs.read_edit_file(&scene, &edit, SETTLE_PREVIOUS_FILE)?)
+                    .map_err(|e| ApiError::Internal(format!("stored {SETTLE_PREVIOUS_FILE}: {e}")))?;
+            revert_settle(doc, &previous);
+            result.reverted = true;
+            serde_json::to_value(zeroscene_api::EditResult::Settle(Box::new(result)))
+                .map(Some)
+                .map_err(|e| ApiError::Internal(e.to_string()))
+        })?)
+    })
+    .await?;
+    Ok(Json(DocumentResponse { id, document: doc }))
 }

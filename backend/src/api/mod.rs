@@ -49,6 +49,7 @@ pub fn router(state: AppState, static_dir: Option<PathBuf>) -> Router {
         .route("/scenes/{id}/objects/{object}/mesh", axum::routing::put(edits::upload_mesh))
         .route("/scenes/{id}/objects/{object}/texture", post(edits::texture))
         .route("/scenes/{id}/instances", post(edits::instances))
+        .route("/scenes/{id}/settle", post(edits::settle))
         .route("/scenes/{id}/edits/{edit}", get(edits::get_edit).delete(edits::cancel_edit))
         .route("/scenes/{id}/edits/{edit}/cancel", post(edits::cancel_edit))
         .route("/scenes/{id}/edits/{edit}/files/{name}", get(edits::edit_file))

@@ -83,6 +83,13 @@ fn edit_paths() -> Vec<(&'static str, Value)> {
                     "responses": { "202": queued(), "400": error_response("Bad JSON or op, bad box, fewer than 2 points or a point outside the object, fewer than 2 objects."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "422": error_response("A background plane.") } } }),
         ),
         (
+            "/api/scenes/{id}/settle",
+            json!({ "parameters": [id_param()],
+                "post": { "summary": "Settle the scene as it is now (physics, edit job of kind settle): every object named (all foreground objects when `objects` is null) is made to rest on its support without interpenetrating its neighbours; the others stay but still support and block. `supports` overrides what an object rests on (an asset id, or null: nothing). Model meshes only move; generated (relief) meshes slide along the camera rays and are cut where they enter their support or a neighbour. scene.glb gets the new poses and cut meshes, the document's `physics` section is rewritten; the edit's result is a SettleResult. Undo with `POST .../edits/{edit}/revert`.",
+                    "requestBody": { "required": true, "content": { "application/json": { "schema": { "$ref": "#/components/schemas/SettleRequest" } } } },
+                    "responses": { "202": queued(), "400": error_response("Bad JSON, an empty or repeated `objects` list."), "404": error_response("Unknown scene or object."), "409": error_response("Scene not ready."), "422": error_response("A background plane as an object to settle (not_foreground); a support that is not another asset of the scene (bad_support)."), "503": error_response("The job queue is full.") } } }),
+        ),
+        (
             "/api/scenes/{id}/edits/{edit}",
             json!({ "parameters": [id_param(), edit_param()],
                 "get": { "summary": "One edit's row.", "responses": { "200": { "description": "OK", "content": { "application/json": { "schema": { "$ref": "#/components/schemas/EditRecord" } } } }, "404": error_response("Unknown scene or edit.") } },
@@ -105,7 +112,7 @@ fn edit_paths() -> Vec<(&'static str, Value)> {
         (
             "/api/scenes/{id}/edits/{edit}/revert",
             json!({ "parameters": [id_param(), edit_param()],
-                "post": { "summary": "Accepted: restore the mesh from before. Proposed: discard it.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a texture proposal that is accepted or proposed.") } } }),
+                "post": { "summary": "Texture proposal accepted: restore the mesh from before. Proposed: discard it. A finished settle edit: its objects get their poses and meshes from before it, and the physics section too (once). scene.glb regenerated.", "responses": { "200": document_response(), "404": error_response("Unknown scene or edit."), "409": error_response("Not a texture proposal that is accepted or proposed, nor a finished settle edit not yet reverted.") } } }),
         ),
     ]
 }

@@ -286,6 +286,18 @@ impl Jobs {
         if let EditJob::Texture { .. } = request {
             return self.execute_texture(row, request, &doc, token, &progress).map(EditDone::Proposal);
         }
+        // A settle edit needs only the document (no photo, depth or instance state).
+        if let EditJob::Settle { objects, supports } = request {
+            let (mut changes, result) = settle::run_settle(
+                &doc,
+                objects.as_deref(),
+                supports,
+                self.0.config.pipeline.scene.physics.as_ref(),
+                &progress,
+            )?;
+            changes.snapshot_objects = edits::objects_of(&doc, None);
+            return Ok(EditDone::Changes(Box::new(changes), result));
+        }
         let photo_png = self
             .read_scene_file(scene, AssetFile::Photo.file_name())?
             .ok_or_else(|| EditJobError::Stored("no stored photo".to_owned()))?;
@@ -348,6 +360,11 @@ impl Jobs {
         // Deletes and restores made while the edit ran win over the edit's snapshot.
         let current_state = self.scene_state(&row.scene_id).ok();
         edits::reconcile_with_current(&mut changes, &doc, current_state.as_ref());
+        if let Some(name) = changes.keep_previous {
+            let previous = serde_json::to_vec(&settle::previous_of(&doc, &changes))
+                .map_err(|e| EditJobError::Stored(e.to_string()))?;
+            self.write_edit_file(&row.scene_id, &row.id, name, &previous).map_err(stored)?;
+        }
         edits::apply_changes(&mut doc, &changes);
         let glb = crate::export::export_glb(&doc.scene).map_err(EditJobError::Stored)?;
         let state = changes.state.as_ref().map(SceneState::encode).transpose()?;

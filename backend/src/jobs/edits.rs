@@ -69,6 +69,13 @@ pub enum EditJob {
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         view_images: Vec<usize>,
     },
+    /// The physics-aware correction of the current scene ([`super::settle`]): `objects` (all
+    /// foreground objects when `None`), with the user's supports `(object, support or none)`.
+    Settle {
+        objects: Option<Vec<String>>,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        supports: Vec<(String, Option<String>)>,
+    },
 }
 
 impl EditJob {
@@ -82,6 +89,7 @@ impl EditJob {
             EditJob::MergeInstances { .. } => "merge_instances",
             EditJob::MeshUpload { .. } => "mesh_upload",
             EditJob::Texture { .. } => "texture",
+            EditJob::Settle { .. } => "settle",
         }
     }
 
@@ -91,6 +99,7 @@ impl EditJob {
             EditJob::Layout { .. } | EditJob::MeshUpload { .. } => "layout",
             EditJob::Meshes { .. } => "meshes",
             EditJob::Texture { .. } => "texture",
+            EditJob::Settle { .. } => "physics",
             _ => "instances",
         }
     }
@@ -266,6 +275,9 @@ fn run_document_edit_on_snapshot(
             finish_instance_edit(input, &before, next, &[keep], progress)
         }
         EditJob::Texture { .. } => Err(EditJobError::Invalid("a texture edit does not change the document".to_owned())),
+        EditJob::Settle { objects, supports } => {
+            super::settle::run_settle(input.doc, objects.as_deref(), supports, input.options.physics.as_ref(), progress)
+        }
     }
 }
 

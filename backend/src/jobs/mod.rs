@@ -15,6 +15,7 @@ mod edit_jobs;
 pub mod edit_store;
 pub mod edits;
 pub mod scene_state;
+pub mod settle;
 pub mod store;
 
 /// Internal files of a texture edit (valid names, never listed in a result, so never served).

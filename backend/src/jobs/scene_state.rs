@@ -169,6 +169,11 @@ pub struct EditChanges {
     /// The objects (assets and instances) of the snapshot the edit started from, so that
     /// [`reconcile_with_current`] can tell what a delete or restore changed while it ran.
     pub snapshot_objects: Vec<String>,
+    /// The document's new physics section (a settle edit).
+    pub physics: Option<zeroscene_api::pipeline::PhysicsDoc>,
+    /// Keep what the edit replaces (the current document's versions of `upsert_assets` and its
+    /// physics section) in this file of the edit's folder, for a revert (a settle edit).
+    pub keep_previous: Option<&'static str>,
 }
 
 /// The objects of a document and its instance state: asset ids, instance entries, and the
@@ -241,6 +246,9 @@ pub fn apply_changes(doc: &mut SceneDocument, changes: &EditChanges) {
             let at = assets.iter().position(|x| x.kind == AssetKind::Background).unwrap_or(assets.len());
             assets.insert(at, a.clone());
         }
+    }
+    if let Some(p) = &changes.physics {
+        doc.physics = Some(p.clone());
     }
     doc.instances.retain(|i| !changes.remove_objects.contains(&i.object));
     for i in &changes.upsert_instances {

@@ -28,10 +28,13 @@ pub enum EditKind {
     MeshUpload,
     /// A texture proposal, applied only when accepted.
     Texture,
+    /// Physics-aware correction of the current scene: objects rest on their supports without
+    /// interpenetrating (`POST /api/scenes/{id}/settle`).
+    Settle,
 }
 
 impl EditKind {
-    pub const ALL: [EditKind; 8] = [
+    pub const ALL: [EditKind; 9] = [
         EditKind::Layout,
         EditKind::Meshes,
         EditKind::Instances,
@@ -40,6 +43,7 @@ impl EditKind {
         EditKind::MergeInstances,
         EditKind::MeshUpload,
         EditKind::Texture,
+        EditKind::Settle,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -52,6 +56,7 @@ impl EditKind {
             EditKind::MergeInstances => "merge_instances",
             EditKind::MeshUpload => "mesh_upload",
             EditKind::Texture => "texture",
+            EditKind::Settle => "settle",
         }
     }
 
@@ -80,6 +85,9 @@ pub struct EditRecord {
 pub enum EditResult {
     /// A texture proposal.
     Texture(Box<TextureResult>),
+    /// A settle edit: what moved or was cut, and the scene's new physics section. Before
+    /// `Objects`, which would also accept its JSON (its only required field is `objects`).
+    Settle(Box<SettleResult>),
     /// A stage or instance edit: the objects it changed.
     Objects(ObjectsResult),
 }
@@ -89,14 +97,22 @@ impl EditResult {
     pub fn texture(&self) -> Option<&TextureResult> {
         match self {
             EditResult::Texture(t) => Some(t),
-            EditResult::Objects(_) => None,
+            EditResult::Objects(_) | EditResult::Settle(_) => None,
+        }
+    }
+
+    /// The settle result, if this is one.
+    pub fn settle(&self) -> Option<&SettleResult> {
+        match self {
+            EditResult::Settle(s) => Some(s),
+            _ => None,
         }
     }
 
     /// Every file name the result mentions (the edit's files that may be served).
     pub fn files(&self) -> Vec<&str> {
         match self {
-            EditResult::Objects(_) => Vec::new(),
+            EditResult::Objects(_) | EditResult::Settle(_) => Vec::new(),
             EditResult::Texture(t) => {
                 let mut out = vec![
                     t.mesh.as_str(),
@@ -128,6 +144,36 @@ pub struct ObjectsResult {
     /// Objects that are gone (a merge).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub removed_objects: Option<Vec<String>>,
+}
+
+/// The body of `POST /api/scenes/{id}/settle`: which objects to settle and the user's word on
+/// what rests on what.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SettleRequest {
+    /// Foreground asset ids to settle; `null` (or absent): all of them. The others stay where
+    /// they are but still support and block.
+    #[serde(default)]
+    pub objects: Option<Vec<String>>,
+    /// Overrides of the relation graph, by object id: the asset id of its support (a plane or
+    /// another object), or `null`: it rests on nothing and is left where it is.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub supports: std::collections::BTreeMap<String, Option<String>>,
+}
+
+/// What a settle edit did (the result of an edit of kind `settle`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SettleResult {
+    /// Objects whose pose or mesh changed.
+    pub objects: Vec<String>,
+    /// Objects whose (generated) mesh was cut at its support or a neighbour.
+    pub cut: Vec<String>,
+    /// The scene's physics section after the edit (also the document's `physics`).
+    pub physics: crate::pipeline::PhysicsDoc,
+    /// Whether `POST .../edits/{edit}/revert` put the poses, meshes and physics section from
+    /// before the edit back.
+    #[serde(default)]
+    pub reverted: bool,
 }
 
 /// Where a texture proposal stands.

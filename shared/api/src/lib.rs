@@ -21,7 +21,8 @@ pub mod schema;
 pub mod status;
 
 pub use edits::{
-    EditKind, EditRecord, EditResult, InstanceOp, ObjectPatch, ObjectsResult, Queued, TextureParams, TextureResult,
+    EditKind, EditRecord, EditResult, InstanceOp, ObjectPatch, ObjectsResult, Queued, SettleRequest, SettleResult,
+    TextureParams, TextureResult,
 };
 pub use error::ErrorBody;
 pub use events::{EditEvent, JobEvent, StatusEvent};

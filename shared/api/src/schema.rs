@@ -101,5 +101,6 @@ pub fn components() -> serde_json::Map<String, serde_json::Value> {
     add::<crate::InstanceOp>(&mut g);
     add::<crate::ObjectPatch>(&mut g);
     add::<crate::TextureParams>(&mut g);
+    add::<crate::SettleRequest>(&mut g);
     g.take_definitions(true)
 }
