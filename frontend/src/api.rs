@@ -317,6 +317,14 @@ pub async fn rerun_stage(id: &str, object: &str, stage: &str) -> Result<String, 
         .map(|q| q.edit)
 }
 
+/// `POST /api/scenes/{id}/settle` (physics: objects rest on their supports); returns the edit id.
+///
+/// # Errors
+/// The server's refusal or a network failure.
+pub async fn post_settle(id: &str, request: &zeroscene_api::edits::SettleRequest) -> Result<String, CallError> {
+    send_json::<_, Queued>("POST", &format!("/scenes/{id}/settle"), request).await.map(|q| q.edit)
+}
+
 /// `GET /api/scenes/{id}/edits/{edit}`: the edit's row.
 ///
 /// # Errors

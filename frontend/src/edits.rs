@@ -67,6 +67,8 @@ pub enum EditRequest {
     Mesh { object: String, file: web_sys::File },
     /// Re-run one stage (`meshes`, `layout`, `instances`) for `object`.
     Stage { object: String, stage: String },
+    /// Settle objects on their supports (`POST /api/scenes/{id}/settle`).
+    Settle(zeroscene_api::edits::SettleRequest),
 }
 
 impl EditRequest {
@@ -77,6 +79,7 @@ impl EditRequest {
             Self::Merge(_) => "merge",
             Self::Mesh { .. } => "mesh",
             Self::Stage { .. } => "stage",
+            Self::Settle(_) => "settle",
         }
     }
 }
@@ -122,6 +125,14 @@ fn set_sync(state: &str, message: &str) {
     dom::set_body_attribute("data-sync-count", &saved.to_string());
     if let Some(s) = SYNC.with(|s| *s.borrow()) {
         let _ = s.try_set(SyncStatus { state: state.to_owned(), message: message.to_owned(), saved });
+    }
+}
+
+/// Resolves once every queued viewport edit was sent (so that a server-side edit that starts
+/// next sees the poses shown).
+pub async fn wait_saved() {
+    while SAVING.with(Cell::get) || QUEUE.with(|q| !q.borrow().is_empty()) {
+        dom::sleep_ms(50).await;
     }
 }
 
@@ -189,6 +200,7 @@ pub async fn reload_from_server() -> Result<bool, String> {
     for p in viewport::reload_scene(scene)? {
         dom::log(&format!("asset not shown: {p}"));
     }
+    crate::physics_panel::refresh_document(&id).await;
     Ok(true)
 }
 
@@ -213,6 +225,7 @@ pub async fn run_edit(id: String, request: EditRequest, progress: RwSignal<EditP
         EditRequest::Merge(objects) => api::edit_instances(&id, &InstanceOp::Merge { objects: objects.clone() }).await,
         EditRequest::Mesh { object, file } => api::put_object_mesh(&id, object, file).await,
         EditRequest::Stage { object, stage } => api::rerun_stage(&id, object, stage).await,
+        EditRequest::Settle(r) => api::post_settle(&id, r).await,
     };
     let edit = match posted {
         Ok(e) => e,

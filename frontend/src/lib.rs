@@ -23,6 +23,10 @@
 //! photo), split, merge, a user mesh and re-running a stage are edit jobs followed on the event
 //! stream, after which the scene is reloaded from the server.
 //!
+//! Physics ([`physics_panel`]): the outliner shows what each object rests on (editable), and
+//! "Settle" runs the correction in the page (core `physics` in wasm), animates the objects into
+//! place, highlights overlapping pairs and saves it with `POST /api/scenes/{id}/settle`.
+//!
 //! URL switches: `?no-mesh=1` renders the clear colour only (the browser test's negative
 //! control: its pixel check must fail on that page); `?token=T` is passed on to the API.
 
@@ -41,6 +45,8 @@ pub mod gpu_warmup;
 pub mod layout_modes;
 #[cfg(target_arch = "wasm32")]
 pub mod layout_panel;
+#[cfg(target_arch = "wasm32")]
+pub mod physics_panel;
 #[cfg(target_arch = "wasm32")]
 pub mod texture_panel;
 #[cfg(target_arch = "wasm32")]

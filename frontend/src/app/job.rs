@@ -13,6 +13,7 @@ use zeroscene_api::{JobStatus, Progress};
 
 pub(super) async fn run_job(upload: Upload, set_job: WriteSignal<Job>) {
     edits::set_server_scene(None);
+    crate::physics_panel::clear_document();
     dom::set_body_attribute("data-scene-error", "");
     set_scene_state("uploading");
     set_job.set(Job { state: "uploading".to_owned(), ..Default::default() });
@@ -93,6 +94,7 @@ fn fail(set_job: WriteSignal<Job>, id: Option<String>, message: &str) {
 /// Opens a scene GLB written by ZeroScene (e.g. one downloaded earlier) without the server.
 pub(super) async fn open_glb(file: web_sys::File, set_job: WriteSignal<Job>) {
     edits::set_server_scene(None);
+    crate::physics_panel::clear_document();
     set_job.set(Job { state: "loading".to_owned(), ..Default::default() });
     set_scene_state("loading");
     let buffer = match wasm_bindgen_futures::JsFuture::from(file.array_buffer()).await {
@@ -124,6 +126,7 @@ async fn load_result(id: &str, set_job: WriteSignal<Job>) {
             for p in &problems {
                 dom::log(&format!("asset not shown: {p}"));
             }
+            crate::physics_panel::refresh_document(id).await;
             set_job.update(|j| j.state = "loaded".to_owned());
             set_scene_state("loaded");
         }

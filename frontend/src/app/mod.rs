@@ -23,6 +23,7 @@ use leptos::prelude::*;
 
 use crate::dom;
 use crate::edits::{self, EditProgress, SyncStatus};
+use crate::physics_panel::{self, PhysicsPanel, SettleView};
 use crate::texture_panel::TexturePanel;
 use crate::viewport::{self, SceneInfo, ViewportOptions, ViewportStatus};
 use outliner::Outliner;
@@ -43,7 +44,10 @@ pub fn App() -> impl IntoView {
     let sync = RwSignal::new(SyncStatus::default());
     let edit_progress = RwSignal::new(EditProgress { state: "none".to_owned(), ..Default::default() });
     let instance_mode = RwSignal::new(InstanceMode::Off);
+    let physics = RwSignal::new(None::<zeroscene_api::pipeline::PhysicsDoc>);
+    let settle_view = RwSignal::new(SettleView { state: "idle".to_owned(), ..Default::default() });
     edits::install(sync);
+    physics_panel::install(physics, settle_view, edit_progress);
     dom::set_body_attribute("data-app-state", ViewportStatus::Loading.key());
     set_scene_state("none");
     viewport::on_scene_change(move |i| set_info.set(Some(i)));
@@ -77,8 +81,9 @@ pub fn App() -> impl IntoView {
                 <Show when=move || job.get().state != "none" || info.get().is_some()>
                     <aside class="panel">
                         <ProgressView job=job />
-                        <Outliner info=info />
+                        <Outliner info=info physics=physics />
                         <Tools info=info />
+                        <PhysicsPanel info=info view=settle_view progress=edit_progress />
                         <ServerEdits info=info job=job sync=sync progress=edit_progress mode=instance_mode />
                         <TexturePanel info=info scene_id=Signal::derive(move || job.get().id) />
                         <crate::layout_panel::LayoutPanel info=info scene_id=Signal::derive(move || job.get().id) />

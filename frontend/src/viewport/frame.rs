@@ -1,5 +1,5 @@
 //! The frame loop: frames are drawn on demand from `requestAnimationFrame`, with this frame's
-//! draws (the selected asset highlighted, the grid and the gizmo handles).
+//! draws (tinted assets, the selected asset highlighted, the grid and the gizmo handles).
 
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
@@ -39,6 +39,23 @@ impl Viewport {
                 }
             }
         }
+        let missing: Vec<(String, [f32; 3])> =
+            l.tints.iter().filter(|(id, _)| !l.tinted.contains_key(*id)).map(|(k, v)| (k.clone(), *v)).collect();
+        for (id, tint) in missing {
+            if let Some(a) = l.edit.scene.assets.iter().find(|a| a.id == id) {
+                let mut mesh = a.mesh.clone();
+                let f = &mut mesh.material.base_color_factor;
+                for (k, h) in tint.iter().enumerate() {
+                    f[k] = 0.3 * f[k] + 0.7 * h;
+                }
+                match self.renderer.upload_mesh(&mesh) {
+                    Ok(m) => {
+                        l.tinted.insert(id, m);
+                    }
+                    Err(e) => dom::log(&format!("tint: {e}")),
+                }
+            }
+        }
         let mut handles = Vec::new();
         if let Some(a) = l.selected.as_ref().and_then(|id| l.edit.scene.assets.iter().find(|a| &a.id == id)) {
             if let Some((lo, hi)) = edit::world_bounds(&a.mesh, &edit::world_from_object(&a.camera_from_object)) {
@@ -55,8 +72,11 @@ impl Viewport {
             .filter(|a| !l.hidden.contains(&a.id))
             .filter_map(|a| {
                 let selected = l.selected.as_deref() == Some(a.id.as_str());
-                let mesh =
-                    if selected { l.highlighted.get(&a.id).or(l.meshes.get(&a.id)) } else { l.meshes.get(&a.id) };
+                let mesh = match l.tinted.get(&a.id) {
+                    Some(t) => Some(t),
+                    None if selected => l.highlighted.get(&a.id).or(l.meshes.get(&a.id)),
+                    None => l.meshes.get(&a.id),
+                };
                 mesh.map(|&mesh| {
                     (
                         MeshDraw { mesh, world_from_object: vec![edit::world_from_object(&a.camera_from_object)] },

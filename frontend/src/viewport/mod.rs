@@ -83,6 +83,8 @@ fn install_scene(scene: Scene, keep_view: bool) -> Result<Vec<String>, String> {
                 edit: EditableScene::new(scene),
                 meshes,
                 highlighted: HashMap::new(),
+                tints: HashMap::new(),
+                tinted: HashMap::new(),
                 hidden: HashSet::new(),
                 selected: None,
                 mode: GizmoMode::Translate,
@@ -92,6 +94,12 @@ fn install_scene(scene: Scene, keep_view: bool) -> Result<Vec<String>, String> {
             });
             if let (Some(old), Some(l)) = (kept.as_ref(), v.loaded.as_mut()) {
                 l.hidden = old.hidden.iter().filter(|id| l.meshes.contains_key(*id)).cloned().collect();
+                l.tints = old
+                    .tints
+                    .iter()
+                    .filter(|(id, _)| l.meshes.contains_key(*id))
+                    .map(|(k, v)| (k.clone(), *v))
+                    .collect();
                 l.selected = old.selected.clone().filter(|id| l.meshes.contains_key(id));
                 l.mode = old.mode;
                 l.axis = old.axis;
@@ -156,6 +164,7 @@ pub fn set_asset_mesh(id: &str, mesh: Mesh) -> Result<(), String> {
             asset.mesh = mesh;
             l.meshes.insert(id.to_owned(), mesh_id);
             l.highlighted.remove(id);
+            l.tinted.remove(id);
             notify(v);
         }
         request_frame(shared);
@@ -189,6 +198,24 @@ pub fn set_asset_pose(id: &str, pose: Similarity, undo_from: Option<Similarity>)
         Ok(())
     })
     .ok_or_else(|| "the 3D viewer is not running".to_owned())?
+}
+
+/// Tints assets (linear RGB their base colour is blended towards, e.g. red for penetrating
+/// pairs), replacing the previous tints; an empty list clears them. Tints survive
+/// [`reload_scene`] for the ids that still exist. `<body data-tinted>` lists `id:r,g,b` entries.
+pub fn set_tints(tints: &[(String, [f32; 3])]) {
+    with_viewport(|shared| {
+        {
+            let mut v = shared.borrow_mut();
+            let Some(l) = v.loaded.as_mut() else { return };
+            l.tints = tints.iter().cloned().collect();
+            l.tinted.clear();
+        }
+        let list: Vec<String> =
+            tints.iter().map(|(id, c)| format!("{id}:{:.2},{:.2},{:.2}", c[0], c[1], c[2])).collect();
+        dom::set_body_attribute("data-tinted", &list.join(" "));
+        request_frame(shared);
+    });
 }
 
 /// Starts the viewport on `canvas`; `report` is called with each status change.

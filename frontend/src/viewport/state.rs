@@ -42,6 +42,11 @@ pub(super) struct Loaded {
     pub(super) meshes: HashMap<String, MeshId>,
     /// Tinted copies of meshes, drawn for the selected asset (made on first selection).
     pub(super) highlighted: HashMap<String, MeshId>,
+    /// Linear RGB tints of assets (e.g. the settle panel's penetrating pairs); drawn instead of
+    /// the selection highlight while set.
+    pub(super) tints: HashMap<String, [f32; 3]>,
+    /// Tinted copies of meshes for `tints` (made on first draw).
+    pub(super) tinted: HashMap<String, MeshId>,
     pub(super) hidden: HashSet<String>,
     pub(super) selected: Option<String>,
     pub(super) mode: GizmoMode,
