@@ -365,52 +365,7 @@ fn run(
     let start: Vec<Similarity> = st.asset.iter().map(|&k| scene.assets[k].camera_from_object).collect();
     if apply {
         // 1. Contact with the support, supports first.
-        for i in graph.support_order() {
-            let Some(s) = graph.supports[i] else { continue };
-            if !st.movable[i] {
-                continue;
-            }
-            let k = st.asset[i];
-            // The supporting object's hull as it is now (it was settled before this one).
-            let mut current: Vec<Option<ConvexHull>> = vec![None; n];
-            if let SupportRef::Object(j) = s {
-                current[j] = ConvexHull::from_points(&world_points(&scene.assets[st.asset[j]]));
-            }
-            let pts = world_points(&scene.assets[k]);
-            let Some((low_v, gap)) = pts
-                .iter()
-                .filter_map(|v| surface_height(s, *v, down, &planes, &current).map(|h| (*v, up.dot(*v) - h)))
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-            else {
-                continue;
-            };
-            let Some(h) = surface_height(s, low_v, down, &planes, &current) else { continue };
-            let a = &mut scene.assets[k];
-            match st.provenance[i] {
-                Provenance::Model => {
-                    if gap.abs() > config.tolerance_m {
-                        a.camera_from_object.translation -= up * gap;
-                    }
-                }
-                Provenance::Generated => {
-                    if gap < -config.tolerance_m {
-                        // Keep up . x >= h.
-                        st.cut[i] |= cut_asset(a, up, -h);
-                    } else if gap > config.tolerance_m {
-                        // Slide along the camera rays: heights scale with the factor.
-                        let low = up.dot(low_v);
-                        let lambda = h / low;
-                        if low.abs() > 1e-6 && lambda.is_finite() && lambda > 0.0 && (0.5..2.0).contains(&lambda) {
-                            let p = &mut a.camera_from_object;
-                            p.translation *= lambda;
-                            p.scale *= lambda;
-                        } else {
-                            a.camera_from_object.translation -= up * gap;
-                        }
-                    }
-                }
-            }
-        }
+        rest_on_supports(scene, &mut st, &graph, &planes, config, false);
         // 2. Pairs that overlap.
         for _ in 0..config.rounds {
             let hulls = colliders(scene, &st, &graph, &planes, config);
@@ -476,6 +431,8 @@ fn run(
                 break;
             }
         }
+        // 3. Model meshes pushed apart over a support that is not level: back onto it.
+        rest_on_supports(scene, &mut st, &graph, &planes, config, true);
     }
     let after_hulls = colliders(scene, &st, &graph, &planes, config);
     let after = metrics(scene, &st, &graph, &planes, &after_hulls);
@@ -522,6 +479,95 @@ fn run(
         })
         .collect();
     SettleReport { graph, bodies: reports, pairs, colliders: own_frame, supports: planes }
+}
+
+/// The support surface of `s` as a half-space `n . x + d >= 0` (scene frame, `n` unit, on the
+/// side objects rest on): a plane as fitted, an object's collider by its top along gravity.
+fn support_halfspace(
+    s: SupportRef,
+    down: Vec3,
+    planes: &[SupportPlane],
+    hulls: &[Option<ConvexHull>],
+) -> Option<(Vec3, f32)> {
+    let up = -down;
+    match s {
+        SupportRef::Plane(k) => {
+            let p = planes.get(k)?.plane;
+            let n = if p.normal.dot(up) < 0.0 { -p.normal } else { p.normal };
+            let d = if p.normal.dot(up) < 0.0 { -p.offset } else { p.offset };
+            Some((n, d))
+        }
+        SupportRef::Object(j) => hulls.get(j)?.as_ref().map(|h| (up, -h.extent_along(up).1)),
+    }
+}
+
+/// Step 1 of [`settle`]: every movable object (only model meshes when `models_only`) brought
+/// into contact with its support, supports first. Heights are measured against the support's
+/// own surface (a fitted plane need not be level with gravity): a model mesh is translated along
+/// gravity by its lowest point's height above that surface; a generated mesh sinking into it is
+/// cut along it; a generated mesh floating above it slides along the camera rays by the exact
+/// factor that brings its first point onto it.
+fn rest_on_supports(
+    scene: &mut Scene,
+    st: &mut State,
+    graph: &RelationGraph,
+    planes: &[SupportPlane],
+    config: &SettleConfig,
+    models_only: bool,
+) {
+    let down = graph.down;
+    let up = -down;
+    let n = st.asset.len();
+    for i in graph.support_order() {
+        let Some(s) = graph.supports[i] else { continue };
+        if !st.movable[i] || (models_only && st.provenance[i] != Provenance::Model) {
+            continue;
+        }
+        let k = st.asset[i];
+        // The supporting object's hull as it is now (it was settled before this one).
+        let mut current: Vec<Option<ConvexHull>> = vec![None; n];
+        if let SupportRef::Object(j) = s {
+            current[j] = ConvexHull::from_points(&world_points(&scene.assets[st.asset[j]]));
+        }
+        let Some((sn, sd)) = support_halfspace(s, down, planes, &current) else { continue };
+        let den = sn.dot(up);
+        if den < 1e-3 {
+            continue;
+        }
+        let pts = world_points(&scene.assets[k]);
+        // Height along gravity above the support surface of the lowest point.
+        let Some(gap) = pts.iter().map(|v| (sn.dot(*v) + sd) / den).min_by(f32::total_cmp) else { continue };
+        let a = &mut scene.assets[k];
+        match st.provenance[i] {
+            Provenance::Model => {
+                if gap.abs() > config.tolerance_m {
+                    a.camera_from_object.translation -= up * gap;
+                }
+            }
+            Provenance::Generated => {
+                if gap < -config.tolerance_m {
+                    st.cut[i] |= cut_asset(a, sn, sd);
+                } else if gap > config.tolerance_m {
+                    // Scaling by lambda about the camera centre moves v to lambda v: the first
+                    // point to reach the surface is the one with the smallest -d / (n . v).
+                    let lambda = pts
+                        .iter()
+                        .filter(|v| sn.dot(**v) < 0.0)
+                        .map(|v| -sd / sn.dot(*v))
+                        .filter(|l| l.is_finite() && *l > 0.0)
+                        .min_by(f32::total_cmp);
+                    match lambda {
+                        Some(l) if (0.5..2.0).contains(&l) => {
+                            let p = &mut a.camera_from_object;
+                            p.translation *= l;
+                            p.scale *= l;
+                        }
+                        _ => a.camera_from_object.translation -= up * gap,
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// The axis (a face normal of either hull, oriented from `a` to `b`) along which the overlap of
@@ -690,5 +736,33 @@ mod tests {
         let (mut s3, _) = scene(0.0, &objects);
         settle(&mut s3, &model, Some(&["a".to_owned()]), &SettleConfig::default());
         assert_eq!(s3.assets[2].camera_from_object, t);
+    }
+    #[test]
+    fn a_support_that_is_not_level_with_gravity_is_met_along_its_own_surface() {
+        // Gravity from the big floor; the objects stand on a smaller table tilted by 8 degrees.
+        for prov in [model as fn(&Asset) -> Provenance, generated] {
+            for lift in [-0.02f32, 0.03] {
+                let (mut s, _) =
+                    scene(0.0, &[("a", Vec3::new(0.0, 0.1 - 0.05 - lift, 1.0), Vec3::new(0.08, 0.05, 0.06))]);
+                let tilt = Quat::from_rotation_z(8f32.to_radians());
+                s.assets.insert(
+                    1,
+                    Asset {
+                        id: "plane-1".into(),
+                        name: "background_table_1".into(),
+                        kind: AssetKind::Background,
+                        label: None,
+                        mesh: Mesh::cuboid(Vec3::new(0.3, 0.0, 0.3)),
+                        camera_from_object: Similarity::new(tilt, Vec3::new(0.0, 0.1, 1.0), 1.0),
+                    },
+                );
+                let report = settle(&mut s, &prov, None, &SettleConfig::default());
+                let b = &report.bodies[0];
+                assert_eq!(report.graph.gravity_source, "plane:plane-0");
+                assert_eq!(b.rests_on.as_deref(), Some("plane-1"), "{b:?}");
+                assert!(b.before.support_penetration_m > 0.01 || b.before.floating_gap_m > 0.01, "{b:?}");
+                assert!(b.after.support_penetration_m <= 0.002 && b.after.floating_gap_m <= 0.005, "{lift}: {b:?}");
+            }
+        }
     }
 }
