@@ -309,7 +309,8 @@ pub fn contact_problem(
     };
     let (down, source) = super::relations::gravity(&planes);
     let plain: Vec<Option<ConvexHull>> = list.iter().map(|b| b.world_hull()).collect();
-    let graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
+    let mut graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
+    straddled_supports(&mut graph, &plain, &st.provenance, &planes, config);
     let hulls = colliders(scene, &st, &graph, &planes, config);
     problem(scene, &st, &graph, &planes, &hulls)
 }
@@ -322,6 +323,42 @@ fn metrics(
     hulls: &[Option<ConvexHull>],
 ) -> Vec<ContactMetrics> {
     problem(scene, st, graph, planes, hulls).metrics()
+}
+
+/// A generated mesh whose hidden back reaches deep under a plane it stands on (its centre
+/// above the plane, its lowest point more than `max_sink` below): it rests on that plane and
+/// the part inside the plane is cut away (without depth, the prior puts the visible contact
+/// on the floor and the relief's guessed back below it).
+fn straddled_supports(
+    graph: &mut RelationGraph,
+    plain: &[Option<ConvexHull>],
+    provenance: &[Provenance],
+    planes: &[SupportPlane],
+    config: &SettleConfig,
+) {
+    let down = graph.down;
+    let up = -down;
+    for (i, hull) in plain.iter().enumerate() {
+        if graph.supports[i].is_some() || provenance[i] != Provenance::Generated {
+            continue;
+        }
+        let Some(hull) = hull else { continue };
+        let centre = hull.vertices.iter().copied().sum::<Vec3>() / hull.vertices.len().max(1) as f32;
+        let cos_h = config.relations.horizontal_deg.to_radians().cos();
+        graph.supports[i] = planes
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.horizontal && p.plane.normal.dot(up).abs() >= cos_h)
+            .filter_map(|(k, _)| {
+                let (sn, sd) = support_halfspace(SupportRef::Plane(k), down, planes, &[])?;
+                let den = sn.dot(up);
+                let low = hull.vertices.iter().map(|v| (sn.dot(*v) + sd) / den).fold(f32::INFINITY, f32::min);
+                let mid = (sn.dot(centre) + sd) / den;
+                (low < -config.relations.max_sink_m && mid > 0.0).then_some((k, mid))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(k, _)| SupportRef::Plane(k));
+    }
 }
 
 fn run(
@@ -349,6 +386,7 @@ fn run(
     let up = -down;
     let plain: Vec<Option<ConvexHull>> = list.iter().map(|b| b.world_hull()).collect();
     let mut graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
+    straddled_supports(&mut graph, &plain, &st.provenance, &planes, config);
     for (object, support) in overrides {
         let Some(i) = list.iter().position(|b| &b.id == object) else { continue };
         graph.supports[i] = match support {
@@ -764,5 +802,19 @@ mod tests {
                 assert!(b.after.support_penetration_m <= 0.002 && b.after.floating_gap_m <= 0.005, "{lift}: {b:?}");
             }
         }
+    }
+    #[test]
+    fn a_generated_mesh_whose_guessed_back_reaches_deep_under_the_floor_is_cut_there() {
+        // Centre 5 cm above the floor, bottom 25 cm below it: far beyond the 5 cm sink limit.
+        let (mut s, _) = scene(30.0, &[("a", Vec3::new(0.0, 0.25, 1.0), Vec3::new(0.05, 0.3, 0.05))]);
+        let report = settle(&mut s, &generated, None, &SettleConfig::default());
+        let b = &report.bodies[0];
+        assert_eq!(b.rests_on.as_deref(), Some("plane-0"), "{b:?}");
+        assert!(b.cut && b.before.support_penetration_m > 0.2, "{b:?}");
+        assert!(b.after.support_penetration_m <= 0.002 && b.after.floating_gap_m <= 0.005, "{b:?}");
+        // A model mesh is not cut: it is left where it is (nothing found within the limits).
+        let (mut s, _) = scene(30.0, &[("a", Vec3::new(0.0, 0.25, 1.0), Vec3::new(0.05, 0.3, 0.05))]);
+        let report = settle(&mut s, &model, None, &SettleConfig::default());
+        assert_eq!(report.bodies[0].rests_on, None);
     }
 }
