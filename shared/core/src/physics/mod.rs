@@ -5,17 +5,22 @@
 //!
 //! Files: `hull.rs` convex hulls and mass properties, `clip.rs` cutting a closed mesh with a
 //! plane, `relations.rs` bodies, supports and the relation graph, `settle.rs` the correction
-//! and the contact metrics. Depends on `geom` and `scene` (the document's assets).
+//! and the contact metrics, `export.rs` what the exports need of a settled scene, `sim.rs` the
+//! MJCF and URDF writers. Depends on `geom` and `scene` (the document's assets).
 
 pub mod clip;
 pub mod export;
 pub mod hull;
 pub mod relations;
 pub mod settle;
+pub mod sim;
 
-pub use export::{density_for_label, BodyPhysics, ScenePhysics, DEFAULT_DENSITY_KG_M3};
+pub use export::{
+    density_for_label, principal_inertia, support_box, BodyPhysics, ScenePhysics, SupportBox, DEFAULT_DENSITY_KG_M3,
+};
 pub use hull::{mass_properties, ConvexHull, MassProperties};
 pub use relations::{
     relation_graph, support_planes, Body, Provenance, RelationConfig, RelationGraph, SupportPlane, SupportRef,
 };
 pub use settle::{measure, settle, settle_with, BodyReport, ContactMetrics, PairReport, SettleConfig, SettleReport};
+pub use sim::{export_simulator, SimFile, SimFormat};

@@ -6,6 +6,7 @@ use super::schema::{
 use crate::formats::asset::GltfError;
 use crate::geom::mesh::{compute_tangents, PbrMaterial, Rgba8Image};
 use crate::geom::pose::Similarity;
+use crate::physics::ScenePhysics;
 use crate::scene::{Asset, Scene};
 use glam::{Quat, Vec3};
 use serde_json::{json, Value};
@@ -13,21 +14,23 @@ use serde_json::{json, Value};
 const GENERATOR: &str = concat!("zeroscene-core ", env!("CARGO_PKG_VERSION"));
 
 const ARRAY_BUFFER: u32 = 34962;
-const ELEMENT_ARRAY_BUFFER: u32 = 34963;
+pub(super) const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 const FLOAT: u32 = 5126;
-const UNSIGNED_INT: u32 = 5125;
+pub(super) const UNSIGNED_INT: u32 = 5125;
 
 /// Builds the JSON arrays and the BIN chunk.
 #[derive(Default)]
-struct Builder {
+pub(super) struct Builder {
     bin: Vec<u8>,
     buffer_views: Vec<Value>,
-    accessors: Vec<Value>,
+    pub(super) accessors: Vec<Value>,
     images: Vec<Value>,
     textures: Vec<Value>,
     materials: Vec<Value>,
-    meshes: Vec<Value>,
-    nodes: Vec<Value>,
+    pub(super) meshes: Vec<Value>,
+    pub(super) nodes: Vec<Value>,
+    /// Root `extensions` (e.g. `KHR_physics_rigid_bodies`), each listed in `extensionsUsed`.
+    pub(super) extensions: serde_json::Map<String, Value>,
 }
 
 impl Builder {
@@ -47,7 +50,7 @@ impl Builder {
         self.buffer_views.len() - 1
     }
 
-    fn push_accessor(
+    pub(super) fn push_accessor(
         &mut self,
         bytes: &[u8],
         count: usize,
@@ -61,7 +64,7 @@ impl Builder {
         self.accessors.len() - 1
     }
 
-    fn push_vec3(&mut self, data: &[Vec3], min_max: bool) -> usize {
+    pub(super) fn push_vec3(&mut self, data: &[Vec3], min_max: bool) -> usize {
         let i = self.push_accessor(bytemuck::cast_slice(data), data.len(), "VEC3", FLOAT, ARRAY_BUFFER, Some(12));
         if min_max {
             let (lo, hi) = crate::geom::mesh::bounds_of(data).unwrap_or((Vec3::ZERO, Vec3::ZERO));
@@ -268,6 +271,10 @@ impl Builder {
         put("accessors", self.accessors);
         put("bufferViews", self.buffer_views);
         put("cameras", cameras);
+        if !self.extensions.is_empty() {
+            root["extensionsUsed"] = json!(self.extensions.keys().collect::<Vec<_>>());
+            root["extensions"] = Value::Object(self.extensions);
+        }
         if !self.textures.is_empty() {
             root["textures"] = Value::Array(self.textures);
             root["images"] = Value::Array(self.images);
@@ -319,11 +326,22 @@ fn encode_png(image: &Rgba8Image, keep_alpha: bool) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-/// Exports a whole scene as GLB (see the module docs for the layout and the frame).
+/// Exports a whole scene as GLB (see the module docs for the layout and the frame), without
+/// physics ([`export_glb_with_physics`] adds it).
 ///
 /// # Errors
 /// [`GltfError::Export`] for an invalid mesh, pose or material of an asset (named in the error).
 pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
+    export_glb_with_physics(scene, None)
+}
+
+/// [`export_glb`] plus, when `physics` is given, rigid bodies and colliders through
+/// `KHR_physics_rigid_bodies` and `KHR_implicit_shapes` and the scene's gravity in the scene's
+/// extras (see [`super::physics`]).
+///
+/// # Errors
+/// As [`export_glb`]; [`GltfError::Export`] for a body whose mass properties are not finite.
+pub fn export_glb_with_physics(scene: &Scene, physics: Option<&ScenePhysics>) -> Result<Vec<u8>, GltfError> {
     let mut b = Builder::default();
     b.nodes.push(json!({
         "name": ROOT_NODE_NAME,
@@ -334,6 +352,15 @@ pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
     for asset in &scene.assets {
         children.push(b.push_asset_node(asset, &asset.camera_from_object)?);
     }
+    // Node i + 1 is asset i (node 0 is the root).
+    let physics_extras = match physics {
+        Some(p) => {
+            let (support_nodes, extras) = super::physics::write(&mut b, scene, p)?;
+            children.extend(support_nodes);
+            Some(extras)
+        }
+        None => None,
+    };
     if !children.is_empty() {
         b.nodes[0]["children"] = json!(children);
     }
@@ -359,6 +386,9 @@ pub fn export_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
             scene_nodes.push(b.nodes.len() - 1);
         }
         extras["camera"] = json!(cam);
+    }
+    if let Some(p) = physics_extras {
+        extras["physics"] = p;
     }
     let scene_json = json!({ "name": SCENE_NAME, "nodes": scene_nodes, "extras": { EXTRAS_KEY: extras } });
     b.finish(scene_json, cameras)

@@ -20,7 +20,7 @@ pub struct ImportedGltf {
     pub geometry: AssetGeometry,
 }
 
-struct Context<'a> {
+pub(super) struct Context<'a> {
     buffers: Vec<Vec<u8>>,
     images: Vec<Option<Rgba8Image>>,
     materials: Vec<Option<PbrMaterial>>,
@@ -52,7 +52,7 @@ fn load_uri(uri: &str, resolver: &Resolver<'_>) -> Result<Vec<u8>, FormatError> 
 }
 
 impl<'a> Context<'a> {
-    fn new(gltf: &'a gltf::Gltf, resolver: &'a Resolver<'a>) -> Result<Self, FormatError> {
+    pub(super) fn new(gltf: &'a gltf::Gltf, resolver: &'a Resolver<'a>) -> Result<Self, FormatError> {
         let document = &gltf.document;
         let mut buffers = Vec::new();
         for buffer in document.buffers() {
@@ -146,7 +146,7 @@ impl<'a> Context<'a> {
     }
 
     /// Reads one primitive in its mesh's own frame; `None` for line primitives.
-    fn primitive(&self, primitive: &gltf::Primitive<'_>) -> Result<Option<(Mesh, bool)>, FormatError> {
+    pub(super) fn primitive(&self, primitive: &gltf::Primitive<'_>) -> Result<Option<(Mesh, bool)>, FormatError> {
         use gltf::mesh::Mode;
         let buffers = &self.buffers;
         let reader = primitive.reader(|b| buffers.get(b.index()).map(Vec::as_slice));

@@ -1,7 +1,8 @@
 //! glTF 2.0 import and GLB export.
 //!
 //! Files: `schema.rs` the ZeroScene names and camera conventions inside glTF (both directions),
-//! `import.rs` the reader, `export.rs` the GLB writer; this file is their public face.
+//! `import.rs` the reader, `export.rs` the GLB writer, `physics.rs` the rigid bodies and colliders
+//! (both directions); this file is their public face.
 //!
 //! **Import** ([`import_gltf`], used by [`crate::formats::load_asset`]): GLB or JSON glTF; buffers
 //! from the GLB `BIN` chunk, `data:` URIs (base64) or the caller's [`Resolver`](crate::formats::Resolver). Every triangle
@@ -30,13 +31,20 @@
 //! node's `extras.zeroscene` carries the full `intrinsics` and the `projection_matrix` they give
 //! (column-major OpenGL, see [`opengl_projection`]), which a viewer sets to match exactly.
 //! [`import_scene_glb`] reads such a file back into a [`Scene`](crate::scene::Scene).
+//!
+//! **Physics** ([`export_glb_with_physics`], [`import_scene_physics`]; `physics.rs`): rigid
+//! bodies, convex-hull colliders and static support boxes through `KHR_physics_rigid_bodies` and
+//! `KHR_implicit_shapes` (listed in `extensionsUsed`, not required: viewers ignore them), the
+//! scene's gravity in the scene's `extras.zeroscene.physics` (see [`physics`]).
 
 mod export;
 mod import;
+pub mod physics;
 mod schema;
 
-pub use export::{export_asset_glb, export_glb};
+pub use export::{export_asset_glb, export_glb, export_glb_with_physics};
 pub use import::{import_gltf, import_scene_glb, ImportedGltf};
+pub use physics::import_scene_physics;
 pub use schema::{
     opengl_projection, CAMERA_NODE_NAME, EXPORT_ZFAR_M, EXPORT_ZNEAR_M, EXTRAS_KEY, ROOT_NODE_NAME, SCENE_NAME,
 };
