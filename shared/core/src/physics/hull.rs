@@ -188,6 +188,7 @@ fn build(p: &[DVec3]) -> Option<ConvexHull> {
     // Farthest-first order from the centroid makes most later points interior.
     let mut order: Vec<usize> = (0..p.len()).filter(|i| !used.contains(i)).collect();
     order.sort_by(|&a, &b| (p[b] - centroid).length_squared().total_cmp(&(p[a] - centroid).length_squared()));
+    let mut alive_count = faces.len();
     for &i in &order {
         let q = p[i];
         let visible: Vec<usize> =
@@ -208,11 +209,12 @@ fn build(p: &[DVec3]) -> Option<ConvexHull> {
         for &f in &visible {
             faces[f].alive = false;
         }
+        alive_count = alive_count + horizon.len() - visible.len();
         for (a, b) in horizon {
             faces.push(make_face(p, [a, b, i]));
         }
-        if faces.len() > 64 * p.len() + 64 {
-            // Compact dead faces now and then.
+        if faces.len() > 2 * alive_count + 256 {
+            // Compact dead faces once they outnumber the live ones: every point scans the list.
             faces.retain(|f| f.alive);
         }
     }

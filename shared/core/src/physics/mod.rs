@@ -22,5 +22,8 @@ pub use hull::{mass_properties, ConvexHull, MassProperties};
 pub use relations::{
     relation_graph, support_planes, Body, Provenance, RelationConfig, RelationGraph, SupportPlane, SupportRef,
 };
-pub use settle::{measure, settle, settle_with, BodyReport, ContactMetrics, PairReport, SettleConfig, SettleReport};
+pub use settle::{
+    combine_metrics, contact_problem, measure, settle, settle_with, BodyReport, ContactMetrics, ContactProblem,
+    PairReport, SettleConfig, SettleReport,
+};
 pub use sim::{export_simulator, SimFile, SimFormat};

@@ -196,6 +196,124 @@ fn colliders(
     out
 }
 
+/// What the contact metrics are computed from, all in the scene frame: gravity, the support
+/// planes, per body its support, its mesh's vertices and its collider. [`Self::metrics`] is the
+/// CPU reference of the GPU kernel `zeroscene_gpu::physics` (the same sums, in f32).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContactProblem {
+    pub down: Vec3,
+    pub planes: Vec<SupportPlane>,
+    pub supports: Vec<Option<SupportRef>>,
+    pub points: Vec<Vec<Vec3>>,
+    pub colliders: Vec<Option<ConvexHull>>,
+}
+
+/// Height above a support of the lowest of `vs` (`+inf` when none lies over it): negative when
+/// it reaches below the support surface.
+fn lowest_above(s: SupportRef, vs: &[Vec3], down: Vec3, planes: &[SupportPlane], hulls: &[Option<ConvexHull>]) -> f32 {
+    let up = -down;
+    vs.iter()
+        .filter_map(|v| surface_height(s, *v, down, planes, hulls).map(|h| up.dot(*v) - h))
+        .fold(f32::INFINITY, f32::min)
+}
+
+impl ContactProblem {
+    /// Per body: the lowest mesh vertex and the lowest collider vertex above its support
+    /// (metres, `+inf` without a support or a collider).
+    pub fn support_lows(&self) -> Vec<(f32, f32)> {
+        (0..self.points.len())
+            .map(|i| match (self.supports[i], &self.colliders[i]) {
+                (Some(s), Some(hull)) => (
+                    lowest_above(s, &self.points[i], self.down, &self.planes, &self.colliders),
+                    lowest_above(s, &hull.vertices, self.down, &self.planes, &self.colliders),
+                ),
+                _ => (f32::INFINITY, f32::INFINITY),
+            })
+            .collect()
+    }
+
+    /// Every pair `(i, j)`, `i < j`, of bodies with colliders and their [`hull_gap`].
+    pub fn pair_gaps(&self) -> Vec<((usize, usize), f32)> {
+        let mut out = Vec::new();
+        for (i, a) in self.colliders.iter().enumerate() {
+            for (j, b) in self.colliders.iter().enumerate().skip(i + 1) {
+                if let (Some(a), Some(b)) = (a, b) {
+                    out.push(((i, j), hull_gap(a, b)));
+                }
+            }
+        }
+        out
+    }
+
+    /// The contact metrics of every body (CPU).
+    pub fn metrics(&self) -> Vec<ContactMetrics> {
+        combine_metrics(self.points.len(), &self.support_lows(), &self.pair_gaps())
+    }
+}
+
+/// Contact metrics from the per-body support lows and the pair gaps of [`ContactProblem`]
+/// (shared by the CPU and GPU paths).
+pub fn combine_metrics(n: usize, lows: &[(f32, f32)], pairs: &[((usize, usize), f32)]) -> Vec<ContactMetrics> {
+    let mut out = vec![ContactMetrics::default(); n];
+    for (m, &(mesh_low, hull_low)) in out.iter_mut().zip(lows) {
+        m.support_penetration_m =
+            if hull_low.min(mesh_low).is_finite() { (-hull_low.min(mesh_low)).max(0.0) } else { 0.0 };
+        if mesh_low.is_finite() {
+            m.floating_gap_m = mesh_low.max(0.0);
+        }
+    }
+    for &((i, j), gap) in pairs {
+        let pen = (-gap).max(0.0);
+        for k in [i, j] {
+            if let Some(m) = out.get_mut(k) {
+                m.max_pair_penetration_m = m.max_pair_penetration_m.max(pen);
+            }
+        }
+    }
+    out
+}
+
+fn problem(
+    scene: &Scene,
+    st: &State,
+    graph: &RelationGraph,
+    planes: &[SupportPlane],
+    hulls: &[Option<ConvexHull>],
+) -> ContactProblem {
+    ContactProblem {
+        down: graph.down,
+        planes: planes.to_vec(),
+        supports: graph.supports.clone(),
+        points: st.asset.iter().map(|&k| world_points(&scene.assets[k])).collect(),
+        colliders: hulls.to_vec(),
+    }
+}
+
+/// The contact problem of a scene as it is (relations found, nothing changed): what
+/// [`measure`] scores, for the GPU path and its agreement test.
+pub fn contact_problem(
+    scene: &Scene,
+    provenance: &dyn Fn(&Asset) -> Provenance,
+    config: &SettleConfig,
+) -> ContactProblem {
+    let planes = support_planes(scene);
+    let list = bodies(scene, provenance);
+    let st = State {
+        asset: list
+            .iter()
+            .filter_map(|b| scene.assets.iter().position(|a| a.id == b.id && a.kind == AssetKind::Foreground))
+            .collect(),
+        provenance: list.iter().map(|b| b.provenance).collect(),
+        movable: vec![false; list.len()],
+        cut: vec![false; list.len()],
+    };
+    let (down, source) = super::relations::gravity(&planes);
+    let plain: Vec<Option<ConvexHull>> = list.iter().map(|b| b.world_hull()).collect();
+    let graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
+    let hulls = colliders(scene, &st, &graph, &planes, config);
+    problem(scene, &st, &graph, &planes, &hulls)
+}
+
 fn metrics(
     scene: &Scene,
     st: &State,
@@ -203,35 +321,7 @@ fn metrics(
     planes: &[SupportPlane],
     hulls: &[Option<ConvexHull>],
 ) -> Vec<ContactMetrics> {
-    let up = -graph.down;
-    let mut out = vec![ContactMetrics::default(); st.asset.len()];
-    for (i, &k) in st.asset.iter().enumerate() {
-        let Some(hull) = &hulls[i] else { continue };
-        if let Some(s) = graph.supports[i] {
-            let pts = world_points(&scene.assets[k]);
-            let low_of = |vs: &[Vec3]| {
-                vs.iter()
-                    .filter_map(|v| surface_height(s, *v, graph.down, planes, hulls).map(|h| up.dot(*v) - h))
-                    .fold(f32::INFINITY, f32::min)
-            };
-            let mesh_low = low_of(&pts);
-            let hull_low = low_of(&hull.vertices);
-            out[i].support_penetration_m = (-hull_low.min(mesh_low)).max(0.0);
-            if mesh_low.is_finite() {
-                out[i].floating_gap_m = mesh_low.max(0.0);
-            }
-        }
-        for (j, other) in hulls.iter().enumerate() {
-            if j == i {
-                continue;
-            }
-            if let Some(o) = other {
-                let pen = (-hull_gap(hull, o)).max(0.0);
-                out[i].max_pair_penetration_m = out[i].max_pair_penetration_m.max(pen);
-            }
-        }
-    }
-    out
+    problem(scene, st, graph, planes, hulls).metrics()
 }
 
 fn run(
@@ -281,8 +371,11 @@ fn run(
                 continue;
             }
             let k = st.asset[i];
-            let current: Vec<Option<ConvexHull>> =
-                st.asset.iter().map(|&kk| ConvexHull::from_points(&world_points(&scene.assets[kk]))).collect();
+            // The supporting object's hull as it is now (it was settled before this one).
+            let mut current: Vec<Option<ConvexHull>> = vec![None; n];
+            if let SupportRef::Object(j) = s {
+                current[j] = ConvexHull::from_points(&world_points(&scene.assets[st.asset[j]]));
+            }
             let pts = world_points(&scene.assets[k]);
             let Some((low_v, gap)) = pts
                 .iter()
@@ -449,4 +542,153 @@ pub fn separating_axis(a: &ConvexHull, b: &ConvexHull) -> Option<(Vec3, f32)> {
         }
     }
     best
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::geom::mesh::Mesh;
+    use glam::Quat;
+
+    /// A floor (the plane y = 0.3 of the camera frame, seen from above at 30 degrees or level
+    /// when `tilt` is 0) and the given objects.
+    fn scene(tilt_deg: f32, objects: &[(&str, Vec3, Vec3)]) -> (Scene, Quat) {
+        // World: up = -y; the camera is pitched down by `tilt` about x.
+        let world_to_cam = Quat::from_rotation_x(-tilt_deg.to_radians());
+        let floor = Asset {
+            id: "plane-0".into(),
+            name: "background_floor_0".into(),
+            kind: AssetKind::Background,
+            label: None,
+            mesh: Mesh::cuboid(Vec3::new(1.0, 0.0, 1.0)),
+            camera_from_object: Similarity::new(world_to_cam, world_to_cam * Vec3::new(0.0, 0.3, 1.0), 1.0),
+        };
+        let mut assets = vec![floor];
+        for (id, centre, half) in objects {
+            assets.push(Asset {
+                id: (*id).into(),
+                name: format!("object_{id}"),
+                kind: AssetKind::Foreground,
+                label: None,
+                mesh: Mesh::cuboid(*half),
+                camera_from_object: Similarity::new(world_to_cam, world_to_cam * *centre, 1.0),
+            });
+        }
+        (Scene { camera: None, assets }, world_to_cam)
+    }
+
+    fn model(_: &Asset) -> Provenance {
+        Provenance::Model
+    }
+    fn generated(_: &Asset) -> Provenance {
+        Provenance::Generated
+    }
+
+    fn assert_rests(report: &SettleReport) {
+        for b in &report.bodies {
+            assert_eq!(b.rests_on.as_deref(), Some("plane-0"), "{b:?}");
+            assert!(b.after.support_penetration_m <= 0.002, "{b:?}");
+            assert!(b.after.floating_gap_m <= 0.005, "{b:?}");
+            assert!(b.after.max_pair_penetration_m <= 0.002, "{b:?}");
+        }
+    }
+
+    #[test]
+    fn model_objects_come_down_or_up_onto_the_floor_along_gravity() {
+        for tilt in [0.0, 30.0] {
+            // One 3 cm above the floor (y = 0.3 - 0.05 - 0.03), one 2 cm in it.
+            let (mut s, rot) = scene(
+                tilt,
+                &[
+                    ("a", Vec3::new(-0.2, 0.22, 1.0), Vec3::splat(0.05)),
+                    ("b", Vec3::new(0.2, 0.27, 1.0), Vec3::splat(0.05)),
+                ],
+            );
+            let report = settle(&mut s, &model, None, &SettleConfig::default());
+            assert_eq!(report.graph.gravity_source, "plane:plane-0");
+            assert!((report.graph.down - rot * Vec3::Y).length() < 1e-3, "{}", report.graph.down);
+            assert!((report.bodies[0].before.floating_gap_m - 0.03).abs() < 1e-3, "{:?}", report.bodies[0]);
+            assert!((report.bodies[1].before.support_penetration_m - 0.02).abs() < 1e-3, "{:?}", report.bodies[1]);
+            assert_rests(&report);
+            // Only along gravity, by the gap.
+            for (asset, want) in s.assets[1..].iter().zip([0.25, 0.25]) {
+                let world = rot.conjugate() * asset.camera_from_object.translation;
+                assert!((world.y - want).abs() < 1e-3 && (world.z - 1.0).abs() < 1e-4, "{world}");
+            }
+            assert!(report.bodies.iter().all(|b| !b.cut && b.scale_factor == 1.0));
+        }
+    }
+
+    #[test]
+    fn generated_objects_slide_along_the_camera_rays_and_keep_their_image() {
+        let (mut s, _) = scene(30.0, &[("a", Vec3::new(0.1, 0.21, 1.2), Vec3::new(0.05, 0.04, 0.03))]);
+        let before = world_points(&s.assets[1]);
+        let report = settle(&mut s, &generated, None, &SettleConfig::default());
+        assert_rests(&report);
+        let b = &report.bodies[0];
+        assert!(b.before.floating_gap_m > 0.04, "{b:?}");
+        assert!(b.scale_factor > 1.0 && !b.cut, "{b:?}");
+        // Same pixels: every vertex on its own camera ray.
+        for (p, q) in before.iter().zip(world_points(&s.assets[1])) {
+            assert!(p.normalize().angle_between(q.normalize()) < 1e-5, "{p} -> {q}");
+        }
+    }
+
+    #[test]
+    fn a_sinking_generated_object_is_cut_at_the_floor_and_its_collider_filled() {
+        let (mut s, rot) = scene(20.0, &[("a", Vec3::new(0.0, 0.28, 1.0), Vec3::splat(0.05))]);
+        let report = settle(&mut s, &generated, None, &SettleConfig::default());
+        assert_rests(&report);
+        let b = &report.bodies[0];
+        assert!(b.cut && (b.before.support_penetration_m - 0.03).abs() < 1e-3, "{b:?}");
+        assert_eq!(b.moved_m, 0.0);
+        // The kept part: from the cube's top (y = 0.23) to the floor (y = 0.3).
+        let (lo, hi) = crate::geom::mesh::bounds_of(
+            &world_points(&s.assets[1]).iter().map(|p| rot.conjugate() * *p).collect::<Vec<_>>(),
+        )
+        .unwrap();
+        assert!((lo.y - 0.23).abs() < 1e-4 && (hi.y - 0.3).abs() < 1e-4, "{lo} {hi}");
+        s.assets[1].mesh.validate().unwrap();
+        assert!(report.colliders[0].is_some());
+    }
+
+    #[test]
+    fn overlapping_model_objects_are_pushed_apart_and_generated_ones_cut() {
+        for prov in [model as fn(&Asset) -> Provenance, generated] {
+            let (mut s, _) = scene(
+                0.0,
+                &[
+                    ("a", Vec3::new(-0.04, 0.25, 1.0), Vec3::splat(0.05)),
+                    ("b", Vec3::new(0.04, 0.25, 1.0), Vec3::splat(0.05)),
+                ],
+            );
+            let report = settle(&mut s, &prov, None, &SettleConfig::default());
+            assert_eq!(report.pairs.len(), 1, "{:?}", report.pairs);
+            assert!((report.pairs[0].before_m - 0.02).abs() < 1e-3, "{:?}", report.pairs);
+            assert!(report.pairs[0].after_m <= 0.002, "{:?}", report.pairs);
+            assert_rests(&report);
+        }
+    }
+
+    #[test]
+    fn a_box_on_a_box_rests_on_it_and_the_users_word_wins() {
+        let objects =
+            [("a", Vec3::new(0.0, 0.25, 1.0), Vec3::splat(0.05)), ("b", Vec3::new(0.0, 0.17, 1.0), Vec3::splat(0.02))];
+        let (mut s, _) = scene(0.0, &objects);
+        let report = settle(&mut s, &model, None, &SettleConfig::default());
+        assert_eq!(report.bodies[1].rests_on.as_deref(), Some("a"), "{:?}", report.bodies[1]);
+        assert!(report.bodies[1].before.floating_gap_m > 0.005);
+        assert!(report.bodies[1].after.floating_gap_m <= 0.001, "{:?}", report.bodies[1]);
+        // The user says b rests on nothing: it stays where it is.
+        let (mut s2, _) = scene(0.0, &objects);
+        let t = s2.assets[2].camera_from_object;
+        let r2 = settle_with(&mut s2, &model, None, &[("b".into(), None)], &SettleConfig::default());
+        assert_eq!(r2.bodies[1].rests_on, None);
+        assert_eq!(s2.assets[2].camera_from_object, t);
+        // Only `a` is settled: b stays too.
+        let (mut s3, _) = scene(0.0, &objects);
+        settle(&mut s3, &model, Some(&["a".to_owned()]), &SettleConfig::default());
+        assert_eq!(s3.assets[2].camera_from_object, t);
+    }
 }
