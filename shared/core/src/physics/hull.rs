@@ -8,6 +8,15 @@
 //! [`MAX_HULL_INPUT`] points are thinned to the extreme points along a fixed set of directions
 //! plus a voxel subsample first, so the cost stays bounded on dense meshes.
 //!
+//! Meshes from depth maps sit on pixel grids: many points are coplanar, collinear or repeated,
+//! which breaks the horizon of a plain incremental hull (a pipeline relief mesh gave 5.9 million
+//! "faces" for 3,776 vertices). As in qhull's `QJ` option, duplicates are merged and the points
+//! are joggled first (a deterministic offset of at most 1e-6 of the extent per axis, 0.1 um on a
+//! 10 cm object), so the construction sees points in general position; the result is checked
+//! (closed, two faces per edge, Euler's `F = 2V - 4`) and rebuilt with a 10x larger joggle if
+//! it is not. The hull keeps the input's own vertex positions; a face plane is taken from the
+//! joggled construction only where the original triangle is degenerate.
+//!
 //! [`mass_properties`] integrates volume, centre of mass and the inertia tensor of a closed,
 //! outward-oriented triangle mesh exactly (signed tetrahedra from the origin, Tonon 2004).
 
@@ -32,7 +41,31 @@ impl ConvexHull {
     /// `1e-7` of a plane relative to their extent).
     pub fn from_points(points: &[Vec3]) -> Option<Self> {
         let pts: Vec<DVec3> = thin(points).into_iter().map(|p| p.as_dvec3()).filter(|p| p.is_finite()).collect();
-        build(&pts)
+        let pts = dedup(&pts);
+        if !spans_volume(&pts) {
+            return None;
+        }
+        let scale = extent(&pts);
+        for (attempt, amount) in [1e-6, 1e-5, 1e-4].into_iter().enumerate() {
+            let jog = joggle(&pts, amount * scale, attempt as u64);
+            if let Some(h) = build(&pts, &jog) {
+                if h.is_closed_manifold() {
+                    return Some(h);
+                }
+            }
+        }
+        None
+    }
+
+    /// Whether every directed edge appears once with its twin, and `F = 2V - 4`.
+    fn is_closed_manifold(&self) -> bool {
+        let mut edges: Vec<(u32, u32)> =
+            self.triangles.iter().flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]).collect();
+        edges.sort_unstable();
+        let unique = edges.windows(2).all(|w| w[0] != w[1]);
+        unique
+            && self.triangles.len() + 4 == 2 * self.vertices.len()
+            && edges.iter().all(|&(a, b)| edges.binary_search(&(b, a)).is_ok())
     }
 
     /// Signed distance of `p` to the hull: exact inside (negative, the distance to the nearest
@@ -55,7 +88,18 @@ impl ConvexHull {
     /// The hull moved by `f` (a similarity: planes are recomputed).
     pub fn transformed(&self, f: impl Fn(Vec3) -> Vec3) -> Self {
         let vertices: Vec<Vec3> = self.vertices.iter().map(|&p| f(p)).collect();
-        let planes = self.triangles.iter().map(|t| plane_of(&vertices, *t)).collect();
+        // A similarity maps a plane's normal as it maps a direction: n' = f(v + n) - f(v).
+        let planes = self
+            .triangles
+            .iter()
+            .zip(&self.planes)
+            .map(|(t, (n, _))| {
+                let v = self.vertices[t[0] as usize];
+                let fv = vertices[t[0] as usize];
+                let n2 = (f(v + *n) - fv).normalize_or(*n);
+                (n2, -n2.dot(fv))
+            })
+            .collect();
         Self { vertices, triangles: self.triangles.clone(), planes }
     }
 
@@ -82,12 +126,6 @@ impl ConvexHull {
             .map(|v| dir.dot(*v))
             .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), x| (lo.min(x), hi.max(x)))
     }
-}
-
-fn plane_of(v: &[Vec3], t: [u32; 3]) -> (Vec3, f32) {
-    let (a, b, c) = (v[t[0] as usize], v[t[1] as usize], v[t[2] as usize]);
-    let n = (b - a).cross(c - a).normalize_or_zero();
-    (n, -n.dot(a))
 }
 
 /// Extreme points along 26 directions plus a voxel subsample, when there are too many points.
@@ -138,20 +176,50 @@ fn make_face(p: &[DVec3], v: [usize; 3]) -> Face {
     Face { v, n, d: -n.dot(p[v[0]]), alive: true }
 }
 
-fn build(p: &[DVec3]) -> Option<ConvexHull> {
-    if p.len() < 4 {
-        return None;
-    }
+fn extent(p: &[DVec3]) -> f64 {
     let (lo, hi) = p
         .iter()
         .fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(lo, hi), q| (lo.min(*q), hi.max(*q)));
-    let scale = (hi - lo).max_element();
-    if scale.is_nan() || scale <= 0.0 {
+    (hi - lo).max_element()
+}
+
+/// The points with repeats (within 1e-7 of the extent) removed.
+fn dedup(p: &[DVec3]) -> Vec<DVec3> {
+    let scale = extent(p);
+    if !(scale > 0.0) {
+        return p.to_vec();
+    }
+    let q = 1e-7 * scale;
+    let mut seen = std::collections::HashSet::new();
+    p.iter()
+        .copied()
+        .filter(|v| seen.insert(((v.x / q).round() as i64, (v.y / q).round() as i64, (v.z / q).round() as i64)))
+        .collect()
+}
+
+/// Whether the points span a volume (not all within 1e-7 of the extent of one plane).
+fn spans_volume(p: &[DVec3]) -> bool {
+    initial_tetrahedron(p, 1e-7 * extent(p)).is_some()
+}
+
+/// Each point moved by a deterministic pseudo-random offset in `[-amount, amount]^3`.
+fn joggle(p: &[DVec3], amount: f64, seed: u64) -> Vec<DVec3> {
+    let mut state = 0x2545_f491_4f6c_dd1d_u64 ^ seed.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    p.iter().map(|v| *v + DVec3::new(next(), next(), next()) * amount).collect()
+}
+
+/// Two extreme points, the farthest from their line, the farthest from their plane; `None`
+/// when the points are flat within `eps`.
+fn initial_tetrahedron(p: &[DVec3], eps: f64) -> Option<[usize; 4]> {
+    if p.len() < 4 || !(eps >= 0.0) {
         return None;
     }
-    let eps = 1e-7 * scale;
-    // Initial tetrahedron: two extreme points, the farthest from their line, the farthest from
-    // their plane.
     let i0 = (0..p.len()).min_by(|&a, &b| p[a].x.total_cmp(&p[b].x))?;
     let i1 =
         (0..p.len()).max_by(|&a, &b| (p[a] - p[i0]).length_squared().total_cmp(&(p[b] - p[i0]).length_squared()))?;
@@ -169,6 +237,20 @@ fn build(p: &[DVec3]) -> Option<ConvexHull> {
     if n012.dot(p[i3] - p[i0]).abs() <= eps {
         return None;
     }
+    Some([i0, i1, i2, i3])
+}
+
+/// The hull of the joggled points `p` (indices shared with `orig`), output at the original
+/// positions.
+fn build(orig: &[DVec3], p: &[DVec3]) -> Option<ConvexHull> {
+    let scale = extent(p);
+    if scale.is_nan() || scale <= 0.0 {
+        return None;
+    }
+    // Joggled points are in general position: only rounding needs a margin.
+    let eps = 1e-12 * scale;
+    let [i0, i1, i2, i3] = initial_tetrahedron(p, eps)?;
+    let n012 = (p[i1] - p[i0]).cross(p[i2] - p[i0]).normalize_or_zero();
     let mut faces: Vec<Face> = Vec::new();
     let base = if n012.dot(p[i3] - p[i0]) > 0.0 { [i0, i2, i1] } else { [i0, i1, i2] };
     faces.push(make_face(p, base));
@@ -218,22 +300,33 @@ fn build(p: &[DVec3]) -> Option<ConvexHull> {
             faces.retain(|f| f.alive);
         }
     }
-    let alive: Vec<&Face> = faces.iter().filter(|f| f.alive && f.n != DVec3::ZERO).collect();
+    let alive: Vec<&Face> = faces.iter().filter(|f| f.alive).collect();
+    if alive.iter().any(|f| f.n == DVec3::ZERO) {
+        return None;
+    }
     let mut remap = std::collections::HashMap::new();
     let mut vertices = Vec::new();
     let mut triangles = Vec::with_capacity(alive.len());
+    let mut planes = Vec::with_capacity(alive.len());
     for f in &alive {
         let mut t = [0u32; 3];
         for k in 0..3 {
             let next = vertices.len() as u32;
             t[k] = *remap.entry(f.v[k]).or_insert_with(|| {
-                vertices.push(p[f.v[k]].as_vec3());
+                vertices.push(orig[f.v[k]].as_vec3());
                 next
             });
         }
         triangles.push(t);
+        // The original triangle's plane, or the joggled one where the original is degenerate.
+        let (a, b, c) = (orig[f.v[0]], orig[f.v[1]], orig[f.v[2]]);
+        let cross = (b - a).cross(c - a);
+        let n = match cross.try_normalize() {
+            Some(n) if n.dot(f.n) > 0.999 => n,
+            _ => f.n,
+        };
+        planes.push((n.as_vec3(), (-n.dot(a)) as f32));
     }
-    let planes = alive.iter().map(|f| (f.n.as_vec3(), f.d as f32)).collect();
     Some(ConvexHull { vertices, triangles, planes })
 }
 
