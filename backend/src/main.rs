@@ -33,6 +33,8 @@ enum Verb {
     EvalInstances(cli::eval_instances::EvalInstancesArgs),
     /// Texture a mesh from a text prompt (paper Sec. 3.3) and write a GLB.
     Texture(cli::texture::TextureArgs),
+    /// Write the scene (a GLB) for a simulator: MJCF (MuJoCo) or URDF with its meshes.
+    Export(cli::export::ExportArgs),
     // --- more subcommands: add a variant here (one line each), e.g.
     // Texture(cli::texture::TextureArgs),
 }
@@ -53,6 +55,7 @@ fn main() -> anyhow::Result<()> {
         Verb::EvalPhoto(args) => cli::eval_photo::run(args),
         Verb::EvalInstances(args) => cli::eval_instances::run(args),
         Verb::Texture(args) => cli::texture::run(args),
+        Verb::Export(args) => cli::export::run(args),
         // --- and dispatch it here (one line each), e.g.
         // Verb::Texture(args) => cli::texture::run(args),
     }

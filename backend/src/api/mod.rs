@@ -42,6 +42,7 @@ pub fn router(state: AppState, static_dir: Option<PathBuf>) -> Router {
         .route("/scenes/{id}/events", get(scene_events))
         .route("/scenes/{id}/assets/{name}", get(scene_asset))
         .route("/scenes/{id}/scene.glb", get(scene_glb))
+        .route("/scenes/{id}/export", get(scene_export))
         .route("/scenes/{id}/objects/{object}/object.glb", get(object_glb))
         .route("/scenes/{id}/objects/{object}/stages/{stage}", post(edits::rerun_stage))
         .route("/scenes/{id}/objects/{object}", axum::routing::patch(edits::patch_object).delete(edits::delete_object))
@@ -291,6 +292,44 @@ async fn scene_asset(
 
 async fn scene_glb(state: State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
     scene_asset(state, Path((id, AssetFile::SceneGlb.file_name().to_owned()))).await
+}
+
+/// `?format=urdf|mjcf`: the simulator folder of the stored scene GLB (see
+/// [`crate::export::simulator_files`]) as a zip, under a folder `scene_<format>/`.
+async fn scene_export(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    axum::extract::RawQuery(query): axum::extract::RawQuery,
+) -> Result<Response, ApiError> {
+    let given = query.as_deref().unwrap_or("").split('&').find_map(|kv| kv.strip_prefix("format="));
+    let format = given.and_then(zeroscene_core::physics::SimFormat::parse).ok_or_else(|| ApiError::BadRequest {
+        code: "bad_format",
+        message: format!(
+            "format must be `urdf` or `mjcf`, got {}",
+            given
+                .map(|g| format!("`{}`", g.chars().take(32).collect::<String>()))
+                .unwrap_or_else(|| "nothing".to_owned())
+        ),
+    })?;
+    done_document(&state, &id)?;
+    let path = state.jobs.asset_path(&id, AssetFile::SceneGlb)?;
+    let glb = tokio::fs::read(&path).await.map_err(|e| ApiError::Internal(format!("reading scene.glb: {e}")))?;
+    let folder = match format {
+        zeroscene_core::physics::SimFormat::Urdf => "scene_urdf",
+        zeroscene_core::physics::SimFormat::Mjcf => "scene_mjcf",
+    };
+    let zip = tokio::task::spawn_blocking(move || {
+        crate::export::simulator_files(&glb, format).and_then(|files| crate::export::zip_files(folder, &files))
+    })
+    .await
+    .map_err(|e| ApiError::Internal(e.to_string()))?
+    .map_err(ApiError::Internal)?;
+    let disposition = format!("attachment; filename=\"{folder}.zip\"");
+    Ok((
+        [(header::CONTENT_TYPE, "application/zip".to_owned()), (header::CONTENT_DISPOSITION, disposition)],
+        Body::from(zip),
+    )
+        .into_response())
 }
 
 async fn object_glb(

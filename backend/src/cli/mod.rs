@@ -7,6 +7,7 @@ pub mod eval;
 pub mod eval_instances;
 pub mod eval_photo;
 pub mod eval_pipeline;
+pub mod export;
 pub mod generate;
 pub mod layout;
 pub mod serve;

@@ -349,7 +349,7 @@ impl Jobs {
         let current_state = self.scene_state(&row.scene_id).ok();
         edits::reconcile_with_current(&mut changes, &doc, current_state.as_ref());
         edits::apply_changes(&mut doc, &changes);
-        let glb = crate::export::export_glb(&doc.scene).map_err(EditJobError::Stored)?;
+        let glb = crate::export::export_document_glb(&doc).map_err(EditJobError::Stored)?;
         let state = changes.state.as_ref().map(SceneState::encode).transpose()?;
         let doc_json = serde_json::to_value(&doc).map_err(|e| EditJobError::Stored(e.to_string()))?;
         store::write_atomic(
@@ -488,7 +488,7 @@ impl Jobs {
             self.0.store.scene_state(scene)?.map(|r| SceneState::decode(&r)).transpose().map_err(ModifyError::Edit)?;
         let before_state = state.clone();
         let change = f(&mut doc, &mut state)?;
-        let glb = crate::export::export_glb(&doc.scene).map_err(|e| ModifyError::Edit(EditJobError::Stored(e)))?;
+        let glb = crate::export::export_document_glb(&doc).map_err(|e| ModifyError::Edit(EditJobError::Stored(e)))?;
         let encoded = if state != before_state {
             state.as_ref().map(SceneState::encode).transpose().map_err(ModifyError::Edit)?
         } else {

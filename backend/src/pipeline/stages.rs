@@ -640,8 +640,26 @@ pub fn physics_doc(
 
 fn export(_ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
     let scene = Scene { camera: st.camera, assets: st.assets.clone() };
-    let glb = crate::export::export_glb(&scene).map_err(PipelineError::Encode)?;
-    let message = format!("{} assets, {} bytes", scene.assets.len(), glb.len());
+    // The physics stage's bodies and supports (settled, or measured with --paper); a pipeline
+    // run without that stage (older checkpoints) measures them here.
+    let measured;
+    let physics = match &st.scene_physics {
+        Some(p) => p,
+        None => {
+            let docs = st.instance_docs.clone();
+            let label_of = |id: &str| docs.iter().find(|d| d.object == id).map(|d| d.label.clone());
+            measured = crate::export::measured_physics(&scene, &|a: &Asset| provenance_of(a, &docs), &label_of);
+            &measured
+        }
+    };
+    let glb = crate::export::export_glb_with_physics(&scene, Some(physics)).map_err(PipelineError::Encode)?;
+    let message = format!(
+        "{} assets, {} bodies, {} static supports, {} bytes",
+        scene.assets.len(),
+        physics.bodies.len(),
+        physics.supports.len(),
+        glb.len()
+    );
     st.glb = Some(glb);
     Ok(StageOutcome::done(Some("core:gltf_io".to_owned()), message))
 }

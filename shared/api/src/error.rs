@@ -46,6 +46,7 @@ pub const SERVER_ERROR_CODES: &[&str] = &[
     "no_mesh",
     "conflict",
     "not_deleted",
+    "bad_format",
 ];
 
 /// `{"error": message, "code": stable_code}`: the body of every 4xx and 5xx answer.

@@ -171,7 +171,8 @@ pub fn principal_inertia(inertia: Mat3) -> (Vec3, Quat) {
     let scale = a.iter().flatten().map(|x| x.abs()).fold(0.0, f64::max);
     for _ in 0..64 {
         let off = a[0][1].abs() + a[0][2].abs() + a[1][2].abs();
-        if !(off > 1e-15 * scale) {
+        // Converged, or NaN.
+        if off.partial_cmp(&(1e-15 * scale)) != Some(std::cmp::Ordering::Greater) {
             break;
         }
         for (p, q) in [(0, 1), (0, 2), (1, 2)] {
@@ -184,16 +185,14 @@ pub fn principal_inertia(inertia: Mat3) -> (Vec3, Quat) {
             let s = t * c;
             // a <- J^T a J, v <- v J with J = I except J[p][p] = J[q][q] = c, J[p][q] = s,
             // J[q][p] = -s: zeroes a[p][q].
-            for k in 0..3 {
-                let (akp, akq) = (a[k][p], a[k][q]);
-                a[k][p] = c * akp - s * akq;
-                a[k][q] = s * akp + c * akq;
+            for row in a.iter_mut() {
+                let (akp, akq) = (row[p], row[q]);
+                row[p] = c * akp - s * akq;
+                row[q] = s * akp + c * akq;
             }
-            for k in 0..3 {
-                let (apk, aqk) = (a[p][k], a[q][k]);
-                a[p][k] = c * apk - s * aqk;
-                a[q][k] = s * apk + c * aqk;
-            }
+            let (ap, aq) = (a[p], a[q]);
+            a[p] = std::array::from_fn(|k| c * ap[k] - s * aq[k]);
+            a[q] = std::array::from_fn(|k| s * ap[k] + c * aq[k]);
             for row in v.iter_mut() {
                 let (vp, vq) = (row[p], row[q]);
                 row[p] = c * vp - s * vq;
