@@ -36,7 +36,8 @@ struct Recorder {
 }
 
 impl Recorder {
-    /// Calls `template` with `args` put in for its `{params}` in order.
+    /// Calls `template` with `args` put in for its `{params}` in order (a `?query` after the
+    /// path is sent as is and recorded under the path alone).
     async fn call(&mut self, method: Method, template: &str, args: &[&str], body: Option<Body>) -> (u16, Value) {
         let mut path = template.to_owned();
         for a in args {
@@ -55,7 +56,8 @@ impl Recorder {
         let content_type = r.headers().get("content-type").and_then(|v| v.to_str().ok()).unwrap_or_default().to_owned();
         let body = r.bytes().await.unwrap().to_vec();
         let json = serde_json::from_slice(&body).unwrap_or(Value::Null);
-        self.answers.push(Answer { template: template.to_owned(), method, status, content_type, body });
+        let template = template.split('?').next().unwrap_or(template).to_owned();
+        self.answers.push(Answer { template, method, status, content_type, body });
         (status, json)
     }
 
@@ -128,6 +130,10 @@ async fn every_answer_matches_the_openapi_document() {
         assert_eq!(s, 200, "{name}");
     }
     r.call(Method::GET, "/api/scenes/{id}/scene.glb", &[&id], None).await;
+    for (format, want) in [("mjcf", 200), ("urdf", 200), ("obj", 400)] {
+        let (s, _) = r.call(Method::GET, &format!("/api/scenes/{{id}}/export?format={format}"), &[&id], None).await;
+        assert_eq!(s, want, "export {format}");
+    }
     r.call(Method::GET, "/api/scenes/{id}/objects/{object}/object.glb", &[&id, &a], None).await;
 
     // Synchronous edits.

@@ -11,7 +11,9 @@
 use glam::{Quat, Vec2, Vec3};
 use serde_json::Value;
 use std::path::Path;
-use zeroscene_core::formats::gltf::{export_asset_glb, export_glb, CAMERA_NODE_NAME, ROOT_NODE_NAME};
+use zeroscene_core::formats::gltf::{
+    export_asset_glb, export_glb, export_glb_with_physics, import_scene_physics, CAMERA_NODE_NAME, ROOT_NODE_NAME,
+};
 use zeroscene_core::formats::{load_asset, AssetGeometry};
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::mesh::{Mesh, PbrMaterial, Rgba8Image};
@@ -192,6 +194,32 @@ fn exported_scene_passes_the_khronos_validator_and_loads_in_three() {
     // Everything is in front of the camera (positive OpenCV depth), i.e. at negative glTF z.
     let max_z = three["box"]["max"][2].as_f64().unwrap_or(f64::NAN);
     assert!(max_z < 0.0, "scene box {:#}", three["box"]);
+}
+
+/// The scene with its rigid bodies (`KHR_physics_rigid_bodies`, `KHR_implicit_shapes`): still
+/// no errors or warnings (the validator does not know the drafts: an info each), three.js draws
+/// the same meshes (the collider nodes are outside the scene), and the physics reads back. The
+/// validator's `drawCallCount` sums the primitives of every mesh in the file, scene or not, so
+/// it counts one hull mesh per body on top of the three visual meshes.
+#[test]
+fn exported_scene_with_physics_passes_the_validator_and_loads_in_three() {
+    use zeroscene_core::physics::{measure, Provenance, ScenePhysics, SettleConfig};
+    let scene = test_scene();
+    let report = measure(&scene, &|_| Provenance::Model, &SettleConfig::default());
+    let physics = ScenePhysics::from_report(&scene, &report, &|_| None);
+    assert_eq!((physics.bodies.len(), physics.supports.len()), (2, 1));
+    let tmp = TempDir::new("glb-physics").unwrap();
+    let path = tmp.path().join("scene.glb");
+    let glb = export_glb_with_physics(&scene, Some(&physics)).unwrap();
+    std::fs::write(&path, &glb).unwrap();
+    let report = validate(&path);
+    assert_eq!(report["info"]["drawCallCount"], 3 + physics.bodies.len(), "{report:#}");
+    let used = report["info"]["extensionsUsed"].to_string();
+    assert!(used.contains("KHR_physics_rigid_bodies") && used.contains("KHR_implicit_shapes"), "{used}");
+    let three = three_load(&path);
+    assert_eq!(three["meshCount"], 3, "{three:#}");
+    let back = import_scene_physics(&glb).unwrap().unwrap();
+    assert_eq!(back.bodies.len(), 2);
 }
 
 #[test]

@@ -244,8 +244,14 @@ fn mjcf(physics: &ScenePhysics, parts: &[Part]) -> String {
     let _ = writeln!(x, "<mujoco model=\"zeroscene\">");
     let _ = writeln!(x, "  <!-- {} -->", header(physics));
     let _ = writeln!(x, "  <compiler angle=\"radian\" inertiafromgeom=\"auto\"/>");
-    let _ =
-        writeln!(x, "  <option timestep=\"0.002\" gravity=\"{}\" integrator=\"implicitfast\"/>", xyz(gravity(physics)));
+    // `multiccd`: several contact points per convex pair instead of one. With one, a hull
+    // resting on a support box rocks on a single point from step to step and turns (a cube
+    // yawed on a table: 22 degrees in 2 s in MuJoCo 3.3.7; with the flag, 0).
+    let _ = writeln!(
+        x,
+        "  <option timestep=\"0.002\" gravity=\"{}\" integrator=\"implicitfast\"><flag multiccd=\"enable\"/></option>",
+        xyz(gravity(physics))
+    );
     let _ = writeln!(x, "  <default>");
     // MuJoCo has one sliding friction coefficient: the static one (objects at rest).
     let _ = writeln!(x, "    <geom friction=\"{STATIC_FRICTION} 0.005 0.0001\"/>");
