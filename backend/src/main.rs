@@ -35,6 +35,8 @@ enum Verb {
     EvalPhysics(cli::eval_physics::EvalPhysicsArgs),
     /// Texture a mesh from a text prompt (paper Sec. 3.3) and write a GLB.
     Texture(cli::texture::TextureArgs),
+    /// Write the scene (a GLB) for a simulator: MJCF (MuJoCo) or URDF with its meshes.
+    Export(cli::export::ExportArgs),
     // --- more subcommands: add a variant here (one line each), e.g.
     // Texture(cli::texture::TextureArgs),
 }
@@ -56,6 +58,7 @@ fn main() -> anyhow::Result<()> {
         Verb::EvalInstances(args) => cli::eval_instances::run(args),
         Verb::EvalPhysics(args) => cli::eval_physics::run(args),
         Verb::Texture(args) => cli::texture::run(args),
+        Verb::Export(args) => cli::export::run(args),
         // --- and dispatch it here (one line each), e.g.
         // Verb::Texture(args) => cli::texture::run(args),
     }

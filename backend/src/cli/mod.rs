@@ -8,6 +8,7 @@ pub mod eval_instances;
 pub mod eval_photo;
 pub mod eval_physics;
 pub mod eval_pipeline;
+pub mod export;
 pub mod generate;
 pub mod layout;
 pub mod serve;

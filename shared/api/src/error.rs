@@ -47,6 +47,7 @@ pub const SERVER_ERROR_CODES: &[&str] = &[
     "conflict",
     "not_deleted",
     "bad_support",
+    "bad_format",
 ];
 
 /// `{"error": message, "code": stable_code}`: the body of every 4xx and 5xx answer.

@@ -186,7 +186,7 @@ fn extent(p: &[DVec3]) -> f64 {
 /// The points with repeats (within 1e-7 of the extent) removed.
 fn dedup(p: &[DVec3]) -> Vec<DVec3> {
     let scale = extent(p);
-    if !(scale > 0.0) {
+    if scale.is_nan() || scale <= 0.0 {
         return p.to_vec();
     }
     let q = 1e-7 * scale;
@@ -217,7 +217,7 @@ fn joggle(p: &[DVec3], amount: f64, seed: u64) -> Vec<DVec3> {
 /// Two extreme points, the farthest from their line, the farthest from their plane; `None`
 /// when the points are flat within `eps`.
 fn initial_tetrahedron(p: &[DVec3], eps: f64) -> Option<[usize; 4]> {
-    if p.len() < 4 || !(eps >= 0.0) {
+    if p.len() < 4 || eps.is_nan() || eps < 0.0 {
         return None;
     }
     let i0 = (0..p.len()).min_by(|&a, &b| p[a].x.total_cmp(&p[b].x))?;
