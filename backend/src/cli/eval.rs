@@ -155,9 +155,11 @@ fn table_asset(frame: &FrameInput) -> Option<zeroscene_core::scene::Asset> {
     }
     let origin = on(Vec3::ZERO);
     let corner = |a: f32, b: f32| on(origin + u * a + v * b);
-    let mut mesh = zeroscene_core::geom::mesh::Mesh::default();
-    mesh.positions = vec![corner(lo.x, lo.y), corner(hi.x, lo.y), corner(hi.x, hi.y), corner(lo.x, hi.y)];
-    mesh.indices = vec![0, 1, 2, 0, 2, 3];
+    let mesh = zeroscene_core::geom::mesh::Mesh {
+        positions: vec![corner(lo.x, lo.y), corner(hi.x, lo.y), corner(hi.x, hi.y), corner(lo.x, hi.y)],
+        indices: vec![0, 1, 2, 0, 2, 3],
+        ..Default::default()
+    };
     Some(zeroscene_core::scene::Asset {
         id: "plane-0".into(),
         name: "background_table_0".into(),
@@ -178,8 +180,7 @@ fn settle_frame(
     use zeroscene_core::scene::{Asset, AssetKind, Scene};
     let mut scene = Scene { camera: Some(frame.camera), assets: table_asset(frame).into_iter().collect() };
     for (k, (asset, pose)) in frame.assets.iter().zip(poses).enumerate() {
-        let mut mesh = zeroscene_core::geom::mesh::Mesh::default();
-        mesh.positions = asset.points.points.clone();
+        let mesh = zeroscene_core::geom::mesh::Mesh { positions: asset.points.points.clone(), ..Default::default() };
         scene.assets.push(Asset {
             id: format!("object-{k}"),
             name: asset.name.clone(),
