@@ -286,8 +286,10 @@ fn build(orig: &[DVec3], p: &[DVec3]) -> Option<ConvexHull> {
                 edges.insert((v[k], v[(k + 1) % 3]), ());
             }
         }
-        let horizon: Vec<(usize, usize)> =
+        // Sorted: the map's order is random per process, and the hull must not be.
+        let mut horizon: Vec<(usize, usize)> =
             edges.keys().filter(|&&(a, b)| !edges.contains_key(&(b, a))).copied().collect();
+        horizon.sort_unstable();
         for &f in &visible {
             faces[f].alive = false;
         }
