@@ -160,19 +160,26 @@ async fn settle_rests_every_object_updates_the_glb_and_reverts() {
         assert!(pair <= 0.002, "{} still overlaps a neighbour by {pair} m", o["id"]);
         assert!(gap <= 0.005, "{} still floats {gap} m above its support", o["id"]);
     }
-    // The lifted object was floating 3 cm above its support before.
+    // The lifted object was out of contact by more than 2 cm before: floating above its support,
+    // or (when the lift put its bottom beside a taller neighbour's top, which the relation graph
+    // then takes for its support) reaching into that neighbour.
     let lifted = result["physics"]["objects"].as_array().unwrap().iter().find(|o| o["id"] == moves[0].0).unwrap();
-    assert!(lifted["before"]["floating_gap_m"].as_f64().unwrap() > 0.02, "{lifted:#}");
+    let before = &lifted["before"];
+    assert!(
+        before["floating_gap_m"].as_f64().unwrap() > 0.02 || before["support_penetration_m"].as_f64().unwrap() > 0.02,
+        "{lifted:#}"
+    );
 
     // The document and scene.glb follow.
     let settled_doc = get_json(&client, scenes.clone()).await["document"].clone();
     assert_eq!(settled_doc["physics"], result["physics"]);
     assert_eq!(settled_doc["physics"]["settled"], true);
     for (object, _) in &moves {
-        assert_ne!(
-            asset(&settled_doc, object)["camera_from_object"],
-            asset(&moved_doc, object)["camera_from_object"],
-            "{object} did not move"
+        // Moved, or (a generated mesh reaching into its support) cut where it entered it.
+        let (after, before) = (asset(&settled_doc, object), asset(&moved_doc, object));
+        assert!(
+            after["camera_from_object"] != before["camera_from_object"] || after["mesh"] != before["mesh"],
+            "{object} neither moved nor was cut"
         );
     }
     let glb_settled = glb(&client, &base, &id).await;
