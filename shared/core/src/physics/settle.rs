@@ -296,23 +296,43 @@ pub fn contact_problem(
     provenance: &dyn Fn(&Asset) -> Provenance,
     config: &SettleConfig,
 ) -> ContactProblem {
+    let Prepared { planes, st, graph, .. } = prepare(scene, provenance, Some(&[]), config);
+    let hulls = colliders(scene, &st, &graph, &planes, config);
+    problem(scene, &st, &graph, &planes, &hulls)
+}
+
+/// What [`settle`], [`measure`] and [`contact_problem`] start from.
+struct Prepared {
+    planes: Vec<SupportPlane>,
+    list: Vec<super::relations::Body>,
+    st: State,
+    graph: RelationGraph,
+}
+
+/// Supports, bodies (movable: those in `only`, all when `None`) and the relation graph of their
+/// plain hulls (with [`straddled_supports`]).
+fn prepare(
+    scene: &Scene,
+    provenance: &dyn Fn(&Asset) -> Provenance,
+    only: Option<&[String]>,
+    config: &SettleConfig,
+) -> Prepared {
     let planes = support_planes(scene);
     let list = bodies(scene, provenance);
     let st = State {
         asset: list
             .iter()
-            .filter_map(|b| scene.assets.iter().position(|a| a.id == b.id && a.kind == AssetKind::Foreground))
+            .map(|b| scene.assets.iter().position(|a| a.id == b.id && a.kind == AssetKind::Foreground).unwrap_or(0))
             .collect(),
         provenance: list.iter().map(|b| b.provenance).collect(),
-        movable: vec![false; list.len()],
+        movable: list.iter().map(|b| only.is_none_or(|ids| ids.contains(&b.id))).collect(),
         cut: vec![false; list.len()],
     };
     let (down, source) = super::relations::gravity(&planes);
     let plain: Vec<Option<ConvexHull>> = list.iter().map(|b| b.world_hull()).collect();
     let mut graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
     straddled_supports(&mut graph, &plain, &st.provenance, &planes, config);
-    let hulls = colliders(scene, &st, &graph, &planes, config);
-    problem(scene, &st, &graph, &planes, &hulls)
+    Prepared { planes, list, st, graph }
 }
 
 fn metrics(
@@ -369,24 +389,9 @@ fn run(
     config: &SettleConfig,
     apply: bool,
 ) -> SettleReport {
-    let planes = support_planes(scene);
-    let list = bodies(scene, provenance);
-    let asset: Vec<usize> = list
-        .iter()
-        .map(|b| scene.assets.iter().position(|a| a.id == b.id && a.kind == AssetKind::Foreground).unwrap_or(0))
-        .collect();
+    let Prepared { planes, list, mut st, mut graph } = prepare(scene, provenance, only, config);
     let n = list.len();
-    let mut st = State {
-        asset,
-        provenance: list.iter().map(|b| b.provenance).collect(),
-        movable: list.iter().map(|b| only.is_none_or(|ids| ids.contains(&b.id))).collect(),
-        cut: vec![false; n],
-    };
-    let (down, source) = super::relations::gravity(&planes);
-    let up = -down;
-    let plain: Vec<Option<ConvexHull>> = list.iter().map(|b| b.world_hull()).collect();
-    let mut graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
-    straddled_supports(&mut graph, &plain, &st.provenance, &planes, config);
+    let up = -graph.down;
     for (object, support) in overrides {
         let Some(i) = list.iter().position(|b| &b.id == object) else { continue };
         graph.supports[i] = match support {
