@@ -99,8 +99,18 @@ async fn upload_progress_document_and_assets() {
     let fractions: Vec<f64> = progress.iter().map(|e| e.data["fraction"].as_f64().unwrap()).collect();
     assert!(fractions.windows(2).all(|p| p[1] >= p[0]), "fractions decrease: {fractions:?}");
     assert!((fractions.last().unwrap() - 1.0).abs() < 1e-6);
-    let stage_order =
-        ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
+    let stage_order = [
+        "decode",
+        "segment",
+        "depth",
+        "point_cloud",
+        "instances",
+        "meshes",
+        "layout",
+        "background",
+        "physics",
+        "export",
+    ];
     let mut seen: Vec<&str> = progress.iter().map(|e| e.data["stage"].as_str().unwrap()).collect();
     seen.dedup();
     assert_eq!(seen, stage_order);

@@ -47,8 +47,8 @@ use zeroscene_tests::{
 };
 
 /// Pipeline stages the server reports (backend `pipeline::Stage`).
-const STAGES: [&str; 9] =
-    ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "export"];
+const STAGES: [&str; 10] =
+    ["decode", "segment", "depth", "point_cloud", "instances", "meshes", "layout", "background", "physics", "export"];
 
 /// Two foreground objects and a floor, in front of the input camera (OpenCV frame, metres).
 fn edit_scene() -> Scene {

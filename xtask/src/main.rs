@@ -75,7 +75,8 @@ fn test(rest: &[String]) -> Result<()> {
     run_checked(cargo().args(["build", "-p", "zeroscene"]))?;
     let root = workspace_root();
     let mut t = cargo();
-    t.args(["test"])
+    // Every test binary runs even after one fails, so one CI run reports every failure.
+    t.args(["test", "--no-fail-fast"])
         .env("ZEROSCENE_BIN", root.join("target/debug/zeroscene"))
         .env("ZEROSCENE_WEB_DIR", &web_dir)
         .args(rest);
