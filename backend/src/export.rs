@@ -3,9 +3,19 @@
 //! bodies and colliders through the Khronos physics extensions) and the simulator writers
 //! (`physics::export_simulator`: MJCF or URDF with OBJ meshes, zipped for the HTTP route).
 
+use zeroscene_api::pipeline::InstanceDoc;
 use zeroscene_api::SceneDocument;
 use zeroscene_core::physics::{export_simulator, measure, Provenance, ScenePhysics, SettleConfig, SimFile, SimFormat};
 use zeroscene_core::scene::{Asset, Scene};
+
+/// Relief meshes are lifted from one view (their hidden sides may yield); uploaded meshes and
+/// the image-to-3D role's complete shapes are models (only their pose moves).
+pub fn provenance_of(asset: &Asset, docs: &[InstanceDoc]) -> Provenance {
+    match docs.iter().find(|d| d.object == asset.id) {
+        Some(d) if d.mesh == "core:relief" => Provenance::Generated,
+        _ => Provenance::Model,
+    }
+}
 
 /// Builds the GLB of a scene without physics (single objects, other callers).
 ///
@@ -36,7 +46,7 @@ pub fn measured_physics(
 
 /// The measured physics of a stored document: provenance and labels from its instances.
 pub fn document_physics(doc: &SceneDocument) -> ScenePhysics {
-    let provenance = |a: &Asset| crate::pipeline::stages::provenance_of(a, &doc.instances);
+    let provenance = |a: &Asset| provenance_of(a, &doc.instances);
     let label_of = |id: &str| doc.instances.iter().find(|d| d.object == id).map(|d| d.label.clone());
     measured_physics(&doc.scene, &provenance, &label_of)
 }

@@ -126,7 +126,7 @@ async fn upload_progress_document_and_assets() {
     assert_eq!(d["camera"]["fx"], 60.0);
     assert_eq!(d["point_count"].as_u64(), Some(64 * 48));
     let stages = d["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 9);
+    assert_eq!(stages.len(), 10);
     // Every stage runs (instances, meshes, layout, background included).
     assert_eq!(stages[4]["stage"], "instances");
     assert!(stages.iter().all(|s| s["status"] == "done" || s["status"] == "skipped"), "{stages:?}");

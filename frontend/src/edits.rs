@@ -92,6 +92,17 @@ thread_local! {
     static SYNC: RefCell<Option<RwSignal<SyncStatus>>> = const { RefCell::new(None) };
     static SAVED: Cell<u32> = const { Cell::new(0) };
     static EDITS_DONE: Cell<u32> = const { Cell::new(0) };
+    static ON_RELOAD: Cell<Option<ReloadHook>> = const { Cell::new(None) };
+}
+
+/// What else must refresh when the server scene is reloaded (the physics panel's document),
+/// awaited before [`reload_from_server`] returns. Registered by that part, so this module does
+/// not depend on it.
+pub type ReloadHook = fn(String) -> std::pin::Pin<Box<dyn std::future::Future<Output = ()>>>;
+
+/// Registers the [`ReloadHook`] (the last one registered wins).
+pub fn on_reload(hook: ReloadHook) {
+    ON_RELOAD.with(|h| h.set(Some(hook)));
 }
 
 /// Starts saving the viewport's edits; `status` shows how that goes.
@@ -200,7 +211,9 @@ pub async fn reload_from_server() -> Result<bool, String> {
     for p in viewport::reload_scene(scene)? {
         dom::log(&format!("asset not shown: {p}"));
     }
-    crate::physics_panel::refresh_document(&id).await;
+    if let Some(hook) = ON_RELOAD.with(Cell::get) {
+        hook(id).await;
+    }
     Ok(true)
 }
 

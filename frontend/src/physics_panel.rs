@@ -109,6 +109,7 @@ pub fn install(physics: RwSignal<Option<PhysicsDoc>>, view: RwSignal<SettleView>
     PHYSICS.with(|p| *p.borrow_mut() = Some(physics));
     VIEW.with(|v| *v.borrow_mut() = Some(view));
     PROGRESS.with(|p| *p.borrow_mut() = Some(progress));
+    edits::on_reload(|id| Box::pin(async move { refresh_document(&id).await }));
     dom::set_body_attribute("data-settle-state", "idle");
 }
 

@@ -21,7 +21,7 @@ use zeroscene_core::scene::{Asset, AssetKind};
 
 pub use super::scene_state::{
     apply_changes, object_id, object_instance_id, objects_of, reconcile_with_current, EditChanges, EditJobError,
-    SceneState,
+    EditStep, SceneState,
 };
 use crate::models::Models;
 use crate::pipeline::scene_stages::{self, MeshSource, ObjectMesh, SceneOptions, StageError};
@@ -109,17 +109,6 @@ impl EditJob {
     pub fn changes_document(&self) -> bool {
         !matches!(self, EditJob::Texture { .. })
     }
-}
-
-/// One progress report of an edit (becomes an SSE `edit` event).
-#[derive(Debug, Clone, PartialEq)]
-pub struct EditStep {
-    pub stage: String,
-    pub fraction: f32,
-    pub message: String,
-    pub implementation: Option<String>,
-    /// A file just stored in the edit folder.
-    pub file: Option<String>,
 }
 
 /// Everything an edit reads.

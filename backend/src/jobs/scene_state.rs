@@ -156,6 +156,17 @@ pub fn object_id(instance: u32) -> String {
     format!("object-{instance}")
 }
 
+/// One progress report of an edit (becomes an SSE `edit` event).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EditStep {
+    pub stage: String,
+    pub fraction: f32,
+    pub message: String,
+    pub implementation: Option<String>,
+    /// A file just stored in the edit folder.
+    pub file: Option<String>,
+}
+
 /// What an edit changes in the scene document (applied to the current document by id).
 #[derive(Debug, Clone, Default)]
 pub struct EditChanges {

@@ -13,8 +13,9 @@ use zeroscene_api::pipeline::PhysicsDoc;
 use zeroscene_core::physics::{settle_with, ScenePhysics, SettleConfig};
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
-use super::edits::{EditChanges, EditJobError, EditStep};
-use crate::pipeline::stages::{physics_doc, provenance_of};
+use super::scene_state::{EditChanges, EditJobError, EditStep};
+use crate::export::provenance_of;
+use crate::pipeline::stages::physics_doc;
 use crate::pipeline::SceneDocument;
 
 /// Internal file of a settle edit: the assets it replaced and the physics section before it

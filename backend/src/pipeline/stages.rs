@@ -552,6 +552,7 @@ fn background(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome
 /// for, the correction that makes every object rest on its support without interpenetrating
 /// (`zeroscene_core::physics::settle`).
 fn physics(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
+    use crate::export::provenance_of;
     use zeroscene_core::physics::{measure, settle, ScenePhysics, SettleConfig};
     ctx.report(0.0, "resting the objects on their supports".to_owned(), Some("core:physics".to_owned()));
     let docs = st.instance_docs.clone();
@@ -617,16 +618,6 @@ fn physics(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, P
     Ok(StageOutcome::done(Some("core:physics".to_owned()), message))
 }
 
-/// Relief meshes are lifted from one view (their hidden sides may yield); uploaded meshes and
-/// the image-to-3D role's complete shapes are models (only their pose moves).
-pub fn provenance_of(asset: &Asset, docs: &[InstanceDoc]) -> zeroscene_core::physics::Provenance {
-    use zeroscene_core::physics::Provenance;
-    match docs.iter().find(|d| d.object == asset.id) {
-        Some(d) if d.mesh == "core:relief" => Provenance::Generated,
-        _ => Provenance::Model,
-    }
-}
-
 /// The document's physics section of a settle report.
 pub fn physics_doc(
     report: &zeroscene_core::physics::SettleReport,
@@ -682,7 +673,8 @@ fn export(_ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, P
         None => {
             let docs = st.instance_docs.clone();
             let label_of = |id: &str| docs.iter().find(|d| d.object == id).map(|d| d.label.clone());
-            measured = crate::export::measured_physics(&scene, &|a: &Asset| provenance_of(a, &docs), &label_of);
+            measured =
+                crate::export::measured_physics(&scene, &|a: &Asset| crate::export::provenance_of(a, &docs), &label_of);
             &measured
         }
     };

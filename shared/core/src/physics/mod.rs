@@ -14,6 +14,8 @@ pub mod hull;
 pub mod relations;
 pub mod settle;
 pub mod sim;
+#[cfg(test)]
+pub(crate) mod test_scenes;
 
 pub use export::{
     density_for_label, principal_inertia, support_box, BodyPhysics, ScenePhysics, SupportBox, DEFAULT_DENSITY_KG_M3,

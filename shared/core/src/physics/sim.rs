@@ -20,8 +20,8 @@
 //! objects without a collider are static visuals. Friction and restitution are the constants of
 //! [`super::export`].
 
+use super::export::principal_inertia;
 use super::export::{support_box, ScenePhysics, DYNAMIC_FRICTION, GRAVITY_M_S2, STATIC_FRICTION};
-use super::principal_inertia;
 use crate::geom::mesh::Mesh;
 use crate::scene::{AssetKind, Scene};
 use glam::{EulerRot, Mat3, Quat, Vec3};
@@ -411,7 +411,7 @@ pub fn export_simulator(scene: &Scene, physics: &ScenePhysics, format: SimFormat
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::formats::gltf::physics::tests::{table_physics, table_scene};
+    use crate::physics::test_scenes::{table_physics, table_scene};
 
     fn text(files: &[SimFile], path: &str) -> String {
         String::from_utf8(files.iter().find(|f| f.path == path).unwrap().bytes.clone()).unwrap()

@@ -37,6 +37,7 @@
 //! `KHR_implicit_shapes` (listed in `extensionsUsed`, not required: viewers ignore them), the
 //! scene's gravity in the scene's `extras.zeroscene.physics` (see [`physics`]).
 
+mod builder;
 mod export;
 mod import;
 pub mod physics;

@@ -25,7 +25,7 @@
 //!   density_kg_m3, rests_on}` and per support plane `{id, name, normal, offset, horizontal,
 //!   area_m2}` (scene frame).
 
-use super::export::Builder;
+use super::builder::Builder;
 use super::import::Context;
 use super::schema::EXTRAS_KEY;
 use crate::formats::asset::{FormatError, GltfError};
@@ -87,8 +87,8 @@ pub(super) fn write(b: &mut Builder, scene: &Scene, physics: &ScenePhysics) -> R
             bytemuck::cast_slice(&indices),
             indices.len(),
             "SCALAR",
-            super::export::UNSIGNED_INT,
-            super::export::ELEMENT_ARRAY_BUFFER,
+            super::builder::UNSIGNED_INT,
+            super::builder::ELEMENT_ARRAY_BUFFER,
             None,
         );
         let collider_name = format!("{}_collider", asset.name);
@@ -260,46 +260,9 @@ pub fn import_scene_physics(bytes: &[u8]) -> Result<Option<ScenePhysics>, Format
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
-    use crate::geom::mesh::Mesh;
-    use crate::physics::{measure, SettleConfig};
-    use crate::scene::{Asset, AssetKind};
-
-    /// A table (y = 0.2 in the OpenCV frame, up is -y) with a box and a rotated, scaled box on it.
-    pub(crate) fn table_scene() -> Scene {
-        let table = Asset {
-            id: "plane-0".into(),
-            name: "background_table_0".into(),
-            kind: AssetKind::Background,
-            label: None,
-            mesh: Mesh::cuboid(Vec3::new(0.4, 0.0, 0.3)),
-            camera_from_object: Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.2, 1.0), 1.0),
-        };
-        let cube = Asset {
-            id: "object-1".into(),
-            name: "cracker box".into(),
-            kind: AssetKind::Foreground,
-            label: Some(1),
-            mesh: Mesh::cuboid(Vec3::new(0.05, 0.08, 0.03)),
-            camera_from_object: Similarity::new(Quat::IDENTITY, Vec3::new(-0.1, 0.12, 1.0), 1.0),
-        };
-        let turned = Asset {
-            id: "object-2".into(),
-            name: "mug".into(),
-            kind: AssetKind::Foreground,
-            label: Some(2),
-            mesh: Mesh::cuboid(Vec3::new(0.1, 0.1, 0.1)),
-            camera_from_object: Similarity::new(Quat::from_rotation_y(0.6), Vec3::new(0.15, 0.15, 1.1), 0.5),
-        };
-        Scene { camera: None, assets: vec![table, cube, turned] }
-    }
-
-    pub(crate) fn table_physics(scene: &Scene) -> ScenePhysics {
-        let report = measure(scene, &|_| Provenance::Model, &SettleConfig::default());
-        let labels = |id: &str| Some(if id == "object-2" { "mug".to_owned() } else { "cracker_box".to_owned() });
-        ScenePhysics::from_report(scene, &report, &labels)
-    }
+    use crate::physics::test_scenes::{table_physics, table_scene};
 
     #[test]
     fn physics_round_trips_through_the_glb() {
