@@ -35,7 +35,8 @@ pub struct EvalPhotoArgs {
     /// Folder for the contact sheets (default: beside the report).
     #[arg(long)]
     pub sheets: Option<PathBuf>,
-    /// Also write the generated scene GLB beside each contact sheet.
+    /// Also write the generated scene GLB beside each contact sheet, with its scene document
+    /// (`<sheet>.json`, which `eval-physics` reads for which meshes are generated).
     #[arg(long)]
     pub keep_glb: bool,
     #[command(flatten)]
@@ -68,6 +69,9 @@ pub struct EvalPhotoReport {
 /// A scene with its instance masks, its document and GLB (the last two when generated).
 type Generated = (zeroscene_core::scene::Scene, Vec<(u32, Mask)>, Option<pipeline::SceneDocument>, Option<Vec<u8>>);
 
+/// A generated scene's GLB and its document (JSON).
+pub type KeptScene = (Vec<u8>, Vec<u8>);
+
 /// Generates (or loads) the scene of one photo and measures it.
 ///
 /// # Errors
@@ -78,7 +82,7 @@ pub fn evaluate_photo(
     options: &PipelineOptions,
     models: &crate::models::Models,
     sink: &dyn pipeline::ProgressSink,
-) -> anyhow::Result<(PhotoFidelity, zeroscene_core::eval::fidelity::FidelityImages, Option<Vec<u8>>)> {
+) -> anyhow::Result<(PhotoFidelity, zeroscene_core::eval::fidelity::FidelityImages, Option<KeptScene>)> {
     let limits = InputLimits::default();
     let photo = input::decode_photo(&input.photo, &limits)?;
     let rgba = pipeline::scene_stages::to_rgba(&photo);
@@ -114,7 +118,11 @@ pub fn evaluate_photo(
         contact_sheet: String::new(),
         fidelity,
     };
-    Ok((result, images, glb_out))
+    let kept = match (glb_out, &doc) {
+        (Some(glb), Some(d)) => Some((glb, serde_json::to_vec_pretty(d)?)),
+        _ => None,
+    };
+    Ok((result, images, kept))
 }
 
 fn stem(p: &Path) -> String {
@@ -153,8 +161,9 @@ pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
         std::fs::write(&summary_path, images.summary.to_png().map_err(anyhow::Error::msg)?)
             .with_context(|| format!("writing {}", summary_path.display()))?;
         if args.keep_glb {
-            if let Some(bytes) = scene_glb {
-                std::fs::write(sheets.join(format!("{report_stem}-{}.glb", stem(path))), bytes)?;
+            if let Some((glb, doc)) = scene_glb {
+                std::fs::write(sheets.join(format!("{report_stem}-{}.glb", stem(path))), glb)?;
+                std::fs::write(sheets.join(format!("{report_stem}-{}.json", stem(path))), doc)?;
             }
         }
         result.photo = path.display().to_string();

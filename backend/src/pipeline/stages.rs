@@ -557,44 +557,11 @@ fn physics(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, P
     let docs = st.instance_docs.clone();
     let provenance = |a: &Asset| provenance_of(a, &docs);
     let mut scene = Scene { camera: st.camera, assets: std::mem::take(&mut st.assets) };
-    let before = scene.assets.clone();
-    let (mut report, settled) = match &ctx.options.scene.physics {
+    // `settle` keeps the input view (its gate puts back any object whose pixels changed).
+    let (report, settled) = match &ctx.options.scene.physics {
         Some(config) => (settle(&mut scene, &provenance, None, config), true),
         None => (measure(&scene, &provenance, &SettleConfig::default()), false),
     };
-    // The input-view gate (as for the layout): an object whose settled silhouette no longer
-    // covers its silhouette from before (IoU < 0.9; a cut through a visible part) keeps its
-    // pose and mesh from before, and the scene is measured again.
-    if let (Some(camera), true) = (st.camera, settled) {
-        let mut reverted = 0;
-        for (a, b) in scene.assets.iter_mut().zip(&before) {
-            if a.kind != AssetKind::Foreground || (a.mesh == b.mesh && a.camera_from_object == b.camera_from_object) {
-                continue;
-            }
-            let was = zeroscene_core::geom::unlit::render_unlit(
-                &camera,
-                &zeroscene_core::geom::pose::Similarity::default(),
-                &[zeroscene_core::geom::unlit::DrawItem {
-                    mesh: &b.mesh,
-                    camera_from_object: b.camera_from_object,
-                    id: 1,
-                }],
-                [0, 0, 0, 0],
-            )
-            .mask_of(1);
-            if zeroscene_core::eval::fidelity::silhouette_iou(&a.mesh, a.camera_from_object, &camera, &was) < 0.9 {
-                *a = b.clone();
-                reverted += 1;
-            }
-        }
-        if reverted > 0 {
-            let now = measure(&scene, &provenance, &SettleConfig::default());
-            for (body, m) in report.bodies.iter_mut().zip(&now.bodies) {
-                body.after = m.before;
-            }
-            report.colliders = now.colliders;
-        }
-    }
     let label_of = |id: &str| docs.iter().find(|d| d.object == id).map(|d| d.label.clone());
     let sp = ScenePhysics::from_report(&scene, &report, &label_of);
     st.assets = scene.assets;
@@ -602,12 +569,14 @@ fn physics(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, P
     let worst = |f: fn(&zeroscene_api::pipeline::ContactDoc) -> f32| {
         doc.objects.iter().map(|o| f(&o.after)).fold(0.0f32, f32::max) * 1000.0
     };
+    let kept = report.bodies.iter().filter(|b| b.kept_for_view).count();
     let message = format!(
-        "{} objects ({} on a support), gravity from {}{}; after: penetration {:.1} mm, gap {:.1} mm, overlap {:.1} mm",
+        "{} objects ({} on a support), gravity from {}{}{}; after: penetration {:.1} mm, gap {:.1} mm, overlap {:.1} mm",
         doc.objects.len(),
         doc.objects.iter().filter(|o| o.rests_on.is_some()).count(),
         doc.gravity_source,
         if settled { ", settled" } else { ", measured only (paper configuration)" },
+        if kept > 0 { format!(" ({kept} kept as they were: settling them changed the input view)") } else { String::new() },
         worst(|c| c.support_penetration_m),
         worst(|c| c.floating_gap_m),
         worst(|c| c.max_pair_penetration_m),

@@ -6,7 +6,7 @@
 //! Files: `hull.rs` convex hulls and mass properties, `clip.rs` cutting a closed mesh with a
 //! plane, `relations.rs` bodies, supports and the relation graph, `settle.rs` the correction
 //! and the contact metrics, `export.rs` what the exports need of a settled scene, `sim.rs` the
-//! MJCF and URDF writers. Depends on `geom` and `scene` (the document's assets).
+//! MJCF and URDF writers, `visibility.rs` what the input camera sees of each object. Depends on `geom` and `scene` (the document's assets).
 
 pub mod clip;
 pub mod export;
@@ -14,6 +14,7 @@ pub mod hull;
 pub mod relations;
 pub mod settle;
 pub mod sim;
+pub mod visibility;
 
 pub use export::{
     density_for_label, principal_inertia, support_box, BodyPhysics, ScenePhysics, SupportBox, DEFAULT_DENSITY_KG_M3,

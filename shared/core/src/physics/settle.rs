@@ -46,11 +46,36 @@ pub struct SettleConfig {
     pub rounds: usize,
     /// Fill generated objects' colliders down to their support.
     pub fill_generated_colliders: bool,
+    /// The input-view gate (the photo-fidelity rule that every stage keeps, issue 13): an
+    /// object whose pixels seen from the input camera after the correction cover less than this
+    /// IoU of its pixels before keeps its pose and mesh from before. 0 turns it off; scenes
+    /// without an input camera have no gate.
+    #[serde(default = "default_view_iou")]
+    pub view_gate_iou: f32,
+    /// ... and no more than this share of the image's pixels may change between being the
+    /// object's and not (a large object's few per cent are much of the photo's PSNR).
+    #[serde(default = "default_view_changed")]
+    pub view_gate_max_changed: f32,
+}
+
+fn default_view_changed() -> f32 {
+    0.002
+}
+
+fn default_view_iou() -> f32 {
+    0.95
 }
 
 impl Default for SettleConfig {
     fn default() -> Self {
-        Self { relations: RelationConfig::default(), tolerance_m: 0.0005, rounds: 6, fill_generated_colliders: true }
+        Self {
+            relations: RelationConfig::default(),
+            tolerance_m: 0.0005,
+            rounds: 6,
+            fill_generated_colliders: true,
+            view_gate_iou: default_view_iou(),
+            view_gate_max_changed: default_view_changed(),
+        }
     }
 }
 
@@ -81,6 +106,9 @@ pub struct BodyReport {
     pub scale_factor: f32,
     /// Whether its mesh was cut (at its support or a neighbour).
     pub cut: bool,
+    /// The input-view gate kept it as it was (its correction changed what the photo shows).
+    #[serde(default)]
+    pub kept_for_view: bool,
 }
 
 /// An overlapping pair before and after.
@@ -143,6 +171,17 @@ struct State {
     provenance: Vec<Provenance>,
     movable: Vec<bool>,
     cut: Vec<bool>,
+    /// Per body: the vertices the input camera sees, in its own frame (generated bodies of a
+    /// scene with a camera; empty otherwise): they keep their pixels and are never cut.
+    seen: Vec<Vec<Vec3>>,
+}
+
+impl State {
+    /// Body `i`'s seen vertices in the scene frame, at its pose in `scene` now.
+    fn seen_world(&self, scene: &Scene, i: usize) -> Vec<Vec3> {
+        let pose = scene.assets[self.asset[i]].camera_from_object;
+        self.seen[i].iter().map(|p| pose.transform_point(*p)).collect()
+    }
 }
 
 fn world_points(a: &Asset) -> Vec<Vec3> {
@@ -327,11 +366,24 @@ fn prepare(
         provenance: list.iter().map(|b| b.provenance).collect(),
         movable: list.iter().map(|b| only.is_none_or(|ids| ids.contains(&b.id))).collect(),
         cut: vec![false; list.len()],
+        seen: vec![Vec::new(); list.len()],
     };
+    let mut st = st;
+    if scene.camera.is_some() && st.provenance.contains(&Provenance::Generated) {
+        let mut seen = super::visibility::visible_points(scene);
+        for i in 0..list.len() {
+            if st.provenance[i] == Provenance::Generated {
+                st.seen[i] = std::mem::take(&mut seen[st.asset[i]]);
+            }
+        }
+    }
     let (down, source) = super::relations::gravity(&planes);
     let plain: Vec<Option<ConvexHull>> = list.iter().map(|b| b.world_hull()).collect();
     let mut graph = relation_graph_with(&plain, &planes, down, source, &config.relations);
-    straddled_supports(&mut graph, &plain, &st.provenance, &planes, config);
+    let seen_centres: Vec<Option<Vec3>> = (0..list.len())
+        .map(|i| (!st.seen[i].is_empty()).then(|| list[i].pose.transform_point(mean(&st.seen[i]))))
+        .collect();
+    straddled_supports(&mut graph, &plain, &seen_centres, &st.provenance, &planes, config);
     Prepared { planes, list, st, graph }
 }
 
@@ -345,13 +397,15 @@ fn metrics(
     problem(scene, st, graph, planes, hulls).metrics()
 }
 
-/// A generated mesh whose hidden back reaches deep under a plane it stands on (its centre
-/// above the plane, its lowest point more than `max_sink` below): it rests on that plane and
+/// A generated mesh whose hidden back reaches deep under a plane it stands on (its centre, of
+/// the vertices the input camera sees when known, above the plane, its lowest point more than
+/// `max_sink` below): it rests on that plane and
 /// the part inside the plane is cut away (without depth, the prior puts the visible contact
 /// on the floor and the relief's guessed back below it).
 fn straddled_supports(
     graph: &mut RelationGraph,
     plain: &[Option<ConvexHull>],
+    seen_centres: &[Option<Vec3>],
     provenance: &[Provenance],
     planes: &[SupportPlane],
     config: &SettleConfig,
@@ -363,7 +417,9 @@ fn straddled_supports(
             continue;
         }
         let Some(hull) = hull else { continue };
-        let centre = hull.vertices.iter().copied().sum::<Vec3>() / hull.vertices.len().max(1) as f32;
+        // What the photo shows decides which side of the plane it stands on (the guessed back
+        // may reach far below): the centre of its seen vertices, else of its hull.
+        let centre = seen_centres.get(i).copied().flatten().unwrap_or_else(|| mean(&hull.vertices));
         let cos_h = config.relations.horizontal_deg.to_radians().cos();
         graph.supports[i] = planes
             .iter()
@@ -406,9 +462,17 @@ fn run(
     let before_hulls = colliders(scene, &st, &graph, &planes, config);
     let before = metrics(scene, &st, &graph, &planes, &before_hulls);
     let start: Vec<Similarity> = st.asset.iter().map(|&k| scene.assets[k].camera_from_object).collect();
+    let before_scene =
+        if apply && config.view_gate_iou > 0.0 && scene.camera.is_some() { scene.clone() } else { Scene::default() };
+    let mut kept = vec![false; n];
+    let view = if before_scene.camera.is_some() {
+        super::visibility::ViewCheck::new(&before_scene, config.view_gate_iou, config.view_gate_max_changed)
+    } else {
+        None
+    };
     if apply {
         // 1. Contact with the support, supports first.
-        rest_on_supports(scene, &mut st, &graph, &planes, config, false);
+        rest_on_supports(scene, &mut st, &graph, &planes, config, false, view.as_ref());
         // 2. Pairs that overlap.
         for _ in 0..config.rounds {
             let hulls = colliders(scene, &st, &graph, &planes, config);
@@ -423,28 +487,56 @@ fn run(
                     if overlap <= config.tolerance_m {
                         continue;
                     }
-                    changed = true;
-                    let a1 = a.extent_along(axis).1;
-                    let b0 = b.extent_along(axis).0;
                     let gen_i = st.provenance[i] == Provenance::Generated && st.movable[i];
                     let gen_j = st.provenance[j] == Provenance::Generated && st.movable[j];
                     let (ki, kj) = (st.asset[i], st.asset[j]);
                     if gen_i || gen_j {
-                        // Cut planes along `axis`: i keeps axis . x <= m_i, j keeps >= m_j.
+                        let (si, sj) = (st.seen_world(scene, i), st.seen_world(scene, j));
+                        let sight = 0.5 * (mean(&a.vertices) + mean(&b.vertices));
+                        let seen_cut = pair_cut(
+                            PairSide { hull: a, generated: gen_i, seen: &si },
+                            PairSide { hull: b, generated: gen_j, seen: &sj },
+                            sight,
+                            up,
+                        );
+                        // The cut of least overlap: both in the middle of the overlap along the
+                        // separating axis, or the generated one at the other's surface.
+                        let (a1, b0) = (a.extent_along(axis).1, b.extent_along(axis).0);
                         let (mi, mj) = match (gen_i, gen_j) {
-                            (true, true) => {
-                                let m = 0.5 * (a1 + b0);
-                                (m, m)
-                            }
+                            (true, true) => (0.5 * (a1 + b0), 0.5 * (a1 + b0)),
                             (true, false) => (b0, b0),
                             _ => (a1, a1),
                         };
-                        if gen_i {
-                            st.cut[i] |= cut_asset(&mut scene.assets[ki], -axis, mi);
-                        }
-                        if gen_j {
-                            st.cut[j] |= cut_asset(&mut scene.assets[kj], axis, -mj);
-                        }
+                        let least = PairCut { axis, keep_i: mi, keep_j: mj, residual: 0.0 };
+                        let apply_cut = |scene: &mut Scene, c: &PairCut| {
+                            let ci = gen_i && cut_asset(&mut scene.assets[ki], -c.axis, c.keep_i);
+                            let cj = gen_j && cut_asset(&mut scene.assets[kj], c.axis, -c.keep_j);
+                            (ci, cj)
+                        };
+                        // The cut that keeps every seen vertex when it separates the pair; else
+                        // the cut of least overlap when the input view allows it (what it
+                        // removes of the seen surface changes no object's pixels by more than
+                        // the gate); else the cut that keeps the seen vertices, overlap left.
+                        let done = match seen_cut {
+                            // Apart along gravity or the line of sight (which face normals miss).
+                            None => (false, false),
+                            Some(c) if c.residual <= config.tolerance_m => apply_cut(scene, &c),
+                            Some(_) => {
+                                let saved = (scene.assets[ki].clone(), scene.assets[kj].clone());
+                                let cuts = apply_cut(scene, &least);
+                                let keeps = view.as_ref().is_none_or(|v| v.keeps(scene, ki) && v.keeps(scene, kj));
+                                match seen_cut {
+                                    Some(c) if !keeps => {
+                                        (scene.assets[ki], scene.assets[kj]) = saved;
+                                        apply_cut(scene, &c)
+                                    }
+                                    _ => cuts,
+                                }
+                            }
+                        };
+                        st.cut[i] |= done.0;
+                        st.cut[j] |= done.1;
+                        changed |= done.0 || done.1;
                     } else {
                         // Model meshes move: horizontally unless the axis is mostly vertical.
                         let vertical = axis.dot(up).abs() > 0.7;
@@ -453,6 +545,7 @@ fn run(
                         } else {
                             (axis - up * axis.dot(up)).normalize_or(axis)
                         };
+                        changed = true;
                         let push = overlap / dir.dot(axis).abs().max(0.3);
                         match (st.movable[i], st.movable[j], vertical) {
                             (_, true, true) if axis.dot(up) > 0.0 => {
@@ -475,7 +568,18 @@ fn run(
             }
         }
         // 3. Model meshes pushed apart over a support that is not level: back onto it.
-        rest_on_supports(scene, &mut st, &graph, &planes, config, true);
+        rest_on_supports(scene, &mut st, &graph, &planes, config, true, view.as_ref());
+        // 4. The input-view gate.
+        if config.view_gate_iou > 0.0 {
+            for k in
+                super::visibility::view_gate(&before_scene, scene, config.view_gate_iou, config.view_gate_max_changed)
+            {
+                if let Some(i) = st.asset.iter().position(|&a| a == k) {
+                    st.cut[i] = false;
+                    kept[i] = true;
+                }
+            }
+        }
     }
     let after_hulls = colliders(scene, &st, &graph, &planes, config);
     let after = metrics(scene, &st, &graph, &planes, &after_hulls);
@@ -498,6 +602,7 @@ fn run(
                 moved_m: (p1.transform_point(centre) - p0.transform_point(centre)).length(),
                 scale_factor: p1.scale / p0.scale,
                 cut: st.cut[i],
+                kept_for_view: kept[i],
             }
         })
         .collect();
@@ -557,6 +662,7 @@ fn rest_on_supports(
     planes: &[SupportPlane],
     config: &SettleConfig,
     models_only: bool,
+    view: Option<&super::visibility::ViewCheck>,
 ) {
     let down = graph.down;
     let up = -down;
@@ -579,7 +685,9 @@ fn rest_on_supports(
         }
         let pts = world_points(&scene.assets[k]);
         // Height along gravity above the support surface of the lowest point.
-        let Some(gap) = pts.iter().map(|v| (sn.dot(*v) + sd) / den).min_by(f32::total_cmp) else { continue };
+        let height = |v: &Vec3| (sn.dot(*v) + sd) / den;
+        let Some(gap) = pts.iter().map(height).min_by(f32::total_cmp) else { continue };
+        let seen = st.seen_world(scene, i);
         let a = &mut scene.assets[k];
         match st.provenance[i] {
             Provenance::Model => {
@@ -589,7 +697,44 @@ fn rest_on_supports(
             }
             Provenance::Generated => {
                 if gap < -config.tolerance_m {
-                    st.cut[i] |= cut_asset(a, sn, sd);
+                    // Cut at the surface. When seen vertices lie below it, the object may
+                    // first slide along the camera rays towards the camera (its pixels
+                    // unchanged) until the lowest seen vertex is on it, so that the cut takes
+                    // only hidden parts; but a slide also brings forward what the support hid
+                    // in the input view, so with an input camera both are tried and the one
+                    // that changes fewer pixels of the input view wins.
+                    let seen_low = seen.iter().map(height).fold(f32::INFINITY, f32::min);
+                    let lambda = (seen_low < -config.tolerance_m && sd > 0.0)
+                        .then(|| {
+                            seen.iter()
+                                .filter(|v| sn.dot(**v) < 0.0)
+                                .map(|v| -sd / sn.dot(*v))
+                                .filter(|l| l.is_finite() && *l > 0.0)
+                                .min_by(f32::total_cmp)
+                        })
+                        .flatten()
+                        .filter(|l| (0.5..1.0).contains(l));
+                    let saved = a.clone();
+                    let plain_cut = cut_asset(a, sn, sd);
+                    if let Some(l) = lambda {
+                        let plain = view.map(|v| v.change(scene, k).1);
+                        let cut_only = std::mem::replace(&mut scene.assets[k], saved);
+                        let a = &mut scene.assets[k];
+                        a.camera_from_object.translation *= l;
+                        a.camera_from_object.scale *= l;
+                        let slid_cut = cut_asset(a, sn, sd);
+                        let slid = view.map(|v| v.change(scene, k).1);
+                        match (plain, slid) {
+                            // The fewer pixels changed wins.
+                            (Some(p), Some(q)) if p < q => {
+                                scene.assets[k] = cut_only;
+                                st.cut[i] |= plain_cut;
+                            }
+                            _ => st.cut[i] |= slid_cut,
+                        }
+                    } else {
+                        st.cut[i] |= plain_cut;
+                    }
                 } else if gap > config.tolerance_m {
                     // Scaling by lambda about the camera centre moves v to lambda v: the first
                     // point to reach the surface is the one with the smallest -d / (n . v).
@@ -611,6 +756,81 @@ fn rest_on_supports(
             }
         }
     }
+}
+
+fn mean(points: &[Vec3]) -> Vec3 {
+    points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32
+}
+
+/// One body of an overlapping pair, for [`pair_cut`].
+#[derive(Clone, Copy)]
+struct PairSide<'a> {
+    hull: &'a ConvexHull,
+    /// Its mesh may be cut (generated and movable).
+    generated: bool,
+    /// Its vertices the input camera sees (scene frame): never cut.
+    seen: &'a [Vec3],
+}
+
+/// Where to cut an overlapping pair: `i` keeps `axis . x <= keep_i`, `j` keeps `axis . x >=
+/// keep_j` (a side that is not generated is not cut).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PairCut {
+    axis: Vec3,
+    keep_i: f32,
+    keep_j: f32,
+    /// Overlap along `axis` that the cut leaves (metres, >= 0).
+    residual: f32,
+}
+
+/// The cut of an overlapping pair that keeps every seen vertex of both: along each candidate
+/// axis (the hulls' face normals, gravity and the line of sight through `sight`, each way), the
+/// generated side(s) are cut in the middle of the overlap (or at the other's surface when only
+/// one is generated), moved outwards as far as their seen vertices need. The axis that leaves
+/// the least overlap wins, then the one that cuts least. `None` when the hulls are apart.
+///
+/// A pair of relief meshes overlaps in their guessed backs (each pixel belongs to one object):
+/// the overlap can be cut away without touching the photo, and the axis that does it is often
+/// not the one of least overlap (which may run through a seen top face).
+fn pair_cut(i: PairSide<'_>, j: PairSide<'_>, sight: Vec3, up: Vec3) -> Option<PairCut> {
+    let mut axes: Vec<Vec3> = i.hull.planes.iter().chain(j.hull.planes.iter()).map(|(n, _)| *n).collect();
+    axes.push(up);
+    axes.push(sight.normalize_or(up));
+    let mut best: Option<(PairCut, f32)> = None;
+    for n in axes {
+        let (a0, a1) = i.hull.extent_along(n);
+        let (b0, b1) = j.hull.extent_along(n);
+        for (axis, lo, hi) in [(n, a1, b0), (-n, -a0, -b1)] {
+            // Along `axis`: i's top is `lo`, j's bottom `hi`; they overlap by lo - hi.
+            if lo - hi <= 0.0 {
+                return None;
+            }
+            let seen_top = i.seen.iter().map(|p| axis.dot(*p)).fold(f32::NEG_INFINITY, f32::max);
+            let seen_bottom = j.seen.iter().map(|p| axis.dot(*p)).fold(f32::INFINITY, f32::min);
+            let (keep_i, keep_j) = match (i.generated, j.generated) {
+                (true, true) => {
+                    let m = 0.5 * (lo + hi);
+                    if seen_top <= seen_bottom {
+                        let m = m.clamp(seen_top, seen_bottom);
+                        (m, m)
+                    } else {
+                        (m.max(seen_top), m.min(seen_bottom))
+                    }
+                }
+                (true, false) => (hi.max(seen_top), hi),
+                (false, true) => (lo, lo.min(seen_bottom)),
+                (false, false) => (lo, hi),
+            };
+            let (top, bottom) = (lo.min(keep_i), hi.max(keep_j));
+            let residual = (top - bottom).max(0.0);
+            let removed = (lo - top) + (bottom - hi);
+            let c = PairCut { axis, keep_i, keep_j, residual };
+            if best.is_none_or(|(b, r)| (residual, removed) < (b.residual, r)) {
+                best = Some((c, removed));
+            }
+        }
+    }
+    best.map(|(c, _)| c)
 }
 
 /// The axis (a face normal of either hull, oriented from `a` to `b`) along which the overlap of
@@ -758,6 +978,62 @@ mod tests {
             assert!(report.pairs[0].after_m <= 0.002, "{:?}", report.pairs);
             assert_rests(&report);
         }
+    }
+
+    /// A generated box in front and one behind it, overlapping by 5 cm in depth and 8 cm
+    /// sideways, seen by a camera at the origin looking down +z (no floor).
+    fn front_and_back() -> Scene {
+        let camera = crate::geom::camera::PinholeCamera::from_fov_y(40f32.to_radians(), 200, 150);
+        let boxed = |id: &str, at: Vec3| Asset {
+            id: id.into(),
+            name: id.into(),
+            kind: AssetKind::Foreground,
+            label: None,
+            mesh: Mesh::cuboid(Vec3::splat(0.1)),
+            camera_from_object: Similarity::new(Quat::IDENTITY, at, 1.0),
+        };
+        Scene {
+            camera: Some(camera),
+            assets: vec![boxed("front", Vec3::new(0.0, 0.0, 1.0)), boxed("back", Vec3::new(0.12, 0.0, 1.15))],
+        }
+    }
+
+    #[test]
+    fn an_overlap_of_generated_meshes_is_cut_where_the_camera_does_not_see() {
+        let before = front_and_back();
+        let mut s = before.clone();
+        let report = settle(&mut s, &generated, None, &SettleConfig::default());
+        // No cut through a seen face (the back box's front face, where the front box does not
+        // cover it): the hidden back of the front box, or the hidden part of the back box,
+        // yields.
+        assert!(report.pairs[0].before_m > 0.04 && report.pairs[0].after_m <= 0.002, "{:?}", report.pairs);
+        assert!(report.bodies.iter().all(|b| !b.kept_for_view), "{:?}", report.bodies);
+        assert!(report.bodies.iter().any(|b| b.cut), "{:?}", report.bodies);
+        let check = crate::physics::visibility::ViewCheck::new(&before, 0.999, 0.0005).unwrap();
+        for k in 0..2 {
+            let (iou, changed) = check.change(&s, k);
+            assert!(iou > 0.995 && changed < 0.0005, "asset {k}: iou {iou}, changed {changed}");
+        }
+    }
+
+    #[test]
+    fn the_input_view_gate_puts_back_an_object_whose_pixels_a_correction_changed() {
+        // Without a camera there is no gate: the pair is cut along its least overlap, through
+        // the back box's front face.
+        let mut blind = front_and_back();
+        blind.camera = None;
+        let r = settle(&mut blind, &generated, None, &SettleConfig::default());
+        assert!(r.bodies.iter().all(|b| !b.kept_for_view));
+        // The gate itself: moving the back box sideways changes its pixels, so it goes back.
+        let before = front_and_back();
+        let mut after = before.clone();
+        after.assets[1].camera_from_object.translation.x += 0.05;
+        after.assets[0].camera_from_object.translation.z -= 0.001;
+        let back = crate::physics::visibility::view_gate(&before, &mut after, 0.95, 0.002);
+        assert_eq!(back, vec![1]);
+        assert_eq!(after.assets[1], before.assets[1]);
+        // The front box moved along its line of sight by 1 mm: its pixels are the same; it stays.
+        assert_ne!(after.assets[0], before.assets[0]);
     }
 
     #[test]
