@@ -6,7 +6,9 @@
 //! Files: `hull.rs` convex hulls and mass properties, `clip.rs` cutting a closed mesh with a
 //! plane, `relations.rs` bodies, supports and the relation graph, `settle.rs` the correction
 //! and the contact metrics, `export.rs` what the exports need of a settled scene, `sim.rs` the
-//! MJCF and URDF writers. Depends on `geom` and `scene` (the document's assets).
+//! MJCF and URDF writers, `visibility.rs` what the input camera sees of each object and the
+//! input-view gate, `test_scenes.rs` scenes the tests share. Depends on `geom` and `scene` (the
+//! document's assets).
 
 pub mod clip;
 pub mod export;
@@ -16,6 +18,7 @@ pub mod settle;
 pub mod sim;
 #[cfg(test)]
 pub(crate) mod test_scenes;
+pub mod visibility;
 
 pub use export::{
     density_for_label, principal_inertia, support_box, BodyPhysics, ScenePhysics, SupportBox, DEFAULT_DENSITY_KG_M3,
