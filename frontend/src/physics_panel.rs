@@ -266,7 +266,10 @@ async fn run_settle(objects: Option<Vec<String>>, supports: BTreeMap<String, Opt
     let provenance = |a: &Asset| provenance_of(doc.as_deref(), a);
     let overrides: Vec<(String, Option<String>)> = supports.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     let t0 = dom::now_ms();
-    let report = settle_with(&mut scene, &provenance, objects.as_deref(), &overrides, &SettleConfig::default());
+    // As the server's settle edit: no input-view gate (the user may have moved objects away from
+    // their photo pose and asks for them to be settled).
+    let config = SettleConfig { view_gate_iou: 0.0, ..SettleConfig::default() };
+    let report = settle_with(&mut scene, &provenance, objects.as_deref(), &overrides, &config);
     let ms = dom::now_ms() - t0;
     dom::set_body_attribute("data-settle-ms", &format!("{ms:.1}"));
     let pairs: Vec<PairRow> = report

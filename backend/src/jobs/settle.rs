@@ -59,7 +59,9 @@ pub fn run_settle(
     let docs = doc.instances.clone();
     let provenance = |a: &Asset| provenance_of(a, &docs);
     let mut scene: Scene = doc.scene.clone();
-    let config = config.cloned().unwrap_or_default();
+    // No input-view gate here: the user may have moved objects away from their photo pose, and
+    // asked for them to be settled (the pipeline's physics stage keeps the photo).
+    let config = SettleConfig { view_gate_iou: 0.0, ..config.cloned().unwrap_or_default() };
     let report = settle_with(&mut scene, &provenance, objects, supports, &config);
     let label_of = |id: &str| docs.iter().find(|d| d.object == id).map(|d| d.label.clone());
     let sp = ScenePhysics::from_report(&scene, &report, &label_of);

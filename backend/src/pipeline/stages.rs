@@ -620,6 +620,7 @@ pub fn physics_doc(
                 moved_m: b.moved_m,
                 scale_factor: b.scale_factor,
                 cut: b.cut,
+                kept_for_view: b.kept_for_view,
                 mass_kg: sp.bodies.iter().find(|x| x.id == b.id).map(|x| x.mass.mass).unwrap_or(0.0),
             })
             .collect(),

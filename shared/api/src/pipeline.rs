@@ -246,6 +246,10 @@ pub struct PhysicsObjectDoc {
     pub scale_factor: f32,
     /// Whether its mesh was cut at its support or a neighbour.
     pub cut: bool,
+    /// The input-view gate kept it as the layout left it: correcting it changed what the photo
+    /// shows (the pipeline's physics stage only).
+    #[serde(default)]
+    pub kept_for_view: bool,
     /// Mass from its collider's volume and the density for its label (kg).
     pub mass_kg: f32,
 }

@@ -513,27 +513,19 @@ fn run(
                             let cj = gen_j && cut_asset(&mut scene.assets[kj], c.axis, -c.keep_j);
                             (ci, cj)
                         };
-                        // The cut that keeps every seen vertex when it separates the pair; else
-                        // the cut of least overlap when the input view allows it (what it
-                        // removes of the seen surface changes no object's pixels by more than
-                        // the gate); else the cut that keeps the seen vertices, overlap left.
-                        let done = match seen_cut {
-                            // Apart along gravity or the line of sight (which face normals miss).
-                            None => (false, false),
-                            Some(c) if c.residual <= config.tolerance_m => apply_cut(scene, &c),
-                            Some(_) => {
-                                let saved = (scene.assets[ki].clone(), scene.assets[kj].clone());
-                                let cuts = apply_cut(scene, &least);
-                                let keeps = view.as_ref().is_none_or(|v| v.keeps(scene, ki) && v.keeps(scene, kj));
-                                match seen_cut {
-                                    Some(c) if !keeps => {
-                                        (scene.assets[ki], scene.assets[kj]) = saved;
-                                        apply_cut(scene, &c)
-                                    }
-                                    _ => cuts,
-                                }
-                            }
-                        };
+                        // The cut of least overlap, unless it changes an object's pixels in the
+                        // input view beyond the gate; then the cut that keeps both objects' seen
+                        // vertices, when it separates them; else none (the overlap stays).
+                        let saved = (scene.assets[ki].clone(), scene.assets[kj].clone());
+                        let mut done = apply_cut(scene, &least);
+                        let keeps = view.as_ref().is_none_or(|v| v.keeps(scene, ki) && v.keeps(scene, kj));
+                        if !keeps {
+                            (scene.assets[ki], scene.assets[kj]) = saved;
+                            done = match seen_cut {
+                                Some(c) if c.residual <= config.tolerance_m => apply_cut(scene, &c),
+                                _ => (false, false),
+                            };
+                        }
                         st.cut[i] |= done.0;
                         st.cut[j] |= done.1;
                         changed |= done.0 || done.1;
@@ -762,6 +754,9 @@ fn mean(points: &[Vec3]) -> Vec3 {
     points.iter().copied().sum::<Vec3>() / points.len().max(1) as f32
 }
 
+/// The least share of its extent along the cut axis that [`pair_cut`] leaves an object.
+const MIN_KEPT: f32 = 0.3;
+
 /// One body of an overlapping pair, for [`pair_cut`].
 #[derive(Clone, Copy)]
 struct PairSide<'a> {
@@ -807,23 +802,30 @@ fn pair_cut(i: PairSide<'_>, j: PairSide<'_>, sight: Vec3, up: Vec3) -> Option<P
             }
             let seen_top = i.seen.iter().map(|p| axis.dot(*p)).fold(f32::NEG_INFINITY, f32::max);
             let seen_bottom = j.seen.iter().map(|p| axis.dot(*p)).fold(f32::INFINITY, f32::min);
+            // A cut keeps at least MIN_KEPT of each object's extent along the axis, so that a
+            // thin relief is not cut down to its seen face (a sheet with no volume).
+            let (ext_i, ext_j) =
+                ((lo - i.hull.extent_along(axis).0).max(1e-6), (j.hull.extent_along(axis).1 - hi).max(1e-6));
+            let floor_i = (lo - (1.0 - MIN_KEPT) * ext_i).max(seen_top);
+            let ceil_j = (hi + (1.0 - MIN_KEPT) * ext_j).min(seen_bottom);
             let (keep_i, keep_j) = match (i.generated, j.generated) {
                 (true, true) => {
                     let m = 0.5 * (lo + hi);
-                    if seen_top <= seen_bottom {
-                        let m = m.clamp(seen_top, seen_bottom);
+                    if floor_i <= ceil_j {
+                        let m = m.clamp(floor_i, ceil_j);
                         (m, m)
                     } else {
-                        (m.max(seen_top), m.min(seen_bottom))
+                        (m.max(floor_i), m.min(ceil_j))
                     }
                 }
-                (true, false) => (hi.max(seen_top), hi),
-                (false, true) => (lo, lo.min(seen_bottom)),
+                (true, false) => (hi.max(floor_i), hi),
+                (false, true) => (lo, lo.min(ceil_j)),
                 (false, false) => (lo, hi),
             };
             let (top, bottom) = (lo.min(keep_i), hi.max(keep_j));
             let residual = (top - bottom).max(0.0);
-            let removed = (lo - top) + (bottom - hi);
+            // What the cut takes, as shares of each object's extent along the axis.
+            let removed = (lo - top) / ext_i + (bottom - hi) / ext_j;
             let c = PairCut { axis, keep_i, keep_j, residual };
             if best.is_none_or(|(b, r)| (residual, removed) < (b.residual, r)) {
                 best = Some((c, removed));
@@ -1002,7 +1004,10 @@ mod tests {
     fn an_overlap_of_generated_meshes_is_cut_where_the_camera_does_not_see() {
         let before = front_and_back();
         let mut s = before.clone();
-        let report = settle(&mut s, &generated, None, &SettleConfig::default());
+        // A strict gate: the least-overlap cut (along z, 2.5 cm into the back box's front
+        // face, which shrinks its image by 5 %) is refused.
+        let strict = SettleConfig { view_gate_iou: 0.99, view_gate_max_changed: 0.0005, ..SettleConfig::default() };
+        let report = settle(&mut s, &generated, None, &strict);
         // No cut through a seen face (the back box's front face, where the front box does not
         // cover it): the hidden back of the front box, or the hidden part of the back box,
         // yields.
