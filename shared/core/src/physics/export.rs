@@ -213,10 +213,7 @@ pub fn principal_inertia(inertia: Mat3) -> (Vec3, Quat) {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::geom::mesh::Mesh;
     use crate::geom::plane::Plane;
-    use crate::geom::pose::Similarity;
-    use crate::scene::{Asset, AssetKind};
 
     #[test]
     fn principal_axes_rebuild_the_tensor() {
@@ -237,15 +234,7 @@ mod tests {
 
     #[test]
     fn support_box_covers_the_plane_mesh_below_it() {
-        let floor = Asset {
-            id: "plane-0".into(),
-            name: "background_table_0".into(),
-            kind: AssetKind::Background,
-            label: None,
-            mesh: Mesh::cuboid(Vec3::new(0.4, 0.0, 0.3)),
-            camera_from_object: Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.2, 1.0), 1.0),
-        };
-        let scene = Scene { camera: None, assets: vec![floor] };
+        let scene = Scene { camera: None, assets: vec![crate::physics::test_scenes::table()] };
         let sp = SupportPlane {
             id: "plane-0".into(),
             name: "background_table_0".into(),

@@ -6,16 +6,21 @@ use crate::geom::pose::Similarity;
 use crate::scene::{Asset, AssetKind, Scene};
 use glam::{Quat, Vec3};
 
-/// A table (y = 0.2 in the OpenCV frame, up is -y) with a box and a rotated, scaled box on it.
-pub(crate) fn table_scene() -> Scene {
-    let table = Asset {
+/// A 0.8 x 0.6 m table top, the plane y = 0.2 of the OpenCV frame (up is -y).
+pub(crate) fn table() -> Asset {
+    Asset {
         id: "plane-0".into(),
         name: "background_table_0".into(),
         kind: AssetKind::Background,
         label: None,
         mesh: Mesh::cuboid(Vec3::new(0.4, 0.0, 0.3)),
         camera_from_object: Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.2, 1.0), 1.0),
-    };
+    }
+}
+
+/// The [`table`] with a box and a rotated, scaled box on it.
+pub(crate) fn table_scene() -> Scene {
+    let table = table();
     let cube = Asset {
         id: "object-1".into(),
         name: "cracker box".into(),
