@@ -462,14 +462,12 @@ fn run(
     let before_hulls = colliders(scene, &st, &graph, &planes, config);
     let before = metrics(scene, &st, &graph, &planes, &before_hulls);
     let start: Vec<Similarity> = st.asset.iter().map(|&k| scene.assets[k].camera_from_object).collect();
-    let before_scene =
-        if apply && config.view_gate_iou > 0.0 && scene.camera.is_some() { scene.clone() } else { Scene::default() };
+    // The input view before the correction, and the assets to put back through the gate.
+    let view = (apply && config.view_gate_iou > 0.0)
+        .then(|| super::visibility::ViewCheck::new(scene, config.view_gate_iou, config.view_gate_max_changed))
+        .flatten();
+    let before_assets = view.as_ref().map(|_| scene.assets.clone());
     let mut kept = vec![false; n];
-    let view = if before_scene.camera.is_some() {
-        super::visibility::ViewCheck::new(&before_scene, config.view_gate_iou, config.view_gate_max_changed)
-    } else {
-        None
-    };
     if apply {
         // 1. Contact with the support, supports first.
         rest_on_supports(scene, &mut st, &graph, &planes, config, false, view.as_ref());
@@ -491,14 +489,6 @@ fn run(
                     let gen_j = st.provenance[j] == Provenance::Generated && st.movable[j];
                     let (ki, kj) = (st.asset[i], st.asset[j]);
                     if gen_i || gen_j {
-                        let (si, sj) = (st.seen_world(scene, i), st.seen_world(scene, j));
-                        let sight = 0.5 * (mean(&a.vertices) + mean(&b.vertices));
-                        let seen_cut = pair_cut(
-                            PairSide { hull: a, generated: gen_i, seen: &si },
-                            PairSide { hull: b, generated: gen_j, seen: &sj },
-                            sight,
-                            up,
-                        );
                         // The cut of least overlap: both in the middle of the overlap along the
                         // separating axis, or the generated one at the other's surface.
                         let (a1, b0) = (a.extent_along(axis).1, b.extent_along(axis).0);
@@ -516,15 +506,23 @@ fn run(
                         // The cut of least overlap, unless it changes an object's pixels in the
                         // input view beyond the gate; then the cut that keeps both objects' seen
                         // vertices, when it separates them; else none (the overlap stays).
-                        let saved = (scene.assets[ki].clone(), scene.assets[kj].clone());
+                        let saved = view.as_ref().map(|_| (scene.assets[ki].clone(), scene.assets[kj].clone()));
                         let mut done = apply_cut(scene, &least);
-                        let keeps = view.as_ref().is_none_or(|v| v.keeps(scene, ki) && v.keeps(scene, kj));
-                        if !keeps {
-                            (scene.assets[ki], scene.assets[kj]) = saved;
-                            done = match seen_cut {
-                                Some(c) if c.residual <= config.tolerance_m => apply_cut(scene, &c),
-                                _ => (false, false),
-                            };
+                        if let (Some(v), Some(saved)) = (&view, saved) {
+                            if !(v.keeps(scene, ki) && v.keeps(scene, kj)) {
+                                (scene.assets[ki], scene.assets[kj]) = saved;
+                                let (si, sj) = (st.seen_world(scene, i), st.seen_world(scene, j));
+                                let seen_cut = pair_cut(
+                                    PairSide { hull: a, generated: gen_i, seen: &si },
+                                    PairSide { hull: b, generated: gen_j, seen: &sj },
+                                    0.5 * (mean(&a.vertices) + mean(&b.vertices)),
+                                    up,
+                                );
+                                done = match seen_cut {
+                                    Some(c) if c.residual <= config.tolerance_m => apply_cut(scene, &c),
+                                    _ => (false, false),
+                                };
+                            }
                         }
                         st.cut[i] |= done.0;
                         st.cut[j] |= done.1;
@@ -562,10 +560,8 @@ fn run(
         // 3. Model meshes pushed apart over a support that is not level: back onto it.
         rest_on_supports(scene, &mut st, &graph, &planes, config, true, view.as_ref());
         // 4. The input-view gate.
-        if config.view_gate_iou > 0.0 {
-            for k in
-                super::visibility::view_gate(&before_scene, scene, config.view_gate_iou, config.view_gate_max_changed)
-            {
+        if let (Some(v), Some(before)) = (&view, &before_assets) {
+            for k in v.gate(before, scene) {
                 if let Some(i) = st.asset.iter().position(|&a| a == k) {
                     st.cut[i] = false;
                     kept[i] = true;
@@ -697,57 +693,60 @@ fn rest_on_supports(
                     // that changes fewer pixels of the input view wins.
                     let seen_low = seen.iter().map(height).fold(f32::INFINITY, f32::min);
                     let lambda = (seen_low < -config.tolerance_m && sd > 0.0)
-                        .then(|| {
-                            seen.iter()
-                                .filter(|v| sn.dot(**v) < 0.0)
-                                .map(|v| -sd / sn.dot(*v))
-                                .filter(|l| l.is_finite() && *l > 0.0)
-                                .min_by(f32::total_cmp)
-                        })
+                        .then(|| first_contact_scale(&seen, sn, sd))
                         .flatten()
                         .filter(|l| (0.5..1.0).contains(l));
-                    let saved = a.clone();
-                    let plain_cut = cut_asset(a, sn, sd);
-                    if let Some(l) = lambda {
-                        let plain = view.map(|v| v.change(scene, k).1);
-                        let cut_only = std::mem::replace(&mut scene.assets[k], saved);
-                        let a = &mut scene.assets[k];
-                        a.camera_from_object.translation *= l;
-                        a.camera_from_object.scale *= l;
-                        let slid_cut = cut_asset(a, sn, sd);
-                        let slid = view.map(|v| v.change(scene, k).1);
-                        match (plain, slid) {
+                    match (lambda, view) {
+                        (Some(l), Some(v)) => {
+                            let saved = a.clone();
+                            let plain_cut = cut_asset(a, sn, sd);
+                            let plain = v.change(scene, k).1;
+                            let cut_only = std::mem::replace(&mut scene.assets[k], saved);
+                            let a = &mut scene.assets[k];
+                            scale_about_camera(&mut a.camera_from_object, l);
+                            let slid_cut = cut_asset(a, sn, sd);
                             // The fewer pixels changed wins.
-                            (Some(p), Some(q)) if p < q => {
+                            if plain < v.change(scene, k).1 {
                                 scene.assets[k] = cut_only;
                                 st.cut[i] |= plain_cut;
+                            } else {
+                                st.cut[i] |= slid_cut;
                             }
-                            _ => st.cut[i] |= slid_cut,
                         }
-                    } else {
-                        st.cut[i] |= plain_cut;
+                        (Some(l), None) => {
+                            scale_about_camera(&mut a.camera_from_object, l);
+                            st.cut[i] |= cut_asset(a, sn, sd);
+                        }
+                        (None, _) => st.cut[i] |= cut_asset(a, sn, sd),
                     }
                 } else if gap > config.tolerance_m {
-                    // Scaling by lambda about the camera centre moves v to lambda v: the first
-                    // point to reach the surface is the one with the smallest -d / (n . v).
-                    let lambda = pts
-                        .iter()
-                        .filter(|v| sn.dot(**v) < 0.0)
-                        .map(|v| -sd / sn.dot(*v))
-                        .filter(|l| l.is_finite() && *l > 0.0)
-                        .min_by(f32::total_cmp);
-                    match lambda {
-                        Some(l) if (0.5..2.0).contains(&l) => {
-                            let p = &mut a.camera_from_object;
-                            p.translation *= l;
-                            p.scale *= l;
-                        }
+                    match first_contact_scale(&pts, sn, sd) {
+                        Some(l) if (0.5..2.0).contains(&l) => scale_about_camera(&mut a.camera_from_object, l),
                         _ => a.camera_from_object.translation -= up * gap,
                     }
                 }
             }
         }
     }
+}
+
+/// The factor of the scaling about the camera centre that first brings one of `points` onto
+/// the plane `n . x + d = 0` from the side `n . x + d > 0`: scaling by lambda moves v to
+/// lambda v, so the first point to reach it is the one with the smallest `-d / (n . v)`.
+fn first_contact_scale(points: &[Vec3], n: Vec3, d: f32) -> Option<f32> {
+    points
+        .iter()
+        .filter(|v| n.dot(**v) < 0.0)
+        .map(|v| -d / n.dot(*v))
+        .filter(|l| l.is_finite() && *l > 0.0)
+        .min_by(f32::total_cmp)
+}
+
+/// `pose` scaled by `lambda` about the camera centre: the object slides along the camera rays
+/// and projects to the same pixels.
+fn scale_about_camera(pose: &mut Similarity, lambda: f32) {
+    pose.translation *= lambda;
+    pose.scale *= lambda;
 }
 
 fn mean(points: &[Vec3]) -> Vec3 {

@@ -6,7 +6,7 @@
 use crate::geom::camera::PinholeCamera;
 use crate::geom::pose::Similarity;
 use crate::geom::unlit::{render_unlit, DrawItem, UnlitRender};
-use crate::scene::Scene;
+use crate::scene::{Asset, AssetKind, Scene};
 use glam::Vec3;
 
 /// A vertex is seen when its own asset's nearest surface at its pixel is no nearer than this
@@ -92,40 +92,45 @@ impl ViewCheck {
     pub fn keeps(&self, scene: &Scene, k: usize) -> bool {
         self.passes(self.change(scene, k))
     }
+
+    /// The input-view gate: every foreground asset of `after` (the same assets as `before`,
+    /// the assets of the scene this check was made from, in the same order, some moved or cut)
+    /// that does not keep its pixels (see the type's docs) is put back as it was in `before`;
+    /// repeated while putting one back changes another's pixels (at most 4 rounds). Returns the
+    /// indices put back; none when the asset lists differ.
+    pub fn gate(&self, before: &[Asset], after: &mut Scene) -> Vec<usize> {
+        if before.len() != after.assets.len() {
+            return Vec::new();
+        }
+        let mut back = Vec::new();
+        for _ in 0..4 {
+            let now = input_view(after, &self.camera);
+            let mut changed = false;
+            for (k, (a, b)) in after.assets.iter_mut().zip(before).enumerate() {
+                if a.kind != AssetKind::Foreground || back.contains(&k) {
+                    continue;
+                }
+                if a.mesh == b.mesh && a.camera_from_object == b.camera_from_object {
+                    continue;
+                }
+                if !self.passes(self.change_in(&now, k)) {
+                    *a = b.clone();
+                    back.push(k);
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        back
+    }
 }
 
-/// The input-view gate: every foreground asset of `after` (the same assets as `before`, in the
-/// same order, some moved or cut) that does not keep its pixels of `before`'s input view (see
-/// [`ViewCheck`]) is put back as it was in `before`; repeated while putting one back changes
-/// another's pixels (at most 4 rounds). Returns the indices put back. Nothing happens without
-/// an input camera or when the asset lists differ.
+/// [`ViewCheck::gate`] of `after` against `before` with these thresholds; nothing happens
+/// without an input camera.
 pub fn view_gate(before: &Scene, after: &mut Scene, min_iou: f32, max_changed: f32) -> Vec<usize> {
-    let Some(check) = ViewCheck::new(before, min_iou, max_changed) else { return Vec::new() };
-    if before.assets.len() != after.assets.len() {
-        return Vec::new();
-    }
-    let mut back = Vec::new();
-    for _ in 0..4 {
-        let now = input_view(after, &check.camera);
-        let mut changed = false;
-        for (k, (a, b)) in after.assets.iter_mut().zip(&before.assets).enumerate() {
-            if a.kind != crate::scene::AssetKind::Foreground || back.contains(&k) {
-                continue;
-            }
-            if a.mesh == b.mesh && a.camera_from_object == b.camera_from_object {
-                continue;
-            }
-            if !check.passes(check.change_in(&now, k)) {
-                *a = b.clone();
-                back.push(k);
-                changed = true;
-            }
-        }
-        if !changed {
-            break;
-        }
-    }
-    back
+    ViewCheck::new(before, min_iou, max_changed).map_or_else(Vec::new, |check| check.gate(&before.assets, after))
 }
 
 /// Whether the camera-frame point `p` of the asset drawn with `id` is seen: at its pixel of
