@@ -17,6 +17,11 @@ pub fn provenance_of(asset: &Asset, docs: &[InstanceDoc]) -> Provenance {
     }
 }
 
+/// The label of the instance that became asset `id` (its density's key).
+pub fn label_of(id: &str, docs: &[InstanceDoc]) -> Option<String> {
+    docs.iter().find(|d| d.object == id).map(|d| d.label.clone())
+}
+
 /// Builds the GLB of a scene without physics (single objects, other callers).
 ///
 /// # Errors
@@ -44,11 +49,15 @@ pub fn measured_physics(
     ScenePhysics::from_report(scene, &report, label_of)
 }
 
-/// The measured physics of a stored document: provenance and labels from its instances.
+/// The measured physics of a scene whose objects came from `docs`: provenance and labels from
+/// those instances.
+pub fn instances_physics(scene: &Scene, docs: &[InstanceDoc]) -> ScenePhysics {
+    measured_physics(scene, &|a: &Asset| provenance_of(a, docs), &|id: &str| label_of(id, docs))
+}
+
+/// The measured physics of a stored document.
 pub fn document_physics(doc: &SceneDocument) -> ScenePhysics {
-    let provenance = |a: &Asset| provenance_of(a, &doc.instances);
-    let label_of = |id: &str| doc.instances.iter().find(|d| d.object == id).map(|d| d.label.clone());
-    measured_physics(&doc.scene, &provenance, &label_of)
+    instances_physics(&doc.scene, &doc.instances)
 }
 
 /// The scene GLB of a stored document (edits re-export with this), physics included.

@@ -63,7 +63,7 @@ pub fn run_settle(
     // asked for them to be settled (the pipeline's physics stage keeps the photo).
     let config = SettleConfig { view_gate_iou: 0.0, ..config.cloned().unwrap_or_default() };
     let report = settle_with(&mut scene, &provenance, objects, supports, &config);
-    let label_of = |id: &str| docs.iter().find(|d| d.object == id).map(|d| d.label.clone());
+    let label_of = |id: &str| crate::export::label_of(id, &docs);
     let sp = ScenePhysics::from_report(&scene, &report, &label_of);
     let physics = physics_doc(&report, &sp, true);
     let mut changes = EditChanges::default();

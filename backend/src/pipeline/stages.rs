@@ -563,7 +563,7 @@ fn physics(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, P
         Some(config) => (settle(&mut scene, &provenance, None, config), true),
         None => (measure(&scene, &provenance, &SettleConfig::default()), false),
     };
-    let label_of = |id: &str| docs.iter().find(|d| d.object == id).map(|d| d.label.clone());
+    let label_of = |id: &str| crate::export::label_of(id, &docs);
     let sp = ScenePhysics::from_report(&scene, &report, &label_of);
     st.assets = scene.assets;
     let doc = physics_doc(&report, &sp, settled);
@@ -641,10 +641,7 @@ fn export(_ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, P
     let physics = match &st.scene_physics {
         Some(p) => p,
         None => {
-            let docs = st.instance_docs.clone();
-            let label_of = |id: &str| docs.iter().find(|d| d.object == id).map(|d| d.label.clone());
-            measured =
-                crate::export::measured_physics(&scene, &|a: &Asset| crate::export::provenance_of(a, &docs), &label_of);
+            measured = crate::export::instances_physics(&scene, &st.instance_docs);
             &measured
         }
     };
