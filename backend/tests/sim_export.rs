@@ -90,18 +90,10 @@ fn table_scene() -> zeroscene_core::scene::Scene {
     use zeroscene_core::geom::mesh::Mesh;
     use zeroscene_core::geom::pose::Similarity;
     use zeroscene_core::scene::{Asset, AssetKind, Scene};
-    let asset = |id: &str, name: &str, kind, label, mesh, pose| Asset {
-        id: id.into(),
-        name: name.into(),
-        kind,
-        label,
-        mesh,
-        camera_from_object: pose,
-    };
     Scene {
         camera: None,
         assets: vec![
-            asset(
+            Asset::new(
                 "plane-0",
                 "background_table_0",
                 AssetKind::Background,
@@ -109,7 +101,7 @@ fn table_scene() -> zeroscene_core::scene::Scene {
                 Mesh::cuboid(Vec3::new(0.4, 0.0, 0.3)),
                 Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.2, 1.0), 1.0),
             ),
-            asset(
+            Asset::new(
                 "object-1",
                 "box",
                 AssetKind::Foreground,
@@ -117,7 +109,7 @@ fn table_scene() -> zeroscene_core::scene::Scene {
                 Mesh::cuboid(Vec3::new(0.05, 0.08, 0.03)),
                 Similarity::new(Quat::IDENTITY, Vec3::new(-0.1, 0.12, 1.0), 1.0),
             ),
-            asset(
+            Asset::new(
                 "object-2",
                 "turned_box",
                 AssetKind::Foreground,

@@ -123,18 +123,10 @@ fn test_scene() -> Scene {
         ..Default::default()
     };
     floor.compute_normals();
-    let asset = |id: &str, name: &str, kind, label, mesh, pose| Asset {
-        id: id.into(),
-        name: name.into(),
-        kind,
-        label,
-        mesh,
-        camera_from_object: pose,
-    };
     Scene {
         camera: Some(PinholeCamera::new(525.0, 525.0, 319.5, 239.5, 640, 480)),
         assets: vec![
-            asset(
+            Asset::new(
                 "object-1",
                 "crate_textured",
                 AssetKind::Foreground,
@@ -142,7 +134,7 @@ fn test_scene() -> Scene {
                 crate_mesh,
                 Similarity::new(Quat::from_rotation_y(0.5), Vec3::new(0.1, 0.02, 1.2), 1.0),
             ),
-            asset(
+            Asset::new(
                 "object-2",
                 "ball",
                 AssetKind::Foreground,
@@ -150,7 +142,7 @@ fn test_scene() -> Scene {
                 ball,
                 Similarity::new(Quat::IDENTITY, Vec3::new(-0.15, 0.0, 1.4), 0.9),
             ),
-            asset(
+            Asset::new(
                 "plane-0",
                 "floor",
                 AssetKind::Background,

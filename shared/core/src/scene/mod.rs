@@ -37,6 +37,20 @@ pub struct Asset {
     pub camera_from_object: Similarity,
 }
 
+impl Asset {
+    /// An asset from its parts (fields in declaration order).
+    pub fn new(
+        id: impl Into<String>,
+        name: impl Into<String>,
+        kind: AssetKind,
+        label: Option<u32>,
+        mesh: Mesh,
+        camera_from_object: Similarity,
+    ) -> Self {
+        Self { id: id.into(), name: name.into(), kind, label, mesh, camera_from_object }
+    }
+}
+
 /// A whole scene in the OpenCV frame of the input camera (metres).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct Scene {
