@@ -30,6 +30,7 @@ pub mod geom;
 pub mod layout;
 pub mod physics;
 pub mod scene;
+pub mod single_view;
 pub mod texturing;
 
 pub use glam;
