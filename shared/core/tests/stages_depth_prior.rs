@@ -10,8 +10,9 @@ use glam::{Vec2, Vec3};
 use stages_common::*;
 use zeroscene_core::geom::image2d::Mask;
 use zeroscene_core::scene::depth_prior::{
-    depth_prior, intrinsics_from_35mm, intrinsics_from_fov, DepthPriorConfig, DEFAULT_FOV_Y_DEG,
+    depth_prior, depth_prior_with_up, intrinsics_from_35mm, intrinsics_from_fov, DepthPriorConfig, DEFAULT_FOV_Y_DEG,
 };
+use zeroscene_core::single_view::vanishing::up_from_pitch_roll;
 
 /// Mask of a vertical 0.3 x 0.2 m card whose bottom edge stands on the floor `dist_m` ahead
 /// (horizontally) of a camera `height_m` above the floor, pitched down by `pitch_deg`.
@@ -24,9 +25,20 @@ fn card(
     lateral_m: f32,
 ) -> (Mask, f32) {
     let p = pitch_deg.to_radians();
-    let down = Vec3::new(0.0, p.cos(), p.sin());
+    card_below(cam, height_m, Vec3::new(0.0, p.cos(), p.sin()), dist_m, lateral_m)
+}
+
+/// [`card`] for any gravity direction `down` in the camera frame (pitch and roll).
+fn card_below(
+    cam: &zeroscene_core::geom::camera::PinholeCamera,
+    height_m: f32,
+    down: Vec3,
+    dist_m: f32,
+    lateral_m: f32,
+) -> (Mask, f32) {
+    let down = down.normalize();
     let forward_h = (Vec3::Z - down * down.dot(Vec3::Z)).normalize();
-    let right = Vec3::X;
+    let right = down.cross(forward_h).normalize();
     let bottom_centre = height_m * down + dist_m * forward_h + lateral_m * right;
     let mut m = Mask::new(cam.width, cam.height);
     for y in 0..cam.height {
@@ -103,6 +115,35 @@ fn horizon_moves_above_high_contacts() {
     let ground = (p - r.up_in_camera * r.up_in_camera.dot(p)).length();
     assert!((ground - cfg.max_contact_ground_distance_m).abs() < 0.05, "ground distance {ground}");
     assert!(r.instance_depth_m[0].is_finite() && r.instance_depth_m[0] < 5.0);
+}
+
+#[test]
+fn measured_gravity_places_cards_of_a_pitched_rolled_camera() {
+    // The camera looks 50 deg down and is rolled 8 deg; the prior's assumption (30 deg, level)
+    // puts the cards at the wrong depth, the measured up (what the vanishing points give) at
+    // the right one.
+    let cam = intrinsics_from_fov(DEFAULT_FOV_Y_DEG, 640, 480).unwrap();
+    let cfg = DepthPriorConfig::default();
+    let up = up_from_pitch_roll(50.0, 8.0);
+    let (a, za) = card_below(&cam, cfg.camera_height_m, -up, 0.9, -0.15);
+    let (b, zb) = card_below(&cam, cfg.camera_height_m, -up, 1.3, 0.25);
+    let r = depth_prior_with_up(&cam, &[a.clone(), b.clone()], &cfg, Some(up)).unwrap();
+    let assumed = depth_prior(&cam, &[a, b], &cfg).unwrap();
+    println!("true {za:.3} / {zb:.3} m, measured up {:?}, assumed {:?}", r.instance_depth_m, assumed.instance_depth_m);
+    assert!((r.pitch_down_deg - 50.0).abs() < 1e-3, "no horizon adjustment: {}", r.pitch_down_deg);
+    assert!(r.up_in_camera.angle_between(up) < 1e-4);
+    for (got, want) in r.instance_depth_m.iter().zip([za, zb]) {
+        assert!((got - want).abs() < 0.02 * want, "{got} vs {want}");
+    }
+    assert!((assumed.instance_depth_m[0] - za).abs() > 0.1 * za, "the assumed pitch is wrong here");
+    // A measured up whose horizon lies below a contact is pitched down until the contact
+    // is at the limit distance, keeping the roll's x component.
+    let level = up_from_pitch_roll(-20.0, 8.0);
+    let (m, _) = card_below(&cam, 1.0, -up_from_pitch_roll(40.0, 8.0), 3.0, 0.0);
+    let r = depth_prior_with_up(&cam, &[m], &cfg, Some(level)).unwrap();
+    assert!(r.pitch_down_deg > -20.0, "{}", r.pitch_down_deg);
+    assert!((r.up_in_camera.x - level.x).abs() < 1e-4);
+    assert!(r.instance_depth_m[0].is_finite() && r.instance_depth_m[0] < 5.0, "{:?}", r.instance_depth_m);
 }
 
 #[test]

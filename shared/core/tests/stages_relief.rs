@@ -209,3 +209,25 @@ fn texture_holds_only_object_colours_and_the_silhouette_is_the_mask() {
     }
     assert!(hi - lo < 1e-3, "front u + back u is constant (a mirror): {lo}..{hi}");
 }
+
+#[test]
+fn the_back_stops_at_a_known_support() {
+    // A disc seen from straight above a table 5 cm behind its nearest point: without the support
+    // the back reaches as deep as the disc is wide (through the table); with it, no vertex lies
+    // beyond the table but by a thin minimum thickness, and the mesh stays closed.
+    let mask = disc(160, 120, 80.0, 60.0, 40.0);
+    let (photo, depth, cam) = synthetic(&mask, 1.0);
+    let table = zeroscene_core::geom::plane::Plane { normal: glam::Vec3::NEG_Z, offset: 1.05 };
+    let free = relief_mesh(&photo, &depth, &mask, &cam, &ReliefConfig::default()).unwrap();
+    let cfg = ReliefConfig { backstops: vec![table], ..Default::default() };
+    let r = relief_mesh(&photo, &depth, &mask, &cam, &cfg).unwrap();
+    check_closed("disc on a table", &r.mesh, 2);
+    let deepest = |m: &zeroscene_core::scene::relief::ReliefResult| {
+        m.mesh.positions.iter().map(|p| m.camera_from_object.transform_point(*p).z).fold(f32::MIN, f32::max)
+    };
+    println!("deepest: free {:.3} m, on the table {:.3} m", deepest(&free), deepest(&r));
+    assert!(deepest(&free) > 1.2, "the free back goes through the table: {}", deepest(&free));
+    // At most the thin minimum (2 % of the thickness) past the table where the front touches it.
+    assert!(deepest(&r) <= 1.05 + 0.02 * r.thickness_m + 1e-4, "{}", deepest(&r));
+    assert!(deepest(&r) > 1.0, "the object keeps a volume");
+}

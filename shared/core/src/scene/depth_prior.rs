@@ -14,7 +14,7 @@
 //! - each instance touches the support at its lowest mask pixels (the contact points); its depth
 //!   is the ray-plane intersection there, and it is modelled as a fronto-parallel surface at that
 //!   depth whose silhouette edges recede (a slightly rounded front, see
-//!   [`DepthPriorConfig::roundness`]);
+//!   [`DepthPriorConfig::roundness`]), never beyond the support plane;
 //! - background: the support plane below the horizon, a fronto-parallel far wall elsewhere (and
 //!   wherever the plane would be farther than the wall).
 //!
@@ -164,7 +164,7 @@ pub fn contact_pixels(mask: &Mask, band: f32) -> Vec<Vec2> {
     out
 }
 
-/// Builds the geometric depth prior (see the module docs).
+/// Builds the geometric depth prior (see the module docs) with the assumed pitch and no roll.
 ///
 /// # Errors
 /// [`DepthPriorError`] for bad parameters or masks of the wrong size.
@@ -172,6 +172,22 @@ pub fn depth_prior(
     camera: &PinholeCamera,
     instance_masks: &[Mask],
     config: &DepthPriorConfig,
+) -> Result<DepthPriorResult, DepthPriorError> {
+    depth_prior_with_up(camera, instance_masks, config, None)
+}
+
+/// [`depth_prior`] with gravity measured from the photo (`up_in_camera`, e.g. from its
+/// vanishing points) instead of the assumed pitch. The same horizon rule applies: when the
+/// highest contact would lie above the horizon or too far, the camera is pitched further down
+/// (up rotated about the camera's x-axis, keeping the roll) until it lies at the limit.
+///
+/// # Errors
+/// [`DepthPriorError`] for bad parameters or masks of the wrong size.
+pub fn depth_prior_with_up(
+    camera: &PinholeCamera,
+    instance_masks: &[Mask],
+    config: &DepthPriorConfig,
+    up_in_camera: Option<Vec3>,
 ) -> Result<DepthPriorResult, DepthPriorError> {
     let (w, h) = (camera.width, camera.height);
     if w == 0 || h == 0 {
@@ -203,10 +219,28 @@ pub fn depth_prior(
         let min_pitch = (config.camera_height_m / config.max_contact_ground_distance_m).atan() - alpha;
         pitch = pitch.max(min_pitch);
     }
-    // Horizon row for a pitch theta (down positive): v_h = cy - fy tan(theta).
-    let horizon = camera.cy - camera.fy * pitch.tan();
-    let down = Vec3::new(0.0, pitch.cos(), pitch.sin());
-    let up = -down;
+    let mut up = Vec3::new(0.0, -pitch.cos(), -pitch.sin());
+    if let Some(measured) = up_in_camera.filter(|u| u.is_finite() && u.length() > 1e-6) {
+        up = measured.normalize();
+        if let Some(top) = contacts.iter().flatten().min_by(|a, b| a.y.total_cmp(&b.y)) {
+            // Angle of the top contact's ray below the horizon must reach atan(h / max).
+            let ray = camera.unproject(*top, 1.0).normalize();
+            let need = (config.camera_height_m / config.max_contact_ground_distance_m).atan();
+            for _ in 0..8 {
+                let below = (-ray.dot(up)).clamp(-1.0, 1.0).asin();
+                if below >= need - 1e-4 {
+                    break;
+                }
+                // Pitching down by d turns up about +x: (y, z) -> (y cos d - z sin d, y sin d + z cos d).
+                let d = need - below;
+                let (s, c) = d.sin_cos();
+                up = Vec3::new(up.x, up.y * c - up.z * s, up.y * s + up.z * c).normalize();
+            }
+        }
+        pitch = (-up.z).clamp(-1.0, 1.0).asin();
+    }
+    // Horizon row at the principal point's column: rays with ray . up = 0.
+    let horizon = if up.y.abs() > 1e-6 { camera.cy - camera.fy * up.z / up.y } else { f32::INFINITY };
     let support = Plane { normal: up, offset: config.camera_height_m };
     let plane_depth = |px: Vec2| -> Option<f32> {
         let dir = camera.unproject(px, 1.0);
@@ -248,7 +282,13 @@ pub fn depth_prior(
                 }
                 let r = 1.0 - (dist.get(x, y) / dmax).min(1.0);
                 let recede = config.roundness * half_width_m * (1.0 - (1.0 - r * r).max(0.0).sqrt());
-                depth.set(x, y, (z_c + recede).min(far_wall));
+                // Nothing of an object lies under its support: the receding edges stop there
+                // (a large flat thing seen from above would otherwise curl into the table).
+                let z = match plane_depth(Vec2::new(x as f32, y as f32)) {
+                    Some(zp) if zp > 0.0 => (z_c + recede).min(zp.max(z_c)),
+                    _ => z_c + recede,
+                };
+                depth.set(x, y, z.min(far_wall));
             }
         }
     }

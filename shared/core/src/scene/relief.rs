@@ -14,7 +14,8 @@
 //! 3. Back surface: the front depth mirrored about a back plane at `nearest front depth (5th
 //!    percentile) + thickness / 2`, where the thickness is the mask's width in metres times
 //!    [`ReliefConfig::depth_to_width`] (objects are taken to be roughly as deep as wide), and at
-//!    least [`ReliefConfig::min_thickness_fraction`] of it behind the front. Back vertices lie on
+//!    least [`ReliefConfig::min_thickness_fraction`] of it behind the front, and not beyond the
+//!    object's support and the background behind it when they are known ([`ReliefConfig::backstops`]). Back vertices lie on
 //!    the same camera rays as the front ones, so the silhouette seen from the input camera is the
 //!    mask exactly.
 //! 4. Side walls join front and back along every boundary edge of the cell set (outer and hole
@@ -72,6 +73,15 @@ pub struct ReliefConfig {
     /// Centre the mesh at its bounding-box centre and return the offset as `camera_from_object`
     /// (otherwise the mesh is in camera coordinates and the pose is the identity).
     pub centre: bool,
+    /// Surfaces behind the object, when known (the depth prior's floor or table and its far
+    /// wall; normals towards the camera): the back stops at the first one its ray meets, so an
+    /// object seen from above does not reach through its table (its thickness runs along the
+    /// line of sight, which is then close to gravity) nor one far away through the wall.
+    /// There the back keeps at least `min_thickness_on_support` of the thickness behind the
+    /// front (a flat thing lying on the table stays thin instead of reaching
+    /// `min_thickness_fraction` into it).
+    pub backstops: Vec<crate::geom::plane::Plane>,
+    pub min_thickness_on_support: f32,
 }
 
 impl Default for ReliefConfig {
@@ -85,6 +95,8 @@ impl Default for ReliefConfig {
             texture_margin_px: 2,
             outlier_band: 1.0,
             centre: true,
+            backstops: Vec::new(),
+            min_thickness_on_support: 0.02,
         }
     }
 }
@@ -252,7 +264,21 @@ pub fn relief_mesh(
     let mirror_x = (bbox.x0 + bbox.x1) as f32 - 1.0;
     for k in 0..nv {
         let zf = front_depths[k];
-        let zb = (2.0 * z_mirror - zf).max(zf + min_gap);
+        let mut zb = (2.0 * z_mirror - zf).max(zf + min_gap);
+        // Where the ray first meets a surface behind the object (rays going towards it only).
+        let ray = camera.unproject(front_pixels[k], 1.0);
+        let stop = config
+            .backstops
+            .iter()
+            .filter_map(|s| {
+                let towards = ray.dot(s.normal);
+                (towards < -1e-6).then(|| -s.offset / towards)
+            })
+            .filter(|z| *z > 0.0)
+            .fold(f32::INFINITY, f32::min);
+        if stop.is_finite() {
+            zb = zb.min(stop).max(zf + config.min_thickness_on_support * thickness);
+        }
         positions.push(camera.unproject(front_pixels[k], zb));
         uvs.push(uv_of(Vec2::new(mirror_x - front_pixels[k].x, front_pixels[k].y)));
     }
