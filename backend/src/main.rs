@@ -31,6 +31,8 @@ enum Verb {
     EvalPhoto(cli::eval_photo::EvalPhotoArgs),
     /// Instances of the pipeline against ground-truth masks (YCB-Video labels, BOP renders).
     EvalInstances(cli::eval_instances::EvalInstancesArgs),
+    /// The camera (focal length, gravity) estimated from each photo's lines against ground truth.
+    EvalGeometry(cli::eval_geometry::EvalGeometryArgs),
     /// Drop test of a scene GLB with rapier3d: per object penetration, floating gap and drift.
     EvalPhysics(cli::eval_physics::EvalPhysicsArgs),
     /// Texture a mesh from a text prompt (paper Sec. 3.3) and write a GLB.
@@ -56,6 +58,7 @@ fn main() -> anyhow::Result<()> {
         Verb::EvalPipeline(args) => cli::eval_pipeline::run(args),
         Verb::EvalPhoto(args) => cli::eval_photo::run(args),
         Verb::EvalInstances(args) => cli::eval_instances::run(args),
+        Verb::EvalGeometry(args) => cli::eval_geometry::run(args),
         Verb::EvalPhysics(args) => cli::eval_physics::run(args),
         Verb::Texture(args) => cli::texture::run(args),
         Verb::Export(args) => cli::export::run(args),

@@ -66,3 +66,44 @@ fn generate_writes_document_assets_and_glb() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("bad intrinsics"));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// `zeroscene eval-geometry` on the shared RGB frames (issue 15): the camera from the photo's
+/// lines against the data sets' intrinsics and the table / objects' up direction. Gravity must
+/// beat the fixed prior on every frame and reach 5 degrees at the median; the focal length used
+/// must never be worse than the 60 degree prior's, and on the YCB-Video frame (a Manhattan scene
+/// with a vertical and two horizontal vanishing points) within 10 %.
+#[test]
+fn eval_geometry_reports_camera_errors_against_ground_truth() {
+    let data = common::eval_data();
+    let dir = common::temp_dir("cli-eval-geometry");
+    let report = dir.join("geometry.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .arg("eval-geometry")
+        .arg(data.join("ycbv"))
+        .arg(data.join("lmo"))
+        .arg("--json")
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8_lossy(&out.stdout).to_string();
+    println!("{table}");
+    assert!(table.contains("| median |"), "{table}");
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let rows = r["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 3, "one YCB-Video frame and two LM-O images");
+    for row in rows {
+        let f = |k: &str| row[k].as_f64().unwrap();
+        assert!(f("gravity_error_used_deg") < f("gravity_error_prior_deg"), "{row}");
+        assert!(f("focal_error_used") <= f("focal_error_prior") + 1e-6, "{row}");
+        if row["image"].as_str().unwrap().contains("ycbv") {
+            assert_eq!(row["focal_source"], "vanishing_points", "{row}");
+            assert!(f("focal_error_used") < 0.10, "{row}");
+        }
+    }
+    assert!(r["median_gravity_error_used_deg"].as_f64().unwrap() <= 5.0, "{r}");
+    // Not a data set: a clear error.
+    let out = Command::new(env!("CARGO_BIN_EXE_zeroscene")).arg("eval-geometry").arg(&dir).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a known data set"));
+}

@@ -27,8 +27,9 @@ fn out_dir(name: &str) -> PathBuf {
     d
 }
 
-/// Runs eval-photo on `photo` with `extra` arguments and checks every threshold.
-fn check(name: &str, photo: &Path, extra: &[String]) {
+/// Runs eval-photo on `photo` with `extra` arguments, checks every threshold and returns the
+/// photo's report.
+fn check(name: &str, photo: &Path, extra: &[String]) -> serde_json::Value {
     let dir = out_dir(name);
     let report = dir.join("report.json");
     let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
@@ -60,6 +61,7 @@ fn check(name: &str, photo: &Path, extra: &[String]) {
         let limit = if angle <= 15.0 { 0.02 } else { 0.08 };
         assert!(num(&o["empty_in_region"]) <= limit, "{name}: orbit {o}");
     }
+    p.clone()
 }
 
 fn ycbv_args(dir: &Path) -> Vec<String> {
@@ -79,12 +81,17 @@ fn ycbv_args(dir: &Path) -> Vec<String> {
 #[test]
 fn ycbv_frame_with_depth_reproduces_the_photo() {
     let dir = eval_data().join("ycbv");
-    check("ycbv-depth", &dir.join("000001-color.png"), &ycbv_args(&dir));
+    let p = check("ycbv-depth", &dir.join("000001-color.png"), &ycbv_args(&dir));
+    assert_eq!(p["camera_source"], "user");
+    assert!(p["gravity_source"].is_null(), "with depth the lines are not used: {p}");
 }
 
 #[test]
 fn ycbv_frame_rgb_only_reproduces_the_photo() {
-    check("ycbv-rgb", &eval_data().join("ycbv/000001-color.png"), &[]);
+    // The camera comes from the photo's lines (issue 15): focal length and gravity.
+    let p = check("ycbv-rgb", &eval_data().join("ycbv/000001-color.png"), &[]);
+    assert_eq!(p["camera_source"], "vanishing_points", "{p}");
+    assert_eq!(p["gravity_source"], "vanishing_points", "{p}");
 }
 
 #[test]

@@ -17,9 +17,21 @@ pub struct PhotoInputArgs {
     /// Intrinsics `fx,fy,cx,cy` in pixels.
     #[arg(long)]
     pub intrinsics: Option<String>,
+    /// Without depth: `auto` estimates the focal length (unless intrinsics or EXIF give it)
+    /// and gravity from the photo's straight lines; `assumed` keeps the fixed prior (60 degree
+    /// vertical field of view, 30 degrees pitch, no roll).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "assumed"])]
+    pub camera: String,
 }
 
 impl PhotoInputArgs {
+    /// Applies `--camera` to the pipeline options.
+    pub fn apply(&self, options: &mut crate::pipeline::PipelineOptions) {
+        if self.camera == "assumed" {
+            options.scene.camera_estimate = None;
+        }
+    }
+
     /// The pipeline's input: `photo`'s bytes with these files and values.
     ///
     /// # Errors

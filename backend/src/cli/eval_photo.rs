@@ -51,6 +51,9 @@ pub struct PhotoFidelity {
     pub photo: String,
     pub with_depth: bool,
     pub camera_source: Option<String>,
+    /// Where the depth prior's gravity came from (no depth only): `vanishing_points` or the
+    /// assumed pitch.
+    pub gravity_source: Option<String>,
     pub depth_source: Option<String>,
     pub instances: usize,
     /// Pipeline wall time (seconds; 0 with `--glb`).
@@ -108,6 +111,7 @@ pub fn evaluate_photo(
         photo: String::new(),
         with_depth: input.depth.is_some(),
         camera_source: doc.as_ref().map(|d| d.camera_source.clone()),
+        gravity_source: doc.as_ref().and_then(|d| d.camera_estimate.as_ref()).map(|e| e.gravity_source.clone()),
         depth_source: doc.as_ref().map(|d| d.depth_source.clone()),
         instances: masks.len(),
         pipeline_s,
@@ -136,8 +140,9 @@ pub fn run(args: EvalPhotoArgs) -> anyhow::Result<()> {
         bail!("--depth, --intrinsics and --glb describe one photo: give exactly one");
     }
     let models = args.model_args.load()?;
-    let options =
+    let mut options =
         PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
+    args.input.apply(&mut options);
     let sheets = args.sheets.clone().unwrap_or_else(|| args.out.parent().map(Path::to_path_buf).unwrap_or_default());
     std::fs::create_dir_all(&sheets).with_context(|| format!("creating {}", sheets.display()))?;
     let glb =

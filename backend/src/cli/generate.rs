@@ -15,6 +15,7 @@ pub fn options_from_args(args: &GenerateArgs) -> anyhow::Result<PipelineOptions>
     let mut options =
         PipelineOptions::default().with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
     options.gpu = crate::compute::ComputeDevice::parse(&args.device)?.open("zeroscene generate")?;
+    args.input.apply(&mut options);
     if args.paper {
         // The paper's layout exactly (Sec. 3.1, 4.1): no unbiased refinement (issue 19).
         options.scene.layout.refine.enabled = false;

@@ -4,6 +4,7 @@ pub mod args;
 pub mod bench;
 pub mod bench_pipeline;
 pub mod eval;
+pub mod eval_geometry;
 pub mod eval_instances;
 pub mod eval_photo;
 pub mod eval_physics;

@@ -173,6 +173,7 @@ fn finish(st: state::PipelineState) -> Result<PipelineOutput, PipelineError> {
         height: h,
         camera,
         camera_source: st.camera_source,
+        camera_estimate: st.camera_estimate,
         depth_source: st.depth_source,
         foreground_fraction: st.foreground_fraction,
         point_count: cloud.points.len(),

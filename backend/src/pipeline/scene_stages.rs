@@ -82,6 +82,9 @@ pub struct SceneOptions {
     pub background_layout: LayoutConfig,
     /// Geometric depth prior used when there is no depth and no depth model.
     pub depth_prior: zeroscene_core::scene::depth_prior::DepthPriorConfig,
+    /// Focal length and gravity from the photo's lines when it has no depth (issue 15);
+    /// `None`: the assumed field of view and pitch (`--camera assumed`).
+    pub camera_estimate: Option<zeroscene_core::single_view::vanishing::CameraEstimateConfig>,
     /// User meshes per instance id (GLB/OBJ/PLY bytes + file name), used instead of the
     /// image-to-3D role.
     pub uploaded_meshes: Vec<(u32, Vec<u8>, String)>,
@@ -100,6 +103,7 @@ impl Default for SceneOptions {
             planes: PlaneFitConfig::default(),
             background_layout: background_layout_config(),
             depth_prior: Default::default(),
+            camera_estimate: Some(Default::default()),
             uploaded_meshes: Vec::new(),
             physics: Some(zeroscene_core::physics::SettleConfig::default()),
         }

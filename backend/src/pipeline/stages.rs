@@ -181,14 +181,46 @@ fn decode(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
             format!("assumed_fov_{}", ASSUMED_FOV_Y_DEG as u32),
         )
     };
-    let (camera, camera_source) = match (input.intrinsics, super::photo_meta::focal_length_35mm(&input.photo)) {
-        (Some(k), _) => (k.camera(w, h), "user".to_owned()),
-        (None, Some(f35)) => match zeroscene_core::scene::depth_prior::intrinsics_from_35mm(f35, w, h) {
-            Ok(c) => (c, format!("exif_35mm_{f35}")),
-            Err(_) => assumed(),
-        },
-        (None, None) => assumed(),
+    let exif = super::photo_meta::focal_length_35mm(&input.photo)
+        .and_then(|f35| zeroscene_core::scene::depth_prior::intrinsics_from_35mm(f35, w, h).ok().map(|c| (f35, c)));
+    // Without depth, the photo's straight lines give gravity, and the focal length when
+    // nothing better is known (issue 15).
+    let has_depth = user_depth.is_some() || embedded_depth.is_some();
+    let estimate = match (&ctx.options.scene.camera_estimate, has_depth) {
+        (Some(cfg), false) => {
+            ctx.report(0.2, "camera from the photo's lines".to_owned(), Some("core:vanishing_points".to_owned()));
+            let known = input.intrinsics.map(|k| k.camera(w, h).fy).or(exif.map(|(_, c)| c.fy));
+            Some((
+                zeroscene_core::single_view::vanishing::estimate_camera(&scene_stages::to_rgba(&photo), known, cfg),
+                cfg,
+            ))
+        }
+        _ => None,
     };
+    let (camera, camera_source) =
+        match (input.intrinsics, exif, estimate.as_ref().and_then(|(e, c)| e.confident_focal(c))) {
+            (Some(k), _, _) => (k.camera(w, h), "user".to_owned()),
+            (None, Some((f35, c)), _) => (c, format!("exif_35mm_{f35}")),
+            (None, None, Some(f)) => {
+                (PinholeCamera::new(f, f, 0.5 * w as f32, 0.5 * h as f32, w, h), "vanishing_points".to_owned())
+            }
+            (None, None, None) => assumed(),
+        };
+    st.camera_estimate =
+        estimate.map(|(e, cfg)| camera_estimate_doc(&e, cfg, ctx.options.scene.depth_prior.pitch_down_deg));
+    if let Some(e) = &st.camera_estimate {
+        ctx.report(
+            0.9,
+            format!(
+                "camera: {camera_source} (lines: focal {} at confidence {:.2}); gravity: {} (confidence {:.2})",
+                e.focal_px.map_or("none".to_owned(), |f| format!("{f:.0} px")),
+                e.focal_confidence,
+                e.gravity_source,
+                e.gravity_confidence
+            ),
+            Some("core:vanishing_points".to_owned()),
+        );
+    }
     let message = format!("{w}x{h} photo{}", if user_depth.is_some() { " with depth" } else { "" });
     let implementation = Some(format!("image-rs; camera: {camera_source}"));
     st.photo = Some(PngRgb(photo));
@@ -197,6 +229,49 @@ fn decode(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     st.camera = Some(camera);
     st.camera_source = camera_source;
     Ok(StageOutcome::done(implementation, message))
+}
+
+/// The document's view of a camera estimate; gravity is used above the config's confidence.
+fn camera_estimate_doc(
+    e: &zeroscene_core::single_view::vanishing::CameraEstimate,
+    cfg: &zeroscene_core::single_view::vanishing::CameraEstimateConfig,
+    assumed_pitch_deg: f32,
+) -> zeroscene_api::pipeline::CameraEstimateDoc {
+    use zeroscene_api::pipeline::{CameraEstimateDoc, VanishingPointDoc};
+    let vanishing_points = e
+        .vanishing_points
+        .iter()
+        .enumerate()
+        .map(|(k, v)| VanishingPointDoc {
+            homogeneous: v.homogeneous,
+            segments: v.inliers.len(),
+            role: if e.vertical == Some(k) {
+                "vertical"
+            } else if e.horizontal.contains(&k) {
+                "horizontal"
+            } else {
+                "other"
+            }
+            .to_owned(),
+        })
+        .collect();
+    let gravity_source = if e.confident_up(cfg).is_some() {
+        "vanishing_points".to_owned()
+    } else {
+        format!("assumed_pitch_{}", assumed_pitch_deg.round() as i32)
+    };
+    CameraEstimateDoc {
+        segments: e.segments.len(),
+        vanishing_points,
+        focal_px: e.focal_px,
+        focal_confidence: e.focal_confidence,
+        up_in_camera: e.up_in_camera,
+        gravity_confidence: e.gravity_confidence,
+        gravity_source,
+        pitch_down_deg: e.pitch_down_deg,
+        roll_deg: e.roll_deg,
+        horizon: e.horizon,
+    }
 }
 
 fn segment(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
@@ -233,9 +308,25 @@ fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pip
             let prelim =
                 scene_stages::instances(mask, &scene_stages::to_rgba(photo), None, &ctx.options.scene.instances)?;
             let masks: Vec<zeroscene_core::geom::image2d::Mask> = prelim.into_iter().map(|i| i.mask).collect();
-            let prior =
-                zeroscene_core::scene::depth_prior::depth_prior(&camera, &masks, &ctx.options.scene.depth_prior)
-                    .map_err(scene_stages::StageError::from)?;
+            // Gravity from the photo's lines when they were confident enough.
+            let up = st
+                .camera_estimate
+                .as_ref()
+                .filter(|e| e.gravity_source == "vanishing_points")
+                .and_then(|e| e.up_in_camera)
+                .map(glam::Vec3::from);
+            let prior = zeroscene_core::scene::depth_prior::depth_prior_with_up(
+                &camera,
+                &masks,
+                &ctx.options.scene.depth_prior,
+                up,
+            )
+            .map_err(scene_stages::StageError::from)?;
+            st.gravity_up = Some(prior.up_in_camera.to_array());
+            st.backstops = vec![
+                prior.support,
+                zeroscene_core::geom::plane::Plane { normal: glam::Vec3::NEG_Z, offset: prior.far_wall_m },
+            ];
             (DepthMap { width: w, height: h, depth_m: prior.depth.data }, "core:depth_prior".to_owned())
         }
         (None, None) => {
@@ -318,6 +409,14 @@ fn meshes(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     let camera = *PipelineState::need(&st.camera, "camera")?;
     let n = st.instances.len();
     let mut meshes = Vec::with_capacity(n);
+    // Without depth, relief backs stop at the depth prior's support and far wall.
+    let scene_options = if st.backstops.is_empty() {
+        std::borrow::Cow::Borrowed(&ctx.options.scene)
+    } else {
+        let mut o = ctx.options.scene.clone();
+        o.relief.backstops.extend(st.backstops.iter().copied());
+        std::borrow::Cow::Owned(o)
+    };
     for (i, (inst, c)) in st.instances.iter().zip(&st.completed).enumerate() {
         ctx.check()?;
         ctx.report(
@@ -325,7 +424,7 @@ fn meshes(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
             format!("meshing {} ({}/{n})", inst.label, i + 1),
             Some(ctx.models.image_to_3d.implementation()),
         );
-        match scene_stages::object_mesh(inst, c, &camera, ctx.models, &ctx.options.scene) {
+        match scene_stages::object_mesh(inst, c, &camera, ctx.models, &scene_options) {
             Ok(m) => {
                 st.instance_docs[i].mesh = m.implementation.clone();
                 meshes.push(Some(m));
@@ -514,13 +613,18 @@ fn background(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome
     let implementation = Some(format!("core:planes+{}", ctx.models.inpaint.implementation()));
     ctx.report(0.0, "removing the objects and fitting background planes".to_owned(), implementation.clone());
     let o = &ctx.options;
+    // The depth prior's up (its support's normal) names floor, table and walls.
+    let planes_config = zeroscene_core::scene::planes::PlaneFitConfig {
+        up_hint: o.scene.planes.up_hint.or(st.gravity_up.map(glam::Vec3::from)),
+        ..o.scene.planes.clone()
+    };
     match scene_stages::background(
         &rgba,
         &depth_f,
         &st.instances,
         &camera,
         ctx.models,
-        &o.scene.planes,
+        &planes_config,
         &o.scene.background_layout,
         &st.assets,
         Some(ctx.cancel.flag()),

@@ -39,12 +39,23 @@ pub struct PipelineState {
     pub embedded_depth: Option<DepthMap>,
     pub camera: Option<PinholeCamera>,
     pub camera_source: String,
+    /// The photo's lines' estimate (no depth only).
+    #[serde(default)]
+    pub camera_estimate: Option<zeroscene_api::pipeline::CameraEstimateDoc>,
     // segment
     pub mask: Option<PngGray>,
     pub foreground_fraction: f32,
     // depth
     pub depth: Option<DepthMap>,
     pub depth_source: String,
+    /// Up in the camera frame when the depth came from the geometric prior (its support's
+    /// normal): the background planes are classified against it.
+    #[serde(default)]
+    pub gravity_up: Option<[f32; 3]>,
+    /// The depth prior's support plane and far wall (normals towards the camera): relief
+    /// backs stop at them.
+    #[serde(default)]
+    pub backstops: Vec<zeroscene_core::geom::plane::Plane>,
     // point_cloud
     pub cloud: Option<PointCloud>,
     pub foreground_points: usize,

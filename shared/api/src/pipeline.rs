@@ -184,6 +184,36 @@ pub struct InstanceDoc {
     pub layout_pose_kept: Option<bool>,
 }
 
+/// What the photo's straight lines said about its camera (core `single_view::vanishing`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CameraEstimateDoc {
+    /// Segments found and vanishing points (homogeneous pixels, with their segment counts).
+    pub segments: usize,
+    pub vanishing_points: Vec<VanishingPointDoc>,
+    /// The estimated focal length (pixels) and its confidence 0..1, used when >= 0.5 and no
+    /// intrinsics or EXIF focal length were given.
+    pub focal_px: Option<f32>,
+    pub focal_confidence: f32,
+    /// Up (against gravity) in the OpenCV camera frame, its confidence, and where the depth
+    /// prior's gravity came from: `vanishing_points` (confidence >= 0.1) or `assumed_pitch_<deg>`.
+    pub up_in_camera: Option<[f32; 3]>,
+    pub gravity_confidence: f32,
+    pub gravity_source: String,
+    pub pitch_down_deg: Option<f32>,
+    pub roll_deg: Option<f32>,
+    /// The horizon `a x + b y + c = 0` in pixels.
+    pub horizon: Option<[f32; 3]>,
+}
+
+/// One vanishing point of [`CameraEstimateDoc`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct VanishingPointDoc {
+    pub homogeneous: [f32; 3],
+    pub segments: usize,
+    /// `vertical`, `horizontal` or `other`.
+    pub role: String,
+}
+
 /// The scene document of a finished job (`document` of `GET /api/scenes/{id}`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SceneDocument {
@@ -192,8 +222,13 @@ pub struct SceneDocument {
     #[schemars(schema_with = "crate::schema::camera")]
     pub camera: PinholeCamera,
     /// `user` when the intrinsics were uploaded, `exif_35mm_<f>` from the EXIF 35 mm focal
-    /// length, else `assumed_fov_60`.
+    /// length, `vanishing_points` when the photo's lines gave a confident focal length, else
+    /// `assumed_fov_60`.
     pub camera_source: String,
+    /// Focal length, gravity and horizon estimated from the photo's straight lines, when the
+    /// photo came without depth (issue 15; `None` with depth, or with `--camera assumed`).
+    #[serde(default)]
+    pub camera_estimate: Option<CameraEstimateDoc>,
     /// `user` when a depth map was uploaded, `photo:gdepth` when it was embedded in the JPEG,
     /// `core:depth_prior` for the geometric prior, else the depth model's implementation.
     pub depth_source: String,
