@@ -60,6 +60,28 @@ try {
   await page.waitForFunction(() => document.body.dataset.sceneState === "failed", null, { timeout: 20000, polling: 100 });
   result.serverError = { bodyError: (await body(page)).sceneError, shown: await page.textContent("#job-error") };
 
+  result.cameraAfterBadFile = (await body(page)).cameraSegments ?? null;
+
+  // 1c. The chosen photo's camera before upload (issue 15): its segments and horizon drawn over
+  // it in the form's popover, the focal length and gravity the lines give.
+  await page.setInputFiles("#photo-input", opt.photo);
+  await page.waitForFunction(() => /^[0-9]+$/.test(document.body.dataset.cameraSegments ?? ""), null, { timeout: 30000, polling: 100 });
+  await page.click("#upload-form details summary");
+  const cam = await body(page);
+  result.cameraPreview = {
+    segments: Number(cam.cameraSegments),
+    focal: cam.cameraFocal ?? null,
+    focalUsed: cam.cameraFocalUsed ?? null,
+    pitch: cam.cameraPitch ?? null,
+    gravityUsed: cam.cameraGravityUsed ?? null,
+    horizon: cam.cameraHorizon ?? null,
+    lines: await page.$$eval("#camera-preview svg line", (ls) => ls.length),
+    horizonDrawn: (await page.$("#camera-horizon")) !== null,
+    caption: await page.textContent("#camera-preview figcaption"),
+  };
+  await page.screenshot({ path: path.join(outDir, "camera-preview.png") });
+  await page.click("#upload-form details summary");
+
   // 2. The real upload through the page's inputs; progress arrives over SSE.
   const t0 = Date.now();
   await submitUpload(page, opt);

@@ -9,6 +9,7 @@
 //!    every pipeline stage with the implementation that ran it; the scene GLB is fetched,
 //!    imported and drawn (as many assets as the server's scene document lists).
 //!
+//! 1c. The chosen photo's camera preview (segments, horizon, focal length, gravity) before upload.
 //! 2b. Editing the uploaded scene with the server (when the server's OpenAPI document lists
 //!    the scene-edit routes; otherwise the step is skipped with a message): a click on a drawn
 //!    pixel selects an asset by GPU picking (`data-pick-method=gpu`), a 60 px gizmo drag moves
@@ -153,6 +154,28 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         "the server's error and code are not shown: {:#}",
         r["serverError"]
     );
+
+    // 1c. The camera preview: a file that is not an image says so; the YCB-Video photo's lines
+    // (a box, a table edge, a keyboard) give segments, vanishing points and the camera, drawn
+    // over the photo, with the focal length and gravity the server will use (the page runs
+    // core's single_view in wasm: the numbers are the server's, see eval-geometry).
+    assert!(
+        r["cameraAfterBadFile"].as_str().unwrap_or("").starts_with("error"),
+        "the preview of a non-image: {}",
+        r["cameraAfterBadFile"]
+    );
+    let cam = &r["cameraPreview"];
+    assert!(cam["segments"].as_u64().unwrap_or(0) >= 20, "camera preview: {cam:#}");
+    // The horizon is drawn when it crosses the photo (here it lies above it: 34 deg down).
+    let horizon = cam["horizonDrawn"].as_bool().unwrap_or(false);
+    assert_eq!(cam["horizon"], if horizon { "1" } else { "0" }, "{cam:#}");
+    assert_eq!(cam["lines"].as_u64(), cam["segments"].as_u64().map(|n| n + u64::from(horizon)), "{cam:#}");
+    assert_eq!(cam["focalUsed"], "1", "the YCB-Video frame's focal length comes from its lines: {cam:#}");
+    let focal: f64 = cam["focal"].as_str().and_then(|f| f.parse().ok()).expect("focal");
+    assert!((focal / 1067.5 - 1.0).abs() < 0.1, "focal {focal} px vs the true 1067.5: {cam:#}");
+    let pitch: f64 = cam["pitch"].as_str().and_then(|f| f.parse().ok()).expect("pitch");
+    assert!((pitch - 34.4).abs() < 6.0, "pitch {pitch} deg vs the table's 34.4: {cam:#}");
+    assert!(cam["caption"].as_str().unwrap_or("").contains("focal"), "{cam:#}");
 
     // 2. Upload, progress, scene.
     assert_eq!(r["upload"]["state"], "loaded", "upload: {:#}", r["upload"]);

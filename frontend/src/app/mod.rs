@@ -4,12 +4,17 @@
 //! Page state for tests and tools, on `<body>`: `data-scene-state` =
 //! `none|uploading|queued|running|loading|loaded|failed|cancelled` (and `data-scene-error`
 //! with the message), `data-scene-id`; the viewport adds `data-asset-count`,
-//! `data-selected-asset`, `data-selected-pose`, `data-gizmo-mode` and `data-camera-view`.
+//! `data-selected-asset`, `data-selected-pose`, `data-gizmo-mode` and `data-camera-view`; the
+//! camera preview of a chosen photo sets `data-camera-segments`, `data-camera-focal`,
+//! `data-camera-focal-used`, `data-camera-pitch`, `data-camera-gravity-used` and
+//! `data-camera-horizon`.
 //!
 //! One file per part of the page: [`upload`] (the upload form and the progress panel), [`job`]
 //! (the job's workflow: upload, events, loading the result), [`outliner`], [`toolbar`] (the edit
-//! tools), [`photo_overlay`] (boxes and points drawn on the photo) and [`server_edits`].
+//! tools), [`photo_overlay`] (boxes and points drawn on the photo), [`camera_preview`] (the
+//! chosen photo's lines, horizon and camera before upload) and [`server_edits`].
 
+mod camera_preview;
 mod job;
 mod outliner;
 mod photo_overlay;

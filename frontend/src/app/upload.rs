@@ -3,6 +3,7 @@
 use leptos::html;
 use leptos::prelude::*;
 
+use super::camera_preview::{camera_view, fov_intrinsics, publish, CameraPreview, CameraView};
 use super::job::{open_glb, run_job};
 use super::shared::{first_file, text_value, Job};
 use crate::api::{self, Upload};
@@ -22,6 +23,17 @@ pub(super) fn UploadForm(
     let depth_ref = NodeRef::<html::Input>::new();
     let scale_ref = NodeRef::<html::Input>::new();
     let intrinsics_ref = NodeRef::<html::Input>::new();
+    let fov_ref = NodeRef::<html::Input>::new();
+    let (camera, set_camera) = signal(None::<Result<CameraView, String>>);
+    let (camera_mode, set_camera_mode) = signal("auto".to_owned());
+    // The camera the photo's lines give, computed in the page as soon as a photo is chosen.
+    let preview = move |f: web_sys::File| {
+        wasm_bindgen_futures::spawn_local(async move {
+            let view = camera_view(f).await;
+            publish(&view);
+            set_camera.set(Some(view));
+        });
+    };
     let glb_ref = NodeRef::<html::Input>::new();
     let on_glb = move |_| {
         if let Some(f) = first_file(&glb_ref) {
@@ -35,6 +47,9 @@ pub(super) fn UploadForm(
     let on_pick = move |_| {
         set_dropped.set(None);
         set_chosen.set(first_file(&photo_ref).map(|f| f.name()).unwrap_or_default());
+        if let Some(f) = first_file(&photo_ref) {
+            preview(f);
+        }
     };
     let on_drop = move |e: web_sys::DragEvent| {
         e.prevent_default();
@@ -42,7 +57,8 @@ pub(super) fn UploadForm(
         // The first image dropped is the photo; pick a depth map with its own field.
         if let Some(f) = files.get(0) {
             set_chosen.set(f.name());
-            set_dropped.set(Some(f));
+            set_dropped.set(Some(f.clone()));
+            preview(f);
         }
     };
     let submit = move |e: web_sys::SubmitEvent| {
@@ -55,7 +71,12 @@ pub(super) fn UploadForm(
             photo,
             depth: first_file(&depth_ref),
             depth_scale: text_value(&scale_ref),
-            intrinsics: text_value(&intrinsics_ref),
+            intrinsics: text_value(&intrinsics_ref).or_else(|| {
+                // "Manual field of view": intrinsics from it (typed intrinsics win).
+                let fov = text_value(&fov_ref).and_then(|v| v.trim().parse::<f64>().ok())?;
+                let size = camera.get_untracked().and_then(|c| c.ok()).map(|c| (c.width, c.height))?;
+                (camera_mode.get_untracked() == "manual").then(|| fov_intrinsics(fov, size.0, size.1)).flatten()
+            }),
         };
         if let Err(msg) = api::check_upload(&upload) {
             dom::set_body_attribute("data-scene-error", &msg);
@@ -80,6 +101,14 @@ pub(super) fn UploadForm(
             <details class="more">
                 <summary>"depth, camera…"</summary>
                 <div class="popover">
+                    <CameraPreview view=camera />
+                    <label>"Camera "
+                        <select id="camera-mode" on:change=move |e| set_camera_mode.set(event_target_value(&e))>
+                            <option value="auto" selected=true>"auto (lines / EXIF)"</option>
+                            <option value="manual">"manual field of view"</option>
+                        </select>
+                        " " <input id="camera-fov" type="text" size="4" value="60" node_ref=fov_ref disabled=move || camera_mode.get() != "manual" /> "° vertical"
+                    </label>
                     <label>"Depth map (16-bit PNG) " <input id="depth-input" type="file" accept="image/png" node_ref=depth_ref /></label>
                     <label>"Depth scale (m per unit) " <input id="depth-scale" type="text" placeholder="0.001" node_ref=scale_ref /></label>
                     <label>"Intrinsics fx,fy,cx,cy (px) " <input id="intrinsics" type="text" placeholder="1066.8,1067.5,313.0,241.3" node_ref=intrinsics_ref /></label>
