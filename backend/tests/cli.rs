@@ -107,3 +107,40 @@ fn eval_geometry_reports_camera_errors_against_ground_truth() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a known data set"));
 }
+
+/// `eval-geometry --shapes`: each YCB-Video object's mesh against its ground-truth model. With
+/// the real depth the relief meshes reach F-score >= 0.5 at 1 cm as placed (the baseline that
+/// issue 15's shapes must keep); without depth the scale-aligned shape is scored (the prior's
+/// metric scale is arbitrary, so the placed F-score is not asked for).
+#[test]
+fn eval_geometry_scores_shapes_against_the_ground_truth_models() {
+    let data = common::eval_data();
+    let dir = common::temp_dir("cli-eval-shapes");
+    let report = dir.join("shapes.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .arg("eval-geometry")
+        .arg(data.join("ycbv"))
+        .args(["--shapes", "--layout-epochs", "1", "--layout-iterations", "50", "--json"])
+        .arg(&report)
+        .arg("--data-dir")
+        .arg(common::installed_data_dir())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    println!("{}", String::from_utf8_lossy(&out.stdout));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let rows = r["shapes"].as_array().unwrap();
+    let f = |row: &serde_json::Value, k: &str| row[k].as_f64().unwrap();
+    let with_depth: Vec<&serde_json::Value> = rows.iter().filter(|r| r["with_depth"] == true).collect();
+    assert_eq!(with_depth.len(), 3, "every object scored with depth: {rows:#?}");
+    for row in &with_depth {
+        assert!(f(row, "f_1cm_placed") >= 0.5, "{row}");
+        assert!(f(row, "f_5pct_icp") >= 0.4, "{row}");
+        assert!(f(row, "chamfer_over_diameter_icp") < 0.1, "{row}");
+    }
+    let rgb: Vec<&serde_json::Value> = rows.iter().filter(|r| r["with_depth"] == false).collect();
+    assert!(!rgb.is_empty(), "no object matched without depth: {rows:#?}");
+    for row in rgb {
+        assert!(f(row, "f_5pct_depth_aligned") >= 0.25, "{row}");
+    }
+}

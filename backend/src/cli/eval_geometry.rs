@@ -14,6 +14,15 @@
 //! Errors: focal `|f / f_true - 1|`; gravity, the angle between the up directions. Both for
 //! the raw estimate (whatever its confidence) and for what the pipeline uses (the estimate
 //! above its confidence threshold, else the prior).
+//!
+//! `--shapes` also runs the whole pipeline on each frame (RGB only; the YCB-Video frame also with
+//! its depth) and scores each annotated object's mesh (more than 2,000 visible pixels, matched
+//! to the instance whose mask overlaps its ground-truth mask most, IoU >= 0.5) against its
+//! ground-truth model posed in the camera: 5,000 surface samples against the model's points,
+//! F-score at 1 cm as placed (meaningful with depth), and at 5 % of the model's diameter after
+//! scale alignment, as MIDI and SceneGen report: (a) the object scaled about the camera so its
+//! centroid depth is the model's (the image is unchanged), (b) then similarity ICP (30 rounds);
+//! Chamfer distance (mean of both directions) over the diameter after (b).
 
 use std::path::{Path, PathBuf};
 
@@ -36,6 +45,42 @@ pub struct EvalGeometryArgs {
     /// Write the report as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Also run the pipeline and score each object's shape against its ground-truth model.
+    #[arg(long)]
+    pub shapes: bool,
+    #[command(flatten)]
+    pub schedule: super::args::ScheduleArgs,
+    #[command(flatten)]
+    pub model_args: super::args::ModelArgs,
+}
+
+/// One object's shape scores (`--shapes`).
+#[derive(Debug, Clone, Serialize)]
+pub struct ShapeRow {
+    pub image: String,
+    pub with_depth: bool,
+    pub object: String,
+    pub mesh: String,
+    pub mask_iou: f32,
+    pub diameter_m: f32,
+    pub f_1cm_placed: f32,
+    pub f_5pct_depth_aligned: f32,
+    pub f_5pct_icp: f32,
+    pub chamfer_over_diameter_icp: f32,
+    pub icp_scale: f32,
+}
+
+/// A ground-truth object: its visible mask and its model's points in the camera frame (m).
+struct GtObject {
+    name: String,
+    mask: zeroscene_core::geom::image2d::Mask,
+    points: Vec<Vec3>,
+}
+
+struct ShapeFrame {
+    name: String,
+    input: crate::pipeline::PipelineInput,
+    objects: Vec<GtObject>,
 }
 
 /// One image's numbers.
@@ -193,6 +238,182 @@ fn bop(dir: &Path) -> anyhow::Result<Vec<Truth>> {
     Ok(out)
 }
 
+fn rotation_rows(v: &serde_json::Value) -> Option<[f32; 9]> {
+    floats(v).try_into().ok()
+}
+
+fn ycbv_shapes(dir: &Path, rgb_only: bool) -> anyhow::Result<ShapeFrame> {
+    let gi = super::eval_instances::ycbv_frame(dir, rgb_only)?;
+    let gt = read_json(&dir.join("000001-gt.json"))?;
+    let mut objects = Vec::new();
+    for o in gt["objects"].as_array().context("gt: objects")? {
+        let label = o["label_value"].as_u64().context("gt: label_value")? as u32;
+        let Some((_, mask)) = gi.masks.iter().find(|(id, _)| *id == label) else { continue };
+        let r = rotation_rows(&o["R_cam_from_model"]).context("gt: R_cam_from_model")?;
+        let t = floats(&o["t_cam_from_model_m"]);
+        if t.len() != 3 {
+            bail!("gt: t_cam_from_model_m is not a 3-vector");
+        }
+        let pose = zeroscene_core::geom::pose::Similarity::from_rotation_rows(r, Vec3::new(t[0], t[1], t[2]), 1.0);
+        let text = std::fs::read_to_string(dir.join(o["model"].as_str().context("gt: model")?))?;
+        let points = text
+            .lines()
+            .filter_map(|l| {
+                let v: Vec<f32> = l.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+                (v.len() >= 3).then(|| pose.transform_point(Vec3::new(v[0], v[1], v[2])))
+            })
+            .collect();
+        objects.push(GtObject { name: o["name"].as_str().unwrap_or("?").to_owned(), mask: mask.clone(), points });
+    }
+    Ok(ShapeFrame { name: gi.name, input: gi.input, objects })
+}
+
+fn bop_shapes(dir: &Path) -> anyhow::Result<Vec<ShapeFrame>> {
+    let gt = read_json(&dir.join("scene_gt.json"))?;
+    let mut out = Vec::new();
+    for gi in super::eval_instances::bop_scene(dir)? {
+        let key = gi.name.rsplit('/').next().unwrap_or_default().to_owned();
+        let mut objects = Vec::new();
+        for o in gt[key.as_str()].as_array().context("scene_gt: image entry")? {
+            let id = o["obj_id"].as_u64().context("scene_gt: obj_id")? as u32;
+            let Some((_, mask)) = gi.masks.iter().find(|(i, _)| *i == id) else { continue };
+            let r = rotation_rows(&o["cam_R_m2c"]).context("cam_R_m2c")?;
+            let t = floats(&o["cam_t_m2c"]);
+            if t.len() != 3 {
+                bail!("cam_t_m2c is not a 3-vector");
+            }
+            let pose = zeroscene_core::geom::pose::Similarity::from_rotation_rows(
+                r,
+                Vec3::new(t[0], t[1], t[2]) * 0.001,
+                0.001,
+            );
+            let path = dir.join("models").join(format!("obj_{id:06}.ply"));
+            let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+            let asset = zeroscene_core::formats::load_asset(
+                &bytes,
+                &path.to_string_lossy(),
+                &zeroscene_core::formats::no_external_files,
+            )?;
+            let mesh = asset.merged_mesh().context("model without triangles")?;
+            let points = mesh.positions.iter().map(|p| pose.transform_point(*p)).collect();
+            objects.push(GtObject { name: format!("obj_{id:06}"), mask: mask.clone(), points });
+        }
+        out.push(ShapeFrame { name: gi.name, input: gi.input, objects });
+    }
+    Ok(out)
+}
+
+/// Runs the pipeline on a frame and scores each matched object's shape (module docs).
+fn score_shapes(
+    frame: &ShapeFrame,
+    options: &crate::pipeline::PipelineOptions,
+    models: &crate::models::Models,
+) -> anyhow::Result<Vec<ShapeRow>> {
+    use zeroscene_core::eval::metrics::{chamfer_distance, diameter, f_score, similarity_icp};
+    use zeroscene_core::geom::chamfer::DistanceKind;
+    let out = crate::pipeline::run_with_options(
+        &frame.input,
+        options,
+        models,
+        &crate::input::InputLimits::default(),
+        &|_: crate::pipeline::Progress| {},
+        &crate::pipeline::CancelToken::default(),
+    )?;
+    let mut rows = Vec::new();
+    for gt in &frame.objects {
+        if gt.mask.area() <= super::eval_instances::MIN_VISIBLE_PX || gt.points.len() < 10 {
+            continue;
+        }
+        let best = out
+            .instance_masks
+            .iter()
+            .map(|(id, m)| (*id, m.iou(&gt.mask)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .filter(|(_, iou)| *iou >= super::eval_instances::RECALL_IOU);
+        let Some((id, iou)) = best else { continue };
+        let Some(asset) = out
+            .document
+            .scene
+            .assets
+            .iter()
+            .find(|a| a.kind == zeroscene_core::scene::AssetKind::Foreground && a.label == Some(id))
+        else {
+            continue;
+        };
+        let samples = zeroscene_core::geom::sampling::sample_surface(&asset.mesh, 5000, 7)?;
+        let pred: Vec<Vec3> = samples.points.iter().map(|p| asset.camera_from_object.transform_point(*p)).collect();
+        let d = diameter(&gt.points);
+        let mean_z = |v: &[Vec3]| v.iter().map(|p| p.z).sum::<f32>() / v.len().max(1) as f32;
+        let s = mean_z(&gt.points) / mean_z(&pred).max(1e-6);
+        let aligned: Vec<Vec3> = pred.iter().map(|p| *p * s).collect();
+        let icp = similarity_icp(&aligned, &gt.points, zeroscene_core::geom::pose::Similarity::default(), 30)?;
+        let fitted: Vec<Vec3> = aligned.iter().map(|p| icp.transform_point(*p)).collect();
+        let mesh =
+            out.document.instances.iter().find(|i| i.id == id).map_or_else(|| "?".to_owned(), |i| i.mesh.clone());
+        rows.push(ShapeRow {
+            image: frame.name.clone(),
+            with_depth: frame.input.depth.is_some(),
+            object: gt.name.clone(),
+            mesh,
+            mask_iou: iou,
+            diameter_m: d,
+            f_1cm_placed: f_score(&pred, &gt.points, 0.01)?.f_score,
+            f_5pct_depth_aligned: f_score(&aligned, &gt.points, 0.05 * d)?.f_score,
+            f_5pct_icp: f_score(&fitted, &gt.points, 0.05 * d)?.f_score,
+            chamfer_over_diameter_icp: 0.5 * chamfer_distance(&fitted, &gt.points, DistanceKind::Plain)? / d,
+            icp_scale: icp.scale * s,
+        });
+    }
+    Ok(rows)
+}
+
+/// `--shapes` on every data set: the YCB-Video frame RGB only and with depth, each BOP image.
+///
+/// # Errors
+/// Unreadable data sets or pipeline failures.
+pub fn evaluate_shapes(datasets: &[PathBuf], args: &EvalGeometryArgs) -> anyhow::Result<Vec<ShapeRow>> {
+    let models = args.model_args.load()?;
+    let options = crate::pipeline::PipelineOptions::default()
+        .with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
+    let mut rows = Vec::new();
+    for dir in datasets {
+        let frames = if dir.join("000001-gt.json").is_file() {
+            vec![ycbv_shapes(dir, true)?, ycbv_shapes(dir, false)?]
+        } else if dir.join("scene_gt.json").is_file() {
+            bop_shapes(dir)?
+        } else {
+            bail!("{}: not a known data set (expected 000001-gt.json or scene_gt.json)", dir.display());
+        };
+        for f in &frames {
+            rows.extend(score_shapes(f, &options, &models)?);
+        }
+    }
+    Ok(rows)
+}
+
+/// The shape rows as a Markdown table.
+pub fn format_shapes(rows: &[ShapeRow]) -> String {
+    let mut s = String::from(
+        "| image | depth | object | mesh | mask IoU | F@1cm placed | F@5%d depth-aligned | F@5%d scale+ICP | Chamfer/d ICP | scale |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
+            r.image,
+            if r.with_depth { "yes" } else { "no" },
+            r.object,
+            r.mesh,
+            r.mask_iou,
+            r.f_1cm_placed,
+            r.f_5pct_depth_aligned,
+            r.f_5pct_icp,
+            r.chamfer_over_diameter_icp,
+            r.icp_scale
+        );
+    }
+    s
+}
+
 fn median(mut v: Vec<f32>) -> f32 {
     if v.is_empty() {
         return f32::NAN;
@@ -310,8 +531,17 @@ pub fn format_table(r: &GeometryReport) -> String {
 pub fn run(args: EvalGeometryArgs) -> anyhow::Result<()> {
     let report = evaluate(&args.datasets)?;
     print!("{}", format_table(&report));
+    let shapes = if args.shapes { Some(evaluate_shapes(&args.datasets, &args)?) } else { None };
+    if let Some(rows) = &shapes {
+        println!();
+        print!("{}", format_shapes(rows));
+    }
     if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_vec_pretty(&report)?)?;
+        let mut v = serde_json::to_value(&report)?;
+        if let Some(rows) = &shapes {
+            v["shapes"] = serde_json::to_value(rows)?;
+        }
+        std::fs::write(path, serde_json::to_vec_pretty(&v)?)?;
     }
     Ok(())
 }

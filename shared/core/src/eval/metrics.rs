@@ -326,6 +326,97 @@ pub fn instance_scores(
     }
 }
 
+/// The similarity (rotation, translation, isotropic scale) that best maps `from` onto `to` for
+/// paired points, in least squares (Umeyama's scale with Horn's quaternion rotation; the 4x4
+/// eigenvector by power iteration on the shifted matrix). `None` for fewer than 3 pairs or
+/// points all at one place.
+pub fn fit_similarity(from: &[Vec3], to: &[Vec3]) -> Option<Similarity> {
+    let n = from.len().min(to.len());
+    if n < 3 {
+        return None;
+    }
+    let cf = from[..n].iter().fold(glam::DVec3::ZERO, |a, p| a + p.as_dvec3()) / n as f64;
+    let ct = to[..n].iter().fold(glam::DVec3::ZERO, |a, p| a + p.as_dvec3()) / n as f64;
+    let mut s = [[0.0f64; 3]; 3];
+    let mut var_f = 0.0f64;
+    for k in 0..n {
+        let a = from[k].as_dvec3() - cf;
+        let b = to[k].as_dvec3() - ct;
+        var_f += a.length_squared();
+        let (aa, bb) = (a.to_array(), b.to_array());
+        for r in 0..3 {
+            for c in 0..3 {
+                s[r][c] += aa[r] * bb[c];
+            }
+        }
+    }
+    if var_f < 1e-18 {
+        return None;
+    }
+    let (sxx, sxy, sxz) = (s[0][0], s[0][1], s[0][2]);
+    let (syx, syy, syz) = (s[1][0], s[1][1], s[1][2]);
+    let (szx, szy, szz) = (s[2][0], s[2][1], s[2][2]);
+    let nm = [
+        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
+        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
+        [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
+        [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
+    ];
+    let shift: f64 = nm.iter().flatten().map(|v| v.abs()).sum::<f64>() + 1e-12;
+    let mut q = [1.0f64, 0.1, 0.1, 0.1];
+    for _ in 0..500 {
+        let mut nq = [0.0f64; 4];
+        for r in 0..4 {
+            nq[r] = shift * q[r] + (0..4).map(|c| nm[r][c] * q[c]).sum::<f64>();
+        }
+        let len = nq.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if len < 1e-300 {
+            return None;
+        }
+        q = nq.map(|v| v / len);
+    }
+    // Horn's quaternion is (w, x, y, z).
+    let rot = glam::DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize();
+    let mut dot = 0.0f64;
+    for k in 0..n {
+        dot += (to[k].as_dvec3() - ct).dot(rot * (from[k].as_dvec3() - cf));
+    }
+    let scale = (dot / var_f).max(1e-9);
+    let translation = ct - rot * cf * scale;
+    Some(Similarity { rotation: rot.as_quat(), translation: translation.as_vec3(), scale: scale as f32 })
+}
+
+/// Similarity ICP: `iterations` rounds of nearest neighbours in both directions between
+/// `moving` (transformed by the current estimate) and `fixed`, and [`fit_similarity`] on all the
+/// pairs, from `start`. Both directions, so that a partial or thin prediction is not shrunk onto
+/// the nearest part of the reference (one-way pairs pull its scale down). Returns the estimate
+/// mapping `moving` onto `fixed`.
+///
+/// # Errors
+/// [`NnError`] when a set is empty or non-finite.
+pub fn similarity_icp(
+    moving: &[Vec3],
+    fixed: &[Vec3],
+    start: Similarity,
+    iterations: usize,
+) -> Result<Similarity, NnError> {
+    let tree = KdTree3::new(fixed)?;
+    let mut est = start;
+    for _ in 0..iterations {
+        let moved: Vec<Vec3> = moving.iter().map(|p| est.transform_point(*p)).collect();
+        let back = KdTree3::new(&moved)?;
+        let mut from: Vec<Vec3> = moved.clone();
+        let mut to: Vec<Vec3> = moved.iter().map(|p| fixed[tree.nearest(*p).index]).collect();
+        for q in fixed {
+            from.push(moved[back.nearest(*q).index]);
+            to.push(*q);
+        }
+        let Some(step) = fit_similarity(&from, &to) else { break };
+        est = step.compose(&est);
+    }
+    Ok(est)
+}
+
 #[cfg(test)]
 mod tests {
 
@@ -400,5 +491,39 @@ mod tests {
         assert_eq!((s.scored, s.recalled, s.split, s.merging_instances), (3, 2, 0, 1));
         // Objects at or below the size floor are not scored.
         assert_eq!(instance_scores(&[(1, &ab)], &[(10, &a), (12, &c)], 300, 0.5).scored, 1);
+    }
+
+    #[test]
+    fn fits_and_icps_a_known_similarity() {
+        let pts: Vec<Vec3> = (0..200)
+            .map(|i| {
+                let a = i as f32 * 0.37;
+                Vec3::new(
+                    a.sin() * (1.0 + 0.3 * (a * 1.7).cos()),
+                    (a * 0.61).cos() * 0.8,
+                    (a * 2.3).sin() * 0.5 + 0.01 * i as f32,
+                )
+            })
+            .collect();
+        let truth = Similarity {
+            rotation: glam::Quat::from_euler(glam::EulerRot::XYZ, 0.3, -0.5, 0.2),
+            translation: Vec3::new(0.4, -0.2, 1.5),
+            scale: 1.3,
+        };
+        let moved: Vec<Vec3> = pts.iter().map(|p| truth.transform_point(*p)).collect();
+        let fit = fit_similarity(&pts, &moved).unwrap();
+        assert!((fit.scale - 1.3).abs() < 1e-4, "{fit:?}");
+        assert!(fit.rotation.angle_between(truth.rotation) < 1e-3, "{fit:?}");
+        assert!((fit.translation - truth.translation).length() < 1e-4, "{fit:?}");
+        // ICP from a perturbed start converges to the same.
+        let start = Similarity {
+            rotation: glam::Quat::from_rotation_y(-0.45),
+            translation: Vec3::new(0.35, -0.15, 1.4),
+            scale: 1.2,
+        };
+        let icp = similarity_icp(&pts, &moved, start, 60).unwrap();
+        let err: f32 = pts.iter().zip(&moved).map(|(p, q)| icp.transform_point(*p).distance(*q)).fold(0.0, f32::max);
+        assert!(err < 1e-2, "ICP residual {err}: {icp:?}");
+        assert!(fit_similarity(&pts[..2], &moved[..2]).is_none());
     }
 }
