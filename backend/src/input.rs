@@ -47,6 +47,8 @@ pub enum InputError {
     BadIntrinsics(String),
     #[error("bad depth scale `{0}`: expected a positive number of metres per depth unit")]
     BadDepthScale(String),
+    #[error("bad known length `{0}`: expected `x0,y0,x1,y1,metres` (two distinct photo pixels and a length > 0)")]
+    BadKnownLength(String),
     #[error("depth map is {depth_w}x{depth_h} but the photo is {photo_w}x{photo_h}")]
     DepthMismatch { depth_w: u32, depth_h: u32, photo_w: u32, photo_h: u32 },
     #[error("bad depth map: {0}")]
@@ -66,6 +68,30 @@ impl Intrinsics {
     pub fn camera(&self, width: u32, height: u32) -> PinholeCamera {
         PinholeCamera::new(self.fx, self.fy, self.cx, self.cy, width, height)
     }
+}
+
+/// A length the user knows in the photo: the distance between the surfaces seen at two pixels
+/// (issue 15: metric scale without depth).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct KnownLength {
+    pub a: [f32; 2],
+    pub b: [f32; 2],
+    pub metres: f32,
+}
+
+/// Parses `x0,y0,x1,y1,metres` (photo pixels, then the length in metres).
+///
+/// # Errors
+/// [`InputError::BadKnownLength`] unless there are five finite numbers, the pixels differ and
+/// the length is > 0.
+pub fn parse_known_length(text: &str) -> Result<KnownLength, InputError> {
+    let bad = || InputError::BadKnownLength(text.chars().take(64).collect());
+    let v: Vec<f32> = text.split(',').map(|s| s.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| bad())?;
+    let [x0, y0, x1, y1, m] = v[..] else { return Err(bad()) };
+    if !(v.iter().all(|x| x.is_finite()) && m > 0.0 && ((x1 - x0).powi(2) + (y1 - y0).powi(2)) >= 1.0) {
+        return Err(bad());
+    }
+    Ok(KnownLength { a: [x0, y0], b: [x1, y1], metres: m })
 }
 
 /// Parses `fx,fy,cx,cy` (whitespace around numbers allowed).

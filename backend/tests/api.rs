@@ -81,7 +81,8 @@ async fn upload_progress_document_and_assets() {
     let form = photo_form(scene_png(w, h))
         .part("depth", Part::bytes(depth_png(w, h, 1500)).file_name("d.png"))
         .text("depth_scale", "0.001")
-        .text("intrinsics", "60,60,32,24");
+        .text("intrinsics", "60,60,32,24")
+        .text("known_length", "4,4,40,30,0.5");
     let resp = client.post(format!("{base}/api/scenes")).multipart(form).send().await.unwrap();
     assert_eq!(resp.status(), 201);
     let id = resp.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
@@ -123,6 +124,8 @@ async fn upload_progress_document_and_assets() {
     assert_eq!((d["width"].as_u64(), d["height"].as_u64()), (Some(64), Some(48)));
     assert_eq!(d["camera_source"], "user");
     assert_eq!(d["depth_source"], "user");
+    // With measured depth a known length is not used (it scales prior depth only).
+    assert_eq!(d["scale_source"], "depth");
     assert_eq!(d["camera"]["fx"], 60.0);
     assert_eq!(d["point_count"].as_u64(), Some(64 * 48));
     let stages = d["stages"].as_array().unwrap();
@@ -241,6 +244,11 @@ async fn bad_inputs_get_4xx_with_json_errors() {
     // Bad intrinsics, bad depth scale, missing fields, unknown field, mismatched depth.
     check(400, "bad_intrinsics", post(photo_form(scene_png(8, 8)).text("intrinsics", "1,2,3")).await.unwrap()).await;
     check(400, "bad_intrinsics", post(photo_form(scene_png(8, 8)).text("intrinsics", "a,b,c,d")).await.unwrap()).await;
+    // A known length needs two distinct pixels and a positive length.
+    for bad in ["1,2,3,4", "1,1,1,1,0.5", "0,0,5,5,-1", "a,b,c,d,e"] {
+        check(400, "bad_known_length", post(photo_form(scene_png(8, 8)).text("known_length", bad)).await.unwrap())
+            .await;
+    }
     check(400, "bad_depth_scale", post(photo_form(scene_png(8, 8)).text("depth_scale", "-2")).await.unwrap()).await;
     check(400, "missing_field", post(Form::new().text("intrinsics", "1,1,1,1")).await.unwrap()).await;
     check(

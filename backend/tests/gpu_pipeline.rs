@@ -116,6 +116,7 @@ fn two_object_input() -> PipelineInput {
         depth: Some(common::two_objects_depth(w, h)),
         depth_scale: Some(0.001),
         intrinsics: Some(Intrinsics { fx: 90.0, fy: 90.0, cx: 48.0, cy: 32.0 }),
+        known_length: None,
     }
 }
 

@@ -21,6 +21,7 @@ fn input() -> PipelineInput {
         depth: Some(two_objects_depth(w, h)),
         depth_scale: Some(0.001),
         intrinsics: Some(Intrinsics { fx: 90.0, fy: 90.0, cx: 48.0, cy: 32.0 }),
+        known_length: None,
     }
 }
 

@@ -98,6 +98,7 @@ fn input(s: &Synthetic) -> PipelineInput {
         depth: Some(s.depth_png.clone()),
         depth_scale: Some(1e-4),
         intrinsics: Some(Intrinsics { fx: F, fy: F, cx: W as f32 / 2.0, cy: H as f32 / 2.0 }),
+        known_length: None,
     }
 }
 

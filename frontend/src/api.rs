@@ -105,6 +105,8 @@ pub struct Upload {
     pub depth: Option<web_sys::File>,
     pub depth_scale: Option<String>,
     pub intrinsics: Option<String>,
+    /// `x0,y0,x1,y1,metres`: a length the user marked on the photo (metric scale without depth).
+    pub known_length: Option<String>,
 }
 
 /// Largest upload the server accepts by default (`backend/src/input.rs`).
@@ -154,6 +156,13 @@ pub fn check_upload(u: &Upload) -> Result<(), String> {
             _ => return Err("intrinsics must be four numbers fx,fy,cx,cy in pixels (fx, fy > 0)".to_owned()),
         }
     }
+    if let Some(k) = u.known_length.as_deref() {
+        let v: Result<Vec<f64>, _> = k.split(',').map(|s| s.trim().parse::<f64>()).collect();
+        match v {
+            Ok(v) if v.len() == 5 && v.iter().all(|x| x.is_finite()) && v[4] > 0.0 => {}
+            _ => return Err("a known length needs two points on the photo and a length in metres > 0".to_owned()),
+        }
+    }
     Ok(())
 }
 
@@ -174,6 +183,9 @@ pub async fn create_scene(u: &Upload) -> Result<String, CallError> {
     }
     if let Some(k) = &u.intrinsics {
         add(form.append_with_str("intrinsics", k.trim()))?;
+    }
+    if let Some(k) = &u.known_length {
+        add(form.append_with_str("known_length", k.trim()))?;
     }
     let created: Created = json(fetch("POST", "/scenes", Some(&form.into())).await?).await?;
     Ok(created.id)

@@ -79,7 +79,17 @@ try {
     horizonDrawn: (await page.$("#camera-horizon")) !== null,
     caption: await page.textContent("#camera-preview figcaption"),
   };
+  // A known length: two clicks on the photo, a length in metres.
+  const svgBox = await page.locator("#camera-preview svg").boundingBox();
+  await page.mouse.click(svgBox.x + svgBox.width * 0.3, svgBox.y + svgBox.height * 0.6);
+  await page.mouse.click(svgBox.x + svgBox.width * 0.7, svgBox.y + svgBox.height * 0.6);
+  await page.fill("#known-length", "0.25");
+  result.knownLength = {
+    points: (await body(page)).knownPoints ?? null,
+    line: await page.$eval("#known-line", (l) => [l.x1.baseVal.value, l.y1.baseVal.value, l.x2.baseVal.value, l.y2.baseVal.value]).catch(() => null),
+  };
   await page.screenshot({ path: path.join(outDir, "camera-preview.png") });
+  await page.fill("#known-length", "");
   await page.click("#upload-form details summary");
 
   // 2. The real upload through the page's inputs; progress arrives over SSE.

@@ -176,6 +176,14 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
     let pitch: f64 = cam["pitch"].as_str().and_then(|f| f.parse().ok()).expect("pitch");
     assert!((pitch - 34.4).abs() < 6.0, "pitch {pitch} deg vs the table's 34.4: {cam:#}");
     assert!(cam["caption"].as_str().unwrap_or("").contains("focal"), "{cam:#}");
+    // Two clicks on the photo mark a known length, in photo pixels (640 x 480): 30 % and 70 %
+    // across, 60 % down.
+    let known = &r["knownLength"];
+    assert_eq!(known["points"], "2", "{known:#}");
+    let line: Vec<f64> =
+        known["line"].as_array().expect("the known-length line").iter().filter_map(|v| v.as_f64()).collect();
+    let want = [192.0, 288.0, 448.0, 288.0];
+    assert!(line.iter().zip(want).all(|(a, b)| (a - b).abs() < 4.0), "known-length line {line:?} vs {want:?}");
 
     // 2. Upload, progress, scene.
     assert_eq!(r["upload"]["state"], "loaded", "upload: {:#}", r["upload"]);

@@ -135,7 +135,7 @@ async fn create_scene(
 ) -> Result<(StatusCode, Json<Created>), ApiError> {
     let mut multipart = multipart.map_err(|e| ApiError::Multipart(e.body_text()))?;
     let limits = *state.jobs.limits();
-    let (mut photo, mut depth, mut depth_scale, mut intrinsics) = (None, None, None, None);
+    let (mut photo, mut depth, mut depth_scale, mut intrinsics, mut known_length) = (None, None, None, None, None);
     while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
         let name = field.name().unwrap_or_default().to_owned();
         match name.as_str() {
@@ -143,6 +143,7 @@ async fn create_scene(
             "depth" => depth = Some(read_field(&mut field, limits.max_upload_bytes).await?),
             "depth_scale" => depth_scale = Some(input::parse_depth_scale(&text_field(&mut field).await?)?),
             "intrinsics" => intrinsics = Some(input::parse_intrinsics(&text_field(&mut field).await?)?),
+            "known_length" => known_length = Some(input::parse_known_length(&text_field(&mut field).await?)?),
             other => return Err(ApiError::UnknownField(other.chars().take(64).collect())),
         }
     }
@@ -165,13 +166,15 @@ async fn create_scene(
     };
     checked?;
     let jobs = state.jobs.clone();
-    let id = tokio::task::spawn_blocking(move || jobs.submit(&photo, depth.as_deref(), depth_scale, intrinsics))
-        .await
-        .map_err(|e| ApiError::Internal(e.to_string()))?
-        .map_err(|e| match e {
-            SubmitError::QueueFull(n) => ApiError::QueueFull(n),
-            SubmitError::Store(s) => ApiError::Store(s),
-        })?;
+    let id = tokio::task::spawn_blocking(move || {
+        jobs.submit(&photo, depth.as_deref(), depth_scale, intrinsics, known_length)
+    })
+    .await
+    .map_err(|e| ApiError::Internal(e.to_string()))?
+    .map_err(|e| match e {
+        SubmitError::QueueFull(n) => ApiError::QueueFull(n),
+        SubmitError::Store(s) => ApiError::Store(s),
+    })?;
     Ok((StatusCode::CREATED, Json(Created { id, status: JobStatus::Queued })))
 }
 

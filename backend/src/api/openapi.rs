@@ -143,11 +143,12 @@ pub fn document() -> Value {
                     "photo": { "type": "string", "format": "binary", "description": "PNG or JPEG (sniffed from content). 8/16-bit grey, RGB, RGBA; CMYK JPEG; EXIF orientation applied." },
                     "depth": { "type": "string", "format": "binary", "description": "Single-channel 8/16-bit PNG, same size as the photo after orientation; 0 = no measurement." },
                     "depth_scale": { "type": "string", "description": "Metres per depth unit, e.g. 0.001. Required with depth." },
-                    "intrinsics": { "type": "string", "description": "fx,fy,cx,cy in pixels. Default: 60 degree vertical field of view, centred." }
+                    "intrinsics": { "type": "string", "description": "fx,fy,cx,cy in pixels. Default: the EXIF 35 mm focal length, else the focal length from the photo's vanishing points when confident, else a 60 degree vertical field of view; centred." },
+                    "known_length": { "type": "string", "description": "x0,y0,x1,y1,metres: the distance between the surfaces seen at two photo pixels. Without depth it sets the scene's metric scale (else the assumed 1 m camera height); ignored with depth." }
                 } } } } },
                 "responses": {
                     "201": json_body("Accepted", "Created"),
-                    "400": error_response("Malformed multipart, missing or unknown field, bad intrinsics or depth scale."),
+                    "400": error_response("Malformed multipart, missing or unknown field, bad intrinsics, depth scale or known length."),
                     "401": error_response("Missing or wrong token."),
                     "413": error_response("Upload or decoded pixel count too large."),
                     "415": error_response("Not a PNG or JPEG."),

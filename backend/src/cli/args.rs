@@ -22,6 +22,11 @@ pub struct PhotoInputArgs {
     /// vertical field of view, 30 degrees pitch, no roll).
     #[arg(long, default_value = "auto", value_parser = ["auto", "assumed"])]
     pub camera: String,
+    /// Without depth: a length you know in the photo, `x0,y0,x1,y1,metres` (two pixels and the
+    /// distance between the surfaces seen there); it sets the scene's metric scale instead of
+    /// the assumed 1 m camera height.
+    #[arg(long)]
+    pub known_length: Option<String>,
 }
 
 impl PhotoInputArgs {
@@ -44,6 +49,7 @@ impl PhotoInputArgs {
             depth: self.depth.as_deref().map(read).transpose()?,
             depth_scale: self.depth_scale.as_deref().map(crate::input::parse_depth_scale).transpose()?,
             intrinsics: self.intrinsics.as_deref().map(crate::input::parse_intrinsics).transpose()?,
+            known_length: self.known_length.as_deref().map(crate::input::parse_known_length).transpose()?,
         })
     }
 }

@@ -82,6 +82,7 @@ fn inputs(args: &BenchPipelineArgs) -> anyhow::Result<Vec<BenchInput>> {
                 depth: Some(read(&dir.join("000001-depth.png"))?),
                 depth_scale: Some(YCBV_DEPTH_SCALE),
                 intrinsics: Some(YCBV_INTRINSICS),
+                known_length: None,
             },
         });
     }
@@ -89,7 +90,13 @@ fn inputs(args: &BenchPipelineArgs) -> anyhow::Result<Vec<BenchInput>> {
         let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         out.push(BenchInput {
             name,
-            input: PipelineInput { photo: read(&p)?, depth: None, depth_scale: None, intrinsics: None },
+            input: PipelineInput {
+                photo: read(&p)?,
+                depth: None,
+                depth_scale: None,
+                intrinsics: None,
+                known_length: None,
+            },
         });
     }
     Ok(out)

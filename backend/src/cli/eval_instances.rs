@@ -101,6 +101,7 @@ pub fn ycbv_frame(dir: &Path, rgb_only: bool) -> anyhow::Result<GroundTruthImage
         },
         depth_scale: if rgb_only { None } else { Some(mpu) },
         intrinsics: if rgb_only { None } else { Some(Intrinsics { fx: k[0], fy: k[4], cx: k[2], cy: k[5] }) },
+        known_length: None,
     };
     Ok(GroundTruthImage { name: format!("{}/000001", dir.display()), input, masks })
 }
@@ -166,7 +167,7 @@ pub fn bop_scene(dir: &Path) -> anyhow::Result<Vec<GroundTruthImage>> {
             .collect();
         out.push(GroundTruthImage {
             name: format!("{}/{key}", dir.display()),
-            input: PipelineInput { photo, depth: None, depth_scale: None, intrinsics: None },
+            input: PipelineInput { photo, depth: None, depth_scale: None, intrinsics: None, known_length: None },
             masks,
         });
     }

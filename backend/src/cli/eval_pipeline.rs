@@ -132,6 +132,7 @@ pub fn evaluate(
         depth: Some(std::fs::read(dir.join(depth_file)).context("reading the depth")?),
         depth_scale: Some(mpu),
         intrinsics: Some(Intrinsics { fx: k[0], fy: k[4], cx: k[2], cy: k[5] }),
+        known_length: None,
     };
     let started = std::time::Instant::now();
     let out =

@@ -232,6 +232,7 @@ mod tests {
             camera: PinholeCamera::new(5.0, 5.0, 3.0, 2.0, 6, 4),
             camera_source: "user".to_owned(),
             camera_estimate: None,
+            scale_source: "depth".to_owned(),
             depth_source: "user".to_owned(),
             foreground_fraction: 0.2,
             point_count: 24,

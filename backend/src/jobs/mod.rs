@@ -251,6 +251,7 @@ impl Jobs {
         depth: Option<&[u8]>,
         depth_scale: Option<f32>,
         intrinsics: Option<Intrinsics>,
+        known_length: Option<crate::input::KnownLength>,
     ) -> Result<String, SubmitError> {
         let waiting = self.queued();
         if waiting >= self.0.config.max_queued {
@@ -262,7 +263,7 @@ impl Jobs {
         if let Some(d) = depth {
             store::write_atomic(&store.file_path(&id, DEPTH_FILE)?, d)?;
         }
-        store.insert(&id, &JobParams { has_depth: depth.is_some(), depth_scale, intrinsics })?;
+        store.insert(&id, &JobParams { has_depth: depth.is_some(), depth_scale, intrinsics, known_length })?;
         self.emit(&id, JobEvent::Status(StatusEvent::new(JobStatus::Queued)));
         self.enqueue(Work::Scene(id.clone()));
         Ok(id)
@@ -385,6 +386,7 @@ impl Jobs {
             depth: if params.has_depth { Some(read(DEPTH_FILE)?) } else { None },
             depth_scale: params.depth_scale,
             intrinsics: params.intrinsics,
+            known_length: params.known_length,
         };
         let sink = |p: Progress| self.emit(id, JobEvent::Progress(p));
         let checkpoints = self.checkpoints(id).map_err(JobFailure::store)?;

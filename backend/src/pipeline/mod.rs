@@ -174,6 +174,7 @@ fn finish(st: state::PipelineState) -> Result<PipelineOutput, PipelineError> {
         camera,
         camera_source: st.camera_source,
         camera_estimate: st.camera_estimate,
+        scale_source: st.scale_source,
         depth_source: st.depth_source,
         foreground_fraction: st.foreground_fraction,
         point_count: cloud.points.len(),

@@ -382,7 +382,8 @@ pub(crate) mod tests {
         let jpeg = depth_jpeg(64, 48, &ramp_png(32, 24), "RangeLinear", 1.0, 3.0, 35, true);
         let models = crate::models::Models::embedded();
         let sink = |_p: crate::pipeline::Progress| {};
-        let input = PipelineInput { photo: jpeg.clone(), depth: None, depth_scale: None, intrinsics: None };
+        let input =
+            PipelineInput { photo: jpeg.clone(), depth: None, depth_scale: None, intrinsics: None, known_length: None };
         let out = run(&input, &models, &crate::input::InputLimits::default(), &sink, &CancelToken::default()).unwrap();
         assert_eq!(out.document.depth_source, "photo:gdepth");
         assert_eq!(out.document.camera_source, "exif_35mm_35");
@@ -395,7 +396,7 @@ pub(crate) mod tests {
             .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
             .unwrap();
         let out = run(
-            &PipelineInput { photo: png, ..input },
+            &PipelineInput { photo: png, ..input.clone() },
             &models,
             &crate::input::InputLimits::default(),
             &sink,
@@ -404,5 +405,32 @@ pub(crate) mod tests {
         .unwrap();
         assert_eq!(out.document.depth_source, "core:depth_prior");
         assert!(out.document.camera_source.starts_with("assumed_fov"));
+        assert_eq!(out.document.scale_source, "camera_height_prior");
+        // A known length sets the metric scale: the surfaces at its two pixels end up that far
+        // apart (within a pixel's rounding), and the document says so.
+        let (a, b) = ([8.0f32, 40.0], [56.0f32, 40.0]);
+        let at = |o: &crate::pipeline::PipelineOutput, p: [f32; 2]| {
+            let z = o.depth_m[(p[1] as usize) * 64 + p[0] as usize];
+            o.document.camera.unproject(glam::Vec2::from(p), z)
+        };
+        let before = at(&out, a).distance(at(&out, b));
+        let known = crate::input::KnownLength { a, b, metres: 0.25 };
+        let mut png2 = Vec::new();
+        image::load_from_memory(&jpeg)
+            .unwrap()
+            .write_to(&mut std::io::Cursor::new(&mut png2), image::ImageFormat::Png)
+            .unwrap();
+        let scaled = run(
+            &PipelineInput { photo: png2, known_length: Some(known), ..input },
+            &models,
+            &crate::input::InputLimits::default(),
+            &sink,
+            &CancelToken::default(),
+        )
+        .unwrap();
+        assert_eq!(scaled.document.scale_source, "known_length");
+        let after = at(&scaled, a).distance(at(&scaled, b));
+        assert!((after - 0.25).abs() < 0.01 * 0.25, "known 0.25 m, got {after} m (before {before} m)");
+        assert!((before - 0.25).abs() > 0.05, "the test must change the scale: {before}");
     }
 }

@@ -322,12 +322,46 @@ fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pip
                 up,
             )
             .map_err(scene_stages::StageError::from)?;
+            // Metric scale: the user's known length, else the assumed camera height.
+            let scale = match ctx.input.known_length {
+                Some(k) => match zeroscene_core::scene::depth_prior::known_length_scale(
+                    &camera,
+                    &prior.depth,
+                    glam::Vec2::from(k.a),
+                    glam::Vec2::from(k.b),
+                    k.metres,
+                ) {
+                    Some(s) => {
+                        st.scale_source = "known_length".to_owned();
+                        ctx.report(0.9, format!("metric scale from the known length: x{s:.3}"), None);
+                        s
+                    }
+                    None => {
+                        st.scale_source = "camera_height_prior".to_owned();
+                        ctx.report(
+                            0.9,
+                            "the known length's pixels have no depth: assumed camera height".to_owned(),
+                            None,
+                        );
+                        1.0
+                    }
+                },
+                None => {
+                    st.scale_source = "camera_height_prior".to_owned();
+                    1.0
+                }
+            };
             st.gravity_up = Some(prior.up_in_camera.to_array());
+            let support = zeroscene_core::geom::plane::Plane {
+                normal: prior.support.normal,
+                offset: prior.support.offset * scale,
+            };
             st.backstops = vec![
-                prior.support,
-                zeroscene_core::geom::plane::Plane { normal: glam::Vec3::NEG_Z, offset: prior.far_wall_m },
+                support,
+                zeroscene_core::geom::plane::Plane { normal: glam::Vec3::NEG_Z, offset: prior.far_wall_m * scale },
             ];
-            (DepthMap { width: w, height: h, depth_m: prior.depth.data }, "core:depth_prior".to_owned())
+            let depth_m = prior.depth.data.iter().map(|z| z * scale).collect();
+            (DepthMap { width: w, height: h, depth_m }, "core:depth_prior".to_owned())
         }
         (None, None) => {
             let imp = ctx.models.depth.implementation();
@@ -338,6 +372,13 @@ fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pip
     let valid = depth.depth_m.iter().filter(|d| **d > 0.0 && d.is_finite()).count();
     st.depth = Some(depth);
     st.depth_source = source.clone();
+    if st.scale_source.is_empty() {
+        // Measured depth is metric; a known length is not used with it.
+        st.scale_source = "depth".to_owned();
+        if ctx.input.known_length.is_some() {
+            ctx.report(0.95, "the depth is metric: the known length is not used".to_owned(), None);
+        }
+    }
     Ok(StageOutcome::done(Some(source), format!("{valid} pixels with depth")))
 }
 

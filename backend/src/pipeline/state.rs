@@ -52,6 +52,9 @@ pub struct PipelineState {
     /// normal): the background planes are classified against it.
     #[serde(default)]
     pub gravity_up: Option<[f32; 3]>,
+    /// Where the metric scale came from: `depth`, `known_length` or `camera_height_prior`.
+    #[serde(default)]
+    pub scale_source: String,
     /// The depth prior's support plane and far wall (normals towards the camera): relief
     /// backs stop at them.
     #[serde(default)]

@@ -82,6 +82,8 @@ pub struct PipelineInput {
     /// Metres per depth unit; required with `depth`.
     pub depth_scale: Option<f32>,
     pub intrinsics: Option<Intrinsics>,
+    /// A length the user knows in the photo: the metric scale without depth.
+    pub known_length: Option<crate::input::KnownLength>,
 }
 
 #[derive(Debug, thiserror::Error)]

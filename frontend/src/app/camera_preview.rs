@@ -2,7 +2,9 @@
 //! segments coloured by vanishing point, the horizon, and the focal length and gravity that
 //! the server will use (or the fixed prior when the lines are not confident), computed here
 //! with the same core code (`zeroscene_core::single_view`). "Manual field of view" sends
-//! intrinsics from a vertical field of view instead.
+//! intrinsics from a vertical field of view instead; two clicks on the photo and a length in
+//! metres send a known length (the metric scale without depth, instead of the assumed camera
+//! height).
 
 use leptos::prelude::*;
 use wasm_bindgen_futures::JsFuture;
@@ -100,6 +102,8 @@ const COLOURS: [&str; 6] = ["#ff4d4d", "#4dff6a", "#5c8cff", "#ffd84d", "#ff4dff
 pub(super) fn CameraPreview(
     /// The chosen photo's camera (None until a photo is chosen).
     view: ReadSignal<Option<Result<CameraView, String>>>,
+    /// The known length's end points (photo pixels); a third click starts again.
+    points: RwSignal<Vec<[f32; 2]>>,
 ) -> impl IntoView {
     move || match view.get() {
         None => view! { <p class="camera-note">"Choose a photo to see its camera."</p> }.into_any(),
@@ -132,11 +136,41 @@ pub(super) fn CameraPreview(
                 }
                 _ => "gravity: assumed 30° pitch, level (the lines are not confident)".to_owned(),
             };
+            let (w, h) = (v.width as f32, v.height as f32);
+            let on_click = move |e: web_sys::MouseEvent| {
+                use wasm_bindgen::JsCast;
+                let Some(el) = e.current_target().and_then(|t| t.dyn_into::<web_sys::Element>().ok()) else { return };
+                let r = el.get_bounding_client_rect();
+                if r.width() <= 0.0 || r.height() <= 0.0 {
+                    return;
+                }
+                let x = ((f64::from(e.client_x()) - r.left()) / r.width()) as f32 * w;
+                let y = ((f64::from(e.client_y()) - r.top()) / r.height()) as f32 * h;
+                points.update(|p| {
+                    if p.len() >= 2 {
+                        p.clear();
+                    }
+                    p.push([x.clamp(0.0, w - 1.0), y.clamp(0.0, h - 1.0)]);
+                });
+                dom::set_body_attribute("data-known-points", &points.get_untracked().len().to_string());
+            };
+            let radius = (v.width.max(v.height) as f32 / 120.0).max(2.0);
+            let marks = move || {
+                let p = points.get();
+                let dots = p
+                    .iter()
+                    .map(|q| view! { <circle class="known-point" cx=q[0] cy=q[1] r=radius fill="#ffcc00" /> })
+                    .collect_view();
+                let seg = (p.len() == 2).then(|| {
+                    view! { <line id="known-line" x1=p[0][0] y1=p[0][1] x2=p[1][0] y2=p[1][1] stroke="#ffcc00" stroke-width=radius * 0.6 /> }
+                });
+                view! { {dots}{seg} }
+            };
             view! {
                 <figure id="camera-preview">
                     <div class="camera-photo">
                         <img src=v.url.clone() alt="chosen photo" />
-                        <svg viewBox=box_ preserveAspectRatio="xMidYMid meet">{lines}{horizon}</svg>
+                        <svg viewBox=box_ preserveAspectRatio="xMidYMid meet" on:click=on_click>{lines}{horizon}{marks}</svg>
                     </div>
                     <figcaption>
                         <span id="camera-focal">{focal}</span><br />

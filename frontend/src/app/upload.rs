@@ -24,6 +24,8 @@ pub(super) fn UploadForm(
     let scale_ref = NodeRef::<html::Input>::new();
     let intrinsics_ref = NodeRef::<html::Input>::new();
     let fov_ref = NodeRef::<html::Input>::new();
+    let length_ref = NodeRef::<html::Input>::new();
+    let known_points = RwSignal::new(Vec::<[f32; 2]>::new());
     let (camera, set_camera) = signal(None::<Result<CameraView, String>>);
     let (camera_mode, set_camera_mode) = signal("auto".to_owned());
     // The camera the photo's lines give, computed in the page as soon as a photo is chosen.
@@ -31,6 +33,7 @@ pub(super) fn UploadForm(
         wasm_bindgen_futures::spawn_local(async move {
             let view = camera_view(f).await;
             publish(&view);
+            known_points.set(Vec::new());
             set_camera.set(Some(view));
         });
     };
@@ -77,6 +80,13 @@ pub(super) fn UploadForm(
                 let size = camera.get_untracked().and_then(|c| c.ok()).map(|c| (c.width, c.height))?;
                 (camera_mode.get_untracked() == "manual").then(|| fov_intrinsics(fov, size.0, size.1)).flatten()
             }),
+            // Two points marked on the photo and their distance in metres.
+            known_length: {
+                let p = known_points.get_untracked();
+                text_value(&length_ref)
+                    .filter(|_| p.len() == 2)
+                    .map(|m| format!("{:.1},{:.1},{:.1},{:.1},{}", p[0][0], p[0][1], p[1][0], p[1][1], m.trim()))
+            },
         };
         if let Err(msg) = api::check_upload(&upload) {
             dom::set_body_attribute("data-scene-error", &msg);
@@ -101,7 +111,10 @@ pub(super) fn UploadForm(
             <details class="more">
                 <summary>"depth, camera…"</summary>
                 <div class="popover">
-                    <CameraPreview view=camera />
+                    <CameraPreview view=camera points=known_points />
+                    <label>"Known length: click two points on the photo, then "
+                        <input id="known-length" type="text" size="5" placeholder="metres" node_ref=length_ref /> " m"
+                    </label>
                     <label>"Camera "
                         <select id="camera-mode" on:change=move |e| set_camera_mode.set(event_target_value(&e))>
                             <option value="auto" selected=true>"auto (lines / EXIF)"</option>

@@ -229,6 +229,11 @@ pub struct SceneDocument {
     /// photo came without depth (issue 15; `None` with depth, or with `--camera assumed`).
     #[serde(default)]
     pub camera_estimate: Option<CameraEstimateDoc>,
+    /// Where the metric scale came from: `depth` (uploaded, embedded or a depth model),
+    /// `known_length` (the user's `known_length`) or `camera_height_prior` (the depth prior's
+    /// assumed 1 m camera height).
+    #[serde(default)]
+    pub scale_source: String,
     /// `user` when a depth map was uploaded, `photo:gdepth` when it was embedded in the JPEG,
     /// `core:depth_prior` for the geometric prior, else the depth model's implementation.
     pub depth_source: String,

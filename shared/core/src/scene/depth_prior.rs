@@ -149,6 +149,24 @@ pub struct DepthPriorResult {
     pub contact_pixels: Vec<Vec<Vec2>>,
 }
 
+/// The factor that makes the distance between the surfaces seen at pixels `a` and `b` (at the
+/// depths of `depth`, nearest pixel) equal to `metres`: a user's known length sets the metric
+/// scale of a prior's scene (the whole scene scales about the camera, so the image is kept).
+/// `None` when a pixel lies outside the image, has no depth, or both points coincide.
+pub fn known_length_scale(camera: &PinholeCamera, depth: &GrayF32Image, a: Vec2, b: Vec2, metres: f32) -> Option<f32> {
+    let at = |p: Vec2| -> Option<Vec3> {
+        let (x, y) = (p.x.round(), p.y.round());
+        if x < 0.0 || y < 0.0 || x >= depth.width as f32 || y >= depth.height as f32 {
+            return None;
+        }
+        let z = depth.get(x as u32, y as u32);
+        (z.is_finite() && z > 0.0).then(|| camera.unproject(p, z))
+    };
+    let d = at(a)?.distance(at(b)?);
+    let s = metres / d;
+    (d > 1e-9 && s.is_finite() && s > 0.0).then_some(s)
+}
+
 /// Lowest mask pixel of every column within the bottom band of the mask.
 pub fn contact_pixels(mask: &Mask, band: f32) -> Vec<Vec2> {
     let Some(b) = mask.bounding_box() else { return Vec::new() };
@@ -308,6 +326,19 @@ pub fn depth_prior_with_up(
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_known_length_scales_the_scene() {
+        let cam = PinholeCamera::new(100.0, 100.0, 50.0, 50.0, 100, 100);
+        // A fronto-parallel wall 2 m away: pixels 50 apart are 1 m apart there.
+        let depth = GrayF32Image::new(100, 100, 2.0);
+        let s = known_length_scale(&cam, &depth, Vec2::new(25.0, 50.0), Vec2::new(75.0, 50.0), 0.5).unwrap();
+        assert!((s - 0.5).abs() < 1e-5, "{s}");
+        assert!(known_length_scale(&cam, &depth, Vec2::new(25.0, 50.0), Vec2::new(25.0, 50.0), 0.5).is_none());
+        assert!(known_length_scale(&cam, &depth, Vec2::new(-5.0, 50.0), Vec2::new(25.0, 50.0), 0.5).is_none());
+        let holes = GrayF32Image::new(100, 100, 0.0);
+        assert!(known_length_scale(&cam, &holes, Vec2::new(25.0, 50.0), Vec2::new(75.0, 50.0), 0.5).is_none());
+    }
 
     #[test]
     fn full_frame_50mm() {
