@@ -351,6 +351,10 @@ fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pip
                     1.0
                 }
             };
+            let stacked = prior.rests_on.iter().filter(|r| r.is_some()).count();
+            if stacked > 0 {
+                ctx.report(0.95, format!("{stacked} objects stand on another object"), None);
+            }
             st.gravity_up = Some(prior.up_in_camera.to_array());
             let support = zeroscene_core::geom::plane::Plane {
                 normal: prior.support.normal,

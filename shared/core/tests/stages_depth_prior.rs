@@ -146,6 +146,68 @@ fn measured_gravity_places_cards_of_a_pitched_rolled_camera() {
     assert!(r.instance_depth_m[0].is_finite() && r.instance_depth_m[0] < 5.0, "{:?}", r.instance_depth_m);
 }
 
+/// Mask of a fronto-parallel-to-gravity card (half width `hw`, height `ht`) whose bottom edge's
+/// centre is `bottom` (camera frame), for gravity `down`.
+fn card_at(cam: &zeroscene_core::geom::camera::PinholeCamera, down: Vec3, bottom: Vec3, hw: f32, ht: f32) -> Mask {
+    let forward_h = (Vec3::Z - down * down.dot(Vec3::Z)).normalize();
+    let right = down.cross(forward_h).normalize();
+    let mut m = Mask::new(cam.width, cam.height);
+    for y in 0..cam.height {
+        for x in 0..cam.width {
+            let dir = cam.unproject(Vec2::new(x as f32, y as f32), 1.0);
+            let den = forward_h.dot(dir);
+            if den <= 0.0 {
+                continue;
+            }
+            let q = dir * (forward_h.dot(bottom) / den);
+            let rel = q - bottom;
+            if rel.dot(right).abs() <= hw && (0.0..=ht).contains(&-rel.dot(down)) {
+                m.set(x, y, true);
+            }
+        }
+    }
+    m
+}
+
+#[test]
+fn an_object_on_another_stands_at_its_depth() {
+    // A box-like card on the floor 1.5 m ahead and a small card standing on its top: the small
+    // one's lowest pixels lie on the box, not on the floor (whose ray would put it far behind).
+    let cam = intrinsics_from_fov(DEFAULT_FOV_Y_DEG, 640, 480).unwrap();
+    let cfg = DepthPriorConfig::default();
+    let p = cfg.pitch_down_deg.to_radians();
+    let down = Vec3::new(0.0, p.cos(), p.sin());
+    let forward_h = (Vec3::Z - down * down.dot(Vec3::Z)).normalize();
+    let box_bottom = cfg.camera_height_m * down + 1.5 * forward_h;
+    let boxm = card_at(&cam, down, box_bottom, 0.2, 0.25);
+    let can_bottom = box_bottom - 0.25 * down;
+    let can = card_at(&cam, down, can_bottom, 0.05, 0.15);
+    // The can overlaps the box's top rows in the image: the box's mask is what is left.
+    let mut boxm = boxm;
+    for i in 0..boxm.data.len() {
+        if can.data[i] {
+            boxm.data[i] = false;
+        }
+    }
+    let r = depth_prior(&cam, &[boxm, can], &cfg).unwrap();
+    println!(
+        "depths {:?}, rests on {:?}, true {:.3} / {:.3}",
+        r.instance_depth_m, r.rests_on, box_bottom.z, can_bottom.z
+    );
+    assert_eq!(r.rests_on, vec![None, Some(0)]);
+    assert!((r.instance_depth_m[0] - box_bottom.z).abs() < 0.02 * box_bottom.z);
+    // It stands at the box's depth (the prior's cards are fronto-parallel, so the box's top is
+    // at its contact depth: 8 % behind the truth here), not on the floor behind the box that
+    // its contact rays would reach (a third too far).
+    assert_eq!(r.instance_depth_m[1], r.instance_depth_m[0]);
+    assert!((r.instance_depth_m[1] - can_bottom.z).abs() < 0.1 * can_bottom.z, "{:?}", r.instance_depth_m);
+    let c = r.contact_pixels[1][r.contact_pixels[1].len() / 2];
+    let floor = r.support.intersect_ray(cam.unproject(c, 1.0)).unwrap();
+    println!("floor behind the can's contact: {floor:.3} m");
+    assert!(floor > 1.25 * can_bottom.z, "test setup: {floor}");
+    assert!((r.pitch_down_deg - cfg.pitch_down_deg).abs() < 1e-3, "the stacked contacts do not move the horizon");
+}
+
 #[test]
 fn intrinsics_helpers_and_errors() {
     // A phone's 26 mm-equivalent main camera on a 4032 x 3024 photo: f ~ 3024 px.

@@ -12,7 +12,9 @@
 //!   until the highest contact lies at that distance (the pitch is estimated from the lowest
 //!   mask pixels);
 //! - each instance touches the support at its lowest mask pixels (the contact points); its depth
-//!   is the ray-plane intersection there, and it is modelled as a fronto-parallel surface at that
+//!   is the ray-plane intersection there (an instance whose contact pixels have another
+//!   instance just below them stands on that one instead, at its depth: [`stacked_on`]), and
+//!   it is modelled as a fronto-parallel surface at that
 //!   depth whose silhouette edges recede (a slightly rounded front, see
 //!   [`DepthPriorConfig::roundness`]), never beyond the support plane;
 //! - background: the support plane below the horizon, a fronto-parallel far wall elsewhere (and
@@ -147,6 +149,9 @@ pub struct DepthPriorResult {
     /// Per instance: contact depth (metres) and its contact pixels.
     pub instance_depth_m: Vec<f32>,
     pub contact_pixels: Vec<Vec<Vec2>>,
+    /// Per instance: the instance it stands on (most of its contact pixels have that instance
+    /// just below them in the image), else `None` (it stands on the support).
+    pub rests_on: Vec<Option<usize>>,
 }
 
 /// The factor that makes the distance between the surfaces seen at pixels `a` and `b` (at the
@@ -165,6 +170,36 @@ pub fn known_length_scale(camera: &PinholeCamera, depth: &GrayF32Image, a: Vec2,
     let d = at(a)?.distance(at(b)?);
     let s = metres / d;
     (d > 1e-9 && s.is_finite() && s > 0.0).then_some(s)
+}
+
+/// Which instance each one stands on: the instance that lies just below (1-3 rows) at least
+/// 80 % of its contact pixels, when its columns lie within that instance's columns (a can on a
+/// box; an object behind another, whose bottom the front one hides, is usually not within
+/// it) and that instance's own bottom is lower in the image (so the relation has no cycles);
+/// `None` for those standing on the support.
+pub fn stacked_on(instance_masks: &[Mask], contacts: &[Vec<Vec2>]) -> Vec<Option<usize>> {
+    let bottom: Vec<f32> = contacts.iter().map(|c| c.iter().map(|p| p.y).fold(f32::MIN, f32::max)).collect();
+    (0..instance_masks.len())
+        .map(|i| {
+            let c = &contacts[i];
+            if c.is_empty() {
+                return None;
+            }
+            let mut votes = vec![0usize; instance_masks.len()];
+            for p in c {
+                let (x, y) = (p.x as i64, p.y as i64);
+                if let Some(j) = (0..instance_masks.len())
+                    .find(|&j| j != i && (1..=3).any(|dy| instance_masks[j].get_or_false(x, y + dy)))
+                {
+                    votes[j] += 1;
+                }
+            }
+            let (j, n) = votes.iter().copied().enumerate().max_by_key(|(_, n)| *n)?;
+            let (bi, bj) = (instance_masks[i].bounding_box()?, instance_masks[j].bounding_box()?);
+            let within = bi.x0 >= bj.x0 && bi.x1 <= bj.x1;
+            (5 * n >= 4 * c.len() && within && bottom[j] > bottom[i]).then_some(j)
+        })
+        .collect()
 }
 
 /// Lowest mask pixel of every column within the bottom band of the mask.
@@ -223,6 +258,11 @@ pub fn depth_prior_with_up(
         }
     }
     let contacts: Vec<Vec<Vec2>> = instance_masks.iter().map(|m| contact_pixels(m, config.contact_band)).collect();
+    let rests_on = stacked_on(instance_masks, &contacts);
+    // The horizon rule looks at the contacts on the support only: a stacked object's contacts
+    // lie on the object under it, higher in the image.
+    let ground_contacts: Vec<&Vec2> =
+        contacts.iter().zip(&rests_on).filter(|(_, r)| r.is_none()).flat_map(|(c, _)| c.iter()).collect();
     if !(config.max_contact_ground_distance_m.is_finite() && config.max_contact_ground_distance_m > 0.0) {
         return Err(DepthPriorError::BadParameter {
             what: "max contact ground distance (m)",
@@ -232,7 +272,7 @@ pub fn depth_prior_with_up(
     // A pixel row v looks alpha(v) = atan((v - cy) / fy) below the optical axis, so
     // alpha(v) + pitch below the horizon; it meets the ground at distance h / tan(that).
     let mut pitch = config.pitch_down_deg.to_radians();
-    if let Some(top_contact) = contacts.iter().flatten().map(|p| p.y).min_by(|a, b| a.total_cmp(b)) {
+    if let Some(top_contact) = ground_contacts.iter().map(|p| p.y).min_by(|a, b| a.total_cmp(b)) {
         let alpha = ((top_contact - camera.cy) / camera.fy).atan();
         let min_pitch = (config.camera_height_m / config.max_contact_ground_distance_m).atan() - alpha;
         pitch = pitch.max(min_pitch);
@@ -240,9 +280,9 @@ pub fn depth_prior_with_up(
     let mut up = Vec3::new(0.0, -pitch.cos(), -pitch.sin());
     if let Some(measured) = up_in_camera.filter(|u| u.is_finite() && u.length() > 1e-6) {
         up = measured.normalize();
-        if let Some(top) = contacts.iter().flatten().min_by(|a, b| a.y.total_cmp(&b.y)) {
+        if let Some(top) = ground_contacts.iter().min_by(|a, b| a.y.total_cmp(&b.y)) {
             // Angle of the top contact's ray below the horizon must reach atan(h / max).
-            let ray = camera.unproject(*top, 1.0).normalize();
+            let ray = camera.unproject(**top, 1.0).normalize();
             let need = (config.camera_height_m / config.max_contact_ground_distance_m).atan();
             for _ in 0..8 {
                 let below = (-ray.dot(up)).clamp(-1.0, 1.0).asin();
@@ -264,7 +304,7 @@ pub fn depth_prior_with_up(
         let dir = camera.unproject(px, 1.0);
         support.intersect_ray(dir)
     };
-    let instance_depth_m: Vec<f32> = contacts
+    let mut instance_depth_m: Vec<f32> = contacts
         .iter()
         .map(|c| {
             let mut d: Vec<f32> = c.iter().filter_map(|&p| plane_depth(p)).collect();
@@ -272,6 +312,20 @@ pub fn depth_prior_with_up(
             d.get(d.len() / 2).copied().unwrap_or(f32::NAN)
         })
         .collect();
+    // A stacked object stands at the depth of the one it rests on (a card on a card), down
+    // the chain (no cycles: `stacked_on` only links to instances whose contacts are lower).
+    for i in 0..instance_depth_m.len() {
+        let mut j = i;
+        for _ in 0..instance_depth_m.len() {
+            match rests_on[j] {
+                Some(k) => j = k,
+                None => break,
+            }
+        }
+        if j != i {
+            instance_depth_m[i] = instance_depth_m[j];
+        }
+    }
     let farthest = instance_depth_m.iter().copied().filter(|d| d.is_finite()).fold(0.0f32, f32::max);
     let far_wall = config.far_wall_min_m.max(config.far_wall_factor * farthest);
 
@@ -319,6 +373,7 @@ pub fn depth_prior_with_up(
         far_wall_m: far_wall,
         instance_depth_m,
         contact_pixels: contacts,
+        rests_on,
     })
 }
 
