@@ -219,7 +219,7 @@ fn vec3(v: &serde_json::Value) -> Option<Vec3> {
     (a.len() == 3).then(|| Vec3::new(a[0], a[1], a[2]))
 }
 
-fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
+pub(super) fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }

@@ -6,7 +6,8 @@
 //! Ground truth:
 //! - focal length: the data set's intrinsics (`fy`);
 //! - gravity on the YCB-Video frame: the normal of the table, a RANSAC plane (5 mm) fitted to
-//!   the real depth outside the object labels, refit in least squares;
+//!   the real depth outside the object labels, refit in least squares (core's
+//!   `physics::relations::ransac_plane`);
 //! - gravity on a BOP (LM-O) image: the mean of the annotated objects' model z-axes in the
 //!   camera frame (the LINEMOD models stand on their z = 0 plane; the 8 objects' axes agree
 //!   within a few degrees).
@@ -26,11 +27,13 @@
 
 use std::path::{Path, PathBuf};
 
+use super::eval::read_json;
+use super::eval_instances::floats;
 use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::Serialize;
 use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::geom::plane::fit_plane_least_squares;
+use zeroscene_core::physics::relations::ransac_plane;
 use zeroscene_core::scene::depth_prior::{DepthPriorConfig, DEFAULT_FOV_Y_DEG};
 use zeroscene_core::single_view::vanishing::{
     estimate_camera, pitch_roll_deg, up_from_pitch_roll, CameraEstimateConfig,
@@ -127,52 +130,12 @@ struct Truth {
     up: Vec3,
 }
 
-fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
-    serde_json::from_str(&std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?)
-        .with_context(|| format!("parsing {}", path.display()))
-}
-
-fn floats(v: &serde_json::Value) -> Vec<f32> {
-    v.as_array()
-        .map(|a| {
-            a.iter()
-                .flat_map(|x| x.as_array().cloned().unwrap_or_else(|| vec![x.clone()]))
-                .filter_map(|x| x.as_f64())
-                .map(|x| x as f32)
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
-/// The table's up direction from a depth map: RANSAC plane over the background pixels.
+/// The table's up direction from a depth map: the RANSAC plane of core's physics supports
+/// (`inlier_m` tolerance, refit in least squares) over the background pixels, pointing to the
+/// camera's side (the camera looks down at the table).
 pub fn table_up(points: &[Vec3], inlier_m: f32) -> Option<Vec3> {
-    if points.len() < 3 {
-        return None;
-    }
-    let mut state = 0x9E37_79B9_7F4A_7C15u64;
-    let mut next = |n: usize| {
-        state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
-        ((state >> 33) as usize) % n
-    };
-    let mut best: Option<(usize, Vec3, Vec3)> = None;
-    for _ in 0..1000 {
-        let (a, b, c) = (points[next(points.len())], points[next(points.len())], points[next(points.len())]);
-        let n = (b - a).cross(c - a);
-        if n.length() < 1e-9 {
-            continue;
-        }
-        let n = n.normalize();
-        let count = points.iter().filter(|p| (**p - a).dot(n).abs() < inlier_m).count();
-        if best.is_none_or(|(bc, _, _)| count > bc) {
-            best = Some((count, n, a));
-        }
-    }
-    let (_, n, a) = best?;
-    let inliers: Vec<Vec3> = points.iter().copied().filter(|p| (*p - a).dot(n).abs() < inlier_m).collect();
-    let plane = fit_plane_least_squares(&inliers)?;
-    // Up points towards the camera side (the camera looks down at the table).
-    let up = if plane.normal.dot(-a) > 0.0 { plane.normal } else { -plane.normal };
-    Some(up.normalize())
+    let plane = ransac_plane(points, inlier_m)?;
+    Some(if plane.offset > 0.0 { plane.normal } else { -plane.normal }.normalize())
 }
 
 fn ycbv(dir: &Path) -> anyhow::Result<Vec<Truth>> {

@@ -59,7 +59,7 @@ pub struct GroundTruthImage {
     pub masks: Vec<(u32, Mask)>,
 }
 
-fn floats(v: &serde_json::Value) -> Vec<f32> {
+pub(super) fn floats(v: &serde_json::Value) -> Vec<f32> {
     v.as_array()
         .map(|a| {
             a.iter()
