@@ -11,7 +11,7 @@ use crate::input::{InputError, Intrinsics};
 use crate::models::ModelError;
 
 /// Vertical field of view assumed when the user gives no intrinsics (degrees).
-pub const ASSUMED_FOV_Y_DEG: f32 = 60.0;
+pub const ASSUMED_FOV_Y_DEG: f32 = zeroscene_core::geom::camera::DEFAULT_FOV_Y_DEG;
 /// Most points written to the scene point cloud (pixels are subsampled on a regular grid).
 pub const MAX_POINT_CLOUD_POINTS: usize = 400_000;
 

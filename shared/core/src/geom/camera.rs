@@ -3,6 +3,10 @@
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
+/// Default assumed vertical field of view (degrees) when nothing is known: 60 deg, about a
+/// 28 mm-equivalent lens in landscape, typical of phone main cameras (which range 24-28 mm).
+pub const DEFAULT_FOV_Y_DEG: f32 = 60.0;
+
 /// Smallest depth (metres) at which a point is considered in front of the camera.
 pub const MIN_DEPTH_M: f32 = 1e-6;
 

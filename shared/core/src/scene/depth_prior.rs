@@ -31,9 +31,9 @@ use glam::{Vec2, Vec3};
 /// (CIPA DC-008 / EXIF `FocalLengthIn35mmFilm` is defined by the diagonal angle of view).
 pub const FULL_FRAME_DIAGONAL_MM: f32 = 43.266_615;
 
-/// Default assumed vertical field of view (degrees) when nothing is known: 60 deg, about a
-/// 28 mm-equivalent lens in landscape, typical of phone main cameras (which range 24-28 mm).
-pub const DEFAULT_FOV_Y_DEG: f32 = 60.0;
+/// Default assumed vertical field of view (degrees), defined with the cameras (the vanishing
+/// point estimator falls back to it too).
+pub use crate::geom::camera::DEFAULT_FOV_Y_DEG;
 
 /// Errors of the intrinsics helpers and the depth prior.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -611,7 +611,7 @@ pub fn estimate_from_segments(
     };
     let focal_used = match focal_px {
         Some(f) if known_focal_px.is_some() || focal_confidence >= config.min_focal_confidence => f as f64,
-        _ => fov_focal(60.0, height),
+        _ => fov_focal(crate::geom::camera::DEFAULT_FOV_Y_DEG, height),
     };
 
     let (up_in_camera, gravity_confidence, vertical, horizontal) =
