@@ -396,7 +396,7 @@ pub(crate) mod tests {
             .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
             .unwrap();
         let out = run(
-            &PipelineInput { photo: png, ..input.clone() },
+            &PipelineInput { photo: png.clone(), ..input.clone() },
             &models,
             &crate::input::InputLimits::default(),
             &sink,
@@ -415,13 +415,8 @@ pub(crate) mod tests {
         };
         let before = at(&out, a).distance(at(&out, b));
         let known = crate::input::KnownLength { a, b, metres: 0.25 };
-        let mut png2 = Vec::new();
-        image::load_from_memory(&jpeg)
-            .unwrap()
-            .write_to(&mut std::io::Cursor::new(&mut png2), image::ImageFormat::Png)
-            .unwrap();
         let scaled = run(
-            &PipelineInput { photo: png2, known_length: Some(known), ..input },
+            &PipelineInput { photo: png, known_length: Some(known), ..input },
             &models,
             &crate::input::InputLimits::default(),
             &sink,

@@ -40,24 +40,7 @@ fn card_below(
     let forward_h = (Vec3::Z - down * down.dot(Vec3::Z)).normalize();
     let right = down.cross(forward_h).normalize();
     let bottom_centre = height_m * down + dist_m * forward_h + lateral_m * right;
-    let mut m = Mask::new(cam.width, cam.height);
-    for y in 0..cam.height {
-        for x in 0..cam.width {
-            let dir = cam.unproject(Vec2::new(x as f32, y as f32), 1.0);
-            // Card plane: forward_h . q = forward_h . bottom_centre.
-            let den = forward_h.dot(dir);
-            if den <= 0.0 {
-                continue;
-            }
-            let q = dir * (forward_h.dot(bottom_centre) / den);
-            let rel = q - bottom_centre;
-            let (u, v) = (rel.dot(right), -rel.dot(down));
-            if u.abs() <= 0.15 && (0.0..=0.2).contains(&v) {
-                m.set(x, y, true);
-            }
-        }
-    }
-    (m, bottom_centre.z)
+    (card_at(cam, down, bottom_centre, 0.15, 0.2), bottom_centre.z)
 }
 
 #[test]
@@ -146,9 +129,10 @@ fn measured_gravity_places_cards_of_a_pitched_rolled_camera() {
     assert!(r.instance_depth_m[0].is_finite() && r.instance_depth_m[0] < 5.0, "{:?}", r.instance_depth_m);
 }
 
-/// Mask of a fronto-parallel-to-gravity card (half width `hw`, height `ht`) whose bottom edge's
-/// centre is `bottom` (camera frame), for gravity `down`.
+/// Mask of a vertical card (half width `hw`, height `ht`, facing the camera's horizontal
+/// forward direction) whose bottom edge's centre is `bottom` (camera frame), for gravity `down`.
 fn card_at(cam: &zeroscene_core::geom::camera::PinholeCamera, down: Vec3, bottom: Vec3, hw: f32, ht: f32) -> Mask {
+    let down = down.normalize();
     let forward_h = (Vec3::Z - down * down.dot(Vec3::Z)).normalize();
     let right = down.cross(forward_h).normalize();
     let mut m = Mask::new(cam.width, cam.height);
