@@ -231,3 +231,161 @@ fn the_back_stops_at_a_known_support() {
     assert!(deepest(&r) <= 1.05 + 0.02 * r.thickness_m + 1e-4, "{}", deepest(&r));
     assert!(deepest(&r) > 1.0, "the object keeps a volume");
 }
+
+#[test]
+fn an_upright_cylinder_gets_a_round_back() {
+    // A can seen from the side, level: its silhouette a rectangle, its measured front a circle's
+    // near half. With volume from the silhouette the mesh is a solid of revolution: the back
+    // lies a radius behind the axis on the centre line and meets the front at the sides (the
+    // slab's mirrored back is as deep there as in the middle).
+    let (w, h) = (160u32, 160u32);
+    let cam = PinholeCamera::new(400.0, 400.0, 80.0, 80.0, w, h);
+    let (z_axis, radius_m) = (1.0f32, 0.075f32);
+    let r_px = radius_m * cam.fx / z_axis; // 30 px
+    let mut mask = Mask::new(w, h);
+    let mut depth = GrayF32Image::new(w, h, 0.0);
+    let photo = Rgba8Image::new(w, h, [200, 40, 40, 255]);
+    for y in 30..140u32 {
+        for x in 0..w {
+            let t = (x as f32 + 0.5 - 80.0) / r_px;
+            if t.abs() < 1.0 {
+                mask.set(x, y, true);
+                depth.set(x, y, z_axis - radius_m * (1.0 - t * t).sqrt());
+            }
+        }
+    }
+    use zeroscene_core::scene::shapes::ShapeKind;
+    // A measured front of a centrally symmetric mask is reflected through the centre; the
+    // depth prior's front (not measured) gets the solid of revolution. Both give the can's back.
+    for (measured, kind) in [(true, ShapeKind::PointReflection), (false, ShapeKind::Revolution)] {
+        let cfg = ReliefConfig { front_is_measured: measured, ..ReliefConfig::default() };
+        let r = relief_mesh(&photo, &depth, &mask, &cam, &cfg).unwrap();
+        check_closed("cylinder", &r.mesh, 2);
+        assert_eq!(r.shape.map(|s| s.0), Some(kind), "{:?}", r.shape);
+        let n = r.mesh.positions.len() / 2;
+        let world: Vec<glam::Vec3> =
+            r.mesh.positions.iter().map(|p| r.camera_from_object.transform_point(*p)).collect();
+        // Back vertices near the centre column and near a side (|x| = 0.8 r), mid-height.
+        let pick = |x_m: f32| {
+            (n..2 * n)
+                .filter(|&k| (world[k].y).abs() < 0.03 && (world[k].x - x_m).abs() < 0.006)
+                .map(|k| world[k].z)
+                .fold(f32::NAN, f32::max)
+        };
+        let (centre, side) = (pick(0.0), pick(0.8 * radius_m));
+        println!(
+            "back depth: centre {centre:.4} m (true {:.4}), side {side:.4} m (true {:.4})",
+            z_axis + radius_m,
+            z_axis + 0.6 * radius_m
+        );
+        assert!((centre - (z_axis + radius_m)).abs() < 0.2 * radius_m, "{centre}");
+        assert!((side - (z_axis + 0.6 * radius_m)).abs() < 0.2 * radius_m, "{side}");
+        let iou = zeroscene_core::eval::fidelity::silhouette_iou(&r.mesh, r.camera_from_object, &cam, &mask);
+        assert!(iou >= 0.95, "silhouette IoU {iou}");
+    }
+    // With volume from the silhouette off, the back is the slab's: as deep at the side as in the
+    // middle, give or take the front's own curvature.
+    let slab_cfg = ReliefConfig {
+        shapes: zeroscene_core::scene::shapes::ShapeConfig { enabled: false, ..Default::default() },
+        ..Default::default()
+    };
+    let slab = relief_mesh(&photo, &depth, &mask, &cam, &slab_cfg).unwrap();
+    assert!(slab.shape.is_none());
+}
+
+#[test]
+fn a_hollow_front_does_not_push_the_back_through_the_object() {
+    // A bowl seen from above shows its inner bottom in the middle: the front there is deep.
+    // The back stops a half-depth behind the shape's axis (fitted over the whole front), not
+    // twice the half-depth behind the inner bottom.
+    let mask = disc(160, 120, 80.0, 60.0, 40.0);
+    let (photo, mut depth, cam) = synthetic(&mask, 1.0);
+    let inner = disc(160, 120, 80.0, 60.0, 20.0);
+    for i in 0..depth.data.len() {
+        if inner.data[i] {
+            depth.data[i] += 0.1;
+        }
+    }
+    let r = relief_mesh(&photo, &depth, &mask, &cam, &ReliefConfig::default()).unwrap();
+    check_closed("bowl", &r.mesh, 2);
+    let n = r.mesh.positions.len() / 2;
+    let z = |k: usize| r.camera_from_object.transform_point(r.mesh.positions[k]).z;
+    let deepest_back = (n..2 * n).map(z).fold(0.0f32, f32::max);
+    let deepest_front = (0..n).map(z).fold(0.0f32, f32::max);
+    // Twice the largest half-depth behind the inner bottom.
+    let through_hollow = deepest_front + r.thickness_m;
+    println!("deepest front {deepest_front:.3}, back {deepest_back:.3}, front + depth {through_hollow:.3}");
+    assert!(deepest_back < through_hollow - 0.05, "{deepest_back} vs {through_hollow}");
+    assert!(deepest_back > deepest_front, "the back stays behind the front");
+}
+
+#[test]
+fn a_box_without_depth_becomes_a_box_on_its_support() {
+    // Without depth, a box-like silhouette standing on the prior's support is fitted with a box
+    // (issue 15's cuboid): the prior's front is the box's near faces, the relief's back its far
+    // faces, and the silhouette from the input camera is still the mask.
+    use glam::{Vec2, Vec3};
+    use zeroscene_core::geom::plane::Plane;
+    use zeroscene_core::scene::depth_prior::{depth_prior_with_up, DepthPriorConfig};
+    use zeroscene_core::scene::shapes::cuboid::Cuboid;
+    use zeroscene_core::scene::shapes::ShapeKind;
+    let (w, h) = (320u32, 240u32);
+    let cam = PinholeCamera::new(500.0, 500.0, 160.0, 120.0, w, h);
+    let pitch = 40f32.to_radians();
+    let up = Vec3::new(0.0, -pitch.cos(), -pitch.sin());
+    let height = 0.6;
+    let support = Plane { normal: up, offset: height };
+    let ray = cam.unproject(Vec2::new(160.0, 150.0), 1.0);
+    let ground = ray * support.intersect_ray(ray).unwrap();
+    let a1 = (Vec3::new(0.9, 0.0, 0.45) - Vec3::new(0.9, 0.0, 0.45).dot(up) * up).normalize();
+    let truth = Cuboid {
+        centre: ground + 0.075 * up,
+        axes: [a1, up.cross(a1).normalize(), up],
+        half: Vec3::new(0.06, 0.04, 0.075),
+        iou: 1.0,
+    };
+    let mut mask = Mask::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            if truth.ray_depths(&cam, Vec2::new(x as f32, y as f32)).is_some() {
+                mask.set(x, y, true);
+            }
+        }
+    }
+    let cfg = DepthPriorConfig { camera_height_m: height, ..DepthPriorConfig::default() };
+    let prior = depth_prior_with_up(&cam, std::slice::from_ref(&mask), &cfg, Some(up)).unwrap();
+    assert_eq!(prior.shapes, vec![Some(ShapeKind::Cuboid)]);
+    let photo = Rgba8Image::new(w, h, [90, 60, 200, 255]);
+    let rc = ReliefConfig {
+        backstops: vec![prior.support, Plane { normal: glam::Vec3::NEG_Z, offset: prior.far_wall_m }],
+        up: Some(up),
+        front_is_measured: false,
+        support: Some(prior.support),
+        ..ReliefConfig::default()
+    };
+    let r = relief_mesh(&photo, &prior.depth, &mask, &cam, &rc).unwrap();
+    check_closed("box", &r.mesh, 2);
+    assert_eq!(r.shape.map(|s| s.0), Some(ShapeKind::Cuboid), "{:?}", r.shape);
+    // Front and back vertices against the true box's entry and exit depths along their rays.
+    let n = r.mesh.positions.len() / 2;
+    let (mut front_err, mut back_err) = (Vec::new(), Vec::new());
+    for k in 0..n {
+        let (f, b) = (
+            r.camera_from_object.transform_point(r.mesh.positions[k]),
+            r.camera_from_object.transform_point(r.mesh.positions[n + k]),
+        );
+        if let Some((z_in, z_out)) = cam.project(f).and_then(|px| truth.ray_depths(&cam, px)) {
+            front_err.push((f.z - z_in).abs());
+            back_err.push((b.z - z_out).abs());
+        }
+    }
+    let med = |v: &mut Vec<f32>| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    let (fe, be) = (med(&mut front_err), med(&mut back_err));
+    println!("box: median front error {:.1} mm, back {:.1} mm over {} rays", fe * 1e3, be * 1e3, front_err.len());
+    assert!(fe < 0.01 && be < 0.015, "front {fe} back {be}");
+    let iou = zeroscene_core::eval::fidelity::silhouette_iou(&r.mesh, r.camera_from_object, &cam, &mask);
+    assert!(iou >= 0.95, "silhouette IoU {iou}");
+}

@@ -13,10 +13,12 @@
 //!   mask pixels);
 //! - each instance touches the support at its lowest mask pixels (the contact points); its depth
 //!   is the ray-plane intersection there (an instance whose contact pixels have another
-//!   instance just below them stands on that one instead, at its depth: [`stacked_on`]), and
-//!   it is modelled as a fronto-parallel surface at that
-//!   depth whose silhouette edges recede (a slightly rounded front, see
-//!   [`DepthPriorConfig::roundness`]), never beyond the support plane;
+//!   instance just below them stands on that one instead, at its depth: [`stacked_on`]); its
+//!   front is the near side of the volume its silhouette gives ([`crate::scene::shapes`]: a
+//!   solid of revolution, an inflated shape, or a box standing on the support), its axis as far
+//!   behind the contact depth as the base is deep (with shapes off: a fronto-parallel surface at
+//!   that depth whose silhouette edges recede, [`DepthPriorConfig::roundness`]), never beyond
+//!   the support plane;
 //! - background: the support plane below the horizon, a fronto-parallel far wall elsewhere (and
 //!   wherever the plane would be farther than the wall).
 //!
@@ -115,6 +117,10 @@ pub struct DepthPriorConfig {
     /// How far the silhouette edges of an instance recede behind its contact depth, as a share
     /// of its half width (0 = flat card, 1 = half-cylinder-like).
     pub roundness: f32,
+    /// Volume from each instance's silhouette ([`crate::scene::shapes`]): the front is the
+    /// silhouette's solid of revolution or inflation, its axis as far behind the contact points
+    /// as the base is deep (replaces `roundness` when enabled).
+    pub shapes: crate::scene::shapes::ShapeConfig,
 }
 
 impl Default for DepthPriorConfig {
@@ -127,6 +133,7 @@ impl Default for DepthPriorConfig {
             far_wall_min_m: 3.0,
             far_wall_factor: 1.5,
             roundness: 0.5,
+            shapes: crate::scene::shapes::ShapeConfig::default(),
         }
     }
 }
@@ -152,6 +159,8 @@ pub struct DepthPriorResult {
     /// Per instance: the instance it stands on (most of its contact pixels have that instance
     /// just below them in the image), else `None` (it stands on the support).
     pub rests_on: Vec<Option<usize>>,
+    /// Per instance: the volume its front got (`None` with shapes off or an empty mask).
+    pub shapes: Vec<Option<crate::scene::shapes::ShapeKind>>,
 }
 
 /// The factor that makes the distance between the surfaces seen at pixels `a` and `b` (at the
@@ -340,20 +349,51 @@ pub fn depth_prior_with_up(
     // Instances, far to near so that nearer ones win where masks overlap.
     let mut order: Vec<usize> = (0..instance_masks.len()).filter(|&i| instance_depth_m[i].is_finite()).collect();
     order.sort_by(|&a, &b| instance_depth_m[b].total_cmp(&instance_depth_m[a]));
+    let mut shapes = vec![None; instance_masks.len()];
     for i in order {
         let m = &instance_masks[i];
         let z_c = instance_depth_m[i].min(far_wall);
         let Some(b) = m.bounding_box() else { continue };
         let half_width_m = 0.5 * b.width() as f32 * z_c / camera.fx;
-        let dist = m.distance_to_boundary();
+        let shape = if config.shapes.enabled {
+            // Nearer instances hide it where they overlap its box.
+            let mut occluders = Mask::new(w, h);
+            for (j, other) in instance_masks.iter().enumerate() {
+                if j != i && instance_depth_m[j] < instance_depth_m[i] {
+                    occluders = occluders.union(other);
+                }
+            }
+            crate::scene::shapes::silhouette_shape(m, camera, Some(up), Some(&occluders), &config.shapes)
+        } else {
+            None
+        };
+        // The old rounded card (shapes off): edges recede with the distance to the boundary.
+        let dist = if shape.is_none() { m.distance_to_boundary() } else { GrayF32Image::new(1, 1, 0.0) };
         let dmax = dist.data.iter().copied().fold(0.0f32, f32::max).max(1.0);
+        let base = shape.as_ref().map_or(0.0, |s| s.base_half_depth_px(m));
+        shapes[i] = shape.as_ref().map(|s| s.kind);
+        // A box-like silhouette standing on the support (not on another object) is a box.
+        let cuboid = match (&shape, rests_on[i]) {
+            (Some(s), None) => crate::scene::shapes::box_shape(m, camera, &support, s.kind, &config.shapes),
+            _ => None,
+        };
+        if cuboid.is_some() {
+            shapes[i] = Some(crate::scene::shapes::ShapeKind::Cuboid);
+        }
         for y in b.y0..b.y1 {
             for x in b.x0..b.x1 {
                 if !m.get(x, y) {
                     continue;
                 }
-                let r = 1.0 - (dist.get(x, y) / dmax).min(1.0);
-                let recede = config.roundness * half_width_m * (1.0 - (1.0 - r * r).max(0.0).sqrt());
+                let entry = cuboid.and_then(|c| c.ray_depths(camera, Vec2::new(x as f32, y as f32))).map(|d| d.0);
+                let recede = match (&shape, entry) {
+                    (Some(_), Some(z_in)) => z_in - z_c,
+                    (Some(s), None) => crate::scene::shapes::front_offset_m(s, base, camera, x, y, z_c),
+                    (None, _) => {
+                        let r = 1.0 - (dist.get(x, y) / dmax).min(1.0);
+                        config.roundness * half_width_m * (1.0 - (1.0 - r * r).max(0.0).sqrt())
+                    }
+                };
                 // Nothing of an object lies under its support: the receding edges stop there
                 // (a large flat thing seen from above would otherwise curl into the table).
                 let z = match plane_depth(Vec2::new(x as f32, y as f32)) {
@@ -374,6 +414,7 @@ pub fn depth_prior_with_up(
         instance_depth_m,
         contact_pixels: contacts,
         rests_on,
+        shapes,
     })
 }
 
@@ -393,6 +434,34 @@ mod tests {
         assert!(known_length_scale(&cam, &depth, Vec2::new(-5.0, 50.0), Vec2::new(25.0, 50.0), 0.5).is_none());
         let holes = GrayF32Image::new(100, 100, 0.0);
         assert!(known_length_scale(&cam, &holes, Vec2::new(25.0, 50.0), Vec2::new(75.0, 50.0), 0.5).is_none());
+    }
+
+    #[test]
+    fn an_upright_can_gets_a_round_front_standing_on_its_contact() {
+        // Level camera 1 m above the floor; a can's silhouette (a 20 px wide rectangle) whose
+        // lowest row meets the floor at z_c. Its front is round: nearest (at the contact depth)
+        // on the centre line, a radius (10 px at z_c) farther at the sides.
+        let cam = PinholeCamera::new(200.0, 200.0, 100.0, 100.0, 200, 200);
+        let mut m = Mask::new(200, 200);
+        for y in 120..160 {
+            for x in 90..110 {
+                m.set(x, y, true);
+            }
+        }
+        let up = Some(Vec3::new(0.0, -1.0, 0.0));
+        let r = depth_prior_with_up(&cam, std::slice::from_ref(&m), &DepthPriorConfig::default(), up).unwrap();
+        assert_eq!(r.shapes, vec![Some(crate::scene::shapes::ShapeKind::Revolution)]);
+        let z_c = r.instance_depth_m[0];
+        let radius_m = 10.0 * z_c / cam.fx;
+        let (centre, side) = (r.depth.get(100, 140), r.depth.get(109, 140));
+        assert!((centre - z_c).abs() < 0.1 * radius_m, "centre {centre}, contact {z_c}");
+        assert!(side - centre > 0.5 * radius_m, "side {side}, centre {centre}, radius {radius_m}");
+        // Off: the old rounded card, which recedes by at most half the half-width.
+        let mut cfg = DepthPriorConfig::default();
+        cfg.shapes.enabled = false;
+        let old = depth_prior_with_up(&cam, std::slice::from_ref(&m), &cfg, up).unwrap();
+        assert_eq!(old.shapes, vec![None]);
+        assert!(old.depth.get(109, 140) - old.depth.get(100, 140) <= 0.5 * radius_m + 1e-4);
     }
 
     #[test]

@@ -8,6 +8,7 @@ pub mod inpaint;
 pub mod instances;
 pub mod planes;
 pub mod relief;
+pub mod shapes;
 
 use crate::geom::camera::PinholeCamera;
 use crate::geom::mesh::Mesh;

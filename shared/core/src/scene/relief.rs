@@ -11,13 +11,18 @@
 //! 2. Front surface: one vertex per cell corner, back-projected at the mean of the adjacent
 //!    cells' depths (each cell's depth is the median of its valid depth pixels; invalid depth is
 //!    filled from the object's own neighbouring depth first).
-//! 3. Back surface: the front depth mirrored about a back plane at `nearest front depth (5th
-//!    percentile) + thickness / 2`, where the thickness is the mask's width in metres times
-//!    [`ReliefConfig::depth_to_width`] (objects are taken to be roughly as deep as wide), and at
-//!    least [`ReliefConfig::min_thickness_fraction`] of it behind the front, and not beyond the
-//!    object's support and the background behind it when they are known ([`ReliefConfig::backstops`]). Back vertices lie on
-//!    the same camera rays as the front ones, so the silhouette seen from the input camera is the
-//!    mask exactly.
+//! 3. Back surface, on the same camera rays as the front (so the silhouette seen from the input
+//!    camera is the mask exactly), by the volume of the silhouette ([`ReliefConfig::shapes`],
+//!    [`crate::scene::shapes`]): the back of the box standing on the prior's support that
+//!    explains a box-like silhouette ([`ReliefConfig::support`]); a measured front reflected
+//!    through the object's centre for a centrally symmetric mask; else the front plus twice the
+//!    silhouette's half-depth (solid of revolution or inflation), at most a half-depth behind
+//!    the fitted axis. With shapes off, the slab: the front depth mirrored about a back plane at
+//!    `nearest front depth (5th percentile) + thickness / 2`, where the thickness is the mask's
+//!    width in metres times [`ReliefConfig::depth_to_width`]. Either way at least
+//!    [`ReliefConfig::min_thickness_fraction`] of the thickness behind the front, and not beyond
+//!    the object's support and the background behind it when they are known
+//!    ([`ReliefConfig::backstops`]).
 //! 4. Side walls join front and back along every boundary edge of the cell set (outer and hole
 //!    boundaries), so the mesh is closed (every edge in exactly two triangles) and consistently
 //!    oriented with outward normals.
@@ -82,6 +87,24 @@ pub struct ReliefConfig {
     /// `min_thickness_fraction` into it).
     pub backstops: Vec<crate::geom::plane::Plane>,
     pub min_thickness_on_support: f32,
+    /// Volume from the silhouette ([`crate::scene::shapes`]): when enabled, the back lies twice
+    /// the silhouette's half-depth behind the front on each ray (a solid of revolution or an
+    /// inflated shape; the same shape the depth prior gives the front) instead of the front
+    /// mirrored about a plane.
+    pub shapes: crate::scene::shapes::ShapeConfig,
+    /// Gravity's up in the camera frame, when known: the axis of solids of revolution (else
+    /// the image's vertical).
+    pub up: Option<Vec3>,
+    /// The depth is measured (a sensor, a depth model), not the depth prior's guess: a
+    /// centrally symmetric mask then gets its back by reflecting the front through the object's
+    /// centre ([`crate::scene::shapes::ShapeKind::PointReflection`]). The prior's front is
+    /// already the silhouette's shape, so reflecting it adds nothing.
+    pub front_is_measured: bool,
+    /// The depth prior's support plane (normal = up, towards the camera), when the front is
+    /// the prior's: a box-like silhouette gets the back of the box standing on it that explains
+    /// the silhouette ([`crate::scene::shapes::cuboid`]), when that box's front agrees with the
+    /// front (an object standing on another object does not stand on the support).
+    pub support: Option<crate::geom::plane::Plane>,
 }
 
 impl Default for ReliefConfig {
@@ -97,6 +120,10 @@ impl Default for ReliefConfig {
             centre: true,
             backstops: Vec::new(),
             min_thickness_on_support: 0.02,
+            shapes: crate::scene::shapes::ShapeConfig::default(),
+            up: None,
+            front_is_measured: true,
+            support: None,
         }
     }
 }
@@ -114,6 +141,8 @@ pub struct ReliefResult {
     pub texture_box: PixelBox,
     /// Number of cells meshed.
     pub cells: usize,
+    /// The volume the back got (`None`: the mirrored slab) and the mask's mirror symmetry.
+    pub shape: Option<(crate::scene::shapes::ShapeKind, f32)>,
 }
 
 /// Builds a closed relief mesh for one instance.
@@ -144,6 +173,7 @@ pub fn relief_mesh(
     // Depth: drop values far from the object's own (background or occluder depth bleeding into
     // the mask at its edges would pull the front into long sheets), then fill holes inside the
     // mask from the object's own depth (not the background's).
+    let depth_in = depth;
     let depth = fill_invalid_depth_within(&reject_depth_outliers(depth, &mask, camera, config.outlier_band), &mask);
 
     // Cell occupancy.
@@ -241,7 +271,37 @@ pub fn relief_mesh(
         sorted[k.min(sorted.len() - 1)]
     };
     let z_mirror = z_near.max(z_med - 0.5 * thickness) + 0.5 * thickness;
+    let shape = if config.shapes.enabled {
+        // What hides the object: nearer depth just outside its mask (another object in front).
+        let occluders = nearer_outside(depth_in, &mask, bbox.padded(4 * cell, mask.width, mask.height), z_med);
+        crate::scene::shapes::silhouette_shape(&mask, camera, config.up, Some(&occluders), &config.shapes)
+    } else {
+        None
+    };
+    // With a shape, the object is as deep as the silhouette says: the thickness is its largest
+    // depth extent (for the smallest gap and the support's share).
+    let thickness = match &shape {
+        Some(s) => (2.0 * s.max_half_depth_px * z_med / camera.fx).max(1e-4),
+        None => thickness,
+    };
     let min_gap = config.min_thickness_fraction * thickness;
+    // Half-depth (metres) at a corner: the mean over its inside pixels.
+    let corner_half_depth = |p: Vec2, z: f32| -> f32 {
+        let Some(s) = &shape else { return 0.0 };
+        let (mut sum, mut c) = (0.0, 0);
+        for (dx, dy) in [(-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5)] {
+            let (x, y) = (p.x + dx, p.y + dy);
+            if mask.get_or_false(x.round() as i64, y.round() as i64) {
+                sum += s.half_depth_m(camera, x, y, z);
+                c += 1;
+            }
+        }
+        if c > 0 {
+            sum / c as f32
+        } else {
+            0.0
+        }
+    };
 
     let tex_box = bbox.padded(config.texture_margin_px, photo.width, photo.height);
     let uv_of = |p: Vec2| {
@@ -262,9 +322,70 @@ pub fn relief_mesh(
     // object's own colours from one side to the other instead of stretching one boundary pixel
     // along the view direction.
     let mirror_x = (bbox.x0 + bbox.x1) as f32 - 1.0;
+    let half_depths: Vec<f32> = (0..nv).map(|k| corner_half_depth(front_pixels[k], front_depths[k])).collect();
+    // The shape's axis lies a half-depth behind the front; where the front is a hollow (a
+    // mug's opening seen from above shows its inner bottom), front + 2 half-depths would reach
+    // far behind the object: the back stops a half-depth behind the axis, fitted as a line
+    // along the axis's image over the whole front (depth grows along it when the camera looks
+    // down).
+    let axis_depth = shape.as_ref().and_then(|s| {
+        let along: Vec<f32> = front_pixels.iter().map(|p| (*p - s.axis_point).dot(s.axis_dir)).collect();
+        let axis: Vec<f32> = (0..nv).map(|k| front_depths[k] + half_depths[k]).collect();
+        robust_line(&along, &axis).map(|(a, b)| (a, b, along))
+    });
+    // Point reflection: the back at pixel q is the front at 2c - q reflected through the
+    // centre's depth (the axis line at the centroid, so the mean depth extent is the shape's).
+    let reflect = shape
+        .as_ref()
+        .filter(|s| config.front_is_measured && s.point_symmetry >= config.shapes.min_point_symmetry)
+        .and_then(|s| {
+            let (a, b, _) = axis_depth.as_ref()?;
+            let zc = a + b * (s.centroid - s.axis_point).dot(s.axis_dir);
+            Some((s.centroid, zc))
+        });
+    // A box on the prior's support, when its entry depths are the front's.
+    let boxed = match (&shape, config.support) {
+        (Some(s), Some(support)) if !config.front_is_measured => {
+            crate::scene::shapes::box_shape(&mask, camera, &support, s.kind, &config.shapes).filter(|c| {
+                let mut diffs: Vec<f32> = (0..nv)
+                    .filter_map(|k| {
+                        c.ray_depths(camera, front_pixels[k]).map(|(z_in, _)| (z_in - front_depths[k]).abs())
+                    })
+                    .collect();
+                diffs.len() * 2 >= nv && median(&mut diffs) <= 0.25 * c.half.min_element()
+            })
+        }
+        _ => None,
+    };
     for k in 0..nv {
         let zf = front_depths[k];
-        let mut zb = (2.0 * z_mirror - zf).max(zf + min_gap);
+        let box_back = boxed.and_then(|c| c.ray_depths(camera, front_pixels[k])).map(|(_, z_out)| z_out);
+        let mut zb = match shape {
+            Some(_) if box_back.is_some() => box_back.unwrap_or(zf),
+            Some(_) => {
+                let hd = half_depths[k];
+                let through = zf + 2.0 * hd;
+                let shaped = match &axis_depth {
+                    Some((a, b, along)) => through.min(a + b * along[k] + hd),
+                    None => through,
+                };
+                let mirrored = reflect.and_then(|(c, zc)| {
+                    let q = 2.0 * c - front_pixels[k];
+                    // The front at the reflected corner: a pixel next to it inside the mask.
+                    [(0.5, 0.5), (-0.5, 0.5), (0.5, -0.5), (-0.5, -0.5)]
+                        .into_iter()
+                        .map(|(dx, dy)| ((q.x + dx).round() as i64, (q.y + dy).round() as i64))
+                        .find(|&(x, y)| mask.get_or_false(x, y))
+                        .map(|(x, y)| 2.0 * zc - depth.get(x as u32, y as u32))
+                        // A noisy or flying front pixel must not throw the back far away: no
+                        // ray through the object crosses more than 1.5 x its largest depth extent.
+                        .map(|zb| zb.min(zf + 1.5 * thickness))
+                });
+                mirrored.unwrap_or(shaped)
+            }
+            None => 2.0 * z_mirror - zf,
+        }
+        .max(zf + min_gap);
         // Where the ray first meets a surface behind the object (rays going towards it only).
         let ray = camera.unproject(front_pixels[k], 1.0);
         let stop = config
@@ -348,6 +469,15 @@ pub fn relief_mesh(
         thickness_m: thickness,
         texture_box: tex_box,
         cells: cells_mask.area(),
+        shape: shape.as_ref().map(|s| {
+            if let Some(c) = boxed {
+                (crate::scene::shapes::ShapeKind::Cuboid, c.iou)
+            } else if reflect.is_some() {
+                (crate::scene::shapes::ShapeKind::PointReflection, s.point_symmetry)
+            } else {
+                (s.kind, s.symmetry)
+            }
+        }),
     })
 }
 
@@ -435,6 +565,47 @@ fn make_vertex_manifold(cells: &mut Mask) {
             break;
         }
     }
+}
+
+/// The pixels of box `b` outside `mask` whose depth is nearer than `z` by more than 3 %:
+/// whatever stands in front of the object there.
+fn nearer_outside(depth: &GrayF32Image, mask: &Mask, b: PixelBox, z: f32) -> Mask {
+    let mut out = Mask::new(mask.width, mask.height);
+    for y in b.y0..b.y1 {
+        for x in b.x0..b.x1 {
+            let d = depth.get(x, y);
+            if !mask.get(x, y) && d.is_finite() && d > 0.0 && d < 0.97 * z {
+                out.set(x, y, true);
+            }
+        }
+    }
+    out
+}
+
+/// Least-squares line `y = a + b x`, refitted once without the points whose residual exceeds
+/// 2.5 x the median absolute residual (hollows and occluder bleed). `None` below 3 points.
+fn robust_line(x: &[f32], y: &[f32]) -> Option<(f32, f32)> {
+    let fit = |keep: &dyn Fn(usize) -> bool| -> Option<(f32, f32)> {
+        let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for i in (0..x.len()).filter(|&i| keep(i)) {
+            let (xi, yi) = (f64::from(x[i]), f64::from(y[i]));
+            n += 1.0;
+            sx += xi;
+            sy += yi;
+            sxx += xi * xi;
+            sxy += xi * yi;
+        }
+        if n < 3.0 {
+            return None;
+        }
+        let det = n * sxx - sx * sx;
+        let b = if det.abs() > 1e-9 * n * n { (n * sxy - sx * sy) / det } else { 0.0 };
+        Some((((sy - b * sx) / n) as f32, b as f32))
+    };
+    let (a, b) = fit(&|_| true)?;
+    let res: Vec<f32> = x.iter().zip(y).map(|(xi, yi)| (yi - a - b * xi).abs()).collect();
+    let mad = median(&mut res.clone()).max(1e-6);
+    fit(&|i| res[i] <= 2.5 * mad).or(Some((a, b)))
 }
 
 fn median(v: &mut [f32]) -> f32 {
