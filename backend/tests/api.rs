@@ -136,6 +136,9 @@ async fn upload_progress_document_and_assets() {
     // The red square is one instance with its own foreground asset.
     assert_eq!(d["instances"].as_array().map(Vec::len), Some(1), "{}", d["instances"]);
     let object = d["instances"][0]["object"].as_str().unwrap().to_owned();
+    // Its relief mesh's volume comes from its silhouette and the measured depth: a square is
+    // centrally symmetric, so its back is its front reflected through its centre (issue 15).
+    assert_eq!(d["instances"][0]["shape"], "point_reflection", "{}", d["instances"][0]);
     assert!(d["scene"]["assets"]
         .as_array()
         .unwrap()

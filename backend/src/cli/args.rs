@@ -27,6 +27,11 @@ pub struct PhotoInputArgs {
     /// the assumed 1 m camera height.
     #[arg(long)]
     pub known_length: Option<String>,
+    /// Objects' volume when meshed from the photo: `auto` chooses a solid of revolution (a
+    /// silhouette symmetric about gravity's image) or an inflated shape from each silhouette;
+    /// `slab` keeps the flat relief slab with a mirrored back.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "slab"])]
+    pub object_shape: String,
 }
 
 impl PhotoInputArgs {
@@ -35,6 +40,7 @@ impl PhotoInputArgs {
         if self.camera == "assumed" {
             options.scene.camera_estimate = None;
         }
+        options.set_object_shapes(self.object_shape != "slab");
     }
 
     /// The pipeline's input: `photo`'s bytes with these files and values.

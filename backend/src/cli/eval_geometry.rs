@@ -51,6 +51,9 @@ pub struct EvalGeometryArgs {
     /// Also run the pipeline and score each object's shape against its ground-truth model.
     #[arg(long)]
     pub shapes: bool,
+    /// The objects' volume for `--shapes`: `auto` (solid of revolution or inflation) or `slab`.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "slab"])]
+    pub object_shape: String,
     #[command(flatten)]
     pub schedule: super::args::ScheduleArgs,
     #[command(flatten)]
@@ -67,6 +70,12 @@ pub struct ShapeRow {
     pub mask_iou: f32,
     pub diameter_m: f32,
     pub f_1cm_placed: f32,
+    /// Precision and recall of `f_1cm_placed`: the share of the mesh's samples within 1 cm of
+    /// the model, and of the model's points within 1 cm of the mesh.
+    #[serde(default)]
+    pub precision_1cm_placed: f32,
+    #[serde(default)]
+    pub recall_1cm_placed: f32,
     pub f_5pct_depth_aligned: f32,
     pub f_5pct_icp: f32,
     pub chamfer_over_diameter_icp: f32,
@@ -311,8 +320,14 @@ fn score_shapes(
         let aligned: Vec<Vec3> = pred.iter().map(|p| *p * s).collect();
         let icp = similarity_icp(&aligned, &gt.points, zeroscene_core::geom::pose::Similarity::default(), 30)?;
         let fitted: Vec<Vec3> = aligned.iter().map(|p| icp.transform_point(*p)).collect();
-        let mesh =
-            out.document.instances.iter().find(|i| i.id == id).map_or_else(|| "?".to_owned(), |i| i.mesh.clone());
+        let mesh = out.document.instances.iter().find(|i| i.id == id).map_or_else(
+            || "?".to_owned(),
+            |i| match &i.shape {
+                Some(shape) => format!("{} ({shape})", i.mesh),
+                None => i.mesh.clone(),
+            },
+        );
+        let placed = f_score(&pred, &gt.points, 0.01)?;
         rows.push(ShapeRow {
             image: frame.name.clone(),
             with_depth: frame.input.depth.is_some(),
@@ -320,7 +335,9 @@ fn score_shapes(
             mesh,
             mask_iou: iou,
             diameter_m: d,
-            f_1cm_placed: f_score(&pred, &gt.points, 0.01)?.f_score,
+            f_1cm_placed: placed.f_score,
+            precision_1cm_placed: placed.precision,
+            recall_1cm_placed: placed.recall,
             f_5pct_depth_aligned: f_score(&aligned, &gt.points, 0.05 * d)?.f_score,
             f_5pct_icp: f_score(&fitted, &gt.points, 0.05 * d)?.f_score,
             chamfer_over_diameter_icp: 0.5 * chamfer_distance(&fitted, &gt.points, DistanceKind::Plain)? / d,
@@ -336,8 +353,9 @@ fn score_shapes(
 /// Unreadable data sets or pipeline failures.
 pub fn evaluate_shapes(datasets: &[PathBuf], args: &EvalGeometryArgs) -> anyhow::Result<Vec<ShapeRow>> {
     let models = args.model_args.load()?;
-    let options = crate::pipeline::PipelineOptions::default()
+    let mut options = crate::pipeline::PipelineOptions::default()
         .with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
+    options.set_object_shapes(args.object_shape != "slab");
     let mut rows = Vec::new();
     for dir in datasets {
         let frames = if dir.join("000001-gt.json").is_file() {
@@ -357,17 +375,19 @@ pub fn evaluate_shapes(datasets: &[PathBuf], args: &EvalGeometryArgs) -> anyhow:
 /// The shape rows as a Markdown table.
 pub fn format_shapes(rows: &[ShapeRow]) -> String {
     let mut s = String::from(
-        "| image | depth | object | mesh | mask IoU | F@1cm placed | F@5%d depth-aligned | F@5%d scale+ICP | Chamfer/d ICP | scale |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        "| image | depth | object | mesh | mask IoU | F@1cm placed (P / R) | F@5%d depth-aligned | F@5%d scale+ICP | Chamfer/d ICP | scale |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
+            "| {} | {} | {} | {} | {:.2} | {:.3} ({:.2} / {:.2}) | {:.3} | {:.3} | {:.3} | {:.2} |\n",
             r.image,
             if r.with_depth { "yes" } else { "no" },
             r.object,
             r.mesh,
             r.mask_iou,
             r.f_1cm_placed,
+            r.precision_1cm_placed,
+            r.recall_1cm_placed,
             r.f_5pct_depth_aligned,
             r.f_5pct_icp,
             r.chamfer_over_diameter_icp,

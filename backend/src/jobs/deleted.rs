@@ -214,6 +214,7 @@ mod tests {
             layout_loss: Some(0.5),
             input_view_iou: None,
             layout_pose_kept: None,
+            shape: None,
         }
     }
 

@@ -364,6 +364,7 @@ fn redo(
             layout_loss: None,
             input_view_iou: None,
             layout_pose_kept: None,
+            shape: None,
         });
         idoc.area_px = inst.area();
         idoc.bbox = [inst.bbox.x0, inst.bbox.y0, inst.bbox.x1, inst.bbox.y1];
@@ -426,10 +427,12 @@ fn redo(
                     source: if relief { MeshSource::Relief } else { MeshSource::Generated },
                     implementation: old_doc.as_ref().map(|d| d.mesh.clone()).unwrap_or_default(),
                     camera_from_object: a.camera_from_object,
+                    shape: old_doc.as_ref().and_then(|d| d.shape.clone()),
                 }
             }
         };
         idoc.mesh = mesh.implementation.clone();
+        idoc.shape = mesh.shape.clone();
         check(input.cancel)?;
         let target = scene_stages::instance_points(&inst.mask, input.depth, &cam);
         let amodal = completed.as_ref().map(|c| c.amodal_mask.data.clone()).unwrap_or_else(|| inst.mask.data.clone());

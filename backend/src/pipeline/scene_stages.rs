@@ -346,6 +346,9 @@ pub struct ObjectMesh {
     pub implementation: String,
     /// Initial pose (the relief's; identity for generated meshes).
     pub camera_from_object: Similarity,
+    /// The relief's volume (`revolution`, `inflation` or `slab`); `None` for other meshes.
+    #[serde(default)]
+    pub shape: Option<String>,
 }
 
 /// Mesh of one completed instance: an uploaded mesh, else the image-to-3D role when it is
@@ -373,6 +376,7 @@ pub fn object_mesh(
             source: MeshSource::Generated,
             implementation,
             camera_from_object: Similarity::default(),
+            shape: None,
         })
     };
     if let Some((_, bytes, name)) = options.uploaded_meshes.iter().find(|(id, _, _)| *id == inst.id) {
@@ -392,6 +396,13 @@ pub fn object_mesh(
         source: MeshSource::Relief,
         implementation: "core:relief".to_owned(),
         camera_from_object: r.camera_from_object,
+        shape: Some(match r.shape {
+            Some((zeroscene_core::scene::shapes::ShapeKind::Revolution, _)) => "revolution".to_owned(),
+            Some((zeroscene_core::scene::shapes::ShapeKind::Inflation, _)) => "inflation".to_owned(),
+            Some((zeroscene_core::scene::shapes::ShapeKind::PointReflection, _)) => "point_reflection".to_owned(),
+            Some((zeroscene_core::scene::shapes::ShapeKind::Cuboid, _)) => "cuboid".to_owned(),
+            None => "slab".to_owned(),
+        }),
     })
 }
 

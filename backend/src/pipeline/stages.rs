@@ -441,6 +441,7 @@ fn instances(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome,
             layout_loss: None,
             input_view_iou: None,
             layout_pose_kept: None,
+            shape: None,
         })
         .collect();
     let message = format!("{} instances, {completed_px} occluded pixels completed", instances.len());
@@ -454,12 +455,20 @@ fn meshes(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     let camera = *PipelineState::need(&st.camera, "camera")?;
     let n = st.instances.len();
     let mut meshes = Vec::with_capacity(n);
-    // Without depth, relief backs stop at the depth prior's support and far wall.
-    let scene_options = if st.backstops.is_empty() {
+    // Without depth, relief backs stop at the depth prior's support and far wall, and solids
+    // of revolution turn about the prior's gravity.
+    let prior = st.depth_source == "core:depth_prior";
+    let scene_options = if st.backstops.is_empty() && st.gravity_up.is_none() && !prior {
         std::borrow::Cow::Borrowed(&ctx.options.scene)
     } else {
         let mut o = ctx.options.scene.clone();
         o.relief.backstops.extend(st.backstops.iter().copied());
+        o.relief.up = o.relief.up.or(st.gravity_up.map(glam::Vec3::from));
+        // The prior's front already has the silhouette's shape: no point reflection.
+        o.relief.front_is_measured &= !prior;
+        if prior {
+            o.relief.support = o.relief.support.or(st.backstops.first().copied());
+        }
         std::borrow::Cow::Owned(o)
     };
     for (i, (inst, c)) in st.instances.iter().zip(&st.completed).enumerate() {
@@ -472,6 +481,7 @@ fn meshes(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
         match scene_stages::object_mesh(inst, c, &camera, ctx.models, &scene_options) {
             Ok(m) => {
                 st.instance_docs[i].mesh = m.implementation.clone();
+                st.instance_docs[i].shape = m.shape.clone();
                 meshes.push(Some(m));
             }
             // An instance without any depth cannot be lifted by the relief mesh: it is kept in

@@ -148,4 +148,11 @@ impl PipelineOptions {
         }
         self
     }
+
+    /// Objects' volume from their silhouettes (solid of revolution or inflation, the default)
+    /// or, `false`, the previous slab (the relief's mirrored back, the depth prior's rounded card).
+    pub fn set_object_shapes(&mut self, enabled: bool) {
+        self.scene.relief.shapes.enabled = enabled;
+        self.scene.depth_prior.shapes.enabled = enabled;
+    }
 }

@@ -182,6 +182,13 @@ pub struct InstanceDoc {
     /// the mesh's own pose stayed).
     #[serde(default)]
     pub layout_pose_kept: Option<bool>,
+    /// The volume of a mesh made from the photo: `revolution` (a silhouette symmetric about
+    /// gravity's image), `inflation`, `point_reflection` (measured depth, a centrally symmetric
+    /// mask: the front reflected through the object's centre), `cuboid` (no depth: a box
+    /// standing on the support fitted to the silhouette) or `slab` (volume from the silhouette
+    /// turned off); `None` for generated and uploaded meshes.
+    #[serde(default)]
+    pub shape: Option<String>,
 }
 
 /// What the photo's straight lines said about its camera (core `single_view::vanishing`).
