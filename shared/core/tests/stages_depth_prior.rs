@@ -58,8 +58,23 @@ fn card_on_floor_gets_its_true_depth() {
     // Contact pixels are pixel-quantised: within 2 % of the true depth.
     assert!((r.instance_depth_m[0] - za).abs() < 0.02 * za);
     assert!((r.instance_depth_m[1] - zb).abs() < 0.02 * zb);
-    // The card surfaces: centre at the contact depth, silhouette edges behind it.
+    // With volume from the silhouette (the default) the rectangle is a box standing on its
+    // contact: the bottom row's middle at the contact depth; its top edge, 0.2 m higher, is
+    // nearer along the pitched optical axis by at most 0.2 m x sin(pitch).
     let bb = a.bounding_box().unwrap();
+    let bottom = r.depth.get((bb.x0 + bb.x1) / 2, bb.y1 - 1);
+    assert!((bottom - r.instance_depth_m[0]).abs() < 0.02 * za, "{bottom}");
+    let nearest = (bb.y0..bb.y1)
+        .flat_map(|y| (bb.x0..bb.x1).map(move |x| (x, y)))
+        .filter(|&(x, y)| a.get(x, y))
+        .map(|(x, y)| r.depth.get(x, y))
+        .fold(f32::INFINITY, f32::min);
+    let rise = 0.2 * cfg.pitch_down_deg.to_radians().sin();
+    assert!(nearest >= r.instance_depth_m[0] - rise - 0.01 * za, "{nearest}");
+    // With shapes off, the old card: centre at the contact depth, silhouette edges behind it.
+    let mut card_cfg = cfg.clone();
+    card_cfg.shapes.enabled = false;
+    let r = depth_prior(&cam, &[a.clone(), b.clone()], &card_cfg).unwrap();
     let centre = r.depth.get((bb.x0 + bb.x1) / 2, (bb.y0 + bb.y1) / 2);
     assert!((centre - r.instance_depth_m[0]).abs() < 0.01 * za, "{centre}");
     assert!(r.depth.get(bb.x0, bb.y1 - 1) >= centre);

@@ -337,7 +337,10 @@ fn a_box_without_depth_becomes_a_box_on_its_support() {
     let support = Plane { normal: up, offset: height };
     let ray = cam.unproject(Vec2::new(160.0, 150.0), 1.0);
     let ground = ray * support.intersect_ray(ray).unwrap();
-    let a1 = (Vec3::new(0.9, 0.0, 0.45) - Vec3::new(0.9, 0.0, 0.45).dot(up) * up).normalize();
+    // Turned 30 degrees: its silhouette is no mirror image of itself (a symmetric one
+    // would stay a solid of revolution).
+    let turn = Vec3::new(30f32.to_radians().cos(), 0.0, 30f32.to_radians().sin());
+    let a1 = (turn - turn.dot(up) * up).normalize();
     let truth = Cuboid {
         centre: ground + 0.075 * up,
         axes: [a1, up.cross(a1).normalize(), up],
@@ -352,6 +355,8 @@ fn a_box_without_depth_becomes_a_box_on_its_support() {
             }
         }
     }
+    let fit = zeroscene_core::scene::shapes::cuboid::fit_cuboid(&mask, &cam, &support).unwrap();
+    println!("fit: centre {} half {} (truth {} {}), iou {}", fit.centre, fit.half, truth.centre, truth.half, fit.iou);
     let cfg = DepthPriorConfig { camera_height_m: height, ..DepthPriorConfig::default() };
     let prior = depth_prior_with_up(&cam, std::slice::from_ref(&mask), &cfg, Some(up)).unwrap();
     assert_eq!(prior.shapes, vec![Some(ShapeKind::Cuboid)]);

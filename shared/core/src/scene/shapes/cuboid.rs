@@ -3,9 +3,10 @@
 //! a box resting on the plane has six unknowns, its footprint's centre on the plane (2), its
 //! yaw about the up axis and its width, depth and height. They are fitted by maximising the IoU
 //! of the box's projected silhouette (the convex hull of its 8 projected corners) with the mask,
-//! on a grid of at most [`GRID`] cells across the mask's box, by Nelder-Mead from four yaws. A
-//! box-like silhouette (a hexagon or a rectangle) is then explained almost exactly; a round or
-//! irregular one is not, and keeps its revolution or inflation shape.
+//! on a grid of at most [`GRID`] cells across the mask's box, by Nelder-Mead from eight yaws,
+//! then twice restarted from the best. A box-like silhouette (a hexagon or a rectangle) is then
+//! explained almost exactly; a round or irregular one is not, and keeps its revolution or
+//! inflation shape.
 
 use crate::geom::camera::PinholeCamera;
 use crate::geom::image2d::Mask;
@@ -255,14 +256,25 @@ pub fn fit_cuboid(mask: &Mask, camera: &PinholeCamera, support: &Plane) -> Optio
     let height = (b.height() as f32 * to_m).max(1e-3);
     let cost = |p: &[f64; 6]| -> f64 { 1.0 - f64::from(grid.iou(&cuboid_of(p, q, e1, e2, up), camera)) };
     let mut best: Option<([f64; 6], f64)> = None;
-    for yaw in [0.0f64, 22.5, 45.0, 67.5] {
-        let yaw = yaw.to_radians();
+    let mut side = f64::from(width);
+    for k in 0..8 {
+        let yaw = (f64::from(k) * 11.25).to_radians();
         // A square footprint as wide as the silhouette, its front edge at the contact.
-        let side = f64::from(width) / (yaw.cos().abs() + yaw.sin().abs());
+        side = f64::from(width) / (yaw.cos().abs() + yaw.sin().abs());
         let x0 = [0.0, 0.5 * side, yaw, side.ln(), side.ln(), f64::from(height).ln()];
         let step = [0.2 * side, 0.2 * side, 0.2, 0.25, 0.25, 0.25];
-        let r = nelder_mead(&cost, x0, step, 500);
+        let r = nelder_mead(&cost, x0, step, 300);
         if best.is_none_or(|b| r.1 < b.1) {
+            best = Some(r);
+        }
+    }
+    // Two restarts from the best with smaller steps (a simplex that collapsed early).
+    for shrink in [0.5, 0.25] {
+        let (x, c) = best?;
+        let step =
+            [0.2 * side * shrink, 0.2 * side * shrink, 0.2 * shrink, 0.25 * shrink, 0.25 * shrink, 0.25 * shrink];
+        let r = nelder_mead(&cost, x, step, 400);
+        if r.1 < c {
             best = Some(r);
         }
     }

@@ -56,11 +56,14 @@ pub struct ShapeConfig {
     /// whole); above 1 turns it off.
     pub min_point_symmetry: f32,
     /// Smallest IoU of a fitted box's silhouette with the mask for the box to be the shape;
-    /// above 1 turns boxes off. A mirror-symmetric silhouette stays a solid of revolution unless
-    /// the box reaches `min_cuboid_iou_over_revolution` (default above 1: never; a can seen
-    /// level has a rectangle for a silhouette, which a box explains exactly too).
+    /// above 1 turns boxes off. A mirror-symmetric silhouette (most boxes seen from above are
+    /// nearly one) stays a solid of revolution unless the box reaches
+    /// `min_cuboid_iou_over_revolution` and the camera looks down on the object by at least
+    /// `min_elevation_for_box_deg`: from above a can's top is an ellipse and a box's a
+    /// parallelogram, but seen level both are rectangles, and then the round shape is kept.
     pub min_cuboid_iou: f32,
     pub min_cuboid_iou_over_revolution: f32,
+    pub min_elevation_for_box_deg: f32,
 }
 
 impl Default for ShapeConfig {
@@ -72,7 +75,8 @@ impl Default for ShapeConfig {
             max_cells_across: 96,
             min_point_symmetry: 0.9,
             min_cuboid_iou: 0.9,
-            min_cuboid_iou_over_revolution: 1.01,
+            min_cuboid_iou_over_revolution: 0.95,
+            min_elevation_for_box_deg: 20.0,
         }
     }
 }
@@ -409,8 +413,14 @@ pub fn box_shape(
         return None;
     }
     let c = cuboid::fit_cuboid(mask, camera, support)?;
-    let need =
-        if kind == ShapeKind::Revolution { config.min_cuboid_iou_over_revolution } else { config.min_cuboid_iou };
+    // How far the camera looks down on the box's centre.
+    let ray = c.centre.normalize();
+    let elevation = (-ray.dot(support.normal.normalize())).clamp(-1.0, 1.0).asin().to_degrees();
+    let need = match kind {
+        ShapeKind::Revolution if elevation < config.min_elevation_for_box_deg => f32::INFINITY,
+        ShapeKind::Revolution => config.min_cuboid_iou_over_revolution,
+        _ => config.min_cuboid_iou,
+    };
     // Box-like: explained by the box better than by an ellipse (a bowl's or a ball's outline
     // fits a box at 0.9 too, but an ellipse better).
     (c.iou >= need && c.iou > ellipse_iou(mask)).then_some(c)
