@@ -339,6 +339,15 @@ fn redo(
     let layout_impl =
         format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
     let mut options = input.options.clone();
+    // Re-meshing in a scene without measured depth: the stored depth is the prior's, whose
+    // front already has the silhouette's shape (no point reflection of it); solids of
+    // revolution turn about the scene's gravity.
+    if doc.depth_source == "core:depth_prior" {
+        options.relief.front_is_measured = false;
+    }
+    if let (None, Some(p)) = (options.relief.up, doc.physics.as_ref()) {
+        options.relief.up = Some(-glam::Vec3::from(p.gravity_down));
+    }
     let mut changes = EditChanges::default();
     let n = ids.len().max(1) as f32;
     for (k, &id) in ids.iter().enumerate() {
