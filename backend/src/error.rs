@@ -87,6 +87,7 @@ impl ApiError {
                 InputError::BadIntrinsics(_) => (StatusCode::BAD_REQUEST, "bad_intrinsics"),
                 InputError::BadDepthScale(_) => (StatusCode::BAD_REQUEST, "bad_depth_scale"),
                 InputError::BadKnownLength(_) => (StatusCode::BAD_REQUEST, "bad_known_length"),
+                InputError::BadObjectShape(_) => (StatusCode::BAD_REQUEST, "bad_object_shape"),
                 InputError::DepthMismatch { .. } => (StatusCode::UNPROCESSABLE_ENTITY, "depth_mismatch"),
                 InputError::BadDepth(_) => (StatusCode::UNPROCESSABLE_ENTITY, "bad_depth"),
             },

@@ -49,6 +49,8 @@ pub enum InputError {
     BadDepthScale(String),
     #[error("bad known length `{0}`: expected `x0,y0,x1,y1,metres` (two distinct photo pixels and a length > 0)")]
     BadKnownLength(String),
+    #[error("bad object shape `{0}`: expected `auto` (volume from each silhouette) or `slab`")]
+    BadObjectShape(String),
     #[error("depth map is {depth_w}x{depth_h} but the photo is {photo_w}x{photo_h}")]
     DepthMismatch { depth_w: u32, depth_h: u32, photo_w: u32, photo_h: u32 },
     #[error("bad depth map: {0}")]
@@ -92,6 +94,27 @@ pub fn parse_known_length(text: &str) -> Result<KnownLength, InputError> {
         return Err(bad());
     }
     Ok(KnownLength { a: [x0, y0], b: [x1, y1], metres: m })
+}
+
+/// How objects meshed from the photo get their volume (`--object-shape`, the API's
+/// `object_shape`): from each silhouette (the default) or the flat relief slab.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectShape {
+    Auto,
+    Slab,
+}
+
+/// Parses `auto` or `slab`.
+///
+/// # Errors
+/// [`InputError::BadObjectShape`] for anything else.
+pub fn parse_object_shape(text: &str) -> Result<ObjectShape, InputError> {
+    match text.trim() {
+        "auto" => Ok(ObjectShape::Auto),
+        "slab" => Ok(ObjectShape::Slab),
+        other => Err(InputError::BadObjectShape(other.chars().take(64).collect())),
+    }
 }
 
 /// Parses `fx,fy,cx,cy` (whitespace around numbers allowed).

@@ -184,6 +184,17 @@ async fn upload_progress_document_and_assets() {
     assert_eq!(r.status(), 404);
     let r = client.post(format!("{base}/api/scenes/{id}/objects/object-1/stages/nonsense")).send().await.unwrap();
     assert_eq!(r.status(), 404);
+    // `object_shape=slab` keeps the flat relief slab for that job.
+    let form = photo_form(scene_png(w, h))
+        .part("depth", Part::bytes(depth_png(w, h, 1500)).file_name("d.png"))
+        .text("depth_scale", "0.001")
+        .text("intrinsics", "60,60,32,24")
+        .text("object_shape", "slab");
+    let resp = client.post(format!("{base}/api/scenes")).multipart(form).send().await.unwrap();
+    assert_eq!(resp.status(), 201);
+    let slab_id = resp.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let slab = wait_status(&client, &base, &slab_id, &["done"], Duration::from_secs(60)).await;
+    assert_eq!(slab["document"]["instances"][0]["shape"], "slab", "{}", slab["document"]["instances"]);
     server.stop().await;
     let _ = std::fs::remove_dir_all(dir);
 }
@@ -253,6 +264,7 @@ async fn bad_inputs_get_4xx_with_json_errors() {
             .await;
     }
     check(400, "bad_depth_scale", post(photo_form(scene_png(8, 8)).text("depth_scale", "-2")).await.unwrap()).await;
+    check(400, "bad_object_shape", post(photo_form(scene_png(8, 8)).text("object_shape", "cube")).await.unwrap()).await;
     check(400, "missing_field", post(Form::new().text("intrinsics", "1,1,1,1")).await.unwrap()).await;
     check(
         400,

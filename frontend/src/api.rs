@@ -107,6 +107,8 @@ pub struct Upload {
     pub intrinsics: Option<String>,
     /// `x0,y0,x1,y1,metres`: a length the user marked on the photo (metric scale without depth).
     pub known_length: Option<String>,
+    /// `slab` for the flat relief slab; `None`: the server's default (volume from each silhouette).
+    pub object_shape: Option<String>,
 }
 
 /// Largest upload the server accepts by default (`backend/src/input.rs`).
@@ -186,6 +188,9 @@ pub async fn create_scene(u: &Upload) -> Result<String, CallError> {
     }
     if let Some(k) = &u.known_length {
         add(form.append_with_str("known_length", k.trim()))?;
+    }
+    if let Some(s) = &u.object_shape {
+        add(form.append_with_str("object_shape", s))?;
     }
     let created: Created = json(fetch("POST", "/scenes", Some(&form.into())).await?).await?;
     Ok(created.id)

@@ -88,6 +88,8 @@ try {
     points: (await body(page)).knownPoints ?? null,
     line: await page.$eval("#known-line", (l) => [l.x1.baseVal.value, l.y1.baseVal.value, l.x2.baseVal.value, l.y2.baseVal.value]).catch(() => null),
   };
+  // The objects' volume: from each silhouette by default, the flat slab on request.
+  result.objectShape = await page.$eval("#object-shape", (s) => ({ value: s.value, options: [...s.options].map((o) => o.value) }));
   await page.screenshot({ path: path.join(outDir, "camera-preview.png") });
   await page.fill("#known-length", "");
   await page.click("#upload-form details summary");

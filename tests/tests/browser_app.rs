@@ -184,6 +184,10 @@ fn upload_progress_view_edit_and_download_in_the_browser() {
         known["line"].as_array().expect("the known-length line").iter().filter_map(|v| v.as_f64()).collect();
     let want = [192.0, 288.0, 448.0, 288.0];
     assert!(line.iter().zip(want).all(|(a, b)| (a - b).abs() < 4.0), "known-length line {line:?} vs {want:?}");
+    // The objects' volume can be chosen before upload; the default is the shape from each
+    // silhouette (the server's `auto`, so nothing is sent).
+    assert_eq!(r["objectShape"]["value"], "auto", "{:#}", r["objectShape"]);
+    assert_eq!(r["objectShape"]["options"], serde_json::json!(["auto", "slab"]), "{:#}", r["objectShape"]);
 
     // 2. Upload, progress, scene.
     assert_eq!(r["upload"]["state"], "loaded", "upload: {:#}", r["upload"]);

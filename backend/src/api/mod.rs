@@ -136,6 +136,7 @@ async fn create_scene(
     let mut multipart = multipart.map_err(|e| ApiError::Multipart(e.body_text()))?;
     let limits = *state.jobs.limits();
     let (mut photo, mut depth, mut depth_scale, mut intrinsics, mut known_length) = (None, None, None, None, None);
+    let mut object_shape = None;
     while let Some(mut field) = multipart.next_field().await.map_err(multipart_error)? {
         let name = field.name().unwrap_or_default().to_owned();
         match name.as_str() {
@@ -144,6 +145,7 @@ async fn create_scene(
             "depth_scale" => depth_scale = Some(input::parse_depth_scale(&text_field(&mut field).await?)?),
             "intrinsics" => intrinsics = Some(input::parse_intrinsics(&text_field(&mut field).await?)?),
             "known_length" => known_length = Some(input::parse_known_length(&text_field(&mut field).await?)?),
+            "object_shape" => object_shape = Some(input::parse_object_shape(&text_field(&mut field).await?)?),
             other => return Err(ApiError::UnknownField(other.chars().take(64).collect())),
         }
     }
@@ -167,7 +169,7 @@ async fn create_scene(
     checked?;
     let jobs = state.jobs.clone();
     let id = tokio::task::spawn_blocking(move || {
-        jobs.submit(&photo, depth.as_deref(), depth_scale, intrinsics, known_length)
+        jobs.submit(&photo, depth.as_deref(), depth_scale, intrinsics, known_length, object_shape)
     })
     .await
     .map_err(|e| ApiError::Internal(e.to_string()))?

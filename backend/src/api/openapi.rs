@@ -144,7 +144,8 @@ pub fn document() -> Value {
                     "depth": { "type": "string", "format": "binary", "description": "Single-channel 8/16-bit PNG, same size as the photo after orientation; 0 = no measurement." },
                     "depth_scale": { "type": "string", "description": "Metres per depth unit, e.g. 0.001. Required with depth." },
                     "intrinsics": { "type": "string", "description": "fx,fy,cx,cy in pixels. Default: the EXIF 35 mm focal length, else the focal length from the photo's vanishing points when confident, else a 60 degree vertical field of view; centred." },
-                    "known_length": { "type": "string", "description": "x0,y0,x1,y1,metres: the distance between the surfaces seen at two photo pixels. Without depth it sets the scene's metric scale (else the assumed 1 m camera height); ignored with depth." }
+                    "known_length": { "type": "string", "description": "x0,y0,x1,y1,metres: the distance between the surfaces seen at two photo pixels. Without depth it sets the scene's metric scale (else the assumed 1 m camera height); ignored with depth." },
+                    "object_shape": { "type": "string", "enum": ["auto", "slab"], "description": "Volume of the objects meshed from the photo: auto (default: solid of revolution, box, point reflection or inflation, chosen per silhouette; the document's instances[].shape says which) or slab (the flat relief slab)." }
                 } } } } },
                 "responses": {
                     "201": json_body("Accepted", "Created"),

@@ -252,6 +252,7 @@ impl Jobs {
         depth_scale: Option<f32>,
         intrinsics: Option<Intrinsics>,
         known_length: Option<crate::input::KnownLength>,
+        object_shape: Option<crate::input::ObjectShape>,
     ) -> Result<String, SubmitError> {
         let waiting = self.queued();
         if waiting >= self.0.config.max_queued {
@@ -263,7 +264,10 @@ impl Jobs {
         if let Some(d) = depth {
             store::write_atomic(&store.file_path(&id, DEPTH_FILE)?, d)?;
         }
-        store.insert(&id, &JobParams { has_depth: depth.is_some(), depth_scale, intrinsics, known_length })?;
+        store.insert(
+            &id,
+            &JobParams { has_depth: depth.is_some(), depth_scale, intrinsics, known_length, object_shape },
+        )?;
         self.emit(&id, JobEvent::Status(StatusEvent::new(JobStatus::Queued)));
         self.enqueue(Work::Scene(id.clone()));
         Ok(id)
@@ -390,9 +394,18 @@ impl Jobs {
         };
         let sink = |p: Progress| self.emit(id, JobEvent::Progress(p));
         let checkpoints = self.checkpoints(id).map_err(JobFailure::store)?;
+        // A job that asked for the slab runs with volume from the silhouette off.
+        let options = match params.object_shape {
+            Some(crate::input::ObjectShape::Slab) => {
+                let mut o = self.0.config.pipeline.clone();
+                o.set_object_shapes(false);
+                std::borrow::Cow::Owned(o)
+            }
+            _ => std::borrow::Cow::Borrowed(&self.0.config.pipeline),
+        };
         let output = pipeline::run_stages(
             &input,
-            &self.0.config.pipeline,
+            &options,
             &self.0.models,
             &self.0.config.limits,
             &sink,

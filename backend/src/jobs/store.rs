@@ -48,6 +48,9 @@ pub struct JobParams {
     pub intrinsics: Option<crate::input::Intrinsics>,
     #[serde(default)]
     pub known_length: Option<crate::input::KnownLength>,
+    /// `None`: the server's default (`auto`).
+    #[serde(default)]
+    pub object_shape: Option<crate::input::ObjectShape>,
 }
 
 /// One row of the `jobs` table.
@@ -397,7 +400,16 @@ mod tests {
         {
             let store = Store::open(&dir).unwrap();
             store
-                .insert(&id, &JobParams { has_depth: false, depth_scale: None, intrinsics: None, known_length: None })
+                .insert(
+                    &id,
+                    &JobParams {
+                        has_depth: false,
+                        depth_scale: None,
+                        intrinsics: None,
+                        known_length: None,
+                        object_shape: None,
+                    },
+                )
                 .unwrap();
             assert_eq!(store.append_event(&id, &serde_json::json!({"n": 1})).unwrap(), 1);
             assert_eq!(store.append_event(&id, &serde_json::json!({"n": 2})).unwrap(), 2);
@@ -426,7 +438,13 @@ mod tests {
             store
                 .insert(
                     &scene,
-                    &JobParams { has_depth: false, depth_scale: None, intrinsics: None, known_length: None },
+                    &JobParams {
+                        has_depth: false,
+                        depth_scale: None,
+                        intrinsics: None,
+                        known_length: None,
+                        object_shape: None,
+                    },
                 )
                 .unwrap();
             let put = DeletedChange::Put { object: "object-2".to_owned(), row: row.clone() };
@@ -478,7 +496,13 @@ mod tests {
             store
                 .insert(
                     &scene,
-                    &JobParams { has_depth: false, depth_scale: None, intrinsics: None, known_length: None },
+                    &JobParams {
+                        has_depth: false,
+                        depth_scale: None,
+                        intrinsics: None,
+                        known_length: None,
+                        object_shape: None,
+                    },
                 )
                 .unwrap();
             store.insert_edit(&edit, &scene, "layout", &serde_json::json!({"object": "object-1"})).unwrap();

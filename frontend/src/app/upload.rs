@@ -28,6 +28,7 @@ pub(super) fn UploadForm(
     let known_points = RwSignal::new(Vec::<[f32; 2]>::new());
     let (camera, set_camera) = signal(None::<Result<CameraView, String>>);
     let (camera_mode, set_camera_mode) = signal("auto".to_owned());
+    let (object_shape, set_object_shape) = signal("auto".to_owned());
     // The camera the photo's lines give, computed in the page as soon as a photo is chosen.
     let preview = move |f: web_sys::File| {
         wasm_bindgen_futures::spawn_local(async move {
@@ -87,6 +88,8 @@ pub(super) fn UploadForm(
                     .filter(|_| p.len() == 2)
                     .map(|m| format!("{:.1},{:.1},{:.1},{:.1},{}", p[0][0], p[0][1], p[1][0], p[1][1], m.trim()))
             },
+            // The server's default is `auto`: only the slab is sent.
+            object_shape: Some(object_shape.get_untracked()).filter(|s| s != "auto"),
         };
         if let Err(msg) = api::check_upload(&upload) {
             dom::set_body_attribute("data-scene-error", &msg);
@@ -121,6 +124,12 @@ pub(super) fn UploadForm(
                             <option value="manual">"manual field of view"</option>
                         </select>
                         " " <input id="camera-fov" type="text" size="4" value="60" node_ref=fov_ref disabled=move || camera_mode.get() != "manual" /> "° vertical"
+                    </label>
+                    <label>"Objects "
+                        <select id="object-shape" title="how objects meshed from the photo get their volume" on:change=move |e| set_object_shape.set(event_target_value(&e))>
+                            <option value="auto" selected=true>"shape from silhouette (round, box or inflated)"</option>
+                            <option value="slab">"flat relief slab"</option>
+                        </select>
                     </label>
                     <label>"Depth map (16-bit PNG) " <input id="depth-input" type="file" accept="image/png" node_ref=depth_ref /></label>
                     <label>"Depth scale (m per unit) " <input id="depth-scale" type="text" placeholder="0.001" node_ref=scale_ref /></label>
