@@ -98,9 +98,10 @@ pub fn parse_known_length(text: &str) -> Result<KnownLength, InputError> {
 
 /// How objects meshed from the photo get their volume (`--object-shape`, the API's
 /// `object_shape`): from each silhouette (the default) or the flat relief slab.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ObjectShape {
+    #[default]
     Auto,
     Slab,
 }

@@ -78,11 +78,14 @@ async fn upload_progress_document_and_assets() {
     }
 
     let (w, h) = (64, 48);
-    let form = photo_form(scene_png(w, h))
-        .part("depth", Part::bytes(depth_png(w, h, 1500)).file_name("d.png"))
-        .text("depth_scale", "0.001")
-        .text("intrinsics", "60,60,32,24")
-        .text("known_length", "4,4,40,30,0.5");
+    // The red square with depth and intrinsics.
+    let with_depth = || {
+        photo_form(scene_png(w, h))
+            .part("depth", Part::bytes(depth_png(w, h, 1500)).file_name("d.png"))
+            .text("depth_scale", "0.001")
+            .text("intrinsics", "60,60,32,24")
+    };
+    let form = with_depth().text("known_length", "4,4,40,30,0.5");
     let resp = client.post(format!("{base}/api/scenes")).multipart(form).send().await.unwrap();
     assert_eq!(resp.status(), 201);
     let id = resp.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
@@ -185,11 +188,7 @@ async fn upload_progress_document_and_assets() {
     let r = client.post(format!("{base}/api/scenes/{id}/objects/object-1/stages/nonsense")).send().await.unwrap();
     assert_eq!(r.status(), 404);
     // `object_shape=slab` keeps the flat relief slab for that job.
-    let form = photo_form(scene_png(w, h))
-        .part("depth", Part::bytes(depth_png(w, h, 1500)).file_name("d.png"))
-        .text("depth_scale", "0.001")
-        .text("intrinsics", "60,60,32,24")
-        .text("object_shape", "slab");
+    let form = with_depth().text("object_shape", "slab");
     let resp = client.post(format!("{base}/api/scenes")).multipart(form).send().await.unwrap();
     assert_eq!(resp.status(), 201);
     let slab_id = resp.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();

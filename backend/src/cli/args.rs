@@ -27,11 +27,12 @@ pub struct PhotoInputArgs {
     /// the assumed 1 m camera height.
     #[arg(long)]
     pub known_length: Option<String>,
-    /// Objects' volume when meshed from the photo: `auto` chooses a solid of revolution (a
-    /// silhouette symmetric about gravity's image) or an inflated shape from each silhouette;
-    /// `slab` keeps the flat relief slab with a mirrored back.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "slab"])]
-    pub object_shape: String,
+    /// Objects' volume when meshed from the photo: `auto` chooses per silhouette a solid of
+    /// revolution (symmetric about gravity's image), a box standing on the support, the front
+    /// reflected through the centre (measured depth) or an inflated shape; `slab` keeps the flat
+    /// relief slab with a mirrored back.
+    #[arg(long, default_value = "auto", value_parser = crate::input::parse_object_shape)]
+    pub object_shape: crate::input::ObjectShape,
 }
 
 impl PhotoInputArgs {
@@ -40,7 +41,7 @@ impl PhotoInputArgs {
         if self.camera == "assumed" {
             options.scene.camera_estimate = None;
         }
-        options.set_object_shapes(self.object_shape != "slab");
+        options.set_object_shape(self.object_shape);
     }
 
     /// The pipeline's input: `photo`'s bytes with these files and values.

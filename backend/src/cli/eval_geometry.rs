@@ -51,9 +51,10 @@ pub struct EvalGeometryArgs {
     /// Also run the pipeline and score each object's shape against its ground-truth model.
     #[arg(long)]
     pub shapes: bool,
-    /// The objects' volume for `--shapes`: `auto` (solid of revolution or inflation) or `slab`.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "slab"])]
-    pub object_shape: String,
+    /// The objects' volume for `--shapes`: `auto` (chosen per silhouette, as `generate
+    /// --object-shape`) or `slab`.
+    #[arg(long, default_value = "auto", value_parser = crate::input::parse_object_shape)]
+    pub object_shape: crate::input::ObjectShape,
     #[command(flatten)]
     pub schedule: super::args::ScheduleArgs,
     #[command(flatten)]
@@ -355,7 +356,7 @@ pub fn evaluate_shapes(datasets: &[PathBuf], args: &EvalGeometryArgs) -> anyhow:
     let models = args.model_args.load()?;
     let mut options = crate::pipeline::PipelineOptions::default()
         .with_layout_schedule(args.schedule.layout_epochs, args.schedule.layout_iterations);
-    options.set_object_shapes(args.object_shape != "slab");
+    options.set_object_shape(args.object_shape);
     let mut rows = Vec::new();
     for dir in datasets {
         let frames = if dir.join("000001-gt.json").is_file() {

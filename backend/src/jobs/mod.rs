@@ -396,9 +396,9 @@ impl Jobs {
         let checkpoints = self.checkpoints(id).map_err(JobFailure::store)?;
         // A job that asked for the slab runs with volume from the silhouette off.
         let options = match params.object_shape {
-            Some(crate::input::ObjectShape::Slab) => {
+            Some(shape @ crate::input::ObjectShape::Slab) => {
                 let mut o = self.0.config.pipeline.clone();
-                o.set_object_shapes(false);
+                o.set_object_shape(shape);
                 std::borrow::Cow::Owned(o)
             }
             _ => std::borrow::Cow::Borrowed(&self.0.config.pipeline),

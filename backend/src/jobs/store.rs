@@ -40,8 +40,8 @@ pub(super) fn parse_status(s: &str) -> JobStatus {
     JobStatus::parse(s).unwrap_or(JobStatus::Failed)
 }
 
-/// Parameters of a job besides its files.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Parameters of a job besides its files (default: a photo alone, the server's defaults).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct JobParams {
     pub has_depth: bool,
     pub depth_scale: Option<f32>,
@@ -399,18 +399,7 @@ mod tests {
         let id = new_job_id();
         {
             let store = Store::open(&dir).unwrap();
-            store
-                .insert(
-                    &id,
-                    &JobParams {
-                        has_depth: false,
-                        depth_scale: None,
-                        intrinsics: None,
-                        known_length: None,
-                        object_shape: None,
-                    },
-                )
-                .unwrap();
+            store.insert(&id, &JobParams::default()).unwrap();
             assert_eq!(store.append_event(&id, &serde_json::json!({"n": 1})).unwrap(), 1);
             assert_eq!(store.append_event(&id, &serde_json::json!({"n": 2})).unwrap(), 2);
             store.set_status(&id, JobStatus::Running, None, None).unwrap();
@@ -435,18 +424,7 @@ mod tests {
         let row = DeletedRow { data: serde_json::json!({"object": "object-2"}), mask_png: Some(vec![9, 8, 7]) };
         {
             let store = Store::open(&dir).unwrap();
-            store
-                .insert(
-                    &scene,
-                    &JobParams {
-                        has_depth: false,
-                        depth_scale: None,
-                        intrinsics: None,
-                        known_length: None,
-                        object_shape: None,
-                    },
-                )
-                .unwrap();
+            store.insert(&scene, &JobParams::default()).unwrap();
             let put = DeletedChange::Put { object: "object-2".to_owned(), row: row.clone() };
             store.commit(&scene, &Commit { deleted: Some(&put), ..Default::default() }).unwrap();
             // A second delete of the same id replaces the row.
@@ -493,18 +471,7 @@ mod tests {
         let (scene, edit) = (new_job_id(), new_job_id());
         {
             let store = Store::open(&dir).unwrap();
-            store
-                .insert(
-                    &scene,
-                    &JobParams {
-                        has_depth: false,
-                        depth_scale: None,
-                        intrinsics: None,
-                        known_length: None,
-                        object_shape: None,
-                    },
-                )
-                .unwrap();
+            store.insert(&scene, &JobParams::default()).unwrap();
             store.insert_edit(&edit, &scene, "layout", &serde_json::json!({"object": "object-1"})).unwrap();
             assert!(store.has_active_edits(&scene).unwrap());
             store.set_edit_status(&edit, JobStatus::Running, None).unwrap();

@@ -346,7 +346,8 @@ pub struct ObjectMesh {
     pub implementation: String,
     /// Initial pose (the relief's; identity for generated meshes).
     pub camera_from_object: Similarity,
-    /// The relief's volume (`revolution`, `inflation` or `slab`); `None` for other meshes.
+    /// The relief's volume ([`zeroscene_core::scene::shapes::ShapeKind::as_str`], or `slab`);
+    /// `None` for other meshes.
     #[serde(default)]
     pub shape: Option<String>,
 }
@@ -396,13 +397,7 @@ pub fn object_mesh(
         source: MeshSource::Relief,
         implementation: "core:relief".to_owned(),
         camera_from_object: r.camera_from_object,
-        shape: Some(match r.shape {
-            Some((zeroscene_core::scene::shapes::ShapeKind::Revolution, _)) => "revolution".to_owned(),
-            Some((zeroscene_core::scene::shapes::ShapeKind::Inflation, _)) => "inflation".to_owned(),
-            Some((zeroscene_core::scene::shapes::ShapeKind::PointReflection, _)) => "point_reflection".to_owned(),
-            Some((zeroscene_core::scene::shapes::ShapeKind::Cuboid, _)) => "cuboid".to_owned(),
-            None => "slab".to_owned(),
-        }),
+        shape: Some(r.shape.map_or("slab", |(kind, _)| kind.as_str()).to_owned()),
     })
 }
 

@@ -55,8 +55,8 @@ pub struct PipelineState {
     /// Where the metric scale came from: `depth`, `known_length` or `camera_height_prior`.
     #[serde(default)]
     pub scale_source: String,
-    /// The depth prior's support plane and far wall (normals towards the camera): relief
-    /// backs stop at them.
+    /// The depth prior's support plane and far wall, in that order (normals towards the
+    /// camera): relief backs stop at them, and boxes stand on the first.
     #[serde(default)]
     pub backstops: Vec<zeroscene_core::geom::plane::Plane>,
     // point_cloud

@@ -149,9 +149,11 @@ impl PipelineOptions {
         self
     }
 
-    /// Objects' volume from their silhouettes (solid of revolution or inflation, the default)
-    /// or, `false`, the previous slab (the relief's mirrored back, the depth prior's rounded card).
-    pub fn set_object_shapes(&mut self, enabled: bool) {
+    /// Objects' volume from their silhouettes (`Auto`, the default: revolution, box, point
+    /// reflection or inflation) or the previous slab (the relief's mirrored back, the depth
+    /// prior's rounded card).
+    pub fn set_object_shape(&mut self, shape: crate::input::ObjectShape) {
+        let enabled = shape == crate::input::ObjectShape::Auto;
         self.scene.relief.shapes.enabled = enabled;
         self.scene.depth_prior.shapes.enabled = enabled;
     }

@@ -11,6 +11,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // a measurement tool: a failed read is its report
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
@@ -112,20 +114,14 @@ fn load_model(path: &Path, units_to_m: f32) -> Model {
 }
 
 fn main() {
-    let mut args: Vec<String> = std::env::args().skip(1).collect();
-    let mut take = |flag: &str| -> Option<String> {
-        let i = args.iter().position(|a| a == flag)?;
-        let v = args.get(i + 1).cloned();
-        args.drain(i..(i + 2).min(args.len()));
-        v
-    };
-    let data = PathBuf::from(take("--data").unwrap_or_else(|| "../shared/eval-data".into()));
-    let epochs: usize = take("--epochs").map_or(20, |v| v.parse().unwrap());
-    let iters: usize = take("--iterations").map_or(2000, |v| v.parse().unwrap());
-    let seeds: u64 = take("--seeds").map_or(3, |v| v.parse().unwrap());
-    let sets = take("--sets").unwrap_or_else(|| "real,ycbv,lmo".into());
-    let clean = args.iter().position(|a| a == "--clean").map(|i| args.remove(i)).is_some();
-    let variants = args;
+    let mut args = common::Args::from_env();
+    let data = PathBuf::from(args.value("--data").unwrap_or_else(|| "../shared/eval-data".into()));
+    let epochs: usize = args.value("--epochs").map_or(20, |v| v.parse().unwrap());
+    let iters: usize = args.value("--iterations").map_or(2000, |v| v.parse().unwrap());
+    let seeds: u64 = args.value("--seeds").map_or(3, |v| v.parse().unwrap());
+    let sets = args.value("--sets").unwrap_or_else(|| "real,ycbv,lmo".into());
+    let clean = args.switch("--clean");
+    let variants = args.0;
 
     let ycbv_dir = data.join("ycbv");
     let mut models: Vec<Model> = ["009_gelatin_box", "025_mug", "061_foam_brick"]

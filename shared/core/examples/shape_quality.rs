@@ -13,6 +13,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // a measurement tool: a failed read is its report
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
@@ -65,16 +67,10 @@ fn score(mesh: &zeroscene_core::geom::mesh::Mesh, pose: &Similarity, gt: &[Vec3]
 }
 
 fn main() {
-    let mut args: Vec<String> = std::env::args().skip(1).collect();
-    let mut take = |flag: &str| -> Option<String> {
-        let i = args.iter().position(|a| a == flag)?;
-        let v = args.get(i + 1).cloned();
-        args.drain(i..(i + 2).min(args.len()));
-        v
-    };
-    let data = PathBuf::from(take("--data").unwrap_or_else(|| "../shared/eval-data".into()));
-    let seeds: u64 = take("--seeds").map_or(3, |v| v.parse().unwrap());
-    let clean = args.iter().any(|a| a == "--clean");
+    let mut args = common::Args::from_env();
+    let data = PathBuf::from(args.value("--data").unwrap_or_else(|| "../shared/eval-data".into()));
+    let seeds: u64 = args.value("--seeds").map_or(3, |v| v.parse().unwrap());
+    let clean = args.switch("--clean");
 
     let ycbv: Vec<SyntheticModel> = ["009_gelatin_box", "025_mug", "061_foam_brick"]
         .iter()

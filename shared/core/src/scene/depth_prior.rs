@@ -117,9 +117,10 @@ pub struct DepthPriorConfig {
     /// How far the silhouette edges of an instance recede behind its contact depth, as a share
     /// of its half width (0 = flat card, 1 = half-cylinder-like).
     pub roundness: f32,
-    /// Volume from each instance's silhouette ([`crate::scene::shapes`]): the front is the
-    /// silhouette's solid of revolution or inflation, its axis as far behind the contact points
-    /// as the base is deep (replaces `roundness` when enabled).
+    /// Volume from each instance's silhouette ([`crate::scene::shapes`]): the front is the near
+    /// side of the silhouette's solid of revolution or inflation, its axis as far behind the
+    /// contact points as the base is deep, or of the box standing on the support that explains
+    /// a box-like silhouette (replaces `roundness` when enabled).
     pub shapes: crate::scene::shapes::ShapeConfig,
 }
 
@@ -350,19 +351,27 @@ pub fn depth_prior_with_up(
     let mut order: Vec<usize> = (0..instance_masks.len()).filter(|&i| instance_depth_m[i].is_finite()).collect();
     order.sort_by(|&a, &b| instance_depth_m[b].total_cmp(&instance_depth_m[a]));
     let mut shapes = vec![None; instance_masks.len()];
+    // The nearest instance depth at each pixel (infinite where none): what hides an instance
+    // is wherever a nearer one lies (one pass over the masks, not one per pair).
+    let mut nearest = vec![f32::INFINITY; (w as usize) * (h as usize)];
+    if config.shapes.enabled {
+        for (m, &z) in instance_masks.iter().zip(&instance_depth_m) {
+            for (n, &inside) in nearest.iter_mut().zip(&m.data) {
+                if inside && z < *n {
+                    *n = z;
+                }
+            }
+        }
+    }
     for i in order {
         let m = &instance_masks[i];
         let z_c = instance_depth_m[i].min(far_wall);
         let Some(b) = m.bounding_box() else { continue };
         let half_width_m = 0.5 * b.width() as f32 * z_c / camera.fx;
         let shape = if config.shapes.enabled {
-            // Nearer instances hide it where they overlap its box.
-            let mut occluders = Mask::new(w, h);
-            for (j, other) in instance_masks.iter().enumerate() {
-                if j != i && instance_depth_m[j] < instance_depth_m[i] {
-                    occluders = occluders.union(other);
-                }
-            }
+            // Nearer instances hide it where they lie.
+            let z = instance_depth_m[i];
+            let occluders = Mask { width: w, height: h, data: nearest.iter().map(|&n| n < z).collect() };
             crate::scene::shapes::silhouette_shape(m, camera, Some(up), Some(&occluders), &config.shapes)
         } else {
             None

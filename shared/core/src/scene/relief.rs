@@ -87,10 +87,10 @@ pub struct ReliefConfig {
     /// `min_thickness_fraction` into it).
     pub backstops: Vec<crate::geom::plane::Plane>,
     pub min_thickness_on_support: f32,
-    /// Volume from the silhouette ([`crate::scene::shapes`]): when enabled, the back lies twice
-    /// the silhouette's half-depth behind the front on each ray (a solid of revolution or an
-    /// inflated shape; the same shape the depth prior gives the front) instead of the front
-    /// mirrored about a plane.
+    /// Volume from the silhouette ([`crate::scene::shapes`]): when enabled, the back on each ray
+    /// is the shape's (step 3 of the module docs: the box's far side, the reflected front, or
+    /// twice the silhouette's half-depth behind the front; the same shape the depth prior gives
+    /// the front) instead of the front mirrored about a plane.
     pub shapes: crate::scene::shapes::ShapeConfig,
     /// Gravity's up in the camera frame, when known: the axis of solids of revolution (else
     /// the image's vertical).
@@ -359,31 +359,34 @@ pub fn relief_mesh(
     };
     for k in 0..nv {
         let zf = front_depths[k];
+        // The box's far side; else the front reflected through the centre; else the front plus
+        // twice the half-depth, at most a half-depth behind the axis; without a shape the slab.
         let box_back = boxed.and_then(|c| c.ray_depths(camera, front_pixels[k])).map(|(_, z_out)| z_out);
-        let mut zb = match shape {
-            Some(_) if box_back.is_some() => box_back.unwrap_or(zf),
-            Some(_) => {
-                let hd = half_depths[k];
-                let through = zf + 2.0 * hd;
-                let shaped = match &axis_depth {
-                    Some((a, b, along)) => through.min(a + b * along[k] + hd),
-                    None => through,
-                };
-                let mirrored = reflect.and_then(|(c, zc)| {
-                    let q = 2.0 * c - front_pixels[k];
-                    // The front at the reflected corner: a pixel next to it inside the mask.
-                    [(0.5, 0.5), (-0.5, 0.5), (0.5, -0.5), (-0.5, -0.5)]
-                        .into_iter()
-                        .map(|(dx, dy)| ((q.x + dx).round() as i64, (q.y + dy).round() as i64))
-                        .find(|&(x, y)| mask.get_or_false(x, y))
-                        .map(|(x, y)| 2.0 * zc - depth.get(x as u32, y as u32))
-                        // A noisy or flying front pixel must not throw the back far away: no
-                        // ray through the object crosses more than 1.5 x its largest depth extent.
-                        .map(|zb| zb.min(zf + 1.5 * thickness))
-                });
-                mirrored.unwrap_or(shaped)
+        let reflected = || {
+            let (c, zc) = reflect?;
+            let q = 2.0 * c - front_pixels[k];
+            // The front at the reflected corner: a pixel next to it inside the mask.
+            [(0.5, 0.5), (-0.5, 0.5), (0.5, -0.5), (-0.5, -0.5)]
+                .into_iter()
+                .map(|(dx, dy)| ((q.x + dx).round() as i64, (q.y + dy).round() as i64))
+                .find(|&(x, y)| mask.get_or_false(x, y))
+                .map(|(x, y)| 2.0 * zc - depth.get(x as u32, y as u32))
+                // A noisy or flying front pixel must not throw the back far away: no ray through
+                // the object crosses more than 1.5 x its largest depth extent.
+                .map(|zb| zb.min(zf + 1.5 * thickness))
+        };
+        let shaped = || {
+            let hd = half_depths[k];
+            let through = zf + 2.0 * hd;
+            match &axis_depth {
+                Some((a, b, along)) => through.min(a + b * along[k] + hd),
+                None => through,
             }
-            None => 2.0 * z_mirror - zf,
+        };
+        let mut zb = match (&shape, box_back) {
+            (None, _) => 2.0 * z_mirror - zf,
+            (Some(_), Some(z_out)) => z_out,
+            (Some(_), None) => reflected().unwrap_or_else(shaped),
         }
         .max(zf + min_gap);
         // Where the ray first meets a surface behind the object (rays going towards it only).

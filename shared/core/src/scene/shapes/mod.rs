@@ -3,7 +3,7 @@
 //! for the object's front ([`front_offset_m`]), the relief mesh for its back (the front plus
 //! twice the half-depth), so a can comes out round instead of a slab.
 //!
-//! Two shapes, both as a half-depth per pixel (pixels; metres = value x depth / fx):
+//! Two shapes come as a half-depth per pixel (pixels; metres = value x depth / fx):
 //! - **Solid of revolution** when the mask is mirror-symmetric about a line along the image of
 //!   gravity through it (cans, bottles, cups, bowls, vases): the line is the axis, each section
 //!   across it has the silhouette's half-width `r` as radius, and a pixel at distance `t` from
@@ -15,7 +15,11 @@
 //!   the half-depth that of a round tube of radius `R`: `sqrt(d (2R - d))`. A bottle's neck stays
 //!   thin, a blob becomes a rounded pebble.
 //!
-//! Boxes are not yet cuboids (they get one of these two); see ARCHITECTURE.md.
+//! Two more take over where they explain the object better ([`ShapeKind`]): a box standing on
+//! the support fitted to the silhouette ([`cuboid`], without depth, via [`box_shape`]), and,
+//! with measured depth, the front reflected through the object's centre (the relief's
+//! [`ShapeKind::PointReflection`], for a mask that is its own half turn: [`SilhouetteShape::point_symmetry`]).
+//! How each is chosen: ARCHITECTURE.md, "Volume from the silhouette".
 
 pub mod cuboid;
 
@@ -36,6 +40,18 @@ pub enum ShapeKind {
     /// Without depth: a box standing on the support, fitted to the silhouette
     /// ([`cuboid::fit_cuboid`]), when it explains the mask (IoU >= `min_cuboid_iou`).
     Cuboid,
+}
+
+impl ShapeKind {
+    /// The name in the scene document (`instances[].shape`), the same as its serde name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Revolution => "revolution",
+            Self::Inflation => "inflation",
+            Self::PointReflection => "point_reflection",
+            Self::Cuboid => "cuboid",
+        }
+    }
 }
 
 /// Settings of [`silhouette_shape`].
@@ -149,10 +165,9 @@ pub fn image_up_direction(camera: &PinholeCamera, at: Vec2, up: Option<Vec3>) ->
     let Some(up) = up.filter(|u| u.is_finite() && u.length() > 1e-6).map(Vec3::normalize) else {
         return (Vec2::new(0.0, -1.0), 0.0);
     };
-    let ray = camera.unproject(at, 1.0).normalize();
-    // Angle between up and the plane perpendicular to the ray.
-    let tilt = up.dot(ray).clamp(-1.0, 1.0).asin().to_degrees().abs();
     let p = camera.unproject(at, 1.0);
+    // Angle between up and the plane perpendicular to the ray.
+    let tilt = up.dot(p.normalize()).clamp(-1.0, 1.0).asin().to_degrees().abs();
     let eps = 0.01;
     let (Some(a), Some(b)) = (camera.project(p), camera.project(p + eps * up)) else {
         return (Vec2::new(0.0, -1.0), 90.0);
@@ -242,32 +257,9 @@ pub fn silhouette_shape(
     }
     let axis_point = centroid + t_axis * perp;
 
-    // Mirror IoU about the axis line.
-    let mut both = 0usize;
-    for y in b.y0..b.y1 {
-        for x in b.x0..b.x1 {
-            if mask.get(x, y) {
-                let (_, t) = st(x, y);
-                let q = Vec2::new(x as f32, y as f32) - 2.0 * (t - t_axis) * perp;
-                if mask.get_or_false(q.x.round() as i64, q.y.round() as i64) {
-                    both += 1;
-                }
-            }
-        }
-    }
-    let symmetry = both as f32 / (2 * n - both).max(1) as f32;
-    let mut turned = 0usize;
-    for y in b.y0..b.y1 {
-        for x in b.x0..b.x1 {
-            if mask.get(x, y) {
-                let q = 2.0 * centroid - Vec2::new(x as f32, y as f32);
-                if mask.get_or_false(q.x.round() as i64, q.y.round() as i64) {
-                    turned += 1;
-                }
-            }
-        }
-    }
-    let point_symmetry = turned as f32 / (2 * n - turned).max(1) as f32;
+    // Mirror IoU about the axis line, and IoU with the half turn about the centroid.
+    let symmetry = self_overlap(mask, b, n, |p| p - 2.0 * ((p - centroid).dot(perp) - t_axis) * perp);
+    let point_symmetry = self_overlap(mask, b, n, |p| 2.0 * centroid - p);
     let revolution = symmetry >= config.min_symmetry && tilt <= config.max_axis_tilt_deg;
 
     let mut half_depth = GrayF32Image::new(mask.width, mask.height, 0.0);
@@ -308,6 +300,22 @@ pub fn silhouette_shape(
         centroid,
         point_symmetry,
     })
+}
+
+/// IoU of `mask` (`n` pixels inside box `b`) with its image under the pixel map `f`.
+fn self_overlap(mask: &Mask, b: crate::geom::image2d::PixelBox, n: usize, f: impl Fn(Vec2) -> Vec2) -> f32 {
+    let mut both = 0usize;
+    for y in b.y0..b.y1 {
+        for x in b.x0..b.x1 {
+            if mask.get(x, y) {
+                let q = f(Vec2::new(x as f32, y as f32));
+                if mask.get_or_false(q.x.round() as i64, q.y.round() as i64) {
+                    both += 1;
+                }
+            }
+        }
+    }
+    both as f32 / (2 * n - both).max(1) as f32
 }
 
 /// Inflation half-depths (pixels) into `out` (see the module docs), on a grid of at most
