@@ -16,7 +16,8 @@
 //!
 //! Models come as meshes (rasterised exactly, [`crate::geom::raster`]) or as surface points (splatted
 //! as camera-facing discs of radius `splat_radius_factor` x the distance to the point's 4th
-//! nearest neighbour, so their silhouettes are a fraction of a point spacing too large). Objects
+//! nearest neighbour, the union then eroded by the median disc radius, so that their
+//! silhouettes are the surface's and not a disc radius larger). Objects
 //! are placed on a disc of the table close enough that some occlude others.
 
 use crate::geom::camera::PinholeCamera;
@@ -251,7 +252,10 @@ fn table_grid(half: f32, n: u32) -> Mesh {
     Mesh { positions, indices, ..Mesh::default() }
 }
 
-/// Splats posed points as camera-facing discs into the depth and label images (z-tested).
+/// Splats posed points as camera-facing discs into the depth and label images (z-tested). The
+/// union of the discs is eroded by the median disc radius (a morphological closing of the
+/// projected points), so the silhouette is the surface's, not a disc radius larger (which made
+/// point models' frames report objects ~5 % too large against their ground truth).
 fn splat_points(
     camera: &PinholeCamera,
     points: &[Vec3],
@@ -266,6 +270,9 @@ fn splat_points(
     let fallback = median_spacing(points).unwrap_or(0.0);
     let tree = crate::geom::nn::KdTree3::new(points).ok();
     let (w, h) = (i64::from(camera.width), i64::from(camera.height));
+    // The object's own nearest depth per pixel (0 = not covered).
+    let mut own = vec![0.0f32; (w * h) as usize];
+    let mut radii = Vec::with_capacity(points.len());
     for &p in points {
         let local =
             tree.as_ref().and_then(|t| t.nearest_k(p, 5).last().map(|n| n.distance_sq.sqrt())).unwrap_or(fallback);
@@ -276,6 +283,7 @@ fn splat_points(
         }
         let (u, v) = (camera.fx * q.x / q.z + camera.cx, camera.fy * q.y / q.z + camera.cy);
         let r_px = camera.fx * radius / q.z;
+        radii.push(r_px);
         let (x0, x1) = ((u - r_px).ceil() as i64, (u + r_px).floor() as i64);
         let (y0, y1) = ((v - r_px).ceil() as i64, (v + r_px).floor() as i64);
         for y in y0.max(0)..=y1.min(h - 1) {
@@ -285,11 +293,38 @@ fn splat_points(
                     continue;
                 }
                 let i = (y * w + x) as usize;
-                let cur = depth.depth_m[i];
-                if cur <= 0.0 || q.z < cur {
-                    depth.depth_m[i] = q.z;
-                    labels.labels[i] = label;
+                if own[i] <= 0.0 || q.z < own[i] {
+                    own[i] = q.z;
                 }
+            }
+        }
+    }
+    if radii.is_empty() {
+        return;
+    }
+    radii.sort_by(f32::total_cmp);
+    let r_e = radii[radii.len() / 2];
+    let r_i = r_e.floor() as i64;
+    // Disc offsets of the erosion (pixels strictly inside radius r_e).
+    let offsets: Vec<(i64, i64)> = (-r_i..=r_i)
+        .flat_map(|dy| (-r_i..=r_i).map(move |dx| (dx, dy)))
+        .filter(|&(dx, dy)| ((dx * dx + dy * dy) as f32) < r_e * r_e)
+        .collect();
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y * w + x) as usize;
+            let z = own[i];
+            if z <= 0.0 {
+                continue;
+            }
+            let inside = offsets.iter().all(|&(dx, dy)| {
+                let (xx, yy) = (x + dx, y + dy);
+                xx < 0 || yy < 0 || xx >= w || yy >= h || own[(yy * w + xx) as usize] > 0.0
+            });
+            let cur = depth.depth_m[i];
+            if inside && (cur <= 0.0 || z < cur) {
+                depth.depth_m[i] = z;
+                labels.labels[i] = label;
             }
         }
     }
