@@ -24,7 +24,7 @@ use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImag
 use zeroscene_core::geom::pointcloud::PointSet;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::sample_surface;
-use zeroscene_core::layout::{optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, Occlusion};
+use zeroscene_core::layout::{optimize_layout, refine_from, LayoutConfig, LayoutControl, LayoutProblem, Occlusion};
 
 struct Frame {
     id: String,
@@ -49,6 +49,7 @@ fn apply_variant(name: &str, base: &LayoutConfig) -> Option<(LayoutConfig, Backp
     for part in name.split('+') {
         match part {
             "paper" => {}
+            "user" => c = LayoutConfig::user().with_schedule(base.epochs, base.iterations_per_epoch),
             "vis" => c.visibility.enabled = true,
             "noerode" => b.erode_px = 0,
             "nofilter" => {
@@ -57,12 +58,40 @@ fn apply_variant(name: &str, base: &LayoutConfig) -> Option<(LayoutConfig, Backp
             }
             "no2d" => c.lambda_2d = 0.0,
             "refine" => c.refine.enabled = true,
-            "up" => c.refine.extra_scale_start = Some(1.25),
+            "up" => {
+                c.refine.scale_starts = 2;
+                c.refine.max_scale_start = 1.25;
+            }
+            "ss3" => c.refine.scale_starts = 3,
+            "ss5" => {
+                c.refine.scale_starts = 5;
+                c.refine.max_scale_start = 2.2;
+            }
+            "c10" => c.refine.candidates = 10,
+            "call" => c.refine.candidates = usize::MAX,
+            "probe" => c.refine.probe_iterations = c.refine.iterations / 4,
             "nosil" => c.refine.silhouette = false,
             "r800" => c.refine.iterations = 800,
             "rlr5" => c.refine.lr = 0.005,
             "rl2x" => c.refine.lambda_2d *= 4.0,
             "rl2half" => c.refine.lambda_2d *= 0.25,
+            "r2d0" => c.refine.lambda_2d = 0.0,
+            "r3d0" => c.refine.lambda_3d = 0.0,
+            "full" => c.refine.full_mask_target = true,
+            "ff" => c.refine.filter_full_target = true,
+            "gm5" => c.refine.robust_m = Some(0.005),
+            "gm10" => c.refine.robust_m = Some(0.01),
+            "gm3" => c.refine.robust_m = Some(0.003),
+            "mp8k" => c.model_points = 8192,
+            "nonorm" => c.visibility.use_normals = false,
+            "occ3" => c.visibility.occlusion_tolerance_m = 0.003,
+            "occ30" => c.visibility.occlusion_tolerance_m = 0.03,
+            "fs0" => c.visibility.free_space_margin_m = Some(0.0),
+            "fs5" => c.visibility.free_space_margin_m = Some(0.005),
+            "fs10" => c.visibility.free_space_margin_m = Some(0.01),
+            "noz" => c.visibility.zbuffer = false,
+            "fc2" => c.visibility.min_facing_cos = 0.2,
+            "tol1" => c.visibility.depth_tolerance_factor = 1.0,
             _ => return None,
         }
     }
@@ -80,6 +109,11 @@ fn read_png_u32(path: &Path) -> (u32, u32, Vec<u32>) {
     (w, h, v)
 }
 
+/// Surface samples of mesh models (`LAYOUT_BIAS_SAMPLES`, default 2,621 as YCB-Video's points).
+fn mesh_samples() -> usize {
+    std::env::var("LAYOUT_BIAS_SAMPLES").ok().and_then(|v| v.parse().ok()).unwrap_or(2621)
+}
+
 fn load_model(path: &Path, units_to_m: f32) -> Model {
     let bytes = std::fs::read(path).unwrap();
     let a = load_asset(&bytes, &path.to_string_lossy(), &|_: &str| Err("no".to_owned())).unwrap();
@@ -92,7 +126,7 @@ fn load_model(path: &Path, units_to_m: f32) -> Model {
     let (points, mesh) = match &a.geometry {
         AssetGeometry::Meshes(_) => {
             let m = a.merged_mesh().unwrap();
-            (sample_surface(&m, 2621, 0).unwrap(), Some(m))
+            (sample_surface(&m, mesh_samples(), 0).unwrap(), Some(m))
         }
         AssetGeometry::Points(p) => (
             PointSet::with_normals(
@@ -121,6 +155,12 @@ fn main() {
     let seeds: u64 = args.value("--seeds").map_or(3, |v| v.parse().unwrap());
     let sets = args.value("--sets").unwrap_or_else(|| "real,ycbv,lmo".into());
     let clean = args.switch("--clean");
+    // Diagnostic: only the refinement, started at the truth (times --start-scale about the
+    // centroid): an unbiased loss stays at scale 1.
+    let from_truth = args.switch("--from-truth");
+    // Diagnostic: also print the refined loss at the result and when refined from the truth.
+    let compare_truth = args.switch("--compare-truth");
+    let start_scale: f32 = args.value("--start-scale").map_or(1.0, |v| v.parse().unwrap());
     let variants = args.0;
 
     let ycbv_dir = data.join("ycbv");
@@ -138,7 +178,15 @@ fn main() {
         }
     }
     for m in &models {
-        eprintln!("{}: {} symmetries", m.name, m.symmetries.len());
+        let c = zeroscene_core::geom::pointcloud::centroid(&m.points.points).unwrap_or(Vec3::ZERO);
+        let out = m.points.points.iter().zip(&m.points.normals).filter(|(p, n)| n.dot(**p - c) > 0.0).count();
+        eprintln!(
+            "{}: {} symmetries, normals {} of {} outward",
+            m.name,
+            m.symmetries.len(),
+            out,
+            m.points.normals.len()
+        );
     }
 
     let mut frames = Vec::new();
@@ -219,10 +267,31 @@ fn main() {
                     camera: f.camera,
                     occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }),
                 };
-                let r = optimize_layout(&problem, &lc, LayoutControl::default()).unwrap();
-                let pm = pose_metrics(&m.points.points, &r.camera_from_object, &gt, 0.01).unwrap();
-                let re = symmetric_rotation_error_deg(r.camera_from_object.rotation, gt.rotation, &m.symmetries);
-                let s = r.camera_from_object.scale / gt.scale;
+                let pose = if from_truth {
+                    let mut start = gt;
+                    let c = zeroscene_core::geom::pointcloud::centroid(&m.points.points).unwrap_or(Vec3::ZERO);
+                    let cc = start.transform_point(c);
+                    start.scale *= start_scale;
+                    start.translation = cc - start.scale * (start.rotation * c);
+                    refine_from(&problem, &lc, start).unwrap().0
+                } else {
+                    optimize_layout(&problem, &lc, LayoutControl::default()).unwrap().camera_from_object
+                };
+                if compare_truth {
+                    let (_, at_result) = refine_from(&problem, &lc, pose).unwrap();
+                    let (tp, at_truth) = refine_from(&problem, &lc, gt).unwrap();
+                    eprintln!(
+                        "{} {}: refined loss at the result {at_result:.3e} (s {:.3}), from the truth {at_truth:.3e} (s {:.3}){}",
+                        f.id,
+                        m.name,
+                        pose.scale / gt.scale,
+                        tp.scale / gt.scale,
+                        if at_truth < at_result { "  <- search" } else { "  <- loss" }
+                    );
+                }
+                let pm = pose_metrics(&m.points.points, &pose, &gt, 0.01).unwrap();
+                let re = symmetric_rotation_error_deg(pose.rotation, gt.rotation, &m.symmetries);
+                let s = pose.scale / gt.scale;
                 adds += pm.add_s_over_diameter;
                 serr += pm.scale_error;
                 sm += s;

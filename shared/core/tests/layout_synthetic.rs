@@ -354,8 +354,11 @@ fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
     paper.model_points = 1024;
     paper.target_points = 2048;
     let mut user = paper.clone();
-    // The refinement as it runs after the paper's full schedule (400 iterations, 5 candidates).
-    user.refine = zeroscene_core::layout::RefineConfig { enabled: true, ..Default::default() };
+    // The users' refinement as it runs after the paper's full schedule (400 iterations, every
+    // epoch from 3 scales), and its visibility rule.
+    let full = LayoutConfig::user();
+    user.refine = zeroscene_core::layout::RefineConfig { candidates: paper.epochs, ..full.refine };
+    user.visibility = full.visibility;
     let (mut err_paper, mut err_user) = (Vec::new(), Vec::new());
     for seed in 0..2u64 {
         let f = render_frame(&models, &SyntheticConfig::default(), seed);
@@ -397,5 +400,88 @@ fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
     eprintln!("|scale - 1|: paper median {med_paper:.3} mean {mean_paper:.3}; users' default median {med_user:.3} mean {mean_user:.3}");
     assert!(med_paper > 0.08, "the paper loss's bias should show here: {med_paper}");
     assert!(med_user < 0.5 * med_paper, "users' default {med_user} vs paper {med_paper} (medians)");
+    assert!(med_user < 0.06, "users' default median |scale - 1| {med_user}");
     assert!(mean_user < mean_paper, "users' default {mean_user} vs paper {mean_paper} (means)");
+}
+
+/// Issue 19, the loss itself: the users' refinement started at the true pose must stay there
+/// (an unbiased loss has its minimum at the truth). The earlier refinement (eroded, filtered
+/// target; points at a neighbour's or the table's depth counted as free-space violations)
+/// drifts to smaller scales from the truth, which no search can undo.
+#[test]
+fn users_refinement_started_at_the_truth_stays_there() {
+    use zeroscene_core::eval::synthetic::{render_frame, SensorNoise, SyntheticConfig, SyntheticModel};
+    use zeroscene_core::layout::{refine_from, Occlusion, RefineConfig};
+    let meshes = [l_shape(), Mesh::cuboid(Vec3::new(0.045, 0.03, 0.02)), Mesh::cuboid(Vec3::new(0.03, 0.03, 0.05))];
+    let models: Vec<SyntheticModel> = meshes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| SyntheticModel {
+            name: format!("m{i}"),
+            points: sample_surface(m, 1024, i as u64).unwrap().points,
+            mesh: Some(m.clone()),
+            units_to_m: 1.0,
+        })
+        .collect();
+    let assets: Vec<PointSet> =
+        meshes.iter().enumerate().map(|(i, m)| sample_surface(m, 1024, 50 + i as u64).unwrap()).collect();
+    let mut user = LayoutConfig::user();
+    user.model_points = 1024;
+    user.target_points = 2048;
+    let mut earlier = user.clone();
+    earlier.refine = RefineConfig { enabled: true, ..RefineConfig::default() };
+    earlier.visibility.free_space_margin_m = None;
+    let (mut err_user, mut err_earlier, mut centroid_user) = (Vec::new(), Vec::new(), Vec::new());
+    for (seed, noise) in [
+        (0u64, SensorNoise::none()),
+        (1, SensorNoise::default()),
+        (2, SensorNoise::default()),
+        (3, SensorNoise::default()),
+    ] {
+        let f = render_frame(&models, &SyntheticConfig { noise, ..SyntheticConfig::default() }, seed);
+        for (k, asset) in assets.iter().enumerate() {
+            // A view constrains the pose only where enough of the object is seen: an object 90 %
+            // hidden fits anywhere behind its occluders.
+            let alone = render_depth(
+                &f.camera,
+                &[RasterObject { mesh: &meshes[k], camera_from_object: f.ground_truth[k], label: 1 }],
+            )
+            .labels
+            .mask(1)
+            .iter()
+            .filter(|&&b| b)
+            .count();
+            if f.visible_pixels[k] < 300 || f.visible_pixels[k] * 10 < alone * 3 {
+                continue;
+            }
+            let mask = f.labels.mask(k as u32 + 1);
+            let target = backproject_mask(&f.depth, &f.camera, &mask, &BackprojectConfig::default()).unwrap();
+            let problem = LayoutProblem {
+                model: asset,
+                target: &target,
+                camera: f.camera,
+                occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }),
+            };
+            let gt = f.ground_truth[k];
+            let (a, _) = refine_from(&problem, &user, gt).unwrap();
+            let (b, _) = refine_from(&problem, &earlier, gt).unwrap();
+            let m = pose_metrics(&asset.points, &a, &gt, 0.005).unwrap();
+            eprintln!(
+                "seed {seed} object {k}: users' default scale {:.3} (centroid {:.1} mm), earlier {:.3}",
+                a.scale / gt.scale,
+                1000.0 * m.centroid_error,
+                b.scale / gt.scale
+            );
+            err_user.push((a.scale / gt.scale - 1.0).abs());
+            err_earlier.push((b.scale / gt.scale - 1.0).abs());
+            centroid_user.push(m.centroid_error);
+        }
+    }
+    assert!(err_user.len() >= 6, "too few visible objects: {}", err_user.len());
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    let (mu, me, mc) = (mean(&err_user), mean(&err_earlier), mean(&centroid_user));
+    eprintln!("from the truth, mean |scale - 1|: users' default {mu:.3}, earlier {me:.3}; mean centroid {mc:.4} m");
+    assert!(mu < 0.04, "the users' refinement drifts from the truth: mean |scale - 1| = {mu}");
+    assert!(mc < 0.005, "the users' refinement drifts from the truth: mean centroid error {mc} m");
+    assert!(mu < me, "users' default {mu} vs the earlier refinement {me}");
 }

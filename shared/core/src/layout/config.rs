@@ -118,6 +118,12 @@ pub struct VisibilityConfig {
     /// With [`Occlusion`](crate::layout::Occlusion): a point is occluded when the scene depth at its pixel (outside this
     /// instance's mask) is closer than its depth minus this (metres).
     pub occlusion_tolerance_m: f32,
+    /// With [`Occlusion`](crate::layout::Occlusion), a point outside the mask counts (as a free-space violation) only when it is
+    /// more than this in front of the scene depth there; nearer to it, touching or behind, it is
+    /// taken as occluded. `None`: counted unless `occlusion_tolerance_m` behind it (points of an
+    /// object resting on a table, at the table's depth below its silhouette, then pull the
+    /// object inward: issue 19).
+    pub free_space_margin_m: Option<f32>,
     /// When fewer points than this fraction are visible, all points are used.
     pub min_visible_fraction: f32,
 }
@@ -133,6 +139,7 @@ impl Default for VisibilityConfig {
             cell_size_factor: 2.0,
             depth_tolerance_factor: 3.0,
             occlusion_tolerance_m: 0.01,
+            free_space_margin_m: None,
             min_visible_fraction: 0.05,
         }
     }
@@ -188,9 +195,32 @@ pub struct RefineConfig {
     /// refined loss (the paper loss prefers shrunken fits, so its best epoch can be the wrong
     /// one; the refined loss does not).
     pub candidates: usize,
-    /// Also refine each candidate from its scale times this factor (a partly occluded
-    /// instance's target underestimates its size, and so the initial scale). Off by default.
-    pub extra_scale_start: Option<f32>,
+    /// Refine each candidate from this many scales: its own times `max_scale_start^(k / (n-1))`,
+    /// `k = 0..n`, about the target's centroid (so the fitted visible surface stays put and the
+    /// hidden side grows). The paper's schedule ends in shrunken fits that a local refinement
+    /// cannot leave, and its loss does not tell them apart; the refined loss does (issue 19).
+    /// 1: the candidates as they are. Only for problems with an
+    /// [`Occlusion`](crate::layout::Occlusion) (else 1).
+    pub scale_starts: u32,
+    /// The largest factor of [`Self::scale_starts`].
+    pub max_scale_start: f32,
+    /// With more starts (`candidates x scale_starts`) than `finalists`: every start is first
+    /// refined for this many iterations, and only the `finalists` of lowest refined loss are
+    /// then refined fully (0: every start fully).
+    pub probe_iterations: usize,
+    pub finalists: usize,
+    /// The 3D target is every pixel of the instance mask with depth, neither eroded nor
+    /// filtered (needs [`Occlusion`](crate::layout::Occlusion)); else the layout's target. The
+    /// eroded, filtered target is smaller than the object, and the loss has slack towards
+    /// smaller scales only (issue 19, measured in BENCHMARKS.md "Layout scale bias").
+    pub full_mask_target: bool,
+    /// With `full_mask_target`: drop the depth outliers of that target as the layout's target
+    /// does (robust depth band, statistical outliers: flying pixels), but erode nothing.
+    pub filter_full_target: bool,
+    /// Geman-McClure scale (metres) of the 3D target-to-model half, which stands in for the
+    /// outlier filter on the unfiltered target (flying and mixed pixels, depth at the mask's
+    /// edge from the background); `None`: squared distances.
+    pub robust_m: Option<f32>,
 }
 
 impl Default for RefineConfig {
@@ -204,7 +234,13 @@ impl Default for RefineConfig {
             silhouette: true,
             every_n_iterations: 10,
             candidates: 5,
-            extra_scale_start: None,
+            scale_starts: 1,
+            max_scale_start: 1.6,
+            probe_iterations: 0,
+            finalists: 3,
+            full_mask_target: false,
+            filter_full_target: false,
+            robust_m: None,
         }
     }
 }
@@ -301,18 +337,30 @@ impl LayoutConfig {
     pub fn user() -> Self {
         let mut c = Self::paper();
         c.refine.enabled = true;
+        c.refine.full_mask_target = true;
+        c.visibility.free_space_margin_m = Some(0.005);
+        // Every epoch, from 3 scales, probed for a quarter of the refinement; the 3 best refined
+        // fully (the refined loss, unlike the paper's, picks the right basin).
+        c.refine.candidates = c.epochs;
+        c.refine.scale_starts = 3;
+        c.refine.max_scale_start = 1.6;
+        c.refine.probe_iterations = c.refine.iterations / 4;
+        c.refine.finalists = 3;
         c
     }
 
     /// A shortened schedule with the same proportions (2D term from 60 % of each epoch; the
-    /// refinement, when on, a fifth of an epoch's iterations for at most a quarter of the epochs,
-    /// as 400 for 5 of the paper's 20 x 2,000).
+    /// refinement's iterations a fifth of an epoch's, as 400 of 2,000; its candidates and probe
+    /// scaled with the epochs and iterations).
     pub fn with_schedule(mut self, epochs: usize, iterations_per_epoch: usize) -> Self {
+        let r = &mut self.refine;
+        let (old_epochs, old_iterations) = (self.epochs.max(1), r.iterations.max(1));
+        r.iterations = (iterations_per_epoch / 5).max(1);
+        r.candidates = (r.candidates.min(old_epochs) * epochs).div_ceil(old_epochs).max(1);
+        r.probe_iterations = r.probe_iterations * r.iterations / old_iterations;
         self.epochs = epochs;
         self.iterations_per_epoch = iterations_per_epoch;
         self.start_2d_iteration = iterations_per_epoch * 3 / 5;
-        self.refine.iterations = (iterations_per_epoch / 5).max(1);
-        self.refine.candidates = epochs.div_ceil(4).max(1);
         self
     }
 

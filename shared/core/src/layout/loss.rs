@@ -71,6 +71,9 @@ pub(super) struct Prepared {
     pub(super) observed: Option<Vec<bool>>,
     /// The same, not dilated (the refinement's visibility).
     pub(super) observed_strict: Option<Vec<bool>>,
+    /// The refinement's 3D target and its index ([`RefineConfig::full_mask_target`]): every
+    /// mask pixel with depth, not eroded or filtered, when [`Occlusion`] is given.
+    pub(super) refine_target: Option<(Vec<Vec3>, ExactIndex3)>,
     /// The instance mask's pixels in 2D units and their index (refinement silhouette), when
     /// [`Occlusion`] is given and the refinement is on.
     pub(super) silhouette: Option<(Vec<Vec2>, ExactIndex2)>,
@@ -235,6 +238,19 @@ pub(super) struct Terms<'a> {
     pub(super) l2: f32,
     /// The 2D target and its index, instead of the projected target points.
     pub(super) target_2d: Option<(&'a [Vec2], &'a ExactIndex2)>,
+    /// The 3D target and its index, instead of the layout's target points.
+    pub(super) target_3d: Option<(&'a [Vec3], &'a ExactIndex3)>,
+    /// Geman-McClure scale (metres) of the 3D target-to-model half: `f(d) = c^2 d^2 / (c^2 + d^2)`
+    /// instead of `d^2` (`None`: the configured distance).
+    pub(super) robust_3d: Option<f32>,
+}
+
+/// Geman-McClure: value and gradient factor (of the difference vector) from `d^2`.
+#[inline]
+fn geman_mcclure(c: f32, distance_sq: f32) -> (f32, f32) {
+    let c2 = c * c;
+    let den = c2 + distance_sq;
+    (c2 * distance_sq / den, 2.0 * c2 * c2 / (den * den))
 }
 
 impl Prepared {
@@ -267,8 +283,16 @@ impl Prepared {
         use_2d: bool,
         s: &mut Scratch,
     ) -> Result<(LossParts, ParamGrad), LayoutError> {
-        let terms =
-            Terms { visible, visible_2d: None, use_2d, l1: config.lambda_3d, l2: config.lambda_2d, target_2d: None };
+        let terms = Terms {
+            visible,
+            visible_2d: None,
+            use_2d,
+            l1: config.lambda_3d,
+            l2: config.lambda_2d,
+            target_2d: None,
+            target_3d: None,
+            robust_3d: None,
+        };
         self.evaluate_terms(params, base, config, &terms, s)
     }
 
@@ -294,15 +318,22 @@ impl Prepared {
         s.g.fill(Vec3::ZERO);
         let is_vis = |i: usize| visible.is_none_or(|v| v[i]);
         let n_vis = (0..self.x.len()).filter(|&i| is_vis(i)).count().max(1) as f32;
-        let nt = self.target.len() as f32;
+        let (target, target_index, target_kiddo): (&[Vec3], &ExactIndex3, Option<&KdTree3>) = match terms.target_3d {
+            Some((t, index)) => (t, index, None),
+            None => (&self.target, &self.target_index, self.kiddo.as_ref().map(|k| &k.target)),
+        };
+        if s.nn_target_to_model.len() != target.len() {
+            s.nn_target_to_model = vec![NO_NEIGHBOUR; target.len()];
+        }
+        let nt = target.len() as f32;
 
         // 3D, model -> target (target tree fixed in the camera frame).
         let mut mt = 0.0f64;
         {
             let p = &s.p;
             nearest_in_batches(
-                &self.target_index,
-                self.kiddo.as_ref().map(|k| &k.target as _),
+                target_index,
+                target_kiddo.map(|k| k as _),
                 self.model_index.leaf_order(),
                 |i| is_vis(i).then(|| p[i].to_array()),
                 &mut s.nn_model_to_target,
@@ -314,29 +345,30 @@ impl Prepared {
             }
             let nn = s.nn_model_to_target[i];
             mt += f64::from(kind.value(nn.distance_sq));
-            let v = s.p[i] - self.target[nn.index];
+            let v = s.p[i] - target[nn.index];
             s.g[i] += (l1 * kind.grad_factor(nn.distance_sq) / n_vis) * v;
         }
         // 3D, target -> model (model tree fixed in the object frame).
         let rt = r.transpose();
         let inv_s = 1.0 / scale;
         let mut tm = 0.0f64;
-        {
-            let target = &self.target;
-            nearest_in_batches(
-                &self.model_index,
-                self.kiddo.as_ref().map(|k| &k.model as _),
-                self.target_index.leaf_order(),
-                |j| Some((inv_s * (rt * (target[j] - t))).to_array()),
-                &mut s.nn_target_to_model,
-            );
-        }
-        for (j, &q) in self.target.iter().enumerate() {
+        nearest_in_batches(
+            &self.model_index,
+            self.kiddo.as_ref().map(|k| &k.model as _),
+            target_index.leaf_order(),
+            |j| Some((inv_s * (rt * (target[j] - t))).to_array()),
+            &mut s.nn_target_to_model,
+        );
+        for (j, &q) in target.iter().enumerate() {
             let nn = s.nn_target_to_model[j];
             let d2 = scale * scale * nn.distance_sq;
-            tm += f64::from(kind.value(d2));
+            let (value, factor) = match terms.robust_3d {
+                Some(c) => geman_mcclure(c, d2),
+                None => (kind.value(d2), kind.grad_factor(d2)),
+            };
+            tm += f64::from(value);
             let v = s.p[nn.index] - q;
-            s.g[nn.index] += (l1 * kind.grad_factor(d2) / nt) * v;
+            s.g[nn.index] += (l1 * factor / nt) * v;
         }
         let cd3d = ChamferTerms { a_to_b: (mt / f64::from(n_vis)) as f32, b_to_a: (tm / f64::from(nt)) as f32 };
         let mut cd2d = ChamferTerms::default();

@@ -70,14 +70,22 @@
 //! Measured one cause at a time (`examples/layout_bias.rs`, BENCHMARKS.md "Layout scale bias"):
 //! on a partial view the paper's loss makes objects 10-20 % too small because (1) its
 //! model-to-target half pulls the model's hidden back side onto the visible surface, (2) the
-//! target is the eroded mask's depth, so the model's visible rim has no counterpart and is
-//! pulled inward, in 3D and in the 2D term (whose target is the eroded target's projection),
-//! and (3) the lowest paper loss prefers the shrunken fits, so the best epoch is picked by a
-//! biased loss. [`LayoutConfig::user`] keeps the paper's schedule and then refines the
-//! [`RefineConfig::candidates`] lowest-loss epochs with visible-only model-to-target halves
-//! (observed pixels not dilated) and the whole instance mask as the 2D target, and keeps the
-//! candidate whose refined loss is lowest. [`LayoutConfig::paper`] (the `--paper` flag) is the
-//! paper's configuration exactly.
+//! target is the eroded, depth-filtered mask's depth, so the model's visible rim has no
+//! counterpart and the loss has slack towards smaller scales only, in 3D and in the 2D term
+//! (whose target is the eroded target's projection), (3) model points just outside the mask at
+//! the depth of the table or of a neighbour (an object's bottom edge, a contact) count as
+//! free-space violations and push the object inward, and (4) the lowest paper loss prefers the
+//! shrunken fits, so the best epoch is picked by a biased loss and every epoch ends in a
+//! shrunken basin that a local refinement cannot leave. [`LayoutConfig::user`] keeps the
+//! paper's schedule, then refines with: visible-only model-to-target halves; as 3D target every
+//! mask pixel with depth, neither eroded nor filtered ([`RefineConfig::full_mask_target`]; the
+//! observed pixels are exactly those); points outside the mask counted only when more than
+//! [`VisibilityConfig::free_space_margin_m`] in front of the scene; the whole instance mask as
+//! the 2D target; and every epoch as a candidate, each from 3 scales (x1, x1.26, x1.6 about the
+//! target's centroid), probed for a quarter of the refinement, the 3 of lowest refined loss
+//! refined fully, the lowest kept. Started at the true pose this refined loss stays there
+//! (`refine_from`, test `users_refinement_started_at_the_truth_stays_there`); the paper's did
+//! not. [`LayoutConfig::paper`] (the `--paper` flag) is the paper's configuration exactly.
 //!
 //! # Early stopping ([`EarlyStopping`], off in the paper config)
 //!
@@ -106,4 +114,4 @@ pub use config::{
 pub use loss::{LossParts, ParamGrad, Params};
 pub use optimiser::{epoch_rotations, initial_params, loss_and_gradient, optimize_layout, super_fibonacci};
 pub use problem::{EpochReport, LayoutControl, LayoutError, LayoutProblem, LayoutProgress, LayoutResult, Occlusion};
-pub use refinement::refine_layout;
+pub use refinement::{refine_from, refine_layout};

@@ -3,8 +3,9 @@
 
 use super::config::{LayoutConfig, NnSearch, ScaleInit, TranslationInit};
 use super::loss::{KiddoTrees, Prepared, Projector};
-use super::problem::{LayoutError, LayoutProblem};
-use crate::geom::camera::MIN_DEPTH_M;
+use super::problem::{LayoutError, LayoutProblem, Occlusion};
+use crate::geom::camera::{PinholeCamera, MIN_DEPTH_M};
+use crate::geom::depth::{backproject_mask, BackprojectConfig};
 use crate::geom::mesh::bounds_of;
 use crate::geom::nn::{ExactIndex2, ExactIndex3, KdTree2, KdTree3};
 use crate::geom::pointcloud::{centroid, covariance, estimate_normals, median_spacing, PointSet};
@@ -70,12 +71,12 @@ impl Prepared {
                 ratio(r(&target), r(&x))
             }
         };
-        let observed_pixels = |dilate: i64| {
+        let observed_pixels = |points: &[Vec3], dilate: i64| {
             problem.occlusion.map(|_| {
                 let cam = &problem.camera;
                 let (w, h) = (i64::from(cam.width), i64::from(cam.height));
                 let mut obs = vec![false; (cam.width as usize) * (cam.height as usize)];
-                for &q in problem.target {
+                for &q in points {
                     if let Some(px) = cam.project(q) {
                         let (xi, yi) = (px.x.round() as i64, px.y.round() as i64);
                         for dy in -dilate..=dilate {
@@ -91,8 +92,19 @@ impl Prepared {
                 obs
             })
         };
-        let observed = observed_pixels(1);
-        let observed_strict = if config.refine.enabled { observed_pixels(0) } else { None };
+        let refine_target = match problem.occlusion {
+            Some(occ) if config.refine.enabled && config.refine.full_mask_target => {
+                full_mask_target(&problem.camera, &occ, config)?
+            }
+            _ => None,
+        };
+        let observed = observed_pixels(problem.target, 1);
+        let observed_strict = match (&refine_target, config.refine.enabled) {
+            (Some((_, _, observed)), _) => Some(observed.clone()),
+            (None, true) => observed_pixels(problem.target, 0),
+            (None, false) => None,
+        };
+        let refine_target = refine_target.map(|(t, i, _)| (t, i));
         let silhouette = match (problem.occlusion, config.refine.enabled && config.refine.silhouette) {
             (Some(occ), true) => {
                 let cam = &problem.camera;
@@ -142,6 +154,7 @@ impl Prepared {
             kiddo,
             observed,
             observed_strict,
+            refine_target,
             silhouette,
             proj,
             camera: problem.camera,
@@ -149,6 +162,48 @@ impl Prepared {
             s0,
         })
     }
+}
+
+/// Every pixel of the instance mask with depth, back-projected (a seeded subset of at most
+/// `target_points`), its index, and those pixels (all of them, the observed set); `None` when
+/// there are fewer than 4 such pixels.
+#[allow(clippy::type_complexity)]
+fn full_mask_target(
+    cam: &PinholeCamera,
+    occ: &Occlusion<'_>,
+    config: &LayoutConfig,
+) -> Result<Option<(Vec<Vec3>, ExactIndex3, Vec<bool>)>, LayoutError> {
+    let w = cam.width as usize;
+    let mut observed = vec![false; occ.instance_mask.len()];
+    let mut points = Vec::new();
+    if config.refine.filter_full_target {
+        let filter = BackprojectConfig { erode_px: 0, min_points: 1, ..BackprojectConfig::default() };
+        if let Ok(kept) = backproject_mask(occ.depth, cam, occ.instance_mask, &filter) {
+            for q in kept {
+                if let Some(px) = cam.project(q) {
+                    let (x, y) = (px.x.round() as i64, px.y.round() as i64);
+                    if x >= 0 && y >= 0 && x < i64::from(cam.width) && y < i64::from(cam.height) {
+                        observed[(y as usize) * w + x as usize] = true;
+                        points.push(q);
+                    }
+                }
+            }
+        }
+    } else {
+        for (i, _) in occ.instance_mask.iter().enumerate().filter(|(_, &m)| m) {
+            let (x, y) = ((i % w) as i64, (i / w) as i64);
+            if let Some(d) = occ.depth.valid_at(x, y).filter(|&d| d > MIN_DEPTH_M) {
+                observed[i] = true;
+                points.push(cam.unproject(Vec2::new(x as f32, y as f32), d));
+            }
+        }
+    }
+    if points.len() < 4 {
+        return Ok(None);
+    }
+    let points = subsample(&PointSet::new(points), config.target_points, config.seed ^ 0x6675_6c6c).points;
+    let index = ExactIndex3::from_vec3(&points)?;
+    Ok(Some((points, index, observed)))
 }
 
 fn ratio(a: f32, b: f32) -> f32 {

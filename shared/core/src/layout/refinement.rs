@@ -13,12 +13,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// The refinement's terms: visible-only 3D model-to-target half, the silhouette (when there is
 /// one) as the 2D target with its own visible set.
 fn refine_terms<'a>(
+    prep: &'a Prepared,
     rc: &RefineConfig,
     silhouette: Option<(&'a [Vec2], &'a ExactIndex2)>,
     visible: &'a [bool],
     visible_2d: &'a [bool],
 ) -> Terms<'a> {
     Terms {
+        target_3d: prep.refine_target.as_ref().map(|(t, i)| (t.as_slice(), i)),
+        robust_3d: rc.robust_m,
         visible: Some(visible),
         visible_2d: silhouette.map(|_| visible_2d),
         use_2d: true,
@@ -34,6 +37,7 @@ fn run_refinement(
     config: &LayoutConfig,
     occ: Option<&Occlusion<'_>>,
     start: Similarity,
+    iterations: usize,
     cancel: Option<&AtomicBool>,
 ) -> Result<(Similarity, f32), LayoutError> {
     let rc = &config.refine;
@@ -46,7 +50,8 @@ fn run_refinement(
     let mut params =
         Params { translation: start.transform_point(prep.model_centroid), rotation_increment: Vec3::ZERO, rho };
     let mut adam = Adam::default();
-    let mut scratch = Scratch::new(prep.x.len(), prep.target.len());
+    let mut scratch =
+        Scratch::new(prep.x.len(), prep.refine_target.as_ref().map_or(prep.target.len(), |(t, _)| t.len()));
     let silhouette = prep.silhouette.as_ref().map(|(t, i)| (t.as_slice(), i));
     let mut visible: Vec<bool> = Vec::new();
     let mut visible_2d: Vec<bool> = Vec::new();
@@ -63,7 +68,6 @@ fn run_refinement(
             }
         };
     let mut p = vec![Vec3::ZERO; prep.x.len()];
-    let iterations = rc.iterations;
     for it in 0..iterations {
         if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
             break;
@@ -75,7 +79,7 @@ fn run_refinement(
             &params,
             base,
             config,
-            &refine_terms(rc, silhouette, &visible, &visible_2d),
+            &refine_terms(prep, rc, silhouette, &visible, &visible_2d),
             &mut scratch,
         )?;
         let lr = rc.lr * (1.0 - 0.9 * it as f32 / iterations.max(1) as f32);
@@ -83,8 +87,13 @@ fn run_refinement(
         adam.step(&mut params, &grad, &adam_cfg);
     }
     update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
-    let (parts, _) =
-        prep.evaluate_terms(&params, base, config, &refine_terms(rc, silhouette, &visible, &visible_2d), &mut scratch)?;
+    let (parts, _) = prep.evaluate_terms(
+        &params,
+        base,
+        config,
+        &refine_terms(prep, rc, silhouette, &visible, &visible_2d),
+        &mut scratch,
+    )?;
     Ok((prep.similarity(&params, base, config), parts.loss))
 }
 
@@ -107,6 +116,24 @@ pub fn refine_layout(
     config.validate()?;
     let prep = Prepared::new(problem, config)?;
     apply_refinement(&prep, config, problem.occlusion.as_ref(), result, cancel)
+}
+
+/// The refinement of [`RefineConfig`] (enabled or not) from a given pose: the refined pose and
+/// its refined loss. A diagnostic: started at the true pose of a clean frame, an unbiased loss
+/// stays there (issue 19, `examples/layout_bias.rs --from-truth`).
+///
+/// # Errors
+/// As [`optimize_layout`](crate::layout::optimize_layout).
+pub fn refine_from(
+    problem: &LayoutProblem<'_>,
+    config: &LayoutConfig,
+    start: Similarity,
+) -> Result<(Similarity, f32), LayoutError> {
+    let mut config = config.clone();
+    config.refine.enabled = true;
+    config.validate()?;
+    let prep = Prepared::new(problem, &config)?;
+    run_refinement(&prep, &config, problem.occlusion.as_ref(), start, config.refine.iterations, None)
 }
 
 /// The refinement of a result: its pose becomes the best refined candidate's, `best_epoch` and
@@ -136,21 +163,55 @@ fn refine_candidates(
     cancel: Option<&AtomicBool>,
 ) -> Result<(Similarity, usize), LayoutError> {
     let mut order: Vec<usize> = (0..epochs.len()).collect();
+    // Each start is refined fully; its refined loss picks the result.
     order.sort_by(|&a, &b| epochs[a].final_loss.total_cmp(&epochs[b].final_loss));
     order.truncate(config.refine.candidates.max(1));
-    let mut starts: Vec<(usize, f32)> = order.iter().map(|&e| (e, 1.0)).collect();
-    if let Some(f) = config.refine.extra_scale_start {
-        starts.extend(order.iter().map(|&e| (e, f)));
-    }
-    let run = |&(e, f): &(usize, f32)| {
+    // Only with the silhouette and the observed pixels does the refined loss tell scales apart
+    // (without them it is the eroded target's, which prefers the smaller).
+    let n = if occ.is_some() { config.refine.scale_starts.max(1) } else { 1 };
+    let factors: Vec<f32> = (0..n)
+        .map(|k| if n == 1 { 1.0 } else { config.refine.max_scale_start.powf(k as f32 / (n - 1) as f32) })
+        .collect();
+    let starts: Vec<(usize, f32)> = order.iter().flat_map(|&e| factors.iter().map(move |&f| (e, f))).collect();
+    let anchor = {
+        let t = prep.refine_target.as_ref().map_or(prep.target.as_slice(), |(t, _)| t.as_slice());
+        crate::geom::pointcloud::centroid(t).unwrap_or(Vec3::ZERO)
+    };
+    let scaled = |e: usize, f: f32| {
         let mut start = epochs[e].camera_from_object;
         if f != 1.0 {
-            // Scale about the model centroid: keep its camera-frame position.
-            let c = start.transform_point(prep.model_centroid);
+            // Scale about the target's centroid: the fitted visible surface stays near it.
             start.scale *= f;
-            start.translation = c - start.scale * (start.rotation * prep.model_centroid);
+            start.translation = anchor + f * (start.translation - anchor);
         }
-        run_refinement(prep, config, occ, start, cancel).map(|(pose, loss)| (pose, loss, e))
+        start
+    };
+    let rc = &config.refine;
+    let mut starts: Vec<(Similarity, usize)> = starts.iter().map(|&(e, f)| (scaled(e, f), e)).collect();
+    if rc.probe_iterations > 0 && starts.len() > rc.finalists.max(1) {
+        let mut probed = refine_all(prep, config, occ, &starts, rc.probe_iterations, cancel)?;
+        probed.sort_by(|a, b| a.1.total_cmp(&b.1));
+        probed.truncate(rc.finalists.max(1));
+        starts = probed.into_iter().map(|(pose, _, e)| (pose, e)).collect();
+    }
+    refine_all(prep, config, occ, &starts, rc.iterations, cancel)?
+        .into_iter()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(pose, _, e)| (pose, e))
+        .ok_or_else(|| LayoutError::InvalidConfig("no epoch to refine".to_owned()))
+}
+
+/// Refines every start (pose, epoch) for `iterations`: (refined pose, refined loss, epoch).
+fn refine_all(
+    prep: &Prepared,
+    config: &LayoutConfig,
+    occ: Option<&Occlusion<'_>>,
+    starts: &[(Similarity, usize)],
+    iterations: usize,
+    cancel: Option<&AtomicBool>,
+) -> Result<Vec<(Similarity, f32, usize)>, LayoutError> {
+    let run = |&(start, e): &(Similarity, usize)| {
+        run_refinement(prep, config, occ, start, iterations, cancel).map(|(pose, loss)| (pose, loss, e))
     };
     #[cfg(feature = "parallel")]
     let refined: Vec<Result<(Similarity, f32, usize), LayoutError>> = {
@@ -159,10 +220,5 @@ fn refine_candidates(
     };
     #[cfg(not(feature = "parallel"))]
     let refined: Vec<Result<(Similarity, f32, usize), LayoutError>> = starts.iter().map(run).collect();
-    let refined: Vec<(Similarity, f32, usize)> = refined.into_iter().collect::<Result<_, _>>()?;
-    refined
-        .into_iter()
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(pose, _, e)| (pose, e))
-        .ok_or_else(|| LayoutError::InvalidConfig("no epoch to refine".to_owned()))
+    refined.into_iter().collect()
 }

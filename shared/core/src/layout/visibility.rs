@@ -52,7 +52,7 @@ impl Prepared {
                 let Some(px) = self.image_pixel(q) else { return false };
                 occ.is_none_or(|o| {
                     let (xi, yi, idx) = self.pixel_index(px);
-                    o.instance_mask[idx] || !behind_other_surface(o, xi, yi, q.z, cfg.occlusion_tolerance_m)
+                    o.instance_mask[idx] || !occluded(o, xi, yi, q.z, cfg)
                 })
             })
             .collect()
@@ -87,7 +87,7 @@ impl Prepared {
                         if !observed[idx] {
                             return false;
                         }
-                    } else if behind_other_surface(o, xi, yi, q.z, cfg.occlusion_tolerance_m) {
+                    } else if occluded(o, xi, yi, q.z, cfg) {
                         // Occluded. In front of the other surface it is a real error, kept.
                         return false;
                     }
@@ -127,8 +127,12 @@ impl Prepared {
     }
 }
 
-/// Whether the scene depth at pixel `(x, y)` (outside the instance) is more than `tolerance`
-/// closer than `z`: the point is behind another surface there.
-fn behind_other_surface(o: &Occlusion<'_>, x: i64, y: i64, z: f32, tolerance: f32) -> bool {
-    o.depth.valid_at(x, y).is_some_and(|d| d < z - tolerance)
+/// Whether a point at depth `z` on pixel `(x, y)` (outside the instance) is hidden by the scene
+/// surface there: more than `occlusion_tolerance_m` behind it, or, with
+/// `free_space_margin_m`, not more than that margin in front of it.
+fn occluded(o: &Occlusion<'_>, x: i64, y: i64, z: f32, cfg: &VisibilityConfig) -> bool {
+    o.depth.valid_at(x, y).is_some_and(|d| match cfg.free_space_margin_m {
+        Some(m) => z >= d - m,
+        None => d < z - cfg.occlusion_tolerance_m,
+    })
 }
