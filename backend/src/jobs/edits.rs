@@ -484,7 +484,7 @@ fn redo(
                 &target,
                 &cam,
                 &scene_depth,
-                &amodal,
+                scene_stages::LayoutMasks { amodal: &amodal, visible: &inst.mask.data },
                 lc,
                 &mut cb,
                 input.cancel.flag(),

@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use glam::Vec3;
 use zeroscene_core::geom::camera::PinholeCamera;
 use zeroscene_core::geom::pose::Similarity;
-use zeroscene_core::layout::{LayoutConfig, LayoutProblem, LayoutResult};
+use zeroscene_core::layout::{LayoutConfig, LayoutProblem, LayoutResult, Occlusion};
 use zeroscene_core::scene::planes::{apply_plane_placement, plane_placement_problem, BackgroundResult, PlanePlacement};
 use zeroscene_gpu::context::GpuContext;
 use zeroscene_gpu::layout::{
@@ -30,6 +30,9 @@ pub struct GpuLayoutItem<'a> {
     pub object: String,
     pub mesh: &'a ObjectMesh,
     pub target: &'a [Vec3],
+    /// What the refinement after the GPU schedule learns of the scene
+    /// ([`scene_stages::layout_occlusion`]); the GPU schedule itself does not use it.
+    pub occlusion: Option<Occlusion<'a>>,
 }
 
 /// Progress of a batch, after each submitted chunk of iterations.
@@ -146,7 +149,7 @@ pub fn layout_objects_gpu(
                 model: &setups[i].model,
                 target: items[i].target,
                 camera: *camera,
-                occlusion: None,
+                occlusion: items[i].occlusion,
             })
             .collect();
         let report = |done: usize, total: usize| {

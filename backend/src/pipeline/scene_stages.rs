@@ -415,7 +415,7 @@ pub fn layout_object(
     target: &[Vec3],
     camera: &PinholeCamera,
     scene_depth: &DepthImage,
-    instance_mask: &[bool],
+    masks: LayoutMasks<'_>,
     config: &LayoutConfig,
     progress: &mut (dyn FnMut(LayoutProgress) + Send),
     cancel: &AtomicBool,
@@ -423,11 +423,38 @@ pub fn layout_object(
     let err = |reason: String| StageError::Layout { object: object.to_owned(), reason };
     let setup = layout_setup(object, mesh, target, camera, config)?;
     let cfg = &setup.config;
-    let occlusion = cfg.visibility.enabled.then_some(Occlusion { depth: scene_depth, instance_mask });
+    let occlusion = layout_occlusion(cfg, mesh, scene_depth, masks);
     let problem = LayoutProblem { model: &setup.model, target, camera: *camera, occlusion };
     let control = LayoutControl { progress: Some(progress), cancel: Some(cancel) };
     let r = optimize_layout(&problem, cfg, control).map_err(|e| err(e.to_string()))?;
     Ok((layout_pose(mesh, &r.camera_from_object), r.loss, r.cancelled))
+}
+
+/// An instance's masks for the layout: the amodal (completed) one and the visible one.
+#[derive(Debug, Clone, Copy)]
+pub struct LayoutMasks<'a> {
+    pub amodal: &'a [bool],
+    pub visible: &'a [bool],
+}
+
+/// What the layout of `mesh` learns of the scene ([`Occlusion`]): the visibility-aware schedule
+/// gets the amodal mask (its hidden part is not observed, so not counted); the users'
+/// refinement of a generated or uploaded mesh (issue 19) gets the visible mask, whose depth
+/// pixels are its target and whose outline is its silhouette. A relief mesh is built on its
+/// mask in place and refines without them, as before.
+pub fn layout_occlusion<'a>(
+    config: &LayoutConfig,
+    mesh: &ObjectMesh,
+    scene_depth: &'a DepthImage,
+    masks: LayoutMasks<'a>,
+) -> Option<Occlusion<'a>> {
+    if config.visibility.enabled {
+        Some(Occlusion { depth: scene_depth, instance_mask: masks.amodal })
+    } else if config.refine.enabled && mesh.source == MeshSource::Generated {
+        Some(Occlusion { depth: scene_depth, instance_mask: masks.visible })
+    } else {
+        None
+    }
 }
 
 /// What the optimiser gets for one object: its model samples and its config (see

@@ -545,6 +545,15 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
                     object: format!("object-{}", instances[i].id),
                     mesh: m,
                     target: &targets[i],
+                    occlusion: scene_stages::layout_occlusion(
+                        lc,
+                        m,
+                        &scene_depth,
+                        scene_stages::LayoutMasks {
+                            amodal: &completed[i].amodal_mask.data,
+                            visible: &instances[i].mask.data,
+                        },
+                    ),
                 })
             })
             .collect();
@@ -628,7 +637,7 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
                         target,
                         &camera,
                         &scene_depth,
-                        &c.amodal_mask.data,
+                        scene_stages::LayoutMasks { amodal: &c.amodal_mask.data, visible: &inst.mask.data },
                         lc,
                         &mut cb,
                         ctx.cancel.flag(),
