@@ -28,7 +28,7 @@ use glam::Vec3;
 use zeroscene_core::geom::pointcloud::{statistical_outlier_filter, PointSet};
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::sample_surface;
-use zeroscene_core::layout::{LayoutConfig, LayoutProblem, RotationInit, ScaleInit, TranslationInit};
+use zeroscene_core::layout::{LayoutConfig, LayoutProblem, Occlusion, RotationInit, ScaleInit, TranslationInit};
 use zeroscene_core::scene::{AssetKind, Scene};
 use zeroscene_gpu::layout::{optimize_layouts_gpu_driven, GpuLayoutDriver, GpuLayoutOptions, LayoutSnapshot};
 
@@ -116,6 +116,8 @@ pub struct Target {
     pub target: Vec<Vec3>,
     /// The pose shown when the run started.
     pub pose0: Similarity,
+    /// Its instance label in the scene's points.
+    pub label: u32,
 }
 
 impl Target {
@@ -252,7 +254,7 @@ pub fn build_targets(
             Start::CurrentPose => PointSet::new(samples.points.iter().map(|&p| pose0.transform_point(p)).collect()),
             Start::Restarts => PointSet::new(samples.points),
         };
-        out.push(Target { id: id.clone(), model, target, pose0 });
+        out.push(Target { id: id.clone(), model, target, pose0, label });
     }
     Ok(out)
 }
@@ -370,14 +372,28 @@ pub async fn optimise(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     targets: &[Target],
+    points: &ScenePoints,
     camera: zeroscene_core::geom::camera::PinholeCamera,
     config: &LayoutConfig,
     start: Start,
     stop: Arc<AtomicBool>,
     mut on_snapshot: impl FnMut(usize, usize, &[(String, Similarity, f32)]),
 ) -> Result<(Vec<Outcome>, f64), String> {
-    let problems: Vec<LayoutProblem<'_>> =
-        targets.iter().map(|t| LayoutProblem { model: &t.model, target: &t.target, camera, occlusion: None }).collect();
+    // The users' refinement after the GPU schedule sees the scene as the server's does (issue
+    // 19): the depth map and each instance's mask, rebuilt from the scene's grid of points.
+    let labels: Vec<u32> = points.instances.iter().map(|&i| u32::from(i)).collect();
+    let (depth, label_image) = zeroscene_core::geom::depth::splat_grid_points(&camera, &points.points, &labels);
+    let masks: Vec<Vec<bool>> = targets.iter().map(|t| label_image.mask(t.label)).collect();
+    let problems: Vec<LayoutProblem<'_>> = targets
+        .iter()
+        .zip(&masks)
+        .map(|(t, mask)| LayoutProblem {
+            model: &t.model,
+            target: &t.target,
+            camera,
+            occlusion: mask.iter().any(|&m| m).then_some(Occlusion { depth: &depth, instance_mask: mask }),
+        })
+        .collect();
     let mut pacer = FramePacer::new(
         |s: &LayoutSnapshot| {
             let live: Vec<(String, Similarity, f32)> = targets

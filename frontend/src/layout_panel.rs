@@ -160,7 +160,8 @@ async fn run(
         set.update(|s| s.curve.push((done, loss)));
     };
     let result =
-        gpu_layout::optimise(&device, &queue, &targets, camera, &config, start, stop.clone(), on_snapshot).await;
+        gpu_layout::optimise(&device, &queue, &targets, &points, camera, &config, start, stop.clone(), on_snapshot)
+            .await;
     let (outcomes, longest) = match result {
         Ok(r) => r,
         Err(e) => {

@@ -148,11 +148,11 @@ fn gpu_layout_in_the_browser_matches_the_cpu_and_is_saved() {
     eprintln!("ADD-S to the server's pose: perturbed {adds_perturbed:.4} m, after the GPU layout {adds:.4} m");
     assert!(dt < 0.01, "translation {dt} m from the server's pose");
     assert!(adds < 0.01, "ADD-S {adds} m from the server's pose");
-    // Known bias (the layout-scale issue): the paper loss against an eroded, outlier-filtered
-    // depth target pulls the model smaller; in the page's quick 150-iteration run from the
-    // current pose the relief shrinks by up to ~13 %, while the server now keeps the relief in the
-    // pose it was built in (before, the server's pose was itself the shrunken layout result).
-    assert!(ds < 0.15, "scale differs by {ds}");
+    // The paper loss against an eroded, outlier-filtered depth target pulls the model smaller
+    // (issue 19): in the page's quick 150-iteration run from the current pose the relief shrank
+    // by up to ~13 %. The users' refinement after it now sees the scene's depth and the
+    // instance's mask rebuilt from the points (`splat_grid_points`): 3.1 % when measured.
+    assert!(ds < 0.08, "scale differs by {ds}");
     assert!(dt < pt, "the optimisation did not bring the translation back towards the server's: {pt} -> {dt} m");
     let shown = shown_pose(&l["poseShown"]);
     assert!(distance(&shown, &result).0 < 1e-5, "the viewport does not show the result: {shown:?} vs {result:?}");

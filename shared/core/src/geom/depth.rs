@@ -210,6 +210,44 @@ pub fn backproject_mask(
     Ok(points)
 }
 
+/// A depth map and a label image rebuilt from points sampled on a regular pixel grid (row by
+/// row, every `stride` pixels, as the server's `points.ply`): each point fills its grid cell
+/// (the nearest point wins where cells meet). The stride is the smallest step between
+/// consecutive points of one row (1 when no row has two). Where the grid had no depth the
+/// images stay empty (depth 0, label 0). For a layout [`Occlusion`](crate::layout::Occlusion)
+/// where only the points are at hand (the page): accurate to half a stride.
+pub fn splat_grid_points(camera: &PinholeCamera, points: &[Vec3], labels: &[u32]) -> (DepthImage, LabelImage) {
+    let (w, h) = (i64::from(camera.width), i64::from(camera.height));
+    let mut depth = DepthImage { width: camera.width, height: camera.height, depth_m: vec![0.0; (w * h) as usize] };
+    let mut out = LabelImage::new(camera.width, camera.height);
+    let pixels: Vec<Option<(i64, i64)>> =
+        points.iter().map(|&p| camera.project(p).map(|px| (px.x.round() as i64, px.y.round() as i64))).collect();
+    let stride = pixels
+        .windows(2)
+        .filter_map(|pair| match (pair[0], pair[1]) {
+            (Some((x0, y0)), Some((x1, y1))) if y0 == y1 && x1 > x0 => Some(x1 - x0),
+            _ => None,
+        })
+        .min()
+        .unwrap_or(1)
+        .max(1);
+    let lo = (stride - 1) / 2;
+    for (i, px) in pixels.iter().enumerate() {
+        let Some((x, y)) = *px else { continue };
+        let z = points[i].z;
+        for yy in (y - lo).max(0)..(y - lo + stride).min(h) {
+            for xx in (x - lo).max(0)..(x - lo + stride).min(w) {
+                let k = (yy * w + xx) as usize;
+                if depth.depth_m[k] <= 0.0 || z < depth.depth_m[k] {
+                    depth.depth_m[k] = z;
+                    out.labels[k] = labels.get(i).copied().unwrap_or(0);
+                }
+            }
+        }
+    }
+    (depth, out)
+}
+
 fn median(v: &mut [f32]) -> f32 {
     if v.is_empty() {
         return 0.0;
@@ -271,5 +309,37 @@ mod tests {
         }
         let e = erode_mask(&m, 10, 10, 1);
         assert_eq!(e.iter().filter(|&&b| b).count(), 16);
+    }
+
+    #[test]
+    fn grid_points_splat_back_into_their_cells() {
+        let cam = PinholeCamera::new(100.0, 100.0, 31.5, 23.5, 64, 48);
+        // A plane at 1 m with a box (label 2) at 0.8 m in front, sampled every 3 pixels.
+        let depth_at = |x: u32, y: u32| if (20..40).contains(&x) && (10..30).contains(&y) { 0.8 } else { 1.0 };
+        let (mut points, mut labels) = (Vec::new(), Vec::new());
+        for y in (0..48).step_by(3) {
+            for x in (0..64).step_by(3) {
+                let z = depth_at(x, y);
+                points.push(cam.unproject(Vec2::new(x as f32, y as f32), z));
+                labels.push(if z < 1.0 { 2 } else { 1 });
+            }
+        }
+        let (d, l) = splat_grid_points(&cam, &points, &labels);
+        // Every pixel up to the last grid row's cells (y 46) is in some cell.
+        assert!(d.depth_m[..47 * 64].iter().all(|&z| z > 0.0), "a pixel in no cell");
+        let mask = l.mask(2);
+        let n = mask.iter().filter(|&&m| m).count();
+        // The box covers x 20..40, y 10..30; its grid points (x 21..=39, y 12..=27, every 3)
+        // fill the cells x 20..=40, y 11..=28.
+        assert_eq!(n, 21 * 18);
+        for y in 0..48u32 {
+            for x in 0..64u32 {
+                let k = (y * 64 + x) as usize;
+                if mask[k] {
+                    assert!((d.depth_m[k] - 0.8).abs() < 1e-6);
+                    assert!((20..=40).contains(&x) && (11..=28).contains(&y), "({x}, {y}) outside the box's cells");
+                }
+            }
+        }
     }
 }
