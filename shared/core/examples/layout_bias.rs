@@ -79,6 +79,8 @@ fn apply_variant(name: &str, base: &LayoutConfig) -> Option<(LayoutConfig, Backp
             "r3d0" => c.refine.lambda_3d = 0.0,
             "full" => c.refine.full_mask_target = true,
             "ff" => c.refine.filter_full_target = true,
+            "bh10" => c.refine.behind_m = Some(0.01),
+            "bh20" => c.refine.behind_m = Some(0.02),
             "gm5" => c.refine.robust_m = Some(0.005),
             "gm10" => c.refine.robust_m = Some(0.01),
             "gm3" => c.refine.robust_m = Some(0.003),

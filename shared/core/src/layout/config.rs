@@ -221,6 +221,11 @@ pub struct RefineConfig {
     /// outlier filter on the unfiltered target (flying and mixed pixels, depth at the mask's
     /// edge from the background); `None`: squared distances.
     pub robust_m: Option<f32>,
+    /// Target points more than this (metres) behind their nearest model point along the
+    /// viewing ray cost a constant in the 3D target-to-model half (no pull): a surface the
+    /// model would hide cannot be the model's (label spill onto the background, flying
+    /// pixels). `None` (default): all points pull. An experiment, measured in BENCHMARKS.md.
+    pub behind_m: Option<f32>,
 }
 
 impl Default for RefineConfig {
@@ -241,6 +246,7 @@ impl Default for RefineConfig {
             full_mask_target: false,
             filter_full_target: false,
             robust_m: None,
+            behind_m: None,
         }
     }
 }

@@ -243,6 +243,8 @@ pub(super) struct Terms<'a> {
     /// Geman-McClure scale (metres) of the 3D target-to-model half: `f(d) = c^2 d^2 / (c^2 + d^2)`
     /// instead of `d^2` (`None`: the configured distance).
     pub(super) robust_3d: Option<f32>,
+    /// See [`RefineConfig::behind_m`](super::config::RefineConfig::behind_m).
+    pub(super) behind_3d: Option<f32>,
 }
 
 /// Geman-McClure: value and gradient factor (of the difference vector) from `d^2`.
@@ -292,6 +294,7 @@ impl Prepared {
             target_2d: None,
             target_3d: None,
             robust_3d: None,
+            behind_3d: None,
         };
         self.evaluate_terms(params, base, config, &terms, s)
     }
@@ -362,12 +365,14 @@ impl Prepared {
         for (j, &q) in target.iter().enumerate() {
             let nn = s.nn_target_to_model[j];
             let d2 = scale * scale * nn.distance_sq;
-            let (value, factor) = match terms.robust_3d {
-                Some(c) => geman_mcclure(c, d2),
-                None => (kind.value(d2), kind.grad_factor(d2)),
+            let v = s.p[nn.index] - q;
+            let behind = terms.behind_3d.is_some_and(|tau| (-v).dot(q.normalize_or_zero()) > tau);
+            let (value, factor) = match (behind, terms.robust_3d) {
+                (true, _) => (terms.behind_3d.map_or(0.0, |tau| kind.value(tau * tau)), 0.0),
+                (false, Some(c)) => geman_mcclure(c, d2),
+                (false, None) => (kind.value(d2), kind.grad_factor(d2)),
             };
             tm += f64::from(value);
-            let v = s.p[nn.index] - q;
             s.g[nn.index] += (l1 * factor / nt) * v;
         }
         let cd3d = ChamferTerms { a_to_b: (mt / f64::from(n_vis)) as f32, b_to_a: (tm / f64::from(nt)) as f32 };

@@ -22,6 +22,7 @@ fn refine_terms<'a>(
     Terms {
         target_3d: prep.refine_target.as_ref().map(|(t, i)| (t.as_slice(), i)),
         robust_3d: rc.robust_m,
+        behind_3d: rc.behind_m,
         visible: Some(visible),
         visible_2d: silhouette.map(|_| visible_2d),
         use_2d: true,
