@@ -328,6 +328,38 @@ fn batched_search_equals_kiddo_reference() {
     }
 }
 
+/// The objects of the synthetic tabletop tests: an L and two boxes, the frames' models (1,024
+/// samples each) and the layout's assets (another 1,024 samples of the same meshes).
+struct Tabletop {
+    meshes: [Mesh; 3],
+    models: Vec<zeroscene_core::eval::synthetic::SyntheticModel>,
+    assets: Vec<PointSet>,
+}
+
+fn tabletop() -> Tabletop {
+    let meshes = [l_shape(), Mesh::cuboid(Vec3::new(0.045, 0.03, 0.02)), Mesh::cuboid(Vec3::new(0.03, 0.03, 0.05))];
+    let models = meshes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| zeroscene_core::eval::synthetic::SyntheticModel {
+            name: format!("m{i}"),
+            points: sample_surface(m, 1024, i as u64).unwrap().points,
+            mesh: Some(m.clone()),
+            units_to_m: 1.0,
+        })
+        .collect();
+    let assets = meshes.iter().enumerate().map(|(i, m)| sample_surface(m, 1024, 50 + i as u64).unwrap()).collect();
+    Tabletop { meshes, models, assets }
+}
+
+/// Object `k`'s instance mask in a synthetic frame and its layout target (the default
+/// back-projection: eroded, filtered).
+fn instance_target(f: &zeroscene_core::eval::synthetic::SyntheticFrame, k: usize) -> (Vec<bool>, Vec<Vec3>) {
+    let mask = f.labels.mask(k as u32 + 1);
+    let target = backproject_mask(&f.depth, &f.camera, &mask, &BackprojectConfig::default()).unwrap();
+    (mask, target)
+}
+
 /// Issue 19: on synthetic tabletop frames (`zeroscene_core::eval::synthetic`: sensor noise, depth-edge
 /// holes and flying pixels, label noise, objects occluding each other) the paper's loss makes
 /// objects too small; the users' default (the same schedule, then the unbiased refinement of
@@ -335,21 +367,9 @@ fn batched_search_equals_kiddo_reference() {
 /// full measurement is `zeroscene eval --synthetic` (BENCHMARKS.md).
 #[test]
 fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
-    use zeroscene_core::eval::synthetic::{render_frame, SyntheticConfig, SyntheticModel};
+    use zeroscene_core::eval::synthetic::{render_frame, SyntheticConfig};
     use zeroscene_core::layout::Occlusion;
-    let meshes = [l_shape(), Mesh::cuboid(Vec3::new(0.045, 0.03, 0.02)), Mesh::cuboid(Vec3::new(0.03, 0.03, 0.05))];
-    let models: Vec<SyntheticModel> = meshes
-        .iter()
-        .enumerate()
-        .map(|(i, m)| SyntheticModel {
-            name: format!("m{i}"),
-            points: sample_surface(m, 1024, i as u64).unwrap().points,
-            mesh: Some(m.clone()),
-            units_to_m: 1.0,
-        })
-        .collect();
-    let assets: Vec<PointSet> =
-        meshes.iter().enumerate().map(|(i, m)| sample_surface(m, 1024, 50 + i as u64).unwrap()).collect();
+    let Tabletop { models, assets, .. } = tabletop();
     let mut paper = LayoutConfig::paper().with_schedule(8, 500);
     paper.model_points = 1024;
     paper.target_points = 2048;
@@ -366,8 +386,7 @@ fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
             if f.visible_pixels[k] < 300 {
                 continue;
             }
-            let mask = f.labels.mask(k as u32 + 1);
-            let target = backproject_mask(&f.depth, &f.camera, &mask, &BackprojectConfig::default()).unwrap();
+            let (mask, target) = instance_target(&f, k);
             let problem = LayoutProblem {
                 model: asset,
                 target: &target,
@@ -410,21 +429,9 @@ fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
 /// drifts to smaller scales from the truth, which no search can undo.
 #[test]
 fn users_refinement_started_at_the_truth_stays_there() {
-    use zeroscene_core::eval::synthetic::{render_frame, SensorNoise, SyntheticConfig, SyntheticModel};
+    use zeroscene_core::eval::synthetic::{render_frame, SensorNoise, SyntheticConfig};
     use zeroscene_core::layout::{refine_from, Occlusion, RefineConfig};
-    let meshes = [l_shape(), Mesh::cuboid(Vec3::new(0.045, 0.03, 0.02)), Mesh::cuboid(Vec3::new(0.03, 0.03, 0.05))];
-    let models: Vec<SyntheticModel> = meshes
-        .iter()
-        .enumerate()
-        .map(|(i, m)| SyntheticModel {
-            name: format!("m{i}"),
-            points: sample_surface(m, 1024, i as u64).unwrap().points,
-            mesh: Some(m.clone()),
-            units_to_m: 1.0,
-        })
-        .collect();
-    let assets: Vec<PointSet> =
-        meshes.iter().enumerate().map(|(i, m)| sample_surface(m, 1024, 50 + i as u64).unwrap()).collect();
+    let Tabletop { meshes, models, assets } = tabletop();
     let mut user = LayoutConfig::user();
     user.model_points = 1024;
     user.target_points = 2048;
@@ -454,8 +461,7 @@ fn users_refinement_started_at_the_truth_stays_there() {
             if f.visible_pixels[k] < 300 || f.visible_pixels[k] * 10 < alone * 3 {
                 continue;
             }
-            let mask = f.labels.mask(k as u32 + 1);
-            let target = backproject_mask(&f.depth, &f.camera, &mask, &BackprojectConfig::default()).unwrap();
+            let (mask, target) = instance_target(&f, k);
             let problem = LayoutProblem {
                 model: asset,
                 target: &target,

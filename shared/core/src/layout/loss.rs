@@ -256,6 +256,12 @@ fn geman_mcclure(c: f32, distance_sq: f32) -> (f32, f32) {
 }
 
 impl Prepared {
+    /// The refinement's 3D target points: [`Self::refine_target`]'s when there is one, else the
+    /// layout's.
+    pub(super) fn refine_points(&self) -> &[Vec3] {
+        self.refine_target.as_ref().map_or(self.target.as_slice(), |(t, _)| t.as_slice())
+    }
+
     pub(super) fn scale(&self, rho: f32, param: ScaleParam) -> f32 {
         match param {
             ScaleParam::Log => self.s0 * rho.exp(),
@@ -366,11 +372,12 @@ impl Prepared {
             let nn = s.nn_target_to_model[j];
             let d2 = scale * scale * nn.distance_sq;
             let v = s.p[nn.index] - q;
-            let behind = terms.behind_3d.is_some_and(|tau| (-v).dot(q.normalize_or_zero()) > tau);
+            // A target point more than `tau` behind its model point along the ray does not pull.
+            let behind = terms.behind_3d.filter(|&tau| (-v).dot(q.normalize_or_zero()) > tau);
             let (value, factor) = match (behind, terms.robust_3d) {
-                (true, _) => (terms.behind_3d.map_or(0.0, |tau| kind.value(tau * tau)), 0.0),
-                (false, Some(c)) => geman_mcclure(c, d2),
-                (false, None) => (kind.value(d2), kind.grad_factor(d2)),
+                (Some(tau), _) => (kind.value(tau * tau), 0.0),
+                (None, Some(c)) => geman_mcclure(c, d2),
+                (None, None) => (kind.value(d2), kind.grad_factor(d2)),
             };
             tm += f64::from(value);
             s.g[nn.index] += (l1 * factor / nt) * v;

@@ -92,19 +92,18 @@ impl Prepared {
                 obs
             })
         };
-        let refine_target = match problem.occlusion {
+        let full_target = match problem.occlusion {
             Some(occ) if config.refine.enabled && config.refine.full_mask_target => {
                 full_mask_target(&problem.camera, &occ, config)?
             }
             _ => None,
         };
         let observed = observed_pixels(problem.target, 1);
-        let observed_strict = match (&refine_target, config.refine.enabled) {
-            (Some((_, _, observed)), _) => Some(observed.clone()),
-            (None, true) => observed_pixels(problem.target, 0),
-            (None, false) => None,
+        let (refine_target, observed_strict) = match full_target {
+            Some((points, index, pixels)) => (Some((points, index)), Some(pixels)),
+            None if config.refine.enabled => (None, observed_pixels(problem.target, 0)),
+            None => (None, None),
         };
-        let refine_target = refine_target.map(|(t, i, _)| (t, i));
         let silhouette = match (problem.occlusion, config.refine.enabled && config.refine.silhouette) {
             (Some(occ), true) => {
                 let cam = &problem.camera;

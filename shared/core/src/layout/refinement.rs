@@ -5,20 +5,14 @@ use super::adam::Adam;
 use super::config::{AdamConfig, LayoutConfig, RefineConfig, ScaleParam};
 use super::loss::{Params, Prepared, Scratch, Terms};
 use super::problem::{EpochReport, LayoutError, LayoutProblem, LayoutResult, Occlusion};
-use crate::geom::nn::ExactIndex2;
 use crate::geom::pose::Similarity;
-use glam::{Vec2, Vec3};
+use glam::Vec3;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// The refinement's terms: visible-only 3D model-to-target half, the silhouette (when there is
-/// one) as the 2D target with its own visible set.
-fn refine_terms<'a>(
-    prep: &'a Prepared,
-    rc: &RefineConfig,
-    silhouette: Option<(&'a [Vec2], &'a ExactIndex2)>,
-    visible: &'a [bool],
-    visible_2d: &'a [bool],
-) -> Terms<'a> {
+/// The refinement's terms: visible-only 3D model-to-target half against the refinement's
+/// target, the silhouette (when there is one) as the 2D target with its own visible set.
+fn refine_terms<'a>(prep: &'a Prepared, rc: &RefineConfig, visible: &'a [bool], visible_2d: &'a [bool]) -> Terms<'a> {
+    let silhouette = prep.silhouette.as_ref().map(|(t, i)| (t.as_slice(), i));
     Terms {
         target_3d: prep.refine_target.as_ref().map(|(t, i)| (t.as_slice(), i)),
         robust_3d: rc.robust_m,
@@ -51,9 +45,7 @@ fn run_refinement(
     let mut params =
         Params { translation: start.transform_point(prep.model_centroid), rotation_increment: Vec3::ZERO, rho };
     let mut adam = Adam::default();
-    let mut scratch =
-        Scratch::new(prep.x.len(), prep.refine_target.as_ref().map_or(prep.target.len(), |(t, _)| t.len()));
-    let silhouette = prep.silhouette.as_ref().map(|(t, i)| (t.as_slice(), i));
+    let mut scratch = Scratch::new(prep.x.len(), prep.refine_points().len());
     let mut visible: Vec<bool> = Vec::new();
     let mut visible_2d: Vec<bool> = Vec::new();
     let update_visibility =
@@ -64,7 +56,7 @@ fn run_refinement(
                 *pi = params.translation + s * (rot * xi);
             }
             *visible = prep.visibility_with(p, rot, s, &config.visibility, occ, prep.observed_strict.as_ref());
-            if silhouette.is_some() {
+            if prep.silhouette.is_some() {
                 *visible_2d = prep.silhouette_visibility(p, &config.visibility, occ);
             }
         };
@@ -76,25 +68,15 @@ fn run_refinement(
         if (it as u32).is_multiple_of(rc.every_n_iterations) {
             update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
         }
-        let (_, grad) = prep.evaluate_terms(
-            &params,
-            base,
-            config,
-            &refine_terms(prep, rc, silhouette, &visible, &visible_2d),
-            &mut scratch,
-        )?;
+        let (_, grad) =
+            prep.evaluate_terms(&params, base, config, &refine_terms(prep, rc, &visible, &visible_2d), &mut scratch)?;
         let lr = rc.lr * (1.0 - 0.9 * it as f32 / iterations.max(1) as f32);
         let adam_cfg = AdamConfig { lr_translation: lr, lr_rotation: lr, lr_scale: lr, ..config.adam };
         adam.step(&mut params, &grad, &adam_cfg);
     }
     update_visibility(&params, &mut p, &mut visible, &mut visible_2d);
-    let (parts, _) = prep.evaluate_terms(
-        &params,
-        base,
-        config,
-        &refine_terms(prep, rc, silhouette, &visible, &visible_2d),
-        &mut scratch,
-    )?;
+    let (parts, _) =
+        prep.evaluate_terms(&params, base, config, &refine_terms(prep, rc, &visible, &visible_2d), &mut scratch)?;
     Ok((prep.similarity(&params, base, config), parts.loss))
 }
 
@@ -164,7 +146,6 @@ fn refine_candidates(
     cancel: Option<&AtomicBool>,
 ) -> Result<(Similarity, usize), LayoutError> {
     let mut order: Vec<usize> = (0..epochs.len()).collect();
-    // Each start is refined fully; its refined loss picks the result.
     order.sort_by(|&a, &b| epochs[a].final_loss.total_cmp(&epochs[b].final_loss));
     order.truncate(config.refine.candidates.max(1));
     // Only with the silhouette and the observed pixels does the refined loss tell scales apart
@@ -173,11 +154,7 @@ fn refine_candidates(
     let factors: Vec<f32> = (0..n)
         .map(|k| if n == 1 { 1.0 } else { config.refine.max_scale_start.powf(k as f32 / (n - 1) as f32) })
         .collect();
-    let starts: Vec<(usize, f32)> = order.iter().flat_map(|&e| factors.iter().map(move |&f| (e, f))).collect();
-    let anchor = {
-        let t = prep.refine_target.as_ref().map_or(prep.target.as_slice(), |(t, _)| t.as_slice());
-        crate::geom::pointcloud::centroid(t).unwrap_or(Vec3::ZERO)
-    };
+    let anchor = crate::geom::pointcloud::centroid(prep.refine_points()).unwrap_or(Vec3::ZERO);
     let scaled = |e: usize, f: f32| {
         let mut start = epochs[e].camera_from_object;
         if f != 1.0 {
@@ -188,7 +165,8 @@ fn refine_candidates(
         start
     };
     let rc = &config.refine;
-    let mut starts: Vec<(Similarity, usize)> = starts.iter().map(|&(e, f)| (scaled(e, f), e)).collect();
+    let mut starts: Vec<(Similarity, usize)> =
+        order.iter().flat_map(|&e| factors.iter().map(move |&f| (scaled(e, f), e))).collect();
     if rc.probe_iterations > 0 && starts.len() > rc.finalists.max(1) {
         let mut probed = refine_all(prep, config, occ, &starts, rc.probe_iterations, cancel)?;
         probed.sort_by(|a, b| a.1.total_cmp(&b.1));
