@@ -74,6 +74,7 @@ async fn main() -> anyhow::Result<()> {
         layout_epochs: Some(1),
         layout_iterations: Some(50),
         device: "auto".to_owned(),
+        shared: Default::default(),
     };
     // The default models read ISNet from the workspace's data dir; `--embedded 1` uses the
     // embedded defaults only (no ONNX Runtime in the process).

@@ -14,6 +14,8 @@ struct Cli {
 enum Verb {
     /// Start the HTTP server (API + web app).
     Serve(cli::serve::ServeArgs),
+    /// Run shared jobs' stages, claimed from PostgreSQL (no HTTP; see DEPLOYMENT.md).
+    Worker(cli::worker::WorkerArgs),
     /// Run the pipeline on one photo and write the scene.
     Generate(cli::generate::GenerateArgs),
     /// Time the segmenter (ISNet) at 1024x1024.
@@ -49,6 +51,10 @@ fn main() -> anyhow::Result<()> {
         Verb::Serve(args) => {
             let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
             runtime.block_on(cli::serve::run(args))
+        }
+        Verb::Worker(args) => {
+            let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+            runtime.block_on(cli::worker::run(args))
         }
         Verb::Generate(args) => cli::generate::run(args),
         Verb::BenchSegment(args) => cli::bench::run(args),

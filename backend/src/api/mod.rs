@@ -290,10 +290,17 @@ async fn scene_asset(
 ) -> Result<Response, ApiError> {
     let file = AssetFile::parse(&name).ok_or_else(|| ApiError::UnknownAsset(name.chars().take(64).collect()))?;
     done_document(&state, &id)?;
-    let path = state.jobs.asset_path(&id, file)?;
-    let bytes =
-        tokio::fs::read(&path).await.map_err(|e| ApiError::Internal(format!("reading {}: {e}", file.file_name())))?;
-    Ok(([(header::CONTENT_TYPE, file.content_type())], Body::from(bytes)).into_response())
+    use crate::jobs::files::Download;
+    let missing = || ApiError::Internal(format!("reading {}: missing", file.file_name()));
+    let download = state.jobs.asset(&id, file).await?.ok_or_else(missing)?;
+    let headers = [(header::CONTENT_TYPE, file.content_type())];
+    Ok(match download {
+        Download::Bytes(bytes) => (headers, Body::from(bytes)).into_response(),
+        // Shared jobs: the object store's chunks, passed on as they come.
+        Download::Stream(chunks) => (headers, Body::from_stream(chunks)).into_response(),
+        // Shared jobs with presigned downloads: the client fetches from the store itself.
+        Download::Redirect(url) => axum::response::Redirect::temporary(&url).into_response(),
+    })
 }
 
 async fn scene_glb(state: State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
@@ -318,8 +325,11 @@ async fn scene_export(
         ),
     })?;
     done_document(&state, &id)?;
-    let path = state.jobs.asset_path(&id, AssetFile::SceneGlb)?;
-    let glb = tokio::fs::read(&path).await.map_err(|e| ApiError::Internal(format!("reading scene.glb: {e}")))?;
+    let jobs = state.jobs.clone();
+    let glb = tokio::task::spawn_blocking(move || jobs.asset_bytes(&id, AssetFile::SceneGlb))
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?
+        .map_err(|e| ApiError::Internal(format!("reading scene.glb: {e}")))?;
     let folder = match format {
         zeroscene_core::physics::SimFormat::Urdf => "scene_urdf",
         zeroscene_core::physics::SimFormat::Mjcf => "scene_mjcf",

@@ -14,6 +14,7 @@ pub mod generate;
 pub mod layout;
 pub mod serve;
 pub mod texture;
+pub mod worker;
 
 use std::path::{Path, PathBuf};
 

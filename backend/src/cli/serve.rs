@@ -47,6 +47,57 @@ pub struct ServeArgs {
     /// adapter wgpu picks, lavapipe included).
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// Jobs shared with other nodes (PostgreSQL + an S3-compatible store); off by default.
+    #[command(flatten)]
+    pub shared: SharedArgs,
+}
+
+/// Sharing jobs with other nodes: `--database postgres://... --store s3://...` (see
+/// DEPLOYMENT.md). Without them the node keeps everything in `<data-dir>` (SQLite + files).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SharedArgs {
+    /// PostgreSQL for jobs, events and the queue: `postgres://USER@HOST[:PORT]/DB` (the password
+    /// from `PGPASSWORD`, or in the URL). Needs `--store`.
+    #[arg(long, env = "ZEROSCENE_DATABASE", hide_env_values = true)]
+    pub database: Option<String>,
+    /// Object store for the jobs' files: `s3://BUCKET/PREFIX` (credentials from
+    /// `AWS_ACCESS_KEY_ID`, `AWS_SECRET_ACCESS_KEY`, `AWS_SESSION_TOKEN`, `AWS_REGION`).
+    #[arg(long, env = "ZEROSCENE_STORE")]
+    pub store: Option<String>,
+    /// A custom S3 endpoint (MinIO, Ceph, s3s-fs...): path-style requests, plain HTTP allowed.
+    #[arg(long, env = "ZEROSCENE_S3_ENDPOINT")]
+    pub s3_endpoint: Option<String>,
+    /// Downloads answer with a redirect to a presigned URL valid this many seconds (0: the
+    /// bytes pass through the API node).
+    #[arg(long, default_value_t = 0)]
+    pub presign_seconds: u64,
+    /// Seconds a claimed job stays this node's without a heartbeat; a node that dies hands its
+    /// jobs on after this long.
+    #[arg(long, default_value_t = 30)]
+    pub lease_seconds: u64,
+}
+
+impl SharedArgs {
+    /// The cluster settings, when both `--database` and `--store` are given.
+    ///
+    /// # Errors
+    /// When only one of them is given.
+    pub fn cluster(&self) -> anyhow::Result<Option<crate::jobs::ClusterConfig>> {
+        match (&self.database, &self.store) {
+            (None, None) => Ok(None),
+            (Some(database), Some(store)) => Ok(Some(crate::jobs::ClusterConfig {
+                database: database.clone(),
+                store: crate::jobs::files::S3Settings {
+                    url: store.clone(),
+                    endpoint: self.s3_endpoint.clone(),
+                    presign: (self.presign_seconds > 0).then(|| std::time::Duration::from_secs(self.presign_seconds)),
+                },
+                lease: std::time::Duration::from_secs(self.lease_seconds.max(1)),
+                node: crate::jobs::cluster::node_name(),
+            })),
+            _ => anyhow::bail!("--database and --store go together (jobs shared with other nodes need both)"),
+        }
+    }
 }
 
 /// A started server.
@@ -88,8 +139,15 @@ pub async fn start(args: &ServeArgs, models: Option<Models>) -> anyhow::Result<S
         gpu,
         ..crate::pipeline::PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations)
     };
-    let config =
-        JobsConfig { data_dir: data_dir.clone(), workers: args.workers, max_queued: args.max_queued, limits, pipeline };
+    let cluster = args.shared.cluster()?;
+    let config = JobsConfig {
+        data_dir: data_dir.clone(),
+        workers: args.workers,
+        max_queued: args.max_queued,
+        limits,
+        pipeline,
+        cluster,
+    };
     let jobs = tokio::task::spawn_blocking(move || Jobs::start(config, models)).await??;
     let static_dir = args.static_dir.clone().unwrap_or_else(|| super::workspace_root().join("target/web"));
     let token = args.token.clone().filter(|t| !t.is_empty());

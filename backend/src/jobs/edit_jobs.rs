@@ -58,7 +58,7 @@ impl Jobs {
         let id = store::new_job_id();
         let store = &self.0.store;
         for (name, bytes) in files {
-            store::write_atomic(&store.edit_file_path(scene, &id, name)?, bytes)?;
+            store.put_edit_file(scene, &id, name, bytes)?;
         }
         let params = serde_json::to_value(request).map_err(StoreError::Json)?;
         let after = store.last_event_seq(scene)?;
@@ -93,6 +93,7 @@ impl Jobs {
         }
         // Under the apply lock: an edit being applied finishes first, or never applies.
         let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
+        let _held = self.0.store.db().hold_lock(&apply_key(&row.scene_id))?;
         let ev = edit_event_json(
             &row,
             JobStatus::Cancelled,
@@ -115,7 +116,7 @@ impl Jobs {
 
     /// A progress event of a running edit; dropped once the edit is cancelled (the check and
     /// the append are one transaction, so the stream never shows progress after `cancelled`).
-    fn edit_progress(&self, row: &EditRow, p: EditStep) {
+    pub(super) fn edit_progress(&self, row: &EditRow, p: EditStep) {
         match self.0.store.append_edit_progress(&row.scene_id, &row.id, &edit_event_json(row, JobStatus::Running, &p)) {
             Ok(true) => {
                 let _ = self.0.notify.send(row.scene_id.clone());
@@ -159,20 +160,39 @@ impl Jobs {
         if let Err(e) = self.0.store.set_edit_status(id, JobStatus::Running, None) {
             eprintln!("zeroscene: edit {id}: {e}");
         }
+        self.run_edit_body_with(&row, request, &token, row.attempts + 1);
+        finish(self);
+    }
+
+    /// Runs an edit whose row is already `running` (this node's worker, or a claim of shared
+    /// jobs) and records how it ended; `attempt` counts this run.
+    pub(super) fn run_edit_body(&self, row: &EditRow, token: &CancelToken, attempt: i64) {
+        let request: Result<EditJob, _> = serde_json::from_value(row.params.clone());
+        self.run_edit_body_with(row, request, token, attempt);
+    }
+
+    fn run_edit_body_with(
+        &self,
+        row: &EditRow,
+        request: Result<EditJob, serde_json::Error>,
+        token: &CancelToken,
+        attempt: i64,
+    ) {
+        let (id, row) = (row.id.as_str(), row.clone());
         let first = request.as_ref().map(|r| r.first_stage()).unwrap_or("edit");
         self.edit_progress(
             &row,
             EditStep {
                 stage: first.to_owned(),
                 fraction: 0.0,
-                message: format!("running (attempt {})", row.attempts + 1),
+                message: format!("running (attempt {attempt})"),
                 implementation: None,
                 file: None,
             },
         );
         let outcome = match request {
             Ok(request) => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                self.execute_edit(&row, &request, &token)
+                self.execute_edit(&row, &request, token)
             })) {
                 Ok(r) => r,
                 Err(_) => Err(EditJobError::Stored("the edit panicked; this is a bug".to_owned())),
@@ -180,7 +200,7 @@ impl Jobs {
             Err(e) => Err(EditJobError::Stored(format!("stored edit params: {e}"))),
         };
         let outcome = outcome.and_then(|done| match done {
-            EditDone::Changes(changes, result) => self.apply_edit(&row, *changes, &result, &token),
+            EditDone::Changes(changes, result) => self.apply_edit(&row, *changes, &result, token),
             EditDone::Proposal(result) => self
                 .finish_edit(&row, JobStatus::Done, None, Some(&result), "proposal ready")
                 .map_err(|e| EditJobError::Stored(e.to_string())),
@@ -198,7 +218,6 @@ impl Jobs {
                 }
             }
         }
-        finish(self);
     }
 
     /// Records the end of an edit and its event in one transaction (only if it still runs).
@@ -211,6 +230,7 @@ impl Jobs {
         message: &str,
     ) -> Result<(), StoreError> {
         let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
+        let _held = self.0.store.db().hold_lock(&apply_key(&row.scene_id))?;
         if self.0.store.get_edit(&row.id)?.is_none_or(|r| r.status != JobStatus::Running) {
             return Ok(());
         }
@@ -248,12 +268,7 @@ impl Jobs {
     }
 
     fn read_scene_file(&self, scene: &str, name: &'static str) -> Result<Option<Vec<u8>>, EditJobError> {
-        let path = self.0.store.file_path(scene, name).map_err(|e| EditJobError::Stored(e.to_string()))?;
-        match std::fs::read(&path) {
-            Ok(b) => Ok(Some(b)),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(EditJobError::Stored(format!("reading {name}: {e}"))),
-        }
+        self.0.store.get_file(scene, name).map_err(|e| EditJobError::Stored(format!("reading {name}: {e}")))
     }
 
     /// The per-instance state of a finished scene.
@@ -313,17 +328,13 @@ impl Jobs {
         )?;
         let state = self.scene_state(scene)?;
         let uploaded_mesh = match request {
-            EditJob::MeshUpload { .. } => {
-                let path = self
-                    .0
+            EditJob::MeshUpload { .. } => Some(
+                self.0
                     .store
-                    .edit_file_path(scene, &row.id, edit_store::EDIT_INPUT_MESH)
-                    .map_err(|e| EditJobError::Stored(e.to_string()))?;
-                Some(
-                    std::fs::read(&path)
-                        .map_err(|e| EditJobError::Stored(format!("reading the uploaded mesh: {e}")))?,
-                )
-            }
+                    .get_edit_file(scene, &row.id, edit_store::EDIT_INPUT_MESH)
+                    .map_err(|e| EditJobError::Stored(format!("reading the uploaded mesh: {e}")))?
+                    .ok_or_else(|| EditJobError::Stored("the uploaded mesh is missing".to_owned()))?,
+            ),
             _ => None,
         };
         let input = edits::EditInput {
@@ -351,6 +362,7 @@ impl Jobs {
     ) -> Result<(), EditJobError> {
         let stored = |e: StoreError| EditJobError::Stored(e.to_string());
         let _guard = self.0.apply.lock().map_err(|_| EditJobError::Stored("lock poisoned".to_owned()))?;
+        let _held = self.0.store.db().hold_lock(&apply_key(&row.scene_id)).map_err(stored)?;
         if token.is_cancelled()
             || self.0.store.get_edit(&row.id).map_err(stored)?.is_none_or(|r| r.status != JobStatus::Running)
         {
@@ -369,11 +381,7 @@ impl Jobs {
         let glb = crate::export::export_document_glb(&doc).map_err(EditJobError::Stored)?;
         let state = changes.state.as_ref().map(SceneState::encode).transpose()?;
         let doc_json = serde_json::to_value(&doc).map_err(|e| EditJobError::Stored(e.to_string()))?;
-        store::write_atomic(
-            &self.0.store.file_path(&row.scene_id, AssetFile::SceneGlb.file_name()).map_err(stored)?,
-            &glb,
-        )
-        .map_err(stored)?;
+        self.0.store.put_file(&row.scene_id, AssetFile::SceneGlb.file_name(), &glb).map_err(stored)?;
         // Instances changed (add, split, merge): points.ply's per-point instance ids follow, so
         // the browser's layout targets match the new objects.
         if let (Some(next), Some(camera)) = (changes.state.as_ref(), doc.scene.camera.as_ref()) {
@@ -500,6 +508,7 @@ impl Jobs {
         f: impl FnOnce(&mut pipeline::SceneDocument, &mut Option<SceneState>) -> Result<SceneChange, ModifyError<E>>,
     ) -> Result<pipeline::SceneDocument, ModifyError<E>> {
         let _guard = self.0.apply.lock().map_err(|_| StoreError::Poisoned)?;
+        let _held = self.0.store.db().hold_lock(&apply_key(scene))?;
         let mut doc = self.load_document(scene).map_err(ModifyError::Edit)?;
         let mut state =
             self.0.store.scene_state(scene)?.map(|r| SceneState::decode(&r)).transpose().map_err(ModifyError::Edit)?;
@@ -512,7 +521,7 @@ impl Jobs {
             None
         };
         let doc_json = serde_json::to_value(&doc).map_err(StoreError::Json)?;
-        store::write_atomic(&self.0.store.file_path(scene, AssetFile::SceneGlb.file_name())?, &glb)?;
+        self.0.store.put_file(scene, AssetFile::SceneGlb.file_name(), &glb)?;
         if let (true, Some(next), Some(camera)) = (change.relabel_points, state.as_ref(), doc.scene.camera.as_ref()) {
             self.relabel_points(scene, next, camera).map_err(ModifyError::Edit)?;
         }
@@ -550,14 +559,16 @@ impl Jobs {
                 state.instances.iter().map(|i| (i.id, &i.mask)).collect();
             let relabelled = pipeline::pointcloud::relabel_ply(&ply, camera, &masks)
                 .map_err(|e| EditJobError::Stored(format!("points.ply: {e}")))?;
-            store::write_atomic(
-                &self.0.store.file_path(scene, AssetFile::PointCloud.file_name()).map_err(stored)?,
-                &relabelled,
-            )
-            .map_err(stored)?;
+            self.0.store.put_file(scene, AssetFile::PointCloud.file_name(), &relabelled).map_err(stored)?;
         }
         Ok(())
     }
+}
+
+/// The database lock (shared jobs: across nodes) held while a scene's document is read, changed
+/// and written back.
+fn apply_key(scene: &str) -> String {
+    format!("apply:{scene}")
 }
 
 /// What a synchronous change of a document commits besides the document and state.
@@ -577,7 +588,7 @@ impl Jobs {
     /// # Errors
     /// [`StoreError`] for a bad name or a failed write.
     pub fn write_edit_file(&self, scene: &str, edit: &str, name: &str, bytes: &[u8]) -> Result<(), StoreError> {
-        store::write_atomic(&self.0.store.edit_file_path(scene, edit, name)?, bytes)
+        self.0.store.put_edit_file(scene, edit, name, bytes)
     }
 
     /// Reads a file of an edit's folder (name validated).
@@ -585,8 +596,10 @@ impl Jobs {
     /// # Errors
     /// [`StoreError`] for a bad name or a failed read.
     pub fn read_edit_file(&self, scene: &str, edit: &str, name: &str) -> Result<Vec<u8>, StoreError> {
-        let path = self.0.store.edit_file_path(scene, edit, name)?;
-        std::fs::read(&path).map_err(|source| StoreError::Io { path, source })
+        self.0.store.get_edit_file(scene, edit, name)?.ok_or_else(|| StoreError::Io {
+            path: format!("{scene}/edits/{edit}/{name}").into(),
+            source: std::io::Error::from(std::io::ErrorKind::NotFound),
+        })
     }
 
     fn execute_texture(

@@ -2,10 +2,7 @@
 //! deleted objects kept for restore, and the one transaction ([`Store::commit`]) that writes a
 //! document change with its edit row and event.
 
-use std::path::PathBuf;
-
-use rusqlite::{params, OptionalExtension};
-
+use super::db::{vals, Row, Tx};
 use super::store::*;
 use zeroscene_api::events::EditsActivity;
 
@@ -96,60 +93,34 @@ pub struct Commit<'a> {
     pub deleted: Option<&'a DeletedChange>,
 }
 
-const EDIT_COLUMNS: &str =
+pub(super) const EDIT_COLUMNS: &str =
     "id, scene_id, kind, params, status, error, error_code, result, attempts, created_ms, updated_ms";
 
-fn edit_from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(EditRow, String, String, Option<String>)> {
-    let status: String = r.get(4)?;
-    let params: String = r.get(3)?;
-    let result: Option<String> = r.get(7)?;
-    Ok((
-        EditRow {
-            id: r.get(0)?,
-            scene_id: r.get(1)?,
-            kind: r.get(2)?,
-            params: serde_json::Value::Null,
-            status: parse_status(&status),
-            error: r.get(5)?,
-            error_code: r.get(6)?,
-            result: None,
-            attempts: r.get(8)?,
-            created_ms: r.get(9)?,
-            updated_ms: r.get(10)?,
-        },
-        status,
-        params,
-        result,
-    ))
+pub(super) fn edit_from_row(r: &Row) -> Result<EditRow, StoreError> {
+    Ok(EditRow {
+        id: r.text(0)?,
+        scene_id: r.text(1)?,
+        kind: r.text(2)?,
+        params: serde_json::from_str(&r.text(3)?)?,
+        status: parse_status(&r.text(4)?),
+        error: r.opt_text(5)?,
+        error_code: r.opt_text(6)?,
+        result: r.opt_text(7)?.map(|t| serde_json::from_str(&t)).transpose()?,
+        attempts: r.i64(8)?,
+        created_ms: r.i64(9)?,
+        updated_ms: r.i64(10)?,
+    })
 }
 
-fn finish_edit_row(t: (EditRow, String, String, Option<String>)) -> Result<EditRow, StoreError> {
-    let (mut row, _, params, result) = t;
-    row.params = serde_json::from_str(&params)?;
-    row.result = result.map(|r| serde_json::from_str(&r)).transpose()?;
-    Ok(row)
-}
-
-fn append_event_tx(tx: &rusqlite::Transaction<'_>, id: &str, data: &serde_json::Value) -> Result<i64, StoreError> {
-    let seq: i64 =
-        tx.query_row("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?;
-    tx.execute(
-        "INSERT INTO events (job_id, seq, data) VALUES (?1, ?2, ?3)",
-        params![id, seq, serde_json::to_string(data)?],
-    )?;
-    Ok(seq)
-}
+const ACTIVE_EDITS_OF_SCENE: &str =
+    "SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')";
 
 /// When the last active edit of a scene has ended: the scene's status event again (`done`), in
 /// the same transaction as the edit's last event, so a stream that ends there has seen it.
-fn status_if_idle_tx(tx: &rusqlite::Transaction<'_>, scene: &str) -> Result<(), StoreError> {
-    let active: i64 = tx.query_row(
-        "SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')",
-        params![scene],
-        |r| r.get(0),
-    )?;
-    let status: Option<String> =
-        tx.query_row("SELECT status FROM jobs WHERE id = ?1", params![scene], |r| r.get(0)).optional()?;
+pub(super) fn status_if_idle_tx(tx: &mut dyn Tx, scene: &str) -> Result<(), StoreError> {
+    let active = tx.query_i64(ACTIVE_EDITS_OF_SCENE, &vals![scene])?;
+    let status =
+        tx.query_opt("SELECT status FROM jobs WHERE id = ?1", &vals![scene])?.map(|r| r.text(0)).transpose()?;
     if active == 0 {
         if let Some(status) = status {
             append_event_tx(tx, scene, &edits_activity_event(parse_status(&status), EditsActivity::Idle))?;
@@ -166,41 +137,48 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn append_edit_progress(&self, scene: &str, edit: &str, data: &serde_json::Value) -> Result<bool, StoreError> {
-        let mut conn = self.conn()?;
-        let tx = conn.transaction()?;
-        let active: i64 = tx.query_row(
-            "SELECT COUNT(*) FROM edits WHERE id = ?1 AND status IN ('queued', 'running')",
-            params![edit],
-            |r| r.get(0),
-        )?;
-        if active == 0 {
-            return Ok(false);
-        }
-        append_event_tx(&tx, scene, data)?;
-        tx.commit()?;
-        Ok(true)
+        let (scene, edit, data) = (scene.to_owned(), edit.to_owned(), data.clone());
+        self.db().run(move |tx| {
+            // The edit's row first: a cancel on another node waits for this append, or wins.
+            tx.lock(&scene)?;
+            let active = tx.query_i64(
+                "SELECT COUNT(*) FROM edits WHERE id = ?1 AND status IN ('queued', 'running')",
+                &vals![edit],
+            )?;
+            if active == 0 {
+                return Ok(false);
+            }
+            append_event_tx(tx, &scene, &data)?;
+            Ok(true)
+        })
     }
 
-    /// Folder of an edit: `<job folder>/edits/<edit>`.
-    ///
-    /// # Errors
-    /// [`StoreError::BadId`] for an invalid scene or edit id.
-    pub fn edit_dir(&self, scene: &str, edit: &str) -> Result<PathBuf, StoreError> {
-        if !is_valid_id(edit) {
-            return Err(StoreError::BadId);
-        }
-        Ok(self.job_dir(scene)?.join("edits").join(edit))
-    }
-
-    /// Path of a file of an edit; `name` must pass [`is_valid_edit_file_name`] (or be `input-mesh.bin`).
+    /// The key of a file of an edit: `<job>/edits/<edit>/<name>`; `name` must pass
+    /// [`is_valid_edit_file_name`] (or be `input-mesh.bin`).
     ///
     /// # Errors
     /// [`StoreError::BadId`] for invalid ids or names.
-    pub fn edit_file_path(&self, scene: &str, edit: &str, name: &str) -> Result<PathBuf, StoreError> {
-        if !(is_valid_edit_file_name(name) || name == EDIT_INPUT_MESH) {
+    pub fn edit_file_key(&self, scene: &str, edit: &str, name: &str) -> Result<String, StoreError> {
+        if !(is_valid_edit_file_name(name) || name == EDIT_INPUT_MESH) || !is_valid_id(edit) || !is_valid_id(scene) {
             return Err(StoreError::BadId);
         }
-        Ok(self.edit_dir(scene, edit)?.join(name))
+        Ok(format!("{scene}/edits/{edit}/{name}"))
+    }
+
+    /// Writes a file of an edit.
+    ///
+    /// # Errors
+    /// [`StoreError`] for invalid ids or names, or a failed write.
+    pub fn put_edit_file(&self, scene: &str, edit: &str, name: &str, bytes: &[u8]) -> Result<(), StoreError> {
+        self.files().put(&self.edit_file_key(scene, edit, name)?, bytes)
+    }
+
+    /// A file of an edit; `None` when it does not exist.
+    ///
+    /// # Errors
+    /// [`StoreError`] for invalid ids or names, or a failed read.
+    pub fn get_edit_file(&self, scene: &str, edit: &str, name: &str) -> Result<Option<Vec<u8>>, StoreError> {
+        self.files().get(&self.edit_file_key(scene, edit, name)?)
     }
 
     /// Inserts a queued edit of `scene`.
@@ -208,24 +186,21 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn insert_edit(&self, id: &str, scene: &str, kind: &str, params: &serde_json::Value) -> Result<(), StoreError> {
-        let now = now_ms();
-        let mut conn = self.conn()?;
-        let tx = conn.transaction()?;
-        let active: i64 = tx.query_row(
-            "SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')",
-            params![scene],
-            |r| r.get(0),
-        )?;
-        tx.execute(
-            "INSERT INTO edits (id, scene_id, kind, params, status, created_ms, updated_ms) VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?5)",
-            params![id, scene, kind, serde_json::to_string(params)?, now],
-        )?;
-        // The scene reads `running` while it has edits: say so on its stream when it starts.
-        if active == 0 {
-            append_event_tx(&tx, scene, &edits_activity_event(JobStatus::Running, EditsActivity::Active))?;
-        }
-        tx.commit()?;
-        Ok(())
+        let p = vals![id, scene, kind, serde_json::to_string(params)?, now_ms()];
+        let scene = scene.to_owned();
+        self.db().run(move |tx| {
+            tx.lock(&scene)?;
+            let active = tx.query_i64(ACTIVE_EDITS_OF_SCENE, &vals![&scene])?;
+            tx.exec(
+                "INSERT INTO edits (id, scene_id, kind, params, status, created_ms, updated_ms) VALUES (?1, ?2, ?3, ?4, 'queued', ?5, ?5)",
+                &p,
+            )?;
+            // The scene reads `running` while it has edits: say so on its stream when it starts.
+            if active == 0 {
+                append_event_tx(tx, &scene, &edits_activity_event(JobStatus::Running, EditsActivity::Active))?;
+            }
+            tx.notify(WORK_CHANNEL, "edit")
+        })
     }
 
     /// # Errors
@@ -234,12 +209,11 @@ impl Store {
         if !is_valid_id(id) {
             return Ok(None);
         }
-        let conn = self.conn()?;
-        let row = conn
-            .query_row(&format!("SELECT {EDIT_COLUMNS} FROM edits WHERE id = ?1"), params![id], edit_from_row)
-            .optional()?;
-        drop(conn);
-        row.map(finish_edit_row).transpose()
+        let id = id.to_owned();
+        let row = self
+            .db()
+            .run(move |tx| tx.query_opt(&format!("SELECT {EDIT_COLUMNS} FROM edits WHERE id = ?1"), &vals![id]))?;
+        row.as_ref().map(edit_from_row).transpose()
     }
 
     /// Every edit of a scene, oldest first.
@@ -247,14 +221,14 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn edits_of(&self, scene: &str) -> Result<Vec<EditRow>, StoreError> {
-        let conn = self.conn()?;
-        let mut stmt = conn.prepare_cached(&format!(
-            "SELECT {EDIT_COLUMNS} FROM edits WHERE scene_id = ?1 ORDER BY created_ms, rowid"
-        ))?;
-        let rows = stmt.query_map(params![scene], edit_from_row)?.collect::<Result<Vec<_>, _>>()?;
-        drop(stmt);
-        drop(conn);
-        rows.into_iter().map(finish_edit_row).collect()
+        let (scene, order) = (scene.to_owned(), self.db().dialect().insertion_order());
+        let rows = self.db().run(move |tx| {
+            tx.query(
+                &format!("SELECT {EDIT_COLUMNS} FROM edits WHERE scene_id = ?1 ORDER BY created_ms, {order}"),
+                &vals![scene],
+            )
+        })?;
+        rows.iter().map(edit_from_row).collect()
     }
 
     /// True while the scene has a queued or running edit.
@@ -262,12 +236,8 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn has_active_edits(&self, scene: &str) -> Result<bool, StoreError> {
-        let n: i64 = self.conn()?.query_row(
-            "SELECT COUNT(*) FROM edits WHERE scene_id = ?1 AND status IN ('queued', 'running')",
-            params![scene],
-            |r| r.get(0),
-        )?;
-        Ok(n > 0)
+        let scene = scene.to_owned();
+        Ok(self.db().run(move |tx| tx.query_i64(ACTIVE_EDITS_OF_SCENE, &vals![scene]))? > 0)
     }
 
     /// Edit ids with the given status, oldest first.
@@ -275,11 +245,14 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn edit_ids_with_status(&self, status: JobStatus) -> Result<Vec<String>, StoreError> {
-        let conn = self.conn()?;
-        let mut stmt = conn.prepare("SELECT id FROM edits WHERE status = ?1 ORDER BY created_ms, rowid")?;
-        let ids =
-            stmt.query_map(params![status.as_str()], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
-        Ok(ids)
+        let order = self.db().dialect().insertion_order();
+        let rows = self.db().run(move |tx| {
+            tx.query(
+                &format!("SELECT id FROM edits WHERE status = ?1 ORDER BY created_ms, {order}"),
+                &vals![status.as_str()],
+            )
+        })?;
+        rows.iter().map(|r| r.text(0)).collect()
     }
 
     /// Sets an edit's status (a move to `running` counts an attempt).
@@ -287,11 +260,14 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn set_edit_status(&self, id: &str, status: JobStatus, error: Option<(&str, &str)>) -> Result<(), StoreError> {
-        self.conn()?.execute(
-            "UPDATE edits SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5,
-                attempts = attempts + (CASE WHEN ?2 = 'running' THEN 1 ELSE 0 END) WHERE id = ?1",
-            params![id, status.as_str(), now_ms(), error.map(|e| e.0), error.map(|e| e.1)],
-        )?;
+        let p = vals![id, status.as_str(), now_ms(), error.map(|e| e.0.to_owned()), error.map(|e| e.1.to_owned())];
+        self.db().run(move |tx| {
+            tx.exec(
+                "UPDATE edits SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5,
+                    attempts = attempts + (CASE WHEN ?2 = 'running' THEN 1 ELSE 0 END) WHERE id = ?1",
+                &p,
+            )
+        })?;
         Ok(())
     }
 
@@ -301,19 +277,20 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn cancel_edit(&self, id: &str, scene: &str, event: &serde_json::Value) -> Result<bool, StoreError> {
-        let mut conn = self.conn()?;
-        let tx = conn.transaction()?;
-        let n = tx.execute(
-            "UPDATE edits SET status = 'cancelled', updated_ms = ?2, error = 'cancelled by the client', error_code = 'cancelled'
-             WHERE id = ?1 AND status IN ('queued', 'running')",
-            params![id, now_ms()],
-        )?;
-        if n > 0 {
-            append_event_tx(&tx, scene, event)?;
-            status_if_idle_tx(&tx, scene)?;
-        }
-        tx.commit()?;
-        Ok(n > 0)
+        let (id, scene, event) = (id.to_owned(), scene.to_owned(), event.clone());
+        self.db().run(move |tx| {
+            tx.lock(&scene)?;
+            let n = tx.exec(
+                "UPDATE edits SET status = 'cancelled', updated_ms = ?2, error = 'cancelled by the client', error_code = 'cancelled'
+                 WHERE id = ?1 AND status IN ('queued', 'running')",
+                &vals![id, now_ms()],
+            )?;
+            if n > 0 {
+                append_event_tx(tx, &scene, &event)?;
+                status_if_idle_tx(tx, &scene)?;
+            }
+            Ok(n > 0)
+        })
     }
 
     /// Writes a scene's document, per-instance state, an edit's outcome and an event in ONE
@@ -322,50 +299,73 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn commit(&self, scene: &str, c: &Commit<'_>) -> Result<(), StoreError> {
-        let mut conn = self.conn()?;
-        let tx = conn.transaction()?;
+        let scene = scene.to_owned();
         let now = now_ms();
-        if let Some(doc) = c.document {
-            tx.execute(
-                "UPDATE jobs SET document = ?2, updated_ms = ?3 WHERE id = ?1",
-                params![scene, serde_json::to_string(doc)?, now],
-            )?;
-        }
-        if let Some(s) = c.state {
-            tx.execute(
-                "INSERT INTO scene_state (scene_id, labels, meta) VALUES (?1, ?2, ?3)
-                 ON CONFLICT(scene_id) DO UPDATE SET labels = excluded.labels, meta = excluded.meta",
-                params![scene, s.labels_png, serde_json::to_string(&s.meta)?],
-            )?;
-        }
-        if let Some((id, status, error, result)) = c.edit {
-            let result = result.map(serde_json::to_string).transpose()?;
-            tx.execute(
-                "UPDATE edits SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5, result = COALESCE(?6, result) WHERE id = ?1",
-                params![id, status.as_str(), now, error.map(|e| e.0), error.map(|e| e.1), result],
-            )?;
-        }
-        match c.deleted {
+        let document = c.document.map(serde_json::to_string).transpose()?;
+        let state = c
+            .state
+            .map(|s| Ok::<_, StoreError>((s.labels_png.clone(), serde_json::to_string(&s.meta)?)))
+            .transpose()?;
+        let edit = c
+            .edit
+            .map(|(id, status, error, result)| {
+                Ok::<_, StoreError>((
+                    id.to_owned(),
+                    status,
+                    error.map(|e| (e.0.to_owned(), e.1.to_owned())),
+                    result.map(serde_json::to_string).transpose()?,
+                ))
+            })
+            .transpose()?;
+        let deleted = match c.deleted {
             Some(DeletedChange::Put { object, row }) => {
-                tx.execute(
-                    "INSERT INTO deleted_objects (scene_id, object, data, mask, deleted_ms) VALUES (?1, ?2, ?3, ?4, ?5)
-                     ON CONFLICT(scene_id, object) DO UPDATE SET data = excluded.data, mask = excluded.mask, deleted_ms = excluded.deleted_ms",
-                    params![scene, object, serde_json::to_string(&row.data)?, row.mask_png, now],
+                Some((object.clone(), Some((serde_json::to_string(&row.data)?, row.mask_png.clone()))))
+            }
+            Some(DeletedChange::Remove(object)) => Some((object.clone(), None)),
+            None => None,
+        };
+        let event = c.event.cloned();
+        self.db().run(move |tx| {
+            tx.lock(&scene)?;
+            if let Some(doc) = document {
+                tx.exec("UPDATE jobs SET document = ?2, updated_ms = ?3 WHERE id = ?1", &vals![&scene, doc, now])?;
+            }
+            if let Some((labels, meta)) = state {
+                tx.exec(
+                    "INSERT INTO scene_state (scene_id, labels, meta) VALUES (?1, ?2, ?3)
+                     ON CONFLICT(scene_id) DO UPDATE SET labels = excluded.labels, meta = excluded.meta",
+                    &vals![&scene, labels, meta],
                 )?;
             }
-            Some(DeletedChange::Remove(object)) => {
-                tx.execute("DELETE FROM deleted_objects WHERE scene_id = ?1 AND object = ?2", params![scene, object])?;
+            let terminal = edit.as_ref().is_some_and(|e| e.1.is_terminal());
+            if let Some((id, status, error, result)) = edit {
+                let (message, code) = error.map_or((None, None), |(m, c)| (Some(m), Some(c)));
+                tx.exec(
+                    "UPDATE edits SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5, result = COALESCE(?6, result) WHERE id = ?1",
+                    &vals![id, status.as_str(), now, message, code, result],
+                )?;
             }
-            None => {}
-        }
-        if let Some(ev) = c.event {
-            append_event_tx(&tx, scene, ev)?;
-        }
-        if c.edit.is_some_and(|e| e.1.is_terminal()) {
-            status_if_idle_tx(&tx, scene)?;
-        }
-        tx.commit()?;
-        Ok(())
+            match deleted {
+                Some((object, Some((data, mask)))) => {
+                    tx.exec(
+                        "INSERT INTO deleted_objects (scene_id, object, data, mask, deleted_ms) VALUES (?1, ?2, ?3, ?4, ?5)
+                         ON CONFLICT(scene_id, object) DO UPDATE SET data = excluded.data, mask = excluded.mask, deleted_ms = excluded.deleted_ms",
+                        &vals![&scene, object, data, mask, now],
+                    )?;
+                }
+                Some((object, None)) => {
+                    tx.exec("DELETE FROM deleted_objects WHERE scene_id = ?1 AND object = ?2", &vals![&scene, object])?;
+                }
+                None => {}
+            }
+            if let Some(ev) = event {
+                append_event_tx(tx, &scene, &ev)?;
+            }
+            if terminal {
+                status_if_idle_tx(tx, &scene)?;
+            }
+            Ok(())
+        })
     }
 
     /// The per-instance state of a scene, if stored.
@@ -373,14 +373,17 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn scene_state(&self, scene: &str) -> Result<Option<SceneStateRow>, StoreError> {
-        let conn = self.conn()?;
-        let row = conn
-            .query_row("SELECT labels, meta FROM scene_state WHERE scene_id = ?1", params![scene], |r| {
-                Ok((r.get::<_, Vec<u8>>(0)?, r.get::<_, String>(1)?))
+        let scene = scene.to_owned();
+        let row = self
+            .db()
+            .run(move |tx| tx.query_opt("SELECT labels, meta FROM scene_state WHERE scene_id = ?1", &vals![scene]))?;
+        row.map(|r| {
+            Ok(SceneStateRow {
+                labels_png: r.opt_blob(0)?.unwrap_or_default(),
+                meta: serde_json::from_str(&r.text(1)?)?,
             })
-            .optional()?;
-        drop(conn);
-        row.map(|(labels_png, meta)| Ok(SceneStateRow { labels_png, meta: serde_json::from_str(&meta)? })).transpose()
+        })
+        .transpose()
     }
 
     /// What the `DELETE` of `object` removed from `scene`, while it is not restored.
@@ -388,16 +391,11 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn deleted_object(&self, scene: &str, object: &str) -> Result<Option<DeletedRow>, StoreError> {
-        let conn = self.conn()?;
-        let row = conn
-            .query_row(
-                "SELECT data, mask FROM deleted_objects WHERE scene_id = ?1 AND object = ?2",
-                params![scene, object],
-                |r| Ok((r.get::<_, String>(0)?, r.get::<_, Option<Vec<u8>>>(1)?)),
-            )
-            .optional()?;
-        drop(conn);
-        row.map(|(data, mask_png)| Ok(DeletedRow { data: serde_json::from_str(&data)?, mask_png })).transpose()
+        let p = vals![scene, object];
+        let row = self.db().run(move |tx| {
+            tx.query_opt("SELECT data, mask FROM deleted_objects WHERE scene_id = ?1 AND object = ?2", &p)
+        })?;
+        row.map(|r| Ok(DeletedRow { data: serde_json::from_str(&r.text(0)?)?, mask_png: r.opt_blob(1)? })).transpose()
     }
 }
 

@@ -10,13 +10,18 @@
 //! same way, can be cancelled, and report `edit` events on the scene's event stream. Their
 //! changes are applied to the current document, and `scene.glb` rewritten, under one lock.
 
+pub mod cluster;
+pub mod db;
 pub mod deleted;
 mod edit_jobs;
 pub mod edit_store;
 pub mod edits;
+pub mod files;
+mod node;
 pub mod scene_state;
 pub mod settle;
 pub mod store;
+mod store_error;
 
 /// Internal files of a texture edit (valid names, never listed in a result, so never served).
 pub const PROPOSED_MESH_FILE: &str = "proposed-mesh.json";
@@ -33,7 +38,7 @@ use zeroscene_api::EditKind;
 
 use crate::input::{InputLimits, Intrinsics};
 use crate::models::Models;
-use crate::pipeline::state::{Checkpoints, FileCheckpoints};
+use crate::pipeline::state::{Checkpoints, PipelineState};
 use crate::pipeline::{self, AssetFile, CancelToken, PipelineError, PipelineInput, Progress, Stage};
 use edit_store::{Commit, EditRow};
 use edits::{EditJob, EditJobError, EditStep, SceneState};
@@ -63,6 +68,22 @@ pub struct JobsConfig {
     pub limits: InputLimits,
     /// Pipeline options of every job (e.g. a shorter layout schedule than the paper's).
     pub pipeline: pipeline::PipelineOptions,
+    /// Jobs shared with other nodes through PostgreSQL and an object store (`None`: the
+    /// embedded default, SQLite and files under `data_dir`).
+    pub cluster: Option<ClusterConfig>,
+}
+
+/// Settings of a node that shares its jobs with others (`serve --database ... --store ...`,
+/// `zeroscene worker`).
+#[derive(Debug, Clone)]
+pub struct ClusterConfig {
+    /// `postgres://USER@HOST[:PORT]/DB` (password: in the URL or `PGPASSWORD`).
+    pub database: String,
+    pub store: files::S3Settings,
+    /// How long a claimed job stays this node's without a heartbeat (renewed every quarter).
+    pub lease: std::time::Duration,
+    /// This node's name in leases (host, process and a random part).
+    pub node: String,
 }
 
 /// Why a job could not be accepted.
@@ -87,6 +108,8 @@ struct Inner {
     tokens: Mutex<HashMap<String, CancelToken>>,
     /// Wakes event streams: carries the id of the job that got a new event.
     notify: broadcast::Sender<String>,
+    /// Shared jobs: what this node holds and what wakes its workers.
+    cluster: Option<node::Node>,
 }
 
 /// Handle to the job system (cheap to clone).
@@ -99,9 +122,13 @@ impl Jobs {
     /// # Errors
     /// [`StoreError`] when the data dir or database cannot be opened.
     pub fn start(config: JobsConfig, models: Models) -> Result<Self, StoreError> {
-        let store = Store::open(&config.data_dir)?;
+        let store = match &config.cluster {
+            None => Store::open(&config.data_dir)?,
+            Some(c) => Store::with(db::Db::postgres(&c.database, 4 + config.workers)?, files::Files::s3(&c.store)?)?,
+        };
         let (tx, rx) = mpsc::channel::<Work>();
         let (notify, _) = broadcast::channel(1024);
+        let node = config.cluster.as_ref().map(|c| node::Node::new(c.node.clone(), c.lease));
         let jobs = Jobs(Arc::new(Inner {
             store,
             models,
@@ -112,7 +139,14 @@ impl Jobs {
             scene_locks: Mutex::new(HashMap::new()),
             tokens: Mutex::new(HashMap::new()),
             notify,
+            cluster: node,
         }));
+        if jobs.0.cluster.is_some() {
+            // Work is claimed from the database; a node that stopped is replaced when its
+            // leases run out, so there is nothing to recover here.
+            jobs.start_cluster_threads()?;
+            return Ok(jobs);
+        }
         let rx = Arc::new(Mutex::new(rx));
         for i in 0..jobs.0.config.workers.max(1) {
             let rx = Arc::clone(&rx);
@@ -214,12 +248,19 @@ impl Jobs {
         &self.0.config.limits
     }
 
-    /// Jobs waiting for a worker.
+    /// Jobs waiting for a worker (with shared jobs: every node's).
     pub fn queued(&self) -> usize {
+        if self.0.cluster.is_some() {
+            return self.0.store.count_queued().unwrap_or(0);
+        }
         self.0.queued.load(Ordering::SeqCst)
     }
 
+    /// Pipelines this node runs at once (a pure API node of shared jobs: 0).
     pub fn workers(&self) -> usize {
+        if self.0.cluster.is_some() {
+            return self.0.config.workers;
+        }
         self.0.config.workers.max(1)
     }
 
@@ -228,6 +269,10 @@ impl Jobs {
     }
 
     fn enqueue(&self, work: Work) {
+        if self.0.cluster.is_some() {
+            // Queued in the database (the insert notified the workers of every node).
+            return;
+        }
         let id = match &work {
             Work::Scene(id) | Work::Edit(id) => id.clone(),
         };
@@ -260,9 +305,9 @@ impl Jobs {
         }
         let id = store::new_job_id();
         let store = &self.0.store;
-        store::write_atomic(&store.file_path(&id, PHOTO_FILE)?, photo)?;
+        store.put_file(&id, PHOTO_FILE, photo)?;
         if let Some(d) = depth {
-            store::write_atomic(&store.file_path(&id, DEPTH_FILE)?, d)?;
+            store.put_file(&id, DEPTH_FILE, d)?;
         }
         store.insert(
             &id,
@@ -317,24 +362,12 @@ impl Jobs {
     fn run_job(&self, id: &str) {
         self.0.queued.fetch_sub(1, Ordering::SeqCst);
         let token = self.0.tokens.lock().ok().and_then(|t| t.get(id).cloned()).unwrap_or_default();
-        let finish = |jobs: &Jobs| {
-            if let Ok(mut t) = jobs.0.tokens.lock() {
-                t.remove(id);
-            }
-            // The checkpoint is only needed while the job can still resume.
-            if let Ok(c) = jobs.checkpoints(id) {
-                let still_queued = jobs.0.store.get(id).ok().flatten().is_some_and(|r| r.status == JobStatus::Queued);
-                if !still_queued {
-                    let _ = std::fs::remove_file(&c.path);
-                }
-            }
-        };
         let row = match self.0.store.get(id) {
             Ok(Some(r)) => r,
-            _ => return finish(self),
+            _ => return self.finish_job(id),
         };
         if row.status != JobStatus::Queued || token.is_cancelled() {
-            return finish(self);
+            return self.finish_job(id);
         }
         if let Err(e) = self.0.store.set_status(id, JobStatus::Running, None, None) {
             eprintln!("zeroscene: job {id}: {e}");
@@ -343,7 +376,26 @@ impl Jobs {
             id,
             JobEvent::Status(StatusEvent { attempt: Some(row.attempts + 1), ..StatusEvent::new(JobStatus::Running) }),
         );
-        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute(id, &row.params, &token)));
+        self.run_job_body(id, &row, &token, None);
+    }
+
+    /// After a run: forgets the job's token and, unless it is queued again, its checkpoint
+    /// (only needed while the job can still resume).
+    fn finish_job(&self, id: &str) {
+        if let Ok(mut t) = self.0.tokens.lock() {
+            t.remove(id);
+        }
+        let still_queued = self.0.store.get(id).ok().flatten().is_some_and(|r| r.status == JobStatus::Queued);
+        if !still_queued {
+            let _ = self.0.store.remove_file(id, CHECKPOINT_FILE);
+        }
+    }
+
+    /// Runs a job whose status is already `running` (this node's worker, or a claim of shared
+    /// jobs with `owner` its lease holder) and records how it ended.
+    fn run_job_body(&self, id: &str, row: &store::JobRow, token: &CancelToken, owner: Option<&str>) {
+        let finish = |jobs: &Jobs| jobs.finish_job(id);
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute(id, &row.params, token)));
         let result = match outcome {
             Ok(r) => r,
             Err(_) => Err(JobFailure { code: "internal", message: "the pipeline panicked; this is a bug".to_owned() }),
@@ -355,34 +407,37 @@ impl Jobs {
                 if token.is_cancelled() {
                     return finish(self);
                 }
-                if let Err(e) = store.set_status(id, JobStatus::Done, None, Some(&document)) {
-                    eprintln!("zeroscene: job {id}: {e}");
+                // With shared jobs only the lease holder finishes it (never twice).
+                match store.set_status_held(id, JobStatus::Done, None, Some(&document), owner) {
+                    Ok(true) => self.emit(id, JobEvent::Status(StatusEvent::new(JobStatus::Done))),
+                    Ok(false) => {}
+                    Err(e) => eprintln!("zeroscene: job {id}: {e}"),
                 }
-                self.emit(id, JobEvent::Status(StatusEvent::new(JobStatus::Done)));
             }
             Err(f) if f.code == "cancelled" => {
                 let _ = store.cancel(id);
             }
-            Err(f) => {
-                if let Err(e) = store.set_status(id, JobStatus::Failed, Some((&f.message, f.code)), None) {
-                    eprintln!("zeroscene: job {id}: {e}");
-                }
-                self.emit(id, JobEvent::Status(StatusEvent::failed(f.message, f.code)));
-            }
+            Err(f) => match store.set_status_held(id, JobStatus::Failed, Some((&f.message, f.code)), None, owner) {
+                Ok(true) => self.emit(id, JobEvent::Status(StatusEvent::failed(f.message, f.code))),
+                Ok(false) => {}
+                Err(e) => eprintln!("zeroscene: job {id}: {e}"),
+            },
         }
         finish(self);
     }
 
-    /// Where job `id` keeps its pipeline state between stages.
-    fn checkpoints(&self, id: &str) -> Result<FileCheckpoints, StoreError> {
-        Ok(FileCheckpoints { path: self.0.store.file_path(id, CHECKPOINT_FILE)? })
+    /// Where job `id` keeps its pipeline state between stages (in the store, so that another
+    /// node can resume it).
+    fn checkpoints(&self, id: &str) -> Result<StoreCheckpoints<'_>, StoreError> {
+        self.0.store.file_key(id, CHECKPOINT_FILE)?;
+        Ok(StoreCheckpoints { store: &self.0.store, id: id.to_owned() })
     }
 
     fn execute(&self, id: &str, params: &JobParams, token: &CancelToken) -> Result<serde_json::Value, JobFailure> {
         let store = &self.0.store;
         let read = |name: &'static str| -> Result<Vec<u8>, JobFailure> {
-            let path = store.file_path(id, name).map_err(JobFailure::store)?;
-            std::fs::read(&path)
+            store
+                .read_file(id, name)
                 .map_err(|e| JobFailure { code: "storage", message: format!("reading the stored input failed: {e}") })
         };
         let input = PipelineInput {
@@ -414,15 +469,10 @@ impl Jobs {
         )
         .map_err(JobFailure::pipeline)?;
         for (file, bytes) in &output.files {
-            store::write_atomic(&store.file_path(id, file.file_name()).map_err(JobFailure::store)?, bytes)
-                .map_err(JobFailure::store)?;
+            store.put_file(id, file.file_name(), bytes).map_err(JobFailure::store)?;
         }
         // What per-object edits start from: full-precision depth and the instances.
-        store::write_atomic(
-            &store.file_path(id, edits::DEPTH_F32_FILE).map_err(JobFailure::store)?,
-            &edits::depth_bytes(&output.depth_m),
-        )
-        .map_err(JobFailure::store)?;
+        store.put_file(id, edits::DEPTH_F32_FILE, &edits::depth_bytes(&output.depth_m)).map_err(JobFailure::store)?;
         let state = SceneState::new(output.instances.clone(), output.document.width, output.document.height)
             .encode()
             .map_err(JobFailure::edit)?;
@@ -430,12 +480,38 @@ impl Jobs {
         serde_json::to_value(&output.document).map_err(|e| JobFailure { code: "internal", message: e.to_string() })
     }
 
-    /// Path of a finished job's asset.
+    /// A download of a finished job's asset (`None` when it is missing).
     ///
     /// # Errors
-    /// [`StoreError::BadId`] for an invalid id.
-    pub fn asset_path(&self, id: &str, file: AssetFile) -> Result<PathBuf, StoreError> {
-        self.0.store.file_path(id, file.file_name())
+    /// [`StoreError::BadId`] for an invalid id; a failed read.
+    pub async fn asset(&self, id: &str, file: AssetFile) -> Result<Option<files::Download>, StoreError> {
+        self.0.store.download(id, file.file_name()).await
+    }
+
+    /// A finished job's asset, whole.
+    ///
+    /// # Errors
+    /// [`StoreError::BadId`] for an invalid id; a missing file or a failed read.
+    pub fn asset_bytes(&self, id: &str, file: AssetFile) -> Result<Vec<u8>, StoreError> {
+        self.0.store.read_file(id, file.file_name())
+    }
+}
+
+/// A job's pipeline checkpoint, kept in the store.
+struct StoreCheckpoints<'a> {
+    store: &'a Store,
+    id: String,
+}
+
+impl Checkpoints for StoreCheckpoints<'_> {
+    fn load(&self) -> Option<PipelineState> {
+        PipelineState::decode(&self.store.get_file(&self.id, CHECKPOINT_FILE).ok()??)
+    }
+
+    fn save(&self, state: &PipelineState) -> Result<(), PipelineError> {
+        self.store
+            .put_file(&self.id, CHECKPOINT_FILE, &state.encode()?)
+            .map_err(|e| PipelineError::Encode(format!("writing the checkpoint: {e}")))
     }
 }
 

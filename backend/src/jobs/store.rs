@@ -1,29 +1,18 @@
-//! Job persistence: SQLite (rusqlite, bundled) for job rows and progress events, plus one folder
-//! per job for its input and output files, written atomically (temp file + fsync + rename).
+//! Job persistence: job rows and progress events in SQLite (rusqlite, bundled; the embedded
+//! default) or PostgreSQL ([`super::db`]), and each job's input and output files in a folder per
+//! job, written atomically (temp file + fsync + rename), or in an S3-compatible object store
+//! ([`super::files`]). One interface, two implementations: every query is written once.
 //!
 //! Invariant: a job id is 32 lowercase hex digits (random 128 bits, see [`new_job_id`]); paths are
 //! built only from such ids and from fixed file names, never from client text.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
-use rusqlite::{params, Connection, OptionalExtension};
 use serde::{Deserialize, Serialize};
 
-#[derive(Debug, thiserror::Error)]
-pub enum StoreError {
-    #[error("database: {0}")]
-    Db(#[from] rusqlite::Error),
-    #[error("file {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("stored JSON: {0}")]
-    Json(#[from] serde_json::Error),
-    #[error("invalid job id")]
-    BadId,
-    #[error("database lock poisoned")]
-    Poisoned,
-}
+use super::db::{migrate, vals, Db, Dialect, Migration, Row, Tx};
+use super::files::{Download, Files};
+pub use super::store_error::{write_atomic, StoreError};
 
 pub use zeroscene_api::JobStatus;
 
@@ -95,53 +84,11 @@ pub(super) fn now_ms() -> i64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
 }
 
-/// Writes `bytes` to `path` atomically: temp file in the same folder, fsync, rename, fsync the folder.
-///
-/// # Errors
-/// [`StoreError::Io`] on any file-system failure.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
-    let io = |source| StoreError::Io { path: path.to_owned(), source };
-    let dir = path.parent().ok_or_else(|| io(std::io::Error::other("no parent folder")))?;
-    std::fs::create_dir_all(dir).map_err(io)?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{:016x}",
-        path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
-        rand::random::<u64>()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        drop(f);
-        std::fs::rename(&tmp, path)?;
-        std::fs::File::open(dir)?.sync_all()
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
-}
-
-/// The database plus the job folders under `<data-dir>/jobs`.
-pub struct Store {
-    conn: Mutex<Connection>,
-    jobs_dir: PathBuf,
-}
-
-impl Store {
-    /// Opens (or creates) `<data_dir>/zeroscene.sqlite3` and `<data_dir>/jobs/`.
-    ///
-    /// # Errors
-    /// [`StoreError`] when the database or folder cannot be created.
-    pub fn open(data_dir: &Path) -> Result<Self, StoreError> {
-        let jobs_dir = data_dir.join("jobs");
-        std::fs::create_dir_all(&jobs_dir).map_err(|source| StoreError::Io { path: jobs_dir.clone(), source })?;
-        let conn = Connection::open(data_dir.join("zeroscene.sqlite3"))?;
-        conn.pragma_update(None, "journal_mode", "WAL")?;
-        conn.pragma_update(None, "synchronous", "FULL")?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))?;
-        conn.execute_batch(
-            "CREATE TABLE IF NOT EXISTS jobs (
+/// The schema, one migration per version (each dialect's statements; `;`-separated).
+pub static MIGRATIONS: &[Migration] = &[
+    Migration {
+        version: 1,
+        sqlite: "CREATE TABLE IF NOT EXISTS jobs (
                 id TEXT PRIMARY KEY,
                 status TEXT NOT NULL,
                 created_ms INTEGER NOT NULL,
@@ -186,32 +133,200 @@ impl Store {
                 mask BLOB,
                 deleted_ms INTEGER NOT NULL,
                 PRIMARY KEY (scene_id, object)
-             );",
-        )?;
-        Ok(Self { conn: Mutex::new(conn), jobs_dir })
-    }
+             )",
+        postgres: "CREATE TABLE IF NOT EXISTS jobs (
+                id TEXT PRIMARY KEY,
+                n BIGSERIAL,
+                status TEXT NOT NULL,
+                created_ms BIGINT NOT NULL,
+                updated_ms BIGINT NOT NULL,
+                error TEXT,
+                error_code TEXT,
+                params TEXT NOT NULL,
+                document TEXT,
+                attempts BIGINT NOT NULL DEFAULT 0
+             );
+             CREATE TABLE IF NOT EXISTS events (
+                job_id TEXT NOT NULL,
+                seq BIGINT NOT NULL,
+                data TEXT NOT NULL,
+                PRIMARY KEY (job_id, seq)
+             );
+             CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs(status, created_ms);
+             CREATE TABLE IF NOT EXISTS edits (
+                id TEXT PRIMARY KEY,
+                n BIGSERIAL,
+                scene_id TEXT NOT NULL,
+                kind TEXT NOT NULL,
+                params TEXT NOT NULL,
+                status TEXT NOT NULL,
+                error TEXT,
+                error_code TEXT,
+                result TEXT,
+                attempts BIGINT NOT NULL DEFAULT 0,
+                created_ms BIGINT NOT NULL,
+                updated_ms BIGINT NOT NULL
+             );
+             CREATE INDEX IF NOT EXISTS edits_by_scene ON edits(scene_id, created_ms);
+             CREATE INDEX IF NOT EXISTS edits_by_status ON edits(status, created_ms);
+             CREATE TABLE IF NOT EXISTS scene_state (
+                scene_id TEXT PRIMARY KEY,
+                labels BYTEA NOT NULL,
+                meta TEXT NOT NULL
+             );
+             CREATE TABLE IF NOT EXISTS deleted_objects (
+                scene_id TEXT NOT NULL,
+                object TEXT NOT NULL,
+                data TEXT NOT NULL,
+                mask BYTEA,
+                deleted_ms BIGINT NOT NULL,
+                PRIMARY KEY (scene_id, object)
+             )",
+    },
+    // Leases of claimed work (`zeroscene worker`): the node that holds a job or edit and until
+    // when; a lease that runs out hands the work to another node.
+    Migration {
+        version: 2,
+        sqlite: "ALTER TABLE jobs ADD COLUMN lease_owner TEXT;
+                 ALTER TABLE jobs ADD COLUMN lease_expires_ms INTEGER;
+                 ALTER TABLE edits ADD COLUMN lease_owner TEXT;
+                 ALTER TABLE edits ADD COLUMN lease_expires_ms INTEGER",
+        postgres: "ALTER TABLE jobs ADD COLUMN IF NOT EXISTS lease_owner TEXT;
+                   ALTER TABLE jobs ADD COLUMN IF NOT EXISTS lease_expires_ms BIGINT;
+                   ALTER TABLE edits ADD COLUMN IF NOT EXISTS lease_owner TEXT;
+                   ALTER TABLE edits ADD COLUMN IF NOT EXISTS lease_expires_ms BIGINT;
+                   CREATE INDEX IF NOT EXISTS jobs_by_lease ON jobs(status, lease_expires_ms)",
+    },
+];
 
-    pub(super) fn conn(&self) -> Result<std::sync::MutexGuard<'_, Connection>, StoreError> {
-        self.conn.lock().map_err(|_| StoreError::Poisoned)
-    }
+/// The channel of event notifications (payload: the scene id).
+pub const EVENTS_CHANNEL: &str = "zeroscene_events";
+/// The channel that wakes workers when work is queued.
+pub const WORK_CHANNEL: &str = "zeroscene_work";
 
-    /// The folder of a job.
+/// The database (SQLite or PostgreSQL, [`Db`]) plus the jobs' files ([`Files`]: folders under
+/// `<data-dir>/jobs`, or an S3-compatible store).
+pub struct Store {
+    db: Db,
+    files: Files,
+}
+
+/// Appends an event in `tx` (and notifies listening nodes at commit); returns its sequence number.
+pub(super) fn append_event_tx(tx: &mut dyn Tx, id: &str, data: &serde_json::Value) -> Result<i64, StoreError> {
+    // Nodes appending to the same stream at once take turns (PostgreSQL).
+    tx.lock(id)?;
+    let seq = tx.query_i64("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE job_id = ?1", &vals![id])?;
+    tx.exec(
+        "INSERT INTO events (job_id, seq, data) VALUES (?1, ?2, ?3)",
+        &vals![id, seq, serde_json::to_string(data)?],
+    )?;
+    tx.notify(EVENTS_CHANNEL, id)?;
+    Ok(seq)
+}
+
+fn job_from_row(r: &Row) -> Result<JobRow, StoreError> {
+    Ok(JobRow {
+        id: r.text(0)?,
+        status: parse_status(&r.text(1)?),
+        created_ms: r.i64(2)?,
+        updated_ms: r.i64(3)?,
+        error: r.opt_text(4)?,
+        error_code: r.opt_text(5)?,
+        params: serde_json::from_str(&r.text(6)?)?,
+        document: r.opt_text(7)?.map(|d| serde_json::from_str(&d)).transpose()?,
+        attempts: r.i64(8)?,
+    })
+}
+
+const JOB_COLUMNS: &str = "id, status, created_ms, updated_ms, error, error_code, params, document, attempts";
+
+impl Store {
+    /// Opens (or creates) `<data_dir>/zeroscene.sqlite3` and `<data_dir>/jobs/`: the embedded
+    /// default.
     ///
     /// # Errors
-    /// [`StoreError::BadId`] for anything but a valid id.
-    pub fn job_dir(&self, id: &str) -> Result<PathBuf, StoreError> {
-        if !is_valid_id(id) {
-            return Err(StoreError::BadId);
-        }
-        Ok(self.jobs_dir.join(id))
+    /// [`StoreError`] when the database or folder cannot be created.
+    pub fn open(data_dir: &Path) -> Result<Self, StoreError> {
+        let jobs_dir = data_dir.join("jobs");
+        std::fs::create_dir_all(&jobs_dir).map_err(|source| StoreError::Io { path: jobs_dir.clone(), source })?;
+        Self::with(Db::sqlite(&data_dir.join("zeroscene.sqlite3"))?, Files::Local(jobs_dir))
     }
 
-    /// Path of a fixed file name inside a job folder (`names` are compile-time constants).
+    /// A store on `db` and `files`, migrated to the current schema.
+    ///
+    /// # Errors
+    /// [`StoreError`] when a migration fails.
+    pub fn with(db: Db, files: Files) -> Result<Self, StoreError> {
+        migrate(&db, MIGRATIONS)?;
+        Ok(Self { db, files })
+    }
+
+    pub fn db(&self) -> &Db {
+        &self.db
+    }
+
+    /// True when jobs are shared with other nodes (PostgreSQL): work is claimed from the
+    /// database, not handed to this process's workers.
+    pub fn is_shared(&self) -> bool {
+        self.db.dialect() == Dialect::Postgres
+    }
+
+    /// The key of a fixed file name inside a job folder (`names` are compile-time constants).
     ///
     /// # Errors
     /// [`StoreError::BadId`] for an invalid id.
-    pub fn file_path(&self, id: &str, name: &'static str) -> Result<PathBuf, StoreError> {
-        Ok(self.job_dir(id)?.join(name))
+    pub fn file_key(&self, id: &str, name: &'static str) -> Result<String, StoreError> {
+        if !is_valid_id(id) {
+            return Err(StoreError::BadId);
+        }
+        Ok(format!("{id}/{name}"))
+    }
+
+    /// Writes a job's file (atomically: a reader sees the old bytes or the new).
+    ///
+    /// # Errors
+    /// [`StoreError`] for a bad id or a failed write.
+    pub fn put_file(&self, id: &str, name: &'static str, bytes: &[u8]) -> Result<(), StoreError> {
+        self.files.put(&self.file_key(id, name)?, bytes)
+    }
+
+    /// A job's file; `None` when it does not exist.
+    ///
+    /// # Errors
+    /// [`StoreError`] for a bad id or a failed read.
+    pub fn get_file(&self, id: &str, name: &'static str) -> Result<Option<Vec<u8>>, StoreError> {
+        self.files.get(&self.file_key(id, name)?)
+    }
+
+    /// A job's file, which must exist.
+    ///
+    /// # Errors
+    /// [`StoreError`] for a bad id, a missing file or a failed read.
+    pub fn read_file(&self, id: &str, name: &'static str) -> Result<Vec<u8>, StoreError> {
+        self.get_file(id, name)?.ok_or_else(|| StoreError::Io {
+            path: PathBuf::from(format!("{id}/{name}")),
+            source: std::io::Error::from(std::io::ErrorKind::NotFound),
+        })
+    }
+
+    /// Removes a job's file (nothing when it is missing).
+    ///
+    /// # Errors
+    /// [`StoreError`] for a bad id or a failed removal.
+    pub fn remove_file(&self, id: &str, name: &'static str) -> Result<(), StoreError> {
+        self.files.delete(&self.file_key(id, name)?)
+    }
+
+    /// A download of a job's file (bytes, a stream or a presigned URL); `None` when missing.
+    ///
+    /// # Errors
+    /// [`StoreError`] for a bad id or a failed read.
+    pub async fn download(&self, id: &str, name: &'static str) -> Result<Option<Download>, StoreError> {
+        self.files.stream(&self.file_key(id, name)?).await
+    }
+
+    pub(super) fn files(&self) -> &Files {
+        &self.files
     }
 
     /// Inserts a queued job (its input files must already be written).
@@ -219,12 +334,14 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn insert(&self, id: &str, params: &JobParams) -> Result<(), StoreError> {
-        let now = now_ms();
-        self.conn()?.execute(
-            "INSERT INTO jobs (id, status, created_ms, updated_ms, params) VALUES (?1, 'queued', ?2, ?2, ?3)",
-            params![id, now, serde_json::to_string(params)?],
-        )?;
-        Ok(())
+        let (id, now, params) = (id.to_owned(), now_ms(), serde_json::to_string(params)?);
+        self.db.run(move |tx| {
+            tx.exec(
+                "INSERT INTO jobs (id, status, created_ms, updated_ms, params) VALUES (?1, 'queued', ?2, ?2, ?3)",
+                &vals![id, now, params],
+            )?;
+            tx.notify(WORK_CHANNEL, "job")
+        })
     }
 
     /// # Errors
@@ -233,41 +350,11 @@ impl Store {
         if !is_valid_id(id) {
             return Ok(None);
         }
-        let conn = self.conn()?;
-        let row = conn
-            .query_row(
-                "SELECT id, status, created_ms, updated_ms, error, error_code, params, document, attempts FROM jobs WHERE id = ?1",
-                params![id],
-                |r| {
-                    Ok((
-                        r.get::<_, String>(0)?,
-                        r.get::<_, String>(1)?,
-                        r.get::<_, i64>(2)?,
-                        r.get::<_, i64>(3)?,
-                        r.get::<_, Option<String>>(4)?,
-                        r.get::<_, Option<String>>(5)?,
-                        r.get::<_, String>(6)?,
-                        r.get::<_, Option<String>>(7)?,
-                        r.get::<_, i64>(8)?,
-                    ))
-                },
-            )
-            .optional()?;
-        drop(conn);
-        let Some((id, status, created_ms, updated_ms, error, error_code, params, document, attempts)) = row else {
-            return Ok(None);
-        };
-        Ok(Some(JobRow {
-            id,
-            status: parse_status(&status),
-            created_ms,
-            updated_ms,
-            error,
-            error_code,
-            params: serde_json::from_str(&params)?,
-            document: document.map(|d| serde_json::from_str(&d)).transpose()?,
-            attempts,
-        }))
+        let id = id.to_owned();
+        let row = self
+            .db
+            .run(move |tx| tx.query_opt(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?1"), &vals![id]))?;
+        row.as_ref().map(job_from_row).transpose()
     }
 
     /// Sets the status (and error, document) of a job.
@@ -281,13 +368,43 @@ impl Store {
         error: Option<(&str, &str)>,
         document: Option<&serde_json::Value>,
     ) -> Result<(), StoreError> {
+        self.set_status_held(id, status, error, document, None).map(|_| ())
+    }
+
+    /// [`Store::set_status`] only while `owner` (when given) holds the job's lease; returns
+    /// whether the row changed.
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn set_status_held(
+        &self,
+        id: &str,
+        status: JobStatus,
+        error: Option<(&str, &str)>,
+        document: Option<&serde_json::Value>,
+        owner: Option<&str>,
+    ) -> Result<bool, StoreError> {
         let document = document.map(serde_json::to_string).transpose()?;
-        self.conn()?.execute(
-            "UPDATE jobs SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5, document = COALESCE(?6, document),
-                attempts = attempts + (CASE WHEN ?2 = 'running' THEN 1 ELSE 0 END) WHERE id = ?1",
-            params![id, status.as_str(), now_ms(), error.map(|e| e.0), error.map(|e| e.1), document],
-        )?;
-        Ok(())
+        let p = vals![
+            id,
+            status.as_str(),
+            now_ms(),
+            error.map(|e| e.0.to_owned()),
+            error.map(|e| e.1.to_owned()),
+            document,
+            owner.map(str::to_owned)
+        ];
+        let held = owner.is_some();
+        let n = self.db.run(move |tx| {
+            let base = "UPDATE jobs SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5, document = COALESCE(?6, document),
+                attempts = attempts + (CASE WHEN ?2 = 'running' THEN 1 ELSE 0 END) WHERE id = ?1";
+            if held {
+                tx.exec(&format!("{base} AND lease_owner = ?7 AND status = 'running'"), &p)
+            } else {
+                tx.exec(base, &p[..6])
+            }
+        })?;
+        Ok(n > 0)
     }
 
     /// Marks a queued or running job cancelled; returns false when it was already finished.
@@ -295,11 +412,14 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn cancel(&self, id: &str) -> Result<bool, StoreError> {
-        let n = self.conn()?.execute(
-            "UPDATE jobs SET status = 'cancelled', updated_ms = ?2, error = 'cancelled by the client', error_code = 'cancelled'
-             WHERE id = ?1 AND status IN ('queued', 'running')",
-            params![id, now_ms()],
-        )?;
+        let p = vals![id, now_ms()];
+        let n = self.db.run(move |tx| {
+            tx.exec(
+                "UPDATE jobs SET status = 'cancelled', updated_ms = ?2, error = 'cancelled by the client', error_code = 'cancelled'
+                 WHERE id = ?1 AND status IN ('queued', 'running')",
+                &p,
+            )
+        })?;
         Ok(n > 0)
     }
 
@@ -308,16 +428,8 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn append_event(&self, id: &str, data: &serde_json::Value) -> Result<i64, StoreError> {
-        let mut conn = self.conn()?;
-        let tx = conn.transaction()?;
-        let seq: i64 =
-            tx.query_row("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?;
-        tx.execute(
-            "INSERT INTO events (job_id, seq, data) VALUES (?1, ?2, ?3)",
-            params![id, seq, serde_json::to_string(data)?],
-        )?;
-        tx.commit()?;
-        Ok(seq)
+        let (id, data) = (id.to_owned(), data.clone());
+        self.db.run(move |tx| append_event_tx(tx, &id, &data))
     }
 
     /// The sequence number of the scene's last event (0 when none).
@@ -325,9 +437,8 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn last_event_seq(&self, id: &str) -> Result<i64, StoreError> {
-        Ok(self
-            .conn()?
-            .query_row("SELECT COALESCE(MAX(seq), 0) FROM events WHERE job_id = ?1", params![id], |r| r.get(0))?)
+        let id = id.to_owned();
+        self.db.run(move |tx| tx.query_i64("SELECT COALESCE(MAX(seq), 0) FROM events WHERE job_id = ?1", &vals![id]))
     }
 
     /// Events with `seq > after`, in order.
@@ -335,16 +446,11 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn events_after(&self, id: &str, after: i64) -> Result<Vec<EventRow>, StoreError> {
-        let conn = self.conn()?;
-        let mut stmt =
-            conn.prepare_cached("SELECT seq, data FROM events WHERE job_id = ?1 AND seq > ?2 ORDER BY seq")?;
-        let rows = stmt.query_map(params![id, after], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, String>(1)?)))?;
-        let mut out = Vec::new();
-        for row in rows {
-            let (seq, data) = row?;
-            out.push(EventRow { seq, data: serde_json::from_str(&data)? });
-        }
-        Ok(out)
+        let id = id.to_owned();
+        let rows = self.db.run(move |tx| {
+            tx.query("SELECT seq, data FROM events WHERE job_id = ?1 AND seq > ?2 ORDER BY seq", &vals![id, after])
+        })?;
+        rows.iter().map(|r| Ok(EventRow { seq: r.i64(0)?, data: serde_json::from_str(&r.text(1)?)? })).collect()
     }
 
     /// Ids with the given status, oldest first.
@@ -352,11 +458,26 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn ids_with_status(&self, status: JobStatus) -> Result<Vec<String>, StoreError> {
-        let conn = self.conn()?;
-        let mut stmt = conn.prepare("SELECT id FROM jobs WHERE status = ?1 ORDER BY created_ms, rowid")?;
-        let ids =
-            stmt.query_map(params![status.as_str()], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()?;
-        Ok(ids)
+        let order = self.db.dialect().insertion_order();
+        let rows = self.db.run(move |tx| {
+            tx.query(
+                &format!("SELECT id FROM jobs WHERE status = ?1 ORDER BY created_ms, {order}"),
+                &vals![status.as_str()],
+            )
+        })?;
+        rows.iter().map(|r| r.text(0)).collect()
+    }
+
+    /// Jobs waiting for a worker (every node's).
+    ///
+    /// # Errors
+    /// [`StoreError`] on database failure.
+    pub fn count_queued(&self) -> Result<usize, StoreError> {
+        let n = self.db.run(|tx| {
+            Ok(tx.query_i64("SELECT COUNT(*) FROM jobs WHERE status = 'queued'", &[])?
+                + tx.query_i64("SELECT COUNT(*) FROM edits WHERE status = 'queued'", &[])?)
+        })?;
+        Ok(usize::try_from(n).unwrap_or(0))
     }
 
     /// Deletes a job that was never accepted (e.g. the queue was full) with its folder.
@@ -364,9 +485,10 @@ impl Store {
     /// # Errors
     /// [`StoreError`] on database failure.
     pub fn delete(&self, id: &str) -> Result<(), StoreError> {
-        self.conn()?.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
-        if let Ok(dir) = self.job_dir(id) {
-            let _ = std::fs::remove_dir_all(dir);
+        let key = id.to_owned();
+        self.db.run(move |tx| tx.exec("DELETE FROM jobs WHERE id = ?1", &vals![key]))?;
+        if is_valid_id(id) {
+            self.files.delete_all(id);
         }
         Ok(())
     }
@@ -403,14 +525,15 @@ mod tests {
             assert_eq!(store.append_event(&id, &serde_json::json!({"n": 1})).unwrap(), 1);
             assert_eq!(store.append_event(&id, &serde_json::json!({"n": 2})).unwrap(), 2);
             store.set_status(&id, JobStatus::Running, None, None).unwrap();
-            write_atomic(&store.file_path(&id, "photo.bin").unwrap(), b"bytes").unwrap();
+            store.put_file(&id, "photo.bin", b"bytes").unwrap();
         }
         let store = Store::open(&dir).unwrap();
         let row = store.get(&id).unwrap().unwrap();
         assert_eq!((row.status, row.attempts), (JobStatus::Running, 1));
         assert_eq!(store.events_after(&id, 1).unwrap().len(), 1);
         assert_eq!(store.ids_with_status(JobStatus::Running).unwrap(), vec![id.clone()]);
-        assert_eq!(std::fs::read(store.file_path(&id, "photo.bin").unwrap()).unwrap(), b"bytes");
+        assert_eq!(store.read_file(&id, "photo.bin").unwrap(), b"bytes");
+        assert_eq!(store.get_file(&id, "other.bin").unwrap(), None);
         assert!(store.cancel(&id).unwrap());
         assert!(!store.cancel(&id).unwrap());
         assert!(store.get("../../x").unwrap().is_none());
@@ -506,7 +629,7 @@ mod tests {
         assert!(!store.has_active_edits(&scene).unwrap());
         assert!(!store.cancel_edit(&edit, &scene, &serde_json::json!({})).unwrap());
         assert_eq!(store.edits_of(&scene).unwrap().len(), 1);
-        assert!(store.edit_file_path(&scene, &edit, "../x.png").is_err());
+        assert!(store.put_edit_file(&scene, &edit, "../x.png", b"x").is_err());
         let _ = std::fs::remove_dir_all(dir);
     }
 }
