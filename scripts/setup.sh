@@ -22,7 +22,8 @@ SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
 
 # --- 1. Debian packages -------------------------------------------------------------------------
-APT_PKGS=(chromium chromium-driver mesa-vulkan-drivers libvulkan1 binaryen pkg-config ca-certificates curl)
+# postgresql: the shared-jobs tests start a PostgreSQL server of their own (tests/common/shared.rs).
+APT_PKGS=(chromium chromium-driver mesa-vulkan-drivers libvulkan1 binaryen pkg-config ca-certificates curl postgresql)
 need_wasm_std=1
 if command -v rustup >/dev/null 2>&1 && rustup target list --installed 2>/dev/null | grep -qx wasm32-unknown-unknown; then
   need_wasm_std=0

@@ -79,6 +79,31 @@ fn test(rest: &[String]) -> Result<()> {
     t.args(["test", "--no-fail-fast"])
         .env("ZEROSCENE_BIN", root.join("target/debug/zeroscene"))
         .env("ZEROSCENE_WEB_DIR", &web_dir)
-        .args(rest);
-    run_checked(&mut t)
+        .args(&rest);
+    let all = run_checked(&mut t);
+    if !rest.is_empty() {
+        return all;
+    }
+    // The API suites again, on the other implementation of the store: PostgreSQL + S3
+    // (servers started by the tests themselves, tests/common/shared.rs).
+    let mut shared = cargo();
+    shared
+        .args([
+            "test",
+            "--no-fail-fast",
+            "-p",
+            "zeroscene",
+            "--test",
+            "api",
+            "--test",
+            "api_edits",
+            "--test",
+            "api_settle",
+        ])
+        // The restart tests start the binary on SQLite themselves (cluster.rs kills nodes of shared jobs).
+        .args(["--", "--skip", "survive_a_killed_server", "--skip", "survives_a_killed_server"])
+        .env("ZEROSCENE_TEST_SHARED", "1")
+        .env("ZEROSCENE_BIN", root.join("target/debug/zeroscene"));
+    let shared = run_checked(&mut shared).context("the API suites on PostgreSQL + S3");
+    all.and(shared)
 }

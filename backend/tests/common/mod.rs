@@ -7,6 +7,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+pub mod shared;
+
 /// A fresh temporary folder (removed by the caller when wanted).
 pub fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("zs-test-{tag}-{:016x}", rand::random::<u64>()));
@@ -162,6 +164,26 @@ pub fn serve_args(data_dir: PathBuf, max_upload_mib: usize) -> zeroscene::cli::s
         layout_epochs: Some(1),
         layout_iterations: Some(50),
         device: "auto".to_owned(),
+        shared: shared_test_args(),
+    }
+}
+
+/// The shared-jobs settings of the in-process API tests: off, unless `ZEROSCENE_TEST_SHARED=1`:
+/// then the test process starts a real PostgreSQL and an S3-compatible server ([`shared`]) and
+/// every server gets a database and an object prefix of its own, so the same suite runs against
+/// PostgreSQL + S3 (`cargo xtask test` runs the API suite both ways).
+pub fn shared_test_args() -> zeroscene::cli::serve::SharedArgs {
+    if std::env::var("ZEROSCENE_TEST_SHARED").map_or(true, |v| v != "1") {
+        return Default::default();
+    }
+    let servers = shared::servers();
+    let name = format!("zs_test_{:016x}", rand::random::<u64>());
+    zeroscene::cli::serve::SharedArgs {
+        database: Some(servers.postgres.create_database(&name)),
+        store: Some(format!("s3://{}/{name}", shared::S3_BUCKET)),
+        s3_endpoint: Some(servers.s3.endpoint.clone()),
+        presign_seconds: 0,
+        lease_seconds: 10,
     }
 }
 
