@@ -48,9 +48,14 @@ impl Cluster {
     }
 
     fn api_node(&self, port: u16) -> Child {
+        self.api_node_with(port, &[])
+    }
+
+    fn api_node_with(&self, port: u16, extra: &[&str]) -> Child {
         Command::new(env!("CARGO_BIN_EXE_zeroscene"))
             .arg("serve")
             .args(self.shared_args())
+            .args(extra)
             .args(["--workers", "0", "--port", &port.to_string(), "--static-dir", "/nonexistent"])
             .arg("--data-dir")
             .arg(&self.data)
@@ -235,6 +240,31 @@ async fn jobs_survive_killed_workers_and_api_nodes() {
             client.get(format!("{}/api/scenes/{id}/scene.glb", bases[1])).send().await.unwrap().bytes().await.unwrap();
         assert!(a.len() > 1000 && a == b, "{id}: {} vs {} bytes", a.len(), b.len());
     }
+    // An API node with presigned downloads answers with a redirect to the store, which serves
+    // the same bytes.
+    let presign_port = free_port();
+    let mut presigning = cluster.api_node_with(presign_port, &["--presign-seconds", "60"]);
+    let presign_base = format!("http://127.0.0.1:{presign_port}");
+    wait_up(&client, &presign_base).await;
+    let no_redirect = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let r = no_redirect.get(format!("{presign_base}/api/scenes/{}/scene.glb", ids[0])).send().await.unwrap();
+    assert_eq!(r.status(), 307);
+    let location = r.headers()["location"].to_str().unwrap().to_owned();
+    assert!(location.starts_with(&cluster.s3) && location.contains("X-Amz-Signature"), "{location}");
+    let via_store = client.get(&location).send().await.unwrap();
+    assert_eq!(via_store.status(), 200, "{location}");
+    let direct = client
+        .get(format!("{}/api/scenes/{}/scene.glb", bases[0], ids[0]))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    assert_eq!(via_store.bytes().await.unwrap(), direct);
+    let _ = presigning.kill();
+    let _ = presigning.wait();
+
     // The files are in the object store, not on the nodes' disks.
     let keys = s3.keys("cluster");
     assert!(keys.iter().any(|k| k.ends_with(&format!("{}/scene.glb", ids[0]))), "{keys:?}");
