@@ -373,4 +373,48 @@ mod tests {
     fn node_names_differ() {
         assert_ne!(node_name(), node_name());
     }
+
+    /// The claim rules on the SQLite implementation of the same queries (PostgreSQL adds `SKIP
+    /// LOCKED`; `backend/tests/cluster.rs` runs them on a real server).
+    #[test]
+    fn claims_take_queued_then_expired_work_and_give_up_on_poison() {
+        use super::super::store::{new_job_id, JobParams};
+        let dir = std::env::temp_dir().join(format!("zs-claim-{}", new_job_id()));
+        let store = Store::open(&dir).unwrap();
+        let (queued, expired, poison) = (new_job_id(), new_job_id(), new_job_id());
+        for id in [&poison, &expired, &queued] {
+            store.insert(id, &JobParams::default()).unwrap();
+        }
+        let set = |id: &str, attempts: i64, expires: i64| {
+            let p = vals![id, attempts, expires];
+            store
+                .db()
+                .run(move |tx| {
+                    tx.exec(
+                        "UPDATE jobs SET status = 'running', attempts = ?2, lease_owner = 'gone', lease_expires_ms = ?3 WHERE id = ?1",
+                        &p,
+                    )
+                })
+                .unwrap();
+        };
+        // Poison: claimed 3 times already, its holder gone; expired: one attempt, holder gone.
+        set(&poison, MAX_ATTEMPTS, 0);
+        set(&expired, 1, 0);
+        let first = claim(&store, "me", 10_000).unwrap();
+        assert_eq!(first, Some(Claimed::Job { id: expired.clone(), taken_over: true }));
+        let row = store.get(&poison).unwrap().unwrap();
+        assert_eq!((row.status, row.error_code.as_deref()), (JobStatus::Failed, Some("interrupted")));
+        assert!(store.events_after(&poison, 0).unwrap().iter().any(|e| e.data["status"] == "failed"));
+        assert_eq!(claim(&store, "me", 10_000).unwrap(), Some(Claimed::Job { id: queued.clone(), taken_over: false }));
+        // Held and renewed: nothing left to claim; only the holder renews or finishes it.
+        assert_eq!(claim(&store, "other", 10_000).unwrap(), None);
+        assert!(renew(&store, Table::Jobs, &queued, "me", 10_000).unwrap());
+        assert!(!renew(&store, Table::Jobs, &queued, "other", 10_000).unwrap());
+        assert!(!store.set_status_held(&queued, JobStatus::Done, None, None, Some("other")).unwrap());
+        assert!(store.set_status_held(&queued, JobStatus::Done, None, None, Some("me")).unwrap());
+        // A cancelled job's lease cannot be renewed: the holder's heartbeat stops its run.
+        assert!(store.cancel(&expired).unwrap());
+        assert!(!renew(&store, Table::Jobs, &expired, "me", 10_000).unwrap());
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

@@ -8,7 +8,7 @@
 //! context). Large files go up as multipart uploads; downloads stream in chunks
 //! ([`Files::stream`]) or, when configured, answer with a presigned URL.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -281,9 +281,4 @@ pub enum Download {
     Bytes(Vec<u8>),
     Stream(ByteStream),
     Redirect(String),
-}
-
-/// `<root>/<key>` exists locally (for the local store's callers that need a path).
-pub fn local_path(root: &Path, key: &str) -> PathBuf {
-    root.join(key)
 }
