@@ -240,6 +240,38 @@ async fn jobs_survive_killed_workers_and_api_nodes() {
             client.get(format!("{}/api/scenes/{id}/scene.glb", bases[1])).send().await.unwrap().bytes().await.unwrap();
         assert!(a.len() > 1000 && a == b, "{id}: {} vs {} bytes", a.len(), b.len());
     }
+    // A cancel on one API node reaches the worker running the job (its next heartbeat finds the
+    // job cancelled and stops the run): the job ends cancelled, never done.
+    let r = client
+        .post(format!("{}/api/scenes", bases[0]))
+        .multipart(photo_form(scene_png(1280, 960)))
+        .send()
+        .await
+        .unwrap();
+    let slow = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let start = Instant::now();
+    while status(&client, &bases[1], &slow).await.as_deref() != Some("running") {
+        assert!(start.elapsed() < Duration::from_secs(60), "{slow} never ran");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let c: Value =
+        client.post(format!("{}/api/scenes/{slow}/cancel", bases[1])).send().await.unwrap().json().await.unwrap();
+    assert_eq!(c["cancelled"], true, "{c}");
+    let events = parse_sse(
+        &client.get(format!("{}/api/scenes/{slow}/events", bases[0])).send().await.unwrap().text().await.unwrap(),
+    );
+    let after_cancel: Vec<&str> =
+        events.iter().skip_while(|e| e.data["status"] != "cancelled").skip(1).map(|e| e.event.as_str()).collect();
+    // Let the worker notice (a heartbeat is 0.75 s here), then check nothing followed.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let v: Value = client.get(format!("{}/api/scenes/{slow}", bases[0])).send().await.unwrap().json().await.unwrap();
+    assert_eq!(v["status"], "cancelled", "{v}");
+    let events = parse_sse(
+        &client.get(format!("{}/api/scenes/{slow}/events", bases[0])).send().await.unwrap().text().await.unwrap(),
+    );
+    assert!(!events.iter().any(|e| e.data["status"] == "done"), "{slow} finished after its cancel");
+    eprintln!("cancelled {slow} on the other node; events after the cancel: {after_cancel:?}");
+
     // An API node with presigned downloads answers with a redirect to the store, which serves
     // the same bytes.
     let presign_port = free_port();

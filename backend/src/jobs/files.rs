@@ -38,8 +38,19 @@ pub type ByteStream = futures_util::stream::BoxStream<'static, Result<bytes::Byt
 pub struct ObjectFiles {
     store: Arc<object_store::aws::AmazonS3>,
     prefix: String,
-    rt: tokio::runtime::Runtime,
+    /// Always `Some` until dropped.
+    rt: Option<tokio::runtime::Runtime>,
     presign: Option<Duration>,
+}
+
+impl Drop for ObjectFiles {
+    fn drop(&mut self) {
+        // The store may be dropped on an async runtime's thread (a server stopping), where a
+        // runtime cannot be shut down by blocking.
+        if let Some(rt) = self.rt.take() {
+            rt.shutdown_background();
+        }
+    }
 }
 
 /// Where the files are.
@@ -57,15 +68,24 @@ impl ObjectFiles {
         object_store::path::Path::from(format!("{}{key}", self.prefix))
     }
 
+    /// Runs `fut` on the store's runtime.
+    fn spawn<R: Send + 'static>(
+        &self,
+        fut: impl std::future::Future<Output = R> + Send + 'static,
+    ) -> Result<tokio::task::JoinHandle<R>, StoreError> {
+        let rt = self.rt.as_ref().ok_or_else(|| StoreError::Object("the object store is shut down".to_owned()))?;
+        Ok(rt.spawn(fut))
+    }
+
     /// Runs `fut` on the store's runtime and waits (from any context, async or not).
     fn block<R: Send + 'static>(
         &self,
         fut: impl std::future::Future<Output = R> + Send + 'static,
     ) -> Result<R, StoreError> {
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
-        self.rt.spawn(async move {
+        self.spawn(async move {
             let _ = tx.send(fut.await);
-        });
+        })?;
         rx.recv().map_err(|_| StoreError::Object("the object store's runtime stopped".to_owned()))
     }
 }
@@ -102,7 +122,12 @@ impl Files {
             .enable_all()
             .build()
             .map_err(|e| StoreError::Object(format!("starting the object store's runtime: {e}")))?;
-        Ok(Files::Object(Box::new(ObjectFiles { store: Arc::new(store), prefix, rt, presign: settings.presign })))
+        Ok(Files::Object(Box::new(ObjectFiles {
+            store: Arc::new(store),
+            prefix,
+            rt: Some(rt),
+            presign: settings.presign,
+        })))
     }
 
     /// Writes a file whole (locally: atomically; S3: one PUT, or a multipart upload for large ones).
@@ -222,7 +247,7 @@ impl Files {
                     use object_store::signer::Signer;
                     let head = {
                         let (store, path) = (Arc::clone(&store), path.clone());
-                        o.rt.spawn(async move { store.head(&path).await })
+                        o.spawn(async move { store.head(&path).await })?
                     };
                     match head.await.map_err(|e| object_error(&k, e))? {
                         Err(object_store::Error::NotFound { .. }) => return Ok(None),
@@ -230,8 +255,7 @@ impl Files {
                         Ok(_) => {}
                     }
                     let url = o
-                        .rt
-                        .spawn(async move { store.signed_url(object_store::signer::Method::GET, &path, ttl).await })
+                        .spawn(async move { store.signed_url(object_store::signer::Method::GET, &path, ttl).await })?
                         .await
                         .map_err(|e| object_error(&k, e))?
                         .map_err(|e| object_error(&k, e))?;
@@ -241,7 +265,7 @@ impl Files {
                 // the response body can be polled from the server's runtime.
                 let (tx, rx) = tokio::sync::mpsc::channel::<Result<bytes::Bytes, std::io::Error>>(4);
                 let (first_tx, first_rx) = tokio::sync::oneshot::channel();
-                o.rt.spawn(async move {
+                o.spawn(async move {
                     match store.get(&path).await {
                         Err(object_store::Error::NotFound { .. }) => {
                             let _ = first_tx.send(Ok(false));
