@@ -285,7 +285,7 @@ impl Files {
                             }
                         }
                     }
-                });
+                })?;
                 match first_rx.await.map_err(|_| StoreError::Object("the download stopped".to_owned()))? {
                     Ok(true) => Ok(Some(Download::Stream(tokio_stream(rx)))),
                     Ok(false) => Ok(None),
