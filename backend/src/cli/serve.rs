@@ -118,27 +118,57 @@ impl Server {
     }
 }
 
+/// What every node that runs pipelines (serve, worker) sets up the same way.
+pub(super) struct NodeSetup {
+    pub data_dir: Option<PathBuf>,
+    pub models: Option<PathBuf>,
+    pub device: String,
+    pub layout_epochs: Option<usize>,
+    pub layout_iterations: Option<usize>,
+}
+
+impl NodeSetup {
+    /// The data dir (created), the models (`given`, or loaded from the config) and the pipeline
+    /// options on the chosen device; `who` names the node in the device's messages.
+    pub async fn open(
+        &self,
+        who: &'static str,
+        given: Option<Models>,
+    ) -> anyhow::Result<(PathBuf, Models, crate::pipeline::PipelineOptions)> {
+        let data_dir = self.data_dir.clone().unwrap_or_else(super::default_data_dir);
+        std::fs::create_dir_all(&data_dir)?;
+        let models = match given {
+            Some(m) => m,
+            None => {
+                let (m, d) = (self.models.clone(), data_dir.clone());
+                tokio::task::spawn_blocking(move || super::load_models(m.as_deref(), &d)).await??
+            }
+        };
+        let device = crate::compute::ComputeDevice::parse(&self.device)?;
+        let gpu = tokio::task::spawn_blocking(move || device.open(who)).await??;
+        let pipeline = crate::pipeline::PipelineOptions {
+            gpu,
+            ..crate::pipeline::PipelineOptions::default()
+                .with_layout_schedule(self.layout_epochs, self.layout_iterations)
+        };
+        Ok((data_dir, models, pipeline))
+    }
+}
+
 /// Binds and starts the server on the current tokio runtime.
 ///
 /// # Errors
 /// When the data dir, the models or the socket cannot be set up.
 pub async fn start(args: &ServeArgs, models: Option<Models>) -> anyhow::Result<Server> {
-    let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
-    std::fs::create_dir_all(&data_dir)?;
-    let models = match models {
-        Some(m) => m,
-        None => {
-            let (m, d) = (args.models.clone(), data_dir.clone());
-            tokio::task::spawn_blocking(move || super::load_models(m.as_deref(), &d)).await??
-        }
+    let node = NodeSetup {
+        data_dir: args.data_dir.clone(),
+        models: args.models.clone(),
+        device: args.device.clone(),
+        layout_epochs: args.layout_epochs,
+        layout_iterations: args.layout_iterations,
     };
+    let (data_dir, models, pipeline) = node.open("zeroscene serve", models).await?;
     let limits = InputLimits { max_upload_bytes: args.max_upload_mib * 1024 * 1024, ..InputLimits::default() };
-    let device = crate::compute::ComputeDevice::parse(&args.device)?;
-    let gpu = tokio::task::spawn_blocking(move || device.open("zeroscene serve")).await??;
-    let pipeline = crate::pipeline::PipelineOptions {
-        gpu,
-        ..crate::pipeline::PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations)
-    };
     let cluster = args.shared.cluster()?;
     let config = JobsConfig {
         data_dir: data_dir.clone(),

@@ -44,16 +44,14 @@ pub async fn run(args: WorkerArgs) -> anyhow::Result<()> {
         anyhow::bail!("zeroscene worker needs --database postgres://... and --store s3://...");
     };
     anyhow::ensure!(args.workers > 0, "--workers must be at least 1");
-    let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
-    std::fs::create_dir_all(&data_dir)?;
-    let (m, d) = (args.models.clone(), data_dir.clone());
-    let models = tokio::task::spawn_blocking(move || super::load_models(m.as_deref(), &d)).await??;
-    let device = crate::compute::ComputeDevice::parse(&args.device)?;
-    let gpu = tokio::task::spawn_blocking(move || device.open("zeroscene worker")).await??;
-    let pipeline = crate::pipeline::PipelineOptions {
-        gpu,
-        ..crate::pipeline::PipelineOptions::default().with_layout_schedule(args.layout_epochs, args.layout_iterations)
+    let setup = super::serve::NodeSetup {
+        data_dir: args.data_dir.clone(),
+        models: args.models.clone(),
+        device: args.device.clone(),
+        layout_epochs: args.layout_epochs,
+        layout_iterations: args.layout_iterations,
     };
+    let (data_dir, models, pipeline) = setup.open("zeroscene worker", None).await?;
     let node = cluster.node.clone();
     let config = JobsConfig {
         data_dir,
