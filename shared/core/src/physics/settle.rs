@@ -384,7 +384,53 @@ fn prepare(
         .map(|i| (!st.seen[i].is_empty()).then(|| list[i].pose.transform_point(mean(&st.seen[i]))))
         .collect();
     straddled_supports(&mut graph, &plain, &seen_centres, &st.provenance, &planes, config);
+    if scene.camera.is_some() {
+        let seen_world: Vec<Vec<Vec3>> =
+            (0..list.len()).map(|i| st.seen[i].iter().map(|p| list[i].pose.transform_point(*p)).collect()).collect();
+        ray_supports(&mut graph, &seen_world, &st.provenance, &planes, config);
+    }
     Prepared { planes, list, st, graph }
+}
+
+/// The slides along the camera rays that [`rest_on_supports`] makes for a generated mesh: its
+/// scale about the camera centre changes by at most this factor (or its inverse).
+const MAX_RAY_SLIDE: f32 = 2.0;
+
+/// A generated mesh still without a support (further below or above every plane than the
+/// relation thresholds allow: without depth, the prior's distance along the camera rays is a
+/// guess) rests on the horizontal plane that a slide along the camera rays brings its seen
+/// vertices onto with the least change of scale, within [`MAX_RAY_SLIDE`]: the input view is
+/// the same at any point of that slide, so the photo says nothing against it. Planes the camera
+/// sees from below are not supports.
+fn ray_supports(
+    graph: &mut RelationGraph,
+    seen: &[Vec<Vec3>],
+    provenance: &[Provenance],
+    planes: &[SupportPlane],
+    config: &SettleConfig,
+) {
+    let down = graph.down;
+    let up = -down;
+    let cos_h = config.relations.horizontal_deg.to_radians().cos();
+    for i in 0..graph.supports.len() {
+        if graph.supports[i].is_some() || provenance[i] != Provenance::Generated || seen[i].is_empty() {
+            continue;
+        }
+        graph.supports[i] = planes
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.horizontal && p.plane.normal.dot(up).abs() >= cos_h)
+            .filter_map(|(k, _)| {
+                let (sn, sd) = support_halfspace(SupportRef::Plane(k), down, planes, &[])?;
+                if sd <= 0.0 {
+                    return None;
+                }
+                let lambda = first_contact_scale(&seen[i], sn, sd)?;
+                (lambda >= 1.0 / MAX_RAY_SLIDE && lambda <= MAX_RAY_SLIDE).then(|| (k, lambda.ln().abs()))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(k, _)| SupportRef::Plane(k));
+    }
 }
 
 fn metrics(
@@ -695,7 +741,7 @@ fn rest_on_supports(
                     let lambda = (seen_low < -config.tolerance_m && sd > 0.0)
                         .then(|| first_contact_scale(&seen, sn, sd))
                         .flatten()
-                        .filter(|l| (0.5..1.0).contains(l));
+                        .filter(|l| (1.0 / MAX_RAY_SLIDE..1.0).contains(l));
                     match (lambda, view) {
                         (Some(l), Some(v)) => {
                             let saved = a.clone();
@@ -721,7 +767,9 @@ fn rest_on_supports(
                     }
                 } else if gap > config.tolerance_m {
                     match first_contact_scale(&pts, sn, sd) {
-                        Some(l) if (0.5..2.0).contains(&l) => scale_about_camera(&mut a.camera_from_object, l),
+                        Some(l) if (1.0 / MAX_RAY_SLIDE..MAX_RAY_SLIDE).contains(&l) => {
+                            scale_about_camera(&mut a.camera_from_object, l)
+                        }
                         _ => a.camera_from_object.translation -= up * gap,
                     }
                 }
@@ -943,6 +991,29 @@ mod tests {
         for (p, q) in before.iter().zip(world_points(&s.assets[1])) {
             assert!(p.normalize().angle_between(q.normalize()) < 1e-5, "{p} -> {q}");
         }
+    }
+
+    #[test]
+    fn a_generated_object_far_above_the_floor_rests_on_it_by_a_slide_along_the_rays() {
+        // 14 cm above a level floor, beyond the relation graph's 10 cm: without depth the
+        // prior's distance is a guess, and the slide that brings it down keeps its image.
+        let (mut s, _) = scene(0.0, &[("a", Vec3::new(0.02, 0.12, 1.0), Vec3::splat(0.04))]);
+        s.camera = Some(crate::geom::camera::PinholeCamera::from_fov_y(50f32.to_radians(), 320, 240));
+        let before = world_points(&s.assets[1]);
+        let unsupported = settle(&mut s.clone(), &model, None, &SettleConfig::default());
+        assert_eq!(unsupported.bodies[0].rests_on, None, "a model mesh is not slid");
+        let report = settle(&mut s, &generated, None, &SettleConfig::default());
+        assert_rests(&report);
+        let b = &report.bodies[0];
+        assert!(b.before.floating_gap_m > 0.13 && !b.kept_for_view, "{b:?}");
+        assert!((b.scale_factor - 0.3 / 0.16).abs() < 0.01, "{b:?}");
+        for (p, q) in before.iter().zip(world_points(&s.assets[1])) {
+            assert!(p.normalize().angle_between(q.normalize()) < 1e-5, "{p} -> {q}");
+        }
+        // Beyond the slide's limit (x2), it stays unsupported.
+        let (mut far, _) = scene(0.0, &[("a", Vec3::new(0.02, 0.06, 1.0), Vec3::splat(0.04))]);
+        far.camera = s.camera.clone();
+        assert_eq!(settle(&mut far, &generated, None, &SettleConfig::default()).bodies[0].rests_on, None);
     }
 
     #[test]
