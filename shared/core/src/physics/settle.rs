@@ -426,7 +426,7 @@ fn ray_supports(
                     return None;
                 }
                 let lambda = first_contact_scale(&seen[i], sn, sd)?;
-                (lambda >= 1.0 / MAX_RAY_SLIDE && lambda <= MAX_RAY_SLIDE).then(|| (k, lambda.ln().abs()))
+                (1.0 / MAX_RAY_SLIDE..=MAX_RAY_SLIDE).contains(&lambda).then(|| (k, lambda.ln().abs()))
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(k, _)| SupportRef::Plane(k));
@@ -1012,7 +1012,7 @@ mod tests {
         }
         // Beyond the slide's limit (x2), it stays unsupported.
         let (mut far, _) = scene(0.0, &[("a", Vec3::new(0.02, 0.06, 1.0), Vec3::splat(0.04))]);
-        far.camera = s.camera.clone();
+        far.camera = s.camera;
         assert_eq!(settle(&mut far, &generated, None, &SettleConfig::default()).bodies[0].rests_on, None);
     }
 
