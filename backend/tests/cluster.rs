@@ -1,7 +1,8 @@
 //! Past one machine (issue 17): a real PostgreSQL and a real S3-compatible server on loopback,
 //! 2 API nodes (`serve --workers 0`) and 3 workers (`zeroscene worker`), all separate
 //! processes of the real binary. Jobs are posted alternately to both API nodes; mid-run one
-//! worker is killed with SIGKILL and one API node is killed and restarted. Every job must end
+//! worker is killed with SIGKILL, PostgreSQL is restarted and one API node is killed and
+//! restarted. Every job must end
 //! `done`, exactly once, its GLB identical from both API nodes, and an event stream opened on
 //! the restarted node must see a job's later events.
 //!
@@ -164,6 +165,14 @@ async fn jobs_survive_killed_workers_and_api_nodes() {
     workers[0].0.kill().unwrap();
     workers[0].0.wait().unwrap();
 
+    // PostgreSQL restarts under everyone (connections dropped): the nodes reconnect, and work
+    // whose last writes were lost is claimed again when its lease runs out.
+    {
+        let t = Instant::now();
+        pg.restart();
+        eprintln!("PostgreSQL restarted in {:.1} s", t.elapsed().as_secs_f64());
+    }
+
     // Kill the second API node and start it again on the same port; a stream opened there
     // must see the later events of a job that has not finished yet.
     api[1].kill().unwrap();
@@ -271,6 +280,26 @@ async fn jobs_survive_killed_workers_and_api_nodes() {
     );
     assert!(!events.iter().any(|e| e.data["status"] == "done"), "{slow} finished after its cancel");
     eprintln!("cancelled {slow} on the other node; events after the cancel: {after_cancel:?}");
+
+    // A reconnecting client resumes from Last-Event-ID on the other node: it gets exactly the
+    // events after that one.
+    let full = parse_sse(
+        &client.get(format!("{}/api/scenes/{}/events", bases[0], ids[0])).send().await.unwrap().text().await.unwrap(),
+    );
+    let cut = full[full.len() / 2].id.unwrap();
+    let rest = parse_sse(
+        &client
+            .get(format!("{}/api/scenes/{}/events", bases[1], ids[0]))
+            .header("last-event-id", cut.to_string())
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap(),
+    );
+    let want: Vec<i64> = full.iter().filter_map(|e| e.id).filter(|&i| i > cut).collect();
+    assert_eq!(rest.iter().filter_map(|e| e.id).collect::<Vec<_>>(), want);
 
     // An API node with presigned downloads answers with a redirect to the store, which serves
     // the same bytes.

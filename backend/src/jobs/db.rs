@@ -60,7 +60,8 @@ impl<T: Into<Val>> From<Option<T>> for Val {
 
 /// `vals![a, b, ...]`: query parameters.
 macro_rules! vals {
-    ($($v:expr),* $(,)?) => { [$($crate::jobs::db::Val::from($v)),*] };
+    // Cloned: the transaction closures that use them may run again (see `Db::run`).
+    ($($v:expr),* $(,)?) => { [$($crate::jobs::db::Val::from(::std::clone::Clone::clone(&$v))),*] };
 }
 pub(crate) use vals;
 
@@ -348,15 +349,27 @@ impl PgPool {
         Ok(Arc::new(Self { url: url.to_owned(), jobs: Mutex::new(tx) }))
     }
 
+    /// Runs `f` in one transaction on a pool thread. A transaction that fails because the
+    /// connection is gone (the server restarted, a network cut) never committed: it runs again
+    /// on a new connection, up to [`RECONNECT_TRIES`] times over about 2 s, so a short outage
+    /// loses no event.
     fn run<R: Send + 'static>(
         &self,
-        f: impl FnOnce(&mut dyn Tx) -> Result<R, StoreError> + Send + 'static,
+        f: impl Fn(&mut dyn Tx) -> Result<R, StoreError> + Send + 'static,
     ) -> Result<R, StoreError> {
         let (tx, rx) = mpsc::sync_channel(1);
+        let url = self.url.clone();
         let job: PgJob = Box::new(move |client| {
-            let result = match client.as_mut() {
-                None => Err(StoreError::Sql("postgres: cannot connect to the database".to_owned())),
-                Some(c) => match c.transaction() {
+            let mut result = Err(StoreError::Sql("postgres: cannot connect to the database".to_owned()));
+            for attempt in 0..RECONNECT_TRIES {
+                if attempt > 0 {
+                    std::thread::sleep(std::time::Duration::from_millis(100 * u64::from(attempt)));
+                }
+                if client.as_ref().is_none_or(postgres::Client::is_closed) {
+                    *client = postgres::Client::connect(&url, postgres::NoTls).ok();
+                }
+                let Some(c) = client.as_mut() else { continue };
+                result = match c.transaction() {
                     Err(e) => Err(pg_err(e)),
                     Ok(t) => {
                         let mut t = PgTx(t);
@@ -365,14 +378,21 @@ impl PgPool {
                             Err(e) => Err(e),
                         }
                     }
-                },
-            };
+                };
+                // Only a lost connection is tried again (not the query's own errors).
+                if result.is_ok() || client.as_ref().is_some_and(|c| !c.is_closed()) {
+                    break;
+                }
+            }
             let _ = tx.send(result);
         });
         self.jobs.lock().map_err(|_| StoreError::Poisoned)?.send(job).map_err(|_| StoreError::Poisoned)?;
         rx.recv().map_err(|_| StoreError::Sql("postgres: the database thread stopped".to_owned()))?
     }
 }
+
+/// Tries of a transaction whose connection was lost (see [`PgPool::run`]).
+const RECONNECT_TRIES: u32 = 6;
 
 /// A PostgreSQL URL with its password (if any) replaced by `***`, for messages and logs.
 pub fn redact_url(url: &str) -> String {
@@ -444,13 +464,15 @@ impl Db {
         }
     }
 
-    /// Runs `f` in one transaction: committed when it returns `Ok`, rolled back otherwise.
+    /// Runs `f` in one transaction: committed when it returns `Ok`, rolled back otherwise
+    /// (PostgreSQL: run again on a new connection when the connection was lost, so `f` is
+    /// `Fn`).
     ///
     /// # Errors
     /// `f`'s error or the database's.
     pub fn run<R: Send + 'static>(
         &self,
-        f: impl FnOnce(&mut dyn Tx) -> Result<R, StoreError> + Send + 'static,
+        f: impl Fn(&mut dyn Tx) -> Result<R, StoreError> + Send + 'static,
     ) -> Result<R, StoreError> {
         match self {
             Db::Sqlite(conn) => {

@@ -327,10 +327,10 @@ impl Store {
         let event = c.event.cloned();
         self.db().run(move |tx| {
             tx.lock(&scene)?;
-            if let Some(doc) = document {
+            if let Some(doc) = document.clone() {
                 tx.exec("UPDATE jobs SET document = ?2, updated_ms = ?3 WHERE id = ?1", &vals![&scene, doc, now])?;
             }
-            if let Some((labels, meta)) = state {
+            if let Some((labels, meta)) = state.clone() {
                 tx.exec(
                     "INSERT INTO scene_state (scene_id, labels, meta) VALUES (?1, ?2, ?3)
                      ON CONFLICT(scene_id) DO UPDATE SET labels = excluded.labels, meta = excluded.meta",
@@ -338,14 +338,14 @@ impl Store {
                 )?;
             }
             let terminal = edit.as_ref().is_some_and(|e| e.1.is_terminal());
-            if let Some((id, status, error, result)) = edit {
+            if let Some((id, status, error, result)) = edit.clone() {
                 let (message, code) = error.map_or((None, None), |(m, c)| (Some(m), Some(c)));
                 tx.exec(
                     "UPDATE edits SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5, result = COALESCE(?6, result) WHERE id = ?1",
                     &vals![id, status.as_str(), now, message, code, result],
                 )?;
             }
-            match deleted {
+            match deleted.clone() {
                 Some((object, Some((data, mask)))) => {
                     tx.exec(
                         "INSERT INTO deleted_objects (scene_id, object, data, mask, deleted_ms) VALUES (?1, ?2, ?3, ?4, ?5)
@@ -358,8 +358,8 @@ impl Store {
                 }
                 None => {}
             }
-            if let Some(ev) = event {
-                append_event_tx(tx, &scene, &ev)?;
+            if let Some(ev) = &event {
+                append_event_tx(tx, &scene, ev)?;
             }
             if terminal {
                 status_if_idle_tx(tx, &scene)?;

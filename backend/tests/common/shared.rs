@@ -87,25 +87,29 @@ impl TestPostgres {
                 .unwrap();
         assert!(out.status.success(), "initdb: {}", String::from_utf8_lossy(&out.stderr));
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-        // The server, and a watchdog that stops it when this process is gone.
+        let opts =
+            format!("-p {port} -k {} -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200", dir.display());
+        let log = dir.join("log").to_string_lossy().into_owned();
+        let out =
+            pg_command(&bin.join("pg_ctl"), &["-D", &data_s, "-o", &opts, "-l", &log, "-w", "start"]).output().unwrap();
+        assert!(out.status.success(), "pg_ctl start: {}", String::from_utf8_lossy(&out.stderr));
+        // A watchdog that stops the server and removes its folder when this process is gone,
+        // however it ends.
         let script = r#"
-            "$1" -D "$2" -p "$3" -k "$4" -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200 >"$4/log" 2>&1 &
-            pg=$!
-            while [ -d "/proc/$5" ] && kill -0 "$pg" 2>/dev/null; do sleep 1; done
-            kill -INT "$pg" 2>/dev/null
-            wait "$pg"
+            while [ -d "/proc/$3" ]; do sleep 1; done
+            "$1" -D "$2" stop -m immediate >/dev/null 2>&1
             rm -rf "$4"
         "#;
         let dir_s = dir.to_string_lossy().into_owned();
-        let postgres = bin.join("postgres").to_string_lossy().into_owned();
+        let pg_ctl = bin.join("pg_ctl").to_string_lossy().into_owned();
         let pid = std::process::id().to_string();
         let sh = PathBuf::from("/bin/sh");
-        let mut watchdog = pg_command(&sh, &["-c", script, "sh", &postgres, &data_s, &port.to_string(), &dir_s, &pid])
+        let mut watchdog = pg_command(&sh, &["-c", script, "sh", &pg_ctl, &data_s, &pid, &dir_s])
             .stdin(std::process::Stdio::null())
             .stdout(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        // Reaped by a thread of its own: it lives as long as the server.
+        // Reaped by a thread of its own: it lives as long as this process.
         std::thread::spawn(move || watchdog.wait());
         let admin_url = format!("postgres://zs@127.0.0.1:{port}/postgres");
         let start = Instant::now();
@@ -118,6 +122,25 @@ impl TestPostgres {
             std::thread::sleep(Duration::from_millis(100));
         }
         Self { admin_url, port, dir, bin }
+    }
+
+    /// Stops the server (`-m fast`: open connections are dropped) and starts it again on the
+    /// same data and port, waiting until it answers.
+    pub fn restart(&self) {
+        let data = self.dir.join("data").to_string_lossy().into_owned();
+        // `-l`: the new server's output goes to the log, not to pg_ctl's pipes (which would
+        // then never close).
+        let log = self.dir.join("log").to_string_lossy().into_owned();
+        let out = pg_command(&self.bin.join("pg_ctl"), &["-D", &data, "-l", &log, "-m", "fast", "-w", "restart"])
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "pg_ctl restart: {}", String::from_utf8_lossy(&out.stderr));
+        let start = Instant::now();
+        while !answers(&self.admin_url) {
+            assert!(start.elapsed() < Duration::from_secs(30), "PostgreSQL did not come back");
+            std::thread::sleep(Duration::from_millis(100));
+        }
     }
 
     /// A new, empty database; returns its URL.
