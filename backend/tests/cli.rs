@@ -13,13 +13,13 @@ fn generate_writes_document_assets_and_glb() {
     let data = dir.join("data"); // empty: embedded models only
     std::fs::write(dir.join("photo.png"), common::scene_png(48, 32)).unwrap();
     std::fs::write(dir.join("depth.png"), common::depth_png(48, 32, 2000)).unwrap();
+    // As a user types it: relative paths, a bare output name (its folder is the current one).
     let out = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .current_dir(&dir)
         .arg("generate")
-        .arg(dir.join("photo.png"))
-        .arg("--depth")
-        .arg(dir.join("depth.png"))
-        .args(["--depth-scale", "0.001", "--intrinsics", "50,50,24,16", "-o"])
-        .arg(dir.join("scene.glb"))
+        .arg("photo.png")
+        .args(["--depth", "depth.png"])
+        .args(["--depth-scale", "0.001", "--intrinsics", "50,50,24,16", "-o", "scene.glb"])
         .arg("--data-dir")
         .arg(&data)
         .env_remove("ORT_DYLIB_PATH")

@@ -27,7 +27,11 @@ pub enum StoreError {
 /// [`StoreError::Io`] on any file-system failure.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
     let io = |source| StoreError::Io { path: path.to_owned(), source };
-    let dir = path.parent().ok_or_else(|| io(std::io::Error::other("no parent folder")))?;
+    // A bare file name (`-o scene.glb`) has the empty path as its parent: the current folder.
+    let dir = match path.parent().ok_or_else(|| io(std::io::Error::other("no parent folder")))? {
+        d if d.as_os_str().is_empty() => Path::new("."),
+        d => d,
+    };
     std::fs::create_dir_all(dir).map_err(io)?;
     let tmp = dir.join(format!(
         ".{}.tmp-{:016x}",
@@ -46,4 +50,17 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
         let _ = std::fs::remove_file(&tmp);
     }
     result.map_err(io)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bare_file_name_is_written_in_the_current_folder() {
+        let name = format!("zs-write-atomic-{:016x}.txt", rand::random::<u64>());
+        write_atomic(Path::new(&name), b"bytes").unwrap();
+        assert_eq!(std::fs::read(&name).unwrap(), b"bytes");
+        std::fs::remove_file(&name).unwrap();
+    }
 }
