@@ -18,7 +18,9 @@
 //!   camera centre projects to the same pixels). The part below the support is cut away and the
 //!   cut capped ([`super::clip::clip_mesh`]); where two objects overlap, the generated one(s)
 //!   are cut along the separating axis (both at the middle of the overlap, or the generated one
-//!   at the other's surface), since the overlap is made of hidden, guessed geometry.
+//!   at the other's surface), since the overlap is made of hidden, guessed geometry. A generated
+//!   mesh beyond the relation graph's thresholds of every plane rests on the plane such a slide
+//!   reaches with the least change of scale, within x2 (`MAX_RAY_SLIDE`).
 //!
 //! Colliders are the convex hulls of the settled meshes; a generated object's collider is
 //! filled down to its support (its hull includes its vertices' projections onto the support
