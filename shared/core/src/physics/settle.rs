@@ -411,27 +411,17 @@ fn ray_supports(
     planes: &[SupportPlane],
     config: &SettleConfig,
 ) {
-    let down = graph.down;
-    let up = -down;
-    let cos_h = config.relations.horizontal_deg.to_radians().cos();
     for i in 0..graph.supports.len() {
         if graph.supports[i].is_some() || provenance[i] != Provenance::Generated || seen[i].is_empty() {
             continue;
         }
-        graph.supports[i] = planes
-            .iter()
-            .enumerate()
-            .filter(|(_, p)| p.horizontal && p.plane.normal.dot(up).abs() >= cos_h)
-            .filter_map(|(k, _)| {
-                let (sn, sd) = support_halfspace(SupportRef::Plane(k), down, planes, &[])?;
-                if sd <= 0.0 {
-                    return None;
-                }
-                let lambda = first_contact_scale(&seen[i], sn, sd)?;
-                (1.0 / MAX_RAY_SLIDE..=MAX_RAY_SLIDE).contains(&lambda).then(|| (k, lambda.ln().abs()))
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(k, _)| SupportRef::Plane(k));
+        graph.supports[i] = best_horizontal_plane(planes, graph.down, config, |sn, sd| {
+            if sd <= 0.0 {
+                return None;
+            }
+            let lambda = first_contact_scale(&seen[i], sn, sd)?;
+            (1.0 / MAX_RAY_SLIDE..=MAX_RAY_SLIDE).contains(&lambda).then(|| lambda.ln().abs())
+        });
     }
 }
 
@@ -468,21 +458,34 @@ fn straddled_supports(
         // What the photo shows decides which side of the plane it stands on (the guessed back
         // may reach far below): the centre of its seen vertices, else of its hull.
         let centre = seen_centres.get(i).copied().flatten().unwrap_or_else(|| mean(&hull.vertices));
-        let cos_h = config.relations.horizontal_deg.to_radians().cos();
-        graph.supports[i] = planes
-            .iter()
-            .enumerate()
-            .filter(|(_, p)| p.horizontal && p.plane.normal.dot(up).abs() >= cos_h)
-            .filter_map(|(k, _)| {
-                let (sn, sd) = support_halfspace(SupportRef::Plane(k), down, planes, &[])?;
-                let den = sn.dot(up);
-                let low = hull.vertices.iter().map(|v| (sn.dot(*v) + sd) / den).fold(f32::INFINITY, f32::min);
-                let mid = (sn.dot(centre) + sd) / den;
-                (low < -config.relations.max_sink_m && mid > 0.0).then_some((k, mid))
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(k, _)| SupportRef::Plane(k));
+        graph.supports[i] = best_horizontal_plane(planes, down, config, |sn, sd| {
+            let den = sn.dot(up);
+            let low = hull.vertices.iter().map(|v| (sn.dot(*v) + sd) / den).fold(f32::INFINITY, f32::min);
+            let mid = (sn.dot(centre) + sd) / den;
+            (low < -config.relations.max_sink_m && mid > 0.0).then_some(mid)
+        });
     }
+}
+
+/// The plane among the horizontal ones (within the relation graph's tilt) whose support
+/// half-space `score` rates lowest (`None`: not a candidate).
+fn best_horizontal_plane(
+    planes: &[SupportPlane],
+    down: Vec3,
+    config: &SettleConfig,
+    score: impl Fn(Vec3, f32) -> Option<f32>,
+) -> Option<SupportRef> {
+    let cos_h = config.relations.horizontal_deg.to_radians().cos();
+    planes
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.horizontal && p.plane.normal.dot(-down).abs() >= cos_h)
+        .filter_map(|(k, _)| {
+            let (sn, sd) = support_halfspace(SupportRef::Plane(k), down, planes, &[])?;
+            score(sn, sd).map(|v| (k, v))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(k, _)| SupportRef::Plane(k))
 }
 
 fn run(
