@@ -19,7 +19,28 @@ use common::shared::{TestPostgres, TestS3, S3_BUCKET};
 use common::*;
 use serde_json::Value;
 
+/// Kills every node started when dropped, so a failing test leaves no process behind.
+#[derive(Default)]
+struct Reaper(std::sync::Mutex<Vec<u32>>);
+
+impl Reaper {
+    fn watch(&self, child: &Child) {
+        if let Ok(mut p) = self.0.lock() {
+            p.push(child.id());
+        }
+    }
+}
+
+impl Drop for Reaper {
+    fn drop(&mut self) {
+        for pid in self.0.lock().map(|p| p.clone()).unwrap_or_default() {
+            let _ = Command::new("kill").args(["-9", &pid.to_string()]).output();
+        }
+    }
+}
+
 struct Cluster {
+    reaper: Reaper,
     db: String,
     store: String,
     s3: String,
@@ -53,7 +74,7 @@ impl Cluster {
     }
 
     fn api_node_with(&self, port: u16, extra: &[&str]) -> Child {
-        Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        let child = Command::new(env!("CARGO_BIN_EXE_zeroscene"))
             .arg("serve")
             .args(self.shared_args())
             .args(extra)
@@ -64,7 +85,9 @@ impl Cluster {
             .env_remove("ZEROSCENE_TOKEN")
             .stdout(Stdio::null())
             .spawn()
-            .unwrap()
+            .unwrap();
+        self.reaper.watch(&child);
+        child
     }
 
     /// A worker; returns it with its node name (the first line it prints).
@@ -80,6 +103,7 @@ impl Cluster {
             .stdout(Stdio::piped())
             .spawn()
             .unwrap();
+        self.reaper.watch(&child);
         let mut line = String::new();
         let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
         out.read_line(&mut line).unwrap();
@@ -111,6 +135,7 @@ async fn jobs_survive_killed_workers_and_api_nodes() {
     let s3 = TestS3::start();
     let dir = temp_dir("cluster");
     let cluster = Cluster {
+        reaper: Reaper::default(),
         db: pg.create_database("zs_cluster"),
         store: format!("s3://{S3_BUCKET}/cluster"),
         s3: s3.endpoint.clone(),
@@ -366,6 +391,7 @@ async fn bench_jobs_per_minute_and_claim_latency() {
         let dir = temp_dir("cluster-bench");
         let name = format!("zs_bench_{n}");
         let cluster = Cluster {
+            reaper: Reaper::default(),
             db: pg.create_database(&name),
             store: format!("s3://{S3_BUCKET}/{name}"),
             s3: s3.endpoint.clone(),

@@ -258,10 +258,19 @@ pub fn postgres_sql(sql: &str) -> String {
 
 fn pg_err(e: postgres::Error) -> StoreError {
     // The server's message (never the connection string, which may carry a password).
-    StoreError::Sql(match e.as_db_error() {
+    let message = match e.as_db_error() {
         Some(db) => format!("postgres: {} ({})", db.message(), db.code().code()),
         None => format!("postgres: {e}"),
-    })
+    };
+    // A lost connection: closed, an I/O error, the server shutting down (class 57P) or a
+    // connection exception (class 08). The transaction did not commit.
+    let code = e.code().map(|c| c.code().to_owned()).unwrap_or_default();
+    let io = std::error::Error::source(&e).is_some_and(|s| s.downcast_ref::<std::io::Error>().is_some());
+    if e.is_closed() || io || code.starts_with("57P") || code.starts_with("08") {
+        StoreError::Connection(message)
+    } else {
+        StoreError::Sql(message)
+    }
 }
 
 fn pg_row(r: &postgres::Row) -> Result<Row, StoreError> {
@@ -368,7 +377,10 @@ impl PgPool {
                 if client.as_ref().is_none_or(postgres::Client::is_closed) {
                     *client = postgres::Client::connect(&url, postgres::NoTls).ok();
                 }
-                let Some(c) = client.as_mut() else { continue };
+                let Some(c) = client.as_mut() else {
+                    result = Err(StoreError::Connection("postgres: cannot connect to the database".to_owned()));
+                    continue;
+                };
                 result = match c.transaction() {
                     Err(e) => Err(pg_err(e)),
                     Ok(t) => {
@@ -379,9 +391,10 @@ impl PgPool {
                         }
                     }
                 };
-                // Only a lost connection is tried again (not the query's own errors).
-                if result.is_ok() || client.as_ref().is_some_and(|c| !c.is_closed()) {
-                    break;
+                // Only a lost connection is tried again (not the query's own errors), on a new one.
+                match &result {
+                    Err(StoreError::Connection(_)) => *client = None,
+                    _ => break,
                 }
             }
             let _ = tx.send(result);

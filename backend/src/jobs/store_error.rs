@@ -9,6 +9,9 @@ pub enum StoreError {
     Db(#[from] rusqlite::Error),
     #[error("database: {0}")]
     Sql(String),
+    /// The database connection was lost (its transaction did not commit).
+    #[error("database connection: {0}")]
+    Connection(String),
     #[error("object store: {0}")]
     Object(String),
     #[error("file {path}: {source}")]
