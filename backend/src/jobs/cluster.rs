@@ -25,15 +25,15 @@
 use std::sync::{Arc, Weak};
 use std::time::Duration;
 
-use zeroscene_api::events::{JobEvent, ResumedEvent, StatusEvent};
+use zeroscene_api::events::{JobEvent, StatusEvent};
 
 use super::db::{vals, Dialect, Tx};
 use super::edit_store::{edit_from_row, status_if_idle_tx, EDIT_COLUMNS};
 use super::edits::EditStep;
-use super::node::Table;
+use super::node::{Node, Table};
 use super::store::{append_event_tx, now_ms, Store, StoreError, EVENTS_CHANNEL, WORK_CHANNEL};
 use super::{edit_event_json, event_json, Inner, JobStatus, Jobs, MAX_ATTEMPTS};
-use crate::pipeline::{CancelToken, Stage};
+use crate::pipeline::CancelToken;
 
 /// A default node name: host, process id and a random part.
 pub fn node_name() -> String {
@@ -296,13 +296,19 @@ fn listen(weak: &Weak<Inner>, url: &str) {
 
 impl Jobs {
     /// Runs a claimed scene job (its row already `running` under this node's lease).
-    fn run_claimed_job(&self, id: &str, taken_over: bool) {
-        let Some(node) = self.0.cluster.as_ref() else { return };
+    /// The token that stops claimed work `id`, known to the heartbeat and to local cancels.
+    fn hold_claimed(&self, node: &Node, id: &str, table: Table) -> CancelToken {
         let token = CancelToken::default();
-        node.hold(id, Table::Jobs, token.clone());
+        node.hold(id, table, token.clone());
         if let Ok(mut t) = self.0.tokens.lock() {
             t.insert(id.to_owned(), token.clone());
         }
+        token
+    }
+
+    fn run_claimed_job(&self, id: &str, taken_over: bool) {
+        let Some(node) = self.0.cluster.as_ref() else { return };
+        let token = self.hold_claimed(node, id, Table::Jobs);
         let row = match self.0.store.get(id) {
             Ok(Some(r)) => r,
             _ => {
@@ -311,20 +317,8 @@ impl Jobs {
             }
         };
         if taken_over {
-            // The stages completed before are not run again.
-            let done =
-                self.checkpoints(id).ok().and_then(|c| super::Checkpoints::load(&c)).and_then(|s| s.last_stage());
-            let from_stage = done.and_then(|d| Stage::ALL.get(d.index() + 1).copied());
-            let message = match (done, from_stage) {
-                (Some(d), Some(next)) => format!(
-                    "the worker running this job stopped; it resumes on {} at stage {} ({} and the stages before it were kept)",
-                    node.name,
-                    next.name(),
-                    d.name()
-                ),
-                _ => format!("the worker running this job stopped; it runs again on {} from its stored input", node.name),
-            };
-            self.emit(id, JobEvent::Resumed(ResumedEvent { message, from_stage }));
+            let on = format!(" on {}", node.name);
+            self.emit(id, JobEvent::Resumed(self.resumed_event(id, "the worker running this job stopped", &on)));
         }
         self.emit(
             id,
@@ -337,11 +331,7 @@ impl Jobs {
     /// Runs a claimed edit (its row already `running` under this node's lease).
     fn run_claimed_edit(&self, id: &str, taken_over: bool) {
         let Some(node) = self.0.cluster.as_ref() else { return };
-        let token = CancelToken::default();
-        node.hold(id, Table::Edits, token.clone());
-        if let Ok(mut t) = self.0.tokens.lock() {
-            t.insert(id.to_owned(), token.clone());
-        }
+        let token = self.hold_claimed(node, id, Table::Edits);
         if let Ok(Some(row)) = self.0.store.get_edit(id) {
             if taken_over {
                 let step = EditStep {

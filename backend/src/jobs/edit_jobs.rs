@@ -160,7 +160,7 @@ impl Jobs {
         if let Err(e) = self.0.store.set_edit_status(id, JobStatus::Running, None) {
             eprintln!("zeroscene: edit {id}: {e}");
         }
-        self.run_edit_body_with(&row, request, &token, row.attempts + 1);
+        self.run_edit_body(&row, &token, row.attempts + 1);
         finish(self);
     }
 
@@ -168,20 +168,10 @@ impl Jobs {
     /// jobs) and records how it ended; `attempt` counts this run.
     pub(super) fn run_edit_body(&self, row: &EditRow, token: &CancelToken, attempt: i64) {
         let request: Result<EditJob, _> = serde_json::from_value(row.params.clone());
-        self.run_edit_body_with(row, request, token, attempt);
-    }
-
-    fn run_edit_body_with(
-        &self,
-        row: &EditRow,
-        request: Result<EditJob, serde_json::Error>,
-        token: &CancelToken,
-        attempt: i64,
-    ) {
-        let (id, row) = (row.id.as_str(), row.clone());
+        let id = row.id.as_str();
         let first = request.as_ref().map(|r| r.first_stage()).unwrap_or("edit");
         self.edit_progress(
-            &row,
+            row,
             EditStep {
                 stage: first.to_owned(),
                 fraction: 0.0,
@@ -191,18 +181,19 @@ impl Jobs {
             },
         );
         let outcome = match request {
-            Ok(request) => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                self.execute_edit(&row, &request, token)
-            })) {
-                Ok(r) => r,
-                Err(_) => Err(EditJobError::Stored("the edit panicked; this is a bug".to_owned())),
-            },
+            Ok(request) => {
+                match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.execute_edit(row, &request, token)))
+                {
+                    Ok(r) => r,
+                    Err(_) => Err(EditJobError::Stored("the edit panicked; this is a bug".to_owned())),
+                }
+            }
             Err(e) => Err(EditJobError::Stored(format!("stored edit params: {e}"))),
         };
         let outcome = outcome.and_then(|done| match done {
-            EditDone::Changes(changes, result) => self.apply_edit(&row, *changes, &result, token),
+            EditDone::Changes(changes, result) => self.apply_edit(row, *changes, &result, token),
             EditDone::Proposal(result) => self
-                .finish_edit(&row, JobStatus::Done, None, Some(&result), "proposal ready")
+                .finish_edit(row, JobStatus::Done, None, Some(&result), "proposal ready")
                 .map_err(|e| EditJobError::Stored(e.to_string())),
         });
         match outcome {
@@ -212,7 +203,7 @@ impl Jobs {
             }
             Err(e) => {
                 if let Err(se) =
-                    self.finish_edit(&row, JobStatus::Failed, Some((&e.to_string(), e.code())), None, &e.to_string())
+                    self.finish_edit(row, JobStatus::Failed, Some((&e.to_string(), e.code())), None, &e.to_string())
                 {
                     eprintln!("zeroscene: edit {id}: {se}");
                 }

@@ -177,14 +177,7 @@ impl Jobs {
                 continue;
             }
             jobs.0.store.set_status(&id, JobStatus::Queued, None, None)?;
-            // The stages completed before the restart are not run again.
-            let done = jobs.checkpoints(&id).ok().and_then(|c| c.load()).and_then(|s| s.last_stage());
-            let from_stage = done.and_then(|d| Stage::ALL.get(d.index() + 1).copied());
-            let message = match (done, from_stage) {
-                (Some(d), Some(next)) => format!("the server restarted during this job; it resumes at stage {} ({} and the stages before it were kept)", next.name(), d.name()),
-                _ => "the server restarted during this job; it runs again from its stored input".to_owned(),
-            };
-            jobs.emit(&id, JobEvent::Resumed(ResumedEvent { message, from_stage }));
+            jobs.emit(&id, JobEvent::Resumed(jobs.resumed_event(&id, "the server restarted during this job", "")));
             jobs.enqueue(Work::Scene(id));
         }
         for id in jobs.0.store.ids_with_status(JobStatus::Queued)? {
@@ -377,6 +370,22 @@ impl Jobs {
             JobEvent::Status(StatusEvent { attempt: Some(row.attempts + 1), ..StatusEvent::new(JobStatus::Running) }),
         );
         self.run_job_body(id, &row, &token, None);
+    }
+
+    /// The `resumed` event of a job run again after `cause`, on `node` (e.g. ` on NODE`, or
+    /// empty): the stages its checkpoint kept are not run again.
+    fn resumed_event(&self, id: &str, cause: &str, node: &str) -> ResumedEvent {
+        let done = self.checkpoints(id).ok().and_then(|c| c.load()).and_then(|s| s.last_stage());
+        let from_stage = done.and_then(|d| Stage::ALL.get(d.index() + 1).copied());
+        let message = match (done, from_stage) {
+            (Some(d), Some(next)) => format!(
+                "{cause}; it resumes{node} at stage {} ({} and the stages before it were kept)",
+                next.name(),
+                d.name()
+            ),
+            _ => format!("{cause}; it runs again{node} from its stored input"),
+        };
+        ResumedEvent { message, from_stage }
     }
 
     /// After a run: forgets the job's token and, unless it is queued again, its checkpoint
