@@ -37,6 +37,12 @@ pub struct DropConfig {
     pub friction: f32,
     pub restitution: f32,
     pub solver_iterations: usize,
+    /// Each object's hull goes to rapier as `n` x `n` columns along gravity
+    /// ([`ConvexHull::columns`]), 1 for the plain hull. parry 0.31 takes the first four vertices
+    /// of a face as its contact patch: a hull whose base is one face of many vertices (revolved
+    /// and filled-down generated objects) rested on a sliver of its rim and rocked; with 4 x 4
+    /// columns each piece's share of the base is small, so the contact covers the whole base.
+    pub collider_columns: usize,
     /// Thickness of the static box behind each support plane (metres).
     pub plane_thickness_m: f32,
     /// Added on every side of a plane's footprint (metres).
@@ -54,6 +60,7 @@ impl Default for DropConfig {
             friction: 0.8,
             restitution: 0.05,
             solver_iterations: 8,
+            collider_columns: 4,
             plane_thickness_m: 0.1,
             plane_margin_m: 0.05,
             thresholds: Thresholds::default(),
@@ -220,6 +227,22 @@ fn plane_box(plane: &SupportPlane, asset: Option<&Asset>, config: &DropConfig) -
     (centre, Quat::from_mat3(&Mat3::from_cols(a, b, n)), half)
 }
 
+/// The collider of a posed hull as rapier takes it, relative to its centre of mass `com`: a
+/// compound of its columns along `down` ([`DropConfig::collider_columns`]), each a convex mesh
+/// (or rapier's own hull of the piece's vertices where parry refuses the mesh).
+fn rapier_collider(hull: &ConvexHull, com: Vec3, down: Vec3, columns: usize) -> Option<rp::ColliderBuilder> {
+    let shape = |h: &ConvexHull| {
+        let local: Vec<rp::Vector> = h.vertices.iter().map(|p| rv(*p - com)).collect();
+        rp::SharedShape::convex_mesh(local.clone(), &h.triangles).or_else(|| rp::SharedShape::convex_hull(&local))
+    };
+    let pieces: Vec<rp::SharedShape> = hull.columns(down, columns).iter().filter_map(shape).collect();
+    match pieces.len() {
+        0 => None,
+        1 => pieces.into_iter().next().map(rp::ColliderBuilder::new),
+        _ => Some(rp::ColliderBuilder::compound(pieces.into_iter().map(|s| (rp::Pose::IDENTITY, s)).collect())),
+    }
+}
+
 /// The drop test of `scene` (module doc); `provenance(asset)` says which meshes are generated
 /// (their colliders are filled down to their support, as in core's metrics).
 ///
@@ -301,10 +324,7 @@ pub fn drop_test(
             continue;
         }
         let com = mp.center_of_mass;
-        let local: Vec<rp::Vector> = hull.vertices.iter().map(|p| rv(*p - com)).collect();
-        let builder = rp::ColliderBuilder::convex_mesh(local.clone(), &hull.triangles)
-            .or_else(|| rp::ColliderBuilder::convex_hull(&local));
-        let Some(builder) = builder else {
+        let Some(builder) = rapier_collider(&hull, com, down, config.collider_columns) else {
             sims.push(None);
             continue;
         };

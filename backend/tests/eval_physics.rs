@@ -108,6 +108,49 @@ fn cubes_rest_fall_and_are_reported_level_and_tilted() {
     assert!(drop_test(&empty, &model, &config).is_err());
 }
 
+/// A prism of `sides` sides (radius `r`, height `h`) standing on the floor at `x`: the shape of a
+/// revolved or filled-down generated object, whose base is one face of many vertices.
+fn prism(id: &str, sides: usize, r: f32, h: f32, x: f32) -> Asset {
+    let mut mesh = Mesh::default();
+    for k in 0..sides {
+        let a = std::f32::consts::TAU * k as f32 / sides as f32;
+        // Not quite round, so the hull's faces are not all alike.
+        let rr = r * (1.0 + 0.1 * (2.0 * a).cos());
+        mesh.positions.push(Vec3::new(rr * a.cos(), 0.0, rr * a.sin()));
+        mesh.positions.push(Vec3::new(0.8 * rr * a.cos(), -h, 0.8 * rr * a.sin()));
+    }
+    Asset {
+        id: id.to_owned(),
+        name: format!("foreground_vase_{}", &id[id.len() - 1..]),
+        kind: AssetKind::Foreground,
+        label: None,
+        mesh,
+        camera_from_object: Similarity::new(Quat::IDENTITY, Vec3::new(x, FLOOR_Y, 1.5), 1.0),
+    }
+}
+
+#[test]
+fn objects_on_a_base_of_many_vertices_stand_still() {
+    // parry's polyhedron contact takes the first 4 vertices of a face: a hull whose base is one
+    // 57-gon rested on a sliver of its rim, rocked and walked 3 cm in 2 s (the pottery photo's
+    // vase). Columns of the hull give the contact its whole base.
+    let mut s = scene(Quat::IDENTITY);
+    s.assets.truncate(1);
+    // The floor 4 m x 4 m (x -2..2, z -1..3).
+    for p in &mut s.assets[0].mesh.positions {
+        *p = Vec3::new(4.0 * p.x, p.y, 1.0 + 4.0 * (p.z - 1.0));
+    }
+    s.assets.push(prism("object-1", 57, 0.4, 0.45, -0.1));
+    s.assets.push(prism("object-2", 96, 0.08, 0.3, 0.9));
+    s.assets.push(prism("object-3", 12, 0.2, 0.6, -1.2));
+    let model = |_: &Asset| Provenance::Model;
+    let report = drop_test(&s, &model, &DropConfig::default()).unwrap();
+    for o in &report.objects {
+        assert!(o.supported && o.simulated, "{o:?}");
+        assert!(o.drift_m.unwrap() < 0.001 && o.drift_deg.unwrap() < 0.1 && o.at_rest, "{o:?}");
+    }
+}
+
 #[test]
 fn cli_prints_table_and_json_and_refuses_corrupt_files() {
     let dir = common::temp_dir("eval-physics");

@@ -119,6 +119,51 @@ impl ConvexHull {
         Self::from_points(&kept)
     }
 
+    /// The hull cut into `cells` x `cells` columns along `axis` (a grid over its extent across
+    /// the axis): a convex decomposition whose pieces fill the hull exactly, each with a share
+    /// of every face that `axis` crosses. Empty cells are left out; `cells` <= 1 gives the hull.
+    ///
+    /// What it is for: a physics engine that takes a few vertices of a face as its contact patch
+    /// (parry 0.31 takes a face's first four) rests a hull whose base is one face of many
+    /// vertices on a sliver of its rim; columns spread the contact over the whole base.
+    pub fn columns(&self, axis: Vec3, cells: usize) -> Vec<Self> {
+        if cells <= 1 {
+            return vec![self.clone()];
+        }
+        let u = axis.normalize_or(Vec3::Y).any_orthonormal_vector();
+        let v = axis.normalize_or(Vec3::Y).cross(u);
+        // Cut positions strictly inside the extent, so the outer cells keep the hull's own sides.
+        let cuts = |dir: Vec3| {
+            let (lo, hi) = self.extent_along(dir);
+            (1..cells).map(|k| lo + (hi - lo) * k as f32 / cells as f32).collect::<Vec<f32>>()
+        };
+        // Slab k of `h` along `dir`: dir . p >= cuts[k - 1] (k > 0) and dir . p <= cuts[k].
+        let slab = |h: &Self, dir: Vec3, cuts: &[f32], k: usize| -> Option<Self> {
+            let mut piece = Some(h.clone());
+            if k > 0 {
+                piece = piece?.clipped(dir, -cuts[k - 1]);
+            }
+            if k < cuts.len() {
+                piece = piece?.clipped(-dir, cuts[k]);
+            }
+            piece
+        };
+        let (cu, cv) = (cuts(u), cuts(v));
+        let mut out = Vec::new();
+        for i in 0..cells {
+            let Some(strip) = slab(self, u, &cu, i) else { continue };
+            for j in 0..cells {
+                if let Some(piece) = slab(&strip, v, &cv, j) {
+                    out.push(piece);
+                }
+            }
+        }
+        if out.is_empty() {
+            out.push(self.clone());
+        }
+        out
+    }
+
     /// Lowest and highest value of `dir . v` over the vertices.
     pub fn extent_along(&self, dir: Vec3) -> (f32, f32) {
         self.vertices
@@ -444,5 +489,34 @@ mod tests {
         assert!((half.extent_along(Vec3::Y).0).abs() < 1e-6);
         let moved = hull.transformed(|p| p * 2.0 + Vec3::X);
         assert!((moved.mass_properties().volume - 64.0).abs() < 1e-2);
+    }
+
+    #[test]
+    fn columns_fill_the_hull_and_share_its_base() {
+        // A 57-gon prism: its base is one face of 57 vertices.
+        let pts: Vec<Vec3> = (0..57)
+            .flat_map(|k| {
+                let a = std::f32::consts::TAU * k as f32 / 57.0;
+                [Vec3::new(a.cos(), 0.0, a.sin()), Vec3::new(0.8 * a.cos(), 1.0, 0.8 * a.sin())]
+            })
+            .collect();
+        let hull = ConvexHull::from_points(&pts).unwrap();
+        let whole = hull.mass_properties();
+        let pieces = hull.columns(Vec3::Y, 4);
+        assert!(pieces.len() >= 12 && pieces.len() <= 16, "{}", pieces.len());
+        let (mut vol, mut first) = (0.0f32, Vec3::ZERO);
+        let mut on_base = 0;
+        for p in &pieces {
+            let m = p.mass_properties();
+            vol += m.volume;
+            first += m.center_of_mass * m.volume;
+            // Every piece reaches the base and stays inside the hull.
+            on_base += usize::from(p.extent_along(Vec3::Y).0.abs() < 1e-5);
+            assert!(p.vertices.iter().all(|v| hull.signed_distance(*v) < 1e-4));
+        }
+        assert_eq!(on_base, pieces.len());
+        assert!((vol - whole.volume).abs() < 1e-3 * whole.volume, "{vol} vs {}", whole.volume);
+        assert!((first / vol - whole.center_of_mass).length() < 1e-3);
+        assert_eq!(hull.columns(Vec3::Y, 1).len(), 1);
     }
 }
