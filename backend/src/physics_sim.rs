@@ -18,6 +18,8 @@
 //! wood), `length_unit` 0.1 (tabletop objects are decimetres: rapier's slop and prediction
 //! distances shrink to 0.5 and 2 mm) and no contact recycling (a pair that moved less than its
 //! recycle distance would keep stale contacts, which for small objects is most of a fall).
+//! Each hull is given to rapier as columns along gravity ([`DropConfig::collider_columns`]):
+//! parry's polyhedron contact keeps only four vertices of a face.
 //! Objects with nothing under them fall: they stay in the report, marked unsupported.
 
 use glam::{Mat3, Quat, Vec3};
