@@ -400,8 +400,16 @@ mod tests {
         assert_eq!(claim(&store, "other", 10_000).unwrap(), None);
         assert!(renew(&store, Table::Jobs, &queued, "me", 10_000).unwrap());
         assert!(!renew(&store, Table::Jobs, &queued, "other", 10_000).unwrap());
-        assert!(!store.set_status_held(&queued, JobStatus::Done, None, None, Some("other")).unwrap());
-        assert!(store.set_status_held(&queued, JobStatus::Done, None, None, Some("me")).unwrap());
+        // The status and its event go together: once (the same call again, as a transaction
+        // that committed but whose answer was lost runs again, changes nothing and adds no
+        // event), and never for a node that does not hold the lease.
+        let done = serde_json::json!({"status": "done"});
+        let dones = || store.events_after(&queued, 0).unwrap().iter().filter(|e| e.data == done).count();
+        assert!(!store.set_status_held(&queued, JobStatus::Done, None, None, Some("other"), Some(&done)).unwrap());
+        assert_eq!(dones(), 0);
+        assert!(store.set_status_held(&queued, JobStatus::Done, None, None, Some("me"), Some(&done)).unwrap());
+        assert!(!store.set_status_held(&queued, JobStatus::Done, None, None, Some("me"), Some(&done)).unwrap());
+        assert_eq!(dones(), 1);
         // A cancelled job's lease cannot be renewed: the holder's heartbeat stops its run.
         assert!(store.cancel(&expired).unwrap());
         assert!(!renew(&store, Table::Jobs, &expired, "me", 10_000).unwrap());

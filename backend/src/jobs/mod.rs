@@ -349,6 +349,11 @@ impl Jobs {
         if let Err(e) = self.0.store.append_event(id, &data) {
             eprintln!("zeroscene: storing an event of job {id} failed: {e}");
         }
+        self.wake_streams(id);
+    }
+
+    /// Wakes this node's streams of `id` (other nodes hear the event's NOTIFY).
+    fn wake_streams(&self, id: &str) {
         let _ = self.0.notify.send(id.to_owned());
     }
 
@@ -417,8 +422,9 @@ impl Jobs {
                     return finish(self);
                 }
                 // With shared jobs only the lease holder finishes it (never twice).
-                match store.set_status_held(id, JobStatus::Done, None, Some(&document), owner) {
-                    Ok(true) => self.emit(id, JobEvent::Status(StatusEvent::new(JobStatus::Done))),
+                let event = event_json(&JobEvent::Status(StatusEvent::new(JobStatus::Done)));
+                match store.set_status_held(id, JobStatus::Done, None, Some(&document), owner, Some(&event)) {
+                    Ok(true) => self.wake_streams(id),
                     Ok(false) => {}
                     Err(e) => eprintln!("zeroscene: job {id}: {e}"),
                 }
@@ -426,11 +432,21 @@ impl Jobs {
             Err(f) if f.code == "cancelled" => {
                 let _ = store.cancel(id);
             }
-            Err(f) => match store.set_status_held(id, JobStatus::Failed, Some((&f.message, f.code)), None, owner) {
-                Ok(true) => self.emit(id, JobEvent::Status(StatusEvent::failed(f.message, f.code))),
-                Ok(false) => {}
-                Err(e) => eprintln!("zeroscene: job {id}: {e}"),
-            },
+            Err(f) => {
+                let event = event_json(&JobEvent::Status(StatusEvent::failed(f.message.clone(), f.code)));
+                match store.set_status_held(
+                    id,
+                    JobStatus::Failed,
+                    Some((&f.message, f.code)),
+                    None,
+                    owner,
+                    Some(&event),
+                ) {
+                    Ok(true) => self.wake_streams(id),
+                    Ok(false) => {}
+                    Err(e) => eprintln!("zeroscene: job {id}: {e}"),
+                }
+            }
         }
         finish(self);
     }

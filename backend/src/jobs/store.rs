@@ -368,11 +368,14 @@ impl Store {
         error: Option<(&str, &str)>,
         document: Option<&serde_json::Value>,
     ) -> Result<(), StoreError> {
-        self.set_status_held(id, status, error, document, None).map(|_| ())
+        self.set_status_held(id, status, error, document, None, None).map(|_| ())
     }
 
     /// [`Store::set_status`] only while `owner` (when given) holds the job's lease; returns
-    /// whether the row changed.
+    /// whether the row changed. `event`, when given, is appended in the same transaction and
+    /// only when the row changed: a status and its event are stored together or not at all, so
+    /// a transaction that PostgreSQL committed but whose answer was lost (it runs again on a new
+    /// connection, [`Db::run`]) neither repeats the event nor loses it.
     ///
     /// # Errors
     /// [`StoreError`] on database failure.
@@ -383,6 +386,7 @@ impl Store {
         error: Option<(&str, &str)>,
         document: Option<&serde_json::Value>,
         owner: Option<&str>,
+        event: Option<&serde_json::Value>,
     ) -> Result<bool, StoreError> {
         let document = document.map(serde_json::to_string).transpose()?;
         let p = vals![
@@ -395,14 +399,19 @@ impl Store {
             owner.map(str::to_owned)
         ];
         let held = owner.is_some();
+        let (id, event) = (id.to_owned(), event.cloned());
         let n = self.db.run(move |tx| {
             let base = "UPDATE jobs SET status = ?2, updated_ms = ?3, error = ?4, error_code = ?5, document = COALESCE(?6, document),
                 attempts = attempts + (CASE WHEN ?2 = 'running' THEN 1 ELSE 0 END) WHERE id = ?1";
-            if held {
-                tx.exec(&format!("{base} AND lease_owner = ?7 AND status = 'running'"), &p)
+            let n = if held {
+                tx.exec(&format!("{base} AND lease_owner = ?7 AND status = 'running'"), &p)?
             } else {
-                tx.exec(base, &p[..6])
+                tx.exec(base, &p[..6])?
+            };
+            if let (true, Some(e)) = (n > 0, &event) {
+                append_event_tx(tx, &id, e)?;
             }
+            Ok(n)
         })?;
         Ok(n > 0)
     }
