@@ -251,11 +251,34 @@ pub fn relation_graph_with(
 /// they are apart, a lower bound of their distance; negative when they overlap, minus the
 /// smallest push along those normals that separates them).
 pub fn hull_gap(a: &ConvexHull, b: &ConvexHull) -> f32 {
-    let mut best = f32::NEG_INFINITY;
+    widest_gap(a, b).map_or(f32::NEG_INFINITY, |g| g.gap)
+}
+
+/// Where [`hull_gap`] is found: along `axis` (a face normal of either hull, oriented from `a`
+/// to `b`) `a` ends at `a_max` and `b` begins at `b_min`; `gap = b_min - a_max`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gap {
+    pub axis: Vec3,
+    pub a_max: f32,
+    pub b_min: f32,
+    pub gap: f32,
+}
+
+/// The face normal of either hull along which they are furthest apart (see [`hull_gap`]);
+/// `None` when both have no faces.
+pub fn widest_gap(a: &ConvexHull, b: &ConvexHull) -> Option<Gap> {
+    let mut best: Option<Gap> = None;
     for (n, _) in a.planes.iter().chain(b.planes.iter()) {
         let (a0, a1) = a.extent_along(*n);
         let (b0, b1) = b.extent_along(*n);
-        best = best.max((b0 - a1).max(a0 - b1));
+        for g in [
+            Gap { axis: *n, a_max: a1, b_min: b0, gap: b0 - a1 },
+            Gap { axis: -*n, a_max: -a0, b_min: -b1, gap: a0 - b1 },
+        ] {
+            if best.is_none_or(|b| g.gap > b.gap) {
+                best = Some(g);
+            }
+        }
     }
     best
 }

@@ -234,7 +234,51 @@ fn colliders(
         }
         out[i] = ConvexHull::from_points(&pts).or(out[i].take());
     }
+    end_fills_at_neighbours(&plain, &mut out, config.tolerance_m);
     out
+}
+
+/// The hidden volume under a generated object ends where another object begins. A collider
+/// filled down to its support is convex over the whole footprint of its mesh, so it also covers
+/// whatever stands in a notch or hole of that footprint (an object on a board whose mask
+/// surrounds it): two meshes that do not overlap get colliders that do. For each such pair (the
+/// plain hulls of their meshes apart, within `tol`, the colliders overlapping) the filled
+/// colliders are clipped at the plane between the plain hulls: in the middle of their widest
+/// gap when both are filled, at the other's plain hull when one is. A mesh is never clipped
+/// (its plain hull lies on its side), and pairs whose meshes overlap are left to the
+/// correction's cuts.
+fn end_fills_at_neighbours(plain: &[Option<ConvexHull>], out: &mut [Option<ConvexHull>], tol: f32) {
+    let filled: Vec<bool> = plain.iter().zip(out.iter()).map(|(p, c)| p != c).collect();
+    for i in 0..out.len() {
+        for j in i + 1..out.len() {
+            if !(filled[i] || filled[j]) {
+                continue;
+            }
+            let (Some(pi), Some(pj), Some(ci), Some(cj)) = (&plain[i], &plain[j], &out[i], &out[j]) else { continue };
+            if hull_gap(ci, cj) >= -tol {
+                continue;
+            }
+            let Some(g) = super::relations::widest_gap(pi, pj) else { continue };
+            if g.gap < -tol {
+                continue;
+            }
+            let mid = 0.5 * (g.a_max + g.b_min);
+            let (keep_i, keep_j) = match (filled[i], filled[j]) {
+                (true, true) => (mid, mid),
+                (true, false) => (g.b_min, g.b_min),
+                _ => (g.a_max, g.a_max),
+            };
+            // i keeps axis . x <= keep_i, j keeps axis . x >= keep_j.
+            let ci = if filled[i] { ci.clipped(-g.axis, keep_i) } else { None };
+            let cj = if filled[j] { cj.clipped(g.axis, -keep_j) } else { None };
+            if let Some(c) = ci {
+                out[i] = Some(c);
+            }
+            if let Some(c) = cj {
+                out[j] = Some(c);
+            }
+        }
+    }
 }
 
 /// What the contact metrics are computed from, all in the scene frame: gravity, the support
@@ -1037,6 +1081,45 @@ mod tests {
         assert!((lo.y - 0.23).abs() < 1e-4 && (hi.y - 0.3).abs() < 1e-4, "{lo} {hi}");
         s.assets[1].mesh.validate().unwrap();
         assert!(report.colliders[0].is_some());
+    }
+
+    #[test]
+    fn a_fill_ends_where_another_object_begins() {
+        // A generated sheet 5 cm above the floor on one leg (a relief whose underside is
+        // hidden) over a generated cube on the floor near its far end: the meshes are about
+        // 1 cm apart, but the sheet's collider, filled down to the floor, would take the cube's
+        // place.
+        let (mut s, rot) = scene(
+            20.0,
+            &[
+                ("sheet", Vec3::new(0.0, 0.245, 1.0), Vec3::new(0.2, 0.005, 0.2)),
+                ("cube", Vec3::new(0.15, 0.285, 1.0), Vec3::splat(0.015)),
+            ],
+        );
+        let leg = Mesh::cuboid(Vec3::new(0.01, 0.0275, 0.01));
+        let sheet = &mut s.assets[1].mesh;
+        let base = sheet.positions.len() as u32;
+        sheet.positions.extend(leg.positions.iter().map(|p| *p + Vec3::new(-0.19, 0.0275, 0.0)));
+        sheet.indices.extend(leg.indices.iter().map(|i| i + base));
+        let report = measure(&s, &generated, &SettleConfig::default());
+        let (sheet, cube) = (&report.bodies[0], &report.bodies[1]);
+        assert_eq!((sheet.rests_on.as_deref(), cube.rests_on.as_deref()), (Some("plane-0"), Some("plane-0")));
+        assert!(
+            sheet.before.max_pair_penetration_m <= 0.0005 && cube.before.max_pair_penetration_m <= 0.0005,
+            "{report:?}"
+        );
+        // The sheet's collider still holds its mesh and reaches the floor under its leg; the
+        // cube's reaches the floor.
+        let pose = |k: usize| s.assets[k].camera_from_object;
+        let hull = |i: usize| report.colliders[i].as_ref().unwrap().transformed(|p| pose(i + 1).transform_point(p));
+        assert!(world_points(&s.assets[1]).iter().all(|p| hull(0).signed_distance(*p) < 1e-4));
+        let up = rot * Vec3::NEG_Y;
+        let floor = up.dot(rot * Vec3::new(0.0, 0.3, 1.0));
+        assert!((hull(0).extent_along(up).0 - floor).abs() < 1e-4);
+        assert!((hull(1).extent_along(up).0 - floor).abs() < 1e-4);
+        // Settling keeps them apart without cutting either.
+        let report = settle(&mut s, &generated, None, &SettleConfig::default());
+        assert!(report.bodies.iter().all(|b| b.after.max_pair_penetration_m <= 0.002 && !b.cut), "{report:?}");
     }
 
     #[test]
