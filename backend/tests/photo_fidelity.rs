@@ -5,7 +5,9 @@
 //! - input view: PSNR of at least 25 dB over the whole image (empty pixels count as errors),
 //!   coverage of at least 0.99, every instance's silhouette IoU at least 0.9 with its mask and
 //!   its centroid within 2 % of the image diagonal;
-//! - orbits: empty pixels inside the input-view region at most 2 % at +-15 degrees, 8 % at +-30.
+//! - orbits: empty pixels inside the input-view region at most 2 % at +-15 degrees, 8 % at +-30;
+//! - and the scene stands (issue 16): `zeroscene eval-physics` passes every object (supported,
+//!   penetration and overlap <= 2 mm, gap <= 5 mm, rapier drift <= 1 cm and 3 degrees).
 //!
 //! Cases: the YCB-Video frame with its depth and intrinsics, the same frame RGB only, one LM-O
 //! image RGB only, and one of the shared ordinary photos (pottery.jpg, downscaled to 1024 px
@@ -36,7 +38,7 @@ fn check(name: &str, photo: &Path, extra: &[String]) -> serde_json::Value {
         .arg("eval-photo")
         .arg(photo)
         .args(extra)
-        .args(["--layout-epochs", "1", "--layout-iterations", "200", "--out"])
+        .args(["--layout-epochs", "1", "--layout-iterations", "200", "--keep-glb", "--out"])
         .arg(&report)
         .output()
         .unwrap();
@@ -60,6 +62,17 @@ fn check(name: &str, photo: &Path, extra: &[String]) -> serde_json::Value {
         let angle = num(&o["yaw_deg"]).abs().max(num(&o["pitch_deg"]).abs());
         let limit = if angle <= 15.0 { 0.02 } else { 0.08 };
         assert!(num(&o["empty_in_region"]) <= limit, "{name}: orbit {o}");
+    }
+    // The same scene stands (issue 16): the drop test of the kept GLB (with its document, so
+    // generated colliders are filled down) passes for every object.
+    let stem = Path::new(p["photo"].as_str().unwrap()).file_stem().unwrap().to_string_lossy().into_owned();
+    let glb = dir.join(format!("report-{stem}.glb"));
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_zeroscene")).arg("eval-physics").arg(&glb).arg("--json").output().unwrap();
+    assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+    let drop: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for o in drop["objects"].as_array().unwrap() {
+        assert_eq!(o["ok"], true, "{name}: drop test {o}");
     }
     p.clone()
 }
