@@ -11,6 +11,7 @@ use std::path::PathBuf;
 
 use zeroscene::models::config::OnnxConfig;
 use zeroscene::models::onnx::{OnnxImageModel, OnnxImageToImage, OnnxSegmenter, OrtRuntime, TensorF32};
+use zeroscene::models::yolo_seg::OnnxYoloSeg;
 use zeroscene::models::{Segmenter, SuperResolver};
 
 // ---- a minimal protobuf writer for ONNX ModelProto ----------------------------------------
@@ -67,6 +68,18 @@ fn scalar(name: &str, v: f32) -> Vec<u8> {
     int_field(&mut t, 2, 1); // data_type FLOAT, no dims = scalar
     bytes_field(&mut t, 8, name.as_bytes());
     bytes_field(&mut t, 9, &v.to_le_bytes()); // raw_data
+    t
+}
+
+/// A float tensor initializer of shape `dims`.
+fn tensor(name: &str, dims: &[i64], data: &[f32]) -> Vec<u8> {
+    let mut t = Vec::new();
+    for d in dims {
+        int_field(&mut t, 1, *d);
+    }
+    int_field(&mut t, 2, 1); // data_type FLOAT
+    bytes_field(&mut t, 8, name.as_bytes());
+    bytes_field(&mut t, 9, &data.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>());
     t
 }
 
@@ -224,6 +237,136 @@ fn hand_encoded_reduce_mean_graph_is_a_segmenter() {
     assert!(model.run(vec![]).is_err());
     // Garbage bytes are refused by the runtime.
     assert!(rt.session_from_memory(b"not an onnx model").is_err());
+}
+
+/// A YOLO-seg graph on a 64 x 64 input, one class, one mask coefficient: the prototype is the
+/// image's brightness (channel mean, 0..1) minus 0.5, the detections are two boxes (the input's
+/// left and right halves) with coefficient 20, so each instance is the bright part of its half.
+/// Candidates are padded to 16 (more than the 6 channels, as in real exports).
+fn yolo_seg_graph() -> Vec<u8> {
+    let n = 16;
+    let mut det = vec![0.0f32; 6 * n];
+    for (j, (cx, score)) in [(16.0, 0.9), (48.0, 0.8)].into_iter().enumerate() {
+        for (c, v) in [cx, 32.0, 32.0, 64.0, score, 20.0].into_iter().enumerate() {
+            det[c * n + j] = v;
+        }
+    }
+    model(
+        &[
+            Node { op: "ReduceMean", inputs: &["images"], outputs: &["bright"], ints: &[("axes", &[1])] },
+            Node { op: "Sub", inputs: &["bright", "half"], outputs: &["output1"], ints: &[] },
+            Node { op: "Identity", inputs: &["boxes"], outputs: &["output0"], ints: &[] },
+        ],
+        &[scalar("half", 0.5), tensor("boxes", &[1, 6, n as i64], &det)],
+        &[value_info("images", &[Some(1), Some(3), Some(64), Some(64)])],
+        &[
+            value_info("output0", &[Some(1), Some(6), Some(n as i64)]),
+            value_info("output1", &[Some(1), Some(1), Some(64), Some(64)]),
+        ],
+    )
+}
+
+/// The models config of the YOLO-seg graph at `path`.
+fn yolo_toml(path: &std::path::Path) -> String {
+    format!(
+        "[segment]\nkind = \"onnx_yolo_seg\"\npath = {:?}\ninput_size = [64, 64]\nclasses = [\"thing\"]\n",
+        path.display().to_string()
+    )
+}
+
+fn yolo_config(path: &std::path::Path) -> zeroscene::models::config::YoloSegConfig {
+    match zeroscene::models::ModelsConfig::parse(&yolo_toml(path)).unwrap().segment {
+        Some(zeroscene::models::RoleConfig::OnnxYoloSeg(y)) => y,
+        other => panic!("not a YOLO-seg role: {other:?}"),
+    }
+}
+
+/// A 96 x 64 photo (letterboxed: scale 2/3, 10 rows of padding): black, a white disc in the left
+/// half and a white square in the right half; their masks.
+fn two_shapes() -> (image::RgbImage, [Vec<bool>; 2]) {
+    let inside = |x: u32, y: u32| {
+        let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
+        let disc = (fx - 24.0).powi(2) + (fy - 32.0).powi(2) < 14.0f32.powi(2);
+        let square = (60..84).contains(&x) && (20..44).contains(&y);
+        (disc, square)
+    };
+    let img = image::RgbImage::from_fn(96, 64, |x, y| {
+        let (d, q) = inside(x, y);
+        if d || q {
+            image::Rgb([255, 255, 255])
+        } else {
+            image::Rgb([0, 0, 0])
+        }
+    });
+    let masks = [
+        (0..96 * 64).map(|i| inside(i % 96, i / 96).0).collect(),
+        (0..96 * 64).map(|i| inside(i % 96, i / 96).1).collect(),
+    ];
+    (img, masks)
+}
+
+fn mask_iou(a: &image::GrayImage, b: &[bool]) -> f32 {
+    let (mut inter, mut union) = (0usize, 0usize);
+    for (p, &t) in a.pixels().zip(b) {
+        let m = p.0[0] > 127;
+        inter += usize::from(m && t);
+        union += usize::from(m || t);
+    }
+    inter as f32 / union.max(1) as f32
+}
+
+#[test]
+fn hand_encoded_yolo_seg_graph_gives_one_mask_per_object() {
+    let dir = common::temp_dir("yolo-seg");
+    let path = dir.join("yolo-seg.onnx");
+    std::fs::write(&path, yolo_seg_graph()).unwrap();
+    let seg = OnnxYoloSeg::load(&runtime(), yolo_config(&path), &dir).unwrap();
+    assert_eq!(seg.implementation(), "onnx:yolo-seg");
+    let (img, truth) = two_shapes();
+    let found = seg.instances(&img).unwrap().unwrap();
+    assert_eq!(found.len(), 2, "{:?}", found.iter().map(|f| (&f.label, f.score)).collect::<Vec<_>>());
+    assert_eq!((found[0].label.as_str(), found[0].score), ("thing", 0.9));
+    for (f, t) in found.iter().zip(&truth) {
+        assert_eq!(f.mask.dimensions(), (96, 64));
+        let iou = mask_iou(&f.mask, t);
+        assert!(iou > 0.85, "{}: IoU {iou}", f.label);
+    }
+    // The foreground mask is their union.
+    let union: Vec<bool> = truth[0].iter().zip(&truth[1]).map(|(a, b)| *a || *b).collect();
+    assert!(mask_iou(&seg.segment(&img).unwrap(), &union) > 0.85);
+
+    // The whole pipeline with it as the segment role: its two objects are the scene's.
+    let photo = dir.join("shapes.png");
+    img.save(&photo).unwrap();
+    let models = dir.join("models.toml");
+    std::fs::write(&models, yolo_toml(&path)).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .args([
+            "generate",
+            photo.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "--layout-epochs",
+            "1",
+            "--layout-iterations",
+            "20",
+            "-o",
+        ])
+        .arg(dir.join("shapes.glb"))
+        .env("ORT_DYLIB_PATH", runtime().dylib_path().unwrap())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("shapes.json")).unwrap()).unwrap();
+    let instances = doc["instances"].as_array().unwrap();
+    assert_eq!(instances.len(), 2, "{instances:?}");
+    assert!(instances.iter().all(|i| i["label"] == "thing"), "{instances:?}");
+    let lefts: Vec<i64> = instances.iter().map(|i| i["bbox"][0].as_i64().unwrap()).collect();
+    for x0 in [10, 60] {
+        assert!(lefts.iter().any(|l| (l - x0).abs() <= 2), "{lefts:?}");
+    }
+    let instances_stage = doc["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "instances").unwrap();
+    assert!(instances_stage["implementation"].as_str().unwrap().starts_with("onnx:yolo-seg"), "{instances_stage}");
 }
 
 /// Lowest IoU accepted for ISNet's salient mask (threshold 0.5) against the union of the YCB-V

@@ -13,6 +13,9 @@
 //! mean = [128.0, 128.0, 128.0]       # per RGB channel, in 0..255 pixel units
 //! std = [256.0, 256.0, 256.0]
 //!
+//! # or an instance-segmentation model (one mask per object, the paper's Sec. 3.1 path):
+//! # kind = "onnx_yolo_seg", path = "models/yolo11m-seg.onnx", classes = ["person", ...]
+//!
 //! [inpaint]
 //! kind = "openai"
 //! base_url = "http://gpu-box:8000"
@@ -85,6 +88,7 @@ impl ModelsConfig {
 pub enum RoleConfig {
     Embedded,
     Onnx(OnnxConfig),
+    OnnxYoloSeg(YoloSegConfig),
     Openai(OpenAiConfig),
     Hunyuan3d(Hunyuan3dConfig),
     Comfyui(ComfyUiConfig),
@@ -95,6 +99,7 @@ impl RoleConfig {
         match self {
             RoleConfig::Embedded => "embedded",
             RoleConfig::Onnx(_) => "onnx",
+            RoleConfig::OnnxYoloSeg(_) => "onnx_yolo_seg",
             RoleConfig::Openai(_) => "openai",
             RoleConfig::Hunyuan3d(_) => "hunyuan3d",
             RoleConfig::Comfyui(_) => "comfyui",
@@ -157,6 +162,68 @@ impl OnnxConfig {
             output_std: default_std(),
         }
     }
+}
+
+fn default_yolo_size() -> [u32; 2] {
+    [640, 640]
+}
+fn default_score() -> f32 {
+    0.25
+}
+fn default_nms_iou() -> f32 {
+    0.7
+}
+fn default_mask_threshold() -> f32 {
+    0.5
+}
+fn default_max_instances() -> usize {
+    100
+}
+
+/// An instance-segmentation model in the YOLO-seg layout (Ultralytics YOLOv8 / YOLO11 `-seg`
+/// ONNX exports): one image in (letterboxed to `input_size`, grey 114 padding, values / 255),
+/// two outputs: detections `[1, 4 + classes + m, N]` (box centre x, y, width, height in input
+/// pixels, per-class scores, `m` mask coefficients; `[1, N, 4 + classes + m]` is read too) and
+/// mask prototypes `[1, m, H/4, W/4]`. The segment role's instances (paper Sec. 3.1).
+///
+/// ```toml
+/// [segment]
+/// kind = "onnx_yolo_seg"
+/// path = "models/yolo11m-seg.onnx"
+/// classes = ["person", "bicycle", ...]   # index -> label; else "class-<k>"
+/// ```
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct YoloSegConfig {
+    /// Name reported as `onnx:<name>` (default: the file stem).
+    pub name: Option<String>,
+    pub path: PathBuf,
+    /// `[width, height]` of the model's input.
+    #[serde(default = "default_yolo_size")]
+    pub input_size: [u32; 2],
+    /// Class names by index (labels of the instances).
+    #[serde(default)]
+    pub classes: Vec<String>,
+    /// Class names that are background here, not objects (COCO's "dining table" is the
+    /// support the objects stand on): their detections are dropped.
+    #[serde(default)]
+    pub exclude: Vec<String>,
+    /// Detections below this class score are dropped.
+    #[serde(default = "default_score")]
+    pub score_threshold: f32,
+    /// Non-maximum suppression per class: a box overlapping a better one of its class by more
+    /// than this IoU is dropped.
+    #[serde(default = "default_nms_iou")]
+    pub nms_iou: f32,
+    /// A pixel is inside an instance where its mask's sigmoid exceeds this.
+    #[serde(default = "default_mask_threshold")]
+    pub mask_threshold: f32,
+    #[serde(default = "default_max_instances")]
+    pub max_instances: usize,
+    /// Input tensor name (default: the graph's first input).
+    pub input: Option<String>,
+    /// Output names `[detections, prototypes]` (default: the graph's first two outputs).
+    pub outputs: Option<[String; 2]>,
 }
 
 fn default_timeout_s() -> f64 {
@@ -321,6 +388,11 @@ mod tests {
             ModelsConfig::parse("[segment]\nkind = \"onnx\"\npath = \"x\"\ninput_size = [1, 1]\nbogus = 1").is_err()
         );
         assert!(ModelsConfig::parse("[segment]\nkind = \"nonsense\"").is_err());
+        // An instance-segmentation model with the Ultralytics defaults.
+        let y = ModelsConfig::parse("[segment]\nkind = \"onnx_yolo_seg\"\npath = \"yolo11m-seg.onnx\"").unwrap();
+        let Some(RoleConfig::OnnxYoloSeg(y)) = y.segment else { panic!("not a YOLO-seg role") };
+        assert_eq!((y.input_size, y.score_threshold, y.nms_iou, y.mask_threshold), ([640, 640], 0.25, 0.7, 0.5));
+        assert!(ModelsConfig::parse("[segment]\nkind = \"onnx_yolo_seg\"\npath = \"m\"\nmean = [1, 2, 3]").is_err());
         assert_eq!(cfg.execution_provider, ExecutionProvider::Auto);
         for (text, ep) in [
             ("cuda", ExecutionProvider::Cuda),

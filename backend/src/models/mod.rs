@@ -13,6 +13,7 @@ pub mod http;
 pub mod onnx;
 pub mod openai_images;
 pub mod roles;
+pub mod yolo_seg;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -90,6 +91,7 @@ impl Models {
                 RoleConfig::Onnx(o) => {
                     Arc::new(onnx::OnnxSegmenter::new(onnx::OnnxImageModel::load(&ort, o, data_dir)?))
                 }
+                RoleConfig::OnnxYoloSeg(y) => Arc::new(yolo_seg::OnnxYoloSeg::load(&ort, y, data_dir)?),
                 other => return Err(bad("segment", other.kind())),
             };
         }

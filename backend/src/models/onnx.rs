@@ -275,6 +275,26 @@ impl OnnxImageModel {
     /// # Errors
     /// [`ModelError::Onnx`] when the run fails or the output is not f32.
     pub fn run(&self, inputs: Vec<TensorF32>) -> Result<TensorF32, ModelError> {
+        let name = [self.output_name.clone()];
+        let mut out = self.run_outputs(inputs, &name)?;
+        out.pop().ok_or_else(|| ModelError::BadOutput(format!("no output `{}`", self.output_name)))
+    }
+
+    /// The graph's output names, in order.
+    ///
+    /// # Errors
+    /// [`ModelError::Onnx`] when the session lock is poisoned.
+    pub fn output_names(&self) -> Result<Vec<String>, ModelError> {
+        let session = self.session.lock().map_err(|_| ModelError::Onnx("session lock poisoned".to_owned()))?;
+        Ok(session.outputs().iter().map(|o| o.name().to_owned()).collect())
+    }
+
+    /// [`Self::run`] returning the named outputs, in the order of `names`.
+    ///
+    /// # Errors
+    /// [`ModelError::Onnx`] when the run fails, [`ModelError::BadOutput`] when an output is
+    /// missing or not f32.
+    pub fn run_outputs(&self, inputs: Vec<TensorF32>, names: &[String]) -> Result<Vec<TensorF32>, ModelError> {
         if inputs.len() != self.input_names.len() {
             return Err(ModelError::Onnx(format!(
                 "model takes {} inputs, got {}",
@@ -321,11 +341,14 @@ impl OnnxImageModel {
                 }
             }
         };
-        let value = outputs
-            .get(&self.output_name)
-            .ok_or_else(|| ModelError::BadOutput(format!("no output `{}`", self.output_name)))?;
-        let (shape, data) = value.try_extract_tensor::<f32>().map_err(e)?;
-        Ok(TensorF32 { shape: shape.iter().copied().collect(), data: data.to_vec() })
+        names
+            .iter()
+            .map(|name| {
+                let value = outputs.get(name).ok_or_else(|| ModelError::BadOutput(format!("no output `{name}`")))?;
+                let (shape, data) = value.try_extract_tensor::<f32>().map_err(e)?;
+                Ok(TensorF32 { shape: shape.iter().copied().collect(), data: data.to_vec() })
+            })
+            .collect()
     }
 
     /// Interprets a [1, 3, H, W] output as an RGB image (`value * output_std + output_mean`).

@@ -25,12 +25,30 @@ pub enum ModelError {
     Cancelled,
 }
 
+/// One object as an instance-segmentation model finds it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentedInstance {
+    /// At the image size, 255 inside.
+    pub mask: GrayImage,
+    /// The model's class name (empty when it has none).
+    pub label: String,
+    pub score: f32,
+}
+
 /// Foreground segmentation: a soft mask (0 = background, 255 = foreground) at the image size.
 pub trait Segmenter: Send + Sync {
     fn implementation(&self) -> String;
     /// # Errors
     /// [`ModelError`] when inference fails.
     fn segment(&self, image: &RgbImage) -> Result<GrayImage, ModelError>;
+    /// One mask per object, for models that give them (paper Sec. 3.1: Grounded-SAM; here
+    /// YOLO-seg); `None` for salient-object models, whose one mask the instances stage splits.
+    ///
+    /// # Errors
+    /// [`ModelError`] when inference fails.
+    fn instances(&self, _image: &RgbImage) -> Result<Option<Vec<SegmentedInstance>>, ModelError> {
+        Ok(None)
+    }
 }
 
 /// Monocular depth (metres along the optical axis) for a photo seen by `camera`.

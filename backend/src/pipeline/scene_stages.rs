@@ -158,17 +158,39 @@ pub fn scaled_instance_config(config: &InstanceConfig, width: u32, height: u32) 
     }
 }
 
-/// Instances from the segment role's soft mask (saliency = mask / 255), the photo and depth.
+/// Instances: the segment role's own (`model`: an instance-segmentation model's masks, as the
+/// paper's Grounded-SAM gives them), else its soft mask split by the photo and depth
+/// (saliency = mask / 255; core's `extract_instances`).
 ///
 /// # Errors
 /// [`StageError::Instances`] on size mismatches.
 pub fn instances(
+    model: Option<Vec<crate::models::SegmentedInstance>>,
     mask: &GrayImage,
     photo: &Rgba8Image,
     depth: Option<&GrayF32Image>,
     config: &InstanceConfig,
 ) -> Result<Vec<Instance>, StageError> {
     let config = &scaled_instance_config(config, mask.width(), mask.height());
+    if let Some(found) = model {
+        let masks = found
+            .into_iter()
+            .map(|s| {
+                let data = s.mask.pixels().map(|p| p.0[0] > 127).collect();
+                (
+                    zeroscene_core::geom::image2d::Mask { width: s.mask.width(), height: s.mask.height(), data },
+                    s.label,
+                    s.score,
+                )
+            })
+            .collect();
+        return Ok(zeroscene_core::scene::instances::instances_from_masks(
+            masks,
+            mask.width(),
+            mask.height(),
+            config.min_area_px,
+        )?);
+    }
     let saliency = GrayF32Image {
         width: mask.width(),
         height: mask.height(),

@@ -305,8 +305,13 @@ fn depth(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pip
                 "no depth: geometric prior from the instances' contact points".to_owned(),
                 Some("core:depth_prior".to_owned()),
             );
-            let prelim =
-                scene_stages::instances(mask, &scene_stages::to_rgba(photo), None, &ctx.options.scene.instances)?;
+            let prelim = scene_stages::instances(
+                model_instances(ctx, photo)?,
+                mask,
+                &scene_stages::to_rgba(photo),
+                None,
+                &ctx.options.scene.instances,
+            )?;
             let masks: Vec<zeroscene_core::geom::image2d::Mask> = prelim.into_iter().map(|i| i.mask).collect();
             // Gravity from the photo's lines when they were confident enough.
             let up = st
@@ -400,12 +405,34 @@ fn point_cloud(_ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutco
     Ok(StageOutcome::done(Some("core:pinhole-unproject".to_owned()), message))
 }
 
-/// Instances (paper Sec. 3.1): split the segment mask into instances, complete occluded ones.
+/// The segment role's instances, when it is an instance-segmentation model (cancellable).
+fn model_instances(
+    ctx: &StageCtx<'_>,
+    photo: &image::RgbImage,
+) -> Result<Option<Vec<crate::models::SegmentedInstance>>, PipelineError> {
+    let cancel = ctx.cancel;
+    crate::models::onnx::with_cancel(cancel.shared(), || ctx.models.segment.instances(photo)).map_err(|e| {
+        if cancel.is_cancelled() {
+            PipelineError::Cancelled
+        } else {
+            e.into()
+        }
+    })
+}
+
+/// Instances (paper Sec. 3.1): the segment role's instances, or its mask split into instances;
+/// then occluded ones completed.
 fn instances(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
-    ctx.report(0.0, "splitting the foreground into instances".to_owned(), Some("core:instances".to_owned()));
-    let rgba = scene_stages::to_rgba(&PipelineState::need(&st.photo, "photo")?.0);
+    let photo = &PipelineState::need(&st.photo, "photo")?.0;
+    let from_model = model_instances(ctx, photo)?;
+    let source = if from_model.is_some() { ctx.models.segment.implementation() } else { "core:instances".to_owned() };
+    let what =
+        if from_model.is_some() { "the segment model's instances" } else { "splitting the foreground into instances" };
+    ctx.report(0.0, what.to_owned(), Some(source.clone()));
+    let rgba = scene_stages::to_rgba(photo);
     let depth_f = scene_stages::depth_to_gray_f32(PipelineState::need(&st.depth, "depth")?);
     let instances = scene_stages::instances(
+        from_model,
         &PipelineState::need(&st.mask, "mask")?.0,
         &rgba,
         Some(&depth_f),
@@ -447,7 +474,7 @@ fn instances(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome,
     let message = format!("{} instances, {completed_px} occluded pixels completed", instances.len());
     st.instances = instances;
     st.completed = completed;
-    Ok(StageOutcome::done(Some(format!("core:instances+{}", ctx.models.inpaint.implementation())), message))
+    Ok(StageOutcome::done(Some(format!("{source}+{}", ctx.models.inpaint.implementation())), message))
 }
 
 /// Meshes: uploaded mesh, image-to-3D role, or the relief mesh.

@@ -12,7 +12,8 @@ use stages_common::*;
 use zeroscene_core::geom::image2d::{GrayF32Image, Mask, PixelBox};
 use zeroscene_core::geom::mesh::Rgba8Image;
 use zeroscene_core::scene::instances::{
-    add_instance_from_box, extract_instances, merge_instances, split_instance, Instance, InstanceConfig, InstanceError,
+    add_instance_from_box, extract_instances, instances_from_masks, merge_instances, split_instance, Instance,
+    InstanceConfig, InstanceError,
 };
 
 const W: u32 = 320;
@@ -198,4 +199,26 @@ fn real_ycbv_foreground_split_into_objects() {
     println!("click split of mug + brick: IoU {ious:?}");
     // Measured: IoU 0.98 / 0.98.
     assert!(ious.iter().all(|&i| i > 0.9), "{ious:?}");
+}
+
+#[test]
+fn a_models_overlapping_masks_become_a_partition_by_score() {
+    // Two overlapping boxes and a sliver: the higher score keeps the overlap, the sliver (under
+    // the minimum area once the others took their pixels) is dropped, labels are kept.
+    let rect = |x0, y0, x1, y1| rect(W, H, x0, y0, x1, y1);
+    let masks = vec![
+        (rect(10, 10, 110, 110), "box".to_owned(), 0.6),
+        (rect(60, 60, 160, 160), "cup".to_owned(), 0.9),
+        (rect(100, 100, 112, 112), String::new(), 0.3),
+    ];
+    let out = instances_from_masks(masks, W, H, 50).unwrap();
+    assert_eq!(out.len(), 2);
+    assert_eq!((out[0].id, out[0].label.as_str(), out[0].area()), (1, "cup", 100 * 100));
+    assert_eq!((out[1].id, out[1].label.as_str(), out[1].area()), (2, "box", 100 * 100 - 50 * 50));
+    assert!(!out[1].mask.get(80, 80) && out[0].mask.get(80, 80));
+    assert_eq!(out[1].bbox, PixelBox { x0: 10, y0: 10, x1: 110, y1: 110 });
+    // Unnamed masks are named by id; a mask of the wrong size is an error.
+    let out = instances_from_masks(vec![(rect(0, 0, 20, 20), String::new(), 1.0)], W, H, 1).unwrap();
+    assert_eq!(out[0].label, "object-1");
+    assert!(instances_from_masks(vec![(Mask::new(5, 5), String::new(), 1.0)], W, H, 1).is_err());
 }

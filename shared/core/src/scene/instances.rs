@@ -283,6 +283,51 @@ impl DisjointSet {
     }
 }
 
+/// Instances from an instance-segmentation model's masks (the paper's Sec. 3.1 path: one mask
+/// per object, as Grounded-SAM or a YOLO-seg model gives them), each `(mask, label, score)` at
+/// image size. Masks may overlap: each pixel goes to the highest-scoring mask that has it, so
+/// the instances partition the foreground as [`extract_instances`]' do. Instances left with
+/// fewer than `min_area_px` pixels are dropped; ids are 1.. in order of score; an empty label
+/// becomes `object-<id>`.
+///
+/// # Errors
+/// [`InstanceError::Image`] when a mask's size is not `(width, height)`.
+pub fn instances_from_masks(
+    masks: Vec<(Mask, String, f32)>,
+    width: u32,
+    height: u32,
+    min_area_px: usize,
+) -> Result<Vec<Instance>, InstanceError> {
+    for (m, _, _) in &masks {
+        check_same_size(m.size(), (width, height))?;
+    }
+    let mut order: Vec<usize> = (0..masks.len()).collect();
+    order.sort_by(|&a, &b| masks[b].2.total_cmp(&masks[a].2));
+    let mut taken = Mask::new(width, height);
+    let mut out = Vec::new();
+    for k in order {
+        let (m, label, score) = &masks[k];
+        let mut own = Mask::new(width, height);
+        for (i, (&inside, seen)) in m.data.iter().zip(taken.data.iter_mut()).enumerate() {
+            if inside && !*seen {
+                own.data[i] = true;
+                *seen = true;
+            }
+        }
+        if own.area() < min_area_px.max(1) {
+            continue;
+        }
+        let id = out.len() as u32 + 1;
+        if let Some(mut inst) = Instance::new(id, own, *score) {
+            if !label.is_empty() {
+                inst.label = label.clone();
+            }
+            out.push(inst);
+        }
+    }
+    Ok(out)
+}
+
 /// Splits a saliency mask into instances (see the module docs).
 ///
 /// `saliency` is 0..1 at image size; `depth` (metres, 0 = unknown) is optional.
