@@ -367,6 +367,15 @@ fn hand_encoded_yolo_seg_graph_gives_one_mask_per_object() {
     }
     let instances_stage = doc["stages"].as_array().unwrap().iter().find(|s| s["stage"] == "instances").unwrap();
     assert!(instances_stage["implementation"].as_str().unwrap().starts_with("onnx:yolo-seg"), "{instances_stage}");
+
+    // `bench-segment --models` times it.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_zeroscene"))
+        .args(["bench-segment", photo.to_str().unwrap(), "--runs", "2", "--models", models.to_str().unwrap()])
+        .env("ORT_DYLIB_PATH", runtime().dylib_path().unwrap())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("segment onnx:yolo-seg on 96x64"), "{text}");
 }
 
 /// Lowest IoU accepted for ISNet's salient mask (threshold 0.5) against the union of the YCB-V

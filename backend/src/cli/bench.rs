@@ -14,13 +14,20 @@ pub struct BenchSegmentArgs {
     pub threads: Option<usize>,
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
+    /// The models configuration (TOML) whose segment role to time (default: ISNet).
+    #[arg(long)]
+    pub models: Option<PathBuf>,
 }
 
 /// # Errors
-/// When ISNet or the runtime is missing, or inference fails.
+/// When the segmenter (ISNet by default) or the runtime is missing, or inference fails.
 pub fn run(args: BenchSegmentArgs) -> anyhow::Result<()> {
     let data_dir = args.data_dir.clone().unwrap_or_else(super::default_data_dir);
-    let cfg = crate::models::ModelsConfig { intra_threads: args.threads, ..Default::default() };
+    let mut cfg = match &args.models {
+        Some(p) => crate::models::ModelsConfig::load(p)?,
+        None => crate::models::ModelsConfig::default(),
+    };
+    cfg.intra_threads = args.threads.or(cfg.intra_threads);
     let models = crate::models::Models::from_config(&cfg, &data_dir)?;
     let imp = models.segment.implementation();
     let image = match &args.photo {

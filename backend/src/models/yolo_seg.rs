@@ -44,7 +44,9 @@ pub struct OnnxYoloSeg {
     config: YoloSegConfig,
     outputs: [String; 2],
     /// The last photo's instances (by a hash of its pixels): the pipeline asks for the mask and
-    /// then for the instances of the same photo, and the model runs once.
+    /// then for the instances of the same photo, and the model runs once. Only
+    /// [`Segmenter::instances`] reads it; [`Segmenter::segment`] always runs the model (so
+    /// `bench-segment` times inference).
     last: Mutex<Option<(u64, Vec<SegmentedInstance>)>>,
 }
 
@@ -112,17 +114,19 @@ impl OnnxYoloSeg {
         (self.model.image_tensor(&canvas), lb)
     }
 
-    fn detect(&self, image: &RgbImage) -> Result<Vec<SegmentedInstance>, ModelError> {
+    fn detect(&self, image: &RgbImage, cached: bool) -> Result<Vec<SegmentedInstance>, ModelError> {
         let key = {
             let mut h = std::collections::hash_map::DefaultHasher::new();
             image.dimensions().hash(&mut h);
             image.as_raw().hash(&mut h);
             h.finish()
         };
-        if let Ok(last) = self.last.lock() {
-            if let Some((k, found)) = last.as_ref() {
-                if *k == key {
-                    return Ok(found.clone());
+        if cached {
+            if let Ok(last) = self.last.lock() {
+                if let Some((k, found)) = last.as_ref() {
+                    if *k == key {
+                        return Ok(found.clone());
+                    }
                 }
             }
         }
@@ -146,7 +150,7 @@ impl Segmenter for OnnxYoloSeg {
     /// The union of the instances' masks.
     fn segment(&self, image: &RgbImage) -> Result<GrayImage, ModelError> {
         let mut mask = GrayImage::new(image.width(), image.height());
-        for inst in self.detect(image)? {
+        for inst in self.detect(image, false)? {
             for (m, p) in mask.pixels_mut().zip(inst.mask.pixels()) {
                 m.0[0] = m.0[0].max(p.0[0]);
             }
@@ -154,7 +158,7 @@ impl Segmenter for OnnxYoloSeg {
         Ok(mask)
     }
     fn instances(&self, image: &RgbImage) -> Result<Option<Vec<SegmentedInstance>>, ModelError> {
-        self.detect(image).map(Some)
+        self.detect(image, true).map(Some)
     }
 }
 
