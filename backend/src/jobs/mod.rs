@@ -415,37 +415,29 @@ impl Jobs {
             Err(_) => Err(JobFailure { code: "internal", message: "the pipeline panicked; this is a bug".to_owned() }),
         };
         let store = &self.0.store;
+        // The final status and its event, in one transaction; with shared jobs only the lease
+        // holder finishes it (never twice).
+        let end =
+            |status: JobStatus, error: Option<(&str, &str)>, document: Option<&serde_json::Value>, event| match store
+                .set_status_held(id, status, error, document, owner, Some(&event_json(&JobEvent::Status(event))))
+            {
+                Ok(true) => self.wake_streams(id),
+                Ok(false) => {}
+                Err(e) => eprintln!("zeroscene: job {id}: {e}"),
+            };
         match result {
             Ok(document) => {
                 // A cancel that raced with the end of the run wins.
                 if token.is_cancelled() {
                     return finish(self);
                 }
-                // With shared jobs only the lease holder finishes it (never twice).
-                let event = event_json(&JobEvent::Status(StatusEvent::new(JobStatus::Done)));
-                match store.set_status_held(id, JobStatus::Done, None, Some(&document), owner, Some(&event)) {
-                    Ok(true) => self.wake_streams(id),
-                    Ok(false) => {}
-                    Err(e) => eprintln!("zeroscene: job {id}: {e}"),
-                }
+                end(JobStatus::Done, None, Some(&document), StatusEvent::new(JobStatus::Done));
             }
             Err(f) if f.code == "cancelled" => {
                 let _ = store.cancel(id);
             }
             Err(f) => {
-                let event = event_json(&JobEvent::Status(StatusEvent::failed(f.message.clone(), f.code)));
-                match store.set_status_held(
-                    id,
-                    JobStatus::Failed,
-                    Some((&f.message, f.code)),
-                    None,
-                    owner,
-                    Some(&event),
-                ) {
-                    Ok(true) => self.wake_streams(id),
-                    Ok(false) => {}
-                    Err(e) => eprintln!("zeroscene: job {id}: {e}"),
-                }
+                end(JobStatus::Failed, Some((&f.message, f.code)), None, StatusEvent::failed(f.message.clone(), f.code))
             }
         }
         finish(self);

@@ -121,14 +121,9 @@ impl OnnxYoloSeg {
             image.as_raw().hash(&mut h);
             h.finish()
         };
-        if cached {
-            if let Ok(last) = self.last.lock() {
-                if let Some((k, found)) = last.as_ref() {
-                    if *k == key {
-                        return Ok(found.clone());
-                    }
-                }
-            }
+        let hit = || self.last.lock().ok()?.as_ref().filter(|(k, _)| *k == key).map(|(_, found)| found.clone());
+        if let Some(found) = cached.then(hit).flatten() {
+            return Ok(found);
         }
         let (tensor, lb) = self.input_tensor(image);
         let out = self.model.run_outputs(vec![tensor], &self.outputs)?;

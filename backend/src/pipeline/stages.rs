@@ -278,10 +278,7 @@ fn segment(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, P
     let photo = &PipelineState::need(&st.photo, "photo")?.0;
     let seg_impl = ctx.models.segment.implementation();
     ctx.report(0.0, "segmenting the foreground".to_owned(), Some(seg_impl.clone()));
-    // A cancel stops an ONNX inference in progress (RunOptions::terminate).
-    let cancel = ctx.cancel;
-    let mask: GrayImage = crate::models::onnx::with_cancel(cancel.shared(), || ctx.models.segment.segment(photo))
-        .map_err(|e| if cancel.is_cancelled() { PipelineError::Cancelled } else { e.into() })?;
+    let mask: GrayImage = cancellable(ctx, || ctx.models.segment.segment(photo))?;
     let fg = mask.pixels().filter(|p| p.0[0] > 127).count();
     st.foreground_fraction = fg as f32 / (mask.width() as f32 * mask.height() as f32);
     let message = format!("{:.1}% of the pixels are foreground", 100.0 * st.foreground_fraction);
@@ -405,13 +402,14 @@ fn point_cloud(_ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutco
     Ok(StageOutcome::done(Some("core:pinhole-unproject".to_owned()), message))
 }
 
-/// The segment role's instances, when it is an instance-segmentation model (cancellable).
-fn model_instances(
+/// Runs a model call that a cancel stops while it runs (an ONNX inference in progress:
+/// `RunOptions::terminate`).
+fn cancellable<T>(
     ctx: &StageCtx<'_>,
-    photo: &image::RgbImage,
-) -> Result<Option<Vec<crate::models::SegmentedInstance>>, PipelineError> {
+    f: impl FnOnce() -> Result<T, crate::models::ModelError>,
+) -> Result<T, PipelineError> {
     let cancel = ctx.cancel;
-    crate::models::onnx::with_cancel(cancel.shared(), || ctx.models.segment.instances(photo)).map_err(|e| {
+    crate::models::onnx::with_cancel(cancel.shared(), f).map_err(|e| {
         if cancel.is_cancelled() {
             PipelineError::Cancelled
         } else {
@@ -420,14 +418,23 @@ fn model_instances(
     })
 }
 
+/// The segment role's instances, when it is an instance-segmentation model.
+fn model_instances(
+    ctx: &StageCtx<'_>,
+    photo: &image::RgbImage,
+) -> Result<Option<Vec<crate::models::SegmentedInstance>>, PipelineError> {
+    cancellable(ctx, || ctx.models.segment.instances(photo))
+}
+
 /// Instances (paper Sec. 3.1): the segment role's instances, or its mask split into instances;
 /// then occluded ones completed.
 fn instances(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, PipelineError> {
     let photo = &PipelineState::need(&st.photo, "photo")?.0;
     let from_model = model_instances(ctx, photo)?;
-    let source = if from_model.is_some() { ctx.models.segment.implementation() } else { "core:instances".to_owned() };
-    let what =
-        if from_model.is_some() { "the segment model's instances" } else { "splitting the foreground into instances" };
+    let (source, what) = match from_model {
+        Some(_) => (ctx.models.segment.implementation(), "the segment model's instances"),
+        None => ("core:instances".to_owned(), "splitting the foreground into instances"),
+    };
     ctx.report(0.0, what.to_owned(), Some(source.clone()));
     let rgba = scene_stages::to_rgba(photo);
     let depth_f = scene_stages::depth_to_gray_f32(PipelineState::need(&st.depth, "depth")?);

@@ -218,6 +218,7 @@ fn colliders(
     let plain: Vec<Option<ConvexHull>> =
         st.asset.iter().map(|&k| ConvexHull::from_points(&world_points(&scene.assets[k]))).collect();
     let mut out = plain.clone();
+    let mut filled = vec![false; out.len()];
     for i in 0..st.asset.len() {
         if st.provenance[i] != Provenance::Generated || !config.fill_generated_colliders {
             continue;
@@ -232,9 +233,12 @@ fn colliders(
                 }
             }
         }
-        out[i] = ConvexHull::from_points(&pts).or(out[i].take());
+        if let Some(h) = ConvexHull::from_points(&pts) {
+            filled[i] = pts.len() > hull.vertices.len();
+            out[i] = Some(h);
+        }
     }
-    end_fills_at_neighbours(&plain, &mut out, config.tolerance_m);
+    end_fills_at_neighbours(&plain, &filled, &mut out, config.tolerance_m);
     out
 }
 
@@ -246,9 +250,8 @@ fn colliders(
 /// colliders are clipped at the plane between the plain hulls: in the middle of their widest
 /// gap when both are filled, at the other's plain hull when one is. A mesh is never clipped
 /// (its plain hull lies on its side), and pairs whose meshes overlap are left to the
-/// correction's cuts.
-fn end_fills_at_neighbours(plain: &[Option<ConvexHull>], out: &mut [Option<ConvexHull>], tol: f32) {
-    let filled: Vec<bool> = plain.iter().zip(out.iter()).map(|(p, c)| p != c).collect();
+/// correction's cuts. `filled[i]`: body `i`'s collider was filled down.
+fn end_fills_at_neighbours(plain: &[Option<ConvexHull>], filled: &[bool], out: &mut [Option<ConvexHull>], tol: f32) {
     for i in 0..out.len() {
         for j in i + 1..out.len() {
             if !(filled[i] || filled[j]) {
@@ -932,23 +935,10 @@ fn pair_cut(i: PairSide<'_>, j: PairSide<'_>, sight: Vec3, up: Vec3) -> Option<P
 }
 
 /// The axis (a face normal of either hull, oriented from `a` to `b`) along which the overlap of
-/// the two hulls' extents is smallest, and that overlap; `None` when they are apart.
+/// the two hulls' extents is smallest, and that overlap; `None` when they are apart: the
+/// [`super::relations::widest_gap`] of overlapping hulls.
 pub fn separating_axis(a: &ConvexHull, b: &ConvexHull) -> Option<(Vec3, f32)> {
-    let mut best: Option<(Vec3, f32)> = None;
-    for (n, _) in a.planes.iter().chain(b.planes.iter()) {
-        let (a0, a1) = a.extent_along(*n);
-        let (b0, b1) = b.extent_along(*n);
-        // Overlap pushing b along +n (a's max vs b's min), or along -n.
-        for (axis, overlap) in [(*n, a1 - b0), (-*n, b1 - a0)] {
-            if overlap <= 0.0 {
-                return None;
-            }
-            if best.is_none_or(|(_, o)| overlap < o) {
-                best = Some((axis, overlap));
-            }
-        }
-    }
-    best
+    super::relations::widest_gap(a, b).filter(|g| g.gap < 0.0).map(|g| (g.axis, -g.gap))
 }
 
 #[cfg(test)]
