@@ -373,7 +373,7 @@ mod tests {
         let store = Store::open(&dir).unwrap();
         let (queued, expired, poison) = (new_job_id(), new_job_id(), new_job_id());
         for id in [&poison, &expired, &queued] {
-            store.insert(id, &JobParams::default()).unwrap();
+            store.insert(id, &JobParams::default(), None).unwrap();
         }
         let set = |id: &str, attempts: i64, expires: i64| {
             let p = vals![id, attempts, expires];

@@ -62,20 +62,17 @@ impl Jobs {
         }
         let params = serde_json::to_value(request).map_err(StoreError::Json)?;
         let after = store.last_event_seq(scene)?;
-        store.insert_edit(&id, scene, request.kind(), &params)?;
-        if let Some(row) = store.get_edit(&id)? {
-            self.edit_event(
-                &row,
-                JobStatus::Queued,
-                EditStep {
-                    stage: request.first_stage().to_owned(),
-                    fraction: 0.0,
-                    message: "queued".to_owned(),
-                    implementation: None,
-                    file: None,
-                },
-            );
-        }
+        let step = EditStep {
+            stage: request.first_stage().to_owned(),
+            fraction: 0.0,
+            message: "queued".to_owned(),
+            implementation: None,
+            file: None,
+        };
+        store.insert_edit(&id, scene, request.kind(), &params, move |row| {
+            Some(edit_event_json(row, JobStatus::Queued, &step))
+        })?;
+        self.wake_streams(scene);
         self.enqueue(Work::Edit(id.clone()));
         Ok((id, after))
     }

@@ -181,13 +181,21 @@ impl Store {
         self.files().get(&self.edit_file_key(scene, edit, name)?)
     }
 
-    /// Inserts a queued edit of `scene`.
+    /// Inserts a queued edit of `scene` and the event `queued(row)` makes of its row (if any), in
+    /// one transaction (a worker woken by its notice cannot put `running` before `queued`).
     ///
     /// # Errors
     /// [`StoreError`] on database failure.
-    pub fn insert_edit(&self, id: &str, scene: &str, kind: &str, params: &serde_json::Value) -> Result<(), StoreError> {
+    pub fn insert_edit(
+        &self,
+        id: &str,
+        scene: &str,
+        kind: &str,
+        params: &serde_json::Value,
+        queued: impl Fn(&EditRow) -> Option<serde_json::Value> + Send + 'static,
+    ) -> Result<(), StoreError> {
         let p = vals![id, scene, kind, serde_json::to_string(params)?, now_ms()];
-        let scene = scene.to_owned();
+        let (id, scene) = (id.to_owned(), scene.to_owned());
         self.db().run(move |tx| {
             tx.lock(&scene)?;
             let active = tx.query_i64(ACTIVE_EDITS_OF_SCENE, &vals![&scene])?;
@@ -198,6 +206,10 @@ impl Store {
             // The scene reads `running` while it has edits: say so on its stream when it starts.
             if active == 0 {
                 append_event_tx(tx, &scene, &edits_activity_event(JobStatus::Running, EditsActivity::Active))?;
+            }
+            let row = tx.query_opt(&format!("SELECT {EDIT_COLUMNS} FROM edits WHERE id = ?1"), &vals![&id])?;
+            if let Some(event) = row.as_ref().map(edit_from_row).transpose()?.as_ref().and_then(&queued) {
+                append_event_tx(tx, &scene, &event)?;
             }
             tx.notify(WORK_CHANNEL, "edit")
         })

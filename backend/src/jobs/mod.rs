@@ -305,8 +305,9 @@ impl Jobs {
         store.insert(
             &id,
             &JobParams { has_depth: depth.is_some(), depth_scale, intrinsics, known_length, object_shape },
+            Some(&event_json(&JobEvent::Status(StatusEvent::new(JobStatus::Queued)))),
         )?;
-        self.emit(&id, JobEvent::Status(StatusEvent::new(JobStatus::Queued)));
+        self.wake_streams(&id);
         self.enqueue(Work::Scene(id.clone()));
         Ok(id)
     }

@@ -329,17 +329,23 @@ impl Store {
         &self.files
     }
 
-    /// Inserts a queued job (its input files must already be written).
+    /// Inserts a queued job (its input files must already be written) and, when given, its
+    /// `queued` event.
     ///
     /// # Errors
     /// [`StoreError`] on database failure.
-    pub fn insert(&self, id: &str, params: &JobParams) -> Result<(), StoreError> {
-        let (id, now, params) = (id.to_owned(), now_ms(), serde_json::to_string(params)?);
+    pub fn insert(&self, id: &str, params: &JobParams, event: Option<&serde_json::Value>) -> Result<(), StoreError> {
+        let (id, now, params, event) = (id.to_owned(), now_ms(), serde_json::to_string(params)?, event.cloned());
         self.db.run(move |tx| {
             tx.exec(
                 "INSERT INTO jobs (id, status, created_ms, updated_ms, params) VALUES (?1, 'queued', ?2, ?2, ?3)",
                 &vals![id, now, params],
             )?;
+            // Its `queued` event in the same transaction: a worker woken by the notice below
+            // cannot put `running` before it.
+            if let Some(e) = &event {
+                append_event_tx(tx, &id, e)?;
+            }
             tx.notify(WORK_CHANNEL, "job")
         })
     }
@@ -530,7 +536,7 @@ mod tests {
         let id = new_job_id();
         {
             let store = Store::open(&dir).unwrap();
-            store.insert(&id, &JobParams::default()).unwrap();
+            store.insert(&id, &JobParams::default(), None).unwrap();
             assert_eq!(store.append_event(&id, &serde_json::json!({"n": 1})).unwrap(), 1);
             assert_eq!(store.append_event(&id, &serde_json::json!({"n": 2})).unwrap(), 2);
             store.set_status(&id, JobStatus::Running, None, None).unwrap();
@@ -556,7 +562,7 @@ mod tests {
         let row = DeletedRow { data: serde_json::json!({"object": "object-2"}), mask_png: Some(vec![9, 8, 7]) };
         {
             let store = Store::open(&dir).unwrap();
-            store.insert(&scene, &JobParams::default()).unwrap();
+            store.insert(&scene, &JobParams::default(), None).unwrap();
             let put = DeletedChange::Put { object: "object-2".to_owned(), row: row.clone() };
             store.commit(&scene, &Commit { deleted: Some(&put), ..Default::default() }).unwrap();
             // A second delete of the same id replaces the row.
@@ -603,8 +609,8 @@ mod tests {
         let (scene, edit) = (new_job_id(), new_job_id());
         {
             let store = Store::open(&dir).unwrap();
-            store.insert(&scene, &JobParams::default()).unwrap();
-            store.insert_edit(&edit, &scene, "layout", &serde_json::json!({"object": "object-1"})).unwrap();
+            store.insert(&scene, &JobParams::default(), None).unwrap();
+            store.insert_edit(&edit, &scene, "layout", &serde_json::json!({"object": "object-1"}), |_| None).unwrap();
             assert!(store.has_active_edits(&scene).unwrap());
             store.set_edit_status(&edit, JobStatus::Running, None).unwrap();
             let doc = serde_json::json!({"n": 2});
