@@ -139,7 +139,7 @@ fn table_asset(frame: &FrameInput) -> Option<zeroscene_core::scene::Asset> {
     if pts.len() < 500 {
         return None;
     }
-    let plane = zeroscene_core::physics::relations::ransac_plane(&pts, 0.01)?;
+    let plane = zeroscene_core::geom::plane::ransac_plane(&pts, 0.01)?;
     let inliers: Vec<Vec3> = pts.into_iter().filter(|p| plane.signed_distance(*p).abs() <= 0.01).collect();
     if inliers.len() < 300 {
         return None;

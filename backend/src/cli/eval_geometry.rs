@@ -7,7 +7,7 @@
 //! - focal length: the data set's intrinsics (`fy`);
 //! - gravity on the YCB-Video frame: the normal of the table, a RANSAC plane (5 mm) fitted to
 //!   the real depth outside the object labels, refit in least squares (core's
-//!   `physics::relations::ransac_plane`);
+//!   `geom::plane::ransac_plane`);
 //! - gravity on a BOP (LM-O) image: the mean of the annotated objects' model z-axes in the
 //!   camera frame (the LINEMOD models stand on their z = 0 plane; the 8 objects' axes agree
 //!   within a few degrees).
@@ -33,7 +33,7 @@ use anyhow::{bail, Context};
 use glam::Vec3;
 use serde::Serialize;
 use zeroscene_core::geom::camera::PinholeCamera;
-use zeroscene_core::physics::relations::ransac_plane;
+use zeroscene_core::geom::plane::ransac_plane;
 use zeroscene_core::scene::depth_prior::{DepthPriorConfig, DEFAULT_FOV_Y_DEG};
 use zeroscene_core::single_view::vanishing::{
     estimate_camera, pitch_roll_deg, up_from_pitch_roll, CameraEstimateConfig,

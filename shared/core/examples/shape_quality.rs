@@ -112,7 +112,7 @@ fn main() {
                 f.camera.unproject(glam::Vec2::new((i as u32 % w) as f32, (i as u32 / w) as f32), f.depth.depth_m[i])
             })
             .collect();
-        let table = zeroscene_core::physics::relations::ransac_plane(&table_pts, 0.005).expect("table plane");
+        let table = zeroscene_core::geom::plane::ransac_plane(&table_pts, 0.005).expect("table plane");
         let table = if table.offset < 0.0 { Plane { normal: -table.normal, offset: -table.offset } } else { table };
         let up = table.normal;
         let objects: Vec<usize> = (0..models.len()).filter(|&k| f.visible_pixels[k] >= 300).collect();

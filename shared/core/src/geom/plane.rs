@@ -45,6 +45,45 @@ pub fn fit_plane_least_squares(points: &[Vec3]) -> Option<Plane> {
     fit_plane_indexed(points, None)
 }
 
+/// The plane with the most points within `tol` (deterministic sampling), refined by least
+/// squares on its inliers.
+pub fn ransac_plane(points: &[Vec3], tol: f32) -> Option<Plane> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len();
+    let mut best: Option<(usize, Plane)> = None;
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state % n as u64) as usize
+    };
+    for _ in 0..200 {
+        let (a, b, c) = (points[next()], points[next()], points[next()]);
+        let nrm = (b - a).cross(c - a);
+        if nrm.length_squared() < 1e-12 {
+            continue;
+        }
+        let nrm = nrm.normalize();
+        let pl = Plane { normal: nrm, offset: -nrm.dot(a) };
+        let count = points.iter().filter(|p| pl.signed_distance(**p).abs() <= tol).count();
+        if best.as_ref().is_none_or(|(c0, _)| count > *c0) {
+            best = Some((count, pl));
+        }
+    }
+    let (_, pl) = best?;
+    let inliers: Vec<Vec3> = points.iter().copied().filter(|p| pl.signed_distance(*p).abs() <= tol).collect();
+    let refined = fit_plane_least_squares(&inliers).unwrap_or(pl);
+    // Keep the sampled orientation.
+    Some(if refined.normal.dot(pl.normal) < 0.0 {
+        Plane { normal: -refined.normal, offset: -refined.offset }
+    } else {
+        refined
+    })
+}
+
 pub(crate) fn fit_plane_indexed(points: &[Vec3], idx: Option<&[usize]>) -> Option<Plane> {
     let (mean, c, _) = match idx {
         Some(ix) => mean_and_covariance(ix.iter().map(|&i| points[i]))?,

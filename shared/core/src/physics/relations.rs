@@ -17,7 +17,7 @@
 //! within [`RelationConfig::touch_m`] of each other touch.
 
 use super::hull::ConvexHull;
-use crate::geom::plane::Plane;
+use crate::geom::plane::{ransac_plane, Plane};
 use crate::geom::pose::Similarity;
 use crate::scene::{AssetKind, Scene};
 use glam::Vec3;
@@ -306,45 +306,6 @@ pub fn support_planes(scene: &Scene) -> Vec<SupportPlane> {
         out.push(SupportPlane { id: a.id.clone(), name: a.name.clone(), plane, horizontal, area_m2: area });
     }
     out
-}
-
-/// The plane with the most points within `tol` (deterministic sampling), refined by least
-/// squares on its inliers.
-pub fn ransac_plane(points: &[Vec3], tol: f32) -> Option<Plane> {
-    if points.len() < 3 {
-        return None;
-    }
-    let n = points.len();
-    let mut best: Option<(usize, Plane)> = None;
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
-    let mut next = || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state % n as u64) as usize
-    };
-    for _ in 0..200 {
-        let (a, b, c) = (points[next()], points[next()], points[next()]);
-        let nrm = (b - a).cross(c - a);
-        if nrm.length_squared() < 1e-12 {
-            continue;
-        }
-        let nrm = nrm.normalize();
-        let pl = Plane { normal: nrm, offset: -nrm.dot(a) };
-        let count = points.iter().filter(|p| pl.signed_distance(**p).abs() <= tol).count();
-        if best.as_ref().is_none_or(|(c0, _)| count > *c0) {
-            best = Some((count, pl));
-        }
-    }
-    let (_, pl) = best?;
-    let inliers: Vec<Vec3> = points.iter().copied().filter(|p| pl.signed_distance(*p).abs() <= tol).collect();
-    let refined = crate::geom::plane::fit_plane_least_squares(&inliers).unwrap_or(pl);
-    // Keep the sampled orientation.
-    Some(if refined.normal.dot(pl.normal) < 0.0 {
-        Plane { normal: -refined.normal, offset: -refined.offset }
-    } else {
-        refined
-    })
 }
 
 /// The scene's foreground assets as bodies; `provenance(asset)` says which meshes are
