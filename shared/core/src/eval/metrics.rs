@@ -75,10 +75,24 @@ pub fn add(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similar
     (s / model_points.len() as f64) as f32
 }
 
-/// Distance between the posed model centroids.
+/// Distance between the posed models' centres ([`object_centre`]).
 pub fn centroid_error(model_points: &[Vec3], predicted: &Similarity, ground_truth: &Similarity) -> f32 {
-    let c = centroid(model_points).unwrap_or(Vec3::ZERO);
+    let c = object_centre(model_points);
     predicted.transform_point(c).distance(ground_truth.transform_point(c))
+}
+
+/// The centre of an object's shape: the centre of mass of its points' convex hull (the mean of
+/// the points when they span no volume). Unlike the points' mean, it does not depend on how
+/// densely each part is sampled, so every symmetry of the shape keeps it in place: a pose that
+/// differs from the truth by a symmetry (a box turned half-way) has no centre error. The YCB-
+/// Video point models are not sampled evenly: their means lie 3.5 mm (gelatin box) and 8.3 mm
+/// (foam brick) from their boxes' centres, which made such poses 7-17 mm "off" (session 12).
+pub fn object_centre(model_points: &[Vec3]) -> Vec3 {
+    crate::physics::hull::ConvexHull::from_points(model_points)
+        .map(|h| h.mass_properties().center_of_mass)
+        .filter(|c| c.is_finite())
+        .or_else(|| centroid(model_points))
+        .unwrap_or(Vec3::ZERO)
 }
 
 /// Relative scale error `|S_pred / S_gt - 1|`.
@@ -464,6 +478,21 @@ mod tests {
         assert!(m.add > m.add_s - 1e-6);
         assert!((diameter(&pts) - (0.2f32 * 0.2 + 0.4 * 0.4 + 0.1 * 0.1).sqrt()).abs() < 1e-5);
         assert!(m.f_score.f_score < 1.0);
+    }
+
+    #[test]
+    fn a_half_turn_of_a_box_sampled_unevenly_has_no_centre_error() {
+        // A 4 x 2 x 1 box's corners, and many more points on its +x end: their mean lies off
+        // the box's centre, its hull's centre of mass does not.
+        let mut pts = crate::geom::mesh::Mesh::cuboid(Vec3::new(0.2, 0.1, 0.05)).positions;
+        for i in 0..200 {
+            pts.push(Vec3::new(0.2, 0.1 * ((i % 20) as f32 / 9.5 - 1.0), 0.05 * ((i / 20) as f32 / 4.5 - 1.0)));
+        }
+        assert!(centroid(&pts).unwrap().x > 0.05);
+        assert!(object_centre(&pts).length() < 1e-4, "{}", object_centre(&pts));
+        let gt = Similarity::new(Quat::IDENTITY, Vec3::new(0.0, 0.0, 1.0), 1.0);
+        let flipped = Similarity::new(Quat::from_rotation_z(std::f32::consts::PI), gt.translation, 1.0);
+        assert!(centroid_error(&pts, &flipped, &gt) < 1e-4);
     }
 
     #[test]
