@@ -102,6 +102,8 @@ impl Schedule {
             c.rotation_init = RotationInit::Identity;
             c.scale_init = ScaleInit::Fixed(1.0);
             c.translation_init = TranslationInit::AssetFrame;
+            // From where the user put it: no other stable poses (its nearest face still counts).
+            c.refine.support_faces = 0;
         }
         c
     }
@@ -384,6 +386,7 @@ pub async fn optimise(
     let labels: Vec<u32> = points.instances.iter().map(|&i| u32::from(i)).collect();
     let (depth, label_image) = zeroscene_core::geom::depth::splat_grid_points(&camera, &points.points, &labels);
     let masks: Vec<Vec<bool>> = targets.iter().map(|t| label_image.mask(t.label)).collect();
+    let background = label_image.mask(0);
     let problems: Vec<LayoutProblem<'_>> = targets
         .iter()
         .zip(&masks)
@@ -391,7 +394,11 @@ pub async fn optimise(
             model: &t.model,
             target: &t.target,
             camera,
-            occlusion: mask.iter().any(|&m| m).then_some(Occlusion { depth: &depth, instance_mask: mask }),
+            occlusion: mask.iter().any(|&m| m).then(|| Occlusion {
+                depth: &depth,
+                instance_mask: mask,
+                support: zeroscene_core::layout::support_plane(&depth, &camera, mask, &background),
+            }),
         })
         .collect();
     let mut pacer = FramePacer::new(

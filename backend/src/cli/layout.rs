@@ -37,7 +37,7 @@ use zeroscene_core::geom::mesh::Mesh;
 use zeroscene_core::geom::pointcloud::{median_spacing, PointSet};
 use zeroscene_core::geom::sampling::sample_surface;
 use zeroscene_core::layout::{
-    optimize_layout, LayoutConfig, LayoutControl, LayoutProblem, LayoutProgress, LayoutResult, Occlusion,
+    optimize_layout, support_plane, LayoutConfig, LayoutControl, LayoutProblem, LayoutProgress, LayoutResult, Occlusion,
 };
 use zeroscene_core::scene::{Asset, AssetKind, Scene};
 
@@ -302,13 +302,15 @@ pub fn load_model(label: u32, path: &Path, count: usize, seed: u64) -> anyhow::R
 /// Labels without pixels/depth, optimiser errors.
 pub fn run_frame(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> anyhow::Result<Vec<ObjectOutcome>> {
     let mut out = Vec::new();
+    let background = frame.labels.mask(0);
     for asset in &frame.assets {
         let (mask, target) = asset_target(frame, asset, cfg)?;
+        let support = support_plane(&frame.depth, &frame.camera, &mask, &background);
         let problem = LayoutProblem {
             model: &asset.points,
             target: &target,
             camera: frame.camera,
-            occlusion: Some(Occlusion { depth: &frame.depth, instance_mask: &mask }),
+            occlusion: Some(Occlusion { depth: &frame.depth, instance_mask: &mask, support }),
         };
         let started = Instant::now();
         let (label, name, epochs) = (asset.label, asset.name.clone(), cfg.layout.epochs);
@@ -382,13 +384,31 @@ pub fn run_frame_gpu(
     if !quiet {
         eprintln!("[layout] GPU adapter: {adapter}");
     }
-    let targets: Vec<Vec<Vec3>> =
-        frame.assets.iter().map(|a| asset_target(frame, a, cfg).map(|(_, t)| t)).collect::<anyhow::Result<_>>()?;
+    let (masks, targets): (Vec<Vec<bool>>, Vec<Vec<Vec3>>) = frame
+        .assets
+        .iter()
+        .map(|a| asset_target(frame, a, cfg))
+        .collect::<anyhow::Result<Vec<_>>>()?
+        .into_iter()
+        .unzip();
+    // The GPU runs the paper schedule; the users' refinement after it (on the CPU) sees the
+    // scene as the CPU path's does: depth, mask and support.
+    let background = frame.labels.mask(0);
     let problems: Vec<LayoutProblem<'_>> = frame
         .assets
         .iter()
         .zip(&targets)
-        .map(|(a, t)| LayoutProblem { model: &a.points, target: t, camera: frame.camera, occlusion: None })
+        .zip(&masks)
+        .map(|((a, t), mask)| LayoutProblem {
+            model: &a.points,
+            target: t,
+            camera: frame.camera,
+            occlusion: Some(Occlusion {
+                depth: &frame.depth,
+                instance_mask: mask,
+                support: support_plane(&frame.depth, &frame.camera, mask, &background),
+            }),
+        })
         .collect();
     let started = Instant::now();
     let mut last_report = Instant::now();

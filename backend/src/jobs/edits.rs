@@ -484,7 +484,7 @@ fn redo(
                 &target,
                 &cam,
                 &scene_depth,
-                scene_stages::LayoutMasks { amodal: &amodal, visible: &inst.mask.data },
+                scene_stages::LayoutMasks { amodal: &amodal, visible: &inst.mask.data, background: None },
                 lc,
                 &mut cb,
                 input.cancel.flag(),

@@ -445,7 +445,7 @@ pub fn layout_object(
     let err = |reason: String| StageError::Layout { object: object.to_owned(), reason };
     let setup = layout_setup(object, mesh, target, camera, config)?;
     let cfg = &setup.config;
-    let occlusion = layout_occlusion(cfg, mesh, scene_depth, masks);
+    let occlusion = layout_occlusion(cfg, mesh, camera, scene_depth, masks);
     let problem = LayoutProblem { model: &setup.model, target, camera: *camera, occlusion };
     let control = LayoutControl { progress: Some(progress), cancel: Some(cancel) };
     let r = optimize_layout(&problem, cfg, control).map_err(|e| err(e.to_string()))?;
@@ -457,23 +457,39 @@ pub fn layout_object(
 pub struct LayoutMasks<'a> {
     pub amodal: &'a [bool],
     pub visible: &'a [bool],
+    /// Pixels of no instance (where the support under an object is looked for); `None`: every
+    /// pixel outside `visible`.
+    pub background: Option<&'a [bool]>,
 }
 
 /// What the layout of `mesh` learns of the scene ([`Occlusion`]): the visibility-aware schedule
 /// gets the amodal mask (its hidden part is not observed, so not counted); the users'
 /// refinement of a generated or uploaded mesh (issue 19) gets the visible mask, whose depth
-/// pixels are its target and whose outline is its silhouette. A relief mesh is built on its
-/// mask in place and refines without them, as before.
+/// pixels are its target and whose outline is its silhouette, and the plane it stands on
+/// (`support_plane`, for the refinement's contact term). A relief mesh is built on its mask in
+/// place and refines without them, as before.
 pub fn layout_occlusion<'a>(
     config: &LayoutConfig,
     mesh: &ObjectMesh,
+    camera: &PinholeCamera,
     scene_depth: &'a DepthImage,
     masks: LayoutMasks<'a>,
 ) -> Option<Occlusion<'a>> {
     if config.visibility.enabled {
-        Some(Occlusion { depth: scene_depth, instance_mask: masks.amodal })
+        Some(Occlusion { depth: scene_depth, instance_mask: masks.amodal, support: None })
     } else if config.refine.enabled && mesh.source == MeshSource::Generated {
-        Some(Occlusion { depth: scene_depth, instance_mask: masks.visible })
+        let support = (config.refine.support_weight > 0.0).then(|| {
+            let outside: Vec<bool>;
+            let background = match masks.background {
+                Some(b) => b,
+                None => {
+                    outside = masks.visible.iter().map(|&m| !m).collect();
+                    &outside
+                }
+            };
+            zeroscene_core::layout::support_plane(scene_depth, camera, masks.visible, background)
+        });
+        Some(Occlusion { depth: scene_depth, instance_mask: masks.visible, support: support.flatten() })
     } else {
         None
     }

@@ -554,6 +554,13 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
     let mut layout_impl =
         format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
     let n = instances.len();
+    // Pixels of no instance: where the support under an object is looked for.
+    let mut background = vec![true; scene_depth.depth_m.len()];
+    for inst in instances {
+        for (b, &m) in background.iter_mut().zip(&inst.mask.data) {
+            *b &= !m;
+        }
+    }
     let targets: Vec<Vec<zeroscene_core::glam::Vec3>> = instances
         .iter()
         .zip(meshes)
@@ -582,10 +589,12 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
                     occlusion: scene_stages::layout_occlusion(
                         lc,
                         m,
+                        &camera,
                         &scene_depth,
                         scene_stages::LayoutMasks {
                             amodal: &completed[i].amodal_mask.data,
                             visible: &instances[i].mask.data,
+                            background: Some(&background),
                         },
                     ),
                 })
@@ -671,7 +680,11 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
                         target,
                         &camera,
                         &scene_depth,
-                        scene_stages::LayoutMasks { amodal: &c.amodal_mask.data, visible: &inst.mask.data },
+                        scene_stages::LayoutMasks {
+                            amodal: &c.amodal_mask.data,
+                            visible: &inst.mask.data,
+                            background: Some(&background),
+                        },
                         lc,
                         &mut cb,
                         ctx.cancel.flag(),

@@ -24,7 +24,9 @@ use zeroscene_core::geom::depth::{backproject_mask, BackprojectConfig, DepthImag
 use zeroscene_core::geom::pointcloud::PointSet;
 use zeroscene_core::geom::pose::Similarity;
 use zeroscene_core::geom::sampling::sample_surface;
-use zeroscene_core::layout::{optimize_layout, refine_from, LayoutConfig, LayoutControl, LayoutProblem, Occlusion};
+use zeroscene_core::layout::{
+    optimize_layout, refine_from, support_plane, LayoutConfig, LayoutControl, LayoutProblem, Occlusion,
+};
 
 struct Frame {
     id: String,
@@ -84,6 +86,16 @@ fn apply_variant(name: &str, base: &LayoutConfig) -> Option<(LayoutConfig, Backp
             "gm5" => c.refine.robust_m = Some(0.005),
             "gm10" => c.refine.robust_m = Some(0.01),
             "gm3" => c.refine.robust_m = Some(0.003),
+            "sup0" => c.refine.support_weight = 0.0,
+            "sup1" => c.refine.support_weight = 1.0,
+            "sup4" => c.refine.support_weight = 4.0,
+            "sup16" => c.refine.support_weight = 16.0,
+            "sf2" => c.refine.support_faces = 2,
+            "sf4" => c.refine.support_faces = 4,
+            "sy12" => c.refine.support_yaws = 12,
+            "nosnap" => c.refine.support_snap = false,
+            "con1" => c.refine.support_contact_m = 0.01,
+            "con4" => c.refine.support_contact_m = 0.04,
             "mp8k" => c.model_points = 8192,
             "nonorm" => c.visibility.use_normals = false,
             "occ3" => c.visibility.occlusion_tolerance_m = 0.003,
@@ -163,6 +175,9 @@ fn main() {
     // Diagnostic: also print the refined loss at the result and when refined from the truth.
     let compare_truth = args.switch("--compare-truth");
     let start_scale: f32 = args.value("--start-scale").map_or(1.0, |v| v.parse().unwrap());
+    // Diagnostic: print each object's lowest point above the table plane (fitted to the frame's
+    // background depth), at the truth and at the result.
+    let support = args.switch("--support");
     let variants = args.0;
 
     let ycbv_dir = data.join("ycbv");
@@ -249,6 +264,7 @@ fn main() {
         let (mut adds, mut serr, mut sm, mut cent, mut cmax, mut rot, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0f32, 0.0, 0.0);
         let mut per = Vec::new();
         for f in &frames {
+            let table = support.then(|| table_plane(f)).flatten();
             for &(label, mi, gt) in &f.objects {
                 let m = &models[mi];
                 let mask = f.labels.mask(label);
@@ -263,11 +279,13 @@ fn main() {
                     eprintln!("{} {}: {} target points", f.id, m.name, target.len());
                     continue;
                 }
+                let background: Vec<bool> = f.labels.labels.iter().map(|&l| l == 0).collect();
+                let support = support_plane(&f.depth, &f.camera, &mask, &background);
                 let problem = LayoutProblem {
                     model: &m.points,
                     target: &target,
                     camera: f.camera,
-                    occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }),
+                    occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask, support }),
                 };
                 let pose = if from_truth {
                     let mut start = gt;
@@ -289,6 +307,60 @@ fn main() {
                         pose.scale / gt.scale,
                         tp.scale / gt.scale,
                         if at_truth < at_result { "  <- search" } else { "  <- loss" }
+                    );
+                }
+                if let Some(t) = table {
+                    let low = |p: &Similarity| {
+                        m.points
+                            .points
+                            .iter()
+                            .map(|&x| t.signed_distance(p.transform_point(x)))
+                            .fold(f32::MAX, f32::min)
+                    };
+                    let ray = |p: &Similarity| {
+                        let c = zeroscene_core::geom::pointcloud::centroid(&m.points.points).unwrap_or(Vec3::ZERO);
+                        let (a, b) = (p.transform_point(c), gt.transform_point(c));
+                        let along = (a - b).dot(b.normalize());
+                        (along * 1000.0, ((a - b) - along * b.normalize()).length() * 1000.0)
+                    };
+                    let (along, across) = ray(&pose);
+                    // The sensor against the truth: each target point's offset along its ray
+                    // from the nearest point of the model at the true pose (median).
+                    let posed: Vec<Vec3> = m.points.points.iter().map(|&x| gt.transform_point(x)).collect();
+                    let mut offs: Vec<f32> = target
+                        .iter()
+                        .map(|&q| {
+                            let nn = posed
+                                .iter()
+                                .min_by(|a, b| a.distance_squared(q).total_cmp(&b.distance_squared(q)))
+                                .copied()
+                                .unwrap_or(q);
+                            (q - nn).dot(q.normalize()) * 1000.0
+                        })
+                        .collect();
+                    offs.sort_by(f32::total_cmp);
+                    let mut hs: Vec<f32> = target.iter().map(|&q| t.signed_distance(q) * 1000.0).collect();
+                    hs.sort_by(f32::total_cmp);
+                    eprintln!(
+                        "{} {}: observed heights over the table: 2nd percentile {:.1} mm, 98th {:.1} mm",
+                        f.id,
+                        m.name,
+                        hs[hs.len() / 50],
+                        hs[hs.len() * 49 / 50]
+                    );
+                    eprintln!(
+                        "{} {}: target behind the true surface along the ray: median {:.1} mm",
+                        f.id,
+                        m.name,
+                        offs[offs.len() / 2]
+                    );
+                    eprintln!(
+                        "{} {}: lowest point above the table: truth {:.1} mm, result {:.1} mm; s {:.3}; centroid off {along:.1} mm along the ray, {across:.1} across",
+                        f.id,
+                        m.name,
+                        low(&gt) * 1000.0,
+                        low(&pose) * 1000.0,
+                        pose.scale / gt.scale
                     );
                 }
                 let pm = pose_metrics(&m.points.points, &pose, &gt, 0.01).unwrap();
@@ -323,6 +395,24 @@ fn main() {
         );
         eprintln!("  {}", per.join("  "));
     }
+}
+
+/// The table: the plane of most background (label 0) depth points within 5 mm.
+fn table_plane(f: &Frame) -> Option<zeroscene_core::geom::plane::Plane> {
+    let pts: Vec<Vec3> = (0..f.depth.depth_m.len())
+        .filter(|&i| f.labels.labels[i] == 0 && f.depth.depth_m[i] > 0.0)
+        .step_by(7)
+        .map(|i| {
+            let (x, y) = ((i as u32 % f.depth.width) as f32, (i as u32 / f.depth.width) as f32);
+            f.camera.unproject(glam::Vec2::new(x, y), f.depth.depth_m[i])
+        })
+        .collect();
+    let mut plane = zeroscene_core::geom::plane::ransac_plane(&pts, 0.005)?;
+    if plane.offset < 0.0 {
+        plane.normal = -plane.normal;
+        plane.offset = -plane.offset;
+    }
+    Some(plane)
 }
 
 fn synth_frame(id: &str, models: &[Model], idx: &[usize], cfg: &SyntheticConfig, seed: u64) -> Frame {

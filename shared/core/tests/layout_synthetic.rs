@@ -210,7 +210,7 @@ fn recovers_pose_from_noisy_occluded_depth_with_visibility() {
     assert!(visible_px * 10 < full_px * 9, "the occluder must hide > 10 % ({visible_px} of {full_px})");
     let bp = BackprojectConfig { erode_px: erode, ..BackprojectConfig::default() };
     let target = backproject_mask(&depth, &cam, &mask, &bp).unwrap();
-    let occlusion = zeroscene_core::layout::Occlusion { depth: &depth, instance_mask: &mask };
+    let occlusion = zeroscene_core::layout::Occlusion { depth: &depth, instance_mask: &mask, support: None };
     let problem = LayoutProblem { model: &model, target: &target, camera: cam, occlusion: Some(occlusion) };
     let mut config = LayoutConfig::paper_visibility_aware().with_schedule(20, 500);
     config.target_points = 2048;
@@ -284,7 +284,7 @@ fn batched_search_equals_kiddo_reference() {
     let mesh = l_shape();
     let model = sample_surface(&mesh, 1500, 4).unwrap();
     let (target, depth, mask) = target_points(&mesh, gt_pose(), 0.002, 5);
-    let occlusion = zeroscene_core::layout::Occlusion { depth: &depth, instance_mask: &mask };
+    let occlusion = zeroscene_core::layout::Occlusion { depth: &depth, instance_mask: &mask, support: None };
     for occ in [None, Some(occlusion)] {
         let problem = LayoutProblem { model: &model, target: &target, camera: camera(), occlusion: occ };
         for visibility in [false, true] {
@@ -368,7 +368,7 @@ fn instance_target(f: &zeroscene_core::eval::synthetic::SyntheticFrame, k: usize
 #[test]
 fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
     use zeroscene_core::eval::synthetic::{render_frame, SyntheticConfig};
-    use zeroscene_core::layout::Occlusion;
+    use zeroscene_core::layout::{support_plane, Occlusion};
     let Tabletop { models, assets, .. } = tabletop();
     let mut paper = LayoutConfig::paper().with_schedule(8, 500);
     paper.model_points = 1024;
@@ -387,11 +387,12 @@ fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
                 continue;
             }
             let (mask, target) = instance_target(&f, k);
+            let support = support_plane(&f.depth, &f.camera, &mask, &f.labels.mask(0));
             let problem = LayoutProblem {
                 model: asset,
                 target: &target,
                 camera: f.camera,
-                occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }),
+                occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask, support }),
             };
             let a = optimize_layout(&problem, &paper, LayoutControl::default()).unwrap();
             let b = optimize_layout(&problem, &user, LayoutControl::default()).unwrap();
@@ -430,7 +431,7 @@ fn users_default_refinement_removes_the_scale_bias_on_synthetic_frames() {
 #[test]
 fn users_refinement_started_at_the_truth_stays_there() {
     use zeroscene_core::eval::synthetic::{render_frame, SensorNoise, SyntheticConfig};
-    use zeroscene_core::layout::{refine_from, Occlusion, RefineConfig};
+    use zeroscene_core::layout::{refine_from, support_plane, Occlusion, RefineConfig};
     let Tabletop { meshes, models, assets } = tabletop();
     let mut user = LayoutConfig::user();
     user.model_points = 1024;
@@ -439,6 +440,7 @@ fn users_refinement_started_at_the_truth_stays_there() {
     earlier.refine = RefineConfig { enabled: true, ..RefineConfig::default() };
     earlier.visibility.free_space_margin_m = None;
     let (mut err_user, mut err_earlier, mut centroid_user) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut err_unsupported, mut lowest_user, mut lowest_unsupported) = (Vec::new(), Vec::new(), Vec::new());
     for (seed, noise) in [
         (0u64, SensorNoise::none()),
         (1, SensorNoise::default()),
@@ -462,15 +464,30 @@ fn users_refinement_started_at_the_truth_stays_there() {
                 continue;
             }
             let (mask, target) = instance_target(&f, k);
+            let support = support_plane(&f.depth, &f.camera, &mask, &f.labels.mask(0));
+            assert!(support.is_some(), "seed {seed} object {k}: the table under it");
             let problem = LayoutProblem {
                 model: asset,
                 target: &target,
                 camera: f.camera,
-                occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask }),
+                occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask, support }),
+            };
+            let unsupported = LayoutProblem {
+                occlusion: Some(Occlusion { depth: &f.depth, instance_mask: &mask, support: None }),
+                ..problem
             };
             let gt = f.ground_truth[k];
             let (a, _) = refine_from(&problem, &user, gt).unwrap();
             let (b, _) = refine_from(&problem, &earlier, gt).unwrap();
+            let (c, _) = refine_from(&unsupported, &user, gt).unwrap();
+            // The object's lowest point over the table, against the truth's (which touches it).
+            let table = support.unwrap();
+            let lowest = |pose: &Similarity| {
+                asset.points.iter().map(|&p| table.signed_distance(pose.transform_point(p))).fold(f32::MAX, f32::min)
+            };
+            lowest_user.push((lowest(&a) - lowest(&gt)).abs());
+            lowest_unsupported.push((lowest(&c) - lowest(&gt)).abs());
+            err_unsupported.push((c.scale / gt.scale - 1.0).abs());
             let m = pose_metrics(&asset.points, &a, &gt, 0.005).unwrap();
             eprintln!(
                 "seed {seed} object {k}: users' default scale {:.3} (centroid {:.1} mm), earlier {:.3}",
@@ -490,4 +507,13 @@ fn users_refinement_started_at_the_truth_stays_there() {
     assert!(mu < 0.04, "the users' refinement drifts from the truth: mean |scale - 1| = {mu}");
     assert!(mc < 0.005, "the users' refinement drifts from the truth: mean centroid error {mc} m");
     assert!(mu < me, "users' default {mu} vs the earlier refinement {me}");
+    // The support term (module `layout::support`): the refined objects touch the table, and
+    // their size is no worse for it.
+    let (mn, lu, ln) = (mean(&err_unsupported), mean(&lowest_user), mean(&lowest_unsupported));
+    eprintln!(
+        "without the support: mean |scale - 1| {mn:.3}; mean |lowest point - table| {lu:.4} m with, {ln:.4} m without"
+    );
+    assert!(lu < 0.002, "the users' refinement leaves objects off the table: {lu} m");
+    assert!(lu < ln, "the support term does not bring objects onto the table: {lu} vs {ln} m");
+    assert!(mu <= mn + 0.002, "the support term makes the size worse: {mu} vs {mn}");
 }

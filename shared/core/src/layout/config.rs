@@ -226,6 +226,24 @@ pub struct RefineConfig {
     /// model would hide cannot be the model's (label spill onto the background, flying
     /// pixels). `None` (default): all points pull. An experiment, measured in BENCHMARKS.md.
     pub behind_m: Option<f32>,
+    /// Weight of the support contact term ([`crate::layout::support_plane`], module
+    /// `support.rs`): the posed model's lowest point is pulled onto the support plane of
+    /// [`Occlusion::support`](crate::layout::Occlusion::support) when the object rests on it, and
+    /// kept from sinking into it otherwise. 0: off (the paper has no such term).
+    pub support_weight: f32,
+    /// An object rests on its support when its lowest observed points (2nd percentile of the
+    /// refinement target's heights) are within this (metres) of the plane, or when its mask's
+    /// lower boundary does not show it standing on another object (module `support.rs`).
+    pub support_contact_m: f32,
+    /// With the contact term: an object resting on its support is also refined from every start
+    /// turned onto its nearest stable face (a face of its hull that holds its centre of mass).
+    pub support_snap: bool,
+    /// With the contact term: an object resting on its support is also refined from its stable
+    /// poses: its this many largest stable faces down, each at [`Self::support_yaws`] turns
+    /// about the support's normal, at the best epoch's scale times each factor of
+    /// [`Self::scale_starts`] (0: none).
+    pub support_faces: usize,
+    pub support_yaws: usize,
 }
 
 impl Default for RefineConfig {
@@ -247,6 +265,11 @@ impl Default for RefineConfig {
             filter_full_target: false,
             robust_m: None,
             behind_m: None,
+            support_weight: 0.0,
+            support_contact_m: 0.02,
+            support_snap: true,
+            support_faces: 0,
+            support_yaws: 8,
         }
     }
 }
@@ -352,6 +375,11 @@ impl LayoutConfig {
         c.refine.max_scale_start = 1.6;
         c.refine.probe_iterations = c.refine.iterations / 4;
         c.refine.finalists = 3;
+        // The object stands on its support (module `support.rs`): contact term, and starts set on
+        // its nearest stable face and in its 4 largest stable poses x 8 yaws.
+        c.refine.support_weight = 1.0;
+        c.refine.support_faces = 4;
+        c.refine.support_yaws = 8;
         c
     }
 
@@ -364,6 +392,8 @@ impl LayoutConfig {
         r.iterations = (iterations_per_epoch / 5).max(1);
         r.candidates = (r.candidates.min(old_epochs) * epochs).div_ceil(old_epochs).max(1);
         r.probe_iterations = r.probe_iterations * r.iterations / old_iterations;
+        // The stable poses in proportion to the restarts (4 faces for the paper's 20 epochs).
+        r.support_faces = r.support_faces.min(epochs.div_ceil(5));
         self.epochs = epochs;
         self.iterations_per_epoch = iterations_per_epoch;
         self.start_2d_iteration = iterations_per_epoch * 3 / 5;

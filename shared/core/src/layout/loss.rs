@@ -3,6 +3,7 @@
 
 use super::config::{LayoutConfig, ScaleParam, Units2d};
 use super::problem::LayoutError;
+use super::support::Support;
 use crate::geom::camera::{PinholeCamera, MIN_DEPTH_M};
 use crate::geom::chamfer::ChamferTerms;
 use crate::geom::nn::{ExactIndex, ExactIndex2, ExactIndex3, KdTree2, KdTree3, Neighbour, MAX_BATCH};
@@ -77,6 +78,9 @@ pub(super) struct Prepared {
     /// The instance mask's pixels in 2D units and their index (refinement silhouette), when
     /// [`Occlusion`] is given and the refinement is on.
     pub(super) silhouette: Option<(Vec<Vec2>, ExactIndex2)>,
+    /// The refinement's support ([`Occlusion::support`](super::problem::Occlusion::support)),
+    /// when the refinement and its contact term are on.
+    pub(super) support: Option<Support>,
     pub(super) proj: Projector,
     pub(super) camera: PinholeCamera,
     pub(super) t0: Vec3,
@@ -245,6 +249,8 @@ pub(super) struct Terms<'a> {
     pub(super) robust_3d: Option<f32>,
     /// See [`RefineConfig::behind_m`](super::config::RefineConfig::behind_m).
     pub(super) behind_3d: Option<f32>,
+    /// The contact term and its weight ([`RefineConfig::support_weight`](super::config::RefineConfig::support_weight)).
+    pub(super) support: Option<(&'a Support, f32)>,
 }
 
 /// Geman-McClure: value and gradient factor (of the difference vector) from `d^2`.
@@ -301,6 +307,7 @@ impl Prepared {
             target_3d: None,
             robust_3d: None,
             behind_3d: None,
+            support: None,
         };
         self.evaluate_terms(params, base, config, &terms, s)
     }
@@ -465,6 +472,8 @@ impl Prepared {
             }
         }
 
+        let contact = terms.support.map_or(0.0, |(support, w)| support.term(w, &s.p, &mut s.g));
+
         let mut g_t = Vec3::ZERO;
         let mut torque = Vec3::ZERO;
         let mut g_s = 0.0f32;
@@ -480,7 +489,7 @@ impl Prepared {
             ScaleParam::Linear => self.s0 * g_s,
         };
         let g_w = so3_left_jacobian(params.rotation_increment).transpose() * torque;
-        let loss = l1 * cd3d.total() + if use_2d { l2 * cd2d.total() } else { 0.0 };
+        let loss = l1 * cd3d.total() + if use_2d { l2 * cd2d.total() } else { 0.0 } + contact;
         Ok((LossParts { loss, cd3d, cd2d }, ParamGrad { translation: g_t, rotation_increment: g_w, rho: g_rho }))
     }
 }

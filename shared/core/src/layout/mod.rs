@@ -83,7 +83,12 @@
 //! [`VisibilityConfig::free_space_margin_m`] in front of the scene; the whole instance mask as
 //! the 2D target; and every epoch as a candidate, each from 3 scales (x1, x1.26, x1.6 about the
 //! target's centroid), probed for a quarter of the refinement, the 3 of lowest refined loss
-//! refined fully, the lowest kept. Started at the true pose this refined loss stays there
+//! refined fully, the lowest kept. With the plane an object stands on
+//! ([`Occlusion::support`], from [`support_plane`]), the refinement also holds the object on it:
+//! a contact term on the posed model's lowest point ([`RefineConfig::support_weight`]: onto the
+//! plane when the object rests on it, out of it otherwise), and more starts, each start turned
+//! onto its nearest stable face and the object's 4 largest stable poses at 8 yaws about the
+//! plane's normal (`support.rs`). Started at the true pose this refined loss stays there
 //! (`refine_from`, test `users_refinement_started_at_the_truth_stays_there`); the paper's did
 //! not. [`LayoutConfig::paper`] (the `--paper` flag) is the paper's configuration exactly.
 //!
@@ -96,7 +101,8 @@
 //! `config.rs` the configuration, `problem.rs` inputs and results, `prepare.rs` what is fixed
 //! over a run, `loss.rs` the loss and its gradient, `visibility.rs` which model points count,
 //! `adam.rs` the step, `optimiser.rs` the epochs and [`optimize_layout`], `refinement.rs` the
-//! users' refinement. This file is the public face: every public item is re-exported here.
+//! users' refinement, `support.rs` the plane under an object, the contact term and the stable
+//! poses. This file is the public face: every public item is re-exported here.
 
 mod adam;
 mod config;
@@ -105,6 +111,7 @@ mod optimiser;
 mod prepare;
 mod problem;
 mod refinement;
+mod support;
 mod visibility;
 
 pub use config::{
@@ -115,3 +122,4 @@ pub use loss::{LossParts, ParamGrad, Params};
 pub use optimiser::{epoch_rotations, initial_params, loss_and_gradient, optimize_layout, super_fibonacci};
 pub use problem::{EpochReport, LayoutControl, LayoutError, LayoutProblem, LayoutProgress, LayoutResult, Occlusion};
 pub use refinement::{refine_from, refine_layout};
+pub use support::support_plane;

@@ -4,6 +4,7 @@
 use super::config::{LayoutConfig, NnSearch, ScaleInit, TranslationInit};
 use super::loss::{KiddoTrees, Prepared, Projector};
 use super::problem::{LayoutError, LayoutProblem, Occlusion};
+use super::support::Support;
 use crate::geom::camera::{PinholeCamera, MIN_DEPTH_M};
 use crate::geom::depth::{backproject_mask, BackprojectConfig};
 use crate::geom::mesh::bounds_of;
@@ -133,6 +134,16 @@ impl Prepared {
             }
             _ => None,
         };
+        let support = match problem.occlusion {
+            Some(occ @ Occlusion { support: Some(plane), .. })
+                if config.refine.enabled && config.refine.support_weight > 0.0 =>
+            {
+                let points = refine_target.as_ref().map_or(target.as_slice(), |(t, _)| t.as_slice());
+                let scene = (occ.depth, occ.instance_mask, &problem.camera);
+                Support::new(plane, points, &x, Some(scene), &config.refine)
+            }
+            _ => None,
+        };
         let radius = x.iter().map(|p| p.length()).fold(0.0f32, f32::max) * s0;
         let t0 = match config.translation_init {
             TranslationInit::TargetCentroid => {
@@ -155,6 +166,7 @@ impl Prepared {
             observed_strict,
             refine_target,
             silhouette,
+            support,
             proj,
             camera: problem.camera,
             t0,

@@ -5,6 +5,7 @@ use crate::geom::camera::PinholeCamera;
 use crate::geom::chamfer::ChamferTerms;
 use crate::geom::depth::DepthImage;
 use crate::geom::nn::NnError;
+use crate::geom::plane::Plane;
 use crate::geom::pointcloud::{PointSet, PointSetError};
 use crate::geom::pose::Similarity;
 use glam::{Quat, Vec3};
@@ -18,6 +19,9 @@ pub struct Occlusion<'a> {
     pub depth: &'a DepthImage,
     /// This instance's mask, one flag per pixel.
     pub instance_mask: &'a [bool],
+    /// The plane the instance stands on ([`support_plane`](crate::layout::support_plane)), for
+    /// the refinement's contact term ([`RefineConfig::support_weight`](crate::layout::RefineConfig::support_weight)).
+    pub support: Option<Plane>,
 }
 
 /// One instance to place.

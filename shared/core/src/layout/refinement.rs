@@ -17,6 +17,7 @@ fn refine_terms<'a>(prep: &'a Prepared, rc: &RefineConfig, visible: &'a [bool], 
         target_3d: prep.refine_target.as_ref().map(|(t, i)| (t.as_slice(), i)),
         robust_3d: rc.robust_m,
         behind_3d: rc.behind_m,
+        support: prep.support.as_ref().map(|s| (s, rc.support_weight)),
         visible: Some(visible),
         visible_2d: silhouette.map(|_| visible_2d),
         use_2d: true,
@@ -167,6 +168,31 @@ fn refine_candidates(
     let rc = &config.refine;
     let mut starts: Vec<(Similarity, usize)> =
         order.iter().flat_map(|&e| factors.iter().map(move |&f| (scaled(e, f), e))).collect();
+    if let (Some(support), Some(&best)) = (prep.support.as_ref(), order.first()) {
+        // An object resting on its support also starts from each start set on its nearest
+        // stable face (the paper's restarts leave near-symmetric objects tilted, into the
+        // table), and from its stable poses at the best epoch's scales.
+        let model: Vec<Vec3> = prep.x.iter().map(|&p| p + prep.model_centroid).collect();
+        if rc.support_snap {
+            let snapped: Vec<(Similarity, usize)> = starts
+                .iter()
+                .filter_map(|&(start, e)| support.snapped(start, prep.model_centroid, &model).map(|s| (s, e)))
+                .collect();
+            starts.extend(snapped);
+        }
+        let scale = epochs[best].camera_from_object.scale;
+        for &f in &factors {
+            let poses = support.stable_starts(
+                rc.support_faces,
+                rc.support_yaws,
+                scale * f,
+                anchor,
+                prep.model_centroid,
+                &model,
+            );
+            starts.extend(poses.into_iter().map(|p| (p, best)));
+        }
+    }
     if rc.probe_iterations > 0 && starts.len() > rc.finalists.max(1) {
         let mut probed = refine_all(prep, config, occ, &starts, rc.probe_iterations, cancel)?;
         probed.sort_by(|a, b| a.1.total_cmp(&b.1));
