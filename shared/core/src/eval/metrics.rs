@@ -88,7 +88,7 @@ pub fn centroid_error(model_points: &[Vec3], predicted: &Similarity, ground_trut
 /// Video point models are not sampled evenly: their means lie 3.5 mm (gelatin box) and 8.3 mm
 /// (foam brick) from their boxes' centres, which made such poses 7-17 mm "off" (session 12).
 pub fn object_centre(model_points: &[Vec3]) -> Vec3 {
-    crate::physics::hull::ConvexHull::from_points(model_points)
+    crate::geom::hull::ConvexHull::from_points(model_points)
         .map(|h| h.mass_properties().center_of_mass)
         .filter(|c| c.is_finite())
         .or_else(|| centroid(model_points))

@@ -17,9 +17,9 @@
 use super::config::RefineConfig;
 use crate::geom::camera::{PinholeCamera, MIN_DEPTH_M};
 use crate::geom::depth::DepthImage;
+use crate::geom::hull::ConvexHull;
 use crate::geom::plane::{ransac_plane, Plane};
 use crate::geom::pose::Similarity;
-use crate::physics::hull::ConvexHull;
 use glam::{Quat, Vec2, Vec3};
 
 /// Fewest background depth pixels a support plane is fitted to.

@@ -170,7 +170,7 @@ pub(crate) fn weld(positions: &[Vec3]) -> Vec<u32> {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::physics::hull::mass_properties;
+    use crate::geom::hull::mass_properties;
 
     /// Every directed edge (between welded positions, degenerate triangles skipped) has its
     /// twin.

@@ -2,9 +2,9 @@
 //! provenance, the static supports and gravity; the GLB physics extensions and the URDF / MJCF
 //! writers read this.
 
-use super::hull::{ConvexHull, MassProperties};
 use super::relations::{Provenance, SupportPlane};
 use super::settle::SettleReport;
+use crate::geom::hull::{ConvexHull, MassProperties};
 use crate::scene::Scene;
 use glam::{DMat3, DVec3, Mat3, Quat, Vec3};
 use serde::{Deserialize, Serialize};
@@ -84,7 +84,7 @@ impl ScenePhysics {
             };
             let density = label_of(&b.id).map(|l| density_for_label(&l)).unwrap_or(DEFAULT_DENSITY_KG_M3);
             let posed = collider.transformed(|p| asset.camera_from_object.transform_point(p));
-            let mass = super::hull::mass_properties(&posed.vertices, &posed.mesh_indices(), density);
+            let mass = crate::geom::hull::mass_properties(&posed.vertices, &posed.mesh_indices(), density);
             bodies.push(BodyPhysics {
                 id: b.id.clone(),
                 name: b.name.clone(),

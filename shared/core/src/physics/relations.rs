@@ -16,7 +16,7 @@
 //! needed: a stacked object's bottom touches the top of the one below). Objects whose hulls come
 //! within [`RelationConfig::touch_m`] of each other touch.
 
-use super::hull::ConvexHull;
+use crate::geom::hull::ConvexHull;
 use crate::geom::plane::{ransac_plane, Plane};
 use crate::geom::pose::Similarity;
 use crate::scene::{AssetKind, Scene};

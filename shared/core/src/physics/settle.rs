@@ -28,11 +28,11 @@
 //! a one-view object has no reason to stand on less than its footprint.
 
 use super::clip::clip_mesh;
-use super::hull::ConvexHull;
 use super::relations::{
     bodies, hull_gap, relation_graph_with, support_planes, surface_height, Provenance, RelationConfig, RelationGraph,
     SupportPlane, SupportRef,
 };
+use crate::geom::hull::ConvexHull;
 use crate::geom::pose::Similarity;
 use crate::scene::{Asset, AssetKind, Scene};
 use glam::Vec3;
