@@ -162,15 +162,7 @@ impl Support {
             for k in 0..yaws {
                 let yaw = Quat::from_axis_angle(self.plane.normal, std::f32::consts::TAU * k as f32 / yaws as f32);
                 let rotation = (yaw * base).normalize();
-                let mut pose = Similarity::new(rotation, c - scale * (rotation * centre), scale);
-                let low = model
-                    .iter()
-                    .map(|&x| self.plane.signed_distance(pose.transform_point(x)))
-                    .fold(f32::INFINITY, f32::min);
-                if low.is_finite() {
-                    pose.translation -= low * self.plane.normal;
-                }
-                out.push(pose);
+                out.push(self.dropped(Similarity::new(rotation, c - scale * (rotation * centre), scale), model));
             }
         }
         out
@@ -196,13 +188,17 @@ impl Support {
         let turn = Quat::from_rotation_arc((start.rotation * m).normalize(), down);
         let c = start.transform_point(centre);
         let rotation = (turn * start.rotation).normalize();
-        let mut out = Similarity::new(rotation, c - start.scale * (rotation * centre), start.scale);
+        Some(self.dropped(Similarity::new(rotation, c - start.scale * (rotation * centre), start.scale), model))
+    }
+
+    /// `pose` moved along the plane's normal until the posed `model`'s lowest point is on it.
+    fn dropped(&self, mut pose: Similarity, model: &[Vec3]) -> Similarity {
         let low =
-            model.iter().map(|&x| self.plane.signed_distance(out.transform_point(x))).fold(f32::INFINITY, f32::min);
+            model.iter().map(|&x| self.plane.signed_distance(pose.transform_point(x))).fold(f32::INFINITY, f32::min);
         if low.is_finite() {
-            out.translation -= low * self.plane.normal;
+            pose.translation -= low * self.plane.normal;
         }
-        Some(out)
+        pose
     }
 
     /// The contact term at the posed model points `p`: its value, and its gradient added to
@@ -220,7 +216,8 @@ impl Support {
 }
 
 /// Whether the object stands on something other than the plane: along its mask's lower
-/// boundary (each mask pixel whose pixel 2 below is outside the mask), the scene there either
+/// boundary (each mask pixel whose next two pixels below are outside the mask), the scene at
+/// the second of them either
 /// lies on the plane (within 1 cm: the object touches the support, or the support shows in
 /// front of it), is nearer than the object's pixel above it by more than 1 cm plus 1 % of its
 /// depth (an occluder in front: no evidence), or is at the object's depth and more than 1 cm
