@@ -305,12 +305,11 @@ pub fn run_frame(frame: &FrameInput, cfg: &LayoutFileConfig, quiet: bool) -> any
     let background = frame.labels.mask(0);
     for asset in &frame.assets {
         let (mask, target) = asset_target(frame, asset, cfg)?;
-        let support = support_plane(&frame.depth, &frame.camera, &mask, &background);
         let problem = LayoutProblem {
             model: &asset.points,
             target: &target,
             camera: frame.camera,
-            occlusion: Some(Occlusion { depth: &frame.depth, instance_mask: &mask, support }),
+            occlusion: Some(asset_occlusion(frame, &mask, &background)),
         };
         let started = Instant::now();
         let (label, name, epochs) = (asset.label, asset.name.clone(), cfg.layout.epochs);
@@ -361,6 +360,16 @@ fn asset_target(
     Ok((mask, target))
 }
 
+/// What the users' refinement sees of the scene around one asset: the frame's depth, the
+/// asset's mask, and the plane it stands on (`background`: label 0).
+fn asset_occlusion<'a>(frame: &'a FrameInput, mask: &'a [bool], background: &[bool]) -> Occlusion<'a> {
+    Occlusion {
+        depth: &frame.depth,
+        instance_mask: mask,
+        support: support_plane(&frame.depth, &frame.camera, mask, background),
+    }
+}
+
 /// Runs the layout of every asset of the frame as one batch on `gpu` (`--device gpu`, or
 /// `auto` on a machine with a hardware GPU); also returns the adapter's description.
 ///
@@ -403,11 +412,7 @@ pub fn run_frame_gpu(
             model: &a.points,
             target: t,
             camera: frame.camera,
-            occlusion: Some(Occlusion {
-                depth: &frame.depth,
-                instance_mask: mask,
-                support: support_plane(&frame.depth, &frame.camera, mask, &background),
-            }),
+            occlusion: Some(asset_occlusion(frame, mask, &background)),
         })
         .collect();
     let started = Instant::now();

@@ -555,12 +555,11 @@ fn layout(ctx: &StageCtx<'_>, st: &mut PipelineState) -> Result<StageOutcome, Pi
         format!("core:layout({} it/epoch; relief 1 epoch, generated {} epochs)", lc.iterations_per_epoch, lc.epochs);
     let n = instances.len();
     // Pixels of no instance: where the support under an object is looked for.
-    let mut background = vec![true; scene_depth.depth_m.len()];
-    for inst in instances {
-        for (b, &m) in background.iter_mut().zip(&inst.mask.data) {
-            *b &= !m;
-        }
-    }
+    let background: Vec<bool> = zeroscene_core::scene::instances::union_mask(instances, depth.width, depth.height)
+        .data
+        .iter()
+        .map(|&m| !m)
+        .collect();
     let targets: Vec<Vec<zeroscene_core::glam::Vec3>> = instances
         .iter()
         .zip(meshes)

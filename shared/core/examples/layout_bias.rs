@@ -407,12 +407,7 @@ fn table_plane(f: &Frame) -> Option<zeroscene_core::geom::plane::Plane> {
             f.camera.unproject(glam::Vec2::new(x, y), f.depth.depth_m[i])
         })
         .collect();
-    let mut plane = zeroscene_core::geom::plane::ransac_plane(&pts, 0.005)?;
-    if plane.offset < 0.0 {
-        plane.normal = -plane.normal;
-        plane.offset = -plane.offset;
-    }
-    Some(plane)
+    zeroscene_core::geom::plane::ransac_plane(&pts, 0.005).map(|p| p.oriented_to_camera())
 }
 
 fn synth_frame(id: &str, models: &[Model], idx: &[usize], cfg: &SyntheticConfig, seed: u64) -> Frame {

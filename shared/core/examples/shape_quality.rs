@@ -113,7 +113,7 @@ fn main() {
             })
             .collect();
         let table = zeroscene_core::geom::plane::ransac_plane(&table_pts, 0.005).expect("table plane");
-        let table = if table.offset < 0.0 { Plane { normal: -table.normal, offset: -table.offset } } else { table };
+        let table = table.oriented_to_camera();
         let up = table.normal;
         let objects: Vec<usize> = (0..models.len()).filter(|&k| f.visible_pixels[k] >= 300).collect();
         let masks: Vec<Mask> =

@@ -29,7 +29,8 @@ impl Plane {
         let t = -self.offset / den;
         (t > 0.0).then_some(t)
     }
-    pub(crate) fn oriented_to_camera(mut self) -> Self {
+    /// The same plane with the camera (the origin) on its positive side.
+    pub fn oriented_to_camera(mut self) -> Self {
         if self.offset < 0.0 {
             self.normal = -self.normal;
             self.offset = -self.offset;

@@ -86,10 +86,7 @@ fn fit_support(window: &[Vec3], own: &[Vec3]) -> Option<Plane> {
     let mut zs: Vec<f32> = sample.iter().map(|p| p.z).collect();
     zs.sort_by(f32::total_cmp);
     let tol = (0.005 * zs[zs.len() / 2]).max(0.005);
-    let mut plane = ransac_plane(&sample, tol)?;
-    if plane.offset < 0.0 {
-        plane = Plane { normal: -plane.normal, offset: -plane.offset };
-    }
+    let plane = ransac_plane(&sample, tol)?.oriented_to_camera();
     let inliers = sample.iter().filter(|p| plane.signed_distance(**p).abs() <= tol).count();
     if 3 * inliers < sample.len() {
         return None;

@@ -296,12 +296,9 @@ pub fn support_planes(scene: &Scene) -> Vec<SupportPlane> {
             continue;
         }
         let pts: Vec<Vec3> = a.mesh.positions.iter().map(|p| a.camera_from_object.transform_point(*p)).collect();
-        let Some(mut plane) = ransac_plane(&pts, 0.002) else { continue };
+        let Some(plane) = ransac_plane(&pts, 0.002) else { continue };
         // Normals point towards the camera's side (the camera sees the plane's top).
-        if plane.offset < 0.0 {
-            plane.normal = -plane.normal;
-            plane.offset = -plane.offset;
-        }
+        let plane = plane.oriented_to_camera();
         let area = a.mesh.area() * a.camera_from_object.scale * a.camera_from_object.scale;
         out.push(SupportPlane { id: a.id.clone(), name: a.name.clone(), plane, horizontal, area_m2: area });
     }
